@@ -1,0 +1,10 @@
+"""pincal: kinematic calibration of a serial arm from images of a board seen by one camera.
+
+Stable public names (SPEC section 3): :func:`fit_circle`, :func:`dh_from_axes`.
+"""
+
+from .dh import dh_from_axes
+from .errors import InputError, PincalError
+
+__all__ = ["dh_from_axes", "InputError", "PincalError"]
+__version__ = "0.1.0"

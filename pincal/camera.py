@@ -1,0 +1,102 @@
+"""Pinhole camera with OpenCV's distortion model (k1, k2, p1, p2, k3), and its derivatives.
+
+For a point ``P = (X, Y, Z)`` in the camera frame [m] (Z > 0 in front of the camera)::
+
+    x = X / Z,  y = Y / Z,  r2 = x^2 + y^2
+    radial = 1 + k1 r2 + k2 r2^2 + k3 r2^3
+    x'' = x radial + 2 p1 x y + p2 (r2 + 2 x^2)
+    y'' = y radial + p1 (r2 + 2 y^2) + 2 p2 x y
+    u = fx x'' + cx,  v = fy y'' + cy                                    [px]
+
+exactly as ``cv2.projectPoints`` (the tests check both values and Jacobians against it). The
+intrinsics vector is ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)``: focal lengths and principal point in
+px, distortion coefficients unitless. Pure numpy, vectorised over points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """A camera's intrinsics."""
+
+    K: np.ndarray
+    """Camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] [px]. Shape (3, 3)."""
+    dist: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    """OpenCV distortion (k1, k2, p1, p2, k3). Shape (5,)."""
+    image_size: tuple[int, int] = (1920, 1080)
+    """(width, height) [px]."""
+
+    def vector(self) -> np.ndarray:
+        """(fx, fy, cx, cy, k1, k2, p1, p2, k3)."""
+        K = np.asarray(self.K, dtype=float)
+        return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
+                               np.asarray(self.dist, dtype=float).ravel()[:5]])
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray, image_size: tuple[int, int]) -> Intrinsics:
+        v = np.asarray(v, dtype=float)
+        K = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+        return cls(K, v[4:9].copy(), tuple(int(s) for s in image_size))
+
+
+def project(points: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of camera-frame points (N, 3) [m] for intrinsics (9,)."""
+    return project_with_jacobians(points, intrinsics, jacobians=False)[0]
+
+
+def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians: bool = True):
+    """Pixels (N, 2), d(u, v)/d(X, Y, Z) (N, 2, 3) [px/m] and d(u, v)/d(intrinsics) (N, 2, 9)."""
+    P = np.asarray(points, dtype=float)
+    fx, fy, cx, cy, k1, k2, p1, p2, k3 = np.asarray(intrinsics, dtype=float)
+    X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
+    iz = 1.0 / Z
+    x, y = X * iz, Y * iz
+    x2, y2, xy = x * x, y * y, x * y
+    r2 = x2 + y2
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x2)
+    yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy
+    uv = np.stack([fx * xd + cx, fy * yd + cy], axis=1)
+    if not jacobians:
+        return uv, None, None
+    n = P.shape[0]
+    # d radial / d r2
+    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    # derivatives of (xd, yd) w.r.t. normalised (x, y)
+    dxd_dx = radial + x * dradial * 2.0 * x + 2.0 * p1 * y + p2 * 6.0 * x
+    dxd_dy = x * dradial * 2.0 * y + 2.0 * p1 * x + p2 * 2.0 * y
+    dyd_dx = y * dradial * 2.0 * x + p1 * 2.0 * x + 2.0 * p2 * y
+    dyd_dy = radial + y * dradial * 2.0 * y + p1 * 6.0 * y + 2.0 * p2 * x
+    # normalised coordinates w.r.t. the point
+    dn = np.zeros((n, 2, 3))
+    dn[:, 0, 0] = iz
+    dn[:, 0, 2] = -x * iz
+    dn[:, 1, 1] = iz
+    dn[:, 1, 2] = -y * iz
+    A = np.empty((n, 2, 2))
+    A[:, 0, 0] = fx * dxd_dx
+    A[:, 0, 1] = fx * dxd_dy
+    A[:, 1, 0] = fy * dyd_dx
+    A[:, 1, 1] = fy * dyd_dy
+    d_point = A @ dn
+    d_intr = np.zeros((n, 2, 9))
+    d_intr[:, 0, 0] = xd
+    d_intr[:, 1, 1] = yd
+    d_intr[:, 0, 2] = 1.0
+    d_intr[:, 1, 3] = 1.0
+    for col, (gx, gy) in zip(
+        (4, 5, 8, 6, 7),
+        ((x * r2, y * r2), (x * r2 * r2, y * r2 * r2), (x * r2 ** 3, y * r2 ** 3),
+         (2.0 * xy, r2 + 2.0 * y2), (r2 + 2.0 * x2, 2.0 * xy)),
+        strict=True,
+    ):
+        d_intr[:, 0, col] = fx * gx
+        d_intr[:, 1, col] = fy * gy
+    return uv, d_point, d_intr

@@ -1,0 +1,83 @@
+"""One exception root for pincal.
+
+:class:`InputError` and its subclasses are the user's to fix (a file, a line, a joint or a frame
+is at fault); the command line turns them into exit status 2 and a one-line message. Any other
+:class:`PincalError` is an internal failure (exit status 1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class PincalError(Exception):
+    """Root of every error pincal raises on purpose."""
+
+
+class InputError(PincalError):
+    """Bad input: the message names the culprit (file, line, column, key, joint or frame)."""
+
+    def __init__(self, message: str, *, culprit: str | None = None):
+        super().__init__(message)
+        self.culprit = culprit
+
+
+class URDFError(InputError):
+    """A URDF file that cannot be read or does not describe a usable chain."""
+
+    def __init__(self, path: str, problem: str):
+        super().__init__(f"{path}: {problem}", culprit=str(path))
+        self.path = str(path)
+        self.problem = problem
+
+
+def _listing(valid: Iterable[str], limit: int = 40) -> str:
+    valid = list(valid)
+    shown = ", ".join(valid[:limit])
+    return shown + (f", ... ({len(valid)} in all)" if len(valid) > limit else "")
+
+
+class FrameNotFound(InputError):
+    """A frame name that the URDF does not have."""
+
+    def __init__(self, frame: str, valid: Iterable[str], where: str = "the URDF"):
+        valid = list(valid)
+        super().__init__(
+            f"frame '{frame}' is not in {where}; valid frames: {_listing(valid)}", culprit=frame
+        )
+        self.frame = frame
+        self.valid = valid
+
+
+class JointNameError(InputError):
+    """A joint name that is not a movable joint of the chain (or of the URDF)."""
+
+    def __init__(self, joint: str, valid: Iterable[str], where: str):
+        valid = list(valid)
+        super().__init__(
+            f"{where}: joint '{joint}' is not a movable joint of the chain; valid joints: "
+            f"{_listing(valid)}",
+            culprit=joint,
+        )
+        self.joint = joint
+        self.valid = valid
+
+
+class CaptureError(InputError):
+    """A problem in a capture folder, located by file and line/column or key."""
+
+    def __init__(self, path: str, problem: str, *, line: int | None = None,
+                 column: str | int | None = None, key: str | None = None):
+        where = str(path)
+        if line is not None:
+            where += f", line {line}"
+        if column is not None:
+            where += f", column {column}"
+        if key is not None:
+            where += f", key '{key}'"
+        super().__init__(f"{where}: {problem}", culprit=str(path))
+        self.path = str(path)
+        self.line = line
+        self.column = column
+        self.key = key
+        self.problem = problem

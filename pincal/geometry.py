@@ -1,0 +1,33 @@
+"""Small rigid-geometry helpers on plain arrays (no Pinocchio, no OpenCV)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """world_T_camera (4, 4) of an OpenCV camera (z forward, x right, y down) at ``eye`` [m]
+    looking at ``target``, with the world's ``up`` pointing up in the image."""
+    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.cross(z, (1.0, 0.0, 0.0))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def board_points(cols: int, rows: int, square: float) -> np.ndarray:
+    """Inner corners (cols * rows, 3) of a board in its own frame [m], SPEC section 1's order:
+    corner k at (square * (k % cols), square * (k // cols), 0)."""
+    k = np.arange(cols * rows)
+    return np.stack([square * (k % cols), square * (k // cols), np.zeros(k.size)], axis=1)
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle [rad] of a rotation matrix."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))

@@ -1,0 +1,335 @@
+"""The kinematic chain of a URDF arm, on Pinocchio: the only module that imports ``pinocchio``.
+
+Conventions
+-----------
+* The robot's *root frame* (``base`` in ``camera_T_base``) is the URDF root link, which Pinocchio
+  calls the universe frame. Fixed joints are folded by Pinocchio into the next movable joint's
+  placement; only movable 1-DoF joints (revolute, continuous, prismatic) are parameters.
+* The *chain* is the list of movable joints from the root to ``tool_frame``. Joints off the chain
+  (fingers, say) sit at their neutral value.
+* A *placement correction* of chain joint ``j`` is a twist ``x_j = (v [m], w [rad])`` (Pinocchio's
+  Motion order: linear first) applied on the right of the joint's nominal placement:
+
+      parent_M_j(x) = parent_M_j(nominal) . exp(x_j)
+
+  so ``x_j`` is expressed in the joint's own frame before its motion. Since a URDF joint
+  ``<origin>`` and Pinocchio's placement differ only by fixed joints folded in on the *left*, the
+  corrected URDF origin is ``origin . exp(x_j)`` as well (see :mod:`pincal.urdf`).
+* Twists of whole-body motions ("world twists") are left perturbations ``T -> exp(xi) T`` of
+  poses given in the root frame, the convention of Pinocchio's kinematic regressors (WORLD).
+
+Analytic derivatives
+--------------------
+``d/dx_j`` of the tool pose is Pinocchio's frame kinematic regressor (the variation of the frame's
+placement for a right variation of every joint placement, WORLD-expressed) times ``Jexp6(x_j)``,
+the right Jacobian of the exponential (``exp(x + dx) = exp(x) exp(Jexp6(x) dx)`` to first order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import FrameNotFound, JointNameError, URDFError
+
+# --------------------------------------------------------------------------------------------
+# SE(3) helpers on plain 4x4 arrays (Pinocchio behind the door)
+# --------------------------------------------------------------------------------------------
+
+
+def exp6(xi: np.ndarray) -> np.ndarray:
+    """exp of a twist (v [m], w [rad]) as a 4x4 homogeneous matrix."""
+    return pin.exp6(np.asarray(xi, dtype=float)).homogeneous
+
+
+def log6(T: np.ndarray) -> np.ndarray:
+    """log of a 4x4 rigid transform as a twist (v [m], w [rad])."""
+    return np.array(pin.log6(_se3(T)).vector)
+
+
+def jexp6(xi: np.ndarray) -> np.ndarray:
+    """Right Jacobian of exp6: exp(xi + d) = exp(xi) exp(jexp6(xi) d) to first order. (6, 6)."""
+    return np.array(pin.Jexp6(np.asarray(xi, dtype=float)))
+
+
+def adjoint(T: np.ndarray) -> np.ndarray:
+    """Adjoint of a 4x4 transform on twists (v, w): Ad(T) xi = (T xi^ T^-1)v. (6, 6)."""
+    return np.array(_se3(T).action)
+
+
+def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] of a rotation matrix: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array(pin.rpy.matrixToRpy(np.asarray(R, dtype=float)))
+
+
+def matrix_from_rpy(rpy) -> np.ndarray:
+    """Rotation matrix of URDF roll-pitch-yaw [rad]."""
+    r, p, y = (float(v) for v in rpy)
+    return np.array(pin.rpy.rpyToMatrix(r, p, y))
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform."""
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def _se3(T: np.ndarray) -> pin.SE3:
+    T = np.asarray(T, dtype=float)
+    return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+
+
+# --------------------------------------------------------------------------------------------
+# The chain
+# --------------------------------------------------------------------------------------------
+
+_REVOLUTE_AXES = {"RX": (1.0, 0.0, 0.0), "RY": (0.0, 1.0, 0.0), "RZ": (0.0, 0.0, 1.0)}
+_PRISMATIC_AXES = {"PX": (1.0, 0.0, 0.0), "PY": (0.0, 1.0, 0.0), "PZ": (0.0, 0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class ChainJoint:
+    """One movable joint of the chain from the root to the tool frame."""
+
+    name: str
+    """URDF joint name."""
+    joint_id: int
+    """Pinocchio joint index (1 = first joint after the universe)."""
+    idx_q: int
+    """First index of the joint in Pinocchio's configuration vector."""
+    kind: str
+    """'revolute', 'continuous' (nq = 2: cos, sin) or 'prismatic'."""
+    axis: tuple[float, float, float]
+    """Unit axis in the joint frame."""
+    lower: float
+    """Lower limit [rad or m]; -inf for continuous joints."""
+    upper: float
+    """Upper limit [rad or m]; +inf for continuous joints."""
+
+
+def _joint_kind_axis(jm) -> tuple[str, tuple[float, float, float]]:
+    short = jm.shortname().replace("JointModel", "")
+    if short in _REVOLUTE_AXES:
+        return "revolute", _REVOLUTE_AXES[short]
+    if short in ("RUBX", "RUBY", "RUBZ"):
+        return "continuous", _REVOLUTE_AXES["R" + short[-1]]
+    if short == "RevoluteUnaligned":
+        return "revolute", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    if short == "RevoluteUnboundedUnaligned":
+        return "continuous", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    if short in _PRISMATIC_AXES:
+        return "prismatic", _PRISMATIC_AXES[short]
+    if short == "PrismaticUnaligned":
+        return "prismatic", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    return short, (0.0, 0.0, 0.0)
+
+
+class KinematicModel:
+    """A URDF arm's chain to ``tool_frame``, with placement corrections applied.
+
+    Objects are immutable in use: :meth:`with_corrections` returns a new model.
+    """
+
+    def __init__(self, pin_model: pin.Model, tool_frame: str, source: str = "<model>",
+                 corrections: np.ndarray | None = None):
+        self.source = str(source)
+        self._nominal = pin_model
+        frames = [f.name for f in pin_model.frames]
+        if not pin_model.existFrame(tool_frame):
+            raise FrameNotFound(tool_frame, [f for f in frames if f != "universe"],
+                                where=self.source)
+        self.tool_frame = tool_frame
+        self._fid = pin_model.getFrameId(tool_frame)
+        chain_ids = []
+        jid = pin_model.frames[self._fid].parentJoint
+        while jid > 0:
+            chain_ids.append(jid)
+            jid = pin_model.parents[jid]
+        chain_ids.reverse()
+        chain = []
+        for jid in chain_ids:
+            jm = pin_model.joints[jid]
+            kind, axis = _joint_kind_axis(jm)
+            name = pin_model.names[jid]
+            if kind not in ("revolute", "continuous", "prismatic"):
+                raise URDFError(self.source, f"joint '{name}' on the chain to '{tool_frame}' is "
+                                f"of type {kind}; only 1-DoF joints are supported")
+            if kind == "continuous":
+                lo, hi = -np.inf, np.inf
+            else:
+                lo = float(pin_model.lowerPositionLimit[jm.idx_q])
+                hi = float(pin_model.upperPositionLimit[jm.idx_q])
+            chain.append(ChainJoint(name, jid, jm.idx_q, kind, axis, lo, hi))
+        if not chain:
+            raise URDFError(self.source, f"no movable joint between the root and '{tool_frame}'")
+        self.chain: tuple[ChainJoint, ...] = tuple(chain)
+        self.joint_names: tuple[str, ...] = tuple(j.name for j in chain)
+        self.n = len(chain)
+        self.all_movable_joints: tuple[str, ...] = tuple(
+            pin_model.names[j] for j in range(1, pin_model.njoints) if pin_model.joints[j].nv > 0
+        )
+        self.frame_names: tuple[str, ...] = tuple(frames)
+        if corrections is None:
+            corrections = np.zeros((self.n, 6))
+        corrections = np.array(corrections, dtype=float).reshape(self.n, 6)
+        corrections.setflags(write=False)
+        self.corrections = corrections
+        self._model = pin_model.copy()
+        for k, cj in enumerate(chain):
+            if np.any(corrections[k]):
+                self._model.jointPlacements[cj.joint_id] = (
+                    pin_model.jointPlacements[cj.joint_id] * pin.exp6(corrections[k]))
+        self._data = self._model.createData()
+        self._neutral = pin.neutral(self._model)
+        self._jexp = np.stack([jexp6(c) for c in corrections])  # (n, 6, 6)
+        # columns of the regressor that belong to the chain joints
+        self._cols = np.concatenate([np.arange(6 * (cj.joint_id - 1), 6 * cj.joint_id)
+                                     for cj in chain])
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def from_urdf(cls, path: str | Path, tool_frame: str) -> KinematicModel:
+        """Load a URDF file (fixed base: the root link is the root frame)."""
+        path = Path(path)
+        if not path.is_file():
+            raise URDFError(str(path), "no such file")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError, OSError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise URDFError(str(path), f"not a readable URDF ({first})") from None
+        return cls(model, tool_frame, source=str(path))
+
+    @staticmethod
+    def default_tool_frame(path: str | Path) -> str:
+        """A guess at the flange of a URDF: the last frame fixed to the deepest revolute joint."""
+        path = Path(path)
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError, OSError):
+            raise URDFError(str(path), "not a readable URDF") from None
+        depth = [0] * model.njoints
+        for j in range(1, model.njoints):
+            kind, _ = _joint_kind_axis(model.joints[j])
+            depth[j] = depth[model.parents[j]] + (kind in ("revolute", "continuous"))
+        best = max(range(model.njoints), key=lambda j: (depth[j], -j))
+        names = [f.name for f in model.frames if f.parentJoint == best]
+        if not names:
+            raise URDFError(str(path), "no frame on the deepest joint")
+        return names[-1]
+
+    def with_corrections(self, corrections: np.ndarray) -> KinematicModel:
+        """A new model: chain joints carry ``corrections`` (n, 6) on their nominal placements."""
+        return KinematicModel(self._nominal, self.tool_frame, self.source, corrections)
+
+    # ---------------------------------------------------------------- joint values
+    def column_indices(self, names: list[str], where: str) -> np.ndarray:
+        """Index in ``names`` of each chain joint, in chain order.
+
+        Raises :class:`JointNameError` for a name that is no movable joint of the URDF and for a
+        chain joint with no column.
+        """
+        known = set(self.all_movable_joints)
+        for nm in names:
+            if nm not in known:
+                raise JointNameError(nm, self.joint_names, where)
+        idx = []
+        for cj in self.chain:
+            if cj.name not in names:
+                raise JointNameError(cj.name, names, where + " (missing column)")
+            idx.append(names.index(cj.name))
+        return np.array(idx, dtype=int)
+
+    def configuration(self, joint_values: np.ndarray) -> np.ndarray:
+        """Pinocchio configurations (N, nq) from chain joint values (N, n) [rad or m]."""
+        qv = np.atleast_2d(np.asarray(joint_values, dtype=float))
+        if qv.shape[1] != self.n:
+            raise ValueError(f"expected {self.n} joint values per row, got {qv.shape[1]}")
+        q = np.tile(self._neutral, (qv.shape[0], 1))
+        for k, cj in enumerate(self.chain):
+            if cj.kind == "continuous":
+                q[:, cj.idx_q] = np.cos(qv[:, k])
+                q[:, cj.idx_q + 1] = np.sin(qv[:, k])
+            else:
+                q[:, cj.idx_q] = qv[:, k]
+        return q
+
+    # ---------------------------------------------------------------- kinematics
+    def forward(self, joint_values: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """root_T_frame (N, 4, 4) [m] at each row of chain joint values; default frame: the tool."""
+        fid = self._fid if frame is None else self._frame_id(frame)
+        out = []
+        for q in self.configuration(joint_values):
+            pin.framesForwardKinematics(self._model, self._data, q)
+            out.append(self._data.oMf[fid].homogeneous)
+        return np.array(out)
+
+    def forward_and_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """root_T_tool (N, 4, 4) and its derivative w.r.t. the chain corrections.
+
+        Returns ``(T, J)`` with ``J`` (N, 6, 6 n): the world twist of the tool (left perturbation
+        in the root frame) per unit change of each correction coordinate, joint after joint in
+        chain order, (v, w) within each joint.
+        """
+        Q = self.configuration(joint_values)
+        T = np.empty((Q.shape[0], 4, 4))
+        J = np.empty((Q.shape[0], 6, 6 * self.n))
+        for i, q in enumerate(Q):
+            pin.framesForwardKinematics(self._model, self._data, q)
+            T[i] = self._data.oMf[self._fid].homogeneous
+            R = pin.computeFrameKinematicRegressor(self._model, self._data, self._fid, pin.WORLD)
+            J[i] = R[:, self._cols]
+        # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j)
+        J = np.einsum("nrjk,jkl->nrjl", J.reshape(-1, 6, self.n, 6), self._jexp).reshape(J.shape)
+        return T, J
+
+    def joint_frames(self, joint_values: np.ndarray | None = None) -> np.ndarray:
+        """root_T_joint (n, 4, 4) of every chain joint (after its motion) at one configuration."""
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        q = self.configuration(qv[None])[0]
+        pin.forwardKinematics(self._model, self._data, q)
+        return np.array([self._data.oMi[cj.joint_id].homogeneous for cj in self.chain])
+
+    def joint_axes(self, joint_values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Axis lines of the chain joints in the root frame: points (n, 3) [m], unit dirs (n, 3).
+
+        The point is the joint frame's origin; the direction is the URDF axis, so a positive
+        joint value turns right-handedly about it.
+        """
+        frames = self.joint_frames(joint_values)
+        pts = frames[:, :3, 3].copy()
+        dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
+        return pts, dirs
+
+    def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
+        """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        return self.forward(qv[None], frame=frame)[0]
+
+    def _frame_id(self, frame: str) -> int:
+        if not self._model.existFrame(frame):
+            raise FrameNotFound(frame, [f for f in self.frame_names if f != "universe"],
+                                where=self.source)
+        return self._model.getFrameId(frame)
+
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits (n,) of the chain joints."""
+        return (np.array([c.lower for c in self.chain]), np.array([c.upper for c in self.chain]))
+
+    def random_joint_values(self, rng: np.random.Generator, count: int,
+                            span: float = np.pi) -> np.ndarray:
+        """Uniform random joint values (count, n) within the limits (clipped to +-span)."""
+        lo, hi = self.limits()
+        lo = np.maximum(lo, -span)
+        hi = np.minimum(hi, span)
+        return rng.uniform(lo, hi, size=(count, self.n))
+
+    def __repr__(self) -> str:
+        return (f"KinematicModel({self.source!r}, tool_frame={self.tool_frame!r}, "
+                f"joints={list(self.joint_names)})")

@@ -1,0 +1,137 @@
+"""Board corners seen by the camera: predicted pixels and their analytic Jacobian.
+
+For image ``i`` with chain joint values ``q_i`` and board corner ``p_b`` (board frame [m])::
+
+    camera_T_board(i) = camera_T_base . root_T_tool(q_i) . tool_T_board          (paper Eq. 6)
+    p_c = camera_T_board(i) p_b,      (u, v) = project(p_c, intrinsics)         (paper Eq. 11)
+
+and the residual is (u, v) predicted minus (u, v) detected, in pixels (Eq. 12 sums its norm; pincal
+squares it). The Jacobian is assembled per image from camera-frame twists: a left perturbation
+``xi = (v, w)`` of camera_T_board moves each corner by ``dp_c = v + w x p_c``, so
+
+    d(u,v)/dx = d(u,v)/dp_c . [I, -[p_c]x] . Xi_i,        Xi_i = d(xi)/dx  (6, P)
+
+with ``Xi_i`` from the parameter blocks:
+
+* chain corrections: ``Ad(camera_T_base) . J_world`` (the regressor of :mod:`pincal.model`);
+* camera_T_base: ``Ad(camera_T_base) . Jexp6(x_c)``;
+* tool_T_board: ``Ad(camera_T_board) . Jexp6(x_b)``;
+* intrinsics: directly from :func:`pincal.camera.project_with_jacobians`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Intrinsics, project_with_jacobians
+from .model import KinematicModel, adjoint, jexp6
+from .parameters import ParameterMap
+
+
+@dataclass(frozen=True)
+class CornerObservations:
+    """Detected corners of many images, flattened; corners sorted by image."""
+
+    joint_values: np.ndarray
+    """Chain joint values per image [rad or m]. Shape (N, n)."""
+    image_index: np.ndarray
+    """Image of each corner, non-decreasing. Shape (M,)."""
+    board_points: np.ndarray
+    """Each corner in the board frame [m]. Shape (M, 3)."""
+    pixels: np.ndarray | None = None
+    """Each corner as detected [px]. Shape (M, 2)."""
+
+    def __post_init__(self):
+        idx = np.asarray(self.image_index)
+        if idx.size and np.any(np.diff(idx) < 0):
+            raise ValueError("corners must be sorted by image")
+
+    @property
+    def n_images(self) -> int:
+        return int(np.asarray(self.joint_values).shape[0])
+
+    @classmethod
+    def full_board(cls, joint_values: np.ndarray, board_points: np.ndarray,
+                   pixels: np.ndarray | None = None) -> CornerObservations:
+        """Every corner of ``board_points`` (K, 3) seen in every image; pixels (N, K, 2)."""
+        jv = np.atleast_2d(joint_values)
+        N, K = jv.shape[0], board_points.shape[0]
+        return cls(jv, np.repeat(np.arange(N), K), np.tile(board_points, (N, 1)),
+                   None if pixels is None else np.asarray(pixels).reshape(N * K, 2))
+
+
+class CornerModel:
+    """Predicts corner pixels from a parameter vector laid out by a :class:`ParameterMap`."""
+
+    def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
+                 camera_T_base: np.ndarray, tool_T_board: np.ndarray, intrinsics: Intrinsics):
+        if tuple(parameters.joint_names) != tuple(kinematics.joint_names):
+            raise ValueError("parameter map and kinematic model name different chains")
+        self.kinematics = kinematics
+        self.parameters = parameters
+        self.camera_T_base_ref = np.asarray(camera_T_base, float)
+        self.tool_T_board_ref = np.asarray(tool_T_board, float)
+        self.intrinsics_ref = intrinsics
+        self._intr_ref = intrinsics.vector()
+
+    # ------------------------------------------------------------ state from the vector
+    def state(self, x: np.ndarray):
+        """(kinematics with corrections, camera_T_base, tool_T_board, intrinsics (9,))."""
+        pm = self.parameters
+        kin = self.kinematics.with_corrections(pm.joint_corrections(x))
+        return (kin, pm.transform(x, "camera_T_base", self.camera_T_base_ref),
+                pm.transform(x, "tool_T_board", self.tool_T_board_ref),
+                pm.intrinsics(x, self._intr_ref))
+
+    def camera_T_board(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """camera_T_board (N, 4, 4) [m] per image."""
+        kin, c_T_b, t_T_board, _ = self.state(x)
+        return c_T_b @ kin.forward(joint_values) @ t_T_board
+
+    def predict(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
+        """Predicted pixels (M, 2)."""
+        return self.evaluate(x, obs, jacobian=False)[0]
+
+    def residuals(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
+        """Predicted minus detected pixels, flattened (u0, v0, u1, v1, ...) [px]. Shape (2M,)."""
+        return (self.predict(x, obs) - obs.pixels).ravel()
+
+    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
+        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
+        pm = self.parameters
+        kin, c_T_b, t_T_board, intr = self.state(x)
+        idx = np.asarray(obs.image_index)
+        if jacobian:
+            b_T_tool, J_world = kin.forward_and_jacobian(obs.joint_values)
+        else:
+            b_T_tool = kin.forward(obs.joint_values)
+        c_T_board = c_T_b @ b_T_tool @ t_T_board  # (N, 4, 4)
+        Rm, tv = c_T_board[:, :3, :3], c_T_board[:, :3, 3]
+        p_c = np.einsum("mij,mj->mi", Rm[idx], obs.board_points) + tv[idx]
+        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian)
+        if not jacobian:
+            return uv, None
+        N, P = c_T_board.shape[0], pm.size
+        # camera-frame twist Jacobian per image, Xi (N, 6, P)
+        Xi = np.zeros((N, 6, P))
+        ad_cb = adjoint(c_T_b)
+        Xi[:, :, pm.joint_slice] = np.einsum("ij,njk->nik", ad_cb, J_world)
+        Xi[:, :, pm.slice("camera_T_base")] = ad_cb @ jexp6(pm.twist(x, "camera_T_base"))
+        jb = jexp6(pm.twist(x, "tool_T_board"))
+        for i in range(N):
+            Xi[i, :, pm.slice("tool_T_board")] = adjoint(c_T_board[i]) @ jb
+        # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
+        B = np.empty((p_c.shape[0], 2, 6))
+        B[:, :, :3] = d_point
+        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        J = np.empty((p_c.shape[0], 2, P))
+        bounds = np.searchsorted(idx, np.arange(N + 1))
+        for i in range(N):
+            a, b = bounds[i], bounds[i + 1]
+            if b > a:
+                J[a:b] = (B[a:b].reshape(-1, 6) @ Xi[i]).reshape(b - a, 2, P)
+        if pm.has_intrinsics:
+            J[:, :, pm.slice("intrinsics")] = d_intr
+        return uv, J.reshape(-1, P)

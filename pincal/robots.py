@@ -1,0 +1,60 @@
+"""Where the arms used by the demo, tests and benchmarks live.
+
+* ``offset7``: the paper's arm, ``robots/offset7.urdf`` in this repository (see robots/README.md);
+* ``panda`` and ``ur5``: from example-robot-data, whose version 6 ships the files only, under
+  ``<site-packages>/cmeel.prefix/share/example-robot-data/robots/``.
+"""
+
+from __future__ import annotations
+
+import site
+import sys
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from .errors import InputError
+
+REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A known arm: its URDF and the frames calibration uses."""
+
+    name: str
+    urdf: Path
+    tool_frame: str
+    """The flange: the last frame that moves with the last joint and carries no tool."""
+    dh_base_frame: str | None = None
+    """Frame whose x the published D-H table's frame 0 takes (None: the root)."""
+
+
+def example_robot_data_dir() -> Path:
+    """The robots/ folder of the installed example-robot-data."""
+    rel = Path("cmeel.prefix/share/example-robot-data/robots")
+    try:
+        cand = Path(metadata.distribution("example-robot-data").locate_file(rel))
+        if cand.is_dir():
+            return cand
+    except metadata.PackageNotFoundError:
+        pass
+    for base in [*site.getsitepackages(), site.getusersitepackages(), *sys.path]:
+        cand = Path(base) / rel
+        if cand.is_dir():
+            return cand
+    raise InputError("example-robot-data is not installed (pip install example-robot-data)",
+                     culprit="example-robot-data")
+
+
+def robot(name: str) -> RobotSpec:
+    """offset7, panda or ur5."""
+    if name == "offset7":
+        return RobotSpec("offset7", REPO_ROBOTS / "offset7.urdf", "flange")
+    if name == "panda":
+        return RobotSpec("panda", example_robot_data_dir() / "panda_description/urdf/panda.urdf",
+                         "panda_link8")
+    if name == "ur5":
+        return RobotSpec("ur5", example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf",
+                         "tool0", dh_base_frame="base")
+    raise InputError(f"unknown robot '{name}'; known: offset7, panda, ur5", culprit=name)

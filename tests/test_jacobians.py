@@ -1,0 +1,92 @@
+"""Every analytic Jacobian against central finite differences.
+
+Configurations: the zero pose and 10 seeded random ones, on offset7, the Panda and the UR5
+(parallel axes 2-4). Parameter points: x = 0 and a seeded random x with every block non-zero
+(so the exp-map chain rule is exercised).
+"""
+
+import numpy as np
+import pytest
+
+from pincal.benchmarking import synthetic_rig as rig
+from pincal.model import log6
+from pincal.observation import CornerModel, CornerObservations
+from pincal.parameters import ParameterMap
+
+# Step and tolerance. Pixels are ~1e3, so rounding in a central difference with h = 1e-6 costs
+# ~1e-13 / 1e-6 = 1e-7 px per unit; truncation (h^2 * third derivative) ~1e-12 * 1e5. Entries
+# reach 1e4 px/rad: we ask for 1e-5 px per unit of x absolute plus 1e-6 relative.
+H = 1e-6
+ATOL = 1e-5
+RTOL = 1e-6
+
+
+def _configurations(kin, seed):
+    rng = np.random.default_rng(seed)
+    return np.vstack([np.zeros(kin.n), kin.random_joint_values(rng, 10, span=2.5)])
+
+
+def _numeric_jacobian(f, x, h=H):
+    f0 = f(x)
+    J = np.empty((f0.size, x.size))
+    for k in range(x.size):
+        e = np.zeros_like(x)
+        e[k] = h
+        J[:, k] = (f(x + e) - f(x - e)) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("at_zero", [True, False])
+def test_corner_jacobian(arm, at_zero):
+    spec, kin = arm
+    camera_T_base, tool_T_board, intr, pts = rig(kin)
+    pm = ParameterMap(kin.joint_names, intrinsics=True)
+    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    obs = CornerObservations.full_board(_configurations(kin, 7), pts)
+    rng = np.random.default_rng(11)
+    x = np.zeros(pm.size) if at_zero else rng.normal(0, 0.02, pm.size)
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    assert J.shape == (2 * len(obs.board_points), pm.size)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{spec.name}: worst entry {worst} ({pm.names[worst[1]]}): " \
+                             f"{J[worst]} vs {num[worst]}"
+
+
+def test_tool_regressor(arm):
+    """The world-twist Jacobian of root_T_tool w.r.t. the chain corrections."""
+    spec, kin = arm
+    rng = np.random.default_rng(3)
+    x = rng.normal(0, 0.03, (kin.n, 6))
+    q = _configurations(kin, 5)
+    model = kin.with_corrections(x)
+    T0, J = model.forward_and_jacobian(q)
+    for k in range(6 * kin.n):
+        e = np.zeros(6 * kin.n)
+        e[k] = H
+        Tp = kin.with_corrections(x + e.reshape(kin.n, 6)).forward(q)
+        Tm = kin.with_corrections(x - e.reshape(kin.n, 6)).forward(q)
+        for i in range(len(q)):
+            inv = np.linalg.inv(T0[i])
+            num = (log6(Tp[i] @ inv) - log6(Tm[i] @ inv)) / (2 * H)
+            # [m or rad per unit]: entries are O(1)
+            np.testing.assert_allclose(J[i, :, k], num, atol=1e-7, err_msg=f"{spec.name} col {k}")
+
+
+def test_ragged_observations_match_full_board(arm):
+    """Partial views (a ChArUco board seen in part) give the same rows as the full board."""
+    spec, kin = arm
+    camera_T_base, tool_T_board, intr, pts = rig(kin)
+    pm = ParameterMap(kin.joint_names)
+    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    q = _configurations(kin, 9)[:4]
+    full = CornerObservations.full_board(q, pts)
+    keep = np.random.default_rng(0).random(len(full.board_points)) < 0.6
+    part = CornerObservations(q, full.image_index[keep], full.board_points[keep])
+    x = np.random.default_rng(1).normal(0, 0.01, pm.size)
+    uv_f, J_f = model.evaluate(x, full)
+    uv_p, J_p = model.evaluate(x, part)
+    np.testing.assert_allclose(uv_p, uv_f[keep], atol=1e-12)
+    np.testing.assert_allclose(J_p.reshape(-1, 2, pm.size), J_f.reshape(-1, 2, pm.size)[keep],
+                               atol=1e-9)

@@ -1,0 +1,81 @@
+"""The chain, joint-name mapping and configurations of KinematicModel."""
+
+import numpy as np
+import pytest
+
+from pincal.errors import FrameNotFound, JointNameError, URDFError
+from pincal.model import KinematicModel, exp6, invert, jexp6, log6
+from pincal.robots import robot
+
+
+def test_chain_of_each_arm():
+    chains = {
+        "offset7": [f"joint{i}" for i in range(1, 8)],
+        "panda": [f"panda_joint{i}" for i in range(1, 8)],
+        "ur5": ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+                "wrist_2_joint", "wrist_3_joint"],
+    }
+    for name, joints in chains.items():
+        spec = robot(name)
+        kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+        assert list(kin.joint_names) == joints
+
+
+def test_off_chain_joints_sit_at_neutral():
+    spec = robot("panda")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    assert "panda_finger_joint1" in kin.all_movable_joints
+    q = kin.configuration(np.full((2, 7), 0.3))
+    assert q.shape == (2, 9)
+    np.testing.assert_array_equal(q[:, 7:], 0.0)
+
+
+def test_column_indices_and_errors():
+    spec = robot("panda")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    header = ["panda_finger_joint1"] + [f"panda_joint{i}" for i in (7, 6, 5, 4, 3, 2, 1)]
+    np.testing.assert_array_equal(kin.column_indices(header, "joints.csv"),
+                                  [7, 6, 5, 4, 3, 2, 1])
+    with pytest.raises(JointNameError) as e:
+        kin.column_indices(header + ["elbow"], "joints.csv")
+    assert "elbow" in str(e.value) and "panda_joint1" in str(e.value)
+    with pytest.raises(JointNameError) as e:
+        kin.column_indices(header[:-1], "joints.csv")
+    assert "panda_joint1" in str(e.value) and "missing" in str(e.value)
+
+
+def test_bad_tool_frame_and_urdf(tmp_path):
+    spec = robot("offset7")
+    with pytest.raises(FrameNotFound) as e:
+        KinematicModel.from_urdf(spec.urdf, "tool_flange")
+    assert "tool_flange" in str(e.value) and "flange" in e.value.valid
+    with pytest.raises(URDFError):
+        KinematicModel.from_urdf(tmp_path / "missing.urdf", "flange")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'>")
+    with pytest.raises(URDFError) as e:
+        KinematicModel.from_urdf(bad, "a")
+    assert "bad.urdf" in str(e.value)
+
+
+def test_corrections_compose_on_the_right():
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    x = np.zeros((7, 6))
+    x[6] = [0.0, 0.0, 0.01, 0.0, 0.0, 0.0]  # joint 7 moves 10 mm along its own axis
+    T0 = kin.forward(np.zeros((1, 7)))[0]
+    T1 = kin.with_corrections(x).forward(np.zeros((1, 7)))[0]
+    axis7 = kin.joint_axes()[1][6]
+    np.testing.assert_allclose(T1[:3, 3] - T0[:3, 3], 0.01 * axis7, atol=1e-12)
+    np.testing.assert_allclose(T1[:3, :3], T0[:3, :3], atol=1e-12)
+
+
+def test_se3_helpers():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        xi = rng.normal(0, 0.5, 6)
+        T = exp6(xi)
+        np.testing.assert_allclose(log6(T), xi, atol=1e-12)
+        np.testing.assert_allclose(invert(T) @ T, np.eye(4), atol=1e-12)
+        d = rng.normal(0, 1, 6) * 1e-7
+        np.testing.assert_allclose(log6(invert(T) @ exp6(xi + d)), jexp6(xi) @ d, atol=1e-12)
