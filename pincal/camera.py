@@ -51,29 +51,39 @@ def project(points: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     return project_with_jacobians(points, intrinsics, jacobians=False)[0]
 
 
-def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians: bool = True):
-    """Pixels (N, 2), d(u, v)/d(X, Y, Z) (N, 2, 3) [px/m] and d(u, v)/d(intrinsics) (N, 2, 9)."""
-    P = np.asarray(points, dtype=float)
-    fx, fy, cx, cy, k1, k2, p1, p2, k3 = np.asarray(intrinsics, dtype=float)
-    X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
-    iz = 1.0 / Z
-    x, y = X * iz, Y * iz
+def distort(x: np.ndarray, y: np.ndarray, dist: np.ndarray, jacobian: bool = True):
+    """Distorted normalised coordinates (x'', y'') of normalised (x, y), and if asked the 2x2
+    derivative d(x'', y'')/d(x, y) as four arrays (dxd_dx, dxd_dy, dyd_dx, dyd_dy)."""
+    k1, k2, p1, p2, k3 = np.asarray(dist, dtype=float)[:5]
     x2, y2, xy = x * x, y * y, x * y
     r2 = x2 + y2
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x2)
     yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy
+    if not jacobian:
+        return xd, yd, None
+    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+    jac = (radial + 2.0 * x2 * dradial + 2.0 * p1 * y + 6.0 * p2 * x,
+           2.0 * xy * dradial + 2.0 * p1 * x + 2.0 * p2 * y,
+           2.0 * xy * dradial + 2.0 * p1 * x + 2.0 * p2 * y,
+           radial + 2.0 * y2 * dradial + 6.0 * p1 * y + 2.0 * p2 * x)
+    return xd, yd, jac
+
+
+def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians: bool = True):
+    """Pixels (N, 2), d(u, v)/d(X, Y, Z) (N, 2, 3) [px/m] and d(u, v)/d(intrinsics) (N, 2, 9)."""
+    P = np.asarray(points, dtype=float)
+    intr = np.asarray(intrinsics, dtype=float)
+    fx, fy, cx, cy = intr[:4]
+    X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
+    iz = 1.0 / Z
+    x, y = X * iz, Y * iz
+    xd, yd, jac = distort(x, y, intr[4:9], jacobian=jacobians)
     uv = np.stack([fx * xd + cx, fy * yd + cy], axis=1)
     if not jacobians:
         return uv, None, None
+    dxd_dx, dxd_dy, dyd_dx, dyd_dy = jac
     n = P.shape[0]
-    # d radial / d r2
-    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    # derivatives of (xd, yd) w.r.t. normalised (x, y)
-    dxd_dx = radial + x * dradial * 2.0 * x + 2.0 * p1 * y + p2 * 6.0 * x
-    dxd_dy = x * dradial * 2.0 * y + 2.0 * p1 * x + p2 * 2.0 * y
-    dyd_dx = y * dradial * 2.0 * x + p1 * 2.0 * x + 2.0 * p2 * y
-    dyd_dy = radial + y * dradial * 2.0 * y + p1 * 6.0 * y + 2.0 * p2 * x
     # normalised coordinates w.r.t. the point
     dn = np.zeros((n, 2, 3))
     dn[:, 0, 0] = iz
@@ -86,6 +96,8 @@ def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians
     A[:, 1, 0] = fy * dyd_dx
     A[:, 1, 1] = fy * dyd_dy
     d_point = A @ dn
+    x2, y2, xy = x * x, y * y, x * y
+    r2 = x2 + y2
     d_intr = np.zeros((n, 2, 9))
     d_intr[:, 0, 0] = xd
     d_intr[:, 1, 1] = yd
@@ -100,3 +112,19 @@ def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians
         d_intr[:, 0, col] = fx * gx
         d_intr[:, 1, col] = fy * gy
     return uv, d_point, d_intr
+
+
+def undistort(u: np.ndarray, v: np.ndarray, intrinsics: np.ndarray, iterations: int = 6):
+    """Normalised undistorted (x, y) of pixels (u, v): Newton's method on :func:`distort`,
+    started from the undistorted pinhole guess; converges quadratically for mild lenses."""
+    intr = np.asarray(intrinsics, dtype=float)
+    fx, fy, cx, cy = intr[:4]
+    xt, yt = (np.asarray(u, float) - cx) / fx, (np.asarray(v, float) - cy) / fy
+    x, y = xt.copy(), yt.copy()
+    for _ in range(iterations):
+        xd, yd, (a, b, c, d) = distort(x, y, intr[4:9])
+        ex, ey = xd - xt, yd - yt
+        det = a * d - b * c
+        x -= (d * ex - b * ey) / det
+        y -= (a * ey - c * ex) / det
+    return x, y

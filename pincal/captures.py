@@ -1,0 +1,301 @@
+"""A capture folder (SPEC section 1) read and validated; no image is decoded here.
+
+Every problem raises :class:`pincal.errors.CaptureError` naming the file and the line, column or
+key at fault. Joint names are checked against the URDF later, by the kinematic model.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .board import DICTIONARIES, BoardSpec, symmetric_chessboard_problem
+from .errors import CaptureError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+MOUNTS = ("eye-to-hand", "eye-in-hand")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The camera section of capture.yaml."""
+
+    image_size: tuple[int, int]
+    """(width, height) [px]."""
+    K: np.ndarray | None = None
+    """Camera matrix [px], if given."""
+    dist: np.ndarray | None = None
+    """OpenCV distortion (k1, k2, p1, p2, k3), if given."""
+
+
+@dataclass(frozen=True)
+class Capture:
+    """A validated capture folder."""
+
+    root: Path
+    board: BoardSpec
+    camera: CameraSpec
+    tool_frame: str
+    mount: str
+    joint_header: tuple[str, ...]
+    """Joint columns of joints.csv, in file order (without 'image')."""
+    images: tuple[str, ...]
+    """Robot image file names under images/, one per joints.csv row."""
+    joint_table: np.ndarray
+    """Joint readings (N, len(joint_header)) [rad or m]."""
+    intrinsics_images: tuple[str, ...]
+    """File names under intrinsics/ (sorted)."""
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def yaml_path(self) -> Path:
+        return self.root / "capture.yaml"
+
+    @property
+    def csv_path(self) -> Path:
+        return self.root / "joints.csv"
+
+    def image_path(self, name: str) -> Path:
+        return self.root / "images" / name
+
+    def intrinsics_path(self, name: str) -> Path:
+        return self.root / "intrinsics" / name
+
+    def joint_values(self, kinematics) -> np.ndarray:
+        """Chain joint values (N, n) in chain order; raises JointNameError on a bad header."""
+        idx = kinematics.column_indices(list(self.joint_header), f"{self.csv_path} header")
+        return self.joint_table[:, idx]
+
+
+# ------------------------------------------------------------------------------ capture.yaml
+def _require(mapping: dict, key: str, path: Path, prefix: str = ""):
+    if not isinstance(mapping, dict) or key not in mapping or mapping[key] is None:
+        raise CaptureError(str(path), "missing", key=prefix + key)
+    return mapping[key]
+
+
+def _number(v, path: Path, key: str, positive: bool = False) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise CaptureError(str(path), f"'{v}' is not a number", key=key) from None
+    if not math.isfinite(f):
+        raise CaptureError(str(path), f"{v} is not finite", key=key)
+    if positive and f <= 0:
+        raise CaptureError(str(path), f"{v} must be positive", key=key)
+    return f
+
+
+def _int_pair(v, path: Path, key: str, minimum: int) -> tuple[int, int]:
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        raise CaptureError(str(path), f"expected two integers, got {v!r}", key=key)
+    out = []
+    for item in v:
+        if isinstance(item, bool) or not isinstance(item, int) or item < minimum:
+            raise CaptureError(str(path), f"expected two integers >= {minimum}, got {v!r}",
+                               key=key)
+        out.append(int(item))
+    return out[0], out[1]
+
+
+def parse_board(d, path: Path) -> BoardSpec:
+    if not isinstance(d, dict):
+        raise CaptureError(str(path), "must be a mapping", key="board")
+    kind = _require(d, "type", path, "board.")
+    square = _number(_require(d, "square_size", path, "board."), path, "board.square_size", True)
+    if kind == "chessboard":
+        cols, rows = _int_pair(_require(d, "inner_corners", path, "board."), path,
+                               "board.inner_corners", 2)
+        problem = symmetric_chessboard_problem(cols, rows)
+        if problem:
+            raise CaptureError(str(path), problem, key="board.inner_corners")
+        return BoardSpec("chessboard", cols, rows, square)
+    if kind == "charuco":
+        sx, sy = _int_pair(_require(d, "squares", path, "board."), path, "board.squares", 3)
+        marker = _number(_require(d, "marker_size", path, "board."), path, "board.marker_size",
+                         True)
+        if marker >= square:
+            raise CaptureError(str(path), "must be smaller than square_size",
+                               key="board.marker_size")
+        dictionary = str(_require(d, "dictionary", path, "board."))
+        if dictionary not in DICTIONARIES:
+            raise CaptureError(str(path), f"unknown dictionary '{dictionary}'; valid: "
+                               + ", ".join(DICTIONARIES), key="board.dictionary")
+        return BoardSpec("charuco", sx - 1, sy - 1, square, marker, dictionary)
+    raise CaptureError(str(path), f"'{kind}' is not a board type; valid: chessboard, charuco",
+                       key="board.type")
+
+
+def parse_camera(d, path: Path) -> CameraSpec:
+    if not isinstance(d, dict):
+        raise CaptureError(str(path), "must be a mapping", key="camera")
+    size = _int_pair(_require(d, "image_size", path, "camera."), path, "camera.image_size", 1)
+    K = dist = None
+    if d.get("K") is not None:
+        try:
+            K = np.array(d["K"], dtype=float)
+        except (TypeError, ValueError):
+            raise CaptureError(str(path), "must be a 3x3 matrix of numbers", key="camera.K") \
+                from None
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise CaptureError(str(path), "must be a 3x3 matrix [[fx, 0, cx], [0, fy, cy], "
+                               "[0, 0, 1]] with positive focal lengths", key="camera.K")
+    if d.get("dist") is not None:
+        try:
+            dist = np.array(d["dist"], dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise CaptureError(str(path), "must be a list of numbers", key="camera.dist") \
+                from None
+        if dist.size not in (4, 5) or not np.all(np.isfinite(dist)):
+            raise CaptureError(str(path), "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3]",
+                               key="camera.dist")
+        dist = np.concatenate([dist, np.zeros(5 - dist.size)])
+    if (K is None) != (dist is None):
+        missing = "dist" if dist is None else "K"
+        raise CaptureError(str(path), "K and dist go together: give both or neither",
+                           key=f"camera.{missing}")
+    return CameraSpec(size, K, dist)
+
+
+def read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise CaptureError(str(path), "missing (every capture folder needs a capture.yaml)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaptureError(str(path), f"unreadable ({exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or "malformed YAML"
+        if mark is not None:
+            raise CaptureError(str(path), f"malformed YAML: {problem}", line=mark.line + 1,
+                               column=mark.column + 1) from None
+        raise CaptureError(str(path), f"malformed YAML: {problem}") from None
+    if not isinstance(data, dict):
+        raise CaptureError(str(path), "must be a YAML mapping with board, camera, tool_frame")
+    return data
+
+
+# ------------------------------------------------------------------------------ joints.csv
+def read_joints_csv(path: Path, images_dir: Path | None):
+    """(header, image names, values (N, J)) of a joints.csv; images checked if images_dir."""
+    if not path.is_file():
+        raise CaptureError(str(path), "missing (one row per robot image: image,<joint>,...)")
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CaptureError(str(path), f"unreadable ({exc})") from None
+    if not rows or not rows[0]:
+        raise CaptureError(str(path), "empty: expected a header image,<joint name>,...", line=1)
+    header = [h.strip() for h in rows[0]]
+    if header[0] != "image":
+        raise CaptureError(str(path), f"the header must start with 'image', not '{header[0]}'",
+                           line=1, column=1)
+    joints = header[1:]
+    if not joints:
+        raise CaptureError(str(path), "the header names no joint", line=1)
+    seen = set()
+    for c, name in enumerate(joints, start=2):
+        if not name:
+            raise CaptureError(str(path), "empty column name", line=1, column=c)
+        if name in seen:
+            raise CaptureError(str(path), f"joint '{name}' appears twice", line=1, column=c)
+        seen.add(name)
+    names, values, used = [], [], set()
+    for lineno, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise CaptureError(str(path), f"expected {len(header)} values, got {len(row)}",
+                               line=lineno)
+        image = row[0].strip()
+        if not image:
+            raise CaptureError(str(path), "empty image name", line=lineno, column="image")
+        if image in used:
+            raise CaptureError(str(path), f"image '{image}' is listed twice", line=lineno,
+                               column="image")
+        used.add(image)
+        if images_dir is not None and not (images_dir / image).is_file():
+            raise CaptureError(str(path), f"image '{image}' not found under {images_dir}",
+                               line=lineno, column="image")
+        vals = []
+        for name, cell in zip(joints, row[1:], strict=True):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise CaptureError(str(path), f"'{cell.strip()}' is not a number", line=lineno,
+                                   column=name) from None
+            if not math.isfinite(v):
+                raise CaptureError(str(path), f"{cell.strip()} is not a finite joint reading",
+                                   line=lineno, column=name)
+            vals.append(v)
+        names.append(image)
+        values.append(vals)
+    if not names:
+        raise CaptureError(str(path), "no rows: expected one row per robot image", line=2)
+    return tuple(joints), tuple(names), np.array(values, dtype=float)
+
+
+# ------------------------------------------------------------------------------ the folder
+def read_capture(root: str | Path) -> Capture:
+    """Read and validate a capture folder."""
+    root = Path(root)
+    if not root.is_dir():
+        raise CaptureError(str(root), "no such capture folder")
+    ypath = root / "capture.yaml"
+    data = read_yaml(ypath)
+    board = parse_board(_require(data, "board", ypath), ypath)
+    camera = parse_camera(_require(data, "camera", ypath), ypath)
+    tool_frame = _require(data, "tool_frame", ypath)
+    if not isinstance(tool_frame, str) or not tool_frame:
+        raise CaptureError(str(ypath), "must be a frame name", key="tool_frame")
+    mount = data.get("mount", "eye-to-hand")
+    if mount not in MOUNTS:
+        raise CaptureError(str(ypath), f"'{mount}' is not a mount; valid: {', '.join(MOUNTS)}",
+                           key="mount")
+    obs = data.get("observations", "images")
+    if obs != "images":
+        raise CaptureError(str(ypath), f"observations '{obs}' are not supported yet (only "
+                           "images)", key="observations")
+    images_dir = root / "images"
+    if not images_dir.is_dir():
+        raise CaptureError(str(images_dir), "missing: robot images go under images/")
+    header, names, table = read_joints_csv(root / "joints.csv", images_dir)
+    intr_dir = root / "intrinsics"
+    intr = ()
+    if intr_dir.is_dir():
+        intr = tuple(sorted(p.name for p in intr_dir.iterdir()
+                            if p.suffix.lower() in IMAGE_SUFFIXES))
+    warnings = []
+    if camera.K is None and not intr:
+        warnings.append(f"{ypath}: no camera.K/dist and no intrinsics/ images: the intrinsics "
+                        "will be calibrated from the robot images alone")
+    return Capture(root, board, camera, tool_frame, mount, header, names, table, intr,
+                   tuple(warnings))
+
+
+def write_capture(root: Path, board: BoardSpec, image_size: tuple[int, int], tool_frame: str,
+                  joint_names: tuple[str, ...], rows: list[tuple[str, np.ndarray]],
+                  K: np.ndarray | None = None, dist: np.ndarray | None = None,
+                  mount: str = "eye-to-hand") -> None:
+    """Write capture.yaml and joints.csv (the simulator's writer; images are written apart)."""
+    root.mkdir(parents=True, exist_ok=True)
+    cam: dict = {"image_size": [int(image_size[0]), int(image_size[1])]}
+    if K is not None:
+        cam["K"] = [[float(v) for v in r] for r in np.asarray(K)]
+        cam["dist"] = [float(v) for v in np.asarray(dist).ravel()]
+    doc = {"board": board.to_dict(), "camera": cam, "tool_frame": tool_frame, "mount": mount}
+    (root / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    with (root / "joints.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["image", *joint_names])
+        for name, q in rows:
+            w.writerow([name, *(repr(float(v)) for v in q)])

@@ -1,0 +1,208 @@
+"""Detection stage: images of a capture folder -> corners, intrinsics and board poses.
+
+1. Corners in every robot and intrinsics image, over all CPU cores (one image per task; OpenCV
+   itself single-threaded in each worker so that two cores mean two images at once).
+2. Intrinsics: K and dist from capture.yaml, or ``cv2.calibrateCamera`` on the intrinsics/ views
+   (the robot views may join), with their RMS and per-intrinsic std.
+3. Each robot image's board pose camera_T_board (solvePnP) and its reprojection RMS.
+
+The result is a list of :class:`DetectionRecord`, written to ``detections.json`` so that a fit
+can be rerun, inspected and tested without the images.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .board import BoardSpec
+from .captures import Capture, parse_board
+from .errors import CaptureError, InputError
+from .vision import detect as _detect
+from .vision import intrinsics as _intrinsics
+from .vision import pnp as _pnp
+
+
+@dataclass(frozen=True)
+class DetectionRecord:
+    """What was found in one image."""
+
+    image: str
+    """File name (under images/ or intrinsics/)."""
+    found: bool
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Corner positions (M, 2) [px]."""
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    """Board corner ids (M,)."""
+    camera_T_board: np.ndarray | None = None
+    """Board pose from solvePnP [m], robot images only."""
+    rms_px: float = float("nan")
+    """solvePnP reprojection RMS [px]."""
+    reason: str = ""
+    """Why the image is not used."""
+
+    def to_dict(self) -> dict:
+        return {"image": self.image, "found": self.found, "reason": self.reason,
+                "ids": self.ids.astype(int).tolist(), "pixels": self.pixels.tolist(),
+                "camera_T_board": None if self.camera_T_board is None
+                else self.camera_T_board.tolist(),
+                "rms_px": None if not np.isfinite(self.rms_px) else float(self.rms_px)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> DetectionRecord:
+        T = d.get("camera_T_board")
+        return cls(d["image"], bool(d["found"]), np.array(d["pixels"], float).reshape(-1, 2),
+                   np.array(d["ids"], int), None if T is None else np.array(T, float),
+                   float("nan") if d.get("rms_px") is None else float(d["rms_px"]),
+                   d.get("reason", ""))
+
+
+@dataclass(frozen=True)
+class Detections:
+    """The detection stage's output."""
+
+    board: BoardSpec
+    images: tuple[DetectionRecord, ...]
+    intrinsics_images: tuple[DetectionRecord, ...]
+    K: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int]
+    intrinsics_rms_px: float
+    intrinsics_std: dict | None
+    intrinsics_source: str
+    """'capture.yaml', 'intrinsics images' or 'intrinsics and robot images'."""
+
+    def to_dict(self) -> dict:
+        return {"board": self.board.to_dict(),
+                "intrinsics": {"K": self.K.tolist(), "dist": self.dist.tolist(),
+                               "image_size": list(self.image_size),
+                               "rms_px": None if not np.isfinite(self.intrinsics_rms_px)
+                               else self.intrinsics_rms_px,
+                               "std": self.intrinsics_std, "source": self.intrinsics_source},
+                "images": [r.to_dict() for r in self.images],
+                "intrinsics_images": [r.to_dict() for r in self.intrinsics_images]}
+
+    def write(self, path: Path) -> None:
+        path.write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def read(cls, path: str | Path) -> Detections:
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+            intr = d["intrinsics"]
+            return cls(parse_board(d["board"], path),
+                       tuple(DetectionRecord.from_dict(r) for r in d["images"]),
+                       tuple(DetectionRecord.from_dict(r) for r in d["intrinsics_images"]),
+                       np.array(intr["K"], float), np.array(intr["dist"], float),
+                       tuple(intr["image_size"]),
+                       float("nan") if intr.get("rms_px") is None else float(intr["rms_px"]),
+                       intr.get("std"), intr.get("source", ""))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise CaptureError(str(path), f"not a detections file ({exc})") from None
+
+
+# ------------------------------------------------------------------------------ corners
+_BOARD: list = []
+
+
+def _init(board: BoardSpec):
+    _detect.single_threaded()
+    _BOARD[:] = [board]
+
+
+def _corners(path: str):
+    gray = _detect.read_gray(path)
+    if gray is None:
+        return path, None
+    return path, _detect.detect(gray, _BOARD[0])
+
+
+def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None) -> dict:
+    """{path: Corners or None (unreadable image)} for every image, in parallel."""
+    workers = workers or os.cpu_count() or 1
+    out = {}
+    jobs = [str(p) for p in paths]
+    if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
+        with mp.get_context("fork").Pool(workers, initializer=_init, initargs=(board,)) as pool:
+            for path, c in pool.imap_unordered(_corners, jobs, chunksize=2):
+                out[path] = c
+                if progress:
+                    progress()
+    else:
+        _init(board)
+        for p in jobs:
+            out[p] = _corners(p)[1]
+            if progress:
+                progress()
+    return {Path(p): out[str(p)] for p in paths}
+
+
+# ------------------------------------------------------------------------------ the stage
+def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
+                   robot_images_join: bool = False) -> Detections:
+    """Corners, intrinsics and board poses of a capture folder."""
+    board = capture.board
+    robot_paths = [capture.image_path(n) for n in capture.images]
+    intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
+    paths = robot_paths + intr_paths
+    bar = progress_factory(len(paths), "detecting") if progress_factory else None
+    found = find_corners(paths, board, workers, bar.update if bar else None)
+    if bar:
+        bar.close()
+    for p, c in found.items():
+        if c is None:
+            where = capture.csv_path if p in robot_paths else p.parent
+            raise CaptureError(str(p), f"unreadable or corrupt image (listed in {where})")
+    w, h = capture.camera.image_size
+
+    for p in (robot_paths[:1] + intr_paths[:1]):
+        if _detect.image_size(p) != (w, h):
+            raise CaptureError(str(p), f"image size differs from camera.image_size {w}x{h} in "
+                               f"{capture.yaml_path}")
+    views_obj, views_px = [], []
+    intr_records = []
+    for p in intr_paths:
+        c = found[p]
+        intr_records.append(DetectionRecord(p.name, c.found, c.pixels, c.ids,
+                                            reason=c.reason))
+        if c.found and len(c.ids) >= 6:
+            views_obj.append(board.object_points(c.ids))
+            views_px.append(c.pixels)
+    robot_views = [(board.object_points(found[p].ids), found[p].pixels) for p in robot_paths
+                   if found[p].found and len(found[p].ids) >= 6]
+    if capture.camera.K is not None:
+        K, dist = capture.camera.K, capture.camera.dist
+        rms, std, source = float("nan"), None, "capture.yaml"
+    else:
+        source = "intrinsics images"
+        if robot_images_join or not views_obj:
+            views_obj += [o for o, _ in robot_views]
+            views_px += [p for _, p in robot_views]
+            source = "intrinsics and robot images" if intr_paths else "robot images"
+        if len(views_obj) < 3:
+            raise InputError(f"{capture.root}: the board was found in {len(views_obj)} images "
+                             "usable for the camera's intrinsics; at least 3 (better 10 or more, "
+                             "tilted and spread over the view) are needed, or give camera.K and "
+                             f"camera.dist in {capture.yaml_path}", culprit=str(capture.root))
+        res = _intrinsics.calibrate(views_obj, views_px, (w, h))
+        K, dist, rms, std = res.K, res.dist, res.rms_px, res.std
+    records = []
+    for p in robot_paths:
+        c = found[p]
+        if not c.found:
+            records.append(DetectionRecord(p.name, False, reason=c.reason))
+            continue
+        T, rms_i = _pnp.board_pose(board.object_points(c.ids), c.pixels, K, dist)
+        if T is None:
+            records.append(DetectionRecord(p.name, False, c.pixels, c.ids,
+                                           reason="solvePnP failed"))
+            continue
+        records.append(DetectionRecord(p.name, True, c.pixels, c.ids, T, rms_i))
+    return Detections(board, tuple(records), tuple(intr_records), np.asarray(K, float),
+                      np.asarray(dist, float).ravel(), (w, h), rms, std, source)

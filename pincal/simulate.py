@@ -1,0 +1,415 @@
+"""A simulated calibration rig that renders real images with known truth (SPEC section 2).
+
+The "actual" robot is the nominal URDF with a random placement error on every chain joint
+(default: 1 mm and 0.2 degree standard deviation per axis, the paper's scale). A fixed camera
+like the paper's Kinect V2 colour camera looks at a board bolted to the tool frame by a bracket
+(the board's normal across the flange axis, with a random 6-D mount error), and the operator
+runs the paper's protocol:
+
+* each joint alone through 10 angles evenly spread over +-45 degrees about the home pose;
+* 12 free-hand board images for the intrinsics (board near the camera, tilted, all over the view);
+* ``--random N`` extra poses (every joint within +-40 degrees of home) and a held-out set.
+
+Poses where the board leaves the view or turns more than ``max_tilt_deg`` from the camera are
+skipped, as an operator would, and listed in the truth. Faults can be injected: joint readings
+corrupted by a few degrees on a fraction of the images, and boards partly occluded.
+
+The camera is set "a few degrees off the ideal alignment with the base" (the paper's Table 6):
+its axes are the root frame's axes (the one nearest the line of sight as the optical axis, image
+down along -z of the root) turned by about 3 degrees, at ``camera_distance`` from the board's home
+position. Every random draw comes from one seeded generator, so a seed gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .board import BoardSpec
+from .camera import Intrinsics, project
+from .captures import write_capture
+from .errors import InputError
+from .geometry import look_at
+from .model import KinematicModel, exp6, invert
+from .urdf import write_corrected_urdf
+from .vision import render as _render
+
+KINECT_K = np.array([[1060.0, 0.0, 961.5], [0.0, 1058.0, 539.0], [0.0, 0.0, 1.0]])
+KINECT_DIST = np.array([0.06, -0.12, 0.0008, -0.0012, 0.03])
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Everything that shapes a simulated capture; defaults follow the paper's rig."""
+
+    seed: int = 0
+    """Seed of every random choice."""
+    tool_frame: str | None = None
+    """Frame the board is bolted to (default: the URDF's flange, guessed)."""
+    joint_error_m: float = 1e-3
+    """Std of each joint placement's translation error per axis [m]."""
+    joint_error_rad: float = float(np.radians(0.2))
+    """Std of each joint placement's rotation error per axis [rad]."""
+    board: BoardSpec = BoardSpec("chessboard", 9, 6, 0.03)
+    """The board (9 x 6 inner corners of 30 mm by default)."""
+    image_size: tuple[int, int] = (1920, 1080)
+    """(width, height) [px]."""
+    K: tuple = tuple(map(tuple, KINECT_K))
+    """Camera matrix [px]."""
+    dist: tuple = tuple(KINECT_DIST)
+    """OpenCV distortion (k1, k2, p1, p2, k3)."""
+    camera_distance: float = 1.3
+    """Camera to board at the home pose [m]."""
+    camera_misalignment_deg: float = 3.0
+    """Typical angle between the camera's axes and the root frame's [deg]."""
+    home: tuple | None = None
+    """Home joint values [rad]; None: zero when at least 90% of its sweep images are visible,
+    else the seeded candidate with the most."""
+    sweep_count: int = 10
+    """Angles per joint sweep."""
+    sweep_range_deg: float = 45.0
+    """Each sweep spans +- this about home [deg]."""
+    n_random: int = 0
+    """Extra random poses in captures/."""
+    n_heldout: int = 20
+    """Poses in heldout/."""
+    random_range_deg: float = 40.0
+    """Random and held-out poses: every joint within +- this of home [deg]."""
+    n_intrinsics: int = 12
+    """Free-hand intrinsics images (the paper took 12)."""
+    max_tilt_deg: float = 55.0
+    """Skip poses whose board turns further than this from the camera [deg]."""
+    corrupt_fraction: float = 0.0
+    """Fraction of captures/ images whose joint reading is corrupted."""
+    corrupt_deg: float = 3.0
+    """Size of a corruption, added to one joint with a random sign [deg]."""
+    n_occluded: int = 0
+    """captures/ images whose board is partly occluded."""
+    look: _render.Look = field(default_factory=_render.Look)
+    """Optics and sensor."""
+    workers: int = 0
+    """Rendering processes (0: one per CPU core)."""
+
+
+@dataclass(frozen=True)
+class Rig:
+    """The geometry of one simulated rig (the truth)."""
+
+    actual: KinematicModel
+    camera_T_base: np.ndarray
+    tool_T_board: np.ndarray
+    intrinsics: Intrinsics
+    home: np.ndarray
+
+
+# ------------------------------------------------------------------------------ geometry
+def _bracket_mount(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
+    """tool_T_board: the printed face looks along the tool's +x, 60 mm out from the flange axis
+    and 40 mm beyond the flange, plus a random mount error (a few mm, a few degrees)."""
+    R = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # x_b, y_b, z_b
+    centre_tool = np.array([0.06, 0.0, 0.04])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centre_tool - R @ board.centre()
+    err = np.concatenate([rng.normal(0, 0.004, 3), rng.normal(0, np.radians(3.0), 3)])
+    return T @ exp6(err)
+
+
+def _camera_for(root_T_board: np.ndarray, board: BoardSpec, distance: float,
+                misalignment: np.ndarray) -> np.ndarray:
+    """camera_T_base looking at the board's centre along its z, snapped to the root axes."""
+    centre = root_T_board[:3, :3] @ board.centre() + root_T_board[:3, 3]
+    view = root_T_board[:3, 2]  # the camera looks along +z of the board
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    snap = axes[np.argmax(axes @ view)]
+    if np.degrees(np.arccos(np.clip(snap @ view, -1, 1))) < 30.0:
+        view = snap
+    up = np.array([0.0, 0.0, 1.0]) if abs(view[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    root_T_cam = look_at(centre - distance * view, centre, up)
+    # turn the camera about its own axes by the misalignment, keeping the board in the middle
+    tilt = np.eye(4)
+    tilt[:3, :3] = exp6(np.concatenate([np.zeros(3), misalignment]))[:3, :3]
+    root_T_cam_tilted = root_T_cam @ tilt
+    root_T_cam_tilted[:3, 3] = centre - distance * root_T_cam_tilted[:3, 2]
+    return invert(root_T_cam_tilted)
+
+
+def visible(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
+            image_size: tuple[int, int], max_tilt_deg: float, margin: float = 8.0) -> bool:
+    """The whole board (white margin included) in view and facing the camera."""
+    R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
+    pts = _render.board_outline(board, 8) @ R.T + t
+    if np.any(pts[:, 2] < 0.05):
+        return False
+    centre = R @ board.centre() + t
+    cos_tilt = float(R[:, 2] @ (centre / np.linalg.norm(centre)))  # z_b away from the camera
+    if cos_tilt < np.cos(np.radians(max_tilt_deg)):
+        return False
+    uv = project(pts, intrinsics)
+    w, h = image_size
+    return bool(np.all((uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
+                       & (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin)))
+
+
+def sweep_poses(home: np.ndarray, count: int, span_rad: float) -> list[tuple[str, np.ndarray]]:
+    """The paper's protocol: each joint alone through ``count`` angles over +-span about home."""
+    out = []
+    for j in range(len(home)):
+        for k, a in enumerate(np.linspace(-span_rad, span_rad, count)):
+            q = home.copy()
+            q[j] += a
+            out.append((f"j{j + 1}_{k:02d}.png", q))
+    return out
+
+
+def _count_visible(actual, camera_T_base, tool_T_board, poses, board, intr, size, tilt):
+    if not poses:
+        return 0
+    T = camera_T_base @ actual.forward(np.array([q for _, q in poses])) @ tool_T_board
+    return sum(visible(Ti, board, intr, size, tilt) for Ti in T)
+
+
+def build_rig(nominal: KinematicModel, opts: SimulationOptions,
+              rng: np.random.Generator) -> Rig:
+    """Draw the actual robot, the board mount, the home pose and the camera."""
+    n = nominal.n
+    errors = np.column_stack([rng.normal(0, opts.joint_error_m, (n, 3)),
+                              rng.normal(0, opts.joint_error_rad, (n, 3))])
+    actual = nominal.with_corrections(errors)
+    tool_T_board = _bracket_mount(opts.board, rng)
+    mis = rng.normal(0, 1, 3)
+    mis = np.radians(opts.camera_misalignment_deg) * mis / np.linalg.norm(mis)
+    intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float), opts.image_size)
+    iv = intr.vector()
+    span = np.radians(opts.sweep_range_deg)
+    lo, hi = nominal.limits()
+    if opts.home is not None:
+        home = np.array(opts.home, float)
+        if home.shape != (n,):
+            raise InputError(f"--home needs {n} joint values ({', '.join(nominal.joint_names)})",
+                             culprit="--home")
+        candidates = [home]
+    else:
+        cand_rng = np.random.default_rng([opts.seed, 7])
+        candidates = [np.zeros(n)] + list(
+            cand_rng.uniform(np.maximum(lo, -np.pi) * 0.6, np.minimum(hi, np.pi) * 0.6,
+                             (150, n)))
+    best, best_score = None, -1
+    for home in candidates:
+        home = np.clip(home, lo + span, hi - span) if np.all(hi - lo > 2 * span) else home
+        root_T_board = actual.forward(home[None])[0] @ tool_T_board
+        cam = _camera_for(root_T_board, opts.board, opts.camera_distance, mis)
+        score = _count_visible(actual, cam, tool_T_board, sweep_poses(home, opts.sweep_count,
+                               span), opts.board, iv, opts.image_size, opts.max_tilt_deg)
+        if score > best_score:
+            best, best_score = (home, cam), score
+        # the paper's zero home is kept when an operator would lose at most a tenth of it
+        if score >= 0.9 * n * opts.sweep_count:
+            break
+    home, cam = best
+    return Rig(actual, cam, tool_T_board, intr, home)
+
+
+def random_visible_poses(rig: Rig, board: BoardSpec, count: int, range_rad: float,
+                         rng: np.random.Generator, max_tilt_deg: float, prefix: str,
+                         max_tries: int = 200) -> list[tuple[str, np.ndarray]]:
+    """``count`` random poses near home whose board is seen (each drawn until visible)."""
+    lo, hi = rig.actual.limits()
+    out = []
+    iv = rig.intrinsics.vector()
+    for k in range(count):
+        for _ in range(max_tries):
+            q = np.clip(rig.home + rng.uniform(-range_rad, range_rad, rig.home.size), lo, hi)
+            T = rig.camera_T_base @ rig.actual.forward(q[None])[0] @ rig.tool_T_board
+            if visible(T, board, iv, rig.intrinsics.image_size, max_tilt_deg):
+                out.append((f"{prefix}{k:03d}.png", q))
+                break
+    return out
+
+
+def freehand_poses(board: BoardSpec, intrinsics: Intrinsics, count: int,
+                   rng: np.random.Generator, max_tries: int = 500) -> list[np.ndarray]:
+    """camera_T_board of boards held near the camera, tilted, spread over the image."""
+    iv = intrinsics.vector()
+    w, h = intrinsics.image_size
+    out = []
+    K = intrinsics.K
+    while len(out) < count:
+        for _ in range(max_tries):
+            u, v = rng.uniform(0.2 * w, 0.8 * w), rng.uniform(0.2 * h, 0.8 * h)
+            depth = rng.uniform(0.45, 0.85)
+            centre = depth * np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0])
+            axis = rng.normal(0, 1, 3)
+            axis[2] = 0.0
+            axis /= np.linalg.norm(axis)
+            tilt = rng.uniform(np.radians(10), np.radians(40))
+            R = exp6(np.concatenate([np.zeros(3), axis * tilt]))[:3, :3]
+            R = R @ exp6(np.array([0, 0, 0, 0, 0, rng.uniform(-0.4, 0.4)]))[:3, :3]
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = centre - R @ board.centre()
+            if visible(T, board, iv, intrinsics.image_size, 60.0):
+                out.append(T)
+                break
+        else:
+            raise RuntimeError("could not place a free-hand board in view")
+    return out
+
+
+# ------------------------------------------------------------------------------ rendering
+_WORK: dict = {}
+
+
+def _init_worker(state):
+    _WORK.clear()
+    _WORK.update(state)
+
+
+def _render_one(job):
+    path, camera_T_board, occluder, seed = job
+    rng = np.random.default_rng(seed)
+    img = _render.render(camera_T_board, _WORK["board"], _WORK["intr"], _WORK["table"],
+                         _WORK["look"], rng, occluder)
+    _render.write_png(path, img)
+    return str(path)
+
+
+def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None):
+    """Render and write every (path, camera_T_board, occluder, seed) job, in parallel."""
+    table = _render.UndistortionTable(intrinsics.vector(), intrinsics.image_size)
+    state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look}
+    workers = workers or os.cpu_count() or 1
+    if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
+        ctx = mp.get_context("fork")
+        _init_worker(state)  # inherited by the forked workers
+        with ctx.Pool(workers) as pool:
+            for _ in pool.imap_unordered(_render_one, jobs, chunksize=2):
+                if progress:
+                    progress()
+    else:
+        _init_worker(state)
+        for job in jobs:
+            _render_one(job)
+            if progress:
+                progress()
+    _WORK.clear()
+
+
+def _occluder(camera_T_board, board: BoardSpec, intr: np.ndarray) -> np.ndarray:
+    """An image polygon hiding the middle third of the board (a cable, a hand)."""
+    s = board.square_size
+    x0, x1 = board.cols * s / 3.0, 2.0 * board.cols * s / 3.0
+    y0, y1 = -2.0 * s, (board.rows + 1) * s
+    corners = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]])
+    pc = corners @ camera_T_board[:3, :3].T + camera_T_board[:3, 3]
+    return project(pc, intr)
+
+
+# ------------------------------------------------------------------------------ simulate
+def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
+             progress_factory=None) -> dict:
+    """Write OUT/captures, OUT/heldout and OUT/truth; returns a summary dict."""
+    urdf, out = Path(urdf), Path(out)
+    tool = opts.tool_frame or KinematicModel.default_tool_frame(urdf)
+    nominal = KinematicModel.from_urdf(urdf, tool)
+    if out.resolve() == urdf.resolve().parent or out.resolve() in urdf.resolve().parents:
+        raise InputError(f"{out}: the output folder holds the input URDF; choose another",
+                         culprit=str(out))
+    rng = np.random.default_rng(opts.seed)
+    rig = build_rig(nominal, opts, rng)
+    board, intr = opts.board, rig.intrinsics
+    iv = intr.vector()
+    span = np.radians(opts.sweep_range_deg)
+    rr = np.radians(opts.random_range_deg)
+
+    def camera_T_board(q):
+        return rig.camera_T_base @ rig.actual.forward(q[None])[0] @ rig.tool_T_board
+
+    sweeps = sweep_poses(rig.home, opts.sweep_count, span)
+    kept, skipped = [], []
+    for name, q in sweeps:
+        (kept if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
+         else skipped).append((name, q))
+    randoms = random_visible_poses(rig, board, opts.n_random, rr, rng, opts.max_tilt_deg, "r")
+    heldout = random_visible_poses(rig, board, opts.n_heldout, rr, rng, opts.max_tilt_deg, "h")
+    freehand = freehand_poses(board, intr, opts.n_intrinsics, rng)
+    captures = kept + randoms
+
+    # faults on captures/ (never on heldout/)
+    readings = {name: q.copy() for name, q in captures}
+    corrupted = []
+    n_bad = int(round(opts.corrupt_fraction * len(captures)))
+    for i in sorted(rng.choice(len(captures), size=n_bad, replace=False).tolist()):
+        name = captures[i][0]
+        j = int(rng.integers(nominal.n))
+        off = float(np.radians(opts.corrupt_deg) * rng.choice([-1.0, 1.0]))
+        readings[name][j] += off
+        corrupted.append({"image": name, "joint": nominal.joint_names[j], "offset_rad": off})
+    occluded = sorted(rng.choice(len(captures), size=min(opts.n_occluded, len(captures)),
+                                 replace=False).tolist())
+    occluded_names = [captures[i][0] for i in occluded]
+
+    cap_dir, held_dir, truth_dir = out / "captures", out / "heldout", out / "truth"
+    for d in (cap_dir / "images", cap_dir / "intrinsics", held_dir / "images", truth_dir):
+        d.mkdir(parents=True, exist_ok=True)
+    write_capture(cap_dir, board, intr.image_size, tool, nominal.joint_names,
+                  [(nm, readings[nm]) for nm, _ in captures])
+    write_capture(held_dir, board, intr.image_size, tool, nominal.joint_names, heldout,
+                  K=intr.K, dist=intr.dist)
+
+    jobs = []
+    seeds = np.random.SeedSequence([opts.seed, 1]).spawn(len(captures) + len(heldout)
+                                                          + len(freehand))
+    for k, (name, q) in enumerate(captures):
+        T = camera_T_board(q)
+        occ = _occluder(T, board, iv) if name in occluded_names else None
+        jobs.append((cap_dir / "images" / name, T, occ, seeds[k]))
+    for k, (name, q) in enumerate(heldout):
+        jobs.append((held_dir / "images" / name, camera_T_board(q), None,
+                     seeds[len(captures) + k]))
+    for k, T in enumerate(freehand):
+        jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
+                     seeds[len(captures) + len(heldout) + k]))
+    progress = progress_factory(len(jobs), "rendering") if progress_factory else None
+    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None)
+    if progress:
+        progress.close()
+
+    write_corrected_urdf(urdf, truth_dir / "truth.urdf",
+                         dict(zip(nominal.joint_names, rig.actual.corrections, strict=True)))
+    truth = {
+        "robot": str(urdf), "tool_frame": tool, "seed": opts.seed,
+        "camera_T_base": rig.camera_T_base.tolist(), "tool_T_board": rig.tool_T_board.tolist(),
+        "K": intr.K.tolist(), "dist": intr.dist.tolist(), "image_size": list(intr.image_size),
+        "home": rig.home.tolist(),
+        "joint_corrections": {nm: c.tolist() for nm, c in
+                              zip(nominal.joint_names, rig.actual.corrections, strict=True)},
+        "joint_corrections_convention": "parent_M_j = parent_M_j(nominal) . exp(x_j), "
+                                        "x_j = (v [m], w [rad]) in the joint frame",
+        "images": {name: q.tolist() for name, q in captures},
+        "heldout": {name: q.tolist() for name, q in heldout},
+        "intrinsics_images": {f"i{k:02d}.png": T.tolist() for k, T in enumerate(freehand)},
+        "skipped": [{"image": nm, "joints": q.tolist(),
+                     "reason": "board out of view or turned away"} for nm, q in skipped],
+        "corrupted": corrupted, "occluded": occluded_names,
+        "options": _options_dict(opts),
+    }
+    (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
+    return {"captures": len(captures), "sweeps": len(kept), "skipped": len(skipped),
+            "random": len(randoms), "heldout": len(heldout), "intrinsics": len(freehand),
+            "corrupted": len(corrupted), "occluded": len(occluded_names), "out": str(out),
+            "tool_frame": tool}
+
+
+def _options_dict(opts: SimulationOptions) -> dict:
+    d = asdict(opts)
+    d["board"] = opts.board.to_dict()
+    d["K"] = [list(r) for r in opts.K]
+    d["dist"] = list(opts.dist)
+    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist")
+                                 else str(o)))

@@ -1,0 +1,132 @@
+"""Board corners in one image: chessboard (findChessboardCorners + cornerSubPix) or ChArUco.
+
+Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera model of
+:mod:`pincal.camera` uses the same.
+
+Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
+rejected in milliseconds instead of seconds), then ``cornerSubPix`` with a window scaled to the
+square's size in the image. OpenCV returns the corners row by row but may start from either end;
+the board's colours decide (see :mod:`pincal.board`): the square diagonally outside corner 0 is
+black, the one outside the last corner white. ChArUco: ``cv2.aruco.CharucoDetector``; partial
+views are kept with their corner ids.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from ..board import BoardSpec
+
+MIN_CHARUCO_CORNERS = 6
+
+
+@dataclass(frozen=True)
+class Corners:
+    """The corners found in one image."""
+
+    found: bool
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Corner positions (M, 2) [px]."""
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    """Corner ids (M,): index k of the board's inner corners."""
+    reason: str = ""
+    """Why nothing was found."""
+
+
+def read_gray(path) -> np.ndarray | None:
+    """The image as 8-bit grey, or None if it cannot be decoded."""
+    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+
+
+def image_size(path) -> tuple[int, int] | None:
+    """(width, height) [px] of an image file, or None if it cannot be decoded."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return None if img is None else (int(img.shape[1]), int(img.shape[0]))
+
+
+def single_threaded() -> None:
+    """One OpenCV thread in this process (parallelism comes from one image per process)."""
+    cv2.setNumThreads(1)
+
+
+def detect(gray: np.ndarray, board: BoardSpec) -> Corners:
+    """Corners of ``board`` in a grey image."""
+    if board.type == "chessboard":
+        return _chessboard(gray, board)
+    return _charuco(gray, board)
+
+
+def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
+    flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+             | cv2.CALIB_CB_FAST_CHECK)
+    ok, c = cv2.findChessboardCorners(gray, (board.cols, board.rows), flags=flags)
+    if not ok:
+        return Corners(False, reason="no chessboard found")
+    c = c.reshape(-1, 2).astype(np.float32)
+    # sub-pixel refinement, window ~ a third of a square (at least 2 px half-size)
+    step = np.median(np.linalg.norm(np.diff(c.reshape(board.rows, board.cols, 2), axis=1),
+                                    axis=2))
+    half = int(np.clip(step / 3.0, 2, 11))
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
+    c = cv2.cornerSubPix(gray, c.reshape(-1, 1, 2), (half, half), (-1, -1), crit).reshape(-1, 2)
+    if _mirrored(c, board):
+        # rows listed in the wrong order: the board frame would be left-handed in the image
+        c = c.reshape(board.rows, board.cols, 2)[::-1].reshape(-1, 2).copy()
+    if _starts_at_wrong_end(gray, c, board):
+        c = c[::-1].copy()
+    return Corners(True, c.astype(float), np.arange(board.n_corners))
+
+
+def _mirrored(c: np.ndarray, board: BoardSpec) -> bool:
+    """True if x (along a row) turned to y (down the columns) is left-handed in the image.
+
+    The printed face is seen from the camera, and the board's z points away from the camera, so
+    x cross y, drawn in image coordinates (u right, v down), must be positive.
+    """
+    ex = c[board.cols - 1] - c[0]
+    ey = c[-board.cols] - c[0]
+    return float(ex[0] * ey[1] - ex[1] * ey[0]) < 0.0
+
+
+def _starts_at_wrong_end(gray: np.ndarray, c: np.ndarray, board: BoardSpec) -> bool:
+    """True if the square outside corner 0 is lighter than the one outside the last corner."""
+    s = board.square_size
+    obj = board.object_points()[:, :2]
+    H, _ = cv2.findHomography(obj, c, 0)
+    probes = np.array([[-0.5 * s, -0.5 * s], [(board.cols - 0.5) * s, (board.rows - 0.5) * s]])
+    # a small patch in each probe square
+    offs = np.array([[dx, dy] for dx in (-0.15, 0, 0.15) for dy in (-0.15, 0, 0.15)]) * s
+    vals = []
+    for p in probes:
+        pts = cv2.perspectiveTransform((p + offs).reshape(-1, 1, 2), H).reshape(-1, 2)
+        u = np.clip(np.round(pts[:, 0]).astype(int), 0, gray.shape[1] - 1)
+        v = np.clip(np.round(pts[:, 1]).astype(int), 0, gray.shape[0] - 1)
+        vals.append(float(np.mean(gray[v, u])))
+    return vals[0] > vals[1]
+
+
+@lru_cache(maxsize=8)
+def charuco_board(board: BoardSpec):
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+    return cv2.aruco.CharucoBoard(board.squares, board.square_size, board.marker_size,
+                                  dictionary)
+
+
+@lru_cache(maxsize=8)
+def _charuco_detector(board: BoardSpec):
+    return cv2.aruco.CharucoDetector(charuco_board(board))
+
+
+def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
+    corners, ids, _, _ = _charuco_detector(board).detectBoard(gray)
+    if corners is None or ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        n = 0 if ids is None else len(ids)
+        return Corners(False, reason=f"{n} ChArUco corners found (at least "
+                                     f"{MIN_CHARUCO_CORNERS} needed)")
+    ids = ids.ravel().astype(int)
+    order = np.argsort(ids)
+    return Corners(True, corners.reshape(-1, 2)[order].astype(float), ids[order])

@@ -1,0 +1,172 @@
+"""Rendering a board as the camera sees it (the simulator's image maker).
+
+For every pixel of the board's region of interest, S x S sub-pixel samples at offsets
+``(k + 0.5) / S - 0.5`` around the pixel centre (OpenCV's convention: pixel (u, v) is centred at
+(u, v)). Each sample is undistorted to a normalised ray (Newton's method on the camera model of
+:mod:`pincal.camera`, tabulated once per camera at pixel centres and interpolated bilinearly,
+an error below 1e-4 px for mild lenses), the ray meets the board plane (a homography), and the
+board's printed texture is read there:
+
+* chessboard: analytic squares, so edges are exact and the only blur is the supersampling box;
+* ChArUco: OpenCV's board image (``CharucoBoard.generateImage``) at ``TEXELS`` per square, read
+  bilinearly, with texel i centred at board coordinate ``-s + (i + 0.5) s / TEXELS``.
+
+The mean of the samples is the pixel's light; then optical blur (Gaussian), vignetting, noise and
+8-bit quantisation. Getting any of the half-pixel conventions wrong shows up as a 0.2 px bias in
+every corner; ``tests/test_simulate.py`` checks there is none.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..board import BoardSpec
+from ..camera import project, undistort
+from .detect import charuco_board
+
+BLACK, WHITE = 30.0, 220.0
+TEXELS = 96
+
+
+@dataclass(frozen=True)
+class Look:
+    """How images look: optics and sensor."""
+
+    supersample: int = 4
+    """Samples per pixel along each axis."""
+    blur_sigma: float = 0.6
+    """Optical blur, Gaussian std [px]."""
+    noise_sigma: float = 2.0
+    """Sensor noise std [grey levels of 255]."""
+    vignetting: float = 0.25
+    """Relative light loss at the image corners."""
+    background: float = 105.0
+    """Mean grey level of the scene behind the board."""
+
+
+class UndistortionTable:
+    """Normalised undistorted coordinates (x, y) of every pixel centre of one camera, with their
+    image gradients, so that a sub-pixel sample at (u + du, v + dv) is read as
+    x + du dx/du + dv dx/dv (the lens is smooth: the error is below 1e-4 px within a pixel)."""
+
+    def __init__(self, intrinsics: np.ndarray, image_size: tuple[int, int]):
+        w, h = image_size
+        self.size = (w, h)
+        U, V = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+        self.x, self.y = undistort(U, V, intrinsics)
+        self.xu, self.xv = np.gradient(self.x, axis=1), np.gradient(self.x, axis=0)
+        self.yu, self.yv = np.gradient(self.y, axis=1), np.gradient(self.y, axis=0)
+
+    def region(self, u0: int, v0: int, ww: int, hh: int):
+        """The six tables over a region of interest."""
+        sl = (slice(v0, v0 + hh), slice(u0, u0 + ww))
+        return tuple(t[sl] for t in (self.x, self.y, self.xu, self.xv, self.yu, self.yv))
+
+
+def _charuco_texture(board: BoardSpec) -> np.ndarray:
+    sx, sy = board.squares
+    img = charuco_board(board).generateImage((sx * TEXELS, sy * TEXELS), marginSize=0,
+                                             borderBits=1)
+    return (BLACK + (WHITE - BLACK) * (img.astype(np.float32) / 255.0)).astype(np.float32)
+
+
+def board_outline(board: BoardSpec, per_edge: int = 16) -> np.ndarray:
+    """Points (4 * per_edge, 3) on the board's outer edge, white margin included [m]."""
+    x0, y0, x1, y1 = board.extent()
+    m = board.square_size  # white margin, one square wide
+    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
+    t = np.linspace(0, 1, per_edge, endpoint=False)
+    edges = [np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
+             np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
+             np.column_stack([x1 - (x1 - x0) * t, np.full_like(t, y1)]),
+             np.column_stack([np.full_like(t, x0), y1 - (y1 - y0) * t])]
+    e = np.vstack(edges)
+    return np.column_stack([e, np.zeros(len(e))])
+
+
+def background(image_size: tuple[int, int], look: Look, rng: np.random.Generator) -> np.ndarray:
+    """A smooth scene behind the board (float32, grey levels)."""
+    w, h = image_size
+    gx, gy = rng.uniform(-15, 15, 2)
+    u = np.linspace(-1, 1, w, dtype=np.float32)
+    v = np.linspace(-1, 1, h, dtype=np.float32)
+    return (look.background + gx * u[None, :] + gy * v[:, None]).astype(np.float32)
+
+
+def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
+           table: UndistortionTable, look: Look, rng: np.random.Generator,
+           occluder: np.ndarray | None = None) -> np.ndarray:
+    """An 8-bit grey image of the board at camera_T_board [m] (board frame in camera frame)."""
+    w, h = table.size
+    img = background((w, h), look, rng)
+    outline = board_outline(board)
+    R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
+    pc = outline @ R.T + t
+    if np.all(pc[:, 2] > 0):
+        uv = project(pc, intrinsics)
+        u0 = int(max(0, np.floor(uv[:, 0].min()) - 3))
+        u1 = int(min(w - 1, np.ceil(uv[:, 0].max()) + 3))
+        v0 = int(max(0, np.floor(uv[:, 1].min()) - 3))
+        v1 = int(min(h - 1, np.ceil(uv[:, 1].max()) + 3))
+        if u1 > u0 and v1 > v0:
+            img[v0:v1 + 1, u0:u1 + 1] = _board_region(camera_T_board, board, table, look,
+                                                      img[v0:v1 + 1, u0:u1 + 1], u0, v0)
+    if occluder is not None:
+        cv2.fillPoly(img, [np.round(occluder).astype(np.int32)], 70.0)
+    if look.blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma)
+    if look.vignetting:
+        uu = (np.arange(w, dtype=np.float32) - w / 2) / (w / 2)
+        vv = (np.arange(h, dtype=np.float32) - h / 2) / (h / 2)
+        r2 = (uu[None, :] ** 2 + vv[:, None] ** 2) / 2.0
+        img *= 1.0 - look.vignetting * r2
+    if look.noise_sigma:
+        img += rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def _board_region(camera_T_board, board, table, look, bg, u0, v0):
+    """Supersampled light of the pixels of one region (rows of bg), board over background."""
+    hh, ww = bg.shape
+    S = look.supersample
+    offs = (np.arange(S) + 0.5) / S - 0.5
+    # plane homography: normalised (x, y, 1) -> board (bx, by, 1)
+    R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
+    Hb = np.column_stack([R[:, 0], R[:, 1], t])  # board (bx, by, 1) -> camera ray * depth
+    Hinv = np.linalg.inv(Hb)
+    X, Y, Xu, Xv, Yu, Yv = table.region(u0, v0, ww, hh)
+    acc = np.zeros((hh, ww))
+    tex = _charuco_texture(board) if board.type == "charuco" else None
+    x0, y0, x1, y1 = board.extent()
+    m = board.square_size
+    s = board.square_size
+    for du in offs:
+        for dv in offs:
+            x = X + du * Xu + dv * Xv
+            y = Y + du * Yu + dv * Yv
+            q = Hinv[:, 0, None, None] * x + Hinv[:, 1, None, None] * y + Hinv[:, 2, None, None]
+            front = q[2] > 0  # the ray meets the plane in front of the camera
+            bx, by = q[0] / q[2], q[1] / q[2]
+            on_board = front & (bx >= x0 - m) & (bx < x1 + m) & (by >= y0 - m) & (by < y1 + m)
+            on_squares = (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
+            val = np.where(on_board, WHITE, bg)
+            if tex is None:
+                i = np.floor(bx / s)
+                j = np.floor(by / s)
+                black = ((i + j) % 2 == 0) & on_squares & on_board
+                val = np.where(black, BLACK, val)
+            else:
+                mapx = ((bx + s) / s * TEXELS - 0.5).astype(np.float32)
+                mapy = ((by + s) / s * TEXELS - 0.5).astype(np.float32)
+                sampled = cv2.remap(tex, mapx, mapy, cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE)
+                val = np.where(on_squares & on_board, sampled, val)
+            acc += val
+    return (acc / (S * S)).astype(np.float32)
+
+
+def write_png(path, image: np.ndarray) -> None:
+    cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
