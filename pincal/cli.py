@@ -62,6 +62,97 @@ def cmd_info(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------- progress
+class _Bar:
+    def __init__(self, total: int, desc: str):
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=total, desc=desc, unit="img", leave=False, file=sys.stderr)
+
+    def update(self, n: int = 1):
+        self._bar.update(n)
+
+    def close(self):
+        self._bar.close()
+
+
+def progress_factory():
+    """Progress bars on a terminal, nothing when stderr is piped or in CI."""
+    return _Bar if sys.stderr.isatty() else None
+
+
+# ------------------------------------------------------------------------------------- simulate
+def _parse_floats(text: str | None, what: str):
+    if text is None:
+        return None
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"{what}: '{text}' is not a comma-separated list of numbers",
+                         culprit=what) from None
+
+
+def simulation_options(args):
+    from .board import BoardSpec
+    from .simulate import SimulationOptions
+    from .vision.render import Look
+
+    if args.board == "charuco":
+        board = BoardSpec("charuco", 9, 6, 0.03, 0.022, "DICT_5X5_100")
+    else:
+        board = BoardSpec("chessboard", 9, 6, 0.03)
+    for name in ("corrupt_joints",):
+        v = getattr(args, name)
+        if not 0.0 <= v <= 1.0:
+            raise InputError(f"--corrupt-joints must be a fraction in [0, 1], not {v}",
+                             culprit="--corrupt-joints")
+    return SimulationOptions(
+        seed=args.seed, tool_frame=args.tool_frame, board=board, n_random=args.random,
+        n_heldout=args.heldout, corrupt_fraction=args.corrupt_joints,
+        corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
+        home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
+        look=Look(noise_sigma=args.noise))
+
+
+def cmd_simulate(args) -> int:
+    from .simulate import simulate
+
+    opts = simulation_options(args)
+    s = simulate(args.urdf, args.out, opts, progress_factory())
+    print(f"simulated {args.urdf} (tool frame '{s['tool_frame']}', seed {opts.seed}) into "
+          f"{s['out']}:")
+    print(f"  captures/  {s['captures']} robot images ({s['sweeps']} sweep, {s['random']} "
+          f"random; {s['skipped']} sweep poses skipped: board out of view or turned away), "
+          f"{s['intrinsics']} intrinsics images")
+    print(f"  heldout/   {s['heldout']} images (K and dist given)")
+    print("  truth/     truth.urdf, truth.json"
+          + (f"  ({s['corrupted']} corrupted joint readings, {s['occluded']} occluded boards)"
+             if s["corrupted"] or s["occluded"] else ""))
+    return 0
+
+
+def add_simulation_flags(sp, default_heldout: int = 20):
+    sp.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    sp.add_argument("--tool-frame", help="frame the board is bolted to (default: a guess)")
+    sp.add_argument("--random", type=int, default=0, metavar="N",
+                    help="extra random poses in captures/ (default 0: the paper's protocol)")
+    sp.add_argument("--heldout", type=int, default=default_heldout, metavar="N",
+                    help=f"poses in heldout/ (default {default_heldout})")
+    sp.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard",
+                    help="9x6 inner corners of 30 mm (default chessboard)")
+    sp.add_argument("--corrupt-joints", type=float, default=0.0, metavar="FRACTION",
+                    help="fraction of captures/ images with a corrupted joint reading")
+    sp.add_argument("--corrupt-deg", type=float, default=3.0, metavar="DEG",
+                    help="size of a corruption [deg] (default 3)")
+    sp.add_argument("--occlude", type=int, default=0, metavar="N",
+                    help="captures/ images whose board is partly hidden")
+    sp.add_argument("--home", metavar="Q1,Q2,...", help="home joint values [rad]")
+    sp.add_argument("--camera-distance", type=float, default=1.3, metavar="M",
+                    help="camera to board at home [m] (default 1.3)")
+    sp.add_argument("--noise", type=float, default=2.0, metavar="LEVELS",
+                    help="sensor noise std [grey levels] (default 2)")
+
+
 # ------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .dh import dh_table
@@ -84,6 +175,7 @@ def cmd_demo(args) -> int:
 
 # ------------------------------------------------------------------------------------- main
 EXAMPLES = {
+    "simulate": "python -m pincal simulate robots/offset7.urdf sim/ --seed 1 --random 20",
     "info": "python -m pincal info robots/offset7.urdf --tool-frame flange",
     "demo": "python -m pincal demo",
 }
@@ -109,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("info", "show a URDF's chain, its D-H tables and frames", cmd_info)
     sp.add_argument("urdf", help="the robot's URDF file")
     sp.add_argument("--tool-frame", help="the frame the board is fixed to (default: a guess)")
+
+    sp = add("simulate", "render a capture folder with known truth", cmd_simulate)
+    sp.add_argument("urdf", help="the nominal robot URDF")
+    sp.add_argument("out", help="output folder: captures/, heldout/, truth/")
+    add_simulation_flags(sp)
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)
     sp.add_argument("out", nargs="?", default=None, help="output folder (default: a temp folder)")

@@ -112,7 +112,6 @@ _BOARD: list = []
 
 
 def _init(board: BoardSpec):
-    _detect.single_threaded()
     _BOARD[:] = [board]
 
 

@@ -408,6 +408,7 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
 
 def _options_dict(opts: SimulationOptions) -> dict:
     d = asdict(opts)
+    d.pop("workers")  # how fast, not what: the same bytes with any number of processes
     d["board"] = opts.board.to_dict()
     d["K"] = [list(r) for r in opts.K]
     d["dist"] = list(opts.dist)

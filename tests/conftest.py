@@ -18,3 +18,35 @@ def assert_close(actual, expected, atol, rtol=0.0, what=""):
     actual = np.asarray(actual, float)
     assert np.all(np.isfinite(actual)), f"{what}: non-finite values"
     np.testing.assert_allclose(actual, expected, atol=atol, rtol=rtol, err_msg=what)
+
+
+@pytest.fixture(scope="session")
+def sim_offset7(tmp_path_factory):
+    """The paper's protocol on offset7 (10 angles per joint, 12 intrinsics images) plus 5 random
+    poses and 6 held-out ones, rendered once for the whole session."""
+    from pincal.simulate import SimulationOptions, simulate
+
+    out = tmp_path_factory.mktemp("sim_offset7")
+    spec = robot("offset7")
+    simulate(spec.urdf, out, SimulationOptions(seed=5, tool_frame=spec.tool_frame, n_random=5,
+                                                n_heldout=6))
+    return out
+
+
+@pytest.fixture(scope="session")
+def detections_offset7(sim_offset7):
+    from pincal.captures import read_capture
+    from pincal.detection import detect_capture
+
+    return detect_capture(read_capture(sim_offset7 / "captures"))
+
+
+def load_truth(sim_dir):
+    import json
+
+    from pincal.camera import Intrinsics
+
+    t = json.loads((sim_dir / "truth" / "truth.json").read_text())
+    kin = KinematicModel.from_urdf(sim_dir / "truth" / "truth.urdf", t["tool_frame"])
+    intr = Intrinsics(np.array(t["K"]), np.array(t["dist"]), tuple(t["image_size"]))
+    return t, kin, np.array(t["camera_T_base"]), np.array(t["tool_T_board"]), intr

@@ -48,9 +48,6 @@ def image_size(path) -> tuple[int, int] | None:
     return None if img is None else (int(img.shape[1]), int(img.shape[0]))
 
 
-def single_threaded() -> None:
-    """One OpenCV thread in this process (parallelism comes from one image per process)."""
-    cv2.setNumThreads(1)
 
 
 def detect(gray: np.ndarray, board: BoardSpec) -> Corners:

@@ -1,0 +1,114 @@
+"""Board detection: corner order and orientation, ChArUco partial views, records, bad images."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from pincal.benchmarking import KINECT_INTRINSICS
+from pincal.board import BoardSpec
+from pincal.camera import project
+from pincal.captures import read_capture
+from pincal.detection import Detections, detect_capture
+from pincal.errors import CaptureError
+from pincal.model import exp6
+from pincal.vision.detect import detect
+from pincal.vision.render import Look, UndistortionTable, render
+
+CHESS = BoardSpec("chessboard", 9, 6, 0.03)
+CHARUCO = BoardSpec("charuco", 9, 6, 0.03, 0.022, "DICT_5X5_100")
+
+
+@pytest.fixture(scope="module")
+def table():
+    return UndistortionTable(KINECT_INTRINSICS, (1920, 1080))
+
+
+def _pose(board, spin, tilt=(0.3, -0.2), depth=0.9):
+    """camera_T_board with the board centre on the optical axis, turned by spin about its z."""
+    T = exp6(np.array([0, 0, 0, tilt[0], tilt[1], 0.0])) @ exp6(np.array([0, 0, 0, 0, 0, spin]))
+    T[:3, 3] = np.array([0.02, -0.03, depth]) - T[:3, :3] @ board.centre()
+    return T
+
+
+def _error(c, board, T):
+    truth = project(board.object_points(c.ids) @ T[:3, :3].T + T[:3, 3], KINECT_INTRINSICS)
+    return np.linalg.norm(c.pixels - truth, axis=1)
+
+
+@pytest.mark.parametrize("spin_deg", [0, 90, 180, 270, 35, 215])
+def test_chessboard_order_follows_the_board_frame(table, spin_deg):
+    """However the board is turned in the image, corner k is the board's corner k."""
+    T = _pose(CHESS, np.radians(spin_deg))
+    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(spin_deg))
+    c = detect(img, CHESS)
+    assert c.found
+    err = _error(c, CHESS, T)
+    assert err.mean() < 0.1 and err.max() < 0.3
+
+
+@pytest.mark.parametrize("spin_deg", [0, 180, 120])
+def test_charuco_full_and_partial(table, spin_deg):
+    T = _pose(CHARUCO, np.radians(spin_deg))
+    rng = np.random.default_rng(1)
+    c = detect(render(T, CHARUCO, KINECT_INTRINSICS, table, Look(), rng), CHARUCO)
+    assert c.found and len(c.ids) == CHARUCO.n_corners
+    assert _error(c, CHARUCO, T).mean() < 0.1
+    # hide the left half of the board: the rest is still found, with its ids
+    s = CHARUCO.square_size
+    hide = np.array([[-2 * s, -2 * s, 0], [4.5 * s, -2 * s, 0], [4.5 * s, 7 * s, 0],
+                     [-2 * s, 7 * s, 0]]) @ T[:3, :3].T + T[:3, 3]
+    occ = project(hide, KINECT_INTRINSICS)
+    c2 = detect(render(T, CHARUCO, KINECT_INTRINSICS, table, Look(), rng, occ), CHARUCO)
+    assert c2.found and 10 <= len(c2.ids) < CHARUCO.n_corners
+    assert np.all(c2.ids % CHARUCO.cols >= 5)  # only the visible columns
+    assert _error(c2, CHARUCO, T).mean() < 0.1
+
+
+def test_image_without_board(table):
+    blank = np.full((1080, 1920), 110, np.uint8)
+    for board in (CHESS, CHARUCO):
+        c = detect(blank, board)
+        assert not c.found and c.reason
+
+
+def test_records_round_trip(tmp_path, detections_offset7):
+    path = tmp_path / "detections.json"
+    detections_offset7.write(path)
+    back = Detections.read(path)
+    assert len(back.images) == len(detections_offset7.images)
+    for a, b in zip(back.images, detections_offset7.images, strict=True):
+        assert a.image == b.image and a.found == b.found
+        np.testing.assert_array_equal(a.pixels, b.pixels)
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(a.camera_T_board, b.camera_T_board)
+    np.testing.assert_array_equal(back.K, detections_offset7.K)
+
+
+def test_pnp_poses_are_consistent(detections_offset7):
+    for r in detections_offset7.images:
+        assert r.rms_px < 0.3
+        assert r.camera_T_board[2, 3] > 0.5  # in front of the camera
+        # z of the board points away from the camera
+        centre = r.camera_T_board[:3, :3] @ CHESS.centre() + r.camera_T_board[:3, 3]
+        assert r.camera_T_board[:3, 2] @ centre > 0
+
+
+def test_corrupt_image_is_named(tmp_path, sim_offset7):
+    root = tmp_path / "captures"
+    shutil.copytree(sim_offset7 / "captures", root)
+    (root / "images" / "j2_03.png").write_bytes(b"not a png at all")
+    with pytest.raises(CaptureError) as e:
+        detect_capture(read_capture(root), workers=1)
+    assert "j2_03.png" in str(e.value) and "corrupt" in str(e.value)
+
+
+def test_image_without_board_is_left_out(tmp_path, sim_offset7):
+    root = tmp_path / "captures"
+    shutil.copytree(sim_offset7 / "captures", root)
+    from pincal.vision.render import write_png
+
+    write_png(root / "images" / "j1_00.png", np.full((1080, 1920), 100, np.uint8))
+    det = detect_capture(read_capture(root))
+    bad = [r for r in det.images if not r.found]
+    assert [r.image for r in bad] == ["j1_00.png"] and "no chessboard" in bad[0].reason

@@ -1,0 +1,119 @@
+"""The simulator: geometry of the rig, faults, determinism, and corners as rendered."""
+
+import json
+
+import numpy as np
+
+from conftest import load_truth
+from pincal.camera import project
+from pincal.captures import read_capture
+from pincal.geometry import rotation_angle
+from pincal.model import KinematicModel
+from pincal.robots import robot
+from pincal.simulate import SimulationOptions, simulate, visible
+
+
+def test_truth_robot_is_nominal_with_recorded_errors(sim_offset7):
+    t, actual, *_ = load_truth(sim_offset7)
+    nominal = KinematicModel.from_urdf(robot("offset7").urdf, "flange")
+    x = np.array([t["joint_corrections"][n] for n in nominal.joint_names])
+    q = nominal.random_joint_values(np.random.default_rng(0), 10)
+    np.testing.assert_allclose(actual.forward(q), nominal.with_corrections(x).forward(q),
+                               atol=1e-12)
+    # the paper's scale: millimetres and tenths of a degree
+    assert 2e-4 < np.abs(x[:, :3]).mean() < 3e-3
+    assert np.radians(0.03) < np.abs(x[:, 3:]).mean() < np.radians(0.5)
+
+
+def test_camera_is_a_few_degrees_off_the_root_axes(sim_offset7):
+    t, *_ = load_truth(sim_offset7)
+    R = np.array(t["camera_T_base"])[:3, :3]
+    # each camera axis, seen in the root frame, against its nearest root axis
+    off = [np.degrees(np.arccos(np.max(np.abs(R[i])))) for i in range(3)]
+    assert 0.5 < max(off) < 8.0, off
+
+
+def test_board_mount_is_six_dimensional(sim_offset7):
+    t, *_ = load_truth(sim_offset7)
+    T = np.array(t["tool_T_board"])
+    ideal = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+    assert np.degrees(rotation_angle(ideal.T @ T[:3, :3])) > 0.5
+
+
+def test_protocol_and_visibility(sim_offset7):
+    t, actual, camera_T_base, tool_T_board, intr = load_truth(sim_offset7)
+    cap = read_capture(sim_offset7 / "captures")
+    sweeps = [n for n in cap.images if n.startswith("j")]
+    assert len(sweeps) + len(t["skipped"]) == 70
+    assert len(sweeps) >= 63  # an operator loses at most a tenth of the sweep
+    assert len([n for n in cap.images if n.startswith("r")]) == 5
+    assert len(cap.intrinsics_images) == 12
+    home = np.array(t["home"])
+    np.testing.assert_array_equal(home, 0.0)  # the paper's zero home
+    q = cap.joint_table
+    for name, row in zip(cap.images, q, strict=True):
+        if name.startswith("j"):  # one joint moves, the others sit at home, within +-45 deg
+            moved = np.flatnonzero(np.abs(row - home) > 1e-12)
+            assert len(moved) <= 1 and np.all(np.abs(row - home) <= np.radians(45) + 1e-12)
+        T = camera_T_base @ actual.forward(row[None])[0] @ tool_T_board
+        assert visible(T, cap.board, intr.vector(), intr.image_size, 55.0)
+    for s in t["skipped"]:
+        T = camera_T_base @ actual.forward(np.array(s["joints"])[None])[0] @ tool_T_board
+        assert not visible(T, cap.board, intr.vector(), intr.image_size, 55.0)
+    held = read_capture(sim_offset7 / "heldout")
+    assert held.camera.K is not None and len(held.images) == 6
+
+
+def test_detected_corners_match_truth_projection(sim_offset7, detections_offset7):
+    """The pixel conventions of renderer, detector and camera model agree: no 0.2 px bias."""
+    t, actual, camera_T_base, tool_T_board, intr = load_truth(sim_offset7)
+    errs = []
+    for r in detections_offset7.images:
+        assert r.found, r.image
+        T = camera_T_base @ actual.forward(np.array(t["images"][r.image])[None])[0] @ tool_T_board
+        pts = detections_offset7.board.object_points(r.ids) @ T[:3, :3].T + T[:3, 3]
+        errs.append(r.pixels - project(pts, intr.vector()))
+    e = np.vstack(errs)
+    assert np.linalg.norm(e, axis=1).mean() < 0.1
+    assert np.all(np.abs(e.mean(axis=0)) < 0.02), e.mean(axis=0)
+
+
+def test_intrinsics_recovered_from_simulated_images(sim_offset7, detections_offset7):
+    t, *_ = load_truth(sim_offset7)
+    K, Kt = detections_offset7.K, np.array(t["K"])
+    assert abs(K[0, 0] - Kt[0, 0]) < 1.0 and abs(K[1, 1] - Kt[1, 1]) < 1.0
+    assert abs(K[0, 2] - Kt[0, 2]) < 3.0 and abs(K[1, 2] - Kt[1, 2]) < 3.0
+    assert detections_offset7.intrinsics_rms_px < 0.2
+    assert detections_offset7.intrinsics_source == "intrinsics images"
+    assert 0 < detections_offset7.intrinsics_std["fx"] < 1.0
+
+
+def _tiny(out, **kw):
+    spec = robot("offset7")
+    opts = dict(seed=9, tool_frame="flange", sweep_count=2, n_heldout=1, n_intrinsics=1,
+                workers=2)
+    opts.update(kw)
+    return simulate(spec.urdf, out, SimulationOptions(**opts))
+
+
+def test_faults_are_injected_and_recorded(tmp_path):
+    s = _tiny(tmp_path, corrupt_fraction=0.5, n_occluded=2)
+    t = json.loads((tmp_path / "truth" / "truth.json").read_text())
+    cap = read_capture(tmp_path / "captures")
+    assert s["corrupted"] == len(t["corrupted"]) == round(0.5 * len(cap.images))
+    assert len(t["occluded"]) == 2
+    rows = dict(zip(cap.images, cap.joint_table, strict=True))
+    for c in t["corrupted"]:
+        j = cap.joint_header.index(c["joint"])
+        delta = rows[c["image"]] - np.array(t["images"][c["image"]])
+        assert abs(abs(delta[j]) - np.radians(3.0)) < 1e-12
+        assert np.count_nonzero(delta) == 1
+
+
+def test_same_seed_same_bytes(tmp_path):
+    _tiny(tmp_path / "a")
+    _tiny(tmp_path / "b", workers=1)
+    for rel in ("captures/joints.csv", "captures/capture.yaml", "truth/truth.json",
+                "truth/truth.urdf", "captures/images/j3_01.png", "heldout/images/h000.png",
+                "captures/intrinsics/i00.png"):
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
