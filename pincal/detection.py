@@ -3,7 +3,9 @@
 1. Corners in every robot and intrinsics image, over all CPU cores (one image per task; OpenCV
    itself single-threaded in each worker so that two cores mean two images at once).
 2. Intrinsics: K and dist from capture.yaml, or ``cv2.calibrateCamera`` on the intrinsics/ views
-   (the robot views may join), with their RMS and per-intrinsic std.
+   joined by default by the robot views (many more views of the board: on the paper's protocol
+   the focal length's error drops from ~1 px to ~0.1 px, and a focal length error scales every
+   length the fit finds), with their RMS and per-intrinsic std.
 3. Each robot image's board pose camera_T_board (solvePnP) and its reprojection RMS.
 
 The result is a list of :class:`DetectionRecord`, written to ``detections.json`` so that a fit
@@ -144,7 +146,7 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
 
 # ------------------------------------------------------------------------------ the stage
 def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
-                   robot_images_join: bool = False) -> Detections:
+                   robot_images_join: bool = True) -> Detections:
     """Corners, intrinsics and board poses of a capture folder."""
     board = capture.board
     robot_paths = [capture.image_path(n) for n in capture.images]

@@ -1,7 +1,7 @@
 """A simulated calibration rig that renders real images with known truth (SPEC section 2).
 
 The "actual" robot is the nominal URDF with a random placement error on every chain joint
-(default: 1 mm and 0.2 degree standard deviation per axis, the paper's scale). A fixed camera
+(default: 3 mm and 0.6 degree standard deviation per axis: millimetres and tenths of a degree, the paper's scale). A fixed camera
 like the paper's Kinect V2 colour camera looks at a board bolted to the tool frame by a bracket
 (the board's normal across the flange axis, with a random 6-D mount error), and the operator
 runs the paper's protocol:
@@ -51,9 +51,9 @@ class SimulationOptions:
     """Seed of every random choice."""
     tool_frame: str | None = None
     """Frame the board is bolted to (default: the URDF's flange, guessed)."""
-    joint_error_m: float = 1e-3
+    joint_error_m: float = 3e-3
     """Std of each joint placement's translation error per axis [m]."""
-    joint_error_rad: float = float(np.radians(0.2))
+    joint_error_rad: float = float(np.radians(0.6))
     """Std of each joint placement's rotation error per axis [rad]."""
     board: BoardSpec = BoardSpec("chessboard", 9, 6, 0.03)
     """The board (9 x 6 inner corners of 30 mm by default)."""

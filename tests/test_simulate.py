@@ -21,8 +21,8 @@ def test_truth_robot_is_nominal_with_recorded_errors(sim_offset7):
     np.testing.assert_allclose(actual.forward(q), nominal.with_corrections(x).forward(q),
                                atol=1e-12)
     # the paper's scale: millimetres and tenths of a degree
-    assert 2e-4 < np.abs(x[:, :3]).mean() < 3e-3
-    assert np.radians(0.03) < np.abs(x[:, 3:]).mean() < np.radians(0.5)
+    assert 5e-4 < np.abs(x[:, :3]).mean() < 5e-3
+    assert np.radians(0.03) < np.abs(x[:, 3:]).mean() < np.radians(1.0)
 
 
 def test_camera_is_a_few_degrees_off_the_root_axes(sim_offset7):

@@ -1,0 +1,54 @@
+"""Evaluation of a calibration on other images, and the 3D accuracy against a known truth.
+
+* pixel error per image (paper section 5, Fig. 9): detected corners against corners projected
+  through a model (camera_T_base, chain, tool_T_board, intrinsics);
+* robot-frame board-corner error (benchmarks, simulated truth only): the corners of the board
+  in the root frame by the calibrated model and by the true robot, after the one rigid
+  alignment of the root frame that a camera cannot see (Kabsch on all corners).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Intrinsics, project
+from .model import KinematicModel
+
+
+def pixel_errors(kin: KinematicModel, camera_T_base, tool_T_board, intrinsics: Intrinsics,
+                 joint_values, records, board) -> list:
+    """Per image with a board: mean corner distance [px] (None where no board was found)."""
+    out = []
+    iv = intrinsics.vector()
+    T = camera_T_base @ kin.forward(joint_values) @ tool_T_board
+    for Ti, r in zip(T, records, strict=True):
+        if r is None or not r.found:
+            out.append(None)
+            continue
+        pts = board.object_points(r.ids) @ Ti[:3, :3].T + Ti[:3, 3]
+        out.append(np.linalg.norm(project(pts, iv) - r.pixels, axis=1))
+    return out
+
+
+def rigid_align(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """4x4 G minimising sum |G p_i - q_i|^2 (Kabsch)."""
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    H = (P - pc).T @ (Q - qc)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    G = np.eye(4)
+    G[:3, :3], G[:3, 3] = R, qc - R @ pc
+    return G
+
+
+def robot_frame_corner_error(kin_a: KinematicModel, tool_T_board_a, kin_b: KinematicModel,
+                             tool_T_board_b, joint_values, board_points) -> np.ndarray:
+    """Distances [m] between board corners in the root frame by model a and by model b (the
+    truth), after aligning a's root frame on b's."""
+    Ta = kin_a.forward(joint_values) @ tool_T_board_a
+    Tb = kin_b.forward(joint_values) @ tool_T_board_b
+    Pa = np.concatenate([board_points @ T[:3, :3].T + T[:3, 3] for T in Ta])
+    Pb = np.concatenate([board_points @ T[:3, :3].T + T[:3, 3] for T in Tb])
+    G = rigid_align(Pa, Pb)
+    return np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)

@@ -1,0 +1,246 @@
+"""Fine identification (the paper's section 2.3): least squares on the pixel error.
+
+Objective (paper Eqs. 11-12, squared): for the free parameters x_F of the vector x laid out by
+:class:`pincal.parameters.ParameterMap`,
+
+    min_x  sum_k  rho( |uv_k(x) - uv_k(detected)|^2 / s^2 )
+
+with ``uv_k`` the projection of corner k through camera_T_base, the chain and tool_T_board
+(:mod:`pincal.observation`). ``rho`` is the identity for the final solve and Huber's loss for
+the robust one, ``s`` then 1.4826 x the median absolute residual (MAD), floored at 0.1 px.
+
+Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``) with the
+analytic Jacobian. Huber's loss is applied by iteratively reweighted least squares (three LM
+solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers. Scaling between metres and radians: ``x_scale='jac'`` (each
+parameter is scaled by its Jacobian column norm, so a step weighs a millimetre and a milliradian
+by what they do to the pixels). Stopping: relative change of the cost below ``ftol``, of x below
+``xtol``, or gradient below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
+
+Outliers: after the robust stage, whole images whose RMS residual is far above the others
+(median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the median) are
+rejected (a wrong joint reading or detection moves every corner of an image), then single
+corners beyond ``corner_k`` x the robust sigma; the clean data are solved again, rejections
+repeated until none change.
+
+Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .identifiability import Identifiability, analyse
+from .observation import CornerModel, CornerObservations
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Settings of the fine stage; command-line flags map onto them one to one."""
+
+    params: str = "full"
+    """'full' (every joint placement + camera_T_base + tool_T_board, reduced to the identifiable
+    set) or 'paper' (the paper's 36: 28 D-H + 6 base + 2 tool)."""
+    refine_intrinsics: bool = False
+    """Refine K and dist jointly with the kinematics."""
+    intrinsics_robot_images: bool = True
+    """Let the robot images join the intrinsics images in cv2.calibrateCamera."""
+    robust: bool = True
+    """Huber loss, then rejection of bad images and corners."""
+    image_k: float = 8.0
+    """Image rejection: RMS above median + image_k x 1.4826 MAD of the image RMS values ..."""
+    image_floor: float = 4.0
+    """... and above image_floor x their median."""
+    corner_k: float = 6.0
+    """Corner rejection: |residual| above corner_k x the robust sigma [px]."""
+    max_nfev: int = 200
+    """Most residual evaluations per solve."""
+    ftol: float = 1e-10
+    xtol: float = 1e-10
+    gtol: float = 1e-10
+    rank_tol: float = 1e-6
+    """Identifiability: relative size of a Jacobian column left over by the kept ones."""
+
+
+@dataclass
+class SolveResult:
+    x: np.ndarray
+    cost: float
+    """0.5 x sum of squared residuals [px^2] (least_squares' convention)."""
+    nfev: int
+    njev: int
+    status: int
+    message: str
+    history: list = field(default_factory=list)
+    """(evaluation, RMS [px]) at every residual evaluation."""
+
+
+def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
+          opts: FitOptions, weights: np.ndarray | None = None,
+          history: list | None = None) -> SolveResult:
+    """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
+    multiplied by sqrt(weights[k]) (IRLS for the robust loss)."""
+    free = np.asarray(free, dtype=int)
+    x_full = np.array(x0, float)
+    hist = [] if history is None else history
+    sw = None if weights is None else np.repeat(np.sqrt(weights), 2)
+    cache: dict = {}
+
+    def expand(z):
+        x = x_full.copy()
+        x[free] = z
+        return x
+
+    def evaluate(z):
+        key = z.tobytes()
+        if cache.get("key") != key:
+            uv, J = model.evaluate(expand(z), obs)
+            r, Jf = (uv - obs.pixels).ravel(), J[:, free]
+            cache.update(key=key, raw=r)
+            if sw is not None:
+                r, Jf = r * sw, Jf * sw[:, None]
+            cache.update(r=r, J=Jf)
+        return cache["r"], cache["J"]
+
+    def fun(z):
+        r = evaluate(z)[0]
+        hist.append((len(hist) + 1, float(np.sqrt(np.mean(cache["raw"] ** 2)))))
+        return r
+
+    def jac(z):
+        return evaluate(z)[1]
+
+    sol = least_squares(fun, x_full[free], jac=jac, method="lm", x_scale="jac", ftol=opts.ftol,
+                        xtol=opts.xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
+    x = expand(sol.x)
+    evaluate(sol.x)
+    r = cache["raw"]
+    return SolveResult(x, float(0.5 * r @ r), int(sol.nfev), int(sol.njev or 0),
+                       int(sol.status), str(sol.message), hist)
+
+
+def huber_weights(r: np.ndarray, scale: float, k: float = 1.345) -> np.ndarray:
+    """Huber's IRLS weight per corner from its residual distance: 1 inside k*scale, else
+    k*scale/|r| (a corner far off pulls with a constant force, not a growing one)."""
+    d = np.linalg.norm(r.reshape(-1, 2), axis=1)
+    c = k * scale
+    return np.where(d <= c, 1.0, c / np.maximum(d, 1e-300))
+
+
+def robust_sigma(r: np.ndarray) -> float:
+    """1.4826 x median |r - median r|: the std of the inliers' residual components [px]."""
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+
+
+def per_image_rms(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
+    """RMS corner distance [px] per image (nan for an image with no corner)."""
+    d2 = (r.reshape(-1, 2) ** 2).sum(axis=1)
+    N = obs.n_images
+    s = np.bincount(obs.image_index, weights=d2, minlength=N)
+    c = np.bincount(obs.image_index, minlength=N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(s / c)
+
+
+def subset(obs: CornerObservations, keep_corner: np.ndarray) -> CornerObservations:
+    """The observations with only the corners kept (images keep their indices)."""
+    return CornerObservations(obs.joint_values, obs.image_index[keep_corner],
+                              obs.board_points[keep_corner], obs.pixels[keep_corner])
+
+
+@dataclass
+class FineResult:
+    x: np.ndarray
+    identifiability: Identifiability
+    free: np.ndarray
+    covariance: np.ndarray
+    """Of the free parameters, in x's units."""
+    sigma_px: float
+    """Residual std of the final fit [px]."""
+    rejected_images: dict
+    """{image index: RMS [px] at rejection}."""
+    rejected_corners: list
+    """(image index, corner id, |residual| [px])."""
+    history: list
+    solves: list
+    inliers: np.ndarray
+    """bool per corner of the input observations."""
+
+
+def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
+             corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
+             min_images: int = 3, exclude_images=(), reject: bool = True) -> FineResult:
+    """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
+
+    ``exclude_images`` (observation image indices) are left out from the start; ``reject``
+    turns the search for bad images and corners on (the classic model, whose residuals are
+    model error rather than noise, is fitted without it).
+    """
+    pm = model.parameters
+    axes = {c.name: c.axis for c in model.kinematics.chain}
+    history: list = []
+    solves = []
+    x = np.array(x0, float)
+    rejected_images: dict = {int(i): float("nan") for i in exclude_images}
+    keep = ~np.isin(obs.image_index, list(rejected_images))
+    _, J0 = model.evaluate(x, subset(obs, keep))
+    ident = analyse(J0, pm, candidates, opts.rank_tol, axes)
+    free = ident.free
+    rejected_corners: list = []
+    if opts.robust:
+        for _ in range(3):  # IRLS with Huber's weights
+            cur = subset(obs, keep)
+            r = model.residuals(x, cur)
+            scale = max(robust_sigma(r), 0.05)
+            s = solve(model, cur, x, free, opts, weights=huber_weights(r, scale),
+                      history=history)
+            solves.append(("robust", s.nfev, s.message))
+            x = s.x
+        for _ in range(5 if reject else 0):
+            r = model.residuals(x, obs)
+            rms = per_image_rms(r, obs)
+            valid = np.isfinite(rms) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
+            med = np.median(rms[valid])
+            mad = 1.4826 * np.median(np.abs(rms[valid] - med))
+            thr = max(med + opts.image_k * mad, opts.image_floor * med)
+            bad_imgs = [int(i) for i in np.flatnonzero(valid & (rms > thr))]
+            if valid.sum() - len(bad_imgs) < min_images:
+                bad_imgs = []
+            for i in bad_imgs:
+                rejected_images[i] = float(rms[i])
+            new_keep = ~np.isin(obs.image_index, list(rejected_images))
+            sig = robust_sigma(r.reshape(-1, 2)[new_keep].ravel())
+            dist = np.linalg.norm(r.reshape(-1, 2), axis=1)
+            bad_c = new_keep & (dist > opts.corner_k * max(sig, 1e-3) * np.sqrt(2))
+            new_keep &= ~bad_c
+            rejected_corners = [(int(obs.image_index[k]),
+                                 int(corner_ids[k]) if corner_ids is not None else int(k),
+                                 float(dist[k])) for k in np.flatnonzero(bad_c)]
+            if np.array_equal(new_keep, keep):
+                break
+            keep = new_keep
+            cur = subset(obs, keep)
+            rr = model.residuals(x, cur)
+            s = solve(model, cur, x, free, opts, weights=huber_weights(rr, max(sig, 0.05)),
+                      history=history)
+            solves.append(("robust", s.nfev, s.message))
+            x = s.x
+    clean = subset(obs, keep)
+    s = solve(model, clean, x, free, opts, history=history)
+    solves.append(("final", s.nfev, s.message))
+    x = s.x
+    uv, J = model.evaluate(x, clean)
+    r = (uv - clean.pixels).ravel()
+    Jf = J[:, free]
+    dof = max(len(r) - len(free), 1)
+    sigma2 = float(r @ r / dof)
+    # covariance through a scaled, pseudo-inverted normal matrix (robust to near-rank loss)
+    cn = np.linalg.norm(Jf, axis=0)
+    cn[cn == 0] = 1.0
+    A = Jf / cn
+    cov = sigma2 * np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
+    return FineResult(x, ident, free, cov, float(np.sqrt(sigma2)),
+                      {k: v for k, v in rejected_images.items() if k not in set(exclude_images)},
+                      rejected_corners, history, solves, keep)

@@ -1,0 +1,337 @@
+"""fit(): the stages in order, data handed forward only.
+
+captures -> detection (corners, intrinsics, board poses) -> rough identification (axes) ->
+classic model (nominal kinematics, best camera_T_base and tool_T_board) -> fine identification
+-> calibrated.urdf and report.json.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .camera import Intrinsics
+from .captures import Capture, read_capture
+from .detection import Detections, detect_capture
+from .dh import dh_offsets, dh_table
+from .errors import InputError
+from .fine import FineResult, FitOptions, fine_fit, per_image_rms
+from .identifiability import analyse
+from .model import KinematicModel, exp6, invert, log6
+from .observation import CornerModel, CornerObservations
+from .parameters import ParameterMap
+from .rough import RoughModel, find_sweeps, measure_axes, rough_model
+from .urdf import write_corrected_urdf
+
+MIN_IMAGES = 6
+"""Fewest robot images with a board that a fit accepts (the kinematics need many more: the
+paper's protocol takes 10 per joint)."""
+
+
+@dataclass
+class Stage:
+    """Timing of the stages [s]."""
+
+    detect: float = 0.0
+    rough: float = 0.0
+    fine: float = 0.0
+    total: float = 0.0
+
+
+def observations(det: Detections, joint_values: np.ndarray, use: np.ndarray):
+    """CornerObservations of the robot images marked in ``use``, with each corner's id and the
+    observation's image index -> capture image index map."""
+    idx, pts, px, ids = [], [], [], []
+    images = np.flatnonzero(use)
+    for k, i in enumerate(images):
+        r = det.images[i]
+        idx.append(np.full(len(r.ids), k))
+        pts.append(det.board.object_points(r.ids))
+        px.append(r.pixels)
+        ids.append(r.ids)
+    obs = CornerObservations(joint_values[images], np.concatenate(idx), np.vstack(pts),
+                             np.vstack(px))
+    return obs, np.concatenate(ids), images
+
+
+def out_folder_check(out: Path, inputs: list[Path]) -> None:
+    """OUT must not be an input or lie inside one (nothing under the inputs is written)."""
+    o = out.resolve()
+    for p in inputs:
+        pr = p.resolve()
+        if o == pr or (pr.is_dir() and pr in o.parents) or o in pr.parents and p.is_file() \
+                and o == pr.parent:
+            raise InputError(f"output folder {out} is inside or equal to the input {p}; choose "
+                             "a folder outside the captures", culprit=str(out))
+
+
+def _mount_mean(Ts):
+    ref = Ts[0]
+    for _ in range(3):
+        ref = ref @ exp6(np.mean([log6(invert(ref) @ T) for T in Ts], axis=0))
+    return ref
+
+
+def classic_fit(kin: KinematicModel, obs, camera_T_base0, joint_values_used, records_used,
+                intr: Intrinsics, opts: FitOptions, exclude_images=()):
+    """The paper's "classic D-H" model: nominal kinematics, best camera_T_base and tool_T_board."""
+    pm = ParameterMap(kin.joint_names)
+    T_tool = kin.forward(joint_values_used)
+    B0 = _mount_mean([invert(camera_T_base0 @ T) @ r.camera_T_board
+                      for T, r in zip(T_tool, records_used, strict=True)])
+    model = CornerModel(kin, pm, camera_T_base0, B0, intr)
+    cand = np.r_[np.arange(pm.block("camera_T_base").start, pm.block("camera_T_base").start + 6),
+                 np.arange(pm.block("tool_T_board").start, pm.block("tool_T_board").start + 6)]
+    res = fine_fit(model, obs, pm.zeros(), opts, candidates=cand, exclude_images=exclude_images,
+                   reject=False)
+    return model, res
+
+
+@dataclass
+class FitOutcome:
+    capture: Capture
+    kin: KinematicModel
+    det: Detections
+    obs: CornerObservations
+    corner_ids: np.ndarray
+    used_images: np.ndarray
+    rough: RoughModel
+    classic_model: CornerModel
+    classic: FineResult
+    model: CornerModel
+    fine: FineResult
+    seconds: Stage
+    x_rough: np.ndarray
+
+
+def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_factory=None,
+            detections: Detections | None = None) -> FitOutcome:
+    """All stages; nothing is written."""
+    t0 = time.perf_counter()
+    secs = Stage()
+    capture = read_capture(captures)
+    kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
+    if capture.mount != "eye-to-hand":
+        raise InputError(f"{capture.yaml_path}: mount '{capture.mount}' is not supported yet "
+                         "(only eye-to-hand)", culprit=str(capture.yaml_path))
+    Q = capture.joint_values(kin)
+    det = detections or detect_capture(capture, progress_factory=progress_factory,
+                                       robot_images_join=opts.intrinsics_robot_images)
+    secs.detect = time.perf_counter() - t0
+    found = np.array([r.found for r in det.images])
+    n_found = int(found.sum())
+    if n_found == 0:
+        raise InputError(f"{capture.root}: the board was found in none of the "
+                         f"{len(det.images)} robot images; check the board description in "
+                         f"{capture.yaml_path} against the printed board",
+                         culprit=str(capture.root))
+    if n_found < MIN_IMAGES:
+        raise InputError(f"{capture.root}: the board was found in {n_found} robot images; at "
+                         f"least {MIN_IMAGES} are needed (the paper's protocol takes 10 per "
+                         "joint)", culprit=str(capture.root))
+    intr = Intrinsics(det.K, det.dist, det.image_size)
+    # rough identification
+    t1 = time.perf_counter()
+    sweeps = find_sweeps(Q)
+    records = [r if r.found else None for r in det.images]
+    axes, problems = measure_axes(kin, sweeps, Q, records, det.board)
+    if sum(a is not None for a in axes) < 2:
+        raise InputError(f"{capture.csv_path}: rough identification needs single-joint sweeps "
+                         f"(each joint alone through >= 3 angles, the others at home) for at "
+                         f"least two joints; found: " + ("; ".join(problems) or "none"),
+                         culprit=str(capture.csv_path))
+    rough = rough_model(kin, sweeps, axes, Q, records, problems=tuple(problems))
+    secs.rough = time.perf_counter() - t1
+    # observations of every image with a board
+    obs, ids, used = observations(det, Q, found)
+    # fine stage from the rough model; parameters it cannot identify go back to nominal
+    t2 = time.perf_counter()
+    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics)
+    model = CornerModel(kin, pm, rough.camera_T_base, rough.tool_T_board, intr)
+    x_rough = pm.with_joint_corrections(pm.zeros(), rough.corrections)
+    _, J0 = model.evaluate(x_rough, obs)
+    fixed = analyse(J0, pm, None, opts.rank_tol).fixed
+    x0 = x_rough.copy()
+    x0[fixed] = 0.0
+    fine = fine_fit(model, obs, x0, opts, corner_ids=ids)
+    secs.fine = time.perf_counter() - t2
+    # classic model (the "before"): nominal kinematics, best camera and board placement, on the
+    # same images (those with a wrong joint reading left out)
+    classic_model, classic = classic_fit(kin, obs, rough.camera_T_base, Q[used],
+                                         [det.images[i] for i in used], intr, opts,
+                                         exclude_images=list(fine.rejected_images))
+    secs.total = time.perf_counter() - t0
+    return FitOutcome(capture, kin, det, obs, ids, used, rough, classic_model, classic, model,
+                      fine, secs, x_rough)
+
+
+# ------------------------------------------------------------------------------ outputs
+def _pose_components(T: np.ndarray) -> np.ndarray:
+    """(x, y, z [m], rotation vector [rad]) of a transform."""
+    return np.concatenate([T[:3, 3], log6(T)[3:]])
+
+
+def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
+    pm = fo.model.parameters
+    kin = fo.kin
+    x = fo.fine.x
+    cal_kin, C, B, intr_vec = fo.model.state(x)
+    _, Cc, Bc, _ = fo.classic_model.state(fo.classic.x)
+    # residuals before (classic) / rough / after, on all images with a board
+    r_before = fo.classic_model.residuals(fo.classic.x, fo.obs)
+    r_rough = fo.model.residuals(fo.x_rough, fo.obs)
+    r_after = fo.model.residuals(x, fo.obs)
+    d_before = np.linalg.norm(r_before.reshape(-1, 2), axis=1)
+    d_after = np.linalg.norm(r_after.reshape(-1, 2), axis=1)
+    d_rough = np.linalg.norm(r_rough.reshape(-1, 2), axis=1)
+    inl = fo.fine.inliers
+    rms_b = per_image_rms(r_before, fo.obs)
+    rms_a = per_image_rms(r_after, fo.obs)
+    std = np.full(pm.size, np.nan)
+    std[fo.fine.free] = np.sqrt(np.maximum(np.diag(fo.fine.covariance), 0.0))
+    free_set = set(fo.fine.free.tolist())
+    params = []
+    for i, name in enumerate(pm.names):
+        block, label = pm.describe(i)
+        rough_v = float(fo.x_rough[i])
+        est = float(x[i])
+        if block.kind == "joint":
+            nominal, delta = 0.0, est
+        else:
+            nominal, delta = None, est - rough_v
+        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
+                       "kind": block.kind, "component": label, "nominal": nominal,
+                       "rough": rough_v, "estimate": est, "delta": delta,
+                       "std": None if not np.isfinite(std[i]) else float(std[i]),
+                       "identifiable": i in free_set,
+                       "why_fixed": fo.fine.identifiability.explanations.get(name)})
+    cov = fo.fine.covariance
+    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = cov / np.outer(sd, sd)
+    images = []
+    obs_of = {int(ci): k for k, ci in enumerate(fo.used_images)}
+    for i, r in enumerate(fo.det.images):
+        entry = {"image": r.image, "used": False, "reason": r.reason,
+                 "rms_px_before": None, "rms_px_after": None}
+        if i in obs_of:
+            k = obs_of[i]
+            entry.update(rms_px_before=float(rms_b[k]), rms_px_after=float(rms_a[k]),
+                         used=k not in fo.fine.rejected_images, reason="")
+            if k in fo.fine.rejected_images:
+                entry["reason"] = (f"rejected: RMS {fo.fine.rejected_images[k]:.2f} px, far above "
+                                   "the other images (a wrong joint reading or detection)")
+        images.append(entry)
+    rejected_corners = [{"image": fo.det.images[int(fo.used_images[k])].image, "corner": c,
+                         "residual_px": d} for k, c, d in fo.fine.rejected_corners]
+    nom_tab = dh_table(kin)
+    view = dh_offsets(kin, cal_kin)
+    rough_view = dh_offsets(kin, kin.with_corrections(fo.rough.corrections))
+    acc = predicted_accuracy(fo)
+    return {
+        "pincal_version": __version__,
+        "robot": str(urdf), "captures": str(fo.capture.root),
+        "tool_frame": kin.tool_frame, "mount": fo.capture.mount,
+        "camera_T_base": C.tolist(), "tool_T_board": B.tolist(),
+        "classic": {"camera_T_base": Cc.tolist(), "tool_T_board": Bc.tolist()},
+        "intrinsics": {"K": Intrinsics.from_vector(intr_vec, fo.det.image_size).K.tolist(),
+                       "dist": intr_vec[4:9].tolist(), "image_size": list(fo.det.image_size),
+                       "rms_px": None if not np.isfinite(fo.det.intrinsics_rms_px)
+                       else fo.det.intrinsics_rms_px, "std": fo.det.intrinsics_std,
+                       "source": fo.det.intrinsics_source + (" (refined in the fit)"
+                                                             if opts.refine_intrinsics else "")},
+        "parameters": params,
+        "parameter_correlations": {"names": [pm.names[i] for i in fo.fine.free],
+                                   "matrix": np.round(corr, 6).tolist()},
+        "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fo.fine.free)),
+                            "fixed": fo.fine.identifiability.explanations,
+                            "condition_number": fo.fine.identifiability.condition_free},
+        "residuals_px": {"rms_before": float(np.sqrt(np.mean(d_before ** 2))),
+                         "mean_before": float(d_before.mean()),
+                         "rms_rough": float(np.sqrt(np.mean(d_rough ** 2))),
+                         "mean_rough": float(d_rough.mean()),
+                         "rms_after": float(np.sqrt(np.mean(d_after[inl] ** 2))),
+                         "mean_after": float(d_after[inl].mean()),
+                         "rms_after_all": float(np.sqrt(np.mean(d_after ** 2))),
+                         "sigma_px": fo.fine.sigma_px},
+        "images": images,
+        "rejected_corners": rejected_corners,
+        "seconds": asdict(fo.seconds),
+        "dh": {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
+                             "axes are parallel; SI units",
+               "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
+               "calibrated": view["corrected"].rows(),
+               "delta": [{"row": lab, "theta": float(view["theta"][k]), "d": float(view["d"][k]),
+                          "a": float(view["a"][k]), "alpha": float(view["alpha"][k]),
+                          "beta": None if np.isnan(view["beta"][k]) else float(view["beta"][k])}
+                         for k, lab in enumerate(nom_tab.labels)]},
+        "rough": {"axes": [None if a is None else {
+            "joint": a.joint, "point": a.point.tolist(), "direction": a.direction.tolist(),
+            "point_std_m": a.point_std, "direction_std_rad": a.direction_std,
+            "images": len(a.images), "m_p_m": a.m_p, "m_c_m": a.m_c,
+            "radius_m": float(np.median([c.radius for c in a.circles]))}
+            for a in fo.rough.axes], "problems": list(fo.rough.problems),
+            "home": fo.rough.sweeps.home.tolist()},
+        "convergence": {"history": fo.fine.history, "solves": fo.fine.solves},
+        "predicted_accuracy": acc,
+        "options": asdict(opts),
+    }
+
+
+def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
+    """Predicted std of the tool frame's position [m] over random configurations (the covariance
+    of the identified joint parameters pushed through the tool's position Jacobian)."""
+    pm = fo.model.parameters
+    kin, *_ = fo.model.state(fo.fine.x)
+    rng = np.random.default_rng(seed)
+    lo, hi = kin.limits()
+    Q = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi), (n, kin.n))
+    T, J = kin.forward_and_jacobian(Q)
+    free = fo.fine.free
+    jf = np.isin(free, np.arange(pm.joint_slice.start, pm.joint_slice.stop))
+    cols = free[jf]
+    cov = fo.fine.covariance[np.ix_(jf, jf)]
+    sig = []
+    for k in range(n):
+        p = T[k, :3, 3]
+        Jp = J[k, :3] - np.cross(p, J[k, 3:].T).T  # point velocity at the tool origin
+        Jc = Jp[:, cols]
+        sig.append(np.sqrt(max(np.trace(Jc @ cov @ Jc.T), 0.0)))
+    sig = np.array(sig)
+    return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
+                                    "median": float(np.median(sig))},
+            "configurations": n, "seed": seed,
+            "note": "3D std of the tool frame origin in the root frame, from the covariance of "
+                    "the identified joint parameters"}
+
+
+def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    pm = fo.model.parameters
+    write_corrected_urdf(urdf, out / "calibrated.urdf", pm.joint_corrections_by_name(fo.fine.x))
+    fo.det.write(out / "detections.json")
+    report = build_report(fo, opts, urdf)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default))
+    return report
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(type(o))
+
+
+def fit(urdf: str | Path, captures: str | Path, out: str | Path, opts: FitOptions | None = None,
+        progress_factory=None) -> dict:
+    """Calibrate: write OUT/calibrated.urdf, OUT/report.json, OUT/detections.json."""
+    opts = opts or FitOptions()
+    urdf, captures, out = Path(urdf), Path(captures), Path(out)
+    out_folder_check(out, [captures, urdf])
+    fo = run_fit(urdf, captures, opts, progress_factory)
+    return write_outputs(fo, opts, urdf, out)

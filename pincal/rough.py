@@ -1,0 +1,353 @@
+"""Rough identification by axis measurement (the paper's section 2.2).
+
+1. **Sweeps from joints.csv alone** (:func:`find_sweeps`): the home pose is, joint by joint, the
+   reading most images share; an image where exactly one joint is off home belongs to that
+   joint's sweep. Images where several joints moved are left to the fine stage.
+2. **Board points in the camera frame** from each image's solvePnP pose.
+3. **Space circles** (:func:`fit_circle`, paper Fig. 2 and Eqs. 7-10): the plane by SVD, then the
+   circle in that plane, algebraic (Kasa) then geometric least squares, with the indices
+   d_cp (Eq. 8), m_p (Eq. 9) and m_c (Eq. 10).
+4. **One axis per joint** (:func:`measure_axis`): every board corner traces its own circle about
+   the same axis. The axis direction is the mean of the corners' circle normals (each oriented so
+   that the joint turns right-handedly about it, i.e. the URDF axis direction), weighted by the
+   arc's radius squared; the axis passes through the mean of the circle centres projected on the
+   plane normal to it. Their scatter over the corners gives the uncertainty.
+5. **The rough model** (:func:`rough_model`): joint placement corrections and camera_T_base that
+   put the model's joint axes at home onto the measured lines (a small least squares, weighted by
+   the axes' uncertainties, with a weak prior on the corrections for what axes cannot see: slides
+   along and turns about an axis). The paper takes the intersection of axes 1 and 2 as the base
+   origin and the axis directions for its rotation; this does the same for any chain. The board
+   mount tool_T_board is then the mean over the sweep images of
+   (camera_T_base . root_T_tool(q))^-1 . camera_T_board.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .model import KinematicModel, exp6, invert, log6
+
+# ------------------------------------------------------------------------------ circles
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """A circle in space (paper Eq. 7) and its fit indices (Eqs. 8-10), in the points' units."""
+
+    center: np.ndarray
+    """Centre (3,)."""
+    normal: np.ndarray
+    """Unit normal of the circle's plane (3,), right-handed for the points' order."""
+    radius: float
+    d_cp: float
+    """Distance of the centre from the fitted plane (Eq. 8): 0 up to rounding here, since the
+    circle is fitted in the plane."""
+    m_p: float
+    """Flatness: RMS distance of the points from the plane (Eq. 9)."""
+    m_c: float
+    """Roundness: RMS of |p - centre| - radius (Eq. 10)."""
+
+    @property
+    def plane(self) -> np.ndarray:
+        """(A, B, C, D) with A x + B y + C z + D = 0 and (A, B, C) the unit normal."""
+        return np.concatenate([self.normal, [-float(self.normal @ self.center)]])
+
+
+def fit_circle(points: np.ndarray) -> CircleFit:
+    """Fit a space circle to points (N, 3), N >= 3, not all on one line.
+
+    The normal is oriented so that the points, in the order given, turn right-handedly about it
+    (so for points ordered by increasing joint angle it is the joint's axis direction).
+    """
+    P = np.asarray(points, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3:
+        raise ValueError("fit_circle needs an (N, 3) array with N >= 3")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("fit_circle: points must be finite")
+    centroid = P.mean(axis=0)
+    _, sv, Vt = np.linalg.svd(P - centroid)
+    if sv[1] <= 1e-12 * max(sv[0], 1e-300):
+        raise ValueError("fit_circle: the points lie on a line")
+    e1, e2, normal = Vt[0], Vt[1], Vt[2]
+    xy = np.column_stack([(P - centroid) @ e1, (P - centroid) @ e2])
+    # algebraic (Kasa): x^2 + y^2 + D x + E y + F = 0
+    A = np.column_stack([xy, np.ones(len(xy))])
+    b = -(xy ** 2).sum(axis=1)
+    D, E, F = np.linalg.lstsq(A, b, rcond=None)[0]
+    c0 = np.array([-D / 2.0, -E / 2.0])
+    r0 = float(np.sqrt(max(c0 @ c0 - F, 1e-300)))
+
+    def resid(z):
+        return np.hypot(xy[:, 0] - z[0], xy[:, 1] - z[1]) - z[2]
+
+    def jac(z):
+        d = np.maximum(np.hypot(xy[:, 0] - z[0], xy[:, 1] - z[1]), 1e-300)
+        return np.column_stack([(z[0] - xy[:, 0]) / d, (z[1] - xy[:, 1]) / d, -np.ones(len(d))])
+
+    sol = least_squares(resid, np.array([c0[0], c0[1], r0]), jac=jac, method="lm",
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    cx, cy, r = sol.x
+    center = centroid + cx * e1 + cy * e2
+    # orientation: the order of the points turns right-handedly about the normal
+    rel = P - center
+    turn = np.sum(np.cross(rel[:-1], rel[1:]), axis=0)
+    if turn @ normal < 0:
+        normal = -normal
+    dist_plane = (P - center) @ normal
+    return CircleFit(center, normal, float(abs(r)), float(abs((center - centroid) @ normal)),
+                     float(np.sqrt(np.mean(dist_plane ** 2))),
+                     float(np.sqrt(np.mean((np.linalg.norm(rel, axis=1) - abs(r)) ** 2))))
+
+
+# ------------------------------------------------------------------------------ sweeps
+@dataclass(frozen=True)
+class Sweeps:
+    """Images grouped by the one joint they move."""
+
+    home: np.ndarray
+    """Home joint values (n,) [rad]."""
+    groups: dict
+    """{chain joint index: image indices ordered by that joint's value}."""
+    at_home: tuple
+    """Images with every joint at home."""
+    others: tuple
+    """Images where several joints moved (left to the fine stage)."""
+
+
+def find_sweeps(joint_values: np.ndarray, tol: float = 1e-4) -> Sweeps:
+    """Group images (rows of joint values (N, n) [rad]) into single-joint sweeps.
+
+    ``tol`` [rad] is how far a reading may be from home and still count as home (encoder noise).
+    """
+    Q = np.asarray(joint_values, float)
+    N, n = Q.shape
+    home = np.empty(n)
+    for j in range(n):
+        vals = Q[:, j]
+        counts = [(np.count_nonzero(np.abs(vals - v) <= tol), -k) for k, v in enumerate(vals)]
+        best = max(range(N), key=lambda k: counts[k])
+        home[j] = np.median(vals[np.abs(vals - vals[best]) <= tol])
+    off = np.abs(Q - home) > tol
+    groups: dict = {}
+    at_home, others = [], []
+    for i in range(N):
+        moved = np.flatnonzero(off[i])
+        if len(moved) == 0:
+            at_home.append(i)
+        elif len(moved) == 1:
+            groups.setdefault(int(moved[0]), []).append(i)
+        else:
+            others.append(i)
+    groups = {j: sorted(v, key=lambda i: Q[i, j]) for j, v in sorted(groups.items())}
+    return Sweeps(home, groups, tuple(at_home), tuple(others))
+
+
+# ------------------------------------------------------------------------------ axes
+@dataclass(frozen=True)
+class AxisEstimate:
+    """One joint's axis line measured in the camera frame [m]."""
+
+    joint: str
+    point: np.ndarray
+    """A point of the axis (3,) [m]: the mean of the circle centres, projected."""
+    direction: np.ndarray
+    """Unit direction (3,): the joint turns right-handedly about it."""
+    point_std: float
+    """Std of the line's position normal to it [m]."""
+    direction_std: float
+    """Std of the direction [rad]."""
+    images: tuple
+    """Image indices of the sweep."""
+    angle_span: float
+    """Range of the joint's values over the sweep [rad]."""
+    circles: tuple = field(default=(), repr=False)
+    """Every corner's CircleFit."""
+
+    @property
+    def m_p(self) -> float:
+        """Median flatness over the corners' circles [m]."""
+        return float(np.median([c.m_p for c in self.circles]))
+
+    @property
+    def m_c(self) -> float:
+        """Median roundness over the corners' circles [m]."""
+        return float(np.median([c.m_c for c in self.circles]))
+
+
+def measure_axis(joint: str, tracks: dict, images: list[int], angle_span: float,
+                 min_images: int = 3) -> AxisEstimate | None:
+    """An axis from corner tracks {corner id: (points (N_k, 3) in sweep order)}."""
+    fits, weights = [], []
+    for pts in tracks.values():
+        if len(pts) < min_images:
+            continue
+        try:
+            c = fit_circle(pts)
+        except ValueError:
+            continue
+        fits.append(c)
+        weights.append(c.radius ** 2 * len(pts))
+    if len(fits) < 1:
+        return None
+    w = np.array(weights) / np.sum(weights)
+    normals = np.array([c.normal for c in fits])
+    u = (w[:, None] * normals).sum(axis=0)
+    u /= np.linalg.norm(u)
+    centres = np.array([c.center for c in fits])
+    proj = centres - np.outer(centres @ u, u)
+    p_perp = (w[:, None] * proj).sum(axis=0)
+    along = float(np.mean(centres @ u))
+    point = p_perp + along * u
+    k = len(fits)
+    dir_scatter = np.sqrt(np.sum(w * np.sum((normals - u) ** 2, axis=1)))
+    pos_scatter = np.sqrt(np.sum(w * np.sum((proj - p_perp) ** 2, axis=1)))
+    # corners of one board share its pose errors, so the scatter is not divided by sqrt(k)
+    floor_dir, floor_pos = 1e-5, 1e-5
+    return AxisEstimate(joint, point, u, max(pos_scatter / np.sqrt(min(k, 4)), floor_pos),
+                        max(dir_scatter / np.sqrt(min(k, 4)), floor_dir), tuple(images),
+                        float(angle_span), tuple(fits))
+
+
+def corner_tracks(records, image_indices, board) -> dict:
+    """{corner id: (N_k, 3) camera-frame positions [m]} over the given images, in order."""
+    tracks: dict = {}
+    for i in image_indices:
+        r = records[i]
+        pts = board.object_points(r.ids) @ r.camera_T_board[:3, :3].T + r.camera_T_board[:3, 3]
+        for cid, p in zip(r.ids, pts, strict=True):
+            tracks.setdefault(int(cid), []).append(p)
+    return {k: np.array(v) for k, v in tracks.items()}
+
+
+def measure_axes(kin: KinematicModel, sweeps: Sweeps, joint_values: np.ndarray, records, board,
+                 min_images: int = 3):
+    """(list of AxisEstimate or None per chain joint, list of problems in words)."""
+    axes, problems = [], []
+    for j, name in enumerate(kin.joint_names):
+        imgs = [i for i in sweeps.groups.get(j, []) if records[i] is not None]
+        if kin.chain[j].kind == "prismatic":
+            axes.append(None)
+            problems.append(f"joint '{name}' is prismatic: its sweep is a line, no axis circle")
+            continue
+        if len(imgs) < min_images:
+            axes.append(None)
+            problems.append(f"joint '{name}': {len(imgs)} sweep image(s) with a board found; at "
+                            f"least {min_images} are needed to measure its axis (it keeps its "
+                            "nominal axis in the rough model)")
+            continue
+        span = float(np.ptp(joint_values[imgs, j]))
+        ax = measure_axis(name, corner_tracks(records, imgs, board), imgs, span, min_images)
+        if ax is None:
+            problems.append(f"joint '{name}': no corner was seen in {min_images} sweep images")
+        axes.append(ax)
+    return axes, problems
+
+
+# ------------------------------------------------------------------------------ rough model
+@dataclass(frozen=True)
+class RoughModel:
+    corrections: np.ndarray
+    """Joint placement corrections (n, 6) [m, rad]."""
+    camera_T_base: np.ndarray
+    tool_T_board: np.ndarray
+    axes: tuple
+    """AxisEstimate or None per chain joint."""
+    sweeps: Sweeps
+    problems: tuple
+    axis_residuals: dict
+    """Per measured joint: angle [rad] and distance [m] between the rough model's axis and the
+    measured line."""
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation R minimising sum |R a_i - b_i|^2."""
+    H = a.T @ b
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+
+
+def _mean_transform(Ts: list[np.ndarray]) -> np.ndarray:
+    ref = Ts[0]
+    for _ in range(3):
+        xi = np.mean([log6(invert(ref) @ T) for T in Ts], axis=0)
+        ref = ref @ exp6(xi)
+    return ref
+
+
+def _model_axes(kin: KinematicModel, home: np.ndarray):
+    pts, dirs = kin.joint_axes(home)
+    return pts, dirs
+
+
+def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
+                records, prior_m: float = 0.01, prior_rad: float = np.radians(3.0),
+                problems: tuple = ()) -> RoughModel:
+    """Joint corrections, camera_T_base and tool_T_board from the measured axes."""
+    meas = [(j, a) for j, a in enumerate(axes) if a is not None]
+    if len(meas) < 2:
+        raise ValueError("at least two joint axes are needed for a rough model")
+    home = sweeps.home
+    p_nom, u_nom = _model_axes(kin, home)
+    idx = [j for j, _ in meas]
+    # initial camera_T_base: directions by Kabsch, then the translation putting lines together
+    R0 = _kabsch(u_nom[idx], np.array([a.direction for _, a in meas]))
+    A, b = [], []
+    for j, a in meas:
+        Pp = np.eye(3) - np.outer(a.direction, a.direction)
+        A.append(Pp)
+        b.append(Pp @ (a.point - R0 @ p_nom[j]))
+    t0 = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
+    C0 = np.eye(4)
+    C0[:3, :3], C0[:3, 3] = R0, t0
+    n = kin.n
+    prior = np.tile(np.r_[np.full(3, 1.0 / prior_m), np.full(3, 1.0 / prior_rad)], n)
+
+    def residuals(z):
+        x = z[:6 * n].reshape(n, 6)
+        C = C0 @ exp6(z[6 * n:])
+        p, u = _model_axes(kin.with_corrections(x), home)
+        out = []
+        for j, a in meas:
+            uc = C[:3, :3] @ u[j]
+            pc = C[:3, :3] @ p[j] + C[:3, 3]
+            w = a.point - pc  # the measured point's offset from the model's axis line
+            out.append((uc - a.direction) / a.direction_std)
+            out.append((w - (w @ uc) * uc) / a.point_std)
+        out.append(prior * z[:6 * n])
+        return np.concatenate(out)
+
+    sol = least_squares(residuals, np.zeros(6 * n + 6), method="trf", x_scale="jac",
+                        xtol=1e-12, ftol=1e-12, max_nfev=200)
+    x = sol.x[:6 * n].reshape(n, 6)
+    C = C0 @ exp6(sol.x[6 * n:])
+    rough = kin.with_corrections(x)
+    p, u = _model_axes(rough, home)
+    axis_res = {}
+    for j, a in meas:
+        uc = C[:3, :3] @ u[j]
+        pc = C[:3, :3] @ p[j] + C[:3, 3]
+        w = a.point - pc
+        axis_res[kin.joint_names[j]] = {
+            "angle_rad": float(np.arccos(np.clip(uc @ a.direction, -1, 1))),
+            "distance_m": float(np.linalg.norm(w - (w @ uc) * uc))}
+    # the board mount from every sweep image's board pose
+    used = [i for j in idx for i in sweeps.groups[j] if records[i] is not None]
+    used += [i for i in sweeps.at_home if records[i] is not None]
+    T_tool = rough.forward(joint_values[used])
+    mounts = [invert(C @ T_tool[k]) @ records[i].camera_T_board for k, i in enumerate(used)]
+    return RoughModel(x, C, _mean_transform(mounts), tuple(axes), sweeps, tuple(problems),
+                      axis_res)
+
+
+def line_errors(point_a, dir_a, point_b, dir_b) -> tuple[float, float]:
+    """Angle [rad] between two lines and the distance [m] of b's point from line a, measured
+    normal to a (for comparing a rough axis with the true one)."""
+    ua = dir_a / np.linalg.norm(dir_a)
+    ub = dir_b / np.linalg.norm(dir_b)
+    ang = float(np.arccos(np.clip(abs(ua @ ub), -1.0, 1.0)))
+    w = point_b - point_a
+    return ang, float(np.linalg.norm(w - (w @ ua) * ua))
