@@ -153,28 +153,133 @@ def add_simulation_flags(sp, default_heldout: int = 20):
                     help="sensor noise std [grey levels] (default 2)")
 
 
+# ------------------------------------------------------------------------------------- fit
+def fit_options(args):
+    from .fine import FitOptions
+
+    return FitOptions(params=args.params, refine_intrinsics=args.refine_intrinsics,
+                      robust=not args.no_robust,
+                      intrinsics_robot_images=args.intrinsics_from == "all")
+
+
+def _summary(rep: dict, out: Path) -> str:
+    r = rep["residuals_px"]
+    imgs = rep["images"]
+    used = sum(i["used"] for i in imgs)
+    rejected = [i for i in imgs if i["reason"].startswith("rejected")]
+    no_board = [i for i in imgs if not i["used"] and not i["reason"].startswith("rejected")]
+    s = rep["seconds"]
+    lines = [
+        _table(["model", "mean [px]", "rms [px]"],
+               [["classic (nominal, best camera and board)", r["mean_before"], r["rms_before"]],
+                ["rough (axis measurement)", r["mean_rough"], r["rms_rough"]],
+                ["calibrated", r["mean_after"], r["rms_after"]]], "{:.3f}"),
+        "",
+        f"images: {used} used, {len(rejected)} rejected, {len(no_board)} without a board",
+    ]
+    for i in rejected:
+        lines.append(f"  rejected {i['image']}: {i['reason']}")
+    for i in no_board:
+        lines.append(f"  left out {i['image']}: {i['reason']}")
+    if rep["rejected_corners"]:
+        lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
+    ident = rep["identifiability"]
+    lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
+                 f"(report.json lists why each other one is fixed)")
+    acc = rep["predicted_accuracy"]["tool_position_std_m"]
+    lines.append(f"predicted tool position std within the captured range: mean "
+                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
+    lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
+                 f"{s['fine']:.2f} s, total {s['total']:.1f} s")
+    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
+                 f"{out / 'detections.json'}")
+    return "\n".join(lines)
+
+
+def cmd_fit(args) -> int:
+    from .pipeline import fit
+
+    if args.params != "full":
+        raise InputError("--params paper (the paper's 36 D-H parameters) is not built yet; "
+                         "use --params full", culprit="--params")
+    out = Path(args.out)
+    rep = fit(args.urdf, args.captures, out, fit_options(args), progress_factory())
+    print(_summary(rep, out))
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    import json
+
+    from .pipeline import evaluate
+
+    ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory())
+    rows = [[i["image"], "-" if i["mean_px_before"] is None else i["mean_px_before"],
+             "-" if i["mean_px_after"] is None else i["mean_px_after"]] for i in ev["images"]]
+    if args.verbose:
+        print(_table(["image", "classic [px]", "calibrated [px]"], rows, "{:.3f}"))
+    print(f"{ev['captures']}: board found in {ev['n_found']} of {ev['n_images']} images")
+    print(_table(["model", "mean [px]", "rms [px]"],
+                 [["classic", ev["mean_px_before"] or float("nan"),
+                   ev["rms_px_before"] or float("nan")],
+                  ["calibrated", ev["mean_px_after"], ev["rms_px_after"]]], "{:.3f}"))
+    if args.output:
+        Path(args.output).write_text(json.dumps(ev, indent=1))
+        print(f"wrote {args.output}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
-    from .dh import dh_table
-    from .model import KinematicModel
+    import tempfile
+
+    from .fine import FitOptions
+    from .pipeline import evaluate, fit
     from .robots import robot
+    from .simulate import SimulationOptions, simulate
 
     spec = robot("offset7")
-    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
-    print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf})")
-    print(_table(["row", "theta", "d", "a", "alpha"], _dh_rows(dh_table(kin)), "{:.3f}"))
-    from .benchmarking import time_corner_jacobian
-
-    t, shape = time_corner_jacobian(kin, n_images=70, repeats=5)
-    print(f"\nanalytic Jacobian of {shape[0]} corner coordinates x {shape[1]} parameters: "
-          f"{t * 1e3:.1f} ms")
-    print("\nNot built yet: simulate, fit and evaluate (issues 3-6). This demo will simulate the "
-          "paper's protocol, fit and print the before/after table once they are.")
+    tmp = None
+    if args.out is None:
+        tmp = tempfile.TemporaryDirectory(prefix="pincal-demo-")
+        out = Path(tmp.name)
+    else:
+        out = Path(args.out)
+    try:
+        print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf.name})")
+        print("1. simulate: each joint alone through 10 angles in +-45 deg, 12 intrinsics "
+              "images, 20 held-out poses (seed 1)")
+        s = simulate(spec.urdf, out / "sim", SimulationOptions(seed=1, tool_frame="flange"),
+                     progress_factory())
+        print(f"   {s['captures']} robot images, {s['skipped']} sweep poses skipped (board out "
+              f"of view or turned away), {s['heldout']} held-out images")
+        print("2. fit: detection, rough identification (axes), fine identification")
+        rep = fit(spec.urdf, out / "sim" / "captures", out / "fit", FitOptions(),
+                  progress_factory())
+        print(_summary(rep, out / "fit"))
+        print("3. evaluate on the held-out poses (paper section 5):")
+        ev = evaluate(spec.urdf, out / "sim" / "heldout", out / "fit" / "report.json")
+        cut = 100.0 * (1.0 - ev["mean_px_after"] / ev["mean_px_before"])
+        print(_table(["held-out images", "mean [px]", "rms [px]"],
+                     [["classic D-H (nominal)", ev["mean_px_before"], ev["rms_px_before"]],
+                      ["calibrated", ev["mean_px_after"], ev["rms_px_after"]]], "{:.3f}"))
+        print(f"   error cut by {cut:.1f}% (the paper: 87%, 7.9 -> 0.99 px)")
+        if tmp is None:
+            print(f"files under {out}")
+        else:
+            print("(files were in a temporary folder; pass a folder to keep them: "
+                  "python -m pincal demo OUT/)")
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
     return 0
 
 
 # ------------------------------------------------------------------------------------- main
 EXAMPLES = {
+    "fit": "python -m pincal fit robots/offset7.urdf sim/captures -o out/",
+    "evaluate": "python -m pincal evaluate robots/offset7.urdf sim/heldout "
+                "--calibration out/report.json",
     "simulate": "python -m pincal simulate robots/offset7.urdf sim/ --seed 1 --random 20",
     "info": "python -m pincal info robots/offset7.urdf --tool-frame flange",
     "demo": "python -m pincal demo",
@@ -206,6 +311,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("urdf", help="the nominal robot URDF")
     sp.add_argument("out", help="output folder: captures/, heldout/, truth/")
     add_simulation_flags(sp)
+
+    sp = add("fit", "calibrate: corrected URDF and report from a capture folder", cmd_fit)
+    sp.add_argument("urdf", help="the nominal robot URDF (never written)")
+    sp.add_argument("captures", help="the capture folder (never written)")
+    sp.add_argument("-o", "--out", required=True, help="output folder (created)")
+    sp.add_argument("--params", choices=("full", "paper"), default="full",
+                    help="full: every joint placement, reduced to the identifiable set")
+    sp.add_argument("--refine-intrinsics", action="store_true",
+                    help="refine K and dist jointly with the kinematics")
+    sp.add_argument("--no-robust", action="store_true",
+                    help="plain least squares, no rejection of bad images or corners")
+    sp.add_argument("--intrinsics-from", choices=("all", "intrinsics"), default="all",
+                    help="images for cv2.calibrateCamera when capture.yaml gives no K: "
+                         "intrinsics/ and robot images (default), or intrinsics/ only")
+
+    sp = add("evaluate", "pixel error of a calibration on another capture folder", cmd_evaluate)
+    sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")
+    sp.add_argument("captures", help="a capture folder, e.g. a held-out one")
+    sp.add_argument("--calibration", required=True, help="report.json written by fit")
+    sp.add_argument("-o", "--output", help="write the per-image errors to this JSON file")
+    sp.add_argument("-v", "--verbose", action="store_true", help="per-image table")
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)
     sp.add_argument("out", nargs="?", default=None, help="output folder (default: a temp folder)")

@@ -146,8 +146,11 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
 
 # ------------------------------------------------------------------------------ the stage
 def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
-                   robot_images_join: bool = True) -> Detections:
-    """Corners, intrinsics and board poses of a capture folder."""
+                   robot_images_join: bool = True, intrinsics=None) -> Detections:
+    """Corners, intrinsics and board poses of a capture folder.
+
+    ``intrinsics`` = (K, dist) overrides capture.yaml and the intrinsics images (evaluation with
+    a calibration's own camera)."""
     board = capture.board
     robot_paths = [capture.image_path(n) for n in capture.images]
     intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
@@ -177,7 +180,10 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             views_px.append(c.pixels)
     robot_views = [(board.object_points(found[p].ids), found[p].pixels) for p in robot_paths
                    if found[p].found and len(found[p].ids) >= 6]
-    if capture.camera.K is not None:
+    if intrinsics is not None:
+        K, dist = (np.asarray(v, float) for v in intrinsics)
+        rms, std, source = float("nan"), None, "given"
+    elif capture.camera.K is not None:
         K, dist = capture.camera.K, capture.camera.dist
         rms, std, source = float("nan"), None, "capture.yaml"
     else:

@@ -318,6 +318,10 @@ class KinematicModel:
                                 where=self.source)
         return self._model.getFrameId(frame)
 
+    def nominal_placement(self, k: int) -> np.ndarray:
+        """parent_M_j (4, 4) of chain joint k before corrections (fixed joints folded in)."""
+        return self._nominal.jointPlacements[self.chain[k].joint_id].homogeneous
+
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits (n,) of the chain joints."""
         return (np.array([c.lower for c in self.chain]), np.array([c.upper for c in self.chain]))

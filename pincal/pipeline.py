@@ -21,7 +21,6 @@ from .detection import Detections, detect_capture
 from .dh import dh_offsets, dh_table
 from .errors import InputError
 from .fine import FineResult, FitOptions, fine_fit, per_image_rms
-from .identifiability import analyse
 from .model import KinematicModel, exp6, invert, log6
 from .observation import CornerModel, CornerObservations
 from .parameters import ParameterMap
@@ -149,16 +148,20 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     secs.rough = time.perf_counter() - t1
     # observations of every image with a board
     obs, ids, used = observations(det, Q, found)
-    # fine stage from the rough model; parameters it cannot identify go back to nominal
+    # fine stage from the rough model. The first joint's placement is exactly a change of
+    # camera_T_base (camera_T_base . M1 exp(x1) = [camera_T_base . M1 exp(x1) M1^-1] . M1), so
+    # it is moved there and the root frame stays the nominal one; the other parameters the
+    # images cannot identify keep their rough values (a local dependency such as those of
+    # parallel axes is not a global one, so zeroing them could leave the fit far from home).
     t2 = time.perf_counter()
     pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics)
-    model = CornerModel(kin, pm, rough.camera_T_base, rough.tool_T_board, intr)
-    x_rough = pm.with_joint_corrections(pm.zeros(), rough.corrections)
-    _, J0 = model.evaluate(x_rough, obs)
-    fixed = analyse(J0, pm, None, opts.rank_tol).fixed
-    x0 = x_rough.copy()
-    x0[fixed] = 0.0
-    fine = fine_fit(model, obs, x0, opts, corner_ids=ids)
+    corr = rough.corrections.copy()
+    M1 = kin.nominal_placement(0)
+    camera_ref = rough.camera_T_base @ M1 @ exp6(corr[0]) @ invert(M1)
+    corr[0] = 0.0
+    model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
+    x_rough = pm.with_joint_corrections(pm.zeros(), corr)
+    fine = fine_fit(model, obs, x_rough, opts, corner_ids=ids)
     secs.fine = time.perf_counter() - t2
     # classic model (the "before"): nominal kinematics, best camera and board placement, on the
     # same images (those with a wrong joint reading left out)
@@ -230,7 +233,7 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
                          "residual_px": d} for k, c, d in fo.fine.rejected_corners]
     nom_tab = dh_table(kin)
     view = dh_offsets(kin, cal_kin)
-    rough_view = dh_offsets(kin, kin.with_corrections(fo.rough.corrections))
+    rough_view = dh_offsets(kin, kin.with_corrections(pm.joint_corrections(fo.x_rough)))
     acc = predicted_accuracy(fo)
     return {
         "pincal_version": __version__,
@@ -283,13 +286,15 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
 
 
 def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
-    """Predicted std of the tool frame's position [m] over random configurations (the covariance
-    of the identified joint parameters pushed through the tool's position Jacobian)."""
+    """Predicted std of the tool frame's position [m] over random configurations within the range
+    of the captured joint values (the covariance of the identified joint parameters pushed through
+    the tool's position Jacobian). Outside that range the data say nothing, and with parallel
+    axes some combinations are weakly seen: the prediction there would be large and honest."""
     pm = fo.model.parameters
     kin, *_ = fo.model.state(fo.fine.x)
     rng = np.random.default_rng(seed)
-    lo, hi = kin.limits()
-    Q = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi), (n, kin.n))
+    lo, hi = fo.obs.joint_values.min(axis=0), fo.obs.joint_values.max(axis=0)
+    Q = rng.uniform(lo, hi, (n, kin.n))
     T, J = kin.forward_and_jacobian(Q)
     free = fo.fine.free
     jf = np.isin(free, np.arange(pm.joint_slice.start, pm.joint_slice.stop))
@@ -305,8 +310,10 @@ def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
     return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
                                     "median": float(np.median(sig))},
             "configurations": n, "seed": seed,
+            "joint_range": {"lower": lo.tolist(), "upper": hi.tolist()},
             "note": "3D std of the tool frame origin in the root frame, from the covariance of "
-                    "the identified joint parameters"}
+                    "the identified joint parameters, over configurations within the range of "
+                    "the captured joint values"}
 
 
 def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path) -> dict:
@@ -335,3 +342,68 @@ def fit(urdf: str | Path, captures: str | Path, out: str | Path, opts: FitOption
     out_folder_check(out, [captures, urdf])
     fo = run_fit(urdf, captures, opts, progress_factory)
     return write_outputs(fo, opts, urdf, out)
+
+
+# ------------------------------------------------------------------------------ evaluate
+def load_report(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such calibration report", culprit=str(path))
+    try:
+        rep = json.loads(path.read_text())
+        for key in ("camera_T_base", "tool_T_board", "intrinsics", "parameters", "tool_frame"):
+            rep[key]
+    except (ValueError, KeyError) as exc:
+        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
+    return rep
+
+
+def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
+             progress_factory=None) -> dict:
+    """Pixel error per image of a calibration (and of its classic model) on another capture."""
+    rep = load_report(report_path)
+    capture = read_capture(captures)
+    kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
+    if capture.tool_frame != rep["tool_frame"]:
+        raise InputError(f"{capture.yaml_path}: tool_frame '{capture.tool_frame}' differs from "
+                         f"the calibration's '{rep['tool_frame']}'", culprit=str(capture.yaml_path))
+    corr = np.zeros((kin.n, 6))
+    names = list(kin.joint_names)
+    for p in rep["parameters"]:
+        if p["kind"] == "joint":
+            if p["joint"] not in names:
+                raise InputError(f"{report_path}: joint '{p['joint']}' is not on the chain of "
+                                 f"{urdf}", culprit=p["joint"])
+            corr[names.index(p["joint"]), ["tx", "ty", "tz", "rx", "ry", "rz"].index(
+                p["component"])] = p["estimate"]
+    cal = kin.with_corrections(corr)
+    ir = rep["intrinsics"]
+    intr = Intrinsics(np.array(ir["K"]), np.array(ir["dist"]), tuple(ir["image_size"]))
+    det = detect_capture(capture, progress_factory=progress_factory,
+                         intrinsics=(intr.K, intr.dist))
+    Q = capture.joint_values(kin)
+    from .evaluation import pixel_errors
+
+    recs = list(det.images)
+    after = pixel_errors(cal, np.array(rep["camera_T_base"]), np.array(rep["tool_T_board"]),
+                         intr, Q, recs, det.board)
+    classic = rep.get("classic")
+    before = (pixel_errors(kin, np.array(classic["camera_T_base"]),
+                           np.array(classic["tool_T_board"]), intr, Q, recs, det.board)
+              if classic else [None] * len(recs))
+    images = []
+    for r, b, a in zip(recs, before, after, strict=True):
+        images.append({"image": r.image, "found": r.found, "reason": r.reason,
+                       "mean_px_before": None if b is None else float(b.mean()),
+                       "mean_px_after": None if a is None else float(a.mean())})
+    allb = np.concatenate([b for b in before if b is not None]) if classic else np.array([])
+    alla = np.concatenate([a for a in after if a is not None]) if any(
+        a is not None for a in after) else np.array([])
+    if alla.size == 0:
+        raise InputError(f"{capture.root}: the board was found in none of its images",
+                         culprit=str(capture.root))
+    return {"captures": str(capture.root), "calibration": str(report_path),
+            "images": images, "n_images": len(recs), "n_found": int(sum(r.found for r in recs)),
+            "mean_px_before": float(allb.mean()) if allb.size else None,
+            "rms_px_before": float(np.sqrt((allb ** 2).mean())) if allb.size else None,
+            "mean_px_after": float(alla.mean()), "rms_px_after": float(np.sqrt((alla ** 2).mean()))}
