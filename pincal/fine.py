@@ -7,14 +7,16 @@ Objective (paper Eqs. 11-12, squared): for the free parameters x_F of the vector
 
 with ``uv_k`` the projection of corner k through camera_T_base, the chain and tool_T_board
 (:mod:`pincal.observation`). ``rho`` is the identity for the final solve and Huber's loss for
-the robust one, ``s`` then 1.4826 x the median absolute residual (MAD), floored at 0.1 px.
+the robust one (Huber's weights with k = 1.345 x ``s``, ``s`` = 1.4826 x the median absolute
+residual (MAD), floored at 0.05 px).
 
 Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``) with the
 analytic Jacobian. Huber's loss is applied by iteratively reweighted least squares (three LM
-solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers. Scaling between metres and radians: ``x_scale='jac'`` (each
-parameter is scaled by its Jacobian column norm, so a step weighs a millimetre and a milliradian
-by what they do to the pixels). Stopping: relative change of the cost below ``ftol``, of x below
-``xtol``, or gradient below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
+solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers.
+Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
+Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
+pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol``, or gradient
+below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
 
 Outliers: after the robust stage, whole images whose RMS residual is far above the others
 (median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the median) are

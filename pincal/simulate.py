@@ -1,7 +1,8 @@
 """A simulated calibration rig that renders real images with known truth (SPEC section 2).
 
 The "actual" robot is the nominal URDF with a random placement error on every chain joint
-(default: 3 mm and 0.6 degree standard deviation per axis: millimetres and tenths of a degree, the paper's scale). A fixed camera
+(default: 3 mm and 0.6 degree standard deviation per axis, millimetres and tenths of a degree
+as in the paper; its classic model was 7.9 px off, ours comes out at 1-12 px). A fixed camera
 like the paper's Kinect V2 colour camera looks at a board bolted to the tool frame by a bracket
 (the board's normal across the flange axis, with a random 6-D mount error), and the operator
 runs the paper's protocol:
