@@ -18,10 +18,10 @@ Jacobian column norm, so a step weighs a millimetre and a milliradian by what th
 pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol``, or gradient
 below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
 
-Outliers: after the robust stage, whole images whose RMS residual is far above the others
-(median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the median) are
-rejected (a wrong joint reading or detection moves every corner of an image), then single
-corners beyond ``corner_k`` x the robust sigma; the clean data are solved again, rejections
+Outliers: after the robust stage, whole images whose median corner distance is far above the
+others' (median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the
+median) are rejected (a wrong joint reading or detection moves every corner of an image), then
+single corners beyond ``corner_k`` x the robust sigma; the clean data are solved again, rejections
 repeated until none change.
 
 Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
@@ -62,8 +62,8 @@ class FitOptions:
     ftol: float = 1e-10
     xtol: float = 1e-10
     gtol: float = 1e-10
-    rank_tol: float = 1e-6
-    """Identifiability: relative size of a Jacobian column left over by the kept ones."""
+    rank_tol: float = 1e-9
+    """Identifiability: relative singular value below which a direction counts as unseen."""
 
 
 @dataclass
@@ -146,6 +146,18 @@ def per_image_rms(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
         return np.sqrt(s / c)
 
 
+def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
+    """Median corner distance [px] per image (nan for an image with no corner): a wrong joint
+    reading moves every corner of its image, a single bad corner does not move the median."""
+    d = np.linalg.norm(r.reshape(-1, 2), axis=1)
+    out = np.full(obs.n_images, np.nan)
+    bounds = np.searchsorted(obs.image_index, np.arange(obs.n_images + 1))
+    for i in range(obs.n_images):
+        if bounds[i + 1] > bounds[i]:
+            out[i] = np.median(d[bounds[i]:bounds[i + 1]])
+    return out
+
+
 def subset(obs: CornerObservations, keep_corner: np.ndarray) -> CornerObservations:
     """The observations with only the corners kept (images keep their indices)."""
     return CornerObservations(obs.joint_values, obs.image_index[keep_corner],
@@ -203,11 +215,12 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
         for _ in range(5 if reject else 0):
             r = model.residuals(x, obs)
             rms = per_image_rms(r, obs)
-            valid = np.isfinite(rms) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
-            med = np.median(rms[valid])
-            mad = 1.4826 * np.median(np.abs(rms[valid] - med))
+            mids = per_image_median(r, obs)
+            valid = np.isfinite(mids) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
+            med = np.median(mids[valid])
+            mad = 1.4826 * np.median(np.abs(mids[valid] - med))
             thr = max(med + opts.image_k * mad, opts.image_floor * med)
-            bad_imgs = [int(i) for i in np.flatnonzero(valid & (rms > thr))]
+            bad_imgs = [int(i) for i in np.flatnonzero(valid & (mids > thr))]
             if valid.sum() - len(bad_imgs) < min_images:
                 bad_imgs = []
             for i in bad_imgs:

@@ -1,13 +1,14 @@
-"""Which parameters the data can identify: an ordered rank reveal of the scaled Jacobian.
+"""Which parameters the data can identify: a rank reveal of the scaled Jacobian.
 
-Columns of the pixel Jacobian J (at the data, at the rough model) are scaled to unit norm and
-visited in a preferred order: camera_T_base, tool_T_board, then the joints from the root out.
-A column is kept when the part of it that the kept columns cannot explain is larger than
-``tol`` (relative); otherwise the parameter is fixed at its current value, since the data cannot
-tell it from a combination of kept ones (Gram-Schmidt with that order: a rank-revealing QR whose
-pivots are chosen by preference rather than by norm, so that the merges read the way a user
-expects, e.g. "joint 1 merges into camera_T_base"). For each fixed parameter the combination
-is solved for and its largest terms are named.
+Columns of the pixel Jacobian J (at the data, at the rough model) are scaled to unit norm; its
+SVD gives the rank and the null space (the combinations of parameters that move no corner).
+As many parameters as there are such combinations are fixed at their current value, chosen in a
+preferred order so that the merges read the way a user expects: camera_T_base and tool_T_board
+are kept first, then the joints from the root out, so that "joint 1 merges into camera_T_base"
+and the last joint's slide along its axis merges into the board's offset. For each fixed
+parameter the combination is solved for and its largest terms are named. (A plain Gram-Schmidt
+in that order loses the exact dependencies down a long chain to rounding: the residuals of
+joint 5 of offset7 reach 1e-6; the SVD has a gap of 12 orders of magnitude.)
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import numpy as np
 
 from .parameters import ParameterMap
 
-TOL = 1e-6
-"""Relative size below which a scaled Jacobian column counts as a combination of kept ones."""
+TOL = 1e-9
+"""Singular values of the unit-column Jacobian below TOL x the largest count as zero."""
 
 
 @dataclass(frozen=True)
@@ -69,44 +70,49 @@ def preferred_order(pm: ParameterMap) -> list[int]:
 
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
             tol: float = TOL, axes: dict | None = None) -> Identifiability:
-    """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J."""
-    cand = set(range(pm.size)) if candidates is None else {int(c) for c in candidates}
-    norms = np.linalg.norm(J, axis=0)
-    Js = J / np.where(norms > 0, norms, 1.0)
-    kept: list[int] = []
-    Q = np.zeros((J.shape[0], 0))
-    fixed = []
-    for i in preferred_order(pm):
-        if i not in cand:
-            continue
-        if norms[i] == 0:
+    """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
+
+    The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
+    times the largest); its null space N (one column per dependency) says which sets can be
+    fixed: a set F can be fixed, the rest then being independent, when the rows N[F] have full
+    rank. Columns are offered for fixing from the least preferred (the end of
+    :func:`preferred_order`) to the most, and taken while they add to the rank of N[F].
+    """
+    cand = sorted(set(range(pm.size)) if candidates is None else {int(c) for c in candidates})
+    norms = np.linalg.norm(J[:, cand], axis=0)
+    Js = J[:, cand] / np.where(norms > 0, norms, 1.0)
+    _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
+    rank = int(np.sum(sv > tol * sv[0])) if sv.size and sv[0] > 0 else 0
+    N = Vt[rank:].T  # (len(cand), nullity)
+    pos = {c: k for k, c in enumerate(cand)}
+    order = [i for i in preferred_order(pm) if i in pos]
+    fixed: list[int] = []
+    rows = np.zeros((0, N.shape[1]))
+    for i in reversed(order):
+        if len(fixed) == N.shape[1]:
+            break
+        trial = np.vstack([rows, N[pos[i]]])
+        if np.linalg.matrix_rank(trial, tol=1e-8) > rows.shape[0]:
+            rows = trial
             fixed.append(i)
-            continue
-        v = Js[:, i] - Q @ (Q.T @ Js[:, i])
-        v -= Q @ (Q.T @ v)  # re-orthogonalise once (classical Gram-Schmidt, twice is enough)
-        r = np.linalg.norm(v)
-        if r > tol:
-            kept.append(i)
-            Q = np.column_stack([Q, v / r])
-        else:
-            fixed.append(i)
-    kept_sorted = np.array(sorted(kept), dtype=int)
+    kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
-    if kept:
-        Jk = Js[:, kept_sorted]
-        for i in fixed:
+    Jall = J / np.where(np.linalg.norm(J, axis=0) > 0, np.linalg.norm(J, axis=0), 1.0)
+    if len(kept_sorted):
+        Jk = Jall[:, kept_sorted]
+        for i in sorted(fixed):
             name = pm.names[i]
-            if norms[i] == 0:
+            if np.linalg.norm(J[:, i]) == 0:
                 explanations[name] = (f"{describe(pm, i, axes)} does not move any corner in "
                                       "these images")
                 continue
-            c, *_ = np.linalg.lstsq(Jk, Js[:, i], rcond=None)
+            c, *_ = np.linalg.lstsq(Jk, Jall[:, i], rcond=None)
             top = np.argsort(-np.abs(c))[:3]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
                      for t in top if abs(c[t]) > 0.05 * np.abs(c).max()]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
                                   + ": the images cannot tell them apart")
-    sv = np.linalg.svd(Js, compute_uv=False)
-    svk = np.linalg.svd(Js[:, kept_sorted], compute_uv=False) if kept else np.array([1.0])
+    svk = (np.linalg.svd(Jall[:, kept_sorted], compute_uv=False) if len(kept_sorted)
+           else np.array([1.0]))
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"))

@@ -50,3 +50,16 @@ def load_truth(sim_dir):
     kin = KinematicModel.from_urdf(sim_dir / "truth" / "truth.urdf", t["tool_frame"])
     intr = Intrinsics(np.array(t["K"]), np.array(t["dist"]), tuple(t["image_size"]))
     return t, kin, np.array(t["camera_T_base"]), np.array(t["tool_T_board"]), intr
+
+
+@pytest.fixture(scope="session")
+def fit_offset7(sim_offset7, tmp_path_factory):
+    """fit on the session's simulated offset7 captures: (outcome, report, output folder)."""
+    from pincal.fine import FitOptions
+    from pincal.pipeline import run_fit, write_outputs
+
+    spec = robot("offset7")
+    fo = run_fit(spec.urdf, sim_offset7 / "captures", FitOptions())
+    out = tmp_path_factory.mktemp("fit_offset7")
+    rep = write_outputs(fo, FitOptions(), spec.urdf, out)
+    return fo, rep, out

@@ -84,7 +84,7 @@ def test_intrinsics_recovered_from_simulated_images(sim_offset7, detections_offs
     assert abs(K[0, 0] - Kt[0, 0]) < 1.0 and abs(K[1, 1] - Kt[1, 1]) < 1.0
     assert abs(K[0, 2] - Kt[0, 2]) < 3.0 and abs(K[1, 2] - Kt[1, 2]) < 3.0
     assert detections_offset7.intrinsics_rms_px < 0.2
-    assert detections_offset7.intrinsics_source == "intrinsics images"
+    assert detections_offset7.intrinsics_source == "intrinsics and robot images"
     assert 0 < detections_offset7.intrinsics_std["fx"] < 1.0
 
 

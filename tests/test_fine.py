@@ -1,0 +1,137 @@
+"""Fine identification: recovery of known errors, the identifiable set, outliers, export."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pincal.benchmarking import synthetic_rig
+from pincal.evaluation import robot_frame_corner_error
+from pincal.fine import FitOptions, fine_fit
+from pincal.model import KinematicModel, exp6
+from pincal.observation import CornerModel, CornerObservations
+from pincal.parameters import ParameterMap
+from pincal.robots import robot
+
+
+def _synthetic(name, seed=0, n_images=60, noise=0.05, corrupt=()):
+    """Corners of a perturbed arm seen by the synthetic rig; the model starts from nominal."""
+    spec = robot(name)
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(seed)
+    camera_T_base, tool_T_board, intr, pts = synthetic_rig(kin, distance=2.0)
+    pm = ParameterMap(kin.joint_names)
+    x_true = pm.with_joint_corrections(pm.zeros(), np.column_stack(
+        [rng.normal(0, 2e-3, (kin.n, 3)), rng.normal(0, np.radians(0.3), (kin.n, 3))]))
+    x_true[pm.joint_slice.start:pm.joint_slice.start + 6] = 0.0  # the root frame: not seen
+    truth = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    Q = kin.random_joint_values(rng, n_images, span=1.2)
+    obs = CornerObservations.full_board(Q, pts)
+    px = truth.predict(x_true, obs) + rng.normal(0, noise, (len(obs.board_points), 2))
+    Qread = Q.copy()
+    for i in corrupt:
+        Qread[i, i % kin.n] += np.radians(3.0)
+    obs = CornerObservations(Qread, obs.image_index, obs.board_points, px)
+    # start: nominal kinematics, camera and board a few mm and mrad off
+    start = CornerModel(kin, pm, camera_T_base @ exp6(rng.normal(0, 3e-3, 6)),
+                        tool_T_board @ exp6(rng.normal(0, 3e-3, 6)), intr)
+    return kin, pm, truth, x_true, start, obs, Q, pts
+
+
+@pytest.mark.parametrize("name", ["offset7", "panda", "ur5"])
+def test_recovers_known_errors(name):
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions())
+    # the equivalent kinematics: board corners in the root frame after one rigid alignment
+    cal, C, B, _ = start.state(res.x)
+    _, _, B_true, _ = truth.state(x_true)
+    err = robot_frame_corner_error(cal, B, kin.with_corrections(pm.joint_corrections(x_true)),
+                                   B_true, Q, pts)
+    assert err.mean() < 5e-5, err.mean()  # [m]: the 0.05 mm bar, at 0.05 px noise from 2 m
+    assert res.sigma_px == pytest.approx(0.05, rel=0.1)  # residuals at the noise level
+    assert not res.rejected_images
+
+
+def test_identifiable_set_of_offset7():
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", n_images=40)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
+    ident = res.identifiability
+    # 4 per revolute joint + 6 (camera) = 34 (Everett and Hollerbach's count for a pose-measuring
+    # rig); the paper's 36 (28 D-H + 6 + 2) holds two the images cannot tell apart
+    assert len(ident.free) == 34
+    fixed = [pm.names[i] for i in ident.fixed]
+    assert all(f"joint1.{c}" in fixed for c in ("tx", "ty", "tz", "rx", "ry", "rz"))
+    assert "camera_T_base" in ident.explanations["joint1.tz"]
+    assert "slide of joint1 along its axis" in ident.explanations["joint1.tz"]
+    # joint 7's slide along its own axis is the board's offset along it (the paper's d7 / d_tz)
+    assert "joint7.tz" in fixed and "tool_T_board" in ident.explanations["joint7.tz"]
+    # every joint after the first gives up two of its six, the last one four (two to the board)
+    for j in range(2, 7):
+        assert sum(n.startswith(f"joint{j}.") for n in fixed) == 2, fixed
+    assert sum(n.startswith("joint7.") for n in fixed) == 4
+
+
+def test_bad_joint_readings_are_rejected_and_named():
+    corrupt = (3, 17, 29, 41)
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=2, corrupt=corrupt)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions())
+    assert sorted(res.rejected_images) == list(corrupt)
+    assert all(v > 1.0 for v in res.rejected_images.values())  # [px]
+    clean = _synthetic("offset7", seed=2)
+    ref = fine_fit(clean[4], clean[5], pm.zeros(), FitOptions())
+    cal, _, B, _ = start.state(res.x)
+    cal_ref, _, B_ref, _ = clean[4].state(ref.x)
+    _, _, B_true, _ = truth.state(x_true)
+    true_kin = kin.with_corrections(pm.joint_corrections(x_true))
+    e = robot_frame_corner_error(cal, B, true_kin, B_true, Q, pts).mean()
+    e_ref = robot_frame_corner_error(cal_ref, B_ref, true_kin, B_true, Q, pts).mean()
+    assert e < 2 * e_ref + 1e-6
+
+
+def test_single_bad_corners_are_rejected():
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=3)
+    px = obs.pixels.copy()
+    bad = [100, 1000, 2500]
+    px[bad] += 3.0
+    obs = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, px)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(), corner_ids=np.arange(len(px)))
+    assert sorted(c for _, c, _ in res.rejected_corners) == bad
+    assert not res.rejected_images
+
+
+def test_fit_outputs(fit_offset7, sim_offset7):
+    fo, rep, out = fit_offset7
+    for key in ("camera_T_base", "tool_frame", "tool_T_board", "intrinsics", "parameters",
+                "residuals_px", "images", "seconds"):
+        assert key in rep
+    for key in ("rms_before", "mean_before", "rms_after", "mean_after"):
+        assert np.isfinite(rep["residuals_px"][key])
+    p = rep["parameters"][0]
+    assert set(p) >= {"name", "joint", "kind", "nominal", "rough", "estimate", "delta", "std",
+                      "identifiable"}
+    assert rep["residuals_px"]["mean_after"] < 0.1
+    assert rep["residuals_px"]["mean_after"] < 0.2 * rep["residuals_px"]["mean_before"]
+    # the corrected URDF reloads to the calibrated kinematics
+    cal, *_ = fo.model.state(fo.fine.x)
+    back = KinematicModel.from_urdf(out / "calibrated.urdf", "flange")
+    q = cal.random_joint_values(np.random.default_rng(0), 20)
+    np.testing.assert_allclose(back.forward(q), cal.forward(q), atol=1e-9)
+    assert json.loads((out / "report.json").read_text())["tool_frame"] == "flange"
+
+
+def test_same_inputs_same_bytes(fit_offset7, sim_offset7, tmp_path):
+    from pincal.fine import FitOptions
+    from pincal.pipeline import run_fit, write_outputs
+
+    fo, rep, out = fit_offset7
+    spec = robot("offset7")
+    fo2 = run_fit(spec.urdf, sim_offset7 / "captures", FitOptions())
+    rep2 = write_outputs(fo2, FitOptions(), spec.urdf, tmp_path)
+    for name in ("calibrated.urdf", "detections.json"):
+        assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
+    a = json.loads((out / "report.json").read_text())
+    b = json.loads((tmp_path / "report.json").read_text())
+    a.pop("seconds")
+    b.pop("seconds")
+    assert a == b  # everything but the wall times
+    assert rep2["residuals_px"] == rep["residuals_px"]

@@ -1,0 +1,133 @@
+"""Rough identification: circles (Eqs. 7-10), the paper's Table 4, sweeps, axes, rough model."""
+
+import numpy as np
+import pytest
+
+import pincal
+from conftest import load_truth
+from pincal.rough import find_sweeps, fit_circle, line_errors
+
+# The paper's Table 2: plane (A, B, C, D), centre (x0, y0, z0) [mm] and radius per joint
+TABLE2 = np.array([
+    [0.0040, 0.9965, -0.0839, -53.8488, -220.2609, 125.321, 836.3645, 164.4061],
+    [-0.9998, 0.0002, -0.0218, -38.5675, -58.5129, -731.9035, 910.7761, 860.2693],
+    [0.0021, 0.9963, -0.0858, -52.0788, -137.3635, 124.6159, 836.5622, 210.1419],
+    [-0.9990, -0.0003, -0.0439, -20.7657, -59.4907, -381.7239, 882.7216, 509.2803],
+    [0.0028, 0.9957, -0.0926, -46.6289, -42.5822, 124.3529, 832.3475, 20.343],
+    [-0.9998, -0.0037, -0.0185, -40.9403, -56.382, -86.6378, 852.2257, 212.7928],
+    [-0.0111, 0.9971, -0.0749, -62.0452, -108.7059, 123.8482, 836.7923, 55.4436]])
+# Table 4 "measurements": alpha [rad], a [mm], d [mm] (d of joint 1 not measured)
+TABLE4_ALPHA = [1.5728, 1.5709, 1.5695, 1.5698, 1.5755, 1.5620]
+TABLE4_A = [1.3351, 1.3064, 0.9211, 3.9728, 0.5037, 1.3065]
+TABLE4_D = [np.nan, 84.01928, 350.9939, 94.80308, 299.0269, 62.96186]
+
+
+def _arc(center, normal, radius, angles):
+    n = normal / np.linalg.norm(normal)
+    e1 = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    return center + radius * (np.outer(np.cos(angles), e1) + np.outer(np.sin(angles), e2))
+
+
+def test_table4_from_table2(capsys):
+    rows = pincal.dh_from_axes(TABLE2[:, 4:7], TABLE2[:, 0:3])
+    # alpha and a to the table's rounding: Table 2's normals have 4 decimals (~1e-4 rad), which
+    # moves alpha by ~1e-4 rad and a common perpendicular by up to ~0.05 mm over ~800 mm
+    np.testing.assert_allclose(rows[:, 0], TABLE4_ALPHA, atol=2e-4)
+    np.testing.assert_allclose(rows[:, 1], TABLE4_A, atol=0.05)
+    with capsys.disabled():
+        print("\nTable 4 d [mm]: joint, pincal from Table 2, paper")
+        for i in range(1, 6):
+            print(f"  {i + 1}: {abs(rows[i, 2]):9.3f}  {TABLE4_D[i]:9.3f}")
+    # d is not pinned down by four-decimal normals closer than a few mm
+    np.testing.assert_allclose(np.abs(rows[1:, 2]), TABLE4_D[1:], atol=3.0)
+
+
+def test_fit_circle_exact_on_exact_arcs():
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        c = rng.normal(0, 0.5, 3)
+        n = rng.normal(0, 1, 3)
+        n /= np.linalg.norm(n)
+        r = rng.uniform(0.02, 0.9)
+        a0 = rng.uniform(-np.pi, np.pi)
+        P = _arc(c, n, r, np.linspace(a0, a0 + np.pi / 2, 10))
+        f = fit_circle(P)
+        np.testing.assert_allclose(f.center, c, atol=1e-9)
+        np.testing.assert_allclose(f.normal, n, atol=1e-9)  # right-handed for increasing angle
+        assert abs(f.radius - r) < 1e-9 and f.m_p < 1e-9 and f.m_c < 1e-9 and f.d_cp < 1e-9
+        # reversed order: the normal flips
+        np.testing.assert_allclose(fit_circle(P[::-1]).normal, -n, atol=1e-9)
+
+
+def test_fit_circle_indices_on_noisy_arcs():
+    rng = np.random.default_rng(1)
+    c, n, r = np.array([0.1, -0.2, 0.9]), np.array([0.0, 1.0, 0.1]), 0.3
+    P = _arc(c, n, r, np.linspace(-0.8, 0.8, 10)) + rng.normal(0, 1e-4, (10, 3))
+    f = fit_circle(P)
+    # Eqs. 8-10 from the fitted plane and circle
+    A, B, C, D = f.plane
+    dist = np.abs(P @ np.array([A, B, C]) + D)
+    assert f.d_cp == pytest.approx(abs(f.center @ np.array([A, B, C]) + D), abs=1e-12)
+    assert f.m_p == pytest.approx(np.sqrt(np.mean(dist ** 2)), rel=1e-9)
+    assert f.m_c == pytest.approx(
+        np.sqrt(np.mean((np.linalg.norm(P - f.center, axis=1) - f.radius) ** 2)), rel=1e-9)
+    assert 2e-5 < f.m_p < 2e-4 and 2e-5 < f.m_c < 3e-4
+    assert np.linalg.norm(f.center - c) < 2e-3 and abs(f.radius - r) < 2e-3
+
+
+def test_fit_circle_refuses_lines():
+    with pytest.raises(ValueError):
+        fit_circle(np.outer(np.arange(5.0), [1.0, 2.0, 3.0]))
+
+
+def test_sweeps_from_joint_readings():
+    home = np.array([0.1, -0.2, 0.3])
+    rows = []
+    for j in range(3):
+        for a in np.linspace(-0.5, 0.5, 4 if j < 2 else 2):
+            q = home.copy()
+            q[j] += a
+            rows.append(q)
+    rows.append(home + [0.3, 0.2, -0.1])  # a random pose
+    rows.append(home.copy())
+    s = find_sweeps(np.array(rows))
+    np.testing.assert_allclose(s.home, home)
+    assert [len(s.groups[j]) for j in range(3)] == [4, 4, 2]
+    assert s.others == (10,) and s.at_home == (11,)
+
+
+def test_rough_axes_match_truth(sim_offset7, fit_offset7):
+    fo, rep, _ = fit_offset7
+    t, actual, camera_T_base, *_ = load_truth(sim_offset7)
+    pts, dirs = actual.joint_axes(fo.rough.sweeps.home)
+    pts = pts @ camera_T_base[:3, :3].T + camera_T_base[:3, 3]
+    dirs = dirs @ camera_T_base[:3, :3].T
+    for j, a in enumerate(fo.rough.axes):
+        assert a is not None
+        ang, dist = line_errors(pts[j], dirs[j], a.point, a.direction)
+        assert ang < 2e-3 and dist < 2e-3, (a.joint, ang, dist)
+        assert dirs[j] @ a.direction > 0.99  # oriented like the URDF axis
+
+
+def test_rough_model_beats_nominal(fit_offset7):
+    _, rep, _ = fit_offset7
+    r = rep["residuals_px"]
+    assert r["rms_rough"] < r["rms_before"]
+    assert r["rms_after"] < r["rms_rough"]
+
+
+def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
+    from pincal.rough import measure_axes
+
+    fo, *_ = fit_offset7
+    records = [r if r.found else None for r in fo.det.images]
+    for i in fo.rough.sweeps.groups[3][2:]:
+        records[i] = None  # only two images of joint 4's sweep left
+    Q = fo.capture.joint_values(fo.kin)
+    axes, problems = measure_axes(fo.kin, fo.rough.sweeps, Q, records, fo.det.board)
+    assert axes[3] is None and axes[2] is not None
+    assert any("joint4" in p and "at least 3" in p for p in problems)
