@@ -88,13 +88,19 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     order = [i for i in preferred_order(pm) if i in pos]
     fixed: list[int] = []
     rows = np.zeros((0, N.shape[1]))
-    for i in reversed(order):
-        if len(fixed) == N.shape[1]:
-            break
-        trial = np.vstack([rows, N[pos[i]]])
-        if np.linalg.matrix_rank(trial, tol=1e-8) > rows.shape[0]:
-            rows = trial
-            fixed.append(i)
+    # a column is fixed only if it adds a well-conditioned row to N[F] (N is orthonormal, so a
+    # good choice keeps N[F]'s singular values near 1): a barely independent pick would leave
+    # the kept columns nearly dependent. Thresholds relax until every dependency is fixed.
+    for thr in (0.3, 0.1, 1e-2, 1e-3, 1e-5):
+        for i in reversed(order):
+            if len(fixed) == N.shape[1]:
+                break
+            if i in fixed:
+                continue
+            trial = np.vstack([rows, N[pos[i]]])
+            if np.linalg.svd(trial, compute_uv=False)[-1] > thr:
+                rows = trial
+                fixed.append(i)
     kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
     Jall = J / np.where(np.linalg.norm(J, axis=0) > 0, np.linalg.norm(J, axis=0), 1.0)

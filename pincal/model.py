@@ -60,6 +60,20 @@ def adjoint(T: np.ndarray) -> np.ndarray:
     return np.array(_se3(T).action)
 
 
+def adjoints(T: np.ndarray) -> np.ndarray:
+    """Adjoints (N, 6, 6) of transforms (N, 4, 4): [[R, [t]x R], [0, R]] on (v, w)."""
+    T = np.asarray(T, dtype=float)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    tx = np.zeros_like(R)
+    tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    tx[:, 1, 0], tx[:, 2, 0], tx[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
+    out = np.zeros((T.shape[0], 6, 6))
+    out[:, :3, :3] = R
+    out[:, 3:, 3:] = R
+    out[:, :3, 3:] = tx @ R
+    return out
+
+
 def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
     """URDF roll-pitch-yaw [rad] of a rotation matrix: R = Rz(yaw) Ry(pitch) Rx(roll)."""
     return np.array(pin.rpy.matrixToRpy(np.asarray(R, dtype=float)))
@@ -286,7 +300,9 @@ class KinematicModel:
             R = pin.computeFrameKinematicRegressor(self._model, self._data, self._fid, pin.WORLD)
             J[i] = R[:, self._cols]
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j)
-        J = np.einsum("nrjk,jkl->nrjl", J.reshape(-1, 6, self.n, 6), self._jexp).reshape(J.shape)
+        J4 = J.reshape(-1, 6, self.n, 6)
+        for j in range(self.n):
+            J4[:, :, j, :] = J4[:, :, j, :] @ self._jexp[j]
         return T, J
 
     def joint_frames(self, joint_values: np.ndarray | None = None) -> np.ndarray:

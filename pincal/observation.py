@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics, project_with_jacobians
-from .model import KinematicModel, adjoint, jexp6
+from .model import KinematicModel, adjoint, adjoints, jexp6
 from .parameters import ParameterMap
 
 
@@ -117,21 +117,26 @@ class CornerModel:
         # camera-frame twist Jacobian per image, Xi (N, 6, P)
         Xi = np.zeros((N, 6, P))
         ad_cb = adjoint(c_T_b)
-        Xi[:, :, pm.joint_slice] = np.einsum("ij,njk->nik", ad_cb, J_world)
+        Xi[:, :, pm.joint_slice] = np.matmul(ad_cb, J_world)
         Xi[:, :, pm.slice("camera_T_base")] = ad_cb @ jexp6(pm.twist(x, "camera_T_base"))
-        jb = jexp6(pm.twist(x, "tool_T_board"))
-        for i in range(N):
-            Xi[i, :, pm.slice("tool_T_board")] = adjoint(c_T_board[i]) @ jb
+        Xi[:, :, pm.slice("tool_T_board")] = np.matmul(
+            adjoints(c_T_board), jexp6(pm.twist(x, "tool_T_board")))
         # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
-        B = np.empty((p_c.shape[0], 2, 6))
+        M = p_c.shape[0]
+        B = np.empty((M, 2, 6))
         B[:, :, :3] = d_point
         B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
-        J = np.empty((p_c.shape[0], 2, P))
-        bounds = np.searchsorted(idx, np.arange(N + 1))
-        for i in range(N):
-            a, b = bounds[i], bounds[i + 1]
-            if b > a:
-                J[a:b] = (B[a:b].reshape(-1, 6) @ Xi[i]).reshape(b - a, 2, P)
+        # one batched product over images, corners padded to the largest count
+        counts = np.bincount(idx, minlength=N)
+        K = int(counts.max()) if M else 0
+        if K * N == M:  # every image shows every corner: no padding
+            J = np.matmul(B.reshape(N, 2 * K, 6), Xi).reshape(M, 2, P)
+        else:
+            starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            slot = np.arange(M) - starts[idx]
+            Bp = np.zeros((N, K, 2, 6))
+            Bp[idx, slot] = B
+            J = np.matmul(Bp.reshape(N, 2 * K, 6), Xi).reshape(N, K, 2, P)[idx, slot]
         if pm.has_intrinsics:
             J[:, :, pm.slice("intrinsics")] = d_intr
         return uv, J.reshape(-1, P)

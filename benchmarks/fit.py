@@ -1,0 +1,150 @@
+"""The fine stage against the truth and against the paper's optimiser.
+
+Sets (simulate's defaults, seed 1): offset7 with the paper's protocol alone; offset7, the Panda
+and the UR5 with 20 random poses added; offset7 with 8% of the joint readings corrupted by 3
+degrees and 3 boards occluded (plus 20 random poses). Each fit is evaluated on its set's 20
+held-out poses. Goals (issue 5):
+
+* held-out mean pixel error cut by >= 98% against the classic model (the paper: 87%);
+* robot-frame board-corner error on the held-out poses <= 0.05 mm (after one rigid alignment of
+  the root frame, which the camera cannot see);
+* the corrupted set: the bad images named, accuracy within 2x of the clean fit;
+* speed on the paper set, from the same rough start and the same free parameters: our analytic
+  Levenberg-Marquardt against least squares with a numeric Jacobian (>= 10x) and against BFGS on
+  the sum of pixel distances with numeric gradients, what the paper's fminunc did (>= 100x), at
+  an equal or lower final cost.
+
+Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _sets import simulated  # noqa: E402
+
+from pincal.camera import Intrinsics  # noqa: E402
+from pincal.captures import read_capture  # noqa: E402
+from pincal.detection import detect_capture  # noqa: E402
+from pincal.evaluation import pixel_errors, robot_frame_corner_error  # noqa: E402
+from pincal.fine import FitOptions, solve  # noqa: E402
+from pincal.model import KinematicModel  # noqa: E402
+from pincal.pipeline import run_fit  # noqa: E402
+from pincal.robots import robot  # noqa: E402
+
+
+def heldout_figures(fo, sim: Path):
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    held = read_capture(sim / "heldout")
+    cal, C, B, iv = fo.model.state(fo.fine.x)
+    intr = Intrinsics.from_vector(iv, fo.det.image_size)
+    det = detect_capture(held, intrinsics=(intr.K, intr.dist))
+    Q = held.joint_values(fo.kin)
+    _, Cc, Bc, _ = fo.classic_model.state(fo.classic.x)
+    before = np.concatenate([e for e in pixel_errors(fo.kin, Cc, Bc, intr, Q, det.images,
+                                                     held.board) if e is not None])
+    after = np.concatenate([e for e in pixel_errors(cal, C, B, intr, Q, det.images, held.board)
+                            if e is not None])
+    err3d = robot_frame_corner_error(cal, B, actual, np.array(t["tool_T_board"]), Q,
+                                     held.board.object_points())
+    return before.mean(), after.mean(), err3d.mean(), t
+
+
+def speed(fo, bfgs: bool):
+    """Our LM against numeric-Jacobian least squares and BFGS, same start, same free set."""
+    model, obs, free = fo.model, fo.obs, fo.fine.free
+    keep = fo.fine.inliers
+    from pincal.fine import subset
+
+    obs = subset(obs, keep)
+    x0 = fo.x_rough
+    opts = FitOptions()
+    rows = []
+    t0 = time.perf_counter()
+    s = solve(model, obs, x0, free, opts)
+    rows.append(("pincal: LM, analytic Jacobian", time.perf_counter() - t0, s.cost, s.nfev))
+
+    def fun(z):
+        x = x0.copy()
+        x[free] = z
+        return model.residuals(x, obs)
+
+    t0 = time.perf_counter()
+    sol = least_squares(fun, x0[free], jac="2-point", method="lm", x_scale="jac",
+                        ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol)
+    rows.append(("least squares, numeric Jacobian", time.perf_counter() - t0, sol.cost,
+                 sol.nfev))
+    if bfgs:
+        def dist_sum(z):  # the paper's Eq. 12: sum of pixel distances
+            return float(np.linalg.norm(fun(z).reshape(-1, 2), axis=1).sum())
+
+        # metres and radians scaled like the pixels they move (fminunc has no x_scale)
+        scale = 1.0 / np.maximum(np.linalg.norm(model.evaluate(x0, obs)[1][:, free], axis=0),
+                                 1e-12)
+        t0 = time.perf_counter()
+        res = minimize(lambda u: dist_sum(x0[free] + u * scale), np.zeros(len(free)),
+                       method="BFGS", options={"maxiter": 2000, "gtol": 1e-8})
+        r = fun(x0[free] + res.x * scale)
+        rows.append(("BFGS, numeric gradient (paper)", time.perf_counter() - t0,
+                     0.5 * float(r @ r), res.nfev))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
+    ap.add_argument("--no-bfgs", action="store_true", help="skip the slow BFGS baseline")
+    args = ap.parse_args()
+    tmp = None if args.cache else tempfile.TemporaryDirectory()
+    root = Path(args.cache or tmp.name)
+    sets = [("offset7", "paper protocol", {}),
+            ("offset7", "+20 random", {"n_random": 20}),
+            ("panda", "+20 random", {"n_random": 20}),
+            ("ur5", "+20 random", {"n_random": 20}),
+            ("offset7", "+20 random, 8% corrupt, 3 occluded",
+             {"n_random": 20, "corrupt_fraction": 0.08, "n_occluded": 3})]
+    print(f"{'set':45s} {'classic [px]':>12s} {'after [px]':>10s} {'cut':>6s} "
+          f"{'3D [mm]':>8s} {'fine [s]':>8s} {'rejected (true bad)':>20s}")
+    results = {}
+    paper_fo = None
+    for name, label, kw in sets:
+        sim = simulated(root, name, args.seed, **kw)
+        spec = robot(name)
+        fo = run_fit(spec.urdf, sim / "captures", FitOptions())
+        b, a, e3, t = heldout_figures(fo, sim)
+        rejected = sorted(fo.det.images[int(fo.used_images[k])].image
+                          for k in fo.fine.rejected_images)
+        truth_bad = sorted(c["image"] for c in t["corrupted"])
+        results[(name, label)] = e3
+        tag = f"{len(rejected)} ({len(truth_bad)})" + (" same" if rejected == truth_bad else "")
+        print(f"{name + ' ' + label:45s} {b:12.3f} {a:10.3f} {100 * (1 - a / b):5.1f}% "
+              f"{e3 * 1e3:8.4f} {fo.seconds.fine:8.2f} {tag:>20s}")
+        if truth_bad:
+            print(f"    occluded boards (left out by detection): {', '.join(t['occluded'])}")
+            print(f"    rejected: {', '.join(rejected)}")
+            clean = results[("offset7", "+20 random")]
+            print(f"    3D error {e3 * 1e3:.4f} mm vs clean {clean * 1e3:.4f} mm: "
+                  f"{e3 / clean:.2f}x")
+        if paper_fo is None:
+            paper_fo = fo
+    print("\nspeed on offset7, paper protocol (same rough start, same identifiable set):")
+    rows = speed(paper_fo, not args.no_bfgs)
+    base = rows[0][1]
+    for label, sec, cost, nfev in rows:
+        print(f"  {label:34s} {sec:8.3f} s  {sec / base:7.1f}x  final cost {cost:.6f} px^2  "
+              f"({nfev} evaluations)")
+
+
+if __name__ == "__main__":
+    main()
