@@ -192,7 +192,7 @@ def _summary(rep: dict, out: Path) -> str:
     lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.1f} s")
     lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
-                 f"{out / 'detections.json'}")
+                 f"{out / 'detections.json'}; figures and {out / 'report.html'}")
     return "\n".join(lines)
 
 

@@ -59,14 +59,19 @@ def observations(det: Detections, joint_values: np.ndarray, use: np.ndarray):
 
 
 def out_folder_check(out: Path, inputs: list[Path]) -> None:
-    """OUT must not be an input or lie inside one (nothing under the inputs is written)."""
+    """OUT must not be, or lie inside, an input folder, nor be or overwrite an input file."""
     o = out.resolve()
+    written = {o / n for n in ("calibrated.urdf", "report.json", "detections.json",
+                               "report.html")}
     for p in inputs:
         pr = p.resolve()
-        if o == pr or (pr.is_dir() and pr in o.parents) or o in pr.parents and p.is_file() \
-                and o == pr.parent:
-            raise InputError(f"output folder {out} is inside or equal to the input {p}; choose "
-                             "a folder outside the captures", culprit=str(out))
+        if p.is_dir() and (o == pr or pr in o.parents):
+            raise InputError(f"output folder {out} is inside the input folder {p}: nothing "
+                             "under the captures is ever written; choose another -o",
+                             culprit=str(out))
+        if not p.is_dir() and (o == pr or pr in written):
+            raise InputError(f"output folder {out} would overwrite the input {p}; choose "
+                             "another -o", culprit=str(out))
 
 
 def _mount_mean(Ts):
@@ -316,13 +321,42 @@ def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
                     "the captured joint values"}
 
 
-def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path) -> dict:
+def write_figures(fo: FitOutcome, report: dict, out: Path) -> dict:
+    """The PNG figures and report.html; returns {name: path}."""
+    from .report import figures as F
+    from .report.html import write_html
+    from .rough import corner_tracks
+
+    figs = {"pixel_error": F.pixel_error(report, out / "pixel_error.png"),
+            "convergence": F.convergence(fo.fine.history, out / "convergence.png"),
+            "corrections": F.corrections(report, out / "corrections.png")}
+    centre = fo.det.board.centre()
+    Q = fo.obs.joint_values
+    measured = np.array([fo.det.images[i].camera_T_board[:3, :3] @ centre
+                         + fo.det.images[i].camera_T_board[:3, 3] for i in fo.used_images])
+    Tc = fo.classic_model.camera_T_board(fo.classic.x, Q)
+    Ta = fo.model.camera_T_board(fo.fine.x, Q)
+    figs["board_positions"] = F.board_positions(
+        measured, Tc[:, :3, :3] @ centre + Tc[:, :3, 3], Ta[:, :3, :3] @ centre + Ta[:, :3, 3],
+        out / "board_positions.png")
+    records = [r if r.found else None for r in fo.det.images]
+    tracks = [None if a is None else corner_tracks(records, a.images, fo.det.board)
+              for a in fo.rough.axes]
+    figs["axes"] = F.axes_figure(fo.rough.axes, tracks, out / "axes.png")
+    figs["html"] = write_html(report, figs, out / "report.html")
+    return figs
+
+
+def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
+                  figures: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     pm = fo.model.parameters
     write_corrected_urdf(urdf, out / "calibrated.urdf", pm.joint_corrections_by_name(fo.fine.x))
     fo.det.write(out / "detections.json")
     report = build_report(fo, opts, urdf)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default))
+    if figures:
+        write_figures(fo, report, out)
     return report
 
 

@@ -1,0 +1,138 @@
+"""Figures of a fit, as PNG files (matplotlib, Agg backend: no display needed).
+
+* ``pixel_error.png``: per-image mean pixel error, classic model and calibrated (paper Fig. 9);
+* ``board_positions.png``: board centres in the camera frame, measured (solvePnP) against
+  predicted by the classic and by the calibrated model (paper Fig. 10);
+* ``convergence.png``: RMS pixel residual at every evaluation of the fine stage (paper Fig. 6);
+* ``axes.png``: corner tracks, fitted circles and joint axes of the rough stage (paper Fig. 3);
+* ``corrections.png``: identified parameter corrections with 1-sigma error bars.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+DPI = 100
+SIZE = (10, 5)  # inches: 1000 x 500 px
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def pixel_error(report: dict, path: Path) -> Path:
+    imgs = [i for i in report["images"] if i["rms_px_before"] is not None]
+    names = [i["image"] for i in imgs]
+    b = [i["rms_px_before"] for i in imgs]
+    a = [i["rms_px_after"] for i in imgs]
+    fig, ax = plt.subplots(figsize=SIZE)
+    x = np.arange(len(names))
+    ax.plot(x, b, "o-", ms=3, label=f"classic (nominal): mean {np.mean(b):.2f} px")
+    ax.plot(x, a, "o-", ms=3, label=f"calibrated: mean {np.mean(a):.3f} px")
+    bad = [k for k, i in enumerate(imgs) if not i["used"]]
+    if bad:
+        ax.plot(x[bad], np.array(a)[bad], "rx", ms=8, label="rejected")
+    ax.set_yscale("log")
+    ax.set_xlabel("image")
+    ax.set_ylabel("RMS corner error [px]")
+    step = max(1, len(names) // 20)
+    ax.set_xticks(x[::step], names[::step], rotation=60, fontsize=7)
+    ax.set_title("Pixel error per image (paper Fig. 9)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
+                    path: Path) -> Path:
+    """Board centres (N, 3) [m] in the camera frame."""
+    fig = plt.figure(figsize=SIZE)
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for P, style, lab in ((measured, "ko", "measured (solvePnP)"),
+                          (classic, "b^", "classic model"),
+                          (calibrated, "r+", "calibrated model")):
+        ax.plot(P[:, 0] * 1e3, P[:, 1] * 1e3, P[:, 2] * 1e3, style, ms=3, label=lab)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.legend(fontsize=7)
+    ax.set_title("Board centres in the camera frame (paper Fig. 10)")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(np.linalg.norm(classic - measured, axis=1) * 1e3, "b^-", ms=3, label="classic")
+    ax2.plot(np.linalg.norm(calibrated - measured, axis=1) * 1e3, "r+-", ms=4,
+             label="calibrated")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("image")
+    ax2.set_ylabel("distance to measured [mm]")
+    ax2.legend()
+    ax2.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def convergence(history: list, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=SIZE)
+    h = np.array(history, float)
+    ax.plot(h[:, 0], h[:, 1], "o-", ms=3)
+    ax.set_yscale("log")
+    ax.set_xlabel("residual evaluation")
+    ax.set_ylabel("RMS pixel residual [px]")
+    ax.set_title("Fine identification convergence (paper Fig. 6)")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def axes_figure(axes, tracks: list, path: Path) -> Path:
+    """axes: AxisEstimate or None per joint; tracks: per joint {corner: (N, 3)} or None."""
+    fig = plt.figure(figsize=SIZE)
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    colors = plt.cm.tab10(np.arange(10))
+    for j, (a, tr) in enumerate(zip(axes, tracks, strict=True)):
+        if a is None or tr is None:
+            continue
+        c = colors[j % 10]
+        pts = np.vstack(list(tr.values()))
+        ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, pts[:, 2] * 1e3, ".", ms=1, color=c)
+        for circ in a.circles[:: max(1, len(a.circles) // 6)]:
+            n = circ.normal
+            e1 = np.cross(n, [1.0, 0, 0])
+            if np.linalg.norm(e1) < 1e-6:
+                e1 = np.cross(n, [0, 1.0, 0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(n, e1)
+            t = np.linspace(0, 2 * np.pi, 100)
+            C = circ.center + circ.radius * (np.outer(np.cos(t), e1) + np.outer(np.sin(t), e2))
+            ax.plot(C[:, 0] * 1e3, C[:, 1] * 1e3, C[:, 2] * 1e3, "-", lw=0.5, color=c)
+        L = a.point + np.outer([-0.3, 0.3], a.direction)
+        ax.plot(L[:, 0] * 1e3, L[:, 1] * 1e3, L[:, 2] * 1e3, "-", lw=2, color=c, label=a.joint)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.legend(fontsize=7)
+    ax.set_title("Rough identification: corner circles and joint axes (paper Fig. 3)")
+    return _save(fig, path)
+
+
+def corrections(report: dict, path: Path) -> Path:
+    ps = [p for p in report["parameters"] if p["kind"] == "joint" and p["identifiable"]]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=SIZE)
+    for ax, comps, unit, k in ((ax1, ("tx", "ty", "tz"), "mm", 1e3),
+                               (ax2, ("rx", "ry", "rz"), "mrad", 1e3)):
+        sel = [p for p in ps if p["component"] in comps]
+        y = np.arange(len(sel))
+        ax.errorbar([p["estimate"] * k for p in sel], y,
+                    xerr=[(p["std"] or 0.0) * k for p in sel], fmt="o", ms=3, capsize=2)
+        ax.set_yticks(y, [p["name"] for p in sel], fontsize=6)
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel(f"correction [{unit}]")
+        ax.grid(alpha=0.3)
+    ax1.set_title("Joint placement corrections (identified), 1 sigma")
+    return _save(fig, path)

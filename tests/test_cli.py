@@ -1,0 +1,179 @@
+"""The command line on bad input: exit status 2, the culprit named, no traceback, inputs intact.
+
+Most cases call pincal.cli.main in-process (its return value is the exit status); one runs the
+real `python -m pincal` to check the status the shell sees.
+"""
+
+import hashlib
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pincal.cli import main
+from pincal.robots import robot
+from pincal.vision.render import write_png
+
+URDF = robot("offset7").urdf
+
+
+def tree_digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*")):
+        h.update(str(p.relative_to(root)).encode())
+        if p.is_file():
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture
+def captures(tmp_path, sim_offset7):
+    """A copy of the session's captures with only the first 12 robot images (fast to detect)."""
+    src = sim_offset7 / "captures"
+    dst = tmp_path / "captures"
+    (dst / "images").mkdir(parents=True)
+    lines = (src / "joints.csv").read_text().splitlines()
+    keep = lines[:13]
+    for line in keep[1:]:
+        name = line.split(",")[0]
+        shutil.copy(src / "images" / name, dst / "images" / name)
+    (dst / "joints.csv").write_text("\n".join(keep) + "\n")
+    shutil.copy(src / "capture.yaml", dst / "capture.yaml")
+    held = sim_offset7 / "heldout" / "capture.yaml"  # K and dist given: no intrinsics images
+    (dst / "capture.yaml").write_text(held.read_text())
+    return dst
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err + out
+    return code, err
+
+
+def check(capsys, captures, tmp_path, expect, *extra, urdf=URDF, out=None):
+    before = tree_digest(captures)
+    urdf_before = Path(urdf).read_bytes() if Path(urdf).is_file() else None
+    code, err = run(capsys, "fit", urdf, captures, "-o", out or tmp_path / "out", *extra)
+    assert code == 2, err
+    for e in expect:
+        assert e in err, err
+    assert tree_digest(captures) == before
+    if urdf_before is not None:
+        assert Path(urdf).read_bytes() == urdf_before
+    return err
+
+
+def test_missing_capture_yaml(capsys, captures, tmp_path):
+    (captures / "capture.yaml").unlink()
+    check(capsys, captures, tmp_path, ["capture.yaml", "missing"])
+
+
+def test_unreadable_joints_csv(capsys, captures, tmp_path):
+    (captures / "joints.csv").unlink()
+    check(capsys, captures, tmp_path, ["joints.csv", "missing"])
+
+
+def test_malformed_yaml(capsys, captures, tmp_path):
+    (captures / "capture.yaml").write_text("board: {type: chessboard\ncamera: [")
+    check(capsys, captures, tmp_path, ["capture.yaml", "line", "column"])
+
+
+def test_missing_board(capsys, captures, tmp_path):
+    text = (captures / "capture.yaml").read_text()
+    (captures / "capture.yaml").write_text(text.replace("board:", "boards:"))
+    check(capsys, captures, tmp_path, ["capture.yaml", "key 'board'", "missing"])
+
+
+def test_joint_not_in_urdf_lists_valid(capsys, captures, tmp_path):
+    p = captures / "joints.csv"
+    p.write_text(p.read_text().replace("joint3", "elbow", 1))
+    check(capsys, captures, tmp_path, ["'elbow'", "joint3", "joints.csv"])
+
+
+@pytest.mark.parametrize("bad,expect", [("abc", "'abc' is not a number"), ("nan", "nan"),
+                                        (None, "expected 8 values")])
+def test_bad_rows(capsys, captures, tmp_path, bad, expect):
+    p = captures / "joints.csv"
+    lines = p.read_text().splitlines()
+    cells = lines[3].split(",")
+    if bad is None:
+        lines[3] = ",".join(cells[:4])
+    else:
+        cells[2] = bad
+        lines[3] = ",".join(cells)
+    p.write_text("\n".join(lines) + "\n")
+    check(capsys, captures, tmp_path, ["joints.csv, line 4", expect])
+
+
+def test_missing_image(capsys, captures, tmp_path):
+    name = sorted((captures / "images").iterdir())[4]
+    name.unlink()
+    check(capsys, captures, tmp_path, [name.name, "not found"])
+
+
+def test_corrupt_image(capsys, captures, tmp_path):
+    name = sorted((captures / "images").iterdir())[2]
+    name.write_bytes(b"\x89PNG but not really")
+    check(capsys, captures, tmp_path, [name.name, "corrupt"])
+
+
+def test_tool_frame_not_in_urdf(capsys, captures, tmp_path):
+    p = captures / "capture.yaml"
+    p.write_text(p.read_text().replace("tool_frame: flange", "tool_frame: tool_flange"))
+    check(capsys, captures, tmp_path, ["'tool_flange'", "flange", "offset7.urdf"])
+
+
+def test_malformed_urdf(capsys, captures, tmp_path):
+    bad = tmp_path / "arm.urdf"
+    bad.write_text("<robot name='arm'><link name='a'></robot")
+    check(capsys, captures, tmp_path, ["arm.urdf"], urdf=bad)
+
+
+def test_missing_urdf(capsys, captures, tmp_path):
+    check(capsys, captures, tmp_path, ["nope.urdf", "no such file"], urdf=tmp_path / "nope.urdf")
+
+
+def test_no_board_found(capsys, captures, tmp_path):
+    for p in (captures / "images").iterdir():
+        write_png(p, np.full((1080, 1920), 100, np.uint8))
+    check(capsys, captures, tmp_path, ["found in none", "capture.yaml"])
+
+
+def test_too_few_boards(capsys, captures, tmp_path):
+    imgs = sorted((captures / "images").iterdir())
+    for p in imgs[3:]:
+        write_png(p, np.full((1080, 1920), 100, np.uint8))
+    check(capsys, captures, tmp_path, ["found in 3 robot images", "at least 6"])
+
+
+def test_output_inside_captures(capsys, captures, tmp_path):
+    check(capsys, captures, tmp_path, ["inside the input folder"], out=captures / "out")
+    check(capsys, captures, tmp_path, ["inside the input folder"], out=captures)
+
+
+def test_output_overwriting_the_urdf(capsys, captures, tmp_path):
+    urdf = tmp_path / "calibrated.urdf"
+    urdf.write_bytes(URDF.read_bytes())
+    check(capsys, captures, tmp_path, ["would overwrite"], urdf=urdf, out=tmp_path)
+
+
+def test_real_exit_status_and_stderr(captures, tmp_path):
+    (captures / "capture.yaml").unlink()
+    p = subprocess.run([sys.executable, "-m", "pincal", "fit", str(URDF), str(captures), "-o",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert "capture.yaml" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_info_and_help(capsys):
+    code, _ = run(capsys, "info", URDF, "--tool-frame", "flange")
+    assert code == 0
+    for cmd in ("fit", "evaluate", "simulate", "demo", "info"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0
+        assert "example:" in capsys.readouterr().out

@@ -1,0 +1,50 @@
+"""fit's figures and HTML page, evaluate on a held-out folder, and the demo end to end."""
+
+import json
+
+import matplotlib.image as mpimg
+import pytest
+
+from pincal.cli import main
+from pincal.robots import robot
+
+FIGURES = ("pixel_error", "board_positions", "convergence", "axes", "corrections")
+
+
+def test_figures_and_html(fit_offset7):
+    _, rep, out = fit_offset7
+    for name in FIGURES:
+        p = out / f"{name}.png"
+        assert p.stat().st_size > 5000, name
+        img = mpimg.imread(p)
+        assert img.shape[:2] == (500, 1000), (name, img.shape)
+        assert img.std() > 0.01  # not a blank canvas
+    html = (out / "report.html").read_text()
+    for name in FIGURES:
+        assert f"src='{name}.png'" in html
+    assert "Identifiability" in html and "merges into" in html
+    assert f"{rep['residuals_px']['mean_after']:.3f}" in html
+
+
+def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
+    _, rep, out = fit_offset7
+    ev_path = tmp_path / "ev.json"
+    code = main(["evaluate", str(robot("offset7").urdf), str(sim_offset7 / "heldout"),
+                 "--calibration", str(out / "report.json"), "-o", str(ev_path)])
+    printed = capsys.readouterr().out
+    assert code == 0 and "calibrated" in printed and "classic" in printed
+    ev = json.loads(ev_path.read_text())
+    assert ev["n_found"] == ev["n_images"] == 6
+    assert ev["mean_px_after"] < 0.1
+    assert ev["mean_px_after"] < 0.05 * ev["mean_px_before"]
+
+
+@pytest.mark.slow
+def test_demo_end_to_end(tmp_path, capsys):
+    code = main(["demo", str(tmp_path / "demo")])
+    printed = capsys.readouterr().out
+    assert code == 0
+    assert "held-out images" in printed and "error cut by" in printed
+    cut = float(printed.split("error cut by ")[1].split("%")[0])
+    assert cut > 90.0
+    assert (tmp_path / "demo" / "fit" / "calibrated.urdf").exists()
