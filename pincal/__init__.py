@@ -5,6 +5,7 @@ Stable public names (SPEC section 3): :func:`fit_circle`, :func:`dh_from_axes`.
 
 from .dh import dh_from_axes
 from .errors import InputError, PincalError
+from .rough import fit_circle
 
-__all__ = ["dh_from_axes", "InputError", "PincalError"]
+__all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError"]
 __version__ = "0.1.0"
