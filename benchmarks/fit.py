@@ -109,6 +109,7 @@ def main():
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
     sets = [("offset7", "paper protocol", {}),
+            ("offset7", "paper protocol, --params paper", {}),
             ("offset7", "+20 random", {"n_random": 20}),
             ("panda", "+20 random", {"n_random": 20}),
             ("ur5", "+20 random", {"n_random": 20}),
@@ -121,7 +122,8 @@ def main():
     for name, label, kw in sets:
         sim = simulated(root, name, args.seed, **kw)
         spec = robot(name)
-        fo = run_fit(spec.urdf, sim / "captures", FitOptions())
+        fo = run_fit(spec.urdf, sim / "captures",
+                     FitOptions(params="paper" if "--params paper" in label else "full"))
         b, a, e3, t = heldout_figures(fo, sim)
         rejected = sorted(fo.det.images[int(fo.used_images[k])].image
                           for k in fo.fine.rejected_images)

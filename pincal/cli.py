@@ -199,9 +199,6 @@ def _summary(rep: dict, out: Path) -> str:
 def cmd_fit(args) -> int:
     from .pipeline import fit
 
-    if args.params != "full":
-        raise InputError("--params paper (the paper's 36 D-H parameters) is not built yet; "
-                         "use --params full", culprit="--params")
     out = Path(args.out)
     rep = fit(args.urdf, args.captures, out, fit_options(args), progress_factory())
     print(_summary(rep, out))
@@ -317,7 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("captures", help="the capture folder (never written)")
     sp.add_argument("-o", "--out", required=True, help="output folder (created)")
     sp.add_argument("--params", choices=("full", "paper"), default="full",
-                    help="full: every joint placement, reduced to the identifiable set")
+                    help="full (default): every joint placement + camera_T_base + tool_T_board, "
+                         "reduced to the identifiable set; paper: the paper's 36 (D-H offsets "
+                         "of every row, 6 base, 2 board)")
     sp.add_argument("--refine-intrinsics", action="store_true",
                     help="refine K and dist jointly with the kinematics")
     sp.add_argument("--no-robust", action="store_true",

@@ -40,6 +40,8 @@ class Identifiability:
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
     """A parameter in words: 'slide of joint2 along its axis', 'camera_T_base z', ..."""
     block, label = pm.describe(i)
+    if block.kind == "dh":
+        return f"D-H {label} of {block.name}'s row"
     if block.kind != "joint":
         if block.kind == "intrinsics":
             return f"intrinsic {label}"
@@ -58,10 +60,10 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
 def preferred_order(pm: ParameterMap) -> list[int]:
     order = []
     for name in ("camera_T_base", "tool_T_board"):
-        order += list(range(pm.block(name).start, pm.block(name).start + 6))
+        order += list(range(pm.block(name).start, pm.block(name).start + pm.block(name).size))
     for nm in pm.joint_names:
         b = pm.block(nm)
-        order += list(range(b.start, b.start + 6))
+        order += list(range(b.start, b.start + b.size))
     if pm.has_intrinsics:
         b = pm.block("intrinsics")
         order += list(range(b.start, b.start + b.size))

@@ -71,15 +71,23 @@ class CornerModel:
             raise ValueError("parameter map and kinematic model name different chains")
         self.kinematics = kinematics
         self.parameters = parameters
+        # a reparameterisation (the paper's D-H set) maps onto the full one
+        self.full_parameters = getattr(parameters, "full", parameters)
         self.camera_T_base_ref = np.asarray(camera_T_base, float)
         self.tool_T_board_ref = np.asarray(tool_T_board, float)
         self.intrinsics_ref = intrinsics
         self._intr_ref = intrinsics.vector()
 
     # ------------------------------------------------------------ state from the vector
+    def full_vector(self, x: np.ndarray) -> np.ndarray:
+        """x in the full parameterisation (itself unless the map is a reparameterisation)."""
+        pm = self.parameters
+        return pm.to_full(x) if pm is not self.full_parameters else np.asarray(x, float)
+
     def state(self, x: np.ndarray):
         """(kinematics with corrections, camera_T_base, tool_T_board, intrinsics (9,))."""
-        pm = self.parameters
+        pm = self.full_parameters
+        x = self.full_vector(x)
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
         return (kin, pm.transform(x, "camera_T_base", self.camera_T_base_ref),
                 pm.transform(x, "tool_T_board", self.tool_T_board_ref),
@@ -100,8 +108,10 @@ class CornerModel:
 
     def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
         """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
-        pm = self.parameters
-        kin, c_T_b, t_T_board, intr = self.state(x)
+        x_user = x
+        pm = self.full_parameters
+        x = self.full_vector(x)
+        kin, c_T_b, t_T_board, intr = self.state(x_user)
         idx = np.asarray(obs.image_index)
         if jacobian:
             b_T_tool, J_world = kin.forward_and_jacobian(obs.joint_values)
@@ -139,4 +149,7 @@ class CornerModel:
             J = np.matmul(Bp.reshape(N, 2 * K, 6), Xi).reshape(N, K, 2, P)[idx, slot]
         if pm.has_intrinsics:
             J[:, :, pm.slice("intrinsics")] = d_intr
-        return uv, J.reshape(-1, P)
+        J = J.reshape(-1, P)
+        if self.parameters is not pm:
+            J = J @ self.parameters.full_jacobian(x_user)
+        return uv, J

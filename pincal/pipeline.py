@@ -23,6 +23,7 @@ from .errors import InputError
 from .fine import FineResult, FitOptions, fine_fit, per_image_rms
 from .model import KinematicModel, exp6, invert, log6
 from .observation import CornerModel, CornerObservations
+from .paper_params import PaperParameterMap
 from .parameters import ParameterMap
 from .rough import RoughModel, find_sweeps, measure_axes, rough_model
 from .urdf import write_corrected_urdf
@@ -164,8 +165,19 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     M1 = kin.nominal_placement(0)
     camera_ref = rough.camera_T_base @ M1 @ exp6(corr[0]) @ invert(M1)
     corr[0] = 0.0
-    model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
-    x_rough = pm.with_joint_corrections(pm.zeros(), corr)
+    if opts.params == "paper":
+        if opts.refine_intrinsics:
+            raise InputError("--params paper keeps the camera's intrinsics fixed, as the paper "
+                             "does; drop --refine-intrinsics", culprit="--refine-intrinsics")
+        pm = PaperParameterMap(kin, rough.tool_T_board)
+        model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
+        x_rough = pm.from_full_start(kin, corr)
+    elif opts.params == "full":
+        model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
+        x_rough = pm.with_joint_corrections(pm.zeros(), corr)
+    else:
+        raise InputError(f"--params must be 'full' or 'paper', not '{opts.params}'",
+                         culprit="--params")
     fine = fine_fit(model, obs, x_rough, opts, corner_ids=ids)
     secs.fine = time.perf_counter() - t2
     # classic model (the "before"): nominal kinematics, best camera and board placement, on the
@@ -208,7 +220,11 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
         block, label = pm.describe(i)
         rough_v = float(fo.x_rough[i])
         est = float(x[i])
-        if block.kind == "joint":
+        if block.kind == "dh":  # the paper's D-H rows: values, not offsets
+            k = pm.joint_names.index(block.name)
+            nom = float(getattr(pm.table, label)[k])
+            nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
+        elif block.kind == "joint":
             nominal, delta = 0.0, est
         else:
             nominal, delta = None, est - rough_v
@@ -238,7 +254,9 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
                          "residual_px": d} for k, c, d in fo.fine.rejected_corners]
     nom_tab = dh_table(kin)
     view = dh_offsets(kin, cal_kin)
-    rough_view = dh_offsets(kin, kin.with_corrections(pm.joint_corrections(fo.x_rough)))
+    fm = fo.model.full_parameters
+    rough_view = dh_offsets(kin, kin.with_corrections(
+        fm.joint_corrections(fo.model.full_vector(fo.x_rough))))
     acc = predicted_accuracy(fo)
     return {
         "pincal_version": __version__,
@@ -302,15 +320,17 @@ def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
     Q = rng.uniform(lo, hi, (n, kin.n))
     T, J = kin.forward_and_jacobian(Q)
     free = fo.fine.free
-    jf = np.isin(free, np.arange(pm.joint_slice.start, pm.joint_slice.stop))
-    cols = free[jf]
-    cov = fo.fine.covariance[np.ix_(jf, jf)]
+    fm = fo.model.full_parameters
+    if pm is fm:
+        G = np.eye(pm.size)[:, free]
+    else:
+        G = pm.full_jacobian(fo.fine.x)[:, free]
+    cov = (G @ fo.fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
     sig = []
     for k in range(n):
         p = T[k, :3, 3]
         Jp = J[k, :3] - np.cross(p, J[k, 3:].T).T  # point velocity at the tool origin
-        Jc = Jp[:, cols]
-        sig.append(np.sqrt(max(np.trace(Jc @ cov @ Jc.T), 0.0)))
+        sig.append(np.sqrt(max(np.trace(Jp @ cov @ Jp.T), 0.0)))
     sig = np.array(sig)
     return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
                                     "median": float(np.median(sig))},
@@ -351,7 +371,9 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
                   figures: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     pm = fo.model.parameters
-    write_corrected_urdf(urdf, out / "calibrated.urdf", pm.joint_corrections_by_name(fo.fine.x))
+    write_corrected_urdf(urdf, out / "calibrated.urdf",
+                         fo.model.full_parameters.joint_corrections_by_name(
+                             fo.model.full_vector(fo.fine.x)))
     fo.det.write(out / "detections.json")
     report = build_report(fo, opts, urdf)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=_json_default))

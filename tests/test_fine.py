@@ -135,3 +135,20 @@ def test_same_inputs_same_bytes(fit_offset7, sim_offset7, tmp_path):
     b.pop("seconds")
     assert a == b  # everything but the wall times
     assert rep2["residuals_px"] == rep["residuals_px"]
+
+
+def test_paper_parameters_recover_and_merge():
+    """--params paper: 36 parameters, of which theta1, d1 merge into the camera and the last
+    row's a into the board's dx; the fit reaches the noise as the full set does."""
+    from pincal.paper_params import PaperParameterMap
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=4)
+    paper = PaperParameterMap(kin, start.tool_T_board_ref)
+    model = CornerModel(kin, paper, start.camera_T_base_ref, start.tool_T_board_ref,
+                        start.intrinsics_ref)
+    res = fine_fit(model, obs, paper.zeros(), FitOptions())
+    fixed = set(res.identifiability.explanations)
+    assert paper.size == 36 and {"joint1.theta", "joint1.d", "joint7.a"} == fixed
+    assert "camera_T_base" in res.identifiability.explanations["joint1.d"]
+    # D-H rows cannot hold a 6-D board mount error or every 6-D joint error: a bit above noise
+    assert res.sigma_px < 0.1  # [px], noise 0.05

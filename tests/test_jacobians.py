@@ -90,3 +90,23 @@ def test_ragged_observations_match_full_board(arm):
     np.testing.assert_allclose(uv_p, uv_f[keep], atol=1e-12)
     np.testing.assert_allclose(J_p.reshape(-1, 2, pm.size), J_f.reshape(-1, 2, pm.size)[keep],
                                atol=1e-9)
+
+
+def test_paper_parameter_jacobian(arm):
+    """The paper's 36 (D-H rows, base, board dx dy): chain rule through the map to the full set."""
+    from pincal.paper_params import PaperParameterMap
+
+    spec, kin = arm
+    camera_T_base, tool_T_board, intr, pts = rig(kin)
+    pm = PaperParameterMap(kin, tool_T_board)
+    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    obs = CornerObservations.full_board(_configurations(kin, 8)[:6], pts)
+    p = np.random.default_rng(5).normal(0, 0.01, pm.size)
+    _, J = model.evaluate(p, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), p, h=1e-6)
+    # the map's own derivative is a central difference (h = 1e-7): a little looser than above
+    err = np.abs(J - num) - 1e-5 * np.abs(num)
+    assert err.max() < 2e-4, (spec.name, err.max())
+    # zero paper offsets are the nominal chain
+    x = pm.to_full(pm.zeros())
+    np.testing.assert_allclose(x, 0.0, atol=1e-12)
