@@ -67,7 +67,8 @@ class _Bar:
     def __init__(self, total: int, desc: str):
         from tqdm import tqdm
 
-        self._bar = tqdm(total=total, desc=desc, unit="img", leave=False, file=sys.stderr)
+        unit = "stage" if desc == "fitting" else "img"
+        self._bar = tqdm(total=total, desc=desc, unit=unit, leave=False, file=sys.stderr)
 
     def update(self, n: int = 1):
         self._bar.update(n)

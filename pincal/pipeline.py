@@ -119,6 +119,12 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     """All stages; nothing is written."""
     t0 = time.perf_counter()
     secs = Stage()
+    stages = progress_factory(4, "fitting") if progress_factory else None
+
+    def done_stage():
+        if stages:
+            stages.update()
+
     capture = read_capture(captures)
     kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
     if capture.mount != "eye-to-hand":
@@ -128,6 +134,7 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     det = detections or detect_capture(capture, progress_factory=progress_factory,
                                        robot_images_join=opts.intrinsics_robot_images)
     secs.detect = time.perf_counter() - t0
+    done_stage()
     found = np.array([r.found for r in det.images])
     n_found = int(found.sum())
     if n_found == 0:
@@ -152,6 +159,7 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
                          culprit=str(capture.csv_path))
     rough = rough_model(kin, sweeps, axes, Q, records, problems=tuple(problems))
     secs.rough = time.perf_counter() - t1
+    done_stage()
     # observations of every image with a board
     obs, ids, used = observations(det, Q, found)
     # fine stage from the rough model. The first joint's placement is exactly a change of
@@ -180,11 +188,15 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
                          culprit="--params")
     fine = fine_fit(model, obs, x_rough, opts, corner_ids=ids)
     secs.fine = time.perf_counter() - t2
+    done_stage()
     # classic model (the "before"): nominal kinematics, best camera and board placement, on the
     # same images (those with a wrong joint reading left out)
     classic_model, classic = classic_fit(kin, obs, rough.camera_T_base, Q[used],
                                          [det.images[i] for i in used], intr, opts,
                                          exclude_images=list(fine.rejected_images))
+    done_stage()
+    if stages:
+        stages.close()
     secs.total = time.perf_counter() - t0
     return FitOutcome(capture, kin, det, obs, ids, used, rough, classic_model, classic, model,
                       fine, secs, x_rough)
@@ -370,7 +382,6 @@ def write_figures(fo: FitOutcome, report: dict, out: Path) -> dict:
 def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
                   figures: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    pm = fo.model.parameters
     write_corrected_urdf(urdf, out / "calibrated.urdf",
                          fo.model.full_parameters.joint_corrections_by_name(
                              fo.model.full_vector(fo.fine.x)))
