@@ -124,3 +124,26 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
            else np.array([1.0]))
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"))
+
+
+def observability_indices(singular_values: np.ndarray, n_rows: int) -> dict:
+    """Sun and Hollerbach's observability indices of a (scaled) identification Jacobian with
+    singular values s_1 >= ... >= s_L over ``n_rows`` residuals:
+
+    O1 = (s_1 ... s_L)^(1/L) / sqrt(n_rows)   (Borm and Menq)
+    O2 = s_L / s_1                            (inverse condition number, Driels and Pathre)
+    O3 = s_L                                  (minimum singular value, Nahvi)
+    O4 = s_L^2 / s_1                          (noise amplification index, Nahvi and Hollerbach)
+    O5 = 1 / (1/s_1 + ... + 1/s_L)            (Sun and Hollerbach)
+    """
+    s = np.asarray(singular_values, float)
+    s = s[s > 0]
+    return {"O1": float(np.exp(np.mean(np.log(s))) / np.sqrt(n_rows)),
+            "O2": float(s[-1] / s[0]), "O3": float(s[-1]), "O4": float(s[-1] ** 2 / s[0]),
+            "O5": float(1.0 / np.sum(1.0 / s))}
+
+
+def correlations(covariance: np.ndarray) -> np.ndarray:
+    """Correlation matrix of a covariance matrix."""
+    sd = np.sqrt(np.maximum(np.diag(covariance), 1e-300))
+    return covariance / np.outer(sd, sd)

@@ -1,4 +1,5 @@
-"""Figures of a fit, as PNG files (matplotlib, Agg backend: no display needed).
+"""Figures of a fit, as PNG files (matplotlib's Figure objects: no display, no pyplot state, so
+the caller's backend, e.g. a notebook's, is left alone).
 
 * ``pixel_error.png``: per-image mean pixel error, classic model and calibrated (paper Fig. 9);
 * ``board_positions.png``: board centres in the camera frame, measured (solvePnP) against
@@ -12,20 +13,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
 
 
+def _figure(ncols: int = 1) -> tuple:
+    fig = Figure(figsize=SIZE)
+    return fig, [fig.add_subplot(1, ncols, k + 1) for k in range(ncols)]
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -34,7 +37,7 @@ def pixel_error(report: dict, path: Path) -> Path:
     names = [i["image"] for i in imgs]
     b = [i["rms_px_before"] for i in imgs]
     a = [i["rms_px_after"] for i in imgs]
-    fig, ax = plt.subplots(figsize=SIZE)
+    fig, (ax,) = _figure()
     x = np.arange(len(names))
     ax.plot(x, b, "o-", ms=3, label=f"classic (nominal): mean {np.mean(b):.2f} px")
     ax.plot(x, a, "o-", ms=3, label=f"calibrated: mean {np.mean(a):.3f} px")
@@ -55,7 +58,7 @@ def pixel_error(report: dict, path: Path) -> Path:
 def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
                     path: Path) -> Path:
     """Board centres (N, 3) [m] in the camera frame."""
-    fig = plt.figure(figsize=SIZE)
+    fig = Figure(figsize=SIZE)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     for P, style, lab in ((measured, "ko", "measured (solvePnP)"),
                           (classic, "b^", "classic model"),
@@ -79,7 +82,7 @@ def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.nd
 
 
 def convergence(history: list, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=SIZE)
+    fig, (ax,) = _figure()
     h = np.array(history, float)
     ax.plot(h[:, 0], h[:, 1], "o-", ms=3)
     ax.set_yscale("log")
@@ -92,9 +95,9 @@ def convergence(history: list, path: Path) -> Path:
 
 def axes_figure(axes, tracks: list, path: Path) -> Path:
     """axes: AxisEstimate or None per joint; tracks: per joint {corner: (N, 3)} or None."""
-    fig = plt.figure(figsize=SIZE)
+    fig = Figure(figsize=SIZE)
     ax = fig.add_subplot(1, 1, 1, projection="3d")
-    colors = plt.cm.tab10(np.arange(10))
+    colors = colormaps["tab10"](np.arange(10))
     for j, (a, tr) in enumerate(zip(axes, tracks, strict=True)):
         if a is None or tr is None:
             continue
@@ -123,7 +126,7 @@ def axes_figure(axes, tracks: list, path: Path) -> Path:
 
 def corrections(report: dict, path: Path) -> Path:
     ps = [p for p in report["parameters"] if p["kind"] == "joint" and p["identifiable"]]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=SIZE)
+    fig, (ax1, ax2) = _figure(2)
     for ax, comps, unit, k in ((ax1, ("tx", "ty", "tz"), "mm", 1e3),
                                (ax2, ("rx", "ry", "rz"), "mrad", 1e3)):
         sel = [p for p in ps if p["component"] in comps]
