@@ -245,8 +245,9 @@ def read_joints_csv(path: Path, images_dir: Path | None):
 
 
 # ------------------------------------------------------------------------------ the folder
-def read_capture(root: str | Path) -> Capture:
-    """Read and validate a capture folder."""
+def read_capture(root: str | Path, require_images: bool = True) -> Capture:
+    """Read and validate a capture folder; ``require_images=False`` accepts a folder without
+    images/ (a fit rerun from detections.json)."""
     root = Path(root)
     if not root.is_dir():
         raise CaptureError(str(root), "no such capture folder")
@@ -266,9 +267,10 @@ def read_capture(root: str | Path) -> Capture:
         raise CaptureError(str(ypath), f"observations '{obs}' are not supported yet (only "
                            "images)", key="observations")
     images_dir = root / "images"
-    if not images_dir.is_dir():
+    if require_images and not images_dir.is_dir():
         raise CaptureError(str(images_dir), "missing: robot images go under images/")
-    header, names, table = read_joints_csv(root / "joints.csv", images_dir)
+    header, names, table = read_joints_csv(root / "joints.csv",
+                                           images_dir if require_images else None)
     intr_dir = root / "intrinsics"
     intr = ()
     if intr_dir.is_dir():

@@ -201,7 +201,8 @@ def cmd_fit(args) -> int:
     from .pipeline import fit
 
     out = Path(args.out)
-    rep = fit(args.urdf, args.captures, out, fit_options(args), progress_factory())
+    rep = fit(args.urdf, args.captures, out, fit_options(args), progress_factory(),
+              detections=args.detections)
     print(_summary(rep, out))
     return 0
 
@@ -320,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "of every row, 6 base, 2 board)")
     sp.add_argument("--refine-intrinsics", action="store_true",
                     help="refine K and dist jointly with the kinematics")
+    sp.add_argument("--detections", metavar="FILE",
+                    help="detections.json of an earlier fit: skip detection (no images needed)")
     sp.add_argument("--no-robust", action="store_true",
                     help="plain least squares, no rejection of bad images or corners")
     sp.add_argument("--intrinsics-from", choices=("all", "intrinsics"), default="all",

@@ -125,8 +125,13 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
         if stages:
             stages.update()
 
-    capture = read_capture(captures)
+    capture = read_capture(captures, require_images=detections is None)
     kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
+    if detections is not None:
+        names = [r.image for r in detections.images]
+        if names != list(capture.images):
+            raise InputError(f"{capture.csv_path}: its images are not those of the detections "
+                             "file (same rows, same order)", culprit=str(capture.csv_path))
     if capture.mount != "eye-to-hand":
         raise InputError(f"{capture.yaml_path}: mount '{capture.mount}' is not supported yet "
                          "(only eye-to-hand)", culprit=str(capture.yaml_path))
@@ -402,12 +407,17 @@ def _json_default(o):
 
 
 def fit(urdf: str | Path, captures: str | Path, out: str | Path, opts: FitOptions | None = None,
-        progress_factory=None) -> dict:
-    """Calibrate: write OUT/calibrated.urdf, OUT/report.json, OUT/detections.json."""
+        progress_factory=None, detections: str | Path | None = None) -> dict:
+    """Calibrate: write OUT/calibrated.urdf, OUT/report.json, OUT/detections.json.
+
+    ``detections``: a detections.json of an earlier fit of the same folder; detection is then
+    skipped and the images are not needed."""
     opts = opts or FitOptions()
     urdf, captures, out = Path(urdf), Path(captures), Path(out)
-    out_folder_check(out, [captures, urdf])
-    fo = run_fit(urdf, captures, opts, progress_factory)
+    inputs = [captures, urdf] + ([Path(detections)] if detections else [])
+    out_folder_check(out, inputs)
+    det = Detections.read(detections) if detections else None
+    fo = run_fit(urdf, captures, opts, progress_factory, detections=det)
     return write_outputs(fo, opts, urdf, out)
 
 

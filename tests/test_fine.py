@@ -152,3 +152,21 @@ def test_paper_parameters_recover_and_merge():
     assert "camera_T_base" in res.identifiability.explanations["joint1.d"]
     # D-H rows cannot hold a 6-D board mount error or every 6-D joint error: a bit above noise
     assert res.sigma_px < 0.1  # [px], noise 0.05
+
+
+def test_rerun_from_detections_without_images(fit_offset7, sim_offset7, tmp_path):
+    """detections.json carries what a fit needs: the same result with no image at hand."""
+    import shutil
+
+    from pincal.pipeline import fit
+
+    _, rep, out = fit_offset7
+    cap = tmp_path / "captures"
+    cap.mkdir()
+    for name in ("capture.yaml", "joints.csv"):
+        shutil.copy(sim_offset7 / "captures" / name, cap / name)
+    rep2 = fit(robot("offset7").urdf, cap, tmp_path / "out", FitOptions(),
+               detections=out / "detections.json")
+    assert rep2["residuals_px"] == rep["residuals_px"]
+    assert (tmp_path / "out" / "calibrated.urdf").read_bytes() == \
+        (out / "calibrated.urdf").read_bytes()
