@@ -26,7 +26,7 @@ import numpy as np
 
 from .dh import dh_table
 from .model import KinematicModel, invert, log6
-from .parameters import TWIST_LABELS, Block, ParameterMap
+from .parameters import TWIST_LABELS, Block, BlockLayout, ParameterMap
 
 DH_LABELS = ("theta", "d", "a", "alpha")
 
@@ -38,7 +38,7 @@ def _dh(theta, d, a, alpha) -> np.ndarray:
                      [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])
 
 
-class PaperParameterMap:
+class PaperParameterMap(BlockLayout):
     """Named paper parameters <-> solver vector, and the map onto the full parameters."""
 
     kind = "paper"
@@ -66,28 +66,8 @@ class PaperParameterMap:
         blocks.append(Block("camera_T_base", "camera_T_base", TWIST_LABELS, start))
         start += 6
         blocks.append(Block("tool_T_board", "tool_T_board", ("tx", "ty"), start))
-        start += 2
-        self.blocks = tuple(blocks)
-        self.size = start
-        self._by_name = {b.name: b for b in blocks}
-        self.names = tuple(f"{b.name}.{lab}" for b in blocks for lab in b.labels)
+        self._lay_out(blocks)
         self.joint_slice = slice(0, 4 * n)
-
-    # the ParameterMap interface used by identifiability and reports
-    def block(self, name: str) -> Block:
-        return self._by_name[name]
-
-    def slice(self, name: str) -> slice:
-        return self._by_name[name].slice
-
-    def describe(self, i: int):
-        for b in self.blocks:
-            if b.start <= i < b.start + b.size:
-                return b, b.labels[i - b.start]
-        raise IndexError(i)
-
-    def zeros(self) -> np.ndarray:
-        return np.zeros(self.size)
 
     # the map onto the full parameters
     def to_full(self, p: np.ndarray) -> np.ndarray:

@@ -47,29 +47,16 @@ class Block:
         return slice(self.start, self.start + self.size)
 
 
-class ParameterMap:
-    """Named parameters <-> solver vector, for one chain."""
+class BlockLayout:
+    """Blocks laid end to end: names, slices and lookups shared by every parameter map."""
 
-    def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False):
-        self.joint_names = tuple(joint_names)
-        blocks, start = [], 0
-        for nm in self.joint_names:
-            blocks.append(Block(nm, "joint", TWIST_LABELS, start))
-            start += 6
-        for nm in ("camera_T_base", "tool_T_board"):
-            blocks.append(Block(nm, nm, TWIST_LABELS, start))
-            start += 6
-        if intrinsics:
-            blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
-            start += len(INTRINSIC_NAMES)
+    def _lay_out(self, blocks: list[Block]) -> None:
         self.blocks: tuple[Block, ...] = tuple(blocks)
-        self.size = start
-        self.has_intrinsics = intrinsics
+        self.size = sum(b.size for b in blocks)
         self._by_name = {b.name: b for b in blocks}
         if len(self._by_name) != len(blocks):
             raise ValueError("a joint is named like a calibration block")
         self.names: tuple[str, ...] = tuple(f"{b.name}.{lab}" for b in blocks for lab in b.labels)
-        self.joint_slice = slice(0, 6 * len(self.joint_names))
 
     def block(self, name: str) -> Block:
         return self._by_name[name]
@@ -90,6 +77,26 @@ class ParameterMap:
 
     def zeros(self) -> np.ndarray:
         return np.zeros(self.size)
+
+
+class ParameterMap(BlockLayout):
+    """Named parameters <-> solver vector, for one chain."""
+
+    def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False):
+        self.joint_names = tuple(joint_names)
+        blocks, start = [], 0
+        for nm in self.joint_names:
+            blocks.append(Block(nm, "joint", TWIST_LABELS, start))
+            start += 6
+        for nm in ("camera_T_base", "tool_T_board"):
+            blocks.append(Block(nm, nm, TWIST_LABELS, start))
+            start += 6
+        if intrinsics:
+            blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
+            start += len(INTRINSIC_NAMES)
+        self._lay_out(blocks)
+        self.has_intrinsics = intrinsics
+        self.joint_slice = slice(0, 6 * len(self.joint_names))
 
     # ------------------------------------------------------------ reading the vector
     def joint_corrections(self, x: np.ndarray) -> np.ndarray:
