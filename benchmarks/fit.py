@@ -12,7 +12,9 @@ held-out poses. Goals (issue 5):
 * speed on the paper set, from the same rough start and the same free parameters: our analytic
   Levenberg-Marquardt against least squares with a numeric Jacobian (>= 10x) and against BFGS on
   the sum of pixel distances with numeric gradients, what the paper's fminunc did (>= 100x), at
-  an equal or lower final cost.
+  an equal or lower final cost. Ours is shown twice: on the exact per-image compression that
+  pincal uses (:meth:`CornerModel.compressed`: the same LM steps on 35 rows instead of 7000),
+  and on all the pixel rows (where MINPACK's own QR takes most of the time).
 
 Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs]
 """
@@ -70,20 +72,29 @@ def speed(fo, bfgs: bool):
     x0 = fo.x_rough
     opts = FitOptions()
     rows = []
-    t0 = time.perf_counter()
-    s = solve(model, obs, x0, free, opts)
-    rows.append(("pincal: LM, analytic Jacobian", time.perf_counter() - t0, s.cost, s.nfev))
+
+    def best_of(f, k=3):  # wall time of the fastest of k runs (the machine may be busy)
+        times, out = [], None
+        for _ in range(k):
+            t0 = time.perf_counter()
+            out = f()
+            times.append(time.perf_counter() - t0)
+        return min(times), out
+
+    sec, s = best_of(lambda: solve(model, obs, x0, free, opts, compress=False))
+    rows.append(("pincal: LM, analytic J, all rows", sec, s.cost, s.nfev))
+    sec, s = best_of(lambda: solve(model, obs, x0, free, opts))
+    rows.insert(0, ("pincal: LM, analytic J, compressed", sec, s.cost, s.nfev))
 
     def fun(z):
         x = x0.copy()
         x[free] = z
         return model.residuals(x, obs)
 
-    t0 = time.perf_counter()
-    sol = least_squares(fun, x0[free], jac="2-point", method="lm", x_scale="jac",
-                        ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol)
-    rows.append(("least squares, numeric Jacobian", time.perf_counter() - t0, sol.cost,
-                 sol.nfev))
+    sec, sol = best_of(lambda: least_squares(fun, x0[free], jac="2-point", method="lm",
+                                             x_scale="jac", ftol=opts.ftol, xtol=opts.xtol,
+                                             gtol=opts.gtol))
+    rows.append(("least squares, numeric Jacobian", sec, sol.cost, sol.nfev))
     if bfgs:
         def dist_sum(z):  # the paper's Eq. 12: sum of pixel distances
             return float(np.linalg.norm(fun(z).reshape(-1, 2), axis=1).sum())

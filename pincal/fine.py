@@ -11,7 +11,9 @@ the robust one (Huber's weights with k = 1.345 x ``s``, ``s`` = 1.4826 x the med
 residual (MAD), floored at 0.05 px).
 
 Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``) with the
-analytic Jacobian. Huber's loss is applied by iteratively reweighted least squares (three LM
+analytic Jacobian, on the exact per-image compression of :meth:`CornerModel.compressed` (the
+same steps as on every pixel row, at a fraction of MINPACK's cost). Huber's loss is applied by
+iteratively reweighted least squares (three LM
 solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers.
 Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
 Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
@@ -81,13 +83,20 @@ class SolveResult:
 
 def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
           opts: FitOptions, weights: np.ndarray | None = None,
-          history: list | None = None) -> SolveResult:
+          history: list | None = None, compress: bool | None = None) -> SolveResult:
     """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
-    multiplied by sqrt(weights[k]) (IRLS for the robust loss)."""
+    multiplied by sqrt(weights[k]) (IRLS for the robust loss).
+
+    ``compress`` (default: whenever the model allows it) hands MINPACK the exact compression of
+    :meth:`CornerModel.compressed` (F + 1 rows with the same sum of squares and Gauss-Newton
+    model) instead of the 2M pixel residuals: the same steps for a fraction of the cost.
+    """
     free = np.asarray(free, dtype=int)
     x_full = np.array(x0, float)
     hist = [] if history is None else history
     sw = None if weights is None else np.repeat(np.sqrt(weights), 2)
+    compress = model.compressible if compress is None else compress
+    m = 2 * len(obs.board_points)
     cache: dict = {}
 
     def expand(z):
@@ -98,17 +107,20 @@ def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.
     def evaluate(z):
         key = z.tobytes()
         if cache.get("key") != key:
-            uv, J = model.evaluate(expand(z), obs)
-            r, Jf = (uv - obs.pixels).ravel(), J[:, free]
-            cache.update(key=key, raw=r)
-            if sw is not None:
-                r, Jf = r * sw, Jf * sw[:, None]
-            cache.update(r=r, J=Jf)
+            if compress:
+                r, Jf, rr = model.compressed(expand(z), obs, free, weights)
+            else:
+                uv, J = model.evaluate(expand(z), obs)
+                r, Jf = (uv - obs.pixels).ravel(), J[:, free]
+                if sw is not None:
+                    r, Jf = r * sw, Jf * sw[:, None]
+                rr = float(r @ r)
+            cache.update(key=key, r=r, J=Jf, rr=rr)
         return cache["r"], cache["J"]
 
     def fun(z):
         r = evaluate(z)[0]
-        hist.append((len(hist) + 1, float(np.sqrt(np.mean(cache["raw"] ** 2)))))
+        hist.append((len(hist) + 1, float(np.sqrt(cache["rr"] / m))))
         return r
 
     def jac(z):
@@ -117,8 +129,7 @@ def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.
     sol = least_squares(fun, x_full[free], jac=jac, method="lm", x_scale="jac", ftol=opts.ftol,
                         xtol=opts.xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
     x = expand(sol.x)
-    evaluate(sol.x)
-    r = cache["raw"]
+    r = model.residuals(x, obs)
     return SolveResult(x, float(0.5 * r @ r), int(sol.nfev), int(sol.njev or 0),
                        int(sol.status), str(sol.message), hist)
 

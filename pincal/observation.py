@@ -106,11 +106,12 @@ class CornerModel:
         """Predicted minus detected pixels, flattened (u0, v0, u1, v1, ...) [px]. Shape (2M,)."""
         return (self.predict(x, obs) - obs.pixels).ravel()
 
-    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
-        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
-        x_user = x
+    def _factors(self, x_user: np.ndarray, obs: CornerObservations, jacobian: bool):
+        """Pixels (M, 2) and, with the Jacobian, its two factors: B (M, 2, 6) = d(u,v)/d(xi)
+        of each corner for a camera-frame twist xi of its image's board, Xi (N, 6, P_full) =
+        d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
         pm = self.full_parameters
-        x = self.full_vector(x)
+        x = self.full_vector(x_user)
         kin, c_T_b, t_T_board, intr = self.state(x_user)
         idx = np.asarray(obs.image_index)
         if jacobian:
@@ -122,9 +123,8 @@ class CornerModel:
         p_c = np.einsum("mij,mj->mi", Rm[idx], obs.board_points) + tv[idx]
         uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian)
         if not jacobian:
-            return uv, None
+            return uv, None, None, None
         N, P = c_T_board.shape[0], pm.size
-        # camera-frame twist Jacobian per image, Xi (N, 6, P)
         Xi = np.zeros((N, 6, P))
         ad_cb = adjoint(c_T_b)
         Xi[:, :, pm.joint_slice] = np.matmul(ad_cb, J_world)
@@ -132,10 +132,25 @@ class CornerModel:
         Xi[:, :, pm.slice("tool_T_board")] = np.matmul(
             adjoints(c_T_board), jexp6(pm.twist(x, "tool_T_board")))
         # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
-        M = p_c.shape[0]
-        B = np.empty((M, 2, 6))
+        B = np.empty((p_c.shape[0], 2, 6))
         B[:, :, :3] = d_point
         B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        return uv, B, Xi, d_intr
+
+    def _chain(self, x_user: np.ndarray) -> np.ndarray | None:
+        """d(full x)/d(x) for a reparameterisation, None for the full map itself."""
+        if self.parameters is self.full_parameters:
+            return None
+        return self.parameters.full_jacobian(x_user)
+
+    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
+        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
+        pm = self.full_parameters
+        uv, B, Xi, d_intr = self._factors(x, obs, jacobian)
+        if not jacobian:
+            return uv, None
+        idx = np.asarray(obs.image_index)
+        M, N, P = B.shape[0], Xi.shape[0], pm.size
         # one batched product over images, corners padded to the largest count
         counts = np.bincount(idx, minlength=N)
         K = int(counts.max()) if M else 0
@@ -150,6 +165,61 @@ class CornerModel:
         if pm.has_intrinsics:
             J[:, :, pm.slice("intrinsics")] = d_intr
         J = J.reshape(-1, P)
-        if self.parameters is not pm:
-            J = J @ self.parameters.full_jacobian(x_user)
+        G = self._chain(x)
+        if G is not None:
+            J = J @ G
         return uv, J
+
+    @property
+    def compressible(self) -> bool:
+        """Every parameter acts through the board twists (no intrinsics refined)."""
+        return not self.full_parameters.has_intrinsics
+
+    def compressed(self, x: np.ndarray, obs: CornerObservations, free: np.ndarray,
+                   weights: np.ndarray | None = None):
+        """An exact compression of the weighted least-squares problem at x, for LM.
+
+        With r the (weighted) residuals and J = blockdiag(B_i) Xi_F their Jacobian over the free
+        parameters F, every image i contributes B_i^T B_i = V L V^T (6 x 6) and so a factor
+        S_i = L^(1/2) V^T Xi_F with S^T S = J^T J. With S = Q R (6N x F, cheap) the returned
+        residual is (R^-T J^T r, |r_perp|) and its Jacobian (R, 0): the same sum of squares and
+        the same Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
+        values and stopping tests, for F + 1 rows instead of 2M. Returns (r_c, J_c, |r|^2).
+        """
+        uv, B, Xi, _ = self._factors(x, obs, True)
+        r = uv - obs.pixels  # (M, 2)
+        if weights is not None:
+            sw = np.sqrt(np.asarray(weights, float))
+            r = r * sw[:, None]
+            B = B * sw[:, None, None]
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        idx = np.asarray(obs.image_index)
+        N, M = Xi.shape[0], B.shape[0]
+        counts = np.bincount(idx, minlength=N)
+        K = int(counts.max()) if M else 0
+        if K * N == M:  # every image shows every corner: one batched product
+            Bi = B.reshape(N, 2 * K, 6)
+            Bt = np.transpose(Bi, (0, 2, 1))
+            BtB = Bt @ Bi
+            Btr = (Bt @ r.reshape(N, 2 * K, 1))[:, :, 0]
+            Xs = Xf
+        else:
+            seen = np.flatnonzero(counts)
+            starts = np.searchsorted(idx, seen)
+            BtB = np.add.reduceat(np.matmul(np.transpose(B, (0, 2, 1)), B), starts, axis=0)
+            Btr = np.add.reduceat(np.einsum("mij,mi->mj", B, r), starts, axis=0)
+            Xs = Xf[seen]
+        g = np.einsum("njf,nj->f", Xs, Btr)
+        lam, V = np.linalg.eigh(BtB)
+        S = (np.sqrt(np.maximum(lam, 0.0))[:, :, None] * np.transpose(V, (0, 2, 1))) @ Xs
+        R = np.linalg.qr(S.reshape(-1, Xf.shape[2]), mode="r")
+        rr = float(np.sum(r * r))
+        try:
+            head = np.linalg.solve(R.T, g)
+        except np.linalg.LinAlgError:
+            head = np.linalg.lstsq(R.T, g, rcond=None)[0]
+        rest = np.sqrt(max(rr - float(head @ head), 0.0))
+        r_c = np.concatenate([head, [rest]])
+        J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
+        return r_c, J_c, rr

@@ -170,3 +170,30 @@ def test_rerun_from_detections_without_images(fit_offset7, sim_offset7, tmp_path
     assert rep2["residuals_px"] == rep["residuals_px"]
     assert (tmp_path / "out" / "calibrated.urdf").read_bytes() == \
         (out / "calibrated.urdf").read_bytes()
+
+
+@pytest.mark.parametrize("name", ["offset7", "ur5"])
+def test_compressed_solve_takes_the_same_steps(name):
+    """The per-image compression gives LM the same sum of squares and Gauss-Newton model: the
+    same iterates as on all the pixel rows, weighted or not, full board or partial views."""
+    from pincal.fine import solve, subset
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=30)
+    keep = np.random.default_rng(0).random(len(obs.board_points)) < 0.7  # partial views
+    for o in (obs, subset(obs, keep)):
+        free = fine_fit(start, o, pm.zeros(), FitOptions(robust=False)).free
+        w = np.random.default_rng(1).uniform(0.3, 1.0, len(o.board_points))
+        for weights in (None, w):
+            a = solve(start, o, pm.zeros(), free, FitOptions(), weights=weights, compress=False)
+            b = solve(start, o, pm.zeros(), free, FitOptions(), weights=weights, compress=True)
+            assert a.nfev == b.nfev
+            # rounding differs (a 35-row QR, not a 3000-row one): equal to ~1e-9 relative
+            np.testing.assert_allclose(b.x, a.x, atol=1e-8)
+            assert b.cost == pytest.approx(a.cost, rel=1e-7)
+    # the compressed residual carries the whole sum of squares
+    r_c, J_c, rr = start.compressed(pm.zeros(), obs, free)
+    r = start.residuals(pm.zeros(), obs)
+    assert r_c @ r_c == pytest.approx(r @ r, rel=1e-10) and rr == pytest.approx(r @ r)
+    _, J = start.evaluate(pm.zeros(), obs)
+    np.testing.assert_allclose(J_c.T @ J_c, J[:, free].T @ J[:, free], rtol=1e-8,
+                               atol=1e-6 * np.abs(J[:, free].T @ J[:, free]).max())
