@@ -159,7 +159,7 @@ def fit_options(args):
     from .fine import FitOptions
 
     return FitOptions(params=args.params, refine_intrinsics=args.refine_intrinsics,
-                      robust=not args.no_robust,
+                      robust=not args.no_robust, detection_weights=args.detection_weights,
                       intrinsics_robot_images=args.intrinsics_from == "all")
 
 
@@ -323,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="refine K and dist jointly with the kinematics")
     sp.add_argument("--detections", metavar="FILE",
                     help="detections.json of an earlier fit: skip detection (no images needed)")
+    sp.add_argument("--detection-weights", action="store_true",
+                    help="weigh each image by its detection quality (solvePnP RMS)")
     sp.add_argument("--no-robust", action="store_true",
                     help="plain least squares, no rejection of bad images or corners")
     sp.add_argument("--intrinsics-from", choices=("all", "intrinsics"), default="all",

@@ -51,6 +51,9 @@ class FitOptions:
     """Refine K and dist jointly with the kinematics."""
     intrinsics_robot_images: bool = True
     """Let the robot images join the intrinsics images in cv2.calibrateCamera."""
+    detection_weights: bool = False
+    """Weight each image's corners by its detection quality: (s0 / max(s_i, s0))^2 with s_i
+    the image's solvePnP RMS and s0 their median (a blurred or oblique board counts less)."""
     robust: bool = True
     """Huber loss, then rejection of bad images and corners."""
     image_k: float = 8.0
@@ -196,13 +199,16 @@ class FineResult:
 
 def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
              corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
-             min_images: int = 3, exclude_images=(), reject: bool = True) -> FineResult:
+             min_images: int = 3, exclude_images=(), reject: bool = True,
+             weights: np.ndarray | None = None) -> FineResult:
     """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
 
     ``exclude_images`` (observation image indices) are left out from the start; ``reject``
     turns the search for bad images and corners on (the classic model, whose residuals are
-    model error rather than noise, is fitted without it).
+    model error rather than noise, is fitted without it). ``weights`` (per corner) weigh the
+    squared residuals throughout (detection quality).
     """
+    base = np.ones(len(obs.board_points)) if weights is None else np.asarray(weights, float)
     pm = model.parameters
     axes = {c.name: c.axis for c in model.kinematics.chain}
     history: list = []
@@ -219,7 +225,7 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             cur = subset(obs, keep)
             r = model.residuals(x, cur)
             scale = max(robust_sigma(r), 0.05)
-            s = solve(model, cur, x, free, opts, weights=huber_weights(r, scale),
+            s = solve(model, cur, x, free, opts, weights=huber_weights(r, scale) * base[keep],
                       history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
@@ -249,17 +255,19 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             keep = new_keep
             cur = subset(obs, keep)
             rr = model.residuals(x, cur)
-            s = solve(model, cur, x, free, opts, weights=huber_weights(rr, max(sig, 0.05)),
-                      history=history)
+            s = solve(model, cur, x, free, opts,
+                      weights=huber_weights(rr, max(sig, 0.05)) * base[keep], history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     clean = subset(obs, keep)
-    s = solve(model, clean, x, free, opts, history=history)
+    s = solve(model, clean, x, free, opts, history=history,
+              weights=None if weights is None else base[keep])
     solves.append(("final", s.nfev, s.message))
     x = s.x
     uv, J = model.evaluate(x, clean)
-    r = (uv - clean.pixels).ravel()
-    Jf = J[:, free]
+    sw = np.repeat(np.sqrt(base[keep]), 2)
+    r = (uv - clean.pixels).ravel() * sw
+    Jf = J[:, free] * sw[:, None]
     dof = max(len(r) - len(free), 1)
     sigma2 = float(r @ r / dof)
     # covariance through a scaled, pseudo-inverted normal matrix (robust to near-rank loss)

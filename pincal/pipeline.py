@@ -191,7 +191,12 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     else:
         raise InputError(f"--params must be 'full' or 'paper', not '{opts.params}'",
                          culprit="--params")
-    fine = fine_fit(model, obs, x_rough, opts, corner_ids=ids)
+    weights = None
+    if opts.detection_weights:
+        rms = np.array([det.images[i].rms_px for i in used])
+        s0 = float(np.median(rms))
+        weights = ((s0 / np.maximum(rms, s0)) ** 2)[obs.image_index]
+    fine = fine_fit(model, obs, x_rough, opts, corner_ids=ids, weights=weights)
     secs.fine = time.perf_counter() - t2
     done_stage()
     # classic model (the "before"): nominal kinematics, best camera and board placement, on the

@@ -197,3 +197,27 @@ def test_compressed_solve_takes_the_same_steps(name):
     _, J = start.evaluate(pm.zeros(), obs)
     np.testing.assert_allclose(J_c.T @ J_c, J[:, free].T @ J[:, free], rtol=1e-8,
                                atol=1e-6 * np.abs(J[:, free].T @ J[:, free]).max())
+
+
+def test_detection_weights():
+    """Unit weights change nothing; a noisy image weighed down pulls the fit less."""
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=6, n_images=40)
+    rng = np.random.default_rng(7)
+    px = obs.pixels.copy()
+    noisy = np.isin(obs.image_index, [4, 9, 21])
+    px[noisy] += rng.normal(0, 0.6, (noisy.sum(), 2))  # three blurred images
+    obs = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, px)
+    opts = FitOptions(robust=False)
+    plain = fine_fit(start, obs, pm.zeros(), opts)
+    ones = fine_fit(start, obs, pm.zeros(), opts, weights=np.ones(len(px)))
+    np.testing.assert_allclose(ones.x, plain.x, atol=1e-10)
+    w = np.where(noisy, (0.05 / 0.6) ** 2, 1.0)
+    weighted = fine_fit(start, obs, pm.zeros(), opts, weights=w)
+    _, _, B_true, _ = truth.state(x_true)
+    true_kin = kin.with_corrections(pm.joint_corrections(x_true))
+
+    def err3d(res):
+        cal, _, B, _ = start.state(res.x)
+        return robot_frame_corner_error(cal, B, true_kin, B_true, Q, pts).mean()
+
+    assert err3d(weighted) < err3d(plain)
