@@ -50,7 +50,12 @@ def example_robot_data_dir() -> Path:
 def robot(name: str) -> RobotSpec:
     """offset7, panda or ur5."""
     if name == "offset7":
-        return RobotSpec("offset7", REPO_ROBOTS / "offset7.urdf", "flange")
+        path = REPO_ROBOTS / "offset7.urdf"
+        if not path.is_file():
+            raise InputError(f"{path}: the paper's arm ships in the repository's robots/ folder; "
+                             "install pincal from a clone with pip install -e .",
+                             culprit=str(path))
+        return RobotSpec("offset7", path, "flange")
     if name == "panda":
         return RobotSpec("panda", example_robot_data_dir() / "panda_description/urdf/panda.urdf",
                          "panda_link8")
