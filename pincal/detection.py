@@ -169,17 +169,24 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         if _detect.image_size(p) != (w, h):
             raise CaptureError(str(p), f"image size differs from camera.image_size {w}x{h} in "
                                f"{capture.yaml_path}")
+    def usable_view(c) -> bool:
+        """Enough corners spread over a plane for calibrateCamera's homography start (a
+        partial ChArUco view along one row is not)."""
+        if not c.found or len(c.ids) < 8:
+            return False
+        return len(np.unique(c.ids % board.cols)) >= 3 and len(np.unique(c.ids // board.cols)) >= 3
+
     views_obj, views_px = [], []
     intr_records = []
     for p in intr_paths:
         c = found[p]
         intr_records.append(DetectionRecord(p.name, c.found, c.pixels, c.ids,
                                             reason=c.reason))
-        if c.found and len(c.ids) >= 6:
+        if usable_view(c):
             views_obj.append(board.object_points(c.ids))
             views_px.append(c.pixels)
     robot_views = [(board.object_points(found[p].ids), found[p].pixels) for p in robot_paths
-                   if found[p].found and len(found[p].ids) >= 6]
+                   if usable_view(found[p])]
     if intrinsics is not None:
         K, dist = (np.asarray(v, float) for v in intrinsics)
         rms, std, source = float("nan"), None, "given"

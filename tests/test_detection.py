@@ -112,3 +112,20 @@ def test_image_without_board_is_left_out(tmp_path, sim_offset7):
     det = detect_capture(read_capture(root))
     bad = [r for r in det.images if not r.found]
     assert [r.image for r in bad] == ["j1_00.png"] and "no chessboard" in bad[0].reason
+
+
+def test_charuco_capture_end_to_end(tmp_path):
+    """A simulated ChArUco capture: partial views join the intrinsics and the fit runs."""
+    from pincal.fine import FitOptions
+    from pincal.pipeline import run_fit
+    from pincal.robots import robot
+    from pincal.simulate import SimulationOptions, simulate
+
+    spec = robot("offset7")
+    simulate(spec.urdf, tmp_path, SimulationOptions(seed=3, tool_frame="flange", board=CHARUCO,
+                                                     sweep_count=5, n_heldout=0))
+    det = detect_capture(read_capture(tmp_path / "captures"))
+    assert det.board.type == "charuco"
+    assert abs(det.K[0, 0] - 1060.0) < 2.0
+    fo = run_fit(spec.urdf, tmp_path / "captures", FitOptions(), detections=det)
+    assert fo.fine.sigma_px < 0.15

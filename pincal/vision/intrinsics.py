@@ -8,6 +8,11 @@ import cv2
 import numpy as np
 
 from ..camera import INTRINSIC_NAMES
+from ..errors import InputError
+
+
+class CalibrationFailed(InputError):
+    """OpenCV could not calibrate the camera from the views given."""
 
 
 @dataclass(frozen=True)
@@ -29,8 +34,12 @@ def calibrate(object_points: list[np.ndarray], pixels: list[np.ndarray],
     obj = [np.ascontiguousarray(o, dtype=np.float32).reshape(-1, 1, 3) for o in object_points]
     img = [np.ascontiguousarray(p, dtype=np.float32).reshape(-1, 1, 2) for p in pixels]
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    out = cv2.calibrateCameraExtended(obj, img, tuple(int(s) for s in image_size), None, None,
-                                      flags=0, criteria=crit)
+    try:
+        out = cv2.calibrateCameraExtended(obj, img, tuple(int(s) for s in image_size), None,
+                                          None, flags=0, criteria=crit)
+    except cv2.error as exc:
+        raise CalibrationFailed(f"cv2.calibrateCamera failed on {len(obj)} views: "
+                                f"{str(exc).strip().splitlines()[-1]}") from None
     rms, K, dist, _, _, std_intr = out[:6]
     std = np.asarray(std_intr, float).ravel()
     # OpenCV's order: fx fy cx cy k1 k2 p1 p2 k3 ...
