@@ -355,20 +355,28 @@ def dh_table(kinematics, convention: str = "classic", base_frame: str | None = N
                          convention, hayati, hayati_d)
 
 
-def dh_offsets(nominal, corrected, base_frame: str | None = None) -> dict[str, np.ndarray]:
-    """Classic D-H view of a model's corrections: corrected minus nominal, row by row.
+def dh_offsets(nominal, corrected, base_frame: str | None = None,
+               convention: str = "classic") -> dict[str, np.ndarray]:
+    """D-H view of a model's corrections: corrected minus nominal, row by row.
 
-    Rows whose nominal axes are parallel are expressed with Hayati's beta (d held at the nominal
-    value, so ``delta_d`` is 0 there and ``delta_beta`` carries the tilt); elsewhere
-    ``delta_beta`` is nan. Keys: theta, d, a, alpha, beta [rad, m], plus ``hayati`` (bool) and
-    the two tables.
+    Classic: rows whose nominal axes are parallel are expressed with Hayati's beta (d held at
+    the nominal value, so ``delta_d`` is 0 there and ``delta_beta`` carries the tilt); elsewhere
+    ``delta_beta`` is nan. Modified (Craig): the plain differences (beta all nan). Keys: theta,
+    d, a, alpha, beta [rad, m], plus ``hayati`` (bool) and the two tables.
     """
+    wrap = lambda v: (v + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    if convention == "modified":
+        nom = dh_table(nominal, "modified", base_frame)
+        cor = dh_table(corrected, "modified", base_frame)
+        return {"theta": wrap(cor.theta - nom.theta), "d": cor.d - nom.d, "a": cor.a - nom.a,
+                "alpha": wrap(cor.alpha - nom.alpha), "beta": np.full(len(nom.theta), np.nan),
+                "hayati": np.zeros(len(nom.theta), dtype=bool), "nominal": nom,
+                "corrected": cor}
     nom = dh_table(nominal, "classic", base_frame)
     _, dirs = nominal.joint_axes()
     hay = parallel_pairs(dirs)
     cor = dh_table(corrected, "classic", base_frame, hayati=hay, hayati_d=nom.d)
     nom_h = dh_table(nominal, "classic", base_frame, hayati=hay, hayati_d=nom.d)
-    wrap = lambda v: (v + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
     beta = np.where(hay, cor.beta - np.nan_to_num(nom_h.beta), np.nan)
     return {"theta": wrap(cor.theta - nom_h.theta), "d": cor.d - nom_h.d, "a": cor.a - nom_h.a,
             "alpha": wrap(cor.alpha - nom_h.alpha), "beta": beta, "hayati": hay,

@@ -115,3 +115,21 @@ def test_dh_from_axes_parallel_axes_are_finite():
     rows2 = dh_from_axes(pts, tilted)
     assert np.all(np.isfinite(rows2[1:]))
     np.testing.assert_allclose(rows2[1:3, 1], [0.425, 0.39225], atol=1e-4)
+
+
+def test_modified_dh_offsets_of_a_known_change():
+    """Panda (Craig's table): slide joint 3 by 1 mm along its axis -> d3 + 1 mm, nothing else."""
+    _, kin = _kin("panda")
+    x = np.zeros((7, 6))
+    x[2, 2] = 0.001
+    view = dh_offsets(kin, kin.with_corrections(x), convention="modified")
+    expected = np.zeros(8)
+    expected[2] = 0.001
+    np.testing.assert_allclose(view["d"], expected, atol=1e-12)
+    for key in ("theta", "a", "alpha"):
+        np.testing.assert_allclose(view[key], 0.0, atol=1e-12)
+    rng = np.random.default_rng(2)
+    cor = kin.with_corrections(rng.normal(0, 0.01, (7, 6)))
+    t = dh_offsets(kin, cor, convention="modified")["corrected"]
+    q = rng.uniform(-2, 2, 7)
+    np.testing.assert_allclose(t.forward(q), cor.forward(q[None])[0], atol=1e-12)
