@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Intrinsics, project
+from .geometry import kabsch
 from .model import KinematicModel
 
 
@@ -33,10 +34,7 @@ def pixel_errors(kin: KinematicModel, camera_T_base, tool_T_board, intrinsics: I
 def rigid_align(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """4x4 G minimising sum |G p_i - q_i|^2 (Kabsch)."""
     pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    H = (P - pc).T @ (Q - qc)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    R = kabsch(P - pc, Q - qc)
     G = np.eye(4)
     G[:3, :3], G[:3, 3] = R, qc - R @ pc
     return G

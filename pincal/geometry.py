@@ -31,3 +31,10 @@ def board_points(cols: int, rows: int, square: float) -> np.ndarray:
 def rotation_angle(R: np.ndarray) -> float:
     """Angle [rad] of a rotation matrix."""
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation R (3, 3) minimising sum |R a_i - b_i|^2 over rows a_i, b_i (already centred)."""
+    U, _, Vt = np.linalg.svd(np.asarray(a, float).T @ np.asarray(b, float))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T

@@ -85,6 +85,14 @@ def matrix_from_rpy(rpy) -> np.ndarray:
     return np.array(pin.rpy.rpyToMatrix(r, p, y))
 
 
+def mean_transform(Ts) -> np.ndarray:
+    """Mean of rigid transforms (4, 4) on SE(3): T . exp(mean log(T^-1 T_i)), iterated."""
+    ref = np.asarray(Ts[0], float)
+    for _ in range(3):
+        ref = ref @ exp6(np.mean([log6(invert(ref) @ T) for T in Ts], axis=0))
+    return ref
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a 4x4 rigid transform."""
     out = np.eye(4)

@@ -86,8 +86,10 @@ class CornerModel:
 
     def state(self, x: np.ndarray):
         """(kinematics with corrections, camera_T_base, tool_T_board, intrinsics (9,))."""
+        return self._state_full(self.full_vector(x))
+
+    def _state_full(self, x: np.ndarray):
         pm = self.full_parameters
-        x = self.full_vector(x)
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
         return (kin, pm.transform(x, "camera_T_base", self.camera_T_base_ref),
                 pm.transform(x, "tool_T_board", self.tool_T_board_ref),
@@ -112,7 +114,7 @@ class CornerModel:
         d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
         pm = self.full_parameters
         x = self.full_vector(x_user)
-        kin, c_T_b, t_T_board, intr = self.state(x_user)
+        kin, c_T_b, t_T_board, intr = self._state_full(x)
         idx = np.asarray(obs.image_index)
         if jacobian:
             b_T_tool, J_world = kin.forward_and_jacobian(obs.joint_values)

@@ -21,7 +21,7 @@ from .detection import Detections, detect_capture
 from .dh import dh_offsets, dh_table
 from .errors import InputError
 from .fine import FineResult, FitOptions, fine_fit, per_image_rms
-from .model import KinematicModel, exp6, invert, log6
+from .model import KinematicModel, exp6, invert, log6, mean_transform
 from .observation import CornerModel, CornerObservations
 from .paper_params import PaperParameterMap
 from .parameters import ParameterMap
@@ -75,19 +75,12 @@ def out_folder_check(out: Path, inputs: list[Path]) -> None:
                              "another -o", culprit=str(out))
 
 
-def _mount_mean(Ts):
-    ref = Ts[0]
-    for _ in range(3):
-        ref = ref @ exp6(np.mean([log6(invert(ref) @ T) for T in Ts], axis=0))
-    return ref
-
-
 def classic_fit(kin: KinematicModel, obs, camera_T_base0, joint_values_used, records_used,
                 intr: Intrinsics, opts: FitOptions, exclude_images=()):
     """The paper's "classic D-H" model: nominal kinematics, best camera_T_base and tool_T_board."""
     pm = ParameterMap(kin.joint_names)
     T_tool = kin.forward(joint_values_used)
-    B0 = _mount_mean([invert(camera_T_base0 @ T) @ r.camera_T_board
+    B0 = mean_transform([invert(camera_T_base0 @ T) @ r.camera_T_board
                       for T, r in zip(T_tool, records_used, strict=True)])
     model = CornerModel(kin, pm, camera_T_base0, B0, intr)
     cand = np.r_[np.arange(pm.block("camera_T_base").start, pm.block("camera_T_base").start + 6),

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .model import KinematicModel, exp6, invert, log6
+from .geometry import kabsch
+from .model import KinematicModel, exp6, invert, mean_transform
 
 # ------------------------------------------------------------------------------ circles
 
@@ -262,27 +263,6 @@ class RoughModel:
     measured line."""
 
 
-def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation R minimising sum |R a_i - b_i|^2."""
-    H = a.T @ b
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-
-
-def _mean_transform(Ts: list[np.ndarray]) -> np.ndarray:
-    ref = Ts[0]
-    for _ in range(3):
-        xi = np.mean([log6(invert(ref) @ T) for T in Ts], axis=0)
-        ref = ref @ exp6(xi)
-    return ref
-
-
-def _model_axes(kin: KinematicModel, home: np.ndarray):
-    pts, dirs = kin.joint_axes(home)
-    return pts, dirs
-
-
 def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
                 records, prior_m: float = 0.01, prior_rad: float = np.radians(3.0),
                 problems: tuple = ()) -> RoughModel:
@@ -291,10 +271,10 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     if len(meas) < 2:
         raise ValueError("at least two joint axes are needed for a rough model")
     home = sweeps.home
-    p_nom, u_nom = _model_axes(kin, home)
+    p_nom, u_nom = kin.joint_axes(home)
     idx = [j for j, _ in meas]
     # initial camera_T_base: directions by Kabsch, then the translation putting lines together
-    R0 = _kabsch(u_nom[idx], np.array([a.direction for _, a in meas]))
+    R0 = kabsch(u_nom[idx], np.array([a.direction for _, a in meas]))
     A, b = [], []
     for j, a in meas:
         Pp = np.eye(3) - np.outer(a.direction, a.direction)
@@ -309,7 +289,7 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     def residuals(z):
         x = z[:6 * n].reshape(n, 6)
         C = C0 @ exp6(z[6 * n:])
-        p, u = _model_axes(kin.with_corrections(x), home)
+        p, u = kin.with_corrections(x).joint_axes(home)
         out = []
         for j, a in meas:
             uc = C[:3, :3] @ u[j]
@@ -325,7 +305,7 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     x = sol.x[:6 * n].reshape(n, 6)
     C = C0 @ exp6(sol.x[6 * n:])
     rough = kin.with_corrections(x)
-    p, u = _model_axes(rough, home)
+    p, u = rough.joint_axes(home)
     axis_res = {}
     for j, a in meas:
         uc = C[:3, :3] @ u[j]
@@ -339,7 +319,7 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     used += [i for i in sweeps.at_home if records[i] is not None]
     T_tool = rough.forward(joint_values[used])
     mounts = [invert(C @ T_tool[k]) @ records[i].camera_T_board for k, i in enumerate(used)]
-    return RoughModel(x, C, _mean_transform(mounts), tuple(axes), sweeps, tuple(problems),
+    return RoughModel(x, C, mean_transform(mounts), tuple(axes), sweeps, tuple(problems),
                       axis_res)
 
 
