@@ -97,9 +97,9 @@ def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.
     free = np.asarray(free, dtype=int)
     x_full = np.array(x0, float)
     hist = [] if history is None else history
-    sw = None if weights is None else np.repeat(np.sqrt(weights), 2)
+    sw = None if weights is None else np.repeat(np.sqrt(weights), obs.group)
     compress = model.compressible if compress is None else compress
-    m = 2 * len(obs.board_points)
+    m = obs.group * obs.n_units
     cache: dict = {}
 
     def expand(z):
@@ -113,8 +113,8 @@ def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.
             if compress:
                 r, Jf, rr = model.compressed(expand(z), obs, free, weights)
             else:
-                uv, J = model.evaluate(expand(z), obs)
-                r, Jf = (uv - obs.pixels).ravel(), J[:, free]
+                r, J = model.residual_jacobian(expand(z), obs)
+                Jf = J[:, free]
                 if sw is not None:
                     r, Jf = r * sw, Jf * sw[:, None]
                 rr = float(r @ r)
@@ -137,10 +137,11 @@ def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.
                        int(sol.status), str(sol.message), hist)
 
 
-def huber_weights(r: np.ndarray, scale: float, k: float = 1.345) -> np.ndarray:
-    """Huber's IRLS weight per corner from its residual distance: 1 inside k*scale, else
-    k*scale/|r| (a corner far off pulls with a constant force, not a growing one)."""
-    d = np.linalg.norm(r.reshape(-1, 2), axis=1)
+def huber_weights(r: np.ndarray, scale: float, k: float = 1.345, group: int = 2) -> np.ndarray:
+    """Huber's IRLS weight per unit (corner: group 2) from its residual distance: 1 inside
+    k*scale, else k*scale/|r| (a corner far off pulls with a constant force, not a growing
+    one)."""
+    d = np.linalg.norm(r.reshape(-1, group), axis=1)
     c = k * scale
     return np.where(d <= c, 1.0, c / np.maximum(d, 1e-300))
 
@@ -151,8 +152,9 @@ def robust_sigma(r: np.ndarray) -> float:
 
 
 def per_image_rms(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
-    """RMS corner distance [px] per image (nan for an image with no corner)."""
-    d2 = (r.reshape(-1, 2) ** 2).sum(axis=1)
+    """RMS corner distance [px] per image (nan for an image with no corner); for other
+    observations, the RMS length of the residual units."""
+    d2 = (r.reshape(-1, obs.group) ** 2).sum(axis=1)
     N = obs.n_images
     s = np.bincount(obs.image_index, weights=d2, minlength=N)
     c = np.bincount(obs.image_index, minlength=N)
@@ -163,7 +165,7 @@ def per_image_rms(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
 def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     """Median corner distance [px] per image (nan for an image with no corner): a wrong joint
     reading moves every corner of its image, a single bad corner does not move the median."""
-    d = np.linalg.norm(r.reshape(-1, 2), axis=1)
+    d = np.linalg.norm(r.reshape(-1, obs.group), axis=1)
     out = np.full(obs.n_images, np.nan)
     bounds = np.searchsorted(obs.image_index, np.arange(obs.n_images + 1))
     for i in range(obs.n_images):
@@ -172,10 +174,9 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     return out
 
 
-def subset(obs: CornerObservations, keep_corner: np.ndarray) -> CornerObservations:
-    """The observations with only the corners kept (images keep their indices)."""
-    return CornerObservations(obs.joint_values, obs.image_index[keep_corner],
-                              obs.board_points[keep_corner], obs.pixels[keep_corner])
+def subset(obs, keep_corner: np.ndarray):
+    """The observations with only the units (corners) kept (images keep their indices)."""
+    return obs.subset(keep_corner)
 
 
 @dataclass
@@ -208,7 +209,8 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
     model error rather than noise, is fitted without it). ``weights`` (per corner) weigh the
     squared residuals throughout (detection quality).
     """
-    base = np.ones(len(obs.board_points)) if weights is None else np.asarray(weights, float)
+    base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
+    k_u = obs.group
     pm = model.parameters
     axes = {c.name: c.axis for c in model.kinematics.chain}
     history: list = []
@@ -216,7 +218,7 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
     x = np.array(x0, float)
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
-    _, J0 = model.evaluate(x, subset(obs, keep))
+    _, J0 = model.residual_jacobian(x, subset(obs, keep))
     ident = analyse(J0, pm, candidates, opts.rank_tol, axes)
     free = ident.free
     rejected_corners: list = []
@@ -225,7 +227,8 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             cur = subset(obs, keep)
             r = model.residuals(x, cur)
             scale = max(robust_sigma(r), 0.05)
-            s = solve(model, cur, x, free, opts, weights=huber_weights(r, scale) * base[keep],
+            s = solve(model, cur, x, free, opts,
+                      weights=huber_weights(r, scale, group=k_u) * base[keep],
                       history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
@@ -243,9 +246,9 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             for i in bad_imgs:
                 rejected_images[i] = float(rms[i])
             new_keep = ~np.isin(obs.image_index, list(rejected_images))
-            sig = robust_sigma(r.reshape(-1, 2)[new_keep].ravel())
-            dist = np.linalg.norm(r.reshape(-1, 2), axis=1)
-            bad_c = new_keep & (dist > opts.corner_k * max(sig, 1e-3) * np.sqrt(2))
+            sig = robust_sigma(r.reshape(-1, k_u)[new_keep].ravel())
+            dist = np.linalg.norm(r.reshape(-1, k_u), axis=1)
+            bad_c = new_keep & (dist > opts.corner_k * max(sig, 1e-3) * np.sqrt(k_u))
             new_keep &= ~bad_c
             rejected_corners = [(int(obs.image_index[k]),
                                  int(corner_ids[k]) if corner_ids is not None else int(k),
@@ -256,7 +259,8 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             cur = subset(obs, keep)
             rr = model.residuals(x, cur)
             s = solve(model, cur, x, free, opts,
-                      weights=huber_weights(rr, max(sig, 0.05)) * base[keep], history=history)
+                      weights=huber_weights(rr, max(sig, 0.05), group=k_u) * base[keep],
+                      history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     clean = subset(obs, keep)
@@ -264,9 +268,9 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
               weights=None if weights is None else base[keep])
     solves.append(("final", s.nfev, s.message))
     x = s.x
-    uv, J = model.evaluate(x, clean)
-    sw = np.repeat(np.sqrt(base[keep]), 2)
-    r = (uv - clean.pixels).ravel() * sw
+    r, J = model.residual_jacobian(x, clean)
+    sw = np.repeat(np.sqrt(base[keep]), k_u)
+    r = r * sw
     Jf = J[:, free] * sw[:, None]
     dof = max(len(r) - len(free), 1)
     sigma2 = float(r @ r / dof)

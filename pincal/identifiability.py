@@ -45,6 +45,9 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
     if block.kind != "joint":
         if block.kind == "intrinsics":
             return f"intrinsic {label}"
+        if block.kind == "tool_points":
+            marker, c = label.rsplit("_", 1)
+            return f"marker '{marker}' {c}"
         comp = {"tx": "x", "ty": "y", "tz": "z", "rx": "rotation about x",
                 "ry": "rotation about y", "rz": "rotation about z"}[label]
         return f"{block.name} {comp}"
@@ -59,7 +62,8 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
 
 def preferred_order(pm: ParameterMap) -> list[int]:
     order = []
-    for name in ("camera_T_base", "tool_T_board"):
+    extra = ("tool_points",) if getattr(pm, "has_tool_points", False) else ()
+    for name in (pm.sensor, pm.target) + extra:
         order += list(range(pm.block(name).start, pm.block(name).start + pm.block(name).size))
     for nm in pm.joint_names:
         b = pm.block(nm)

@@ -102,6 +102,28 @@ def invert(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def inverts(T: np.ndarray) -> np.ndarray:
+    """Inverses (N, 4, 4) of rigid transforms (N, 4, 4)."""
+    T = np.asarray(T, dtype=float)
+    out = np.zeros_like(T)
+    Rt = np.transpose(T[:, :3, :3], (0, 2, 1))
+    out[:, :3, :3] = Rt
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def log3s(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) [rad] of rotation matrices (N, 3, 3)."""
+    return np.array([np.asarray(pin.log3(np.asarray(r, float))) for r in R]).reshape(-1, 3)
+
+
+def jlog3s(R: np.ndarray) -> np.ndarray:
+    """Jacobians (N, 3, 3) of log3 for a right perturbation: log(R exp(d)) = log(R) +
+    jlog3(R) d to first order."""
+    return np.array([np.asarray(pin.Jlog3(np.asarray(r, float))) for r in R]).reshape(-1, 3, 3)
+
+
 def _se3(T: np.ndarray) -> pin.SE3:
     T = np.asarray(T, dtype=float)
     return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())

@@ -1,8 +1,15 @@
-"""Board corners seen by the camera: predicted pixels and their analytic Jacobian.
+"""What the sensor sees, predicted through the model, and the analytic Jacobian.
+
+Three kinds of observation share one structure (:class:`ChainModel`): corners seen by a camera
+(pixels, :class:`CornerModel`), target poses from a pose sensor (:class:`PoseModel`) and marker
+points from a tracker (:class:`PointModel`). Each image (or pose row) has a sensor_T_target
+transform; every residual unit of k components (2 per corner, 6 per pose, 3 per point) is
+differentiated through a camera-frame twist of its image's transform, as below for corners.
 
 For image ``i`` with chain joint values ``q_i`` and board corner ``p_b`` (board frame [m])::
 
     camera_T_board(i) = camera_T_base . root_T_tool(q_i) . tool_T_board          (paper Eq. 6)
+    (eye-in-hand:       camera_T_tool . root_T_tool(q_i)^-1 . base_T_board)
     p_c = camera_T_board(i) p_b,      (u, v) = project(p_c, intrinsics)         (paper Eq. 11)
 
 and the residual is (u, v) predicted minus (u, v) detected, in pixels (Eq. 12 sums its norm; pincal
@@ -14,6 +21,8 @@ squares it). The Jacobian is assembled per image from camera-frame twists: a lef
 with ``Xi_i`` from the parameter blocks:
 
 * chain corrections: ``Ad(camera_T_base) . J_world`` (the regressor of :mod:`pincal.model`);
+  eye-in-hand: ``-Ad(camera_T_tool . root_T_tool^-1) . J_world`` (a left twist of root_T_tool is a
+  right twist, negated, of its inverse);
 * camera_T_base: ``Ad(camera_T_base) . Jexp6(x_c)``;
 * tool_T_board: ``Ad(camera_T_board) . Jexp6(x_b)``;
 * intrinsics: directly from :func:`pincal.camera.project_with_jacobians`.
@@ -26,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics, project_with_jacobians
-from .model import KinematicModel, adjoint, adjoints, jexp6
+from .model import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, log3s
 from .parameters import ParameterMap
 
 
@@ -43,6 +52,9 @@ class CornerObservations:
     pixels: np.ndarray | None = None
     """Each corner as detected [px]. Shape (M, 2)."""
 
+    group = 2
+    """Residual components per unit (u, v)."""
+
     def __post_init__(self):
         idx = np.asarray(self.image_index)
         if idx.size and np.any(np.diff(idx) < 0):
@@ -51,6 +63,15 @@ class CornerObservations:
     @property
     def n_images(self) -> int:
         return int(np.asarray(self.joint_values).shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return len(self.image_index)
+
+    def subset(self, keep: np.ndarray) -> CornerObservations:
+        """Only the corners kept (images keep their indices)."""
+        return CornerObservations(self.joint_values, self.image_index[keep],
+                                  self.board_points[keep], self.pixels[keep])
 
     @classmethod
     def full_board(cls, joint_values: np.ndarray, board_points: np.ndarray,
@@ -62,21 +83,89 @@ class CornerObservations:
                    None if pixels is None else np.asarray(pixels).reshape(N * K, 2))
 
 
-class CornerModel:
-    """Predicts corner pixels from a parameter vector laid out by a :class:`ParameterMap`."""
+@dataclass(frozen=True)
+class PoseObservations:
+    """Measured sensor_T_target poses, one per row (poses.csv)."""
+
+    joint_values: np.ndarray
+    """Chain joint values per row [rad or m]. Shape (N, n)."""
+    poses: np.ndarray
+    """Measured sensor_T_target [m]. Shape (N, 4, 4)."""
+    position_std: float
+    """Noise of each position component [m]."""
+    orientation_std: float
+    """Noise of each rotation-vector component [rad]."""
+    image_index: np.ndarray | None = None
+    """Row of each unit (one unit per row; a subset drops rows). Default: 0..N-1."""
+
+    group = 6
+    """Residual components per unit: position (3) / position_std, rotation (3) /
+    orientation_std."""
+
+    def __post_init__(self):
+        if self.image_index is None:
+            object.__setattr__(self, "image_index", np.arange(len(self.poses)))
+
+    @property
+    def n_images(self) -> int:
+        return int(np.asarray(self.joint_values).shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return len(self.image_index)
+
+    def subset(self, keep: np.ndarray) -> PoseObservations:
+        return PoseObservations(self.joint_values, self.poses, self.position_std,
+                                self.orientation_std, self.image_index[keep])
+
+
+@dataclass(frozen=True)
+class PointObservations:
+    """Measured marker positions in the tracker frame (points.csv), sorted by row."""
+
+    joint_values: np.ndarray
+    """Chain joint values per robot pose [rad or m]. Shape (N, n)."""
+    image_index: np.ndarray
+    """Robot pose of each point, non-decreasing. Shape (M,)."""
+    marker: np.ndarray
+    """Marker index of each point (into the tool_points table). Shape (M,)."""
+    points: np.ndarray
+    """Measured positions [m]. Shape (M, 3)."""
+    position_std: float
+    """Noise of each coordinate [m]."""
+
+    group = 3
+
+    @property
+    def n_images(self) -> int:
+        return int(np.asarray(self.joint_values).shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return len(self.image_index)
+
+    def subset(self, keep: np.ndarray) -> PointObservations:
+        return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
+                                 self.points[keep], self.position_std)
+
+
+class ChainModel:
+    """sensor_T_target per image from a parameter vector laid out by a :class:`ParameterMap`,
+    and the residuals of one kind of observation (subclasses) with their Jacobian."""
 
     def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
-                 camera_T_base: np.ndarray, tool_T_board: np.ndarray, intrinsics: Intrinsics):
+                 camera_T_base: np.ndarray, tool_T_board: np.ndarray):
         if tuple(parameters.joint_names) != tuple(kinematics.joint_names):
             raise ValueError("parameter map and kinematic model name different chains")
         self.kinematics = kinematics
         self.parameters = parameters
         # a reparameterisation (the paper's D-H set) maps onto the full one
         self.full_parameters = getattr(parameters, "full", parameters)
+        self.mount = self.full_parameters.mount
+        # references of the sensor block (camera_T_base or camera_T_tool) and of the target
+        # block (tool_T_board or base_T_board)
         self.camera_T_base_ref = np.asarray(camera_T_base, float)
         self.tool_T_board_ref = np.asarray(tool_T_board, float)
-        self.intrinsics_ref = intrinsics
-        self._intr_ref = intrinsics.vector()
 
     # ------------------------------------------------------------ state from the vector
     def full_vector(self, x: np.ndarray) -> np.ndarray:
@@ -85,59 +174,55 @@ class CornerModel:
         return pm.to_full(x) if pm is not self.full_parameters else np.asarray(x, float)
 
     def state(self, x: np.ndarray):
-        """(kinematics with corrections, camera_T_base, tool_T_board, intrinsics (9,))."""
+        """(kinematics with corrections, sensor transform, target transform, extra): the sensor
+        and target blocks as 4x4 [m]; extra is the observation kind's own state (intrinsics)."""
         return self._state_full(self.full_vector(x))
+
+    def _extra(self, x: np.ndarray):
+        return None
 
     def _state_full(self, x: np.ndarray):
         pm = self.full_parameters
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
-        return (kin, pm.transform(x, "camera_T_base", self.camera_T_base_ref),
-                pm.transform(x, "tool_T_board", self.tool_T_board_ref),
-                pm.intrinsics(x, self._intr_ref))
+        return (kin, pm.transform(x, pm.sensor, self.camera_T_base_ref),
+                pm.transform(x, pm.target, self.tool_T_board_ref), self._extra(x))
 
     def camera_T_board(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
-        """camera_T_board (N, 4, 4) [m] per image."""
-        kin, c_T_b, t_T_board, _ = self.state(x)
-        return c_T_b @ kin.forward(joint_values) @ t_T_board
+        """sensor_T_target (N, 4, 4) [m] per image."""
+        kin, S, G, _ = self.state(x)
+        return self._compose(S, kin.forward(joint_values), G)
 
-    def predict(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
-        """Predicted pixels (M, 2)."""
-        return self.evaluate(x, obs, jacobian=False)[0]
+    def _compose(self, S, F, G):
+        if self.mount == "eye-in-hand":
+            return S @ inverts(F) @ G
+        return S @ F @ G
 
-    def residuals(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
-        """Predicted minus detected pixels, flattened (u0, v0, u1, v1, ...) [px]. Shape (2M,)."""
-        return (self.predict(x, obs) - obs.pixels).ravel()
-
-    def _factors(self, x_user: np.ndarray, obs: CornerObservations, jacobian: bool):
-        """Pixels (M, 2) and, with the Jacobian, its two factors: B (M, 2, 6) = d(u,v)/d(xi)
-        of each corner for a camera-frame twist xi of its image's board, Xi (N, 6, P_full) =
-        d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
+    def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool):
+        """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
+        camera-frame left twist xi of each image's transform."""
         pm = self.full_parameters
-        x = self.full_vector(x_user)
-        kin, c_T_b, t_T_board, intr = self._state_full(x)
-        idx = np.asarray(obs.image_index)
-        if jacobian:
-            b_T_tool, J_world = kin.forward_and_jacobian(obs.joint_values)
-        else:
-            b_T_tool = kin.forward(obs.joint_values)
-        c_T_board = c_T_b @ b_T_tool @ t_T_board  # (N, 4, 4)
-        Rm, tv = c_T_board[:, :3, :3], c_T_board[:, :3, 3]
-        p_c = np.einsum("mij,mj->mi", Rm[idx], obs.board_points) + tv[idx]
-        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian)
+        kin, S, G, _ = self._state_full(x)
         if not jacobian:
-            return uv, None, None, None
-        N, P = c_T_board.shape[0], pm.size
+            return self._compose(S, kin.forward(joint_values), G), None
+        F, J_world = kin.forward_and_jacobian(joint_values)
+        c_T_t = self._compose(S, F, G)
+        N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))
-        ad_cb = adjoint(c_T_b)
-        Xi[:, :, pm.joint_slice] = np.matmul(ad_cb, J_world)
-        Xi[:, :, pm.slice("camera_T_base")] = ad_cb @ jexp6(pm.twist(x, "camera_T_base"))
-        Xi[:, :, pm.slice("tool_T_board")] = np.matmul(
-            adjoints(c_T_board), jexp6(pm.twist(x, "tool_T_board")))
-        # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
-        B = np.empty((p_c.shape[0], 2, 6))
-        B[:, :, :3] = d_point
-        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
-        return uv, B, Xi, d_intr
+        if self.mount == "eye-in-hand":
+            Xi[:, :, pm.joint_slice] = -np.matmul(adjoints(S @ inverts(F)), J_world)
+        else:
+            Xi[:, :, pm.joint_slice] = np.matmul(adjoint(S), J_world)
+        Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
+        Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
+                                                  jexp6(pm.twist(x, pm.target)))
+        return c_T_t, Xi
+
+    # ------------------------------------------------------------ the residual units
+    def _rows(self, x_full: np.ndarray, obs, jacobian: bool):
+        """Residual units r (M, k) and, with the Jacobian, B (M, k, 6) = dr/d(xi) of their
+        image's twist, Xi (N, 6, P_full) and the parameters acting directly (not through the
+        twist) as (columns (M, c) int, values (M, k, c)) or None. Subclasses."""
+        raise NotImplementedError
 
     def _chain(self, x_user: np.ndarray) -> np.ndarray | None:
         """d(full x)/d(x) for a reparameterisation, None for the full map itself."""
@@ -145,39 +230,48 @@ class CornerModel:
             return None
         return self.parameters.full_jacobian(x_user)
 
-    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
-        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
+    def residuals(self, x: np.ndarray, obs) -> np.ndarray:
+        """Residuals, flattened unit by unit. Shape (k M,)."""
+        return self._rows(self.full_vector(x), obs, False)[0].ravel()
+
+    def residual_jacobian(self, x: np.ndarray, obs):
+        """Residuals (k M,) and their Jacobian (k M, P) per unit of x."""
+        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
+        return r.ravel(), self._assemble(x, obs, B, Xi, direct)
+
+    def _assemble(self, x, obs, B, Xi, direct) -> np.ndarray:
         pm = self.full_parameters
-        uv, B, Xi, d_intr = self._factors(x, obs, jacobian)
-        if not jacobian:
-            return uv, None
         idx = np.asarray(obs.image_index)
-        M, N, P = B.shape[0], Xi.shape[0], pm.size
-        # one batched product over images, corners padded to the largest count
+        M, k, N, P = B.shape[0], B.shape[1], Xi.shape[0], pm.size
+        # one batched product over images, units padded to the largest count
         counts = np.bincount(idx, minlength=N)
         K = int(counts.max()) if M else 0
-        if K * N == M:  # every image shows every corner: no padding
-            J = np.matmul(B.reshape(N, 2 * K, 6), Xi).reshape(M, 2, P)
+        if K * N == M:  # every image has every unit: no padding
+            J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
         else:
             starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
             slot = np.arange(M) - starts[idx]
-            Bp = np.zeros((N, K, 2, 6))
+            Bp = np.zeros((N, K, k, 6))
             Bp[idx, slot] = B
-            J = np.matmul(Bp.reshape(N, 2 * K, 6), Xi).reshape(N, K, 2, P)[idx, slot]
-        if pm.has_intrinsics:
-            J[:, :, pm.slice("intrinsics")] = d_intr
+            J = np.matmul(Bp.reshape(N, k * K, 6), Xi).reshape(N, K, k, P)[idx, slot]
+        if direct is not None:
+            cols, vals = direct
+            rows = np.arange(M)
+            for c in range(cols.shape[1]):
+                J[rows, :, cols[:, c]] += vals[:, :, c]
         J = J.reshape(-1, P)
         G = self._chain(x)
         if G is not None:
             J = J @ G
-        return uv, J
+        return J
 
     @property
     def compressible(self) -> bool:
-        """Every parameter acts through the board twists (no intrinsics refined)."""
-        return not self.full_parameters.has_intrinsics
+        """Every parameter acts through the image twists (none directly)."""
+        return not (self.full_parameters.has_intrinsics
+                    or self.full_parameters.has_tool_points)
 
-    def compressed(self, x: np.ndarray, obs: CornerObservations, free: np.ndarray,
+    def compressed(self, x: np.ndarray, obs, free: np.ndarray,
                    weights: np.ndarray | None = None):
         """An exact compression of the weighted least-squares problem at x, for LM.
 
@@ -186,10 +280,9 @@ class CornerModel:
         S_i = L^(1/2) V^T Xi_F with S^T S = J^T J. With S = Q R (6N x F, cheap) the returned
         residual is (R^-T J^T r, |r_perp|) and its Jacobian (R, 0): the same sum of squares and
         the same Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
-        values and stopping tests, for F + 1 rows instead of 2M. Returns (r_c, J_c, |r|^2).
+        values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
         """
-        uv, B, Xi, _ = self._factors(x, obs, True)
-        r = uv - obs.pixels  # (M, 2)
+        r, B, Xi, _ = self._rows(self.full_vector(x), obs, True)
         if weights is not None:
             sw = np.sqrt(np.asarray(weights, float))
             r = r * sw[:, None]
@@ -197,14 +290,14 @@ class CornerModel:
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         idx = np.asarray(obs.image_index)
-        N, M = Xi.shape[0], B.shape[0]
+        N, M, k = Xi.shape[0], B.shape[0], B.shape[1]
         counts = np.bincount(idx, minlength=N)
         K = int(counts.max()) if M else 0
-        if K * N == M:  # every image shows every corner: one batched product
-            Bi = B.reshape(N, 2 * K, 6)
+        if K * N == M:  # every image has every unit: one batched product
+            Bi = B.reshape(N, k * K, 6)
             Bt = np.transpose(Bi, (0, 2, 1))
             BtB = Bt @ Bi
-            Btr = (Bt @ r.reshape(N, 2 * K, 1))[:, :, 0]
+            Btr = (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
             Xs = Xf
         else:
             seen = np.flatnonzero(counts)
@@ -225,3 +318,124 @@ class CornerModel:
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
         return r_c, J_c, rr
+
+
+def _point_rows(p: np.ndarray, scale: float) -> np.ndarray:
+    """d(p)/d(xi) = [I, -[p]x] of points p (M, 3) under a left twist, times ``scale``."""
+    B = np.zeros((p.shape[0], 3, 6))
+    B[:, [0, 1, 2], [0, 1, 2]] = scale
+    B[:, 0, 4], B[:, 0, 5] = scale * p[:, 2], -scale * p[:, 1]
+    B[:, 1, 3], B[:, 1, 5] = -scale * p[:, 2], scale * p[:, 0]
+    B[:, 2, 3], B[:, 2, 4] = scale * p[:, 1], -scale * p[:, 0]
+    return B
+
+
+class CornerModel(ChainModel):
+    """Predicts corner pixels (residuals in px)."""
+
+    def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
+                 camera_T_base: np.ndarray, tool_T_board: np.ndarray, intrinsics: Intrinsics):
+        super().__init__(kinematics, parameters, camera_T_base, tool_T_board)
+        self.intrinsics_ref = intrinsics
+        self._intr_ref = intrinsics.vector()
+
+    def _extra(self, x):
+        return self.full_parameters.intrinsics(x, self._intr_ref)
+
+    def predict(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
+        """Predicted pixels (M, 2)."""
+        return self.evaluate(x, obs, jacobian=False)[0]
+
+    def _factors(self, x_user: np.ndarray, obs: CornerObservations, jacobian: bool):
+        """Pixels (M, 2) and, with the Jacobian, its two factors: B (M, 2, 6) = d(u,v)/d(xi)
+        of each corner for a camera-frame twist xi of its image's board, Xi (N, 6, P_full) =
+        d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
+        return self._factors_full(self.full_vector(x_user), obs, jacobian)
+
+    def _factors_full(self, x: np.ndarray, obs: CornerObservations, jacobian: bool):
+        intr = self.full_parameters.intrinsics(x, self._intr_ref)
+        idx = np.asarray(obs.image_index)
+        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian)
+        Rm, tv = c_T_board[:, :3, :3], c_T_board[:, :3, 3]
+        p_c = np.einsum("mij,mj->mi", Rm[idx], obs.board_points) + tv[idx]
+        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian)
+        if not jacobian:
+            return uv, None, None, None
+        # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
+        B = np.empty((p_c.shape[0], 2, 6))
+        B[:, :, :3] = d_point
+        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        return uv, B, Xi, d_intr
+
+    def _rows(self, x_full, obs, jacobian, predicted_only=False):
+        uv, B, Xi, d_intr = self._factors_full(x_full, obs, jacobian)
+        r = uv if predicted_only else uv - obs.pixels
+        direct = None
+        pm = self.full_parameters
+        if jacobian and pm.has_intrinsics:
+            sl = pm.slice("intrinsics")
+            cols = np.tile(np.arange(sl.start, sl.stop), (len(r), 1))
+            direct = (cols, d_intr)
+        return r, B, Xi, direct
+
+    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
+        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
+        if not jacobian:
+            return self._factors(x, obs, False)[0], None
+        uv, B, Xi, direct = self._rows(self.full_vector(x), obs, True, predicted_only=True)
+        return uv, self._assemble(x, obs, B, Xi, direct)
+
+
+class PoseModel(ChainModel):
+    """Residuals of measured target poses, in units of their stated noise:
+
+        r = ( (t_pred - t_meas) / position_std,  log3(R_pred R_meas^T) / orientation_std )
+
+    Under a left twist (v, w) of the predicted pose, dt = v + w x t and, with
+    E = R_pred R_meas^T, d log3(E) = Jlog3(E) E^T w (exp(w) E = E exp(E^T w))."""
+
+    def _rows(self, x_full, obs: PoseObservations, jacobian):
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        idx = np.asarray(obs.image_index)
+        T, meas = T[idx], obs.poses[idx]
+        E = T[:, :3, :3] @ np.transpose(meas[:, :3, :3], (0, 2, 1))
+        sp, so = obs.position_std, obs.orientation_std
+        r = np.concatenate([(T[:, :3, 3] - meas[:, :3, 3]) / sp, log3s(E) / so], axis=1)
+        if not jacobian:
+            return r, None, None, None
+        B = np.zeros((len(idx), 6, 6))
+        B[:, :3] = _point_rows(T[:, :3, 3], 1.0 / sp)
+        B[:, 3:, 3:] = jlog3s(E) @ np.transpose(E, (0, 2, 1)) / so
+        return r, B, Xi, None
+
+
+class PointModel(ChainModel):
+    """Residuals of measured marker points, in units of their stated noise:
+    r = (sensor_T_target . p_marker - p_meas) / position_std, with the marker table p (K, 3) in
+    the target frame a parameter block (it acts directly: dr/dp = R / position_std)."""
+
+    def __init__(self, kinematics, parameters, camera_T_base, tool_T_board, tool_points):
+        super().__init__(kinematics, parameters, camera_T_base, tool_T_board)
+        self.tool_points_ref = np.asarray(tool_points, float).reshape(-1, 3)
+
+    def _extra(self, x):
+        return self.full_parameters.tool_points(x, self.tool_points_ref)
+
+    def _rows(self, x_full, obs: PointObservations, jacobian):
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        idx = np.asarray(obs.image_index)
+        table = self._extra(x_full)
+        R, t = T[idx, :3, :3], T[idx, :3, 3]
+        p = np.einsum("mij,mj->mi", R, table[obs.marker]) + t
+        s = obs.position_std
+        r = (p - obs.points) / s
+        if not jacobian:
+            return r, None, None, None
+        B = _point_rows(p, 1.0 / s)
+        pm = self.full_parameters
+        direct = None
+        if pm.has_tool_points:
+            start = pm.block("tool_points").start
+            cols = start + 3 * np.asarray(obs.marker)[:, None] + np.arange(3)
+            direct = (cols, R / s)
+        return r, B, Xi, direct

@@ -48,6 +48,9 @@ class PaperParameterMap(BlockLayout):
         self.joint_names = tuple(kin.joint_names)
         self.full = ParameterMap(self.joint_names)
         self.has_intrinsics = False
+        self.has_tool_points = False
+        self.mount, self.sensor, self.target = "eye-to-hand", "camera_T_base", "tool_T_board"
+        self.marker_names = ()
         table = dh_table(kin, "classic")
         self.table = table
         frames = [table.root_T_frame0]

@@ -4,9 +4,13 @@ The vector is a concatenation of blocks, each a small correction on a reference 
 
 * ``<joint>.{tx,ty,tz,rx,ry,rz}`` for every chain joint: the twist ``x_j`` of
   ``parent_M_j = parent_M_j(nominal) . exp(x_j)`` ([m] then [rad]; see :mod:`pincal.model`);
-* ``camera_T_base.{...}``: ``camera_T_base = camera_T_base(ref) . exp(x_c)``;
-* ``tool_T_board.{...}``: ``tool_T_board = tool_T_board(ref) . exp(x_b)``;
-* ``intrinsics.{fx,fy,cx,cy,k1,k2,p1,p2,k3}`` (optional): added to the reference intrinsics.
+* the sensor block, ``camera_T_base.{...}``: ``camera_T_base = camera_T_base(ref) . exp(x_c)``
+  (for ``mount: eye-in-hand`` it is ``camera_T_tool``, the inverse of the report's tool_T_camera);
+* the target block, ``tool_T_board.{...}``: ``tool_T_board = tool_T_board(ref) . exp(x_b)``
+  (``base_T_board`` for eye-in-hand);
+* ``intrinsics.{fx,fy,cx,cy,k1,k2,p1,p2,k3}`` (optional): added to the reference intrinsics;
+* ``tool_points.<marker>_{x,y,z}`` (points observations): each marker's position in the target
+  frame [m], added to its reference.
 
 :class:`ParameterMap` is the only code that knows where a parameter sits in the vector; every
 other module asks it for blocks by name.
@@ -30,9 +34,11 @@ class Block:
     """A contiguous run of the solver vector."""
 
     name: str
-    """'<joint name>', 'camera_T_base', 'tool_T_board' or 'intrinsics'."""
+    """'<joint name>', 'camera_T_base', 'tool_T_board', 'camera_T_tool', 'base_T_board',
+    'intrinsics' or 'tool_points'."""
     kind: str
-    """'joint', 'camera_T_base', 'tool_T_board' or 'intrinsics'."""
+    """'joint', the block's name for the sensor and target blocks, 'intrinsics', 'tool_points'
+    (or 'dh' in the paper's map)."""
     labels: tuple[str, ...]
     """Component names within the block."""
     start: int
@@ -79,23 +85,39 @@ class BlockLayout:
         return np.zeros(self.size)
 
 
+FRAME_BLOCKS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
+                "eye-in-hand": ("camera_T_tool", "base_T_board")}
+"""(sensor block, target block) per mount. Eye-to-hand: sensor_T_target = camera_T_base .
+root_T_tool(q) . tool_T_board. Eye-in-hand: sensor_T_target = camera_T_tool . root_T_tool(q)^-1 .
+base_T_board."""
+
+
 class ParameterMap(BlockLayout):
     """Named parameters <-> solver vector, for one chain."""
 
-    def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False):
+    def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
+                 mount: str = "eye-to-hand", tool_points: tuple[str, ...] = ()):
         self.joint_names = tuple(joint_names)
+        self.mount = mount
+        self.sensor, self.target = FRAME_BLOCKS[mount]
+        self.marker_names = tuple(tool_points)
         blocks, start = [], 0
         for nm in self.joint_names:
             blocks.append(Block(nm, "joint", TWIST_LABELS, start))
             start += 6
-        for nm in ("camera_T_base", "tool_T_board"):
+        for nm in (self.sensor, self.target):
             blocks.append(Block(nm, nm, TWIST_LABELS, start))
             start += 6
         if intrinsics:
             blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
             start += len(INTRINSIC_NAMES)
+        if self.marker_names:
+            labels = tuple(f"{m}_{c}" for m in self.marker_names for c in "xyz")
+            blocks.append(Block("tool_points", "tool_points", labels, start))
+            start += len(labels)
         self._lay_out(blocks)
         self.has_intrinsics = intrinsics
+        self.has_tool_points = bool(self.marker_names)
         self.joint_slice = slice(0, 6 * len(self.joint_names))
 
     # ------------------------------------------------------------ reading the vector
@@ -112,8 +134,20 @@ class ParameterMap(BlockLayout):
         return np.asarray(x, float)[self.slice(name)]
 
     def transform(self, x: np.ndarray, name: str, reference: np.ndarray) -> np.ndarray:
-        """reference . exp(x_block) for the 'camera_T_base' or 'tool_T_board' block."""
+        """reference . exp(x_block) for the sensor or the target block."""
         return np.asarray(reference, float) @ exp6(self.twist(x, name))
+
+    def tool_points(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Marker positions (K, 3) in the target frame [m]: reference plus the block."""
+        ref = np.asarray(reference, float)
+        if not self.has_tool_points:
+            return ref.copy()
+        return ref + np.asarray(x, float)[self.slice("tool_points")].reshape(-1, 3)
+
+    def frame_indices(self) -> np.ndarray:
+        """Vector indices of the sensor and target blocks."""
+        s, t = self.block(self.sensor), self.block(self.target)
+        return np.r_[np.arange(s.start, s.start + 6), np.arange(t.start, t.start + 6)]
 
     def intrinsics(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Intrinsics vector (9,): reference plus the block (unchanged without the block)."""
