@@ -16,6 +16,9 @@ held-out poses. Goals (issue 5):
   pincal uses (:meth:`CornerModel.compressed`: the same LM steps on 35 rows instead of 7000),
   and on all the pixel rows (where MINPACK's own QR takes most of the time).
 
+Eye-in-hand sets (the camera on the tool, the board fixed; issue 8) meet the same goals: the
+3D error there is of points 0.6 m in front of the camera, carried by the tool.
+
 Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs]
 """
 
@@ -39,7 +42,7 @@ from pincal.captures import read_capture  # noqa: E402
 from pincal.detection import detect_capture  # noqa: E402
 from pincal.evaluation import pixel_errors, robot_frame_corner_error  # noqa: E402
 from pincal.fine import FitOptions, solve  # noqa: E402
-from pincal.model import KinematicModel  # noqa: E402
+from pincal.model import KinematicModel, invert  # noqa: E402
 from pincal.pipeline import run_fit  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 
@@ -53,12 +56,20 @@ def heldout_figures(fo, sim: Path):
     det = detect_capture(held, intrinsics=(intr.K, intr.dist))
     Q = held.joint_values(fo.kin)
     _, Cc, Bc, _ = fo.classic_model.state(fo.classic.x)
+    mount = held.mount
     before = np.concatenate([e for e in pixel_errors(fo.kin, Cc, Bc, intr, Q, det.images,
-                                                     held.board) if e is not None])
-    after = np.concatenate([e for e in pixel_errors(cal, C, B, intr, Q, det.images, held.board)
-                            if e is not None])
-    err3d = robot_frame_corner_error(cal, B, actual, np.array(t["tool_T_board"]), Q,
-                                     held.board.object_points())
+                                                     held.board, mount) if e is not None])
+    after = np.concatenate([e for e in pixel_errors(cal, C, B, intr, Q, det.images, held.board,
+                                                    mount) if e is not None])
+    if mount == "eye-in-hand":
+        # the points the camera looks at (a board-sized grid 0.6 m in front of it), carried by
+        # the tool: tool_T_camera . p
+        pts = held.board.object_points() - held.board.centre() + [0.0, 0.0, 0.6]
+        err3d = robot_frame_corner_error(cal, invert(C), actual,
+                                         np.array(t["tool_T_camera"]), Q, pts)
+    else:
+        err3d = robot_frame_corner_error(cal, B, actual, np.array(t["tool_T_board"]), Q,
+                                         held.board.object_points())
     return before.mean(), after.mean(), err3d.mean(), t
 
 
@@ -125,7 +136,11 @@ def main():
             ("panda", "+20 random", {"n_random": 20}),
             ("ur5", "+20 random", {"n_random": 20}),
             ("offset7", "+20 random, 8% corrupt, 3 occluded",
-             {"n_random": 20, "corrupt_fraction": 0.08, "n_occluded": 3})]
+             {"n_random": 20, "corrupt_fraction": 0.08, "n_occluded": 3}),
+            ("offset7", "eye-in-hand, paper protocol", {"mount": "eye-in-hand"}),
+            ("offset7", "eye-in-hand, +20 random", {"mount": "eye-in-hand", "n_random": 20}),
+            ("panda", "eye-in-hand, +20 random", {"mount": "eye-in-hand", "n_random": 20}),
+            ("ur5", "eye-in-hand, +20 random", {"mount": "eye-in-hand", "n_random": 20})]
     print(f"{'set':45s} {'classic [px]':>12s} {'after [px]':>10s} {'cut':>6s} "
           f"{'3D [mm]':>8s} {'fine [s]':>8s} {'rejected (true bad)':>20s}")
     results = {}

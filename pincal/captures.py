@@ -19,6 +19,10 @@ from .errors import CaptureError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MOUNTS = ("eye-to-hand", "eye-in-hand")
+OBSERVATIONS = ("images", "poses", "points")
+GUESS_KEYS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
+              "eye-in-hand": ("tool_T_camera", "base_T_board")}
+"""Optional initial placements in capture.yaml's ``initial_guess`` (4x4 [m]), per mount."""
 
 
 @dataclass(frozen=True)
@@ -38,19 +42,32 @@ class Capture:
     """A validated capture folder."""
 
     root: Path
-    board: BoardSpec
-    camera: CameraSpec
+    board: BoardSpec | None
+    """None for observations other than images."""
+    camera: CameraSpec | None
     tool_frame: str
     mount: str
     joint_header: tuple[str, ...]
-    """Joint columns of joints.csv, in file order (without 'image')."""
+    """Joint columns of joints.csv (or poses.csv, points.csv), in file order."""
     images: tuple[str, ...]
-    """Robot image file names under images/, one per joints.csv row."""
+    """Robot image file names under images/, one per joints.csv row (for poses and points:
+    the row ids, one per robot pose)."""
     joint_table: np.ndarray
     """Joint readings (N, len(joint_header)) [rad or m]."""
     intrinsics_images: tuple[str, ...]
     """File names under intrinsics/ (sorted)."""
     warnings: tuple[str, ...] = ()
+    observations: str = "images"
+    """'images', 'poses' or 'points'."""
+    measured: object = None
+    """A :class:`pincal.measurements.PoseTable` or ``PointTable`` (poses, points)."""
+    position_std: float | None = None
+    """Stated noise of each measured coordinate [m] (poses, points)."""
+    orientation_std: float | None = None
+    """Stated noise of each measured rotation-vector component [rad] (poses)."""
+    initial_guess: dict | None = None
+    """{'camera_T_base' | 'tool_T_board' | 'tool_T_camera' | 'base_T_board': 4x4 [m],
+    'tool_points': {marker: (3,) [m]}} as given in capture.yaml."""
 
     @property
     def yaml_path(self) -> Path:
@@ -58,7 +75,8 @@ class Capture:
 
     @property
     def csv_path(self) -> Path:
-        return self.root / "joints.csv"
+        return self.root / {"images": "joints.csv", "poses": "poses.csv",
+                            "points": "points.csv"}[self.observations]
 
     def image_path(self, name: str) -> Path:
         return self.root / "images" / name
@@ -253,8 +271,6 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
         raise CaptureError(str(root), "no such capture folder")
     ypath = root / "capture.yaml"
     data = read_yaml(ypath)
-    board = parse_board(_require(data, "board", ypath), ypath)
-    camera = parse_camera(_require(data, "camera", ypath), ypath)
     tool_frame = _require(data, "tool_frame", ypath)
     if not isinstance(tool_frame, str) or not tool_frame:
         raise CaptureError(str(ypath), "must be a frame name", key="tool_frame")
@@ -263,9 +279,14 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
         raise CaptureError(str(ypath), f"'{mount}' is not a mount; valid: {', '.join(MOUNTS)}",
                            key="mount")
     obs = data.get("observations", "images")
+    if obs not in OBSERVATIONS:
+        raise CaptureError(str(ypath), f"'{obs}' is not a kind of observation; valid: "
+                           + ", ".join(OBSERVATIONS), key="observations")
+    guess = parse_guess(data.get("initial_guess"), ypath, mount)
     if obs != "images":
-        raise CaptureError(str(ypath), f"observations '{obs}' are not supported yet (only "
-                           "images)", key="observations")
+        return _read_measured(root, ypath, data, obs, tool_frame, mount, guess)
+    board = parse_board(_require(data, "board", ypath), ypath)
+    camera = parse_camera(_require(data, "camera", ypath), ypath)
     images_dir = root / "images"
     if require_images and not images_dir.is_dir():
         raise CaptureError(str(images_dir), "missing: robot images go under images/")
@@ -281,7 +302,72 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
         warnings.append(f"{ypath}: no camera.K/dist and no intrinsics/ images: the intrinsics "
                         "will be calibrated from the robot images alone")
     return Capture(root, board, camera, tool_frame, mount, header, names, table, intr,
-                   tuple(warnings))
+                   tuple(warnings), initial_guess=guess)
+
+
+def _transform(v, path: Path, key: str) -> np.ndarray:
+    try:
+        T = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise CaptureError(str(path), "must be a 4x4 matrix of numbers", key=key) from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise CaptureError(str(path), "must be a 4x4 matrix of numbers", key=key)
+    R = T[:3, :3]
+    if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0
+            or np.abs(T[3] - [0, 0, 0, 1]).max() > 0):
+        raise CaptureError(str(path), "must be a rigid transform (orthonormal rotation, last "
+                           "row 0 0 0 1)", key=key)
+    return T
+
+
+def parse_guess(d, path: Path, mount: str) -> dict | None:
+    """The optional ``initial_guess`` mapping of capture.yaml."""
+    if d is None:
+        return None
+    if not isinstance(d, dict):
+        raise CaptureError(str(path), "must be a mapping", key="initial_guess")
+    out: dict = {}
+    valid = GUESS_KEYS[mount] + ("tool_points",)
+    for key, v in d.items():
+        if key not in valid:
+            raise CaptureError(str(path), f"unknown key for mount '{mount}'; valid: "
+                               + ", ".join(valid), key=f"initial_guess.{key}")
+        if key == "tool_points":
+            if not isinstance(v, dict) or not v:
+                raise CaptureError(str(path), "must map marker names to [x, y, z] [m]",
+                                   key="initial_guess.tool_points")
+            out[key] = {}
+            for m, p in v.items():
+                try:
+                    arr = np.array(p, dtype=float).ravel()
+                except (TypeError, ValueError):
+                    arr = np.array([])
+                if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                    raise CaptureError(str(path), "must be [x, y, z] [m]",
+                                       key=f"initial_guess.tool_points.{m}")
+                out[key][str(m)] = arr
+        else:
+            out[key] = _transform(v, path, f"initial_guess.{key}")
+    return out
+
+
+def _read_measured(root: Path, ypath: Path, data: dict, obs: str, tool_frame: str, mount: str,
+                   guess: dict | None) -> Capture:
+    from .measurements import read_points_csv, read_poses_csv
+
+    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
+    ori_std = None
+    if obs == "poses":
+        ori_std = _number(_require(data, "orientation_std", ypath), ypath, "orientation_std",
+                          True)
+        table = read_poses_csv(root / "poses.csv")
+    else:
+        if mount != "eye-to-hand":
+            raise CaptureError(str(ypath), "points are measured by a fixed tracker: only "
+                               "mount: eye-to-hand", key="mount")
+        table = read_points_csv(root / "points.csv")
+    return Capture(root, None, None, tool_frame, mount, table.joint_header, table.ids,
+                   table.joint_table, (), (), obs, table, pos_std, ori_std, guess)
 
 
 def write_capture(root: Path, board: BoardSpec, image_size: tuple[int, int], tool_frame: str,

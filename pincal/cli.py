@@ -112,7 +112,7 @@ def simulation_options(args):
         n_heldout=args.heldout, corrupt_fraction=args.corrupt_joints,
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
-        look=Look(noise_sigma=args.noise))
+        look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations)
 
 
 def cmd_simulate(args) -> int:
@@ -152,6 +152,12 @@ def add_simulation_flags(sp, default_heldout: int = 20):
                     help="camera to board at home [m] (default 1.3)")
     sp.add_argument("--noise", type=float, default=2.0, metavar="LEVELS",
                     help="sensor noise std [grey levels] (default 2)")
+    sp.add_argument("--mount", choices=("eye-to-hand", "eye-in-hand"), default="eye-to-hand",
+                    help="eye-in-hand: the camera on the tool, the board fixed in the world "
+                         "(default eye-to-hand, the paper's rig)")
+    sp.add_argument("--observations", choices=("images", "poses", "points"), default="images",
+                    help="poses: poses.csv of a pose sensor; points: points.csv of a tracker "
+                         "following 4 markers on the tool (default images, rendered)")
 
 
 # ------------------------------------------------------------------------------------- fit
@@ -163,7 +169,35 @@ def fit_options(args):
                       intrinsics_robot_images=args.intrinsics_from == "all")
 
 
+def _measured_summary(rep: dict, out: Path) -> str:
+    e = rep["errors"]
+    rows = [[label, e[k]["position_mm"]["mean"], e[k]["position_mm"]["rms"]]
+            for label, k in (("classic (nominal, best placements)", "before"),
+                             ("rough (axis measurement)" if rep["start"] == "rough"
+                              else "start (initial_guess)", "rough"), ("calibrated", "after"))]
+    lines = [_table(["model", "mean [mm]", "rms [mm]"], rows, "{:.4f}")]
+    if "orientation_deg" in e["after"]:
+        lines.append(f"orientation error: classic {e['before']['orientation_deg']['mean']:.4f} "
+                     f"deg, calibrated {e['after']['orientation_deg']['mean']:.4f} deg (mean)")
+    imgs = rep["images"]
+    rejected = [i for i in imgs if i["reason"].startswith("rejected")]
+    lines.append(f"rows: {sum(i['used'] for i in imgs)} used, {len(rejected)} rejected; "
+                 f"residual std {e['sigma_normalised']:.2f} x the stated noise")
+    for i in rejected:
+        lines.append(f"  rejected {i['image']}: {i['reason']}")
+    ident = rep["identifiability"]
+    lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
+                 f"(report.json lists why each other one is fixed)")
+    acc = rep["predicted_accuracy"]["tool_position_std_m"]
+    lines.append(f"predicted tool position std within the captured range: mean "
+                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
+    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}")
+    return "\n".join(lines)
+
+
 def _summary(rep: dict, out: Path) -> str:
+    if rep.get("observations", "images") != "images":
+        return _measured_summary(rep, out)
     r = rep["residuals_px"]
     imgs = rep["images"]
     used = sum(i["used"] for i in imgs)
@@ -213,6 +247,15 @@ def cmd_evaluate(args) -> int:
     from .pipeline import evaluate
 
     ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory())
+    if ev.get("observations", "images") != "images":
+        print(f"{ev['captures']}: {ev['n_rows']} robot poses ({ev['observations']})")
+        rows = [[lab, ev[k]["position_mm"]["mean"], ev[k]["position_mm"]["rms"]]
+                for lab, k in (("classic", "before"), ("calibrated", "after")) if k in ev]
+        print(_table(["model", "mean [mm]", "rms [mm]"], rows, "{:.4f}"))
+        if args.output:
+            Path(args.output).write_text(json.dumps(ev, indent=1))
+            print(f"wrote {args.output}")
+        return 0
     rows = [[i["image"], "-" if i["mean_px_before"] is None else i["mean_px_before"],
              "-" if i["mean_px_after"] is None else i["mean_px_after"]] for i in ev["images"]]
     if args.verbose:

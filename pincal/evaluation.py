@@ -13,15 +13,18 @@ import numpy as np
 
 from .camera import Intrinsics, project
 from .geometry import kabsch
-from .model import KinematicModel
+from .model import KinematicModel, inverts
 
 
 def pixel_errors(kin: KinematicModel, camera_T_base, tool_T_board, intrinsics: Intrinsics,
-                 joint_values, records, board) -> list:
-    """Per image with a board: mean corner distance [px] (None where no board was found)."""
+                 joint_values, records, board, mount: str = "eye-to-hand") -> list:
+    """Per image with a board: corner distances [px] (None where no board was found).
+    Eye-in-hand, ``camera_T_base`` and ``tool_T_board`` are camera_T_tool and base_T_board."""
     out = []
     iv = intrinsics.vector()
-    T = camera_T_base @ kin.forward(joint_values) @ tool_T_board
+    F = kin.forward(joint_values)
+    T = (camera_T_base @ inverts(F) @ tool_T_board if mount == "eye-in-hand"
+         else camera_T_base @ F @ tool_T_board)
     for Ti, r in zip(T, records, strict=True):
         if r is None or not r.found:
             out.append(None)

@@ -21,11 +21,19 @@ from .detection import Detections, detect_capture
 from .dh import dh_offsets, dh_table
 from .errors import InputError
 from .fine import FineResult, FitOptions, fine_fit, per_image_rms
-from .model import KinematicModel, exp6, invert, log6, mean_transform
+from .model import KinematicModel, invert, log6, mean_transform
 from .observation import CornerModel, CornerObservations
 from .paper_params import PaperParameterMap
 from .parameters import ParameterMap
-from .rough import RoughModel, find_sweeps, measure_axes, rough_model
+from .rough import (
+    CUBE,
+    RoughModel,
+    find_sweeps,
+    frame_references,
+    loop_records,
+    measure_axes,
+    rough_model,
+)
 from .urdf import write_corrected_urdf
 
 MIN_IMAGES = 6
@@ -75,18 +83,27 @@ def out_folder_check(out: Path, inputs: list[Path]) -> None:
                              "another -o", culprit=str(out))
 
 
-def classic_fit(kin: KinematicModel, obs, camera_T_base0, joint_values_used, records_used,
-                intr: Intrinsics, opts: FitOptions, exclude_images=()):
-    """The paper's "classic D-H" model: nominal kinematics, best camera_T_base and tool_T_board."""
-    pm = ParameterMap(kin.joint_names)
-    T_tool = kin.forward(joint_values_used)
-    B0 = mean_transform([invert(camera_T_base0 @ T) @ r.camera_T_board
-                      for T, r in zip(T_tool, records_used, strict=True)])
-    model = CornerModel(kin, pm, camera_T_base0, B0, intr)
-    cand = np.r_[np.arange(pm.block("camera_T_base").start, pm.block("camera_T_base").start + 6),
-                 np.arange(pm.block("tool_T_board").start, pm.block("tool_T_board").start + 6)]
-    res = fine_fit(model, obs, pm.zeros(), opts, candidates=cand, exclude_images=exclude_images,
-                   reject=False)
+def nominal_references(kin: KinematicModel, fixed_T_root, sensor_T_target, mount: str):
+    """Sensor and target block references for the nominal kinematics: the fixed side from the
+    rough model (camera_T_base, or target_T_base eye-in-hand), the moving side as the mean over
+    the observations of what the nominal chain leaves. ``sensor_T_target``: (joint values,
+    measured sensor_T_target) pairs."""
+    if mount == "eye-in-hand":
+        B = invert(fixed_T_root)  # base_T_board
+        S = mean_transform([T @ invert(B) @ kin.forward(q[None])[0]
+                            for q, T in sensor_T_target])
+        return S, B
+    moving = mean_transform([invert(fixed_T_root @ kin.forward(q[None])[0]) @ T
+                             for q, T in sensor_T_target])
+    return fixed_T_root, moving
+
+
+def classic_fit(model, obs, opts: FitOptions, exclude_images=()):
+    """The paper's "classic D-H" model: nominal kinematics (``model``'s, without corrections),
+    best sensor and target placements (camera_T_base and tool_T_board eye-to-hand)."""
+    pm = model.parameters
+    res = fine_fit(model, obs, pm.zeros(), opts, candidates=pm.frame_indices(),
+                   exclude_images=exclude_images, reject=False)
     return model, res
 
 
@@ -105,6 +122,10 @@ class FitOutcome:
     fine: FineResult
     seconds: Stage
     x_rough: np.ndarray
+    rough_records: list | None = None
+    """What the rough stage measured the axes from (poses of the moving points)."""
+    rough_points: object = None
+    """The moving points (the board, or a rough.VirtualTarget)."""
 
 
 def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_factory=None,
@@ -125,9 +146,7 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
         if names != list(capture.images):
             raise InputError(f"{capture.csv_path}: its images are not those of the detections "
                              "file (same rows, same order)", culprit=str(capture.csv_path))
-    if capture.mount != "eye-to-hand":
-        raise InputError(f"{capture.yaml_path}: mount '{capture.mount}' is not supported yet "
-                         "(only eye-to-hand)", culprit=str(capture.yaml_path))
+    mount = capture.mount
     Q = capture.joint_values(kin)
     det = detections or detect_capture(capture, progress_factory=progress_factory,
                                        robot_images_join=opts.intrinsics_robot_images)
@@ -148,8 +167,14 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     # rough identification
     t1 = time.perf_counter()
     sweeps = find_sweeps(Q)
-    records = [r if r.found else None for r in det.images]
-    axes, problems = measure_axes(kin, sweeps, Q, records, det.board)
+    if mount == "eye-in-hand":  # the camera's points seen from the fixed board
+        records = loop_records([r.camera_T_board if r.found else None for r in det.images],
+                               mount)
+        moving_points = CUBE
+    else:
+        records = [r if r.found else None for r in det.images]
+        moving_points = det.board
+    axes, problems = measure_axes(kin, sweeps, Q, records, moving_points)
     if sum(a is not None for a in axes) < 2:
         raise InputError(f"{capture.csv_path}: rough identification needs single-joint sweeps "
                          f"(each joint alone through >= 3 angles, the others at home) for at "
@@ -160,17 +185,16 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     done_stage()
     # observations of every image with a board
     obs, ids, used = observations(det, Q, found)
-    # fine stage from the rough model. The first joint's placement is exactly a change of
-    # camera_T_base (camera_T_base . M1 exp(x1) = [camera_T_base . M1 exp(x1) M1^-1] . M1), so
-    # it is moved there and the root frame stays the nominal one; the other parameters the
-    # images cannot identify keep their rough values (a local dependency such as those of
-    # parallel axes is not a global one, so zeroing them could leave the fit far from home).
+    # fine stage from the rough model, joint 1's placement moved into the fixed frame
+    # (rough.frame_references); the other parameters the images cannot identify keep their
+    # rough values (a local dependency such as those of parallel axes is not a global one, so
+    # zeroing them could leave the fit far from home).
     t2 = time.perf_counter()
-    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics)
-    corr = rough.corrections.copy()
-    M1 = kin.nominal_placement(0)
-    camera_ref = rough.camera_T_base @ M1 @ exp6(corr[0]) @ invert(M1)
-    corr[0] = 0.0
+    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics, mount=mount)
+    corr, camera_ref, board_ref = frame_references(rough, kin, mount)
+    if opts.params == "paper" and mount != "eye-to-hand":
+        raise InputError("--params paper is the paper's eye-to-hand parameter set; use --params "
+                         "full for an eye-in-hand rig", culprit="--params")
     if opts.params == "paper":
         if opts.refine_intrinsics:
             raise InputError("--params paper keeps the camera's intrinsics fixed, as the paper "
@@ -179,7 +203,7 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
         model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
         x_rough = pm.from_full_start(kin, corr)
     elif opts.params == "full":
-        model = CornerModel(kin, pm, camera_ref, rough.tool_T_board, intr)
+        model = CornerModel(kin, pm, camera_ref, board_ref, intr)
         x_rough = pm.with_joint_corrections(pm.zeros(), corr)
     else:
         raise InputError(f"--params must be 'full' or 'paper', not '{opts.params}'",
@@ -194,21 +218,89 @@ def run_fit(urdf: str | Path, captures: str | Path, opts: FitOptions, progress_f
     done_stage()
     # classic model (the "before"): nominal kinematics, best camera and board placement, on the
     # same images (those with a wrong joint reading left out)
-    classic_model, classic = classic_fit(kin, obs, rough.camera_T_base, Q[used],
-                                         [det.images[i] for i in used], intr, opts,
-                                         exclude_images=list(fine.rejected_images))
+    S0, B0 = nominal_references(kin, rough.camera_T_base,
+                                [(Q[i], det.images[i].camera_T_board) for i in used], mount)
+    classic_model, classic = classic_fit(
+        CornerModel(kin, ParameterMap(kin.joint_names, mount=mount), S0, B0, intr), obs, opts,
+        exclude_images=list(fine.rejected_images))
     done_stage()
     if stages:
         stages.close()
     secs.total = time.perf_counter() - t0
     return FitOutcome(capture, kin, det, obs, ids, used, rough, classic_model, classic, model,
-                      fine, secs, x_rough)
+                      fine, secs, x_rough, records, moving_points)
 
 
 # ------------------------------------------------------------------------------ outputs
 def _pose_components(T: np.ndarray) -> np.ndarray:
     """(x, y, z [m], rotation vector [rad]) of a transform."""
     return np.concatenate([T[:3, 3], log6(T)[3:]])
+
+
+def parameter_entries(model, fine: FineResult, x_rough: np.ndarray) -> list:
+    """The report's ``parameters`` list."""
+    pm = model.parameters
+    x = fine.x
+    std = np.full(pm.size, np.nan)
+    std[fine.free] = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
+    free_set = set(fine.free.tolist())
+    params = []
+    for i, name in enumerate(pm.names):
+        block, label = pm.describe(i)
+        rough_v = float(x_rough[i])
+        est = float(x[i])
+        if block.kind == "dh":  # the paper's D-H rows: values, not offsets
+            k = pm.joint_names.index(block.name)
+            nom = float(getattr(pm.table, label)[k])
+            nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
+        elif block.kind == "joint":
+            nominal, delta = 0.0, est
+        else:
+            nominal, delta = None, est - rough_v
+        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
+                       "kind": block.kind, "component": label, "nominal": nominal,
+                       "rough": rough_v, "estimate": est, "delta": delta,
+                       "std": None if not np.isfinite(std[i]) else float(std[i]),
+                       "identifiable": i in free_set,
+                       "why_fixed": fine.identifiability.explanations.get(name)})
+    return params
+
+
+def dh_entry(kin: KinematicModel, model, x: np.ndarray, x_rough: np.ndarray) -> dict:
+    """The report's ``dh`` entry: nominal, rough and calibrated tables and the offsets."""
+    fm = model.full_parameters
+    nom_tab = dh_table(kin)
+    view = dh_offsets(kin, kin.with_corrections(fm.joint_corrections(model.full_vector(x))))
+    rough_view = dh_offsets(kin, kin.with_corrections(
+        fm.joint_corrections(model.full_vector(x_rough))))
+    return {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
+                          "axes are parallel; SI units",
+            "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
+            "calibrated": view["corrected"].rows(),
+            "delta": [{"row": lab, "theta": float(view["theta"][k]), "d": float(view["d"][k]),
+                       "a": float(view["a"][k]), "alpha": float(view["alpha"][k]),
+                       "beta": None if np.isnan(view["beta"][k]) else float(view["beta"][k])}
+                      for k, lab in enumerate(nom_tab.labels)]}
+
+
+def frames_entry(mount: str, sensor: np.ndarray, target: np.ndarray) -> dict:
+    """The report's placements from the sensor and target blocks: camera_T_base and
+    tool_T_board, or (eye-in-hand) tool_T_camera and base_T_board."""
+    if mount == "eye-in-hand":
+        return {"tool_T_camera": invert(sensor).tolist(), "base_T_board": target.tolist()}
+    return {"camera_T_base": sensor.tolist(), "tool_T_board": target.tolist()}
+
+
+def report_frames(rep: dict, where) -> tuple[np.ndarray, np.ndarray]:
+    """(sensor block, target block) 4x4 of a report (or of its 'classic' entry)."""
+    try:
+        if "tool_T_camera" in rep:
+            return invert(np.array(rep["tool_T_camera"], float)), np.array(rep["base_T_board"],
+                                                                           float)
+        return np.array(rep["camera_T_base"], float), np.array(rep["tool_T_board"], float)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{where}: not a pincal report.json ({exc})", culprit=str(where)) \
+            from None
 
 
 def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
@@ -227,28 +319,7 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
     inl = fo.fine.inliers
     rms_b = per_image_rms(r_before, fo.obs)
     rms_a = per_image_rms(r_after, fo.obs)
-    std = np.full(pm.size, np.nan)
-    std[fo.fine.free] = np.sqrt(np.maximum(np.diag(fo.fine.covariance), 0.0))
-    free_set = set(fo.fine.free.tolist())
-    params = []
-    for i, name in enumerate(pm.names):
-        block, label = pm.describe(i)
-        rough_v = float(fo.x_rough[i])
-        est = float(x[i])
-        if block.kind == "dh":  # the paper's D-H rows: values, not offsets
-            k = pm.joint_names.index(block.name)
-            nom = float(getattr(pm.table, label)[k])
-            nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
-        elif block.kind == "joint":
-            nominal, delta = 0.0, est
-        else:
-            nominal, delta = None, est - rough_v
-        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
-                       "kind": block.kind, "component": label, "nominal": nominal,
-                       "rough": rough_v, "estimate": est, "delta": delta,
-                       "std": None if not np.isfinite(std[i]) else float(std[i]),
-                       "identifiable": i in free_set,
-                       "why_fixed": fo.fine.identifiability.explanations.get(name)})
+    params = parameter_entries(fo.model, fo.fine, fo.x_rough)
     cov = fo.fine.covariance
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sd, sd)
@@ -267,18 +338,13 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
         images.append(entry)
     rejected_corners = [{"image": fo.det.images[int(fo.used_images[k])].image, "corner": c,
                          "residual_px": d} for k, c, d in fo.fine.rejected_corners]
-    nom_tab = dh_table(kin)
-    view = dh_offsets(kin, cal_kin)
-    fm = fo.model.full_parameters
-    rough_view = dh_offsets(kin, kin.with_corrections(
-        fm.joint_corrections(fo.model.full_vector(fo.x_rough))))
     acc = predicted_accuracy(fo)
     return {
         "pincal_version": __version__,
         "robot": str(urdf), "captures": str(fo.capture.root),
         "tool_frame": kin.tool_frame, "mount": fo.capture.mount,
-        "camera_T_base": C.tolist(), "tool_T_board": B.tolist(),
-        "classic": {"camera_T_base": Cc.tolist(), "tool_T_board": Bc.tolist()},
+        **frames_entry(fo.capture.mount, C, B),
+        "classic": frames_entry(fo.capture.mount, Cc, Bc),
         "intrinsics": {"K": Intrinsics.from_vector(intr_vec, fo.det.image_size).K.tolist(),
                        "dist": intr_vec[4:9].tolist(), "image_size": list(fo.det.image_size),
                        "rms_px": None if not np.isfinite(fo.det.intrinsics_rms_px)
@@ -302,14 +368,7 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
         "images": images,
         "rejected_corners": rejected_corners,
         "seconds": asdict(fo.seconds),
-        "dh": {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
-                             "axes are parallel; SI units",
-               "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
-               "calibrated": view["corrected"].rows(),
-               "delta": [{"row": lab, "theta": float(view["theta"][k]), "d": float(view["d"][k]),
-                          "a": float(view["a"][k]), "alpha": float(view["alpha"][k]),
-                          "beta": None if np.isnan(view["beta"][k]) else float(view["beta"][k])}
-                         for k, lab in enumerate(nom_tab.labels)]},
+        "dh": dh_entry(kin, fo.model, x, fo.x_rough),
         "rough": {"axes": [None if a is None else {
             "joint": a.joint, "point": a.point.tolist(), "direction": a.direction.tolist(),
             "point_std_m": a.point_std, "direction_std_rad": a.direction_std,
@@ -374,8 +433,7 @@ def write_figures(fo: FitOutcome, report: dict, out: Path) -> dict:
     figs["board_positions"] = F.board_positions(
         measured, Tc[:, :3, :3] @ centre + Tc[:, :3, 3], Ta[:, :3, :3] @ centre + Ta[:, :3, 3],
         out / "board_positions.png")
-    records = [r if r.found else None for r in fo.det.images]
-    tracks = [None if a is None else corner_tracks(records, a.images, fo.det.board)
+    tracks = [None if a is None else corner_tracks(fo.rough_records, a.images, fo.rough_points)
               for a in fo.rough.axes]
     figs["axes"] = F.axes_figure(fo.rough.axes, tracks, out / "axes.png")
     figs["html"] = write_html(report, figs, out / "report.html")
@@ -414,6 +472,14 @@ def fit(urdf: str | Path, captures: str | Path, out: str | Path, opts: FitOption
     urdf, captures, out = Path(urdf), Path(captures), Path(out)
     inputs = [captures, urdf] + ([Path(detections)] if detections else [])
     out_folder_check(out, inputs)
+    capture = read_capture(captures, require_images=detections is None)
+    if capture.observations != "images":
+        from .measured import run_measured_fit, write_measured_outputs
+
+        if detections:
+            raise InputError(f"--detections is for images; {capture.yaml_path} says "
+                             f"observations: {capture.observations}", culprit="--detections")
+        return write_measured_outputs(run_measured_fit(urdf, capture, opts), opts, urdf, out)
     det = Detections.read(detections) if detections else None
     fo = run_fit(urdf, captures, opts, progress_factory, detections=det)
     return write_outputs(fo, opts, urdf, out)
@@ -426,8 +492,10 @@ def load_report(path: str | Path) -> dict:
         raise InputError(f"{path}: no such calibration report", culprit=str(path))
     try:
         rep = json.loads(path.read_text())
-        for key in ("camera_T_base", "tool_T_board", "intrinsics", "parameters", "tool_frame"):
+        for key in ("intrinsics", "parameters", "tool_frame"):
             rep[key]
+        if "camera_T_base" not in rep and "tool_T_camera" not in rep:
+            raise KeyError("camera_T_base (or tool_T_camera)")
     except (ValueError, KeyError) as exc:
         raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
     return rep
@@ -442,6 +510,10 @@ def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
     if capture.tool_frame != rep["tool_frame"]:
         raise InputError(f"{capture.yaml_path}: tool_frame '{capture.tool_frame}' differs from "
                          f"the calibration's '{rep['tool_frame']}'", culprit=str(capture.yaml_path))
+    if capture.observations != "images" or rep.get("observations", "images") != "images":
+        from .measured import evaluate_measured
+
+        return evaluate_measured(Path(urdf), capture, rep, Path(report_path))
     corr = np.zeros((kin.n, 6))
     names = list(kin.joint_names)
     for p in rep["parameters"]:
@@ -460,12 +532,18 @@ def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
     from .evaluation import pixel_errors
 
     recs = list(det.images)
-    after = pixel_errors(cal, np.array(rep["camera_T_base"]), np.array(rep["tool_T_board"]),
-                         intr, Q, recs, det.board)
+    mount = rep.get("mount", "eye-to-hand")
+    if capture.mount != mount:
+        raise InputError(f"{capture.yaml_path}: mount '{capture.mount}' differs from the "
+                         f"calibration's '{mount}'", culprit=str(capture.yaml_path))
+    S, G = report_frames(rep, report_path)
+    after = pixel_errors(cal, S, G, intr, Q, recs, det.board, mount)
     classic = rep.get("classic")
-    before = (pixel_errors(kin, np.array(classic["camera_T_base"]),
-                           np.array(classic["tool_T_board"]), intr, Q, recs, det.board)
-              if classic else [None] * len(recs))
+    if classic:
+        Sc, Gc = report_frames(classic, report_path)
+        before = pixel_errors(kin, Sc, Gc, intr, Q, recs, det.board, mount)
+    else:
+        before = [None] * len(recs)
     images = []
     for r, b, a in zip(recs, before, after, strict=True):
         images.append({"image": r.image, "found": r.found, "reason": r.reason,

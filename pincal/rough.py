@@ -118,10 +118,15 @@ class Sweeps:
     """Images where several joints moved (left to the fine stage)."""
 
 
-def find_sweeps(joint_values: np.ndarray, tol: float = 1e-4) -> Sweeps:
+SWEEP_TOL = 2e-3
+"""[rad] How far a reading may be from home and still count as home: encoder noise and a
+controller's settling (the real positioner's readings scatter by 1e-3 rad about their grid)."""
+
+
+def find_sweeps(joint_values: np.ndarray, tol: float = SWEEP_TOL) -> Sweeps:
     """Group images (rows of joint values (N, n) [rad]) into single-joint sweeps.
 
-    ``tol`` [rad] is how far a reading may be from home and still count as home (encoder noise).
+    ``tol`` [rad] is how far a reading may be from home and still count as home.
     """
     Q = np.asarray(joint_values, float)
     N, n = Q.shape
@@ -212,12 +217,67 @@ def measure_axis(joint: str, tracks: dict, images: list[int], angle_span: float,
                         float(angle_span), tuple(fits))
 
 
+@dataclass(frozen=True)
+class VirtualTarget:
+    """Points fixed to a frame that stand in for board corners in the rough stage: for pose
+    observations (a target frame without corners) and for eye-in-hand rigs (points fixed to the
+    moving camera, seen from the fixed board)."""
+
+    points: np.ndarray
+    """(K, 3) [m] in the frame."""
+
+    def object_points(self, ids) -> np.ndarray:
+        return self.points[np.asarray(ids, dtype=int)]
+
+    def centre(self) -> np.ndarray:
+        return self.points.mean(axis=0)
+
+
+CUBE = VirtualTarget(0.1 * np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0],
+                                     [1, 0, 1], [0, 1, 1], [1, 1, 1]], float))
+"""The origin and seven corners of a 0.1 m cube."""
+
+
+@dataclass(frozen=True)
+class PoseRecord:
+    """What the rough stage needs of one observation: a pose of the moving points' frame in the
+    fixed frame (``camera_T_board``) with the ids of those points, or (for tracked markers) the
+    measured points themselves in the fixed frame."""
+
+    ids: np.ndarray
+    camera_T_board: np.ndarray | None = None
+    points: np.ndarray | None = None
+
+
+def loop_records(poses, mount: str, target=CUBE) -> list:
+    """Rough-stage records from sensor_T_target poses (None where nothing was seen). Eye-to-hand:
+    the target moves in the sensor frame. Eye-in-hand the sensor moves about the fixed target,
+    so the records hold target_T_sensor: the axes are then measured in the target frame and
+    :func:`rough_model`'s camera_T_base and tool_T_board read as target_T_base and
+    tool_T_sensor."""
+    ids = np.arange(len(target.points))
+    out = []
+    for T in poses:
+        if T is None:
+            out.append(None)
+        else:
+            T = np.asarray(T, float)
+            out.append(PoseRecord(ids, invert(T) if mount == "eye-in-hand" else T))
+    return out
+
+
+def _record_points(r, board) -> np.ndarray:
+    if getattr(r, "points", None) is not None:
+        return r.points
+    return board.object_points(r.ids) @ r.camera_T_board[:3, :3].T + r.camera_T_board[:3, 3]
+
+
 def corner_tracks(records, image_indices, board) -> dict:
     """{corner id: (N_k, 3) camera-frame positions [m]} over the given images, in order."""
     tracks: dict = {}
     for i in image_indices:
         r = records[i]
-        pts = board.object_points(r.ids) @ r.camera_T_board[:3, :3].T + r.camera_T_board[:3, 3]
+        pts = _record_points(r, board)
         for cid, p in zip(r.ids, pts, strict=True):
             tracks.setdefault(int(cid), []).append(p)
     return {k: np.array(v) for k, v in tracks.items()}
@@ -317,10 +377,44 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     # the board mount from every sweep image's board pose
     used = [i for j in idx for i in sweeps.groups[j] if records[i] is not None]
     used += [i for i in sweeps.at_home if records[i] is not None]
-    T_tool = rough.forward(joint_values[used])
-    mounts = [invert(C @ T_tool[k]) @ records[i].camera_T_board for k, i in enumerate(used)]
-    return RoughModel(x, C, mean_transform(mounts), tuple(axes), sweeps, tuple(problems),
-                      axis_res)
+    if any(getattr(records[i], "camera_T_board", None) is None for i in used):
+        mount = np.eye(4)  # tracked points: no target frame (see tool_points_from)
+    else:
+        T_tool = rough.forward(joint_values[used])
+        mount = mean_transform([invert(C @ T_tool[k]) @ records[i].camera_T_board
+                                for k, i in enumerate(used)])
+    return RoughModel(x, C, mount, tuple(axes), sweeps, tuple(problems), axis_res)
+
+
+def frame_references(rough: RoughModel, kin: KinematicModel, mount: str):
+    """(joint corrections, sensor block reference, target block reference) for the fine stage.
+
+    The first joint's placement is exactly a change of the fixed-side frame (camera_T_base .
+    M1 exp(x1) = [camera_T_base . M1 exp(x1) M1^-1] . M1), so it is moved there and the root
+    frame stays the nominal one. Eye-in-hand the rough model's frames are target_T_base and
+    tool_T_sensor (:func:`loop_records`) and are inverted into camera_T_tool and base_T_board.
+    """
+    corr = rough.corrections.copy()
+    M1 = kin.nominal_placement(0)
+    fixed = rough.camera_T_base @ M1 @ exp6(corr[0]) @ invert(M1)
+    corr[0] = 0.0
+    if mount == "eye-in-hand":
+        return corr, invert(rough.tool_T_board), invert(fixed)
+    return corr, fixed, rough.tool_T_board
+
+
+def tool_points_from(kin: KinematicModel, camera_T_base: np.ndarray, joint_values: np.ndarray,
+                     pose_index: np.ndarray, marker_index: np.ndarray, points: np.ndarray,
+                     n_markers: int) -> np.ndarray:
+    """Each marker's position in the tool frame (K, 3) [m]: the mean over its measurements of
+    (camera_T_base . root_T_tool(q))^-1 p."""
+    T = kin.forward(joint_values)
+    inv = np.array([invert(camera_T_base @ t) for t in T])
+    local = np.einsum("mij,mj->mi", inv[pose_index, :3, :3], points) + inv[pose_index, :3, 3]
+    out = np.zeros((n_markers, 3))
+    for m in range(n_markers):
+        out[m] = local[marker_index == m].mean(axis=0)
+    return out
 
 
 def line_errors(point_a, dir_a, point_b, dir_b) -> tuple[float, float]:

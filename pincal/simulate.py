@@ -36,7 +36,7 @@ from .camera import Intrinsics, project
 from .captures import write_capture
 from .errors import InputError
 from .geometry import look_at
-from .model import KinematicModel, exp6, invert
+from .model import KinematicModel, exp6, invert, inverts
 from .urdf import write_corrected_urdf
 from .vision import render as _render
 
@@ -95,6 +95,21 @@ class SimulationOptions:
     """Optics and sensor."""
     workers: int = 0
     """Rendering processes (0: one per CPU core)."""
+    mount: str = "eye-to-hand"
+    """'eye-to-hand' (board on the tool, camera fixed) or 'eye-in-hand' (camera on the tool,
+    looking along the tool's +x from a bracket, at a board fixed in the world)."""
+    hand_camera_distance: float = 0.6
+    """Eye-in-hand: camera to board at the home pose [m]."""
+    observations: str = "images"
+    """'images' (rendered), 'poses' (poses.csv: the board frame's pose in the camera frame,
+    with noise) or 'points' (points.csv: markers on the tool seen by a tracker at the camera's
+    place, with noise)."""
+    position_std: float = 1e-4
+    """Poses and points: noise of each measured coordinate [m]."""
+    orientation_std: float = 5e-4
+    """Poses: noise of each measured rotation-vector component [rad]."""
+    n_markers: int = 4
+    """Points: markers on the tool."""
 
 
 @dataclass(frozen=True)
@@ -103,9 +118,27 @@ class Rig:
 
     actual: KinematicModel
     camera_T_base: np.ndarray
+    """The sensor block: camera_T_base, or camera_T_tool eye-in-hand."""
     tool_T_board: np.ndarray
+    """The target block: tool_T_board, or base_T_board eye-in-hand."""
     intrinsics: Intrinsics
     home: np.ndarray
+    mount: str = "eye-to-hand"
+
+    def camera_T_board(self, joint_values: np.ndarray) -> np.ndarray:
+        """camera_T_board (N, 4, 4) [m] at joint values (N, n) of the actual robot."""
+        F = self.actual.forward(np.atleast_2d(joint_values))
+        if self.mount == "eye-in-hand":
+            return self.camera_T_base @ inverts(F) @ self.tool_T_board
+        return self.camera_T_base @ F @ self.tool_T_board
+
+    def truth_frames(self) -> dict:
+        """The placements under the report's names."""
+        if self.mount == "eye-in-hand":
+            return {"tool_T_camera": invert(self.camera_T_base).tolist(),
+                    "base_T_board": self.tool_T_board.tolist()}
+        return {"camera_T_base": self.camera_T_base.tolist(),
+                "tool_T_board": self.tool_T_board.tolist()}
 
 
 # ------------------------------------------------------------------------------ geometry
@@ -168,11 +201,33 @@ def sweep_poses(home: np.ndarray, count: int, span_rad: float) -> list[tuple[str
     return out
 
 
-def _count_visible(actual, camera_T_base, tool_T_board, poses, board, intr, size, tilt):
+def _count_visible(rig: Rig, poses, board, intr, size, tilt):
     if not poses:
         return 0
-    T = camera_T_base @ actual.forward(np.array([q for _, q in poses])) @ tool_T_board
+    T = rig.camera_T_board(np.array([q for _, q in poses]))
     return sum(visible(Ti, board, intr, size, tilt) for Ti in T)
+
+
+def _hand_camera(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
+    """camera_T_tool of a camera on a bracket: looking along the tool's +x, 60 mm out from the
+    flange axis and 40 mm beyond the flange, plus a random mount error."""
+    R = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # x_c, y_c, z_c
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = [0.06, 0.0, 0.04]
+    err = np.concatenate([rng.normal(0, 0.004, 3), rng.normal(0, np.radians(3.0), 3)])
+    return invert(T @ exp6(err))
+
+
+def _world_board(root_T_camera: np.ndarray, board: BoardSpec, distance: float,
+                 misalignment: np.ndarray) -> np.ndarray:
+    """base_T_board: the board facing the camera at ``distance`` on its optical axis, turned
+    by the misalignment about its centre."""
+    cam_T_board = np.eye(4)
+    cam_T_board[:3, :3] = exp6(np.concatenate([np.zeros(3), misalignment]))[:3, :3]
+    cam_T_board[:3, 3] = [0.0, 0.0, distance]
+    cam_T_board[:3, 3] -= cam_T_board[:3, :3] @ board.centre()
+    return root_T_camera @ cam_T_board
 
 
 def build_rig(nominal: KinematicModel, opts: SimulationOptions,
@@ -182,12 +237,13 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
     errors = np.column_stack([rng.normal(0, opts.joint_error_m, (n, 3)),
                               rng.normal(0, opts.joint_error_rad, (n, 3))])
     actual = nominal.with_corrections(errors)
-    tool_T_board = _bracket_mount(opts.board, rng)
+    hand = opts.mount == "eye-in-hand"
+    tool_T_board = _hand_camera(opts.board, rng) if hand else _bracket_mount(opts.board, rng)
     mis = rng.normal(0, 1, 3)
     mis = np.radians(opts.camera_misalignment_deg) * mis / np.linalg.norm(mis)
     intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float), opts.image_size)
     iv = intr.vector()
-    span = np.radians(opts.sweep_range_deg)
+    span = np.radians(sweep_range_deg(opts))
     lo, hi = nominal.limits()
     if opts.home is not None:
         home = np.array(opts.home, float)
@@ -203,17 +259,38 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
     best, best_score = None, -1
     for home in candidates:
         home = np.clip(home, lo + span, hi - span) if np.all(hi - lo > 2 * span) else home
-        root_T_board = actual.forward(home[None])[0] @ tool_T_board
-        cam = _camera_for(root_T_board, opts.board, opts.camera_distance, mis)
-        score = _count_visible(actual, cam, tool_T_board, sweep_poses(home, opts.sweep_count,
-                               span), opts.board, iv, opts.image_size, opts.max_tilt_deg)
+        if hand:  # tool_T_board holds camera_T_tool here
+            root_T_cam = actual.forward(home[None])[0] @ invert(tool_T_board)
+            rig = Rig(actual, tool_T_board, _world_board(root_T_cam, opts.board,
+                                                         opts.hand_camera_distance, mis),
+                      intr, home, "eye-in-hand")
+        else:
+            root_T_board = actual.forward(home[None])[0] @ tool_T_board
+            cam = _camera_for(root_T_board, opts.board, opts.camera_distance, mis)
+            rig = Rig(actual, cam, tool_T_board, intr, home)
+        score = _count_visible(rig, sweep_poses(home, opts.sweep_count, span), opts.board, iv,
+                               opts.image_size, opts.max_tilt_deg)
         if score > best_score:
-            best, best_score = (home, cam), score
+            best, best_score = rig, score
         # the paper's zero home is kept when an operator would lose at most a tenth of it
         if score >= 0.9 * n * opts.sweep_count:
             break
-    home, cam = best
-    return Rig(actual, cam, tool_T_board, intr, home)
+    return best
+
+
+def sweep_range_deg(opts: SimulationOptions) -> float:
+    """The sweeps' half range [deg]: ``sweep_range_deg``, or 15 eye-in-hand when left at the
+    default 45 (a hand camera turned by 45 degrees loses the board)."""
+    if opts.mount == "eye-in-hand" and opts.sweep_range_deg == 45.0:
+        return 15.0
+    return opts.sweep_range_deg
+
+
+def random_range_deg(opts: SimulationOptions) -> float:
+    """Random poses' half range [deg]: ``random_range_deg``, or 15 eye-in-hand at the default."""
+    if opts.mount == "eye-in-hand" and opts.random_range_deg == 40.0:
+        return 15.0
+    return opts.random_range_deg
 
 
 def random_visible_poses(rig: Rig, board: BoardSpec, count: int, range_rad: float,
@@ -226,7 +303,7 @@ def random_visible_poses(rig: Rig, board: BoardSpec, count: int, range_rad: floa
     for k in range(count):
         for _ in range(max_tries):
             q = np.clip(rig.home + rng.uniform(-range_rad, range_rad, rig.home.size), lo, hi)
-            T = rig.camera_T_base @ rig.actual.forward(q[None])[0] @ rig.tool_T_board
+            T = rig.camera_T_board(q)[0]
             if visible(T, board, iv, rig.intrinsics.image_size, max_tilt_deg):
                 out.append((f"{prefix}{k:03d}.png", q))
                 break
@@ -321,15 +398,18 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     if out.resolve() == urdf.resolve().parent or out.resolve() in urdf.resolve().parents:
         raise InputError(f"{out}: the output folder holds the input URDF; choose another",
                          culprit=str(out))
+    if opts.observations == "points" and opts.mount != "eye-to-hand":
+        raise InputError("points are measured by a fixed tracker: --observations points needs "
+                         "--mount eye-to-hand", culprit="--mount")
     rng = np.random.default_rng(opts.seed)
     rig = build_rig(nominal, opts, rng)
     board, intr = opts.board, rig.intrinsics
     iv = intr.vector()
-    span = np.radians(opts.sweep_range_deg)
-    rr = np.radians(opts.random_range_deg)
+    span = np.radians(sweep_range_deg(opts))
+    rr = np.radians(random_range_deg(opts))
 
     def camera_T_board(q):
-        return rig.camera_T_base @ rig.actual.forward(q[None])[0] @ rig.tool_T_board
+        return rig.camera_T_board(q)[0]
 
     sweeps = sweep_poses(rig.home, opts.sweep_count, span)
     kept, skipped = [], []
@@ -356,36 +436,31 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     occluded_names = [captures[i][0] for i in occluded]
 
     cap_dir, held_dir, truth_dir = out / "captures", out / "heldout", out / "truth"
-    for d in (cap_dir / "images", cap_dir / "intrinsics", held_dir / "images", truth_dir):
-        d.mkdir(parents=True, exist_ok=True)
-    write_capture(cap_dir, board, intr.image_size, tool, nominal.joint_names,
-                  [(nm, readings[nm]) for nm, _ in captures])
-    write_capture(held_dir, board, intr.image_size, tool, nominal.joint_names, heldout,
-                  K=intr.K, dist=intr.dist)
-
-    jobs = []
-    seeds = np.random.SeedSequence([opts.seed, 1]).spawn(len(captures) + len(heldout)
-                                                          + len(freehand))
-    for k, (name, q) in enumerate(captures):
-        T = camera_T_board(q)
-        occ = _occluder(T, board, iv) if name in occluded_names else None
-        jobs.append((cap_dir / "images" / name, T, occ, seeds[k]))
-    for k, (name, q) in enumerate(heldout):
-        jobs.append((held_dir / "images" / name, camera_T_board(q), None,
-                     seeds[len(captures) + k]))
-    for k, T in enumerate(freehand):
-        jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
-                     seeds[len(captures) + len(heldout) + k]))
-    progress = progress_factory(len(jobs), "rendering") if progress_factory else None
-    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None)
-    if progress:
-        progress.close()
+    extra: dict = {}
+    if opts.observations == "images":
+        for d in (cap_dir / "images", cap_dir / "intrinsics", held_dir / "images", truth_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        write_capture(cap_dir, board, intr.image_size, tool, nominal.joint_names,
+                      [(nm, readings[nm]) for nm, _ in captures], mount=opts.mount)
+        write_capture(held_dir, board, intr.image_size, tool, nominal.joint_names, heldout,
+                      K=intr.K, dist=intr.dist, mount=opts.mount)
+        _render_captures(opts, rig, captures, heldout, freehand, occluded_names, cap_dir,
+                         held_dir, progress_factory)
+    elif opts.observations in ("poses", "points"):
+        truth_dir.mkdir(parents=True, exist_ok=True)
+        noise = np.random.default_rng([opts.seed, 2])
+        extra = _write_measured(opts, rig, nominal, tool, captures, readings, heldout, cap_dir,
+                                held_dir, noise)
+        freehand = []
+    else:
+        raise InputError(f"--observations must be images, poses or points, not "
+                         f"'{opts.observations}'", culprit="--observations")
 
     write_corrected_urdf(urdf, truth_dir / "truth.urdf",
                          dict(zip(nominal.joint_names, rig.actual.corrections, strict=True)))
     truth = {
-        "robot": str(urdf), "tool_frame": tool, "seed": opts.seed,
-        "camera_T_base": rig.camera_T_base.tolist(), "tool_T_board": rig.tool_T_board.tolist(),
+        "robot": str(urdf), "tool_frame": tool, "seed": opts.seed, "mount": opts.mount,
+        "observations": opts.observations, **rig.truth_frames(), **extra,
         "K": intr.K.tolist(), "dist": intr.dist.tolist(), "image_size": list(intr.image_size),
         "home": rig.home.tolist(),
         "joint_corrections": {nm: c.tolist() for nm, c in
@@ -405,6 +480,81 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
             "random": len(randoms), "heldout": len(heldout), "intrinsics": len(freehand),
             "corrupted": len(corrupted), "occluded": len(occluded_names), "out": str(out),
             "tool_frame": tool}
+
+
+def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, cap_dir,
+                    held_dir, rng) -> dict:
+    """poses.csv or points.csv (with capture.yaml) for captures/ and heldout/; returns what the
+    truth adds (the tool points)."""
+    import yaml
+
+    from .measurements import write_points_csv, write_poses_csv
+
+    doc = {"observations": opts.observations, "tool_frame": tool, "mount": opts.mount,
+           "position_std": opts.position_std}
+    if opts.observations == "poses":
+        doc["orientation_std"] = opts.orientation_std
+    markers = [f"m{k}" for k in range(opts.n_markers)]
+    # markers on the tool: spread over a 0.1 m cube off the flange (a tracker's nest plate)
+    mk_rng = np.random.default_rng([opts.seed, 3])
+    table = np.array([0.05, 0.0, 0.05]) + mk_rng.uniform(-0.06, 0.06, (opts.n_markers, 3))
+    for folder, rows, measured in ((cap_dir, captures, readings),
+                                   (held_dir, heldout, {nm: q for nm, q in heldout})):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+        ids = [nm.rsplit(".", 1)[0] for nm, _ in rows]
+        Q_true = np.array([q for _, q in rows])
+        Q_read = np.array([measured[nm] for nm, _ in rows])
+        T = rig.camera_T_board(Q_true)
+        if opts.observations == "poses":
+            noisy = []
+            for Ti in T:
+                e = np.concatenate([rng.normal(0, opts.position_std, 3),
+                                    rng.normal(0, opts.orientation_std, 3)])
+                Tn = exp6(np.concatenate([np.zeros(3), e[3:]])) @ Ti
+                Tn[:3, 3] = Ti[:3, 3] + e[:3]
+                noisy.append(Tn)
+            write_poses_csv(folder / "poses.csv", ids, np.array(noisy), nominal.joint_names,
+                            Q_read)
+        else:
+            # points are on the tool: the sensor sees camera_T_base . root_T_tool . p
+            F = rig.camera_T_base @ rig.actual.forward(Q_true)
+            pi = np.repeat(np.arange(len(rows)), opts.n_markers)
+            mi = np.tile(np.arange(opts.n_markers), len(rows))
+            P = np.einsum("nij,kj->nki", F[:, :3, :3], table) + F[:, None, :3, 3]
+            P = P.reshape(-1, 3) + rng.normal(0, opts.position_std, (len(pi), 3))
+            write_points_csv(folder / "points.csv", ids, markers, pi, mi, P,
+                             nominal.joint_names, Q_read)
+    if opts.observations == "points":
+        return {"tool_points": {m: p.tolist() for m, p in zip(markers, table, strict=True)}}
+    return {}
+
+
+def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names, cap_dir,
+                     held_dir, progress_factory) -> None:
+    board, intr = opts.board, rig.intrinsics
+    iv = intr.vector()
+
+    def camera_T_board(q):
+        return rig.camera_T_board(q)[0]
+
+    jobs = []
+    seeds = np.random.SeedSequence([opts.seed, 1]).spawn(len(captures) + len(heldout)
+                                                          + len(freehand))
+    for k, (name, q) in enumerate(captures):
+        T = camera_T_board(q)
+        occ = _occluder(T, board, iv) if name in occluded_names else None
+        jobs.append((cap_dir / "images" / name, T, occ, seeds[k]))
+    for k, (name, q) in enumerate(heldout):
+        jobs.append((held_dir / "images" / name, camera_T_board(q), None,
+                     seeds[len(captures) + k]))
+    for k, T in enumerate(freehand):
+        jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
+                     seeds[len(captures) + len(heldout) + k]))
+    progress = progress_factory(len(jobs), "rendering") if progress_factory else None
+    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None)
+    if progress:
+        progress.close()
 
 
 def _options_dict(opts: SimulationOptions) -> dict:

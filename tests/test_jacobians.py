@@ -110,3 +110,90 @@ def test_paper_parameter_jacobian(arm):
     # zero paper offsets are the nominal chain
     x = pm.to_full(pm.zeros())
     np.testing.assert_allclose(x, 0.0, atol=1e-12)
+
+
+def _eye_in_hand_rig(kin, rng):
+    """camera_T_tool and base_T_board with the board 0.6 m in front of the camera at q = 0."""
+    from pincal.model import exp6, invert
+
+    S = exp6(rng.normal(0, 0.05, 6)) @ invert(exp6(np.r_[0.06, 0.0, 0.04, 0.0, 1.2, 0.0]))
+    cam_T_board = np.eye(4)
+    cam_T_board[:3, 3] = [-0.12, -0.075, 0.6]
+    G = kin.forward(np.zeros((1, kin.n)))[0] @ invert(S) @ cam_T_board
+    return S, G
+
+
+def test_corner_jacobian_eye_in_hand(arm):
+    """Camera on the tool: camera_T_board = camera_T_tool . root_T_tool^-1 . base_T_board."""
+    from pincal.benchmarking import synthetic_rig
+
+    spec, kin = arm
+    _, _, intr, pts = synthetic_rig(kin)
+    rng = np.random.default_rng(21)
+    S, G = _eye_in_hand_rig(kin, rng)
+    pm = ParameterMap(kin.joint_names, intrinsics=True, mount="eye-in-hand")
+    model = CornerModel(kin, pm, S, G, intr)
+    q = np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (6, kin.n))])
+    obs = CornerObservations.full_board(q, pts)
+    x = rng.normal(0, 0.01, pm.size)
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    assert err.max() < ATOL, (spec.name, err.max())
+    assert np.abs(J).max() > 1.0  # the test sees real derivatives
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_pose_jacobian(arm, mount):
+    """Pose residuals (position / std, log3(R_pred R_meas^T) / std) of both mounts."""
+    from pincal.model import exp6
+    from pincal.observation import PoseModel, PoseObservations
+
+    spec, kin = arm
+    rng = np.random.default_rng(31)
+    if mount == "eye-in-hand":
+        S, G = _eye_in_hand_rig(kin, rng)
+    else:
+        S, G, _, _ = rig(kin)
+    pm = ParameterMap(kin.joint_names, mount=mount)
+    model = PoseModel(kin, pm, S, G)
+    q = _configurations(kin, 4)[:6]
+    truth = model.camera_T_board(pm.zeros(), q)
+    meas = np.array([T @ exp6(rng.normal(0, 0.05, 6)) for T in truth])
+    obs = PoseObservations(q, meas, 1e-3, 2e-3)
+    x = rng.normal(0, 0.02, pm.size)
+    r, J = model.residual_jacobian(x, obs)
+    num = _numeric_jacobian(lambda v: model.residuals(v, obs), x)
+    assert J.shape == (6 * len(q), pm.size)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    assert err.max() < 1e-3 * np.abs(num).max() * 1e-3 + ATOL, (spec.name, err.max())
+    # the compression gives the same sum of squares and normal matrix
+    free = np.arange(pm.size)
+    r_c, J_c, rr = model.compressed(x, obs, free)
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-12)
+    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+    np.testing.assert_allclose(J_c.T @ r_c, J.T @ r, rtol=1e-8, atol=1e-6 * np.abs(J.T @ r).max())
+
+
+def test_point_jacobian(arm):
+    """Tracked marker residuals, with the marker table acting directly."""
+    from pincal.observation import PointModel, PointObservations
+
+    spec, kin = arm
+    rng = np.random.default_rng(41)
+    C, _, _, _ = rig(kin)
+    markers = ("a", "b", "c")
+    pm = ParameterMap(kin.joint_names, tool_points=markers)
+    table = rng.uniform(-0.1, 0.1, (3, 3))
+    model = PointModel(kin, pm, C, np.eye(4), table)
+    q = _configurations(kin, 6)[:5]
+    pi = np.repeat(np.arange(5), 3)[:-1]  # the last pose misses one marker
+    mi = np.tile(np.arange(3), 5)[:-1]
+    obs = PointObservations(q, pi, mi, rng.normal(0, 1, (len(pi), 3)), 1e-4)
+    x = rng.normal(0, 0.01, pm.size)
+    _, J = model.residual_jacobian(x, obs)
+    num = _numeric_jacobian(lambda v: model.residuals(v, obs), x)
+    scale = np.abs(num).max()
+    assert np.abs(J - num).max() < 1e-6 * scale, (spec.name, np.abs(J - num).max() / scale)
+    tp = pm.slice("tool_points")
+    assert np.abs(J[:, tp]).max() > 1.0

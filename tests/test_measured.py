@@ -1,0 +1,201 @@
+"""Observations that are not images (poses.csv, points.csv) and eye-in-hand rigs, on simulated
+data with known truth and on the real two-axis positioner."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pincal.captures import read_capture
+from pincal.cli import main
+from pincal.evaluation import rigid_align, robot_frame_corner_error
+from pincal.fine import FitOptions
+from pincal.measured import observations, pose_errors, run_measured_fit, subset_capture
+from pincal.model import KinematicModel, invert
+from pincal.robots import robot
+from pincal.simulate import SimulationOptions, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+POSITIONER = ROOT / "robots" / "ic_positioner.urdf"
+POSITIONER_POSES = ROOT / "robots" / "ic_positioner_poses"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+def _truth(sim):
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    return t, KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+
+
+# ------------------------------------------------------------------------------ the real data
+def test_positioner_in_sample_and_cross_validated(capsys, tmp_path):
+    """The real positioner: better than the nominal model in-sample and on each held-out half
+    (reference least squares: 0.42 -> 0.37 mm in-sample, 0.39 mm cross-validated)."""
+    code, out, err = run(capsys, "fit", POSITIONER, POSITIONER_POSES, "-o", tmp_path / "fit")
+    assert code == 0, err
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    before = rep["errors"]["before"]["position_mm"]["mean"]
+    after = rep["errors"]["after"]["position_mm"]["mean"]
+    assert 0.40 < before < 0.43, before
+    assert after < 0.38, after
+    assert rep["errors"]["after"]["orientation_deg"]["mean"] < \
+        rep["errors"]["before"]["orientation_deg"]["mean"]
+    assert rep["start"] == "rough" and rep["identifiability"]["n_identifiable"] == 14
+    assert "tool_T_board" in rep and rep["observations"] == "poses"
+    # the exported URDF is the calibration: reloaded, it predicts the same poses
+    cap = read_capture(POSITIONER_POSES)
+    cal = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", "target_mount")
+    Q = cap.joint_values(cal)
+    T = np.array(rep["camera_T_base"]) @ cal.forward(Q) @ np.array(rep["tool_T_board"])
+    pos = np.linalg.norm(T[:, :3, 3] - cap.measured.poses[:, :3, 3], axis=1)
+    assert abs(pos.mean() * 1e3 - after) < 1e-6
+    # evaluate on the same folder reads the report back
+    code, out, err = run(capsys, "evaluate", POSITIONER, POSITIONER_POSES, "--calibration",
+                         tmp_path / "fit" / "report.json")
+    assert code == 0 and "calibrated" in out
+    # cross-validation: fit on one half, test on the other
+    n = len(cap.images)
+    halves = (np.arange(0, n, 2), np.arange(1, n, 2))
+    for train, test in (halves, halves[::-1]):
+        mo = run_measured_fit(POSITIONER, subset_capture(cap, train), FitOptions())
+        held = observations(subset_capture(cap, test), mo.kin)
+        nominal = pose_errors(mo.classic_model, mo.classic.x, held)[0].mean()
+        calibrated = pose_errors(mo.model, mo.fine.x, held)[0].mean()
+        assert calibrated < 0.95 * nominal, (calibrated, nominal)
+        assert calibrated < 0.39e-3
+
+
+def test_positioner_without_sweeps_uses_the_initial_guess(tmp_path):
+    """Rows off the single-joint sweeps only: the start comes from capture.yaml's guesses."""
+    cap = read_capture(POSITIONER_POSES)
+    Q = cap.joint_table
+    # two rows per j1 value, on different j2 grid values: no joint is swept alone 3 times
+    j1 = np.unique(np.round(Q[:, 0], 3), return_inverse=True)[1]
+    j2 = np.round(Q[:, 1] / (np.pi / 8)).astype(int)
+    off = [i for i in range(len(Q)) if j2[i] in (j1[i] % 16, (j1[i] + 7) % 16)]
+    mo = run_measured_fit(POSITIONER, subset_capture(cap, off), FitOptions())
+    assert mo.start == "initial_guess"
+    p = pose_errors(mo.model, mo.fine.x, mo.obs)[0]
+    assert p.mean() < 0.4e-3
+
+
+# ------------------------------------------------------------------------------ simulated truth
+@pytest.fixture(scope="module")
+def sims(tmp_path_factory):
+    """offset7 with pose, point and eye-in-hand pose observations (no rendering: fast)."""
+    spec = robot("offset7")
+    out = {}
+    for name, kw in (("poses", {"observations": "poses"}),
+                     ("points", {"observations": "points"}),
+                     ("poses_eih", {"observations": "poses", "mount": "eye-in-hand"}),
+                     ("poses_bad", {"observations": "poses", "corrupt_fraction": 0.05})):
+        d = tmp_path_factory.mktemp(name)
+        simulate(spec.urdf, d, SimulationOptions(seed=3, tool_frame=spec.tool_frame,
+                                                 n_random=20, **kw))
+        out[name] = d
+    return out
+
+
+@pytest.mark.parametrize("name", ["poses", "poses_eih"])
+def test_poses_recover_the_truth(sims, tmp_path, name):
+    spec = robot("offset7")
+    sim = sims[name]
+    mo = run_measured_fit(spec.urdf, read_capture(sim / "captures"), FitOptions())
+    t, actual = _truth(sim)
+    cal, S, G, _ = mo.model.state(mo.fine.x)
+    held = observations(read_capture(sim / "heldout"), mo.kin)
+    Q = held.joint_values
+    if name == "poses_eih":  # points 0.6 m in front of the camera, carried by the tool
+        pts = np.array([[0, 0, 0.6], [0.1, 0, 0.6], [0, 0.1, 0.6], [0, 0, 0.7]])
+        err = robot_frame_corner_error(cal, invert(S), actual, np.array(t["tool_T_camera"]), Q,
+                                       pts)
+    else:
+        pts = np.array([[0, 0, 0], [0.24, 0, 0], [0, 0.15, 0], [0.24, 0.15, 0]])
+        err = robot_frame_corner_error(cal, G, actual, np.array(t["tool_T_board"]), Q, pts)
+    nominal = pose_errors(mo.classic_model, mo.classic.x, held)[0].mean()
+    after = pose_errors(mo.model, mo.fine.x, held)[0].mean()
+    # noise 0.1 mm per component: a measured position is 0.16 mm off on average
+    assert after < 0.25e-3 and nominal > 10 * after, (after, nominal)
+    assert err.mean() < 0.1e-3, err.mean()
+
+
+def test_points_recover_the_truth(sims):
+    spec = robot("offset7")
+    sim = sims["points"]
+    cap = read_capture(sim / "captures")
+    mo = run_measured_fit(spec.urdf, cap, FitOptions())
+    t, actual = _truth(sim)
+    cal, _, _, table = mo.model.state(mo.fine.x)
+    true_table = np.array([t["tool_points"][m] for m in cap.measured.markers])
+    Q = observations(read_capture(sim / "heldout"), mo.kin).joint_values
+    Pa = np.concatenate([T[:3, :3] @ table.T + T[:3, 3:4] for T in cal.forward(Q)], axis=1).T
+    Pb = np.concatenate([T[:3, :3] @ true_table.T + T[:3, 3:4] for T in actual.forward(Q)],
+                        axis=1).T
+    G = rigid_align(Pa, Pb)
+    err = np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)
+    assert err.mean() < 0.05e-3, err.mean()
+    assert "tool_points" in mo.model.parameters.block("tool_points").name
+
+
+def test_bad_pose_rows_are_rejected(sims, tmp_path, capsys):
+    spec = robot("offset7")
+    sim = sims["poses_bad"]
+    code, out, err = run(capsys, "fit", spec.urdf, sim / "captures", "-o", tmp_path / "o")
+    assert code == 0, err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    t, _ = _truth(sim)
+    bad = {c["image"].rsplit(".", 1)[0] for c in t["corrupted"]}
+    rejected = {i["image"] for i in rep["images"] if i["reason"].startswith("rejected")}
+    assert bad and rejected == bad
+    code, out, err = run(capsys, "evaluate", spec.urdf, sim / "heldout", "--calibration",
+                         tmp_path / "o" / "report.json")
+    assert code == 0, err
+
+
+# ------------------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("edit,expect", [
+    (lambda s: s.replace("0.3136623553981242", "0.9", 1), ["poses.csv, line 2", "qw", "norm"]),
+    (lambda s: s.replace("id,x,y,z", "id,x,y,zz", 1), ["poses.csv, line 1", "'z'"]),
+    (lambda s: s.replace("-0.5229825973510742", "nan", 1), ["poses.csv, line 2", "j1", "finite"]),
+])
+def test_bad_poses_csv(capsys, tmp_path, edit, expect):
+    d = tmp_path / "caps"
+    shutil.copytree(POSITIONER_POSES, d)
+    (d / "poses.csv").write_text(edit((d / "poses.csv").read_text()))
+    code, out, err = run(capsys, "fit", POSITIONER, d, "-o", tmp_path / "o")
+    assert code == 2
+    for e in expect:
+        assert e in err, err
+
+
+def test_missing_noise_and_wrong_joint(capsys, tmp_path):
+    d = tmp_path / "caps"
+    shutil.copytree(POSITIONER_POSES, d)
+    y = (d / "capture.yaml").read_text()
+    (d / "capture.yaml").write_text(y.replace("position_std: 0.0002\n", ""))
+    code, out, err = run(capsys, "fit", POSITIONER, d, "-o", tmp_path / "o")
+    assert code == 2 and "position_std" in err and "missing" in err
+    (d / "capture.yaml").write_text(y)
+    p = (d / "poses.csv").read_text()
+    (d / "poses.csv").write_text(p.replace(",j2\n", ",j7\n", 1))
+    code, out, err = run(capsys, "fit", POSITIONER, d, "-o", tmp_path / "o")
+    assert code == 2 and "j7" in err
+
+
+def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
+    d = tmp_path / "caps"
+    shutil.copytree(sims["points"] / "captures", d)
+    lines = (d / "points.csv").read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[5] = str(float(cells[5]) + 0.1)
+    lines[2] = ",".join(cells)
+    (d / "points.csv").write_text("\n".join(lines) + "\n")
+    code, out, err = run(capsys, "fit", robot("offset7").urdf, d, "-o", tmp_path / "o")
+    assert code == 2 and "points.csv, line 3" in err and "line 2" in err
