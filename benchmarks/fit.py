@@ -17,7 +17,8 @@ held-out poses. Goals (issue 5):
   and on all the pixel rows (where MINPACK's own QR takes most of the time).
 
 Eye-in-hand sets (the camera on the tool, the board fixed; issue 8) meet the same goals: the
-3D error there is of points 0.6 m in front of the camera, carried by the tool.
+3D error there is of a board-sized grid on the camera body, carried by the tool (the eye-to-hand
+board's counterpart); the error of the same grid 0.6 m in front of the camera is printed too.
 
 Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs]
 """
@@ -62,11 +63,15 @@ def heldout_figures(fo, sim: Path):
     after = np.concatenate([e for e in pixel_errors(cal, C, B, intr, Q, det.images, held.board,
                                                     mount) if e is not None])
     if mount == "eye-in-hand":
-        # the points the camera looks at (a board-sized grid 0.6 m in front of it), carried by
-        # the tool: tool_T_camera . p
-        pts = held.board.object_points() - held.board.centre() + [0.0, 0.0, 0.6]
+        # a board-sized grid on the camera body, carried by the tool (tool_T_camera . p): the
+        # counterpart of the board corners on the tool eye-to-hand; and the same grid 0.6 m in
+        # front of the camera, where it looks (orientation errors there count 0.6 m long)
+        grid = held.board.object_points() - held.board.centre()
         err3d = robot_frame_corner_error(cal, invert(C), actual,
-                                         np.array(t["tool_T_camera"]), Q, pts)
+                                         np.array(t["tool_T_camera"]), Q, grid)
+        far = robot_frame_corner_error(cal, invert(C), actual, np.array(t["tool_T_camera"]), Q,
+                                       grid + [0.0, 0.0, 0.6])
+        t = dict(t, far_mm=float(far.mean() * 1e3))
     else:
         err3d = robot_frame_corner_error(cal, B, actual, np.array(t["tool_T_board"]), Q,
                                          held.board.object_points())
@@ -158,6 +163,8 @@ def main():
         tag = f"{len(rejected)} ({len(truth_bad)})" + (" same" if rejected == truth_bad else "")
         print(f"{name + ' ' + label:45s} {b:12.3f} {a:10.3f} {100 * (1 - a / b):5.1f}% "
               f"{e3 * 1e3:8.4f} {fo.seconds.fine:8.2f} {tag:>20s}")
+        if "far_mm" in t:
+            print(f"    3D error 0.6 m in front of the camera: {t['far_mm']:.4f} mm")
         if truth_bad:
             print(f"    occluded boards (left out by detection): {', '.join(t['occluded'])}")
             print(f"    rejected: {', '.join(rejected)}")

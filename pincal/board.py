@@ -65,6 +65,20 @@ class BoardSpec:
         s = self.square_size
         return (-s, -s, self.cols * s, self.rows * s)
 
+    def outline(self, per_edge: int = 16) -> np.ndarray:
+        """Points (4 * per_edge, 3) on the board's outer edge, white margin (one square)
+        included [m]."""
+        x0, y0, x1, y1 = self.extent()
+        m = self.square_size
+        x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
+        t = np.linspace(0, 1, per_edge, endpoint=False)
+        edges = [np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
+                 np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
+                 np.column_stack([x1 - (x1 - x0) * t, np.full_like(t, y1)]),
+                 np.column_stack([np.full_like(t, x0), y1 - (y1 - y0) * t])]
+        e = np.vstack(edges)
+        return np.column_stack([e, np.zeros(len(e))])
+
     def centre(self) -> np.ndarray:
         """Centre of the inner corners in the board frame [m]."""
         s = self.square_size

@@ -112,7 +112,8 @@ def simulation_options(args):
         n_heldout=args.heldout, corrupt_fraction=args.corrupt_joints,
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
-        look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations)
+        look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
+        extra_poses=args.poses)
 
 
 def cmd_simulate(args) -> int:
@@ -122,9 +123,10 @@ def cmd_simulate(args) -> int:
     s = simulate(args.urdf, args.out, opts, progress_factory())
     print(f"simulated {args.urdf} (tool frame '{s['tool_frame']}', seed {opts.seed}) into "
           f"{s['out']}:")
-    print(f"  captures/  {s['captures']} robot images ({s['sweeps']} sweep, {s['random']} "
-          f"random; {s['skipped']} sweep poses skipped: board out of view or turned away), "
-          f"{s['intrinsics']} intrinsics images")
+    what = "robot images" if opts.observations == "images" else f"{opts.observations} rows"
+    print(f"  captures/  {s['captures']} {what} ({s['sweeps']} sweep, {s['random']} random, "
+          f"{s['extra']} from --poses; {s['skipped']} poses skipped: board out of view or "
+          f"turned away), {s['intrinsics']} intrinsics images")
     print(f"  heldout/   {s['heldout']} images (K and dist given)")
     print("  truth/     truth.urdf, truth.json"
           + (f"  ({s['corrupted']} corrupted joint readings, {s['occluded']} occluded boards)"
@@ -155,6 +157,8 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--mount", choices=("eye-to-hand", "eye-in-hand"), default="eye-to-hand",
                     help="eye-in-hand: the camera on the tool, the board fixed in the world "
                          "(default eye-to-hand, the paper's rig)")
+    sp.add_argument("--poses", metavar="joints.csv",
+                    help="also render these poses in captures/ (e.g. written by plan)")
     sp.add_argument("--observations", choices=("images", "poses", "points"), default="images",
                     help="poses: poses.csv of a pose sensor; points: points.csv of a tracker "
                          "following 4 markers on the tool (default images, rendered)")
@@ -271,6 +275,29 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------- plan
+def cmd_plan(args) -> int:
+    from .plan import PlanOptions, plan
+
+    opts = PlanOptions(n=args.n, candidates=args.candidates, seed=args.seed,
+                       strategy=args.strategy, max_tilt_deg=args.max_tilt,
+                       margin_px=args.margin)
+    s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing)
+    print(f"planned {s['n']} poses ({s['strategy']}, from {s['candidates']} candidates where the "
+          f"board is seen well; {s['existing']} poses already captured; {s['n_free']} "
+          "identifiable parameters)")
+    if "std_before_m" in s:
+        print(f"predicted tool position std over their joint range: {s['std_before_m'] * 1e3:.4f}"
+              f" mm with the captured poses, {s['std_after_m'] * 1e3:.4f} mm with the planned "
+              "ones added")
+    else:
+        print(f"predicted tool position std over their joint range: "
+              f"{s['std_after_m'] * 1e3:.4f} mm")
+    print(f"wrote {s['out']}: drive the robot there, take an image at each, and add the rows "
+          "to joints.csv")
+    return 0
+
+
 # ------------------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     import tempfile
@@ -325,6 +352,8 @@ EXAMPLES = {
     "simulate": "python -m pincal simulate robots/offset7.urdf sim/ --seed 1 --random 20",
     "info": "python -m pincal info robots/offset7.urdf --tool-frame flange",
     "demo": "python -m pincal demo",
+    "plan": "python -m pincal plan robots/offset7.urdf --capture sim/captures/capture.yaml "
+            "--calibration out/report.json -n 20 -o planned.csv",
 }
 
 
@@ -380,6 +409,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--calibration", required=True, help="report.json written by fit")
     sp.add_argument("-o", "--output", help="write the per-image errors to this JSON file")
     sp.add_argument("-v", "--verbose", action="store_true", help="per-image table")
+
+    sp = add("plan", "choose N robot poses that add most to identifiability", cmd_plan)
+    sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")
+    sp.add_argument("--capture", required=True, metavar="capture.yaml",
+                    help="the rig: board, camera, tool frame, mount (its folder's joints.csv "
+                         "counts as the poses already captured)")
+    sp.add_argument("--calibration", required=True, help="report.json of a first fit")
+    sp.add_argument("-n", type=int, required=True, help="poses to plan")
+    sp.add_argument("-o", "--out", required=True, help="joints.csv to write")
+    sp.add_argument("--existing", metavar="joints.csv",
+                    help="poses already captured (default: joints.csv beside capture.yaml)")
+    sp.add_argument("--strategy", choices=("d-optimal", "random"), default="d-optimal",
+                    help="d-optimal (default): greedy det of the information matrix; random: "
+                         "N of the visible candidates at random (a baseline)")
+    sp.add_argument("--candidates", type=int, default=2000,
+                    help="visible candidate poses to choose from (default 2000)")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the candidates")
+    sp.add_argument("--max-tilt", type=float, default=50.0, metavar="DEG",
+                    help="board normal to line of sight, at most (default 50)")
+    sp.add_argument("--margin", type=float, default=40.0, metavar="PX",
+                    help="the board this far inside the image (default 40)")
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)
     sp.add_argument("out", nargs="?", default=None, help="output folder (default: a temp folder)")

@@ -265,6 +265,17 @@ class ChainModel:
             J = J @ G
         return J
 
+    def image_factors(self, x: np.ndarray, obs, free: np.ndarray) -> tuple[np.ndarray,
+                                                                           np.ndarray]:
+        """Each image's share of the information matrix over the free parameters, as a factor:
+        S_i (6, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; parameters
+        acting through the image twists only). Returns (S (N_seen, 6, F), image indices)."""
+        r, B, Xi, _ = self._rows(self.full_vector(x), obs, True)
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        BtB, _, seen = _image_normals(B, None, obs.image_index, Xi.shape[0])
+        return _sqrt_psd(BtB) @ Xf[seen], seen
+
     @property
     def compressible(self) -> bool:
         """Every parameter acts through the image twists (none directly)."""
@@ -289,25 +300,10 @@ class ChainModel:
             B = B * sw[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        idx = np.asarray(obs.image_index)
-        N, M, k = Xi.shape[0], B.shape[0], B.shape[1]
-        counts = np.bincount(idx, minlength=N)
-        K = int(counts.max()) if M else 0
-        if K * N == M:  # every image has every unit: one batched product
-            Bi = B.reshape(N, k * K, 6)
-            Bt = np.transpose(Bi, (0, 2, 1))
-            BtB = Bt @ Bi
-            Btr = (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
-            Xs = Xf
-        else:
-            seen = np.flatnonzero(counts)
-            starts = np.searchsorted(idx, seen)
-            BtB = np.add.reduceat(np.matmul(np.transpose(B, (0, 2, 1)), B), starts, axis=0)
-            Btr = np.add.reduceat(np.einsum("mij,mi->mj", B, r), starts, axis=0)
-            Xs = Xf[seen]
+        BtB, Btr, seen = _image_normals(B, r, obs.image_index, Xi.shape[0])
+        Xs = Xf[seen]
         g = np.einsum("njf,nj->f", Xs, Btr)
-        lam, V = np.linalg.eigh(BtB)
-        S = (np.sqrt(np.maximum(lam, 0.0))[:, :, None] * np.transpose(V, (0, 2, 1))) @ Xs
+        S = _sqrt_psd(BtB) @ Xs
         R = np.linalg.qr(S.reshape(-1, Xf.shape[2]), mode="r")
         rr = float(np.sum(r * r))
         try:
@@ -318,6 +314,32 @@ class ChainModel:
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
         return r_c, J_c, rr
+
+
+def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
+    """Per image with a unit: B_i^T B_i (6 x 6), B_i^T r_i (6,) (None without r) and the image
+    indices, from units B (M, k, 6) and residuals r (M, k) sorted by image."""
+    idx = np.asarray(image_index)
+    M, k = B.shape[0], B.shape[1]
+    counts = np.bincount(idx, minlength=N)
+    K = int(counts.max()) if M else 0
+    if K * N == M:  # every image has every unit: one batched product
+        Bi = B.reshape(N, k * K, 6)
+        Bt = np.transpose(Bi, (0, 2, 1))
+        Btr = None if r is None else (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
+        return Bt @ Bi, Btr, np.arange(N)
+    seen = np.flatnonzero(counts)
+    starts = np.searchsorted(idx, seen)
+    BtB = np.add.reduceat(np.matmul(np.transpose(B, (0, 2, 1)), B), starts, axis=0)
+    Btr = None if r is None else np.add.reduceat(np.einsum("mij,mi->mj", B, r), starts, axis=0)
+    return BtB, Btr, seen
+
+
+def _sqrt_psd(A: np.ndarray) -> np.ndarray:
+    """L^(1/2) V^T of symmetric PSD matrices A = V L V^T (..., 6, 6): a factor F with
+    F^T F = A."""
+    lam, V = np.linalg.eigh(A)
+    return np.sqrt(np.maximum(lam, 0.0))[..., :, None] * np.swapaxes(V, -1, -2)
 
 
 def _point_rows(p: np.ndarray, scale: float) -> np.ndarray:

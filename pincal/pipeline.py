@@ -382,6 +382,18 @@ def build_report(fo: FitOutcome, opts: FitOptions, urdf: Path) -> dict:
     }
 
 
+def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray) -> np.ndarray:
+    """3D std [m] of the tool origin per configuration: sqrt(trace(Jp C Jp^T)) with C the
+    covariance of the joint corrections and Jp = J_v - [p]x J_w the tool origin's velocity
+    Jacobian (T (N, 4, 4) and J_world (N, 6, 6n) from forward_and_jacobian)."""
+    sig = np.empty(len(T))
+    for k in range(len(T)):
+        p = T[k, :3, 3]
+        Jp = J_world[k, :3] - np.cross(p, J_world[k, 3:].T).T
+        sig[k] = np.sqrt(max(np.trace(Jp @ cov_joints @ Jp.T), 0.0))
+    return sig
+
+
 def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
     """Predicted std of the tool frame's position [m] over random configurations within the range
     of the captured joint values (the covariance of the identified joint parameters pushed through
@@ -400,12 +412,7 @@ def predicted_accuracy(fo: FitOutcome, n: int = 200, seed: int = 0) -> dict:
     else:
         G = pm.full_jacobian(fo.fine.x)[:, free]
     cov = (G @ fo.fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
-    sig = []
-    for k in range(n):
-        p = T[k, :3, 3]
-        Jp = J[k, :3] - np.cross(p, J[k, 3:].T).T  # point velocity at the tool origin
-        sig.append(np.sqrt(max(np.trace(Jp @ cov @ Jp.T), 0.0)))
-    sig = np.array(sig)
+    sig = tool_position_std(T, J, cov)
     return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
                                     "median": float(np.median(sig))},
             "configurations": n, "seed": seed,

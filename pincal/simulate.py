@@ -38,6 +38,7 @@ from .errors import InputError
 from .geometry import look_at
 from .model import KinematicModel, exp6, invert, inverts
 from .urdf import write_corrected_urdf
+from .visibility import visible
 from .vision import render as _render
 
 KINECT_K = np.array([[1060.0, 0.0, 961.5], [0.0, 1058.0, 539.0], [0.0, 0.0, 1.0]])
@@ -110,6 +111,9 @@ class SimulationOptions:
     """Poses: noise of each measured rotation-vector component [rad]."""
     n_markers: int = 4
     """Points: markers on the tool."""
+    extra_poses: str | None = None
+    """A joints.csv (image, <joint>, ...) of poses to render in captures/ after the sweeps and
+    random poses (e.g. from ``plan``); poses whose board is not seen are skipped and listed."""
 
 
 @dataclass(frozen=True)
@@ -171,23 +175,6 @@ def _camera_for(root_T_board: np.ndarray, board: BoardSpec, distance: float,
     root_T_cam_tilted = root_T_cam @ tilt
     root_T_cam_tilted[:3, 3] = centre - distance * root_T_cam_tilted[:3, 2]
     return invert(root_T_cam_tilted)
-
-
-def visible(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
-            image_size: tuple[int, int], max_tilt_deg: float, margin: float = 8.0) -> bool:
-    """The whole board (white margin included) in view and facing the camera."""
-    R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
-    pts = _render.board_outline(board, 8) @ R.T + t
-    if np.any(pts[:, 2] < 0.05):
-        return False
-    centre = R @ board.centre() + t
-    cos_tilt = float(R[:, 2] @ (centre / np.linalg.norm(centre)))  # z_b away from the camera
-    if cos_tilt < np.cos(np.radians(max_tilt_deg)):
-        return False
-    uv = project(pts, intrinsics)
-    w, h = image_size
-    return bool(np.all((uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
-                       & (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin)))
 
 
 def sweep_poses(home: np.ndarray, count: int, span_rad: float) -> list[tuple[str, np.ndarray]]:
@@ -419,7 +406,16 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     randoms = random_visible_poses(rig, board, opts.n_random, rr, rng, opts.max_tilt_deg, "r")
     heldout = random_visible_poses(rig, board, opts.n_heldout, rr, rng, opts.max_tilt_deg, "h")
     freehand = freehand_poses(board, intr, opts.n_intrinsics, rng)
-    captures = kept + randoms
+    extras = []
+    if opts.extra_poses:
+        from .captures import read_joints_csv
+
+        header, names, table = read_joints_csv(Path(opts.extra_poses), None)
+        Qx = table[:, nominal.column_indices(list(header), f"{opts.extra_poses} header")]
+        for name, q in zip(names, Qx, strict=True):
+            (extras if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
+             else skipped).append((name, q))
+    captures = kept + randoms + extras
 
     # faults on captures/ (never on heldout/)
     readings = {name: q.copy() for name, q in captures}
@@ -477,7 +473,8 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     }
     (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
     return {"captures": len(captures), "sweeps": len(kept), "skipped": len(skipped),
-            "random": len(randoms), "heldout": len(heldout), "intrinsics": len(freehand),
+            "random": len(randoms), "extra": len(extras), "heldout": len(heldout),
+            "intrinsics": len(freehand),
             "corrupted": len(corrupted), "occluded": len(occluded_names), "out": str(out),
             "tool_frame": tool}
 

@@ -75,16 +75,7 @@ def _charuco_texture(board: BoardSpec) -> np.ndarray:
 
 def board_outline(board: BoardSpec, per_edge: int = 16) -> np.ndarray:
     """Points (4 * per_edge, 3) on the board's outer edge, white margin included [m]."""
-    x0, y0, x1, y1 = board.extent()
-    m = board.square_size  # white margin, one square wide
-    x0, y0, x1, y1 = x0 - m, y0 - m, x1 + m, y1 + m
-    t = np.linspace(0, 1, per_edge, endpoint=False)
-    edges = [np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y0)]),
-             np.column_stack([np.full_like(t, x1), y0 + (y1 - y0) * t]),
-             np.column_stack([x1 - (x1 - x0) * t, np.full_like(t, y1)]),
-             np.column_stack([np.full_like(t, x0), y1 - (y1 - y0) * t])]
-    e = np.vstack(edges)
-    return np.column_stack([e, np.zeros(len(e))])
+    return board.outline(per_edge)
 
 
 def background(image_size: tuple[int, int], look: Look, rng: np.random.Generator) -> np.ndarray:

@@ -1,0 +1,258 @@
+"""Planned poses (SPEC section 2, ``plan``): the N robot poses that add most to identifiability.
+
+From a first calibration (report.json: camera and board placement, intrinsics, the calibrated
+chain) and the rig (capture.yaml: board, camera, mount):
+
+1. **Candidates**: random configurations within the joint limits, drawn about seed poses (the
+   rows already captured, else the home pose) with spreads of 10, 25 and 45 degrees, kept when
+   the calibrated model says the board is seen well (:func:`pincal.visibility.visible`: all of
+   it in view ``margin_px`` inside the image, in front, turned at most ``max_tilt_deg`` from the
+   line of sight).
+2. **D-optimal greedy choice** over the identifiable parameters F: with the information matrix
+   A = sum_i J_i^T J_i of the poses so far (the captured ones; J_i the corner Jacobian of pose i
+   at the calibration, every corner seen), each step adds the candidate c maximising
+   det(A + J_c^T J_c) = det(A) det(I_6 + S_c A^-1 S_c^T), S_c (6 x F) the pose's information
+   factor (S_c^T S_c = J_c^T J_c, :meth:`pincal.observation.ChainModel.image_factors`). D-optimality
+   does not depend on the parameters' units. ``strategy='random'`` picks N candidates at random
+   instead (the baseline of benchmarks/plan.py).
+3. The predicted tool position std (:func:`pincal.pipeline.tool_position_std`, sigma from the
+   report) over the poses' joint range, before and after the new poses.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Intrinsics
+from .captures import parse_board, parse_camera, read_joints_csv, read_yaml
+from .errors import InputError
+from .identifiability import analyse
+from .model import KinematicModel
+from .observation import CornerModel, CornerObservations
+from .parameters import ParameterMap
+from .visibility import visible
+
+SPREADS_DEG = (10.0, 25.0, 45.0)
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    n: int
+    """Poses to plan."""
+    candidates: int = 2000
+    """Visible candidate poses to choose from."""
+    seed: int = 0
+    strategy: str = "d-optimal"
+    """'d-optimal' or 'random'."""
+    max_tilt_deg: float = 50.0
+    """Board normal to line of sight, at most [deg]."""
+    margin_px: float = 40.0
+    """The whole board this far inside the image [px]."""
+
+
+@dataclass
+class Rig:
+    """What plan knows of the rig: the calibrated chain and placements."""
+
+    kin: KinematicModel
+    """The calibrated chain."""
+    sensor: np.ndarray
+    target: np.ndarray
+    intrinsics: Intrinsics
+    mount: str
+    board: object
+    sigma_px: float
+    home: np.ndarray | None
+
+    def camera_T_board(self, Q: np.ndarray) -> np.ndarray:
+        from .model import inverts
+
+        F = self.kin.forward(np.atleast_2d(Q))
+        if self.mount == "eye-in-hand":
+            return self.sensor @ inverts(F) @ self.target
+        return self.sensor @ F @ self.target
+
+
+def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
+    from .pipeline import load_report, report_frames
+
+    rep = load_report(report_path)
+    data = read_yaml(capture_yaml)
+    if data.get("observations", "images") != "images":
+        raise InputError(f"{capture_yaml}: plan chooses poses for images of a board (observations:"
+                         " images)", culprit=str(capture_yaml))
+    board = parse_board(data.get("board"), capture_yaml)
+    camera = parse_camera(data.get("camera"), capture_yaml)
+    mount = data.get("mount", "eye-to-hand")
+    if mount != rep.get("mount", "eye-to-hand"):
+        raise InputError(f"{capture_yaml}: mount '{mount}' differs from the calibration's",
+                         culprit=str(capture_yaml))
+    tool = data.get("tool_frame")
+    if tool != rep["tool_frame"]:
+        raise InputError(f"{capture_yaml}: tool_frame '{tool}' differs from the calibration's "
+                         f"'{rep['tool_frame']}'", culprit=str(capture_yaml))
+    kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
+    names = list(kin.joint_names)
+    corr = np.zeros((kin.n, 6))
+    for p in rep["parameters"]:
+        if p["kind"] == "joint":
+            if p["joint"] not in names:
+                raise InputError(f"{report_path}: joint '{p['joint']}' is not on the chain of "
+                                 f"{urdf}", culprit=p["joint"])
+            corr[names.index(p["joint"]), ["tx", "ty", "tz", "rx", "ry", "rz"].index(
+                p["component"])] = p["estimate"]
+    if rep.get("intrinsics"):
+        ir = rep["intrinsics"]
+        intr = Intrinsics(np.array(ir["K"]), np.array(ir["dist"]), tuple(ir["image_size"]))
+    elif camera.K is not None:
+        intr = Intrinsics(camera.K, camera.dist, camera.image_size)
+    else:
+        raise InputError(f"{report_path}: no intrinsics", culprit=str(report_path))
+    S, G = report_frames(rep, report_path)
+    sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
+    home = (rep.get("rough") or {}).get("home")
+    return Rig(kin.with_corrections(corr), S, G, intr, mount, board, float(sigma),
+               None if home is None else np.array(home, float))
+
+
+def existing_poses(rig: Rig, path: Path | None) -> np.ndarray:
+    """Chain joint values (N, n) of a joints.csv (none: an empty array)."""
+    if path is None or not Path(path).is_file():
+        return np.zeros((0, rig.kin.n))
+    header, _, table = read_joints_csv(Path(path), None)
+    idx = rig.kin.column_indices(list(header), f"{path} header")
+    return table[:, idx]
+
+
+def candidate_poses(rig: Rig, seeds: np.ndarray, opts: PlanOptions,
+                    rng: np.random.Generator, max_tries: int = 60) -> np.ndarray:
+    """Visible configurations (M, n) within the joint limits, drawn about the seed poses."""
+    lo, hi = rig.kin.limits()
+    lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
+    iv = rig.intrinsics.vector()
+    out: list = []
+    batch = max(opts.candidates, 200)
+    for _ in range(max_tries):
+        base = seeds[rng.integers(len(seeds), size=batch)]
+        spread = np.radians(np.array(SPREADS_DEG))[rng.integers(len(SPREADS_DEG), size=batch)]
+        Q = np.clip(base + rng.normal(0, 1, base.shape) * spread[:, None], lo, hi)
+        T = rig.camera_T_board(Q)
+        for q, Ti in zip(Q, T, strict=True):
+            if visible(Ti, rig.board, iv, rig.intrinsics.image_size, opts.max_tilt_deg,
+                       opts.margin_px):
+                out.append(q)
+        if len(out) >= opts.candidates:
+            break
+    return np.array(out[:opts.candidates]).reshape(-1, rig.kin.n)
+
+
+def information(rig: Rig, Q: np.ndarray, free: np.ndarray | None = None):
+    """(factors S (N, 6, F), free indices, parameter map) of poses Q at the calibration."""
+    pm = ParameterMap(rig.kin.joint_names, mount=rig.mount)
+    model = CornerModel(rig.kin, pm, rig.sensor, rig.target, rig.intrinsics)
+    pts = rig.board.object_points()
+    obs = CornerObservations.full_board(Q, pts, np.zeros((len(Q), len(pts), 2)))
+    if free is None:
+        _, J = model.evaluate(pm.zeros(), obs)
+        axes = {c.name: c.axis for c in rig.kin.chain}
+        free = analyse(J, pm, None, axes=axes).free
+    S, _ = model.image_factors(pm.zeros(), obs, free)
+    return S, free, pm
+
+
+def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list[int]:
+    """Indices of n candidates chosen one by one, each maximising log det of the information
+    matrix (the matrix determinant lemma on the candidate's 6 x F factor)."""
+    F = S_cand.shape[2]
+    A = np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing) else np.zeros((F, F))
+    ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
+    A = A + ridge * np.eye(F)
+    chosen: list[int] = []
+    free = np.ones(len(S_cand), bool)
+    for _ in range(min(n, len(S_cand))):
+        Ainv = np.linalg.inv(A)
+        M = np.eye(6) + S_cand @ Ainv @ np.transpose(S_cand, (0, 2, 1))
+        score = np.linalg.slogdet(M)[1]
+        score[~free] = -np.inf
+        c = int(np.argmax(score))
+        chosen.append(c)
+        free[c] = False
+        A = A + S_cand[c].T @ S_cand[c]
+    return chosen
+
+
+def predicted_std(rig: Rig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
+                  Q_eval: np.ndarray) -> np.ndarray:
+    """Predicted tool position std [m] at configurations Q_eval from poses with factors S."""
+    from .pipeline import tool_position_std
+
+    A = np.einsum("nif,nig->fg", S, S)
+    cn = np.sqrt(np.maximum(np.diag(A), 1e-300))
+    cov_f = rig.sigma_px ** 2 * np.linalg.pinv(A / np.outer(cn, cn), rcond=1e-12) \
+        / np.outer(cn, cn)
+    cov = np.zeros((pm.size, pm.size))
+    cov[np.ix_(free, free)] = cov_f
+    T, J = rig.kin.forward_and_jacobian(Q_eval)
+    return tool_position_std(T, J, cov[pm.joint_slice, pm.joint_slice])
+
+
+def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray) -> None:
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["image", *joint_names])
+        for nm, q in zip(names, Q, strict=True):
+            w.writerow([nm, *(repr(float(v)) for v in q)])
+
+
+def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
+         out_csv: str | Path, opts: PlanOptions, existing: str | Path | None = None) -> dict:
+    """Choose opts.n poses and write them to out_csv (image names plan_000.png, ...)."""
+    urdf, capture_yaml, out_csv = Path(urdf), Path(capture_yaml), Path(out_csv)
+    if opts.n < 1:
+        raise InputError(f"-n must be at least 1, not {opts.n}", culprit="-n")
+    if opts.strategy not in ("d-optimal", "random"):
+        raise InputError(f"--strategy must be d-optimal or random, not '{opts.strategy}'",
+                         culprit="--strategy")
+    if not capture_yaml.is_file():
+        raise InputError(f"{capture_yaml}: no such capture.yaml", culprit=str(capture_yaml))
+    existing = Path(existing) if existing else capture_yaml.parent / "joints.csv"
+    for p in (capture_yaml, urdf, Path(report_path), existing):
+        if out_csv.resolve() == p.resolve():
+            raise InputError(f"{out_csv}: would overwrite the input {p}; choose another -o",
+                             culprit=str(out_csv))
+    rig = load_rig(urdf, capture_yaml, Path(report_path))
+    Q0 = existing_poses(rig, existing)
+    rng = np.random.default_rng(opts.seed)
+    if len(Q0):
+        seeds = Q0
+    else:
+        seeds = (rig.home if rig.home is not None else np.zeros(rig.kin.n))[None]
+    cand = candidate_poses(rig, seeds, opts, rng)
+    if len(cand) < opts.n:
+        raise InputError(f"only {len(cand)} poses found where the board is seen well (of "
+                         f"{opts.n} asked); check the calibration and capture.yaml, or ask fewer",
+                         culprit="-n")
+    S_c, free, pm = information(rig, np.vstack([Q0, cand]) if len(Q0) else cand)
+    S_0, S_c = S_c[:len(Q0)], S_c[len(Q0):]
+    if opts.strategy == "random":
+        chosen = [int(i) for i in rng.choice(len(cand), size=opts.n, replace=False)]
+    else:
+        chosen = greedy_d_optimal(S_0, S_c, opts.n)
+    Q = cand[chosen]
+    names = [f"plan_{k:03d}.png" for k in range(len(Q))]
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    write_joints_csv(out_csv, names, rig.kin.joint_names, Q)
+    summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand),
+               "existing": len(Q0), "n_free": int(len(free)), "strategy": opts.strategy}
+    pool = np.vstack([Q0, cand]) if len(Q0) else cand  # the same range for any strategy
+    lo, hi = pool.min(axis=0), pool.max(axis=0)
+    Q_eval = np.random.default_rng([opts.seed, 1]).uniform(lo, hi, (200, rig.kin.n))
+    if len(Q0):
+        summary["std_before_m"] = float(predicted_std(rig, S_0, free, pm, Q_eval).mean())
+    S_all = np.concatenate([S_0, S_c[chosen]]) if len(Q0) else S_c[chosen]
+    summary["std_after_m"] = float(predicted_std(rig, S_all, free, pm, Q_eval).mean())
+    return summary

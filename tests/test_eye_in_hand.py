@@ -1,0 +1,53 @@
+"""An eye-in-hand rig (camera on the tool, board fixed in the world): simulate, fit, evaluate,
+with known truth."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pincal.cli import main
+from pincal.evaluation import robot_frame_corner_error
+from pincal.fine import FitOptions
+from pincal.model import KinematicModel, invert
+from pincal.pipeline import run_fit, write_outputs
+from pincal.robots import robot
+from pincal.simulate import SimulationOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def eih(tmp_path_factory):
+    spec = robot("offset7")
+    out = tmp_path_factory.mktemp("eih")
+    simulate(spec.urdf, out, SimulationOptions(seed=1, tool_frame=spec.tool_frame,
+                                                mount="eye-in-hand", n_heldout=8))
+    return out
+
+
+def test_eye_in_hand_recovers_the_truth(eih, tmp_path, capsys):
+    spec = robot("offset7")
+    t = json.loads((eih / "truth" / "truth.json").read_text())
+    assert t["mount"] == "eye-in-hand" and "tool_T_camera" in t and "camera_T_base" not in t
+    fo = run_fit(spec.urdf, eih / "captures", FitOptions())
+    rep = write_outputs(fo, FitOptions(), spec.urdf, tmp_path / "fit", figures=False)
+    assert "tool_T_camera" in rep and "base_T_board" in rep and "camera_T_base" not in rep
+    assert any(p["name"].startswith("camera_T_tool.") for p in rep["parameters"])
+    # the camera mount and the calibrated chain against the truth: a board-sized grid on the
+    # camera body, in the root frame, over the held-out poses
+    actual = KinematicModel.from_urdf(eih / "truth" / "truth.urdf", t["tool_frame"])
+    cal = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", t["tool_frame"])
+    Q = np.array(list(t["heldout"].values()))
+    grid = np.array([[x, y, 0.0] for x in (-0.12, 0.0, 0.12) for y in (-0.075, 0.075)])
+    err = robot_frame_corner_error(cal, np.array(rep["tool_T_camera"]), actual,
+                                   np.array(t["tool_T_camera"]), Q, grid)
+    assert err.mean() < 0.05e-3, err.mean()
+    # reloaded, calibrated.urdf is the fitted chain
+    kin, S, G, _ = fo.model.state(fo.fine.x)
+    np.testing.assert_allclose(cal.forward(Q), kin.forward(Q), atol=1e-9)
+    np.testing.assert_allclose(invert(S), rep["tool_T_camera"], atol=1e-12)
+    # evaluate on the held-out images: the classic model's error cut by 98% or more
+    code = main(["evaluate", str(spec.urdf), str(eih / "heldout"), "--calibration",
+                 str(tmp_path / "fit" / "report.json"), "-o", str(tmp_path / "ev.json")])
+    assert code == 0, capsys.readouterr().err
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    assert ev["mean_px_after"] < 0.1 and ev["mean_px_after"] < 0.02 * ev["mean_px_before"]

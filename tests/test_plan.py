@@ -1,0 +1,70 @@
+"""plan: poses within the joint limits that the simulator's own test calls visible, and more
+information than random ones; simulate renders a plan's joints.csv."""
+
+import csv
+import json
+
+import numpy as np
+
+from pincal.cli import main
+from pincal.model import KinematicModel
+from pincal.plan import PlanOptions, load_rig, plan
+from pincal.robots import robot
+from pincal.simulate import SimulationOptions, build_rig, visible
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array([[float(v) for v in r[1:]] for r in rows[1:]])
+
+
+def test_plan_is_visible_and_informative(sim_offset7, fit_offset7, tmp_path, capsys):
+    spec = robot("offset7")
+    _, _, out = fit_offset7
+    cap_yaml = sim_offset7 / "captures" / "capture.yaml"
+    code = main(["plan", str(spec.urdf), "--capture", str(cap_yaml), "--calibration",
+                 str(out / "report.json"), "-n", "8", "-o", str(tmp_path / "planned.csv"),
+                 "--candidates", "600"])
+    printed = capsys.readouterr().out
+    assert code == 0 and "planned 8 poses" in printed
+    header, Q = _rows(tmp_path / "planned.csv")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    assert header == ["image", *kin.joint_names] and Q.shape == (8, kin.n)
+    lo, hi = kin.limits()
+    assert np.all(Q >= lo) and np.all(Q <= hi)
+    # the simulator's rig (same seed and options: the same robot and camera) sees every board
+    t = json.loads((sim_offset7 / "truth" / "truth.json").read_text())
+    opts = SimulationOptions(seed=t["seed"], tool_frame=spec.tool_frame, n_random=5, n_heldout=6)
+    rig = build_rig(kin, opts, np.random.default_rng(opts.seed))
+    np.testing.assert_allclose(rig.camera_T_base, t["camera_T_base"], atol=1e-12)
+    T = rig.camera_T_board(Q)
+    iv = rig.intrinsics.vector()
+    assert all(visible(Ti, opts.board, iv, opts.image_size, opts.max_tilt_deg) for Ti in T)
+    # D-optimal against random picks of the same candidates: a smaller predicted tool error
+    kw = dict(n=8, candidates=600, seed=0)
+    d = plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "d.csv", PlanOptions(**kw))
+    r = plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "r.csv",
+             PlanOptions(strategy="random", **kw))
+    assert d["std_before_m"] == r["std_before_m"]
+    assert d["std_after_m"] < 0.8 * r["std_after_m"] < 0.8 * d["std_before_m"]
+    # same inputs, same bytes
+    plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "d2.csv", PlanOptions(**kw))
+    assert (tmp_path / "d.csv").read_bytes() == (tmp_path / "d2.csv").read_bytes()
+
+
+def test_plan_bad_input(sim_offset7, fit_offset7, tmp_path, capsys):
+    spec = robot("offset7")
+    _, _, out = fit_offset7
+    cap_yaml = sim_offset7 / "captures" / "capture.yaml"
+    for argv, expect in (
+            (["--capture", str(tmp_path / "nope.yaml")], "nope.yaml"),
+            (["--capture", str(cap_yaml), "-n", "0"], "-n"),
+            (["--capture", str(cap_yaml), "-o", str(cap_yaml)], "overwrite")):
+        base = ["plan", str(spec.urdf), "--calibration", str(out / "report.json"), "-n", "4",
+                "-o", str(tmp_path / "p.csv")]
+        code = main(base + argv)
+        err = capsys.readouterr().err
+        assert code == 2 and expect in err and "Traceback" not in err, err
+    rig = load_rig(spec.urdf, cap_yaml, out / "report.json")
+    assert rig.mount == "eye-to-hand" and rig.sigma_px < 0.2
