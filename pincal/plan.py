@@ -37,6 +37,7 @@ from .parameters import ParameterMap
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
+STRATEGIES = ("workspace", "d-optimal", "random")
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,17 @@ class PlanOptions:
     candidates: int = 2000
     """Visible candidate poses to choose from."""
     seed: int = 0
-    strategy: str = "d-optimal"
-    """'d-optimal' or 'random'."""
+    strategy: str = "workspace"
+    """'workspace' (the smallest mean predicted tool position error over the visible
+    candidates), 'd-optimal' (the largest det of the information matrix) or 'random'."""
     max_tilt_deg: float = 50.0
     """Board normal to line of sight, at most [deg]."""
     margin_px: float = 40.0
     """The whole board this far inside the image [px]."""
+    region: str = "captured"
+    """Where the workspace criterion counts the tool error: 'captured' (uniform in the joint
+    range of the poses already captured, the range the calibration is for; the candidates'
+    range when none are) or 'candidates' (the visible candidates)."""
 
 
 @dataclass
@@ -185,6 +191,44 @@ def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list
     return chosen
 
 
+def workspace_weight(rig: Rig, free: np.ndarray, pm: ParameterMap, Q: np.ndarray) -> np.ndarray:
+    """W (F, F) = mean over configurations Q of G_q^T G_q, G_q (3 x F) the tool origin's
+    position sensitivity to the identifiable joint parameters (zero for the camera and board):
+    trace(W Cov) is the mean predicted squared tool position error over Q."""
+    T, J = rig.kin.forward_and_jacobian(Q)
+    p = T[:, :3, 3]
+    Jp = J[:, :3] - np.cross(p[:, :, None], J[:, 3:], axis=1)  # v + w x p, per column
+    G = np.zeros((len(Q), 3, pm.size))
+    G[:, :, pm.joint_slice] = Jp
+    G = G[:, :, free]
+    return np.einsum("nif,nig->fg", G, G) / len(Q)
+
+
+def greedy_workspace(S_existing: np.ndarray, S_cand: np.ndarray, W: np.ndarray,
+                     n: int) -> list[int]:
+    """Indices of n candidates chosen one by one, each cutting trace(W A^-1) most (the mean
+    predicted squared tool position error): by Woodbury, adding S (6 x F) lowers it by
+    trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1 S^T)."""
+    F = S_cand.shape[2]
+    A = np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing) else np.zeros((F, F))
+    ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
+    A = A + ridge * np.eye(F)
+    chosen: list[int] = []
+    free = np.ones(len(S_cand), bool)
+    for _ in range(min(n, len(S_cand))):
+        Ainv = np.linalg.inv(A)
+        P = S_cand @ Ainv  # (M, 6, F)
+        M = np.eye(6) + P @ np.transpose(S_cand, (0, 2, 1))
+        N = P @ W @ np.transpose(P, (0, 2, 1))
+        gain = np.trace(np.linalg.solve(M, N), axis1=1, axis2=2)
+        gain[~free] = -np.inf
+        c = int(np.argmax(gain))
+        chosen.append(c)
+        free[c] = False
+        A = A + S_cand[c].T @ S_cand[c]
+    return chosen
+
+
 def predicted_std(rig: Rig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
                   Q_eval: np.ndarray) -> np.ndarray:
     """Predicted tool position std [m] at configurations Q_eval from poses with factors S."""
@@ -214,9 +258,9 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
     urdf, capture_yaml, out_csv = Path(urdf), Path(capture_yaml), Path(out_csv)
     if opts.n < 1:
         raise InputError(f"-n must be at least 1, not {opts.n}", culprit="-n")
-    if opts.strategy not in ("d-optimal", "random"):
-        raise InputError(f"--strategy must be d-optimal or random, not '{opts.strategy}'",
-                         culprit="--strategy")
+    if opts.strategy not in STRATEGIES:
+        raise InputError(f"--strategy must be one of {', '.join(STRATEGIES)}, not "
+                         f"'{opts.strategy}'", culprit="--strategy")
     if not capture_yaml.is_file():
         raise InputError(f"{capture_yaml}: no such capture.yaml", culprit=str(capture_yaml))
     existing = Path(existing) if existing else capture_yaml.parent / "joints.csv"
@@ -240,8 +284,15 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
     S_0, S_c = S_c[:len(Q0)], S_c[len(Q0):]
     if opts.strategy == "random":
         chosen = [int(i) for i in rng.choice(len(cand), size=opts.n, replace=False)]
-    else:
+    elif opts.strategy == "d-optimal":
         chosen = greedy_d_optimal(S_0, S_c, opts.n)
+    else:
+        if opts.region == "captured" and len(Q0):
+            lo0, hi0 = Q0.min(axis=0), Q0.max(axis=0)
+            Q_w = np.random.default_rng([opts.seed, 2]).uniform(lo0, hi0, (500, rig.kin.n))
+        else:
+            Q_w = cand
+        chosen = greedy_workspace(S_0, S_c, workspace_weight(rig, free, pm, Q_w), opts.n)
     Q = cand[chosen]
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)

@@ -68,3 +68,25 @@ def test_plan_bad_input(sim_offset7, fit_offset7, tmp_path, capsys):
         assert code == 2 and expect in err and "Traceback" not in err, err
     rig = load_rig(spec.urdf, cap_yaml, out / "report.json")
     assert rig.mount == "eye-to-hand" and rig.sigma_px < 0.2
+
+
+def test_simulate_renders_given_poses(tmp_path):
+    """simulate --poses: poses whose board is seen join captures/, the others are listed."""
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    q_seen = np.zeros(kin.n)
+    q_seen[1] = 0.1
+    q_hidden = np.zeros(kin.n)
+    q_hidden[0] = np.pi  # the board turned away from the camera
+    path = tmp_path / "extra.csv"
+    path.write_text("image," + ",".join(kin.joint_names) + "\n"
+                    + "plan_000.png," + ",".join(map(repr, q_seen.tolist())) + "\n"
+                    + "plan_001.png," + ",".join(map(repr, q_hidden.tolist())) + "\n")
+    code = main(["simulate", str(spec.urdf), str(tmp_path / "sim"), "--seed", "2",
+                 "--tool-frame", spec.tool_frame, "--observations", "poses", "--poses",
+                 str(path), "--heldout", "3"])
+    assert code == 0
+    t = json.loads((tmp_path / "sim" / "truth" / "truth.json").read_text())
+    assert "plan_000.png" in t["images"]
+    assert [s["image"] for s in t["skipped"] if s["image"].startswith("plan_")] == ["plan_001.png"]
+    assert "plan_000," in (tmp_path / "sim" / "captures" / "poses.csv").read_text()
