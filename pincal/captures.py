@@ -202,17 +202,24 @@ def read_yaml(path: Path) -> dict:
 
 
 # ------------------------------------------------------------------------------ joints.csv
-def read_joints_csv(path: Path, images_dir: Path | None):
-    """(header, image names, values (N, J)) of a joints.csv; images checked if images_dir."""
+def read_csv_rows(path: Path, what: str, header: str) -> list[list[str]]:
+    """The rows of a CSV file with a non-empty header line; ``what`` (one row per ...) and
+    ``header`` ('image,<joint>,...') word the errors."""
     if not path.is_file():
-        raise CaptureError(str(path), "missing (one row per robot image: image,<joint>,...)")
+        raise CaptureError(str(path), f"missing (one row per {what}: {header})")
     try:
         with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise CaptureError(str(path), f"unreadable ({exc})") from None
     if not rows or not rows[0]:
-        raise CaptureError(str(path), "empty: expected a header image,<joint name>,...", line=1)
+        raise CaptureError(str(path), f"empty: expected a header {header}", line=1)
+    return rows
+
+
+def read_joints_csv(path: Path, images_dir: Path | None):
+    """(header, image names, values (N, J)) of a joints.csv; images checked if images_dir."""
+    rows = read_csv_rows(path, "robot image", "image,<joint name>,...")
     header = [h.strip() for h in rows[0]]
     if header[0] != "image":
         raise CaptureError(str(path), f"the header must start with 'image', not '{header[0]}'",

@@ -173,6 +173,16 @@ def fit_options(args):
                       intrinsics_robot_images=args.intrinsics_from == "all")
 
 
+def _model_lines(rep: dict) -> list[str]:
+    """The identifiability and predicted-accuracy lines of a fit's summary."""
+    ident = rep["identifiability"]
+    acc = rep["predicted_accuracy"]["tool_position_std_m"]
+    return [f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
+            "(report.json lists why each other one is fixed)",
+            f"predicted tool position std within the captured range: mean "
+            f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm"]
+
+
 def _measured_summary(rep: dict, out: Path) -> str:
     e = rep["errors"]
     rows = [[label, e[k]["position_mm"]["mean"], e[k]["position_mm"]["rms"]]
@@ -189,13 +199,9 @@ def _measured_summary(rep: dict, out: Path) -> str:
                  f"residual std {e['sigma_normalised']:.2f} x the stated noise")
     for i in rejected:
         lines.append(f"  rejected {i['image']}: {i['reason']}")
-    ident = rep["identifiability"]
-    lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
-                 f"(report.json lists why each other one is fixed)")
-    acc = rep["predicted_accuracy"]["tool_position_std_m"]
-    lines.append(f"predicted tool position std within the captured range: mean "
-                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
-    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}")
+    lines += _model_lines(rep)
+    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}; figures and "
+                 f"{out / 'report.html'}")
     return "\n".join(lines)
 
 
@@ -222,12 +228,7 @@ def _summary(rep: dict, out: Path) -> str:
         lines.append(f"  left out {i['image']}: {i['reason']}")
     if rep["rejected_corners"]:
         lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
-    ident = rep["identifiability"]
-    lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
-                 f"(report.json lists why each other one is fixed)")
-    acc = rep["predicted_accuracy"]["tool_position_std_m"]
-    lines.append(f"predicted tool position std within the captured range: mean "
-                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
+    lines += _model_lines(rep)
     lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.1f} s")
     lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
@@ -423,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--strategy", choices=("workspace", "d-optimal", "random"),
                     default="workspace",
                     help="workspace (default): greedy on the mean predicted tool position error "
-                         "over the visible candidates; d-optimal: greedy det of the "
+                         "over the captured joint range; d-optimal: greedy det of the "
                          "information matrix; random: N of the candidates at random (a baseline)")
     sp.add_argument("--candidates", type=int, default=2000,
                     help="visible candidate poses to choose from (default 2000)")

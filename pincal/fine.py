@@ -219,7 +219,8 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
     _, J0 = model.residual_jacobian(x, subset(obs, keep))
-    ident = analyse(J0, pm, candidates, opts.rank_tol, axes)
+    ident = analyse(J0, pm, candidates, opts.rank_tol, axes,
+                    data=getattr(obs, "data_name", "the images"))
     free = ident.free
     rejected_corners: list = []
     if opts.robust:

@@ -75,7 +75,8 @@ def preferred_order(pm: ParameterMap) -> list[int]:
 
 
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
-            tol: float = TOL, axes: dict | None = None) -> Identifiability:
+            tol: float = TOL, axes: dict | None = None,
+            data: str = "the images") -> Identifiability:
     """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
 
     The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
@@ -115,15 +116,14 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         for i in sorted(fixed):
             name = pm.names[i]
             if np.linalg.norm(J[:, i]) == 0:
-                explanations[name] = (f"{describe(pm, i, axes)} does not move any corner in "
-                                      "these images")
+                explanations[name] = f"{describe(pm, i, axes)} does not change {data} at all"
                 continue
             c, *_ = np.linalg.lstsq(Jk, Jall[:, i], rcond=None)
             top = np.argsort(-np.abs(c))[:3]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
                      for t in top if abs(c[t]) > 0.05 * np.abs(c).max()]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
-                                  + ": the images cannot tell them apart")
+                                  + f": {data} cannot tell them apart")
     svk = (np.linalg.svd(Jall[:, kept_sorted], compute_uv=False) if len(kept_sorted)
            else np.array([1.0]))
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,

@@ -273,7 +273,8 @@ def build_measured_report(mo: MeasuredOutcome, opts: FitOptions, urdf: Path) -> 
     return rep
 
 
-def write_measured_outputs(mo: MeasuredOutcome, opts: FitOptions, urdf: Path, out: Path) -> dict:
+def write_measured_outputs(mo: MeasuredOutcome, opts: FitOptions, urdf: Path, out: Path,
+                           figures: bool = True) -> dict:
     from .pipeline import _json_default
 
     out.mkdir(parents=True, exist_ok=True)
@@ -281,13 +282,22 @@ def write_measured_outputs(mo: MeasuredOutcome, opts: FitOptions, urdf: Path, ou
                          mo.model.full_parameters.joint_corrections_by_name(mo.fine.x))
     rep = build_measured_report(mo, opts, urdf)
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=_json_default))
+    if figures:
+        from .report import figures as F
+        from .report.html import write_html
+
+        figs = {"position_error": F.position_error(rep, out / "position_error.png"),
+                "convergence": F.convergence(mo.fine.history, out / "convergence.png",
+                                             "RMS residual [units of the stated noise]"),
+                "corrections": F.corrections(rep, out / "corrections.png")}
+        write_html(rep, figs, out / "report.html")
     return rep
 
 
 # ------------------------------------------------------------------------------ evaluate
 def evaluate_measured(urdf: Path, capture: Capture, rep: dict, report_path: Path) -> dict:
     """Errors of a calibration (and of its classic model) on another poses/points folder."""
-    from .pipeline import report_frames
+    from .pipeline import report_frames, report_joint_corrections
 
     if rep.get("observations", "images") != capture.observations:
         raise InputError(f"{capture.yaml_path}: observations '{capture.observations}' differ "
@@ -297,12 +307,7 @@ def evaluate_measured(urdf: Path, capture: Capture, rep: dict, report_path: Path
         raise InputError(f"{capture.yaml_path}: mount '{capture.mount}' differs from the "
                          f"calibration's '{rep.get('mount')}'", culprit=str(capture.yaml_path))
     kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
-    names = list(kin.joint_names)
-    corr = np.zeros((kin.n, 6))
-    for p in rep["parameters"]:
-        if p["kind"] == "joint" and p["joint"] in names:
-            corr[names.index(p["joint"]), ["tx", "ty", "tz", "rx", "ry", "rz"].index(
-                p["component"])] = p["estimate"]
+    corr = report_joint_corrections(rep, kin, report_path)
     obs = observations(capture, kin)
     out = {"captures": str(capture.root), "calibration": str(report_path),
            "observations": capture.observations, "n_rows": obs.n_images}

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .captures import read_csv_rows
 from .errors import CaptureError
 
 POSE_COLUMNS = ("id", "x", "y", "z", "qw", "qx", "qy", "qz")
@@ -72,17 +73,7 @@ def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
 
 
 def _rows(path: Path, fixed: tuple[str, ...], what: str):
-    if not path.is_file():
-        raise CaptureError(str(path), f"missing (header {','.join(fixed)},<joint name>,...; "
-                           f"one row per {what})")
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise CaptureError(str(path), f"unreadable ({exc})") from None
-    if not rows or not rows[0]:
-        raise CaptureError(str(path), f"empty: expected a header {','.join(fixed)},<joint>,...",
-                           line=1)
+    rows = read_csv_rows(path, what, f"{','.join(fixed)},<joint name>,...")
     header = [h.strip() for h in rows[0]]
     for c, name in enumerate(fixed):
         if len(header) <= c or header[c] != name:

@@ -39,8 +39,21 @@ from .model import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, lo
 from .parameters import ParameterMap
 
 
+class _Units:
+    """Shared by the observation kinds: ``joint_values`` (N, n) per image or robot pose and
+    ``image_index`` (M,) of each residual unit."""
+
+    @property
+    def n_images(self) -> int:
+        return int(np.asarray(self.joint_values).shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return len(self.image_index)
+
+
 @dataclass(frozen=True)
-class CornerObservations:
+class CornerObservations(_Units):
     """Detected corners of many images, flattened; corners sorted by image."""
 
     joint_values: np.ndarray
@@ -54,19 +67,12 @@ class CornerObservations:
 
     group = 2
     """Residual components per unit (u, v)."""
+    data_name = "the images"
 
     def __post_init__(self):
         idx = np.asarray(self.image_index)
         if idx.size and np.any(np.diff(idx) < 0):
             raise ValueError("corners must be sorted by image")
-
-    @property
-    def n_images(self) -> int:
-        return int(np.asarray(self.joint_values).shape[0])
-
-    @property
-    def n_units(self) -> int:
-        return len(self.image_index)
 
     def subset(self, keep: np.ndarray) -> CornerObservations:
         """Only the corners kept (images keep their indices)."""
@@ -84,7 +90,7 @@ class CornerObservations:
 
 
 @dataclass(frozen=True)
-class PoseObservations:
+class PoseObservations(_Units):
     """Measured sensor_T_target poses, one per row (poses.csv)."""
 
     joint_values: np.ndarray
@@ -101,18 +107,11 @@ class PoseObservations:
     group = 6
     """Residual components per unit: position (3) / position_std, rotation (3) /
     orientation_std."""
+    data_name = "the measured poses"
 
     def __post_init__(self):
         if self.image_index is None:
             object.__setattr__(self, "image_index", np.arange(len(self.poses)))
-
-    @property
-    def n_images(self) -> int:
-        return int(np.asarray(self.joint_values).shape[0])
-
-    @property
-    def n_units(self) -> int:
-        return len(self.image_index)
 
     def subset(self, keep: np.ndarray) -> PoseObservations:
         return PoseObservations(self.joint_values, self.poses, self.position_std,
@@ -120,7 +119,7 @@ class PoseObservations:
 
 
 @dataclass(frozen=True)
-class PointObservations:
+class PointObservations(_Units):
     """Measured marker positions in the tracker frame (points.csv), sorted by row."""
 
     joint_values: np.ndarray
@@ -135,14 +134,7 @@ class PointObservations:
     """Noise of each coordinate [m]."""
 
     group = 3
-
-    @property
-    def n_images(self) -> int:
-        return int(np.asarray(self.joint_values).shape[0])
-
-    @property
-    def n_units(self) -> int:
-        return len(self.image_index)
+    data_name = "the measured points"
 
     def subset(self, keep: np.ndarray) -> PointObservations:
         return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],

@@ -493,6 +493,21 @@ def fit(urdf: str | Path, captures: str | Path, out: str | Path, opts: FitOption
 
 
 # ------------------------------------------------------------------------------ evaluate
+def report_joint_corrections(rep: dict, kin: KinematicModel, where) -> np.ndarray:
+    """The calibrated joint corrections (n, 6) of a report, for the chain of ``kin``."""
+    from .parameters import TWIST_LABELS
+
+    corr = np.zeros((kin.n, 6))
+    names = list(kin.joint_names)
+    for p in rep["parameters"]:
+        if p["kind"] == "joint":
+            if p["joint"] not in names:
+                raise InputError(f"{where}: joint '{p['joint']}' is not on the chain of "
+                                 f"{kin.source}", culprit=p["joint"])
+            corr[names.index(p["joint"]), TWIST_LABELS.index(p["component"])] = p["estimate"]
+    return corr
+
+
 def load_report(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
@@ -521,16 +536,7 @@ def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
         from .measured import evaluate_measured
 
         return evaluate_measured(Path(urdf), capture, rep, Path(report_path))
-    corr = np.zeros((kin.n, 6))
-    names = list(kin.joint_names)
-    for p in rep["parameters"]:
-        if p["kind"] == "joint":
-            if p["joint"] not in names:
-                raise InputError(f"{report_path}: joint '{p['joint']}' is not on the chain of "
-                                 f"{urdf}", culprit=p["joint"])
-            corr[names.index(p["joint"]), ["tx", "ty", "tz", "rx", "ry", "rz"].index(
-                p["component"])] = p["estimate"]
-    cal = kin.with_corrections(corr)
+    cal = kin.with_corrections(report_joint_corrections(rep, kin, report_path))
     ir = rep["intrinsics"]
     intr = Intrinsics(np.array(ir["K"]), np.array(ir["dist"]), tuple(ir["image_size"]))
     det = detect_capture(capture, progress_factory=progress_factory,

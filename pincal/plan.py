@@ -8,7 +8,9 @@ chain) and the rig (capture.yaml: board, camera, mount):
    the calibrated model says the board is seen well (:func:`pincal.visibility.visible`: all of
    it in view ``margin_px`` inside the image, in front, turned at most ``max_tilt_deg`` from the
    line of sight).
-2. **D-optimal greedy choice** over the identifiable parameters F: with the information matrix
+2. **Greedy choice** over the identifiable parameters F, by default of the pose that most lowers
+   the mean predicted squared tool position error over the captured joint range,
+   trace(W A^-1) (:func:`greedy_workspace`), or D-optimally: with the information matrix
    A = sum_i J_i^T J_i of the poses so far (the captured ones; J_i the corner Jacobian of pose i
    at the calibration, every corner seen), each step adds the candidate c maximising
    det(A + J_c^T J_c) = det(A) det(I_6 + S_c A^-1 S_c^T), S_c (6 x F) the pose's information
@@ -84,7 +86,7 @@ class Rig:
 
 
 def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
-    from .pipeline import load_report, report_frames
+    from .pipeline import load_report, report_frames, report_joint_corrections
 
     rep = load_report(report_path)
     data = read_yaml(capture_yaml)
@@ -102,15 +104,7 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
         raise InputError(f"{capture_yaml}: tool_frame '{tool}' differs from the calibration's "
                          f"'{rep['tool_frame']}'", culprit=str(capture_yaml))
     kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
-    names = list(kin.joint_names)
-    corr = np.zeros((kin.n, 6))
-    for p in rep["parameters"]:
-        if p["kind"] == "joint":
-            if p["joint"] not in names:
-                raise InputError(f"{report_path}: joint '{p['joint']}' is not on the chain of "
-                                 f"{urdf}", culprit=p["joint"])
-            corr[names.index(p["joint"]), ["tx", "ty", "tz", "rx", "ry", "rz"].index(
-                p["component"])] = p["estimate"]
+    corr = report_joint_corrections(rep, kin, report_path)
     if rep.get("intrinsics"):
         ir = rep["intrinsics"]
         intr = Intrinsics(np.array(ir["K"]), np.array(ir["dist"]), tuple(ir["image_size"]))
@@ -170,9 +164,9 @@ def information(rig: Rig, Q: np.ndarray, free: np.ndarray | None = None):
     return S, free, pm
 
 
-def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list[int]:
-    """Indices of n candidates chosen one by one, each maximising log det of the information
-    matrix (the matrix determinant lemma on the candidate's 6 x F factor)."""
+def _greedy(S_existing: np.ndarray, S_cand: np.ndarray, n: int, gain) -> list[int]:
+    """Indices of n candidates chosen one by one, each maximising gain(A^-1, S_cand) (M,) for
+    the information matrix A of the poses so far (a tiny ridge keeps it invertible)."""
     F = S_cand.shape[2]
     A = np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing) else np.zeros((F, F))
     ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
@@ -180,15 +174,22 @@ def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list
     chosen: list[int] = []
     free = np.ones(len(S_cand), bool)
     for _ in range(min(n, len(S_cand))):
-        Ainv = np.linalg.inv(A)
-        M = np.eye(6) + S_cand @ Ainv @ np.transpose(S_cand, (0, 2, 1))
-        score = np.linalg.slogdet(M)[1]
-        score[~free] = -np.inf
-        c = int(np.argmax(score))
+        g = gain(np.linalg.inv(A), S_cand)
+        g[~free] = -np.inf
+        c = int(np.argmax(g))
         chosen.append(c)
         free[c] = False
         A = A + S_cand[c].T @ S_cand[c]
     return chosen
+
+
+def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list[int]:
+    """n candidates, each maximising log det of the information matrix: by the matrix
+    determinant lemma on the candidate's 6 x F factor, log det(I + S A^-1 S^T)."""
+    def gain(Ainv, S):
+        return np.linalg.slogdet(np.eye(6) + S @ Ainv @ np.transpose(S, (0, 2, 1)))[1]
+
+    return _greedy(S_existing, S_cand, n, gain)
 
 
 def workspace_weight(rig: Rig, free: np.ndarray, pm: ParameterMap, Q: np.ndarray) -> np.ndarray:
@@ -206,27 +207,16 @@ def workspace_weight(rig: Rig, free: np.ndarray, pm: ParameterMap, Q: np.ndarray
 
 def greedy_workspace(S_existing: np.ndarray, S_cand: np.ndarray, W: np.ndarray,
                      n: int) -> list[int]:
-    """Indices of n candidates chosen one by one, each cutting trace(W A^-1) most (the mean
-    predicted squared tool position error): by Woodbury, adding S (6 x F) lowers it by
-    trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1 S^T)."""
-    F = S_cand.shape[2]
-    A = np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing) else np.zeros((F, F))
-    ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
-    A = A + ridge * np.eye(F)
-    chosen: list[int] = []
-    free = np.ones(len(S_cand), bool)
-    for _ in range(min(n, len(S_cand))):
-        Ainv = np.linalg.inv(A)
-        P = S_cand @ Ainv  # (M, 6, F)
-        M = np.eye(6) + P @ np.transpose(S_cand, (0, 2, 1))
+    """n candidates, each cutting trace(W A^-1) most (the mean predicted squared tool position
+    error): by Woodbury, adding S (6 x F) lowers it by trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1
+    S^T)."""
+    def gain(Ainv, S):
+        P = S @ Ainv  # (M, 6, F)
+        M = np.eye(6) + P @ np.transpose(S, (0, 2, 1))
         N = P @ W @ np.transpose(P, (0, 2, 1))
-        gain = np.trace(np.linalg.solve(M, N), axis1=1, axis2=2)
-        gain[~free] = -np.inf
-        c = int(np.argmax(gain))
-        chosen.append(c)
-        free[c] = False
-        A = A + S_cand[c].T @ S_cand[c]
-    return chosen
+        return np.trace(np.linalg.solve(M, N), axis1=1, axis2=2)
+
+    return _greedy(S_existing, S_cand, n, gain)
 
 
 def predicted_std(rig: Rig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
@@ -254,7 +244,8 @@ def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray) -
 
 def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
          out_csv: str | Path, opts: PlanOptions, existing: str | Path | None = None) -> dict:
-    """Choose opts.n poses and write them to out_csv (image names plan_000.png, ...)."""
+    """Choose opts.n poses and write them to out_csv (image names plan_000.png, ...); returns
+    a summary with the predicted tool position std [m] before and after them."""
     urdf, capture_yaml, out_csv = Path(urdf), Path(capture_yaml), Path(out_csv)
     if opts.n < 1:
         raise InputError(f"-n must be at least 1, not {opts.n}", culprit="-n")

@@ -49,6 +49,8 @@ def test_positioner_in_sample_and_cross_validated(capsys, tmp_path):
         rep["errors"]["before"]["orientation_deg"]["mean"]
     assert rep["start"] == "rough" and rep["identifiability"]["n_identifiable"] == 14
     assert "tool_T_board" in rep and rep["observations"] == "poses"
+    assert (tmp_path / "fit" / "report.html").is_file()
+    assert "calibrated" in out and "mm" in out
     # the exported URDF is the calibration: reloaded, it predicts the same poses
     cap = read_capture(POSITIONER_POSES)
     cal = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", "target_mount")

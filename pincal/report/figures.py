@@ -6,7 +6,9 @@ the caller's backend, e.g. a notebook's, is left alone).
   predicted by the classic and by the calibrated model (paper Fig. 10);
 * ``convergence.png``: RMS pixel residual at every evaluation of the fine stage (paper Fig. 6);
 * ``axes.png``: corner tracks, fitted circles and joint axes of the rough stage (paper Fig. 3);
-* ``corrections.png``: identified parameter corrections with 1-sigma error bars.
+* ``corrections.png``: identified parameter corrections with 1-sigma error bars;
+* ``position_error.png`` (poses.csv, points.csv): per-row position error, classic and
+  calibrated.
 """
 
 from __future__ import annotations
@@ -55,6 +57,26 @@ def pixel_error(report: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
+def position_error(report: dict, path: Path) -> Path:
+    """Per measured row (poses.csv, points.csv): mean position error, classic and calibrated."""
+    imgs = report["images"]
+    b = [i["position_mm_before"] for i in imgs]
+    a = [i["position_mm_after"] for i in imgs]
+    fig, (ax,) = _figure()
+    x = np.arange(len(imgs))
+    ax.plot(x, b, "o-", ms=2, label=f"classic (nominal): mean {np.mean(b):.3f} mm")
+    ax.plot(x, a, "o-", ms=2, label=f"calibrated: mean {np.mean(a):.3f} mm")
+    bad = [k for k, i in enumerate(imgs) if not i["used"]]
+    if bad:
+        ax.plot(x[bad], np.array(a)[bad], "rx", ms=8, label="rejected")
+    ax.set_xlabel("row")
+    ax.set_ylabel("position error [mm]")
+    ax.set_title("Position error per measured row")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
 def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
                     path: Path) -> Path:
     """Board centres (N, 3) [m] in the camera frame."""
@@ -81,13 +103,13 @@ def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.nd
     return _save(fig, path)
 
 
-def convergence(history: list, path: Path) -> Path:
+def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]") -> Path:
     fig, (ax,) = _figure()
     h = np.array(history, float)
     ax.plot(h[:, 0], h[:, 1], "o-", ms=3)
     ax.set_yscale("log")
     ax.set_xlabel("residual evaluation")
-    ax.set_ylabel("RMS pixel residual [px]")
+    ax.set_ylabel(unit)
     ax.set_title("Fine identification convergence (paper Fig. 6)")
     ax.grid(alpha=0.3)
     return _save(fig, path)

@@ -31,14 +31,25 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
         f"<p>captures: {html.escape(report['captures'])}; tool frame "
         f"<code>{html.escape(report['tool_frame'])}</code>; pincal "
         f"{html.escape(report['pincal_version'])}</p>",
-        "<h2>Pixel error</h2>",
-        _table(["model", "mean [px]", "rms [px]"],
-               [["classic (nominal kinematics, best camera and board)", _f(r["mean_before"]),
-                 _f(r["rms_before"])],
-                ["rough (axis measurement)", _f(r["mean_rough"]), _f(r["rms_rough"])],
-                ["calibrated", _f(r["mean_after"]), _f(r["rms_after"])]]),
     ]
+    if r is not None:
+        parts += ["<h2>Pixel error</h2>", _table(["model", "mean [px]", "rms [px]"], [
+            ["classic (nominal kinematics, best camera and board)", _f(r["mean_before"]),
+             _f(r["rms_before"])],
+            ["rough (axis measurement)", _f(r["mean_rough"]), _f(r["rms_rough"])],
+            ["calibrated", _f(r["mean_after"]), _f(r["rms_after"])]])]
+    else:
+        e = report["errors"]
+        rows = [[label, _f(e[k]["position_mm"]["mean"], "{:.4f}"),
+                 _f(e[k]["position_mm"]["rms"], "{:.4f}"),
+                 _f(e[k].get("orientation_deg", {}).get("mean"), "{:.4f}")]
+                for label, k in (("classic (nominal kinematics, best placements)", "before"),
+                                 ("start (rough or initial guess)", "rough"),
+                                 ("calibrated", "after"))]
+        parts += [f"<h2>Error of the measured {html.escape(report['observations'])}</h2>",
+                  _table(["model", "mean [mm]", "rms [mm]", "orientation mean [deg]"], rows)]
     for key, title in (("pixel_error", "Per image (Fig. 9)"),
+                       ("position_error", "Per measured row"),
                        ("board_positions", "Board positions (Fig. 10)"),
                        ("convergence", "Convergence (Fig. 6)"),
                        ("axes", "Rough identification (Fig. 3)"),
@@ -65,10 +76,17 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
              _f(p["std"], "{:.3g}")] for p in report["parameters"]]
     parts += ["<h2>Parameters (m, rad)</h2>", _table(["name", "identifiable", "estimate", "std"],
                                                        prow)]
-    irows = [[i["image"], "yes" if i["used"] else "no", i["reason"], _f(i["rms_px_before"]),
-              _f(i["rms_px_after"])] for i in report["images"]]
-    parts += ["<h2>Images</h2>", _table(["image", "used", "reason", "rms before [px]",
-                                         "rms after [px]"], irows)]
+    if r is not None:
+        irows = [[i["image"], "yes" if i["used"] else "no", i["reason"],
+                  _f(i["rms_px_before"]), _f(i["rms_px_after"])] for i in report["images"]]
+        parts += ["<h2>Images</h2>", _table(["image", "used", "reason", "rms before [px]",
+                                             "rms after [px]"], irows)]
+    else:
+        irows = [[i["image"], "yes" if i["used"] else "no", i["reason"],
+                  _f(i["position_mm_before"], "{:.4f}"), _f(i["position_mm_after"], "{:.4f}")]
+                 for i in report["images"]]
+        parts += ["<h2>Rows</h2>", _table(["id", "used", "reason", "error before [mm]",
+                                           "error after [mm]"], irows)]
     s = report["seconds"]
     parts.append(f"<p>time: detect {s['detect']:.2f} s, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.2f} s</p></body></html>")
