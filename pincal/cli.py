@@ -127,7 +127,8 @@ def cmd_simulate(args) -> int:
     print(f"  captures/  {s['captures']} {what} ({s['sweeps']} sweep, {s['random']} random, "
           f"{s['extra']} from --poses; {s['skipped']} poses skipped: board out of view or "
           f"turned away), {s['intrinsics']} intrinsics images")
-    print(f"  heldout/   {s['heldout']} images (K and dist given)")
+    print(f"  heldout/   {s['heldout']} " + ("images (K and dist given)" if opts.observations
+                                                == "images" else f"{opts.observations} rows"))
     print("  truth/     truth.urdf, truth.json"
           + (f"  ({s['corrupted']} corrupted joint readings, {s['occluded']} occluded boards)"
              if s["corrupted"] or s["occluded"] else ""))

@@ -311,22 +311,24 @@ def evaluate_measured(urdf: Path, capture: Capture, rep: dict, report_path: Path
     obs = observations(capture, kin)
     out = {"captures": str(capture.root), "calibration": str(report_path),
            "observations": capture.observations, "n_rows": obs.n_images}
-    for label, entry, kinm in (("after", rep, kin.with_corrections(corr)),
-                               ("before", rep.get("classic"), kin)):
+    pm = ParameterMap(kin.joint_names, mount=capture.mount)
+    # a model's chain is the nominal one plus the vector's corrections (with_corrections
+    # replaces, it does not compose): the calibration is the nominal URDF at x = corrections
+    for label, entry, x in (("after", rep, pm.with_joint_corrections(pm.zeros(), corr)),
+                            ("before", rep.get("classic"), pm.zeros())):
         if not entry:
             continue
         S, G = report_frames(entry, report_path)
-        pm = ParameterMap(kin.joint_names, mount=capture.mount)
         if capture.observations == "points":
             table = entry.get("tool_points") or {}
             missing = [m for m in capture.measured.markers if m not in table]
             if missing:
                 raise InputError(f"{capture.csv_path}: marker '{missing[0]}' is not in the "
                                  f"calibration {report_path}", culprit=missing[0])
-            model = PointModel(kinm, pm, S, G, [table[m] for m in capture.measured.markers])
+            model = PointModel(kin, pm, S, G, [table[m] for m in capture.measured.markers])
         else:
-            model = PoseModel(kinm, pm, S, G)
-        e = errors_entry(model, pm.zeros(), obs)
+            model = PoseModel(kin, pm, S, G)
+        e = errors_entry(model, x, obs)
         e.pop("per_row_orientation_rad", None)
         out[label] = e
     return out

@@ -68,6 +68,10 @@ class Rig:
 
     kin: KinematicModel
     """The calibrated chain."""
+    nominal: KinematicModel
+    """The nominal chain: a model's parameter vector carries the corrections on it."""
+    corrections: np.ndarray
+    """Joint corrections (n, 6) of the calibration."""
     sensor: np.ndarray
     target: np.ndarray
     intrinsics: Intrinsics
@@ -115,7 +119,7 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
     S, G = report_frames(rep, report_path)
     sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
     home = (rep.get("rough") or {}).get("home")
-    return Rig(kin.with_corrections(corr), S, G, intr, mount, board, float(sigma),
+    return Rig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board, float(sigma),
                None if home is None else np.array(home, float))
 
 
@@ -153,14 +157,15 @@ def candidate_poses(rig: Rig, seeds: np.ndarray, opts: PlanOptions,
 def information(rig: Rig, Q: np.ndarray, free: np.ndarray | None = None):
     """(factors S (N, 6, F), free indices, parameter map) of poses Q at the calibration."""
     pm = ParameterMap(rig.kin.joint_names, mount=rig.mount)
-    model = CornerModel(rig.kin, pm, rig.sensor, rig.target, rig.intrinsics)
+    model = CornerModel(rig.nominal, pm, rig.sensor, rig.target, rig.intrinsics)
+    x = pm.with_joint_corrections(pm.zeros(), rig.corrections)  # at the calibration
     pts = rig.board.object_points()
     obs = CornerObservations.full_board(Q, pts, np.zeros((len(Q), len(pts), 2)))
     if free is None:
-        _, J = model.evaluate(pm.zeros(), obs)
+        _, J = model.evaluate(x, obs)
         axes = {c.name: c.axis for c in rig.kin.chain}
         free = analyse(J, pm, None, axes=axes).free
-    S, _ = model.image_factors(pm.zeros(), obs, free)
+    S, _ = model.image_factors(x, obs, free)
     return S, free, pm
 
 

@@ -60,8 +60,11 @@ def test_positioner_in_sample_and_cross_validated(capsys, tmp_path):
     assert abs(pos.mean() * 1e3 - after) < 1e-6
     # evaluate on the same folder reads the report back
     code, out, err = run(capsys, "evaluate", POSITIONER, POSITIONER_POSES, "--calibration",
-                         tmp_path / "fit" / "report.json")
+                         tmp_path / "fit" / "report.json", "-o", tmp_path / "ev.json")
     assert code == 0 and "calibrated" in out
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    assert abs(ev["after"]["position_mm"]["mean"] - after) < 1e-9
+    assert abs(ev["before"]["position_mm"]["mean"] - before) < 1e-9
     # cross-validation: fit on one half, test on the other
     n = len(cap.images)
     halves = (np.arange(0, n, 2), np.arange(1, n, 2))
@@ -126,6 +129,14 @@ def test_poses_recover_the_truth(sims, tmp_path, name):
     # noise 0.1 mm per component: a measured position is 0.16 mm off on average
     assert after < 0.25e-3 and nominal > 10 * after, (after, nominal)
     assert err.mean() < 0.1e-3, err.mean()
+    from pincal.measured import write_measured_outputs
+    from pincal.pipeline import evaluate
+
+    rep = write_measured_outputs(mo, FitOptions(), spec.urdf, tmp_path / "fit", figures=False)
+    assert ("tool_T_camera" in rep) == (name == "poses_eih")
+    ev = evaluate(spec.urdf, sim / "heldout", tmp_path / "fit" / "report.json")
+    assert abs(ev["after"]["position_mm"]["mean"] - after * 1e3) < 1e-9
+    assert abs(ev["before"]["position_mm"]["mean"] - nominal * 1e3) < 1e-9
 
 
 def test_points_recover_the_truth(sims):
@@ -143,7 +154,16 @@ def test_points_recover_the_truth(sims):
     G = rigid_align(Pa, Pb)
     err = np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)
     assert err.mean() < 0.05e-3, err.mean()
-    assert "tool_points" in mo.model.parameters.block("tool_points").name
+    # written and evaluated on the held-out poses: the measured points within the noise
+    from pincal.measured import write_measured_outputs
+    from pincal.pipeline import evaluate
+
+    out = sim / "fit"
+    write_measured_outputs(mo, FitOptions(), spec.urdf, out, figures=False)
+    ev = evaluate(spec.urdf, sim / "heldout", out / "report.json")
+    # noise 0.1 mm per coordinate: 0.16 mm mean distance
+    assert ev["after"]["position_mm"]["mean"] < 0.2, ev["after"]
+    assert ev["before"]["position_mm"]["mean"] > 5 * ev["after"]["position_mm"]["mean"]
 
 
 def test_bad_pose_rows_are_rejected(sims, tmp_path, capsys):
