@@ -63,7 +63,7 @@ class PlanOptions:
 
 
 @dataclass
-class Rig:
+class CalibratedRig:
     """What plan knows of the rig: the calibrated chain and placements."""
 
     kin: KinematicModel
@@ -89,7 +89,7 @@ class Rig:
         return self.sensor @ F @ self.target
 
 
-def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
+def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig:
     from .pipeline import load_report, report_frames, report_joint_corrections
 
     rep = load_report(report_path)
@@ -119,11 +119,11 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> Rig:
     S, G = report_frames(rep, report_path)
     sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
     home = (rep.get("rough") or {}).get("home")
-    return Rig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board, float(sigma),
-               None if home is None else np.array(home, float))
+    return CalibratedRig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board,
+                         float(sigma), None if home is None else np.array(home, float))
 
 
-def existing_poses(rig: Rig, path: Path | None) -> np.ndarray:
+def existing_poses(rig: CalibratedRig, path: Path | None) -> np.ndarray:
     """Chain joint values (N, n) of a joints.csv (none: an empty array)."""
     if path is None or not Path(path).is_file():
         return np.zeros((0, rig.kin.n))
@@ -132,7 +132,7 @@ def existing_poses(rig: Rig, path: Path | None) -> np.ndarray:
     return table[:, idx]
 
 
-def candidate_poses(rig: Rig, seeds: np.ndarray, opts: PlanOptions,
+def candidate_poses(rig: CalibratedRig, seeds: np.ndarray, opts: PlanOptions,
                     rng: np.random.Generator, max_tries: int = 60) -> np.ndarray:
     """Visible configurations (M, n) within the joint limits, drawn about the seed poses."""
     lo, hi = rig.kin.limits()
@@ -154,7 +154,7 @@ def candidate_poses(rig: Rig, seeds: np.ndarray, opts: PlanOptions,
     return np.array(out[:opts.candidates]).reshape(-1, rig.kin.n)
 
 
-def information(rig: Rig, Q: np.ndarray, free: np.ndarray | None = None):
+def information(rig: CalibratedRig, Q: np.ndarray, free: np.ndarray | None = None):
     """(factors S (N, 6, F), free indices, parameter map) of poses Q at the calibration."""
     pm = ParameterMap(rig.kin.joint_names, mount=rig.mount)
     model = CornerModel(rig.nominal, pm, rig.sensor, rig.target, rig.intrinsics)
@@ -197,7 +197,8 @@ def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list
     return _greedy(S_existing, S_cand, n, gain)
 
 
-def workspace_weight(rig: Rig, free: np.ndarray, pm: ParameterMap, Q: np.ndarray) -> np.ndarray:
+def workspace_weight(rig: CalibratedRig, free: np.ndarray, pm: ParameterMap,
+                     Q: np.ndarray) -> np.ndarray:
     """W (F, F) = mean over configurations Q of G_q^T G_q, G_q (3 x F) the tool origin's
     position sensitivity to the identifiable joint parameters (zero for the camera and board):
     trace(W Cov) is the mean predicted squared tool position error over Q."""
@@ -224,7 +225,7 @@ def greedy_workspace(S_existing: np.ndarray, S_cand: np.ndarray, W: np.ndarray,
     return _greedy(S_existing, S_cand, n, gain)
 
 
-def predicted_std(rig: Rig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
+def predicted_std(rig: CalibratedRig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
                   Q_eval: np.ndarray) -> np.ndarray:
     """Predicted tool position std [m] at configurations Q_eval from poses with factors S."""
     from .pipeline import tool_position_std
