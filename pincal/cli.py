@@ -422,11 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-o", "--out", required=True, help="joints.csv to write")
     sp.add_argument("--existing", metavar="joints.csv",
                     help="poses already captured (default: joints.csv beside capture.yaml)")
-    sp.add_argument("--strategy", choices=("workspace", "d-optimal", "random"),
-                    default="workspace",
-                    help="workspace (default): greedy on the mean predicted tool position error "
-                         "over the captured joint range; d-optimal: greedy det of the "
-                         "information matrix; random: N of the candidates at random (a baseline)")
+    sp.add_argument("--strategy", choices=("d-optimal", "workspace", "random"),
+                    default="d-optimal",
+                    help="d-optimal (default): greedy det of the information matrix of the "
+                         "identifiable parameters; workspace: greedy on the mean predicted tool "
+                         "position error over the captured joint range; random: N of the "
+                         "candidates at random (a baseline)")
     sp.add_argument("--candidates", type=int, default=2000,
                     help="visible candidate poses to choose from (default 2000)")
     sp.add_argument("--seed", type=int, default=0, help="seed of the candidates")

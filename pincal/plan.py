@@ -8,9 +8,10 @@ chain) and the rig (capture.yaml: board, camera, mount):
    the calibrated model says the board is seen well (:func:`pincal.visibility.visible`: all of
    it in view ``margin_px`` inside the image, in front, turned at most ``max_tilt_deg`` from the
    line of sight).
-2. **Greedy choice** over the identifiable parameters F, by default of the pose that most lowers
-   the mean predicted squared tool position error over the captured joint range,
-   trace(W A^-1) (:func:`greedy_workspace`), or D-optimally: with the information matrix
+2. **Greedy choice** over the identifiable parameters F, by default D-optimal (or, with
+   ``strategy='workspace'``, of the pose that most lowers the mean predicted squared tool
+   position error over the captured joint range, trace(W A^-1), :func:`greedy_workspace`): with
+   the information matrix
    A = sum_i J_i^T J_i of the poses so far (the captured ones; J_i the corner Jacobian of pose i
    at the calibration, every corner seen), each step adds the candidate c maximising
    det(A + J_c^T J_c) = det(A) det(I_6 + S_c A^-1 S_c^T), S_c (6 x F) the pose's information
@@ -39,7 +40,7 @@ from .parameters import ParameterMap
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
-STRATEGIES = ("workspace", "d-optimal", "random")
+STRATEGIES = ("d-optimal", "workspace", "random")
 
 
 @dataclass(frozen=True)
@@ -49,9 +50,10 @@ class PlanOptions:
     candidates: int = 2000
     """Visible candidate poses to choose from."""
     seed: int = 0
-    strategy: str = "workspace"
-    """'workspace' (the smallest mean predicted tool position error over the visible
-    candidates), 'd-optimal' (the largest det of the information matrix) or 'random'."""
+    strategy: str = "d-optimal"
+    """'d-optimal' (the largest det of the information matrix of the identifiable set),
+    'workspace' (the smallest mean predicted tool position error over the captured range) or
+    'random'. benchmarks/plan.py: D-optimal left the least 3-D error on average."""
     max_tilt_deg: float = 50.0
     """Board normal to line of sight, at most [deg]."""
     margin_px: float = 40.0
