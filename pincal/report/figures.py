@@ -34,47 +34,40 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def pixel_error(report: dict, path: Path) -> Path:
-    imgs = [i for i in report["images"] if i["rms_px_before"] is not None]
-    names = [i["image"] for i in imgs]
-    b = [i["rms_px_before"] for i in imgs]
-    a = [i["rms_px_after"] for i in imgs]
+def _per_row(imgs: list, before: list, after: list, unit: str, fmt: str, ylabel: str,
+             title: str, path: Path, log: bool) -> Path:
+    """Classic and calibrated error per image or row, rejected ones marked."""
     fig, (ax,) = _figure()
-    x = np.arange(len(names))
-    ax.plot(x, b, "o-", ms=3, label=f"classic (nominal): mean {np.mean(b):.2f} px")
-    ax.plot(x, a, "o-", ms=3, label=f"calibrated: mean {np.mean(a):.3f} px")
+    x = np.arange(len(imgs))
+    ax.plot(x, before, "o-", ms=3, label=f"classic (nominal): mean {np.mean(before):{fmt}} {unit}")
+    ax.plot(x, after, "o-", ms=3, label=f"calibrated: mean {np.mean(after):{fmt}} {unit}")
     bad = [k for k, i in enumerate(imgs) if not i["used"]]
     if bad:
-        ax.plot(x[bad], np.array(a)[bad], "rx", ms=8, label="rejected")
-    ax.set_yscale("log")
-    ax.set_xlabel("image")
-    ax.set_ylabel("RMS corner error [px]")
-    step = max(1, len(names) // 20)
-    ax.set_xticks(x[::step], names[::step], rotation=60, fontsize=7)
-    ax.set_title("Pixel error per image (paper Fig. 9)")
+        ax.plot(x[bad], np.array(after)[bad], "rx", ms=8, label="rejected")
+    if log:
+        ax.set_yscale("log")
+    ax.set_ylabel(ylabel)
+    step = max(1, len(imgs) // 20)
+    ax.set_xticks(x[::step], [i["image"] for i in imgs][::step], rotation=60, fontsize=7)
+    ax.set_title(title)
     ax.legend()
     ax.grid(alpha=0.3)
     return _save(fig, path)
+
+
+def pixel_error(report: dict, path: Path) -> Path:
+    imgs = [i for i in report["images"] if i["rms_px_before"] is not None]
+    return _per_row(imgs, [i["rms_px_before"] for i in imgs], [i["rms_px_after"] for i in imgs],
+                    "px", ".3f", "RMS corner error [px]", "Pixel error per image (paper Fig. 9)",
+                    path, log=True)
 
 
 def position_error(report: dict, path: Path) -> Path:
     """Per measured row (poses.csv, points.csv): mean position error, classic and calibrated."""
     imgs = report["images"]
-    b = [i["position_mm_before"] for i in imgs]
-    a = [i["position_mm_after"] for i in imgs]
-    fig, (ax,) = _figure()
-    x = np.arange(len(imgs))
-    ax.plot(x, b, "o-", ms=2, label=f"classic (nominal): mean {np.mean(b):.3f} mm")
-    ax.plot(x, a, "o-", ms=2, label=f"calibrated: mean {np.mean(a):.3f} mm")
-    bad = [k for k, i in enumerate(imgs) if not i["used"]]
-    if bad:
-        ax.plot(x[bad], np.array(a)[bad], "rx", ms=8, label="rejected")
-    ax.set_xlabel("row")
-    ax.set_ylabel("position error [mm]")
-    ax.set_title("Position error per measured row")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _per_row(imgs, [i["position_mm_before"] for i in imgs],
+                    [i["position_mm_after"] for i in imgs], "mm", ".3f", "position error [mm]",
+                    "Position error per measured row", path, log=False)
 
 
 def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
