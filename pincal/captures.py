@@ -217,6 +217,34 @@ def read_csv_rows(path: Path, what: str, header: str) -> list[list[str]]:
     return rows
 
 
+def joint_columns(path: Path, header: list[str], first: int) -> tuple[str, ...]:
+    """The joint names of a CSV header from column ``first`` (0-based) on: at least one, none
+    empty, none twice."""
+    joints = tuple(header[first:])
+    if not joints:
+        raise CaptureError(str(path), "the header names no joint", line=1)
+    seen = set()
+    for c, name in enumerate(joints, start=first + 1):
+        if not name:
+            raise CaptureError(str(path), "empty column name", line=1, column=c)
+        if name in seen:
+            raise CaptureError(str(path), f"joint '{name}' appears twice", line=1, column=c)
+        seen.add(name)
+    return joints
+
+
+def data_rows(path: Path, rows: list[list[str]], width: int):
+    """(line number, cells) of the rows after the header, blank lines skipped, each of
+    ``width`` cells."""
+    for lineno, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != width:
+            raise CaptureError(str(path), f"expected {width} values, got {len(row)}",
+                               line=lineno)
+        yield lineno, row
+
+
 def read_joints_csv(path: Path, images_dir: Path | None):
     """(header, image names, values (N, J)) of a joints.csv; images checked if images_dir."""
     rows = read_csv_rows(path, "robot image", "image,<joint name>,...")
@@ -224,23 +252,9 @@ def read_joints_csv(path: Path, images_dir: Path | None):
     if header[0] != "image":
         raise CaptureError(str(path), f"the header must start with 'image', not '{header[0]}'",
                            line=1, column=1)
-    joints = header[1:]
-    if not joints:
-        raise CaptureError(str(path), "the header names no joint", line=1)
-    seen = set()
-    for c, name in enumerate(joints, start=2):
-        if not name:
-            raise CaptureError(str(path), "empty column name", line=1, column=c)
-        if name in seen:
-            raise CaptureError(str(path), f"joint '{name}' appears twice", line=1, column=c)
-        seen.add(name)
+    joints = joint_columns(path, header, 1)
     names, values, used = [], [], set()
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != len(header):
-            raise CaptureError(str(path), f"expected {len(header)} values, got {len(row)}",
-                               line=lineno)
+    for lineno, row in data_rows(path, rows, len(header)):
         image = row[0].strip()
         if not image:
             raise CaptureError(str(path), "empty image name", line=lineno, column="image")
@@ -266,7 +280,7 @@ def read_joints_csv(path: Path, images_dir: Path | None):
         values.append(vals)
     if not names:
         raise CaptureError(str(path), "no rows: expected one row per robot image", line=2)
-    return tuple(joints), tuple(names), np.array(values, dtype=float)
+    return joints, tuple(names), np.array(values, dtype=float)
 
 
 # ------------------------------------------------------------------------------ the folder

@@ -209,15 +209,15 @@ def build_measured_report(mo: MeasuredOutcome, opts: FitOptions, urdf: Path) -> 
     kept_pose = np.zeros(obs.n_images, bool)
     kept_pose[np.asarray(obs.image_index)[inl]] = True
     rows = []
-    per_b = before.get("per_row_position_m") or before.get("per_point_m")
-    per_a = after.get("per_row_position_m") or after.get("per_point_m")
+    per_b = np.array(before.get("per_row_position_m") or before.get("per_point_m"))
+    per_a = np.array(after.get("per_row_position_m") or after.get("per_point_m"))
     idx = np.asarray(obs.image_index)
     for i, rid in enumerate(mo.capture.images):
         sel = idx == i
         entry = {"image": rid, "used": bool(kept_pose[i]), "reason": "",
                  "rms_px_before": None, "rms_px_after": None,
-                 "position_mm_before": float(np.mean(np.array(per_b)[sel]) * 1e3),
-                 "position_mm_after": float(np.mean(np.array(per_a)[sel]) * 1e3)}
+                 "position_mm_before": float(np.mean(per_b[sel]) * 1e3),
+                 "position_mm_after": float(np.mean(per_a[sel]) * 1e3)}
         if i in mo.fine.rejected_images:
             entry["reason"] = ("rejected: error far above the other rows (a wrong joint "
                                "reading or measurement)")

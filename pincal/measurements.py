@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .captures import read_csv_rows
+from .captures import data_rows, joint_columns, read_csv_rows
 from .errors import CaptureError
 
 POSE_COLUMNS = ("id", "x", "y", "z", "qw", "qx", "qy", "qz")
@@ -80,22 +80,9 @@ def _rows(path: Path, fixed: tuple[str, ...], what: str):
             got = header[c] if len(header) > c else "nothing"
             raise CaptureError(str(path), f"column {c + 1} of the header must be '{name}', not "
                                f"'{got}'", line=1, column=c + 1)
-    joints = header[len(fixed):]
-    if not joints:
-        raise CaptureError(str(path), "the header names no joint", line=1)
-    seen = set()
-    for c, name in enumerate(joints, start=len(fixed) + 1):
-        if not name or name in seen:
-            raise CaptureError(str(path), "empty or repeated joint column", line=1, column=c)
-        seen.add(name)
-    body = []
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != len(header):
-            raise CaptureError(str(path), f"expected {len(header)} values, got {len(row)}",
-                               line=lineno)
-        body.append((lineno, [cell.strip() for cell in row]))
+    joints = joint_columns(path, header, len(fixed))
+    body = [(lineno, [cell.strip() for cell in row])
+            for lineno, row in data_rows(path, rows, len(header))]
     if not body:
         raise CaptureError(str(path), f"no rows: expected one row per {what}", line=2)
     return header, tuple(joints), body

@@ -88,13 +88,14 @@ def nominal_references(kin: KinematicModel, fixed_T_root, sensor_T_target, mount
     rough model (camera_T_base, or target_T_base eye-in-hand), the moving side as the mean over
     the observations of what the nominal chain leaves. ``sensor_T_target``: (joint values,
     measured sensor_T_target) pairs."""
+    F = kin.forward(np.array([q for q, _ in sensor_T_target]))
     if mount == "eye-in-hand":
         B = invert(fixed_T_root)  # base_T_board
-        S = mean_transform([T @ invert(B) @ kin.forward(q[None])[0]
-                            for q, T in sensor_T_target])
+        S = mean_transform([T @ invert(B) @ Fi for Fi, (_, T) in zip(F, sensor_T_target,
+                                                                    strict=True)])
         return S, B
-    moving = mean_transform([invert(fixed_T_root @ kin.forward(q[None])[0]) @ T
-                             for q, T in sensor_T_target])
+    moving = mean_transform([invert(fixed_T_root @ Fi) @ T
+                             for Fi, (_, T) in zip(F, sensor_T_target, strict=True)])
     return fixed_T_root, moving
 
 
