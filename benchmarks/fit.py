@@ -42,7 +42,8 @@ from pincal.camera import Intrinsics  # noqa: E402
 from pincal.captures import read_capture  # noqa: E402
 from pincal.detection import detect_capture  # noqa: E402
 from pincal.evaluation import pixel_errors, robot_frame_corner_error  # noqa: E402
-from pincal.fine import FitOptions, solve  # noqa: E402
+from pincal.options import FitOptions
+from pincal.fine import solve  # noqa: E402
 from pincal.model import KinematicModel, invert  # noqa: E402
 from pincal.pipeline import run_fit  # noqa: E402
 from pincal.robots import robot  # noqa: E402

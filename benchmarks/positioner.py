@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pincal.captures import read_capture
-from pincal.fine import FitOptions
+from pincal.options import FitOptions
 from pincal.measured import pose_errors, run_measured_fit, subset_capture
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -10,26 +10,15 @@ import argparse
 import sys
 import textwrap
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .errors import InputError, PincalError
-
-
-def _table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str:
-    def fmt(v):
-        if isinstance(v, float):
-            return "-" if np.isnan(v) else floatfmt.format(v)
-        return str(v)
-
-    cells = [[fmt(v) for v in r] for r in rows]
-    widths = [max(len(h), *(len(r[i]) for r in cells)) for i, h in enumerate(headers)]
-    line = "  ".join(h.rjust(w) for h, w in zip(headers, widths, strict=True))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells]
-    return "\n".join(out)
+from .options import FitOptions, PlanOptions, flag_of
+from .report.summary import table
 
 
 def _dh_rows(table) -> list[list]:
@@ -51,13 +40,13 @@ def cmd_info(args) -> int:
     print(f"{urdf}: chain from the root to '{tool}'"
           + ("" if args.tool_frame else " (guessed; choose with --tool-frame)"))
     lo, hi = kin.limits()
-    print(_table(["joint", "type", "lower [deg]", "upper [deg]"],
+    print(table(["joint", "type", "lower [deg]", "upper [deg]"],
                  [[c.name, c.kind, np.degrees(l_), np.degrees(h_)]
                   for c, l_, h_ in zip(kin.chain, lo, hi, strict=True)], "{:.1f}"))
     for conv in ("classic", "modified"):
         t = dh_table(kin, conv)
         print(f"\n{conv} D-H at the zero pose (theta, alpha [deg]; d, a [mm]):")
-        print(_table(["row", "theta", "d", "a", "alpha"], _dh_rows(t), "{:.3f}"))
+        print(table(["row", "theta", "d", "a", "alpha"], _dh_rows(t), "{:.3f}"))
     print(f"\nframes: {', '.join(f for f in kin.frame_names if f != 'universe')}")
     return 0
 
@@ -166,84 +155,48 @@ def add_simulation_flags(sp, default_heldout: int = 20):
 
 
 # ------------------------------------------------------------------------------------- fit
-def fit_options(args):
-    from .fine import FitOptions
-
-    return FitOptions(params=args.params, refine_intrinsics=args.refine_intrinsics,
-                      robust=not args.no_robust, detection_weights=args.detection_weights,
-                      intrinsics_robot_images=args.intrinsics_from == "all")
-
-
-def _model_lines(rep: dict) -> list[str]:
-    """The identifiability and predicted-accuracy lines of a fit's summary."""
-    ident = rep["identifiability"]
-    acc = rep["predicted_accuracy"]["tool_position_std_m"]
-    return [f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
-            "(report.json lists why each other one is fixed)",
-            f"predicted tool position std within the captured range: mean "
-            f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm"]
-
-
-def _measured_summary(rep: dict, out: Path) -> str:
-    e = rep["errors"]
-    rows = [[label, e[k]["position_mm"]["mean"], e[k]["position_mm"]["rms"]]
-            for label, k in (("classic (nominal, best placements)", "before"),
-                             ("rough (axis measurement)" if rep["start"] == "rough"
-                              else "start (initial_guess)", "rough"), ("calibrated", "after"))]
-    lines = [_table(["model", "mean [mm]", "rms [mm]"], rows, "{:.4f}")]
-    if "orientation_deg" in e["after"]:
-        lines.append(f"orientation error: classic {e['before']['orientation_deg']['mean']:.4f} "
-                     f"deg, calibrated {e['after']['orientation_deg']['mean']:.4f} deg (mean)")
-    imgs = rep["images"]
-    rejected = [i for i in imgs if i["reason"].startswith("rejected")]
-    lines.append(f"rows: {sum(i['used'] for i in imgs)} used, {len(rejected)} rejected; "
-                 f"residual std {e['sigma_normalised']:.2f} x the stated noise")
-    for i in rejected:
-        lines.append(f"  rejected {i['image']}: {i['reason']}")
-    lines += _model_lines(rep)
-    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}; figures and "
-                 f"{out / 'report.html'}")
-    return "\n".join(lines)
+def add_option_flags(sp, cls, skip=()) -> None:
+    """One flag per field of an options dataclass (pincal.options), from its metadata."""
+    for f in fields(cls):
+        flag = flag_of(f)
+        if flag is None or f.name in skip:
+            continue
+        help_ = f.metadata["help"].replace("%", "%%")
+        choices = f.metadata["choices"]
+        if isinstance(f.default, bool):
+            if choices:  # a bool chosen by name: the first choice is True
+                sp.add_argument(flag, dest=f.name, choices=choices,
+                                default=choices[0] if f.default else choices[1],
+                                help=f"{help_} (default {choices[0 if f.default else 1]})")
+            else:
+                sp.add_argument(flag, dest=f.name, action="store_false" if f.default
+                                else "store_true", help=help_)
+        else:
+            sp.add_argument(flag, dest=f.name, type=type(f.default), default=f.default,
+                            choices=choices, help=f"{help_} (default {f.default})")
 
 
-def _summary(rep: dict, out: Path) -> str:
-    if rep.get("observations", "images") != "images":
-        return _measured_summary(rep, out)
-    r = rep["residuals_px"]
-    imgs = rep["images"]
-    used = sum(i["used"] for i in imgs)
-    rejected = [i for i in imgs if i["reason"].startswith("rejected")]
-    no_board = [i for i in imgs if not i["used"] and not i["reason"].startswith("rejected")]
-    s = rep["seconds"]
-    lines = [
-        _table(["model", "mean [px]", "rms [px]"],
-               [["classic (nominal, best camera and board)", r["mean_before"], r["rms_before"]],
-                ["rough (axis measurement)", r["mean_rough"], r["rms_rough"]],
-                ["calibrated", r["mean_after"], r["rms_after"]]], "{:.3f}"),
-        "",
-        f"images: {used} used, {len(rejected)} rejected, {len(no_board)} without a board",
-    ]
-    for i in rejected:
-        lines.append(f"  rejected {i['image']}: {i['reason']}")
-    for i in no_board:
-        lines.append(f"  left out {i['image']}: {i['reason']}")
-    if rep["rejected_corners"]:
-        lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
-    lines += _model_lines(rep)
-    lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
-                 f"{s['fine']:.2f} s, total {s['total']:.1f} s")
-    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
-                 f"{out / 'detections.json'}; figures and {out / 'report.html'}")
-    return "\n".join(lines)
+def options_from(args, cls):
+    """The options dataclass from parsed flags (fields without a flag keep their default)."""
+    values = {}
+    for f in fields(cls):
+        if not hasattr(args, f.name) or flag_of(f) is None:
+            continue
+        v = getattr(args, f.name)
+        if isinstance(f.default, bool) and f.metadata["choices"]:
+            v = v == f.metadata["choices"][0]
+        values[f.name] = v
+    return cls(**values)
 
 
 def cmd_fit(args) -> int:
     from .pipeline import fit
+    from .report.summary import fit_summary
 
     out = Path(args.out)
-    rep = fit(args.urdf, args.captures, out, fit_options(args), progress_factory(),
-              detections=args.detections)
-    print(_summary(rep, out))
+    rep = fit(args.urdf, args.captures, out, options_from(args, FitOptions), progress_factory(),
+              observations=args.observations)
+    print(fit_summary(rep, out))
     return 0
 
 
@@ -251,26 +204,10 @@ def cmd_evaluate(args) -> int:
     import json
 
     from .pipeline import evaluate
+    from .report.summary import evaluate_summary
 
     ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory())
-    if ev.get("observations", "images") != "images":
-        print(f"{ev['captures']}: {ev['n_rows']} robot poses ({ev['observations']})")
-        rows = [[lab, ev[k]["position_mm"]["mean"], ev[k]["position_mm"]["rms"]]
-                for lab, k in (("classic", "before"), ("calibrated", "after")) if k in ev]
-        print(_table(["model", "mean [mm]", "rms [mm]"], rows, "{:.4f}"))
-        if args.output:
-            Path(args.output).write_text(json.dumps(ev, indent=1))
-            print(f"wrote {args.output}")
-        return 0
-    rows = [[i["image"], "-" if i["mean_px_before"] is None else i["mean_px_before"],
-             "-" if i["mean_px_after"] is None else i["mean_px_after"]] for i in ev["images"]]
-    if args.verbose:
-        print(_table(["image", "classic [px]", "calibrated [px]"], rows, "{:.3f}"))
-    print(f"{ev['captures']}: board found in {ev['n_found']} of {ev['n_images']} images")
-    print(_table(["model", "mean [px]", "rms [px]"],
-                 [["classic", ev["mean_px_before"] or float("nan"),
-                   ev["rms_px_before"] or float("nan")],
-                  ["calibrated", ev["mean_px_after"], ev["rms_px_after"]]], "{:.3f}"))
+    print(evaluate_summary(ev, args.verbose))
     if args.output:
         Path(args.output).write_text(json.dumps(ev, indent=1))
         print(f"wrote {args.output}")
@@ -279,11 +216,9 @@ def cmd_evaluate(args) -> int:
 
 # ------------------------------------------------------------------------------------- plan
 def cmd_plan(args) -> int:
-    from .plan import PlanOptions, plan
+    from .plan import plan
 
-    opts = PlanOptions(n=args.n, candidates=args.candidates, seed=args.seed,
-                       strategy=args.strategy, max_tilt_deg=args.max_tilt,
-                       margin_px=args.margin)
+    opts = options_from(args, PlanOptions)
     s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing)
     print(f"planned {s['n']} poses ({s['strategy']}, from {s['candidates']} candidates where the "
           f"board is seen well; {s['existing']} poses already captured; {s['n_free']} "
@@ -301,13 +236,17 @@ def cmd_plan(args) -> int:
 
 
 # ------------------------------------------------------------------------------------- demo
+PAPER_PX = (7.9, 0.99)
+"""The paper's held-out mean pixel error before and after its calibration (its section 5)."""
+
+
 def cmd_demo(args) -> int:
     import tempfile
 
-    from .fine import FitOptions
     from .pipeline import evaluate, fit
+    from .report.summary import evaluate_summary, fit_summary
     from .robots import robot
-    from .simulate import SimulationOptions, simulate
+    from .simulate import SimulationOptions, simulate, sweep_range_deg
 
     spec = robot("offset7")
     tmp = None
@@ -317,24 +256,25 @@ def cmd_demo(args) -> int:
     else:
         out = Path(args.out)
     try:
+        sim = SimulationOptions(seed=1, tool_frame=spec.tool_frame)
         print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf.name})")
-        print("1. simulate: each joint alone through 10 angles in +-45 deg, 12 intrinsics "
-              "images, 20 held-out poses (seed 1)")
-        s = simulate(spec.urdf, out / "sim", SimulationOptions(seed=1, tool_frame="flange"),
-                     progress_factory())
+        print(f"1. simulate: each joint alone through {sim.sweep_count} angles in "
+              f"+-{sweep_range_deg(sim):g} deg, {sim.n_intrinsics} intrinsics images, "
+              f"{sim.n_heldout} held-out poses (seed {sim.seed})")
+        s = simulate(spec.urdf, out / "sim", sim, progress_factory())
         print(f"   {s['captures']} robot images, {s['skipped']} sweep poses skipped (board out "
               f"of view or turned away), {s['heldout']} held-out images")
         print("2. fit: detection, rough identification (axes), fine identification")
         rep = fit(spec.urdf, out / "sim" / "captures", out / "fit", FitOptions(),
                   progress_factory())
-        print(_summary(rep, out / "fit"))
+        print(fit_summary(rep, out / "fit"))
         print("3. evaluate on the held-out poses (paper section 5):")
         ev = evaluate(spec.urdf, out / "sim" / "heldout", out / "fit" / "report.json")
+        print(evaluate_summary(ev))
         cut = 100.0 * (1.0 - ev["mean_px_after"] / ev["mean_px_before"])
-        print(_table(["held-out images", "mean [px]", "rms [px]"],
-                     [["classic D-H (nominal)", ev["mean_px_before"], ev["rms_px_before"]],
-                      ["calibrated", ev["mean_px_after"], ev["rms_px_after"]]], "{:.3f}"))
-        print(f"   error cut by {cut:.1f}% (the paper: 87%, 7.9 -> 0.99 px)")
+        paper = 100.0 * (1.0 - PAPER_PX[1] / PAPER_PX[0])
+        print(f"   error cut by {cut:.1f}%: {'more' if cut > paper else 'less'} than the "
+              f"paper's {paper:.1f}% ({PAPER_PX[0]} -> {PAPER_PX[1]} px)")
         if tmp is None:
             print(f"files under {out}")
         else:
@@ -387,23 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("fit", "calibrate: corrected URDF and report from a capture folder", cmd_fit)
     sp.add_argument("urdf", help="the nominal robot URDF (never written)")
-    sp.add_argument("captures", help="the capture folder (never written)")
+    sp.add_argument("captures", nargs="?", default=None,
+                    help="the capture folder (never written; not needed with --observations)")
     sp.add_argument("-o", "--out", required=True, help="output folder (created)")
-    sp.add_argument("--params", choices=("full", "paper"), default="full",
-                    help="full (default): every joint placement + camera_T_base + tool_T_board, "
-                         "reduced to the identifiable set; paper: the paper's 36 (D-H offsets "
-                         "of every row, 6 base, 2 board)")
-    sp.add_argument("--refine-intrinsics", action="store_true",
-                    help="refine K and dist jointly with the kinematics")
-    sp.add_argument("--detections", metavar="FILE",
-                    help="detections.json of an earlier fit: skip detection (no images needed)")
-    sp.add_argument("--detection-weights", action="store_true",
-                    help="weigh each image by its detection quality (solvePnP RMS)")
-    sp.add_argument("--no-robust", action="store_true",
-                    help="plain least squares, no rejection of bad images or corners")
-    sp.add_argument("--intrinsics-from", choices=("all", "intrinsics"), default="all",
-                    help="images for cv2.calibrateCamera when capture.yaml gives no K: "
-                         "intrinsics/ and robot images (default), or intrinsics/ only")
+    sp.add_argument("--observations", "--detections", dest="observations", metavar="FILE",
+                    help="observations.json of an earlier fit: rerun it without the images or "
+                         "CSVs (--detections is the older name)")
+    add_option_flags(sp, FitOptions)
 
     sp = add("evaluate", "pixel error of a calibration on another capture folder", cmd_evaluate)
     sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")
@@ -418,23 +348,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the rig: board, camera, tool frame, mount (its folder's joints.csv "
                          "counts as the poses already captured)")
     sp.add_argument("--calibration", required=True, help="report.json of a first fit")
-    sp.add_argument("-n", type=int, required=True, help="poses to plan")
     sp.add_argument("-o", "--out", required=True, help="joints.csv to write")
     sp.add_argument("--existing", metavar="joints.csv",
                     help="poses already captured (default: joints.csv beside capture.yaml)")
-    sp.add_argument("--strategy", choices=("d-optimal", "workspace", "random"),
-                    default="d-optimal",
-                    help="d-optimal (default): greedy det of the information matrix of the "
-                         "identifiable parameters; workspace: greedy on the mean predicted tool "
-                         "position error over the captured joint range; random: N of the "
-                         "candidates at random (a baseline)")
-    sp.add_argument("--candidates", type=int, default=2000,
-                    help="visible candidate poses to choose from (default 2000)")
-    sp.add_argument("--seed", type=int, default=0, help="seed of the candidates")
-    sp.add_argument("--max-tilt", type=float, default=50.0, metavar="DEG",
-                    help="board normal to line of sight, at most (default 50)")
-    sp.add_argument("--margin", type=float, default=40.0, metavar="PX",
-                    help="the board this far inside the image (default 40)")
+    add_option_flags(sp, PlanOptions)
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)
     sp.add_argument("out", nargs="?", default=None, help="output folder (default: a temp folder)")

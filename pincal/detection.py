@@ -8,13 +8,13 @@
    length the fit finds), with their RMS and per-intrinsic std.
 3. Each robot image's board pose camera_T_board (solvePnP) and its reprojection RMS.
 
-The result is a list of :class:`DetectionRecord`, written to ``detections.json`` so that a fit
-can be rerun, inspected and tested without the images.
+The result is a list of :class:`DetectionRecord`, which :mod:`pincal.observe` puts into the
+observations record (observations.json), so that a fit can be rerun, inspected and tested
+without the images.
 """
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 from dataclasses import dataclass, field
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .board import BoardSpec
-from .captures import Capture, parse_board
+from .captures import Capture
 from .errors import CaptureError, InputError
 from .vision import detect as _detect
 from .vision import intrinsics as _intrinsics
@@ -78,35 +78,6 @@ class Detections:
     intrinsics_std: dict | None
     intrinsics_source: str
     """'capture.yaml', 'intrinsics images' or 'intrinsics and robot images'."""
-
-    def to_dict(self) -> dict:
-        return {"board": self.board.to_dict(),
-                "intrinsics": {"K": self.K.tolist(), "dist": self.dist.tolist(),
-                               "image_size": list(self.image_size),
-                               "rms_px": None if not np.isfinite(self.intrinsics_rms_px)
-                               else self.intrinsics_rms_px,
-                               "std": self.intrinsics_std, "source": self.intrinsics_source},
-                "images": [r.to_dict() for r in self.images],
-                "intrinsics_images": [r.to_dict() for r in self.intrinsics_images]}
-
-    def write(self, path: Path) -> None:
-        path.write_text(json.dumps(self.to_dict(), indent=1))
-
-    @classmethod
-    def read(cls, path: str | Path) -> Detections:
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-            intr = d["intrinsics"]
-            return cls(parse_board(d["board"], path),
-                       tuple(DetectionRecord.from_dict(r) for r in d["images"]),
-                       tuple(DetectionRecord.from_dict(r) for r in d["intrinsics_images"]),
-                       np.array(intr["K"], float), np.array(intr["dist"], float),
-                       tuple(intr["image_size"]),
-                       float("nan") if intr.get("rms_px") is None else float(intr["rms_px"]),
-                       intr.get("std"), intr.get("source", ""))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CaptureError(str(path), f"not a detections file ({exc})") from None
 
 
 # ------------------------------------------------------------------------------ corners

@@ -1,7 +1,6 @@
-"""Evaluation of a calibration on other images, and the 3D accuracy against a known truth.
+"""The 3D accuracy of a calibration against a known truth (the held-out errors on other
+captures are :func:`pincal.pipeline.evaluate`'s).
 
-* pixel error per image (paper section 5, Fig. 9): detected corners against corners projected
-  through a model (camera_T_base, chain, tool_T_board, intrinsics);
 * robot-frame board-corner error (benchmarks, simulated truth only): the corners of the board
   in the root frame by the calibrated model and by the true robot, after the one rigid
   alignment of the root frame that a camera cannot see (Kabsch on all corners).
@@ -11,27 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .camera import Intrinsics, project
 from .geometry import kabsch
-from .model import KinematicModel, inverts
-
-
-def pixel_errors(kin: KinematicModel, camera_T_base, tool_T_board, intrinsics: Intrinsics,
-                 joint_values, records, board, mount: str = "eye-to-hand") -> list:
-    """Per image with a board: corner distances [px] (None where no board was found).
-    Eye-in-hand, ``camera_T_base`` and ``tool_T_board`` are camera_T_tool and base_T_board."""
-    out = []
-    iv = intrinsics.vector()
-    F = kin.forward(joint_values)
-    T = (camera_T_base @ inverts(F) @ tool_T_board if mount == "eye-in-hand"
-         else camera_T_base @ F @ tool_T_board)
-    for Ti, r in zip(T, records, strict=True):
-        if r is None or not r.found:
-            out.append(None)
-            continue
-        pts = board.object_points(r.ids) @ Ti[:3, :3].T + Ti[:3, 3]
-        out.append(np.linalg.norm(project(pts, iv) - r.pixels, axis=1))
-    return out
+from .model import KinematicModel
 
 
 def rigid_align(P: np.ndarray, Q: np.ndarray) -> np.ndarray:

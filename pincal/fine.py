@@ -7,13 +7,15 @@ Objective (paper Eqs. 11-12, squared): for the free parameters x_F of the vector
 
 with ``uv_k`` the projection of corner k through camera_T_base, the chain and tool_T_board
 (:mod:`pincal.observation`). ``rho`` is the identity for the final solve and Huber's loss for
-the robust one (Huber's weights with k = 1.345 x ``s``, ``s`` = 1.4826 x the median absolute
-residual (MAD), floored at 0.05 px).
+the robust one (Huber's weights with k = ``huber_k`` x ``s``, ``s`` = 1.4826 x the median
+absolute residual (MAD), floored at ``scale_floor_px`` for corners or ``scale_floor_noise`` for
+residuals in units of a stated noise). Every setting named here is a field of
+:class:`pincal.options.FitOptions`.
 
 Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``) with the
 analytic Jacobian, on the exact per-image compression of :meth:`CornerModel.compressed` (the
 same steps as on every pixel row, at a fraction of MINPACK's cost). Huber's loss is applied by
-iteratively reweighted least squares (three LM
+iteratively reweighted least squares (``irls_passes`` LM
 solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers.
 Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
 Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
@@ -24,7 +26,7 @@ Outliers: after the robust stage, whole images whose median corner distance is f
 others' (median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the
 median) are rejected (a wrong joint reading or detection moves every corner of an image), then
 single corners beyond ``corner_k`` x the robust sigma; the clean data are solved again, rejections
-repeated until none change.
+repeated until none change (at most ``reject_rounds``).
 
 Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
 """
@@ -37,38 +39,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .identifiability import Identifiability, analyse
-from .observation import CornerModel, CornerObservations
-
-
-@dataclass(frozen=True)
-class FitOptions:
-    """Settings of the fine stage; command-line flags map onto them one to one."""
-
-    params: str = "full"
-    """'full' (every joint placement + camera_T_base + tool_T_board, reduced to the identifiable
-    set) or 'paper' (the paper's 36: 28 D-H + 6 base + 2 tool)."""
-    refine_intrinsics: bool = False
-    """Refine K and dist jointly with the kinematics."""
-    intrinsics_robot_images: bool = True
-    """Let the robot images join the intrinsics images in cv2.calibrateCamera."""
-    detection_weights: bool = False
-    """Weight each image's corners by its detection quality: (s0 / max(s_i, s0))^2 with s_i
-    the image's solvePnP RMS and s0 their median (a blurred or oblique board counts less)."""
-    robust: bool = True
-    """Huber loss, then rejection of bad images and corners."""
-    image_k: float = 8.0
-    """Image rejection: RMS above median + image_k x 1.4826 MAD of the image RMS values ..."""
-    image_floor: float = 4.0
-    """... and above image_floor x their median."""
-    corner_k: float = 6.0
-    """Corner rejection: |residual| above corner_k x the robust sigma [px]."""
-    max_nfev: int = 200
-    """Most residual evaluations per solve."""
-    ftol: float = 1e-10
-    xtol: float = 1e-10
-    gtol: float = 1e-10
-    rank_tol: float = 1e-9
-    """Identifiability: relative singular value below which a direction counts as unseen."""
+from .observation import ChainModel, CornerObservations
+from .options import FitOptions
 
 
 @dataclass
@@ -84,7 +56,7 @@ class SolveResult:
     """(evaluation, RMS [px]) at every residual evaluation."""
 
 
-def solve(model: CornerModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
+def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
           opts: FitOptions, weights: np.ndarray | None = None,
           history: list | None = None, compress: bool | None = None) -> SolveResult:
     """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
@@ -174,11 +146,6 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     return out
 
 
-def subset(obs, keep_corner: np.ndarray):
-    """The observations with only the units (corners) kept (images keep their indices)."""
-    return obs.subset(keep_corner)
-
-
 @dataclass
 class FineResult:
     x: np.ndarray
@@ -198,7 +165,7 @@ class FineResult:
     """bool per corner of the input observations."""
 
 
-def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
+def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
              corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
              min_images: int = 3, exclude_images=(), reject: bool = True,
              weights: np.ndarray | None = None) -> FineResult:
@@ -218,22 +185,23 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
     x = np.array(x0, float)
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
-    _, J0 = model.residual_jacobian(x, subset(obs, keep))
-    ident = analyse(J0, pm, candidates, opts.rank_tol, axes,
-                    data=getattr(obs, "data_name", "the images"))
+    _, J0 = model.residual_jacobian(x, obs.subset(keep))
+    ident = analyse(J0, pm, candidates, opts.rank_tol, axes, data=obs.data_name,
+                    thresholds=opts.fix_thresholds)
     free = ident.free
     rejected_corners: list = []
+    floor = opts.scale_floor_px if obs.in_pixels else opts.scale_floor_noise
     if opts.robust:
-        for _ in range(3):  # IRLS with Huber's weights
-            cur = subset(obs, keep)
+        for _ in range(opts.irls_passes):  # IRLS with Huber's weights
+            cur = obs.subset(keep)
             r = model.residuals(x, cur)
-            scale = max(robust_sigma(r), 0.05)
+            scale = max(robust_sigma(r), floor)
             s = solve(model, cur, x, free, opts,
-                      weights=huber_weights(r, scale, group=k_u) * base[keep],
+                      weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep],
                       history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
-        for _ in range(5 if reject else 0):
+        for _ in range(opts.reject_rounds if reject else 0):
             r = model.residuals(x, obs)
             rms = per_image_rms(r, obs)
             mids = per_image_median(r, obs)
@@ -249,7 +217,8 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             new_keep = ~np.isin(obs.image_index, list(rejected_images))
             sig = robust_sigma(r.reshape(-1, k_u)[new_keep].ravel())
             dist = np.linalg.norm(r.reshape(-1, k_u), axis=1)
-            bad_c = new_keep & (dist > opts.corner_k * max(sig, 1e-3) * np.sqrt(k_u))
+            bad_c = new_keep & (dist > opts.corner_k * max(sig, opts.corner_sigma_floor)
+                                * np.sqrt(k_u))
             new_keep &= ~bad_c
             rejected_corners = [(int(obs.image_index[k]),
                                  int(corner_ids[k]) if corner_ids is not None else int(k),
@@ -257,14 +226,14 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
             if np.array_equal(new_keep, keep):
                 break
             keep = new_keep
-            cur = subset(obs, keep)
+            cur = obs.subset(keep)
             rr = model.residuals(x, cur)
             s = solve(model, cur, x, free, opts,
-                      weights=huber_weights(rr, max(sig, 0.05), group=k_u) * base[keep],
+                      weights=huber_weights(rr, max(sig, floor), opts.huber_k, k_u) * base[keep],
                       history=history)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
-    clean = subset(obs, keep)
+    clean = obs.subset(keep)
     s = solve(model, clean, x, free, opts, history=history,
               weights=None if weights is None else base[keep])
     solves.append(("final", s.nfev, s.message))
@@ -279,7 +248,7 @@ def fine_fit(model: CornerModel, obs: CornerObservations, x0: np.ndarray, opts: 
     cn = np.linalg.norm(Jf, axis=0)
     cn[cn == 0] = 1.0
     A = Jf / cn
-    cov = sigma2 * np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
+    cov = sigma2 * np.linalg.pinv(A.T @ A, rcond=opts.covariance_rcond) / np.outer(cn, cn)
     return FineResult(x, ident, free, cov, float(np.sqrt(sigma2)),
                       {k: v for k, v in rejected_images.items() if k not in set(exclude_images)},
                       rejected_corners, history, solves, keep)

@@ -38,3 +38,23 @@ def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     U, _, Vt = np.linalg.svd(np.asarray(a, float).T @ np.asarray(b, float))
     d = np.sign(np.linalg.det(Vt.T @ U.T))
     return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a 4x4 rigid transform."""
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def inverts(T: np.ndarray) -> np.ndarray:
+    """Inverses (N, 4, 4) of rigid transforms (N, 4, 4)."""
+    T = np.asarray(T, dtype=float)
+    out = np.zeros_like(T)
+    Rt = np.transpose(T[:, :3, :3], (0, 2, 1))
+    out[:, :3, :3] = Rt
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out

@@ -75,8 +75,8 @@ def preferred_order(pm: ParameterMap) -> list[int]:
 
 
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
-            tol: float = TOL, axes: dict | None = None,
-            data: str = "the images") -> Identifiability:
+            tol: float = TOL, axes: dict | None = None, data: str = "the images",
+            thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5)) -> Identifiability:
     """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
 
     The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
@@ -97,8 +97,8 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     rows = np.zeros((0, N.shape[1]))
     # a column is fixed only if it adds a well-conditioned row to N[F] (N is orthonormal, so a
     # good choice keeps N[F]'s singular values near 1): a barely independent pick would leave
-    # the kept columns nearly dependent. Thresholds relax until every dependency is fixed.
-    for thr in (0.3, 0.1, 1e-2, 1e-3, 1e-5):
+    # the kept columns nearly dependent. ``thresholds`` relax until every dependency is fixed.
+    for thr in thresholds:
         for i in reversed(order):
             if len(fixed) == N.shape[1]:
                 break

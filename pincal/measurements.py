@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .captures import data_rows, joint_columns, read_csv_rows
+from .csvfiles import data_rows, joint_columns, read_csv_rows
 from .errors import CaptureError
 
 POSE_COLUMNS = ("id", "x", "y", "z", "qw", "qx", "qy", "qz")

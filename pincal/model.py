@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import FrameNotFound, JointNameError, URDFError
+from .geometry import invert, inverts  # noqa: F401 - re-exported beside the SE(3) helpers
 
 # --------------------------------------------------------------------------------------------
 # SE(3) helpers on plain 4x4 arrays (Pinocchio behind the door)
@@ -91,26 +92,6 @@ def mean_transform(Ts) -> np.ndarray:
     for _ in range(3):
         ref = ref @ exp6(np.mean([log6(invert(ref) @ T) for T in Ts], axis=0))
     return ref
-
-
-def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform."""
-    out = np.eye(4)
-    R = T[:3, :3]
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ T[:3, 3]
-    return out
-
-
-def inverts(T: np.ndarray) -> np.ndarray:
-    """Inverses (N, 4, 4) of rigid transforms (N, 4, 4)."""
-    T = np.asarray(T, dtype=float)
-    out = np.zeros_like(T)
-    Rt = np.transpose(T[:, :3, :3], (0, 2, 1))
-    out[:, :3, :3] = Rt
-    out[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, T[:, :3, 3])
-    out[:, 3, 3] = 1.0
-    return out
 
 
 def log3s(R: np.ndarray) -> np.ndarray:

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Intrinsics, project_with_jacobians
-from .model import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, log3s
+from .model import KinematicModel, adjoint, adjoints, jexp6, jlog3s, log3s
 from .parameters import ParameterMap
+from .placement import Mount
 
 
 class _Units:
@@ -68,6 +69,12 @@ class CornerObservations(_Units):
     group = 2
     """Residual components per unit (u, v)."""
     data_name = "the images"
+    in_pixels = True
+    """Residuals in pixels (not in units of a stated noise)."""
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'px': distance (M,) [px] of each corner} from the residuals."""
+        return {"px": np.linalg.norm(np.asarray(r).reshape(-1, 2), axis=1)}
 
     def __post_init__(self):
         idx = np.asarray(self.image_index)
@@ -108,6 +115,13 @@ class PoseObservations(_Units):
     """Residual components per unit: position (3) / position_std, rotation (3) /
     orientation_std."""
     data_name = "the measured poses"
+    in_pixels = False
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'position_m': (M,) [m], 'orientation_rad': (M,) [rad]} per row."""
+        r = np.asarray(r).reshape(-1, 6)
+        return {"position_m": np.linalg.norm(r[:, :3], axis=1) * self.position_std,
+                "orientation_rad": np.linalg.norm(r[:, 3:], axis=1) * self.orientation_std}
 
     def __post_init__(self):
         if self.image_index is None:
@@ -135,6 +149,12 @@ class PointObservations(_Units):
 
     group = 3
     data_name = "the measured points"
+    in_pixels = False
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'position_m': (M,) [m]} per measured point."""
+        return {"position_m": np.linalg.norm(np.asarray(r).reshape(-1, 3), axis=1)
+                * self.position_std}
 
     def subset(self, keep: np.ndarray) -> PointObservations:
         return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
@@ -146,18 +166,18 @@ class ChainModel:
     and the residuals of one kind of observation (subclasses) with their Jacobian."""
 
     def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
-                 camera_T_base: np.ndarray, tool_T_board: np.ndarray):
+                 sensor_ref: np.ndarray, target_ref: np.ndarray):
         if tuple(parameters.joint_names) != tuple(kinematics.joint_names):
             raise ValueError("parameter map and kinematic model name different chains")
         self.kinematics = kinematics
         self.parameters = parameters
         # a reparameterisation (the paper's D-H set) maps onto the full one
         self.full_parameters = getattr(parameters, "full", parameters)
-        self.mount = self.full_parameters.mount
-        # references of the sensor block (camera_T_base or camera_T_tool) and of the target
-        # block (tool_T_board or base_T_board)
-        self.camera_T_base_ref = np.asarray(camera_T_base, float)
-        self.tool_T_board_ref = np.asarray(tool_T_board, float)
+        self.mount = Mount(self.full_parameters.mount)
+        # references of the sensor block (camera_T_base, or camera_T_tool eye-in-hand) and of
+        # the target block (tool_T_board, or base_T_board)
+        self.sensor_ref = np.asarray(sensor_ref, float)
+        self.target_ref = np.asarray(target_ref, float)
 
     # ------------------------------------------------------------ state from the vector
     def full_vector(self, x: np.ndarray) -> np.ndarray:
@@ -176,18 +196,13 @@ class ChainModel:
     def _state_full(self, x: np.ndarray):
         pm = self.full_parameters
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
-        return (kin, pm.transform(x, pm.sensor, self.camera_T_base_ref),
-                pm.transform(x, pm.target, self.tool_T_board_ref), self._extra(x))
+        return (kin, pm.transform(x, pm.sensor, self.sensor_ref),
+                pm.transform(x, pm.target, self.target_ref), self._extra(x))
 
-    def camera_T_board(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
-        """sensor_T_target (N, 4, 4) [m] per image."""
+    def sensor_T_target(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """sensor_T_target (N, 4, 4) [m] per image (camera_T_board for images)."""
         kin, S, G, _ = self.state(x)
-        return self._compose(S, kin.forward(joint_values), G)
-
-    def _compose(self, S, F, G):
-        if self.mount == "eye-in-hand":
-            return S @ inverts(F) @ G
-        return S @ F @ G
+        return self.mount.compose(S, kin.forward(joint_values), G)
 
     def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool):
         """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
@@ -195,15 +210,13 @@ class ChainModel:
         pm = self.full_parameters
         kin, S, G, _ = self._state_full(x)
         if not jacobian:
-            return self._compose(S, kin.forward(joint_values), G), None
+            return self.mount.compose(S, kin.forward(joint_values), G), None
         F, J_world = kin.forward_and_jacobian(joint_values)
-        c_T_t = self._compose(S, F, G)
+        c_T_t = self.mount.compose(S, F, G)
         N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))
-        if self.mount == "eye-in-hand":
-            Xi[:, :, pm.joint_slice] = -np.matmul(adjoints(S @ inverts(F)), J_world)
-        else:
-            Xi[:, :, pm.joint_slice] = np.matmul(adjoint(S), J_world)
+        A, sign = self.mount.chain_side(S, F)
+        Xi[:, :, pm.joint_slice] = sign * np.matmul(adjoints(A), J_world)
         Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
         Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
                                                   jexp6(pm.twist(x, pm.target)))
@@ -348,8 +361,8 @@ class CornerModel(ChainModel):
     """Predicts corner pixels (residuals in px)."""
 
     def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
-                 camera_T_base: np.ndarray, tool_T_board: np.ndarray, intrinsics: Intrinsics):
-        super().__init__(kinematics, parameters, camera_T_base, tool_T_board)
+                 sensor_ref: np.ndarray, target_ref: np.ndarray, intrinsics: Intrinsics):
+        super().__init__(kinematics, parameters, sensor_ref, target_ref)
         self.intrinsics_ref = intrinsics
         self._intr_ref = intrinsics.vector()
 
@@ -428,8 +441,8 @@ class PointModel(ChainModel):
     r = (sensor_T_target . p_marker - p_meas) / position_std, with the marker table p (K, 3) in
     the target frame a parameter block (it acts directly: dr/dp = R / position_std)."""
 
-    def __init__(self, kinematics, parameters, camera_T_base, tool_T_board, tool_points):
-        super().__init__(kinematics, parameters, camera_T_base, tool_T_board)
+    def __init__(self, kinematics, parameters, sensor_ref, target_ref, tool_points):
+        super().__init__(kinematics, parameters, sensor_ref, target_ref)
         self.tool_points_ref = np.asarray(tool_points, float).reshape(-1, 3)
 
     def _extra(self, x):
@@ -453,3 +466,15 @@ class PointModel(ChainModel):
             cols = start + 3 * np.asarray(obs.marker)[:, None] + np.arange(3)
             direct = (cols, R / s)
         return r, B, Xi, direct
+
+
+def chain_model(kinematics: KinematicModel, parameters, sensor_ref: np.ndarray,
+                target_ref: np.ndarray, intrinsics: Intrinsics | None = None,
+                tool_points: np.ndarray | None = None) -> ChainModel:
+    """The chain model of one kind of observation: corners (a camera's ``intrinsics`` given),
+    marker points (``tool_points`` (K, 3) [m] given) or target poses (neither)."""
+    if intrinsics is not None:
+        return CornerModel(kinematics, parameters, sensor_ref, target_ref, intrinsics)
+    if tool_points is not None:
+        return PointModel(kinematics, parameters, sensor_ref, target_ref, tool_points)
+    return PoseModel(kinematics, parameters, sensor_ref, target_ref)

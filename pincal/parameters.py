@@ -24,6 +24,7 @@ import numpy as np
 
 from .camera import INTRINSIC_NAMES
 from .model import exp6
+from .placement import Mount
 
 TWIST_LABELS = ("tx", "ty", "tz", "rx", "ry", "rz")
 """Components of a 6-D correction: translation [m] along, then rotation [rad] about x, y, z."""
@@ -85,13 +86,6 @@ class BlockLayout:
         return np.zeros(self.size)
 
 
-FRAME_BLOCKS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
-                "eye-in-hand": ("camera_T_tool", "base_T_board")}
-"""(sensor block, target block) per mount. Eye-to-hand: sensor_T_target = camera_T_base .
-root_T_tool(q) . tool_T_board. Eye-in-hand: sensor_T_target = camera_T_tool . root_T_tool(q)^-1 .
-base_T_board."""
-
-
 class ParameterMap(BlockLayout):
     """Named parameters <-> solver vector, for one chain."""
 
@@ -99,7 +93,8 @@ class ParameterMap(BlockLayout):
                  mount: str = "eye-to-hand", tool_points: tuple[str, ...] = ()):
         self.joint_names = tuple(joint_names)
         self.mount = mount
-        self.sensor, self.target = FRAME_BLOCKS[mount]
+        placement = Mount(mount)
+        self.sensor, self.target = placement.sensor_block, placement.target_block
         self.marker_names = tuple(tool_points)
         blocks, start = [], 0
         for nm in self.joint_names:
@@ -157,13 +152,6 @@ class ParameterMap(BlockLayout):
         return ref + np.asarray(x, float)[self.slice("intrinsics")]
 
     # ------------------------------------------------------------ writing the vector
-    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        """A vector from {block name: values}; blocks not named are zero."""
-        x = self.zeros()
-        for name, v in values.items():
-            x[self.slice(name)] = np.asarray(v, float).ravel()
-        return x
-
     def with_joint_corrections(self, x: np.ndarray, corrections: np.ndarray) -> np.ndarray:
         out = np.array(x, float)
         out[self.joint_slice] = np.asarray(corrections, float).ravel()

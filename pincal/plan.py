@@ -18,7 +18,7 @@ chain) and the rig (capture.yaml: board, camera, mount):
    factor (S_c^T S_c = J_c^T J_c, :meth:`pincal.observation.ChainModel.image_factors`). D-optimality
    does not depend on the parameters' units. ``strategy='random'`` picks N candidates at random
    instead (the baseline of benchmarks/plan.py).
-3. The predicted tool position std (:func:`pincal.pipeline.tool_position_std`, sigma from the
+3. The predicted tool position std (:func:`pincal.report.build.tool_position_std`, sigma from the
    report) over the poses' joint range, before and after the new poses.
 """
 
@@ -31,37 +31,20 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Intrinsics
-from .captures import parse_board, parse_camera, read_joints_csv, read_yaml
+from .captures import parse_board, parse_camera, read_yaml
+from .csvfiles import read_joints_csv
 from .errors import InputError
 from .identifiability import analyse
 from .model import KinematicModel
 from .observation import CornerModel, CornerObservations
+from .options import PlanOptions
 from .parameters import ParameterMap
+from .placement import Mount
+from .report.build import calibration_from_report, load_report, tool_position_std
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
-STRATEGIES = ("d-optimal", "workspace", "random")
-
-
-@dataclass(frozen=True)
-class PlanOptions:
-    n: int
-    """Poses to plan."""
-    candidates: int = 2000
-    """Visible candidate poses to choose from."""
-    seed: int = 0
-    strategy: str = "d-optimal"
-    """'d-optimal' (the largest det of the information matrix of the identifiable set),
-    'workspace' (the smallest mean predicted tool position error over the captured range) or
-    'random'. benchmarks/plan.py: D-optimal left the least 3-D error on average."""
-    max_tilt_deg: float = 50.0
-    """Board normal to line of sight, at most [deg]."""
-    margin_px: float = 40.0
-    """The whole board this far inside the image [px]."""
-    region: str = "captured"
-    """Where the workspace criterion counts the tool error: 'captured' (uniform in the joint
-    range of the poses already captured, the range the calibration is for; the candidates'
-    range when none are) or 'candidates' (the visible candidates)."""
+STRATEGIES = PlanOptions.__dataclass_fields__["strategy"].metadata["choices"]
 
 
 @dataclass
@@ -83,17 +66,12 @@ class CalibratedRig:
     home: np.ndarray | None
 
     def camera_T_board(self, Q: np.ndarray) -> np.ndarray:
-        from .model import inverts
-
-        F = self.kin.forward(np.atleast_2d(Q))
-        if self.mount == "eye-in-hand":
-            return self.sensor @ inverts(F) @ self.target
-        return self.sensor @ F @ self.target
+        """camera_T_board (N, 4, 4) [m] by the calibrated model at joint values (N, n)."""
+        return Mount(self.mount).compose(self.sensor, self.kin.forward(np.atleast_2d(Q)),
+                                         self.target)
 
 
 def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig:
-    from .pipeline import load_report, report_frames, report_joint_corrections
-
     rep = load_report(report_path)
     data = read_yaml(capture_yaml)
     if data.get("observations", "images") != "images":
@@ -110,15 +88,12 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig
         raise InputError(f"{capture_yaml}: tool_frame '{tool}' differs from the calibration's "
                          f"'{rep['tool_frame']}'", culprit=str(capture_yaml))
     kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
-    corr = report_joint_corrections(rep, kin, report_path)
-    if rep.get("intrinsics"):
-        ir = rep["intrinsics"]
-        intr = Intrinsics(np.array(ir["K"]), np.array(ir["dist"]), tuple(ir["image_size"]))
-    elif camera.K is not None:
+    cal = calibration_from_report(rep, kin, report_path)
+    corr, S, G, intr = cal["corrections"], cal["sensor"], cal["target"], cal["intrinsics"]
+    if intr is None and camera.K is not None:
         intr = Intrinsics(camera.K, camera.dist, camera.image_size)
-    else:
+    if intr is None:
         raise InputError(f"{report_path}: no intrinsics", culprit=str(report_path))
-    S, G = report_frames(rep, report_path)
     sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
     home = (rep.get("rough") or {}).get("home")
     return CalibratedRig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board,
@@ -230,8 +205,6 @@ def greedy_workspace(S_existing: np.ndarray, S_cand: np.ndarray, W: np.ndarray,
 def predicted_std(rig: CalibratedRig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
                   Q_eval: np.ndarray) -> np.ndarray:
     """Predicted tool position std [m] at configurations Q_eval from poses with factors S."""
-    from .pipeline import tool_position_std
-
     A = np.einsum("nif,nig->fg", S, S)
     cn = np.sqrt(np.maximum(np.diag(A), 1e-300))
     cov_f = rig.sigma_px ** 2 * np.linalg.pinv(A / np.outer(cn, cn), rcond=1e-12) \

@@ -36,7 +36,8 @@ from .camera import Intrinsics, project
 from .captures import write_capture
 from .errors import InputError
 from .geometry import look_at
-from .model import KinematicModel, exp6, invert, inverts
+from .model import KinematicModel, exp6, invert
+from .placement import Mount
 from .urdf import write_corrected_urdf
 from .visibility import visible
 from .vision import render as _render
@@ -121,28 +122,23 @@ class Rig:
     """The geometry of one simulated rig (the truth)."""
 
     actual: KinematicModel
-    camera_T_base: np.ndarray
-    """The sensor block: camera_T_base, or camera_T_tool eye-in-hand."""
-    tool_T_board: np.ndarray
-    """The target block: tool_T_board, or base_T_board eye-in-hand."""
+    sensor: np.ndarray
+    """The sensor block: camera_T_base, or camera_T_tool eye-in-hand [m]."""
+    target: np.ndarray
+    """The target block: tool_T_board, or base_T_board eye-in-hand [m]."""
     intrinsics: Intrinsics
     home: np.ndarray
     mount: str = "eye-to-hand"
 
     def camera_T_board(self, joint_values: np.ndarray) -> np.ndarray:
         """camera_T_board (N, 4, 4) [m] at joint values (N, n) of the actual robot."""
-        F = self.actual.forward(np.atleast_2d(joint_values))
-        if self.mount == "eye-in-hand":
-            return self.camera_T_base @ inverts(F) @ self.tool_T_board
-        return self.camera_T_base @ F @ self.tool_T_board
+        return Mount(self.mount).compose(self.sensor,
+                                         self.actual.forward(np.atleast_2d(joint_values)),
+                                         self.target)
 
     def truth_frames(self) -> dict:
         """The placements under the report's names."""
-        if self.mount == "eye-in-hand":
-            return {"tool_T_camera": invert(self.camera_T_base).tolist(),
-                    "base_T_board": self.tool_T_board.tolist()}
-        return {"camera_T_base": self.camera_T_base.tolist(),
-                "tool_T_board": self.tool_T_board.tolist()}
+        return Mount(self.mount).to_report(self.sensor, self.target)
 
 
 # ------------------------------------------------------------------------------ geometry
@@ -515,7 +511,7 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
                             Q_read)
         else:
             # points are on the tool: the sensor sees camera_T_base . root_T_tool . p
-            F = rig.camera_T_base @ rig.actual.forward(Q_true)
+            F = rig.sensor @ rig.actual.forward(Q_true)
             pi = np.repeat(np.arange(len(rows)), opts.n_markers)
             mi = np.tile(np.arange(opts.n_markers), len(rows))
             P = np.einsum("nij,kj->nki", F[:, :3, :3], table) + F[:, None, :3, 3]

@@ -49,19 +49,6 @@ def origin_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
     return T
 
 
-def read_joint_origins(path: str | Path) -> dict[str, np.ndarray]:
-    """parent_T_joint (4, 4) of every joint of a URDF file, by name."""
-    tree = _parse(path)
-    out = {}
-    for j in tree.getroot().findall("joint"):
-        name = j.get("name")
-        o = j.find("origin")
-        xyz = _parse_triplet(None if o is None else o.get("xyz"), str(path), name, "xyz")
-        rpy = _parse_triplet(None if o is None else o.get("rpy"), str(path), name, "rpy")
-        out[name] = origin_matrix(xyz, rpy)
-    return out
-
-
 def _parse(path: str | Path):
     path = Path(path)
     if not path.is_file():

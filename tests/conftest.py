@@ -35,10 +35,11 @@ def sim_offset7(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def detections_offset7(sim_offset7):
+    """The observations record of the session's offset7 captures (corners, intrinsics, poses)."""
     from pincal.captures import read_capture
-    from pincal.detection import detect_capture
+    from pincal.observe import observe
 
-    return detect_capture(read_capture(sim_offset7 / "captures"))
+    return observe(read_capture(sim_offset7 / "captures"))
 
 
 def load_truth(sim_dir):
@@ -55,11 +56,11 @@ def load_truth(sim_dir):
 @pytest.fixture(scope="session")
 def fit_offset7(sim_offset7, tmp_path_factory):
     """fit on the session's simulated offset7 captures: (outcome, report, output folder)."""
-    from pincal.fine import FitOptions
-    from pincal.pipeline import run_fit, write_outputs
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome, write_outputs
 
     spec = robot("offset7")
-    fo = run_fit(spec.urdf, sim_offset7 / "captures", FitOptions())
+    fo = fit_outcome(spec.urdf, sim_offset7 / "captures", FitOptions())
     out = tmp_path_factory.mktemp("fit_offset7")
     rep = write_outputs(fo, FitOptions(), spec.urdf, out)
     return fo, rep, out

@@ -9,9 +9,10 @@ from pincal.benchmarking import KINECT_INTRINSICS
 from pincal.board import BoardSpec
 from pincal.camera import project
 from pincal.captures import read_capture
-from pincal.detection import Detections, detect_capture
+from pincal.detection import detect_capture
 from pincal.errors import CaptureError
 from pincal.model import exp6
+from pincal.observe import Observations, observe
 from pincal.vision.detect import detect
 from pincal.vision.render import Look, UndistortionTable, render
 
@@ -73,16 +74,19 @@ def test_image_without_board(table):
 
 
 def test_records_round_trip(tmp_path, detections_offset7):
-    path = tmp_path / "detections.json"
+    path = tmp_path / "observations.json"
     detections_offset7.write(path)
-    back = Detections.read(path)
+    back = Observations.read(path)
     assert len(back.images) == len(detections_offset7.images)
     for a, b in zip(back.images, detections_offset7.images, strict=True):
         assert a.image == b.image and a.found == b.found
         np.testing.assert_array_equal(a.pixels, b.pixels)
         np.testing.assert_array_equal(a.ids, b.ids)
         np.testing.assert_array_equal(a.camera_T_board, b.camera_T_board)
-    np.testing.assert_array_equal(back.K, detections_offset7.K)
+    np.testing.assert_array_equal(back.camera.K, detections_offset7.camera.K)
+    np.testing.assert_array_equal(back.joint_table, detections_offset7.joint_table)
+    back.write(tmp_path / "again.json")
+    assert (tmp_path / "again.json").read_bytes() == path.read_bytes()
 
 
 def test_pnp_poses_are_consistent(detections_offset7):
@@ -116,7 +120,8 @@ def test_image_without_board_is_left_out(tmp_path, sim_offset7):
 
 def test_charuco_capture_end_to_end(tmp_path):
     """A simulated ChArUco capture: partial views join the intrinsics and the fit runs."""
-    from pincal.fine import FitOptions
+    from pincal.model import KinematicModel
+    from pincal.options import FitOptions
     from pincal.pipeline import run_fit
     from pincal.robots import robot
     from pincal.simulate import SimulationOptions, simulate
@@ -124,8 +129,8 @@ def test_charuco_capture_end_to_end(tmp_path):
     spec = robot("offset7")
     simulate(spec.urdf, tmp_path, SimulationOptions(seed=3, tool_frame="flange", board=CHARUCO,
                                                      sweep_count=5, n_heldout=0))
-    det = detect_capture(read_capture(tmp_path / "captures"))
-    assert det.board.type == "charuco"
-    assert abs(det.K[0, 0] - 1060.0) < 2.0
-    fo = run_fit(spec.urdf, tmp_path / "captures", FitOptions(), detections=det)
+    obs = observe(read_capture(tmp_path / "captures"))
+    assert obs.board.type == "charuco"
+    assert abs(obs.camera.K[0, 0] - 1060.0) < 2.0
+    fo = run_fit(KinematicModel.from_urdf(spec.urdf, spec.tool_frame), obs, FitOptions())
     assert fo.fine.sigma_px < 0.15

@@ -7,9 +7,10 @@ import pytest
 
 from pincal.benchmarking import synthetic_rig
 from pincal.evaluation import robot_frame_corner_error
-from pincal.fine import FitOptions, fine_fit
+from pincal.fine import fine_fit
 from pincal.model import KinematicModel, exp6
 from pincal.observation import CornerModel, CornerObservations
+from pincal.options import FitOptions
 from pincal.parameters import ParameterMap
 from pincal.robots import robot
 
@@ -85,7 +86,8 @@ def test_bad_joint_readings_are_rejected_and_named():
     true_kin = kin.with_corrections(pm.joint_corrections(x_true))
     e = robot_frame_corner_error(cal, B, true_kin, B_true, Q, pts).mean()
     e_ref = robot_frame_corner_error(cal_ref, B_ref, true_kin, B_true, Q, pts).mean()
-    assert e < 2 * e_ref + 1e-6
+    print(f"3-D error with 4 bad readings {e * 1e3:.5f} mm, clean {e_ref * 1e3:.5f} mm")
+    assert e < 1.25 * e_ref  # measured: 1.04x
 
 
 def test_single_bad_corners_are_rejected():
@@ -120,14 +122,14 @@ def test_fit_outputs(fit_offset7, sim_offset7):
 
 
 def test_same_inputs_same_bytes(fit_offset7, sim_offset7, tmp_path):
-    from pincal.fine import FitOptions
-    from pincal.pipeline import run_fit, write_outputs
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome, write_outputs
 
     fo, rep, out = fit_offset7
     spec = robot("offset7")
-    fo2 = run_fit(spec.urdf, sim_offset7 / "captures", FitOptions())
+    fo2 = fit_outcome(spec.urdf, sim_offset7 / "captures", FitOptions())
     rep2 = write_outputs(fo2, FitOptions(), spec.urdf, tmp_path)
-    for name in ("calibrated.urdf", "detections.json"):
+    for name in ("calibrated.urdf", "observations.json"):
         assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
     a = json.loads((out / "report.json").read_text())
     b = json.loads((tmp_path / "report.json").read_text())
@@ -143,44 +145,45 @@ def test_paper_parameters_recover_and_merge():
     from pincal.paper_params import PaperParameterMap
 
     kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=4)
-    paper = PaperParameterMap(kin, start.tool_T_board_ref)
-    model = CornerModel(kin, paper, start.camera_T_base_ref, start.tool_T_board_ref,
-                        start.intrinsics_ref)
+    paper = PaperParameterMap(kin, start.target_ref)
+    model = CornerModel(kin, paper, start.sensor_ref, start.target_ref, start.intrinsics_ref)
     res = fine_fit(model, obs, paper.zeros(), FitOptions())
     fixed = set(res.identifiability.explanations)
     assert paper.size == 36 and {"joint1.theta", "joint1.d", "joint7.a"} == fixed
     assert "camera_T_base" in res.identifiability.explanations["joint1.d"]
-    # D-H rows cannot hold a 6-D board mount error or every 6-D joint error: a bit above noise
-    assert res.sigma_px < 0.1  # [px], noise 0.05
+    # against the truth: the board corners in the root frame. D-H rows cannot hold a 6-D board
+    # mount error or every 6-D joint error, so the paper's set ends above the full set's error,
+    # but far below the nominal model's
+    _, _, B_true, _ = truth.state(x_true)
+    true_kin = kin.with_corrections(pm.joint_corrections(x_true))
+    cal, _, B, _ = model.state(res.x)
+    err = robot_frame_corner_error(cal, B, true_kin, B_true, Q, pts).mean()
+    nominal = robot_frame_corner_error(kin, start.target_ref, true_kin, B_true, Q, pts).mean()
+    print(f"paper set: {err * 1e3:.4f} mm, nominal {nominal * 1e3:.4f} mm")
+    assert err < 0.1e-3 and err < 0.02 * nominal, (err, nominal)  # measured 0.069 of 7.1 mm
 
 
-def test_rerun_from_detections_without_images(fit_offset7, sim_offset7, tmp_path):
-    """detections.json carries what a fit needs: the same result with no image at hand."""
-    import shutil
-
+def test_rerun_from_observations_without_images(fit_offset7, tmp_path):
+    """observations.json carries what a fit needs: the same result with no image at hand."""
     from pincal.pipeline import fit
 
     _, rep, out = fit_offset7
-    cap = tmp_path / "captures"
-    cap.mkdir()
-    for name in ("capture.yaml", "joints.csv"):
-        shutil.copy(sim_offset7 / "captures" / name, cap / name)
-    rep2 = fit(robot("offset7").urdf, cap, tmp_path / "out", FitOptions(),
-               detections=out / "detections.json")
+    rep2 = fit(robot("offset7").urdf, None, tmp_path / "out", FitOptions(),
+               observations=out / "observations.json")
     assert rep2["residuals_px"] == rep["residuals_px"]
-    assert (tmp_path / "out" / "calibrated.urdf").read_bytes() == \
-        (out / "calibrated.urdf").read_bytes()
+    for name in ("calibrated.urdf", "observations.json"):
+        assert (tmp_path / "out" / name).read_bytes() == (out / name).read_bytes(), name
 
 
 @pytest.mark.parametrize("name", ["offset7", "ur5"])
 def test_compressed_solve_takes_the_same_steps(name):
     """The per-image compression gives LM the same sum of squares and Gauss-Newton model: the
     same iterates as on all the pixel rows, weighted or not, full board or partial views."""
-    from pincal.fine import solve, subset
+    from pincal.fine import solve
 
     kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=30)
     keep = np.random.default_rng(0).random(len(obs.board_points)) < 0.7  # partial views
-    for o in (obs, subset(obs, keep)):
+    for o in (obs, obs.subset(keep)):
         free = fine_fit(start, o, pm.zeros(), FitOptions(robust=False)).free
         w = np.random.default_rng(1).uniform(0.3, 1.0, len(o.board_points))
         for weights in (None, w):

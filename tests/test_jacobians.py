@@ -158,7 +158,7 @@ def test_pose_jacobian(arm, mount):
     pm = ParameterMap(kin.joint_names, mount=mount)
     model = PoseModel(kin, pm, S, G)
     q = _configurations(kin, 4)[:6]
-    truth = model.camera_T_board(pm.zeros(), q)
+    truth = model.sensor_T_target(pm.zeros(), q)
     meas = np.array([T @ exp6(rng.normal(0, 0.05, 6)) for T in truth])
     obs = PoseObservations(q, meas, 1e-3, 2e-3)
     x = rng.normal(0, 0.02, pm.size)

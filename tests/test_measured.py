@@ -11,9 +11,11 @@ import pytest
 from pincal.captures import read_capture
 from pincal.cli import main
 from pincal.evaluation import rigid_align, robot_frame_corner_error
-from pincal.fine import FitOptions
-from pincal.measured import observations, pose_errors, run_measured_fit, subset_capture
 from pincal.model import KinematicModel, invert
+from pincal.observe import observe
+from pincal.options import FitOptions
+from pincal.pipeline import evaluate, run_fit, write_outputs
+from pincal.report.build import errors_by_row
 from pincal.robots import robot
 from pincal.simulate import SimulationOptions, simulate
 
@@ -27,6 +29,19 @@ def run(capsys, *argv):
     out, err = capsys.readouterr()
     assert "Traceback" not in out + err
     return code, out, err
+
+
+def _fit(urdf, record, opts=None):
+    """The fit outcome of an observations record."""
+    kin = KinematicModel.from_urdf(urdf, record.tool_frame)
+    return run_fit(kin, record, opts or FitOptions())
+
+
+def _position_mm(fo, record, classic=False):
+    """Mean position error [mm] of the fit (or its classic model) on another record's rows."""
+    data = record.chain_data(record.joint_values(fo.kin))
+    model, x = (fo.classic_model, fo.classic.x) if classic else (fo.model, fo.fine.x)
+    return errors_by_row(model, x, data)[0]["position_mm"]["mean"]
 
 
 def _truth(sim):
@@ -68,13 +83,13 @@ def test_positioner_in_sample_and_cross_validated(capsys, tmp_path):
     # cross-validation: fit on one half, test on the other
     n = len(cap.images)
     halves = (np.arange(0, n, 2), np.arange(1, n, 2))
+    record = observe(cap)
     for train, test in (halves, halves[::-1]):
-        mo = run_measured_fit(POSITIONER, subset_capture(cap, train), FitOptions())
-        held = observations(subset_capture(cap, test), mo.kin)
-        nominal = pose_errors(mo.classic_model, mo.classic.x, held)[0].mean()
-        calibrated = pose_errors(mo.model, mo.fine.x, held)[0].mean()
+        fo = _fit(POSITIONER, record.subset(train))
+        nominal = _position_mm(fo, record.subset(test), classic=True)
+        calibrated = _position_mm(fo, record.subset(test))
         assert calibrated < 0.95 * nominal, (calibrated, nominal)
-        assert calibrated < 0.39e-3
+        assert calibrated < 0.39
 
 
 def test_positioner_without_sweeps_uses_the_initial_guess(tmp_path):
@@ -85,10 +100,10 @@ def test_positioner_without_sweeps_uses_the_initial_guess(tmp_path):
     j1 = np.unique(np.round(Q[:, 0], 3), return_inverse=True)[1]
     j2 = np.round(Q[:, 1] / (np.pi / 8)).astype(int)
     off = [i for i in range(len(Q)) if j2[i] in (j1[i] % 16, (j1[i] + 7) % 16)]
-    mo = run_measured_fit(POSITIONER, subset_capture(cap, off), FitOptions())
-    assert mo.start == "initial_guess"
-    p = pose_errors(mo.model, mo.fine.x, mo.obs)[0]
-    assert p.mean() < 0.4e-3
+    record = observe(cap).subset(off)
+    fo = _fit(POSITIONER, record)
+    assert fo.start == "initial_guess"
+    assert _position_mm(fo, record) < 0.4
 
 
 # ------------------------------------------------------------------------------ simulated truth
@@ -112,11 +127,11 @@ def sims(tmp_path_factory):
 def test_poses_recover_the_truth(sims, tmp_path, name):
     spec = robot("offset7")
     sim = sims[name]
-    mo = run_measured_fit(spec.urdf, read_capture(sim / "captures"), FitOptions())
+    mo = _fit(spec.urdf, observe(read_capture(sim / "captures")))
     t, actual = _truth(sim)
     cal, S, G, _ = mo.model.state(mo.fine.x)
-    held = observations(read_capture(sim / "heldout"), mo.kin)
-    Q = held.joint_values
+    held = observe(read_capture(sim / "heldout"))
+    Q = held.joint_values(mo.kin)
     if name == "poses_eih":  # points 0.6 m in front of the camera, carried by the tool
         pts = np.array([[0, 0, 0.6], [0.1, 0, 0.6], [0, 0.1, 0.6], [0, 0, 0.7]])
         err = robot_frame_corner_error(cal, invert(S), actual, np.array(t["tool_T_camera"]), Q,
@@ -124,30 +139,27 @@ def test_poses_recover_the_truth(sims, tmp_path, name):
     else:
         pts = np.array([[0, 0, 0], [0.24, 0, 0], [0, 0.15, 0], [0.24, 0.15, 0]])
         err = robot_frame_corner_error(cal, G, actual, np.array(t["tool_T_board"]), Q, pts)
-    nominal = pose_errors(mo.classic_model, mo.classic.x, held)[0].mean()
-    after = pose_errors(mo.model, mo.fine.x, held)[0].mean()
+    nominal = _position_mm(mo, held, classic=True)
+    after = _position_mm(mo, held)
     # noise 0.1 mm per component: a measured position is 0.16 mm off on average
-    assert after < 0.25e-3 and nominal > 10 * after, (after, nominal)
+    assert after < 0.25 and nominal > 10 * after, (after, nominal)
     assert err.mean() < 0.1e-3, err.mean()
-    from pincal.measured import write_measured_outputs
-    from pincal.pipeline import evaluate
-
-    rep = write_measured_outputs(mo, FitOptions(), spec.urdf, tmp_path / "fit", figures=False)
+    rep = write_outputs(mo, FitOptions(), spec.urdf, tmp_path / "fit", figures=False)
     assert ("tool_T_camera" in rep) == (name == "poses_eih")
     ev = evaluate(spec.urdf, sim / "heldout", tmp_path / "fit" / "report.json")
-    assert abs(ev["after"]["position_mm"]["mean"] - after * 1e3) < 1e-9
-    assert abs(ev["before"]["position_mm"]["mean"] - nominal * 1e3) < 1e-9
+    assert abs(ev["after"]["position_mm"]["mean"] - after) < 1e-9
+    assert abs(ev["before"]["position_mm"]["mean"] - nominal) < 1e-9
 
 
 def test_points_recover_the_truth(sims):
     spec = robot("offset7")
     sim = sims["points"]
     cap = read_capture(sim / "captures")
-    mo = run_measured_fit(spec.urdf, cap, FitOptions())
+    mo = _fit(spec.urdf, observe(cap))
     t, actual = _truth(sim)
     cal, _, _, table = mo.model.state(mo.fine.x)
     true_table = np.array([t["tool_points"][m] for m in cap.measured.markers])
-    Q = observations(read_capture(sim / "heldout"), mo.kin).joint_values
+    Q = observe(read_capture(sim / "heldout")).joint_values(mo.kin)
     Pa = np.concatenate([T[:3, :3] @ table.T + T[:3, 3:4] for T in cal.forward(Q)], axis=1).T
     Pb = np.concatenate([T[:3, :3] @ true_table.T + T[:3, 3:4] for T in actual.forward(Q)],
                         axis=1).T
@@ -155,11 +167,8 @@ def test_points_recover_the_truth(sims):
     err = np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)
     assert err.mean() < 0.05e-3, err.mean()
     # written and evaluated on the held-out poses: the measured points within the noise
-    from pincal.measured import write_measured_outputs
-    from pincal.pipeline import evaluate
-
     out = sim / "fit"
-    write_measured_outputs(mo, FitOptions(), spec.urdf, out, figures=False)
+    write_outputs(mo, FitOptions(), spec.urdf, out, figures=False)
     ev = evaluate(spec.urdf, sim / "heldout", out / "report.json")
     # noise 0.1 mm per coordinate: 0.16 mm mean distance
     assert ev["after"]["position_mm"]["mean"] < 0.2, ev["after"]

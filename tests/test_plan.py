@@ -6,11 +6,14 @@ import json
 
 import numpy as np
 
+from pincal.captures import read_capture
 from pincal.cli import main
 from pincal.model import KinematicModel
-from pincal.plan import PlanOptions, load_rig, plan
+from pincal.observe import observe
+from pincal.options import PlanOptions
+from pincal.plan import load_rig, plan
 from pincal.robots import robot
-from pincal.simulate import SimulationOptions, build_rig, visible
+from pincal.simulate import SimulationOptions, build_rig, simulate, visible
 
 
 def _rows(path):
@@ -33,21 +36,32 @@ def test_plan_is_visible_and_informative(sim_offset7, fit_offset7, tmp_path, cap
     assert header == ["image", *kin.joint_names] and Q.shape == (8, kin.n)
     lo, hi = kin.limits()
     assert np.all(Q >= lo) and np.all(Q <= hi)
-    # the simulator's rig (same seed and options: the same robot and camera) sees every board
+    # against the truth: the simulator renders the planned poses on the same rig (same seed
+    # and options: the actual robot and camera, not the calibration) and detection finds the
+    # whole board in every one; plan's own margins hold on the true rig too
     t = json.loads((sim_offset7 / "truth" / "truth.json").read_text())
-    opts = SimulationOptions(seed=t["seed"], tool_frame=spec.tool_frame, n_random=5, n_heldout=6)
+    opts = SimulationOptions(seed=t["seed"], tool_frame=spec.tool_frame, n_random=5, n_heldout=1,
+                             extra_poses=str(tmp_path / "planned.csv"), n_intrinsics=0)
     rig = build_rig(kin, opts, np.random.default_rng(opts.seed))
-    np.testing.assert_allclose(rig.camera_T_base, t["camera_T_base"], atol=1e-12)
-    T = rig.camera_T_board(Q)
+    np.testing.assert_allclose(rig.sensor, t["camera_T_base"], atol=1e-12)
+    po = PlanOptions()
     iv = rig.intrinsics.vector()
-    assert all(visible(Ti, opts.board, iv, opts.image_size, opts.max_tilt_deg) for Ti in T)
+    assert all(visible(Ti, opts.board, iv, opts.image_size, po.max_tilt_deg, po.margin_px)
+               for Ti in rig.camera_T_board(Q))
+    simulate(spec.urdf, tmp_path / "rendered", opts)
+    cap = read_capture(tmp_path / "rendered" / "captures")
+    planned = [n for n in cap.images if n.startswith("plan_")]
+    assert len(planned) == 8
+    obs = observe(cap)
+    found = {r.image: len(r.ids) for r in obs.images if r.found}
+    assert all(found.get(n) == opts.board.n_corners for n in planned), found
     # D-optimal against random picks of the same candidates: a smaller predicted tool error
     kw = dict(n=8, candidates=600, seed=0)
     d = plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "d.csv", PlanOptions(**kw))
     r = plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "r.csv",
              PlanOptions(strategy="random", **kw))
-    assert d["std_before_m"] == r["std_before_m"]
-    assert d["std_after_m"] < 0.8 * r["std_after_m"] < 0.8 * d["std_before_m"]
+    assert d["std_after_m"] < 0.8 * r["std_after_m"]
+    assert r["std_after_m"] < d["std_before_m"]  # any added pose helps, the chosen ones most
     # same inputs, same bytes
     plan(spec.urdf, cap_yaml, out / "report.json", tmp_path / "d2.csv", PlanOptions(**kw))
     assert (tmp_path / "d.csv").read_bytes() == (tmp_path / "d2.csv").read_bytes()

@@ -124,10 +124,10 @@ def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
     from pincal.rough import measure_axes
 
     fo, *_ = fit_offset7
-    records = [r if r.found else None for r in fo.det.images]
+    records, board = fo.observations.rough_records()
     for i in fo.rough.sweeps.groups[3][2:]:
         records[i] = None  # only two images of joint 4's sweep left
-    Q = fo.capture.joint_values(fo.kin)
-    axes, problems = measure_axes(fo.kin, fo.rough.sweeps, Q, records, fo.det.board)
+    Q = fo.observations.joint_values(fo.kin)
+    axes, problems = measure_axes(fo.kin, fo.rough.sweeps, Q, records, board)
     assert axes[3] is None and axes[2] is not None
     assert any("joint4" in p and "at least 3" in p for p in problems)

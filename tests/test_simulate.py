@@ -10,7 +10,7 @@ from pincal.captures import read_capture
 from pincal.geometry import rotation_angle
 from pincal.model import KinematicModel
 from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate, visible
+from pincal.simulate import SimulationOptions, simulate
 
 
 def test_truth_robot_is_nominal_with_recorded_errors(sim_offset7):
@@ -40,7 +40,7 @@ def test_board_mount_is_six_dimensional(sim_offset7):
     assert np.degrees(rotation_angle(ideal.T @ T[:3, :3])) > 0.5
 
 
-def test_protocol_and_visibility(sim_offset7):
+def test_protocol_and_visibility(sim_offset7, detections_offset7):
     t, actual, camera_T_base, tool_T_board, intr = load_truth(sim_offset7)
     cap = read_capture(sim_offset7 / "captures")
     sweeps = [n for n in cap.images if n.startswith("j")]
@@ -51,15 +51,14 @@ def test_protocol_and_visibility(sim_offset7):
     home = np.array(t["home"])
     np.testing.assert_array_equal(home, 0.0)  # the paper's zero home
     q = cap.joint_table
-    for name, row in zip(cap.images, q, strict=True):
+    for row, name in zip(q, cap.images, strict=True):
         if name.startswith("j"):  # one joint moves, the others sit at home, within +-45 deg
             moved = np.flatnonzero(np.abs(row - home) > 1e-12)
             assert len(moved) <= 1 and np.all(np.abs(row - home) <= np.radians(45) + 1e-12)
-        T = camera_T_base @ actual.forward(row[None])[0] @ tool_T_board
-        assert visible(T, cap.board, intr.vector(), intr.image_size, 55.0)
-    for s in t["skipped"]:
-        T = camera_T_base @ actual.forward(np.array(s["joints"])[None])[0] @ tool_T_board
-        assert not visible(T, cap.board, intr.vector(), intr.image_size, 55.0)
+    # every rendered pose shows the whole board to the detector (an independent check of the
+    # simulator's visibility test)
+    assert [r.image for r in detections_offset7.images] == list(cap.images)
+    assert all(r.found and len(r.ids) == cap.board.n_corners for r in detections_offset7.images)
     held = read_capture(sim_offset7 / "heldout")
     assert held.camera.K is not None and len(held.images) == 6
 
@@ -80,12 +79,12 @@ def test_detected_corners_match_truth_projection(sim_offset7, detections_offset7
 
 def test_intrinsics_recovered_from_simulated_images(sim_offset7, detections_offset7):
     t, *_ = load_truth(sim_offset7)
-    K, Kt = detections_offset7.K, np.array(t["K"])
+    K, Kt = detections_offset7.camera.K, np.array(t["K"])
     assert abs(K[0, 0] - Kt[0, 0]) < 1.0 and abs(K[1, 1] - Kt[1, 1]) < 1.0
     assert abs(K[0, 2] - Kt[0, 2]) < 3.0 and abs(K[1, 2] - Kt[1, 2]) < 3.0
-    assert detections_offset7.intrinsics_rms_px < 0.2
-    assert detections_offset7.intrinsics_source == "intrinsics and robot images"
-    assert 0 < detections_offset7.intrinsics_std["fx"] < 1.0
+    assert detections_offset7.camera.rms_px < 0.2
+    assert detections_offset7.camera.source == "intrinsics and robot images"
+    assert 0 < detections_offset7.camera.std["fx"] < 1.0
 
 
 def _tiny(out, **kw):

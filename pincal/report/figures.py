@@ -154,3 +154,38 @@ def corrections(report: dict, path: Path) -> Path:
         ax.grid(alpha=0.3)
     ax1.set_title("Joint placement corrections (identified), 1 sigma")
     return _save(fig, path)
+
+
+def write_figures(fo, report: dict, out: Path) -> dict:
+    """Every figure of a fit (:class:`pincal.pipeline.FitOutcome`) and report.html under
+    ``out``; returns {name: path}."""
+    from ..rough import corner_tracks
+    from .html import write_html
+
+    obs, data = fo.observations, fo.data
+    figs = {}
+    if data.observations.in_pixels:
+        figs["pixel_error"] = pixel_error(report, out / "pixel_error.png")
+        unit = "RMS pixel residual [px]"
+    else:
+        figs["position_error"] = position_error(report, out / "position_error.png")
+        unit = "RMS residual [units of the stated noise]"
+    figs["convergence"] = convergence(fo.fine.history, out / "convergence.png", unit)
+    figs["corrections"] = corrections(report, out / "corrections.png")
+    measured = obs.measured_sensor_T_target()
+    if obs.kind != "points":
+        centre = obs.board.centre() if obs.kind == "images" else np.zeros(3)
+        Q = data.observations.joint_values
+        M = np.array([measured[i] for i in data.rows])
+        Tc = fo.classic_model.sensor_T_target(fo.classic.x, Q)
+        Ta = fo.model.sensor_T_target(fo.fine.x, Q)
+        figs["board_positions"] = board_positions(
+            *(T[:, :3, :3] @ centre + T[:, :3, 3] for T in (M, Tc, Ta)),
+            out / "board_positions.png")
+    if fo.rough is not None:
+        tracks = [None if a is None else corner_tracks(fo.rough_records, a.images,
+                                                       fo.rough_points)
+                  for a in fo.rough.axes]
+        figs["axes"] = axes_figure(fo.rough.axes, tracks, out / "axes.png")
+    figs["html"] = write_html(report, figs, out / "report.html")
+    return figs

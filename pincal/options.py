@@ -1,0 +1,119 @@
+"""Every knob of fit and plan, with its default, unit and command-line flag.
+
+Each field's ``metadata`` carries its ``help`` (with the unit) and its ``flag``; a field with
+``flag=None`` has no command-line flag and says why in ``why_no_flag`` (docs/commands.md lists
+them all). :func:`pincal.cli` builds the flags of ``fit`` and ``plan`` from these fields, so the
+mapping is one to one by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+
+def _opt(default, help: str, flag: str | None = "", why_no_flag: str = "", choices=None):
+    """A documented option; ``flag=''`` derives --the-field-name."""
+    return field(default=default, metadata={"help": help, "flag": flag,
+                                            "why_no_flag": why_no_flag, "choices": choices})
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Settings of the fit: which parameters, the robust solve, the rejections, the solver."""
+
+    # ---------------------------------------------------------------- what is fitted
+    params: str = _opt("full", "parameter set: full (every joint placement + the sensor and "
+                       "target placements, reduced to the identifiable set) or paper (the "
+                       "paper's 36: 28 D-H + 6 base + 2 board; eye-to-hand images only)",
+                       choices=("full", "paper"))
+    refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
+                                   "(images only)")
+    intrinsics_robot_images: bool = _opt(True, "let the robot images join the intrinsics/ "
+                                         "images in cv2.calibrateCamera when capture.yaml "
+                                         "gives no K", flag="--intrinsics-from",
+                                         choices=("all", "intrinsics"))
+    detection_weights: bool = _opt(False, "weigh each image's corners by its detection "
+                                   "quality (s0 / max(s_i, s0))^2, s_i its solvePnP RMS [px], "
+                                   "s0 their median")
+    # ---------------------------------------------------------------- rough stage
+    sweep_tol: float = _opt(2e-3, "[rad or m] how far a joint reading may be from home and "
+                            "still count as home when sweeps are found (encoder noise)")
+    rough_prior_m: float = _opt(0.01, "[m] std of the rough stage's weak prior on each joint "
+                                "placement's translation (what the axes cannot see)")
+    rough_prior_deg: float = _opt(3.0, "[deg] std of the rough stage's weak prior on each "
+                                  "joint placement's rotation")
+    min_sweep_images: int = _opt(3, "fewest sweep images (board found) that measure an axis")
+    min_images: int = _opt(6, "fewest robot images with a board (or robot poses) a fit "
+                           "accepts, and keeps after rejections")
+    # ---------------------------------------------------------------- robust solve
+    robust: bool = _opt(True, "Huber loss, then rejection of bad images and corners (off: "
+                        "plain least squares)", flag="--no-robust")
+    irls_passes: int = _opt(3, "Levenberg-Marquardt solves with Huber's weights before the "
+                            "rejections (each warm-started)")
+    huber_k: float = _opt(1.345, "Huber's threshold in robust sigmas (1.345: 95% efficiency "
+                          "on Gaussian noise)")
+    scale_floor_px: float = _opt(0.05, "[px] floor of the robust sigma for corners "
+                                 "(detection is no better than this)")
+    scale_floor_noise: float = _opt(0.05, "floor of the robust sigma for poses and points, in "
+                                    "units of the stated noise")
+    reject_rounds: int = _opt(5, "most rounds of rejection and re-solve (they stop when none "
+                              "changes)")
+    image_k: float = _opt(8.0, "image rejection: median residual above median + image_k x "
+                          "1.4826 MAD over the images ...")
+    image_floor: float = _opt(4.0, "... and above image_floor x their median")
+    corner_k: float = _opt(6.0, "corner (unit) rejection: residual above corner_k x the robust "
+                           "sigma x sqrt(components)")
+    corner_sigma_floor: float = _opt(1e-3, "floor of the sigma in corner rejection, in "
+                                     "residual units", flag=None,
+                                     why_no_flag="a guard against a zero sigma on noise-free "
+                                     "data, not a setting")
+    # ---------------------------------------------------------------- the solver
+    max_nfev: int = _opt(200, "most residual evaluations per Levenberg-Marquardt solve")
+    ftol: float = _opt(1e-10, "stop when the cost changes by less than this, relatively")
+    xtol: float = _opt(1e-10, "stop when x changes by less than this, relatively")
+    gtol: float = _opt(1e-10, "stop when the scaled gradient is below this")
+    rank_tol: float = _opt(1e-9, "identifiability: singular value of the unit-column Jacobian "
+                           "below rank_tol x the largest counts as an unseen direction")
+    fix_thresholds: tuple = _opt((0.3, 0.1, 1e-2, 1e-3, 1e-5), "identifiability: smallest "
+                                 "singular value a fixed set's null-space rows must keep, tried "
+                                 "in turn until every unseen direction is fixed", flag=None,
+                                 why_no_flag="how the fixed set is chosen, not what is "
+                                 "identifiable (rank_tol decides that)")
+    covariance_rcond: float = _opt(1e-12, "relative cut-off of the pseudo-inverse of the "
+                                   "scaled normal matrix in the covariance", flag=None,
+                                   why_no_flag="a numerical guard: the identifiable set is "
+                                   "already well conditioned")
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Settings of ``plan``."""
+
+    n: int = _opt(20, "poses to plan", flag="-n")
+    candidates: int = _opt(2000, "visible candidate poses to choose from")
+    seed: int = _opt(0, "seed of the candidates")
+    strategy: str = _opt("d-optimal", "d-optimal: greedy det of the information matrix of the "
+                         "identifiable parameters; workspace: greedy on the mean predicted "
+                         "tool position error over the captured range; random: a baseline",
+                         choices=("d-optimal", "workspace", "random"))
+    max_tilt_deg: float = _opt(50.0, "[deg] board normal to line of sight, at most",
+                               flag="--max-tilt")
+    margin_px: float = _opt(40.0, "[px] the whole board this far inside the image",
+                            flag="--margin")
+    region: str = _opt("captured", "where the workspace criterion counts the tool error: "
+                       "captured (the joint range of the captured poses) or candidates",
+                       choices=("captured", "candidates"))
+
+
+def flag_of(f) -> str | None:
+    """The command-line flag of an options field (None: no flag)."""
+    flag = f.metadata.get("flag", "")
+    if flag is None:
+        return None
+    return flag or "--" + f.name.replace("_", "-")
+
+
+def documented_fields(cls) -> list:
+    """(name, default, flag, help, why no flag) of every field of an options dataclass."""
+    return [(f.name, f.default, flag_of(f), f.metadata["help"], f.metadata["why_no_flag"])
+            for f in fields(cls)]

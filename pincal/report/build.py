@@ -1,0 +1,321 @@
+"""report.json: built from a fit's outcome, written, read back (SPEC section 2).
+
+One builder for every kind of observation and both mounts. The errors are given in the units a
+person reads: pixels for corners (``residuals_px``), millimetres and degrees for measured poses
+and points (``errors``); placements are 4x4 in metres under the mount's names
+(:meth:`pincal.placement.Mount.to_report`). :func:`json_default` is the JSON encoder of every
+file pincal writes; :func:`load_report` and :func:`calibration_from_report` read a report back
+for ``evaluate`` and ``plan``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..camera import Intrinsics
+from ..dh import dh_offsets, dh_table
+from ..errors import InputError
+from ..fine import per_image_rms
+from ..parameters import TWIST_LABELS
+from ..placement import Mount
+
+ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
+               "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
+"""Per-unit error (SI) -> (the report's name, scale to its unit)."""
+
+
+# ------------------------------------------------------------------------------ JSON
+def json_default(o):
+    """JSON encoder for numpy arrays and scalars (``json.dumps(..., default=json_default)``)."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def write_json(obj, path: Path) -> None:
+    Path(path).write_text(json.dumps(obj, indent=1, default=json_default))
+
+
+def load_report(path: str | Path) -> dict:
+    """A report.json written by fit; anything else is bad input naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such calibration report", culprit=str(path))
+    try:
+        rep = json.loads(path.read_text())
+        for key in ("parameters", "tool_frame"):
+            rep[key]
+        Mount(rep.get("mount", "eye-to-hand")).from_report(rep, path)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
+    return rep
+
+
+def report_joint_corrections(rep: dict, kin, where) -> np.ndarray:
+    """The calibrated joint corrections (n, 6) of a report, for the chain of ``kin``."""
+    corr = np.zeros((kin.n, 6))
+    names = list(kin.joint_names)
+    for p in rep["parameters"]:
+        if p["kind"] == "joint":
+            if p["joint"] not in names:
+                raise InputError(f"{where}: joint '{p['joint']}' is not on the chain of "
+                                 f"{kin.source}", culprit=p["joint"])
+            corr[names.index(p["joint"]), TWIST_LABELS.index(p["component"])] = p["estimate"]
+    return corr
+
+
+def calibration_from_report(entry: dict, kin, where, nominal: bool = False,
+                            top: dict | None = None) -> dict:
+    """{corrections (n, 6), sensor, target (4x4 blocks), intrinsics (or None), tool_points
+    ({marker: (3,)} or None)} of a report (``top``) or of its ``classic`` entry (``nominal``:
+    no joint corrections)."""
+    top = entry if top is None else top
+    mount = Mount(top.get("mount", "eye-to-hand"))
+    S, G = mount.from_report(entry, where)
+    ir = top.get("intrinsics")
+    intr = None if not ir else Intrinsics(np.array(ir["K"], float), np.array(ir["dist"], float),
+                                          tuple(ir["image_size"]))
+    corr = np.zeros((kin.n, 6)) if nominal else report_joint_corrections(top, kin, where)
+    return {"corrections": corr, "sensor": S, "target": G, "intrinsics": intr,
+            "tool_points": entry.get("tool_points")}
+
+
+# ------------------------------------------------------------------------------ errors
+def _stats(v: np.ndarray) -> dict:
+    v = np.asarray(v, float)
+    if not v.size:
+        return {"mean": None, "rms": None, "max": None}
+    return {"mean": float(v.mean()), "rms": float(np.sqrt((v ** 2).mean())),
+            "max": float(v.max())}
+
+
+def errors_by_row(model, x: np.ndarray, data, keep: np.ndarray | None = None):
+    """(totals, per row) of a model's errors on a fit's rows (:class:`pincal.observe.ChainData`).
+
+    totals: {metric: {mean, rms, max}} over the units kept (default all), metric 'px' for
+    corners, 'position_mm' and 'orientation_deg' for poses, 'position_mm' for points. Per row
+    (one value per used row): 'rms_px' and 'mean_px' for corners, the mean 'position_mm'
+    (and 'orientation_deg') for poses and points."""
+    obs = data.observations
+    r = model.residuals(x, obs)
+    units = obs.unit_errors(r)
+    k = np.ones(obs.n_units, bool) if keep is None else np.asarray(keep, bool)
+    totals = {ROW_METRICS[m][0]: _stats(v[k] * ROW_METRICS[m][1]) for m, v in units.items()}
+    idx = np.asarray(obs.image_index)
+    N = obs.n_images
+    counts = np.bincount(idx, minlength=N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if obs.in_pixels:
+            d = units["px"]
+            rows = {"rms_px": per_image_rms(r, obs),
+                    "mean_px": np.bincount(idx, weights=d, minlength=N) / counts}
+        else:
+            rows = {ROW_METRICS[m][0]: np.bincount(idx, weights=v, minlength=N) / counts
+                    * ROW_METRICS[m][1] for m, v in units.items()}
+    return totals, rows
+
+
+# ------------------------------------------------------------------------------ blocks
+def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
+    """The report's ``parameters`` list."""
+    pm = model.parameters
+    x = fine.x
+    std = np.full(pm.size, np.nan)
+    std[fine.free] = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
+    free_set = set(fine.free.tolist())
+    params = []
+    for i, name in enumerate(pm.names):
+        block, label = pm.describe(i)
+        rough_v = float(x_rough[i])
+        est = float(x[i])
+        if block.kind == "dh":  # the paper's D-H rows: values, not offsets
+            k = pm.joint_names.index(block.name)
+            nom = float(getattr(pm.table, label)[k])
+            nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
+        elif block.kind == "joint":
+            nominal, delta = 0.0, est
+        else:
+            nominal, delta = None, est - rough_v
+        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
+                       "kind": block.kind, "component": label, "nominal": nominal,
+                       "rough": rough_v, "estimate": est, "delta": delta,
+                       "std": None if not np.isfinite(std[i]) else float(std[i]),
+                       "identifiable": i in free_set,
+                       "why_fixed": fine.identifiability.explanations.get(name)})
+    return params
+
+
+def dh_entry(kin, model, x: np.ndarray, x_rough: np.ndarray) -> dict:
+    """The report's ``dh`` entry: nominal, rough and calibrated tables and the offsets."""
+    fm = model.full_parameters
+    nom_tab = dh_table(kin)
+    view = dh_offsets(kin, kin.with_corrections(fm.joint_corrections(model.full_vector(x))))
+    rough_view = dh_offsets(kin, kin.with_corrections(
+        fm.joint_corrections(model.full_vector(x_rough))))
+    return {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
+                          "axes are parallel; SI units",
+            "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
+            "calibrated": view["corrected"].rows(),
+            "delta": [{"row": lab, "theta": float(view["theta"][k]), "d": float(view["d"][k]),
+                       "a": float(view["a"][k]), "alpha": float(view["alpha"][k]),
+                       "beta": None if np.isnan(view["beta"][k]) else float(view["beta"][k])}
+                      for k, lab in enumerate(nom_tab.labels)]}
+
+
+def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray) -> np.ndarray:
+    """3D std [m] of the tool origin per configuration: sqrt(trace(Jp C Jp^T)) with C the
+    covariance of the joint corrections and Jp = J_v - [p]x J_w the tool origin's velocity
+    Jacobian (T (N, 4, 4) and J_world (N, 6, 6n) from forward_and_jacobian)."""
+    sig = np.empty(len(T))
+    for k in range(len(T)):
+        p = T[k, :3, 3]
+        Jp = J_world[k, :3] - np.cross(p, J_world[k, 3:].T).T
+        sig[k] = np.sqrt(max(np.trace(Jp @ cov_joints @ Jp.T), 0.0))
+    return sig
+
+
+def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
+                       seed: int = 0) -> dict:
+    """Predicted std of the tool frame's position [m] over random configurations within the range
+    of the captured joint values (the covariance of the identified joint parameters pushed through
+    the tool's position Jacobian). Outside that range the data say nothing, and with parallel
+    axes some combinations are weakly seen: the prediction there would be large and honest."""
+    pm = model.parameters
+    kin, *_ = model.state(fine.x)
+    rng = np.random.default_rng(seed)
+    lo, hi = joint_values.min(axis=0), joint_values.max(axis=0)
+    Q = rng.uniform(lo, hi, (n, kin.n))
+    T, J = kin.forward_and_jacobian(Q)
+    free = fine.free
+    fm = model.full_parameters
+    G = np.eye(pm.size)[:, free] if pm is fm else pm.full_jacobian(fine.x)[:, free]
+    cov = (G @ fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
+    sig = tool_position_std(T, J, cov)
+    return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
+                                    "median": float(np.median(sig))},
+            "configurations": n, "seed": seed,
+            "joint_range": {"lower": lo.tolist(), "upper": hi.tolist()},
+            "note": "3D std of the tool frame origin in the root frame, from the covariance of "
+                    "the identified joint parameters, over configurations within the range of "
+                    "the captured joint values"}
+
+
+def _rough_entry(rough) -> dict | None:
+    if rough is None:
+        return None
+    return {"axes": [None if a is None else {
+        "joint": a.joint, "point": a.point.tolist(), "direction": a.direction.tolist(),
+        "point_std_m": a.point_std, "direction_std_rad": a.direction_std,
+        "images": len(a.images), "m_p_m": a.m_p, "m_c_m": a.m_c,
+        "radius_m": float(np.median([c.radius for c in a.circles]))}
+        for a in rough.axes], "problems": list(rough.problems),
+        "home": rough.sweeps.home.tolist()}
+
+
+def _correlations(cov: np.ndarray) -> np.ndarray:
+    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    return cov / np.outer(sd, sd)
+
+
+# ------------------------------------------------------------------------------ the report
+def build_report(fo, opts, urdf: Path) -> dict:
+    """report.json of a fit (:class:`pincal.pipeline.FitOutcome`)."""
+    obs, data, fine = fo.observations, fo.data, fo.fine
+    mount = Mount(obs.mount)
+    pm = fo.model.parameters
+    _, S, G, extra = fo.model.state(fine.x)
+    _, Sc, Gc, extra_c = fo.classic_model.state(fo.classic.x)
+    before, rows_b = errors_by_row(fo.classic_model, fo.classic.x, data)
+    rough, _ = errors_by_row(fo.model, fo.x_rough, data)
+    after, rows_a = errors_by_row(fo.model, fine.x, data, keep=fine.inliers)
+    after_all, _ = errors_by_row(fo.model, fine.x, data)
+    unit = "px" if data.observations.in_pixels else "x the stated noise"
+    cause = "detection" if obs.kind == "images" else "measurement"
+    k_of = {int(i): k for k, i in enumerate(data.rows)}
+    images = []
+    for i, name in enumerate(obs.names):
+        entry = {"image": name, "used": False, "reason": obs.reasons[i],
+                 "rms_px_before": None, "rms_px_after": None}
+        if obs.kind != "images":
+            entry.update(position_mm_before=None, position_mm_after=None)
+        if i in k_of:
+            k = k_of[i]
+            entry.update(used=k not in fine.rejected_images, reason="")
+            if obs.kind == "images":
+                entry.update(rms_px_before=float(rows_b["rms_px"][k]),
+                             rms_px_after=float(rows_a["rms_px"][k]))
+            else:
+                entry.update(position_mm_before=float(rows_b["position_mm"][k]),
+                             position_mm_after=float(rows_a["position_mm"][k]))
+            if k in fine.rejected_images:
+                entry["reason"] = (f"rejected: RMS residual {fine.rejected_images[k]:.2f} {unit},"
+                                   f" far above the other rows (a wrong joint reading or "
+                                   f"{cause})")
+        images.append(entry)
+    cov = fine.covariance
+    rep = {
+        "pincal_version": __version__,
+        "robot": str(urdf), "captures": obs.source, "observations": obs.kind,
+        "tool_frame": fo.kin.tool_frame, "mount": obs.mount,
+        **mount.to_report(S, G),
+        "classic": mount.to_report(Sc, Gc),
+        "intrinsics": None,
+        "parameters": parameter_entries(fo.model, fine, fo.x_rough),
+        "parameter_correlations": {"names": [pm.names[i] for i in fine.free],
+                                   "matrix": np.round(_correlations(cov), 6).tolist()},
+        "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
+                            "fixed": fine.identifiability.explanations,
+                            "condition_number": fine.identifiability.condition_free},
+        "residuals_px": None,
+        "images": images,
+        "rejected_corners": [],
+        "warnings": list(obs.warnings),
+        "seconds": dict(fo.seconds),
+        "start": fo.start,
+        "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
+        "rough": _rough_entry(fo.rough),
+        "convergence": {"history": fine.history, "solves": fine.solves},
+        "predicted_accuracy": predicted_accuracy(fo.model, fine,
+                                                 data.observations.joint_values),
+        "options": asdict(opts),
+    }
+    if obs.kind == "images":
+        c = obs.camera
+        rep["intrinsics"] = {
+            "K": Intrinsics.from_vector(extra, c.image_size).K.tolist(),
+            "dist": extra[4:9].tolist(), "image_size": list(c.image_size),
+            "rms_px": c.rms_px, "std": c.std,
+            "source": c.source + (" (refined in the fit)" if opts.refine_intrinsics else "")}
+        b, r, a, aa = before["px"], rough["px"], after["px"], after_all["px"]
+        rep["residuals_px"] = {"rms_before": b["rms"], "mean_before": b["mean"],
+                               "rms_rough": r["rms"], "mean_rough": r["mean"],
+                               "rms_after": a["rms"], "mean_after": a["mean"],
+                               "rms_after_all": aa["rms"], "sigma_px": fine.sigma_px}
+        rep["rejected_corners"] = [
+            {"image": obs.names[int(data.rows[k])], "corner": c_id, "residual_px": d}
+            for k, c_id, d in fine.rejected_corners]
+    else:
+        rep["noise"] = {"position_std_m": obs.position_std,
+                        "orientation_std_rad": obs.orientation_std}
+        rep["errors"] = {"before": before, "rough": rough, "after": after,
+                         "sigma_normalised": fine.sigma_px,
+                         "note": "before: nominal model with its best placements; after: the "
+                                 "calibration, on the rows kept; sigma_normalised: residual std "
+                                 "in units of the stated noise (about 1 when the noise is "
+                                 "stated right)"}
+    if obs.kind == "points":
+        rep["tool_points"] = {m: p.tolist() for m, p in zip(obs.markers, extra, strict=True)}
+        rep["classic"]["tool_points"] = {m: p.tolist() for m, p in
+                                         zip(obs.markers, extra_c, strict=True)}
+    return rep

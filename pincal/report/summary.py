@@ -1,0 +1,102 @@
+"""The text summary of a fit and of an evaluation, as the command line prints it (the command
+line is the only module that prints; this one only formats)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str:
+    """A plain right-aligned text table; NaN and None show as '-'."""
+
+    def fmt(v):
+        if v is None or (isinstance(v, float) and np.isnan(v)):
+            return "-"
+        if isinstance(v, float):
+            return floatfmt.format(v)
+        return str(v)
+
+    cells = [[fmt(v) for v in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in cells)) for i, h in enumerate(headers)]
+    line = "  ".join(h.rjust(w) for h, w in zip(headers, widths, strict=True))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells]
+    return "\n".join(out)
+
+
+def _error_rows(rep: dict) -> tuple[list[str], list[list], str]:
+    """Headers, rows (classic, start, calibrated) and number format of the error table."""
+    start = ("rough (axis measurement)" if rep.get("start", "rough") == "rough"
+             else "start (initial_guess)")
+    if rep["residuals_px"] is not None:
+        r = rep["residuals_px"]
+        return (["model", "mean [px]", "rms [px]"],
+                [["classic (nominal, best camera and board)", r["mean_before"], r["rms_before"]],
+                 [start, r["mean_rough"], r["rms_rough"]],
+                 ["calibrated", r["mean_after"], r["rms_after"]]], "{:.3f}")
+    e = rep["errors"]
+    rows = []
+    for label, k in (("classic (nominal, best placements)", "before"), (start, "rough"),
+                     ("calibrated", "after")):
+        row = [label, e[k]["position_mm"]["mean"], e[k]["position_mm"]["rms"]]
+        if "orientation_deg" in e[k]:
+            row.append(e[k]["orientation_deg"]["mean"])
+        rows.append(row)
+    headers = ["model", "mean [mm]", "rms [mm]"] + (["orientation mean [deg]"]
+                                                    if len(rows[0]) > 3 else [])
+    return headers, rows, "{:.4f}"
+
+
+def fit_summary(rep: dict, out: Path) -> str:
+    """What a user reads after ``pincal fit``: errors, rows used and rejected, the model, time,
+    the files written."""
+    headers, rows, fmt = _error_rows(rep)
+    lines = [table(headers, rows, fmt), ""]
+    imgs = rep["images"]
+    what = "images" if rep["observations"] == "images" else "rows"
+    rejected = [i for i in imgs if i["reason"].startswith("rejected")]
+    left_out = [i for i in imgs if not i["used"] and not i["reason"].startswith("rejected")]
+    line = f"{what}: {sum(i['used'] for i in imgs)} used, {len(rejected)} rejected"
+    if rep["observations"] == "images":
+        line += f", {len(left_out)} without a board"
+    else:
+        line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
+    lines.append(line)
+    lines += [f"  rejected {i['image']}: {i['reason']}" for i in rejected]
+    lines += [f"  left out {i['image']}: {i['reason']}" for i in left_out]
+    if rep["rejected_corners"]:
+        lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
+    lines += [f"warning: {w}" for w in rep.get("warnings", ())]
+    ident = rep["identifiability"]
+    acc = rep["predicted_accuracy"]["tool_position_std_m"]
+    lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
+                 "(report.json lists why each other one is fixed)")
+    lines.append(f"predicted tool position std within the captured range: mean "
+                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
+    s = rep["seconds"]
+    lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
+                 f"{s['fine']:.2f} s, total {s['total']:.1f} s")
+    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
+                 f"{out / 'observations.json'}; figures and {out / 'report.html'}")
+    return "\n".join(lines)
+
+
+def evaluate_summary(ev: dict, verbose: bool = False) -> str:
+    """The error table of ``pincal evaluate`` (and, ``verbose``, one row per image)."""
+    lines = []
+    metrics = [m for m in ("px", "position_mm", "orientation_deg") if m in ev["after"]]
+    if verbose:
+        per = "mean_px" if "px" in metrics else "position_mm"
+        lines.append(table(["row", "classic", "calibrated"],
+                           [[i["image"], i.get(f"{per}_before"), i.get(f"{per}_after")]
+                            for i in ev["images"]], "{:.4f}"))
+    what = "images with a board" if ev["observations"] == "images" else "robot poses"
+    lines.append(f"{ev['captures']}: {ev['n_used']} of {ev['n_rows']} {what}")
+    unit = {"px": "px", "position_mm": "mm", "orientation_deg": "deg"}
+    headers = ["model"] + [f"{h} [{unit[m]}]" for m in metrics for h in ("mean", "rms")]
+    rows = [[label] + [ev[k][m][s] for m in metrics for s in ("mean", "rms")]
+            for label, k in (("classic", "before"), ("calibrated", "after")) if k in ev]
+    lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
+    return "\n".join(lines)
