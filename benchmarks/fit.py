@@ -40,29 +40,36 @@ from _sets import simulated  # noqa: E402
 
 from pincal.camera import Intrinsics  # noqa: E402
 from pincal.captures import read_capture  # noqa: E402
-from pincal.detection import detect_capture  # noqa: E402
-from pincal.evaluation import pixel_errors, robot_frame_corner_error  # noqa: E402
-from pincal.options import FitOptions
+from pincal.evaluation import robot_frame_corner_error  # noqa: E402
 from pincal.fine import solve  # noqa: E402
 from pincal.model import KinematicModel, invert  # noqa: E402
-from pincal.pipeline import run_fit  # noqa: E402
+from pincal.observation import chain_model  # noqa: E402
+from pincal.observe import observe  # noqa: E402
+from pincal.options import FitOptions  # noqa: E402
+from pincal.parameters import ParameterMap  # noqa: E402
+from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.report.build import errors_by_row  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 
 
 def heldout_figures(fo, sim: Path):
+    """Held-out mean pixel error (classic, calibrated), robot-frame 3D error [m] and the truth,
+    on the path ``pincal evaluate`` takes (the calibration's own intrinsics)."""
     t = json.loads((sim / "truth" / "truth.json").read_text())
     actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
-    held = read_capture(sim / "heldout")
+    held_cap = read_capture(sim / "heldout")
     cal, C, B, iv = fo.model.state(fo.fine.x)
-    intr = Intrinsics.from_vector(iv, fo.det.image_size)
-    det = detect_capture(held, intrinsics=(intr.K, intr.dist))
+    intr = Intrinsics.from_vector(iv, fo.observations.camera.image_size)
+    held = observe(held_cap, intrinsics=(intr.K, intr.dist))
     Q = held.joint_values(fo.kin)
-    _, Cc, Bc, _ = fo.classic_model.state(fo.classic.x)
+    data = held.chain_data(Q)
+    before = errors_by_row(fo.classic_model, fo.classic.x, data)[0]["px"]
+    pm = ParameterMap(fo.kin.joint_names, mount=fo.observations.mount)
+    fm = fo.model.full_parameters
+    x = pm.with_joint_corrections(pm.zeros(), fm.joint_corrections(fo.model.full_vector(fo.fine.x)))
+    calibrated = chain_model(fo.kin, pm, C, B, intr)  # the calibration's own intrinsics
+    after = errors_by_row(calibrated, x, data)[0]["px"]
     mount = held.mount
-    before = np.concatenate([e for e in pixel_errors(fo.kin, Cc, Bc, intr, Q, det.images,
-                                                     held.board, mount) if e is not None])
-    after = np.concatenate([e for e in pixel_errors(cal, C, B, intr, Q, det.images, held.board,
-                                                    mount) if e is not None])
     if mount == "eye-in-hand":
         # a board-sized grid on the camera body, carried by the tool (tool_T_camera . p): the
         # counterpart of the board corners on the tool eye-to-hand; and the same grid 0.6 m in
@@ -76,23 +83,21 @@ def heldout_figures(fo, sim: Path):
     else:
         err3d = robot_frame_corner_error(cal, B, actual, np.array(t["tool_T_board"]), Q,
                                          held.board.object_points())
-    return before.mean(), after.mean(), err3d.mean(), t
+    return before["mean"], after["mean"], err3d.mean(), t
 
 
-def speed(fo, bfgs: bool):
-    """Our LM against numeric-Jacobian least squares and BFGS, same start, same free set."""
-    model, obs, free = fo.model, fo.obs, fo.fine.free
-    keep = fo.fine.inliers
-    from pincal.fine import subset
-
-    obs = subset(obs, keep)
+def speed(fo, bfgs: bool, repeats: int):
+    """Our LM against numeric-Jacobian least squares and BFGS, same start, same free set; every
+    method timed the same way: the fastest of ``repeats`` runs (the machine may be busy)."""
+    model, free = fo.model, fo.fine.free
+    obs = fo.data.observations.subset(fo.fine.inliers)
     x0 = fo.x_rough
     opts = FitOptions()
     rows = []
 
-    def best_of(f, k=3):  # wall time of the fastest of k runs (the machine may be busy)
+    def best_of(f):  # wall time of the fastest of the runs
         times, out = [], None
-        for _ in range(k):
+        for _ in range(repeats):
             t0 = time.perf_counter()
             out = f()
             times.append(time.perf_counter() - t0)
@@ -119,12 +124,11 @@ def speed(fo, bfgs: bool):
         # metres and radians scaled like the pixels they move (fminunc has no x_scale)
         scale = 1.0 / np.maximum(np.linalg.norm(model.evaluate(x0, obs)[1][:, free], axis=0),
                                  1e-12)
-        t0 = time.perf_counter()
-        res = minimize(lambda u: dist_sum(x0[free] + u * scale), np.zeros(len(free)),
-                       method="BFGS", options={"maxiter": 2000, "gtol": 1e-8})
+        sec, res = best_of(lambda: minimize(lambda u: dist_sum(x0[free] + u * scale),
+                                            np.zeros(len(free)), method="BFGS",
+                                            options={"maxiter": 2000, "gtol": 1e-8}))
         r = fun(x0[free] + res.x * scale)
-        rows.append(("BFGS, numeric gradient (paper)", time.perf_counter() - t0,
-                     0.5 * float(r @ r), res.nfev))
+        rows.append(("BFGS, numeric gradient (paper)", sec, 0.5 * float(r @ r), res.nfev))
     return rows
 
 
@@ -133,6 +137,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
     ap.add_argument("--no-bfgs", action="store_true", help="skip the slow BFGS baseline")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per method (the fastest counts)")
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
@@ -154,16 +159,16 @@ def main():
     for name, label, kw in sets:
         sim = simulated(root, name, args.seed, **kw)
         spec = robot(name)
-        fo = run_fit(spec.urdf, sim / "captures",
-                     FitOptions(params="paper" if "--params paper" in label else "full"))
+        fo = fit_outcome(spec.urdf, sim / "captures",
+                         FitOptions(params="paper" if "--params paper" in label else "full"))
         b, a, e3, t = heldout_figures(fo, sim)
-        rejected = sorted(fo.det.images[int(fo.used_images[k])].image
+        rejected = sorted(fo.observations.names[int(fo.data.rows[k])]
                           for k in fo.fine.rejected_images)
         truth_bad = sorted(c["image"] for c in t["corrupted"])
         results[(name, label)] = e3
         tag = f"{len(rejected)} ({len(truth_bad)})" + (" same" if rejected == truth_bad else "")
         print(f"{name + ' ' + label:45s} {b:12.3f} {a:10.3f} {100 * (1 - a / b):5.1f}% "
-              f"{e3 * 1e3:8.4f} {fo.seconds.fine:8.2f} {tag:>20s}")
+              f"{e3 * 1e3:8.4f} {fo.seconds['fine']:8.2f} {tag:>20s}")
         if "far_mm" in t:
             print(f"    3D error 0.6 m in front of the camera: {t['far_mm']:.4f} mm")
         if truth_bad:
@@ -175,7 +180,7 @@ def main():
         if paper_fo is None:
             paper_fo = fo
     print("\nspeed on offset7, paper protocol (same rough start, same identifiable set):")
-    rows = speed(paper_fo, not args.no_bfgs)
+    rows = speed(paper_fo, not args.no_bfgs, args.repeats)
     base = rows[0][1]
     for label, sec, cost, nfev in rows:
         print(f"  {label:34s} {sec:8.3f} s  {sec / base:7.1f}x  final cost {cost:.6f} px^2  "

@@ -27,20 +27,20 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 from fit import heldout_figures  # noqa: E402
 
-from pincal.fine import FitOptions  # noqa: E402
-from pincal.pipeline import run_fit, write_outputs  # noqa: E402
-from pincal.plan import PlanOptions, plan  # noqa: E402
+from pincal.options import FitOptions, PlanOptions  # noqa: E402
+from pincal.pipeline import fit_outcome, write_outputs  # noqa: E402
+from pincal.plan import plan  # noqa: E402
+from pincal.report.build import predicted_accuracy  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 
 
 def run_arm(name: str, seed: int, n: int, mount: str, root: Path, work: Path) -> dict:
     """{label: held-out 3D error [m]} for one arm and seed; prints a row per set."""
-    from pincal.pipeline import predicted_accuracy
 
     spec = robot(name)
     kw = {"mount": mount}
     base = simulated(root, name, seed, **kw)
-    fo = run_fit(spec.urdf, base / "captures", FitOptions())
+    fo = fit_outcome(spec.urdf, base / "captures", FitOptions())
     fit_dir = work / f"{name}-{seed}-fit"
     write_outputs(fo, FitOptions(), spec.urdf, fit_dir, figures=False)
     rows = [("paper sweeps only", fo)]
@@ -55,17 +55,18 @@ def run_arm(name: str, seed: int, n: int, mount: str, root: Path, work: Path) ->
         assert t[key] == truth[key] and t["heldout"] == truth["heldout"], "the rig changed"
         skipped = [k for k in t["skipped"] if k["image"].startswith("plan_")]
         assert not skipped, f"planned poses not visible: {skipped}"
-        rows.append((LABELS[strategy].format(n=n), run_fit(spec.urdf, sim / "captures",
+        rows.append((LABELS[strategy].format(n=n), fit_outcome(spec.urdf, sim / "captures",
                                                            FitOptions())))
     sim = simulated(root, name, seed, n_random=n, **kw)
     rows.append((f"+{n} random (simulate --random)",
-                 run_fit(spec.urdf, sim / "captures", FitOptions())))
+                 fit_outcome(spec.urdf, sim / "captures", FitOptions())))
     figs = {}
     for label, f in rows:
         _, a, e3, _ = heldout_figures(f, base)
         figs[label] = e3
-        std = predicted_accuracy(f)["tool_position_std_m"]["mean"]
-        print(f"{name:8s} {seed:4d} {label:34s} {len(f.used_images):6d} {a:13.3f} "
+        acc = predicted_accuracy(f.model, f.fine, f.data.observations.joint_values)
+        std = acc["tool_position_std_m"]["mean"]
+        print(f"{name:8s} {seed:4d} {label:34s} {len(f.data.rows):6d} {a:13.3f} "
               f"{e3 * 1e3:8.4f} {std * 1e3:14.4f}", flush=True)
     return figs
 

@@ -18,39 +18,47 @@ from pathlib import Path
 import numpy as np
 
 from pincal.captures import read_capture
+from pincal.model import KinematicModel
+from pincal.observe import observe
 from pincal.options import FitOptions
-from pincal.measured import pose_errors, run_measured_fit, subset_capture
+from pincal.pipeline import run_fit
+from pincal.report.build import errors_by_row
+from pincal.robots import robot
 
 ROOT = Path(__file__).resolve().parent.parent
-URDF = ROOT / "robots" / "ic_positioner.urdf"
+URDF = robot("ic_positioner").urdf
 FOLDER = ROOT / "robots" / "ic_positioner_poses"
+REFERENCE_MM = {"in-sample": 0.37, "cross-validated": 0.39}
+"""A plain least squares on the same data (industrial_calibration's example, issue 8's note)."""
+
+
+def _errors(fo, record, classic=False) -> tuple[float, float]:
+    """Mean position [m] and orientation [rad] error on a record's rows."""
+    data = record.chain_data(record.joint_values(fo.kin))
+    model, x = (fo.classic_model, fo.classic.x) if classic else (fo.model, fo.fine.x)
+    e = errors_by_row(model, x, data)[0]
+    return e["position_mm"]["mean"] * 1e-3, np.radians(e["orientation_deg"]["mean"])
 
 
 def figures(opts: FitOptions | None = None) -> dict:
-    """In-sample and cross-validated mean errors [m, rad] of the nominal and calibrated models."""
+    """In-sample and cross-validated mean errors [m, rad] of the nominal and calibrated models,
+    on the path ``pincal fit`` takes (observe -> run_fit)."""
     opts = opts or FitOptions()
-    cap = read_capture(FOLDER)
+    record = observe(read_capture(FOLDER))
+    kin = KinematicModel.from_urdf(URDF, record.tool_frame)
     t0 = time.perf_counter()
-    mo = run_measured_fit(URDF, cap, opts)
+    fo = run_fit(kin, record, opts)
     secs = time.perf_counter() - t0
-    out = {"n": len(cap.images), "seconds": secs, "n_free": len(mo.fine.free),
-           "rejected": len(mo.fine.rejected_images)}
-    for key, model, x in (("nominal_in", mo.classic_model, mo.classic.x),
-                          ("calibrated_in", mo.model, mo.fine.x)):
-        p, o = pose_errors(model, x, mo.obs)
-        out[key] = (float(p.mean()), float(o.mean()))
-    n = len(cap.images)
-    halves = (np.arange(0, n, 2), np.arange(1, n, 2))
+    out = {"n": record.n_rows, "seconds": secs, "n_free": len(fo.fine.free),
+           "rejected": len(fo.fine.rejected_images),
+           "nominal_in": _errors(fo, record, classic=True), "calibrated_in": _errors(fo, record)}
+    halves = (np.arange(0, record.n_rows, 2), np.arange(1, record.n_rows, 2))
     cv = []
     for train, test in (halves, halves[::-1]):
-        fit = run_measured_fit(URDF, subset_capture(cap, train), opts)
-        from pincal.measured import observations
-
-        held = observations(subset_capture(cap, test), fit.kin)
-        pn, on = pose_errors(fit.classic_model, fit.classic.x, held)
-        pc, oc = pose_errors(fit.model, fit.fine.x, held)
-        cv.append({"nominal": (float(pn.mean()), float(on.mean())),
-                   "calibrated": (float(pc.mean()), float(oc.mean()))})
+        fit = run_fit(kin, record.subset(train), opts)
+        held = record.subset(test)
+        cv.append({"nominal": _errors(fit, held, classic=True),
+                   "calibrated": _errors(fit, held)})
     out["cv"] = cv
     return out
 
@@ -67,15 +75,22 @@ def main():
         print(f"{label:28s} {nom[0] * 1e3:12.4f} {cal[0] * 1e3:15.4f} "
               f"{np.degrees(nom[1]):13.4f} {np.degrees(cal[1]):16.4f}")
 
-    row("in-sample (all 205)", f["nominal_in"], f["calibrated_in"])
+    row(f"in-sample (all {f['n']})", f["nominal_in"], f["calibrated_in"])
     for k, c in enumerate(f["cv"]):
         row(f"held-out half {k + 1} ({'odd' if k == 0 else 'even'} rows)", c["nominal"],
             c["calibrated"])
-    nom = np.mean([c["nominal"][0] for c in f["cv"]])
-    cal = np.mean([c["calibrated"][0] for c in f["cv"]])
-    print(f"cross-validated mean: nominal {nom * 1e3:.4f} mm, calibrated {cal * 1e3:.4f} mm "
-          f"({100 * (1 - cal / nom):.1f}% lower); reference: 0.42 -> 0.37 in-sample, 0.39 "
-          "cross-validated")
+    nom = np.mean([c["nominal"][0] for c in f["cv"]]) * 1e3
+    cal = np.mean([c["calibrated"][0] for c in f["cv"]]) * 1e3
+    ins = f["calibrated_in"][0] * 1e3
+    print(f"cross-validated mean: nominal {nom:.4f} mm, calibrated {cal:.4f} mm "
+          f"({100 * (1 - cal / nom):.1f}% lower)")
+    for label, ours in (("in-sample", ins), ("cross-validated", cal)):
+        ref = REFERENCE_MM[label]
+        verdict = "at or below" if ours <= ref + 5e-5 else "above"
+        print(f"  {label}: {ours:.4f} mm, {verdict} the reference least squares' {ref:.2f} mm")
+    better = all(c["calibrated"][0] < c["nominal"][0] for c in f["cv"])
+    print("  goal (calibrated below nominal on each held-out half): "
+          + ("met" if better else "MISSED"))
 
 
 if __name__ == "__main__":

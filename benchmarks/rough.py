@@ -20,8 +20,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 
-from pincal.fine import FitOptions  # noqa: E402
-from pincal.pipeline import build_report, run_fit  # noqa: E402
+from pincal.options import FitOptions  # noqa: E402
+from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.report.build import build_report  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 from pincal.rough import line_errors  # noqa: E402
 
@@ -40,13 +41,13 @@ def main():
     for name, n_random in (("offset7", 0), ("panda", 20), ("ur5", 20)):
         sim = simulated(root, name, args.seed, n_random=n_random)
         spec = robot(name)
-        fo = run_fit(spec.urdf, sim / "captures", FitOptions())
+        fo = fit_outcome(spec.urdf, sim / "captures", FitOptions())
         t = json.loads((sim / "truth" / "truth.json").read_text())
         actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
         C = np.array(t["camera_T_base"])
         pts, dirs = actual.joint_axes(fo.rough.sweeps.home)
         pts, dirs = pts @ C[:3, :3].T + C[:3, 3], dirs @ C[:3, :3].T
-        print(f"\n{name} (seed {args.seed}): {len(fo.capture.images)} robot images, "
+        print(f"\n{name} (seed {args.seed}): {fo.observations.n_rows} robot images, "
               f"{sum(len(v) for v in fo.rough.sweeps.groups.values())} in single-joint sweeps")
         print(f"  {'joint':22s} {'images':>6s} {'angle [mrad]':>12s} {'dist [mm]':>10s} "
               f"{'std [mrad]':>10s} {'std [mm]':>9s} {'m_p [mm]':>9s} {'m_c [mm]':>9s} "
@@ -61,10 +62,10 @@ def main():
                   f"{a.m_c * 1e3:9.4f} {np.median([c.radius for c in a.circles]) * 1e3:11.1f}")
         rep = build_report(fo, FitOptions(), spec.urdf)
         r = rep["residuals_px"]
-        print(f"  pixel error (all {len(fo.used_images)} images, mean / rms): nominal with best "
+        print(f"  pixel error (all {len(fo.data.rows)} images, mean / rms): nominal with best "
               f"camera and board {r['mean_before']:.3f} / {r['rms_before']:.3f} px;  rough "
-              f"{r['mean_rough']:.3f} / {r['rms_rough']:.3f} px  -> rough below nominal: "
-              f"{r['rms_rough'] < r['rms_before']}")
+              f"{r['mean_rough']:.3f} / {r['rms_rough']:.3f} px  -> goal (rough below nominal): "
+              + ("met" if r["rms_rough"] < r["rms_before"] else "MISSED"))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from . import __version__
 from .errors import InputError, PincalError
 from .options import FitOptions, PlanOptions, flag_of
 from .report.summary import table
+from .robots import urdf_path
 
 
 def _dh_rows(table) -> list[list]:
@@ -288,13 +289,13 @@ def cmd_demo(args) -> int:
 
 # ------------------------------------------------------------------------------------- main
 EXAMPLES = {
-    "fit": "python -m pincal fit robots/offset7.urdf sim/captures -o out/",
-    "evaluate": "python -m pincal evaluate robots/offset7.urdf sim/heldout "
+    "fit": "python -m pincal fit offset7 sim/captures -o out/",
+    "evaluate": "python -m pincal evaluate offset7 sim/heldout "
                 "--calibration out/report.json",
-    "simulate": "python -m pincal simulate robots/offset7.urdf sim/ --seed 1 --random 20",
-    "info": "python -m pincal info robots/offset7.urdf --tool-frame flange",
+    "simulate": "python -m pincal simulate offset7 sim/ --seed 1 --random 20",
+    "info": "python -m pincal info offset7 --tool-frame flange",
     "demo": "python -m pincal demo",
-    "plan": "python -m pincal plan robots/offset7.urdf --capture sim/captures/capture.yaml "
+    "plan": "python -m pincal plan offset7 --capture sim/captures/capture.yaml "
             "--calibration out/report.json -n 20 -o planned.csv",
 }
 
@@ -366,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
+        if getattr(args, "urdf", None):
+            args.urdf = str(urdf_path(args.urdf))  # a path, or a known robot's name
         return int(args.func(args) or 0)
     except InputError as exc:
         print(f"pincal: error: {exc}", file=sys.stderr)

@@ -1,6 +1,8 @@
 """Where the arms used by the demo, tests and benchmarks live.
 
-* ``offset7``: the paper's arm, ``robots/offset7.urdf`` in this repository (see robots/README.md);
+* ``offset7``: the paper's arm, and ``ic_positioner``: the two-axis positioner whose measured
+  poses are in the repository's ``robots/ic_positioner_poses/``; both ship inside the package
+  (``pincal/data/``, written by the generators in the repository's ``robots/``);
 * ``panda`` and ``ur5``: from example-robot-data, whose version 6 ships the files only, under
   ``<site-packages>/cmeel.prefix/share/example-robot-data/robots/``.
 """
@@ -15,7 +17,9 @@ from pathlib import Path
 
 from .errors import InputError
 
-REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+PACKAGE_ROBOTS = Path(__file__).resolve().parent / "data"
+"""The URDFs shipped inside the package."""
+KNOWN = ("offset7", "ic_positioner", "panda", "ur5")
 
 
 @dataclass(frozen=True)
@@ -48,18 +52,24 @@ def example_robot_data_dir() -> Path:
 
 
 def robot(name: str) -> RobotSpec:
-    """offset7, panda or ur5."""
+    """One of :data:`KNOWN`."""
     if name == "offset7":
-        path = REPO_ROBOTS / "offset7.urdf"
-        if not path.is_file():
-            raise InputError(f"{path}: the paper's arm ships in the repository's robots/ folder; "
-                             "install pincal from a clone with pip install -e .",
-                             culprit=str(path))
-        return RobotSpec("offset7", path, "flange")
+        return RobotSpec("offset7", PACKAGE_ROBOTS / "offset7.urdf", "flange")
+    if name == "ic_positioner":
+        return RobotSpec("ic_positioner", PACKAGE_ROBOTS / "ic_positioner.urdf", "target_mount")
     if name == "panda":
         return RobotSpec("panda", example_robot_data_dir() / "panda_description/urdf/panda.urdf",
                          "panda_link8")
     if name == "ur5":
         return RobotSpec("ur5", example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf",
                          "tool0", dh_base_frame="base")
-    raise InputError(f"unknown robot '{name}'; known: offset7, panda, ur5", culprit=name)
+    raise InputError(f"unknown robot '{name}'; known: {', '.join(KNOWN)}", culprit=name)
+
+
+def urdf_path(arg: str | Path) -> Path:
+    """A URDF file given on the command line: a path, or the name of a known robot (offset7,
+    ic_positioner, panda, ur5) when no such file exists."""
+    p = Path(arg)
+    if p.exists() or str(arg) not in KNOWN:
+        return p
+    return robot(str(arg)).urdf

@@ -1,4 +1,4 @@
-"""Write robots/offset7.urdf: the paper's offset 7-DoF arm from its classic D-H table.
+"""Write pincal/data/offset7.urdf: the paper's offset 7-DoF arm from its classic D-H table.
 
 Classic D-H (paper Eq. 1): frame_i = frame_{i-1} . Rz(theta_i + q_i) Tz(d_i) Tx(a_i) Rx(alpha_i).
 Joint i turns about z of frame_{i-1}, so in URDF terms joint 1 sits at the base origin and joint
@@ -6,7 +6,7 @@ i + 1's <origin> is the fixed part of link i's transform Rz(theta_i) Tz(d_i) Tx(
 the fixed joint to `flange` carries link 7's. See robots/README.md for the table and why its
 twists are Table 4's "ideal value" column rather than Table 1's.
 
-Run: python robots/make_offset7.py   (rewrites robots/offset7.urdf; deterministic)
+Run: python robots/make_offset7.py   (rewrites pincal/data/offset7.urdf; deterministic)
 """
 
 from __future__ import annotations
@@ -106,6 +106,6 @@ velocity="{(2.0, 2.0, 2.5, 2.5, 3.0, 3.0, 3.0)[i]}"/>
 
 
 if __name__ == "__main__":
-    path = Path(__file__).with_name("offset7.urdf")
+    path = Path(__file__).resolve().parent.parent / "pincal" / "data" / "offset7.urdf"
     path.write_text(build())
     print(f"wrote {path}")

@@ -20,7 +20,7 @@ from pincal.robots import robot
 from pincal.simulate import SimulationOptions, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
-POSITIONER = ROOT / "robots" / "ic_positioner.urdf"
+POSITIONER = robot("ic_positioner").urdf
 POSITIONER_POSES = ROOT / "robots" / "ic_positioner_poses"
 
 
