@@ -3,7 +3,7 @@
 For offset7 (the paper's protocol: 70 sweep images + 12 intrinsics images = 82 at 1920x1080),
 the Panda and the UR5 (with 12 random poses added): simulate, detect, then compare every detected
 corner with the projection of the true board corner through the true robot, camera and lens.
-Goals (issue 3): mean <= 0.1 px; 82 images in <= 5 s wall on a 2-core machine.
+Goals: mean <= 0.1 px; 82 images in <= 5 s wall on a 2-core machine.
 
 Run: python benchmarks/detection.py [--board charuco] [--seed N]
 """

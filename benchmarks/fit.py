@@ -3,7 +3,7 @@
 Sets (simulate's defaults, seed 1): offset7 with the paper's protocol alone; offset7, the Panda
 and the UR5 with 20 random poses added; offset7 with 8% of the joint readings corrupted by 3
 degrees and 3 boards occluded (plus 20 random poses). Each fit is evaluated on its set's 20
-held-out poses. Goals (issue 5):
+held-out poses. Goals:
 
 * held-out mean pixel error cut by >= 98% against the classic model (the paper: 87%);
 * robot-frame board-corner error on the held-out poses <= 0.05 mm (after one rigid alignment of
@@ -16,7 +16,7 @@ held-out poses. Goals (issue 5):
   pincal uses (:meth:`CornerModel.compressed`: the same LM steps on 35 rows instead of 7000),
   and on all the pixel rows (where MINPACK's own QR takes most of the time).
 
-Eye-in-hand sets (the camera on the tool, the board fixed; issue 8) meet the same goals: the
+Eye-in-hand sets (the camera on the tool, the board fixed) meet the same goals: the
 3D error there is of a board-sized grid on the camera body, carried by the tool (the eye-to-hand
 board's counterpart); the error of the same grid 0.6 m in front of the camera is printed too.
 

@@ -2,7 +2,7 @@
 
 70 images x 54 corners (9x6 board) x every parameter (7 joints x 6 + camera_T_base 6 +
 tool_T_board 6 + 9 intrinsics = 63) on offset7, then the Panda and the UR5.
-Goal (issue 2): <= 10 ms for the analytic one on a 2-core machine.
+Goal: <= 10 ms for the analytic one on a 2-core machine.
 
 Run: python benchmarks/jacobian.py
 """

@@ -1,4 +1,4 @@
-"""Planned poses against random ones (issue 8): the held-out error after adding N poses to the
+"""Planned poses against random ones: the held-out error after adding N poses to the
 paper's sweeps.
 
 Per arm (simulate's defaults, seed 1): fit the paper's protocol alone; then plan N more poses

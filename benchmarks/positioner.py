@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 URDF = robot("ic_positioner").urdf
 FOLDER = ROOT / "robots" / "ic_positioner_poses"
 REFERENCE_MM = {"in-sample": 0.37, "cross-validated": 0.39}
-"""A plain least squares on the same data (industrial_calibration's example, issue 8's note)."""
+"""A plain least squares on the same data (industrial_calibration's example)."""
 
 
 def _errors(fo, record, classic=False) -> tuple[float, float]:

@@ -2,7 +2,7 @@
 measured axis and the true one, and the rough model's pixel error beside the nominal model's.
 
 Sets: offset7 with the paper's protocol, the Panda and the UR5 (each with 20 random poses too,
-which the rough stage leaves to the fine one). Goals (issue 4): small angles and distances, and
+which the rough stage leaves to the fine one). Goals: small angles and distances, and
 rough pixel error below the nominal (classic) model's.
 
 Run: python benchmarks/rough.py [--seed N] [--cache DIR]

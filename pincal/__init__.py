@@ -1,6 +1,6 @@
 """pincal: kinematic calibration of a serial arm from images of a board seen by one camera.
 
-Stable public names (SPEC section 3): :func:`fit_circle`, :func:`dh_from_axes`.
+Stable public names (docs/spec.md section 3): :func:`fit_circle`, :func:`dh_from_axes`.
 """
 
 from .dh import dh_from_axes
@@ -8,4 +8,4 @@ from .errors import InputError, PincalError
 from .rough import fit_circle
 
 __all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -1,6 +1,6 @@
 """Calibration boards: their description and their corners in the board frame (pure numpy).
 
-Board frame (SPEC section 1): origin at the first inner corner, x along the first row of
+Board frame (docs/spec.md section 1): origin at the first inner corner, x along the first row of
 corners, y along the columns, z = x cross y pointing away from the side that shows the printed
 face. Inner corner k sits at ``(s * (k % cols), s * (k // cols), 0)``, s the square size [m].
 

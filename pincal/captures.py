@@ -1,4 +1,4 @@
-"""A capture folder (SPEC section 1) read and validated; no image is decoded here.
+"""A capture folder (docs/spec.md section 1) read and validated; no image is decoded here.
 
 Every problem raises :class:`pincal.errors.CaptureError` naming the file and the line, column or
 key at fault. Joint names are checked against the URDF later, by the kinematic model.

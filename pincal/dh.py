@@ -29,7 +29,7 @@ Choices where the geometry leaves one (documented so that tables are reproducibl
 * the transforms that remain between the root frame and frame 0 and between the last D-H frame
   and the tool frame are returned, so that :meth:`DHTable.forward` is exact.
 
-:func:`dh_from_axes` is the paper's Table 4 reading for measured axes (SPEC section 3).
+:func:`dh_from_axes` is the paper's Table 4 reading for measured axes (docs/spec.md section 3).
 """
 
 from __future__ import annotations
@@ -283,7 +283,7 @@ def _modified(frame0, lines_p, lines_u, n, tool_x, tol):
 
 
 def dh_from_axes(points: np.ndarray, dirs: np.ndarray, parallel_tol: float = 1e-3) -> np.ndarray:
-    """The paper's Table 4 from measured joint axis lines (SPEC section 3).
+    """The paper's Table 4 from measured joint axis lines (docs/spec.md section 3).
 
     ``points`` and ``dirs`` (n, 3) give a point on each axis and its direction, in any one frame
     [m]. Row i (n - 1 rows) describes axes i and i + 1:

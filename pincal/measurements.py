@@ -1,4 +1,4 @@
-"""Observations that are not images (SPEC section 1b): poses.csv and points.csv, read, validated
+"""Observations that are not images (docs/spec.md section 1b): poses.csv and points.csv, read, validated
 and written.
 
 ``poses.csv``: ``id,x,y,z,qw,qx,qy,qz,<joint>,...``: per row the measured pose of the target

@@ -13,7 +13,7 @@ Whatever the capture holds, the fit is handed one :class:`Observations` record:
   orientation [rad]);
 * points: the marker names and each measured point [m] with its row and marker, and the noise.
 
-``observations.json`` (SPEC section 2) is this record as JSON (floats written with Python's
+``observations.json`` (docs/spec.md section 2) is this record as JSON (floats written with Python's
 ``repr``, so they read back bit for bit): ``fit ROBOT --observations observations.json`` reruns
 any fit without the images or CSVs, to the same result.
 

@@ -13,7 +13,7 @@ Every image (or pose row) sees the target in the sensor frame through the chain'
 The two 4x4 blocks are called the *sensor* block (camera_T_base, or camera_T_tool) and the
 *target* block (tool_T_board, or base_T_board). :class:`Mount` is the only code that composes
 them, names them, and turns them into the report's entries (which use ``tool_T_camera`` rather
-than camera_T_tool, SPEC section 2) and back.
+than camera_T_tool, docs/spec.md section 2) and back.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ class Mount:
 
     @property
     def report_keys(self) -> tuple[str, str]:
-        """The report's names of the two placements (SPEC section 2)."""
+        """The report's names of the two placements (docs/spec.md section 2)."""
         return ("tool_T_camera", "base_T_board") if self.in_hand else ("camera_T_base",
                                                                         "tool_T_board")
 

@@ -1,4 +1,4 @@
-"""A simulated calibration rig that renders real images with known truth (SPEC section 2).
+"""A simulated calibration rig that renders real images with known truth (docs/spec.md section 2).
 
 The "actual" robot is the nominal URDF with a random placement error on every chain joint
 (default: 3 mm and 0.6 degree standard deviation per axis, millimetres and tenths of a degree

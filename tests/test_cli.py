@@ -169,11 +169,55 @@ def test_real_exit_status_and_stderr(captures, tmp_path):
     assert "capture.yaml" in p.stderr and "Traceback" not in p.stderr
 
 
-def test_info_and_help(capsys):
-    code, _ = run(capsys, "info", URDF, "--tool-frame", "flange")
+PAPER_DH = {"d": [85, 85, 350, 100, 300, 64, 42],  # [mm], the paper's Tables 1 and 4
+            "alpha": [-90, -90, 90, -90, -90, 90, 0]}  # [deg], Table 4's ideal signs
+
+
+def test_info_shows_the_papers_table(capsys):
+    """info reads the D-H table back off the URDF's geometry: the paper's offset arm."""
+    code = main(["info", str(URDF), "--tool-frame", "flange"])
+    out = capsys.readouterr().out
     assert code == 0
-    for cmd in ("fit", "evaluate", "simulate", "demo", "info"):
-        with pytest.raises(SystemExit) as e:
-            main([cmd, "--help"])
-        assert e.value.code == 0
-        assert "example:" in capsys.readouterr().out
+    block = out.split("classic D-H")[1].split("modified D-H")[0]
+    rows = [line.split() for line in block.splitlines() if line.startswith("joint")]
+    assert [r[0] for r in rows] == [f"joint{k}" for k in range(1, 8)]
+    np.testing.assert_allclose([float(r[2]) for r in rows], PAPER_DH["d"], atol=1e-3)
+    np.testing.assert_allclose([float(r[4]) for r in rows], PAPER_DH["alpha"], atol=1e-3)
+    assert "revolute" in out and "-180.0" in out
+    # a known robot's name works where no such file exists (a non-editable install)
+    assert main(["info", "offset7", "--tool-frame", "flange"]) == 0
+    assert capsys.readouterr().out == out
+
+
+@pytest.mark.parametrize("cmd", ["fit", "evaluate", "simulate", "demo", "info", "plan"])
+def test_help(capsys, cmd):
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "example:" in out and f"python -m pincal {cmd}" in out
+
+
+def test_every_fit_and_plan_option_has_a_flag_or_a_reason():
+    """options.py is the one home of the knobs: each has a flag (parsed onto it) or a reason."""
+    from dataclasses import fields
+
+    from pincal.cli import build_parser, options_from
+    from pincal.options import FitOptions, PlanOptions, documented_fields, flag_of
+
+    docs = (Path(__file__).resolve().parent.parent / "docs" / "commands.md").read_text()
+    for cls, argv in ((FitOptions, ["fit", "u.urdf", "caps", "-o", "out"]),
+                      (PlanOptions, ["plan", "u.urdf", "--capture", "c.yaml", "--calibration",
+                                     "r.json", "-o", "p.csv"])):
+        for name, _default, flag, help_, why in documented_fields(cls):
+            assert help_ and (flag or why), name
+            assert f"`{name}`" in docs, f"docs/commands.md does not list {name}"
+        # the defaults parse back to the dataclass's defaults, one to one
+        assert options_from(build_parser().parse_args(argv), cls) == cls()
+        for f in fields(cls):
+            flag = flag_of(f)
+            if flag is None or isinstance(f.default, (bool, str, tuple)):
+                continue
+            value = f.default * 2 if f.default else 1
+            got = options_from(build_parser().parse_args(argv + [flag, str(value)]), cls)
+            assert getattr(got, f.name) == value, f.name

@@ -50,3 +50,9 @@ def test_eye_in_hand_recovers_the_truth(eih, tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     ev = json.loads((tmp_path / "ev.json").read_text())
     assert ev["mean_px_after"] < 0.1 and ev["mean_px_after"] < 0.02 * ev["mean_px_before"]
+    # observations.json reruns the eye-in-hand fit without the images, to the same bytes
+    code = main(["fit", str(spec.urdf), "--observations",
+                 str(tmp_path / "fit" / "observations.json"), "-o", str(tmp_path / "again")])
+    assert code == 0, capsys.readouterr().err
+    for f in ("calibrated.urdf", "observations.json"):
+        assert (tmp_path / "fit" / f).read_bytes() == (tmp_path / "again" / f).read_bytes(), f

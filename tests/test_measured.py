@@ -230,3 +230,21 @@ def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
     (d / "points.csv").write_text("\n".join(lines) + "\n")
     code, out, err = run(capsys, "fit", robot("offset7").urdf, d, "-o", tmp_path / "o")
     assert code == 2 and "points.csv, line 3" in err and "line 2" in err
+
+
+@pytest.mark.parametrize("name", ["poses", "poses_eih", "points"])
+def test_observations_json_reruns_to_the_same_bytes(sims, tmp_path, capsys, name):
+    """fit writes observations.json for poses and points too; fit --observations reruns it
+    without the CSVs: the same calibrated.urdf, observations.json and report (but the times)."""
+    spec = robot("offset7")
+    code, out, err = run(capsys, "fit", spec.urdf, sims[name] / "captures", "-o", tmp_path / "a")
+    assert code == 0, err
+    code, out, err = run(capsys, "fit", spec.urdf, "--observations",
+                         tmp_path / "a" / "observations.json", "-o", tmp_path / "b")
+    assert code == 0, err
+    for f in ("calibrated.urdf", "observations.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+    a, b = (json.loads((tmp_path / d / "report.json").read_text()) for d in "ab")
+    a.pop("seconds"), b.pop("seconds")
+    assert a == b and a["observations"] == name.split("_")[0]
+    assert a["mount"] == ("eye-in-hand" if name.endswith("eih") else "eye-to-hand")

@@ -1,4 +1,4 @@
-"""report.json: built from a fit's outcome, written, read back (SPEC section 2).
+"""report.json: built from a fit's outcome, written, read back (docs/spec.md section 2).
 
 One builder for every kind of observation and both mounts. The errors are given in the units a
 person reads: pixels for corners (``residuals_px``), millimetres and degrees for measured poses

@@ -1,0 +1,124 @@
+"""The package's structure: no import cycle among pincal's modules (function-level imports
+counted), no module importing another's private name, no test or doc naming what a clone lacks."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PKG = ROOT / "pincal"
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _modules() -> dict:
+    return {_module_name(p): p for p in PKG.rglob("*.py")}
+
+
+def _imports(name: str, path: Path, modules: dict):
+    """(imported module, imported names) of every import statement, at any depth."""
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "pincal":
+                    yield a.name, []
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] != "pincal":
+                continue
+            names = [a.name for a in node.names]
+            subs = [f"{target}.{n}" for n in names if f"{target}.{n}" in modules]
+            yield from ((s, []) for s in subs)
+            rest = [n for n in names if f"{target}.{n}" not in modules]
+            if rest or not subs:
+                yield target, rest
+
+
+def _graph():
+    modules = _modules()
+    graph, private = {}, []
+    for name, path in modules.items():
+        edges = set()
+        for target, names in _imports(name, path, modules):
+            assert target in modules, f"{name} imports {target}, which is not a module"
+            edges.add(target)
+            private += [(name, target, n) for n in names if n.startswith("_")
+                        and n != "__version__"]
+        graph[name] = edges - {name}
+    return graph, private
+
+
+def test_no_import_cycle():
+    graph, _ = _graph()
+    assert len(graph) > 20  # the package was found
+    state: dict = {}
+    stack: list = []
+
+    def visit(m):
+        state[m] = "open"
+        stack.append(m)
+        for n in sorted(graph[m]):
+            if state.get(n) == "open":
+                cycle = stack[stack.index(n):] + [n]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if n not in state:
+                visit(n)
+        stack.pop()
+        state[m] = "done"
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_the_cycle_check_finds_a_cycle(tmp_path, monkeypatch):
+    """The checker itself: a planted cycle (a -> b -> a, one import inside a function) fails."""
+    pkg = tmp_path / "pincal"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("def f():\n    from .a import g\n")
+    for i in range(20):
+        (pkg / f"m{i}.py").write_text("")
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
+    monkeypatch.setattr(__import__(__name__), "PKG", pkg)
+    try:
+        test_no_import_cycle()
+    except AssertionError as exc:
+        assert "pincal.a -> pincal.b -> pincal.a" in str(exc)
+    else:
+        raise AssertionError("the planted cycle was not found")
+
+
+def test_no_private_names_across_modules():
+    _, private = _graph()
+    assert not private, private
+
+
+def test_nothing_names_what_a_clone_lacks():
+    """The repository stands on its own: no path into ../shared, no 'issue N' in the package,
+    docs or tests."""
+    import re
+
+    bad = []
+    for folder in ("pincal", "docs", "tests", "benchmarks", "notebooks", "robots"):
+        for p in (ROOT / folder).rglob("*"):
+            if p.suffix not in (".py", ".md", ".ipynb", ".yaml", ".urdf") or p == Path(__file__):
+                continue
+            text = p.read_text(errors="replace")
+            if "../shared" in text or re.search(r"\bissues? \d", text):
+                bad.append(str(p.relative_to(ROOT)))
+    readme = (ROOT / "README.md").read_text()
+    assert "../shared" not in readme
+    assert not bad, bad
