@@ -6,6 +6,6 @@ Stable public names (docs/spec.md section 3): :func:`fit_circle`, :func:`dh_from
 from .dh import dh_from_axes
 from .errors import InputError, PincalError
 from .rough import fit_circle
+from .version import __version__
 
-__all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError"]
-__version__ = "0.2.0"
+__all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError", "__version__"]

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .errors import InputError, PincalError
 from .options import FitOptions, PlanOptions, flag_of
 from .report.summary import table
 from .robots import urdf_path
+from .version import __version__
 
 
 def _dh_rows(table) -> list[list]:
@@ -381,6 +381,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pincal: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (| head): not an error of pincal's
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception as exc:  # noqa: BLE001 - a last resort: one line, not a traceback
         if args.debug:
             raise

@@ -22,8 +22,8 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0
 
 
 def board_points(cols: int, rows: int, square: float) -> np.ndarray:
-    """Inner corners (cols * rows, 3) of a board in its own frame [m], docs/spec.md section 1's order:
-    corner k at (square * (k % cols), square * (k // cols), 0)."""
+    """Inner corners (cols * rows, 3) of a board in its own frame [m], in the order of
+    docs/spec.md section 1: corner k at (square * (k % cols), square * (k // cols), 0)."""
     k = np.arange(cols * rows)
     return np.stack([square * (k % cols), square * (k // cols), np.zeros(k.size)], axis=1)
 

@@ -1,5 +1,5 @@
-"""Observations that are not images (docs/spec.md section 1b): poses.csv and points.csv, read, validated
-and written.
+"""Observations that are not images (docs/spec.md section 1b): poses.csv and points.csv, read,
+validated and written.
 
 ``poses.csv``: ``id,x,y,z,qw,qx,qy,qz,<joint>,...``: per row the measured pose of the target
 frame in the sensor frame [m, unit quaternion (w, x, y, z)] and the joint readings [rad or m].

@@ -1,4 +1,5 @@
-"""Planned poses (docs/spec.md section 2, ``plan``): the N robot poses that add most to identifiability.
+"""Planned poses (docs/spec.md section 2, ``plan``): the N robot poses that add most to
+identifiability.
 
 From a first calibration (report.json: camera and board placement, intrinsics, the calibrated
 chain) and the rig (capture.yaml: board, camera, mount):

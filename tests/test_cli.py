@@ -221,3 +221,12 @@ def test_every_fit_and_plan_option_has_a_flag_or_a_reason():
             value = f.default * 2 if f.default else 1
             got = options_from(build_parser().parse_args(argv + [flag, str(value)]), cls)
             assert getattr(got, f.name) == value, f.name
+
+
+def test_python_m_pincal_beside_a_folder_named_pincal(tmp_path):
+    """From the folder holding a clone named pincal, python -m pincal still runs pincal."""
+    (tmp_path / "pincal").mkdir()
+    p = subprocess.run([sys.executable, "-m", "pincal", "info", "offset7", "--tool-frame",
+                        "flange"], capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "classic D-H" in p.stdout and "joint7" in p.stdout

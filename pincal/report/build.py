@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..camera import Intrinsics
 from ..dh import dh_offsets, dh_table
 from ..errors import InputError
 from ..fine import per_image_rms
 from ..parameters import TWIST_LABELS
 from ..placement import Mount
+from ..version import __version__
 
 ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
                "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
