@@ -41,7 +41,14 @@ def corner_errors(sim: Path, det) -> np.ndarray:
     return np.vstack(errs)
 
 
+GOAL_MEAN_PX = 0.1
+"""Mean corner error against the truth [px]."""
+GOAL_SECONDS = 5.0
+"""Wall time of detecting the paper's 82 images on 2 cores [s]."""
+
+
 def main():
+    verdicts = []
     ap = argparse.ArgumentParser()
     ap.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard")
     ap.add_argument("--seed", type=int, default=1)
@@ -70,6 +77,12 @@ def main():
             print(f"{name:8s} {n_img:6d} {dt:10.2f} {dt / n_img * 1e3:8.1f} {len(d):7d} "
                   f"{d.mean():9.4f} {np.sqrt((d ** 2).mean()):8.4f} "
                   f"{e.mean(0)[0]:+7.4f},{e.mean(0)[1]:+7.4f} {det.K[0, 0] - fx:+11.3f}")
+            verdicts.append((f"{name}: mean corner error <= {GOAL_MEAN_PX} px",
+                             d.mean() <= GOAL_MEAN_PX))
+            verdicts.append((f"{name}: {n_img} images in <= {GOAL_SECONDS * n_img / 82:.1f} s",
+                             dt <= GOAL_SECONDS * n_img / 82))
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
 
 
 if __name__ == "__main__":

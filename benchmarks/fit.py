@@ -51,6 +51,14 @@ from pincal.pipeline import fit_outcome  # noqa: E402
 from pincal.report.build import errors_by_row  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 
+GOAL_CUT = 98.0
+"""[%] held-out mean pixel error cut against the classic model (the paper: 87%)."""
+GOAL_3D_MM = 0.05
+"""[mm] robot-frame 3D error on the held-out poses."""
+GOAL_FAULT_RATIO = 2.0
+"""3D error on the corrupted set over the clean one's."""
+GOAL_SPEEDUP = {"least squares, numeric Jacobian": 10.0, "BFGS, numeric gradient (paper)": 100.0}
+
 
 def heldout_figures(fo, sim: Path):
     """Held-out mean pixel error (classic, calibrated), robot-frame 3D error [m] and the truth,
@@ -155,6 +163,7 @@ def main():
     print(f"{'set':45s} {'classic [px]':>12s} {'after [px]':>10s} {'cut':>6s} "
           f"{'3D [mm]':>8s} {'fine [s]':>8s} {'rejected (true bad)':>20s}")
     results = {}
+    verdicts = []
     paper_fo = None
     for name, label, kw in sets:
         sim = simulated(root, name, args.seed, **kw)
@@ -166,6 +175,9 @@ def main():
                           for k in fo.fine.rejected_images)
         truth_bad = sorted(c["image"] for c in t["corrupted"])
         results[(name, label)] = e3
+        cut = 100 * (1 - a / b)
+        verdicts.append((f"{name} {label}: cut >= {GOAL_CUT:g}%", cut >= GOAL_CUT))
+        verdicts.append((f"{name} {label}: 3D <= {GOAL_3D_MM} mm", e3 * 1e3 <= GOAL_3D_MM))
         tag = f"{len(rejected)} ({len(truth_bad)})" + (" same" if rejected == truth_bad else "")
         print(f"{name + ' ' + label:45s} {b:12.3f} {a:10.3f} {100 * (1 - a / b):5.1f}% "
               f"{e3 * 1e3:8.4f} {fo.seconds['fine']:8.2f} {tag:>20s}")
@@ -177,6 +189,10 @@ def main():
             clean = results[("offset7", "+20 random")]
             print(f"    3D error {e3 * 1e3:.4f} mm vs clean {clean * 1e3:.4f} mm: "
                   f"{e3 / clean:.2f}x")
+            verdicts.append((f"{name} {label}: the bad images named exactly",
+                             rejected == truth_bad))
+            verdicts.append((f"{name} {label}: within {GOAL_FAULT_RATIO:g}x of the clean fit",
+                             e3 / clean <= GOAL_FAULT_RATIO))
         if paper_fo is None:
             paper_fo = fo
     print("\nspeed on offset7, paper protocol (same rough start, same identifiable set):")
@@ -185,6 +201,13 @@ def main():
     for label, sec, cost, nfev in rows:
         print(f"  {label:34s} {sec:8.3f} s  {sec / base:7.1f}x  final cost {cost:.6f} px^2  "
               f"({nfev} evaluations)")
+    for label, sec, cost, _ in rows[2:]:
+        goal = GOAL_SPEEDUP[label]
+        verdicts.append((f"speed: {label} >= {goal:g}x slower, cost not lower",
+                         sec / base >= goal and cost >= rows[0][2] * (1 - 1e-9)))
+    print("\ngoals:")
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
 
 
 if __name__ == "__main__":

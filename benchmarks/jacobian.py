@@ -30,7 +30,12 @@ def numeric(model, obs, x, h=1e-6):
     return np.column_stack(cols), time.perf_counter() - t0
 
 
+GOAL_MS = 10.0
+"""[ms] the analytic corner Jacobian of 70 images on a 2-core machine."""
+
+
 def main():
+    verdicts = []
     print(f"{'arm':8s} {'rows x params':>14s} {'analytic [ms]':>14s} {'central FD [ms]':>16s} "
           f"{'speed-up':>9s} {'max |diff| [px/unit]':>21s}")
     for name in ("offset7", "panda", "ur5"):
@@ -47,6 +52,11 @@ def main():
         Jn, t_fd = numeric(model, obs, x)
         print(f"{name:8s} {shape[0]:>6d} x {shape[1]:<5d} {t_an * 1e3:14.2f} {t_fd * 1e3:16.1f} "
               f"{t_fd / t_an:8.0f}x {np.abs(J - Jn).max():21.2e}")
+        verdicts.append((f"{name}: analytic <= {GOAL_MS:g} ms", t_an * 1e3 <= GOAL_MS))
+        verdicts.append((f"{name}: agrees with central differences to 1e-5 px per unit",
+                         np.abs(J - Jn).max() < 1e-5))
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
 
 
 if __name__ == "__main__":

@@ -216,7 +216,8 @@ class ChainModel:
         N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))
         A, sign = self.mount.chain_side(S, F)
-        Xi[:, :, pm.joint_slice] = sign * np.matmul(adjoints(A), J_world)
+        Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
+        Xi[:, :, pm.joint_slice] = np.matmul(Ad, J_world) if sign > 0 else -np.matmul(Ad, J_world)
         Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
         Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
                                                   jexp6(pm.twist(x, pm.target)))

@@ -42,6 +42,7 @@ from .report.build import (
 )
 from .rough import (
     RoughModel,
+    corner_tracks,
     find_sweeps,
     frame_references,
     measure_axes,
@@ -76,10 +77,9 @@ class FitOutcome:
     classic: FineResult
     seconds: dict = field(default_factory=dict)
     """{detect, rough, fine, total} wall time [s]."""
-    rough_records: list | None = None
-    """What the rough stage measured the axes from (per row), for the report's figures."""
-    rough_points: object = None
-    """The moving points of those records (the board, a cube, or None for markers)."""
+    rough_tracks: list = field(default_factory=list)
+    """Per chain joint, {point id: (N, 3) positions [m] over its sweep} the rough stage fitted
+    its circles to (None for a joint without a measured axis): for the report's figures."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -123,8 +123,8 @@ def out_folder_check(out: Path, inputs: list[Path]) -> None:
 # ------------------------------------------------------------------------------ the stages
 def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptions):
     """Rough identification, or the initial guess: (rough model or None, joint corrections
-    (n, 6), sensor ref, target ref, fixed side for the classic model, start, records,
-    moving points)."""
+    (n, 6), sensor ref, target ref, fixed side for the classic model, start, the tracks the
+    axes were measured from)."""
     mount = Mount(obs.mount)
     sweeps = find_sweeps(Q, opts.sweep_tol)
     records, moving = obs.rough_records()
@@ -134,7 +134,9 @@ def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptio
                             prior_rad=np.radians(opts.rough_prior_deg),
                             problems=tuple(problems))
         corr, S_ref, G_ref = frame_references(rough, kin, mount.name)
-        return rough, corr, S_ref, G_ref, rough.camera_T_base, "rough", records, moving
+        tracks = [None if a is None else corner_tracks(records, a.images, moving)
+                  for a in rough.axes]
+        return rough, corr, S_ref, G_ref, rough.camera_T_base, "rough", tracks
     S_ref, G_ref = mount.from_guess(obs.initial_guess)
     points = obs.kind == "points"
     need = [mount.report_keys[0]] + (["tool_points"] if points else [mount.report_keys[1]])
@@ -149,7 +151,7 @@ def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptio
     if points:
         G_ref = np.eye(4)  # markers stand in for the target frame
     fixed = invert(G_ref) if mount.in_hand else S_ref  # camera_T_base, or board_T_base
-    return None, np.zeros((kin.n, 6)), S_ref, G_ref, fixed, "initial_guess", records, moving
+    return None, np.zeros((kin.n, 6)), S_ref, G_ref, fixed, "initial_guess", []
 
 
 def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr, S_ref, G_ref,
@@ -215,7 +217,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         seen = ("the board was found in " if obs.kind == "images" else "") + str(n_used)
         raise InputError(f"{obs.source}: {seen} {obs.what}; at least {opts.min_images} are "
                          "needed (the paper's protocol takes 10 per joint)", culprit=obs.source)
-    rough, corr, S_ref, G_ref, fixed, start, records, moving = _start(kin, obs, Q, opts)
+    rough, corr, S_ref, G_ref, fixed, start, tracks = _start(kin, obs, Q, opts)
     secs["rough"] = time.perf_counter() - t0
     if bar:
         bar.update()
@@ -241,7 +243,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.close()
     secs["total"] = secs["detect"] + time.perf_counter() - t0
     return FitOutcome(kin, obs, data, rough, start, model, x_rough, fine, classic_model,
-                      classic, secs, records, moving)
+                      classic, secs, tracks)
 
 
 # ------------------------------------------------------------------------------ fit
@@ -256,7 +258,7 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
     fo.observations.write(out / "observations.json")
     report = build_report(fo, opts, urdf)
     write_json(report, out / "report.json")
-    if figures:
+    if figures:  # matplotlib is imported only when figures are drawn
         from .report.figures import write_figures
 
         write_figures(fo, report, out)

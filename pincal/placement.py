@@ -66,16 +66,15 @@ class Mount:
         F = np.asarray(root_T_tool, float)
         return sensor @ (inverts(F) if self.in_hand else F) @ target
 
-    def chain_side(self, sensor: np.ndarray, root_T_tool: np.ndarray) -> np.ndarray:
-        """What multiplies the left of a world twist of root_T_tool, for each image, and its sign:
-        ``(A (N, 4, 4), s)`` with ``d(sensor_T_target) = s Ad(A) . xi_root_T_tool``.
-        Eye-to-hand A = sensor (the same for all images), s = +1; eye-in-hand a left twist of
-        root_T_tool is a right twist, negated, of its inverse: A = sensor . root_T_tool^-1,
-        s = -1."""
-        F = np.asarray(root_T_tool, float)
+    def chain_side(self, sensor: np.ndarray, root_T_tool: np.ndarray):
+        """What carries a world twist xi of root_T_tool into sensor_T_target, and its sign:
+        ``(A, s)`` with ``d(sensor_T_target) = s Ad(A) . xi``. Eye-to-hand A is the sensor
+        block (4, 4), the same for every image, and s = +1; eye-in-hand a left twist of
+        root_T_tool is a right twist, negated, of its inverse: A = sensor . root_T_tool^-1
+        (N, 4, 4), s = -1."""
         if self.in_hand:
-            return sensor @ inverts(F), -1.0
-        return np.broadcast_to(sensor, F.shape), 1.0
+            return sensor @ inverts(np.asarray(root_T_tool, float)), -1.0
+        return np.asarray(sensor, float), 1.0
 
     def moving_block(self, fixed_side: np.ndarray, root_T_tool: np.ndarray,
                      sensor_T_target) -> tuple[np.ndarray, np.ndarray]:

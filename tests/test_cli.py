@@ -150,6 +150,18 @@ def test_too_few_boards(capsys, captures, tmp_path):
     check(capsys, captures, tmp_path, ["found in 3 robot images", "at least 6"])
 
 
+def test_option_conflicts_refused_before_any_image_is_decoded(capsys, captures, tmp_path):
+    """--params paper with an eye-in-hand rig, or with --refine-intrinsics: refused first, even
+    though every image is corrupt (detection would otherwise fail on the first one)."""
+    for p in (captures / "images").iterdir():
+        p.write_bytes(b"not a png")
+    check(capsys, captures, tmp_path, ["--params paper", "--refine-intrinsics"], "--params",
+          "paper", "--refine-intrinsics")
+    y = captures / "capture.yaml"
+    y.write_text(y.read_text().replace("mount: eye-to-hand", "mount: eye-in-hand"))
+    check(capsys, captures, tmp_path, ["--params paper", "eye-in-hand"], "--params", "paper")
+
+
 def test_output_inside_captures(capsys, captures, tmp_path):
     check(capsys, captures, tmp_path, ["inside the input folder"], out=captures / "out")
     check(capsys, captures, tmp_path, ["inside the input folder"], out=captures)

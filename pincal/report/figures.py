@@ -19,6 +19,8 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
+from .html import write_html
+
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
 
@@ -159,9 +161,6 @@ def corrections(report: dict, path: Path) -> Path:
 def write_figures(fo, report: dict, out: Path) -> dict:
     """Every figure of a fit (:class:`pincal.pipeline.FitOutcome`) and report.html under
     ``out``; returns {name: path}."""
-    from ..rough import corner_tracks
-    from .html import write_html
-
     obs, data = fo.observations, fo.data
     figs = {}
     if data.observations.in_pixels:
@@ -183,9 +182,6 @@ def write_figures(fo, report: dict, out: Path) -> dict:
             *(T[:, :3, :3] @ centre + T[:, :3, 3] for T in (M, Tc, Ta)),
             out / "board_positions.png")
     if fo.rough is not None:
-        tracks = [None if a is None else corner_tracks(fo.rough_records, a.images,
-                                                       fo.rough_points)
-                  for a in fo.rough.axes]
-        figs["axes"] = axes_figure(fo.rough.axes, tracks, out / "axes.png")
+        figs["axes"] = axes_figure(fo.rough.axes, fo.rough_tracks, out / "axes.png")
     figs["html"] = write_html(report, figs, out / "report.html")
     return figs
