@@ -78,19 +78,23 @@ def read_joints_csv(path: Path, images_dir: Path | None):
         if images_dir is not None and not (images_dir / image).is_file():
             raise CaptureError(str(path), f"image '{image}' not found under {images_dir}",
                                line=lineno, column="image")
-        vals = []
-        for name, cell in zip(joints, row[1:], strict=True):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise CaptureError(str(path), f"'{cell.strip()}' is not a number", line=lineno,
-                                   column=name) from None
-            if not math.isfinite(v):
-                raise CaptureError(str(path), f"{cell.strip()} is not a finite joint reading",
-                                   line=lineno, column=name)
-            vals.append(v)
+        vals = [number_cell(path, cell.strip(), lineno, name, "a finite joint reading")
+                for name, cell in zip(joints, row[1:], strict=True)]
         names.append(image)
         values.append(vals)
     if not names:
         raise CaptureError(str(path), "no rows: expected one row per robot image", line=2)
     return joints, tuple(names), np.array(values, dtype=float)
+
+
+def number_cell(path: Path, cell: str, lineno: int, column: str, finite: str = "finite") -> float:
+    """A cell as a finite number; else bad input naming the file, line and column (``finite``
+    words what it must be)."""
+    try:
+        v = float(cell)
+    except ValueError:
+        raise CaptureError(str(path), f"'{cell}' is not a number", line=lineno,
+                           column=column) from None
+    if not math.isfinite(v):
+        raise CaptureError(str(path), f"{cell} is not {finite}", line=lineno, column=column)
+    return v

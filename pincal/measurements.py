@@ -13,14 +13,13 @@ Every problem raises :class:`pincal.errors.CaptureError` naming the file, line a
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .csvfiles import data_rows, joint_columns, read_csv_rows
+from .csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
 from .errors import CaptureError
 
 POSE_COLUMNS = ("id", "x", "y", "z", "qw", "qx", "qy", "qz")
@@ -88,17 +87,6 @@ def _rows(path: Path, fixed: tuple[str, ...], what: str):
     return header, tuple(joints), body
 
 
-def _number(path: Path, cell: str, lineno: int, column: str) -> float:
-    try:
-        v = float(cell)
-    except ValueError:
-        raise CaptureError(str(path), f"'{cell}' is not a number", line=lineno,
-                           column=column) from None
-    if not math.isfinite(v):
-        raise CaptureError(str(path), f"{cell} is not finite", line=lineno, column=column)
-    return v
-
-
 def read_poses_csv(path: Path) -> PoseTable:
     header, joints, body = _rows(path, POSE_COLUMNS, "measured pose")
     ids, poses, table, used = [], [], [], set()
@@ -108,7 +96,7 @@ def read_poses_csv(path: Path) -> PoseTable:
             raise CaptureError(str(path), f"id '{rid}' is empty or repeated", line=lineno,
                                column="id")
         used.add(rid)
-        v = [_number(path, row[c], lineno, header[c]) for c in range(1, len(header))]
+        v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, len(header))]
         q = np.array(v[3:7])
         nq = float(np.linalg.norm(q))
         if abs(nq - 1.0) > QUATERNION_TOL:
@@ -138,8 +126,8 @@ def read_points_csv(path: Path) -> PointTable:
             raise CaptureError(str(path), f"marker '{marker}' is listed twice for id '{rid}'",
                                line=lineno, column="point")
         seen.add((rid, marker))
-        xyz = [_number(path, row[c], lineno, header[c]) for c in (2, 3, 4)]
-        q = [_number(path, row[c], lineno, header[c]) for c in range(5, len(header))]
+        xyz = [number_cell(path, row[c], lineno, header[c]) for c in (2, 3, 4)]
+        q = [number_cell(path, row[c], lineno, header[c]) for c in range(5, len(header))]
         if rid not in first_line:
             first_line[rid] = lineno
             ids.append(rid)
