@@ -196,9 +196,20 @@ def cmd_fit(args) -> int:
 
     out = Path(args.out)
     rep = fit(args.urdf, args.captures, out, options_from(args, FitOptions), progress_factory(),
-              observations=args.observations)
+              observations=args.observations, validate=args.validate, overwrite=args.overwrite)
     print(fit_summary(rep, out))
-    return 0
+    return _verdict_status(rep, out)
+
+
+def _verdict_status(rep: dict, out: Path) -> int:
+    """0, or 3 with the failed gates on stderr."""
+    if rep["verdict"]["ok"]:
+        return 0
+    print(f"pincal: the fit failed a quality gate; its model is {out / 'suspect.urdf'}, not "
+          "calibrated.urdf:", file=sys.stderr)
+    for r in rep["verdict"]["reasons"]:
+        print(f"  {r}", file=sys.stderr)
+    return 3
 
 
 def cmd_evaluate(args) -> int:
@@ -242,7 +253,7 @@ PAPER_PX = (7.9, 0.99)
 
 
 def cmd_demo(args) -> int:
-    import tempfile
+    import shutil
 
     from .pipeline import evaluate, fit
     from .report.summary import evaluate_summary, fit_summary
@@ -250,41 +261,35 @@ def cmd_demo(args) -> int:
     from .simulate import SimulationOptions, simulate, sweep_range_deg
 
     spec = robot("offset7")
-    tmp = None
-    if args.out is None:
-        tmp = tempfile.TemporaryDirectory(prefix="pincal-demo-")
-        out = Path(tmp.name)
-    else:
-        out = Path(args.out)
-    try:
-        sim = SimulationOptions(seed=1, tool_frame=spec.tool_frame)
-        print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf.name})")
-        print(f"1. simulate: each joint alone through {sim.sweep_count} angles in "
-              f"+-{sweep_range_deg(sim):g} deg, {sim.n_intrinsics} intrinsics images, "
-              f"{sim.n_heldout} held-out poses (seed {sim.seed})")
-        s = simulate(spec.urdf, out / "sim", sim, progress_factory())
-        print(f"   {s['captures']} robot images, {s['skipped']} sweep poses skipped (board out "
-              f"of view or turned away), {s['heldout']} held-out images")
-        print("2. fit: detection, rough identification (axes), fine identification")
-        rep = fit(spec.urdf, out / "sim" / "captures", out / "fit", FitOptions(),
-                  progress_factory())
-        print(fit_summary(rep, out / "fit"))
-        print("3. evaluate on the held-out poses (paper section 5):")
-        ev = evaluate(spec.urdf, out / "sim" / "heldout", out / "fit" / "report.json")
-        print(evaluate_summary(ev))
-        cut = 100.0 * (1.0 - ev["mean_px_after"] / ev["mean_px_before"])
-        paper = 100.0 * (1.0 - PAPER_PX[1] / PAPER_PX[0])
-        print(f"   error cut by {cut:.1f}%: {'more' if cut > paper else 'less'} than the "
-              f"paper's {paper:.1f}% ({PAPER_PX[0]} -> {PAPER_PX[1]} px)")
-        if tmp is None:
-            print(f"files under {out}")
-        else:
-            print("(files were in a temporary folder; pass a folder to keep them: "
-                  "python -m pincal demo OUT/)")
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
-    return 0
+    out = Path(args.out)
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not args.overwrite:
+        raise InputError(f"{out} already holds files ({', '.join(held[:5])}); choose another "
+                         "folder (python -m pincal demo OUT/) or pass --overwrite",
+                         culprit=str(out))
+    sim = SimulationOptions(seed=1, tool_frame=spec.tool_frame)
+    print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf.name})")
+    print(f"1. simulate: each joint alone through {sim.sweep_count} angles in "
+          f"+-{sweep_range_deg(sim):g} deg, {sim.n_intrinsics} intrinsics images, "
+          f"{sim.n_heldout} held-out poses (seed {sim.seed})")
+    if (out / "sim").exists():  # --overwrite: the demo's own folders, nothing else
+        shutil.rmtree(out / "sim")
+    s = simulate(spec.urdf, out / "sim", sim, progress_factory())
+    print(f"   {s['captures']} robot images, {s['skipped']} sweep poses skipped (board out "
+          f"of view or turned away), {s['heldout']} held-out images")
+    print("2. fit: detection, rough identification (axes), fine identification")
+    rep = fit(spec.urdf, out / "sim" / "captures", out / "fit", FitOptions(),
+              progress_factory(), overwrite=True)
+    print(fit_summary(rep, out / "fit"))
+    print("3. evaluate on the held-out poses (paper section 5):")
+    ev = evaluate(spec.urdf, out / "sim" / "heldout", out / "fit" / "report.json")
+    print(evaluate_summary(ev))
+    cut = 100.0 * (1.0 - ev["mean_px_after"] / ev["mean_px_before"])
+    paper = 100.0 * (1.0 - PAPER_PX[1] / PAPER_PX[0])
+    print(f"   error cut by {cut:.1f}%: {'more' if cut > paper else 'less'} than the "
+          f"paper's {paper:.1f}% ({PAPER_PX[0]} -> {PAPER_PX[1]} px)")
+    print(f"files kept under {out.resolve()}: open {(out / 'fit' / 'report.html').resolve()}")
+    return _verdict_status(rep, out / "fit")
 
 
 # ------------------------------------------------------------------------------------- main
@@ -334,6 +339,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--observations", "--detections", dest="observations", metavar="FILE",
                     help="observations.json of an earlier fit: rerun it without the images or "
                          "CSVs (--detections is the older name)")
+    sp.add_argument("--validate", metavar="OTHER/",
+                    help="a capture folder of other poses: the held-out error goes into "
+                         "report.json accuracy.validation, the summary and the page")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="accept an OUT that holds files, replacing pincal's own files there "
+                         "(and no other)")
     add_option_flags(sp, FitOptions)
 
     sp = add("evaluate", "pixel error of a calibration on another capture folder", cmd_evaluate)
@@ -355,7 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_option_flags(sp, PlanOptions)
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)
-    sp.add_argument("out", nargs="?", default=None, help="output folder (default: a temp folder)")
+    sp.add_argument("out", nargs="?", default="pincal-demo",
+                    help="output folder, kept (default ./pincal-demo/)")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="reuse an output folder that holds files")
     return p
 
 

@@ -67,6 +67,12 @@ class FitOptions:
                                      "residual units", flag=None,
                                      why_no_flag="a guard against a zero sigma on noise-free "
                                      "data, not a setting")
+    # ---------------------------------------------------------------- quality gates
+    max_rejected: float = _opt(0.2, "gate: most fraction of the used rows the fit may reject "
+                               "as outliers (rows without a board are reported, not counted)")
+    max_rms_px: float = _opt(2.0, "gate [px]: most final RMS corner residual (images)")
+    max_std_mm: float = _opt(5.0, "gate [mm]: most predicted tool position std over the captured "
+                             "range (a guard against absurd models, not a grade)")
     # ---------------------------------------------------------------- the solver
     max_nfev: int = _opt(200, "most residual evaluations per Levenberg-Marquardt solve")
     ftol: float = _opt(1e-10, "stop when the cost changes by less than this, relatively")

@@ -16,6 +16,8 @@ the observations record (which rows, which residual) and the chain model it is h
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,8 +53,10 @@ from .rough import (
 )
 from .urdf import write_corrected_urdf
 
-WRITTEN = ("calibrated.urdf", "report.json", "observations.json", "report.html")
-"""Files of OUT/ that a fit writes (besides the figures)."""
+OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.json",
+             "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
+             "convergence.png", "axes.png", "corrections.png")
+"""Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 
 @dataclass
@@ -99,16 +103,20 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
     if opts.params == "paper" and opts.refine_intrinsics:
         raise InputError("--params paper keeps the camera's intrinsics fixed, as the paper "
                          "does; drop --refine-intrinsics", culprit="--refine-intrinsics")
-    for name in ("irls_passes", "reject_rounds", "max_nfev", "min_images", "min_sweep_images"):
-        if getattr(opts, name) < (1 if name not in ("irls_passes", "reject_rounds") else 0):
-            raise InputError(f"--{name.replace('_', '-')} must be positive, not "
-                             f"{getattr(opts, name)}", culprit=f"--{name.replace('_', '-')}")
+    least = {"irls_passes": 0, "reject_rounds": 0, "max_nfev": 1, "min_images": 1,
+             "min_sweep_images": 3}
+    for name, low in least.items():
+        if getattr(opts, name) < low:
+            flag = "--" + name.replace("_", "-")
+            raise InputError(f"{flag} must be at least {low}, not {getattr(opts, name)}",
+                             culprit=flag)
 
 
-def out_folder_check(out: Path, inputs: list[Path]) -> None:
-    """OUT must not be, or lie inside, an input folder, nor be or overwrite an input file."""
+def out_folder_check(out: Path, inputs: list[Path], overwrite: bool = False) -> None:
+    """OUT must not be, or lie inside, an input folder, nor be or overwrite an input file; an
+    OUT that holds files is refused unless ``overwrite``."""
     o = out.resolve()
-    written = {o / n for n in WRITTEN}
+    written = {o / n for n in OWN_FILES}
     for p in inputs:
         pr = p.resolve()
         if p.is_dir() and (o == pr or pr in o.parents):
@@ -118,6 +126,14 @@ def out_folder_check(out: Path, inputs: list[Path]) -> None:
         if not p.is_dir() and (o == pr or pr in written):
             raise InputError(f"output folder {out} would overwrite the input {p}; choose "
                              "another -o", culprit=str(out))
+    if out.is_file():
+        raise InputError(f"output folder {out} is a file; choose another -o", culprit=str(out))
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not overwrite:
+        shown = ", ".join(held[:5]) + (f", ... ({len(held)} in all)" if len(held) > 5 else "")
+        raise InputError(f"output folder {out} already holds files ({shown}); choose a new "
+                         "folder, or pass --overwrite to replace pincal's own files there "
+                         "(and no other)", culprit=str(out))
 
 
 # ------------------------------------------------------------------------------ the stages
@@ -248,20 +264,34 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
 # ------------------------------------------------------------------------------ fit
 def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
-                  figures: bool = True) -> dict:
-    """calibrated.urdf, observations.json, report.json and (``figures``) the figures and
-    report.html under ``out``; returns the report."""
-    out.mkdir(parents=True, exist_ok=True)
-    fm = fo.model.full_parameters
-    write_corrected_urdf(urdf, out / "calibrated.urdf",
-                         fm.joint_corrections_by_name(fo.model.full_vector(fo.fine.x)))
-    fo.observations.write(out / "observations.json")
-    report = build_report(fo, opts, urdf)
-    write_json(report, out / "report.json")
-    if figures:  # matplotlib is imported only when figures are drawn
-        from .report.figures import write_figures
+                  figures: bool = True, report: dict | None = None) -> dict:
+    """The model (calibrated.urdf, or suspect.urdf when a quality gate failed),
+    observations.json, report.json and (``figures``) the figures and report.html under
+    ``out``; returns the report.
 
-        write_figures(fo, report, out)
+    Everything is written into a temporary folder inside ``out`` first and moved into place
+    when complete (the model last), so an interrupted fit never leaves a half-written file;
+    pincal's own files of an earlier fit are removed, so a stale calibrated.urdf never stays
+    beside a suspect one."""
+    out.mkdir(parents=True, exist_ok=True)
+    report = report or build_report(fo, opts, urdf)
+    model_file = "calibrated.urdf" if report["verdict"]["ok"] else "suspect.urdf"
+    report["model_file"] = model_file
+    fm = fo.model.full_parameters
+    with tempfile.TemporaryDirectory(dir=out, prefix=".pincal-") as tmp:
+        stage = Path(tmp)
+        write_corrected_urdf(urdf, stage / model_file,
+                             fm.joint_corrections_by_name(fo.model.full_vector(fo.fine.x)))
+        fo.observations.write(stage / "observations.json")
+        write_json(report, stage / "report.json")
+        if figures:  # matplotlib is imported only when figures are drawn
+            from .report.figures import write_figures
+
+            write_figures(fo, report, stage)
+        for name in OWN_FILES:
+            (out / name).unlink(missing_ok=True)
+        for p in sorted(stage.iterdir(), key=lambda p: p.name == model_file):
+            os.replace(p, out / p.name)
     return report
 
 
@@ -289,26 +319,52 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
 
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         opts: FitOptions | None = None, progress_factory=None,
-        observations: str | Path | None = None) -> dict:
-    """Calibrate: write OUT/calibrated.urdf, OUT/report.json, OUT/observations.json, figures
-    and report.html; returns the report.
+        observations: str | Path | None = None, validate: str | Path | None = None,
+        overwrite: bool = False) -> dict:
+    """Calibrate: write OUT/calibrated.urdf (OUT/suspect.urdf when a quality gate fails),
+    OUT/report.json, OUT/observations.json, figures and report.html; returns the report.
 
     ``observations``: an observations.json of an earlier fit; the capture folder (images or
-    CSVs) is then not read."""
+    CSVs) is then not read. ``validate``: a capture folder of other poses, evaluated with the
+    calibration (report.json ``accuracy.validation``). ``overwrite``: an OUT that holds files
+    is accepted, and pincal's own files there replaced."""
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
-    inputs = [urdf] + [Path(p) for p in (captures, observations) if p is not None]
-    out_folder_check(out, inputs)
+    inputs = [urdf] + [Path(p) for p in (captures, observations, validate) if p is not None]
+    out_folder_check(out, inputs, overwrite)
+    if validate is not None:
+        read_capture(validate)  # bad input named before the fit runs
     fo = fit_outcome(urdf, captures, opts, progress_factory, observations)
-    return write_outputs(fo, opts, urdf, out)
+    report = build_report(fo, opts, urdf)
+    if validate is not None:
+        ev = evaluate_report(urdf, validate, report, "the calibration", progress_factory)
+        report["accuracy"]["validation"] = validation_entry(ev)
+    return write_outputs(fo, opts, urdf, out, report=report)
 
 
 # ------------------------------------------------------------------------------ evaluate
+def validation_entry(ev: dict) -> dict:
+    """report.json's ``accuracy.validation`` from an evaluation of other poses."""
+    if ev["observations"] == "images":
+        a, b = ev["after"]["px"], ev.get("before", {}).get("px", {})
+        return {"captures": ev["captures"], "images": ev["n_used"], "mean_px": a["mean"],
+                "rms_px": a["rms"], "classic_mean_px": b.get("mean")}
+    a, b = ev["after"]["position_mm"], ev.get("before", {}).get("position_mm", {})
+    return {"captures": ev["captures"], "rows": ev["n_used"], "mean_mm": a["mean"],
+            "rms_mm": a["rms"], "classic_mean_mm": b.get("mean")}
+
+
 def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
              progress_factory=None) -> dict:
     """Errors of a calibration (and of its classic model) on another capture folder: per row
     and over all, in px for images, mm and degrees for poses and points."""
-    rep = load_report(report_path)
+    return evaluate_report(urdf, captures, load_report(report_path), report_path,
+                           progress_factory)
+
+
+def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_path,
+                    progress_factory=None) -> dict:
+    """:func:`evaluate` of a report already read (``report_path`` names it in messages)."""
     capture = read_capture(captures)
     kind = rep.get("observations", "images")
     mount = rep.get("mount", "eye-to-hand")

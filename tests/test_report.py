@@ -68,11 +68,19 @@ def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_demo_end_to_end(tmp_path, capsys):
-    code = main(["demo", str(tmp_path / "demo")])
+def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
+    """The README's first command: run from any folder, it keeps ./pincal-demo/ and says so."""
+    monkeypatch.chdir(tmp_path)
+    code = main(["demo"])
     printed = capsys.readouterr().out
     assert code == 0
     assert "held-out images" in printed and "error cut by" in printed
     cut = float(printed.split("error cut by ")[1].split("%")[0])
     assert cut > 90.0
-    assert (tmp_path / "demo" / "fit" / "calibrated.urdf").exists()
+    kept = tmp_path / "pincal-demo"
+    assert (kept / "fit" / "calibrated.urdf").exists() and (kept / "fit" / "report.html").exists()
+    assert str(kept.resolve()) in printed
+    # run again: the kept folder is not overwritten without a word
+    code = main(["demo"])
+    err = capsys.readouterr().err
+    assert code == 2 and "already holds files" in err and "--overwrite" in err

@@ -223,6 +223,29 @@ def _rough_entry(rough) -> dict | None:
         "home": rough.sweeps.home.tolist()}
 
 
+def verdict(rep: dict, opts) -> dict:
+    """{ok, reasons}: the quality gates (options ``max_rejected``, ``max_rms_px``,
+    ``max_std_mm``) on a built report; every reason names the numbers."""
+    reasons = []
+    rows = rep["images"]
+    seen = [r for r in rows if r["used"] or r["reason"].startswith("rejected")]
+    rejected = [r for r in seen if r["reason"].startswith("rejected")]
+    if seen and len(rejected) / len(seen) > opts.max_rejected:
+        reasons.append(f"{len(rejected)} of {len(seen)} rows rejected as outliers "
+                       f"({100 * len(rejected) / len(seen):.0f}%), more than --max-rejected "
+                       f"{opts.max_rejected:g} ({100 * opts.max_rejected:.0f}%): check the "
+                       "joint readings (units, order) and the detections")
+    if rep["residuals_px"] is not None and rep["residuals_px"]["rms_after"] > opts.max_rms_px:
+        reasons.append(f"final RMS residual {rep['residuals_px']['rms_after']:.3f} px, above "
+                       f"--max-rms-px {opts.max_rms_px:g} px")
+    std = rep["accuracy"]["predicted_tool_std_mm"]["max"]
+    if not np.isfinite(std) or std > opts.max_std_mm:
+        reasons.append(f"predicted tool position std up to {std:.3g} mm within the captured "
+                       f"range, above --max-std-mm {opts.max_std_mm:g} mm: the data do not "
+                       "pin the model down")
+    return {"ok": not reasons, "reasons": reasons}
+
+
 def _correlations(cov: np.ndarray) -> np.ndarray:
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     return cov / np.outer(sd, sd)
@@ -230,7 +253,8 @@ def _correlations(cov: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ the report
 def build_report(fo, opts, urdf: Path) -> dict:
-    """report.json of a fit (:class:`pincal.pipeline.FitOutcome`)."""
+    """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
+    filled in by the pipeline when other poses are given."""
     obs, data, fine = fo.observations, fo.data, fo.fine
     mount = Mount(obs.mount)
     pm = fo.model.parameters
@@ -318,4 +342,9 @@ def build_report(fo, opts, urdf: Path) -> dict:
         rep["tool_points"] = {m: p.tolist() for m, p in zip(obs.markers, extra, strict=True)}
         rep["classic"]["tool_points"] = {m: p.tolist() for m, p in
                                          zip(obs.markers, extra_c, strict=True)}
+    std = rep["predicted_accuracy"]["tool_position_std_m"]
+    rep["accuracy"] = {"predicted_tool_std_mm": {"mean": std["mean"] * 1e3,
+                                                 "max": std["max"] * 1e3},
+                       "validation": None}
+    rep["verdict"] = verdict(rep, opts)
     return rep

@@ -53,7 +53,25 @@ def fit_summary(rep: dict, out: Path) -> str:
     """What a user reads after ``pincal fit``: errors, rows used and rejected, the model, time,
     the files written."""
     headers, rows, fmt = _error_rows(rep)
-    lines = [table(headers, rows, fmt), ""]
+    lines = []
+    v = rep.get("verdict")
+    if v and not v["ok"]:
+        lines += ["SUSPECT: the fit failed a quality gate (its model is suspect.urdf):"]
+        lines += [f"  {r}" for r in v["reasons"]]
+    val = (rep.get("accuracy") or {}).get("validation")
+    if val:
+        if "mean_px" in val:
+            lines.append(f"validation on {val['images']} other images ({val['captures']}): mean "
+                         f"{val['mean_px']:.3f} px, rms {val['rms_px']:.3f} px (classic "
+                         f"{val['classic_mean_px']:.3f} px)")
+        else:
+            lines.append(f"validation on {val['rows']} other rows ({val['captures']}): mean "
+                         f"{val['mean_mm']:.4f} mm, rms {val['rms_mm']:.4f} mm (classic "
+                         f"{val['classic_mean_mm']:.4f} mm)")
+    else:
+        lines.append("the figures below are in-sample; validate on other poses with "
+                     "--validate OTHER/")
+    lines += [table(headers, rows, fmt), ""]
     imgs = rep["images"]
     what = "images" if rep["observations"] == "images" else "rows"
     rejected = [i for i in imgs if i["reason"].startswith("rejected")]
@@ -78,8 +96,9 @@ def fit_summary(rep: dict, out: Path) -> str:
     s = rep["seconds"]
     lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.1f} s")
-    lines.append(f"wrote {out / 'calibrated.urdf'}, {out / 'report.json'}, "
-                 f"{out / 'observations.json'}; figures and {out / 'report.html'}")
+    lines.append(f"wrote {out / rep.get('model_file', 'calibrated.urdf')}, "
+                 f"{out / 'report.json'}, {out / 'observations.json'}; figures and "
+                 f"{out / 'report.html'}")
     return "\n".join(lines)
 
 

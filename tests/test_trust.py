@@ -1,0 +1,91 @@
+"""A fit never hands a wrong model to a robot without saying so: quality gates (exit 3,
+suspect.urdf), nothing lost (a full OUT/ refused, --overwrite replaces only pincal's files,
+no half-written file), validation on other poses."""
+
+import json
+
+from pincal.cli import main
+from pincal.robots import robot
+
+URDF = robot("offset7").urdf
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err
+
+
+def test_a_failed_gate_writes_suspect_urdf_and_exits_3(fit_offset7, tmp_path, capsys):
+    _, rep, out = fit_offset7
+    assert rep["verdict"] == {"ok": True, "reasons": []} and rep["model_file"] == "calibrated.urdf"
+    code, printed, err = run(capsys, "fit", URDF, "--observations", out / "observations.json",
+                             "-o", tmp_path / "o", "--max-rms-px", "0.01")
+    assert code == 3, err
+    rms = rep["residuals_px"]["rms_after"]
+    assert "suspect.urdf" in err and f"{rms:.3f} px" in err and "0.01" in err
+    assert (tmp_path / "o" / "suspect.urdf").is_file()
+    assert not (tmp_path / "o" / "calibrated.urdf").exists()
+    bad = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert bad["verdict"]["ok"] is False and bad["model_file"] == "suspect.urdf"
+    assert "SUSPECT" in printed
+    # the predicted-std gate names its numbers too
+    code, _, err = run(capsys, "fit", URDF, "--observations", out / "observations.json", "-o",
+                       tmp_path / "o2", "--max-std-mm", "0.001")
+    std = rep["accuracy"]["predicted_tool_std_mm"]["max"]
+    assert code == 3 and f"{std:.3g} mm" in err and "--max-std-mm 0.001" in err
+
+
+def test_rejected_rows_gate(fit_offset7, tmp_path, capsys):
+    """More than --max-rejected of the rows rejected: exit 3 (here 3 rows made bad, gate 1%)."""
+    _, _, out = fit_offset7
+    obs = json.loads((out / "observations.json").read_text())
+    for row in obs["rows"][5:8]:
+        row["joints"][1] += 0.05  # a wrong joint reading moves every corner of the image
+    (tmp_path / "bad.json").write_text(json.dumps(obs))
+    code, _, err = run(capsys, "fit", URDF, "--observations", tmp_path / "bad.json", "-o",
+                       tmp_path / "o", "--max-rejected", "0.01")
+    assert code == 3, err
+    assert "3 of" in err and "rows rejected" in err
+    code, _, err = run(capsys, "fit", URDF, "--observations", tmp_path / "bad.json", "-o",
+                       tmp_path / "o2")
+    assert code == 0, err  # 3 of 69 is within the default 20%
+
+
+def test_full_out_folder_is_refused_and_overwrite_keeps_other_files(fit_offset7, tmp_path,
+                                                                     capsys):
+    _, _, out = fit_offset7
+    dest = tmp_path / "o"
+    dest.mkdir()
+    (dest / "report.html").write_text("my own notes")
+    (dest / "notes.txt").write_text("keep me")
+    argv = ("fit", URDF, "--observations", out / "observations.json", "-o", dest)
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and "already holds files" in err and "--overwrite" in err
+    assert (dest / "report.html").read_text() == "my own notes"
+    assert sorted(p.name for p in dest.iterdir()) == ["notes.txt", "report.html"]
+    code, _, err = run(capsys, *argv, "--overwrite")
+    assert code == 0, err
+    assert (dest / "notes.txt").read_text() == "keep me"  # not pincal's: untouched
+    assert (dest / "calibrated.urdf").read_bytes() == (out / "calibrated.urdf").read_bytes()
+    assert not [p for p in dest.iterdir() if p.name.startswith(".pincal-")]  # no staging left
+
+
+def test_validate_puts_the_heldout_result_in_the_report(fit_offset7, sim_offset7, tmp_path,
+                                                        capsys):
+    _, _, out = fit_offset7
+    code, printed, err = run(capsys, "fit", URDF, "--observations", out / "observations.json",
+                             "-o", tmp_path / "o", "--validate", sim_offset7 / "heldout")
+    assert code == 0, err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    val = rep["accuracy"]["validation"]
+    # the same figures as evaluate of the written report on that folder
+    code, _, err = run(capsys, "evaluate", URDF, sim_offset7 / "heldout", "--calibration",
+                       tmp_path / "o" / "report.json", "-o", tmp_path / "ev.json")
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    assert val["images"] == ev["n_found"] == 6
+    assert abs(val["mean_px"] - ev["mean_px_after"]) < 1e-12
+    assert abs(val["classic_mean_px"] - ev["mean_px_before"]) < 1e-12
+    assert printed.splitlines()[0].startswith("validation on 6 other images")
+    assert val["mean_px"] < 0.1
