@@ -7,6 +7,7 @@ key at fault. Joint names are checked against the URDF later, by the kinematic m
 from __future__ import annotations
 
 import csv
+import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,15 @@ from .placement import MOUNTS
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
+TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
+            "orientation_std", "initial_guess")
+"""capture.yaml's keys (docs/spec.md section 1); any other is refused."""
+LATER_KEYS = ("recording", "workcell", "clearance")
+"""Keys of docs/spec.md (sections 1c, 1d) that this version does not read yet: refused, saying
+so, rather than ignored."""
+BOARD_KEYS = {"chessboard": ("type", "inner_corners", "square_size"),
+              "charuco": ("type", "squares", "square_size", "marker_size", "dictionary")}
+CAMERA_KEYS = ("image_size", "K", "dist")
 GUESS_KEYS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
               "eye-in-hand": ("tool_T_camera", "base_T_board")}
 """Optional initial placements in capture.yaml's ``initial_guess`` (4x4 [m]), per mount."""
@@ -93,6 +103,21 @@ class Capture:
 
 
 # ------------------------------------------------------------------------------ capture.yaml
+def check_keys(mapping: dict, valid, path: Path, prefix: str = "") -> None:
+    """Refuse a key not in ``valid``, naming it and the nearest valid key."""
+    for key in mapping:
+        if key in valid:
+            continue
+        if not prefix and key in LATER_KEYS:
+            raise CaptureError(str(path), "is not supported by this version of pincal (it "
+                               "reads folders of images, poses.csv and points.csv)",
+                               key=str(key))
+        near = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.5)
+        hint = f"did you mean '{near[0]}'? " if near else ""
+        raise CaptureError(str(path), f"unknown key; {hint}valid keys here: "
+                           + ", ".join(valid), key=prefix + str(key))
+
+
 def _require(mapping: dict, key: str, path: Path, prefix: str = ""):
     if not isinstance(mapping, dict) or key not in mapping or mapping[key] is None:
         raise CaptureError(str(path), "missing", key=prefix + key)
@@ -127,6 +152,8 @@ def parse_board(d, path: Path) -> BoardSpec:
     if not isinstance(d, dict):
         raise CaptureError(str(path), "must be a mapping", key="board")
     kind = _require(d, "type", path, "board.")
+    if kind in BOARD_KEYS:
+        check_keys(d, BOARD_KEYS[kind], path, "board.")
     square = _number(_require(d, "square_size", path, "board."), path, "board.square_size", True)
     if kind == "chessboard":
         cols, rows = _int_pair(_require(d, "inner_corners", path, "board."), path,
@@ -154,6 +181,7 @@ def parse_board(d, path: Path) -> BoardSpec:
 def parse_camera(d, path: Path) -> CameraSpec:
     if not isinstance(d, dict):
         raise CaptureError(str(path), "must be a mapping", key="camera")
+    check_keys(d, CAMERA_KEYS, path, "camera.")
     size = _int_pair(_require(d, "image_size", path, "camera."), path, "camera.image_size", 1)
     K = dist = None
     if d.get("K") is not None:
@@ -212,6 +240,7 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
         raise CaptureError(str(root), "no such capture folder")
     ypath = root / "capture.yaml"
     data = read_yaml(ypath)
+    check_keys(data, TOP_KEYS, ypath)
     tool_frame = _require(data, "tool_frame", ypath)
     if not isinstance(tool_frame, str) or not tool_frame:
         raise CaptureError(str(ypath), "must be a frame name", key="tool_frame")

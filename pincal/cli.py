@@ -41,9 +41,11 @@ def cmd_info(args) -> int:
     print(f"{urdf}: chain from the root to '{tool}'"
           + ("" if args.tool_frame else " (guessed; choose with --tool-frame)"))
     lo, hi = kin.limits()
-    print(table(["joint", "type", "lower [deg]", "upper [deg]"],
-                 [[c.name, c.kind, np.degrees(l_), np.degrees(h_)]
-                  for c, l_, h_ in zip(kin.chain, lo, hi, strict=True)], "{:.1f}"))
+    # revolute limits in degrees, prismatic ones in millimetres
+    scale = [(1e3, "mm") if c.kind == "prismatic" else (180.0 / np.pi, "deg") for c in kin.chain]
+    print(table(["joint", "type", "lower", "upper", "unit"],
+                [[c.name, c.kind, l_ * k, h_ * k, u]
+                 for c, l_, h_, (k, u) in zip(kin.chain, lo, hi, scale, strict=True)], "{:.1f}"))
     for conv in ("classic", "modified"):
         t = dh_table(kin, conv)
         print(f"\n{conv} D-H at the zero pose (theta, alpha [deg]; d, a [mm]):")

@@ -137,6 +137,12 @@ class Observations:
         return ("",) * self.n_rows
 
     @property
+    def table_path(self) -> str:
+        """The file the joint readings came from (joints.csv, poses.csv or points.csv)."""
+        name = {"images": "joints.csv", "poses": "poses.csv", "points": "points.csv"}[self.kind]
+        return str(Path(self.source) / name)
+
+    @property
     def what(self) -> str:
         """What a row is, in words."""
         return "robot images" if self.kind == "images" else "robot poses"

@@ -136,6 +136,35 @@ def out_folder_check(out: Path, inputs: list[Path], overwrite: bool = False) -> 
                          "(and no other)", culprit=str(out))
 
 
+LIMIT_TOL = 1e-3
+"""[rad or m] How far past a URDF limit a joint reading is still accepted (a controller's
+overshoot at a limit, rounding in a log): farther is bad input."""
+
+
+def check_joint_limits(kin: KinematicModel, Q: np.ndarray, names, where: str) -> None:
+    """Refuse joint readings outside the URDF's limits, naming the row, joint, value and limits,
+    and saying so when the readings look like degrees (every one of them within the limits once
+    read as degrees)."""
+    lo, hi = kin.limits()
+    bad = (Q < lo - LIMIT_TOL) | (Q > hi + LIMIT_TOL)
+    if not bad.any():
+        return
+    i, j = (int(v) for v in np.argwhere(bad)[0])
+    c = kin.chain[j]
+    unit = "m" if c.kind == "prismatic" else "rad"
+    msg = (f"{where}, row '{names[i]}', joint '{c.name}': {Q[i, j]:.6g} {unit} is outside the "
+           f"joint's limits [{lo[j]:.6g}, {hi[j]:.6g}] {unit} in {kin.source} "
+           f"({int(bad.any(axis=1).sum())} of {len(Q)} rows are outside)")
+    rev = np.array([k.kind != "prismatic" for k in kin.chain])
+    if rev.any():
+        as_deg = Q.copy()
+        as_deg[:, rev] = np.radians(Q[:, rev])
+        if not ((as_deg < lo - LIMIT_TOL) | (as_deg > hi + LIMIT_TOL)).any():
+            msg += ("; these look like degrees (read as degrees, every reading is within the "
+                    "limits): joint readings are in radians")
+    raise InputError(msg, culprit=c.name)
+
+
 # ------------------------------------------------------------------------------ the stages
 def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptions):
     """Rough identification, or the initial guess: (rough model or None, joint corrections
@@ -223,6 +252,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     check_options(obs.kind, obs.mount, opts, obs.source)
     bar = progress_factory(3, "fitting") if progress_factory else None
     Q = obs.joint_values(kin)
+    check_joint_limits(kin, Q, obs.names, obs.table_path)
     data = obs.chain_data(Q)
     n_used = len(data.rows)
     if obs.kind == "images" and n_used == 0:
@@ -381,6 +411,7 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
     obs = observe(capture, progress_factory,
                   intrinsics=None if intr is None else (intr.K, intr.dist))
     Q = obs.joint_values(kin)
+    check_joint_limits(kin, Q, obs.names, obs.table_path)
     data = obs.chain_data(Q)
     if len(data.rows) == 0:
         raise InputError(f"{capture.root}: the board was found in none of its images",

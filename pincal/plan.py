@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Intrinsics
-from .captures import parse_board, parse_camera, read_yaml
+from .captures import TOP_KEYS, check_keys, parse_board, parse_camera, read_yaml
 from .csvfiles import read_joints_csv
 from .errors import InputError
 from .identifiability import analyse
@@ -75,6 +75,7 @@ class CalibratedRig:
 def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig:
     rep = load_report(report_path)
     data = read_yaml(capture_yaml)
+    check_keys(data, TOP_KEYS, capture_yaml)
     if data.get("observations", "images") != "images":
         raise InputError(f"{capture_yaml}: plan chooses poses for images of a board (observations:"
                          " images)", culprit=str(capture_yaml))

@@ -150,6 +150,35 @@ def test_too_few_boards(capsys, captures, tmp_path):
     check(capsys, captures, tmp_path, ["found in 3 robot images", "at least 6"])
 
 
+def test_joint_readings_in_degrees(capsys, captures, tmp_path):
+    """joints.csv written in degrees: refused, naming the row, joint, value and limits."""
+    path = captures / "joints.csv"
+    lines = path.read_text().splitlines()
+    rows = [lines[0]] + [",".join([c[0]] + [repr(float(np.degrees(float(v)))) for v in c[1:]])
+                         for c in (line.split(",") for line in lines[1:])]
+    path.write_text("\n".join(rows) + "\n")
+    err = check(capsys, captures, tmp_path, ["joints.csv", "outside the joint's limits",
+                                             "look like degrees", "radians"])
+    assert "row '" in err and "joint '" in err and "[-3.14159, 3.14159] rad" in err
+
+
+@pytest.mark.parametrize("edit,expect", [
+    (("mount: eye-to-hand", "mout: eye-in-hand"), ["key 'mout'", "did you mean 'mount'?"]),
+    (("square_size:", "sqare_size:"), ["key 'board.sqare_size'", "did you mean 'square_size'?"]),
+    (("image_size:", "image_size: [1920, 1080]\n  focal:"), ["key 'camera.focal'"]),
+])
+def test_unknown_capture_yaml_key_names_the_nearest(capsys, captures, tmp_path, edit, expect):
+    y = captures / "capture.yaml"
+    text = y.read_text()
+    assert edit[0] in text
+    if edit[0] == "image_size:":  # a key added under camera:
+        text = text.replace("camera:\n", "camera:\n  focal: 1000\n")
+    else:
+        text = text.replace(edit[0], edit[1])
+    y.write_text(text)
+    check(capsys, captures, tmp_path, ["capture.yaml", *expect])
+
+
 def test_option_conflicts_refused_before_any_image_is_decoded(capsys, captures, tmp_path):
     """--params paper with an eye-in-hand rig, or with --refine-intrinsics: refused first, even
     though every image is corrupt (detection would otherwise fail on the first one)."""
@@ -195,10 +224,21 @@ def test_info_shows_the_papers_table(capsys):
     assert [r[0] for r in rows] == [f"joint{k}" for k in range(1, 8)]
     np.testing.assert_allclose([float(r[2]) for r in rows], PAPER_DH["d"], atol=1e-3)
     np.testing.assert_allclose([float(r[4]) for r in rows], PAPER_DH["alpha"], atol=1e-3)
-    assert "revolute" in out and "-180.0" in out
+    assert "revolute" in out and "-180.0" in out and " deg" in out
     # a known robot's name works where no such file exists (a non-editable install)
     assert main(["info", "offset7", "--tool-frame", "flange"]) == 0
     assert capsys.readouterr().out == out
+
+
+def test_info_shows_prismatic_limits_in_mm(capsys, tmp_path):
+    text = URDF.read_text().replace('type="revolute"', 'type="prismatic"', 1)
+    lim = text.split('type="prismatic"', 1)[1].split("<limit", 1)[1].split("/>", 1)[0]
+    text = text.replace(lim, ' lower="-0.25" upper="0.5" effort="10" velocity="1" ', 1)
+    (tmp_path / "slide.urdf").write_text(text)
+    assert main(["info", str(tmp_path / "slide.urdf"), "--tool-frame", "flange"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.strip().startswith("joint1 "))
+    assert row.split()[1:] == ["prismatic", "-250.0", "500.0", "mm"], row
 
 
 @pytest.mark.parametrize("cmd", ["fit", "evaluate", "simulate", "demo", "info", "plan"])
