@@ -234,6 +234,7 @@ def cmd_plan(args) -> int:
 
     opts = options_from(args, PlanOptions)
     s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing)
+    print(f"the URDF given is the {s['urdf']} one of the calibration")
     print(f"planned {s['n']} poses ({s['strategy']}, from {s['candidates']} candidates where the "
           f"board is seen well; {s['existing']} poses already captured; {s['n_free']} "
           "identifiable parameters)")

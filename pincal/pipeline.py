@@ -417,7 +417,8 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
         raise InputError(f"{capture.root}: the board was found in none of its images",
                          culprit=str(capture.root))
     out = {"captures": str(capture.root), "calibration": str(report_path),
-           "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows))}
+           "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows)),
+           "urdf": after["urdf"]}
     # a model's chain is the nominal one plus the vector's corrections: the calibration is the
     # nominal URDF at x = its corrections
     models = [("after", after)]

@@ -65,6 +65,9 @@ class CalibratedRig:
     board: object
     sigma_px: float
     home: np.ndarray | None
+    urdf: str = "nominal"
+    """Which URDF of the calibration was given: 'nominal' or 'calibrated' (then ``nominal`` is
+    the calibrated chain and ``corrections`` zero)."""
 
     def camera_T_board(self, Q: np.ndarray) -> np.ndarray:
         """camera_T_board (N, 4, 4) [m] by the calibrated model at joint values (N, n)."""
@@ -99,7 +102,8 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig
     sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
     home = (rep.get("rough") or {}).get("home")
     return CalibratedRig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board,
-                         float(sigma), None if home is None else np.array(home, float))
+                         float(sigma), None if home is None else np.array(home, float),
+                         cal["urdf"])
 
 
 def existing_poses(rig: CalibratedRig, path: Path | None) -> np.ndarray:
@@ -271,7 +275,7 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     write_joints_csv(out_csv, names, rig.kin.joint_names, Q)
-    summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand),
+    summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
                "existing": len(Q0), "n_free": int(len(free)), "strategy": opts.strategy}
     pool = np.vstack([Q0, cand]) if len(Q0) else cand  # the same range for any strategy
     lo, hi = pool.min(axis=0), pool.max(axis=0)

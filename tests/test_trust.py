@@ -89,3 +89,29 @@ def test_validate_puts_the_heldout_result_in_the_report(fit_offset7, sim_offset7
     assert abs(val["classic_mean_px"] - ev["mean_px_before"]) < 1e-12
     assert printed.splitlines()[0].startswith("validation on 6 other images")
     assert val["mean_px"] < 0.1
+
+
+def test_evaluate_recognises_the_calibrated_urdf(fit_offset7, sim_offset7, tmp_path, capsys):
+    """evaluate of calibrated.urdf gives the figures of the nominal URDF with the report (the
+    corrections are not applied twice); another URDF is refused, naming its joints."""
+    _, _, out = fit_offset7
+    figures = {}
+    for name, urdf in (("nominal", URDF), ("calibrated", out / "calibrated.urdf")):
+        code, printed, err = run(capsys, "evaluate", urdf, sim_offset7 / "heldout",
+                                 "--calibration", out / "report.json", "-o", tmp_path / "e.json")
+        assert code == 0, err
+        ev = json.loads((tmp_path / "e.json").read_text())
+        assert ev["urdf"] == name and f"the URDF given is the {name} one" in printed
+        figures[name] = (ev["mean_px_after"], ev["mean_px_before"])
+    for a, b in zip(figures["nominal"], figures["calibrated"], strict=True):
+        assert abs(a - b) < 1e-6, figures
+    assert figures["nominal"][0] < 0.1
+    other = tmp_path / "other.urdf"
+    head, tail = URDF.read_text().split('<joint name="joint3"', 1)
+    origin = tail.split('xyz="', 1)[1].split('"', 1)[0]
+    moved = " ".join(repr(float(v) + 0.002) for v in origin.split())
+    other.write_text(head + '<joint name="joint3"'
+                     + tail.replace(f'xyz="{origin}"', f'xyz="{moved}"', 1))
+    code, _, err = run(capsys, "evaluate", other, sim_offset7 / "heldout", "--calibration",
+                       out / "report.json")
+    assert code == 2 and "neither the nominal nor the calibrated" in err and "joint3" in err

@@ -20,6 +20,7 @@ from ..camera import Intrinsics
 from ..dh import dh_offsets, dh_table
 from ..errors import InputError
 from ..fine import per_image_rms
+from ..model import exp6
 from ..parameters import TWIST_LABELS
 from ..placement import Mount
 from ..version import __version__
@@ -75,20 +76,71 @@ def report_joint_corrections(rep: dict, kin, where) -> np.ndarray:
     return corr
 
 
+ORIGIN_TOL = 1e-7
+"""[m, rad-ish] How close a URDF joint placement must be to the report's nominal or calibrated
+one to count as the same (the corrected URDF reproduces the calibration to 1e-9)."""
+
+
+def chain_entry(kin, corrections: np.ndarray) -> list:
+    """The report's ``chain``: per chain joint its nominal and calibrated placement (4x4 [m], in
+    the parent joint's frame, fixed joints folded in), so that ``evaluate`` and ``plan`` can
+    tell which of the two URDFs they are handed."""
+    return [{"joint": name, "nominal": kin.nominal_placement(k).tolist(),
+             "calibrated": (kin.nominal_placement(k) @ exp6(corrections[k])).tolist()}
+            for k, name in enumerate(kin.joint_names)]
+
+
+def recognise_urdf(rep: dict, kin, where) -> str:
+    """'nominal' or 'calibrated': which URDF of the report ``kin`` was loaded from (its chain's
+    joint placements against the report's ``chain``); any other is bad input naming the joints
+    that match neither. A report without ``chain`` (pincal 0.1) is taken as nominal."""
+    chain = rep.get("chain")
+    if not chain:
+        return "nominal"
+    entries = {c["joint"]: c for c in chain}
+    matches = {"nominal": [], "calibrated": []}
+    neither = []
+    for k, name in enumerate(kin.joint_names):
+        c = entries.get(name)
+        M = kin.nominal_placement(k)
+        hit = [w for w in matches if c and np.abs(M - np.array(c[w])).max() < ORIGIN_TOL]
+        for w in hit:
+            matches[w].append(name)
+        if not hit:
+            neither.append(name)
+    n = kin.n
+    if len(matches["calibrated"]) == n and len(matches["nominal"]) < n:
+        return "calibrated"
+    if len(matches["nominal"]) == n:
+        return "nominal"
+    raise InputError(f"{kin.source} is neither the nominal nor the calibrated URDF of {where}: "
+                     f"the origins of {', '.join(neither) or 'some joints'} match neither "
+                     "(pass the URDF the calibration was fitted from, or its calibrated.urdf)",
+                     culprit=kin.source)
+
+
 def calibration_from_report(entry: dict, kin, where, nominal: bool = False,
                             top: dict | None = None) -> dict:
     """{corrections (n, 6), sensor, target (4x4 blocks), intrinsics (or None), tool_points
-    ({marker: (3,)} or None)} of a report (``top``) or of its ``classic`` entry (``nominal``:
-    no joint corrections)."""
+    ({marker: (3,)} or None), urdf ('nominal' or 'calibrated')} of a report (``top``) or of its
+    ``classic`` entry (``nominal``: the nominal chain), for a chain ``kin`` loaded from either
+    URDF of the report (:func:`recognise_urdf`)."""
     top = entry if top is None else top
     mount = Mount(top.get("mount", "eye-to-hand"))
     S, G = mount.from_report(entry, where)
     ir = top.get("intrinsics")
     intr = None if not ir else Intrinsics(np.array(ir["K"], float), np.array(ir["dist"], float),
                                           tuple(ir["image_size"]))
-    corr = np.zeros((kin.n, 6)) if nominal else report_joint_corrections(top, kin, where)
+    corr = report_joint_corrections(top, kin, where)
+    urdf = recognise_urdf(top, kin, where)
+    # the corrections to apply on the URDF given: the calibration's on the nominal URDF, none
+    # on the calibrated one; the classic model is the nominal chain (M_cal exp(-x) = M_nom)
+    if urdf == "calibrated":
+        corr = -corr if nominal else np.zeros_like(corr)
+    elif nominal:
+        corr = np.zeros_like(corr)
     return {"corrections": corr, "sensor": S, "target": G, "intrinsics": intr,
-            "tool_points": entry.get("tool_points")}
+            "tool_points": entry.get("tool_points"), "urdf": urdf}
 
 
 # ------------------------------------------------------------------------------ errors
@@ -308,6 +360,8 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "seconds": dict(fo.seconds),
         "start": fo.start,
         "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
+        "chain": chain_entry(fo.kin, fo.model.full_parameters.joint_corrections(
+            fo.model.full_vector(fine.x))),
         "rough": _rough_entry(fo.rough),
         "convergence": {"history": fine.history, "solves": fine.solves},
         "predicted_accuracy": predicted_accuracy(fo.model, fine,

@@ -113,6 +113,10 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
                             for i in ev["images"]], "{:.4f}"))
     what = "images with a board" if ev["observations"] == "images" else "robot poses"
     lines.append(f"{ev['captures']}: {ev['n_used']} of {ev['n_rows']} {what}")
+    lines.append("the URDF given is the " + ("calibrated one: its corrections are already in it, "
+                                             "not applied again" if ev.get("urdf") == "calibrated"
+                                             else "nominal one: the calibration's corrections "
+                                             "are applied to it"))
     unit = {"px": "px", "position_mm": "mm", "orientation_deg": "deg"}
     headers = ["model"] + [f"{h} [{unit[m]}]" for m in metrics for h in ("mean", "rms")]
     rows = [[label] + [ev[k][m][s] for m in metrics for s in ("mean", "rms")]
