@@ -53,7 +53,9 @@ class SolveResult:
     status: int
     message: str
     history: list = field(default_factory=list)
-    """(evaluation, RMS [px]) at every residual evaluation."""
+    """(evaluation, RMS length of a residual unit: the corner distance [px], or a pose's or
+    point's residual in units of its noise) at every residual evaluation; weighted (Huber)
+    in the robust solves."""
 
 
 def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
@@ -71,7 +73,7 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     hist = [] if history is None else history
     sw = None if weights is None else np.repeat(np.sqrt(weights), obs.group)
     compress = model.compressible if compress is None else compress
-    m = obs.group * obs.n_units
+    m = obs.n_units  # the history is the RMS length of a residual unit (a corner distance)
     cache: dict = {}
 
     def expand(z):

@@ -37,12 +37,15 @@ def _save(fig, path: Path) -> Path:
 
 
 def _per_row(imgs: list, before: list, after: list, unit: str, fmt: str, ylabel: str,
-             title: str, path: Path, log: bool) -> Path:
-    """Classic and calibrated error per image or row, rejected ones marked."""
+             title: str, path: Path, log: bool, totals: tuple[float, float]) -> Path:
+    """Classic and calibrated error per image or row, rejected ones marked; the legend gives
+    the report's overall means (``totals``: over every corner or row, the calibrated one over
+    those kept), the figures the tables show."""
     fig, (ax,) = _figure()
     x = np.arange(len(imgs))
-    ax.plot(x, before, "o-", ms=3, label=f"classic (nominal): mean {np.mean(before):{fmt}} {unit}")
-    ax.plot(x, after, "o-", ms=3, label=f"calibrated: mean {np.mean(after):{fmt}} {unit}")
+    ax.plot(x, before, "o-", ms=3, label=f"classic (nominal): mean {totals[0]:{fmt}} {unit}")
+    ax.plot(x, after, "o-", ms=3, label=f"calibrated: mean {totals[1]:{fmt}} {unit} "
+            "(rows kept)")
     bad = [k for k, i in enumerate(imgs) if not i["used"]]
     if bad:
         ax.plot(x[bad], np.array(after)[bad], "rx", ms=8, label="rejected")
@@ -59,17 +62,21 @@ def _per_row(imgs: list, before: list, after: list, unit: str, fmt: str, ylabel:
 
 def pixel_error(report: dict, path: Path) -> Path:
     imgs = [i for i in report["images"] if i["rms_px_before"] is not None]
+    r = report["residuals_px"]
     return _per_row(imgs, [i["rms_px_before"] for i in imgs], [i["rms_px_after"] for i in imgs],
-                    "px", ".3f", "RMS corner error [px]", "Pixel error per image (paper Fig. 9)",
-                    path, log=True)
+                    "px", ".3f", "RMS corner error per image [px]",
+                    "Pixel error per image (paper Fig. 9)", path, log=True,
+                    totals=(r["mean_before"], r["mean_after"]))
 
 
 def position_error(report: dict, path: Path) -> Path:
     """Per measured row (poses.csv, points.csv): mean position error, classic and calibrated."""
     imgs = report["images"]
+    e = report["errors"]
     return _per_row(imgs, [i["position_mm_before"] for i in imgs],
                     [i["position_mm_after"] for i in imgs], "mm", ".3f", "position error [mm]",
-                    "Position error per measured row", path, log=False)
+                    "Position error per measured row", path, log=False,
+                    totals=(e["before"]["position_mm"]["mean"], e["after"]["position_mm"]["mean"]))
 
 
 def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
@@ -85,8 +92,10 @@ def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.nd
     ax.set_ylabel("y [mm]")
     ax.set_zlabel("z [mm]")
     ax.legend(fontsize=7)
-    ax.set_title("Board centres in the camera frame (paper Fig. 10)")
+    ax.set_title("Board centres in the camera frame", fontsize=10)
+    fig.suptitle("Measured against predicted board positions (paper Fig. 10)")
     ax2 = fig.add_subplot(1, 2, 2)
+    ax2.set_title("Distance of each prediction from the measured centre", fontsize=10)
     ax2.plot(np.linalg.norm(classic - measured, axis=1) * 1e3, "b^-", ms=3, label="classic")
     ax2.plot(np.linalg.norm(calibrated - measured, axis=1) * 1e3, "r+-", ms=4,
              label="calibrated")
@@ -98,14 +107,26 @@ def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.nd
     return _save(fig, path)
 
 
-def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]") -> Path:
+def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]",
+                solves: list = ()) -> Path:
+    """RMS residual at every evaluation, each solve of the fine stage marked (robust ones over
+    Huber-weighted residuals, the final one plain, over the rows kept)."""
     fig, (ax,) = _figure()
     h = np.array(history, float)
     ax.plot(h[:, 0], h[:, 1], "o-", ms=3)
+    start = 0
+    for k, (stage, nfev, _) in enumerate(solves):
+        end = start + int(nfev)
+        ax.axvline(end + 0.5, color="grey", lw=0.6, ls="--")
+        ax.text((start + end) / 2 + 0.5, 1.0, f"{stage} {k + 1}" if stage == "robust" else stage,
+                transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7)
+        start = end
+    ax.annotate(f"{h[-1, 1]:.3f}", (h[-1, 0], h[-1, 1]), textcoords="offset points",
+                xytext=(-10, 8), fontsize=8)
     ax.set_yscale("log")
     ax.set_xlabel("residual evaluation")
     ax.set_ylabel(unit)
-    ax.set_title("Fine identification convergence (paper Fig. 6)")
+    ax.set_title("Fine identification convergence (paper Fig. 6)", pad=14)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -150,7 +171,7 @@ def corrections(report: dict, path: Path) -> Path:
         y = np.arange(len(sel))
         ax.errorbar([p["estimate"] * k for p in sel], y,
                     xerr=[(p["std"] or 0.0) * k for p in sel], fmt="o", ms=3, capsize=2)
-        ax.set_yticks(y, [p["name"] for p in sel], fontsize=6)
+        ax.set_yticks(y, [p["name"] for p in sel], fontsize=8 if len(sel) <= 30 else 6.5)
         ax.axvline(0, color="k", lw=0.5)
         ax.set_xlabel(f"correction [{unit}]")
         ax.grid(alpha=0.3)
@@ -165,11 +186,12 @@ def write_figures(fo, report: dict, out: Path) -> dict:
     figs = {}
     if data.observations.in_pixels:
         figs["pixel_error"] = pixel_error(report, out / "pixel_error.png")
-        unit = "RMS pixel residual [px]"
+        unit = "RMS corner distance [px]\n(robust solves: Huber-weighted)"
     else:
         figs["position_error"] = position_error(report, out / "position_error.png")
-        unit = "RMS residual [units of the stated noise]"
-    figs["convergence"] = convergence(fo.fine.history, out / "convergence.png", unit)
+        unit = "RMS residual [stated noise]\n(robust solves: Huber-weighted)"
+    figs["convergence"] = convergence(fo.fine.history, out / "convergence.png", unit,
+                                      fo.fine.solves)
     figs["corrections"] = corrections(report, out / "corrections.png")
     measured = obs.measured_sensor_T_target()
     if obs.kind != "points":

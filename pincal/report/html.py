@@ -19,6 +19,50 @@ def _f(v, fmt="{:.3f}"):
     return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt.format(v)
 
 
+def _display_unit(p: dict) -> tuple[float, str]:
+    """(scale, unit) to show a parameter in: mm for lengths, degrees for angles, px for the
+    camera's focal lengths and centre (report.json keeps metres and radians)."""
+    c = p["component"]
+    if p["kind"] == "intrinsics":
+        return (1.0, "px") if c in ("fx", "fy", "cx", "cy") else (1.0, "")
+    if c in ("tx", "ty", "tz", "d", "a", "dx", "dy", "dz") or p["kind"] == "tool_points":
+        return 1e3, "mm"
+    return 180.0 / np.pi, "deg"
+
+
+def _headline(report: dict) -> list[str]:
+    """What a robot owner reads first: the verdict, the predicted tool accuracy, the held-out
+    result (or how to get one)."""
+    v = report.get("verdict") or {"ok": True, "reasons": []}
+    acc = (report.get("accuracy") or {}).get("predicted_tool_std_mm")
+    colour, word = ("#e8f5e9", "Calibration usable") if v["ok"] else ("#ffebee", "SUSPECT")
+    model = html.escape(report.get("model_file", "calibrated.urdf"))
+    out = [f"<div id='headline' style='background:{colour};padding:8px 12px;"
+           "border-radius:6px'>", f"<h2>{word}: <code>{model}</code></h2>"]
+    if v["reasons"]:
+        out.append("<ul>" + "".join(f"<li>{html.escape(r)}</li>" for r in v["reasons"])
+                   + "</ul>")
+    if acc:
+        out.append(f"<p>Predicted tool position accuracy (1 sigma) within the captured joint "
+                   f"range: <b>{acc['mean']:.3f} mm</b> mean, {acc['max']:.3f} mm max.</p>")
+    val = (report.get("accuracy") or {}).get("validation")
+    if val and "mean_px" in val:
+        out.append(f"<p>Held out ({html.escape(val['captures'])}, {val['images']} images): "
+                   f"<b>{val['mean_px']:.3f} px</b> mean ({val['classic_mean_px']:.3f} px "
+                   "with the nominal model).</p>")
+    elif val:
+        out.append(f"<p>Held out ({html.escape(val['captures'])}, {val['rows']} rows): "
+                   f"<b>{val['mean_mm']:.4f} mm</b> mean ({val['classic_mean_mm']:.4f} mm "
+                   "with the nominal model).</p>")
+    else:
+        out.append("<p>The figures below are in-sample (the data the fit was made on). To "
+                   "validate, capture other poses and run <code>python -m pincal fit ROBOT "
+                   "CAPTURES/ -o OUT/ --validate OTHER/</code> (or <code>python -m pincal "
+                   "evaluate</code>).</p>")
+    out.append("</div>")
+    return out
+
+
 def write_html(report: dict, figures: dict, path: Path) -> Path:
     r = report["residuals_px"]
     parts = [
@@ -32,6 +76,7 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
         f"<code>{html.escape(report['tool_frame'])}</code>; pincal "
         f"{html.escape(report['pincal_version'])}</p>",
     ]
+    parts += _headline(report)
     if r is not None:
         parts += ["<h2>Pixel error</h2>", _table(["model", "mean [px]", "rms [px]"], [
             ["classic (nominal kinematics, best camera and board)", _f(r["mean_before"]),
@@ -72,10 +117,14 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
                  f"{ident['n_parameters']} parameters identifiable; condition number "
                  f"{ident['condition_number']:.3g}</p>")
     parts.append(_table(["fixed parameter", "why"], list(ident["fixed"].items())))
-    prow = [[p["name"], "yes" if p["identifiable"] else "no", _f(p["estimate"], "{:.6g}"),
-             _f(p["std"], "{:.3g}")] for p in report["parameters"]]
-    parts += ["<h2>Parameters (m, rad)</h2>", _table(["name", "identifiable", "estimate", "std"],
-                                                       prow)]
+    prow = []
+    for p in report["parameters"]:
+        k, unit = _display_unit(p)
+        prow.append([p["name"], "yes" if p["identifiable"] else "no",
+                     _f(None if p["estimate"] is None else p["estimate"] * k, "{:.6g}"),
+                     _f(None if p["std"] is None else p["std"] * k, "{:.3g}"), unit])
+    parts += ["<h2>Parameters</h2>",
+              _table(["name", "identifiable", "estimate", "std", "unit"], prow)]
     if r is not None:
         irows = [[i["image"], "yes" if i["used"] else "no", i["reason"],
                   _f(i["rms_px_before"]), _f(i["rms_px_after"])] for i in report["images"]]
