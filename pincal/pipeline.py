@@ -55,7 +55,7 @@ from .urdf import write_corrected_urdf
 
 OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.json",
              "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
-             "convergence.png", "axes.png", "corrections.png")
+             "convergence.png", "axes.png", "corrections.png", "view3d.html")
 """Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 

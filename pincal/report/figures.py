@@ -20,6 +20,7 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from .html import write_html
+from .view3d import write_view3d
 
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
@@ -205,5 +206,6 @@ def write_figures(fo, report: dict, out: Path) -> dict:
             out / "board_positions.png")
     if fo.rough is not None:
         figs["axes"] = axes_figure(fo.rough.axes, fo.rough_tracks, out / "axes.png")
+    figs["view3d"] = write_view3d(fo, report, out / "view3d.html")
     figs["html"] = write_html(report, figs, out / "report.html")
     return figs

@@ -93,6 +93,11 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
                                  ("calibrated", "after"))]
         parts += [f"<h2>Error of the measured {html.escape(report['observations'])}</h2>",
                   _table(["model", "mean [mm]", "rms [mm]", "orientation mean [deg]"], rows)]
+    if "view3d" in figures:
+        name = figures["view3d"].name
+        parts.append(f"<h3>3-D view (interactive: drag to turn, scroll to zoom; "
+                     f"<a href='{name}'>open alone</a>)</h3><iframe src='{name}' "
+                     "style='width:100%;height:620px;border:1px solid #bbb'></iframe>")
     for key, title in (("pixel_error", "Per image (Fig. 9)"),
                        ("position_error", "Per measured row"),
                        ("board_positions", "Board positions (Fig. 10)"),

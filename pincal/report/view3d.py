@@ -1,0 +1,134 @@
+"""view3d.html: an interactive 3-D view of a fit (plotly's offline HTML: one self-contained file,
+plotly.js inside, that works from disk with no network).
+
+Everything is drawn in the robot's root frame [mm]:
+
+* the arm at a few captured poses (home and the poses farthest from it): the joint origins
+  joined, nominal chain against calibrated chain;
+* the joint axes the rough stage measured (moved into the root frame by the calibrated
+  sensor placement), beside the calibrated chain's axes;
+* the camera: its frustum (the image corners back-projected through K to 0.3 m);
+* the measured target at every used row (the board's outline, or the target frame's origin)
+  against the calibrated model's prediction, and the residual from predicted to measured
+  scaled up ``RESIDUAL_SCALE`` times so that a tenth of a millimetre shows.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import invert
+from ..placement import Mount
+
+RESIDUAL_SCALE = 100.0
+"""How many times the measured-minus-predicted offsets are drawn longer than they are."""
+POSES = 4
+"""Arm poses drawn."""
+
+
+def _line(go, P, name, color, width=4, dash=None, group=None, show=True):
+    P = np.asarray(P) * 1e3
+    return go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="lines+markers",
+                        line={"color": color, "width": width, "dash": dash},
+                        marker={"size": 2, "color": color}, name=name, legendgroup=group or name,
+                        showlegend=show)
+
+
+def _segments(go, pairs, name, color, width=2):
+    """Many segments as one trace (None between them)."""
+    xs, ys, zs = [], [], []
+    for a, b in pairs:
+        xs += [a[0] * 1e3, b[0] * 1e3, None]
+        ys += [a[1] * 1e3, b[1] * 1e3, None]
+        zs += [a[2] * 1e3, b[2] * 1e3, None]
+    return go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": width},
+                        name=name)
+
+
+def _poses_to_draw(Q: np.ndarray, home: np.ndarray) -> list[int]:
+    """Home (the row nearest it) and the rows farthest from it and from each other."""
+    d = np.linalg.norm(Q - home, axis=1)
+    chosen = [int(np.argmin(d))]
+    while len(chosen) < min(POSES, len(Q)):
+        gap = np.min([np.linalg.norm(Q - Q[c], axis=1) for c in chosen], axis=0)
+        chosen.append(int(np.argmax(gap)))
+    return chosen
+
+
+def write_view3d(fo, report: dict, path: Path) -> Path:
+    """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as one HTML file."""
+    import plotly.graph_objects as go
+
+    obs, data = fo.observations, fo.data
+    mount = Mount(obs.mount)
+    cal, S, G, _ = fo.model.state(fo.fine.x)
+    nominal = fo.kin
+    Q = data.observations.joint_values
+    home = fo.rough.sweeps.home if fo.rough is not None else np.median(Q, axis=0)
+    traces = []
+    for k, i in enumerate(_poses_to_draw(Q, home)):
+        for kin, label, color in ((nominal, "nominal chain", "#9e9e9e"),
+                                  (cal, "calibrated chain", "#d32f2f")):
+            P = np.vstack([[0.0, 0.0, 0.0], kin.joint_frames(Q[i])[:, :3, 3],
+                           kin.forward(Q[i][None])[0][:3, 3]])
+            traces.append(_line(go, P, label, color, group=label, show=k == 0,
+                                dash="dot" if kin is nominal else None))
+    # the sensor in the root frame: fixed eye-to-hand, on the tool eye-in-hand (at home)
+    F_home = cal.forward(home[None])[0]
+    root_T_sensor = (F_home @ invert(S)) if mount.in_hand else invert(S)
+    if obs.kind == "images":
+        K = obs.camera.K
+        w, h = obs.camera.image_size
+        corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+        rays = np.column_stack([(corners - K[:2, 2]) / np.diag(K)[:2], np.ones(4)]) * 0.3
+        c = root_T_sensor[:3, 3]
+        ends = rays @ root_T_sensor[:3, :3].T + c
+        traces.append(_segments(go, [(c, e) for e in ends]
+                                + [(ends[j], ends[(j + 1) % 4]) for j in range(4)],
+                                "camera (frustum to 0.3 m)", "#1565c0"))
+    # measured rough axes (in the sensor's frame, eye-to-hand) against the calibrated axes
+    if fo.rough is not None and not mount.in_hand:
+        pts, dirs = cal.joint_axes(home)
+        mine = [(p - 0.15 * u, p + 0.15 * u) for p, u in zip(pts, dirs, strict=True)]
+        traces.append(_segments(go, mine, "calibrated joint axes", "#ef9a9a", 3))
+        measured = []
+        for j, a in enumerate(fo.rough.axes):
+            if a is None:
+                continue
+            p = root_T_sensor[:3, :3] @ a.point + root_T_sensor[:3, 3]
+            u = root_T_sensor[:3, :3] @ a.direction
+            p = p + ((pts[j] - p) @ u) * u  # centred where the calibrated joint's origin is
+            measured.append((p - 0.15 * u, p + 0.15 * u))
+        traces.append(_segments(go, measured, "measured axes (rough stage)", "#2e7d32", 5))
+    # targets: measured against predicted, residuals scaled up
+    sensor_T_meas = obs.measured_sensor_T_target()
+    pred = fo.model.sensor_T_target(fo.fine.x, Q)
+    Fq = cal.forward(Q)
+    pts = (obs.board.outline(4) if obs.kind == "images" else np.zeros((1, 3)))
+    centre = obs.board.centre() if obs.kind == "images" else np.zeros(3)
+    outlines, residuals = [], []
+    for k, i in enumerate(data.rows):
+        if sensor_T_meas[i] is None:
+            continue
+        root_T_s = Fq[k] @ invert(S) if mount.in_hand else invert(S)
+        m = root_T_s @ sensor_T_meas[i]
+        p = root_T_s @ pred[k]
+        cm = m[:3, :3] @ centre + m[:3, 3]
+        cp = p[:3, :3] @ centre + p[:3, 3]
+        residuals.append((cp, cp + RESIDUAL_SCALE * (cm - cp)))
+        if obs.kind == "images":
+            o = pts @ m[:3, :3].T + m[:3, 3]
+            outlines += [(o[j], o[(j + 1) % len(o)]) for j in range(len(o))]
+    if outlines:
+        traces.append(_segments(go, outlines, "boards as measured (solvePnP)", "#616161", 1))
+    if residuals:
+        traces.append(_segments(go, residuals, f"measured - predicted, x{RESIDUAL_SCALE:g}",
+                                "#ff6f00", 3))
+    fig = go.Figure(traces)
+    fig.update_layout(title=f"pincal: {report['robot']} ({obs.kind}, {obs.mount}), root frame "
+                            "[mm]", scene={"aspectmode": "data"}, margin={"l": 0, "r": 0,
+                                                                          "b": 0, "t": 40})
+    fig.write_html(path, include_plotlyjs=True, full_html=True)
+    return Path(path)

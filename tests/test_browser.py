@@ -1,0 +1,72 @@
+"""report.html in a real browser (headless Chromium, installed by .ci/run): it renders, every
+image loads, and the page logs no script error."""
+
+import re
+import shutil
+import subprocess
+
+import matplotlib.image as mpimg
+import pytest
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+PROBE = """<script>
+window.__errors = [];
+window.addEventListener('error', function (e) { window.__errors.push(String(e.message)); });
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); });
+  var out = document.createElement('pre');
+  out.id = 'probe';
+  out.textContent = 'PROBE images=' + imgs.length + ' broken=' + broken.length +
+    ' errors=' + window.__errors.length + ' ' + window.__errors.join('|') + ' END';
+  document.body.appendChild(out);
+});
+</script>"""
+
+
+def _chromium(tmp_path, *args):
+    return subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (.ci/run installs it)")
+def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
+    _, rep, out = fit_offset7
+    page = tmp_path / "page"
+    shutil.copytree(out, page)
+    html = (page / "report.html").read_text()
+    # the probe goes first in <head>: it sees every script error of the page and, once loaded,
+    # writes how many images it has and how many did not load
+    (page / "probed.html").write_text(html.replace("<head>", "<head>" + PROBE, 1))
+    dom = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom",
+                    (page / "probed.html").as_uri())
+    m = re.search(r"PROBE images=(\d+) broken=(\d+) errors=(\d+) (.*?) END", dom.stdout, re.S)
+    assert m, dom.stdout[-2000:] + dom.stderr[-2000:]
+    images, broken, errors = int(m.group(1)), int(m.group(2)), int(m.group(3))
+    assert images >= 5 and broken == 0, m.group(0)
+    assert errors == 0, m.group(4)
+    # a screenshot of the page itself: not blank
+    shot = tmp_path / "shot.png"
+    _chromium(tmp_path, "--window-size=1200,2000", f"--screenshot={shot}",
+              (page / "report.html").as_uri())
+    img = mpimg.imread(shot)
+    assert img.shape[0] >= 1000 and img.shape[1] >= 1000
+    assert img.std() > 0.05  # text, tables and figures, not a blank page
+    assert f"{rep['residuals_px']['mean_after']:.3f}" in dom.stdout
+    # the interactive 3-D view (plotly, offline): it draws, with no script error
+    view = (page / "view3d.html").read_text()
+    (page / "view_probed.html").write_text(view.replace("<head>", "<head>" + PROBE, 1))
+    dom = _chromium(tmp_path, "--virtual-time-budget=15000", "--dump-dom",
+                    (page / "view_probed.html").as_uri())
+    m = re.search(r"PROBE images=(\d+) broken=(\d+) errors=(\d+) (.*?) END", dom.stdout, re.S)
+    assert m and int(m.group(3)) == 0, (m and m.group(0), dom.stderr[-1000:])
+    assert "plot-container" in dom.stdout and "calibrated chain" in dom.stdout
+    # the probe itself: a planted missing image and script error are seen
+    (page / "bad.html").write_text("<html><head>" + PROBE + "</head><body><img src='none.png'>"
+                                   "<script>undefined_function();</script></body></html>")
+    bad = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom",
+                    (page / "bad.html").as_uri())
+    assert re.search(r"PROBE images=1 broken=1 errors=1 ", bad.stdout), bad.stdout[-1000:]
