@@ -83,8 +83,11 @@ def test_malformed_yaml(capsys, captures, tmp_path):
 
 
 def test_missing_board(capsys, captures, tmp_path):
-    text = (captures / "capture.yaml").read_text()
-    (captures / "capture.yaml").write_text(text.replace("board:", "boards:"))
+    import yaml
+
+    doc = yaml.safe_load((captures / "capture.yaml").read_text())
+    del doc["board"]
+    (captures / "capture.yaml").write_text(yaml.safe_dump(doc))
     check(capsys, captures, tmp_path, ["capture.yaml", "key 'board'", "missing"])
 
 
