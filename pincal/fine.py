@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .identifiability import Identifiability, analyse
+from .identifiability import Identifiability, analyse, useful_precision
 from .observation import ChainModel, CornerObservations
 from .options import FitOptions
 
@@ -187,9 +187,32 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     x = np.array(x0, float)
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
-    _, J0 = model.residual_jacobian(x, obs.subset(keep))
-    ident = analyse(J0, pm, candidates, opts.rank_tol, axes, data=obs.data_name,
-                    thresholds=opts.fix_thresholds)
+    cur = obs.subset(keep)
+    _, J0 = model.residual_jacobian(x, cur)
+    # chain joints that barely move in the data: their placement is not a candidate
+    travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
+    still = [k for k in range(model.kinematics.n) if travel is not None
+             and travel[k] < opts.still_joint]
+    cand = np.arange(pm.size) if candidates is None else np.asarray(candidates, int)
+    for k in still:
+        name = model.kinematics.joint_names[k]
+        if name in pm.joint_names and pm.block(name).kind in ("joint", "dh"):
+            b = pm.block(name)
+            cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
+    noise = opts.identify_noise_px if obs.in_pixels else 1.0
+    ident = analyse(J0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
+                    thresholds=opts.fix_thresholds, noise=noise,
+                    precision=useful_precision(pm, opts.max_param_std_mm,
+                                               opts.max_param_std_mrad))
+    for k in still:
+        name = model.kinematics.joint_names[k]
+        unit = "m" if model.kinematics.chain[k].kind == "prismatic" else "rad"
+        for i in range(pm.size):
+            if pm.describe(i)[0].name == name:
+                ident.explanations[pm.names[i]] = (
+                    f"{name} barely moves in {obs.data_name} ({travel[k]:.2g} {unit} of travel, "
+                    f"below {opts.still_joint:g}): its placement stays nominal and the next "
+                    "joint's placement carries the difference")
     free = ident.free
     rejected_corners: list = []
     floor = opts.scale_floor_px if obs.in_pixels else opts.scale_floor_noise

@@ -74,9 +74,29 @@ def preferred_order(pm: ParameterMap) -> list[int]:
     return order
 
 
+ANGLES = ("rx", "ry", "rz", "theta", "alpha", "beta")
+
+
+def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -> np.ndarray:
+    """Per parameter, the largest std [its own unit] at which it is still worth estimating:
+    ``max_std_mm`` for lengths, ``max_std_mrad`` for angles, 1 px for focal lengths and the
+    principal point, 1e-3 for distortion coefficients."""
+    thr = np.empty(pm.size)
+    for i in range(pm.size):
+        block, label = pm.describe(i)
+        if block.kind == "intrinsics":
+            thr[i] = 1.0 if label in ("fx", "fy", "cx", "cy") else 1e-3
+        elif label in ANGLES:
+            thr[i] = max_std_mrad * 1e-3
+        else:
+            thr[i] = max_std_mm * 1e-3
+    return thr
+
+
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
             tol: float = TOL, axes: dict | None = None, data: str = "the images",
-            thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5)) -> Identifiability:
+            thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5), noise: float | None = None,
+            precision: np.ndarray | None = None) -> Identifiability:
     """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
 
     The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
@@ -91,6 +111,18 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
     rank = int(np.sum(sv > tol * sv[0])) if sv.size and sv[0] > 0 else 0
     N = Vt[rank:].T  # (len(cand), nullity)
+    judged = False
+    if noise is not None and precision is not None:
+        # singular directions of J / noise with parameters in units of their precision: std of
+        # a direction is 1 / its singular value in those units
+        thr = precision[cand]
+        _, s_p, Vt_p = np.linalg.svd(J[:, cand] * thr / noise, full_matrices=False)
+        # back into the unit-column scaling: x = thr * v, v_unit = norms * x
+        weak = (thr[:, None] * Vt_p[s_p < 1.0].T) * np.where(norms > 0, norms, 1.0)[:, None]
+        if weak.shape[1]:
+            U, sw, _ = np.linalg.svd(np.hstack([N, weak]), full_matrices=False)
+            N = U[:, sw > 1e-9 * max(sw[0], 1e-300)]
+        judged = True
     pos = {c: k for k, c in enumerate(cand)}
     order = [i for i in preferred_order(pm) if i in pos]
     fixed: list[int] = []
@@ -119,6 +151,21 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                 explanations[name] = f"{describe(pm, i, axes)} does not change {data} at all"
                 continue
             c, *_ = np.linalg.lstsq(Jk, Jall[:, i], rcond=None)
+            left = np.linalg.norm(Jk @ c - Jall[:, i])
+            if judged and left > 1e-6:  # not a merge: seen, but too weakly
+                # its std, freed beside the identifiable set
+                Js = J[:, list(kept_sorted) + [i]] / noise
+                cs = np.linalg.norm(Js, axis=0)
+                std = float(np.sqrt(np.linalg.pinv((Js / cs).T @ (Js / cs))[-1, -1]) / cs[-1])
+                thr_i = precision[i]
+                unit, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
+                if pm.describe(i)[0].kind == "intrinsics":
+                    unit, k = "", 1.0
+                explanations[name] = (f"{describe(pm, i, axes)} is seen too weakly by {data}: "
+                                      f"its predicted std would be {std * k:.3g} {unit}, more "
+                                      f"than the {thr_i * k:.3g} {unit} worth estimating; "
+                                      "kept at its start value")
+                continue
             top = np.argsort(-np.abs(c))[:3]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
                      for t in top if abs(c[t]) > 0.05 * np.abs(c).max()]

@@ -78,6 +78,16 @@ class FitOptions:
     ftol: float = _opt(1e-10, "stop when the cost changes by less than this, relatively")
     xtol: float = _opt(1e-10, "stop when x changes by less than this, relatively")
     gtol: float = _opt(1e-10, "stop when the scaled gradient is below this")
+    max_param_std_mm: float = _opt(1.0, "identifiability [mm]: a length direction the data would "
+                                   "estimate with a larger predicted std stays at its start")
+    max_param_std_mrad: float = _opt(1.0, "identifiability [mrad]: the same for angles")
+    identify_noise_px: float = _opt(0.1, "identifiability [px]: the corner noise assumed when "
+                                    "predicting those stds (poses and points: their stated "
+                                    "noise)")
+    still_joint: float = _opt(2e-3, "[rad or m] a chain joint whose readings span less than "
+                              "this barely moves in the data (a turntable held still): its "
+                              "placement stays nominal, the next joint's carries the "
+                              "difference")
     rank_tol: float = _opt(1e-9, "identifiability: singular value of the unit-column Jacobian "
                            "below rank_tol x the largest counts as an unseen direction")
     fix_thresholds: tuple = _opt((0.3, 0.1, 1e-2, 1e-3, 1e-5), "identifiability: smallest "

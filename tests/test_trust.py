@@ -115,3 +115,73 @@ def test_evaluate_recognises_the_calibrated_urdf(fit_offset7, sim_offset7, tmp_p
     code, _, err = run(capsys, "evaluate", other, sim_offset7 / "heldout", "--calibration",
                        out / "report.json")
     assert code == 2 and "neither the nominal nor the calibrated" in err and "joint3" in err
+
+
+def _turntable_held_still(still_joint=0, seed=4):
+    """Poses of offset7 whose joint `still_joint` was held still (readings jitter by 0.1 mrad),
+    from a perturbed truth: (kinematics, observations record, corrections of the truth)."""
+    import numpy as np
+
+    from pincal.benchmarking import synthetic_rig
+    from pincal.measurements import PoseTable
+    from pincal.model import KinematicModel, exp6
+    from pincal.observation import PoseModel
+    from pincal.observe import Observations
+    from pincal.parameters import ParameterMap
+
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(seed)
+    C, B, _, _ = synthetic_rig(kin, distance=2.0)
+    pm = ParameterMap(kin.joint_names)
+    corr = np.column_stack([rng.normal(0, 2e-3, (kin.n, 3)),
+                            rng.normal(0, np.radians(0.3), (kin.n, 3))])
+    corr[0] = 0.0
+    Q = kin.random_joint_values(rng, 120, span=1.2)
+    Q[:, still_joint] = rng.normal(0, 1e-4, len(Q))
+    T = PoseModel(kin, pm, C, B).sensor_T_target(pm.with_joint_corrections(pm.zeros(), corr), Q)
+    meas = np.array([t @ exp6(np.r_[rng.normal(0, 1e-4, 3), rng.normal(0, 5e-4, 3)])
+                     for t in T])
+    names = tuple(f"r{i:03d}" for i in range(len(Q)))
+    guess = {"camera_T_base": C @ exp6(rng.normal(0, 2e-3, 6)),
+             "tool_T_board": B @ exp6(rng.normal(0, 2e-3, 6))}
+    rec = Observations("poses", "synthetic", spec.tool_frame, "eye-to-hand", kin.joint_names,
+                       names, Q, initial_guess=guess,
+                       table=PoseTable(names, meas, kin.joint_names, Q), position_std=1e-4,
+                       orientation_std=5e-4)
+    return kin, rec, corr
+
+
+def test_what_the_data_cannot_see_stays_nominal():
+    """A turntable held still (the first joint jitters by 0.1 mrad): by rank alone the fit moves
+    joint placements by centimetres with a predicted tool std of decimetres; with the still
+    joint fixed and the directions whose predicted std exceeds 1 mm / 1 mrad kept at their
+    start, no correction moves more than the data justify, and report.json says why."""
+    import numpy as np
+
+    from pincal.options import FitOptions
+    from pincal.pipeline import run_fit
+    from pincal.report.build import build_report
+
+    kin, rec, corr = _turntable_held_still()
+    rank_only = FitOptions(still_joint=0.0, max_param_std_mm=1e9, max_param_std_mrad=1e9)
+    for opts in (rank_only, FitOptions()):
+        fo = run_fit(kin, rec, opts)
+        c = fo.model.full_parameters.joint_corrections(fo.fine.x)
+        rep = build_report(fo, opts, robot("offset7").urdf)
+        std_mm = rep["accuracy"]["predicted_tool_std_mm"]["max"]
+        moved_mm, turned_mrad = np.abs(c[:, :3]).max() * 1e3, np.abs(c[:, 3:]).max() * 1e3
+        if opts is rank_only:  # the failure this guards against, and the gate that catches it
+            assert moved_mm > 30 and std_mm > 10, (moved_mm, std_mm)
+            assert rep["verdict"]["ok"] is False
+            continue
+        truth_mm, truth_mrad = np.abs(corr[:, :3]).max() * 1e3, np.abs(corr[:, 3:]).max() * 1e3
+        assert moved_mm < 2 * truth_mm + 2 and turned_mrad < 2 * truth_mrad + 2, (
+            moved_mm, turned_mrad, truth_mm, truth_mrad)
+        assert std_mm < 0.5 and rep["verdict"]["ok"], std_mm
+        why = rep["identifiability"]["fixed"]
+        assert "barely moves" in why["joint1.rz"] and "rad of travel" in why["joint1.rz"]
+        weak = [w for w in why.values() if "seen too weakly" in w]
+        assert weak and all("predicted std would be" in w and "worth estimating" in w
+                            for w in weak)
+        assert rep["identifiability"]["condition_number"] < 1e3
