@@ -46,6 +46,9 @@ def cmd_info(args) -> int:
     print(table(["joint", "type", "lower", "upper", "unit"],
                 [[c.name, c.kind, l_ * k, h_ * k, u]
                  for c, l_, h_, (k, u) in zip(kin.chain, lo, hi, scale, strict=True)], "{:.1f}"))
+    for name, (primary, k, o) in kin.mimics.items():
+        print(f"{name}: mimics {primary} (q = {k:g} q_{primary} + {o:g} rad or m): it moves "
+              "with it, has no column of its own and is not fitted")
     for conv in ("classic", "modified"):
         t = dh_table(kin, conv)
         print(f"\n{conv} D-H at the zero pose (theta, alpha [deg]; d, a [mm]):")

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import FrameNotFound, JointNameError, URDFError
+from .errors import FrameNotFound, InputError, JointNameError, URDFError
 from .geometry import invert, inverts  # noqa: F401 - re-exported beside the SE(3) helpers
 
 # --------------------------------------------------------------------------------------------
@@ -178,10 +178,20 @@ class KinematicModel:
             jid = pin_model.parents[jid]
         chain_ids.reverse()
         chain = []
+        self.mimics: dict = {}
+        """{mimic joint on the chain: (the joint it follows, multiplier, offset)}: it moves as
+        the URDF's <mimic> says (Pinocchio's mimic joints), is no column of the joint
+        readings, and its placement stays nominal."""
+        by_q = {pin_model.joints[j].idx_q: pin_model.names[j] for j in range(1, pin_model.njoints)
+                if pin_model.joints[j].nq > 0}
         for jid in chain_ids:
             jm = pin_model.joints[jid]
-            kind, axis = _joint_kind_axis(jm)
             name = pin_model.names[jid]
+            if jm.shortname() == "JointModelMimic":
+                e = jm.extract()
+                self.mimics[name] = (by_q.get(jm.idx_q, "?"), float(e.scaling), float(e.offset))
+                continue
+            kind, axis = _joint_kind_axis(jm)
             if kind not in ("revolute", "continuous", "prismatic"):
                 raise URDFError(self.source, f"joint '{name}' on the chain to '{tool_frame}' is "
                                 f"of type {kind}; only 1-DoF joints are supported")
@@ -225,7 +235,7 @@ class KinematicModel:
         if not path.is_file():
             raise URDFError(str(path), "no such file")
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromUrdf(str(path), mimic=True)
         except (RuntimeError, ValueError, OSError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise URDFError(str(path), f"not a readable URDF ({first})") from None
@@ -236,7 +246,7 @@ class KinematicModel:
         """A guess at the flange of a URDF: the last frame fixed to the deepest revolute joint."""
         path = Path(path)
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromUrdf(str(path), mimic=True)
         except (RuntimeError, ValueError, OSError):
             raise URDFError(str(path), "not a readable URDF") from None
         depth = [0] * model.njoints
@@ -262,6 +272,12 @@ class KinematicModel:
         """
         known = set(self.all_movable_joints)
         for nm in names:
+            if nm in self.mimics:
+                primary, k, o = self.mimics[nm]
+                raise InputError(f"{where}: joint '{nm}' mimics '{primary}' in {self.source} "
+                                 f"(q = {k:g} q_{primary} + {o:g}): its reading follows "
+                                 f"'{primary}''s, so it has no column; leave it out",
+                                 culprit=nm)
             if nm not in known:
                 raise JointNameError(nm, self.joint_names, where)
         idx = []
@@ -308,13 +324,28 @@ class KinematicModel:
         for i, q in enumerate(Q):
             pin.framesForwardKinematics(self._model, self._data, q)
             T[i] = self._data.oMf[self._fid].homogeneous
-            R = pin.computeFrameKinematicRegressor(self._model, self._data, self._fid, pin.WORLD)
-            J[i] = R[:, self._cols]
+            if self.mimics:  # Pinocchio's regressor takes no mimic joint: its columns by hand
+                J[i] = self._placement_twists()
+            else:
+                R = pin.computeFrameKinematicRegressor(self._model, self._data, self._fid,
+                                                       pin.WORLD)
+                J[i] = R[:, self._cols]
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j)
         J4 = J.reshape(-1, 6, self.n, 6)
         for j in range(self.n):
             J4[:, :, j, :] = J4[:, :, j, :] @ self._jexp[j]
         return T, J
+
+    def _placement_twists(self) -> np.ndarray:
+        """(6, 6 n) what the kinematic regressor gives, after a forward pass: a right twist of
+        chain joint j's placement moves every frame after it by the world twist
+        Ad(root_T_parent(j) . parent_M_j), the joint's frame before its motion."""
+        out = np.empty((6, 6 * self.n))
+        for k, cj in enumerate(self.chain):
+            before = (self._data.oMi[self._model.parents[cj.joint_id]]
+                      * self._model.jointPlacements[cj.joint_id])
+            out[:, 6 * k:6 * k + 6] = before.action
+        return out
 
     def joint_frames(self, joint_values: np.ndarray | None = None) -> np.ndarray:
         """root_T_joint (n, 4, 4) of every chain joint (after its motion) at one configuration."""

@@ -285,3 +285,33 @@ def test_python_m_pincal_beside_a_folder_named_pincal(tmp_path):
                         "flange"], capture_output=True, text=True, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "classic D-H" in p.stdout and "joint7" in p.stdout
+
+
+def test_mimic_joint_followed_not_fitted(capsys, captures, tmp_path):
+    """A URDF whose joint7 mimics joint6: info says so, a joints.csv column for it is refused
+    (its reading follows joint6's), and a fit on the others never frees it."""
+    from test_jacobians import mimic_urdf
+
+    urdf = mimic_urdf(tmp_path)
+    assert main(["info", str(urdf), "--tool-frame", "flange"]) == 0
+    assert "joint7: mimics joint6 (q = 0.5 q_joint6 + 0.1" in capsys.readouterr().out
+    check(capsys, captures, tmp_path, ["joint 'joint7' mimics 'joint6'", "leave it out"],
+          urdf=urdf)
+    # simulate and fit on the six joints: joint7 is no parameter, its origin and <mimic> kept
+    assert main(["simulate", str(urdf), str(tmp_path / "sim"), "--tool-frame", "flange",
+                 "--observations", "poses", "--random", "20", "--heldout", "5"]) == 0
+    assert (tmp_path / "sim" / "captures" / "poses.csv").read_text().split("\n")[0].endswith(
+        "joint5,joint6")
+    assert main(["fit", str(urdf), str(tmp_path / "sim" / "captures"), "-o",
+                 str(tmp_path / "fit")]) == 0
+    import json
+
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert not [p for p in rep["parameters"] if p["joint"] == "joint7"]
+    assert rep["errors"]["after"]["position_mm"]["mean"] < 0.25
+    cal = (tmp_path / "fit" / "calibrated.urdf").read_text()
+    block = cal[cal.index('<joint name="joint7"'):]
+    block = block[:block.index("</joint>")]
+    nominal = urdf.read_text()
+    nominal = nominal[nominal.index('<joint name="joint7"'):]
+    assert block == nominal[:nominal.index("</joint>")]

@@ -197,3 +197,52 @@ def test_point_jacobian(arm):
     assert np.abs(J - num).max() < 1e-6 * scale, (spec.name, np.abs(J - num).max() / scale)
     tp = pm.slice("tool_points")
     assert np.abs(J[:, tp]).max() > 1.0
+
+
+def mimic_urdf(tmp_path, multiplier=0.5, offset=0.1):
+    """offset7 with joint7 following joint6 through a URDF <mimic>."""
+    from pincal.robots import robot
+
+    text = robot("offset7").urdf.read_text()
+    i = text.index('<joint name="joint7"')
+    j = text.index("</joint>", i)
+    block = text[i:j].replace("<limit", f'<mimic joint="joint6" multiplier="{multiplier}" '
+                                         f'offset="{offset}"/>\n    <limit', 1)
+    path = tmp_path / "mimic7.urdf"
+    path.write_text(text[:i] + block + text[j:])
+    return path
+
+
+def test_tool_jacobian_with_a_mimic_joint(tmp_path):
+    """With a mimic joint on the chain (Pinocchio's regressor takes none) the placement twists
+    come from the forward pass: against central differences, and equal to the regressor's on
+    an arm without one."""
+    from pincal.model import KinematicModel
+
+    kin = KinematicModel.from_urdf(mimic_urdf(tmp_path), "flange")
+    assert kin.n == 6 and kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}
+    rng = np.random.default_rng(4)
+    x = rng.normal(0, 0.03, (kin.n, 6))
+    q = _configurations(kin, 6)
+    T0, J = kin.with_corrections(x).forward_and_jacobian(q)
+    for k in range(6 * kin.n):
+        e = np.zeros(6 * kin.n)
+        e[k] = H
+        Tp = kin.with_corrections(x + e.reshape(kin.n, 6)).forward(q)
+        Tm = kin.with_corrections(x - e.reshape(kin.n, 6)).forward(q)
+        for i in range(len(q)):
+            inv = np.linalg.inv(T0[i])
+            num = (log6(Tp[i] @ inv) - log6(Tm[i] @ inv)) / (2 * H)
+            np.testing.assert_allclose(J[i, :, k], num, atol=1e-7, err_msg=f"col {k}")
+    # the mimic joint moves as the URDF says: joint7 = 0.5 joint6 + 0.1
+    from pincal.robots import robot
+
+    plain = KinematicModel.from_urdf(robot("offset7").urdf, "flange")
+    q7 = np.c_[q, 0.5 * q[:, 5] + 0.1]
+    np.testing.assert_allclose(kin.forward(q), plain.forward(q7), atol=1e-12)
+    # the hand-made columns are the regressor's where both apply
+    plain_x = plain.with_corrections(rng.normal(0, 0.03, (plain.n, 6)))
+    _, J_reg = plain_x.forward_and_jacobian(q7)
+    plain_x.mimics = {"none": None}  # take the forward-pass path on the same model
+    _, J_hand = plain_x.forward_and_jacobian(q7)
+    np.testing.assert_allclose(J_hand, J_reg, atol=1e-12)
