@@ -155,6 +155,19 @@ def _joint_kind_axis(jm) -> tuple[str, tuple[float, float, float]]:
     return short, (0.0, 0.0, 0.0)
 
 
+def _mimic_on_chain(model: pin.Model, tool_frame: str) -> bool:
+    """Whether a mimic joint lies between the root and ``tool_frame`` (False if no such frame:
+    the model's constructor names the frame)."""
+    if not model.existFrame(tool_frame):
+        return False
+    jid = model.frames[model.getFrameId(tool_frame)].parentJoint
+    while jid > 0:
+        if model.joints[jid].shortname() == "JointModelMimic":
+            return True
+        jid = model.parents[jid]
+    return False
+
+
 class KinematicModel:
     """A URDF arm's chain to ``tool_frame``, with placement corrections applied.
 
@@ -236,6 +249,10 @@ class KinematicModel:
             raise URDFError(str(path), "no such file")
         try:
             model = pin.buildModelFromUrdf(str(path), mimic=True)
+            if not _mimic_on_chain(model, tool_frame):
+                # mimic joints off the chain (fingers) sit at their neutral value either way;
+                # without them the model keeps Pinocchio's kinematic regressor
+                model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError, OSError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise URDFError(str(path), f"not a readable URDF ({first})") from None
