@@ -38,6 +38,7 @@ from _sets import simulated  # noqa: E402
 from pincal.camera import Intrinsics  # noqa: E402
 from pincal.evaluation import rigid_align  # noqa: E402
 from pincal.fine import fine_fit  # noqa: E402
+from pincal.geometry import without_rigid_motion  # noqa: E402
 from pincal.model import KinematicModel  # noqa: E402
 from pincal.observation import CornerObservations, chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
@@ -51,19 +52,11 @@ ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20))
 
 
 def aligned_std(P: np.ndarray, Jp: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Position std (N,) of points P (N, 3) after the rigid alignment that the observed error
-    goes through: the displacement Jp dx (3N,) less its best rigid motion (v + w x p), to first
-    order the projection onto the complement of the 6 rigid-motion columns."""
-    N = len(P)
-    R = np.zeros((3 * N, 6))
-    for k, p in enumerate(P):
-        R[3 * k:3 * k + 3, :3] = np.eye(3)
-        R[3 * k:3 * k + 3, 3:] = -np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]],
-                                            [-p[1], p[0], 0]])
-    Qr, _ = np.linalg.qr(R)
-    Ja = Jp - Qr @ (Qr.T @ Jp)
-    C = Ja @ cov @ Ja.T
-    return np.sqrt(np.maximum(np.diag(C).reshape(N, 3).sum(axis=1), 0.0))
+    """Position std (N,) of points P (N, 3) after the rigid alignment the observed error goes
+    through (as report.json's predicted accuracy: pincal.geometry.without_rigid_motion)."""
+    Ja = without_rigid_motion(P, Jp)
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(len(P), 3).sum(1),
+                              0.0))
 
 
 def one(root: Path, name: str, n_random: int, seed: int) -> dict:

@@ -58,3 +58,17 @@ def inverts(T: np.ndarray) -> np.ndarray:
     out[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, T[:, :3, 3])
     out[:, 3, 3] = 1.0
     return out
+
+
+def without_rigid_motion(P: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Displacement fields D (3N, k) of points P (N, 3) less their best rigid motion
+    (v + w x p, least squares): what is left after the rigid alignment of two point sets, to
+    first order. Rows are (x, y, z) of point 0, then point 1, ..."""
+    P = np.asarray(P, float)
+    N = len(P)
+    R = np.zeros((3 * N, 6))
+    for k, p in enumerate(P):
+        R[3 * k:3 * k + 3, :3] = np.eye(3)
+        R[3 * k:3 * k + 3, 3:] = [[0.0, p[2], -p[1]], [-p[2], 0.0, p[0]], [p[1], -p[0], 0.0]]
+    Qr, _ = np.linalg.qr(R)
+    return D - Qr @ (Qr.T @ D)

@@ -20,6 +20,7 @@ from ..camera import Intrinsics
 from ..dh import dh_offsets, dh_table
 from ..errors import InputError
 from ..fine import per_image_rms
+from ..geometry import without_rigid_motion
 from ..model import exp6
 from ..parameters import TWIST_LABELS
 from ..placement import Mount
@@ -240,9 +241,18 @@ def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray
 def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
                        seed: int = 0) -> dict:
     """Predicted std of the tool frame's position [m] over random configurations within the range
-    of the captured joint values (the covariance of the identified joint parameters pushed through
-    the tool's position Jacobian). Outside that range the data say nothing, and with parallel
-    axes some combinations are weakly seen: the prediction there would be large and honest."""
+    of the captured joint values: the covariance of the identified joint parameters pushed
+    through the tool's position Jacobian.
+
+    ``tool_position_std_m`` is the std in the root frame (the base placement taken as nominal):
+    what a planner meets that places the URDF in its cell, and what the ``max_std_mm`` gate
+    reads (a direction the data barely see, e.g. behind a joint held still, shows here).
+    ``tool_position_relative_std_m`` is the relative accuracy: of the displacement field over
+    those configurations, the part left after the best rigid alignment of the root frame (the
+    base placement is merged into the camera's, which no image can tell apart; an accuracy
+    check against a tracker aligns the frames first). Outside the captured range the data say
+    nothing, and with parallel axes some combinations are weakly seen: the prediction there
+    would be large and honest."""
     pm = model.parameters
     kin, *_ = model.state(fine.x)
     rng = np.random.default_rng(seed)
@@ -253,14 +263,23 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
     fm = model.full_parameters
     G = np.eye(pm.size)[:, free] if pm is fm else pm.full_jacobian(fine.x)[:, free]
     cov = (G @ fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
-    sig = tool_position_std(T, J, cov)
-    return {"tool_position_std_m": {"mean": float(sig.mean()), "max": float(sig.max()),
-                                    "median": float(np.median(sig))},
+    root = tool_position_std(T, J, cov)
+    p = T[:, :3, 3]
+    Jp = J[:, :3] - np.cross(p[:, :, None], J[:, 3:], axis=1)  # v + w x p, per column
+    Ja = without_rigid_motion(p, Jp.reshape(3 * n, -1))
+    aligned = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(n, 3).sum(1),
+                                 0.0))
+
+    def stats(v):
+        return {"mean": float(v.mean()), "max": float(v.max()), "median": float(np.median(v))}
+
+    return {"tool_position_std_m": stats(root), "tool_position_relative_std_m": stats(aligned),
             "configurations": n, "seed": seed,
             "joint_range": {"lower": lo.tolist(), "upper": hi.tolist()},
             "note": "3D std of the tool frame origin in the root frame, from the covariance of "
                     "the identified joint parameters, over configurations within the range of "
-                    "the captured joint values"}
+                    "the captured joint values; tool_position_relative_std_m: the same after "
+                    "the rigid alignment of the root frame (relative accuracy)"}
 
 
 def _rough_entry(rough) -> dict | None:
@@ -397,8 +416,11 @@ def build_report(fo, opts, urdf: Path) -> dict:
         rep["classic"]["tool_points"] = {m: p.tolist() for m, p in
                                          zip(obs.markers, extra_c, strict=True)}
     std = rep["predicted_accuracy"]["tool_position_std_m"]
+    rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
     rep["accuracy"] = {"predicted_tool_std_mm": {"mean": std["mean"] * 1e3,
                                                  "max": std["max"] * 1e3},
+                       "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
+                                                     "max": rel["max"] * 1e3},
                        "validation": None}
     rep["verdict"] = verdict(rep, opts)
     return rep

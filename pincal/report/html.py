@@ -35,6 +35,7 @@ def _headline(report: dict) -> list[str]:
     result (or how to get one)."""
     v = report.get("verdict") or {"ok": True, "reasons": []}
     acc = (report.get("accuracy") or {}).get("predicted_tool_std_mm")
+    rel = (report.get("accuracy") or {}).get("predicted_relative_std_mm")
     colour, word = ("#e8f5e9", "Calibration usable") if v["ok"] else ("#ffebee", "SUSPECT")
     model = html.escape(report.get("model_file", "calibrated.urdf"))
     out = [f"<div id='headline' style='background:{colour};padding:8px 12px;"
@@ -44,7 +45,11 @@ def _headline(report: dict) -> list[str]:
                    + "</ul>")
     if acc:
         out.append(f"<p>Predicted tool position accuracy (1 sigma) within the captured joint "
-                   f"range: <b>{acc['mean']:.3f} mm</b> mean, {acc['max']:.3f} mm max.</p>")
+                   f"range: <b>{acc['mean']:.3f} mm</b> mean, {acc['max']:.3f} mm max in the "
+                   "robot's root frame"
+                   + (f"; relative to the best-aligned root frame (what a tracker check "
+                      f"measures) {rel['mean']:.3f} mm mean, {rel['max']:.3f} mm max"
+                      if rel else "") + ".</p>")
     val = (report.get("accuracy") or {}).get("validation")
     if val and "mean_px" in val:
         out.append(f"<p>Held out ({html.escape(val['captures'])}, {val['images']} images): "

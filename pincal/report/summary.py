@@ -89,10 +89,13 @@ def fit_summary(rep: dict, out: Path) -> str:
     lines += [f"warning: {w}" for w in rep.get("warnings", ())]
     ident = rep["identifiability"]
     acc = rep["predicted_accuracy"]["tool_position_std_m"]
+    rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
     lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
                  "(report.json lists why each other one is fixed)")
     lines.append(f"predicted tool position std within the captured range: mean "
-                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm")
+                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm in the root frame; "
+                 f"relative (root frame aligned) mean {rel['mean'] * 1e3:.3f} mm, max "
+                 f"{rel['max'] * 1e3:.3f} mm")
     s = rep["seconds"]
     lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.1f} s")
