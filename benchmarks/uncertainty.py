@@ -12,9 +12,10 @@ added) and each seed, a rendered rig with known truth is fitted as ``pincal fit`
 * predicted: that point's position std at the same configurations from the fit's covariance
   (sqrt(trace) of its 3x3 covariance, through a numeric Jacobian over the free parameters);
 * z-scores: (estimate - equivalent truth) / reported std for every identifiable parameter, the
-  equivalent truth being the same fit (same start, same identifiable set, the same estimated
-  intrinsics) on noise-free corners rendered from the truth: the parameters the images fix
-  are merged as in the fit, so the difference is what the noise did.
+  equivalent truth being the same fit (same start, same identifiable set) with the true
+  intrinsics on noise-free corners rendered from the truth: the parameters the images fix are
+  merged as in the fit, so the difference is what the corner noise and the estimated
+  intrinsics did (the reported covariance carries both: pincal.pipeline.intrinsics_covariance).
 
 Goals: observed RMS / predicted RMS in 0.7-1.4 on every arm; the z-scores' std in 0.7-1.4.
 
@@ -99,7 +100,9 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
     obs = fo.data.observations
     pixels = truth_model.evaluate(np.zeros(truth_model.parameters.size), obs, jacobian=False)[0]
     clean = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, pixels)
-    ref = fine_fit(fo.model, clean, fo.x_rough, replace(opts, robust=False),
+    true_k = chain_model(fo.kin, fo.model.parameters, fo.model.sensor_ref, fo.model.target_ref,
+                         truth_model.intrinsics_ref)
+    ref = fine_fit(true_k, clean, fo.x_rough, replace(opts, robust=False),
                    candidates=np.union1d(fo.fine.free, fo.fine.identifiability.fixed))
     same_set = np.array_equal(ref.free, free)
     std = np.sqrt(np.diag(fo.fine.covariance))

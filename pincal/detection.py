@@ -78,6 +78,8 @@ class Detections:
     intrinsics_std: dict | None
     intrinsics_source: str
     """'capture.yaml', 'intrinsics images' or 'intrinsics and robot images'."""
+    intrinsics_covariance: np.ndarray | None = None
+    """(9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3) when calibrated from the images."""
 
 
 # ------------------------------------------------------------------------------ corners
@@ -160,10 +162,10 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
                    if usable_view(found[p])]
     if intrinsics is not None:
         K, dist = (np.asarray(v, float) for v in intrinsics)
-        rms, std, source = float("nan"), None, "given"
+        rms, std, source, cov = float("nan"), None, "given", None
     elif capture.camera.K is not None:
         K, dist = capture.camera.K, capture.camera.dist
-        rms, std, source = float("nan"), None, "capture.yaml"
+        rms, std, source, cov = float("nan"), None, "capture.yaml", None
     else:
         source = "intrinsics images"
         if robot_images_join or not views_obj:
@@ -176,7 +178,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
                              "tilted and spread over the view) are needed, or give camera.K and "
                              f"camera.dist in {capture.yaml_path}", culprit=str(capture.root))
         res = _intrinsics.calibrate(views_obj, views_px, (w, h))
-        K, dist, rms, std = res.K, res.dist, res.rms_px, res.std
+        K, dist, rms, std, cov = res.K, res.dist, res.rms_px, res.std, res.covariance
     records = []
     for p in robot_paths:
         c = found[p]
@@ -190,4 +192,4 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             continue
         records.append(DetectionRecord(p.name, True, c.pixels, c.ids, T, rms_i))
     return Detections(board, tuple(records), tuple(intr_records), np.asarray(K, float),
-                      np.asarray(dist, float).ravel(), (w, h), rms, std, source)
+                      np.asarray(dist, float).ravel(), (w, h), rms, std, source, cov)

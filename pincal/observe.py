@@ -62,6 +62,8 @@ class CameraRecord:
     source: str = "capture.yaml"
     """'capture.yaml', 'given', 'intrinsics images', 'robot images' or 'intrinsics and robot
     images'."""
+    covariance: np.ndarray | None = None
+    """(9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3) from the calibration (None: given)."""
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -251,7 +253,9 @@ class Observations:
             out["board"] = self.board.to_dict()
             out["camera"] = {"K": c.K.tolist(), "dist": c.dist.tolist(),
                              "image_size": list(c.image_size), "rms_px": c.rms_px,
-                             "std": c.std, "source": c.source}
+                             "std": c.std, "source": c.source,
+                             "covariance": None if c.covariance is None
+                             else c.covariance.tolist()}
             out["intrinsics_images"] = [r.to_dict() for r in self.intrinsics_images]
         else:
             out["noise"] = {"position_std": self.position_std,
@@ -302,10 +306,12 @@ class Observations:
                       warnings=tuple(d.get("warnings", ())))
         if kind == "images":
             c = d["camera"]
+            cov = c.get("covariance")
             camera = CameraRecord(np.array(c["K"], float).reshape(3, 3),
                                   np.array(c["dist"], float).reshape(5),
                                   tuple(int(v) for v in c["image_size"]), c.get("rms_px"),
-                                  c.get("std"), str(c.get("source", "")))
+                                  c.get("std"), str(c.get("source", "")),
+                                  None if cov is None else np.array(cov, float).reshape(9, 9))
             images = tuple(DetectionRecord.from_dict({**r, "image": r["name"]}) for r in rows)
             intr = tuple(DetectionRecord.from_dict(r) for r in d.get("intrinsics_images", ()))
             return cls(**common, board=parse_board(d["board"], path), camera=camera,
@@ -358,6 +364,6 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,
-                          det.intrinsics_source)
+                          det.intrinsics_source, det.intrinsics_covariance)
     return Observations(**common, board=det.board, camera=camera, images=det.images,
                         intrinsics_images=det.intrinsics_images)

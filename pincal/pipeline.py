@@ -243,6 +243,26 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
     return chain_model(kin, pm, S0, G0, intr), pm.frame_indices()
 
 
+def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) -> np.ndarray:
+    """What the intrinsics' own uncertainty adds to the covariance of the free parameters.
+
+    The fit holds K and dist at calibrateCamera's estimate k, whose std s_k it reported; to first
+    order the solution moves by dx = -(J_F^T J_F)^-1 J_F^T J_k dk with J_F, J_k the corner
+    Jacobian over the free parameters and over the intrinsics at the solution, so the
+    covariance grows by A C_k A^T, A = (J_F^T J_F)^-1 J_F^T J_k, C_k the intrinsics' covariance
+    (:func:`pincal.vision.intrinsics.calibrate`; focal lengths correlate at 0.99, so the
+    diagonal alone would overstate it)."""
+    clean = data.observations.subset(fine.inliers)
+    fm = model.full_parameters
+    pk = ParameterMap(kin.joint_names, intrinsics=True, mount=obs.mount)
+    with_k = chain_model(kin, pk, model.sensor_ref, model.target_ref, obs.camera.intrinsics)
+    x_k = np.concatenate([model.full_vector(fine.x)[:fm.size], np.zeros(9)])
+    J_k = with_k.residual_jacobian(x_k, clean)[1][:, pk.slice("intrinsics")]
+    J_F = model.residual_jacobian(fine.x, clean)[1][:, fine.free]
+    A = np.linalg.lstsq(J_F, J_k, rcond=None)[0]
+    return A @ obs.camera.covariance @ A.T
+
+
 def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
             progress_factory=None, seconds: dict | None = None) -> FitOutcome:
     """Rough (or initial guess) -> fine -> classic on an observations record; nothing is
@@ -276,6 +296,8 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
     fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
                     candidates=cand, min_images=opts.min_images, weights=weights)
+    if obs.kind == "images" and not opts.refine_intrinsics and obs.camera.covariance is not None:
+        fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine)
     if bar:
         bar.update()
     # the classic model: nominal kinematics, best placements, on the same rows (those with a

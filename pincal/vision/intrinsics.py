@@ -26,6 +26,10 @@ class IntrinsicsResult:
     std: dict
     """Standard deviation of each of fx, fy, cx, cy, k1, k2, p1, p2, k3."""
     n_views: int
+    covariance: np.ndarray | None = None
+    """Covariance (9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3): sigma^2 (J^T J)^-1 of the
+    calibration problem (the intrinsics and every view's pose), its block of the intrinsics;
+    calibrateCamera's std are the square roots of its diagonal, the correlations are kept."""
 
 
 def calibrate(object_points: list[np.ndarray], pixels: list[np.ndarray],
@@ -40,9 +44,36 @@ def calibrate(object_points: list[np.ndarray], pixels: list[np.ndarray],
     except cv2.error as exc:
         raise CalibrationFailed(f"cv2.calibrateCamera failed on {len(obj)} views: "
                                 f"{str(exc).strip().splitlines()[-1]}") from None
-    rms, K, dist, _, _, std_intr = out[:6]
+    rms, K, dist, rvecs, tvecs, std_intr = out[:6]
     std = np.asarray(std_intr, float).ravel()
+    dist5 = np.asarray(dist, float).ravel()[:5]
+    cov = _covariance(obj, img, np.asarray(K, float), dist5, rvecs, tvecs)
     # OpenCV's order: fx fy cx cy k1 k2 p1 p2 k3 ...
-    return IntrinsicsResult(np.asarray(K, float), np.asarray(dist, float).ravel()[:5],
-                            float(rms), dict(zip(INTRINSIC_NAMES, std[:9].tolist(), strict=True)),
-                            len(obj))
+    return IntrinsicsResult(np.asarray(K, float), dist5, float(rms),
+                            dict(zip(INTRINSIC_NAMES, std[:9].tolist(), strict=True)), len(obj),
+                            cov)
+
+
+def _covariance(obj, img, K, dist, rvecs, tvecs) -> np.ndarray:
+    """The intrinsics' block of sigma^2 (J^T J)^-1 over (intrinsics, 6 per view), J from
+    cv2.projectPoints' derivatives, sigma^2 = SSR / (2M - P): the same problem calibrateCamera
+    solved, with the correlations its std drop."""
+    n = len(obj)
+    A = np.zeros((9, 9))  # J_k^T J_k
+    Bs, Cs, g_res = [], [], 0.0
+    m = 0
+    for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
+        uv, jac = cv2.projectPoints(o, r, t, K, dist)
+        res = uv.reshape(-1, 2) - p.reshape(-1, 2)
+        g_res += float((res ** 2).sum())
+        m += res.size
+        # jac columns: rvec (3), tvec (3), f (2), c (2), dist (5)
+        Jv = jac[:, :6]
+        Jk = np.hstack([jac[:, 6:8], jac[:, 8:10], jac[:, 10:15]])
+        A += Jk.T @ Jk
+        Bs.append(Jk.T @ Jv)
+        Cs.append(Jv.T @ Jv)
+    # Schur complement of the view blocks: information on the intrinsics alone
+    S = A - sum(B @ np.linalg.solve(C, B.T) for B, C in zip(Bs, Cs, strict=True))
+    sigma2 = g_res / max(m - 9 - 6 * n, 1)
+    return sigma2 * np.linalg.pinv(S, rcond=1e-15)
