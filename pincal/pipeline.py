@@ -246,12 +246,11 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
 def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) -> np.ndarray:
     """What the intrinsics' own uncertainty adds to the covariance of the free parameters.
 
-    The fit holds K and dist at calibrateCamera's estimate k, whose std s_k it reported; to first
-    order the solution moves by dx = -(J_F^T J_F)^-1 J_F^T J_k dk with J_F, J_k the corner
-    Jacobian over the free parameters and over the intrinsics at the solution, so the
-    covariance grows by A C_k A^T, A = (J_F^T J_F)^-1 J_F^T J_k, C_k the intrinsics' covariance
-    (:func:`pincal.vision.intrinsics.calibrate`; focal lengths correlate at 0.99, so the
-    diagonal alone would overstate it)."""
+    The fit holds K and dist at calibrateCamera's estimate k; to first order the solution moves
+    by dx = -A dk, A = (J_F^T J_F)^-1 J_F^T J_k, with J_F, J_k the corner Jacobian over the
+    free parameters and over the intrinsics at the solution, so the covariance grows by
+    A C_k A^T, C_k the intrinsics' covariance (:func:`pincal.vision.intrinsics.calibrate`;
+    the focal lengths correlate at 0.99, so the diagonal alone would overstate it)."""
     clean = data.observations.subset(fine.inliers)
     fm = model.full_parameters
     pk = ParameterMap(kin.joint_names, intrinsics=True, mount=obs.mount)
