@@ -1,11 +1,22 @@
 """pincal: kinematic calibration of a serial arm from images of a board seen by one camera.
 
-Stable public names (docs/spec.md section 3): :func:`fit_circle`, :func:`dh_from_axes`.
+Stable public names (docs/spec.md section 3): :func:`fit_circle`, :func:`dh_from_axes`. They
+are imported on first use, so that ``python -m pincal --help`` does not load SciPy.
 """
 
-from .dh import dh_from_axes
 from .errors import InputError, PincalError
-from .rough import fit_circle
 from .version import __version__
 
 __all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError", "__version__"]
+
+
+def __getattr__(name: str):
+    if name == "fit_circle":
+        from .rough import fit_circle
+
+        return fit_circle
+    if name == "dh_from_axes":
+        from .dh import dh_from_axes
+
+        return dh_from_axes
+    raise AttributeError(f"module 'pincal' has no attribute '{name}'")

@@ -196,11 +196,16 @@ def options_from(args, cls):
 
 
 def cmd_fit(args) -> int:
+    from .captures import read_capture
+
+    # the capture folder read (and refused, if bad) before the solver's libraries load
+    captures = read_capture(args.captures) if args.captures and not args.observations else None
     from .pipeline import fit
     from .report.summary import fit_summary
 
     out = Path(args.out)
-    rep = fit(args.urdf, args.captures, out, options_from(args, FitOptions), progress_factory(),
+    rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
+              progress_factory(),
               observations=args.observations, validate=args.validate, overwrite=args.overwrite)
     print(fit_summary(rep, out))
     return _verdict_status(rep, out)

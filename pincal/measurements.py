@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
 from .errors import CaptureError
@@ -61,11 +60,15 @@ class PointTable:
 
 def rotation_from_quaternion(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
     """Rotation matrix of a quaternion (w, x, y, z), normalised first."""
+    from scipy.spatial.transform import Rotation  # SciPy only where poses are read
+
     return Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
     x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
     q = np.array([w, x, y, z])
     return q if q[0] >= 0 else -q

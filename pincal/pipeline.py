@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .captures import read_capture
+from .captures import Capture, read_capture
 from .errors import InputError
 from .fine import FineResult, fine_fit
 from .geometry import invert
@@ -349,7 +349,8 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
 def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                 opts: FitOptions | None = None, progress_factory=None,
                 observations: str | Path | None = None) -> FitOutcome:
-    """Every stage from a capture folder (or an observations.json); nothing is written."""
+    """Every stage from a capture folder (a path, or a :class:`pincal.captures.Capture` already
+    read), or from an observations.json; nothing is written."""
     opts = opts or FitOptions()
     t0 = time.perf_counter()
     if observations is not None:
@@ -360,7 +361,7 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         if captures is None:
             raise InputError("fit needs a capture folder or --observations FILE",
                              culprit="captures")
-        capture = read_capture(captures)
+        capture = captures if isinstance(captures, Capture) else read_capture(captures)
         check_options(capture.observations, capture.mount, opts, capture.yaml_path)
         kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
         capture.joint_values(kin)  # joint names checked before any image is decoded
@@ -381,7 +382,8 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     is accepted, and pincal's own files there replaced."""
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
-    inputs = [urdf] + [Path(p) for p in (captures, observations, validate) if p is not None]
+    folder = captures.root if isinstance(captures, Capture) else captures
+    inputs = [urdf] + [Path(p) for p in (folder, observations, validate) if p is not None]
     out_folder_check(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs

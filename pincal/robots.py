@@ -70,6 +70,10 @@ def urdf_path(arg: str | Path) -> Path:
     """A URDF file given on the command line: a path, or the name of a known robot (offset7,
     ic_positioner, panda, ur5) when no such file exists."""
     p = Path(arg)
-    if p.exists() or str(arg) not in KNOWN:
+    if p.exists():
         return p
-    return robot(str(arg)).urdf
+    if str(arg) in KNOWN:
+        return robot(str(arg)).urdf
+    raise InputError(f"{p}: no such file (nor the name of a robot pincal knows: "
+                     f"{', '.join(KNOWN)})",
+                     culprit=str(p))
