@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .captures import Capture, read_capture
 from .errors import InputError
@@ -265,7 +266,17 @@ def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) 
 def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
             progress_factory=None, seconds: dict | None = None) -> FitOutcome:
     """Rough (or initial guess) -> fine -> classic on an observations record; nothing is
-    written. ``seconds`` may carry the observation stage's time ('detect')."""
+    written. ``seconds`` may carry the observation stage's time ('detect').
+
+    BLAS runs on one thread here: the matrices are small (tens of columns), and a thread pool
+    spinning on them doubled the fine stage's time beside one busy process (0.41 s on one
+    thread, quiet or loaded, against 0.52 s quiet and 0.9-1.1 s loaded on two)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_fit(kin, obs, opts, progress_factory, seconds)
+
+
+def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
+             progress_factory=None, seconds: dict | None = None) -> FitOutcome:
     secs = {"detect": 0.0, "rough": 0.0, "fine": 0.0, "total": 0.0, **(seconds or {})}
     t0 = time.perf_counter()
     check_options(obs.kind, obs.mount, opts, obs.source)
