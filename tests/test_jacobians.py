@@ -58,10 +58,13 @@ def test_tool_regressor(arm):
     """The world-twist Jacobian of root_T_tool w.r.t. the chain corrections."""
     spec, kin = arm
     rng = np.random.default_rng(3)
-    x = rng.normal(0, 0.03, (kin.n, 6))
-    q = _configurations(kin, 5)
-    model = kin.with_corrections(x)
-    T0, J = model.forward_and_jacobian(q)
+    _check_tool_jacobian(kin, rng.normal(0, 0.03, (kin.n, 6)), _configurations(kin, 5),
+                         spec.name)
+
+
+def _check_tool_jacobian(kin, x, q, label):
+    """forward_and_jacobian at corrections x (n, 6) against central differences of log6."""
+    T0, J = kin.with_corrections(x).forward_and_jacobian(q)
     for k in range(6 * kin.n):
         e = np.zeros(6 * kin.n)
         e[k] = H
@@ -71,7 +74,7 @@ def test_tool_regressor(arm):
             inv = np.linalg.inv(T0[i])
             num = (log6(Tp[i] @ inv) - log6(Tm[i] @ inv)) / (2 * H)
             # [m or rad per unit]: entries are O(1)
-            np.testing.assert_allclose(J[i, :, k], num, atol=1e-7, err_msg=f"{spec.name} col {k}")
+            np.testing.assert_allclose(J[i, :, k], num, atol=1e-7, err_msg=f"{label} col {k}")
 
 
 def test_ragged_observations_match_full_board(arm):
@@ -222,18 +225,8 @@ def test_tool_jacobian_with_a_mimic_joint(tmp_path):
     kin = KinematicModel.from_urdf(mimic_urdf(tmp_path), "flange")
     assert kin.n == 6 and kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}
     rng = np.random.default_rng(4)
-    x = rng.normal(0, 0.03, (kin.n, 6))
     q = _configurations(kin, 6)
-    T0, J = kin.with_corrections(x).forward_and_jacobian(q)
-    for k in range(6 * kin.n):
-        e = np.zeros(6 * kin.n)
-        e[k] = H
-        Tp = kin.with_corrections(x + e.reshape(kin.n, 6)).forward(q)
-        Tm = kin.with_corrections(x - e.reshape(kin.n, 6)).forward(q)
-        for i in range(len(q)):
-            inv = np.linalg.inv(T0[i])
-            num = (log6(Tp[i] @ inv) - log6(Tm[i] @ inv)) / (2 * H)
-            np.testing.assert_allclose(J[i, :, k], num, atol=1e-7, err_msg=f"col {k}")
+    _check_tool_jacobian(kin, rng.normal(0, 0.03, (kin.n, 6)), q, "mimic7")
     # the mimic joint moves as the URDF says: joint7 = 0.5 joint6 + 0.1
     from pincal.robots import robot
 
