@@ -382,6 +382,26 @@ class KinematicModel:
         dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
         return pts, dirs
 
+    def joint_axes_corrected(self, corrections: np.ndarray,
+                             joint_values: np.ndarray | None = None):
+        """``with_corrections(corrections).joint_axes(joint_values)`` without building a model:
+        the corrections are set on one scratch copy of the model (the same arithmetic, so the
+        same numbers), for solvers that ask for many corrections in a row."""
+        if not hasattr(self, "_scratch"):
+            self._scratch = self._nominal.copy()
+            self._scratch_data = self._scratch.createData()
+        corrections = np.asarray(corrections, float).reshape(self.n, 6)
+        for k, cj in enumerate(self.chain):
+            M = self._nominal.jointPlacements[cj.joint_id]
+            self._scratch.jointPlacements[cj.joint_id] = (M * pin.exp6(corrections[k])
+                                                          if np.any(corrections[k]) else M)
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        q = self.configuration(qv[None])[0]
+        pin.forwardKinematics(self._scratch, self._scratch_data, q)
+        frames = np.array([self._scratch_data.oMi[cj.joint_id].homogeneous for cj in self.chain])
+        dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
+        return frames[:, :3, 3].copy(), dirs
+
     def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
         """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""
         qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)

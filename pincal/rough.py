@@ -349,7 +349,7 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     def residuals(z):
         x = z[:6 * n].reshape(n, 6)
         C = C0 @ exp6(z[6 * n:])
-        p, u = kin.with_corrections(x).joint_axes(home)
+        p, u = kin.joint_axes_corrected(x, home)
         out = []
         for j, a in meas:
             uc = C[:3, :3] @ u[j]
