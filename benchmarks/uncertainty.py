@@ -39,25 +39,17 @@ from _sets import simulated  # noqa: E402
 from pincal.camera import Intrinsics  # noqa: E402
 from pincal.evaluation import rigid_align  # noqa: E402
 from pincal.fine import fine_fit  # noqa: E402
-from pincal.geometry import without_rigid_motion  # noqa: E402
 from pincal.model import KinematicModel  # noqa: E402
 from pincal.observation import CornerObservations, chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.parameters import ParameterMap  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
 from pincal.placement import Mount  # noqa: E402
+from pincal.report.build import aligned_position_std  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 
 GOAL = (0.7, 1.4)
 ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20))
-
-
-def aligned_std(P: np.ndarray, Jp: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Position std (N,) of points P (N, 3) after the rigid alignment the observed error goes
-    through (as report.json's predicted accuracy: pincal.geometry.without_rigid_motion)."""
-    Ja = without_rigid_motion(P, Jp)
-    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(len(P), 3).sum(1),
-                              0.0))
 
 
 def one(root: Path, name: str, n_random: int, seed: int) -> dict:
@@ -90,7 +82,7 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
         Jp[:, :, k] = (board_centres(fo.fine.x + e) - board_centres(fo.fine.x - e)) / 2e-6
     cov_p = Jp @ fo.fine.covariance @ np.transpose(Jp, (0, 2, 1))
     predicted_root = np.sqrt(np.trace(cov_p, axis1=1, axis2=2))
-    predicted = aligned_std(Pa, Jp.reshape(-1, len(free)), fo.fine.covariance)
+    predicted = aligned_position_std(Pa, Jp.reshape(-1, len(free)), fo.fine.covariance)
     # the equivalent truth: the same fit on noise-free corners of the true rig
     mount = Mount(t.get("mount", "eye-to-hand"))
     S_true, G_true = mount.from_report(t, "truth.json")

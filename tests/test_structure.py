@@ -107,18 +107,19 @@ def test_no_private_names_across_modules():
 
 
 def test_nothing_names_what_a_clone_lacks():
-    """The repository stands on its own: no path into ../shared, no 'issue N' in the package,
-    docs or tests."""
+    """The repository stands on its own: no path into the steering repository's shared folder,
+    no 'issue N' in the package, docs or tests."""
     import re
 
+    shared = "../" + "shared"  # spelled apart, so that this file does not name it either
     bad = []
     for folder in ("pincal", "docs", "tests", "benchmarks", "notebooks", "robots"):
         for p in (ROOT / folder).rglob("*"):
             if p.suffix not in (".py", ".md", ".ipynb", ".yaml", ".urdf") or p == Path(__file__):
                 continue
             text = p.read_text(errors="replace")
-            if "../shared" in text or re.search(r"\bissues? \d", text):
+            if shared in text or re.search(r"\bissues? \d", text):
                 bad.append(str(p.relative_to(ROOT)))
     readme = (ROOT / "README.md").read_text()
-    assert "../shared" not in readme
+    assert shared not in readme
     assert not bad, bad

@@ -21,6 +21,7 @@ from ..dh import dh_offsets, dh_table
 from ..errors import InputError
 from ..fine import per_image_rms
 from ..geometry import without_rigid_motion
+from ..identifiability import correlations
 from ..model import exp6
 from ..parameters import TWIST_LABELS
 from ..placement import Mount
@@ -238,6 +239,15 @@ def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray
     return sig
 
 
+def aligned_position_std(P: np.ndarray, Jp: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Position std (N,) [m] of points P (N, 3) after the best rigid alignment of their frame:
+    the displacements Jp dx (Jp (3N, k), rows x, y, z per point) less their rigid motion
+    (:func:`pincal.geometry.without_rigid_motion`), for dx of covariance ``cov`` (k, k)."""
+    Ja = without_rigid_motion(P, Jp)
+    var = np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(len(P), 3).sum(axis=1)
+    return np.sqrt(np.maximum(var, 0.0))
+
+
 def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
                        seed: int = 0) -> dict:
     """Predicted std of the tool frame's position [m] over random configurations within the range
@@ -266,9 +276,7 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
     root = tool_position_std(T, J, cov)
     p = T[:, :3, 3]
     Jp = J[:, :3] - np.cross(p[:, :, None], J[:, 3:], axis=1)  # v + w x p, per column
-    Ja = without_rigid_motion(p, Jp.reshape(3 * n, -1))
-    aligned = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(n, 3).sum(1),
-                                 0.0))
+    aligned = aligned_position_std(p, Jp.reshape(3 * n, -1), cov)
 
     def stats(v):
         return {"mean": float(v.mean()), "max": float(v.max()), "median": float(np.median(v))}
@@ -317,11 +325,6 @@ def verdict(rep: dict, opts) -> dict:
     return {"ok": not reasons, "reasons": reasons}
 
 
-def _correlations(cov: np.ndarray) -> np.ndarray:
-    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-    return cov / np.outer(sd, sd)
-
-
 # ------------------------------------------------------------------------------ the report
 def build_report(fo, opts, urdf: Path) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
@@ -368,7 +371,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "intrinsics": None,
         "parameters": parameter_entries(fo.model, fine, fo.x_rough),
         "parameter_correlations": {"names": [pm.names[i] for i in fine.free],
-                                   "matrix": np.round(_correlations(cov), 6).tolist()},
+                                   "matrix": np.round(correlations(cov), 6).tolist()},
         "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
                             "fixed": fine.identifiability.explanations,
                             "condition_number": fine.identifiability.condition_free},
