@@ -70,8 +70,10 @@ def distort(x: np.ndarray, y: np.ndarray, dist: np.ndarray, jacobian: bool = Tru
     return xd, yd, jac
 
 
-def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians: bool = True):
-    """Pixels (N, 2), d(u, v)/d(X, Y, Z) (N, 2, 3) [px/m] and d(u, v)/d(intrinsics) (N, 2, 9)."""
+def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians: bool = True,
+                           with_intrinsics: bool = True):
+    """Pixels (N, 2), d(u, v)/d(X, Y, Z) (N, 2, 3) [px/m] and d(u, v)/d(intrinsics) (N, 2, 9)
+    (None unless ``with_intrinsics``)."""
     P = np.asarray(points, dtype=float)
     intr = np.asarray(intrinsics, dtype=float)
     fx, fy, cx, cy = intr[:4]
@@ -84,18 +86,16 @@ def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians
         return uv, None, None
     dxd_dx, dxd_dy, dyd_dx, dyd_dy = jac
     n = P.shape[0]
-    # normalised coordinates w.r.t. the point
-    dn = np.zeros((n, 2, 3))
-    dn[:, 0, 0] = iz
-    dn[:, 0, 2] = -x * iz
-    dn[:, 1, 1] = iz
-    dn[:, 1, 2] = -y * iz
-    A = np.empty((n, 2, 2))
-    A[:, 0, 0] = fx * dxd_dx
-    A[:, 0, 1] = fx * dxd_dy
-    A[:, 1, 0] = fy * dyd_dx
-    A[:, 1, 1] = fy * dyd_dy
-    d_point = A @ dn
+    # d(u,v)/d(X,Y,Z) = diag(fx, fy) . d(x'', y'')/d(x, y) . d(x, y)/d(X, Y, Z), with
+    # d(x, y)/d(X, Y, Z) = [[1, 0, -x], [0, 1, -y]] / Z: written out per element (a batched
+    # product of 2x2 and 2x3 matrices costs more than the arithmetic)
+    d_point = np.empty((n, 2, 3))
+    a, b = fx * iz * dxd_dx, fx * iz * dxd_dy
+    c, d = fy * iz * dyd_dx, fy * iz * dyd_dy
+    d_point[:, 0, 0], d_point[:, 0, 1], d_point[:, 0, 2] = a, b, -(a * x + b * y)
+    d_point[:, 1, 0], d_point[:, 1, 1], d_point[:, 1, 2] = c, d, -(c * x + d * y)
+    if not with_intrinsics:
+        return uv, d_point, None
     x2, y2, xy = x * x, y * y, x * y
     r2 = x2 + y2
     d_intr = np.zeros((n, 2, 9))

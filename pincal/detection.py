@@ -185,6 +185,11 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         if not c.found:
             records.append(DetectionRecord(p.name, False, reason=c.reason))
             continue
+        if len(np.unique(c.ids % board.cols)) < 2 or len(np.unique(c.ids // board.cols)) < 2:
+            # a partial ChArUco view along one row or column: no plane, so no pose
+            records.append(DetectionRecord(p.name, False, c.pixels, c.ids,
+                                           reason="the corners found lie on one line"))
+            continue
         T, rms_i = _pnp.board_pose(board.object_points(c.ids), c.pixels, K, dist)
         if T is None:
             records.append(DetectionRecord(p.name, False, c.pixels, c.ids,

@@ -60,7 +60,8 @@ class SolveResult:
 
 def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
           opts: FitOptions, weights: np.ndarray | None = None,
-          history: list | None = None, compress: bool | None = None) -> SolveResult:
+          history: list | None = None, compress: bool | None = None,
+          tol: float | None = None) -> SolveResult:
     """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
     multiplied by sqrt(weights[k]) (IRLS for the robust loss).
 
@@ -103,8 +104,9 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     def jac(z):
         return evaluate(z)[1]
 
-    sol = least_squares(fun, x_full[free], jac=jac, method="lm", x_scale="jac", ftol=opts.ftol,
-                        xtol=opts.xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
+    ftol, xtol = (opts.ftol, opts.xtol) if tol is None else (tol, tol)
+    sol = least_squares(fun, x_full[free], jac=jac, method="lm", x_scale="jac", ftol=ftol,
+                        xtol=xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
     x = expand(sol.x)
     r = model.residuals(x, obs)
     return SolveResult(x, float(0.5 * r @ r), int(sol.nfev), int(sol.njev or 0),
@@ -140,11 +142,18 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     """Median corner distance [px] per image (nan for an image with no corner): a wrong joint
     reading moves every corner of its image, a single bad corner does not move the median."""
     d = np.linalg.norm(r.reshape(-1, obs.group), axis=1)
+    idx = np.asarray(obs.image_index)
     out = np.full(obs.n_images, np.nan)
-    bounds = np.searchsorted(obs.image_index, np.arange(obs.n_images + 1))
-    for i in range(obs.n_images):
-        if bounds[i + 1] > bounds[i]:
-            out[i] = np.median(d[bounds[i]:bounds[i + 1]])
+    if not len(d):
+        return out
+    order = np.lexsort((d, idx))  # by image, then by distance
+    ds = d[order]
+    counts = np.bincount(idx, minlength=obs.n_images)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    seen = counts > 0
+    lo = starts[seen] + (counts[seen] - 1) // 2
+    hi = starts[seen] + counts[seen] // 2
+    out[seen] = 0.5 * (ds[lo] + ds[hi])
     return out
 
 
@@ -170,13 +179,14 @@ class FineResult:
 def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
              corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
              min_images: int = 3, exclude_images=(), reject: bool = True,
-             weights: np.ndarray | None = None) -> FineResult:
+             weights: np.ndarray | None = None, coarse: bool = False) -> FineResult:
     """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
 
     ``exclude_images`` (observation image indices) are left out from the start; ``reject``
     turns the search for bad images and corners on (the classic model, whose residuals are
     model error rather than noise, is fitted without it). ``weights`` (per corner) weigh the
-    squared residuals throughout (detection quality).
+    squared residuals throughout (detection quality). ``coarse``: the final solve stops at
+    ``coarse_tol`` too (a reference fit, the classic model, not the calibration).
     """
     base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
     k_u = obs.group
@@ -188,7 +198,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
     cur = obs.subset(keep)
-    _, J0 = model.residual_jacobian(x, cur)
+    R0 = model.information_factor(x, cur)  # R0^T R0 = J^T J: the analysis at P x P
     # chain joints that barely move in the data: their placement is not a candidate
     travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
     still = [k for k in range(model.kinematics.n) if travel is not None
@@ -200,7 +210,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             b = pm.block(name)
             cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
     noise = opts.identify_noise_px if obs.in_pixels else 1.0
-    ident = analyse(J0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
+    ident = analyse(R0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
                     thresholds=opts.fix_thresholds, noise=noise,
                     precision=useful_precision(pm, opts.max_param_std_mm,
                                                opts.max_param_std_mrad))
@@ -223,7 +233,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             scale = max(robust_sigma(r), floor)
             s = solve(model, cur, x, free, opts,
                       weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep],
-                      history=history)
+                      history=history, tol=opts.coarse_tol)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
         for _ in range(opts.reject_rounds if reject else 0):
@@ -255,20 +265,26 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             rr = model.residuals(x, cur)
             s = solve(model, cur, x, free, opts,
                       weights=huber_weights(rr, max(sig, floor), opts.huber_k, k_u) * base[keep],
-                      history=history)
+                      history=history, tol=opts.coarse_tol)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     clean = obs.subset(keep)
     s = solve(model, clean, x, free, opts, history=history,
-              weights=None if weights is None else base[keep])
+              weights=None if weights is None else base[keep],
+              tol=opts.coarse_tol if coarse else None)
     solves.append(("final", s.nfev, s.message))
     x = s.x
-    r, J = model.residual_jacobian(x, clean)
-    sw = np.repeat(np.sqrt(base[keep]), k_u)
-    r = r * sw
-    Jf = J[:, free] * sw[:, None]
-    dof = max(len(r) - len(free), 1)
-    sigma2 = float(r @ r / dof)
+    w_clean = None if weights is None else base[keep]
+    if model.compressible:  # R^T R = J_F^T J_F: the same covariance from F rows
+        _, Jf, rr = model.compressed(x, clean, free, w_clean)
+    else:
+        r, J = model.residual_jacobian(x, clean)
+        sw = np.repeat(np.sqrt(base[keep]), k_u)
+        r = r * sw
+        Jf = J[:, free] * sw[:, None]
+        rr = float(r @ r)
+    dof = max(clean.n_units * k_u - len(free), 1)
+    sigma2 = rr / dof
     # covariance through a scaled, pseudo-inverted normal matrix (robust to near-rank loss)
     cn = np.linalg.norm(Jf, axis=0)
     cn[cn == 0] = 1.0

@@ -33,6 +33,12 @@ def rotation_angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]x (3, 3): skew(v) @ w = v x w."""
+    x, y, z = np.asarray(v, float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
 def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation R (3, 3) minimising sum |R a_i - b_i|^2 over rows a_i, b_i (already centred)."""
     U, _, Vt = np.linalg.svd(np.asarray(a, float).T @ np.asarray(b, float))

@@ -239,6 +239,8 @@ class KinematicModel:
         # columns of the regressor that belong to the chain joints
         self._cols = np.concatenate([np.arange(6 * (cj.joint_id - 1), 6 * cj.joint_id)
                                      for cj in chain])
+        if np.array_equal(self._cols, np.arange(self._cols[0], self._cols[0] + 6 * self.n)):
+            self._cols = slice(int(self._cols[0]), int(self._cols[0]) + 6 * self.n)  # no copy
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -335,32 +337,63 @@ class KinematicModel:
         in the root frame) per unit change of each correction coordinate, joint after joint in
         chain order, (v, w) within each joint.
         """
+        return self._forward_and_jacobian(self._model, self._data, self._jexp, joint_values)
+
+    def _forward_and_jacobian(self, model, data, jexp, joint_values):
         Q = self.configuration(joint_values)
         T = np.empty((Q.shape[0], 4, 4))
         J = np.empty((Q.shape[0], 6, 6 * self.n))
         for i, q in enumerate(Q):
-            pin.framesForwardKinematics(self._model, self._data, q)
-            T[i] = self._data.oMf[self._fid].homogeneous
+            pin.framesForwardKinematics(model, data, q)
+            T[i] = data.oMf[self._fid].homogeneous
             if self.mimics:  # Pinocchio's regressor takes no mimic joint: its columns by hand
-                J[i] = self._placement_twists()
+                J[i] = self._placement_twists(model, data)
             else:
-                R = pin.computeFrameKinematicRegressor(self._model, self._data, self._fid,
-                                                       pin.WORLD)
-                J[i] = R[:, self._cols]
+                J[i] = pin.computeFrameKinematicRegressor(model, data, self._fid,
+                                                          pin.WORLD)[:, self._cols]
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j)
         J4 = J.reshape(-1, 6, self.n, 6)
         for j in range(self.n):
-            J4[:, :, j, :] = J4[:, :, j, :] @ self._jexp[j]
+            J4[:, :, j, :] = J4[:, :, j, :] @ jexp[j]
         return T, J
 
-    def _placement_twists(self) -> np.ndarray:
+    def forward_and_jacobian_corrected(self, corrections: np.ndarray,
+                                       joint_values: np.ndarray):
+        """``with_corrections(corrections).forward_and_jacobian(joint_values)`` without building
+        a model (the same arithmetic on one scratch copy, so the same numbers), for solvers
+        that evaluate many corrections in a row; the last answer is kept, so a solver that asks
+        again at the same corrections and joint values (a fit whose chain is held, as the
+        classic model's) gets it without a kinematics pass. The arrays returned are shared:
+        read them, do not write them."""
+        c = np.asarray(corrections, float).reshape(self.n, 6)
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        key = (c.tobytes(), qv.shape, qv.tobytes())
+        memo = getattr(self, "_fk_memo", None)
+        if memo is not None and memo[0] == key:
+            return memo[1]
+        self._set_scratch(c)
+        jexp = np.stack([jexp6(ck) for ck in c])
+        out = self._forward_and_jacobian(self._scratch, self._scratch_data, jexp, qv)
+        self._fk_memo = (key, out)
+        return out
+
+    def _set_scratch(self, corrections: np.ndarray) -> None:
+        """The corrections' placements on the scratch copy of the nominal model."""
+        if not hasattr(self, "_scratch"):
+            self._scratch = self._nominal.copy()
+            self._scratch_data = self._scratch.createData()
+        for k, cj in enumerate(self.chain):
+            M = self._nominal.jointPlacements[cj.joint_id]
+            self._scratch.jointPlacements[cj.joint_id] = (M * pin.exp6(corrections[k])
+                                                          if np.any(corrections[k]) else M)
+
+    def _placement_twists(self, model, data) -> np.ndarray:
         """(6, 6 n) what the kinematic regressor gives, after a forward pass: a right twist of
         chain joint j's placement moves every frame after it by the world twist
         Ad(root_T_parent(j) . parent_M_j), the joint's frame before its motion."""
         out = np.empty((6, 6 * self.n))
         for k, cj in enumerate(self.chain):
-            before = (self._data.oMi[self._model.parents[cj.joint_id]]
-                      * self._model.jointPlacements[cj.joint_id])
+            before = data.oMi[model.parents[cj.joint_id]] * model.jointPlacements[cj.joint_id]
             out[:, 6 * k:6 * k + 6] = before.action
         return out
 
@@ -387,20 +420,29 @@ class KinematicModel:
         """``with_corrections(corrections).joint_axes(joint_values)`` without building a model:
         the corrections are set on one scratch copy of the model (the same arithmetic, so the
         same numbers), for solvers that ask for many corrections in a row."""
-        if not hasattr(self, "_scratch"):
-            self._scratch = self._nominal.copy()
-            self._scratch_data = self._scratch.createData()
-        corrections = np.asarray(corrections, float).reshape(self.n, 6)
-        for k, cj in enumerate(self.chain):
-            M = self._nominal.jointPlacements[cj.joint_id]
-            self._scratch.jointPlacements[cj.joint_id] = (M * pin.exp6(corrections[k])
-                                                          if np.any(corrections[k]) else M)
+        self._set_scratch(np.asarray(corrections, float).reshape(self.n, 6))
         qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
         q = self.configuration(qv[None])[0]
         pin.forwardKinematics(self._scratch, self._scratch_data, q)
         frames = np.array([self._scratch_data.oMi[cj.joint_id].homogeneous for cj in self.chain])
         dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
         return frames[:, :3, 3].copy(), dirs
+
+    def joint_axes_and_placement_twists(self, corrections: np.ndarray,
+                                        joint_values: np.ndarray | None = None):
+        """:meth:`joint_axes_corrected` and, for each chain joint k, what a change dx_k of its
+        correction does to every frame after its placement: the world twist
+        W_k dx_k, W_k = Ad(root_T_parent(k) . parent_M_k(x_k)) . Jexp6(x_k) (6, 6). Returns
+        (points (n, 3), directions (n, 3), W (n, 6, 6)). A frame after joint k moves under a
+        world twist (v, w) as p -> p + v + w x p, a direction as u -> u + w x u."""
+        pts, dirs = self.joint_axes_corrected(corrections, joint_values)  # sets the scratch
+        c = np.asarray(corrections, float).reshape(self.n, 6)
+        m, d = self._scratch, self._scratch_data
+        W = np.empty((self.n, 6, 6))
+        for k, cj in enumerate(self.chain):
+            before = d.oMi[m.parents[cj.joint_id]] * m.jointPlacements[cj.joint_id]
+            W[k] = before.action @ jexp6(c[k])
+        return pts, dirs, W
 
     def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
         """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""

@@ -208,10 +208,12 @@ class ChainModel:
         """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
         camera-frame left twist xi of each image's transform."""
         pm = self.full_parameters
-        kin, S, G, _ = self._state_full(x)
+        S = pm.transform(x, pm.sensor, self.sensor_ref)
+        G = pm.transform(x, pm.target, self.target_ref)
+        F, J_world = self.kinematics.forward_and_jacobian_corrected(pm.joint_corrections(x),
+                                                                    joint_values)
         if not jacobian:
-            return self.mount.compose(S, kin.forward(joint_values), G), None
-        F, J_world = kin.forward_and_jacobian(joint_values)
+            return self.mount.compose(S, F, G), None
         c_T_t = self.mount.compose(S, F, G)
         N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))
@@ -282,6 +284,23 @@ class ChainModel:
         BtB, _, seen = _image_normals(B, None, obs.image_index, Xi.shape[0])
         return _sqrt_psd(BtB) @ Xf[seen], seen
 
+    def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
+        """R (P, P) with R^T R = J^T J, J the Jacobian over every parameter of x at x: what the
+        identifiability analysis needs of J (its singular values and vectors, the least-squares
+        fits between its columns) at the size of the parameter vector instead of k M rows.
+        Built from the image factors when every parameter acts through the image twists, else
+        from a QR of J; zero rows pad it to square when there are fewer rows than parameters."""
+        P = self.parameters.size
+        if self.compressible:
+            S, _ = self.image_factors(x, obs, np.arange(P))
+            A = S.reshape(-1, P)
+        else:
+            A = self.residual_jacobian(x, obs)[1]
+        R = np.linalg.qr(A, mode="r") if A.shape[0] else np.zeros((0, P))
+        if R.shape[0] < P:
+            R = np.vstack([R, np.zeros((P - R.shape[0], P))])
+        return R
+
     @property
     def compressible(self) -> bool:
         """Every parameter acts through the image twists (none directly)."""
@@ -342,10 +361,14 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
 
 
 def _sqrt_psd(A: np.ndarray) -> np.ndarray:
-    """L^(1/2) V^T of symmetric PSD matrices A = V L V^T (..., 6, 6): a factor F with
-    F^T F = A."""
-    lam, V = np.linalg.eigh(A)
-    return np.sqrt(np.maximum(lam, 0.0))[..., :, None] * np.swapaxes(V, -1, -2)
+    """A factor F with F^T F = A of symmetric PSD matrices A (..., 6, 6): the transposed
+    Cholesky factor (A = L L^T, F = L^T) when every A is positive definite (a board image with
+    four corners or more), else L^(1/2) V^T of A = V L V^T."""
+    try:
+        return np.swapaxes(np.linalg.cholesky(A), -1, -2)
+    except np.linalg.LinAlgError:
+        lam, V = np.linalg.eigh(A)
+        return np.sqrt(np.maximum(lam, 0.0))[..., :, None] * np.swapaxes(V, -1, -2)
 
 
 def _point_rows(p: np.ndarray, scale: float) -> np.ndarray:
@@ -384,15 +407,25 @@ class CornerModel(ChainModel):
         intr = self.full_parameters.intrinsics(x, self._intr_ref)
         idx = np.asarray(obs.image_index)
         c_T_board, Xi = self._twists(x, obs.joint_values, jacobian)
-        Rm, tv = c_T_board[:, :3, :3], c_T_board[:, :3, 3]
-        p_c = np.einsum("mij,mj->mi", Rm[idx], obs.board_points) + tv[idx]
-        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian)
+        T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]  # each corner's image's [R | t]
+        bp = obs.board_points
+        p_c = np.empty((len(idx), 3))
+        for a in range(3):
+            p_c[:, a] = (T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
+                         + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3])
+        uv, d_point, d_intr = project_with_jacobians(
+            p_c, intr, jacobians=jacobian, with_intrinsics=self.full_parameters.has_intrinsics)
         if not jacobian:
             return uv, None, None, None
         # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
         B = np.empty((p_c.shape[0], 2, 6))
         B[:, :, :3] = d_point
-        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        # row . (-[p]x) = p x row
+        px, py, pz = p_c[:, None, 0], p_c[:, None, 1], p_c[:, None, 2]
+        dx, dy, dz = d_point[:, :, 0], d_point[:, :, 1], d_point[:, :, 2]
+        B[:, :, 3] = py * dz - pz * dy
+        B[:, :, 4] = pz * dx - px * dz
+        B[:, :, 5] = px * dy - py * dx
         return uv, B, Xi, d_intr
 
     def _rows(self, x_full, obs, jacobian, predicted_only=False):

@@ -48,8 +48,12 @@ class FitOptions:
     # ---------------------------------------------------------------- robust solve
     robust: bool = _opt(True, "Huber loss, then rejection of bad images and corners (off: "
                         "plain least squares)", flag="--no-robust")
-    irls_passes: int = _opt(3, "Levenberg-Marquardt solves with Huber's weights before the "
+    irls_passes: int = _opt(2, "Levenberg-Marquardt solves with Huber's weights before the "
                             "rejections (each warm-started)")
+    coarse_tol: float = _opt(1e-6, "ftol and xtol of the solves whose result is not the "
+                             "calibration: the robust passes (they set the weights and find the "
+                             "outliers) and the classic model (the 'before'); the final solve "
+                             "runs to ftol and xtol")
     huber_k: float = _opt(1.345, "Huber's threshold in robust sigmas (1.345: 95% efficiency "
                           "on Gaussian noise)")
     scale_floor_px: float = _opt(0.05, "[px] floor of the robust sigma for corners "

@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -257,9 +257,15 @@ def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) 
     pk = ParameterMap(kin.joint_names, intrinsics=True, mount=obs.mount)
     with_k = chain_model(kin, pk, model.sensor_ref, model.target_ref, obs.camera.intrinsics)
     x_k = np.concatenate([model.full_vector(fine.x)[:fm.size], np.zeros(9)])
-    J_k = with_k.residual_jacobian(x_k, clean)[1][:, pk.slice("intrinsics")]
-    J_F = model.residual_jacobian(fine.x, clean)[1][:, fine.free]
-    A = np.linalg.lstsq(J_F, J_k, rcond=None)[0]
+    J = with_k.residual_jacobian(x_k, clean)[1]  # one pass: the full map's columns, then K's
+    J_k = J[:, pk.slice("intrinsics")]
+    G = model.parameters.full_jacobian(fine.x) if model.parameters is not fm else None
+    J_F = J[:, :fm.size] @ G[:, fine.free] if G is not None else J[:, fine.free]
+    # A = (J_F^T J_F)^-1 J_F^T J_k, on unit columns (the normal matrix of a few tens of columns)
+    cn = np.linalg.norm(J_F, axis=0)
+    cn[cn == 0] = 1.0
+    Js = J_F / cn
+    A = np.linalg.lstsq(Js.T @ Js, Js.T @ J_k, rcond=None)[0] / cn[:, None]
     return A @ obs.camera.covariance @ A.T
 
 
@@ -313,8 +319,9 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     # the classic model: nominal kinematics, best placements, on the same rows (those with a
     # wrong joint reading left out)
     classic_model, cc = _classic_model(kin, obs, data, fixed, S_ref, Q)
-    classic = fine_fit(classic_model, data.observations, classic_model.parameters.zeros(), opts,
-                       candidates=cc, exclude_images=list(fine.rejected_images), reject=False)
+    classic = fine_fit(classic_model, data.observations, classic_model.parameters.zeros(),
+                       replace(opts, robust=False), candidates=cc,
+                       exclude_images=list(fine.rejected_images), reject=False, coarse=True)
     secs["fine"] = time.perf_counter() - t1
     if bar:
         bar.update()

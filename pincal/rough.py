@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .geometry import kabsch
-from .model import KinematicModel, exp6, invert, mean_transform
+from .geometry import kabsch, skew
+from .model import KinematicModel, exp6, invert, jexp6, mean_transform
 
 # ------------------------------------------------------------------------------ circles
 
@@ -323,6 +323,56 @@ class RoughModel:
     measured line."""
 
 
+def axes_residuals(kin: KinematicModel, meas: list, home: np.ndarray, C0: np.ndarray,
+                   prior: np.ndarray, z: np.ndarray, jacobian: bool = False):
+    """The rough model's residuals at z = (joint corrections (6 n), camera twist c (6)) and,
+    with ``jacobian``, their Jacobian (else None).
+
+    Per measured joint j (``meas``: (j, AxisEstimate)), the model axis (p_j, u_j) at ``home``
+    taken to the camera frame by C = C0 exp(c): direction residual (u_c - a)/std_a and the
+    measured point's offset from the model line, r2 = (w - (w.u_c) u_c)/std_p, w = point - p_c;
+    then the weak prior ``prior`` x corrections.
+
+    Jacobian: a world twist (v, w) of the root frame's joint frames moves p -> p + v + w x p and
+    u -> u + w x u (:meth:`KinematicModel.joint_axes_and_placement_twists`: correction k moves
+    every joint j >= k); a right twist dc of C moves C q by R_C (v + w x q), (v, w) =
+    Jexp6(c) dc; and dr2 = dw - (dw.u_c + w.du_c) u_c - (w.u_c) du_c with dw = -dp_c."""
+    n = kin.n
+    x = z[:6 * n].reshape(n, 6)
+    C = C0 @ exp6(z[6 * n:])
+    Rc = C[:3, :3]
+    if jacobian:
+        p, u, W = kin.joint_axes_and_placement_twists(x, home)
+        Jc = jexp6(z[6 * n:])
+    else:
+        p, u = kin.joint_axes_corrected(x, home)
+    rows, J = [], []
+    for j, a in meas:
+        uc = Rc @ u[j]
+        pc = Rc @ p[j] + C[:3, 3]
+        w = a.point - pc  # the measured point's offset from the model's axis line
+        rows += [(uc - a.direction) / a.direction_std, (w - (w @ uc) * uc) / a.point_std]
+        if not jacobian:
+            continue
+        dP = Rc @ np.hstack([np.eye(3), -skew(p[j])])
+        dU = Rc @ np.hstack([np.zeros((3, 3)), -skew(u[j])])
+        dpc = np.zeros((3, 6 * n + 6))
+        duc = np.zeros((3, 6 * n + 6))
+        for k in range(j + 1):
+            dpc[:, 6 * k:6 * k + 6] = dP @ W[k]
+            duc[:, 6 * k:6 * k + 6] = dU @ W[k]
+        dpc[:, 6 * n:] = dP @ Jc
+        duc[:, 6 * n:] = dU @ Jc
+        dw = -dpc
+        d2 = dw - np.outer(uc, uc @ dw + w @ duc) - (w @ uc) * duc
+        J += [duc / a.direction_std, d2 / a.point_std]
+    rows.append(prior * z[:6 * n])
+    if not jacobian:
+        return np.concatenate(rows), None
+    J.append(np.hstack([np.diag(prior), np.zeros((6 * n, 6))]))
+    return np.concatenate(rows), np.vstack(J)
+
+
 def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
                 records, prior_m: float = 0.01, prior_rad: float = np.radians(3.0),
                 problems: tuple = ()) -> RoughModel:
@@ -347,21 +397,10 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     prior = np.tile(np.r_[np.full(3, 1.0 / prior_m), np.full(3, 1.0 / prior_rad)], n)
 
     def residuals(z):
-        x = z[:6 * n].reshape(n, 6)
-        C = C0 @ exp6(z[6 * n:])
-        p, u = kin.joint_axes_corrected(x, home)
-        out = []
-        for j, a in meas:
-            uc = C[:3, :3] @ u[j]
-            pc = C[:3, :3] @ p[j] + C[:3, 3]
-            w = a.point - pc  # the measured point's offset from the model's axis line
-            out.append((uc - a.direction) / a.direction_std)
-            out.append((w - (w @ uc) * uc) / a.point_std)
-        out.append(prior * z[:6 * n])
-        return np.concatenate(out)
+        return axes_residuals(kin, meas, home, C0, prior, z)[0]
 
-    sol = least_squares(residuals, np.zeros(6 * n + 6), method="trf", x_scale="jac",
-                        xtol=1e-12, ftol=1e-12, max_nfev=200)
+    sol = least_squares(residuals, np.zeros(6 * n + 6), jac=lambda z: axes_residuals(kin, meas, home, C0, prior, z, True)[1],
+                        method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
     x = sol.x[:6 * n].reshape(n, 6)
     C = C0 @ exp6(sol.x[6 * n:])
     rough = kin.with_corrections(x)

@@ -134,3 +134,18 @@ def test_charuco_capture_end_to_end(tmp_path):
     assert abs(obs.camera.K[0, 0] - 1060.0) < 2.0
     fo = run_fit(KinematicModel.from_urdf(spec.urdf, spec.tool_frame), obs, FitOptions())
     assert fo.fine.sigma_px < 0.15
+
+
+def test_board_pose_of_corners_on_one_line_is_refused():
+    """A partial ChArUco view along one row has no plane: no pose, rather than a NaN one (it
+    reached the fit as NaN before)."""
+    from pincal.camera import Intrinsics
+    from pincal.vision.pnp import board_pose
+
+    ids = np.array([45, 46, 47, 48, 49, 53])  # row 5 of a 9 x 6 board
+    P = CHARUCO.object_points(ids)
+    px = project(P + [0.01, 0.02, 1.0], KINECT_INTRINSICS)
+    px = px + np.random.default_rng(0).normal(0, 0.05, px.shape)
+    intr = Intrinsics.from_vector(KINECT_INTRINSICS, (1920, 1080))
+    T, rms = board_pose(P, px, intr.K, intr.dist)
+    assert T is None and rms == np.inf

@@ -131,3 +131,26 @@ def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
     axes, problems = measure_axes(fo.kin, fo.rough.sweeps, Q, records, board)
     assert axes[3] is None and axes[2] is not None
     assert any("joint4" in p and "at least 3" in p for p in problems)
+
+
+def test_rough_axes_jacobian_matches_finite_differences(fit_offset7):
+    """The rough model's analytic Jacobian (joint corrections and the camera twist) against
+    central differences, at a point away from zero."""
+    from pincal.geometry import look_at
+    from pincal.rough import axes_residuals
+
+    fo, _, _ = fit_offset7
+    kin = fo.kin
+    meas = [(j, a) for j, a in enumerate(fo.rough.axes) if a is not None]
+    C0 = look_at(np.array([0.3, -1.2, 0.8]), np.zeros(3))
+    prior = np.tile(np.r_[np.full(3, 100.0), np.full(3, 20.0)], kin.n)
+    z = np.random.default_rng(4).normal(0, [1e-3] * 3 + [3e-3] * 3, (kin.n + 1, 6)).ravel()
+    r, J = axes_residuals(kin, meas, fo.rough.sweeps.home, C0, prior, z, jacobian=True)
+    h = 1e-6
+    num = np.column_stack([
+        (axes_residuals(kin, meas, fo.rough.sweeps.home, C0, prior, z + h * e)[0]
+         - axes_residuals(kin, meas, fo.rough.sweeps.home, C0, prior, z - h * e)[0]) / (2 * h)
+        for e in np.eye(len(z))])
+    assert np.allclose(r, axes_residuals(kin, meas, fo.rough.sweeps.home, C0, prior, z)[0])
+    scale = np.abs(num).max()
+    assert np.abs(J - num).max() < 1e-6 * scale, np.abs(J - num).max() / scale

@@ -23,4 +23,6 @@ def board_pose(object_points: np.ndarray, pixels: np.ndarray, K: np.ndarray, dis
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
     T[:3, 3] = tvec.ravel()
+    if not (np.isfinite(T).all() and np.isfinite(rms)):
+        return None, np.inf
     return T, rms
