@@ -399,7 +399,10 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     def residuals(z):
         return axes_residuals(kin, meas, home, C0, prior, z)[0]
 
-    sol = least_squares(residuals, np.zeros(6 * n + 6), jac=lambda z: axes_residuals(kin, meas, home, C0, prior, z, True)[1],
+    def jac(z):
+        return axes_residuals(kin, meas, home, C0, prior, z, True)[1]
+
+    sol = least_squares(residuals, np.zeros(6 * n + 6), jac=jac,
                         method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
     x = sol.x[:6 * n].reshape(n, 6)
     C = C0 @ exp6(sol.x[6 * n:])
