@@ -7,6 +7,7 @@ frame at fault, no traceback), 1 on an internal failure.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import textwrap
 import time
@@ -200,13 +201,18 @@ def cmd_fit(args) -> int:
 
     # the capture folder read (and refused, if bad) before the solver's libraries load
     captures = read_capture(args.captures) if args.captures and not args.observations else None
-    from .pipeline import fit
-    from .report.summary import fit_summary
+    from .report.painter import Painter
 
-    out = Path(args.out)
-    rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
-              progress_factory(),
-              observations=args.observations, validate=args.validate, overwrite=args.overwrite)
+    # the drawing processes start before the solver's libraries load: their matplotlib
+    # import runs beside this one's and beside the fit
+    with Painter(processes=min(2, os.cpu_count() or 1)) as painter:
+        from .pipeline import fit
+        from .report.summary import fit_summary
+
+        out = Path(args.out)
+        rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
+                  progress_factory(), observations=args.observations, validate=args.validate,
+                  overwrite=args.overwrite, painter=painter)
     print(fit_summary(rep, out))
     return _verdict_status(rep, out)
 

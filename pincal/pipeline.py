@@ -333,7 +333,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
 # ------------------------------------------------------------------------------ fit
 def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
-                  figures: bool = True, report: dict | None = None) -> dict:
+                  figures: bool = True, report: dict | None = None, painter=None) -> dict:
     """The model (calibrated.urdf, or suspect.urdf when a quality gate failed),
     observations.json, report.json and (``figures``) the figures and report.html under
     ``out``; returns the report.
@@ -354,9 +354,9 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
         fo.observations.write(stage / "observations.json")
         write_json(report, stage / "report.json")
         if figures:  # matplotlib is imported only when figures are drawn
-            from .report.figures import write_figures
+            from .report.painter import write_figures
 
-            write_figures(fo, report, stage)
+            write_figures(fo, report, stage, painter)
         for name in OWN_FILES:
             (out / name).unlink(missing_ok=True)
         for p in sorted(stage.iterdir(), key=lambda p: p.name == model_file):
@@ -390,14 +390,16 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         opts: FitOptions | None = None, progress_factory=None,
         observations: str | Path | None = None, validate: str | Path | None = None,
-        overwrite: bool = False) -> dict:
+        overwrite: bool = False, painter=None) -> dict:
     """Calibrate: write OUT/calibrated.urdf (OUT/suspect.urdf when a quality gate fails),
     OUT/report.json, OUT/observations.json, figures and report.html; returns the report.
 
     ``observations``: an observations.json of an earlier fit; the capture folder (images or
     CSVs) is then not read. ``validate``: a capture folder of other poses, evaluated with the
     calibration (report.json ``accuracy.validation``). ``overwrite``: an OUT that holds files
-    is accepted, and pincal's own files there replaced."""
+    is accepted, and pincal's own files there replaced. ``painter``: a
+    :class:`pincal.report.painter.Painter` already started (the command line starts one
+    before the solver's libraries load); by default one is started here."""
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
     folder = captures.root if isinstance(captures, Capture) else captures
@@ -405,12 +407,17 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     out_folder_check(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs
-    fo = fit_outcome(urdf, captures, opts, progress_factory, observations)
-    report = build_report(fo, opts, urdf)
-    if validate is not None:
-        ev = evaluate_report(urdf, validate, report, "the calibration", progress_factory)
-        report["accuracy"]["validation"] = validation_entry(ev)
-    return write_outputs(fo, opts, urdf, out, report=report)
+    from .report.painter import Painter
+
+    # the drawing processes start now: their matplotlib import runs beside the fit
+    with Painter(processes=0 if painter else min(2, os.cpu_count() or 1)) as own:
+        painter = painter or own
+        fo = fit_outcome(urdf, captures, opts, progress_factory, observations)
+        report = build_report(fo, opts, urdf)
+        if validate is not None:
+            ev = evaluate_report(urdf, validate, report, "the calibration", progress_factory)
+            report["accuracy"]["validation"] = validation_entry(ev)
+        return write_outputs(fo, opts, urdf, out, report=report, painter=painter)
 
 
 # ------------------------------------------------------------------------------ evaluate

@@ -19,21 +19,23 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from .html import write_html
-from .view3d import write_view3d
-
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
 
 
-def _figure(ncols: int = 1) -> tuple:
+MARGINS = {"left": 0.08, "right": 0.98, "bottom": 0.2, "top": 0.9, "wspace": 0.3}
+"""Fixed subplot margins (fractions of the figure): a layout search (tight_layout) drew every
+figure twice and took half of the figures' time."""
+
+
+def _figure(ncols: int = 1, **margins) -> tuple:
     fig = Figure(figsize=SIZE)
+    fig.subplots_adjust(**{**MARGINS, **margins})
     return fig, [fig.add_subplot(1, ncols, k + 1) for k in range(ncols)]
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
     return path
 
 
@@ -82,20 +84,19 @@ def position_error(report: dict, path: Path) -> Path:
 
 def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.ndarray,
                     path: Path) -> Path:
-    """Board centres (N, 3) [m] in the camera frame."""
-    fig = Figure(figsize=SIZE)
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    """Board centres (N, 3) [m] in the camera frame: seen from above (x against the depth z),
+    and each prediction's distance from the measured centre (the 3-D view is view3d.html)."""
+    fig, (ax, ax2) = _figure(2, bottom=0.12, top=0.86)
     for P, style, lab in ((measured, "ko", "measured (solvePnP)"),
                           (classic, "b^", "classic model"),
                           (calibrated, "r+", "calibrated model")):
-        ax.plot(P[:, 0] * 1e3, P[:, 1] * 1e3, P[:, 2] * 1e3, style, ms=3, label=lab)
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
+        ax.plot(P[:, 0] * 1e3, P[:, 2] * 1e3, style, ms=3, label=lab)
+    ax.set_xlabel("x [mm] (camera frame)")
+    ax.set_ylabel("z: depth [mm]")
     ax.legend(fontsize=7)
-    ax.set_title("Board centres in the camera frame", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.set_title("Board centres in the camera frame, from above", fontsize=10)
     fig.suptitle("Measured against predicted board positions (paper Fig. 10)")
-    ax2 = fig.add_subplot(1, 2, 2)
     ax2.set_title("Distance of each prediction from the measured centre", fontsize=10)
     ax2.plot(np.linalg.norm(classic - measured, axis=1) * 1e3, "b^-", ms=3, label="classic")
     ax2.plot(np.linalg.norm(calibrated - measured, axis=1) * 1e3, "r+-", ms=4,
@@ -112,7 +113,7 @@ def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]"
                 solves: list = ()) -> Path:
     """RMS residual at every evaluation, each solve of the fine stage marked (robust ones over
     Huber-weighted residuals, the final one plain, over the rows kept)."""
-    fig, (ax,) = _figure()
+    fig, (ax,) = _figure(bottom=0.12, top=0.88)
     h = np.array(history, float)
     ax.plot(h[:, 0], h[:, 1], "o-", ms=3)
     start = 0
@@ -133,39 +134,51 @@ def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]"
 
 
 def axes_figure(axes, tracks: list, path: Path) -> Path:
-    """axes: AxisEstimate or None per joint; tracks: per joint {corner: (N, 3)} or None."""
-    fig = Figure(figsize=SIZE)
-    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    """axes: AxisEstimate or None per joint; tracks: per joint {corner: (N, 3)} or None. Two
+    views of the camera frame (x-y as the camera sees it, x-z from above); the 3-D view is
+    view3d.html."""
+    fig, views = _figure(2, bottom=0.12, top=0.88)
     colors = colormaps["tab10"](np.arange(10))
-    for j, (a, tr) in enumerate(zip(axes, tracks, strict=True)):
-        if a is None or tr is None:
-            continue
-        c = colors[j % 10]
-        pts = np.vstack(list(tr.values()))
-        ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, pts[:, 2] * 1e3, ".", ms=1, color=c)
-        for circ in a.circles[:: max(1, len(a.circles) // 6)]:
-            n = circ.normal
-            e1 = np.cross(n, [1.0, 0, 0])
-            if np.linalg.norm(e1) < 1e-6:
-                e1 = np.cross(n, [0, 1.0, 0])
-            e1 /= np.linalg.norm(e1)
-            e2 = np.cross(n, e1)
-            t = np.linspace(0, 2 * np.pi, 100)
-            C = circ.center + circ.radius * (np.outer(np.cos(t), e1) + np.outer(np.sin(t), e2))
-            ax.plot(C[:, 0] * 1e3, C[:, 1] * 1e3, C[:, 2] * 1e3, "-", lw=0.5, color=c)
-        L = a.point + np.outer([-0.3, 0.3], a.direction)
-        ax.plot(L[:, 0] * 1e3, L[:, 1] * 1e3, L[:, 2] * 1e3, "-", lw=2, color=c, label=a.joint)
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
-    ax.legend(fontsize=7)
-    ax.set_title("Rough identification: corner circles and joint axes (paper Fig. 3)")
+    for ax, (i, k), (xl, yl) in zip(views, ((0, 1), (0, 2)),
+                                   (("x [mm]", "y [mm]"), ("x [mm]", "z: depth [mm]")),
+                                   strict=True):
+        for j, (a, tr) in enumerate(zip(axes, tracks, strict=True)):
+            if a is None or tr is None:
+                continue
+            c = colors[j % 10]
+            pts = np.vstack(list(tr.values()))
+            ax.plot(pts[:, i] * 1e3, pts[:, k] * 1e3, ".", ms=1, color=c)
+            rings = []  # a few of the joint's circles, as one line broken by NaN rows
+            for circ in a.circles[:: max(1, len(a.circles) // 6)]:
+                n = circ.normal
+                e1 = np.cross(n, [1.0, 0, 0])
+                if np.linalg.norm(e1) < 1e-6:
+                    e1 = np.cross(n, [0, 1.0, 0])
+                e1 /= np.linalg.norm(e1)
+                e2 = np.cross(n, e1)
+                t = np.linspace(0, 2 * np.pi, 100)
+                rings += [circ.center + circ.radius * (np.outer(np.cos(t), e1)
+                                                       + np.outer(np.sin(t), e2)),
+                          np.full((1, 3), np.nan)]
+            if rings:
+                C = np.vstack(rings)
+                ax.plot(C[:, i] * 1e3, C[:, k] * 1e3, "-", lw=0.5, color=c)
+            L = a.point + np.outer([-0.3, 0.3], a.direction)
+            ax.plot(L[:, i] * 1e3, L[:, k] * 1e3, "-", lw=2, color=c, label=a.joint)
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    if views[0].get_legend_handles_labels()[0]:
+        views[0].legend(fontsize=7)
+    fig.suptitle("Rough identification: corner circles and joint axes, camera frame "
+                 "(paper Fig. 3)")
     return _save(fig, path)
 
 
 def corrections(report: dict, path: Path) -> Path:
     ps = [p for p in report["parameters"] if p["kind"] == "joint" and p["identifiable"]]
-    fig, (ax1, ax2) = _figure(2)
+    fig, (ax1, ax2) = _figure(2, left=0.2, bottom=0.1, wspace=0.6)
     for ax, comps, unit, k in ((ax1, ("tx", "ty", "tz"), "mm", 1e3),
                                (ax2, ("rx", "ry", "rz"), "mrad", 1e3)):
         sel = [p for p in ps if p["component"] in comps]
@@ -180,32 +193,27 @@ def corrections(report: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_figures(fo, report: dict, out: Path) -> dict:
-    """Every figure of a fit (:class:`pincal.pipeline.FitOutcome`) and report.html under
-    ``out``; returns {name: path}."""
-    obs, data = fo.observations, fo.data
-    figs = {}
-    if data.observations.in_pixels:
-        figs["pixel_error"] = pixel_error(report, out / "pixel_error.png")
-        unit = "RMS corner distance [px]\n(robust solves: Huber-weighted)"
-    else:
-        figs["position_error"] = position_error(report, out / "position_error.png")
-        unit = "RMS residual [stated noise]\n(robust solves: Huber-weighted)"
-    figs["convergence"] = convergence(fo.fine.history, out / "convergence.png", unit,
-                                      fo.fine.solves)
-    figs["corrections"] = corrections(report, out / "corrections.png")
-    measured = obs.measured_sensor_T_target()
-    if obs.kind != "points":
-        centre = obs.board.centre() if obs.kind == "images" else np.zeros(3)
-        Q = data.observations.joint_values
-        M = np.array([measured[i] for i in data.rows])
-        Tc = fo.classic_model.sensor_T_target(fo.classic.x, Q)
-        Ta = fo.model.sensor_T_target(fo.fine.x, Q)
-        figs["board_positions"] = board_positions(
-            *(T[:, :3, :3] @ centre + T[:, :3, 3] for T in (M, Tc, Ta)),
-            out / "board_positions.png")
-    if fo.rough is not None:
-        figs["axes"] = axes_figure(fo.rough.axes, fo.rough_tracks, out / "axes.png")
-    figs["view3d"] = write_view3d(fo, report, out / "view3d.html")
-    figs["html"] = write_html(report, figs, out / "report.html")
-    return figs
+def warm_up() -> None:
+    """Draw and encode one small figure into memory: what the first figure of a process pays
+    for (fonts, the text of a log axis, the PNG writer) is paid here."""
+    import io
+
+    fig, (ax,) = _figure()
+    ax.plot([1, 2, 3], [1, 10, 100], "o-", label="x")
+    ax.set_yscale("log")
+    ax.set_title("warm-up")
+    ax.legend()
+    _save(fig, io.BytesIO())
+
+
+DRAWN = {"pixel_error": pixel_error, "position_error": position_error,
+         "convergence": convergence, "corrections": corrections,
+         "board_positions": board_positions, "axes": axes_figure}
+"""The figures by name (each drawn into NAME.png)."""
+
+
+def draw(jobs: list, out: Path) -> dict:
+    """Draw the jobs [(name, arguments, keyword arguments)] of
+    :func:`pincal.report.painter.figure_jobs` into ``out``/NAME.png; returns {name: path}."""
+    return {name: DRAWN[name](*args, path=Path(out) / f"{name}.png", **kwargs)
+            for name, args, kwargs in jobs}
