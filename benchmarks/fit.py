@@ -20,13 +20,26 @@ Eye-in-hand sets (the camera on the tool, the board fixed) meet the same goals: 
 3D error there is of a board-sized grid on the camera body, carried by the tool (the eye-to-hand
 board's counterpart); the error of the same grid 0.6 m in front of the camera is printed too.
 
-Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs]
+The product's own speed (``--speed``; the accuracy tables are skipped): for each rig of the
+speed table (offset7 with the paper's protocol; the Panda and the UR5 with sweeps + 30 random
+poses; the Panda with a ChArUco board; the Panda with the camera on the wrist), the stage times
+of ``python -m pincal fit`` itself (report.json ``seconds``), the whole command's wall time,
+with images and with ``--observations``, and the reference: a plain numeric-Jacobian
+``least_squares(method='lm')`` over every corner and every parameter (each joint placement,
+camera_T_base, tool_T_board) from the same rough start, on the same captures, in the same run;
+every figure the fastest of ``--repeats`` runs, quiet and with one busy process beside it. Then
+detection (serial against parallel: time and identical output; an image with a board against
+one without), and a scaling table (100, 300, 1000 images of the Panda: the whole command with
+images and with --observations, with peak memory of the whole process tree).
+
+Run: python benchmarks/fit.py [--seed N] [--cache DIR] [--no-bfgs] [--speed]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -140,15 +153,195 @@ def speed(fo, bfgs: bool, repeats: int):
     return rows
 
 
+SPEED_RIGS = [("offset7", "paper protocol", {}),
+              ("panda", "sweeps + 30 random", {"n_random": 30}),
+              ("ur5", "sweeps + 30 random", {"n_random": 30}),
+              ("panda", "ChArUco board", {"n_random": 30, "board": "charuco"}),
+              ("panda", "camera on the wrist", {"n_random": 30, "mount": "eye-in-hand"})]
+GOAL_FINE_RATIO = 25.0
+"""The reference LM's time over the fine stage's."""
+GOAL_PAPER_FINE_S = 0.1
+GOAL_WHOLE_S = 4.0
+GOAL_OBSERVATIONS_S = 1.5
+GOAL_LOAD_RATIO = 2.5
+GOAL_PEAK_MB = 1024.0
+
+
+def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
+    """Fastest of ``repeats`` numeric-Jacobian LM solves over every corner and parameter, from
+    the rough start of the same observations (BLAS on one thread, as in the product)."""
+    from threadpoolctl import threadpool_limits
+
+    from pincal.observe import Observations
+    from pincal.pipeline import run_fit
+
+    rec = Observations.read(observations)
+    kin = KinematicModel.from_urdf(robot(robot_name).urdf, rec.tool_frame)
+    fo = run_fit(kin, rec, FitOptions())
+    obs, model, x0 = fo.data.observations, fo.model, fo.x_rough
+    opts = FitOptions()
+    best = np.inf
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            least_squares(lambda z: model.residuals(z, obs), x0, jac="2-point", method="lm",
+                          x_scale="jac", ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol)
+            best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def product_times(name: str, captures: Path, work: Path, repeats: int) -> dict:
+    """Fastest of ``repeats`` of each: the stages and wall time of ``pincal fit`` on images, the
+    wall time with --observations, and the reference LM."""
+    from _product import fit_command
+
+    runs = [fit_command(name, captures, work / "images") for _ in range(repeats)]
+    obs = work / "images" / "observations.json"
+    reruns = [fit_command(name, None, work / "obs", observations=obs) for _ in range(repeats)]
+    out = {k: min(r["seconds"][k] for r in runs) for k in ("detect", "rough", "fine")}
+    out["whole"] = min(r["wall"] for r in runs)
+    out["observations"] = min(r["wall"] for r in reruns)
+    out["reference"] = reference_lm(name, obs, repeats)
+    out["peak_mb"] = max(r["peak_mb"] for r in runs)
+    return out
+
+
+def detection_figures(captures: Path) -> dict:
+    """Serial against parallel detection of a capture folder (time, identical corners), and
+    one image with its board against the same image with the board painted over."""
+    import cv2
+
+    from pincal.captures import read_capture
+    from pincal.detection import find_corners
+
+    cap = read_capture(captures)
+    paths = [cap.image_path(n) for n in cap.images]
+    t0 = time.perf_counter()
+    serial = find_corners(paths, cap.board, workers=1)
+    t_serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    parallel = find_corners(paths, cap.board, workers=0)
+    t_parallel = time.perf_counter() - t0
+    same = all((a.found == b.found) and (not a.found or (np.array_equal(a.pixels, b.pixels)
+                                                         and np.array_equal(a.ids, b.ids)))
+               for a, b in ((serial[p], parallel[p]) for p in paths))
+    with_board = next(p for p in paths if serial[p].found)
+    img = cv2.imread(str(with_board))
+    px = serial[with_board].pixels
+    lo, hi = np.floor(px.min(axis=0)).astype(int) - 60, np.ceil(px.max(axis=0)).astype(int) + 60
+    lo = np.maximum(lo, 0)
+    img[lo[1]:hi[1], lo[0]:hi[0]] = img[lo[1]:hi[1], lo[0]:hi[0]].mean(axis=(0, 1))
+    tmp = Path(tempfile.mkdtemp()) / "no_board.png"
+    cv2.imwrite(str(tmp), img)
+    one = {}
+    for label, p in (("with a board", with_board), ("board painted over", tmp)):
+        t0 = time.perf_counter()
+        for _ in range(5):
+            c = find_corners([p], cap.board, workers=1)[p]
+        one[label] = ((time.perf_counter() - t0) / 5, c.found)
+    return {"n": len(paths), "serial": t_serial, "parallel": t_parallel, "same": same,
+            "one": one}
+
+
+def speed_section(root: Path, seed: int, repeats: int) -> list:
+    """The product's speed tables; returns the verdicts."""
+    from _product import Busy, fit_command
+
+    from pincal.board import BoardSpec
+
+    charuco = BoardSpec("charuco", 9, 6, 0.03, 0.022, "DICT_5X5_100")
+    verdicts = []
+    rigs = []
+    for name, label, kw in SPEED_RIGS:
+        kw = dict(kw)
+        if kw.get("board") == "charuco":
+            kw["board"] = charuco
+        sim = simulated(root, name, seed, **kw)
+        n = len(list((sim / "captures" / "images").glob("*.png")))
+        rigs.append((name, label, sim, n))
+    table = {}
+    for cond in ("quiet", "one busy process beside it"):
+        print(f"\npincal fit, {cond} (fastest of {repeats}; python -m pincal fit ROBOT "
+              "CAPTURES -o OUT; seconds from report.json, whole = wall time of the command):")
+        print(f"  {'rig':32s} {'images':>6s} {'detect':>7s} {'rough':>6s} {'fine':>6s} "
+              f"{'whole':>6s} {'--obs':>6s} {'ref LM':>7s} {'ref/fine':>8s} {'peak MB':>8s}")
+        for name, label, sim, n in rigs:
+            work = Path(tempfile.mkdtemp(prefix="pincal-speed-"))
+            if cond == "quiet":
+                t = product_times(name, sim / "captures", work, repeats)
+            else:
+                with Busy():
+                    t = product_times(name, sim / "captures", work, repeats)
+            table[(cond, name, label)] = t
+            print(f"  {name + ', ' + label:32s} {n:6d} {t['detect']:7.2f} {t['rough']:6.2f} "
+                  f"{t['fine']:6.3f} {t['whole']:6.2f} {t['observations']:6.2f} "
+                  f"{t['reference']:7.2f} {t['reference'] / t['fine']:7.1f}x "
+                  f"{t['peak_mb']:8.0f}")
+    print("\nunder load, each stage against quiet (busy / quiet):")
+    for name, label, _, _ in rigs:
+        q, b = table[("quiet", name, label)], table[("one busy process beside it", name, label)]
+        ratios = {k: b[k] / q[k] for k in ("detect", "rough", "fine", "whole", "observations")}
+        print(f"  {name + ', ' + label:32s} " + "  ".join(f"{k} {v:.2f}x"
+                                                          for k, v in ratios.items()))
+        verdicts.append((f"speed {name} {label}: under load no stage > {GOAL_LOAD_RATIO}x",
+                         max(ratios[k] for k in ("rough", "fine")) <= GOAL_LOAD_RATIO))
+    for name, label, _, _ in rigs:
+        q = table[("quiet", name, label)]
+        verdicts.append((f"speed {name} {label}: fine >= {GOAL_FINE_RATIO:g}x faster than the "
+                         f"reference LM ({q['reference'] / q['fine']:.1f}x)",
+                         q["reference"] / q["fine"] >= GOAL_FINE_RATIO))
+        verdicts.append((f"speed {name} {label}: whole fit < {GOAL_WHOLE_S:g} s "
+                         f"({q['whole']:.2f} s)", q["whole"] < GOAL_WHOLE_S))
+        verdicts.append((f"speed {name} {label}: fit --observations < {GOAL_OBSERVATIONS_S:g} s "
+                         f"({q['observations']:.2f} s)", q["observations"] < GOAL_OBSERVATIONS_S))
+    paper = table[("quiet", "offset7", "paper protocol")]
+    verdicts.append((f"speed: paper protocol fine < {GOAL_PAPER_FINE_S} s "
+                     f"({paper['fine']:.3f} s)", paper["fine"] < GOAL_PAPER_FINE_S))
+    d = detection_figures(rigs[1][2] / "captures")
+    print(f"\ndetection of {d['n']} images ({rigs[1][0]}, {rigs[1][1]}): serial "
+          f"{d['serial']:.2f} s, parallel ({os.cpu_count()} processes) {d['parallel']:.2f} s, "
+          f"identical corners: {'yes' if d['same'] else 'NO'}")
+    for label, (sec, found) in d["one"].items():
+        print(f"  one image, {label}: {sec * 1e3:.0f} ms (found: {found})")
+    verdicts.append(("detection: parallel identical to serial", d["same"]))
+    verdicts.append(("detection: an image without a board costs no more than one with",
+                     d["one"]["board painted over"][0] <= 1.2 * d["one"]["with a board"][0]))
+    print("\nscaling (Panda: sweeps + random poses; one run each, quiet):")
+    print(f"  {'images':>6s} {'detect':>7s} {'rough':>6s} {'fine':>6s} {'whole':>6s} "
+          f"{'peak MB':>8s} {'--obs':>6s} {'peak MB':>8s}")
+    for n_random in (30, 230, 930):
+        sim = simulated(root, "panda", seed, n_random=n_random)
+        n = len(list((sim / "captures" / "images").glob("*.png")))
+        work = Path(tempfile.mkdtemp(prefix="pincal-scale-"))
+        a = fit_command("panda", sim / "captures", work / "images")
+        b = fit_command("panda", None, work / "obs",
+                        observations=work / "images" / "observations.json")
+        s_ = a["seconds"]
+        print(f"  {n:6d} {s_['detect']:7.2f} {s_['rough']:6.2f} {s_['fine']:6.3f} "
+              f"{a['wall']:6.2f} {a['peak_mb']:8.0f} {b['wall']:6.2f} {b['peak_mb']:8.0f}")
+        if n_random == 930:
+            verdicts.append((f"scale: peak memory at {n} images < {GOAL_PEAK_MB:g} MB "
+                             f"({a['peak_mb']:.0f} MB)", a["peak_mb"] < GOAL_PEAK_MB))
+    return verdicts
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
     ap.add_argument("--no-bfgs", action="store_true", help="skip the slow BFGS baseline")
     ap.add_argument("--repeats", type=int, default=3, help="runs per method (the fastest counts)")
+    ap.add_argument("--speed", action="store_true",
+                    help="the product's speed tables only (pincal fit as a user runs it)")
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
+    if args.speed:
+        verdicts = speed_section(root, args.seed, args.repeats)
+        print("\ngoals:")
+        for text, ok in verdicts:
+            print(f"  {'met   ' if ok else 'MISSED'} {text}")
+        return
     sets = [("offset7", "paper protocol", {}),
             ("offset7", "paper protocol, --params paper", {}),
             ("offset7", "+20 random", {"n_random": 20}),

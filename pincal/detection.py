@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -94,7 +94,8 @@ def _corners(path: str):
     gray = _detect.read_gray(path)
     if gray is None:
         return path, None
-    return path, _detect.detect(gray, _BOARD[0])
+    c = _detect.detect(gray, _BOARD[0])
+    return path, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))
 
 
 def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None) -> dict:
@@ -119,11 +120,13 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
 
 # ------------------------------------------------------------------------------ the stage
 def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
-                   robot_images_join: bool = True, intrinsics=None) -> Detections:
+                   robot_images_join: bool = True, intrinsics=None,
+                   max_views: int = 100) -> Detections:
     """Corners, intrinsics and board poses of a capture folder.
 
     ``intrinsics`` = (K, dist) overrides capture.yaml and the intrinsics images (evaluation with
-    a calibration's own camera)."""
+    a calibration's own camera). ``max_views``: most views calibrateCamera is given (the
+    intrinsics images first, then robot images evenly spread over the capture)."""
     board = capture.board
     robot_paths = [capture.image_path(n) for n in capture.images]
     intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
@@ -138,8 +141,8 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             raise CaptureError(str(p), f"unreadable or corrupt image (listed in {where})")
     w, h = capture.camera.image_size
 
-    for p in (robot_paths[:1] + intr_paths[:1]):
-        if _detect.image_size(p) != (w, h):
+    for p in robot_paths + intr_paths:  # the sizes of the images as decoded for detection
+        if found[p].image_size != (w, h):
             raise CaptureError(str(p), f"image size differs from camera.image_size {w}x{h} in "
                                f"{capture.yaml_path}")
     def usable_view(c) -> bool:
@@ -169,6 +172,10 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
     else:
         source = "intrinsics images"
         if robot_images_join or not views_obj:
+            room = max(max_views - len(views_obj), 0)
+            if len(robot_views) > room:  # evenly spread over the capture, first and last in
+                keep = np.unique(np.linspace(0, len(robot_views) - 1, room).round().astype(int))
+                robot_views = [robot_views[k] for k in keep]
             views_obj += [o for o, _ in robot_views]
             views_px += [p for _, p in robot_views]
             source = "intrinsics and robot images" if intr_paths else "robot images"

@@ -383,7 +383,8 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         check_options(capture.observations, capture.mount, opts, capture.yaml_path)
         kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
         capture.joint_values(kin)  # joint names checked before any image is decoded
-        rec = observe(capture, progress_factory, opts.intrinsics_robot_images)
+        rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
+                      max_views=opts.intrinsics_max_views)
     return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
 
 

@@ -113,15 +113,13 @@ class Painter:
         return out
 
     def close(self) -> None:
-        for _, conn in self._workers:
-            try:
-                conn.send(None)
-            except (BrokenPipeError, OSError):
-                pass
+        """Stop the processes at once: whatever they drew was collected by :meth:`wait`, and a
+        fit that ends early (bad input) must not wait for their matplotlib import."""
+        for proc, conn in self._workers:
+            proc.terminate()
+            conn.close()
         for proc, _ in self._workers:
-            proc.join(timeout=5)
-            if proc.is_alive():
-                proc.terminate()
+            proc.join()
         self._workers = []
 
     def __enter__(self) -> Painter:

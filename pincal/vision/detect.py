@@ -35,6 +35,8 @@ class Corners:
     """Corner ids (M,): index k of the board's inner corners."""
     reason: str = ""
     """Why nothing was found."""
+    image_size: tuple | None = None
+    """(width, height) [px] of the image searched (set by the caller that decoded it)."""
 
 
 def read_gray(path) -> np.ndarray | None:
