@@ -68,39 +68,94 @@ def fit_circle(points: np.ndarray) -> CircleFit:
         raise ValueError("fit_circle needs an (N, 3) array with N >= 3")
     if not np.all(np.isfinite(P)):
         raise ValueError("fit_circle: points must be finite")
-    centroid = P.mean(axis=0)
-    _, sv, Vt = np.linalg.svd(P - centroid)
-    if sv[1] <= 1e-12 * max(sv[0], 1e-300):
+    fit = fit_circles([P])[0]
+    if fit is None:
         raise ValueError("fit_circle: the points lie on a line")
-    e1, e2, normal = Vt[0], Vt[1], Vt[2]
-    xy = np.column_stack([(P - centroid) @ e1, (P - centroid) @ e2])
-    # algebraic (Kasa): x^2 + y^2 + D x + E y + F = 0
-    A = np.column_stack([xy, np.ones(len(xy))])
-    b = -(xy ** 2).sum(axis=1)
-    D, E, F = np.linalg.lstsq(A, b, rcond=None)[0]
-    c0 = np.array([-D / 2.0, -E / 2.0])
-    r0 = float(np.sqrt(max(c0 @ c0 - F, 1e-300)))
+    return fit
 
-    def resid(z):
-        return np.hypot(xy[:, 0] - z[0], xy[:, 1] - z[1]) - z[2]
 
-    def jac(z):
-        d = np.maximum(np.hypot(xy[:, 0] - z[0], xy[:, 1] - z[1]), 1e-300)
-        return np.column_stack([(z[0] - xy[:, 0]) / d, (z[1] - xy[:, 1]) / d, -np.ones(len(d))])
+GN_ITERATIONS = 100
+"""Most Gauss-Newton iterations of the geometric circle fit (they stop when the step is below
+1e-15 of the radius: 4-8 on a sweep's arcs)."""
 
-    sol = least_squares(resid, np.array([c0[0], c0[1], r0]), jac=jac, method="lm",
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    cx, cy, r = sol.x
-    center = centroid + cx * e1 + cy * e2
-    # orientation: the order of the points turns right-handedly about the normal
-    rel = P - center
-    turn = np.sum(np.cross(rel[:-1], rel[1:]), axis=0)
-    if turn @ normal < 0:
-        normal = -normal
-    dist_plane = (P - center) @ normal
-    return CircleFit(center, normal, float(abs(r)), float(abs((center - centroid) @ normal)),
-                     float(np.sqrt(np.mean(dist_plane ** 2))),
-                     float(np.sqrt(np.mean((np.linalg.norm(rel, axis=1) - abs(r)) ** 2))))
+
+def fit_circles(tracks: list[np.ndarray]) -> list[CircleFit | None]:
+    """:func:`fit_circle` of many point sets at once (None for one on a line), the sets padded
+    to the longest and every step batched: a sweep's 54 corner circles in one pass.
+
+    Per set: the plane through the centroid by SVD (the padded rows, zero after centring, leave
+    its singular vectors alone); in the plane, the algebraic (Kasa) circle
+    x^2 + y^2 + D x + E y + F = 0 as the start, then the geometric fit
+    min sum (|p - c| - r)^2 over (c, r) by Gauss-Newton, a step halved while it raises the
+    cost."""
+    K = len(tracks)
+    if K == 0:
+        return []
+    n = np.array([len(t) for t in tracks])
+    N = int(n.max())
+    P = np.zeros((K, N, 3))
+    mask = np.zeros((K, N))
+    for k, t in enumerate(tracks):
+        P[k, :n[k]] = t
+        mask[k, :n[k]] = 1.0
+    centroid = P.sum(axis=1) / n[:, None]
+    X = (P - centroid[:, None, :]) * mask[:, :, None]
+    _, sv, Vt = np.linalg.svd(X, full_matrices=False)
+    line = sv[:, 1] <= 1e-12 * np.maximum(sv[:, 0], 1e-300)
+    e1, e2, normal = Vt[:, 0], Vt[:, 1], Vt[:, 2].copy()
+    x = np.einsum("knj,kj->kn", X, e1)
+    y = np.einsum("knj,kj->kn", X, e2)
+    A = np.stack([x, y, mask], axis=2) * mask[:, :, None]
+    b = -(x * x + y * y) * mask
+    AtA = np.einsum("kni,knj->kij", A, A) + line[:, None, None] * np.eye(3)
+    D, E, F = np.linalg.solve(AtA, np.einsum("kni,kn->ki", A, b)[:, :, None])[:, :, 0].T
+    z = np.stack([-D / 2.0, -E / 2.0,
+                  np.sqrt(np.maximum(D * D / 4.0 + E * E / 4.0 - F, 1e-300))], axis=1)
+
+    def residual(z):
+        d = np.hypot(x - z[:, :1], y - z[:, 1:2])
+        return (d - z[:, 2:]) * mask, d
+
+    r, d = residual(z)
+    cost = (r * r).sum(axis=1)
+    active = ~line
+    for _ in range(GN_ITERATIONS):
+        if not active.any():
+            break
+        dd = np.maximum(d, 1e-300)
+        J = np.stack([(z[:, :1] - x) / dd, (z[:, 1:2] - y) / dd, -np.ones_like(x)],
+                     axis=2) * mask[:, :, None]
+        JtJ = np.einsum("kni,knj->kij", J, J) + (~active)[:, None, None] * np.eye(3)
+        step = -np.linalg.solve(JtJ, np.einsum("kni,kn->ki", J, r)[:, :, None])[:, :, 0]
+        step[~active] = 0.0
+        t = np.ones(K)
+        for _ in range(30):  # halve the step where it raises the cost
+            z_try = z + t[:, None] * step
+            r_try, d_try = residual(z_try)
+            c_try = (r_try * r_try).sum(axis=1)
+            worse = active & (c_try > cost * (1 + 1e-12) + 1e-300)
+            if not worse.any():
+                break
+            t[worse] *= 0.5
+        z, r, d, cost = z_try, r_try, d_try, c_try
+        small = np.abs(t[:, None] * step).max(axis=1) <= 1e-15 * np.maximum(np.abs(z[:, 2]), 1.0)
+        active &= ~small
+    out: list[CircleFit | None] = []
+    for k in range(K):
+        if line[k]:
+            out.append(None)
+            continue
+        pts = P[k, :n[k]]
+        center = centroid[k] + z[k, 0] * e1[k] + z[k, 1] * e2[k]
+        rel = pts - center
+        turn = np.sum(np.cross(rel[:-1], rel[1:]), axis=0)
+        nk = normal[k] if turn @ normal[k] >= 0 else -normal[k]
+        rad = float(abs(z[k, 2]))
+        dist_plane = rel @ nk
+        out.append(CircleFit(center, nk, rad, float(abs((center - centroid[k]) @ nk)),
+                             float(np.sqrt(np.mean(dist_plane ** 2))),
+                             float(np.sqrt(np.mean((np.linalg.norm(rel, axis=1) - rad) ** 2)))))
+    return out
 
 
 # ------------------------------------------------------------------------------ sweeps
@@ -186,13 +241,11 @@ class AxisEstimate:
 def measure_axis(joint: str, tracks: dict, images: list[int], angle_span: float,
                  min_images: int = 3) -> AxisEstimate | None:
     """An axis from corner tracks {corner id: (points (N_k, 3) in sweep order)}."""
+    kept = [np.asarray(pts, float) for pts in tracks.values() if len(pts) >= min_images]
+    kept = [p for p in kept if np.all(np.isfinite(p))]
     fits, weights = [], []
-    for pts in tracks.values():
-        if len(pts) < min_images:
-            continue
-        try:
-            c = fit_circle(pts)
-        except ValueError:
+    for pts, c in zip(kept, fit_circles(kept), strict=True):
+        if c is None:  # on a line
             continue
         fits.append(c)
         weights.append(c.radius ** 2 * len(pts))
