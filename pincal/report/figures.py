@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
@@ -32,6 +33,12 @@ def _figure(ncols: int = 1, **margins) -> tuple:
     fig = Figure(figsize=SIZE)
     fig.subplots_adjust(**{**MARGINS, **margins})
     return fig, [fig.add_subplot(1, ncols, k + 1) for k in range(ncols)]
+
+
+def _log(ax) -> None:
+    """A log y axis with its decades only (minor ticks made up half of a figure's time)."""
+    ax.set_yscale("log")
+    ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _save(fig, path: Path) -> Path:
@@ -53,11 +60,11 @@ def _per_row(imgs: list, before: list, after: list, unit: str, fmt: str, ylabel:
     if bad:
         ax.plot(x[bad], np.array(after)[bad], "rx", ms=8, label="rejected")
     if log:
-        ax.set_yscale("log")
+        _log(ax)
     ax.set_ylabel(ylabel)
     step = max(1, len(imgs) // 20)
     ax.set_xticks(x[::step], [i["image"] for i in imgs][::step], rotation=60, fontsize=7)
-    ax.set_title(title)
+    ax.set_title(title, y=1.0)
     ax.legend()
     ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -95,13 +102,13 @@ def board_positions(measured: np.ndarray, classic: np.ndarray, calibrated: np.nd
     ax.set_ylabel("z: depth [mm]")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    ax.set_title("Board centres in the camera frame, from above", fontsize=10)
+    ax.set_title("Board centres in the camera frame, from above", fontsize=10, y=1.0)
     fig.suptitle("Measured against predicted board positions (paper Fig. 10)")
-    ax2.set_title("Distance of each prediction from the measured centre", fontsize=10)
+    ax2.set_title("Distance of each prediction from the measured centre", fontsize=10, y=1.0)
     ax2.plot(np.linalg.norm(classic - measured, axis=1) * 1e3, "b^-", ms=3, label="classic")
     ax2.plot(np.linalg.norm(calibrated - measured, axis=1) * 1e3, "r+-", ms=4,
              label="calibrated")
-    ax2.set_yscale("log")
+    _log(ax2)
     ax2.set_xlabel("image")
     ax2.set_ylabel("distance to measured [mm]")
     ax2.legend()
@@ -125,10 +132,10 @@ def convergence(history: list, path: Path, unit: str = "RMS pixel residual [px]"
         start = end
     ax.annotate(f"{h[-1, 1]:.3f}", (h[-1, 0], h[-1, 1]), textcoords="offset points",
                 xytext=(-10, 8), fontsize=8)
-    ax.set_yscale("log")
+    _log(ax)
     ax.set_xlabel("residual evaluation")
     ax.set_ylabel(unit)
-    ax.set_title("Fine identification convergence (paper Fig. 6)", pad=14)
+    ax.set_title("Fine identification convergence (paper Fig. 6)", pad=14, y=1.0)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -189,7 +196,7 @@ def corrections(report: dict, path: Path) -> Path:
         ax.axvline(0, color="k", lw=0.5)
         ax.set_xlabel(f"correction [{unit}]")
         ax.grid(alpha=0.3)
-    ax1.set_title("Joint placement corrections (identified), 1 sigma")
+    ax1.set_title("Joint placement corrections (identified), 1 sigma", y=1.0)
     return _save(fig, path)
 
 
@@ -200,8 +207,8 @@ def warm_up() -> None:
 
     fig, (ax,) = _figure()
     ax.plot([1, 2, 3], [1, 10, 100], "o-", label="x")
-    ax.set_yscale("log")
-    ax.set_title("warm-up")
+    _log(ax)
+    ax.set_title("warm-up", y=1.0)
     ax.legend()
     _save(fig, io.BytesIO())
 

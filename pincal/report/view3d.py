@@ -28,23 +28,24 @@ POSES = 4
 """Arm poses drawn."""
 
 
-def _line(go, P, name, color, width=4, dash=None, group=None, show=True):
+def _line(P, name, color, width=4, dash=None, group=None, show=True):
     P = np.asarray(P) * 1e3
-    return go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="lines+markers",
-                        line={"color": color, "width": width, "dash": dash},
-                        marker={"size": 2, "color": color}, name=name, legendgroup=group or name,
-                        showlegend=show)
+    return {"type": "scatter3d", "x": P[:, 0].tolist(), "y": P[:, 1].tolist(),
+            "z": P[:, 2].tolist(), "mode": "lines+markers",
+            "line": {"color": color, "width": width, "dash": dash},
+            "marker": {"size": 2, "color": color}, "name": name,
+            "legendgroup": group or name, "showlegend": show}
 
 
-def _segments(go, pairs, name, color, width=2):
+def _segments(pairs, name, color, width=2):
     """Many segments as one trace (None between them)."""
     xs, ys, zs = [], [], []
     for a, b in pairs:
         xs += [a[0] * 1e3, b[0] * 1e3, None]
         ys += [a[1] * 1e3, b[1] * 1e3, None]
         zs += [a[2] * 1e3, b[2] * 1e3, None]
-    return go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", line={"color": color, "width": width},
-                        name=name)
+    return {"type": "scatter3d", "x": xs, "y": ys, "z": zs, "mode": "lines",
+            "line": {"color": color, "width": width}, "name": name}
 
 
 def _poses_to_draw(Q: np.ndarray, home: np.ndarray) -> list[int]:
@@ -59,7 +60,7 @@ def _poses_to_draw(Q: np.ndarray, home: np.ndarray) -> list[int]:
 
 def write_view3d(fo, report: dict, path: Path) -> Path:
     """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as one HTML file."""
-    import plotly.graph_objects as go
+    import plotly.io as pio
 
     obs, data = fo.observations, fo.data
     mount = Mount(obs.mount)
@@ -73,7 +74,7 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
                                   (cal, "calibrated chain", "#d32f2f")):
             P = np.vstack([[0.0, 0.0, 0.0], kin.joint_frames(Q[i])[:, :3, 3],
                            kin.forward(Q[i][None])[0][:3, 3]])
-            traces.append(_line(go, P, label, color, group=label, show=k == 0,
+            traces.append(_line(P, label, color, group=label, show=k == 0,
                                 dash="dot" if kin is nominal else None))
     # the sensor in the root frame: fixed eye-to-hand, on the tool eye-in-hand (at home)
     F_home = cal.forward(home[None])[0]
@@ -85,14 +86,14 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
         rays = np.column_stack([(corners - K[:2, 2]) / np.diag(K)[:2], np.ones(4)]) * 0.3
         c = root_T_sensor[:3, 3]
         ends = rays @ root_T_sensor[:3, :3].T + c
-        traces.append(_segments(go, [(c, e) for e in ends]
+        traces.append(_segments([(c, e) for e in ends]
                                 + [(ends[j], ends[(j + 1) % 4]) for j in range(4)],
                                 "camera (frustum to 0.3 m)", "#1565c0"))
     # measured rough axes (in the sensor's frame, eye-to-hand) against the calibrated axes
     if fo.rough is not None and not mount.in_hand:
         pts, dirs = cal.joint_axes(home)
         mine = [(p - 0.15 * u, p + 0.15 * u) for p, u in zip(pts, dirs, strict=True)]
-        traces.append(_segments(go, mine, "calibrated joint axes", "#ef9a9a", 3))
+        traces.append(_segments(mine, "calibrated joint axes", "#ef9a9a", 3))
         measured = []
         for j, a in enumerate(fo.rough.axes):
             if a is None:
@@ -101,7 +102,7 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
             u = root_T_sensor[:3, :3] @ a.direction
             p = p + ((pts[j] - p) @ u) * u  # centred where the calibrated joint's origin is
             measured.append((p - 0.15 * u, p + 0.15 * u))
-        traces.append(_segments(go, measured, "measured axes (rough stage)", "#2e7d32", 5))
+        traces.append(_segments(measured, "measured axes (rough stage)", "#2e7d32", 5))
     # targets: measured against predicted, residuals scaled up
     sensor_T_meas = obs.measured_sensor_T_target()
     pred = fo.model.sensor_T_target(fo.fine.x, Q)
@@ -122,13 +123,16 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
             o = pts @ m[:3, :3].T + m[:3, 3]
             outlines += [(o[j], o[(j + 1) % len(o)]) for j in range(len(o))]
     if outlines:
-        traces.append(_segments(go, outlines, "boards as measured (solvePnP)", "#616161", 1))
+        traces.append(_segments(outlines, "boards as measured (solvePnP)", "#616161", 1))
     if residuals:
-        traces.append(_segments(go, residuals, f"measured - predicted, x{RESIDUAL_SCALE:g}",
+        traces.append(_segments(residuals, f"measured - predicted, x{RESIDUAL_SCALE:g}",
                                 "#ff6f00", 3))
-    fig = go.Figure(traces)
-    fig.update_layout(title=f"pincal: {report['robot']} ({obs.kind}, {obs.mount}), root frame "
-                            "[mm]", scene={"aspectmode": "data"}, margin={"l": 0, "r": 0,
-                                                                          "b": 0, "t": 40})
-    fig.write_html(path, include_plotlyjs=True, full_html=True)
+    fig = {"data": traces,
+           "layout": {"title": {"text": f"pincal: {report['robot']} ({obs.kind}, {obs.mount}), "
+                                        "root frame [mm]"},
+                      "scene": {"aspectmode": "data"},
+                      "margin": {"l": 0, "r": 0, "b": 0, "t": 40}}}
+    # a plain figure dict, written without plotly's per-property validation (0.3 s of objects
+    # for a page that plotly.js draws)
+    pio.write_html(fig, str(path), include_plotlyjs=True, full_html=True, validate=False)
     return Path(path)
