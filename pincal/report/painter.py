@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -34,7 +35,7 @@ def figure_jobs(fo, report: dict) -> list:
         jobs.append(("board_positions",
                      tuple(T[:, :3, :3] @ centre + T[:, :3, 3] for T in (M, Tc, Ta)), {}))
     if fo.rough is not None:
-        jobs.append(("axes", (fo.rough.axes, fo.rough_tracks), {}))
+        jobs.append(("axes", (_plain_axes(fo.rough.axes), fo.rough_tracks), {}))
     if data.observations.in_pixels:
         jobs.append(("pixel_error", (report,), {}))
         unit = "RMS corner distance [px]\n(robust solves: Huber-weighted)"
@@ -44,6 +45,17 @@ def figure_jobs(fo, report: dict) -> list:
     jobs.append(("corrections", (report,), {}))
     jobs.append(("convergence", (fo.fine.history,), {"unit": unit, "solves": fo.fine.solves}))
     return jobs
+
+
+def _plain_axes(axes) -> list:
+    """The rough stage's axes as what the axes figure reads of them, in standard-library
+    objects: unpickling the stage's own classes would load the solver's libraries (SciPy,
+    Pinocchio) into a drawing process."""
+    return [None if a is None else SimpleNamespace(
+        joint=a.joint, point=np.asarray(a.point), direction=np.asarray(a.direction),
+        circles=[SimpleNamespace(center=np.asarray(c.center), normal=np.asarray(c.normal),
+                                 radius=float(c.radius)) for c in a.circles])
+        for a in axes]
 
 
 def _serve(conn) -> None:
