@@ -145,13 +145,17 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     Jall = J / np.where(np.linalg.norm(J, axis=0) > 0, np.linalg.norm(J, axis=0), 1.0)
     if len(kept_sorted):
         Jk = Jall[:, kept_sorted]
-        for i in sorted(fixed):
+        fixed_sorted = sorted(fixed)
+        # every fixed column against the kept ones, in one solve
+        coef = (np.linalg.lstsq(Jk, Jall[:, fixed_sorted], rcond=None)[0] if fixed_sorted
+                else np.zeros((len(kept_sorted), 0)))
+        lefts = np.linalg.norm(Jk @ coef - Jall[:, fixed_sorted], axis=0)
+        for f, i in enumerate(fixed_sorted):
             name = pm.names[i]
             if np.linalg.norm(J[:, i]) == 0:
                 explanations[name] = f"{describe(pm, i, axes)} does not change {data} at all"
                 continue
-            c, *_ = np.linalg.lstsq(Jk, Jall[:, i], rcond=None)
-            left = np.linalg.norm(Jk @ c - Jall[:, i])
+            c, left = coef[:, f], lefts[f]
             if judged and left > 1e-6:  # not a merge: seen, but too weakly
                 # its std, freed beside the identifiable set
                 Js = J[:, list(kept_sorted) + [i]] / noise

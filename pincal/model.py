@@ -89,8 +89,10 @@ def matrix_from_rpy(rpy) -> np.ndarray:
 def mean_transform(Ts) -> np.ndarray:
     """Mean of rigid transforms (4, 4) on SE(3): T . exp(mean log(T^-1 T_i)), iterated."""
     ref = np.asarray(Ts[0], float)
+    Ts = np.asarray(Ts, float)
     for _ in range(3):
-        ref = ref @ exp6(np.mean([log6(invert(ref) @ T) for T in Ts], axis=0))
+        rel = invert(ref) @ Ts
+        ref = ref @ exp6(np.mean([log6(T) for T in rel], axis=0))
     return ref
 
 
@@ -339,19 +341,29 @@ class KinematicModel:
         """
         return self._forward_and_jacobian(self._model, self._data, self._jexp, joint_values)
 
+    def _configurations(self, joint_values) -> np.ndarray:
+        """:meth:`configuration`, the last answer kept (a solver asks for the same rows at
+        every evaluation)."""
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        key = (qv.shape, qv.tobytes())
+        memo = getattr(self, "_q_memo", None)
+        if memo is None or memo[0] != key:
+            memo = self._q_memo = (key, self.configuration(qv))
+        return memo[1]
+
     def _forward_and_jacobian(self, model, data, jexp, joint_values):
-        Q = self.configuration(joint_values)
+        Q = self._configurations(joint_values)
         T = np.empty((Q.shape[0], 4, 4))
         J = np.empty((Q.shape[0], 6, 6 * self.n))
+        fid, cols = self._fid, self._cols
         for i, q in enumerate(Q):
             pin.framesForwardKinematics(model, data, q)
-            T[i] = data.oMf[self._fid].homogeneous
+            T[i] = data.oMf[fid].homogeneous
             if self.mimics:  # Pinocchio's regressor takes no mimic joint: its columns by hand
                 J[i] = self._placement_twists(model, data)
             else:
-                J[i] = pin.computeFrameKinematicRegressor(model, data, self._fid,
-                                                          pin.WORLD)[:, self._cols]
-        # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j)
+                J[i] = pin.computeFrameKinematicRegressor(model, data, fid, pin.WORLD)[:, cols]
+        # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
         J4 = J.reshape(-1, 6, self.n, 6)
         for j in range(self.n):
             J4[:, :, j, :] = J4[:, :, j, :] @ jexp[j]

@@ -447,6 +447,36 @@ class CornerModel(ChainModel):
         return uv, self._assemble(x, obs, B, Xi, direct)
 
 
+    def intrinsics_information(self, x: np.ndarray, obs: CornerObservations,
+                               free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J_F^T J_F, J_F^T J_k) at x: J_F the corner Jacobian over the free parameters, J_k
+        over the intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), held or not, summed image by
+        image from the factors (each image: Xf_i^T B_i^T B_i Xf_i and Xf_i^T sum_m B_m^T D_m,
+        D_m = d(u,v)/d(intrinsics) of corner m) instead of the 2M-row matrices."""
+        xf = self.full_vector(x)
+        intr = self.full_parameters.intrinsics(xf, self._intr_ref)
+        idx = np.asarray(obs.image_index)
+        c_T_board, Xi = self._twists(xf, obs.joint_values, True)
+        T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]
+        bp = obs.board_points
+        p_c = np.stack([T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
+                        + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3] for a in range(3)],
+                       axis=1)
+        _, d_point, D = project_with_jacobians(p_c, intr, True, True)
+        B = np.empty((len(idx), 2, 6))
+        B[:, :, :3] = d_point
+        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        BtB, _, seen = _image_normals(B, None, idx, Xi.shape[0])
+        starts = np.searchsorted(idx, seen)
+        BtD = np.add.reduceat(np.einsum("mki,mkj->mij", B, D), starts, axis=0)
+        Xs = Xf[seen]
+        F = Xs.shape[2]
+        Xr = Xs.reshape(-1, F)
+        return Xr.T @ (BtB @ Xs).reshape(-1, F), Xr.T @ BtD.reshape(-1, BtD.shape[2])
+
+
 class PoseModel(ChainModel):
     """Residuals of measured target poses, in units of their stated noise:
 

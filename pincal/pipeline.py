@@ -253,19 +253,11 @@ def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) 
     A C_k A^T, C_k the intrinsics' covariance (:func:`pincal.vision.intrinsics.calibrate`;
     the focal lengths correlate at 0.99, so the diagonal alone would overstate it)."""
     clean = data.observations.subset(fine.inliers)
-    fm = model.full_parameters
-    pk = ParameterMap(kin.joint_names, intrinsics=True, mount=obs.mount)
-    with_k = chain_model(kin, pk, model.sensor_ref, model.target_ref, obs.camera.intrinsics)
-    x_k = np.concatenate([model.full_vector(fine.x)[:fm.size], np.zeros(9)])
-    J = with_k.residual_jacobian(x_k, clean)[1]  # one pass: the full map's columns, then K's
-    J_k = J[:, pk.slice("intrinsics")]
-    G = model.parameters.full_jacobian(fine.x) if model.parameters is not fm else None
-    J_F = J[:, :fm.size] @ G[:, fine.free] if G is not None else J[:, fine.free]
-    # A = (J_F^T J_F)^-1 J_F^T J_k, on unit columns (the normal matrix of a few tens of columns)
-    cn = np.linalg.norm(J_F, axis=0)
+    H, C = model.intrinsics_information(fine.x, clean, fine.free)
+    # A = (J_F^T J_F)^-1 J_F^T J_k on unit columns (the normal matrix of a few tens of columns)
+    cn = np.sqrt(np.maximum(np.diag(H), 0.0))
     cn[cn == 0] = 1.0
-    Js = J_F / cn
-    A = np.linalg.lstsq(Js.T @ Js, Js.T @ J_k, rcond=None)[0] / cn[:, None]
+    A = np.linalg.lstsq(H / np.outer(cn, cn), C / cn[:, None], rcond=None)[0] / cn[:, None]
     return A @ obs.camera.covariance @ A.T
 
 

@@ -86,11 +86,9 @@ class Mount:
         F = np.asarray(root_T_tool, float)
         if self.in_hand:
             base_T_board = invert(fixed_side)
-            sensor = mean_transform([T @ fixed_side @ Fi
-                                     for Fi, T in zip(F, sensor_T_target, strict=True)])
+            sensor = mean_transform(np.asarray(sensor_T_target, float) @ fixed_side @ F)
             return sensor, base_T_board
-        target = mean_transform([invert(fixed_side @ Fi) @ T
-                                 for Fi, T in zip(F, sensor_T_target, strict=True)])
+        target = mean_transform(inverts(fixed_side @ F) @ np.asarray(sensor_T_target, float))
         return np.asarray(fixed_side, float), target
 
     # ------------------------------------------------------------ the report's names
