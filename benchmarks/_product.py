@@ -48,7 +48,7 @@ def run(args: list[str], cwd: Path | None = None) -> dict:
     def sample():
         while not done.is_set():
             peak[0] = max(peak[0], _tree_rss(proc.pid))
-            done.wait(0.05)
+            done.wait(0.2)
 
     th = threading.Thread(target=sample, daemon=True)
     th.start()

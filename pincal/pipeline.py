@@ -27,6 +27,7 @@ from threadpoolctl import threadpool_limits
 
 from .captures import Capture, read_capture
 from .errors import InputError
+from .exports import write_exports
 from .fine import FineResult, fine_fit
 from .geometry import invert
 from .model import KinematicModel
@@ -56,7 +57,8 @@ from .urdf import write_corrected_urdf
 
 OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.json",
              "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
-             "convergence.png", "axes.png", "corrections.png", "view3d.html")
+             "convergence.png", "axes.png", "corrections.png", "view3d.html", "camera_info.yaml",
+             "joint_origins.yaml", "ur_kinematics.yaml")
 """Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 
@@ -135,6 +137,20 @@ def out_folder_check(out: Path, inputs: list[Path], overwrite: bool = False) -> 
         raise InputError(f"output folder {out} already holds files ({shown}); choose a new "
                          "folder, or pass --overwrite to replace pincal's own files there "
                          "(and no other)", culprit=str(out))
+
+
+def provenance(source: str) -> str:
+    """The comment calibrated.urdf carries: pincal, its version, the capture and the date of
+    the fit (UTC; SOURCE_DATE_EPOCH, the reproducible-builds variable, fixes it)."""
+    import datetime
+
+    from .version import __version__
+
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    when = (datetime.datetime.fromtimestamp(int(epoch), datetime.timezone.utc) if epoch
+            else datetime.datetime.now(datetime.timezone.utc))
+    return (f"calibrated by pincal {__version__} from {source} on {when:%Y-%m-%d} (UTC): the "
+            "chain joints' <origin> corrected, everything else as in the input")
 
 
 LIMIT_TOL = 1e-3
@@ -341,8 +357,14 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
     fm = fo.model.full_parameters
     with tempfile.TemporaryDirectory(dir=out, prefix=".pincal-") as tmp:
         stage = Path(tmp)
-        write_corrected_urdf(urdf, stage / model_file,
-                             fm.joint_corrections_by_name(fo.model.full_vector(fo.fine.x)))
+        corrections = fm.joint_corrections_by_name(fo.model.full_vector(fo.fine.x))
+        write_corrected_urdf(urdf, stage / model_file, corrections,
+                             note=provenance(fo.observations.source))
+        if report["verdict"]["ok"]:  # a suspect model leaves nothing a driver would read
+            report["exports"] = sorted(p.name for p in write_exports(
+                urdf, corrections, fo.kin.joint_names, report, stage).values())
+        else:
+            report["exports"] = []
         fo.observations.write(stage / "observations.json")
         write_json(report, stage / "report.json")
         if figures:  # matplotlib is imported only when figures are drawn

@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 
@@ -5,6 +7,10 @@ from pincal.model import KinematicModel
 from pincal.robots import robot
 
 ARMS = ("offset7", "panda", "ur5")
+
+# calibrated.urdf names the date of its fit: one fixed date for the whole session, so that a
+# rerun compared byte for byte cannot straddle midnight (tests/test_exports.py checks the date)
+os.environ.setdefault("SOURCE_DATE_EPOCH", "1796256000")
 
 
 @pytest.fixture(params=ARMS)

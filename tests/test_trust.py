@@ -29,6 +29,10 @@ def test_a_failed_gate_writes_suspect_urdf_and_exits_3(fit_offset7, tmp_path, ca
     assert not (tmp_path / "o" / "calibrated.urdf").exists()
     bad = json.loads((tmp_path / "o" / "report.json").read_text())
     assert bad["verdict"]["ok"] is False and bad["model_file"] == "suspect.urdf"
+    # nothing a driver or a planner would read beside a suspect model
+    assert bad["exports"] == []
+    for name in ("camera_info.yaml", "joint_origins.yaml", "ur_kinematics.yaml"):
+        assert not (tmp_path / "o" / name).exists()
     assert "SUSPECT" in printed
     # the predicted-std gate names its numbers too
     code, _, err = run(capsys, "fit", URDF, "--observations", out / "observations.json", "-o",
