@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .description import robot_description
 from .errors import InputError, PincalError
 from .options import FitOptions, PlanOptions, flag_of
 from .report.summary import table
-from .robots import urdf_path
 from .version import __version__
 
 
@@ -337,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
                             formatter_class=argparse.RawDescriptionHelpFormatter,
                             epilog=f"example:\n  {EXAMPLES[name]}")
         sp.set_defaults(func=fn)
+        if name != "demo":
+            sp.add_argument("--xacro-arg", action="append", default=[], metavar="NAME:=VALUE",
+                            help="an argument of a .xacro robot description (repeatable)")
         return sp
 
     sp = add("info", "show a URDF's chain, its D-H tables and frames", cmd_info)
@@ -398,8 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        if getattr(args, "urdf", None):
-            args.urdf = str(urdf_path(args.urdf))  # a path, or a known robot's name
+        if getattr(args, "urdf", None):  # a path, a known robot's name, or a xacro expanded
+            args.urdf = str(robot_description(args.urdf, getattr(args, "xacro_arg", None)))
         return int(args.func(args) or 0)
     except InputError as exc:
         print(f"pincal: error: {exc}", file=sys.stderr)
