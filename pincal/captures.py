@@ -24,11 +24,13 @@ from .placement import MOUNTS
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
-            "orientation_std", "initial_guess")
+            "orientation_std", "initial_guess", "recording")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
-LATER_KEYS = ("recording", "workcell", "clearance")
-"""Keys of docs/spec.md (sections 1c, 1d) that this version does not read yet: refused, saying
-so, rather than ignored."""
+LATER_KEYS = ("workcell", "clearance")
+"""Keys of docs/spec.md (section 1d) that this version does not read yet: refused, saying so,
+rather than ignored."""
+RECORDING_KEYS = ("path", "image_topic", "joint_topic", "camera_info_topic", "still")
+STILL_KEYS = ("max_joint_speed", "window")
 BOARD_KEYS = {"chessboard": ("type", "inner_corners", "square_size"),
               "charuco": ("type", "squares", "square_size", "marker_size", "dictionary")}
 CAMERA_KEYS = ("image_size", "K", "dist")
@@ -47,6 +49,8 @@ class CameraSpec:
     """Camera matrix [px], if given."""
     dist: np.ndarray | None = None
     """OpenCV distortion (k1, k2, p1, p2, k3), if given."""
+    source: str = "capture.yaml"
+    """Where K and dist came from: capture.yaml, or a recording's camera_info topic."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,11 @@ class Capture:
     initial_guess: dict | None = None
     """{'camera_T_base' | 'tool_T_board' | 'tool_T_camera' | 'base_T_board': 4x4 [m],
     'tool_points': {marker: (3,) [m]}} as given in capture.yaml."""
+    recording: object = None
+    """A :class:`pincal.recording.RecordingSpec` when the robot images are a recording's
+    frames (``images`` are then their names, ``joint_table`` their interpolated readings)."""
+    scan: object = None
+    """The recording's :class:`pincal.recording.Scan`."""
 
     @property
     def yaml_path(self) -> Path:
@@ -87,8 +96,38 @@ class Capture:
 
     @property
     def csv_path(self) -> Path:
+        """The file that holds the joint readings (a recording: the bag)."""
+        if self.recording is not None:
+            return self.recording.path
         return self.root / {"images": "joints.csv", "poses": "poses.csv",
                             "points": "points.csv"}[self.observations]
+
+    @property
+    def joint_source(self) -> str:
+        """Where the joint readings' names come from, for messages."""
+        if self.recording is not None:
+            return f"{self.recording.path} topic {self.recording.joint_topic}"
+        return f"{self.csv_path} header"
+
+    def still(self, joint_names) -> tuple[np.ndarray, list[str]]:
+        """Recordings: (frame usable (N,) bool, reason per frame: '' or why not) for the given
+        chain joints: a frame with no joint reading around it, or taken while one of those
+        joints moved faster than ``still.max_joint_speed``, is left out."""
+        sc, spec = self.scan, self.recording
+        cols = [sc.joint_names.index(n) for n in joint_names if n in sc.joint_names]
+        fast = (sc.speed[:, cols] > spec.max_joint_speed).any(axis=1) if cols else \
+            np.zeros(len(sc.names), bool)
+        reasons = []
+        for k in range(len(sc.names)):
+            if not sc.covered[k]:
+                reasons.append(f"no reading of {spec.joint_topic} before and after its stamp")
+            elif fast[k]:
+                v = float(sc.speed[k, cols].max())
+                reasons.append(f"robot moving ({v:.3g} > {spec.max_joint_speed:g} within "
+                               f"{spec.window:g} s)")
+            else:
+                reasons.append("")
+        return np.array([r == "" for r in reasons]), reasons
 
     def image_path(self, name: str) -> Path:
         return self.root / "images" / name
@@ -98,7 +137,7 @@ class Capture:
 
     def joint_values(self, kinematics) -> np.ndarray:
         """Chain joint values (N, n) in chain order; raises JointNameError on a bad header."""
-        idx = kinematics.column_indices(list(self.joint_header), f"{self.csv_path} header")
+        idx = kinematics.column_indices(list(self.joint_header), self.joint_source)
         return self.joint_table[:, idx]
 
 
@@ -110,8 +149,8 @@ def check_keys(mapping: dict, valid, path: Path, prefix: str = "") -> None:
             continue
         if not prefix and key in LATER_KEYS:
             raise CaptureError(str(path), "is not supported by this version of pincal (it "
-                               "reads folders of images, poses.csv and points.csv)",
-                               key=str(key))
+                               "reads folders of images, recordings, poses.csv and "
+                               "points.csv)", key=str(key))
         near = difflib.get_close_matches(str(key), list(valid), n=1, cutoff=0.5)
         hint = f"did you mean '{near[0]}'? " if near else ""
         raise CaptureError(str(path), f"unknown key; {hint}valid keys here: "
@@ -256,6 +295,8 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     if obs != "images":
         return _read_measured(root, ypath, data, obs, tool_frame, mount, guess)
     board = parse_board(_require(data, "board", ypath), ypath)
+    if "recording" in data:
+        return _read_recording(root, ypath, data, board, tool_frame, mount, guess)
     camera = parse_camera(_require(data, "camera", ypath), ypath)
     images_dir = root / "images"
     if require_images and not images_dir.is_dir():
@@ -273,6 +314,72 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
                         "will be calibrated from the robot images alone")
     return Capture(root, board, camera, tool_frame, mount, header, names, table, intr,
                    tuple(warnings), initial_guess=guess)
+
+
+def parse_recording(d, root: Path, path: Path):
+    """capture.yaml's ``recording`` block as a :class:`pincal.recording.RecordingSpec`."""
+    from .recording import RecordingSpec
+
+    if not isinstance(d, dict):
+        raise CaptureError(str(path), "must be a mapping", key="recording")
+    check_keys(d, RECORDING_KEYS, path, "recording.")
+    vals = {}
+    for key in ("path", "image_topic", "joint_topic"):
+        v = _require(d, key, path, "recording.")
+        if not isinstance(v, str) or not v:
+            raise CaptureError(str(path), "must be a string", key=f"recording.{key}")
+        vals[key] = v
+    info = d.get("camera_info_topic")
+    if info is not None and (not isinstance(info, str) or not info):
+        raise CaptureError(str(path), "must be a topic name", key="recording.camera_info_topic")
+    still = d.get("still") or {}
+    if not isinstance(still, dict):
+        raise CaptureError(str(path), "must be a mapping", key="recording.still")
+    check_keys(still, STILL_KEYS, path, "recording.still.")
+    bag = Path(vals["path"])
+    bag = bag if bag.is_absolute() else root / bag
+    kw = {k: _number(still[k], path, f"recording.still.{k}", positive=True)
+          for k in STILL_KEYS if k in still}
+    return RecordingSpec(bag, vals["image_topic"], vals["joint_topic"], info, **kw)
+
+
+def _read_recording(root: Path, ypath: Path, data: dict, board: BoardSpec, tool_frame: str,
+                    mount: str, guess: dict | None) -> Capture:
+    """A capture folder whose robot images are a recording's frames (docs/spec.md 1c)."""
+    from .recording import frames, scan
+
+    spec = parse_recording(data["recording"], root, ypath)
+    sc = scan(spec)
+    cam = data.get("camera")
+    camera = parse_camera(cam, ypath) if cam is not None and "image_size" in cam else None
+    size = (camera.image_size if camera is not None else
+            sc.camera_info[2] if sc.camera_info is not None else sc.image_size)
+    if size is None:  # compressed frames and no camera_info: the first frame says
+        gray = next(frames(spec, [0]))[1]
+        if gray is None:
+            raise CaptureError(str(spec.path), f"the first frame of {spec.image_topic} cannot "
+                                               "be decoded")
+        size = (int(gray.shape[1]), int(gray.shape[0]))
+    K = dist = None
+    source = "capture.yaml"
+    if camera is not None and camera.K is not None:
+        K, dist = camera.K, camera.dist
+    elif sc.camera_info is not None and np.any(sc.camera_info[0]):
+        K, dist = sc.camera_info[0], sc.camera_info[1]
+        source = f"{spec.camera_info_topic} in {spec.path.name}"
+    camera = CameraSpec(tuple(int(v) for v in size), K, dist, source)
+    intr_dir = root / "intrinsics"
+    intr = ()
+    if intr_dir.is_dir():
+        intr = tuple(sorted(p.name for p in intr_dir.iterdir()
+                            if p.suffix.lower() in IMAGE_SUFFIXES))
+    warnings = []
+    if K is None and not intr:
+        warnings.append(f"{ypath}: no camera.K/dist, no camera_info topic and no intrinsics/ "
+                        "images: the intrinsics will be calibrated from the frames alone")
+    return Capture(root, board, camera, tool_frame, mount, sc.joint_names, sc.names,
+                   sc.joints, intr, tuple(warnings), initial_guess=guess, recording=spec,
+                   scan=sc)
 
 
 def _transform(v, path: Path, key: str) -> np.ndarray:

@@ -109,7 +109,7 @@ def simulation_options(args):
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
-        extra_poses=args.poses)
+        extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed)
 
 
 def cmd_simulate(args) -> int:
@@ -123,6 +123,10 @@ def cmd_simulate(args) -> int:
     print(f"  captures/  {s['captures']} {what} ({s['sweeps']} sweep, {s['random']} random, "
           f"{s['extra']} from --poses; {s['skipped']} poses skipped: board out of view or "
           f"turned away), {s['intrinsics']} intrinsics images")
+    if opts.bag:
+        print(f"  captures/{s.get('recording', 'robot')}: the recording ({opts.bag}"
+              f"{', compressed frames' if opts.compressed else ''}), capture.yaml's recording "
+              "block names its topics")
     print(f"  heldout/   {s['heldout']} " + ("images (K and dist given)" if opts.observations
                                                 == "images" else f"{opts.observations} rows"))
     print("  truth/     truth.urdf, truth.json"
@@ -159,6 +163,13 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--observations", choices=("images", "poses", "points"), default="images",
                     help="poses: poses.csv of a pose sensor; points: points.csv of a tracker "
                          "following 4 markers on the tool (default images, rendered)")
+    sp.add_argument("--bag", nargs="?", const="ros2-mcap", default=None,
+                    choices=("ros2-mcap", "ros2-sqlite3", "ros1"),
+                    help="write captures/ as a ROS bag as a robot would record it (still at "
+                         "each pose, moving between them, joint_states at 50 Hz, camera_info); "
+                         "default format ros2-mcap")
+    sp.add_argument("--compressed", action="store_true",
+                    help="with --bag: the frames as PNG CompressedImage messages")
 
 
 # ------------------------------------------------------------------------------------- fit

@@ -118,33 +118,112 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
     return {Path(p): out[str(p)] for p in paths}
 
 
+def _corners_of(item):
+    key, gray = item
+    if gray is None:
+        return key, None
+    c = _detect.detect(gray, _BOARD[0])
+    return key, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))
+
+
+def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None) -> dict:
+    """{key: Corners or None (undecodable)} of decoded images, (key, grey image or None) from
+    an iterator consumed one at a time (a recording's frames): at most two images per worker
+    are ever in flight, so memory does not grow with the recording."""
+    workers = workers or os.cpu_count() or 1
+    out = {}
+    if workers > 1 and "fork" in mp.get_all_start_methods():
+        from collections import deque
+
+        with mp.get_context("fork").Pool(workers, initializer=_init, initargs=(board,)) as pool:
+            pending: deque = deque()
+            for item in frames:
+                pending.append(pool.apply_async(_corners_of, (item,)))
+                while len(pending) >= 2 * workers:
+                    key, c = pending.popleft().get()
+                    out[key] = c
+                    if progress:
+                        progress()
+            while pending:
+                key, c = pending.popleft().get()
+                out[key] = c
+                if progress:
+                    progress()
+    else:
+        _init(board)
+        for item in frames:
+            key, c = _corners_of(item)
+            out[key] = c
+            if progress:
+                progress()
+    return out
+
+
+def _recording_corners(capture: Capture, workers: int, progress, chain_joints) -> dict:
+    """{frame name: Corners or None} of a recording: frames taken while the robot moved (or
+    with no joint reading around them) are not decoded, their Corners say why."""
+    from .recording import frames
+
+    sc = capture.scan
+    still, reasons = capture.still(chain_joints if chain_joints is not None
+                                   else sc.joint_names)
+    wanted = np.flatnonzero(still)
+    found = find_corners_in(((int(k), g) for k, g in frames(capture.recording, wanted)),
+                            capture.board, workers, progress)
+    out = {}
+    for k, name in enumerate(sc.names):
+        if still[k]:
+            out[name] = found.get(k)
+        else:
+            out[name] = _detect.Corners(False, reason=reasons[k])
+            if progress:
+                progress()
+    return out
+
+
 # ------------------------------------------------------------------------------ the stage
 def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
                    robot_images_join: bool = True, intrinsics=None,
-                   max_views: int = 100) -> Detections:
+                   max_views: int = 100, chain_joints=None) -> Detections:
     """Corners, intrinsics and board poses of a capture folder.
 
     ``intrinsics`` = (K, dist) overrides capture.yaml and the intrinsics images (evaluation with
     a calibration's own camera). ``max_views``: most views calibrateCamera is given (the
-    intrinsics images first, then robot images evenly spread over the capture)."""
+    intrinsics images first, then robot images evenly spread over the capture).
+    ``chain_joints``: a recording's frames are used only while these joints stand still
+    (default: every joint of its joint topic)."""
     board = capture.board
-    robot_paths = [capture.image_path(n) for n in capture.images]
+    rec = capture.recording is not None
+    robot_paths = ([Path(n) for n in capture.images] if rec  # a recording: frame names
+                   else [capture.image_path(n) for n in capture.images])
     intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
-    paths = robot_paths + intr_paths
-    bar = progress_factory(len(paths), "detecting") if progress_factory else None
-    found = find_corners(paths, board, workers, bar.update if bar else None)
+    bar = (progress_factory(len(robot_paths) + len(intr_paths), "detecting")
+           if progress_factory else None)
+    found = find_corners(intr_paths if rec else robot_paths + intr_paths, board, workers,
+                         bar.update if bar else None)
+    if rec:
+        frames = _recording_corners(capture, workers, bar.update if bar else None,
+                                    chain_joints)
+        found.update({Path(k): c for k, c in frames.items()})
     if bar:
         bar.close()
     for p, c in found.items():
         if c is None:
+            if rec and p in robot_paths:
+                raise CaptureError(str(capture.recording.path),
+                                   f"frame {p} of {capture.recording.image_topic} cannot be "
+                                   "decoded")
             where = capture.csv_path if p in robot_paths else p.parent
             raise CaptureError(str(p), f"unreadable or corrupt image (listed in {where})")
     w, h = capture.camera.image_size
 
     for p in robot_paths + intr_paths:  # the sizes of the images as decoded for detection
-        if found[p].image_size != (w, h):
-            raise CaptureError(str(p), f"image size differs from camera.image_size {w}x{h} in "
-                               f"{capture.yaml_path}")
+        size = found[p].image_size
+        if size is not None and size != (w, h):
+            where = (f"frame {p} of {capture.recording.path}" if rec and p in robot_paths
+                     else str(p))
+            raise CaptureError(where, f"image size {size[0]}x{size[1]} differs from "
+                               f"{w}x{h} ({capture.yaml_path})")
     def usable_view(c) -> bool:
         """Enough corners spread over a plane for calibrateCamera's homography start (a
         partial ChArUco view along one row is not)."""
@@ -168,7 +247,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         rms, std, source, cov = float("nan"), None, "given", None
     elif capture.camera.K is not None:
         K, dist = capture.camera.K, capture.camera.dist
-        rms, std, source, cov = float("nan"), None, "capture.yaml", None
+        rms, std, source, cov = float("nan"), None, capture.camera.source, None
     else:
         source = "intrinsics images"
         if robot_images_join or not views_obj:
@@ -187,21 +266,21 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         res = _intrinsics.calibrate(views_obj, views_px, (w, h))
         K, dist, rms, std, cov = res.K, res.dist, res.rms_px, res.std, res.covariance
     records = []
-    for p in robot_paths:
+    for name, p in zip(capture.images, robot_paths, strict=True):
         c = found[p]
         if not c.found:
-            records.append(DetectionRecord(p.name, False, reason=c.reason))
+            records.append(DetectionRecord(name, False, reason=c.reason))
             continue
         if len(np.unique(c.ids % board.cols)) < 2 or len(np.unique(c.ids // board.cols)) < 2:
             # a partial ChArUco view along one row or column: no plane, so no pose
-            records.append(DetectionRecord(p.name, False, c.pixels, c.ids,
+            records.append(DetectionRecord(name, False, c.pixels, c.ids,
                                            reason="the corners found lie on one line"))
             continue
         T, rms_i = _pnp.board_pose(board.object_points(c.ids), c.pixels, K, dist)
         if T is None:
-            records.append(DetectionRecord(p.name, False, c.pixels, c.ids,
+            records.append(DetectionRecord(name, False, c.pixels, c.ids,
                                            reason="solvePnP failed"))
             continue
-        records.append(DetectionRecord(p.name, True, c.pixels, c.ids, T, rms_i))
+        records.append(DetectionRecord(name, True, c.pixels, c.ids, T, rms_i))
     return Detections(board, tuple(records), tuple(intr_records), np.asarray(K, float),
                       np.asarray(dist, float).ravel(), (w, h), rms, std, source, cov)

@@ -346,7 +346,8 @@ def _guess_to_json(guess: dict | None):
 
 # ------------------------------------------------------------------------------ the stage
 def observe(capture: Capture, progress_factory=None, robot_images_join: bool = True,
-            intrinsics=None, workers: int = 0, max_views: int = 100) -> Observations:
+            intrinsics=None, workers: int = 0, max_views: int = 100,
+            chain_joints=None) -> Observations:
     """The observations of a capture folder: detection for images (``intrinsics`` = (K, dist)
     overrides capture.yaml and the intrinsics images, as evaluation with a calibration's own
     camera does), the measured tables otherwise."""
@@ -361,7 +362,7 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
                             orientation_std=capture.orientation_std)
     det = detect_capture(capture, workers=workers, progress_factory=progress_factory,
                          robot_images_join=robot_images_join, intrinsics=intrinsics,
-                         max_views=max_views)
+                         max_views=max_views, chain_joints=chain_joints)
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,

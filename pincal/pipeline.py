@@ -398,7 +398,7 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
         capture.joint_values(kin)  # joint names checked before any image is decoded
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
-                      max_views=opts.intrinsics_max_views)
+                      max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
     return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
 
 
@@ -472,7 +472,8 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
     after = calibration_from_report(rep, kin, report_path)
     intr = after["intrinsics"]
     obs = observe(capture, progress_factory,
-                  intrinsics=None if intr is None else (intr.K, intr.dist))
+                  intrinsics=None if intr is None else (intr.K, intr.dist),
+                  chain_joints=kin.joint_names)
     Q = obs.joint_values(kin)
     check_joint_limits(kin, Q, obs.names, obs.table_path)
     data = obs.chain_data(Q)

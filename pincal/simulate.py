@@ -115,6 +115,18 @@ class SimulationOptions:
     extra_poses: str | None = None
     """A joints.csv (image, <joint>, ...) of poses to render in captures/ after the sweeps and
     random poses (e.g. from ``plan``); poses whose board is not seen are skipped and listed."""
+    bag: str = ""
+    """Images: write captures/ as a recording of this format ('ros2-mcap', 'ros2-sqlite3' or
+    'ros1') instead of images/ and joints.csv: the arm standing still ``hold_s`` at each pose
+    (one frame in the middle), moving ``move_s`` between poses (a frame in the middle of every
+    ``moving_every``-th move, which the fit must leave out), joint_states at ``joint_rate_hz``,
+    camera_info (the true K and dist) with every frame."""
+    compressed: bool = False
+    """The recording's frames as PNG sensor_msgs/CompressedImage (else mono8 Image)."""
+    hold_s: float = 1.0
+    move_s: float = 1.5
+    moving_every: int = 4
+    joint_rate_hz: float = 50.0
 
 
 @dataclass(frozen=True)
@@ -436,8 +448,13 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
                       [(nm, readings[nm]) for nm, _ in captures], mount=opts.mount)
         write_capture(held_dir, board, intr.image_size, tool, nominal.joint_names, heldout,
                       K=intr.K, dist=intr.dist, mount=opts.mount)
+        moving = (moving_poses([q for _, q in captures], opts.moving_every) if opts.bag
+                  else [])
         _render_captures(opts, rig, captures, heldout, freehand, occluded_names, cap_dir,
-                         held_dir, progress_factory)
+                         held_dir, progress_factory, moving)
+        if opts.bag:
+            extra["recording"] = _write_recording(opts, nominal, captures, readings, moving,
+                                                  cap_dir, intr)
     elif opts.observations in ("poses", "points"):
         truth_dir.mkdir(parents=True, exist_ok=True)
         noise = np.random.default_rng([opts.seed, 2])
@@ -472,7 +489,8 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
             "random": len(randoms), "extra": len(extras), "heldout": len(heldout),
             "intrinsics": len(freehand),
             "corrupted": len(corrupted), "occluded": len(occluded_names), "out": str(out),
-            "tool_frame": tool}
+            "tool_frame": tool,
+            **({"recording": extra["recording"]["path"]} if "recording" in extra else {})}
 
 
 def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, cap_dir,
@@ -523,8 +541,139 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
     return {}
 
 
+def moving_poses(poses: list, every: int) -> list[tuple[int, np.ndarray]]:
+    """(k, joint values) of the frames a recording takes while moving: in the middle of the move
+    from pose k to pose k + 1, for every ``every``-th move."""
+    if every < 1:
+        return []
+    return [(k, 0.5 * (poses[k] + poses[k + 1])) for k in range(every - 1, len(poses) - 1,
+                                                                every)]
+
+
+def recording_timeline(poses: list, moving: list, opts: SimulationOptions,
+                       t0_ns: int = 1_700_000_000 * 10 ** 9):
+    """The motion of a recording: joint states (times (M,) [ns], positions (M, n), velocities
+    (M, n)) at ``joint_rate_hz``, each pose held ``hold_s`` and a cosine move of ``move_s``
+    to the next; the times [ns] of the still frames (mid-hold) and of the moving ones (mid-move,
+    as ``moving`` lists them)."""
+    n_hold = max(int(round(opts.hold_s * opts.joint_rate_hz)), 2)
+    n_move = max(int(round(opts.move_s * opts.joint_rate_hz)), 2)
+    dt_ns = int(round(1e9 / opts.joint_rate_hz))
+    dt = dt_ns * 1e-9
+    T, Q, V, still_t, move_t = [], [], [], [], {}
+    i = 0
+    for k, q in enumerate(poses):
+        start = i
+        for _ in range(n_hold):
+            T.append(t0_ns + i * dt_ns)
+            Q.append(q)
+            V.append(np.zeros_like(q))
+            i += 1
+        still_t.append(t0_ns + start * dt_ns + (n_hold - 1) * dt_ns // 2)
+        if k + 1 < len(poses):
+            a, b = q, poses[k + 1]
+            move_start = i
+            for j in range(n_move):
+                s = (j + 1) / (n_move + 1)
+                T.append(t0_ns + i * dt_ns)
+                Q.append(a + (b - a) * 0.5 * (1 - np.cos(np.pi * s)))
+                V.append((b - a) * 0.5 * np.pi * np.sin(np.pi * s) / ((n_move + 1) * dt))
+                i += 1
+            move_t[k] = t0_ns + move_start * dt_ns + (n_move - 1) * dt_ns // 2
+    return (np.array(T, dtype=np.int64), np.array(Q), np.array(V), still_t,
+            [move_t[k] for k, _ in moving])
+
+
+def recording_of_capture(captures: Path, out: Path, fmt: str = "ros2-mcap",
+                         compressed: bool = False, camera: tuple | None = None,
+                         camera_info_in_yaml: bool = False, drop_joint: str | None = None,
+                         image_topic: str = "/camera/image_raw",
+                         opts: SimulationOptions | None = None) -> tuple[Path, list[str]]:
+    """A capture folder ``out`` whose robot images are a recording of the folder
+    ``captures``' images and joints.csv (timed as :func:`recording_timeline`; every moving
+    frame shows the next pose's image: what it shows does not matter, the fit must leave it
+    out), its intrinsics/ copied. ``camera`` = (K, dist, (w, h)) writes camera_info messages;
+    ``drop_joint`` leaves a joint out of the joint states. Returns (``out``, the moving frames'
+    names). For tests and benchmarks of the recording path."""
+    import shutil
+
+    import yaml
+
+    from .captures import read_joints_csv
+    from .recording import write_bag
+    from .vision.detect import read_gray
+
+    opts = opts or SimulationOptions()
+    header, names, table = read_joints_csv(captures / "joints.csv", captures / "images")
+    poses = list(table)
+    moving = moving_poses(poses, opts.moving_every)
+    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
+    frames = sorted([(t, captures / "images" / n) for t, n in zip(still_t, names, strict=True)]
+                    + [(t, captures / "images" / names[k + 1])
+                       for t, (k, _) in zip(move_t, moving, strict=True)])
+    joints = list(header)
+    if drop_joint:
+        keep = [i for i, n in enumerate(joints) if n != drop_joint]
+        joints, Q, V = [joints[i] for i in keep], Q[:, keep], V[:, keep]
+    out.mkdir(parents=True)
+    doc = yaml.safe_load((captures / "capture.yaml").read_text())
+    bag = out / ("robot.bag" if fmt == "ros1" else "robot")
+    write_bag(bag, fmt, joints, T, Q, None if fmt == "ros1" else V,
+              ((t, read_gray(p)) for t, p in frames), camera=camera,
+              image_topic="/camera/image_raw", compressed=compressed)
+    doc.pop("camera", None)
+    doc["recording"] = {"path": bag.name, "image_topic": image_topic,
+                        "joint_topic": "/joint_states"}
+    if camera_info_in_yaml:
+        doc["recording"]["camera_info_topic"] = "/camera/camera_info"
+    (out / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    if (captures / "intrinsics").is_dir():
+        shutil.copytree(captures / "intrinsics", out / "intrinsics")
+    return out, [f"/camera/image_raw@{t // 10 ** 9}.{t % 10 ** 9:09d}" for t in move_t]
+
+
+def _write_recording(opts, nominal, captures, readings, moving, cap_dir: Path, intr) -> dict:
+    """captures/images and joints.csv turned into a recording beside capture.yaml (they are
+    removed); returns truth.json's record of it."""
+    import shutil
+
+    import yaml
+
+    from .recording import write_bag
+    from .vision.detect import read_gray
+
+    names = [nm for nm, _ in captures]
+    poses = [readings[nm] for nm in names]  # what the encoders say, corruptions included
+    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
+    frames = sorted([(t, cap_dir / "images" / nm) for t, nm in zip(still_t, names,
+                                                                    strict=True)]
+                    + [(t, cap_dir / "moving" / f"m{k:03d}.png")
+                       for t, (k, _) in zip(move_t, moving, strict=True)])
+    bag = cap_dir / ("robot.bag" if opts.bag == "ros1" else "robot")
+    write_bag(bag, opts.bag, nominal.joint_names, T, Q, V,
+              ((t, read_gray(p)) for t, p in frames),
+              camera=(intr.K, intr.dist, intr.image_size), compressed=opts.compressed)
+    shutil.rmtree(cap_dir / "images")
+    shutil.rmtree(cap_dir / "moving", ignore_errors=True)
+    (cap_dir / "joints.csv").unlink()
+    ypath = cap_dir / "capture.yaml"
+    doc = yaml.safe_load(ypath.read_text())
+    doc["recording"] = {"path": bag.name, "image_topic": "/camera/image_raw",
+                        "joint_topic": "/joint_states",
+                        "camera_info_topic": "/camera/camera_info",
+                        "still": {"max_joint_speed": 0.002, "window": 0.2}}
+    ypath.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+    def frame(t_ns):
+        return f"/camera/image_raw@{t_ns // 10 ** 9}.{t_ns % 10 ** 9:09d}"
+
+    return {"path": bag.name, "format": opts.bag, "compressed": opts.compressed,
+            "frames": {frame(t): nm for t, nm in zip(still_t, names, strict=True)},
+            "moving_frames": [frame(t) for t in move_t]}
+
+
 def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names, cap_dir,
-                     held_dir, progress_factory) -> None:
+                     held_dir, progress_factory, moving=()) -> None:
     board, intr = opts.board, rig.intrinsics
     iv = intr.vector()
 
@@ -544,6 +693,11 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
     for k, T in enumerate(freehand):
         jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
                      seeds[len(captures) + len(heldout) + k]))
+    if moving:  # a recording's frames taken while the arm moves (seeded apart)
+        (cap_dir / "moving").mkdir(parents=True, exist_ok=True)
+        more = np.random.SeedSequence([opts.seed, 3]).spawn(len(moving))
+        for (k, q), seed in zip(moving, more, strict=True):
+            jobs.append((cap_dir / "moving" / f"m{k:03d}.png", camera_T_board(q), None, seed))
     progress = progress_factory(len(jobs), "rendering") if progress_factory else None
     render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None)
     if progress:

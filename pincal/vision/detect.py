@@ -44,6 +44,36 @@ def read_gray(path) -> np.ndarray | None:
     return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
 
 
+ENCODINGS = ("mono8", "bgr8", "rgb8", "bgra8", "rgba8")
+"""sensor_msgs/Image encodings a recording's frames may have."""
+
+
+def gray_from_raw(data, height: int, width: int, step: int, encoding: str) -> np.ndarray:
+    """8-bit grey of a sensor_msgs/Image's pixels (ValueError for another encoding)."""
+    buf = np.frombuffer(memoryview(data), dtype=np.uint8)
+    channels = {"mono8": 1, "bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4}.get(encoding)
+    if channels is None:
+        raise ValueError(f"image encoding '{encoding}' (pincal reads {', '.join(ENCODINGS)})")
+    rows = buf[: height * step].reshape(height, step)[:, : width * channels]
+    img = rows.reshape(height, width, channels) if channels > 1 else rows.reshape(height, width)
+    code = {"bgr8": cv2.COLOR_BGR2GRAY, "rgb8": cv2.COLOR_RGB2GRAY, "bgra8": cv2.COLOR_BGRA2GRAY,
+            "rgba8": cv2.COLOR_RGBA2GRAY}.get(encoding)
+    return np.ascontiguousarray(img) if code is None else cv2.cvtColor(img, code)
+
+
+def gray_from_encoded(data) -> np.ndarray | None:
+    """8-bit grey of an encoded image (a sensor_msgs/CompressedImage's JPEG or PNG bytes), or
+    None if it cannot be decoded."""
+    buf = np.frombuffer(memoryview(data), dtype=np.uint8)
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE) if buf.size else None
+
+
+def encode_png(gray: np.ndarray) -> bytes:
+    """PNG bytes of an 8-bit image (a CompressedImage's data)."""
+    ok, buf = cv2.imencode(".png", gray)
+    return buf.tobytes()
+
+
 def image_size(path) -> tuple[int, int] | None:
     """(width, height) [px] of an image file, or None if it cannot be decoded."""
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
