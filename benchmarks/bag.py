@@ -4,7 +4,9 @@ frames per worker).
 
 The Panda's sweeps and 930 random poses (rendered once, cached with --cache) are written as a
 ROS 2 bag (mcap, mono8 frames, joint_states at 50 Hz, a frame mid-move every 4th move), then
-fitted; the same captures as PNG files are fitted beside it.
+fitted; the same captures as PNG files are fitted beside it. Accuracy: the Panda's sweeps and 30
+random poses as PNG files and as a recording, each fit's held-out pixel error and robot-frame
+3-D error on the set's 20 held-out poses (goal: the recording within 10% of the PNG files).
 
 Run: python benchmarks/bag.py [--cache DIR] [--random N] [--format ros2-mcap|ros2-sqlite3|ros1]
 """
@@ -21,10 +23,35 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from _product import fit_command  # noqa: E402
 from _sets import simulated  # noqa: E402
+from fit import heldout_figures  # noqa: E402
 
+from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.robots import robot  # noqa: E402
 from pincal.simulate import recording_of_capture  # noqa: E402
 
 GOAL_PEAK_MB = 1024.0
+GOAL_ACCURACY_RATIO = 1.1
+"""The recording's held-out px and 3-D error over the PNG folder's."""
+
+
+def accuracy(root: Path, work: Path, seed: int, fmt: str) -> list:
+    """Held-out px and 3-D error [mm] of the Panda's sweeps + 30 random poses, as PNG files and
+    as a recording; returns the verdicts."""
+    sim = simulated(root, "panda", seed, n_random=30)
+    cap, moving = recording_of_capture(sim / "captures", work / "acc_bag", fmt)
+    print(f"\naccuracy ({len(moving)} frames taken while moving in the recording):")
+    print(f"  {'':10s} {'held-out px':>12s} {'3D [mm]':>9s}")
+    figures = {}
+    for label, c in (("png", sim / "captures"), ("bag", cap)):
+        fo = fit_outcome(robot("panda").urdf, c)
+        _, after, err3d, _ = heldout_figures(fo, sim)
+        figures[label] = (after, err3d * 1e3)
+        print(f"  {label:10s} {after:12.4f} {err3d * 1e3:9.4f}")
+    (pa, pm), (ba, bm) = figures["png"], figures["bag"]
+    return [(f"recording held-out px within {GOAL_ACCURACY_RATIO:g}x of the PNG files' "
+             f"({ba:.4f} vs {pa:.4f})", ba <= GOAL_ACCURACY_RATIO * pa),
+            (f"recording 3-D error within {GOAL_ACCURACY_RATIO:g}x of the PNG files' "
+             f"({bm:.4f} vs {pm:.4f} mm)", bm <= GOAL_ACCURACY_RATIO * pm)]
 
 
 def main():
@@ -57,9 +84,13 @@ def main():
         print(f"{label:10s} {k:7d} {s['detect']:7.1f} {s['rough'] + s['fine']:6.2f} "
               f"{r['wall']:7.1f} {r['peak_mb']:8.0f} {rep['residuals_px']['mean_after']:8.4f}")
     print(f"frames left out as 'robot moving': {left} of {len(moving)} taken while moving")
-    ok = bag["peak_mb"] < GOAL_PEAK_MB
-    print(f"\ngoal: peak memory of the bag fit < {GOAL_PEAK_MB:g} MB: "
-          f"{'met' if ok else 'MISSED'} ({bag['peak_mb']:.0f} MB)")
+    verdicts = [(f"peak memory of the {n}-frame recording's fit < {GOAL_PEAK_MB:g} MB "
+                 f"({bag['peak_mb']:.0f} MB)", bag["peak_mb"] < GOAL_PEAK_MB),
+                ("every frame taken while moving left out", left == len(moving))]
+    verdicts += accuracy(root, work, args.seed, args.format)
+    print("\ngoals:")
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
 
 
 if __name__ == "__main__":

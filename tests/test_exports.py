@@ -41,11 +41,13 @@ def _fk_gap(a: KinematicModel, b: KinematicModel, seed=0) -> float:
 
 @pytest.fixture(scope="module", params=["ur5", "panda"])
 def fitted(request, tmp_path_factory):
-    """A fit of simulated pose observations (no rendering) of the UR5 or the Panda."""
+    """A fit of the UR5 on rendered images (the paper's protocol: each joint alone) and of the
+    Panda on simulated pose observations (no rendering)."""
     spec = robot(request.param)
     sim = tmp_path_factory.mktemp(f"sim_{request.param}")
-    simulate(spec.urdf, sim, SimulationOptions(seed=5, tool_frame=spec.tool_frame, n_random=25,
-                                               observations="poses"))
+    kind = {"observations": "images", "n_heldout": 0} if request.param == "ur5" else \
+        {"observations": "poses", "n_random": 25}
+    simulate(spec.urdf, sim, SimulationOptions(seed=5, tool_frame=spec.tool_frame, **kind))
     out = tmp_path_factory.mktemp(f"fit_{request.param}")
     rep = fit(spec.urdf, sim / "captures", out)
     return request.param, spec, rep, out
@@ -65,7 +67,9 @@ def test_exports_reproduce_the_calibrated_kinematics(fitted, tmp_path):
     assert "joint_origins.yaml" in rep["exports"]
     ur = out / "ur_kinematics.yaml"
     assert ur.exists() == (name == "ur5")
-    assert not (out / "camera_info.yaml").exists()  # poses: no camera model was fitted
+    # images: the camera too (the Panda's poses have no camera model)
+    assert (out / "camera_info.yaml").exists() == (name == "ur5")
+    assert sorted(rep["exports"]) == sorted(p.name for p in out.glob("*.yaml"))
     if name == "ur5":
         kin = yaml.safe_load(ur.read_text())["kinematics"]
         assert re.fullmatch(r"calib_\d+", kin["hash"])
