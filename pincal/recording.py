@@ -135,7 +135,7 @@ def scan(spec: RecordingSpec) -> Scan:
                               "recording.camera_info_topic")
         names: list[str] = []
         order: dict[str, int] = {}
-        t_j, rows_p, rows_v = [], [], []
+        t_j, rows = [], []
         for conn, t_ns, raw in reader.messages(connections=jnt_c):
             m = reader.deserialize(raw, conn.msgtype)
             sec, nsec = _stamp(m, t_ns)
@@ -143,22 +143,17 @@ def scan(spec: RecordingSpec) -> Scan:
                 if n not in order:
                     order[n] = len(names)
                     names.append(n)
-            p = np.full(len(names), np.nan)
-            v = np.full(len(names), np.nan)
-            pos, vel = np.asarray(m.position, float), np.asarray(m.velocity, float)
-            for k, n in enumerate(m.name):
-                if k < pos.size:
-                    p[order[n]] = pos[k]
-                if k < vel.size:
-                    v[order[n]] = vel[k]
+            idx = [order[n] for n in m.name]
+            rows.append((idx, np.asarray(m.position, float), np.asarray(m.velocity, float)))
             t_j.append(sec + nsec * 1e-9)
-            rows_p.append(p)
-            rows_v.append(v)
         if not t_j:
             raise CaptureError(str(spec.path), f"topic '{spec.joint_topic}' holds no message")
         J = len(names)
-        P = np.array([np.pad(r, (0, J - r.size), constant_values=np.nan) for r in rows_p])
-        V = np.array([np.pad(r, (0, J - r.size), constant_values=np.nan) for r in rows_v])
+        P = np.full((len(rows), J), np.nan)
+        V = np.full((len(rows), J), np.nan)
+        for r, (idx, pos, vel) in enumerate(rows):  # readings by name (messages may differ)
+            P[r, idx[: pos.size]] = pos[: len(idx)]
+            V[r, idx[: vel.size]] = vel[: len(idx)]
         tj = np.array(t_j)
         o = np.argsort(tj, kind="stable")
         tj, P, V = tj[o], P[o], V[o]

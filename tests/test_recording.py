@@ -111,3 +111,24 @@ def test_simulate_bag_records_as_a_robot_would(tmp_path, capsys):
     for name, q in zip(c.images, c.joint_table, strict=True):
         if name in truth["recording"]["frames"]:
             assert np.allclose(q, q_of[truth["recording"]["frames"][name]], atol=1e-12)
+
+
+def test_frame_encodings():
+    """sensor_msgs/Image's mono8, bgr8 and rgb8 (rows padded to a step) to grey, as OpenCV
+    converts them; another encoding is refused by name."""
+    import cv2
+
+    from pincal.vision.detect import gray_from_encoded, gray_from_raw
+
+    rng = np.random.default_rng(0)
+    bgr = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    want = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    pad = np.zeros((5, 3 * 7 + 3), np.uint8)  # step 24 > 21
+    pad[:, :21] = bgr.reshape(5, 21)
+    assert np.array_equal(gray_from_raw(pad.tobytes(), 5, 7, 24, "bgr8"), want)
+    assert np.array_equal(gray_from_raw(bgr[:, :, ::-1].tobytes(), 5, 7, 21, "rgb8"), want)
+    assert np.array_equal(gray_from_raw(want.tobytes(), 5, 7, 7, "mono8"), want)
+    with pytest.raises(ValueError, match="bayer_rggb8"):
+        gray_from_raw(want.tobytes(), 5, 7, 7, "bayer_rggb8")
+    ok, png = cv2.imencode(".png", want)
+    assert np.array_equal(gray_from_encoded(png.tobytes()), want)
