@@ -24,11 +24,11 @@ from .placement import MOUNTS
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
-            "orientation_std", "initial_guess", "recording")
+            "orientation_std", "initial_guess", "recording", "workcell", "clearance")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
-LATER_KEYS = ("workcell", "clearance")
-"""Keys of docs/spec.md (section 1d) that this version does not read yet: refused, saying so,
-rather than ignored."""
+LATER_KEYS = ()
+"""Keys of docs/spec.md that this version does not read yet: refused, saying so, rather than
+ignored (none now)."""
 RECORDING_KEYS = ("path", "image_topic", "joint_topic", "camera_info_topic", "still")
 STILL_KEYS = ("max_joint_speed", "window")
 BOARD_KEYS = {"chessboard": ("type", "inner_corners", "square_size"),
@@ -37,6 +37,67 @@ CAMERA_KEYS = ("image_size", "K", "dist")
 GUESS_KEYS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
               "eye-in-hand": ("tool_T_camera", "base_T_board")}
 """Optional initial placements in capture.yaml's ``initial_guess`` (4x4 [m]), per mount."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A work-cell obstacle in the root frame [m] (docs/spec.md 1d): a box (``box`` = size
+    (3,), centre ``at`` (3,), axis-aligned) or a half-space of free space n.x >= -d (``plane`` =
+    (nx, ny, nz, d); the obstacle is the other side)."""
+
+    box: tuple | None = None
+    at: tuple = (0.0, 0.0, 0.0)
+    plane: tuple | None = None
+
+    def describe(self) -> str:
+        if self.box is not None:
+            return (f"box {'x'.join(f'{v:g}' for v in self.box)} m at "
+                    f"({', '.join(f'{v:g}' for v in self.at)})")
+        return f"plane ({', '.join(f'{v:g}' for v in self.plane)})"
+
+
+def parse_workcell(data: dict, path: Path) -> tuple[tuple, float | None]:
+    """(obstacles, clearance [m] or None) of capture.yaml's ``workcell`` and ``clearance``."""
+    cell = data.get("workcell") or []
+    if not isinstance(cell, list):
+        raise CaptureError(str(path), "must be a list of {box, at} or {plane} entries",
+                           key="workcell")
+    out = []
+    for k, e in enumerate(cell):
+        key = f"workcell[{k}]"
+        if not isinstance(e, dict):
+            raise CaptureError(str(path), "must be {box: [x, y, z], at: [x, y, z]} or "
+                               "{plane: [nx, ny, nz, d]}", key=key)
+        check_keys(e, ("box", "at", "plane"), path, key + ".")
+        if ("box" in e) == ("plane" in e):
+            raise CaptureError(str(path), "give box (with at) or plane", key=key)
+        if "box" in e:
+            size = _floats(e["box"], 3, path, key + ".box")
+            if min(size) <= 0:
+                raise CaptureError(str(path), "sizes must be positive [m]", key=key + ".box")
+            out.append(Obstacle(box=size, at=_floats(e.get("at", [0, 0, 0]), 3, path,
+                                                     key + ".at")))
+        else:
+            pl = _floats(e["plane"], 4, path, key + ".plane")
+            if np.linalg.norm(pl[:3]) == 0:
+                raise CaptureError(str(path), "the normal must not be zero", key=key + ".plane")
+            out.append(Obstacle(plane=pl))
+    clearance = data.get("clearance")
+    if clearance is not None:
+        clearance = _number(clearance, path, "clearance")
+        if clearance < 0:
+            raise CaptureError(str(path), "must be at least 0 [m]", key="clearance")
+    return tuple(out), clearance
+
+
+def _floats(v, n: int, path: Path, key: str) -> tuple:
+    try:
+        arr = np.array(v, dtype=float).ravel()
+    except (TypeError, ValueError):
+        arr = np.array([])
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise CaptureError(str(path), f"must be {n} numbers", key=key)
+    return tuple(float(x) for x in arr)
 
 
 @dataclass(frozen=True)
@@ -280,6 +341,7 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     ypath = root / "capture.yaml"
     data = read_yaml(ypath)
     check_keys(data, TOP_KEYS, ypath)
+    parse_workcell(data, ypath)  # plan's: checked here too, so a typo shows at once
     tool_frame = _require(data, "tool_frame", ypath)
     if not isinstance(tool_frame, str) or not tool_frame:
         raise CaptureError(str(ypath), "must be a frame name", key="tool_frame")

@@ -190,7 +190,7 @@ def add_option_flags(sp, cls, skip=()) -> None:
                 sp.add_argument(flag, dest=f.name, action="store_false" if f.default
                                 else "store_true", help=help_)
         else:
-            sp.add_argument(flag, dest=f.name, type=type(f.default), default=f.default,
+            sp.add_argument(flag, dest=f.name, type=f.metadata["kind"], default=f.default,
                             choices=choices, help=f"{help_} (default {f.default})")
 
 
@@ -258,8 +258,21 @@ def cmd_plan(args) -> int:
     from .plan import plan
 
     opts = options_from(args, PlanOptions)
-    s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing)
+    s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing,
+             srdf=args.srdf, package_paths=args.package_path,
+             collisions=not args.no_collision_check)
     print(f"the URDF given is the {s['urdf']} one of the calibration")
+    if s["safety"] is None:
+        print("collision checks left out (--no-collision-check): check every pose by hand")
+    else:
+        sf = s["safety"]
+        print(f"runnable poses only: joint limits, self-collision ({sf['self_pairs']} pairs"
+              f"{', SRDF ' + sf['srdf'] if sf['srdf'] else ', adjacent links allowed'}), the "
+              f"work cell ({len(sf['obstacles'])} obstacles, clearance "
+              f"{sf['clearance_m'] * 1e3:g} mm), the board unhidden and at least "
+              f"{opts.min_square_px:g} px a square")
+    turned = ", ".join(f"{v} {k}" for k, v in s["rejected"].items() if v)
+    print(f"candidates turned down: {turned or 'none'}")
     print(f"planned {s['n']} poses ({s['strategy']}, from {s['candidates']} candidates where the "
           f"board is seen well; {s['existing']} poses already captured; {s['n_free']} "
           "identifiable parameters)")
@@ -270,6 +283,9 @@ def cmd_plan(args) -> int:
     else:
         print(f"predicted tool position std over their joint range: "
               f"{s['std_after_m'] * 1e3:.4f} mm")
+    print(f"joint travel through them from the last captured pose: "
+          f"{np.degrees(s['travel_rad']):.0f} deg (largest joint per move; "
+          f"{np.degrees(s['travel_unordered_rad']):.0f} deg in the order chosen)")
     print(f"wrote {s['out']}: drive the robot there, take an image at each, and add the rows "
           "to joints.csv")
     return 0
@@ -394,6 +410,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-o", "--out", required=True, help="joints.csv to write")
     sp.add_argument("--existing", metavar="joints.csv",
                     help="poses already captured (default: joints.csv beside capture.yaml)")
+    sp.add_argument("--srdf", metavar="ROBOT.srdf",
+                    help="its disabled collision pairs are allowed (default: adjacent links)")
+    sp.add_argument("--package-path", action="append", default=[], metavar="DIR",
+                    help="a folder holding the packages of package:// mesh paths "
+                         "(repeatable; ROS_PACKAGE_PATH and AMENT_PREFIX_PATH are read too)")
+    sp.add_argument("--no-collision-check", action="store_true",
+                    help="leave the robot's geometry out (only the camera's view and the "
+                         "joint limits are checked)")
     add_option_flags(sp, PlanOptions)
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)

@@ -11,10 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 
 
-def _opt(default, help: str, flag: str | None = "", why_no_flag: str = "", choices=None):
-    """A documented option; ``flag=''`` derives --the-field-name."""
+def _opt(default, help: str, flag: str | None = "", why_no_flag: str = "", choices=None,
+         kind=None):
+    """A documented option; ``flag=''`` derives --the-field-name; ``kind``: the value's type
+    when the default (None) does not say it."""
     return field(default=default, metadata={"help": help, "flag": flag,
-                                            "why_no_flag": why_no_flag, "choices": choices})
+                                            "why_no_flag": why_no_flag, "choices": choices,
+                                            "kind": kind or type(default)})
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,12 @@ class PlanOptions:
     region: str = _opt("captured", "where the workspace criterion counts the tool error: "
                        "captured (the joint range of the captured poses) or candidates",
                        choices=("captured", "candidates"))
+    min_square_px: float = _opt(18.0, "[px] the board's smallest square in the image, at "
+                                "least (the detector finds 9x6 boards down to 13-16 px a "
+                                "square, tests/test_plan.py)")
+    clearance: float | None = _opt(None, "[m] kept between the robot (and the board) and the "
+                                   "work cell (default: capture.yaml's clearance, else 0.02)",
+                                   kind=float)
 
 
 def flag_of(f) -> str | None:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Intrinsics
-from .captures import TOP_KEYS, check_keys, parse_board, parse_camera, read_yaml
+from .captures import TOP_KEYS, check_keys, parse_board, parse_camera, parse_workcell, read_yaml
 from .csvfiles import read_joints_csv
 from .errors import InputError
 from .identifiability import analyse
@@ -46,6 +46,11 @@ from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
 STRATEGIES = PlanOptions.__dataclass_fields__["strategy"].metadata["choices"]
+
+
+REASONS = ("board not in view", "board too small", "self-collision", "work cell",
+           "board hidden by the robot")
+"""Why a candidate pose is not proposed, in the order the tests run."""
 
 
 @dataclass
@@ -68,6 +73,10 @@ class CalibratedRig:
     urdf: str = "nominal"
     """Which URDF of the calibration was given: 'nominal' or 'calibrated' (then ``nominal`` is
     the calibrated chain and ``corrections`` zero)."""
+    obstacles: tuple = ()
+    """capture.yaml's work cell (:class:`pincal.captures.Obstacle`)."""
+    clearance: float | None = None
+    """capture.yaml's clearance [m], if given."""
 
     def camera_T_board(self, Q: np.ndarray) -> np.ndarray:
         """camera_T_board (N, 4, 4) [m] by the calibrated model at joint values (N, n)."""
@@ -101,9 +110,10 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig
         raise InputError(f"{report_path}: no intrinsics", culprit=str(report_path))
     sigma = (rep.get("residuals_px") or {}).get("sigma_px") or 0.1
     home = (rep.get("rough") or {}).get("home")
+    obstacles, clearance = parse_workcell(data, capture_yaml)
     return CalibratedRig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board,
                          float(sigma), None if home is None else np.array(home, float),
-                         cal["urdf"])
+                         cal["urdf"], obstacles, clearance)
 
 
 def existing_poses(rig: CalibratedRig, path: Path | None) -> np.ndarray:
@@ -115,26 +125,112 @@ def existing_poses(rig: CalibratedRig, path: Path | None) -> np.ndarray:
     return table[:, idx]
 
 
+def safety_model(rig: CalibratedRig, urdf: Path, clearance: float, srdf=None,
+                 package_paths=()):
+    """The rig's collision geometry (:mod:`pincal.collision`): the robot's links, the board as
+    a box where the calibration puts it, capture.yaml's work cell."""
+    from .collision import BOARD_THICKNESS, build
+
+    b = rig.board
+    s = b.square_size
+    size = ((b.cols + 3) * s, (b.rows + 3) * s, BOARD_THICKNESS)
+    centre = np.eye(4)
+    centre[:3, 3] = b.centre() + [0.0, 0.0, BOARD_THICKNESS / 2]  # behind the printed face
+    in_hand = Mount(rig.mount).in_hand
+    return build(urdf, rig.kin.joint_names, (rig.target @ centre, size), rig.obstacles,
+                 clearance, srdf, package_paths, rig.kin.tool_frame, board_on_tool=not in_hand)
+
+
+def root_T_camera(rig: CalibratedRig, q: np.ndarray) -> np.ndarray:
+    """The camera in the root frame at joint values (n,) (on the tool eye-in-hand)."""
+    from .geometry import invert
+
+    if Mount(rig.mount).in_hand:
+        return rig.kin.forward(q[None])[0] @ invert(rig.sensor)
+    return invert(rig.sensor)
+
+
 def candidate_poses(rig: CalibratedRig, seeds: np.ndarray, opts: PlanOptions,
-                    rng: np.random.Generator, max_tries: int = 60) -> np.ndarray:
-    """Visible configurations (M, n) within the joint limits, drawn about the seed poses."""
+                    rng: np.random.Generator, safety=None, max_tries: int = 60):
+    """Runnable configurations (M, n) within the joint limits, drawn about the seed poses, and
+    {reason: count} of those turned down (:data:`REASONS`): the board in view and seen well,
+    its squares at least ``min_square_px``, and with a ``safety`` model no self-collision, the
+    work cell cleared, no link across the camera's view of the board."""
+    from .collision import check_pose, line_of_sight
+    from .visibility import square_px
+
     lo, hi = rig.kin.limits()
     lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
     iv = rig.intrinsics.vector()
     out: list = []
+    rejected = dict.fromkeys(REASONS, 0)
     batch = max(opts.candidates, 200)
+    corners = rig.board.object_points(np.array(
+        [0, rig.board.cols - 1, rig.board.n_corners - 1, rig.board.n_corners - rig.board.cols]))
     for _ in range(max_tries):
         base = seeds[rng.integers(len(seeds), size=batch)]
         spread = np.radians(np.array(SPREADS_DEG))[rng.integers(len(SPREADS_DEG), size=batch)]
         Q = np.clip(base + rng.normal(0, 1, base.shape) * spread[:, None], lo, hi)
         T = rig.camera_T_board(Q)
         for q, Ti in zip(Q, T, strict=True):
-            if visible(Ti, rig.board, iv, rig.intrinsics.image_size, opts.max_tilt_deg,
-                       opts.margin_px):
-                out.append(q)
+            if not visible(Ti, rig.board, iv, rig.intrinsics.image_size, opts.max_tilt_deg,
+                           opts.margin_px):
+                rejected["board not in view"] += 1
+                continue
+            if square_px(Ti, rig.board, iv) < opts.min_square_px:
+                rejected["board too small"] += 1
+                continue
+            if safety is not None:
+                c = check_pose(safety, q)
+                if c.reason:
+                    rejected[c.reason] += 1
+                    continue
+                C = root_T_camera(rig, q)
+                pts = corners @ (C @ Ti)[:3, :3].T + (C @ Ti)[:3, 3]
+                if line_of_sight(safety, q, C, pts):
+                    rejected["board hidden by the robot"] += 1
+                    continue
+            out.append(q)
+            if len(out) >= opts.candidates:
+                break
         if len(out) >= opts.candidates:
             break
-    return np.array(out[:opts.candidates]).reshape(-1, rig.kin.n)
+    return np.array(out[:opts.candidates]).reshape(-1, rig.kin.n), rejected
+
+
+def travel(Q: np.ndarray, start: np.ndarray) -> float:
+    """Joint travel [rad] of visiting Q (M, n) in order from ``start`` (n,): the sum over the
+    moves of the largest joint change (what sets a move's duration)."""
+    path = np.vstack([start[None], Q])
+    return float(np.abs(np.diff(path, axis=0)).max(axis=1).sum()) if len(Q) else 0.0
+
+
+def order_by_travel(Q: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """An order of Q (indices) with short joint travel from ``start``: nearest neighbour (by
+    the largest joint change), then 2-opt reversals while they shorten the path."""
+    n = len(Q)
+    if n < 2:
+        return np.arange(n)
+    left = list(range(n))
+    order, cur = [], start
+    while left:
+        k = min(left, key=lambda i: float(np.abs(Q[i] - cur).max()))
+        order.append(k)
+        left.remove(k)
+        cur = Q[k]
+    order = np.array(order)
+    best = travel(Q[order], start)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                trial = order.copy()
+                trial[i:j + 1] = trial[i:j + 1][::-1]
+                t = travel(Q[trial], start)
+                if t < best - 1e-12:
+                    order, best, improved = trial, t, True
+    return order
 
 
 def information(rig: CalibratedRig, Q: np.ndarray, free: np.ndarray | None = None):
@@ -230,9 +326,13 @@ def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray) -
 
 
 def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
-         out_csv: str | Path, opts: PlanOptions, existing: str | Path | None = None) -> dict:
-    """Choose opts.n poses and write them to out_csv (image names plan_000.png, ...); returns
-    a summary with the predicted tool position std [m] before and after them."""
+         out_csv: str | Path, opts: PlanOptions, existing: str | Path | None = None,
+         srdf: str | Path | None = None, package_paths=(), collisions: bool = True) -> dict:
+    """Choose opts.n runnable poses and write them to out_csv (image names plan_000.png, ...)
+    in an order of short joint travel from the last captured pose; returns a summary with the
+    predicted tool position std [m] before and after them, the candidates turned down by
+    reason and the travel. ``collisions=False`` leaves the robot's geometry out (a URDF whose
+    meshes cannot be had)."""
     urdf, capture_yaml, out_csv = Path(urdf), Path(capture_yaml), Path(out_csv)
     if opts.n < 1:
         raise InputError(f"-n must be at least 1, not {opts.n}", culprit="-n")
@@ -253,10 +353,15 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
         seeds = Q0
     else:
         seeds = (rig.home if rig.home is not None else np.zeros(rig.kin.n))[None]
-    cand = candidate_poses(rig, seeds, opts, rng)
+    clearance = (opts.clearance if opts.clearance is not None else
+                 rig.clearance if rig.clearance is not None else 0.02)
+    safety = (safety_model(rig, urdf, clearance, srdf, package_paths) if collisions else None)
+    cand, rejected = candidate_poses(rig, seeds, opts, rng, safety)
     if len(cand) < opts.n:
-        raise InputError(f"only {len(cand)} poses found where the board is seen well (of "
-                         f"{opts.n} asked); check the calibration and capture.yaml, or ask fewer",
+        why = ", ".join(f"{v} {k}" for k, v in rejected.items() if v)
+        raise InputError(f"only {len(cand)} runnable poses found where the board is seen well "
+                         f"(of {opts.n} asked; turned down: {why or 'none'}); check the "
+                         "calibration, capture.yaml and its work cell, or ask fewer",
                          culprit="-n")
     S_c, free, pm = information(rig, np.vstack([Q0, cand]) if len(Q0) else cand)
     S_0, S_c = S_c[:len(Q0)], S_c[len(Q0):]
@@ -272,11 +377,20 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
             Q_w = cand
         chosen = greedy_workspace(S_0, S_c, workspace_weight(rig, free, pm, Q_w), opts.n)
     Q = cand[chosen]
+    start = Q0[-1] if len(Q0) else seeds[0]
+    travel_chosen = travel(Q, start)
+    Q = Q[order_by_travel(Q, start)]
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     write_joints_csv(out_csv, names, rig.kin.joint_names, Q)
     summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
-               "existing": len(Q0), "n_free": int(len(free)), "strategy": opts.strategy}
+               "existing": len(Q0), "n_free": int(len(free)), "strategy": opts.strategy,
+               "rejected": rejected, "travel_rad": travel(Q, start),
+               "travel_unordered_rad": travel_chosen,
+               "safety": None if safety is None else {
+                   "srdf": None if srdf is None else str(srdf), "clearance_m": clearance,
+                   "obstacles": [o.describe() for o in rig.obstacles],
+                   "self_pairs": safety.self_pairs, "cell_pairs": safety.cell_pairs}}
     pool = np.vstack([Q0, cand]) if len(Q0) else cand  # the same range for any strategy
     lo, hi = pool.min(axis=0), pool.max(axis=0)
     Q_eval = np.random.default_rng([opts.seed, 1]).uniform(lo, hi, (200, rig.kin.n))

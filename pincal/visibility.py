@@ -25,3 +25,15 @@ def visible(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray
     w, h = image_size
     return bool(np.all((uv[:, 0] >= margin) & (uv[:, 0] <= w - 1 - margin)
                        & (uv[:, 1] >= margin) & (uv[:, 1] <= h - 1 - margin)))
+
+
+def square_px(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray) -> float:
+    """The board's smallest square in the image [px]: the shortest of its four outer edges
+    (between the outermost inner corners, projected) over the squares along it; what the
+    detector needs at least :attr:`pincal.options.PlanOptions.min_square_px` of."""
+    c, r = board.cols, board.rows
+    ids = np.array([0, c - 1, c * r - 1, c * (r - 1)])
+    P = board.object_points(ids) @ camera_T_board[:3, :3].T + camera_T_board[:3, 3]
+    uv = project(P, intrinsics)
+    steps = (c - 1, r - 1, c - 1, r - 1)
+    return float(min(np.linalg.norm(uv[(k + 1) % 4] - uv[k]) / steps[k] for k in range(4)))

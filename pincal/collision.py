@@ -1,0 +1,236 @@
+"""Poses that are safe to run: the robot's collision geometry against itself and the work cell,
+and the camera's view of the board against the robot's links, on Pinocchio's GeometryModel
+(coal). The only module that builds collision geometry.
+
+* **Geometry**: the URDF's ``<collision>`` elements (meshes through ``package://`` resolved with
+  :func:`package_dirs`), loaded by ``pin.buildModelsFromUrdf``; the board as a box (its printed
+  area plus one square all round, 5 mm thick) where the calibration puts it (tool_T_board on the
+  tool eye-to-hand, base_T_board in the world eye-in-hand).
+* **Self-collision**: every pair of link geometries, less the pairs an SRDF disables (``--srdf``;
+  without one, as MoveIt's setup assistant does: the pairs of links joined by a joint or on one
+  joint, and the pairs already touching at the zero pose, the model's own overlaps), and the
+  board against every link not rigidly fixed to it. A pair collides when coal finds contact.
+* **Work cell** (capture.yaml ``workcell``: boxes and half-spaces in the root frame): every moving
+  geometry (links on a chain joint's subtree, and the board on the tool) against every obstacle,
+  with coal's security margin = ``clearance``: a pair closer than the clearance is a collision.
+  Links fixed to the root (a base, a pedestal) are not checked against the cell.
+* **Line of sight**: the pyramid from the camera's centre to the board's four outer corners (the
+  rays to every corner lie inside it) against every link geometry that does not move with the
+  board (those that do either always hide it or never: a property of the mount, not the pose).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .captures import Obstacle  # noqa: F401 - the obstacles' type, with the cell's parser
+from .errors import InputError
+from .robots import example_robot_data_dir
+
+BOARD_THICKNESS = 0.005
+"""[m] The board's box, normal to its face."""
+
+
+def package_dirs(extra=()) -> list[str]:
+    """Folders ``package://NAME/...`` is resolved under (a folder holding NAME/): ``extra``
+    (``--package-path``), ROS_PACKAGE_PATH's entries and their parents, AMENT_PREFIX_PATH's
+    ``share`` folders, and the installed example-robot-data."""
+    out = [str(Path(p)) for p in extra]
+    for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if p:
+            out += [p, str(Path(p).parent)]
+    for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if p:
+            out.append(str(Path(p) / "share"))
+    try:
+        out.append(str(example_robot_data_dir().parent.parent))
+    except Exception:  # noqa: BLE001 - example-robot-data absent: nothing to add
+        pass
+    return list(dict.fromkeys(out))
+
+
+@dataclass
+class Check:
+    """Why a pose is not runnable ('' when it is), by the first test it fails."""
+
+    reason: str = ""
+    detail: str = ""
+
+
+@dataclass
+class SafetyModel:
+    """Collision geometry of a rig at the calibration (see the module's docstring)."""
+
+    model: pin.Model
+    geom: pin.GeometryModel
+    chain_qidx: np.ndarray
+    """Configuration indices of the chain joints, in chain order."""
+    q_neutral: np.ndarray
+    board_id: int | None
+    obstacles: tuple
+    obstacle_ids: list = field(default_factory=list)
+    view_links: list = field(default_factory=list)
+    """Geometry ids checked against the line of sight."""
+    self_pairs: int = 0
+    cell_pairs: int = 0
+
+    @property
+    def names(self) -> list[str]:
+        return [g.name for g in self.geom.geometryObjects]
+
+
+def _subtree_joints(model: pin.Model, root_joint: int) -> set[int]:
+    out = {root_joint}
+    for j in range(1, model.njoints):
+        k = j
+        while k > 0 and k not in out:
+            k = model.parents[k]
+        if k in out:
+            out.add(j)
+    return out
+
+
+def build(urdf: str | Path, chain_names, board_box: tuple | None, obstacles=(),
+          clearance: float = 0.0, srdf: str | Path | None = None, extra_dirs=(),
+          tool_frame: str | None = None, board_on_tool: bool = True) -> SafetyModel:
+    """The safety model of a URDF. ``board_box`` = (placement 4x4 of the board's centre [m] in
+    ``tool_frame`` (on the tool) or in the root frame, size (3,) [m]) or None."""
+    try:
+        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs(extra_dirs),
+                                              geometry_types=[pin.GeometryType.COLLISION])[:2]
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc}); give the "
+                         "folder that holds its meshes' packages with --package-path",
+                         culprit=str(urdf)) from None
+    n_links = len(geom.geometryObjects)
+    board_id = None
+    if board_box is not None:
+        M, size = board_box
+        if board_on_tool:
+            fid = model.getFrameId(tool_frame)
+            fr = model.frames[fid]
+            joint, placement = fr.parentJoint, fr.placement * pin.SE3(np.asarray(M, float))
+        else:
+            joint, placement = 0, pin.SE3(np.asarray(M, float))
+        obj = pin.GeometryObject("calibration_board", joint, placement,
+                                 coal.Box(*[float(v) for v in size]))
+        board_id = geom.addGeometryObject(obj)
+    # self-collision pairs
+    geom.addAllCollisionPairs()
+    if srdf is not None:
+        if not Path(srdf).is_file():
+            raise InputError(f"{srdf}: no such SRDF", culprit=str(srdf))
+        pin.removeCollisionPairs(model, geom, str(srdf))
+    objs = geom.geometryObjects
+
+    def adjacent(a: int, b: int) -> bool:
+        ja, jb = objs[a].parentJoint, objs[b].parentJoint
+        return ja == jb or model.parents[ja] == jb or model.parents[jb] == ja
+
+    for cp in list(geom.collisionPairs):
+        a, b = cp.first, cp.second
+        if srdf is None and a < n_links and b < n_links and adjacent(a, b):
+            geom.removeCollisionPair(cp)
+        elif board_id in (a, b) and objs[a].parentJoint == objs[b].parentJoint:
+            geom.removeCollisionPair(cp)  # the board and what it is bolted to
+    if srdf is None:
+        # as MoveIt's setup assistant does: pairs that touch at the zero pose are the model's
+        # own overlaps (link geometry drawn through a joint), not collisions
+        data, gdata = model.createData(), pin.GeometryData(geom)
+        pin.computeCollisions(model, data, geom, gdata, pin.neutral(model), False)
+        touching = [cp for p, cp in enumerate(geom.collisionPairs)
+                    if gdata.collisionResults[p].isCollision()
+                    and cp.first < n_links and cp.second < n_links]
+        for cp in touching:
+            geom.removeCollisionPair(cp)
+    self_pairs = len(geom.collisionPairs)
+    # the work cell: obstacles fixed to the universe, against every moving geometry
+    moving = [k for k, o in enumerate(objs) if o.parentJoint != 0]
+    ids = []
+    for k, ob in enumerate(obstacles):
+        if ob.box is not None:
+            shape = coal.Box(*[float(v) for v in ob.box])
+            place = pin.SE3(np.eye(3), np.asarray(ob.at, float))
+        else:
+            n = np.asarray(ob.plane[:3], float)
+            d = float(ob.plane[3])
+            nn = np.linalg.norm(n)
+            # free space n.x >= -d: the obstacle is the half-space (-n).x <= d / |n|
+            shape = coal.Halfspace(-n / nn, d / nn)
+            place = pin.SE3.Identity()
+        ids.append(geom.addGeometryObject(pin.GeometryObject(f"workcell_{k}", 0, place, shape)))
+    for i in ids:
+        for k in moving:
+            geom.addCollisionPair(pin.CollisionPair(k, i))
+    cell_pairs = len(geom.collisionPairs) - self_pairs
+    for n in chain_names:
+        if not model.existJointName(n):
+            raise InputError(f"{urdf}: no joint '{n}' in its collision model", culprit=n)
+    chain_qidx = np.array([model.joints[model.getJointId(n)].idx_q for n in chain_names])
+    chain_nq = np.array([model.joints[model.getJointId(n)].nq for n in chain_names])
+    sm = SafetyModel(model, geom, chain_qidx, pin.neutral(model), board_id, tuple(obstacles),
+                     ids, self_pairs=self_pairs, cell_pairs=cell_pairs)
+    sm._nq = chain_nq
+    board_joint = objs[board_id].parentJoint if board_id is not None else None
+    sm.view_links = [k for k in range(n_links)
+                     if board_joint is None or objs[k].parentJoint != board_joint]
+    sm._data = model.createData()
+    sm._gdata = pin.GeometryData(geom)
+    for p, cp in enumerate(geom.collisionPairs):  # the clearance on the cell's pairs
+        if cp.second in ids or cp.first in ids:
+            sm._gdata.collisionRequests[p].security_margin = float(clearance)
+    return sm
+
+
+def configuration(sm: SafetyModel, q_chain: np.ndarray) -> np.ndarray:
+    """Pinocchio's configuration of chain joint values (continuous joints as cos, sin)."""
+    q = sm.q_neutral.copy()
+    for i, nq, v in zip(sm.chain_qidx, sm._nq, q_chain, strict=True):
+        if nq == 2:
+            q[i], q[i + 1] = np.cos(v), np.sin(v)
+        else:
+            q[i] = v
+    return q
+
+
+def check_pose(sm: SafetyModel, q_chain: np.ndarray) -> Check:
+    """Self-collision and the work cell at chain joint values (n,)."""
+    q = configuration(sm, np.asarray(q_chain, float))
+    pin.computeCollisions(sm.model, sm._data, sm.geom, sm._gdata, q, False)
+    objs = sm.geom.geometryObjects
+    for p, cp in enumerate(sm.geom.collisionPairs):
+        if sm._gdata.collisionResults[p].isCollision():
+            a, b = objs[cp.first].name, objs[cp.second].name
+            if cp.second in sm.obstacle_ids or cp.first in sm.obstacle_ids:
+                k = sm.obstacle_ids.index(cp.second if cp.second in sm.obstacle_ids
+                                          else cp.first)
+                return Check("work cell", f"{a} within the clearance of "
+                                          f"{sm.obstacles[k].describe()}")
+            return Check("self-collision", f"{a} touches {b}")
+    return Check()
+
+
+def line_of_sight(sm: SafetyModel, q_chain: np.ndarray, root_T_camera: np.ndarray,
+                  corners_root: np.ndarray) -> str:
+    """'' when no link cuts the pyramid from the camera's centre to the board's outer corners
+    (4, 3) [m, root frame], else the first link that does. Call after :func:`check_pose` at the
+    same joint values (the geometry placements are reused)."""
+    c = np.asarray(root_T_camera, float)[:3, 3]
+    # stop 2 mm short of the board so that its own surface is not counted
+    ends = [c + (p - c) * (1.0 - 0.002 / max(np.linalg.norm(p - c), 1e-9)) for p in corners_root]
+    hull = coal.Convex.convexHull([c] + [np.asarray(e, float) for e in ends], False, None)
+    eye = coal.Transform3s()
+    req = coal.CollisionRequest()
+    for k in sm.view_links:
+        M = sm._gdata.oMg[k]
+        res = coal.CollisionResult()
+        if coal.collide(hull, eye, sm.geom.geometryObjects[k].geometry,
+                        coal.Transform3s(M.rotation, M.translation), req, res):
+            return sm.geom.geometryObjects[k].name
+    return ""

@@ -1,0 +1,145 @@
+"""plan proposes only runnable poses: on the Panda of example-robot-data with its SRDF and a cell
+of two boxes (a pillar beside the arm, a shelf above it), every pose is within the limits, free
+of self-collision and clear of the cell by the clearance (checked here independently, with
+Pinocchio and coal distances on the collision meshes), the simulator finds the board in each,
+and they are ordered for short joint travel; the line-of-sight test sees a link in the way."""
+
+import csv
+import json
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from pincal.captures import read_capture
+from pincal.collision import check_pose, line_of_sight, package_dirs
+from pincal.model import KinematicModel
+from pincal.observe import observe
+from pincal.options import PlanOptions
+from pincal.pipeline import fit
+from pincal.plan import load_rig, order_by_travel, plan, root_T_camera, safety_model, travel
+from pincal.robots import example_robot_data_dir, robot
+from pincal.simulate import SimulationOptions, build_rig, simulate
+
+SPEC = robot("panda")
+SRDF = example_robot_data_dir() / "panda_description" / "srdf" / "panda.srdf"
+CELL = [{"box": [0.12, 0.12, 1.6], "at": [0.3, -0.5, 0.8]},   # a pillar beside the arm
+        {"box": [0.8, 0.8, 0.03], "at": [0.3, 0.0, 1.05]}]    # a shelf above it
+CLEARANCE = 0.03
+
+
+def sim_options(**kw):
+    return SimulationOptions(seed=4, tool_frame=SPEC.tool_frame, sweep_count=5, n_heldout=0,
+                             n_intrinsics=8, **kw)
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    """A Panda rig (rendered, fitted), its capture.yaml with the cell, and 10 planned poses."""
+    root = tmp_path_factory.mktemp("panda_cell")
+    simulate(SPEC.urdf, root / "sim", sim_options())
+    rep = fit(SPEC.urdf, root / "sim" / "captures", root / "fit")
+    assert rep["verdict"]["ok"]
+    cap_yaml = root / "sim" / "captures" / "capture.yaml"
+    doc = yaml.safe_load(cap_yaml.read_text())
+    doc.update(workcell=CELL, clearance=CLEARANCE)
+    cap_yaml.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out = root / "planned.csv"
+    s = plan(SPEC.urdf, cap_yaml, root / "fit" / "report.json", out,
+             PlanOptions(n=10, candidates=800, seed=0), srdf=SRDF)
+    with open(out, newline="") as fh:
+        rows = list(csv.reader(fh))
+    Q = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
+    return root, cap_yaml, s, Q
+
+
+def _independent_model():
+    model, geom = pin.buildModelsFromUrdf(str(SPEC.urdf), package_dirs(),
+                                          geometry_types=[pin.GeometryType.COLLISION])[:2]
+    geom.addAllCollisionPairs()
+    pin.removeCollisionPairs(model, geom, str(SRDF))
+    return model, geom
+
+
+def test_every_planned_pose_is_runnable(planned):
+    _, _, s, Q = planned
+    assert Q.shape == (10, 7)
+    kin = KinematicModel.from_urdf(SPEC.urdf, SPEC.tool_frame)
+    lo, hi = kin.limits()
+    assert np.all(Q >= lo) and np.all(Q <= hi)
+    # the cell mattered: some candidates were turned down for it, and for self-collision
+    assert s["rejected"]["work cell"] > 0 and s["rejected"]["self-collision"] > 0
+    model, geom = _independent_model()
+    data, gdata = model.createData(), pin.GeometryData(geom)
+    boxes = [(coal.Box(*c["box"]), coal.Transform3s(np.eye(3), np.array(c["at"], float)))
+             for c in CELL]
+    moving = [k for k, g in enumerate(geom.geometryObjects) if g.parentJoint != 0]
+    for q_chain in Q:
+        q = pin.neutral(model)
+        for name, v in zip(kin.joint_names, q_chain, strict=True):
+            q[model.joints[model.getJointId(name)].idx_q] = v
+        pin.computeDistances(model, data, geom, gdata, q)
+        self_d = min(r.min_distance for r in gdata.distanceResults)
+        assert self_d > 0.0, self_d
+        for k in moving:
+            g, M = geom.geometryObjects[k], gdata.oMg[k]
+            for shape, T in boxes:
+                res = coal.DistanceResult()
+                d = coal.distance(g.geometry, coal.Transform3s(M.rotation, M.translation),
+                                  shape, T, coal.DistanceRequest(), res)
+                assert d >= CLEARANCE - 1e-6, (g.name, d)
+
+
+def test_the_simulator_finds_the_board_in_every_planned_pose(planned, tmp_path):
+    root, _, _, Q = planned
+    truth = json.loads((root / "sim" / "truth" / "truth.json").read_text())
+    opts = sim_options(extra_poses=str(root / "planned.csv"))
+    kin = KinematicModel.from_urdf(SPEC.urdf, SPEC.tool_frame)
+    rig = build_rig(kin, opts, np.random.default_rng(opts.seed))
+    np.testing.assert_allclose(rig.sensor, truth["camera_T_base"], atol=1e-12)  # the same rig
+    simulate(SPEC.urdf, tmp_path / "rendered", opts)
+    cap = read_capture(tmp_path / "rendered" / "captures")
+    planned_names = [n for n in cap.images if n.startswith("plan_")]
+    assert len(planned_names) == len(Q)
+    found = {r.image: len(r.ids) for r in observe(cap).images if r.found}
+    assert all(found.get(n) == opts.board.n_corners for n in planned_names), found
+
+
+def test_planned_poses_are_ordered_for_short_travel(planned):
+    root, _, s, Q = planned
+    with open(root / "sim" / "captures" / "joints.csv", newline="") as fh:
+        last = np.array([float(v) for v in list(csv.reader(fh))[-1][1:]])  # the last captured
+    assert s["travel_rad"] == pytest.approx(travel(Q, last))
+    assert s["travel_rad"] <= s["travel_unordered_rad"] + 1e-12
+
+
+def test_order_by_travel_beats_the_given_order():
+    rng = np.random.default_rng(3)
+    Q = rng.uniform(-2, 2, (9, 4))
+    start = np.zeros(4)
+    order = order_by_travel(Q, start)
+    assert sorted(order) == list(range(9))
+    assert travel(Q[order], start) < travel(Q, start)
+
+
+def test_line_of_sight_sees_a_link_in_the_way(planned):
+    root, cap_yaml, _, Q = planned
+    rig = load_rig(SPEC.urdf, cap_yaml, root / "fit" / "report.json")
+    sm = safety_model(rig, SPEC.urdf, CLEARANCE, SRDF)
+    q = Q[0]
+    assert not check_pose(sm, q).reason
+    T = root_T_camera(rig, q) @ rig.camera_T_board(q[None])[0]
+    b = rig.board
+    corners = b.object_points(np.array([0, b.cols - 1, b.n_corners - 1, b.n_corners - b.cols]))
+    pts = corners @ T[:3, :3].T + T[:3, 3]
+    C = root_T_camera(rig, q)
+    assert line_of_sight(sm, q, C, pts) == ""  # the planned view is clear
+    # a camera looking at the board past the elbow: the board centre, the elbow, the camera in
+    # a line (the elbow's geometry then lies inside the viewing pyramid)
+    elbow = rig.kin.joint_frames(q)[3, :3, 3]
+    centre = pts.mean(axis=0)
+    behind = np.eye(4)
+    behind[:3, 3] = centre + 3.0 * (elbow - centre)
+    assert line_of_sight(sm, q, behind, pts).startswith("panda_link")
