@@ -109,7 +109,35 @@ def simulation_options(args):
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
-        extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed)
+        extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed,
+        realism=_realism(args.realism))
+
+
+def _realism(spec: str | None):
+    """--realism's KEY=VALUE list as a Realism (None without the flag)."""
+    if spec is None:
+        return None
+    from dataclasses import fields as dc_fields
+    from dataclasses import replace
+
+    from .vision.render import Realism
+
+    real = Realism()
+    kinds = {f.name: type(f.default) for f in dc_fields(Realism)}
+    for item in filter(None, (p.strip() for p in spec.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or key not in kinds:
+            raise InputError(f"--realism '{item}': expected KEY=VALUE with KEY one of "
+                             + ", ".join(kinds), culprit="--realism")
+        try:
+            v = kinds[key](float(value))
+        except ValueError:
+            raise InputError(f"--realism {key}: '{value}' is not a number",
+                             culprit="--realism") from None
+        if v < 0:
+            raise InputError(f"--realism {key}: must be at least 0", culprit="--realism")
+        real = replace(real, **{key: v})
+    return real
 
 
 def cmd_simulate(args) -> int:
@@ -163,6 +191,12 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--observations", choices=("images", "poses", "points"), default="images",
                     help="poses: poses.csv of a pose sensor; points: points.csv of a tracker "
                          "following 4 markers on the tool (default images, rendered)")
+    sp.add_argument("--realism", nargs="?", const="", default=None, metavar="KEY=VALUE,...",
+                    help="images as a real camera takes them: defocus with distance, motion "
+                         "smear, a light gradient and glare, signal-dependent noise, JPEG, a "
+                         "cable across the board now and then; strengths as KEY=VALUE (keys: "
+                         "defocus_px, focus_m, motion_px, light_gradient, glare, glare_p, "
+                         "glare_radius_px, shot_noise, jpeg_quality, cable_p, cable_px)")
     sp.add_argument("--bag", nargs="?", const="ros2-mcap", default=None,
                     choices=("ros2-mcap", "ros2-sqlite3", "ros1"),
                     help="write captures/ as a ROS bag as a robot would record it (still at "

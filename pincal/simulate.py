@@ -115,6 +115,10 @@ class SimulationOptions:
     extra_poses: str | None = None
     """A joints.csv (image, <joint>, ...) of poses to render in captures/ after the sweeps and
     random poses (e.g. from ``plan``); poses whose board is not seen are skipped and listed."""
+    realism: _render.Realism | None = None
+    """captures/ and heldout/ images as a real camera takes them (defocus with distance, motion
+    smear, a light gradient and glare, signal-dependent noise, JPEG, the odd cable across the
+    board; :class:`pincal.vision.render.Realism`); intrinsics/ images too."""
     bag: str = ""
     """Images: write captures/ as a recording of this format ('ros2-mcap', 'ros2-sqlite3' or
     'ros1') instead of images/ and joints.csv: the arm standing still ``hold_s`` at each pose
@@ -347,15 +351,17 @@ def _render_one(job):
     path, camera_T_board, occluder, seed = job
     rng = np.random.default_rng(seed)
     img = _render.render(camera_T_board, _WORK["board"], _WORK["intr"], _WORK["table"],
-                         _WORK["look"], rng, occluder)
+                         _WORK["look"], rng, occluder, _WORK.get("realism"))
     _render.write_png(path, img)
     return str(path)
 
 
-def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None):
+def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None,
+               realism=None):
     """Render and write every (path, camera_T_board, occluder, seed) job, in parallel."""
     table = _render.UndistortionTable(intrinsics.vector(), intrinsics.image_size)
-    state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look}
+    state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look,
+             "realism": realism}
     workers = workers or os.cpu_count() or 1
     if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
         ctx = mp.get_context("fork")
@@ -699,7 +705,8 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
         for (k, q), seed in zip(moving, more, strict=True):
             jobs.append((cap_dir / "moving" / f"m{k:03d}.png", camera_T_board(q), None, seed))
     progress = progress_factory(len(jobs), "rendering") if progress_factory else None
-    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None)
+    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None,
+               opts.realism)
     if progress:
         progress.close()
 

@@ -4,8 +4,10 @@ Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera mo
 :mod:`pincal.camera` uses the same.
 
 Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
-rejected in milliseconds instead of seconds), then ``cornerSubPix`` with a window scaled to the
-square's size in the image. OpenCV returns the corners row by row but may start from either end;
+rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARCH_BLUR_PX``), then
+``cornerSubPix`` on the image itself with a window scaled to the square's size in the image, then
+the check of each corner against its neighbours (:func:`local_outliers`). OpenCV returns the
+corners row by row but may start from either end;
 the board's colours decide (see :mod:`pincal.board`): the square diagonally outside corner 0 is
 black, the one outside the last corner white. ChArUco: ``cv2.aruco.CharucoDetector``; partial
 views are kept with their corner ids.
@@ -89,10 +91,17 @@ def detect(gray: np.ndarray, board: BoardSpec) -> Corners:
     return _charuco(gray, board)
 
 
+SEARCH_BLUR_PX = 1.0
+"""[px] Gaussian std of the copy the board is searched in (the corners are then refined on the
+image itself): sensor noise, JPEG blocks and glare made the search on the raw image run 30-40 s
+and fail on a realistic render (``simulate --realism``) that a 1-px blur finds in 10-20 ms."""
+
+
 def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
     flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
              | cv2.CALIB_CB_FAST_CHECK)
-    ok, c = cv2.findChessboardCorners(gray, (board.cols, board.rows), flags=flags)
+    search = cv2.GaussianBlur(gray, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else gray
+    ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
     if not ok:
         return Corners(False, reason="no chessboard found")
     c = c.reshape(-1, 2).astype(np.float32)
@@ -107,7 +116,43 @@ def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
         c = c.reshape(board.rows, board.cols, 2)[::-1].reshape(-1, 2).copy()
     if _starts_at_wrong_end(gray, c, board):
         c = c[::-1].copy()
-    return Corners(True, c.astype(float), np.arange(board.n_corners))
+    ids = np.arange(board.n_corners)
+    keep = ~local_outliers(c, ids, board)
+    return Corners(True, c[keep].astype(float), ids[keep])
+
+
+LOCAL_CHECK_PX = 0.5
+"""[px] A corner farther than this from where its neighbours put it (a homography through the
+up to eight corners around it, which follows the lens' distortion over two squares) is left
+out: a cable, a glare or an edge of an occluder across it has pulled it. 0 turns the check off."""
+
+
+def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
+                   tol_px: float = LOCAL_CHECK_PX) -> np.ndarray:
+    """bool (M,): the corners whose position disagrees by more than ``tol_px`` with the
+    homography of their neighbours (corners with fewer than five neighbours are kept: too few
+    to judge)."""
+    ids = np.asarray(ids, int)
+    if tol_px <= 0 or len(ids) < 6:
+        return np.zeros(len(ids), bool)
+    gi, gj = ids % board.cols, ids // board.cols
+    where = {int(k): m for m, k in enumerate(ids)}
+    obj = board.object_points(ids)[:, :2].astype(np.float64)
+    px = np.asarray(pixels, np.float64)
+    bad = np.zeros(len(ids), bool)
+    for m in range(len(ids)):
+        nb = [where[int(i + j * board.cols)] for j in range(gj[m] - 1, gj[m] + 2)
+              for i in range(gi[m] - 1, gi[m] + 2)
+              if (i, j) != (gi[m], gj[m]) and 0 <= i < board.cols and 0 <= j < board.rows
+              and int(i + j * board.cols) in where]
+        if len(nb) < 5:
+            continue
+        H, _ = cv2.findHomography(obj[nb], px[nb], 0)
+        if H is None:
+            continue
+        p = H @ np.array([obj[m, 0], obj[m, 1], 1.0])
+        bad[m] = np.hypot(p[0] / p[2] - px[m, 0], p[1] / p[2] - px[m, 1]) > tol_px
+    return bad
 
 
 def _mirrored(c: np.ndarray, board: BoardSpec) -> bool:
@@ -158,4 +203,9 @@ def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
                                      f"{MIN_CHARUCO_CORNERS} needed)")
     ids = ids.ravel().astype(int)
     order = np.argsort(ids)
-    return Corners(True, corners.reshape(-1, 2)[order].astype(float), ids[order])
+    px, ids = corners.reshape(-1, 2)[order].astype(float), ids[order]
+    keep = ~local_outliers(px, ids, board)
+    if keep.sum() < MIN_CHARUCO_CORNERS:
+        return Corners(False, reason=f"{int(keep.sum())} ChArUco corners agree with their "
+                                     f"neighbours (at least {MIN_CHARUCO_CORNERS} needed)")
+    return Corners(True, px[keep], ids[keep])

@@ -47,6 +47,87 @@ class Look:
     """Mean grey level of the scene behind the board."""
 
 
+@dataclass(frozen=True)
+class Realism:
+    """What a real camera adds (``simulate --realism``), each with its strength (0: off); every
+    random choice from the image's seeded generator.
+
+    * ``defocus_px``: Gaussian blur std [px] added per unit of relative focus error,
+      |z - focus_m| / focus_m, z the board centre's depth (a thin lens' circle of confusion);
+    * ``motion_px``: length [px] of a linear motion smear in a random direction (the arm's
+      vibration during the exposure);
+    * ``light_gradient``: the largest relative change of the light across the image, in a
+      random direction (a window, a lamp to one side);
+    * ``glare``: the peak [grey levels] of a specular spot, with probability ``glare_p``, of
+      ``glare_radius_px``, somewhere on the board;
+    * ``shot_noise``: signal-dependent noise, std = sqrt(shot_noise x level) [grey levels];
+    * ``jpeg_quality``: JPEG compression at this quality (0: none);
+    * ``cable_p``: the probability of a cable (a dark curve ``cable_px`` wide) across the
+      board."""
+
+    defocus_px: float = 1.5
+    focus_m: float = 1.3
+    motion_px: float = 1.0
+    light_gradient: float = 0.3
+    glare: float = 90.0
+    glare_p: float = 0.3
+    glare_radius_px: float = 40.0
+    shot_noise: float = 0.5
+    jpeg_quality: int = 90
+    cable_p: float = 0.1
+    cable_px: float = 9.0
+
+
+def realistic(img: np.ndarray, board_uv: np.ndarray, depth: float, real: Realism,
+              rng: np.random.Generator, read_noise: float = 0.0) -> np.ndarray:
+    """``img`` (float32 grey levels, before noise) as a real camera takes it (see
+    :class:`Realism`); ``board_uv`` (K, 2) [px] the board's outline in the image, ``depth``
+    [m] its centre's distance along the optical axis; ``read_noise`` [grey levels] the
+    sensor's constant noise, added with the shot noise after the blurs. Returns 8-bit grey."""
+    h, w = img.shape
+    out = img.astype(np.float32).copy()
+    lo, hi = board_uv.min(axis=0), board_uv.max(axis=0)
+    if real.cable_p and rng.random() < real.cable_p:  # a cable across the board
+        a = lo + rng.random(2) * (hi - lo)
+        b = lo + rng.random(2) * (hi - lo)
+        side = np.array([a[1] - b[1], b[0] - a[0]])
+        mid = 0.5 * (a + b) + 0.3 * side * rng.uniform(-1, 1)
+        t = np.linspace(-0.3, 1.3, 60)[:, None]
+        curve = (1 - t) ** 2 * a + 2 * (1 - t) * t * mid + t ** 2 * b
+        cv2.polylines(out, [np.round(curve).astype(np.int32)], False, 35.0,
+                      max(int(round(real.cable_px)), 1), cv2.LINE_AA)
+    if real.light_gradient:
+        ang = rng.uniform(0, 2 * np.pi)
+        uu = (np.arange(w, dtype=np.float32) - w / 2) / w
+        vv = (np.arange(h, dtype=np.float32) - h / 2) / h
+        ramp = np.cos(ang) * uu[None, :] + np.sin(ang) * vv[:, None]
+        out *= 1.0 + real.light_gradient * ramp
+    if real.glare and rng.random() < real.glare_p:
+        c = lo + rng.random(2) * (hi - lo)
+        yy, xx = np.ogrid[:h, :w]
+        r2 = ((xx - c[0]) ** 2 + (yy - c[1]) ** 2) / (2.0 * real.glare_radius_px ** 2)
+        out += real.glare * np.exp(-r2).astype(np.float32)
+    sigma = real.defocus_px * abs(depth - real.focus_m) / real.focus_m
+    if sigma > 0.05:
+        out = cv2.GaussianBlur(out, (0, 0), sigma)
+    if real.motion_px > 0.5:
+        n = int(np.ceil(real.motion_px)) | 1
+        k = np.zeros((n, n), np.float32)
+        ang = rng.uniform(0, np.pi)
+        c = (n - 1) / 2
+        for s_ in np.linspace(-real.motion_px / 2, real.motion_px / 2, 4 * n):
+            x, y = c + s_ * np.cos(ang), c + s_ * np.sin(ang)
+            k[int(round(y)), int(round(x))] += 1.0
+        out = cv2.filter2D(out, -1, k / k.sum())
+    var = read_noise ** 2 + real.shot_noise * np.clip(out, 0, 255)
+    out += (rng.normal(0.0, 1.0, out.shape) * np.sqrt(var)).astype(np.float32)
+    img8 = np.clip(np.round(out), 0, 255).astype(np.uint8)
+    if real.jpeg_quality:
+        ok, buf = cv2.imencode(".jpg", img8, [cv2.IMWRITE_JPEG_QUALITY, int(real.jpeg_quality)])
+        img8 = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return img8
+
+
 class UndistortionTable:
     """Normalised undistorted coordinates (x, y) of every pixel centre of one camera, with their
     image gradients, so that a sub-pixel sample at (u + du, v + dv) is read as
@@ -89,8 +170,10 @@ def background(image_size: tuple[int, int], look: Look, rng: np.random.Generator
 
 def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
            table: UndistortionTable, look: Look, rng: np.random.Generator,
-           occluder: np.ndarray | None = None) -> np.ndarray:
-    """An 8-bit grey image of the board at camera_T_board [m] (board frame in camera frame)."""
+           occluder: np.ndarray | None = None, realism: Realism | None = None) -> np.ndarray:
+    """An 8-bit grey image of the board at camera_T_board [m] (board frame in camera frame);
+    with ``realism``, as a real camera takes it (:func:`realistic`, after the optics' blur and
+    the vignetting, before the sensor noise)."""
     w, h = table.size
     img = background((w, h), look, rng)
     outline = board_outline(board)
@@ -114,6 +197,10 @@ def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
         vv = (np.arange(h, dtype=np.float32) - h / 2) / (h / 2)
         r2 = (uu[None, :] ** 2 + vv[:, None] ** 2) / 2.0
         img *= 1.0 - look.vignetting * r2
+    if realism is not None:
+        uv = project(pc, intrinsics) if np.all(pc[:, 2] > 0) else np.array([[0, 0], [w, h]])
+        depth = float((R @ board.centre() + t)[2])
+        return realistic(img, uv, depth, realism, rng, look.noise_sigma)
     if look.noise_sigma:
         img += rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)

@@ -1,0 +1,92 @@
+"""Images as a real camera takes them (``simulate --realism``) against clean renders: detection
+and the fit on the offset arm, the Panda and the UR5.
+
+Each arm: the paper's sweeps plus 20 random poses, 20 held-out poses, seed 1, rendered clean and
+with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, motion smear, a
+light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
+Printed per set: boards found, the detected corners' error against the truth (mean, 99th
+percentile, worst) [px], the fit's held-out mean pixel error and its robot-frame 3-D error on
+the held-out poses [mm] (benchmarks/fit.py's measures). Goal: on each arm, the 3-D error on
+realistic images within 2x of the clean images'.
+
+Run: python benchmarks/realism.py [--cache DIR] [--seed N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _sets import simulated  # noqa: E402
+from fit import heldout_figures  # noqa: E402
+
+from pincal.camera import Intrinsics, project  # noqa: E402
+from pincal.model import KinematicModel  # noqa: E402
+from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.placement import Mount  # noqa: E402
+from pincal.robots import robot  # noqa: E402
+from pincal.vision.render import Realism  # noqa: E402
+
+GOAL_RATIO = 2.0
+ARMS = ("offset7", "panda", "ur5")
+
+
+def corner_errors(fo, sim: Path) -> np.ndarray:
+    """|detected - true| [px] of every corner of every used robot image (the true corners:
+    the actual robot, camera and board of truth.json, projected with the true K and dist)."""
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    mount = Mount(t["mount"])
+    S, G = mount.from_report(t, "truth.json")
+    intr = Intrinsics(np.array(t["K"]), np.array(t["dist"]), tuple(t["image_size"])).vector()
+    obs = fo.observations
+    out = []
+    for rec in obs.images:
+        if not rec.found:
+            continue
+        q = np.array(t["images"][rec.image])
+        T = mount.compose(S, actual.forward(q[None]), G)[0]
+        P = obs.board.object_points(rec.ids) @ T[:3, :3].T + T[:3, 3]
+        out.append(np.linalg.norm(project(P, intr) - rec.pixels, axis=1))
+    return np.concatenate(out)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    tmp = None if args.cache else tempfile.TemporaryDirectory()
+    root = Path(args.cache or tmp.name)
+    print(f"{'set':22s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
+          f"{'held-out px':>11s} {'3D [mm]':>8s}")
+    verdicts = []
+    for name in ARMS:
+        spec = robot(name)
+        err3d = {}
+        for look, real in (("clean", None), ("realism", Realism())):
+            sim = simulated(root, name, args.seed, n_random=20, realism=real)
+            fo = fit_outcome(spec.urdf, sim / "captures")
+            n = len(fo.observations.images)
+            found = sum(r.found for r in fo.observations.images)
+            e = corner_errors(fo, sim)
+            _, after, e3, _ = heldout_figures(fo, sim)
+            err3d[look] = e3 * 1e3
+            print(f"{name + ', ' + look:22s} {found:4d}/{n:<4d} {e.mean():11.3f} "
+                  f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {after:11.4f} {e3 * 1e3:8.4f}")
+        ratio = err3d["realism"] / err3d["clean"]
+        verdicts.append((f"{name}: 3-D error on realistic images within {GOAL_RATIO:g}x of "
+                         f"clean ({ratio:.2f}x)", ratio <= GOAL_RATIO))
+    print("\ngoals:")
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
+
+
+if __name__ == "__main__":
+    main()
