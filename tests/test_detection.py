@@ -149,3 +149,41 @@ def test_board_pose_of_corners_on_one_line_is_refused():
     intr = Intrinsics.from_vector(KINECT_INTRINSICS, (1920, 1080))
     T, rms = board_pose(P, px, intr.K, intr.dist)
     assert T is None and rms == np.inf
+
+
+def test_a_corner_that_disagrees_with_its_neighbours_is_left_out(table):
+    """The local homography check: exact corners pass; one pulled by 0.8 px (a cable, a
+    glare, an occluder's edge across it) is named, its neighbours are not."""
+    from pincal.vision.detect import local_outliers
+
+    T = _pose(CHESS, 0.4)
+    px = project(CHESS.object_points() @ T[:3, :3].T + T[:3, 3], KINECT_INTRINSICS)
+    ids = np.arange(CHESS.n_corners)
+    assert not local_outliers(px, ids, CHESS).any()
+    noisy = px + np.random.default_rng(2).normal(0, 0.06, px.shape)  # detection's noise
+    assert not local_outliers(noisy, ids, CHESS).any()
+    pulled = noisy.copy()
+    pulled[22] += [0.8, 0.3]
+    bad = local_outliers(pulled, ids, CHESS)
+    assert bad[22] and bad.sum() == 1
+
+
+def test_realistic_images_are_detected_without_biased_corners(table):
+    """A realistic render (defocus, smear, glare, a cable across the board, JPEG): the board is
+    found, and the corners kept are near the truth: those the cable pulled by more than
+    LOCAL_CHECK_PX are left out (the fit's own corner rejection takes the rest)."""
+    from pincal.vision.render import Realism
+
+    T = _pose(CHESS, 0.2)
+    real = Realism(glare_p=1.0, cable_p=1.0)
+    lost = 0
+    for seed in range(4):
+        img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(seed),
+                     realism=real)
+        c = detect(img, CHESS)
+        if not c.found:
+            lost += 1
+            continue
+        err = _error(c, CHESS, T)
+        assert err.max() < 0.75 and err.mean() < 0.15, (seed, err.max(), err.mean())
+    assert lost <= 1
