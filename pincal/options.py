@@ -133,7 +133,7 @@ class PlanOptions:
                        choices=("captured", "candidates"))
     min_square_px: float = _opt(18.0, "[px] the board's smallest square in the image, at "
                                 "least (the detector finds 9x6 boards down to 13-16 px a "
-                                "square, tests/test_plan.py)")
+                                "square, tests/test_plan_safety.py)")
     clearance: float | None = _opt(None, "[m] kept between the robot (and the board) and the "
                                    "work cell (default: capture.yaml's clearance, else 0.02)",
                                    kind=float)

@@ -315,3 +315,23 @@ def test_mimic_joint_followed_not_fitted(capsys, captures, tmp_path):
     nominal = urdf.read_text()
     nominal = nominal[nominal.index('<joint name="joint7"'):]
     assert block == nominal[:nominal.index("</joint>")]
+
+
+def test_realism_flag(tmp_path, capsys):
+    """--realism KEY=VALUE: the strengths reach the simulator; an unknown key or a negative
+    strength is bad input naming the flag."""
+    from pincal.cli import build_parser, simulation_options
+
+    args = build_parser().parse_args(["simulate", "offset7", str(tmp_path / "s"), "--realism",
+                                      "jpeg_quality=70,cable_p=0"])
+    real = simulation_options(args).realism
+    assert real.jpeg_quality == 70 and real.cable_p == 0 and real.glare > 0
+    args = build_parser().parse_args(["simulate", "offset7", str(tmp_path / "s"), "--realism"])
+    assert simulation_options(args).realism.jpeg_quality == 90
+    args = build_parser().parse_args(["simulate", "offset7", str(tmp_path / "s")])
+    assert simulation_options(args).realism is None
+    for bad in ("jpg=70", "glare=-1", "glare=lots"):
+        code = main(["simulate", "offset7", str(tmp_path / "s"), "--realism", bad])
+        err = capsys.readouterr().err
+        assert code == 2 and "--realism" in err and "Traceback" not in err
+    assert not (tmp_path / "s").exists()

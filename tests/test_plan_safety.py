@@ -143,3 +143,36 @@ def test_line_of_sight_sees_a_link_in_the_way(planned):
     behind = np.eye(4)
     behind[:3, 3] = centre + 3.0 * (elbow - centre)
     assert line_of_sight(sm, q, behind, pts).startswith("panda_link")
+
+
+def test_the_minimum_square_size_is_the_detectors():
+    """A 9x6 board whose smallest square is min_square_px in the image is found at any tilt
+    plan accepts; at two thirds of it, it is lost: the limit is the detector's."""
+    from pincal.benchmarking import KINECT_INTRINSICS
+    from pincal.board import BoardSpec
+    from pincal.model import exp6
+    from pincal.visibility import square_px
+    from pincal.vision.detect import detect
+    from pincal.vision.render import Look, UndistortionTable, render
+
+    board = BoardSpec("chessboard", 9, 6, 0.03)
+    table = UndistortionTable(KINECT_INTRINSICS, (1920, 1080))
+    limit = PlanOptions().min_square_px
+    rng = np.random.default_rng(7)
+
+    def at_size(px, tilt):
+        T = exp6(np.array([0, 0, 0, *tilt, rng.uniform(-0.5, 0.5)]))
+        T[:3, 3] = [rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), 1.0]
+        T[:3, 3] -= T[:3, :3] @ board.centre()
+        for _ in range(6):  # scale the depth until the smallest square is px wide
+            T[:3, 3] *= square_px(T, board, KINECT_INTRINSICS) / px
+        return T
+
+    for tilt in ([0.0, 0.0], [0.5, 0.0], [0.0, -0.6], [0.4, 0.4]):
+        T = at_size(limit, tilt)
+        assert abs(square_px(T, board, KINECT_INTRINSICS) - limit) < 0.05
+        img = render(T, board, KINECT_INTRINSICS, table, Look(), rng)
+        assert detect(img, board).found, tilt
+    lost = sum(not detect(render(at_size(limit * 2 / 3, [0.2, 0.1]), board, KINECT_INTRINSICS,
+                                 table, Look(), rng), board).found for _ in range(3))
+    assert lost >= 2
