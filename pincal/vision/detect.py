@@ -131,28 +131,45 @@ def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
                    tol_px: float = LOCAL_CHECK_PX) -> np.ndarray:
     """bool (M,): the corners whose position disagrees by more than ``tol_px`` with the
     homography of their neighbours (corners with fewer than five neighbours are kept: too few
-    to judge)."""
+    to judge).
+
+    Every corner's homography at once: the DLT rows of its up to eight neighbours (board
+    coordinates in squares about the corner, pixels about the neighbours' mean and in units of
+    their spread; a missing neighbour's rows are zero), the null vector of each 16 x 9 system
+    by one batched SVD."""
     ids = np.asarray(ids, int)
-    if tol_px <= 0 or len(ids) < 6:
-        return np.zeros(len(ids), bool)
-    gi, gj = ids % board.cols, ids // board.cols
-    where = {int(k): m for m, k in enumerate(ids)}
-    obj = board.object_points(ids)[:, :2].astype(np.float64)
+    M = len(ids)
+    if tol_px <= 0 or M < 6:
+        return np.zeros(M, bool)
+    cols, rows = board.cols, board.rows
+    slot = np.full(cols * rows, -1)
+    slot[ids] = np.arange(M)
+    gi, gj = ids % cols, ids // cols
+    di, dj = np.array([(a, b) for b in (-1, 0, 1) for a in (-1, 0, 1) if (a, b) != (0, 0)]).T
+    ni, nj = gi[:, None] + di, gj[:, None] + dj  # (M, 8)
+    inside = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
+    nb = np.where(inside, slot[np.clip(nj, 0, rows - 1) * cols + np.clip(ni, 0, cols - 1)], -1)
+    have = nb >= 0
     px = np.asarray(pixels, np.float64)
-    bad = np.zeros(len(ids), bool)
-    for m in range(len(ids)):
-        nb = [where[int(i + j * board.cols)] for j in range(gj[m] - 1, gj[m] + 2)
-              for i in range(gi[m] - 1, gi[m] + 2)
-              if (i, j) != (gi[m], gj[m]) and 0 <= i < board.cols and 0 <= j < board.rows
-              and int(i + j * board.cols) in where]
-        if len(nb) < 5:
-            continue
-        H, _ = cv2.findHomography(obj[nb], px[nb], 0)
-        if H is None:
-            continue
-        p = H @ np.array([obj[m, 0], obj[m, 1], 1.0])
-        bad[m] = np.hypot(p[0] / p[2] - px[m, 0], p[1] / p[2] - px[m, 1]) > tol_px
-    return bad
+    P = px[np.where(have, nb, 0)]  # (M, 8, 2)
+    w = have[:, :, None].astype(float)
+    n = have.sum(axis=1)
+    mean = (P * w).sum(axis=1) / np.maximum(n, 1)[:, None]
+    spread = np.sqrt((((P - mean[:, None]) ** 2).sum(axis=2) * have).sum(axis=1)
+                     / np.maximum(n, 1)) + 1e-12
+    u = (P[:, :, 0] - mean[:, None, 0]) / spread[:, None]
+    v = (P[:, :, 1] - mean[:, None, 1]) / spread[:, None]
+    x, y, one, z = di[None].astype(float) * have, dj[None].astype(float) * have, \
+        have.astype(float), np.zeros(have.shape)
+    A = np.zeros((M, 16, 9))
+    A[:, 0::2] = np.stack([x, y, one, z, z, z, -u * x, -u * y, -u * one], axis=2)
+    A[:, 1::2] = np.stack([z, z, z, x, y, one, -v * x, -v * y, -v * one], axis=2)
+    h = np.linalg.svd(A)[2][:, -1]  # (M, 9): the corner's own board point is (0, 0, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pu = h[:, 2] / h[:, 8] * spread + mean[:, 0]
+        pv = h[:, 5] / h[:, 8] * spread + mean[:, 1]
+    err = np.hypot(pu - px[:, 0], pv - px[:, 1])
+    return (n >= 5) & np.isfinite(err) & (err > tol_px)
 
 
 def _mirrored(c: np.ndarray, board: BoardSpec) -> bool:
