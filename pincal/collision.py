@@ -234,3 +234,81 @@ def line_of_sight(sm: SafetyModel, q_chain: np.ndarray, root_T_camera: np.ndarra
                         coal.Transform3s(M.rotation, M.translation), req, res):
             return sm.geom.geometryObjects[k].name
     return ""
+
+
+def _shape_mesh(geo) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices (V, 3), triangles (T, 3)) of a coal shape in its own frame: a mesh as loaded,
+    primitives tessellated (cylinders and capsules about z, boxes, spheres); None for others."""
+    name = type(geo).__name__
+    if name.startswith("BVHModel"):
+        V = np.array([np.asarray(geo.vertex(i)) for i in range(geo.num_vertices)])
+        F = np.array([[t[0], t[1], t[2]] for t in (geo.tri_indices(i)
+                                                   for i in range(geo.num_tris))], dtype=int)
+        return V, F
+    k = 24
+    a = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    if name in ("Cylinder", "Capsule"):
+        r, h = float(geo.radius), float(geo.halfLength)
+        ring = np.column_stack([r * np.cos(a), r * np.sin(a)])
+        V = np.vstack([np.column_stack([ring, np.full(k, -h)]),
+                       np.column_stack([ring, np.full(k, h)]), [[0, 0, -h], [0, 0, h]]])
+        F = []
+        for i in range(k):
+            j = (i + 1) % k
+            F += [[i, j, k + i], [j, k + j, k + i], [2 * k, j, i], [2 * k + 1, k + i, k + j]]
+        return V, np.array(F)
+    if name == "Box":
+        hx, hy, hz = np.asarray(geo.halfSide, float)
+        V = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
+        F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        return V, F
+    if name == "Sphere":
+        r = float(geo.radius)
+        lat = np.linspace(0, np.pi, 9)[1:-1]
+        V = [[0, 0, r], [0, 0, -r]] + [[r * np.sin(t) * np.cos(p), r * np.sin(t) * np.sin(p),
+                                        r * np.cos(t)] for t in lat for p in a]
+        F = []
+        for i in range(k):
+            j = (i + 1) % k
+            F += [[0, 2 + i, 2 + j], [1, 2 + (len(lat) - 1) * k + j, 2 + (len(lat) - 1) * k + i]]
+            for b in range(len(lat) - 1):
+                p0, p1 = 2 + b * k, 2 + (b + 1) * k
+                F += [[p0 + i, p1 + i, p1 + j], [p0 + i, p1 + j, p0 + j]]
+        return np.array(V), np.array(F)
+    return None
+
+
+def link_meshes(urdf: str | Path, chain_names, corrections: np.ndarray,
+                q_chain: np.ndarray, extra_dirs=()) -> list:
+    """[(link geometry name, vertices (V, 3) [m] in the root frame, triangles (T, 3))] of the
+    URDF's collision geometry at chain joint values (n,), with each chain joint's placement
+    corrected by its twist (``corrections`` (n, 6), origin . exp(x) as calibrated.urdf): the
+    robot's body for the 3-D view."""
+    try:
+        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs(extra_dirs),
+                                              geometry_types=[pin.GeometryType.COLLISION])[:2]
+    except (ValueError, RuntimeError, OSError) as exc:
+        raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc})",
+                         culprit=str(urdf)) from None
+    q = pin.neutral(model)
+    for name, x, v in zip(chain_names, np.asarray(corrections, float), q_chain, strict=True):
+        jid = model.getJointId(name)
+        if np.any(x):
+            model.jointPlacements[jid] = model.jointPlacements[jid] * pin.exp6(x)
+        j = model.joints[jid]
+        if j.nq == 2:
+            q[j.idx_q], q[j.idx_q + 1] = np.cos(v), np.sin(v)
+        else:
+            q[j.idx_q] = v
+    data, gdata = model.createData(), pin.GeometryData(geom)
+    pin.updateGeometryPlacements(model, data, geom, gdata, q)
+    out = []
+    for k, g in enumerate(geom.geometryObjects):
+        mesh = _shape_mesh(g.geometry)
+        if mesh is None:
+            continue
+        V, F = mesh  # (a mesh's scale is applied as it is loaded)
+        M = gdata.oMg[k]
+        out.append((g.name, V @ np.asarray(M.rotation).T + np.asarray(M.translation), F))
+    return out

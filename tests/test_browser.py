@@ -64,6 +64,7 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
     m = re.search(r"PROBE images=(\d+) broken=(\d+) errors=(\d+) (.*?) END", dom.stdout, re.S)
     assert m and int(m.group(3)) == 0, (m and m.group(0), dom.stderr[-1000:])
     assert "plot-container" in dom.stdout and "calibrated chain" in dom.stdout
+    assert "calibrated links" in dom.stdout and '"type":"mesh3d"' in view.replace(" ", "")
     # the probe itself: a planted missing image and script error are seen
     (page / "bad.html").write_text("<html><head>" + PROBE + "</head><body><img src='none.png'>"
                                    "<script>undefined_function();</script></body></html>")

@@ -176,3 +176,25 @@ def test_the_minimum_square_size_is_the_detectors():
     lost = sum(not detect(render(at_size(limit * 2 / 3, [0.2, 0.1]), board, KINECT_INTRINSICS,
                                  table, Look(), rng), board).found for _ in range(3))
     assert lost >= 2
+
+
+def test_link_meshes_follow_the_calibrated_placements():
+    """The 3-D view's bodies: a joint's corrected placement moves every link after it, and
+    only those, by the correction (the same exp as calibrated.urdf)."""
+    from pincal.collision import link_meshes
+
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    q = np.random.default_rng(1).uniform(-1, 1, kin.n)
+    corr = np.zeros((kin.n, 6))
+    corr[3, :3] = [0.01, -0.02, 0.005]  # joint4 moved along its own axes
+    a = link_meshes(spec.urdf, kin.joint_names, np.zeros((kin.n, 6)), q)
+    b = link_meshes(spec.urdf, kin.joint_names, corr, q)
+    moved = [float(np.abs(Vb - Va).max()) for (_, Va, _), (_, Vb, _) in zip(a, b, strict=True)]
+    assert [n for n, _, _ in a] == [f"link{k}_0" for k in range(1, 8)]
+    assert max(moved[:3]) < 1e-12 and min(moved[3:]) > 5e-3
+    # the translation of link4's mesh is the correction in joint4's frame before its motion
+    J = kin.with_corrections(corr).joint_frames(q)[3]
+    J0 = kin.joint_frames(q)[3]
+    np.testing.assert_allclose((b[3][1] - a[3][1]).mean(axis=0), J[:3, 3] - J0[:3, 3],
+                               atol=1e-9)

@@ -4,7 +4,8 @@ plotly.js inside, that works from disk with no network).
 Everything is drawn in the robot's root frame [mm]:
 
 * the arm at a few captured poses (home and the poses farthest from it): the joint origins
-  joined, nominal chain against calibrated chain;
+  joined, nominal chain against calibrated chain; and its collision geometry at home (the URDF's
+  meshes or primitives), nominal against calibrated, translucent;
 * the joint axes the rough stage measured (moved into the root frame by the calibrated
   sensor placement), beside the calibrated chain's axes;
 * the camera: its frustum (the image corners back-projected through K to 0.3 m);
@@ -58,6 +59,30 @@ def _poses_to_draw(Q: np.ndarray, home: np.ndarray) -> list[int]:
     return chosen
 
 
+def _bodies(nominal, cal, home: np.ndarray) -> list:
+    """The robot's collision geometry at home, nominal (grey) and calibrated (red), as
+    translucent meshes; none when the URDF's meshes cannot be loaded."""
+    from ..collision import link_meshes
+    from ..errors import InputError
+
+    traces = []
+    for corr, label, color, opacity in ((np.zeros((nominal.n, 6)), "nominal links", "#9e9e9e",
+                                         0.18),
+                                        (cal.corrections, "calibrated links", "#d32f2f", 0.22)):
+        try:
+            meshes = link_meshes(nominal.source, nominal.joint_names, corr, home)
+        except InputError:
+            return []
+        for k, (_, V, F) in enumerate(meshes):
+            P = V * 1e3
+            traces.append({"type": "mesh3d", "x": P[:, 0].tolist(), "y": P[:, 1].tolist(),
+                           "z": P[:, 2].tolist(), "i": F[:, 0].tolist(),
+                           "j": F[:, 1].tolist(), "k": F[:, 2].tolist(), "color": color,
+                           "opacity": opacity, "name": label, "legendgroup": label,
+                           "showlegend": k == 0, "hoverinfo": "name"})
+    return traces
+
+
 def write_view3d(fo, report: dict, path: Path) -> Path:
     """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as one HTML file."""
     import plotly.io as pio
@@ -76,6 +101,7 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
                            kin.forward(Q[i][None])[0][:3, 3]])
             traces.append(_line(P, label, color, group=label, show=k == 0,
                                 dash="dot" if kin is nominal else None))
+    traces += _bodies(nominal, cal, home)
     # the sensor in the root frame: fixed eye-to-hand, on the tool eye-in-hand (at home)
     F_home = cal.forward(home[None])[0]
     root_T_sensor = (F_home @ invert(S)) if mount.in_hand else invert(S)
