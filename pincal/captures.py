@@ -365,11 +365,7 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
         raise CaptureError(str(images_dir), "missing: robot images go under images/")
     header, names, table = read_joints_csv(root / "joints.csv",
                                            images_dir if require_images else None)
-    intr_dir = root / "intrinsics"
-    intr = ()
-    if intr_dir.is_dir():
-        intr = tuple(sorted(p.name for p in intr_dir.iterdir()
-                            if p.suffix.lower() in IMAGE_SUFFIXES))
+    intr = intrinsics_images(root)
     warnings = []
     if camera.K is None and not intr:
         warnings.append(f"{ypath}: no camera.K/dist and no intrinsics/ images: the intrinsics "
@@ -430,11 +426,7 @@ def _read_recording(root: Path, ypath: Path, data: dict, board: BoardSpec, tool_
         K, dist = sc.camera_info[0], sc.camera_info[1]
         source = f"{spec.camera_info_topic} in {spec.path.name}"
     camera = CameraSpec(tuple(int(v) for v in size), K, dist, source)
-    intr_dir = root / "intrinsics"
-    intr = ()
-    if intr_dir.is_dir():
-        intr = tuple(sorted(p.name for p in intr_dir.iterdir()
-                            if p.suffix.lower() in IMAGE_SUFFIXES))
+    intr = intrinsics_images(root)
     warnings = []
     if K is None and not intr:
         warnings.append(f"{ypath}: no camera.K/dist, no camera_info topic and no intrinsics/ "
@@ -442,6 +434,14 @@ def _read_recording(root: Path, ypath: Path, data: dict, board: BoardSpec, tool_
     return Capture(root, board, camera, tool_frame, mount, sc.joint_names, sc.names,
                    sc.joints, intr, tuple(warnings), initial_guess=guess, recording=spec,
                    scan=sc)
+
+
+def intrinsics_images(root: Path) -> tuple[str, ...]:
+    """The image files under ``root``/intrinsics (sorted; none without the folder)."""
+    d = root / "intrinsics"
+    if not d.is_dir():
+        return ()
+    return tuple(sorted(p.name for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES))
 
 
 def _transform(v, path: Path, key: str) -> np.ndarray:

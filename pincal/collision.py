@@ -29,7 +29,6 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from .captures import Obstacle  # noqa: F401 - the obstacles' type, with the cell's parser
 from .errors import InputError
 from .robots import example_robot_data_dir
 
@@ -69,9 +68,8 @@ class SafetyModel:
 
     model: pin.Model
     geom: pin.GeometryModel
-    chain_qidx: np.ndarray
-    """Configuration indices of the chain joints, in chain order."""
-    q_neutral: np.ndarray
+    chain_names: tuple
+    """The chain joints, in chain order."""
     board_id: int | None
     obstacles: tuple
     obstacle_ids: list = field(default_factory=list)
@@ -79,6 +77,9 @@ class SafetyModel:
     """Geometry ids checked against the line of sight."""
     self_pairs: int = 0
     cell_pairs: int = 0
+    data: object = None
+    """Pinocchio's data and geometry data, reused by every check."""
+    gdata: object = None
 
     @property
     def names(self) -> list[str]:
@@ -172,40 +173,36 @@ def build(urdf: str | Path, chain_names, board_box: tuple | None, obstacles=(),
     for n in chain_names:
         if not model.existJointName(n):
             raise InputError(f"{urdf}: no joint '{n}' in its collision model", culprit=n)
-    chain_qidx = np.array([model.joints[model.getJointId(n)].idx_q for n in chain_names])
-    chain_nq = np.array([model.joints[model.getJointId(n)].nq for n in chain_names])
-    sm = SafetyModel(model, geom, chain_qidx, pin.neutral(model), board_id, tuple(obstacles),
-                     ids, self_pairs=self_pairs, cell_pairs=cell_pairs)
-    sm._nq = chain_nq
     board_joint = objs[board_id].parentJoint if board_id is not None else None
-    sm.view_links = [k for k in range(n_links)
-                     if board_joint is None or objs[k].parentJoint != board_joint]
-    sm._data = model.createData()
-    sm._gdata = pin.GeometryData(geom)
+    view = [k for k in range(n_links) if board_joint is None or objs[k].parentJoint != board_joint]
+    sm = SafetyModel(model, geom, tuple(chain_names), board_id, tuple(obstacles), ids, view,
+                     self_pairs, cell_pairs, model.createData(), pin.GeometryData(geom))
     for p, cp in enumerate(geom.collisionPairs):  # the clearance on the cell's pairs
         if cp.second in ids or cp.first in ids:
-            sm._gdata.collisionRequests[p].security_margin = float(clearance)
+            sm.gdata.collisionRequests[p].security_margin = float(clearance)
     return sm
 
 
-def configuration(sm: SafetyModel, q_chain: np.ndarray) -> np.ndarray:
-    """Pinocchio's configuration of chain joint values (continuous joints as cos, sin)."""
-    q = sm.q_neutral.copy()
-    for i, nq, v in zip(sm.chain_qidx, sm._nq, q_chain, strict=True):
-        if nq == 2:
-            q[i], q[i + 1] = np.cos(v), np.sin(v)
+def _configuration(model: pin.Model, chain_names, q_chain: np.ndarray) -> np.ndarray:
+    """Pinocchio's configuration of chain joint values (continuous joints as cos, sin; every
+    other joint neutral)."""
+    q = pin.neutral(model)
+    for name, v in zip(chain_names, q_chain, strict=True):
+        j = model.joints[model.getJointId(name)]
+        if j.nq == 2:
+            q[j.idx_q], q[j.idx_q + 1] = np.cos(v), np.sin(v)
         else:
-            q[i] = v
+            q[j.idx_q] = v
     return q
 
 
 def check_pose(sm: SafetyModel, q_chain: np.ndarray) -> Check:
     """Self-collision and the work cell at chain joint values (n,)."""
-    q = configuration(sm, np.asarray(q_chain, float))
-    pin.computeCollisions(sm.model, sm._data, sm.geom, sm._gdata, q, False)
+    q = _configuration(sm.model, sm.chain_names, np.asarray(q_chain, float))
+    pin.computeCollisions(sm.model, sm.data, sm.geom, sm.gdata, q, False)
     objs = sm.geom.geometryObjects
     for p, cp in enumerate(sm.geom.collisionPairs):
-        if sm._gdata.collisionResults[p].isCollision():
+        if sm.gdata.collisionResults[p].isCollision():
             a, b = objs[cp.first].name, objs[cp.second].name
             if cp.second in sm.obstacle_ids or cp.first in sm.obstacle_ids:
                 k = sm.obstacle_ids.index(cp.second if cp.second in sm.obstacle_ids
@@ -228,7 +225,7 @@ def line_of_sight(sm: SafetyModel, q_chain: np.ndarray, root_T_camera: np.ndarra
     eye = coal.Transform3s()
     req = coal.CollisionRequest()
     for k in sm.view_links:
-        M = sm._gdata.oMg[k]
+        M = sm.gdata.oMg[k]
         res = coal.CollisionResult()
         if coal.collide(hull, eye, sm.geom.geometryObjects[k].geometry,
                         coal.Transform3s(M.rotation, M.translation), req, res):
@@ -291,16 +288,11 @@ def link_meshes(urdf: str | Path, chain_names, corrections: np.ndarray,
     except (ValueError, RuntimeError, OSError) as exc:
         raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc})",
                          culprit=str(urdf)) from None
-    q = pin.neutral(model)
-    for name, x, v in zip(chain_names, np.asarray(corrections, float), q_chain, strict=True):
-        jid = model.getJointId(name)
+    for name, x in zip(chain_names, np.asarray(corrections, float), strict=True):
         if np.any(x):
+            jid = model.getJointId(name)
             model.jointPlacements[jid] = model.jointPlacements[jid] * pin.exp6(x)
-        j = model.joints[jid]
-        if j.nq == 2:
-            q[j.idx_q], q[j.idx_q + 1] = np.cos(v), np.sin(v)
-        else:
-            q[j.idx_q] = v
+    q = _configuration(model, chain_names, q_chain)
     data, gdata = model.createData(), pin.GeometryData(geom)
     pin.updateGeometryPlacements(model, data, geom, gdata, q)
     out = []

@@ -590,6 +590,44 @@ def recording_timeline(poses: list, moving: list, opts: SimulationOptions,
             [move_t[k] for k, _ in moving])
 
 
+def frame_name(t_ns: int, topic: str = "/camera/image_raw") -> str:
+    """A recording's frame name, ``topic@sec.nanosec`` (as :mod:`pincal.recording` names it)."""
+    return f"{topic}@{t_ns // 10 ** 9}.{t_ns % 10 ** 9:09d}"
+
+
+def _record(bag: Path, fmt: str, joint_names, poses: list, images: list, moving: list,
+            moving_image, opts: SimulationOptions, camera, compressed: bool,
+            velocities: bool = True, drop_joint: str | None = None) -> tuple[list, list]:
+    """Write the recording of ``poses`` (timed as :func:`recording_timeline`; the still frame
+    of pose k is the image file ``images[k]``, the moving frame after pose k the file
+    ``moving_image(k)``); returns (still frame names, moving frame names)."""
+    from .recording import write_bag
+    from .vision.detect import read_gray
+
+    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
+    frames = sorted([(t, p) for t, p in zip(still_t, images, strict=True)]
+                    + [(t, moving_image(k)) for t, (k, _) in zip(move_t, moving, strict=True)])
+    joints = list(joint_names)
+    if drop_joint:
+        keep = [i for i, n in enumerate(joints) if n != drop_joint]
+        joints, Q, V = [joints[i] for i in keep], Q[:, keep], V[:, keep]
+    write_bag(bag, fmt, joints, T, Q, V if velocities else None,
+              ((t, read_gray(p)) for t, p in frames), camera=camera,
+              image_topic="/camera/image_raw", compressed=compressed)
+    return [frame_name(t) for t in still_t], [frame_name(t) for t in move_t]
+
+
+def _recording_block(bag: Path, image_topic: str, camera_info: bool,
+                     still: dict | None = None) -> dict:
+    """capture.yaml's ``recording`` block of a recording written by :func:`_record`."""
+    block = {"path": bag.name, "image_topic": image_topic, "joint_topic": "/joint_states"}
+    if camera_info:
+        block["camera_info_topic"] = "/camera/camera_info"
+    if still:
+        block["still"] = still
+    return block
+
+
 def recording_of_capture(captures: Path, out: Path, fmt: str = "ros2-mcap",
                          compressed: bool = False, camera: tuple | None = None,
                          camera_info_in_yaml: bool = False, drop_joint: str | None = None,
@@ -598,44 +636,32 @@ def recording_of_capture(captures: Path, out: Path, fmt: str = "ros2-mcap",
     """A capture folder ``out`` whose robot images are a recording of the folder
     ``captures``' images and joints.csv (timed as :func:`recording_timeline`; every moving
     frame shows the next pose's image: what it shows does not matter, the fit must leave it
-    out), its intrinsics/ copied. ``camera`` = (K, dist, (w, h)) writes camera_info messages;
-    ``drop_joint`` leaves a joint out of the joint states. Returns (``out``, the moving frames'
-    names). For tests and benchmarks of the recording path."""
+    out; ROS 1 joint states without velocities), its intrinsics/ copied. ``camera`` =
+    (K, dist, (w, h)) writes camera_info messages; ``drop_joint`` leaves a joint out of the
+    joint states. Returns (``out``, the moving frames' names). For tests and benchmarks of the
+    recording path."""
     import shutil
 
     import yaml
 
     from .captures import read_joints_csv
-    from .recording import write_bag
-    from .vision.detect import read_gray
 
     opts = opts or SimulationOptions()
     header, names, table = read_joints_csv(captures / "joints.csv", captures / "images")
     poses = list(table)
     moving = moving_poses(poses, opts.moving_every)
-    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
-    frames = sorted([(t, captures / "images" / n) for t, n in zip(still_t, names, strict=True)]
-                    + [(t, captures / "images" / names[k + 1])
-                       for t, (k, _) in zip(move_t, moving, strict=True)])
-    joints = list(header)
-    if drop_joint:
-        keep = [i for i, n in enumerate(joints) if n != drop_joint]
-        joints, Q, V = [joints[i] for i in keep], Q[:, keep], V[:, keep]
     out.mkdir(parents=True)
-    doc = yaml.safe_load((captures / "capture.yaml").read_text())
     bag = out / ("robot.bag" if fmt == "ros1" else "robot")
-    write_bag(bag, fmt, joints, T, Q, None if fmt == "ros1" else V,
-              ((t, read_gray(p)) for t, p in frames), camera=camera,
-              image_topic="/camera/image_raw", compressed=compressed)
+    _, moved = _record(bag, fmt, header, poses, [captures / "images" / n for n in names],
+                       moving, lambda k: captures / "images" / names[k + 1], opts, camera,
+                       compressed, velocities=fmt != "ros1", drop_joint=drop_joint)
+    doc = yaml.safe_load((captures / "capture.yaml").read_text())
     doc.pop("camera", None)
-    doc["recording"] = {"path": bag.name, "image_topic": image_topic,
-                        "joint_topic": "/joint_states"}
-    if camera_info_in_yaml:
-        doc["recording"]["camera_info_topic"] = "/camera/camera_info"
+    doc["recording"] = _recording_block(bag, image_topic, camera_info_in_yaml)
     (out / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     if (captures / "intrinsics").is_dir():
         shutil.copytree(captures / "intrinsics", out / "intrinsics")
-    return out, [f"/camera/image_raw@{t // 10 ** 9}.{t % 10 ** 9:09d}" for t in move_t]
+    return out, moved
 
 
 def _write_recording(opts, nominal, captures, readings, moving, cap_dir: Path, intr) -> dict:
@@ -645,37 +671,23 @@ def _write_recording(opts, nominal, captures, readings, moving, cap_dir: Path, i
 
     import yaml
 
-    from .recording import write_bag
-    from .vision.detect import read_gray
-
     names = [nm for nm, _ in captures]
     poses = [readings[nm] for nm in names]  # what the encoders say, corruptions included
-    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
-    frames = sorted([(t, cap_dir / "images" / nm) for t, nm in zip(still_t, names,
-                                                                    strict=True)]
-                    + [(t, cap_dir / "moving" / f"m{k:03d}.png")
-                       for t, (k, _) in zip(move_t, moving, strict=True)])
     bag = cap_dir / ("robot.bag" if opts.bag == "ros1" else "robot")
-    write_bag(bag, opts.bag, nominal.joint_names, T, Q, V,
-              ((t, read_gray(p)) for t, p in frames),
-              camera=(intr.K, intr.dist, intr.image_size), compressed=opts.compressed)
+    still, moved = _record(bag, opts.bag, nominal.joint_names, poses,
+                           [cap_dir / "images" / nm for nm in names], moving,
+                           lambda k: cap_dir / "moving" / f"m{k:03d}.png", opts,
+                           (intr.K, intr.dist, intr.image_size), opts.compressed)
     shutil.rmtree(cap_dir / "images")
     shutil.rmtree(cap_dir / "moving", ignore_errors=True)
     (cap_dir / "joints.csv").unlink()
     ypath = cap_dir / "capture.yaml"
     doc = yaml.safe_load(ypath.read_text())
-    doc["recording"] = {"path": bag.name, "image_topic": "/camera/image_raw",
-                        "joint_topic": "/joint_states",
-                        "camera_info_topic": "/camera/camera_info",
-                        "still": {"max_joint_speed": 0.002, "window": 0.2}}
+    doc["recording"] = _recording_block(bag, "/camera/image_raw", True,
+                                        {"max_joint_speed": 0.002, "window": 0.2})
     ypath.write_text(yaml.safe_dump(doc, sort_keys=False))
-
-    def frame(t_ns):
-        return f"/camera/image_raw@{t_ns // 10 ** 9}.{t_ns % 10 ** 9:09d}"
-
     return {"path": bag.name, "format": opts.bag, "compressed": opts.compressed,
-            "frames": {frame(t): nm for t, nm in zip(still_t, names, strict=True)},
-            "moving_frames": [frame(t) for t in move_t]}
+            "frames": dict(zip(still, names, strict=True)), "moving_frames": moved}
 
 
 def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names, cap_dir,

@@ -70,3 +70,13 @@ def fit_offset7(sim_offset7, tmp_path_factory):
     out = tmp_path_factory.mktemp("fit_offset7")
     rep = write_outputs(fo, FitOptions(), spec.urdf, out)
     return fo, rep, out
+
+
+def run_cli(capsys, *argv):
+    """``python -m pincal ARGV`` in-process: (exit code, stdout, stderr), never a traceback."""
+    from pincal.cli import main
+
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in out + err
+    return code, out, err

@@ -8,19 +8,15 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import run_cli
 from pincal.captures import read_capture
-from pincal.cli import main
 from pincal.robots import robot
 from pincal.simulate import recording_of_capture
 
 URDF = robot("offset7").urdf
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
+run = run_cli
 
 
 K = np.array([[1060.0, 0, 961.5], [0, 1058.0, 539.0], [0, 0, 1]])

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pincal.cli import main
+from conftest import run_cli
 from pincal.description import robot_description
 from pincal.model import KinematicModel
 from pincal.robots import robot
@@ -13,11 +13,7 @@ from pincal.robots import robot
 XACRO = Path(__file__).resolve().parent.parent / "robots" / "offset7.urdf.xacro"
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in out + err
-    return code, out, err
+run = run_cli
 
 
 def test_the_xacro_expands_to_the_urdfs_kinematics():
