@@ -226,7 +226,8 @@ def detection_figures(captures: Path) -> dict:
                                                          and np.array_equal(a.ids, b.ids)))
                for a, b in ((serial[p], parallel[p]) for p in paths))
     with_board = next(p for p in paths if serial[p].found)
-    img = cv2.imread(str(with_board))
+    # the image as stored (grey stays grey: a colour copy would cost a colour decode)
+    img = cv2.imread(str(with_board), cv2.IMREAD_UNCHANGED)
     px = serial[with_board].pixels
     lo, hi = np.floor(px.min(axis=0)).astype(int) - 60, np.ceil(px.max(axis=0)).astype(int) + 60
     lo = np.maximum(lo, 0)

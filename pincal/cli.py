@@ -110,7 +110,7 @@ def simulation_options(args):
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
         extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed,
-        realism=_realism(args.realism))
+        realism=_realism(args.realism), draw_links=getattr(args, "draw_links", False))
 
 
 def _realism(spec: str | None):
@@ -197,6 +197,10 @@ def add_simulation_flags(sp, default_heldout: int = 20):
                          "cable across the board now and then; strengths as KEY=VALUE (keys: "
                          "defocus_px, focus_m, motion_px, light_gradient, glare, glare_p, "
                          "glare_radius_px, shot_noise, jpeg_quality, cable_p, cable_px)")
+    sp.add_argument("--draw-links", action="store_true",
+                    help="draw the robot's links from its collision meshes where they are in "
+                         "view: they hide the board where they pass in front of it, as on a "
+                         "real rig")
     sp.add_argument("--bag", nargs="?", const="ros2-mcap", default=None,
                     choices=("ros2-mcap", "ros2-sqlite3", "ros1"),
                     help="write captures/ as a ROS bag as a robot would record it (still at "
@@ -242,22 +246,30 @@ def options_from(args, cls):
 
 
 def cmd_fit(args) -> int:
+    from contextlib import nullcontext
+
     from .captures import read_capture
 
     # the capture folder read (and refused, if bad) before the solver's libraries load
     captures = read_capture(args.captures) if args.captures and not args.observations else None
     from .report.painter import Painter
 
-    # the drawing processes start before the solver's libraries load: their matplotlib
-    # import runs beside this one's and beside the fit
-    with Painter(processes=min(2, os.cpu_count() or 1)) as painter:
-        from .pipeline import fit
-        from .report.summary import fit_summary
+    # the PNG figures' drawing processes (--png) start before the solver's libraries load:
+    # their matplotlib import runs beside this one's and beside the fit; then the image
+    # search, whose workers decode and search while the solver's libraries import
+    with Painter(processes=min(2, os.cpu_count() or 1) if args.png else 0) as painter:
+        from .detection import capture_search
 
-        out = Path(args.out)
-        rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
-                  progress_factory(), observations=args.observations, validate=args.validate,
-                  overwrite=args.overwrite, painter=painter)
+        search = capture_search(captures) if captures is not None else None
+        with search or nullcontext():
+            from .pipeline import fit
+            from .report.summary import fit_summary
+
+            out = Path(args.out)
+            rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
+                      progress_factory(), observations=args.observations,
+                      validate=args.validate, overwrite=args.overwrite,
+                      painter=painter if args.png else None, png=args.png, search=search)
     print(fit_summary(rep, out))
     return _verdict_status(rep, out)
 
@@ -426,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--overwrite", action="store_true",
                     help="accept an OUT that holds files, replacing pincal's own files there "
                          "(and no other)")
+    sp.add_argument("--png", action="store_true",
+                    help="also write the report's figures as PNG files (matplotlib); "
+                         "report.html draws them in the browser either way")
     add_option_flags(sp, FitOptions)
 
     sp = add("evaluate", "pixel error of a calibration on another capture folder", cmd_evaluate)

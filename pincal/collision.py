@@ -276,31 +276,61 @@ def _shape_mesh(geo) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
+class LinkGeometry:
+    """A URDF's collision geometry as triangle meshes (loaded once), placed at any pose of the
+    chain with any correction of its joint placements (origin . exp(x), as calibrated.urdf)."""
+
+    def __init__(self, urdf: str | Path, chain_names, extra_dirs=()):
+        try:
+            self.model, self.geom = pin.buildModelsFromUrdf(
+                str(urdf), package_dirs(extra_dirs),
+                geometry_types=[pin.GeometryType.COLLISION])[:2]
+        except (ValueError, RuntimeError, OSError) as exc:
+            raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc})",
+                             culprit=str(urdf)) from None
+        self.chain_names = list(chain_names)
+        meshes = [(k, g.name, _shape_mesh(g.geometry))
+                  for k, g in enumerate(self.geom.geometryObjects)]
+        self.meshes = [m for m in meshes if m[2] is not None]  # (a mesh's scale applied)
+        objs = self.geom.geometryObjects
+        self.parent_joint = [int(objs[k].parentJoint) for k, _, _ in self.meshes]
+        """Pinocchio's joint id that each mesh (in the order of :meth:`at`) moves with."""
+        self._nominal = [pin.SE3(self.model.jointPlacements[self.model.getJointId(n)])
+                         for n in self.chain_names]
+
+    def moving_with(self, joint_name: str) -> list[bool]:
+        """Per mesh (in the order of :meth:`at`): does it move with ``joint_name`` (on a link
+        after it, however many joints lie between)?"""
+        jid = self.model.getJointId(joint_name)
+        return [jid in list(self.model.supports[j]) for j in self.parent_joint]
+
+    def at(self, q_chain: np.ndarray, corrections: np.ndarray | None = None) -> list:
+        """[(link geometry name, vertices (V, 3) [m] in the root frame, triangles (T, 3))] at
+        chain joint values (n,), each chain joint's placement corrected by its twist
+        (``corrections`` (n, 6), default none)."""
+        corr = (np.zeros((len(self.chain_names), 6)) if corrections is None
+                else np.asarray(corrections, float))
+        for name, x, M0 in zip(self.chain_names, corr, self._nominal, strict=True):
+            self.model.jointPlacements[self.model.getJointId(name)] = M0 * pin.exp6(x)
+        q = _configuration(self.model, self.chain_names, q_chain)
+        data, gdata = self.model.createData(), pin.GeometryData(self.geom)
+        pin.updateGeometryPlacements(self.model, data, self.geom, gdata, q)
+        out = []
+        for k, name, (V, F) in self.meshes:
+            M = gdata.oMg[k]
+            out.append((name, V @ np.asarray(M.rotation).T + np.asarray(M.translation), F))
+        return out
+
+
 def link_meshes(urdf: str | Path, chain_names, corrections: np.ndarray,
                 q_chain: np.ndarray, extra_dirs=()) -> list:
     """[(link geometry name, vertices (V, 3) [m] in the root frame, triangles (T, 3))] of the
     URDF's collision geometry at chain joint values (n,), with each chain joint's placement
     corrected by its twist (``corrections`` (n, 6), origin . exp(x) as calibrated.urdf): the
-    robot's body for the 3-D view."""
-    try:
-        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs(extra_dirs),
-                                              geometry_types=[pin.GeometryType.COLLISION])[:2]
-    except (ValueError, RuntimeError, OSError) as exc:
-        raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc})",
-                         culprit=str(urdf)) from None
-    for name, x in zip(chain_names, np.asarray(corrections, float), strict=True):
-        if np.any(x):
-            jid = model.getJointId(name)
-            model.jointPlacements[jid] = model.jointPlacements[jid] * pin.exp6(x)
-    q = _configuration(model, chain_names, q_chain)
-    data, gdata = model.createData(), pin.GeometryData(geom)
-    pin.updateGeometryPlacements(model, data, geom, gdata, q)
-    out = []
-    for k, g in enumerate(geom.geometryObjects):
-        mesh = _shape_mesh(g.geometry)
-        if mesh is None:
-            continue
-        V, F = mesh  # (a mesh's scale is applied as it is loaded)
-        M = gdata.oMg[k]
-        out.append((g.name, V @ np.asarray(M.rotation).T + np.asarray(M.translation), F))
-    return out
+    robot's body for the 3-D view. ``corrections`` (k, n, 6): a list of k such answers, the
+    URDF and its meshes loaded once."""
+    corrections = np.asarray(corrections, float)
+    geo = LinkGeometry(urdf, chain_names, extra_dirs)
+    if corrections.ndim == 3:
+        return [geo.at(q_chain, c) for c in corrections]
+    return geo.at(q_chain, corrections)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -98,24 +99,72 @@ def _corners(path: str):
     return path, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))
 
 
-def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None) -> dict:
-    """{path: Corners or None (unreadable image)} for every image, in parallel."""
-    workers = workers or os.cpu_count() or 1
-    out = {}
-    jobs = [str(p) for p in paths]
-    if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
-        with mp.get_context("fork").Pool(workers, initializer=_init, initargs=(board,)) as pool:
-            for path, c in pool.imap_unordered(_corners, jobs, chunksize=2):
+class CornerSearch:
+    """The corners of a list of images, searched in worker processes from the moment it is
+    made: a fit starts it as soon as capture.yaml is read, and the solver's libraries import
+    while the workers decode and search (on two cores that import then costs half its time).
+
+    Use as a context manager (the workers stop on leaving it, also when the fit stops on bad
+    input); :meth:`result` waits for every image."""
+
+    def __init__(self, paths: list[Path], board: BoardSpec, workers: int = 0):
+        self.paths = [Path(p) for p in paths]
+        self.started = time.perf_counter()
+        """When the search started (time.perf_counter)."""
+        self._board = board
+        self._pool = None
+        self._results = None
+        workers = workers or os.cpu_count() or 1
+        jobs = [str(p) for p in self.paths]
+        if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
+            self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
+                                                     initargs=(board,))
+            self._results = self._pool.imap_unordered(_corners, jobs, chunksize=2)
+
+    def result(self, progress=None) -> dict:
+        """{path: Corners or None (unreadable image)} for every image, in the order given."""
+        out = {}
+        if self._results is not None:
+            for path, c in self._results:
                 out[path] = c
                 if progress:
                     progress()
-    else:
-        _init(board)
-        for p in jobs:
-            out[p] = _corners(p)[1]
-            if progress:
-                progress()
-    return {Path(p): out[str(p)] for p in paths}
+        else:
+            _init(self._board)
+            for p in self.paths:
+                out[str(p)] = _corners(str(p))[1]
+                if progress:
+                    progress()
+        return {p: out[str(p)] for p in self.paths}
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> CornerSearch:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
+    """The corner search of a capture folder's robot and intrinsics images, started now; None
+    for a folder without images (measured poses or points) or a recording (whose frames are
+    chosen by the chain's joints, known only once the URDF is read)."""
+    if capture.observations != "images" or capture.recording is not None:
+        return None
+    paths = ([capture.image_path(n) for n in capture.images]
+             + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
+    return CornerSearch(paths, capture.board, workers)
+
+
+def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None) -> dict:
+    """{path: Corners or None (unreadable image)} for every image, in parallel."""
+    with CornerSearch(paths, board, workers) as search:
+        return search.result(progress)
 
 
 def _corners_of(item):
@@ -184,14 +233,16 @@ def _recording_corners(capture: Capture, workers: int, progress, chain_joints) -
 # ------------------------------------------------------------------------------ the stage
 def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
                    robot_images_join: bool = True, intrinsics=None,
-                   max_views: int = 100, chain_joints=None) -> Detections:
+                   max_views: int = 100, chain_joints=None,
+                   search: CornerSearch | None = None) -> Detections:
     """Corners, intrinsics and board poses of a capture folder.
 
     ``intrinsics`` = (K, dist) overrides capture.yaml and the intrinsics images (evaluation with
     a calibration's own camera). ``max_views``: most views calibrateCamera is given (the
     intrinsics images first, then robot images evenly spread over the capture).
     ``chain_joints``: a recording's frames are used only while these joints stand still
-    (default: every joint of its joint topic)."""
+    (default: every joint of its joint topic). ``search``: the :func:`capture_search` of this
+    capture, already started."""
     board = capture.board
     rec = capture.recording is not None
     robot_paths = ([Path(n) for n in capture.images] if rec  # a recording: frame names
@@ -199,8 +250,11 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
     intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
     bar = (progress_factory(len(robot_paths) + len(intr_paths), "detecting")
            if progress_factory else None)
-    found = find_corners(intr_paths if rec else robot_paths + intr_paths, board, workers,
-                         bar.update if bar else None)
+    if search is not None and not rec and search.paths == robot_paths + intr_paths:
+        found = search.result(bar.update if bar else None)
+    else:
+        found = find_corners(intr_paths if rec else robot_paths + intr_paths, board, workers,
+                             bar.update if bar else None)
     if rec:
         frames = _recording_corners(capture, workers, bar.update if bar else None,
                                     chain_joints)

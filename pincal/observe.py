@@ -83,6 +83,19 @@ class ChainData:
     """Per residual unit: the corner id (images), the row (poses) or the marker (points)."""
 
 
+def json_lines(d: dict) -> str:
+    """A dict as JSON with one line per top-level key and, for a list of records, one line per
+    record."""
+    parts = []
+    for k, v in d.items():
+        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            body = ",\n  ".join(json.dumps(x) for x in v)
+            parts.append(f"{json.dumps(k)}: [\n  {body}\n ]")
+        else:
+            parts.append(f"{json.dumps(k)}: {json.dumps(v)}")
+    return "{\n " + ",\n ".join(parts) + "\n}\n"
+
+
 @dataclass(frozen=True)
 class Observations:
     """Everything a fit sees, of one capture (see the module docstring)."""
@@ -266,7 +279,9 @@ class Observations:
         return out
 
     def write(self, path: Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+        """observations.json: each top-level entry on a line of its own, and each row and image
+        record on one line (json's C encoder: an indented file took 0.15 s for 100 images)."""
+        Path(path).write_text(json_lines(self.to_dict()))
 
     @classmethod
     def read(cls, path: str | Path) -> Observations:
@@ -347,7 +362,7 @@ def _guess_to_json(guess: dict | None):
 # ------------------------------------------------------------------------------ the stage
 def observe(capture: Capture, progress_factory=None, robot_images_join: bool = True,
             intrinsics=None, workers: int = 0, max_views: int = 100,
-            chain_joints=None) -> Observations:
+            chain_joints=None, search=None) -> Observations:
     """The observations of a capture folder: detection for images (``intrinsics`` = (K, dist)
     overrides capture.yaml and the intrinsics images, as evaluation with a calibration's own
     camera does), the measured tables otherwise."""
@@ -362,7 +377,7 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
                             orientation_std=capture.orientation_std)
     det = detect_capture(capture, workers=workers, progress_factory=progress_factory,
                          robot_images_join=robot_images_join, intrinsics=intrinsics,
-                         max_views=max_views, chain_joints=chain_joints)
+                         max_views=max_views, chain_joints=chain_joints, search=search)
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,

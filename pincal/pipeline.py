@@ -341,10 +341,12 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
 # ------------------------------------------------------------------------------ fit
 def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
-                  figures: bool = True, report: dict | None = None, painter=None) -> dict:
+                  figures: bool = True, report: dict | None = None, painter=None,
+                  png: bool = False) -> dict:
     """The model (calibrated.urdf, or suspect.urdf when a quality gate failed),
-    observations.json, report.json and (``figures``) the figures and report.html under
-    ``out``; returns the report.
+    observations.json, report.json and (``figures``) view3d.html and report.html (and with
+    ``png`` the figures as PNG files, drawn in ``painter``'s processes if given) under ``out``;
+    returns the report.
 
     Everything is written into a temporary folder inside ``out`` first and moved into place
     when complete (the model last), so an interrupted fit never leaves a half-written file;
@@ -367,10 +369,10 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
             report["exports"] = []
         fo.observations.write(stage / "observations.json")
         write_json(report, stage / "report.json")
-        if figures:  # matplotlib is imported only when figures are drawn
+        if figures:  # matplotlib is imported only when PNG figures are drawn
             from .report.painter import write_figures
 
-            write_figures(fo, report, stage, painter)
+            write_figures(fo, report, stage, painter, png=png)
         for name in OWN_FILES:
             (out / name).unlink(missing_ok=True)
         for p in sorted(stage.iterdir(), key=lambda p: p.name == model_file):
@@ -380,11 +382,13 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
 
 def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                 opts: FitOptions | None = None, progress_factory=None,
-                observations: str | Path | None = None) -> FitOutcome:
+                observations: str | Path | None = None, search=None) -> FitOutcome:
     """Every stage from a capture folder (a path, or a :class:`pincal.captures.Capture` already
-    read), or from an observations.json; nothing is written."""
+    read), or from an observations.json; nothing is written. ``search``: the capture's corner
+    search, started before (:func:`pincal.detection.capture_search`); the detection time then
+    counts from its start."""
     opts = opts or FitOptions()
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() if search is None else search.started
     if observations is not None:
         rec = Observations.read(observations)
         check_options(rec.kind, rec.mount, opts, observations)
@@ -398,23 +402,26 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
         capture.joint_values(kin)  # joint names checked before any image is decoded
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
-                      max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
+                      max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
+                      search=search)
     return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
 
 
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         opts: FitOptions | None = None, progress_factory=None,
         observations: str | Path | None = None, validate: str | Path | None = None,
-        overwrite: bool = False, painter=None) -> dict:
+        overwrite: bool = False, painter=None, png: bool = False, search=None) -> dict:
     """Calibrate: write OUT/calibrated.urdf (OUT/suspect.urdf when a quality gate fails),
     OUT/report.json, OUT/observations.json, figures and report.html; returns the report.
 
     ``observations``: an observations.json of an earlier fit; the capture folder (images or
     CSVs) is then not read. ``validate``: a capture folder of other poses, evaluated with the
     calibration (report.json ``accuracy.validation``). ``overwrite``: an OUT that holds files
-    is accepted, and pincal's own files there replaced. ``painter``: a
-    :class:`pincal.report.painter.Painter` already started (the command line starts one
-    before the solver's libraries load); by default one is started here."""
+    is accepted, and pincal's own files there replaced. ``png``: the figures as PNG files too
+    (matplotlib), drawn by ``painter``, a :class:`pincal.report.painter.Painter` already
+    started (the command line starts one before the solver's libraries load), or by one
+    started here. ``search``: the capture's corner search, already started (the command line
+    starts it as soon as capture.yaml is read)."""
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
     folder = captures.root if isinstance(captures, Capture) else captures
@@ -424,15 +431,16 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         read_capture(validate)  # bad input named before the fit runs
     from .report.painter import Painter
 
-    # the drawing processes start now: their matplotlib import runs beside the fit
-    with Painter(processes=0 if painter else min(2, os.cpu_count() or 1)) as own:
+    # the drawing processes (PNG figures only) start now: their matplotlib import runs beside
+    # the fit
+    with Painter(processes=0 if painter or not png else min(2, os.cpu_count() or 1)) as own:
         painter = painter or own
-        fo = fit_outcome(urdf, captures, opts, progress_factory, observations)
+        fo = fit_outcome(urdf, captures, opts, progress_factory, observations, search)
         report = build_report(fo, opts, urdf)
         if validate is not None:
             ev = evaluate_report(urdf, validate, report, "the calibration", progress_factory)
             report["accuracy"]["validation"] = validation_entry(ev)
-        return write_outputs(fo, opts, urdf, out, report=report, painter=painter)
+        return write_outputs(fo, opts, urdf, out, report=report, painter=painter, png=png)
 
 
 # ------------------------------------------------------------------------------ evaluate

@@ -140,22 +140,19 @@ def fit_circles(tracks: list[np.ndarray]) -> list[CircleFit | None]:
         z, r, d, cost = z_try, r_try, d_try, c_try
         small = np.abs(t[:, None] * step).max(axis=1) <= 1e-15 * np.maximum(np.abs(z[:, 2]), 1.0)
         active &= ~small
-    out: list[CircleFit | None] = []
-    for k in range(K):
-        if line[k]:
-            out.append(None)
-            continue
-        pts = P[k, :n[k]]
-        center = centroid[k] + z[k, 0] * e1[k] + z[k, 1] * e2[k]
-        rel = pts - center
-        turn = np.sum(np.cross(rel[:-1], rel[1:]), axis=0)
-        nk = normal[k] if turn @ normal[k] >= 0 else -normal[k]
-        rad = float(abs(z[k, 2]))
-        dist_plane = rel @ nk
-        out.append(CircleFit(center, nk, rad, float(abs((center - centroid[k]) @ nk)),
-                             float(np.sqrt(np.mean(dist_plane ** 2))),
-                             float(np.sqrt(np.mean((np.linalg.norm(rel, axis=1) - rad) ** 2)))))
-    return out
+    center = centroid + z[:, :1] * e1 + z[:, 1:2] * e2
+    rel = (P - center[:, None, :]) * mask[:, :, None]
+    both = (mask[:, :-1] * mask[:, 1:])[:, :, None]  # consecutive pairs of real points
+    turn = (np.cross(rel[:, :-1], rel[:, 1:]) * both).sum(axis=1)
+    nk = np.where((np.einsum("kj,kj->k", turn, normal) >= 0)[:, None], normal, -normal)
+    rad = np.abs(z[:, 2])
+    dist_plane = np.einsum("knj,kj->kn", rel, nk) * mask
+    radial = (np.linalg.norm(rel, axis=2) - rad[:, None]) * mask
+    offset = np.abs(np.einsum("kj,kj->k", center - centroid, nk))
+    m_p = np.sqrt((dist_plane ** 2).sum(axis=1) / n)
+    m_c = np.sqrt((radial ** 2).sum(axis=1) / n)
+    return [None if line[k] else CircleFit(center[k], nk[k], float(rad[k]), float(offset[k]),
+                                           float(m_p[k]), float(m_c[k])) for k in range(K)]
 
 
 # ------------------------------------------------------------------------------ sweeps

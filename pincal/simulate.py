@@ -119,6 +119,13 @@ class SimulationOptions:
     """captures/ and heldout/ images as a real camera takes them (defocus with distance, motion
     smear, a light gradient and glare, signal-dependent noise, JPEG, the odd cable across the
     board; :class:`pincal.vision.render.Realism`); intrinsics/ images too."""
+    draw_links: bool = False
+    """Images: the robot's links drawn from its collision meshes where they are in view, in
+    front of the board where they pass between it and the camera (partial views and
+    occlusions as on a real rig); intrinsics/ images (the board held by hand) have none.
+    Eye-to-hand, the board is then a plate on the flange (its face along the tool's +z,
+    moved out until the wrist is behind it) instead of the side bracket, which ignores the
+    robot's body (on a UR wrist it passes through the board)."""
     bag: str = ""
     """Images: write captures/ as a recording of this format ('ros2-mcap', 'ros2-sqlite3' or
     'ros1') instead of images/ and joints.csv: the arm standing still ``hold_s`` at each pose
@@ -168,6 +175,60 @@ def _bracket_mount(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
     T[:3, 3] = centre_tool - R @ board.centre()
     err = np.concatenate([rng.normal(0, 0.004, 3), rng.normal(0, np.radians(3.0), 3)])
     return T @ exp6(err)
+
+
+def _flange_mount(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
+    """tool_T_board of a plate bolted to the flange: the printed face looks along the tool's
+    +z, 40 mm beyond the flange, its centre 30 mm off the flange axis (so the last joint moves
+    it on a circle), plus a random mount error (a few mm, a few degrees). Nothing of the robot
+    is in front of it but what folds round to the front."""
+    R = np.column_stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x_b, y_b, z_b
+    centre_tool = np.array([0.03, 0.0, 0.04])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centre_tool - R @ board.centre()
+    err = np.concatenate([rng.normal(0, 0.004, 3), rng.normal(0, np.radians(3.0), 3)])
+    return T @ exp6(err)
+
+
+BOARD_CLEARANCE_M = 0.01
+"""[m] Drawing the robot: the least gap between the board's face and the wrist in front of it."""
+
+
+def _clear_of_wrist(actual: KinematicModel, tool_T_board: np.ndarray,
+                    board: BoardSpec) -> np.ndarray:
+    """tool_T_board moved out along the board's normal (a longer bracket) until no part of the
+    wrist is in front of the board's face: the links moved by the last two chain joints, with
+    the last joint turned through a full circle (what turns about the tool is swept), are at
+    least ``BOARD_CLEARANCE_M`` behind the face wherever they lie over the board (2 cm margin
+    round it)."""
+    from .collision import LinkGeometry
+
+    geo = LinkGeometry(actual.source, actual.joint_names)
+    names = actual.joint_names
+    near = [a or b for a, b in zip(geo.moving_with(names[-1]),
+                                   geo.moving_with(names[-2] if len(names) > 1 else names[-1]),
+                                   strict=True)]
+    x0, y0, x1, y1 = board.extent()
+    m = board.square_size + 0.02
+    worst = 0.0
+    q = np.zeros(actual.n)
+    for ang in np.linspace(-np.pi, np.pi, 16, endpoint=False):
+        q[-1] = ang
+        board_T_root = invert(actual.forward(q[None])[0] @ tool_T_board)
+        for keep, (_, V, _) in zip(near, geo.at(q, actual.corrections), strict=True):
+            if not keep:
+                continue
+            P = V @ board_T_root[:3, :3].T + board_T_root[:3, 3]
+            over = ((P[:, 0] > x0 - m) & (P[:, 0] < x1 + m) & (P[:, 1] > y0 - m)
+                    & (P[:, 1] < y1 + m))
+            if over.any():  # the face looks along -z: a point with z < 0 is in front
+                worst = max(worst, float(-P[over, 2].min()))
+    if worst <= -BOARD_CLEARANCE_M:
+        return tool_T_board
+    shift = np.eye(4)
+    shift[2, 3] = -(worst + BOARD_CLEARANCE_M)
+    return tool_T_board @ shift
 
 
 def _camera_for(root_T_board: np.ndarray, board: BoardSpec, distance: float,
@@ -237,7 +298,12 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
                               rng.normal(0, opts.joint_error_rad, (n, 3))])
     actual = nominal.with_corrections(errors)
     hand = opts.mount == "eye-in-hand"
-    tool_T_board = _hand_camera(opts.board, rng) if hand else _bracket_mount(opts.board, rng)
+    if hand:
+        tool_T_board = _hand_camera(opts.board, rng)
+    elif opts.draw_links:  # the robot in view: a plate on the flange, clear of the wrist
+        tool_T_board = _clear_of_wrist(actual, _flange_mount(opts.board, rng), opts.board)
+    else:
+        tool_T_board = _bracket_mount(opts.board, rng)
     mis = rng.normal(0, 1, 3)
     mis = np.radians(opts.camera_misalignment_deg) * mis / np.linalg.norm(mis)
     intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float), opts.image_size)
@@ -348,20 +414,29 @@ def _init_worker(state):
 
 
 def _render_one(job):
-    path, camera_T_board, occluder, seed = job
+    path, camera_T_board, occluder, seed = job[:4]
+    scene = job[4] if len(job) > 4 else None
+    bodies = None
+    if scene is not None and _WORK.get("links") is not None:  # (joint values, camera_T_root)
+        q, camera_T_root = scene
+        R, t = camera_T_root[:3, :3], camera_T_root[:3, 3]
+        bodies = [(V @ R.T + t, F) for _, V, F in _WORK["links"].at(q, _WORK["corrections"])]
     rng = np.random.default_rng(seed)
     img = _render.render(camera_T_board, _WORK["board"], _WORK["intr"], _WORK["table"],
-                         _WORK["look"], rng, occluder, _WORK.get("realism"))
+                         _WORK["look"], rng, occluder, _WORK.get("realism"), bodies)
     _render.write_png(path, img)
     return str(path)
 
 
 def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None,
-               realism=None):
-    """Render and write every (path, camera_T_board, occluder, seed) job, in parallel."""
+               realism=None, links=None):
+    """Render and write every (path, camera_T_board, occluder, seed[, (joint values,
+    camera_T_root)]) job, in parallel. ``links``: (:class:`pincal.collision.LinkGeometry`, the
+    actual robot's corrections (n, 6)) to draw the robot in the jobs that place it."""
     table = _render.UndistortionTable(intrinsics.vector(), intrinsics.image_size)
     state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look,
-             "realism": realism}
+             "realism": realism, "links": links[0] if links else None,
+             "corrections": links[1] if links else None}
     workers = workers or os.cpu_count() or 1
     if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
         ctx = mp.get_context("fork")
@@ -698,16 +773,32 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
     def camera_T_board(q):
         return rig.camera_T_board(q)[0]
 
+    links = None
+    if opts.draw_links:
+        from .collision import LinkGeometry
+
+        links = (LinkGeometry(rig.actual.source, rig.actual.joint_names),
+                 np.asarray(rig.actual.corrections))
+    mount = Mount(rig.mount)
+
+    def scene(q):
+        """(joint values, camera_T_root) for drawing the robot, or None."""
+        if links is None:
+            return None
+        F = rig.actual.forward(np.atleast_2d(q))[0]
+        return (np.asarray(q, float),
+                rig.sensor @ invert(F) if mount.in_hand else np.asarray(rig.sensor))
+
     jobs = []
     seeds = np.random.SeedSequence([opts.seed, 1]).spawn(len(captures) + len(heldout)
                                                           + len(freehand))
     for k, (name, q) in enumerate(captures):
         T = camera_T_board(q)
         occ = _occluder(T, board, iv) if name in occluded_names else None
-        jobs.append((cap_dir / "images" / name, T, occ, seeds[k]))
+        jobs.append((cap_dir / "images" / name, T, occ, seeds[k], scene(q)))
     for k, (name, q) in enumerate(heldout):
         jobs.append((held_dir / "images" / name, camera_T_board(q), None,
-                     seeds[len(captures) + k]))
+                     seeds[len(captures) + k], scene(q)))
     for k, T in enumerate(freehand):
         jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
                      seeds[len(captures) + len(heldout) + k]))
@@ -715,10 +806,11 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
         (cap_dir / "moving").mkdir(parents=True, exist_ok=True)
         more = np.random.SeedSequence([opts.seed, 3]).spawn(len(moving))
         for (k, q), seed in zip(moving, more, strict=True):
-            jobs.append((cap_dir / "moving" / f"m{k:03d}.png", camera_T_board(q), None, seed))
+            jobs.append((cap_dir / "moving" / f"m{k:03d}.png", camera_T_board(q), None, seed,
+                         scene(q)))
     progress = progress_factory(len(jobs), "rendering") if progress_factory else None
     render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None,
-               opts.realism)
+               opts.realism, links)
     if progress:
         progress.close()
 

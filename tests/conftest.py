@@ -61,14 +61,15 @@ def load_truth(sim_dir):
 
 @pytest.fixture(scope="session")
 def fit_offset7(sim_offset7, tmp_path_factory):
-    """fit on the session's simulated offset7 captures: (outcome, report, output folder)."""
+    """fit on the session's simulated offset7 captures, PNG figures too: (outcome, report,
+    output folder)."""
     from pincal.options import FitOptions
     from pincal.pipeline import fit_outcome, write_outputs
 
     spec = robot("offset7")
     fo = fit_outcome(spec.urdf, sim_offset7 / "captures", FitOptions())
     out = tmp_path_factory.mktemp("fit_offset7")
-    rep = write_outputs(fo, FitOptions(), spec.urdf, out)
+    rep = write_outputs(fo, FitOptions(), spec.urdf, out, png=True)
     return fo, rep, out
 
 

@@ -1,5 +1,6 @@
 """report.html in a real browser (headless Chromium, installed by .ci/run): it renders, every
-image loads, and the page logs no script error."""
+figure is drawn (plotly.js, in the page), every image loads, and the page logs no script
+error."""
 
 import re
 import shutil
@@ -18,9 +19,12 @@ window.addEventListener('error', function (e) { window.__errors.push(String(e.me
 window.addEventListener('load', function () {
   var imgs = Array.prototype.slice.call(document.images);
   var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); });
+  var charts = document.querySelectorAll('.chart').length;
+  var drawn = document.querySelectorAll('.chart .main-svg').length;
   var out = document.createElement('pre');
   out.id = 'probe';
-  out.textContent = 'PROBE images=' + imgs.length + ' broken=' + broken.length +
+  out.textContent = 'PROBE charts=' + charts + ' drawn=' + drawn +
+    ' images=' + imgs.length + ' broken=' + broken.length +
     ' errors=' + window.__errors.length + ' ' + window.__errors.join('|') + ' END';
   document.body.appendChild(out);
 });
@@ -43,11 +47,13 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
     (page / "probed.html").write_text(html.replace("<head>", "<head>" + PROBE, 1))
     dom = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom",
                     (page / "probed.html").as_uri())
-    m = re.search(r"PROBE images=(\d+) broken=(\d+) errors=(\d+) (.*?) END", dom.stdout, re.S)
+    m = re.search(r"PROBE charts=(\d+) drawn=(\d+) images=(\d+) broken=(\d+) errors=(\d+) "
+                  r"(.*?) END", dom.stdout, re.S)
     assert m, dom.stdout[-2000:] + dom.stderr[-2000:]
-    images, broken, errors = int(m.group(1)), int(m.group(2)), int(m.group(3))
-    assert images >= 5 and broken == 0, m.group(0)
-    assert errors == 0, m.group(4)
+    charts, drawn, broken, errors = (int(m.group(k)) for k in (1, 2, 4, 5))
+    # the 3-D view and the five figures, each with plotly's SVG layers drawn
+    assert charts == 6 and drawn >= charts and broken == 0, m.group(0)
+    assert errors == 0, m.group(6)
     # a screenshot of the page itself: not blank
     shot = tmp_path / "shot.png"
     _chromium(tmp_path, "--window-size=1200,2000", f"--screenshot={shot}",
@@ -61,7 +67,8 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
     (page / "view_probed.html").write_text(view.replace("<head>", "<head>" + PROBE, 1))
     dom = _chromium(tmp_path, "--virtual-time-budget=15000", "--dump-dom",
                     (page / "view_probed.html").as_uri())
-    m = re.search(r"PROBE images=(\d+) broken=(\d+) errors=(\d+) (.*?) END", dom.stdout, re.S)
+    m = re.search(r"PROBE charts=\d+ drawn=\d+ images=(\d+) broken=(\d+) errors=(\d+) (.*?) END",
+                  dom.stdout, re.S)
     assert m and int(m.group(3)) == 0, (m and m.group(0), dom.stderr[-1000:])
     assert "plot-container" in dom.stdout and "calibrated chain" in dom.stdout
     assert "calibrated links" in dom.stdout and '"type":"mesh3d"' in view.replace(" ", "")
@@ -70,4 +77,5 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
                                    "<script>undefined_function();</script></body></html>")
     bad = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom",
                     (page / "bad.html").as_uri())
-    assert re.search(r"PROBE images=1 broken=1 errors=1 ", bad.stdout), bad.stdout[-1000:]
+    assert re.search(r"PROBE charts=0 drawn=0 images=1 broken=1 errors=1 ", bad.stdout), \
+        bad.stdout[-1000:]

@@ -53,3 +53,33 @@ def test_intrinsics_vector_round_trip():
     K = Intrinsics.from_vector(INTR, (1920, 1080))
     np.testing.assert_array_equal(K.vector(), INTR)
     assert K.image_size == (1920, 1080)
+
+
+def test_intrinsics_std_match_calibrate_camera_extended():
+    """calibrate's std (the square roots of its covariance's diagonal, from calibrateCamera and
+    cv2.projectPoints' Jacobians) are calibrateCameraExtended's own, which cost 0.2 s more."""
+    from pincal.board import BoardSpec
+    from pincal.vision.intrinsics import calibrate
+
+    rng = np.random.default_rng(4)
+    board = BoardSpec("chessboard", 9, 6, 0.03)
+    K = np.array([[1050.0, 0, 955], [0, 1052.0, 545], [0, 0, 1]])
+    dist = np.array([-0.1, 0.05, 1e-3, -5e-4, 0.0])
+    obj = board.object_points()
+    views = []
+    for _ in range(20):
+        rvec = rng.normal(0, 0.35, 3)
+        tvec = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.1)])
+        uv = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
+        views.append(uv + rng.normal(0, 0.1, uv.shape))
+    res = calibrate([obj] * len(views), views, (1920, 1080))
+    o32 = [obj.astype(np.float32).reshape(-1, 1, 3)] * len(views)
+    p32 = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    ext = cv2.calibrateCameraExtended(o32, p32, (1920, 1080), None, None, flags=0,
+                                      criteria=crit)
+    np.testing.assert_allclose(res.K, ext[1], rtol=1e-9)
+    want = np.asarray(ext[5], float).ravel()[:9]
+    got = np.array(list(res.std.values()))
+    np.testing.assert_allclose(got, want, rtol=1e-4)
+    assert abs(res.K[0, 0] - 1050.0) < 5 * res.std["fx"] + 1.0

@@ -198,3 +198,8 @@ def test_link_meshes_follow_the_calibrated_placements():
     J0 = kin.joint_frames(q)[3]
     np.testing.assert_allclose((b[3][1] - a[3][1]).mean(axis=0), J[:3, 3] - J0[:3, 3],
                                atol=1e-9)
+    # several answers from one load: the same as one at a time
+    both = link_meshes(spec.urdf, kin.joint_names, np.stack([np.zeros((kin.n, 6)), corr]), q)
+    for one, other in ((both[0], a), (both[1], b)):
+        for (_, V1, F1), (_, V2, F2) in zip(one, other, strict=True):
+            assert np.array_equal(V1, V2) and np.array_equal(F1, F2)

@@ -23,8 +23,9 @@ def test_figures_and_html(fit_offset7):
         assert img.shape[:2] == (500, 1000), (name, img.shape)
         assert img.std() > 0.01  # not a blank canvas
     html = (out / "report.html").read_text()
-    for name in FIGURES:
-        assert f"src='{name}.png'" in html
+    for name in FIGURES:  # drawn in the page, the PNG linked
+        assert f"<div id='chart-{name}'" in html and f"href='{name}.png'" in html
+        assert f'Plotly.newPlot("chart-{name}"' in html
     assert "Identifiability" in html and "merges into" in html
     # the page's calibrated pixel error, recomputed independently: OpenCV's projectPoints of
     # the board through the written calibrated.urdf and the report's placements and intrinsics,
@@ -84,3 +85,46 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     code = main(["demo"])
     err = capsys.readouterr().err
     assert code == 2 and "already holds files" in err and "--overwrite" in err
+
+
+def test_charts_carry_the_reports_numbers(fit_offset7, tmp_path):
+    """The page's figures (plotly, drawn by the browser) show report.json's figures: the
+    per-image errors, the corrections and their sigmas, the board distances; a fit writes no
+    PNG unless asked (matplotlib is not even imported)."""
+    import subprocess
+    import sys
+
+    from pincal.report.charts import charts
+    from pincal.report.painter import figure_jobs
+
+    fo, rep, fit_out = fit_offset7
+    c = charts(figure_jobs(fo, rep))
+    assert set(c) == set(FIGURES)
+    imgs = [i for i in rep["images"] if i["rms_px_before"] is not None]
+    after = c["pixel_error"]["data"][1]
+    assert after["x"] == [i["image"] for i in imgs]
+    assert np.allclose(after["y"], [i["rms_px_after"] for i in imgs], atol=1e-5)
+    assert f"{rep['residuals_px']['mean_after']:.3f} px" in after["name"]
+    ps = [p for p in rep["parameters"] if p["kind"] == "joint" and p["identifiable"]]
+    shown = {n: (x, e) for tr in c["corrections"]["data"]
+             for n, x, e in zip(tr["y"], tr["x"], tr["error_x"]["array"], strict=True)}
+    assert set(shown) == {p["name"] for p in ps}
+    for p in ps:
+        assert abs(shown[p["name"]][0] - p["estimate"] * 1e3) < 1e-5
+        assert abs(shown[p["name"]][1] - p["std"] * 1e3) < 1e-5
+    meas, _, cal = figure_jobs(fo, rep)[0][1]
+    dist = c["board_positions"]["data"][4]
+    assert np.allclose(dist["y"], np.linalg.norm(cal - meas, axis=1) * 1e3, atol=1e-5)
+    # the command line's default: the page and view3d.html, no PNG, no matplotlib
+    out = tmp_path / "again"
+    obs_file = str(fit_out / "observations.json")
+    script = ("import sys; from pincal.cli import main; "
+              f"rc = main(['fit', 'offset7', '--observations', {obs_file!r}, "
+              f"'-o', {str(out)!r}]); print('matplotlib' in sys.modules); sys.exit(rc)")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "False"
+    assert not list(out.glob("*.png"))
+    html = (out / "report.html").read_text()
+    assert all(f"<div id='chart-{name}'" in html for name in FIGURES)
+    assert "<div id='view3d'" in html and (out / "view3d.html").is_file()

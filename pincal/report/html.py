@@ -1,4 +1,8 @@
-"""One HTML page (report.html) gathering the figures and the tables of report.json."""
+"""One HTML page (report.html) gathering the figures and the tables of report.json.
+
+The figures are drawn by the browser from plotly figure dicts (:mod:`pincal.report.charts`,
+the 3-D view of :mod:`pincal.report.view3d`), with plotly.js embedded once: the page is one
+self-contained file. PNG files of the figures (``fit --png``) are linked beside them."""
 
 from __future__ import annotations
 
@@ -6,6 +10,8 @@ import html
 from pathlib import Path
 
 import numpy as np
+
+from .plotly_page import draw_calls, script_tag
 
 
 def _table(headers, rows) -> str:
@@ -68,13 +74,28 @@ def _headline(report: dict) -> list[str]:
     return out
 
 
-def write_html(report: dict, figures: dict, path: Path) -> Path:
+FIGURES = (("pixel_error", "Per image (Fig. 9)"), ("position_error", "Per measured row"),
+           ("board_positions", "Board positions (Fig. 10)"),
+           ("convergence", "Convergence (Fig. 6)"), ("axes", "Rough identification (Fig. 3)"),
+           ("corrections", "Parameter corrections"))
+"""The 2-D figures in the page's order, with their headings."""
+
+
+def write_html(report: dict, figures: dict, path: Path, charts: dict | None = None,
+               view: dict | None = None) -> Path:
+    """report.html. ``figures``: {name: path} of the files written beside it (view3d.html, the
+    PNGs); ``charts``: {name: plotly figure dict} drawn in the page; ``view``: the 3-D view's
+    figure dict (or its serialized figure_script), drawn in the page too."""
     r = report["residuals_px"]
+    charts = charts or {}
+    drawn = {}
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>pincal report</title>",
         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-        "padding:2px 6px;font-size:13px;text-align:right}img{max-width:100%}</style>",
+        "padding:2px 6px;font-size:13px;text-align:right}img{max-width:100%}"
+        ".chart{width:100%;border:1px solid #eee}</style>",
+        script_tag() if charts or view else "",
         "</head><body>",
         f"<h1>pincal calibration of {html.escape(report['robot'])}</h1>",
         f"<p>captures: {html.escape(report['captures'])}; tool frame "
@@ -98,18 +119,23 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
                                  ("calibrated", "after"))]
         parts += [f"<h2>Error of the measured {html.escape(report['observations'])}</h2>",
                   _table(["model", "mean [mm]", "rms [mm]", "orientation mean [deg]"], rows)]
-    if "view3d" in figures:
+    alone = (f"; <a href='{figures['view3d'].name}'>open alone</a>" if "view3d" in figures
+             else "")
+    if view is not None:
+        parts.append(f"<h3>3-D view (interactive: drag to turn, scroll to zoom{alone})</h3>"
+                     "<div id='view3d' class='chart' style='height:620px'></div>")
+        drawn["view3d"] = view
+    elif "view3d" in figures:
         name = figures["view3d"].name
-        parts.append(f"<h3>3-D view (interactive: drag to turn, scroll to zoom; "
-                     f"<a href='{name}'>open alone</a>)</h3><iframe src='{name}' "
-                     "style='width:100%;height:620px;border:1px solid #bbb'></iframe>")
-    for key, title in (("pixel_error", "Per image (Fig. 9)"),
-                       ("position_error", "Per measured row"),
-                       ("board_positions", "Board positions (Fig. 10)"),
-                       ("convergence", "Convergence (Fig. 6)"),
-                       ("axes", "Rough identification (Fig. 3)"),
-                       ("corrections", "Parameter corrections")):
-        if key in figures:
+        parts.append(f"<h3>3-D view (interactive: drag to turn, scroll to zoom{alone})</h3>"
+                     f"<iframe src='{name}' style='width:100%;height:620px;"
+                     "border:1px solid #bbb'></iframe>")
+    for key, title in FIGURES:
+        png = (f" (<a href='{figures[key].name}'>PNG</a>)" if key in figures else "")
+        if key in charts:
+            parts.append(f"<h3>{title}{png}</h3><div id='chart-{key}' class='chart'></div>")
+            drawn[f"chart-{key}"] = charts[key]
+        elif key in figures:
             parts.append(f"<h3>{title}</h3><img src='{figures[key].name}' alt='{key}'>")
     dh = report["dh"]
     rows = []
@@ -148,6 +174,9 @@ def write_html(report: dict, figures: dict, path: Path) -> Path:
                                            "error after [mm]"], irows)]
     s = report["seconds"]
     parts.append(f"<p>time: detect {s['detect']:.2f} s, rough {s['rough']:.2f} s, fine "
-                 f"{s['fine']:.2f} s, total {s['total']:.2f} s</p></body></html>")
+                 f"{s['fine']:.2f} s, total {s['total']:.2f} s</p>")
+    if drawn:
+        parts.append(draw_calls(drawn))
+    parts.append("</body></html>")
     path.write_text("\n".join(parts), encoding="utf-8")
     return path

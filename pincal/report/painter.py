@@ -1,6 +1,6 @@
-"""The report's figures drawn beside the fit, in processes that import matplotlib while the fit
-runs (the import alone took 0.6 s, each figure 0.15-0.35 s: the bulk of a fit from
-observations.json).
+"""The report's figures: drawn by the browser in report.html (:mod:`.charts`), and as PNG files
+on request (``fit --png``) in processes that import matplotlib while the fit runs (the import
+alone took 0.6 s, each figure 0.15-0.35 s: the bulk of a fit from observations.json).
 
 :func:`figure_jobs` turns a fit into plain data per figure (numbers, lists, the report), so a
 process forked before the fit can draw them; :class:`Painter` holds those processes (where the
@@ -16,8 +16,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .charts import charts
 from .html import write_html
-from .view3d import write_view3d
+from .plotly_page import figure_script
+from .view3d import view3d_figure, write_view3d
 
 
 def figure_jobs(fo, report: dict) -> list:
@@ -141,19 +143,24 @@ class Painter:
         self.close()
 
 
-def write_figures(fo, report: dict, out: Path, painter: Painter | None = None) -> dict:
-    """Every figure of a fit, view3d.html and report.html under ``out``; returns
-    {name: path}. With a ``painter`` the PNGs are drawn in its processes while this one writes
-    view3d.html."""
+def write_figures(fo, report: dict, out: Path, painter: Painter | None = None,
+                  png: bool = False) -> dict:
+    """view3d.html and report.html (its figures drawn in the browser: :mod:`.charts`) under
+    ``out``, and with ``png`` every figure as a PNG file too (matplotlib: in the
+    ``painter``'s processes while this one writes the pages, or here); returns
+    {name: path}."""
     jobs = figure_jobs(fo, report)
-    if painter is None:
+    figs: dict = {}
+    if png and painter is None:
         from . import figures
 
-        figs = figures.draw(jobs, out)
-        figs["view3d"] = write_view3d(fo, report, out / "view3d.html")
-    else:
+        figs.update(figures.draw(jobs, out))
+    elif png:
         painter.submit(jobs, out)
-        figs = {"view3d": write_view3d(fo, report, out / "view3d.html")}
+    view = figure_script(view3d_figure(fo, report))  # serialized once for both pages
+    figs["view3d"] = write_view3d(fo, report, out / "view3d.html", figure=view)
+    drawn = charts(jobs)
+    if png and painter is not None:
         figs.update(painter.wait())
-    figs["html"] = write_html(report, figs, out / "report.html")
+    figs["html"] = write_html(report, figs, out / "report.html", charts=drawn, view=view)
     return figs

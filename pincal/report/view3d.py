@@ -1,5 +1,5 @@
-"""view3d.html: an interactive 3-D view of a fit (plotly's offline HTML: one self-contained file,
-plotly.js inside, that works from disk with no network).
+"""view3d.html: an interactive 3-D view of a fit (one self-contained file, plotly.js inside, that
+works from disk with no network; report.html draws the same figure).
 
 Everything is drawn in the robot's root frame [mm]:
 
@@ -22,6 +22,7 @@ import numpy as np
 
 from ..geometry import invert
 from ..placement import Mount
+from .plotly_page import draw_calls, script_tag
 
 RESIDUAL_SCALE = 100.0
 """How many times the measured-minus-predicted offsets are drawn longer than they are."""
@@ -65,16 +66,17 @@ def _bodies(nominal, cal, home: np.ndarray) -> list:
     from ..collision import link_meshes
     from ..errors import InputError
 
+    try:
+        both = link_meshes(nominal.source, nominal.joint_names,
+                           np.stack([np.zeros((nominal.n, 6)), cal.corrections]), home)
+    except InputError:
+        return []
     traces = []
-    for corr, label, color, opacity in ((np.zeros((nominal.n, 6)), "nominal links", "#9e9e9e",
-                                         0.18),
-                                        (cal.corrections, "calibrated links", "#d32f2f", 0.22)):
-        try:
-            meshes = link_meshes(nominal.source, nominal.joint_names, corr, home)
-        except InputError:
-            return []
+    for meshes, label, color, opacity in zip(both, ("nominal links", "calibrated links"),
+                                             ("#9e9e9e", "#d32f2f"), (0.18, 0.22),
+                                             strict=True):
         for k, (_, V, F) in enumerate(meshes):
-            P = V * 1e3
+            P = np.round(V * 1e3, 2)
             traces.append({"type": "mesh3d", "x": P[:, 0].tolist(), "y": P[:, 1].tolist(),
                            "z": P[:, 2].tolist(), "i": F[:, 0].tolist(),
                            "j": F[:, 1].tolist(), "k": F[:, 2].tolist(), "color": color,
@@ -83,10 +85,8 @@ def _bodies(nominal, cal, home: np.ndarray) -> list:
     return traces
 
 
-def write_view3d(fo, report: dict, path: Path) -> Path:
-    """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as one HTML file."""
-    import plotly.io as pio
-
+def view3d_figure(fo, report: dict) -> dict:
+    """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as a plotly figure dict."""
     obs, data = fo.observations, fo.data
     mount = Mount(obs.mount)
     cal, S, G, _ = fo.model.state(fo.fine.x)
@@ -153,12 +153,22 @@ def write_view3d(fo, report: dict, path: Path) -> Path:
     if residuals:
         traces.append(_segments(residuals, f"measured - predicted, x{RESIDUAL_SCALE:g}",
                                 "#ff6f00", 3))
-    fig = {"data": traces,
-           "layout": {"title": {"text": f"pincal: {report['robot']} ({obs.kind}, {obs.mount}), "
-                                        "root frame [mm]"},
-                      "scene": {"aspectmode": "data"},
-                      "margin": {"l": 0, "r": 0, "b": 0, "t": 40}}}
-    # a plain figure dict, written without plotly's per-property validation (0.3 s of objects
-    # for a page that plotly.js draws)
-    pio.write_html(fig, str(path), include_plotlyjs=True, full_html=True, validate=False)
+    return {"data": traces,
+            "layout": {"title": {"text": f"pincal: {Path(report['robot']).stem} ({obs.kind}, "
+                                         f"{obs.mount}), "
+                                         "root frame [mm]"},
+                       "scene": {"aspectmode": "data"}, "legend": {"itemsizing": "constant"},
+                       "margin": {"l": 0, "r": 0, "b": 0, "t": 40}}}
+
+
+def write_view3d(fo, report: dict, path: Path, figure=None) -> Path:
+    """view3d.html: the 3-D view (``figure``: a figure dict or its
+    :func:`pincal.report.plotly_page.figure_script`; by default :func:`view3d_figure` of the
+    fit) alone on a page, plotly.js inside."""
+    fig = figure if figure is not None else view3d_figure(fo, report)
+    page = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>pincal 3-D view</title>",
+            "<style>html,body{margin:0;height:100%}</style>", script_tag(), "</head><body>",
+            "<div id='view3d' style='width:100%;height:100vh'></div>",
+            draw_calls({"view3d": fig}), "</body></html>"]
+    Path(path).write_text("\n".join(page), encoding="utf-8")
     return Path(path)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..board import BoardSpec
 from ..camera import project, undistort
+from .bodies import draw_polygons, split_at_board
 from .detect import charuco_board
 
 BLACK, WHITE = 30.0, 220.0
@@ -170,12 +171,19 @@ def background(image_size: tuple[int, int], look: Look, rng: np.random.Generator
 
 def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
            table: UndistortionTable, look: Look, rng: np.random.Generator,
-           occluder: np.ndarray | None = None, realism: Realism | None = None) -> np.ndarray:
+           occluder: np.ndarray | None = None, realism: Realism | None = None,
+           bodies: list | None = None) -> np.ndarray:
     """An 8-bit grey image of the board at camera_T_board [m] (board frame in camera frame);
     with ``realism``, as a real camera takes it (:func:`realistic`, after the optics' blur and
-    the vignetting, before the sensor noise)."""
+    the vignetting, before the sensor noise). ``bodies``: [(vertices (V, 3) [m, camera frame],
+    triangles (T, 3))] of the robot's links, drawn where they are in view, in front of the
+    board where they pass between it and the camera (:mod:`pincal.vision.bodies`)."""
     w, h = table.size
     img = background((w, h), look, rng)
+    front = []
+    if bodies:
+        front, back = split_at_board(bodies, camera_T_board)
+        draw_polygons(img, back, intrinsics)  # the board hides these where it is
     outline = board_outline(board)
     R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
     pc = outline @ R.T + t
@@ -190,6 +198,7 @@ def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
                                                       img[v0:v1 + 1, u0:u1 + 1], u0, v0)
     if occluder is not None:
         cv2.fillPoly(img, [np.round(occluder).astype(np.int32)], 70.0)
+    draw_polygons(img, front, intrinsics)
     if look.blur_sigma > 0:
         img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma)
     if look.vignetting:
