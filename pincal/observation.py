@@ -353,11 +353,22 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
         Bt = np.transpose(Bi, (0, 2, 1))
         Btr = None if r is None else (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
         return Bt @ Bi, Btr, np.arange(N)
+    # images with fewer units (corners left out): zero rows pad each image to K units, so the
+    # products stay batched 6 x kK x 6 ones (a per-unit product and a sum took 10x longer)
     seen = np.flatnonzero(counts)
-    starts = np.searchsorted(idx, seen)
-    BtB = np.add.reduceat(np.matmul(np.transpose(B, (0, 2, 1)), B), starts, axis=0)
-    Btr = None if r is None else np.add.reduceat(np.einsum("mij,mi->mj", B, r), starts, axis=0)
-    return BtB, Btr, seen
+    n_of = counts[seen]
+    which = np.repeat(np.arange(len(seen)), n_of)
+    slot = np.arange(M) - np.repeat(np.cumsum(n_of) - n_of, n_of)
+    Bp = np.zeros((len(seen), K, k, 6))
+    Bp[which, slot] = B
+    Bi = Bp.reshape(len(seen), K * k, 6)
+    Bt = np.transpose(Bi, (0, 2, 1))
+    Btr = None
+    if r is not None:
+        rp = np.zeros((len(seen), K, k))
+        rp[which, slot] = r
+        Btr = (Bt @ rp.reshape(len(seen), K * k, 1))[:, :, 0]
+    return Bt @ Bi, Btr, seen
 
 
 def _sqrt_psd(A: np.ndarray) -> np.ndarray:
