@@ -7,7 +7,9 @@ light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one
 Printed per set: boards found, the detected corners' error against the truth (mean, 99th
 percentile, worst) [px], the fit's held-out mean pixel error and its robot-frame 3-D error on
 the held-out poses [mm] (benchmarks/fit.py's measures); and the realistic set fitted with
-``--refine-intrinsics`` (K and dist refined with the kinematics). Goal: on each arm, the 3-D
+``--refine-intrinsics`` (K and dist refined with the kinematics). Then the same with the robot
+drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
+board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
 error on realistic images within 2x of the clean images'.
 
 Run: python benchmarks/realism.py [--cache DIR] [--seed N]
@@ -66,27 +68,34 @@ def main():
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
-    print(f"{'set':28s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
+    print(f"{'set':40s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
           f"{'held-out px':>11s} {'3D [mm]':>8s}")
     verdicts = []
     for name in ARMS:
         spec = robot(name)
         err3d = {}
-        for look, real, opts in (("clean", None, FitOptions()),
-                                 ("realism", Realism(), FitOptions()),
-                                 ("realism, refined K", Realism(),
-                                  FitOptions(refine_intrinsics=True))):
-            sim = simulated(root, name, args.seed, n_random=20, realism=real)
+        for look, real, opts, links in (
+                ("clean", None, FitOptions(), False),
+                ("realism", Realism(), FitOptions(), False),
+                ("realism, refined K", Realism(), FitOptions(refine_intrinsics=True), False),
+                ("arm drawn, clean", None, FitOptions(), True),
+                ("arm drawn, realism", Realism(), FitOptions(), True),
+                ("arm drawn, realism, refined K", Realism(), FitOptions(refine_intrinsics=True),
+                 True)):
+            kw = {"draw_links": True} if links else {}
+            sim = simulated(root, name, args.seed, n_random=20, realism=real, **kw)
             fo = fit_outcome(spec.urdf, sim / "captures", opts)
             n = len(fo.observations.images)
             found = sum(r.found for r in fo.observations.images)
             e = corner_errors(fo, sim)
             _, after, e3, _ = heldout_figures(fo, sim)
             err3d[look] = e3 * 1e3
-            print(f"{name + ', ' + look:28s} {found:4d}/{n:<4d} {e.mean():11.3f} "
+            print(f"{name + ', ' + look:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
                   f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {after:11.4f} {e3 * 1e3:8.4f}")
-        for look in ("realism", "realism, refined K"):
-            ratio = err3d[look] / err3d["clean"]
+        for look, clean in (("realism", "clean"), ("realism, refined K", "clean"),
+                            ("arm drawn, realism", "arm drawn, clean"),
+                            ("arm drawn, realism, refined K", "arm drawn, clean")):
+            ratio = err3d[look] / err3d[clean]
             verdicts.append((f"{name}: 3-D error on realistic images ({look}) within "
                              f"{GOAL_RATIO:g}x of clean ({ratio:.2f}x)", ratio <= GOAL_RATIO))
     print("\ngoals:")

@@ -420,7 +420,8 @@ def _render_one(job):
     if scene is not None and _WORK.get("links") is not None:  # (joint values, camera_T_root)
         q, camera_T_root = scene
         R, t = camera_T_root[:3, :3], camera_T_root[:3, 3]
-        bodies = [(V @ R.T + t, F) for _, V, F in _WORK["links"].at(q, _WORK["corrections"])]
+        at = dict(zip(_WORK["joint_names"], q, strict=True))
+        bodies = [(V @ R.T + t, F) for _, V, F in _WORK["links"].at(at, _WORK["corrections"])]
     rng = np.random.default_rng(seed)
     img = _render.render(camera_T_board, _WORK["board"], _WORK["intr"], _WORK["table"],
                          _WORK["look"], rng, occluder, _WORK.get("realism"), bodies)
@@ -431,12 +432,13 @@ def _render_one(job):
 def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None,
                realism=None, links=None):
     """Render and write every (path, camera_T_board, occluder, seed[, (joint values,
-    camera_T_root)]) job, in parallel. ``links``: (:class:`pincal.collision.LinkGeometry`, the
-    actual robot's corrections (n, 6)) to draw the robot in the jobs that place it."""
+    camera_T_root)]) job, in parallel. ``links``: (:class:`pincal.meshes.RobotMeshes`, the
+    actual robot's corrections {joint: twist}) to draw the robot in the jobs that place it."""
     table = _render.UndistortionTable(intrinsics.vector(), intrinsics.image_size)
     state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look,
              "realism": realism, "links": links[0] if links else None,
-             "corrections": links[1] if links else None}
+             "corrections": links[1] if links else None,
+             "joint_names": list(links[1]) if links else None}
     workers = workers or os.cpu_count() or 1
     if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
         ctx = mp.get_context("fork")
@@ -775,10 +777,12 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
 
     links = None
     if opts.draw_links:
-        from .collision import LinkGeometry
+        from .collision import package_dirs
+        from .meshes import RobotMeshes
 
-        links = (LinkGeometry(rig.actual.source, rig.actual.joint_names),
-                 np.asarray(rig.actual.corrections))
+        links = (RobotMeshes(rig.actual.source, package_dirs()),
+                 dict(zip(rig.actual.joint_names, np.asarray(rig.actual.corrections),
+                          strict=True)))
     mount = Mount(rig.mount)
 
     def scene(q):

@@ -155,3 +155,35 @@ def test_simulate_draws_the_robot(tmp_path):
     cal, _, B_cal, _ = fo.model.state(fo.fine.x)
     err = robot_frame_corner_error(cal, B_cal, truth, B, Q, cap.board.object_points())
     assert err.mean() < 1e-4, err.mean()  # [m]: the board corners in the root frame
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "offset7"])
+def test_drawn_meshes_are_the_checked_ones(name):
+    """What simulate draws (yourdfpy + trimesh, placed by yourdfpy's kinematics) is what plan
+    checks and view3d.html shows (Pinocchio's geometry model and kinematics): the same
+    elements, the same placed vertices at a random pose with corrected joint placements."""
+    from pincal.collision import LinkGeometry, package_dirs
+    from pincal.meshes import RobotMeshes
+    from pincal.robots import robot
+
+    spec = robot(name)
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-1, 1, kin.n)
+    corr = rng.normal(0, 0.01, (kin.n, 6))
+    drawn = RobotMeshes(spec.urdf, package_dirs()).at(dict(zip(kin.joint_names, q, strict=True)),
+                                                      dict(zip(kin.joint_names, corr,
+                                                               strict=True)))
+    checked = {n: (V, F) for n, V, F in LinkGeometry(spec.urdf, kin.joint_names).at(q, corr)}
+    assert sorted(n for n, _, _ in drawn) == sorted(checked)
+    for n, V, F in drawn:
+        W, G = checked[n]
+        if n.startswith("link"):  # offset7's cylinders: tessellated by each library its way
+            np.testing.assert_allclose(V.mean(axis=0), W.mean(axis=0), atol=1e-12)
+            np.testing.assert_allclose(V.min(axis=0), W.min(axis=0), atol=1e-3)
+            np.testing.assert_allclose(V.max(axis=0), W.max(axis=0), atol=1e-3)
+        else:  # the same mesh files (and the Panda fingers' boxes), read by trimesh and by
+            # Pinocchio's loader: the same vertices; the triangles as many (a box's faces may
+            # be split along the other diagonal, and trimesh drops degenerate ones)
+            np.testing.assert_allclose(V, W, atol=1e-12)
+            assert 0.98 * len(G) <= len(F) <= len(G), (n, len(F), len(G))

@@ -5,8 +5,9 @@ Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera mo
 
 Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
 rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARCH_BLUR_PX``), then
-``cornerSubPix`` on the image itself with a window scaled to the square's size in the image, then
-the check of each corner against its neighbours (:func:`local_outliers`). OpenCV returns the
+``cornerSubPix`` on the same copy with a window of half the square's size in the image
+(:func:`refine_half_window`), then the check of each corner against its neighbours
+(:func:`local_outliers`). OpenCV returns the
 corners row by row but may start from either end;
 the board's colours decide (see :mod:`pincal.board`): the square diagonally outside corner 0 is
 black, the one outside the last corner white. ChArUco: ``cv2.aruco.CharucoDetector``; partial
@@ -92,9 +93,23 @@ def detect(gray: np.ndarray, board: BoardSpec) -> Corners:
 
 
 SEARCH_BLUR_PX = 1.0
-"""[px] Gaussian std of the copy the board is searched in (the corners are then refined on the
-image itself): sensor noise, JPEG blocks and glare made the search on the raw image run 30-40 s
-and fail on a realistic render (``simulate --realism``) that a 1-px blur finds in 10-20 ms."""
+"""[px] Gaussian std of the copy the board is searched in and its corners refined on: sensor
+noise, JPEG blocks and glare made the search on the raw image run 30-40 s and fail on a
+realistic render (``simulate --realism``) that a 1-px blur finds in 10-20 ms; and the blur,
+symmetric about a corner, averages the noise out of cornerSubPix without moving the corner
+(with the wider window below, the mean error against the truth went from 0.046-0.056 px to
+0.024-0.034 px on clean renders, from 0.084-0.088 to 0.066-0.073 px on realistic ones)."""
+
+
+def refine_half_window(grid: np.ndarray) -> int:
+    """cornerSubPix's half window [px] for corners on a grid (rows, cols, 2): half of the
+    board's short spacing (the 10th percentile of the distances between neighbouring corners,
+    so that a window stays inside its four squares where perspective shrinks them), between 2
+    and 20. A wider window than a third of a square (the earlier rule) takes more of the
+    blurred edges into the fit; half a square is the most that holds no other corner."""
+    d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+                        np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
+    return int(np.clip(np.percentile(d, 10) / 2.0, 2, 20))
 
 
 def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
@@ -105,12 +120,10 @@ def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
     if not ok:
         return Corners(False, reason="no chessboard found")
     c = c.reshape(-1, 2).astype(np.float32)
-    # sub-pixel refinement, window ~ a third of a square (at least 2 px half-size)
-    step = np.median(np.linalg.norm(np.diff(c.reshape(board.rows, board.cols, 2), axis=1),
-                                    axis=2))
-    half = int(np.clip(step / 3.0, 2, 11))
+    half = refine_half_window(c.reshape(board.rows, board.cols, 2))
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-    c = cv2.cornerSubPix(gray, c.reshape(-1, 1, 2), (half, half), (-1, -1), crit).reshape(-1, 2)
+    c = cv2.cornerSubPix(search, c.reshape(-1, 1, 2), (half, half), (-1, -1),
+                         crit).reshape(-1, 2)
     if _mirrored(c, board):
         # rows listed in the wrong order: the board frame would be left-handed in the image
         c = c.reshape(board.rows, board.cols, 2)[::-1].reshape(-1, 2).copy()
