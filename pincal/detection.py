@@ -81,6 +81,9 @@ class Detections:
     """'capture.yaml', 'intrinsics images' or 'intrinsics and robot images'."""
     intrinsics_covariance: np.ndarray | None = None
     """(9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3) when calibrated from the images."""
+    intrinsics_left_out: tuple = ()
+    """Images whose board view calibrateCamera was run without: far worse than the others
+    (:data:`pincal.vision.intrinsics.VIEW_K`)."""
 
 
 # ------------------------------------------------------------------------------ corners
@@ -285,7 +288,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             return False
         return len(np.unique(c.ids % board.cols)) >= 3 and len(np.unique(c.ids // board.cols)) >= 3
 
-    views_obj, views_px = [], []
+    views_obj, views_px, views_name = [], [], []
     intr_records = []
     for p in intr_paths:
         c = found[p]
@@ -294,8 +297,11 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         if usable_view(c):
             views_obj.append(board.object_points(c.ids))
             views_px.append(c.pixels)
-    robot_views = [(board.object_points(found[p].ids), found[p].pixels) for p in robot_paths
+            views_name.append(f"intrinsics/{p.name}")
+    robot_views = [(board.object_points(found[p].ids), found[p].pixels, name)
+                   for name, p in zip(capture.images, robot_paths, strict=True)
                    if usable_view(found[p])]
+    left_out: tuple = ()
     if intrinsics is not None:
         K, dist = (np.asarray(v, float) for v in intrinsics)
         rms, std, source, cov = float("nan"), None, "given", None
@@ -309,8 +315,9 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             if len(robot_views) > room:  # evenly spread over the capture, first and last in
                 keep = np.unique(np.linspace(0, len(robot_views) - 1, room).round().astype(int))
                 robot_views = [robot_views[k] for k in keep]
-            views_obj += [o for o, _ in robot_views]
-            views_px += [p for _, p in robot_views]
+            views_obj += [o for o, _, _ in robot_views]
+            views_px += [p for _, p, _ in robot_views]
+            views_name += [n for _, _, n in robot_views]
             source = "intrinsics and robot images" if intr_paths else "robot images"
         if len(views_obj) < 3:
             raise InputError(f"{capture.root}: the board was found in {len(views_obj)} images "
@@ -319,6 +326,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
                              f"camera.dist in {capture.yaml_path}", culprit=str(capture.root))
         res = _intrinsics.calibrate(views_obj, views_px, (w, h))
         K, dist, rms, std, cov = res.K, res.dist, res.rms_px, res.std, res.covariance
+        left_out = tuple(views_name[k] for k in res.left_out)
     records = []
     for name, p in zip(capture.images, robot_paths, strict=True):
         c = found[p]
@@ -337,4 +345,4 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             continue
         records.append(DetectionRecord(name, True, c.pixels, c.ids, T, rms_i))
     return Detections(board, tuple(records), tuple(intr_records), np.asarray(K, float),
-                      np.asarray(dist, float).ravel(), (w, h), rms, std, source, cov)
+                      np.asarray(dist, float).ravel(), (w, h), rms, std, source, cov, left_out)

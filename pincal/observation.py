@@ -276,9 +276,11 @@ class ChainModel:
     def image_factors(self, x: np.ndarray, obs, free: np.ndarray) -> tuple[np.ndarray,
                                                                            np.ndarray]:
         """Each image's share of the information matrix over the free parameters, as a factor:
-        S_i (6, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; parameters
-        acting through the image twists only). Returns (S (N_seen, 6, F), image indices)."""
-        r, B, Xi, _ = self._rows(self.full_vector(x), obs, True)
+        S_i (d, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; d = 6 for
+        the image's twist, plus the direct parameters: :func:`_fold_direct`). Returns
+        (S (N_seen, d, F), image indices)."""
+        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
+        B, Xi = _fold_direct(B, Xi, direct)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         BtB, _, seen = _image_normals(B, None, obs.image_index, Xi.shape[0])
@@ -303,9 +305,10 @@ class ChainModel:
 
     @property
     def compressible(self) -> bool:
-        """Every parameter acts through the image twists (none directly)."""
-        return not (self.full_parameters.has_intrinsics
-                    or self.full_parameters.has_tool_points)
+        """Every parameter acts through the image twists, or directly on every unit alike (the
+        camera's intrinsics): the per-image compression holds. Tool points act on their own
+        markers' units only."""
+        return not self.full_parameters.has_tool_points
 
     def compressed(self, x: np.ndarray, obs, free: np.ndarray,
                    weights: np.ndarray | None = None):
@@ -318,7 +321,8 @@ class ChainModel:
         the same Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
         values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
         """
-        r, B, Xi, _ = self._rows(self.full_vector(x), obs, True)
+        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
+        B, Xi = _fold_direct(B, Xi, direct)
         if weights is not None:
             sw = np.sqrt(np.asarray(weights, float))
             r = r * sw[:, None]
@@ -341,15 +345,31 @@ class ChainModel:
         return r_c, J_c, rr
 
 
+def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
+    """(B, Xi) with the parameters that act directly on every unit alike (the intrinsics: the
+    same c columns for every unit) folded in as c more "twist" components: B (M, k, 6 + c) =
+    [dr/dxi, dr/dk] and Xi (N, 6 + c, P) = [dxi/dx; the columns' selector], so that
+    B_i Xi_i is still image i's rows of the Jacobian and the per-image compression holds."""
+    if direct is None:
+        return B, Xi
+    cols, vals = direct
+    if not np.all(cols == cols[:1]):
+        raise ValueError("direct parameters that differ from unit to unit cannot be folded")
+    c = cols.shape[1]
+    E = np.zeros((Xi.shape[0], c, Xi.shape[2]))
+    E[:, np.arange(c), cols[0]] = 1.0
+    return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
+
+
 def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
-    """Per image with a unit: B_i^T B_i (6 x 6), B_i^T r_i (6,) (None without r) and the image
-    indices, from units B (M, k, 6) and residuals r (M, k) sorted by image."""
+    """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r) and the image
+    indices, from units B (M, k, d) and residuals r (M, k) sorted by image."""
     idx = np.asarray(image_index)
-    M, k = B.shape[0], B.shape[1]
+    M, k, d = B.shape
     counts = np.bincount(idx, minlength=N)
     K = int(counts.max()) if M else 0
     if K * N == M:  # every image has every unit: one batched product
-        Bi = B.reshape(N, k * K, 6)
+        Bi = B.reshape(N, k * K, d)
         Bt = np.transpose(Bi, (0, 2, 1))
         Btr = None if r is None else (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
         return Bt @ Bi, Btr, np.arange(N)
@@ -359,9 +379,9 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
     n_of = counts[seen]
     which = np.repeat(np.arange(len(seen)), n_of)
     slot = np.arange(M) - np.repeat(np.cumsum(n_of) - n_of, n_of)
-    Bp = np.zeros((len(seen), K, k, 6))
+    Bp = np.zeros((len(seen), K, k, d))
     Bp[which, slot] = B
-    Bi = Bp.reshape(len(seen), K * k, 6)
+    Bi = Bp.reshape(len(seen), K * k, d)
     Bt = np.transpose(Bi, (0, 2, 1))
     Btr = None
     if r is not None:
@@ -372,9 +392,10 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
 
 
 def _sqrt_psd(A: np.ndarray) -> np.ndarray:
-    """A factor F with F^T F = A of symmetric PSD matrices A (..., 6, 6): the transposed
+    """A factor F with F^T F = A of symmetric PSD matrices A (..., d, d): the transposed
     Cholesky factor (A = L L^T, F = L^T) when every A is positive definite (a board image with
-    four corners or more), else L^(1/2) V^T of A = V L V^T."""
+    four corners or more, for the twist alone), else L^(1/2) V^T of A = V L V^T (with the
+    intrinsics folded in, one view of a plane leaves some directions unseen)."""
     try:
         return np.swapaxes(np.linalg.cholesky(A), -1, -2)
     except np.linalg.LinAlgError:

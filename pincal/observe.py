@@ -64,6 +64,8 @@ class CameraRecord:
     images'."""
     covariance: np.ndarray | None = None
     """(9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3) from the calibration (None: given)."""
+    views_left_out: tuple = ()
+    """Images (robot images by name, intrinsics/NAME) whose view the calibration left out."""
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -268,7 +270,8 @@ class Observations:
                              "image_size": list(c.image_size), "rms_px": c.rms_px,
                              "std": c.std, "source": c.source,
                              "covariance": None if c.covariance is None
-                             else c.covariance.tolist()}
+                             else c.covariance.tolist(),
+                             "views_left_out": list(c.views_left_out)}
             out["intrinsics_images"] = [r.to_dict() for r in self.intrinsics_images]
         else:
             out["noise"] = {"position_std": self.position_std,
@@ -326,7 +329,8 @@ class Observations:
                                   np.array(c["dist"], float).reshape(5),
                                   tuple(int(v) for v in c["image_size"]), c.get("rms_px"),
                                   c.get("std"), str(c.get("source", "")),
-                                  None if cov is None else np.array(cov, float).reshape(9, 9))
+                                  None if cov is None else np.array(cov, float).reshape(9, 9),
+                                  tuple(str(v) for v in c.get("views_left_out", ())))
             images = tuple(DetectionRecord.from_dict({**r, "image": r["name"]}) for r in rows)
             intr = tuple(DetectionRecord.from_dict(r) for r in d.get("intrinsics_images", ()))
             return cls(**common, board=parse_board(d["board"], path), camera=camera,
@@ -381,6 +385,7 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,
-                          det.intrinsics_source, det.intrinsics_covariance)
+                          det.intrinsics_source, det.intrinsics_covariance,
+                          det.intrinsics_left_out)
     return Observations(**common, board=det.board, camera=camera, images=det.images,
                         intrinsics_images=det.intrinsics_images)

@@ -83,3 +83,38 @@ def test_intrinsics_std_match_calibrate_camera_extended():
     got = np.array(list(res.std.values()))
     np.testing.assert_allclose(got, want, rtol=1e-4)
     assert abs(res.K[0, 0] - 1050.0) < 5 * res.std["fx"] + 1.0
+
+
+def test_calibration_leaves_out_misread_corners_and_views():
+    """A board view misread by pixels (a cable along a row, a glare) and a few stray corners
+    would pull calibrateCamera's K by pixels: calibrate leaves them out and finds K as from
+    the clean views; on clean views it leaves nothing out."""
+    from pincal.board import BoardSpec
+    from pincal.vision.intrinsics import calibrate
+
+    rng = np.random.default_rng(8)
+    board = BoardSpec("chessboard", 9, 6, 0.03)
+    K = np.array([[1050.0, 0, 955], [0, 1052.0, 545], [0, 0, 1]])
+    dist = np.array([-0.1, 0.05, 1e-3, -5e-4, 0.0])
+    obj = board.object_points()
+    views = []
+    for _ in range(24):
+        rvec = rng.normal(0, 0.35, 3)
+        tvec = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.1)])
+        uv = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
+        views.append(uv + rng.normal(0, 0.05, uv.shape))
+    clean = calibrate([obj] * len(views), views, (1920, 1080))
+    assert clean.left_out == () and clean.corners_left_out == 0
+    bad = [v.copy() for v in views]
+    bad[3][9:18] += [0.0, 4.0]  # a row of corners pulled 4 px along v (a cable)
+    bad[7] += rng.normal(0, 2.0, bad[7].shape)  # a view misread everywhere
+    bad[11][[5, 30]] += [[3.0, -2.0], [-2.5, 3.0]]  # two stray corners
+    naive = cv2.calibrateCamera([obj.astype(np.float32)] * len(bad),
+                                [b.astype(np.float32) for b in bad], (1920, 1080), None, None)
+    robust = calibrate([obj] * len(bad), bad, (1920, 1080))
+    assert 7 in robust.left_out and robust.corners_left_out >= 2
+    err_naive = abs(naive[1][0, 0] - K[0, 0]) + abs(naive[1][0, 2] - K[0, 2])
+    err = abs(robust.K[0, 0] - K[0, 0]) + abs(robust.K[0, 2] - K[0, 2])
+    assert err < 0.5 * err_naive
+    assert abs(robust.K[0, 0] - clean.K[0, 0]) < 3 * clean.std["fx"]
+    assert abs(robust.K[0, 2] - clean.K[0, 2]) < 3 * clean.std["cx"]

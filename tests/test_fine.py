@@ -224,3 +224,33 @@ def test_detection_weights():
         return robot_frame_corner_error(cal, B, true_kin, B_true, Q, pts).mean()
 
     assert err3d(weighted) < err3d(plain)
+
+
+def test_compression_with_the_intrinsics_refined():
+    """With the camera's intrinsics among the parameters (fit --refine-intrinsics) the
+    compression folds them into each image's factor: the same LM iterates and cost as on all
+    the pixel rows, full boards and partial views, and the same information factor."""
+    from pincal.fine import solve
+
+    kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
+    pm = ParameterMap(kin.joint_names, intrinsics=True)
+    camera_T_base, tool_T_board, intr, _ = synthetic_rig(kin, distance=2.0)
+    rng = np.random.default_rng(3)
+    model = CornerModel(kin, pm, camera_T_base @ exp6(rng.normal(0, 3e-3, 6)),
+                        tool_T_board @ exp6(rng.normal(0, 3e-3, 6)), intr)
+    assert model.compressible
+    x0 = pm.zeros()
+    keep = rng.random(len(obs.board_points)) < 0.7
+    for o in (obs, obs.subset(keep)):
+        free = fine_fit(model, o, x0, FitOptions(robust=False)).free
+        assert any(pm.names[i].startswith("intrinsics") or "fx" in pm.names[i] for i in free)
+        a = solve(model, o, x0, free, FitOptions(), compress=False)
+        b = solve(model, o, x0, free, FitOptions(), compress=True)
+        assert a.nfev == b.nfev
+        # the focal lengths and centre [px] and distortion beside metres and radians: the
+        # rounding of a worse-conditioned problem, 1e-5 of a pixel
+        np.testing.assert_allclose(b.x, a.x, atol=1e-5)
+        assert b.cost == pytest.approx(a.cost, rel=1e-7)
+        _, J = model.residual_jacobian(x0, o)
+        R = model.information_factor(x0, o)
+        np.testing.assert_allclose(R.T @ R, J.T @ J, rtol=1e-8, atol=1e-7 * np.abs(J.T @ J).max())

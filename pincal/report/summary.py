@@ -86,6 +86,10 @@ def fit_summary(rep: dict, out: Path) -> str:
     lines += [f"  left out {i['image']}: {i['reason']}" for i in left_out]
     if rep["rejected_corners"]:
         lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
+    gone = (rep.get("intrinsics") or {}).get("views_left_out") or []
+    if gone:
+        lines.append(f"camera calibration: {len(gone)} board views left out as far worse than "
+                     f"the others ({', '.join(gone[:5])}{', ...' if len(gone) > 5 else ''})")
     lines += [f"warning: {w}" for w in rep.get("warnings", ())]
     ident = rep["identifiability"]
     acc = rep["predicted_accuracy"]["tool_position_std_m"]
