@@ -6,8 +6,9 @@ with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, mo
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
 Printed per set: boards found, the detected corners' error against the truth (mean, 99th
 percentile, worst) [px], the fit's held-out mean pixel error and its robot-frame 3-D error on
-the held-out poses [mm] (benchmarks/fit.py's measures); and the realistic set fitted with
-``--refine-intrinsics`` (K and dist refined with the kinematics). Then the same with the robot
+the held-out poses [mm] (benchmarks/fit.py's measures); and the clean and realistic sets fitted
+with ``--refine-intrinsics`` (K and dist refined with the kinematics). Each realistic set is
+compared with the clean set fitted the default way. Then the same with the robot
 drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
 board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
 error on realistic images within 2x of the clean images'.
@@ -76,6 +77,7 @@ def main():
         err3d = {}
         for look, real, opts, links in (
                 ("clean", None, FitOptions(), False),
+                ("clean, refined K", None, FitOptions(refine_intrinsics=True), False),
                 ("realism", Realism(), FitOptions(), False),
                 ("realism, refined K", Realism(), FitOptions(refine_intrinsics=True), False),
                 ("arm drawn, clean", None, FitOptions(), True),
