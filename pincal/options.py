@@ -75,10 +75,12 @@ class FitOptions:
     image_floor: float = _opt(4.0, "... and above image_floor x their median")
     corner_k: float = _opt(6.0, "corner (unit) rejection: residual above corner_k x the robust "
                            "sigma x sqrt(components)")
-    corner_sigma_floor: float = _opt(1e-3, "floor of the sigma in corner rejection, in "
-                                     "residual units", flag=None,
-                                     why_no_flag="a guard against a zero sigma on noise-free "
-                                     "data, not a setting")
+    corner_sigma_floor: float = _opt(0.05, "floor of the sigma in corner rejection, in "
+                                     "residual units (px for images): a corner within "
+                                     "corner_k x 0.05 x sqrt(2) = 0.42 px of the model is "
+                                     "never rejected (Huber's weights temper it; with corners "
+                                     "found to 0.03 px a 0.2 px one was '6 sigma' and cost a "
+                                     "re-solve)")
     # ---------------------------------------------------------------- quality gates
     max_rejected: float = _opt(0.2, "gate: most fraction of the used rows the fit may reject "
                                "as outliers (rows without a board are reported, not counted)")
