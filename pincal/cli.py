@@ -250,8 +250,11 @@ def cmd_fit(args) -> int:
 
     from .captures import read_capture
 
-    # the capture folder read (and refused, if bad) before the solver's libraries load
+    # the capture folder read (and refused, if bad) before the solver's libraries load, and
+    # its joint names checked against the URDF's
     captures = read_capture(args.captures) if args.captures and not args.observations else None
+    if captures is not None and captures.recording is None:
+        _check_joint_names(args.urdf, captures)
     from .report.painter import Painter
 
     # the PNG figures' drawing processes (--png) start before the solver's libraries load:
@@ -272,6 +275,20 @@ def cmd_fit(args) -> int:
                       painter=painter if args.png else None, png=args.png, search=search)
     print(fit_summary(rep, out))
     return _verdict_status(rep, out)
+
+
+def _check_joint_names(urdf: str, capture) -> None:
+    """A joints.csv (poses.csv, points.csv) column that names no moving joint of the URDF is
+    refused here, before the image search and the solver's libraries start."""
+    from .description import movable_joints
+    from .errors import JointNameError
+
+    known = movable_joints(urdf)
+    if known is None:
+        return
+    for name in capture.joint_header:
+        if name not in known:
+            raise JointNameError(name, known, capture.joint_source, of=Path(urdf).name)
 
 
 def _verdict_status(rep: dict, out: Path) -> int:

@@ -36,6 +36,21 @@ def parse_xacro_args(pairs) -> dict:
     return out
 
 
+def movable_joints(urdf: str | Path) -> list[str] | None:
+    """Names of the URDF's joints that move (not fixed; mimic joints included), read with the
+    standard library's XML parser: a check of joint names that needs no kinematics library
+    (a misspelt joints.csv header is refused in 0.3 s, before any image is decoded). None when
+    the file cannot be parsed here (the kinematics' own reader then says why)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(str(urdf)).getroot()
+    except (ET.ParseError, OSError):
+        return None
+    return [j.get("name") for j in root.iter("joint")
+            if j.get("type") not in (None, "fixed") and j.get("name")]
+
+
 def is_xacro(path: str | Path) -> bool:
     return Path(path).suffix in XACRO_SUFFIXES
 

@@ -52,10 +52,10 @@ class FrameNotFound(InputError):
 class JointNameError(InputError):
     """A joint name that is not a movable joint of the chain (or of the URDF)."""
 
-    def __init__(self, joint: str, valid: Iterable[str], where: str):
+    def __init__(self, joint: str, valid: Iterable[str], where: str, of: str = "the chain"):
         valid = list(valid)
         super().__init__(
-            f"{where}: joint '{joint}' is not a movable joint of the chain; valid joints: "
+            f"{where}: joint '{joint}' is not a movable joint of {of}; valid joints: "
             f"{_listing(valid)}",
             culprit=joint,
         )

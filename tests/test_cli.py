@@ -97,6 +97,22 @@ def test_joint_not_in_urdf_lists_valid(capsys, captures, tmp_path):
     check(capsys, captures, tmp_path, ["'elbow'", "joint3", "joints.csv"])
 
 
+def test_misspelt_joint_is_refused_before_the_heavy_libraries(captures, tmp_path):
+    """The URDF's joint names are read with the standard library's XML parser: a misspelt
+    header exits 2 before the image search starts and before SciPy and Pinocchio load."""
+    p = captures / "joints.csv"
+    p.write_text(p.read_text().replace("joint3", "elbow", 1))
+    script = ("import sys; from pincal.cli import main; "
+              f"rc = main(['fit', {str(URDF)!r}, {str(captures)!r}, '-o', "
+              f"{str(tmp_path / 'out')!r}]); "
+              "print(sorted(m for m in ('scipy', 'pinocchio', 'cv2') if m in sys.modules)); "
+              "sys.exit(rc)")
+    run_ = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert run_.returncode == 2, run_.stderr
+    assert "'elbow' is not a movable joint of offset7.urdf" in run_.stderr
+    assert run_.stdout.strip().splitlines()[-1] == "[]"
+
+
 @pytest.mark.parametrize("bad,expect", [("abc", "'abc' is not a number"), ("nan", "nan"),
                                         (None, "expected 8 values")])
 def test_bad_rows(capsys, captures, tmp_path, bad, expect):
