@@ -169,7 +169,13 @@ def _bracket_mount(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
     """tool_T_board: the printed face looks along the tool's +x, 60 mm out from the flange axis
     and 40 mm beyond the flange, plus a random mount error (a few mm, a few degrees)."""
     R = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])  # x_b, y_b, z_b
-    centre_tool = np.array([0.06, 0.0, 0.04])
+    return _mount(board, R, np.array([0.06, 0.0, 0.04]), rng)
+
+
+def _mount(board: BoardSpec, R: np.ndarray, centre_tool: np.ndarray,
+           rng: np.random.Generator) -> np.ndarray:
+    """tool_T_board with the board's axes ``R`` (columns x_b, y_b, z_b in the tool frame) and
+    its centre at ``centre_tool`` [m], times a random mount error (4 mm, 3 degrees per axis)."""
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = centre_tool - R @ board.centre()
@@ -183,12 +189,7 @@ def _flange_mount(board: BoardSpec, rng: np.random.Generator) -> np.ndarray:
     it on a circle), plus a random mount error (a few mm, a few degrees). Nothing of the robot
     is in front of it but what folds round to the front."""
     R = np.column_stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # x_b, y_b, z_b
-    centre_tool = np.array([0.03, 0.0, 0.04])
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = centre_tool - R @ board.centre()
-    err = np.concatenate([rng.normal(0, 0.004, 3), rng.normal(0, np.radians(3.0), 3)])
-    return T @ exp6(err)
+    return _mount(board, R, np.array([0.03, 0.0, 0.04]), rng)
 
 
 BOARD_CLEARANCE_M = 0.01

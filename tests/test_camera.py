@@ -55,23 +55,32 @@ def test_intrinsics_vector_round_trip():
     assert K.image_size == (1920, 1080)
 
 
+BOARD_K = np.array([[1050.0, 0, 955], [0, 1052.0, 545], [0, 0, 1]])
+BOARD_DIST = np.array([-0.1, 0.05, 1e-3, -5e-4, 0.0])
+
+
+def _board_views(seed: int, n: int, noise_px: float):
+    """(board corners (54, 3), n views' pixels (54, 2)) of a 9 x 6 board seen by BOARD_K at
+    random tilts and 0.6-1.1 m, with Gaussian pixel noise."""
+    from pincal.board import BoardSpec
+
+    rng = np.random.default_rng(seed)
+    obj = BoardSpec("chessboard", 9, 6, 0.03).object_points()
+    views = []
+    for _ in range(n):
+        rvec = rng.normal(0, 0.35, 3)
+        tvec = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.1)])
+        uv = cv2.projectPoints(obj, rvec, tvec, BOARD_K, BOARD_DIST)[0].reshape(-1, 2)
+        views.append(uv + rng.normal(0, noise_px, uv.shape))
+    return obj, views, rng
+
+
 def test_intrinsics_std_match_calibrate_camera_extended():
     """calibrate's std (the square roots of its covariance's diagonal, from calibrateCamera and
     cv2.projectPoints' Jacobians) are calibrateCameraExtended's own, which cost 0.2 s more."""
-    from pincal.board import BoardSpec
     from pincal.vision.intrinsics import calibrate
 
-    rng = np.random.default_rng(4)
-    board = BoardSpec("chessboard", 9, 6, 0.03)
-    K = np.array([[1050.0, 0, 955], [0, 1052.0, 545], [0, 0, 1]])
-    dist = np.array([-0.1, 0.05, 1e-3, -5e-4, 0.0])
-    obj = board.object_points()
-    views = []
-    for _ in range(20):
-        rvec = rng.normal(0, 0.35, 3)
-        tvec = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.1)])
-        uv = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
-        views.append(uv + rng.normal(0, 0.1, uv.shape))
+    obj, views, _ = _board_views(4, 20, 0.1)
     res = calibrate([obj] * len(views), views, (1920, 1080))
     o32 = [obj.astype(np.float32).reshape(-1, 1, 3)] * len(views)
     p32 = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
@@ -89,20 +98,10 @@ def test_calibration_leaves_out_misread_corners_and_views():
     """A board view misread by pixels (a cable along a row, a glare) and a few stray corners
     would pull calibrateCamera's K by pixels: calibrate leaves them out and finds K as from
     the clean views; on clean views it leaves nothing out."""
-    from pincal.board import BoardSpec
     from pincal.vision.intrinsics import calibrate
 
-    rng = np.random.default_rng(8)
-    board = BoardSpec("chessboard", 9, 6, 0.03)
-    K = np.array([[1050.0, 0, 955], [0, 1052.0, 545], [0, 0, 1]])
-    dist = np.array([-0.1, 0.05, 1e-3, -5e-4, 0.0])
-    obj = board.object_points()
-    views = []
-    for _ in range(24):
-        rvec = rng.normal(0, 0.35, 3)
-        tvec = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.1)])
-        uv = cv2.projectPoints(obj, rvec, tvec, K, dist)[0].reshape(-1, 2)
-        views.append(uv + rng.normal(0, 0.05, uv.shape))
+    obj, views, rng = _board_views(8, 24, 0.05)
+    K = BOARD_K
     clean = calibrate([obj] * len(views), views, (1920, 1080))
     assert clean.left_out == () and clean.corners_left_out == 0
     bad = [v.copy() for v in views]

@@ -157,6 +157,24 @@ def convergence(history: list, unit: str = "RMS pixel residual [px]", solves: li
                               margin={"l": 80, "r": 20, "t": 80, "b": 60})}
 
 
+def circle_lines(circles, points: int, most: int = 6) -> np.ndarray | None:
+    """A few (``most``) of a joint's fitted circles [m] as one polyline (K, 3), the circles
+    apart by NaN rows; None without circles."""
+    rings = []
+    for circ in circles[:: max(1, len(circles) // most)]:
+        n = np.asarray(circ.normal, float)
+        e1 = np.cross(n, [1.0, 0, 0])
+        if np.linalg.norm(e1) < 1e-6:
+            e1 = np.cross(n, [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        t = np.linspace(0, 2 * np.pi, points)
+        rings += [np.asarray(circ.center) + circ.radius * (np.outer(np.cos(t), e1)
+                                                           + np.outer(np.sin(t), e2)),
+                  np.full((1, 3), np.nan)]
+    return np.vstack(rings) if rings else None
+
+
 def axes_figure(axes, tracks: list) -> dict:
     """axes: the rough stage's axes (or None) per joint; tracks: per joint {corner: (N, 3)}
     [m] or None. Two views of the camera frame, x-y as the camera sees it and x-z from above
@@ -174,20 +192,9 @@ def axes_figure(axes, tracks: list) -> dict:
                          "y": nums(pts[:, k] * 1e3, 2), "marker": {"size": 2, "color": c},
                          "name": f"{a.joint} corners", "showlegend": False,
                          "hoverinfo": "skip", **common})
-            rings = []
-            for circ in a.circles[:: max(1, len(a.circles) // 6)]:
-                n = np.asarray(circ.normal, float)
-                e1 = np.cross(n, [1.0, 0, 0])
-                if np.linalg.norm(e1) < 1e-6:
-                    e1 = np.cross(n, [0, 1.0, 0])
-                e1 /= np.linalg.norm(e1)
-                e2 = np.cross(n, e1)
-                t = np.linspace(0, 2 * np.pi, 60)
-                rings += [np.asarray(circ.center) + circ.radius * (np.outer(np.cos(t), e1)
-                                                                   + np.outer(np.sin(t), e2)),
-                          np.full((1, 3), np.nan)]
-            if rings:
-                C = np.vstack(rings)
+            rings = circle_lines(a.circles, 60)
+            if rings is not None:
+                C = rings
                 data.append({"type": "scatter", "mode": "lines", "x": nums(C[:, i] * 1e3, 2),
                              "y": nums(C[:, k] * 1e3, 2), "line": {"width": 0.8, "color": c},
                              "name": f"{a.joint} circles", "showlegend": False,

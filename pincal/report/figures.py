@@ -20,6 +20,8 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
+from .charts import circle_lines
+
 DPI = 100
 SIZE = (10, 5)  # inches: 1000 x 500 px
 
@@ -155,20 +157,8 @@ def axes_figure(axes, tracks: list, path: Path) -> Path:
             c = colors[j % 10]
             pts = np.vstack(list(tr.values()))
             ax.plot(pts[:, i] * 1e3, pts[:, k] * 1e3, ".", ms=1, color=c)
-            rings = []  # a few of the joint's circles, as one line broken by NaN rows
-            for circ in a.circles[:: max(1, len(a.circles) // 6)]:
-                n = circ.normal
-                e1 = np.cross(n, [1.0, 0, 0])
-                if np.linalg.norm(e1) < 1e-6:
-                    e1 = np.cross(n, [0, 1.0, 0])
-                e1 /= np.linalg.norm(e1)
-                e2 = np.cross(n, e1)
-                t = np.linspace(0, 2 * np.pi, 100)
-                rings += [circ.center + circ.radius * (np.outer(np.cos(t), e1)
-                                                       + np.outer(np.sin(t), e2)),
-                          np.full((1, 3), np.nan)]
-            if rings:
-                C = np.vstack(rings)
+            C = circle_lines(a.circles, 100)  # a few circles, as one line broken by NaNs
+            if C is not None:
                 ax.plot(C[:, i] * 1e3, C[:, k] * 1e3, "-", lw=0.5, color=c)
             L = a.point + np.outer([-0.3, 0.3], a.direction)
             ax.plot(L[:, i] * 1e3, L[:, k] * 1e3, "-", lw=2, color=c, label=a.joint)
