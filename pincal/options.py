@@ -37,8 +37,9 @@ class FitOptions:
                                          choices=("all", "intrinsics"))
     intrinsics_max_views: int = _opt(100, "most board views cv2.calibrateCamera is given "
                                      "(all intrinsics/ images first, then robot images evenly "
-                                     "spread): its time grows with the square of the views "
-                                     "(0.07 s at 40, 0.3 s at 94, over 10 s at 300) while "
+                                     "spread): its time grows faster than the number of "
+                                     "views (0.12 s at 94; calibrateCameraExtended, used "
+                                     "before, took 0.3 s at 94 and over 10 s at 300) while "
                                      "the intrinsics gain little past a hundred")
     detection_weights: bool = _opt(False, "weigh each image's corners by its detection "
                                    "quality (s0 / max(s_i, s0))^2, s_i its solvePnP RMS [px], "
