@@ -83,16 +83,16 @@ def _element_mesh(geometry, handler, missing: list):
     return np.asarray(m.vertices, float), np.asarray(m.faces, int)
 
 
-def load_link_meshes(urdf: str | Path, dirs: list[str]) -> list[LinkMesh]:
-    """Every collision element of the URDF with geometry, as a mesh (yourdfpy parses the URDF,
-    trimesh reads the mesh files and makes the primitives); a mesh file that cannot be found or
-    read is bad input naming it."""
+def _load(urdf: str | Path, dirs: list[str]):
+    """(yourdfpy's URDF with its kinematic scene graph, and every collision element with
+    geometry as a :class:`LinkMesh`): yourdfpy parses the URDF, trimesh reads the mesh files and
+    makes the primitives; a mesh file that cannot be found or read is bad input naming it."""
     import yourdfpy
 
     urdf = Path(urdf)
     handler, missing = _resolver(urdf, dirs)
     try:
-        robot = yourdfpy.URDF.load(str(urdf), build_scene_graph=False,
+        robot = yourdfpy.URDF.load(str(urdf), build_scene_graph=True,
                                    build_collision_scene_graph=False, load_meshes=False,
                                    load_collision_meshes=False, filename_handler=handler)
         out = []
@@ -112,22 +112,16 @@ def load_link_meshes(urdf: str | Path, dirs: list[str]) -> list[LinkMesh]:
         raise InputError(f"{urdf}: collision mesh {missing[0]} not found (package:// is "
                          f"looked up under {', '.join(dirs) or 'no folder'}; add one with "
                          "--package-path)", culprit=str(urdf))
-    return out
+    return robot, out
 
 
 class RobotMeshes:
-    """A URDF's collision meshes (:func:`load_link_meshes`) placed at any joint values, each
+    """A URDF's collision meshes (:class:`LinkMesh`) placed at any joint values, each
     chain joint's origin corrected by a twist (origin . exp(x), as calibrated.urdf), by
     yourdfpy's forward kinematics, in the URDF's root link frame [m]."""
 
     def __init__(self, urdf: str | Path, dirs: list[str]):
-        import yourdfpy
-
-        self.meshes = load_link_meshes(urdf, dirs)
-        handler, _ = _resolver(Path(urdf), dirs)
-        self._urdf = yourdfpy.URDF.load(str(urdf), build_scene_graph=True, load_meshes=False,
-                                        build_collision_scene_graph=False,
-                                        load_collision_meshes=False, filename_handler=handler)
+        self._urdf, self.meshes = _load(urdf, dirs)
         self._joints = {j.name: j for j in self._urdf.robot.joints}
         self._origin = {n: (np.eye(4) if j.origin is None else np.array(j.origin, float))
                         for n, j in self._joints.items()}

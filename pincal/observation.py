@@ -252,15 +252,11 @@ class ChainModel:
         idx = np.asarray(obs.image_index)
         M, k, N, P = B.shape[0], B.shape[1], Xi.shape[0], pm.size
         # one batched product over images, units padded to the largest count
-        counts = np.bincount(idx, minlength=N)
-        K = int(counts.max()) if M else 0
+        counts, K, slot = _unit_slots(idx, N)
         if K * N == M:  # every image has every unit: no padding
             J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
         else:
-            starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-            slot = np.arange(M) - starts[idx]
-            Bp = np.zeros((N, K, k, 6))
-            Bp[idx, slot] = B
+            Bp = _padded(B, idx, slot, N, K)
             J = np.matmul(Bp.reshape(N, k * K, 6), Xi).reshape(N, K, k, P)[idx, slot]
         if direct is not None:
             cols, vals = direct
@@ -366,29 +362,38 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
     indices, from units B (M, k, d) and residuals r (M, k) sorted by image."""
     idx = np.asarray(image_index)
     M, k, d = B.shape
-    counts = np.bincount(idx, minlength=N)
-    K = int(counts.max()) if M else 0
+    counts, K, slot = _unit_slots(idx, N)
     if K * N == M:  # every image has every unit: one batched product
         Bi = B.reshape(N, k * K, d)
         Bt = np.transpose(Bi, (0, 2, 1))
         Btr = None if r is None else (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
         return Bt @ Bi, Btr, np.arange(N)
     # images with fewer units (corners left out): zero rows pad each image to K units, so the
-    # products stay batched 6 x kK x 6 ones (a per-unit product and a sum took 10x longer)
+    # products stay batched d x kK x d ones (a per-unit product and a sum took 10x longer)
     seen = np.flatnonzero(counts)
-    n_of = counts[seen]
-    which = np.repeat(np.arange(len(seen)), n_of)
-    slot = np.arange(M) - np.repeat(np.cumsum(n_of) - n_of, n_of)
-    Bp = np.zeros((len(seen), K, k, d))
-    Bp[which, slot] = B
-    Bi = Bp.reshape(len(seen), K * k, d)
+    Bi = _padded(B, idx, slot, N, K)[seen].reshape(len(seen), K * k, d)
     Bt = np.transpose(Bi, (0, 2, 1))
     Btr = None
     if r is not None:
-        rp = np.zeros((len(seen), K, k))
-        rp[which, slot] = r
-        Btr = (Bt @ rp.reshape(len(seen), K * k, 1))[:, :, 0]
+        rp = _padded(r, idx, slot, N, K)[seen].reshape(len(seen), K * k, 1)
+        Btr = (Bt @ rp)[:, :, 0]
     return Bt @ Bi, Btr, seen
+
+
+def _unit_slots(idx: np.ndarray, N: int) -> tuple[np.ndarray, int, np.ndarray]:
+    """Of residual units sorted by image (image indices ``idx``, N images): the units per
+    image, the most of any image K, and each unit's slot (0 .. K-1) within its image."""
+    counts = np.bincount(idx, minlength=N)
+    K = int(counts.max()) if len(idx) else 0
+    return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+
+
+def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
+    """Per-unit rows U (M, ...) laid out per image, (N, K, ...), zeros where an image has
+    fewer units."""
+    out = np.zeros((N, K) + U.shape[1:])
+    out[idx, slot] = U
+    return out
 
 
 def _sqrt_psd(A: np.ndarray) -> np.ndarray:

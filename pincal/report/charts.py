@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-BLUE, RED, BLACK, GREY = "#1f77b4", "#d62728", "#000000", "#9e9e9e"
+BLUE, RED, BLACK = "#1f77b4", "#d62728", "#000000"
 TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
          "#7f7f7f", "#bcbd22", "#17becf")
 HEIGHT = 460

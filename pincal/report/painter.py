@@ -23,8 +23,9 @@ from .view3d import view3d_figure, write_view3d
 
 
 def figure_jobs(fo, report: dict) -> list:
-    """[(figure name, arguments, keyword arguments)] of every PNG figure of a fit
-    (:class:`pincal.pipeline.FitOutcome`), costliest first."""
+    """[(figure name, arguments, keyword arguments)] of every 2-D figure of a fit
+    (:class:`pincal.pipeline.FitOutcome`), costliest first: what both the page's charts
+    (:mod:`.charts`) and the PNGs (:mod:`.figures`) draw."""
     obs, data = fo.observations, fo.data
     jobs = []
     if obs.kind != "points":

@@ -77,14 +77,6 @@ def encode_png(gray: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def image_size(path) -> tuple[int, int] | None:
-    """(width, height) [px] of an image file, or None if it cannot be decoded."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    return None if img is None else (int(img.shape[1]), int(img.shape[0]))
-
-
-
-
 def detect(gray: np.ndarray, board: BoardSpec) -> Corners:
     """Corners of ``board`` in a grey image."""
     if board.type == "chessboard":
