@@ -25,8 +25,9 @@ below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
 Outliers: after the robust stage, whole images whose median corner distance is far above the
 others' (median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the
 median) are rejected (a wrong joint reading or detection moves every corner of an image), then
-single corners beyond ``corner_k`` x the robust sigma; the clean data are solved again, rejections
-repeated until none change (at most ``reject_rounds``).
+single corners beyond ``corner_k`` x the robust sigma; after a round that rejects an image the
+clean data are solved again (robustly) and the rounds repeat until none changes (at most
+``reject_rounds``); a round that rejects single corners only goes straight to the final solve.
 
 Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
 """
@@ -113,6 +114,34 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                        int(sol.status), str(sol.message), hist)
 
 
+def spread_units(obs, per_image: int) -> np.ndarray:
+    """bool per residual unit: at most ``per_image`` units of each image, spread evenly over its
+    units (which are in corner-id order, so over the board's rows): of an image's c units, those
+    at slots ceil(j c / per_image), j = 0 .. per_image - 1; images with fewer keep all."""
+    idx = np.asarray(obs.image_index)
+    counts = np.bincount(idx, minlength=obs.n_images)
+    slot = np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+    c = counts[idx]
+    # slot s starts one of per_image equal bins of [0, c) when floor(s K / c) > floor((s-1) K / c)
+    first = (slot * per_image) // c > ((slot - 1) * per_image) // c
+    return (c <= per_image) | first
+
+
+def fit_placements(model: ChainModel, obs: CornerObservations, x0: np.ndarray,
+                   free: np.ndarray, opts: FitOptions, exclude_images=(),
+                   per_image: int | None = None) -> SolveResult:
+    """Least squares over ``free`` alone, no robust stage, no rejections, no covariance: the
+    classic model's fit (nominal chain, best placements), a reference whose residuals are model
+    error rather than noise. It stops at ``coarse_tol``. ``exclude_images`` are left out;
+    ``per_image`` keeps at most that many units of each image (:func:`spread_units`): with
+    millimetres of model error, the placements fitted to 16 well-spread corners of each image
+    and to all of them differ by far less than what the comparison shows."""
+    keep = ~np.isin(obs.image_index, list(exclude_images))
+    if per_image is not None:
+        keep &= spread_units(obs, per_image)
+    return solve(model, obs.subset(keep), x0, free, opts, tol=opts.coarse_tol)
+
+
 def huber_weights(r: np.ndarray, scale: float, k: float = 1.345, group: int = 2) -> np.ndarray:
     """Huber's IRLS weight per unit (corner: group 2) from its residual distance: 1 inside
     k*scale, else k*scale/|r| (a corner far off pulls with a constant force, not a growing
@@ -197,7 +226,15 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     x = np.array(x0, float)
     rejected_images: dict = {int(i): float("nan") for i in exclude_images}
     keep = ~np.isin(obs.image_index, list(rejected_images))
-    cur = obs.subset(keep)
+    subsets: dict = {}
+
+    def subset(mask):  # one object per selection: the model keeps its last evaluation by object
+        k = np.packbits(mask).tobytes()
+        if k not in subsets:
+            subsets[k] = obs.subset(mask)
+        return subsets[k]
+
+    cur = subset(keep)
     R0 = model.information_factor(x, cur)  # R0^T R0 = J^T J: the analysis at P x P
     # chain joints that barely move in the data: their placement is not a candidate
     travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
@@ -226,13 +263,18 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     free = ident.free
     rejected_corners: list = []
     floor = opts.scale_floor_px if obs.in_pixels else opts.scale_floor_noise
+    # the robust passes set the weights and find the outliers: a well-spread share of each
+    # image's corners does that as well as all of them (rejections are judged on every unit
+    # at the passes' result, and the final solve uses every inlier)
+    spread = (np.ones(obs.n_units, bool) if opts.robust_units_per_image <= 0
+              else spread_units(obs, opts.robust_units_per_image))
     if opts.robust:
         for _ in range(opts.irls_passes):  # IRLS with Huber's weights
-            cur = obs.subset(keep)
+            cur = subset(keep & spread)
             r = model.residuals(x, cur)
             scale = max(robust_sigma(r), floor)
             s = solve(model, cur, x, free, opts,
-                      weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep],
+                      weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep & spread],
                       history=history, tol=opts.coarse_tol)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
@@ -261,14 +303,19 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             if np.array_equal(new_keep, keep):
                 break
             keep = new_keep
-            cur = obs.subset(keep)
+            if not bad_imgs:
+                # single corners only: Huber's weights had already tempered them, and the
+                # test at this x would find the same ones again; the final solve moves x
+                break
+            cur = subset(keep & spread)
             rr = model.residuals(x, cur)
             s = solve(model, cur, x, free, opts,
-                      weights=huber_weights(rr, max(sig, floor), opts.huber_k, k_u) * base[keep],
+                      weights=(huber_weights(rr, max(sig, floor), opts.huber_k, k_u)
+                               * base[keep & spread]),
                       history=history, tol=opts.coarse_tol)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
-    clean = obs.subset(keep)
+    clean = subset(keep)
     s = solve(model, clean, x, free, opts, history=history,
               weights=None if weights is None else base[keep],
               tol=opts.coarse_tol if coarse else None)

@@ -46,6 +46,18 @@ def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
 
 
+def chordal_mean(Ts: np.ndarray) -> np.ndarray:
+    """Chordal mean (4, 4) of rigid transforms (N, 4, 4): the rotation nearest (Frobenius) to
+    the mean rotation matrix, the mean translation. For transforms that differ by a few
+    degrees it agrees with the geodesic mean to second order in their spread."""
+    Ts = np.asarray(Ts, float)
+    U, _, Vt = np.linalg.svd(Ts[:, :3, :3].mean(axis=0))
+    out = np.eye(4)
+    out[:3, :3] = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    out[:3, 3] = Ts[:, :3, 3].mean(axis=0)
+    return out
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a 4x4 rigid transform."""
     out = np.eye(4)

@@ -125,21 +125,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         judged = True
     pos = {c: k for k, c in enumerate(cand)}
     order = [i for i in preferred_order(pm) if i in pos]
-    fixed: list[int] = []
-    rows = np.zeros((0, N.shape[1]))
-    # a column is fixed only if it adds a well-conditioned row to N[F] (N is orthonormal, so a
-    # good choice keeps N[F]'s singular values near 1): a barely independent pick would leave
-    # the kept columns nearly dependent. ``thresholds`` relax until every dependency is fixed.
-    for thr in thresholds:
-        for i in reversed(order):
-            if len(fixed) == N.shape[1]:
-                break
-            if i in fixed:
-                continue
-            trial = np.vstack([rows, N[pos[i]]])
-            if np.linalg.svd(trial, compute_uv=False)[-1] > thr:
-                rows = trial
-                fixed.append(i)
+    fixed = [cand[k] for k in _greedy_rows(N, [pos[i] for i in reversed(order)], thresholds)]
     kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
     Jall = J / np.where(np.linalg.norm(J, axis=0) > 0, np.linalg.norm(J, axis=0), 1.0)
@@ -170,15 +156,60 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                       f"than the {thr_i * k:.3g} {unit} worth estimating; "
                                       "kept at its start value")
                 continue
-            top = np.argsort(-np.abs(c))[:3]
+            a = np.abs(c)
+            top = [int(t) for t in np.argsort(-a)[:3] if a[t] > 0.05 * a.max()]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
-                     for t in top if abs(c[t]) > 0.05 * np.abs(c).max()]
+                     for t in top]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
                                   + f": {data} cannot tell them apart")
     svk = (np.linalg.svd(Jall[:, kept_sorted], compute_uv=False) if len(kept_sorted)
            else np.array([1.0]))
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"))
+
+
+def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:
+    """Rows of N (c x m, orthonormal columns) to fix, taken in ``order``: a row is taken when
+    the taken rows with it keep their smallest singular value above the threshold (N is
+    orthonormal, so a good choice keeps N[F]'s singular values near 1: a barely independent pick
+    would leave the kept columns nearly dependent); ``thresholds`` relax, in turn, until m rows
+    are taken.
+
+    The test needs no SVD per candidate: with the taken rows T (k x m, k < m) and a candidate v,
+    sigma_min([T; v]) > t  <=>  [T; v][T; v]^T - t^2 I > 0  <=>  (T T^T - t^2 I > 0, true of
+    rows taken at t or above) and its Schur complement |v|^2 - t^2 - |L^-1 T v|^2 > 0, with
+    L L^T = T T^T - t^2 I: every remaining candidate is tested at once, the first to pass is
+    taken, and L, L^-1 T V^T and the complements grow by one row per row taken."""
+    m, c = N.shape[1], len(order)
+    V = N[np.asarray(order, dtype=int)] if c else np.zeros((0, m))
+    G = V @ V.T  # the candidates' Gram matrix, in order
+    taken: list[int] = []  # positions in order
+    for t in thresholds:
+        if len(taken) == m or not c:
+            break
+        # W = L^-1 T V^T and the Schur complements s of every candidate at this threshold
+        if taken:
+            L = np.linalg.cholesky(G[np.ix_(taken, taken)] - t * t * np.eye(len(taken)))
+            W = np.linalg.solve(L, G[taken])
+        else:
+            W = np.zeros((0, c))
+        s = np.diag(G) - t * t - np.einsum("kj,kj->j", W, W)
+        free = np.ones(c, bool)
+        free[taken] = False
+        start = 0
+        while len(taken) < m:
+            ok = np.flatnonzero(free[start:] & (s[start:] > 0))
+            if not len(ok):
+                break
+            p = start + int(ok[0])
+            # T grows by row p: L gains the row (w_p, sqrt(s_p)), W the row below, s shrinks
+            row = (G[p] - W[:, p] @ W) / np.sqrt(s[p])
+            W = np.vstack([W, row])
+            s = s - row * row
+            taken.append(p)
+            free[p] = False
+            start = p + 1
+    return [order[p] for p in taken]
 
 
 def observability_indices(singular_values: np.ndarray, n_rows: int) -> dict:

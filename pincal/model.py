@@ -353,16 +353,20 @@ class KinematicModel:
 
     def _forward_and_jacobian(self, model, data, jexp, joint_values):
         Q = self._configurations(joint_values)
-        T = np.empty((Q.shape[0], 4, 4))
-        J = np.empty((Q.shape[0], 6, 6 * self.n))
         fid, cols = self._fid, self._cols
-        for i, q in enumerate(Q):
-            pin.framesForwardKinematics(model, data, q)
-            T[i] = data.oMf[fid].homogeneous
-            if self.mimics:  # Pinocchio's regressor takes no mimic joint: its columns by hand
-                J[i] = self._placement_twists(model, data)
-            else:
-                J[i] = pin.computeFrameKinematicRegressor(model, data, fid, pin.WORLD)[:, cols]
+        fk, frame, regressor, world = (pin.forwardKinematics, pin.updateFramePlacement,
+                                       pin.computeFrameKinematicRegressor, pin.WORLD)
+        Ts, Js = [], []
+        for q in Q:  # lists stacked once: per-image array writes cost more than Pinocchio
+            fk(model, data, q)
+            Ts.append(frame(model, data, fid).homogeneous)
+            # Pinocchio's regressor takes no mimic joint: its columns by hand then
+            Js.append(self._placement_twists(model, data) if self.mimics
+                      else regressor(model, data, fid, world))
+        T = np.array(Ts).reshape(-1, 4, 4)
+        J = np.array(Js).reshape(len(Q), 6, -1)
+        if not self.mimics:
+            J = np.ascontiguousarray(J[:, :, cols])
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
         J4 = J.reshape(-1, 6, self.n, 6)
         for j in range(self.n):

@@ -238,14 +238,27 @@ class ChainModel:
             return None
         return self.parameters.full_jacobian(x_user)
 
+    def _units(self, x_full: np.ndarray, obs, jacobian: bool):
+        """:meth:`_rows`, the last answer kept: a solver's last evaluation is where the next
+        question (the residuals at the solution, the next pass's weights, the covariance) is
+        asked, on the same observations object. The arrays are shared: read, do not write."""
+        key = x_full.tobytes()
+        memo = getattr(self, "_units_memo", None)
+        if (memo is not None and memo[0] == key and memo[1] is obs
+                and (memo[2] or not jacobian)):
+            return memo[3]
+        out = self._rows(x_full, obs, jacobian)
+        self._units_memo = (key, obs, jacobian, out)
+        return out
+
     def residuals(self, x: np.ndarray, obs) -> np.ndarray:
         """Residuals, flattened unit by unit. Shape (k M,)."""
-        return self._rows(self.full_vector(x), obs, False)[0].ravel()
+        return self._units(self.full_vector(x), obs, False)[0].ravel().copy()
 
     def residual_jacobian(self, x: np.ndarray, obs):
         """Residuals (k M,) and their Jacobian (k M, P) per unit of x."""
-        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
-        return r.ravel(), self._assemble(x, obs, B, Xi, direct)
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
+        return r.ravel().copy(), self._assemble(x, obs, B, Xi, direct)
 
     def _assemble(self, x, obs, B, Xi, direct) -> np.ndarray:
         pm = self.full_parameters
@@ -275,7 +288,7 @@ class ChainModel:
         S_i (d, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; d = 6 for
         the image's twist, plus the direct parameters: :func:`_fold_direct`). Returns
         (S (N_seen, d, F), image indices)."""
-        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
         B, Xi = _fold_direct(B, Xi, direct)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
@@ -311,13 +324,14 @@ class ChainModel:
         """An exact compression of the weighted least-squares problem at x, for LM.
 
         With r the (weighted) residuals and J = blockdiag(B_i) Xi_F their Jacobian over the free
-        parameters F, every image i contributes B_i^T B_i = V L V^T (6 x 6) and so a factor
-        S_i = L^(1/2) V^T Xi_F with S^T S = J^T J. With S = Q R (6N x F, cheap) the returned
-        residual is (R^-T J^T r, |r_perp|) and its Jacobian (R, 0): the same sum of squares and
-        the same Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
+        parameters F, every image i contributes Xi_F,i^T (B_i^T B_i) Xi_F,i to the normal matrix
+        H = J^T J and Xi_F,i^T B_i^T r_i to the gradient g = J^T r. With H = R^T R (Cholesky on
+        unit columns; QR of the image factors if H is not numerically positive definite) the
+        returned residual is (R^-T g, |r_perp|) and its Jacobian (R, 0): the same sum of squares,
+        gradient and Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
         values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
         """
-        r, B, Xi, direct = self._rows(self.full_vector(x), obs, True)
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
         B, Xi = _fold_direct(B, Xi, direct)
         if weights is not None:
             sw = np.sqrt(np.asarray(weights, float))
@@ -326,10 +340,14 @@ class ChainModel:
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         BtB, Btr, seen = _image_normals(B, r, obs.image_index, Xi.shape[0])
-        Xs = Xf[seen]
-        g = np.einsum("njf,nj->f", Xs, Btr)
-        S = _sqrt_psd(BtB) @ Xs
-        R = np.linalg.qr(S.reshape(-1, Xf.shape[2]), mode="r")
+        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
+        F = Xs.shape[2]
+        Xr = Xs.reshape(-1, F)
+        g = Xr.T @ Btr.reshape(-1)
+        H = Xr.T @ (BtB @ Xs).reshape(-1, F)
+        R = _cholesky_factor(H)
+        if R is None:
+            R = np.linalg.qr((_sqrt_psd(BtB) @ Xs).reshape(-1, F), mode="r")
         rr = float(np.sum(r * r))
         try:
             head = np.linalg.solve(R.T, g)
@@ -339,6 +357,22 @@ class ChainModel:
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
         return r_c, J_c, rr
+
+
+def _cholesky_factor(H: np.ndarray, rcond: float = 1e-13) -> np.ndarray | None:
+    """Upper-triangular R with R^T R = H (symmetric, F x F), factored on unit columns (the
+    columns mix metres, radians and pixels); None when H is not numerically positive definite
+    (a smallest pivot below ``rcond`` of the unit diagonal), for the caller's QR."""
+    d = np.sqrt(np.diag(H))
+    if not np.all(d > 0):
+        return None
+    try:
+        L = np.linalg.cholesky(H / np.outer(d, d))
+    except np.linalg.LinAlgError:
+        return None
+    if np.min(np.diag(L)) ** 2 < rcond:
+        return None
+    return L.T * d
 
 
 def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
@@ -380,12 +414,22 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
     return Bt @ Bi, Btr, seen
 
 
+_SLOTS: list = []  # the last few answers of _unit_slots, by the index array's identity
+
+
 def _unit_slots(idx: np.ndarray, N: int) -> tuple[np.ndarray, int, np.ndarray]:
     """Of residual units sorted by image (image indices ``idx``, N images): the units per
-    image, the most of any image K, and each unit's slot (0 .. K-1) within its image."""
+    image, the most of any image K, and each unit's slot (0 .. K-1) within its image. A solver
+    asks again for the same observations at every evaluation: the answers for the last few
+    index arrays (the same array object, not a copy) are kept."""
+    for a, n, out in _SLOTS:
+        if a is idx and n == N:
+            return out
     counts = np.bincount(idx, minlength=N)
     K = int(counts.max()) if len(idx) else 0
-    return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+    out = (counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx])
+    _SLOTS[:] = [(idx, N, out)] + _SLOTS[:3]
+    return out
 
 
 def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
@@ -440,8 +484,11 @@ class CornerModel(ChainModel):
         d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
         return self._factors_full(self.full_vector(x_user), obs, jacobian)
 
-    def _factors_full(self, x: np.ndarray, obs: CornerObservations, jacobian: bool):
+    def _factors_full(self, x: np.ndarray, obs: CornerObservations, jacobian: bool,
+                      with_intrinsics: bool | None = None):
         intr = self.full_parameters.intrinsics(x, self._intr_ref)
+        if with_intrinsics is None:
+            with_intrinsics = self.full_parameters.has_intrinsics
         idx = np.asarray(obs.image_index)
         c_T_board, Xi = self._twists(x, obs.joint_values, jacobian)
         T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]  # each corner's image's [R | t]
@@ -450,8 +497,8 @@ class CornerModel(ChainModel):
         for a in range(3):
             p_c[:, a] = (T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
                          + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3])
-        uv, d_point, d_intr = project_with_jacobians(
-            p_c, intr, jacobians=jacobian, with_intrinsics=self.full_parameters.has_intrinsics)
+        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian,
+                                                     with_intrinsics=with_intrinsics)
         if not jacobian:
             return uv, None, None, None
         # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
@@ -490,28 +537,17 @@ class CornerModel(ChainModel):
         over the intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), held or not, summed image by
         image from the factors (each image: Xf_i^T B_i^T B_i Xf_i and Xf_i^T sum_m B_m^T D_m,
         D_m = d(u,v)/d(intrinsics) of corner m) instead of the 2M-row matrices."""
-        xf = self.full_vector(x)
-        intr = self.full_parameters.intrinsics(xf, self._intr_ref)
-        idx = np.asarray(obs.image_index)
-        c_T_board, Xi = self._twists(xf, obs.joint_values, True)
-        T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]
-        bp = obs.board_points
-        p_c = np.stack([T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
-                        + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3] for a in range(3)],
-                       axis=1)
-        _, d_point, D = project_with_jacobians(p_c, intr, True, True)
-        B = np.empty((len(idx), 2, 6))
-        B[:, :, :3] = d_point
-        B[:, :, 3:] = np.cross(p_c[:, None, :], d_point)  # row . (-[p]x) = p x row
+        _, B, Xi, D = self._factors_full(self.full_vector(x), obs, True, with_intrinsics=True)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, _, seen = _image_normals(B, None, idx, Xi.shape[0])
-        starts = np.searchsorted(idx, seen)
-        BtD = np.add.reduceat(np.einsum("mki,mkj->mij", B, D), starts, axis=0)
-        Xs = Xf[seen]
+        # one batched normal product of [B, D] per image: its blocks are B^T B and B^T D
+        BD, _, seen = _image_normals(np.concatenate([B, D], axis=2), None, obs.image_index,
+                                     Xi.shape[0])
+        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
         F = Xs.shape[2]
         Xr = Xs.reshape(-1, F)
-        return Xr.T @ (BtB @ Xs).reshape(-1, F), Xr.T @ BtD.reshape(-1, BtD.shape[2])
+        return (Xr.T @ (BD[:, :6, :6] @ Xs).reshape(-1, F),
+                Xr.T @ BD[:, :6, 6:].reshape(-1, D.shape[2]))
 
 
 class PoseModel(ChainModel):

@@ -59,10 +59,16 @@ class FitOptions:
                         "plain least squares)", flag="--no-robust")
     irls_passes: int = _opt(2, "Levenberg-Marquardt solves with Huber's weights before the "
                             "rejections (each warm-started)")
-    coarse_tol: float = _opt(1e-6, "ftol and xtol of the solves whose result is not the "
+    robust_units_per_image: int = _opt(16, "the robust passes use at most this many corners "
+                                       "(units) of each image, spread over the board (0: "
+                                       "all); rejections and the final solve use them all")
+    coarse_tol: float = _opt(1e-3, "ftol and xtol of the solves whose result is not the "
                              "calibration: the robust passes (they set the weights and find the "
-                             "outliers) and the classic model (the 'before'); the final solve "
-                             "runs to ftol and xtol")
+                             "outliers) and the classic model (the 'before', its cost to 0.1%); "
+                             "the final solve runs to ftol and xtol")
+    classic_units_per_image: int = _opt(16, "the classic model (the 'before') is fitted to at "
+                                        "most this many corners of each image, spread over "
+                                        "the board")
     huber_k: float = _opt(1.345, "Huber's threshold in robust sigmas (1.345: 95% efficiency "
                           "on Gaussian noise)")
     scale_floor_px: float = _opt(0.05, "[px] floor of the robust sigma for corners "

@@ -28,7 +28,7 @@ from threadpoolctl import threadpool_limits
 from .captures import Capture, read_capture
 from .errors import InputError
 from .exports import write_exports
-from .fine import FineResult, fine_fit
+from .fine import FineResult, SolveResult, fine_fit, fit_placements
 from .geometry import invert
 from .model import KinematicModel
 from .observation import chain_model
@@ -81,7 +81,7 @@ class FitOutcome:
     """The start of the fine stage (rough model or initial guess)."""
     fine: FineResult
     classic_model: object
-    classic: FineResult
+    classic: SolveResult
     seconds: dict = field(default_factory=dict)
     """{detect, rough, fine, total} wall time [s]."""
     rough_tracks: list = field(default_factory=list)
@@ -327,9 +327,9 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     # the classic model: nominal kinematics, best placements, on the same rows (those with a
     # wrong joint reading left out)
     classic_model, cc = _classic_model(kin, obs, data, fixed, S_ref, Q)
-    classic = fine_fit(classic_model, data.observations, classic_model.parameters.zeros(),
-                       replace(opts, robust=False), candidates=cc,
-                       exclude_images=list(fine.rejected_images), reject=False, coarse=True)
+    classic = fit_placements(classic_model, data.observations, classic_model.parameters.zeros(),
+                             cc, opts, exclude_images=list(fine.rejected_images),
+                             per_image=opts.classic_units_per_image)
     secs["fine"] = time.perf_counter() - t1
     if bar:
         bar.update()

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .geometry import invert, inverts
+from .geometry import chordal_mean, invert, inverts
 
 MOUNTS = ("eye-to-hand", "eye-in-hand")
 
@@ -79,16 +79,15 @@ class Mount:
     def moving_block(self, fixed_side: np.ndarray, root_T_tool: np.ndarray,
                      sensor_T_target) -> tuple[np.ndarray, np.ndarray]:
         """(sensor block, target block) from the fixed side and measured sensor_T_target: the
-        block the robot carries is the mean over the observations of what the chain leaves.
-        ``fixed_side`` is camera_T_base eye-to-hand, board_T_base eye-in-hand."""
-        from .model import mean_transform
-
+        block the robot carries is the (chordal) mean over the observations of what the chain
+        leaves: a start for least squares. ``fixed_side`` is camera_T_base eye-to-hand,
+        board_T_base eye-in-hand."""
         F = np.asarray(root_T_tool, float)
         if self.in_hand:
             base_T_board = invert(fixed_side)
-            sensor = mean_transform(np.asarray(sensor_T_target, float) @ fixed_side @ F)
+            sensor = chordal_mean(np.asarray(sensor_T_target, float) @ fixed_side @ F)
             return sensor, base_T_board
-        target = mean_transform(inverts(fixed_side @ F) @ np.asarray(sensor_T_target, float))
+        target = chordal_mean(inverts(fixed_side @ F) @ np.asarray(sensor_T_target, float))
         return np.asarray(fixed_side, float), target
 
     # ------------------------------------------------------------ the report's names

@@ -254,3 +254,47 @@ def test_compression_with_the_intrinsics_refined():
         _, J = model.residual_jacobian(x0, o)
         R = model.information_factor(x0, o)
         np.testing.assert_allclose(R.T @ R, J.T @ J, rtol=1e-8, atol=1e-7 * np.abs(J.T @ J).max())
+
+
+def test_greedy_fixing_without_an_svd_per_candidate():
+    """The Schur-complement test takes the same rows as an SVD of every trial set would."""
+    from pincal.identifiability import _greedy_rows
+
+    def by_svd(N, order, thresholds):
+        taken, rows = [], np.zeros((0, N.shape[1]))
+        for t in thresholds:
+            for i in order:
+                if len(taken) == N.shape[1]:
+                    break
+                if i not in taken:
+                    trial = np.vstack([rows, N[i]])
+                    if np.linalg.svd(trial, compute_uv=False)[-1] > t:
+                        rows, taken = trial, taken + [i]
+        return taken
+
+    rng = np.random.default_rng(3)
+    thresholds = (0.3, 0.1, 1e-2, 1e-3, 1e-5)
+    checked = 0
+    for _ in range(300):
+        c = int(rng.integers(3, 40))
+        m = int(rng.integers(1, min(c, 12) + 1))
+        A = rng.normal(size=(c, m))
+        A[rng.random(c) < 0.4] *= rng.choice([1e-6, 1e-3, 0.05])  # weak rows
+        N = np.linalg.qr(A)[0]
+        order = [int(i) for i in rng.permutation(c)]
+        got = _greedy_rows(N, order, thresholds)
+        assert got == by_svd(N, order, thresholds)
+        checked += len(got) < m  # some sets end short of m: the thresholds ran out
+    assert checked < 300
+
+
+def test_spread_units_keeps_a_spread_share_of_each_image():
+    from pincal.fine import spread_units
+
+    idx = np.repeat([0, 1, 2], [54, 10, 17])
+    obs = CornerObservations(np.zeros((3, 1)), idx, np.zeros((len(idx), 3)),
+                             np.zeros((len(idx), 2)))
+    keep = spread_units(obs, 16)
+    assert [int(keep[idx == i].sum()) for i in range(3)] == [16, 10, 16]
+    picked = np.flatnonzero(keep[:54])
+    assert picked[0] == 0 and picked[-1] >= 50 and np.diff(picked).max() <= 4
