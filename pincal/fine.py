@@ -23,9 +23,9 @@ pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol
 below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
 
 Outliers: after the robust stage, whole images whose median corner distance is far above the
-others' (median + ``image_k`` x 1.4826 MAD over images, and at least ``image_floor`` x the
-median) are rejected (a wrong joint reading or detection moves every corner of an image), then
-single corners beyond ``corner_k`` x the robust sigma; after a round that rejects an image the
+others' (median + ``image_k`` x 1.4826 MAD over images, at least ``image_floor`` x the
+median, and for corners at least ``image_floor_px``) are rejected (a wrong joint reading or
+detection moves every corner of an image), then single corners beyond ``corner_k`` x the robust sigma; after a round that rejects an image the
 clean data are solved again (robustly) and the rounds repeat until none changes (at most
 ``reject_rounds``); a round that rejects single corners only goes straight to the final solve.
 
@@ -285,7 +285,8 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             valid = np.isfinite(mids) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
             med = np.median(mids[valid])
             mad = 1.4826 * np.median(np.abs(mids[valid] - med))
-            thr = max(med + opts.image_k * mad, opts.image_floor * med)
+            thr = max(med + opts.image_k * mad, opts.image_floor * med,
+                      opts.image_floor_px if obs.in_pixels else 0.0)
             bad_imgs = [int(i) for i in np.flatnonzero(valid & (mids > thr))]
             if valid.sum() - len(bad_imgs) < min_images:
                 bad_imgs = []

@@ -57,8 +57,9 @@ class FitOptions:
     # ---------------------------------------------------------------- robust solve
     robust: bool = _opt(True, "Huber loss, then rejection of bad images and corners (off: "
                         "plain least squares)", flag="--no-robust")
-    irls_passes: int = _opt(2, "Levenberg-Marquardt solves with Huber's weights before the "
-                            "rejections (each warm-started)")
+    irls_passes: int = _opt(1, "Levenberg-Marquardt solves with Huber's weights before the "
+                            "rejections (each warm-started; a round that rejects an image "
+                            "solves again)")
     robust_units_per_image: int = _opt(16, "the robust passes use at most this many corners "
                                        "(units) of each image, spread over the board (0: "
                                        "all); rejections and the final solve use them all")
@@ -79,7 +80,11 @@ class FitOptions:
                               "changes)")
     image_k: float = _opt(8.0, "image rejection: median residual above median + image_k x "
                           "1.4826 MAD over the images ...")
-    image_floor: float = _opt(4.0, "... and above image_floor x their median")
+    image_floor: float = _opt(4.0, "... and above image_floor x their median ...")
+    image_floor_px: float = _opt(0.2, "[px] ... and, for corners, above this: with corners found "
+                                 "to 0.02 px, 4x the median had rejected good oblique views at "
+                                 "0.1 px, while a wrong joint reading moves its corners by "
+                                 "pixels")
     corner_k: float = _opt(6.0, "corner (unit) rejection: residual above corner_k x the robust "
                            "sigma x sqrt(components)")
     corner_sigma_floor: float = _opt(0.05, "floor of the sigma in corner rejection, in "
