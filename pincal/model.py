@@ -368,10 +368,9 @@ class KinematicModel:
         if not self.mimics:
             J = np.ascontiguousarray(J[:, :, cols])
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
-        J4 = J.reshape(-1, 6, self.n, 6)
-        for j in range(self.n):
-            J4[:, :, j, :] = J4[:, :, j, :] @ jexp[j]
-        return T, J
+        N = len(Q)
+        J = (J.reshape(N, 6, self.n, 6).transpose(0, 2, 1, 3) @ jexp).transpose(0, 2, 1, 3)
+        return T, np.ascontiguousarray(J).reshape(N, 6, 6 * self.n)
 
     def forward_and_jacobian_corrected(self, corrections: np.ndarray,
                                        joint_values: np.ndarray):

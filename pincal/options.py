@@ -67,6 +67,10 @@ class FitOptions:
                              "calibration: the robust passes (they set the weights and find the "
                              "outliers) and the classic model (the 'before', its cost to 0.1%); "
                              "the final solve runs to ftol and xtol")
+    intrinsics_units_per_image: int = _opt(16, "what the intrinsics' uncertainty adds to the "
+                                           "covariance is computed on at most this many inlier "
+                                           "corners of each image, spread over the board (0: "
+                                           "all)")
     classic_units_per_image: int = _opt(16, "the classic model (the 'before') is fitted to at "
                                         "most this many corners of each image, spread over "
                                         "the board")

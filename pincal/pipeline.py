@@ -28,7 +28,7 @@ from threadpoolctl import threadpool_limits
 from .captures import Capture, read_capture
 from .errors import InputError
 from .exports import write_exports
-from .fine import FineResult, SolveResult, fine_fit, fit_placements
+from .fine import FineResult, SolveResult, fine_fit, fit_placements, spread_units
 from .geometry import invert
 from .model import KinematicModel
 from .observation import chain_model
@@ -260,15 +260,23 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
     return chain_model(kin, pm, S0, G0, intr), pm.frame_indices()
 
 
-def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine) -> np.ndarray:
+def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine,
+                          opts: FitOptions) -> np.ndarray:
     """What the intrinsics' own uncertainty adds to the covariance of the free parameters.
 
     The fit holds K and dist at calibrateCamera's estimate k; to first order the solution moves
     by dx = -A dk, A = (J_F^T J_F)^-1 J_F^T J_k, with J_F, J_k the corner Jacobian over the
     free parameters and over the intrinsics at the solution, so the covariance grows by
     A C_k A^T, C_k the intrinsics' covariance (:func:`pincal.vision.intrinsics.calibrate`;
-    the focal lengths correlate at 0.99, so the diagonal alone would overstate it)."""
-    clean = data.observations.subset(fine.inliers)
+    the focal lengths correlate at 0.99, so the diagonal alone would overstate it). A is a
+    regression of the intrinsics' columns on the free ones, the same from every well-spread
+    share of the corners: it is computed on ``intrinsics_units_per_image`` of each image's
+    inliers."""
+    keep = fine.inliers.copy()
+    if opts.intrinsics_units_per_image > 0:
+        keep[keep] = spread_units(data.observations.subset(keep),
+                                  opts.intrinsics_units_per_image)
+    clean = data.observations.subset(keep)
     H, C = model.intrinsics_information(fine.x, clean, fine.free)
     # A = (J_F^T J_F)^-1 J_F^T J_k on unit columns (the normal matrix of a few tens of columns)
     cn = np.sqrt(np.maximum(np.diag(H), 0.0))
@@ -321,7 +329,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
                     candidates=cand, min_images=opts.min_images, weights=weights)
     if obs.kind == "images" and not opts.refine_intrinsics and obs.camera.covariance is not None:
-        fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine)
+        fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
     if bar:
         bar.update()
     # the classic model: nominal kinematics, best placements, on the same rows (those with a
