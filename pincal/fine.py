@@ -25,9 +25,10 @@ below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
 Outliers: after the robust stage, whole images whose median corner distance is far above the
 others' (median + ``image_k`` x 1.4826 MAD over images, at least ``image_floor`` x the
 median, and for corners at least ``image_floor_px``) are rejected (a wrong joint reading or
-detection moves every corner of an image), then single corners beyond ``corner_k`` x the robust sigma; after a round that rejects an image the
-clean data are solved again (robustly) and the rounds repeat until none changes (at most
-``reject_rounds``); a round that rejects single corners only goes straight to the final solve.
+detection moves every corner of an image), then single corners beyond ``corner_k`` x the
+robust sigma; after a round that rejects an image the clean data are solved again (robustly)
+and the rounds repeat until none changes (at most ``reject_rounds``); a round that rejects
+single corners only goes straight to the final solve.
 
 Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
 """
@@ -59,16 +60,47 @@ class SolveResult:
     in the robust solves."""
 
 
+@dataclass(frozen=True)
+class Prior:
+    """A Gaussian prior on some parameters of x: x[cols] ~ N(0, C) (the parameters are offsets
+    from their reference, e.g. the intrinsics from calibrateCamera's estimate, C its
+    covariance). In the least squares it is the rows ``s W x[cols]`` with W^T W = C^-1 and s
+    the corner noise [px] (the pixel rows count |r|^2 = s^2 |r / s|^2, so the prior weighs
+    as the term |W x[cols]|^2 of the objective |r / s|^2 + |W x[cols]|^2)."""
+
+    cols: np.ndarray
+    """Indices in x (c,)."""
+    W: np.ndarray
+    """(c, c) with W^T W = C^-1."""
+
+    @classmethod
+    def from_covariance(cls, cols, C: np.ndarray) -> Prior:
+        L = np.linalg.cholesky(np.asarray(C, float))
+        return cls(np.asarray(cols, int), np.linalg.inv(L))  # (L^-1)^T L^-1 = C^-1
+
+    def rows(self, x: np.ndarray, free: np.ndarray, scale: float):
+        """(residual rows (c,), their Jacobian over x[free] (c, F)) at x, times ``scale``."""
+        r = scale * (self.W @ np.asarray(x, float)[self.cols])
+        J = np.zeros((len(self.cols), len(free)))
+        pos = {int(f): k for k, f in enumerate(free)}
+        for j, c in enumerate(self.cols):
+            if int(c) in pos:
+                J[:, pos[int(c)]] = scale * self.W[:, j]
+        return r, J
+
+
 def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
           opts: FitOptions, weights: np.ndarray | None = None,
           history: list | None = None, compress: bool | None = None,
-          tol: float | None = None) -> SolveResult:
+          tol: float | None = None, prior: Prior | None = None,
+          prior_scale: float = 1.0) -> SolveResult:
     """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
     multiplied by sqrt(weights[k]) (IRLS for the robust loss).
 
     ``compress`` (default: whenever the model allows it) hands MINPACK the exact compression of
     :meth:`CornerModel.compressed` (F + 1 rows with the same sum of squares and Gauss-Newton
     model) instead of the 2M pixel residuals: the same steps for a fraction of the cost.
+    ``prior`` adds its rows (:class:`Prior`) at ``prior_scale`` [residual units].
     """
     free = np.asarray(free, dtype=int)
     x_full = np.array(x0, float)
@@ -94,6 +126,9 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                 if sw is not None:
                     r, Jf = r * sw, Jf * sw[:, None]
                 rr = float(r @ r)
+            if prior is not None:
+                rp, Jp = prior.rows(expand(z), free, prior_scale)
+                r, Jf = np.concatenate([r, rp]), np.vstack([Jf, Jp])
             cache.update(key=key, r=r, J=Jf, rr=rr)
         return cache["r"], cache["J"]
 
@@ -208,14 +243,17 @@ class FineResult:
 def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
              corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
              min_images: int = 3, exclude_images=(), reject: bool = True,
-             weights: np.ndarray | None = None, coarse: bool = False) -> FineResult:
+             weights: np.ndarray | None = None, coarse: bool = False,
+             prior: Prior | None = None) -> FineResult:
     """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
 
     ``exclude_images`` (observation image indices) are left out from the start; ``reject``
     turns the search for bad images and corners on (the classic model, whose residuals are
     model error rather than noise, is fitted without it). ``weights`` (per corner) weigh the
     squared residuals throughout (detection quality). ``coarse``: the final solve stops at
-    ``coarse_tol`` too (a reference fit, the classic model, not the calibration).
+    ``coarse_tol`` too (a reference fit, the classic model, not the calibration). ``prior``
+    (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
+    identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
     """
     base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
     k_u = obs.group
@@ -236,6 +274,10 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
 
     cur = subset(keep)
     R0 = model.information_factor(x, cur)  # R0^T R0 = J^T J: the analysis at P x P
+    noise = opts.identify_noise_px if obs.in_pixels else 1.0
+    if prior is not None:  # what the prior knows, in the analysis' units
+        R0 = np.linalg.qr(np.vstack([R0, prior.rows(x, np.arange(pm.size), noise)[1]]),
+                          mode="r")
     # chain joints that barely move in the data: their placement is not a candidate
     travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
     still = [k for k in range(model.kinematics.n) if travel is not None
@@ -246,7 +288,6 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
         if name in pm.joint_names and pm.block(name).kind in ("joint", "dh"):
             b = pm.block(name)
             cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
-    noise = opts.identify_noise_px if obs.in_pixels else 1.0
     ident = analyse(R0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
                     thresholds=opts.fix_thresholds, noise=noise,
                     precision=useful_precision(pm, opts.max_param_std_mm,
@@ -275,7 +316,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             scale = max(robust_sigma(r), floor)
             s = solve(model, cur, x, free, opts,
                       weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep & spread],
-                      history=history, tol=opts.coarse_tol)
+                      history=history, tol=opts.coarse_tol, prior=prior, prior_scale=scale)
             solves.append(("robust", s.nfev, s.message))
             x = s.x
         for _ in range(opts.reject_rounds if reject else 0):
@@ -313,13 +354,16 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             s = solve(model, cur, x, free, opts,
                       weights=(huber_weights(rr, max(sig, floor), opts.huber_k, k_u)
                                * base[keep & spread]),
-                      history=history, tol=opts.coarse_tol)
+                      history=history, tol=opts.coarse_tol, prior=prior,
+                      prior_scale=max(sig, floor))
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     clean = subset(keep)
+    final_scale = (max(robust_sigma(model.residuals(x, clean)), floor) if prior is not None
+                   else 1.0)
     s = solve(model, clean, x, free, opts, history=history,
               weights=None if weights is None else base[keep],
-              tol=opts.coarse_tol if coarse else None)
+              tol=opts.coarse_tol if coarse else None, prior=prior, prior_scale=final_scale)
     solves.append(("final", s.nfev, s.message))
     x = s.x
     w_clean = None if weights is None else base[keep]
@@ -333,6 +377,8 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
         rr = float(r @ r)
     dof = max(clean.n_units * k_u - len(free), 1)
     sigma2 = rr / dof
+    if prior is not None:  # sigma^2 (J^T J + sigma^2 W^T W)^-1 = (J^T J / sigma^2 + C^-1)^-1
+        Jf = np.vstack([Jf, prior.rows(x, free, np.sqrt(sigma2))[1]])
     # covariance through a scaled, pseudo-inverted normal matrix (robust to near-rank loss)
     cn = np.linalg.norm(Jf, axis=0)
     cn[cn == 0] = 1.0

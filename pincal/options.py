@@ -30,7 +30,13 @@ class FitOptions:
                        "paper's 36: 28 D-H + 6 base + 2 board; eye-to-hand images only)",
                        choices=("full", "paper"))
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
-                                   "(images only)")
+                                   "(images only); when they were calibrated from the images, "
+                                   "calibrateCamera's estimate and covariance hold them as a "
+                                   "prior")
+    intrinsics_prior: bool = _opt(True, "when the intrinsics are refined and were calibrated "
+                                  "from the images: hold them near calibrateCamera's estimate "
+                                  "by its covariance (a Gaussian prior) rather than fixing the "
+                                  "weakly seen ones", flag="--no-intrinsics-prior")
     intrinsics_robot_images: bool = _opt(True, "let the robot images join the intrinsics/ "
                                          "images in cv2.calibrateCamera when capture.yaml "
                                          "gives no K", flag="--intrinsics-from",

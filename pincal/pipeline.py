@@ -28,7 +28,7 @@ from threadpoolctl import threadpool_limits
 from .captures import Capture, read_capture
 from .errors import InputError
 from .exports import write_exports
-from .fine import FineResult, SolveResult, fine_fit, fit_placements, spread_units
+from .fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
 from .geometry import invert
 from .model import KinematicModel
 from .observation import chain_model
@@ -223,7 +223,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr,
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
-    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics, mount=obs.mount,
+    pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts), mount=obs.mount,
                       tool_points=obs.markers)
     table = None
     cand = None
@@ -258,6 +258,28 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
                                            [measured[i] for i in rows])
     intr = obs.camera.intrinsics if obs.kind == "images" else None
     return chain_model(kin, pm, S0, G0, intr), pm.frame_indices()
+
+
+def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
+    """Whether the fit refines K and dist (``--refine-intrinsics``, images, the full set)."""
+    return obs.kind == "images" and opts.params == "full" and opts.refine_intrinsics
+
+
+def intrinsics_prior(obs: Observations, model, opts: FitOptions) -> Prior | None:
+    """With the intrinsics refined and calibrated from the images (a covariance known): the
+    prior N(calibrateCamera's estimate, its covariance) on them. The robot images are in both
+    the calibration and the fit, so their share of what the prior knows counts twice; with
+    calibrateCamera's stds about ten times the fit's (the chain ties the views together) that
+    is about 1% of the fit's information."""
+    pm = model.parameters
+    if (not opts.intrinsics_prior or obs.kind != "images" or obs.camera.covariance is None
+            or not getattr(pm, "has_intrinsics", False)):
+        return None
+    sl = pm.slice("intrinsics")
+    try:
+        return Prior.from_covariance(np.arange(sl.start, sl.stop), obs.camera.covariance)
+    except np.linalg.LinAlgError:  # a covariance that is not positive definite: no prior
+        return None
 
 
 def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine,
@@ -327,8 +349,10 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         s0 = float(np.median(rms))
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
     fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
-                    candidates=cand, min_images=opts.min_images, weights=weights)
-    if obs.kind == "images" and not opts.refine_intrinsics and obs.camera.covariance is not None:
+                    candidates=cand, min_images=opts.min_images, weights=weights,
+                    prior=intrinsics_prior(obs, model, opts))
+    if (obs.kind == "images" and not model.full_parameters.has_intrinsics
+            and obs.camera.covariance is not None):
         fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
     if bar:
         bar.update()

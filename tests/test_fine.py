@@ -298,3 +298,55 @@ def test_spread_units_keeps_a_spread_share_of_each_image():
     assert [int(keep[idx == i].sum()) for i in range(3)] == [16, 10, 16]
     picked = np.flatnonzero(keep[:54])
     assert picked[0] == 0 and picked[-1] >= 50 and np.diff(picked).max() <= 4
+
+
+def test_intrinsics_prior_pulls_as_its_covariance_says():
+    """A prior on the refined intrinsics (calibrateCamera's estimate and covariance): compressed
+    and on every pixel row the same solve; its rows' Jacobian matches finite differences; a
+    tight prior holds K at its mean, a loose one leaves the fit where no prior puts it, and a
+    1.5 px error of fx in the prior's mean is undone by the pixels, which see fx better."""
+    from pincal.fine import Prior, solve
+
+    kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
+    pm = ParameterMap(kin.joint_names, intrinsics=True)
+    camera_T_base, tool_T_board, intr, _ = synthetic_rig(kin, distance=2.0)
+    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    sl = pm.slice("intrinsics")
+    cols = np.arange(sl.start, sl.stop)
+    std = np.array([2.0, 2.0, 2.0, 2.0, 1e-3, 1e-3, 1e-4, 1e-4, 1e-3])
+    C = np.diag(std ** 2)
+    C[0, 1] = C[1, 0] = 0.99 * std[0] * std[1]  # fx and fy, as calibrateCamera has them
+    prior = Prior.from_covariance(cols, C)
+    np.testing.assert_allclose(prior.W.T @ prior.W, np.linalg.inv(C), rtol=1e-8)
+    rng = np.random.default_rng(5)
+    x = pm.zeros()
+    x[cols] = rng.normal(0, std)
+    free = np.arange(pm.size)
+    r0, J = prior.rows(x, free, 0.05)
+    h = 1e-7
+    for j in cols[:3]:
+        dx = np.zeros(pm.size)
+        dx[j] = h
+        np.testing.assert_allclose((prior.rows(x + dx, free, 0.05)[0] - r0) / h, J[:, j],
+                                   rtol=1e-5, atol=1e-9)
+    # the prior's mean is calibrateCamera's estimate (x = 0): fx off by 1.5 px in the reference
+    biased = CornerModel(kin, pm, camera_T_base, tool_T_board,
+                         type(intr)(intr.K + np.diag([1.5, 1.5, 0.0]), intr.dist,
+                                    intr.image_size))
+    free = fine_fit(biased, obs, pm.zeros(), FitOptions(robust=False), prior=prior).free
+    assert {pm.index("intrinsics.fx"), pm.index("intrinsics.fy")} <= set(free)
+    opts = FitOptions()
+    a = solve(biased, obs, pm.zeros(), free, opts, compress=False, prior=prior, prior_scale=0.05)
+    b = solve(biased, obs, pm.zeros(), free, opts, compress=True, prior=prior, prior_scale=0.05)
+    np.testing.assert_allclose(b.x, a.x, atol=1e-5)
+    fx = pm.index("intrinsics.fx")
+    # the pixels (0.05 px noise) see fx far better than the prior's 2 px: they win
+    assert b.x[fx] == pytest.approx(-1.5, abs=0.1)
+    tight = Prior.from_covariance(cols, C * 1e-8)
+    t = solve(biased, obs, pm.zeros(), free, opts, prior=tight, prior_scale=0.05)
+    assert abs(t.x[fx]) < 1e-3
+    loose = Prior.from_covariance(cols, C * 1e8)
+    free_all = fine_fit(biased, obs, pm.zeros(), FitOptions(robust=False)).free
+    lo = solve(biased, obs, pm.zeros(), free_all, opts, prior=loose, prior_scale=0.05)
+    no = solve(biased, obs, pm.zeros(), free_all, opts)
+    assert lo.x[fx] == pytest.approx(no.x[fx], abs=0.02)

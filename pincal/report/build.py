@@ -396,7 +396,8 @@ def build_report(fo, opts, urdf: Path) -> dict:
             "K": Intrinsics.from_vector(extra, c.image_size).K.tolist(),
             "dist": extra[4:9].tolist(), "image_size": list(c.image_size),
             "rms_px": c.rms_px, "std": c.std,
-            "source": c.source + (" (refined in the fit)" if opts.refine_intrinsics else ""),
+            "source": c.source + (" (refined in the fit)"
+                                  if fo.model.full_parameters.has_intrinsics else ""),
             "views_left_out": list(c.views_left_out)}
         b, r, a, aa = before["px"], rough["px"], after["px"], after_all["px"]
         rep["residuals_px"] = {"rms_before": b["rms"], "mean_before": b["mean"],
