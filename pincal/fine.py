@@ -169,10 +169,10 @@ def fit_placements(model: ChainModel, obs: CornerObservations, x0: np.ndarray,
     classic model's fit (nominal chain, best placements), a reference whose residuals are model
     error rather than noise. It stops at ``coarse_tol``. ``exclude_images`` are left out;
     ``per_image`` keeps at most that many units of each image (:func:`spread_units`): with
-    millimetres of model error, the placements fitted to 16 well-spread corners of each image
+    millimetres of model error, the placements fitted to 8 well-spread corners of each image
     and to all of them differ by far less than what the comparison shows."""
     keep = ~np.isin(obs.image_index, list(exclude_images))
-    if per_image is not None:
+    if per_image is not None and per_image > 0:
         keep &= spread_units(obs, per_image)
     return solve(model, obs.subset(keep), x0, free, opts, tol=opts.coarse_tol)
 
@@ -210,14 +210,15 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     out = np.full(obs.n_images, np.nan)
     if not len(d):
         return out
-    order = np.lexsort((d, idx))  # by image, then by distance
-    ds = d[order]
+    # each image's distances in a row of its own (inf pads the shorter ones), sorted row by row
     counts = np.bincount(idx, minlength=obs.n_images)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    seen = counts > 0
-    lo = starts[seen] + (counts[seen] - 1) // 2
-    hi = starts[seen] + counts[seen] // 2
-    out[seen] = 0.5 * (ds[lo] + ds[hi])
+    slot = np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+    D = np.full((obs.n_images, int(counts.max())), np.inf)
+    D[idx, slot] = d
+    D.sort(axis=1)
+    seen = np.flatnonzero(counts)
+    c = counts[seen]
+    out[seen] = 0.5 * (D[seen, (c - 1) // 2] + D[seen, c // 2])
     return out
 
 
@@ -267,6 +268,8 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     subsets: dict = {}
 
     def subset(mask):  # one object per selection: the model keeps its last evaluation by object
+        if mask.all():
+            return obs
         k = np.packbits(mask).tobytes()
         if k not in subsets:
             subsets[k] = obs.subset(mask)
@@ -320,7 +323,8 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             solves.append(("robust", s.nfev, s.message))
             x = s.x
         for _ in range(opts.reject_rounds if reject else 0):
-            r = model.residuals(x, obs)
+            # with the Jacobian: when nothing is rejected the final solve starts here
+            r = model.residuals(x, obs, with_jacobian=True)
             rms = per_image_rms(r, obs)
             mids = per_image_median(r, obs)
             valid = np.isfinite(mids) & ~np.isin(np.arange(obs.n_images), list(rejected_images))

@@ -251,9 +251,10 @@ class ChainModel:
         self._units_memo = (key, obs, jacobian, out)
         return out
 
-    def residuals(self, x: np.ndarray, obs) -> np.ndarray:
-        """Residuals, flattened unit by unit. Shape (k M,)."""
-        return self._units(self.full_vector(x), obs, False)[0].ravel().copy()
+    def residuals(self, x: np.ndarray, obs, with_jacobian: bool = False) -> np.ndarray:
+        """Residuals, flattened unit by unit. Shape (k M,). ``with_jacobian`` computes (and
+        keeps, for the next question at x) the Jacobian's factors too."""
+        return self._units(self.full_vector(x), obs, with_jacobian)[0].ravel().copy()
 
     def residual_jacobian(self, x: np.ndarray, obs):
         """Residuals (k M,) and their Jacobian (k M, P) per unit of x."""

@@ -77,9 +77,9 @@ class FitOptions:
                                            "covariance is computed on at most this many inlier "
                                            "corners of each image, spread over the board (0: "
                                            "all)")
-    classic_units_per_image: int = _opt(16, "the classic model (the 'before') is fitted to at "
+    classic_units_per_image: int = _opt(8, "the classic model (the 'before') is fitted to at "
                                         "most this many corners of each image, spread over "
-                                        "the board")
+                                        "the board (0: all)")
     huber_k: float = _opt(1.345, "Huber's threshold in robust sigmas (1.345: 95% efficiency "
                           "on Gaussian noise)")
     scale_floor_px: float = _opt(0.05, "[px] floor of the robust sigma for corners "

@@ -310,7 +310,6 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
     kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
     pm = ParameterMap(kin.joint_names, intrinsics=True)
     camera_T_base, tool_T_board, intr, _ = synthetic_rig(kin, distance=2.0)
-    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
     sl = pm.slice("intrinsics")
     cols = np.arange(sl.start, sl.stop)
     std = np.array([2.0, 2.0, 2.0, 2.0, 1e-3, 1e-3, 1e-4, 1e-4, 1e-3])
@@ -350,3 +349,18 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
     lo = solve(biased, obs, pm.zeros(), free_all, opts, prior=loose, prior_scale=0.05)
     no = solve(biased, obs, pm.zeros(), free_all, opts)
     assert lo.x[fx] == pytest.approx(no.x[fx], abs=0.02)
+
+
+def test_per_image_median_against_numpy():
+    from pincal.fine import per_image_median
+
+    rng = np.random.default_rng(7)
+    for _ in range(100):
+        N = int(rng.integers(1, 8))
+        idx = np.repeat(np.arange(N), rng.integers(0, 6, N))
+        obs = CornerObservations(np.zeros((N, 1)), idx, np.zeros((len(idx), 3)),
+                                 np.zeros((len(idx), 2)))
+        r = rng.normal(size=2 * len(idx))
+        d = np.linalg.norm(r.reshape(-1, 2), axis=1)
+        want = [np.median(d[idx == i]) if np.any(idx == i) else np.nan for i in range(N)]
+        np.testing.assert_allclose(per_image_median(r, obs), want)
