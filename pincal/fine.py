@@ -16,7 +16,8 @@ Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``)
 analytic Jacobian, on the exact per-image compression of :meth:`CornerModel.compressed` (the
 same steps as on every pixel row, at a fraction of MINPACK's cost). Huber's loss is applied by
 iteratively reweighted least squares (``irls_passes`` LM
-solves with Huber's weights, each warm-started), the final solve is plain LM on the inliers.
+solves with Huber's weights, each warm-started, on ``robust_units_per_image`` corners of each
+image spread over the board, to ``coarse_tol``), the final solve is plain LM on every inlier.
 Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
 Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
 pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol``, or gradient
@@ -249,10 +250,10 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
 
     ``exclude_images`` (observation image indices) are left out from the start; ``reject``
-    turns the search for bad images and corners on (the classic model, whose residuals are
-    model error rather than noise, is fitted without it). ``weights`` (per corner) weigh the
-    squared residuals throughout (detection quality). ``coarse``: the final solve stops at
-    ``coarse_tol`` too (a reference fit, the classic model, not the calibration). ``prior``
+    turns the search for bad images and corners on (off for residuals that are model error
+    rather than noise; the classic model has its own :func:`fit_placements`). ``weights``
+    (per corner) weigh the squared residuals throughout (detection quality). ``coarse``: the
+    final solve stops at ``coarse_tol`` too (a reference fit, not the calibration). ``prior``
     (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
     identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
     """
