@@ -42,7 +42,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .identifiability import Identifiability, analyse, useful_precision
-from .observation import ChainModel, CornerObservations
+from .observation import ChainModel, CornerObservations, unit_slots
 from .options import FitOptions
 
 
@@ -155,8 +155,7 @@ def spread_units(obs, per_image: int) -> np.ndarray:
     units (which are in corner-id order, so over the board's rows): of an image's c units, those
     at slots ceil(j c / per_image), j = 0 .. per_image - 1; images with fewer keep all."""
     idx = np.asarray(obs.image_index)
-    counts = np.bincount(idx, minlength=obs.n_images)
-    slot = np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+    counts, _, slot = unit_slots(idx, obs.n_images)
     c = counts[idx]
     # slot s starts one of per_image equal bins of [0, c) when floor(s K / c) > floor((s-1) K / c)
     first = (slot * per_image) // c > ((slot - 1) * per_image) // c
@@ -212,9 +211,8 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     if not len(d):
         return out
     # each image's distances in a row of its own (inf pads the shorter ones), sorted row by row
-    counts = np.bincount(idx, minlength=obs.n_images)
-    slot = np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
-    D = np.full((obs.n_images, int(counts.max())), np.inf)
+    counts, K, slot = unit_slots(idx, obs.n_images)
+    D = np.full((obs.n_images, K), np.inf)
     D[idx, slot] = d
     D.sort(axis=1)
     seen = np.flatnonzero(counts)

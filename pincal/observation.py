@@ -266,7 +266,7 @@ class ChainModel:
         idx = np.asarray(obs.image_index)
         M, k, N, P = B.shape[0], B.shape[1], Xi.shape[0], pm.size
         # one batched product over images, units padded to the largest count
-        counts, K, slot = _unit_slots(idx, N)
+        counts, K, slot = unit_slots(idx, N)
         if K * N == M:  # every image has every unit: no padding
             J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
         else:
@@ -397,7 +397,7 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
     indices, from units B (M, k, d) and residuals r (M, k) sorted by image."""
     idx = np.asarray(image_index)
     M, k, d = B.shape
-    counts, K, slot = _unit_slots(idx, N)
+    counts, K, slot = unit_slots(idx, N)
     if K * N == M:  # every image has every unit: one batched product
         Bi = B.reshape(N, k * K, d)
         Bt = np.transpose(Bi, (0, 2, 1))
@@ -415,10 +415,10 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
     return Bt @ Bi, Btr, seen
 
 
-_SLOTS: list = []  # the last few answers of _unit_slots, by the index array's identity
+_SLOTS: list = []  # the last few answers of unit_slots, by the index array's identity
 
 
-def _unit_slots(idx: np.ndarray, N: int) -> tuple[np.ndarray, int, np.ndarray]:
+def unit_slots(idx: np.ndarray, N: int) -> tuple[np.ndarray, int, np.ndarray]:
     """Of residual units sorted by image (image indices ``idx``, N images): the units per
     image, the most of any image K, and each unit's slot (0 .. K-1) within its image. A solver
     asks again for the same observations at every evaluation: the answers for the last few
