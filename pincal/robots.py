@@ -68,12 +68,16 @@ def robot(name: str) -> RobotSpec:
 
 def urdf_path(arg: str | Path) -> Path:
     """A URDF file given on the command line: a path, or the name of a known robot (offset7,
-    ic_positioner, panda, ur5) when no such file exists."""
+    ic_positioner, panda, ur5) when no such file exists (a folder of that name, e.g. an earlier
+    fit's output, does not hide the robot)."""
     p = Path(arg)
-    if p.exists():
+    if p.is_file():
         return p
     if str(arg) in KNOWN:
         return robot(str(arg)).urdf
+    if p.is_dir():
+        raise InputError(f"{p}: a folder, not a URDF file (nor the name of a robot pincal "
+                         f"knows: {', '.join(KNOWN)})", culprit=str(p))
     raise InputError(f"{p}: no such file (nor the name of a robot pincal knows: "
                      f"{', '.join(KNOWN)})",
                      culprit=str(p))

@@ -351,3 +351,15 @@ def test_realism_flag(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and "--realism" in err and "Traceback" not in err
     assert not (tmp_path / "s").exists()
+
+
+def test_a_folder_named_like_a_robot_does_not_hide_it(capsys, tmp_path, monkeypatch):
+    """`fit panda ...` run where an earlier fit wrote ./panda/: the name still means the robot;
+    a folder that is no robot's name is refused as a folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "offset7").mkdir()
+    assert main(["info", "offset7", "--tool-frame", "flange"]) == 0
+    assert "joint7" in capsys.readouterr().out
+    (tmp_path / "arm").mkdir()
+    code, err = run(capsys, "info", "arm", "--tool-frame", "flange")
+    assert code == 2 and "arm: a folder, not a URDF file" in err
