@@ -42,7 +42,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .identifiability import Identifiability, analyse, useful_precision
-from .observation import ChainModel, CornerObservations, unit_slots
+from .observation import ChainModel, CornerObservations
 from .options import FitOptions
 
 
@@ -154,9 +154,8 @@ def spread_units(obs, per_image: int) -> np.ndarray:
     """bool per residual unit: at most ``per_image`` units of each image, spread evenly over its
     units (which are in corner-id order, so over the board's rows): of an image's c units, those
     at slots ceil(j c / per_image), j = 0 .. per_image - 1; images with fewer keep all."""
-    idx = np.asarray(obs.image_index)
-    counts, _, slot = unit_slots(idx, obs.n_images)
-    c = counts[idx]
+    counts, _, slot = obs.unit_slots
+    c = counts[np.asarray(obs.image_index)]
     # slot s starts one of per_image equal bins of [0, c) when floor(s K / c) > floor((s-1) K / c)
     first = (slot * per_image) // c > ((slot - 1) * per_image) // c
     return (c <= per_image) | first
@@ -211,7 +210,7 @@ def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
     if not len(d):
         return out
     # each image's distances in a row of its own (inf pads the shorter ones), sorted row by row
-    counts, K, slot = unit_slots(idx, obs.n_images)
+    counts, K, slot = obs.unit_slots
     D = np.full((obs.n_images, K), np.inf)
     D[idx, slot] = d
     D.sort(axis=1)

@@ -39,11 +39,16 @@ def skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation (3, 3) nearest to a 3x3 matrix in the Frobenius norm: U diag(1, 1, d) V^T of
+    M = U S V^T, d = det(U V^T)."""
+    U, _, Vt = np.linalg.svd(np.asarray(M, float))
+    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
 def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation R (3, 3) minimising sum |R a_i - b_i|^2 over rows a_i, b_i (already centred)."""
-    U, _, Vt = np.linalg.svd(np.asarray(a, float).T @ np.asarray(b, float))
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return nearest_rotation(np.asarray(b, float).T @ np.asarray(a, float))
 
 
 def chordal_mean(Ts: np.ndarray) -> np.ndarray:
@@ -51,9 +56,8 @@ def chordal_mean(Ts: np.ndarray) -> np.ndarray:
     the mean rotation matrix, the mean translation. For transforms that differ by a few
     degrees it agrees with the geodesic mean to second order in their spread."""
     Ts = np.asarray(Ts, float)
-    U, _, Vt = np.linalg.svd(Ts[:, :3, :3].mean(axis=0))
     out = np.eye(4)
-    out[:3, :3] = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    out[:3, :3] = nearest_rotation(Ts[:, :3, :3].mean(axis=0))
     out[:3, 3] = Ts[:, :3, 3].mean(axis=0)
     return out
 

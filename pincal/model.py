@@ -366,11 +366,11 @@ class KinematicModel:
         T = np.array(Ts).reshape(-1, 4, 4)
         J = np.array(Js).reshape(len(Q), 6, -1)
         if not self.mimics:
-            J = np.ascontiguousarray(J[:, :, cols])
+            J = J[:, :, cols]
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
         N = len(Q)
         J = (J.reshape(N, 6, self.n, 6).transpose(0, 2, 1, 3) @ jexp).transpose(0, 2, 1, 3)
-        return T, np.ascontiguousarray(J).reshape(N, 6, 6 * self.n)
+        return T, J.reshape(N, 6, 6 * self.n)
 
     def forward_and_jacobian_corrected(self, corrections: np.ndarray,
                                        joint_values: np.ndarray):

@@ -31,6 +31,7 @@ with ``Xi_i`` from the parameter blocks:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -51,6 +52,16 @@ class _Units:
     @property
     def n_units(self) -> int:
         return len(self.image_index)
+
+    @cached_property
+    def unit_slots(self) -> tuple[np.ndarray, int, np.ndarray]:
+        """Of the units (sorted by image): the units per image (N,), the most of any image K,
+        and each unit's slot (0 .. K-1) within its image. Kept: a solver asks at every
+        evaluation of the same observations."""
+        idx = np.asarray(self.image_index)
+        counts = np.bincount(idx, minlength=self.n_images)
+        K = int(counts.max()) if len(idx) else 0
+        return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
 
 
 @dataclass(frozen=True)
@@ -266,7 +277,7 @@ class ChainModel:
         idx = np.asarray(obs.image_index)
         M, k, N, P = B.shape[0], B.shape[1], Xi.shape[0], pm.size
         # one batched product over images, units padded to the largest count
-        counts, K, slot = unit_slots(idx, N)
+        counts, K, slot = obs.unit_slots
         if K * N == M:  # every image has every unit: no padding
             J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
         else:
@@ -293,7 +304,7 @@ class ChainModel:
         B, Xi = _fold_direct(B, Xi, direct)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, _, seen = _image_normals(B, None, obs.image_index, Xi.shape[0])
+        BtB, _, seen = _image_normals(B, None, obs)
         return _sqrt_psd(BtB) @ Xf[seen], seen
 
     def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
@@ -340,7 +351,7 @@ class ChainModel:
             B = B * sw[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, Btr, seen = _image_normals(B, r, obs.image_index, Xi.shape[0])
+        BtB, Btr, seen = _image_normals(B, r, obs)
         Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
         F = Xs.shape[2]
         Xr = Xs.reshape(-1, F)
@@ -392,12 +403,13 @@ def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
     return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
 
 
-def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
+def _image_normals(B: np.ndarray, r: np.ndarray | None, obs):
     """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r) and the image
-    indices, from units B (M, k, d) and residuals r (M, k) sorted by image."""
-    idx = np.asarray(image_index)
+    indices, from the units B (M, k, d) and residuals r (M, k) of the observations ``obs``."""
+    idx = np.asarray(obs.image_index)
     M, k, d = B.shape
-    counts, K, slot = unit_slots(idx, N)
+    N = obs.n_images
+    counts, K, slot = obs.unit_slots
     if K * N == M:  # every image has every unit: one batched product
         Bi = B.reshape(N, k * K, d)
         Bt = np.transpose(Bi, (0, 2, 1))
@@ -413,24 +425,6 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, image_index, N: int):
         rp = _padded(r, idx, slot, N, K)[seen].reshape(len(seen), K * k, 1)
         Btr = (Bt @ rp)[:, :, 0]
     return Bt @ Bi, Btr, seen
-
-
-_SLOTS: list = []  # the last few answers of unit_slots, by the index array's identity
-
-
-def unit_slots(idx: np.ndarray, N: int) -> tuple[np.ndarray, int, np.ndarray]:
-    """Of residual units sorted by image (image indices ``idx``, N images): the units per
-    image, the most of any image K, and each unit's slot (0 .. K-1) within its image. A solver
-    asks again for the same observations at every evaluation: the answers for the last few
-    index arrays (the same array object, not a copy) are kept."""
-    for a, n, out in _SLOTS:
-        if a is idx and n == N:
-            return out
-    counts = np.bincount(idx, minlength=N)
-    K = int(counts.max()) if len(idx) else 0
-    out = (counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx])
-    _SLOTS[:] = [(idx, N, out)] + _SLOTS[:3]
-    return out
 
 
 def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
@@ -542,8 +536,7 @@ class CornerModel(ChainModel):
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         # one batched normal product of [B, D] per image: its blocks are B^T B and B^T D
-        BD, _, seen = _image_normals(np.concatenate([B, D], axis=2), None, obs.image_index,
-                                     Xi.shape[0])
+        BD, _, seen = _image_normals(np.concatenate([B, D], axis=2), None, obs)
         Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
         F = Xs.shape[2]
         Xr = Xs.reshape(-1, F)

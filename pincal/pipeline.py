@@ -223,7 +223,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr,
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
-    pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts), mount=obs.mount,
+    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics, mount=obs.mount,
                       tool_points=obs.markers)
     table = None
     cand = None
@@ -258,11 +258,6 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
                                            [measured[i] for i in rows])
     intr = obs.camera.intrinsics if obs.kind == "images" else None
     return chain_model(kin, pm, S0, G0, intr), pm.frame_indices()
-
-
-def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
-    """Whether the fit refines K and dist (``--refine-intrinsics``, images, the full set)."""
-    return obs.kind == "images" and opts.params == "full" and opts.refine_intrinsics
 
 
 def intrinsics_prior(obs: Observations, model, opts: FitOptions) -> Prior | None:
