@@ -392,6 +392,26 @@ class KinematicModel:
         self._fk_memo = (key, out)
         return out
 
+    def forward_corrected(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """``with_corrections(corrections).forward(joint_values)``: root_T_tool (N, 4, 4) [m]
+        without the Jacobian (a forward pass and the tool frame's placement per row, nothing
+        else: what a residual alone needs), on the same scratch copy as
+        :meth:`forward_and_jacobian_corrected`, so the same numbers; its kept answer is used
+        when it is at these corrections and joint values."""
+        c = np.asarray(corrections, float).reshape(self.n, 6)
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        memo = getattr(self, "_fk_memo", None)
+        if memo is not None and memo[0] == (c.tobytes(), qv.shape, qv.tobytes()):
+            return memo[1][0]
+        self._set_scratch(c)
+        model, data, fid = self._scratch, self._scratch_data, self._fid
+        fk, frame = pin.forwardKinematics, pin.updateFramePlacement
+        Ts = []
+        for q in self._configurations(qv):
+            fk(model, data, q)
+            Ts.append(frame(model, data, fid).homogeneous)
+        return np.array(Ts).reshape(-1, 4, 4)
+
     def _set_scratch(self, corrections: np.ndarray) -> None:
         """The corrections' placements on the scratch copy of the nominal model."""
         if not hasattr(self, "_scratch"):

@@ -221,10 +221,11 @@ class ChainModel:
         pm = self.full_parameters
         S = pm.transform(x, pm.sensor, self.sensor_ref)
         G = pm.transform(x, pm.target, self.target_ref)
+        if not jacobian:  # the kinematics alone: a residual needs no regressor
+            F = self.kinematics.forward_corrected(pm.joint_corrections(x), joint_values)
+            return self.mount.compose(S, F, G), None
         F, J_world = self.kinematics.forward_and_jacobian_corrected(pm.joint_corrections(x),
                                                                     joint_values)
-        if not jacobian:
-            return self.mount.compose(S, F, G), None
         c_T_t = self.mount.compose(S, F, G)
         N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))

@@ -70,6 +70,24 @@ def test_corrections_compose_on_the_right():
     np.testing.assert_allclose(T1[:3, :3], T0[:3, :3], atol=1e-12)
 
 
+def test_forward_corrected_without_the_jacobian_gives_the_same_transforms():
+    """The residual-only kinematics (no regressor) and the one with the Jacobian agree with a
+    model built with the corrections, on the scratch copy both share, in either order."""
+    rng = np.random.default_rng(3)
+    for name in ("offset7", "panda", "ur5"):
+        spec = robot(name)
+        kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+        corr = 1e-3 * rng.standard_normal((kin.n, 6))
+        q = rng.uniform(-1, 1, (5, kin.n))
+        built = kin.with_corrections(corr).forward(q)
+        alone = kin.forward_corrected(corr, q)
+        np.testing.assert_allclose(alone, built, atol=1e-12)
+        T, _ = kin.forward_and_jacobian_corrected(corr, q)
+        np.testing.assert_array_equal(kin.forward_corrected(corr, q), T)  # its kept answer
+        np.testing.assert_allclose(kin.forward_corrected(0 * corr, q), kin.forward(q),
+                                   atol=1e-12)
+
+
 def test_se3_helpers():
     rng = np.random.default_rng(0)
     for _ in range(5):
