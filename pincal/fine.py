@@ -313,7 +313,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     if opts.robust:
         for _ in range(opts.irls_passes):  # IRLS with Huber's weights
             cur = subset(keep & spread)
-            r = model.residuals(x, cur)
+            r = model.residuals(x, cur, with_jacobian=True)  # the solve starts from it
             scale = max(robust_sigma(r), floor)
             s = solve(model, cur, x, free, opts,
                       weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep & spread],
@@ -352,7 +352,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                 # test at this x would find the same ones again; the final solve moves x
                 break
             cur = subset(keep & spread)
-            rr = model.residuals(x, cur)
+            rr = model.residuals(x, cur, with_jacobian=True)
             s = solve(model, cur, x, free, opts,
                       weights=(huber_weights(rr, max(sig, floor), opts.huber_k, k_u)
                                * base[keep & spread]),
@@ -361,8 +361,8 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     clean = subset(keep)
-    final_scale = (max(robust_sigma(model.residuals(x, clean)), floor) if prior is not None
-                   else 1.0)
+    final_scale = (max(robust_sigma(model.residuals(x, clean, with_jacobian=True)), floor)
+                   if prior is not None else 1.0)
     s = solve(model, clean, x, free, opts, history=history,
               weights=None if weights is None else base[keep],
               tol=opts.coarse_tol if coarse else None, prior=prior, prior_scale=final_scale)

@@ -123,6 +123,15 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
             U, sw, _ = np.linalg.svd(np.hstack([N, weak]), full_matrices=False)
             N = U[:, sw > 1e-9 * max(sw[0], 1e-300)]
         judged = True
+    if judged and N.shape[1]:
+        # the rows are compared in units of each parameter's useful precision, not of its
+        # column norm: a weak direction of the intrinsics (k2 and k3 together, seen at 0.6 of
+        # their precision) has small unit-column rows beside the kinematics' (px per metre is
+        # large), so a joint offset had been fixed for it (one that mattered: eye-in-hand
+        # with --refine-intrinsics, 8 good images then rejected and the arm 1.1 mm off)
+        Np = N / (np.where(norms > 0, norms, 1.0) * thr)[:, None]
+        U, sw, _ = np.linalg.svd(Np, full_matrices=False)
+        N = U[:, sw > 1e-12 * max(sw[0], 1e-300)]
     pos = {c: k for k, c in enumerate(cand)}
     order = [i for i in preferred_order(pm) if i in pos]
     fixed = [cand[k] for k in _greedy_rows(N, [pos[i] for i in reversed(order)], thresholds)]

@@ -295,17 +295,19 @@ class ChainModel:
             J = J @ G
         return J
 
-    def image_factors(self, x: np.ndarray, obs, free: np.ndarray) -> tuple[np.ndarray,
-                                                                           np.ndarray]:
+    def image_factors(self, x: np.ndarray, obs, free: np.ndarray,
+                      weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Each image's share of the information matrix over the free parameters, as a factor:
         S_i (d, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; d = 6 for
         the image's twist, plus the direct parameters: :func:`_fold_direct`). Returns
         (S (N_seen, d, F), image indices)."""
         r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
         B, Xi = _fold_direct(B, Xi, direct)
+        if weights is not None:
+            B = B * np.sqrt(np.asarray(weights, float))[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, _, seen = _image_normals(B, None, obs)
+        BtB, _, seen, _ = _image_normals(B, None, obs)
         return _sqrt_psd(BtB) @ Xf[seen], seen
 
     def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
@@ -345,22 +347,33 @@ class ChainModel:
         values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
         """
         r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
-        B, Xi = _fold_direct(B, Xi, direct)
+        D = None if direct is None else _direct_values(direct)
         if weights is not None:
             sw = np.sqrt(np.asarray(weights, float))
             r = r * sw[:, None]
             B = B * sw[:, None, None]
+            D = None if D is None else D * sw[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, Btr, seen = _image_normals(B, r, obs)
+        BtB, Btr, seen, BtD = _image_normals(B, r, obs, D)
         Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
         F = Xs.shape[2]
         Xr = Xs.reshape(-1, F)
         g = Xr.T @ Btr.reshape(-1)
         H = Xr.T @ (BtB @ Xs).reshape(-1, F)
+        if D is not None:
+            # the direct parameters act alike on every unit: their blocks of H and g are sums
+            # over all units (D^T D, D^T r) and over images (Xi_F,i^T B_i^T D_i), no
+            # per-image (6 + c)-square normal matrices
+            Ef = _selector(direct[0][0], Xi.shape[2], free, G)  # (c, F)
+            Dm = D.reshape(-1, D.shape[2])
+            CE = (Xr.T @ BtD.reshape(-1, D.shape[2])) @ Ef
+            H = H + CE + CE.T + Ef.T @ (Dm.T @ Dm) @ Ef
+            g = g + Ef.T @ (Dm.T @ r.reshape(-1))
         R = _cholesky_factor(H)
-        if R is None:
-            R = np.linalg.qr((_sqrt_psd(BtB) @ Xs).reshape(-1, F), mode="r")
+        if R is None:  # the image factors of the folded units (rare: H nearly singular)
+            R = np.linalg.qr(self.image_factors(x, obs, free, weights)[0].reshape(-1, F),
+                             mode="r")
         rr = float(np.sum(r * r))
         try:
             head = np.linalg.solve(R.T, g)
@@ -395,37 +408,56 @@ def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
     B_i Xi_i is still image i's rows of the Jacobian and the per-image compression holds."""
     if direct is None:
         return B, Xi
-    cols, vals = direct
-    if not np.all(cols == cols[:1]):
-        raise ValueError("direct parameters that differ from unit to unit cannot be folded")
-    c = cols.shape[1]
+    vals = _direct_values(direct)
+    c = vals.shape[2]
     E = np.zeros((Xi.shape[0], c, Xi.shape[2]))
-    E[:, np.arange(c), cols[0]] = 1.0
+    E[:, np.arange(c), direct[0][0]] = 1.0
     return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
 
 
-def _image_normals(B: np.ndarray, r: np.ndarray | None, obs):
-    """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r) and the image
-    indices, from the units B (M, k, d) and residuals r (M, k) of the observations ``obs``."""
+def _direct_values(direct) -> np.ndarray:
+    """The values (M, k, c) of direct parameters that act alike on every unit (the same c
+    columns of x for every unit), which the per-image compression can take."""
+    cols, vals = direct
+    if not np.all(cols == cols[:1]):
+        raise ValueError("direct parameters that differ from unit to unit cannot be folded")
+    return vals
+
+
+def _selector(cols: np.ndarray, P: int, free: np.ndarray, G: np.ndarray | None) -> np.ndarray:
+    """d(x[cols]) / d(x_F) (c, F): rows of the identity over the full x, through the chain
+    G = d(full x)/d(x) of a reparameterisation."""
+    E = np.zeros((len(cols), P))
+    E[np.arange(len(cols)), cols] = 1.0
+    return E @ G[:, free] if G is not None else E[:, free]
+
+
+def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None):
+    """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r), the image
+    indices, and B_i^T D_i (d x c) (None without D), from the units B (M, k, d), residuals
+    r (M, k) and direct values D (M, k, c) of the observations ``obs``."""
     idx = np.asarray(obs.image_index)
     M, k, d = B.shape
     N = obs.n_images
     counts, K, slot = obs.unit_slots
     if K * N == M:  # every image has every unit: one batched product
-        Bi = B.reshape(N, k * K, d)
-        Bt = np.transpose(Bi, (0, 2, 1))
-        Btr = None if r is None else (Bt @ r.reshape(N, k * K, 1))[:, :, 0]
-        return Bt @ Bi, Btr, np.arange(N)
-    # images with fewer units (corners left out): zero rows pad each image to K units, so the
-    # products stay batched d x kK x d ones (a per-unit product and a sum took 10x longer)
-    seen = np.flatnonzero(counts)
-    Bi = _padded(B, idx, slot, N, K)[seen].reshape(len(seen), K * k, d)
+        seen = np.arange(N)
+
+        def per_image(U):
+            return U.reshape(N, k * K, -1)
+    else:
+        # images with fewer units (corners left out): zero rows pad each image to K units, so
+        # the products stay batched d x kK x d ones (a per-unit product and a sum took 10x
+        # longer)
+        seen = np.flatnonzero(counts)
+
+        def per_image(U):
+            return _padded(U, idx, slot, N, K)[seen].reshape(len(seen), K * k, -1)
+    Bi = per_image(B)
     Bt = np.transpose(Bi, (0, 2, 1))
-    Btr = None
-    if r is not None:
-        rp = _padded(r, idx, slot, N, K)[seen].reshape(len(seen), K * k, 1)
-        Btr = (Bt @ rp)[:, :, 0]
-    return Bt @ Bi, Btr, seen
+    Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
+    BtD = None if D is None else Bt @ per_image(D)
+    return Bt @ Bi, Btr, seen, BtD
 
 
 def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
@@ -536,13 +568,11 @@ class CornerModel(ChainModel):
         _, B, Xi, D = self._factors_full(self.full_vector(x), obs, True, with_intrinsics=True)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        # one batched normal product of [B, D] per image: its blocks are B^T B and B^T D
-        BD, _, seen = _image_normals(np.concatenate([B, D], axis=2), None, obs)
+        BtB, _, seen, BtD = _image_normals(B, None, obs, D)
         Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
         F = Xs.shape[2]
         Xr = Xs.reshape(-1, F)
-        return (Xr.T @ (BD[:, :6, :6] @ Xs).reshape(-1, F),
-                Xr.T @ BD[:, :6, 6:].reshape(-1, D.shape[2]))
+        return Xr.T @ (BtB @ Xs).reshape(-1, F), Xr.T @ BtD.reshape(-1, D.shape[2])
 
 
 class PoseModel(ChainModel):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pincal.benchmarking import synthetic_rig as rig
+from pincal.identifiability import analyse
 from pincal.model import log6
 from pincal.observation import CornerModel, CornerObservations
 from pincal.parameters import ParameterMap
@@ -52,6 +53,46 @@ def test_corner_jacobian(arm, at_zero):
     worst = np.unravel_index(np.argmax(err), err.shape)
     assert err.max() < ATOL, f"{spec.name}: worst entry {worst} ({pm.names[worst[1]]}): " \
                              f"{J[worst]} vs {num[worst]}"
+
+
+def test_compression_with_the_intrinsics_weights_and_ragged_images(arm):
+    """The per-image compression with the intrinsics refined (their blocks summed over all
+    corners, not folded into per-image normals), weights, images missing corners and a subset
+    of the parameters free: the same sum of squares, normal matrix and gradient as every
+    weighted pixel row, and the same information as the image factors."""
+    spec, kin = arm
+    camera_T_base, tool_T_board, intr, pts = rig(kin)
+    pm = ParameterMap(kin.joint_names, intrinsics=True)
+    model = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    rng = np.random.default_rng(13)
+    full = CornerObservations.full_board(_configurations(kin, 9)[:8], pts)
+    x = rng.normal(0, 0.01, pm.size)
+    obs = CornerObservations(full.joint_values, full.image_index, full.board_points,
+                             model.predict(x, full) + rng.normal(0, 0.3, (full.n_units, 2)))
+    keep = rng.uniform(size=obs.n_units) > 0.3
+    keep[obs.image_index == 2] = False  # an image with no corner left
+    obs = obs.subset(keep)
+    w = rng.uniform(0.2, 1.0, obs.n_units)
+    # the identifiable set (a singular problem has no unique compression), less a few
+    free = analyse(model.information_factor(x, obs), pm).free
+    free = np.sort(rng.choice(free, len(free) - 3, replace=False))
+    sl = pm.slice("intrinsics")
+    assert np.isin(np.arange(sl.start, sl.stop), free).sum() >= 4  # intrinsics among them
+    r, J = model.residual_jacobian(x, obs)
+    sw = np.repeat(np.sqrt(w), 2)
+    r, Jf = r * sw, J[:, free] * sw[:, None]
+    r_c, J_c, rr = model.compressed(x, obs, free, w)
+    assert J_c.shape == (len(free) + 1, len(free))
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-12)
+    H = Jf.T @ Jf
+    np.testing.assert_allclose(J_c.T @ J_c, H, rtol=1e-8, atol=1e-9 * np.abs(H).max())
+    np.testing.assert_allclose(J_c.T @ r_c, Jf.T @ r, rtol=1e-8,
+                               atol=1e-9 * np.abs(Jf.T @ r).max())
+    np.testing.assert_allclose(r_c @ r_c, r @ r, rtol=1e-10)
+    S, seen = model.image_factors(x, obs, free, w)
+    assert 2 not in seen
+    A = S.reshape(-1, len(free))
+    np.testing.assert_allclose(A.T @ A, H, rtol=1e-8, atol=1e-9 * np.abs(H).max())
 
 
 def test_tool_regressor(arm):
