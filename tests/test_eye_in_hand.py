@@ -56,3 +56,28 @@ def test_eye_in_hand_recovers_the_truth(eih, tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     for f in ("calibrated.urdf", "observations.json"):
         assert (tmp_path / "fit" / f).read_bytes() == (tmp_path / "again" / f).read_bytes(), f
+
+
+def test_eye_in_hand_with_the_intrinsics_refined(eih):
+    """--refine-intrinsics on the camera-on-the-tool rig: a weak mix of k2 and k3 is fixed as
+    an intrinsic, not as a joint offset that matters (judged in units of each parameter's
+    useful precision: in unit-column units, joint5's slide had been fixed for it, 8 good images
+    were then rejected and the chain was 1.1 mm off)."""
+    spec = robot("offset7")
+    t = json.loads((eih / "truth" / "truth.json").read_text())
+    fo = fit_outcome(spec.urdf, eih / "captures", FitOptions(refine_intrinsics=True))
+    pm = fo.model.parameters
+    fixed = [pm.names[i] for i in fo.fine.identifiability.fixed]
+    assert any(f.startswith("intrinsics.") for f in fixed), fixed
+    assert "joint5.tz" not in fixed
+    assert not fo.fine.rejected_images
+    kin, S, _, intr = fo.model.state(fo.fine.x)
+    actual = KinematicModel.from_urdf(eih / "truth" / "truth.urdf", t["tool_frame"])
+    Q = np.array(list(t["heldout"].values()))
+    grid = np.array([[x, y, 0.0] for x in (-0.12, 0.0, 0.12) for y in (-0.075, 0.075)])
+    err = robot_frame_corner_error(kin, np.linalg.inv(S), actual, np.array(t["tool_T_camera"]),
+                                   Q, grid)
+    assert err.mean() < 0.05e-3, err.mean()
+    K = np.array(t["K"])
+    assert abs(intr[0] - K[0, 0]) < 1.0 and abs(intr[1] - K[1, 1]) < 1.0  # fx, fy [px]
+
