@@ -6,9 +6,10 @@ with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, mo
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
 Printed per set: boards found, the detected corners' error against the truth (mean, 99th
 percentile, worst) [px], the fit's held-out mean pixel error and its robot-frame 3-D error on
-the held-out poses [mm] (benchmarks/fit.py's measures); and the clean and realistic sets fitted
-with ``--refine-intrinsics`` (K and dist refined with the kinematics). Each realistic set is
-compared with the clean set fitted the default way. Then the same with the robot
+the held-out poses [mm] (benchmarks/fit.py's measures); each set is fitted the default way (K
+and dist calibrated from the images, then refined with the kinematics near that estimate) and
+with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each realistic set
+is compared with the clean set fitted the same way. Then the same with the robot
 drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
 board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
 error on realistic images within 2x of the clean images'.
@@ -71,19 +72,20 @@ def main():
     root = Path(args.cache or tmp.name)
     print(f"{'set':40s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
           f"{'held-out px':>11s} {'3D [mm]':>8s}")
-    verdicts = []
+    verdicts, notes = [], []
     for name in ARMS:
         spec = robot(name)
         err3d = {}
+        held = FitOptions(hold_intrinsics=True)
         for look, real, opts, links in (
                 ("clean", None, FitOptions(), False),
-                ("clean, refined K", None, FitOptions(refine_intrinsics=True), False),
+                ("clean, held K", None, held, False),
                 ("realism", Realism(), FitOptions(), False),
-                ("realism, refined K", Realism(), FitOptions(refine_intrinsics=True), False),
+                ("realism, held K", Realism(), held, False),
                 ("arm drawn, clean", None, FitOptions(), True),
+                ("arm drawn, clean, held K", None, held, True),
                 ("arm drawn, realism", Realism(), FitOptions(), True),
-                ("arm drawn, realism, refined K", Realism(), FitOptions(refine_intrinsics=True),
-                 True)):
+                ("arm drawn, realism, held K", Realism(), held, True)):
             kw = {"draw_links": True} if links else {}
             sim = simulated(root, name, args.seed, n_random=20, realism=real, **kw)
             fo = fit_outcome(spec.urdf, sim / "captures", opts)
@@ -94,12 +96,17 @@ def main():
             err3d[look] = e3 * 1e3
             print(f"{name + ', ' + look:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
                   f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {after:11.4f} {e3 * 1e3:8.4f}")
-        for look, clean in (("realism", "clean"), ("realism, refined K", "clean"),
-                            ("arm drawn, realism", "arm drawn, clean"),
-                            ("arm drawn, realism, refined K", "arm drawn, clean")):
+        for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
             ratio = err3d[look] / err3d[clean]
             verdicts.append((f"{name}: 3-D error on realistic images ({look}) within "
                              f"{GOAL_RATIO:g}x of clean ({ratio:.2f}x)", ratio <= GOAL_RATIO))
+        for look, clean in (("realism, held K", "clean, held K"),
+                            ("arm drawn, realism, held K", "arm drawn, clean, held K")):
+            notes.append(f"{name}: {look} / {clean}: {err3d[look] / err3d[clean]:.2f}x; "
+                         f"against the default clean fit: {err3d[look] / err3d[clean[:-8]]:.2f}x")
+    print("\nwith K held (--hold-intrinsics), for comparison:")
+    for text in notes:
+        print(f"  {text}")
     print("\ngoals:")
     for text, ok in verdicts:
         print(f"  {'met   ' if ok else 'MISSED'} {text}")

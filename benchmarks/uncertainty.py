@@ -15,7 +15,9 @@ added) and each seed, a rendered rig with known truth is fitted as ``pincal fit`
   equivalent truth being the same fit (same start, same identifiable set) with the true
   intrinsics on noise-free corners rendered from the truth: the parameters the images fix are
   merged as in the fit, so the difference is what the corner noise and the estimated
-  intrinsics did (the reported covariance carries both: pincal.pipeline.intrinsics_covariance).
+  intrinsics did (the reported covariance carries both: the intrinsics refined with their
+  prior, or held and their share added, pincal.pipeline.intrinsics_covariance); refined
+  intrinsics are scored against the true ones.
 
 Goals: observed RMS / predicted RMS in 0.7-1.4 on every arm; the z-scores' std in 0.7-1.4.
 
@@ -92,13 +94,34 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
     obs = fo.data.observations
     pixels = truth_model.evaluate(np.zeros(truth_model.parameters.size), obs, jacobian=False)[0]
     clean = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, pixels)
-    true_k = chain_model(fo.kin, fo.model.parameters, fo.model.sensor_ref, fo.model.target_ref,
+    # the reference holds the true intrinsics: its map is the fit's without the intrinsics
+    pm = fo.model.parameters
+    ref_pm = ParameterMap(fo.kin.joint_names, mount=mount.name)
+    to_ref = {n: j for j, n in enumerate(ref_pm.names)}
+    kin_free = [i for i in free if pm.names[i] in to_ref]
+    x0 = np.zeros(ref_pm.size)
+    for i, n in enumerate(pm.names):
+        if n in to_ref:
+            x0[to_ref[n]] = fo.x_rough[i]
+    cands = [to_ref[pm.names[i]] for i in np.union1d(free, fo.fine.identifiability.fixed)
+             if pm.names[i] in to_ref]
+    true_k = chain_model(fo.kin, ref_pm, fo.model.sensor_ref, fo.model.target_ref,
                          truth_model.intrinsics_ref)
-    ref = fine_fit(true_k, clean, fo.x_rough, replace(opts, robust=False),
-                   candidates=np.union1d(fo.fine.free, fo.fine.identifiability.fixed))
-    same_set = np.array_equal(ref.free, free)
+    ref = fine_fit(true_k, clean, x0, replace(opts, robust=False), candidates=np.array(cands))
+    same_set = np.array_equal(ref.free, np.sort([to_ref[pm.names[i]] for i in kin_free]))
     std = np.sqrt(np.diag(fo.fine.covariance))
-    z = (fo.fine.x[free] - ref.x[free]) / std if same_set else np.array([])
+    z = np.array([])
+    if same_set:
+        pos = {i: k for k, i in enumerate(free)}
+        z = [(fo.fine.x[i] - ref.x[to_ref[pm.names[i]]]) / std[pos[i]] for i in kin_free]
+        if pm.has_intrinsics:  # the refined intrinsics against the true ones
+            est = fo.model.state(fo.fine.x)[3]
+            K = np.array(t["K"])
+            true = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.ravel(t["dist"])[:5]]
+            sl = pm.slice("intrinsics")
+            z += [(est[i - sl.start] - true[i - sl.start]) / std[pos[i]]
+                  for i in free if sl.start <= i < sl.stop]
+        z = np.array(z)
     return {"observed": observed, "predicted": predicted, "predicted_root": predicted_root,
             "z": z, "same_set": same_set,
             "sigma_px": fo.fine.sigma_px}

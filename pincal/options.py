@@ -30,13 +30,18 @@ class FitOptions:
                        "paper's 36: 28 D-H + 6 base + 2 board; eye-to-hand images only)",
                        choices=("full", "paper"))
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
-                                   "(images only); when they were calibrated from the images, "
-                                   "calibrateCamera's estimate and covariance hold them as a "
-                                   "prior")
+                                   "(images only) even when capture.yaml or camera_info gives "
+                                   "them; when they were calibrated from the images (a "
+                                   "covariance known), they are refined by default, held near "
+                                   "calibrateCamera's estimate by its covariance (a prior)")
+    hold_intrinsics: bool = _opt(False, "hold K and dist at calibrateCamera's estimate (or "
+                                 "the given ones) instead; their uncertainty is then added to "
+                                 "the covariance to first order")
     intrinsics_prior: bool = _opt(True, "when the intrinsics are refined and were calibrated "
                                   "from the images: hold them near calibrateCamera's estimate "
-                                  "by its covariance (a Gaussian prior) rather than fixing the "
-                                  "weakly seen ones", flag="--no-intrinsics-prior")
+                                  "by its covariance (a Gaussian prior); off, they are held "
+                                  "unless --refine-intrinsics asks, which then fixes the weakly "
+                                  "seen ones", flag="--no-intrinsics-prior")
     intrinsics_robot_images: bool = _opt(True, "let the robot images join the intrinsics/ "
                                          "images in cv2.calibrateCamera when capture.yaml "
                                          "gives no K", flag="--intrinsics-from",

@@ -106,6 +106,9 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
     if opts.params == "paper" and opts.refine_intrinsics:
         raise InputError("--params paper keeps the camera's intrinsics fixed, as the paper "
                          "does; drop --refine-intrinsics", culprit="--refine-intrinsics")
+    if opts.refine_intrinsics and opts.hold_intrinsics:
+        raise InputError("--refine-intrinsics and --hold-intrinsics ask for opposite things; "
+                         "give one", culprit="--hold-intrinsics")
     least = {"irls_passes": 0, "reject_rounds": 0, "max_nfev": 1, "min_images": 1,
              "min_sweep_images": 3}
     for name, low in least.items():
@@ -216,6 +219,20 @@ def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptio
     return None, np.zeros((kin.n, 6)), S_ref, G_ref, fixed, "initial_guess", []
 
 
+def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
+    """Whether the fit refines K and dist with the kinematics: asked for
+    (``--refine-intrinsics``), or by default when they were calibrated from the images (their
+    covariance known, so :func:`intrinsics_prior` holds them near calibrateCamera's estimate)
+    and not held (``--hold-intrinsics``). Given intrinsics (capture.yaml, camera_info) are held
+    by default: without a covariance, the weakly seen ones would be fixed and the rest could
+    take up kinematic error. The paper's parameter set holds them, as the paper does."""
+    if obs.kind != "images" or opts.params == "paper" or opts.hold_intrinsics:
+        return False
+    if opts.refine_intrinsics:
+        return True
+    return opts.intrinsics_prior and obs.camera.covariance is not None
+
+
 def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr, S_ref, G_ref,
                 Q, rough):
     """(chain model of the fit, its start x, candidate parameters or None)."""
@@ -223,8 +240,8 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr,
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
-    pm = ParameterMap(kin.joint_names, intrinsics=opts.refine_intrinsics, mount=obs.mount,
-                      tool_points=obs.markers)
+    pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts),
+                      mount=obs.mount, tool_points=obs.markers)
     table = None
     cand = None
     if obs.kind == "points":

@@ -205,6 +205,8 @@ def test_option_conflicts_refused_before_any_image_is_decoded(capsys, captures, 
         p.write_bytes(b"not a png")
     check(capsys, captures, tmp_path, ["--params paper", "--refine-intrinsics"], "--params",
           "paper", "--refine-intrinsics")
+    check(capsys, captures, tmp_path, ["--refine-intrinsics", "--hold-intrinsics", "opposite"],
+          "--refine-intrinsics", "--hold-intrinsics")
     y = captures / "capture.yaml"
     y.write_text(y.read_text().replace("mount: eye-to-hand", "mount: eye-in-hand"))
     check(capsys, captures, tmp_path, ["--params paper", "eye-in-hand"], "--params", "paper")

@@ -364,3 +364,25 @@ def test_per_image_median_against_numpy():
         d = np.linalg.norm(r.reshape(-1, 2), axis=1)
         want = [np.median(d[idx == i]) if np.any(idx == i) else np.nan for i in range(N)]
         np.testing.assert_allclose(per_image_median(r, obs), want)
+
+
+def test_intrinsics_refined_by_default_only_when_calibrated_from_the_images():
+    """K and dist found by calibrateCamera (a covariance known) are refined with a prior by
+    default; given ones are held unless asked; --hold-intrinsics and the paper's set hold them;
+    poses and points have none."""
+    from types import SimpleNamespace
+
+    from pincal.pipeline import refines_intrinsics
+
+    def obs(kind="images", cov=True):
+        return SimpleNamespace(kind=kind, camera=SimpleNamespace(
+            covariance=np.eye(9) if cov else None))
+
+    assert refines_intrinsics(obs(), FitOptions())
+    assert not refines_intrinsics(obs(cov=False), FitOptions())
+    assert refines_intrinsics(obs(cov=False), FitOptions(refine_intrinsics=True))
+    assert not refines_intrinsics(obs(), FitOptions(hold_intrinsics=True))
+    assert not refines_intrinsics(obs(), FitOptions(intrinsics_prior=False))
+    assert not refines_intrinsics(obs(), FitOptions(params="paper"))
+    assert not refines_intrinsics(obs("poses"), FitOptions())
+
