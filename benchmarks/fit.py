@@ -173,18 +173,28 @@ def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
     from threadpoolctl import threadpool_limits
 
     from pincal.observe import Observations
-    from pincal.pipeline import run_fit
+    from pincal.pipeline import intrinsics_prior, run_fit
 
     rec = Observations.read(observations)
     kin = KinematicModel.from_urdf(robot(robot_name).urdf, rec.tool_frame)
     fo = run_fit(kin, rec, FitOptions())
     obs, model, x0 = fo.data.observations, fo.model, fo.x_rough
     opts = FitOptions()
+    # the same objective as the fit's: with the intrinsics refined, their prior's rows too
+    prior = intrinsics_prior(rec, model, opts)
+    every = np.arange(model.parameters.size)
+
+    def fun(z):
+        r = model.residuals(z, obs)
+        if prior is None:
+            return r
+        return np.concatenate([r, prior.rows(z, every, fo.fine.sigma_px)[0]])
+
     best = np.inf
     with threadpool_limits(limits=1, user_api="blas"):
         for _ in range(repeats):
             t0 = time.perf_counter()
-            least_squares(lambda z: model.residuals(z, obs), x0, jac="2-point", method="lm",
+            least_squares(fun, x0, jac="2-point", method="lm",
                           x_scale="jac", ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol)
             best = min(best, time.perf_counter() - t0)
     return best
@@ -387,9 +397,10 @@ def main():
                              rejected == truth_bad))
             verdicts.append((f"{name} {label}: within {GOAL_FAULT_RATIO:g}x of the clean fit",
                              e3 / clean <= GOAL_FAULT_RATIO))
-        if paper_fo is None:
-            paper_fo = fo
-    print("\nspeed on offset7, paper protocol (same rough start, same identifiable set):")
+        if paper_fo is None:  # the paper's problem: the intrinsics held, as the paper did
+            paper_fo = fit_outcome(spec.urdf, sim / "captures", FitOptions(hold_intrinsics=True))
+    print("\nspeed on offset7, paper protocol, K held (same rough start, same identifiable "
+          "set):")
     rows = speed(paper_fo, not args.no_bfgs, args.repeats)
     base = rows[0][1]
     for label, sec, cost, nfev in rows:

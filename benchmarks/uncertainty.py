@@ -16,8 +16,10 @@ added) and each seed, a rendered rig with known truth is fitted as ``pincal fit`
   intrinsics on noise-free corners rendered from the truth: the parameters the images fix are
   merged as in the fit, so the difference is what the corner noise and the estimated
   intrinsics did (the reported covariance carries both: the intrinsics refined with their
-  prior, or held and their share added, pincal.pipeline.intrinsics_covariance); refined
-  intrinsics are scored against the true ones.
+  prior, or held and their share added, pincal.pipeline.intrinsics_covariance). With the
+  intrinsics refined, the reference refines them too, about the true ones with the same
+  prior (held ones at the fit's values: a k3 held at calibrateCamera's estimate moves the
+  k1 and k2 that fit the truth).
 
 Goals: observed RMS / predicted RMS in 0.7-1.4 on every arm; the z-scores' std in 0.7-1.4.
 
@@ -45,7 +47,7 @@ from pincal.model import KinematicModel  # noqa: E402
 from pincal.observation import CornerObservations, chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.parameters import ParameterMap  # noqa: E402
-from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
 from pincal.placement import Mount  # noqa: E402
 from pincal.report.build import aligned_position_std  # noqa: E402
 from pincal.robots import robot  # noqa: E402
@@ -94,34 +96,30 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
     obs = fo.data.observations
     pixels = truth_model.evaluate(np.zeros(truth_model.parameters.size), obs, jacobian=False)[0]
     clean = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, pixels)
-    # the reference holds the true intrinsics: its map is the fit's without the intrinsics
+    # the reference: the fit's own map and start on noise-free corners, about the true
+    # intrinsics; intrinsics the fit held (fixed) are held at the fit's values, and refined
+    # ones carry the same prior (centred on the truth here), so the same set is identifiable
     pm = fo.model.parameters
-    ref_pm = ParameterMap(fo.kin.joint_names, mount=mount.name)
-    to_ref = {n: j for j, n in enumerate(ref_pm.names)}
-    kin_free = [i for i in free if pm.names[i] in to_ref]
-    x0 = np.zeros(ref_pm.size)
-    for i, n in enumerate(pm.names):
-        if n in to_ref:
-            x0[to_ref[n]] = fo.x_rough[i]
-    cands = [to_ref[pm.names[i]] for i in np.union1d(free, fo.fine.identifiability.fixed)
-             if pm.names[i] in to_ref]
-    true_k = chain_model(fo.kin, ref_pm, fo.model.sensor_ref, fo.model.target_ref,
-                         truth_model.intrinsics_ref)
-    ref = fine_fit(true_k, clean, x0, replace(opts, robust=False), candidates=np.array(cands))
-    same_set = np.array_equal(ref.free, np.sort([to_ref[pm.names[i]] for i in kin_free]))
+    x0 = np.array(fo.x_rough, float)
+    true_intr = truth_model.intrinsics_ref
+    prior = None
+    if pm.has_intrinsics:
+        sl = pm.slice("intrinsics")
+        x0[sl] = fo.model.state(fo.fine.x)[3] - true_intr.vector()  # held ones: the fit's
+        x0[np.intersect1d(free, np.arange(sl.start, sl.stop))] = 0.0  # refined: from the truth
+        prior = intrinsics_prior(fo.observations, fo.model, opts)
+    true_k = chain_model(fo.kin, pm, fo.model.sensor_ref, fo.model.target_ref, true_intr)
+    ref = fine_fit(true_k, clean, x0, replace(opts, robust=False),
+                   candidates=np.union1d(free, fo.fine.identifiability.fixed), prior=prior)
+    same_set = np.array_equal(ref.free, free)
     std = np.sqrt(np.diag(fo.fine.covariance))
     z = np.array([])
     if same_set:
-        pos = {i: k for k, i in enumerate(free)}
-        z = [(fo.fine.x[i] - ref.x[to_ref[pm.names[i]]]) / std[pos[i]] for i in kin_free]
-        if pm.has_intrinsics:  # the refined intrinsics against the true ones
-            est = fo.model.state(fo.fine.x)[3]
-            K = np.array(t["K"])
-            true = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.ravel(t["dist"])[:5]]
-            sl = pm.slice("intrinsics")
-            z += [(est[i - sl.start] - true[i - sl.start]) / std[pos[i]]
-                  for i in free if sl.start <= i < sl.stop]
-        z = np.array(z)
+        est, eq = np.array(fo.fine.x, float), np.array(ref.x, float)
+        if pm.has_intrinsics:  # intrinsics compared as values (their references differ)
+            est[sl] = fo.model.state(fo.fine.x)[3]
+            eq[sl] = true_k.state(ref.x)[3]
+        z = (est[free] - eq[free]) / std
     return {"observed": observed, "predicted": predicted, "predicted_root": predicted_root,
             "z": z, "same_set": same_set,
             "sigma_px": fo.fine.sigma_px}

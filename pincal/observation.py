@@ -241,7 +241,8 @@ class ChainModel:
     def _rows(self, x_full: np.ndarray, obs, jacobian: bool):
         """Residual units r (M, k) and, with the Jacobian, B (M, k, 6) = dr/d(xi) of their
         image's twist, Xi (N, 6, P_full) and the parameters acting directly (not through the
-        twist) as (columns (M, c) int, values (M, k, c)) or None. Subclasses."""
+        twist) as (columns (M, c) int, or (c,) when every unit has the same ones, values
+        (M, k, c)) or None. Subclasses."""
         raise NotImplementedError
 
     def _chain(self, x_user: np.ndarray) -> np.ndarray | None:
@@ -286,9 +287,12 @@ class ChainModel:
             J = np.matmul(Bp.reshape(N, k * K, 6), Xi).reshape(N, K, k, P)[idx, slot]
         if direct is not None:
             cols, vals = direct
-            rows = np.arange(M)
-            for c in range(cols.shape[1]):
-                J[rows, :, cols[:, c]] += vals[:, :, c]
+            if cols.ndim == 1:  # the same columns for every unit
+                J[:, :, cols] += vals
+            else:
+                rows = np.arange(M)
+                for c in range(cols.shape[1]):
+                    J[rows, :, cols[:, c]] += vals[:, :, c]
         J = J.reshape(-1, P)
         G = self._chain(x)
         if G is not None:
@@ -307,8 +311,13 @@ class ChainModel:
             B = B * np.sqrt(np.asarray(weights, float))[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, _, seen, _ = _image_normals(B, None, obs)
-        return _sqrt_psd(BtB) @ Xf[seen], seen
+        if direct is None:  # B_i^T B_i (6 x 6) is positive definite: its Cholesky factor
+            BtB, _, seen, _ = _image_normals(B, None, obs)
+            return _sqrt_psd(BtB) @ Xf[seen], seen
+        # with the intrinsics folded in, B_i^T B_i is singular (one view of a plane leaves
+        # some directions unseen): the R of each image's QR, not a factor of its normals
+        S, seen = _image_qr(B, obs)
+        return S @ Xf[seen], seen
 
     def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
         """R (P, P) with R^T R = J^T J, J the Jacobian over every parameter of x at x: what the
@@ -365,7 +374,7 @@ class ChainModel:
             # the direct parameters act alike on every unit: their blocks of H and g are sums
             # over all units (D^T D, D^T r) and over images (Xi_F,i^T B_i^T D_i), no
             # per-image (6 + c)-square normal matrices
-            Ef = _selector(direct[0][0], Xi.shape[2], free, G)  # (c, F)
+            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)  # (c, F)
             Dm = D.reshape(-1, D.shape[2])
             CE = (Xr.T @ BtD.reshape(-1, D.shape[2])) @ Ef
             H = H + CE + CE.T + Ef.T @ (Dm.T @ Dm) @ Ef
@@ -411,7 +420,7 @@ def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
     vals = _direct_values(direct)
     c = vals.shape[2]
     E = np.zeros((Xi.shape[0], c, Xi.shape[2]))
-    E[:, np.arange(c), direct[0][0]] = 1.0
+    E[:, np.arange(c), _direct_columns(direct)] = 1.0
     return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
 
 
@@ -419,9 +428,15 @@ def _direct_values(direct) -> np.ndarray:
     """The values (M, k, c) of direct parameters that act alike on every unit (the same c
     columns of x for every unit), which the per-image compression can take."""
     cols, vals = direct
-    if not np.all(cols == cols[:1]):
+    if cols.ndim > 1 and not np.all(cols == cols[:1]):
         raise ValueError("direct parameters that differ from unit to unit cannot be folded")
     return vals
+
+
+def _direct_columns(direct) -> np.ndarray:
+    """The c columns of x that the direct parameters of :func:`_direct_values` act on."""
+    cols = direct[0]
+    return cols if cols.ndim == 1 else cols[0]
 
 
 def _selector(cols: np.ndarray, P: int, free: np.ndarray, G: np.ndarray | None) -> np.ndarray:
@@ -458,6 +473,22 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | Non
     Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
     BtD = None if D is None else Bt @ per_image(D)
     return Bt @ Bi, Btr, seen, BtD
+
+
+def _image_qr(B: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
+    """Per image with a unit, the upper-triangular R_i (d x d) of a QR of its units' rows B_i
+    (k m_i x d; zero rows pad an image with fewer than d rows), so R_i^T R_i = B_i^T B_i
+    without forming it; and the image indices."""
+    idx = np.asarray(obs.image_index)
+    M, k, d = B.shape
+    N = obs.n_images
+    counts, K, slot = obs.unit_slots
+    seen = np.arange(N) if K * N == M else np.flatnonzero(counts)
+    Bi = (B.reshape(N, k * K, d) if K * N == M
+          else _padded(B, idx, slot, N, K)[seen].reshape(len(seen), k * K, d))
+    if k * K < d:
+        Bi = np.concatenate([Bi, np.zeros((len(seen), d - k * K, d))], axis=1)
+    return np.linalg.qr(Bi, mode="r"), seen
 
 
 def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
@@ -547,8 +578,7 @@ class CornerModel(ChainModel):
         pm = self.full_parameters
         if jacobian and pm.has_intrinsics:
             sl = pm.slice("intrinsics")
-            cols = np.tile(np.arange(sl.start, sl.stop), (len(r), 1))
-            direct = (cols, d_intr)
+            direct = (np.arange(sl.start, sl.stop), d_intr)  # the same columns for every unit
         return r, B, Xi, direct
 
     def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
