@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Intrinsics
+from ..camera import INTRINSIC_NAMES, Intrinsics
 from ..dh import dh_offsets, dh_table
 from ..errors import InputError
 from ..fine import per_image_rms
@@ -326,6 +326,22 @@ def verdict(rep: dict, opts) -> dict:
 
 
 # ------------------------------------------------------------------------------ the report
+def _intrinsics_std(fo) -> dict:
+    """{fx .. k3: std} of the intrinsics used, refined in the fit: the fit's for the refined
+    ones (its covariance, the prior included), calibrateCamera's for any held at its
+    estimate (None if it gave none)."""
+    pm, fine = fo.model.parameters, fo.fine
+    sl = pm.slice("intrinsics")
+    pos = {int(i): k for k, i in enumerate(fine.free)}
+    held = fo.observations.camera.std or {}
+    out = {}
+    for j, name in enumerate(INTRINSIC_NAMES):
+        k = pos.get(sl.start + j)
+        out[name] = (float(np.sqrt(max(fine.covariance[k, k], 0.0))) if k is not None
+                     else held.get(name))
+    return out
+
+
 def build_report(fo, opts, urdf: Path) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
     filled in by the pipeline when other poses are given."""
@@ -392,13 +408,15 @@ def build_report(fo, opts, urdf: Path) -> dict:
     }
     if obs.kind == "images":
         c = obs.camera
+        refined = fo.model.full_parameters.has_intrinsics
         rep["intrinsics"] = {
             "K": Intrinsics.from_vector(extra, c.image_size).K.tolist(),
             "dist": extra[4:9].tolist(), "image_size": list(c.image_size),
-            "rms_px": c.rms_px, "std": c.std,
-            "source": c.source + (" (refined in the fit)"
-                                  if fo.model.full_parameters.has_intrinsics else ""),
+            "rms_px": c.rms_px, "std": _intrinsics_std(fo) if refined else c.std,
+            "source": c.source + (" (refined in the fit)" if refined else ""),
             "views_left_out": list(c.views_left_out)}
+        if refined and c.std:
+            rep["intrinsics"]["calibration_std"] = c.std
         b, r, a, aa = before["px"], rough["px"], after["px"], after_all["px"]
         rep["residuals_px"] = {"rms_before": b["rms"], "mean_before": b["mean"],
                                "rms_rough": r["rms"], "mean_rough": r["mean"],
