@@ -14,6 +14,27 @@ from pincal.robots import robot
 FIGURES = ("pixel_error", "board_positions", "convergence", "axes", "corrections")
 
 
+def test_refined_intrinsics_reported_with_the_fits_std(fit_offset7):
+    """K and dist calibrated from the images are refined by default: report.json's intrinsics
+    are the refined values with the fit's std (calibrateCamera's kept beside them), and
+    camera_info.yaml carries them."""
+    import yaml
+
+    fo, rep, out = fit_offset7
+    c = rep["intrinsics"]
+    assert c["source"].endswith("(refined in the fit)")
+    byname = {p["name"]: p for p in rep["parameters"]}
+    for k in ("fx", "fy", "cx", "cy"):
+        p = byname[f"intrinsics.{k}"]
+        assert p["identifiable"] and c["std"][k] == p["std"]
+        assert c["std"][k] < c["calibration_std"][k]  # the chain ties the views together
+    # the parameter is the offset from calibrateCamera's estimate
+    fx0 = fo.observations.camera.K[0, 0]
+    assert abs(c["K"][0][0] - (fx0 + byname["intrinsics.fx"]["estimate"])) < 1e-9
+    info = yaml.safe_load((out / "camera_info.yaml").read_text())
+    assert abs(info["camera_matrix"]["data"][0] - c["K"][0][0]) < 1e-9
+
+
 def test_figures_and_html(fit_offset7):
     _, rep, out = fit_offset7
     for name in FIGURES:
