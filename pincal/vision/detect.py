@@ -141,7 +141,7 @@ def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
     Every corner's homography at once: the DLT rows of its up to eight neighbours (board
     coordinates in squares about the corner, pixels about the neighbours' mean and in units of
     their spread; a missing neighbour's rows are zero), the null vector of each 16 x 9 system
-    by one batched SVD."""
+    by one batched eigendecomposition of its normal matrix."""
     ids = np.asarray(ids, int)
     M = len(ids)
     if tol_px <= 0 or M < 6:
@@ -169,7 +169,10 @@ def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
     A = np.zeros((M, 16, 9))
     A[:, 0::2] = np.stack([x, y, one, z, z, z, -u * x, -u * y, -u * one], axis=2)
     A[:, 1::2] = np.stack([z, z, z, x, y, one, -v * x, -v * y, -v * one], axis=2)
-    h = np.linalg.svd(A)[2][:, -1]  # (M, 9): the corner's own board point is (0, 0, 1)
+    # the null vector: the eigenvector of A^T A (9 x 9) of the smallest eigenvalue, on
+    # coordinates normalised as above (a batched SVD of the 16 x 9 systems took 2 ms an image)
+    h = np.linalg.eigh(np.transpose(A, (0, 2, 1)) @ A)[1][:, :, 0]  # (M, 9): the corner's own
+    # board point is (0, 0, 1)
     with np.errstate(divide="ignore", invalid="ignore"):
         pu = h[:, 2] / h[:, 8] * spread + mean[:, 0]
         pv = h[:, 5] / h[:, 8] * spread + mean[:, 1]
