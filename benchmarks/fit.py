@@ -9,7 +9,8 @@ held-out poses. Goals:
 * robot-frame board-corner error on the held-out poses <= 0.05 mm (after one rigid alignment of
   the root frame, which the camera cannot see);
 * the corrupted set: the bad images named, accuracy within 2x of the clean fit;
-* speed on the paper set, from the same rough start and the same free parameters: our analytic
+* speed on the paper set (K held, as the paper did), from the same rough start and the same
+  free parameters: our analytic
   Levenberg-Marquardt against least squares with a numeric Jacobian (>= 10x) and against BFGS on
   the sum of pixel distances with numeric gradients, what the paper's fminunc did (>= 100x), at
   an equal or lower final cost. Ours is shown twice: on the exact per-image compression that
@@ -26,7 +27,9 @@ poses; the Panda with a ChArUco board; the Panda with the camera on the wrist), 
 of ``python -m pincal fit`` itself (report.json ``seconds``), the whole command's wall time,
 with images and with ``--observations``, and the reference: a plain numeric-Jacobian
 ``least_squares(method='lm')`` over every corner and every parameter (each joint placement,
-camera_T_base, tool_T_board) from the same rough start, on the same captures, in the same run;
+camera_T_base, tool_T_board, and the intrinsics with their prior's rows when the fit refines
+them) from the same rough start, on the same captures, in the same run (its residuals are the
+fit's own, computed without the Jacobian: the kinematics alone, no regressor);
 every figure the fastest of ``--repeats`` runs, quiet and with one busy process beside it. Then
 detection (serial against parallel: time and identical output; an image with a board against
 one without), and a scaling table (100, 300, 1000 images of the Panda: the whole command with
