@@ -349,7 +349,10 @@ class ChainModel:
 
         With r the (weighted) residuals and J = blockdiag(B_i) Xi_F their Jacobian over the free
         parameters F, every image i contributes Xi_F,i^T (B_i^T B_i) Xi_F,i to the normal matrix
-        H = J^T J and Xi_F,i^T B_i^T r_i to the gradient g = J^T r. With H = R^T R (Cholesky on
+        H = J^T J and Xi_F,i^T B_i^T r_i to the gradient g = J^T r. Parameters acting directly
+        and alike on every unit (the intrinsics, D_m = dr_m/dk, E their selector over F) add
+        sum_i Xi_F,i^T B_i^T D_i E and its transpose, E^T (sum_m D_m^T D_m) E to H and
+        E^T sum_m D_m^T r_m to g. With H = R^T R (Cholesky on
         unit columns; QR of the image factors if H is not numerically positive definite) the
         returned residual is (R^-T g, |r_perp|) and its Jacobian (R, 0): the same sum of squares,
         gradient and Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
@@ -502,8 +505,8 @@ def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) ->
 def _sqrt_psd(A: np.ndarray) -> np.ndarray:
     """A factor F with F^T F = A of symmetric PSD matrices A (..., d, d): the transposed
     Cholesky factor (A = L L^T, F = L^T) when every A is positive definite (a board image with
-    four corners or more, for the twist alone), else L^(1/2) V^T of A = V L V^T (with the
-    intrinsics folded in, one view of a plane leaves some directions unseen)."""
+    four corners or more, for the twist alone), else L^(1/2) V^T of A = V L V^T (a degenerate
+    view). With the intrinsics folded in, :func:`_image_qr` gives the factors instead."""
     try:
         return np.swapaxes(np.linalg.cholesky(A), -1, -2)
     except np.linalg.LinAlgError:
