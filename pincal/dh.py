@@ -356,13 +356,15 @@ def dh_table(kinematics, convention: str = "classic", base_frame: str | None = N
 
 
 def dh_offsets(nominal, corrected, base_frame: str | None = None,
-               convention: str = "classic") -> dict[str, np.ndarray]:
+               convention: str = "classic", nominal_view: dict | None = None
+               ) -> dict[str, np.ndarray]:
     """D-H view of a model's corrections: corrected minus nominal, row by row.
 
     Classic: rows whose nominal axes are parallel are expressed with Hayati's beta (d held at
     the nominal value, so ``delta_d`` is 0 there and ``delta_beta`` carries the tilt); elsewhere
     ``delta_beta`` is nan. Modified (Craig): the plain differences (beta all nan). Keys: theta,
-    d, a, alpha, beta [rad, m], plus ``hayati`` (bool) and the two tables.
+    d, a, alpha, beta [rad, m], plus ``hayati`` (bool) and the two tables. ``nominal_view``:
+    :func:`nominal_dh_view` of ``nominal``, when several corrected models are compared with it.
     """
     wrap = lambda v: (v + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
     if convention == "modified":
@@ -372,12 +374,22 @@ def dh_offsets(nominal, corrected, base_frame: str | None = None,
                 "alpha": wrap(cor.alpha - nom.alpha), "beta": np.full(len(nom.theta), np.nan),
                 "hayati": np.zeros(len(nom.theta), dtype=bool), "nominal": nom,
                 "corrected": cor}
-    nom = dh_table(nominal, "classic", base_frame)
-    _, dirs = nominal.joint_axes()
-    hay = parallel_pairs(dirs)
+    nv = nominal_view or nominal_dh_view(nominal, base_frame)
+    nom, hay, nom_h = nv["table"], nv["hayati"], nv["hayati_table"]
     cor = dh_table(corrected, "classic", base_frame, hayati=hay, hayati_d=nom.d)
-    nom_h = dh_table(nominal, "classic", base_frame, hayati=hay, hayati_d=nom.d)
     beta = np.where(hay, cor.beta - np.nan_to_num(nom_h.beta), np.nan)
     return {"theta": wrap(cor.theta - nom_h.theta), "d": cor.d - nom_h.d, "a": cor.a - nom_h.a,
             "alpha": wrap(cor.alpha - nom_h.alpha), "beta": beta, "hayati": hay,
             "nominal": nom_h, "corrected": cor}
+
+
+def nominal_dh_view(nominal, base_frame: str | None = None) -> dict:
+    """What :func:`dh_offsets` (classic) needs of the nominal model: its table, the rows
+    expressed with Hayati's beta (nominal axes parallel) and its table with them."""
+    nom = dh_table(nominal, "classic", base_frame)
+    _, dirs = nominal.joint_axes()
+    hay = parallel_pairs(dirs)
+    return {"table": nom, "hayati": hay,
+            "hayati_table": dh_table(nominal, "classic", base_frame, hayati=hay,
+                                     hayati_d=nom.d)}
+

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import INTRINSIC_NAMES, Intrinsics
-from ..dh import dh_offsets, dh_table
+from ..dh import dh_offsets, nominal_dh_view
 from ..errors import InputError
 from ..fine import per_image_rms
 from ..geometry import without_rigid_motion
@@ -213,10 +213,12 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
 def dh_entry(kin, model, x: np.ndarray, x_rough: np.ndarray) -> dict:
     """The report's ``dh`` entry: nominal, rough and calibrated tables and the offsets."""
     fm = model.full_parameters
-    nom_tab = dh_table(kin)
-    view = dh_offsets(kin, kin.with_corrections(fm.joint_corrections(model.full_vector(x))))
+    nv = nominal_dh_view(kin)
+    nom_tab = nv["table"]
+    view = dh_offsets(kin, kin.with_corrections(fm.joint_corrections(model.full_vector(x))),
+                      nominal_view=nv)
     rough_view = dh_offsets(kin, kin.with_corrections(
-        fm.joint_corrections(model.full_vector(x_rough))))
+        fm.joint_corrections(model.full_vector(x_rough))), nominal_view=nv)
     return {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
                           "axes are parallel; SI units",
             "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
@@ -231,12 +233,15 @@ def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray
     """3D std [m] of the tool origin per configuration: sqrt(trace(Jp C Jp^T)) with C the
     covariance of the joint corrections and Jp = J_v - [p]x J_w the tool origin's velocity
     Jacobian (T (N, 4, 4) and J_world (N, 6, 6n) from forward_and_jacobian)."""
-    sig = np.empty(len(T))
-    for k in range(len(T)):
-        p = T[k, :3, 3]
-        Jp = J_world[k, :3] - np.cross(p, J_world[k, 3:].T).T
-        sig[k] = np.sqrt(max(np.trace(Jp @ cov_joints @ Jp.T), 0.0))
-    return sig
+    Jp = tool_position_jacobian(T, J_world)
+    return np.sqrt(np.maximum(np.einsum("nak,kl,nal->n", Jp, cov_joints, Jp), 0.0))
+
+
+def tool_position_jacobian(T: np.ndarray, J_world: np.ndarray) -> np.ndarray:
+    """Jp = J_v - [p]x J_w = J_v + J_w x p (N, 3, 6n): the tool origin's velocity per unit of
+    each joint correction, p its position (T (N, 4, 4), J_world (N, 6, 6n))."""
+    p = T[:, :3, 3]
+    return J_world[:, :3] - np.cross(p[:, :, None], J_world[:, 3:], axis=1)
 
 
 def aligned_position_std(P: np.ndarray, Jp: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -275,8 +280,7 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
     cov = (G @ fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
     root = tool_position_std(T, J, cov)
     p = T[:, :3, 3]
-    Jp = J[:, :3] - np.cross(p[:, :, None], J[:, 3:], axis=1)  # v + w x p, per column
-    aligned = aligned_position_std(p, Jp.reshape(3 * n, -1), cov)
+    aligned = aligned_position_std(p, tool_position_jacobian(T, J).reshape(3 * n, -1), cov)
 
     def stats(v):
         return {"mean": float(v.mean()), "max": float(v.max()), "median": float(np.median(v))}
