@@ -33,6 +33,12 @@ def test_refined_intrinsics_reported_with_the_fits_std(fit_offset7):
     assert abs(c["K"][0][0] - (fx0 + byname["intrinsics.fx"]["estimate"])) < 1e-9
     info = yaml.safe_load((out / "camera_info.yaml").read_text())
     assert abs(info["camera_matrix"]["data"][0] - c["K"][0][0]) < 1e-9
+    # the command's summary says so, with the std
+    from pincal.report.summary import fit_summary
+
+    line = next(x for x in fit_summary(rep, out).splitlines() if x.startswith("camera: "))
+    assert "(refined in the fit)" in line and "--hold-intrinsics" in line
+    assert f"fx {c['K'][0][0]:.2f} +- {c['std']['fx']:.2f}" in line
 
 
 def test_figures_and_html(fit_offset7):

@@ -86,7 +86,17 @@ def fit_summary(rep: dict, out: Path) -> str:
     lines += [f"  left out {i['image']}: {i['reason']}" for i in left_out]
     if rep["rejected_corners"]:
         lines.append(f"corners rejected: {len(rep['rejected_corners'])}")
-    gone = (rep.get("intrinsics") or {}).get("views_left_out") or []
+    intr = rep.get("intrinsics") or {}
+    if intr:
+        k, std = intr["K"], intr.get("std") or {}
+        refined = intr.get("source", "").endswith("(refined in the fit)")
+
+        def pm(name):
+            return f" +- {std[name]:.2f}" if std.get(name) is not None else ""
+        lines.append(f"camera: {intr.get('source', '')}: fx {k[0][0]:.2f}{pm('fx')}, fy "
+                     f"{k[1][1]:.2f}{pm('fy')} px"
+                     + ("; --hold-intrinsics holds calibrateCamera's values" if refined else ""))
+    gone = intr.get("views_left_out") or []
     if gone:
         lines.append(f"camera calibration: {len(gone)} board views left out as far worse than "
                      f"the others ({', '.join(gone[:5])}{', ...' if len(gone) > 5 else ''})")
