@@ -104,6 +104,8 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     fixed: a set F can be fixed, the rest then being independent, when the rows N[F] have full
     rank. Columns are offered for fixing from the least preferred (the end of
     :func:`preferred_order`) to the most, and taken while they add to the rank of N[F].
+    With ``noise`` and ``precision``, the directions the data would see with a std above the
+    precision join N, and N's rows are compared in units of each parameter's precision.
     """
     cand = sorted(set(range(pm.size)) if candidates is None else {int(c) for c in candidates})
     norms = np.linalg.norm(J[:, cand], axis=0)
