@@ -107,6 +107,14 @@ def jlog3s(R: np.ndarray) -> np.ndarray:
     return np.array([np.asarray(pin.Jlog3(np.asarray(r, float))) for r in R]).reshape(-1, 3, 3)
 
 
+def _corrected_key(n: int, corrections, joint_values):
+    """(corrections (n, 6), joint values (contiguous), the key the corrected kinematics keep
+    their last answer by)."""
+    c = np.asarray(corrections, float).reshape(n, 6)
+    qv = np.ascontiguousarray(joint_values, dtype=float)
+    return c, qv, (c.tobytes(), qv.shape, qv.tobytes())
+
+
 def _se3(T: np.ndarray) -> pin.SE3:
     T = np.asarray(T, dtype=float)
     return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
@@ -380,9 +388,7 @@ class KinematicModel:
         again at the same corrections and joint values (a fit whose chain is held, as the
         classic model's) gets it without a kinematics pass. The arrays returned are shared:
         read them, do not write them."""
-        c = np.asarray(corrections, float).reshape(self.n, 6)
-        qv = np.ascontiguousarray(joint_values, dtype=float)
-        key = (c.tobytes(), qv.shape, qv.tobytes())
+        c, qv, key = _corrected_key(self.n, corrections, joint_values)
         memo = getattr(self, "_fk_memo", None)
         if memo is not None and memo[0] == key:
             return memo[1]
@@ -398,10 +404,9 @@ class KinematicModel:
         else: what a residual alone needs), on the same scratch copy as
         :meth:`forward_and_jacobian_corrected`, so the same numbers; its kept answer is used
         when it is at these corrections and joint values."""
-        c = np.asarray(corrections, float).reshape(self.n, 6)
-        qv = np.ascontiguousarray(joint_values, dtype=float)
+        c, qv, key = _corrected_key(self.n, corrections, joint_values)
         memo = getattr(self, "_fk_memo", None)
-        if memo is not None and memo[0] == (c.tobytes(), qv.shape, qv.tobytes()):
+        if memo is not None and memo[0] == key:
             return memo[1][0]
         self._set_scratch(c)
         model, data, fid = self._scratch, self._scratch_data, self._fid

@@ -368,18 +368,15 @@ class ChainModel:
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         BtB, Btr, seen, BtD = _image_normals(B, r, obs, D)
-        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
-        F = Xs.shape[2]
-        Xr = Xs.reshape(-1, F)
-        g = Xr.T @ Btr.reshape(-1)
-        H = Xr.T @ (BtB @ Xs).reshape(-1, F)
+        H, g, C = _free_normals(Xf, seen, BtB, Btr, BtD)
+        F = H.shape[0]
         if D is not None:
             # the direct parameters act alike on every unit: their blocks of H and g are sums
             # over all units (D^T D, D^T r) and over images (Xi_F,i^T B_i^T D_i), no
             # per-image (6 + c)-square normal matrices
             Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)  # (c, F)
             Dm = D.reshape(-1, D.shape[2])
-            CE = (Xr.T @ BtD.reshape(-1, D.shape[2])) @ Ef
+            CE = C @ Ef
             H = H + CE + CE.T + Ef.T @ (Dm.T @ Dm) @ Ef
             g = g + Ef.T @ (Dm.T @ r.reshape(-1))
         R = _cholesky_factor(H)
@@ -450,27 +447,25 @@ def _selector(cols: np.ndarray, P: int, free: np.ndarray, G: np.ndarray | None) 
     return E @ G[:, free] if G is not None else E[:, free]
 
 
+def _per_image(obs, k: int):
+    """(the images with a unit, a function laying per-unit rows U (M, k, ...) out per image
+    as (n_seen, k K, -1)): zero rows pad an image with fewer units to the most of any image K,
+    so that products over images stay batched (a per-unit product and a sum took 10x
+    longer); no copy when every image has every unit."""
+    idx = np.asarray(obs.image_index)
+    N = obs.n_images
+    counts, K, slot = obs.unit_slots
+    if K * N == len(idx):
+        return np.arange(N), lambda U: U.reshape(N, k * K, -1)
+    seen = np.flatnonzero(counts)
+    return seen, lambda U: _padded(U, idx, slot, N, K)[seen].reshape(len(seen), K * k, -1)
+
+
 def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None):
     """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r), the image
     indices, and B_i^T D_i (d x c) (None without D), from the units B (M, k, d), residuals
     r (M, k) and direct values D (M, k, c) of the observations ``obs``."""
-    idx = np.asarray(obs.image_index)
-    M, k, d = B.shape
-    N = obs.n_images
-    counts, K, slot = obs.unit_slots
-    if K * N == M:  # every image has every unit: one batched product
-        seen = np.arange(N)
-
-        def per_image(U):
-            return U.reshape(N, k * K, -1)
-    else:
-        # images with fewer units (corners left out): zero rows pad each image to K units, so
-        # the products stay batched d x kK x d ones (a per-unit product and a sum took 10x
-        # longer)
-        seen = np.flatnonzero(counts)
-
-        def per_image(U):
-            return _padded(U, idx, slot, N, K)[seen].reshape(len(seen), K * k, -1)
+    seen, per_image = _per_image(obs, B.shape[1])
     Bi = per_image(B)
     Bt = np.transpose(Bi, (0, 2, 1))
     Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
@@ -478,19 +473,29 @@ def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | Non
     return Bt @ Bi, Btr, seen, BtD
 
 
+def _free_normals(Xf: np.ndarray, seen: np.ndarray, BtB: np.ndarray, Btr: np.ndarray | None,
+                  BtD: np.ndarray | None):
+    """Over the free parameters, from the per-image products of :func:`_image_normals` and
+    Xi_F (N, 6, F): sum_i Xi_F,i^T B_i^T B_i Xi_F,i (F, F), sum_i Xi_F,i^T B_i^T r_i (F,) and
+    sum_i Xi_F,i^T B_i^T D_i (F, c) (None for a missing input)."""
+    Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
+    F = Xs.shape[2]
+    Xr = Xs.reshape(-1, F)
+    H = Xr.T @ (BtB @ Xs).reshape(-1, F)
+    g = None if Btr is None else Xr.T @ Btr.reshape(-1)
+    C = None if BtD is None else Xr.T @ BtD.reshape(-1, BtD.shape[2])
+    return H, g, C
+
+
 def _image_qr(B: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
     """Per image with a unit, the upper-triangular R_i (d x d) of a QR of its units' rows B_i
     (k m_i x d; zero rows pad an image with fewer than d rows), so R_i^T R_i = B_i^T B_i
     without forming it; and the image indices."""
-    idx = np.asarray(obs.image_index)
-    M, k, d = B.shape
-    N = obs.n_images
-    counts, K, slot = obs.unit_slots
-    seen = np.arange(N) if K * N == M else np.flatnonzero(counts)
-    Bi = (B.reshape(N, k * K, d) if K * N == M
-          else _padded(B, idx, slot, N, K)[seen].reshape(len(seen), k * K, d))
-    if k * K < d:
-        Bi = np.concatenate([Bi, np.zeros((len(seen), d - k * K, d))], axis=1)
+    k, d = B.shape[1], B.shape[2]
+    seen, per_image = _per_image(obs, k)
+    Bi = per_image(B)
+    if Bi.shape[1] < d:
+        Bi = np.concatenate([Bi, np.zeros((len(seen), d - Bi.shape[1], d))], axis=1)
     return np.linalg.qr(Bi, mode="r"), seen
 
 
@@ -602,10 +607,8 @@ class CornerModel(ChainModel):
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         BtB, _, seen, BtD = _image_normals(B, None, obs, D)
-        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
-        F = Xs.shape[2]
-        Xr = Xs.reshape(-1, F)
-        return Xr.T @ (BtB @ Xs).reshape(-1, F), Xr.T @ BtD.reshape(-1, D.shape[2])
+        H, _, C = _free_normals(Xf, seen, BtB, None, BtD)
+        return H, C
 
 
 class PoseModel(ChainModel):

@@ -41,7 +41,12 @@ from .observation import CornerModel, CornerObservations
 from .options import PlanOptions
 from .parameters import ParameterMap
 from .placement import Mount
-from .report.build import calibration_from_report, load_report, tool_position_std
+from .report.build import (
+    calibration_from_report,
+    load_report,
+    tool_position_jacobian,
+    tool_position_std,
+)
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
@@ -282,10 +287,8 @@ def workspace_weight(rig: CalibratedRig, free: np.ndarray, pm: ParameterMap,
     position sensitivity to the identifiable joint parameters (zero for the camera and board):
     trace(W Cov) is the mean predicted squared tool position error over Q."""
     T, J = rig.kin.forward_and_jacobian(Q)
-    p = T[:, :3, 3]
-    Jp = J[:, :3] - np.cross(p[:, :, None], J[:, 3:], axis=1)  # v + w x p, per column
     G = np.zeros((len(Q), 3, pm.size))
-    G[:, :, pm.joint_slice] = Jp
+    G[:, :, pm.joint_slice] = tool_position_jacobian(T, J)
     G = G[:, :, free]
     return np.einsum("nif,nig->fg", G, G) / len(Q)
 

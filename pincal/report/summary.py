@@ -91,10 +91,10 @@ def fit_summary(rep: dict, out: Path) -> str:
         k, std = intr["K"], intr.get("std") or {}
         refined = intr.get("source", "").endswith("(refined in the fit)")
 
-        def pm(name):
+        def plus_minus(name):
             return f" +- {std[name]:.2f}" if std.get(name) is not None else ""
-        lines.append(f"camera: {intr.get('source', '')}: fx {k[0][0]:.2f}{pm('fx')}, fy "
-                     f"{k[1][1]:.2f}{pm('fy')} px"
+        lines.append(f"camera: {intr.get('source', '')}: fx {k[0][0]:.2f}{plus_minus('fx')}, "
+                     f"fy {k[1][1]:.2f}{plus_minus('fy')} px"
                      + ("; --hold-intrinsics holds calibrateCamera's values" if refined else ""))
     gone = intr.get("views_left_out") or []
     if gone:

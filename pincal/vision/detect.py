@@ -170,9 +170,9 @@ def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
     A[:, 0::2] = np.stack([x, y, one, z, z, z, -u * x, -u * y, -u * one], axis=2)
     A[:, 1::2] = np.stack([z, z, z, x, y, one, -v * x, -v * y, -v * one], axis=2)
     # the null vector: the eigenvector of A^T A (9 x 9) of the smallest eigenvalue, on
-    # coordinates normalised as above (a batched SVD of the 16 x 9 systems took 2 ms an image)
-    h = np.linalg.eigh(np.transpose(A, (0, 2, 1)) @ A)[1][:, :, 0]  # (M, 9): the corner's own
-    # board point is (0, 0, 1)
+    # coordinates normalised as above (a batched SVD of the 16 x 9 systems took 2 ms an image);
+    # h (M, 9), the corner's own board point being (0, 0, 1)
+    h = np.linalg.eigh(np.transpose(A, (0, 2, 1)) @ A)[1][:, :, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         pu = h[:, 2] / h[:, 8] * spread + mean[:, 0]
         pv = h[:, 5] / h[:, 8] * spread + mean[:, 1]
