@@ -87,8 +87,9 @@ class FitOptions:
                                         "the board (0: all)")
     huber_k: float = _opt(1.345, "Huber's threshold in robust sigmas (1.345: 95% efficiency "
                           "on Gaussian noise)")
-    scale_floor_px: float = _opt(0.05, "[px] floor of the robust sigma for corners "
-                                 "(detection is no better than this)")
+    scale_floor_px: float = _opt(0.02, "[px] floor of the robust sigma for corners "
+                                 "(detection is no better than this on a real camera; "
+                                 "rendered corners come to 0.01 px)")
     scale_floor_noise: float = _opt(0.05, "floor of the robust sigma for poses and points, in "
                                     "units of the stated noise")
     reject_rounds: int = _opt(5, "most rounds of rejection and re-solve (they stop when none "
@@ -102,12 +103,12 @@ class FitOptions:
                                  "pixels")
     corner_k: float = _opt(6.0, "corner (unit) rejection: residual above corner_k x the robust "
                            "sigma x sqrt(components)")
-    corner_sigma_floor: float = _opt(0.05, "floor of the sigma in corner rejection, in "
+    corner_sigma_floor: float = _opt(0.03, "floor of the sigma in corner rejection, in "
                                      "residual units (px for images): a corner within "
-                                     "corner_k x 0.05 x sqrt(2) = 0.42 px of the model is "
+                                     "corner_k x 0.03 x sqrt(2) = 0.25 px of the model is "
                                      "never rejected (Huber's weights temper it; with corners "
-                                     "found to 0.03 px a 0.2 px one was '6 sigma' and cost a "
-                                     "re-solve)")
+                                     "found to 0.01-0.03 px a 0.1 px one would be '6 sigma' "
+                                     "and cost a re-solve)")
     # ---------------------------------------------------------------- quality gates
     max_rejected: float = _opt(0.2, "gate: most fraction of the used rows the fit may reject "
                                "as outliers (rows without a board are reported, not counted)")

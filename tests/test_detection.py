@@ -39,13 +39,15 @@ def _error(c, board, T):
 
 @pytest.mark.parametrize("spin_deg", [0, 90, 180, 270, 35, 215])
 def test_chessboard_order_follows_the_board_frame(table, spin_deg):
-    """However the board is turned in the image, corner k is the board's corner k."""
+    """However the board is turned in the image, corner k is the board's corner k, found to
+    0.006-0.013 px on average (the model fit of pincal.vision.subpixel; cornerSubPix's were
+    0.013-0.039 px)."""
     T = _pose(CHESS, np.radians(spin_deg))
     img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(spin_deg))
     c = detect(img, CHESS)
-    assert c.found
+    assert c.found and len(c.ids) == CHESS.n_corners
     err = _error(c, CHESS, T)
-    assert err.mean() < 0.1 and err.max() < 0.3
+    assert err.mean() < 0.025 and err.max() < 0.1, (err.mean(), err.max())
 
 
 @pytest.mark.parametrize("spin_deg", [0, 180, 120])
@@ -54,7 +56,7 @@ def test_charuco_full_and_partial(table, spin_deg):
     rng = np.random.default_rng(1)
     c = detect(render(T, CHARUCO, KINECT_INTRINSICS, table, Look(), rng), CHARUCO)
     assert c.found and len(c.ids) == CHARUCO.n_corners
-    assert _error(c, CHARUCO, T).mean() < 0.1
+    assert _error(c, CHARUCO, T).mean() < 0.03  # OpenCV's own refinement: 0.08 px
     # hide the left half of the board: the rest is still found, with its ids
     s = CHARUCO.square_size
     hide = np.array([[-2 * s, -2 * s, 0], [4.5 * s, -2 * s, 0], [4.5 * s, 7 * s, 0],
@@ -63,7 +65,7 @@ def test_charuco_full_and_partial(table, spin_deg):
     c2 = detect(render(T, CHARUCO, KINECT_INTRINSICS, table, Look(), rng, occ), CHARUCO)
     assert c2.found and 10 <= len(c2.ids) < CHARUCO.n_corners
     assert np.all(c2.ids % CHARUCO.cols >= 5)  # only the visible columns
-    assert _error(c2, CHARUCO, T).mean() < 0.1
+    assert _error(c2, CHARUCO, T).mean() < 0.03
 
 
 def test_image_without_board(table):
@@ -170,8 +172,9 @@ def test_a_corner_that_disagrees_with_its_neighbours_is_left_out(table):
 
 def test_realistic_images_are_detected_without_biased_corners(table):
     """A realistic render (defocus, smear, glare, a cable across the board, JPEG): the board is
-    found, and the corners kept are near the truth: those the cable pulled by more than
-    LOCAL_CHECK_PX are left out (the fit's own corner rejection takes the rest)."""
+    found, and the corners kept are near the truth: those under the cable or the glare, which
+    the model fit does not describe, are left out (before that check, corners up to 0.75 px off
+    were kept and left to the fit's own corner rejection)."""
     from pincal.vision.render import Realism
 
     T = _pose(CHESS, 0.2)
@@ -185,5 +188,6 @@ def test_realistic_images_are_detected_without_biased_corners(table):
             lost += 1
             continue
         err = _error(c, CHESS, T)
-        assert err.max() < 0.75 and err.mean() < 0.15, (seed, err.max(), err.mean())
+        assert err.max() < 0.15 and err.mean() < 0.04, (seed, err.max(), err.mean())
+        assert len(c.ids) >= CHESS.n_corners // 2, len(c.ids)
     assert lost <= 1

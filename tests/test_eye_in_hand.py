@@ -59,16 +59,17 @@ def test_eye_in_hand_recovers_the_truth(eih, tmp_path, capsys):
 
 
 def test_eye_in_hand_with_the_intrinsics_refined(eih):
-    """--refine-intrinsics on the camera-on-the-tool rig: a weak mix of k2 and k3 is fixed as
-    an intrinsic, not as a joint offset that matters (judged in units of each parameter's
-    useful precision: in unit-column units, joint5's slide had been fixed for it, 8 good images
-    were then rejected and the chain was 1.1 mm off)."""
+    """--refine-intrinsics on the camera-on-the-tool rig: no joint offset that matters is fixed
+    and no good image rejected. With cornerSubPix's corners a weak mix of k2 and k3 stood
+    here for a fixed parameter, and judged in unit-column units joint5's slide had been fixed
+    for it (8 good images then rejected, the chain 1.1 mm off; now they are judged in units of
+    each parameter's useful precision). With the model-fitted corners calibrateCamera's prior
+    on the intrinsics is tight enough that the mix is not weak: nothing of them is fixed."""
     spec = robot("offset7")
     t = json.loads((eih / "truth" / "truth.json").read_text())
     fo = fit_outcome(spec.urdf, eih / "captures", FitOptions(refine_intrinsics=True))
     pm = fo.model.parameters
     fixed = [pm.names[i] for i in fo.fine.identifiability.fixed]
-    assert any(f.startswith("intrinsics.") for f in fixed), fixed
     assert "joint5.tz" not in fixed
     assert not fo.fine.rejected_images
     kin, S, _, intr = fo.model.state(fo.fine.x)

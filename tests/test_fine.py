@@ -385,4 +385,3 @@ def test_intrinsics_refined_by_default_only_when_calibrated_from_the_images():
     assert not refines_intrinsics(obs(), FitOptions(intrinsics_prior=False))
     assert not refines_intrinsics(obs(), FitOptions(params="paper"))
     assert not refines_intrinsics(obs("poses"), FitOptions())
-

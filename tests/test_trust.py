@@ -21,10 +21,10 @@ def test_a_failed_gate_writes_suspect_urdf_and_exits_3(fit_offset7, tmp_path, ca
     _, rep, out = fit_offset7
     assert rep["verdict"] == {"ok": True, "reasons": []} and rep["model_file"] == "calibrated.urdf"
     code, printed, err = run(capsys, "fit", URDF, "--observations", out / "observations.json",
-                             "-o", tmp_path / "o", "--max-rms-px", "0.01")
+                             "-o", tmp_path / "o", "--max-rms-px", "0.002")
     assert code == 3, err
     rms = rep["residuals_px"]["rms_after"]
-    assert "suspect.urdf" in err and f"{rms:.3f} px" in err and "0.01" in err
+    assert "suspect.urdf" in err and f"{rms:.3f} px" in err and "0.002" in err
     assert (tmp_path / "o" / "suspect.urdf").is_file()
     assert not (tmp_path / "o" / "calibrated.urdf").exists()
     bad = json.loads((tmp_path / "o" / "report.json").read_text())

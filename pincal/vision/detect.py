@@ -1,4 +1,5 @@
-"""Board corners in one image: chessboard (findChessboardCorners + cornerSubPix) or ChArUco.
+"""Board corners in one image: chessboard (findChessboardCorners + cornerSubPix) or ChArUco,
+each corner then fitted to the image's grey levels (:mod:`pincal.vision.subpixel`).
 
 Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera model of
 :mod:`pincal.camera` uses the same.
@@ -6,12 +7,13 @@ Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera mo
 Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
 rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARCH_BLUR_PX``), then
 ``cornerSubPix`` on the same copy with a window of half the square's size in the image
-(:func:`refine_half_window`), then the check of each corner against its neighbours
-(:func:`local_outliers`). OpenCV returns the
-corners row by row but may start from either end;
-the board's colours decide (see :mod:`pincal.board`): the square diagonally outside corner 0 is
-black, the one outside the last corner white. ChArUco: ``cv2.aruco.CharucoDetector``; partial
-views are kept with their corner ids.
+(:func:`refine_half_window`), then the model fit on the raw image in a disc of that radius
+(:func:`model_fitted`: corners the model does not describe are left out), then the check of
+each corner against its neighbours (:func:`local_outliers`). OpenCV returns the corners row by
+row but may start from either end; the board's colours decide (see :mod:`pincal.board`): the
+square diagonally outside corner 0 is black, the one outside the last corner white. ChArUco:
+``cv2.aruco.CharucoDetector``, then the model fit in the disc about each corner that holds no
+marker (:func:`charuco_half_window`); partial views are kept with their corner ids.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import cv2
 import numpy as np
 
 from ..board import BoardSpec
+from . import subpixel as _subpixel
 
 MIN_CHARUCO_CORNERS = 6
 
@@ -122,8 +125,37 @@ def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
     if _starts_at_wrong_end(gray, c, board):
         c = c[::-1].copy()
     ids = np.arange(board.n_corners)
-    keep = ~local_outliers(c, ids, board)
-    return Corners(True, c[keep].astype(float), ids[keep])
+    c, good = model_fitted(gray, c.astype(np.float64), ids, board, half)
+    keep = good & ~local_outliers(c, ids, board)
+    return Corners(True, c[keep], ids[keep])
+
+
+MODEL_RMS_RATIO = 3.0
+"""A corner whose model fit leaves residuals (RMS, grey levels) above this many times the
+median of the image's corners is left out: the model of two lines and four squares does not
+describe its window (a cable, the arm's edge or a glare across it)."""
+
+
+def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
+                 half: int) -> tuple[np.ndarray, np.ndarray]:
+    """The corners (M, 2) [px] with ids ``ids`` refined by :func:`pincal.vision.subpixel.refine`
+    on discs of radius ``half`` [px], and which to keep (bool (M,)): not those whose fit failed
+    or left more than ``MODEL_RMS_RATIO`` x the median residual. A corner without a neighbour
+    on one of its lines (nothing to start that line's direction from) or whose window leaves
+    the image keeps its position and is kept."""
+    full = np.full((board.n_corners, 2), np.nan)
+    full[ids] = pixels
+    dirs = _subpixel.line_directions(full.reshape(board.rows, board.cols, 2))
+    dirs = dirs.reshape(-1, 2, 2)[ids]
+    can = np.isfinite(dirs).all(axis=(1, 2))
+    out, good = pixels.copy(), np.ones(len(pixels), bool)
+    if not can.any():
+        return out, good
+    fit = _subpixel.refine(gray, pixels[can], dirs[can], half)
+    out[can] = fit.pixels
+    typical = np.median(fit.rms[fit.fitted]) if fit.fitted.any() else np.inf
+    good[can] = ~(fit.fitted & (~fit.ok | (fit.rms > MODEL_RMS_RATIO * typical)))
+    return out, good
 
 
 LOCAL_CHECK_PX = 0.5
@@ -220,6 +252,24 @@ def _charuco_detector(board: BoardSpec):
     return cv2.aruco.CharucoDetector(charuco_board(board))
 
 
+def charuco_half_window(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec) -> int:
+    """The model fit's window [px] on a ChArUco board: the disc about a corner that holds no
+    marker, sqrt(2) x the white margin about a marker (the nearest point of a marker is its
+    corner, diagonally away) in units of the board's short corner spacing in the image, between
+    2 and 20 px (on the 30 mm / 22 mm board, a fifth of a square: corners 0.079 -> 0.021 px
+    from the truth, mean on 30 rendered images, against OpenCV's refinement)."""
+    full = np.full((board.n_corners, 2), np.nan)
+    full[ids] = pixels
+    grid = full.reshape(board.rows, board.cols, 2)
+    d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+                        np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
+    d = d[np.isfinite(d)]
+    if not d.size:
+        return 2
+    margin = (board.square_size - board.marker_size) / (2.0 * board.square_size)
+    return int(np.clip(np.sqrt(2.0) * margin * np.percentile(d, 10), 2, 20))
+
+
 def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
     corners, ids, _, _ = _charuco_detector(board).detectBoard(gray)
     if corners is None or ids is None or len(ids) < MIN_CHARUCO_CORNERS:
@@ -229,7 +279,8 @@ def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
     ids = ids.ravel().astype(int)
     order = np.argsort(ids)
     px, ids = corners.reshape(-1, 2)[order].astype(float), ids[order]
-    keep = ~local_outliers(px, ids, board)
+    px, good = model_fitted(gray, px, ids, board, charuco_half_window(px, ids, board))
+    keep = good & ~local_outliers(px, ids, board)
     if keep.sum() < MIN_CHARUCO_CORNERS:
         return Corners(False, reason=f"{int(keep.sum())} ChArUco corners agree with their "
                                      f"neighbours (at least {MIN_CHARUCO_CORNERS} needed)")
