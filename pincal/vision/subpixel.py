@@ -112,27 +112,33 @@ def _predict(p: np.ndarray, t: _Terms, ramp: np.ndarray) -> np.ndarray:
             + q[:, 9:10] * ramp[..., 1])
 
 
-def _jacobian(p: np.ndarray, t: _Terms, ramp: np.ndarray, out: np.ndarray | None = None
-              ) -> np.ndarray:
-    """d(model)/dp as (M, 10, P) (one row of Jᵀ per parameter), in ``out`` if given. With
+def _jacobian(p: np.ndarray, t: _Terms, ramp: np.ndarray, sw: np.ndarray | None = None,
+              out: np.ndarray | None = None, constant: bool = True) -> np.ndarray:
+    """d(model)/dp as (M, 10, P) (one row of Jᵀ per parameter), each pixel's row multiplied by
+    its weight's square root ``sw`` (M, P) if given, in ``out`` if given (``constant`` False:
+    the rows of m and b, which do not change with p, are already there). With
     G_i = (1 - T_i²) / s_i: d/dc = -A (G1 T2 n1 + T1 G2 n2); d/dθ_i = A G_i T_j (n_i⊥ . (x - c));
     d/ds_i = -A G_i T_j d_i / s_i; d/dm = 1; d/dA = T1 T2; d/db = x - x0."""
     M, P = t.T1.shape
     J = np.empty((M, 10, P), t.T1.dtype) if out is None else out
     q = p.astype(t.T1.dtype)
     s1, s2, A = q[:, 4:5], q[:, 5:6], q[:, 7:8]
-    AG1T2 = A * (1.0 - t.T1 * t.T1) / s1 * t.T2
-    AT1G2 = A * (1.0 - t.T2 * t.T2) / s2 * t.T1
+    T12 = t.T1 * t.T2
+    if sw is not None:
+        T12 *= sw
+    AG1T2 = (A / s1) * (t.T2 if sw is None else t.T2 * sw) * (1.0 - t.T1 * t.T1)
+    AT1G2 = (A / s2) * (t.T1 if sw is None else t.T1 * sw) * (1.0 - t.T2 * t.T2)
     J[:, 0] = -AG1T2 * t.cos[:, 0:1] - AT1G2 * t.cos[:, 1:2]
     J[:, 1] = -AG1T2 * t.sin[:, 0:1] - AT1G2 * t.sin[:, 1:2]
     J[:, 2] = AG1T2 * (t.cos[:, 0:1] * t.dy - t.sin[:, 0:1] * t.dx)
     J[:, 3] = AT1G2 * (t.cos[:, 1:2] * t.dy - t.sin[:, 1:2] * t.dx)
-    J[:, 4] = -AG1T2 * t.d1 / s1
-    J[:, 5] = -AT1G2 * t.d2 / s2
-    J[:, 6] = 1.0
-    J[:, 7] = t.T1 * t.T2
-    J[:, 8] = ramp[..., 0]
-    J[:, 9] = ramp[..., 1]
+    J[:, 4] = AG1T2 * t.d1 * (-1.0 / s1)
+    J[:, 5] = AT1G2 * t.d2 * (-1.0 / s2)
+    J[:, 7] = T12
+    if constant:
+        J[:, 6] = 1.0 if sw is None else sw
+        J[:, 8] = ramp[..., 0] if sw is None else ramp[..., 0] * sw
+        J[:, 9] = ramp[..., 1] if sw is None else ramp[..., 1] * sw
     return J
 
 
@@ -148,9 +154,8 @@ def _solve(p: np.ndarray, I: np.ndarray, X: np.ndarray, Y: np.ndarray, ramp: np.
     lam = np.full(M, 1e-3)
     eye = np.eye(10)
     J = np.empty((M, 10, I.shape[1]), I.dtype)
-    for _ in range(iterations):
-        _jacobian(p, cur, ramp, J)
-        J *= sw[:, None, :]
+    for k in range(iterations):
+        _jacobian(p, cur, ramp, sw, J, constant=k == 0)
         JtJ = (J @ np.swapaxes(J, 1, 2)).astype(np.float64)
         Jtr = (J @ r[..., None]).astype(np.float64)
         diag = np.diagonal(JtJ, axis1=1, axis2=2)
