@@ -1,13 +1,14 @@
-"""Sub-pixel chessboard corners by a least-squares fit of the image itself around each corner.
+"""Sub-pixel board corners by a least-squares fit of the image itself around each corner.
 
 ``cornerSubPix`` solves for the point that the image gradients in a window point away from
 (sum of g gᵀ (q - p) = 0). Noise enters that equation through the gradients on both sides, so
-the estimate is far from the best the pixels allow: on rendered boards with a camera's noise,
-blur, light gradient and JPEG (``simulate --realism``) it put the corners 0.061-0.075 px from the
-truth (RMS of the corners within 0.2 px), on clean renders 0.026-0.048 px. Fitting a model of
-the grey levels instead, by Levenberg-Marquardt on every pixel of the window, gave 0.027-0.040 px
-on the realistic renders and 0.010-0.025 px on the clean ones (the offset arm, the Panda and the
-UR5; ``benchmarks/realism.py`` prints the figures of each detector).
+the estimate is far from the best the pixels allow. Against the truth on rendered rigs of the
+offset arm, the Panda and the UR5 (``benchmarks/realism.py``, mean corner error), cornerSubPix
+on the 1-px smoothed copy gave 0.025-0.035 px on clean renders and 0.057-0.069 px on realistic
+ones (``simulate --realism``: a camera's noise, blur, light gradient, glare, JPEG, a cable);
+fitting a model of the grey levels by Levenberg-Marquardt on every pixel of the window gives
+0.009-0.013 px and 0.023-0.027 px. On ChArUco boards, against OpenCV's own refinement: 0.079 ->
+0.021 px.
 
 The model of a corner seen through a blur: two straight lines through the corner c (the board's
 row and column lines, straight under any perspective), the four squares between them alternately
@@ -197,10 +198,11 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     at 1.5 px, m, A and b at their least-squares values given the start's shape).
 
     Levenberg-Marquardt with Marquardt's diagonal scaling and a damping per corner, in float32
-    (the corners agreed with float64's to 1e-4 px at half the time). The disc is centred on the
-    start, then once more on the fitted corner and the fit resumed: a window off centre by a
-    fraction of a pixel weighs one side of the corner more, and the model, not quite the true
-    profile, then leans to it (0.05 px on a render whose edges the disc cut asymmetrically).
+    (the corners agreed with float64's to 2e-4 px, at less than half the time). The disc is
+    centred on the start, then once more on the fitted corner and the fit resumed: a window off
+    centre by a fraction of a pixel weighs one side of the corner more, and the model, not
+    quite the true profile, then leans to it (by up to 0.05 px on a test render with a hard
+    disc about the nearest pixel; under 0.001 px with this one).
 
     A corner's fit fails (``ok`` False, the given position kept) if the fitted corner moved
     more than half the window, an edge width left (0.2, half) px, the contrast fell under 4
