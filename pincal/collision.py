@@ -3,7 +3,10 @@ and the camera's view of the board against the robot's links, on Pinocchio's Geo
 (coal). The only module that builds collision geometry.
 
 * **Geometry**: the URDF's ``<collision>`` elements (meshes through ``package://`` resolved with
-  :func:`package_dirs`), loaded by ``pin.buildModelsFromUrdf``; the board as a box (its printed
+  :func:`package_dirs`), read with yourdfpy and trimesh (:func:`pincal.meshes.collision_elements`)
+  and given to coal as its shapes: boxes, cylinders and spheres exact, meshes as bounding-volume
+  hierarchies of their triangles, on the links' frames of Pinocchio's model; the board as a box
+  (its printed
   area plus one square all round, 5 mm thick) where the calibration puts it (tool_T_board on the
   tool eye-to-hand, base_T_board in the world eye-in-hand).
 * **Self-collision**: every pair of link geometries, less the pairs an SRDF disables (``--srdf``;
@@ -97,18 +100,53 @@ def _subtree_joints(model: pin.Model, root_joint: int) -> set[int]:
     return out
 
 
+def coal_shape(element) -> coal.CollisionGeometry:
+    """The coal shape of a :class:`pincal.meshes.LinkMesh`: its primitive where the URDF gives
+    one (coal's cylinder, like the URDF's, lies along z about its centre), else a BVH of its
+    triangles [m]."""
+    if element.primitive is not None:
+        kind, *dims = element.primitive
+        if kind == "box":
+            return coal.Box(*[float(v) for v in dims[0]])
+        if kind == "cylinder":
+            return coal.Cylinder(float(dims[0]), float(dims[1]))
+        return coal.Sphere(float(dims[0]))
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(element.triangles), len(element.vertices))
+    bvh.addVertices(np.ascontiguousarray(element.vertices, float))
+    bvh.addTriangles(np.ascontiguousarray(element.triangles, dtype=np.int64))
+    bvh.endModel()
+    return bvh
+
+
+def geometry_model(model: pin.Model, elements, urdf: str | Path = "") -> pin.GeometryModel:
+    """A GeometryModel of collision elements (:class:`pincal.meshes.LinkMesh`, named
+    ``LINK_k`` as Pinocchio names them), each on its link's body frame of ``model``."""
+    geom = pin.GeometryModel()
+    for e in elements:
+        if not model.existBodyName(e.link):
+            raise InputError(f"{urdf}: link '{e.link}' of a collision element is not in "
+                             "the kinematic model", culprit=str(urdf))
+        fid = model.getFrameId(e.link, pin.BODY)
+        fr = model.frames[fid]
+        placement = fr.placement * pin.SE3(np.asarray(e.link_T_mesh, float))
+        geom.addGeometryObject(pin.GeometryObject(e.name, fr.parentJoint, fid, placement,
+                                                  coal_shape(e)))
+    return geom
+
+
 def build(urdf: str | Path, chain_names, board_box: tuple | None, obstacles=(),
           clearance: float = 0.0, srdf: str | Path | None = None, extra_dirs=(),
           tool_frame: str | None = None, board_on_tool: bool = True) -> SafetyModel:
     """The safety model of a URDF. ``board_box`` = (placement 4x4 of the board's centre [m] in
     ``tool_frame`` (on the tool) or in the root frame, size (3,) [m]) or None."""
+    from .meshes import collision_elements
+
     try:
-        model, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs(extra_dirs),
-                                              geometry_types=[pin.GeometryType.COLLISION])[:2]
+        model = pin.buildModelFromUrdf(str(urdf))
     except (ValueError, RuntimeError, OSError) as exc:
-        raise InputError(f"{urdf}: its collision geometry cannot be loaded ({exc}); give the "
-                         "folder that holds its meshes' packages with --package-path",
-                         culprit=str(urdf)) from None
+        raise InputError(f"{urdf}: Pinocchio cannot read it ({exc})", culprit=str(urdf)) from None
+    geom = geometry_model(model, collision_elements(urdf, package_dirs(extra_dirs)), urdf)
     n_links = len(geom.geometryObjects)
     board_id = None
     if board_box is not None:

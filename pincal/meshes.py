@@ -1,8 +1,9 @@
 """The robot's collision geometry as triangle meshes, read with yourdfpy and trimesh (the one
-module that uses them) and placed by yourdfpy's kinematics: what ``simulate --draw-links``
-draws. ``plan``'s collision checks and view3d.html use Pinocchio's own geometry model
-(:mod:`pincal.collision`: trimesh's import alone would add 0.3 s to every fit); a test holds
-the two to the same vertices.
+module that uses them): what ``plan`` checks for collisions (:func:`collision_elements`, turned
+into coal shapes by :mod:`pincal.collision`) and what ``simulate --draw-links`` draws, placed by
+yourdfpy's kinematics. The report's view3d.html draws Pinocchio's own loading of the same
+elements (trimesh's import alone would add 0.3 s to every fit); a test holds the two to the same
+vertices.
 
 ``package://NAME/path`` resolves under each folder of :func:`pincal.collision.package_dirs`
 (``--package-path``, ROS_PACKAGE_PATH, AMENT_PREFIX_PATH, example-robot-data); other paths
@@ -33,6 +34,9 @@ class LinkMesh:
     """(V, 3) [m] in the element's frame."""
     triangles: np.ndarray
     """(T, 3) vertex indices."""
+    primitive: tuple | None = None
+    """The URDF's own shape where it is one, exact for collision checks: ("box", (x, y, z)),
+    ("cylinder", radius, length) about z, ("sphere", radius) [m]; None for a mesh file."""
 
 
 def _resolver(urdf: Path, dirs: list[str]):
@@ -58,16 +62,20 @@ def _resolver(urdf: Path, dirs: list[str]):
 
 
 def _element_mesh(geometry, handler, missing: list):
-    """(vertices, triangles) of one URDF geometry element, or None (no geometry)."""
+    """(vertices, triangles, primitive) of one URDF geometry element, or None (no geometry)."""
     import trimesh
 
+    primitive = None
     if geometry.box is not None:
-        m = trimesh.creation.box(extents=np.asarray(geometry.box.size, float))
+        size = tuple(float(v) for v in geometry.box.size)
+        m, primitive = trimesh.creation.box(extents=np.asarray(size)), ("box", size)
     elif geometry.cylinder is not None:
-        m = trimesh.creation.cylinder(radius=geometry.cylinder.radius,
-                                      height=geometry.cylinder.length, sections=24)
+        r, L = float(geometry.cylinder.radius), float(geometry.cylinder.length)
+        m = trimesh.creation.cylinder(radius=r, height=L, sections=24)
+        primitive = ("cylinder", r, L)
     elif geometry.sphere is not None:
-        m = trimesh.creation.icosphere(subdivisions=2, radius=geometry.sphere.radius)
+        r = float(geometry.sphere.radius)
+        m, primitive = trimesh.creation.icosphere(subdivisions=2, radius=r), ("sphere", r)
     elif geometry.mesh is not None:
         path = handler(geometry.mesh.filename)
         if not Path(path).is_file():
@@ -80,7 +88,7 @@ def _element_mesh(geometry, handler, missing: list):
         return None
     if len(m.faces) == 0:
         return None
-    return np.asarray(m.vertices, float), np.asarray(m.faces, int)
+    return np.asarray(m.vertices, float), np.asarray(m.faces, int), primitive
 
 
 def _load(urdf: str | Path, dirs: list[str]):
@@ -113,6 +121,12 @@ def _load(urdf: str | Path, dirs: list[str]):
                          f"looked up under {', '.join(dirs) or 'no folder'}; add one with "
                          "--package-path)", culprit=str(urdf))
     return robot, out
+
+
+def collision_elements(urdf: str | Path, dirs: list[str]) -> list[LinkMesh]:
+    """Every ``<collision>`` element of a URDF that has geometry, read with yourdfpy and trimesh
+    (mesh files through ``package://`` under ``dirs``), each with its link and origin."""
+    return _load(urdf, dirs)[1]
 
 
 class RobotMeshes:

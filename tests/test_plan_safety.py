@@ -203,3 +203,32 @@ def test_link_meshes_follow_the_calibrated_placements():
     for one, other in ((both[0], a), (both[1], b)):
         for (_, V1, F1), (_, V2, F2) in zip(one, other, strict=True):
             assert np.array_equal(V1, V2) and np.array_equal(F1, F2)
+
+
+def test_collision_geometry_from_yourdfpy_and_trimesh_matches_pinocchios():
+    """plan's collision model (the Panda's elements read with yourdfpy and trimesh, given to
+    coal) against Pinocchio's own URDF loading of them: the same elements on the same joints,
+    and the same distance between every pair of links at random poses (to 1 µm)."""
+    from pincal.collision import geometry_model
+    from pincal.meshes import collision_elements
+
+    ref_model, ref = pin.buildModelsFromUrdf(str(SPEC.urdf), package_dirs(),
+                                             geometry_types=[pin.GeometryType.COLLISION])[:2]
+    model = pin.buildModelFromUrdf(str(SPEC.urdf))
+    ours = geometry_model(model, collision_elements(SPEC.urdf, package_dirs()))
+    names = [g.name for g in ref.geometryObjects]
+    assert [g.name for g in ours.geometryObjects] == names
+    assert ([g.parentJoint for g in ours.geometryObjects]
+            == [g.parentJoint for g in ref.geometryObjects])
+    for geom in (ref, ours):
+        geom.addAllCollisionPairs()
+    rng = np.random.default_rng(3)
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    for _ in range(3):
+        q = lo + rng.uniform(0, 1, model.nq) * (hi - lo)
+        d = []
+        for m, geom in ((ref_model, ref), (model, ours)):
+            data, gdata = m.createData(), pin.GeometryData(geom)
+            pin.computeDistances(m, data, geom, gdata, q)
+            d.append(np.array([r.min_distance for r in gdata.distanceResults]))
+        np.testing.assert_allclose(d[1], d[0], atol=1e-6)

@@ -34,11 +34,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-ITERATIONS = 6
-"""At most this many Levenberg-Marquardt iterations (started at cornerSubPix's corners, the
-steps are about 0.1, 0.01 and 0.001 px in the first three)."""
 CENTRING_ITERATIONS = 2
-"""Iterations before the window is centred on the fitted corner (to about 0.01 px)."""
+"""Levenberg-Marquardt iterations before the window is centred on the fitted corner (started
+at cornerSubPix's corners, the steps are about 0.1 and 0.01 px)."""
+ITERATIONS = 3
+"""At most this many iterations after it (the first step is about 0.005 px, the next 0.0005:
+with 1, 2, 3 or 6 of them the corners' errors against the truth agreed to 2e-5 px)."""
 TOLERANCE_PX = 2e-3
 """[px] The iterations stop when no corner's step (taken or refused) is longer than this."""
 
