@@ -135,3 +135,21 @@ def test_line_directions_of_a_grid():
     np.testing.assert_allclose(d[..., 0, :], np.broadcast_to([1.0, 0.0], (3, 4, 2)))
     np.testing.assert_allclose(d[..., 1, :], np.broadcast_to(np.array([3.0, 8.0])
                                                              / np.hypot(3, 8), (3, 4, 2)))
+
+
+def test_line_directions_of_a_partial_or_degenerate_grid():
+    """A missing neighbour: the one-sided difference; both missing, or neighbours on top of each
+    other: NaN (that corner is not fitted), without a warning."""
+    import warnings
+
+    grid = np.array([[[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]],
+                     [[0.0, 8.0], [np.nan, np.nan], [20.0, 8.0]]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = sp.line_directions(grid)
+        flat = sp.line_directions(np.zeros((2, 2, 2)))
+    np.testing.assert_allclose(d[0, 1, 0], [1.0, 0.0])          # row line, central
+    np.testing.assert_allclose(d[0, 1, 1], [np.nan, np.nan])    # column neighbour missing
+    np.testing.assert_allclose(d[1, 0, 0], [np.nan, np.nan])    # both row neighbours missing
+    np.testing.assert_allclose(d[1, 2, 1], [0.0, 1.0])          # column line, one-sided
+    assert np.isnan(flat).all()

@@ -61,7 +61,8 @@ class Refined:
 def line_directions(grid: np.ndarray) -> np.ndarray:
     """(rows, cols, 2, 2): unit directions of the board's row line and column line through each
     corner of a grid (rows, cols, 2) [px], NaN for missing corners (a partial ChArUco view):
-    central differences, one-sided where a neighbour is missing, NaN where both are."""
+    central differences, one-sided where a neighbour is missing, NaN where both are or where
+    the neighbours coincide (a degenerate grid)."""
     def along(axis: int) -> np.ndarray:
         fw = np.full_like(grid, np.nan)
         bw = np.full_like(grid, np.nan)
@@ -72,7 +73,8 @@ def line_directions(grid: np.ndarray) -> np.ndarray:
         d = (fw - bw) / 2.0
         d = np.where(np.isnan(d), fw - grid, d)
         d = np.where(np.isnan(d), grid - bw, d)
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        n = np.linalg.norm(d, axis=-1, keepdims=True)
+        return d / np.where(n > 0, n, np.nan)
     return np.stack([along(1), along(0)], axis=2)
 
 
