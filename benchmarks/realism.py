@@ -5,7 +5,9 @@ Each arm: the paper's sweeps plus 20 random poses, 20 held-out poses, seed 1, re
 with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, motion smear, a
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
 Printed per set: boards found, the detected corners' error against the truth (mean, 99th
-percentile, worst) [px], the fit's held-out mean pixel error and its robot-frame 3-D error on
+percentile, worst) [px], the RMS of that error over the corners detection's model fit refined
+beside the RMS of their predicted std (``pixel_std``: equal if the corners are as precise as
+their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D error on
 the held-out poses [mm] (benchmarks/fit.py's measures); each set is fitted the default way (K
 and dist calibrated from the images, then refined with the kinematics near that estimate) and
 with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each realistic set
@@ -43,16 +45,17 @@ GOAL_RATIO = 2.0
 ARMS = ("offset7", "panda", "ur5")
 
 
-def corner_errors(fo, sim: Path) -> np.ndarray:
+def corner_errors(fo, sim: Path) -> tuple[np.ndarray, np.ndarray]:
     """|detected - true| [px] of every corner of every used robot image (the true corners:
-    the actual robot, camera and board of truth.json, projected with the true K and dist)."""
+    the actual robot, camera and board of truth.json, projected with the true K and dist), and
+    each corner's predicted std from detection's model fit [px] (NaN where not fitted)."""
     t = json.loads((sim / "truth" / "truth.json").read_text())
     actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
     mount = Mount(t["mount"])
     S, G = mount.from_report(t, "truth.json")
     intr = Intrinsics(np.array(t["K"]), np.array(t["dist"]), tuple(t["image_size"])).vector()
     obs = fo.observations
-    out = []
+    out, std = [], []
     for rec in obs.images:
         if not rec.found:
             continue
@@ -60,7 +63,8 @@ def corner_errors(fo, sim: Path) -> np.ndarray:
         T = mount.compose(S, actual.forward(q[None]), G)[0]
         P = obs.board.object_points(rec.ids) @ T[:3, :3].T + T[:3, 3]
         out.append(np.linalg.norm(project(P, intr) - rec.pixels, axis=1))
-    return np.concatenate(out)
+        std.append(np.full(len(rec.ids), np.nan) if rec.pixel_std is None else rec.pixel_std)
+    return np.concatenate(out), np.concatenate(std)
 
 
 def main():
@@ -71,7 +75,7 @@ def main():
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
     print(f"{'set':40s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
-          f"{'held-out px':>11s} {'3D [mm]':>8s}")
+          f"{'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s}")
     verdicts, notes = [], []
     for name in ARMS:
         spec = robot(name)
@@ -91,11 +95,15 @@ def main():
             fo = fit_outcome(spec.urdf, sim / "captures", opts)
             n = len(fo.observations.images)
             found = sum(r.found for r in fo.observations.images)
-            e = corner_errors(fo, sim)
+            e, std = corner_errors(fo, sim)
             _, after, e3, _ = heldout_figures(fo, sim)
             err3d[look] = e3 * 1e3
+            fitted = np.isfinite(std)
+            rms = np.sqrt(np.mean(e[fitted] ** 2))
+            pred = np.sqrt(np.mean(std[fitted] ** 2))
             print(f"{name + ', ' + look:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
-                  f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {after:11.4f} {e3 * 1e3:8.4f}")
+                  f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {rms:6.3f} {pred:6.3f} "
+                  f"{after:11.4f} {e3 * 1e3:8.4f}")
         for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
             ratio = err3d[look] / err3d[clean]
             verdicts.append((f"{name}: 3-D error on realistic images ({look}) within "

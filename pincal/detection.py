@@ -48,21 +48,35 @@ class DetectionRecord:
     """solvePnP reprojection RMS [px]."""
     reason: str = ""
     """Why the image is not used."""
+    pixel_std: np.ndarray | None = None
+    """(M,) [px]: each corner's predicted std from detection's model fit (NaN where the corner
+    was not fitted), or None (observations written before it was kept)."""
 
     def to_dict(self) -> dict:
-        return {"image": self.image, "found": self.found, "reason": self.reason,
-                "ids": self.ids.astype(int).tolist(), "pixels": self.pixels.tolist(),
-                "camera_T_board": None if self.camera_T_board is None
-                else self.camera_T_board.tolist(),
-                "rms_px": None if not np.isfinite(self.rms_px) else float(self.rms_px)}
+        d = {"image": self.image, "found": self.found, "reason": self.reason,
+             "ids": self.ids.astype(int).tolist(), "pixels": self.pixels.tolist(),
+             "camera_T_board": None if self.camera_T_board is None
+             else self.camera_T_board.tolist(),
+             "rms_px": None if not np.isfinite(self.rms_px) else float(self.rms_px)}
+        if self.pixel_std is not None:
+            d["pixel_std"] = [None if not np.isfinite(v) else float(v) for v in self.pixel_std]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> DetectionRecord:
         T = d.get("camera_T_board")
+        std = d.get("pixel_std")
         return cls(d["image"], bool(d["found"]), np.array(d["pixels"], float).reshape(-1, 2),
                    np.array(d["ids"], int), None if T is None else np.array(T, float),
                    float("nan") if d.get("rms_px") is None else float(d["rms_px"]),
-                   d.get("reason", ""))
+                   d.get("reason", ""),
+                   None if std is None else np.array([np.nan if v is None else float(v)
+                                                      for v in std]))
+
+
+def _std(c) -> np.ndarray | None:
+    """The corners' predicted std (M,) [px] from detection, None if it gave none."""
+    return c.std if len(c.std) == len(c.ids) and len(c.ids) else None
 
 
 @dataclass(frozen=True)
@@ -293,7 +307,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
     for p in intr_paths:
         c = found[p]
         intr_records.append(DetectionRecord(p.name, c.found, c.pixels, c.ids,
-                                            reason=c.reason))
+                                            reason=c.reason, pixel_std=_std(c)))
         if usable_view(c):
             views_obj.append(board.object_points(c.ids))
             views_px.append(c.pixels)
@@ -336,13 +350,15 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         if len(np.unique(c.ids % board.cols)) < 2 or len(np.unique(c.ids // board.cols)) < 2:
             # a partial ChArUco view along one row or column: no plane, so no pose
             records.append(DetectionRecord(name, False, c.pixels, c.ids,
-                                           reason="the corners found lie on one line"))
+                                           reason="the corners found lie on one line",
+                                           pixel_std=_std(c)))
             continue
         T, rms_i = _pnp.board_pose(board.object_points(c.ids), c.pixels, K, dist)
         if T is None:
             records.append(DetectionRecord(name, False, c.pixels, c.ids,
-                                           reason="solvePnP failed"))
+                                           reason="solvePnP failed", pixel_std=_std(c)))
             continue
-        records.append(DetectionRecord(name, True, c.pixels, c.ids, T, rms_i))
+        records.append(DetectionRecord(name, True, c.pixels, c.ids, T, rms_i,
+                                       pixel_std=_std(c)))
     return Detections(board, tuple(records), tuple(intr_records), np.asarray(K, float),
                       np.asarray(dist, float).ravel(), (w, h), rms, std, source, cov, left_out)

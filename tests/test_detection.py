@@ -85,6 +85,13 @@ def test_records_round_trip(tmp_path, detections_offset7):
         np.testing.assert_array_equal(a.pixels, b.pixels)
         np.testing.assert_array_equal(a.ids, b.ids)
         np.testing.assert_array_equal(a.camera_T_board, b.camera_T_board)
+        np.testing.assert_array_equal(a.pixel_std, b.pixel_std)
+    # every corner of a found board has its predicted std from the model fit: on these clean
+    # renders a few thousandths of a pixel to a few hundredths
+    std = np.concatenate([r.pixel_std for r in back.images if r.found])
+    assert np.isfinite(std).mean() > 0.95
+    assert 0.001 < np.nanmedian(std) < 0.03 and np.nanmax(std) < 0.2, (np.nanmedian(std),
+                                                                        np.nanmax(std))
     np.testing.assert_array_equal(back.camera.K, detections_offset7.camera.K)
     np.testing.assert_array_equal(back.joint_table, detections_offset7.joint_table)
     back.write(tmp_path / "again.json")

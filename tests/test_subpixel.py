@@ -153,3 +153,21 @@ def test_line_directions_of_a_partial_or_degenerate_grid():
     np.testing.assert_allclose(d[1, 0, 0], [np.nan, np.nan])    # both row neighbours missing
     np.testing.assert_allclose(d[1, 2, 1], [0.0, 1.0])          # column line, one-sided
     assert np.isnan(flat).all()
+
+
+def test_the_predicted_std_is_the_scatter():
+    """The fit's predicted std of a corner (σ² (JᵀJ)⁻¹ at the residuals' variance) against the
+    scatter of 60 noisy renders of it: within 25% (white noise, the model near the render)."""
+    rng = np.random.default_rng(11)
+    normals = (8.0, 80.0)
+    c = np.array([31.3, 32.2])
+    clean = _corner_image(c, normals, blur_px=1.5)
+    err, std = [], []
+    for _ in range(60):
+        img = clean + rng.normal(0, 6.0, clean.shape)
+        fit = sp.refine(img, (c + rng.normal(0, 0.2, 2))[None], _directions(normals)[None], 12)
+        assert fit.ok[0]
+        err.append(np.linalg.norm(fit.pixels[0] - c))
+        std.append(fit.std[0])
+    rms, predicted = np.sqrt(np.mean(np.square(err))), np.sqrt(np.mean(np.square(std)))
+    assert 0.8 < rms / predicted < 1.25, (rms, predicted)

@@ -43,6 +43,8 @@ class Corners:
     """Why nothing was found."""
     image_size: tuple | None = None
     """(width, height) [px] of the image searched (set by the caller that decoded it)."""
+    std: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(M,) [px]: each corner's predicted std from the model fit (NaN where not fitted)."""
 
 
 def read_gray(path) -> np.ndarray | None:
@@ -125,9 +127,9 @@ def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
     if _starts_at_wrong_end(gray, c, board):
         c = c[::-1].copy()
     ids = np.arange(board.n_corners)
-    c, good = model_fitted(gray, c.astype(np.float64), ids, board, half)
+    c, good, std = model_fitted(gray, c.astype(np.float64), ids, board, half)
     keep = good & ~local_outliers(c, ids, board)
-    return Corners(True, c[keep], ids[keep])
+    return Corners(True, c[keep], ids[keep], std=std[keep])
 
 
 MODEL_RMS_RATIO = 3.0
@@ -137,25 +139,26 @@ describe its window (a cable, the arm's edge or a glare across it)."""
 
 
 def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
-                 half: int) -> tuple[np.ndarray, np.ndarray]:
+                 half: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The corners (M, 2) [px] with ids ``ids`` refined by :func:`pincal.vision.subpixel.refine`
-    on discs of radius ``half`` [px], and which to keep (bool (M,)): not those whose fit failed
-    or left more than ``MODEL_RMS_RATIO`` x the median residual. A corner without a neighbour
-    on one of its lines (nothing to start that line's direction from) or whose window leaves
-    the image keeps its position and is kept."""
+    on discs of radius ``half`` [px], which to keep (bool (M,)): not those whose fit failed or
+    left more than ``MODEL_RMS_RATIO`` x the median residual, and their predicted std (M,) [px].
+    A corner without a neighbour on one of its lines (nothing to start that line's direction
+    from) or whose window leaves the image keeps its position, is kept, and has std NaN."""
     full = np.full((board.n_corners, 2), np.nan)
     full[ids] = pixels
     dirs = _subpixel.line_directions(full.reshape(board.rows, board.cols, 2))
     dirs = dirs.reshape(-1, 2, 2)[ids]
     can = np.isfinite(dirs).all(axis=(1, 2))
     out, good = pixels.copy(), np.ones(len(pixels), bool)
+    std = np.full(len(pixels), np.nan)
     if not can.any():
-        return out, good
+        return out, good, std
     fit = _subpixel.refine(gray, pixels[can], dirs[can], half)
-    out[can] = fit.pixels
+    out[can], std[can] = fit.pixels, fit.std
     typical = np.median(fit.rms[fit.fitted]) if fit.fitted.any() else np.inf
     good[can] = ~(fit.fitted & (~fit.ok | (fit.rms > MODEL_RMS_RATIO * typical)))
-    return out, good
+    return out, good, std
 
 
 LOCAL_CHECK_PX = 0.5
@@ -279,9 +282,9 @@ def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
     ids = ids.ravel().astype(int)
     order = np.argsort(ids)
     px, ids = corners.reshape(-1, 2)[order].astype(float), ids[order]
-    px, good = model_fitted(gray, px, ids, board, charuco_half_window(px, ids, board))
+    px, good, std = model_fitted(gray, px, ids, board, charuco_half_window(px, ids, board))
     keep = good & ~local_outliers(px, ids, board)
     if keep.sum() < MIN_CHARUCO_CORNERS:
         return Corners(False, reason=f"{int(keep.sum())} ChArUco corners agree with their "
                                      f"neighbours (at least {MIN_CHARUCO_CORNERS} needed)")
-    return Corners(True, px[keep], ids[keep])
+    return Corners(True, px[keep], ids[keep], std=std[keep])

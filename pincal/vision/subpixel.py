@@ -56,6 +56,10 @@ class Refined:
     contrast."""
     rms: np.ndarray
     """(M,) [grey levels]: RMS of the fit's residuals over the window."""
+    std: np.ndarray
+    """(M,) [px]: the fitted corner's predicted std, sqrt(trace) of σ² ((JᵀJ)⁻¹ over c) with σ²
+    the residuals' variance (the expected distance from the truth if the noise is white and the
+    model right; NaN where the fit failed)."""
 
 
 def line_directions(grid: np.ndarray) -> np.ndarray:
@@ -147,9 +151,11 @@ def _jacobian(p: np.ndarray, t: _Terms, ramp: np.ndarray, sw: np.ndarray | None 
 
 
 def _solve(p: np.ndarray, I: np.ndarray, X: np.ndarray, Y: np.ndarray, ramp: np.ndarray,
-           sw: np.ndarray, half: int, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+           sw: np.ndarray, half: int, iterations: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Levenberg-Marquardt from p (M, 10) on the grey levels I (M, P) weighted by sw² (the
-    window); returns p and the weighted sum of squared residuals (M,)."""
+    window); returns p, the weighted sum of squared residuals (M,) and JᵀJ (M, 10, 10) of the
+    last iteration (at p, or one step short of it)."""
     M = len(p)
     Iw = I * sw
     cur = _terms(p, X, Y)
@@ -182,7 +188,7 @@ def _solve(p: np.ndarray, I: np.ndarray, X: np.ndarray, Y: np.ndarray, ramp: np.
         lam = np.where(better, lam * 0.3, lam * 10.0)
         if np.all(np.hypot(step[:, 0], step[:, 1]) < TOLERANCE_PX):  # taken or not
             break
-    return p, cost
+    return p, cost, JtJ
 
 
 def _soft_disc(X: np.ndarray, Y: np.ndarray, centre: np.ndarray, half: int) -> np.ndarray:
@@ -216,7 +222,8 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     c0 = np.asarray(pixels, np.float64)
     M = len(c0)
     if M == 0:
-        return Refined(c0.copy(), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0))
+        return Refined(c0.copy(), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0),
+                       np.zeros(0))
     reach = int(half) + 1  # the pixels gathered: the disc about any centre within 0.5 px
     ox, oy = _window(reach)
     P = len(ox)
@@ -244,16 +251,23 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     LtL = (np.swapaxes(L, 1, 2) @ L).astype(np.float64) + 1e-9 * np.eye(4)
     Lty = (np.swapaxes(L, 1, 2) @ (I * sw)[..., None]).astype(np.float64)
     p[:, 6:10] = np.linalg.solve(LtL, Lty)[..., 0]
-    p, _ = _solve(p, I, X, Y, ramp, sw, half, CENTRING_ITERATIONS)
+    p = _solve(p, I, X, Y, ramp, sw, half, CENTRING_ITERATIONS)[0]
     # the disc once more about the fitted corner (kept where the gathered pixels hold it)
     centre = base + np.clip(p[:, 0:2] - base, -0.5, 0.5)
     sw = _soft_disc(X, Y, centre, half)
-    p, cost = _solve(p, I, X, Y, ramp, sw, half, iterations)
+    p, cost, JtJ = _solve(p, I, X, Y, ramp, sw, half, max(iterations, 1))
     c = p[:, 0:2]
     crossing = np.abs(np.sin(p[:, 3] - p[:, 2]))
     ok = (inside & np.all(np.isfinite(p), axis=1)
           & (np.hypot(*(c - c0).T) < half / 2.0)
           & np.all((p[:, 4:6] > 0.2) & (p[:, 4:6] < half), axis=1)
           & (np.abs(p[:, 7]) > 2.0) & (crossing > np.sin(np.radians(15.0))))
-    rms = np.sqrt(cost / np.maximum(np.einsum("mp,mp->m", sw, sw), 1.0))
-    return Refined(np.where(ok[:, None], c, c0), inside, ok, rms)
+    n = np.einsum("mp,mp->m", sw, sw).astype(np.float64)
+    rms = np.sqrt(cost / np.maximum(n, 1.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = 1.0 / np.sqrt(np.diagonal(JtJ, axis1=1, axis2=2))  # Jacobi scaling, then pinv
+        d = np.where(np.isfinite(d), d, 0.0)
+        cov_c = (np.linalg.pinv(JtJ * d[:, :, None] * d[:, None, :])
+                 * d[:, :, None] * d[:, None, :])[:, 0:2, 0:2]
+        std = np.sqrt(cost / np.maximum(n - 10.0, 1.0) * np.trace(cov_c, axis1=1, axis2=2))
+    return Refined(np.where(ok[:, None], c, c0), inside, ok, rms, np.where(ok, std, np.nan))
