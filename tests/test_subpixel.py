@@ -77,9 +77,10 @@ def test_an_exact_corner_is_recovered(normals_deg):
 
 
 def test_noisy_corners_beat_cornersubpix():
-    """With 6 grey levels of noise on a 160-level contrast (a camera's shot noise), the fit's
-    corners scatter less than half as far as cornerSubPix's (on the 1-px smoothed copy the
-    detector refines them on): RMS 0.024 px against 0.064 px here."""
+    """With 6 grey levels of noise on a 160-level contrast (a camera's shot noise) and the
+    render's light ramp (0.7 grey levels a pixel), the fit's corners scatter less than half as
+    far as cornerSubPix's (on the 1-px smoothed copy the detector refines them on): RMS
+    0.033 px against 0.28 px here (the ramp's gradient pulls cornerSubPix; the model has it)."""
     rng = np.random.default_rng(7)
     normals = (8.0, 80.0)
     clean = None
@@ -98,7 +99,7 @@ def test_noisy_corners_beat_cornersubpix():
                                         1e-4)).reshape(2)
         e_csp.append(np.linalg.norm(q - c))
     rms_fit, rms_csp = np.sqrt(np.mean(np.square(e_fit))), np.sqrt(np.mean(np.square(e_csp)))
-    assert rms_fit < 0.035, rms_fit
+    assert rms_fit < 0.045, rms_fit
     assert rms_fit < 0.5 * rms_csp, (rms_fit, rms_csp)
 
 
