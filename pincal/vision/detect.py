@@ -104,9 +104,24 @@ def refine_half_window(grid: np.ndarray) -> int:
     so that a window stays inside its four squares where perspective shrinks them), between 2
     and 20. A wider window than a third of a square (the earlier rule) takes more of the
     blurred edges into the fit; half a square is the most that holds no other corner."""
+    return int(np.clip(_short_spacing(grid) / 2.0, 2, 20))
+
+
+def _grid(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec) -> np.ndarray:
+    """The corners (M, 2) [px] with ids ``ids`` on the board's grid (rows, cols, 2), NaN for
+    those not found."""
+    full = np.full((board.n_corners, 2), np.nan)
+    full[ids] = pixels
+    return full.reshape(board.rows, board.cols, 2)
+
+
+def _short_spacing(grid: np.ndarray) -> float:
+    """[px] The 10th percentile of the distances between neighbouring corners of a grid
+    (rows, cols, 2), missing corners (NaN) left out; NaN if no two neighbours were found."""
     d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
                         np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
-    return int(np.clip(np.percentile(d, 10) / 2.0, 2, 20))
+    d = d[np.isfinite(d)]
+    return float(np.percentile(d, 10)) if d.size else float("nan")
 
 
 def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
@@ -145,10 +160,7 @@ def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: B
     left more than ``MODEL_RMS_RATIO`` x the median residual, and their predicted std (M,) [px].
     A corner without a neighbour on one of its lines (nothing to start that line's direction
     from) or whose window leaves the image keeps its position, is kept, and has std NaN."""
-    full = np.full((board.n_corners, 2), np.nan)
-    full[ids] = pixels
-    dirs = _subpixel.line_directions(full.reshape(board.rows, board.cols, 2))
-    dirs = dirs.reshape(-1, 2, 2)[ids]
+    dirs = _subpixel.line_directions(_grid(pixels, ids, board)).reshape(-1, 2, 2)[ids]
     can = np.isfinite(dirs).all(axis=(1, 2))
     out, good = pixels.copy(), np.ones(len(pixels), bool)
     std = np.full(len(pixels), np.nan)
@@ -261,16 +273,11 @@ def charuco_half_window(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec) -
     corner, diagonally away) in units of the board's short corner spacing in the image, between
     2 and 20 px (on the 30 mm / 22 mm board, a fifth of a square: corners 0.079 -> 0.021 px
     from the truth, mean on 30 rendered images, against OpenCV's refinement)."""
-    full = np.full((board.n_corners, 2), np.nan)
-    full[ids] = pixels
-    grid = full.reshape(board.rows, board.cols, 2)
-    d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
-                        np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
-    d = d[np.isfinite(d)]
-    if not d.size:
+    spacing = _short_spacing(_grid(pixels, ids, board))
+    if not np.isfinite(spacing):
         return 2
     margin = (board.square_size - board.marker_size) / (2.0 * board.square_size)
-    return int(np.clip(np.sqrt(2.0) * margin * np.percentile(d, 10), 2, 20))
+    return int(np.clip(np.sqrt(2.0) * margin * spacing, 2, 20))
 
 
 def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
