@@ -225,15 +225,16 @@ def detection_figures(captures: Path) -> dict:
     import cv2
 
     from pincal.captures import read_capture
-    from pincal.detection import find_corners
+    from pincal.detection import capture_follows, find_corners
 
     cap = read_capture(captures)
     paths = [cap.image_path(n) for n in cap.images]
+    follows = capture_follows(cap)[:len(paths)]  # as the fit searches them
     t0 = time.perf_counter()
-    serial = find_corners(paths, cap.board, workers=1)
+    serial = find_corners(paths, cap.board, workers=1, follows=follows)
     t_serial = time.perf_counter() - t0
     t0 = time.perf_counter()
-    parallel = find_corners(paths, cap.board, workers=0)
+    parallel = find_corners(paths, cap.board, workers=0, follows=follows)
     t_parallel = time.perf_counter() - t0
     same = all((a.found == b.found) and (not a.found or (np.array_equal(a.pixels, b.pixels)
                                                          and np.array_equal(a.ids, b.ids)))

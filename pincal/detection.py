@@ -1,7 +1,9 @@
 """Detection stage: images of a capture folder -> corners, intrinsics and board poses.
 
-1. Corners in every robot and intrinsics image, over all CPU cores (one image per task; OpenCV
-   itself single-threaded in each worker so that two cores mean two images at once).
+1. Corners in every robot and intrinsics image, over all CPU cores (OpenCV itself
+   single-threaded in each worker so that two cores mean two images at once); a robot image a
+   small joint step from the one before is searched first where that one's board was
+   (:func:`capture_follows`, :func:`chains`).
 2. Intrinsics: K and dist from capture.yaml, or ``cv2.calibrateCamera`` on the intrinsics/ views
    joined by default by the robot views (many more views of the board: on the paper's protocol
    the focal length's error drops from ~1 px to ~0.1 px, and a focal length error scales every
@@ -101,30 +103,97 @@ class Detections:
 
 
 # ------------------------------------------------------------------------------ corners
+HINT_MAX_JOINT_STEP = float(np.radians(12.0))
+"""[rad; m for a prismatic joint's column] A robot image whose joint readings differ from the
+image before it by at most this in every column is searched first where that image's board
+was (:func:`pincal.vision.detect.detect`'s ``hint``): a sweep's steps (10 degrees in the
+paper's protocol) move the board by a fraction of its size. Larger steps (a new sweep, random
+poses) search the whole image: a region that holds part of the board fails slowly (35-85 ms,
+against 3-4 ms for a region that holds it and 19 ms for a whole 1080p image)."""
+CHAIN_LENGTH = 8
+"""Most images searched one after another in a worker, each where the one before found its
+board: the chains are cut from the image list alone, so the corners do not depend on how many
+workers there are."""
+
+
+def capture_follows(capture: Capture) -> list[bool]:
+    """For each robot image of a capture folder and then each intrinsics image: may its board
+    be searched for first where the image before it had its board (``HINT_MAX_JOINT_STEP``)?
+    Never for the first image, the intrinsics images (no joint readings) or after a reading
+    that is not finite."""
+    Q = np.asarray(capture.joint_table, float)
+    robot = [False] + [bool(np.all(np.abs(Q[k] - Q[k - 1]) <= HINT_MAX_JOINT_STEP))
+                       for k in range(1, len(Q))]
+    return robot[:len(capture.images)] + [False] * len(capture.intrinsics_images)
+
+
+def chains(follows: list[bool], length: int = CHAIN_LENGTH) -> list[list[int]]:
+    """The image indices cut into runs of consecutive images each of which follows the one
+    before (``follows``), at most ``length`` long."""
+    out: list[list[int]] = []
+    for k, f in enumerate(follows):
+        if f and out and len(out[-1]) < length and out[-1][-1] == k - 1:
+            out[-1].append(k)
+        else:
+            out.append([k])
+    return out
+
+
 _BOARD: list = []
+
+HEAP_KEPT_BYTES = 64 * 2 ** 20
+"""glibc's malloc hands blocks over 128 kB (a decoded image, the corner fit's arrays) back to
+the system as soon as they are freed, and every image then faulted its memory in again: 0.55 s
+of system time over 106 images of 1080p. Blocks up to this size are kept in the process' heap
+instead (:func:`_keep_heap`): 0.12 s."""
+
+
+def _keep_heap() -> None:
+    """Let glibc keep freed blocks up to ``HEAP_KEPT_BYTES`` for reuse (mallopt
+    M_MMAP_THRESHOLD and M_TRIM_THRESHOLD); nothing where the C library is not glibc."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, HEAP_KEPT_BYTES)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 2 * HEAP_KEPT_BYTES)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
 
 
 def _init(board: BoardSpec):
+    _keep_heap()
     _BOARD[:] = [board]
 
 
-def _corners(path: str):
-    gray = _detect.read_gray(path)
-    if gray is None:
-        return path, None
-    c = _detect.detect(gray, _BOARD[0])
-    return path, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))
+def _chain(job: list) -> list:
+    """[(path, Corners or None (unreadable image))] of a chain [(path, follows the image
+    before)], each image searched first where the one before found its board."""
+    out, prev = [], None
+    for path, follow in job:
+        gray = _detect.read_gray(path)
+        if gray is None:
+            out.append((path, None))
+            prev = None
+            continue
+        c = _detect.detect(gray, _BOARD[0], prev if follow else None)
+        out.append((path, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))))
+        prev = c.pixels if c.found and len(c.pixels) else None
+    return out
 
 
 class CornerSearch:
     """The corners of a list of images, searched in worker processes from the moment it is
     made: a fit starts it as soon as capture.yaml is read, and the solver's libraries import
     while the workers decode and search (on two cores that import then costs half its time).
+    ``follows`` (one bool per image, default none): the images searched first where the image
+    before found its board, in :func:`chains` (the same corners with any number of workers).
 
     Use as a context manager (the workers stop on leaving it, also when the fit stops on bad
     input); :meth:`result` waits for every image."""
 
-    def __init__(self, paths: list[Path], board: BoardSpec, workers: int = 0):
+    def __init__(self, paths: list[Path], board: BoardSpec, workers: int = 0,
+                 follows: list[bool] | None = None):
         self.paths = [Path(p) for p in paths]
         self.started = time.perf_counter()
         """When the search started (time.perf_counter)."""
@@ -132,24 +201,22 @@ class CornerSearch:
         self._pool = None
         self._results = None
         workers = workers or os.cpu_count() or 1
-        jobs = [str(p) for p in self.paths]
-        if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
+        follows = list(follows) if follows is not None else [False] * len(self.paths)
+        self._jobs = [[(str(self.paths[k]), follows[k]) for k in run] for run in chains(follows)]
+        if workers > 1 and len(self.paths) > 1 and "fork" in mp.get_all_start_methods():
             self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
                                                      initargs=(board,))
-            self._results = self._pool.imap_unordered(_corners, jobs, chunksize=2)
+            self._results = self._pool.imap_unordered(_chain, self._jobs)
 
     def result(self, progress=None) -> dict:
         """{path: Corners or None (unreadable image)} for every image, in the order given."""
         out = {}
-        if self._results is not None:
-            for path, c in self._results:
-                out[path] = c
-                if progress:
-                    progress()
-        else:
+        if self._results is None:
             _init(self._board)
-            for p in self.paths:
-                out[str(p)] = _corners(str(p))[1]
+        for done in (self._results if self._results is not None
+                     else map(_chain, self._jobs)):
+            for path, c in done:
+                out[path] = c
                 if progress:
                     progress()
         return {p: out[str(p)] for p in self.paths}
@@ -167,20 +234,28 @@ class CornerSearch:
         self.close()
 
 
+def _search_paths(capture: Capture) -> list[Path]:
+    return ([capture.image_path(n) for n in capture.images]
+            + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
+
+
 def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
-    """The corner search of a capture folder's robot and intrinsics images, started now; None
-    for a folder without images (measured poses or points) or a recording (whose frames are
-    chosen by the chain's joints, known only once the URDF is read)."""
+    """The corner search of a capture folder's robot and intrinsics images, started now, each
+    robot image that follows the one before by a small joint step (:func:`capture_follows`)
+    searched first where that one's board was; None for a folder without images (measured
+    poses or points) or a recording (whose frames are chosen by the chain's joints, known only
+    once the URDF is read)."""
     if capture.observations != "images" or capture.recording is not None:
         return None
-    paths = ([capture.image_path(n) for n in capture.images]
-             + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
-    return CornerSearch(paths, capture.board, workers)
+    return CornerSearch(_search_paths(capture), capture.board, workers,
+                        capture_follows(capture))
 
 
-def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None) -> dict:
-    """{path: Corners or None (unreadable image)} for every image, in parallel."""
-    with CornerSearch(paths, board, workers) as search:
+def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None,
+                 follows: list[bool] | None = None) -> dict:
+    """{path: Corners or None (unreadable image)} for every image, in parallel (``follows``:
+    see :class:`CornerSearch`)."""
+    with CornerSearch(paths, board, workers, follows) as search:
         return search.result(progress)
 
 
@@ -269,9 +344,11 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
            if progress_factory else None)
     if search is not None and not rec and search.paths == robot_paths + intr_paths:
         found = search.result(bar.update if bar else None)
+    elif rec:
+        found = find_corners(intr_paths, board, workers, bar.update if bar else None)
     else:
-        found = find_corners(intr_paths if rec else robot_paths + intr_paths, board, workers,
-                             bar.update if bar else None)
+        found = find_corners(robot_paths + intr_paths, board, workers,
+                             bar.update if bar else None, capture_follows(capture))
     if rec:
         frames = _recording_corners(capture, workers, bar.update if bar else None,
                                     chain_joints)

@@ -198,3 +198,65 @@ def test_realistic_images_are_detected_without_biased_corners(table):
         assert err.max() < 0.15 and err.mean() < 0.04, (seed, err.max(), err.mean())
         assert len(c.ids) >= CHESS.n_corners // 2, len(c.ids)
     assert lost <= 1
+
+
+def test_chains_follow_small_joint_steps_and_are_cut():
+    from pincal.detection import chains
+
+    follows = [False, True, True, False, True, False, False] + [True] * 3
+    assert chains(follows, length=3) == [[0, 1, 2], [3, 4], [5], [6, 7, 8], [9]]
+    assert chains([]) == []
+
+
+def test_a_search_started_where_the_board_was_finds_the_same_corners(sim_offset7, monkeypatch):
+    """Each sweep image is searched first in the region about the board of the image before
+    (its joints a sweep's step away): the same boards and corners as a search of the whole
+    image (to 0.02 px: cornerSubPix starts elsewhere), the same with any number of workers."""
+    from pincal.detection import capture_follows, chains, find_corners
+
+    cap = read_capture(sim_offset7 / "captures")
+    follows = capture_follows(cap)
+    n = len(cap.images)
+    assert not any(follows[n:])  # intrinsics images: no joints, no hint
+    # the paper's protocol: every joint's sweep of 10 angles, each after its first follows
+    assert sum(follows[:n]) >= 6 * 8
+    paths = [cap.image_path(m) for m in cap.images][:40]
+    import pincal.vision.detect as vd
+
+    found_in_region = []
+    find = vd._find
+
+    def spy(gray, board, region=None):
+        r = find(gray, board, region)
+        if region is not None:
+            found_in_region.append(r is not None)
+        return r
+
+    monkeypatch.setattr(vd, "_find", spy)
+    hinted = find_corners(paths, cap.board, workers=1, follows=follows[:40])
+    monkeypatch.undo()
+    assert len(found_in_region) >= 30 and all(found_in_region)
+    parallel = find_corners(paths, cap.board, workers=2, follows=follows[:40])
+    plain = find_corners(paths, cap.board, workers=1)
+    assert len(chains(follows[:40])) < 20
+    for p in paths:
+        assert hinted[p].found and plain[p].found
+        assert np.array_equal(hinted[p].pixels, parallel[p].pixels)
+        assert np.array_equal(hinted[p].ids, plain[p].ids)
+        assert np.abs(hinted[p].pixels - plain[p].pixels).max() < 0.02
+
+
+def test_a_wrong_hint_falls_back_to_the_whole_image(table):
+    """A region that misses the board, or holds only part of it, costs a search there, not the
+    board."""
+    T = _pose(CHESS, np.radians(20))
+    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(3))
+    plain = detect(img, CHESS)
+    assert plain.found
+    w = plain.pixels.max(axis=0) - plain.pixels.min(axis=0)
+    elsewhere = np.array([[20.0, 20.0], [60.0, 40.0]])
+    half_of_it = plain.pixels[plain.pixels[:, 0] < plain.pixels[:, 0].mean()] - [w[0], 0]
+    for hint in (elsewhere, half_of_it):
+        c = detect(img, CHESS, hint)
+        assert c.found and np.array_equal(c.ids, plain.ids)
+        assert np.abs(c.pixels - plain.pixels).max() < 0.02

@@ -82,10 +82,13 @@ def encode_png(gray: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def detect(gray: np.ndarray, board: BoardSpec) -> Corners:
-    """Corners of ``board`` in a grey image."""
+def detect(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None) -> Corners:
+    """Corners of ``board`` in a grey image. ``hint``: the corners (M, 2) [px] of the board in
+    an image taken just before from nearly the same pose; a chessboard is then searched for
+    first in the region about them (:func:`hint_region`), and in the whole image if it is not
+    found there (ChArUco boards ignore it)."""
     if board.type == "chessboard":
-        return _chessboard(gray, board)
+        return _chessboard(gray, board, hint)
     return _charuco(gray, board)
 
 
@@ -124,18 +127,65 @@ def _short_spacing(grid: np.ndarray) -> float:
     return float(np.percentile(d, 10)) if d.size else float("nan")
 
 
-def _chessboard(gray: np.ndarray, board: BoardSpec) -> Corners:
+HINT_GROW = 1.0
+"""The region searched first for a board seen just before (:func:`hint_region`): that board's
+bounding box grown on every side by this many times its width and height, and
+``HINT_MARGIN_PX``. findChessboardCorners' time follows the area searched (19 ms on a 1080p
+image, 3-4 ms on such a region of the Panda's rig): sweeps of one joint at a time move the
+board by a fraction of its size between images."""
+HINT_MARGIN_PX = 40
+
+
+def hint_region(hint: np.ndarray, shape: tuple) -> tuple[int, int, int, int]:
+    """(u0, v0, u1, v1) [px], the part of an image (of ``shape`` (height, width)) searched
+    first for the board whose corners in an image just before were ``hint`` (M, 2) [px]."""
+    lo, hi = np.min(hint, axis=0), np.max(hint, axis=0)
+    grow = HINT_GROW * (hi - lo) + HINT_MARGIN_PX
+    u0, v0 = np.maximum(np.floor(lo - grow).astype(int), 0)
+    u1, v1 = np.minimum(np.ceil(hi + grow).astype(int) + 1, (shape[1], shape[0]))
+    return int(u0), int(v0), int(u1), int(v1)
+
+
+BLUR_REACH_PX = 4
+"""[px] How far the search copy's blur reaches (``SEARCH_BLUR_PX`` 1: a 7-px kernel); a corner
+found in a region keeps cornerSubPix's window this much more away from the region's edge, where
+the region's blur differs from the whole image's."""
+
+
+def _find(gray: np.ndarray, board: BoardSpec, region=None):
+    """findChessboardCorners in the smoothed copy of the image or of a region of it
+    (u0, v0, u1, v1); (smoothed copy, its offset (u0, v0), corners (N, 2) [px] in the copy,
+    cornerSubPix's half window) or None. A board found in a region with a corner's window
+    within ``BLUR_REACH_PX`` of the region's edge counts as not found there."""
     flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
              | cv2.CALIB_CB_FAST_CHECK)
-    search = cv2.GaussianBlur(gray, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else gray
+    u0, v0, u1, v1 = region or (0, 0, gray.shape[1], gray.shape[0])
+    part = gray[v0:v1, u0:u1]
+    search = cv2.GaussianBlur(part, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else part
     ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
     if not ok:
-        return Corners(False, reason="no chessboard found")
+        return None
     c = c.reshape(-1, 2).astype(np.float32)
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
+    if region is not None:
+        room = half + 1 + BLUR_REACH_PX
+        if (c.min() < room or np.any(c.max(axis=0) > (u1 - u0 - 1 - room, v1 - v0 - 1 - room))):
+            return None
+    return search, (u0, v0), c, half
+
+
+def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None) -> Corners:
+    found = None
+    if hint is not None and len(hint):
+        found = _find(gray, board, hint_region(np.asarray(hint, float), gray.shape))
+    if found is None:
+        found = _find(gray, board)
+    if found is None:
+        return Corners(False, reason="no chessboard found")
+    search, offset, c, half = found
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
     c = cv2.cornerSubPix(search, c.reshape(-1, 1, 2), (half, half), (-1, -1),
-                         crit).reshape(-1, 2)
+                         crit).reshape(-1, 2) + np.asarray(offset, np.float32)
     if _mirrored(c, board):
         # rows listed in the wrong order: the board frame would be left-handed in the image
         c = c.reshape(board.rows, board.cols, 2)[::-1].reshape(-1, 2).copy()

@@ -265,9 +265,12 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     n = np.einsum("mp,mp->m", sw, sw).astype(np.float64)
     rms = np.sqrt(cost / np.maximum(n, 1.0))
     with np.errstate(invalid="ignore", divide="ignore"):
-        d = 1.0 / np.sqrt(np.diagonal(JtJ, axis1=1, axis2=2))  # Jacobi scaling, then pinv
+        # (JᵀJ)⁻¹ over c: the first two columns of the inverse of the Jacobi-scaled JᵀJ (unit
+        # diagonal; the ridge keeps a degenerate window's solve finite, its std is NaN below)
+        d = 1.0 / np.sqrt(np.diagonal(JtJ, axis1=1, axis2=2))
         d = np.where(np.isfinite(d), d, 0.0)
-        cov_c = (np.linalg.pinv(JtJ * d[:, :, None] * d[:, None, :])
-                 * d[:, :, None] * d[:, None, :])[:, 0:2, 0:2]
+        S = JtJ * d[:, :, None] * d[:, None, :] + 1e-10 * np.eye(10)
+        cov_c = (np.linalg.solve(S, np.broadcast_to(np.eye(10)[:, 0:2], (M, 10, 2)))[:, 0:2]
+                 * d[:, 0:2, None] * d[:, None, 0:2])
         std = np.sqrt(cost / np.maximum(n - 10.0, 1.0) * np.trace(cov_c, axis1=1, axis2=2))
     return Refined(np.where(ok[:, None], c, c0), inside, ok, rms, np.where(ok, std, np.nan))
