@@ -116,15 +116,21 @@ board: the chains are cut from the image list alone, so the corners do not depen
 workers there are."""
 
 
+def small_steps(joint_table: np.ndarray) -> list[bool]:
+    """For each row of joint readings (N, n): is it within ``HINT_MAX_JOINT_STEP`` of the row
+    before in every column (False for the first row and next to a reading that is not
+    finite)?"""
+    Q = np.asarray(joint_table, float)
+    return [False] + [bool(np.all(np.abs(Q[k] - Q[k - 1]) <= HINT_MAX_JOINT_STEP))
+                      for k in range(1, len(Q))]
+
+
 def capture_follows(capture: Capture) -> list[bool]:
     """For each robot image of a capture folder and then each intrinsics image: may its board
-    be searched for first where the image before it had its board (``HINT_MAX_JOINT_STEP``)?
-    Never for the first image, the intrinsics images (no joint readings) or after a reading
-    that is not finite."""
-    Q = np.asarray(capture.joint_table, float)
-    robot = [False] + [bool(np.all(np.abs(Q[k] - Q[k - 1]) <= HINT_MAX_JOINT_STEP))
-                       for k in range(1, len(Q))]
-    return robot[:len(capture.images)] + [False] * len(capture.intrinsics_images)
+    be searched for first where the image before it had its board (:func:`small_steps`)? Never
+    for the intrinsics images (no joint readings)."""
+    return (small_steps(capture.joint_table)[:len(capture.images)]
+            + [False] * len(capture.intrinsics_images))
 
 
 def chains(follows: list[bool], length: int = CHAIN_LENGTH) -> list[list[int]]:
@@ -167,17 +173,18 @@ def _init(board: BoardSpec):
 
 
 def _chain(job: list) -> list:
-    """[(path, Corners or None (unreadable image))] of a chain [(path, follows the image
-    before)], each image searched first where the one before found its board."""
+    """[(key, Corners or None (unreadable image))] of a chain [(key, image, follows the image
+    before)], the image a path (str) or decoded grey (None: undecodable), each image searched
+    first where the one before found its board."""
     out, prev = [], None
-    for path, follow in job:
-        gray = _detect.read_gray(path)
+    for key, image, follow in job:
+        gray = _detect.read_gray(image) if isinstance(image, str) else image
         if gray is None:
-            out.append((path, None))
+            out.append((key, None))
             prev = None
             continue
         c = _detect.detect(gray, _BOARD[0], prev if follow else None)
-        out.append((path, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))))
+        out.append((key, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))))
         prev = c.pixels if c.found and len(c.pixels) else None
     return out
 
@@ -202,7 +209,8 @@ class CornerSearch:
         self._results = None
         workers = workers or os.cpu_count() or 1
         follows = list(follows) if follows is not None else [False] * len(self.paths)
-        self._jobs = [[(str(self.paths[k]), follows[k]) for k in run] for run in chains(follows)]
+        self._jobs = [[(str(self.paths[k]), str(self.paths[k]), follows[k]) for k in run]
+                      for run in chains(follows)]
         if workers > 1 and len(self.paths) > 1 and "fork" in mp.get_all_start_methods():
             self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
                                                      initargs=(board,))
@@ -259,44 +267,51 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
         return search.result(progress)
 
 
-def _corners_of(item):
-    key, gray = item
-    if gray is None:
-        return key, None
-    c = _detect.detect(gray, _BOARD[0])
-    return key, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))
+def _frame_chains(frames, follow: list[bool] | None):
+    """The frames (key, grey image or None), consumed one at a time, as :func:`chains` of
+    (key, image, follows): each chain is given as soon as its last frame has arrived."""
+    run: list = []
+    for i, (key, gray) in enumerate(frames):
+        f = bool(follow[i]) if follow is not None and i < len(follow) else False
+        if run and (not f or len(run) >= CHAIN_LENGTH):
+            yield run
+            run = []
+        run.append((key, gray, f))
+    if run:
+        yield run
 
 
-def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None) -> dict:
+def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
+                    follows: list[bool] | None = None) -> dict:
     """{key: Corners or None (undecodable)} of decoded images, (key, grey image or None) from
-    an iterator consumed one at a time (a recording's frames): at most two images per worker
-    are ever in flight, so memory does not grow with the recording."""
+    an iterator consumed one at a time (a recording's frames), in :func:`chains` by
+    ``follows`` (one bool per frame, in the order they come) as :class:`CornerSearch` does: at
+    most two chains per worker are ever in flight, so memory does not grow with the
+    recording."""
     workers = workers or os.cpu_count() or 1
     out = {}
+
+    def take(done):
+        for key, c in done:
+            out[key] = c
+            if progress:
+                progress()
+
     if workers > 1 and "fork" in mp.get_all_start_methods():
         from collections import deque
 
         with mp.get_context("fork").Pool(workers, initializer=_init, initargs=(board,)) as pool:
             pending: deque = deque()
-            for item in frames:
-                pending.append(pool.apply_async(_corners_of, (item,)))
+            for job in _frame_chains(frames, follows):
+                pending.append(pool.apply_async(_chain, (job,)))
                 while len(pending) >= 2 * workers:
-                    key, c = pending.popleft().get()
-                    out[key] = c
-                    if progress:
-                        progress()
+                    take(pending.popleft().get())
             while pending:
-                key, c = pending.popleft().get()
-                out[key] = c
-                if progress:
-                    progress()
+                take(pending.popleft().get())
     else:
         _init(board)
-        for item in frames:
-            key, c = _corners_of(item)
-            out[key] = c
-            if progress:
-                progress()
+        for job in _frame_chains(frames, follows):
+            take(_chain(job))
     return out
 
 
@@ -310,7 +325,8 @@ def _recording_corners(capture: Capture, workers: int, progress, chain_joints) -
                                    else sc.joint_names)
     wanted = np.flatnonzero(still)
     found = find_corners_in(((int(k), g) for k, g in frames(capture.recording, wanted)),
-                            capture.board, workers, progress)
+                            capture.board, workers, progress,
+                            small_steps(np.asarray(capture.joint_table)[wanted]))
     out = {}
     for k, name in enumerate(sc.names):
         if still[k]:
