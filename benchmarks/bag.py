@@ -1,6 +1,6 @@
 """A recording of 1000 frames through `python -m pincal fit`: wall time and peak memory of the
 whole process tree (the recording is read one message at a time; detection holds at most two
-frames per worker).
+chains of up to 8 frames per worker).
 
 The Panda's sweeps and 930 random poses (rendered once, cached with --cache) are written as a
 ROS 2 bag (mcap, mono8 frames, joint_states at 50 Hz, a frame mid-move every 4th move), then
