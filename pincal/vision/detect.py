@@ -169,7 +169,8 @@ def _find(gray: np.ndarray, board: BoardSpec, region=None):
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
     if region is not None:
         room = half + 1 + BLUR_REACH_PX
-        if (c.min() < room or np.any(c.max(axis=0) > (u1 - u0 - 1 - room, v1 - v0 - 1 - room))):
+        far = np.array([u1 - u0 - 1, v1 - v0 - 1]) - room
+        if c.min() < room or np.any(c.max(axis=0) > far):
             return None
     return search, (u0, v0), c, half
 
