@@ -152,19 +152,42 @@ found in a region keeps cornerSubPix's window this much more away from the regio
 the region's blur differs from the whole image's."""
 
 
-def _find(gray: np.ndarray, board: BoardSpec, region=None):
+HALF_RES_SPACING_PX = 36.0
+"""[px] A board seen just before with corners this far apart (squares of 18 px and more at half
+resolution: the camera on the wrist, a board close to it) is searched for in the region at half
+resolution (cv2.pyrDown, a quarter of the pixels; its corners doubled are where cornerSubPix
+starts at full resolution)."""
+
+
+def hint_spacing(hint: np.ndarray, board: BoardSpec) -> float:
+    """[px] The mean spacing of a board's corners from their convex hull's area over the
+    grid's (cols - 1) (rows - 1) squares: how large the board seen just before was."""
+    hull = cv2.convexHull(np.asarray(hint, np.float32).reshape(-1, 1, 2))
+    cells = max((board.cols - 1) * (board.rows - 1), 1)
+    return float(np.sqrt(cv2.contourArea(hull) / cells))
+
+
+def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = False):
     """findChessboardCorners in the smoothed copy of the image or of a region of it
-    (u0, v0, u1, v1); (smoothed copy, its offset (u0, v0), corners (N, 2) [px] in the copy,
-    cornerSubPix's half window) or None. A board found in a region with a corner's window
-    within ``BLUR_REACH_PX`` of the region's edge counts as not found there."""
+    (u0, v0, u1, v1), or at half resolution in the region (``half_res``); (smoothed copy at
+    full resolution, its offset (u0, v0), corners (N, 2) [px] in the copy, cornerSubPix's half
+    window) or None. A board found in a region with a corner's window within
+    ``BLUR_REACH_PX`` of the region's edge counts as not found there."""
     flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
              | cv2.CALIB_CB_FAST_CHECK)
     u0, v0, u1, v1 = region or (0, 0, gray.shape[1], gray.shape[0])
     part = gray[v0:v1, u0:u1]
+    if half_res:  # pyrDown's pixel k lies on pixel 2k of its source
+        ok, c = cv2.findChessboardCorners(cv2.pyrDown(part), (board.cols, board.rows),
+                                          flags=flags)
+        if not ok:
+            return None
+        c = 2.0 * c
     search = cv2.GaussianBlur(part, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else part
-    ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
-    if not ok:
-        return None
+    if not half_res:
+        ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
+        if not ok:
+            return None
     c = c.reshape(-1, 2).astype(np.float32)
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
     if region is not None:
@@ -178,7 +201,9 @@ def _find(gray: np.ndarray, board: BoardSpec, region=None):
 def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None) -> Corners:
     found = None
     if hint is not None and len(hint):
-        found = _find(gray, board, hint_region(np.asarray(hint, float), gray.shape))
+        hint = np.asarray(hint, float)
+        found = _find(gray, board, hint_region(hint, gray.shape),
+                      half_res=hint_spacing(hint, board) >= HALF_RES_SPACING_PX)
     if found is None:
         found = _find(gray, board)
     if found is None:

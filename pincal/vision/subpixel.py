@@ -37,6 +37,10 @@ import numpy as np
 CENTRING_ITERATIONS = 2
 """Levenberg-Marquardt iterations before the window is centred on the fitted corner (started
 at cornerSubPix's corners, the steps are about 0.1 and 0.01 px)."""
+CENTRING_HALF = 10
+"""[px] Those iterations fit the disc of at most this radius: they only place the window,
+within a few hundredths of a pixel, and a board close to the camera has windows of 20 px (1,400
+pixels a corner against 350); the fit after them is on the whole window."""
 ITERATIONS = 3
 """At most this many iterations after it (the first step is about 0.005 px, the next 0.0005:
 with 1, 2, 3 or 6 of them the corners' errors against the truth agreed to 2e-5 px)."""
@@ -207,8 +211,9 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     at 1.5 px, m, A and b at their least-squares values given the start's shape).
 
     Levenberg-Marquardt with Marquardt's diagonal scaling and a damping per corner, in float32
-    (the corners agreed with float64's to 2e-4 px, at less than half the time). The disc is
-    centred on the start, then once more on the fitted corner and the fit resumed: a window off
+    (the corners agreed with float64's to 2e-4 px, at less than half the time). The disc (of at
+    most ``CENTRING_HALF`` px at first) is centred on the start, then the whole disc once more
+    on the fitted corner and the fit resumed: a window off
     centre by a fraction of a pixel weighs one side of the corner more, and the model, not
     quite the true profile, then leans to it (by up to 0.026 px on a test render with a hard
     disc about the nearest pixel; under 0.001 px with this one).
@@ -244,14 +249,18 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     p[:, 0:2] = c0
     p[:, 2:4] = np.arctan2(d[..., 1], d[..., 0]) + np.pi / 2  # normals of the lines
     p[:, 4:6] = 1.5
-    sw = _soft_disc(X, Y, c0, half)
-    t = _terms(p, X, Y)
-    L = np.stack([np.ones((M, P), dt), t.T1 * t.T2, ramp[..., 0], ramp[..., 1]],
+    # the centring iterations on the disc of radius hc <= half (its pixels among those gathered)
+    hc = min(int(half), CENTRING_HALF)
+    near = ox ** 2 + oy ** 2 <= (hc + 1) ** 2 if hc < half else slice(None)
+    Ic, Xc, Yc, rc = I[:, near], X[:, near], Y[:, near], ramp[:, near]
+    sw = _soft_disc(Xc, Yc, c0, hc)
+    t = _terms(p, Xc, Yc)
+    L = np.stack([np.ones(Ic.shape, dt), t.T1 * t.T2, rc[..., 0], rc[..., 1]],
                  axis=-1) * sw[..., None]
     LtL = (np.swapaxes(L, 1, 2) @ L).astype(np.float64) + 1e-9 * np.eye(4)
-    Lty = (np.swapaxes(L, 1, 2) @ (I * sw)[..., None]).astype(np.float64)
+    Lty = (np.swapaxes(L, 1, 2) @ (Ic * sw)[..., None]).astype(np.float64)
     p[:, 6:10] = np.linalg.solve(LtL, Lty)[..., 0]
-    p = _solve(p, I, X, Y, ramp, sw, half, CENTRING_ITERATIONS)[0]
+    p = _solve(p, Ic, Xc, Yc, rc, sw, hc, CENTRING_ITERATIONS)[0]
     # the disc once more about the fitted corner (kept where the gathered pixels hold it)
     centre = base + np.clip(p[:, 0:2] - base, -0.5, 0.5)
     sw = _soft_disc(X, Y, centre, half)
