@@ -226,8 +226,8 @@ def test_a_search_started_where_the_board_was_finds_the_same_corners(sim_offset7
     found_in_region = []
     find = vd._find
 
-    def spy(gray, board, region=None):
-        r = find(gray, board, region)
+    def spy(gray, board, region=None, **kw):
+        r = find(gray, board, region, **kw)
         if region is not None:
             found_in_region.append(r is not None)
         return r
@@ -260,3 +260,29 @@ def test_a_wrong_hint_falls_back_to_the_whole_image(table):
         c = detect(img, CHESS, hint)
         assert c.found and np.array_equal(c.ids, plain.ids)
         assert np.abs(c.pixels - plain.pixels).max() < 0.02
+
+
+def test_a_close_board_is_searched_at_half_resolution(table, monkeypatch):
+    """A board seen just before with corners over 36 px apart is searched for in its region at
+    half resolution; cornerSubPix and the model fit at full resolution give the corners of a
+    search of the whole image."""
+    import pincal.vision.detect as vd
+
+    T = _pose(CHESS, np.radians(10), depth=0.5)
+    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(4))
+    plain = detect(img, CHESS)
+    assert plain.found and vd.hint_spacing(plain.pixels, CHESS) > 50
+    calls = []
+    find = vd._find
+
+    def spy(gray, board, region=None, half_res=False):
+        r = find(gray, board, region, half_res)
+        calls.append((region is not None, half_res, r is not None))
+        return r
+
+    monkeypatch.setattr(vd, "_find", spy)
+    c = detect(img, CHESS, plain.pixels + [15.0, -10.0])
+    assert calls == [(True, True, True)]
+    assert np.array_equal(c.ids, plain.ids)
+    assert np.abs(c.pixels - plain.pixels).max() < 0.02
+    assert _error(c, CHESS, T).mean() < 0.025
