@@ -133,16 +133,26 @@ def capture_follows(capture: Capture) -> list[bool]:
             + [False] * len(capture.intrinsics_images))
 
 
+def runs(items, follows, length: int = CHAIN_LENGTH):
+    """The items, consumed one at a time, cut into runs [(item, follows the one before)] of
+    consecutive items each of which follows the one before (``follows``, one bool per item in
+    the same order; False where it is shorter or None), at most ``length`` long: each run is
+    given as soon as the item after it (or the end) has come."""
+    flags = iter(follows or ())
+    run: list = []
+    for item in items:
+        f = bool(next(flags, False))
+        if run and (not f or len(run) >= length):
+            yield run
+            run = []
+        run.append((item, f))
+    if run:
+        yield run
+
+
 def chains(follows: list[bool], length: int = CHAIN_LENGTH) -> list[list[int]]:
-    """The image indices cut into runs of consecutive images each of which follows the one
-    before (``follows``), at most ``length`` long."""
-    out: list[list[int]] = []
-    for k, f in enumerate(follows):
-        if f and out and len(out[-1]) < length and out[-1][-1] == k - 1:
-            out[-1].append(k)
-        else:
-            out.append([k])
-    return out
+    """The image indices cut into :func:`runs`."""
+    return [[k for k, _ in run] for run in runs(range(len(follows)), follows, length)]
 
 
 _BOARD: list = []
@@ -194,7 +204,7 @@ class CornerSearch:
     made: a fit starts it as soon as capture.yaml is read, and the solver's libraries import
     while the workers decode and search (on two cores that import then costs half its time).
     ``follows`` (one bool per image, default none): the images searched first where the image
-    before found its board, in :func:`chains` (the same corners with any number of workers).
+    before found its board, in :func:`runs` (the same corners with any number of workers).
 
     Use as a context manager (the workers stop on leaving it, also when the fit stops on bad
     input); :meth:`result` waits for every image."""
@@ -208,9 +218,7 @@ class CornerSearch:
         self._pool = None
         self._results = None
         workers = workers or os.cpu_count() or 1
-        follows = list(follows) if follows is not None else [False] * len(self.paths)
-        self._jobs = [[(str(self.paths[k]), str(self.paths[k]), follows[k]) for k in run]
-                      for run in chains(follows)]
+        self._jobs = [[(str(p), str(p), f) for p, f in run] for run in runs(self.paths, follows)]
         if workers > 1 and len(self.paths) > 1 and "fork" in mp.get_all_start_methods():
             self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
                                                      initargs=(board,))
@@ -242,11 +250,6 @@ class CornerSearch:
         self.close()
 
 
-def _search_paths(capture: Capture) -> list[Path]:
-    return ([capture.image_path(n) for n in capture.images]
-            + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
-
-
 def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
     """The corner search of a capture folder's robot and intrinsics images, started now, each
     robot image that follows the one before by a small joint step (:func:`capture_follows`)
@@ -255,8 +258,9 @@ def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
     once the URDF is read)."""
     if capture.observations != "images" or capture.recording is not None:
         return None
-    return CornerSearch(_search_paths(capture), capture.board, workers,
-                        capture_follows(capture))
+    paths = ([capture.image_path(n) for n in capture.images]
+             + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
+    return CornerSearch(paths, capture.board, workers, capture_follows(capture))
 
 
 def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None,
@@ -267,29 +271,16 @@ def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress
         return search.result(progress)
 
 
-def _frame_chains(frames, follow: list[bool] | None):
-    """The frames (key, grey image or None), consumed one at a time, as :func:`chains` of
-    (key, image, follows): each chain is given as soon as its last frame has arrived."""
-    run: list = []
-    for i, (key, gray) in enumerate(frames):
-        f = bool(follow[i]) if follow is not None and i < len(follow) else False
-        if run and (not f or len(run) >= CHAIN_LENGTH):
-            yield run
-            run = []
-        run.append((key, gray, f))
-    if run:
-        yield run
-
-
 def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
                     follows: list[bool] | None = None) -> dict:
     """{key: Corners or None (undecodable)} of decoded images, (key, grey image or None) from
-    an iterator consumed one at a time (a recording's frames), in :func:`chains` by
-    ``follows`` (one bool per frame, in the order they come) as :class:`CornerSearch` does: at
+    an iterator consumed one at a time (a recording's frames), in :func:`runs` by ``follows``
+    (one bool per frame, in the order they come) as :class:`CornerSearch` does: at
     most two chains per worker are ever in flight, so memory does not grow with the
     recording."""
     workers = workers or os.cpu_count() or 1
     out = {}
+    jobs = ([(key, gray, f) for (key, gray), f in run] for run in runs(frames, follows))
 
     def take(done):
         for key, c in done:
@@ -302,7 +293,7 @@ def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
 
         with mp.get_context("fork").Pool(workers, initializer=_init, initargs=(board,)) as pool:
             pending: deque = deque()
-            for job in _frame_chains(frames, follows):
+            for job in jobs:
                 pending.append(pool.apply_async(_chain, (job,)))
                 while len(pending) >= 2 * workers:
                     take(pending.popleft().get())
@@ -310,7 +301,7 @@ def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
                 take(pending.popleft().get())
     else:
         _init(board)
-        for job in _frame_chains(frames, follows):
+        for job in jobs:
             take(_chain(job))
     return out
 

@@ -177,18 +177,13 @@ def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = Fals
              | cv2.CALIB_CB_FAST_CHECK)
     u0, v0, u1, v1 = region or (0, 0, gray.shape[1], gray.shape[0])
     part = gray[v0:v1, u0:u1]
-    if half_res:  # pyrDown's pixel k lies on pixel 2k of its source
-        ok, c = cv2.findChessboardCorners(cv2.pyrDown(part), (board.cols, board.rows),
-                                          flags=flags)
-        if not ok:
-            return None
-        c = 2.0 * c
     search = cv2.GaussianBlur(part, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else part
-    if not half_res:
-        ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
-        if not ok:
-            return None
-    c = c.reshape(-1, 2).astype(np.float32)
+    ok, c = cv2.findChessboardCorners(cv2.pyrDown(part) if half_res else search,
+                                      (board.cols, board.rows), flags=flags)
+    if not ok:
+        return None
+    # pyrDown's pixel k lies on pixel 2k of its source
+    c = c.reshape(-1, 2).astype(np.float32) * (2.0 if half_res else 1.0)
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
     if region is not None:
         room = half + 1 + BLUR_REACH_PX

@@ -213,10 +213,10 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     Levenberg-Marquardt with Marquardt's diagonal scaling and a damping per corner, in float32
     (the corners agreed with float64's to 2e-4 px, at less than half the time). The disc (of at
     most ``CENTRING_HALF`` px at first) is centred on the start, then the whole disc once more
-    on the fitted corner and the fit resumed: a window off
-    centre by a fraction of a pixel weighs one side of the corner more, and the model, not
-    quite the true profile, then leans to it (by up to 0.026 px on a test render with a hard
-    disc about the nearest pixel; under 0.001 px with this one).
+    on the fitted corner and the fit resumed: a window off centre by a fraction of a pixel
+    weighs one side of the corner more, and the model, not quite the true profile, then leans
+    to it (by up to 0.026 px on a test render with a hard disc about the nearest pixel; under
+    0.001 px with this one).
 
     A corner's fit fails (``ok`` False, the given position kept) if the fitted corner moved
     more than half the window, an edge width left (0.2, half) px, the contrast fell under 4
