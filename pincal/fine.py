@@ -21,7 +21,15 @@ image spread over the board, to ``coarse_tol``), the final solve is plain LM on 
 Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
 Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
 pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol``, or gradient
-below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations.
+below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations; and, tested at every
+point evaluated (no lower in cost than the best before it), when the Gauss-Newton step left
+is negligible: with r, J the residuals and Jacobian there, the step's predicted decrease
+``d = |Q^T r|^2`` (J = QR) is the squared length of the step in the metric of the covariance,
+times sigma^2 = |r|^2 / (m - p): the final solve stops at ``d <= step_tol^2 |r|^2 / (m - p)``
+(the step left moves every combination a^T x by at most ``step_tol`` of its standard deviation),
+a coarse solve at ``d <= coarse_tol |r|^2``. MINPACK's own tests need one more step to see the
+cost stop falling: on the speed rigs the final solve took 4 evaluations, of which the last two
+moved the estimate by under 0.01 of a standard deviation.
 
 Outliers: after the robust stage, whole images whose median corner distance is far above the
 others' (median + ``image_k`` x 1.4826 MAD over images, at least ``image_floor`` x the
@@ -142,12 +150,77 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
         return evaluate(z)[1]
 
     ftol, xtol = (opts.ftol, opts.xtol) if tol is None else (tol, tol)
-    sol = least_squares(fun, x_full[free], jac=jac, method="lm", x_scale="jac", ftol=ftol,
-                        xtol=xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
-    x = expand(sol.x)
+    # the settling test: the Gauss-Newton decrease left, relative to |r|^2
+    dof = max(m * obs.group - len(free), 1)
+    settle = (tol if tol is not None else opts.step_tol ** 2 / dof) if opts.step_tol > 0 else 0
+    lowest = [np.inf]
+    n_eval = [0]
+
+    def settled(z):
+        r, J = cache["r"], cache["J"]
+        rr = float(r @ r)
+        if rr > lowest[0]:  # a trial step MINPACK will refuse: not where to stop
+            return False
+        lowest[0] = rr
+        return _gauss_newton_decrease(r, J, compress) <= settle * rr
+
+    def fun_settling(z):
+        r = fun(z)
+        n_eval[0] += 1
+        if settle and settled(z):
+            raise _Settled(z.copy())
+        return r
+
+    z0 = x_full[free]
+    x_scale = "jac"
+    if not np.any(z0):
+        # MINPACK bounds its first step by |D z0| x 100 in the scaled units, and by 100 when
+        # z0 = 0 (placements starting at their reference: the classic model took 2-3 damped
+        # steps to where one Gauss-Newton step lands); the Jacobian's column norms at z0
+        # over 100 as a fixed scale lift that bound 100-fold
+        norms = np.linalg.norm(evaluate(z0)[1], axis=0)
+        x_scale = np.where(norms > 0, FIRST_STEP_SCALE / np.where(norms > 0, norms, 1.0), 1.0)
+    try:
+        sol = least_squares(fun_settling, z0, jac=jac, method="lm", x_scale=x_scale,
+                            ftol=ftol, xtol=xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
+        z, nfev, njev, status, message = (sol.x, int(sol.nfev), int(sol.njev or 0),
+                                          int(sol.status), str(sol.message))
+    except _Settled as done:
+        z, nfev, njev, status = done.z, n_eval[0], n_eval[0], 2
+        message = ("the Gauss-Newton step left is below step_tol standard deviations"
+                   if tol is None else "the cost could fall by less than coarse_tol")
+    x = expand(z)
     r = model.residuals(x, obs)
-    return SolveResult(x, float(0.5 * r @ r), int(sol.nfev), int(sol.njev or 0),
-                       int(sol.status), str(sol.message), hist)
+    return SolveResult(x, float(0.5 * r @ r), nfev, njev, status, message, hist)
+
+
+FIRST_STEP_SCALE = 100.0
+"""A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
+
+
+class _Settled(Exception):
+    """Ends MINPACK's iterations from the residual function at a settled point ``z``."""
+
+    def __init__(self, z: np.ndarray):
+        super().__init__()
+        self.z = z
+
+
+def _gauss_newton_decrease(r: np.ndarray, J: np.ndarray, small: bool) -> float:
+    """|Q^T r|^2 for J = QR: how much the sum of squares |r|^2 would fall by a Gauss-Newton
+    step, by a QR of J when it is small (the compressed problem: F + 1 rows), else through
+    the normal equations on unit columns (a stopping test, not a solution)."""
+    if small:
+        Q = np.linalg.qr(J)[0]
+        return float(np.sum((Q.T @ r) ** 2))
+    n = np.linalg.norm(J, axis=0)
+    n[n == 0] = 1.0
+    A = J / n
+    g = A.T @ r
+    try:
+        return float(g @ np.linalg.solve(A.T @ A, g))
+    except np.linalg.LinAlgError:
+        return float(g @ np.linalg.lstsq(A.T @ A, g, rcond=None)[0])
 
 
 def spread_units(obs, per_image: int) -> np.ndarray:

@@ -154,10 +154,10 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                 continue
             c, left = coef[:, f], lefts[f]
             if judged and left > 1e-6:  # not a merge: seen, but too weakly
-                # its std, freed beside the identifiable set
-                Js = J[:, list(kept_sorted) + [i]] / noise
-                cs = np.linalg.norm(Js, axis=0)
-                std = float(np.sqrt(np.linalg.pinv((Js / cs).T @ (Js / cs))[-1, -1]) / cs[-1])
+                # its std, freed beside the identifiable set: with unit columns U = [U_K, u]
+                # of J / noise, [(U^T U)^-1]_uu = 1 / |u - P_K u|^2 = 1 / left^2, so the std
+                # is noise / (left |J_i|)
+                std = float(noise / (left * np.linalg.norm(J[:, i])))
                 thr_i = precision[i]
                 unit, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
                 if pm.describe(i)[0].kind == "intrinsics":

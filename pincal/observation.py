@@ -93,9 +93,13 @@ class CornerObservations(_Units):
             raise ValueError("corners must be sorted by image")
 
     def subset(self, keep: np.ndarray) -> CornerObservations:
-        """Only the corners kept (images keep their indices)."""
-        return CornerObservations(self.joint_values, self.image_index[keep],
-                                  self.board_points[keep], self.pixels[keep])
+        """Only the corners kept (images keep their indices). The subset knows what it was
+        cut from (``subset_of``: these observations and the mask), so a model's evaluation of
+        the whole at x answers for the subset at x (its rows, unchanged)."""
+        sub = CornerObservations(self.joint_values, self.image_index[keep],
+                                 self.board_points[keep], self.pixels[keep])
+        object.__setattr__(sub, "subset_of", (self, np.asarray(keep)))
+        return sub
 
     @classmethod
     def full_board(cls, joint_values: np.ndarray, board_points: np.ndarray,
@@ -257,9 +261,14 @@ class ChainModel:
         asked, on the same observations object. The arrays are shared: read, do not write."""
         key = x_full.tobytes()
         memo = getattr(self, "_units_memo", None)
-        if (memo is not None and memo[0] == key and memo[1] is obs
-                and (memo[2] or not jacobian)):
-            return memo[3]
+        if memo is not None and memo[0] == key and (memo[2] or not jacobian):
+            if memo[1] is obs:
+                return memo[3]
+            whole, keep = getattr(obs, "subset_of", (None, None))
+            if whole is memo[1]:  # a subset of the observations just evaluated: its rows
+                out = _unit_rows(memo[3], keep)
+                self._units_memo = (key, obs, memo[2], out)
+                return out
         out = self._rows(x_full, obs, jacobian)
         self._units_memo = (key, obs, jacobian, out)
         return out
@@ -328,7 +337,7 @@ class ChainModel:
         P = self.parameters.size
         if self.compressible:
             S, _ = self.image_factors(x, obs, np.arange(P))
-            A = S.reshape(-1, P)
+            A = _merge_direct_rows(S)
         else:
             A = self.residual_jacobian(x, obs)[1]
         R = np.linalg.qr(A, mode="r") if A.shape[0] else np.zeros((0, P))
@@ -392,6 +401,35 @@ class ChainModel:
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
         return r_c, J_c, rr
+
+
+def _merge_direct_rows(S: np.ndarray) -> np.ndarray:
+    """The rows of the image factors S (N, d, P) with the same R^T R, fewer of them: rows 6..d
+    of each image's triangular factor act on the direct parameters (the intrinsics) alone, so
+    the N (d - 6) of them over those few columns are replaced by the R of their QR (a QR of
+    the 6 N + c rows left costs less than one of d N: 525 rows for 1290 on 86 images)."""
+    N, d, P = S.shape
+    if d <= 6 or N == 0:
+        return S.reshape(-1, P)
+    tail = S[:, 6:, :].reshape(-1, P)
+    cols = np.flatnonzero(np.any(tail != 0, axis=0))
+    head = S[:, :6, :].reshape(-1, P)
+    if not len(cols):
+        return head
+    merged = np.zeros((len(cols), P))
+    merged[:, cols] = np.linalg.qr(tail[:, cols], mode="r")[:len(cols)]
+    return np.vstack([head, merged])
+
+
+def _unit_rows(units: tuple, keep: np.ndarray) -> tuple:
+    """The answer of :meth:`ChainModel._rows` (r, B, Xi, direct) for the units ``keep`` of
+    the observations it was computed on: the per-unit arrays cut, the per-image Xi as it is
+    (a subset keeps its images' indices)."""
+    r, B, Xi, direct = units
+    if direct is not None:
+        cols, vals = direct
+        direct = (cols if cols.ndim == 1 else cols[keep], vals[keep])
+    return r[keep], None if B is None else B[keep], Xi, direct
 
 
 def _cholesky_factor(H: np.ndarray, rcond: float = 1e-13) -> np.ndarray | None:

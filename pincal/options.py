@@ -117,6 +117,11 @@ class FitOptions:
                              "range (a guard against absurd models, not a grade)")
     # ---------------------------------------------------------------- the solver
     max_nfev: int = _opt(200, "most residual evaluations per Levenberg-Marquardt solve")
+    step_tol: float = _opt(0.02, "[standard deviations] the final solve also stops at a "
+                           "point whose Gauss-Newton step left would move the estimate by less "
+                           "than this many of its standard deviations, in any combination of "
+                           "the parameters (the coarse solves: at a point whose cost could "
+                           "fall by less than coarse_tol, relatively); 0: off")
     ftol: float = _opt(1e-10, "stop when the cost changes by less than this, relatively")
     xtol: float = _opt(1e-10, "stop when x changes by less than this, relatively")
     gtol: float = _opt(1e-10, "stop when the scaled gradient is below this")
