@@ -1,9 +1,10 @@
 """Detection stage: images of a capture folder -> corners, intrinsics and board poses.
 
 1. Corners in every robot and intrinsics image, over all CPU cores (OpenCV itself
-   single-threaded in each worker so that two cores mean two images at once); a robot image a
-   small joint step from the one before is searched first where that one's board was
-   (:func:`capture_follows`, :func:`chains`).
+   single-threaded in each worker so that two cores mean two images at once), in runs of
+   consecutive images (:func:`runs`): a robot image a small joint step from the one before is
+   searched first where that one's board was (:func:`capture_follows`), any other at half
+   resolution first when the run's last board was close to the camera.
 2. Intrinsics: K and dist from capture.yaml, or ``cv2.calibrateCamera`` on the intrinsics/ views
    joined by default by the robot views (many more views of the board: on the paper's protocol
    the focal length's error drops from ~1 px to ~0.1 px, and a focal length error scales every
@@ -112,8 +113,9 @@ poses) search the whole image: a region that holds part of the board fails slowl
 against 3-4 ms for a region that holds it and 19 ms for a whole 1080p image)."""
 CHAIN_LENGTH = 8
 """Most images searched one after another in a worker, each where the one before found its
-board: the chains are cut from the image list alone, so the corners do not depend on how many
-workers there are."""
+board when it follows it by a small joint step, else in the whole image (at half resolution
+first when the run's last board was close): the runs are cut from the image list alone, so
+the corners do not depend on how many workers there are."""
 
 
 def small_steps(joint_table: np.ndarray) -> list[bool]:
@@ -133,26 +135,39 @@ def capture_follows(capture: Capture) -> list[bool]:
             + [False] * len(capture.intrinsics_images))
 
 
-def runs(items, follows, length: int = CHAIN_LENGTH):
+TAIL_SHARE = 3
+"""Near the end of a list of ``total`` images a run is at most 1 / TAIL_SHARE of the images
+left (at least one): the last runs are short, so no worker waits long for the others at the
+end (with runs of 8 one of two workers had waited 0.2 s)."""
+
+
+def runs(items, follows, length: int = CHAIN_LENGTH, total: int | None = None):
     """The items, consumed one at a time, cut into runs [(item, follows the one before)] of
-    consecutive items each of which follows the one before (``follows``, one bool per item in
-    the same order; False where it is shorter or None), at most ``length`` long: each run is
-    given as soon as the item after it (or the end) has come."""
+    ``length`` consecutive items, each with its flag from ``follows`` (one bool per item in
+    the same order; False where it is shorter or None, and for a run's first item): each run
+    is given as soon as it is complete. With ``total`` (how many items there are) the runs
+    shrink near the end (``TAIL_SHARE``). An image that does not follow the one before starts
+    no new run: it is searched in the whole image, at half resolution first when the run's
+    last board was close (:func:`_chain`)."""
     flags = iter(follows or ())
     run: list = []
-    for item in items:
+    cap, start = length, 0
+    for k, item in enumerate(items):
         f = bool(next(flags, False))
-        if run and (not f or len(run) >= length):
+        if len(run) >= cap:
             yield run
-            run = []
-        run.append((item, f))
+            run, start = [], k
+        if not run and total is not None:
+            cap = min(length, max(1, -(-(total - start) // TAIL_SHARE)))
+        run.append((item, f and bool(run)))
     if run:
         yield run
 
 
-def chains(follows: list[bool], length: int = CHAIN_LENGTH) -> list[list[int]]:
+def chains(follows: list[bool], length: int = CHAIN_LENGTH,
+           total: int | None = None) -> list[list[int]]:
     """The image indices cut into :func:`runs`."""
-    return [[k for k, _ in run] for run in runs(range(len(follows)), follows, length)]
+    return [[k for k, _ in run] for run in runs(range(len(follows)), follows, length, total)]
 
 
 _BOARD: list = []
@@ -186,16 +201,18 @@ def _chain(job: list) -> list:
     """[(key, Corners or None (unreadable image))] of a chain [(key, image, follows the image
     before)], the image a path (str) or decoded grey (None: undecodable), each image searched
     first where the one before found its board."""
-    out, prev = [], None
+    out, prev, scale = [], None, None
     for key, image, follow in job:
         gray = _detect.read_gray(image) if isinstance(image, str) else image
         if gray is None:
             out.append((key, None))
             prev = None
             continue
-        c = _detect.detect(gray, _BOARD[0], prev if follow else None)
+        c = _detect.detect(gray, _BOARD[0], prev if follow else None, scale)
         out.append((key, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))))
         prev = c.pixels if c.found and len(c.pixels) else None
+        if prev is not None and len(prev) >= 3:
+            scale = _detect.hint_spacing(prev, _BOARD[0])
     return out
 
 
@@ -204,13 +221,15 @@ class CornerSearch:
     made: a fit starts it as soon as capture.yaml is read, and the solver's libraries import
     while the workers decode and search (on two cores that import then costs half its time).
     ``follows`` (one bool per image, default none): the images searched first where the image
-    before found its board, in :func:`runs` (the same corners with any number of workers).
+    before found its board, in :func:`runs` (the same corners with any number of workers);
+    ``groups``: the sizes of consecutive groups of the paths cut into runs separately
+    (default: one).
 
     Use as a context manager (the workers stop on leaving it, also when the fit stops on bad
     input); :meth:`result` waits for every image."""
 
     def __init__(self, paths: list[Path], board: BoardSpec, workers: int = 0,
-                 follows: list[bool] | None = None):
+                 follows: list[bool] | None = None, groups: list[int] | None = None):
         self.paths = [Path(p) for p in paths]
         self.started = time.perf_counter()
         """When the search started (time.perf_counter)."""
@@ -218,7 +237,17 @@ class CornerSearch:
         self._pool = None
         self._results = None
         workers = workers or os.cpu_count() or 1
-        self._jobs = [[(str(p), str(p), f) for p, f in run] for run in runs(self.paths, follows)]
+        # each group of consecutive paths (a capture's robot images, then its intrinsics
+        # images) cut into runs of its own: the robot images' runs are then those of the same
+        # frames in a recording
+        flags = list(follows or [False] * len(self.paths))
+        flags += [False] * (len(self.paths) - len(flags))
+        self._jobs, start = [], 0
+        for size in (groups or [len(self.paths)]):
+            part = self.paths[start:start + size]
+            self._jobs += [[(str(p), str(p), f) for p, f in run]
+                           for run in runs(part, flags[start:start + size], total=len(part))]
+            start += size
         if workers > 1 and len(self.paths) > 1 and "fork" in mp.get_all_start_methods():
             self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
                                                      initargs=(board,))
@@ -260,19 +289,20 @@ def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
         return None
     paths = ([capture.image_path(n) for n in capture.images]
              + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
-    return CornerSearch(paths, capture.board, workers, capture_follows(capture))
+    return CornerSearch(paths, capture.board, workers, capture_follows(capture),
+                        [len(capture.images), len(capture.intrinsics_images)])
 
 
 def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None,
-                 follows: list[bool] | None = None) -> dict:
-    """{path: Corners or None (unreadable image)} for every image, in parallel (``follows``:
-    see :class:`CornerSearch`)."""
-    with CornerSearch(paths, board, workers, follows) as search:
+                 follows: list[bool] | None = None, groups: list[int] | None = None) -> dict:
+    """{path: Corners or None (unreadable image)} for every image, in parallel (``follows``
+    and ``groups``: see :class:`CornerSearch`)."""
+    with CornerSearch(paths, board, workers, follows, groups) as search:
         return search.result(progress)
 
 
 def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
-                    follows: list[bool] | None = None) -> dict:
+                    follows: list[bool] | None = None, total: int | None = None) -> dict:
     """{key: Corners or None (undecodable)} of decoded images, (key, grey image or None) from
     an iterator consumed one at a time (a recording's frames), in :func:`runs` by ``follows``
     (one bool per frame, in the order they come) as :class:`CornerSearch` does: at
@@ -280,7 +310,8 @@ def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
     recording."""
     workers = workers or os.cpu_count() or 1
     out = {}
-    jobs = ([(key, gray, f) for (key, gray), f in run] for run in runs(frames, follows))
+    jobs = ([(key, gray, f) for (key, gray), f in run]
+            for run in runs(frames, follows, total=total))
 
     def take(done):
         for key, c in done:
@@ -317,7 +348,7 @@ def _recording_corners(capture: Capture, workers: int, progress, chain_joints) -
     wanted = np.flatnonzero(still)
     found = find_corners_in(((int(k), g) for k, g in frames(capture.recording, wanted)),
                             capture.board, workers, progress,
-                            small_steps(np.asarray(capture.joint_table)[wanted]))
+                            small_steps(np.asarray(capture.joint_table)[wanted]), len(wanted))
     out = {}
     for k, name in enumerate(sc.names):
         if still[k]:
@@ -355,7 +386,8 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         found = find_corners(intr_paths, board, workers, bar.update if bar else None)
     else:
         found = find_corners(robot_paths + intr_paths, board, workers,
-                             bar.update if bar else None, capture_follows(capture))
+                             bar.update if bar else None, capture_follows(capture),
+                             [len(robot_paths), len(intr_paths)])
     if rec:
         frames = _recording_corners(capture, workers, bar.update if bar else None,
                                     chain_joints)

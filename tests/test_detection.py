@@ -200,11 +200,18 @@ def test_realistic_images_are_detected_without_biased_corners(table):
     assert lost <= 1
 
 
-def test_chains_follow_small_joint_steps_and_are_cut():
-    from pincal.detection import chains
+def test_runs_are_cut_by_length_and_shrink_at_the_end():
+    """Runs of consecutive images, each flagged to follow the one before (a small joint step)
+    except a run's first; with the number of images known the last runs are short, so no
+    worker waits long for another at the end."""
+    from pincal.detection import chains, runs
 
     follows = [False, True, True, False, True, False, False] + [True] * 3
-    assert chains(follows, length=3) == [[0, 1, 2], [3, 4], [5], [6, 7, 8], [9]]
+    assert chains(follows, length=3) == [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9]]
+    flags = [f for run in runs(range(10), follows, 3) for _, f in run]
+    assert flags == [False, True, True, False, True, False, False, True, True, False]
+    assert [len(c) for c in chains([True] * 40, length=8, total=40)] == [8, 8, 8, 6, 4, 2, 2,
+                                                                         1, 1]
     assert chains([]) == []
 
 
@@ -235,7 +242,7 @@ def test_a_search_started_where_the_board_was_finds_the_same_corners(sim_offset7
     monkeypatch.setattr(vd, "_find", spy)
     hinted = find_corners(paths, cap.board, workers=1, follows=follows[:40])
     monkeypatch.undo()
-    assert len(found_in_region) >= 30 and all(found_in_region)
+    assert len(found_in_region) >= 25 and all(found_in_region)
     parallel = find_corners(paths, cap.board, workers=2, follows=follows[:40])
     plain = find_corners(paths, cap.board, workers=1)
     assert len(chains(follows[:40])) < 20
@@ -262,6 +269,35 @@ def test_a_wrong_hint_falls_back_to_the_whole_image(table):
         assert np.abs(c.pixels - plain.pixels).max() < 0.02
 
 
+def test_a_close_board_seen_earlier_gets_a_half_resolution_search(table, monkeypatch):
+    """An image with no board just before it to search about, but a close board seen earlier
+    in its run (its corner spacing over 36 px), is searched in the whole image at half
+    resolution first: the corners of a full-resolution search; a small board seen earlier
+    leaves the search at full resolution."""
+    import pincal.vision.detect as vd
+
+    T = _pose(CHESS, np.radians(-15), depth=0.5)
+    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(5))
+    plain = detect(img, CHESS)
+    assert plain.found
+    calls = []
+    find = vd._find
+
+    def spy(gray, board, region=None, half_res=False, search=None):
+        r = find(gray, board, region, half_res, search)
+        calls.append((region is not None, half_res, r is not None))
+        return r
+
+    monkeypatch.setattr(vd, "_find", spy)
+    c = detect(img, CHESS, None, scale=50.0)
+    assert calls == [(False, True, True)]
+    assert np.array_equal(c.ids, plain.ids)
+    assert np.abs(c.pixels - plain.pixels).max() < 0.02
+    calls.clear()
+    detect(img, CHESS, None, scale=20.0)
+    assert calls == [(False, False, True)]
+
+
 def test_a_close_board_is_searched_at_half_resolution(table, monkeypatch):
     """A board seen just before with corners over 36 px apart is searched for in its region at
     half resolution; cornerSubPix and the model fit at full resolution give the corners of a
@@ -275,8 +311,8 @@ def test_a_close_board_is_searched_at_half_resolution(table, monkeypatch):
     calls = []
     find = vd._find
 
-    def spy(gray, board, region=None, half_res=False):
-        r = find(gray, board, region, half_res)
+    def spy(gray, board, region=None, half_res=False, search=None):
+        r = find(gray, board, region, half_res, search)
         calls.append((region is not None, half_res, r is not None))
         return r
 

@@ -160,19 +160,23 @@ def convergence(history: list, unit: str = "RMS pixel residual [px]", solves: li
 def circle_lines(circles, points: int, most: int = 6) -> np.ndarray | None:
     """A few (``most``) of a joint's fitted circles [m] as one polyline (K, 3), the circles
     apart by NaN rows; None without circles."""
-    rings = []
-    for circ in circles[:: max(1, len(circles) // most)]:
-        n = np.asarray(circ.normal, float)
-        e1 = np.cross(n, [1.0, 0, 0])
-        if np.linalg.norm(e1) < 1e-6:
-            e1 = np.cross(n, [0, 1.0, 0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(n, e1)
-        t = np.linspace(0, 2 * np.pi, points)
-        rings += [np.asarray(circ.center) + circ.radius * (np.outer(np.cos(t), e1)
-                                                           + np.outer(np.sin(t), e2)),
-                  np.full((1, 3), np.nan)]
-    return np.vstack(rings) if rings else None
+    chosen = circles[:: max(1, len(circles) // most)]
+    if not len(chosen):
+        return None
+    n = np.array([c.normal for c in chosen], float)  # (C, 3) unit normals
+    # e1 = n x x-axis (n x y-axis for a normal along x), e2 = n x e1: the circle's plane
+    e1 = np.stack([np.zeros(len(n)), n[:, 2], -n[:, 1]], axis=1)
+    along_x = np.linalg.norm(e1, axis=1) < 1e-6
+    e1[along_x] = np.stack([-n[along_x, 2], np.zeros(along_x.sum()), n[along_x, 0]], axis=1)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    t = np.linspace(0, 2 * np.pi, points)
+    centre = np.array([c.center for c in chosen], float)
+    radius = np.array([c.radius for c in chosen], float)
+    ring = (centre[:, None] + radius[:, None, None] * (np.cos(t)[None, :, None] * e1[:, None]
+                                                       + np.sin(t)[None, :, None] * e2[:, None]))
+    gap = np.full((len(chosen), 1, 3), np.nan)
+    return np.concatenate([ring, gap], axis=1).reshape(-1, 3)
 
 
 def axes_figure(axes, tracks: list) -> dict:

@@ -82,13 +82,18 @@ def encode_png(gray: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def detect(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None) -> Corners:
+def detect(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None,
+           scale: float | None = None) -> Corners:
     """Corners of ``board`` in a grey image. ``hint``: the corners (M, 2) [px] of the board in
     an image taken just before from nearly the same pose; a chessboard is then searched for
     first in the region about them (:func:`hint_region`), and in the whole image if it is not
-    found there (ChArUco boards ignore it)."""
+    found there. ``scale``: the corner spacing [px] (:func:`hint_spacing`) of a board seen in
+    an image a little before, from any pose: at ``HALF_RES_SPACING_PX`` or more the whole
+    image is searched at half resolution first (a close board; the camera on the wrist sees
+    it close in every pose), then at full resolution if it is not found. ChArUco boards
+    ignore both."""
     if board.type == "chessboard":
-        return _chessboard(gray, board, hint)
+        return _chessboard(gray, board, hint, scale)
     return _charuco(gray, board)
 
 
@@ -167,21 +172,34 @@ def hint_spacing(hint: np.ndarray, board: BoardSpec) -> float:
     return float(np.sqrt(cv2.contourArea(hull) / cells))
 
 
-def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = False):
+def _smoothed(part: np.ndarray) -> np.ndarray:
+    """The copy the board is searched in and refined on (``SEARCH_BLUR_PX``)."""
+    return cv2.GaussianBlur(part, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else part
+
+
+def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = False,
+          search: np.ndarray | None = None):
     """findChessboardCorners in the smoothed copy of the image or of a region of it
-    (u0, v0, u1, v1), or at half resolution in the region (``half_res``); (smoothed copy at
-    full resolution, its offset (u0, v0), corners (N, 2) [px] in the copy, cornerSubPix's half
-    window) or None. A board found in a region with a corner's window within
-    ``BLUR_REACH_PX`` of the region's edge counts as not found there."""
+    (u0, v0, u1, v1), or at half resolution (``half_res``); (smoothed copy at full resolution,
+    its offset (u0, v0), corners (N, 2) [px] in the copy, cornerSubPix's half window) or None.
+    A board found in a region with a corner's window within ``BLUR_REACH_PX`` of the region's
+    edge counts as not found there. ``search``: the smoothed copy of the part, if made
+    before."""
     flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
              | cv2.CALIB_CB_FAST_CHECK)
     u0, v0, u1, v1 = region or (0, 0, gray.shape[1], gray.shape[0])
     part = gray[v0:v1, u0:u1]
-    search = cv2.GaussianBlur(part, (0, 0), SEARCH_BLUR_PX) if SEARCH_BLUR_PX > 0 else part
-    ok, c = cv2.findChessboardCorners(cv2.pyrDown(part) if half_res else search,
-                                      (board.cols, board.rows), flags=flags)
-    if not ok:
-        return None
+    if half_res:
+        ok, c = cv2.findChessboardCorners(cv2.pyrDown(part), (board.cols, board.rows),
+                                          flags=flags)
+        if not ok:
+            return None
+        search = _smoothed(part) if search is None else search
+    else:
+        search = _smoothed(part) if search is None else search
+        ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
+        if not ok:
+            return None
     # pyrDown's pixel k lies on pixel 2k of its source
     c = c.reshape(-1, 2).astype(np.float32) * (2.0 if half_res else 1.0)
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
@@ -193,13 +211,18 @@ def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = Fals
     return search, (u0, v0), c, half
 
 
-def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None) -> Corners:
+def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = None,
+                scale: float | None = None) -> Corners:
     found = None
     if hint is not None and len(hint):
         hint = np.asarray(hint, float)
         found = _find(gray, board, hint_region(hint, gray.shape),
                       half_res=hint_spacing(hint, board) >= HALF_RES_SPACING_PX)
-    if found is None:
+    if found is None and scale is not None and scale >= HALF_RES_SPACING_PX:
+        whole = _smoothed(gray)  # made once for both searches of the whole image
+        found = (_find(gray, board, half_res=True, search=whole)
+                 or _find(gray, board, search=whole))
+    elif found is None:
         found = _find(gray, board)
     if found is None:
         return Corners(False, reason="no chessboard found")
