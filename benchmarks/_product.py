@@ -37,8 +37,27 @@ def _tree_rss(root_pid: int) -> int:
     return total
 
 
+def installed_bytecode() -> None:
+    """Compile pincal's modules to bytecode (``compileall``), as ``pip install`` does and as
+    Python itself does on an editable install's first run: a machine that sets
+    PYTHONDONTWRITEBYTECODE (this one does) would otherwise time the compilation of pincal's 40
+    modules (about 0.1 s) into every command. The variable only stops the writing; the
+    commands read the bytecode made here."""
+    import compileall
+
+    import pincal
+
+    compileall.compile_dir(str(Path(pincal.__file__).parent), quiet=1)
+
+
+_COMPILED: list = []
+
+
 def run(args: list[str], cwd: Path | None = None) -> dict:
     """Run ``python -m pincal ARGS``; returns {wall [s], peak_mb (process tree), rc, stderr}."""
+    if not _COMPILED:
+        installed_bytecode()
+        _COMPILED.append(True)
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "pincal", *args], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

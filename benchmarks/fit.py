@@ -277,7 +277,8 @@ def speed_section(root: Path, seed: int, repeats: int) -> list:
     table = {}
     for cond in ("quiet", "one busy process beside it"):
         print(f"\npincal fit, {cond} (fastest of {repeats}; python -m pincal fit ROBOT "
-              "CAPTURES -o OUT; seconds from report.json, whole = wall time of the command):")
+              "CAPTURES -o OUT; seconds from report.json, whole = wall time of the command; "
+              "pincal's bytecode compiled first, as pip install does):")
         print(f"  {'rig':32s} {'images':>6s} {'detect':>7s} {'rough':>6s} {'fine':>6s} "
               f"{'whole':>6s} {'--obs':>6s} {'ref LM':>7s} {'ref/fine':>8s} {'peak MB':>8s}")
         for name, label, sim, n in rigs:

@@ -423,6 +423,10 @@ def axes_residuals(kin: KinematicModel, meas: list, home: np.ndarray, C0: np.nda
     return np.concatenate(rows), np.vstack(J)
 
 
+FIRST_STEP_SCALE = 1e3
+"""The rough solve scales parameter j by this over its Jacobian column norm at the start."""
+
+
 def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
                 records, prior_m: float = 0.01, prior_rad: float = np.radians(3.0),
                 problems: tuple = ()) -> RoughModel:
@@ -452,8 +456,15 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     def jac(z):
         return axes_residuals(kin, meas, home, C0, prior, z, True)[1]
 
-    sol = least_squares(residuals, np.zeros(6 * n + 6), jac=jac,
-                        method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=200)
+    # from x = 0 trf's first trust region is 1 in the scaled units (x_scale='jac': each
+    # parameter over its Jacobian column norm) and it doubles step by step: 10 of the Panda's 15
+    # iterations only grew it. The column norms at the start over FIRST_STEP_SCALE as a fixed
+    # scale let the first step be a Gauss-Newton one
+    z0 = np.zeros(6 * n + 6)
+    norms = np.linalg.norm(jac(z0), axis=0)
+    scale = np.where(norms > 0, FIRST_STEP_SCALE / np.where(norms > 0, norms, 1.0), 1.0)
+    sol = least_squares(residuals, z0, jac=jac, method="trf", x_scale=scale, xtol=1e-12,
+                        ftol=1e-12, max_nfev=200)
     x = sol.x[:6 * n].reshape(n, 6)
     C = C0 @ exp6(sol.x[6 * n:])
     rough = kin.with_corrections(x)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plotly_page import draw_calls, script_tag
+from .plotly_page import SCRIPT, draw_calls, write_page
 
 
 def _table(headers, rows) -> str:
@@ -95,7 +95,7 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
         "padding:2px 6px;font-size:13px;text-align:right}img{max-width:100%}"
         ".chart{width:100%;border:1px solid #eee}</style>",
-        script_tag() if charts or view else "",
+        SCRIPT if charts or view else "",
         "</head><body>",
         f"<h1>pincal calibration of {html.escape(report['robot'])}</h1>",
         f"<p>captures: {html.escape(report['captures'])}; tool frame "
@@ -178,5 +178,5 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
     if drawn:
         parts.append(draw_calls(drawn))
     parts.append("</body></html>")
-    path.write_text("\n".join(parts), encoding="utf-8")
+    write_page(path, parts)
     return path

@@ -31,6 +31,27 @@ def script_tag() -> str:
     return "<script type='text/javascript'>" + plotly_js() + "</script>"
 
 
+@lru_cache(maxsize=1)
+def _script_bytes() -> bytes:
+    return script_tag().encode("utf-8")
+
+
+SCRIPT = object()
+"""Stands for :func:`script_tag` among the parts given to :func:`write_page`."""
+
+
+def write_page(path: Path, parts: list) -> Path:
+    """An HTML page of ``parts`` (str, or ``SCRIPT`` for plotly.js' <script> element) joined by
+    newlines, written part by part: plotly.js (4.8 MB) goes as bytes encoded once per process,
+    not copied into a page string and encoded again for each page (40 ms for two pages)."""
+    with open(path, "wb") as f:
+        for k, part in enumerate(parts):
+            if k:
+                f.write(b"\n")
+            f.write(_script_bytes() if part is SCRIPT else part.encode("utf-8"))
+    return Path(path)
+
+
 def figure_json(obj) -> str:
     """A figure's data or layout as JavaScript that is safe inside a <script> element (JSON,
     where a stray NaN is still a valid literal)."""

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..geometry import invert
 from ..placement import Mount
-from .plotly_page import draw_calls, script_tag
+from .plotly_page import SCRIPT, draw_calls, write_page
 
 RESIDUAL_SCALE = 100.0
 """How many times the measured-minus-predicted offsets are drawn longer than they are."""
@@ -167,8 +167,7 @@ def write_view3d(fo, report: dict, path: Path, figure=None) -> Path:
     fit) alone on a page, plotly.js inside."""
     fig = figure if figure is not None else view3d_figure(fo, report)
     page = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>pincal 3-D view</title>",
-            "<style>html,body{margin:0;height:100%}</style>", script_tag(), "</head><body>",
+            "<style>html,body{margin:0;height:100%}</style>", SCRIPT, "</head><body>",
             "<div id='view3d' style='width:100%;height:100vh'></div>",
             draw_calls({"view3d": fig}), "</body></html>"]
-    Path(path).write_text("\n".join(page), encoding="utf-8")
-    return Path(path)
+    return write_page(Path(path), page)
