@@ -34,16 +34,22 @@ from typing import NamedTuple
 
 import numpy as np
 
-CENTRING_ITERATIONS = 2
+CENTRING_ITERATIONS = 1
 """Levenberg-Marquardt iterations before the window is centred on the fitted corner (started
-at cornerSubPix's corners, the steps are about 0.1 and 0.01 px)."""
+at cornerSubPix's corners, the steps are about 0.1 and 0.01 px; the window's centre is kept
+within 0.5 px of the nearest pixel, so the first step places it: with 1 or 2 of them the
+corners' mean error against the truth agreed to 2e-5 px on the sets of ``ITERATIONS``)."""
 CENTRING_HALF = 10
 """[px] Those iterations fit the disc of at most this radius: they only place the window,
 within a few hundredths of a pixel, and a board close to the camera has windows of 20 px (1,400
 pixels a corner against 350); the fit after them is on the whole window."""
-ITERATIONS = 3
-"""At most this many iterations after it (the first step is about 0.005 px, the next 0.0005:
-with 1, 2, 3 or 6 of them the corners' errors against the truth agreed to 2e-5 px)."""
+ITERATIONS = 2
+"""At most this many iterations after it. Against the truth (mean corner error on the close
+boards of the eye-in-hand UR5 and Panda sets and the camera-on-the-wrist speed rig, and a far
+board's Panda set): 2 and 3 iterations agree to 1e-5 px (0.02188, 0.00834, 0.00858, 0.01289
+px; on realistic renders 0.0274 and 0.0223 px either way), 1 is 1% worse on the close boards
+(0.02211, 0.00841, 0.00866 px); the third had run on a third of the images, 2.7 ms an image
+of a close board."""
 TOLERANCE_PX = 2e-3
 """[px] The iterations stop when no corner's step (taken or refused) is longer than this."""
 
@@ -114,7 +120,16 @@ def _terms(p: np.ndarray, X: np.ndarray, Y: np.ndarray) -> _Terms:
     cos, sin = np.cos(q[:, 2:4]), np.sin(q[:, 2:4])
     d1 = cos[:, 0:1] * dx + sin[:, 0:1] * dy
     d2 = cos[:, 1:2] * dx + sin[:, 1:2] * dy
-    return _Terms(dx, dy, cos, sin, d1, d2, np.tanh(d1 / q[:, 4:5]), np.tanh(d2 / q[:, 5:6]))
+    return _Terms(dx, dy, cos, sin, d1, d2, _tanh(d1 * (1.0 / q[:, 4:5])),
+                  _tanh(d2 * (1.0 / q[:, 5:6])))
+
+
+def _tanh(x: np.ndarray) -> np.ndarray:
+    """tanh(x) = (1 - e) / (1 + e), e = exp(-2x), x clipped to +-20 (tanh is 1 there to float
+    precision): numpy's float32 exp is vectorised and its tanh is not (300 against 440 us on a
+    close board's 75,000 window pixels; within 2e-7 of tanh)."""
+    e = np.exp(np.clip(x, -20.0, 20.0) * x.dtype.type(-2.0))
+    return (1.0 - e) / (1.0 + e)
 
 
 def _predict(p: np.ndarray, t: _Terms, ramp: np.ndarray) -> np.ndarray:
