@@ -76,11 +76,16 @@ class BlockLayout:
         return self.names.index(full_name)
 
     def describe(self, i: int) -> tuple[Block, str]:
-        """Block and label of vector index i."""
-        for b in self.blocks:
-            if b.start <= i < b.start + b.size:
-                return b, b.labels[i - b.start]
-        raise IndexError(i)
+        """Block and label of vector index i (a table made at the first call: the fine stage
+        asks about a hundred times a fit)."""
+        table = self.__dict__.get("_described")
+        if table is None:
+            table = {b.start + k: (b, lab) for b in self.blocks for k, lab in enumerate(b.labels)}
+            self._described = table
+        try:
+            return table[int(i)]
+        except KeyError:
+            raise IndexError(i) from None
 
     def zeros(self) -> np.ndarray:
         return np.zeros(self.size)
