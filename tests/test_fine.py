@@ -385,3 +385,29 @@ def test_intrinsics_refined_by_default_only_when_calibrated_from_the_images():
     assert not refines_intrinsics(obs(), FitOptions(intrinsics_prior=False))
     assert not refines_intrinsics(obs(), FitOptions(params="paper"))
     assert not refines_intrinsics(obs("poses"), FitOptions())
+
+
+@pytest.mark.parametrize("name", ["offset7", "ur5"])
+def test_the_final_solve_stops_when_the_step_left_is_negligible(name):
+    """The final solve stops where the Gauss-Newton step left would move the estimate by less
+    than step_tol of its std: against MINPACK's own tests alone (step_tol 0) it saves
+    evaluations, and the two estimates differ by under step_tol standard deviations in every
+    combination of the parameters (the Mahalanobis length of their difference)."""
+    from pincal.fine import solve
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=40)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
+    free = res.free
+    # from a start a little off the solution, as the robust passes leave it
+    z = res.x.copy()
+    z[free] += 5.0 * np.sqrt(np.diag(res.covariance)) * np.random.default_rng(2).choice(
+        [-1.0, 1.0], len(free))
+    settling = solve(start, obs, z, free, FitOptions())
+    minpack = solve(start, obs, z, free, FitOptions(step_tol=0.0))
+    assert settling.nfev < minpack.nfev
+    assert "step_tol" in settling.message
+    d = (settling.x - minpack.x)[free]
+    assert float(np.sqrt(d @ np.linalg.solve(res.covariance, d))) < 0.02
+    # a coarse solve stops by the same test, at coarse_tol of the cost
+    coarse = solve(start, obs, z, free, FitOptions(), tol=1e-3)
+    assert coarse.cost <= settling.cost * (1 + 1e-3)
