@@ -240,8 +240,7 @@ class CornerSearch:
         # each group of consecutive paths (a capture's robot images, then its intrinsics
         # images) cut into runs of its own: the robot images' runs are then those of the same
         # frames in a recording
-        flags = list(follows or [False] * len(self.paths))
-        flags += [False] * (len(self.paths) - len(flags))
+        flags = list(follows or ())  # runs() takes a missing flag for False
         self._jobs, start = [], 0
         for size in (groups or [len(self.paths)]):
             part = self.paths[start:start + size]

@@ -156,7 +156,7 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     lowest = [np.inf]
     n_eval = [0]
 
-    def settled(z):
+    def settled():  # at the point just evaluated
         r, J = cache["r"], cache["J"]
         rr = float(r @ r)
         if rr > lowest[0]:  # a trial step MINPACK will refuse: not where to stop
@@ -167,7 +167,7 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     def fun_settling(z):
         r = fun(z)
         n_eval[0] += 1
-        if settle and settled(z):
+        if settle and settled():
             raise _Settled(z.copy())
         return r
 
@@ -178,8 +178,7 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
         # z0 = 0 (placements starting at their reference: the classic model took 2-3 damped
         # steps to where one Gauss-Newton step lands); the Jacobian's column norms at z0
         # over 100 as a fixed scale lift that bound 100-fold
-        norms = np.linalg.norm(evaluate(z0)[1], axis=0)
-        x_scale = np.where(norms > 0, FIRST_STEP_SCALE / np.where(norms > 0, norms, 1.0), 1.0)
+        x_scale = column_scale(evaluate(z0)[1], FIRST_STEP_SCALE)
     try:
         sol = least_squares(fun_settling, z0, jac=jac, method="lm", x_scale=x_scale,
                             ftol=ftol, xtol=xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
@@ -196,6 +195,15 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
 
 FIRST_STEP_SCALE = 100.0
 """A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
+
+
+def column_scale(J: np.ndarray, factor: float) -> np.ndarray:
+    """least_squares' ``x_scale`` for a solve from x = 0: ``factor`` over each column norm of
+    the Jacobian J at the start (1 for a column of zeros). Like ``x_scale='jac'`` but fixed,
+    and ``factor`` times larger, so that the first trust region holds a Gauss-Newton step
+    (from x = 0 MINPACK's is 100 and trf's 1 in the scaled units)."""
+    norms = np.linalg.norm(J, axis=0)
+    return np.where(norms > 0, factor / np.where(norms > 0, norms, 1.0), 1.0)
 
 
 class _Settled(Exception):

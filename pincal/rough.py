@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from .fine import column_scale
 from .geometry import kabsch, skew
 from .model import KinematicModel, exp6, invert, jexp6, mean_transform
 
@@ -461,9 +462,8 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     # iterations only grew it. The column norms at the start over FIRST_STEP_SCALE as a fixed
     # scale let the first step be a Gauss-Newton one
     z0 = np.zeros(6 * n + 6)
-    norms = np.linalg.norm(jac(z0), axis=0)
-    scale = np.where(norms > 0, FIRST_STEP_SCALE / np.where(norms > 0, norms, 1.0), 1.0)
-    sol = least_squares(residuals, z0, jac=jac, method="trf", x_scale=scale, xtol=1e-12,
+    sol = least_squares(residuals, z0, jac=jac, method="trf",
+                        x_scale=column_scale(jac(z0), FIRST_STEP_SCALE), xtol=1e-12,
                         ftol=1e-12, max_nfev=200)
     x = sol.x[:6 * n].reshape(n, 6)
     C = C0 @ exp6(sol.x[6 * n:])

@@ -269,17 +269,11 @@ def test_a_wrong_hint_falls_back_to_the_whole_image(table):
         assert np.abs(c.pixels - plain.pixels).max() < 0.02
 
 
-def test_a_close_board_seen_earlier_gets_a_half_resolution_search(table, monkeypatch):
-    """An image with no board just before it to search about, but a close board seen earlier
-    in its run (its corner spacing over 36 px), is searched in the whole image at half
-    resolution first: the corners of a full-resolution search; a small board seen earlier
-    leaves the search at full resolution."""
+def _spy_find(monkeypatch) -> list:
+    """Every region search of pincal.vision.detect from now on, as (in a region, at half
+    resolution, found) in a list."""
     import pincal.vision.detect as vd
 
-    T = _pose(CHESS, np.radians(-15), depth=0.5)
-    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(5))
-    plain = detect(img, CHESS)
-    assert plain.found
     calls = []
     find = vd._find
 
@@ -289,6 +283,20 @@ def test_a_close_board_seen_earlier_gets_a_half_resolution_search(table, monkeyp
         return r
 
     monkeypatch.setattr(vd, "_find", spy)
+    return calls
+
+
+def test_a_close_board_seen_earlier_gets_a_half_resolution_search(table, monkeypatch):
+    """An image with no board just before it to search about, but a close board seen earlier
+    in its run (its corner spacing over 36 px), is searched in the whole image at half
+    resolution first: the corners of a full-resolution search; a small board seen earlier
+    leaves the search at full resolution."""
+
+    T = _pose(CHESS, np.radians(-15), depth=0.5)
+    img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(5))
+    plain = detect(img, CHESS)
+    assert plain.found
+    calls = _spy_find(monkeypatch)
     c = detect(img, CHESS, None, scale=50.0)
     assert calls == [(False, True, True)]
     assert np.array_equal(c.ids, plain.ids)
@@ -308,15 +316,7 @@ def test_a_close_board_is_searched_at_half_resolution(table, monkeypatch):
     img = render(T, CHESS, KINECT_INTRINSICS, table, Look(), np.random.default_rng(4))
     plain = detect(img, CHESS)
     assert plain.found and vd.hint_spacing(plain.pixels, CHESS) > 50
-    calls = []
-    find = vd._find
-
-    def spy(gray, board, region=None, half_res=False, search=None):
-        r = find(gray, board, region, half_res, search)
-        calls.append((region is not None, half_res, r is not None))
-        return r
-
-    monkeypatch.setattr(vd, "_find", spy)
+    calls = _spy_find(monkeypatch)
     c = detect(img, CHESS, plain.pixels + [15.0, -10.0])
     assert calls == [(True, True, True)]
     assert np.array_equal(c.ids, plain.ids)

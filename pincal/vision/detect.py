@@ -189,17 +189,14 @@ def _find(gray: np.ndarray, board: BoardSpec, region=None, half_res: bool = Fals
              | cv2.CALIB_CB_FAST_CHECK)
     u0, v0, u1, v1 = region or (0, 0, gray.shape[1], gray.shape[0])
     part = gray[v0:v1, u0:u1]
-    if half_res:
-        ok, c = cv2.findChessboardCorners(cv2.pyrDown(part), (board.cols, board.rows),
-                                          flags=flags)
-        if not ok:
-            return None
-        search = _smoothed(part) if search is None else search
-    else:
-        search = _smoothed(part) if search is None else search
-        ok, c = cv2.findChessboardCorners(search, (board.cols, board.rows), flags=flags)
-        if not ok:
-            return None
+    if search is None and not half_res:
+        search = _smoothed(part)
+    ok, c = cv2.findChessboardCorners(cv2.pyrDown(part) if half_res else search,
+                                      (board.cols, board.rows), flags=flags)
+    if not ok:
+        return None
+    if search is None:  # a half-resolution find: the smoothed copy only once it is needed
+        search = _smoothed(part)
     # pyrDown's pixel k lies on pixel 2k of its source
     c = c.reshape(-1, 2).astype(np.float32) * (2.0 if half_res else 1.0)
     half = refine_half_window(c.reshape(board.rows, board.cols, 2))
