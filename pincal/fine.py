@@ -29,7 +29,12 @@ times sigma^2 = |r|^2 / (m - p): the final solve stops at ``d <= step_tol^2 |r|^
 (the step left moves every combination a^T x by at most ``step_tol`` of its standard deviation),
 a coarse solve at ``d <= coarse_tol |r|^2``. MINPACK's own tests need one more step to see the
 cost stop falling: on the speed rigs the final solve took 4 evaluations, of which the last two
-moved the estimate by under 0.01 of a standard deviation.
+moved the estimate by under 0.01 of a standard deviation. At a trial point the test is first
+made with the last Jacobian J0 (:meth:`ChainModel.chord`: the residuals alone evaluated,
+``d ~ |R0^-T J0^T r|^2``; J differs from J0 by the step times the model's curvature, a
+second-order change of d), and a step left within ``CHORD_REACH`` of the test is taken with J0
+too (at most ``chord_steps`` chord steps, each tested the same way) before a Jacobian is
+evaluated there; the covariance then comes from the last Jacobian evaluated.
 
 Outliers: after the robust stage, whole images whose median corner distance is far above the
 others' (median + ``image_k`` x 1.4826 MAD over images, at least ``image_floor`` x the
@@ -47,6 +52,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 
 from .identifiability import Identifiability, analyse, useful_precision
@@ -67,6 +73,10 @@ class SolveResult:
     """(evaluation, RMS length of a residual unit: the corner distance [px], or a pose's or
     point's residual in units of its noise) at every residual evaluation; weighted (Huber)
     in the robust solves."""
+    information: tuple | None = None
+    """(J_c (F + 1, F), |r|^2) of a compressed solve: J_c^T J_c = J_F^T J_F, the Jacobian over
+    the free parameters (weighted, without a prior's rows) at x or at the point a settled
+    step before it, and the weighted sum of squares at x; None when not kept."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +122,8 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     ``prior`` adds its rows (:class:`Prior`) at ``prior_scale`` [residual units].
     """
     free = np.asarray(free, dtype=int)
+    if model.chain_held and np.any(free < model.parameters.joint_slice.stop):
+        raise ValueError("the model holds its chain: its corrections cannot be free")
     x_full = np.array(x0, float)
     hist = [] if history is None else history
     sw = None if weights is None else np.repeat(np.sqrt(weights), obs.group)
@@ -135,10 +147,11 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                 if sw is not None:
                     r, Jf = r * sw, Jf * sw[:, None]
                 rr = float(r @ r)
+            Jd = Jf
             if prior is not None:
                 rp, Jp = prior.rows(expand(z), free, prior_scale)
                 r, Jf = np.concatenate([r, rp]), np.vstack([Jf, Jp])
-            cache.update(key=key, r=r, J=Jf, rr=rr)
+            cache.update(key=key, z=z.copy(), r=r, J=Jf, Jd=Jd, rr=rr)
         return cache["r"], cache["J"]
 
     def fun(z):
@@ -155,6 +168,7 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     settle = (tol if tol is not None else opts.step_tol ** 2 / dof) if opts.step_tol > 0 else 0
     lowest = [np.inf]
     n_eval = [0]
+    kept: list = [None]  # (J_c, |r|^2) where a chord test settled
 
     def settled():  # at the point just evaluated
         r, J = cache["r"], cache["J"]
@@ -164,7 +178,45 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
         lowest[0] = rr
         return _gauss_newton_decrease(r, J, compress) <= settle * rr
 
+    def chord_settled(z):  # at a trial point, before its Jacobian
+        # the Gauss-Newton step left at z with the Jacobian of the last point evaluated (see
+        # ChainModel.chord); a step left short of a few step_tol is taken with that Jacobian
+        # too (a chord step) and tested again, instead of a Jacobian at z. Returns the
+        # settled point, or None (then z is evaluated in full)
+        R = np.linalg.qr(cache["J"], mode="r")
+        best, trail = lowest[0], []
+        for step in range(opts.chord_steps + 1):
+            g, rr = model.chord(expand(cache["z"]), expand(z), obs, free, weights)
+            total = rr
+            if prior is not None:
+                rp, Jp = prior.rows(expand(z), free, prior_scale)
+                g, total = g + Jp.T @ rp, rr + float(rp @ rp)
+            if not total <= best:
+                return None
+            best = total
+            trail.append(rr)
+            try:
+                h = solve_triangular(R, g, trans="T")
+            except np.linalg.LinAlgError:
+                return None
+            d = float(h @ h)
+            if d <= settle * total:
+                lowest[0] = total
+                for rr_k in trail:
+                    hist.append((len(hist) + 1, float(np.sqrt(rr_k / m))))
+                n_eval[0] += len(trail)
+                kept[0] = (cache["Jd"], rr)
+                return z
+            if not (step < opts.chord_steps and d <= CHORD_REACH * settle * total):
+                return None
+            z = z - solve_triangular(R, h)  # the chord step: R^T R dz = -g
+        return None
+
     def fun_settling(z):
+        if settle and compress and "z" in cache and cache["key"] != z.tobytes():
+            done = chord_settled(z)
+            if done is not None:
+                raise _Settled(done.copy())
         r = fun(z)
         n_eval[0] += 1
         if settle and settled():
@@ -190,8 +242,15 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                    if tol is None else "the cost could fall by less than coarse_tol")
     x = expand(z)
     r = model.residuals(x, obs)
-    return SolveResult(x, float(0.5 * r @ r), nfev, njev, status, message, hist)
+    information = kept[0]
+    if information is None and compress and cache.get("key") == z.tobytes():
+        information = (cache["Jd"], cache["rr"])
+    return SolveResult(x, float(0.5 * r @ r), nfev, njev, status, message, hist, information)
 
+
+CHORD_REACH = 1e4
+"""A chord step is taken when the Gauss-Newton decrease left is within this factor of the
+settling test's (the step left within 100 x step_tol standard deviations)."""
 
 FIRST_STEP_SCALE = 100.0
 """A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
@@ -450,7 +509,9 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     solves.append(("final", s.nfev, s.message))
     x = s.x
     w_clean = None if weights is None else base[keep]
-    if model.compressible:  # R^T R = J_F^T J_F: the same covariance from F rows
+    if s.information is not None:  # the final solve's own: R^T R = J_F^T J_F
+        Jf, rr = s.information
+    elif model.compressible:  # R^T R = J_F^T J_F: the same covariance from F rows
         _, Jf, rr = model.compressed(x, clean, free, w_clean)
     else:
         r, J = model.residual_jacobian(x, clean)

@@ -139,7 +139,8 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     fixed = [cand[k] for k in _greedy_rows(N, [pos[i] for i in reversed(order)], thresholds)]
     kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
-    Jall = J / np.where(np.linalg.norm(J, axis=0) > 0, np.linalg.norm(J, axis=0), 1.0)
+    col_norms = np.linalg.norm(J, axis=0)
+    Jall = J / np.where(col_norms > 0, col_norms, 1.0)
     if len(kept_sorted):
         Jk = Jall[:, kept_sorted]
         fixed_sorted = sorted(fixed)
@@ -147,17 +148,21 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         coef = (np.linalg.lstsq(Jk, Jall[:, fixed_sorted], rcond=None)[0] if fixed_sorted
                 else np.zeros((len(kept_sorted), 0)))
         lefts = np.linalg.norm(Jk @ coef - Jall[:, fixed_sorted], axis=0)
+        # each fixed column's largest merge terms: the (at most) three largest |coef|, those
+        # above 5% of the largest
+        mags = np.abs(coef)
+        tops = np.argsort(-mags, axis=0)[:3]
         for f, i in enumerate(fixed_sorted):
             name = pm.names[i]
-            if np.linalg.norm(J[:, i]) == 0:
+            if col_norms[i] == 0:
                 explanations[name] = f"{describe(pm, i, axes)} does not change {data} at all"
                 continue
-            c, left = coef[:, f], lefts[f]
+            left = lefts[f]
             if judged and left > 1e-6:  # not a merge: seen, but too weakly
                 # its std, freed beside the identifiable set: with unit columns U = [U_K, u]
                 # of J / noise, [(U^T U)^-1]_uu = 1 / |u - P_K u|^2 = 1 / left^2, so the std
                 # is noise / (left |J_i|)
-                std = float(noise / (left * np.linalg.norm(J[:, i])))
+                std = float(noise / (left * col_norms[i]))
                 thr_i = precision[i]
                 unit, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
                 if pm.describe(i)[0].kind == "intrinsics":
@@ -167,8 +172,9 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                       f"than the {thr_i * k:.3g} {unit} worth estimating; "
                                       "kept at its start value")
                 continue
-            a = np.abs(c)
-            top = [int(t) for t in np.argsort(-a)[:3] if a[t] > 0.05 * a.max()]
+            a = mags[:, f]
+            big = 0.05 * a.max()
+            top = [int(t) for t in tops[:, f] if a[t] > big]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
                      for t in top]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
@@ -199,23 +205,25 @@ def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:
         if len(taken) == m or not c:
             break
         # W = L^-1 T V^T and the Schur complements s of every candidate at this threshold
+        W = np.zeros((m, c))  # its first len(taken) rows
+        k = len(taken)
         if taken:
-            L = np.linalg.cholesky(G[np.ix_(taken, taken)] - t * t * np.eye(len(taken)))
-            W = np.linalg.solve(L, G[taken])
-        else:
-            W = np.zeros((0, c))
-        s = np.diag(G) - t * t - np.einsum("kj,kj->j", W, W)
+            L = np.linalg.cholesky(G[np.ix_(taken, taken)] - t * t * np.eye(k))
+            W[:k] = np.linalg.solve(L, G[taken])
+        s = np.diag(G) - t * t - np.einsum("kj,kj->j", W[:k], W[:k])
         free = np.ones(c, bool)
         free[taken] = False
         start = 0
-        while len(taken) < m:
-            ok = np.flatnonzero(free[start:] & (s[start:] > 0))
-            if not len(ok):
+        while k < m and start < c:
+            ok = free[start:] & (s[start:] > 0)
+            j = int(ok.argmax())
+            if not ok[j]:
                 break
-            p = start + int(ok[0])
+            p = start + j
             # T grows by row p: L gains the row (w_p, sqrt(s_p)), W the row below, s shrinks
-            row = (G[p] - W[:, p] @ W) / np.sqrt(s[p])
-            W = np.vstack([W, row])
+            row = (G[p] - W[:k, p] @ W[:k]) / np.sqrt(s[p])
+            W[k] = row
+            k += 1
             s = s - row * row
             taken.append(p)
             free[p] = False

@@ -422,10 +422,18 @@ class KinematicModel:
         if not hasattr(self, "_scratch"):
             self._scratch = self._nominal.copy()
             self._scratch_data = self._scratch.createData()
+            self._nominal_placements = [pin.SE3(self._nominal.jointPlacements[cj.joint_id])
+                                        for cj in self.chain]
+            self._scratch_key = None
+        c = np.asarray(corrections, float)
+        key = c.tobytes()
+        if key == self._scratch_key:  # set already
+            return
+        moved = np.any(c != 0, axis=1)
         for k, cj in enumerate(self.chain):
-            M = self._nominal.jointPlacements[cj.joint_id]
-            self._scratch.jointPlacements[cj.joint_id] = (M * pin.exp6(corrections[k])
-                                                          if np.any(corrections[k]) else M)
+            M = self._nominal_placements[k]
+            self._scratch.jointPlacements[cj.joint_id] = M * pin.exp6(c[k]) if moved[k] else M
+        self._scratch_key = key
 
     def _placement_twists(self, model, data) -> np.ndarray:
         """(6, 6 n) what the kinematic regressor gives, after a forward pass: a right twist of

@@ -193,6 +193,10 @@ class ChainModel:
         # the target block (tool_T_board, or base_T_board)
         self.sensor_ref = np.asarray(sensor_ref, float)
         self.target_ref = np.asarray(target_ref, float)
+        self.chain_held = False
+        """True for a model whose chain corrections are never free (the classic model: its
+        placements alone are fitted): the Jacobian's chain columns are then left at zero, and
+        the kinematic regressor is not computed."""
 
     # ------------------------------------------------------------ state from the vector
     def full_vector(self, x: np.ndarray) -> np.ndarray:
@@ -225,17 +229,21 @@ class ChainModel:
         pm = self.full_parameters
         S = pm.transform(x, pm.sensor, self.sensor_ref)
         G = pm.transform(x, pm.target, self.target_ref)
-        if not jacobian:  # the kinematics alone: a residual needs no regressor
+        if not jacobian or self.chain_held:  # the kinematics alone: no regressor
             F = self.kinematics.forward_corrected(pm.joint_corrections(x), joint_values)
-            return self.mount.compose(S, F, G), None
-        F, J_world = self.kinematics.forward_and_jacobian_corrected(pm.joint_corrections(x),
-                                                                    joint_values)
+            if not jacobian:
+                return self.mount.compose(S, F, G), None
+        else:
+            F, J_world = self.kinematics.forward_and_jacobian_corrected(
+                pm.joint_corrections(x), joint_values)
         c_T_t = self.mount.compose(S, F, G)
         N, P = c_T_t.shape[0], pm.size
         Xi = np.zeros((N, 6, P))
-        A, sign = self.mount.chain_side(S, F)
-        Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
-        Xi[:, :, pm.joint_slice] = np.matmul(Ad, J_world) if sign > 0 else -np.matmul(Ad, J_world)
+        if not self.chain_held:
+            A, sign = self.mount.chain_side(S, F)
+            Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
+            Xi[:, :, pm.joint_slice] = (np.matmul(Ad, J_world) if sign > 0
+                                        else -np.matmul(Ad, J_world))
         Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
         Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
                                                   jexp6(pm.twist(x, pm.target)))
@@ -401,6 +409,45 @@ class ChainModel:
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
         return r_c, J_c, rr
+
+    def chord(self, x_from: np.ndarray, x: np.ndarray, obs, free: np.ndarray,
+              weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """The residuals at x against the Jacobian at x_from: (J_F(x_from)^T r(x) (F,),
+        |r(x)|^2), r weighted as in :meth:`compressed`.
+
+        For a solver's stopping test at a trial point x a step away from the last point where it
+        had the Jacobian (x_from): the Gauss-Newton decrease left at x is g^T (J^T J)^-1 g with
+        g = J(x)^T r(x), and J(x) differs from J(x_from) by the step times the model's
+        curvature, a second-order change of the test; the residuals at x alone cost a fraction
+        of a Jacobian evaluation (no regressor, no projection Jacobians, no normal matrix).
+        x_from's factors are those of the last evaluation or of the last chord's x_from (else
+        evaluated again); afterwards the model keeps x's residuals as its last answer."""
+        xf = self.full_vector(x_from)
+        held = getattr(self, "_chord_from", None)
+        if held is not None and held[0] == xf.tobytes() and held[1] is obs:
+            units = held[2]
+        else:
+            units = self._units(xf, obs, True)
+            self._chord_from = (xf.tobytes(), obs, units)
+        _, B, Xi, direct = units
+        r = self._units(self.full_vector(x), obs, False)[0]
+        D = None if direct is None else _direct_values(direct)
+        if weights is not None:
+            w = np.asarray(weights, float)[:, None]
+            rr = float(np.sum(w * r * r))
+            r = r * w  # (sqrt(w) B)^T (sqrt(w) r) = B^T (w r)
+        else:
+            rr = float(np.sum(r * r))
+        G = self._chain(x_from)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        seen, per_image = _per_image(obs, B.shape[1])
+        Btr = (np.transpose(per_image(B), (0, 2, 1)) @ per_image(r))[:, :, 0]
+        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
+        g = Xs.reshape(-1, Xs.shape[2]).T @ Btr.reshape(-1)
+        if D is not None:
+            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
+            g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
+        return g, rr
 
 
 def _merge_direct_rows(S: np.ndarray) -> np.ndarray:

@@ -122,6 +122,11 @@ class FitOptions:
                            "than this many of its standard deviations, in any combination of "
                            "the parameters (the coarse solves: at a point whose cost could "
                            "fall by less than coarse_tol, relatively); 0: off")
+    chord_steps: int = _opt(2, "at a trial point, before its Jacobian, the settling test is "
+                            "made with the last Jacobian (the residuals alone are evaluated); "
+                            "when the step left is within 100 x the test's, up to this many "
+                            "steps with that Jacobian are taken and tested the same way before "
+                            "a new Jacobian is evaluated; 0: the test alone")
     ftol: float = _opt(1e-10, "stop when the cost changes by less than this, relatively")
     xtol: float = _opt(1e-10, "stop when x changes by less than this, relatively")
     gtol: float = _opt(1e-10, "stop when the scaled gradient is below this")

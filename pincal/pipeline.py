@@ -266,6 +266,7 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
         table = tool_points_from(kin, S_ref, Q, o.image_index, o.marker, o.points,
                                  len(obs.markers))
         model = chain_model(kin, pm, S_ref, np.eye(4), None, table)
+        model.chain_held = True  # placements alone: no regressor
         sb = pm.block(pm.sensor)
         return model, np.r_[np.arange(sb.start, sb.start + 6),
                             np.arange(pm.block("tool_points").start, pm.size)]
@@ -274,7 +275,9 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
     S0, G0 = Mount(obs.mount).moving_block(fixed, kin.forward(Q[rows]),
                                            [measured[i] for i in rows])
     intr = obs.camera.intrinsics if obs.kind == "images" else None
-    return chain_model(kin, pm, S0, G0, intr), pm.frame_indices()
+    model = chain_model(kin, pm, S0, G0, intr)
+    model.chain_held = True  # placements alone: no regressor
+    return model, pm.frame_indices()
 
 
 def intrinsics_prior(obs: Observations, model, opts: FitOptions) -> Prior | None:

@@ -244,8 +244,9 @@ def test_compression_with_the_intrinsics_refined():
     for o in (obs, obs.subset(keep)):
         free = fine_fit(model, o, x0, FitOptions(robust=False)).free
         assert any(pm.names[i].startswith("intrinsics") or "fx" in pm.names[i] for i in free)
-        a = solve(model, o, x0, free, FitOptions(), compress=False)
-        b = solve(model, o, x0, free, FitOptions(), compress=True)
+        # no chord steps: the compressed solve evaluates where the full one does
+        a = solve(model, o, x0, free, FitOptions(chord_steps=0), compress=False)
+        b = solve(model, o, x0, free, FitOptions(chord_steps=0), compress=True)
         assert a.nfev == b.nfev
         # the focal lengths and centre [px] and distortion beside metres and radians: the
         # rounding of a worse-conditioned problem, 1e-5 of a pixel
@@ -335,8 +336,9 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
     free = fine_fit(biased, obs, pm.zeros(), FitOptions(robust=False), prior=prior).free
     assert {pm.index("intrinsics.fx"), pm.index("intrinsics.fy")} <= set(free)
     opts = FitOptions()
-    a = solve(biased, obs, pm.zeros(), free, opts, compress=False, prior=prior, prior_scale=0.05)
-    b = solve(biased, obs, pm.zeros(), free, opts, compress=True, prior=prior, prior_scale=0.05)
+    same = FitOptions(chord_steps=0)  # the compressed solve evaluates where the full one does
+    a = solve(biased, obs, pm.zeros(), free, same, compress=False, prior=prior, prior_scale=0.05)
+    b = solve(biased, obs, pm.zeros(), free, same, compress=True, prior=prior, prior_scale=0.05)
     np.testing.assert_allclose(b.x, a.x, atol=1e-5)
     fx = pm.index("intrinsics.fx")
     # the pixels (0.05 px noise) see fx far better than the prior's 2 px: they win
@@ -411,3 +413,42 @@ def test_the_final_solve_stops_when_the_step_left_is_negligible(name):
     # a coarse solve stops by the same test, at coarse_tol of the cost
     coarse = solve(start, obs, z, free, FitOptions(), tol=1e-3)
     assert coarse.cost <= settling.cost * (1 + 1e-3)
+
+
+@pytest.mark.parametrize("name", ["offset7", "ur5"])
+def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkeypatch):
+    """At a trial point the settling test is made with the last Jacobian (the residuals
+    alone evaluated), and a step left within 100 step_tol is taken with that Jacobian too:
+    from 5 std off, one Jacobian for the solve (two without chord steps, four for MINPACK's
+    tests), the estimate within step_tol std of MINPACK's, and the information it keeps (the
+    Jacobian a step before) gives the covariance at MINPACK's estimate to 1e-3."""
+    from pincal.fine import solve
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=40)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
+    free = res.free
+    z = res.x.copy()
+    z[free] += 5.0 * np.sqrt(np.diag(res.covariance)) * np.random.default_rng(2).choice(
+        [-1.0, 1.0], len(free))
+    jacobians = []
+    whole = CornerModel.compressed
+    monkeypatch.setattr(CornerModel, "compressed",
+                        lambda self, *a, **k: jacobians.append(1) or whole(self, *a, **k))
+
+    def run(opts):
+        jacobians.clear()
+        s = solve(start, obs, z, free, opts)
+        return s, len(jacobians)
+
+    (chordal, n_chordal), (tested, n_tested), (minpack, n_minpack) = (
+        run(FitOptions()), run(FitOptions(chord_steps=0)), run(FitOptions(step_tol=0.0)))
+    assert (n_chordal, n_tested) == (1, 2) and n_minpack >= 4
+    for s in (chordal, tested):
+        d = (s.x - minpack.x)[free]
+        assert float(np.sqrt(d @ np.linalg.solve(res.covariance, d))) < 0.02
+    Jc, rr = chordal.information
+    r = start.residuals(chordal.x, obs)
+    assert rr == pytest.approx(float(r @ r), rel=1e-12)
+    J = start.residual_jacobian(minpack.x, obs)[1][:, free]
+    np.testing.assert_allclose(np.linalg.inv(Jc.T @ Jc), np.linalg.inv(J.T @ J), rtol=1e-3,
+                               atol=1e-3 * np.abs(np.linalg.inv(J.T @ J)).max())

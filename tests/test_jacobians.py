@@ -280,3 +280,29 @@ def test_tool_jacobian_with_a_mimic_joint(tmp_path):
     plain_x.mimics = {"none": None}  # take the forward-pass path on the same model
     _, J_hand = plain_x.forward_and_jacobian(q7)
     np.testing.assert_allclose(J_hand, J_reg, atol=1e-12)
+
+
+def test_a_held_chain_skips_the_regressor_not_the_placements(arm):
+    """A model that holds its chain (the classic model: placements alone fitted) gives the
+    same residuals and, over every column but the chain's, the same Jacobian (the chain's
+    columns zero: no kinematic regressor computed); a solve may not free the chain."""
+    from pincal.fine import solve
+    from pincal.options import FitOptions
+
+    spec, kin = arm
+    camera_T_base, tool_T_board, intr, pts = rig(kin)
+    pm = ParameterMap(kin.joint_names, intrinsics=True)
+    full = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    held = CornerModel(kin, pm, camera_T_base, tool_T_board, intr)
+    held.chain_held = True
+    obs = CornerObservations.full_board(_configurations(kin, 7), pts)
+    x = np.random.default_rng(11).normal(0, 0.02, pm.size)
+    uv, J = full.evaluate(x, obs)
+    uv_h, J_h = held.evaluate(x, obs)
+    np.testing.assert_array_equal(uv_h, uv)
+    chain = np.arange(pm.joint_slice.stop)
+    assert not np.any(J_h[:, chain])
+    np.testing.assert_array_equal(J_h[:, pm.joint_slice.stop:], J[:, pm.joint_slice.stop:])
+    obs = CornerObservations.full_board(_configurations(kin, 7), pts, uv)
+    with pytest.raises(ValueError, match="holds its chain"):
+        solve(held, obs, x, chain[:3], FitOptions())
