@@ -411,10 +411,17 @@ def main():
     for label, sec, cost, nfev in rows:
         print(f"  {label:34s} {sec:8.3f} s  {sec / base:7.1f}x  final cost {cost:.6f} px^2  "
               f"({nfev} evaluations)")
+    # pincal's solves stop where the Gauss-Newton step left would lower the cost by at most
+    # step_tol^2 / (m - p) of it (the step within step_tol standard deviations): a method
+    # that goes on to the exact minimum may end that much lower, not more
+    obs = paper_fo.data.observations.subset(paper_fo.fine.inliers)
+    settle = FitOptions().step_tol ** 2 / (obs.n_units * obs.group - len(paper_fo.fine.free))
     for label, sec, cost, _ in rows[2:]:
         goal = GOAL_SPEEDUP[label]
-        verdicts.append((f"speed: {label} >= {goal:g}x slower, cost not lower",
-                         sec / base >= goal and cost >= rows[0][2] * (1 - 1e-9)))
+        lower = 1.0 - cost / rows[0][2]
+        verdicts.append((f"speed: {label} >= {goal:g}x slower, cost not lower (by "
+                         f"{lower:.1e} of it; the settling test allows {settle:.1e})",
+                         sec / base >= goal and lower <= settle + 1e-9))
     print("\ngoals:")
     for text, ok in verdicts:
         print(f"  {'met   ' if ok else 'MISSED'} {text}")
