@@ -14,9 +14,11 @@ with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each
 is compared with the clean set fitted the same way. Then the same with the robot
 drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
 board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
-error on realistic images within 2x of the clean images'.
+error on realistic images within 2x of the clean images' (with ``--seeds K``: seeds N .. N + K - 1,
+judged on the mean 3-D error over them, as one seed's ratio of two small errors moves by tens
+of percent from seed to seed).
 
-Run: python benchmarks/realism.py [--cache DIR] [--seed N]
+Run: python benchmarks/realism.py [--cache DIR] [--seed N] [--seeds K]
 """
 
 from __future__ import annotations
@@ -67,52 +69,74 @@ def corner_errors(fo, sim: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(out), np.concatenate(std)
 
 
+LOOKS = (("clean", False, False, False), ("clean, held K", False, True, False),
+         ("realism", True, False, False), ("realism, held K", True, True, False),
+         ("arm drawn, clean", False, False, True), ("arm drawn, clean, held K", False, True, True),
+         ("arm drawn, realism", True, False, True),
+         ("arm drawn, realism, held K", True, True, True))
+"""(label, realistic, intrinsics held, links drawn) of each set of an arm."""
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="the first seed")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="seeds --seed, --seed + 1, ...: the goals are judged on the mean 3-D "
+                         "error over them (one seed's ratio of two errors is a noisy figure)")
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
+    seeds = list(range(args.seed, args.seed + args.seeds))
     print(f"{'set':40s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
           f"{'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s}")
+    err3d: dict = {}  # (arm, look) -> 3-D error [mm] per seed
+    for seed in seeds:
+        for name in ARMS:
+            spec = robot(name)
+            for look, real, held, links in LOOKS:
+                kw = {"draw_links": True} if links else {}
+                sim = simulated(root, name, seed, n_random=20,
+                                realism=Realism() if real else None, **kw)
+                fo = fit_outcome(spec.urdf, sim / "captures",
+                                 FitOptions(hold_intrinsics=True) if held else FitOptions())
+                n = len(fo.observations.images)
+                found = sum(r.found for r in fo.observations.images)
+                e, std = corner_errors(fo, sim)
+                _, after, e3, _ = heldout_figures(fo, sim)
+                err3d.setdefault((name, look), []).append(e3 * 1e3)
+                fitted = np.isfinite(std)
+                rms = np.sqrt(np.mean(e[fitted] ** 2))
+                pred = np.sqrt(np.mean(std[fitted] ** 2))
+                label = f"{name}, {look}" + (f" (seed {seed})" if len(seeds) > 1 else "")
+                print(f"{label:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
+                      f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {rms:6.3f} {pred:6.3f} "
+                      f"{after:11.4f} {e3 * 1e3:8.4f}", flush=True)
+    mean = {k: float(np.mean(v)) for k, v in err3d.items()}
+    over = f" (mean 3-D error over seeds {seeds[0]}-{seeds[-1]})" if len(seeds) > 1 else ""
+    if len(seeds) > 1:
+        print(f"\nratios per seed (realistic / clean 3-D error), then of the means{over}:")
+        for name in ARMS:
+            for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
+                per = [a / b for a, b in zip(err3d[(name, look)], err3d[(name, clean)],
+                                             strict=True)]
+                print(f"  {name + ', ' + look:30s} "
+                      + " ".join(f"{x:5.2f}x" for x in per)
+                      + f"   mean {mean[(name, look)]:.4f} / {mean[(name, clean)]:.4f} mm = "
+                        f"{mean[(name, look)] / mean[(name, clean)]:.2f}x")
     verdicts, notes = [], []
     for name in ARMS:
-        spec = robot(name)
-        err3d = {}
-        held = FitOptions(hold_intrinsics=True)
-        for look, real, opts, links in (
-                ("clean", None, FitOptions(), False),
-                ("clean, held K", None, held, False),
-                ("realism", Realism(), FitOptions(), False),
-                ("realism, held K", Realism(), held, False),
-                ("arm drawn, clean", None, FitOptions(), True),
-                ("arm drawn, clean, held K", None, held, True),
-                ("arm drawn, realism", Realism(), FitOptions(), True),
-                ("arm drawn, realism, held K", Realism(), held, True)):
-            kw = {"draw_links": True} if links else {}
-            sim = simulated(root, name, args.seed, n_random=20, realism=real, **kw)
-            fo = fit_outcome(spec.urdf, sim / "captures", opts)
-            n = len(fo.observations.images)
-            found = sum(r.found for r in fo.observations.images)
-            e, std = corner_errors(fo, sim)
-            _, after, e3, _ = heldout_figures(fo, sim)
-            err3d[look] = e3 * 1e3
-            fitted = np.isfinite(std)
-            rms = np.sqrt(np.mean(e[fitted] ** 2))
-            pred = np.sqrt(np.mean(std[fitted] ** 2))
-            print(f"{name + ', ' + look:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
-                  f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {rms:6.3f} {pred:6.3f} "
-                  f"{after:11.4f} {e3 * 1e3:8.4f}")
         for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
-            ratio = err3d[look] / err3d[clean]
+            ratio = mean[(name, look)] / mean[(name, clean)]
             verdicts.append((f"{name}: 3-D error on realistic images ({look}) within "
-                             f"{GOAL_RATIO:g}x of clean ({ratio:.2f}x)", ratio <= GOAL_RATIO))
+                             f"{GOAL_RATIO:g}x of clean{over} ({ratio:.2f}x)",
+                             ratio <= GOAL_RATIO))
         for look, clean in (("realism, held K", "clean, held K"),
                             ("arm drawn, realism, held K", "arm drawn, clean, held K")):
-            notes.append(f"{name}: {look} / {clean}: {err3d[look] / err3d[clean]:.2f}x; "
-                         f"against the default clean fit: {err3d[look] / err3d[clean[:-8]]:.2f}x")
-    print("\nwith K held (--hold-intrinsics), for comparison:")
+            notes.append(f"{name}: {look} / {clean}: "
+                         f"{mean[(name, look)] / mean[(name, clean)]:.2f}x; against the "
+                         f"default clean fit: {mean[(name, look)] / mean[(name, clean[:-8])]:.2f}x")
+    print(f"\nwith K held (--hold-intrinsics), for comparison{over}:")
     for text in notes:
         print(f"  {text}")
     print("\ngoals:")

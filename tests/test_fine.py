@@ -389,6 +389,17 @@ def test_intrinsics_refined_by_default_only_when_calibrated_from_the_images():
     assert not refines_intrinsics(obs("poses"), FitOptions())
 
 
+def _off_the_solution(name):
+    """A synthetic rig's fine model and observations, its fit (no robust passes) and a start 5
+    std off that fit in every free parameter, as the robust passes leave it."""
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=40)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
+    z = res.x.copy()
+    z[res.free] += 5.0 * np.sqrt(np.diag(res.covariance)) * np.random.default_rng(2).choice(
+        [-1.0, 1.0], len(res.free))
+    return start, obs, res, res.free, z
+
+
 @pytest.mark.parametrize("name", ["offset7", "ur5"])
 def test_the_final_solve_stops_when_the_step_left_is_negligible(name):
     """The final solve stops where the Gauss-Newton step left would move the estimate by less
@@ -397,13 +408,7 @@ def test_the_final_solve_stops_when_the_step_left_is_negligible(name):
     combination of the parameters (the Mahalanobis length of their difference)."""
     from pincal.fine import solve
 
-    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=40)
-    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
-    free = res.free
-    # from a start a little off the solution, as the robust passes leave it
-    z = res.x.copy()
-    z[free] += 5.0 * np.sqrt(np.diag(res.covariance)) * np.random.default_rng(2).choice(
-        [-1.0, 1.0], len(free))
+    start, obs, res, free, z = _off_the_solution(name)
     settling = solve(start, obs, z, free, FitOptions())
     minpack = solve(start, obs, z, free, FitOptions(step_tol=0.0))
     assert settling.nfev < minpack.nfev
@@ -424,12 +429,7 @@ def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkey
     Jacobian a step before) gives the covariance at MINPACK's estimate to 1e-3."""
     from pincal.fine import solve
 
-    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=40)
-    res = fine_fit(start, obs, pm.zeros(), FitOptions(robust=False))
-    free = res.free
-    z = res.x.copy()
-    z[free] += 5.0 * np.sqrt(np.diag(res.covariance)) * np.random.default_rng(2).choice(
-        [-1.0, 1.0], len(free))
+    start, obs, res, free, z = _off_the_solution(name)
     jacobians = []
     whole = CornerModel.compressed
     monkeypatch.setattr(CornerModel, "compressed",
