@@ -175,6 +175,18 @@ def test_a_corner_that_disagrees_with_its_neighbours_is_left_out(table):
     pulled[22] += [0.8, 0.3]
     bad = local_outliers(pulled, ids, CHESS)
     assert bad[22] and bad.sum() == 1
+    # a grid corner (three neighbours) or one beside corners left out (an occluder's edge) is
+    # judged from the corners within two squares: 1.5 px off is named (and at most its
+    # neighbours, whose homographies it pulls), 0.06 px noise is not
+    c = CHESS.cols
+    for k, gone in ((0, []), (c - 1, []), (c + 1, [1, c, 2, 2 * c])):
+        kept = np.setdiff1d(ids, gone)
+        assert not local_outliers(noisy[kept], kept, CHESS).any()
+        off = noisy.copy()
+        off[k] += [1.2, -0.9]
+        bad = kept[local_outliers(off[kept], kept, CHESS)]
+        near = (np.abs(bad % c - k % c) <= 1) & (np.abs(bad // c - k // c) <= 1)
+        assert k in bad and near.all(), (k, bad)
 
 
 def test_realistic_images_are_detected_without_biased_corners(table):

@@ -270,31 +270,59 @@ up to eight corners around it, which follows the lens' distortion over two squar
 out: a cable, a glare or an edge of an occluder across it has pulled it. 0 turns the check off."""
 
 
-def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
-                   tol_px: float = LOCAL_CHECK_PX) -> np.ndarray:
-    """bool (M,): the corners whose position disagrees by more than ``tol_px`` with the
-    homography of their neighbours (corners with fewer than five neighbours are kept: too few
-    to judge).
+LOCAL_FAR_CHECK_PX = 1.0
+"""[px] The same check for a corner with fewer than five of its eight neighbours (a corner of
+the grid, or one beside corners left out: an occluder's edge): the homography of the corners
+up to two squares away, extrapolated to it by a square (looser: the extrapolation carries
+their noise and the distortion further). Before it such corners were kept unjudged, and one
+of a board's grid corners, its three neighbours under the arm, was kept 19.9 px off."""
 
-    Every corner's homography at once: the DLT rows of its up to eight neighbours (board
-    coordinates in squares about the corner, pixels about the neighbours' mean and in units of
-    their spread; a missing neighbour's rows are zero), the null vector of each 16 x 9 system
-    by one batched eigendecomposition of its normal matrix."""
+
+def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
+                   tol_px: float = LOCAL_CHECK_PX,
+                   far_tol_px: float = LOCAL_FAR_CHECK_PX) -> np.ndarray:
+    """bool (M,): the corners whose position disagrees by more than ``tol_px`` with the
+    homography of their up to eight neighbours; those with fewer than five of these, by more
+    than ``far_tol_px`` with the homography of the corners within two squares (if five or more
+    of them are found; else kept: too few to judge)."""
     ids = np.asarray(ids, int)
     M = len(ids)
     if tol_px <= 0 or M < 6:
         return np.zeros(M, bool)
+
+    # a corner's neighbours whose homographies it pulls may be named with it: left out too
+    # (judged again without the named ones, a corner of a cable's cluster, 0.25 px off, passed)
+    err, n = _neighbour_homography_errors(pixels, ids, board, np.arange(M), reach=1)
+    out = (n >= 5) & np.isfinite(err) & (err > tol_px)
+    few = np.flatnonzero(n < 5)
+    if len(few) and far_tol_px > 0:
+        err2, n2 = _neighbour_homography_errors(pixels, ids, board, few, reach=2)
+        out[few] = (n2 >= 5) & np.isfinite(err2) & (err2 > far_tol_px)
+    return out
+
+
+def _neighbour_homography_errors(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
+                                 which: np.ndarray, reach: int) -> tuple[np.ndarray, np.ndarray]:
+    """For the corners ``which`` (indices into ``ids``): the distance [px] between each and the
+    point where the homography of its neighbours within ``reach`` squares (up to (2 reach + 1)^2
+    - 1 of them) puts it, and how many neighbours were found.
+
+    Every corner's homography at once: the DLT rows of its neighbours (board coordinates in
+    squares about the corner, pixels about the neighbours' mean and in units of their spread; a
+    missing neighbour's rows are zero), the null vector of each system by one batched
+    eigendecomposition of its normal matrix."""
     cols, rows = board.cols, board.rows
     slot = np.full(cols * rows, -1)
-    slot[ids] = np.arange(M)
-    gi, gj = ids % cols, ids // cols
-    di, dj = np.array([(a, b) for b in (-1, 0, 1) for a in (-1, 0, 1) if (a, b) != (0, 0)]).T
-    ni, nj = gi[:, None] + di, gj[:, None] + dj  # (M, 8)
+    slot[ids] = np.arange(len(ids))
+    gi, gj = ids[which] % cols, ids[which] // cols
+    span = range(-reach, reach + 1)
+    di, dj = np.array([(a, b) for b in span for a in span if (a, b) != (0, 0)]).T
+    ni, nj = gi[:, None] + di, gj[:, None] + dj  # (m, k)
     inside = (ni >= 0) & (ni < cols) & (nj >= 0) & (nj < rows)
     nb = np.where(inside, slot[np.clip(nj, 0, rows - 1) * cols + np.clip(ni, 0, cols - 1)], -1)
     have = nb >= 0
     px = np.asarray(pixels, np.float64)
-    P = px[np.where(have, nb, 0)]  # (M, 8, 2)
+    P = px[np.where(have, nb, 0)]  # (m, k, 2)
     w = have[:, :, None].astype(float)
     n = have.sum(axis=1)
     mean = (P * w).sum(axis=1) / np.maximum(n, 1)[:, None]
@@ -304,18 +332,17 @@ def local_outliers(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
     v = (P[:, :, 1] - mean[:, None, 1]) / spread[:, None]
     x, y, one, z = di[None].astype(float) * have, dj[None].astype(float) * have, \
         have.astype(float), np.zeros(have.shape)
-    A = np.zeros((M, 16, 9))
+    A = np.zeros((len(which), 2 * len(di), 9))
     A[:, 0::2] = np.stack([x, y, one, z, z, z, -u * x, -u * y, -u * one], axis=2)
     A[:, 1::2] = np.stack([z, z, z, x, y, one, -v * x, -v * y, -v * one], axis=2)
     # the null vector: the eigenvector of A^T A (9 x 9) of the smallest eigenvalue, on
     # coordinates normalised as above (a batched SVD of the 16 x 9 systems took 2 ms an image);
-    # h (M, 9), the corner's own board point being (0, 0, 1)
+    # h (m, 9), the corner's own board point being (0, 0, 1)
     h = np.linalg.eigh(np.transpose(A, (0, 2, 1)) @ A)[1][:, :, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         pu = h[:, 2] / h[:, 8] * spread + mean[:, 0]
         pv = h[:, 5] / h[:, 8] * spread + mean[:, 1]
-    err = np.hypot(pu - px[:, 0], pv - px[:, 1])
-    return (n >= 5) & np.isfinite(err) & (err > tol_px)
+    return np.hypot(pu - px[which, 0], pv - px[which, 1]), n
 
 
 def _mirrored(c: np.ndarray, board: BoardSpec) -> bool:
