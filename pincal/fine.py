@@ -101,10 +101,9 @@ class Prior:
         """(residual rows (c,), their Jacobian over x[free] (c, F)) at x, times ``scale``."""
         r = scale * (self.W @ np.asarray(x, float)[self.cols])
         J = np.zeros((len(self.cols), len(free)))
-        pos = {int(f): k for k, f in enumerate(free)}
-        for j, c in enumerate(self.cols):
-            if int(c) in pos:
-                J[:, pos[int(c)]] = scale * self.W[:, j]
+        free = np.asarray(free, int)
+        k, j = np.nonzero(free[:, None] == self.cols[None, :])  # free[k] is cols[j]
+        J[:, k] = scale * self.W[:, j]
         return r, J
 
 

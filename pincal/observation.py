@@ -63,6 +63,16 @@ class _Units:
         K = int(counts.max()) if len(idx) else 0
         return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
 
+    @cached_property
+    def seen_slots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The images with a unit (n,), and each unit's row (M,) in a layout of those images'
+        units padded to K each (n K rows: row j K + slot for the j-th image seen)."""
+        counts, K, slot = self.unit_slots
+        seen = np.flatnonzero(counts)
+        rank = np.zeros(self.n_images, int)
+        rank[seen] = np.arange(len(seen))
+        return seen, rank[np.asarray(self.image_index)] * K + slot
+
 
 @dataclass(frozen=True)
 class CornerObservations(_Units):
@@ -230,7 +240,7 @@ class ChainModel:
         S = pm.transform(x, pm.sensor, self.sensor_ref)
         G = pm.transform(x, pm.target, self.target_ref)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
-            F = self.kinematics.forward_corrected(pm.joint_corrections(x), joint_values)
+            F = self._forward(pm.joint_corrections(x), joint_values)
             if not jacobian:
                 return self.mount.compose(S, F, G), None
         else:
@@ -248,6 +258,24 @@ class ChainModel:
         Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
                                                   jexp6(pm.twist(x, pm.target)))
         return c_T_t, Xi
+
+    def hold_chain(self) -> ChainModel:
+        """This model with its chain held (:attr:`chain_held`); returns it."""
+        self.chain_held = True
+        return self
+
+    def _forward(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """root_T_tool (N, 4, 4) at the chain corrections and joint values; a held chain's (its
+        corrections never change in a solve: the classic model) is kept for the next question at
+        the same ones, the arrays shared."""
+        if not self.chain_held:
+            return self.kinematics.forward_corrected(corrections, joint_values)
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        key = (np.asarray(corrections, float).tobytes(), qv.shape, qv.tobytes())
+        memo = getattr(self, "_held_forward", None)
+        if memo is None or memo[0] != key:
+            memo = self._held_forward = (key, self.kinematics.forward_corrected(corrections, qv))
+        return memo[1]
 
     # ------------------------------------------------------------ the residual units
     def _rows(self, x_full: np.ndarray, obs, jacobian: bool):
@@ -537,13 +565,19 @@ def _per_image(obs, k: int):
     as (n_seen, k K, -1)): zero rows pad an image with fewer units to the most of any image K,
     so that products over images stay batched (a per-unit product and a sum took 10x
     longer); no copy when every image has every unit."""
-    idx = np.asarray(obs.image_index)
     N = obs.n_images
-    counts, K, slot = obs.unit_slots
-    if K * N == len(idx):
+    counts, K, _ = obs.unit_slots
+    if K * N == len(obs.image_index):
         return np.arange(N), lambda U: U.reshape(N, k * K, -1)
-    seen = np.flatnonzero(counts)
-    return seen, lambda U: _padded(U, idx, slot, N, K)[seen].reshape(len(seen), K * k, -1)
+    seen, at = obs.seen_slots
+    n = len(seen)
+
+    def per_image(U):
+        out = np.zeros((n * K,) + U.shape[1:])
+        out[at] = U
+        return out.reshape(n, K * k, -1)
+
+    return seen, per_image
 
 
 def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None):

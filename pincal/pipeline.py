@@ -265,18 +265,19 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
         o = data.observations
         table = tool_points_from(kin, S_ref, Q, o.image_index, o.marker, o.points,
                                  len(obs.markers))
-        model = chain_model(kin, pm, S_ref, np.eye(4), None, table)
-        model.chain_held = True  # placements alone: no regressor
+        model = chain_model(kin, pm, S_ref, np.eye(4), None, table).hold_chain()
         sb = pm.block(pm.sensor)
         return model, np.r_[np.arange(sb.start, sb.start + 6),
                             np.arange(pm.block("tool_points").start, pm.size)]
     measured = obs.measured_sensor_T_target()
     rows = data.rows
-    S0, G0 = Mount(obs.mount).moving_block(fixed, kin.forward(Q[rows]),
-                                           [measured[i] for i in rows])
     intr = obs.camera.intrinsics if obs.kind == "images" else None
-    model = chain_model(kin, pm, S0, G0, intr)
-    model.chain_held = True  # placements alone: no regressor
+    # placements alone are fitted: the chain is held (no regressor), and its forward
+    # kinematics at the rows, computed once here, serve every evaluation of the fit
+    model = chain_model(kin, pm, np.eye(4), np.eye(4), intr).hold_chain()
+    F = model._forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
+    model.sensor_ref, model.target_ref = Mount(obs.mount).moving_block(
+        fixed, F, [measured[i] for i in rows])
     return model, pm.frame_indices()
 
 
