@@ -176,12 +176,15 @@ HEAP_KEPT_BYTES = 64 * 2 ** 20
 """glibc's malloc hands blocks over 128 kB (a decoded image, the corner fit's arrays) back to
 the system as soon as they are freed, and every image then faulted its memory in again: 0.55 s
 of system time over 106 images of 1080p. Blocks up to this size are kept in the process' heap
-instead (:func:`_keep_heap`): 0.12 s."""
+instead (:func:`keep_heap`): 0.12 s. The fit's numeric stages do the same in the main process
+(the fine stage's Jacobian factors are a few hundred kB an evaluation: 1.5-2 ms of its 26-30).
+"""
 
 
-def _keep_heap() -> None:
+def keep_heap() -> None:
     """Let glibc keep freed blocks up to ``HEAP_KEPT_BYTES`` for reuse (mallopt
-    M_MMAP_THRESHOLD and M_TRIM_THRESHOLD); nothing where the C library is not glibc."""
+    M_MMAP_THRESHOLD and M_TRIM_THRESHOLD) in this process (and those it forks); nothing where
+    the C library is not glibc."""
     import ctypes
 
     try:
@@ -193,7 +196,7 @@ def _keep_heap() -> None:
 
 
 def _init(board: BoardSpec):
-    _keep_heap()
+    keep_heap()
     _BOARD[:] = [board]
 
 

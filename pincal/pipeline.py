@@ -26,6 +26,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .captures import Capture, read_capture
+from .detection import keep_heap
 from .errors import InputError
 from .exports import write_exports
 from .fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
@@ -330,7 +331,9 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
     BLAS runs on one thread here: the matrices are small (tens of columns), and a thread pool
     spinning on them doubled the fine stage's time beside one busy process (0.41 s on one
-    thread, quiet or loaded, against 0.52 s quiet and 0.9-1.1 s loaded on two)."""
+    thread, quiet or loaded, against 0.52 s quiet and 0.9-1.1 s loaded on two). Freed blocks
+    are kept in the heap for reuse (:func:`pincal.detection.keep_heap`)."""
+    keep_heap()
     with threadpool_limits(limits=1, user_api="blas"):
         return _run_fit(kin, obs, opts, progress_factory, seconds)
 
