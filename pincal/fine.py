@@ -251,6 +251,11 @@ CHORD_REACH = 1e4
 """A chord step is taken when the Gauss-Newton decrease left is within this factor of the
 settling test's (the step left within 100 x step_tol standard deviations)."""
 
+WELL_CONDITIONED = 1e-5
+"""The covariance comes from the triangular factor when its smallest diagonal entry is above
+this times its largest (condition number about 1e5 or less, on unit columns; the pseudo-inverse
+of the normal matrix cuts at covariance_rcond = 1e-12, a condition number of 1e6)."""
+
 FIRST_STEP_SCALE = 100.0
 """A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
 
@@ -522,11 +527,19 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     sigma2 = rr / dof
     if prior is not None:  # sigma^2 (J^T J + sigma^2 W^T W)^-1 = (J^T J / sigma^2 + C^-1)^-1
         Jf = np.vstack([Jf, prior.rows(x, free, np.sqrt(sigma2))[1]])
-    # covariance through a scaled, pseudo-inverted normal matrix (robust to near-rank loss)
+    # covariance on unit columns: (A^T A)^-1 = R^-1 R^-T from A's R where A is well
+    # conditioned, else a pseudo-inverted normal matrix (robust to near-rank loss)
     cn = np.linalg.norm(Jf, axis=0)
     cn[cn == 0] = 1.0
     A = Jf / cn
-    cov = sigma2 * np.linalg.pinv(A.T @ A, rcond=opts.covariance_rcond) / np.outer(cn, cn)
+    R = np.linalg.qr(A, mode="r")
+    d = np.abs(np.diag(R))
+    if R.shape[0] == R.shape[1] and d.size and d.min() > WELL_CONDITIONED * d.max():
+        Ri = solve_triangular(R, np.eye(len(d)))
+        inv = Ri @ Ri.T
+    else:
+        inv = np.linalg.pinv(A.T @ A, rcond=opts.covariance_rcond)
+    cov = sigma2 * inv / np.outer(cn, cn)
     return FineResult(x, ident, free, cov, float(np.sqrt(sigma2)),
                       {k: v for k, v in rejected_images.items() if k not in set(exclude_images)},
                       rejected_corners, history, solves, keep)

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from .parameters import ParameterMap
 
@@ -141,13 +142,23 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     explanations = {}
     col_norms = np.linalg.norm(J, axis=0)
     Jall = J / np.where(col_norms > 0, col_norms, 1.0)
+    svk = np.array([1.0])
     if len(kept_sorted):
         Jk = Jall[:, kept_sorted]
         fixed_sorted = sorted(fixed)
-        # every fixed column against the kept ones, in one solve
-        coef = (np.linalg.lstsq(Jk, Jall[:, fixed_sorted], rcond=None)[0] if fixed_sorted
-                else np.zeros((len(kept_sorted), 0)))
-        lefts = np.linalg.norm(Jk @ coef - Jall[:, fixed_sorted], axis=0)
+        Jf = Jall[:, fixed_sorted]
+        # every fixed column against the kept ones, in one solve: by a QR of the kept columns
+        # (independent: the identifiable set), whose R also gives their condition number
+        Qk, Rk = np.linalg.qr(Jk)
+        dk = np.abs(np.diag(Rk))
+        if not fixed_sorted:
+            coef = np.zeros((len(kept_sorted), 0))
+        elif dk.min() > 1e-12 * dk.max():
+            coef = solve_triangular(Rk, Qk.T @ Jf)
+        else:  # nearly dependent after all: the minimum-norm fit
+            coef = np.linalg.lstsq(Jk, Jf, rcond=None)[0]
+        lefts = np.linalg.norm(Jk @ coef - Jf, axis=0)
+        svk = np.linalg.svd(Rk, compute_uv=False)
         # each fixed column's largest merge terms: the (at most) three largest |coef|, those
         # above 5% of the largest
         mags = np.abs(coef)
@@ -179,8 +190,6 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                      for t in top]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
                                   + f": {data} cannot tell them apart")
-    svk = (np.linalg.svd(Jall[:, kept_sorted], compute_uv=False) if len(kept_sorted)
-           else np.array([1.0]))
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"))
 
