@@ -240,7 +240,7 @@ class ChainModel:
         S = pm.transform(x, pm.sensor, self.sensor_ref)
         G = pm.transform(x, pm.target, self.target_ref)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
-            F = self._forward(pm.joint_corrections(x), joint_values)
+            F = self.chain_forward(pm.joint_corrections(x), joint_values)
             if not jacobian:
                 return self.mount.compose(S, F, G), None
         else:
@@ -264,7 +264,7 @@ class ChainModel:
         self.chain_held = True
         return self
 
-    def _forward(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+    def chain_forward(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
         """root_T_tool (N, 4, 4) at the chain corrections and joint values; a held chain's (its
         corrections never change in a solve: the classic model) is kept for the next question at
         the same ones, the arrays shared."""

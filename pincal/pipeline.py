@@ -276,7 +276,7 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
     # placements alone are fitted: the chain is held (no regressor), and its forward
     # kinematics at the rows, computed once here, serve every evaluation of the fit
     model = chain_model(kin, pm, np.eye(4), np.eye(4), intr).hold_chain()
-    F = model._forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
+    F = model.chain_forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
     model.sensor_ref, model.target_ref = Mount(obs.mount).moving_block(
         fixed, F, [measured[i] for i in rows])
     return model, pm.frame_indices()
