@@ -292,21 +292,26 @@ class ChainModel:
         return self.parameters.full_jacobian(x_user)
 
     def _units(self, x_full: np.ndarray, obs, jacobian: bool):
-        """:meth:`_rows`, the last answer kept: a solver's last evaluation is where the next
-        question (the residuals at the solution, the next pass's weights, the covariance) is
-        asked, on the same observations object. The arrays are shared: read, do not write."""
+        """:meth:`_rows`, the last answers kept, one with the Jacobian and one without: a
+        solver's last evaluation is where the next question (the residuals at the solution, the
+        next pass's weights, the covariance) is asked, on the same observations object, and a
+        trial point's residuals are tested against the Jacobian of the point before
+        (:meth:`chord`). The arrays are shared: read, do not write."""
         key = x_full.tobytes()
-        memo = getattr(self, "_units_memo", None)
-        if memo is not None and memo[0] == key and (memo[2] or not jacobian):
+        memos = self.__dict__.setdefault("_units_memos", {})
+        for kind in ((True,) if jacobian else (False, True)):
+            memo = memos.get(kind)
+            if memo is None or memo[0] != key:
+                continue
             if memo[1] is obs:
-                return memo[3]
+                return memo[2]
             whole, keep = getattr(obs, "subset_of", (None, None))
-            if whole is memo[1]:  # a subset of the observations just evaluated: its rows
-                out = _unit_rows(memo[3], keep)
-                self._units_memo = (key, obs, memo[2], out)
+            if whole is memo[1]:  # a subset of the observations evaluated: its rows
+                out = _unit_rows(memo[2], keep)
+                memos[kind] = (key, obs, out)
                 return out
         out = self._rows(x_full, obs, jacobian)
-        self._units_memo = (key, obs, jacobian, out)
+        memos[jacobian] = (key, obs, out)
         return out
 
     def residuals(self, x: np.ndarray, obs, with_jacobian: bool = False) -> np.ndarray:
@@ -448,16 +453,9 @@ class ChainModel:
         g = J(x)^T r(x), and J(x) differs from J(x_from) by the step times the model's
         curvature, a second-order change of the test; the residuals at x alone cost a fraction
         of a Jacobian evaluation (no regressor, no projection Jacobians, no normal matrix).
-        x_from's factors are those of the last evaluation or of the last chord's x_from (else
-        evaluated again); afterwards the model keeps x's residuals as its last answer."""
-        xf = self.full_vector(x_from)
-        held = getattr(self, "_chord_from", None)
-        if held is not None and held[0] == xf.tobytes() and held[1] is obs:
-            units = held[2]
-        else:
-            units = self._units(xf, obs, True)
-            self._chord_from = (xf.tobytes(), obs, units)
-        _, B, Xi, direct = units
+        x_from's factors are the last Jacobian evaluation's (:meth:`_units`; else evaluated
+        again), and x's residuals are kept as the last answer without one."""
+        _, B, Xi, direct = self._units(self.full_vector(x_from), obs, True)
         r = self._units(self.full_vector(x), obs, False)[0]
         D = None if direct is None else _direct_values(direct)
         if weights is not None:
@@ -468,10 +466,8 @@ class ChainModel:
             rr = float(np.sum(r * r))
         G = self._chain(x_from)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        seen, per_image = _per_image(obs, B.shape[1])
-        Btr = (np.transpose(per_image(B), (0, 2, 1)) @ per_image(r))[:, :, 0]
-        Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
-        g = Xs.reshape(-1, Xs.shape[2]).T @ Btr.reshape(-1)
+        _, Btr, seen, _ = _image_normals(B, r, obs, normals=False)
+        g = _free_normals(Xf, seen, None, Btr, None)[1]
         if D is not None:
             Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
             g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
@@ -580,27 +576,28 @@ def _per_image(obs, k: int):
     return seen, per_image
 
 
-def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None):
-    """Per image with a unit: B_i^T B_i (d x d), B_i^T r_i (d,) (None without r), the image
-    indices, and B_i^T D_i (d x c) (None without D), from the units B (M, k, d), residuals
-    r (M, k) and direct values D (M, k, c) of the observations ``obs``."""
+def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None,
+                   normals: bool = True):
+    """Per image with a unit: B_i^T B_i (d x d) (None without ``normals``), B_i^T r_i (d,)
+    (None without r), the image indices, and B_i^T D_i (d x c) (None without D), from the
+    units B (M, k, d), residuals r (M, k) and direct values D (M, k, c) of ``obs``."""
     seen, per_image = _per_image(obs, B.shape[1])
     Bi = per_image(B)
     Bt = np.transpose(Bi, (0, 2, 1))
     Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
     BtD = None if D is None else Bt @ per_image(D)
-    return Bt @ Bi, Btr, seen, BtD
+    return Bt @ Bi if normals else None, Btr, seen, BtD
 
 
-def _free_normals(Xf: np.ndarray, seen: np.ndarray, BtB: np.ndarray, Btr: np.ndarray | None,
-                  BtD: np.ndarray | None):
+def _free_normals(Xf: np.ndarray, seen: np.ndarray, BtB: np.ndarray | None,
+                  Btr: np.ndarray | None, BtD: np.ndarray | None):
     """Over the free parameters, from the per-image products of :func:`_image_normals` and
     Xi_F (N, 6, F): sum_i Xi_F,i^T B_i^T B_i Xi_F,i (F, F), sum_i Xi_F,i^T B_i^T r_i (F,) and
     sum_i Xi_F,i^T B_i^T D_i (F, c) (None for a missing input)."""
     Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
     F = Xs.shape[2]
     Xr = Xs.reshape(-1, F)
-    H = Xr.T @ (BtB @ Xs).reshape(-1, F)
+    H = None if BtB is None else Xr.T @ (BtB @ Xs).reshape(-1, F)
     g = None if Btr is None else Xr.T @ Btr.reshape(-1)
     C = None if BtD is None else Xr.T @ BtD.reshape(-1, BtD.shape[2])
     return H, g, C
