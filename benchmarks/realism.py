@@ -4,16 +4,17 @@ and the fit on the offset arm, the Panda and the UR5.
 Each arm: the paper's sweeps plus 20 random poses, 20 held-out poses, seed 1, rendered clean and
 with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, motion smear, a
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
-Printed per set: boards found, the detected corners' error against the truth (mean, 99th
-percentile, worst) [px], the RMS of that error over the corners detection's model fit refined
-beside the RMS of their predicted std (``pixel_std``: equal if the corners are as precise as
-their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D error on
-the held-out poses [mm] (benchmarks/fit.py's measures); each set is fitted the default way (K
-and dist calibrated from the images, then refined with the kinematics near that estimate) and
-with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each realistic set
-is compared with the clean set fitted the same way. Then the same with the robot
-drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
-board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
+Printed per set: boards found (of them, found again where the first fit put them after the
+search missed them: ``again``, :mod:`pincal.recovery`), the detected corners' error against the
+truth (mean, 99th percentile, worst) [px], the RMS of that error over the corners detection's
+model fit refined beside the RMS of their predicted std (``pixel_std``: equal if the corners are
+as precise as their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D
+error on the held-out poses [mm] (benchmarks/fit.py's measures); each set is fitted the default
+way (K and dist calibrated from the images, then refined with the kinematics near that estimate)
+and with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each realistic
+set is compared with the clean set fitted the same way. Then the same with the robot drawn
+(``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the board
+where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
 error on realistic images within 2x of the clean images' (with ``--seeds K``: seeds N .. N + K - 1,
 judged on the mean 3-D error over them, as one seed's ratio of two small errors moves by tens
 of percent from seed to seed).
@@ -88,8 +89,8 @@ def main():
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
     seeds = list(range(args.seed, args.seed + args.seeds))
-    print(f"{'set':40s} {'boards':>9s} {'corner mean':>11s} {'p99':>6s} {'worst':>6s} "
-          f"{'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s}")
+    print(f"{'set':40s} {'boards':>9s} {'again':>5s} {'corner mean':>11s} {'p99':>6s} "
+          f"{'worst':>6s} {'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s}")
     err3d: dict = {}  # (arm, look) -> 3-D error [mm] per seed
     for seed in seeds:
         for name in ARMS:
@@ -102,6 +103,7 @@ def main():
                                  FitOptions(hold_intrinsics=True) if held else FitOptions())
                 n = len(fo.observations.images)
                 found = sum(r.found for r in fo.observations.images)
+                again = sum(r.recovered for r in fo.observations.images)
                 e, std = corner_errors(fo, sim)
                 _, after, e3, _ = heldout_figures(fo, sim)
                 err3d.setdefault((name, look), []).append(e3 * 1e3)
@@ -109,7 +111,7 @@ def main():
                 rms = np.sqrt(np.mean(e[fitted] ** 2))
                 pred = np.sqrt(np.mean(std[fitted] ** 2))
                 label = f"{name}, {look}" + (f" (seed {seed})" if len(seeds) > 1 else "")
-                print(f"{label:40s} {found:4d}/{n:<4d} {e.mean():11.3f} "
+                print(f"{label:40s} {found:4d}/{n:<4d} {again:5d} {e.mean():11.3f} "
                       f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {rms:6.3f} {pred:6.3f} "
                       f"{after:11.4f} {e3 * 1e3:8.4f}", flush=True)
     mean = {k: float(np.mean(v)) for k, v in err3d.items()}

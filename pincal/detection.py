@@ -54,6 +54,9 @@ class DetectionRecord:
     pixel_std: np.ndarray | None = None
     """(M,) [px]: each corner's predicted std from detection's model fit (NaN where the corner
     was not fitted), or None (observations written before it was kept)."""
+    recovered: bool = False
+    """The board was missed by the search and found where the first fit put it
+    (:mod:`pincal.recovery`)."""
 
     def to_dict(self) -> dict:
         d = {"image": self.image, "found": self.found, "reason": self.reason,
@@ -63,6 +66,8 @@ class DetectionRecord:
              "rms_px": None if not np.isfinite(self.rms_px) else float(self.rms_px)}
         if self.pixel_std is not None:
             d["pixel_std"] = [None if not np.isfinite(v) else float(v) for v in self.pixel_std]
+        if self.recovered:
+            d["recovered"] = True
         return d
 
     @classmethod
@@ -74,7 +79,8 @@ class DetectionRecord:
                    float("nan") if d.get("rms_px") is None else float(d["rms_px"]),
                    d.get("reason", ""),
                    None if std is None else np.array([np.nan if v is None else float(v)
-                                                      for v in std]))
+                                                      for v in std]),
+                   bool(d.get("recovered", False)))
 
 
 def _std(c) -> np.ndarray | None:

@@ -52,6 +52,11 @@ class FitOptions:
                                      "views (0.12 s at 94; calibrateCameraExtended, used "
                                      "before, took 0.3 s at 94 and over 10 s at 300) while "
                                      "the intrinsics gain little past a hundred")
+    recover_boards: bool = _opt(True, "images whose board the search missed (a cable or a "
+                                "link across it, a glare) are searched again where the fit "
+                                "puts the board, the corners the image and the fit agree on "
+                                "kept, and the fit run again with them (images only, not from "
+                                "--observations)", flag="--no-recover")
     detection_weights: bool = _opt(False, "weigh each image's corners by its detection "
                                    "quality (s0 / max(s_i, s0))^2, s_i its solvePnP RMS [px], "
                                    "s0 their median")

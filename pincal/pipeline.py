@@ -38,6 +38,7 @@ from .options import FitOptions
 from .paper_params import PaperParameterMap
 from .parameters import ParameterMap
 from .placement import Mount
+from .recovery import candidates, recover_boards
 from .report.build import (
     build_report,
     calibration_from_report,
@@ -341,6 +342,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
              progress_factory=None, seconds: dict | None = None) -> FitOutcome:
     secs = {"detect": 0.0, "rough": 0.0, "fine": 0.0, "total": 0.0, **(seconds or {})}
+    before = secs["detect"] + secs.get("recover", 0.0)
     t0 = time.perf_counter()
     check_options(obs.kind, obs.mount, opts, obs.source)
     bar = progress_factory(3, "fitting") if progress_factory else None
@@ -385,7 +387,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     if bar:
         bar.update()
         bar.close()
-    secs["total"] = secs["detect"] + time.perf_counter() - t0
+    secs["total"] = before + time.perf_counter() - t0
     return FitOutcome(kin, obs, data, rough, start, model, x_rough, fine, classic_model,
                       classic, secs, tracks)
 
@@ -455,7 +457,19 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
                       max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
                       search=search)
-    return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
+    detect = time.perf_counter() - t0
+    fo = run_fit(kin, rec, opts, progress_factory, {"detect": detect})
+    if observations is None and opts.recover_boards and candidates(rec):
+        t1 = time.perf_counter()
+        more, names = recover_boards(capture, fo)
+        if names:  # the fit again, with the boards found where the first one put them
+            recover = fo.seconds["total"] - detect + time.perf_counter() - t1
+            fo = run_fit(kin, more, opts, progress_factory,
+                         {"detect": detect, "recover": recover})
+        else:
+            fo.seconds["recover"] = time.perf_counter() - t1
+            fo.seconds["total"] += fo.seconds["recover"]
+    return fo
 
 
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,

@@ -367,6 +367,8 @@ def build_report(fo, opts, urdf: Path) -> dict:
                  "rms_px_before": None, "rms_px_after": None}
         if obs.kind != "images":
             entry.update(position_mm_before=None, position_mm_after=None)
+        else:
+            entry["recovered"] = bool(obs.images[i].recovered)
         if i in k_of:
             k = k_of[i]
             entry.update(used=k not in fine.rejected_images, reason="")

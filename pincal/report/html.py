@@ -173,7 +173,8 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
         parts += ["<h2>Rows</h2>", _table(["id", "used", "reason", "error before [mm]",
                                            "error after [mm]"], irows)]
     s = report["seconds"]
-    parts.append(f"<p>time: detect {s['detect']:.2f} s, rough {s['rough']:.2f} s, fine "
+    again = f", recover {s['recover']:.2f} s" if "recover" in s else ""
+    parts.append(f"<p>time: detect {s['detect']:.2f} s{again}, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.2f} s</p>")
     if drawn:
         parts.append(draw_calls(drawn))

@@ -82,6 +82,12 @@ def fit_summary(rep: dict, out: Path) -> str:
     else:
         line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
     lines.append(line)
+    found_again = [i["image"] for i in imgs if i.get("recovered")]
+    if found_again:
+        more = ", ..." if len(found_again) > 5 else ""
+        lines.append(f"  {len(found_again)} boards the search missed found where the first fit "
+                     f"put them ({', '.join(found_again[:5])}{more}; --no-recover leaves them "
+                     "out)")
     lines += [f"  rejected {i['image']}: {i['reason']}" for i in rejected]
     lines += [f"  left out {i['image']}: {i['reason']}" for i in left_out]
     if rep["rejected_corners"]:
@@ -111,7 +117,8 @@ def fit_summary(rep: dict, out: Path) -> str:
                  f"relative (root frame aligned) mean {rel['mean'] * 1e3:.3f} mm, max "
                  f"{rel['max'] * 1e3:.3f} mm")
     s = rep["seconds"]
-    lines.append(f"time: detect {s['detect']:.1f} s, rough {s['rough']:.2f} s, fine "
+    again = f", recover {s['recover']:.2f} s" if "recover" in s else ""
+    lines.append(f"time: detect {s['detect']:.1f} s{again}, rough {s['rough']:.2f} s, fine "
                  f"{s['fine']:.2f} s, total {s['total']:.1f} s")
     lines.append(f"wrote {out / rep.get('model_file', 'calibrated.urdf')}, "
                  f"{out / 'report.json'}, {out / 'observations.json'}; figures and "

@@ -28,6 +28,8 @@ from ..board import BoardSpec
 from . import subpixel as _subpixel
 
 MIN_CHARUCO_CORNERS = 6
+NOT_FOUND = "no chessboard found"
+"""The reason of a chessboard image whose search found no board."""
 
 
 @dataclass(frozen=True)
@@ -222,7 +224,7 @@ def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = No
     elif found is None:
         found = _find(gray, board)
     if found is None:
-        return Corners(False, reason="no chessboard found")
+        return Corners(False, reason=NOT_FOUND)
     search, offset, c, half = found
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
     c = cv2.cornerSubPix(search, c.reshape(-1, 1, 2), (half, half), (-1, -1),
@@ -343,6 +345,88 @@ def _neighbour_homography_errors(pixels: np.ndarray, ids: np.ndarray, board: Boa
         pu = h[:, 2] / h[:, 8] * spread + mean[:, 0]
         pv = h[:, 5] / h[:, 8] * spread + mean[:, 1]
     return np.hypot(pu - px[which, 0], pv - px[which, 1]), n
+
+
+def missed(reason: str) -> bool:
+    """True if ``reason`` is one :func:`detect` gives for a board it did not find (no
+    chessboard, too few ChArUco corners): an image :func:`guided` may search again."""
+    return reason == NOT_FOUND or "ChArUco corners" in reason
+
+
+GUIDED_TOL_PX = 0.5
+"""[px] The least distance a corner fitted from its predicted position may move from it and be
+kept (:func:`guided`; its caller may allow more, from its model's residuals). The model fit
+starts at the prediction and converges to the image's corner within its window (half a square);
+this bound keeps only corners where the image and the model agree, so that a texture, an
+occluder's edge or a cable's crossing, which the fit may also converge to, is not taken for one.
+On the realistic renders of ``benchmarks/realism.py`` a fitted model's predictions of the boards
+the search missed lay 0.003-0.006 px (mean) from the true corners."""
+MIN_GUIDED_HALF_PX = 4
+"""[px] The smallest window :func:`guided` fits a corner on (a disc of 49 pixels for the model's
+ten parameters). On smaller ones the fit hardly moves from where it starts: on far ChArUco
+boards (windows of 2-3 px) started 0.25 px off the truth, the fitted corners stayed 0.19-0.24 px
+off, so a corner "found" there would be the prediction given back, not a measurement."""
+GUIDED_STD_FRACTION = 0.25
+"""A corner :func:`guided` keeps must be measured to a predicted std (detection's model fit) of at
+most this fraction of the distance it may lie from its prediction: the image, not the start,
+must decide where it is."""
+MIN_GUIDED_CORNERS = 8
+"""Fewest corners an image searched by :func:`guided` must give, over three rows and three
+columns of the board (a plane's worth for its pose), to be used."""
+
+
+def guided_window(predicted: np.ndarray, board: BoardSpec) -> int:
+    """[px] The half window :func:`guided` fits the corners ``predicted`` (n_corners, 2) [px] on:
+    :func:`refine_half_window` on a chessboard, :func:`charuco_half_window` on a ChArUco board."""
+    pred = np.asarray(predicted, np.float64).reshape(board.n_corners, 2)
+    if board.type == "chessboard":
+        return refine_half_window(pred.reshape(board.rows, board.cols, 2))
+    return charuco_half_window(pred, np.arange(board.n_corners), board)
+
+
+def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
+           tol_px: float = GUIDED_TOL_PX) -> Corners:
+    """The corners of a board that :func:`detect` did not find, searched where a model puts
+    them: ``predicted`` (n_corners, 2) [px], every corner of the board in id order (from a
+    fitted calibration: the camera, the kinematics at the image's joint readings, the board on
+    the tool).
+
+    Each corner whose window (half a square about it, as :func:`refine_half_window`; a ChArUco
+    board's marker-free disc, :func:`charuco_half_window`) lies in the image is fitted to the
+    grey levels from its prediction (:func:`model_fitted`: two lines and four squares, the
+    fit's RMS against the image's other corners), and kept if the fit converged within
+    ``tol_px`` of the prediction, to a predicted std of at most ``GUIDED_STD_FRACTION`` x
+    ``tol_px``, and agrees with its neighbours (:func:`local_outliers`); windows under
+    ``MIN_GUIDED_HALF_PX`` are not fitted (the fit would give its start back). A
+    board partly hidden (a cable, a link of the arm, the image's edge) gives the corners that
+    are plainly there; an image with fewer than ``MIN_GUIDED_CORNERS`` over three rows and
+    three columns gives none (found False)."""
+    pred = np.asarray(predicted, np.float64).reshape(board.n_corners, 2)
+    ids = np.arange(board.n_corners)
+    h, w = gray.shape[:2]
+    if not np.isfinite(pred).all():
+        return Corners(False, reason="the board's predicted corners are not finite")
+    half = guided_window(pred, board)
+    inside = ((pred[:, 0] >= half + 1) & (pred[:, 0] <= w - half - 2)
+              & (pred[:, 1] >= half + 1) & (pred[:, 1] <= h - half - 2))
+    few = Corners(False, reason=f"fewer than {MIN_GUIDED_CORNERS} corners where the "
+                                "calibration puts the board")
+    if inside.sum() < MIN_GUIDED_CORNERS:
+        return few
+    if half < MIN_GUIDED_HALF_PX:
+        return Corners(False, reason=f"the board's squares are too small where the calibration "
+                                     f"puts them (a window of {half} px)")
+    sel = ids[inside]
+    px, good, std = model_fitted(gray, pred[sel], sel, board, half)
+    keep = (good & (std <= GUIDED_STD_FRACTION * tol_px)  # NaN (not fitted) is not kept
+            & (np.linalg.norm(px - pred[sel], axis=1) <= tol_px))
+    px, sel, std = px[keep], sel[keep], std[keep]
+    keep = ~local_outliers(px, sel, board)
+    px, sel, std = px[keep], sel[keep], std[keep]
+    if (len(sel) < MIN_GUIDED_CORNERS or len(np.unique(sel % board.cols)) < 3
+            or len(np.unique(sel // board.cols)) < 3):
+        return few
+    return Corners(True, px, sel, std=std)
 
 
 def _mirrored(c: np.ndarray, board: BoardSpec) -> bool:
