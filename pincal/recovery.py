@@ -42,7 +42,9 @@ from .vision import pnp as _pnp
 
 RECOVERY_SIGMAS = 5.0
 """A corner searched again may lie this many times the fit's residual std [px] from where the
-fit puts it (and at least ``GUIDED_TOL_PX``)."""
+fit puts it (and at least ``GUIDED_TOL_PX``, 0.25 px): a model that leaves larger residuals
+predicts less well, and its corners are noisier (their predicted std may be a quarter of this
+distance, ``GUIDED_STD_FRACTION``)."""
 RECOVERY_STD_RATIO = 2.0
 """A board found again is used only if its corners' median predicted std [px] (detection's
 model fit, ``pixel_std``) is at most this many times the median over the boards the search

@@ -82,3 +82,48 @@ def test_eye_in_hand_with_the_intrinsics_refined(eih):
     K = np.array(t["K"])
     assert abs(intr[0] - K[0, 0]) < 1.0 and abs(intr[1] - K[1, 1]) < 1.0  # fx, fy [px]
 
+
+
+def test_a_board_partly_hidden_is_found_where_the_fit_puts_it(eih, tmp_path):
+    """Eye-in-hand too (the prediction composes tool_T_camera^-1 . root_T_tool^-1 .
+    base_T_board): something in front of two columns of one board, the search misses it, the
+    fit finds the rest where it puts it, its corners within 0.1 px of the truth."""
+    import shutil
+
+    import cv2
+
+    from pincal.camera import Intrinsics, project
+    from pincal.captures import read_capture
+    from pincal.placement import Mount
+    from pincal.vision.render import write_png
+
+    t = json.loads((eih / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(eih / "truth" / "truth.urdf", t["tool_frame"])
+    mount = Mount(t["mount"])
+    S, G = mount.from_report(t, "truth.json")
+    intr = Intrinsics(np.array(t["K"]), np.array(t["dist"]), tuple(t["image_size"])).vector()
+    root = tmp_path / "captures"
+    shutil.copytree(eih / "captures", root)
+    name = "j2_09.png" if (root / "images" / "j2_09.png").exists() else sorted(
+        p.name for p in (root / "images").glob("j2_*.png"))[-1]
+    spec = robot("offset7")
+    board = read_capture(root).board
+
+    def truth(n):
+        T = mount.compose(S, actual.forward(np.array(t["images"][n])[None]), G)[0]
+        return project(board.object_points() @ T[:3, :3].T + T[:3, 3], intr)
+
+    px = truth(name)
+    img = cv2.imread(str(root / "images" / name), cv2.IMREAD_GRAYSCALE)
+    # something dark in front of the board's first two columns of corners
+    g = px.reshape(board.rows, board.cols, 2)
+    step = g[:, 2] - g[:, 1]
+    hide = np.concatenate([g[:, 0] - 2 * step, (g[:, 1] + 0.5 * step)[::-1]])
+    cv2.fillPoly(img, [np.round(hide).astype(np.int32)], 30, cv2.LINE_AA)
+    write_png(root / "images" / name, img)
+    fo = fit_outcome(spec.urdf, root, FitOptions())
+    rec = {r.image: r for r in fo.observations.images}[name]
+    assert rec.recovered and len(rec.ids) >= 6 * board.rows, (rec.found, len(rec.ids))
+    assert (rec.ids % board.cols).min() >= 2
+    assert np.linalg.norm(rec.pixels - px[rec.ids], axis=1).max() < 0.1
+    assert sum(r.recovered for r in fo.observations.images) == 1

@@ -16,6 +16,7 @@ from pincal.model import exp6
 from pincal.observe import Observations
 from pincal.options import FitOptions
 from pincal.pipeline import fit, fit_outcome
+from pincal.report.summary import fit_summary
 from pincal.robots import robot
 from pincal.vision.detect import detect, guided
 from pincal.vision.render import Look, Realism, UndistortionTable, render, write_png
@@ -54,7 +55,7 @@ def test_a_board_half_hidden_is_found_where_it_is_predicted(table):
     truth = _truth(T)
     rng = np.random.default_rng(4)
     pred = truth + rng.normal(0, 0.2 / np.sqrt(2), truth.shape)
-    c = guided(img, CHESS, pred)
+    c = guided(img, CHESS, pred, tol_px=0.6)  # as pincal.recovery allows a fit of 0.12 px
     assert c.found
     err = np.linalg.norm(c.pixels - truth[c.ids], axis=1)
     assert err.mean() < 0.03 and err.max() < 0.1, (err.mean(), err.max())
@@ -62,7 +63,7 @@ def test_a_board_half_hidden_is_found_where_it_is_predicted(table):
     assert cols.min() >= 3  # the hidden columns 0-2 (and the corners at the edge, x = 2.5 s)
     assert len(c.ids) >= 5 * CHESS.rows  # the visible columns 3-8, their corners all kept
     assert not guided(img, CHESS, truth + [3.0, -2.0]).found
-    assert not guided(np.full_like(img, 110), CHESS, pred).found
+    assert not guided(np.full_like(img, 110), CHESS, pred, tol_px=0.6).found
     assert not guided(img, CHESS, truth + [2500.0, 0.0]).found
 
 
@@ -94,23 +95,35 @@ def _cable(path, pixels, width=12):
     write_png(path, img)
 
 
-def test_fit_recovers_boards_a_cable_crosses(tmp_path, sim_offset7, detections_offset7):
+CROSSED = ("j3_00.png", "j4_09.png")
+
+
+@pytest.fixture(scope="module")
+def crossed_capture(tmp_path_factory, sim_offset7, detections_offset7):
+    """The session's offset7 captures with a cable painted across two sweep ends' boards."""
+    root = tmp_path_factory.mktemp("crossed") / "captures"
+    shutil.copytree(sim_offset7 / "captures", root)
+    by_name = {r.image: r for r in detections_offset7.images}
+    for name in CROSSED:
+        _cable(root / "images" / name, by_name[name].pixels)
+    return root
+
+
+def test_fit_recovers_boards_a_cable_crosses(tmp_path, sim_offset7, crossed_capture):
     """Two sweep ends (j3_00, j4_09) with a cable painted across their boards: the search
     misses them, fit finds them where its first pass puts them, says so (report.json, the
     summary, observations.json), and their corners lie within 0.1 px of the truth; a rerun from
     observations.json gives the same model; --no-recover leaves them out."""
-    root = tmp_path / "captures"
-    shutil.copytree(sim_offset7 / "captures", root)
-    crossed = ("j3_00.png", "j4_09.png")
-    by_name = {r.image: r for r in detections_offset7.images}
-    for name in crossed:
-        _cable(root / "images" / name, by_name[name].pixels)
+    root, crossed = crossed_capture, CROSSED
     spec = robot("offset7")
     rep = fit(spec.urdf, root, tmp_path / "out", FitOptions(), png=False)
     got = {i["image"]: i for i in rep["images"]}
     assert all(got[n]["recovered"] and got[n]["used"] for n in crossed)
     assert sum(i["recovered"] for i in rep["images"]) == 2
     assert rep["seconds"]["recover"] > 0
+    assert "found where the first fit put it" in (tmp_path / "out" / "report.html").read_text()
+    assert ("2 boards the search missed found where the first fit put them (j3_00.png, "
+            "j4_09.png") in fit_summary(rep, tmp_path / "out")
     obs = Observations.read(tmp_path / "out" / "observations.json")
     t, kin, C, B, intr = load_truth(sim_offset7)
     for r in obs.images:
@@ -144,3 +157,18 @@ def test_nothing_is_recovered_on_a_board_that_is_not_there(tmp_path, sim_offset7
     rec = {r.image: r for r in fo.observations.images}["j1_00.png"]
     assert not rec.found and not rec.recovered and "no chessboard" in rec.reason
     assert "recover" in fo.seconds
+
+
+def test_a_recording_recovers_the_same_boards(tmp_path, crossed_capture):
+    """The same capture as a ROS 2 recording: the frames of the two crossed boards are decoded
+    again from the bag and give the same corners as the PNG files."""
+    from test_recording import make_recording
+
+    png = fit_outcome(robot("offset7").urdf, crossed_capture, FitOptions())
+    cap, _ = make_recording(crossed_capture, tmp_path / "cap")
+    bag = fit_outcome(robot("offset7").urdf, cap, FitOptions())
+    got = [r for r in bag.observations.images if r.recovered]
+    want = [r for r in png.observations.images if r.recovered]
+    assert len(got) == len(want) == 2
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(a.ids, b.ids) and np.allclose(a.pixels, b.pixels, atol=1e-9)

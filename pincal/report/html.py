@@ -162,7 +162,9 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
     parts += ["<h2>Parameters</h2>",
               _table(["name", "identifiable", "estimate", "std", "unit"], prow)]
     if r is not None:
-        irows = [[i["image"], "yes" if i["used"] else "no", i["reason"],
+        irows = [[i["image"], "yes" if i["used"] else "no",
+                  i["reason"] or ("the search missed the board; found where the first fit put "
+                                  "it" if i.get("recovered") else ""),
                   _f(i["rms_px_before"]), _f(i["rms_px_after"])] for i in report["images"]]
         parts += ["<h2>Images</h2>", _table(["image", "used", "reason", "rms before [px]",
                                              "rms after [px]"], irows)]

@@ -353,14 +353,17 @@ def missed(reason: str) -> bool:
     return reason == NOT_FOUND or "ChArUco corners" in reason
 
 
-GUIDED_TOL_PX = 0.5
-"""[px] The least distance a corner fitted from its predicted position may move from it and be
-kept (:func:`guided`; its caller may allow more, from its model's residuals). The model fit
-starts at the prediction and converges to the image's corner within its window (half a square);
-this bound keeps only corners where the image and the model agree, so that a texture, an
-occluder's edge or a cable's crossing, which the fit may also converge to, is not taken for one.
-On the realistic renders of ``benchmarks/realism.py`` a fitted model's predictions of the boards
-the search missed lay 0.003-0.006 px (mean) from the true corners."""
+GUIDED_TOL_PX = 0.25
+"""[px] How far a corner fitted from its predicted position may move from it and be kept
+(:func:`guided`; its caller may allow more, from its model's residuals: :mod:`pincal.recovery`).
+The model fit starts at the prediction and converges to the image's corner within its window
+(half a square); this bound keeps only corners where the image and the model agree, so that a
+texture, an occluder's edge or a cable's crossing, which the fit may also converge to, is not
+taken for one. On the realistic renders of ``benchmarks/realism.py`` a fitted model's
+predictions of the boards the search missed lay 0.003-0.006 px (mean) from the true corners;
+0.25 px is also the distance within which the fit never rejects a corner
+(``corner_k`` x ``corner_sigma_floor`` x sqrt(2)): at 0.5 px, one corner 0.40 px off the truth
+came back on a realistic render."""
 MIN_GUIDED_HALF_PX = 4
 """[px] The smallest window :func:`guided` fits a corner on (a disc of 49 pixels for the model's
 ten parameters). On smaller ones the fit hardly moves from where it starts: on far ChArUco
