@@ -7,10 +7,8 @@ Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera mo
 Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
 rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARCH_BLUR_PX``), then
 ``cornerSubPix`` on the same copy with a window of half the square's size in the image
-(:func:`refine_half_window`), then the model fit on the raw image in a disc reaching up to
-three quarters of the way to the neighbouring corners, short of their blur
-(:func:`blur_aware_window`, :func:`model_fitted`: corners the model does not describe are left
-out), then the check of
+(:func:`refine_half_window`), then the model fit on the raw image in a disc of that radius
+(:func:`model_fitted`: corners the model does not describe are left out), then the check of
 each corner against its neighbours (:func:`local_outliers`). OpenCV returns the corners row by
 row but may start from either end; the board's colours decide (see :mod:`pincal.board`): the
 square diagonally outside corner 0 is black, the one outside the last corner white. ChArUco:
@@ -237,8 +235,7 @@ def _chessboard(gray: np.ndarray, board: BoardSpec, hint: np.ndarray | None = No
     if _starts_at_wrong_end(gray, c, board):
         c = c[::-1].copy()
     ids = np.arange(board.n_corners)
-    c = c.astype(np.float64)
-    c, good, std = model_fitted(gray, c, ids, board, blur_aware_window(gray, c, ids, board))
+    c, good, std = model_fitted(gray, c.astype(np.float64), ids, board, half)
     keep = good & ~local_outliers(c, ids, board)
     return Corners(True, c[keep], ids[keep], std=std[keep])
 
@@ -247,49 +244,6 @@ MODEL_RMS_RATIO = 3.0
 """A corner whose model fit leaves residuals (RMS, grey levels) above this many times the
 median of the image's corners is left out: the model of two lines and four squares does not
 describe its window (a cable, the arm's edge or a glare across it)."""
-
-
-WIDE_FRACTION = 0.75
-"""A chessboard's corners are fitted on discs of up to this fraction of the board's short corner
-spacing S (:func:`blur_aware_window`)."""
-BLUR_MARGIN = 3.0
-"""... and no nearer than this many edge widths (the blur) to the neighbouring corners, whose
-lines the model of two lines and four squares does not describe."""
-BLUR_SAMPLE = 8
-"""Corners whose fit on half a square measures the image's blur for :func:`blur_aware_window`."""
-
-
-def blur_aware_window(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray,
-                      board: BoardSpec) -> int:
-    """[px] The window a chessboard's corners (M, 2) [px] with ids ``ids`` are fitted on:
-    floor(min(0.75 S, S - 3 w)) between half a square and 20 px, S the board's short spacing
-    (as :func:`refine_half_window`) and w the median edge width (the blur, in the model's
-    tanh(d / w)) of up to ``BLUR_SAMPLE`` corners spread over the board, fitted on half a
-    square first.
-
-    The model holds out to the neighbouring corners (the lines run straight to them, the
-    squares keep their shade), less the reach of their blur; half a square, the window before,
-    leaves the rest of the edges unused. The edges carry a corner's information, and a line
-    seen over a longer stretch is placed better. Against the truth (mean corner error), on a
-    realistic render set of the UR5 and one of the Panda and the clean renders of the same
-    poses: 0.0231 -> 0.0190, 0.0266 -> 0.0209, 0.0089 -> 0.0066 and 0.0130 -> 0.0092 px, as
-    many corners kept, for 4-8% more detection time (0.65 S: 0.0201, 0.0226, 0.0073, 0.0105
-    px; 0.85 S: 0.0181, 0.0198, 0.0061, 0.0083 px, three corners more left out on one set;
-    0.75 S without the blur margin left 1-2% more corners out)."""
-    grid = _grid(pixels, ids, board)
-    S = _short_spacing(grid)
-    half = refine_half_window(grid)
-    if not np.isfinite(S):
-        return half
-    dirs = _subpixel.line_directions(grid).reshape(-1, 2, 2)[ids]
-    can = np.flatnonzero(np.isfinite(dirs).all(axis=(1, 2)))
-    if not len(can):
-        return half
-    sample = can[np.unique(np.linspace(0, len(can) - 1, BLUR_SAMPLE).round().astype(int))]
-    fit = _subpixel.refine(gray, pixels[sample], dirs[sample], half)
-    w = float(np.median(fit.width[fit.ok])) if fit.ok.any() else np.inf
-    r = np.floor(min(WIDE_FRACTION * S, S - BLUR_MARGIN * w))
-    return int(np.clip(r, half, max(half, 20))) if np.isfinite(r) else half
 
 
 def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
@@ -466,8 +420,6 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
         return Corners(False, reason=f"the board's squares are too small where the calibration "
                                      f"puts them (a window of {half} px)")
     sel = ids[inside]
-    if board.type == "chessboard":
-        half = blur_aware_window(gray, pred[sel], sel, board)
     px, good, std = model_fitted(gray, pred[sel], sel, board, half)
     keep = (good & (std <= GUIDED_STD_FRACTION * tol_px)  # NaN (not fitted) is not kept
             & (np.linalg.norm(px - pred[sel], axis=1) <= tol_px))

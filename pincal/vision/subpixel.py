@@ -66,9 +66,6 @@ class Refined:
     contrast."""
     rms: np.ndarray
     """(M,) [grey levels]: RMS of the fit's residuals over the window."""
-    width: np.ndarray
-    """(M,) [px]: the wider of the two fitted edge widths s_i (the blur), NaN where the fit
-    failed."""
     std: np.ndarray
     """(M,) [px]: the fitted corner's predicted std, sqrt(trace) of σ² ((JᵀJ)⁻¹ over c) with σ²
     the residuals' variance (the expected distance from the truth if the noise is white and the
@@ -246,7 +243,7 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     M = len(c0)
     if M == 0:
         return Refined(c0.copy(), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0),
-                       width=np.zeros(0), std=np.zeros(0))
+                       np.zeros(0))
     reach = int(half) + 1  # the pixels gathered: the disc about any centre within 0.5 px
     ox, oy = _window(reach)
     P = len(ox)
@@ -300,6 +297,4 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
         cov_c = (np.linalg.solve(S, np.broadcast_to(np.eye(10)[:, 0:2], (M, 10, 2)))[:, 0:2]
                  * d[:, 0:2, None] * d[:, None, 0:2])
         std = np.sqrt(cost / np.maximum(n - 10.0, 1.0) * np.trace(cov_c, axis1=1, axis2=2))
-    return Refined(np.where(ok[:, None], c, c0), inside, ok, rms,
-                   width=np.where(ok, p[:, 4:6].max(axis=1), np.nan),
-                   std=np.where(ok, std, np.nan))
+    return Refined(np.where(ok[:, None], c, c0), inside, ok, rms, np.where(ok, std, np.nan))
