@@ -420,11 +420,8 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
             raise CaptureError(where, f"image size {size[0]}x{size[1]} differs from "
                                f"{w}x{h} ({capture.yaml_path})")
     def usable_view(c) -> bool:
-        """Enough corners spread over a plane for calibrateCamera's homography start (a
-        partial ChArUco view along one row is not)."""
-        if not c.found or len(c.ids) < 8:
-            return False
-        return len(np.unique(c.ids % board.cols)) >= 3 and len(np.unique(c.ids // board.cols)) >= 3
+        """Enough corners spread over a plane for calibrateCamera's homography start."""
+        return c.found and _detect.spans_plane(c.ids, board)
 
     views_obj, views_px, views_name = [], [], []
     intr_records = []

@@ -137,6 +137,5 @@ def recover_boards(capture: Capture, fo) -> tuple[Observations, tuple[str, ...]]
         images[i] = DetectionRecord(name, True, c.pixels, c.ids, T, rms, pixel_std=c.std,
                                     recovered=True)
         found.append(name)
-    if not found:
-        return replace(obs, images=tuple(images)), ()
-    return replace(obs, images=tuple(images)), tuple(sorted(found, key=lambda n: wanted[n][0]))
+    return (replace(obs, images=tuple(images)),
+            tuple(sorted(found, key=lambda n: wanted[n][0])))

@@ -375,7 +375,16 @@ most this fraction of the distance it may lie from its prediction: the image, no
 must decide where it is."""
 MIN_GUIDED_CORNERS = 8
 """Fewest corners an image searched by :func:`guided` must give, over three rows and three
-columns of the board (a plane's worth for its pose), to be used."""
+columns of the board (a plane's worth for its pose, :func:`spans_plane`), to be used."""
+
+
+def spans_plane(ids: np.ndarray, board: BoardSpec, least: int = 8) -> bool:
+    """At least ``least`` corners (ids into the board's inner corners) over three rows and
+    three columns: enough spread over the plane for a homography start (calibrateCamera) or a
+    pose (a partial view along one row is not)."""
+    ids = np.asarray(ids, int)
+    return (len(ids) >= least and len(np.unique(ids % board.cols)) >= 3
+            and len(np.unique(ids // board.cols)) >= 3)
 
 
 def guided_window(predicted: np.ndarray, board: BoardSpec) -> int:
@@ -426,8 +435,7 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
     px, sel, std = px[keep], sel[keep], std[keep]
     keep = ~local_outliers(px, sel, board)
     px, sel, std = px[keep], sel[keep], std[keep]
-    if (len(sel) < MIN_GUIDED_CORNERS or len(np.unique(sel % board.cols)) < 3
-            or len(np.unique(sel // board.cols)) < 3):
+    if not spans_plane(sel, board, MIN_GUIDED_CORNERS):
         return few
     return Corners(True, px, sel, std=std)
 
