@@ -3,14 +3,18 @@
 import json
 
 import numpy as np
+import pytest
 
 from conftest import load_truth
+from pincal.board import BoardSpec
 from pincal.camera import project
 from pincal.captures import read_capture
 from pincal.geometry import rotation_angle
 from pincal.model import KinematicModel
 from pincal.robots import robot
 from pincal.simulate import SimulationOptions, simulate
+from pincal.vision.detect import detect
+from pincal.vision.render import Look, UndistortionTable, render
 
 
 def test_truth_robot_is_nominal_with_recorded_errors(sim_offset7):
@@ -75,6 +79,31 @@ def test_detected_corners_match_truth_projection(sim_offset7, detections_offset7
     e = np.vstack(errs)
     assert np.linalg.norm(e, axis=1).mean() < 0.1
     assert np.all(np.abs(e.mean(axis=0)) < 0.02), e.mean(axis=0)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 0.5])
+def test_a_board_square_to_the_image_is_rendered_without_a_staircase(angle_deg):
+    """Edges parallel to the pixel rows and columns: point-sampling the squares (S = 4) put
+    every corner of such a board up to 0.18 px (0.10 px mean) off; the squares averaged over
+    each pixel leave 0.012 px mean, 0.02 px worst (at 0.5°: 0.009 and 0.016), over eight
+    sub-pixel shifts of a render without noise."""
+    board = BoardSpec("chessboard", 7, 5, 0.02)
+    intr = np.r_[900.0, 900.0, 320.0, 240.0, np.zeros(5)]
+    table = UndistortionTable(intr, (640, 480))
+    a = np.radians(angle_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    errs = []
+    for shift in np.arange(8) / 8.0:
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = [-0.06 + shift * 0.5 / 900.0, -0.04 + shift * 0.37 * 0.5 / 900.0, 0.5]
+        img = render(T, board, intr, table, Look(noise_sigma=0.0), np.random.default_rng(0))
+        d = detect(img, board)
+        assert d.found
+        P = board.object_points(d.ids) @ R.T + T[:3, 3]
+        errs.append(np.linalg.norm(d.pixels - project(P, intr), axis=1))
+    e = np.concatenate(errs)
+    assert e.mean() < 0.02 and e.max() < 0.04, (e.mean(), e.max())
 
 
 def test_intrinsics_recovered_from_simulated_images(sim_offset7, detections_offset7):

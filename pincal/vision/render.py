@@ -7,7 +7,11 @@ For every pixel of the board's region of interest, S x S sub-pixel samples at of
 an error below 1e-4 px for mild lenses), the ray meets the board plane (a homography), and the
 board's printed texture is read there:
 
-* chessboard: analytic squares, so edges are exact and the only blur is the supersampling box;
+* chessboard: analytic squares, their pattern averaged exactly over a box the size of the
+  pixel's footprint on the board (:func:`_checker`), so that a pixel's light changes
+  continuously with an edge's position (point samples make a staircase of it: up to 0.18 px of
+  error in a corner on a board square to the image); the samples then only place the board's
+  outer edge against the scene;
 * ChArUco: OpenCV's board image (``CharucoBoard.generateImage``) at ``TEXELS`` per square, read
   bilinearly, with texel i centred at board coordinate ``-s + (i + 0.5) s / TEXELS``.
 
@@ -230,6 +234,8 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
     x0, y0, x1, y1 = board.extent()
     m = board.square_size
     s = board.square_size
+    if tex is None:  # the squares' light over each whole pixel, once
+        checker = _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s)
     for du in offs:
         for dv in offs:
             x = X + du * Xu + dv * Xv
@@ -241,10 +247,7 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
             on_squares = (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
             val = np.where(on_board, WHITE, bg)
             if tex is None:
-                i = np.floor(bx / s)
-                j = np.floor(by / s)
-                black = ((i + j) % 2 == 0) & on_squares & on_board
-                val = np.where(black, BLACK, val)
+                val = np.where(on_squares & on_board, checker, val)
             else:
                 mapx = ((bx + s) / s * TEXELS - 0.5).astype(np.float32)
                 mapy = ((by + s) / s * TEXELS - 0.5).astype(np.float32)
@@ -253,6 +256,44 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
                 val = np.where(on_squares & on_board, sampled, val)
             acc += val
     return (acc / (S * S)).astype(np.float32)
+
+
+def _square_wave(t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(-1)^floor(t) (+1 on the board's first square, whose squares are black where both
+    axes' waves are +1) averaged over [t - w/2, t + w/2], w > 0 in squares: the difference of
+    its integral, the triangle wave G(t) = |((t + 1) mod 2) - 1|, over w (the value itself where
+    w is under 1e-9)."""
+    def G(u):
+        return np.abs(np.mod(u + 1.0, 2.0) - 1.0)
+    sign = 1.0 - 2.0 * np.mod(np.floor(t), 2.0)
+    wide = w > 1e-9
+    ws = np.where(wide, w, 1.0)
+    return np.where(wide, (G(t + 0.5 * ws) - G(t - 0.5 * ws)) / ws, sign)
+
+
+def _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s):
+    """The chessboard's light [grey levels] over each pixel of a region, its squares' pattern
+    averaged over a box about the pixel's centre: 1 - 2 black = sx sy, with sx the square wave
+    of bx / s averaged over the pixel's width in bx (the length of bx's gradient over (u, v),
+    the width of a pixel's footprint along the board's x at φ = 0 and the same variance at any
+    rotation φ against it), sy alike.
+
+    Point samples of the pattern, however many, put an edge parallel to the pixel rows at one
+    of S + 1 levels of light, a staircase in its position: on a board square to the image, the
+    corners came out up to 0.18 px (0.10 px mean) from the truth with S = 4 on a render without
+    noise, 0.012 px (0.020 px worst) with this average, whose light changes continuously with
+    the edge's position (the rest is the corner fit's own pixel locking; 0.002 px at 7°)."""
+    q = Hinv[:, 0, None, None] * X + Hinv[:, 1, None, None] * Y + Hinv[:, 2, None, None]
+    qu = Hinv[:, 0, None, None] * Xu + Hinv[:, 1, None, None] * Yu  # dq/du
+    qv = Hinv[:, 0, None, None] * Xv + Hinv[:, 1, None, None] * Yv
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / q[2]
+        b = (q[0] * inv, q[1] * inv)
+        w = [np.nan_to_num(np.hypot((qu[k] - b[k] * qu[2]) * inv, (qv[k] - b[k] * qv[2]) * inv))
+             for k in (0, 1)]
+    sx = _square_wave(np.nan_to_num(b[0]) / s, w[0] / s)
+    sy = _square_wave(np.nan_to_num(b[1]) / s, w[1] / s)
+    return WHITE + (BLACK - WHITE) * 0.5 * (1.0 + sx * sy)
 
 
 def write_png(path, image: np.ndarray) -> None:
