@@ -373,6 +373,10 @@ GUIDED_STD_FRACTION = 0.25
 """A corner :func:`guided` keeps must be measured to a predicted std (detection's model fit) of at
 most this fraction of the distance it may lie from its prediction: the image, not the start,
 must decide where it is."""
+GUIDED_STD_RATIO = 2.0
+"""... and at most this many times the median predicted std of the board's fitted corners: a
+corner beside a cable, its window partly covered, is measured worse than its neighbours (one,
+2.5x the median, lay 0.19 px from the truth, 3.7 times its std) and pulled by what covers it."""
 MIN_GUIDED_CORNERS = 8
 """Fewest corners an image searched by :func:`guided` must give, over three rows and three
 columns of the board (a plane's worth for its pose, :func:`spans_plane`), to be used."""
@@ -408,9 +412,9 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
     grey levels from its prediction (:func:`model_fitted`: two lines and four squares, the
     fit's RMS against the image's other corners), and kept if the fit converged within
     ``tol_px`` of the prediction, to a predicted std of at most ``GUIDED_STD_FRACTION`` x
-    ``tol_px``, and agrees with its neighbours (:func:`local_outliers`); windows under
-    ``MIN_GUIDED_HALF_PX`` are not fitted (the fit would give its start back). A
-    board partly hidden (a cable, a link of the arm, the image's edge) gives the corners that
+    ``tol_px`` and ``GUIDED_STD_RATIO`` x the board's median, and agrees with its neighbours
+    (:func:`local_outliers`); windows under ``MIN_GUIDED_HALF_PX`` are not fitted (the fit
+    would give its start back). A board partly hidden (a cable, a link of the arm, the image's edge) gives the corners that
     are plainly there; an image with fewer than ``MIN_GUIDED_CORNERS`` over three rows and
     three columns gives none (found False)."""
     pred = np.asarray(predicted, np.float64).reshape(board.n_corners, 2)
@@ -430,7 +434,10 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
                                      f"puts them (a window of {half} px)")
     sel = ids[inside]
     px, good, std = model_fitted(gray, pred[sel], sel, board, half)
+    fitted = np.isfinite(std)
+    typical = np.median(std[fitted]) if fitted.any() else np.nan
     keep = (good & (std <= GUIDED_STD_FRACTION * tol_px)  # NaN (not fitted) is not kept
+            & (std <= GUIDED_STD_RATIO * typical)
             & (np.linalg.norm(px - pred[sel], axis=1) <= tol_px))
     px, sel, std = px[keep], sel[keep], std[keep]
     keep = ~local_outliers(px, sel, board)
