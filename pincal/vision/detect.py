@@ -415,8 +415,8 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
     ``tol_px`` and ``GUIDED_STD_RATIO`` x the board's median, and agrees with its neighbours
     (:func:`local_outliers`); windows under ``MIN_GUIDED_HALF_PX`` are not fitted (the fit
     would give its start back). A board partly hidden (a cable, a link of the arm, the image's
-    edge) gives the corners that are plainly there; an image with fewer than ``MIN_GUIDED_CORNERS`` over three rows and
-    three columns gives none (found False)."""
+    edge) gives the corners that are plainly there; an image with fewer than
+    ``MIN_GUIDED_CORNERS`` over three rows and three columns gives none (found False)."""
     pred = np.asarray(predicted, np.float64).reshape(board.n_corners, 2)
     ids = np.arange(board.n_corners)
     h, w = gray.shape[:2]
