@@ -4,20 +4,21 @@ and the fit on the offset arm, the Panda and the UR5.
 Each arm: the paper's sweeps plus 20 random poses, 20 held-out poses, seed 1, rendered clean and
 with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, motion smear, a
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
-Printed per set: boards found (of them, found again where the first fit put them after the
-search missed them: ``again``, :mod:`pincal.recovery`), the detected corners' error against the
-truth (mean, 99th percentile, worst) [px], the RMS of that error over the corners detection's
-model fit refined beside the RMS of their predicted std (``pixel_std``: equal if the corners are
-as precise as their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D
-error on the held-out poses [mm] (benchmarks/fit.py's measures); each set is fitted the default
-way (K and dist calibrated from the images, then refined with the kinematics near that estimate)
-and with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each realistic
-set is compared with the clean set fitted the same way. Then the same with the robot drawn
-(``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the board
-where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
+Printed per set: boards found (of them, found again where the first fit put them after the search
+missed them: ``again``, :mod:`pincal.recovery`), the detected corners' error against the truth
+(mean, 99th percentile, worst) [px], the RMS of that error over the corners detection's model fit
+refined beside the RMS of their predicted std (``pixel_std``: equal if the corners are as precise
+as their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D error on the
+held-out poses [mm] (benchmarks/fit.py's measures) and the fit's own predicted relative tool std
+[mm] (report.json's ``predicted_accuracy``: what its corners' noise allows); each set is fitted the
+default way (K and dist calibrated from the images, then refined with the kinematics near that
+estimate) and with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each
+realistic set is compared with the clean set fitted the same way. Then the same with the robot
+drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
+board where they pass in front of it; the board on a flange plate). Goal: on each arm, the 3-D
 error on realistic images within 2x of the clean images' (with ``--seeds K``: seeds N .. N + K - 1,
-judged on the mean 3-D error over them, as one seed's ratio of two small errors moves by tens
-of percent from seed to seed).
+judged on the mean 3-D error over them, as one seed's ratio of two small errors moves by tens of
+percent from seed to seed).
 
 Run: python benchmarks/realism.py [--cache DIR] [--seed N] [--seeds K]
 """
@@ -41,6 +42,7 @@ from pincal.model import KinematicModel  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
 from pincal.placement import Mount  # noqa: E402
+from pincal.report.build import predicted_accuracy  # noqa: E402
 from pincal.robots import robot  # noqa: E402
 from pincal.vision.render import Realism  # noqa: E402
 
@@ -90,8 +92,10 @@ def main():
     root = Path(args.cache or tmp.name)
     seeds = list(range(args.seed, args.seed + args.seeds))
     print(f"{'set':40s} {'boards':>9s} {'again':>5s} {'corner mean':>11s} {'p99':>6s} "
-          f"{'worst':>6s} {'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s}")
+          f"{'worst':>6s} {'RMS':>6s} {'pred':>6s} {'held-out px':>11s} {'3D [mm]':>8s} "
+          f"{'pred 3D':>8s}")
     err3d: dict = {}  # (arm, look) -> 3-D error [mm] per seed
+    std3d: dict = {}  # (arm, look) -> the fit's predicted relative tool std [mm] per seed
     for seed in seeds:
         for name in ARMS:
             spec = robot(name)
@@ -107,14 +111,18 @@ def main():
                 e, std = corner_errors(fo, sim)
                 _, after, e3, _ = heldout_figures(fo, sim)
                 err3d.setdefault((name, look), []).append(e3 * 1e3)
+                s3 = predicted_accuracy(fo.model, fo.fine, fo.data.observations.joint_values)[
+                    "tool_position_relative_std_m"]["mean"] * 1e3
+                std3d.setdefault((name, look), []).append(s3)
                 fitted = np.isfinite(std)
                 rms = np.sqrt(np.mean(e[fitted] ** 2))
                 pred = np.sqrt(np.mean(std[fitted] ** 2))
                 label = f"{name}, {look}" + (f" (seed {seed})" if len(seeds) > 1 else "")
                 print(f"{label:40s} {found:4d}/{n:<4d} {again:5d} {e.mean():11.3f} "
                       f"{np.percentile(e, 99):6.2f} {e.max():6.2f} {rms:6.3f} {pred:6.3f} "
-                      f"{after:11.4f} {e3 * 1e3:8.4f}", flush=True)
+                      f"{after:11.4f} {e3 * 1e3:8.4f} {s3:8.4f}", flush=True)
     mean = {k: float(np.mean(v)) for k, v in err3d.items()}
+    smean = {k: float(np.mean(v)) for k, v in std3d.items()}
     over = f" (mean 3-D error over seeds {seeds[0]}-{seeds[-1]})" if len(seeds) > 1 else ""
     if len(seeds) > 1:
         print(f"\nratios per seed (realistic / clean 3-D error), then of the means{over}:")
@@ -126,6 +134,15 @@ def main():
                       + " ".join(f"{x:5.2f}x" for x in per)
                       + f"   mean {mean[(name, look)]:.4f} / {mean[(name, clean)]:.4f} mm = "
                         f"{mean[(name, look)] / mean[(name, clean)]:.2f}x")
+    print(f"\nwhat the images allow{over}: the fits' own predicted relative tool std "
+          "(report.json's predicted_accuracy), realistic / clean, against the observed ratio:")
+    for name in ARMS:
+        for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
+            lim = smean[(name, look)] / smean[(name, clean)]
+            obs = mean[(name, look)] / mean[(name, clean)]
+            print(f"  {name + ', ' + look:30s} predicted {smean[(name, look)]:.4f} / "
+                  f"{smean[(name, clean)]:.4f} mm = {lim:.2f}x; observed {obs:.2f}x "
+                  f"({obs / lim:.2f} of it)")
     verdicts, notes = [], []
     for name in ARMS:
         for look, clean in (("realism", "clean"), ("arm drawn, realism", "arm drawn, clean")):
