@@ -7,8 +7,10 @@ offset arm, the Panda and the UR5 (``benchmarks/realism.py``, mean corner error)
 on the 1-px smoothed copy gave 0.025-0.035 px on clean renders and 0.057-0.069 px on realistic
 ones (``simulate --realism``: a camera's noise, blur, light gradient, glare, JPEG, a cable);
 fitting a model of the grey levels by Levenberg-Marquardt on every pixel of the window gives
-0.009-0.013 px and 0.023-0.027 px. On ChArUco boards, against OpenCV's own refinement: 0.079 ->
-0.021 px.
+0.009-0.013 px and 0.023-0.027 px (those renders point-sampled the squares, whose staircase was
+part of the clean figure; with the squares averaged over each pixel: 0.006-0.009 and 0.021-0.025
+px, the corners' RMS error then their predicted std). On ChArUco boards, against OpenCV's own
+refinement: 0.079 -> 0.021 px.
 
 The model of a corner seen through a blur: two straight lines through the corner c (the board's
 row and column lines, straight under any perspective), the four squares between them alternately
