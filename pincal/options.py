@@ -94,7 +94,7 @@ class FitOptions:
                           "on Gaussian noise)")
     scale_floor_px: float = _opt(0.02, "[px] floor of the robust sigma for corners "
                                  "(detection is no better than this on a real camera; "
-                                 "rendered corners come to 0.01 px)")
+                                 "clean rendered corners come to 0.006-0.009 px)")
     scale_floor_noise: float = _opt(0.05, "floor of the robust sigma for poses and points, in "
                                     "units of the stated noise")
     reject_rounds: int = _opt(5, "most rounds of rejection and re-solve (they stop when none "
