@@ -68,6 +68,23 @@ def test_charuco_full_and_partial(table, spin_deg):
     assert _error(c2, CHARUCO, T).mean() < 0.03
 
 
+def test_far_charuco_corners_are_fitted_along_their_lines(table):
+    """Squares of about 26 px: the disc about a corner that holds no marker is 3 px, on which
+    the fit hardly moves from OpenCV's corner (0.033 px mean, 0.17 px worst on these three
+    views); the pixels along the corner's lines between the squares' edges and their markers
+    give 0.013 px, 0.05 px worst."""
+    errs = []
+    for spin in (0.3, 1.9, 4.0):
+        T = _pose(CHARUCO, spin, depth=1.2)
+        c = detect(render(T, CHARUCO, KINECT_INTRINSICS, table, Look(), np.random.default_rng(3)),
+                   CHARUCO)
+        assert c.found
+        errs.append(_error(c, CHARUCO, T))
+    e = np.concatenate(errs)
+    assert len(e) >= 100
+    assert e.mean() < 0.02 and e.max() < 0.08, (e.mean(), e.max())
+
+
 def test_image_without_board(table):
     blank = np.full((1080, 1920), 110, np.uint8)
     for board in (CHESS, CHARUCO):

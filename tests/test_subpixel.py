@@ -172,3 +172,22 @@ def test_the_predicted_std_is_the_scatter():
         std.append(fit.std[0])
     rms, predicted = np.sqrt(np.mean(np.square(err))), np.sqrt(np.mean(np.square(std)))
     assert 0.8 < rms / predicted < 1.25, (rms, predicted)
+
+
+def test_strips_along_the_lines_are_point_symmetric_and_miss_the_markers():
+    """A ChArUco corner's pixels: those within the white margin (less the blur's) of either
+    line, none inside a marker, the same weight at c + o and c - o (no lean to either side)."""
+    steps = np.array([[[20.0, 3.0], [-2.0, 18.0]]])  # one square along the row, the column line
+    inv = np.linalg.inv(steps[0].T)[None]
+    c = np.array([[100.3, 80.6]])
+    o = np.arange(-12, 13, dtype=float)
+    ox, oy = [a.ravel() for a in np.meshgrid(o, o)]
+    X, Y = (np.round(c[0, 0]) + ox)[None], (np.round(c[0, 1]) + oy)[None]
+    w = sp._strips(X, Y, c, inv, 0.2)[0]
+    mirrored = sp._strips(2 * c[0, 0] - X, 2 * c[0, 1] - Y, c, inv, 0.2)[0]
+    assert np.allclose(w, mirrored)
+    ab = np.stack([X[0] - c[0, 0], Y[0] - c[0, 1]], axis=1) @ inv[0].T  # (a, b) in squares
+    marker = np.all(np.abs(np.abs(ab) - 0.5) < 0.3, axis=1)  # a marker's 0.6 squares
+    assert marker.sum() > 20 and np.all(w[marker] == 0)
+    on_row_line = (np.abs(ab[:, 1]) < 0.02) & (np.abs(ab[:, 0]) < 0.5)
+    assert on_row_line.any() and np.all(w[on_row_line] == 1)

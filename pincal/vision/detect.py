@@ -12,8 +12,10 @@ rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARC
 each corner against its neighbours (:func:`local_outliers`). OpenCV returns the corners row by
 row but may start from either end; the board's colours decide (see :mod:`pincal.board`): the
 square diagonally outside corner 0 is black, the one outside the last corner white. ChArUco:
-``cv2.aruco.CharucoDetector``, then the model fit in the disc about each corner that holds no
-marker (:func:`charuco_half_window`); partial views are kept with their corner ids.
+``cv2.aruco.CharucoDetector``, then the model fit on the same half square's disc, on the pixels
+along the corner's two lines that no marker reaches (the white margins between the squares'
+edges and their markers, :func:`pincal.vision.subpixel.refine`'s strips); partial views are kept
+with their corner ids.
 """
 
 from __future__ import annotations
@@ -249,17 +251,22 @@ describe its window (a cable, the arm's edge or a glare across it)."""
 def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: BoardSpec,
                  half: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The corners (M, 2) [px] with ids ``ids`` refined by :func:`pincal.vision.subpixel.refine`
-    on discs of radius ``half`` [px], which to keep (bool (M,)): not those whose fit failed or
+    on discs of radius ``half`` [px] (on a ChArUco board, the disc's pixels along the corner's
+    two lines that no marker reaches, :func:`charuco_margin`), which to
+    keep (bool (M,)): not those whose fit failed or
     left more than ``MODEL_RMS_RATIO`` x the median residual, and their predicted std (M,) [px].
     A corner without a neighbour on one of its lines (nothing to start that line's direction
     from) or whose window leaves the image keeps its position, is kept, and has std NaN."""
-    dirs = _subpixel.line_directions(_grid(pixels, ids, board)).reshape(-1, 2, 2)[ids]
+    steps = _subpixel.line_steps(_grid(pixels, ids, board)).reshape(-1, 2, 2)[ids]
+    n = np.linalg.norm(steps, axis=-1, keepdims=True)
+    dirs = steps / np.where(n > 0, n, np.nan)
     can = np.isfinite(dirs).all(axis=(1, 2))
     out, good = pixels.copy(), np.ones(len(pixels), bool)
     std = np.full(len(pixels), np.nan)
     if not can.any():
         return out, good, std
-    fit = _subpixel.refine(gray, pixels[can], dirs[can], half)
+    strip = charuco_margin(board) if board.type == "charuco" else 0.0
+    fit = _subpixel.refine(gray, pixels[can], dirs[can], half, steps=steps[can], strip=strip)
     out[can], std[can] = fit.pixels, fit.std
     typical = np.median(fit.rms[fit.fitted]) if fit.fitted.any() else np.inf
     good[can] = ~(fit.fitted & (~fit.ok | (fit.rms > MODEL_RMS_RATIO * typical)))
@@ -392,8 +399,10 @@ def spans_plane(ids: np.ndarray, board: BoardSpec, least: int = 8) -> bool:
 
 
 def guided_window(predicted: np.ndarray, board: BoardSpec) -> int:
-    """[px] The half window :func:`guided` fits the corners ``predicted`` (n_corners, 2) [px] on:
-    :func:`refine_half_window` on a chessboard, :func:`charuco_half_window` on a ChArUco board."""
+    """[px] The window :func:`guided` judges a board's squares by (under ``MIN_GUIDED_HALF_PX``
+    it does not fit them), for the corners ``predicted`` (n_corners, 2) [px]:
+    :func:`refine_half_window` on a chessboard, :func:`charuco_half_window` (the marker-free
+    disc) on a ChArUco board. The fit itself is on half a square, as :func:`detect`'s."""
     pred = np.asarray(predicted, np.float64).reshape(board.n_corners, 2)
     if board.type == "chessboard":
         return refine_half_window(pred.reshape(board.rows, board.cols, 2))
@@ -407,8 +416,8 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
     fitted calibration: the camera, the kinematics at the image's joint readings, the board on
     the tool).
 
-    Each corner whose window (half a square about it, as :func:`refine_half_window`; a ChArUco
-    board's marker-free disc, :func:`charuco_half_window`) lies in the image is fitted to the
+    Each corner whose window (half a square about it, as :func:`refine_half_window`; on a
+    ChArUco board, its pixels that no marker reaches) lies in the image is fitted to the
     grey levels from its prediction (:func:`model_fitted`: two lines and four squares, the
     fit's RMS against the image's other corners), and kept if the fit converged within
     ``tol_px`` of the prediction, to a predicted std of at most ``GUIDED_STD_FRACTION`` x
@@ -422,16 +431,17 @@ def guided(gray: np.ndarray, board: BoardSpec, predicted: np.ndarray,
     h, w = gray.shape[:2]
     if not np.isfinite(pred).all():
         return Corners(False, reason="the board's predicted corners are not finite")
-    half = guided_window(pred, board)
+    half = refine_half_window(pred.reshape(board.rows, board.cols, 2))  # the fit's window
     inside = ((pred[:, 0] >= half + 1) & (pred[:, 0] <= w - half - 2)
               & (pred[:, 1] >= half + 1) & (pred[:, 1] <= h - half - 2))
     few = Corners(False, reason=f"fewer than {MIN_GUIDED_CORNERS} corners where the "
                                 "calibration puts the board")
     if inside.sum() < MIN_GUIDED_CORNERS:
         return few
-    if half < MIN_GUIDED_HALF_PX:
+    small = guided_window(pred, board)
+    if small < MIN_GUIDED_HALF_PX:
         return Corners(False, reason=f"the board's squares are too small where the calibration "
-                                     f"puts them (a window of {half} px)")
+                                     f"puts them (a window of {small} px)")
     sel = ids[inside]
     px, good, std = model_fitted(gray, pred[sel], sel, board, half)
     fitted = np.isfinite(std)
@@ -487,17 +497,28 @@ def _charuco_detector(board: BoardSpec):
     return cv2.aruco.CharucoDetector(charuco_board(board))
 
 
+def charuco_margin(board: BoardSpec) -> float:
+    """The white margin between a ChArUco square's edge and its marker, in squares: the
+    corner's model is fitted on the pixels within it of either line through the corner (the
+    board's grid lines), less ``pincal.vision.subpixel.STRIP_MARGIN_PX`` for the blur of the
+    marker's edge. Against the truth on the ChArUco speed rig (benchmarks/fit.py --speed, 94
+    images, 2,731 corners), against the marker-free disc of :func:`charuco_half_window` these
+    pixels had replaced: 0.062 -> 0.022 px mean, 0.66 -> 0.19 px worst; held-out 0.044 -> 0.017
+    px and 3-D error 0.027 -> 0.020 mm."""
+    return (board.square_size - board.marker_size) / (2.0 * board.square_size)
+
+
 def charuco_half_window(pixels: np.ndarray, ids: np.ndarray, board: BoardSpec) -> int:
-    """The model fit's window [px] on a ChArUco board: the disc about a corner that holds no
-    marker, sqrt(2) x the white margin about a marker (the nearest point of a marker is its
-    corner, diagonally away) in units of the board's short corner spacing in the image, between
-    2 and 20 px (on the 30 mm / 22 mm board, a fifth of a square: corners 0.079 -> 0.021 px
-    from the truth, mean on 30 rendered images, against OpenCV's refinement)."""
+    """[px] The disc about a ChArUco corner that holds no marker (what the model fit's window
+    was before it took the strips along the lines; :func:`guided` still skips a board whose
+    disc is under ``MIN_GUIDED_HALF_PX``): sqrt(2) x the white margin about a marker (the
+    nearest point of a marker is its corner, diagonally away) in units of the board's short
+    corner spacing in the image, between 2 and 20 px (on the 30 mm / 22 mm board, a fifth of a
+    square)."""
     spacing = _short_spacing(_grid(pixels, ids, board))
     if not np.isfinite(spacing):
         return 2
-    margin = (board.square_size - board.marker_size) / (2.0 * board.square_size)
-    return int(np.clip(np.sqrt(2.0) * margin * spacing, 2, 20))
+    return int(np.clip(np.sqrt(2.0) * charuco_margin(board) * spacing, 2, 20))
 
 
 def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
@@ -509,7 +530,8 @@ def _charuco(gray: np.ndarray, board: BoardSpec) -> Corners:
     ids = ids.ravel().astype(int)
     order = np.argsort(ids)
     px, ids = corners.reshape(-1, 2)[order].astype(float), ids[order]
-    px, good, std = model_fitted(gray, px, ids, board, charuco_half_window(px, ids, board))
+    px, good, std = model_fitted(gray, px, ids, board,
+                                 refine_half_window(_grid(px, ids, board)))
     keep = good & ~local_outliers(px, ids, board)
     if keep.sum() < MIN_CHARUCO_CORNERS:
         return Corners(False, reason=f"{int(keep.sum())} ChArUco corners agree with their "

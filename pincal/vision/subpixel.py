@@ -79,6 +79,14 @@ def line_directions(grid: np.ndarray) -> np.ndarray:
     corner of a grid (rows, cols, 2) [px], NaN for missing corners (a partial ChArUco view):
     central differences, one-sided where a neighbour is missing, NaN where both are or where
     the neighbours coincide (a degenerate grid)."""
+    d = line_steps(grid)
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return d / np.where(n > 0, n, np.nan)
+
+
+def line_steps(grid: np.ndarray) -> np.ndarray:
+    """(rows, cols, 2, 2) [px]: one square's step along the board's row line and column line at
+    each corner of a grid (rows, cols, 2), as :func:`line_directions` but not normalised."""
     def along(axis: int) -> np.ndarray:
         fw = np.full_like(grid, np.nan)
         bw = np.full_like(grid, np.nan)
@@ -88,9 +96,7 @@ def line_directions(grid: np.ndarray) -> np.ndarray:
             fw[:-1], bw[1:] = grid[1:], grid[:-1]
         d = (fw - bw) / 2.0
         d = np.where(np.isnan(d), fw - grid, d)
-        d = np.where(np.isnan(d), grid - bw, d)
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        return d / np.where(n > 0, n, np.nan)
+        return np.where(np.isnan(d), grid - bw, d)
     return np.stack([along(1), along(0)], axis=2)
 
 
@@ -220,12 +226,43 @@ def _soft_disc(X: np.ndarray, Y: np.ndarray, centre: np.ndarray, half: int) -> n
     return np.sqrt(np.clip(half + 0.5 - d, 0.0, 1.0))
 
 
+STRIP_MARGIN_PX = 1.5
+"""[px] Pixels this close to a ChArUco marker's edge are left out of :func:`_strips` as well
+(the blur carries the marker's dark into them)."""
+
+
+def _strips(X: np.ndarray, Y: np.ndarray, centre: np.ndarray, inv_steps: np.ndarray,
+            fraction: float) -> np.ndarray:
+    """sqrt of the weights (M, P) of the pixels along a corner's two lines (a ChArUco board's
+    white margins between the squares' edges and their markers): with (a, b) a pixel's offset
+    from the centre in squares (``inv_steps`` (M, 2, 2): the inverse of the matrix whose columns
+    are one square's steps along the row and the column line), its distance from the row line
+    is |b| / |row 2 of inv_steps| [px], from the column line |a| / |row 1|. A pixel weighs 1
+    within ``fraction`` of a square of either line less ``STRIP_MARGIN_PX`` and half a pixel, 0
+    beyond half a pixel more, linear between (soft as the disc's rim). Point-symmetric about
+    the centre, as the disc is."""
+    dx = X - centre[:, 0:1].astype(X.dtype)
+    dy = Y - centre[:, 1:2].astype(X.dtype)
+    Ai = inv_steps.astype(X.dtype)
+    per = 1.0 / np.linalg.norm(Ai, axis=2)  # (M, 2): px per square across the column, row line
+    from_row = np.abs(Ai[:, 1, 0:1] * dx + Ai[:, 1, 1:2] * dy) * per[:, 1:2]
+    from_col = np.abs(Ai[:, 0, 0:1] * dx + Ai[:, 0, 1:2] * dy) * per[:, 0:1]
+    w_row = fraction * per[:, 1:2] - STRIP_MARGIN_PX
+    w_col = fraction * per[:, 0:1] - STRIP_MARGIN_PX
+    return np.sqrt(np.clip(np.maximum(w_row + 0.5 - from_row, w_col + 0.5 - from_col), 0.0, 1.0))
+
+
 def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: int,
-           iterations: int = ITERATIONS) -> Refined:
+           iterations: int = ITERATIONS, steps: np.ndarray | None = None,
+           strip: float = 0.0) -> Refined:
     """The corners ``pixels`` (M, 2) [px] of a grey image, refined by fitting the model of the
     module docstring on a disc of radius ``half`` [px] about each; ``directions`` (M, 2, 2) the
     unit directions of the two board lines through each corner (the start of θ_i; s_i starts
-    at 1.5 px, m, A and b at their least-squares values given the start's shape).
+    at 1.5 px, m, A and b at their least-squares values given the start's shape). With
+    ``steps`` (M, 2, 2) [px] (one square's step along each of the two lines) and ``strip`` > 0
+    [squares], only the disc's pixels within ``strip`` of either line (less
+    ``STRIP_MARGIN_PX``) are fitted (:func:`_strips`: a ChArUco board's white margins, where the
+    squares' edges run but no marker reaches).
 
     Levenberg-Marquardt with Marquardt's diagonal scaling and a damping per corner, in float32
     (the corners agreed with float64's to 2e-4 px, at less than half the time). The disc (of at
@@ -270,7 +307,13 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     hc = min(int(half), CENTRING_HALF)
     near = ox ** 2 + oy ** 2 <= (hc + 1) ** 2 if hc < half else slice(None)
     Ic, Xc, Yc, rc = I[:, near], X[:, near], Y[:, near], ramp[:, near]
+    inv_steps = None
+    if steps is not None and strip > 0:  # (M, 2, 2): rows of the inverse of [e_row e_col]
+        E = np.swapaxes(np.asarray(steps, np.float64), 1, 2)
+        inv_steps = np.linalg.inv(np.where(np.isfinite(E), E, 0.0) + 1e-9 * np.eye(2))
     sw = _soft_disc(Xc, Yc, c0, hc)
+    if inv_steps is not None:
+        sw = sw * _strips(Xc, Yc, c0, inv_steps, strip)
     t = _terms(p, Xc, Yc)
     L = np.stack([np.ones(Ic.shape, dt), t.T1 * t.T2, rc[..., 0], rc[..., 1]],
                  axis=-1) * sw[..., None]
@@ -281,6 +324,8 @@ def refine(gray: np.ndarray, pixels: np.ndarray, directions: np.ndarray, half: i
     # the disc once more about the fitted corner (kept where the gathered pixels hold it)
     centre = base + np.clip(p[:, 0:2] - base, -0.5, 0.5)
     sw = _soft_disc(X, Y, centre, half)
+    if inv_steps is not None:
+        sw = sw * _strips(X, Y, centre, inv_steps, strip)
     p, cost, JtJ = _solve(p, I, X, Y, ramp, sw, half, max(iterations, 1))
     c = p[:, 0:2]
     crossing = np.abs(np.sin(p[:, 3] - p[:, 2]))
