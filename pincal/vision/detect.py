@@ -252,14 +252,13 @@ def model_fitted(gray: np.ndarray, pixels: np.ndarray, ids: np.ndarray, board: B
                  half: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The corners (M, 2) [px] with ids ``ids`` refined by :func:`pincal.vision.subpixel.refine`
     on discs of radius ``half`` [px] (on a ChArUco board, the disc's pixels along the corner's
-    two lines that no marker reaches, :func:`charuco_margin`), which to
-    keep (bool (M,)): not those whose fit failed or
-    left more than ``MODEL_RMS_RATIO`` x the median residual, and their predicted std (M,) [px].
+    two lines that no marker reaches, :func:`charuco_margin`), which to keep (bool (M,)): not
+    those whose fit failed or left more than ``MODEL_RMS_RATIO`` x the median residual, and
+    their predicted std (M,) [px].
     A corner without a neighbour on one of its lines (nothing to start that line's direction
     from) or whose window leaves the image keeps its position, is kept, and has std NaN."""
     steps = _subpixel.line_steps(_grid(pixels, ids, board)).reshape(-1, 2, 2)[ids]
-    n = np.linalg.norm(steps, axis=-1, keepdims=True)
-    dirs = steps / np.where(n > 0, n, np.nan)
+    dirs = _subpixel.unit(steps)
     can = np.isfinite(dirs).all(axis=(1, 2))
     out, good = pixels.copy(), np.ones(len(pixels), bool)
     std = np.full(len(pixels), np.nan)
@@ -501,10 +500,10 @@ def charuco_margin(board: BoardSpec) -> float:
     """The white margin between a ChArUco square's edge and its marker, in squares: the
     corner's model is fitted on the pixels within it of either line through the corner (the
     board's grid lines), less ``pincal.vision.subpixel.STRIP_MARGIN_PX`` for the blur of the
-    marker's edge. Against the truth on the ChArUco speed rig (benchmarks/fit.py --speed, 94
-    images, 2,731 corners), against the marker-free disc of :func:`charuco_half_window` these
-    pixels had replaced: 0.062 -> 0.022 px mean, 0.66 -> 0.19 px worst; held-out 0.044 -> 0.017
-    px and 3-D error 0.027 -> 0.020 mm."""
+    marker's edge. On the ChArUco speed rig (benchmarks/fit.py --speed, 94 images, 2,731
+    corners), against the truth, from the marker-free disc (:func:`charuco_half_window`, the
+    window before) to these strips: 0.062 -> 0.022 px mean, 0.66 -> 0.19 px worst; held-out
+    0.044 -> 0.017 px and 3-D error 0.027 -> 0.020 mm."""
     return (board.square_size - board.marker_size) / (2.0 * board.square_size)
 
 

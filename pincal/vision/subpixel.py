@@ -79,7 +79,11 @@ def line_directions(grid: np.ndarray) -> np.ndarray:
     corner of a grid (rows, cols, 2) [px], NaN for missing corners (a partial ChArUco view):
     central differences, one-sided where a neighbour is missing, NaN where both are or where
     the neighbours coincide (a degenerate grid)."""
-    d = line_steps(grid)
+    return unit(line_steps(grid))
+
+
+def unit(d: np.ndarray) -> np.ndarray:
+    """Vectors (..., 2) divided by their length, NaN where it is 0."""
     n = np.linalg.norm(d, axis=-1, keepdims=True)
     return d / np.where(n > 0, n, np.nan)
 
