@@ -6,8 +6,8 @@ import hashlib
 import json
 from pathlib import Path
 
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
+from pincal.inputs.robots import robot
+from pincal.simulate.rig import SimulationOptions, simulate
 
 
 def simulated(root: Path, name: str, seed: int = 1, **kw) -> Path:

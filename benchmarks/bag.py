@@ -25,9 +25,9 @@ from _product import fit_command  # noqa: E402
 from _sets import simulated  # noqa: E402
 from fit import heldout_figures  # noqa: E402
 
+from pincal.inputs.robots import robot  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
-from pincal.robots import robot  # noqa: E402
-from pincal.simulate import recording_of_capture  # noqa: E402
+from pincal.simulate.rig import recording_of_capture  # noqa: E402
 
 GOAL_PEAK_MB = 1024.0
 GOAL_ACCURACY_RATIO = 1.1

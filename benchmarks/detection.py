@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from pincal.board import BoardSpec
-from pincal.camera import project
-from pincal.captures import read_capture
-from pincal.detection import detect_capture
-from pincal.model import KinematicModel
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.camera import project
+from pincal.model.chain import KinematicModel
+from pincal.observe.detection import detect_capture
+from pincal.simulate.rig import SimulationOptions, simulate
 
 
 def corner_errors(sim: Path, det) -> np.ndarray:

@@ -54,18 +54,18 @@ from scipy.optimize import least_squares, minimize
 sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 
-from pincal.camera import Intrinsics  # noqa: E402
-from pincal.captures import read_capture  # noqa: E402
-from pincal.evaluation import robot_frame_corner_error  # noqa: E402
-from pincal.fine import solve  # noqa: E402
-from pincal.model import KinematicModel, invert  # noqa: E402
-from pincal.observation import chain_model  # noqa: E402
-from pincal.observe import observe  # noqa: E402
+from pincal.identify.fine import solve  # noqa: E402
+from pincal.inputs.captures import read_capture  # noqa: E402
+from pincal.inputs.robots import robot  # noqa: E402
+from pincal.model.camera import Intrinsics  # noqa: E402
+from pincal.model.chain import KinematicModel, invert  # noqa: E402
+from pincal.model.parameters import ParameterMap  # noqa: E402
+from pincal.model.predict import chain_model  # noqa: E402
+from pincal.observe.record import observe  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
-from pincal.parameters import ParameterMap  # noqa: E402
+from pincal.outputs.report.build import errors_by_row  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
-from pincal.report.build import errors_by_row  # noqa: E402
-from pincal.robots import robot  # noqa: E402
+from pincal.simulate.evaluation import robot_frame_corner_error  # noqa: E402
 
 GOAL_CUT = 98.0
 """[%] held-out mean pixel error cut against the classic model (the paper: 87%)."""
@@ -175,7 +175,7 @@ def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
     the rough start of the same observations (BLAS on one thread, as in the product)."""
     from threadpoolctl import threadpool_limits
 
-    from pincal.observe import Observations
+    from pincal.observe.record import Observations
     from pincal.pipeline import intrinsics_prior, run_fit
 
     rec = Observations.read(observations)
@@ -224,8 +224,8 @@ def detection_figures(captures: Path) -> dict:
     one image with its board against the same image with the board painted over."""
     import cv2
 
-    from pincal.captures import read_capture
-    from pincal.detection import capture_follows, find_corners
+    from pincal.inputs.captures import read_capture
+    from pincal.observe.detection import capture_follows, find_corners
 
     cap = read_capture(captures)
     paths = [cap.image_path(n) for n in cap.images]

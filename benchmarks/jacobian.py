@@ -13,11 +13,11 @@ import time
 
 import numpy as np
 
-from pincal.benchmarking import synthetic_rig, time_corner_jacobian
-from pincal.model import KinematicModel
-from pincal.observation import CornerModel, CornerObservations
-from pincal.parameters import ParameterMap
-from pincal.robots import robot
+from benchmarking import synthetic_rig, time_corner_jacobian
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.model.parameters import ParameterMap
+from pincal.model.predict import CornerModel, CornerObservations
 
 
 def numeric(model, obs, x, h=1e-6):

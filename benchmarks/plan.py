@@ -27,11 +27,11 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 from fit import heldout_figures  # noqa: E402
 
+from pincal.inputs.robots import robot  # noqa: E402
 from pincal.options import FitOptions, PlanOptions  # noqa: E402
+from pincal.outputs.report.build import predicted_accuracy  # noqa: E402
 from pincal.pipeline import fit_outcome, write_outputs  # noqa: E402
-from pincal.plan import plan  # noqa: E402
-from pincal.report.build import predicted_accuracy  # noqa: E402
-from pincal.robots import robot  # noqa: E402
+from pincal.plan.poses import plan  # noqa: E402
 
 
 def run_arm(name: str, seed: int, n: int, mount: str, root: Path, work: Path) -> dict:

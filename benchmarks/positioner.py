@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pincal.captures import read_capture
-from pincal.model import KinematicModel
-from pincal.observe import observe
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.observe.record import observe
 from pincal.options import FitOptions
+from pincal.outputs.report.build import errors_by_row
 from pincal.pipeline import run_fit
-from pincal.report.build import errors_by_row
-from pincal.robots import robot
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = robot("ic_positioner").urdf

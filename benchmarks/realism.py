@@ -5,13 +5,13 @@ Each arm: the paper's sweeps plus 20 random poses, 20 held-out poses, seed 1, re
 with :class:`pincal.vision.render.Realism`'s defaults (defocus with distance, motion smear, a
 light gradient and glare, signal-dependent noise, JPEG at 90, a cable across one board in ten).
 Printed per set: boards found (of them, found again where the first fit put them after the search
-missed them: ``again``, :mod:`pincal.recovery`), the detected corners' error against the truth
-(mean, 99th percentile, worst) [px], the RMS of that error over the corners detection's model fit
-refined beside the RMS of their predicted std (``pixel_std``: equal if the corners are as precise
-as their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D error on the
-held-out poses [mm] (benchmarks/fit.py's measures) and the fit's own predicted relative tool std
-[mm] (report.json's ``predicted_accuracy``: what its corners' noise allows); each set is fitted the
-default way (K and dist calibrated from the images, then refined with the kinematics near that
+missed them: ``again``, :mod:`pincal.observe.recovery`), the detected corners' error against the
+truth (mean, 99th percentile, worst) [px], the RMS of that error over the corners detection's model
+fit refined beside the RMS of their predicted std (``pixel_std``: equal if the corners are as
+precise as their pixels allow), the fit's held-out mean pixel error and its robot-frame 3-D error
+on the held-out poses [mm] (benchmarks/fit.py's measures) and the fit's own predicted relative tool
+std [mm] (report.json's ``predicted_accuracy``: what its corners' noise allows); each set is fitted
+the default way (K and dist calibrated from the images, then refined with the kinematics near that
 estimate) and with ``--hold-intrinsics`` (K and dist held at calibrateCamera's estimate). Each
 realistic set is compared with the clean set fitted the same way. Then the same with the robot
 drawn (``simulate --draw-links``: the arm's links rendered from its collision meshes, hiding the
@@ -37,13 +37,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 from fit import heldout_figures  # noqa: E402
 
-from pincal.camera import Intrinsics, project  # noqa: E402
-from pincal.model import KinematicModel  # noqa: E402
+from pincal.inputs.robots import robot  # noqa: E402
+from pincal.model.camera import Intrinsics, project  # noqa: E402
+from pincal.model.chain import KinematicModel  # noqa: E402
+from pincal.model.placement import Mount  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
+from pincal.outputs.report.build import predicted_accuracy  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
-from pincal.placement import Mount  # noqa: E402
-from pincal.report.build import predicted_accuracy  # noqa: E402
-from pincal.robots import robot  # noqa: E402
 from pincal.vision.render import Realism  # noqa: E402
 
 GOAL_RATIO = 2.0

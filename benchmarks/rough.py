@@ -20,11 +20,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 
+from pincal.identify.rough import line_errors  # noqa: E402
+from pincal.inputs.robots import robot  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
+from pincal.outputs.report.build import build_report  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
-from pincal.report.build import build_report  # noqa: E402
-from pincal.robots import robot  # noqa: E402
-from pincal.rough import line_errors  # noqa: E402
 
 
 def main():
@@ -36,7 +36,7 @@ def main():
     root = Path(args.cache or tmp.name)
     import json
 
-    from pincal.model import KinematicModel
+    from pincal.model.chain import KinematicModel
 
     for name, n_random in (("offset7", 0), ("panda", 20), ("ur5", 20)):
         sim = simulated(root, name, args.seed, n_random=n_random)

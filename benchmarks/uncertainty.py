@@ -40,17 +40,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _sets import simulated  # noqa: E402
 
-from pincal.camera import Intrinsics  # noqa: E402
-from pincal.evaluation import rigid_align  # noqa: E402
-from pincal.fine import fine_fit  # noqa: E402
-from pincal.model import KinematicModel  # noqa: E402
-from pincal.observation import CornerObservations, chain_model  # noqa: E402
+from pincal.identify.fine import fine_fit  # noqa: E402
+from pincal.inputs.robots import robot  # noqa: E402
+from pincal.model.camera import Intrinsics  # noqa: E402
+from pincal.model.chain import KinematicModel  # noqa: E402
+from pincal.model.parameters import ParameterMap  # noqa: E402
+from pincal.model.placement import Mount  # noqa: E402
+from pincal.model.predict import CornerObservations, chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
-from pincal.parameters import ParameterMap  # noqa: E402
+from pincal.outputs.report.build import aligned_position_std  # noqa: E402
 from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
-from pincal.placement import Mount  # noqa: E402
-from pincal.report.build import aligned_position_std  # noqa: E402
-from pincal.robots import robot  # noqa: E402
+from pincal.simulate.evaluation import rigid_align  # noqa: E402
 
 GOAL = (0.7, 1.4)
 ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20))

@@ -12,11 +12,11 @@ __all__ = ["dh_from_axes", "fit_circle", "InputError", "PincalError", "__version
 
 def __getattr__(name: str):
     if name == "fit_circle":
-        from .rough import fit_circle
+        from .identify.rough import fit_circle
 
         return fit_circle
     if name == "dh_from_axes":
-        from .dh import dh_from_axes
+        from .model.dh import dh_from_axes
 
         return dh_from_axes
     raise AttributeError(f"module 'pincal' has no attribute '{name}'")

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .description import robot_description
 from .errors import InputError, PincalError
+from .inputs.description import robot_description
 from .options import FitOptions, PlanOptions, flag_of
-from .report.summary import table
+from .outputs.report.summary import table
 from .version import __version__
 
 
@@ -33,8 +33,8 @@ def _dh_rows(table) -> list[list]:
 
 # ------------------------------------------------------------------------------------- info
 def cmd_info(args) -> int:
-    from .dh import dh_table
-    from .model import KinematicModel
+    from .model.chain import KinematicModel
+    from .model.dh import dh_table
 
     urdf = Path(args.urdf)
     tool = args.tool_frame or KinematicModel.default_tool_frame(urdf)
@@ -91,7 +91,7 @@ def _parse_floats(text: str | None, what: str):
 
 def simulation_options(args):
     from .board import BoardSpec
-    from .simulate import SimulationOptions
+    from .simulate.rig import SimulationOptions
     from .vision.render import Look
 
     if args.board == "charuco":
@@ -141,7 +141,7 @@ def _realism(spec: str | None):
 
 
 def cmd_simulate(args) -> int:
-    from .simulate import simulate
+    from .simulate.rig import simulate
 
     opts = simulation_options(args)
     s = simulate(args.urdf, args.out, opts, progress_factory())
@@ -248,25 +248,25 @@ def options_from(args, cls):
 def cmd_fit(args) -> int:
     from contextlib import nullcontext
 
-    from .captures import read_capture
+    from .inputs.captures import read_capture
 
     # the capture folder read (and refused, if bad) before the solver's libraries load, and
     # its joint names checked against the URDF's
     captures = read_capture(args.captures) if args.captures and not args.observations else None
     if captures is not None and captures.recording is None:
         _check_joint_names(args.urdf, captures)
-    from .report.painter import Painter
+    from .outputs.report.painter import Painter
 
     # the PNG figures' drawing processes (--png) start before the solver's libraries load:
     # their matplotlib import runs beside this one's and beside the fit; then the image
     # search, whose workers decode and search while the solver's libraries import
     with Painter(processes=min(2, os.cpu_count() or 1) if args.png else 0) as painter:
-        from .detection import capture_search
+        from .observe.detection import capture_search
 
         search = capture_search(captures) if captures is not None else None
         with search or nullcontext():
+            from .outputs.report.summary import fit_summary
             from .pipeline import fit
-            from .report.summary import fit_summary
 
             out = Path(args.out)
             rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
@@ -280,8 +280,8 @@ def cmd_fit(args) -> int:
 def _check_joint_names(urdf: str, capture) -> None:
     """A joints.csv (poses.csv, points.csv) column that names no moving joint of the URDF is
     refused here, before the image search and the solver's libraries start."""
-    from .description import movable_joints
     from .errors import JointNameError
+    from .inputs.description import movable_joints
 
     known = movable_joints(urdf)
     if known is None:
@@ -305,8 +305,8 @@ def _verdict_status(rep: dict, out: Path) -> int:
 def cmd_evaluate(args) -> int:
     import json
 
+    from .outputs.report.summary import evaluate_summary
     from .pipeline import evaluate
-    from .report.summary import evaluate_summary
 
     ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory())
     print(evaluate_summary(ev, args.verbose))
@@ -318,7 +318,7 @@ def cmd_evaluate(args) -> int:
 
 # ------------------------------------------------------------------------------------- plan
 def cmd_plan(args) -> int:
-    from .plan import plan
+    from .plan.poses import plan
 
     opts = options_from(args, PlanOptions)
     s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing,
@@ -362,10 +362,10 @@ PAPER_PX = (7.9, 0.99)
 def cmd_demo(args) -> int:
     import shutil
 
+    from .inputs.robots import robot
+    from .outputs.report.summary import evaluate_summary, fit_summary
     from .pipeline import evaluate, fit
-    from .report.summary import evaluate_summary, fit_summary
-    from .robots import robot
-    from .simulate import SimulationOptions, simulate, sweep_range_deg
+    from .simulate.rig import SimulationOptions, simulate, sweep_range_deg
 
     spec = robot("offset7")
     out = Path(args.out)

@@ -1,17 +1,18 @@
 """fit() and evaluate(): the stages in order, data handed forward only.
 
-captures (:mod:`pincal.captures`: the folder read and validated) -> observe
-(:mod:`pincal.observe`: one observations record: corners from images, measured poses or points,
-with the joint readings; observations.json) -> rough identification (:mod:`pincal.rough`: joint
-axes from single-joint sweeps, or capture.yaml's ``initial_guess``) -> fine identification
-(:mod:`pincal.fine`: the identifiable set, robust Levenberg-Marquardt, rejections, covariance)
--> the classic model (nominal kinematics with its best sensor and target placements: the
-paper's "classic D-H", the "before") -> outputs (:mod:`pincal.urdf` and :mod:`pincal.report`:
-calibrated.urdf, report.json, observations.json, figures, report.html).
+captures (:mod:`pincal.inputs.captures`: the folder read and validated) -> observe
+(:mod:`pincal.observe.record`: one observations record: corners from images, measured poses or
+points, with the joint readings; observations.json) -> rough identification
+(:mod:`pincal.identify.rough`: joint axes from single-joint sweeps, or capture.yaml's
+``initial_guess``) -> fine identification (:mod:`pincal.identify.fine`: the identifiable set,
+robust Levenberg-Marquardt, rejections, covariance) -> the classic model (nominal kinematics with
+its best sensor and target placements: the paper's "classic D-H", the "before") -> outputs
+(:mod:`pincal.outputs.urdf` and :mod:`pincal.outputs.report`: calibrated.urdf, report.json,
+observations.json, figures, report.html).
 
 Every kind of observation and both mounts take this one path; what differs between them is in
 the observations record (which rows, which residual) and the chain model it is handed to
-(:func:`pincal.observation.chain_model`).
+(:func:`pincal.model.predict.chain_model`).
 """
 
 from __future__ import annotations
@@ -25,28 +26,9 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .captures import Capture, read_capture
-from .detection import keep_heap
 from .errors import InputError
-from .exports import write_exports
-from .fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
-from .geometry import invert
-from .model import KinematicModel
-from .observation import chain_model
-from .observe import ChainData, Observations, observe
-from .options import FitOptions
-from .paper_params import PaperParameterMap
-from .parameters import ParameterMap
-from .placement import Mount
-from .recovery import candidates, recover_boards
-from .report.build import (
-    build_report,
-    calibration_from_report,
-    errors_by_row,
-    load_report,
-    write_json,
-)
-from .rough import (
+from .identify.fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
+from .identify.rough import (
     RoughModel,
     corner_tracks,
     find_sweeps,
@@ -55,7 +37,26 @@ from .rough import (
     rough_model,
     tool_points_from,
 )
-from .urdf import write_corrected_urdf
+from .inputs.captures import Capture, read_capture
+from .model.chain import KinematicModel
+from .model.geometry import invert
+from .model.paper_params import PaperParameterMap
+from .model.parameters import ParameterMap
+from .model.placement import Mount
+from .model.predict import chain_model
+from .observe.detection import keep_heap
+from .observe.record import ChainData, Observations, observe
+from .observe.recovery import candidates, recover_boards
+from .options import FitOptions
+from .outputs.exports import write_exports
+from .outputs.report.build import (
+    build_report,
+    calibration_from_report,
+    errors_by_row,
+    load_report,
+    write_json,
+)
+from .outputs.urdf import write_corrected_urdf
 
 OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.json",
              "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
@@ -333,7 +334,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     BLAS runs on one thread here: the matrices are small (tens of columns), and a thread pool
     spinning on them doubled the fine stage's time beside one busy process (0.41 s on one
     thread, quiet or loaded, against 0.52 s quiet and 0.9-1.1 s loaded on two). Freed blocks
-    are kept in the heap for reuse (:func:`pincal.detection.keep_heap`)."""
+    are kept in the heap for reuse (:func:`pincal.observe.detection.keep_heap`)."""
     keep_heap()
     with threadpool_limits(limits=1, user_api="blas"):
         return _run_fit(kin, obs, opts, progress_factory, seconds)
@@ -423,7 +424,7 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
         fo.observations.write(stage / "observations.json")
         write_json(report, stage / "report.json")
         if figures:  # matplotlib is imported only when PNG figures are drawn
-            from .report.painter import write_figures
+            from .outputs.report.painter import write_figures
 
             write_figures(fo, report, stage, painter, png=png)
         for name in OWN_FILES:
@@ -436,10 +437,10 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
 def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                 opts: FitOptions | None = None, progress_factory=None,
                 observations: str | Path | None = None, search=None) -> FitOutcome:
-    """Every stage from a capture folder (a path, or a :class:`pincal.captures.Capture` already
-    read), or from an observations.json; nothing is written. ``search``: the capture's corner
-    search, started before (:func:`pincal.detection.capture_search`); the detection time then
-    counts from its start."""
+    """Every stage from a capture folder (a path, or a :class:`pincal.inputs.captures.Capture`
+    already read), or from an observations.json; nothing is written. ``search``: the capture's
+    corner search, started before (:func:`pincal.observe.detection.capture_search`); the detection
+    time then counts from its start."""
     opts = opts or FitOptions()
     t0 = time.perf_counter() if search is None else search.started
     if observations is not None:
@@ -483,7 +484,7 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     CSVs) is then not read. ``validate``: a capture folder of other poses, evaluated with the
     calibration (report.json ``accuracy.validation``). ``overwrite``: an OUT that holds files
     is accepted, and pincal's own files there replaced. ``png``: the figures as PNG files too
-    (matplotlib), drawn by ``painter``, a :class:`pincal.report.painter.Painter` already
+    (matplotlib), drawn by ``painter``, a :class:`pincal.outputs.report.painter.Painter` already
     started (the command line starts one before the solver's libraries load), or by one
     started here. ``search``: the capture's corner search, already started (the command line
     starts it as soon as capture.yaml is read)."""
@@ -494,7 +495,7 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     out_folder_check(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs
-    from .report.painter import Painter
+    from .outputs.report.painter import Painter
 
     # the drawing processes (PNG figures only) start now: their matplotlib import runs beside
     # the fit

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pincal.measurements import rotation_from_quaternion, write_poses_csv
-from pincal.model import invert
+from pincal.inputs.measurements import rotation_from_quaternion, write_poses_csv
+from pincal.model.chain import invert
 
 HERE = Path(__file__).resolve().parent
 

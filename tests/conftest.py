@@ -3,8 +3,8 @@ import os
 import numpy as np
 import pytest
 
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 
 ARMS = ("offset7", "panda", "ur5")
 
@@ -30,7 +30,7 @@ def assert_close(actual, expected, atol, rtol=0.0, what=""):
 def sim_offset7(tmp_path_factory):
     """The paper's protocol on offset7 (10 angles per joint, 12 intrinsics images) plus 5 random
     poses and 6 held-out ones, rendered once for the whole session."""
-    from pincal.simulate import SimulationOptions, simulate
+    from pincal.simulate.rig import SimulationOptions, simulate
 
     out = tmp_path_factory.mktemp("sim_offset7")
     spec = robot("offset7")
@@ -42,8 +42,8 @@ def sim_offset7(tmp_path_factory):
 @pytest.fixture(scope="session")
 def detections_offset7(sim_offset7):
     """The observations record of the session's offset7 captures (corners, intrinsics, poses)."""
-    from pincal.captures import read_capture
-    from pincal.observe import observe
+    from pincal.inputs.captures import read_capture
+    from pincal.observe.record import observe
 
     return observe(read_capture(sim_offset7 / "captures"))
 
@@ -51,7 +51,7 @@ def detections_offset7(sim_offset7):
 def load_truth(sim_dir):
     import json
 
-    from pincal.camera import Intrinsics
+    from pincal.model.camera import Intrinsics
 
     t = json.loads((sim_dir / "truth" / "truth.json").read_text())
     kin = KinematicModel.from_urdf(sim_dir / "truth" / "truth.urdf", t["tool_frame"])

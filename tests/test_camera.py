@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from pincal.camera import Intrinsics, project, project_with_jacobians
+from pincal.model.camera import Intrinsics, project, project_with_jacobians
 
 INTR = np.array([1060.0, 1058.0, 962.0, 541.0, 0.08, -0.15, 0.001, -0.0015, 0.05])
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pincal.captures import read_capture
 from pincal.errors import CaptureError, JointNameError
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 
 YAML = """board:
   type: chessboard

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pincal.cli import main
-from pincal.robots import robot
+from pincal.inputs.robots import robot
 from pincal.vision.render import write_png
 
 URDF = robot("offset7").urdf

@@ -5,14 +5,14 @@ import shutil
 import numpy as np
 import pytest
 
-from pincal.benchmarking import KINECT_INTRINSICS
+from benchmarking import KINECT_INTRINSICS
 from pincal.board import BoardSpec
-from pincal.camera import project
-from pincal.captures import read_capture
-from pincal.detection import detect_capture
 from pincal.errors import CaptureError
-from pincal.model import exp6
-from pincal.observe import Observations, observe
+from pincal.inputs.captures import read_capture
+from pincal.model.camera import project
+from pincal.model.chain import exp6
+from pincal.observe.detection import detect_capture
+from pincal.observe.record import Observations, observe
 from pincal.vision.detect import detect
 from pincal.vision.render import Look, UndistortionTable, render
 
@@ -146,11 +146,11 @@ def test_image_without_board_is_left_out(tmp_path, sim_offset7):
 
 def test_charuco_capture_end_to_end(tmp_path):
     """A simulated ChArUco capture: partial views join the intrinsics and the fit runs."""
-    from pincal.model import KinematicModel
+    from pincal.inputs.robots import robot
+    from pincal.model.chain import KinematicModel
     from pincal.options import FitOptions
     from pincal.pipeline import run_fit
-    from pincal.robots import robot
-    from pincal.simulate import SimulationOptions, simulate
+    from pincal.simulate.rig import SimulationOptions, simulate
 
     spec = robot("offset7")
     simulate(spec.urdf, tmp_path, SimulationOptions(seed=3, tool_frame="flange", board=CHARUCO,
@@ -165,7 +165,7 @@ def test_charuco_capture_end_to_end(tmp_path):
 def test_board_pose_of_corners_on_one_line_is_refused():
     """A partial ChArUco view along one row has no plane: no pose, rather than a NaN one (it
     reached the fit as NaN before)."""
-    from pincal.camera import Intrinsics
+    from pincal.model.camera import Intrinsics
     from pincal.vision.pnp import board_pose
 
     ids = np.array([45, 46, 47, 48, 49, 53])  # row 5 of a 9 x 6 board
@@ -233,7 +233,7 @@ def test_runs_are_cut_by_length_and_shrink_at_the_end():
     """Runs of consecutive images, each flagged to follow the one before (a small joint step)
     except a run's first; with the number of images known the last runs are short, so no
     worker waits long for another at the end."""
-    from pincal.detection import chains, runs
+    from pincal.observe.detection import chains, runs
 
     follows = [False, True, True, False, True, False, False] + [True] * 3
     assert chains(follows, length=3) == [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9]]
@@ -248,7 +248,7 @@ def test_a_search_started_where_the_board_was_finds_the_same_corners(sim_offset7
     """Each sweep image is searched first in the region about the board of the image before
     (its joints a sweep's step away): the same boards and corners as a search of the whole
     image (to 0.02 px: cornerSubPix starts elsewhere), the same with any number of workers."""
-    from pincal.detection import capture_follows, chains, find_corners
+    from pincal.observe.detection import capture_follows, chains, find_corners
 
     cap = read_capture(sim_offset7 / "captures")
     follows = capture_follows(cap)

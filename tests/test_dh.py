@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pincal.dh import dh_from_axes, dh_offsets, dh_table
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.model.dh import dh_from_axes, dh_offsets, dh_table
 
 H = np.pi / 2
 

@@ -10,12 +10,12 @@ import pytest
 import yaml
 from lxml import etree
 
-from pincal.exports import UR_JOINTS, ur_prefix
-from pincal.model import KinematicModel
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.outputs.exports import UR_JOINTS, ur_prefix
+from pincal.outputs.urdf import write_corrected_urdf
 from pincal.pipeline import fit, provenance
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
-from pincal.urdf import write_corrected_urdf
+from pincal.simulate.rig import SimulationOptions, simulate
 
 
 def _with_origins(urdf, origins: dict, path):

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from pincal.cli import main
-from pincal.evaluation import robot_frame_corner_error
-from pincal.model import KinematicModel
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 from pincal.options import FitOptions
 from pincal.pipeline import fit_outcome, write_outputs
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
+from pincal.simulate.evaluation import robot_frame_corner_error
+from pincal.simulate.rig import SimulationOptions, simulate
 
 
 @pytest.fixture(scope="module")
@@ -92,9 +92,9 @@ def test_a_board_partly_hidden_is_found_where_the_fit_puts_it(eih, tmp_path):
 
     import cv2
 
-    from pincal.camera import Intrinsics, project
-    from pincal.captures import read_capture
-    from pincal.placement import Mount
+    from pincal.inputs.captures import read_capture
+    from pincal.model.camera import Intrinsics, project
+    from pincal.model.placement import Mount
     from pincal.vision.render import write_png
 
     t = json.loads((eih / "truth" / "truth.json").read_text())

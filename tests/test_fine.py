@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from pincal.benchmarking import synthetic_rig
-from pincal.evaluation import robot_frame_corner_error
-from pincal.fine import fine_fit
-from pincal.model import KinematicModel, exp6
-from pincal.observation import CornerModel, CornerObservations
+from benchmarking import synthetic_rig
+from pincal.identify.fine import fine_fit
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel, exp6
+from pincal.model.parameters import ParameterMap
+from pincal.model.predict import CornerModel, CornerObservations
 from pincal.options import FitOptions
-from pincal.parameters import ParameterMap
-from pincal.robots import robot
+from pincal.simulate.evaluation import robot_frame_corner_error
 
 
 def _synthetic(name, seed=0, n_images=60, noise=0.05, corrupt=()):
@@ -142,7 +142,7 @@ def test_same_inputs_same_bytes(fit_offset7, sim_offset7, tmp_path):
 def test_paper_parameters_recover_and_merge():
     """--params paper: 36 parameters, of which theta1, d1 merge into the camera and the last
     row's a into the board's dx; the fit reaches the noise as the full set does."""
-    from pincal.paper_params import PaperParameterMap
+    from pincal.model.paper_params import PaperParameterMap
 
     kin, pm, truth, x_true, start, obs, Q, pts = _synthetic("offset7", seed=4)
     paper = PaperParameterMap(kin, start.target_ref)
@@ -179,7 +179,7 @@ def test_rerun_from_observations_without_images(fit_offset7, tmp_path):
 def test_compressed_solve_takes_the_same_steps(name):
     """The per-image compression gives LM the same sum of squares and Gauss-Newton model: the
     same iterates as on all the pixel rows, weighted or not, full board or partial views."""
-    from pincal.fine import solve
+    from pincal.identify.fine import solve
 
     kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, n_images=30)
     keep = np.random.default_rng(0).random(len(obs.board_points)) < 0.7  # partial views
@@ -230,7 +230,7 @@ def test_compression_with_the_intrinsics_refined():
     """With the camera's intrinsics among the parameters (fit --refine-intrinsics) the
     compression folds them into each image's factor: the same LM iterates and cost as on all
     the pixel rows, full boards and partial views, and the same information factor."""
-    from pincal.fine import solve
+    from pincal.identify.fine import solve
 
     kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
     pm = ParameterMap(kin.joint_names, intrinsics=True)
@@ -259,7 +259,7 @@ def test_compression_with_the_intrinsics_refined():
 
 def test_greedy_fixing_without_an_svd_per_candidate():
     """The Schur-complement test takes the same rows as an SVD of every trial set would."""
-    from pincal.identifiability import _greedy_rows
+    from pincal.identify.identifiability import _greedy_rows
 
     def by_svd(N, order, thresholds):
         taken, rows = [], np.zeros((0, N.shape[1]))
@@ -290,7 +290,7 @@ def test_greedy_fixing_without_an_svd_per_candidate():
 
 
 def test_spread_units_keeps_a_spread_share_of_each_image():
-    from pincal.fine import spread_units
+    from pincal.identify.fine import spread_units
 
     idx = np.repeat([0, 1, 2], [54, 10, 17])
     obs = CornerObservations(np.zeros((3, 1)), idx, np.zeros((len(idx), 3)),
@@ -306,7 +306,7 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
     and on every pixel row the same solve; its rows' Jacobian matches finite differences; a
     tight prior holds K at its mean, a loose one leaves the fit where no prior puts it, and a
     1.5 px error of fx in the prior's mean is undone by the pixels, which see fx better."""
-    from pincal.fine import Prior, solve
+    from pincal.identify.fine import Prior, solve
 
     kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
     pm = ParameterMap(kin.joint_names, intrinsics=True)
@@ -354,7 +354,7 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
 
 
 def test_per_image_median_against_numpy():
-    from pincal.fine import per_image_median
+    from pincal.identify.fine import per_image_median
 
     rng = np.random.default_rng(7)
     for _ in range(100):
@@ -406,7 +406,7 @@ def test_the_final_solve_stops_when_the_step_left_is_negligible(name):
     than step_tol of its std: against MINPACK's own tests alone (step_tol 0) it saves
     evaluations, and the two estimates differ by under step_tol standard deviations in every
     combination of the parameters (the Mahalanobis length of their difference)."""
-    from pincal.fine import solve
+    from pincal.identify.fine import solve
 
     start, obs, res, free, z = _off_the_solution(name)
     settling = solve(start, obs, z, free, FitOptions())
@@ -427,7 +427,7 @@ def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkey
     from 5 std off, one Jacobian for the solve (two without chord steps, four for MINPACK's
     tests), the estimate within step_tol std of MINPACK's, and the information it keeps (the
     Jacobian a step before) gives the covariance at MINPACK's estimate to 1e-3."""
-    from pincal.fine import solve
+    from pincal.identify.fine import solve
 
     start, obs, res, free, z = _off_the_solution(name)
     jacobians = []

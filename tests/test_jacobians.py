@@ -8,11 +8,11 @@ Configurations: the zero pose and 10 seeded random ones, on offset7, the Panda a
 import numpy as np
 import pytest
 
-from pincal.benchmarking import synthetic_rig as rig
-from pincal.identifiability import analyse
-from pincal.model import log6
-from pincal.observation import CornerModel, CornerObservations
-from pincal.parameters import ParameterMap
+from benchmarking import synthetic_rig as rig
+from pincal.identify.identifiability import analyse
+from pincal.model.chain import log6
+from pincal.model.parameters import ParameterMap
+from pincal.model.predict import CornerModel, CornerObservations
 
 # Step and tolerance. Pixels are ~1e3, so rounding in a central difference with h = 1e-6 costs
 # ~1e-13 / 1e-6 = 1e-7 px per unit; truncation (h^2 * third derivative) ~1e-12 * 1e5. Entries
@@ -138,7 +138,7 @@ def test_ragged_observations_match_full_board(arm):
 
 def test_paper_parameter_jacobian(arm):
     """The paper's 36 (D-H rows, base, board dx dy): chain rule through the map to the full set."""
-    from pincal.paper_params import PaperParameterMap
+    from pincal.model.paper_params import PaperParameterMap
 
     spec, kin = arm
     camera_T_base, tool_T_board, intr, pts = rig(kin)
@@ -158,7 +158,7 @@ def test_paper_parameter_jacobian(arm):
 
 def _eye_in_hand_rig(kin, rng):
     """camera_T_tool and base_T_board with the board 0.6 m in front of the camera at q = 0."""
-    from pincal.model import exp6, invert
+    from pincal.model.chain import exp6, invert
 
     S = exp6(rng.normal(0, 0.05, 6)) @ invert(exp6(np.r_[0.06, 0.0, 0.04, 0.0, 1.2, 0.0]))
     cam_T_board = np.eye(4)
@@ -169,7 +169,7 @@ def _eye_in_hand_rig(kin, rng):
 
 def test_corner_jacobian_eye_in_hand(arm):
     """Camera on the tool: camera_T_board = camera_T_tool . root_T_tool^-1 . base_T_board."""
-    from pincal.benchmarking import synthetic_rig
+    from benchmarking import synthetic_rig
 
     spec, kin = arm
     _, _, intr, pts = synthetic_rig(kin)
@@ -190,8 +190,8 @@ def test_corner_jacobian_eye_in_hand(arm):
 @pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
 def test_pose_jacobian(arm, mount):
     """Pose residuals (position / std, log3(R_pred R_meas^T) / std) of both mounts."""
-    from pincal.model import exp6
-    from pincal.observation import PoseModel, PoseObservations
+    from pincal.model.chain import exp6
+    from pincal.model.predict import PoseModel, PoseObservations
 
     spec, kin = arm
     rng = np.random.default_rng(31)
@@ -221,7 +221,7 @@ def test_pose_jacobian(arm, mount):
 
 def test_point_jacobian(arm):
     """Tracked marker residuals, with the marker table acting directly."""
-    from pincal.observation import PointModel, PointObservations
+    from pincal.model.predict import PointModel, PointObservations
 
     spec, kin = arm
     rng = np.random.default_rng(41)
@@ -245,7 +245,7 @@ def test_point_jacobian(arm):
 
 def mimic_urdf(tmp_path, multiplier=0.5, offset=0.1):
     """offset7 with joint7 following joint6 through a URDF <mimic>."""
-    from pincal.robots import robot
+    from pincal.inputs.robots import robot
 
     text = robot("offset7").urdf.read_text()
     i = text.index('<joint name="joint7"')
@@ -261,7 +261,7 @@ def test_tool_jacobian_with_a_mimic_joint(tmp_path):
     """With a mimic joint on the chain (Pinocchio's regressor takes none) the placement twists
     come from the forward pass: against central differences, and equal to the regressor's on
     an arm without one."""
-    from pincal.model import KinematicModel
+    from pincal.model.chain import KinematicModel
 
     kin = KinematicModel.from_urdf(mimic_urdf(tmp_path), "flange")
     assert kin.n == 6 and kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}
@@ -269,7 +269,7 @@ def test_tool_jacobian_with_a_mimic_joint(tmp_path):
     q = _configurations(kin, 6)
     _check_tool_jacobian(kin, rng.normal(0, 0.03, (kin.n, 6)), q, "mimic7")
     # the mimic joint moves as the URDF says: joint7 = 0.5 joint6 + 0.1
-    from pincal.robots import robot
+    from pincal.inputs.robots import robot
 
     plain = KinematicModel.from_urdf(robot("offset7").urdf, "flange")
     q7 = np.c_[q, 0.5 * q[:, 5] + 0.1]
@@ -286,7 +286,7 @@ def test_a_held_chain_skips_the_regressor_not_the_placements(arm):
     """A model that holds its chain (the classic model: placements alone fitted) gives the
     same residuals and, over every column but the chain's, the same Jacobian (the chain's
     columns zero: no kinematic regressor computed); a solve may not free the chain."""
-    from pincal.fine import solve
+    from pincal.identify.fine import solve
     from pincal.options import FitOptions
 
     spec, kin = arm

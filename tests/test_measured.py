@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pincal.captures import read_capture
 from pincal.cli import main
-from pincal.evaluation import rigid_align, robot_frame_corner_error
-from pincal.model import KinematicModel, invert
-from pincal.observe import observe
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel, invert
+from pincal.observe.record import observe
 from pincal.options import FitOptions
+from pincal.outputs.report.build import errors_by_row
 from pincal.pipeline import evaluate, run_fit, write_outputs
-from pincal.report.build import errors_by_row
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
+from pincal.simulate.evaluation import rigid_align, robot_frame_corner_error
+from pincal.simulate.rig import SimulationOptions, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 POSITIONER = robot("ic_positioner").urdf

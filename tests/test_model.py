@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from pincal.errors import FrameNotFound, JointNameError, URDFError
-from pincal.model import KinematicModel, exp6, invert, jexp6, log6
-from pincal.robots import robot
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel, exp6, invert, jexp6, log6
 
 
 def test_chain_of_each_arm():

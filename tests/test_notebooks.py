@@ -9,8 +9,8 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 PAPER_CUT = 100 * (1 - 0.99 / 7.9)  # the paper's held-out 7.9 -> 0.99 px (its section 5)

@@ -6,14 +6,14 @@ import json
 
 import numpy as np
 
-from pincal.captures import read_capture
 from pincal.cli import main
-from pincal.model import KinematicModel
-from pincal.observe import observe
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.observe.record import observe
 from pincal.options import PlanOptions
-from pincal.plan import load_rig, plan
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, build_rig, simulate, visible
+from pincal.plan.poses import load_rig, plan
+from pincal.simulate.rig import SimulationOptions, build_rig, simulate, visible
 
 
 def _rows(path):

@@ -13,15 +13,15 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from pincal.captures import read_capture
-from pincal.collision import check_pose, line_of_sight, package_dirs
-from pincal.model import KinematicModel
-from pincal.observe import observe
+from pincal.body.collision import check_pose, line_of_sight, package_dirs
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import example_robot_data_dir, robot
+from pincal.model.chain import KinematicModel
+from pincal.observe.record import observe
 from pincal.options import PlanOptions
 from pincal.pipeline import fit
-from pincal.plan import load_rig, order_by_travel, plan, root_T_camera, safety_model, travel
-from pincal.robots import example_robot_data_dir, robot
-from pincal.simulate import SimulationOptions, build_rig, simulate
+from pincal.plan.poses import load_rig, order_by_travel, plan, root_T_camera, safety_model, travel
+from pincal.simulate.rig import SimulationOptions, build_rig, simulate
 
 SPEC = robot("panda")
 SRDF = example_robot_data_dir() / "panda_description" / "srdf" / "panda.srdf"
@@ -148,10 +148,10 @@ def test_line_of_sight_sees_a_link_in_the_way(planned):
 def test_the_minimum_square_size_is_the_detectors():
     """A 9x6 board whose smallest square is min_square_px in the image is found at any tilt
     plan accepts; at two thirds of it, it is lost: the limit is the detector's."""
-    from pincal.benchmarking import KINECT_INTRINSICS
+    from benchmarking import KINECT_INTRINSICS
     from pincal.board import BoardSpec
-    from pincal.model import exp6
-    from pincal.visibility import square_px
+    from pincal.model.chain import exp6
+    from pincal.plan.visibility import square_px
     from pincal.vision.detect import detect
     from pincal.vision.render import Look, UndistortionTable, render
 
@@ -181,7 +181,7 @@ def test_the_minimum_square_size_is_the_detectors():
 def test_link_meshes_follow_the_calibrated_placements():
     """The 3-D view's bodies: a joint's corrected placement moves every link after it, and
     only those, by the correction (the same exp as calibrated.urdf)."""
-    from pincal.collision import link_meshes
+    from pincal.body.collision import link_meshes
 
     spec = robot("offset7")
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
@@ -209,8 +209,8 @@ def test_collision_geometry_from_yourdfpy_and_trimesh_matches_pinocchios():
     """plan's collision model (the Panda's elements read with yourdfpy and trimesh, given to
     coal) against Pinocchio's own URDF loading of them: the same elements on the same joints,
     and the same distance between every pair of links at random poses (to 1 µm)."""
-    from pincal.collision import geometry_model
-    from pincal.meshes import collision_elements
+    from pincal.body.collision import geometry_model
+    from pincal.body.meshes import collision_elements
 
     ref_model, ref = pin.buildModelsFromUrdf(str(SPEC.urdf), package_dirs(),
                                              geometry_types=[pin.GeometryType.COLLISION])[:2]

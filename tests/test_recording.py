@@ -9,9 +9,9 @@ import pytest
 import yaml
 
 from conftest import run_cli
-from pincal.captures import read_capture
-from pincal.robots import robot
-from pincal.simulate import recording_of_capture
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.simulate.rig import recording_of_capture
 
 URDF = robot("offset7").urdf
 

@@ -1,4 +1,4 @@
-"""Boards the corner search missed, found where the fit puts them (pincal.recovery,
+"""Boards the corner search missed, found where the fit puts them (pincal.observe.recovery,
 pincal.vision.detect.guided)."""
 
 import json
@@ -8,16 +8,16 @@ import cv2
 import numpy as np
 import pytest
 
+from benchmarking import KINECT_INTRINSICS
 from conftest import load_truth
-from pincal.benchmarking import KINECT_INTRINSICS
 from pincal.board import BoardSpec
-from pincal.camera import project
-from pincal.model import exp6
-from pincal.observe import Observations
+from pincal.inputs.robots import robot
+from pincal.model.camera import project
+from pincal.model.chain import exp6
+from pincal.observe.record import Observations
 from pincal.options import FitOptions
+from pincal.outputs.report.summary import fit_summary
 from pincal.pipeline import fit, fit_outcome
-from pincal.report.summary import fit_summary
-from pincal.robots import robot
 from pincal.vision.detect import detect, guided
 from pincal.vision.render import Look, Realism, UndistortionTable, render, write_png
 
@@ -55,7 +55,7 @@ def test_a_board_half_hidden_is_found_where_it_is_predicted(table):
     truth = _truth(T)
     rng = np.random.default_rng(4)
     pred = truth + rng.normal(0, 0.2 / np.sqrt(2), truth.shape)
-    c = guided(img, CHESS, pred, tol_px=0.6)  # as pincal.recovery allows a fit of 0.12 px
+    c = guided(img, CHESS, pred, tol_px=0.6)  # as pincal.observe.recovery allows a fit of 0.12 px
     assert c.found
     err = np.linalg.norm(c.pixels - truth[c.ids], axis=1)
     assert err.mean() < 0.03 and err.max() < 0.1, (err.mean(), err.max())

@@ -5,11 +5,11 @@ keeps a ChArUco board's visible corners, unbiased."""
 import numpy as np
 import pytest
 
-from pincal.benchmarking import KINECT_INTRINSICS
+from benchmarking import KINECT_INTRINSICS
 from pincal.board import BoardSpec
-from pincal.camera import project
-from pincal.evaluation import robot_frame_corner_error
-from pincal.model import KinematicModel, exp6
+from pincal.model.camera import project
+from pincal.model.chain import KinematicModel, exp6
+from pincal.simulate.evaluation import robot_frame_corner_error
 from pincal.vision.bodies import DARK, SPAN, split_at_board
 from pincal.vision.detect import detect
 from pincal.vision.render import Look, UndistortionTable, render
@@ -118,12 +118,12 @@ def test_simulate_draws_the_robot(tmp_path):
 
     import cv2
 
-    from pincal.captures import read_capture
-    from pincal.detection import find_corners
+    from pincal.inputs.captures import read_capture
+    from pincal.inputs.robots import robot
+    from pincal.observe.detection import find_corners
     from pincal.options import FitOptions
     from pincal.pipeline import fit_outcome
-    from pincal.robots import robot
-    from pincal.simulate import SimulationOptions, simulate
+    from pincal.simulate.rig import SimulationOptions, simulate
 
     spec = robot("offset7")
     simulate(spec.urdf, tmp_path, SimulationOptions(seed=9, tool_frame="flange", sweep_count=4,
@@ -162,9 +162,9 @@ def test_drawn_meshes_are_the_checked_ones(name):
     """What simulate draws (yourdfpy + trimesh, placed by yourdfpy's kinematics) is what plan
     checks and view3d.html shows (Pinocchio's geometry model and kinematics): the same
     elements, the same placed vertices at a random pose with corrected joint placements."""
-    from pincal.collision import LinkGeometry, package_dirs
-    from pincal.meshes import RobotMeshes
-    from pincal.robots import robot
+    from pincal.body.collision import LinkGeometry, package_dirs
+    from pincal.body.meshes import RobotMeshes
+    from pincal.inputs.robots import robot
 
     spec = robot(name)
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)

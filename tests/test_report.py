@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pincal.cli import main
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 
 FIGURES = ("pixel_error", "board_positions", "convergence", "axes", "corrections")
 
@@ -34,7 +34,7 @@ def test_refined_intrinsics_reported_with_the_fits_std(fit_offset7):
     info = yaml.safe_load((out / "camera_info.yaml").read_text())
     assert abs(info["camera_matrix"]["data"][0] - c["K"][0][0]) < 1e-9
     # the command's summary says so, with the std
-    from pincal.report.summary import fit_summary
+    from pincal.outputs.report.summary import fit_summary
 
     line = next(x for x in fit_summary(rep, out).splitlines() if x.startswith("camera: "))
     assert "(refined in the fit)" in line and "--hold-intrinsics" in line
@@ -121,8 +121,8 @@ def test_charts_carry_the_reports_numbers(fit_offset7, tmp_path):
     import subprocess
     import sys
 
-    from pincal.report.charts import charts
-    from pincal.report.painter import figure_jobs
+    from pincal.outputs.report.charts import charts
+    from pincal.outputs.report.painter import figure_jobs
 
     fo, rep, fit_out = fit_offset7
     c = charts(figure_jobs(fo, rep))

@@ -5,7 +5,7 @@ import pytest
 
 import pincal
 from conftest import load_truth
-from pincal.rough import find_sweeps, fit_circle, line_errors
+from pincal.identify.rough import find_sweeps, fit_circle, line_errors
 
 # The paper's Table 2: plane (A, B, C, D), centre (x0, y0, z0) [mm] and radius per joint
 TABLE2 = np.array([
@@ -121,7 +121,7 @@ def test_rough_model_beats_nominal(fit_offset7):
 
 
 def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
-    from pincal.rough import measure_axes
+    from pincal.identify.rough import measure_axes
 
     fo, *_ = fit_offset7
     records, board = fo.observations.rough_records()
@@ -136,8 +136,8 @@ def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
 def test_rough_axes_jacobian_matches_finite_differences(fit_offset7):
     """The rough model's analytic Jacobian (joint corrections and the camera twist) against
     central differences, at a point away from zero."""
-    from pincal.geometry import look_at
-    from pincal.rough import axes_residuals
+    from pincal.identify.rough import axes_residuals
+    from pincal.model.geometry import look_at
 
     fo, _, _ = fit_offset7
     kin = fo.kin

@@ -7,12 +7,12 @@ import pytest
 
 from conftest import load_truth
 from pincal.board import BoardSpec
-from pincal.camera import project
-from pincal.captures import read_capture
-from pincal.geometry import rotation_angle
-from pincal.model import KinematicModel
-from pincal.robots import robot
-from pincal.simulate import SimulationOptions, simulate
+from pincal.inputs.captures import read_capture
+from pincal.inputs.robots import robot
+from pincal.model.camera import project
+from pincal.model.chain import KinematicModel
+from pincal.model.geometry import rotation_angle
+from pincal.simulate.rig import SimulationOptions, simulate
 from pincal.vision.detect import detect
 from pincal.vision.render import Look, UndistortionTable, render
 

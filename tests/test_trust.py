@@ -5,7 +5,7 @@ no half-written file), validation on other poses."""
 import json
 
 from pincal.cli import main
-from pincal.robots import robot
+from pincal.inputs.robots import robot
 
 URDF = robot("offset7").urdf
 
@@ -126,12 +126,12 @@ def _turntable_held_still(still_joint=0, seed=4):
     from a perturbed truth: (kinematics, observations record, corrections of the truth)."""
     import numpy as np
 
-    from pincal.benchmarking import synthetic_rig
-    from pincal.measurements import PoseTable
-    from pincal.model import KinematicModel, exp6
-    from pincal.observation import PoseModel
-    from pincal.observe import Observations
-    from pincal.parameters import ParameterMap
+    from benchmarking import synthetic_rig
+    from pincal.inputs.measurements import PoseTable
+    from pincal.model.chain import KinematicModel, exp6
+    from pincal.model.parameters import ParameterMap
+    from pincal.model.predict import PoseModel
+    from pincal.observe.record import Observations
 
     spec = robot("offset7")
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
@@ -164,8 +164,8 @@ def test_what_the_data_cannot_see_stays_nominal():
     import numpy as np
 
     from pincal.options import FitOptions
+    from pincal.outputs.report.build import build_report
     from pincal.pipeline import run_fit
-    from pincal.report.build import build_report
 
     kin, rec, corr = _turntable_held_still()
     rank_only = FitOptions(still_joint=0.0, max_param_std_mm=1e9, max_param_std_mrad=1e9)

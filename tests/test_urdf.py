@@ -8,10 +8,10 @@ import pytest
 from lxml import etree
 
 from pincal.errors import InputError
-from pincal.model import KinematicModel
-from pincal.parameters import ParameterMap
-from pincal.robots import robot
-from pincal.urdf import write_corrected_urdf
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.model.parameters import ParameterMap
+from pincal.outputs.urdf import write_corrected_urdf
 
 GOLDEN = Path(__file__).parent / "golden" / "offset7_corrected.urdf"
 

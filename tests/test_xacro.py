@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 
 from conftest import run_cli
-from pincal.description import robot_description
-from pincal.model import KinematicModel
-from pincal.robots import robot
+from pincal.inputs.description import robot_description
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
 
 XACRO = Path(__file__).resolve().parent.parent / "robots" / "offset7.urdf.xacro"
 

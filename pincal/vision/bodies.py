@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..camera import project
+from ..model.camera import project
 
 DARK, SPAN = 60.0, 110.0
 """A link's grey level: DARK seen edge-on, DARK + SPAN facing the camera."""

@@ -2,7 +2,7 @@
 each corner then fitted to the image's grey levels (:mod:`pincal.vision.subpixel`).
 
 Pixel convention: OpenCV's, pixel (u, v) has its centre at (u, v); the camera model of
-:mod:`pincal.camera` uses the same.
+:mod:`pincal.model.camera` uses the same.
 
 Chessboard: ``findChessboardCorners`` with ``CALIB_CB_FAST_CHECK`` (an image without a board is
 rejected in milliseconds instead of seconds) on a lightly smoothed copy (``SEARCH_BLUR_PX``), then
@@ -361,13 +361,13 @@ def missed(reason: str) -> bool:
 
 GUIDED_TOL_PX = 0.25
 """[px] How far a corner fitted from its predicted position may move from it and be kept
-(:func:`guided`; its caller may allow more, from its model's residuals: :mod:`pincal.recovery`).
-The model fit starts at the prediction and converges to the image's corner within its window
-(half a square); this bound keeps only corners where the image and the model agree, so that a
-texture, an occluder's edge or a cable's crossing, which the fit may also converge to, is not
-taken for one. On the realistic renders of ``benchmarks/realism.py`` a fitted model's
-predictions of the boards the search missed lay 0.003-0.006 px (mean) from the true corners;
-0.25 px is also the distance within which the fit never rejects a corner
+(:func:`guided`; its caller may allow more, from its model's residuals:
+:mod:`pincal.observe.recovery`). The model fit starts at the prediction and converges to the
+image's corner within its window (half a square); this bound keeps only corners where the image and
+the model agree, so that a texture, an occluder's edge or a cable's crossing, which the fit may
+also converge to, is not taken for one. On the realistic renders of ``benchmarks/realism.py`` a
+fitted model's predictions of the boards the search missed lay 0.003-0.006 px (mean) from the true
+corners; 0.25 px is also the distance within which the fit never rejects a corner
 (``corner_k`` x ``corner_sigma_floor`` x sqrt(2)): at 0.5 px, one corner 0.40 px off the truth
 came back on a realistic render."""
 MIN_GUIDED_HALF_PX = 4

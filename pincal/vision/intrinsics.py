@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..camera import INTRINSIC_NAMES
 from ..errors import InputError
+from ..model.camera import INTRINSIC_NAMES
 
 
 class CalibrationFailed(InputError):

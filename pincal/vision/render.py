@@ -3,7 +3,7 @@
 For every pixel of the board's region of interest, S x S sub-pixel samples at offsets
 ``(k + 0.5) / S - 0.5`` around the pixel centre (OpenCV's convention: pixel (u, v) is centred at
 (u, v)). Each sample is undistorted to a normalised ray (Newton's method on the camera model of
-:mod:`pincal.camera`, tabulated once per camera at pixel centres and interpolated bilinearly,
+:mod:`pincal.model.camera`, tabulated once per camera at pixel centres and interpolated bilinearly,
 an error below 1e-4 px for mild lenses), the ray meets the board plane (a homography), and the
 board's printed texture is read there:
 
@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..board import BoardSpec
-from ..camera import project, undistort
+from ..model.camera import project, undistort
 from .bodies import draw_polygons, split_at_board
 from .detect import charuco_board
 

@@ -1,0 +1,545 @@
+"""Fine identification (the paper's section 2.3): least squares on the pixel error.
+
+Objective (paper Eqs. 11-12, squared): for the free parameters x_F of the vector x laid out by
+:class:`pincal.model.parameters.ParameterMap`,
+
+    min_x  sum_k  rho( |uv_k(x) - uv_k(detected)|^2 / s^2 )
+
+with ``uv_k`` the projection of corner k through camera_T_base, the chain and tool_T_board
+(:mod:`pincal.model.predict`). ``rho`` is the identity for the final solve and Huber's loss for
+the robust one (Huber's weights with k = ``huber_k`` x ``s``, ``s`` = 1.4826 x the median
+absolute residual (MAD), floored at ``scale_floor_px`` for corners or ``scale_floor_noise`` for
+residuals in units of a stated noise). Every setting named here is a field of
+:class:`pincal.options.FitOptions`.
+
+Solver: Levenberg-Marquardt (``scipy.optimize.least_squares``, MINPACK's ``lm``) with the
+analytic Jacobian, on the exact per-image compression of :meth:`CornerModel.compressed` (the
+same steps as on every pixel row, at a fraction of MINPACK's cost). Huber's loss is applied by
+iteratively reweighted least squares (``irls_passes`` LM
+solves with Huber's weights, each warm-started, on ``robust_units_per_image`` corners of each
+image spread over the board, to ``coarse_tol``), the final solve is plain LM on every inlier.
+Scaling between metres and radians: ``x_scale='jac'`` (each parameter is scaled by its
+Jacobian column norm, so a step weighs a millimetre and a milliradian by what they do to the
+pixels). Stopping: relative change of the cost below ``ftol``, of x below ``xtol``, or gradient
+below ``gtol`` (least_squares' rules), or ``max_nfev`` evaluations; and, tested at every
+point evaluated (no lower in cost than the best before it), when the Gauss-Newton step left
+is negligible: with r, J the residuals and Jacobian there, the step's predicted decrease
+``d = |Q^T r|^2`` (J = QR) is the squared length of the step in the metric of the covariance,
+times sigma^2 = |r|^2 / (m - p): the final solve stops at ``d <= step_tol^2 |r|^2 / (m - p)``
+(the step left moves every combination a^T x by at most ``step_tol`` of its standard deviation),
+a coarse solve at ``d <= coarse_tol |r|^2``. MINPACK's own tests need one more step to see the
+cost stop falling: on the speed rigs the final solve took 4 evaluations, of which the last two
+moved the estimate by under 0.01 of a standard deviation. At a trial point the test is first
+made with the last Jacobian J0 (:meth:`ChainModel.chord`: the residuals alone evaluated,
+``d ~ |R0^-T J0^T r|^2``; J differs from J0 by the step times the model's curvature, a
+second-order change of d), and a step left within ``CHORD_REACH`` of the test is taken with J0
+too (at most ``chord_steps`` chord steps, each tested the same way) before a Jacobian is
+evaluated there; the covariance then comes from the last Jacobian evaluated.
+
+Outliers: after the robust stage, whole images whose median corner distance is far above the
+others' (median + ``image_k`` x 1.4826 MAD over images, at least ``image_floor`` x the
+median, and for corners at least ``image_floor_px``) are rejected (a wrong joint reading or
+detection moves every corner of an image), then single corners beyond ``corner_k`` x the
+robust sigma; after a round that rejects an image the clean data are solved again (robustly)
+and the rounds repeat until none changes (at most ``reject_rounds``); a round that rejects
+single corners only goes straight to the final solve.
+
+Uncertainty: ``cov = sigma^2 (J_F^T J_F)^-1`` at the solution, ``sigma^2 = SSR / (m - p)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import least_squares
+
+from ..model.predict import ChainModel, CornerObservations
+from ..options import FitOptions
+from .identifiability import Identifiability, analyse, useful_precision
+
+
+@dataclass
+class SolveResult:
+    x: np.ndarray
+    cost: float
+    """0.5 x sum of squared residuals [px^2] (least_squares' convention)."""
+    nfev: int
+    njev: int
+    status: int
+    message: str
+    history: list = field(default_factory=list)
+    """(evaluation, RMS length of a residual unit: the corner distance [px], or a pose's or
+    point's residual in units of its noise) at every residual evaluation; weighted (Huber)
+    in the robust solves."""
+    information: tuple | None = None
+    """(J_c (F + 1, F), |r|^2) of a compressed solve: J_c^T J_c = J_F^T J_F, the Jacobian over
+    the free parameters (weighted, without a prior's rows) at x or at the point a settled
+    step before it, and the weighted sum of squares at x; None when not kept."""
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A Gaussian prior on some parameters of x: x[cols] ~ N(0, C) (the parameters are offsets
+    from their reference, e.g. the intrinsics from calibrateCamera's estimate, C its
+    covariance). In the least squares it is the rows ``s W x[cols]`` with W^T W = C^-1 and s
+    the corner noise [px] (the pixel rows count |r|^2 = s^2 |r / s|^2, so the prior weighs
+    as the term |W x[cols]|^2 of the objective |r / s|^2 + |W x[cols]|^2)."""
+
+    cols: np.ndarray
+    """Indices in x (c,)."""
+    W: np.ndarray
+    """(c, c) with W^T W = C^-1."""
+
+    @classmethod
+    def from_covariance(cls, cols, C: np.ndarray) -> Prior:
+        L = np.linalg.cholesky(np.asarray(C, float))
+        return cls(np.asarray(cols, int), np.linalg.inv(L))  # (L^-1)^T L^-1 = C^-1
+
+    def rows(self, x: np.ndarray, free: np.ndarray, scale: float):
+        """(residual rows (c,), their Jacobian over x[free] (c, F)) at x, times ``scale``."""
+        r = scale * (self.W @ np.asarray(x, float)[self.cols])
+        J = np.zeros((len(self.cols), len(free)))
+        free = np.asarray(free, int)
+        k, j = np.nonzero(free[:, None] == self.cols[None, :])  # free[k] is cols[j]
+        J[:, k] = scale * self.W[:, j]
+        return r, J
+
+
+def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
+          opts: FitOptions, weights: np.ndarray | None = None,
+          history: list | None = None, compress: bool | None = None,
+          tol: float | None = None, prior: Prior | None = None,
+          prior_scale: float = 1.0) -> SolveResult:
+    """Levenberg-Marquardt over the free indices of x from x0; residuals of corner k are
+    multiplied by sqrt(weights[k]) (IRLS for the robust loss).
+
+    ``compress`` (default: whenever the model allows it) hands MINPACK the exact compression of
+    :meth:`CornerModel.compressed` (F + 1 rows with the same sum of squares and Gauss-Newton
+    model) instead of the 2M pixel residuals: the same steps for a fraction of the cost.
+    ``prior`` adds its rows (:class:`Prior`) at ``prior_scale`` [residual units].
+    """
+    free = np.asarray(free, dtype=int)
+    if model.chain_held and np.any(free < model.parameters.joint_slice.stop):
+        raise ValueError("the model holds its chain: its corrections cannot be free")
+    x_full = np.array(x0, float)
+    hist = [] if history is None else history
+    sw = None if weights is None else np.repeat(np.sqrt(weights), obs.group)
+    compress = model.compressible if compress is None else compress
+    m = obs.n_units  # the history is the RMS length of a residual unit (a corner distance)
+    cache: dict = {}
+
+    def expand(z):
+        x = x_full.copy()
+        x[free] = z
+        return x
+
+    def evaluate(z):
+        key = z.tobytes()
+        if cache.get("key") != key:
+            if compress:
+                r, Jf, rr = model.compressed(expand(z), obs, free, weights)
+            else:
+                r, J = model.residual_jacobian(expand(z), obs)
+                Jf = J[:, free]
+                if sw is not None:
+                    r, Jf = r * sw, Jf * sw[:, None]
+                rr = float(r @ r)
+            Jd = Jf
+            if prior is not None:
+                rp, Jp = prior.rows(expand(z), free, prior_scale)
+                r, Jf = np.concatenate([r, rp]), np.vstack([Jf, Jp])
+            cache.update(key=key, z=z.copy(), r=r, J=Jf, Jd=Jd, rr=rr)
+        return cache["r"], cache["J"]
+
+    def fun(z):
+        r = evaluate(z)[0]
+        hist.append((len(hist) + 1, float(np.sqrt(cache["rr"] / m))))
+        return r
+
+    def jac(z):
+        return evaluate(z)[1]
+
+    ftol, xtol = (opts.ftol, opts.xtol) if tol is None else (tol, tol)
+    # the settling test: the Gauss-Newton decrease left, relative to |r|^2
+    dof = max(m * obs.group - len(free), 1)
+    settle = (tol if tol is not None else opts.step_tol ** 2 / dof) if opts.step_tol > 0 else 0
+    lowest = [np.inf]
+    n_eval = [0]
+    kept: list = [None]  # (J_c, |r|^2) where a chord test settled
+
+    def settled():  # at the point just evaluated
+        r, J = cache["r"], cache["J"]
+        rr = float(r @ r)
+        if rr > lowest[0]:  # a trial step MINPACK will refuse: not where to stop
+            return False
+        lowest[0] = rr
+        return _gauss_newton_decrease(r, J, compress) <= settle * rr
+
+    def chord_settled(z):  # at a trial point, before its Jacobian
+        # the Gauss-Newton step left at z with the Jacobian of the last point evaluated (see
+        # ChainModel.chord); a step left short of a few step_tol is taken with that Jacobian
+        # too (a chord step) and tested again, instead of a Jacobian at z. Returns the
+        # settled point, or None (then z is evaluated in full)
+        R = np.linalg.qr(cache["J"], mode="r")
+        best, trail = lowest[0], []
+        for step in range(opts.chord_steps + 1):
+            g, rr = model.chord(expand(cache["z"]), expand(z), obs, free, weights)
+            total = rr
+            if prior is not None:
+                rp, Jp = prior.rows(expand(z), free, prior_scale)
+                g, total = g + Jp.T @ rp, rr + float(rp @ rp)
+            if not total <= best:
+                return None
+            best = total
+            trail.append(rr)
+            try:
+                h = solve_triangular(R, g, trans="T")
+            except np.linalg.LinAlgError:
+                return None
+            d = float(h @ h)
+            if d <= settle * total:
+                lowest[0] = total
+                for rr_k in trail:
+                    hist.append((len(hist) + 1, float(np.sqrt(rr_k / m))))
+                n_eval[0] += len(trail)
+                kept[0] = (cache["Jd"], rr)
+                return z
+            if not (step < opts.chord_steps and d <= CHORD_REACH * settle * total):
+                return None
+            z = z - solve_triangular(R, h)  # the chord step: R^T R dz = -g
+        return None
+
+    def fun_settling(z):
+        if settle and compress and "z" in cache and cache["key"] != z.tobytes():
+            done = chord_settled(z)
+            if done is not None:
+                raise _Settled(done.copy())
+        r = fun(z)
+        n_eval[0] += 1
+        if settle and settled():
+            raise _Settled(z.copy())
+        return r
+
+    z0 = x_full[free]
+    x_scale = "jac"
+    if not np.any(z0):
+        # MINPACK bounds its first step by |D z0| x 100 in the scaled units, and by 100 when
+        # z0 = 0 (placements starting at their reference: the classic model took 2-3 damped
+        # steps to where one Gauss-Newton step lands); the Jacobian's column norms at z0
+        # over 100 as a fixed scale lift that bound 100-fold
+        x_scale = column_scale(evaluate(z0)[1], FIRST_STEP_SCALE)
+    try:
+        sol = least_squares(fun_settling, z0, jac=jac, method="lm", x_scale=x_scale,
+                            ftol=ftol, xtol=xtol, gtol=opts.gtol, max_nfev=opts.max_nfev)
+        z, nfev, njev, status, message = (sol.x, int(sol.nfev), int(sol.njev or 0),
+                                          int(sol.status), str(sol.message))
+    except _Settled as done:
+        z, nfev, njev, status = done.z, n_eval[0], n_eval[0], 2
+        message = ("the Gauss-Newton step left is below step_tol standard deviations"
+                   if tol is None else "the cost could fall by less than coarse_tol")
+    x = expand(z)
+    r = model.residuals(x, obs)
+    information = kept[0]
+    if information is None and compress and cache.get("key") == z.tobytes():
+        information = (cache["Jd"], cache["rr"])
+    return SolveResult(x, float(0.5 * r @ r), nfev, njev, status, message, hist, information)
+
+
+CHORD_REACH = 1e4
+"""A chord step is taken when the Gauss-Newton decrease left is within this factor of the
+settling test's (the step left within 100 x step_tol standard deviations)."""
+
+WELL_CONDITIONED = 1e-5
+"""The covariance comes from the triangular factor when its smallest diagonal entry is above
+this times its largest (condition number about 1e5 or less, on unit columns; the pseudo-inverse
+of the normal matrix cuts at covariance_rcond = 1e-12, a condition number of 1e6)."""
+
+FIRST_STEP_SCALE = 100.0
+"""A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
+
+
+def column_scale(J: np.ndarray, factor: float) -> np.ndarray:
+    """least_squares' ``x_scale`` for a solve from x = 0: ``factor`` over each column norm of
+    the Jacobian J at the start (1 for a column of zeros). Like ``x_scale='jac'`` but fixed,
+    and ``factor`` times larger, so that the first trust region holds a Gauss-Newton step
+    (from x = 0 MINPACK's is 100 and trf's 1 in the scaled units)."""
+    norms = np.linalg.norm(J, axis=0)
+    return np.where(norms > 0, factor / np.where(norms > 0, norms, 1.0), 1.0)
+
+
+class _Settled(Exception):
+    """Ends MINPACK's iterations from the residual function at a settled point ``z``."""
+
+    def __init__(self, z: np.ndarray):
+        super().__init__()
+        self.z = z
+
+
+def _gauss_newton_decrease(r: np.ndarray, J: np.ndarray, small: bool) -> float:
+    """|Q^T r|^2 for J = QR: how much the sum of squares |r|^2 would fall by a Gauss-Newton
+    step, by a QR of J when it is small (the compressed problem: F + 1 rows), else through
+    the normal equations on unit columns (a stopping test, not a solution)."""
+    if small:
+        Q = np.linalg.qr(J)[0]
+        return float(np.sum((Q.T @ r) ** 2))
+    n = np.linalg.norm(J, axis=0)
+    n[n == 0] = 1.0
+    A = J / n
+    g = A.T @ r
+    try:
+        return float(g @ np.linalg.solve(A.T @ A, g))
+    except np.linalg.LinAlgError:
+        return float(g @ np.linalg.lstsq(A.T @ A, g, rcond=None)[0])
+
+
+def spread_units(obs, per_image: int) -> np.ndarray:
+    """bool per residual unit: at most ``per_image`` units of each image, spread evenly over its
+    units (which are in corner-id order, so over the board's rows): of an image's c units, those
+    at slots ceil(j c / per_image), j = 0 .. per_image - 1; images with fewer keep all."""
+    counts, _, slot = obs.unit_slots
+    c = counts[np.asarray(obs.image_index)]
+    # slot s starts one of per_image equal bins of [0, c) when floor(s K / c) > floor((s-1) K / c)
+    first = (slot * per_image) // c > ((slot - 1) * per_image) // c
+    return (c <= per_image) | first
+
+
+def fit_placements(model: ChainModel, obs: CornerObservations, x0: np.ndarray,
+                   free: np.ndarray, opts: FitOptions, exclude_images=(),
+                   per_image: int | None = None) -> SolveResult:
+    """Least squares over ``free`` alone, no robust stage, no rejections, no covariance: the
+    classic model's fit (nominal chain, best placements), a reference whose residuals are model
+    error rather than noise. It stops at ``coarse_tol``. ``exclude_images`` are left out;
+    ``per_image`` keeps at most that many units of each image (:func:`spread_units`): with
+    millimetres of model error, the placements fitted to 8 well-spread corners of each image
+    and to all of them differ by far less than what the comparison shows."""
+    keep = ~np.isin(obs.image_index, list(exclude_images))
+    if per_image is not None and per_image > 0:
+        keep &= spread_units(obs, per_image)
+    return solve(model, obs.subset(keep), x0, free, opts, tol=opts.coarse_tol)
+
+
+def huber_weights(r: np.ndarray, scale: float, k: float = 1.345, group: int = 2) -> np.ndarray:
+    """Huber's IRLS weight per unit (corner: group 2) from its residual distance: 1 inside
+    k*scale, else k*scale/|r| (a corner far off pulls with a constant force, not a growing
+    one)."""
+    d = np.linalg.norm(r.reshape(-1, group), axis=1)
+    c = k * scale
+    return np.where(d <= c, 1.0, c / np.maximum(d, 1e-300))
+
+
+def robust_sigma(r: np.ndarray) -> float:
+    """1.4826 x median |r - median r|: the std of the inliers' residual components [px]."""
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+
+
+def per_image_rms(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
+    """RMS corner distance [px] per image (nan for an image with no corner); for other
+    observations, the RMS length of the residual units."""
+    d2 = (r.reshape(-1, obs.group) ** 2).sum(axis=1)
+    N = obs.n_images
+    s = np.bincount(obs.image_index, weights=d2, minlength=N)
+    c = np.bincount(obs.image_index, minlength=N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(s / c)
+
+
+def per_image_median(r: np.ndarray, obs: CornerObservations) -> np.ndarray:
+    """Median corner distance [px] per image (nan for an image with no corner): a wrong joint
+    reading moves every corner of its image, a single bad corner does not move the median."""
+    d = np.linalg.norm(r.reshape(-1, obs.group), axis=1)
+    idx = np.asarray(obs.image_index)
+    out = np.full(obs.n_images, np.nan)
+    if not len(d):
+        return out
+    # each image's distances in a row of its own (inf pads the shorter ones), sorted row by row
+    counts, K, slot = obs.unit_slots
+    D = np.full((obs.n_images, K), np.inf)
+    D[idx, slot] = d
+    D.sort(axis=1)
+    seen = np.flatnonzero(counts)
+    c = counts[seen]
+    out[seen] = 0.5 * (D[seen, (c - 1) // 2] + D[seen, c // 2])
+    return out
+
+
+@dataclass
+class FineResult:
+    x: np.ndarray
+    identifiability: Identifiability
+    free: np.ndarray
+    covariance: np.ndarray
+    """Of the free parameters, in x's units."""
+    sigma_px: float
+    """Residual std of the final fit [px]."""
+    rejected_images: dict
+    """{image index: RMS [px] at rejection}."""
+    rejected_corners: list
+    """(image index, corner id, |residual| [px])."""
+    history: list
+    solves: list
+    inliers: np.ndarray
+    """bool per corner of the input observations."""
+
+
+def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
+             corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
+             min_images: int = 3, exclude_images=(), reject: bool = True,
+             weights: np.ndarray | None = None, coarse: bool = False,
+             prior: Prior | None = None) -> FineResult:
+    """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
+
+    ``exclude_images`` (observation image indices) are left out from the start; ``reject``
+    turns the search for bad images and corners on (off for residuals that are model error
+    rather than noise; the classic model has its own :func:`fit_placements`). ``weights``
+    (per corner) weigh the squared residuals throughout (detection quality). ``coarse``: the
+    final solve stops at ``coarse_tol`` too (a reference fit, not the calibration). ``prior``
+    (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
+    identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
+    """
+    base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
+    k_u = obs.group
+    pm = model.parameters
+    axes = {c.name: c.axis for c in model.kinematics.chain}
+    history: list = []
+    solves = []
+    x = np.array(x0, float)
+    rejected_images: dict = {int(i): float("nan") for i in exclude_images}
+    keep = ~np.isin(obs.image_index, list(rejected_images))
+    subsets: dict = {}
+
+    def subset(mask):  # one object per selection: the model keeps its last evaluation by object
+        if mask.all():
+            return obs
+        k = np.packbits(mask).tobytes()
+        if k not in subsets:
+            subsets[k] = obs.subset(mask)
+        return subsets[k]
+
+    cur = subset(keep)
+    R0 = model.information_factor(x, cur)  # R0^T R0 = J^T J: the analysis at P x P
+    noise = opts.identify_noise_px if obs.in_pixels else 1.0
+    if prior is not None:  # what the prior knows, in the analysis' units
+        R0 = np.linalg.qr(np.vstack([R0, prior.rows(x, np.arange(pm.size), noise)[1]]),
+                          mode="r")
+    # chain joints that barely move in the data: their placement is not a candidate
+    travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
+    still = [k for k in range(model.kinematics.n) if travel is not None
+             and travel[k] < opts.still_joint]
+    cand = np.arange(pm.size) if candidates is None else np.asarray(candidates, int)
+    for k in still:
+        name = model.kinematics.joint_names[k]
+        if name in pm.joint_names and pm.block(name).kind in ("joint", "dh"):
+            b = pm.block(name)
+            cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
+    ident = analyse(R0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
+                    thresholds=opts.fix_thresholds, noise=noise,
+                    precision=useful_precision(pm, opts.max_param_std_mm,
+                                               opts.max_param_std_mrad))
+    for k in still:
+        name = model.kinematics.joint_names[k]
+        unit = "m" if model.kinematics.chain[k].kind == "prismatic" else "rad"
+        for i in range(pm.size):
+            if pm.describe(i)[0].name == name:
+                ident.explanations[pm.names[i]] = (
+                    f"{name} barely moves in {obs.data_name} ({travel[k]:.2g} {unit} of travel, "
+                    f"below {opts.still_joint:g}): its placement stays nominal and the next "
+                    "joint's placement carries the difference")
+    free = ident.free
+    rejected_corners: list = []
+    floor = opts.scale_floor_px if obs.in_pixels else opts.scale_floor_noise
+    # the robust passes set the weights and find the outliers: a well-spread share of each
+    # image's corners does that as well as all of them (rejections are judged on every unit
+    # at the passes' result, and the final solve uses every inlier)
+    spread = (np.ones(obs.n_units, bool) if opts.robust_units_per_image <= 0
+              else spread_units(obs, opts.robust_units_per_image))
+    if opts.robust:
+        for _ in range(opts.irls_passes):  # IRLS with Huber's weights
+            cur = subset(keep & spread)
+            r = model.residuals(x, cur, with_jacobian=True)  # the solve starts from it
+            scale = max(robust_sigma(r), floor)
+            s = solve(model, cur, x, free, opts,
+                      weights=huber_weights(r, scale, opts.huber_k, k_u) * base[keep & spread],
+                      history=history, tol=opts.coarse_tol, prior=prior, prior_scale=scale)
+            solves.append(("robust", s.nfev, s.message))
+            x = s.x
+        for _ in range(opts.reject_rounds if reject else 0):
+            # with the Jacobian: when nothing is rejected the final solve starts here
+            r = model.residuals(x, obs, with_jacobian=True)
+            rms = per_image_rms(r, obs)
+            mids = per_image_median(r, obs)
+            valid = np.isfinite(mids) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
+            med = np.median(mids[valid])
+            mad = 1.4826 * np.median(np.abs(mids[valid] - med))
+            thr = max(med + opts.image_k * mad, opts.image_floor * med,
+                      opts.image_floor_px if obs.in_pixels else 0.0)
+            bad_imgs = [int(i) for i in np.flatnonzero(valid & (mids > thr))]
+            if valid.sum() - len(bad_imgs) < min_images:
+                bad_imgs = []
+            for i in bad_imgs:
+                rejected_images[i] = float(rms[i])
+            new_keep = ~np.isin(obs.image_index, list(rejected_images))
+            sig = robust_sigma(r.reshape(-1, k_u)[new_keep].ravel())
+            dist = np.linalg.norm(r.reshape(-1, k_u), axis=1)
+            bad_c = new_keep & (dist > opts.corner_k * max(sig, opts.corner_sigma_floor)
+                                * np.sqrt(k_u))
+            new_keep &= ~bad_c
+            rejected_corners = [(int(obs.image_index[k]),
+                                 int(corner_ids[k]) if corner_ids is not None else int(k),
+                                 float(dist[k])) for k in np.flatnonzero(bad_c)]
+            if np.array_equal(new_keep, keep):
+                break
+            keep = new_keep
+            if not bad_imgs:
+                # single corners only: Huber's weights had already tempered them, and the
+                # test at this x would find the same ones again; the final solve moves x
+                break
+            cur = subset(keep & spread)
+            rr = model.residuals(x, cur, with_jacobian=True)
+            s = solve(model, cur, x, free, opts,
+                      weights=(huber_weights(rr, max(sig, floor), opts.huber_k, k_u)
+                               * base[keep & spread]),
+                      history=history, tol=opts.coarse_tol, prior=prior,
+                      prior_scale=max(sig, floor))
+            solves.append(("robust", s.nfev, s.message))
+            x = s.x
+    clean = subset(keep)
+    final_scale = (max(robust_sigma(model.residuals(x, clean, with_jacobian=True)), floor)
+                   if prior is not None else 1.0)
+    s = solve(model, clean, x, free, opts, history=history,
+              weights=None if weights is None else base[keep],
+              tol=opts.coarse_tol if coarse else None, prior=prior, prior_scale=final_scale)
+    solves.append(("final", s.nfev, s.message))
+    x = s.x
+    w_clean = None if weights is None else base[keep]
+    if s.information is not None:  # the final solve's own: R^T R = J_F^T J_F
+        Jf, rr = s.information
+    elif model.compressible:  # R^T R = J_F^T J_F: the same covariance from F rows
+        _, Jf, rr = model.compressed(x, clean, free, w_clean)
+    else:
+        r, J = model.residual_jacobian(x, clean)
+        sw = np.repeat(np.sqrt(base[keep]), k_u)
+        r = r * sw
+        Jf = J[:, free] * sw[:, None]
+        rr = float(r @ r)
+    dof = max(clean.n_units * k_u - len(free), 1)
+    sigma2 = rr / dof
+    if prior is not None:  # sigma^2 (J^T J + sigma^2 W^T W)^-1 = (J^T J / sigma^2 + C^-1)^-1
+        Jf = np.vstack([Jf, prior.rows(x, free, np.sqrt(sigma2))[1]])
+    # covariance on unit columns: (A^T A)^-1 = R^-1 R^-T from A's R where A is well
+    # conditioned, else a pseudo-inverted normal matrix (robust to near-rank loss)
+    cn = np.linalg.norm(Jf, axis=0)
+    cn[cn == 0] = 1.0
+    A = Jf / cn
+    R = np.linalg.qr(A, mode="r")
+    d = np.abs(np.diag(R))
+    if R.shape[0] == R.shape[1] and d.size and d.min() > WELL_CONDITIONED * d.max():
+        Ri = solve_triangular(R, np.eye(len(d)))
+        inv = Ri @ Ri.T
+    else:
+        inv = np.linalg.pinv(A.T @ A, rcond=opts.covariance_rcond)
+    cov = sigma2 * inv / np.outer(cn, cn)
+    return FineResult(x, ident, free, cov, float(np.sqrt(sigma2)),
+                      {k: v for k, v in rejected_images.items() if k not in set(exclude_images)},
+                      rejected_corners, history, solves, keep)

@@ -1,0 +1,172 @@
+"""Observations that are not images (docs/spec.md section 1b): poses.csv and points.csv, read,
+validated and written.
+
+``poses.csv``: ``id,x,y,z,qw,qx,qy,qz,<joint>,...``: per row the measured pose of the target
+frame in the sensor frame [m, unit quaternion (w, x, y, z)] and the joint readings [rad or m].
+
+``points.csv``: ``id,point,x,y,z,<joint>,...``: per row one measured marker position [m] in the
+tracker frame; rows with the same ``id`` are one robot pose and must carry the same joint readings.
+
+Every problem raises :class:`pincal.errors.CaptureError` naming the file, line and column.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CaptureError
+from .csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
+
+POSE_COLUMNS = ("id", "x", "y", "z", "qw", "qx", "qy", "qz")
+POINT_COLUMNS = ("id", "point", "x", "y", "z")
+QUATERNION_TOL = 1e-3
+"""A quaternion whose norm is off 1 by more than this is refused (a wrong column, not rounding)."""
+
+
+@dataclass(frozen=True)
+class PoseTable:
+    """poses.csv: one measured sensor_T_target per robot pose."""
+
+    ids: tuple[str, ...]
+    poses: np.ndarray
+    """(N, 4, 4) [m]."""
+    joint_header: tuple[str, ...]
+    joint_table: np.ndarray
+    """(N, J) readings in header order."""
+
+
+@dataclass(frozen=True)
+class PointTable:
+    """points.csv: measured marker positions, grouped into robot poses."""
+
+    ids: tuple[str, ...]
+    """Robot pose ids in order of first appearance."""
+    joint_header: tuple[str, ...]
+    joint_table: np.ndarray
+    """(N, J) readings per robot pose, header order."""
+    markers: tuple[str, ...]
+    """Marker names in order of first appearance."""
+    pose_index: np.ndarray
+    """(M,) robot pose of each measured point, sorted."""
+    marker_index: np.ndarray
+    """(M,) marker of each measured point."""
+    points: np.ndarray
+    """(M, 3) [m] in the tracker frame."""
+
+
+def rotation_from_quaternion(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z), normalised first."""
+    from scipy.spatial.transform import Rotation  # SciPy only where poses are read
+
+    return Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
+
+
+def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+    q = np.array([w, x, y, z])
+    return q if q[0] >= 0 else -q
+
+
+def _rows(path: Path, fixed: tuple[str, ...], what: str):
+    rows = read_csv_rows(path, what, f"{','.join(fixed)},<joint name>,...")
+    header = [h.strip() for h in rows[0]]
+    for c, name in enumerate(fixed):
+        if len(header) <= c or header[c] != name:
+            got = header[c] if len(header) > c else "nothing"
+            raise CaptureError(str(path), f"column {c + 1} of the header must be '{name}', not "
+                               f"'{got}'", line=1, column=c + 1)
+    joints = joint_columns(path, header, len(fixed))
+    body = [(lineno, [cell.strip() for cell in row])
+            for lineno, row in data_rows(path, rows, len(header))]
+    if not body:
+        raise CaptureError(str(path), f"no rows: expected one row per {what}", line=2)
+    return header, tuple(joints), body
+
+
+def read_poses_csv(path: Path) -> PoseTable:
+    header, joints, body = _rows(path, POSE_COLUMNS, "measured pose")
+    ids, poses, table, used = [], [], [], set()
+    for lineno, row in body:
+        rid = row[0]
+        if not rid or rid in used:
+            raise CaptureError(str(path), f"id '{rid}' is empty or repeated", line=lineno,
+                               column="id")
+        used.add(rid)
+        v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, len(header))]
+        q = np.array(v[3:7])
+        nq = float(np.linalg.norm(q))
+        if abs(nq - 1.0) > QUATERNION_TOL:
+            raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
+                               "not 1", line=lineno, column="qw")
+        T = np.eye(4)
+        T[:3, :3] = rotation_from_quaternion(*q)
+        T[:3, 3] = v[0:3]
+        ids.append(rid)
+        poses.append(T)
+        table.append(v[7:])
+    return PoseTable(tuple(ids), np.array(poses), joints, np.array(table))
+
+
+def read_points_csv(path: Path) -> PointTable:
+    header, joints, body = _rows(path, POINT_COLUMNS, "measured point")
+    ids, table, markers = [], [], []
+    first_line: dict = {}
+    pose_of, marker_of, pts, seen = [], [], [], set()
+    for lineno, row in body:
+        rid, marker = row[0], row[1]
+        if not rid:
+            raise CaptureError(str(path), "empty id", line=lineno, column="id")
+        if not marker:
+            raise CaptureError(str(path), "empty marker name", line=lineno, column="point")
+        if (rid, marker) in seen:
+            raise CaptureError(str(path), f"marker '{marker}' is listed twice for id '{rid}'",
+                               line=lineno, column="point")
+        seen.add((rid, marker))
+        xyz = [number_cell(path, row[c], lineno, header[c]) for c in (2, 3, 4)]
+        q = [number_cell(path, row[c], lineno, header[c]) for c in range(5, len(header))]
+        if rid not in first_line:
+            first_line[rid] = lineno
+            ids.append(rid)
+            table.append(q)
+        elif not np.allclose(table[ids.index(rid)], q, rtol=0, atol=1e-12):
+            raise CaptureError(str(path), f"id '{rid}' has other joint readings than on line "
+                               f"{first_line[rid]}: rows of one id are one robot pose",
+                               line=lineno)
+        if marker not in markers:
+            markers.append(marker)
+        pose_of.append(ids.index(rid))
+        marker_of.append(markers.index(marker))
+        pts.append(xyz)
+    pose_of = np.array(pose_of)
+    order = np.argsort(pose_of, kind="stable")
+    return PointTable(tuple(ids), joints, np.array(table), tuple(markers), pose_of[order],
+                      np.array(marker_of)[order], np.array(pts)[order])
+
+
+def write_poses_csv(path: Path, ids, poses: np.ndarray, joint_names, joint_values) -> None:
+    """poses.csv from sensor_T_target (N, 4, 4) [m] and joint values (N, n)."""
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([*POSE_COLUMNS, *joint_names])
+        for rid, T, q in zip(ids, poses, joint_values, strict=True):
+            quat = quaternion_from_rotation(T[:3, :3])
+            w.writerow([rid, *(repr(float(v)) for v in T[:3, 3]),
+                        *(repr(float(v)) for v in quat), *(repr(float(v)) for v in q)])
+
+
+def write_points_csv(path: Path, ids, markers, pose_index, marker_index, points, joint_names,
+                     joint_values) -> None:
+    """points.csv: one row per measured point."""
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([*POINT_COLUMNS, *joint_names])
+        for i, m, p in zip(pose_index, marker_index, points, strict=True):
+            w.writerow([ids[i], markers[m], *(repr(float(v)) for v in p),
+                        *(repr(float(v)) for v in joint_values[i])])

@@ -1,0 +1,524 @@
+"""The kinematic chain of a URDF arm, on Pinocchio: the only module that imports ``pinocchio``.
+
+Conventions
+-----------
+* The robot's *root frame* (``base`` in ``camera_T_base``) is the URDF root link, which Pinocchio
+  calls the universe frame. Fixed joints are folded by Pinocchio into the next movable joint's
+  placement; only movable 1-DoF joints (revolute, continuous, prismatic) are parameters.
+* The *chain* is the list of movable joints from the root to ``tool_frame``. Joints off the chain
+  (fingers, say) sit at their neutral value.
+* A *placement correction* of chain joint ``j`` is a twist ``x_j = (v [m], w [rad])`` (Pinocchio's
+  Motion order: linear first) applied on the right of the joint's nominal placement:
+
+      parent_M_j(x) = parent_M_j(nominal) . exp(x_j)
+
+  so ``x_j`` is expressed in the joint's own frame before its motion. Since a URDF joint
+  ``<origin>`` and Pinocchio's placement differ only by fixed joints folded in on the *left*, the
+  corrected URDF origin is ``origin . exp(x_j)`` as well (see :mod:`pincal.outputs.urdf`).
+* Twists of whole-body motions ("world twists") are left perturbations ``T -> exp(xi) T`` of
+  poses given in the root frame, the convention of Pinocchio's kinematic regressors (WORLD).
+
+Analytic derivatives
+--------------------
+``d/dx_j`` of the tool pose is Pinocchio's frame kinematic regressor (the variation of the frame's
+placement for a right variation of every joint placement, WORLD-expressed) times ``Jexp6(x_j)``,
+the right Jacobian of the exponential (``exp(x + dx) = exp(x) exp(Jexp6(x) dx)`` to first order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import FrameNotFound, InputError, JointNameError, URDFError
+from .geometry import invert, inverts  # noqa: F401 - re-exported beside the SE(3) helpers
+
+# --------------------------------------------------------------------------------------------
+# SE(3) helpers on plain 4x4 arrays (Pinocchio behind the door)
+# --------------------------------------------------------------------------------------------
+
+
+def exp6(xi: np.ndarray) -> np.ndarray:
+    """exp of a twist (v [m], w [rad]) as a 4x4 homogeneous matrix."""
+    return pin.exp6(np.asarray(xi, dtype=float)).homogeneous
+
+
+def log6(T: np.ndarray) -> np.ndarray:
+    """log of a 4x4 rigid transform as a twist (v [m], w [rad])."""
+    return np.array(pin.log6(_se3(T)).vector)
+
+
+def jexp6(xi: np.ndarray) -> np.ndarray:
+    """Right Jacobian of exp6: exp(xi + d) = exp(xi) exp(jexp6(xi) d) to first order. (6, 6)."""
+    return np.array(pin.Jexp6(np.asarray(xi, dtype=float)))
+
+
+def adjoint(T: np.ndarray) -> np.ndarray:
+    """Adjoint of a 4x4 transform on twists (v, w): Ad(T) xi = (T xi^ T^-1)v. (6, 6)."""
+    return np.array(_se3(T).action)
+
+
+def adjoints(T: np.ndarray) -> np.ndarray:
+    """Adjoints (N, 6, 6) of transforms (N, 4, 4): [[R, [t]x R], [0, R]] on (v, w)."""
+    T = np.asarray(T, dtype=float)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    tx = np.zeros_like(R)
+    tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    tx[:, 1, 0], tx[:, 2, 0], tx[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
+    out = np.zeros((T.shape[0], 6, 6))
+    out[:, :3, :3] = R
+    out[:, 3:, 3:] = R
+    out[:, :3, 3:] = tx @ R
+    return out
+
+
+def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] of a rotation matrix: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return np.array(pin.rpy.matrixToRpy(np.asarray(R, dtype=float)))
+
+
+def matrix_from_rpy(rpy) -> np.ndarray:
+    """Rotation matrix of URDF roll-pitch-yaw [rad]."""
+    r, p, y = (float(v) for v in rpy)
+    return np.array(pin.rpy.rpyToMatrix(r, p, y))
+
+
+def mean_transform(Ts) -> np.ndarray:
+    """Mean of rigid transforms (4, 4) on SE(3): T . exp(mean log(T^-1 T_i)), iterated."""
+    ref = np.asarray(Ts[0], float)
+    Ts = np.asarray(Ts, float)
+    for _ in range(3):
+        rel = invert(ref) @ Ts
+        ref = ref @ exp6(np.mean([log6(T) for T in rel], axis=0))
+    return ref
+
+
+def log3s(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) [rad] of rotation matrices (N, 3, 3)."""
+    return np.array([np.asarray(pin.log3(np.asarray(r, float))) for r in R]).reshape(-1, 3)
+
+
+def jlog3s(R: np.ndarray) -> np.ndarray:
+    """Jacobians (N, 3, 3) of log3 for a right perturbation: log(R exp(d)) = log(R) +
+    jlog3(R) d to first order."""
+    return np.array([np.asarray(pin.Jlog3(np.asarray(r, float))) for r in R]).reshape(-1, 3, 3)
+
+
+def _corrected_key(n: int, corrections, joint_values):
+    """(corrections (n, 6), joint values (contiguous), the key the corrected kinematics keep
+    their last answer by)."""
+    c = np.asarray(corrections, float).reshape(n, 6)
+    qv = np.ascontiguousarray(joint_values, dtype=float)
+    return c, qv, (c.tobytes(), qv.shape, qv.tobytes())
+
+
+def _se3(T: np.ndarray) -> pin.SE3:
+    T = np.asarray(T, dtype=float)
+    return pin.SE3(T[:3, :3].copy(), T[:3, 3].copy())
+
+
+# --------------------------------------------------------------------------------------------
+# The chain
+# --------------------------------------------------------------------------------------------
+
+_REVOLUTE_AXES = {"RX": (1.0, 0.0, 0.0), "RY": (0.0, 1.0, 0.0), "RZ": (0.0, 0.0, 1.0)}
+_PRISMATIC_AXES = {"PX": (1.0, 0.0, 0.0), "PY": (0.0, 1.0, 0.0), "PZ": (0.0, 0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class ChainJoint:
+    """One movable joint of the chain from the root to the tool frame."""
+
+    name: str
+    """URDF joint name."""
+    joint_id: int
+    """Pinocchio joint index (1 = first joint after the universe)."""
+    idx_q: int
+    """First index of the joint in Pinocchio's configuration vector."""
+    kind: str
+    """'revolute', 'continuous' (nq = 2: cos, sin) or 'prismatic'."""
+    axis: tuple[float, float, float]
+    """Unit axis in the joint frame."""
+    lower: float
+    """Lower limit [rad or m]; -inf for continuous joints."""
+    upper: float
+    """Upper limit [rad or m]; +inf for continuous joints."""
+
+
+def _joint_kind_axis(jm) -> tuple[str, tuple[float, float, float]]:
+    short = jm.shortname().replace("JointModel", "")
+    if short in _REVOLUTE_AXES:
+        return "revolute", _REVOLUTE_AXES[short]
+    if short in ("RUBX", "RUBY", "RUBZ"):
+        return "continuous", _REVOLUTE_AXES["R" + short[-1]]
+    if short == "RevoluteUnaligned":
+        return "revolute", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    if short == "RevoluteUnboundedUnaligned":
+        return "continuous", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    if short in _PRISMATIC_AXES:
+        return "prismatic", _PRISMATIC_AXES[short]
+    if short == "PrismaticUnaligned":
+        return "prismatic", tuple(float(a) for a in np.asarray(jm.extract().axis).ravel())
+    return short, (0.0, 0.0, 0.0)
+
+
+def _mimic_on_chain(model: pin.Model, tool_frame: str) -> bool:
+    """Whether a mimic joint lies between the root and ``tool_frame`` (False if no such frame:
+    the model's constructor names the frame)."""
+    if not model.existFrame(tool_frame):
+        return False
+    jid = model.frames[model.getFrameId(tool_frame)].parentJoint
+    while jid > 0:
+        if model.joints[jid].shortname() == "JointModelMimic":
+            return True
+        jid = model.parents[jid]
+    return False
+
+
+class KinematicModel:
+    """A URDF arm's chain to ``tool_frame``, with placement corrections applied.
+
+    Objects are immutable in use: :meth:`with_corrections` returns a new model.
+    """
+
+    def __init__(self, pin_model: pin.Model, tool_frame: str, source: str = "<model>",
+                 corrections: np.ndarray | None = None):
+        self.source = str(source)
+        self._nominal = pin_model
+        frames = [f.name for f in pin_model.frames]
+        if not pin_model.existFrame(tool_frame):
+            raise FrameNotFound(tool_frame, [f for f in frames if f != "universe"],
+                                where=self.source)
+        self.tool_frame = tool_frame
+        self._fid = pin_model.getFrameId(tool_frame)
+        chain_ids = []
+        jid = pin_model.frames[self._fid].parentJoint
+        while jid > 0:
+            chain_ids.append(jid)
+            jid = pin_model.parents[jid]
+        chain_ids.reverse()
+        chain = []
+        self.mimics: dict = {}
+        """{mimic joint on the chain: (the joint it follows, multiplier, offset)}: it moves as
+        the URDF's <mimic> says (Pinocchio's mimic joints), is no column of the joint
+        readings, and its placement stays nominal."""
+        by_q = {pin_model.joints[j].idx_q: pin_model.names[j] for j in range(1, pin_model.njoints)
+                if pin_model.joints[j].nq > 0}
+        for jid in chain_ids:
+            jm = pin_model.joints[jid]
+            name = pin_model.names[jid]
+            if jm.shortname() == "JointModelMimic":
+                e = jm.extract()
+                self.mimics[name] = (by_q.get(jm.idx_q, "?"), float(e.scaling), float(e.offset))
+                continue
+            kind, axis = _joint_kind_axis(jm)
+            if kind not in ("revolute", "continuous", "prismatic"):
+                raise URDFError(self.source, f"joint '{name}' on the chain to '{tool_frame}' is "
+                                f"of type {kind}; only 1-DoF joints are supported")
+            if kind == "continuous":
+                lo, hi = -np.inf, np.inf
+            else:
+                lo = float(pin_model.lowerPositionLimit[jm.idx_q])
+                hi = float(pin_model.upperPositionLimit[jm.idx_q])
+            chain.append(ChainJoint(name, jid, jm.idx_q, kind, axis, lo, hi))
+        if not chain:
+            raise URDFError(self.source, f"no movable joint between the root and '{tool_frame}'")
+        self.chain: tuple[ChainJoint, ...] = tuple(chain)
+        self.joint_names: tuple[str, ...] = tuple(j.name for j in chain)
+        self.n = len(chain)
+        self.all_movable_joints: tuple[str, ...] = tuple(
+            pin_model.names[j] for j in range(1, pin_model.njoints) if pin_model.joints[j].nv > 0
+        )
+        self.frame_names: tuple[str, ...] = tuple(frames)
+        if corrections is None:
+            corrections = np.zeros((self.n, 6))
+        corrections = np.array(corrections, dtype=float).reshape(self.n, 6)
+        corrections.setflags(write=False)
+        self.corrections = corrections
+        self._model = pin_model.copy()
+        for k, cj in enumerate(chain):
+            if np.any(corrections[k]):
+                self._model.jointPlacements[cj.joint_id] = (
+                    pin_model.jointPlacements[cj.joint_id] * pin.exp6(corrections[k]))
+        self._data = self._model.createData()
+        self._neutral = pin.neutral(self._model)
+        self._jexp = np.stack([jexp6(c) for c in corrections])  # (n, 6, 6)
+        # columns of the regressor that belong to the chain joints
+        self._cols = np.concatenate([np.arange(6 * (cj.joint_id - 1), 6 * cj.joint_id)
+                                     for cj in chain])
+        if np.array_equal(self._cols, np.arange(self._cols[0], self._cols[0] + 6 * self.n)):
+            self._cols = slice(int(self._cols[0]), int(self._cols[0]) + 6 * self.n)  # no copy
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def from_urdf(cls, path: str | Path, tool_frame: str) -> KinematicModel:
+        """Load a URDF file (fixed base: the root link is the root frame)."""
+        path = Path(path)
+        if not path.is_file():
+            raise URDFError(str(path), "no such file")
+        try:
+            model = pin.buildModelFromUrdf(str(path), mimic=True)
+            if not _mimic_on_chain(model, tool_frame):
+                # mimic joints off the chain (fingers) sit at their neutral value either way;
+                # without them the model keeps Pinocchio's kinematic regressor
+                model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError, OSError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise URDFError(str(path), f"not a readable URDF ({first})") from None
+        return cls(model, tool_frame, source=str(path))
+
+    @staticmethod
+    def default_tool_frame(path: str | Path) -> str:
+        """A guess at the flange of a URDF: the last frame fixed to the deepest revolute joint."""
+        path = Path(path)
+        try:
+            model = pin.buildModelFromUrdf(str(path), mimic=True)
+        except (RuntimeError, ValueError, OSError):
+            raise URDFError(str(path), "not a readable URDF") from None
+        depth = [0] * model.njoints
+        for j in range(1, model.njoints):
+            kind, _ = _joint_kind_axis(model.joints[j])
+            depth[j] = depth[model.parents[j]] + (kind in ("revolute", "continuous"))
+        best = max(range(model.njoints), key=lambda j: (depth[j], -j))
+        names = [f.name for f in model.frames if f.parentJoint == best]
+        if not names:
+            raise URDFError(str(path), "no frame on the deepest joint")
+        return names[-1]
+
+    def with_corrections(self, corrections: np.ndarray) -> KinematicModel:
+        """A new model: chain joints carry ``corrections`` (n, 6) on their nominal placements."""
+        return KinematicModel(self._nominal, self.tool_frame, self.source, corrections)
+
+    # ---------------------------------------------------------------- joint values
+    def column_indices(self, names: list[str], where: str) -> np.ndarray:
+        """Index in ``names`` of each chain joint, in chain order.
+
+        Raises :class:`JointNameError` for a name that is no movable joint of the URDF and for a
+        chain joint with no column.
+        """
+        known = set(self.all_movable_joints)
+        for nm in names:
+            if nm in self.mimics:
+                primary, k, o = self.mimics[nm]
+                raise InputError(f"{where}: joint '{nm}' mimics '{primary}' in {self.source} "
+                                 f"(q = {k:g} q_{primary} + {o:g}): its reading follows "
+                                 f"'{primary}''s, so it has no column; leave it out",
+                                 culprit=nm)
+            if nm not in known:
+                raise JointNameError(nm, self.joint_names, where)
+        idx = []
+        for cj in self.chain:
+            if cj.name not in names:
+                raise JointNameError(cj.name, names, where + " (missing column)")
+            idx.append(names.index(cj.name))
+        return np.array(idx, dtype=int)
+
+    def configuration(self, joint_values: np.ndarray) -> np.ndarray:
+        """Pinocchio configurations (N, nq) from chain joint values (N, n) [rad or m]."""
+        qv = np.atleast_2d(np.asarray(joint_values, dtype=float))
+        if qv.shape[1] != self.n:
+            raise ValueError(f"expected {self.n} joint values per row, got {qv.shape[1]}")
+        q = np.tile(self._neutral, (qv.shape[0], 1))
+        for k, cj in enumerate(self.chain):
+            if cj.kind == "continuous":
+                q[:, cj.idx_q] = np.cos(qv[:, k])
+                q[:, cj.idx_q + 1] = np.sin(qv[:, k])
+            else:
+                q[:, cj.idx_q] = qv[:, k]
+        return q
+
+    # ---------------------------------------------------------------- kinematics
+    def forward(self, joint_values: np.ndarray, frame: str | None = None) -> np.ndarray:
+        """root_T_frame (N, 4, 4) [m] at each row of chain joint values; default frame: the tool."""
+        fid = self._fid if frame is None else self._frame_id(frame)
+        out = []
+        for q in self.configuration(joint_values):
+            pin.framesForwardKinematics(self._model, self._data, q)
+            out.append(self._data.oMf[fid].homogeneous)
+        return np.array(out)
+
+    def forward_and_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """root_T_tool (N, 4, 4) and its derivative w.r.t. the chain corrections.
+
+        Returns ``(T, J)`` with ``J`` (N, 6, 6 n): the world twist of the tool (left perturbation
+        in the root frame) per unit change of each correction coordinate, joint after joint in
+        chain order, (v, w) within each joint.
+        """
+        return self._forward_and_jacobian(self._model, self._data, self._jexp, joint_values)
+
+    def _configurations(self, joint_values) -> np.ndarray:
+        """:meth:`configuration`, the last answer kept (a solver asks for the same rows at
+        every evaluation)."""
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        key = (qv.shape, qv.tobytes())
+        memo = getattr(self, "_q_memo", None)
+        if memo is None or memo[0] != key:
+            memo = self._q_memo = (key, self.configuration(qv))
+        return memo[1]
+
+    def _forward_and_jacobian(self, model, data, jexp, joint_values):
+        Q = self._configurations(joint_values)
+        fid, cols = self._fid, self._cols
+        fk, frame, regressor, world = (pin.forwardKinematics, pin.updateFramePlacement,
+                                       pin.computeFrameKinematicRegressor, pin.WORLD)
+        Ts, Js = [], []
+        for q in Q:  # lists stacked once: per-image array writes cost more than Pinocchio
+            fk(model, data, q)
+            Ts.append(frame(model, data, fid).homogeneous)
+            # Pinocchio's regressor takes no mimic joint: its columns by hand then
+            Js.append(self._placement_twists(model, data) if self.mimics
+                      else regressor(model, data, fid, world))
+        T = np.array(Ts).reshape(-1, 4, 4)
+        J = np.array(Js).reshape(len(Q), 6, -1)
+        if not self.mimics:
+            J = J[:, :, cols]
+        # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
+        N = len(Q)
+        J = (J.reshape(N, 6, self.n, 6).transpose(0, 2, 1, 3) @ jexp).transpose(0, 2, 1, 3)
+        return T, J.reshape(N, 6, 6 * self.n)
+
+    def forward_and_jacobian_corrected(self, corrections: np.ndarray,
+                                       joint_values: np.ndarray):
+        """``with_corrections(corrections).forward_and_jacobian(joint_values)`` without building
+        a model (the same arithmetic on one scratch copy, so the same numbers), for solvers
+        that evaluate many corrections in a row; the last answer is kept, so a solver that asks
+        again at the same corrections and joint values (a fit whose chain is held, as the
+        classic model's) gets it without a kinematics pass. The arrays returned are shared:
+        read them, do not write them."""
+        c, qv, key = _corrected_key(self.n, corrections, joint_values)
+        memo = getattr(self, "_fk_memo", None)
+        if memo is not None and memo[0] == key:
+            return memo[1]
+        self._set_scratch(c)
+        jexp = np.stack([jexp6(ck) for ck in c])
+        out = self._forward_and_jacobian(self._scratch, self._scratch_data, jexp, qv)
+        self._fk_memo = (key, out)
+        return out
+
+    def forward_corrected(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """``with_corrections(corrections).forward(joint_values)``: root_T_tool (N, 4, 4) [m]
+        without the Jacobian (a forward pass and the tool frame's placement per row, nothing
+        else: what a residual alone needs), on the same scratch copy as
+        :meth:`forward_and_jacobian_corrected`, so the same numbers; its kept answer is used
+        when it is at these corrections and joint values."""
+        c, qv, key = _corrected_key(self.n, corrections, joint_values)
+        memo = getattr(self, "_fk_memo", None)
+        if memo is not None and memo[0] == key:
+            return memo[1][0]
+        self._set_scratch(c)
+        model, data, fid = self._scratch, self._scratch_data, self._fid
+        fk, frame = pin.forwardKinematics, pin.updateFramePlacement
+        Ts = []
+        for q in self._configurations(qv):
+            fk(model, data, q)
+            Ts.append(frame(model, data, fid).homogeneous)
+        return np.array(Ts).reshape(-1, 4, 4)
+
+    def _set_scratch(self, corrections: np.ndarray) -> None:
+        """The corrections' placements on the scratch copy of the nominal model."""
+        if not hasattr(self, "_scratch"):
+            self._scratch = self._nominal.copy()
+            self._scratch_data = self._scratch.createData()
+            self._nominal_placements = [pin.SE3(self._nominal.jointPlacements[cj.joint_id])
+                                        for cj in self.chain]
+            self._scratch_key = None
+        c = np.asarray(corrections, float)
+        key = c.tobytes()
+        if key == self._scratch_key:  # set already
+            return
+        moved = np.any(c != 0, axis=1)
+        for k, cj in enumerate(self.chain):
+            M = self._nominal_placements[k]
+            self._scratch.jointPlacements[cj.joint_id] = M * pin.exp6(c[k]) if moved[k] else M
+        self._scratch_key = key
+
+    def _placement_twists(self, model, data) -> np.ndarray:
+        """(6, 6 n) what the kinematic regressor gives, after a forward pass: a right twist of
+        chain joint j's placement moves every frame after it by the world twist
+        Ad(root_T_parent(j) . parent_M_j), the joint's frame before its motion."""
+        out = np.empty((6, 6 * self.n))
+        for k, cj in enumerate(self.chain):
+            before = data.oMi[model.parents[cj.joint_id]] * model.jointPlacements[cj.joint_id]
+            out[:, 6 * k:6 * k + 6] = before.action
+        return out
+
+    def joint_frames(self, joint_values: np.ndarray | None = None) -> np.ndarray:
+        """root_T_joint (n, 4, 4) of every chain joint (after its motion) at one configuration."""
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        q = self.configuration(qv[None])[0]
+        pin.forwardKinematics(self._model, self._data, q)
+        return np.array([self._data.oMi[cj.joint_id].homogeneous for cj in self.chain])
+
+    def joint_axes(self, joint_values: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Axis lines of the chain joints in the root frame: points (n, 3) [m], unit dirs (n, 3).
+
+        The point is the joint frame's origin; the direction is the URDF axis, so a positive
+        joint value turns right-handedly about it.
+        """
+        frames = self.joint_frames(joint_values)
+        pts = frames[:, :3, 3].copy()
+        dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
+        return pts, dirs
+
+    def joint_axes_corrected(self, corrections: np.ndarray,
+                             joint_values: np.ndarray | None = None):
+        """``with_corrections(corrections).joint_axes(joint_values)`` without building a model:
+        the corrections are set on one scratch copy of the model (the same arithmetic, so the
+        same numbers), for solvers that ask for many corrections in a row."""
+        self._set_scratch(np.asarray(corrections, float).reshape(self.n, 6))
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        q = self.configuration(qv[None])[0]
+        pin.forwardKinematics(self._scratch, self._scratch_data, q)
+        frames = np.array([self._scratch_data.oMi[cj.joint_id].homogeneous for cj in self.chain])
+        dirs = np.einsum("nij,nj->ni", frames[:, :3, :3], np.array([cj.axis for cj in self.chain]))
+        return frames[:, :3, 3].copy(), dirs
+
+    def joint_axes_and_placement_twists(self, corrections: np.ndarray,
+                                        joint_values: np.ndarray | None = None):
+        """:meth:`joint_axes_corrected` and, for each chain joint k, what a change dx_k of its
+        correction does to every frame after its placement: the world twist
+        W_k dx_k, W_k = Ad(root_T_parent(k) . parent_M_k(x_k)) . Jexp6(x_k) (6, 6). Returns
+        (points (n, 3), directions (n, 3), W (n, 6, 6)). A frame after joint k moves under a
+        world twist (v, w) as p -> p + v + w x p, a direction as u -> u + w x u."""
+        pts, dirs = self.joint_axes_corrected(corrections, joint_values)  # sets the scratch
+        c = np.asarray(corrections, float).reshape(self.n, 6)
+        m, d = self._scratch, self._scratch_data
+        W = np.empty((self.n, 6, 6))
+        for k, cj in enumerate(self.chain):
+            before = d.oMi[m.parents[cj.joint_id]] * m.jointPlacements[cj.joint_id]
+            W[k] = before.action @ jexp6(c[k])
+        return pts, dirs, W
+
+    def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
+        """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""
+        qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
+        return self.forward(qv[None], frame=frame)[0]
+
+    def _frame_id(self, frame: str) -> int:
+        if not self._model.existFrame(frame):
+            raise FrameNotFound(frame, [f for f in self.frame_names if f != "universe"],
+                                where=self.source)
+        return self._model.getFrameId(frame)
+
+    def nominal_placement(self, k: int) -> np.ndarray:
+        """parent_M_j (4, 4) of chain joint k before corrections (fixed joints folded in)."""
+        return self._nominal.jointPlacements[self.chain[k].joint_id].homogeneous
+
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits (n,) of the chain joints."""
+        return (np.array([c.lower for c in self.chain]), np.array([c.upper for c in self.chain]))
+
+    def random_joint_values(self, rng: np.random.Generator, count: int,
+                            span: float = np.pi) -> np.ndarray:
+        """Uniform random joint values (count, n) within the limits (clipped to +-span)."""
+        lo, hi = self.limits()
+        lo = np.maximum(lo, -span)
+        hi = np.minimum(hi, span)
+        return rng.uniform(lo, hi, size=(count, self.n))
+
+    def __repr__(self) -> str:
+        return (f"KinematicModel({self.source!r}, tool_frame={self.tool_frame!r}, "
+                f"joints={list(self.joint_names)})")

@@ -1,0 +1,163 @@
+"""The map between named calibration parameters and the solver vector.
+
+The vector is a concatenation of blocks, each a small correction on a reference value:
+
+* ``<joint>.{tx,ty,tz,rx,ry,rz}`` for every chain joint: the twist ``x_j`` of
+  ``parent_M_j = parent_M_j(nominal) . exp(x_j)`` ([m] then [rad]; see :mod:`pincal.model.chain`);
+* the sensor block, ``camera_T_base.{...}``: ``camera_T_base = camera_T_base(ref) . exp(x_c)``
+  (for ``mount: eye-in-hand`` it is ``camera_T_tool``, the inverse of the report's tool_T_camera);
+* the target block, ``tool_T_board.{...}``: ``tool_T_board = tool_T_board(ref) . exp(x_b)``
+  (``base_T_board`` for eye-in-hand);
+* ``intrinsics.{fx,fy,cx,cy,k1,k2,p1,p2,k3}`` (optional): added to the reference intrinsics;
+* ``tool_points.<marker>_{x,y,z}`` (points observations): each marker's position in the target
+  frame [m], added to its reference.
+
+:class:`ParameterMap` is the only code that knows where a parameter sits in the vector; every
+other module asks it for blocks by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import INTRINSIC_NAMES
+from .chain import exp6
+from .placement import Mount
+
+TWIST_LABELS = ("tx", "ty", "tz", "rx", "ry", "rz")
+"""Components of a 6-D correction: translation [m] along, then rotation [rad] about x, y, z."""
+
+
+@dataclass(frozen=True)
+class Block:
+    """A contiguous run of the solver vector."""
+
+    name: str
+    """'<joint name>', 'camera_T_base', 'tool_T_board', 'camera_T_tool', 'base_T_board',
+    'intrinsics' or 'tool_points'."""
+    kind: str
+    """'joint', the block's name for the sensor and target blocks, 'intrinsics', 'tool_points'
+    (or 'dh' in the paper's map)."""
+    labels: tuple[str, ...]
+    """Component names within the block."""
+    start: int
+    """Index of the first component in the vector."""
+
+    @property
+    def size(self) -> int:
+        return len(self.labels)
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.start + self.size)
+
+
+class BlockLayout:
+    """Blocks laid end to end: names, slices and lookups shared by every parameter map."""
+
+    def _lay_out(self, blocks: list[Block]) -> None:
+        self.blocks: tuple[Block, ...] = tuple(blocks)
+        self.size = sum(b.size for b in blocks)
+        self._by_name = {b.name: b for b in blocks}
+        if len(self._by_name) != len(blocks):
+            raise ValueError("a joint is named like a calibration block")
+        self.names: tuple[str, ...] = tuple(f"{b.name}.{lab}" for b in blocks for lab in b.labels)
+
+    def block(self, name: str) -> Block:
+        return self._by_name[name]
+
+    def slice(self, name: str) -> slice:
+        return self._by_name[name].slice
+
+    def index(self, full_name: str) -> int:
+        """Vector index of '<block>.<label>'."""
+        return self.names.index(full_name)
+
+    def describe(self, i: int) -> tuple[Block, str]:
+        """Block and label of vector index i (a table made at the first call: the fine stage
+        asks about a hundred times a fit)."""
+        table = self.__dict__.get("_described")
+        if table is None:
+            table = {b.start + k: (b, lab) for b in self.blocks for k, lab in enumerate(b.labels)}
+            self._described = table
+        try:
+            return table[int(i)]
+        except KeyError:
+            raise IndexError(i) from None
+
+    def zeros(self) -> np.ndarray:
+        return np.zeros(self.size)
+
+
+class ParameterMap(BlockLayout):
+    """Named parameters <-> solver vector, for one chain."""
+
+    def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
+                 mount: str = "eye-to-hand", tool_points: tuple[str, ...] = ()):
+        self.joint_names = tuple(joint_names)
+        self.mount = mount
+        placement = Mount(mount)
+        self.sensor, self.target = placement.sensor_block, placement.target_block
+        self.marker_names = tuple(tool_points)
+        blocks, start = [], 0
+        for nm in self.joint_names:
+            blocks.append(Block(nm, "joint", TWIST_LABELS, start))
+            start += 6
+        for nm in (self.sensor, self.target):
+            blocks.append(Block(nm, nm, TWIST_LABELS, start))
+            start += 6
+        if intrinsics:
+            blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
+            start += len(INTRINSIC_NAMES)
+        if self.marker_names:
+            labels = tuple(f"{m}_{c}" for m in self.marker_names for c in "xyz")
+            blocks.append(Block("tool_points", "tool_points", labels, start))
+            start += len(labels)
+        self._lay_out(blocks)
+        self.has_intrinsics = intrinsics
+        self.has_tool_points = bool(self.marker_names)
+        self.joint_slice = slice(0, 6 * len(self.joint_names))
+
+    # ------------------------------------------------------------ reading the vector
+    def joint_corrections(self, x: np.ndarray) -> np.ndarray:
+        """Corrections (n, 6) of the chain joints."""
+        return np.asarray(x, float)[self.joint_slice].reshape(len(self.joint_names), 6)
+
+    def joint_corrections_by_name(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """{joint name: correction twist (6,)} for the URDF writer."""
+        return dict(zip(self.joint_names, self.joint_corrections(x), strict=True))
+
+    def twist(self, x: np.ndarray, name: str) -> np.ndarray:
+        """The 6-D correction of block ``name``."""
+        return np.asarray(x, float)[self.slice(name)]
+
+    def transform(self, x: np.ndarray, name: str, reference: np.ndarray) -> np.ndarray:
+        """reference . exp(x_block) for the sensor or the target block."""
+        return np.asarray(reference, float) @ exp6(self.twist(x, name))
+
+    def tool_points(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Marker positions (K, 3) in the target frame [m]: reference plus the block."""
+        ref = np.asarray(reference, float)
+        if not self.has_tool_points:
+            return ref.copy()
+        return ref + np.asarray(x, float)[self.slice("tool_points")].reshape(-1, 3)
+
+    def frame_indices(self) -> np.ndarray:
+        """Vector indices of the sensor and target blocks."""
+        s, t = self.block(self.sensor), self.block(self.target)
+        return np.r_[np.arange(s.start, s.start + 6), np.arange(t.start, t.start + 6)]
+
+    def intrinsics(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Intrinsics vector (9,): reference plus the block (unchanged without the block)."""
+        ref = np.asarray(reference, float)
+        if not self.has_intrinsics:
+            return ref.copy()
+        return ref + np.asarray(x, float)[self.slice("intrinsics")]
+
+    # ------------------------------------------------------------ writing the vector
+    def with_joint_corrections(self, x: np.ndarray, corrections: np.ndarray) -> np.ndarray:
+        out = np.array(x, float)
+        out[self.joint_slice] = np.asarray(corrections, float).ravel()
+        return out

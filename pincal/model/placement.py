@@ -1,0 +1,121 @@
+"""The mount: where the sensor and the target sit, and which of them the robot carries.
+
+Every image (or pose row) sees the target in the sensor frame through the chain's root_T_tool:
+
+* ``eye-to-hand`` (the paper's rig: camera fixed, board on the tool)::
+
+      sensor_T_target = camera_T_base . root_T_tool(q) . tool_T_board
+
+* ``eye-in-hand`` (camera on the tool, board fixed in the world)::
+
+      sensor_T_target = camera_T_tool . root_T_tool(q)^-1 . base_T_board
+
+The two 4x4 blocks are called the *sensor* block (camera_T_base, or camera_T_tool) and the
+*target* block (tool_T_board, or base_T_board). :class:`Mount` is the only code that composes
+them, names them, and turns them into the report's entries (which use ``tool_T_camera`` rather
+than camera_T_tool, docs/spec.md section 2) and back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .geometry import chordal_mean, invert, inverts
+
+MOUNTS = ("eye-to-hand", "eye-in-hand")
+
+
+@dataclass(frozen=True)
+class Mount:
+    """One of :data:`MOUNTS`, with its frame names and its composition."""
+
+    name: str = "eye-to-hand"
+
+    def __post_init__(self):
+        if self.name not in MOUNTS:
+            raise ValueError(f"unknown mount '{self.name}'; valid: {', '.join(MOUNTS)}")
+
+    @property
+    def in_hand(self) -> bool:
+        """The sensor rides on the tool (the target is fixed in the world)."""
+        return self.name == "eye-in-hand"
+
+    @property
+    def sensor_block(self) -> str:
+        """Name of the sensor block in the parameter vector."""
+        return "camera_T_tool" if self.in_hand else "camera_T_base"
+
+    @property
+    def target_block(self) -> str:
+        """Name of the target block in the parameter vector."""
+        return "base_T_board" if self.in_hand else "tool_T_board"
+
+    @property
+    def report_keys(self) -> tuple[str, str]:
+        """The report's names of the two placements (docs/spec.md section 2)."""
+        return ("tool_T_camera", "base_T_board") if self.in_hand else ("camera_T_base",
+                                                                        "tool_T_board")
+
+    # ------------------------------------------------------------ composition
+    def compose(self, sensor: np.ndarray, root_T_tool: np.ndarray,
+                target: np.ndarray) -> np.ndarray:
+        """sensor_T_target (N, 4, 4) [m] from the blocks and root_T_tool (N, 4, 4)."""
+        F = np.asarray(root_T_tool, float)
+        return sensor @ (inverts(F) if self.in_hand else F) @ target
+
+    def chain_side(self, sensor: np.ndarray, root_T_tool: np.ndarray):
+        """What carries a world twist xi of root_T_tool into sensor_T_target, and its sign:
+        ``(A, s)`` with ``d(sensor_T_target) = s Ad(A) . xi``. Eye-to-hand A is the sensor
+        block (4, 4), the same for every image, and s = +1; eye-in-hand a left twist of
+        root_T_tool is a right twist, negated, of its inverse: A = sensor . root_T_tool^-1
+        (N, 4, 4), s = -1."""
+        if self.in_hand:
+            return sensor @ inverts(np.asarray(root_T_tool, float)), -1.0
+        return np.asarray(sensor, float), 1.0
+
+    def moving_block(self, fixed_side: np.ndarray, root_T_tool: np.ndarray,
+                     sensor_T_target) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor block, target block) from the fixed side and measured sensor_T_target: the
+        block the robot carries is the (chordal) mean over the observations of what the chain
+        leaves: a start for least squares. ``fixed_side`` is camera_T_base eye-to-hand,
+        board_T_base eye-in-hand."""
+        F = np.asarray(root_T_tool, float)
+        if self.in_hand:
+            base_T_board = invert(fixed_side)
+            sensor = chordal_mean(np.asarray(sensor_T_target, float) @ fixed_side @ F)
+            return sensor, base_T_board
+        target = chordal_mean(inverts(fixed_side @ F) @ np.asarray(sensor_T_target, float))
+        return np.asarray(fixed_side, float), target
+
+    # ------------------------------------------------------------ the report's names
+    def to_report(self, sensor: np.ndarray, target: np.ndarray) -> dict:
+        """{camera_T_base, tool_T_board} or {tool_T_camera, base_T_board} as lists [m]."""
+        a, b = self.report_keys
+        S = invert(sensor) if self.in_hand else np.asarray(sensor, float)
+        return {a: S.tolist(), b: np.asarray(target, float).tolist()}
+
+    def from_report(self, entry: dict, where) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor block, target block) 4x4 from a report's entry (or its 'classic' one)."""
+        a, b = self.report_keys
+        try:
+            S = np.array(entry[a], float)
+            G = np.array(entry[b], float)
+            if S.shape != (4, 4) or G.shape != (4, 4):
+                raise ValueError(f"{a} and {b} must be 4x4")
+        except (KeyError, ValueError, TypeError) as exc:
+            raise InputError(f"{where}: not a pincal report.json of a {self.name} rig ({exc})",
+                             culprit=str(where)) from None
+        return (invert(S) if self.in_hand else S), G
+
+    def from_guess(self, guess: dict | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(sensor block, target block) of capture.yaml's ``initial_guess`` (None where not
+        given)."""
+        g = guess or {}
+        a, b = self.report_keys
+        S = g.get(a)
+        if S is not None and self.in_hand:
+            S = invert(S)
+        return S, g.get(b)

@@ -1,0 +1,794 @@
+"""What the sensor sees, predicted through the model, and the analytic Jacobian.
+
+Three kinds of observation share one structure (:class:`ChainModel`): corners seen by a camera
+(pixels, :class:`CornerModel`), target poses from a pose sensor (:class:`PoseModel`) and marker
+points from a tracker (:class:`PointModel`). Each image (or pose row) has a sensor_T_target
+transform; every residual unit of k components (2 per corner, 6 per pose, 3 per point) is
+differentiated through a camera-frame twist of its image's transform, as below for corners.
+
+For image ``i`` with chain joint values ``q_i`` and board corner ``p_b`` (board frame [m])::
+
+    camera_T_board(i) = camera_T_base . root_T_tool(q_i) . tool_T_board          (paper Eq. 6)
+    (eye-in-hand:       camera_T_tool . root_T_tool(q_i)^-1 . base_T_board)
+    p_c = camera_T_board(i) p_b,      (u, v) = project(p_c, intrinsics)         (paper Eq. 11)
+
+and the residual is (u, v) predicted minus (u, v) detected, in pixels (Eq. 12 sums its norm; pincal
+squares it). The Jacobian is assembled per image from camera-frame twists: a left perturbation
+``xi = (v, w)`` of camera_T_board moves each corner by ``dp_c = v + w x p_c``, so
+
+    d(u,v)/dx = d(u,v)/dp_c . [I, -[p_c]x] . Xi_i,        Xi_i = d(xi)/dx  (6, P)
+
+with ``Xi_i`` from the parameter blocks:
+
+* chain corrections: ``Ad(camera_T_base) . J_world`` (the regressor of :mod:`pincal.model.chain`);
+  eye-in-hand: ``-Ad(camera_T_tool . root_T_tool^-1) . J_world`` (a left twist of root_T_tool is a
+  right twist, negated, of its inverse);
+* camera_T_base: ``Ad(camera_T_base) . Jexp6(x_c)``;
+* tool_T_board: ``Ad(camera_T_board) . Jexp6(x_b)``;
+* intrinsics: directly from :func:`pincal.model.camera.project_with_jacobians`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .camera import Intrinsics, project_with_jacobians
+from .chain import KinematicModel, adjoint, adjoints, jexp6, jlog3s, log3s
+from .parameters import ParameterMap
+from .placement import Mount
+
+
+class _Units:
+    """Shared by the observation kinds: ``joint_values`` (N, n) per image or robot pose and
+    ``image_index`` (M,) of each residual unit."""
+
+    @property
+    def n_images(self) -> int:
+        return int(np.asarray(self.joint_values).shape[0])
+
+    @property
+    def n_units(self) -> int:
+        return len(self.image_index)
+
+    @cached_property
+    def unit_slots(self) -> tuple[np.ndarray, int, np.ndarray]:
+        """Of the units (sorted by image): the units per image (N,), the most of any image K,
+        and each unit's slot (0 .. K-1) within its image. Kept: a solver asks at every
+        evaluation of the same observations."""
+        idx = np.asarray(self.image_index)
+        counts = np.bincount(idx, minlength=self.n_images)
+        K = int(counts.max()) if len(idx) else 0
+        return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
+
+    @cached_property
+    def seen_slots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The images with a unit (n,), and each unit's row (M,) in a layout of those images'
+        units padded to K each (n K rows: row j K + slot for the j-th image seen)."""
+        counts, K, slot = self.unit_slots
+        seen = np.flatnonzero(counts)
+        rank = np.zeros(self.n_images, int)
+        rank[seen] = np.arange(len(seen))
+        return seen, rank[np.asarray(self.image_index)] * K + slot
+
+
+@dataclass(frozen=True)
+class CornerObservations(_Units):
+    """Detected corners of many images, flattened; corners sorted by image."""
+
+    joint_values: np.ndarray
+    """Chain joint values per image [rad or m]. Shape (N, n)."""
+    image_index: np.ndarray
+    """Image of each corner, non-decreasing. Shape (M,)."""
+    board_points: np.ndarray
+    """Each corner in the board frame [m]. Shape (M, 3)."""
+    pixels: np.ndarray | None = None
+    """Each corner as detected [px]. Shape (M, 2)."""
+
+    group = 2
+    """Residual components per unit (u, v)."""
+    data_name = "the images"
+    in_pixels = True
+    """Residuals in pixels (not in units of a stated noise)."""
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'px': distance (M,) [px] of each corner} from the residuals."""
+        return {"px": np.linalg.norm(np.asarray(r).reshape(-1, 2), axis=1)}
+
+    def __post_init__(self):
+        idx = np.asarray(self.image_index)
+        if idx.size and np.any(np.diff(idx) < 0):
+            raise ValueError("corners must be sorted by image")
+
+    def subset(self, keep: np.ndarray) -> CornerObservations:
+        """Only the corners kept (images keep their indices). The subset knows what it was
+        cut from (``subset_of``: these observations and the mask), so a model's evaluation of
+        the whole at x answers for the subset at x (its rows, unchanged)."""
+        sub = CornerObservations(self.joint_values, self.image_index[keep],
+                                 self.board_points[keep], self.pixels[keep])
+        object.__setattr__(sub, "subset_of", (self, np.asarray(keep)))
+        return sub
+
+    @classmethod
+    def full_board(cls, joint_values: np.ndarray, board_points: np.ndarray,
+                   pixels: np.ndarray | None = None) -> CornerObservations:
+        """Every corner of ``board_points`` (K, 3) seen in every image; pixels (N, K, 2)."""
+        jv = np.atleast_2d(joint_values)
+        N, K = jv.shape[0], board_points.shape[0]
+        return cls(jv, np.repeat(np.arange(N), K), np.tile(board_points, (N, 1)),
+                   None if pixels is None else np.asarray(pixels).reshape(N * K, 2))
+
+
+@dataclass(frozen=True)
+class PoseObservations(_Units):
+    """Measured sensor_T_target poses, one per row (poses.csv)."""
+
+    joint_values: np.ndarray
+    """Chain joint values per row [rad or m]. Shape (N, n)."""
+    poses: np.ndarray
+    """Measured sensor_T_target [m]. Shape (N, 4, 4)."""
+    position_std: float
+    """Noise of each position component [m]."""
+    orientation_std: float
+    """Noise of each rotation-vector component [rad]."""
+    image_index: np.ndarray | None = None
+    """Row of each unit (one unit per row; a subset drops rows). Default: 0..N-1."""
+
+    group = 6
+    """Residual components per unit: position (3) / position_std, rotation (3) /
+    orientation_std."""
+    data_name = "the measured poses"
+    in_pixels = False
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'position_m': (M,) [m], 'orientation_rad': (M,) [rad]} per row."""
+        r = np.asarray(r).reshape(-1, 6)
+        return {"position_m": np.linalg.norm(r[:, :3], axis=1) * self.position_std,
+                "orientation_rad": np.linalg.norm(r[:, 3:], axis=1) * self.orientation_std}
+
+    def __post_init__(self):
+        if self.image_index is None:
+            object.__setattr__(self, "image_index", np.arange(len(self.poses)))
+
+    def subset(self, keep: np.ndarray) -> PoseObservations:
+        return PoseObservations(self.joint_values, self.poses, self.position_std,
+                                self.orientation_std, self.image_index[keep])
+
+
+@dataclass(frozen=True)
+class PointObservations(_Units):
+    """Measured marker positions in the tracker frame (points.csv), sorted by row."""
+
+    joint_values: np.ndarray
+    """Chain joint values per robot pose [rad or m]. Shape (N, n)."""
+    image_index: np.ndarray
+    """Robot pose of each point, non-decreasing. Shape (M,)."""
+    marker: np.ndarray
+    """Marker index of each point (into the tool_points table). Shape (M,)."""
+    points: np.ndarray
+    """Measured positions [m]. Shape (M, 3)."""
+    position_std: float
+    """Noise of each coordinate [m]."""
+
+    group = 3
+    data_name = "the measured points"
+    in_pixels = False
+
+    def unit_errors(self, r: np.ndarray) -> dict:
+        """{'position_m': (M,) [m]} per measured point."""
+        return {"position_m": np.linalg.norm(np.asarray(r).reshape(-1, 3), axis=1)
+                * self.position_std}
+
+    def subset(self, keep: np.ndarray) -> PointObservations:
+        return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
+                                 self.points[keep], self.position_std)
+
+
+class ChainModel:
+    """sensor_T_target per image from a parameter vector laid out by a :class:`ParameterMap`,
+    and the residuals of one kind of observation (subclasses) with their Jacobian."""
+
+    def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
+                 sensor_ref: np.ndarray, target_ref: np.ndarray):
+        if tuple(parameters.joint_names) != tuple(kinematics.joint_names):
+            raise ValueError("parameter map and kinematic model name different chains")
+        self.kinematics = kinematics
+        self.parameters = parameters
+        # a reparameterisation (the paper's D-H set) maps onto the full one
+        self.full_parameters = getattr(parameters, "full", parameters)
+        self.mount = Mount(self.full_parameters.mount)
+        # references of the sensor block (camera_T_base, or camera_T_tool eye-in-hand) and of
+        # the target block (tool_T_board, or base_T_board)
+        self.sensor_ref = np.asarray(sensor_ref, float)
+        self.target_ref = np.asarray(target_ref, float)
+        self.chain_held = False
+        """True for a model whose chain corrections are never free (the classic model: its
+        placements alone are fitted): the Jacobian's chain columns are then left at zero, and
+        the kinematic regressor is not computed."""
+
+    # ------------------------------------------------------------ state from the vector
+    def full_vector(self, x: np.ndarray) -> np.ndarray:
+        """x in the full parameterisation (itself unless the map is a reparameterisation)."""
+        pm = self.parameters
+        return pm.to_full(x) if pm is not self.full_parameters else np.asarray(x, float)
+
+    def state(self, x: np.ndarray):
+        """(kinematics with corrections, sensor transform, target transform, extra): the sensor
+        and target blocks as 4x4 [m]; extra is the observation kind's own state (intrinsics)."""
+        return self._state_full(self.full_vector(x))
+
+    def _extra(self, x: np.ndarray):
+        return None
+
+    def _state_full(self, x: np.ndarray):
+        pm = self.full_parameters
+        kin = self.kinematics.with_corrections(pm.joint_corrections(x))
+        return (kin, pm.transform(x, pm.sensor, self.sensor_ref),
+                pm.transform(x, pm.target, self.target_ref), self._extra(x))
+
+    def sensor_T_target(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """sensor_T_target (N, 4, 4) [m] per image (camera_T_board for images)."""
+        kin, S, G, _ = self.state(x)
+        return self.mount.compose(S, kin.forward(joint_values), G)
+
+    def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool):
+        """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
+        camera-frame left twist xi of each image's transform."""
+        pm = self.full_parameters
+        S = pm.transform(x, pm.sensor, self.sensor_ref)
+        G = pm.transform(x, pm.target, self.target_ref)
+        if not jacobian or self.chain_held:  # the kinematics alone: no regressor
+            F = self.chain_forward(pm.joint_corrections(x), joint_values)
+            if not jacobian:
+                return self.mount.compose(S, F, G), None
+        else:
+            F, J_world = self.kinematics.forward_and_jacobian_corrected(
+                pm.joint_corrections(x), joint_values)
+        c_T_t = self.mount.compose(S, F, G)
+        N, P = c_T_t.shape[0], pm.size
+        Xi = np.zeros((N, 6, P))
+        if not self.chain_held:
+            A, sign = self.mount.chain_side(S, F)
+            Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
+            Xi[:, :, pm.joint_slice] = (np.matmul(Ad, J_world) if sign > 0
+                                        else -np.matmul(Ad, J_world))
+        Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
+        Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
+                                                  jexp6(pm.twist(x, pm.target)))
+        return c_T_t, Xi
+
+    def hold_chain(self) -> ChainModel:
+        """This model with its chain held (:attr:`chain_held`); returns it."""
+        self.chain_held = True
+        return self
+
+    def chain_forward(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+        """root_T_tool (N, 4, 4) at the chain corrections and joint values; a held chain's (its
+        corrections never change in a solve: the classic model) is kept for the next question at
+        the same ones, the arrays shared."""
+        if not self.chain_held:
+            return self.kinematics.forward_corrected(corrections, joint_values)
+        qv = np.ascontiguousarray(joint_values, dtype=float)
+        key = (np.asarray(corrections, float).tobytes(), qv.shape, qv.tobytes())
+        memo = getattr(self, "_held_forward", None)
+        if memo is None or memo[0] != key:
+            memo = self._held_forward = (key, self.kinematics.forward_corrected(corrections, qv))
+        return memo[1]
+
+    # ------------------------------------------------------------ the residual units
+    def _rows(self, x_full: np.ndarray, obs, jacobian: bool):
+        """Residual units r (M, k) and, with the Jacobian, B (M, k, 6) = dr/d(xi) of their
+        image's twist, Xi (N, 6, P_full) and the parameters acting directly (not through the
+        twist) as (columns (M, c) int, or (c,) when every unit has the same ones, values
+        (M, k, c)) or None. Subclasses."""
+        raise NotImplementedError
+
+    def _chain(self, x_user: np.ndarray) -> np.ndarray | None:
+        """d(full x)/d(x) for a reparameterisation, None for the full map itself."""
+        if self.parameters is self.full_parameters:
+            return None
+        return self.parameters.full_jacobian(x_user)
+
+    def _units(self, x_full: np.ndarray, obs, jacobian: bool):
+        """:meth:`_rows`, the last answers kept, one with the Jacobian and one without: a
+        solver's last evaluation is where the next question (the residuals at the solution, the
+        next pass's weights, the covariance) is asked, on the same observations object, and a
+        trial point's residuals are tested against the Jacobian of the point before
+        (:meth:`chord`). The arrays are shared: read, do not write."""
+        key = x_full.tobytes()
+        memos = self.__dict__.setdefault("_units_memos", {})
+        for kind in ((True,) if jacobian else (False, True)):
+            memo = memos.get(kind)
+            if memo is None or memo[0] != key:
+                continue
+            if memo[1] is obs:
+                return memo[2]
+            whole, keep = getattr(obs, "subset_of", (None, None))
+            if whole is memo[1]:  # a subset of the observations evaluated: its rows
+                out = _unit_rows(memo[2], keep)
+                memos[kind] = (key, obs, out)
+                return out
+        out = self._rows(x_full, obs, jacobian)
+        memos[jacobian] = (key, obs, out)
+        return out
+
+    def residuals(self, x: np.ndarray, obs, with_jacobian: bool = False) -> np.ndarray:
+        """Residuals, flattened unit by unit. Shape (k M,). ``with_jacobian`` computes (and
+        keeps, for the next question at x) the Jacobian's factors too."""
+        return self._units(self.full_vector(x), obs, with_jacobian)[0].ravel().copy()
+
+    def residual_jacobian(self, x: np.ndarray, obs):
+        """Residuals (k M,) and their Jacobian (k M, P) per unit of x."""
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
+        return r.ravel().copy(), self._assemble(x, obs, B, Xi, direct)
+
+    def _assemble(self, x, obs, B, Xi, direct) -> np.ndarray:
+        pm = self.full_parameters
+        idx = np.asarray(obs.image_index)
+        M, k, N, P = B.shape[0], B.shape[1], Xi.shape[0], pm.size
+        # one batched product over images, units padded to the largest count
+        counts, K, slot = obs.unit_slots
+        if K * N == M:  # every image has every unit: no padding
+            J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
+        else:
+            Bp = _padded(B, idx, slot, N, K)
+            J = np.matmul(Bp.reshape(N, k * K, 6), Xi).reshape(N, K, k, P)[idx, slot]
+        if direct is not None:
+            cols, vals = direct
+            if cols.ndim == 1:  # the same columns for every unit
+                J[:, :, cols] += vals
+            else:
+                rows = np.arange(M)
+                for c in range(cols.shape[1]):
+                    J[rows, :, cols[:, c]] += vals[:, :, c]
+        J = J.reshape(-1, P)
+        G = self._chain(x)
+        if G is not None:
+            J = J @ G
+        return J
+
+    def image_factors(self, x: np.ndarray, obs, free: np.ndarray,
+                      weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each image's share of the information matrix over the free parameters, as a factor:
+        S_i (d, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; d = 6 for
+        the image's twist, plus the direct parameters: :func:`_fold_direct`). Returns
+        (S (N_seen, d, F), image indices)."""
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
+        B, Xi = _fold_direct(B, Xi, direct)
+        if weights is not None:
+            B = B * np.sqrt(np.asarray(weights, float))[:, None, None]
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        if direct is None:  # B_i^T B_i (6 x 6) is positive definite: its Cholesky factor
+            BtB, _, seen, _ = _image_normals(B, None, obs)
+            return _sqrt_psd(BtB) @ Xf[seen], seen
+        # with the intrinsics folded in, B_i^T B_i is singular (one view of a plane leaves
+        # some directions unseen): the R of each image's QR, not a factor of its normals
+        S, seen = _image_qr(B, obs)
+        return S @ Xf[seen], seen
+
+    def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
+        """R (P, P) with R^T R = J^T J, J the Jacobian over every parameter of x at x: what the
+        identifiability analysis needs of J (its singular values and vectors, the least-squares
+        fits between its columns) at the size of the parameter vector instead of k M rows.
+        Built from the image factors when every parameter acts through the image twists, else
+        from a QR of J; zero rows pad it to square when there are fewer rows than parameters."""
+        P = self.parameters.size
+        if self.compressible:
+            S, _ = self.image_factors(x, obs, np.arange(P))
+            A = _merge_direct_rows(S)
+        else:
+            A = self.residual_jacobian(x, obs)[1]
+        R = np.linalg.qr(A, mode="r") if A.shape[0] else np.zeros((0, P))
+        if R.shape[0] < P:
+            R = np.vstack([R, np.zeros((P - R.shape[0], P))])
+        return R
+
+    @property
+    def compressible(self) -> bool:
+        """Every parameter acts through the image twists, or directly on every unit alike (the
+        camera's intrinsics): the per-image compression holds. Tool points act on their own
+        markers' units only."""
+        return not self.full_parameters.has_tool_points
+
+    def compressed(self, x: np.ndarray, obs, free: np.ndarray,
+                   weights: np.ndarray | None = None):
+        """An exact compression of the weighted least-squares problem at x, for LM.
+
+        With r the (weighted) residuals and J = blockdiag(B_i) Xi_F their Jacobian over the free
+        parameters F, every image i contributes Xi_F,i^T (B_i^T B_i) Xi_F,i to the normal matrix
+        H = J^T J and Xi_F,i^T B_i^T r_i to the gradient g = J^T r. Parameters acting directly
+        and alike on every unit (the intrinsics, D_m = dr_m/dk, E their selector over F) add
+        sum_i Xi_F,i^T B_i^T D_i E and its transpose, E^T (sum_m D_m^T D_m) E to H and
+        E^T sum_m D_m^T r_m to g. With H = R^T R (Cholesky on
+        unit columns; QR of the image factors if H is not numerically positive definite) the
+        returned residual is (R^-T g, |r_perp|) and its Jacobian (R, 0): the same sum of squares,
+        gradient and Gauss-Newton model as (r, J), hence the same Levenberg-Marquardt steps, cost
+        values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
+        """
+        r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
+        D = None if direct is None else _direct_values(direct)
+        if weights is not None:
+            sw = np.sqrt(np.asarray(weights, float))
+            r = r * sw[:, None]
+            B = B * sw[:, None, None]
+            D = None if D is None else D * sw[:, None, None]
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        BtB, Btr, seen, BtD = _image_normals(B, r, obs, D)
+        H, g, C = _free_normals(Xf, seen, BtB, Btr, BtD)
+        F = H.shape[0]
+        if D is not None:
+            # the direct parameters act alike on every unit: their blocks of H and g are sums
+            # over all units (D^T D, D^T r) and over images (Xi_F,i^T B_i^T D_i), no
+            # per-image (6 + c)-square normal matrices
+            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)  # (c, F)
+            Dm = D.reshape(-1, D.shape[2])
+            CE = C @ Ef
+            H = H + CE + CE.T + Ef.T @ (Dm.T @ Dm) @ Ef
+            g = g + Ef.T @ (Dm.T @ r.reshape(-1))
+        R = _cholesky_factor(H)
+        if R is None:  # the image factors of the folded units (rare: H nearly singular)
+            R = np.linalg.qr(self.image_factors(x, obs, free, weights)[0].reshape(-1, F),
+                             mode="r")
+        rr = float(np.sum(r * r))
+        try:
+            head = np.linalg.solve(R.T, g)
+        except np.linalg.LinAlgError:
+            head = np.linalg.lstsq(R.T, g, rcond=None)[0]
+        rest = np.sqrt(max(rr - float(head @ head), 0.0))
+        r_c = np.concatenate([head, [rest]])
+        J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
+        return r_c, J_c, rr
+
+    def chord(self, x_from: np.ndarray, x: np.ndarray, obs, free: np.ndarray,
+              weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """The residuals at x against the Jacobian at x_from: (J_F(x_from)^T r(x) (F,),
+        |r(x)|^2), r weighted as in :meth:`compressed`.
+
+        For a solver's stopping test at a trial point x a step away from the last point where it
+        had the Jacobian (x_from): the Gauss-Newton decrease left at x is g^T (J^T J)^-1 g with
+        g = J(x)^T r(x), and J(x) differs from J(x_from) by the step times the model's
+        curvature, a second-order change of the test; the residuals at x alone cost a fraction
+        of a Jacobian evaluation (no regressor, no projection Jacobians, no normal matrix).
+        x_from's factors are the last Jacobian evaluation's (:meth:`_units`; else evaluated
+        again), and x's residuals are kept as the last answer without one."""
+        _, B, Xi, direct = self._units(self.full_vector(x_from), obs, True)
+        r = self._units(self.full_vector(x), obs, False)[0]
+        D = None if direct is None else _direct_values(direct)
+        if weights is not None:
+            w = np.asarray(weights, float)[:, None]
+            rr = float(np.sum(w * r * r))
+            r = r * w  # (sqrt(w) B)^T (sqrt(w) r) = B^T (w r)
+        else:
+            rr = float(np.sum(r * r))
+        G = self._chain(x_from)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        _, Btr, seen, _ = _image_normals(B, r, obs, normals=False)
+        g = _free_normals(Xf, seen, None, Btr, None)[1]
+        if D is not None:
+            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
+            g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
+        return g, rr
+
+
+def _merge_direct_rows(S: np.ndarray) -> np.ndarray:
+    """The rows of the image factors S (N, d, P) with the same R^T R, fewer of them: rows 6..d
+    of each image's triangular factor act on the direct parameters (the intrinsics) alone, so
+    the N (d - 6) of them over those few columns are replaced by the R of their QR (a QR of
+    the 6 N + c rows left costs less than one of d N: 525 rows for 1290 on 86 images)."""
+    N, d, P = S.shape
+    if d <= 6 or N == 0:
+        return S.reshape(-1, P)
+    tail = S[:, 6:, :].reshape(-1, P)
+    cols = np.flatnonzero(np.any(tail != 0, axis=0))
+    head = S[:, :6, :].reshape(-1, P)
+    if not len(cols):
+        return head
+    merged = np.zeros((len(cols), P))
+    merged[:, cols] = np.linalg.qr(tail[:, cols], mode="r")[:len(cols)]
+    return np.vstack([head, merged])
+
+
+def _unit_rows(units: tuple, keep: np.ndarray) -> tuple:
+    """The answer of :meth:`ChainModel._rows` (r, B, Xi, direct) for the units ``keep`` of
+    the observations it was computed on: the per-unit arrays cut, the per-image Xi as it is
+    (a subset keeps its images' indices)."""
+    r, B, Xi, direct = units
+    if direct is not None:
+        cols, vals = direct
+        direct = (cols if cols.ndim == 1 else cols[keep], vals[keep])
+    return r[keep], None if B is None else B[keep], Xi, direct
+
+
+def _cholesky_factor(H: np.ndarray, rcond: float = 1e-13) -> np.ndarray | None:
+    """Upper-triangular R with R^T R = H (symmetric, F x F), factored on unit columns (the
+    columns mix metres, radians and pixels); None when H is not numerically positive definite
+    (a smallest pivot below ``rcond`` of the unit diagonal), for the caller's QR."""
+    d = np.sqrt(np.diag(H))
+    if not np.all(d > 0):
+        return None
+    try:
+        L = np.linalg.cholesky(H / np.outer(d, d))
+    except np.linalg.LinAlgError:
+        return None
+    if np.min(np.diag(L)) ** 2 < rcond:
+        return None
+    return L.T * d
+
+
+def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
+    """(B, Xi) with the parameters that act directly on every unit alike (the intrinsics: the
+    same c columns for every unit) folded in as c more "twist" components: B (M, k, 6 + c) =
+    [dr/dxi, dr/dk] and Xi (N, 6 + c, P) = [dxi/dx; the columns' selector], so that
+    B_i Xi_i is still image i's rows of the Jacobian and the per-image compression holds."""
+    if direct is None:
+        return B, Xi
+    vals = _direct_values(direct)
+    c = vals.shape[2]
+    E = np.zeros((Xi.shape[0], c, Xi.shape[2]))
+    E[:, np.arange(c), _direct_columns(direct)] = 1.0
+    return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
+
+
+def _direct_values(direct) -> np.ndarray:
+    """The values (M, k, c) of direct parameters that act alike on every unit (the same c
+    columns of x for every unit), which the per-image compression can take."""
+    cols, vals = direct
+    if cols.ndim > 1 and not np.all(cols == cols[:1]):
+        raise ValueError("direct parameters that differ from unit to unit cannot be folded")
+    return vals
+
+
+def _direct_columns(direct) -> np.ndarray:
+    """The c columns of x that the direct parameters of :func:`_direct_values` act on."""
+    cols = direct[0]
+    return cols if cols.ndim == 1 else cols[0]
+
+
+def _selector(cols: np.ndarray, P: int, free: np.ndarray, G: np.ndarray | None) -> np.ndarray:
+    """d(x[cols]) / d(x_F) (c, F): rows of the identity over the full x, through the chain
+    G = d(full x)/d(x) of a reparameterisation."""
+    E = np.zeros((len(cols), P))
+    E[np.arange(len(cols)), cols] = 1.0
+    return E @ G[:, free] if G is not None else E[:, free]
+
+
+def _per_image(obs, k: int):
+    """(the images with a unit, a function laying per-unit rows U (M, k, ...) out per image
+    as (n_seen, k K, -1)): zero rows pad an image with fewer units to the most of any image K,
+    so that products over images stay batched (a per-unit product and a sum took 10x
+    longer); no copy when every image has every unit."""
+    N = obs.n_images
+    counts, K, _ = obs.unit_slots
+    if K * N == len(obs.image_index):
+        return np.arange(N), lambda U: U.reshape(N, k * K, -1)
+    seen, at = obs.seen_slots
+    n = len(seen)
+
+    def per_image(U):
+        out = np.zeros((n * K,) + U.shape[1:])
+        out[at] = U
+        return out.reshape(n, K * k, -1)
+
+    return seen, per_image
+
+
+def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None,
+                   normals: bool = True):
+    """Per image with a unit: B_i^T B_i (d x d) (None without ``normals``), B_i^T r_i (d,)
+    (None without r), the image indices, and B_i^T D_i (d x c) (None without D), from the
+    units B (M, k, d), residuals r (M, k) and direct values D (M, k, c) of ``obs``."""
+    seen, per_image = _per_image(obs, B.shape[1])
+    Bi = per_image(B)
+    Bt = np.transpose(Bi, (0, 2, 1))
+    Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
+    BtD = None if D is None else Bt @ per_image(D)
+    return Bt @ Bi if normals else None, Btr, seen, BtD
+
+
+def _free_normals(Xf: np.ndarray, seen: np.ndarray, BtB: np.ndarray | None,
+                  Btr: np.ndarray | None, BtD: np.ndarray | None):
+    """Over the free parameters, from the per-image products of :func:`_image_normals` and
+    Xi_F (N, 6, F): sum_i Xi_F,i^T B_i^T B_i Xi_F,i (F, F), sum_i Xi_F,i^T B_i^T r_i (F,) and
+    sum_i Xi_F,i^T B_i^T D_i (F, c) (None for a missing input)."""
+    Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
+    F = Xs.shape[2]
+    Xr = Xs.reshape(-1, F)
+    H = None if BtB is None else Xr.T @ (BtB @ Xs).reshape(-1, F)
+    g = None if Btr is None else Xr.T @ Btr.reshape(-1)
+    C = None if BtD is None else Xr.T @ BtD.reshape(-1, BtD.shape[2])
+    return H, g, C
+
+
+def _image_qr(B: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
+    """Per image with a unit, the upper-triangular R_i (d x d) of a QR of its units' rows B_i
+    (k m_i x d; zero rows pad an image with fewer than d rows), so R_i^T R_i = B_i^T B_i
+    without forming it; and the image indices."""
+    k, d = B.shape[1], B.shape[2]
+    seen, per_image = _per_image(obs, k)
+    Bi = per_image(B)
+    if Bi.shape[1] < d:
+        Bi = np.concatenate([Bi, np.zeros((len(seen), d - Bi.shape[1], d))], axis=1)
+    return np.linalg.qr(Bi, mode="r"), seen
+
+
+def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
+    """Per-unit rows U (M, ...) laid out per image, (N, K, ...), zeros where an image has
+    fewer units."""
+    out = np.zeros((N, K) + U.shape[1:])
+    out[idx, slot] = U
+    return out
+
+
+def _sqrt_psd(A: np.ndarray) -> np.ndarray:
+    """A factor F with F^T F = A of symmetric PSD matrices A (..., d, d): the transposed
+    Cholesky factor (A = L L^T, F = L^T) when every A is positive definite (a board image with
+    four corners or more, for the twist alone), else L^(1/2) V^T of A = V L V^T (a degenerate
+    view). With the intrinsics folded in, :func:`_image_qr` gives the factors instead."""
+    try:
+        return np.swapaxes(np.linalg.cholesky(A), -1, -2)
+    except np.linalg.LinAlgError:
+        lam, V = np.linalg.eigh(A)
+        return np.sqrt(np.maximum(lam, 0.0))[..., :, None] * np.swapaxes(V, -1, -2)
+
+
+def _point_rows(p: np.ndarray, scale: float) -> np.ndarray:
+    """d(p)/d(xi) = [I, -[p]x] of points p (M, 3) under a left twist, times ``scale``."""
+    B = np.zeros((p.shape[0], 3, 6))
+    B[:, [0, 1, 2], [0, 1, 2]] = scale
+    B[:, 0, 4], B[:, 0, 5] = scale * p[:, 2], -scale * p[:, 1]
+    B[:, 1, 3], B[:, 1, 5] = -scale * p[:, 2], scale * p[:, 0]
+    B[:, 2, 3], B[:, 2, 4] = scale * p[:, 1], -scale * p[:, 0]
+    return B
+
+
+class CornerModel(ChainModel):
+    """Predicts corner pixels (residuals in px)."""
+
+    def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
+                 sensor_ref: np.ndarray, target_ref: np.ndarray, intrinsics: Intrinsics):
+        super().__init__(kinematics, parameters, sensor_ref, target_ref)
+        self.intrinsics_ref = intrinsics
+        self._intr_ref = intrinsics.vector()
+
+    def _extra(self, x):
+        return self.full_parameters.intrinsics(x, self._intr_ref)
+
+    def predict(self, x: np.ndarray, obs: CornerObservations) -> np.ndarray:
+        """Predicted pixels (M, 2)."""
+        return self.evaluate(x, obs, jacobian=False)[0]
+
+    def _factors(self, x_user: np.ndarray, obs: CornerObservations, jacobian: bool):
+        """Pixels (M, 2) and, with the Jacobian, its two factors: B (M, 2, 6) = d(u,v)/d(xi)
+        of each corner for a camera-frame twist xi of its image's board, Xi (N, 6, P_full) =
+        d(xi)/d(full x) per image, and d(u,v)/d(intrinsics) (M, 2, 9)."""
+        return self._factors_full(self.full_vector(x_user), obs, jacobian)
+
+    def _factors_full(self, x: np.ndarray, obs: CornerObservations, jacobian: bool,
+                      with_intrinsics: bool | None = None):
+        intr = self.full_parameters.intrinsics(x, self._intr_ref)
+        if with_intrinsics is None:
+            with_intrinsics = self.full_parameters.has_intrinsics
+        idx = np.asarray(obs.image_index)
+        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian)
+        T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]  # each corner's image's [R | t]
+        bp = obs.board_points
+        p_c = np.empty((len(idx), 3))
+        for a in range(3):
+            p_c[:, a] = (T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
+                         + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3])
+        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian,
+                                                     with_intrinsics=with_intrinsics)
+        if not jacobian:
+            return uv, None, None, None
+        # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
+        B = np.empty((p_c.shape[0], 2, 6))
+        B[:, :, :3] = d_point
+        # row . (-[p]x) = p x row
+        px, py, pz = p_c[:, None, 0], p_c[:, None, 1], p_c[:, None, 2]
+        dx, dy, dz = d_point[:, :, 0], d_point[:, :, 1], d_point[:, :, 2]
+        B[:, :, 3] = py * dz - pz * dy
+        B[:, :, 4] = pz * dx - px * dz
+        B[:, :, 5] = px * dy - py * dx
+        return uv, B, Xi, d_intr
+
+    def _rows(self, x_full, obs, jacobian, predicted_only=False):
+        uv, B, Xi, d_intr = self._factors_full(x_full, obs, jacobian)
+        r = uv if predicted_only else uv - obs.pixels
+        direct = None
+        pm = self.full_parameters
+        if jacobian and pm.has_intrinsics:
+            sl = pm.slice("intrinsics")
+            direct = (np.arange(sl.start, sl.stop), d_intr)  # the same columns for every unit
+        return r, B, Xi, direct
+
+    def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
+        """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
+        if not jacobian:
+            return self._factors(x, obs, False)[0], None
+        uv, B, Xi, direct = self._rows(self.full_vector(x), obs, True, predicted_only=True)
+        return uv, self._assemble(x, obs, B, Xi, direct)
+
+
+    def intrinsics_information(self, x: np.ndarray, obs: CornerObservations,
+                               free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J_F^T J_F, J_F^T J_k) at x: J_F the corner Jacobian over the free parameters, J_k
+        over the intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3), held or not, summed image by
+        image from the factors (each image: Xf_i^T B_i^T B_i Xf_i and Xf_i^T sum_m B_m^T D_m,
+        D_m = d(u,v)/d(intrinsics) of corner m) instead of the 2M-row matrices."""
+        _, B, Xi, D = self._factors_full(self.full_vector(x), obs, True, with_intrinsics=True)
+        G = self._chain(x)
+        Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
+        BtB, _, seen, BtD = _image_normals(B, None, obs, D)
+        H, _, C = _free_normals(Xf, seen, BtB, None, BtD)
+        return H, C
+
+
+class PoseModel(ChainModel):
+    """Residuals of measured target poses, in units of their stated noise:
+
+        r = ( (t_pred - t_meas) / position_std,  log3(R_pred R_meas^T) / orientation_std )
+
+    Under a left twist (v, w) of the predicted pose, dt = v + w x t and, with
+    E = R_pred R_meas^T, d log3(E) = Jlog3(E) E^T w (exp(w) E = E exp(E^T w))."""
+
+    def _rows(self, x_full, obs: PoseObservations, jacobian):
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        idx = np.asarray(obs.image_index)
+        T, meas = T[idx], obs.poses[idx]
+        E = T[:, :3, :3] @ np.transpose(meas[:, :3, :3], (0, 2, 1))
+        sp, so = obs.position_std, obs.orientation_std
+        r = np.concatenate([(T[:, :3, 3] - meas[:, :3, 3]) / sp, log3s(E) / so], axis=1)
+        if not jacobian:
+            return r, None, None, None
+        B = np.zeros((len(idx), 6, 6))
+        B[:, :3] = _point_rows(T[:, :3, 3], 1.0 / sp)
+        B[:, 3:, 3:] = jlog3s(E) @ np.transpose(E, (0, 2, 1)) / so
+        return r, B, Xi, None
+
+
+class PointModel(ChainModel):
+    """Residuals of measured marker points, in units of their stated noise:
+    r = (sensor_T_target . p_marker - p_meas) / position_std, with the marker table p (K, 3) in
+    the target frame a parameter block (it acts directly: dr/dp = R / position_std)."""
+
+    def __init__(self, kinematics, parameters, sensor_ref, target_ref, tool_points):
+        super().__init__(kinematics, parameters, sensor_ref, target_ref)
+        self.tool_points_ref = np.asarray(tool_points, float).reshape(-1, 3)
+
+    def _extra(self, x):
+        return self.full_parameters.tool_points(x, self.tool_points_ref)
+
+    def _rows(self, x_full, obs: PointObservations, jacobian):
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        idx = np.asarray(obs.image_index)
+        table = self._extra(x_full)
+        R, t = T[idx, :3, :3], T[idx, :3, 3]
+        p = np.einsum("mij,mj->mi", R, table[obs.marker]) + t
+        s = obs.position_std
+        r = (p - obs.points) / s
+        if not jacobian:
+            return r, None, None, None
+        B = _point_rows(p, 1.0 / s)
+        pm = self.full_parameters
+        direct = None
+        if pm.has_tool_points:
+            start = pm.block("tool_points").start
+            cols = start + 3 * np.asarray(obs.marker)[:, None] + np.arange(3)
+            direct = (cols, R / s)
+        return r, B, Xi, direct
+
+
+def chain_model(kinematics: KinematicModel, parameters, sensor_ref: np.ndarray,
+                target_ref: np.ndarray, intrinsics: Intrinsics | None = None,
+                tool_points: np.ndarray | None = None) -> ChainModel:
+    """The chain model of one kind of observation: corners (a camera's ``intrinsics`` given),
+    marker points (``tool_points`` (K, 3) [m] given) or target poses (neither)."""
+    if intrinsics is not None:
+        return CornerModel(kinematics, parameters, sensor_ref, target_ref, intrinsics)
+    if tool_points is not None:
+        return PointModel(kinematics, parameters, sensor_ref, target_ref, tool_points)
+    return PoseModel(kinematics, parameters, sensor_ref, target_ref)

@@ -1,0 +1,391 @@
+"""Observation: a capture folder -> one serialisable record of everything a fit sees.
+
+Whatever the capture holds, the fit is handed one :class:`Observations` record:
+
+* the rig: kind of observation (``images``, ``poses`` or ``points``), mount, tool frame, and
+  capture.yaml's ``initial_guess``;
+* per robot row (an image, or a pose row): its name, the joint readings [rad or m] in the
+  capture's column order, and whether it is usable (and why not);
+* images: the board, the intrinsics as found (K, dist, image size, RMS [px], per-intrinsic std,
+  where they came from), per image the corner ids, pixels [px], solvePnP's camera_T_board [m]
+  and its RMS [px], and the intrinsics views (:mod:`pincal.observe.detection`, the OpenCV stage);
+* poses: the measured sensor_T_target [m] per row and the stated noise (position [m],
+  orientation [rad]);
+* points: the marker names and each measured point [m] with its row and marker, and the noise.
+
+``observations.json`` (docs/spec.md section 2) is this record as JSON (floats written with Python's
+``repr``, so they read back bit for bit): ``fit ROBOT --observations observations.json`` reruns
+any fit without the images or CSVs, to the same result.
+
+The record also says what the fit's stages take of it: :meth:`Observations.chain_data` (the
+rows the fit uses, as the chain model's observations) and :meth:`Observations.rough_records`
+(what the rough stage measures the joint axes from).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..board import BoardSpec
+from ..errors import CaptureError
+from ..identify.rough import CUBE, PoseRecord, loop_records
+from ..inputs.captures import Capture, parse_board, parse_guess
+from ..inputs.measurements import PointTable, PoseTable
+from ..model.camera import Intrinsics
+from ..model.placement import MOUNTS
+from ..model.predict import CornerObservations, PointObservations, PoseObservations
+from .detection import DetectionRecord, detect_capture
+
+FORMAT = "pincal observations 1"
+"""The ``format`` key of observations.json."""
+KINDS = ("images", "poses", "points")
+
+
+@dataclass(frozen=True)
+class CameraRecord:
+    """The intrinsics as the observation stage found them."""
+
+    K: np.ndarray
+    """Camera matrix [px]. Shape (3, 3)."""
+    dist: np.ndarray
+    """OpenCV distortion (k1, k2, p1, p2, k3). Shape (5,)."""
+    image_size: tuple[int, int]
+    """(width, height) [px]."""
+    rms_px: float | None = None
+    """calibrateCamera's reprojection RMS [px] (None: given, not calibrated)."""
+    std: dict | None = None
+    """Per-intrinsic std from calibrateCamera [px or unitless]."""
+    source: str = "capture.yaml"
+    """'capture.yaml', 'given', 'intrinsics images', 'robot images' or 'intrinsics and robot
+    images'."""
+    covariance: np.ndarray | None = None
+    """(9, 9) of (fx, fy, cx, cy, k1, k2, p1, p2, k3) from the calibration (None: given)."""
+    views_left_out: tuple = ()
+    """Images (robot images by name, intrinsics/NAME) whose view the calibration left out."""
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics(self.K, self.dist, self.image_size)
+
+
+@dataclass(frozen=True)
+class ChainData:
+    """The rows a fit uses, as the chain model's observations."""
+
+    observations: object
+    """CornerObservations, PoseObservations or PointObservations over the used rows (their
+    image index k is the k-th used row)."""
+    rows: np.ndarray
+    """Record row of each used row. Shape (N_used,)."""
+    unit_ids: np.ndarray
+    """Per residual unit: the corner id (images), the row (poses) or the marker (points)."""
+
+
+def json_lines(d: dict) -> str:
+    """A dict as JSON with one line per top-level key and, for a list of records, one line per
+    record."""
+    parts = []
+    for k, v in d.items():
+        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            body = ",\n  ".join(json.dumps(x) for x in v)
+            parts.append(f"{json.dumps(k)}: [\n  {body}\n ]")
+        else:
+            parts.append(f"{json.dumps(k)}: {json.dumps(v)}")
+    return "{\n " + ",\n ".join(parts) + "\n}\n"
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Everything a fit sees, of one capture (see the module docstring)."""
+
+    kind: str
+    """'images', 'poses' or 'points'."""
+    source: str
+    """The capture folder the record was made from, as given."""
+    tool_frame: str
+    mount: str
+    joint_header: tuple[str, ...]
+    """Joint columns, in the capture's order."""
+    names: tuple[str, ...]
+    """Per row: image file name, or row id."""
+    joint_table: np.ndarray
+    """Joint readings (N, len(joint_header)) [rad or m]."""
+    initial_guess: dict | None = None
+    warnings: tuple[str, ...] = ()
+    """What the capture reader noticed (shown in the summary and the report)."""
+    board: BoardSpec | None = None
+    camera: CameraRecord | None = None
+    images: tuple[DetectionRecord, ...] = ()
+    """Per row (images): what detection found."""
+    intrinsics_images: tuple[DetectionRecord, ...] = ()
+    table: PoseTable | PointTable | None = None
+    """The measured poses or points (poses, points)."""
+    position_std: float | None = None
+    """Stated noise of each measured coordinate [m] (poses, points)."""
+    orientation_std: float | None = None
+    """Stated noise of each measured rotation-vector component [rad] (poses)."""
+
+    # ------------------------------------------------------------ what the stages take
+    @property
+    def n_rows(self) -> int:
+        return len(self.names)
+
+    @property
+    def markers(self) -> tuple[str, ...]:
+        """Marker names (points), else ()."""
+        return self.table.markers if isinstance(self.table, PointTable) else ()
+
+    @property
+    def used(self) -> np.ndarray:
+        """Per row: usable by the fit (images: the board was found)."""
+        if self.kind == "images":
+            return np.array([r.found for r in self.images], bool)
+        return np.ones(self.n_rows, bool)
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """Per row: why it is not usable ('' when it is)."""
+        if self.kind == "images":
+            return tuple(r.reason for r in self.images)
+        return ("",) * self.n_rows
+
+    @property
+    def table_path(self) -> str:
+        """The file the joint readings came from (joints.csv, poses.csv or points.csv)."""
+        name = {"images": "joints.csv", "poses": "poses.csv", "points": "points.csv"}[self.kind]
+        return str(Path(self.source) / name)
+
+    @property
+    def what(self) -> str:
+        """What a row is, in words."""
+        return "robot images" if self.kind == "images" else "robot poses"
+
+    def joint_values(self, kinematics) -> np.ndarray:
+        """Chain joint values (N, n) in chain order; raises JointNameError on a bad header."""
+        idx = kinematics.column_indices(list(self.joint_header), f"{self.source} joint columns")
+        return self.joint_table[:, idx]
+
+    def chain_data(self, joint_values: np.ndarray) -> ChainData:
+        """The used rows as the chain model's observations, with chain joint values (N, n)."""
+        rows = np.flatnonzero(self.used)
+        Q = np.asarray(joint_values, float)
+        if self.kind == "images":
+            idx, pts, px, ids = [], [], [], []
+            for k, i in enumerate(rows):
+                r = self.images[i]
+                idx.append(np.full(len(r.ids), k))
+                pts.append(self.board.object_points(r.ids))
+                px.append(r.pixels)
+                ids.append(r.ids)
+            empty = [np.zeros(0, int)]
+            obs = CornerObservations(Q[rows], np.concatenate(idx or empty),
+                                     np.vstack(pts or [np.zeros((0, 3))]),
+                                     np.vstack(px or [np.zeros((0, 2))]))
+            return ChainData(obs, rows, np.concatenate(ids or empty))
+        t = self.table
+        if self.kind == "poses":
+            obs = PoseObservations(Q[rows], t.poses[rows], self.position_std,
+                                   self.orientation_std)
+            return ChainData(obs, rows, rows.copy())
+        obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std)
+        return ChainData(obs, rows, t.marker_index.copy())
+
+    def rough_records(self) -> tuple[list, object]:
+        """(per row a rough.PoseRecord or None, the moving points) for the rough stage: the
+        board's corners moving in the camera frame (images, eye-to-hand), a cube fixed to the
+        moving frame (eye-in-hand, poses) or the tracked markers themselves (points)."""
+        if self.kind == "images":
+            if self.mount == "eye-in-hand":  # the camera's points seen from the fixed board
+                return loop_records([r.camera_T_board if r.found else None
+                                     for r in self.images], self.mount), CUBE
+            return [PoseRecord(r.ids, r.camera_T_board) if r.found else None
+                    for r in self.images], self.board
+        if self.kind == "poses":
+            return loop_records(list(self.table.poses), self.mount), CUBE
+        t = self.table
+        recs = []
+        for i in range(self.n_rows):
+            sel = t.pose_index == i
+            recs.append(PoseRecord(t.marker_index[sel], points=t.points[sel]) if sel.any()
+                        else None)
+        return recs, None
+
+    def measured_sensor_T_target(self) -> list:
+        """Per row: the measured sensor_T_target (solvePnP's camera_T_board for images, the
+        pose for poses; None for points and for rows not used)."""
+        if self.kind == "images":
+            return [r.camera_T_board if r.found else None for r in self.images]
+        if self.kind == "poses":
+            return list(self.table.poses)
+        return [None] * self.n_rows
+
+    def subset(self, rows) -> Observations:
+        """The record with only the rows given (indices, in that order): cross-validation."""
+        rows = np.asarray(rows, dtype=int)
+        names = tuple(self.names[i] for i in rows)
+        table = None
+        t = self.table
+        if isinstance(t, PoseTable):
+            table = PoseTable(names, t.poses[rows], t.joint_header, t.joint_table[rows])
+        elif isinstance(t, PointTable):
+            new = {int(r): k for k, r in enumerate(rows)}
+            sel = np.flatnonzero(np.isin(t.pose_index, rows))
+            pi = np.array([new[int(i)] for i in t.pose_index[sel]], dtype=int)
+            order = np.argsort(pi, kind="stable")
+            table = PointTable(names, t.joint_header, t.joint_table[rows], t.markers, pi[order],
+                               t.marker_index[sel][order], t.points[sel][order])
+        return replace(self, names=names, joint_table=self.joint_table[rows], table=table,
+                       images=tuple(self.images[i] for i in rows) if self.images else ())
+
+    # ------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        rows = []
+        for i, name in enumerate(self.names):
+            row = {"name": name, "joints": self.joint_table[i].tolist()}
+            if self.kind == "images":
+                d = self.images[i].to_dict()
+                d.pop("image")
+                row.update(d)
+            elif self.kind == "poses":
+                row["pose"] = self.table.poses[i].tolist()
+            else:
+                t = self.table
+                sel = np.flatnonzero(t.pose_index == i)
+                row["points"] = [{"marker": self.markers[t.marker_index[k]],
+                                  "xyz": t.points[k].tolist()} for k in sel]
+            rows.append(row)
+        out = {"format": FORMAT, "kind": self.kind, "source": self.source,
+               "tool_frame": self.tool_frame, "mount": self.mount,
+               "joint_names": list(self.joint_header),
+               "initial_guess": _guess_to_json(self.initial_guess),
+               "warnings": list(self.warnings)}
+        if self.kind == "images":
+            c = self.camera
+            out["board"] = self.board.to_dict()
+            out["camera"] = {"K": c.K.tolist(), "dist": c.dist.tolist(),
+                             "image_size": list(c.image_size), "rms_px": c.rms_px,
+                             "std": c.std, "source": c.source,
+                             "covariance": None if c.covariance is None
+                             else c.covariance.tolist(),
+                             "views_left_out": list(c.views_left_out)}
+            out["intrinsics_images"] = [r.to_dict() for r in self.intrinsics_images]
+        else:
+            out["noise"] = {"position_std": self.position_std,
+                            "orientation_std": self.orientation_std}
+            if self.kind == "points":
+                out["markers"] = list(self.markers)
+        out["rows"] = rows
+        return out
+
+    def write(self, path: Path) -> None:
+        """observations.json: each top-level entry on a line of its own, and each row and image
+        record on one line (json's C encoder: an indented file took 0.15 s for 100 images)."""
+        Path(path).write_text(json_lines(self.to_dict()))
+
+    @classmethod
+    def read(cls, path: str | Path) -> Observations:
+        """Read observations.json; a malformed file is bad input naming it."""
+        path = Path(path)
+        if not path.is_file():
+            raise CaptureError(str(path), "no such observations file")
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise CaptureError(str(path), f"not an observations file ({exc})") from None
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            older = isinstance(d, dict) and "images" in d and "board" in d
+            raise CaptureError(str(path), "written by an older pincal (detections.json): rerun "
+                               "fit on the images to write observations.json" if older else
+                               f"not an observations file (no format '{FORMAT}')")
+        try:
+            return cls.from_dict(d, path)
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            raise CaptureError(str(path), f"not an observations file ({type(exc).__name__}: "
+                               f"{exc})") from None
+
+    @classmethod
+    def from_dict(cls, d: dict, path: Path) -> Observations:
+        kind, mount = d["kind"], d["mount"]
+        if kind not in KINDS or mount not in MOUNTS:
+            raise ValueError(f"kind '{kind}' or mount '{mount}' unknown")
+        header = tuple(str(h) for h in d["joint_names"])
+        rows = d["rows"]
+        names = tuple(str(r["name"]) for r in rows)
+        table = np.array([r["joints"] for r in rows], float).reshape(len(rows), len(header))
+        if not np.all(np.isfinite(table)):
+            raise ValueError("a joint reading is not finite")
+        common = dict(kind=kind, source=str(d["source"]), tool_frame=str(d["tool_frame"]),
+                      mount=mount, joint_header=header, names=names, joint_table=table,
+                      initial_guess=parse_guess(d.get("initial_guess"), path, mount),
+                      warnings=tuple(d.get("warnings", ())))
+        if kind == "images":
+            c = d["camera"]
+            cov = c.get("covariance")
+            camera = CameraRecord(np.array(c["K"], float).reshape(3, 3),
+                                  np.array(c["dist"], float).reshape(5),
+                                  tuple(int(v) for v in c["image_size"]), c.get("rms_px"),
+                                  c.get("std"), str(c.get("source", "")),
+                                  None if cov is None else np.array(cov, float).reshape(9, 9),
+                                  tuple(str(v) for v in c.get("views_left_out", ())))
+            images = tuple(DetectionRecord.from_dict({**r, "image": r["name"]}) for r in rows)
+            intr = tuple(DetectionRecord.from_dict(r) for r in d.get("intrinsics_images", ()))
+            return cls(**common, board=parse_board(d["board"], path), camera=camera,
+                       images=images, intrinsics_images=intr)
+        noise = d["noise"]
+        pos_std = float(noise["position_std"])
+        if kind == "poses":
+            poses = np.array([r["pose"] for r in rows], float).reshape(len(rows), 4, 4)
+            return cls(**common, table=PoseTable(names, poses, header, table),
+                       position_std=pos_std, orientation_std=float(noise["orientation_std"]))
+        markers = tuple(str(m) for m in d["markers"])
+        pose_index, marker_index, points = [], [], []
+        for i, r in enumerate(rows):
+            for p in r["points"]:
+                pose_index.append(i)
+                marker_index.append(markers.index(p["marker"]))
+                points.append(p["xyz"])
+        table_p = PointTable(names, header, table, markers, np.array(pose_index, int),
+                             np.array(marker_index, int), np.array(points, float).reshape(-1, 3))
+        return cls(**common, table=table_p, position_std=pos_std)
+
+
+def _guess_to_json(guess: dict | None):
+    if guess is None:
+        return None
+    out = {}
+    for k, v in guess.items():
+        out[k] = ({m: np.asarray(p).tolist() for m, p in v.items()} if k == "tool_points"
+                  else np.asarray(v).tolist())
+    return out
+
+
+# ------------------------------------------------------------------------------ the stage
+def observe(capture: Capture, progress_factory=None, robot_images_join: bool = True,
+            intrinsics=None, workers: int = 0, max_views: int = 100,
+            chain_joints=None, search=None) -> Observations:
+    """The observations of a capture folder: detection for images (``intrinsics`` = (K, dist)
+    overrides capture.yaml and the intrinsics images, as evaluation with a calibration's own
+    camera does), the measured tables otherwise."""
+    common = dict(kind=capture.observations, source=str(capture.root),
+                  tool_frame=capture.tool_frame, mount=capture.mount,
+                  joint_header=capture.joint_header, names=capture.images,
+                  joint_table=capture.joint_table, initial_guess=capture.initial_guess,
+                  warnings=capture.warnings)
+    if capture.observations != "images":
+        return Observations(**common, table=capture.measured,
+                            position_std=capture.position_std,
+                            orientation_std=capture.orientation_std)
+    det = detect_capture(capture, workers=workers, progress_factory=progress_factory,
+                         robot_images_join=robot_images_join, intrinsics=intrinsics,
+                         max_views=max_views, chain_joints=chain_joints, search=search)
+    camera = CameraRecord(det.K, det.dist, det.image_size,
+                          None if not np.isfinite(det.intrinsics_rms_px)
+                          else float(det.intrinsics_rms_px), det.intrinsics_std,
+                          det.intrinsics_source, det.intrinsics_covariance,
+                          det.intrinsics_left_out)
+    return Observations(**common, board=det.board, camera=camera, images=det.images,
+                        intrinsics_images=det.intrinsics_images)

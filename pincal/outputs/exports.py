@@ -1,0 +1,106 @@
+"""The files a robot stack reads beside calibrated.urdf (docs/spec.md section 2, "fit writes").
+
+* ``camera_info.yaml`` (images): the intrinsics in ROS's camera_info format, the fields
+  camera_calibration_parsers reads and writes; a monocular camera: no rectification (identity R)
+  and P = [K | 0].
+* ``joint_origins.yaml``: ``{joints: {NAME: {xyz: [x, y, z], rpy: [r, p, y]}}}`` for every chain
+  joint: its corrected URDF ``<origin>`` (parent link to joint frame, m and rad), the numbers of
+  calibrated.urdf (:func:`pincal.outputs.urdf.corrected_origins`), for a xacro or a vendor
+  description to include.
+* ``ur_kinematics.yaml`` (a Universal Robots chain: shoulder_pan_joint ... wrist_3_joint, any
+  prefix): ur_description's kinematics parameters, ``kinematics: {shoulder, upper_arm, forearm,
+  wrist_1, wrist_2, wrist_3: {x, y, z, roll, pitch, yaw}, hash: calib_...}``, each entry the
+  corrected origin of the joint that carries it (the driver's ``kinematics_params_file:=``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .urdf import corrected_origins
+
+UR_JOINTS = (("shoulder", "shoulder_pan_joint"), ("upper_arm", "shoulder_lift_joint"),
+             ("forearm", "elbow_joint"), ("wrist_1", "wrist_1_joint"),
+             ("wrist_2", "wrist_2_joint"), ("wrist_3", "wrist_3_joint"))
+"""ur_description's kinematics entries and the joints that carry them."""
+
+
+def _dump(data: dict, path: Path, header: str) -> Path:
+    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+    path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text,
+                    encoding="utf-8")
+    return path
+
+
+def ur_prefix(joint_names) -> str | None:
+    """The prefix of a Universal Robots chain ('' or e.g. 'left_'), or None for another arm:
+    the six UR joints, each with the same prefix, all on the chain."""
+    names = list(joint_names)
+    for n in names:
+        if n.endswith("shoulder_pan_joint"):
+            prefix = n[: -len("shoulder_pan_joint")]
+            if all(prefix + j in names for _, j in UR_JOINTS):
+                return prefix
+    return None
+
+
+def camera_info(intrinsics: dict, path: Path, camera_name: str = "camera") -> Path:
+    """camera_info.yaml of report.json's ``intrinsics`` ({K, dist, image_size})."""
+    K = np.asarray(intrinsics["K"], float)
+    dist = [float(v) for v in np.asarray(intrinsics["dist"], float).ravel()[:5]]
+    w, h = (int(v) for v in intrinsics["image_size"])
+    P = np.hstack([K, np.zeros((3, 1))])
+    data = {"image_width": w, "image_height": h, "camera_name": camera_name,
+            "camera_matrix": {"rows": 3, "cols": 3, "data": [float(v) for v in K.ravel()]},
+            "distortion_model": "plumb_bob",
+            "distortion_coefficients": {"rows": 1, "cols": 5, "data": dist},
+            "rectification_matrix": {"rows": 3, "cols": 3,
+                                     "data": [float(v) for v in np.eye(3).ravel()]},
+            "projection_matrix": {"rows": 3, "cols": 4, "data": [float(v) for v in P.ravel()]}}
+    return _dump(data, path, "camera intrinsics from pincal (ROS camera_info format; a "
+                             "monocular camera: R = I, P = [K | 0])")
+
+
+def joint_origins(urdf: str | Path, corrections: dict, path: Path) -> Path:
+    """joint_origins.yaml: every chain joint's corrected origin ({joint: twist (6,)} as in
+    :func:`pincal.outputs.urdf.write_corrected_urdf`)."""
+    origins = corrected_origins(urdf, corrections)
+    data = {"joints": {name: {"xyz": [float(v) for v in xyz], "rpy": [float(v) for v in rpy]}
+                       for name, (xyz, rpy) in origins.items()}}
+    return _dump(data, path, "calibrated joint origins from pincal: each chain joint's URDF "
+                             "<origin>, parent link to joint frame [m, rad]")
+
+
+def ur_kinematics(urdf: str | Path, corrections: dict, prefix: str, path: Path) -> Path:
+    """ur_kinematics.yaml of a UR chain with joint-name ``prefix``."""
+    origins = corrected_origins(urdf, {prefix + j: corrections.get(prefix + j, np.zeros(6))
+                                       for _, j in UR_JOINTS})
+    kin = {}
+    for entry, joint in UR_JOINTS:
+        xyz, rpy = origins[prefix + joint]
+        kin[entry] = dict(zip(("x", "y", "z", "roll", "pitch", "yaw"),
+                              [float(v) for v in (*xyz, *rpy)], strict=True))
+    digest = hashlib.sha1(repr(sorted(kin.items())).encode()).hexdigest()
+    kin["hash"] = f"calib_{int(digest[:16], 16)}"
+    return _dump({"kinematics": kin}, path,
+                 "calibrated kinematics from pincal, in ur_description's format: pass it to the "
+                 "driver as kinematics_params_file:=<this file>")
+
+
+def write_exports(urdf: str | Path, corrections: dict, joint_names, report: dict,
+                  out: Path) -> dict:
+    """Every export that applies, under ``out``; returns {name: path}."""
+    out = Path(out)
+    files = {}
+    if report.get("observations", "images") == "images" and report.get("intrinsics"):
+        files["camera_info"] = camera_info(report["intrinsics"], out / "camera_info.yaml")
+    chain = {n: corrections.get(n, np.zeros(6)) for n in joint_names}
+    files["joint_origins"] = joint_origins(urdf, chain, out / "joint_origins.yaml")
+    prefix = ur_prefix(joint_names)
+    if prefix is not None:
+        files["ur_kinematics"] = ur_kinematics(urdf, chain, prefix, out / "ur_kinematics.yaml")
+    return files

@@ -1,0 +1,456 @@
+"""report.json: built from a fit's outcome, written, read back (docs/spec.md section 2).
+
+One builder for every kind of observation and both mounts. The errors are given in the units a
+person reads: pixels for corners (``residuals_px``), millimetres and degrees for measured poses
+and points (``errors``); placements are 4x4 in metres under the mount's names
+(:meth:`pincal.model.placement.Mount.to_report`). :func:`json_default` is the JSON encoder of every
+file pincal writes; :func:`load_report` and :func:`calibration_from_report` read a report back
+for ``evaluate`` and ``plan``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import InputError
+from ...identify.fine import per_image_rms
+from ...identify.identifiability import correlations
+from ...model.camera import INTRINSIC_NAMES, Intrinsics
+from ...model.chain import exp6
+from ...model.dh import dh_offsets, nominal_dh_view
+from ...model.geometry import without_rigid_motion
+from ...model.parameters import TWIST_LABELS
+from ...model.placement import Mount
+from ...version import __version__
+
+ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
+               "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
+"""Per-unit error (SI) -> (the report's name, scale to its unit)."""
+
+
+# ------------------------------------------------------------------------------ JSON
+def json_default(o):
+    """JSON encoder for numpy arrays and scalars (``json.dumps(..., default=json_default)``)."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def write_json(obj, path: Path) -> None:
+    Path(path).write_text(json.dumps(obj, indent=1, default=json_default))
+
+
+def load_report(path: str | Path) -> dict:
+    """A report.json written by fit; anything else is bad input naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such calibration report", culprit=str(path))
+    try:
+        rep = json.loads(path.read_text())
+        for key in ("parameters", "tool_frame"):
+            rep[key]
+        Mount(rep.get("mount", "eye-to-hand")).from_report(rep, path)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
+    return rep
+
+
+def report_joint_corrections(rep: dict, kin, where) -> np.ndarray:
+    """The calibrated joint corrections (n, 6) of a report, for the chain of ``kin``."""
+    corr = np.zeros((kin.n, 6))
+    names = list(kin.joint_names)
+    for p in rep["parameters"]:
+        if p["kind"] == "joint":
+            if p["joint"] not in names:
+                raise InputError(f"{where}: joint '{p['joint']}' is not on the chain of "
+                                 f"{kin.source}", culprit=p["joint"])
+            corr[names.index(p["joint"]), TWIST_LABELS.index(p["component"])] = p["estimate"]
+    return corr
+
+
+ORIGIN_TOL = 1e-7
+"""[m, rad-ish] How close a URDF joint placement must be to the report's nominal or calibrated
+one to count as the same (the corrected URDF reproduces the calibration to 1e-9)."""
+
+
+def chain_entry(kin, corrections: np.ndarray) -> list:
+    """The report's ``chain``: per chain joint its nominal and calibrated placement (4x4 [m], in
+    the parent joint's frame, fixed joints folded in), so that ``evaluate`` and ``plan`` can
+    tell which of the two URDFs they are handed."""
+    return [{"joint": name, "nominal": kin.nominal_placement(k).tolist(),
+             "calibrated": (kin.nominal_placement(k) @ exp6(corrections[k])).tolist()}
+            for k, name in enumerate(kin.joint_names)]
+
+
+def recognise_urdf(rep: dict, kin, where) -> str:
+    """'nominal' or 'calibrated': which URDF of the report ``kin`` was loaded from (its chain's
+    joint placements against the report's ``chain``); any other is bad input naming the joints
+    that match neither. A report without ``chain`` (pincal 0.1) is taken as nominal."""
+    chain = rep.get("chain")
+    if not chain:
+        return "nominal"
+    entries = {c["joint"]: c for c in chain}
+    matches = {"nominal": [], "calibrated": []}
+    neither = []
+    for k, name in enumerate(kin.joint_names):
+        c = entries.get(name)
+        M = kin.nominal_placement(k)
+        hit = [w for w in matches if c and np.abs(M - np.array(c[w])).max() < ORIGIN_TOL]
+        for w in hit:
+            matches[w].append(name)
+        if not hit:
+            neither.append(name)
+    n = kin.n
+    if len(matches["calibrated"]) == n and len(matches["nominal"]) < n:
+        return "calibrated"
+    if len(matches["nominal"]) == n:
+        return "nominal"
+    raise InputError(f"{kin.source} is neither the nominal nor the calibrated URDF of {where}: "
+                     f"the origins of {', '.join(neither) or 'some joints'} match neither "
+                     "(pass the URDF the calibration was fitted from, or its calibrated.urdf)",
+                     culprit=kin.source)
+
+
+def calibration_from_report(entry: dict, kin, where, nominal: bool = False,
+                            top: dict | None = None) -> dict:
+    """{corrections (n, 6), sensor, target (4x4 blocks), intrinsics (or None), tool_points
+    ({marker: (3,)} or None), urdf ('nominal' or 'calibrated')} of a report (``top``) or of its
+    ``classic`` entry (``nominal``: the nominal chain), for a chain ``kin`` loaded from either
+    URDF of the report (:func:`recognise_urdf`)."""
+    top = entry if top is None else top
+    mount = Mount(top.get("mount", "eye-to-hand"))
+    S, G = mount.from_report(entry, where)
+    ir = top.get("intrinsics")
+    intr = None if not ir else Intrinsics(np.array(ir["K"], float), np.array(ir["dist"], float),
+                                          tuple(ir["image_size"]))
+    corr = report_joint_corrections(top, kin, where)
+    urdf = recognise_urdf(top, kin, where)
+    # the corrections to apply on the URDF given: the calibration's on the nominal URDF, none
+    # on the calibrated one; the classic model is the nominal chain (M_cal exp(-x) = M_nom)
+    if urdf == "calibrated":
+        corr = -corr if nominal else np.zeros_like(corr)
+    elif nominal:
+        corr = np.zeros_like(corr)
+    return {"corrections": corr, "sensor": S, "target": G, "intrinsics": intr,
+            "tool_points": entry.get("tool_points"), "urdf": urdf}
+
+
+# ------------------------------------------------------------------------------ errors
+def _stats(v: np.ndarray) -> dict:
+    v = np.asarray(v, float)
+    if not v.size:
+        return {"mean": None, "rms": None, "max": None}
+    return {"mean": float(v.mean()), "rms": float(np.sqrt((v ** 2).mean())),
+            "max": float(v.max())}
+
+
+def errors_by_row(model, x: np.ndarray, data, keep: np.ndarray | None = None):
+    """(totals, per row) of a model's errors on a fit's rows
+    (:class:`pincal.observe.record.ChainData`).
+
+    totals: {metric: {mean, rms, max}} over the units kept (default all), metric 'px' for
+    corners, 'position_mm' and 'orientation_deg' for poses, 'position_mm' for points. Per row
+    (one value per used row): 'rms_px' and 'mean_px' for corners, the mean 'position_mm'
+    (and 'orientation_deg') for poses and points."""
+    obs = data.observations
+    r = model.residuals(x, obs)
+    units = obs.unit_errors(r)
+    k = np.ones(obs.n_units, bool) if keep is None else np.asarray(keep, bool)
+    totals = {ROW_METRICS[m][0]: _stats(v[k] * ROW_METRICS[m][1]) for m, v in units.items()}
+    idx = np.asarray(obs.image_index)
+    N = obs.n_images
+    counts = np.bincount(idx, minlength=N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if obs.in_pixels:
+            d = units["px"]
+            rows = {"rms_px": per_image_rms(r, obs),
+                    "mean_px": np.bincount(idx, weights=d, minlength=N) / counts}
+        else:
+            rows = {ROW_METRICS[m][0]: np.bincount(idx, weights=v, minlength=N) / counts
+                    * ROW_METRICS[m][1] for m, v in units.items()}
+    return totals, rows
+
+
+# ------------------------------------------------------------------------------ blocks
+def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
+    """The report's ``parameters`` list."""
+    pm = model.parameters
+    x = fine.x
+    std = np.full(pm.size, np.nan)
+    std[fine.free] = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
+    free_set = set(fine.free.tolist())
+    params = []
+    for i, name in enumerate(pm.names):
+        block, label = pm.describe(i)
+        rough_v = float(x_rough[i])
+        est = float(x[i])
+        if block.kind == "dh":  # the paper's D-H rows: values, not offsets
+            k = pm.joint_names.index(block.name)
+            nom = float(getattr(pm.table, label)[k])
+            nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
+        elif block.kind == "joint":
+            nominal, delta = 0.0, est
+        else:
+            nominal, delta = None, est - rough_v
+        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
+                       "kind": block.kind, "component": label, "nominal": nominal,
+                       "rough": rough_v, "estimate": est, "delta": delta,
+                       "std": None if not np.isfinite(std[i]) else float(std[i]),
+                       "identifiable": i in free_set,
+                       "why_fixed": fine.identifiability.explanations.get(name)})
+    return params
+
+
+def dh_entry(kin, model, x: np.ndarray, x_rough: np.ndarray) -> dict:
+    """The report's ``dh`` entry: nominal, rough and calibrated tables and the offsets."""
+    fm = model.full_parameters
+    nv = nominal_dh_view(kin)
+    nom_tab = nv["table"]
+    view = dh_offsets(kin, kin.with_corrections(fm.joint_corrections(model.full_vector(x))),
+                      nominal_view=nv)
+    rough_view = dh_offsets(kin, kin.with_corrections(
+        fm.joint_corrections(model.full_vector(x_rough))), nominal_view=nv)
+    return {"convention": "classic D-H (paper Eq. 1), Hayati's beta on rows whose nominal "
+                          "axes are parallel; SI units",
+            "nominal": nom_tab.rows(), "rough": rough_view["corrected"].rows(),
+            "calibrated": view["corrected"].rows(),
+            "delta": [{"row": lab, "theta": float(view["theta"][k]), "d": float(view["d"][k]),
+                       "a": float(view["a"][k]), "alpha": float(view["alpha"][k]),
+                       "beta": None if np.isnan(view["beta"][k]) else float(view["beta"][k])}
+                      for k, lab in enumerate(nom_tab.labels)]}
+
+
+def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray) -> np.ndarray:
+    """3D std [m] of the tool origin per configuration: sqrt(trace(Jp C Jp^T)) with C the
+    covariance of the joint corrections and Jp = J_v - [p]x J_w the tool origin's velocity
+    Jacobian (T (N, 4, 4) and J_world (N, 6, 6n) from forward_and_jacobian)."""
+    Jp = tool_position_jacobian(T, J_world)
+    return np.sqrt(np.maximum(np.einsum("nak,kl,nal->n", Jp, cov_joints, Jp), 0.0))
+
+
+def tool_position_jacobian(T: np.ndarray, J_world: np.ndarray) -> np.ndarray:
+    """Jp = J_v - [p]x J_w = J_v + J_w x p (N, 3, 6n): the tool origin's velocity per unit of
+    each joint correction, p its position (T (N, 4, 4), J_world (N, 6, 6n))."""
+    p = T[:, :3, 3]
+    return J_world[:, :3] - np.cross(p[:, :, None], J_world[:, 3:], axis=1)
+
+
+def aligned_position_std(P: np.ndarray, Jp: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Position std (N,) [m] of points P (N, 3) after the best rigid alignment of their frame:
+    the displacements Jp dx (Jp (3N, k), rows x, y, z per point) less their rigid motion
+    (:func:`pincal.model.geometry.without_rigid_motion`), for dx of covariance ``cov`` (k, k)."""
+    Ja = without_rigid_motion(P, Jp)
+    var = np.einsum("ij,jk,ik->i", Ja, cov, Ja).reshape(len(P), 3).sum(axis=1)
+    return np.sqrt(np.maximum(var, 0.0))
+
+
+def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
+                       seed: int = 0) -> dict:
+    """Predicted std of the tool frame's position [m] over random configurations within the range
+    of the captured joint values: the covariance of the identified joint parameters pushed
+    through the tool's position Jacobian.
+
+    ``tool_position_std_m`` is the std in the root frame (the base placement taken as nominal):
+    what a planner meets that places the URDF in its cell, and what the ``max_std_mm`` gate
+    reads (a direction the data barely see, e.g. behind a joint held still, shows here).
+    ``tool_position_relative_std_m`` is the relative accuracy: of the displacement field over
+    those configurations, the part left after the best rigid alignment of the root frame (the
+    base placement is merged into the camera's, which no image can tell apart; an accuracy
+    check against a tracker aligns the frames first). Outside the captured range the data say
+    nothing, and with parallel axes some combinations are weakly seen: the prediction there
+    would be large and honest."""
+    pm = model.parameters
+    kin, *_ = model.state(fine.x)
+    rng = np.random.default_rng(seed)
+    lo, hi = joint_values.min(axis=0), joint_values.max(axis=0)
+    Q = rng.uniform(lo, hi, (n, kin.n))
+    T, J = kin.forward_and_jacobian(Q)
+    free = fine.free
+    fm = model.full_parameters
+    G = np.eye(pm.size)[:, free] if pm is fm else pm.full_jacobian(fine.x)[:, free]
+    cov = (G @ fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
+    root = tool_position_std(T, J, cov)
+    p = T[:, :3, 3]
+    aligned = aligned_position_std(p, tool_position_jacobian(T, J).reshape(3 * n, -1), cov)
+
+    def stats(v):
+        return {"mean": float(v.mean()), "max": float(v.max()), "median": float(np.median(v))}
+
+    return {"tool_position_std_m": stats(root), "tool_position_relative_std_m": stats(aligned),
+            "configurations": n, "seed": seed,
+            "joint_range": {"lower": lo.tolist(), "upper": hi.tolist()},
+            "note": "3D std of the tool frame origin in the root frame, from the covariance of "
+                    "the identified joint parameters, over configurations within the range of "
+                    "the captured joint values; tool_position_relative_std_m: the same after "
+                    "the rigid alignment of the root frame (relative accuracy)"}
+
+
+def _rough_entry(rough) -> dict | None:
+    if rough is None:
+        return None
+    return {"axes": [None if a is None else {
+        "joint": a.joint, "point": a.point.tolist(), "direction": a.direction.tolist(),
+        "point_std_m": a.point_std, "direction_std_rad": a.direction_std,
+        "images": len(a.images), "m_p_m": a.m_p, "m_c_m": a.m_c,
+        "radius_m": float(np.median([c.radius for c in a.circles]))}
+        for a in rough.axes], "problems": list(rough.problems),
+        "home": rough.sweeps.home.tolist()}
+
+
+def verdict(rep: dict, opts) -> dict:
+    """{ok, reasons}: the quality gates (options ``max_rejected``, ``max_rms_px``,
+    ``max_std_mm``) on a built report; every reason names the numbers."""
+    reasons = []
+    rows = rep["images"]
+    seen = [r for r in rows if r["used"] or r["reason"].startswith("rejected")]
+    rejected = [r for r in seen if r["reason"].startswith("rejected")]
+    if seen and len(rejected) / len(seen) > opts.max_rejected:
+        reasons.append(f"{len(rejected)} of {len(seen)} rows rejected as outliers "
+                       f"({100 * len(rejected) / len(seen):.0f}%), more than --max-rejected "
+                       f"{opts.max_rejected:g} ({100 * opts.max_rejected:.0f}%): check the "
+                       "joint readings (units, order) and the detections")
+    if rep["residuals_px"] is not None and rep["residuals_px"]["rms_after"] > opts.max_rms_px:
+        reasons.append(f"final RMS residual {rep['residuals_px']['rms_after']:.3f} px, above "
+                       f"--max-rms-px {opts.max_rms_px:g} px")
+    std = rep["accuracy"]["predicted_tool_std_mm"]["max"]
+    if not np.isfinite(std) or std > opts.max_std_mm:
+        reasons.append(f"predicted tool position std up to {std:.3g} mm within the captured "
+                       f"range, above --max-std-mm {opts.max_std_mm:g} mm: the data do not "
+                       "pin the model down")
+    return {"ok": not reasons, "reasons": reasons}
+
+
+# ------------------------------------------------------------------------------ the report
+def _intrinsics_std(fo) -> dict:
+    """{fx .. k3: std} of the intrinsics used, refined in the fit: the fit's for the refined
+    ones (its covariance, the prior included), calibrateCamera's for any held at its
+    estimate (None if it gave none)."""
+    pm, fine = fo.model.parameters, fo.fine
+    sl = pm.slice("intrinsics")
+    pos = {int(i): k for k, i in enumerate(fine.free)}
+    held = fo.observations.camera.std or {}
+    out = {}
+    for j, name in enumerate(INTRINSIC_NAMES):
+        k = pos.get(sl.start + j)
+        out[name] = (float(np.sqrt(max(fine.covariance[k, k], 0.0))) if k is not None
+                     else held.get(name))
+    return out
+
+
+def build_report(fo, opts, urdf: Path) -> dict:
+    """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
+    filled in by the pipeline when other poses are given."""
+    obs, data, fine = fo.observations, fo.data, fo.fine
+    mount = Mount(obs.mount)
+    pm = fo.model.parameters
+    _, S, G, extra = fo.model.state(fine.x)
+    _, Sc, Gc, extra_c = fo.classic_model.state(fo.classic.x)
+    before, rows_b = errors_by_row(fo.classic_model, fo.classic.x, data)
+    rough, _ = errors_by_row(fo.model, fo.x_rough, data)
+    after, rows_a = errors_by_row(fo.model, fine.x, data, keep=fine.inliers)
+    after_all, _ = errors_by_row(fo.model, fine.x, data)
+    unit = "px" if data.observations.in_pixels else "x the stated noise"
+    cause = "detection" if obs.kind == "images" else "measurement"
+    k_of = {int(i): k for k, i in enumerate(data.rows)}
+    images = []
+    for i, name in enumerate(obs.names):
+        entry = {"image": name, "used": False, "reason": obs.reasons[i],
+                 "rms_px_before": None, "rms_px_after": None}
+        if obs.kind != "images":
+            entry.update(position_mm_before=None, position_mm_after=None)
+        else:
+            entry["recovered"] = bool(obs.images[i].recovered)
+        if i in k_of:
+            k = k_of[i]
+            entry.update(used=k not in fine.rejected_images, reason="")
+            if obs.kind == "images":
+                entry.update(rms_px_before=float(rows_b["rms_px"][k]),
+                             rms_px_after=float(rows_a["rms_px"][k]))
+            else:
+                entry.update(position_mm_before=float(rows_b["position_mm"][k]),
+                             position_mm_after=float(rows_a["position_mm"][k]))
+            if k in fine.rejected_images:
+                entry["reason"] = (f"rejected: RMS residual {fine.rejected_images[k]:.2f} {unit},"
+                                   f" far above the other rows (a wrong joint reading or "
+                                   f"{cause})")
+        images.append(entry)
+    cov = fine.covariance
+    rep = {
+        "pincal_version": __version__,
+        "robot": str(urdf), "captures": obs.source, "observations": obs.kind,
+        "tool_frame": fo.kin.tool_frame, "mount": obs.mount,
+        **mount.to_report(S, G),
+        "classic": mount.to_report(Sc, Gc),
+        "intrinsics": None,
+        "parameters": parameter_entries(fo.model, fine, fo.x_rough),
+        "parameter_correlations": {"names": [pm.names[i] for i in fine.free],
+                                   "matrix": np.round(correlations(cov), 6).tolist()},
+        "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
+                            "fixed": fine.identifiability.explanations,
+                            "condition_number": fine.identifiability.condition_free},
+        "residuals_px": None,
+        "images": images,
+        "rejected_corners": [],
+        "warnings": list(obs.warnings),
+        "seconds": dict(fo.seconds),
+        "start": fo.start,
+        "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
+        "chain": chain_entry(fo.kin, fo.model.full_parameters.joint_corrections(
+            fo.model.full_vector(fine.x))),
+        "rough": _rough_entry(fo.rough),
+        "convergence": {"history": fine.history, "solves": fine.solves},
+        "predicted_accuracy": predicted_accuracy(fo.model, fine,
+                                                 data.observations.joint_values),
+        "options": asdict(opts),
+    }
+    if obs.kind == "images":
+        c = obs.camera
+        refined = fo.model.full_parameters.has_intrinsics
+        rep["intrinsics"] = {
+            "K": Intrinsics.from_vector(extra, c.image_size).K.tolist(),
+            "dist": extra[4:9].tolist(), "image_size": list(c.image_size),
+            "rms_px": c.rms_px, "std": _intrinsics_std(fo) if refined else c.std,
+            "source": c.source + (" (refined in the fit)" if refined else ""),
+            "views_left_out": list(c.views_left_out)}
+        if refined and c.std:
+            rep["intrinsics"]["calibration_std"] = c.std
+        b, r, a, aa = before["px"], rough["px"], after["px"], after_all["px"]
+        rep["residuals_px"] = {"rms_before": b["rms"], "mean_before": b["mean"],
+                               "rms_rough": r["rms"], "mean_rough": r["mean"],
+                               "rms_after": a["rms"], "mean_after": a["mean"],
+                               "rms_after_all": aa["rms"], "sigma_px": fine.sigma_px}
+        rep["rejected_corners"] = [
+            {"image": obs.names[int(data.rows[k])], "corner": c_id, "residual_px": d}
+            for k, c_id, d in fine.rejected_corners]
+    else:
+        rep["noise"] = {"position_std_m": obs.position_std,
+                        "orientation_std_rad": obs.orientation_std}
+        rep["errors"] = {"before": before, "rough": rough, "after": after,
+                         "sigma_normalised": fine.sigma_px,
+                         "note": "before: nominal model with its best placements; after: the "
+                                 "calibration, on the rows kept; sigma_normalised: residual std "
+                                 "in units of the stated noise (about 1 when the noise is "
+                                 "stated right)"}
+    if obs.kind == "points":
+        rep["tool_points"] = {m: p.tolist() for m, p in zip(obs.markers, extra, strict=True)}
+        rep["classic"]["tool_points"] = {m: p.tolist() for m, p in
+                                         zip(obs.markers, extra_c, strict=True)}
+    std = rep["predicted_accuracy"]["tool_position_std_m"]
+    rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
+    rep["accuracy"] = {"predicted_tool_std_mm": {"mean": std["mean"] * 1e3,
+                                                 "max": std["max"] * 1e3},
+                       "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
+                                                     "max": rel["max"] * 1e3},
+                       "validation": None}
+    rep["verdict"] = verdict(rep, opts)
+    return rep

@@ -1,0 +1,1 @@
+"""Poses to capture next: safe to run, the board in view, most informative."""

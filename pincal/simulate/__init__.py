@@ -1,0 +1,1 @@
+"""Rendered capture sets with known truth, and the 3-D error against that truth."""
