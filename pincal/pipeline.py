@@ -35,6 +35,7 @@ from .identify.rough import (
     frame_references,
     measure_axes,
     rough_model,
+    rough_records,
     tool_points_from,
 )
 from .inputs.captures import Capture, read_capture
@@ -195,7 +196,7 @@ def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptio
     axes were measured from)."""
     mount = Mount(obs.mount)
     sweeps = find_sweeps(Q, opts.sweep_tol)
-    records, moving = obs.rough_records()
+    records, moving = rough_records(obs)
     axes, problems = measure_axes(kin, sweeps, Q, records, moving, opts.min_sweep_images)
     if sum(a is not None for a in axes) >= 2:
         rough = rough_model(kin, sweeps, axes, Q, records, prior_m=opts.rough_prior_m,

@@ -121,10 +121,10 @@ def test_rough_model_beats_nominal(fit_offset7):
 
 
 def test_joint_with_too_few_sweep_images_gets_a_message(fit_offset7):
-    from pincal.identify.rough import measure_axes
+    from pincal.identify.rough import measure_axes, rough_records
 
     fo, *_ = fit_offset7
-    records, board = fo.observations.rough_records()
+    records, board = rough_records(fo.observations)
     for i in fo.rough.sweeps.groups[3][2:]:
         records[i] = None  # only two images of joint 4's sweep left
     Q = fo.observations.joint_values(fo.kin)

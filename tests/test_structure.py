@@ -123,3 +123,45 @@ def test_nothing_names_what_a_clone_lacks():
     readme = (ROOT / "README.md").read_text()
     assert shared not in readme
     assert not bad, bad
+
+
+STAGES = (
+    ("pincal.errors", "pincal.options", "pincal.board", "pincal.version"),
+    ("pincal.model",),
+    ("pincal.vision",),
+    ("pincal.inputs",),
+    ("pincal.body",),
+    ("pincal.observe",),
+    ("pincal.identify",),
+    ("pincal.outputs",),
+    ("pincal.plan",),
+    ("pincal.simulate",),
+    ("pincal.pipeline",),
+    ("pincal.cli", "pincal.__main__", "pincal"),
+)
+"""The floors, lowest first: a module imports from its own floor or from those below it (the
+model never sees a capture folder, observing knows nothing of identifying, only the outputs
+write what a fit hands over, and only the command line sits above the pipeline)."""
+
+
+def _floor(module: str) -> int:
+    for i, names in enumerate(STAGES):
+        if any(module == n or module.startswith(n + ".") for n in names if n != "pincal"):
+            return i
+    assert module == "pincal", f"{module} is on no floor of STAGES"
+    return len(STAGES) - 1
+
+
+def test_no_stage_imports_a_later_one():
+    graph, _ = _graph()
+    up = sorted(f"{m} -> {n}" for m, targets in graph.items() for n in targets
+                if _floor(n) > _floor(m))
+    assert not up, up
+
+
+def test_the_top_level_holds_the_entry_points_and_the_stages():
+    top = sorted(p.stem for p in PKG.glob("*.py"))
+    assert len(top) <= 9, top
+    stages = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
+    assert stages == {"inputs", "observe", "model", "identify", "outputs", "body", "plan",
+                      "simulate", "vision"}, stages

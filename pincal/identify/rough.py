@@ -317,6 +317,28 @@ def loop_records(poses, mount: str, target=CUBE) -> list:
     return out
 
 
+def rough_records(obs) -> tuple[list, object]:
+    """(per row a :class:`PoseRecord` or None, the moving points) of an observations record
+    (:class:`pincal.observe.record.Observations`) for the rough stage: the board's corners
+    moving in the camera frame (images, eye-to-hand), a cube fixed to the moving frame
+    (eye-in-hand, poses) or the tracked markers themselves (points)."""
+    if obs.kind == "images":
+        if obs.mount == "eye-in-hand":  # the camera's points seen from the fixed board
+            return loop_records([r.camera_T_board if r.found else None
+                                 for r in obs.images], obs.mount), CUBE
+        return [PoseRecord(r.ids, r.camera_T_board) if r.found else None
+                for r in obs.images], obs.board
+    if obs.kind == "poses":
+        return loop_records(list(obs.table.poses), obs.mount), CUBE
+    t = obs.table
+    recs = []
+    for i in range(obs.n_rows):
+        sel = t.pose_index == i
+        recs.append(PoseRecord(t.marker_index[sel], points=t.points[sel]) if sel.any()
+                    else None)
+    return recs, None
+
+
 def _record_points(r, board) -> np.ndarray:
     if getattr(r, "points", None) is not None:
         return r.points

@@ -17,9 +17,10 @@ Whatever the capture holds, the fit is handed one :class:`Observations` record:
 ``repr``, so they read back bit for bit): ``fit ROBOT --observations observations.json`` reruns
 any fit without the images or CSVs, to the same result.
 
-The record also says what the fit's stages take of it: :meth:`Observations.chain_data` (the
-rows the fit uses, as the chain model's observations) and :meth:`Observations.rough_records`
-(what the rough stage measures the joint axes from).
+The record also says what the fine stage takes of it: :meth:`Observations.chain_data` (the
+rows the fit uses, as the chain model's observations). The rough stage reads what it measures
+the joint axes from itself (:func:`pincal.identify.rough.rough_records`): this stage comes
+before it and knows nothing of it.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ import numpy as np
 
 from ..board import BoardSpec
 from ..errors import CaptureError
-from ..identify.rough import CUBE, PoseRecord, loop_records
 from ..inputs.captures import Capture, parse_board, parse_guess
 from ..inputs.measurements import PointTable, PoseTable
 from ..model.camera import Intrinsics
@@ -193,26 +193,6 @@ class Observations:
             return ChainData(obs, rows, rows.copy())
         obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std)
         return ChainData(obs, rows, t.marker_index.copy())
-
-    def rough_records(self) -> tuple[list, object]:
-        """(per row a rough.PoseRecord or None, the moving points) for the rough stage: the
-        board's corners moving in the camera frame (images, eye-to-hand), a cube fixed to the
-        moving frame (eye-in-hand, poses) or the tracked markers themselves (points)."""
-        if self.kind == "images":
-            if self.mount == "eye-in-hand":  # the camera's points seen from the fixed board
-                return loop_records([r.camera_T_board if r.found else None
-                                     for r in self.images], self.mount), CUBE
-            return [PoseRecord(r.ids, r.camera_T_board) if r.found else None
-                    for r in self.images], self.board
-        if self.kind == "poses":
-            return loop_records(list(self.table.poses), self.mount), CUBE
-        t = self.table
-        recs = []
-        for i in range(self.n_rows):
-            sel = t.pose_index == i
-            recs.append(PoseRecord(t.marker_index[sel], points=t.points[sel]) if sel.any()
-                        else None)
-        return recs, None
 
     def measured_sensor_T_target(self) -> list:
         """Per row: the measured sensor_T_target (solvePnP's camera_T_board for images, the
