@@ -249,12 +249,16 @@ def cmd_fit(args) -> int:
     from contextlib import nullcontext
 
     from .inputs.captures import read_capture
+    from .outputs.folder import check_out_folder
 
     # the capture folder read (and refused, if bad) before the solver's libraries load, and
     # its joint names checked against the URDF's
     captures = read_capture(args.captures) if args.captures and not args.observations else None
     if captures is not None and captures.recording is None:
         _check_joint_names(args.urdf, captures)
+    # OUT refused (an input, full, or not writable) before any image is decoded
+    inputs = [Path(p) for p in (args.urdf, args.captures, args.observations, args.validate) if p]
+    check_out_folder(Path(args.out), inputs, args.overwrite)
     from .outputs.report.painter import Painter
 
     # the PNG figures' drawing processes (--png) start before the solver's libraries load:
@@ -363,6 +367,7 @@ def cmd_demo(args) -> int:
     import shutil
 
     from .inputs.robots import robot
+    from .outputs.folder import check_writable
     from .outputs.report.summary import evaluate_summary, fit_summary
     from .pipeline import evaluate, fit
     from .simulate.rig import SimulationOptions, simulate, sweep_range_deg
@@ -374,6 +379,7 @@ def cmd_demo(args) -> int:
         raise InputError(f"{out} already holds files ({', '.join(held[:5])}); choose another "
                          "folder (python -m pincal demo OUT/) or pass --overwrite",
                          culprit=str(out))
+    check_writable(out)
     sim = SimulationOptions(seed=1, tool_frame=spec.tool_frame)
     print(f"pincal {__version__} demo: the paper's offset 7-DoF arm ({spec.urdf.name})")
     print(f"1. simulate: each joint alone through {sim.sweep_count} angles in "

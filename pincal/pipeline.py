@@ -50,6 +50,7 @@ from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
 from .options import FitOptions
 from .outputs.exports import write_exports
+from .outputs.folder import OWN_FILES, check_out_folder
 from .outputs.report.build import (
     build_report,
     calibration_from_report,
@@ -58,12 +59,6 @@ from .outputs.report.build import (
     write_json,
 )
 from .outputs.urdf import write_corrected_urdf
-
-OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.json",
-             "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
-             "convergence.png", "axes.png", "corrections.png", "view3d.html", "camera_info.yaml",
-             "joint_origins.yaml", "ur_kinematics.yaml")
-"""Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 
 @dataclass
@@ -120,30 +115,6 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
             flag = "--" + name.replace("_", "-")
             raise InputError(f"{flag} must be at least {low}, not {getattr(opts, name)}",
                              culprit=flag)
-
-
-def out_folder_check(out: Path, inputs: list[Path], overwrite: bool = False) -> None:
-    """OUT must not be, or lie inside, an input folder, nor be or overwrite an input file; an
-    OUT that holds files is refused unless ``overwrite``."""
-    o = out.resolve()
-    written = {o / n for n in OWN_FILES}
-    for p in inputs:
-        pr = p.resolve()
-        if p.is_dir() and (o == pr or pr in o.parents):
-            raise InputError(f"output folder {out} is inside the input folder {p}: nothing "
-                             "under the captures is ever written; choose another -o",
-                             culprit=str(out))
-        if not p.is_dir() and (o == pr or pr in written):
-            raise InputError(f"output folder {out} would overwrite the input {p}; choose "
-                             "another -o", culprit=str(out))
-    if out.is_file():
-        raise InputError(f"output folder {out} is a file; choose another -o", culprit=str(out))
-    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
-    if held and not overwrite:
-        shown = ", ".join(held[:5]) + (f", ... ({len(held)} in all)" if len(held) > 5 else "")
-        raise InputError(f"output folder {out} already holds files ({shown}); choose a new "
-                         "folder, or pass --overwrite to replace pincal's own files there "
-                         "(and no other)", culprit=str(out))
 
 
 def provenance(source: str) -> str:
@@ -493,7 +464,7 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     urdf, out = Path(urdf), Path(out)
     folder = captures.root if isinstance(captures, Capture) else captures
     inputs = [urdf] + [Path(p) for p in (folder, observations, validate) if p is not None]
-    out_folder_check(out, inputs, overwrite)
+    check_out_folder(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs
     from .outputs.report.painter import Painter

@@ -223,6 +223,58 @@ def test_output_overwriting_the_urdf(capsys, captures, tmp_path):
     check(capsys, captures, tmp_path, ["would overwrite"], urdf=urdf, out=tmp_path)
 
 
+def test_an_output_folder_that_cannot_be_written_is_refused_before_detection(capsys, captures,
+                                                                             tmp_path):
+    """An OUT through a file, or on a file system that makes no folders (/proc): exit 2 naming
+    OUT, before any image is decoded (every image is corrupt, so detection would fail first),
+    and nothing is left behind."""
+    for p in (captures / "images").iterdir():
+        p.write_bytes(b"not a png")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    outs = [blocker / "out" / "deeper"] + ([Path("/proc/pincal-out")] if Path("/proc/self").is_dir()
+                                           else [])
+    for out in outs:
+        err = check(capsys, captures, tmp_path, [str(out), "cannot be written"], out=out)
+        assert "corrupt" not in err and "internal error" not in err
+    assert not (blocker / "out").exists() and blocker.read_text() == ""
+
+
+def test_the_writability_probe_leaves_nothing_behind(tmp_path):
+    from pincal.outputs.folder import check_writable
+
+    check_writable(tmp_path / "a" / "b" / "c")
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "kept").mkdir()
+    check_writable(tmp_path / "kept")
+    assert list((tmp_path / "kept").iterdir()) == []
+
+
+@pytest.mark.parametrize("field, value", [("pixels", float("nan")), ("joints", float("nan")),
+                                          ("camera_T_board", float("inf"))])
+def test_a_non_finite_number_in_observations_json_names_its_row_and_field(capsys, fit_offset7,
+                                                                          tmp_path, field, value):
+    import json
+
+    d = json.loads((fit_offset7[2] / "observations.json").read_text())
+    i = next(k for k, r in enumerate(d["rows"]) if r["found"] and k > 2)
+    row = d["rows"][i]
+    if field == "pixels":
+        row["pixels"][4][1] = value
+    elif field == "joints":
+        row["joints"][2] = value
+    else:
+        row["camera_T_board"][0][3] = value
+    f = tmp_path / "observations.json"
+    f.write_text(json.dumps(d))  # json writes NaN and Infinity, and reads them back
+    before = f.read_bytes()
+    code, err = run(capsys, "fit", URDF, "--observations", f, "-o", tmp_path / "out")
+    assert code == 2, err
+    assert f"rows[{i}].{field}" in err and f"row {i} ('{row['name']}')" in err, err
+    assert "not finite" in err and "internal error" not in err
+    assert f.read_bytes() == before and not (tmp_path / "out").exists()
+
+
 def test_real_exit_status_and_stderr(captures, tmp_path):
     (captures / "capture.yaml").unlink()
     p = subprocess.run([sys.executable, "-m", "pincal", "fit", str(URDF), str(captures), "-o",

@@ -155,3 +155,21 @@ def test_charts_carry_the_reports_numbers(fit_offset7, tmp_path):
     html = (out / "report.html").read_text()
     assert all(f"<div id='chart-{name}'" in html for name in FIGURES)
     assert "<div id='view3d'" in html and (out / "view3d.html").is_file()
+
+
+def test_the_page_names_its_start_and_its_robot_as_the_summary_does(fit_offset7, tmp_path):
+    """The start row reads as the command line's table does (here a sweep start, then the same
+    report as if started from capture.yaml's initial_guess); the title shows the URDF's file
+    name, its whole path below it."""
+    from pincal.outputs.report.html import write_html
+    from pincal.outputs.report.summary import fit_summary
+
+    _, rep, out = fit_offset7
+    page = (out / "report.html").read_text()
+    assert rep["start"] == "rough" and "<td>rough (axis measurement)</td>" in page
+    assert "<h1>pincal calibration of offset7.urdf</h1>" in page
+    assert f"robot: {rep['robot']}<br>" in page and "<title>pincal: offset7.urdf</title>" in page
+    guessed = {**rep, "start": "initial_guess"}
+    page = write_html(guessed, {}, tmp_path / "report.html").read_text()
+    assert "<td>start (initial_guess)</td>" in page and "rough (axis measurement)" not in page
+    assert "start (initial_guess)" in fit_summary(guessed, out)

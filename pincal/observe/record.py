@@ -282,6 +282,7 @@ class Observations:
                                "fit on the images to write observations.json" if older else
                                f"not an observations file (no format '{FORMAT}')")
         try:
+            _check_finite(d, path)
             return cls.from_dict(d, path)
         except (KeyError, ValueError, TypeError, IndexError) as exc:
             raise CaptureError(str(path), f"not an observations file ({type(exc).__name__}: "
@@ -331,6 +332,45 @@ class Observations:
         table_p = PointTable(names, header, table, markers, np.array(pose_index, int),
                              np.array(marker_index, int), np.array(points, float).reshape(-1, 3))
         return cls(**common, table=table_p, position_std=pos_std)
+
+
+ROW_NUMBERS = {"images": ("joints", "pixels", "camera_T_board"), "poses": ("joints", "pose"),
+               "points": ("joints",)}
+"""The fields of an observations.json row that must hold finite numbers, by kind (``pixel_std``
+and ``rms_px`` may be null; a point's ``xyz`` is checked on its own)."""
+
+
+def _check_finite(d: dict, path: Path) -> None:
+    """Every number the fit reads from observations.json is finite: else bad input naming the
+    row (its index and name) and the field, as a capture folder's CSV names line and column.
+    Python's json reads NaN and Infinity, so a hand-edited or foreign file can hold them."""
+
+    def bad(value) -> bool:
+        return value is not None and not np.all(np.isfinite(np.asarray(value, float)))
+
+    for i, r in enumerate(d.get("rows", ())):
+        name = r.get("name", "?")
+        for field in ROW_NUMBERS.get(d.get("kind"), ()):
+            if bad(r.get(field)):
+                raise CaptureError(str(path), f"row {i} ('{name}'): {field} holds a value that "
+                                   "is not finite (NaN or infinity)", key=f"rows[{i}].{field}")
+        for k, p in enumerate(r.get("points", ()) if d.get("kind") == "points" else ()):
+            if bad(p.get("xyz")):
+                raise CaptureError(str(path), f"row {i} ('{name}'): point {k} (marker "
+                                   f"'{p.get('marker')}') is not finite (NaN or infinity)",
+                                   key=f"rows[{i}].points[{k}].xyz")
+    for k, r in enumerate(d.get("intrinsics_images", ())):
+        for field in ("pixels", "camera_T_board"):
+            if bad(r.get(field)):
+                raise CaptureError(str(path), f"intrinsics image {k} ('{r.get('image', '?')}'): "
+                                   f"{field} holds a value that is not finite (NaN or "
+                                   "infinity)", key=f"intrinsics_images[{k}].{field}")
+    blocks = (("camera", ("K", "dist")), ("noise", ("position_std", "orientation_std")))
+    for block, fields in blocks:
+        for field in fields:
+            if bad((d.get(block) or {}).get(field)):
+                raise CaptureError(str(path), f"{block} {field} holds a value that is not finite "
+                                   "(NaN or infinity)", key=f"{block}.{field}")
 
 
 def _guess_to_json(guess: dict | None):

@@ -38,6 +38,7 @@ from ..model.camera import Intrinsics, project
 from ..model.chain import KinematicModel, exp6, invert
 from ..model.geometry import look_at
 from ..model.placement import Mount
+from ..outputs.folder import check_writable
 from ..outputs.urdf import write_corrected_urdf
 from ..plan.visibility import visible
 from ..vision import render as _render
@@ -477,6 +478,7 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     if out.resolve() == urdf.resolve().parent or out.resolve() in urdf.resolve().parents:
         raise InputError(f"{out}: the output folder holds the input URDF; choose another",
                          culprit=str(out))
+    check_writable(out)
     if opts.observations == "points" and opts.mount != "eye-to-hand":
         raise InputError("points are measured by a fixed tracker: --observations points needs "
                          "--mount eye-to-hand", culprit="--mount")

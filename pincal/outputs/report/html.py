@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .plotly_page import SCRIPT, draw_calls, write_page
+from .summary import start_label
 
 
 def _table(headers, rows) -> str:
@@ -90,15 +91,17 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
     charts = charts or {}
     drawn = {}
     parts = [
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>pincal report</title>",
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>"
+        f"<title>pincal: {html.escape(Path(report['robot']).name)}</title>",
         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
         "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
         "padding:2px 6px;font-size:13px;text-align:right}img{max-width:100%}"
         ".chart{width:100%;border:1px solid #eee}</style>",
         SCRIPT if charts or view else "",
         "</head><body>",
-        f"<h1>pincal calibration of {html.escape(report['robot'])}</h1>",
-        f"<p>captures: {html.escape(report['captures'])}; tool frame "
+        f"<h1>pincal calibration of {html.escape(Path(report['robot']).name)}</h1>",
+        f"<p>robot: {html.escape(report['robot'])}<br>captures: "
+        f"{html.escape(report['captures'])}; tool frame "
         f"<code>{html.escape(report['tool_frame'])}</code>; pincal "
         f"{html.escape(report['pincal_version'])}</p>",
     ]
@@ -107,7 +110,7 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
         parts += ["<h2>Pixel error</h2>", _table(["model", "mean [px]", "rms [px]"], [
             ["classic (nominal kinematics, best camera and board)", _f(r["mean_before"]),
              _f(r["rms_before"])],
-            ["rough (axis measurement)", _f(r["mean_rough"]), _f(r["rms_rough"])],
+            [start_label(report), _f(r["mean_rough"]), _f(r["rms_rough"])],
             ["calibrated", _f(r["mean_after"]), _f(r["rms_after"])]])]
     else:
         e = report["errors"]
@@ -115,7 +118,7 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
                  _f(e[k]["position_mm"]["rms"], "{:.4f}"),
                  _f(e[k].get("orientation_deg", {}).get("mean"), "{:.4f}")]
                 for label, k in (("classic (nominal kinematics, best placements)", "before"),
-                                 ("start (rough or initial guess)", "rough"),
+                                 (start_label(report), "rough"),
                                  ("calibrated", "after"))]
         parts += [f"<h2>Error of the measured {html.escape(report['observations'])}</h2>",
                   _table(["model", "mean [mm]", "rms [mm]", "orientation mean [deg]"], rows)]

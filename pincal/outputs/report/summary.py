@@ -26,10 +26,16 @@ def table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str
     return "\n".join(out)
 
 
+def start_label(rep: dict) -> str:
+    """The start row's name in the error tables of the summary and of report.html: what the fine
+    stage started from (report.json's ``start``)."""
+    return ("rough (axis measurement)" if rep.get("start", "rough") == "rough"
+            else f"start ({rep['start']})")
+
+
 def _error_rows(rep: dict) -> tuple[list[str], list[list], str]:
     """Headers, rows (classic, start, calibrated) and number format of the error table."""
-    start = ("rough (axis measurement)" if rep.get("start", "rough") == "rough"
-             else "start (initial_guess)")
+    start = start_label(rep)
     if rep["residuals_px"] is not None:
         r = rep["residuals_px"]
         return (["model", "mean [px]", "rms [px]"],
