@@ -103,8 +103,11 @@ def simulation_options(args):
         if not 0.0 <= v <= 1.0:
             raise InputError(f"--corrupt-joints must be a fraction in [0, 1], not {v}",
                              culprit="--corrupt-joints")
+    no_sweeps = getattr(args, "no_sweeps", False)
     return SimulationOptions(
-        seed=args.seed, tool_frame=args.tool_frame, board=board, n_random=args.random,
+        seed=args.seed, tool_frame=args.tool_frame, board=board,
+        n_random=args.random or (NO_SWEEPS_RANDOM if no_sweeps else 0),
+        sweep_count=0 if no_sweeps else SimulationOptions.sweep_count,
         n_heldout=args.heldout, corrupt_fraction=args.corrupt_joints,
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
@@ -163,11 +166,19 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+NO_SWEEPS_RANDOM = 30
+"""Random poses of ``simulate --no-sweeps`` when ``--random`` is not given."""
+
+
 def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--seed", type=int, default=0, help="seed of every random choice")
     sp.add_argument("--tool-frame", help="frame the board is bolted to (default: a guess)")
     sp.add_argument("--random", type=int, default=0, metavar="N",
-                    help="extra random poses in captures/ (default 0: the paper's protocol)")
+                    help="extra random poses in captures/ (default 0: the paper's protocol; "
+                         f"{NO_SWEEPS_RANDOM} with --no-sweeps)")
+    sp.add_argument("--no-sweeps", action="store_true",
+                    help="random poses only, no single-joint sweeps (a usual hand-eye "
+                         "capture): the fit then starts from a closed-form hand-eye solution")
     sp.add_argument("--heldout", type=int, default=default_heldout, metavar="N",
                     help=f"poses in heldout/ (default {default_heldout})")
     sp.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard",

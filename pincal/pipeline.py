@@ -38,6 +38,7 @@ from .identify.rough import (
     rough_records,
     tool_points_from,
 )
+from .identify.start import HandEyeStart, hand_eye_start, rigid_start, rotation_problem
 from .inputs.captures import Capture, read_capture
 from .model.chain import KinematicModel
 from .model.geometry import invert
@@ -71,9 +72,10 @@ class FitOutcome:
     data: ChainData
     """The rows the fit used, as the chain model's observations."""
     rough: RoughModel | None
-    """None when the fit started from capture.yaml's initial_guess."""
+    """None when the fit did not start from sweeps."""
     start: str
-    """'rough' or 'initial_guess'."""
+    """'sweeps' (rough identification), 'initial_guess' (capture.yaml's) or 'hand_eye' (the
+    nominal kinematics and a closed-form hand-eye solution: any poses)."""
     model: object
     """The chain model of the fit (CornerModel, PoseModel or PointModel)."""
     x_rough: np.ndarray
@@ -86,6 +88,8 @@ class FitOutcome:
     rough_tracks: list = field(default_factory=list)
     """Per chain joint, {point id: (N, 3) positions [m] over its sweep} the rough stage fitted
     its circles to (None for a joint without a measured axis): for the report's figures."""
+    hand_eye: HandEyeStart | None = None
+    """The hand-eye start's choice and its candidates (start 'hand_eye' only)."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -161,10 +165,29 @@ def check_joint_limits(kin: KinematicModel, Q: np.ndarray, names, where: str) ->
 
 
 # ------------------------------------------------------------------------------ the stages
-def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptions):
-    """Rough identification, or the initial guess: (rough model or None, joint corrections
-    (n, 6), sensor ref, target ref, fixed side for the classic model, start, the tracks the
-    axes were measured from)."""
+@dataclass
+class Start:
+    """Where the fine stage starts: joint corrections (n, 6), the sensor and target blocks
+    (4, 4) [m], the classic model's fixed side, and how they were found."""
+
+    used: str
+    """'sweeps', 'initial_guess' or 'hand_eye' (:attr:`FitOutcome.start`)."""
+    corrections: np.ndarray
+    sensor: np.ndarray
+    target: np.ndarray
+    fixed: np.ndarray
+    """camera_T_base eye-to-hand, board_T_base eye-in-hand."""
+    rough: RoughModel | None = None
+    tracks: list = field(default_factory=list)
+    tool_points: np.ndarray | None = None
+    """Points: the markers' offsets (M, 3) [m] on the tool, when not from sweeps."""
+    hand_eye: HandEyeStart | None = None
+
+
+def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarray,
+           opts: FitOptions) -> Start:
+    """Rough identification from sweeps (the paper's protocol), else capture.yaml's
+    initial_guess, else the start from any poses (:mod:`pincal.identify.start`)."""
     mount = Mount(obs.mount)
     sweeps = find_sweeps(Q, opts.sweep_tol)
     records, moving = rough_records(obs)
@@ -176,22 +199,44 @@ def _start(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptio
         corr, S_ref, G_ref = frame_references(rough, kin, mount.name)
         tracks = [None if a is None else corner_tracks(records, a.images, moving)
                   for a in rough.axes]
-        return rough, corr, S_ref, G_ref, rough.camera_T_base, "rough", tracks
-    S_ref, G_ref = mount.from_guess(obs.initial_guess)
+        return Start("sweeps", corr, S_ref, G_ref, rough.camera_T_base, rough, tracks)
     points = obs.kind == "points"
-    need = [mount.report_keys[0]] + (["tool_points"] if points else [mount.report_keys[1]])
-    have = {mount.report_keys[0]: S_ref is not None, mount.report_keys[1]: G_ref is not None,
-            "tool_points": "tool_points" in (obs.initial_guess or {})}
-    if not all(have[k] for k in need):
-        raise InputError(
-            f"{obs.source}: rough identification needs single-joint sweeps (each joint alone "
-            f"through >= {opts.min_sweep_images} values, the others at home) for at least two "
-            f"joints, or capture.yaml's initial_guess with {' and '.join(need)}; found: "
-            + ("; ".join(problems) or "none"), culprit=obs.source)
-    if points:
-        G_ref = np.eye(4)  # markers stand in for the target frame
-    fixed = invert(G_ref) if mount.in_hand else S_ref  # camera_T_base, or board_T_base
-    return None, np.zeros((kin.n, 6)), S_ref, G_ref, fixed, "initial_guess", []
+    guess = obs.initial_guess or {}
+    S_ref, G_ref = mount.from_guess(guess)
+    have_target = "tool_points" in guess if points else G_ref is not None
+    if S_ref is not None and have_target:
+        tool_points = None
+        if points:
+            G_ref = np.eye(4)  # markers stand in for the target frame
+            tool_points = np.array([guess["tool_points"][m] for m in obs.markers])
+        fixed = invert(G_ref) if mount.in_hand else S_ref  # camera_T_base, or board_T_base
+        return Start("initial_guess", np.zeros((kin.n, 6)), S_ref, G_ref, fixed,
+                     tool_points=tool_points)
+    return _hand_eye(kin, obs, data, opts, mount)
+
+
+def _hand_eye(kin: KinematicModel, obs: Observations, data: ChainData, opts: FitOptions,
+              mount: Mount) -> Start:
+    """The start from any poses: nominal kinematics, a closed-form hand-eye solution."""
+    o = data.observations
+    try:
+        if obs.kind == "points":
+            he = rigid_start(kin, o.joint_values, o.image_index, o.marker, o.points,
+                             len(obs.markers))
+        else:
+            missing = rotation_problem(kin, o.joint_values, mount.name)
+            if missing:
+                raise InputError(f"{obs.source}: {missing}", culprit=obs.source)
+            intr = obs.camera.intrinsics if obs.kind == "images" else None
+            he = hand_eye_start(kin, mount.name, o, data.rows, obs.measured_sensor_T_target(),
+                                intr, opts)
+    except ValueError as exc:
+        raise InputError(f"{obs.source}: no start could be found from these poses ({exc}); "
+                         "add poses that turn the tool about different axes, sweeps, or "
+                         "capture.yaml's initial_guess", culprit=obs.source) from None
+    fixed = invert(he.target) if mount.in_hand else he.sensor
+    return Start("hand_eye", np.zeros((kin.n, 6)), he.sensor, he.target, fixed,
+                 tool_points=he.tool_points, hand_eye=he)
 
 
 def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
@@ -208,9 +253,9 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     return opts.intrinsics_prior and obs.camera.covariance is not None
 
 
-def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr, S_ref, G_ref,
-                Q, rough):
+def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q):
     """(chain model of the fit, its start x, candidate parameters or None)."""
+    corr, S_ref, G_ref = st.corrections, st.sensor, st.target
     intr = obs.camera.intrinsics if obs.kind == "images" else None
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
@@ -220,9 +265,8 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr,
     table = None
     cand = None
     if obs.kind == "points":
-        guess = (obs.initial_guess or {}).get("tool_points")
-        if rough is None:
-            table = np.array([guess[m] for m in obs.markers])
+        if st.tool_points is not None:
+            table = np.asarray(st.tool_points, float)
         else:
             o = data.observations
             table = tool_points_from(kin.with_corrections(corr), S_ref, Q, o.image_index,
@@ -233,8 +277,11 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, corr,
     return model, pm.with_joint_corrections(pm.zeros(), corr), cand
 
 
-def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
-    """The classic model (nominal chain, placements to be fitted) and its free parameters."""
+def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
+    """The classic model (nominal chain, placements to be fitted) and its free parameters.
+    It starts from the hand-eye start's placements when there is one (found on the rows that
+    agree), else from the fixed side and the chordal mean of what the chain leaves."""
+    fixed, S_ref = st.fixed, st.sensor
     pm = ParameterMap(kin.joint_names, mount=obs.mount, tool_points=obs.markers)
     if obs.kind == "points":
         o = data.observations
@@ -251,8 +298,11 @@ def _classic_model(kin, obs: Observations, data: ChainData, fixed, S_ref, Q):
     # kinematics at the rows, computed once here, serve every evaluation of the fit
     model = chain_model(kin, pm, np.eye(4), np.eye(4), intr).hold_chain()
     F = model.chain_forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
-    model.sensor_ref, model.target_ref = Mount(obs.mount).moving_block(
-        fixed, F, [measured[i] for i in rows])
+    if st.hand_eye is not None:
+        model.sensor_ref, model.target_ref = st.sensor, st.target
+    else:
+        model.sensor_ref, model.target_ref = Mount(obs.mount).moving_block(
+            fixed, F, [measured[i] for i in rows])
     return model, pm.frame_indices()
 
 
@@ -331,12 +381,12 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         seen = ("the board was found in " if obs.kind == "images" else "") + str(n_used)
         raise InputError(f"{obs.source}: {seen} {obs.what}; at least {opts.min_images} are "
                          "needed (the paper's protocol takes 10 per joint)", culprit=obs.source)
-    rough, corr, S_ref, G_ref, fixed, start, tracks = _start(kin, obs, Q, opts)
+    st = _start(kin, obs, data, Q, opts)
     secs["rough"] = time.perf_counter() - t0
     if bar:
         bar.update()
     t1 = time.perf_counter()
-    model, x_rough, cand = _fine_model(kin, obs, data, opts, corr, S_ref, G_ref, Q, rough)
+    model, x_rough, cand = _fine_model(kin, obs, data, opts, st, Q)
     weights = None
     if opts.detection_weights:
         rms = np.array([obs.images[i].rms_px for i in data.rows])
@@ -352,7 +402,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.update()
     # the classic model: nominal kinematics, best placements, on the same rows (those with a
     # wrong joint reading left out)
-    classic_model, cc = _classic_model(kin, obs, data, fixed, S_ref, Q)
+    classic_model, cc = _classic_model(kin, obs, data, st, Q)
     classic = fit_placements(classic_model, data.observations, classic_model.parameters.zeros(),
                              cc, opts, exclude_images=list(fine.rejected_images),
                              per_image=opts.classic_units_per_image)
@@ -361,8 +411,8 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.update()
         bar.close()
     secs["total"] = before + time.perf_counter() - t0
-    return FitOutcome(kin, obs, data, rough, start, model, x_rough, fine, classic_model,
-                      classic, secs, tracks)
+    return FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
+                      classic, secs, st.tracks, st.hand_eye)
 
 
 # ------------------------------------------------------------------------------ fit

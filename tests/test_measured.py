@@ -62,7 +62,7 @@ def test_positioner_in_sample_and_cross_validated(capsys, tmp_path):
     assert after < 0.38, after
     assert rep["errors"]["after"]["orientation_deg"]["mean"] < \
         rep["errors"]["before"]["orientation_deg"]["mean"]
-    assert rep["start"] == "rough" and rep["identifiability"]["n_identifiable"] == 14
+    assert rep["start"]["used"] == "sweeps" and rep["identifiability"]["n_identifiable"] == 14
     assert "tool_T_board" in rep and rep["observations"] == "poses"
     assert (tmp_path / "fit" / "report.html").is_file()
     assert "calibrated" in out and "mm" in out

@@ -166,10 +166,10 @@ def test_the_page_names_its_start_and_its_robot_as_the_summary_does(fit_offset7,
 
     _, rep, out = fit_offset7
     page = (out / "report.html").read_text()
-    assert rep["start"] == "rough" and "<td>rough (axis measurement)</td>" in page
+    assert rep["start"]["used"] == "sweeps" and "<td>rough (axis measurement)</td>" in page
     assert "<h1>pincal calibration of offset7.urdf</h1>" in page
     assert f"robot: {rep['robot']}<br>" in page and "<title>pincal: offset7.urdf</title>" in page
-    guessed = {**rep, "start": "initial_guess"}
+    guessed = {**rep, "start": {**rep["start"], "used": "initial_guess"}}
     page = write_html(guessed, {}, tmp_path / "report.html").read_text()
     assert "<td>start (initial_guess)</td>" in page and "rough (axis measurement)" not in page
     assert "start (initial_guess)" in fit_summary(guessed, out)

@@ -347,6 +347,29 @@ def _intrinsics_std(fo) -> dict:
     return out
 
 
+def start_entry(fo, rough: dict) -> dict:
+    """report.json's ``start``: which start the fine stage took (``used``: 'sweeps',
+    'initial_guess' or 'hand_eye') and its residual over the fit's rows (``rms_px`` and
+    ``mean_px`` for images, ``position_mm`` for poses and points); for a hand-eye start also
+    the closed form chosen (``method``), every candidate's residual after its placements fit
+    (``candidates``: [{method, rms, unit}], rms null where OpenCV gave nothing), and the rows
+    the consensus left out of the start (``rows_left_out``: their names)."""
+    out: dict = {"used": fo.start}
+    if "px" in rough:
+        out.update(rms_px=rough["px"]["rms"], mean_px=rough["px"]["mean"])
+    else:
+        out["position_mm"] = rough["position_mm"]
+    he = fo.hand_eye
+    if he is not None:
+        rows = fo.data.rows
+        out.update(method=he.method,
+                   candidates=[{"method": m, "rms": r, "unit": he.unit}
+                               for m, r in he.candidates],
+                   rows_left_out=[fo.observations.names[int(rows[k])]
+                                  for k in np.flatnonzero(~he.consensus)])
+    return out
+
+
 def build_report(fo, opts, urdf: Path) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
     filled in by the pipeline when other poses are given."""
@@ -403,7 +426,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "rejected_corners": [],
         "warnings": list(obs.warnings),
         "seconds": dict(fo.seconds),
-        "start": fo.start,
+        "start": start_entry(fo, rough),
         "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
         "chain": chain_entry(fo.kin, fo.model.full_parameters.joint_corrections(
             fo.model.full_vector(fine.x))),

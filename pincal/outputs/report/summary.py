@@ -26,11 +26,23 @@ def table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str
     return "\n".join(out)
 
 
+def start_used(rep: dict) -> str:
+    """report.json's ``start.used`` ('sweeps', 'initial_guess' or 'hand_eye'), also of a report
+    written before ``start`` was an object (then 'rough' or 'initial_guess')."""
+    s = rep.get("start", "sweeps")
+    used = s.get("used", "sweeps") if isinstance(s, dict) else s
+    return "sweeps" if used == "rough" else used
+
+
 def start_label(rep: dict) -> str:
     """The start row's name in the error tables of the summary and of report.html: what the fine
     stage started from (report.json's ``start``)."""
-    return ("rough (axis measurement)" if rep.get("start", "rough") == "rough"
-            else f"start ({rep['start']})")
+    used = start_used(rep)
+    if used == "sweeps":
+        return "rough (axis measurement)"
+    if used == "hand_eye":
+        return f"start (hand-eye, {rep['start'].get('method', '?')})"
+    return f"start ({used})"
 
 
 def _error_rows(rep: dict) -> tuple[list[str], list[list], str]:
@@ -53,6 +65,34 @@ def _error_rows(rep: dict) -> tuple[list[str], list[list], str]:
     headers = ["model", "mean [mm]", "rms [mm]"] + (["orientation mean [deg]"]
                                                     if len(rows[0]) > 3 else [])
     return headers, rows, "{:.4f}"
+
+
+def start_lines(rep: dict) -> list[str]:
+    """Which start the fine stage took, and for a hand-eye start its method, residual and the
+    rows its consensus left out."""
+    used = start_used(rep)
+    if used == "sweeps":
+        return ["start: rough identification from the single-joint sweeps"]
+    if used == "initial_guess":
+        return ["start: capture.yaml's initial_guess, the URDF's kinematics"]
+    st = rep["start"]
+    tried = [c for c in st.get("candidates", ()) if c["rms"] is not None]
+    unit = tried[0]["unit"] if tried else ""
+    best = min((c["rms"] for c in tried), default=float("nan"))
+    if st.get("method") == "rigid":
+        text = (f"start: the URDF's kinematics and a rigid fit of the tracker and the markers "
+                f"(RMS {best * 1e3:.2f} mm)")
+    else:
+        text = (f"start: the URDF's kinematics and a closed-form hand-eye solution ("
+                f"{st.get('method')}, the best of {len(tried)} after each one's placements fit: "
+                f"RMS {best:.3f} {unit}; no sweeps or initial_guess needed)")
+    out = [text]
+    gone = st.get("rows_left_out") or []
+    if gone:
+        more = ", ..." if len(gone) > 5 else ""
+        out.append(f"  {len(gone)} rows disagreed with the others' poses and were left out of "
+                   f"the start ({', '.join(gone[:5])}{more}); the fit judged them again")
+    return out
 
 
 def fit_summary(rep: dict, out: Path) -> str:
@@ -88,6 +128,7 @@ def fit_summary(rep: dict, out: Path) -> str:
     else:
         line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
     lines.append(line)
+    lines += start_lines(rep)
     found_again = [i["image"] for i in imgs if i.get("recovered")]
     if found_again:
         more = ", ..." if len(found_again) > 5 else ""

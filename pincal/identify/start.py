@@ -1,0 +1,214 @@
+"""The start from any poses: the nominal kinematics and a closed-form hand-eye solution.
+
+Without single-joint sweeps (rough identification) and without capture.yaml's
+``initial_guess``, the fine stage starts from the URDF's own kinematics and placements found
+from the measured poses themselves:
+
+1. **Consensus.** Each used row gives a measured A_i = sensor_T_target (solvePnP's
+   camera_T_board, or a pose sensor's reading) and the nominal B_i (base_T_tool(q_i), inverted
+   eye-in-hand), with A_i = X B_i Z for the two placements X, Z
+   (:mod:`pincal.vision.handeye`). A few rows can be wrong (a flipped board, a bad joint
+   reading): least median of squares finds the rows that agree. Seeded random samples of
+   :data:`SAMPLE` rows are solved (Park's method), each candidate scored by the median over all
+   rows of e_i, the RMS distance [m] between the measured and the predicted positions of the
+   target's points (the origin and 0.1 m along its three axes); the best candidate's rows
+   within ``max(3 sigma, 1 mm)`` (sigma = 1.4826 x the median, Rousseeuw's scale) are the
+   consensus.
+2. **Every closed form on the consensus**: OpenCV's five AX = XB solutions (Tsai, Park, Horaud,
+   Andreff, Daniilidis) and two AX = ZB ones (Shah, Li).
+3. **The placements fitted on pixels from each**: the nominal chain held, X and Z refined by
+   least squares on the corner residuals (or the poses' residuals), on the consensus rows
+   (``classic_units_per_image`` corners of each). The candidate with the least residual is the
+   start; the final word on every row stays with the robust fine fit.
+
+Tracked points (points.csv: markers on the tool in the tracker's frame, p_ij = S F_i m_j) have
+no pose per row: the tracker's placement S and the markers' offsets m_j on the tool come from an
+alternating rigid fit: S by Kabsch between the nominal F_i m_j and the measured p_ij, then each
+m_j by linear least squares given S (starting at m_j = 0, the flange), a few tens of rounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model.chain import KinematicModel
+from ..model.geometry import invert, inverts, kabsch
+from ..model.parameters import ParameterMap
+from ..model.predict import chain_model
+from ..vision.handeye import METHODS, solve
+from .fine import fit_placements
+
+SAMPLE = 4
+"""Rows per consensus sample (AX = XB needs three poses turning about two different axes)."""
+TRIALS = 200
+"""Consensus samples drawn (seeded)."""
+AXIS_POINTS = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float)
+"""[m] The target's points whose positions score a candidate (its origin and three axes)."""
+MIN_INLIER_M = 1e-3
+"""[m] The consensus keeps every row within this, whatever the spread of the best sample."""
+
+
+@dataclass
+class HandEyeStart:
+    """The start chosen: placements, the method, the consensus and every candidate's score."""
+
+    sensor: np.ndarray
+    """The sensor block (4, 4) [m]: camera_T_base, or camera_T_tool eye-in-hand."""
+    target: np.ndarray
+    """The target block (4, 4) [m]: tool_T_board, or base_T_board eye-in-hand."""
+    method: str
+    """The closed form whose placements fit best ('tsai', ..., 'li'; 'rigid' for points)."""
+    rms: float
+    """RMS residual of the placements fit from it over the consensus rows, in ``unit``."""
+    unit: str
+    """'px' (corners), 'noise' (poses: in units of their noise) or 'm' (points' rigid fit)."""
+    consensus: np.ndarray
+    """(N,) bool over the rows given: the rows the start was found from."""
+    candidates: list = field(default_factory=list)
+    """[(method, RMS residual of its placements fit or None when OpenCV gave nothing)]."""
+    tool_points: np.ndarray | None = None
+    """Points only: the markers' offsets (M, 3) [m] in the tool frame."""
+
+
+def pose_errors(X: np.ndarray, Z: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """e_i (N,) [m]: RMS distance between the target's :data:`AXIS_POINTS` placed by the
+    measured A_i and by X B_i Z."""
+    P = X @ B @ Z
+    h = np.c_[AXIS_POINTS, np.ones(len(AXIS_POINTS))].T
+    d = (A @ h)[:, :3] - (P @ h)[:, :3]
+    return np.sqrt((d ** 2).sum(axis=1).mean(axis=1))
+
+
+def consensus(A: np.ndarray, B: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(N,) bool: the rows that agree with the least-median-of-squares candidate (module
+    docstring, step 1). Fewer than ``2 SAMPLE`` rows: all of them."""
+    n = len(A)
+    if n < 2 * SAMPLE:
+        return np.ones(n, bool)
+    rng = np.random.default_rng(seed)
+    best, best_e = np.inf, None
+    for _ in range(TRIALS):
+        idx = rng.choice(n, SAMPLE, replace=False)
+        sol = solve(A[idx], B[idx], "park")
+        if sol is None:
+            continue
+        e = pose_errors(*sol, A, B)
+        med = float(np.median(e))
+        if med < best:
+            best, best_e = med, e
+    if best_e is None:
+        return np.ones(n, bool)
+    sigma = 1.4826 * (1 + 5 / (n - SAMPLE)) * best
+    keep = best_e <= max(3 * sigma, MIN_INLIER_M)
+    return keep if keep.sum() >= SAMPLE else np.ones(n, bool)
+
+
+MIN_TURN_DEG = 1.0
+"""[deg] Hand-eye needs the tool's relative rotations to span two axes by at least this."""
+
+
+def rotation_problem(kin: KinematicModel, joint_values: np.ndarray, mount: str) -> str | None:
+    """What the tool's rotations lack for a hand-eye solution, or None: the rotation vectors
+    w_i = log(R_0^T R_i) of the tool's orientations relative to the first row, stacked (N, 3);
+    their second singular value / sqrt(N) under :data:`MIN_TURN_DEG` means they turn about one
+    axis (or none), and AX = XB then leaves the placement's offset along that axis free."""
+    from scipy.spatial.transform import Rotation
+
+    R = kin.forward(joint_values)[:, :3, :3]
+    if len(R) < 3:
+        return f"{len(R)} poses: hand-eye needs at least 3"
+    w = Rotation.from_matrix(np.einsum("ji,njk->nik", R[0], R)).as_rotvec()
+    sv = np.linalg.svd(w, compute_uv=False) / np.sqrt(len(w))
+    turn = np.degrees(sv)
+    if turn[0] < MIN_TURN_DEG:
+        return (f"the tool's orientation hardly changes over these poses ({turn[0]:.2f} deg): "
+                "hand-eye needs rotations about two different axes")
+    if turn[1] < MIN_TURN_DEG:
+        axis = np.linalg.svd(w)[2][0]
+        return ("the tool turns about one axis only (tool frame "
+                f"[{axis[0]:.2f}, {axis[1]:.2f}, {axis[2]:.2f}]; about any other axis "
+                f"{turn[1]:.2f} deg): hand-eye needs rotations about two different axes; add "
+                "poses that tilt the tool about an axis across that one")
+    return None
+
+
+def closed_forms(A: np.ndarray, B: np.ndarray) -> list:
+    """[(method, (X, Z) or None)] of every closed form on the rows given."""
+    return [(m, solve(A, B, m)) for m in METHODS]
+
+
+def hand_eye_start(kin: KinematicModel, mount: str, observations, rows: np.ndarray,
+                   measured: list, intrinsics, opts, markers=()) -> HandEyeStart:
+    """The start of a fit from any poses (module docstring). ``observations``: the chain
+    model's observations of the fit's rows (corners or poses); ``rows``: their row indices
+    into ``measured``, the measured sensor_T_target per row; ``intrinsics`` for corners."""
+    Q = observations.joint_values
+    F = kin.forward(Q)
+    B = inverts(F) if mount == "eye-in-hand" else F
+    A = np.array([measured[i] for i in rows], float)
+    agree = consensus(A, B)
+    pm = ParameterMap(kin.joint_names, mount=mount)
+    exclude = list(np.flatnonzero(~agree))
+    results = []
+    for method, sol in closed_forms(A[agree], B[agree]):
+        if sol is None:
+            results.append((method, None, None))
+            continue
+        model = chain_model(kin, pm, sol[0], sol[1], intrinsics).hold_chain()
+        fit = fit_placements(model, observations, pm.zeros(), pm.frame_indices(), opts,
+                             exclude_images=exclude, per_image=opts.classic_units_per_image)
+        n_units = _units(observations, exclude, opts.classic_units_per_image)
+        rms = float(np.sqrt(2 * fit.cost / max(n_units, 1)))
+        _, S, G, _ = model.state(fit.x)
+        results.append((method, rms, (S, G)))
+    found = [r for r in results if r[1] is not None and np.isfinite(r[1])]
+    if not found:
+        raise ValueError("no closed-form hand-eye solution on these poses")
+    method, rms, (S, G) = min(found, key=lambda r: r[1])
+    unit = "px" if intrinsics is not None else "noise"
+    return HandEyeStart(S, G, method, rms, unit, agree, [(m, r) for m, r, _ in results])
+
+
+def _units(obs, exclude: list, per_image: int) -> int:
+    """How many residual units the placements fit saw (for its RMS)."""
+    from .fine import spread_units
+
+    keep = ~np.isin(obs.image_index, exclude)
+    if per_image and per_image > 0:
+        keep &= spread_units(obs, per_image)
+    return int(keep.sum())
+
+
+def rigid_start(kin: KinematicModel, joint_values: np.ndarray, pose_index: np.ndarray,
+                marker_index: np.ndarray, points: np.ndarray, n_markers: int,
+                rounds: int = 50) -> HandEyeStart:
+    """Tracked points: (tracker_T_base, marker offsets on the tool) by the alternating rigid
+    fit of the module docstring. ``points`` (K, 3) [m] in the tracker frame, each of row
+    ``pose_index`` and marker ``marker_index``."""
+    F = kin.forward(joint_values)[pose_index]
+    R_F, t_F = F[:, :3, :3], F[:, :3, 3]
+    m = np.zeros((n_markers, 3))
+    S = np.eye(4)
+    for _ in range(rounds):
+        a = np.einsum("kij,kj->ki", R_F, m[marker_index]) + t_F  # nominal, base frame
+        ca, cb = a.mean(axis=0), points.mean(axis=0)
+        R = kabsch(a - ca, points - cb)
+        S_new = np.eye(4)
+        S_new[:3, :3], S_new[:3, 3] = R, cb - R @ ca
+        local = (invert(S_new)[:3, :3] @ points.T).T + invert(S_new)[:3, 3] - t_F
+        for j in range(n_markers):
+            sel = marker_index == j
+            if sel.any():
+                m[j] = np.linalg.lstsq(R_F[sel].reshape(-1, 3), local[sel].reshape(-1),
+                                       rcond=None)[0]
+        done = np.abs(S_new - S).max() < 1e-12
+        S = S_new
+        if done:
+            break
+    a = np.einsum("kij,kj->ki", R_F, m[marker_index]) + t_F
+    pred = (S[:3, :3] @ a.T).T + S[:3, 3]
+    rms = float(np.sqrt(((pred - points) ** 2).sum(axis=1).mean()))
+    return HandEyeStart(S, np.eye(4), "rigid", rms, "m", np.ones(len(joint_values), bool),
+                        [("rigid", rms)], tool_points=m)
