@@ -323,12 +323,27 @@ def cmd_evaluate(args) -> int:
     from .outputs.report.summary import evaluate_summary
     from .pipeline import evaluate
 
-    ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory())
+    ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory(),
+                  reregister=args.reregister)
     print(evaluate_summary(ev, args.verbose))
     if args.output:
         Path(args.output).write_text(json.dumps(ev, indent=1))
         print(f"wrote {args.output}")
     return 0
+
+
+# ------------------------------------------------------------------------------------ check
+def cmd_check(args) -> int:
+    from .outputs.folder import check_out_folder
+    from .outputs.report.summary import check_summary
+    from .pipeline import check
+
+    if args.out:  # refused before any image is decoded
+        check_out_folder(Path(args.out), [Path(args.urdf), Path(args.captures),
+                                          Path(args.calibration)], overwrite=True)
+    result = check(args.urdf, args.captures, args.calibration, args.out, progress_factory())
+    print(check_summary(result, args.out))
+    return 3 if result["verdict"] == "changed" else 0
 
 
 # ------------------------------------------------------------------------------------- plan
@@ -423,6 +438,7 @@ EXAMPLES = {
                 "--calibration out/report.json",
     "simulate": "python -m pincal simulate offset7 sim/ --seed 1 --random 20",
     "info": "python -m pincal info offset7 --tool-frame flange",
+    "check": "python -m pincal check offset7 new/ --calibration out/report.json -o check/",
     "demo": "python -m pincal demo",
     "plan": "python -m pincal plan offset7 --capture sim/captures/capture.yaml "
             "--calibration out/report.json -n 20 -o planned.csv",
@@ -483,6 +499,19 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--calibration", required=True, help="report.json written by fit")
     sp.add_argument("-o", "--output", help="write the per-image errors to this JSON file")
     sp.add_argument("-v", "--verbose", action="store_true", help="per-image table")
+    sp.add_argument("--reregister", action="store_true",
+                    help="re-fit the camera and board placements to these images first (the "
+                         "kinematics held): the figures judge the kinematics alone, as after "
+                         "the camera or the board moved")
+
+    sp = add("check", "does a calibration still hold? new images against it: valid, moved "
+                      "(camera or board: re-registered) or changed (exit 3)", cmd_check)
+    sp.add_argument("urdf", help="the nominal robot URDF the calibration started from (or its "
+                                 "calibrated.urdf)")
+    sp.add_argument("captures", help="a capture folder of new images (a few are enough)")
+    sp.add_argument("--calibration", required=True, help="report.json written by fit")
+    sp.add_argument("-o", "--out", help="write check.json here (and report.json with the "
+                                        "re-registered placements when they moved)")
 
     sp = add("plan", "choose N robot poses that add most to identifiability", cmd_plan)
     sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")

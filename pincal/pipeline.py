@@ -28,6 +28,7 @@ from threadpoolctl import threadpool_limits
 
 from .errors import InputError
 from .identify.fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
+from .identify.reregister import reregister as reregister_placements
 from .identify.rough import (
     RoughModel,
     corner_tracks,
@@ -57,6 +58,7 @@ from .outputs.report.build import (
     calibration_from_report,
     errors_by_row,
     load_report,
+    recognise_urdf,
     write_json,
 )
 from .outputs.urdf import write_corrected_urdf
@@ -544,16 +546,18 @@ def validation_entry(ev: dict) -> dict:
 
 
 def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
-             progress_factory=None) -> dict:
+             progress_factory=None, reregister: bool = False) -> dict:
     """Errors of a calibration (and of its classic model) on another capture folder: per row
-    and over all, in px for images, mm and degrees for poses and points."""
+    and over all, in px for images, mm and degrees for poses and points; ``reregister``: the
+    placements re-fitted first (:func:`evaluate_report`)."""
     return evaluate_report(urdf, captures, load_report(report_path), report_path,
-                           progress_factory)
+                           progress_factory, reregister=reregister)
 
 
-def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_path,
-                    progress_factory=None) -> dict:
-    """:func:`evaluate` of a report already read (``report_path`` names it in messages)."""
+def _observed(urdf, captures, rep: dict, report_path, progress_factory=None):
+    """A capture folder observed for a calibration's report: (kinematics, observations,
+    rows, capture); the folder's tool frame, mount and kind must be the calibration's, and
+    its images are read with the calibration's intrinsics."""
     capture = read_capture(captures)
     kind = rep.get("observations", "images")
     mount = rep.get("mount", "eye-to-hand")
@@ -565,8 +569,7 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
                              f"calibration's '{ours}'", culprit=str(capture.yaml_path))
     kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
     capture.joint_values(kin)
-    after = calibration_from_report(rep, kin, report_path)
-    intr = after["intrinsics"]
+    intr = calibration_from_report(rep, kin, report_path)["intrinsics"]
     obs = observe(capture, progress_factory,
                   intrinsics=None if intr is None else (intr.K, intr.dist),
                   chain_joints=kin.joint_names)
@@ -576,17 +579,22 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
     if len(data.rows) == 0:
         raise InputError(f"{capture.root}: the board was found in none of its images",
                          culprit=str(capture.root))
-    out = {"captures": str(capture.root), "calibration": str(report_path),
-           "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows)),
-           "urdf": after["urdf"]}
-    # a model's chain is the nominal one plus the vector's corrections: the calibration is the
-    # nominal URDF at x = its corrections
-    models = [("after", after)]
+    return kin, obs, data, capture
+
+
+def _report_models(kin, obs: Observations, rep: dict, report_path, capture) -> list:
+    """[(label, chain model with its chain held, x, placement indices)] of the calibration
+    ('after') and of its classic model ('before', when the report has one): a model's chain is
+    the nominal one plus the vector's corrections, so the calibration is the nominal URDF at
+    x = its corrections. The placement indices are the sensor and target blocks' (the
+    tracker's block alone for points: the markers are held with the chain)."""
+    mount, kind = rep.get("mount", "eye-to-hand"), rep.get("observations", "images")
+    cals = [("after", calibration_from_report(rep, kin, report_path))]
     if rep.get("classic"):
-        models.append(("before", calibration_from_report(rep["classic"], kin, report_path,
-                                                         nominal=True, top=rep)))
-    per_row = {}
-    for label, cal in models:
+        cals.append(("before", calibration_from_report(rep["classic"], kin, report_path,
+                                                       nominal=True, top=rep)))
+    out = []
+    for label, cal in cals:
         pm = ParameterMap(kin.joint_names, mount=mount)
         table = None
         if kind == "points":
@@ -595,8 +603,35 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
                 raise InputError(f"{capture.csv_path}: marker '{missing[0]}' is not in the "
                                  f"calibration {report_path}", culprit=missing[0])
             table = np.array([cal["tool_points"][m] for m in obs.markers])
-        model = chain_model(kin, pm, cal["sensor"], cal["target"], cal["intrinsics"], table)
+        model = chain_model(kin, pm, cal["sensor"], cal["target"], cal["intrinsics"],
+                            table).hold_chain()
         x = pm.with_joint_corrections(pm.zeros(), cal["corrections"])
+        sb = pm.block(pm.sensor)
+        free = (np.arange(sb.start, sb.start + 6) if kind == "points"
+                else pm.frame_indices())
+        out.append((label, model, x, free))
+    return out
+
+
+def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_path,
+                    progress_factory=None, reregister: bool = False,
+                    opts: FitOptions | None = None) -> dict:
+    """:func:`evaluate` of a report already read (``report_path`` names it in messages).
+    ``reregister``: each model's placements are first re-fitted to these rows, its chain held
+    (:mod:`pincal.identify.reregister`): the figures then judge the kinematics alone, as
+    after a camera or a board moved."""
+    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory)
+    kind = rep.get("observations", "images")
+    out = {"captures": str(capture.root), "calibration": str(report_path),
+           "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows)),
+           "urdf": recognise_urdf(rep, kin, report_path), "reregistered": bool(reregister)}
+    per_row = {}
+    for label, model, x, free in _report_models(kin, obs, rep, report_path, capture):
+        if reregister:
+            rr = reregister_placements(model, x, data.observations, free, opts or FitOptions(),
+                                       lambda m, z: errors_by_row(m, z, data))
+            x = rr.x
+            out.setdefault("moved", {})[label] = rr.moved
         totals, rows = errors_by_row(model, x, data)
         out[label] = totals
         per_row[label] = rows
@@ -616,3 +651,80 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
             out[f"mean_px_{label}"] = px.get("mean")
             out[f"rms_px_{label}"] = px.get("rms")
     return out
+
+
+# ------------------------------------------------------------------------------ check
+CHECK_RATIO = 1.5
+"""The new rows pass when their RMS residual is at most this times the calibration's own."""
+
+
+def calibration_residual(rep: dict) -> tuple[float, str]:
+    """(the calibration's own RMS residual, what it is): its validation on other poses when
+    it has one (the held-out figure new images should reach), else its in-sample residual on
+    the rows kept; px for images, mm for poses and points."""
+    val = (rep.get("accuracy") or {}).get("validation")
+    if rep.get("observations", "images") == "images":
+        if val and val.get("rms_px") is not None:
+            return float(val["rms_px"]), "validation"
+        return float(rep["residuals_px"]["rms_after"]), "in-sample"
+    if val and val.get("rms_mm") is not None:
+        return float(val["rms_mm"]), "validation"
+    return float(rep["errors"]["after"]["position_mm"]["rms"]), "in-sample"
+
+
+def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
+          out: str | Path | None = None, progress_factory=None,
+          opts: FitOptions | None = None) -> dict:
+    """Does a calibration still hold on new images (or rows)? The kinematics and intrinsics
+    held, the placements re-fitted (:mod:`pincal.identify.reregister`); with r_cal the
+    calibration's own RMS residual (:func:`calibration_residual`) and the limit
+    :data:`CHECK_RATIO` x r_cal, the verdict is
+
+    * ``valid``: with the calibration's placements as they were, the new rows' RMS residual is
+      within the limit;
+    * ``moved``: it is not, but re-registered it is: the camera or the board moved, the
+      kinematics hold (the re-registered placements are written);
+    * ``changed``: even re-registered it is above the limit: the robot changed; recalibrate.
+
+    Writes OUT/check.json (and for ``moved`` OUT/report.json: the calibration with the
+    re-registered placements) when ``out`` is given; returns check.json's content."""
+    opts = opts or FitOptions()
+    rep = load_report(report_path)
+    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory)
+    _, model, x, free = _report_models(kin, obs, rep, report_path, capture)[0]
+    with threadpool_limits(limits=1, user_api="blas"):
+        rr = reregister_placements(model, x, data.observations, free, opts,
+                                   lambda m, z: errors_by_row(m, z, data))
+    images = obs.kind == "images"
+    metric = "px" if images else "position_mm"
+    expected, source = calibration_residual(rep)
+    limit = CHECK_RATIO * expected
+    held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
+    verdict = "valid" if held <= limit else "moved" if now <= limit else "changed"
+    mount = Mount(obs.mount)
+    k_of = {int(i): k for k, i in enumerate(data.rows)}
+    per = "rms_px" if images else "position_mm"
+    rows = [{"image": name, "found": i in k_of, "reason": obs.reasons[i],
+             f"{per}_held": float(rr.held_rows[per][k_of[i]]) if i in k_of else None,
+             f"{per}_now": float(rr.now_rows[per][k_of[i]]) if i in k_of else None}
+            for i, name in enumerate(obs.names)]
+    result = {
+        "verdict": verdict, "calibration": str(report_path), "captures": str(capture.root),
+        "observations": obs.kind, "mount": obs.mount, "rows": int(len(data.rows)),
+        ("residual_px" if images else "residual_mm"): {
+            "calibration": expected, "calibration_source": source, "limit": limit,
+            "now": held, "reregistered": now},
+        "moved": rr.moved, "moved_std": rr.moved_std,
+        "placements": mount.to_report(rr.sensor, rr.target),
+        "images": rows}
+    if out is not None:
+        out = Path(out)
+        check_out_folder(out, [Path(urdf), Path(captures), Path(report_path)], overwrite=True)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(result, out / "check.json")
+        if verdict == "moved":
+            moved_rep = {**rep, **mount.to_report(rr.sensor, rr.target),
+                         "reregistered": {"from": str(report_path),
+                                          "captures": str(capture.root), "moved": rr.moved}}
+            write_json(moved_rep, out / "report.json")
+    return result

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +113,16 @@ class SimulationOptions:
     """Poses: noise of each measured rotation-vector component [rad]."""
     n_markers: int = 4
     """Points: markers on the tool."""
+    camera_moved: tuple = ()
+    """A twist (tx, ty, tz [m], rx, ry, rz [rad]) by which the camera is moved in its own frame
+    after the rig is drawn (the same seed without it draws the same rig and poses): a camera
+    knocked after a calibration."""
+    board_moved: tuple = ()
+    """The same for the board (in its own frame): a board re-bolted."""
+    joint_moved: tuple = ()
+    """(joint index, tx, ty, tz [m], rx, ry, rz [rad]): one joint placement of the actual robot
+    changed by this twist (added to its correction) after the rig is drawn: a robot repaired
+    or crashed."""
     extra_poses: str | None = None
     """A joints.csv (image, <joint>, ...) of poses to render in captures/ after the sweeps and
     random poses (e.g. from ``plan``); poses whose board is not seen are skipped and listed."""
@@ -342,7 +352,22 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
         # the paper's zero home is kept when an operator would lose at most a tenth of it
         if score >= 0.9 * n * opts.sweep_count:
             break
-    return best
+    return _moved(best, opts)
+
+
+def _moved(rig: Rig, opts: SimulationOptions) -> Rig:
+    """The rig after ``camera_moved``, ``board_moved`` and ``joint_moved`` (no random draw)."""
+    sensor, target, actual = rig.sensor, rig.target, rig.actual
+    if len(opts.camera_moved):  # the camera's pose in its carrier's frame, moved in its own
+        sensor = exp6(-np.asarray(opts.camera_moved, float)) @ sensor
+    if len(opts.board_moved):
+        target = target @ exp6(np.asarray(opts.board_moved, float))
+    if len(opts.joint_moved):
+        j, twist = int(opts.joint_moved[0]), np.asarray(opts.joint_moved[1:], float)
+        extra = np.zeros((actual.n, 6))
+        extra[j] = twist
+        actual = actual.with_corrections(actual.corrections + extra)
+    return replace(rig, sensor=sensor, target=target, actual=actual)
 
 
 def sweep_range_deg(opts: SimulationOptions) -> float:

@@ -184,6 +184,11 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
                             for i in ev["images"]], "{:.4f}"))
     what = "images with a board" if ev["observations"] == "images" else "robot poses"
     lines.append(f"{ev['captures']}: {ev['n_used']} of {ev['n_rows']} {what}")
+    if ev.get("reregistered"):
+        m = ev["moved"]["after"]
+        lines.append(f"placements re-registered to these rows first (kinematics held): camera "
+                     f"moved {m['camera_mm']:.3f} mm, {m['camera_deg']:.4f} deg; board "
+                     f"{m['board_mm']:.3f} mm, {m['board_deg']:.4f} deg")
     lines.append("the URDF given is the " + ("calibrated one: its corrections are already in it, "
                                              "not applied again" if ev.get("urdf") == "calibrated"
                                              else "nominal one: the calibration's corrections "
@@ -193,4 +198,32 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     rows = [[label] + [ev[k][m][s] for m in metrics for s in ("mean", "rms")]
             for label, k in (("classic", "before"), ("calibrated", "after")) if k in ev]
     lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
+    return "\n".join(lines)
+
+
+def check_summary(result: dict, out=None) -> str:
+    """What ``pincal check`` prints: the verdict, the residuals against the limit, how far the
+    camera and the board moved (with the std the noise alone would give), the files."""
+    images = result["observations"] == "images"
+    r = result["residual_px" if images else "residual_mm"]
+    unit = "px" if images else "mm"
+    m, sd = result["moved"], result["moved_std"]
+    meaning = {"valid": "the calibration holds: the new rows fit as well as its own",
+               "moved": "the kinematics hold, but the camera or the board moved: the placements "
+                        "were re-registered",
+               "changed": "even with the camera and board re-registered the new rows fit worse "
+                          "than the calibration allows: the robot changed; recalibrate"}
+    lines = [f"{result['verdict'].upper()}: {meaning[result['verdict']]}",
+             f"{result['rows']} rows of {result['captures']}: RMS {r['now']:.4f} {unit} with "
+             f"the calibration's placements, {r['reregistered']:.4f} {unit} re-registered; limit "
+             f"{r['limit']:.4f} {unit} (1.5 x the calibration's {r['calibration_source']} "
+             f"{r['calibration']:.4f} {unit})",
+             f"camera moved {m['camera_mm']:.3f} mm (noise alone {sd['camera_mm']:.3f}), "
+             f"{m['camera_deg']:.4f} deg ({sd['camera_deg']:.4f}); board moved "
+             f"{m['board_mm']:.3f} mm ({sd['board_mm']:.3f}), {m['board_deg']:.4f} deg "
+             f"({sd['board_deg']:.4f})"]
+    if out is not None:
+        files = "check.json" + (" and report.json (the calibration, re-registered: use it "
+                                "from now on)" if result["verdict"] == "moved" else "")
+        lines.append(f"wrote {files} in {out}")
     return "\n".join(lines)

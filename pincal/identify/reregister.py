@@ -1,0 +1,110 @@
+"""Re-registration: a calibration's sensor and target placements fitted again to new
+observations, the kinematics (and the camera's intrinsics) held, and how far they moved.
+
+This is what ``pincal check`` and ``evaluate --reregister`` do with images taken after a
+calibration: a camera knocked or a board re-bolted changes the placements and nothing of the
+robot, so the placements are re-fitted before the kinematics are judged. The fit is least
+squares over the twists of the two blocks from the calibration's own placements (for tracked
+points the tracker's block only: the markers are held with the chain), then one pass of
+Huber's weights (a bad image or corner pulls with a bounded force), from which:
+
+* the residuals with the placements as they were (``held``) and re-registered (``now``), in the
+  model's unit: px for corners, mm (position) for poses and points;
+* the covariance of the placements' twists, sigma^2 (J^T J)^-1 with sigma Huber's scale of the
+  residual components, and through a central-difference Jacobian of the camera's position and
+  orientation (in the base frame eye-to-hand, in the tool frame eye-in-hand) and of the board's
+  (in the tool frame eye-to-hand, the base frame eye-in-hand), the std of each move: sqrt of
+  the trace of the moved quantity's 3x3 covariance, the size a move would have from the noise
+  alone [mm, deg].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.geometry import invert, rotation_angle
+from .fine import huber_weights, robust_sigma, solve
+
+
+@dataclass
+class Reregistration:
+    x: np.ndarray
+    """The parameter vector with the placements re-fitted (the chain and intrinsics as held)."""
+    sensor: np.ndarray
+    target: np.ndarray
+    """The re-registered blocks (4, 4) [m]."""
+    held: dict
+    now: dict
+    """errors_by_row totals ({metric: {mean, rms, max}}) before and after re-registration."""
+    held_rows: dict
+    now_rows: dict
+    """Per row, as errors_by_row gives them."""
+    moved: dict
+    """{camera_mm, camera_deg, board_mm, board_deg}: how far each placement moved."""
+    moved_std: dict
+    """The same keys: the std of each move (module docstring)."""
+
+
+def _placements(model, x) -> tuple[np.ndarray, np.ndarray]:
+    _, S, G, _ = model.state(x)
+    return S, G
+
+
+def _moves(S0, G0, S, G) -> np.ndarray:
+    """(12,) camera position (3) [m] and rotation vector from the old orientation (3) [rad],
+    board position (3) and rotation vector (3): camera = invert(sensor), board = target."""
+    from scipy.spatial.transform import Rotation
+
+    C0, C = invert(S0), invert(S)
+    rc = Rotation.from_matrix(C[:3, :3] @ C0[:3, :3].T).as_rotvec()
+    rb = Rotation.from_matrix(G[:3, :3] @ G0[:3, :3].T).as_rotvec()
+    return np.r_[C[:3, 3], rc, G[:3, 3], rb]
+
+
+def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Reregistration:
+    """Re-fit the placements (indices ``free`` of x) of ``model`` (its chain held) on ``obs``
+    from ``x0`` (the calibration); ``errors(model, x)`` gives (totals, per row) of a model's
+    errors on these rows (:func:`pincal.outputs.report.build.errors_by_row` of the caller's
+    rows)."""
+    free = np.asarray(free, int)
+    held, held_rows = errors(model, x0)
+    S0, G0 = _placements(model, x0)
+    first = solve(model, obs, x0, free, opts)
+    r = model.residuals(first.x, obs)
+    scale = robust_sigma(r)
+    w = huber_weights(r, max(scale, 1e-12), group=obs.group)
+    fit = solve(model, obs, first.x, free, opts, weights=w)
+    x = fit.x
+    now, now_rows = errors(model, x)
+    S, G = _placements(model, x)
+    # covariance of the free placements' twists
+    r = model.residuals(x, obs)
+    J = model.residual_jacobian(x, obs)[1][:, free]
+    sigma = robust_sigma(r)
+    H = J.T @ J
+    cov = sigma ** 2 * np.linalg.pinv(H)
+    # the moves and their std: a central-difference Jacobian of the moved quantities
+    base = _moves(S0, G0, S, G)
+    D = np.zeros((12, len(free)))
+    for k, i in enumerate(free):
+        h = 1e-6
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        D[:, k] = (_moves(S0, G0, *_placements(model, xp)) - _moves(S0, G0, *_placements(model,
+                                                                                    xm))) / (2 * h)
+    C = D @ cov @ D.T
+    C0 = invert(S0)
+    moved = {"camera_mm": float(np.linalg.norm(base[0:3] - C0[:3, 3]) * 1e3),
+             "camera_deg": float(np.degrees(rotation_angle(invert(S)[:3, :3]
+                                                            @ C0[:3, :3].T))),
+             "board_mm": float(np.linalg.norm(base[6:9] - G0[:3, 3]) * 1e3),
+             "board_deg": float(np.degrees(rotation_angle(G[:3, :3] @ G0[:3, :3].T)))}
+
+    def std(a, b):
+        return float(np.sqrt(max(np.trace(C[a:b, a:b]), 0.0)))
+    moved_std = {"camera_mm": std(0, 3) * 1e3, "camera_deg": float(np.degrees(std(3, 6))),
+                 "board_mm": std(6, 9) * 1e3, "board_deg": float(np.degrees(std(9, 12)))}
+    return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, moved_std)
