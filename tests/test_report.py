@@ -173,3 +173,47 @@ def test_the_page_names_its_start_and_its_robot_as_the_summary_does(fit_offset7,
     page = write_html(guessed, {}, tmp_path / "report.html").read_text()
     assert "<td>start (initial_guess)</td>" in page and "rough (axis measurement)" not in page
     assert "start (initial_guess)" in fit_summary(guessed, out)
+
+
+def test_a_run_of_rows_that_fits_worse_is_found_and_scattered_ones_are_not():
+    from pincal.outputs.report.diagnosis import worse_run
+
+    rng = np.random.default_rng(0)
+    base = 0.01 * np.exp(rng.normal(0, 0.2, 30))
+    step = base.copy()
+    step[20:] *= 8  # the board moved before row 20
+    assert worse_run(step)[:2] == (20, 29) and worse_run(step)[2] > 6
+    knock = base.copy()
+    knock[8:13] *= 5  # knocked and put back
+    assert worse_run(knock)[:2] == (8, 12)
+    scattered = base.copy()
+    scattered[[3, 11, 19, 27]] *= 20  # wrong joint readings: the robust fit's business
+    assert worse_run(scattered) is None and worse_run(base) is None
+
+
+def test_a_board_moved_mid_capture_is_diagnosed_by_name(tmp_path, capsys):
+    """30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st: the summary
+    and the page name the run and say what to do."""
+    from pincal.cli import main
+    from pincal.inputs.robots import robot
+    from pincal.simulate.rig import SimulationOptions, simulate
+
+    spec = robot("offset7")
+    kw = dict(seed=5, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=0)
+    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**kw))
+    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
+        **kw, n_intrinsics=0, board_moved=(0.004, 0, 0, 0, np.radians(1.0), 0)))
+    cap = tmp_path / "a" / "captures"
+    rows = (cap / "joints.csv").read_text().splitlines()[1:]
+    moved = [r.split(",")[0] for r in rows[20:]]
+    for name in moved:  # the same poses, seen with the board moved
+        (cap / "images" / name).write_bytes((tmp_path / "b" / "captures" / "images" / name)
+                                            .read_bytes())
+    code = main(["fit", "offset7", str(cap), "-o", str(tmp_path / "fit")])
+    out = capsys.readouterr().out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    (d,) = rep["diagnosis"]
+    assert d["rows"] == moved and d["ratio"] > 3, d
+    assert f"may have moved after {rows[19].split(',')[0]}" in d["message"]
+    assert "DIAGNOSIS:" in out and code in (0, 3)
+    assert "Diagnosis" in (tmp_path / "fit" / "report.html").read_text()

@@ -26,6 +26,7 @@ from ...model.geometry import without_rigid_motion
 from ...model.parameters import TWIST_LABELS
 from ...model.placement import Mount
 from ...version import __version__
+from .diagnosis import diagnose
 
 ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
                "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
@@ -475,5 +476,6 @@ def build_report(fo, opts, urdf: Path) -> dict:
                        "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
                                                      "max": rel["max"] * 1e3},
                        "validation": None}
+    rep["diagnosis"] = diagnose(rep)
     rep["verdict"] = verdict(rep, opts)
     return rep

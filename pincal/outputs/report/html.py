@@ -50,6 +50,9 @@ def _headline(report: dict) -> list[str]:
     if v["reasons"]:
         out.append("<ul>" + "".join(f"<li>{html.escape(r)}</li>" for r in v["reasons"])
                    + "</ul>")
+    for d in report.get("diagnosis", ()):
+        out.append("<p class='diagnosis' style='background:#fff3e0;padding:6px'><b>Diagnosis"
+                   f":</b> {html.escape(d['message'])}</p>")
     if acc:
         out.append(f"<p>Predicted tool position accuracy (1 sigma) within the captured joint "
                    f"range: <b>{acc['mean']:.3f} mm</b> mean, {acc['max']:.3f} mm max in the "

@@ -41,7 +41,8 @@ def start_label(rep: dict) -> str:
     if used == "sweeps":
         return "rough (axis measurement)"
     if used == "hand_eye":
-        return f"start (hand-eye, {rep['start'].get('method', '?')})"
+        method = rep["start"].get("method", "?")
+        return "start (rigid fit)" if method == "rigid" else f"start (hand-eye, {method})"
     return f"start ({used})"
 
 
@@ -128,6 +129,7 @@ def fit_summary(rep: dict, out: Path) -> str:
     else:
         line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
     lines.append(line)
+    lines += [f"DIAGNOSIS: {d['message']}" for d in rep.get("diagnosis", ())]
     lines += start_lines(rep)
     found_again = [i["image"] for i in imgs if i.get("recovered")]
     if found_again:

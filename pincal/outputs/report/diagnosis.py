@@ -1,0 +1,83 @@
+"""What the per-row residuals say about the capture: a run of consecutive rows that fits several
+times worse than the rest, the mark of a board or a camera that moved during the capture.
+
+A moved board or camera leaves every row after the move (or, knocked and put back, a run of
+rows) with its own placement, which one fit cannot hold: the fit settles on the majority, and
+the run fits several times worse, all of it. Scattered bad rows (a wrong joint reading, a
+blurred image) do not make a run: the robust fit rejects them one by one.
+
+Over the used rows in the folder's order, with l_i the log of each row's RMS residual after the
+fit, every contiguous run [a, b] of L >= :data:`MIN_RUN` rows that leaves at least
+:data:`MIN_RUN` others is scored by the two-segment change statistic
+d sqrt(L (n - L) / n), d the mean of l over the run less its mean over the rest (prefix sums:
+every run in O(n^2) additions; the factor rewards a run for every row that belongs to it, so the
+run found is the whole step, not its worst part). The best run is reported when exp(d), the
+ratio of the geometric means of the run's and the rest's residuals, is at least :data:`RATIO`
+and the run's best row is worse than the rest's median (a run that merely holds a few bad rows
+among good ones is not a step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+RATIO = 3.0
+"""A run fitting this many times worse (geometric mean of the rows' RMS) than the rest."""
+MIN_RUN = 3
+"""Rows in the run, and rows left beside it, at the least."""
+
+
+def worse_run(rms: np.ndarray) -> tuple[int, int, float] | None:
+    """(first, last, ratio) of the run of consecutive rows (indices into ``rms``, inclusive)
+    that fits worst against the rest, or None when none is :data:`RATIO` times worse."""
+    r = np.asarray(rms, float)
+    n = len(r)
+    if n < 2 * MIN_RUN or not np.all(np.isfinite(r)) or np.any(r <= 0):
+        return None
+    logr = np.log(r)
+    c = np.r_[0.0, np.cumsum(logr)]
+    total = c[-1]
+    a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    length = b - a + 1
+    ok = (length >= MIN_RUN) & (n - length >= MIN_RUN)
+    inside = c[np.minimum(b + 1, n)] - c[a]
+    run_mean = inside / np.maximum(length, 1)
+    rest_mean = (total - inside) / np.maximum(n - length, 1)
+    diff = np.where(ok, run_mean - rest_mean, 0.0)
+    weight = np.sqrt(np.clip(length * (n - length), 0, None) / n)
+    score = np.where(ok, diff * weight, -np.inf)
+    k = np.unravel_index(np.argmax(score), score.shape)
+    if not np.isfinite(score[k]):
+        return None
+    best = float(diff[k])
+    if np.exp(best) < RATIO:
+        return None
+    first, last = int(k[0]), int(k[1])
+    rest = np.r_[r[:first], r[last + 1:]]
+    if r[first:last + 1].min() <= np.median(rest):
+        return None
+    return first, last, float(np.exp(best))
+
+
+def diagnose(rep: dict) -> list[dict]:
+    """report.json's ``diagnosis``: [{kind: 'run', first, last (row names), rows, ratio,
+    message}] for a run of consecutive rows that fits :data:`RATIO` or more times worse than the
+    others (module docstring); empty when none."""
+    images = rep["images"]
+    key = "rms_px_after" if rep.get("observations", "images") == "images" else "position_mm_after"
+    used = [i for i in images if i.get(key) is not None]
+    found = worse_run(np.array([i[key] for i in used], float))
+    if found is None:
+        return []
+    first, last, ratio = found
+    names = [i["image"] for i in used[first:last + 1]]
+    where = (f"after {used[first - 1]['image']}" if last == len(used) - 1
+             else f"between {used[first]['image']} and {used[last]['image']}")
+    what = "images" if rep.get("observations", "images") == "images" else "rows"
+    message = (f"the {len(names)} {what} {names[0]} ... {names[-1]} fit {ratio:.1f}x worse "
+               f"than the other {len(used) - len(names)}: the board or the camera may have "
+               f"moved {where}. Fit them apart (a capture folder of their own), or check "
+               "them against this calibration with `pincal check`, which re-registers the "
+               "placements (several sessions in one fit are not supported yet)")
+    return [{"kind": "run", "first": names[0], "last": names[-1], "rows": names,
+             "ratio": ratio, "message": message}]
