@@ -230,7 +230,10 @@ def add_option_flags(sp, cls, skip=()) -> None:
             continue
         help_ = f.metadata["help"].replace("%", "%%")
         choices = f.metadata["choices"]
-        if isinstance(f.default, bool):
+        if isinstance(f.default, tuple):  # a list of names
+            sp.add_argument(flag, dest=f.name, nargs="+", default=f.default, metavar="NAME",
+                            help=help_)
+        elif isinstance(f.default, bool):
             if choices:  # a bool chosen by name: the first choice is True
                 sp.add_argument(flag, dest=f.name, choices=choices,
                                 default=choices[0] if f.default else choices[1],
@@ -252,6 +255,8 @@ def options_from(args, cls):
         v = getattr(args, f.name)
         if isinstance(f.default, bool) and f.metadata["choices"]:
             v = v == f.metadata["choices"][0]
+        if isinstance(f.default, tuple):
+            v = tuple(v)
         values[f.name] = v
     return cls(**values)
 

@@ -26,9 +26,18 @@ class FitOptions:
 
     # ---------------------------------------------------------------- what is fitted
     params: str = _opt("full", "parameter set: full (every joint placement + the sensor and "
-                       "target placements, reduced to the identifiable set) or paper (the "
-                       "paper's 36: 28 D-H + 6 base + 2 board; eye-to-hand images only)",
-                       choices=("full", "paper"))
+                       "target placements, reduced to the identifiable set), paper (the "
+                       "paper's 36: 28 D-H + 6 base + 2 board; eye-to-hand images only), "
+                       "offsets (each joint's zero offset + the placements: what a robot "
+                       "controller accepts; also written as joint_offsets.yaml) or placements "
+                       "(hand-eye only: the URDF's kinematics held)",
+                       choices=("full", "paper", "offsets", "placements"))
+    fix: tuple = _opt((), "hold these parameters at their start: report.json's parameter names "
+                      "(joint3.tz, camera_T_base.rx, intrinsics.k3, ...) or whole blocks "
+                      "(joint3, tool_T_board; intrinsics = --hold-intrinsics)", kind=str)
+    free: tuple = _opt((), "fit these parameters too (names as for --fix), beyond the --params "
+                       "set; the identifiability analysis still fixes what the data cannot "
+                       "see", kind=str)
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
                                    "(images only) even when capture.yaml or camera_info gives "
                                    "them; when they were calibrated from the images (a "

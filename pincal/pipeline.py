@@ -39,6 +39,8 @@ from .identify.rough import (
     rough_records,
     tool_points_from,
 )
+from .identify.selection import PARAMS
+from .identify.selection import candidates as select_candidates
 from .identify.start import HandEyeStart, hand_eye_start, rigid_start, rotation_problem
 from .inputs.captures import Capture, read_capture
 from .model.chain import KinematicModel
@@ -96,12 +98,16 @@ class FitOutcome:
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
     """Refuse option conflicts before anything is decoded."""
-    if opts.params not in ("full", "paper"):
-        raise InputError(f"--params must be 'full' or 'paper', not '{opts.params}'",
+    if opts.params not in PARAMS:
+        raise InputError(f"--params must be one of {', '.join(PARAMS)}, not '{opts.params}'",
                          culprit="--params")
-    if kind != "images" and (opts.params != "full" or opts.refine_intrinsics
+    if opts.params == "paper" and (opts.fix or opts.free):
+        raise InputError("--fix and --free name parameters of the full set (report.json's "
+                         "names); the paper's 36 are a set of their own: drop --params paper",
+                         culprit="--fix" if opts.fix else "--free")
+    if kind != "images" and (opts.params == "paper" or opts.refine_intrinsics
                              or opts.detection_weights):
-        flag = ("--params" if opts.params != "full" else "--refine-intrinsics"
+        flag = ("--params" if opts.params == "paper" else "--refine-intrinsics"
                 if opts.refine_intrinsics else "--detection-weights")
         raise InputError(f"{where}: {flag} is for images, and these are observations: {kind}",
                          culprit=flag)
@@ -248,7 +254,8 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     and not held (``--hold-intrinsics``). Given intrinsics (capture.yaml, camera_info) are held
     by default: without a covariance, the weakly seen ones would be fixed and the rest could
     take up kinematic error. The paper's parameter set holds them, as the paper does."""
-    if obs.kind != "images" or opts.params == "paper" or opts.hold_intrinsics:
+    if (obs.kind != "images" or opts.params == "paper" or opts.hold_intrinsics
+            or "intrinsics" in opts.fix):
         return False
     if opts.refine_intrinsics:
         return True
@@ -256,8 +263,12 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
 
 
 def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q):
-    """(chain model of the fit, its start x, candidate parameters or None)."""
+    """(chain model of the fit, its start x, candidate parameters or None). With --params
+    offsets or placements the chain starts at the URDF's own kinematics (the rough stage's
+    corrections would otherwise stay in the parameters these sets hold)."""
     corr, S_ref, G_ref = st.corrections, st.sensor, st.target
+    if opts.params in ("offsets", "placements"):
+        corr = np.zeros_like(corr)
     intr = obs.camera.intrinsics if obs.kind == "images" else None
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
@@ -276,6 +287,9 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
         tb = pm.block(pm.target)  # the markers stand in for the target block
         cand = np.setdiff1d(np.arange(pm.size), np.arange(tb.start, tb.start + 6))
     model = chain_model(kin, pm, S_ref, G_ref, intr, table)
+    chosen = select_candidates(pm, kin, opts.params, opts.fix, opts.free)
+    if chosen is not None:
+        cand = chosen if cand is None else np.intersect1d(chosen, cand)
     return model, pm.with_joint_corrections(pm.zeros(), corr), cand
 
 

@@ -11,6 +11,10 @@
   prefix): ur_description's kinematics parameters, ``kinematics: {shoulder, upper_arm, forearm,
   wrist_1, wrist_2, wrist_3: {x, y, z, roll, pitch, yaw}, hash: calib_...}``, each entry the
   corrected origin of the joint that carries it (the driver's ``kinematics_params_file:=``).
+* ``joint_offsets.yaml`` (``fit --params offsets``): ``{joints: {NAME: offset}}``, each chain
+  joint's zero offset [rad; m for a prismatic joint]: the joint's actual position is its
+  reading plus the offset, so a controller commands target - offset (report.json's
+  ``joint_offsets``; docs/captures.md says how to apply it on a UR, a Franka and in a URDF).
 """
 
 from __future__ import annotations
@@ -103,4 +107,10 @@ def write_exports(urdf: str | Path, corrections: dict, joint_names, report: dict
     prefix = ur_prefix(joint_names)
     if prefix is not None:
         files["ur_kinematics"] = ur_kinematics(urdf, chain, prefix, out / "ur_kinematics.yaml")
+    if report.get("joint_offsets") is not None:
+        path = out / "joint_offsets.yaml"
+        path.write_text("# pincal fit --params offsets: actual joint position = reading + offset "
+                        "[rad; m for prismatic joints]\n"
+                        + yaml.safe_dump({"joints": report["joint_offsets"]}, sort_keys=False))
+        files["joint_offsets"] = path
     return files

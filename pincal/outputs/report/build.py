@@ -19,6 +19,7 @@ import numpy as np
 from ...errors import InputError
 from ...identify.fine import per_image_rms
 from ...identify.identifiability import correlations
+from ...identify.selection import joint_offsets
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
 from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
@@ -476,6 +477,9 @@ def build_report(fo, opts, urdf: Path) -> dict:
                        "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
                                                      "max": rel["max"] * 1e3},
                        "validation": None}
+    if opts.params == "offsets":
+        rep["joint_offsets"] = joint_offsets(fo.model.full_parameters, fo.kin,
+                                             fo.model.full_vector(fine.x))
     rep["diagnosis"] = diagnose(rep)
     rep["verdict"] = verdict(rep, opts)
     return rep
