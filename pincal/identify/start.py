@@ -8,7 +8,7 @@ from the measured poses themselves:
    camera_T_board, or a pose sensor's reading) and the nominal B_i (base_T_tool(q_i), inverted
    eye-in-hand), with A_i = X B_i Z for the two placements X, Z
    (:mod:`pincal.vision.handeye`). A few rows can be wrong (a flipped board, a bad joint
-   reading): least median of squares finds the rows that agree. Seeded random samples of
+   reading): least median of squares finds the rows that agree. :data:`TRIALS` seeded samples of
    :data:`SAMPLE` rows are solved (Park's method), each candidate scored by the median over all
    rows of e_i, the RMS distance [m] between the measured and the predicted positions of the
    target's points (the origin and 0.1 m along its three axes); the best candidate's rows
@@ -42,8 +42,9 @@ from .fine import fit_placements
 
 SAMPLE = 4
 """Rows per consensus sample (AX = XB needs three poses turning about two different axes)."""
-TRIALS = 200
-"""Consensus samples drawn (seeded)."""
+TRIALS = 60
+"""Consensus samples drawn (seeded): with a share e of wrong rows, all of them miss a clean
+sample with probability (1 - (1 - e)^4)^60: 6e-6 at e = 0.35, 1e-18 at e = 0.1."""
 AXIS_POINTS = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float)
 """[m] The target's points whose positions score a candidate (its origin and three axes)."""
 MIN_INLIER_M = 1e-3
