@@ -267,14 +267,14 @@ def cmd_fit(args) -> int:
     from .inputs.captures import read_capture
     from .outputs.folder import check_out_folder
 
+    # OUT refused (an input, full, or not writable) before anything is read
+    inputs = [Path(p) for p in (args.urdf, args.captures, args.observations, args.validate) if p]
+    check_out_folder(Path(args.out), inputs, args.overwrite)
     # the capture folder read (and refused, if bad) before the solver's libraries load, and
     # its joint names checked against the URDF's
     captures = read_capture(args.captures) if args.captures and not args.observations else None
     if captures is not None and captures.recording is None:
         _check_joint_names(args.urdf, captures)
-    # OUT refused (an input, full, or not writable) before any image is decoded
-    inputs = [Path(p) for p in (args.urdf, args.captures, args.observations, args.validate) if p]
-    check_out_folder(Path(args.out), inputs, args.overwrite)
     from .outputs.report.painter import Painter
 
     # the PNG figures' drawing processes (--png) start before the solver's libraries load:
