@@ -340,6 +340,9 @@ def cmd_evaluate(args) -> int:
 # ------------------------------------------------------------------------------------ check
 def cmd_check(args) -> int:
     from .outputs.folder import check_out_folder
+
+    if args.captures is None:
+        raise InputError("check needs ROBOT.urdf NEW/ (or --hand-eye NEW/)", culprit="NEW/")
     from .outputs.report.summary import check_summary
     from .pipeline import check
 
@@ -484,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("captures", nargs="?", default=None,
                     help="the capture folder (never written; not needed with --observations)")
     sp.add_argument("-o", "--out", required=True, help="output folder (created)")
+    sp.add_argument("--hand-eye", action="store_true",
+                    help="hand-eye only, from tool_poses.csv and no URDF: fit --hand-eye "
+                         "CAPTURES/ -o OUT/ (writes handeye.yaml)")
     sp.add_argument("--observations", "--detections", dest="observations", metavar="FILE",
                     help="observations.json of an earlier fit: rerun it without the images or "
                          "CSVs (--detections is the older name)")
@@ -513,10 +519,14 @@ def build_parser() -> argparse.ArgumentParser:
                       "(camera or board: re-registered) or changed (exit 3)", cmd_check)
     sp.add_argument("urdf", help="the nominal robot URDF the calibration started from (or its "
                                  "calibrated.urdf)")
-    sp.add_argument("captures", help="a capture folder of new images (a few are enough)")
+    sp.add_argument("captures", nargs="?", default=None,
+                    help="a capture folder of new images (a few are enough)")
     sp.add_argument("--calibration", required=True, help="report.json written by fit")
     sp.add_argument("-o", "--out", help="write check.json here (and report.json with the "
                                         "re-registered placements when they moved)")
+    sp.add_argument("--hand-eye", action="store_true",
+                    help="a hand-eye calibration (fit --hand-eye): check --hand-eye NEW/ "
+                         "--calibration OUT/report.json, NEW/ with tool_poses.csv")
 
     sp = add("plan", "choose N robot poses that add most to identifiability", cmd_plan)
     sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")
@@ -545,6 +555,38 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _hand_eye_robot(args) -> None:
+    """``--hand-eye CAPTURES/``: no URDF; the robot is the capture's tool poses
+    (:mod:`pincal.inputs.toolposes`), written as a URDF into a folder removed at exit, and the
+    fit holds its kinematics (``--params placements``)."""
+    import atexit
+    import shutil
+    import tempfile
+
+    from .inputs.captures import read_yaml
+    from .inputs.toolposes import pose_robot_urdf
+
+    folder = Path(args.urdf)
+    if getattr(args, "captures", None):
+        raise InputError(f"--hand-eye takes the capture folder alone (no URDF): got "
+                         f"{args.urdf} and {args.captures}", culprit=str(args.captures))
+    if not (folder / "tool_poses.csv").is_file():
+        raise InputError(f"{folder}: --hand-eye needs tool_poses.csv (image,x,y,z,qw,qx,qy,qz: "
+                         "the tool in the robot's base frame) in the capture folder",
+                         culprit=str(folder / "tool_poses.csv"))
+    tool = read_yaml(folder / "capture.yaml").get("tool_frame") or "tool0"
+    if getattr(args, "params", "placements") not in ("full", "placements"):
+        raise InputError("--hand-eye fits the placements alone (the robot is its tool poses): "
+                         f"drop --params {args.params}", culprit="--params")
+    if hasattr(args, "params"):
+        args.params = "placements"
+    tmp = Path(tempfile.mkdtemp(prefix="pincal-handeye-"))
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+    urdf = tmp / "tool_poses.urdf"
+    urdf.write_text(pose_robot_urdf(str(tool)))
+    args.captures, args.urdf = str(folder), str(urdf)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -553,6 +595,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
+        if getattr(args, "hand_eye", False):
+            _hand_eye_robot(args)
         if getattr(args, "urdf", None):  # a path, a known robot's name, or a xacro expanded
             args.urdf = str(robot_description(args.urdf, getattr(args, "xacro_arg", None)))
         return int(args.func(args) or 0)

@@ -53,6 +53,7 @@ from .observe.detection import keep_heap
 from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
 from .options import FitOptions
+from .outputs.exports import handeye as write_handeye
 from .outputs.exports import write_exports
 from .outputs.folder import OWN_FILES, check_out_folder
 from .outputs.report.build import (
@@ -455,8 +456,11 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
         write_corrected_urdf(urdf, stage / model_file, corrections,
                              note=provenance(fo.observations.source))
         if report["verdict"]["ok"]:  # a suspect model leaves nothing a driver would read
-            report["exports"] = sorted(p.name for p in write_exports(
-                urdf, corrections, fo.kin.joint_names, report, stage).values())
+            written = write_exports(urdf, corrections, fo.kin.joint_names, report, stage)
+            if opts.params == "placements":
+                written["handeye"] = write_handeye(report, fo.kin.root_frame, stage /
+                                                   "handeye.yaml")
+            report["exports"] = sorted(p.name for p in written.values())
         else:
             report["exports"] = []
         fo.observations.write(stage / "observations.json")

@@ -145,6 +145,8 @@ class Capture:
     initial_guess: dict | None = None
     """{'camera_T_base' | 'tool_T_board' | 'tool_T_camera' | 'base_T_board': 4x4 [m],
     'tool_points': {marker: (3,) [m]}} as given in capture.yaml."""
+    tool_poses: bool = False
+    """The rows came from tool_poses.csv (the robot is the poses: :mod:`.toolposes`)."""
     recording: object = None
     """A :class:`pincal.inputs.recording.RecordingSpec` when the robot images are a recording's
     frames (``images`` are then their names, ``joint_table`` their interpolated readings)."""
@@ -160,6 +162,8 @@ class Capture:
         """The file that holds the joint readings (a recording: the bag)."""
         if self.recording is not None:
             return self.recording.path
+        if self.tool_poses:
+            return self.root / "tool_poses.csv"
         return self.root / {"images": "joints.csv", "poses": "poses.csv",
                             "points": "points.csv"}[self.observations]
 
@@ -363,15 +367,27 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     images_dir = root / "images"
     if require_images and not images_dir.is_dir():
         raise CaptureError(str(images_dir), "missing: robot images go under images/")
-    header, names, table = read_joints_csv(root / "joints.csv",
-                                           images_dir if require_images else None)
+    tool_poses = (root / "tool_poses.csv").exists()
+    if tool_poses:
+        from .toolposes import POSE_JOINTS, pose_joints, read_tool_poses
+
+        if (root / "joints.csv").exists():
+            raise CaptureError(str(root), "holds both joints.csv and tool_poses.csv: give the "
+                               "joint readings (with a URDF) or the tool poses (fit "
+                               "--hand-eye), not both")
+        names, poses = read_tool_poses(root / "tool_poses.csv",
+                                       images_dir if require_images else None)
+        header, table = POSE_JOINTS, pose_joints(poses)
+    else:
+        header, names, table = read_joints_csv(root / "joints.csv",
+                                               images_dir if require_images else None)
     intr = intrinsics_images(root)
     warnings = []
     if camera.K is None and not intr:
         warnings.append(f"{ypath}: no camera.K/dist and no intrinsics/ images: the intrinsics "
                         "will be calibrated from the robot images alone")
     return Capture(root, board, camera, tool_frame, mount, header, names, table, intr,
-                   tuple(warnings), initial_guess=guess)
+                   tuple(warnings), initial_guess=guess, tool_poses=tool_poses)
 
 
 def parse_recording(d, root: Path, path: Path):

@@ -233,6 +233,10 @@ class KinematicModel:
             pin_model.names[j] for j in range(1, pin_model.njoints) if pin_model.joints[j].nv > 0
         )
         self.frame_names: tuple[str, ...] = tuple(frames)
+        bodies = [f.name for f in pin_model.frames
+                  if f.type == pin.FrameType.BODY and f.parentJoint == 0]
+        self.root_frame: str = bodies[0] if bodies else "base"
+        """The URDF's root link (the ``base`` of camera_T_base)."""
         if corrections is None:
             corrections = np.zeros((self.n, 6))
         corrections = np.array(corrections, dtype=float).reshape(self.n, 6)

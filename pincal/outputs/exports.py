@@ -11,6 +11,11 @@
   prefix): ur_description's kinematics parameters, ``kinematics: {shoulder, upper_arm, forearm,
   wrist_1, wrist_2, wrist_3: {x, y, z, roll, pitch, yaw}, hash: calib_...}``, each entry the
   corrected origin of the joint that carries it (the driver's ``kinematics_params_file:=``).
+* ``handeye.yaml`` (``fit --params placements`` and ``fit --hand-eye``): the camera's placement
+  as a ROS static transform, ``parent``, ``child``, ``translation: [x, y, z]`` [m], ``rotation:
+  [x, y, z, w]`` (the child frame in the parent's: what ``static_transform_publisher`` takes),
+  and as a 4x4 ``matrix``; ``target:`` the board's the same way. Eye-to-hand the camera hangs
+  off the robot's root frame and the board off the tool; eye-in-hand the other way round.
 * ``joint_offsets.yaml`` (``fit --params offsets``): ``{joints: {NAME: offset}}``, each chain
   joint's zero offset [rad; m for a prismatic joint]: the joint's actual position is its
   reading plus the offset, so a controller commands target - offset (report.json's
@@ -114,3 +119,28 @@ def write_exports(urdf: str | Path, corrections: dict, joint_names, report: dict
                         + yaml.safe_dump({"joints": report["joint_offsets"]}, sort_keys=False))
         files["joint_offsets"] = path
     return files
+
+
+def _static(parent: str, child: str, T) -> dict:
+    from scipy.spatial.transform import Rotation
+
+    T = np.asarray(T, float)
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()  # x, y, z, w
+    return {"parent": parent, "child": child, "translation": [float(v) for v in T[:3, 3]],
+            "rotation": [float(v) for v in q], "matrix": [[float(v) for v in r] for r in T]}
+
+
+def handeye(report: dict, root_frame: str, path: Path) -> Path:
+    """handeye.yaml (module docstring) from report.json's placements."""
+    tool = report["tool_frame"]
+    if report.get("mount", "eye-to-hand") == "eye-in-hand":
+        cam = _static(tool, "camera", report["tool_T_camera"])
+        board = _static(root_frame, "board", report["base_T_board"])
+    else:
+        base_T_camera = np.linalg.inv(np.asarray(report["camera_T_base"], float))
+        cam = _static(root_frame, "camera", base_T_camera)
+        board = _static(tool, "board", report["tool_T_board"])
+    Path(path).write_text("# pincal: the camera's placement (a ROS static transform: the child "
+                          "frame in the parent's, m and an x y z w quaternion)\n"
+                          + yaml.safe_dump({**cam, "target": board}, sort_keys=False))
+    return Path(path)
