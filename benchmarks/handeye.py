@@ -1,0 +1,209 @@
+"""Hand-eye from tool poses: pincal's fit against OpenCV's seven closed forms on the same
+detections.
+
+Sets: industrial_calibration's real ChArUco hand-eye images (``--ic DIR``: the folder holding
+cal_data.yaml, images/ and poses/; read by path, converted here into a capture folder with
+tool_poses.csv in a temporary folder, never copied into the repository) and simulated offset7
+rigs of both mounts (``--seeds`` each: 30 random poses, the actual robot's tool poses as its
+controller would report them).
+
+Per set, leave one out: for each used image, every method is fitted on the others and predicts
+the left-out board's corners [px, RMS over the corners]: pincal (``--params placements`` on the
+tool-pose chain, its start, robust fit and intrinsics as ``fit --hand-eye`` runs them), and
+OpenCV's calibrateHandEye (Tsai, Park, Horaud, Andreff, Daniilidis) and
+calibrateRobotWorldHandEye (Shah, Li) on the same images' solvePnP poses, with calibrateCamera's
+(or the given) intrinsics. On the simulated rigs the placements fitted on all images are also
+scored against the truth [mm, degrees].
+
+Goal: pincal best of all on every set; on IC's images below their own acceptance, RMS 1.5 px,
+with no guess given.
+
+    python benchmarks/handeye.py --ic PATH/TO/ic-charuco-handeye [--seeds 10] [--cache DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _sets import simulated  # noqa: E402
+
+from pincal.inputs.captures import read_capture  # noqa: E402
+from pincal.inputs.toolposes import pose_robot_urdf  # noqa: E402
+from pincal.model.chain import KinematicModel  # noqa: E402
+from pincal.model.parameters import ParameterMap  # noqa: E402
+from pincal.model.predict import chain_model  # noqa: E402
+from pincal.observe.record import observe  # noqa: E402
+from pincal.options import FitOptions  # noqa: E402
+from pincal.outputs.report.build import errors_by_row  # noqa: E402
+from pincal.pipeline import run_fit  # noqa: E402
+from pincal.vision.handeye import METHODS, solve  # noqa: E402
+
+IC_ACCEPT_PX = 1.5
+
+
+def ic_capture(src: Path, dst: Path) -> Path:
+    """industrial_calibration's set as a pincal capture folder with tool_poses.csv."""
+    import cv2
+
+    (dst / "images").mkdir(parents=True, exist_ok=True)
+    cal = yaml.safe_load((src / "cal_data.yaml").read_text())
+    rows = ["image,x,y,z,qw,qx,qy,qz"]
+    for d in cal["data"]:
+        name = Path(d["image"]).name
+        shutil.copy(src / d["image"], dst / "images" / name)
+        p = yaml.safe_load((src / d["pose"]).read_text())
+        rows.append(",".join([name] + [repr(float(p[k])) for k in
+                                       ("x", "y", "z", "qw", "qx", "qy", "qz")]))
+    (dst / "tool_poses.csv").write_text("\n".join(rows) + "\n")
+    h, w = cv2.imread(str(dst / "images" / Path(cal["data"][0]["image"]).name)).shape[:2]
+    i, t = cal["intrinsics"], cal["target_finder"]
+    cap = {"board": {"type": "charuco", "squares": [t["cols"], t["rows"]],
+                     "square_size": t["chessboard_dim"], "marker_size": t["aruco_marker_dim"],
+                     "dictionary": "DICT_6X6_250"},
+           "camera": {"image_size": [w, h], "K": [[i["fx"], 0, i["cx"]], [0, i["fy"], i["cy"]],
+                                                 [0, 0, 1]], "dist": [0, 0, 0, 0, 0]},
+           "tool_frame": "tool0", "mount": "eye-to-hand"}
+    (dst / "capture.yaml").write_text(yaml.safe_dump(cap, sort_keys=False))
+    return dst
+
+
+def sim_capture(root: Path, seed: int, mount: str, work: Path) -> tuple[Path, dict]:
+    """A simulated offset7 rig's captures with tool_poses.csv (the actual robot's poses)."""
+    from scipy.spatial.transform import Rotation
+
+    sim = simulated(root, "offset7", seed, sweep_count=0, n_random=30, n_heldout=0,
+                    mount=mount)
+    dst = work / f"sim-{mount}-{seed}"
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(sim / "captures", dst, symlinks=True)
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    lines = (dst / "joints.csv").read_text().splitlines()
+    header = lines[0].split(",")[1:]
+    names = [r.split(",")[0] for r in lines[1:]]
+    Q = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[1:]])
+    T = actual.forward(Q[:, actual.column_indices(header, "joints.csv")])
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    rows = ["image,x,y,z,qw,qx,qy,qz"] + [
+        ",".join([n] + [repr(float(v)) for v in (*p[:3, 3], qq[3], *qq[:3])])
+        for n, p, qq in zip(names, T, q, strict=True)]
+    (dst / "tool_poses.csv").write_text("\n".join(rows) + "\n")
+    (dst / "joints.csv").unlink()
+    return dst, t
+
+
+def px_error(kin, obs, rows, S, G, intr, which: int) -> float:
+    """RMS corner distance [px] of row ``which`` predicted with the placements S, G."""
+    sub = obs.subset([int(rows[which])])
+    data = sub.chain_data(sub.joint_values(kin))
+    pm = ParameterMap(kin.joint_names, mount=obs.mount)
+    model = chain_model(kin, pm, S, G, intr)
+    return float(errors_by_row(model, pm.zeros(), data)[0]["px"]["rms"])
+
+
+def pincal_fit(kin, obs, keep):
+    fo = run_fit(kin, obs.subset(keep), FitOptions(params="placements"))
+    _, S, G, extra = fo.model.state(fo.fine.x)
+    intr = obs.camera.intrinsics
+    if extra is not None:
+        from pincal.model.camera import Intrinsics
+
+        intr = Intrinsics.from_vector(extra, obs.camera.image_size)
+    return S, G, intr
+
+
+def closed_fit(kin, obs, keep, method):
+    rows = [int(i) for i in keep]
+    A = np.array([obs.images[i].camera_T_board for i in rows])
+    F = kin.forward(obs.joint_values(kin)[rows])
+    B = np.linalg.inv(F) if obs.mount == "eye-in-hand" else F
+    sol = solve(A, B, method)
+    return None if sol is None else (*sol, obs.camera.intrinsics)
+
+
+def evaluate(folder: Path, truth: dict | None = None) -> dict:
+    cap = read_capture(folder)
+    urdf = folder.parent / f"{folder.name}-robot.urdf"
+    urdf.write_text(pose_robot_urdf(cap.tool_frame))
+    kin = KinematicModel.from_urdf(urdf, cap.tool_frame)
+    obs = observe(cap)
+    used = [i for i, r in enumerate(obs.images) if r.found]
+    methods = ["pincal"] + list(METHODS)
+    loo = {m: [] for m in methods}
+    for k in range(len(used)):
+        keep = [used[j] for j in range(len(used)) if j != k]
+        fits = {"pincal": pincal_fit(kin, obs, keep)}
+        fits.update({m: closed_fit(kin, obs, keep, m) for m in METHODS})
+        for m, f in fits.items():
+            loo[m].append(np.nan if f is None else px_error(kin, obs, used, f[0], f[1], f[2], k))
+    out = {"images": len(used), "loo_px": {m: float(np.sqrt(np.nanmean(np.square(v))))
+                                           for m, v in loo.items()}}
+    if truth is not None:
+        from scipy.spatial.transform import Rotation
+
+        key = "camera_T_base" if obs.mount == "eye-to-hand" else "tool_T_camera"
+        Ct = np.array(truth[key])
+        fits = {"pincal": pincal_fit(kin, obs, used)}
+        fits.update({m: closed_fit(kin, obs, used, m) for m in METHODS})
+        err = {}
+        for m, f in fits.items():
+            if f is None:
+                err[m] = (np.nan, np.nan)
+                continue
+            C = f[0] if obs.mount == "eye-to-hand" else np.linalg.inv(f[0])
+            err[m] = (float(np.linalg.norm(C[:3, 3] - Ct[:3, 3]) * 1e3),
+                      float(np.degrees(Rotation.from_matrix(C[:3, :3] @ Ct[:3, :3].T)
+                                       .magnitude())))
+        out["truth"] = err
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ic", type=Path, help="the ic-charuco-handeye folder")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--cache", type=Path)
+    args = ap.parse_args()
+    root = args.cache or Path(tempfile.mkdtemp(prefix="pincal-handeye-"))
+    work = Path(tempfile.mkdtemp(prefix="pincal-handeye-work-"))
+    methods = ["pincal"] + list(METHODS)
+    print("leave-one-out reprojection RMS [px] of the left-out image; simulated rigs: also "
+          "the camera's placement against the truth [mm / deg] (all images)")
+    print(f"{'set':24} {'n':>3} " + " ".join(f"{m:>10}" for m in methods) + "  best")
+    met = []
+    sets = []
+    if args.ic:
+        sets.append(("IC real ChArUco", ic_capture(args.ic, work / "ic"), None))
+    for mount in ("eye-to-hand", "eye-in-hand"):
+        for seed in range(1, args.seeds + 1):
+            folder, truth = sim_capture(root, seed, mount, work)
+            sets.append((f"offset7 {mount} {seed}", folder, truth))
+    for name, folder, truth in sets:
+        r = evaluate(folder, truth)
+        px = r["loo_px"]
+        best = min(px, key=lambda m: px[m] if np.isfinite(px[m]) else np.inf)
+        met.append(best == "pincal")
+        print(f"{name:24} {r['images']:3d} " + " ".join(f"{px[m]:10.4f}" for m in methods)
+              + f"  {best}" + (f"   (IC's acceptance {IC_ACCEPT_PX} px: "
+                               f"{'met' if px['pincal'] < IC_ACCEPT_PX else 'MISSED'})"
+                               if truth is None else ""), flush=True)
+        if truth is not None:
+            t = r["truth"]
+            print(f"{'  vs truth mm/deg':24}     " + " ".join(
+                f"{t[m][0]:5.2f}/{t[m][1]:4.2f}" for m in methods), flush=True)
+    print(f"\npincal best on {sum(met)} of {len(met)} sets: "
+          f"{'met' if all(met) else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()
