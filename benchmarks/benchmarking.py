@@ -4,6 +4,7 @@ this folder through pytest's ``pythonpath``)."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -42,3 +43,27 @@ def time_corner_jacobian(kin: KinematicModel, n_images: int = 70, repeats: int =
         _, J = model.evaluate(x, obs)
         best = min(best, time.perf_counter() - t0)
     return best, J.shape
+
+
+def write_tool_poses(captures: Path, truth: Path) -> Path:
+    """A simulated capture folder turned into a hand-eye one: tool_poses.csv (the actual robot's
+    tool poses at each joints.csv row, what its controller reports: image,x,y,z,qw,qx,qy,qz)
+    in place of joints.csv. ``truth``: the simulation's truth/ folder."""
+    import json
+
+    from scipy.spatial.transform import Rotation
+
+    t = json.loads((truth / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(truth / "truth.urdf", t["tool_frame"])
+    lines = (captures / "joints.csv").read_text().splitlines()
+    header = lines[0].split(",")[1:]
+    names = [r.split(",")[0] for r in lines[1:]]
+    Q = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[1:]])
+    T = actual.forward(Q[:, actual.column_indices(header, "joints.csv")])
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()  # x y z w
+    rows = ["image,x,y,z,qw,qx,qy,qz"] + [
+        ",".join([n] + [repr(float(v)) for v in (*p[:3, 3], qq[3], *qq[:3])])
+        for n, p, qq in zip(names, T, q, strict=True)]
+    (captures / "tool_poses.csv").write_text("\n".join(rows) + "\n")
+    (captures / "joints.csv").unlink()
+    return captures / "tool_poses.csv"

@@ -36,6 +36,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _sets import simulated  # noqa: E402
 
+from benchmarking import write_tool_poses  # noqa: E402
 from pincal.inputs.captures import read_capture  # noqa: E402
 from pincal.inputs.toolposes import pose_robot_urdf  # noqa: E402
 from pincal.model.chain import KinematicModel  # noqa: E402
@@ -78,28 +79,14 @@ def ic_capture(src: Path, dst: Path) -> Path:
 
 def sim_capture(root: Path, seed: int, mount: str, work: Path) -> tuple[Path, dict]:
     """A simulated offset7 rig's captures with tool_poses.csv (the actual robot's poses)."""
-    from scipy.spatial.transform import Rotation
-
     sim = simulated(root, "offset7", seed, sweep_count=0, n_random=30, n_heldout=0,
                     mount=mount)
     dst = work / f"sim-{mount}-{seed}"
     if dst.exists():
         shutil.rmtree(dst)
     shutil.copytree(sim / "captures", dst, symlinks=True)
-    t = json.loads((sim / "truth" / "truth.json").read_text())
-    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
-    lines = (dst / "joints.csv").read_text().splitlines()
-    header = lines[0].split(",")[1:]
-    names = [r.split(",")[0] for r in lines[1:]]
-    Q = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[1:]])
-    T = actual.forward(Q[:, actual.column_indices(header, "joints.csv")])
-    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
-    rows = ["image,x,y,z,qw,qx,qy,qz"] + [
-        ",".join([n] + [repr(float(v)) for v in (*p[:3, 3], qq[3], *qq[:3])])
-        for n, p, qq in zip(names, T, q, strict=True)]
-    (dst / "tool_poses.csv").write_text("\n".join(rows) + "\n")
-    (dst / "joints.csv").unlink()
-    return dst, t
+    write_tool_poses(dst, sim / "truth")
+    return dst, json.loads((sim / "truth" / "truth.json").read_text())
 
 
 def px_error(kin, obs, rows, S, G, intr, which: int) -> float:

@@ -8,6 +8,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from benchmarking import write_tool_poses
 from pincal.cli import main
 from pincal.inputs.robots import robot
 from pincal.inputs.toolposes import pose_joints, pose_robot_urdf
@@ -34,19 +35,7 @@ def hand_eye_capture(tmp_path_factory):
     simulate(spec.urdf, root / "sim", SimulationOptions(seed=7, tool_frame=spec.tool_frame,
                                                         sweep_count=0, n_random=30,
                                                         n_heldout=0))
-    cap = root / "sim" / "captures"
-    actual = KinematicModel.from_urdf(root / "sim" / "truth" / "truth.urdf", spec.tool_frame)
-    lines = (cap / "joints.csv").read_text().splitlines()
-    header = lines[0].split(",")[1:]
-    names = [r.split(",")[0] for r in lines[1:]]
-    Q = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[1:]])
-    T = actual.forward(Q[:, actual.column_indices(header, "joints.csv")])
-    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()  # x y z w
-    rows = ["image,x,y,z,qw,qx,qy,qz"] + [
-        ",".join([n] + [repr(float(v)) for v in (*t[:3, 3], qq[3], *qq[:3])])
-        for n, t, qq in zip(names, T, q, strict=True)]
-    (cap / "tool_poses.csv").write_text("\n".join(rows) + "\n")
-    (cap / "joints.csv").unlink()
+    write_tool_poses(root / "sim" / "captures", root / "sim" / "truth")
     return root
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import invert, rotation_angle
+from ..model.geometry import invert
 from .fine import huber_weights, robust_sigma, solve
 
 
@@ -96,12 +96,11 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
         D[:, k] = (_moves(S0, G0, *_placements(model, xp)) - _moves(S0, G0, *_placements(model,
                                                                                     xm))) / (2 * h)
     C = D @ cov @ D.T
-    C0 = invert(S0)
-    moved = {"camera_mm": float(np.linalg.norm(base[0:3] - C0[:3, 3]) * 1e3),
-             "camera_deg": float(np.degrees(rotation_angle(invert(S)[:3, :3]
-                                                            @ C0[:3, :3].T))),
-             "board_mm": float(np.linalg.norm(base[6:9] - G0[:3, 3]) * 1e3),
-             "board_deg": float(np.degrees(rotation_angle(G[:3, :3] @ G0[:3, :3].T)))}
+    old = _moves(S0, G0, S0, G0)  # the positions as they were, no rotation
+    moved = {"camera_mm": float(np.linalg.norm(base[0:3] - old[0:3]) * 1e3),
+             "camera_deg": float(np.degrees(np.linalg.norm(base[3:6]))),
+             "board_mm": float(np.linalg.norm(base[6:9] - old[6:9]) * 1e3),
+             "board_deg": float(np.degrees(np.linalg.norm(base[9:12])))}
 
     def std(a, b):
         return float(np.sqrt(max(np.trace(C[a:b, a:b]), 0.0)))

@@ -141,7 +141,7 @@ def closed_forms(A: np.ndarray, B: np.ndarray) -> list:
 
 
 def hand_eye_start(kin: KinematicModel, mount: str, observations, rows: np.ndarray,
-                   measured: list, intrinsics, opts, markers=()) -> HandEyeStart:
+                   measured: list, intrinsics, opts) -> HandEyeStart:
     """The start of a fit from any poses (module docstring). ``observations``: the chain
     model's observations of the fit's rows (corners or poses); ``rows``: their row indices
     into ``measured``, the measured sensor_T_target per row; ``intrinsics`` for corners."""
