@@ -52,6 +52,7 @@ from .model.predict import chain_model
 from .observe.detection import keep_heap
 from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
+from .observe.sessions import check_alike, observe_sessions
 from .options import FitOptions
 from .outputs.exports import handeye as write_handeye
 from .outputs.exports import write_exports
@@ -191,6 +192,73 @@ class Start:
     tool_points: np.ndarray | None = None
     """Points: the markers' offsets (M, 3) [m] on the tool, when not from sweeps."""
     hand_eye: HandEyeStart | None = None
+    sessions: tuple = ()
+    """Several sessions: each one's own :class:`Start` (the fields above then hold the fit's:
+    the kinematics' corrections, and the sensor, target and fixed blocks (K, 4, 4), one per
+    session)."""
+
+
+def _starts(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOptions) -> Start:
+    """Several sessions: each one's start (:func:`_start` on its rows). The kinematics start
+    from the first session with sweeps (its rough model), else nominal; a session whose own
+    start had other kinematics has its placements re-fitted with the chain held at those
+    (the classic fit, :func:`pincal.identify.fine.fit_placements`)."""
+    ses = obs.session_of_row
+    starts = []
+    for k in range(obs.n_sessions):
+        sub = obs.session_record(k)
+        Qk = Q[ses == k]
+        dk = sub.chain_data(Qk)
+        if len(dk.rows) == 0:
+            raise InputError(f"{sub.source}: the board was found in none of its "
+                             f"{sub.n_rows} robot images (a session of this fit)",
+                             culprit=sub.source)
+        starts.append((_start(kin, sub, dk, Qk, opts), sub, dk))
+    chosen = next((st for st, _, _ in starts if st.used == "sweeps"), None)
+    corr = chosen.corrections if chosen is not None else np.zeros((kin.n, 6))
+    S, G, fixed = [], [], []
+    for st, sub, dk in starts:
+        S_k, G_k = st.sensor, st.target
+        if not np.array_equal(st.corrections, corr):
+            S_k, G_k = _placements_at(kin, sub, dk, corr, st, opts)
+        S.append(S_k)
+        G.append(G_k)
+        fixed.append(invert(G_k) if Mount(obs.mount).in_hand else S_k)
+    first = starts[0][0]
+    used = (chosen.used if chosen is not None else
+            "initial_guess" if all(st.used == "initial_guess" for st, _, _ in starts)
+            else "hand_eye")
+    tool_points = next((st.tool_points for st, _, _ in starts if st.tool_points is not None),
+                       None)
+    return Start(used, corr, np.array(S), np.array(G), np.array(fixed),
+                 chosen.rough if chosen is not None else None,
+                 chosen.tracks if chosen is not None else [], tool_points,
+                 next((st.hand_eye for st, _, _ in starts if st.hand_eye is not None), None),
+                 tuple(st for st, _, _ in starts))
+
+
+def _placements_at(kin, sub: Observations, dk: ChainData, corr: np.ndarray, st: Start,
+                   opts: FitOptions):
+    """A session's sensor and target blocks re-fitted with the chain held at ``corr``, from
+    its own start's (kinematics corrected by ``corr``)."""
+    pm = ParameterMap(kin.joint_names, mount=sub.mount, tool_points=sub.markers)
+    intr = sub.camera.intrinsics if sub.kind == "images" else None
+    table = None
+    free = pm.frame_indices()
+    if sub.kind == "points":
+        table = (st.tool_points if st.tool_points is not None
+                 else tool_points_from(kin.with_corrections(st.corrections), st.sensor,
+                                       dk.observations.joint_values, dk.observations.image_index,
+                                       dk.observations.marker, dk.observations.points,
+                                       len(sub.markers)))
+        sb = pm.block(pm.sensor)
+        free = np.arange(sb.start, sb.start + 6)
+    model = chain_model(kin, pm, st.sensor, st.target, intr, table).hold_chain()
+    x0 = pm.with_joint_corrections(pm.zeros(), corr)
+    fit = fit_placements(model, dk.observations, x0, free, opts,
+                         per_image=opts.classic_units_per_image)
+    _, S, G, _ = model.state(fit.x)
+    return S, G
 
 
 def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarray,
@@ -275,7 +343,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
     pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts),
-                      mount=obs.mount, tool_points=obs.markers)
+                      mount=obs.mount, tool_points=obs.markers, sessions=obs.session_labels)
     table = None
     cand = None
     if obs.kind == "points":
@@ -283,10 +351,10 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
             table = np.asarray(st.tool_points, float)
         else:
             o = data.observations
-            table = tool_points_from(kin.with_corrections(corr), S_ref, Q, o.image_index,
-                                     o.marker, o.points, len(obs.markers))
-        tb = pm.block(pm.target)  # the markers stand in for the target block
-        cand = np.setdiff1d(np.arange(pm.size), np.arange(tb.start, tb.start + 6))
+            table = tool_points_from(kin.with_corrections(corr), _per_row(S_ref, obs), Q,
+                                     o.image_index, o.marker, o.points, len(obs.markers))
+        # the markers stand in for the target blocks
+        cand = np.setdiff1d(np.arange(pm.size), pm.target_indices())
     model = chain_model(kin, pm, S_ref, G_ref, intr, table)
     chosen = select_candidates(pm, kin, opts.params, opts.fix, opts.free)
     if chosen is not None:
@@ -299,15 +367,15 @@ def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
     It starts from the hand-eye start's placements when there is one (found on the rows that
     agree), else from the fixed side and the chordal mean of what the chain leaves."""
     fixed, S_ref = st.fixed, st.sensor
-    pm = ParameterMap(kin.joint_names, mount=obs.mount, tool_points=obs.markers)
+    pm = ParameterMap(kin.joint_names, mount=obs.mount, tool_points=obs.markers,
+                      sessions=obs.session_labels)
     if obs.kind == "points":
         o = data.observations
-        table = tool_points_from(kin, S_ref, Q, o.image_index, o.marker, o.points,
-                                 len(obs.markers))
+        table = tool_points_from(kin, _per_row(S_ref, obs), Q, o.image_index, o.marker,
+                                 o.points, len(obs.markers))
         model = chain_model(kin, pm, S_ref, np.eye(4), None, table).hold_chain()
-        sb = pm.block(pm.sensor)
-        return model, np.r_[np.arange(sb.start, sb.start + 6),
-                            np.arange(pm.block("tool_points").start, pm.size)]
+        sensors = np.setdiff1d(pm.frame_indices(), pm.target_indices())
+        return model, np.r_[sensors, np.arange(pm.block("tool_points").start, pm.size)]
     measured = obs.measured_sensor_T_target()
     rows = data.rows
     intr = obs.camera.intrinsics if obs.kind == "images" else None
@@ -315,12 +383,32 @@ def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
     # kinematics at the rows, computed once here, serve every evaluation of the fit
     model = chain_model(kin, pm, np.eye(4), np.eye(4), intr).hold_chain()
     F = model.chain_forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
-    if st.hand_eye is not None:
+    mount = Mount(obs.mount)
+    if st.hand_eye is not None and not st.sessions:
         model.sensor_ref, model.target_ref = st.sensor, st.target
-    else:
-        model.sensor_ref, model.target_ref = Mount(obs.mount).moving_block(
-            fixed, F, [measured[i] for i in rows])
+    elif not st.sessions:
+        model.sensor_ref, model.target_ref = mount.moving_block(fixed, F,
+                                                                [measured[i] for i in rows])
+    else:  # per session: its hand-eye start's placements, or its fixed side and the mean
+        ses = data.observations.session
+        S, G = [], []
+        for k, sk in enumerate(st.sessions):
+            if sk.hand_eye is not None:  # found with the nominal chain: the classic's start
+                S.append(sk.sensor)
+                G.append(sk.target)
+                continue
+            sel = np.flatnonzero(ses == k)
+            S_k, G_k = mount.moving_block(sk.fixed, F[sel], [measured[rows[i]] for i in sel])
+            S.append(S_k)
+            G.append(G_k)
+        model.sensor_ref, model.target_ref = np.array(S), np.array(G)
     return model, pm.frame_indices()
+
+
+def _per_row(blocks: np.ndarray, obs: Observations) -> np.ndarray:
+    """A block per record row: (4, 4) as it is for one session, else (K, 4, 4) by session."""
+    blocks = np.asarray(blocks, float)
+    return blocks[obs.session_of_row] if blocks.ndim == 3 else blocks
 
 
 def intrinsics_prior(obs: Observations, model, opts: FitOptions) -> Prior | None:
@@ -385,6 +473,9 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     before = secs["detect"] + secs.get("recover", 0.0)
     t0 = time.perf_counter()
     check_options(obs.kind, obs.mount, opts, obs.source)
+    if obs.sessions and opts.params == "paper":
+        raise InputError("--params paper is the paper's parameter set of one session; give "
+                         "--params full for several capture folders", culprit="--params")
     bar = progress_factory(3, "fitting") if progress_factory else None
     Q = obs.joint_values(kin)
     check_joint_limits(kin, Q, obs.names, obs.table_path)
@@ -398,7 +489,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         seen = ("the board was found in " if obs.kind == "images" else "") + str(n_used)
         raise InputError(f"{obs.source}: {seen} {obs.what}; at least {opts.min_images} are "
                          "needed (the paper's protocol takes 10 per joint)", culprit=obs.source)
-    st = _start(kin, obs, data, Q, opts)
+    st = _starts(kin, obs, Q, opts) if obs.sessions else _start(kin, obs, data, Q, opts)
     secs["rough"] = time.perf_counter() - t0
     if bar:
         bar.update()
@@ -485,6 +576,10 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
     time then counts from its start."""
     opts = opts or FitOptions()
     t0 = time.perf_counter() if search is None else search.started
+    if isinstance(captures, list | tuple) and len(captures) == 1:
+        captures = captures[0]
+    if isinstance(captures, list | tuple) and observations is None:
+        return _sessions_outcome(urdf, captures, opts, progress_factory, t0)
     if observations is not None:
         rec = Observations.read(observations)
         check_options(rec.kind, rec.mount, opts, observations)
@@ -515,6 +610,22 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
     return fo
 
 
+def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) -> FitOutcome:
+    """:func:`fit_outcome` of several capture folders (:mod:`pincal.observe.sessions`). The
+    boards missed by detection are not searched for again here (one folder's fit does)."""
+    folders = [c if isinstance(c, Capture) else read_capture(c) for c in captures]
+    check_alike(folders)
+    for c in folders:
+        check_options(c.observations, c.mount, opts, c.yaml_path)
+    kin = KinematicModel.from_urdf(urdf, folders[0].tool_frame)
+    for c in folders:
+        c.joint_values(kin)  # joint names checked before any image is decoded
+    rec = observe_sessions(folders, progress_factory,
+                           robot_images_join=opts.intrinsics_robot_images,
+                           max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
+    return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
+
+
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         opts: FitOptions | None = None, progress_factory=None,
         observations: str | Path | None = None, validate: str | Path | None = None,
@@ -532,8 +643,9 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     starts it as soon as capture.yaml is read)."""
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
-    folder = captures.root if isinstance(captures, Capture) else captures
-    inputs = [urdf] + [Path(p) for p in (folder, observations, validate) if p is not None]
+    folders = list(captures) if isinstance(captures, list | tuple) else [captures]
+    roots = [c.root if isinstance(c, Capture) else c for c in folders]
+    inputs = [urdf] + [Path(p) for p in (*roots, observations, validate) if p is not None]
     check_out_folder(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs

@@ -64,7 +64,9 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
 def preferred_order(pm: ParameterMap) -> list[int]:
     order = []
     extra = ("tool_points",) if getattr(pm, "has_tool_points", False) else ()
-    for name in (pm.sensor, pm.target) + extra:
+    frames = tuple(getattr(pm, "sensors", (pm.sensor,))) + tuple(getattr(pm, "targets",
+                                                                        (pm.target,)))
+    for name in frames + extra:
         order += list(range(pm.block(name).start, pm.block(name).start + pm.block(name).size))
     for nm in pm.joint_names:
         b = pm.block(nm)

@@ -532,9 +532,11 @@ def tool_points_from(kin: KinematicModel, camera_T_base: np.ndarray, joint_value
                      pose_index: np.ndarray, marker_index: np.ndarray, points: np.ndarray,
                      n_markers: int) -> np.ndarray:
     """Each marker's position in the tool frame (K, 3) [m]: the mean over its measurements of
-    (camera_T_base . root_T_tool(q))^-1 p."""
+    (camera_T_base . root_T_tool(q))^-1 p. ``camera_T_base`` (4, 4), or (N, 4, 4) per robot
+    pose (several sessions)."""
     T = kin.forward(joint_values)
-    inv = np.array([invert(camera_T_base @ t) for t in T])
+    S = np.broadcast_to(np.asarray(camera_T_base, float), T.shape)
+    inv = np.array([invert(s @ t) for s, t in zip(S, T, strict=True)])
     local = np.einsum("mij,mj->mi", inv[pose_index, :3, :3], points) + inv[pose_index, :3, 3]
     out = np.zeros((n_markers, 3))
     for m in range(n_markers):

@@ -33,7 +33,7 @@ RECORDING_KEYS = ("path", "image_topic", "joint_topic", "camera_info_topic", "st
 STILL_KEYS = ("max_joint_speed", "window")
 BOARD_KEYS = {"chessboard": ("type", "inner_corners", "square_size"),
               "charuco": ("type", "squares", "square_size", "marker_size", "dictionary")}
-CAMERA_KEYS = ("image_size", "K", "dist")
+CAMERA_KEYS = ("image_size", "K", "dist", "name")
 GUESS_KEYS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
               "eye-in-hand": ("tool_T_camera", "base_T_board")}
 """Optional initial placements in capture.yaml's ``initial_guess`` (4x4 [m]), per mount."""
@@ -112,6 +112,9 @@ class CameraSpec:
     """OpenCV distortion (k1, k2, p1, p2, k3), if given."""
     source: str = "capture.yaml"
     """Where K and dist came from: capture.yaml, or a recording's camera_info topic."""
+    name: str | None = None
+    """capture.yaml's camera.name: capture folders fitted together (sessions) whose names agree
+    are one camera."""
 
 
 @dataclass(frozen=True)
@@ -311,7 +314,10 @@ def parse_camera(d, path: Path) -> CameraSpec:
         missing = "dist" if dist is None else "K"
         raise CaptureError(str(path), "K and dist go together: give both or neither",
                            key=f"camera.{missing}")
-    return CameraSpec(size, K, dist)
+    name = d.get("name")
+    if name is not None and not isinstance(name, str | int):
+        raise CaptureError(str(path), "must be a name", key="camera.name")
+    return CameraSpec(size, K, dist, name=None if name is None else str(name))
 
 
 def read_yaml(path: Path) -> dict:

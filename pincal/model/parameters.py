@@ -8,6 +8,9 @@ The vector is a concatenation of blocks, each a small correction on a reference 
   (for ``mount: eye-in-hand`` it is ``camera_T_tool``, the inverse of the report's tool_T_camera);
 * the target block, ``tool_T_board.{...}``: ``tool_T_board = tool_T_board(ref) . exp(x_b)``
   (``base_T_board`` for eye-in-hand);
+* several sessions (capture folders fitted together, ``sessions`` labels): a sensor and a target
+  block per session, named ``camera_T_base@LABEL`` and ``tool_T_board@LABEL``, in session order;
+  the chain blocks are shared;
 * ``intrinsics.{fx,fy,cx,cy,k1,k2,p1,p2,k3}`` (optional): added to the reference intrinsics;
 * ``tool_points.<marker>_{x,y,z}`` (points observations): each marker's position in the target
   frame [m], added to its reference.
@@ -95,19 +98,30 @@ class ParameterMap(BlockLayout):
     """Named parameters <-> solver vector, for one chain."""
 
     def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
-                 mount: str = "eye-to-hand", tool_points: tuple[str, ...] = ()):
+                 mount: str = "eye-to-hand", tool_points: tuple[str, ...] = (),
+                 sessions: tuple[str, ...] = ()):
         self.joint_names = tuple(joint_names)
         self.mount = mount
         placement = Mount(mount)
-        self.sensor, self.target = placement.sensor_block, placement.target_block
+        sensor, target = placement.sensor_block, placement.target_block
+        self.sessions = tuple(sessions) if len(sessions) > 1 else ()
+        """Session labels (several capture folders in one fit), () for one session."""
+        self.sensors = (tuple(f"{sensor}@{s}" for s in self.sessions) if self.sessions
+                        else (sensor,))
+        """The sensor block of each session, in session order."""
+        self.targets = (tuple(f"{target}@{s}" for s in self.sessions) if self.sessions
+                        else (target,))
+        self.sensor, self.target = self.sensors[0], self.targets[0]
+        """The first session's blocks (the only ones of a one-session map)."""
         self.marker_names = tuple(tool_points)
         blocks, start = [], 0
         for nm in self.joint_names:
             blocks.append(Block(nm, "joint", TWIST_LABELS, start))
             start += 6
-        for nm in (self.sensor, self.target):
-            blocks.append(Block(nm, nm, TWIST_LABELS, start))
-            start += 6
+        for s_nm, t_nm in zip(self.sensors, self.targets, strict=True):
+            blocks.append(Block(s_nm, sensor, TWIST_LABELS, start))
+            blocks.append(Block(t_nm, target, TWIST_LABELS, start + 6))
+            start += 12
         if intrinsics:
             blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
             start += len(INTRINSIC_NAMES)
@@ -144,10 +158,20 @@ class ParameterMap(BlockLayout):
             return ref.copy()
         return ref + np.asarray(x, float)[self.slice("tool_points")].reshape(-1, 3)
 
+    @property
+    def n_sessions(self) -> int:
+        return len(self.sensors)
+
     def frame_indices(self) -> np.ndarray:
-        """Vector indices of the sensor and target blocks."""
-        s, t = self.block(self.sensor), self.block(self.target)
-        return np.r_[np.arange(s.start, s.start + 6), np.arange(t.start, t.start + 6)]
+        """Vector indices of the sensor and target blocks (of every session)."""
+        return np.concatenate([np.arange(self.block(nm).start, self.block(nm).start + 6)
+                               for pair in zip(self.sensors, self.targets, strict=True)
+                               for nm in pair])
+
+    def target_indices(self) -> np.ndarray:
+        """Vector indices of the target blocks (of every session)."""
+        return np.concatenate([np.arange(self.block(nm).start, self.block(nm).start + 6)
+                               for nm in self.targets])
 
     def intrinsics(self, x: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Intrinsics vector (9,): reference plus the block (unchanged without the block)."""

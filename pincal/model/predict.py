@@ -86,6 +86,9 @@ class CornerObservations(_Units):
     """Each corner in the board frame [m]. Shape (M, 3)."""
     pixels: np.ndarray | None = None
     """Each corner as detected [px]. Shape (M, 2)."""
+    session: np.ndarray | None = None
+    """Session of each image (several capture folders in one fit), None for one session.
+    Shape (N,)."""
 
     group = 2
     """Residual components per unit (u, v)."""
@@ -107,7 +110,7 @@ class CornerObservations(_Units):
         cut from (``subset_of``: these observations and the mask), so a model's evaluation of
         the whole at x answers for the subset at x (its rows, unchanged)."""
         sub = CornerObservations(self.joint_values, self.image_index[keep],
-                                 self.board_points[keep], self.pixels[keep])
+                                 self.board_points[keep], self.pixels[keep], self.session)
         object.__setattr__(sub, "subset_of", (self, np.asarray(keep)))
         return sub
 
@@ -135,6 +138,8 @@ class PoseObservations(_Units):
     """Noise of each rotation-vector component [rad]."""
     image_index: np.ndarray | None = None
     """Row of each unit (one unit per row; a subset drops rows). Default: 0..N-1."""
+    session: np.ndarray | None = None
+    """Session of each row, None for one session. Shape (N,)."""
 
     group = 6
     """Residual components per unit: position (3) / position_std, rotation (3) /
@@ -154,7 +159,7 @@ class PoseObservations(_Units):
 
     def subset(self, keep: np.ndarray) -> PoseObservations:
         return PoseObservations(self.joint_values, self.poses, self.position_std,
-                                self.orientation_std, self.image_index[keep])
+                                self.orientation_std, self.image_index[keep], self.session)
 
 
 @dataclass(frozen=True)
@@ -171,6 +176,8 @@ class PointObservations(_Units):
     """Measured positions [m]. Shape (M, 3)."""
     position_std: float
     """Noise of each coordinate [m]."""
+    session: np.ndarray | None = None
+    """Session of each robot pose, None for one session. Shape (N,)."""
 
     group = 3
     data_name = "the measured points"
@@ -183,7 +190,7 @@ class PointObservations(_Units):
 
     def subset(self, keep: np.ndarray) -> PointObservations:
         return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
-                                 self.points[keep], self.position_std)
+                                 self.points[keep], self.position_std, self.session)
 
 
 class ChainModel:
@@ -214,31 +221,68 @@ class ChainModel:
         pm = self.parameters
         return pm.to_full(x) if pm is not self.full_parameters else np.asarray(x, float)
 
-    def state(self, x: np.ndarray):
+    def state(self, x: np.ndarray, session: int = -1):
         """(kinematics with corrections, sensor transform, target transform, extra): the sensor
-        and target blocks as 4x4 [m]; extra is the observation kind's own state (intrinsics)."""
-        return self._state_full(self.full_vector(x))
+        and target blocks of ``session`` (default the last: the rig as it stands now) as 4x4
+        [m]; extra is the observation kind's own state (intrinsics)."""
+        return self._state_full(self.full_vector(x), session)
 
     def _extra(self, x: np.ndarray):
         return None
 
-    def _state_full(self, x: np.ndarray):
+    def _state_full(self, x: np.ndarray, session: int = -1):
         pm = self.full_parameters
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
-        return (kin, pm.transform(x, pm.sensor, self.sensor_ref),
-                pm.transform(x, pm.target, self.target_ref), self._extra(x))
+        S, G = self.placements(x)
+        return kin, S[session], G[session], self._extra(x)
 
-    def sensor_T_target(self, x: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
-        """sensor_T_target (N, 4, 4) [m] per image (camera_T_board for images)."""
-        kin, S, G, _ = self.state(x)
-        return self.mount.compose(S, kin.forward(joint_values), G)
+    @property
+    def n_sessions(self) -> int:
+        return getattr(self.full_parameters, "n_sessions", 1)
 
-    def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool):
+    def _refs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor and target references, (K, 4, 4) for K sessions."""
+        K = self.n_sessions
+        S = np.asarray(self.sensor_ref, float).reshape(-1, 4, 4)
+        G = np.asarray(self.target_ref, float).reshape(-1, 4, 4)
+        return (np.broadcast_to(S, (K, 4, 4)) if len(S) == 1 else S,
+                np.broadcast_to(G, (K, 4, 4)) if len(G) == 1 else G)
+
+    def placements(self, x_full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor and the target block of each session (K, 4, 4) [m] at a full vector."""
+        pm = self.full_parameters
+        S_ref, G_ref = self._refs()
+        sensors = getattr(pm, "sensors", (pm.sensor,))
+        targets = getattr(pm, "targets", (pm.target,))
+        S = np.array([pm.transform(x_full, nm, r) for nm, r in zip(sensors, S_ref, strict=True)])
+        G = np.array([pm.transform(x_full, nm, r) for nm, r in zip(targets, G_ref, strict=True)])
+        return S, G
+
+    def sensor_T_target(self, x: np.ndarray, joint_values: np.ndarray,
+                        session: np.ndarray | None = None) -> np.ndarray:
+        """sensor_T_target (N, 4, 4) [m] per image (camera_T_board for images); ``session``
+        (N,) the session of each image (several sessions)."""
+        return self._twists(self.full_vector(x), joint_values, False, session)[0]
+
+    def _per_image(self, S: np.ndarray, G: np.ndarray, session, N: int):
+        """The blocks per image: (4, 4) each for one session, else (N, 4, 4) by ``session``."""
+        if len(S) == 1:
+            return S[0], G[0]
+        if session is None:
+            raise ValueError("observations of several sessions need each image's session")
+        s = np.asarray(session, int)
+        if s.shape != (N,):
+            raise ValueError("one session per image")
+        return S[s], G[s]
+
+    def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool,
+                session: np.ndarray | None = None):
         """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
         camera-frame left twist xi of each image's transform."""
         pm = self.full_parameters
-        S = pm.transform(x, pm.sensor, self.sensor_ref)
-        G = pm.transform(x, pm.target, self.target_ref)
+        S_all, G_all = self.placements(x)
+        N = np.asarray(joint_values).shape[0]
+        S, G = self._per_image(S_all, G_all, session, N)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
             F = self.chain_forward(pm.joint_corrections(x), joint_values)
             if not jacobian:
@@ -247,16 +291,20 @@ class ChainModel:
             F, J_world = self.kinematics.forward_and_jacobian_corrected(
                 pm.joint_corrections(x), joint_values)
         c_T_t = self.mount.compose(S, F, G)
-        N, P = c_T_t.shape[0], pm.size
+        P = pm.size
         Xi = np.zeros((N, 6, P))
         if not self.chain_held:
             A, sign = self.mount.chain_side(S, F)
             Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
             Xi[:, :, pm.joint_slice] = (np.matmul(Ad, J_world) if sign > 0
                                         else -np.matmul(Ad, J_world))
-        Xi[:, :, pm.slice(pm.sensor)] = adjoint(S) @ jexp6(pm.twist(x, pm.sensor))
-        Xi[:, :, pm.slice(pm.target)] = np.matmul(adjoints(c_T_t),
-                                                  jexp6(pm.twist(x, pm.target)))
+        sensors = getattr(pm, "sensors", (pm.sensor,))
+        targets = getattr(pm, "targets", (pm.target,))
+        for k, (s_nm, t_nm) in enumerate(zip(sensors, targets, strict=True)):
+            rows = slice(None) if len(sensors) == 1 else np.flatnonzero(np.asarray(session) == k)
+            Xi[rows, :, pm.slice(s_nm)] = adjoint(S_all[k]) @ jexp6(pm.twist(x, s_nm))
+            Xi[rows, :, pm.slice(t_nm)] = np.matmul(adjoints(c_T_t[rows]),
+                                                    jexp6(pm.twist(x, t_nm)))
         return c_T_t, Xi
 
     def hold_chain(self) -> ChainModel:
@@ -673,7 +721,7 @@ class CornerModel(ChainModel):
         if with_intrinsics is None:
             with_intrinsics = self.full_parameters.has_intrinsics
         idx = np.asarray(obs.image_index)
-        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian)
+        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian, obs.session)
         T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]  # each corner's image's [R | t]
         bp = obs.board_points
         p_c = np.empty((len(idx), 3))
@@ -736,7 +784,7 @@ class PoseModel(ChainModel):
     E = R_pred R_meas^T, d log3(E) = Jlog3(E) E^T w (exp(w) E = E exp(E^T w))."""
 
     def _rows(self, x_full, obs: PoseObservations, jacobian):
-        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session)
         idx = np.asarray(obs.image_index)
         T, meas = T[idx], obs.poses[idx]
         E = T[:, :3, :3] @ np.transpose(meas[:, :3, :3], (0, 2, 1))
@@ -763,7 +811,7 @@ class PointModel(ChainModel):
         return self.full_parameters.tool_points(x, self.tool_points_ref)
 
     def _rows(self, x_full, obs: PointObservations, jacobian):
-        T, Xi = self._twists(x_full, obs.joint_values, jacobian)
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session)
         idx = np.asarray(obs.image_index)
         table = self._extra(x_full)
         R, t = T[idx, :3, :3], T[idx, :3, 3]

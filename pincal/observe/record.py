@@ -85,6 +85,23 @@ class ChainData:
     """Per residual unit: the corner id (images), the row (poses) or the marker (points)."""
 
 
+@dataclass(frozen=True)
+class SessionRecord:
+    """One capture folder of several fitted together (a session: its own sensor and target
+    placement, the robot's kinematics shared)."""
+
+    label: str
+    """Short name: the folder's name (made unique), used in parameter names
+    (``camera_T_base@LABEL``) and before each row's name (``LABEL/p00.png``)."""
+    source: str
+    """The capture folder, as given."""
+    rows: int
+    """How many rows of the record are this session's (the sessions' rows follow each other
+    in session order)."""
+    initial_guess: dict | None = None
+    """This folder's capture.yaml initial_guess."""
+
+
 def json_lines(d: dict) -> str:
     """A dict as JSON with one line per top-level key and, for a list of records, one line per
     record."""
@@ -128,6 +145,34 @@ class Observations:
     """Stated noise of each measured coordinate [m] (poses, points)."""
     orientation_std: float | None = None
     """Stated noise of each measured rotation-vector component [rad] (poses)."""
+    sessions: tuple[SessionRecord, ...] = ()
+    """Several capture folders fitted together (:func:`merge_sessions`), () for one."""
+
+    # ------------------------------------------------------------ sessions
+    @property
+    def n_sessions(self) -> int:
+        return max(len(self.sessions), 1)
+
+    @property
+    def session_labels(self) -> tuple[str, ...]:
+        """The session labels, () for one session (the parameter map's ``sessions``)."""
+        return tuple(s.label for s in self.sessions)
+
+    @property
+    def session_of_row(self) -> np.ndarray:
+        """Session index (0 ..) of each row. Shape (N,)."""
+        if not self.sessions:
+            return np.zeros(self.n_rows, int)
+        return np.repeat(np.arange(len(self.sessions)), [s.rows for s in self.sessions])
+
+    def session_record(self, k: int) -> Observations:
+        """Session k alone, as a record of one session (its rows, source and guess)."""
+        if not self.sessions:
+            return self
+        s = self.sessions[k]
+        rows = np.flatnonzero(self.session_of_row == k)
+        return replace(self.subset(rows), source=s.source, initial_guess=s.initial_guess,
+                       sessions=())
 
     # ------------------------------------------------------------ what the stages take
     @property
@@ -173,6 +218,7 @@ class Observations:
         """The used rows as the chain model's observations, with chain joint values (N, n)."""
         rows = np.flatnonzero(self.used)
         Q = np.asarray(joint_values, float)
+        ses = self.session_of_row if self.sessions else None
         if self.kind == "images":
             idx, pts, px, ids = [], [], [], []
             for k, i in enumerate(rows):
@@ -184,14 +230,17 @@ class Observations:
             empty = [np.zeros(0, int)]
             obs = CornerObservations(Q[rows], np.concatenate(idx or empty),
                                      np.vstack(pts or [np.zeros((0, 3))]),
-                                     np.vstack(px or [np.zeros((0, 2))]))
+                                     np.vstack(px or [np.zeros((0, 2))]),
+                                   None if ses is None else ses[rows])
             return ChainData(obs, rows, np.concatenate(ids or empty))
         t = self.table
         if self.kind == "poses":
             obs = PoseObservations(Q[rows], t.poses[rows], self.position_std,
-                                   self.orientation_std)
+                                   self.orientation_std,
+                                   session=None if ses is None else ses[rows])
             return ChainData(obs, rows, rows.copy())
-        obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std)
+        obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std,
+                                ses)
         return ChainData(obs, rows, t.marker_index.copy())
 
     def measured_sensor_T_target(self) -> list:
@@ -218,8 +267,16 @@ class Observations:
             order = np.argsort(pi, kind="stable")
             table = PointTable(names, t.joint_header, t.joint_table[rows], t.markers, pi[order],
                                t.marker_index[sel][order], t.points[sel][order])
+        sessions = self.sessions
+        if sessions:  # the rows kept of each session (in session order: rows sorted within)
+            ses = self.session_of_row[rows]
+            if np.any(np.diff(ses) < 0):
+                raise ValueError("a subset of several sessions keeps their order")
+            sessions = tuple(replace(s, rows=int(np.sum(ses == k)))
+                             for k, s in enumerate(sessions))
         return replace(self, names=names, joint_table=self.joint_table[rows], table=table,
-                       images=tuple(self.images[i] for i in rows) if self.images else ())
+                       images=tuple(self.images[i] for i in rows) if self.images else (),
+                       sessions=sessions)
 
     # ------------------------------------------------------------ JSON
     def to_dict(self) -> dict:
@@ -243,6 +300,10 @@ class Observations:
                "joint_names": list(self.joint_header),
                "initial_guess": _guess_to_json(self.initial_guess),
                "warnings": list(self.warnings)}
+        if self.sessions:
+            out["sessions"] = [{"label": x.label, "source": x.source, "rows": x.rows,
+                                "initial_guess": _guess_to_json(x.initial_guess)}
+                               for x in self.sessions]
         if self.kind == "images":
             c = self.camera
             out["board"] = self.board.to_dict()
@@ -302,7 +363,14 @@ class Observations:
         common = dict(kind=kind, source=str(d["source"]), tool_frame=str(d["tool_frame"]),
                       mount=mount, joint_header=header, names=names, joint_table=table,
                       initial_guess=parse_guess(d.get("initial_guess"), path, mount),
-                      warnings=tuple(d.get("warnings", ())))
+                      warnings=tuple(d.get("warnings", ())),
+                      sessions=tuple(SessionRecord(str(x["label"]), str(x["source"]),
+                                                   int(x["rows"]),
+                                                   parse_guess(x.get("initial_guess"), path,
+                                                               mount))
+                                     for x in d.get("sessions", ())))
+        if common["sessions"] and sum(x.rows for x in common["sessions"]) != len(rows):
+            raise ValueError("the sessions' rows do not add up to the rows")
         if kind == "images":
             c = d["camera"]
             cov = c.get("covariance")

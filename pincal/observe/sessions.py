@@ -1,0 +1,153 @@
+"""Several capture folders in one fit: each a session with its own sensor and target placement.
+
+``fit ROBOT A/ B/ C/`` observes each folder and merges the records into one
+(:func:`merge_sessions`): the rows of A, then of B, then of C, each row's name prefixed with
+its session's label (``B/p00.png``), and :attr:`Observations.sessions` saying which rows are
+whose. The robot is one: its kinematics are shared by every session, while the camera (or
+tracker) and the board may have moved between sessions (a sensor and a target block per
+session in the parameter vector, :class:`pincal.model.parameters.ParameterMap`).
+
+What the sessions must share, else bad input naming the folder: the kind of observation, the
+mount, the tool frame, the joint columns (in any order), the board, for points the markers. The
+camera: folders whose capture.yaml ``camera: {name: ...}`` agree (or that none of them name)
+are one camera with one set of intrinsics: those of the first folder (its capture.yaml, or
+calibrated from its intrinsics/ and robot images), with which every session's boards are
+located; the fit refines them on all the sessions' images when it refines intrinsics.
+Sessions of different cameras (different names) are not supported yet.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..inputs.captures import Capture
+from ..inputs.measurements import PointTable, PoseTable
+from .record import Observations, SessionRecord, observe
+
+
+def _clean(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", name) or "session"
+
+
+def session_labels(sources) -> tuple[str, ...]:
+    """Unique short labels of capture folders: each folder's name (characters other than
+    letters, digits, '_' and '-' made '_'); where the names are alike (``s1/captures``,
+    ``s2/captures``) their parents' (``s1``, ``s2``); numbered where those are alike too."""
+    paths = [Path(str(src)).resolve() for src in sources]
+    names = [_clean(p.name) for p in paths]
+    if len(set(names)) < len(names):
+        parents = [_clean(p.parent.name) for p in paths]
+        if len(set(parents)) == len(parents):
+            return tuple(parents)
+    out, seen = [], {}
+    for base in names:
+        n = seen.get(base, 0) + 1
+        seen[base] = n
+        out.append(base if n == 1 else f"{base}_{n}")
+    # a numbered label can meet a folder of that name: number those again
+    while len(set(out)) < len(out):
+        dup = next(lab for lab in out if out.count(lab) > 1)
+        out[len(out) - 1 - out[::-1].index(dup)] += "_"
+    return tuple(out)
+
+
+def check_alike(captures: list[Capture]) -> None:
+    """Refuse sessions that cannot be one robot's: the first folder is the reference."""
+    first = captures[0]
+    for c in captures[1:]:
+        for what, a, b in (("observations", first.observations, c.observations),
+                           ("mount", first.mount, c.mount),
+                           ("tool_frame", first.tool_frame, c.tool_frame)):
+            if a != b:
+                raise InputError(f"{c.yaml_path}: {what} '{b}' differs from '{a}' in "
+                                 f"{first.yaml_path}: the sessions of one fit are one robot "
+                                 f"with one {what}", culprit=str(c.yaml_path))
+        if set(c.joint_header) != set(first.joint_header):
+            extra = sorted(set(c.joint_header) ^ set(first.joint_header))
+            raise InputError(f"{c.csv_path}: its joint columns differ from {first.csv_path}'s "
+                             f"(not in both: {', '.join(extra)})", culprit=str(c.csv_path))
+        if first.observations == "images":
+            if c.board != first.board:
+                raise InputError(f"{c.yaml_path}: the board differs from {first.yaml_path}'s; "
+                                 "one board is seen in every session", culprit=str(c.yaml_path))
+            if camera_name(c) != camera_name(first):
+                raise InputError(f"{c.yaml_path}: camera '{camera_name(c)}' is not "
+                                 f"'{camera_name(first)}' of {first.yaml_path}: sessions of "
+                                 "different cameras are not supported yet; fit each camera's "
+                                 "folders on their own", culprit=str(c.yaml_path))
+            if first.camera.image_size != c.camera.image_size:
+                raise InputError(f"{c.yaml_path}: camera.image_size {c.camera.image_size} is not "
+                                 f"{first.camera.image_size} of {first.yaml_path}, for the same "
+                                 "camera", culprit=str(c.yaml_path))
+            for key in ("K", "dist"):
+                a, b = getattr(first.camera, key), getattr(c.camera, key)
+                if a is not None and b is not None and not np.allclose(a, b):
+                    raise InputError(f"{c.yaml_path}: camera.{key} differs from "
+                                     f"{first.yaml_path}'s, for the same camera: give one "
+                                     "camera's intrinsics once", culprit=str(c.yaml_path))
+        if first.observations == "points" and c.measured.markers != first.measured.markers:
+            raise InputError(f"{c.csv_path}: markers {', '.join(c.measured.markers)} are not "
+                             f"{', '.join(first.measured.markers)} of {first.csv_path}",
+                             culprit=str(c.csv_path))
+
+
+def camera_name(capture: Capture) -> str | None:
+    """capture.yaml's camera.name (None when not given)."""
+    return getattr(capture.camera, "name", None) if capture.camera is not None else None
+
+
+def observe_sessions(captures: list[Capture], progress_factory=None, **kwargs) -> Observations:
+    """One record of several capture folders (:func:`observe` each, the later ones located with
+    the first one's intrinsics), merged (:func:`merge_sessions`)."""
+    check_alike(captures)
+    first = observe(captures[0], progress_factory, **kwargs)
+    records = [first]
+    for c in captures[1:]:
+        more = dict(kwargs)
+        if first.kind == "images" and more.get("intrinsics") is None:
+            more["intrinsics"] = (first.camera.K, first.camera.dist)
+        records.append(observe(c, progress_factory, **more))
+    if first.kind == "images" and kwargs.get("intrinsics") is None:
+        # the first folder's intrinsics, as they were found, for every session
+        records[1:] = [replace(r, camera=first.camera) for r in records[1:]]
+    return merge_sessions(records)
+
+
+def _prefixed(label: str, name: str) -> str:
+    return f"{label}/{name}"
+
+
+def merge_sessions(records: list[Observations]) -> Observations:
+    """One record of sessions' records (alike: :func:`check_alike`), rows in session order.
+    Joint columns are put in the first record's order; intrinsics are the first record's."""
+    first = records[0]
+    labels = session_labels([r.source for r in records])
+    header = first.joint_header
+    names, tables, images, warnings, sessions = [], [], [], [], []
+    for lab, r in zip(labels, records, strict=True):
+        cols = [r.joint_header.index(h) for h in header]
+        names += [_prefixed(lab, n) for n in r.names]
+        tables.append(r.joint_table[:, cols])
+        images += [replace(d, image=_prefixed(lab, d.image)) for d in r.images]
+        warnings += [f"{lab}: {w}" for w in r.warnings]
+        sessions.append(SessionRecord(lab, r.source, r.n_rows, r.initial_guess))
+    table = None
+    if isinstance(first.table, PoseTable):
+        table = PoseTable(tuple(names), np.concatenate([r.table.poses for r in records]), header,
+                          np.vstack(tables))
+    elif isinstance(first.table, PointTable):
+        offsets = np.cumsum([0] + [r.n_rows for r in records])[:-1]
+        table = PointTable(tuple(names), header, np.vstack(tables), first.table.markers,
+                           np.concatenate([r.table.pose_index + o
+                                           for r, o in zip(records, offsets, strict=True)]),
+                           np.concatenate([r.table.marker_index for r in records]),
+                           np.vstack([r.table.points for r in records]))
+    return replace(first, source=" + ".join(r.source for r in records), joint_header=header,
+                   names=tuple(names), joint_table=np.vstack(tables), initial_guess=None,
+                   warnings=tuple(warnings), images=tuple(images), table=table,
+                   intrinsics_images=first.intrinsics_images, sessions=tuple(sessions))
