@@ -267,14 +267,23 @@ def cmd_fit(args) -> int:
     from .inputs.captures import read_capture
     from .outputs.folder import check_out_folder
 
+    folders = ([args.captures] if isinstance(args.captures, str)
+               else list(args.captures or []))
+    if folders and args.observations:
+        raise InputError(f"--observations reruns a fit without its capture folders: drop "
+                         f"{folders[0]}", culprit=folders[0])
     # OUT refused (an input, full, or not writable) before anything is read
-    inputs = [Path(p) for p in (args.urdf, args.captures, args.observations, args.validate) if p]
+    inputs = [Path(p) for p in (args.urdf, *folders, args.observations, args.validate) if p]
     check_out_folder(Path(args.out), inputs, args.overwrite)
-    # the capture folder read (and refused, if bad) before the solver's libraries load, and
-    # its joint names checked against the URDF's
-    captures = read_capture(args.captures) if args.captures and not args.observations else None
-    if captures is not None and captures.recording is None:
-        _check_joint_names(args.urdf, captures)
+    if len(set(Path(f).resolve() for f in folders)) < len(folders):
+        raise InputError("a capture folder is given twice", culprit=folders[0])
+    # the capture folders read (and refused, if bad) before the solver's libraries load, and
+    # their joint names checked against the URDF's
+    sessions = [read_capture(f) for f in folders]
+    for c in sessions:
+        if c.recording is None:
+            _check_joint_names(args.urdf, c)
+    captures = sessions[0] if len(sessions) == 1 else None
     from .outputs.report.painter import Painter
 
     # the PNG figures' drawing processes (--png) start before the solver's libraries load:
@@ -289,7 +298,8 @@ def cmd_fit(args) -> int:
             from .pipeline import fit
 
             out = Path(args.out)
-            rep = fit(args.urdf, captures or args.captures, out, options_from(args, FitOptions),
+            rep = fit(args.urdf, captures or sessions or None, out,
+                      options_from(args, FitOptions),
                       progress_factory(), observations=args.observations,
                       validate=args.validate, overwrite=args.overwrite,
                       painter=painter if args.png else None, png=args.png, search=search)
@@ -484,8 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("fit", "calibrate: corrected URDF and report from a capture folder", cmd_fit)
     sp.add_argument("urdf", help="the nominal robot URDF (never written)")
-    sp.add_argument("captures", nargs="?", default=None,
-                    help="the capture folder (never written; not needed with --observations)")
+    sp.add_argument("captures", nargs="*", default=None, metavar="CAPTURES",
+                    help="the capture folder (never written; not needed with --observations); "
+                         "several: one session each (the camera or the board may have moved "
+                         "between them), the robot's kinematics shared")
     sp.add_argument("-o", "--out", required=True, help="output folder (created)")
     sp.add_argument("--hand-eye", action="store_true",
                     help="hand-eye only, from tool_poses.csv and no URDF: fit --hand-eye "

@@ -96,6 +96,8 @@ class FitOutcome:
     its circles to (None for a joint without a measured axis): for the report's figures."""
     hand_eye: HandEyeStart | None = None
     """The hand-eye start's choice and its candidates (start 'hand_eye' only)."""
+    session_starts: tuple = ()
+    """Several sessions: each one's own start (:class:`Start`)."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -224,7 +226,6 @@ def _starts(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOpti
         S.append(S_k)
         G.append(G_k)
         fixed.append(invert(G_k) if Mount(obs.mount).in_hand else S_k)
-    first = starts[0][0]
     used = (chosen.used if chosen is not None else
             "initial_guess" if all(st.used == "initial_guess" for st, _, _ in starts)
             else "hand_eye")
@@ -520,7 +521,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.close()
     secs["total"] = before + time.perf_counter() - t0
     return FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
-                      classic, secs, st.tracks, st.hand_eye)
+                      classic, secs, st.tracks, st.hand_eye, st.sessions)
 
 
 # ------------------------------------------------------------------------------ fit

@@ -111,6 +111,9 @@ def observe_sessions(captures: list[Capture], progress_factory=None, **kwargs) -
         more = dict(kwargs)
         if first.kind == "images" and more.get("intrinsics") is None:
             more["intrinsics"] = (first.camera.K, first.camera.dist)
+            # this folder's own intrinsics are not calibrated: no warning that they will be
+            c = replace(c, warnings=tuple(w for w in c.warnings
+                                          if not w.startswith(f"{c.yaml_path}: no camera.K")))
         records.append(observe(c, progress_factory, **more))
     if first.kind == "images" and kwargs.get("intrinsics") is None:
         # the first folder's intrinsics, as they were found, for every session

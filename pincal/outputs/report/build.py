@@ -372,6 +372,64 @@ def start_entry(fo, rough: dict) -> dict:
     return out
 
 
+def session_totals(model, x: np.ndarray, data, keep: np.ndarray | None = None) -> list:
+    """Per session: {metric: {mean, rms, max}} of a model's errors on its units (those kept:
+    default all), as :func:`errors_by_row`'s totals."""
+    obs = data.observations
+    units = obs.unit_errors(model.residuals(x, obs))
+    k = np.ones(obs.n_units, bool) if keep is None else np.asarray(keep, bool)
+    ses = np.asarray(obs.session)[np.asarray(obs.image_index)]
+    return [{ROW_METRICS[m][0]: _stats(v[k & (ses == s)] * ROW_METRICS[m][1])
+             for m, v in units.items()} for s in range(int(ses.max()) + 1 if ses.size else 0)]
+
+
+def sessions_entry(fo, images: list) -> list:
+    """report.json's ``sessions`` (several capture folders): per session its label, folder,
+    images (row names), start, placements (the fit's, and the classic model's), and residuals:
+    ``residuals_px`` {rms_before, mean_before, rms_after, mean_after} for images (after: on the
+    units kept), ``errors`` {before, after} in mm and degrees for poses and points."""
+    obs, fine = fo.observations, fo.fine
+    if not obs.sessions:
+        return []
+    mount = Mount(obs.mount)
+    S, G = fo.model.placements(fo.model.full_vector(fine.x))
+    Sc, Gc = fo.classic_model.placements(fo.classic.x)
+    after = session_totals(fo.model, fine.x, fo.data, fine.inliers)
+    before = session_totals(fo.classic_model, fo.classic.x, fo.data)
+    at_start = session_totals(fo.model, fo.x_rough, fo.data)
+    ses = obs.session_of_row
+    starts = []
+    for k, sk in enumerate(fo.session_starts):
+        st = {"used": sk.used}
+        r = at_start[k] if k < len(at_start) else {}
+        if "px" in r:
+            st.update(rms_px=r["px"]["rms"], mean_px=r["px"]["mean"])
+        elif r:
+            st["position_mm"] = r["position_mm"]
+        if sk.hand_eye is not None:
+            st.update(method=sk.hand_eye.method)
+        starts.append(st)
+    out = []
+    for k, s in enumerate(obs.sessions):
+        rows = [images[i] for i in np.flatnonzero(ses == k)]
+        entry = {"label": s.label, "captures": s.source,
+                 "images": [r["image"] for r in rows],
+                 "used": int(sum(bool(r["used"]) for r in rows)),
+                 "start": starts[k] if k < len(starts) else None,
+                 **mount.to_report(S[k], G[k]),
+                 "classic": mount.to_report(Sc[k], Gc[k])}
+        a, b = after[k] if k < len(after) else {}, before[k] if k < len(before) else {}
+        if obs.kind == "images":
+            entry["residuals_px"] = {"rms_before": b.get("px", {}).get("rms"),
+                                     "mean_before": b.get("px", {}).get("mean"),
+                                     "rms_after": a.get("px", {}).get("rms"),
+                                     "mean_after": a.get("px", {}).get("mean")}
+        else:
+            entry["errors"] = {"before": b, "after": a}
+        out.append(entry)
+    return out
+
+
 def build_report(fo, opts, urdf: Path) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
     filled in by the pipeline when other poses are given."""
@@ -480,6 +538,8 @@ def build_report(fo, opts, urdf: Path) -> dict:
     if opts.params == "offsets":
         rep["joint_offsets"] = joint_offsets(fo.model.full_parameters, fo.kin,
                                              fo.model.full_vector(fine.x))
+    if obs.sessions:
+        rep["sessions"] = sessions_entry(fo, images)
     rep["diagnosis"] = diagnose(rep)
     rep["verdict"] = verdict(rep, opts)
     return rep

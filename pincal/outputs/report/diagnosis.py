@@ -59,25 +59,64 @@ def worse_run(rms: np.ndarray) -> tuple[int, int, float] | None:
     return first, last, float(np.exp(best))
 
 
+def _gmean(v) -> float:
+    return float(np.exp(np.mean(np.log(np.asarray(v, float)))))
+
+
 def diagnose(rep: dict) -> list[dict]:
-    """report.json's ``diagnosis``: [{kind: 'run', first, last (row names), rows, ratio,
-    message}] for a run of consecutive rows that fits :data:`RATIO` or more times worse than the
-    others (module docstring); empty when none."""
-    images = rep["images"]
+    """report.json's ``diagnosis``: a session that fits :data:`RATIO` or more times worse than
+    the others ({kind: 'session', session, rows, ratio, message}: geometric means of the rows'
+    RMS), and in each session (or the one capture) a run of consecutive rows that does ({kind:
+    'run', first, last (row names), rows, ratio, message}, module docstring); empty when
+    neither."""
     key = "rms_px_after" if rep.get("observations", "images") == "images" else "position_mm_after"
-    used = [i for i in images if i.get(key) is not None]
-    found = worse_run(np.array([i[key] for i in used], float))
-    if found is None:
-        return []
-    first, last, ratio = found
-    names = [i["image"] for i in used[first:last + 1]]
-    where = (f"after {used[first - 1]['image']}" if last == len(used) - 1
-             else f"between {used[first]['image']} and {used[last]['image']}")
     what = "images" if rep.get("observations", "images") == "images" else "rows"
-    message = (f"the {len(names)} {what} {names[0]} ... {names[-1]} fit {ratio:.1f}x worse "
-               f"than the other {len(used) - len(names)}: the board or the camera may have "
-               f"moved {where}. Fit them apart (a capture folder of their own), or check "
-               "them against this calibration with `pincal check`, which re-registers the "
-               "placements (several sessions in one fit are not supported yet)")
-    return [{"kind": "run", "first": names[0], "last": names[-1], "rows": names,
-             "ratio": ratio, "message": message}]
+    ok = {i["image"]: i[key] for i in rep["images"]
+          if i.get(key) is not None and i[key] > 0 and np.isfinite(i[key])}
+    sessions = rep.get("sessions") or [{"label": None, "images": [i["image"]
+                                                                  for i in rep["images"]]}]
+    out = []
+    flagged = set()
+    if len(sessions) > 1:
+        per = [[ok[n] for n in s["images"] if n in ok] for s in sessions]
+        for k, s in enumerate(sessions):
+            rest = [v for j, p in enumerate(per) if j != k for v in p]
+            if len(per[k]) < 1 or len(rest) < MIN_RUN:
+                continue
+            ratio = _gmean(per[k]) / _gmean(rest)
+            if ratio >= RATIO:
+                flagged.add(k)
+                names = [n for n in s["images"] if n in ok]
+                out.append({"kind": "session", "session": s["label"], "rows": names,
+                            "ratio": ratio,
+                            "message": f"session {s['label']} ({s.get('captures', '')}) fits "
+                                       f"{ratio:.1f}x worse than the others: its {what} "
+                                       f"{names[0]} ... {names[-1]} may not be of this robot "
+                                       "as the others are (a joint changed, another tool "
+                                       "frame), or the camera or board moved within it; check "
+                                       "it against a calibration of the others with `pincal "
+                                       "check`"})
+    for k, s in enumerate(sessions):
+        if k in flagged:
+            continue
+        used = [(n, ok[n]) for n in s["images"] if n in ok]
+        found = worse_run(np.array([v for _, v in used], float))
+        if found is None:
+            continue
+        first, last, ratio = found
+        names = [n for n, _ in used[first:last + 1]]
+        where = (f"after {used[first - 1][0]}" if last == len(used) - 1
+                 else f"between {used[first][0]} and {used[last][0]}")
+        message = (f"the {len(names)} {what} {names[0]} ... {names[-1]} fit {ratio:.1f}x worse "
+                   f"than the other {len(used) - len(names)}"
+                   + (f" of session {s['label']}" if s["label"] else "")
+                   + f": the board or the camera may have moved {where}. Give them as a "
+                   "session of their own (move them into a capture folder of their own and "
+                   "fit both folders together: `pincal fit ROBOT A/ B/`), or check them against "
+                   "this calibration with `pincal check`, which re-registers the placements")
+        entry = {"kind": "run", "first": names[0], "last": names[-1], "rows": names,
+                 "ratio": ratio, "message": message}
+        if s["label"]:
+            entry["session"] = s["label"]
+        out.append(entry)
+    return out

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .plotly_page import SCRIPT, draw_calls, write_page
-from .summary import start_label
+from .summary import session_rows, start_label
 
 
 def _table(headers, rows) -> str:
@@ -125,6 +125,13 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
                                  ("calibrated", "after"))]
         parts += [f"<h2>Error of the measured {html.escape(report['observations'])}</h2>",
                   _table(["model", "mean [mm]", "rms [mm]", "orientation mean [deg]"], rows)]
+    per_session = session_rows(report)
+    if per_session:
+        headers, rows, fmt = per_session
+        parts += [f"<h2>Sessions ({len(rows)}: the kinematics shared, each with its own camera "
+                  "and board placement)</h2>",
+                  _table(headers, [[html.escape(str(v)) if not isinstance(v, float)
+                                    else _f(v, fmt) for v in row] for row in rows])]
     alone = (f"; <a href='{figures['view3d'].name}'>open alone</a>" if "view3d" in figures
              else "")
     if view is not None:

@@ -96,6 +96,42 @@ def start_lines(rep: dict) -> list[str]:
     return out
 
 
+def session_rows(rep: dict) -> tuple[list, list, str] | None:
+    """(headers, rows, number format) of the sessions table (several capture folders), or
+    None: per session its label, folder, images used, start, the classic and calibrated
+    residuals, and where its camera and board sit relative to the first session's [mm]."""
+    sessions = rep.get("sessions") or []
+    if len(sessions) < 2:
+        return None
+    images = rep.get("observations", "images") == "images"
+    keys = ("tool_T_camera", "base_T_board") if rep.get("mount") == "eye-in-hand" else (
+        "camera_T_base", "tool_T_board")
+    def positions(s):  # the camera's and the board's origins in their carriers' frames
+        T = [np.array(s[k], float) for k in keys]
+        if keys[0] == "camera_T_base":
+            T[0] = np.linalg.inv(T[0])
+        return [t[:3, 3] for t in T]
+
+    first = positions(sessions[0])
+    rows = []
+    for s in sessions:
+        moved = [float(np.linalg.norm(p - f)) * 1e3
+                 for p, f in zip(positions(s), first, strict=True)]
+        if images:
+            r = s["residuals_px"]
+            fig = [r["rms_before"], r["rms_after"]]
+        else:
+            fig = [s["errors"]["before"]["position_mm"]["rms"],
+                   s["errors"]["after"]["position_mm"]["rms"]]
+        start = (s.get("start") or {}).get("used", "")
+        rows.append([s["label"], s["captures"], f"{s['used']}/{len(s['images'])}", start,
+                     *fig, *moved])
+    unit = "px" if images else "mm"
+    headers = ["session", "folder", "used", "start", f"classic rms [{unit}]",
+               f"calibrated rms [{unit}]", "camera from 1st [mm]", "board from 1st [mm]"]
+    return headers, rows, "{:.3f}"
+
+
 def fit_summary(rep: dict, out: Path) -> str:
     """What a user reads after ``pincal fit``: errors, rows used and rejected, the model, time,
     the files written."""
@@ -119,6 +155,10 @@ def fit_summary(rep: dict, out: Path) -> str:
         lines.append("the figures below are in-sample; validate on other poses with "
                      "--validate OTHER/")
     lines += [table(headers, rows, fmt), ""]
+    per_session = session_rows(rep)
+    if per_session:
+        lines += [f"{len(rep['sessions'])} sessions, the kinematics shared, each with its own "
+                  "camera and board placement:", table(*per_session), ""]
     imgs = rep["images"]
     what = "images" if rep["observations"] == "images" else "rows"
     rejected = [i for i in imgs if i["reason"].startswith("rejected")]

@@ -131,15 +131,18 @@ def view3d_figure(fo, report: dict) -> dict:
         traces.append(_segments(measured, "measured axes (rough stage)", "#2e7d32", 5))
     # targets: measured against predicted, residuals scaled up
     sensor_T_meas = obs.measured_sensor_T_target()
-    pred = fo.model.sensor_T_target(fo.fine.x, Q)
+    ses = data.observations.session
+    pred = fo.model.sensor_T_target(fo.fine.x, Q, ses)
     Fq = cal.forward(Q)
+    S_all = fo.model.placements(fo.model.full_vector(fo.fine.x))[0]
+    S_row = S_all[np.zeros(len(Q), int) if ses is None else ses]  # each row's session's
     pts = (obs.board.outline(4) if obs.kind == "images" else np.zeros((1, 3)))
     centre = obs.board.centre() if obs.kind == "images" else np.zeros(3)
     outlines, residuals = [], []
     for k, i in enumerate(data.rows):
         if sensor_T_meas[i] is None:
             continue
-        root_T_s = Fq[k] @ invert(S) if mount.in_hand else invert(S)
+        root_T_s = Fq[k] @ invert(S_row[k]) if mount.in_hand else invert(S_row[k])
         m = root_T_s @ sensor_T_meas[i]
         p = root_T_s @ pred[k]
         cm = m[:3, :3] @ centre + m[:3, 3]
