@@ -147,6 +147,8 @@ def cmd_simulate(args) -> int:
     from .simulate.rig import simulate
 
     opts = simulation_options(args)
+    if args.sessions > 1:
+        return _simulate_sessions(args, opts)
     s = simulate(args.urdf, args.out, opts, progress_factory())
     print(f"simulated {args.urdf} (tool frame '{s['tool_frame']}', seed {opts.seed}) into "
           f"{s['out']}:")
@@ -166,6 +168,28 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _simulate_sessions(args, opts) -> int:
+    from .simulate.sessions import simulate_sessions
+
+    out = Path(args.out)
+    done = simulate_sessions(args.urdf, out, opts, args.sessions, progress_factory())
+    print(f"simulated {args.urdf} (tool frame '{done[0]['tool_frame']}', seed {opts.seed}) "
+          f"into {out}: {len(done)} sessions of the same robot and poses, the camera and the "
+          "board moved between them")
+    for k, s in enumerate(done):
+        move = s["moved"]
+        moved = ("as drawn" if not move else
+                 f"camera moved {np.linalg.norm(move['camera_moved'][:3]) * 1e3:.0f} mm and "
+                 f"{np.degrees(np.linalg.norm(move['camera_moved'][3:])):.1f} deg, board "
+                 f"{np.linalg.norm(move['board_moved'][:3]) * 1e3:.0f} mm and "
+                 f"{np.degrees(np.linalg.norm(move['board_moved'][3:])):.1f} deg")
+        print(f"  s{k + 1}/  captures/ {s['captures']}, heldout/ {s['heldout']}, truth/ "
+              f"({moved})")
+    folders = " ".join(str(out / f"s{k + 1}" / "captures") for k in range(len(done)))
+    print(f"fit them together: python -m pincal fit {args.urdf} {folders} -o OUT/")
+    return 0
+
+
 NO_SWEEPS_RANDOM = 30
 """Random poses of ``simulate --no-sweeps`` when ``--random`` is not given."""
 
@@ -176,6 +200,9 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--random", type=int, default=0, metavar="N",
                     help="extra random poses in captures/ (default 0: the paper's protocol; "
                          f"{NO_SWEEPS_RANDOM} with --no-sweeps)")
+    sp.add_argument("--sessions", type=int, default=1, metavar="K",
+                    help="K capture sessions of the same robot and poses (OUT/s1 .. OUT/sK), "
+                         "the camera and the board moved between them")
     sp.add_argument("--no-sweeps", action="store_true",
                     help="random poses only, no single-joint sweeps (a usual hand-eye "
                          "capture): the fit then starts from a closed-form hand-eye solution")

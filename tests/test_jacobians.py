@@ -306,3 +306,57 @@ def test_a_held_chain_skips_the_regressor_not_the_placements(arm):
     obs = CornerObservations.full_board(_configurations(kin, 7), pts, uv)
     with pytest.raises(ValueError, match="holds its chain"):
         solve(held, obs, x, chain[:3], FitOptions())
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_session_jacobian(arm, mount):
+    """Three sessions (a sensor and a target block each, the chain shared): corners of both
+    mounts, every image through its own session's blocks, against finite differences; the
+    compression gives the same normal matrix."""
+    from pincal.model.chain import exp6
+
+    spec, kin = arm
+    rng = np.random.default_rng(41)
+    _, _, intr, pts = rig(kin)
+    if mount == "eye-in-hand":
+        S, G = _eye_in_hand_rig(kin, rng)
+        q = np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (8, kin.n))])
+    else:
+        S, G, _, _ = rig(kin)
+        q = _configurations(kin, 9)[:9]
+    moves = [exp6(rng.normal(0, 0.01, 6)) for _ in range(3)]
+    pm = ParameterMap(kin.joint_names, intrinsics=True, mount=mount, sessions=("a", "b", "c"))
+    assert pm.sensors[1] == pm.sensor.split("@")[0] + "@b" and pm.size == 6 * kin.n + 36 + 9
+    model = CornerModel(kin, pm, np.array([S @ m for m in moves]),
+                        np.array([G @ m for m in moves[::-1]]), intr)
+    session = np.array([0, 1, 2, 0, 1, 2, 2, 1, 0])
+    base = CornerObservations.full_board(q, pts)
+    obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
+                             session=session)
+    x = rng.normal(0, 0.01, pm.size)
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{spec.name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    # an image's pixels depend on its own session's blocks alone
+    for k, (s_nm, t_nm) in enumerate(zip(pm.sensors, pm.targets, strict=True)):
+        rows = np.repeat(session != k, len(pts) * 2)
+        assert np.all(J[rows][:, pm.slice(s_nm)] == 0) and np.all(J[rows][:, pm.slice(t_nm)] == 0)
+        assert np.abs(J[~rows][:, pm.slice(s_nm)]).max() > 1.0
+    # one session's blocks at a moved vector: session 1 of a one-session model is the same
+    one = CornerModel(kin, ParameterMap(kin.joint_names, intrinsics=True, mount=mount),
+                      model.sensor_ref[1], model.target_ref[1], intr)
+    x1 = np.r_[x[pm.joint_slice], x[pm.slice(pm.sensors[1])], x[pm.slice(pm.targets[1])],
+               x[pm.slice("intrinsics")]]
+    sel = session == 1
+    only = CornerObservations.full_board(q[sel], pts)
+    np.testing.assert_allclose(one.predict(x1, only), model.predict(x, obs).reshape(
+        len(q), len(pts), 2)[sel].reshape(-1, 2), atol=1e-9)
+    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(base.board_points), 2))
+    noisy = CornerObservations(base.joint_values, base.image_index, base.board_points, pixels,
+                               session)
+    r, J = model.residual_jacobian(x, noisy)
+    r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
+    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())

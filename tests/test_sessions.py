@@ -1,0 +1,203 @@
+"""Several capture folders in one fit (sessions): one robot, each folder its own camera and board
+placement, against the simulator's truth per session (simulate --sessions); the diagnosis of a
+capture whose board moved halfway; the refusals."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pincal.cli import main
+from pincal.inputs.robots import robot
+from pincal.model.geometry import invert
+from pincal.outputs.report.diagnosis import diagnose
+from pincal.simulate.rig import SimulationOptions
+from pincal.simulate.sessions import session_moves, simulate_sessions
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    """offset7, three sessions of 14 random poses (no sweeps), the camera moved by 20 mm and 2
+    degrees and the board by 10 mm and 2 degrees between sessions, and their fit."""
+    root = tmp_path_factory.mktemp("sessions")
+    spec = robot("offset7")
+    simulate_sessions(spec.urdf, root / "sim", SimulationOptions(
+        seed=6, tool_frame=spec.tool_frame, sweep_count=0, n_random=14, n_heldout=4), 3)
+    folders = [root / "sim" / f"s{k}" / "captures" for k in (1, 2, 3)]
+    code = main(["fit", "offset7", *map(str, folders), "-o", str(root / "fit")])
+    assert code == 0
+    return root, folders
+
+
+def _truth(folder: Path) -> dict:
+    return json.loads((folder.parent / "truth" / "truth.json").read_text())
+
+
+def test_each_session_has_its_placements_and_the_kinematics_are_shared(sessions):
+    root, folders = sessions
+    rep = json.loads((root / "fit" / "report.json").read_text())
+    assert [s["label"] for s in rep["sessions"]] == ["s1", "s2", "s3"]
+    assert rep["start"]["used"] == "hand_eye" and rep["residuals_px"]["rms_after"] < 0.03
+    names = [p["name"] for p in rep["parameters"]]
+    assert "camera_T_base@s2.tx" in names and "tool_T_board@s3.rz" in names
+    t0 = _truth(folders[0])
+    C0, B0 = np.array(rep["sessions"][0]["camera_T_base"]), np.array(
+        rep["sessions"][0]["tool_T_board"])
+    for s, folder in zip(rep["sessions"], folders, strict=True):
+        assert s["used"] == len(s["images"]) >= 12
+        assert s["images"][0].startswith(s["label"] + "/")
+        assert s["residuals_px"]["rms_after"] < 0.03 < 1.0 < s["residuals_px"]["rms_before"]
+        t = _truth(folder)
+        # each session's camera and board relative to the first session's, against the truth
+        # (the root frame itself is a gauge the images cannot fix: relative moves they can)
+        C, B = np.array(s["camera_T_base"]), np.array(s["tool_T_board"])
+        dc = C @ invert(C0) @ invert(np.array(t["camera_T_base"]) @ invert(
+            np.array(t0["camera_T_base"])))
+        db = invert(invert(B0) @ B) @ invert(np.array(t0["tool_T_board"])) @ np.array(
+            t["tool_T_board"])
+        for d in (dc, db):
+            assert np.linalg.norm(d[:3, 3]) < 5e-5  # 0.05 mm
+            assert np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1))) < 0.01
+    # the report's top-level placements are the last session's (the rig as it stands now)
+    assert rep["camera_T_base"] == rep["sessions"][-1]["camera_T_base"]
+    assert rep["diagnosis"] == [] and rep["verdict"]["ok"]
+
+
+def test_the_last_sessions_heldout_images_and_a_re_registered_first_one(sessions, capsys):
+    """evaluate uses the report's placements (the last session's); the first session's held-out
+    images need its own placements: --reregister finds them, the kinematics held."""
+    root, folders = sessions
+    report = str(root / "fit" / "report.json")
+    for folder, extra, limit in ((folders[2], [], 0.05), (folders[0], ["--reregister"], 0.05)):
+        out = root / f"ev_{folder.parent.name}.json"
+        code = main(["evaluate", "offset7", str(folder.parent / "heldout"), "--calibration",
+                     report, "-o", str(out), *extra])
+        assert code == 0
+        ev = json.loads(out.read_text())
+        assert ev["after"]["px"]["rms"] < limit < 1.0 < ev["before"]["px"]["rms"], ev["after"]
+    capsys.readouterr()
+
+
+def test_summary_and_page_show_the_sessions_and_a_rerun_gives_the_same_bytes(sessions, capsys):
+    root, folders = sessions
+    page = (root / "fit" / "report.html").read_text()
+    assert "Sessions (3" in page and "camera from 1st [mm]" in page
+    rerun = root / "rerun"
+    code = main(["fit", "offset7", "--observations", str(root / "fit" / "observations.json"),
+                 "-o", str(rerun)])
+    text = capsys.readouterr().out
+    assert code == 0 and "3 sessions, the kinematics shared" in text
+    assert (rerun / "observations.json").read_bytes() == (
+        root / "fit" / "observations.json").read_bytes()
+    a, b = (json.loads((p / "report.json").read_text()) for p in (root / "fit", rerun))
+    assert a["sessions"] == b["sessions"] and a["parameters"] == b["parameters"]
+    obs = json.loads((root / "fit" / "observations.json").read_text())
+    assert [s["rows"] for s in obs["sessions"]] == [len(s["images"]) for s in a["sessions"]]
+
+
+def _cut(folder: Path, out: Path, rows: slice) -> Path:
+    """A capture folder with only some of its rows (their images), intrinsics/ kept."""
+    shutil.copytree(folder, out)
+    lines = (out / "joints.csv").read_text().splitlines()
+    kept = lines[1:][rows]
+    (out / "joints.csv").write_text("\n".join([lines[0], *kept]) + "\n")
+    for p in (out / "images").iterdir():
+        if p.name not in {r.split(",")[0] for r in kept}:
+            p.unlink()
+    return out
+
+
+def test_a_capture_whose_board_moved_is_diagnosed_and_fits_as_two_sessions(capsys, tmp_path):
+    """30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st: one folder
+    is diagnosed (the run named, "give them as a session of their own"); the two parts as two
+    sessions fit to the noise, the board's move measured."""
+    spec = robot("offset7")
+    kw = dict(seed=5, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=0)
+    from pincal.simulate.rig import simulate
+
+    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**kw))
+    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
+        **kw, n_intrinsics=0, board_moved=(0.004, 0, 0, 0, np.radians(1.0), 0)))
+    one = tmp_path / "a" / "captures"
+    rows = (one / "joints.csv").read_text().splitlines()[1:]
+    moved = [r.split(",")[0] for r in rows[20:]]
+    before = _cut(one, tmp_path / "before", slice(0, 20))
+    after = _cut(tmp_path / "b" / "captures", tmp_path / "after", slice(20, None))
+    for name in moved:  # the same poses, seen with the board moved
+        (one / "images" / name).write_bytes((after / "images" / name).read_bytes())
+    code = main(["fit", "offset7", str(one), "-o", str(tmp_path / "fit1")])
+    text = capsys.readouterr().out
+    rep = json.loads((tmp_path / "fit1" / "report.json").read_text())
+    (d,) = rep["diagnosis"]
+    assert code in (0, 3) and d["kind"] == "run" and d["rows"] == moved and d["ratio"] > 3
+    assert "session of their own" in d["message"] and "DIAGNOSIS" in text
+    code = main(["fit", "offset7", str(before), str(after), "-o", str(tmp_path / "fit2")])
+    rep2 = json.loads((tmp_path / "fit2" / "report.json").read_text())
+    assert code == 0 and rep2["diagnosis"] == []
+    assert rep2["residuals_px"]["rms_after"] < 0.03 < 0.3 < rep["residuals_px"]["rms_after_all"]
+    a, b = (np.array(s["tool_T_board"]) for s in rep2["sessions"])
+    move = invert(a) @ b
+    assert np.linalg.norm(move[:3, 3]) * 1e3 == pytest.approx(4.0, abs=0.05)
+
+
+def test_a_session_that_fits_worse_than_the_others_is_named():
+    images = [{"image": f"{s}/p{k:02d}.png", "rms_px_after": v}
+              for s, v in (("a", 0.1), ("b", 0.12), ("c", 0.9)) for k in range(10)]
+    sessions = [{"label": s, "captures": f"{s}/", "images": [i["image"] for i in images
+                                                             if i["image"].startswith(s)]}
+                for s in "abc"]
+    (d,) = diagnose({"images": images, "sessions": sessions})
+    assert d["kind"] == "session" and d["session"] == "c" and d["ratio"] == pytest.approx(
+        0.9 / np.sqrt(0.1 * 0.12))
+    assert "session c (c/)" in d["message"] and "pincal check" in d["message"]
+    # within a session, a run: named with its session (the session as a whole not flagged)
+    for k in range(13, 17):
+        images[k]["rms_px_after"] = 0.6
+    for i in images[20:]:
+        i["rms_px_after"] = 0.11
+    (d,) = diagnose({"images": images, "sessions": sessions})
+    assert d["kind"] == "run" and d["session"] == "b" and d["rows"] == [
+        f"b/p{k:02d}.png" for k in range(3, 7)]
+    assert "of session b" in d["message"]
+
+
+def _edited(folder: Path, out: Path, **changes) -> Path:
+    shutil.copytree(folder, out)
+    y = yaml.safe_load((out / "capture.yaml").read_text())
+    for key, value in changes.items():
+        section, _, field = key.partition("__")
+        if field:
+            y[section][field] = value
+        else:
+            y[section] = value
+    (out / "capture.yaml").write_text(yaml.safe_dump(y))
+    return out
+
+
+def test_sessions_that_cannot_be_one_robot_are_refused(sessions, capsys, tmp_path):
+    root, folders = sessions
+    bad = [
+        ([folders[0], _edited(folders[1], tmp_path / "tool", tool_frame="link6")],
+         "tool/capture.yaml: tool_frame 'link6' differs from 'flange'"),
+        ([folders[0], _edited(folders[1], tmp_path / "cam", camera__name="wrist")],
+         "cam/capture.yaml: camera 'wrist' is not 'None'"),
+        ([folders[0], folders[0]], "given twice"),
+    ]
+    for given, words in bad:
+        code = main(["fit", "offset7", *map(str, given), "-o", str(tmp_path / "never")])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, err
+    code = main(["fit", "offset7", str(folders[0]), str(folders[1]), "--params", "paper", "-o",
+                 str(tmp_path / "never")])
+    assert code == 2 and "one session" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+def test_the_moves_are_seeded():
+    a, b = session_moves(6, 3), session_moves(6, 3)
+    assert a == b and a[0] == {} and a[1] != a[2]
+    assert np.linalg.norm(a[1]["camera_moved"][:3]) == pytest.approx(0.02)
+    assert np.degrees(np.linalg.norm(a[2]["board_moved"][3:])) == pytest.approx(2.0)
