@@ -127,8 +127,9 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
         rows.append([s["label"], s["captures"], f"{s['used']}/{len(s['images'])}", start,
                      *fig, *moved])
     unit = "px" if images else "mm"
+    sensor, target = ("camera", "board") if images else ("sensor", "target")
     headers = ["session", "folder", "used", "start", f"classic rms [{unit}]",
-               f"calibrated rms [{unit}]", "camera from 1st [mm]", "board from 1st [mm]"]
+               f"calibrated rms [{unit}]", f"{sensor} from 1st [mm]", f"{target} from 1st [mm]"]
     return headers, rows, "{:.3f}"
 
 
