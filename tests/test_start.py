@@ -67,6 +67,18 @@ def test_the_consensus_leaves_out_flipped_boards_and_keeps_the_rest():
                                                                    np.median(clean))
 
 
+def test_a_repeated_pose_gives_no_closed_form_and_the_consensus_goes_on():
+    """The same configurations in several sessions: a sample of one pose repeated has no
+    hand-eye solution (None, not an exception), and the consensus over such rows still finds
+    the rest."""
+    _, X, Z, B, _ = _rig(2, 12)
+    A = X @ B @ Z
+    for method in METHODS:
+        assert solve(A[[3, 3, 3, 3]], B[[3, 3, 3, 3]], method) is None, method
+    rows = np.r_[np.arange(12), np.arange(12), np.arange(12)]  # each pose three times
+    assert consensus(A[rows], B[rows]).all()
+
+
 def test_rotations_about_one_axis_are_named():
     spec = robot("offset7")
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)

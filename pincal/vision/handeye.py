@@ -47,22 +47,44 @@ def _matrix(R, t) -> np.ndarray:
     return M
 
 
+MIN_TURN_RAD = 1e-6
+"""[rad] The second axis the motions must turn about, at the least, for :func:`solve`."""
+
+
+def _turns(B: np.ndarray) -> float:
+    """The second singular value [rad] of the motions' rotation vectors relative to the first
+    (w_i of R_0^T R_i, to first order vee(E - E^T) / 2 scaled to the angle): how far they turn
+    about a second axis."""
+    E = np.einsum("ji,njk->nik", B[0, :3, :3], B[:, :3, :3])
+    v = np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], 1)
+    s = np.linalg.norm(v, axis=1) / 2
+    angle = np.arctan2(s, (np.trace(E, axis1=1, axis2=2) - 1) / 2)
+    w = v * np.where(s > 1e-12, angle / np.maximum(2 * s, 1e-300), 0.5)[:, None]
+    sv = np.linalg.svd(w, compute_uv=False) if len(w) >= 2 else np.zeros(2)
+    return float(sv[1]) if len(sv) > 1 else 0.0
+
+
 def solve(A: np.ndarray, B: np.ndarray, method: str) -> tuple[np.ndarray, np.ndarray] | None:
     """(X, Z) 4x4 with A_i = X B_i Z, by one of :data:`METHODS`; A, B (N, 4, 4), N >= 3. None
-    when OpenCV refuses the set or returns something not finite."""
+    when OpenCV refuses the set or returns something not finite (a set of one pose repeated,
+    say: a capture of the same configurations in several sessions)."""
     A, B = np.asarray(A, float), np.asarray(B, float)
+    if _turns(B) < MIN_TURN_RAD:  # poses that turn about one axis (or one pose repeated)
+        return None
     try:
         if method in HAND_EYE:
             R, t = cv2.calibrateHandEye(*_split(inverts(B)), *_split(A),
                                         method=HAND_EYE[method])
             X = invert(_matrix(R, t))
+            if not np.all(np.isfinite(X)):  # a degenerate set (poses repeated): no solution
+                return None
             Z = chordal_mean(inverts(B) @ invert(X) @ A)
         else:
             Rz, tz, Rx, tx = cv2.calibrateRobotWorldHandEye(*_split(A), *_split(B),
                                                             method=ROBOT_WORLD[method])
             X = _matrix(Rx, tx)
             Z = invert(_matrix(Rz, tz))
-    except cv2.error:
+    except (cv2.error, np.linalg.LinAlgError):
         return None
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
         return None
