@@ -54,6 +54,7 @@ from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
 from .observe.sessions import check_alike, observe_sessions
 from .options import FitOptions
+from .outputs.exports import camera_info as write_camera_info
 from .outputs.exports import handeye as write_handeye
 from .outputs.exports import write_exports
 from .outputs.folder import OWN_FILES, check_out_folder
@@ -685,10 +686,12 @@ def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
                            progress_factory, reregister=reregister)
 
 
-def _observed(urdf, captures, rep: dict, report_path, progress_factory=None):
+def _observed(urdf, captures, rep: dict, report_path, progress_factory=None,
+              reestimate: bool = False):
     """A capture folder observed for a calibration's report: (kinematics, observations,
     rows, capture); the folder's tool frame, mount and kind must be the calibration's, and
-    its images are read with the calibration's intrinsics."""
+    its images are read with the calibration's intrinsics (``reestimate``: with the folder's
+    own when it has intrinsics/ images: calibrated from those and its robot images)."""
     capture = read_capture(captures)
     kind = rep.get("observations", "images")
     mount = rep.get("mount", "eye-to-hand")
@@ -701,6 +704,8 @@ def _observed(urdf, captures, rep: dict, report_path, progress_factory=None):
     kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
     capture.joint_values(kin)
     intr = calibration_from_report(rep, kin, report_path)["intrinsics"]
+    if reestimate and capture.observations == "images" and capture.intrinsics_images:
+        intr = None
     obs = observe(capture, progress_factory,
                   intrinsics=None if intr is None else (intr.K, intr.dist),
                   chain_joints=kin.joint_names)
@@ -713,7 +718,8 @@ def _observed(urdf, captures, rep: dict, report_path, progress_factory=None):
     return kin, obs, data, capture
 
 
-def _report_models(kin, obs: Observations, rep: dict, report_path, capture) -> list:
+def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
+                   intrinsics=None) -> list:
     """[(label, chain model with its chain held, x, placement indices)] of the calibration
     ('after') and of its classic model ('before', when the report has one): a model's chain is
     the nominal one plus the vector's corrections, so the calibration is the nominal URDF at
@@ -734,8 +740,8 @@ def _report_models(kin, obs: Observations, rep: dict, report_path, capture) -> l
                 raise InputError(f"{capture.csv_path}: marker '{missing[0]}' is not in the "
                                  f"calibration {report_path}", culprit=missing[0])
             table = np.array([cal["tool_points"][m] for m in obs.markers])
-        model = chain_model(kin, pm, cal["sensor"], cal["target"], cal["intrinsics"],
-                            table).hold_chain()
+        model = chain_model(kin, pm, cal["sensor"], cal["target"],
+                            intrinsics or cal["intrinsics"], table).hold_chain()
         x = pm.with_joint_corrections(pm.zeros(), cal["corrections"])
         sb = pm.block(pm.sensor)
         free = (np.arange(sb.start, sb.start + 6) if kind == "points"
@@ -821,8 +827,11 @@ def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
     re-registered placements) when ``out`` is given; returns check.json's content."""
     opts = opts or FitOptions()
     rep = load_report(report_path)
-    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory)
-    _, model, x, free = _report_models(kin, obs, rep, report_path, capture)[0]
+    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory,
+                                        reestimate=True)
+    new_camera = obs.kind == "images" and obs.camera.source != "given"
+    _, model, x, free = _report_models(kin, obs, rep, report_path, capture,
+                                       obs.camera.intrinsics if new_camera else None)[0]
     with threadpool_limits(limits=1, user_api="blas"):
         rr = reregister_placements(model, x, data.observations, free, opts,
                                    lambda m, z: errors_by_row(m, z, data))
@@ -848,14 +857,33 @@ def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
         "moved": rr.moved, "moved_std": rr.moved_std,
         "placements": mount.to_report(rr.sensor, rr.target),
         "images": rows}
+    if images:
+        c = obs.camera
+        result["intrinsics"] = {
+            "re_estimated": bool(new_camera),
+            "source": "the calibration's" if not new_camera else c.source,
+            "K": c.K.tolist(), "dist": c.dist.tolist(), "image_size": list(c.image_size),
+            "rms_px": c.rms_px}
+        if new_camera:
+            old_k = np.array(rep["intrinsics"]["K"], float)
+            result["intrinsics"]["change_px"] = {
+                name: float(c.K[i, j] - old_k[i, j])
+                for name, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)),
+                                     ("cy", (1, 2)))}
     if out is not None:
         out = Path(out)
         check_out_folder(out, [Path(urdf), Path(captures), Path(report_path)], overwrite=True)
         out.mkdir(parents=True, exist_ok=True)
         write_json(result, out / "check.json")
+        if new_camera and verdict != "changed":
+            write_camera_info(result["intrinsics"], out / "camera_info.yaml")
         if verdict == "moved":
             moved_rep = {**rep, **mount.to_report(rr.sensor, rr.target),
                          "reregistered": {"from": str(report_path),
                                           "captures": str(capture.root), "moved": rr.moved}}
+            if new_camera:
+                moved_rep["intrinsics"] = {**rep["intrinsics"], **{
+                    k: result["intrinsics"][k] for k in ("K", "dist", "image_size", "rms_px")},
+                    "source": f"re-estimated by check from {capture.root}"}
             write_json(moved_rep, out / "report.json")
     return result

@@ -3,10 +3,12 @@ images of the same rig, of the rig with its camera or board moved, and of the ro
 joint changed, against the known truth of the simulator."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from pincal.cli import main
 from pincal.inputs.robots import robot
@@ -120,3 +122,35 @@ def test_a_report_of_another_robot_or_tool_frame_is_bad_input(calibrated, capsys
     code = main(["check", "offset7", str(folder), "--calibration", str(report)])
     err = capsys.readouterr().err
     assert code == 2 and "tool_frame" in err and "Traceback" not in err, err
+
+
+def test_a_refocused_camera_gets_its_intrinsics_re_estimated(calibrated, capsys, tmp_path):
+    """New images with intrinsics/ images of their own, of a camera moved (5 mm, 1 degree) and
+    refocused (focal lengths 1% longer): check re-estimates K and dist from them, re-registers,
+    says moved, and writes camera_info.yaml; held at the calibration's intrinsics instead (the
+    same images without intrinsics/), the re-registered residual is far worse."""
+    report, _ = calibrated
+    from pincal.simulate.rig import KINECT_K
+
+    K = np.array(KINECT_K, float)
+    K[0, 0] *= 1.01
+    K[1, 1] *= 1.01
+    sim = _sim(tmp_path / "refocused", n_random=10, n_heldout=0, K=tuple(map(tuple, K)),
+               camera_moved=(0.005, 0, 0, 0, 0, np.radians(1.0)))
+    code, c, text = _check(capsys, report, sim / "captures", tmp_path / "c")
+    i = c["intrinsics"]
+    assert code == 0 and c["verdict"] == "moved" and i["re_estimated"], c["residual_px"]
+    assert abs(i["change_px"]["fx"] - 0.01 * KINECT_K[0][0]) < 1.0, i["change_px"]
+    assert abs(np.array(i["K"])[0, 0] - K[0, 0]) < 1.0
+    assert "intrinsics re-estimated" in text
+    info = yaml.safe_load((tmp_path / "c" / "camera_info.yaml").read_text())
+    assert abs(info["camera_matrix"]["data"][0] - K[0, 0]) < 1.0
+    moved = json.loads((tmp_path / "c" / "report.json").read_text())
+    assert moved["intrinsics"]["K"] == i["K"]
+    held = tmp_path / "held"
+    shutil.copytree(sim / "captures", held)
+    shutil.rmtree(held / "intrinsics")
+    code, c2, _ = _check(capsys, report, held, tmp_path / "c2")
+    assert not c2["intrinsics"]["re_estimated"]
+    assert not (tmp_path / "c2" / "camera_info.yaml").exists()
+    assert c2["residual_px"]["reregistered"] > 3 * c["residual_px"]["reregistered"]

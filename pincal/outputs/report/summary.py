@@ -265,8 +265,17 @@ def check_summary(result: dict, out=None) -> str:
              f"{m['camera_deg']:.4f} deg ({sd['camera_deg']:.4f}); board moved "
              f"{m['board_mm']:.3f} mm ({sd['board_mm']:.3f}), {m['board_deg']:.4f} deg "
              f"({sd['board_deg']:.4f})"]
+    intr = result.get("intrinsics") or {}
+    if intr.get("re_estimated"):
+        ch = intr["change_px"]
+        lines.append(f"intrinsics re-estimated from {intr['source']} (RMS {intr['rms_px']:.3f} "
+                     f"px): fx {ch['fx']:+.2f}, fy {ch['fy']:+.2f}, cx {ch['cx']:+.2f}, cy "
+                     f"{ch['cy']:+.2f} px from the calibration's")
     if out is not None:
-        files = "check.json" + (" and report.json (the calibration, re-registered: use it "
-                                "from now on)" if result["verdict"] == "moved" else "")
-        lines.append(f"wrote {files} in {out}")
+        files = ["check.json"]
+        if intr.get("re_estimated") and result["verdict"] != "changed":
+            files.append("camera_info.yaml (the intrinsics re-estimated)")
+        if result["verdict"] == "moved":
+            files.append("report.json (the calibration, re-registered: use it from now on)")
+        lines.append(f"wrote {', '.join(files)} in {out}")
     return "\n".join(lines)
