@@ -38,6 +38,22 @@ class FitOptions:
     free: tuple = _opt((), "fit these parameters too (names as for --fix), beyond the --params "
                        "set; the identifiability analysis still fixes what the data cannot "
                        "see", kind=str)
+    model: str = _opt("geometric", "non-geometric terms identified with the geometry: "
+                      "geometric (none: the joint origins alone), compliance (a deflection "
+                      "of each chosen joint proportional to the gravity torque about its "
+                      "axis), harmonic (sin q, cos q, sin 2q, cos 2q of each chosen joint's "
+                      "angle), full (both) or auto (the one of these that predicts best in a "
+                      "k-fold cross-validation on the fit's own rows); written to "
+                      "compensation.yaml, calibrated.urdf keeping the geometric part",
+                      choices=("geometric", "compliance", "harmonic", "full", "auto"))
+    model_joints: tuple = _opt((), "the chain joints that take the --model terms (default: the "
+                               "first three revolute ones: an arm's shoulder and elbow)",
+                               kind=str)
+    weights: tuple = _opt((), "compliance from unit weights at these frames' origins instead of "
+                          "the URDF's inertias (default for a URDF without inertias: the "
+                          "chain's third and fifth joints, an arm's elbow and wrist centre)",
+                          kind=str)
+    folds: int = _opt(5, "--model auto: folds of the cross-validation [rows]")
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
                                    "(images only) even when capture.yaml or camera_info gives "
                                    "them; when they were calibrated from the images (a "

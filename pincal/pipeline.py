@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .errors import InputError
+from .errors import InputError, JointNameError
 from .identify.fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
 from .identify.reregister import reregister as reregister_placements
 from .identify.rough import (
@@ -47,6 +47,7 @@ from .model.chain import KinematicModel
 from .model.geometry import invert
 from .model.paper_params import PaperParameterMap
 from .model.parameters import ParameterMap
+from .model.terms import term_set
 from .model.placement import Mount
 from .model.predict import chain_model
 from .observe.detection import keep_heap
@@ -99,6 +100,8 @@ class FitOutcome:
     """The hand-eye start's choice and its candidates (start 'hand_eye' only)."""
     session_starts: tuple = ()
     """Several sessions: each one's own start (:class:`Start`)."""
+    model_choice: dict | None = None
+    """``--model auto``: the cross-validation and its choice (:func:`choose_model`)."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -344,8 +347,10 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
+    terms = model_terms(kin, data, opts)
     pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts),
-                      mount=obs.mount, tool_points=obs.markers, sessions=obs.session_labels)
+                      mount=obs.mount, tool_points=obs.markers, sessions=obs.session_labels,
+                      terms=terms)
     table = None
     cand = None
     if obs.kind == "points":
@@ -362,6 +367,28 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
     if chosen is not None:
         cand = chosen if cand is None else np.intersect1d(chosen, cand)
     return model, pm.with_joint_corrections(pm.zeros(), corr), cand
+
+
+def model_terms(kin: KinematicModel, data: ChainData, opts: FitOptions):
+    """The non-geometric terms of ``--model`` (:func:`pincal.model.terms.term_set`) on the
+    fit's rows, or None for the geometric model; ``--model-joints`` and ``--weights`` named
+    (bad input naming an unknown joint or frame)."""
+    if opts.model in ("geometric", "auto"):
+        return None
+    joints = None
+    if opts.model_joints:
+        names = list(kin.joint_names)
+        for nm in opts.model_joints:
+            if nm not in names:
+                raise JointNameError(nm, names, "--model-joints")
+        joints = [names.index(nm) for nm in opts.model_joints]
+    for frame in opts.weights:
+        if not kin.has_frame(frame):
+            raise InputError(f"--weights {frame}: no such frame in {kin.source}",
+                             culprit=frame)
+    terms = term_set(kin, data.observations.joint_values, opts.model, joints,
+                     opts.weights or None)
+    return terms if len(terms) else None
 
 
 def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
@@ -469,12 +496,110 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         return _run_fit(kin, obs, opts, progress_factory, seconds)
 
 
+def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q,
+                     model, x_rough: np.ndarray, cand, weights) -> FineResult:
+    """The fine stage with non-geometric terms: the outliers are the geometric fit's (rows and
+    corners it rejects), and the terms are fitted on the rest, robust (Huber) but with no
+    rejection of their own. A model with more freedom judging its own outliers trims the
+    rows it fits worst and bends to the rest: on the Motoman's tracker data, 13% of the rows
+    went that way and the held-out error grew from 1.75 to 2.27 mm."""
+    from dataclasses import replace as _replace
+
+    geo_model, x_geo, cand_geo = _fine_model(kin, obs, data, _replace(opts, model="geometric"),
+                                             st, Q)
+    geo = fine_fit(geo_model, data.observations, x_geo, opts, corner_ids=data.unit_ids,
+                   candidates=cand_geo, min_images=opts.min_images, weights=weights,
+                   prior=intrinsics_prior(obs, geo_model, opts))
+    pm = model.full_parameters
+    x0 = np.array(x_rough, float)
+    x0[:geo_model.parameters.size] = geo.x  # the terms' blocks come last, from zero
+    w = None if weights is None else np.asarray(weights, float).copy()
+    if geo.rejected_corners:  # the corners the geometric fit rejected weigh nothing
+        w = np.ones(data.observations.n_units) if w is None else w
+        w[~geo.inliers & ~np.isin(data.observations.image_index, list(geo.rejected_images))] = 0.0
+    fine = fine_fit(model, data.observations, x0, opts, corner_ids=data.unit_ids,
+                    candidates=cand, min_images=opts.min_images,
+                    exclude_images=list(geo.rejected_images), reject=False, weights=w,
+                    prior=intrinsics_prior(obs, model, opts))
+    fine.rejected_images = dict(geo.rejected_images)
+    fine.rejected_corners = list(geo.rejected_corners)
+    fine.inliers = fine.inliers & geo.inliers
+    assert pm.size >= geo_model.parameters.size
+    return fine
+
+
+AUTO_MODELS = ("geometric", "compliance", "harmonic", "full")
+"""What ``--model auto`` chooses from, simplest first."""
+AUTO_TIE = 0.005
+"""``--model auto`` keeps the simpler model unless a richer one predicts better by this share."""
+
+
+def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
+                 opts: FitOptions) -> dict:
+    """``--model auto``: k-fold cross-validation (``--folds``, rows assigned to folds by a
+    seeded permutation) of each of :data:`AUTO_MODELS` on the fit's own used rows: each fold
+    fitted on the others (the whole fit: start, fine stage, rejections) and scored on its own
+    rows (RMS of their residuals: px, or mm); the model with the least pooled held-out RMS,
+    the simpler one unless a richer one is better by :data:`AUTO_TIE`. Returns report.json's
+    ``model.auto``: {chosen, folds, unit, candidates: {model: {rms, per_fold}}}."""
+    from dataclasses import replace as _replace
+
+    rows = np.flatnonzero(obs.used)
+    k = max(2, min(int(opts.folds), len(rows) // max(opts.min_images, 2)))
+    fold_of = np.empty(len(rows), int)
+    fold_of[np.random.default_rng(0).permutation(len(rows))] = np.arange(len(rows)) % k
+    metric = "px" if obs.kind == "images" else "position_mm"
+    out = {"folds": k, "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
+    for cand in AUTO_MODELS:
+        per_fold, sq, n = [], 0.0, 0
+        for f in range(k):
+            train, test = rows[fold_of != f], rows[fold_of == f]
+            fo = _run_fit(kin, obs.subset(train), _replace(opts, model=cand))
+            sub = obs.subset(test)
+            data = sub.chain_data(Q[test])
+            if fo.model.n_sessions > 1 and data.observations.session is None:
+                raise InputError("a fold lost its sessions", culprit="--model")
+            totals, _ = errors_by_row(fo.model, fo.fine.x, data)
+            units = data.observations.n_units
+            per_fold.append(totals[metric]["rms"])
+            sq += totals[metric]["rms"] ** 2 * units
+            n += units
+        out["candidates"][cand] = {"rms": float(np.sqrt(sq / max(n, 1))),
+                                   "per_fold": [float(v) for v in per_fold]}
+    best = AUTO_MODELS[0]
+    for cand in AUTO_MODELS[1:]:
+        if out["candidates"][cand]["rms"] < (1 - AUTO_TIE) * out["candidates"][best]["rms"]:
+            best = cand
+    out["chosen"] = best
+    return out
+
+
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
              progress_factory=None, seconds: dict | None = None) -> FitOutcome:
+    if opts.model == "auto":
+        from dataclasses import replace as _replace
+
+        check_options(obs.kind, obs.mount, opts, obs.source)
+        t0 = time.perf_counter()
+        Q = obs.joint_values(kin)
+        check_joint_limits(kin, Q, obs.names, obs.table_path)
+        choice = choose_model(kin, obs, Q, opts)
+        t_auto = time.perf_counter() - t0
+        fo = _run_fit(kin, obs, _replace(opts, model=choice["chosen"]), progress_factory,
+                      seconds)
+        fo.model_choice = choice
+        fo.seconds["auto"] = t_auto
+        fo.seconds["total"] += t_auto
+        return fo
     secs = {"detect": 0.0, "rough": 0.0, "fine": 0.0, "total": 0.0, **(seconds or {})}
     before = secs["detect"] + secs.get("recover", 0.0)
     t0 = time.perf_counter()
     check_options(obs.kind, obs.mount, opts, obs.source)
+    if opts.model != "geometric" and opts.params in ("paper", "placements"):
+        raise InputError(f"--model {opts.model} adds terms to the kinematics, which --params "
+                         f"{opts.params} " + ("replaces by the paper's D-H set" if
+                                              opts.params == "paper" else "holds")
+                         + ": give --params full or offsets", culprit="--model")
     if obs.sessions and opts.params == "paper":
         raise InputError("--params paper is the paper's parameter set of one session; give "
                          "--params full for several capture folders", culprit="--params")
@@ -502,9 +627,13 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         rms = np.array([obs.images[i].rms_px for i in data.rows])
         s0 = float(np.median(rms))
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
-    fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
-                    candidates=cand, min_images=opts.min_images, weights=weights,
-                    prior=intrinsics_prior(obs, model, opts))
+    terms = getattr(model.full_parameters, "terms", None)
+    if terms is not None:
+        fine = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough, cand, weights)
+    else:
+        fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
+                        candidates=cand, min_images=opts.min_images, weights=weights,
+                        prior=intrinsics_prior(obs, model, opts))
     if (obs.kind == "images" and not model.full_parameters.has_intrinsics
             and obs.camera.covariance is not None):
         fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
@@ -670,11 +799,17 @@ def validation_entry(ev: dict) -> dict:
     """report.json's ``accuracy.validation`` from an evaluation of other poses."""
     if ev["observations"] == "images":
         a, b = ev["after"]["px"], ev.get("before", {}).get("px", {})
-        return {"captures": ev["captures"], "images": ev["n_used"], "mean_px": a["mean"],
-                "rms_px": a["rms"], "classic_mean_px": b.get("mean")}
+        out = {"captures": ev["captures"], "images": ev["n_used"], "mean_px": a["mean"],
+               "rms_px": a["rms"], "classic_mean_px": b.get("mean")}
+        if "after_geometric" in ev:
+            out["geometric_rms_px"] = ev["after_geometric"]["px"]["rms"]
+        return out
     a, b = ev["after"]["position_mm"], ev.get("before", {}).get("position_mm", {})
-    return {"captures": ev["captures"], "rows": ev["n_used"], "mean_mm": a["mean"],
-            "rms_mm": a["rms"], "classic_mean_mm": b.get("mean")}
+    out = {"captures": ev["captures"], "rows": ev["n_used"], "mean_mm": a["mean"],
+           "rms_mm": a["rms"], "classic_mean_mm": b.get("mean")}
+    if "after_geometric" in ev:  # the calibration's geometric part alone
+        out["geometric_rms_mm"] = ev["after_geometric"]["position_mm"]["rms"]
+    return out
 
 
 def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
@@ -718,6 +853,21 @@ def _observed(urdf, captures, rep: dict, report_path, progress_factory=None,
     return kin, obs, data, capture
 
 
+def report_terms(rep: dict, kin: KinematicModel, where):
+    """The non-geometric terms of a report (report.json ``model.terms``) as a TermSet, or None
+    (a geometric calibration)."""
+    from .model.terms import TermSet
+
+    entry = rep.get("model") or {}
+    if not entry.get("terms"):
+        return None
+    try:
+        return TermSet.from_dict(entry, kin)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{where}: model.terms cannot be read ({exc})",
+                         culprit=str(where)) from None
+
+
 def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
                    intrinsics=None) -> list:
     """[(label, chain model with its chain held, x, placement indices)] of the calibration
@@ -727,12 +877,16 @@ def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
     tracker's block alone for points: the markers are held with the chain)."""
     mount, kind = rep.get("mount", "eye-to-hand"), rep.get("observations", "images")
     cals = [("after", calibration_from_report(rep, kin, report_path))]
+    terms = report_terms(rep, kin, report_path)
+    if terms is not None:  # the geometric part alone, beside the full model
+        cals.append(("after_geometric", cals[0][1]))
     if rep.get("classic"):
         cals.append(("before", calibration_from_report(rep["classic"], kin, report_path,
                                                        nominal=True, top=rep)))
     out = []
     for label, cal in cals:
-        pm = ParameterMap(kin.joint_names, mount=mount)
+        with_terms = terms is not None and label == "after"
+        pm = ParameterMap(kin.joint_names, mount=mount, terms=terms if with_terms else None)
         table = None
         if kind == "points":
             missing = [m for m in obs.markers if m not in cal["tool_points"]]
@@ -743,6 +897,8 @@ def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
         model = chain_model(kin, pm, cal["sensor"], cal["target"],
                             intrinsics or cal["intrinsics"], table).hold_chain()
         x = pm.with_joint_corrections(pm.zeros(), cal["corrections"])
+        if with_terms:
+            x[pm.term_slice] = [t["value"] for t in rep["model"]["terms"]]
         sb = pm.block(pm.sensor)
         free = (np.arange(sb.start, sb.start + 6) if kind == "points"
                 else pm.frame_indices())
@@ -776,7 +932,7 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
     k_of = {int(i): k for k, i in enumerate(data.rows)}
     for i, name in enumerate(obs.names):
         entry = {"image": name, "found": i in k_of, "reason": obs.reasons[i]}
-        for label in ("before", "after"):
+        for label in ("before", "after", "after_geometric"):
             for metric, vals in per_row.get(label, {}).items():
                 entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)
         images.append(entry)

@@ -360,3 +360,44 @@ def test_session_jacobian(arm, mount):
     r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
     np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
     np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_non_geometric_term_jacobian(arm, mount):
+    """--model full's terms (compliance from the URDF's inertias or from unit weights, and
+    harmonics on the first three joints) against finite differences, at a vector where every
+    block is non-zero; the compression keeps the normal matrix."""
+    from pincal.model.terms import term_set
+
+    spec, kin = arm
+    rng = np.random.default_rng(51)
+    _, _, intr, pts = rig(kin)
+    if mount == "eye-in-hand":
+        S, G = _eye_in_hand_rig(kin, rng)
+        q = np.vstack([np.zeros(kin.n), rng.uniform(-0.2, 0.2, (6, kin.n))])
+    else:
+        S, G, _, _ = rig(kin)
+        q = _configurations(kin, 5)[:7]
+    terms = term_set(kin, q, "full")
+    kinds = {t.kind for t in terms.terms}
+    assert "sin2" in kinds and "compliance" in kinds, terms
+    pm = ParameterMap(kin.joint_names, intrinsics=True, mount=mount, terms=terms)
+    model = CornerModel(kin, pm, S, G, intr)
+    obs = CornerObservations.full_board(q, pts)
+    x = rng.normal(0, 0.01, pm.size)
+    x[pm.term_slice] = rng.normal(0, 0.02, len(terms))
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{spec.name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    assert np.abs(J[:, pm.term_slice]).max() > 1.0
+    # a term's coefficient is a change of its joint's value by theta phi(q)
+    k = next(i for i, t in enumerate(terms.terms) if t.kind == "sin1")
+    t = terms.terms[k]
+    x1 = np.zeros(pm.size)
+    x1[pm.term_slice.start + k] = 0.01
+    q2 = q.copy()
+    q2[:, t.joint] += 0.01 * np.sin(q[:, t.joint])
+    np.testing.assert_allclose(model.predict(x1, obs), model.predict(np.zeros(pm.size),
+                               CornerObservations.full_board(q2, pts)), atol=1e-9)

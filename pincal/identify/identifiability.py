@@ -49,6 +49,13 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
         if block.kind == "tool_points":
             marker, c = label.rsplit("_", 1)
             return f"marker '{marker}' {c}"
+        if block.kind == "compliance":
+            joint, _, weight = label.partition("@")
+            return (f"compliance of {joint}" + (f" under a weight at {weight}" if weight
+                                                else " under gravity"))
+        if block.kind == "harmonic":
+            joint, h = label.rsplit(".", 1)
+            return f"{h[:3]} {h[3]}q harmonic of {joint}'s angle"
         comp = {"tx": "x", "ty": "y", "tz": "z", "rx": "rotation about x",
                 "ry": "rotation about y", "rz": "rotation about z"}[label]
         return f"{block.name} {comp}"
@@ -74,6 +81,8 @@ def preferred_order(pm: ParameterMap) -> list[int]:
     if pm.has_intrinsics:
         b = pm.block("intrinsics")
         order += list(range(b.start, b.start + b.size))
+    if getattr(pm, "terms", None) is not None:  # a term the geometry also explains goes first
+        order += list(range(pm.term_slice.start, pm.term_slice.stop))
     return order
 
 
@@ -89,6 +98,8 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
         block, label = pm.describe(i)
         if block.kind == "intrinsics":
             thr[i] = 1.0 if label in ("fx", "fy", "cx", "cy") else 1e-3
+        elif block.kind in ("compliance", "harmonic"):  # the joint angle it moves, at most
+            thr[i] = max_std_mrad * 1e-3 / pm.terms.scales[i - pm.term_slice.start]
         elif label in ANGLES:
             thr[i] = max_std_mrad * 1e-3
         else:

@@ -79,8 +79,9 @@ def resolve(pm, names, flag: str) -> list[int]:
 
 def candidates(pm, kin, params: str, fix=(), free=()) -> np.ndarray | None:
     """The indices the fit may move (None: every one, the full set without --fix/--free)."""
-    if params == "offsets":
+    if params == "offsets":  # with the non-geometric terms (joint-space, as the offsets)
         base = [offset_index(pm, kin, k)[0] for k in range(kin.n)] + _placement_like(pm)
+        base += list(range(pm.term_slice.start, pm.term_slice.stop))
     elif params == "placements":
         base = _placement_like(pm)
     else:

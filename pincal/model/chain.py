@@ -496,10 +496,72 @@ class KinematicModel:
             W[k] = before.action @ jexp6(c[k])
         return pts, dirs, W
 
+    # ---------------------------------------------------------------- gravity
+    def chain_mass(self) -> float:
+        """[kg] Total mass of the bodies the chain's joints carry (0: the URDF has no
+        inertias)."""
+        ids = {cj.joint_id for cj in self.chain}
+        carried = [j for j in range(1, self._nominal.njoints)
+                   if any(a in ids for a in self._supports(j))]
+        return float(sum(self._nominal.inertias[j].mass for j in carried))
+
+    def _supports(self, j: int) -> list[int]:
+        out = []
+        while j > 0:
+            out.append(j)
+            j = self._nominal.parents[j]
+        return out
+
+    def gravity_torques(self, joint_values: np.ndarray,
+                        gravity=(0.0, 0.0, -9.81)) -> np.ndarray:
+        """tau (N, n) [N m]: the torque gravity exerts about each chain joint's axis (the
+        negated generalized gravity of Pinocchio's ``computeGeneralizedGravity``, from the
+        URDF's inertias, nominal kinematics) at each row of joint values; ``gravity`` [m/s^2]
+        in the root frame."""
+        model = self._nominal.copy()
+        model.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
+        data = model.createData()
+        out = []
+        for q in self.configuration(joint_values):
+            g = pin.computeGeneralizedGravity(model, data, q)
+            out.append([-g[cj.idx_q] if cj.kind != "continuous" else -g[self._nominal.joints[
+                cj.joint_id].idx_v] for cj in self.chain])
+        return np.array(out, float).reshape(-1, self.n)
+
+    def weight_torques(self, joint_values: np.ndarray, frames, gravity=(0.0, 0.0, -1.0)):
+        """tau (N, n, W) [N m]: the torque about each chain joint's axis of a weight
+        ``gravity`` [N] (a unit weight: 1 N down the root frame's -z) at the origin of each
+        frame in ``frames``, nominal kinematics: u_j . ((p_w - p_j) x g) for a joint the
+        frame's body hangs from (revolute), u_j . g for a prismatic one, else 0."""
+        g = np.asarray(gravity, float)
+        fids = [self._frame_id(f) for f in frames]
+        carried = [set(self._supports(self._nominal.frames[f].parentJoint)) for f in fids]
+        Q = self.configuration(joint_values)
+        axes = np.array([cj.axis for cj in self.chain])
+        N, n, W = len(Q), self.n, len(fids)
+        P, U, F = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((N, W, 3))
+        for i, q in enumerate(Q):
+            pin.framesForwardKinematics(self._model, self._data, q)
+            for k, cj in enumerate(self.chain):
+                o = self._data.oMi[cj.joint_id]
+                P[i, k], U[i, k] = o.translation, o.rotation @ axes[k]
+            for w, f in enumerate(fids):
+                F[i, w] = self._data.oMf[f].translation
+        # u . ((p_w - p_j) x g) = (p_w - p_j) . (g x u)
+        gxu = np.cross(np.broadcast_to(g, U.shape), U)  # (N, n, 3)
+        out = np.einsum("nwc,njc->njw", F, gxu) - np.einsum("njc,njc->nj", P, gxu)[:, :, None]
+        prismatic = np.array([cj.kind == "prismatic" for cj in self.chain])
+        out[:, prismatic, :] = (U[:, prismatic, :] @ g)[:, :, None]
+        hangs = np.array([[cj.joint_id in carried[w] for w in range(W)] for cj in self.chain])
+        return out * hangs[None, :, :]
+
     def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
         """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""
         qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)
         return self.forward(qv[None], frame=frame)[0]
+
+    def has_frame(self, frame: str) -> bool:
+        return bool(self._model.existFrame(frame))
 
     def _frame_id(self, frame: str) -> int:
         if not self._model.existFrame(frame):

@@ -13,7 +13,9 @@ The vector is a concatenation of blocks, each a small correction on a reference 
   the chain blocks are shared;
 * ``intrinsics.{fx,fy,cx,cy,k1,k2,p1,p2,k3}`` (optional): added to the reference intrinsics;
 * ``tool_points.<marker>_{x,y,z}`` (points observations): each marker's position in the target
-  frame [m], added to its reference.
+  frame [m], added to its reference;
+* ``compliance.<joint>[@<frame>]`` and ``harmonic.<joint>.{sin1,cos1,sin2,cos2}`` (``--model``):
+  the non-geometric terms' coefficients (:mod:`pincal.model.terms`), from zero.
 
 :class:`ParameterMap` is the only code that knows where a parameter sits in the vector; every
 other module asks it for blocks by name.
@@ -99,7 +101,7 @@ class ParameterMap(BlockLayout):
 
     def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
                  mount: str = "eye-to-hand", tool_points: tuple[str, ...] = (),
-                 sessions: tuple[str, ...] = ()):
+                 sessions: tuple[str, ...] = (), terms=None):
         self.joint_names = tuple(joint_names)
         self.mount = mount
         placement = Mount(mount)
@@ -129,6 +131,13 @@ class ParameterMap(BlockLayout):
             labels = tuple(f"{m}_{c}" for m in self.marker_names for c in "xyz")
             blocks.append(Block("tool_points", "tool_points", labels, start))
             start += len(labels)
+        self.terms = terms if terms is not None and len(terms) else None
+        """The non-geometric terms (:class:`pincal.model.terms.TermSet`), None for none."""
+        term_start = start
+        for name, labels in (self.terms.blocks() if self.terms else ()):
+            blocks.append(Block(name, name, labels, start))
+            start += len(labels)
+        self.term_slice = slice(term_start, start)
         self._lay_out(blocks)
         self.has_intrinsics = intrinsics
         self.has_tool_points = bool(self.marker_names)
@@ -179,6 +188,10 @@ class ParameterMap(BlockLayout):
         if not self.has_intrinsics:
             return ref.copy()
         return ref + np.asarray(x, float)[self.slice("intrinsics")]
+
+    def term_values(self, x: np.ndarray) -> np.ndarray:
+        """The non-geometric terms' coefficients (K,) (empty without terms)."""
+        return np.asarray(x, float)[self.term_slice]
 
     # ------------------------------------------------------------ writing the vector
     def with_joint_corrections(self, x: np.ndarray, corrections: np.ndarray) -> np.ndarray:

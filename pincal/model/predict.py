@@ -283,6 +283,11 @@ class ChainModel:
         S_all, G_all = self.placements(x)
         N = np.asarray(joint_values).shape[0]
         S, G = self._per_image(S_all, G_all, session, N)
+        terms = getattr(pm, "terms", None)
+        if terms is not None:  # the joints' actual values: readings plus the terms
+            phi = terms.basis(self.kinematics, joint_values)
+            joint_values = np.asarray(joint_values, float) + _joint_deltas(
+                terms, phi, pm.term_values(x), self.kinematics.n)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
             F = self.chain_forward(pm.joint_corrections(x), joint_values)
             if not jacobian:
@@ -298,6 +303,9 @@ class ChainModel:
             Ad = adjoint(A) if A.ndim == 2 else adjoints(A)
             Xi[:, :, pm.joint_slice] = (np.matmul(Ad, J_world) if sign > 0
                                         else -np.matmul(Ad, J_world))
+            if terms is not None:
+                Xi[:, :, pm.term_slice] = self._term_columns(Xi[:, :, pm.joint_slice], x, terms,
+                                                             phi)
         sensors = getattr(pm, "sensors", (pm.sensor,))
         targets = getattr(pm, "targets", (pm.target,))
         for k, (s_nm, t_nm) in enumerate(zip(sensors, targets, strict=True)):
@@ -306,6 +314,28 @@ class ChainModel:
             Xi[rows, :, pm.slice(t_nm)] = np.matmul(adjoints(c_T_t[rows]),
                                                     jexp6(pm.twist(x, t_nm)))
         return c_T_t, Xi
+
+    def _term_columns(self, Xc: np.ndarray, x: np.ndarray, terms, phi: np.ndarray):
+        """Xi's columns (N, 6, K) of the non-geometric terms from the chain's (N, 6, 6 n): a
+        change dq of joint j is a right change exp((0, a) dq) of its placement after exp(x_j)
+        (:mod:`pincal.model.terms`), i.e. the correction's columns times Jexp6(x_j)^-1 (0, a);
+        times phi_k(q) for term k."""
+        pm = self.full_parameters
+        c = pm.joint_corrections(x)
+        out = np.empty((Xc.shape[0], 6, len(terms)))
+        per_joint = {}
+        for k, j in enumerate(terms.joints):
+            if j not in per_joint:
+                cj = self.kinematics.chain[j]
+                e = np.zeros(6)
+                if cj.kind == "prismatic":
+                    e[:3] = cj.axis
+                else:
+                    e[3:] = cj.axis
+                g = np.linalg.solve(jexp6(c[j]), e)
+                per_joint[j] = Xc[:, :, 6 * j:6 * j + 6] @ g
+            out[:, :, k] = per_joint[j] * phi[:, k][:, None]
+        return out
 
     def hold_chain(self) -> ChainModel:
         """This model with its chain held (:attr:`chain_held`); returns it."""
@@ -520,6 +550,13 @@ class ChainModel:
             Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
             g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
         return g, rr
+
+
+def _joint_deltas(terms, phi: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
+    """sum_k theta_k phi_k(q) on each term's joint: (N, n)."""
+    d = np.zeros((phi.shape[0], n))
+    np.add.at(d.T, terms.joints, (phi * theta[None, :]).T)
+    return d
 
 
 def _merge_direct_rows(S: np.ndarray) -> np.ndarray:

@@ -430,6 +430,40 @@ def sessions_entry(fo, images: list) -> list:
     return out
 
 
+def model_entry(fo, opts) -> dict:
+    """report.json's ``model``: which terms beyond the geometry the fit has (``--model``), the
+    choice of ``--model auto`` with its folds, and each term's value and std with its unit;
+    the formula is :mod:`pincal.model.terms`'."""
+    pm = fo.model.full_parameters
+    terms = getattr(pm, "terms", None)
+    out = {"kind": opts.model if opts.model != "auto" else (fo.model_choice or {}).get(
+               "chosen", "geometric"),
+           "asked": opts.model, "terms": []}
+    if fo.model_choice:
+        out["auto"] = fo.model_choice
+    if terms is None:
+        return out
+    x = fo.model.full_vector(fo.fine.x)
+    pos = {int(i): k for k, i in enumerate(fo.fine.free)}
+    for k, t in enumerate(terms.terms):
+        i = pm.term_slice.start + k
+        j = pos.get(i)
+        prismatic = fo.kin.chain[t.joint].kind == "prismatic"
+        unit = (("m" if prismatic else "rad") + ("/(N m)" if t.kind == "compliance" else ""))
+        out["terms"].append({
+            "name": t.name, "joint": t.joint_name, "kind": t.kind, "weight": t.weight,
+            "value": float(x[i]), "unit": unit,
+            "std": None if j is None else float(np.sqrt(max(fo.fine.covariance[j, j], 0.0))),
+            "identifiable": j is not None,
+            "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None})
+    out["gravity"] = list(terms.gravity)
+    out["note"] = ("q_actual = q_reading + sum of value x phi(q_reading): compliance phi = the "
+                   "gravity torque about the joint's axis [N m] (the URDF's inertias, or a unit "
+                   "weight of 1 N at 'weight'), harmonic phi = sin q, cos q, sin 2q, cos 2q; "
+                   "max_effect: the largest change of the joint over the capture [rad or m]")
+    return out
+
+
 def build_report(fo, opts, urdf: Path) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
     filled in by the pipeline when other poses are given."""
@@ -540,6 +574,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
                                              fo.model.full_vector(fine.x))
     if obs.sessions:
         rep["sessions"] = sessions_entry(fo, images)
+    rep["model"] = model_entry(fo, opts)
     rep["diagnosis"] = diagnose(rep)
     rep["verdict"] = verdict(rep, opts)
     return rep

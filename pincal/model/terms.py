@@ -1,0 +1,217 @@
+"""Non-geometric terms: what a joint-origin model cannot hold, as changes of the joint values.
+
+A chain joint j's actual value is its reading plus a sum of terms, each a coefficient theta_k
+times a known function of the readings::
+
+    q_j(actual) = q_j + sum_k theta_k phi_k(q)
+
+* ``compliance``: phi = tau_j(q), the torque gravity exerts about joint j's axis [N m]: from the
+  URDF's inertias (Pinocchio's generalized gravity, the root frame's -z by default), theta the
+  joint's compliance [rad/(N m)]; or, for a URDF without inertias, the torque of a unit weight
+  (1 N) at a named frame's origin, one term per (joint, weight), theta lumping the weight's
+  unknown mass with the compliance [rad/(N m) per N]. The torque is evaluated at the readings
+  with the nominal kinematics: the deflection (1e-4 .. 1e-3 rad) and the corrections (mm) change
+  it by a part in a thousand, far below what the data resolve;
+* ``harmonic``: phi = sin q_j, cos q_j, sin 2 q_j, cos 2 q_j (the joint's own reading):
+  encoder eccentricity, gear error [rad, or m for a prismatic joint].
+
+A change dq_j of joint j is a turn about its axis a right after its placement and before its
+motion (the motion about an axis commutes with a turn about it): the placement's correction x_j
+followed by exp((0, a) dq_j) (revolute; (a, 0) prismatic). So the tool's world twist per unit
+theta_k is the kinematic regressor's column for a right change of joint j's placement along
+(0, a), Jraw_j (0, a) = J_j Jexp6(x_j)^-1 (0, a), times phi_k(q) (:mod:`pincal.model.predict`).
+
+The terms' values are written to ``OUT/compensation.yaml`` with this formula; calibrated.urdf
+holds the geometric part only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+HARMONICS = ("sin1", "cos1", "sin2", "cos2")
+MODELS = ("geometric", "compliance", "harmonic", "full", "auto")
+
+
+@dataclass(frozen=True)
+class Term:
+    """One coefficient: its joint (chain index and name), its kind, and its weight frame."""
+
+    joint: int
+    joint_name: str
+    kind: str
+    """'compliance' or one of :data:`HARMONICS`."""
+    weight: str | None = None
+    """Compliance from a unit weight at this frame (None: the URDF's inertias)."""
+
+    @property
+    def block(self) -> str:
+        return "compliance" if self.kind == "compliance" else "harmonic"
+
+    @property
+    def label(self) -> str:
+        if self.kind == "compliance":
+            return self.joint_name + (f"@{self.weight}" if self.weight else "")
+        return f"{self.joint_name}.{self.kind}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.block}.{self.label}"
+
+
+@dataclass
+class TermSet:
+    """The non-geometric terms of a fit, and the functions phi they multiply."""
+
+    terms: tuple[Term, ...]
+    gravity: tuple = (0.0, 0.0, -1.0)
+    """Gravity's direction in the root frame (unit)."""
+    scales: tuple = ()
+    """Per term, the largest |phi| over the fit's rows (1 for a harmonic): a coefficient's
+    std times it is the joint angle it leaves uncertain (the identifiability's precision)."""
+    _memo: dict = field(default_factory=dict, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.terms)
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Chain index of each term (K,)."""
+        return np.array([t.joint for t in self.terms], int)
+
+    def blocks(self) -> list[tuple[str, tuple[str, ...]]]:
+        """[(block name, labels)] in order: compliance, then harmonic."""
+        out = []
+        for b in ("compliance", "harmonic"):
+            labels = tuple(t.label for t in self.terms if t.block == b)
+            if labels:
+                out.append((b, labels))
+        return out
+
+    def ordered(self) -> TermSet:
+        """The same terms in :meth:`blocks` order (the parameter vector's)."""
+        order = [k for b in ("compliance", "harmonic") for k, t in enumerate(self.terms)
+                 if t.block == b]
+        scales = tuple(self.scales[k] for k in order) if self.scales else ()
+        out = TermSet(tuple(self.terms[k] for k in order), self.gravity, scales)
+        out._memo = {key: phi[:, order] for key, phi in self._memo.items()}
+        return out
+
+    def basis(self, kin, joint_values: np.ndarray) -> np.ndarray:
+        """phi (N, K) at the readings (kept for the next question at the same ones)."""
+        Q = np.ascontiguousarray(joint_values, dtype=float)
+        key = (Q.shape, Q.tobytes())
+        if key in self._memo:
+            return self._memo[key]
+        N = len(Q)
+        out = np.zeros((N, len(self.terms)))
+        inertial = [k for k, t in enumerate(self.terms) if t.kind == "compliance"
+                    and t.weight is None]
+        weighted = [k for k, t in enumerate(self.terms) if t.kind == "compliance"
+                    and t.weight is not None]
+        g = np.asarray(self.gravity, float)
+        if inertial:
+            tau = kin.gravity_torques(Q, 9.81 * g)
+            for k in inertial:
+                out[:, k] = tau[:, self.terms[k].joint]
+        if weighted:
+            frames = sorted({self.terms[k].weight for k in weighted})
+            tau = kin.weight_torques(Q, frames, g)
+            for k in weighted:
+                t = self.terms[k]
+                out[:, k] = tau[:, t.joint, frames.index(t.weight)]
+        for k, t in enumerate(self.terms):
+            if t.kind in HARMONICS:
+                n = 2.0 if t.kind.endswith("2") else 1.0
+                f = np.sin if t.kind.startswith("sin") else np.cos
+                out[:, k] = f(n * Q[:, t.joint])
+        if len(self._memo) > 8:
+            self._memo.clear()
+        self._memo[key] = out
+        return out
+
+    def deltas(self, kin, joint_values: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The joint values' changes (N, n) = sum_k theta_k phi_k(q) on each term's joint."""
+        Q = np.asarray(joint_values, float)
+        d = np.zeros_like(Q)
+        if len(self.terms):
+            contrib = self.basis(kin, Q) * np.asarray(theta, float)[None, :]
+            np.add.at(d.T, self.joints, contrib.T)
+        return d
+
+    def to_dict(self) -> dict:
+        return {"gravity": list(self.gravity), "scales": list(self.scales),
+                "terms": [{"name": t.name, "joint": t.joint_name, "kind": t.kind,
+                           "weight": t.weight} for t in self.terms]}
+
+    @classmethod
+    def from_dict(cls, d: dict, kin) -> TermSet:
+        names = list(kin.joint_names)
+        return cls(tuple(Term(names.index(t["joint"]), t["joint"], t["kind"], t.get("weight"))
+                         for t in d["terms"]), tuple(d.get("gravity", (0.0, 0.0, -1.0))),
+                   tuple(d.get("scales", ())))
+
+
+MOVING_RAD = 1e-3
+"""[rad or m] A joint whose readings spread less than this over the capture does not move."""
+
+
+def moving_joints(kin, joint_values: np.ndarray) -> list[int]:
+    """Chain joints whose readings vary over the rows (a turntable held still is not one)."""
+    Q = np.asarray(joint_values, float)
+    return [k for k in range(kin.n) if Q.shape[0] and np.ptp(Q[:, k]) > MOVING_RAD]
+
+
+def default_joints(kin, joint_values: np.ndarray, count: int = 3) -> list[int]:
+    """The chain joints that take the terms by default: the first ``count`` revolute joints
+    that move over the capture (an arm's shoulder and elbow: S, L, U; the ones whose deflection
+    the tool feels most)."""
+    return [k for k in moving_joints(kin, joint_values)
+            if kin.chain[k].kind != "prismatic"][:count]
+
+
+def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
+    """Unit-weight frames for a URDF without inertias: the origins of the third and fifth
+    joints that move (an arm's elbow and wrist centre), or the tool frame on a shorter
+    chain."""
+    names = [kin.chain[k].name for k in moving_joints(kin, joint_values)]
+    if len(names) >= 5:
+        return (names[2], names[4])  # Pinocchio names a joint's frame as the joint
+    return (kin.tool_frame,)
+
+
+def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=None,
+             gravity=(0.0, 0.0, -1.0)) -> TermSet:
+    """The terms of ``--model`` (compliance, harmonic, full; geometric: none) on ``joints``
+    (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
+    has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
+    compliant joint whose torque does not vary over the rows (a vertical first axis) is left
+    out (its compliance would be a constant offset: the geometry's)."""
+    if model == "geometric":
+        return TermSet((), tuple(gravity))
+    js = list(default_joints(kin, joint_values) if joints is None else joints)
+    terms, columns = [], []
+    Q = np.ascontiguousarray(joint_values, dtype=float)
+    if model in ("compliance", "full"):
+        inertial = kin.chain_mass() > 0 and weights is None
+        ws = [None] if inertial else list(weights or default_weights(kin, joint_values))
+        probe = TermSet(tuple(Term(j, kin.chain[j].name, "compliance", w)
+                              for j in js for w in ws), tuple(gravity))
+        phi = probe.basis(kin, joint_values)
+        scale = np.abs(phi).max() if phi.size else 0.0
+        for k, t in enumerate(probe.terms):
+            if scale > 0 and np.std(phi[:, k]) > 1e-3 * scale:
+                terms.append(t)
+                columns.append(phi[:, k])
+    if model in ("harmonic", "full"):
+        harmonic = TermSet(tuple(Term(j, kin.chain[j].name, h) for j in js for h in HARMONICS))
+        terms += harmonic.terms
+        columns += list(harmonic.basis(kin, Q).T)
+    out = TermSet(tuple(terms), tuple(gravity))
+    phi = np.column_stack(columns) if columns else np.zeros((len(Q), 0))
+    out._memo[(Q.shape, Q.tobytes())] = phi  # the torques computed once
+    out.scales = tuple(float(max(np.abs(phi[:, k]).max(), 1e-12)) if phi.size else 1.0
+                       for k in range(len(terms)))
+    return out.ordered()
