@@ -46,12 +46,12 @@ def folds(dataset: Path, work: Path, k: int, seed: int) -> list[tuple[Path, Path
     for f in range(k):
         test = {poses[i] for i in order[f::k]}
         pair = []
-        for name, keep in (("train", lambda p: p not in test), ("test", lambda p: p in test)):
+        for name, inside in (("train", False), ("test", True)):
             d = work / f"fold{f}" / name
             d.mkdir(parents=True, exist_ok=True)
             shutil.copy(dataset / "capture.yaml", d / "capture.yaml")
-            (d / "points.csv").write_text(
-                "\n".join([header] + [r for r in rows if keep(r.split(",")[0])]) + "\n")
+            (d / "points.csv").write_text("\n".join(
+                [header] + [r for r in rows if (r.split(",")[0] in test) == inside]) + "\n")
             pair.append(d)
         out.append((pair[0], pair[1], len(test)))
     return out
@@ -89,7 +89,7 @@ def main():
     summary = {}
     for m in models:
         per, n_rows, geo, t_max, r_max, rej, fine, chosen = [], [], [], 0.0, 0.0, [], [], []
-        for f, (train, test, n) in enumerate(split):
+        for f, (train, test, _) in enumerate(split):
             out = work / f"fold{f}" / f"fit-{m}"
             r = run(["fit", str(urdf), str(train), "--validate", str(test), "--model", m,
                      "-o", str(out), "--overwrite"])

@@ -113,7 +113,8 @@ def simulation_options(args):
         home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
         extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed,
-        realism=_realism(args.realism), draw_links=getattr(args, "draw_links", False))
+        realism=_realism(args.realism), draw_links=getattr(args, "draw_links", False),
+        compliance=getattr(args, "compliance", 0.0), harmonic=getattr(args, "harmonic", 0.0))
 
 
 def _realism(spec: str | None):
@@ -200,6 +201,13 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--random", type=int, default=0, metavar="N",
                     help="extra random poses in captures/ (default 0: the paper's protocol; "
                          f"{NO_SWEEPS_RANDOM} with --no-sweeps)")
+    sp.add_argument("--compliance", type=float, default=0.0, metavar="C",
+                    help="the truth's joint compliance [rad/(N m)] on the first three moving "
+                         "revolute joints (gravity torques from the URDF's inertias): what "
+                         "--model compliance identifies")
+    sp.add_argument("--harmonic", type=float, default=0.0, metavar="A",
+                    help="std [rad] of the truth's harmonics (sin q, cos q, sin 2q, cos 2q) "
+                         "of the same joints' angles: what --model harmonic identifies")
     sp.add_argument("--sessions", type=int, default=1, metavar="K",
                     help="K capture sessions of the same robot and poses (OUT/s1 .. OUT/sK), "
                          "the camera and the board moved between them")
@@ -392,6 +400,57 @@ def cmd_check(args) -> int:
 
 
 # ------------------------------------------------------------------------------------- plan
+def cmd_correct(args) -> int:
+    """targets.csv -> commanded.csv: each row's chain joints replaced by the commands that put
+    the real arm where ROBOT puts it at them (:func:`pincal.outputs.compensation.compensate`),
+    other columns as they were."""
+    import csv
+    import json
+
+    from .inputs.csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
+    from .model.chain import KinematicModel
+    from .outputs.compensation import compensate
+
+    targets, out = Path(args.targets), Path(args.out)
+    if out.resolve() == targets.resolve():
+        raise InputError(f"{out}: the output is the targets file; give another", culprit=str(out))
+    try:
+        rep = json.loads(Path(args.calibration).read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{args.calibration}: not a pincal report.json ({exc})",
+                         culprit=str(args.calibration)) from None
+    rows = read_csv_rows(targets, "target", "[image|id,]<joint>,...")
+    header = rows[0]
+    first = 1 if header and header[0] in ("image", "id") else 0
+    names = joint_columns(targets, header, first)
+    kin = KinematicModel.from_urdf(args.urdf, rep["tool_frame"])
+    idx = kin.column_indices(list(names), f"{targets} header")
+    cells, Q = [], []
+    for lineno, row in data_rows(targets, rows, len(header)):
+        vals = [number_cell(targets, c, lineno, header[k + first])
+                for k, c in enumerate(row[first:])]
+        cells.append(row)
+        Q.append(vals)
+    if not Q:
+        raise InputError(f"{targets}: no target rows", culprit=str(targets))
+    Q = np.array(Q, float)
+    cmd, residual = compensate(rep, Q[:, idx], urdf=args.urdf)
+    Q_out = Q.copy()
+    Q_out[:, idx] = cmd
+    with out.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for row, q in zip(cells, Q_out, strict=True):
+            w.writerow(row[:first] + [repr(float(v)) for v in q])
+    change = np.abs(Q_out - Q).max()
+    m = rep.get("model") or {"kind": "geometric", "terms": []}
+    print(f"wrote {out}: {len(Q)} rows, commands up to {np.degrees(change):.4f} deg (or "
+          f"{change * 1e3:.3f} mm) from the targets, the tool where {Path(args.urdf).name} puts "
+          f"it to {residual:.1e} (the calibration's {m['kind']} model, {len(m['terms'])} "
+          "non-geometric terms)")
+    return 0
+
+
 def cmd_plan(args) -> int:
     from .plan.poses import plan
 
@@ -487,6 +546,8 @@ EXAMPLES = {
     "demo": "python -m pincal demo",
     "plan": "python -m pincal plan offset7 --capture sim/captures/capture.yaml "
             "--calibration out/report.json -n 20 -o planned.csv",
+    "correct": "python -m pincal correct offset7 targets.csv --calibration out/report.json "
+               "-o commanded.csv",
 }
 
 
@@ -566,6 +627,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--hand-eye", action="store_true",
                     help="a hand-eye calibration (fit --hand-eye): check --hand-eye NEW/ "
                          "--calibration OUT/report.json, NEW/ with tool_poses.csv")
+
+    sp = add("correct", "joint commands that put the real arm (the calibration, with its "
+                        "non-geometric terms) where ROBOT puts it at the target joint values: "
+                        "targets.csv -> commanded.csv",
+             cmd_correct)
+    sp.add_argument("urdf", help="the URDF the targets were planned with: the nominal one the "
+                                 "calibration started from, or its calibrated.urdf")
+    sp.add_argument("targets", help="target joint values, planned with ROBOT (the nominal URDF "
+                                    "or calibrated.urdf): a CSV with a header of joint names "
+                                    "(an image or id column may lead) [rad or m]")
+    sp.add_argument("--calibration", required=True, help="report.json written by fit")
+    sp.add_argument("-o", "--out", required=True, help="commanded.csv to write")
 
     sp = add("plan", "choose N robot poses that add most to identifiability", cmd_plan)
     sp.add_argument("urdf", help="the nominal robot URDF the calibration started from")

@@ -47,14 +47,15 @@ from .model.chain import KinematicModel
 from .model.geometry import invert
 from .model.paper_params import PaperParameterMap
 from .model.parameters import ParameterMap
-from .model.terms import term_set
 from .model.placement import Mount
 from .model.predict import chain_model
+from .model.terms import term_set
 from .observe.detection import keep_heap
 from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
 from .observe.sessions import check_alike, observe_sessions
 from .options import FitOptions
+from .outputs.compensation import write_compensation
 from .outputs.exports import camera_info as write_camera_info
 from .outputs.exports import handeye as write_handeye
 from .outputs.exports import write_exports
@@ -102,6 +103,9 @@ class FitOutcome:
     """Several sessions: each one's own start (:class:`Start`)."""
     model_choice: dict | None = None
     """``--model auto``: the cross-validation and its choice (:func:`choose_model`)."""
+    geometric: tuple | None = None
+    """With non-geometric terms: (chain model, FineResult) of the geometric fit of the same
+    rows, what calibrated.urdf holds (the best geometry for a planner without the terms)."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -498,7 +502,8 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
 def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q,
                      model, x_rough: np.ndarray, cand, weights) -> FineResult:
-    """The fine stage with non-geometric terms: the outliers are the geometric fit's (rows and
+    """(FineResult, (geometric model, its FineResult)): the fine stage with non-geometric terms:
+    the outliers are the geometric fit's (rows and
     corners it rejects), and the terms are fitted on the rest, robust (Huber) but with no
     rejection of their own. A model with more freedom judging its own outliers trims the
     rows it fits worst and bends to the rest: on the Motoman's tracker data, 13% of the rows
@@ -525,7 +530,7 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     fine.rejected_corners = list(geo.rejected_corners)
     fine.inliers = fine.inliers & geo.inliers
     assert pm.size >= geo_model.parameters.size
-    return fine
+    return fine, (geo_model, geo)
 
 
 AUTO_MODELS = ("geometric", "compliance", "harmonic", "full")
@@ -628,8 +633,10 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         s0 = float(np.median(rms))
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
     terms = getattr(model.full_parameters, "terms", None)
+    geometric = None
     if terms is not None:
-        fine = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough, cand, weights)
+        fine, geometric = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough, cand,
+                                           weights)
     else:
         fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
                         candidates=cand, min_images=opts.min_images, weights=weights,
@@ -651,7 +658,8 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.close()
     secs["total"] = before + time.perf_counter() - t0
     return FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
-                      classic, secs, st.tracks, st.hand_eye, st.sessions)
+                      classic, secs, st.tracks, st.hand_eye, st.sessions,
+                      geometric=geometric)
 
 
 # ------------------------------------------------------------------------------ fit
@@ -675,6 +683,10 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
     with tempfile.TemporaryDirectory(dir=out, prefix=".pincal-") as tmp:
         stage = Path(tmp)
         corrections = fm.joint_corrections_by_name(fo.model.full_vector(fo.fine.x))
+        if fo.geometric is not None:  # the URDF holds the best geometry without the terms
+            g_model, g_fine = fo.geometric
+            corrections = g_model.full_parameters.joint_corrections_by_name(
+                g_model.full_vector(g_fine.x))
         write_corrected_urdf(urdf, stage / model_file, corrections,
                              note=provenance(fo.observations.source))
         if report["verdict"]["ok"]:  # a suspect model leaves nothing a driver would read
@@ -682,6 +694,9 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
             if opts.params == "placements":
                 written["handeye"] = write_handeye(report, fo.kin.root_frame, stage /
                                                    "handeye.yaml")
+            if report["model"]["terms"]:
+                written["compensation"] = write_compensation(report, stage /
+                                                             "compensation.yaml")
             report["exports"] = sorted(p.name for p in written.values())
         else:
             report["exports"] = []
@@ -878,8 +893,9 @@ def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
     mount, kind = rep.get("mount", "eye-to-hand"), rep.get("observations", "images")
     cals = [("after", calibration_from_report(rep, kin, report_path))]
     terms = report_terms(rep, kin, report_path)
-    if terms is not None:  # the geometric part alone, beside the full model
-        cals.append(("after_geometric", cals[0][1]))
+    if terms is not None:  # calibrated.urdf's geometric model, beside the full one
+        cals.append(("after_geometric", calibration_from_report(rep, kin, report_path,
+                                                                geometric=True)))
     if rep.get("classic"):
         cals.append(("before", calibration_from_report(rep["classic"], kin, report_path,
                                                        nominal=True, top=rep)))

@@ -344,6 +344,19 @@ class KinematicModel:
             out.append(self._data.oMf[fid].homogeneous)
         return np.array(out)
 
+    def tool_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """root_T_tool (N, 4, 4) and the tool's world twist per unit change of each chain
+        joint's value, J (N, 6, n) (Pinocchio's frame Jacobian, WORLD: a left perturbation in
+        the root frame, (v, w))."""
+        Ts, Js = [], []
+        cols = [self._nominal.joints[cj.joint_id].idx_v for cj in self.chain]
+        for q in self.configuration(joint_values):
+            J = pin.computeFrameJacobian(self._model, self._data, q, self._fid, pin.WORLD)
+            pin.updateFramePlacement(self._model, self._data, self._fid)
+            Ts.append(self._data.oMf[self._fid].homogeneous)
+            Js.append(np.asarray(J)[:, cols])
+        return np.array(Ts).reshape(-1, 4, 4), np.array(Js).reshape(-1, 6, self.n)
+
     def forward_and_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """root_T_tool (N, 4, 4) and its derivative w.r.t. the chain corrections.
 

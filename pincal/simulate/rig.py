@@ -143,6 +143,14 @@ class SimulationOptions:
     (one frame in the middle), moving ``move_s`` between poses (a frame in the middle of every
     ``moving_every``-th move, which the fit must leave out), joint_states at ``joint_rate_hz``,
     camera_info (the true K and dist) with every frame."""
+    compliance: float = 0.0
+    """[rad/(N m)] The truth's compliance of each compliant joint (--model compliance's terms:
+    the first three moving revolute joints, gravity torques from the URDF's inertias, or unit
+    weights where it has none): each actual joint value is its reading plus compliance times
+    the gravity torque about its axis."""
+    harmonic: float = 0.0
+    """[rad] Std of the truth's harmonic coefficients (sin q, cos q, sin 2q, cos 2q of the same
+    joints' readings), drawn from the seed."""
     compressed: bool = False
     """The recording's frames as PNG sensor_msgs/CompressedImage (else mono8 Image)."""
     hold_s: float = 1.0
@@ -163,11 +171,23 @@ class Rig:
     intrinsics: Intrinsics
     home: np.ndarray
     mount: str = "eye-to-hand"
+    terms: object = None
+    """The truth's non-geometric terms (:class:`pincal.model.terms.TermSet`), or None."""
+    term_values: np.ndarray | None = None
+    nominal: KinematicModel | None = None
+    """The nominal chain the terms' torques are computed on (as the fit computes them)."""
+
+    def joints(self, joint_values: np.ndarray) -> np.ndarray:
+        """The actual joint values (N, n) at readings (N, n): plus the terms."""
+        Q = np.atleast_2d(np.asarray(joint_values, float))
+        if self.terms is None:
+            return Q
+        return Q + self.terms.deltas(self.nominal, Q, self.term_values)
 
     def camera_T_board(self, joint_values: np.ndarray) -> np.ndarray:
-        """camera_T_board (N, 4, 4) [m] at joint values (N, n) of the actual robot."""
+        """camera_T_board (N, 4, 4) [m] at joint readings (N, n) of the actual robot."""
         return Mount(self.mount).compose(self.sensor,
-                                         self.actual.forward(np.atleast_2d(joint_values)),
+                                         self.actual.forward(self.joints(joint_values)),
                                          self.target)
 
     def truth_frames(self) -> dict:
@@ -352,7 +372,26 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
         # the paper's zero home is kept when an operator would lose at most a tenth of it
         if score >= 0.9 * n * opts.sweep_count:
             break
-    return _moved(best, opts)
+    return _with_terms(_moved(best, opts), nominal, opts)
+
+
+def _with_terms(rig: Rig, nominal: KinematicModel, opts: SimulationOptions) -> Rig:
+    """The rig with the truth's non-geometric terms (``compliance``, ``harmonic``): the terms
+    of --model's defaults on joint values spread as the random poses are, drawn from their own
+    seeded stream (the rig and the poses stay those of the same seed without them)."""
+    if not (opts.compliance or opts.harmonic):
+        return rig
+    from ..model.terms import term_set
+
+    rng = np.random.default_rng([opts.seed, 4])
+    span = np.radians(random_range_deg(opts))
+    Q = rig.home + rng.uniform(-span, span, (200, nominal.n))
+    kind = ("full" if opts.compliance and opts.harmonic else
+            "compliance" if opts.compliance else "harmonic")
+    terms = term_set(nominal, Q, kind)
+    values = np.array([opts.compliance if t.kind == "compliance" else
+                       rng.normal(0.0, opts.harmonic) for t in terms.terms])
+    return replace(rig, terms=terms, term_values=values, nominal=nominal)
 
 
 def _moved(rig: Rig, opts: SimulationOptions) -> Rig:
@@ -595,6 +634,10 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
         "corrupted": corrupted, "occluded": occluded_names,
         "options": _options_dict(opts),
     }
+    if rig.terms is not None:  # report.json's model entry, as a fit writes it
+        truth["model"] = {**rig.terms.to_dict(), "terms": [
+            {**t, "value": float(v)} for t, v in zip(rig.terms.to_dict()["terms"],
+                                                     rig.term_values, strict=True)]}
     (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
     return {"captures": len(captures), "sweeps": len(kept), "skipped": len(skipped),
             "random": len(randoms), "extra": len(extras), "heldout": len(heldout),
@@ -640,7 +683,7 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
                             Q_read)
         else:
             # points are on the tool: the sensor sees camera_T_base . root_T_tool . p
-            F = rig.sensor @ rig.actual.forward(Q_true)
+            F = rig.sensor @ rig.actual.forward(rig.joints(Q_true))
             pi = np.repeat(np.arange(len(rows)), opts.n_markers)
             mi = np.tile(np.arange(opts.n_markers), len(rows))
             P = np.einsum("nij,kj->nki", F[:, :3, :3], table) + F[:, None, :3, 3]
@@ -818,8 +861,8 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
         """(joint values, camera_T_root) for drawing the robot, or None."""
         if links is None:
             return None
-        F = rig.actual.forward(np.atleast_2d(q))[0]
-        return (np.asarray(q, float),
+        F = rig.actual.forward(rig.joints(q))[0]
+        return (rig.joints(q)[0],
                 rig.sensor @ invert(F) if mount.in_hand else np.asarray(rig.sensor))
 
     jobs = []

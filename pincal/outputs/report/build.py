@@ -21,7 +21,7 @@ from ...identify.fine import per_image_rms
 from ...identify.identifiability import correlations
 from ...identify.selection import joint_offsets
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
-from ...model.chain import exp6
+from ...model.chain import exp6, log6
 from ...model.dh import dh_offsets, nominal_dh_view
 from ...model.geometry import without_rigid_motion
 from ...model.parameters import TWIST_LABELS
@@ -123,28 +123,45 @@ def recognise_urdf(rep: dict, kin, where) -> str:
                      culprit=kin.source)
 
 
+def _relative(have: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """Per joint, the correction c with exp(have) exp(c) = exp(want) (n, 6)."""
+    return np.array([log6(np.linalg.inv(exp6(h)) @ exp6(w)) for h, w in zip(have, want,
+                                                                              strict=True)])
+
+
 def calibration_from_report(entry: dict, kin, where, nominal: bool = False,
-                            top: dict | None = None) -> dict:
+                            top: dict | None = None, geometric: bool = False) -> dict:
     """{corrections (n, 6), sensor, target (4x4 blocks), intrinsics (or None), tool_points
     ({marker: (3,)} or None), urdf ('nominal' or 'calibrated')} of a report (``top``) or of its
     ``classic`` entry (``nominal``: the nominal chain), for a chain ``kin`` loaded from either
     URDF of the report (:func:`recognise_urdf`)."""
     top = entry if top is None else top
     mount = Mount(top.get("mount", "eye-to-hand"))
-    S, G = mount.from_report(entry, where)
+    geo = ((top.get("model") or {}).get("geometric") if geometric else None)
+    S, G = mount.from_report(geo if geo else entry, where)
     ir = top.get("intrinsics")
     intr = None if not ir else Intrinsics(np.array(ir["K"], float), np.array(ir["dist"], float),
                                           tuple(ir["image_size"]))
     corr = report_joint_corrections(top, kin, where)
     urdf = recognise_urdf(top, kin, where)
-    # the corrections to apply on the URDF given: the calibration's on the nominal URDF, none
-    # on the calibrated one; the classic model is the nominal chain (M_cal exp(-x) = M_nom)
-    if urdf == "calibrated":
-        corr = -corr if nominal else np.zeros_like(corr)
-    elif nominal:
+    geo_top = (top.get("model") or {}).get("geometric")
+    if geo:
+        corr = np.array([geo["corrections"][nm] for nm in kin.joint_names], float)
+    if nominal:
         corr = np.zeros_like(corr)
+    # the corrections to apply on the URDF given: the calibration's on the nominal URDF; on
+    # the calibrated one, what is left beyond the corrections it holds (none for the model it
+    # holds; the classic model is the nominal chain: M_cal exp(-x) = M_nom)
+    if urdf == "calibrated":
+        held = (np.array([geo_top["corrections"][nm] for nm in kin.joint_names], float)
+                if geo_top else report_joint_corrections(top, kin, where))
+        corr = _relative(held, corr)
+    if geo and geo.get("intrinsics") and intr is not None:
+        intr = Intrinsics(np.array(geo["intrinsics"]["K"], float),
+                          np.array(geo["intrinsics"]["dist"], float), intr.image_size)
     return {"corrections": corr, "sensor": S, "target": G, "intrinsics": intr,
-            "tool_points": entry.get("tool_points"), "urdf": urdf}
+            "tool_points": (geo or entry).get("tool_points", entry.get("tool_points")),
+            "urdf": urdf}
 
 
 # ------------------------------------------------------------------------------ errors
@@ -430,6 +447,13 @@ def sessions_entry(fo, images: list) -> list:
     return out
 
 
+def _urdf_corrections(fo) -> np.ndarray:
+    """The joint corrections (n, 6) calibrated.urdf holds: the fit's, or with non-geometric
+    terms the geometric fit's (:attr:`pincal.pipeline.FitOutcome.geometric`)."""
+    model, fine = fo.geometric if fo.geometric is not None else (fo.model, fo.fine)
+    return model.full_parameters.joint_corrections(model.full_vector(fine.x))
+
+
 def model_entry(fo, opts) -> dict:
     """report.json's ``model``: which terms beyond the geometry the fit has (``--model``), the
     choice of ``--model auto`` with its folds, and each term's value and std with its unit;
@@ -457,6 +481,24 @@ def model_entry(fo, opts) -> dict:
             "identifiable": j is not None,
             "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None})
     out["gravity"] = list(terms.gravity)
+    if fo.geometric is not None:  # calibrated.urdf's model: the geometric fit of the same rows
+        g_model, g_fine = fo.geometric
+        _, S, G, g_extra = g_model.state(g_fine.x)
+        corr = g_model.full_parameters.joint_corrections(g_model.full_vector(g_fine.x))
+        res, _ = errors_by_row(g_model, g_fine.x, fo.data, keep=g_fine.inliers)
+        out["geometric"] = {"corrections": {nm: c.tolist() for nm, c in
+                                            zip(fo.kin.joint_names, corr, strict=True)},
+                            **Mount(fo.observations.mount).to_report(S, G),
+                            "residuals": res,
+                            **({"tool_points": {m: p.tolist() for m, p in zip(
+                                fo.observations.markers, g_extra, strict=True)}}
+                               if fo.observations.kind == "points" else {}),
+                            **({"intrinsics": {"K": Intrinsics.from_vector(
+                                g_extra, fo.observations.camera.image_size).K.tolist(),
+                                "dist": g_extra[4:9].tolist()}}
+                               if fo.observations.kind == "images" else {}),
+                            "note": "the geometric fit of the same rows: what calibrated.urdf "
+                                    "holds, for a planner that does not apply the terms"}
     out["note"] = ("q_actual = q_reading + sum of value x phi(q_reading): compliance phi = the "
                    "gravity torque about the joint's axis [N m] (the URDF's inertias, or a unit "
                    "weight of 1 N at 'weight'), harmonic phi = sin q, cos q, sin 2q, cos 2q; "
@@ -522,8 +564,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "seconds": dict(fo.seconds),
         "start": start_entry(fo, rough),
         "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
-        "chain": chain_entry(fo.kin, fo.model.full_parameters.joint_corrections(
-            fo.model.full_vector(fine.x))),
+        "chain": chain_entry(fo.kin, _urdf_corrections(fo)),
         "rough": _rough_entry(fo.rough),
         "convergence": {"history": fine.history, "solves": fine.solves},
         "predicted_accuracy": predicted_accuracy(fo.model, fine,

@@ -133,6 +133,37 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
     return headers, rows, "{:.3f}"
 
 
+def model_lines(rep: dict) -> list[str]:
+    """The non-geometric terms (--model): the model, its choice under auto, the terms the data
+    saw and the largest joint change they make, and what the geometric fit alone leaves."""
+    m = rep.get("model") or {}
+    out = []
+    auto = m.get("auto")
+    if auto:
+        c = auto["candidates"]
+        out.append(f"model auto: {m['kind']} chosen by {auto['folds']}-fold cross-validation "
+                   "(held-out RMS " + ", ".join(f"{k} {v['rms']:.4g} {auto['unit']}"
+                                                for k, v in c.items()) + ")")
+    terms = m.get("terms") or []
+    if not terms:
+        return out
+    seen = [t for t in terms if t["identifiable"]]
+    big = max(seen, key=lambda t: t["max_effect"] or 0.0, default=None)
+    line = (f"model {m['kind']}: {len(seen)} of {len(terms)} non-geometric terms identifiable "
+            "(compensation.yaml; calibrated.urdf holds the geometric fit)")
+    if big is not None:
+        line += (f"; the largest joint change {np.degrees(big['max_effect']) * 1e3:.1f} mdeg "
+                 f"({big['name']})")
+    out.append(line)
+    g = (m.get("geometric") or {}).get("residuals") or {}
+    metric = "px" if "px" in g else "position_mm"
+    if g.get(metric):
+        unit = "px" if metric == "px" else "mm"
+        out.append(f"  the geometric fit alone (calibrated.urdf): RMS {g[metric]['rms']:.4f} "
+                   f"{unit} on the same rows")
+    return out
+
+
 def fit_summary(rep: dict, out: Path) -> str:
     """What a user reads after ``pincal fit``: errors, rows used and rejected, the model, time,
     the files written."""
@@ -172,6 +203,7 @@ def fit_summary(rep: dict, out: Path) -> str:
     lines.append(line)
     lines += [f"DIAGNOSIS: {d['message']}" for d in rep.get("diagnosis", ())]
     lines += start_lines(rep)
+    lines += model_lines(rep)
     found_again = [i["image"] for i in imgs if i.get("recovered")]
     if found_again:
         more = ", ..." if len(found_again) > 5 else ""

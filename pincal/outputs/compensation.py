@@ -1,0 +1,114 @@
+"""What a URDF cannot hold, handed to the robot: compensation.yaml and the commands that reach a
+target.
+
+A fit with ``--model`` has non-geometric terms (:mod:`pincal.model.terms`): the real joint
+stands at ``q + d(q)`` when commanded (and read) at ``q``, with ``d(q) = sum_k theta_k
+phi_k(q)``, and its geometry is the fit's joint corrections. calibrated.urdf holds the best
+geometry without the terms (the geometric fit of the same rows), for a planner that uses it as
+it is. A controller that knows only its nominal model (or a planner on calibrated.urdf that
+wants the terms too) computes target joint values ``q_t`` from its model; the commands ``q_c``
+that put the real tool where that model puts it at ``q_t`` solve
+
+    FK_full(q_c + d(q_c)) = FK_given(q_t)
+
+(:func:`compensate`; ``pincal correct``), the model given being the nominal URDF or
+calibrated.urdf.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .exports import _dump
+
+MAX_ITER = 50
+TOL = 1e-12
+
+
+def compensation_entry(rep: dict) -> dict:
+    """compensation.yaml's content from report.json's ``model``."""
+    m = rep["model"]
+    return {"model": m["kind"], "robot": rep["robot"], "tool_frame": rep["tool_frame"],
+            "formula": "q_actual = q_command + sum over the terms of value * phi(q_command); "
+                       "compliance: phi = the torque gravity exerts about the joint's axis "
+                       "[N m] (from the URDF's inertias, or of a 1 N weight at the origin of "
+                       "'weight'), with the URDF's nominal kinematics, gravity along 'gravity' "
+                       "in the root frame; harmonic sin1, cos1, sin2, cos2: phi = sin q, cos q, "
+                       "sin 2q, cos 2q of the joint's own value. To reach a target q_t (planned "
+                       "with calibrated.urdf) command q_c with q_c + d(q_c) = q_t: pincal "
+                       "correct, or pincal.compensate",
+            "gravity": m.get("gravity", [0.0, 0.0, -1.0]),
+            "terms": [{k: t[k] for k in ("name", "joint", "kind", "weight", "value", "std",
+                                         "unit")} for t in m["terms"]]}
+
+
+def write_compensation(rep: dict, path: Path) -> Path:
+    """OUT/compensation.yaml (a fit with non-geometric terms)."""
+    return _dump(compensation_entry(rep), path, "non-geometric terms from pincal: what "
+                 "calibrated.urdf cannot hold (docs/method.md, 'Beyond geometry')")
+
+
+def _report(report) -> tuple[dict, str]:
+    if isinstance(report, dict):
+        return report, "the report"
+    path = Path(report)
+    try:
+        return json.loads(path.read_text()), str(path)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
+
+
+def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
+    """(commands (N, n) or (n,), residual): the joint commands that put the real arm's tool
+    where the URDF ``urdf`` (default the report's ``robot``, the nominal URDF; or its
+    calibrated.urdf) puts it at the target ``joint_values`` (the chain's joints, in the
+    report's chain order). The real arm is the calibration's full model: its joint corrections
+    and its non-geometric terms, at the actual joint values q + d(q) (module docstring). Solved
+    by Newton steps on the tool pose, dq = J^+ xi + (I - J^+ J)(q_0 - q) (J the full model's tool
+    Jacobian at q + d(q), xi the world twist from the tool's pose to the target's; for a
+    redundant arm the self-motion pulled back to the start q_0), from q_0 = q_t - d(q_t), until |xi| < 1e-12 or :data:`MAX_ITER` steps. ``residual``: the largest
+    |xi| left over the rows (metres and radians together). ``report``: report.json's dict or
+    its path."""
+    from ..model.chain import KinematicModel, log6
+    from ..model.geometry import invert
+    from ..model.terms import TermSet
+    from .report.build import calibration_from_report
+
+    rep, where = _report(report)
+    q = np.asarray(joint_values, float)
+    one = q.ndim == 1
+    Q = np.atleast_2d(q)
+    ref = KinematicModel.from_urdf(urdf or rep["robot"], rep["tool_frame"])
+    if Q.shape[1] != ref.n:
+        raise InputError(f"{where}: {Q.shape[1]} joint values given, the chain has {ref.n} "
+                         f"({', '.join(ref.joint_names)})", culprit="joint_values")
+    full = ref.with_corrections(calibration_from_report(rep, ref, where)["corrections"])
+    entry = rep.get("model") or {}
+    terms = TermSet.from_dict(entry, ref) if entry.get("terms") else None
+    theta = np.array([t["value"] for t in entry.get("terms", ())], float)
+
+    def actual(c):
+        return c if terms is None else c + terms.deltas(ref, c, theta)
+
+    target = ref.forward(Q)
+    cmd = Q if terms is None else Q - terms.deltas(ref, Q, theta)
+    cmd = cmd.copy()
+    start = cmd.copy()
+    residual = np.inf
+    for _ in range(MAX_ITER):
+        T, J = full.tool_jacobian(actual(cmd))
+        xi = np.array([log6(t @ invert(c)) for t, c in zip(target, T, strict=True)])
+        residual = float(np.linalg.norm(xi, axis=1).max()) if len(xi) else 0.0
+        if residual < TOL:
+            break
+        step = []
+        for j, x, c, c0 in zip(J, xi, cmd, start, strict=True):
+            Jp = np.linalg.pinv(j, rcond=1e-10)
+            # toward the target, and in the null space (a redundant arm) back toward the start
+            step.append(Jp @ x + (np.eye(len(c)) - Jp @ j) @ (c0 - c))
+        cmd = cmd + np.array(step)
+    return (cmd[0] if one else cmd), residual
