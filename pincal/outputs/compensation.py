@@ -67,12 +67,15 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     where the URDF ``urdf`` (default the report's ``robot``, the nominal URDF; or its
     calibrated.urdf) puts it at the target ``joint_values`` (the chain's joints, in the
     report's chain order). The real arm is the calibration's full model: its joint corrections
-    and its non-geometric terms, at the actual joint values q + d(q) (module docstring). Solved
-    by Newton steps on the tool pose, dq = J^+ xi + (I - J^+ J)(q_0 - q) (J the full model's tool
-    Jacobian at q + d(q), xi the world twist from the tool's pose to the target's; for a
-    redundant arm the self-motion pulled back to the start q_0), from q_0 = q_t - d(q_t), until |xi| < 1e-12 or :data:`MAX_ITER` steps. ``residual``: the largest
-    |xi| left over the rows (metres and radians together). ``report``: report.json's dict or
-    its path."""
+    and its non-geometric terms, at the actual joint values q + d(q) (module docstring).
+
+    Solved by Newton steps on the tool pose, dq = J^+ xi + (I - J^+ J)(q_0 - q), J the full
+    model's tool Jacobian at q + d(q), xi the world twist from the tool's pose to the target's
+    (for a redundant arm the self-motion is pulled back to the start), from
+    q_0 = q_t - d(q_t), until |xi| < 1e-12 or :data:`MAX_ITER` steps. ``residual``: the
+    largest |xi| left over the rows (metres and radians together). Near a singular pose the
+    commands move far along the weak direction: that is what the exact pose takes.
+    ``report``: report.json's dict or its path."""
     from ..model.chain import KinematicModel, log6
     from ..model.geometry import invert
     from ..model.terms import TermSet
