@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from .exports import _dump
 
-MAX_ITER = 50
+MAX_ITER = 100
 TOL = 1e-12
 
 
@@ -69,9 +69,10 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     report's chain order). The real arm is the calibration's full model: its joint corrections
     and its non-geometric terms, at the actual joint values q + d(q) (module docstring).
 
-    Solved by Newton steps on the tool pose, dq = J^+ xi + (I - J^+ J)(q_0 - q), J the full
-    model's tool Jacobian at q + d(q), xi the world twist from the tool's pose to the target's
-    (for a redundant arm the self-motion is pulled back to the start), from
+    Solved by damped Gauss-Newton steps on the tool pose (Levenberg-Marquardt: dq =
+    (J^T J + l I)^-1 J^T xi, l shrinking after a step that helps and growing after one that
+    does not), J the full model's tool Jacobian at q + d(q), xi the world twist from the tool's
+    pose to the target's (for a redundant arm each step of least norm), from
     q_0 = q_t - d(q_t), until |xi| < 1e-12 or :data:`MAX_ITER` steps. ``residual``: the
     largest |xi| left over the rows (metres and radians together). Near a singular pose the
     commands move far along the weak direction: that is what the exact pose takes.
@@ -93,25 +94,41 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     entry = rep.get("model") or {}
     terms = TermSet.from_dict(entry, ref) if entry.get("terms") else None
     theta = np.array([t["value"] for t in entry.get("terms", ())], float)
+    # the torques on the nominal chain, as the fit computed them (the URDF given when the
+    # report's robot is not where it was)
+    nominal = (KinematicModel.from_urdf(rep["robot"], rep["tool_frame"])
+               if terms is not None and Path(rep["robot"]).is_file() else ref)
 
     def actual(c):
-        return c if terms is None else c + terms.deltas(ref, c, theta)
+        return c if terms is None else c + terms.deltas(nominal, c, theta)
 
     target = ref.forward(Q)
-    cmd = Q if terms is None else Q - terms.deltas(ref, Q, theta)
+    cmd = Q if terms is None else Q - terms.deltas(nominal, Q, theta)
     cmd = cmd.copy()
-    start = cmd.copy()
-    residual = np.inf
+
+    def errors(c):
+        T, J = full.tool_jacobian(actual(c))
+        xi = np.array([log6(t @ invert(x)) for t, x in zip(target, T, strict=True)])
+        return xi, J
+
+    xi, J = errors(cmd)
+    err = np.linalg.norm(xi, axis=1)
+    damping = np.full(len(cmd), 1e-9)
     for _ in range(MAX_ITER):
-        T, J = full.tool_jacobian(actual(cmd))
-        xi = np.array([log6(t @ invert(c)) for t, c in zip(target, T, strict=True)])
-        residual = float(np.linalg.norm(xi, axis=1).max()) if len(xi) else 0.0
-        if residual < TOL:
+        if not len(err) or err.max() < TOL:
             break
-        step = []
-        for j, x, c, c0 in zip(J, xi, cmd, start, strict=True):
-            Jp = np.linalg.pinv(j, rcond=1e-10)
-            # toward the target, and in the null space (a redundant arm) back toward the start
-            step.append(Jp @ x + (np.eye(len(c)) - Jp @ j) @ (c0 - c))
-        cmd = cmd + np.array(step)
+        trial = cmd.copy()
+        for k in np.flatnonzero(err >= TOL):
+            j, x, c = J[k], xi[k], cmd[k]
+            n = len(c)
+            # damped least squares (Levenberg-Marquardt on the pose): for a redundant arm the
+            # step of least norm, no self-motion
+            trial[k] = c + np.linalg.solve(j.T @ j + damping[k] * np.eye(n), j.T @ x)
+        xi_t, J_t = errors(trial)
+        err_t = np.linalg.norm(xi_t, axis=1)
+        better = err_t < err
+        cmd[better], xi[better], J[better], err[better] = (trial[better], xi_t[better],
+                                                            J_t[better], err_t[better])
+        damping = np.where(better, damping * 0.1, damping * 10.0).clip(1e-12, 1e3)
+    residual = float(err.max()) if len(err) else 0.0
     return (cmd[0] if one else cmd), residual

@@ -1,0 +1,171 @@
+"""Non-geometric terms (--model, model/terms.py): recovered from simulated tracker points and
+images with known compliance and harmonics, chosen by cross-validation, handed to the robot
+(compensation.yaml, pincal correct, pincal.compensate), and the refusals."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import pincal
+from pincal.cli import main
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel, log6
+from pincal.model.geometry import invert
+from pincal.model.terms import TermSet, term_set
+from pincal.simulate.rig import SimulationOptions, simulate
+
+COMPLIANCE = 4e-4
+"""[rad/(N m)] the truth's compliance: 1-4 mrad of deflection on offset7's shoulder."""
+
+
+def _sim(out: Path, name="offset7", **kw) -> Path:
+    spec = robot(name)
+    base = dict(seed=3, tool_frame=spec.tool_frame, sweep_count=0, n_random=60, n_heldout=20,
+                observations="points")
+    simulate(spec.urdf, out, SimulationOptions(**{**base, **kw}))
+    return out
+
+
+def _fit(sim: Path, out: Path, model: str, name="offset7", *extra) -> dict:
+    code = main(["fit", name, str(sim / "captures"), "--validate", str(sim / "heldout"),
+                 "--model", model, "-o", str(out), *extra])
+    assert code == 0
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def compliant(tmp_path_factory):
+    """offset7 with the truth's compliance on its first three joints, 60 tracked poses (0.1 mm
+    noise), fitted geometric and with --model compliance."""
+    root = tmp_path_factory.mktemp("terms")
+    sim = _sim(root / "sim", compliance=COMPLIANCE)
+    return root, sim, _fit(sim, root / "geo", "geometric"), _fit(sim, root / "c", "compliance")
+
+
+def test_compliance_is_recovered_within_its_std(compliant):
+    root, sim, geo, comp = compliant
+    truth = {t["name"]: t["value"] for t in json.loads(
+        (sim / "truth" / "truth.json").read_text())["model"]["terms"]}
+    terms = comp["model"]["terms"]
+    assert {t["name"] for t in terms} == set(truth) and len(terms) >= 2
+    for t in terms:
+        assert t["identifiable"] and abs(t["value"] - truth[t["name"]]) < 3 * t["std"], t
+        assert t["unit"] == "rad/(N m)"
+    assert min(t["std"] for t in terms) < 0.2 * COMPLIANCE  # the shoulder's, well seen
+    # held out: the compliance model at the noise (0.1 mm per coordinate: 0.17 mm in 3-D),
+    # the geometric one not
+    v_geo, v = geo["accuracy"]["validation"], comp["accuracy"]["validation"]
+    assert v["rms_mm"] < 0.2 < 1.5 * v["rms_mm"] < v_geo["rms_mm"], (v, v_geo)
+    # calibrated.urdf is the geometric fit of the same rows (what a planner without the terms
+    # is best served by), the full model's geometric part is not
+    assert comp["model"]["geometric"]["residuals"]["position_mm"]["rms"] == pytest.approx(
+        geo["errors"]["after"]["position_mm"]["rms"], rel=1e-6)
+    assert v["geometric_rms_mm"] == pytest.approx(v_geo["rms_mm"], rel=1e-6)
+
+
+def test_compensation_yaml_and_the_commands_reach_the_targets(compliant, tmp_path, capsys):
+    root, sim, _, comp = compliant
+    c = yaml.safe_load((root / "c" / "compensation.yaml").read_text())
+    assert c["model"] == "compliance" and "q_actual = q_command" in c["formula"]
+    assert [t["value"] for t in c["terms"]] == [t["value"] for t in comp["model"]["terms"]]
+    spec = robot("offset7")
+    nominal = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(4)
+    Q = nominal.random_joint_values(rng, 5, span=0.6)
+    for urdf in (spec.urdf, root / "c" / "calibrated.urdf"):
+        cmd, residual = pincal.compensate(root / "c" / "report.json", Q, urdf=urdf)
+        assert residual < 1e-9 and cmd.shape == Q.shape
+        # through the full model, independently: nominal + the fit's corrections, the joints
+        # at the command plus the terms
+        corr = np.zeros((nominal.n, 6))
+        for p in comp["parameters"]:
+            if p["kind"] == "joint":
+                corr[nominal.joint_names.index(p["joint"]),
+                     ["tx", "ty", "tz", "rx", "ry", "rz"].index(p["component"])] = p["estimate"]
+        full = nominal.with_corrections(corr)
+        terms = TermSet.from_dict(comp["model"], nominal)
+        theta = np.array([t["value"] for t in comp["model"]["terms"]])
+        reached = full.forward(cmd + terms.deltas(nominal, cmd, theta))
+        wanted = KinematicModel.from_urdf(urdf, spec.tool_frame).forward(Q)
+        for a, b in zip(reached, wanted, strict=True):
+            assert np.linalg.norm(log6(invert(a) @ b)) < 1e-9
+    # the command line: the same commands, other columns kept
+    targets = tmp_path / "targets.csv"
+    with targets.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", *nominal.joint_names])
+        for k, q in enumerate(Q):
+            w.writerow([f"t{k}", *map(repr, q.tolist())])
+    code = main(["correct", "offset7", str(targets), "--calibration",
+                 str(root / "c" / "report.json"), "-o", str(tmp_path / "cmd.csv")])
+    text = capsys.readouterr().out
+    assert code == 0 and "offset7.urdf puts it to" in text
+    rows = list(csv.reader((tmp_path / "cmd.csv").open()))
+    assert rows[0][0] == "id" and rows[1][0] == "t0"
+    cmd, _ = pincal.compensate(root / "c" / "report.json", Q)
+    np.testing.assert_allclose(np.array([[float(v) for v in r[1:]] for r in rows[1:]]), cmd,
+                               atol=1e-15)
+
+
+def test_harmonics_and_auto(tmp_path):
+    """Harmonics (0.5 mrad) and compliance in the truth: --model full reaches the noise held
+    out; auto, by 5-fold cross-validation on the fit's rows, picks a model with terms on it and
+    the geometric one on a rig without them."""
+    sim = _sim(tmp_path / "sim", compliance=COMPLIANCE, harmonic=5e-4)
+    geo, full = (_fit(sim, tmp_path / m, m) for m in ("geometric", "full"))
+    v, v_geo = full["accuracy"]["validation"], geo["accuracy"]["validation"]
+    assert v["rms_mm"] < 0.2 < 1.5 * v["rms_mm"] < v_geo["rms_mm"], (v, v_geo)
+    kinds = {t["kind"] for t in full["model"]["terms"] if t["identifiable"]}
+    assert {"compliance", "sin1", "sin2", "cos2"} <= kinds
+    auto = _fit(sim, tmp_path / "auto", "auto")
+    a = auto["model"]["auto"]
+    assert auto["model"]["kind"] in ("harmonic", "full") and a["folds"] == 5
+    assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
+        "rms"]
+    plain = _sim(tmp_path / "plain")
+    assert _fit(plain, tmp_path / "plain_auto", "auto")["model"]["kind"] == "geometric"
+
+
+def test_images_see_the_deflection_too(tmp_path):
+    """The Panda (inertias in its URDF) with compliance, 40 rendered images, eye-to-hand: the
+    image fit recovers the compliance, and predicts held-out images better than geometry."""
+    sim = _sim(tmp_path / "sim", "panda", observations="images", n_random=40, n_heldout=10,
+               compliance=2e-4)
+    truth = {t["name"]: t["value"] for t in json.loads(
+        (sim / "truth" / "truth.json").read_text())["model"]["terms"]}
+    geo = _fit(sim, tmp_path / "geo", "geometric", "panda")
+    comp = _fit(sim, tmp_path / "c", "compliance", "panda")
+    for t in comp["model"]["terms"]:
+        if t["identifiable"]:
+            assert abs(t["value"] - truth[t["name"]]) < 3 * t["std"], t
+    assert sum(t["identifiable"] for t in comp["model"]["terms"]) >= 2
+    assert (comp["accuracy"]["validation"]["rms_px"]
+            < 0.7 * geo["accuracy"]["validation"]["rms_px"])
+
+
+def test_term_choice_and_refusals(tmp_path, capsys):
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(0)
+    Q = kin.random_joint_values(rng, 30, span=0.8)
+    ts = term_set(kin, Q, "full")
+    assert {t.joint_name for t in ts.terms} == {"joint1", "joint2", "joint3"}
+    assert [t.block for t in ts.terms] == sorted(t.block for t in ts.terms)  # compliance first
+    # the first joint is vertical: its gravity torque does not vary, it takes no compliance
+    assert "compliance.joint1" not in {t.name for t in ts.terms}
+    Q[:, 0] = 0.3  # a joint that does not move takes no terms by default
+    assert "joint1" not in {t.joint_name for t in term_set(kin, Q, "harmonic").terms}
+    weights = term_set(kin, Q, "compliance", weights=("joint4", "flange"))
+    assert {t.weight for t in weights.terms} == {"joint4", "flange"}
+    sim = _sim(tmp_path / "sim", n_random=20, n_heldout=2)
+    for extra, words in ((["--model", "full", "--model-joints", "elbow"], "'elbow'"),
+                         (["--model", "compliance", "--weights", "wrist"], "--weights wrist"),
+                         (["--model", "full", "--params", "placements"], "--params placements")):
+        code = main(["fit", "offset7", str(sim / "captures"), "-o", str(tmp_path / "x"),
+                     *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and "Traceback" not in err, err
