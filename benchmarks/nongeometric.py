@@ -1,6 +1,6 @@
 """Non-geometric terms (--model) on real laser-tracker data, by k-fold cross-validation.
 
-The Yaskawa Motoman MA1400 set (``--motoman DIR``: ../shared/datasets/motoman-leica-right-A,
+The Yaskawa Motoman MA1400 set (``--motoman DIR``: the data set folder motoman-leica-right-A,
 293 real poses of one reflector seen by a Leica tracker; LGPL-3.0-or-later, from
 ctu-vras/multirobot-calibration, see its README; read by path, never copied): its rows split
 into ``--folds`` seeded folds; for each fold and each model (geometric, compliance, harmonic,
@@ -13,7 +13,21 @@ fake the terms would show there).
 Goals: held-out RMS <= 1.60 mm for full and auto (geometric 2.25 mm), with no joint origin
 moved by more than 50 mm or 0.3 rad.
 
-    python benchmarks/nongeometric.py --motoman ../shared/datasets/motoman-leica-right-A
+``--simulated`` (seeds 1 .. ``--seeds``): offset7 and the Panda, eye-to-hand images (40 random
+poses, 10 held out), with the truth's compliance (1e-4 rad/(N m) on the first three joints, the
+URDFs' inertias) and harmonics (std 0.3 mrad each), and the same rig and poses without them.
+``--model full`` on the first against the geometric fit of the second: how many identifiable
+terms lie within 2 std of the truth (compliance and harmonics apart: a cos q over a range about
+zero is nearly a constant and a quadratic, which the joint offset and cos 2q share, so its true
+value leaks into them once it is fixed), the held-out RMS, and the robot-frame 3-D board error
+against the truth (its geometry at its actual joint values), after the rigid alignment a camera
+cannot see: of the full model (its corrections at the readings plus its terms), and of its
+geometric part alone (which differs from the truth's geometry by what the terms and the
+geometry share: a harmonic's constant part is a joint offset). Goal: the full model within
+1.1x of the geometric fit on the data without the terms.
+
+    python benchmarks/nongeometric.py --motoman PATH/TO/motoman-leica-right-A
+    python benchmarks/nongeometric.py --simulated [--seeds 3]
 """
 
 from __future__ import annotations
@@ -70,13 +84,108 @@ def origin_change(rep: dict) -> tuple[float, float]:
     return t, r
 
 
+GEOMETRY_RATIO = 1.1
+
+
+def _three_d_mm(sim: Path, rep: dict, terms: bool) -> float:
+    """Held-out robot-frame 3-D board error [mm] against the truth (its geometry at its actual
+    joint values, with its terms) of a report's model: its joint corrections, at the readings
+    plus its terms (``terms``) or at the readings (its geometric part alone)."""
+    from pincal.inputs.captures import read_capture
+    from pincal.model.chain import KinematicModel
+    from pincal.model.terms import TermSet
+    from pincal.outputs.report.build import report_joint_corrections
+    from pincal.simulate.evaluation import rigid_align
+
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    nominal = KinematicModel.from_urdf(rep["robot"], rep["tool_frame"])
+    cal = nominal.with_corrections(report_joint_corrections(rep, nominal, "report"))
+    held = read_capture(sim / "heldout")
+    Q = held.joint_table[:, cal.column_indices(list(held.joint_header), "heldout")]
+
+    def at(entry, q):
+        if not (entry or {}).get("terms"):
+            return q
+        ts = TermSet.from_dict(entry, nominal)
+        return q + ts.deltas(nominal, q, np.array([x["value"] for x in entry["terms"]]))
+
+    board = held.board.object_points()
+    Ta = cal.forward(at(rep.get("model") if terms else None, Q)) @ np.array(rep["tool_T_board"])
+    Tb = actual.forward(at(t.get("model"), Q)) @ np.array(t["tool_T_board"])
+    Pa = np.concatenate([board @ T[:3, :3].T + T[:3, 3] for T in Ta])
+    Pb = np.concatenate([board @ T[:3, :3].T + T[:3, 3] for T in Tb])
+    G = rigid_align(Pa, Pb)
+    return float(np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1).mean() * 1e3)
+
+
+def simulated(seeds: int) -> None:
+    from _sets import simulated as sim_set
+
+    root = Path(tempfile.mkdtemp(prefix="pincal-nongeometric-sim-"))
+    print(f"{'arm':8} {'seed':>4}  {'compl. in 2 std':>15} {'harm. in 2 std':>14}  "
+          f"{'held-out px: full':>17} {'geo clean':>9} {'geo on terms':>12}  "
+          f"{'3-D mm: full':>10} {'geom part':>10} {'geo clean':>9} {'ratio':>6}")
+    ratios, zc, zh = [], [], []
+    for arm in ("offset7", "panda"):
+        for seed in range(1, seeds + 1):
+            kw = dict(sweep_count=0, n_random=40, n_heldout=10)
+            with_terms = sim_set(root, arm, seed, compliance=1e-4, harmonic=3e-4, **kw)
+            clean = sim_set(root, arm, seed, **kw)
+            res = {}
+            for label, sim, model in (("full", with_terms, "full"),
+                                      ("geo_terms", with_terms, "geometric"),
+                                      ("geo_clean", clean, "geometric")):
+                out = root / f"{arm}-{seed}-{label}"
+                r = run(["fit", arm, str(sim / "captures"), "--validate", str(sim / "heldout"),
+                         "--model", model, "-o", str(out), "--overwrite"])
+                if r["rc"] not in (0, 3):
+                    raise RuntimeError(f"{arm} {seed} {label}: {r['stderr'][-800:]}")
+                res[label] = json.loads((out / "report.json").read_text())
+            truth = {t["name"]: t["value"] for t in json.loads(
+                (with_terms / "truth" / "truth.json").read_text())["model"]["terms"]}
+            within = {"compliance": [], "harmonic": []}
+            for t in res["full"]["model"]["terms"]:
+                if t["identifiable"] and t["std"]:
+                    z = abs(t["value"] - truth[t["name"]]) / t["std"]
+                    within["compliance" if t["kind"] == "compliance" else "harmonic"].append(z)
+            zc += within["compliance"]
+            zh += within["harmonic"]
+            g_full = _three_d_mm(with_terms, res["full"], terms=True)
+            g_part = _three_d_mm(with_terms, res["full"], terms=False)
+            g_clean = _three_d_mm(clean, res["geo_clean"], terms=False)
+            ratios.append(g_full / g_clean)
+
+            def share(z):
+                return f"{sum(v < 2 for v in z)}/{len(z)}"
+
+            val = {k: v["accuracy"]["validation"]["rms_px"] for k, v in res.items()}
+            print(f"{arm:8} {seed:4d}  {share(within['compliance']):>15} "
+                  f"{share(within['harmonic']):>14}  {val['full']:17.4f} {val['geo_clean']:9.4f} "
+                  f"{val['geo_terms']:12.4f}  {g_full:10.4f} {g_part:10.4f} {g_clean:9.4f} "
+                  f"{g_full / g_clean:6.3f}", flush=True)
+    zc, zh, ratios = np.array(zc), np.array(zh), np.array(ratios)
+    print(f"terms within 2 std of the truth: compliance {np.mean(zc < 2):.0%} of {len(zc)}, "
+          f"harmonics {np.mean(zh < 2):.0%} of {len(zh)} (95% expected of unbiased estimates)")
+    print(f"goal: the full model (geometry and terms, against the truth's) within "
+          f"{GEOMETRY_RATIO}x of the geometric fit on the data without the terms: worst "
+          f"{ratios.max():.3f}, median {np.median(ratios):.3f} "
+          f"({'met' if ratios.max() <= GEOMETRY_RATIO else 'MISSED'})")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--motoman", type=Path, required=True, help="the Motoman data set folder")
+    ap.add_argument("--motoman", type=Path, help="the Motoman data set folder")
+    ap.add_argument("--simulated", action="store_true")
+    ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--models", default=",".join(MODELS))
     args = ap.parse_args()
+    if args.simulated:
+        simulated(args.seeds)
+    if args.motoman is None:
+        return
     urdf = args.motoman / "motoman_dual_leica.urdf"
     work = Path(tempfile.mkdtemp(prefix="pincal-nongeometric-"))
     split = folds(args.motoman, work, args.folds, args.seed)

@@ -44,14 +44,15 @@ class FitOptions:
                       "axis), harmonic (sin q, cos q, sin 2q, cos 2q of each chosen joint's "
                       "angle), full (both) or auto (the one of these that predicts best in a "
                       "k-fold cross-validation on the fit's own rows); written to "
-                      "compensation.yaml, calibrated.urdf keeping the geometric part",
+                      "compensation.yaml, calibrated.urdf holding the geometric fit",
                       choices=("geometric", "compliance", "harmonic", "full", "auto"))
     model_joints: tuple = _opt((), "the chain joints that take the --model terms (default: the "
                                "first three revolute ones: an arm's shoulder and elbow)",
                                kind=str)
     weights: tuple = _opt((), "compliance from unit weights at these frames' origins instead of "
                           "the URDF's inertias (default for a URDF without inertias: the "
-                          "chain's third and fifth joints, an arm's elbow and wrist centre)",
+                          "third and fifth moving joints' origins, an arm's elbow and wrist "
+                          "centre)",
                           kind=str)
     folds: int = _opt(5, "--model auto: folds of the cross-validation [rows]")
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "

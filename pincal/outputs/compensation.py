@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .exports import _dump
+from .exports import dump_yaml
 
 MAX_ITER = 100
 TOL = 1e-12
@@ -48,7 +48,7 @@ def compensation_entry(rep: dict) -> dict:
 
 def write_compensation(rep: dict, path: Path) -> Path:
     """OUT/compensation.yaml (a fit with non-geometric terms)."""
-    return _dump(compensation_entry(rep), path, "non-geometric terms from pincal: what "
+    return dump_yaml(compensation_entry(rep), path, "non-geometric terms from pincal: what "
                  "calibrated.urdf cannot hold (docs/method.md, 'Beyond geometry')")
 
 

@@ -38,7 +38,7 @@ UR_JOINTS = (("shoulder", "shoulder_pan_joint"), ("upper_arm", "shoulder_lift_jo
 """ur_description's kinematics entries and the joints that carry them."""
 
 
-def _dump(data: dict, path: Path, header: str) -> Path:
+def dump_yaml(data: dict, path: Path, header: str) -> Path:
     text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
     path.write_text("".join(f"# {line}\n" for line in header.splitlines()) + text,
                     encoding="utf-8")
@@ -70,7 +70,7 @@ def camera_info(intrinsics: dict, path: Path, camera_name: str = "camera") -> Pa
             "rectification_matrix": {"rows": 3, "cols": 3,
                                      "data": [float(v) for v in np.eye(3).ravel()]},
             "projection_matrix": {"rows": 3, "cols": 4, "data": [float(v) for v in P.ravel()]}}
-    return _dump(data, path, "camera intrinsics from pincal (ROS camera_info format; a "
+    return dump_yaml(data, path, "camera intrinsics from pincal (ROS camera_info format; a "
                              "monocular camera: R = I, P = [K | 0])")
 
 
@@ -80,7 +80,7 @@ def joint_origins(urdf: str | Path, corrections: dict, path: Path) -> Path:
     origins = corrected_origins(urdf, corrections)
     data = {"joints": {name: {"xyz": [float(v) for v in xyz], "rpy": [float(v) for v in rpy]}
                        for name, (xyz, rpy) in origins.items()}}
-    return _dump(data, path, "calibrated joint origins from pincal: each chain joint's URDF "
+    return dump_yaml(data, path, "calibrated joint origins from pincal: each chain joint's URDF "
                              "<origin>, parent link to joint frame [m, rad]")
 
 
@@ -95,7 +95,7 @@ def ur_kinematics(urdf: str | Path, corrections: dict, prefix: str, path: Path) 
                               [float(v) for v in (*xyz, *rpy)], strict=True))
     digest = hashlib.sha1(repr(sorted(kin.items())).encode()).hexdigest()
     kin["hash"] = f"calib_{int(digest[:16], 16)}"
-    return _dump({"kinematics": kin}, path,
+    return dump_yaml({"kinematics": kin}, path,
                  "calibrated kinematics from pincal, in ur_description's format: pass it to the "
                  "driver as kinematics_params_file:=<this file>")
 
