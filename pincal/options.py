@@ -54,6 +54,8 @@ class FitOptions:
                           "third and fifth moving joints' origins, an arm's elbow and wrist "
                           "centre)",
                           kind=str)
+    payload: float = _opt(0.0, "[kg] compliance from the URDF's inertias: a mass at the tool "
+                          "frame's origin beside them (the board, its bracket)")
     folds: int = _opt(5, "--model auto: folds of the cross-validation [rows]")
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
                                    "(images only) even when capture.yaml or camera_info gives "

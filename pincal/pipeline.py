@@ -390,8 +390,11 @@ def model_terms(kin: KinematicModel, data: ChainData, opts: FitOptions):
         if not kin.has_frame(frame):
             raise InputError(f"--weights {frame}: no such frame in {kin.source}",
                              culprit=frame)
+    if opts.payload < 0:
+        raise InputError(f"--payload must be a mass of at least 0 kg, not {opts.payload}",
+                         culprit="--payload")
     terms = term_set(kin, data.observations.joint_values, opts.model, joints,
-                     opts.weights or None)
+                     opts.weights or None, payload=opts.payload)
     return terms if len(terms) else None
 
 

@@ -159,6 +159,12 @@ def test_term_choice_and_refusals(tmp_path, capsys):
     assert "compliance.joint1" not in {t.name for t in ts.terms}
     Q[:, 0] = 0.3  # a joint that does not move takes no terms by default
     assert "joint1" not in {t.joint_name for t in term_set(kin, Q, "harmonic").terms}
+    # a payload at the tool frame adds its torque to the inertias'
+    plain, loaded = (term_set(kin, Q, "compliance", payload=m) for m in (0.0, 2.0))
+    unit = kin.weight_torques(Q, [kin.tool_frame], (0.0, 0.0, -1.0))[:, :, 0]
+    np.testing.assert_allclose(loaded.basis(kin, Q) - plain.basis(kin, Q),
+                               2.0 * 9.81 * unit[:, plain.joints], atol=1e-9)
+    assert TermSet.from_dict(loaded.to_dict(), kin).payload == 2.0
     weights = term_set(kin, Q, "compliance", weights=("joint4", "flange"))
     assert {t.weight for t in weights.terms} == {"joint4", "flange"}
     sim = _sim(tmp_path / "sim", n_random=20, n_heldout=2)

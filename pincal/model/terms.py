@@ -9,7 +9,8 @@ times a known function of the readings::
   URDF's inertias (Pinocchio's generalized gravity, the root frame's -z by default), theta the
   joint's compliance [rad/(N m)]; or, for a URDF without inertias, the torque of a unit weight
   (1 N) at a named frame's origin, one term per (joint, weight), theta lumping the weight's
-  unknown mass with the compliance [rad/(N m) per N]. The torque is evaluated at the readings
+  unknown mass with the compliance [rad/(N m) per N]; ``--payload KG`` adds a mass at the tool
+  frame's origin to the inertias (the board, a bracket). The torque is evaluated at the readings
   with the nominal kinematics: the deflection (1e-4 .. 1e-3 rad) and the corrections (mm) change
   it by a part in a thousand, far below what the data resolve;
 * ``harmonic``: phi = sin q_j, cos q_j, sin 2 q_j, cos 2 q_j (the joint's own reading):
@@ -68,6 +69,10 @@ class TermSet:
     terms: tuple[Term, ...]
     gravity: tuple = (0.0, 0.0, -1.0)
     """Gravity's direction in the root frame (unit)."""
+    payload: float = 0.0
+    """[kg] A mass at the tool frame's origin (the board, a marker's bracket) beside the URDF's
+    inertias, for compliance from inertias."""
+    tool_frame: str = ""
     scales: tuple = ()
     """Per term, the largest |phi| over the fit's rows (1 for a harmonic): a coefficient's
     std times it is the joint angle it leaves uncertain (the identifiability's precision)."""
@@ -95,7 +100,8 @@ class TermSet:
         order = [k for b in ("compliance", "harmonic") for k, t in enumerate(self.terms)
                  if t.block == b]
         scales = tuple(self.scales[k] for k in order) if self.scales else ()
-        out = TermSet(tuple(self.terms[k] for k in order), self.gravity, scales)
+        out = TermSet(tuple(self.terms[k] for k in order), self.gravity, self.payload,
+                      self.tool_frame, scales)
         out._memo = {key: phi[:, order] for key, phi in self._memo.items()}
         return out
 
@@ -114,6 +120,9 @@ class TermSet:
         g = np.asarray(self.gravity, float)
         if inertial:
             tau = kin.gravity_torques(Q, 9.81 * g)
+            if self.payload:
+                tau = tau + 9.81 * self.payload * kin.weight_torques(
+                    Q, [self.tool_frame or kin.tool_frame], g)[:, :, 0]
             for k in inertial:
                 out[:, k] = tau[:, self.terms[k].joint]
         if weighted:
@@ -143,6 +152,7 @@ class TermSet:
 
     def to_dict(self) -> dict:
         return {"gravity": list(self.gravity), "scales": list(self.scales),
+                "payload_kg": self.payload, "payload_frame": self.tool_frame,
                 "terms": [{"name": t.name, "joint": t.joint_name, "kind": t.kind,
                            "weight": t.weight} for t in self.terms]}
 
@@ -151,6 +161,7 @@ class TermSet:
         names = list(kin.joint_names)
         return cls(tuple(Term(names.index(t["joint"]), t["joint"], t["kind"], t.get("weight"))
                          for t in d["terms"]), tuple(d.get("gravity", (0.0, 0.0, -1.0))),
+                   float(d.get("payload_kg", 0.0)), str(d.get("payload_frame", "")),
                    tuple(d.get("scales", ())))
 
 
@@ -183,7 +194,7 @@ def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
 
 
 def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=None,
-             gravity=(0.0, 0.0, -1.0)) -> TermSet:
+             gravity=(0.0, 0.0, -1.0), payload: float = 0.0) -> TermSet:
     """The terms of ``--model`` (compliance, harmonic, full; geometric: none) on ``joints``
     (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
     has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
@@ -198,7 +209,8 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
         inertial = kin.chain_mass() > 0 and weights is None
         ws = [None] if inertial else list(weights or default_weights(kin, joint_values))
         probe = TermSet(tuple(Term(j, kin.chain[j].name, "compliance", w)
-                              for j in js for w in ws), tuple(gravity))
+                              for j in js for w in ws), tuple(gravity),
+                        payload if inertial else 0.0, kin.tool_frame)
         phi = probe.basis(kin, joint_values)
         scale = np.abs(phi).max() if phi.size else 0.0
         for k, t in enumerate(probe.terms):
@@ -209,7 +221,8 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
         harmonic = TermSet(tuple(Term(j, kin.chain[j].name, h) for j in js for h in HARMONICS))
         terms += harmonic.terms
         columns += list(harmonic.basis(kin, Q).T)
-    out = TermSet(tuple(terms), tuple(gravity))
+    inertial = kin.chain_mass() > 0 and weights is None
+    out = TermSet(tuple(terms), tuple(gravity), payload if inertial else 0.0, kin.tool_frame)
     phi = np.column_stack(columns) if columns else np.zeros((len(Q), 0))
     out._memo[(Q.shape, Q.tobytes())] = phi  # the torques computed once
     out.scales = tuple(float(max(np.abs(phi[:, k]).max(), 1e-12)) if phi.size else 1.0

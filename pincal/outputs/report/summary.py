@@ -271,7 +271,11 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     unit = {"px": "px", "position_mm": "mm", "orientation_deg": "deg"}
     headers = ["model"] + [f"{h} [{unit[m]}]" for m in metrics for h in ("mean", "rms")]
     rows = [[label] + [ev[k][m][s] for m in metrics for s in ("mean", "rms")]
-            for label, k in (("classic", "before"), ("calibrated", "after")) if k in ev]
+            for label, k in (("classic", "before"),
+                             ("calibrated.urdf (the geometric fit)", "after_geometric"),
+                             ("calibrated" if "after_geometric" not in ev
+                              else "calibrated, with its non-geometric terms", "after"))
+            if k in ev]
     lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
     return "\n".join(lines)
 
