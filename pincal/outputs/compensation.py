@@ -42,6 +42,7 @@ def compensation_entry(rep: dict) -> dict:
                        "with calibrated.urdf) command q_c with q_c + d(q_c) = q_t: pincal "
                        "correct, or pincal.compensate",
             "gravity": m.get("gravity", [0.0, 0.0, -1.0]),
+            "payload_kg": m.get("payload_kg", 0.0), "payload_frame": m.get("payload_frame"),
             "terms": [{k: t[k] for k in ("name", "joint", "kind", "weight", "value", "std",
                                          "unit")} for t in m["terms"]]}
 

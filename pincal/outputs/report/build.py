@@ -481,6 +481,7 @@ def model_entry(fo, opts) -> dict:
             "identifiable": j is not None,
             "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None})
     out["gravity"] = list(terms.gravity)
+    out["payload_kg"], out["payload_frame"] = terms.payload, terms.tool_frame
     if fo.geometric is not None:  # calibrated.urdf's model: the geometric fit of the same rows
         g_model, g_fine = fo.geometric
         _, S, G, g_extra = g_model.state(g_fine.x)
