@@ -325,6 +325,18 @@ def _hand_eye(kin: KinematicModel, obs: Observations, data: ChainData, opts: Fit
                  tool_points=he.tool_points, hand_eye=he)
 
 
+def camera_intrinsics(obs: Observations):
+    """(intrinsics for :func:`pincal.model.predict.chain_model`, camera_of_session or None):
+    None for observations other than images, one camera's Intrinsics, or with sessions of
+    several cameras a list of them and each session's camera."""
+    if obs.kind != "images":
+        return None, None
+    cams = obs.cameras
+    if len(cams) == 1:
+        return cams[0].intrinsics, None
+    return [c.intrinsics for c in cams], obs.camera_of_session
+
+
 def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     """Whether the fit refines K and dist with the kinematics: asked for
     (``--refine-intrinsics``), or by default when they were calibrated from the images (their
@@ -333,7 +345,7 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     by default: without a covariance, the weakly seen ones would be fixed and the rest could
     take up kinematic error. The paper's parameter set holds them, as the paper does."""
     if (obs.kind != "images" or opts.params == "paper" or opts.hold_intrinsics
-            or "intrinsics" in opts.fix):
+            or "intrinsics" in opts.fix or len(obs.camera_names) > 1):
         return False
     if opts.refine_intrinsics:
         return True
@@ -347,7 +359,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
     corr, S_ref, G_ref = st.corrections, st.sensor, st.target
     if opts.params in ("offsets", "placements"):
         corr = np.zeros_like(corr)
-    intr = obs.camera.intrinsics if obs.kind == "images" else None
+    intr, cam_of = camera_intrinsics(obs)
     if opts.params == "paper":
         pm = PaperParameterMap(kin, G_ref)
         return (chain_model(kin, pm, S_ref, G_ref, intr), pm.from_full_start(kin, corr), None)
@@ -366,7 +378,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
                                      o.image_index, o.marker, o.points, len(obs.markers))
         # the markers stand in for the target blocks
         cand = np.setdiff1d(np.arange(pm.size), pm.target_indices())
-    model = chain_model(kin, pm, S_ref, G_ref, intr, table)
+    model = chain_model(kin, pm, S_ref, G_ref, intr, table, cam_of)
     chosen = select_candidates(pm, kin, opts.params, opts.fix, opts.free)
     if chosen is not None:
         cand = chosen if cand is None else np.intersect1d(chosen, cand)
@@ -414,10 +426,10 @@ def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
         return model, np.r_[sensors, np.arange(pm.block("tool_points").start, pm.size)]
     measured = obs.measured_sensor_T_target()
     rows = data.rows
-    intr = obs.camera.intrinsics if obs.kind == "images" else None
+    intr, cam_of = camera_intrinsics(obs)
     # placements alone are fitted: the chain is held (no regressor), and its forward
     # kinematics at the rows, computed once here, serve every evaluation of the fit
-    model = chain_model(kin, pm, np.eye(4), np.eye(4), intr).hold_chain()
+    model = chain_model(kin, pm, np.eye(4), np.eye(4), intr, None, cam_of).hold_chain()
     F = model.chain_forward(pm.joint_corrections(pm.zeros()), data.observations.joint_values)
     mount = Mount(obs.mount)
     if st.hand_eye is not None and not st.sessions:
@@ -645,7 +657,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
                         candidates=cand, min_images=opts.min_images, weights=weights,
                         prior=intrinsics_prior(obs, model, opts))
     if (obs.kind == "images" and not model.full_parameters.has_intrinsics
-            and obs.camera.covariance is not None):
+            and obs.camera.covariance is not None and len(obs.camera_names) == 1):
         fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
     if bar:
         bar.update()

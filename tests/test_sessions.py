@@ -179,11 +179,16 @@ def _edited(folder: Path, out: Path, **changes) -> Path:
 
 def test_sessions_that_cannot_be_one_robot_are_refused(sessions, capsys, tmp_path):
     root, folders = sessions
+    K1 = [[1000.0, 0.0, 960.0], [0.0, 1000.0, 540.0], [0.0, 0.0, 1.0]]
+    K2 = [[1010.0, 0.0, 960.0], [0.0, 1010.0, 540.0], [0.0, 0.0, 1.0]]
     bad = [
         ([folders[0], _edited(folders[1], tmp_path / "tool", tool_frame="link6")],
          "tool/capture.yaml: tool_frame 'link6' differs from 'flange'"),
-        ([folders[0], _edited(folders[1], tmp_path / "cam", camera__name="wrist")],
-         "cam/capture.yaml: camera 'wrist' is not 'None'"),
+        ([_edited(folders[0], tmp_path / "k1", camera__name="left", camera__K=K1,
+                  camera__dist=[0.0] * 5),
+          _edited(folders[1], tmp_path / "k2", camera__name="left", camera__K=K2,
+                  camera__dist=[0.0] * 5)],
+         "k2/capture.yaml: camera.K differs from"),
         ([folders[0], folders[0]], "given twice"),
     ]
     for given, words in bad:
@@ -201,3 +206,40 @@ def test_the_moves_are_seeded():
     assert a == b and a[0] == {} and a[1] != a[2]
     assert np.linalg.norm(a[1]["camera_moved"][:3]) == pytest.approx(0.02)
     assert np.degrees(np.linalg.norm(a[2]["board_moved"][3:])) == pytest.approx(2.0)
+
+
+def test_two_cameras_on_the_same_poses_are_two_sessions(tmp_path, capsys):
+    """Two cameras (their own names, focal lengths 1060 and 900 px, the second 158 mm from the
+    first) see the same 25 poses: each session keeps its camera's intrinsics (held), the
+    placements come out against the truth, the fit at the noise, and the rerun from
+    observations.json gives the same bytes."""
+    from pincal.simulate.rig import KINECT_K, simulate
+
+    spec = robot("offset7")
+    K2 = np.array(KINECT_K, float)
+    K2[0, 0] = K2[1, 1] = 900.0
+    base = dict(seed=4, tool_frame=spec.tool_frame, sweep_count=0, n_random=25, n_heldout=0)
+    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**base))
+    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
+        **base, K=tuple(map(tuple, K2)), camera_moved=(0.15, 0.05, 0.0, 0.0, 0.1, 0.05)))
+    folders = [_edited(tmp_path / d / "captures", tmp_path / n, camera__name=n)
+               for d, n in (("a", "left"), ("b", "right"))]
+    code = main(["fit", "offset7", *map(str, folders), "-o", str(tmp_path / "fit")])
+    text = capsys.readouterr().out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert code == 0 and rep["residuals_px"]["rms_after"] < 0.03
+    a, b = rep["sessions"]
+    assert (a["camera"], b["camera"]) == ("left", "right") and "camera" in text
+    assert abs(a["intrinsics"]["K"][0][0] - 1060) < 1 and abs(b["intrinsics"]["K"][0][0] - 900) < 1
+    assert rep["intrinsics"]["K"] == b["intrinsics"]["K"]  # the last session's camera
+    t_a, t_b = (json.loads((tmp_path / d / "truth" / "truth.json").read_text()) for d in "ab")
+    fit_rel = np.array(b["camera_T_base"]) @ invert(np.array(a["camera_T_base"]))
+    true_rel = np.array(t_b["camera_T_base"]) @ invert(np.array(t_a["camera_T_base"]))
+    assert np.linalg.norm(fit_rel[:3, 3] - true_rel[:3, 3]) < 1e-4
+    code = main(["fit", "offset7", "--observations", str(tmp_path / "fit" / "observations.json"),
+                 "-o", str(tmp_path / "rerun")])
+    capsys.readouterr()
+    assert code == 0 and (tmp_path / "rerun" / "observations.json").read_bytes() == (
+        tmp_path / "fit" / "observations.json").read_bytes()
+    assert json.loads((tmp_path / "rerun" / "report.json").read_text())["sessions"] == \
+        rep["sessions"]

@@ -35,7 +35,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .camera import Intrinsics, project_with_jacobians
+from .camera import project_with_jacobians
 from .chain import KinematicModel, adjoint, adjoints, jexp6, jlog3s, log3s
 from .parameters import ParameterMap
 from .placement import Mount
@@ -734,10 +734,17 @@ class CornerModel(ChainModel):
     """Predicts corner pixels (residuals in px)."""
 
     def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
-                 sensor_ref: np.ndarray, target_ref: np.ndarray, intrinsics: Intrinsics):
+                 sensor_ref: np.ndarray, target_ref: np.ndarray, intrinsics):
         super().__init__(kinematics, parameters, sensor_ref, target_ref)
-        self.intrinsics_ref = intrinsics
-        self._intr_ref = intrinsics.vector()
+        cams = list(intrinsics) if isinstance(intrinsics, list | tuple) else [intrinsics]
+        self.intrinsics_ref = cams[0]
+        self._intr_ref = cams[0].vector()
+        self._camera_refs = np.array([c.vector() for c in cams])
+        """Several cameras (sessions of different cameras): each one's intrinsics, held."""
+        self.camera_of_session = np.zeros(self.n_sessions, int)
+        """Each session's camera (index into the intrinsics given)."""
+        if len(cams) > 1 and self.full_parameters.has_intrinsics:
+            raise ValueError("several cameras' intrinsics are held, not refined")
 
     def _extra(self, x):
         return self.full_parameters.intrinsics(x, self._intr_ref)
@@ -765,8 +772,11 @@ class CornerModel(ChainModel):
         for a in range(3):
             p_c[:, a] = (T12[:, 4 * a] * bp[:, 0] + T12[:, 4 * a + 1] * bp[:, 1]
                          + T12[:, 4 * a + 2] * bp[:, 2] + T12[:, 4 * a + 3])
-        uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian,
-                                                     with_intrinsics=with_intrinsics)
+        if len(self._camera_refs) > 1:  # each image through its session's camera
+            uv, d_point, d_intr = self._project_cameras(p_c, obs, idx, jacobian)
+        else:
+            uv, d_point, d_intr = project_with_jacobians(p_c, intr, jacobians=jacobian,
+                                                         with_intrinsics=with_intrinsics)
         if not jacobian:
             return uv, None, None, None
         # d(u,v)/d(xi) = D . [I, -[p]x]  (M, 2, 6)
@@ -779,6 +789,21 @@ class CornerModel(ChainModel):
         B[:, :, 4] = pz * dx - px * dz
         B[:, :, 5] = px * dy - py * dx
         return uv, B, Xi, d_intr
+
+    def _project_cameras(self, p_c: np.ndarray, obs, idx: np.ndarray, jacobian: bool):
+        """Pixels (M, 2) and d(u,v)/d(p_c) (M, 2, 3) of corners seen by several held cameras:
+        corner m through the camera of its image's session."""
+        cam = self.camera_of_session[np.asarray(obs.session, int)][idx]
+        uv = np.empty((len(p_c), 2))
+        d_point = np.empty((len(p_c), 2, 3)) if jacobian else None
+        for c in np.unique(cam):
+            m = cam == c
+            u, d, _ = project_with_jacobians(p_c[m], self._camera_refs[c], jacobians=jacobian,
+                                             with_intrinsics=False)
+            uv[m] = u
+            if jacobian:
+                d_point[m] = d
+        return uv, d_point, None
 
     def _rows(self, x_full, obs, jacobian, predicted_only=False):
         uv, B, Xi, d_intr = self._factors_full(x_full, obs, jacobian)
@@ -868,12 +893,16 @@ class PointModel(ChainModel):
 
 
 def chain_model(kinematics: KinematicModel, parameters, sensor_ref: np.ndarray,
-                target_ref: np.ndarray, intrinsics: Intrinsics | None = None,
-                tool_points: np.ndarray | None = None) -> ChainModel:
-    """The chain model of one kind of observation: corners (a camera's ``intrinsics`` given),
-    marker points (``tool_points`` (K, 3) [m] given) or target poses (neither)."""
+                target_ref: np.ndarray, intrinsics=None,
+                tool_points: np.ndarray | None = None, camera_of_session=None) -> ChainModel:
+    """The chain model of one kind of observation: corners (a camera's ``intrinsics`` given;
+    several cameras: a list of them and ``camera_of_session``), marker points (``tool_points``
+    (K, 3) [m] given) or target poses (neither)."""
     if intrinsics is not None:
-        return CornerModel(kinematics, parameters, sensor_ref, target_ref, intrinsics)
+        model = CornerModel(kinematics, parameters, sensor_ref, target_ref, intrinsics)
+        if camera_of_session is not None:
+            model.camera_of_session = np.asarray(camera_of_session, int)
+        return model
     if tool_points is not None:
         return PointModel(kinematics, parameters, sensor_ref, target_ref, tool_points)
     return PoseModel(kinematics, parameters, sensor_ref, target_ref)

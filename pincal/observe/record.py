@@ -100,6 +100,27 @@ class SessionRecord:
     in session order)."""
     initial_guess: dict | None = None
     """This folder's capture.yaml initial_guess."""
+    camera_name: str | None = None
+    """capture.yaml's camera.name (sessions whose names agree are one camera)."""
+    camera: CameraRecord | None = None
+    """Its camera's intrinsics as found (images; None: the record's ``camera``)."""
+
+
+def _camera_json(c: CameraRecord) -> dict:
+    return {"K": c.K.tolist(), "dist": c.dist.tolist(), "image_size": list(c.image_size),
+            "rms_px": c.rms_px, "std": c.std, "source": c.source,
+            "covariance": None if c.covariance is None else c.covariance.tolist(),
+            "views_left_out": list(c.views_left_out)}
+
+
+def _camera_record(c: dict) -> CameraRecord:
+    cov = c.get("covariance")
+    return CameraRecord(np.array(c["K"], float).reshape(3, 3),
+                        np.array(c["dist"], float).reshape(5),
+                        tuple(int(v) for v in c["image_size"]), c.get("rms_px"), c.get("std"),
+                        str(c.get("source", "")),
+                        None if cov is None else np.array(cov, float).reshape(9, 9),
+                        tuple(str(v) for v in c.get("views_left_out", ())))
 
 
 def json_lines(d: dict) -> str:
@@ -166,13 +187,43 @@ class Observations:
         return np.repeat(np.arange(len(self.sessions)), [s.rows for s in self.sessions])
 
     def session_record(self, k: int) -> Observations:
-        """Session k alone, as a record of one session (its rows, source and guess)."""
+        """Session k alone, as a record of one session (its rows, source, guess, camera)."""
         if not self.sessions:
             return self
         s = self.sessions[k]
         rows = np.flatnonzero(self.session_of_row == k)
         return replace(self.subset(rows), source=s.source, initial_guess=s.initial_guess,
-                       sessions=())
+                       sessions=(), camera=s.camera or self.camera)
+
+    @property
+    def camera_names(self) -> tuple:
+        """The cameras of the sessions, in order of first appearance (one entry, None, for a
+        record whose sessions share one camera)."""
+        if self.kind != "images" or not self.sessions:
+            return (None,)
+        out = []
+        for s in self.sessions:
+            if s.camera_name not in out:
+                out.append(s.camera_name)
+        return tuple(out)
+
+    @property
+    def camera_of_session(self) -> np.ndarray:
+        """Each session's camera (index into :attr:`camera_names`). Shape (sessions,)."""
+        names = self.camera_names
+        if len(names) == 1:
+            return np.zeros(self.n_sessions, int)
+        return np.array([names.index(s.camera_name) for s in self.sessions], int)
+
+    @property
+    def cameras(self) -> tuple:
+        """The intrinsics of each camera of :attr:`camera_names`."""
+        if len(self.camera_names) == 1:
+            return (self.camera,)
+        first = {}
+        for s in self.sessions:
+            first.setdefault(s.camera_name, s.camera or self.camera)
+        return tuple(first[n] for n in self.camera_names)
 
     # ------------------------------------------------------------ what the stages take
     @property
@@ -302,17 +353,13 @@ class Observations:
                "warnings": list(self.warnings)}
         if self.sessions:
             out["sessions"] = [{"label": x.label, "source": x.source, "rows": x.rows,
-                                "initial_guess": _guess_to_json(x.initial_guess)}
+                                "initial_guess": _guess_to_json(x.initial_guess),
+                                **({"camera_name": x.camera_name} if x.camera_name else {}),
+                                **({"camera": _camera_json(x.camera)} if x.camera else {})}
                                for x in self.sessions]
         if self.kind == "images":
-            c = self.camera
             out["board"] = self.board.to_dict()
-            out["camera"] = {"K": c.K.tolist(), "dist": c.dist.tolist(),
-                             "image_size": list(c.image_size), "rms_px": c.rms_px,
-                             "std": c.std, "source": c.source,
-                             "covariance": None if c.covariance is None
-                             else c.covariance.tolist(),
-                             "views_left_out": list(c.views_left_out)}
+            out["camera"] = _camera_json(self.camera)
             out["intrinsics_images"] = [r.to_dict() for r in self.intrinsics_images]
         else:
             out["noise"] = {"position_std": self.position_std,
@@ -367,19 +414,15 @@ class Observations:
                       sessions=tuple(SessionRecord(str(x["label"]), str(x["source"]),
                                                    int(x["rows"]),
                                                    parse_guess(x.get("initial_guess"), path,
-                                                               mount))
+                                                               mount),
+                                                   x.get("camera_name"),
+                                                   _camera_record(x["camera"]) if x.get("camera")
+                                                   else None)
                                      for x in d.get("sessions", ())))
         if common["sessions"] and sum(x.rows for x in common["sessions"]) != len(rows):
             raise ValueError("the sessions' rows do not add up to the rows")
         if kind == "images":
-            c = d["camera"]
-            cov = c.get("covariance")
-            camera = CameraRecord(np.array(c["K"], float).reshape(3, 3),
-                                  np.array(c["dist"], float).reshape(5),
-                                  tuple(int(v) for v in c["image_size"]), c.get("rms_px"),
-                                  c.get("std"), str(c.get("source", "")),
-                                  None if cov is None else np.array(cov, float).reshape(9, 9),
-                                  tuple(str(v) for v in c.get("views_left_out", ())))
+            camera = _camera_record(d["camera"])
             images = tuple(DetectionRecord.from_dict({**r, "image": r["name"]}) for r in rows)
             intr = tuple(DetectionRecord.from_dict(r) for r in d.get("intrinsics_images", ()))
             return cls(**common, board=parse_board(d["board"], path), camera=camera,

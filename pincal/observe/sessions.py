@@ -10,10 +10,11 @@ session in the parameter vector, :class:`pincal.model.parameters.ParameterMap`).
 What the sessions must share, else bad input naming the folder: the kind of observation, the
 mount, the tool frame, the joint columns (in any order), the board, for points the markers. The
 camera: folders whose capture.yaml ``camera: {name: ...}`` agree (or that none of them name)
-are one camera with one set of intrinsics: those of the first folder (its capture.yaml, or
-calibrated from its intrinsics/ and robot images), with which every session's boards are
-located; the fit refines them on all the sessions' images when it refines intrinsics.
-Sessions of different cameras (different names) are not supported yet.
+are one camera with one set of intrinsics: those of the first folder of that name (its
+capture.yaml, or calibrated from its intrinsics/ and robot images), with which those sessions'
+boards are located; the fit refines them on all the sessions' images when it refines
+intrinsics. Folders of different cameras (two cameras seeing the same poses are two sessions)
+each keep their camera's intrinsics, held in the fit.
 """
 
 from __future__ import annotations
@@ -75,21 +76,21 @@ def check_alike(captures: list[Capture]) -> None:
             if c.board != first.board:
                 raise InputError(f"{c.yaml_path}: the board differs from {first.yaml_path}'s; "
                                  "one board is seen in every session", culprit=str(c.yaml_path))
-            if camera_name(c) != camera_name(first):
-                raise InputError(f"{c.yaml_path}: camera '{camera_name(c)}' is not "
-                                 f"'{camera_name(first)}' of {first.yaml_path}: sessions of "
-                                 "different cameras are not supported yet; fit each camera's "
-                                 "folders on their own", culprit=str(c.yaml_path))
-            if first.camera.image_size != c.camera.image_size:
-                raise InputError(f"{c.yaml_path}: camera.image_size {c.camera.image_size} is not "
-                                 f"{first.camera.image_size} of {first.yaml_path}, for the same "
-                                 "camera", culprit=str(c.yaml_path))
-            for key in ("K", "dist"):
-                a, b = getattr(first.camera, key), getattr(c.camera, key)
-                if a is not None and b is not None and not np.allclose(a, b):
-                    raise InputError(f"{c.yaml_path}: camera.{key} differs from "
-                                     f"{first.yaml_path}'s, for the same camera: give one "
-                                     "camera's intrinsics once", culprit=str(c.yaml_path))
+            same = next(f for f in captures if camera_name(f) == camera_name(c))
+            if same is not c:  # one camera in several folders: the same image size and K
+                if same.camera.image_size != c.camera.image_size:
+                    raise InputError(f"{c.yaml_path}: camera.image_size {c.camera.image_size} "
+                                     f"is not {same.camera.image_size} of {same.yaml_path}, "
+                                     f"for the same camera ('{camera_name(c)}')",
+                                     culprit=str(c.yaml_path))
+                for key in ("K", "dist"):
+                    a, b = getattr(same.camera, key), getattr(c.camera, key)
+                    if a is not None and b is not None and not np.allclose(a, b):
+                        raise InputError(f"{c.yaml_path}: camera.{key} differs from "
+                                         f"{same.yaml_path}'s, for the same camera "
+                                         f"('{camera_name(c)}'): give one camera's intrinsics "
+                                         "once, or name the cameras apart (camera.name)",
+                                         culprit=str(c.yaml_path))
         if first.observations == "points" and c.measured.markers != first.measured.markers:
             raise InputError(f"{c.csv_path}: markers {', '.join(c.measured.markers)} are not "
                              f"{', '.join(first.measured.markers)} of {first.csv_path}",
@@ -105,29 +106,36 @@ def observe_sessions(captures: list[Capture], progress_factory=None, **kwargs) -
     """One record of several capture folders (:func:`observe` each, the later ones located with
     the first one's intrinsics), merged (:func:`merge_sessions`)."""
     check_alike(captures)
-    first = observe(captures[0], progress_factory, **kwargs)
-    records = [first]
-    for c in captures[1:]:
+    records, found = [], {}
+    for c in captures:
         more = dict(kwargs)
-        if first.kind == "images" and more.get("intrinsics") is None:
-            more["intrinsics"] = (first.camera.K, first.camera.dist)
+        name = camera_name(c)
+        known = found.get(name)
+        if c.observations == "images" and known is not None and more.get("intrinsics") is None:
+            more["intrinsics"] = (known.K, known.dist)
             # this folder's own intrinsics are not calibrated: no warning that they will be
             c = replace(c, warnings=tuple(w for w in c.warnings
                                           if not w.startswith(f"{c.yaml_path}: no camera.K")))
-        records.append(observe(c, progress_factory, **more))
-    if first.kind == "images" and kwargs.get("intrinsics") is None:
-        # the first folder's intrinsics, as they were found, for every session
-        records[1:] = [replace(r, camera=first.camera) for r in records[1:]]
-    return merge_sessions(records)
+        r = observe(c, progress_factory, **more)
+        if r.kind == "images":
+            if known is not None and kwargs.get("intrinsics") is None:
+                r = replace(r, camera=known)  # that camera's intrinsics, as they were found
+            found.setdefault(name, r.camera)
+        records.append(r)
+    return merge_sessions(records, [camera_name(c) for c in captures])
 
 
 def _prefixed(label: str, name: str) -> str:
     return f"{label}/{name}"
 
 
-def merge_sessions(records: list[Observations]) -> Observations:
+def merge_sessions(records: list[Observations], camera_names=None) -> Observations:
     """One record of sessions' records (alike: :func:`check_alike`), rows in session order.
-    Joint columns are put in the first record's order; intrinsics are the first record's."""
+    Joint columns are put in the first record's order; the record's intrinsics are the first
+    record's, and with several cameras (``camera_names`` that differ) each session keeps its
+    own."""
+    names_of = list(camera_names or [None] * len(records))
+    several = records[0].kind == "images" and len(set(names_of)) > 1
     first = records[0]
     labels = session_labels([r.source for r in records])
     header = first.joint_header
@@ -138,7 +146,9 @@ def merge_sessions(records: list[Observations]) -> Observations:
         tables.append(r.joint_table[:, cols])
         images += [replace(d, image=_prefixed(lab, d.image)) for d in r.images]
         warnings += [f"{lab}: {w}" for w in r.warnings]
-        sessions.append(SessionRecord(lab, r.source, r.n_rows, r.initial_guess))
+        sessions.append(SessionRecord(lab, r.source, r.n_rows, r.initial_guess,
+                                      names_of[len(sessions)] if several else None,
+                                      r.camera if several else None))
     table = None
     if isinstance(first.table, PoseTable):
         table = PoseTable(tuple(names), np.concatenate([r.table.poses for r in records]), header,

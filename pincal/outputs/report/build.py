@@ -430,6 +430,11 @@ def sessions_entry(fo, images: list) -> list:
     for k, s in enumerate(obs.sessions):
         rows = [images[i] for i in np.flatnonzero(ses == k)]
         entry = {"label": s.label, "captures": s.source,
+                 **({"camera": s.camera_name,
+                     "intrinsics": {"K": s.camera.K.tolist(), "dist": s.camera.dist.tolist(),
+                                    "image_size": list(s.camera.image_size),
+                                    "source": s.camera.source}} if s.camera is not None
+                    else {}),
                  "images": [r["image"] for r in rows],
                  "used": int(sum(bool(r["used"]) for r in rows)),
                  "start": starts[k] if k < len(starts) else None,
@@ -575,6 +580,9 @@ def build_report(fo, opts, urdf: Path) -> dict:
     if obs.kind == "images":
         c = obs.camera
         refined = fo.model.full_parameters.has_intrinsics
+        if len(obs.camera_names) > 1:  # the last session's camera: the rig as it stands now
+            c = obs.cameras[obs.camera_of_session[-1]]
+            extra = c.intrinsics.vector()
         rep["intrinsics"] = {
             "K": Intrinsics.from_vector(extra, c.image_size).K.tolist(),
             "dist": extra[4:9].tolist(), "image_size": list(c.image_size),

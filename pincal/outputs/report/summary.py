@@ -113,6 +113,7 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
         return [t[:3, 3] for t in T]
 
     first = positions(sessions[0])
+    several = any("intrinsics" in s for s in sessions)  # sessions of several cameras
     rows = []
     for s in sessions:
         moved = [float(np.linalg.norm(p - f)) * 1e3
@@ -124,12 +125,15 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
             fig = [s["errors"]["before"]["position_mm"]["rms"],
                    s["errors"]["after"]["position_mm"]["rms"]]
         start = (s.get("start") or {}).get("used", "")
-        rows.append([s["label"], s["captures"], f"{s['used']}/{len(s['images'])}", start,
+        cam = ([f"{s.get('camera') or '-'} (fx {s['intrinsics']['K'][0][0]:.1f})"]
+               if several else [])
+        rows.append([s["label"], s["captures"], *cam, f"{s['used']}/{len(s['images'])}", start,
                      *fig, *moved])
     unit = "px" if images else "mm"
     sensor, target = ("camera", "board") if images else ("sensor", "target")
-    headers = ["session", "folder", "used", "start", f"classic rms [{unit}]",
-               f"calibrated rms [{unit}]", f"{sensor} from 1st [mm]", f"{target} from 1st [mm]"]
+    headers = ["session", "folder", *(["camera"] if several else []), "used", "start",
+               f"classic rms [{unit}]", f"calibrated rms [{unit}]", f"{sensor} from 1st [mm]",
+               f"{target} from 1st [mm]"]
     return headers, rows, "{:.3f}"
 
 
