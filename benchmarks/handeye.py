@@ -190,6 +190,18 @@ def main():
                 f"{t[m][0]:5.2f}/{t[m][1]:4.2f}" for m in methods), flush=True)
     print(f"\npincal best on {sum(met)} of {len(met)} sets: "
           f"{'met' if all(met) else 'MISSED'}")
+    if args.ic:  # their acceptance is on the fit's own images, fit --hand-eye as a user runs it
+        from pincal.cli import main as pincal
+
+        for extra in ([], ["--refine-intrinsics"]):
+            out = work / ("ic-fit" + "".join(extra))
+            code = pincal(["fit", "--hand-eye", str(work / "ic"), "-o", str(out), *extra])
+            rep = json.loads((out / "report.json").read_text())
+            rms = rep["residuals_px"]["rms_after"]
+            used = sum(i["used"] for i in rep["images"])
+            print(f"IC in-sample, fit --hand-eye {' '.join(extra) or '(their intrinsics held)'}: "
+                  f"RMS {rms:.3f} px on {used} boards, exit {code}; IC's acceptance "
+                  f"{IC_ACCEPT_PX} px: {'met' if rms < IC_ACCEPT_PX else 'MISSED'}")
 
 
 if __name__ == "__main__":
