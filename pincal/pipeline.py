@@ -345,7 +345,7 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     by default: without a covariance, the weakly seen ones would be fixed and the rest could
     take up kinematic error. The paper's parameter set holds them, as the paper does."""
     if (obs.kind != "images" or opts.params == "paper" or opts.hold_intrinsics
-            or "intrinsics" in opts.fix or len(obs.camera_names) > 1):
+            or "intrinsics" in opts.fix or len(getattr(obs, "camera_names", (None,))) > 1):
         return False
     if opts.refine_intrinsics:
         return True
