@@ -145,3 +145,23 @@ def test_same_seed_same_bytes(tmp_path):
                 "truth/truth.urdf", "captures/images/j3_01.png", "heldout/images/h000.png",
                 "captures/intrinsics/i00.png"):
         assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_every_simulated_pose_is_within_the_joint_limits(tmp_path, mount):
+    """A SCARA (RRPR, the quill's travel 0 .. 0.2 m): the sweeps, random and held-out poses all
+    within the URDF's limits (prismatic ones in metres, swept +-50 mm about home, cut at a
+    limit), so that fit accepts every row the simulator writes."""
+    from pincal.simulate.rig import PRISMATIC_SPAN_M, SimulationOptions, simulate
+
+    spec = robot("scara4")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    simulate(spec.urdf, tmp_path / "sim", SimulationOptions(
+        seed=2, tool_frame=spec.tool_frame, n_random=20, n_heldout=10, mount=mount,
+        observations="poses"))
+    truth = json.loads((tmp_path / "sim" / "truth" / "truth.json").read_text())
+    Q = np.array([*truth["images"].values(), *truth["heldout"].values()])
+    lo, hi = kin.limits()
+    assert len(Q) > 40 and np.all(Q >= lo) and np.all(Q <= hi)
+    quill = [q[2] for name, q in truth["images"].items() if name.startswith("j3_")]
+    assert len(quill) >= 5 and np.ptp(quill) <= 2 * PRISMATIC_SPAN_M + 1e-12

@@ -1,7 +1,8 @@
 """Where the arms used by the demo, tests and benchmarks live.
 
-* ``offset7``: the paper's arm, and ``ic_positioner``: the two-axis positioner whose measured
-  poses are in the repository's ``robots/ic_positioner_poses/``; both ship inside the package
+* ``offset7``: the paper's arm, ``scara4``: a 4-axis SCARA (RRPR, all axes vertical), and
+  ``ic_positioner``: the two-axis positioner whose measured poses are in the repository's
+  ``robots/ic_positioner_poses/``; they ship inside the package
   (``pincal/data/``, written by the generators in the repository's ``robots/``);
 * ``panda`` and ``ur5``: from example-robot-data, whose version 6 ships the files only, under
   ``<site-packages>/cmeel.prefix/share/example-robot-data/robots/``.
@@ -19,7 +20,7 @@ from ..errors import InputError
 
 PACKAGE_ROBOTS = Path(__file__).resolve().parent.parent / "data"
 """The URDFs shipped inside the package."""
-KNOWN = ("offset7", "ic_positioner", "panda", "ur5")
+KNOWN = ("offset7", "ic_positioner", "scara4", "panda", "ur5")
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,8 @@ def robot(name: str) -> RobotSpec:
     """One of :data:`KNOWN`."""
     if name == "offset7":
         return RobotSpec("offset7", PACKAGE_ROBOTS / "offset7.urdf", "flange")
+    if name == "scara4":
+        return RobotSpec("scara4", PACKAGE_ROBOTS / "scara4.urdf", "flange")
     if name == "ic_positioner":
         return RobotSpec("ic_positioner", PACKAGE_ROBOTS / "ic_positioner.urdf", "target_mount")
     if name == "panda":

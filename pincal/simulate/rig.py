@@ -282,13 +282,32 @@ def _camera_for(root_T_board: np.ndarray, board: BoardSpec, distance: float,
     return invert(root_T_cam_tilted)
 
 
-def sweep_poses(home: np.ndarray, count: int, span_rad: float) -> list[tuple[str, np.ndarray]]:
-    """The paper's protocol: each joint alone through ``count`` angles over +-span about home."""
+PRISMATIC_SPAN_M = 0.05
+"""[m] A prismatic joint's sweep and random range about home (a revolute one's is in degrees)."""
+
+
+def joint_spans(kin: KinematicModel, span_rad: float) -> np.ndarray:
+    """Per chain joint, the half-range about home: ``span_rad`` for a revolute joint,
+    :data:`PRISMATIC_SPAN_M` for a prismatic one (n,)."""
+    return np.array([PRISMATIC_SPAN_M if c.kind == "prismatic" else span_rad
+                     for c in kin.chain], float)
+
+
+def sweep_poses(home: np.ndarray, count: int, span, lower=None,
+                upper=None) -> list[tuple[str, np.ndarray]]:
+    """The paper's protocol: each joint alone through ``count`` values over +-span about home
+    (``span`` per joint or one for all), kept within the joint's limits ``lower`` .. ``upper``
+    (the sweep cut where it would pass one)."""
     out = []
-    for j in range(len(home)):
-        for k, a in enumerate(np.linspace(-span_rad, span_rad, count)):
+    n = len(home)
+    span = np.broadcast_to(np.asarray(span, float), (n,))
+    lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float)
+    hi = np.full(n, np.inf) if upper is None else np.asarray(upper, float)
+    for j in range(n):
+        a, b = max(home[j] - span[j], lo[j]), min(home[j] + span[j], hi[j])
+        for k, v in enumerate(np.linspace(a, b, count)):
             q = home.copy()
-            q[j] += a
+            q[j] = v
             out.append((f"j{j + 1}_{k:02d}.png", q))
     return out
 
@@ -340,7 +359,7 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
     mis = np.radians(opts.camera_misalignment_deg) * mis / np.linalg.norm(mis)
     intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float), opts.image_size)
     iv = intr.vector()
-    span = np.radians(sweep_range_deg(opts))
+    span = joint_spans(nominal, np.radians(sweep_range_deg(opts)))
     lo, hi = nominal.limits()
     if opts.home is not None:
         home = np.array(opts.home, float)
@@ -355,7 +374,8 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
                              (150, n)))
     best, best_score = None, -1
     for home in candidates:
-        home = np.clip(home, lo + span, hi - span) if np.all(hi - lo > 2 * span) else home
+        home = np.where(hi - lo > 2 * span, np.clip(home, lo + span, hi - span),
+                        np.clip(home, lo, hi))
         if hand:  # tool_T_board holds camera_T_tool here
             root_T_cam = actual.forward(home[None])[0] @ invert(tool_T_board)
             rig = Rig(actual, tool_T_board, _world_board(root_T_cam, opts.board,
@@ -365,7 +385,8 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
             root_T_board = actual.forward(home[None])[0] @ tool_T_board
             cam = _camera_for(root_T_board, opts.board, opts.camera_distance, mis)
             rig = Rig(actual, cam, tool_T_board, intr, home)
-        score = _count_visible(rig, sweep_poses(home, opts.sweep_count, span), opts.board, iv,
+        score = _count_visible(rig, sweep_poses(home, opts.sweep_count, span, lo, hi),
+                               opts.board, iv,
                                opts.image_size, opts.max_tilt_deg)
         if score > best_score:
             best, best_score = rig, score
@@ -384,7 +405,7 @@ def _with_terms(rig: Rig, nominal: KinematicModel, opts: SimulationOptions) -> R
     from ..model.terms import term_set
 
     rng = np.random.default_rng([opts.seed, 4])
-    span = np.radians(random_range_deg(opts))
+    span = joint_spans(nominal, np.radians(random_range_deg(opts)))
     Q = rig.home + rng.uniform(-span, span, (200, nominal.n))
     kind = ("full" if opts.compliance and opts.harmonic else
             "compliance" if opts.compliance else "harmonic")
@@ -424,10 +445,11 @@ def random_range_deg(opts: SimulationOptions) -> float:
     return opts.random_range_deg
 
 
-def random_visible_poses(rig: Rig, board: BoardSpec, count: int, range_rad: float,
+def random_visible_poses(rig: Rig, board: BoardSpec, count: int, range_rad,
                          rng: np.random.Generator, max_tilt_deg: float, prefix: str,
                          max_tries: int = 200) -> list[tuple[str, np.ndarray]]:
-    """``count`` random poses near home whose board is seen (each drawn until visible)."""
+    """``count`` random poses near home whose board is seen (each drawn until visible), each
+    joint within +-``range_rad`` of home (one for all, or per joint) and within its limits."""
     lo, hi = rig.actual.limits()
     out = []
     iv = rig.intrinsics.vector()
@@ -550,13 +572,13 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     rig = build_rig(nominal, opts, rng)
     board, intr = opts.board, rig.intrinsics
     iv = intr.vector()
-    span = np.radians(sweep_range_deg(opts))
-    rr = np.radians(random_range_deg(opts))
+    span = joint_spans(nominal, np.radians(sweep_range_deg(opts)))
+    rr = joint_spans(nominal, np.radians(random_range_deg(opts)))
 
     def camera_T_board(q):
         return rig.camera_T_board(q)[0]
 
-    sweeps = sweep_poses(rig.home, opts.sweep_count, span)
+    sweeps = sweep_poses(rig.home, opts.sweep_count, span, *nominal.limits())
     kept, skipped = [], []
     for name, q in sweeps:
         (kept if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
