@@ -181,9 +181,8 @@ def main():
         best = min(px, key=lambda m: px[m] if np.isfinite(px[m]) else np.inf)
         met.append(best == "pincal")
         print(f"{name:24} {r['images']:3d} " + " ".join(f"{px[m]:10.4f}" for m in methods)
-              + f"  {best}" + (f"   (IC's acceptance {IC_ACCEPT_PX} px: "
-                               f"{'met' if px['pincal'] < IC_ACCEPT_PX else 'MISSED'})"
-                               if truth is None else ""), flush=True)
+              + f"  {best}" + ("   (held out; IC's acceptance is on the fit's own images: "
+                               "below)" if truth is None else ""), flush=True)
         if truth is not None:
             t = r["truth"]
             print(f"{'  vs truth mm/deg':24}     " + " ".join(

@@ -238,10 +238,15 @@ def fit_summary(rep: dict, out: Path) -> str:
     rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
     lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
                  "(report.json lists why each other one is fixed)")
-    lines.append(f"predicted tool position std within the captured range: mean "
-                 f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm in the root frame; "
-                 f"relative (root frame aligned) mean {rel['mean'] * 1e3:.3f} mm, max "
-                 f"{rel['max'] * 1e3:.3f} mm")
+    if not any(p["identifiable"] for p in rep["parameters"] if p["kind"] == "joint"):
+        lines.append("the kinematics are held (no joint parameter is fitted): the tool's "
+                     "position carries the URDF's (or the controller's) own error, which these "
+                     "images do not measure")
+    else:
+        lines.append(f"predicted tool position std within the captured range: mean "
+                     f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm in the root "
+                     f"frame; relative (root frame aligned) mean {rel['mean'] * 1e3:.3f} mm, max "
+                     f"{rel['max'] * 1e3:.3f} mm")
     s = rep["seconds"]
     again = f", recover {s['recover']:.2f} s" if "recover" in s else ""
     lines.append(f"time: detect {s['detect']:.1f} s{again}, rough {s['rough']:.2f} s, fine "
