@@ -243,3 +243,31 @@ def test_two_cameras_on_the_same_poses_are_two_sessions(tmp_path, capsys):
         tmp_path / "fit" / "observations.json").read_bytes()
     assert json.loads((tmp_path / "rerun" / "report.json").read_text())["sessions"] == \
         rep["sessions"]
+
+
+def test_the_same_poses_seeing_the_board_apart_are_named(sessions, capsys, tmp_path):
+    """The three sessions' images as one folder (the same 14 joint configurations in each, the
+    camera and board moved between): the fit cannot hold them and says why, naming the first
+    row taken after a move; a single capture of distinct poses has no such entry."""
+    root, folders = sessions
+    one = tmp_path / "one"
+    shutil.copytree(folders[0], one, ignore=shutil.ignore_patterns("images", "joints.csv"))
+    (one / "images").mkdir()
+    lines = []
+    for k, f in enumerate(folders, 1):
+        rows = (f / "joints.csv").read_text().splitlines()
+        lines = lines or rows[:1]
+        for row in rows[1:]:
+            name, rest = row.split(",", 1)
+            shutil.copy(f / "images" / name, one / "images" / f"s{k}_{name}")
+            lines.append(f"s{k}_{name},{rest}")
+    (one / "joints.csv").write_text("\n".join(lines) + "\n")
+    code = main(["fit", "offset7", str(one), "-o", str(tmp_path / "fit")])
+    text = capsys.readouterr().out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    (d,) = [d for d in rep["diagnosis"] if d["kind"] == "repeat"]
+    assert code == 3 and d["first"].startswith("s2_") and "session of their own" in d["message"]
+    assert all(a.split("_")[1] == b.split("_")[1] and mm > 2 for a, b, mm, _ in d["pairs"])
+    assert "DIAGNOSIS" in text
+    fitted = json.loads((root / "fit" / "report.json").read_text())
+    assert not [d for d in fitted["diagnosis"] if d["kind"] == "repeat"]

@@ -27,7 +27,7 @@ from ...model.geometry import without_rigid_motion
 from ...model.parameters import TWIST_LABELS
 from ...model.placement import Mount
 from ...version import __version__
-from .diagnosis import diagnose
+from .diagnosis import diagnose, repeated_poses
 
 ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
                "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
@@ -625,6 +625,8 @@ def build_report(fo, opts, urdf: Path) -> dict:
     if obs.sessions:
         rep["sessions"] = sessions_entry(fo, images)
     rep["model"] = model_entry(fo, opts)
-    rep["diagnosis"] = diagnose(rep)
+    rep["diagnosis"] = diagnose(rep) + repeated_poses(
+        obs.names, obs.joint_table, obs.measured_sensor_T_target(),
+        obs.session_of_row if obs.sessions else None)
     rep["verdict"] = verdict(rep, opts)
     return rep

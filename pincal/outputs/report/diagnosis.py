@@ -21,6 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
+REPEAT_RAD = 1e-4
+"""[rad or m] Rows whose joint readings agree to this are taken at the same pose."""
+REPEAT_MM, REPEAT_DEG = 2.0, 0.2
+"""Two rows at the same pose whose measured target poses differ by more than this (position of
+the target's origin [mm] or its rotation [deg]) saw a rig that moved between them."""
+
 RATIO = 3.0
 """A run fitting this many times worse (geometric mean of the rows' RMS) than the rest."""
 MIN_RUN = 3
@@ -120,3 +126,43 @@ def diagnose(rep: dict) -> list[dict]:
             entry["session"] = s["label"]
         out.append(entry)
     return out
+
+
+def repeated_poses(names, joints, poses, sessions=None) -> list[dict]:
+    """report.json ``diagnosis`` entries of kind ``repeat``: rows taken at the same joint
+    readings (to :data:`REPEAT_RAD`) whose measured sensor_T_target (solvePnP's board pose, or
+    a pose sensor's) differ by more than :data:`REPEAT_MM` or :data:`REPEAT_DEG`: the robot was
+    in the same place, so the camera or the board moved between them. The first row of each
+    group is the reference; one entry per capture (or session) naming the pairs and what to do.
+    ``poses``: per row a 4x4 or None; ``sessions``: per row its session (pairs within one)."""
+    Q = np.asarray(joints, float)
+    n = len(Q)
+    ses = np.zeros(n, int) if sessions is None else np.asarray(sessions, int)
+    pairs = []
+    for i in range(n):
+        if poses[i] is None:
+            continue
+        for j in range(i + 1, n):
+            if (poses[j] is None or ses[i] != ses[j]
+                    or np.abs(Q[i] - Q[j]).max() > REPEAT_RAD):
+                continue
+            d = np.linalg.inv(np.asarray(poses[i], float)) @ np.asarray(poses[j], float)
+            mm = float(np.linalg.norm(np.asarray(poses[j])[:3, 3] - np.asarray(poses[i])[:3, 3])
+                       * 1e3)
+            deg = float(np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1))))
+            if mm > REPEAT_MM or deg > REPEAT_DEG:
+                pairs.append((i, j, mm, deg))
+    if not pairs:
+        return []
+    shown = ", ".join(f"{names[i]} and {names[j]} ({mm:.1f} mm, {deg:.2f} deg)"
+                      for i, j, mm, deg in pairs[:4]) + (", ..." if len(pairs) > 4 else "")
+    first_moved = min(j for _, j, _, _ in pairs)
+    return [{"kind": "repeat", "pairs": [[names[i], names[j], mm, deg]
+                                         for i, j, mm, deg in pairs],
+             "first": names[first_moved],
+             "message": f"{len(pairs)} pairs of rows were taken at the same joint readings but "
+                        f"see the target apart: {shown}. The robot stood still between them, "
+                        "so the camera or the board moved: give the rows from "
+                        f"{names[first_moved]} on (or each group taken after a move) as a "
+                        "session of their own, a capture folder each, and fit them together "
+                        "(`pincal fit ROBOT A/ B/`)"}]
