@@ -154,3 +154,27 @@ def test_rough_axes_jacobian_matches_finite_differences(fit_offset7):
     assert np.allclose(r, axes_residuals(kin, meas, fo.rough.sweeps.home, C0, prior, z)[0])
     scale = np.abs(num).max()
     assert np.abs(J - num).max() < 1e-6 * scale, np.abs(J - num).max() / scale
+
+
+def test_a_scara_start_keeps_the_camera_near(tmp_path, capsys):
+    """All axes vertical (scara4, eye-in-hand, measured poses): the axes do not see the
+    camera's offset along them, and the rough solve must not wander up that axis (it had put
+    the camera 4900 km up and the board as far down, and the classic fit from there diverged to
+    2.5 m). The weak prior on the camera twist keeps the start near: the classic fit at the
+    nominal model's millimetres."""
+    import json
+
+    from pincal.cli import main
+    from pincal.inputs.robots import robot
+    from pincal.simulate.rig import SimulationOptions, simulate
+
+    spec = robot("scara4")
+    simulate(spec.urdf, tmp_path / "sim", SimulationOptions(
+        seed=0, tool_frame=spec.tool_frame, n_random=30, n_heldout=2, mount="eye-in-hand",
+        observations="poses"))
+    code = main(["fit", "scara4", str(tmp_path / "sim" / "captures"), "-o", str(tmp_path / "f")])
+    capsys.readouterr()
+    rep = json.loads((tmp_path / "f" / "report.json").read_text())
+    assert code in (0, 3) and rep["start"]["used"] == "sweeps"
+    assert rep["errors"]["before"]["position_mm"]["rms"] < 5.0  # 2517 mm before the prior
+    assert rep["errors"]["rough"]["position_mm"]["rms"] < 5.0

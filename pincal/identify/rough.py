@@ -404,7 +404,7 @@ def axes_residuals(kin: KinematicModel, meas: list, home: np.ndarray, C0: np.nda
     Per measured joint j (``meas``: (j, AxisEstimate)), the model axis (p_j, u_j) at ``home``
     taken to the camera frame by C = C0 exp(c): direction residual (u_c - a)/std_a and the
     measured point's offset from the model line, r2 = (w - (w.u_c) u_c)/std_p, w = point - p_c;
-    then the weak prior ``prior`` x corrections.
+    then the weak prior ``prior`` x corrections and :data:`CAMERA_PRIOR` x c.
 
     Jacobian: a world twist (v, w) of the root frame's joint frames moves p -> p + v + w x p and
     u -> u + w x u (:meth:`KinematicModel.joint_axes_and_placement_twists`: correction k moves
@@ -440,10 +440,20 @@ def axes_residuals(kin: KinematicModel, meas: list, home: np.ndarray, C0: np.nda
         d2 = dw - np.outer(uc, uc @ dw + w @ duc) - (w @ uc) * duc
         J += [duc / a.direction_std, d2 / a.point_std]
     rows.append(prior * z[:6 * n])
+    rows.append(CAMERA_PRIOR * z[6 * n:])
     if not jacobian:
         return np.concatenate(rows), None
     J.append(np.hstack([np.diag(prior), np.zeros((6 * n, 6))]))
+    J.append(np.hstack([np.zeros((6, 6 * n)), np.diag(CAMERA_PRIOR)]))
     return np.concatenate(rows), np.vstack(J)
+
+
+CAMERA_PRIOR = np.r_[np.full(3, 1.0), np.full(3, 1.0)]
+"""[1/m, 1/rad] A weak prior on the camera twist of the rough solve (std 1 m and 1 rad about the
+start): the axes say nothing of the camera's offset along an axis they all share, nor of its
+turn about it (a SCARA's, all axes vertical), and without it the solve had put the camera 4900
+km up that axis (the board mount then taking it back), a start the fine stage could not use.
+Against the measured axes' few millimetres it costs nothing where they do see."""
 
 
 FIRST_STEP_SCALE = 1e3

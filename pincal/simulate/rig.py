@@ -690,8 +690,8 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
         ids = [nm.rsplit(".", 1)[0] for nm, _ in rows]
-        Q_true = np.array([q for _, q in rows])
-        Q_read = np.array([measured[nm] for nm, _ in rows])
+        Q_true = np.array([q for _, q in rows]).reshape(-1, nominal.n)
+        Q_read = np.array([measured[nm] for nm, _ in rows]).reshape(-1, nominal.n)
         T = rig.camera_T_board(Q_true)
         if opts.observations == "poses":
             noisy = []
