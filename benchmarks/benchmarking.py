@@ -3,6 +3,7 @@ this folder through pytest's ``pythonpath``)."""
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -67,3 +68,20 @@ def write_tool_poses(captures: Path, truth: Path) -> Path:
     (captures / "tool_poses.csv").write_text("\n".join(rows) + "\n")
     (captures / "joints.csv").unlink()
     return captures / "tool_poses.csv"
+
+
+def joined(folders: list[Path], out: Path) -> Path:
+    """Capture folders as one (the rows of each in turn, images renamed sK_NAME for the k-th;
+    capture.yaml and intrinsics/ of the first): sessions fitted as if they were one capture."""
+    shutil.copytree(folders[0], out, ignore=shutil.ignore_patterns("images", "joints.csv"))
+    (out / "images").mkdir()
+    lines = []
+    for k, f in enumerate(folders, 1):
+        rows = (f / "joints.csv").read_text().splitlines()
+        lines = lines or rows[:1]
+        for row in rows[1:]:
+            name, rest = row.split(",", 1)
+            shutil.copy(f / "images" / name, out / "images" / f"s{k}_{name}")
+            lines.append(f"s{k}_{name},{rest}")
+    (out / "joints.csv").write_text("\n".join(lines) + "\n")
+    return out

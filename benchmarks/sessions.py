@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -36,24 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _product import run  # noqa: E402
 from start import three_d_mm  # noqa: E402
 
+from benchmarking import joined  # noqa: E402
+
 NOISE_PX = 0.05
 """The sessions' held-out RMS goal [px]."""
-
-
-def joined(folders: list[Path], out: Path) -> Path:
-    """The sessions' captures as one folder (images renamed sK_NAME), intrinsics/ of the first."""
-    shutil.copytree(folders[0], out, ignore=shutil.ignore_patterns("images", "joints.csv"))
-    (out / "images").mkdir()
-    lines = []
-    for k, f in enumerate(folders, 1):
-        rows = (f / "joints.csv").read_text().splitlines()
-        lines = lines or rows[:1]
-        for row in rows[1:]:
-            name, rest = row.split(",", 1)
-            shutil.copy(f / "images" / name, out / "images" / f"s{k}_{name}")
-            lines.append(f"s{k}_{name},{rest}")
-    (out / "joints.csv").write_text("\n".join(lines) + "\n")
-    return out
 
 
 def _fit(arm: str, folders: list[Path], out: Path) -> dict:

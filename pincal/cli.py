@@ -405,20 +405,16 @@ def cmd_correct(args) -> int:
     the real arm where ROBOT puts it at them (:func:`pincal.outputs.compensation.compensate`),
     other columns as they were."""
     import csv
-    import json
 
     from .inputs.csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
     from .model.chain import KinematicModel
     from .outputs.compensation import compensate
+    from .outputs.report.build import load_report
 
     targets, out = Path(args.targets), Path(args.out)
     if out.resolve() == targets.resolve():
         raise InputError(f"{out}: the output is the targets file; give another", culprit=str(out))
-    try:
-        rep = json.loads(Path(args.calibration).read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{args.calibration}: not a pincal report.json ({exc})",
-                         culprit=str(args.calibration)) from None
+    rep = load_report(args.calibration)
     rows = read_csv_rows(targets, "target", "[image|id,]<joint>,...")
     header = rows[0]
     first = 1 if header and header[0] in ("image", "id") else 0

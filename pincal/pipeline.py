@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +53,7 @@ from .model.terms import term_set
 from .observe.detection import keep_heap
 from .observe.record import ChainData, Observations, observe
 from .observe.recovery import candidates, recover_boards
-from .observe.sessions import check_alike, observe_sessions
+from .observe.sessions import observe_sessions
 from .options import FitOptions
 from .outputs.compensation import write_compensation
 from .outputs.exports import camera_info as write_camera_info
@@ -523,14 +523,11 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     rejection of their own. A model with more freedom judging its own outliers trims the
     rows it fits worst and bends to the rest: on the Motoman's tracker data, 13% of the rows
     went that way and the held-out error grew from 1.75 to 2.27 mm."""
-    from dataclasses import replace as _replace
-
-    geo_model, x_geo, cand_geo = _fine_model(kin, obs, data, _replace(opts, model="geometric"),
+    geo_model, x_geo, cand_geo = _fine_model(kin, obs, data, replace(opts, model="geometric"),
                                              st, Q)
     geo = fine_fit(geo_model, data.observations, x_geo, opts, corner_ids=data.unit_ids,
                    candidates=cand_geo, min_images=opts.min_images, weights=weights,
                    prior=intrinsics_prior(obs, geo_model, opts))
-    pm = model.full_parameters
     x0 = np.array(x_rough, float)
     x0[:geo_model.parameters.size] = geo.x  # the terms' blocks come last, from zero
     w = None if weights is None else np.asarray(weights, float).copy()
@@ -544,7 +541,6 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     fine.rejected_images = dict(geo.rejected_images)
     fine.rejected_corners = list(geo.rejected_corners)
     fine.inliers = fine.inliers & geo.inliers
-    assert pm.size >= geo_model.parameters.size
     return fine, (geo_model, geo)
 
 
@@ -562,8 +558,6 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
     rows (RMS of their residuals: px, or mm); the model with the least pooled held-out RMS,
     the simpler one unless a richer one is better by :data:`AUTO_TIE`. Returns report.json's
     ``model.auto``: {chosen, folds, unit, candidates: {model: {rms, per_fold}}}."""
-    from dataclasses import replace as _replace
-
     rows = np.flatnonzero(obs.used)
     k = max(2, min(int(opts.folds), len(rows) // max(opts.min_images, 2)))
     fold_of = np.empty(len(rows), int)
@@ -574,7 +568,7 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
         per_fold, sq, n = [], 0.0, 0
         for f in range(k):
             train, test = rows[fold_of != f], rows[fold_of == f]
-            fo = _run_fit(kin, obs.subset(train), _replace(opts, model=cand))
+            fo = _run_fit(kin, obs.subset(train), replace(opts, model=cand))
             sub = obs.subset(test)
             data = sub.chain_data(Q[test])
             if fo.model.n_sessions > 1 and data.observations.session is None:
@@ -597,15 +591,13 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
              progress_factory=None, seconds: dict | None = None) -> FitOutcome:
     if opts.model == "auto":
-        from dataclasses import replace as _replace
-
         check_options(obs.kind, obs.mount, opts, obs.source)
         t0 = time.perf_counter()
         Q = obs.joint_values(kin)
         check_joint_limits(kin, Q, obs.names, obs.table_path)
         choice = choose_model(kin, obs, Q, opts)
         t_auto = time.perf_counter() - t0
-        fo = _run_fit(kin, obs, _replace(opts, model=choice["chosen"]), progress_factory,
+        fo = _run_fit(kin, obs, replace(opts, model=choice["chosen"]), progress_factory,
                       seconds)
         fo.model_choice = choice
         fo.seconds["auto"] = t_auto
@@ -775,7 +767,6 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
     """:func:`fit_outcome` of several capture folders (:mod:`pincal.observe.sessions`). The
     boards missed by detection are not searched for again here (one folder's fit does)."""
     folders = [c if isinstance(c, Capture) else read_capture(c) for c in captures]
-    check_alike(folders)
     for c in folders:
         check_options(c.observations, c.mount, opts, c.yaml_path)
     kin = KinematicModel.from_urdf(urdf, folders[0].tool_frame)

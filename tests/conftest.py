@@ -81,3 +81,27 @@ def run_cli(capsys, *argv):
     out, err = capsys.readouterr()
     assert "Traceback" not in out + err
     return code, out, err
+
+
+@pytest.fixture(scope="session")
+def board_moved_capture(tmp_path_factory):
+    """offset7, 30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st, as
+    one capture folder: (that folder, the moved rig's own captures/ (the same poses), the
+    joints.csv rows, the names of the moved images). Rendered once for the session."""
+    import shutil
+
+    from pincal.simulate.rig import SimulationOptions, simulate
+
+    root = tmp_path_factory.mktemp("board_moved")
+    spec = robot("offset7")
+    kw = dict(seed=5, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=0)
+    simulate(spec.urdf, root / "a", SimulationOptions(**kw))
+    simulate(spec.urdf, root / "b", SimulationOptions(
+        **kw, n_intrinsics=0, board_moved=(0.004, 0, 0, 0, np.radians(1.0), 0)))
+    one = shutil.copytree(root / "a" / "captures", root / "one")
+    rows = (one / "joints.csv").read_text().splitlines()[1:]
+    moved = [r.split(",")[0] for r in rows[20:]]
+    for name in moved:  # the same poses, seen with the board moved
+        (one / "images" / name).write_bytes((root / "b" / "captures" / "images" / name)
+                                            .read_bytes())
+    return one, root / "b" / "captures", rows, moved

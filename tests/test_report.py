@@ -191,24 +191,12 @@ def test_a_run_of_rows_that_fits_worse_is_found_and_scattered_ones_are_not():
     assert worse_run(scattered) is None and worse_run(base) is None
 
 
-def test_a_board_moved_mid_capture_is_diagnosed_by_name(tmp_path, capsys):
+def test_a_board_moved_mid_capture_is_diagnosed_by_name(board_moved_capture, tmp_path, capsys):
     """30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st: the summary
     and the page name the run and say what to do."""
     from pincal.cli import main
-    from pincal.inputs.robots import robot
-    from pincal.simulate.rig import SimulationOptions, simulate
 
-    spec = robot("offset7")
-    kw = dict(seed=5, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=0)
-    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**kw))
-    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
-        **kw, n_intrinsics=0, board_moved=(0.004, 0, 0, 0, np.radians(1.0), 0)))
-    cap = tmp_path / "a" / "captures"
-    rows = (cap / "joints.csv").read_text().splitlines()[1:]
-    moved = [r.split(",")[0] for r in rows[20:]]
-    for name in moved:  # the same poses, seen with the board moved
-        (cap / "images" / name).write_bytes((tmp_path / "b" / "captures" / "images" / name)
-                                            .read_bytes())
+    cap, _, rows, moved = board_moved_capture
     code = main(["fit", "offset7", str(cap), "-o", str(tmp_path / "fit")])
     out = capsys.readouterr().out
     rep = json.loads((tmp_path / "fit" / "report.json").read_text())

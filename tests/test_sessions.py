@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from benchmarking import joined
 from pincal.cli import main
 from pincal.inputs.robots import robot
 from pincal.model.geometry import invert
@@ -110,24 +111,14 @@ def _cut(folder: Path, out: Path, rows: slice) -> Path:
     return out
 
 
-def test_a_capture_whose_board_moved_is_diagnosed_and_fits_as_two_sessions(capsys, tmp_path):
+def test_a_capture_whose_board_moved_is_diagnosed_and_fits_as_two_sessions(
+        board_moved_capture, capsys, tmp_path):
     """30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st: one folder
     is diagnosed (the run named, "give them as a session of their own"); the two parts as two
     sessions fit to the noise, the board's move measured."""
-    spec = robot("offset7")
-    kw = dict(seed=5, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=0)
-    from pincal.simulate.rig import simulate
-
-    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**kw))
-    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
-        **kw, n_intrinsics=0, board_moved=(0.004, 0, 0, 0, np.radians(1.0), 0)))
-    one = tmp_path / "a" / "captures"
-    rows = (one / "joints.csv").read_text().splitlines()[1:]
-    moved = [r.split(",")[0] for r in rows[20:]]
+    one, moved_rig, _, moved = board_moved_capture
     before = _cut(one, tmp_path / "before", slice(0, 20))
-    after = _cut(tmp_path / "b" / "captures", tmp_path / "after", slice(20, None))
-    for name in moved:  # the same poses, seen with the board moved
-        (one / "images" / name).write_bytes((after / "images" / name).read_bytes())
+    after = _cut(moved_rig, tmp_path / "after", slice(20, None))
     code = main(["fit", "offset7", str(one), "-o", str(tmp_path / "fit1")])
     text = capsys.readouterr().out
     rep = json.loads((tmp_path / "fit1" / "report.json").read_text())
@@ -250,18 +241,7 @@ def test_the_same_poses_seeing_the_board_apart_are_named(sessions, capsys, tmp_p
     camera and board moved between): the fit cannot hold them and says why, naming the first
     row taken after a move; a single capture of distinct poses has no such entry."""
     root, folders = sessions
-    one = tmp_path / "one"
-    shutil.copytree(folders[0], one, ignore=shutil.ignore_patterns("images", "joints.csv"))
-    (one / "images").mkdir()
-    lines = []
-    for k, f in enumerate(folders, 1):
-        rows = (f / "joints.csv").read_text().splitlines()
-        lines = lines or rows[:1]
-        for row in rows[1:]:
-            name, rest = row.split(",", 1)
-            shutil.copy(f / "images" / name, one / "images" / f"s{k}_{name}")
-            lines.append(f"s{k}_{name},{rest}")
-    (one / "joints.csv").write_text("\n".join(lines) + "\n")
+    one = joined(folders, tmp_path / "one")
     code = main(["fit", "offset7", str(one), "-o", str(tmp_path / "fit")])
     text = capsys.readouterr().out
     rep = json.loads((tmp_path / "fit" / "report.json").read_text())

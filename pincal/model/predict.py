@@ -286,8 +286,8 @@ class ChainModel:
         terms = getattr(pm, "terms", None)
         if terms is not None:  # the joints' actual values: readings plus the terms
             phi = terms.basis(self.kinematics, joint_values)
-            joint_values = np.asarray(joint_values, float) + _joint_deltas(
-                terms, phi, pm.term_values(x), self.kinematics.n)
+            joint_values = np.asarray(joint_values, float) + terms.deltas_from(
+                phi, pm.term_values(x), self.kinematics.n)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
             F = self.chain_forward(pm.joint_corrections(x), joint_values)
             if not jacobian:
@@ -550,13 +550,6 @@ class ChainModel:
             Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
             g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
         return g, rr
-
-
-def _joint_deltas(terms, phi: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
-    """sum_k theta_k phi_k(q) on each term's joint: (N, n)."""
-    d = np.zeros((phi.shape[0], n))
-    np.add.at(d.T, terms.joints, (phi * theta[None, :]).T)
-    return d
 
 
 def _merge_direct_rows(S: np.ndarray) -> np.ndarray:

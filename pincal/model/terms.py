@@ -144,10 +144,14 @@ class TermSet:
     def deltas(self, kin, joint_values: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """The joint values' changes (N, n) = sum_k theta_k phi_k(q) on each term's joint."""
         Q = np.asarray(joint_values, float)
-        d = np.zeros_like(Q)
-        if len(self.terms):
-            contrib = self.basis(kin, Q) * np.asarray(theta, float)[None, :]
-            np.add.at(d.T, self.joints, contrib.T)
+        if not len(self.terms):
+            return np.zeros_like(Q)
+        return self.deltas_from(self.basis(kin, Q), theta, Q.shape[1])
+
+    def deltas_from(self, phi: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
+        """:meth:`deltas` from the basis phi (N, K) already at hand, for a chain of n joints."""
+        d = np.zeros((phi.shape[0], n))
+        np.add.at(d.T, self.joints, (phi * np.asarray(theta, float)[None, :]).T)
         return d
 
     def to_dict(self) -> dict:

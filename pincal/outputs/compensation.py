@@ -17,7 +17,6 @@ calibrated.urdf.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -53,16 +52,6 @@ def write_compensation(rep: dict, path: Path) -> Path:
                  "calibrated.urdf cannot hold (docs/method.md, 'Beyond geometry')")
 
 
-def _report(report) -> tuple[dict, str]:
-    if isinstance(report, dict):
-        return report, "the report"
-    path = Path(report)
-    try:
-        return json.loads(path.read_text()), str(path)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
-
-
 def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     """(commands (N, n) or (n,), residual): the joint commands that put the real arm's tool
     where the URDF ``urdf`` (default the report's ``robot``, the nominal URDF; or its
@@ -81,9 +70,10 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     from ..model.chain import KinematicModel, log6
     from ..model.geometry import invert
     from ..model.terms import TermSet
-    from .report.build import calibration_from_report
+    from .report.build import calibration_from_report, load_report
 
-    rep, where = _report(report)
+    rep, where = ((report, "the report") if isinstance(report, dict)
+                  else (load_report(report), str(report)))
     q = np.asarray(joint_values, float)
     one = q.ndim == 1
     Q = np.atleast_2d(q)
