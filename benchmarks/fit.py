@@ -76,13 +76,15 @@ GOAL_FAULT_RATIO = 2.0
 GOAL_SPEEDUP = {"least squares, numeric Jacobian": 10.0, "BFGS, numeric gradient (paper)": 100.0}
 
 
-def heldout_figures(fo, sim: Path):
+def heldout_figures(fo, sim: Path, x: np.ndarray | None = None):
     """Held-out mean pixel error (classic, calibrated), robot-frame 3D error [m] and the truth,
-    on the path ``pincal evaluate`` takes (the calibration's own intrinsics)."""
+    on the path ``pincal evaluate`` takes (the calibration's own intrinsics); of the fit's
+    solution, or of ``x`` (a vector of the fit's model, the reference's)."""
+    x_fit = fo.fine.x if x is None else np.asarray(x, float)
     t = json.loads((sim / "truth" / "truth.json").read_text())
     actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
     held_cap = read_capture(sim / "heldout")
-    cal, C, B, iv = fo.model.state(fo.fine.x)
+    cal, C, B, iv = fo.model.state(x_fit)
     intr = Intrinsics.from_vector(iv, fo.observations.camera.image_size)
     held = observe(held_cap, intrinsics=(intr.K, intr.dist))
     Q = held.joint_values(fo.kin)
@@ -90,7 +92,7 @@ def heldout_figures(fo, sim: Path):
     before = errors_by_row(fo.classic_model, fo.classic.x, data)[0]["px"]
     pm = ParameterMap(fo.kin.joint_names, mount=fo.observations.mount)
     fm = fo.model.full_parameters
-    x = pm.with_joint_corrections(pm.zeros(), fm.joint_corrections(fo.model.full_vector(fo.fine.x)))
+    x = pm.with_joint_corrections(pm.zeros(), fm.joint_corrections(fo.model.full_vector(x_fit)))
     calibrated = chain_model(fo.kin, pm, C, B, intr)  # the calibration's own intrinsics
     after = errors_by_row(calibrated, x, data)[0]["px"]
     mount = held.mount
@@ -173,18 +175,26 @@ GOAL_PEAK_MB = 1024.0
 def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
     """Fastest of ``repeats`` numeric-Jacobian LM solves over every corner and parameter, from
     the rough start of the same observations (BLAS on one thread, as in the product)."""
-    from threadpoolctl import threadpool_limits
-
     from pincal.observe.record import Observations
-    from pincal.pipeline import intrinsics_prior, run_fit
+    from pincal.pipeline import run_fit
 
     rec = Observations.read(observations)
     kin = KinematicModel.from_urdf(robot(robot_name).urdf, rec.tool_frame)
-    fo = run_fit(kin, rec, FitOptions())
+    return reference_solution(run_fit(kin, rec, FitOptions()), repeats)[0]
+
+
+def reference_solution(fo, repeats: int = 1) -> tuple[float, np.ndarray]:
+    """(seconds, x): the fastest of ``repeats`` runs of a plain numeric-Jacobian
+    ``least_squares(method='lm')`` over every corner and every parameter of the fit's model,
+    from the fit's rough start (BLAS on one thread, as in the product), and its solution."""
+    from threadpoolctl import threadpool_limits
+
+    from pincal.pipeline import intrinsics_prior
+
     obs, model, x0 = fo.data.observations, fo.model, fo.x_rough
     opts = FitOptions()
     # the same objective as the fit's: with the intrinsics refined, their prior's rows too
-    prior = intrinsics_prior(rec, model, opts)
+    prior = intrinsics_prior(fo.observations, model, opts)
     every = np.arange(model.parameters.size)
 
     def fun(z):
@@ -193,14 +203,14 @@ def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
             return r
         return np.concatenate([r, prior.rows(z, every, fo.fine.sigma_px)[0]])
 
-    best = np.inf
+    best, x = np.inf, x0
     with threadpool_limits(limits=1, user_api="blas"):
         for _ in range(repeats):
             t0 = time.perf_counter()
-            least_squares(fun, x0, jac="2-point", method="lm",
-                          x_scale="jac", ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol)
+            x = least_squares(fun, x0, jac="2-point", method="lm", x_scale="jac",
+                              ftol=opts.ftol, xtol=opts.xtol, gtol=opts.gtol).x
             best = min(best, time.perf_counter() - t0)
-    return best
+    return best, x
 
 
 def product_times(name: str, captures: Path, work: Path, repeats: int) -> dict:

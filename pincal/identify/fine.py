@@ -383,70 +383,42 @@ class FineResult:
     """bool per corner of the input observations."""
 
 
-def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
-             corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
-             min_images: int = 3, exclude_images=(), reject: bool = True,
-             weights: np.ndarray | None = None, coarse: bool = False,
-             prior: Prior | None = None) -> FineResult:
-    """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
+WEAK_GAIN = 2.0
+"""The weak directions are freed when the structurally identifiable set fits the inliers with a
+residual sigma at least this many times below the fit that held them (and below the assumed
+noise): the data then see them, whatever the assumed noise said."""
 
-    ``exclude_images`` (observation image indices) are left out from the start; ``reject``
-    turns the search for bad images and corners on (off for residuals that are model error
-    rather than noise; the classic model has its own :func:`fit_placements`). ``weights``
-    (per corner) weigh the squared residuals throughout (detection quality). ``coarse``: the
-    final solve stops at ``coarse_tol`` too (a reference fit, not the calibration). ``prior``
-    (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
-    identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
-    """
-    base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
+
+def _data_noise_set(model, clean, x, ident, structural, w, noise, opts, prior, solves):
+    """(x, sigma) of the structurally identifiable set ``structural`` solved from the fit ``x``
+    of ``ident``'s set on the inliers ``clean``, when its residual sigma is below ``noise`` and
+    :data:`WEAK_GAIN` times below the fit's; else None. A SCARA (all axes vertical) fixes its
+    links' in-plane shifts and its joints' zeros as seen too weakly at an assumed 0.1 px (stds
+    of 1.5-9 mm), where the simulated corners' noise is 0.007 px: held there, its fit left
+    0.4 px against the 0.007 px the structural set reaches."""
+    if len(structural.free) <= len(ident.free):
+        return None
+    m = clean.n_units * clean.group
+
+    def sigma(at, n_free):
+        r = model.residuals(at, clean) * np.repeat(np.sqrt(w), clean.group)
+        return float(np.sqrt((r @ r) / max(m - n_free, 1)))
+
+    s_fit = sigma(x, len(ident.free))
+    s = solve(model, clean, x, structural.free, opts, weights=w, prior=prior,
+              prior_scale=max(s_fit, 1e-12))
+    solves.append(("weak directions", s.nfev, s.message))
+    s_all = sigma(s.x, len(structural.free))
+    if s_all < noise and s_all * WEAK_GAIN < s_fit:
+        return s.x, s_all
+    return None
+
+
+def _robust_stages(model, obs, subset, x, keep, free, base, rejected_images, opts, corner_ids,
+                   min_images, reject, prior, history, solves):
+    """The robust passes and the rejection rounds over the free set from x: (x, inlier mask,
+    rejected images {index: RMS}, rejected corners)."""
     k_u = obs.group
-    pm = model.parameters
-    axes = {c.name: c.axis for c in model.kinematics.chain}
-    history: list = []
-    solves = []
-    x = np.array(x0, float)
-    rejected_images: dict = {int(i): float("nan") for i in exclude_images}
-    keep = ~np.isin(obs.image_index, list(rejected_images))
-    subsets: dict = {}
-
-    def subset(mask):  # one object per selection: the model keeps its last evaluation by object
-        if mask.all():
-            return obs
-        k = np.packbits(mask).tobytes()
-        if k not in subsets:
-            subsets[k] = obs.subset(mask)
-        return subsets[k]
-
-    cur = subset(keep)
-    R0 = model.information_factor(x, cur)  # R0^T R0 = J^T J: the analysis at P x P
-    noise = opts.identify_noise_px if obs.in_pixels else 1.0
-    if prior is not None:  # what the prior knows, in the analysis' units
-        R0 = np.linalg.qr(np.vstack([R0, prior.rows(x, np.arange(pm.size), noise)[1]]),
-                          mode="r")
-    # chain joints that barely move in the data: their placement is not a candidate
-    travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
-    still = [k for k in range(model.kinematics.n) if travel is not None
-             and travel[k] < opts.still_joint]
-    cand = np.arange(pm.size) if candidates is None else np.asarray(candidates, int)
-    for k in still:
-        name = model.kinematics.joint_names[k]
-        if name in pm.joint_names and pm.block(name).kind in ("joint", "dh"):
-            b = pm.block(name)
-            cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
-    ident = analyse(R0, pm, cand, opts.rank_tol, axes, data=obs.data_name,
-                    thresholds=opts.fix_thresholds, noise=noise,
-                    precision=useful_precision(pm, opts.max_param_std_mm,
-                                               opts.max_param_std_mrad))
-    for k in still:
-        name = model.kinematics.joint_names[k]
-        unit = "m" if model.kinematics.chain[k].kind == "prismatic" else "rad"
-        for i in range(pm.size):
-            if pm.describe(i)[0].name == name:
-                ident.explanations[pm.names[i]] = (
-                    f"{name} barely moves in {obs.data_name} ({travel[k]:.2g} {unit} of travel, "
-                    f"below {opts.still_joint:g}): its placement stays nominal and the next "
-                    "joint's placement carries the difference")
-    free = ident.free
     rejected_corners: list = []
     floor = opts.scale_floor_px if obs.in_pixels else opts.scale_floor_noise
     # the robust passes set the weights and find the outliers: a well-spread share of each
@@ -504,8 +476,108 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                       prior_scale=max(sig, floor))
             solves.append(("robust", s.nfev, s.message))
             x = s.x
+    return x, keep, rejected_images, rejected_corners
+
+
+def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
+             corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
+             min_images: int = 3, exclude_images=(), reject: bool = True,
+             weights: np.ndarray | None = None, coarse: bool = False,
+             prior: Prior | None = None) -> FineResult:
+    """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
+
+    ``exclude_images`` (observation image indices) are left out from the start; ``reject``
+    turns the search for bad images and corners on (off for residuals that are model error
+    rather than noise; the classic model has its own :func:`fit_placements`). ``weights``
+    (per corner) weigh the squared residuals throughout (detection quality). ``coarse``: the
+    final solve stops at ``coarse_tol`` too (a reference fit, not the calibration). ``prior``
+    (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
+    identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
+
+    The directions judged too weak at the assumed noise are then judged by the data
+    (:func:`_data_noise_set`): when the structurally identifiable set fits the inliers with a
+    residual sigma under the assumed noise and at least :data:`WEAK_GAIN` times below the
+    fit's, the analysis is repeated at that sigma, at its solution, and the stages run again
+    with the set it keeps.
+    """
+    base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
+    pm = model.parameters
+    axes = {c.name: c.axis for c in model.kinematics.chain}
+    history: list = []
+    solves: list = []
+    x = np.array(x0, float)
+    excluded = {int(i): float("nan") for i in exclude_images}
+    keep0 = ~np.isin(obs.image_index, list(excluded))
+    subsets: dict = {}
+
+    def subset(mask):  # one object per selection: the model keeps its last evaluation by object
+        if mask.all():
+            return obs
+        k = np.packbits(mask).tobytes()
+        if k not in subsets:
+            subsets[k] = obs.subset(mask)
+        return subsets[k]
+
+    noise = opts.identify_noise_px if obs.in_pixels else 1.0
+    # chain joints that barely move in the data: their placement is not a candidate
+    travel = np.ptp(np.asarray(obs.joint_values, float), axis=0) if obs.n_images else None
+    still = [k for k in range(model.kinematics.n) if travel is not None
+             and travel[k] < opts.still_joint]
+    cand = np.arange(pm.size) if candidates is None else np.asarray(candidates, int)
+    for k in still:
+        name = model.kinematics.joint_names[k]
+        if name in pm.joint_names and pm.block(name).kind in ("joint", "dh"):
+            b = pm.block(name)
+            cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
+    precision = useful_precision(pm, opts.max_param_std_mm, opts.max_param_std_mrad)
+
+    def information(at, at_noise):  # R^T R = J^T J and the prior's rows at that noise
+        R = model.information_factor(at, subset(keep0))
+        if prior is not None:  # what the prior knows, in the analysis' units
+            R = np.linalg.qr(np.vstack([R, prior.rows(at, np.arange(pm.size), at_noise)[1]]),
+                             mode="r")
+        return R
+
+    def identify(R, at_noise):
+        ident = analyse(R, pm, cand, opts.rank_tol, axes, data=obs.data_name,
+                        thresholds=opts.fix_thresholds, noise=at_noise, precision=precision,
+                        unit="px" if obs.in_pixels else "of the stated noise")
+        for k in still:
+            name = model.kinematics.joint_names[k]
+            unit = "m" if model.kinematics.chain[k].kind == "prismatic" else "rad"
+            for i in range(pm.size):
+                if pm.describe(i)[0].name == name:
+                    ident.explanations[pm.names[i]] = (
+                        f"{name} barely moves in {obs.data_name} ({travel[k]:.2g} {unit} of "
+                        f"travel, below {opts.still_joint:g}): its placement stays nominal and "
+                        "the next joint's placement carries the difference")
+        return ident
+
+    R0 = information(x, noise)  # R0^T R0 = J^T J: the analysis at P x P
+    ident = identify(R0, noise)
+
+    def stages(free, x, keep):
+        return _robust_stages(model, obs, subset, x, keep, free, base, dict(excluded), opts,
+                              corner_ids, min_images, reject, prior, history, solves)
+
+    x, keep, rejected_images, rejected_corners = stages(ident.free, x, keep0)
+    weak = [i for i in ident.fixed if "seen too weakly" in ident.explanations[pm.names[i]]]
+    if weak:
+        trial = _data_noise_set(model, subset(keep), x, ident, identify(R0, None), base[keep],
+                                noise, opts, prior, solves)
+        if trial is not None:
+            x_s, sigma_s = trial
+            wider = identify(information(x_s, sigma_s), sigma_s)
+            if len(wider.free) > len(ident.free):
+                ident = wider
+                x, keep, rejected_images, rejected_corners = stages(ident.free, x_s, keep0)
+    free = ident.free
+    k_u = obs.group
     clean = subset(keep)
-    final_scale = (max(robust_sigma(model.residuals(x, clean, with_jacobian=True)), floor)
+    # the prior weighs against the residuals' own sigma, not the robust passes' floor: at
+    # 0.007 px of noise (simulated corners) the 0.02 px floor had weighed it 9x too much, and
+    # the intrinsics it held cost a SCARA's eye-in-hand fit 1.6x in 3-D error
+    final_scale = (max(robust_sigma(model.residuals(x, clean, with_jacobian=True)), 1e-6)
                    if prior is not None else 1.0)
     s = solve(model, clean, x, free, opts, history=history,
               weights=None if weights is None else base[keep],

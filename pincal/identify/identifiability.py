@@ -36,6 +36,8 @@ class Identifiability:
     """Of the scaled Jacobian, all columns, largest first."""
     condition_free: float
     """Condition number of the scaled Jacobian restricted to the kept columns."""
+    noise: float | None = None
+    """The residual noise the weak directions were judged at (None: by rank alone)."""
 
 
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
@@ -110,7 +112,7 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
             tol: float = TOL, axes: dict | None = None, data: str = "the images",
             thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5), noise: float | None = None,
-            precision: np.ndarray | None = None) -> Identifiability:
+            precision: np.ndarray | None = None, unit: str = "px") -> Identifiability:
     """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
 
     The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
@@ -118,8 +120,9 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     fixed: a set F can be fixed, the rest then being independent, when the rows N[F] have full
     rank. Columns are offered for fixing from the least preferred (the end of
     :func:`preferred_order`) to the most, and taken while they add to the rank of N[F].
-    With ``noise`` and ``precision``, the directions the data would see with a std above the
-    precision join N, and N's rows are compared in units of each parameter's precision.
+    With ``noise`` (the residuals' std, in ``unit``) and ``precision``, the directions the
+    data would see with a std above the precision join N, and N's rows are compared in units of
+    each parameter's precision.
     """
     cand = sorted(set(range(pm.size)) if candidates is None else {int(c) for c in candidates})
     norms = np.linalg.norm(J[:, cand], axis=0)
@@ -188,13 +191,14 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                 # is noise / (left |J_i|)
                 std = float(noise / (left * col_norms[i]))
                 thr_i = precision[i]
-                unit, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
+                unit_i, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
                 if pm.describe(i)[0].kind == "intrinsics":
-                    unit, k = "", 1.0
+                    unit_i, k = "", 1.0
                 explanations[name] = (f"{describe(pm, i, axes)} is seen too weakly by {data}: "
-                                      f"its predicted std would be {std * k:.3g} {unit}, more "
-                                      f"than the {thr_i * k:.3g} {unit} worth estimating; "
-                                      "kept at its start value")
+                                      f"its predicted std would be {std * k:.3g} {unit_i} at "
+                                      f"a residual noise of {noise:.2g} {unit}, more than the "
+                                      f"{thr_i * k:.3g} {unit_i} worth estimating; kept at "
+                                      "its start value")
                 continue
             a = mags[:, f]
             big = 0.05 * a.max()
@@ -204,7 +208,8 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
                                   + f": {data} cannot tell them apart")
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
-                           float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"))
+                           float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"),
+                           noise if judged else None)
 
 
 def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:

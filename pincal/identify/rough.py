@@ -224,16 +224,18 @@ class AxisEstimate:
     """Range of the joint's values over the sweep [rad]."""
     circles: tuple = field(default=(), repr=False)
     """Every corner's CircleFit."""
+    kind: str = "revolute"
+    """'prismatic': a direction of travel only (no line: ``point_std`` is infinite)."""
 
     @property
     def m_p(self) -> float:
-        """Median flatness over the corners' circles [m]."""
-        return float(np.median([c.m_p for c in self.circles]))
+        """Median flatness over the corners' circles [m] (nan for a prismatic joint)."""
+        return float(np.median([c.m_p for c in self.circles])) if self.circles else float("nan")
 
     @property
     def m_c(self) -> float:
-        """Median roundness over the corners' circles [m]."""
-        return float(np.median([c.m_c for c in self.circles]))
+        """Median roundness over the corners' circles [m] (nan for a prismatic joint)."""
+        return float(np.median([c.m_c for c in self.circles])) if self.circles else float("nan")
 
 
 def measure_axis(joint: str, tracks: dict, images: list[int], angle_span: float,
@@ -266,6 +268,42 @@ def measure_axis(joint: str, tracks: dict, images: list[int], angle_span: float,
     return AxisEstimate(joint, point, u, max(pos_scatter / np.sqrt(min(k, 4)), floor_pos),
                         max(dir_scatter / np.sqrt(min(k, 4)), floor_dir), tuple(images),
                         float(angle_span), tuple(fits))
+
+
+def measure_direction(joint: str, tracks: dict, values: np.ndarray, images: list[int],
+                      min_images: int = 3) -> AxisEstimate | None:
+    """A prismatic joint's direction of travel from corner tracks {corner id: (N_k, 3) points in
+    sweep order} and the joint's readings over the sweep ``values`` [m]: per corner the line
+    p(q) = p0 + q d by least squares; the direction is the mean of the unit d (each oriented
+    with increasing q, the URDF axis' sense), weighted by the corner's count of points; its std
+    from their scatter (floored at 1e-5 rad, like an axis'). A travel has no position: the
+    estimate's point is the corners' mean and ``point_std`` infinite."""
+    values = np.asarray(values, float)
+    dirs, weights, means = [], [], []
+    for pts in tracks.values():
+        pts = np.asarray(pts, float)
+        if len(pts) < min_images or not np.all(np.isfinite(pts)) or len(pts) != len(values):
+            continue
+        q = values - values.mean()
+        if float(q @ q) <= 0:
+            continue
+        d = (q @ (pts - pts.mean(axis=0))) / float(q @ q)  # [m per m of reading]
+        if np.linalg.norm(d) <= 0:
+            continue
+        dirs.append(d / np.linalg.norm(d))
+        weights.append(len(pts))
+        means.append(pts.mean(axis=0))
+    if not dirs:
+        return None
+    w = np.array(weights, float) / np.sum(weights)
+    D = np.array(dirs)
+    u = (w[:, None] * D).sum(axis=0)
+    u /= np.linalg.norm(u)
+    scatter = np.sqrt(np.sum(w * np.sum((D - u) ** 2, axis=1)))
+    point = (w[:, None] * np.array(means)).sum(axis=0)
+    return AxisEstimate(joint, point, u, float("inf"), max(scatter / np.sqrt(min(len(D), 4)),
+                                                           1e-5),
+                        tuple(images), float(np.ptp(values)), (), "prismatic")
 
 
 @dataclass(frozen=True)
@@ -362,10 +400,6 @@ def measure_axes(kin: KinematicModel, sweeps: Sweeps, joint_values: np.ndarray, 
     axes, problems = [], []
     for j, name in enumerate(kin.joint_names):
         imgs = [i for i in sweeps.groups.get(j, []) if records[i] is not None]
-        if kin.chain[j].kind == "prismatic":
-            axes.append(None)
-            problems.append(f"joint '{name}' is prismatic: its sweep is a line, no axis circle")
-            continue
         if len(imgs) < min_images:
             axes.append(None)
             problems.append(f"joint '{name}': {len(imgs)} sweep image(s) with a board found; at "
@@ -373,6 +407,16 @@ def measure_axes(kin: KinematicModel, sweeps: Sweeps, joint_values: np.ndarray, 
                             "nominal axis in the rough model)")
             continue
         span = float(np.ptp(joint_values[imgs, j]))
+        if kin.chain[j].kind == "prismatic":  # a direction of travel, no circle
+            # only the images that see every tracked corner line up with the readings
+            tracks = corner_tracks(records, imgs, board)
+            full = {c: t for c, t in tracks.items() if len(t) == len(imgs)}
+            ax = measure_direction(name, full, joint_values[imgs, j], imgs, min_images)
+            if ax is None:
+                problems.append(f"joint '{name}': no corner was seen in every one of its "
+                                f"{len(imgs)} sweep images (its travel is not measured)")
+            axes.append(ax)
+            continue
         ax = measure_axis(name, corner_tracks(records, imgs, board), imgs, span, min_images)
         if ax is None:
             problems.append(f"joint '{name}': no corner was seen in {min_images} sweep images")
@@ -424,6 +468,7 @@ def axes_residuals(kin: KinematicModel, meas: list, home: np.ndarray, C0: np.nda
         uc = Rc @ u[j]
         pc = Rc @ p[j] + C[:3, 3]
         w = a.point - pc  # the measured point's offset from the model's axis line
+        # a prismatic joint's travel has a direction and no line: its point rows are zero
         rows += [(uc - a.direction) / a.direction_std, (w - (w @ uc) * uc) / a.point_std]
         if not jacobian:
             continue
@@ -472,8 +517,10 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     idx = [j for j, _ in meas]
     # initial camera_T_base: directions by Kabsch, then the translation putting lines together
     R0 = kabsch(u_nom[idx], np.array([a.direction for _, a in meas]))
-    A, b = [], []
+    A, b = [np.zeros((0, 3))], [np.zeros(0)]
     for j, a in meas:
+        if not np.isfinite(a.point_std):  # a direction of travel: no line to meet
+            continue
         Pp = np.eye(3) - np.outer(a.direction, a.direction)
         A.append(Pp)
         b.append(Pp @ (a.point - R0 @ p_nom[j]))
@@ -489,12 +536,13 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     def jac(z):
         return axes_residuals(kin, meas, home, C0, prior, z, True)[1]
 
-    # from x = 0 trf's first trust region is 1 in the scaled units (x_scale='jac': each
-    # parameter over its Jacobian column norm) and it doubles step by step: 10 of the Panda's 15
-    # iterations only grew it. The column norms at the start over FIRST_STEP_SCALE as a fixed
-    # scale let the first step be a Gauss-Newton one
+    # Levenberg-Marquardt with each parameter scaled by its Jacobian column norm at the start
+    # over FIRST_STEP_SCALE (a fixed scale: from x = 0 MINPACK's first step bound is then large
+    # enough for a Gauss-Newton step). trf with the same scale had stalled on a SCARA (its
+    # turns about the vertical axes seen by the prior alone): 200 evaluations and a cost 4600x
+    # this one's, the prismatic joint turned 0.5 rad; LM takes 5-15 evaluations on every rig
     z0 = np.zeros(6 * n + 6)
-    sol = least_squares(residuals, z0, jac=jac, method="trf",
+    sol = least_squares(residuals, z0, jac=jac, method="lm",
                         x_scale=column_scale(jac(z0), FIRST_STEP_SCALE), xtol=1e-12,
                         ftol=1e-12, max_nfev=200)
     x = sol.x[:6 * n].reshape(n, 6)
@@ -507,8 +555,9 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
         pc = C[:3, :3] @ p[j] + C[:3, 3]
         w = a.point - pc
         axis_res[kin.joint_names[j]] = {
-            "angle_rad": float(np.arccos(np.clip(uc @ a.direction, -1, 1))),
-            "distance_m": float(np.linalg.norm(w - (w @ uc) * uc))}
+            "angle_rad": float(np.arccos(np.clip(uc @ a.direction, -1, 1)))}
+        if np.isfinite(a.point_std):  # a prismatic joint's travel has no line
+            axis_res[kin.joint_names[j]]["distance_m"] = float(np.linalg.norm(w - (w @ uc) * uc))
     # the board mount from every sweep image's board pose
     used = [i for j in idx for i in sweeps.groups[j] if records[i] is not None]
     used += [i for i in sweeps.at_home if records[i] is not None]

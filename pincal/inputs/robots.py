@@ -1,9 +1,12 @@
 """Where the arms used by the demo, tests and benchmarks live.
 
-* ``offset7``: the paper's arm, ``scara4``: a 4-axis SCARA (RRPR, all axes vertical), and
-  ``ic_positioner``: the two-axis positioner whose measured poses are in the repository's
-  ``robots/ic_positioner_poses/``; they ship inside the package
-  (``pincal/data/``, written by the generators in the repository's ``robots/``);
+* ``offset7``: the paper's arm; the family of robots that are not six-axis arms:
+  ``scara4``, a 4-axis SCARA (RRPR, all axes vertical), ``gantry4``, a Cartesian gantry with a
+  wrist (PPPR), ``arm5``, a 5-axis arm (three parallel pitch axes) and ``positioner3``, a 3-axis
+  part positioner (turn, tilt, face plate); and ``ic_positioner``: the two-axis positioner
+  whose measured poses are in the repository's ``robots/ic_positioner_poses/``; they ship
+  inside the package (``pincal/data/``, written by the generators in the repository's
+  ``robots/``);
 * ``panda`` and ``ur5``: from example-robot-data, whose version 6 ships the files only, under
   ``<site-packages>/cmeel.prefix/share/example-robot-data/robots/``.
 """
@@ -20,7 +23,9 @@ from ..errors import InputError
 
 PACKAGE_ROBOTS = Path(__file__).resolve().parent.parent / "data"
 """The URDFs shipped inside the package."""
-KNOWN = ("offset7", "ic_positioner", "scara4", "panda", "ur5")
+FAMILY = ("scara4", "gantry4", "arm5", "positioner3")
+"""The robots that are not six-axis arms (robots/make_family.py), their tool frame 'flange'."""
+KNOWN = ("offset7", "ic_positioner", *FAMILY, "panda", "ur5")
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,8 @@ def robot(name: str) -> RobotSpec:
     """One of :data:`KNOWN`."""
     if name == "offset7":
         return RobotSpec("offset7", PACKAGE_ROBOTS / "offset7.urdf", "flange")
-    if name == "scara4":
-        return RobotSpec("scara4", PACKAGE_ROBOTS / "scara4.urdf", "flange")
+    if name in FAMILY:
+        return RobotSpec(name, PACKAGE_ROBOTS / f"{name}.urdf", "flange")
     if name == "ic_positioner":
         return RobotSpec("ic_positioner", PACKAGE_ROBOTS / "ic_positioner.urdf", "target_mount")
     if name == "panda":

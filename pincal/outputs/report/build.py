@@ -317,12 +317,18 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
 def _rough_entry(rough) -> dict | None:
     if rough is None:
         return None
-    return {"axes": [None if a is None else {
-        "joint": a.joint, "point": a.point.tolist(), "direction": a.direction.tolist(),
-        "point_std_m": a.point_std, "direction_std_rad": a.direction_std,
-        "images": len(a.images), "m_p_m": a.m_p, "m_c_m": a.m_c,
-        "radius_m": float(np.median([c.radius for c in a.circles]))}
-        for a in rough.axes], "problems": list(rough.problems),
+    def axis(a):
+        if a.kind == "prismatic":  # a direction of travel: no line, no circles
+            return {"joint": a.joint, "kind": "prismatic", "direction": a.direction.tolist(),
+                    "direction_std_rad": a.direction_std, "images": len(a.images),
+                    "travel_m": a.angle_span}
+        return {"joint": a.joint, "kind": "revolute", "point": a.point.tolist(),
+                "direction": a.direction.tolist(), "point_std_m": a.point_std,
+                "direction_std_rad": a.direction_std, "images": len(a.images), "m_p_m": a.m_p,
+                "m_c_m": a.m_c, "radius_m": float(np.median([c.radius for c in a.circles]))}
+
+    return {"axes": [None if a is None else axis(a) for a in rough.axes],
+            "problems": list(rough.problems),
         "home": rough.sweeps.home.tolist()}
 
 

@@ -1,0 +1,102 @@
+"""Robots that are not six-axis arms (pincal/data/, robots/make_family.py): a SCARA (RRPR, all
+axes vertical), a gantry (PPPR), a 5-axis arm and a 3-axis positioner, in both mounts, on the
+path a user takes: `pincal simulate` renders the images, `pincal fit --validate` calibrates
+from the sweeps and random poses, and the fit is scored against the simulator's truth."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pincal.inputs.robots import FAMILY, robot
+from pincal.model.chain import KinematicModel
+
+MOUNTS = ("eye-to-hand", "eye-in-hand")
+
+
+@pytest.fixture(scope="module")
+def family_fits(tmp_path_factory):
+    """{(robot, mount): (report, sim folder, exit code)}: each rig simulated (6 images a sweep,
+    12 random poses, 6 held out; seed 3) and fitted."""
+    from pincal.cli import main
+    from pincal.simulate.rig import SimulationOptions, simulate
+
+    out = {}
+    root = tmp_path_factory.mktemp("family")
+    for name in FAMILY:
+        spec = robot(name)
+        for mount in MOUNTS:
+            sim = root / f"{name}-{mount}"
+            simulate(spec.urdf, sim, SimulationOptions(
+                seed=3, tool_frame=spec.tool_frame, mount=mount, sweep_count=6, n_random=12,
+                n_heldout=6, n_intrinsics=8))
+            code = main(["fit", name, str(sim / "captures"), "--validate", str(sim / "heldout"),
+                         "-o", str(root / f"fit-{name}-{mount}")])
+            rep = json.loads((root / f"fit-{name}-{mount}" / "report.json").read_text())
+            out[(name, mount)] = (rep, sim, code, root / f"fit-{name}-{mount}")
+    return out
+
+
+def _tool_error_mm(fit_dir, sim, spec) -> float:
+    """Mean robot-frame error [mm] of the board (eye-to-hand) or camera (eye-in-hand) origin
+    over the held-out poses, calibrated.urdf against the truth, after the rigid alignment of
+    the root frame the camera cannot see."""
+    from pincal.model.geometry import kabsch
+
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    Q = np.array(list(truth["heldout"].values()), float)
+    cal = KinematicModel.from_urdf(fit_dir / "calibrated.urdf", spec.tool_frame)
+    act = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", spec.tool_frame)
+    rep = json.loads((fit_dir / "report.json").read_text())
+    if truth["mount"] == "eye-in-hand":
+        T_true = np.array(truth["tool_T_camera"])
+        T_fit = np.array(rep["tool_T_camera"])
+    else:
+        T_true = np.array(truth["tool_T_board"])
+        T_fit = np.array(rep["tool_T_board"])
+    p_fit = (cal.forward(Q) @ T_fit)[:, :3, 3]
+    p_true = (act.forward(Q) @ T_true)[:, :3, 3]
+    R = kabsch(p_fit - p_fit.mean(0), p_true - p_true.mean(0))
+    aligned = (p_fit - p_fit.mean(0)) @ R.T + p_true.mean(0)
+    return float(np.linalg.norm(aligned - p_true, axis=1).mean() * 1e3)
+
+
+@pytest.mark.parametrize("mount", MOUNTS)
+@pytest.mark.parametrize("name", FAMILY)
+def test_the_family_is_calibrated_to_the_noise(family_fits, name, mount):
+    """Each rig: the fit passes its gates, predicts the held-out images to a few hundredths of
+    a pixel (the corners' noise is about 0.007 px; the nominal model with its best placements
+    is at 0.2-4 px), and puts the tool within 0.02 mm of the truth; every free parameter has a
+    nonzero predicted std, and every fixed one a reason."""
+    rep, sim, code, fit_dir = family_fits[(name, mount)]
+    assert code == 0, rep["verdict"]
+    val = rep["accuracy"]["validation"]
+    assert val["mean_px"] < 0.03 and val["classic_mean_px"] > 0.1, val
+    assert _tool_error_mm(fit_dir, sim, robot(name)) < 0.02
+    free = [p for p in rep["parameters"] if p["identifiable"]]
+    assert free and all(p["std"] > 0 for p in free)
+    fixed = [p for p in rep["parameters"] if not p["identifiable"]]
+    assert all(p["why_fixed"] for p in fixed)
+    # the exported URDF reloads with the same joints
+    cal = KinematicModel.from_urdf(fit_dir / "calibrated.urdf", "flange")
+    assert cal.joint_names == KinematicModel.from_urdf(robot(name).urdf, "flange").joint_names
+
+
+def test_prismatic_sweeps_are_measured_as_directions(family_fits):
+    """The gantry's three prismatic joints: their sweeps measured as directions of travel (no
+    circle), within a few milliradians of the truth's, seen from the camera; the start is the
+    rough stage's, not a hand-eye solution (which a tool turning about one axis cannot have)."""
+    rep, sim, code, _ = family_fits[("gantry4", "eye-to-hand")]
+    assert rep["start"]["used"] == "sweeps"
+    axes = rep["rough"]["axes"]
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    act = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", "flange")
+    _, dirs = act.joint_axes(np.array(truth["home"]))
+    C = np.array(truth["camera_T_base"])
+    for j, a in enumerate(axes[:3]):
+        assert a["kind"] == "prismatic" and "point_std_m" not in a
+        ang = np.arccos(np.clip(np.dot(a["direction"], C[:3, :3] @ dirs[j]), -1, 1))
+        assert ang < 5e-3, (a["joint"], ang)
+    assert axes[3]["kind"] == "revolute"
