@@ -17,6 +17,11 @@ held-out poses. Goals:
   pincal uses (:meth:`CornerModel.compressed`: the same LM steps on 35 rows instead of 7000),
   and on all the pixel rows (where MINPACK's own QR takes most of the time).
 
+The SCARA (scara4: RRPR, all axes vertical) and the gantry (gantry4: PPPR), each in both
+mounts with sweeps and 30 random poses, are scored beside the reference LM of the speed tables
+(every parameter, numeric Jacobian, the same rough start and images): robot-frame 3D error and
+held-out px within 1.1x of the reference's, the fine stage at least 25x faster.
+
 Eye-in-hand sets (the camera on the tool, the board fixed) meet the same goals: the
 3D error there is of a board-sized grid on the camera body, carried by the tool (the eye-to-hand
 board's counterpart); the error of the same grid 0.6 m in front of the camera is printed too.
@@ -165,6 +170,14 @@ SPEED_RIGS = [("offset7", "paper protocol", {}),
               ("panda", "camera on the wrist", {"n_random": 30, "mount": "eye-in-hand"})]
 GOAL_FINE_RATIO = 25.0
 """The reference LM's time over the fine stage's."""
+GOAL_REF_RATIO = 1.1
+"""The robots that are not six-axis arms: robot-frame 3D error and held-out px at most this
+times the reference LM's on the same images."""
+FAMILY_SETS = [("scara4", "eye-to-hand", {"n_random": 30}),
+               ("scara4", "eye-in-hand", {"n_random": 30, "mount": "eye-in-hand"}),
+               ("gantry4", "eye-to-hand", {"n_random": 30}),
+               ("gantry4", "eye-in-hand", {"n_random": 30, "mount": "eye-in-hand"})]
+"""The SCARA (RRPR, all axes vertical) and the gantry (PPPR) beside the arms."""
 GOAL_PAPER_FINE_S = 0.1
 GOAL_WHOLE_S = 4.0
 GOAL_OBSERVATIONS_S = 1.5
@@ -351,6 +364,33 @@ def speed_section(root: Path, seed: int, repeats: int) -> list:
     return verdicts
 
 
+def family_section(root: Path, seed: int, repeats: int) -> list:
+    """The SCARA and the gantry in both mounts against the reference LM: prints the table,
+    returns the goals' verdicts."""
+    verdicts = []
+    print("\nrobots that are not six-axis arms (sweeps + 30 random poses), against the "
+          "reference LM (numeric Jacobian, every parameter, same start, same images):")
+    print(f"{'set':32s} {'classic':>8s} {'held [px]':>10s} {'ref':>8s} {'3D [mm]':>8s} "
+          f"{'ref':>8s} {'fine [s]':>8s} {'ref [s]':>8s} {'faster':>7s}")
+    for name, label, kw in FAMILY_SETS:
+        sim = simulated(root, name, seed, **kw)
+        fo = fit_outcome(robot(name).urdf, sim / "captures", FitOptions())
+        b, a, e3, _ = heldout_figures(fo, sim)
+        ref_s, x_ref = reference_solution(fo, repeats)
+        _, a_ref, e3_ref, _ = heldout_figures(fo, sim, x_ref)
+        fine_s = fo.seconds["fine"]
+        print(f"{name + ' ' + label:32s} {b:8.3f} {a:10.4f} {a_ref:8.4f} {e3 * 1e3:8.4f} "
+              f"{e3_ref * 1e3:8.4f} {fine_s:8.3f} {ref_s:8.2f} {ref_s / fine_s:6.0f}x")
+        tag = f"{name} {label}"
+        verdicts.append((f"{tag}: 3D within {GOAL_REF_RATIO:g}x of the reference's "
+                         f"({e3 / e3_ref:.2f}x)", e3 <= GOAL_REF_RATIO * e3_ref))
+        verdicts.append((f"{tag}: held-out px within {GOAL_REF_RATIO:g}x of the reference's "
+                         f"({a / a_ref:.2f}x)", a <= GOAL_REF_RATIO * a_ref))
+        verdicts.append((f"{tag}: fine stage >= {GOAL_FINE_RATIO:g}x faster than the reference "
+                         f"({ref_s / fine_s:.0f}x)", ref_s / fine_s >= GOAL_FINE_RATIO))
+    return verdicts
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=1)
@@ -359,11 +399,19 @@ def main():
     ap.add_argument("--repeats", type=int, default=3, help="runs per method (the fastest counts)")
     ap.add_argument("--speed", action="store_true",
                     help="the product's speed tables only (pincal fit as a user runs it)")
+    ap.add_argument("--family", action="store_true",
+                    help="the SCARA and gantry table against the reference LM only")
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
     if args.speed:
         verdicts = speed_section(root, args.seed, args.repeats)
+        print("\ngoals:")
+        for text, ok in verdicts:
+            print(f"  {'met   ' if ok else 'MISSED'} {text}")
+        return
+    if args.family:
+        verdicts = family_section(root, args.seed, args.repeats)
         print("\ngoals:")
         for text, ok in verdicts:
             print(f"  {'met   ' if ok else 'MISSED'} {text}")
@@ -414,6 +462,7 @@ def main():
                              e3 / clean <= GOAL_FAULT_RATIO))
         if paper_fo is None:  # the paper's problem: the intrinsics held, as the paper did
             paper_fo = fit_outcome(spec.urdf, sim / "captures", FitOptions(hold_intrinsics=True))
+    verdicts += family_section(root, args.seed, args.repeats)
     print("\nspeed on offset7, paper protocol, K held (same rough start, same identifiable "
           "set):")
     rows = speed(paper_fo, not args.no_bfgs, args.repeats)

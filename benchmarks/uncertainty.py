@@ -1,8 +1,9 @@
 """Is the reported uncertainty honest? Observed held-out tool error against the predicted tool
 std, and each parameter's error divided by its reported std, over many seeds.
 
-For each arm (offset7 with the paper's protocol, the Panda and the UR5 with 20 random poses
-added) and each seed, a rendered rig with known truth is fitted as ``pincal fit`` does, then:
+For each robot (offset7 with the paper's protocol, the Panda and the UR5 with 20 random poses
+added, the SCARA scara4 and the gantry gantry4 with 30) and each seed, a rendered rig with
+known truth is fitted as ``pincal fit`` does, then:
 
 * observed: the board's centre at the 20 held-out configurations by the calibrated chain and
   board mount against the true ones, after the one rigid alignment of the root frame a camera
@@ -23,7 +24,7 @@ added) and each seed, a rendered rig with known truth is fitted as ``pincal fit`
 
 Goals: observed RMS / predicted RMS in 0.7-1.4 on every arm; the z-scores' std in 0.7-1.4.
 
-Run: python benchmarks/uncertainty.py [--seeds 20] [--cache DIR]
+Run: python benchmarks/uncertainty.py [--seeds 20] [--cache DIR] [--robots scara4 gantry4]
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
 from pincal.simulate.evaluation import rigid_align  # noqa: E402
 
 GOAL = (0.7, 1.4)
-ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20))
+ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20), ("scara4", 30), ("gantry4", 30))
+"""(robot, random poses added to the sweeps): the arms, the SCARA and the gantry."""
 
 
 def one(root: Path, name: str, n_random: int, seed: int) -> dict:
@@ -109,8 +111,10 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
         x0[np.intersect1d(free, np.arange(sl.start, sl.stop))] = 0.0  # refined: from the truth
         prior = intrinsics_prior(fo.observations, fo.model, opts)
     true_k = chain_model(fo.kin, pm, fo.model.sensor_ref, fo.model.target_ref, true_intr)
-    ref = fine_fit(true_k, clean, x0, replace(opts, robust=False),
-                   candidates=np.union1d(free, fo.fine.identifiability.fixed), prior=prior)
+    # the fit's identifiable set is the reference's candidates: on noise-free corners the
+    # weak directions would be judged again at a residual of zero and all be freed
+    ref = fine_fit(true_k, clean, x0, replace(opts, robust=False), candidates=free,
+                   prior=prior)
     same_set = np.array_equal(ref.free, free)
     std = np.sqrt(np.diag(fo.fine.covariance))
     z = np.array([])
@@ -129,13 +133,15 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
+    ap.add_argument("--robots", nargs="*", default=[name for name, _ in ARMS],
+                    help="which of " + ", ".join(name for name, _ in ARMS))
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
     print(f"{'arm':8s} {'seeds':>5s} {'observed RMS [mm]':>17s} {'predicted RMS [mm]':>18s} "
           f"{'ratio':>6s} {'z std':>6s} {'|z| > 3':>8s} {'sets differ':>11s}")
     verdicts = []
-    for name, n_random in ARMS:
+    for name, n_random in [a for a in ARMS if a[0] in args.robots]:
         runs = [one(root, name, n_random, s) for s in range(1, args.seeds + 1)]
         obs = np.concatenate([r["observed"] for r in runs])
         pred = np.concatenate([r["predicted"] for r in runs])

@@ -438,10 +438,13 @@ def cmd_correct(args) -> int:
         w.writerow(header)
         for row, q in zip(cells, Q_out, strict=True):
             w.writerow(row[:first] + [repr(float(v)) for v in q])
-    change = np.abs(Q_out - Q).max()
+    change = np.abs(Q_out[:, idx] - Q[:, idx]).max(axis=0)  # per chain joint
+    slides = np.array([c.kind == "prismatic" for c in kin.chain])
+    parts = ([f"{np.degrees(change[~slides].max()):.4f} deg"] if (~slides).any() else []) + (
+        [f"{change[slides].max() * 1e3:.3f} mm"] if slides.any() else [])
     m = rep.get("model") or {"kind": "geometric", "terms": []}
-    print(f"wrote {out}: {len(Q)} rows, commands up to {np.degrees(change):.4f} deg (or "
-          f"{change * 1e3:.3f} mm) from the targets, the tool where {Path(args.urdf).name} puts "
+    print(f"wrote {out}: {len(Q)} rows, commands up to {' and '.join(parts)} from the "
+          f"targets, the tool where {Path(args.urdf).name} puts "
           f"it to {residual:.1e} (the calibration's {m['kind']} model, {len(m['terms'])} "
           "non-geometric terms)")
     return 0

@@ -1032,7 +1032,7 @@ def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
         ("residual_px" if images else "residual_mm"): {
             "calibration": expected, "calibration_source": source, "limit": limit,
             "now": held, "reregistered": now},
-        "moved": rr.moved, "moved_std": rr.moved_std,
+        "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
         "placements": mount.to_report(rr.sensor, rr.target),
         "images": rows}
     if images:

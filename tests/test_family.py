@@ -100,3 +100,40 @@ def test_prismatic_sweeps_are_measured_as_directions(family_fits):
         ang = np.arccos(np.clip(np.dot(a["direction"], C[:3, :3] @ dirs[j]), -1, 1))
         assert ang < 5e-3, (a["joint"], ang)
     assert axes[3]["kind"] == "revolute"
+
+
+@pytest.mark.parametrize("name", ["scara4", "gantry4"])
+def test_check_on_the_same_rig_holds_what_it_cannot_see(family_fits, tmp_path, name):
+    """`pincal check` on held-out images of the same rig: valid, and the camera and board not
+    reported moved along the direction these robots cannot see (the common vertical: the
+    camera and the board had slid 370 mm together on the gantry, 3.8 mm on the SCARA). The
+    gantry's tool only turns about its wrist's axis, so that slide is exactly unseen and named
+    as held; the SCARA's calibrated axes are tilted by milliradians, which show it weakly."""
+    from pincal.pipeline import check
+
+    rep, sim, code, fit_dir = family_fits[(name, "eye-to-hand")]
+    res = check(robot(name).urdf, sim / "heldout", fit_dir / "report.json", tmp_path / "c")
+    assert res["verdict"] == "valid"
+    for what in ("camera_mm", "board_mm"):
+        assert res["moved"][what] < 3 * res["moved_std"][what] + 1e-3, (what, res["moved"])
+    if name == "gantry4":
+        assert any(k.startswith("tool_T_board") for k in res["held_unseen"]), res["held_unseen"]
+
+
+def test_plan_proposes_poses_within_the_gantry_travels(family_fits, tmp_path, capsys):
+    """`pincal plan` on the gantry (three travels in metres and a wrist): the poses it proposes
+    are within every joint's limits."""
+    from pincal.cli import main
+
+    rep, sim, code, fit_dir = family_fits[("gantry4", "eye-to-hand")]
+    out = tmp_path / "planned.csv"
+    assert main(["plan", "gantry4", "--capture", str(sim / "captures" / "capture.yaml"),
+                 "--calibration", str(fit_dir / "report.json"), "-n", "4", "-o", str(out),
+                 "--candidates", "300"]) == 0
+    assert "planned 4 poses" in capsys.readouterr().out
+    rows = [line.split(",") for line in out.read_text().splitlines()]
+    kin = KinematicModel.from_urdf(robot("gantry4").urdf, "flange")
+    assert rows[0] == ["image", *kin.joint_names]
+    Q = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
+    lo, hi = kin.limits()
+    assert Q.shape == (4, 4) and np.all(Q >= lo) and np.all(Q <= hi)

@@ -178,3 +178,21 @@ def test_a_scara_start_keeps_the_camera_near(tmp_path, capsys):
     assert code in (0, 3) and rep["start"]["used"] == "sweeps"
     assert rep["errors"]["before"]["position_mm"]["rms"] < 5.0  # 2517 mm before the prior
     assert rep["errors"]["rough"]["position_mm"]["rms"] < 5.0
+
+
+def test_a_prismatic_sweep_gives_its_direction_of_travel():
+    """Corners moving on straight lines against the readings (a prismatic joint's sweep, with
+    0.02 mm of noise): the direction of travel within 1 mrad, in the readings' sense, with an
+    infinite point std (a travel has no position)."""
+    from pincal.identify.rough import measure_direction
+
+    rng = np.random.default_rng(4)
+    u = np.array([0.3, -0.2, 0.93])
+    u /= np.linalg.norm(u)
+    q = np.linspace(0.0, 0.1, 8)
+    tracks = {k: p0 + np.outer(q, u) + rng.normal(0, 2e-5, (len(q), 3))
+              for k, p0 in enumerate(rng.uniform(-0.2, 0.2, (20, 3)))}
+    a = measure_direction("slide", tracks, q, list(range(len(q))))
+    assert a.kind == "prismatic" and not np.isfinite(a.point_std)
+    assert np.arccos(np.clip(a.direction @ u, -1, 1)) < 1e-3
+    assert 0 < a.direction_std < 1e-2 and abs(a.angle_span - 0.1) < 1e-12

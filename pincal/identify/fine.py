@@ -389,26 +389,27 @@ residual sigma at least this many times below the fit that held them (and below 
 noise): the data then see them, whatever the assumed noise said."""
 
 
-def _data_noise_set(model, clean, x, ident, structural, w, noise, opts, prior, solves):
+def _sigma(model, clean, x, n_free: int, w) -> float:
+    """Residual std of the (weighted) units of ``clean`` at x with ``n_free`` parameters."""
+    m = clean.n_units * clean.group
+    r = model.residuals(x, clean) * np.repeat(np.sqrt(w), clean.group)
+    return float(np.sqrt((r @ r) / max(m - n_free, 1)))
+
+
+def _data_noise_set(model, clean, x, s_fit, ident, structural, w, noise, opts, prior, solves):
     """(x, sigma) of the structurally identifiable set ``structural`` solved from the fit ``x``
-    of ``ident``'s set on the inliers ``clean``, when its residual sigma is below ``noise`` and
-    :data:`WEAK_GAIN` times below the fit's; else None. A SCARA (all axes vertical) fixes its
-    links' in-plane shifts and its joints' zeros as seen too weakly at an assumed 0.1 px (stds
-    of 1.5-9 mm), where the simulated corners' noise is 0.007 px: held there, its fit left
-    0.4 px against the 0.007 px the structural set reaches."""
+    of ``ident``'s set (residual sigma ``s_fit``) on the inliers ``clean``, when its sigma is
+    below ``noise`` and :data:`WEAK_GAIN` times below ``s_fit``; else None. A SCARA (all axes
+    vertical) from a poor start fixed its links' in-plane shifts and its joints' zeros as seen
+    too weakly at an assumed 0.1 px (stds of 1.5-9 mm), where the simulated corners' noise is
+    0.007 px: held there, its fit left 0.4 px against the 0.007 px the structural set
+    reaches."""
     if len(structural.free) <= len(ident.free):
         return None
-    m = clean.n_units * clean.group
-
-    def sigma(at, n_free):
-        r = model.residuals(at, clean) * np.repeat(np.sqrt(w), clean.group)
-        return float(np.sqrt((r @ r) / max(m - n_free, 1)))
-
-    s_fit = sigma(x, len(ident.free))
     s = solve(model, clean, x, structural.free, opts, weights=w, prior=prior,
               prior_scale=max(s_fit, 1e-12))
     solves.append(("weak directions", s.nfev, s.message))
-    s_all = sigma(s.x, len(structural.free))
+    s_all = _sigma(model, clean, s.x, len(structural.free), w)
     if s_all < noise and s_all * WEAK_GAIN < s_fit:
         return s.x, s_all
     return None
@@ -494,11 +495,12 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     (:class:`Prior`) joins every solve at the current robust sigma of the residuals, the
     identifiability analysis at ``identify_noise_px`` and the covariance at the final sigma.
 
-    The directions judged too weak at the assumed noise are then judged by the data
-    (:func:`_data_noise_set`): when the structurally identifiable set fits the inliers with a
-    residual sigma under the assumed noise and at least :data:`WEAK_GAIN` times below the
-    fit's, the analysis is repeated at that sigma, at its solution, and the stages run again
-    with the set it keeps.
+    The directions judged too weak at the assumed noise are then judged at the data's own
+    noise: the fit's residual sigma when it is below the assumed noise, else that of the
+    structurally identifiable set when it fits the inliers below the assumed noise and at least
+    :data:`WEAK_GAIN` times below the fit's (:func:`_data_noise_set`). The analysis is repeated
+    at that sigma, and when it keeps more, the fit goes on from there with them (the robust
+    stages again when the narrower set had rejected rows).
     """
     base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
     pm = model.parameters
@@ -531,12 +533,14 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
             cand = np.setdiff1d(cand, np.arange(b.start, b.start + b.size))
     precision = useful_precision(pm, opts.max_param_std_mm, opts.max_param_std_mrad)
 
-    def information(at, at_noise):  # R^T R = J^T J and the prior's rows at that noise
-        R = model.information_factor(at, subset(keep0))
-        if prior is not None:  # what the prior knows, in the analysis' units
-            R = np.linalg.qr(np.vstack([R, prior.rows(at, np.arange(pm.size), at_noise)[1]]),
-                             mode="r")
-        return R
+    R_data = model.information_factor(x, subset(keep0))  # R^T R = J^T J at the start
+
+    def information(at_noise):  # and the prior's rows at that noise
+        if prior is None:
+            return R_data
+        # what the prior knows, in the analysis' units
+        return np.linalg.qr(np.vstack([R_data, prior.rows(x0, np.arange(pm.size),
+                                                          at_noise)[1]]), mode="r")
 
     def identify(R, at_noise):
         ident = analyse(R, pm, cand, opts.rank_tol, axes, data=obs.data_name,
@@ -553,7 +557,7 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                         "the next joint's placement carries the difference")
         return ident
 
-    R0 = information(x, noise)  # R0^T R0 = J^T J: the analysis at P x P
+    R0 = information(noise)  # R0^T R0 = J^T J: the analysis at P x P
     ident = identify(R0, noise)
 
     def stages(free, x, keep):
@@ -563,14 +567,27 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     x, keep, rejected_images, rejected_corners = stages(ident.free, x, keep0)
     weak = [i for i in ident.fixed if "seen too weakly" in ident.explanations[pm.names[i]]]
     if weak:
-        trial = _data_noise_set(model, subset(keep), x, ident, identify(R0, None), base[keep],
-                                noise, opts, prior, solves)
+        clean = subset(keep)
+        s_fit = _sigma(model, clean, x, len(ident.free), base[keep])
+        # the data's own noise: the fit's sigma when it is below the assumed noise, else that
+        # of the structural set when it fits far better (the weak directions then matter)
+        trial = ((x, s_fit) if s_fit < noise else
+                 _data_noise_set(model, clean, x, s_fit, ident, identify(R0, None), base[keep],
+                                 noise, opts, prior, solves))
         if trial is not None:
             x_s, sigma_s = trial
-            wider = identify(information(x_s, sigma_s), sigma_s)
+            # judged at the start, as the first analysis (on a SCARA the weak directions are
+            # the same at the start, at the fit and at the reference's solution)
+            wider = identify(information(sigma_s), sigma_s)
             if len(wider.free) > len(ident.free):
                 ident = wider
-                x, keep, rejected_images, rejected_corners = stages(ident.free, x_s, keep0)
+                x = x_s
+                # what the narrower set rejected is judged again with the wider one (a set
+                # held off the data may have made good rows look bad); with nothing rejected
+                # the final solve starts here
+                if len(rejected_images) > len(excluded) or rejected_corners:
+                    x, keep, rejected_images, rejected_corners = stages(ident.free, x_s,
+                                                                        keep0)
     free = ident.free
     k_u = obs.group
     clean = subset(keep)

@@ -13,7 +13,7 @@ joint 5 of offset7 reach 1e-6; the SVD has a gap of 12 orders of magnitude.)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -38,6 +38,8 @@ class Identifiability:
     """Condition number of the scaled Jacobian restricted to the kept columns."""
     noise: float | None = None
     """The residual noise the weak directions were judged at (None: by rank alone)."""
+    merges: dict = field(default_factory=dict)
+    """{fixed parameter name: [kept parameter names it merges into, largest first]}."""
 
 
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
@@ -156,6 +158,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     fixed = [cand[k] for k in _greedy_rows(N, [pos[i] for i in reversed(order)], thresholds)]
     kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
+    merges = {}
     col_norms = np.linalg.norm(J, axis=0)
     Jall = J / np.where(col_norms > 0, col_norms, 1.0)
     svk = np.array([1.0])
@@ -205,11 +208,12 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
             top = [int(t) for t in tops[:, f] if a[t] > big]
             terms = [f"{pm.names[kept_sorted[t]]} ({describe(pm, kept_sorted[t], axes)})"
                      for t in top]
+            merges[name] = [pm.names[kept_sorted[t]] for t in top]
             explanations[name] = (f"{describe(pm, i, axes)} merges into " + " and ".join(terms)
                                   + f": {data} cannot tell them apart")
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"),
-                           noise if judged else None)
+                           noise if judged else None, merges)
 
 
 def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:

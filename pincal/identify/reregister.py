@@ -6,7 +6,11 @@ calibration: a camera knocked or a board re-bolted changes the placements and no
 robot, so the placements are re-fitted before the kinematics are judged. The fit is least
 squares over the twists of the two blocks from the calibration's own placements (for tracked
 points the tracker's block only: the markers are held with the chain), then one pass of
-Huber's weights (a bad image or corner pulls with a bounded force), from which:
+Huber's weights (a bad image or corner pulls with a bounded force). What the new observations
+cannot tell apart is held at the calibration's values first (the identifiability analysis by
+rank over the placements' twists): with every joint axis parallel, a SCARA's or a gantry's, the
+camera and the board slide together along the common axis unseen, and a check had reported
+them moved 370 mm where noise alone moves them 0.01 mm. From the fit:
 
 * the residuals with the placements as they were (``held``) and re-registered (``now``), in the
   model's unit: px for corners, mm (position) for poses and points;
@@ -26,6 +30,7 @@ import numpy as np
 
 from ..model.geometry import invert
 from .fine import huber_weights, robust_sigma, solve
+from .identifiability import analyse
 
 
 @dataclass
@@ -45,6 +50,8 @@ class Reregistration:
     """{camera_mm, camera_deg, board_mm, board_deg}: how far each placement moved."""
     moved_std: dict
     """The same keys: the std of each move (module docstring)."""
+    held_unseen: dict
+    """{placement parameter: why}: held at the calibration's value, unseen by these rows."""
 
 
 def _placements(model, x) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +75,9 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
     from ``x0`` (the calibration); ``errors(model, x)`` gives (totals, per row) of a model's
     errors on these rows (:func:`pincal.outputs.report.build.errors_by_row` of the caller's
     rows)."""
-    free = np.asarray(free, int)
+    ident = analyse(model.residual_jacobian(x0, obs)[1], model.parameters,
+                    np.asarray(free, int), opts.rank_tol, data=obs.data_name)
+    free = ident.free
     held, held_rows = errors(model, x0)
     S0, G0 = _placements(model, x0)
     first = solve(model, obs, x0, free, opts)
@@ -106,4 +115,5 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
         return float(np.sqrt(max(np.trace(C[a:b, a:b]), 0.0)))
     moved_std = {"camera_mm": std(0, 3) * 1e3, "camera_deg": float(np.degrees(std(3, 6))),
                  "board_mm": std(6, 9) * 1e3, "board_deg": float(np.degrees(std(9, 12)))}
-    return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, moved_std)
+    return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, moved_std,
+                          ident.explanations)

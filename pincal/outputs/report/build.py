@@ -28,6 +28,7 @@ from ...model.parameters import TWIST_LABELS
 from ...model.placement import Mount
 from ...version import __version__
 from .diagnosis import diagnose, repeated_poses
+from .unseen import cannot_tell
 
 ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
                "orientation_rad": ("orientation_deg", 180.0 / np.pi)}
@@ -568,7 +569,12 @@ def build_report(fo, opts, urdf: Path) -> dict:
                                    "matrix": np.round(correlations(cov), 6).tolist()},
         "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
                             "fixed": fine.identifiability.explanations,
-                            "condition_number": fine.identifiability.condition_free},
+                            "condition_number": fine.identifiability.condition_free,
+                            "judged_at_noise": fine.identifiability.noise,
+                            "cannot_tell": cannot_tell(
+                                fo.kin, fine.identifiability, pm.sensor, pm.target,
+                                np.median(data.observations.joint_values, axis=0),
+                                data.observations.data_name)},
         "residuals_px": None,
         "images": images,
         "rejected_corners": [],

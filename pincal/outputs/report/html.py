@@ -165,15 +165,20 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
     parts.append(f"<h2>Identifiability</h2><p>{ident['n_identifiable']} of "
                  f"{ident['n_parameters']} parameters identifiable; condition number "
                  f"{ident['condition_number']:.3g}</p>")
+    told = ident.get("cannot_tell") or []
+    if told:
+        parts.append("<p>What the data cannot tell:</p><ul>"
+                     + "".join(f"<li>{html.escape(e['text'])}</li>" for e in told) + "</ul>")
     parts.append(_table(["fixed parameter", "why"], list(ident["fixed"].items())))
     prow = []
     for p in report["parameters"]:
         k, unit = _display_unit(p)
         prow.append([p["name"], "yes" if p["identifiable"] else "no",
                      _f(None if p["estimate"] is None else p["estimate"] * k, "{:.6g}"),
-                     _f(None if p["std"] is None else p["std"] * k, "{:.3g}"), unit])
+                     _f(None if p["std"] is None else p["std"] * k, "{:.3g}"), unit,
+                     p.get("why_fixed") or ""])
     parts += ["<h2>Parameters</h2>",
-              _table(["name", "identifiable", "estimate", "std", "unit"], prow)]
+              _table(["name", "identifiable", "estimate", "std", "unit", "why fixed"], prow)]
     if r is not None:
         irows = [[i["image"], "yes" if i["used"] else "no",
                   i["reason"] or ("the search missed the board; found where the first fit put "

@@ -238,6 +238,10 @@ def fit_summary(rep: dict, out: Path) -> str:
     rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
     lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
                  "(report.json lists why each other one is fixed)")
+    told = ident.get("cannot_tell") or []
+    for entry in [e for e in told if e["kind"] != "merge"] + [e for e in told
+                                                               if e["kind"] == "merge"][:2]:
+        lines.append(f"  cannot tell: {entry['text']}")
     if not any(p["identifiable"] for p in rep["parameters"] if p["kind"] == "joint"):
         lines.append("the kinematics are held (no joint parameter is fitted): the tool's "
                      "position carries the URDF's (or the controller's) own error, which these "
@@ -310,6 +314,10 @@ def check_summary(result: dict, out=None) -> str:
              f"{m['camera_deg']:.4f} deg ({sd['camera_deg']:.4f}); board moved "
              f"{m['board_mm']:.3f} mm ({sd['board_mm']:.3f}), {m['board_deg']:.4f} deg "
              f"({sd['board_deg']:.4f})"]
+    unseen = result.get("held_unseen") or {}
+    if unseen:
+        lines.append(f"held at the calibration's (these rows cannot tell them from the others): "
+                     f"{', '.join(unseen)}")
     intr = result.get("intrinsics") or {}
     if intr.get("re_estimated"):
         ch = intr["change_px"]

@@ -115,6 +115,15 @@ def view3d_figure(fo, report: dict) -> dict:
         traces.append(_segments([(c, e) for e in ends]
                                 + [(ends[j], ends[(j + 1) % 4]) for j in range(4)],
                                 "camera (frustum to 0.3 m)", "#1565c0"))
+    # what the poses cannot show: with every axis parallel, where along it the sensor sits
+    # (report.json identifiability.cannot_tell, kind common_axis)
+    for entry in report.get("identifiability", {}).get("cannot_tell") or []:
+        if entry["kind"] == "common_axis":
+            u = np.asarray(entry["direction"], float)
+            c = root_T_sensor[:3, 3]
+            traces.append(_segments([(c - 0.25 * u, c + 0.25 * u)],
+                                    "not seen: the sensor's place along the common axis (held "
+                                    "at its start)", "#ff8f00", 4))
     # measured rough axes (in the sensor's frame, eye-to-hand) against the calibrated axes
     if fo.rough is not None and not mount.in_hand:
         pts, dirs = cal.joint_axes(home)
