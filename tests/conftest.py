@@ -6,7 +6,7 @@ import pytest
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel
 
-ARMS = ("offset7", "panda", "ur5")
+ARMS = ("offset7", "panda", "ur5", "scara4", "gantry4")
 
 # calibrated.urdf names the date of its fit: one fixed date for the whole session, so that a
 # rerun compared byte for byte cannot straddle midnight (tests/test_exports.py checks the date)

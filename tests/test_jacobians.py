@@ -380,7 +380,10 @@ def test_non_geometric_term_jacobian(arm, mount):
         q = _configurations(kin, 5)[:7]
     terms = term_set(kin, q, "full")
     kinds = {t.kind for t in terms.terms}
-    assert "sin2" in kinds and "compliance" in kinds, terms
+    # every axis vertical (the SCARA; the gantry's one revolute joint): gravity has no torque
+    # about them, and a compliance that does not vary is left out: harmonics only
+    vertical = spec.name in ("scara4", "gantry4")
+    assert "sin2" in kinds and ("compliance" in kinds) != vertical, terms
     pm = ParameterMap(kin.joint_names, intrinsics=True, mount=mount, terms=terms)
     model = CornerModel(kin, pm, S, G, intr)
     obs = CornerObservations.full_board(q, pts)

@@ -114,14 +114,18 @@ class DHTable:
     """Frame 0 in the root frame [m]."""
     frameN_T_tool: np.ndarray = field(default_factory=lambda: np.eye(4))
     """The tool frame in the last D-H frame [m]; identity when the tool frame is D-H-compliant."""
+    prismatic: tuple = ()
+    """Per joint row, True for a prismatic joint: its value adds to d [m] instead of theta."""
 
     @property
     def n_joints(self) -> int:
         return len(self.theta) - (1 if self.convention == "modified" else 0)
 
     def link(self, i: int, q: float = 0.0) -> np.ndarray:
-        """Transform of row i at joint value q [rad]."""
+        """Transform of row i at joint value q [rad; m for a prismatic joint: along z]."""
         th, d, a, al = self.theta[i], self.d[i], self.a[i], self.alpha[i]
+        if i < len(self.prismatic) and self.prismatic[i]:
+            d, q = d + q, 0.0
         if self.convention == "classic":
             T = _rot("z", th + q) @ _trans("z", d) @ _trans("x", a) @ _rot("x", al)
             if np.isfinite(self.beta[i]):
@@ -152,12 +156,13 @@ class DHTable:
 def dh_from_lines(points: np.ndarray, dirs: np.ndarray, root_T_base: np.ndarray,
                   root_T_tool: np.ndarray, labels: tuple[str, ...], convention: str = "classic",
                   hayati_rows: np.ndarray | None = None, hayati_d: np.ndarray | None = None,
-                  parallel_tol: float = PARALLEL_TOL) -> DHTable:
+                  parallel_tol: float = PARALLEL_TOL, prismatic=()) -> DHTable:
     """D-H table of joint axis lines (n points and unit directions, root frame, zero pose).
 
     ``root_T_base`` fixes frame 0's x and origin (see the module notes), ``root_T_tool`` the
     last frame. ``hayati_rows`` (classic only, bool (n,)) marks rows computed with Hayati's beta
-    and ``d`` held at ``hayati_d`` (default 0).
+    and ``d`` held at ``hayati_d`` (default 0). ``prismatic`` (bool per joint): joints whose
+    value is a slide along their line (the table's d then carries it).
     """
     P = np.asarray(points, float)
     U = np.array([_unit(np.asarray(u, float)) for u in dirs])
@@ -184,7 +189,8 @@ def dh_from_lines(points: np.ndarray, dirs: np.ndarray, root_T_base: np.ndarray,
     assert len(labs) == rows
     frameN_T_tool = np.linalg.inv(last) @ root_T_tool
     return DHTable(convention, np.array(theta), np.array(d), np.array(a), np.array(alpha),
-                   np.array(beta), labs, frame0, frameN_T_tool)
+                   np.array(beta), labs, frame0, frameN_T_tool,
+                   tuple(bool(b) for b in prismatic))
 
 
 def _aligned(x: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -352,7 +358,8 @@ def dh_table(kinematics, convention: str = "classic", base_frame: str | None = N
                    else kinematics.frame_placement(base_frame))
     root_T_tool = kinematics.frame_placement(kinematics.tool_frame)
     return dh_from_lines(pts, dirs, root_T_base, root_T_tool, kinematics.joint_names,
-                         convention, hayati, hayati_d)
+                         convention, hayati, hayati_d,
+                         prismatic=[c.kind == "prismatic" for c in kinematics.chain])
 
 
 def dh_offsets(nominal, corrected, base_frame: str | None = None,

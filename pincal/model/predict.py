@@ -513,9 +513,18 @@ class ChainModel:
                              mode="r")
         rr = float(np.sum(r * r))
         try:
+            # the unit columns' pivots: one small, or fewer rows than columns, is a free set
+            # the data cannot all see
+            dr = (np.abs(np.diag(R)) / np.maximum(np.sqrt(np.diag(H)), 1e-300)
+                  if R.shape[0] == R.shape[1] else np.zeros(1))
+            if dr.min() <= RANK_PIVOT * dr.max():
+                raise np.linalg.LinAlgError
             head = np.linalg.solve(R.T, g)
         except np.linalg.LinAlgError:
-            head = np.linalg.lstsq(R.T, g, rcond=None)[0]
+            # the least-norm head with R^T head = g: g lies in the range of J^T (= R^T's),
+            # where a solve through pivots of 1e-16 had returned R^T head 20x off g (a gantry
+            # with every parameter free: its compressed solve stopped at 0.4 px)
+            head = np.linalg.lstsq(R.T, g, rcond=RANK_PIVOT)[0]
         rest = np.sqrt(max(rr - float(head @ head), 0.0))
         r_c = np.concatenate([head, [rest]])
         J_c = np.vstack([R, np.zeros((1, R.shape[1]))])
@@ -568,6 +577,11 @@ def _merge_direct_rows(S: np.ndarray) -> np.ndarray:
     merged = np.zeros((len(cols), P))
     merged[:, cols] = np.linalg.qr(tail[:, cols], mode="r")[:len(cols)]
     return np.vstack([head, merged])
+
+
+RANK_PIVOT = 1e-10
+"""A compression's triangular factor with a unit-column pivot below this times the largest is
+rank deficient (some free parameters unseen): its residual head is solved by least norm."""
 
 
 def _unit_rows(units: tuple, keep: np.ndarray) -> tuple:
