@@ -137,3 +137,21 @@ def test_plan_proposes_poses_within_the_gantry_travels(family_fits, tmp_path, ca
     Q = np.array([[float(v) for v in r[1:]] for r in rows[1:]])
     lo, hi = kin.limits()
     assert Q.shape == (4, 4) and np.all(Q >= lo) and np.all(Q <= hi)
+
+
+def test_the_report_says_what_a_scara_cannot_tell(family_fits):
+    """All the SCARA's axes vertical: report.json names the common axis (the root frame's z),
+    the joints' slides along it merging into the camera's offset along it, in words; a gantry
+    (travels across each other) has no common axis, and its merges are grouped by what stands
+    for them."""
+    for mount, sensor in (("eye-to-hand", "camera_T_base"), ("eye-in-hand", "camera_T_tool")):
+        told = family_fits[("scara4", mount)][0]["identifiability"]["cannot_tell"]
+        axis = [e for e in told if e["kind"] == "common_axis"]
+        assert len(axis) == 1 and abs(abs(axis[0]["direction"][2]) - 1.0) < 1e-2
+        assert sensor in axis[0]["text"] and "along it" in axis[0]["text"]
+        assert {"j1.tz", "j2.tz"} <= set(axis[0]["parameters"]) or mount == "eye-in-hand"
+    told = family_fits[("gantry4", "eye-to-hand")][0]["identifiability"]["cannot_tell"]
+    assert not [e for e in told if e["kind"] == "common_axis"]
+    merges = [e for e in told if e["kind"] == "merge"]
+    assert merges and all(len(e["parameters"]) >= 2 and e["into"][0] in e["text"]
+                          for e in merges)

@@ -574,7 +574,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
                             "cannot_tell": cannot_tell(
                                 fo.kin, fine.identifiability, pm.sensor, pm.target,
                                 np.median(data.observations.joint_values, axis=0),
-                                data.observations.data_name)},
+                                data.observations.data_name, unit)},
         "residuals_px": None,
         "images": images,
         "rejected_corners": [],

@@ -41,10 +41,10 @@ def common_axis(kin, home: np.ndarray) -> np.ndarray | None:
 
 
 def cannot_tell(kin, identifiability, sensor: str, target: str, home,
-                data: str = "the images") -> list[dict]:
+                data: str = "the images", unit: str = "px") -> list[dict]:
     """[{kind, parameters, into, text}]: 'common_axis' (all axes parallel), then 'merge' per
     kept parameter that stands for two or more fixed ones, then 'weak' for those seen too
-    weakly (one entry)."""
+    weakly (one entry; ``unit``: the residuals', px or x the stated noise)."""
     merges = identifiability.merges
     expl = identifiability.explanations
     out = []
@@ -77,7 +77,7 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
     weak = [n for n, why in expl.items() if "seen too weakly" in why]
     if weak:
         noise = identifiability.noise
-        at = f" at a residual noise of {noise:.2g}" if noise is not None else ""
+        at = f" at a residual noise of {noise:.2g} {unit}" if noise is not None else ""
         out.append({"kind": "weak", "parameters": weak, "into": [],
                     "text": f"{', '.join(weak)} {'is' if len(weak) == 1 else 'are'} seen too "
                             f"weakly by {data}{at} to be worth estimating: held at the start "
