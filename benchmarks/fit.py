@@ -69,7 +69,7 @@ from pincal.model.predict import chain_model  # noqa: E402
 from pincal.observe.record import observe  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.outputs.report.build import errors_by_row  # noqa: E402
-from pincal.pipeline import fit_outcome  # noqa: E402
+from pincal.pipeline import fit_outcome, run_fit  # noqa: E402
 from pincal.simulate.evaluation import robot_frame_corner_error  # noqa: E402
 
 GOAL_CUT = 98.0
@@ -189,7 +189,6 @@ def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
     """Fastest of ``repeats`` numeric-Jacobian LM solves over every corner and parameter, from
     the rough start of the same observations (BLAS on one thread, as in the product)."""
     from pincal.observe.record import Observations
-    from pincal.pipeline import run_fit
 
     rec = Observations.read(observations)
     kin = KinematicModel.from_urdf(robot(robot_name).urdf, rec.tool_frame)
@@ -378,7 +377,9 @@ def family_section(root: Path, seed: int, repeats: int) -> list:
         b, a, e3, _ = heldout_figures(fo, sim)
         ref_s, x_ref = reference_solution(fo, repeats)
         _, a_ref, e3_ref, _ = heldout_figures(fo, sim, x_ref)
-        fine_s = fo.seconds["fine"]
+        fine_s = min([fo.seconds["fine"]] + [run_fit(fo.kin, fo.observations,
+                                                     FitOptions()).seconds["fine"]
+                                             for _ in range(repeats - 1)])  # as the reference
         print(f"{name + ' ' + label:32s} {b:8.3f} {a:10.4f} {a_ref:8.4f} {e3 * 1e3:8.4f} "
               f"{e3_ref * 1e3:8.4f} {fine_s:8.3f} {ref_s:8.2f} {ref_s / fine_s:6.0f}x")
         tag = f"{name} {label}"

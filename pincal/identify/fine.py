@@ -406,6 +406,20 @@ def _data_noise_set(model, clean, x, s_fit, ident, structural, w, noise, opts, p
     reaches."""
     if len(structural.free) <= len(ident.free):
         return None
+    # the Gauss-Newton model's least residual with the structural set free, at x: when even it
+    # stays WEAK_GAIN times above the assumed noise, no solve is needed to say no (a tracker's
+    # points at 6.5 times their stated noise: the solve had cost a third of the stage)
+    free = structural.free
+    if model.compressible:
+        left = float(model.compressed(x, clean, free, w)[0][-1])
+    else:
+        r, J = model.residual_jacobian(x, clean)
+        sw = np.repeat(np.sqrt(w), clean.group)
+        r, Jf = r * sw, J[:, free] * sw[:, None]
+        left = float(np.linalg.norm(r - Jf @ np.linalg.lstsq(Jf, r, rcond=None)[0]))
+    m = clean.n_units * clean.group
+    if left / np.sqrt(max(m - len(free), 1)) >= WEAK_GAIN * noise:
+        return None
     s = solve(model, clean, x, structural.free, opts, weights=w, prior=prior,
               prior_scale=max(s_fit, 1e-12))
     solves.append(("weak directions", s.nfev, s.message))
