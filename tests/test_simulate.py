@@ -148,13 +148,15 @@ def test_same_seed_same_bytes(tmp_path):
 
 
 @pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
-def test_every_simulated_pose_is_within_the_joint_limits(tmp_path, mount):
-    """A SCARA (RRPR, the quill's travel 0 .. 0.2 m): the sweeps, random and held-out poses all
-    within the URDF's limits (prismatic ones in metres, swept +-50 mm about home, cut at a
-    limit), so that fit accepts every row the simulator writes."""
+@pytest.mark.parametrize("name", ["scara4", "gantry4"])
+def test_every_simulated_pose_is_within_the_joint_limits(tmp_path, mount, name):
+    """A SCARA (RRPR, the quill's travel 0 .. 0.2 m) and a gantry (three travels from 0): the
+    sweeps, random and held-out poses all within the URDF's limits (prismatic ones in metres,
+    swept +-50 mm about home, cut at a limit), so that fit accepts every row the simulator
+    writes."""
     from pincal.simulate.rig import PRISMATIC_SPAN_M, SimulationOptions, simulate
 
-    spec = robot("scara4")
+    spec = robot(name)
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
     simulate(spec.urdf, tmp_path / "sim", SimulationOptions(
         seed=2, tool_frame=spec.tool_frame, n_random=20, n_heldout=10, mount=mount,
@@ -163,5 +165,8 @@ def test_every_simulated_pose_is_within_the_joint_limits(tmp_path, mount):
     Q = np.array([*truth["images"].values(), *truth["heldout"].values()])
     lo, hi = kin.limits()
     assert len(Q) > 40 and np.all(Q >= lo) and np.all(Q <= hi)
-    quill = [q[2] for name, q in truth["images"].items() if name.startswith("j3_")]
-    assert len(quill) >= 5 and np.ptp(quill) <= 2 * PRISMATIC_SPAN_M + 1e-12
+    for k, c in enumerate(kin.chain):  # every travel swept, within +-50 mm of home
+        if c.kind == "prismatic":
+            sweep = [q[k] for image, q in truth["images"].items()
+                     if image.startswith(f"j{k + 1}_")]  # sweep images: j<index>_
+            assert len(sweep) >= 5 and np.ptp(sweep) <= 2 * PRISMATIC_SPAN_M + 1e-12
