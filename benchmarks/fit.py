@@ -405,17 +405,9 @@ def main():
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
-    if args.speed:
-        verdicts = speed_section(root, args.seed, args.repeats)
-        print("\ngoals:")
-        for text, ok in verdicts:
-            print(f"  {'met   ' if ok else 'MISSED'} {text}")
-        return
-    if args.family:
-        verdicts = family_section(root, args.seed, args.repeats)
-        print("\ngoals:")
-        for text, ok in verdicts:
-            print(f"  {'met   ' if ok else 'MISSED'} {text}")
+    if args.speed or args.family:
+        section = speed_section if args.speed else family_section
+        print_goals(section(root, args.seed, args.repeats))
         return
     sets = [("offset7", "paper protocol", {}),
             ("offset7", "paper protocol, --params paper", {}),
@@ -482,6 +474,10 @@ def main():
         verdicts.append((f"speed: {label} >= {goal:g}x slower, cost not lower (by "
                          f"{lower:.1e} of it; the settling test allows {settle:.1e})",
                          sec / base >= goal and lower <= settle + 1e-9))
+    print_goals(verdicts)
+
+
+def print_goals(verdicts) -> None:
     print("\ngoals:")
     for text, ok in verdicts:
         print(f"  {'met   ' if ok else 'MISSED'} {text}")
