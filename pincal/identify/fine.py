@@ -396,26 +396,27 @@ def _sigma(model, clean, x, n_free: int, w) -> float:
     return float(np.sqrt((r @ r) / max(m - n_free, 1)))
 
 
-def _data_noise_set(model, clean, x, s_fit, ident, structural, w, noise, opts, prior, solves,
-                    start):
+def _data_noise_set(model, clean, x, s_fit, n_fit: int, structural, w, noise, opts, prior,
+                    solves, start):
     """(x, sigma) of the structurally identifiable set ``structural`` solved from the fine
-    stage's ``start`` on the inliers ``clean`` of the fit ``x`` of ``ident``'s set (residual
-    sigma ``s_fit``), when its sigma is below ``noise`` and :data:`WEAK_GAIN` times below
-    ``s_fit``; else None. From the start, not from x: a fit that held the weak directions has
-    bent the others to make up for them (a SCARA eye-in-hand: from x the solve stopped at
-    0.057 px, from the start it reaches 0.011 px and the stages then 0.0067 px, the
-    reference's). A SCARA (all axes
-    vertical) from a poor start fixed its links' in-plane shifts and its joints' zeros as seen
-    too weakly at an assumed 0.1 px (stds of 1.5-9 mm), where the simulated corners' noise is
-    0.007 px: held there, its fit left 0.4 px against the 0.007 px the structural set
-    reaches."""
-    if len(structural.free) <= len(ident.free):
+    stage's ``start`` on the inliers ``clean`` of the fit ``x`` (``n_fit`` free parameters,
+    residual sigma ``s_fit``), when its sigma is below ``noise`` and :data:`WEAK_GAIN` times
+    below ``s_fit``; else None.
+
+    A SCARA (all axes vertical) from a poor start had its links' in-plane shifts and its
+    joints' zeros held as seen too weakly at an assumed 0.1 px (stds of 1.5-9 mm), where the
+    simulated corners' noise is 0.007 px: held there, its fit left 0.4 px against the 0.007 px
+    the structural set reaches. The solve starts from the start, not from x: a fit that held
+    the weak directions has bent the others to make up for them (a SCARA eye-in-hand: from x
+    the solve stopped at 0.057 px, from the start it reaches 0.011 px and the stages then
+    0.0067 px, the reference's)."""
+    free = structural.free
+    if len(free) <= n_fit:
         return None
     # the Gauss-Newton model's least residual with the structural set free, at x: when even it
     # stays WEAK_GAIN times above the assumed noise, or is not WEAK_GAIN times below the fit's,
     # no solve is needed to say no (a tracker's points at 6.5 times their stated noise: the
     # solve had cost a third of the stage; a fit already at the noise: most simulated rigs)
-    free = structural.free
     if model.compressible:
         left = float(model.compressed(x, clean, free, w)[0][-1])
     else:
@@ -427,10 +428,10 @@ def _data_noise_set(model, clean, x, s_fit, ident, structural, w, noise, opts, p
     lin = left / np.sqrt(max(m - len(free), 1))
     if lin >= WEAK_GAIN * noise or lin * WEAK_GAIN >= s_fit:
         return None
-    s = solve(model, clean, start, structural.free, opts, weights=w, prior=prior,
+    s = solve(model, clean, start, free, opts, weights=w, prior=prior,
               prior_scale=max(s_fit, 1e-12))
     solves.append(("weak directions", s.nfev, s.message))
-    s_all = _sigma(model, clean, s.x, len(structural.free), w)
+    s_all = _sigma(model, clean, s.x, len(free), w)
     if s_all < noise and s_all * WEAK_GAIN < s_fit:
         return s.x, s_all
     return None
@@ -586,14 +587,13 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                               corner_ids, min_images, reject, prior, history, solves)
 
     x, keep, rejected_images, rejected_corners = stages(ident.free, x, keep0)
-    weak = [i for i in ident.fixed if "seen too weakly" in ident.explanations[pm.names[i]]]
-    if weak:
+    if ident.weak:
         clean = subset(keep)
         s_fit = _sigma(model, clean, x, len(ident.free), base[keep])
         # the data's own noise: that of the structural set when it fits far better (the weak
         # directions then matter), else the fit's own sigma when it is below the assumed noise
-        trial = _data_noise_set(model, clean, x, s_fit, ident, identify(R0, None), base[keep],
-                                noise, opts, prior, solves, np.array(x0, float))
+        trial = _data_noise_set(model, clean, x, s_fit, len(ident.free), identify(R0, None),
+                                base[keep], noise, opts, prior, solves, np.array(x0, float))
         if trial is None and s_fit < noise:
             trial = (x, s_fit)
         if trial is not None:

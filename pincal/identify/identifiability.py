@@ -40,6 +40,8 @@ class Identifiability:
     """The residual noise the weak directions were judged at (None: by rank alone)."""
     merges: dict = field(default_factory=dict)
     """{fixed parameter name: [kept parameter names it merges into, largest first]}."""
+    weak: tuple = ()
+    """Names of the fixed parameters seen too weakly at ``noise`` (not merges)."""
 
 
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
@@ -159,6 +161,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     kept_sorted = np.array(sorted(set(cand) - set(fixed)), dtype=int)
     explanations = {}
     merges = {}
+    weak = []
     col_norms = np.linalg.norm(J, axis=0)
     Jall = J / np.where(col_norms > 0, col_norms, 1.0)
     svk = np.array([1.0])
@@ -202,6 +205,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                       f"a residual noise of {noise:.2g} {unit}, more than the "
                                       f"{thr_i * k:.3g} {unit_i} worth estimating; kept at "
                                       "its start value")
+                weak.append(name)
                 continue
             a = mags[:, f]
             big = 0.05 * a.max()
@@ -213,7 +217,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                   + f": {data} cannot tell them apart")
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"),
-                           noise if judged else None, merges)
+                           noise if judged else None, merges, tuple(weak))
 
 
 def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:

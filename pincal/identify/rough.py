@@ -279,15 +279,15 @@ def measure_direction(joint: str, tracks: dict, values: np.ndarray, images: list
     from their scatter (floored at 1e-5 rad, like an axis'). A travel has no position: the
     estimate's point is the corners' mean and ``point_std`` infinite."""
     values = np.asarray(values, float)
+    q = values - values.mean()
+    qq = float(q @ q)
     dirs, weights, means = [], [], []
     for pts in tracks.values():
         pts = np.asarray(pts, float)
-        if len(pts) < min_images or not np.all(np.isfinite(pts)) or len(pts) != len(values):
+        if (qq <= 0 or len(pts) < min_images or not np.all(np.isfinite(pts))
+                or len(pts) != len(values)):
             continue
-        q = values - values.mean()
-        if float(q @ q) <= 0:
-            continue
-        d = (q @ (pts - pts.mean(axis=0))) / float(q @ q)  # [m per m of reading]
+        d = (q @ (pts - pts.mean(axis=0))) / qq  # [m per m of reading]
         if np.linalg.norm(d) <= 0:
             continue
         dirs.append(d / np.linalg.norm(d))

@@ -512,15 +512,17 @@ class ChainModel:
             R = np.linalg.qr(self.image_factors(x, obs, free, weights)[0].reshape(-1, F),
                              mode="r")
         rr = float(np.sum(r * r))
-        try:
-            # the unit columns' pivots: one small, or fewer rows than columns, is a free set
-            # the data cannot all see
-            dr = (np.abs(np.diag(R)) / np.maximum(np.sqrt(np.diag(H)), 1e-300)
-                  if R.shape[0] == R.shape[1] else np.zeros(1))
-            if dr.min() <= RANK_PIVOT * dr.max():
-                raise np.linalg.LinAlgError
-            head = np.linalg.solve(R.T, g)
-        except np.linalg.LinAlgError:
+        # the unit columns' pivots: one small, or fewer rows than columns, is a free set the
+        # data cannot all see
+        head = None
+        if R.shape[0] == R.shape[1]:
+            dr = np.abs(np.diag(R)) / np.maximum(np.sqrt(np.diag(H)), 1e-300)
+            if dr.min() > RANK_PIVOT * dr.max():
+                try:
+                    head = np.linalg.solve(R.T, g)
+                except np.linalg.LinAlgError:
+                    head = None
+        if head is None:
             # the least-norm head with R^T head = g: g lies in the range of J^T (= R^T's),
             # where a solve through pivots of 1e-16 had returned R^T head 20x off g (a gantry
             # with every parameter free: its compressed solve stopped at 0.4 px)

@@ -74,7 +74,7 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
                     "text": f"{kept} stands for {', '.join(names)} as well: {data} cannot tell "
                             "them apart, so they are held at their start values and "
                             f"{kept} carries their sum"})
-    weak = [n for n, why in expl.items() if "seen too weakly" in why]
+    weak = list(identifiability.weak)
     if weak:
         noise = identifiability.noise
         at = f" at a residual noise of {noise:.2g} {unit}" if noise is not None else ""
