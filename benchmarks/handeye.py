@@ -198,9 +198,16 @@ def main():
             rep = json.loads((out / "report.json").read_text())
             rms = rep["residuals_px"]["rms_after"]
             used = sum(i["used"] for i in rep["images"])
+            he = rep["hand_eye"]
+            files = [f for f in ("handeye.yaml", "suspect.handeye.yaml") if (out / f).is_file()]
             print(f"IC in-sample, fit --hand-eye {' '.join(extra) or '(their intrinsics held)'}: "
-                  f"RMS {rms:.3f} px on {used} boards, exit {code}; IC's acceptance "
+                  f"RMS {rms:.3f} px on {used} boards, exit {code}, wrote "
+                  f"{', '.join(files) or 'no hand-eye file'}; IC's acceptance "
                   f"{IC_ACCEPT_PX} px: {'met' if rms < IC_ACCEPT_PX else 'MISSED'}")
+            print(f"  the residual: detection {he['detection_px']:.3f} px, lens "
+                  f"{he['lens_px']:.3f} px, robot {he['robot_px']:.3f} px "
+                  f"({he['robot_mm']:.2f} mm at the board); goal exit 0 with handeye.yaml: "
+                  f"{'met' if code == 0 and files == ['handeye.yaml'] else 'MISSED'}")
 
 
 if __name__ == "__main__":

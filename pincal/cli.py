@@ -173,7 +173,9 @@ def _simulate_sessions(args, opts) -> int:
     from .simulate.sessions import simulate_sessions
 
     out = Path(args.out)
-    done = simulate_sessions(args.urdf, out, opts, args.sessions, progress_factory())
+    done = simulate_sessions(args.urdf, out, opts, args.sessions, progress_factory(),
+                             _parse_floats(getattr(args, "session_noise", None),
+                                           "--session-noise"))
     print(f"simulated {args.urdf} (tool frame '{done[0]['tool_frame']}', seed {opts.seed}) "
           f"into {out}: {len(done)} sessions of the same robot and poses, the camera and the "
           "board moved between them")
@@ -211,6 +213,10 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--sessions", type=int, default=1, metavar="K",
                     help="K capture sessions of the same robot and poses (OUT/s1 .. OUT/sK), "
                          "the camera and the board moved between them")
+    sp.add_argument("--session-noise", metavar="F1,F2,...",
+                    help="with --sessions: a factor on each session's noise (grey levels for "
+                         "images, the tracker's or pose sensor's noise): sessions of unequal "
+                         "noise")
     sp.add_argument("--no-sweeps", action="store_true",
                     help="random poses only, no single-joint sweeps (a usual hand-eye "
                          "capture): the fit then starts from a closed-form hand-eye solution")
@@ -379,6 +385,10 @@ def cmd_evaluate(args) -> int:
     if args.output:
         Path(args.output).write_text(json.dumps(ev, indent=1))
         print(f"wrote {args.output}")
+    verdict = ev.get("verdict") or {"ok": True}
+    if not verdict["ok"]:
+        print(f"pincal: {verdict['reason']}", file=sys.stderr)
+        return 3
     return 0
 
 

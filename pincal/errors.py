@@ -63,6 +63,26 @@ class JointNameError(InputError):
         self.valid = valid
 
 
+class MissingColumnError(JointNameError):
+    """Joints on the chain that a table (joints.csv, poses.csv, ...) has no column for."""
+
+    def __init__(self, missing: Iterable[str], needed: Iterable[str], where: str,
+                 chain: str = "the chain"):
+        missing, needed = list(missing), list(needed)
+        many = len(missing) > 1
+        InputError.__init__(
+            self,
+            f"{where}: joint '{missing[0]}' is on {chain} but has no column"
+            + (f" (nor have {', '.join(missing[1:])})" if many else "")
+            + f"; the chain needs the columns: {_listing(needed)}",
+            culprit=missing[0],
+        )
+        self.joint = missing[0]
+        self.valid = needed
+        self.missing = missing
+        self.needed = needed
+
+
 class CaptureError(InputError):
     """A problem in a capture folder, located by file and line/column or key."""
 

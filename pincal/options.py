@@ -57,6 +57,11 @@ class FitOptions:
     payload: float = _opt(0.0, "[kg] compliance from the URDF's inertias: a mass at the tool "
                           "frame's origin beside them (the board, its bracket)")
     folds: int = _opt(5, "--model auto: folds of the cross-validation [rows]")
+    session_noise: bool = _opt(True, "several sessions: each weighed by its own noise "
+                               "(variance components estimated from its residuals, iterated "
+                               "with the robust weights; report.json sessions[k].noise); "
+                               "--no-session-noise: one noise level for all",
+                               flag="--no-session-noise")
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
                                    "(images only) even when capture.yaml or camera_info gives "
                                    "them; when they were calibrated from the images (a "
@@ -146,6 +151,13 @@ class FitOptions:
     max_rejected: float = _opt(0.2, "gate: most fraction of the used rows the fit may reject "
                                "as outliers (rows without a board are reported, not counted)")
     max_rms_px: float = _opt(2.0, "gate [px]: most final RMS corner residual (images)")
+    max_robot_error_mm: float = _opt(20.0, "hand-eye gate [mm] (--hand-eye, --params "
+                                     "placements; replaces --max-rms-px there): most median "
+                                     "distance of the target from where the tool poses put it; "
+                                     "beyond any robot's own error the result is wrong (the "
+                                     "wrong mount, poses that are not the images')")
+    max_robot_error_deg: float = _opt(2.0, "hand-eye gate [deg]: the same for the target's "
+                                      "orientation (images: each board's own PnP pose)")
     max_std_mm: float = _opt(5.0, "gate [mm]: most predicted tool position std over the captured "
                              "range (a guard against absurd models, not a grade)")
     # ---------------------------------------------------------------- the solver

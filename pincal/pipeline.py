@@ -27,7 +27,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .errors import InputError, JointNameError
-from .identify.fine import FineResult, Prior, SolveResult, fine_fit, fit_placements, spread_units
+from .identify.fine import (
+    FineResult,
+    Prior,
+    SolveResult,
+    fine_fit,
+    fit_placements,
+    pose_error_covariance,
+    spread_units,
+)
 from .identify.reregister import reregister as reregister_placements
 from .identify.rough import (
     RoughModel,
@@ -42,6 +50,7 @@ from .identify.rough import (
 from .identify.selection import PARAMS
 from .identify.selection import candidates as select_candidates
 from .identify.start import HandEyeStart, hand_eye_start, rigid_start, rotation_problem
+from .identify.variance import SessionNoise, fit_by_session
 from .inputs.captures import Capture, read_capture
 from .model.chain import KinematicModel
 from .model.geometry import invert
@@ -106,6 +115,12 @@ class FitOutcome:
     geometric: tuple | None = None
     """With non-geometric terms: (chain model, FineResult) of the geometric fit of the same
     rows, what calibrated.urdf holds (the best geometry for a planner without the terms)."""
+    session_noise: SessionNoise | None = None
+    """Several sessions: each one's own noise, by which the fit weighed it
+    (:mod:`pincal.identify.variance`)."""
+    hand_eye_budget: dict | None = None
+    """A fit with its kinematics held (``--params placements``): its residual's budget
+    (:func:`hand_eye_budget`)."""
 
 
 def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
@@ -517,7 +532,8 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
 
 def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q,
                      model, x_rough: np.ndarray, cand, weights) -> FineResult:
-    """(FineResult, (geometric model, its FineResult)): the fine stage with non-geometric terms:
+    """(FineResult, (geometric model, its FineResult), SessionNoise or None): the fine stage
+    with non-geometric terms (sessions weighed by the geometric fit's noise of each):
     the outliers are the geometric fit's (rows and
     corners it rejects), and the terms are fitted on the rest, robust (Huber) but with no
     rejection of their own. A model with more freedom judging its own outliers trims the
@@ -525,23 +541,33 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     went that way and the held-out error grew from 1.75 to 2.27 mm."""
     geo_model, x_geo, cand_geo = _fine_model(kin, obs, data, replace(opts, model="geometric"),
                                              st, Q)
-    geo = fine_fit(geo_model, data.observations, x_geo, opts, corner_ids=data.unit_ids,
-                   candidates=cand_geo, min_images=opts.min_images, weights=weights,
-                   prior=intrinsics_prior(obs, geo_model, opts))
+
+    def geo_fit(x0):
+        return fine_fit(geo_model, data.observations, x_geo if x0 is None else x0, opts,
+                        corner_ids=data.unit_ids, candidates=cand_geo,
+                        min_images=opts.min_images, weights=weights,
+                        prior=intrinsics_prior(obs, geo_model, opts))
+
+    geo, noise = (fit_by_session(geo_fit, geo_model, data.observations) if opts.session_noise
+                  else (geo_fit(None), None))
     x0 = np.array(x_rough, float)
     x0[:geo_model.parameters.size] = geo.x  # the terms' blocks come last, from zero
     w = None if weights is None else np.asarray(weights, float).copy()
     if geo.rejected_corners:  # the corners the geometric fit rejected weigh nothing
         w = np.ones(data.observations.n_units) if w is None else w
         w[~geo.inliers & ~np.isin(data.observations.image_index, list(geo.rejected_images))] = 0.0
-    fine = fine_fit(model, data.observations, x0, opts, corner_ids=data.unit_ids,
-                    candidates=cand, min_images=opts.min_images,
-                    exclude_images=list(geo.rejected_images), reject=False, weights=w,
-                    prior=intrinsics_prior(obs, model, opts))
+    model.session_scale = None if noise is None else noise.scale  # the geometric fit's
+    try:
+        fine = fine_fit(model, data.observations, x0, opts, corner_ids=data.unit_ids,
+                        candidates=cand, min_images=opts.min_images,
+                        exclude_images=list(geo.rejected_images), reject=False, weights=w,
+                        prior=intrinsics_prior(obs, model, opts))
+    finally:
+        model.session_scale = None
     fine.rejected_images = dict(geo.rejected_images)
     fine.rejected_corners = list(geo.rejected_corners)
     fine.inliers = fine.inliers & geo.inliers
-    return fine, (geo_model, geo)
+    return fine, (geo_model, geo), noise
 
 
 AUTO_MODELS = ("geometric", "compliance", "harmonic", "full")
@@ -589,7 +615,8 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
 
 
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
-             progress_factory=None, seconds: dict | None = None) -> FitOutcome:
+             progress_factory=None, seconds: dict | None = None,
+             judge_hand_eye: bool = True) -> FitOutcome:
     if opts.model == "auto":
         check_options(obs.kind, obs.mount, opts, obs.source)
         t0 = time.perf_counter()
@@ -642,12 +669,17 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     terms = getattr(model.full_parameters, "terms", None)
     geometric = None
     if terms is not None:
-        fine, geometric = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough, cand,
-                                           weights)
+        fine, geometric, noise = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough,
+                                                  cand, weights)
     else:
-        fine = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
-                        candidates=cand, min_images=opts.min_images, weights=weights,
-                        prior=intrinsics_prior(obs, model, opts))
+        def one_fit(x0):
+            return fine_fit(model, data.observations, x_rough if x0 is None else x0, opts,
+                            corner_ids=data.unit_ids, candidates=cand,
+                            min_images=opts.min_images, weights=weights,
+                            prior=intrinsics_prior(obs, model, opts))
+
+        fine, noise = (fit_by_session(one_fit, model, data.observations)
+                       if opts.session_noise else (one_fit(None), None))
     if (obs.kind == "images" and not model.full_parameters.has_intrinsics
             and obs.camera.covariance is not None and len(obs.camera_names) == 1):
         fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
@@ -663,10 +695,44 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     if bar:
         bar.update()
         bar.close()
+    fo = FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
+                    classic, secs, st.tracks, st.hand_eye, st.sessions,
+                    geometric=geometric, session_noise=noise)
+    if opts.params == "placements" and judge_hand_eye:
+        # the residual is the robot's pose error, one per image: the stds say so
+        fine.covariance = pose_error_covariance(model, data.observations, fine)
+        fo.hand_eye_budget = hand_eye_budget(fo, opts)
     secs["total"] = before + time.perf_counter() - t0
-    return FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
-                      classic, secs, st.tracks, st.hand_eye, st.sessions,
-                      geometric=geometric)
+    return fo
+
+
+def hand_eye_budget(fo: FitOutcome, opts: FitOptions) -> dict:
+    """What the residual of a fit with its kinematics held is made of
+    (:mod:`pincal.identify.handeye_check`): detection, the lens (the same fit with the
+    intrinsics refined, when they were held), the robot's own error."""
+    from .identify.handeye_check import image_budget, measured_budget
+
+    if fo.observations.kind != "images":
+        return measured_budget(fo)
+    from .model.camera import Intrinsics
+    from .vision.pnp import board_pose
+
+    _, _, _, extra = fo.model.state(fo.fine.x)
+    size = fo.observations.camera.image_size
+    refined = None
+    if fo.model.full_parameters.has_intrinsics:
+        intr = Intrinsics.from_vector(extra, size)
+    else:
+        intr = fo.observations.camera.intrinsics
+        if len(fo.observations.camera_names) == 1:
+            other = _run_fit(fo.kin, fo.observations,
+                             replace(opts, refine_intrinsics=True, hold_intrinsics=False,
+                                     fix=tuple(f for f in opts.fix if f != "intrinsics")),
+                             judge_hand_eye=False)
+            r = other.model.residuals(other.fine.x, other.data.observations).reshape(-1, 2)
+            d = np.linalg.norm(r[other.fine.inliers], axis=1)
+            refined = float(np.sqrt(np.mean(d ** 2))) if d.size else None
+    return image_budget(fo, intr, board_pose, refined)
 
 
 # ------------------------------------------------------------------------------ fit
@@ -707,6 +773,9 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
             report["exports"] = sorted(p.name for p in written.values())
         else:
             report["exports"] = []
+            if opts.params == "placements":  # the result, named as suspect
+                report["exports"] = [write_handeye(report, fo.kin.root_frame, stage /
+                                                   "suspect.handeye.yaml").name]
         fo.observations.write(stage / "observations.json")
         write_json(report, stage / "report.json")
         if figures:  # matplotlib is imported only when PNG figures are drawn
@@ -937,16 +1006,26 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
     after a camera or a board moved."""
     kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory)
     kind = rep.get("observations", "images")
+    session = matching_session(rep, capture)
+    if session is not None:
+        rep = session_view(rep, session)
+    placement = ("reregistered" if reregister else
+                 f"session {session['label']}" if session is not None else "held")
     out = {"captures": str(capture.root), "calibration": str(report_path),
            "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows)),
-           "urdf": recognise_urdf(rep, kin, report_path), "reregistered": bool(reregister)}
+           "urdf": recognise_urdf(rep, kin, report_path), "reregistered": bool(reregister),
+           "placement": placement, "label": capture.label}
     per_row = {}
     for label, model, x, free in _report_models(kin, obs, rep, report_path, capture):
-        if reregister:
+        if reregister or (label == "after" and session is None):
             rr = reregister_placements(model, x, data.observations, free, opts or FitOptions(),
                                        lambda m, z: errors_by_row(m, z, data))
-            x = rr.x
-            out.setdefault("moved", {})[label] = rr.moved
+            if not reregister:  # the held placements scored; the re-registered kept aside
+                out["verdict"] = placement_verdict(rep, rr, kind, capture)
+                rr = None
+            else:
+                x = rr.x
+                out.setdefault("moved", {})[label] = rr.moved
         totals, rows = errors_by_row(model, x, data)
         out[label] = totals
         per_row[label] = rows
@@ -966,6 +1045,59 @@ def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_pa
             out[f"mean_px_{label}"] = px.get("mean")
             out[f"rms_px_{label}"] = px.get("rms")
     return out
+
+
+def matching_session(rep: dict, capture) -> dict | None:
+    """The calibration's session (report.json ``sessions[k]``) whose label is the capture
+    folder's (:attr:`pincal.inputs.captures.Capture.label`: capture.yaml's ``session``, else
+    the folder's name), or None."""
+    return next((s for s in rep.get("sessions") or [] if s.get("label") == capture.label),
+                None)
+
+
+def session_view(rep: dict, session: dict) -> dict:
+    """The report as one of its sessions saw the rig: its placements (and its classic
+    model's, and the geometric fit's where the report holds them per session) in place of
+    the last session's."""
+    mount = Mount(rep.get("mount", "eye-to-hand"))
+    keys = mount.report_keys
+    view = {**rep, **{k: session[k] for k in keys}}
+    if session.get("classic"):
+        view["classic"] = {**rep.get("classic", {}), **session["classic"]}
+    geo = (rep.get("model") or {}).get("geometric")
+    if geo and geo.get("sessions"):
+        mine = next((g for g in geo["sessions"] if g.get("label") == session["label"]), None)
+        if mine is not None:
+            view["model"] = {**rep["model"], "geometric": {**geo, **{k: mine[k] for k in keys}}}
+    return view
+
+
+def placement_verdict(rep: dict, rr, kind: str, capture) -> dict:
+    """evaluate's verdict on the placements it held (a folder of no session of the
+    calibration): {ok, held, reregistered, limit, unit, reason}. Not ok when the held
+    placements leave more than :data:`CHECK_RATIO` x the calibration's own residual and
+    re-registering them brings it within that, or at least halves it (check's rule, and a
+    move seen beside a change): the rows were not taken at the placement held."""
+    metric = "px" if kind == "images" else "position_mm"
+    unit = "px" if kind == "images" else "mm"
+    expected, _ = calibration_residual(rep)
+    limit = CHECK_RATIO * expected
+    held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
+    bad = held > limit and (now <= limit or now <= 0.5 * held)
+    reason = ""
+    if bad:
+        sessions = [s["label"] for s in rep.get("sessions") or []]
+        reason = (f"{capture.root}: with the calibration's placements"
+                  + (" (the last session's)" if sessions else "")
+                  + f" these rows leave {held:.4g} {unit} RMS, above {limit:.4g} {unit} "
+                  f"({CHECK_RATIO:g}x the calibration's own {expected:.4g}); re-registered they "
+                  f"leave {now:.4g} {unit}: they were not taken at the placement held (the "
+                  "camera, the tracker or the board stood elsewhere). Score them with "
+                  "--reregister"
+                  + (f", or label the folder as the session it belongs to (capture.yaml "
+                     f"session: one of {', '.join(sessions)})" if sessions else ""))
+    return {"ok": not bad, "held": held, "reregistered": now, "limit": limit, "unit": unit,
+            "reason": reason}
 
 
 # ------------------------------------------------------------------------------ check
@@ -1007,6 +1139,9 @@ def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
     rep = load_report(report_path)
     kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory,
                                         reestimate=True)
+    session = matching_session(rep, capture)
+    if session is not None:  # the folder is one of the calibration's sessions: its placements
+        rep = session_view(rep, session)
     new_camera = obs.kind == "images" and obs.camera.source != "given"
     _, model, x, free = _report_models(kin, obs, rep, report_path, capture,
                                        obs.camera.intrinsics if new_camera else None)[0]
@@ -1028,6 +1163,7 @@ def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
             for i, name in enumerate(obs.names)]
     result = {
         "verdict": verdict, "calibration": str(report_path), "captures": str(capture.root),
+        "placement": "held" if session is None else f"session {session['label']}",
         "observations": obs.kind, "mount": obs.mount, "rows": int(len(data.rows)),
         ("residual_px" if images else "residual_mm"): {
             "calibration": expected, "calibration_source": source, "limit": limit,

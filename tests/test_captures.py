@@ -146,3 +146,60 @@ def test_unknown_joint_name_lists_valid_ones(tmp_path):
     with pytest.raises(JointNameError) as e:
         cap.joint_values(kin)
     assert "'wrist'" in str(e.value) and "joint7" in str(e.value) and "joints.csv" in str(e.value)
+
+
+def test_a_missing_column_of_the_chain_is_named_as_missing(tmp_path):
+    """A Unitree G1's left wrist: the waist's joints sit on the chain from the pelvis, and a
+    table without their columns is told so, with the columns the chain needs (not that they
+    are no joints of the chain)."""
+    from pincal.errors import MissingColumnError
+    from pincal.inputs.robots import example_robot_data_dir
+
+    urdf = example_robot_data_dir() / "g1_description" / "urdf" / "g1_29dof_rev_1_0.urdf"
+    kin = KinematicModel.from_urdf(urdf, "left_wrist_yaw_link")
+    names = [n for n in kin.joint_names if not n.startswith("waist")]
+    with pytest.raises(MissingColumnError) as e:
+        kin.column_indices(names, "poses.csv header")
+    msg = str(e.value)
+    assert "joint 'waist_yaw_joint' is on the chain from 'pelvis' to 'left_wrist_yaw_link'" in msg
+    assert "has no column" in msg and "waist_roll_joint, waist_pitch_joint" in msg
+    assert "the chain needs the columns: waist_yaw_joint" in msg and "not a movable" not in msg
+
+
+@pytest.mark.parametrize("style", ["bom-crlf", "semicolon"])
+def test_csv_as_spreadsheets_write_it(tmp_path, style):
+    """Excel's "CSV UTF-8" (a byte-order mark, CRLF) and a European spreadsheet's (';' and
+    decimal commas) read as the plain file."""
+    rows = ["a.png," + ",".join(["0.125"] * 7), "b.png," + ",".join(["-0.5"] * 7)]
+    plain = read_capture(make(tmp_path / "plain", rows=rows))
+    root = make(tmp_path / style, rows=rows)
+    text = (root / "joints.csv").read_text()
+    if style == "bom-crlf":
+        data = b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode()
+    else:
+        data = "\r\n".join(ln.replace(",", ";").replace("0.", "0,")
+                           for ln in text.splitlines()).encode()
+    (root / "joints.csv").write_bytes(data)
+    cap = read_capture(root)
+    assert cap.joint_header == plain.joint_header and cap.images == plain.images
+    assert np.array_equal(cap.joint_table, plain.joint_table)
+
+
+def test_every_table_reads_a_byte_order_mark(tmp_path):
+    from pincal.inputs.csvfiles import read_csv_rows
+    from pincal.inputs.measurements import read_points_csv, read_poses_csv
+    from pincal.inputs.toolposes import read_tool_poses
+
+    bom = b"\xef\xbb\xbf"
+    (tmp_path / "points.csv").write_bytes(bom + b"id,point,x,y,z,j1\r\nr0,m0,0.1,0.2,0.3,0.5\r\n")
+    assert read_points_csv(tmp_path / "points.csv").points.shape == (1, 3)
+    (tmp_path / "poses.csv").write_bytes(bom + b"id,x,y,z,qw,qx,qy,qz,j1\r\n"
+                                         b"r0,0,0,1,1,0,0,0,0.5\r\n")
+    assert read_poses_csv(tmp_path / "poses.csv").poses.shape == (1, 4, 4)
+    (tmp_path / "tool_poses.csv").write_bytes(bom + b"image,x,y,z,qw,qx,qy,qz\r\n"
+                                              b"a.png,0,0,1,1,0,0,0\r\n")
+    names, poses = read_tool_poses(tmp_path / "tool_poses.csv", None)
+    assert names == ("a.png",) and poses.shape == (1, 4, 4)
+    (tmp_path / "task.csv").write_bytes(bom + b"id;j1\r\np1;0,25\r\n")
+    assert read_csv_rows(tmp_path / "task.csv", "task pose", "id,<joint>") == [
+        ["id", "j1"], ["p1", "0.25"]]

@@ -89,17 +89,19 @@ def test_a_changed_joint_is_changed_with_exit_3(calibrated, capsys, tmp_path):
 
 
 def test_evaluate_reregister_judges_the_kinematics_alone(calibrated, capsys, tmp_path):
-    """On the moved camera's images the calibration scores pixels of the move; re-registered,
-    what the held-out images of the unmoved rig score."""
+    """On the moved camera's images the calibration scores pixels of the move, and says so
+    (exit 3 naming --reregister); re-registered, what the held-out images of the unmoved rig
+    score."""
     report, new = calibrated
     scores = {}
-    for name, extra in (("held", []), ("re", ["--reregister"])):
+    for name, extra, status in (("held", [], 3), ("re", ["--reregister"], 0)):
         out = tmp_path / f"{name}.json"
         code = main(["evaluate", "offset7", str(new["camera"]), "--calibration", str(report),
                      "-o", str(out)] + extra)
-        assert code == 0
+        assert code == status and ("--reregister" in capsys.readouterr().err) == (status == 3)
         scores[name] = json.loads(out.read_text())
-    capsys.readouterr()
+    assert scores["held"]["placement"] == "held" and not scores["held"]["verdict"]["ok"]
+    assert scores["re"]["placement"] == "reregistered"
     assert scores["held"]["after"]["px"]["mean"] > 1.0
     assert scores["re"]["after"]["px"]["mean"] < 0.02 and scores["re"]["reregistered"]
     assert abs(scores["re"]["moved"]["after"]["camera_mm"] - 5.0) < 0.05

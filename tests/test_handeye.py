@@ -92,3 +92,124 @@ def test_hand_eye_bad_inputs_name_their_culprit(hand_eye_capture, tmp_path, caps
                                         strict=True)]
     d = folder(lambda s: "\n".join(one) + "\n")
     assert "one axis only" in fit(d)
+
+
+# ------------------------------------------------------------------ a robot with its own error
+@pytest.fixture(scope="module")
+def imperfect_robot(tmp_path_factory):
+    """offset7's images at 25 random poses of an actual robot whose joints between the first
+    and the last are off by 2 mm and 0.3 degree (std per axis): the rendered rig, for tool
+    poses written from the nominal kinematics or from the actual robot with an error of its
+    own at every pose."""
+    root = tmp_path_factory.mktemp("imperfect")
+    spec = robot("offset7")
+    simulate(spec.urdf, root / "sim", SimulationOptions(
+        seed=3, tool_frame=spec.tool_frame, sweep_count=0, n_random=25, n_heldout=0,
+        joint_error_m=2e-3, joint_error_rad=float(np.radians(0.3)), joint_error_ends=False))
+    return root, spec
+
+
+def _tool_pose_capture(root, dst, T):
+    """root/sim/captures as a hand-eye capture at dst with the tool poses T (N, 4, 4)."""
+    import shutil
+
+    shutil.copytree(root / "sim" / "captures", dst)
+    lines = (dst / "joints.csv").read_text().splitlines()
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    rows = ["image,x,y,z,qw,qx,qy,qz"] + [
+        ",".join([r.split(",")[0]] + [repr(float(v)) for v in (*p[:3, 3], qq[3], *qq[:3])])
+        for r, p, qq in zip(lines[1:], T, q, strict=True)]
+    (dst / "tool_poses.csv").write_text("\n".join(rows) + "\n")
+    (dst / "joints.csv").unlink()
+    return dst
+
+
+def _readings(root, kin):
+    lines = (root / "sim" / "captures" / "joints.csv").read_text().splitlines()
+    header = lines[0].split(",")[1:]
+    Q = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[1:]])
+    return Q[:, kin.column_indices(header, "joints.csv")]
+
+
+def test_a_robot_whose_kinematics_are_off_gets_its_hand_eye(imperfect_robot, tmp_path, capsys):
+    """The controller's tool poses from the nominal kinematics, the images of the actual robot:
+    the residual is the robot's own (a few px), the result is handed over (exit 0,
+    handeye.yaml) and the summary says a joints fit would remove it. Declared with the wrong
+    mount, the same rows fail (exit 3) and the result is written as suspect.handeye.yaml."""
+    root, spec = imperfect_robot
+    nominal = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    cap = _tool_pose_capture(root, tmp_path / "he", nominal.forward(_readings(root, nominal)))
+    code = main(["fit", "--hand-eye", str(cap), "-o", str(tmp_path / "fit")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    he = rep["hand_eye"]
+    assert 1.0 < he["residual_px"] < 5.0  # above the 2 px that had refused it before
+    assert he["robot_px"] ** 2 > 0.95 * he["residual_px"] ** 2 and he["detection_px"] < 0.05
+    assert he["ok"] and rep["verdict"]["ok"] and (tmp_path / "fit" / "handeye.yaml").is_file()
+    assert 1.0 < he["board_mm"] < 6.0 and he["robot_deg"] < 1.0
+    assert any("joints.csv" in r for r in he["remedies"])
+    assert "robot's own error" in out and "to do better" in out
+    # the wrong mount declared: the result is wrong, named, and kept as suspect
+    wrong = tmp_path / "wrong"
+    wrong.mkdir()
+    for name in ("tool_poses.csv", "images"):
+        (wrong / name).symlink_to(cap / name)
+    (wrong / "capture.yaml").write_text((cap / "capture.yaml").read_text().replace(
+        "mount: eye-to-hand", "mount: eye-in-hand"))
+    code = main(["fit", "--hand-eye", str(wrong), "-o", str(tmp_path / "fit2")])
+    err = capsys.readouterr().err
+    assert code == 3 and "wrong mount" in err, err
+    assert (tmp_path / "fit2" / "suspect.handeye.yaml").is_file()
+    assert not (tmp_path / "fit2" / "handeye.yaml").exists()
+    rep2 = json.loads((tmp_path / "fit2" / "report.json").read_text())
+    assert rep2["hand_eye"]["board_mm"] > 50 and not rep2["hand_eye"]["remedies"]
+
+
+def test_the_placement_std_holds_the_robot_pose_error(imperfect_robot, tmp_path, capsys):
+    """Tool poses with an error of their own at every pose (2 mm, 0.2 degree per axis), the
+    truth's placements well defined: the placements land within 3 std of the truth, in every
+    component and together (the stds count one rigid error per image: counted as independent
+    corners, they were about 7 times too small)."""
+    from scipy.stats import chi2
+
+    from pincal.model.chain import exp6, log6
+
+    root, spec = imperfect_robot
+    t = json.loads((root / "sim" / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(root / "sim" / "truth" / "truth.urdf", t["tool_frame"])
+    T = actual.forward(_readings(root, actual))
+    rng = np.random.default_rng(11)
+    T = np.array([Ti @ exp6(np.r_[rng.normal(0, 2e-3, 3), rng.normal(0, np.radians(0.2), 3)])
+                  for Ti in T])
+    cap = _tool_pose_capture(root, tmp_path / "he", T)
+    code = main(["fit", "--hand-eye", str(cap), "-o", str(tmp_path / "fit")])
+    assert code == 0, capsys.readouterr().out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    names = rep["parameter_correlations"]["names"]
+    corr = np.array(rep["parameter_correlations"]["matrix"])
+    std = {p["name"]: p["std"] for p in rep["parameters"]}
+    err, idx = [], []
+    for key in ("camera_T_base", "tool_T_board"):
+        e = log6(np.linalg.inv(np.array(rep[key])) @ np.array(t[key]))
+        for c, v in zip(("tx", "ty", "tz", "rx", "ry", "rz"), e, strict=True):
+            err.append(v)
+            idx.append(names.index(f"{key}.{c}"))
+    err = np.array(err)
+    s = np.array([std[names[i]] for i in idx])
+    assert np.all(np.abs(err / s) < 3.0), err / s
+    cov = corr[np.ix_(idx, idx)] * np.outer(s, s)
+    assert err @ np.linalg.solve(cov, err) < chi2.ppf(0.999, len(err))
+
+
+def test_a_board_moved_during_a_hand_eye_capture_is_named(board_moved_capture, tmp_path,
+                                                         capsys):
+    import shutil
+
+    one, _, _, moved = board_moved_capture
+    cap = shutil.copytree(one, tmp_path / "he")
+    write_tool_poses(cap, one.parent / "a" / "truth")
+    code = main(["fit", "--hand-eye", str(cap), "-o", str(tmp_path / "fit")])
+    err = capsys.readouterr().err
+    assert code == 3 and "moved" in err, err
+    assert (tmp_path / "fit" / "suspect.handeye.yaml").is_file()

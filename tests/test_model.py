@@ -41,7 +41,7 @@ def test_column_indices_and_errors():
     assert "elbow" in str(e.value) and "panda_joint1" in str(e.value)
     with pytest.raises(JointNameError) as e:
         kin.column_indices(header[:-1], "joints.csv")
-    assert "panda_joint1" in str(e.value) and "missing" in str(e.value)
+    assert "'panda_joint1' is on the chain" in str(e.value) and "has no column" in str(e.value)
 
 
 def test_bad_tool_frame_and_urdf(tmp_path):

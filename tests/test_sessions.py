@@ -251,3 +251,84 @@ def test_the_same_poses_seeing_the_board_apart_are_named(sessions, capsys, tmp_p
     assert "DIAGNOSIS" in text
     fitted = json.loads((root / "fit" / "report.json").read_text())
     assert not [d for d in fitted["diagnosis"] if d["kind"] == "repeat"]
+
+
+def test_an_evaluation_against_another_sessions_placement_is_never_silent(sessions, capsys,
+                                                                          tmp_path):
+    """The first session's held-out images scored with the placements held (the last
+    session's) fit far worse than the calibration and re-registered they fit: exit 3 naming
+    --reregister. Labelled as that session (capture.yaml session:), they are scored with its
+    placements; with --reregister, re-registered."""
+    root, folders = sessions
+    report = str(root / "fit" / "report.json")
+    held = folders[0].parent / "heldout"
+    code = main(["evaluate", "offset7", str(held), "--calibration", report, "-o",
+                 str(tmp_path / "ev.json")])
+    err = capsys.readouterr().err
+    assert code == 3 and "--reregister" in err and "session: one of s1, s2, s3" in err, err
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    assert ev["placement"] == "held" and not ev["verdict"]["ok"]
+    assert ev["verdict"]["held"] > 10 * ev["verdict"]["reregistered"]
+    labelled = tmp_path / "labelled"
+    labelled.mkdir()
+    (labelled / "images").symlink_to(held / "images")
+    shutil.copy(held / "joints.csv", labelled / "joints.csv")
+    (labelled / "capture.yaml").write_text((held / "capture.yaml").read_text()
+                                           + "session: s1\n")
+    for extra, placement in (([], "session s1"), (["--reregister"], "reregistered")):
+        code = main(["evaluate", "offset7", str(labelled), "--calibration", report, "-o",
+                     str(tmp_path / "ev2.json"), *extra])
+        assert code == 0, capsys.readouterr().err
+        ev = json.loads((tmp_path / "ev2.json").read_text())
+        assert ev["placement"] == placement and ev["after"]["px"]["rms"] < 0.05
+    capsys.readouterr()
+
+
+def test_sessions_weigh_their_own_noise(tmp_path, capsys):
+    """Two tracker sessions of the same poses, the second three times as noisy as the first
+    (its noise drawn anew, the stated noise the same): each session's noise estimated within
+    20%, the noisier one weighed a ninth, and the joint fit's tool points (robot frame, aligned
+    on the truth) at least as close to the truth on the first session's held-out poses as the
+    first session alone; with one noise level for both, worse than it."""
+    from pincal.inputs.captures import read_capture
+    from pincal.model.chain import KinematicModel
+    from pincal.simulate.evaluation import rigid_align
+
+    spec = robot("offset7")
+    simulate_sessions(spec.urdf, tmp_path / "sim", SimulationOptions(
+        seed=4, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=20,
+        observations="points"), 2, noise_factors=(1.0, 3.0))
+    folders = [str(tmp_path / "sim" / f"s{k}" / "captures") for k in (1, 2)]
+    sim = tmp_path / "sim" / "s1"
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    held = read_capture(sim / "heldout")
+    Q = held.joint_table[:, actual.column_indices(list(held.joint_header), "heldout")]
+
+    def tool_error(out):  # RMS [mm] of the markers at the held-out poses, against the truth
+        rep = json.loads((out / "report.json").read_text())
+        cal = KinematicModel.from_urdf(out / rep["model_file"], rep["tool_frame"])
+        ms = sorted(rep["tool_points"])
+        pts = [(k.forward(Q), np.array([p[m] for m in ms])) for k, p in
+               ((cal, rep["tool_points"]), (actual, t["tool_points"]))]
+        (Fc, Pc), (Fa, Pa) = pts
+        C = (np.einsum("nij,kj->nki", Fc[:, :3, :3], Pc) + Fc[:, None, :3, 3]).reshape(-1, 3)
+        A = (np.einsum("nij,kj->nki", Fa[:, :3, :3], Pa) + Fa[:, None, :3, 3]).reshape(-1, 3)
+        G = rigid_align(C, A)
+        return float(np.sqrt(np.mean(np.sum((C @ G[:3, :3].T + G[:3, 3] - A) ** 2, 1))) * 1e3)
+
+    errors = {}
+    for label, args in (("weighed", folders), ("one level", [*folders, "--no-session-noise"]),
+                        ("first alone", folders[:1])):
+        out = tmp_path / label.replace(" ", "_")
+        assert main(["fit", "offset7", *args, "-o", str(out)]) == 0
+        errors[label] = tool_error(out)
+        if label == "weighed":
+            rep = json.loads((out / "report.json").read_text())
+            noise = [s["noise"] for s in rep["sessions"]]
+            for n, truth_mm in zip(noise, (0.1, 0.3), strict=True):
+                assert n["unit"] == "mm" and abs(n["sigma"] / truth_mm - 1) < 0.2, noise
+                assert not n["kinematics_disagree"]
+            assert 0.08 < noise[1]["weight"] < 0.14 and rep["diagnosis"] == []
+    capsys.readouterr()
+    assert errors["weighed"] <= errors["first alone"] < errors["one level"], errors

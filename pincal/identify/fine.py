@@ -465,10 +465,16 @@ def _robust_stages(model, obs, subset, x, keep, free, base, rejected_images, opt
             rms = per_image_rms(r, obs)
             mids = per_image_median(r, obs)
             valid = np.isfinite(mids) & ~np.isin(np.arange(obs.n_images), list(rejected_images))
-            med = np.median(mids[valid])
-            mad = 1.4826 * np.median(np.abs(mids[valid] - med))
-            thr = max(med + opts.image_k * mad, opts.image_floor * med,
-                      opts.image_floor_px if obs.in_pixels else 0.0)
+            # each session's rows against its own (sessions may differ in noise)
+            groups = (np.zeros(obs.n_images, int) if obs.session is None
+                      else np.asarray(obs.session, int))
+            thr = np.full(obs.n_images, np.inf)
+            for g in np.unique(groups[valid]):
+                sel = valid & (groups == g)
+                med = np.median(mids[sel])
+                mad = 1.4826 * np.median(np.abs(mids[sel] - med))
+                thr[groups == g] = max(med + opts.image_k * mad, opts.image_floor * med,
+                                       opts.image_floor_px if obs.in_pixels else 0.0)
             bad_imgs = [int(i) for i in np.flatnonzero(valid & (mids > thr))]
             if valid.sum() - len(bad_imgs) < min_images:
                 bad_imgs = []
@@ -500,6 +506,59 @@ def _robust_stages(model, obs, subset, x, keep, free, base, rejected_images, opt
             solves.append(("robust", s.nfev, s.message))
             x = s.x
     return x, keep, rejected_images, rejected_corners
+
+
+def pose_error_covariance(model: ChainModel, obs, fine: FineResult) -> np.ndarray:
+    """The covariance of the free parameters when each image carries a rigid error of its
+    own besides its corners' noise: per image, residuals r_i = B_i d_i + e_i with d_i a twist
+    of the image's sensor_T_target (B_i its derivative, :meth:`ChainModel.twist_rows`) of
+    covariance S and e_i of variance s^2; S = mean d_i d_i^T with d_i the least-squares twist
+    of each image's residuals, s^2 what those twists leave. The least squares' covariance is
+    then (J^T J)^-1 (sum_i J_i^T (B_i S B_i^T + s^2 I) J_i) (J^T J)^-1.
+
+    For a fit whose kinematics are held the residual is the robot's own pose error, one per
+    image: sigma^2 (J^T J)^-1 counts each image's corners as independent and gives stds about
+    sqrt(corners per image) times too small. Never below the classical covariance."""
+    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
+    r, J = model.residual_jacobian(fine.x, clean)
+    ru, B = model.twist_rows(fine.x, clean)
+    Jf = J[:, fine.free]
+    k = clean.group
+    idx = np.asarray(clean.image_index)
+    images = np.unique(idx)
+    twists, left, dof = [], 0.0, 0
+    rows = []
+    for i in images:
+        m = idx == i
+        Bi = B[m].reshape(-1, 6)
+        ri = ru[m].reshape(-1)
+        d = np.linalg.lstsq(Bi, ri, rcond=None)[0]
+        twists.append(d)
+        left += float(np.sum((ri - Bi @ d) ** 2))
+        dof += max(len(ri) - 6, 0)
+        rows.append((Bi, np.repeat(m, k)))
+    S = np.cov(np.array(twists).T, bias=True) if len(twists) > 1 else np.zeros((6, 6))
+    s2 = left / max(dof, 1)
+    meat = np.zeros((Jf.shape[1], Jf.shape[1]))
+    for Bi, mi in rows:
+        Ji = Jf[mi]
+        C = Ji.T @ Bi
+        meat += C @ S @ C.T + s2 * Ji.T @ Ji
+    cn = np.linalg.norm(Jf, axis=0)
+    cn[cn == 0] = 1.0
+    A = Jf / cn
+    bread = np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
+    cov = bread @ meat @ bread
+    p = cov.shape[0]
+    # never below the classical covariance, in any direction: with C0 = L L^T, the
+    # eigenvalues of L^-1 C L^-T raised to at least 1
+    try:
+        L = np.linalg.cholesky(fine.covariance)
+    except np.linalg.LinAlgError:
+        return cov
+    Li = solve_triangular(L, np.eye(p), lower=True)
+    w, V = np.linalg.eigh(Li @ cov @ Li.T)
+    return L @ (V * np.maximum(w, 1.0)) @ V.T @ L.T
 
 
 def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import difflib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ from .measurements import read_points_csv, read_poses_csv
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
-            "orientation_std", "initial_guess", "recording", "workcell", "clearance")
+            "orientation_std", "initial_guess", "recording", "workcell", "clearance", "session")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
 LATER_KEYS = ()
 """Keys of docs/spec.md that this version does not read yet: refused, saying so, rather than
@@ -155,6 +155,15 @@ class Capture:
     frames (``images`` are then their names, ``joint_table`` their interpolated readings)."""
     scan: object = None
     """The recording's :class:`pincal.inputs.recording.Scan`."""
+    session: str | None = None
+    """capture.yaml's ``session``: the folder's label as a session of a fit (report.json
+    ``sessions[k].label``), by which ``evaluate`` and ``check`` find its placements; None: the
+    folder's name."""
+
+    @property
+    def label(self) -> str:
+        """The session label: capture.yaml's ``session``, else the folder's name."""
+        return self.session or self.root.resolve().name
 
     @property
     def yaml_path(self) -> Path:
@@ -351,6 +360,16 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     ypath = root / "capture.yaml"
     data = read_yaml(ypath)
     check_keys(data, TOP_KEYS, ypath)
+    session = data.get("session")
+    if session is not None and (not isinstance(session, str | int) or not str(session).strip()
+                                or "/" in str(session)):
+        raise CaptureError(str(ypath), f"'{session}' is not a session label (a short name, "
+                           "no '/')", key="session")
+    cap = _read_capture(root, ypath, data, require_images)
+    return replace(cap, session=None if session is None else str(session).strip())
+
+
+def _read_capture(root: Path, ypath: Path, data: dict, require_images: bool) -> Capture:
     parse_workcell(data, ypath)  # plan's: checked here too, so a typo shows at once
     tool_frame = _require(data, "tool_frame", ypath)
     if not isinstance(tool_frame, str) or not tool_frame:

@@ -1,32 +1,53 @@
-"""The CSV files of a capture folder: one header check and one row check shared by joints.csv,
-poses.csv and points.csv, and the joints.csv reader.
+"""The CSV files of a capture folder: one reader, one header check and one row check shared by
+joints.csv, poses.csv, points.csv, tool_poses.csv and the task and target files, and the
+joints.csv reader.
 
-Every problem raises :class:`pincal.errors.CaptureError` naming the file, line and column.
+CSV as spreadsheets write it is read: a UTF-8 byte-order mark (Excel's "CSV UTF-8"), CRLF or CR
+line ends, and a European spreadsheet's ``;`` separator with decimal commas (``0,25``) when the
+header line holds ``;`` and no ``,``. Every problem raises :class:`pincal.errors.CaptureError`
+naming the file, line and column.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import CaptureError
 
+DECIMAL_COMMA = re.compile(r"^\s*[+-]?(\d+,\d*|,\d+)([eE][+-]?\d+)?\s*$")
+"""A number written with a decimal comma (``-0,25``, ``1,5e-3``)."""
+
+
+def separator(text: str) -> str:
+    """The CSV separator of a file's text: ``;`` when its first non-blank line holds ``;`` and
+    no ``,`` (a European spreadsheet's CSV), else ``,``."""
+    first = next((ln for ln in text.splitlines() if ln.strip()), "")
+    return ";" if ";" in first and "," not in first else ","
+
 
 def read_csv_rows(path: Path, what: str, header: str) -> list[list[str]]:
-    """The rows of a CSV file with a non-empty header line; ``what`` (one row per ...) and
-    ``header`` ('image,<joint>,...') word the errors."""
+    """The rows of a CSV file with a non-empty header line, as a spreadsheet may write it (the
+    module docstring: a byte-order mark, CRLF, ``;`` with decimal commas, which become points);
+    ``what`` (one row per ...) and ``header`` ('image,<joint>,...') word the errors."""
     if not path.is_file():
         raise CaptureError(str(path), f"missing (one row per {what}: {header})")
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+        text = path.read_bytes().decode("utf-8-sig")
+        sep = separator(text)
+        rows = list(csv.reader(io.StringIO(text, newline=""), delimiter=sep))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise CaptureError(str(path), f"unreadable ({exc})") from None
     if not rows or not rows[0]:
         raise CaptureError(str(path), f"empty: expected a header {header}", line=1)
+    if sep == ";":
+        rows = [[c.replace(",", ".") if DECIMAL_COMMA.match(c) else c for c in row]
+                for row in rows]
     return rows
 
 

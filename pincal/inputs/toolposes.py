@@ -11,13 +11,12 @@ the chain's own singularity at pitch = +-90 degrees never enters a Jacobian.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import CaptureError
-from .csvfiles import number_cell
+from .csvfiles import number_cell, read_csv_rows
 
 POSE_JOINTS = ("tool_x", "tool_y", "tool_z", "tool_yaw", "tool_pitch", "tool_roll")
 """The chain's joints: prismatic x, y, z [m], revolute yaw, pitch, roll [rad]."""
@@ -34,10 +33,7 @@ def read_tool_poses(path: Path, images_dir: Path | None) -> tuple[tuple[str, ...
     length)."""
     from scipy.spatial.transform import Rotation
 
-    if not path.is_file():
-        raise CaptureError(str(path), "no such file")
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
+    rows = read_csv_rows(path, "robot image", ",".join(HEADER))
     if not rows or tuple(c.strip() for c in rows[0]) != HEADER:
         raise CaptureError(str(path), f"the header must be {','.join(HEADER)}", line=1)
     names, poses = [], []

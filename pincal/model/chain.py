@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import FrameNotFound, InputError, JointNameError, URDFError
+from ..errors import FrameNotFound, InputError, JointNameError, MissingColumnError, URDFError
 from .geometry import invert, inverts  # noqa: F401 - re-exported beside the SE(3) helpers
 
 # --------------------------------------------------------------------------------------------
@@ -300,8 +300,8 @@ class KinematicModel:
     def column_indices(self, names: list[str], where: str) -> np.ndarray:
         """Index in ``names`` of each chain joint, in chain order.
 
-        Raises :class:`JointNameError` for a name that is no movable joint of the URDF and for a
-        chain joint with no column.
+        Raises :class:`JointNameError` for a name that is no movable joint of the URDF and
+        :class:`MissingColumnError` for chain joints with no column.
         """
         known = set(self.all_movable_joints)
         for nm in names:
@@ -313,12 +313,11 @@ class KinematicModel:
                                  culprit=nm)
             if nm not in known:
                 raise JointNameError(nm, self.joint_names, where)
-        idx = []
-        for cj in self.chain:
-            if cj.name not in names:
-                raise JointNameError(cj.name, names, where + " (missing column)")
-            idx.append(names.index(cj.name))
-        return np.array(idx, dtype=int)
+        missing = [cj.name for cj in self.chain if cj.name not in names]
+        if missing:
+            raise MissingColumnError(missing, self.joint_names, where,
+                                     f"the chain from '{self.root_frame}' to '{self.tool_frame}'")
+        return np.array([names.index(cj.name) for cj in self.chain], dtype=int)
 
     def configuration(self, joint_values: np.ndarray) -> np.ndarray:
         """Pinocchio configurations (N, nq) from chain joint values (N, n) [rad or m]."""

@@ -214,6 +214,19 @@ class ChainModel:
         """True for a model whose chain corrections are never free (the classic model: its
         placements alone are fitted): the Jacobian's chain columns are then left at zero, and
         the kinematic regressor is not computed."""
+        self._session_scale = None
+
+    @property
+    def session_scale(self) -> np.ndarray | None:
+        """Per session, a factor on its residual units and their Jacobian (K,), or None: each
+        session's residuals in units of its own noise (times a common reference), as the
+        variance components weigh them (:mod:`pincal.identify.variance`)."""
+        return self._session_scale
+
+    @session_scale.setter
+    def session_scale(self, scale) -> None:
+        self._session_scale = None if scale is None else np.asarray(scale, float).copy()
+        self.__dict__.pop("_units_memos", None)  # what was kept is in the old units
 
     # ------------------------------------------------------------ state from the vector
     def full_vector(self, x: np.ndarray) -> np.ndarray:
@@ -389,6 +402,9 @@ class ChainModel:
                 memos[kind] = (key, obs, out)
                 return out
         out = self._rows(x_full, obs, jacobian)
+        if self._session_scale is not None and obs.session is not None:
+            out = _scaled_units(out, self._session_scale[np.asarray(obs.session, int)][
+                np.asarray(obs.image_index)])
         memos[jacobian] = (key, obs, out)
         return out
 
@@ -396,6 +412,12 @@ class ChainModel:
         """Residuals, flattened unit by unit. Shape (k M,). ``with_jacobian`` computes (and
         keeps, for the next question at x) the Jacobian's factors too."""
         return self._units(self.full_vector(x), obs, with_jacobian)[0].ravel().copy()
+
+    def twist_rows(self, x: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
+        """(r (M, k), B (M, k, 6)): the residual units and their derivative by a camera-frame
+        twist of their image's sensor_T_target (the rigid error one image can carry)."""
+        r, B, _, _ = self._units(self.full_vector(x), obs, True)
+        return r, B
 
     def residual_jacobian(self, x: np.ndarray, obs):
         """Residuals (k M,) and their Jacobian (k M, P) per unit of x."""
@@ -561,6 +583,16 @@ class ChainModel:
             Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
             g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
         return g, rr
+
+
+def _scaled_units(units: tuple, f: np.ndarray) -> tuple:
+    """:meth:`ChainModel._rows`' (r, B, Xi, direct) with each unit's rows times f (M,)."""
+    r, B, Xi, direct = units
+    r = r * f[:, None]
+    B = None if B is None else B * f[:, None, None]
+    if direct is not None:
+        direct = (direct[0], direct[1] * f[:, None, None])
+    return r, B, Xi, direct
 
 
 def _merge_direct_rows(S: np.ndarray) -> np.ndarray:

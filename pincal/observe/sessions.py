@@ -35,10 +35,27 @@ def _clean(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "_", name) or "session"
 
 
-def session_labels(sources) -> tuple[str, ...]:
-    """Unique short labels of capture folders: each folder's name (characters other than
-    letters, digits, '_' and '-' made '_'); where the names are alike (``s1/captures``,
-    ``s2/captures``) their parents' (``s1``, ``s2``); numbered where those are alike too."""
+def session_labels(sources, given=None) -> tuple[str, ...]:
+    """Unique short labels of capture folders: capture.yaml's ``session`` where ``given`` has
+    one (two folders giving the same label are bad input), else each folder's name (characters
+    other than letters, digits, '_' and '-' made '_'); where the names are alike
+    (``s1/captures``, ``s2/captures``) their parents' (``s1``, ``s2``); numbered where those
+    are alike too."""
+    given = list(given or [None] * len(sources))
+    named = [g for g in given if g]
+    if len(set(named)) < len(named):
+        dup = next(g for g in named if named.count(g) > 1)
+        raise InputError(f"two capture folders give the session label '{dup}' (capture.yaml "
+                         "session:); a label names one session", culprit=dup)
+    if named:
+        rest = [i for i, g in enumerate(given) if not g]
+        auto = session_labels([sources[i] for i in rest]) if rest else ()
+        out = list(given)
+        for i, lab in zip(rest, auto, strict=True):
+            while lab in named:
+                lab += "_"
+            out[i] = lab
+        return tuple(_clean(v) for v in out)
     paths = [Path(str(src)).resolve() for src in sources]
     names = [_clean(p.name) for p in paths]
     if len(set(names)) < len(names):
@@ -122,22 +139,24 @@ def observe_sessions(captures: list[Capture], progress_factory=None, **kwargs) -
                 r = replace(r, camera=known)  # that camera's intrinsics, as they were found
             found.setdefault(name, r.camera)
         records.append(r)
-    return merge_sessions(records, [camera_name(c) for c in captures])
+    return merge_sessions(records, [camera_name(c) for c in captures],
+                          [c.session for c in captures])
 
 
 def _prefixed(label: str, name: str) -> str:
     return f"{label}/{name}"
 
 
-def merge_sessions(records: list[Observations], camera_names=None) -> Observations:
+def merge_sessions(records: list[Observations], camera_names=None,
+                   labels=None) -> Observations:
     """One record of sessions' records (alike: :func:`check_alike`), rows in session order.
     Joint columns are put in the first record's order; the record's intrinsics are the first
     record's, and with several cameras (``camera_names`` that differ) each session keeps its
-    own."""
+    own. ``labels``: capture.yaml's ``session`` per record, or None (:func:`session_labels`)."""
     names_of = list(camera_names or [None] * len(records))
     several = records[0].kind == "images" and len(set(names_of)) > 1
     first = records[0]
-    labels = session_labels([r.source for r in records])
+    labels = session_labels([r.source for r in records], labels)
     header = first.joint_header
     names, tables, images, warnings, sessions = [], [], [], [], []
     for lab, r in zip(labels, records, strict=True):

@@ -59,6 +59,10 @@ class SimulationOptions:
     """Std of each joint placement's translation error per axis [m]."""
     joint_error_rad: float = float(np.radians(0.6))
     """Std of each joint placement's rotation error per axis [rad]."""
+    joint_error_ends: bool = True
+    """The first and the last joint's placements get an error too; False: only the joints
+    between them (the base and the tool frame as the URDF puts them about their axes, so that
+    a hand-eye fit on the nominal kinematics has one true placement)."""
     board: BoardSpec = BoardSpec("chessboard", 9, 6, 0.03)
     """The board (9 x 6 inner corners of 30 mm by default)."""
     image_size: tuple[int, int] = (1920, 1080)
@@ -109,6 +113,13 @@ class SimulationOptions:
     place, with noise)."""
     position_std: float = 1e-4
     """Poses and points: noise of each measured coordinate [m]."""
+    noise_seed: int | None = None
+    """The measurement noise (rendered images, measured poses and points) drawn from this seed
+    beside ``seed``: the same rig and poses, the noise drawn anew (the sessions of one rig);
+    None: from ``seed`` itself."""
+    drawn_noise: float = 1.0
+    """Poses and points: the noise drawn is this times the one stated in capture.yaml (a
+    sensor noisier, or more precise, than its data sheet)."""
     orientation_std: float = 5e-4
     """Poses: noise of each measured rotation-vector component [rad]."""
     n_markers: int = 4
@@ -347,6 +358,8 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
     n = nominal.n
     errors = np.column_stack([rng.normal(0, opts.joint_error_m, (n, 3)),
                               rng.normal(0, opts.joint_error_rad, (n, 3))])
+    if not opts.joint_error_ends:
+        errors[[0, -1]] = 0.0
     actual = nominal.with_corrections(errors)
     hand = opts.mount == "eye-in-hand"
     if hand:
@@ -681,6 +694,8 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
            "position_std": opts.position_std}
     if opts.observations == "poses":
         doc["orientation_std"] = opts.orientation_std
+    if opts.noise_seed is not None:  # the rig and poses of the seed, the noise drawn anew
+        rng = np.random.default_rng([opts.seed, 11, opts.noise_seed])
     markers = [f"m{k}" for k in range(opts.n_markers)]
     # markers on the tool: spread over a 0.1 m cube off the flange (a tracker's nest plate)
     mk_rng = np.random.default_rng([opts.seed, 3])
@@ -696,8 +711,9 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
         if opts.observations == "poses":
             noisy = []
             for Ti in T:
-                e = np.concatenate([rng.normal(0, opts.position_std, 3),
-                                    rng.normal(0, opts.orientation_std, 3)])
+                e = np.concatenate([rng.normal(0, opts.position_std * opts.drawn_noise, 3),
+                                    rng.normal(0, opts.orientation_std * opts.drawn_noise,
+                                               3)])
                 Tn = exp6(np.concatenate([np.zeros(3), e[3:]])) @ Ti
                 Tn[:3, 3] = Ti[:3, 3] + e[:3]
                 noisy.append(Tn)
@@ -709,7 +725,8 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
             pi = np.repeat(np.arange(len(rows)), opts.n_markers)
             mi = np.tile(np.arange(opts.n_markers), len(rows))
             P = np.einsum("nij,kj->nki", F[:, :3, :3], table) + F[:, None, :3, 3]
-            P = P.reshape(-1, 3) + rng.normal(0, opts.position_std, (len(pi), 3))
+            P = P.reshape(-1, 3) + rng.normal(0, opts.position_std * opts.drawn_noise,
+                                              (len(pi), 3))
             write_points_csv(folder / "points.csv", ids, markers, pi, mi, P,
                              nominal.joint_names, Q_read)
     if opts.observations == "points":
@@ -888,8 +905,9 @@ def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names
                 rig.sensor @ invert(F) if mount.in_hand else np.asarray(rig.sensor))
 
     jobs = []
-    seeds = np.random.SeedSequence([opts.seed, 1]).spawn(len(captures) + len(heldout)
-                                                          + len(freehand))
+    seeds = np.random.SeedSequence(
+        [opts.seed, 1] + ([] if opts.noise_seed is None else [opts.noise_seed])).spawn(
+        len(captures) + len(heldout) + len(freehand))
     for k, (name, q) in enumerate(captures):
         T = camera_T_board(q)
         occ = _occluder(T, board, iv) if name in occluded_names else None

@@ -6,7 +6,8 @@ the same rig (the same robot, the same poses) with the camera moved by a twist o
 and the board re-bolted by :data:`BOARD_MOVE_M` and :data:`BOARD_MOVE_DEG`: what a rig goes
 through between sessions (the camera knocked or re-mounted, the board taken off and put back).
 Each session is written as simulate writes one capture (OUT/sK/captures, heldout, truth: the
-truth of its own placements); only the first has intrinsics images (the camera is one).
+truth of its own placements); only the first has intrinsics images (the camera is one). Each
+session's measurement noise is drawn anew (``noise_seed``): the first's bytes are the seed's.
 """
 
 from __future__ import annotations
@@ -43,16 +44,27 @@ def session_moves(seed: int, k: int) -> list[dict]:
 
 
 def simulate_sessions(urdf: str | Path, out: str | Path, opts: SimulationOptions, k: int,
-                      progress_factory=None) -> list[dict]:
-    """OUT/s1 .. OUT/sK, each a simulated capture (:func:`simulate`'s summary each)."""
+                      progress_factory=None, noise_factors=None) -> list[dict]:
+    """OUT/s1 .. OUT/sK, each a simulated capture (:func:`simulate`'s summary each).
+    ``noise_factors``: per session, a factor on its noise (the sensor's grey-level noise for
+    images; for poses and points the noise drawn, the stated one kept): sessions of unequal
+    noise."""
     if k < 2:
         raise InputError(f"--sessions must be at least 2, not {k}", culprit="--sessions")
     if opts.camera_moved or opts.board_moved:
         raise InputError("--sessions moves the camera and the board itself", culprit="--sessions")
+    factors = [1.0] * k if noise_factors is None else [float(f) for f in noise_factors]
+    if len(factors) != k or min(factors) <= 0:
+        raise InputError(f"--session-noise needs {k} positive factors, not {noise_factors}",
+                         culprit="--session-noise")
     out = Path(out)
     summaries = []
     for i, move in enumerate(session_moves(opts.seed, k)):
-        o = replace(opts, **move, n_intrinsics=opts.n_intrinsics if i == 0 else 0)
+        f = factors[i]
+        o = replace(opts, **move, n_intrinsics=opts.n_intrinsics if i == 0 else 0,
+                    look=replace(opts.look, noise_sigma=opts.look.noise_sigma * f),
+                    drawn_noise=opts.drawn_noise * f,
+                    noise_seed=None if i == 0 else i)
         s = simulate(urdf, out / f"s{i + 1}", o, progress_factory)
         s["moved"] = move
         summaries.append(s)

@@ -27,7 +27,7 @@ from ...model.geometry import without_rigid_motion
 from ...model.parameters import TWIST_LABELS
 from ...model.placement import Mount
 from ...version import __version__
-from .diagnosis import diagnose, repeated_poses
+from .diagnosis import diagnose, disagreeing_sessions, repeated_poses
 from .unseen import cannot_tell
 
 ROW_METRICS = {"px": ("px", 1.0), "position_m": ("position_mm", 1e3),
@@ -335,7 +335,10 @@ def _rough_entry(rough) -> dict | None:
 
 def verdict(rep: dict, opts) -> dict:
     """{ok, reasons}: the quality gates (options ``max_rejected``, ``max_rms_px``,
-    ``max_std_mm``) on a built report; every reason names the numbers."""
+    ``max_std_mm``) on a built report; every reason names the numbers. A fit whose kinematics
+    are held (report.json ``hand_eye``) has the hand-eye judgement instead of ``max_rms_px``
+    (:mod:`pincal.identify.handeye_check`): a residual the robot's own error or the lens leaves
+    is reported, a result that is wrong fails."""
     reasons = []
     rows = rep["images"]
     seen = [r for r in rows if r["used"] or r["reason"].startswith("rejected")]
@@ -345,7 +348,11 @@ def verdict(rep: dict, opts) -> dict:
                        f"({100 * len(rejected) / len(seen):.0f}%), more than --max-rejected "
                        f"{opts.max_rejected:g} ({100 * opts.max_rejected:.0f}%): check the "
                        "joint readings (units, order) and the detections")
-    if rep["residuals_px"] is not None and rep["residuals_px"]["rms_after"] > opts.max_rms_px:
+    he = rep.get("hand_eye")
+    if he is not None:  # the kinematics held: the residual the robot leaves is no fault
+        reasons += he["reasons"]
+    elif (rep["residuals_px"] is not None
+          and rep["residuals_px"]["rms_after"] > opts.max_rms_px):
         reasons.append(f"final RMS residual {rep['residuals_px']['rms_after']:.3f} px, above "
                        f"--max-rms-px {opts.max_rms_px:g} px")
     std = rep["accuracy"]["predicted_tool_std_mm"]["max"]
@@ -455,8 +462,34 @@ def sessions_entry(fo, images: list) -> list:
                                      "mean_after": a.get("px", {}).get("mean")}
         else:
             entry["errors"] = {"before": b, "after": a}
+        entry["noise"] = session_noise_entry(fo, k)
         out.append(entry)
     return out
+
+
+def session_noise_entry(fo, k: int) -> dict | None:
+    """report.json ``sessions[k].noise``: the session's own noise (variance components,
+    :mod:`pincal.identify.variance`) in the residuals' unit and in mm (points), its redundancy,
+    its weight against the first session's, and whether its kinematics disagree with the
+    others' (the F test: its noise were it fitted alone)."""
+    sn = fo.session_noise
+    if sn is None:
+        return None
+    obs = fo.observations
+    if obs.kind == "images":
+        unit, scale = "px", 1.0
+    elif obs.kind == "points":
+        unit, scale = "mm", obs.position_std * 1e3
+    else:
+        unit, scale = "x the stated noise", 1.0
+    w = (sn.sigma[0] / sn.sigma[k]) ** 2
+    return {"sigma": float(sn.sigma[k] * scale), "unit": unit,
+            "alone_sigma": (None if not np.isfinite(sn.alone_sigma[k])
+                            else float(sn.alone_sigma[k] * scale)),
+            "redundancy": float(sn.redundancy[k]), "units": int(sn.units[k]),
+            "weight": float(w), "rounds": int(sn.rounds),
+            "f_stat": None if not np.isfinite(sn.f_stat[k]) else float(sn.f_stat[k]),
+            "p_value": float(sn.p_value[k]), "kinematics_disagree": bool(sn.disagrees[k])}
 
 
 def _urdf_corrections(fo) -> np.ndarray:
@@ -512,6 +545,11 @@ def model_entry(fo, opts) -> dict:
                                if fo.observations.kind == "images" else {}),
                             "note": "the geometric fit of the same rows: what calibrated.urdf "
                                     "holds, for a planner that does not apply the terms"}
+        if fo.observations.sessions:  # each session's placements in the geometric fit
+            Sg, Gg = g_model.placements(g_model.full_vector(g_fine.x))
+            out["geometric"]["sessions"] = [
+                {"label": sk.label, **Mount(fo.observations.mount).to_report(Sg[k], Gg[k])}
+                for k, sk in enumerate(fo.observations.sessions)]
     out["note"] = ("q_actual = q_reading + sum of value x phi(q_reading): compliance phi = the "
                    "gravity torque about the joint's axis [N m] (the URDF's inertias, or a unit "
                    "weight of 1 N at 'weight'), harmonic phi = sin q, cos q, sin 2q, cos 2q; "
@@ -637,8 +675,15 @@ def build_report(fo, opts, urdf: Path) -> dict:
     if obs.sessions:
         rep["sessions"] = sessions_entry(fo, images)
     rep["model"] = model_entry(fo, opts)
-    rep["diagnosis"] = diagnose(rep) + repeated_poses(
+    rep["diagnosis"] = diagnose(rep) + disagreeing_sessions(rep.get("sessions")) + repeated_poses(
         obs.names, obs.joint_table, obs.measured_sensor_T_target(),
         obs.session_of_row if obs.sessions else None)
+    if fo.hand_eye_budget is not None:  # the kinematics held: what the residual is made of
+        from ...identify.handeye_check import judge
+        from ...inputs.toolposes import POSE_JOINTS
+
+        tool_poses = tuple(obs.joint_header) == tuple(POSE_JOINTS)
+        rep["hand_eye"] = {**fo.hand_eye_budget,
+                           **judge(fo.hand_eye_budget, rep["diagnosis"], opts, tool_poses)}
     rep["verdict"] = verdict(rep, opts)
     return rep

@@ -90,6 +90,9 @@ def diagnose(rep: dict) -> list[dict]:
             if len(per[k]) < 1 or len(rest) < MIN_RUN:
                 continue
             ratio = _gmean(per[k]) / _gmean(rest)
+            noise = s.get("noise") or {}
+            if noise and not noise.get("kinematics_disagree"):
+                continue  # noisier, weighed so, and of the same kinematics: not a fault
             if ratio >= RATIO:
                 flagged.add(k)
                 names = [n for n in s["images"] if n in ok]
@@ -125,6 +128,32 @@ def diagnose(rep: dict) -> list[dict]:
         if s["label"]:
             entry["session"] = s["label"]
         out.append(entry)
+    return out
+
+
+def disagreeing_sessions(sessions: list) -> list[dict]:
+    """report.json ``diagnosis`` entries of kind ``session_kinematics``: a session whose own fit
+    would remove a share of its residual beyond its noise (``sessions[k].noise``:
+    :mod:`pincal.identify.variance`), named with both figures."""
+    out = []
+    for s in sessions or []:
+        n = s.get("noise") or {}
+        if not n.get("kinematics_disagree"):
+            continue
+        unit = n["unit"]
+        out.append({"kind": "session_kinematics", "session": s["label"],
+                    "sigma": n["sigma"], "alone_sigma": n["alone_sigma"], "unit": unit,
+                    "f_stat": n["f_stat"], "p_value": n["p_value"],
+                    "message": f"session {s['label']} ({s.get('captures', '')}): its rows fit "
+                               f"the kinematics shared with the others to {n['sigma']:.4g} "
+                               f"{unit}, and would fit kinematics of their own to "
+                               f"{n['alone_sigma']:.4g} {unit} (F = {n['f_stat']:.3g}, p = "
+                               f"{n['p_value']:.1e}): its kinematics disagree with the "
+                               "others' beyond its noise. The robot may have changed between "
+                               "the sessions (a joint repaired, the tool re-bolted to another "
+                               "frame, a load or temperature), or the session holds what the "
+                               "model cannot (compliance: --model); fit it alone, or check it "
+                               "against a calibration of the others with `pincal check`"})
     return out
 
 

@@ -114,6 +114,7 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
 
     first = positions(sessions[0])
     several = any("intrinsics" in s for s in sessions)  # sessions of several cameras
+    noisy = all(s.get("noise") for s in sessions)  # each weighed by its own noise
     rows = []
     for s in sessions:
         moved = [float(np.linalg.norm(p - f)) * 1e3
@@ -127,13 +128,15 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
         start = (s.get("start") or {}).get("used", "")
         cam = ([f"{s.get('camera') or '-'} (fx {s['intrinsics']['K'][0][0]:.1f})"]
                if several else [])
+        noise = [(s.get("noise") or {}).get("sigma")] if noisy else []
         rows.append([s["label"], s["captures"], *cam, f"{s['used']}/{len(s['images'])}", start,
-                     *fig, *moved])
+                     *fig, *noise, *moved])
     unit = "px" if images else "mm"
     sensor, target = ("camera", "board") if images else ("sensor", "target")
     headers = ["session", "folder", *(["camera"] if several else []), "used", "start",
-               f"classic rms [{unit}]", f"calibrated rms [{unit}]", f"{sensor} from 1st [mm]",
-               f"{target} from 1st [mm]"]
+               f"classic rms [{unit}]", f"calibrated rms [{unit}]",
+               *([f"own noise [{sessions[0]['noise']['unit']}]"] if noisy else []),
+               f"{sensor} from 1st [mm]", f"{target} from 1st [mm]"]
     return headers, rows, "{:.3f}"
 
 
@@ -194,7 +197,9 @@ def fit_summary(rep: dict, out: Path) -> str:
     per_session = session_rows(rep)
     if per_session:
         lines += [f"{len(rep['sessions'])} sessions, the kinematics shared, each with its own "
-                  "camera and board placement:", table(*per_session), ""]
+                  "camera and board placement"
+                  + (" and weighed by its own noise" if rep["sessions"][0].get("noise") else "")
+                  + ":", table(*per_session), ""]
     imgs = rep["images"]
     what = "images" if rep["observations"] == "images" else "rows"
     rejected = [i for i in imgs if i["reason"].startswith("rejected")]
@@ -242,7 +247,10 @@ def fit_summary(rep: dict, out: Path) -> str:
     for entry in [e for e in told if e["kind"] != "merge"] + [e for e in told
                                                                if e["kind"] == "merge"][:2]:
         lines.append(f"  cannot tell: {entry['text']}")
-    if not any(p["identifiable"] for p in rep["parameters"] if p["kind"] == "joint"):
+    he = rep.get("hand_eye")
+    if he is not None:
+        lines += hand_eye_lines(he)
+    elif not any(p["identifiable"] for p in rep["parameters"] if p["kind"] == "joint"):
         lines.append("the kinematics are held (no joint parameter is fitted): the tool's "
                      "position carries the URDF's (or the controller's) own error, which these "
                      "images do not measure")
@@ -261,6 +269,24 @@ def fit_summary(rep: dict, out: Path) -> str:
     return "\n".join(lines)
 
 
+def hand_eye_lines(he: dict) -> list[str]:
+    """What a fit with its kinematics held says of its residual (report.json ``hand_eye``)."""
+    if "residual_px" in he:
+        lines = [f"hand-eye: the kinematics held; of the residual {he['residual_px']:.3f} px, "
+                 f"detection leaves {he['detection_px']:.3f} px, the lens "
+                 f"{he['lens_px']:.3f} px and the robot's own error {he['robot_px']:.3f} px "
+                 f"(about {he['robot_mm']:.2f} mm at the board; each board "
+                 f"{he['robot_deg']:.2f} deg from its own PnP pose, median) (in quadrature)"]
+    else:
+        lines = [f"hand-eye: the kinematics held; the rows fit to {he['residual_mm']:.3f} mm, "
+                 f"{he['robot_mm']:.3f} mm of it beyond the stated noise"]
+    if he["ok"]:
+        lines.append("  handed over (handeye.yaml): the residual is what the robot's own error "
+                     "and the lens leave, not a wrong placement")
+    lines += [f"  to do better: {r}" for r in he["remedies"]]
+    return lines
+
+
 def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     """The error table of ``pincal evaluate`` (and, ``verbose``, one row per image)."""
     lines = []
@@ -272,6 +298,9 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
                             for i in ev["images"]], "{:.4f}"))
     what = "images with a board" if ev["observations"] == "images" else "robot poses"
     lines.append(f"{ev['captures']}: {ev['n_used']} of {ev['n_rows']} {what}")
+    if str(ev.get("placement", "")).startswith("session "):
+        lines.append(f"scored with the placements of the calibration's {ev['placement']} (the "
+                     "folder's label)")
     if ev.get("reregistered"):
         m = ev["moved"]["after"]
         lines.append(f"placements re-registered to these rows first (kinematics held): camera "

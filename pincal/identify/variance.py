@@ -1,0 +1,166 @@
+"""Each session's own noise: variance components, and a session whose kinematics disagree.
+
+Sessions of one fit (capture folders: :mod:`pincal.observe.sessions`) need not be equally
+precise: a tracker placed close to a small grid of poses sees them to 0.07 mm, the same tracker
+across a wide workspace to 2 mm. One noise level for both weighs the precise session as little
+as the coarse one. With r_k the residuals of session k's units at the fit, J_k their Jacobian
+over the free parameters and N_k = J_k^T W_k J_k its share of the normal matrix
+N = sum_k N_k, the variance component of session k (Förstner's estimate) is
+
+    s_k^2 = |r_k|^2 / (m_k - tr(N^-1 N_k))
+
+(m_k its residual components, the trace its share of the parameters: its redundancy). The fit
+is then solved again with session k's residuals in units of s_k (times a common reference s_0,
+the first fit's sigma, so the pixel and noise floors keep their meaning), which re-runs the
+robust stages and the rejections on the normalised residuals, until the s_k settle
+(:data:`TOL`, at most :data:`MAX_ROUNDS` rounds).
+
+A session whose kinematics disagree with the others' (a joint changed between them, or a
+session of another robot state) leaves residuals that its own fit would remove: at the fit,
+the Gauss-Newton decrease d_k = |P_k r_k|^2 (P_k the projector on J_k's columns: session k
+alone, linearised) is compared with its own noise by
+
+    F_k = (d_k / p_k) / ((|r_k|^2 - d_k) / (m_k - p_k)),   p_k = rank(J_k),
+
+against F(p_k, m_k - p_k) at :data:`DISAGREE_P`; a session is named when the test rejects and
+its own fit would cut its residual by at least :data:`DISAGREE_CUT`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TOL = 0.02
+"""The rounds stop when no session's noise changes by more than this share."""
+MAX_ROUNDS = 6
+DISAGREE_P = 1e-3
+"""The F test's level for a session whose kinematics disagree."""
+DISAGREE_CUT = 0.2
+"""... and the least share of its sum of squares its own fit would remove."""
+
+
+@dataclass(frozen=True)
+class SessionNoise:
+    """Per session (K,): its noise and what the fit says of it, in the residuals' units (px,
+    or the stated noise's)."""
+
+    sigma: np.ndarray
+    """Its own noise s_k (in the units of the model without scaling)."""
+    redundancy: np.ndarray
+    """m_k - tr(N^-1 N_k): its residual components less its share of the parameters."""
+    units: np.ndarray
+    """Its residual units (corners, points, poses) among the inliers."""
+    rounds: int
+    """Fits solved (the first one included)."""
+    scale: np.ndarray
+    """The factor on each session's residuals in the last fit (:attr:`ChainModel.session_scale`):
+    s_0 / s_k, s_0 the first fit's sigma."""
+    alone_sigma: np.ndarray
+    """Its noise were it fitted alone (linearised at the fit: sqrt((|r_k|^2 - d_k) /
+    (m_k - p_k)))."""
+    f_stat: np.ndarray
+    """F_k of the module docstring."""
+    p_value: np.ndarray
+    disagrees: np.ndarray
+    """bool: its kinematics disagree with the others' beyond its noise."""
+
+
+def _session_normals(model, obs, x, free, keep, weights):
+    """Per session: (N_k (F, F), |r_k|^2, m_k components, units, J_k factor) at x on the
+    units kept, in the model's current units."""
+    ses = np.asarray(obs.session, int)[np.asarray(obs.image_index)]
+    out = []
+    for k in range(int(np.asarray(obs.session).max()) + 1):
+        mask = keep & (ses == k)
+        if not mask.any():
+            out.append((np.zeros((len(free), len(free))), 0.0, 0, 0, np.zeros((0, len(free)))))
+            continue
+        sub = obs.subset(mask)
+        w = None if weights is None else np.asarray(weights, float)[mask]
+        r, J = model.residual_jacobian(x, sub)
+        Jf = J[:, free]
+        if w is not None:
+            sw = np.repeat(np.sqrt(w), sub.group)
+            r, Jf = r * sw, Jf * sw[:, None]
+        out.append((Jf.T @ Jf, float(r @ r), len(r), int(mask.sum()), (r, Jf)))
+    return out
+
+
+def session_noise(model, obs, x, free, keep, weights=None) -> tuple:
+    """(s_k (K,), redundancy (K,), units (K,), per-session (r_k, J_k)) at the fit x (module
+    docstring), in the model's current units."""
+    parts = _session_normals(model, obs, x, free, keep, weights)
+    N = sum(p[0] for p in parts)
+    cn = np.sqrt(np.maximum(np.diag(N), 0.0))
+    cn[cn == 0] = 1.0
+    Ninv = np.linalg.pinv(N / np.outer(cn, cn), rcond=1e-12) / np.outer(cn, cn)
+    sig, red, units = [], [], []
+    for Nk, rr, m, u, _ in parts:
+        red_k = max(m - float(np.trace(Ninv @ Nk)), 1.0)
+        sig.append(np.sqrt(rr / red_k) if m else np.nan)
+        red.append(red_k)
+        units.append(u)
+    return np.array(sig), np.array(red), np.array(units), [p[4] for p in parts]
+
+
+def disagreement(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per session (alone sigma, F_k, p-value, disagrees) from its (r_k, J_k) at the fit."""
+    from scipy.stats import f as f_dist
+
+    alone, F, P, bad = [], [], [], []
+    for r, J in parts:
+        m = len(r)
+        if m == 0:
+            alone.append(np.nan), F.append(np.nan), P.append(1.0), bad.append(False)
+            continue
+        cn = np.linalg.norm(J, axis=0)
+        keep = cn > 0
+        A = J[:, keep] / cn[keep]
+        U, s, _ = np.linalg.svd(A, full_matrices=False)
+        p = int((s > 1e-8 * (s.max() if s.size else 1.0)).sum())
+        rr = float(r @ r)
+        d = float(np.sum((U[:, :p].T @ r) ** 2))
+        dof = m - p
+        rest = max(rr - d, 1e-300)
+        if p == 0 or dof <= 0:
+            alone.append(np.nan), F.append(np.nan), P.append(1.0), bad.append(False)
+            continue
+        stat = (d / p) / (rest / dof)
+        pv = float(f_dist.sf(stat, p, dof))
+        alone.append(np.sqrt(rest / dof))
+        F.append(stat)
+        P.append(pv)
+        bad.append(pv < DISAGREE_P and d >= DISAGREE_CUT * rr)
+    return np.array(alone), np.array(F), np.array(P), np.array(bad)
+
+
+def fit_by_session(fit, model, obs) -> tuple:
+    """(FineResult, SessionNoise or None): ``fit(x0)`` (a fine stage from x0, None: its own
+    start) solved with each session weighed by its own noise (module docstring); None for
+    one session. The model's ``session_scale`` is left unset."""
+    fine = fit(None)
+    if obs.session is None or len(np.unique(np.asarray(obs.session))) < 2:
+        return fine, None
+    K = int(np.asarray(obs.session).max()) + 1
+    scale = np.ones(K)
+    ref = max(float(fine.sigma_px), 1e-12)
+    rounds = 1
+    try:
+        while True:
+            s, red, units, parts = session_noise(model, obs, fine.x, fine.free, fine.inliers)
+            raw = s / scale  # each session's noise, unscaled
+            raw = np.where(np.isfinite(raw) & (raw > 0), raw, np.nanmedian(raw))
+            new = ref / raw
+            done = np.max(np.abs(new / scale - 1.0)) < TOL
+            if done or rounds >= MAX_ROUNDS:
+                break
+            scale = new
+            model.session_scale = scale
+            fine = fit(fine.x)
+            rounds += 1
+        alone, F, P, bad = disagreement(parts)
+    finally:
+        model.session_scale = None
+    return fine, SessionNoise(raw, red, units, rounds, scale, alone / scale, F, P, bad)
