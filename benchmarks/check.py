@@ -8,7 +8,7 @@ new images (20, K and dist given) of the same seed's rig: unchanged; with the ca
 joint between the second and the second-to-last (the first one's change is a camera move, the
 last one's a board move: re-registration takes them up, and check rightly calls them moved)
 changed by a translation of 0.05-0.5 mm or a rotation of 0.01-0.1 degrees, in a random
-direction. Each folder is checked on its first 5, 10 and 20 images (``pincal.pipeline.check``,
+direction. Each folder is checked on its first 5, 10 and 20 images (``pincal.commands.check``,
 the code ``pincal check`` runs).
 
 Goals: valid on the unchanged rig >= 95% of the seeds; moved on the moved camera >= 95%;
@@ -32,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _product import run  # noqa: E402
 from _sets import simulated  # noqa: E402
 
+from pincal.commands.check import check  # noqa: E402
 from pincal.inputs.robots import robot  # noqa: E402
 from pincal.model.chain import KinematicModel  # noqa: E402
-from pincal.pipeline import check  # noqa: E402
 
 URDF = robot("offset7").urdf
 

@@ -92,15 +92,15 @@ def _three_d_mm(sim: Path, rep: dict, terms: bool) -> float:
     joint values, with its terms) of a report's model: its joint corrections, at the readings
     plus its terms (``terms``) or at the readings (its geometric part alone)."""
     from pincal.inputs.captures import read_capture
+    from pincal.model.calibration import Calibration
     from pincal.model.chain import KinematicModel
     from pincal.model.terms import TermSet
-    from pincal.outputs.report.build import report_joint_corrections
     from pincal.simulate.evaluation import rigid_align
 
     t = json.loads((sim / "truth" / "truth.json").read_text())
     actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
     nominal = KinematicModel.from_urdf(rep["robot"], rep["tool_frame"])
-    cal = nominal.with_corrections(report_joint_corrections(rep, nominal, "report"))
+    cal = nominal.with_corrections(Calibration(rep).joint_corrections(nominal))
     held = read_capture(sim / "heldout")
     Q = held.joint_table[:, cal.column_indices(list(held.joint_header), "heldout")]
 

@@ -125,11 +125,12 @@ def true_noise_px(sim: Path, observations: Path, k: int) -> float:
 def scored_at(out: Path, k: int, view: Path) -> Path:
     """OUT as session k saw the rig: its report.json with that session's placements on top (a
     copy in ``view``, beside the fit's model file)."""
-    from pincal.pipeline import session_view
+    from pincal.model.calibration import Calibration
 
     rep = json.loads((out / "report.json").read_text())
     view.mkdir(parents=True, exist_ok=True)
-    (view / "report.json").write_text(json.dumps(session_view(rep, rep["sessions"][k])))
+    seen = Calibration(rep).at_session(rep["sessions"][k])
+    (view / "report.json").write_text(json.dumps(seen.report))
     model = view / rep["model_file"]
     if not model.exists():
         model.symlink_to(out / rep["model_file"])

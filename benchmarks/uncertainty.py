@@ -24,7 +24,28 @@ known truth is fitted as ``pincal fit`` does, then:
 
 Goals: observed RMS / predicted RMS in 0.7-1.4 on every arm; the z-scores' std in 0.7-1.4.
 
+``--task``: the accuracy at task poses as a user asks for it, on the path a user runs: ``pincal
+fit`` on the captures, then ``pincal predict ROBOT task.csv --calibration OUT/report.json
+--point target`` with the 20 held-out configurations as the task. Observed: the carried target
+(the board's centre eye-to-hand, the camera's centre eye-in-hand) by the calibration
+(calibrated.urdf and report.json's placements) against the truth at the task poses, after the
+best rigid alignment over them (the same alignment the prediction removes); predicted:
+predicted.csv's ``tool_mm``; z-scores along each pose's principal axes of its predicted
+covariance. ``target_px`` against the model's own pixel error there (the board's centre
+projected by the calibration against the truth: no detection noise). Robots offset7, the Panda,
+the UR5 and the SCARA in both mounts. Goals: observed over predicted RMS and the z-scores' std
+within 0.8-1.25, for the tool point and for the pixels.
+
+``--motoman DIR``: the real tracker data (motoman-leica-right-A): each of 5 folds of
+cross-validation by pose is fitted on the others, and its held-out poses are the task
+(``predict --point target``: the reflector); observed, the tracker's points against the
+calibration's after re-registering the tracker (evaluate --reregister: the same alignment),
+predicted, sqrt(tool_mm^2 + the fit's own noise): the points' error is the model's plus the
+tracker's. Goal: observed over predicted RMS within 0.8-1.25.
+
 Run: python benchmarks/uncertainty.py [--seeds 20] [--cache DIR] [--robots scara4 gantry4]
+     python benchmarks/uncertainty.py --task [--seeds 20] [--cache DIR]
+     python benchmarks/uncertainty.py --motoman PATH/TO/motoman-leica-right-A
 """
 
 from __future__ import annotations
@@ -129,8 +150,194 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
             "sigma_px": fo.fine.sigma_px}
 
 
+TASK_GOAL = (0.8, 1.25)
+TASK_ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20), ("scara4", 30))
+
+
+def _target_points(kin, Q, rep_or_truth: dict, mount: str, centre) -> np.ndarray:
+    """The carried target's centre in the root frame (N, 3) [m]: the board's centre on the tool
+    (eye-to-hand), the camera's centre (eye-in-hand), by a chain and its placements."""
+    F = kin.forward(Q)
+    if mount == "eye-in-hand":
+        T = F @ np.array(rep_or_truth["tool_T_camera"])
+        return T[:, :3, 3]
+    T = F @ np.array(rep_or_truth["tool_T_board"])
+    return T[:, :3, :3] @ centre + T[:, :3, 3]
+
+
+def _image_of_centre(kin, Q, placements: dict, mount: str, centre, K, dist) -> np.ndarray:
+    """The board's centre in the image (N, 2) [px] by a chain, its placements and a camera."""
+    from pincal.model.camera import project
+
+    F = kin.forward(Q)
+    if mount == "eye-in-hand":
+        C = np.linalg.inv(F @ np.array(placements["tool_T_camera"]))  # camera_T_base
+        T = C @ np.array(placements["base_T_board"])
+        T = np.broadcast_to(T, (len(Q), 4, 4)) if T.ndim == 2 else T
+    else:
+        T = np.array(placements["camera_T_base"]) @ F @ np.array(placements["tool_T_board"])
+    p = T[:, :3, :3] @ centre + T[:, :3, 3]
+    return project(p, Intrinsics(np.array(K), np.array(dist), (1, 1)).vector())
+
+
+def task_one(root: Path, work: Path, name: str, n_random: int, seed: int, mount: str) -> dict:
+    """One rig: fit and predict as a user runs them, the truth's errors at the task poses."""
+    import csv
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _product import run
+
+    from pincal.commands.predict import predict, read_task
+    from pincal.model.calibration import Calibration
+
+    sim = simulated(root, name, seed, n_random=n_random, mount=mount)
+    out = work / f"{name}-{mount}-{seed}"
+    task = work / f"{name}-{mount}-{seed}-task.csv"
+    lines = (sim / "heldout" / "joints.csv").read_text().splitlines()
+    task.write_text("\n".join(["id" + lines[0][len("image"):], *lines[1:]]) + "\n")
+    r = run(["fit", name, str(sim / "captures"), "-o", str(out), "--overwrite"])
+    if r["rc"] not in (0, 3):
+        raise RuntimeError(f"fit {name}: {r['stderr'][-600:]}")
+    pred = out / "predicted.csv"
+    r = run(["predict", name, str(task), "--calibration", str(out / "report.json"),
+             "--point", "target", "-o", str(pred)])
+    if r["rc"] != 0:
+        raise RuntimeError(f"predict {name}: {r['stderr'][-600:]}")
+    with pred.open() as fh:
+        rows = list(csv.DictReader(fh))
+    tool_mm = np.array([float(row["tool_mm"]) for row in rows])
+    target_px = np.array([float(row["target_px"]) for row in rows])
+    rep = json.loads((out / "report.json").read_text())
+    t = json.loads((sim / "truth" / "truth.json").read_text())
+    actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
+    cal = KinematicModel.from_urdf(out / rep["model_file"], rep["tool_frame"])
+    _, Q = read_task(task, cal)
+    board = read_board(rep)
+    centre = board.centre()
+    Pc = _target_points(cal, Q, rep, mount, centre)
+    Pt = _target_points(actual, Q, t, mount, centre)
+    A = rigid_align(Pc, Pt)
+    e = Pc @ A[:3, :3].T + A[:3, 3] - Pt  # (N, 3) [m]
+    observed = np.linalg.norm(e, axis=1) * 1e3
+    # z-scores along each pose's principal axes of its predicted covariance (the API's)
+    _, _, acc, _ = predict(robot(name).urdf, task, Calibration.load(out / "report.json"),
+                           "target")
+    lam, V = np.linalg.eigh(acc.tool_cov)
+    z = (np.einsum("nkj,nk->nj", V, e) / np.sqrt(np.maximum(lam, 1e-30))).ravel()
+    z = z[np.repeat(lam.max(axis=1), 3) > 0]
+    # the model's own pixel error at the task poses: the board's centre in the image
+    uv_c = _image_of_centre(cal, Q, rep, mount, centre, rep["intrinsics"]["K"],
+                            rep["intrinsics"]["dist"])
+    uv_t = _image_of_centre(actual, Q, t, mount, centre, t["K"], t["dist"])
+    px = np.linalg.norm(uv_c - uv_t, axis=1)
+    return {"observed": observed, "predicted": tool_mm, "z": z, "px": px,
+            "px_predicted": target_px}
+
+
+def rms(v) -> float:
+    return float(np.sqrt(np.mean(np.asarray(v) ** 2)))
+
+
+def read_board(rep: dict):
+    from pincal.board import BoardSpec
+
+    b = rep["board"]
+    if b["type"] == "chessboard":
+        return BoardSpec("chessboard", *b["inner_corners"], b["square_size"])
+    return BoardSpec("charuco", b["squares"][0] - 1, b["squares"][1] - 1, b["square_size"],
+                     b["marker_size"], b["dictionary"])
+
+
+def main_task(args, root: Path) -> None:
+    work = Path(tempfile.mkdtemp(prefix="pincal-task-"))
+    print("the accuracy at task poses (the held-out configurations), pincal fit then pincal "
+          "predict --point target, against the truth after the rigid alignment over them")
+    print(f"{'robot':8s} {'mount':12s} {'seeds':>5s} {'observed [mm]':>13s} "
+          f"{'predicted [mm]':>14s} {'ratio':>6s} {'z std':>6s} {'obs [px]':>9s} "
+          f"{'pred [px]':>9s} {'ratio':>6s}")
+    verdicts = []
+    for name, n_random in [a for a in TASK_ARMS if a[0] in args.robots]:
+        for mount in ("eye-to-hand", "eye-in-hand"):
+            runs = [task_one(root, work, name, n_random, s, mount)
+                    for s in range(1, args.seeds + 1)]
+            o = np.concatenate([r["observed"] for r in runs])
+            p = np.concatenate([r["predicted"] for r in runs])
+            z = np.concatenate([r["z"] for r in runs])
+            po = np.concatenate([r["px"] for r in runs])
+            pp = np.concatenate([r["px_predicted"] for r in runs])
+            ratio, zs, pratio = rms(o) / rms(p), float(np.std(z)), rms(po) / rms(pp)
+            print(f"{name:8s} {mount:12s} {len(runs):5d} {rms(o):13.5f} {rms(p):14.5f} "
+                  f"{ratio:6.2f} {zs:6.2f} {rms(po):9.5f} {rms(pp):9.5f} {pratio:6.2f}",
+                  flush=True)
+            lo, hi = TASK_GOAL
+            verdicts += [(f"{name} {mount}: tool observed / predicted in {TASK_GOAL}",
+                          lo <= ratio <= hi),
+                         (f"{name} {mount}: z std in {TASK_GOAL}", lo <= zs <= hi),
+                         (f"{name} {mount}: target_px observed / predicted in {TASK_GOAL}",
+                          lo <= pratio <= hi)]
+    for text, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {text}")
+
+
+def main_motoman(args) -> None:
+    import csv
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _product import run
+    from nongeometric import folds
+
+    a = args.motoman
+    urdf = a / "motoman_dual_leica.urdf"
+    work = Path(tempfile.mkdtemp(prefix="pincal-task-motoman-"))
+    obs, pred = [], []
+    print("Motoman MA1400, real tracker data: each fold's held-out poses as the task")
+    for f, (train, test, n) in enumerate(folds(a, work / "folds", 5, 0)):
+        out = work / f"fold{f}"
+        r = run(["fit", str(urdf), str(train), "-o", str(out), "--overwrite"])
+        if r["rc"] not in (0, 3):
+            raise RuntimeError(r["stderr"][-600:])
+        task = work / f"task{f}.csv"
+        rows = (test / "points.csv").read_text().splitlines()
+        header = rows[0].split(",")
+        seen, lines = set(), ["id," + ",".join(header[5:])]
+        for row in rows[1:]:
+            c = row.split(",")
+            if c[0] not in seen:
+                seen.add(c[0])
+                lines.append(",".join([c[0], *c[5:]]))
+        task.write_text("\n".join(lines) + "\n")
+        r = run(["predict", str(urdf), str(task), "--calibration", str(out / "report.json"),
+                 "--point", "target", "-o", str(out / "predicted.csv")])
+        if r["rc"] != 0:
+            raise RuntimeError(r["stderr"][-600:])
+        with (out / "predicted.csv").open() as fh:
+            tool = np.array([float(row["tool_mm"]) for row in csv.DictReader(fh)])
+        ev = out / "ev.json"
+        r = run(["evaluate", str(urdf), str(test), "--calibration", str(out / "report.json"),
+                 "--reregister", "-o", str(ev)])
+        e = json.loads(ev.read_text())
+        errs = np.array([i["position_mm_after"] for i in e["images"] if i["found"]])
+        rep = json.loads((out / "report.json").read_text())
+        noise_mm = rep["errors"]["sigma_normalised"] * rep["noise"]["position_std_m"] * 1e3
+        per = np.sqrt(tool ** 2 + 3 * noise_mm ** 2)  # the point's error and the tracker's
+        obs.append(errs)
+        pred.append(per)
+        print(f"fold {f}: {n} poses, observed {np.sqrt(np.mean(errs ** 2)):.3f} mm RMS, "
+              f"predicted {np.sqrt(np.mean(per ** 2)):.3f} (the model's "
+              f"{np.sqrt(np.mean(tool ** 2)):.3f}, the fit's own noise {noise_mm:.3f} mm a "
+              "coordinate)", flush=True)
+    o, p = np.concatenate(obs), np.concatenate(pred)
+    ratio = np.sqrt(np.mean(o ** 2)) / np.sqrt(np.mean(p ** 2))
+    lo, hi = TASK_GOAL
+    print(f"observed / predicted RMS {ratio:.2f}: {'met' if lo <= ratio <= hi else 'MISSED'} "
+          f"(goal {TASK_GOAL})")
+
+
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--task", action="store_true",
+                    help="the accuracy at task poses, through fit and predict (TASK_ARMS)")
+    ap.add_argument("--motoman", type=Path, help="the motoman-leica-right-A folder")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
     ap.add_argument("--robots", nargs="*", default=[name for name, _ in ARMS],
@@ -138,6 +345,12 @@ def main():
     args = ap.parse_args()
     tmp = None if args.cache else tempfile.TemporaryDirectory()
     root = Path(args.cache or tmp.name)
+    if args.motoman:
+        main_motoman(args)
+        return
+    if args.task:
+        main_task(args, root)
+        return
     print(f"{'arm':8s} {'seeds':>5s} {'observed RMS [mm]':>17s} {'predicted RMS [mm]':>18s} "
           f"{'ratio':>6s} {'z std':>6s} {'|z| > 3':>8s} {'sets differ':>11s}")
     verdicts = []

@@ -343,7 +343,8 @@ def cmd_fit(args) -> int:
                       options_from(args, FitOptions),
                       progress_factory(), observations=args.observations,
                       validate=args.validate, overwrite=args.overwrite,
-                      painter=painter if args.png else None, png=args.png, search=search)
+                      painter=painter if args.png else None, png=args.png, search=search,
+                      task=args.task, point=args.point)
     print(fit_summary(rep, out))
     return _verdict_status(rep, out)
 
@@ -376,8 +377,8 @@ def _verdict_status(rep: dict, out: Path) -> int:
 def cmd_evaluate(args) -> int:
     import json
 
+    from .commands.evaluate import evaluate
     from .outputs.report.summary import evaluate_summary
-    from .pipeline import evaluate
 
     ev = evaluate(args.urdf, args.captures, args.calibration, progress_factory(),
                   reregister=args.reregister)
@@ -392,14 +393,49 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------ predict
+def cmd_predict(args) -> int:
+    from .commands.predict import predict, write_predicted
+    from .outputs.report.summary import task_lines
+
+    out = Path(args.out)
+    for p in (args.task, args.calibration, args.urdf):
+        if out.resolve() == Path(p).resolve():
+            raise InputError(f"{out}: would overwrite the input {p}; choose another -o",
+                             culprit=str(out))
+    ids, Q, acc, names = predict(args.urdf, args.task, args.calibration, args.point)
+    write_predicted(out, ids, names, Q, acc)
+    print("\n".join(task_lines(acc.summary(), "the task poses")))
+    print(f"wrote {out}: {len(ids)} task poses, per pose tool_mm, tool_p95_mm, rot_deg, "
+          "target_px and what the captures cannot see there")
+    return 0
+
+
+# ------------------------------------------------------------------------------------ watch
+def cmd_watch(args) -> int:
+    from .commands.watch import WatchOptions, watch
+
+    wopts = WatchOptions(task=Path(args.task) if args.task else None,
+                         target_mm=args.target_mm, point=args.point,
+                         port=None if args.no_page else args.port,
+                         image_timeout=args.image_timeout, overwrite=args.overwrite)
+    if args.image_timeout <= 0:
+        raise InputError(f"--image-timeout must be above 0 s, not {args.image_timeout}",
+                         culprit="--image-timeout")
+    if args.task is None and args.target_mm:
+        raise InputError("--target-mm needs --task task.csv (the poses it is the error at)",
+                         culprit="--target-mm")
+    return watch(args.urdf, args.captures, args.out, wopts, options_from(args, FitOptions))
+
+
 # ------------------------------------------------------------------------------------ check
 def cmd_check(args) -> int:
     from .outputs.folder import check_out_folder
 
     if args.captures is None:
         raise InputError("check needs ROBOT.urdf NEW/ (or --hand-eye NEW/)", culprit="NEW/")
+    from .commands.check import check
     from .outputs.report.summary import check_summary
-    from .pipeline import check
 
     if args.out:  # refused before any image is decoded
         check_out_folder(Path(args.out), [Path(args.urdf), Path(args.captures),
@@ -417,14 +453,15 @@ def cmd_correct(args) -> int:
     import csv
 
     from .inputs.csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
+    from .model.calibration import Calibration
     from .model.chain import KinematicModel
     from .outputs.compensation import compensate
-    from .outputs.report.build import load_report
 
     targets, out = Path(args.targets), Path(args.out)
     if out.resolve() == targets.resolve():
         raise InputError(f"{out}: the output is the targets file; give another", culprit=str(out))
-    rep = load_report(args.calibration)
+    cal = Calibration.load(args.calibration)
+    rep = cal.report
     rows = read_csv_rows(targets, "target", "[image|id,]<joint>,...")
     header = rows[0]
     first = 1 if header and header[0] in ("image", "id") else 0
@@ -440,7 +477,7 @@ def cmd_correct(args) -> int:
     if not Q:
         raise InputError(f"{targets}: no target rows", culprit=str(targets))
     Q = np.array(Q, float)
-    cmd, residual = compensate(rep, Q[:, idx], urdf=args.urdf)
+    cmd, residual = compensate(cal, Q[:, idx], urdf=args.urdf)
     Q_out = Q.copy()
     Q_out[:, idx] = cmd
     with out.open("w", newline="") as fh:
@@ -466,7 +503,7 @@ def cmd_plan(args) -> int:
     opts = options_from(args, PlanOptions)
     s = plan(args.urdf, args.capture, args.calibration, args.out, opts, existing=args.existing,
              srdf=args.srdf, package_paths=args.package_path,
-             collisions=not args.no_collision_check)
+             collisions=not args.no_collision_check, task=args.task, point=args.point)
     print(f"the URDF given is the {s['urdf']} one of the calibration")
     if s["safety"] is None:
         print("collision checks left out (--no-collision-check): check every pose by hand")
@@ -482,7 +519,17 @@ def cmd_plan(args) -> int:
     print(f"planned {s['n']} poses ({s['strategy']}, from {s['candidates']} candidates where the "
           f"board is seen well; {s['existing']} poses already captured; {s['n_free']} "
           "identifiable parameters)")
-    if "std_before_m" in s:
+    if "task" in s:
+        t = s["task"]
+        steps = ", ".join(f"{v:.4g}" for v in t["predicted_mm"][:12]) + (
+            ", ..." if len(t["predicted_mm"]) > 12 else "")
+        print(f"the task ({t['poses']} poses, {t['point']}): predicted RMS tool_mm "
+              f"{t['now_mm']:.4g} mm now; after each planned pose, in the order to take them: "
+              f"{steps or 'none needed'} mm; target {t['target_mm']:g} mm: "
+              + ("reached" if t["reached"] else "NOT reached"))
+        if t["why_not"]:
+            print(t["why_not"])
+    elif "std_before_m" in s:
         print(f"predicted tool position std over their joint range: {s['std_before_m'] * 1e3:.4f}"
               f" mm with the captured poses, {s['std_after_m'] * 1e3:.4f} mm with the planned "
               "ones added")
@@ -505,10 +552,11 @@ PAPER_PX = (7.9, 0.99)
 def cmd_demo(args) -> int:
     import shutil
 
+    from .commands.evaluate import evaluate
     from .inputs.robots import robot
     from .outputs.folder import check_writable
     from .outputs.report.summary import evaluate_summary, fit_summary
-    from .pipeline import evaluate, fit
+    from .pipeline import fit
     from .simulate.rig import SimulationOptions, simulate, sweep_range_deg
 
     spec = robot("offset7")
@@ -557,6 +605,9 @@ EXAMPLES = {
             "--calibration out/report.json -n 20 -o planned.csv",
     "correct": "python -m pincal correct offset7 targets.csv --calibration out/report.json "
                "-o commanded.csv",
+    "predict": "python -m pincal predict offset7 task.csv --calibration out/report.json "
+               "--point target -o predicted.csv",
+    "watch": "python -m pincal watch offset7 captures/ -o out/ --task task.csv --target-mm 0.05",
 }
 
 
@@ -611,6 +662,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--png", action="store_true",
                     help="also write the report's figures as PNG files (matplotlib); "
                          "report.html draws them in the browser either way")
+    sp.add_argument("--task", metavar="task.csv",
+                    help="the poses the robot will work at (id,<joint>,...): their predicted "
+                         "accuracy goes into report.json accuracy.task, the summary and the page")
+    sp.add_argument("--point", metavar="x,y,z|target",
+                    help="the tool point of the accuracy figures: x,y,z [m] in the tool frame, "
+                         "or target (the carried board, camera or markers); default the tool "
+                         "frame's origin")
     add_option_flags(sp, FitOptions)
 
     sp = add("evaluate", "pixel error of a calibration on another capture folder", cmd_evaluate)
@@ -623,6 +681,42 @@ def build_parser() -> argparse.ArgumentParser:
                     help="re-fit the camera and board placements to these images first (the "
                          "kinematics held): the figures judge the kinematics alone, as after "
                          "the camera or the board moved")
+
+    sp = add("predict", "the predicted accuracy of a calibration at the robot's task poses: "
+                        "task.csv -> predicted.csv", cmd_predict)
+    sp.add_argument("urdf", help="the nominal robot URDF the calibration started from (or its "
+                                 "calibrated.urdf)")
+    sp.add_argument("task", help="task.csv: id,<joint name>,... one row per pose [rad or m]")
+    sp.add_argument("--calibration", required=True, help="report.json written by fit")
+    sp.add_argument("--point", metavar="x,y,z|target",
+                    help="the tool point: x,y,z [m] in the tool frame, or target (the carried "
+                         "board's centre, the camera's centre eye-in-hand, the markers' "
+                         "centroid); default the tool frame's origin")
+    sp.add_argument("-o", "--out", required=True, help="predicted.csv to write")
+
+    sp = add("watch", "follow a capture as it is taken: fit as images arrive, the predicted "
+                      "error at the task poses, the next poses, and stop when it is enough",
+             cmd_watch)
+    sp.add_argument("urdf", help="the nominal robot URDF (never written)")
+    sp.add_argument("captures", help="the capture folder being filled (capture.yaml first; "
+                                     "images/ and joints.csv rows as they are taken)")
+    sp.add_argument("-o", "--out", required=True, help="output folder, written as fit writes "
+                                                       "it when done (and watch.json, the page)")
+    sp.add_argument("--task", metavar="task.csv", help="the poses the robot will work at")
+    sp.add_argument("--target-mm", type=float, default=0.0, metavar="X",
+                    help="with --task: stop once the task's predicted RMS tool error is at or "
+                         "below X mm")
+    sp.add_argument("--point", metavar="x,y,z|target",
+                    help="the tool point: x,y,z [m] in the tool frame, or target")
+    sp.add_argument("--port", type=int, default=8765, help="the page on 127.0.0.1:PORT "
+                                                           "(default 8765)")
+    sp.add_argument("--no-page", action="store_true", help="serve no page (watch.json only)")
+    sp.add_argument("--image-timeout", type=float, default=30.0, metavar="S",
+                    help="a row whose image has not arrived after S seconds is named and "
+                         "skipped (default 30)")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="accept an OUT that holds files, replacing pincal's own")
+    add_option_flags(sp, FitOptions)
 
     sp = add("check", "does a calibration still hold? new images against it: valid, moved "
                       "(camera or board: re-registered) or changed (exit 3)", cmd_check)
@@ -666,6 +760,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-collision-check", action="store_true",
                     help="leave the robot's geometry out (only the camera's view and the "
                          "joint limits are checked)")
+    sp.add_argument("--task", metavar="task.csv",
+                    help="the poses the robot will work at: plan the poses that lower the "
+                         "predicted error there most (--strategy task), as many as "
+                         "--target-mm needs, at most -n")
+    sp.add_argument("--point", metavar="x,y,z|target",
+                    help="the tool point of --task: x,y,z [m] in the tool frame, or target; "
+                         "default the tool frame's origin")
     add_option_flags(sp, PlanOptions)
 
     sp = add("demo", "run the paper's arm end to end on simulated images", cmd_demo)

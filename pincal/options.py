@@ -205,10 +205,15 @@ class PlanOptions:
     n: int = _opt(20, "poses to plan", flag="-n")
     candidates: int = _opt(2000, "visible candidate poses to choose from")
     seed: int = _opt(0, "seed of the candidates")
-    strategy: str = _opt("d-optimal", "d-optimal: greedy det of the information matrix of the "
-                         "identifiable parameters; workspace: greedy on the mean predicted "
-                         "tool position error over the captured range; random: a baseline",
-                         choices=("d-optimal", "workspace", "random"))
+    strategy: str = _opt("auto", "auto: task with --task, else d-optimal; d-optimal: greedy "
+                         "det of the information matrix of the identifiable parameters; "
+                         "workspace: greedy on the mean predicted tool position error over the "
+                         "captured range; task: greedy on the predicted error at the task "
+                         "poses (I-optimal), as many poses as --target-mm needs (-n the most); "
+                         "random: a baseline",
+                         choices=("auto", "d-optimal", "workspace", "task", "random"))
+    target_mm: float = _opt(0.0, "[mm] plan --task: the task's predicted RMS tool_mm to reach "
+                            "(the strategy task stops there; 0: plan -n poses)")
     max_tilt_deg: float = _opt(50.0, "[deg] board normal to line of sight, at most",
                                flag="--max-tilt")
     margin_px: float = _opt(40.0, "[px] the whole board this far inside the image",

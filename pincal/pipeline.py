@@ -1,4 +1,5 @@
-"""fit() and evaluate(): the stages in order, data handed forward only.
+"""fit(): the stages in order, data handed forward only (the other commands:
+:mod:`pincal.commands`).
 
 captures (:mod:`pincal.inputs.captures`: the folder read and validated) -> observe
 (:mod:`pincal.observe.record`: one observations record: corners from images, measured poses or
@@ -36,7 +37,6 @@ from .identify.fine import (
     pose_error_covariance,
     spread_units,
 )
-from .identify.reregister import reregister as reregister_placements
 from .identify.rough import (
     RoughModel,
     corner_tracks,
@@ -52,6 +52,8 @@ from .identify.selection import candidates as select_candidates
 from .identify.start import HandEyeStart, hand_eye_start, rigid_start, rotation_problem
 from .identify.variance import SessionNoise, fit_by_session
 from .inputs.captures import Capture, read_capture
+from .inputs.limits import check_joint_limits
+from .model.calibration import Calibration
 from .model.chain import KinematicModel
 from .model.geometry import invert
 from .model.paper_params import PaperParameterMap
@@ -65,18 +67,10 @@ from .observe.recovery import candidates, recover_boards
 from .observe.sessions import observe_sessions
 from .options import FitOptions
 from .outputs.compensation import write_compensation
-from .outputs.exports import camera_info as write_camera_info
 from .outputs.exports import handeye as write_handeye
 from .outputs.exports import write_exports
 from .outputs.folder import OWN_FILES, check_out_folder
-from .outputs.report.build import (
-    build_report,
-    calibration_from_report,
-    errors_by_row,
-    load_report,
-    recognise_urdf,
-    write_json,
-)
+from .outputs.report.build import build_report, errors_by_row, write_json
 from .outputs.urdf import write_corrected_urdf
 
 
@@ -170,35 +164,6 @@ def provenance(source: str) -> str:
             "chain joints' <origin> corrected, everything else as in the input")
 
 
-LIMIT_TOL = 1e-3
-"""[rad or m] How far past a URDF limit a joint reading is still accepted (a controller's
-overshoot at a limit, rounding in a log): farther is bad input."""
-
-
-def check_joint_limits(kin: KinematicModel, Q: np.ndarray, names, where: str) -> None:
-    """Refuse joint readings outside the URDF's limits, naming the row, joint, value and limits,
-    and saying so when the readings look like degrees (every one of them within the limits once
-    read as degrees)."""
-    lo, hi = kin.limits()
-    bad = (Q < lo - LIMIT_TOL) | (Q > hi + LIMIT_TOL)
-    if not bad.any():
-        return
-    i, j = (int(v) for v in np.argwhere(bad)[0])
-    c = kin.chain[j]
-    unit = "m" if c.kind == "prismatic" else "rad"
-    msg = (f"{where}, row '{names[i]}', joint '{c.name}': {Q[i, j]:.6g} {unit} is outside the "
-           f"joint's limits [{lo[j]:.6g}, {hi[j]:.6g}] {unit} in {kin.source} "
-           f"({int(bad.any(axis=1).sum())} of {len(Q)} rows are outside)")
-    rev = np.array([k.kind != "prismatic" for k in kin.chain])
-    if rev.any():
-        as_deg = Q.copy()
-        as_deg[:, rev] = np.radians(Q[:, rev])
-        if not ((as_deg < lo - LIMIT_TOL) | (as_deg > hi + LIMIT_TOL)).any():
-            msg += ("; these look like degrees (read as degrees, every reading is within the "
-                    "limits): joint readings are in radians")
-    raise InputError(msg, culprit=c.name)
-
-
 # ------------------------------------------------------------------------------ the stages
 @dataclass
 class Start:
@@ -206,7 +171,8 @@ class Start:
     (4, 4) [m], the classic model's fixed side, and how they were found."""
 
     used: str
-    """'sweeps', 'initial_guess' or 'hand_eye' (:attr:`FitOutcome.start`)."""
+    """'sweeps', 'initial_guess', 'hand_eye' or 'previous' (an earlier fit's solution)
+    (:attr:`FitOutcome.start`)."""
     corrections: np.ndarray
     sensor: np.ndarray
     target: np.ndarray
@@ -516,8 +482,22 @@ def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine,
     return A @ obs.camera.covariance @ A.T
 
 
+def warm_start(prev: FitOutcome) -> Start:
+    """A start at an earlier fit's solution (``watch``: the fit restarts from the last one as
+    images come in): its joint corrections and placements (one session)."""
+    fm = prev.model.full_parameters
+    corr = fm.joint_corrections(prev.model.full_vector(prev.fine.x))
+    _, S, G, extra = prev.model.state(prev.fine.x)
+    mount = Mount(prev.observations.mount)
+    points = prev.observations.kind == "points"
+    return Start("previous", corr, S, np.eye(4) if points else G,
+                 invert(G) if mount.in_hand else S,
+                 tool_points=np.asarray(extra, float) if points else None)
+
+
 def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
-            progress_factory=None, seconds: dict | None = None) -> FitOutcome:
+            progress_factory=None, seconds: dict | None = None,
+            start: Start | None = None) -> FitOutcome:
     """Rough (or initial guess) -> fine -> classic on an observations record; nothing is
     written. ``seconds`` may carry the observation stage's time ('detect').
 
@@ -527,7 +507,7 @@ def run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     are kept in the heap for reuse (:func:`pincal.observe.detection.keep_heap`)."""
     keep_heap()
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run_fit(kin, obs, opts, progress_factory, seconds)
+        return _run_fit(kin, obs, opts, progress_factory, seconds, start=start)
 
 
 def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q,
@@ -616,7 +596,7 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
 
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
              progress_factory=None, seconds: dict | None = None,
-             judge_hand_eye: bool = True) -> FitOutcome:
+             judge_hand_eye: bool = True, start: Start | None = None) -> FitOutcome:
     if opts.model == "auto":
         check_options(obs.kind, obs.mount, opts, obs.source)
         t0 = time.perf_counter()
@@ -655,7 +635,8 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         seen = ("the board was found in " if obs.kind == "images" else "") + str(n_used)
         raise InputError(f"{obs.source}: {seen} {obs.what}; at least {opts.min_images} are "
                          "needed (the paper's protocol takes 10 per joint)", culprit=obs.source)
-    st = _starts(kin, obs, Q, opts) if obs.sessions else _start(kin, obs, data, Q, opts)
+    st = (start if start is not None else
+          _starts(kin, obs, Q, opts) if obs.sessions else _start(kin, obs, data, Q, opts))
     secs["rough"] = time.perf_counter() - t0
     if bar:
         bar.update()
@@ -850,7 +831,8 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
 def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
         opts: FitOptions | None = None, progress_factory=None,
         observations: str | Path | None = None, validate: str | Path | None = None,
-        overwrite: bool = False, painter=None, png: bool = False, search=None) -> dict:
+        overwrite: bool = False, painter=None, png: bool = False, search=None,
+        task: str | Path | None = None, point: str | None = None) -> dict:
     """Calibrate: write OUT/calibrated.urdf (OUT/suspect.urdf when a quality gate fails),
     OUT/report.json, OUT/observations.json, figures and report.html; returns the report.
 
@@ -861,15 +843,29 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     (matplotlib), drawn by ``painter``, a :class:`pincal.outputs.report.painter.Painter` already
     started (the command line starts one before the solver's libraries load), or by one
     started here. ``search``: the capture's corner search, already started (the command line
-    starts it as soon as capture.yaml is read)."""
+    starts it as soon as capture.yaml is read). ``task``: a task.csv whose poses' predicted
+    accuracy goes into report.json ``accuracy.task``; ``point``: ``--point`` (the tool point of
+    the accuracy figures: 'target' or 'x,y,z' [m] in the tool frame)."""
+    from .identify.accuracy import PointSpec
+    from .inputs.task import read_task
+
     opts = opts or FitOptions()
     urdf, out = Path(urdf), Path(out)
+    spec = PointSpec.parse(point)
     folders = list(captures) if isinstance(captures, list | tuple) else [captures]
     roots = [c.root if isinstance(c, Capture) else c for c in folders]
-    inputs = [urdf] + [Path(p) for p in (*roots, observations, validate) if p is not None]
+    inputs = [urdf] + [Path(p) for p in (*roots, observations, validate, task)
+                       if p is not None]
     check_out_folder(out, inputs, overwrite)
     if validate is not None:
         read_capture(validate)  # bad input named before the fit runs
+    task_rows = None
+    if task is not None:  # read before the fit: bad input named at once
+        first = folders[0]
+        tool = (Observations.read(observations).tool_frame if first is None
+                else first.tool_frame if isinstance(first, Capture)
+                else read_capture(first).tool_frame)
+        task_rows = read_task(task, KinematicModel.from_urdf(urdf, tool))
     from .outputs.report.painter import Painter
 
     # the drawing processes (PNG figures only) start now: their matplotlib import runs beside
@@ -877,327 +873,11 @@ def fit(urdf: str | Path, captures: str | Path | None, out: str | Path,
     with Painter(processes=0 if painter or not png else min(2, os.cpu_count() or 1)) as own:
         painter = painter or own
         fo = fit_outcome(urdf, captures, opts, progress_factory, observations, search)
-        report = build_report(fo, opts, urdf)
+        report = build_report(fo, opts, urdf, task_rows, spec)
         if validate is not None:
-            ev = evaluate_report(urdf, validate, report, "the calibration", progress_factory)
+            from .commands.evaluate import evaluate, validation_entry
+
+            ev = evaluate(urdf, validate, Calibration(report, "the calibration"),
+                          progress_factory)
             report["accuracy"]["validation"] = validation_entry(ev)
         return write_outputs(fo, opts, urdf, out, report=report, painter=painter, png=png)
-
-
-# ------------------------------------------------------------------------------ evaluate
-def validation_entry(ev: dict) -> dict:
-    """report.json's ``accuracy.validation`` from an evaluation of other poses."""
-    if ev["observations"] == "images":
-        a, b = ev["after"]["px"], ev.get("before", {}).get("px", {})
-        out = {"captures": ev["captures"], "images": ev["n_used"], "mean_px": a["mean"],
-               "rms_px": a["rms"], "classic_mean_px": b.get("mean")}
-        if "after_geometric" in ev:
-            out["geometric_rms_px"] = ev["after_geometric"]["px"]["rms"]
-        return out
-    a, b = ev["after"]["position_mm"], ev.get("before", {}).get("position_mm", {})
-    out = {"captures": ev["captures"], "rows": ev["n_used"], "mean_mm": a["mean"],
-           "rms_mm": a["rms"], "classic_mean_mm": b.get("mean")}
-    if "after_geometric" in ev:  # the calibration's geometric part alone
-        out["geometric_rms_mm"] = ev["after_geometric"]["position_mm"]["rms"]
-    return out
-
-
-def evaluate(urdf: str | Path, captures: str | Path, report_path: str | Path,
-             progress_factory=None, reregister: bool = False) -> dict:
-    """Errors of a calibration (and of its classic model) on another capture folder: per row
-    and over all, in px for images, mm and degrees for poses and points; ``reregister``: the
-    placements re-fitted first (:func:`evaluate_report`)."""
-    return evaluate_report(urdf, captures, load_report(report_path), report_path,
-                           progress_factory, reregister=reregister)
-
-
-def _observed(urdf, captures, rep: dict, report_path, progress_factory=None,
-              reestimate: bool = False):
-    """A capture folder observed for a calibration's report: (kinematics, observations,
-    rows, capture); the folder's tool frame, mount and kind must be the calibration's, and
-    its images are read with the calibration's intrinsics (``reestimate``: with the folder's
-    own when it has intrinsics/ images: calibrated from those and its robot images)."""
-    capture = read_capture(captures)
-    kind = rep.get("observations", "images")
-    mount = rep.get("mount", "eye-to-hand")
-    for what, theirs, ours in (("tool_frame", capture.tool_frame, rep["tool_frame"]),
-                               ("mount", capture.mount, mount),
-                               ("observations", capture.observations, kind)):
-        if theirs != ours:
-            raise InputError(f"{capture.yaml_path}: {what} '{theirs}' differs from the "
-                             f"calibration's '{ours}'", culprit=str(capture.yaml_path))
-    kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
-    capture.joint_values(kin)
-    intr = calibration_from_report(rep, kin, report_path)["intrinsics"]
-    if reestimate and capture.observations == "images" and capture.intrinsics_images:
-        intr = None
-    obs = observe(capture, progress_factory,
-                  intrinsics=None if intr is None else (intr.K, intr.dist),
-                  chain_joints=kin.joint_names)
-    Q = obs.joint_values(kin)
-    check_joint_limits(kin, Q, obs.names, obs.table_path)
-    data = obs.chain_data(Q)
-    if len(data.rows) == 0:
-        raise InputError(f"{capture.root}: the board was found in none of its images",
-                         culprit=str(capture.root))
-    return kin, obs, data, capture
-
-
-def report_terms(rep: dict, kin: KinematicModel, where):
-    """The non-geometric terms of a report (report.json ``model.terms``) as a TermSet, or None
-    (a geometric calibration)."""
-    from .model.terms import TermSet
-
-    entry = rep.get("model") or {}
-    if not entry.get("terms"):
-        return None
-    try:
-        return TermSet.from_dict(entry, kin)
-    except (KeyError, ValueError, TypeError) as exc:
-        raise InputError(f"{where}: model.terms cannot be read ({exc})",
-                         culprit=str(where)) from None
-
-
-def _report_models(kin, obs: Observations, rep: dict, report_path, capture,
-                   intrinsics=None) -> list:
-    """[(label, chain model with its chain held, x, placement indices)] of the calibration
-    ('after') and of its classic model ('before', when the report has one): a model's chain is
-    the nominal one plus the vector's corrections, so the calibration is the nominal URDF at
-    x = its corrections. The placement indices are the sensor and target blocks' (the
-    tracker's block alone for points: the markers are held with the chain)."""
-    mount, kind = rep.get("mount", "eye-to-hand"), rep.get("observations", "images")
-    cals = [("after", calibration_from_report(rep, kin, report_path))]
-    terms = report_terms(rep, kin, report_path)
-    if terms is not None:  # calibrated.urdf's geometric model, beside the full one
-        cals.append(("after_geometric", calibration_from_report(rep, kin, report_path,
-                                                                geometric=True)))
-    if rep.get("classic"):
-        cals.append(("before", calibration_from_report(rep["classic"], kin, report_path,
-                                                       nominal=True, top=rep)))
-    out = []
-    for label, cal in cals:
-        with_terms = terms is not None and label == "after"
-        pm = ParameterMap(kin.joint_names, mount=mount, terms=terms if with_terms else None)
-        table = None
-        if kind == "points":
-            missing = [m for m in obs.markers if m not in cal["tool_points"]]
-            if missing:
-                raise InputError(f"{capture.csv_path}: marker '{missing[0]}' is not in the "
-                                 f"calibration {report_path}", culprit=missing[0])
-            table = np.array([cal["tool_points"][m] for m in obs.markers])
-        model = chain_model(kin, pm, cal["sensor"], cal["target"],
-                            intrinsics or cal["intrinsics"], table).hold_chain()
-        x = pm.with_joint_corrections(pm.zeros(), cal["corrections"])
-        if with_terms:
-            x[pm.term_slice] = [t["value"] for t in rep["model"]["terms"]]
-        sb = pm.block(pm.sensor)
-        free = (np.arange(sb.start, sb.start + 6) if kind == "points"
-                else pm.frame_indices())
-        out.append((label, model, x, free))
-    return out
-
-
-def evaluate_report(urdf: str | Path, captures: str | Path, rep: dict, report_path,
-                    progress_factory=None, reregister: bool = False,
-                    opts: FitOptions | None = None) -> dict:
-    """:func:`evaluate` of a report already read (``report_path`` names it in messages).
-    ``reregister``: each model's placements are first re-fitted to these rows, its chain held
-    (:mod:`pincal.identify.reregister`): the figures then judge the kinematics alone, as
-    after a camera or a board moved."""
-    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory)
-    kind = rep.get("observations", "images")
-    session = matching_session(rep, capture)
-    if session is not None:
-        rep = session_view(rep, session)
-    placement = ("reregistered" if reregister else
-                 f"session {session['label']}" if session is not None else "held")
-    out = {"captures": str(capture.root), "calibration": str(report_path),
-           "observations": kind, "n_rows": obs.n_rows, "n_used": int(len(data.rows)),
-           "urdf": recognise_urdf(rep, kin, report_path), "reregistered": bool(reregister),
-           "placement": placement, "label": capture.label}
-    per_row = {}
-    for label, model, x, free in _report_models(kin, obs, rep, report_path, capture):
-        if reregister or (label == "after" and session is None):
-            rr = reregister_placements(model, x, data.observations, free, opts or FitOptions(),
-                                       lambda m, z: errors_by_row(m, z, data))
-            if not reregister:  # the held placements scored; the re-registered kept aside
-                out["verdict"] = placement_verdict(rep, rr, kind, capture)
-                rr = None
-            else:
-                x = rr.x
-                out.setdefault("moved", {})[label] = rr.moved
-        totals, rows = errors_by_row(model, x, data)
-        out[label] = totals
-        per_row[label] = rows
-    images = []
-    k_of = {int(i): k for k, i in enumerate(data.rows)}
-    for i, name in enumerate(obs.names):
-        entry = {"image": name, "found": i in k_of, "reason": obs.reasons[i]}
-        for label in ("before", "after", "after_geometric"):
-            for metric, vals in per_row.get(label, {}).items():
-                entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)
-        images.append(entry)
-    out["images"] = images
-    if kind == "images":  # the keys of earlier versions
-        out["n_images"], out["n_found"] = out["n_rows"], out["n_used"]
-        for label in ("before", "after"):
-            px = out.get(label, {}).get("px", {})
-            out[f"mean_px_{label}"] = px.get("mean")
-            out[f"rms_px_{label}"] = px.get("rms")
-    return out
-
-
-def matching_session(rep: dict, capture) -> dict | None:
-    """The calibration's session (report.json ``sessions[k]``) whose label is the capture
-    folder's (:attr:`pincal.inputs.captures.Capture.label`: capture.yaml's ``session``, else
-    the folder's name), or None."""
-    return next((s for s in rep.get("sessions") or [] if s.get("label") == capture.label),
-                None)
-
-
-def session_view(rep: dict, session: dict) -> dict:
-    """The report as one of its sessions saw the rig: its placements (and its classic
-    model's, and the geometric fit's where the report holds them per session) in place of
-    the last session's."""
-    mount = Mount(rep.get("mount", "eye-to-hand"))
-    keys = mount.report_keys
-    view = {**rep, **{k: session[k] for k in keys}}
-    if session.get("classic"):
-        view["classic"] = {**rep.get("classic", {}), **session["classic"]}
-    geo = (rep.get("model") or {}).get("geometric")
-    if geo and geo.get("sessions"):
-        mine = next((g for g in geo["sessions"] if g.get("label") == session["label"]), None)
-        if mine is not None:
-            view["model"] = {**rep["model"], "geometric": {**geo, **{k: mine[k] for k in keys}}}
-    return view
-
-
-def placement_verdict(rep: dict, rr, kind: str, capture) -> dict:
-    """evaluate's verdict on the placements it held (a folder of no session of the
-    calibration): {ok, held, reregistered, limit, unit, reason}. Not ok when the held
-    placements leave more than :data:`CHECK_RATIO` x the calibration's own residual and
-    re-registering them brings it within that, or at least halves it (check's rule, and a
-    move seen beside a change): the rows were not taken at the placement held."""
-    metric = "px" if kind == "images" else "position_mm"
-    unit = "px" if kind == "images" else "mm"
-    expected, _ = calibration_residual(rep)
-    limit = CHECK_RATIO * expected
-    held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
-    bad = held > limit and (now <= limit or now <= 0.5 * held)
-    reason = ""
-    if bad:
-        sessions = [s["label"] for s in rep.get("sessions") or []]
-        reason = (f"{capture.root}: with the calibration's placements"
-                  + (" (the last session's)" if sessions else "")
-                  + f" these rows leave {held:.4g} {unit} RMS, above {limit:.4g} {unit} "
-                  f"({CHECK_RATIO:g}x the calibration's own {expected:.4g}); re-registered they "
-                  f"leave {now:.4g} {unit}: they were not taken at the placement held (the "
-                  "camera, the tracker or the board stood elsewhere). Score them with "
-                  "--reregister"
-                  + (f", or label the folder as the session it belongs to (capture.yaml "
-                     f"session: one of {', '.join(sessions)})" if sessions else ""))
-    return {"ok": not bad, "held": held, "reregistered": now, "limit": limit, "unit": unit,
-            "reason": reason}
-
-
-# ------------------------------------------------------------------------------ check
-CHECK_RATIO = 1.5
-"""The new rows pass when their RMS residual is at most this times the calibration's own."""
-
-
-def calibration_residual(rep: dict) -> tuple[float, str]:
-    """(the calibration's own RMS residual, what it is): its validation on other poses when
-    it has one (the held-out figure new images should reach), else its in-sample residual on
-    the rows kept; px for images, mm for poses and points."""
-    val = (rep.get("accuracy") or {}).get("validation")
-    if rep.get("observations", "images") == "images":
-        if val and val.get("rms_px") is not None:
-            return float(val["rms_px"]), "validation"
-        return float(rep["residuals_px"]["rms_after"]), "in-sample"
-    if val and val.get("rms_mm") is not None:
-        return float(val["rms_mm"]), "validation"
-    return float(rep["errors"]["after"]["position_mm"]["rms"]), "in-sample"
-
-
-def check(urdf: str | Path, captures: str | Path, report_path: str | Path,
-          out: str | Path | None = None, progress_factory=None,
-          opts: FitOptions | None = None) -> dict:
-    """Does a calibration still hold on new images (or rows)? The kinematics and intrinsics
-    held, the placements re-fitted (:mod:`pincal.identify.reregister`); with r_cal the
-    calibration's own RMS residual (:func:`calibration_residual`) and the limit
-    :data:`CHECK_RATIO` x r_cal, the verdict is
-
-    * ``valid``: with the calibration's placements as they were, the new rows' RMS residual is
-      within the limit;
-    * ``moved``: it is not, but re-registered it is: the camera or the board moved, the
-      kinematics hold (the re-registered placements are written);
-    * ``changed``: even re-registered it is above the limit: the robot changed; recalibrate.
-
-    Writes OUT/check.json (and for ``moved`` OUT/report.json: the calibration with the
-    re-registered placements) when ``out`` is given; returns check.json's content."""
-    opts = opts or FitOptions()
-    rep = load_report(report_path)
-    kin, obs, data, capture = _observed(urdf, captures, rep, report_path, progress_factory,
-                                        reestimate=True)
-    session = matching_session(rep, capture)
-    if session is not None:  # the folder is one of the calibration's sessions: its placements
-        rep = session_view(rep, session)
-    new_camera = obs.kind == "images" and obs.camera.source != "given"
-    _, model, x, free = _report_models(kin, obs, rep, report_path, capture,
-                                       obs.camera.intrinsics if new_camera else None)[0]
-    with threadpool_limits(limits=1, user_api="blas"):
-        rr = reregister_placements(model, x, data.observations, free, opts,
-                                   lambda m, z: errors_by_row(m, z, data))
-    images = obs.kind == "images"
-    metric = "px" if images else "position_mm"
-    expected, source = calibration_residual(rep)
-    limit = CHECK_RATIO * expected
-    held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
-    verdict = "valid" if held <= limit else "moved" if now <= limit else "changed"
-    mount = Mount(obs.mount)
-    k_of = {int(i): k for k, i in enumerate(data.rows)}
-    per = "rms_px" if images else "position_mm"
-    rows = [{"image": name, "found": i in k_of, "reason": obs.reasons[i],
-             f"{per}_held": float(rr.held_rows[per][k_of[i]]) if i in k_of else None,
-             f"{per}_now": float(rr.now_rows[per][k_of[i]]) if i in k_of else None}
-            for i, name in enumerate(obs.names)]
-    result = {
-        "verdict": verdict, "calibration": str(report_path), "captures": str(capture.root),
-        "placement": "held" if session is None else f"session {session['label']}",
-        "observations": obs.kind, "mount": obs.mount, "rows": int(len(data.rows)),
-        ("residual_px" if images else "residual_mm"): {
-            "calibration": expected, "calibration_source": source, "limit": limit,
-            "now": held, "reregistered": now},
-        "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
-        "placements": mount.to_report(rr.sensor, rr.target),
-        "images": rows}
-    if images:
-        c = obs.camera
-        result["intrinsics"] = {
-            "re_estimated": bool(new_camera),
-            "source": "the calibration's" if not new_camera else c.source,
-            "K": c.K.tolist(), "dist": c.dist.tolist(), "image_size": list(c.image_size),
-            "rms_px": c.rms_px}
-        if new_camera:
-            old_k = np.array(rep["intrinsics"]["K"], float)
-            result["intrinsics"]["change_px"] = {
-                name: float(c.K[i, j] - old_k[i, j])
-                for name, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)),
-                                     ("cy", (1, 2)))}
-    if out is not None:
-        out = Path(out)
-        check_out_folder(out, [Path(urdf), Path(captures), Path(report_path)], overwrite=True)
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(result, out / "check.json")
-        if new_camera and verdict != "changed":
-            write_camera_info(result["intrinsics"], out / "camera_info.yaml")
-        if verdict == "moved":
-            moved_rep = {**rep, **mount.to_report(rr.sensor, rr.target),
-                         "reregistered": {"from": str(report_path),
-                                          "captures": str(capture.root), "moved": rr.moved}}
-            if new_camera:
-                moved_rep["intrinsics"] = {**rep["intrinsics"], **{
-                    k: result["intrinsics"][k] for k in ("K", "dist", "image_size", "rms_px")},
-                    "source": f"re-estimated by check from {capture.root}"}
-            write_json(moved_rep, out / "report.json")
-    return result

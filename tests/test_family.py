@@ -109,7 +109,7 @@ def test_check_on_the_same_rig_holds_what_it_cannot_see(family_fits, tmp_path, n
     camera and the board had slid 370 mm together on the gantry, 3.8 mm on the SCARA). The
     gantry's tool only turns about its wrist's axis, so that slide is exactly unseen and named
     as held; the SCARA's calibrated axes are tilted by milliradians, which show it weakly."""
-    from pincal.pipeline import check
+    from pincal.commands.check import check
 
     rep, sim, code, fit_dir = family_fits[(name, "eye-to-hand")]
     res = check(robot(name).urdf, sim / "heldout", fit_dir / "report.json", tmp_path / "c")

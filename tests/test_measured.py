@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from pincal.cli import main
+from pincal.commands.evaluate import evaluate
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel, invert
 from pincal.observe.record import observe
 from pincal.options import FitOptions
 from pincal.outputs.report.build import errors_by_row
-from pincal.pipeline import evaluate, run_fit, write_outputs
+from pincal.pipeline import run_fit, write_outputs
 from pincal.simulate.evaluation import rigid_align, robot_frame_corner_error
 from pincal.simulate.rig import SimulationOptions, simulate
 

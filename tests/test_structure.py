@@ -136,7 +136,7 @@ STAGES = (
     ("pincal.outputs",),
     ("pincal.plan",),
     ("pincal.simulate",),
-    ("pincal.pipeline",),
+    ("pincal.pipeline", "pincal.commands"),
     ("pincal.cli", "pincal.__main__", "pincal"),
 )
 """The floors, lowest first: a module imports from its own floor or from those below it (the
@@ -164,4 +164,4 @@ def test_the_top_level_holds_the_entry_points_and_the_stages():
     assert len(top) <= 9, top
     stages = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
     assert stages == {"inputs", "observe", "model", "identify", "outputs", "body", "plan",
-                      "simulate", "vision"}, stages
+                      "simulate", "vision", "commands"}, stages

@@ -623,10 +623,13 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
         return np.linalg.qr(np.vstack([R_data, prior.rows(x0, np.arange(pm.size),
                                                           at_noise)[1]]), mode="r")
 
+    held = [i for k in still for i in range(pm.size)
+            if pm.describe(i)[0].name == model.kinematics.joint_names[k]]
+
     def identify(R, at_noise):
         ident = analyse(R, pm, cand, opts.rank_tol, axes, data=obs.data_name,
                         thresholds=opts.fix_thresholds, noise=at_noise, precision=precision,
-                        unit="px" if obs.in_pixels else "of the stated noise")
+                        unit="px" if obs.in_pixels else "of the stated noise", extra=held)
         for k in still:
             name = model.kinematics.joint_names[k]
             unit = "m" if model.kinematics.chain[k].kind == "prismatic" else "rad"

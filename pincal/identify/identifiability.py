@@ -42,6 +42,9 @@ class Identifiability:
     """{fixed parameter name: [kept parameter names it merges into, largest first]}."""
     weak: tuple = ()
     """Names of the fixed parameters seen too weakly at ``noise`` (not merges)."""
+    directions: dict = field(default_factory=dict)
+    """{fixed parameter name: {kept parameter name: c}}: the direction e_fixed + sum c e_kept
+    moves no observation (a merge) or least (a weak one): what the data cannot see of it."""
 
 
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
@@ -116,8 +119,11 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
             tol: float = TOL, axes: dict | None = None, data: str = "the images",
             thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5), noise: float | None = None,
-            precision: np.ndarray | None = None, unit: str = "px") -> Identifiability:
-    """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J.
+            precision: np.ndarray | None = None, unit: str = "px",
+            extra=()) -> Identifiability:
+    """Identifiable set of the parameters ``candidates`` (default: all) from the Jacobian J;
+    ``extra``: parameters outside the candidates (held: a joint that barely moves) whose
+    unseen directions are wanted too (:attr:`Identifiability.directions`).
 
     The rank r comes from the SVD of the unit-column Jacobian (singular values above ``tol``
     times the largest); its null space N (one column per dependency) says which sets can be
@@ -162,6 +168,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     explanations = {}
     merges = {}
     weak = []
+    directions = {}
     col_norms = np.linalg.norm(J, axis=0)
     Jall = J / np.where(col_norms > 0, col_norms, 1.0)
     svk = np.array([1.0])
@@ -185,8 +192,23 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         # above 5% of the largest
         mags = np.abs(coef)
         tops = np.argsort(-mags, axis=0)[:3]
+        held = [int(i) for i in extra if int(i) not in set(cand)]
+        if held:  # the held ones' directions: e_i less what the kept columns take of it
+            Jh = Jall[:, held]
+            ch = (solve_triangular(Rk, Qk.T @ Jh) if dk.min() > 1e-12 * dk.max()
+                  else np.linalg.lstsq(Jk, Jh, rcond=None)[0])
+            for f, i in enumerate(held):
+                w = -ch[:, f] * col_norms[i] / np.where(col_norms[kept_sorted] > 0,
+                                                        col_norms[kept_sorted], 1.0)
+                directions[pm.names[i]] = {pm.names[int(kept_sorted[t])]: float(w[t])
+                                           for t in np.flatnonzero(np.abs(w) > 1e-9)}
         for f, i in enumerate(fixed_sorted):
             name = pm.names[i]
+            # the direction the data cannot see: e_i less what the kept columns take of it
+            w = -coef[:, f] * col_norms[i] / np.where(col_norms[kept_sorted] > 0,
+                                                      col_norms[kept_sorted], 1.0)
+            directions[name] = {pm.names[int(kept_sorted[t])]: float(w[t])
+                                for t in np.flatnonzero(np.abs(w) > 1e-9)}
             if col_norms[i] == 0:
                 explanations[name] = f"{describe(pm, i, axes)} does not change {data} at all"
                 continue
@@ -217,7 +239,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                   + f": {data} cannot tell them apart")
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"),
-                           noise if judged else None, merges, tuple(weak))
+                           noise if judged else None, merges, tuple(weak), directions)
 
 
 def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:

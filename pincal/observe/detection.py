@@ -402,6 +402,23 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         found.update({Path(k): c for k, c in frames.items()})
     if bar:
         bar.close()
+    return detections_from(capture, found, robot_paths, intr_paths, robot_images_join,
+                           intrinsics, max_views)
+
+
+def detections_from(capture: Capture, found: dict, robot_paths=None, intr_paths=None,
+                    robot_images_join: bool = True, intrinsics=None,
+                    max_views: int = 100) -> Detections:
+    """:func:`detect_capture`'s stage after the corner search: the corners ``found`` ({path:
+    Corners or None}) of the capture's robot and intrinsics images checked, the intrinsics
+    (given, capture.yaml's, or calibrated) and each robot image's board pose. ``watch`` calls
+    it with the corners of the images arrived so far."""
+    board = capture.board
+    rec = capture.recording is not None
+    if robot_paths is None:
+        robot_paths = [capture.image_path(n) for n in capture.images]
+    if intr_paths is None:
+        intr_paths = [capture.intrinsics_path(n) for n in capture.intrinsics_images]
     for p, c in found.items():
         if c is None:
             if rec and p in robot_paths:

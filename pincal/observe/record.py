@@ -513,6 +513,17 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
     det = detect_capture(capture, workers=workers, progress_factory=progress_factory,
                          robot_images_join=robot_images_join, intrinsics=intrinsics,
                          max_views=max_views, chain_joints=chain_joints, search=search)
+    return record_of(capture, det)
+
+
+def record_of(capture: Capture, det) -> Observations:
+    """The observations record of an image capture from its detections
+    (:class:`pincal.observe.detection.Detections`)."""
+    common = dict(kind=capture.observations, source=str(capture.root),
+                  tool_frame=capture.tool_frame, mount=capture.mount,
+                  joint_header=capture.joint_header, names=capture.images,
+                  joint_table=capture.joint_table, initial_guess=capture.initial_guess,
+                  warnings=capture.warnings)
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,

@@ -66,25 +66,25 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
     q_0 = q_t - d(q_t), until |xi| < 1e-12 or :data:`MAX_ITER` steps. ``residual``: the
     largest |xi| left over the rows (metres and radians together). Near a singular pose the
     commands move far along the weak direction: that is what the exact pose takes.
-    ``report``: report.json's dict or its path."""
+    ``report``: report.json's dict, its path, or a
+    :class:`pincal.model.calibration.Calibration`."""
+    from ..model.calibration import Calibration
     from ..model.chain import KinematicModel, log6
     from ..model.geometry import invert
-    from ..model.terms import TermSet
-    from .report.build import calibration_from_report, load_report
 
-    rep, where = ((report, "the report") if isinstance(report, dict)
-                  else (load_report(report), str(report)))
+    cal = Calibration.of(report, "the report")
+    rep, where = cal.report, cal.where
     q = np.asarray(joint_values, float)
     one = q.ndim == 1
     Q = np.atleast_2d(q)
-    ref = KinematicModel.from_urdf(urdf or rep["robot"], rep["tool_frame"])
+    chain = cal.chain(urdf or rep["robot"])
+    ref = chain.kin
     if Q.shape[1] != ref.n:
         raise InputError(f"{where}: {Q.shape[1]} joint values given, the chain has {ref.n} "
                          f"({', '.join(ref.joint_names)})", culprit="joint_values")
-    full = ref.with_corrections(calibration_from_report(rep, ref, where)["corrections"])
-    entry = rep.get("model") or {}
-    terms = TermSet.from_dict(entry, ref) if entry.get("terms") else None
-    theta = np.array([t["value"] for t in entry.get("terms", ())], float)
+    full = chain.calibrated
+    terms = cal.terms(ref)
+    theta = cal.term_values()
     # the torques on the nominal chain, as the fit computed them (the URDF given when the
     # report's robot is not where it was)
     nominal = (KinematicModel.from_urdf(rep["robot"], rep["tool_frame"])

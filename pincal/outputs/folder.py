@@ -16,7 +16,8 @@ OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.jso
              "report.html", "pixel_error.png", "position_error.png", "board_positions.png",
              "convergence.png", "axes.png", "corrections.png", "view3d.html", "camera_info.yaml",
              "joint_origins.yaml", "ur_kinematics.yaml", "joint_offsets.yaml",
-             "handeye.yaml", "suspect.handeye.yaml", "compensation.yaml")
+             "handeye.yaml", "suspect.handeye.yaml", "compensation.yaml", "watch.json",
+             "watch.html", "next.csv")
 """Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 

@@ -42,18 +42,14 @@ from ..inputs.captures import (
     read_yaml,
 )
 from ..inputs.csvfiles import read_joints_csv
+from ..model.calibration import Calibration
 from ..model.camera import Intrinsics
 from ..model.chain import KinematicModel
 from ..model.parameters import ParameterMap
 from ..model.placement import Mount
 from ..model.predict import CornerModel, CornerObservations
 from ..options import PlanOptions
-from ..outputs.report.build import (
-    calibration_from_report,
-    load_report,
-    tool_position_jacobian,
-    tool_position_std,
-)
+from ..outputs.report.build import tool_position_jacobian, tool_position_std
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
@@ -96,8 +92,12 @@ class CalibratedRig:
                                          self.target)
 
 
-def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig:
-    rep = load_report(report_path)
+def load_rig(urdf: Path, capture_yaml: Path, calibration) -> CalibratedRig:
+    """What plan knows of the rig: the calibration (report.json's path, or a
+    :class:`pincal.model.calibration.Calibration`) on the chain of ``urdf``, and capture.yaml's
+    board, camera, mount and work cell (which must be the calibration's)."""
+    cal = Calibration.of(calibration)
+    rep, report_path = cal.report, cal.where
     data = read_yaml(capture_yaml)
     check_keys(data, TOP_KEYS, capture_yaml)
     if data.get("observations", "images") != "images":
@@ -113,9 +113,9 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig
     if tool != rep["tool_frame"]:
         raise InputError(f"{capture_yaml}: tool_frame '{tool}' differs from the calibration's "
                          f"'{rep['tool_frame']}'", culprit=str(capture_yaml))
-    kin = KinematicModel.from_urdf(urdf, rep["tool_frame"])
-    cal = calibration_from_report(rep, kin, report_path)
-    corr, S, G, intr = cal["corrections"], cal["sensor"], cal["target"], cal["intrinsics"]
+    chain = cal.chain(urdf)
+    kin, corr = chain.kin, chain.corrections
+    (S, G), intr = cal.placements, cal.intrinsics
     if intr is None and camera.K is not None:
         intr = Intrinsics(camera.K, camera.dist, camera.image_size)
     if intr is None:
@@ -125,7 +125,7 @@ def load_rig(urdf: Path, capture_yaml: Path, report_path: Path) -> CalibratedRig
     obstacles, clearance = parse_workcell(data, capture_yaml)
     return CalibratedRig(kin.with_corrections(corr), kin, corr, S, G, intr, mount, board,
                          float(sigma), None if home is None else np.array(home, float),
-                         cal["urdf"], obstacles, clearance)
+                         chain.urdf, obstacles, clearance)
 
 
 def existing_poses(rig: CalibratedRig, path: Path | None) -> np.ndarray:
@@ -327,36 +327,109 @@ def predicted_std(rig: CalibratedRig, S: np.ndarray, free: np.ndarray, pm: Param
     return tool_position_std(T, J, cov[pm.joint_slice, pm.joint_slice])
 
 
-def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray) -> None:
+def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray,
+                     predicted_mm=None) -> None:
+    """A joints.csv of planned poses (with ``predicted_mm``, the column plan --task adds)."""
     with Path(path).open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["image", *joint_names])
-        for nm, q in zip(names, Q, strict=True):
-            w.writerow([nm, *(repr(float(v)) for v in q)])
+        w.writerow(["image", *joint_names] + (["predicted_mm"] if predicted_mm is not None
+                                              else []))
+        for k, (nm, q) in enumerate(zip(names, Q, strict=True)):
+            w.writerow([nm, *(repr(float(v)) for v in q)]
+                       + ([f"{predicted_mm[k]:.6g}"] if predicted_mm is not None else []))
+
+
+def cal_of(report_path):
+    """The calibration record of report.json (read once per plan), or the record given."""
+    if isinstance(report_path, Calibration):
+        return report_path
+    key = str(report_path)
+    if _CALS.get("key") != key:
+        _CALS.update(key=key, cal=Calibration.load(report_path))
+    return _CALS["cal"]
+
+
+_CALS: dict = {}
+
+
+def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, rejected,
+               opts: PlanOptions, out_csv: Path, safety, srdf, clearance) -> dict:
+    """plan --task (:mod:`pincal.plan.task`): the candidates' information on the fit's own
+    model, the task's weight, the greedy choice to the target."""
+    from ..identify.accuracy import PointSpec, task_weight
+    from ..inputs.task import read_task
+    from .task import cumulative_mm, greedy_task, limits
+
+    chain = cal.chain(urdf)
+    ids, Q_task = read_task(task, chain.kin)
+    fm = cal.fit_model(chain)
+    spec = PointSpec.parse(point)
+    W = task_weight(fm.model, fm.x, fm.free, Q_task, spec, cal.kind, cal.board_centre)
+    sigma2 = float(cal.sigma or 0.1) ** 2
+    A0 = sigma2 * np.linalg.pinv(fm.covariance, rcond=1e-14, hermitian=True)
+    pts = rig.board.object_points()
+    obs = CornerObservations.full_board(cand, pts, np.zeros((len(cand), len(pts), 2)))
+    S, _ = fm.model.image_factors(fm.x, obs, fm.free)
+    tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n)
+    Q = cand[tp.chosen]
+    start = Q0[-1] if len(Q0) else seeds[0]
+    order = order_by_travel(Q, start)
+    Q, S_in_order = Q[order], S[np.array(tp.chosen, int)[order]] if tp.chosen else S[:0]
+    predicted = cumulative_mm(A0, S_in_order, W, sigma2)
+    names = [f"plan_{k:03d}.png" for k in range(len(Q))]
+    out_csv.parent.mkdir(parents=True, exist_ok=True)
+    write_joints_csv(out_csv, names, rig.kin.joint_names, Q, predicted)
+    why = limits(tp, opts.target_mm, opts.n, len(cand), W, A0, S, sigma2,
+                 [fm.names[i] for i in fm.free])
+    return {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
+            "existing": len(Q0), "n_free": int(len(fm.free)), "strategy": "task",
+            "rejected": rejected, "travel_rad": travel(Q, start),
+            "travel_unordered_rad": travel(cand[tp.chosen], start) if tp.chosen else 0.0,
+            "safety": None if safety is None else {
+                "srdf": None if srdf is None else str(srdf), "clearance_m": clearance,
+                "obstacles": [o.describe() for o in rig.obstacles],
+                "self_pairs": safety.self_pairs, "cell_pairs": safety.cell_pairs},
+            "task": {"poses": len(ids), "point": spec.describe(rig.mount, cal.kind),
+                     "target_mm": opts.target_mm, "now_mm": tp.now_mm,
+                     "predicted_mm": predicted, "floor_mm": tp.floor_mm,
+                     "reached": tp.reached, "why_not": why}}
 
 
 def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
          out_csv: str | Path, opts: PlanOptions, existing: str | Path | None = None,
-         srdf: str | Path | None = None, package_paths=(), collisions: bool = True) -> dict:
+         srdf: str | Path | None = None, package_paths=(), collisions: bool = True,
+         task: str | Path | None = None, point: str | None = None) -> dict:
     """Choose opts.n runnable poses and write them to out_csv (image names plan_000.png, ...)
     in an order of short joint travel from the last captured pose; returns a summary with the
     predicted tool position std [m] before and after them, the candidates turned down by
     reason and the travel. ``collisions=False`` leaves the robot's geometry out (a URDF whose
-    meshes cannot be had)."""
+    meshes cannot be had). ``task``: a task.csv: the strategy ``task`` (the default with it,
+    :mod:`pincal.plan.task`) chooses as many poses as ``opts.target_mm`` needs, at most
+    ``opts.n``, for the tool point ``point`` (``--point``)."""
     urdf, capture_yaml, out_csv = Path(urdf), Path(capture_yaml), Path(out_csv)
     if opts.n < 1:
         raise InputError(f"-n must be at least 1, not {opts.n}", culprit="-n")
     if opts.strategy not in STRATEGIES:
         raise InputError(f"--strategy must be one of {', '.join(STRATEGIES)}, not "
                          f"'{opts.strategy}'", culprit="--strategy")
+    strategy = (("task" if task is not None else "d-optimal") if opts.strategy == "auto"
+                else opts.strategy)
+    if strategy == "task" and task is None:
+        raise InputError("--strategy task needs --task task.csv (the poses the robot will work "
+                         "at)", culprit="--strategy")
+    if strategy == "task" and opts.target_mm <= 0:
+        raise InputError(f"--target-mm must be above 0 mm with --task, not {opts.target_mm}",
+                         culprit="--target-mm")
     if not capture_yaml.is_file():
         raise InputError(f"{capture_yaml}: no such capture.yaml", culprit=str(capture_yaml))
     existing = Path(existing) if existing else capture_yaml.parent / "joints.csv"
-    for p in (capture_yaml, urdf, Path(report_path), existing):
+    paths = [capture_yaml, urdf, existing] + ([Path(report_path)] if isinstance(
+        report_path, str | Path) else [])
+    for p in paths:
         if out_csv.resolve() == p.resolve():
             raise InputError(f"{out_csv}: would overwrite the input {p}; choose another -o",
                              culprit=str(out_csv))
-    rig = load_rig(urdf, capture_yaml, Path(report_path))
+    rig = load_rig(urdf, capture_yaml, cal_of(report_path))
     Q0 = existing_poses(rig, existing)
     rng = np.random.default_rng(opts.seed)
     if len(Q0):
@@ -373,11 +446,14 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
                          f"(of {opts.n} asked; turned down: {why or 'none'}); check the "
                          "calibration, capture.yaml and its work cell, or ask fewer",
                          culprit="-n")
+    if strategy == "task":
+        return _plan_task(rig, cal_of(report_path), urdf, task, point, cand, Q0, seeds,
+                          rejected, opts, out_csv, safety, srdf, clearance)
     S_c, free, pm = information(rig, np.vstack([Q0, cand]) if len(Q0) else cand)
     S_0, S_c = S_c[:len(Q0)], S_c[len(Q0):]
-    if opts.strategy == "random":
+    if strategy == "random":
         chosen = [int(i) for i in rng.choice(len(cand), size=opts.n, replace=False)]
-    elif opts.strategy == "d-optimal":
+    elif strategy == "d-optimal":
         chosen = greedy_d_optimal(S_0, S_c, opts.n)
     else:
         if opts.region == "captured" and len(Q0):
@@ -394,7 +470,7 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     write_joints_csv(out_csv, names, rig.kin.joint_names, Q)
     summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
-               "existing": len(Q0), "n_free": int(len(free)), "strategy": opts.strategy,
+               "existing": len(Q0), "n_free": int(len(free)), "strategy": strategy,
                "rejected": rejected, "travel_rad": travel(Q, start),
                "travel_unordered_rad": travel_chosen,
                "safety": None if safety is None else {

@@ -1,5 +1,5 @@
 """The 3D accuracy of a calibration against a known truth (the held-out errors on other
-captures are :func:`pincal.pipeline.evaluate`'s).
+captures are :func:`pincal.commands.evaluate.evaluate`'s).
 
 * robot-frame board-corner error (benchmarks, simulated truth only): the corners of the board
   in the root frame by the calibrated model and by the true robot, after the one rigid

@@ -1,11 +1,11 @@
-"""report.json: built from a fit's outcome, written, read back (docs/spec.md section 2).
+"""report.json: built from a fit's outcome and written (docs/spec.md section 2).
 
 One builder for every kind of observation and both mounts. The errors are given in the units a
 person reads: pixels for corners (``residuals_px``), millimetres and degrees for measured poses
 and points (``errors``); placements are 4x4 in metres under the mount's names
 (:meth:`pincal.model.placement.Mount.to_report`). :func:`json_default` is the JSON encoder of every
-file pincal writes; :func:`load_report` and :func:`calibration_from_report` read a report back
-for ``evaluate`` and ``plan``.
+file pincal writes. What the later commands read back is
+:class:`pincal.model.calibration.Calibration`.
 """
 
 from __future__ import annotations
@@ -16,15 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import InputError
 from ...identify.fine import per_image_rms
 from ...identify.identifiability import correlations
 from ...identify.selection import joint_offsets
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
-from ...model.chain import exp6, log6
+from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
 from ...model.geometry import without_rigid_motion
-from ...model.parameters import TWIST_LABELS
 from ...model.placement import Mount
 from ...version import __version__
 from .diagnosis import diagnose, disagreeing_sessions, repeated_poses
@@ -53,39 +51,6 @@ def write_json(obj, path: Path) -> None:
     Path(path).write_text(json.dumps(obj, indent=1, default=json_default))
 
 
-def load_report(path: str | Path) -> dict:
-    """A report.json written by fit; anything else is bad input naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such calibration report", culprit=str(path))
-    try:
-        rep = json.loads(path.read_text())
-        for key in ("parameters", "tool_frame"):
-            rep[key]
-        Mount(rep.get("mount", "eye-to-hand")).from_report(rep, path)
-    except (ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
-    return rep
-
-
-def report_joint_corrections(rep: dict, kin, where) -> np.ndarray:
-    """The calibrated joint corrections (n, 6) of a report, for the chain of ``kin``."""
-    corr = np.zeros((kin.n, 6))
-    names = list(kin.joint_names)
-    for p in rep["parameters"]:
-        if p["kind"] == "joint":
-            if p["joint"] not in names:
-                raise InputError(f"{where}: joint '{p['joint']}' is not on the chain of "
-                                 f"{kin.source}", culprit=p["joint"])
-            corr[names.index(p["joint"]), TWIST_LABELS.index(p["component"])] = p["estimate"]
-    return corr
-
-
-ORIGIN_TOL = 1e-7
-"""[m, rad-ish] How close a URDF joint placement must be to the report's nominal or calibrated
-one to count as the same (the corrected URDF reproduces the calibration to 1e-9)."""
-
-
 def chain_entry(kin, corrections: np.ndarray) -> list:
     """The report's ``chain``: per chain joint its nominal and calibrated placement (4x4 [m], in
     the parent joint's frame, fixed joints folded in), so that ``evaluate`` and ``plan`` can
@@ -94,75 +59,6 @@ def chain_entry(kin, corrections: np.ndarray) -> list:
              "calibrated": (kin.nominal_placement(k) @ exp6(corrections[k])).tolist()}
             for k, name in enumerate(kin.joint_names)]
 
-
-def recognise_urdf(rep: dict, kin, where) -> str:
-    """'nominal' or 'calibrated': which URDF of the report ``kin`` was loaded from (its chain's
-    joint placements against the report's ``chain``); any other is bad input naming the joints
-    that match neither. A report without ``chain`` (pincal 0.1) is taken as nominal."""
-    chain = rep.get("chain")
-    if not chain:
-        return "nominal"
-    entries = {c["joint"]: c for c in chain}
-    matches = {"nominal": [], "calibrated": []}
-    neither = []
-    for k, name in enumerate(kin.joint_names):
-        c = entries.get(name)
-        M = kin.nominal_placement(k)
-        hit = [w for w in matches if c and np.abs(M - np.array(c[w])).max() < ORIGIN_TOL]
-        for w in hit:
-            matches[w].append(name)
-        if not hit:
-            neither.append(name)
-    n = kin.n
-    if len(matches["calibrated"]) == n and len(matches["nominal"]) < n:
-        return "calibrated"
-    if len(matches["nominal"]) == n:
-        return "nominal"
-    raise InputError(f"{kin.source} is neither the nominal nor the calibrated URDF of {where}: "
-                     f"the origins of {', '.join(neither) or 'some joints'} match neither "
-                     "(pass the URDF the calibration was fitted from, or its calibrated.urdf)",
-                     culprit=kin.source)
-
-
-def _relative(have: np.ndarray, want: np.ndarray) -> np.ndarray:
-    """Per joint, the correction c with exp(have) exp(c) = exp(want) (n, 6)."""
-    return np.array([log6(np.linalg.inv(exp6(h)) @ exp6(w)) for h, w in zip(have, want,
-                                                                              strict=True)])
-
-
-def calibration_from_report(entry: dict, kin, where, nominal: bool = False,
-                            top: dict | None = None, geometric: bool = False) -> dict:
-    """{corrections (n, 6), sensor, target (4x4 blocks), intrinsics (or None), tool_points
-    ({marker: (3,)} or None), urdf ('nominal' or 'calibrated')} of a report (``top``) or of its
-    ``classic`` entry (``nominal``: the nominal chain), for a chain ``kin`` loaded from either
-    URDF of the report (:func:`recognise_urdf`)."""
-    top = entry if top is None else top
-    mount = Mount(top.get("mount", "eye-to-hand"))
-    geo = ((top.get("model") or {}).get("geometric") if geometric else None)
-    S, G = mount.from_report(geo if geo else entry, where)
-    ir = top.get("intrinsics")
-    intr = None if not ir else Intrinsics(np.array(ir["K"], float), np.array(ir["dist"], float),
-                                          tuple(ir["image_size"]))
-    corr = report_joint_corrections(top, kin, where)
-    urdf = recognise_urdf(top, kin, where)
-    geo_top = (top.get("model") or {}).get("geometric")
-    if geo:
-        corr = np.array([geo["corrections"][nm] for nm in kin.joint_names], float)
-    if nominal:
-        corr = np.zeros_like(corr)
-    # the corrections to apply on the URDF given: the calibration's on the nominal URDF; on
-    # the calibrated one, what is left beyond the corrections it holds (none for the model it
-    # holds; the classic model is the nominal chain: M_cal exp(-x) = M_nom)
-    if urdf == "calibrated":
-        held = (np.array([geo_top["corrections"][nm] for nm in kin.joint_names], float)
-                if geo_top else report_joint_corrections(top, kin, where))
-        corr = _relative(held, corr)
-    if geo and geo.get("intrinsics") and intr is not None:
-        intr = Intrinsics(np.array(geo["intrinsics"]["K"], float),
-                          np.array(geo["intrinsics"]["dist"], float), intr.image_size)
-    return {"corrections": corr, "sensor": S, "target": G, "intrinsics": intr,
-            "tool_points": (geo or entry).get("tool_points", entry.get("tool_points")),
-            "urdf": urdf}
 
 
 # ------------------------------------------------------------------------------ errors
@@ -557,9 +453,27 @@ def model_entry(fo, opts) -> dict:
     return out
 
 
-def build_report(fo, opts, urdf: Path) -> dict:
+def accuracy_at(fo, Q: np.ndarray, point=None):
+    """The predicted accuracy (:func:`pincal.identify.accuracy.task_accuracy`) of a fit's
+    outcome at joint values Q (N, n) of its chain, for ``point``
+    (:class:`pincal.identify.accuracy.PointSpec`; default the tool frame's origin)."""
+    from ...identify.accuracy import PointSpec, task_accuracy
+
+    fine, pm = fo.fine, fo.model.parameters
+    board = fo.observations.board
+    return task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
+                         point or PointSpec("origin"), fo.observations.kind,
+                         None if board is None else board.centre(),
+                         fine.identifiability.directions, fine.identifiability.explanations,
+                         list(pm.names))
+
+
+def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     """report.json of a fit (:class:`pincal.pipeline.FitOutcome`); ``accuracy.validation`` is
-    filled in by the pipeline when other poses are given."""
+    filled in by the pipeline when other poses are given. ``task``: (row ids, joint values
+    (N, n)) of task poses (``fit --task``: ``accuracy.task``); ``point``: the tool point of the
+    accuracy figures (:class:`pincal.identify.accuracy.PointSpec`, default the tool frame's
+    origin)."""
     obs, data, fine = fo.observations, fo.data, fo.fine
     mount = Mount(obs.mount)
     pm = fo.model.parameters
@@ -605,10 +519,14 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "parameters": parameter_entries(fo.model, fine, fo.x_rough),
         "parameter_correlations": {"names": [pm.names[i] for i in fine.free],
                                    "matrix": np.round(correlations(cov), 6).tolist()},
+        "covariance": {"names": [pm.names[i] for i in fine.free], "matrix": cov.tolist(),
+                       "note": "of the identifiable parameters, in their units (m, rad, px, "
+                               "the terms' own): what predict propagates"},
         "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
                             "fixed": fine.identifiability.explanations,
                             "condition_number": fine.identifiability.condition_free,
                             "judged_at_noise": fine.identifiability.noise,
+                            "unseen_directions": fine.identifiability.directions,
                             "cannot_tell": cannot_tell(
                                 fo.kin, fine.identifiability, pm.sensor, pm.target,
                                 np.median(data.observations.joint_values, axis=0),
@@ -628,6 +546,7 @@ def build_report(fo, opts, urdf: Path) -> dict:
         "options": asdict(opts),
     }
     if obs.kind == "images":
+        rep["board"] = obs.board.to_dict()
         c = obs.camera
         refined = fo.model.full_parameters.has_intrinsics
         if len(obs.camera_names) > 1:  # the last session's camera: the rig as it stands now
@@ -668,7 +587,17 @@ def build_report(fo, opts, urdf: Path) -> dict:
                                                  "max": std["max"] * 1e3},
                        "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
                                                      "max": rel["max"] * 1e3},
+                       "captured": accuracy_at(fo, data.observations.joint_values,
+                                               point).summary(),
                        "validation": None}
+    if task is not None:
+        ids, Q = task
+        acc = accuracy_at(fo, Q, point)
+        rep["accuracy"]["task"] = {**acc.summary(), "ids": list(ids),
+                                   "tool_mm": acc.tool_mm.tolist(),
+                                   "rot_deg": acc.rot_deg.tolist(),
+                                   "target_px": (None if acc.target_px is None
+                                                 else acc.target_px.tolist())}
     if opts.params == "offsets":
         rep["joint_offsets"] = joint_offsets(fo.model.full_parameters, fo.kin,
                                              fo.model.full_vector(fine.x))

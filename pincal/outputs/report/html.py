@@ -53,6 +53,23 @@ def _headline(report: dict) -> list[str]:
     for d in report.get("diagnosis", ()):
         out.append("<p class='diagnosis' style='background:#fff3e0;padding:6px'><b>Diagnosis"
                    f":</b> {html.escape(d['message'])}</p>")
+    where = (report.get("accuracy") or {}).get("task")
+    label = "at the task poses"
+    if not where:
+        where, label = (report.get("accuracy") or {}).get("captured"), "at the captured poses"
+    if where:
+        px = (f"; the target in the image {where['target_rms_px']:.4f} px RMS"
+              if where.get("target_rms_px") is not None else "")
+        out.append(f"<p id='task_accuracy'>Predicted {label} ({where['poses']} poses), "
+                   f"{html.escape(where['point'])} relative to the robot's base (its placement "
+                   f"aligned away): <b>{where['tool_rms_mm']:.4f} mm</b> RMS, "
+                   f"{where['tool_max_mm']:.4f} mm max (1 sigma); rotation "
+                   f"{where['rot_rms_deg']:.4f} deg RMS{px}.</p>")
+        if where.get("unseen"):
+            out.append("<ul>" + "".join(
+                f"<li>not seen: <code>{html.escape(u['parameter'])}</code> moves this point by "
+                f"up to {u['largest_mm_per_unit']:.3g} {html.escape(u.get('unit', ''))}: "
+                f"{html.escape(u['why'])}</li>" for u in where["unseen"]) + "</ul>")
     if acc:
         out.append(f"<p>Predicted tool position accuracy (1 sigma) within the captured joint "
                    f"range: <b>{acc['mean']:.3f} mm</b> mean, {acc['max']:.3f} mm max in the "

@@ -255,6 +255,12 @@ def fit_summary(rep: dict, out: Path) -> str:
                      "position carries the URDF's (or the controller's) own error, which these "
                      "images do not measure")
     else:
+        task = (rep.get("accuracy") or {}).get("task")
+        captured = (rep.get("accuracy") or {}).get("captured")
+        if task:
+            lines += task_lines(task, "the task poses")
+        elif captured:
+            lines += task_lines(captured, "the captured poses")
         lines.append(f"predicted tool position std within the captured range: mean "
                      f"{acc['mean'] * 1e3:.3f} mm, max {acc['max'] * 1e3:.3f} mm in the root "
                      f"frame; relative (root frame aligned) mean {rel['mean'] * 1e3:.3f} mm, max "
@@ -267,6 +273,23 @@ def fit_summary(rep: dict, out: Path) -> str:
                  f"{out / 'report.json'}, {out / 'observations.json'}; figures and "
                  f"{out / 'report.html'}")
     return "\n".join(lines)
+
+
+def task_lines(acc: dict, where: str) -> list[str]:
+    """The predicted accuracy at poses (report.json ``accuracy.task`` or ``accuracy.captured``):
+    the tool point's error relative to the robot's base, the rotation, the image, and what the
+    captures cannot see there."""
+    lines = [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to the "
+             f"robot's base (its placement aligned away): {acc['tool_rms_mm']:.4f} mm RMS, "
+             f"{acc['tool_max_mm']:.4f} mm max (1 sigma); rotation {acc['rot_rms_deg']:.4f} "
+             "deg RMS"
+             + (f"; the target in the image {acc['target_rms_px']:.4f} px RMS"
+                if acc.get("target_rms_px") is not None else "")]
+    for u in acc.get("unseen") or []:
+        lines.append(f"  not seen: {u['parameter']} moves this point by up to "
+                     f"{u['largest_mm_per_unit']:.3g} {u.get('unit', 'mm per unit')} of it, and "
+                     f"the captures cannot tell it: {u['why']}")
+    return lines
 
 
 def hand_eye_lines(he: dict) -> list[str]:

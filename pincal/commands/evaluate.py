@@ -1,0 +1,146 @@
+"""``evaluate``: a calibration's errors (and its classic model's) on another capture folder.
+
+The calibration is read once (:class:`pincal.model.calibration.Calibration`); the folder is
+observed with its intrinsics and scored with the placements of the session whose label it
+carries (capture.yaml ``session:``, else its name), else with those held (the last session's);
+``--reregister`` fits the placements to the rows first, the kinematics held
+(:mod:`pincal.identify.reregister`). A folder scored with held placements that leave more than
+:data:`pincal.model.calibration.CHECK_RATIO` x the calibration's own residual, where
+re-registering brings it within (or halves it), was not taken at that placement: the verdict
+says so, and the command line exits 3.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+
+from ..errors import InputError
+from ..identify.reregister import reregister as reregister_placements
+from ..inputs.captures import read_capture
+from ..inputs.limits import check_joint_limits
+from ..model.calibration import CHECK_RATIO, Calibration
+from ..observe.record import observe
+from ..options import FitOptions
+from ..outputs.report.build import errors_by_row
+
+
+def observed(cal: Calibration, urdf, captures, progress_factory=None,
+             reestimate: bool = False):
+    """A capture folder observed for a calibration: (its chain on ``urdf``, observations,
+    rows, capture); the folder's tool frame, mount and kind must be the calibration's, and its
+    images are read with the calibration's intrinsics (``reestimate``: with the folder's own
+    when it has intrinsics/ images: calibrated from those and its robot images)."""
+    capture = read_capture(captures)
+    for what, theirs, ours in (("tool_frame", capture.tool_frame, cal.tool_frame),
+                               ("mount", capture.mount, cal.mount.name),
+                               ("observations", capture.observations, cal.kind)):
+        if theirs != ours:
+            raise InputError(f"{capture.yaml_path}: {what} '{theirs}' differs from the "
+                             f"calibration's '{ours}'", culprit=str(capture.yaml_path))
+    chain = cal.chain(urdf)
+    capture.joint_values(chain.kin)
+    intr = cal.intrinsics
+    if reestimate and capture.observations == "images" and capture.intrinsics_images:
+        intr = None
+    obs = observe(capture, progress_factory,
+                  intrinsics=None if intr is None else (intr.K, intr.dist),
+                  chain_joints=chain.kin.joint_names)
+    Q = obs.joint_values(chain.kin)
+    check_joint_limits(chain.kin, Q, obs.names, obs.table_path)
+    data = obs.chain_data(Q)
+    if len(data.rows) == 0:
+        raise InputError(f"{capture.root}: the board was found in none of its images",
+                         culprit=str(capture.root))
+    return chain, obs, data, capture
+
+
+def placement_verdict(cal: Calibration, rr, capture) -> dict:
+    """evaluate's verdict on the placements it held (a folder of no session of the
+    calibration): {ok, held, reregistered, limit, unit, reason} (the module docstring)."""
+    metric = "px" if cal.kind == "images" else "position_mm"
+    unit = "px" if cal.kind == "images" else "mm"
+    expected, _ = cal.residual()
+    limit = CHECK_RATIO * expected
+    held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
+    bad = held > limit and (now <= limit or now <= 0.5 * held)
+    reason = ""
+    if bad:
+        labels = [s["label"] for s in cal.sessions]
+        reason = (f"{capture.root}: with the calibration's placements"
+                  + (" (the last session's)" if labels else "")
+                  + f" these rows leave {held:.4g} {unit} RMS, above {limit:.4g} {unit} "
+                  f"({CHECK_RATIO:g}x the calibration's own {expected:.4g}); re-registered they "
+                  f"leave {now:.4g} {unit}: they were not taken at the placement held (the "
+                  "camera, the tracker or the board stood elsewhere). Score them with "
+                  "--reregister"
+                  + (f", or label the folder as the session it belongs to (capture.yaml "
+                     f"session: one of {', '.join(labels)})" if labels else ""))
+    return {"ok": not bad, "held": held, "reregistered": now, "limit": limit, "unit": unit,
+            "reason": reason}
+
+
+def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_factory=None,
+             reregister: bool = False, opts: FitOptions | None = None) -> dict:
+    """Errors of a calibration (report.json's path, its dict, or a :class:`Calibration`) and of
+    its classic model on another capture folder: per row and over all, in px for images, mm
+    and degrees for poses and points (eval.json's content; the module docstring)."""
+    cal = Calibration.of(calibration)
+    chain, obs, data, capture = observed(cal, urdf, captures, progress_factory)
+    session = cal.session(capture.label)
+    if session is not None:
+        cal = cal.at_session(session)
+    placement = ("reregistered" if reregister else
+                 f"session {session['label']}" if session is not None else "held")
+    out = {"captures": str(capture.root), "calibration": cal.where, "observations": cal.kind,
+           "n_rows": obs.n_rows, "n_used": int(len(data.rows)), "urdf": chain.urdf,
+           "reregistered": bool(reregister), "placement": placement, "label": capture.label}
+    per_row = {}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for label, model, x, free in cal.models(chain, obs.markers):
+            if reregister or (label == "after" and session is None):
+                rr = reregister_placements(model, x, data.observations, free,
+                                           opts or FitOptions(),
+                                           lambda m, z: errors_by_row(m, z, data))
+                if reregister:
+                    x = rr.x
+                    out.setdefault("moved", {})[label] = rr.moved
+                else:  # the held placements scored; the re-registered only judge them
+                    out["verdict"] = placement_verdict(cal, rr, capture)
+            totals, rows = errors_by_row(model, x, data)
+            out[label] = totals
+            per_row[label] = rows
+    images = []
+    k_of = {int(i): k for k, i in enumerate(data.rows)}
+    for i, name in enumerate(obs.names):
+        entry = {"image": name, "found": i in k_of, "reason": obs.reasons[i]}
+        for label in ("before", "after", "after_geometric"):
+            for metric, vals in per_row.get(label, {}).items():
+                entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)
+        images.append(entry)
+    out["images"] = images
+    if cal.kind == "images":  # the keys of earlier versions
+        out["n_images"], out["n_found"] = out["n_rows"], out["n_used"]
+        for label in ("before", "after"):
+            px = out.get(label, {}).get("px", {})
+            out[f"mean_px_{label}"] = px.get("mean")
+            out[f"rms_px_{label}"] = px.get("rms")
+    return out
+
+
+def validation_entry(ev: dict) -> dict:
+    """report.json's ``accuracy.validation`` from an evaluation of other poses."""
+    if ev["observations"] == "images":
+        a, b = ev["after"]["px"], ev.get("before", {}).get("px", {})
+        out = {"captures": ev["captures"], "images": ev["n_used"], "mean_px": a["mean"],
+               "rms_px": a["rms"], "classic_mean_px": b.get("mean")}
+        if "after_geometric" in ev:
+            out["geometric_rms_px"] = ev["after_geometric"]["px"]["rms"]
+        return out
+    a, b = ev["after"]["position_mm"], ev.get("before", {}).get("position_mm", {})
+    out = {"captures": ev["captures"], "rows": ev["n_used"], "mean_mm": a["mean"],
+           "rms_mm": a["rms"], "classic_mean_mm": b.get("mean")}
+    if "after_geometric" in ev:  # the calibration's geometric part alone
+        out["geometric_rms_mm"] = ev["after_geometric"]["position_mm"]["rms"]
+    return out

@@ -1,0 +1,58 @@
+"""``predict``: how accurate the calibrated robot is at the poses it will work at.
+
+task.csv is a joints.csv without images: ``id,<joint name>,...`` (or ``image,...``), the first
+column naming the row, one row per task pose [rad or m]. Per pose, predicted.csv holds its id
+and joints, then ``tool_mm`` and ``tool_p95_mm`` (the tool point's 1-sigma radial error and the
+radius holding 95%, relative to the robot's base once the root placement no camera sees is
+aligned away over the task poses), ``rot_deg``, ``target_px`` (what one image at that pose
+would show of the model's error) and ``unseen`` (what the captures cannot see that moves the
+point there): :mod:`pincal.identify.accuracy`, on the fit's own model rebuilt from report.json
+(:meth:`pincal.model.calibration.Calibration.fit_model`).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..identify.accuracy import PointSpec, TaskAccuracy, per_unit, task_accuracy
+from ..inputs.task import read_task
+from ..model.calibration import Calibration
+
+
+def unseen_text(cal_or_report: dict) -> dict:
+    """{fixed parameter: why} (report.json ``identifiability.fixed``)."""
+    return dict((cal_or_report.get("identifiability") or {}).get("fixed") or {})
+
+
+def predict(urdf: str | Path, task: str | Path, calibration, point: str | None = None):
+    """(row ids, chain joint values (N, n), :class:`TaskAccuracy`, joint names) of a task.csv
+    for a calibration (report.json's path, its dict or a :class:`Calibration`)."""
+    cal = Calibration.of(calibration)
+    spec = PointSpec.parse(point)
+    chain = cal.chain(urdf)
+    ids, Q = read_task(task, chain.kin)
+    fm = cal.fit_model(chain)
+    acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
+                        cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
+                        fm.names)
+    return ids, Q, acc, list(chain.kin.joint_names)
+
+
+def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
+                    acc: TaskAccuracy) -> Path:
+    """predicted.csv (the module docstring): lengths in mm, angles in degrees, pixels."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", *joint_names, "tool_mm", "tool_p95_mm", "rot_deg", "target_px",
+                    "unseen"])
+        for k, (name, q) in enumerate(zip(ids, Q, strict=True)):
+            unseen = "; ".join(f"{p} ({v:.3g} {per_unit(p)})" for p, v in acc.unseen[k])
+            w.writerow([name, *(repr(float(v)) for v in q), f"{acc.tool_mm[k]:.6g}",
+                        f"{acc.tool_p95_mm[k]:.6g}", f"{acc.rot_deg[k]:.6g}",
+                        "" if acc.target_px is None else f"{acc.target_px[k]:.6g}", unseen])
+    return path

@@ -1,0 +1,306 @@
+"""The accuracy a calibration predicts where the task is: per task pose, the tool point's error,
+its rotation, and the carried target's image error, from the fit's covariance.
+
+With x the fit's parameters (its identifiable set F free, covariance C over F), a task pose q
+and the tool point p(x, q) in the robot's root frame (the tool frame's origin, a point in it,
+or the carried target: the board's centre eye-to-hand, the camera's centre eye-in-hand, the
+markers' centroid for points), the first-order error is dp = J_p dx, J_p = dp/dx_F (central
+differences). The root frame's own placement is what no camera sees (it merges into the
+camera's): over the task poses q_1..q_N the stacked displacements d = (dp_1, ..., dp_N) lose
+their best rigid motion, d_a = (I - A A^+) d with A's rows [I, -[p_i]x] (a small rotation w and
+translation v move p_i by v + w x p_i); per pose, the 3x3 covariance of d_a is
+C_i = Ja_i C Ja_i^T and
+
+* ``tool_mm`` = sqrt(trace C_i) (the 1-sigma radial error), ``tool_p95_mm`` the radius holding
+  95% of N(0, C_i) (|e|^2 = sum lambda_k z_k^2 over C_i's eigenvalues, by a seeded sample);
+* ``rot_deg``: the tool frame's rotation error dr = J_r dx less the alignment's rotation
+  w = W d (W the rotation rows of A^+), sqrt(trace) of its covariance;
+* ``target_px``: the carried target's centre in the image, u = project(sensor_T_target c), its
+  1-sigma radial error sqrt(trace(J_u C J_u^T)) [px]: what one image at that pose would show
+  of the model's own error (no detection noise; no alignment: the image sees it).
+
+What the data cannot see does not show in C: the parameters fixed as merging into others (or
+seen too weakly) are held at their start, and their combinations with the kept ones that move
+no observation (report.json ``identifiability.unseen_directions``) may still move the tool
+point: each such direction's aligned displacement per unit (mm per mm or per mrad of the fixed
+parameter) is computed, and where it moves the point by more than :data:`UNSEEN_MIN` the pose
+names it (``unseen``) instead of hiding it in a std.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.camera import project
+from ..model.chain import log3s
+
+STEP = 1e-6
+"""Central-difference step [m, rad, px or the term's unit] per free parameter."""
+P95_DRAWS = 4000
+"""Seeded standard normal draws for the 95% radius."""
+NOT_GEOMETRY = ("intrinsics", "compliance", "harmonic")
+"""Parameter blocks whose unseen directions are not named (they have no length or angle)."""
+UNSEEN_MIN = 0.01
+"""An unseen direction is named where it moves the aligned tool point by more than this many
+mm per mm (or per mrad) of the fixed parameter."""
+
+
+def _is_angle(name: str) -> bool:
+    """A rotation parameter (its unit rad), by its name (``joint3.rz``, ``tool_T_board.rx``)."""
+    return name.rsplit(".", 1)[-1] in ("rx", "ry", "rz")
+
+
+def per_unit(name: str) -> str:
+    """'mm per mm' or 'mm per mrad' for a parameter's unseen direction."""
+    return "mm per mrad" if _is_angle(name) else "mm per mm"
+
+
+@dataclass(frozen=True)
+class PointSpec:
+    """Which point of the tool the accuracy is of."""
+
+    kind: str
+    """'origin' (the tool frame's), 'tool' (``xyz`` in the tool frame) or 'target' (the carried
+    board, camera or markers)."""
+    xyz: tuple = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def parse(cls, text: str | None) -> PointSpec:
+        """``--point``: None (the origin), 'target' or 'x,y,z' [m]; else bad input."""
+        if isinstance(text, PointSpec):
+            return text
+        if text is None or text == "":
+            return cls("origin")
+        if text.strip() == "target":
+            return cls("target")
+        parts = text.split(",")
+        bad = InputError(f"--point must be 'target' or three finite numbers x,y,z [m] in the "
+                         f"tool frame, not '{text}'", culprit="--point")
+        if len(parts) != 3:
+            raise bad
+        try:
+            xyz = tuple(float(v) for v in parts)
+        except ValueError:
+            raise bad from None
+        if not np.all(np.isfinite(xyz)):
+            raise bad
+        return cls("tool", xyz)
+
+    def describe(self, mount: str, kind: str) -> str:
+        if self.kind == "origin":
+            return "the tool frame's origin"
+        if self.kind == "tool":
+            return f"the point ({', '.join(f'{v:g}' for v in self.xyz)}) m in the tool frame"
+        if kind == "points":
+            return "the markers' centroid"
+        if kind == "poses":
+            return "the target frame's origin"
+        return "the camera's centre" if mount == "eye-in-hand" else "the board's centre"
+
+
+@dataclass(frozen=True)
+class TaskAccuracy:
+    """Per task pose (N,) and over them."""
+
+    tool_mm: np.ndarray
+    tool_cov: np.ndarray
+    """Per pose, the aligned tool point's covariance (N, 3, 3) [m^2]."""
+    tool_p95_mm: np.ndarray
+    rot_deg: np.ndarray
+    target_px: np.ndarray | None
+    """None for observations other than images."""
+    unseen: list
+    """Per pose, [(parameter, mm per unit)] of the unseen directions that move its point."""
+    unseen_text: dict
+    """{parameter: why it is unseen (report.json's sentence)}."""
+    point: str
+    """What the point is, in words."""
+
+    def summary(self) -> dict:
+        """report.json ``accuracy.task``: {poses, tool_rms_mm, tool_max_mm, rot_rms_deg,
+        target_rms_px, unseen, point}."""
+        names = sorted({nm for row in self.unseen for nm, _ in row})
+        return {"poses": int(len(self.tool_mm)),
+                "tool_rms_mm": float(np.sqrt(np.mean(self.tool_mm ** 2))),
+                "tool_max_mm": float(self.tool_mm.max()),
+                "rot_rms_deg": float(np.sqrt(np.mean(self.rot_deg ** 2))),
+                "target_rms_px": (None if self.target_px is None
+                                  else float(np.sqrt(np.mean(self.target_px ** 2)))),
+                "unseen": [{"parameter": nm, "why": self.unseen_text.get(nm, ""),
+                            "largest_mm_per_unit": max(v for row in self.unseen
+                                                       for n, v in row if n == nm),
+                            "unit": per_unit(nm)}
+                           for nm in names],
+                "point": self.point}
+
+
+def _rigid_rows(P: np.ndarray) -> np.ndarray:
+    """A (3N, 6): the displacement of points P (N, 3) by a small rigid motion (v, w)."""
+    N = len(P)
+    A = np.zeros((N, 3, 6))
+    A[:, :, :3] = np.eye(3)
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    # w x p = -[p]x w
+    A[:, 0, 4], A[:, 0, 5] = z, -y
+    A[:, 1, 3], A[:, 1, 5] = -z, x
+    A[:, 2, 3], A[:, 2, 4] = y, -x
+    return A.reshape(3 * N, 6)
+
+
+def aligned(P: np.ndarray, Jp: np.ndarray, Jr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Jp_a (N, 3, F), Jr_a (N, 3, F)): the point's and the frame's rotation's sensitivities
+    less the best rigid motion of the root frame over the N points (module docstring)."""
+    N, _, F = Jp.shape
+    A = _rigid_rows(P)
+    Ap = np.linalg.pinv(A)  # (6, 3N)
+    d = Jp.reshape(3 * N, F)
+    xi = Ap @ d  # (6, F)
+    Jp_a = (d - A @ xi).reshape(N, 3, F)
+    Jr_a = Jr - xi[None, 3:, :]
+    return Jp_a, Jr_a
+
+
+def radial(J: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """sqrt(trace(J_i C J_i^T)) per row block (N,) of J (N, k, F)."""
+    return np.sqrt(np.maximum(np.einsum("nkf,fg,nkg->n", J, C, J), 0.0))
+
+
+def p95(J: np.ndarray, C: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The radius holding 95% of N(0, J_i C J_i^T) per block (module docstring)."""
+    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J)
+    lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)  # (N, 3)
+    z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, cov.shape[1])) ** 2
+    r = np.sqrt(z2 @ lam.T)  # (draws, N)
+    return np.quantile(r, 0.95, axis=0)
+
+
+class PoseFunctions:
+    """The tool point's frame and the target's image position of a chain model at a
+    parameter vector x (the model's own), over task poses Q (N, n)."""
+
+    def __init__(self, model, Q: np.ndarray, point: PointSpec, kind: str,
+                 board_centre=None):
+        self.model, self.Q, self.point, self.kind = model, np.asarray(Q, float), point, kind
+        self.session = (None if model.n_sessions == 1
+                        else np.full(len(self.Q), model.n_sessions - 1))
+        self.board_centre = (np.zeros(3) if board_centre is None
+                             else np.asarray(board_centre, float))
+
+    def _chain(self, x: np.ndarray) -> np.ndarray:
+        """root_T_tool (N, 4, 4) at the actual joint values (readings plus the terms)."""
+        model = self.model
+        pm, xf = model.full_parameters, model.full_vector(x)
+        terms = getattr(pm, "terms", None)
+        Q = self.Q
+        if terms is not None:
+            Q = Q + terms.deltas(model.kinematics, Q, pm.term_values(xf))
+        return model.kinematics.forward_corrected(pm.joint_corrections(xf), Q)
+
+    def _target_in_tool(self, x: np.ndarray) -> np.ndarray:
+        """The carried target's frame in the tool frame (4x4): the board's centre (eye-to-hand
+        images), the camera (eye-in-hand), the target frame (poses), the markers' centroid."""
+        _, S, G, extra = self.model.state(x)
+        if self.kind == "points":
+            T = np.eye(4)
+            T[:3, 3] = np.asarray(extra, float).reshape(-1, 3).mean(axis=0)
+            return T
+        if self.model.mount.in_hand:  # the sensor rides on the tool: tool_T_sensor
+            return np.linalg.inv(S)
+        T = np.array(G, float)
+        if self.kind == "images":
+            T[:3, 3] = G[:3, :3] @ self.board_centre + G[:3, 3]
+        return T
+
+    def frames(self, x: np.ndarray) -> np.ndarray:
+        """root_T_point (N, 4, 4): the tool frame moved to the point (the target's frame for
+        ``--point target``)."""
+        T = self._chain(x)
+        if self.point.kind == "origin":
+            return T
+        if self.point.kind == "tool":
+            out = T.copy()
+            out[:, :3, 3] = T[:, :3, :3] @ np.asarray(self.point.xyz) + T[:, :3, 3]
+            return out
+        return T @ self._target_in_tool(x)
+
+    def pixels(self, x: np.ndarray) -> np.ndarray | None:
+        """The board's centre in the image (N, 2) [px] at each pose (images only)."""
+        if self.kind != "images":
+            return None
+        T = self.model.sensor_T_target(x, self.Q, self.session)
+        c = T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
+        return project(c, np.asarray(self.model.state(x)[3], float))
+
+
+def sensitivities(fns: PoseFunctions, x: np.ndarray, free: np.ndarray):
+    """(P (N, 3) the points [m], Jp_a (N, 3, F), Jr_a (N, 3, F) the aligned point's and frame's
+    sensitivities to the free parameters, Ju (N, 2, F) the image position's or None) at x."""
+    T0 = fns.frames(x)
+    P = T0[:, :3, 3]
+    N, F = len(fns.Q), len(free)
+    Jp = np.empty((N, 3, F))
+    Jr = np.empty((N, 3, F))
+    Ju = None if fns.pixels(x) is None else np.empty((N, 2, F))
+    for k, i in enumerate(free):
+        e = np.zeros_like(x)
+        e[i] = STEP
+        Ta, Tb = fns.frames(x + e), fns.frames(x - e)
+        Jp[:, :, k] = (Ta[:, :3, 3] - Tb[:, :3, 3]) / (2 * STEP)
+        Jr[:, :, k] = log3s(Ta[:, :3, :3] @ np.transpose(Tb[:, :3, :3], (0, 2, 1))) / (2 * STEP)
+        if Ju is not None:
+            Ju[:, :, k] = (fns.pixels(x + e) - fns.pixels(x - e)) / (2 * STEP)
+    Jp_a, Jr_a = aligned(P, Jp, Jr)
+    return P, Jp_a, Jr_a, Ju
+
+
+def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: PointSpec,
+                kind: str, board_centre=None) -> np.ndarray:
+    """W (F, F) = mean over the task poses of Jp_a^T Jp_a [m^2 per unit^2]: trace(W C) is the
+    mean squared predicted tool error there (the RMS of ``tool_mm`` squared) for a covariance C
+    of the free parameters (what plan's task criterion lowers)."""
+    _, Jp_a, _, _ = sensitivities(PoseFunctions(model, Q, point, kind, board_centre),
+                                  np.asarray(x, float), free)
+    return np.einsum("nkf,nkg->fg", Jp_a, Jp_a) / len(Q)
+
+
+def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
+                  point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
+                  unseen_text=None, names=None) -> TaskAccuracy:
+    """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
+    covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
+    {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
+    e_parameter moves no observation), ``names`` the map's parameter names."""
+    fns = PoseFunctions(model, Q, point, kind, board_centre)
+    x = np.asarray(x, float)
+    P, Jp_a, Jr_a, Ju = sensitivities(fns, x, free)
+    N = len(Q)
+    tool = radial(Jp_a, cov) * 1e3
+    tool95 = p95(Jp_a, cov) * 1e3
+    rot = np.degrees(radial(Jr_a, cov))
+    target = None if Ju is None else radial(Ju, cov)
+    unseen = [[] for _ in range(N)]
+    if unseen_directions and names is not None:
+        index = {nm: i for i, nm in enumerate(names)}
+        A = _rigid_rows(P)
+        Ap = np.linalg.pinv(A)
+        for fixed, combo in unseen_directions.items():
+            if fixed not in index or fixed.split(".")[0] in NOT_GEOMETRY:
+                continue
+            d = np.zeros_like(x)
+            d[index[fixed]] = 1.0
+            for nm, c in combo.items():
+                if nm in index:
+                    d[index[nm]] += c
+            Ta, Tb = fns.frames(x + STEP * d), fns.frames(x - STEP * d)
+            disp = ((Ta[:, :3, 3] - Tb[:, :3, 3]) / (2 * STEP)).reshape(-1)
+            disp_a = (disp - A @ (Ap @ disp)).reshape(N, 3)
+            # m per m (= mm per mm) or m per rad (= mm per mrad) of the fixed parameter
+            per = np.linalg.norm(disp_a, axis=1)
+            for i in np.flatnonzero(per > UNSEEN_MIN):
+                unseen[i].append((fixed, float(per[i])))
+    tool_cov = np.einsum("nkf,fg,nlg->nkl", Jp_a, cov, Jp_a)
+    return TaskAccuracy(tool, tool_cov, tool95, rot, target, unseen, dict(unseen_text or {}),
+                        point.describe(model.mount.name, kind))

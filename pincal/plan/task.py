@@ -1,0 +1,108 @@
+"""``plan --task --target-mm``: the next poses for the accuracy at the task poses, as many as
+the target needs (an I-optimal design on the task's own Jacobian).
+
+With A = sigma^2 C^-1 the calibration's information over its identifiable set (C its
+covariance, sigma its residual std), W the task weight (:func:`pincal.identify.accuracy.
+task_weight`: trace(W C) is the mean squared predicted error of the tool point at the task
+poses) and a candidate pose's information factor S (d x F; S^T S its corners' J^T J at the
+calibration), a pose lowers the mean squared task error sigma^2 trace(W A^-1) by (Woodbury)
+
+    sigma^2 trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1 S^T).
+
+Greedy: the candidate that lowers it most is added, A grows by S^T S, until the task's
+predicted RMS ``tool_mm`` is at or below the target or ``-n`` poses are chosen. When the target
+is not met, :func:`limits` says what holds the error: every candidate added at once leaves the
+floor this rig can reach (a direction no pose shows, or too few poses within the joint limits,
+the work cell and the view), and past it the noise (sigma / sqrt(poses): how many poses like
+these would reach it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TaskPlan:
+    chosen: list
+    """Candidate indices, in the order chosen."""
+    predicted_mm: list
+    """The task's predicted RMS tool_mm after each chosen pose (and those before it)."""
+    now_mm: float
+    """Before any new pose."""
+    floor_mm: float
+    """With every candidate added: what poses like these can reach at best."""
+    reached: bool
+
+
+def _rms_mm(A: np.ndarray, W: np.ndarray, sigma2: float) -> float:
+    return float(np.sqrt(max(sigma2 * np.trace(W @ np.linalg.pinv(A, rcond=1e-14)), 0.0))
+                 * 1e3)
+
+
+def greedy_task(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float, target_mm: float,
+                n_max: int) -> TaskPlan:
+    """The module docstring's greedy choice over candidates with factors S (M, d, F)."""
+    F = A0.shape[0]
+    ridge = 1e-12 * max(np.trace(A0), 1e-300) / F
+    A = A0 + ridge * np.eye(F)
+    now = _rms_mm(A, W, sigma2)
+    floor = _rms_mm(A + np.einsum("mdf,mdg->fg", S, S), W, sigma2)
+    chosen, after = [], []
+    free = np.ones(len(S), bool)
+    rms = now
+    d = S.shape[1]
+    while rms > target_mm and len(chosen) < min(n_max, len(S)):
+        Ainv = np.linalg.inv(A)
+        P = S @ Ainv  # (M, d, F)
+        M = np.eye(d) + P @ np.transpose(S, (0, 2, 1))
+        N = P @ W @ np.transpose(P, (0, 2, 1))
+        gain = np.trace(np.linalg.solve(M, N), axis1=1, axis2=2)
+        gain[~free] = -np.inf
+        c = int(np.argmax(gain))
+        chosen.append(c)
+        free[c] = False
+        A = A + S[c].T @ S[c]
+        rms = _rms_mm(A, W, sigma2)
+        after.append(rms)
+    return TaskPlan(chosen, after, now, floor, rms <= target_mm)
+
+
+def cumulative_mm(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float) -> list:
+    """The predicted RMS after each pose of S (K, d, F) in the order given."""
+    A = A0.copy()
+    out = []
+    for Si in S:
+        A = A + Si.T @ Si
+        out.append(_rms_mm(A, W, sigma2))
+    return out
+
+
+def limits(plan: TaskPlan, target_mm: float, n_max: int, n_candidates: int, W: np.ndarray,
+           A0: np.ndarray, S: np.ndarray, sigma2: float, names: list) -> str:
+    """Why the target is not reached, in words (empty when it is)."""
+    if plan.reached:
+        return ""
+    if plan.floor_mm > target_mm:
+        A = A0 + np.einsum("mdf,mdg->fg", S, S)
+        C = sigma2 * np.linalg.pinv(A, rcond=1e-14)
+        share = np.diag(W @ C)
+        top = [names[i] for i in np.argsort(-share)[:3] if share[i] > 0.1 * share.max()]
+        gain = plan.now_mm / max(plan.floor_mm, 1e-300)
+        if gain < 1.1:
+            why = (f"no pose this rig can take shows what holds it (all {n_candidates} runnable "
+                   f"candidates together would take it from {plan.now_mm:.4g} to only "
+                   f"{plan.floor_mm:.4g} mm): {', '.join(top)}, as the task poses need them; "
+                   "poses outside the work cell, the joint limits or the camera's view would")
+        else:
+            need = int(np.ceil(n_candidates * (plan.floor_mm / target_mm) ** 2))
+            why = (f"the noise (sigma {np.sqrt(sigma2):.3g}): all {n_candidates} runnable "
+                   f"candidates together reach {plan.floor_mm:.4g} mm, and poses like them "
+                   f"lower it as 1/sqrt(poses): about {need} would reach {target_mm:g} mm; "
+                   f"most of what is left is {', '.join(top)}")
+        return f"the target {target_mm:g} mm cannot be reached from this rig: {why}"
+    return (f"the target {target_mm:g} mm needs more than -n {n_max} poses: the {n_max} planned "
+            f"reach {plan.predicted_mm[-1]:.4g} mm" if plan.predicted_mm else
+            f"the target {target_mm:g} mm is not reached (-n {n_max})")

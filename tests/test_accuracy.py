@@ -1,0 +1,73 @@
+"""The accuracy at task poses (identify/accuracy.py): the alignment of the root frame, the 95%
+radius, the tool point, and what the data cannot see."""
+
+import numpy as np
+import pytest
+
+from pincal.errors import InputError
+from pincal.identify.accuracy import PointSpec, aligned, p95, radial, task_accuracy
+
+
+def test_a_rigid_motion_of_every_point_is_aligned_away():
+    rng = np.random.default_rng(0)
+    P = rng.uniform(-0.5, 0.5, (12, 3))
+    w, v = rng.normal(size=3), rng.normal(size=3)
+    rigid = (v + np.cross(w, P))[:, :, None]  # one parameter moving every point rigidly
+    other = rng.normal(size=(12, 3, 1))
+    Jp = np.concatenate([rigid, other], axis=2)
+    Jr = np.tile(np.concatenate([w[:, None], rng.normal(size=(3, 1))], axis=1), (12, 1, 1))
+    Jp_a, Jr_a = aligned(P, Jp, Jr)
+    assert np.abs(Jp_a[:, :, 0]).max() < 1e-12 and np.abs(Jr_a[:, :, 0]).max() < 1e-12
+    # what is not rigid stays, less its own best rigid part
+    assert np.linalg.norm(Jp_a[:, :, 1]) > 0.5 * np.linalg.norm(other)
+
+
+def test_the_95_percent_radius_of_an_isotropic_error():
+    J = np.tile(np.eye(3)[None], (4, 1, 1))
+    C = np.diag([1e-6, 1e-6, 1e-6])  # 1 mm per axis
+    assert np.allclose(radial(J, C), np.sqrt(3e-6))
+    assert np.allclose(p95(J, C) / 1e-3, np.sqrt(7.8147), rtol=0.02)  # chi(3) at 95%
+    flat = np.diag([4e-6, 0.0, 0.0])  # all of it along one axis: 1.96 sigma
+    assert np.allclose(p95(J, flat) / 2e-3, 1.96, rtol=0.03)
+
+
+@pytest.mark.parametrize("text", ["1,2", "a,b,c", "nan,0,0", "0,0,0,0", "tool"])
+def test_a_point_that_is_not_three_numbers_is_bad_input(text):
+    with pytest.raises(InputError, match="--point"):
+        PointSpec.parse(text)
+
+
+def test_points_parse():
+    assert PointSpec.parse(None).kind == "origin" and PointSpec.parse("target").kind == "target"
+    assert PointSpec.parse("0.1, 0, -0.05").xyz == (0.1, 0.0, -0.05)
+
+
+def test_the_tool_point_and_the_unseen_directions(fit_offset7, sim_offset7):
+    """On the paper's rig (board on the flange): the flange's slide along its own axis and the
+    last joint's zero merge into the board's placement. Predicted at the board, nothing is
+    unseen; at the flange, the slide is named; at a point off the last axis, the zero too; and
+    the board's predicted error is the fit's own covariance pushed through (not zero, not the
+    root frame's)."""
+    import json
+
+    fo = fit_offset7[0]
+    t = json.loads((sim_offset7 / "truth" / "truth.json").read_text())
+    Q = np.array(list(t["heldout"].values()))
+    ident = fo.fine.identifiability
+    names = list(fo.model.parameters.names)
+    common = (fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance, Q)
+
+    def acc(point):
+        return task_accuracy(*common, PointSpec.parse(point), "images",
+                             fo.observations.board.centre(), ident.directions,
+                             ident.explanations, names)
+
+    board, flange, off = acc("target"), acc(None), acc("0.1,0,0.05")
+    assert not any(board.unseen)
+    assert {p for row in flange.unseen for p, _ in row} == {"joint7.tz"}
+    assert {p for row in off.unseen for p, _ in row} == {"joint7.tz", "joint7.rz"}
+    rz = max(v for row in off.unseen for p, v in row if p == "joint7.rz")
+    assert 0.01 < rz < 0.1001  # 0.1 m off the axis: at most 0.1 mm per mrad, less the alignment
+    s = board.summary()
+    assert 1e-4 < s["tool_rms_mm"] < 0.02 and s["target_rms_px"] < 0.01
+    assert np.all(board.tool_p95_mm > board.tool_mm)
