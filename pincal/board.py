@@ -44,6 +44,15 @@ class BoardSpec:
     """ChArUco: edge of one ArUco marker [m]."""
     dictionary: str = ""
     """ChArUco: OpenCV's predefined dictionary name, e.g. DICT_5X5_100."""
+    first_id: int = 0
+    """ChArUco: the id of its first marker (its markers are first_id, first_id + 1, ...):
+    several boards in one image (a tree's targets) are told apart by their ids."""
+
+    @property
+    def n_markers(self) -> int:
+        """ChArUco: its markers (one on every other square)."""
+        sx, sy = self.squares
+        return (sx * sy) // 2
 
     @property
     def n_corners(self) -> int:
@@ -89,9 +98,12 @@ class BoardSpec:
         if self.type == "chessboard":
             return {"type": "chessboard", "inner_corners": [self.cols, self.rows],
                     "square_size": self.square_size}
-        return {"type": "charuco", "squares": [self.cols + 1, self.rows + 1],
-                "square_size": self.square_size, "marker_size": self.marker_size,
-                "dictionary": self.dictionary}
+        out = {"type": "charuco", "squares": [self.cols + 1, self.rows + 1],
+               "square_size": self.square_size, "marker_size": self.marker_size,
+               "dictionary": self.dictionary}
+        if self.first_id:
+            out["first_id"] = self.first_id
+        return out
 
 
 def symmetric_chessboard_problem(cols: int, rows: int) -> str | None:

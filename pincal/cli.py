@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import InputError, PincalError
 from .inputs.description import robot_description
+from .inputs.robots import tree_preset, urdf_path
 from .options import FitOptions, PlanOptions, flag_of
 from .outputs.report.summary import table
 from .version import __version__
@@ -110,7 +111,8 @@ def simulation_options(args):
         sweep_count=0 if no_sweeps else SimulationOptions.sweep_count,
         n_heldout=args.heldout, corrupt_fraction=args.corrupt_joints,
         corrupt_deg=args.corrupt_deg, n_occluded=args.occlude,
-        home=_parse_floats(args.home, "--home"), camera_distance=args.camera_distance,
+        home=_parse_floats(args.home, "--home"),
+        camera_distance=1.3 if args.camera_distance is None else args.camera_distance,
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
         extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed,
         realism=_realism(args.realism), draw_links=getattr(args, "draw_links", False),
@@ -147,6 +149,8 @@ def _realism(spec: str | None):
 def cmd_simulate(args) -> int:
     from .simulate.rig import simulate
 
+    if args.targets or (tree_preset(args.urdf) is not None and not args.tool_frame):
+        return _simulate_tree(args)
     opts = simulation_options(args)
     if args.sessions > 1:
         return _simulate_sessions(args, opts)
@@ -166,6 +170,60 @@ def cmd_simulate(args) -> int:
     print("  truth/     truth.urdf, truth.json"
           + (f"  ({s['corrupted']} corrupted joint readings, {s['occluded']} occluded boards)"
              if s["corrupted"] or s["occluded"] else ""))
+    return 0
+
+
+def _pairs(text: str, flag: str) -> list[tuple[str, str]]:
+    """'A=B,C=D' as [(A, B), (C, D)]; else bad input naming the flag."""
+    out = []
+    for item in text.split(","):
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip() or not value.strip():
+            raise InputError(f"{flag} takes NAME=VALUE,..., not '{text}'", culprit=flag)
+        out.append((name.strip(), value.strip()))
+    return out
+
+
+def _simulate_tree(args) -> int:
+    """``simulate`` of a tree (:mod:`pincal.simulate.tree`)."""
+    from .simulate.tree import TreeSimulation, simulate_tree
+    from .vision.render import Look
+
+    preset = tree_preset(args.urdf)
+    if args.sessions > 1 or args.observations != "images" or args.bag:
+        raise InputError("simulate of a tree renders one session of images (no --sessions, "
+                         "--observations or --bag)", culprit="--targets")
+    targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
+               else preset.targets)
+    if args.sensor_frame:
+        sensor = None if args.sensor_frame == "world" else args.sensor_frame
+    else:
+        sensor = preset.sensor_frame if preset is not None and not args.targets else None
+    if args.home:
+        try:
+            home = {k: float(v) for k, v in _pairs(args.home, "--home")}
+        except ValueError:
+            raise InputError(f"--home takes JOINT=VALUE,... [rad] on a tree, not '{args.home}'",
+                             culprit="--home") from None
+    else:
+        home = dict(preset.home) if preset is not None else None
+    extra, distance = {}, 0.9
+    if preset is not None and not args.targets:
+        extra = {"random_range_deg": preset.random_range_deg, "spans_deg": preset.spans_deg}
+        distance = preset.camera_distance
+    sim = TreeSimulation(targets=targets, sensor_frame=sensor, seed=args.seed,
+                         n_random=args.random or 50, n_heldout=args.heldout, home=home,
+                         camera_distance=distance if args.camera_distance is None
+                         else args.camera_distance, look=Look(noise_sigma=args.noise), **extra)
+    s = simulate_tree(urdf_path(args.urdf), args.out, sim)
+    where = f"carried by '{sensor}'" if sensor else "fixed in front"
+    print(f"simulated {args.urdf} as a tree (seed {args.seed}; targets "
+          f"{', '.join(f'{n} on {f}' for n, f in targets)}; the camera {where}) into "
+          f"{s['out']}:")
+    print(f"  captures/  {s['captures']} robot images ({s['all_targets']} show every board; "
+          f"{s['joints']} moving joints), {s['intrinsics']} intrinsics images")
+    print(f"  heldout/   {s['heldout']} images (K and dist given)")
+    print("  truth/     truth.urdf, truth.json")
     return 0
 
 
@@ -230,9 +288,18 @@ def add_simulation_flags(sp, default_heldout: int = 20):
                     help="size of a corruption [deg] (default 3)")
     sp.add_argument("--occlude", type=int, default=0, metavar="N",
                     help="captures/ images whose board is partly hidden")
-    sp.add_argument("--home", metavar="Q1,Q2,...", help="home joint values [rad]")
-    sp.add_argument("--camera-distance", type=float, default=1.3, metavar="M",
-                    help="camera to board at home [m] (default 1.3)")
+    sp.add_argument("--home", metavar="Q1,Q2,...", help="home joint values [rad] (a tree: "
+                    "JOINT=VALUE,... the others 0)")
+    sp.add_argument("--camera-distance", type=float, default=None, metavar="M",
+                    help="camera to board at home [m] (default 1.3; a tree's fixed camera 0.9, "
+                         "the G1's 0.6)")
+    sp.add_argument("--targets", metavar="NAME=FRAME,...",
+                    help="a tree (docs/spec.md 1f): a ChArUco board on each of these frames, "
+                         "each with its own marker ids (default for g1, baxter, cell8: their "
+                         "rig)")
+    sp.add_argument("--sensor-frame", metavar="FRAME",
+                    help="a tree: the frame that carries the camera ('world': fixed in front "
+                         "of the robot)")
     sp.add_argument("--noise", type=float, default=2.0, metavar="LEVELS",
                     help="sensor noise std [grey levels] (default 2)")
     sp.add_argument("--mount", choices=("eye-to-hand", "eye-in-hand"), default="eye-to-hand",

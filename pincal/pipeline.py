@@ -132,6 +132,12 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
                 if opts.refine_intrinsics else "--detection-weights")
         raise InputError(f"{where}: {flag} is for images, and these are observations: {kind}",
                          culprit=flag)
+    if mount == "tree" and opts.params in ("paper", "placements") or (
+            mount == "tree" and opts.model != "geometric"):
+        flag = "--model" if opts.model != "geometric" else "--params"
+        raise InputError(f"{where}: {flag} {getattr(opts, flag[2:])} is not for a tree's "
+                         "capture yet: give --params full or offsets, --model geometric",
+                         culprit=flag)
     if opts.params == "paper" and mount != "eye-to-hand":
         raise InputError("--params paper is the paper's eye-to-hand parameter set; use --params "
                          "full for an eye-in-hand rig", culprit="--params")
@@ -254,7 +260,10 @@ def _placements_at(kin, sub: Observations, dk: ChainData, corr: np.ndarray, st: 
 def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarray,
            opts: FitOptions) -> Start:
     """Rough identification from sweeps (the paper's protocol), else capture.yaml's
-    initial_guess, else the start from any poses (:mod:`pincal.identify.start`)."""
+    initial_guess, else the start from any poses (:mod:`pincal.identify.start`); a tree's:
+    its targets' hand-eye solutions (:func:`pincal.identify.start.tree_start`)."""
+    if obs.tree is not None:
+        return _tree_start(kin, obs, data, opts)
     mount = Mount(obs.mount)
     sweeps = find_sweeps(Q, opts.sweep_tol)
     records, moving = rough_records(obs)
@@ -280,6 +289,36 @@ def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarra
         return Start("initial_guess", np.zeros((kin.n, 6)), S_ref, G_ref, fixed,
                      tool_points=tool_points)
     return _hand_eye(kin, obs, data, opts, mount)
+
+
+def _tree_start(kin: KinematicModel, obs: Observations, data: ChainData,
+                opts: FitOptions) -> Start:
+    """A tree's start: the nominal kinematics and each target's hand-eye solution."""
+    from .identify.start import tree_start
+
+    try:
+        he = tree_start(kin, obs.tree, data.observations, data.rows,
+                        obs.measured_sensor_T_target(), obs.camera.intrinsics, opts)
+    except ValueError as exc:
+        raise InputError(f"{obs.source}: no start could be found from these poses ({exc}); "
+                         "add poses that turn each target about different axes",
+                         culprit=obs.source) from None
+    return Start("hand_eye", np.zeros((kin.n, 6)), he.sensor, he.target, he.sensor,
+                 hand_eye=he)
+
+
+def check_tree(kin: KinematicModel, tree, where) -> None:
+    """A tree's targets must each move relative to the sensor: a target whose frame and the
+    sensor's hang from the same joints shows no joint at all (bad input naming it)."""
+    if tree is None:
+        return
+    s = kin.supports(tree.sensor_frame) if tree.carried else np.zeros(kin.n, bool)
+    for t in tree.targets:
+        if not np.any(kin.supports(t.frame) ^ s):
+            between = f"'{tree.sensor_frame}'" if tree.carried else "the root"
+            raise InputError(f"{where}: target '{t.name}' ({t.frame}) moves with {between}: no "
+                             "movable joint lies between it and the sensor, so its images "
+                             "show none", culprit=t.name)
 
 
 def _hand_eye(kin: KinematicModel, obs: Observations, data: ChainData, opts: FitOptions,
@@ -347,7 +386,7 @@ def _fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: S
     terms = model_terms(kin, data, opts)
     pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts),
                       mount=obs.mount, tool_points=obs.markers, sessions=obs.session_labels,
-                      terms=terms)
+                      terms=terms, tree=obs.tree)
     table = None
     cand = None
     if obs.kind == "points":
@@ -397,7 +436,11 @@ def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
     agree), else from the fixed side and the chordal mean of what the chain leaves."""
     fixed, S_ref = st.fixed, st.sensor
     pm = ParameterMap(kin.joint_names, mount=obs.mount, tool_points=obs.markers,
-                      sessions=obs.session_labels)
+                      sessions=obs.session_labels, tree=obs.tree)
+    if obs.tree is not None:  # the start's placements, found with the nominal chain
+        intr, cam_of = camera_intrinsics(obs)
+        model = chain_model(kin, pm, st.sensor, st.target, intr, None, cam_of).hold_chain()
+        return model, pm.frame_indices()
     if obs.kind == "points":
         o = data.observations
         table = tool_points_from(kin, _per_row(S_ref, obs), Q, o.image_index, o.marker,
@@ -770,6 +813,15 @@ def write_outputs(fo: FitOutcome, opts: FitOptions, urdf: Path, out: Path,
     return report
 
 
+def chain_of(urdf, tool_frame: str, tree=None) -> KinematicModel:
+    """The chain a fit runs on: to the tool frame, or a tree's to every target's frame and the
+    sensor's."""
+    if tree is None:
+        return KinematicModel.from_urdf(urdf, tool_frame)
+    frames = tree.frames
+    return KinematicModel.from_urdf(urdf, frames[0], frames=frames[1:])
+
+
 def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                 opts: FitOptions | None = None, progress_factory=None,
                 observations: str | Path | None = None, search=None) -> FitOutcome:
@@ -786,14 +838,15 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
     if observations is not None:
         rec = Observations.read(observations)
         check_options(rec.kind, rec.mount, opts, observations)
-        kin = KinematicModel.from_urdf(urdf, rec.tool_frame)
+        kin = chain_of(urdf, rec.tool_frame, rec.tree)
     else:
         if captures is None:
             raise InputError("fit needs a capture folder or --observations FILE",
                              culprit="captures")
         capture = captures if isinstance(captures, Capture) else read_capture(captures)
         check_options(capture.observations, capture.mount, opts, capture.yaml_path)
-        kin = KinematicModel.from_urdf(urdf, capture.tool_frame)
+        kin = chain_of(urdf, capture.tool_frame, capture.tree)
+        check_tree(kin, capture.tree, capture.yaml_path)
         capture.joint_values(kin)  # joint names checked before any image is decoded
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
                       max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
@@ -819,6 +872,10 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
     folders = [c if isinstance(c, Capture) else read_capture(c) for c in captures]
     for c in folders:
         check_options(c.observations, c.mount, opts, c.yaml_path)
+        if c.tree is not None:
+            raise InputError(f"{c.yaml_path}: several sessions of a tree are not fitted "
+                             "together yet: fit one capture folder of the tree",
+                             culprit=str(c.yaml_path))
     kin = KinematicModel.from_urdf(urdf, folders[0].tool_frame)
     for c in folders:
         c.joint_values(kin)  # joint names checked before any image is decoded

@@ -404,3 +404,58 @@ def test_non_geometric_term_jacobian(arm, mount):
     q2[:, t.joint] += 0.01 * np.sin(q[:, t.joint])
     np.testing.assert_allclose(model.predict(x1, obs), model.predict(np.zeros(pm.size),
                                CornerObservations.full_board(q2, pts)), atol=1e-9)
+
+
+@pytest.mark.parametrize("robot_name, sensor", [("g1", "d435_link"), ("g1", None),
+                                                ("cell8", "flange")])
+def test_tree_jacobian(robot_name, sensor):
+    """A tree (docs/spec.md 1f): each image sees one of several targets through the sensor's
+    own path (carried by a frame of the tree, or fixed); the joints both paths share cancel
+    (the G1's waist under its torso camera). Against finite differences at a vector with every
+    block non-zero, and the compression keeps the normal matrix."""
+    from pincal.inputs.robots import robot
+    from pincal.model.camera import Intrinsics
+    from pincal.simulate.tree import TreeRig, TreeSimulation
+
+    spec = robot(robot_name)
+    preset = spec.tree
+    sim = TreeSimulation(targets=preset.targets, sensor_frame=sensor, seed=3, home=preset.home)
+    rng = np.random.default_rng(61)
+    tree_rig = TreeRig(spec.urdf, sim, rng)
+    kin, tree = tree_rig.nominal, tree_rig.tree
+    pm = ParameterMap(kin.joint_names, intrinsics=True, tree=tree)
+    assert pm.size == 6 * kin.n + 6 * (1 + len(tree.targets)) + 9
+    intr = Intrinsics(np.array(sim.K), np.array(sim.dist), sim.image_size)
+    model = CornerModel(kin, pm, tree_rig.sensor, np.array(tree_rig.targets), intr)
+    q = tree_rig.home + rng.uniform(-0.05, 0.05, (8, kin.n))
+    pts = tree_rig.boards[0].object_points()
+    base = CornerObservations.full_board(q, pts)
+    target = np.arange(len(q)) % len(tree.targets)
+    obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
+                             target=target)
+    x = rng.normal(0, 0.01, pm.size)
+    x[pm.slice("intrinsics")] = rng.normal(0, 0.5, 9) * np.r_[1, 1, 1, 1, 1e-3, 1e-3, 1e-4,
+                                                               1e-4, 1e-4]
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{robot_name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    # an image depends on its own target's block only, and on no joint both paths share
+    for k in range(len(tree.targets)):
+        rows = np.repeat(target != k, len(pts) * 2)
+        assert np.all(J[rows][:, pm.slice(pm.targets[k])] == 0)
+    if sensor is not None:  # the joints that move the sensor and every target alike
+        shared = kin.supports(sensor) & np.all([kin.supports(t.frame) for t in tree.targets],
+                                               axis=0)
+        assert shared.any() == (robot_name == "g1")
+        for j in np.flatnonzero(shared):
+            assert np.all(J[:, 6 * j:6 * j + 6] == 0), kin.joint_names[j]
+    assert np.abs(J[:, pm.slice(pm.sensor)]).max() > 1.0
+    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(base.board_points), 2))
+    noisy = CornerObservations(base.joint_values, base.image_index, base.board_points, pixels,
+                               target=target)
+    r, J = model.residual_jacobian(x, noisy)
+    r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
+    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())

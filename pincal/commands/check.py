@@ -28,6 +28,15 @@ from ..outputs.report.build import errors_by_row, write_json
 from .evaluate import observed
 
 
+def with_placements(rep: dict, placement, sensor, target) -> dict:
+    """report.json with these placements (a tree's targets keep their boards and figures)."""
+    new = placement.to_report(sensor, target)
+    if "targets" in new:
+        by = {t["name"]: t["frame_T_board"] for t in new["targets"]}
+        new["targets"] = [{**t, "frame_T_board": by[t["name"]]} for t in rep["targets"]]
+    return {**rep, **new}
+
+
 def check(urdf: str | Path, captures: str | Path, calibration,
           out: str | Path | None = None, progress_factory=None,
           opts: FitOptions | None = None) -> dict:
@@ -54,13 +63,16 @@ def check(urdf: str | Path, captures: str | Path, calibration,
     limit = CHECK_RATIO * expected
     held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
     verdict = "valid" if held <= limit else "moved" if now <= limit else "changed"
-    mount = cal.mount
+    placement = cal.placement
     k_of = {int(i): k for k, i in enumerate(data.rows)}
     per = "rms_px" if images else "position_mm"
     rows = [{"image": name, "found": i in k_of, "reason": obs.reasons[i],
              f"{per}_held": float(rr.held_rows[per][k_of[i]]) if i in k_of else None,
              f"{per}_now": float(rr.now_rows[per][k_of[i]]) if i in k_of else None}
             for i, name in enumerate(obs.names)]
+    if obs.tree is not None:  # a row per image and target
+        for i, row in enumerate(rows):
+            row["target"] = obs.tree.targets[int(obs.row_target[i])].name
     result = {
         "verdict": verdict, "calibration": cal.where, "captures": str(capture.root),
         "placement": "held" if session is None else f"session {session['label']}",
@@ -69,7 +81,7 @@ def check(urdf: str | Path, captures: str | Path, calibration,
             "calibration": expected, "calibration_source": source, "limit": limit,
             "now": held, "reregistered": now},
         "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
-        "placements": mount.to_report(rr.sensor, rr.target),
+        "placements": placement.to_report(rr.sensor, rr.target),
         "images": rows}
     rep = cal.report
     if images:
@@ -95,7 +107,7 @@ def check(urdf: str | Path, captures: str | Path, calibration,
         if new_camera and verdict != "changed":
             write_camera_info(result["intrinsics"], out / "camera_info.yaml")
         if verdict == "moved":
-            moved_rep = {**rep, **mount.to_report(rr.sensor, rr.target),
+            moved_rep = {**with_placements(rep, placement, rr.sensor, rr.target),
                          "reregistered": {"from": cal.where,
                                           "captures": str(capture.root), "moved": rr.moved}}
             if new_camera:

@@ -34,11 +34,15 @@ def observed(cal: Calibration, urdf, captures, progress_factory=None,
     when it has intrinsics/ images: calibrated from those and its robot images)."""
     capture = read_capture(captures)
     for what, theirs, ours in (("tool_frame", capture.tool_frame, cal.tool_frame),
-                               ("mount", capture.mount, cal.mount.name),
+                               ("mount", capture.mount, cal.mount_name),
                                ("observations", capture.observations, cal.kind)):
         if theirs != ours:
             raise InputError(f"{capture.yaml_path}: {what} '{theirs}' differs from the "
                              f"calibration's '{ours}'", culprit=str(capture.yaml_path))
+    if cal.tree is not None and capture.tree != cal.tree:
+        raise InputError(f"{capture.yaml_path}: its targets and sensor_frame "
+                         f"({capture.tree.to_dict()}) differ from the calibration's "
+                         f"({cal.tree.to_dict()})", culprit=str(capture.yaml_path))
     chain = cal.chain(urdf)
     capture.joint_values(chain.kin)
     intr = cal.intrinsics
@@ -115,6 +119,8 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     k_of = {int(i): k for k, i in enumerate(data.rows)}
     for i, name in enumerate(obs.names):
         entry = {"image": name, "found": i in k_of, "reason": obs.reasons[i]}
+        if obs.tree is not None:  # a row per image and target
+            entry["target"] = obs.tree.targets[int(obs.row_target[i])].name
         for label in ("before", "after", "after_geometric"):
             for metric, vals in per_row.get(label, {}).items():
                 entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)

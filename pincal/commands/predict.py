@@ -2,8 +2,9 @@
 
 task.csv is a joints.csv without images: ``id,<joint name>,...`` (or ``image,...``), the first
 column naming the row, one row per task pose [rad or m]. Per pose, predicted.csv holds its id
-and joints, then ``tool_mm`` and ``tool_p95_mm`` (the tool point's 1-sigma radial error and the
-radius holding 95%, relative to the robot's base once the root placement no camera sees is
+(a tree's: a row per pose and target, with a ``target`` column after the id) and joints,
+then ``tool_mm`` and ``tool_p95_mm`` (the tool point's 1-sigma radial error and the radius
+holding 95%, relative to the robot's base once the root placement no camera sees is
 aligned away over the task poses), ``rot_deg``, ``target_px`` (what one image at that pose
 would show of the model's error) and ``unseen`` (what the captures cannot see that moves the
 point there): :mod:`pincal.identify.accuracy`, on the fit's own model rebuilt from report.json
@@ -35,9 +36,16 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
     chain = cal.chain(urdf)
     ids, Q = read_task(task, chain.kin)
     fm = cal.fit_model(chain)
+    target = None
+    if cal.tree is not None:  # a tree: every task pose for each target, ids ID@TARGET
+        names = [t.name for t in cal.tree.targets]
+        T = len(names)
+        ids = [f"{i}@{nm}" for i in ids for nm in names]
+        Q = np.repeat(Q, T, axis=0)
+        target = np.tile(np.arange(T), len(Q) // T)
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                        fm.names)
+                        fm.names, target)
     return ids, Q, acc, list(chain.kin.joint_names)
 
 
@@ -48,11 +56,13 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["id", *joint_names, "tool_mm", "tool_p95_mm", "rot_deg", "target_px",
-                    "unseen"])
+        tree = any("@" in str(i) for i in ids)
+        w.writerow(["id", *(["target"] if tree else []), *joint_names, "tool_mm",
+                    "tool_p95_mm", "rot_deg", "target_px", "unseen"])
         for k, (name, q) in enumerate(zip(ids, Q, strict=True)):
             unseen = "; ".join(f"{p} ({v:.3g} {per_unit(p)})" for p, v in acc.unseen[k])
-            w.writerow([name, *(repr(float(v)) for v in q), f"{acc.tool_mm[k]:.6g}",
+            first = list(str(name).rsplit("@", 1)) if tree else [name]
+            w.writerow([*first, *(repr(float(v)) for v in q), f"{acc.tool_mm[k]:.6g}",
                         f"{acc.tool_p95_mm[k]:.6g}", f"{acc.rot_deg[k]:.6g}",
                         "" if acc.target_px is None else f"{acc.target_px[k]:.6g}", unseen])
     return path

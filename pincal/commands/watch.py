@@ -80,6 +80,9 @@ class Follower:
         if data.get("observations", "images") != "images" or "recording" in data:
             raise InputError(f"{ypath}: watch follows a folder of images and joints.csv",
                              culprit=str(ypath))
+        if "targets" in data:
+            raise InputError(f"{ypath}: watch does not follow a tree's capture yet (targets): "
+                             "fit it when it is taken", culprit=str(ypath))
         self.board = parse_board(data.get("board"), ypath)
         self.camera = parse_camera(data.get("camera"), ypath)
         self.tool_frame = data.get("tool_frame")

@@ -4,12 +4,13 @@ its rotation, and the carried target's image error, from the fit's covariance.
 With x the fit's parameters (its identifiable set F free, covariance C over F), a task pose q
 and the tool point p(x, q) in the robot's root frame (the tool frame's origin, a point in it,
 or the carried target: the board's centre eye-to-hand, the camera's centre eye-in-hand, the
-markers' centroid for points), the first-order error is dp = J_p dx, J_p = dp/dx_F (central
-differences). The root frame's own placement is what no camera sees (it merges into the
-camera's): over the task poses q_1..q_N the stacked displacements d = (dp_1, ..., dp_N) lose
-their best rigid motion, d_a = (I - A A^+) d with A's rows [I, -[p_i]x] (a small rotation w and
-translation v move p_i by v + w x p_i); per pose, the 3x3 covariance of d_a is
-C_i = Ja_i C Ja_i^T and
+markers' centroid for points; a tree's: the row's target frame or board, in the root frame, or
+in the frame that carries the sensor when one does), the first-order error is dp = J_p dx,
+J_p = dp/dx_F (central differences). The root frame's own placement is what no camera sees
+(it merges into the camera's): over the task poses q_1..q_N the stacked displacements
+d = (dp_1, ..., dp_N) lose their best rigid motion, d_a = (I - A A^+) d with A's rows
+[I, -[p_i]x] (a small rotation w and translation v move p_i by v + w x p_i); per pose, the
+3x3 covariance of d_a is C_i = Ja_i C Ja_i^T and
 
 * ``tool_mm`` = sqrt(trace C_i) (the 1-sigma radial error), ``tool_p95_mm`` the radius holding
   95% of N(0, C_i) (|e|^2 = sum lambda_k z_k^2 over C_i's eigenvalues, by a seeded sample);
@@ -90,6 +91,10 @@ class PointSpec:
         return cls("tool", xyz)
 
     def describe(self, mount: str, kind: str) -> str:
+        if mount == "tree":
+            return {"origin": "each target's frame's origin", "target": "each board's centre",
+                    "tool": f"the point ({', '.join(f'{v:g}' for v in self.xyz)}) m in each "
+                            f"target's frame"}[self.kind]
         if self.kind == "origin":
             return "the tool frame's origin"
         if self.kind == "tool":
@@ -118,6 +123,8 @@ class TaskAccuracy:
     """{parameter: why it is unseen (report.json's sentence)}."""
     point: str
     """What the point is, in words."""
+    relative_to: str = "the robot's base"
+    """The frame the point is in, in words (a tree's carried sensor: its frame)."""
 
     def summary(self) -> dict:
         """report.json ``accuracy.task``: {poses, tool_rms_mm, tool_max_mm, rot_rms_deg,
@@ -134,7 +141,7 @@ class TaskAccuracy:
                                                        for n, v in row if n == nm),
                             "unit": per_unit(nm)}
                            for nm in names],
-                "point": self.point}
+                "point": self.point, "relative_to": self.relative_to}
 
 
 def _rigid_rows(P: np.ndarray) -> np.ndarray:
@@ -182,27 +189,52 @@ class PoseFunctions:
     parameter vector x (the model's own), over task poses Q (N, n)."""
 
     def __init__(self, model, Q: np.ndarray, point: PointSpec, kind: str,
-                 board_centre=None):
+                 board_centre=None, target=None):
         self.model, self.Q, self.point, self.kind = model, np.asarray(Q, float), point, kind
+        self.tree = getattr(model, "tree", None)
+        self.target = (None if self.tree is None else
+                       np.zeros(len(self.Q), int) if target is None else np.asarray(target, int))
+        """A tree's target of each pose (its frame is the tool's), None for one chain."""
         self.session = (None if model.n_sessions == 1
                         else np.full(len(self.Q), model.n_sessions - 1))
         self.board_centre = (np.zeros(3) if board_centre is None
                              else np.asarray(board_centre, float))
+        """The board's centre in its frame [m] (3,), or a tree's per target (T, 3)."""
 
     def _chain(self, x: np.ndarray) -> np.ndarray:
-        """root_T_tool (N, 4, 4) at the actual joint values (readings plus the terms)."""
+        """root_T_tool (N, 4, 4) at the actual joint values (readings plus the terms); a
+        tree's: each pose's target frame, relative to the sensor's frame when a frame of the
+        tree carries it (what a head camera's or a hand camera's task needs: the joints both
+        share cancel) and to the root otherwise."""
         model = self.model
         pm, xf = model.full_parameters, model.full_vector(x)
         terms = getattr(pm, "terms", None)
         Q = self.Q
         if terms is not None:
             Q = Q + terms.deltas(model.kinematics, Q, pm.term_values(xf))
-        return model.kinematics.forward_corrected(pm.joint_corrections(xf), Q)
+        corr = pm.joint_corrections(xf)
+        if self.tree is None:
+            return model.kinematics.forward_corrected(corr, Q)
+        out = np.empty((len(Q), 4, 4))
+        for k, t in enumerate(self.tree.targets):
+            rows = self.target == k
+            if rows.any():
+                out[rows] = model.kinematics.forward_corrected(corr, Q[rows], t.frame)
+        if self.tree.carried:  # relative to the frame carrying the sensor (a head, a hand)
+            F_s = model.kinematics.forward_corrected(corr, Q, self.tree.sensor_frame)
+            out = np.linalg.inv(F_s) @ out
+        return out
 
     def _target_in_tool(self, x: np.ndarray) -> np.ndarray:
         """The carried target's frame in the tool frame (4x4): the board's centre (eye-to-hand
         images), the camera (eye-in-hand), the target frame (poses), the markers' centroid."""
         _, S, G, extra = self.model.state(x)
+        if self.tree is not None:  # each pose's target: its board's centre in its frame
+            T = np.array(G, float)[self.target]
+            if self.kind == "images":
+                c = np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
+                T[:, :3, 3] = np.einsum("nij,nj->ni", T[:, :3, :3], c) + T[:, :3, 3]
+            return T
         if self.kind == "points":
             T = np.eye(4)
             T[:3, 3] = np.asarray(extra, float).reshape(-1, 3).mean(axis=0)
@@ -230,8 +262,12 @@ class PoseFunctions:
         """The board's centre in the image (N, 2) [px] at each pose (images only)."""
         if self.kind != "images":
             return None
-        T = self.model.sensor_T_target(x, self.Q, self.session)
-        c = T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
+        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
+        if self.tree is not None:
+            c = np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
+            c = np.einsum("nij,nj->ni", T[:, :3, :3], c) + T[:, :3, 3]
+        else:
+            c = T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
         return project(c, np.asarray(self.model.state(x)[3], float))
 
 
@@ -257,23 +293,24 @@ def sensitivities(fns: PoseFunctions, x: np.ndarray, free: np.ndarray):
 
 
 def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: PointSpec,
-                kind: str, board_centre=None) -> np.ndarray:
+                kind: str, board_centre=None, target=None) -> np.ndarray:
     """W (F, F) = mean over the task poses of Jp_a^T Jp_a [m^2 per unit^2]: trace(W C) is the
     mean squared predicted tool error there (the RMS of ``tool_mm`` squared) for a covariance C
     of the free parameters (what plan's task criterion lowers)."""
-    _, Jp_a, _, _ = sensitivities(PoseFunctions(model, Q, point, kind, board_centre),
+    _, Jp_a, _, _ = sensitivities(PoseFunctions(model, Q, point, kind, board_centre, target),
                                   np.asarray(x, float), free)
     return np.einsum("nkf,nkg->fg", Jp_a, Jp_a) / len(Q)
 
 
 def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
                   point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
-                  unseen_text=None, names=None) -> TaskAccuracy:
+                  unseen_text=None, names=None, target=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
     covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
     {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
-    e_parameter moves no observation), ``names`` the map's parameter names."""
-    fns = PoseFunctions(model, Q, point, kind, board_centre)
+    e_parameter moves no observation), ``names`` the map's parameter names; ``target`` (N,)
+    a tree's target of each pose (the point is on its frame)."""
+    fns = PoseFunctions(model, Q, point, kind, board_centre, target)
     x = np.asarray(x, float)
     P, Jp_a, Jr_a, Ju = sensitivities(fns, x, free)
     N = len(Q)
@@ -303,4 +340,7 @@ def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np
                 unseen[i].append((fixed, float(per[i])))
     tool_cov = np.einsum("nkf,fg,nlg->nkl", Jp_a, cov, Jp_a)
     return TaskAccuracy(tool, tool_cov, tool95, rot, target, unseen, dict(unseen_text or {}),
-                        point.describe(model.mount.name, kind))
+                        point.describe("tree" if fns.tree is not None else model.mount.name,
+                                       kind),
+                        f"the sensor's frame '{fns.tree.sensor_frame}'"
+                        if fns.tree is not None and fns.tree.carried else "the robot's base")

@@ -60,14 +60,16 @@ def _placements(model, x) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _moves(S0, G0, S, G) -> np.ndarray:
-    """(12,) camera position (3) [m] and rotation vector from the old orientation (3) [rad],
-    board position (3) and rotation vector (3): camera = invert(sensor), board = target."""
+    """(6 + 6 T,) camera position (3) [m] and rotation vector from the old orientation (3)
+    [rad], then each board's position (3) and rotation vector (3): camera = invert(sensor),
+    board = target (a tree has T targets, one otherwise)."""
     from scipy.spatial.transform import Rotation
 
     C0, C = invert(S0), invert(S)
     rc = Rotation.from_matrix(C[:3, :3] @ C0[:3, :3].T).as_rotvec()
-    rb = Rotation.from_matrix(G[:3, :3] @ G0[:3, :3].T).as_rotvec()
-    return np.r_[C[:3, 3], rc, G[:3, 3], rb]
+    G, G0 = np.reshape(G, (-1, 4, 4)), np.reshape(G0, (-1, 4, 4))
+    rb = Rotation.from_matrix(G[:, :3, :3] @ np.transpose(G0[:, :3, :3], (0, 2, 1))).as_rotvec()
+    return np.concatenate([C[:3, 3], rc, np.column_stack([G[:, :3, 3], rb]).ravel()])
 
 
 def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Reregistration:
@@ -96,7 +98,7 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
     cov = sigma ** 2 * np.linalg.pinv(H)
     # the moves and their std: a central-difference Jacobian of the moved quantities
     base = _moves(S0, G0, S, G)
-    D = np.zeros((12, len(free)))
+    D = np.zeros((base.size, len(free)))
     for k, i in enumerate(free):
         h = 1e-6
         xp, xm = x.copy(), x.copy()
@@ -106,14 +108,17 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
                                                                                     xm))) / (2 * h)
     C = D @ cov @ D.T
     old = _moves(S0, G0, S0, G0)  # the positions as they were, no rotation
+    # a tree's boards: the one that moved most
+    b = 6 + 6 * int(np.argmax([np.linalg.norm(base[a:a + 3] - old[a:a + 3])
+                                for a in range(6, base.size, 6)]))
     moved = {"camera_mm": float(np.linalg.norm(base[0:3] - old[0:3]) * 1e3),
              "camera_deg": float(np.degrees(np.linalg.norm(base[3:6]))),
-             "board_mm": float(np.linalg.norm(base[6:9] - old[6:9]) * 1e3),
-             "board_deg": float(np.degrees(np.linalg.norm(base[9:12])))}
+             "board_mm": float(np.linalg.norm(base[b:b + 3] - old[b:b + 3]) * 1e3),
+             "board_deg": float(np.degrees(np.linalg.norm(base[b + 3:b + 6])))}
 
     def std(a, b):
         return float(np.sqrt(max(np.trace(C[a:b, a:b]), 0.0)))
     moved_std = {"camera_mm": std(0, 3) * 1e3, "camera_deg": float(np.degrees(std(3, 6))),
-                 "board_mm": std(6, 9) * 1e3, "board_deg": float(np.degrees(std(9, 12)))}
+                 "board_mm": std(b, b + 3) * 1e3, "board_deg": float(np.degrees(std(b + 3, b + 6)))}
     return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, moved_std,
                           ident.explanations)

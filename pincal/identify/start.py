@@ -213,3 +213,61 @@ def rigid_start(kin: KinematicModel, joint_values: np.ndarray, pose_index: np.nd
     rms = float(np.sqrt(((pred - points) ** 2).sum(axis=1).mean()))
     return HandEyeStart(S, np.eye(4), "rigid", rms, "m", np.ones(len(joint_values), bool),
                         [("rigid", rms)], tool_points=m)
+
+
+def tree_start(kin: KinematicModel, tree, observations, rows: np.ndarray, measured: list,
+               intrinsics, opts) -> HandEyeStart:
+    """The start of a tree's fit (:class:`pincal.model.placement.Tree`): per target, its rows'
+    measured A_i and nominal B_i = root_T_s(q_i)^-1 root_T_t(q_i) (s the sensor's frame, the
+    root for a fixed sensor; t the target's) in A_i = X B_i Z_t, the consensus and Park's
+    closed form; the sensor X from the target with the most agreeing rows, each Z_t then the
+    chordal mean of (X B_i)^-1 A_i over its rows; X and every Z_t refined together on the
+    corners with the nominal chain held. ``sensor`` is X, ``target`` the Z_t (T, 4, 4)."""
+    from ..model.geometry import chordal_mean
+
+    Q = observations.joint_values
+    tgt = np.asarray(observations.target, int)
+    A_all = np.array([measured[i] for i in rows], float)
+    Fs = (kin.forward(Q, tree.sensor_frame) if tree.carried
+          else np.broadcast_to(np.eye(4), (len(Q), 4, 4)))
+    B_all = np.empty((len(Q), 4, 4))
+    for k, t in enumerate(tree.targets):
+        sel = np.flatnonzero(tgt == k)
+        if sel.size:
+            B_all[sel] = inverts(np.asarray(Fs[sel], float)) @ kin.forward(Q[sel], t.frame)
+    agree = np.zeros(len(Q), bool)
+    best = None
+    for k in range(len(tree.targets)):
+        sel = np.flatnonzero(tgt == k)
+        if sel.size < 3:
+            continue
+        ok = consensus(A_all[sel], B_all[sel], seed=k)
+        agree[sel[ok]] = True
+        sols = [s for _, s in closed_forms(A_all[sel[ok]], B_all[sel[ok]]) if s is not None]
+        if not sols:
+            continue
+        score = [float(np.median(pose_errors(*s, A_all[sel[ok]], B_all[sel[ok]])))
+                 for s in sols]
+        X = sols[int(np.argmin(score))][0]
+        if best is None or ok.sum() > best[1]:
+            best = (X, int(ok.sum()))
+    if best is None:
+        raise ValueError("no target is seen in three rows that turn its frame about two axes")
+    X = best[0]
+    Z = []
+    for k, t in enumerate(tree.targets):
+        sel = np.flatnonzero((tgt == k) & agree)
+        if not sel.size:
+            raise ValueError(f"target '{t.name}' is seen in no row that agrees with the others")
+        Z.append(chordal_mean(inverts(X @ B_all[sel]) @ A_all[sel]))
+    Z = np.array(Z)
+    pm = ParameterMap(kin.joint_names, tree=tree)
+    model = chain_model(kin, pm, X, Z, intrinsics).hold_chain()
+    exclude = list(np.flatnonzero(~agree))
+    fit = fit_placements(model, observations, pm.zeros(), pm.frame_indices(), opts,
+                         exclude_images=exclude, per_image=opts.classic_units_per_image)
+    n_units = _units(observations, exclude, opts.classic_units_per_image)
+    rms = float(np.sqrt(2 * fit.cost / max(n_units, 1)))
+    S, G = model.placements(fit.x)
+    return HandEyeStart(S[0], G, "park", rms, "px" if intrinsics is not None else "noise",
+                        agree, [("park", rms)])

@@ -24,7 +24,8 @@ from .measurements import read_points_csv, read_poses_csv
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
-            "orientation_std", "initial_guess", "recording", "workcell", "clearance", "session")
+            "orientation_std", "initial_guess", "recording", "workcell", "clearance", "session",
+            "targets", "sensor_frame")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
 LATER_KEYS = ()
 """Keys of docs/spec.md that this version does not read yet: refused, saying so, rather than
@@ -32,7 +33,8 @@ ignored (none now)."""
 RECORDING_KEYS = ("path", "image_topic", "joint_topic", "camera_info_topic", "still")
 STILL_KEYS = ("max_joint_speed", "window")
 BOARD_KEYS = {"chessboard": ("type", "inner_corners", "square_size"),
-              "charuco": ("type", "squares", "square_size", "marker_size", "dictionary")}
+              "charuco": ("type", "squares", "square_size", "marker_size", "dictionary",
+                          "first_id")}
 CAMERA_KEYS = ("image_size", "K", "dist", "name")
 GUESS_KEYS = {"eye-to-hand": ("camera_T_base", "tool_T_board"),
               "eye-in-hand": ("tool_T_camera", "base_T_board")}
@@ -159,6 +161,12 @@ class Capture:
     """capture.yaml's ``session``: the folder's label as a session of a fit (report.json
     ``sessions[k].label``), by which ``evaluate`` and ``check`` find its placements; None: the
     folder's name."""
+    tree: object = None
+    """A tree's rig (capture.yaml ``targets`` and ``sensor_frame``:
+    :class:`pincal.model.placement.Tree`); None for one target (``tool_frame`` and ``board``).
+    ``tool_frame`` is then the first target's frame, ``board`` its board, ``mount`` 'tree'."""
+    boards: tuple = ()
+    """A tree's boards, one per target (images)."""
 
     @property
     def label(self) -> str:
@@ -289,7 +297,11 @@ def parse_board(d, path: Path) -> BoardSpec:
         if dictionary not in DICTIONARIES:
             raise CaptureError(str(path), f"unknown dictionary '{dictionary}'; valid: "
                                + ", ".join(DICTIONARIES), key="board.dictionary")
-        return BoardSpec("charuco", sx - 1, sy - 1, square, marker, dictionary)
+        first = d.get("first_id", 0)
+        if not isinstance(first, int) or isinstance(first, bool) or first < 0:
+            raise CaptureError(str(path), f"'{first}' is not a marker id (an integer, 0 or "
+                               "more)", key="board.first_id")
+        return BoardSpec("charuco", sx - 1, sy - 1, square, marker, dictionary, first)
     raise CaptureError(str(path), f"'{kind}' is not a board type; valid: chessboard, charuco",
                        key="board.type")
 
@@ -369,8 +381,79 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     return replace(cap, session=None if session is None else str(session).strip())
 
 
+TARGET_KEYS = ("name", "frame", "board")
+
+
+def parse_tree(data: dict, path: Path):
+    """capture.yaml's ``targets`` and ``sensor_frame`` (docs/spec.md 1f): (Tree, boards). Bad
+    input: a target without a name or frame, a name twice, a board missing (images), boards
+    that cannot be told apart (two chessboards; ChArUco boards whose marker ids overlap), and
+    ``tool_frame`` or ``mount`` beside ``targets``."""
+    from ..model.placement import Target, Tree
+
+    for key in ("tool_frame", "mount", "board"):
+        if key in data:
+            raise CaptureError(str(path), f"'{key}' and 'targets' ask for different rigs: a "
+                               "tree's targets each name their frame (and board), and "
+                               "sensor_frame (or none) says where the camera is", key=key)
+    items = data["targets"]
+    if not isinstance(items, list) or not items:
+        raise CaptureError(str(path), "must be a list of targets ({name, frame, board})",
+                           key="targets")
+    targets, boards = [], []
+    for k, t in enumerate(items):
+        where = f"targets[{k}]"
+        if not isinstance(t, dict):
+            raise CaptureError(str(path), "must be a mapping {name, frame, board}", key=where)
+        check_keys(t, TARGET_KEYS, path, where + ".")
+        name, frame = t.get("name"), t.get("frame")
+        for key, v in (("name", name), ("frame", frame)):
+            if not isinstance(v, str) or not v or "@" in v or "/" in v:
+                raise CaptureError(str(path), f"must be a name (no '@' or '/'), not {v!r}",
+                                   key=f"{where}.{key}")
+        if name in [x.name for x in targets]:
+            raise CaptureError(str(path), f"target '{name}' is named twice", key=f"{where}.name")
+        targets.append(Target(name, frame))
+        if data.get("observations", "images") == "images":
+            boards.append(parse_board(_require(t, "board", path, where + "."), path))
+    chess = [k for k, b in enumerate(boards) if b.type == "chessboard"]
+    if len(boards) > 1 and chess:
+        raise CaptureError(str(path), f"target '{targets[chess[0]].name}' has a chessboard: "
+                           "boards in one image are told apart by their ChArUco marker ids; "
+                           "give each target a ChArUco board", key=f"targets[{chess[0]}].board")
+    for a in range(len(boards)):
+        for b in range(a + 1, len(boards)):
+            A, B = boards[a], boards[b]
+            if (A.dictionary == B.dictionary and A.first_id < B.first_id + B.n_markers
+                    and B.first_id < A.first_id + A.n_markers):
+                raise CaptureError(str(path), f"the boards of targets '{targets[a].name}' "
+                                   f"(markers {A.first_id}-{A.first_id + A.n_markers - 1}) and "
+                                   f"'{targets[b].name}' (markers {B.first_id}-"
+                                   f"{B.first_id + B.n_markers - 1}) share marker ids: an image "
+                                   "could not tell them apart; give them first_id apart",
+                                   key=f"targets[{b}].board.first_id")
+    sensor = data.get("sensor_frame")
+    if sensor is not None and (not isinstance(sensor, str) or not sensor):
+        raise CaptureError(str(path), "must be a frame name", key="sensor_frame")
+    return Tree(tuple(targets), sensor), tuple(boards)
+
+
 def _read_capture(root: Path, ypath: Path, data: dict, require_images: bool) -> Capture:
     parse_workcell(data, ypath)  # plan's: checked here too, so a typo shows at once
+    if "targets" in data:
+        tree, boards = parse_tree(data, ypath)
+        if data.get("observations", "images") != "images":
+            raise CaptureError(str(ypath), "a tree's targets are seen in images here (a pose "
+                               "sensor's or a tracker's trees are not read yet)",
+                               key="observations")
+        data = {**data, "tool_frame": tree.targets[0].frame, "board": boards[0].to_dict()}
+        cap = _read_capture(root, ypath, {k: v for k, v in data.items()
+                                          if k not in ("targets", "sensor_frame")},
+                            require_images)
+        return replace(cap, tree=tree, boards=boards, mount="tree")
+    if "sensor_frame" in data:
+        raise CaptureError(str(ypath), "sensor_frame belongs to a tree's capture: give "
+                           "targets, or mount: eye-in-hand with tool_frame", key="sensor_frame")
     tool_frame = _require(data, "tool_frame", ypath)
     if not isinstance(tool_frame, str) or not tool_frame:
         raise CaptureError(str(ypath), "must be a frame name", key="tool_frame")

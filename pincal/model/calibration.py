@@ -28,7 +28,7 @@ from ..errors import InputError
 from .camera import Intrinsics
 from .chain import KinematicModel, exp6, log6
 from .parameters import TWIST_LABELS, ParameterMap
-from .placement import Mount
+from .placement import Mount, Target, Tree
 from .predict import chain_model
 
 ORIGIN_TOL = 1e-7
@@ -48,10 +48,32 @@ def load_report(path: str | Path) -> dict:
         rep = json.loads(path.read_text())
         for key in ("parameters", "tool_frame"):
             rep[key]
-        Mount(rep.get("mount", "eye-to-hand")).from_report(rep, path)
+        tree = tree_of(rep)
+        (tree or Mount(rep.get("mount", "eye-to-hand"))).from_report(rep, path)
     except (ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{path}: not a pincal report.json ({exc})", culprit=str(path)) from None
     return rep
+
+
+def tree_of(rep: dict) -> Tree | None:
+    """The tree of a report.json of a tree (``mount: tree``: its ``targets`` and
+    ``sensor_frame``), else None."""
+    if rep.get("mount") != "tree":
+        return None
+    return Tree(tuple(Target(t["name"], t["frame"]) for t in rep["targets"]),
+                rep.get("sensor_frame"))
+
+
+def _board(b: dict):
+    """A report's board (``BoardSpec.to_dict``) as a :class:`pincal.board.BoardSpec`."""
+    from ..board import BoardSpec
+
+    if b["type"] == "chessboard":
+        cols, rows = b["inner_corners"]
+        return BoardSpec("chessboard", int(cols), int(rows), float(b["square_size"]))
+    cols, rows = b["squares"]
+    return BoardSpec("charuco", int(cols) - 1, int(rows) - 1, float(b["square_size"]),
+                     float(b["marker_size"]), b["dictionary"], int(b.get("first_id", 0)))
 
 
 def _relative(have: np.ndarray, want: np.ndarray) -> np.ndarray:
@@ -111,8 +133,27 @@ class Calibration:
         return self.report.get("observations", "images")
 
     @property
+    def mount_name(self) -> str:
+        """'eye-to-hand', 'eye-in-hand' or 'tree'."""
+        return self.report.get("mount", "eye-to-hand")
+
+    @property
+    def tree(self) -> Tree | None:
+        """The rig's tree (several targets, a sensor maybe carried), or None."""
+        return tree_of(self.report)
+
+    @property
     def mount(self) -> Mount:
-        return Mount(self.report.get("mount", "eye-to-hand"))
+        """The mount; a tree's is that of its sensor (carried: eye-in-hand)."""
+        tree = self.tree
+        if tree is not None:
+            return Mount("eye-in-hand" if tree.carried else "eye-to-hand")
+        return Mount(self.mount_name)
+
+    @property
+    def placement(self):
+        """What reads and names the placements: the tree or the mount."""
+        return self.tree or self.mount
 
     @property
     def tool_frame(self) -> str:
@@ -127,12 +168,12 @@ class Calibration:
     def placements(self) -> tuple[np.ndarray, np.ndarray]:
         """(sensor block, target block) 4x4 [m] of the rig as it stands now (the last
         session's)."""
-        return self.mount.from_report(self.report, self.where)
+        return self.placement.from_report(self.report, self.where)
 
     @property
     def classic_placements(self) -> tuple[np.ndarray, np.ndarray] | None:
         c = self.report.get("classic")
-        return self.mount.from_report(c, self.where) if c else None
+        return self.placement.from_report({**self.report, **c}, self.where) if c else None
 
     @property
     def intrinsics(self) -> Intrinsics | None:
@@ -151,21 +192,17 @@ class Calibration:
     def board(self):
         """The board (report.json ``board``, images) as a :class:`pincal.board.BoardSpec`, or
         None."""
-        from ..board import BoardSpec
-
         b = self.report.get("board")
         if self.kind != "images" or not b:
             return None
-        if b["type"] == "chessboard":
-            cols, rows = b["inner_corners"]
-            return BoardSpec("chessboard", int(cols), int(rows), float(b["square_size"]))
-        cols, rows = b["squares"]
-        return BoardSpec("charuco", int(cols) - 1, int(rows) - 1, float(b["square_size"]),
-                         float(b["marker_size"]), b["dictionary"])
+        return _board(b)
 
     @property
     def board_centre(self) -> np.ndarray | None:
-        """The board's centre in its own frame [m] (images), or None."""
+        """The board's centre in its own frame [m] (images), a tree's per target (T, 3), or
+        None."""
+        if self.tree is not None and self.kind == "images":
+            return np.array([_board(t["board"]).centre() for t in self.report["targets"]])
         b = self.board
         return None if b is None else b.centre()
 
@@ -275,8 +312,10 @@ class Calibration:
     def chain(self, urdf: str | Path | KinematicModel) -> Chain:
         """The calibration on the chain of ``urdf`` (a path, or a chain already loaded): the
         nominal URDF or calibrated.urdf (:meth:`recognise`), each model's corrections on it."""
+        tree = self.tree
         kin = (urdf if isinstance(urdf, KinematicModel)
-               else KinematicModel.from_urdf(urdf, self.tool_frame))
+               else KinematicModel.from_urdf(urdf, self.tool_frame) if tree is None
+               else KinematicModel.from_urdf(urdf, tree.frames[0], frames=tree.frames[1:]))
         which = self.recognise(kin)
         full, geo = self.joint_corrections(kin), self.geometric_corrections(kin)
         classic = np.zeros_like(full)
@@ -322,9 +361,9 @@ class Calibration:
         out = []
         for label, entry, corr in entries:
             with_terms = terms is not None and label == "after"
-            S, G = self.mount.from_report(entry, self.where)
-            pm = ParameterMap(chain.kin.joint_names, mount=self.mount.name,
-                              terms=terms if with_terms else None)
+            S, G = self.placement.from_report(entry, self.where)
+            pm = ParameterMap(chain.kin.joint_names, mount=self.mount_name,
+                              terms=terms if with_terms else None, tree=self.tree)
             table = None
             if self.kind == "points":
                 tp = entry.get("tool_points", rep.get("tool_points")) or {}
@@ -373,8 +412,8 @@ class Calibration:
         markers = tuple(self.tool_points or ()) if self.kind == "points" else ()
         pm = ParameterMap(kin.joint_names, intrinsics=any(p["kind"] == "intrinsics"
                                                           for p in params),
-                          mount=self.mount.name, tool_points=markers, sessions=sessions,
-                          terms=terms)
+                          mount=self.mount_name, tool_points=markers, sessions=sessions,
+                          terms=terms, tree=self.tree)
         names = [p["name"] for p in params]
         if list(pm.names) != names:
             bad = next((a for a, b in zip(pm.names, names, strict=False) if a != b), None)
@@ -382,7 +421,7 @@ class Calibration:
                              f"fit of {kin.source} ({len(pm.names)}; first to differ: {bad})",
                              culprit=str(self.where))
         if sessions:
-            pl = [self.mount.from_report(s, self.where) for s in self.sessions]
+            pl = [self.placement.from_report(s, self.where) for s in self.sessions]
             S, G = np.array([a for a, _ in pl]), np.array([b for _, b in pl])
         else:
             S, G = self.placements

@@ -185,21 +185,26 @@ class KinematicModel:
     """
 
     def __init__(self, pin_model: pin.Model, tool_frame: str, source: str = "<model>",
-                 corrections: np.ndarray | None = None):
+                 corrections: np.ndarray | None = None, frames=()):
         self.source = str(source)
         self._nominal = pin_model
-        frames = [f.name for f in pin_model.frames]
-        if not pin_model.existFrame(tool_frame):
-            raise FrameNotFound(tool_frame, [f for f in frames if f != "universe"],
-                                where=self.source)
+        names = [f.name for f in pin_model.frames]
+        for f in (tool_frame, *frames):
+            if not pin_model.existFrame(f):
+                raise FrameNotFound(f, [n for n in names if n != "universe"],
+                                    where=self.source)
         self.tool_frame = tool_frame
+        self.frames = tuple(f for f in dict.fromkeys(frames) if f != tool_frame)
+        """Frames beside the tool frame whose paths from the root are part of the chain: a
+        tree's other targets and the frame that carries its sensor (() for one chain)."""
         self._fid = pin_model.getFrameId(tool_frame)
-        chain_ids = []
-        jid = pin_model.frames[self._fid].parentJoint
-        while jid > 0:
-            chain_ids.append(jid)
-            jid = pin_model.parents[jid]
-        chain_ids.reverse()
+        chain_ids = set()
+        for f in (tool_frame, *self.frames):
+            jid = pin_model.frames[pin_model.getFrameId(f)].parentJoint
+            while jid > 0:
+                chain_ids.add(jid)
+                jid = pin_model.parents[jid]
+        chain_ids = sorted(chain_ids)  # Pinocchio numbers a parent before its children
         chain = []
         self.mimics: dict = {}
         """{mimic joint on the chain: (the joint it follows, multiplier, offset)}: it moves as
@@ -232,7 +237,7 @@ class KinematicModel:
         self.all_movable_joints: tuple[str, ...] = tuple(
             pin_model.names[j] for j in range(1, pin_model.njoints) if pin_model.joints[j].nv > 0
         )
-        self.frame_names: tuple[str, ...] = tuple(frames)
+        self.frame_names: tuple[str, ...] = tuple(names)
         bodies = [f.name for f in pin_model.frames
                   if f.type == pin.FrameType.BODY and f.parentJoint == 0]
         self.root_frame: str = bodies[0] if bodies else "base"
@@ -258,21 +263,22 @@ class KinematicModel:
 
     # ---------------------------------------------------------------- construction
     @classmethod
-    def from_urdf(cls, path: str | Path, tool_frame: str) -> KinematicModel:
-        """Load a URDF file (fixed base: the root link is the root frame)."""
+    def from_urdf(cls, path: str | Path, tool_frame: str, frames=()) -> KinematicModel:
+        """Load a URDF file (fixed base: the root link is the root frame); ``frames``: the
+        other frames whose paths join the chain (a tree's targets and sensor)."""
         path = Path(path)
         if not path.is_file():
             raise URDFError(str(path), "no such file")
         try:
             model = pin.buildModelFromUrdf(str(path), mimic=True)
-            if not _mimic_on_chain(model, tool_frame):
+            if not any(_mimic_on_chain(model, f) for f in (tool_frame, *frames)):
                 # mimic joints off the chain (fingers) sit at their neutral value either way;
                 # without them the model keeps Pinocchio's kinematic regressor
                 model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError, OSError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise URDFError(str(path), f"not a readable URDF ({first})") from None
-        return cls(model, tool_frame, source=str(path))
+        return cls(model, tool_frame, source=str(path), frames=tuple(frames))
 
     @staticmethod
     def default_tool_frame(path: str | Path) -> str:
@@ -294,7 +300,19 @@ class KinematicModel:
 
     def with_corrections(self, corrections: np.ndarray) -> KinematicModel:
         """A new model: chain joints carry ``corrections`` (n, 6) on their nominal placements."""
-        return KinematicModel(self._nominal, self.tool_frame, self.source, corrections)
+        return KinematicModel(self._nominal, self.tool_frame, self.source, corrections,
+                              self.frames)
+
+    @property
+    def is_tree(self) -> bool:
+        """The chain joins the paths to several frames (a tree's targets and sensor)."""
+        return bool(self.frames)
+
+    def supports(self, frame: str | None = None) -> np.ndarray:
+        """bool (n,): which chain joints move ``frame`` (default the tool frame)."""
+        fid = self._fid if frame is None else self._frame_id(frame)
+        ids = set(self._supports(self._nominal.frames[fid].parentJoint))
+        return np.array([cj.joint_id in ids for cj in self.chain])
 
     # ---------------------------------------------------------------- joint values
     def column_indices(self, names: list[str], where: str) -> np.ndarray:
@@ -315,8 +333,9 @@ class KinematicModel:
                 raise JointNameError(nm, self.joint_names, where)
         missing = [cj.name for cj in self.chain if cj.name not in names]
         if missing:
+            to = ", ".join(f"'{f}'" for f in (self.tool_frame, *self.frames))
             raise MissingColumnError(missing, self.joint_names, where,
-                                     f"the chain from '{self.root_frame}' to '{self.tool_frame}'")
+                                     f"the chain from '{self.root_frame}' to {to}")
         return np.array([names.index(cj.name) for cj in self.chain], dtype=int)
 
     def configuration(self, joint_values: np.ndarray) -> np.ndarray:
@@ -356,14 +375,17 @@ class KinematicModel:
             Js.append(np.asarray(J)[:, cols])
         return np.array(Ts).reshape(-1, 4, 4), np.array(Js).reshape(-1, 6, self.n)
 
-    def forward_and_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """root_T_tool (N, 4, 4) and its derivative w.r.t. the chain corrections.
+    def forward_and_jacobian(self, joint_values: np.ndarray,
+                             frame: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """root_T_tool (N, 4, 4) (or of ``frame``) and its derivative w.r.t. the chain
+        corrections.
 
         Returns ``(T, J)`` with ``J`` (N, 6, 6 n): the world twist of the tool (left perturbation
         in the root frame) per unit change of each correction coordinate, joint after joint in
-        chain order, (v, w) within each joint.
+        chain order, (v, w) within each joint (zero for joints that do not move the frame).
         """
-        return self._forward_and_jacobian(self._model, self._data, self._jexp, joint_values)
+        return self._forward_and_jacobian(self._model, self._data, self._jexp, joint_values,
+                                          frame)
 
     def _configurations(self, joint_values) -> np.ndarray:
         """:meth:`configuration`, the last answer kept (a solver asks for the same rows at
@@ -375,9 +397,10 @@ class KinematicModel:
             memo = self._q_memo = (key, self.configuration(qv))
         return memo[1]
 
-    def _forward_and_jacobian(self, model, data, jexp, joint_values):
+    def _forward_and_jacobian(self, model, data, jexp, joint_values, frame=None):
         Q = self._configurations(joint_values)
-        fid, cols = self._fid, self._cols
+        fid = self._fid if frame is None else self._frame_id(frame)
+        cols = self._cols
         fk, frame, regressor, world = (pin.forwardKinematics, pin.updateFramePlacement,
                                        pin.computeFrameKinematicRegressor, pin.WORLD)
         Ts, Js = [], []
@@ -385,7 +408,7 @@ class KinematicModel:
             fk(model, data, q)
             Ts.append(frame(model, data, fid).homogeneous)
             # Pinocchio's regressor takes no mimic joint: its columns by hand then
-            Js.append(self._placement_twists(model, data) if self.mimics
+            Js.append(self._placement_twists(model, data, fid) if self.mimics
                       else regressor(model, data, fid, world))
         T = np.array(Ts).reshape(-1, 4, 4)
         J = np.array(Js).reshape(len(Q), 6, -1)
@@ -397,7 +420,7 @@ class KinematicModel:
         return T, J.reshape(N, 6, 6 * self.n)
 
     def forward_and_jacobian_corrected(self, corrections: np.ndarray,
-                                       joint_values: np.ndarray):
+                                       joint_values: np.ndarray, frame: str | None = None):
         """``with_corrections(corrections).forward_and_jacobian(joint_values)`` without building
         a model (the same arithmetic on one scratch copy, so the same numbers), for solvers
         that evaluate many corrections in a row; the last answer is kept, so a solver that asks
@@ -405,27 +428,31 @@ class KinematicModel:
         classic model's) gets it without a kinematics pass. The arrays returned are shared:
         read them, do not write them."""
         c, qv, key = _corrected_key(self.n, corrections, joint_values)
-        memo = getattr(self, "_fk_memo", None)
+        key = key + (frame,)
+        memos = self.__dict__.setdefault("_fk_memos", {})
+        memo = memos.get(frame)
         if memo is not None and memo[0] == key:
             return memo[1]
         self._set_scratch(c)
         jexp = np.stack([jexp6(ck) for ck in c])
-        out = self._forward_and_jacobian(self._scratch, self._scratch_data, jexp, qv)
-        self._fk_memo = (key, out)
+        out = self._forward_and_jacobian(self._scratch, self._scratch_data, jexp, qv, frame)
+        memos[frame] = (key, out)
         return out
 
-    def forward_corrected(self, corrections: np.ndarray, joint_values: np.ndarray) -> np.ndarray:
+    def forward_corrected(self, corrections: np.ndarray, joint_values: np.ndarray,
+                          frame: str | None = None) -> np.ndarray:
         """``with_corrections(corrections).forward(joint_values)``: root_T_tool (N, 4, 4) [m]
         without the Jacobian (a forward pass and the tool frame's placement per row, nothing
         else: what a residual alone needs), on the same scratch copy as
         :meth:`forward_and_jacobian_corrected`, so the same numbers; its kept answer is used
         when it is at these corrections and joint values."""
         c, qv, key = _corrected_key(self.n, corrections, joint_values)
-        memo = getattr(self, "_fk_memo", None)
-        if memo is not None and memo[0] == key:
+        memo = self.__dict__.get("_fk_memos", {}).get(frame)
+        if memo is not None and memo[0] == key + (frame,):
             return memo[1][0]
         self._set_scratch(c)
-        model, data, fid = self._scratch, self._scratch_data, self._fid
+        model, data = self._scratch, self._scratch_data
+        fid = self._fid if frame is None else self._frame_id(frame)
         fk, frame = pin.forwardKinematics, pin.updateFramePlacement
         Ts = []
         for q in self._configurations(qv):
@@ -451,12 +478,17 @@ class KinematicModel:
             self._scratch.jointPlacements[cj.joint_id] = M * pin.exp6(c[k]) if moved[k] else M
         self._scratch_key = key
 
-    def _placement_twists(self, model, data) -> np.ndarray:
+    def _placement_twists(self, model, data, fid=None) -> np.ndarray:
         """(6, 6 n) what the kinematic regressor gives, after a forward pass: a right twist of
         chain joint j's placement moves every frame after it by the world twist
-        Ad(root_T_parent(j) . parent_M_j), the joint's frame before its motion."""
-        out = np.empty((6, 6 * self.n))
+        Ad(root_T_parent(j) . parent_M_j), the joint's frame before its motion (zero for a
+        joint the frame ``fid`` does not hang from)."""
+        fid = self._fid if fid is None else fid
+        carried = set(self._supports(self._nominal.frames[fid].parentJoint))
+        out = np.zeros((6, 6 * self.n))
         for k, cj in enumerate(self.chain):
+            if cj.joint_id not in carried:
+                continue
             before = data.oMi[model.parents[cj.joint_id]] * model.jointPlacements[cj.joint_id]
             out[:, 6 * k:6 * k + 6] = before.action
         return out

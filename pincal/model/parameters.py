@@ -101,29 +101,41 @@ class ParameterMap(BlockLayout):
 
     def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
                  mount: str = "eye-to-hand", tool_points: tuple[str, ...] = (),
-                 sessions: tuple[str, ...] = (), terms=None):
+                 sessions: tuple[str, ...] = (), terms=None, tree=None):
         self.joint_names = tuple(joint_names)
         self.mount = mount
-        placement = Mount(mount)
-        sensor, target = placement.sensor_block, placement.target_block
+        self.tree = tree
+        """A :class:`pincal.model.placement.Tree` (several targets; the mount then ``tree``),
+        or None."""
+        if tree is not None:
+            sensor = tree.sensor_block
+            per_target = [tree.target_block(k) for k in range(len(tree.targets))]
+        else:
+            placement = Mount(mount)
+            sensor, per_target = placement.sensor_block, [placement.target_block]
+        self.n_targets = len(per_target)
         self.sessions = tuple(sessions) if len(sessions) > 1 else ()
         """Session labels (several capture folders in one fit), () for one session."""
         self.sensors = (tuple(f"{sensor}@{s}" for s in self.sessions) if self.sessions
                         else (sensor,))
         """The sensor block of each session, in session order."""
-        self.targets = (tuple(f"{target}@{s}" for s in self.sessions) if self.sessions
-                        else (target,))
+        self.targets = (tuple(f"{t}@{s}" for s in self.sessions for t in per_target)
+                        if self.sessions else tuple(per_target))
+        """The target blocks: of each session, in session order, its targets in order."""
         self.sensor, self.target = self.sensors[0], self.targets[0]
-        """The first session's blocks (the only ones of a one-session map)."""
+        """The first session's blocks (the only ones of a one-session, one-target map)."""
         self.marker_names = tuple(tool_points)
         blocks, start = [], 0
         for nm in self.joint_names:
             blocks.append(Block(nm, "joint", TWIST_LABELS, start))
             start += 6
-        for s_nm, t_nm in zip(self.sensors, self.targets, strict=True):
+        T = self.n_targets
+        for k, s_nm in enumerate(self.sensors):
             blocks.append(Block(s_nm, sensor, TWIST_LABELS, start))
-            blocks.append(Block(t_nm, target, TWIST_LABELS, start + 6))
-            start += 12
+            start += 6
+            for t_nm, kind in zip(self.targets[k * T:(k + 1) * T], per_target, strict=True):
+                blocks.append(Block(t_nm, kind, TWIST_LABELS, start))
+                start += 6
         if intrinsics:
             blocks.append(Block("intrinsics", "intrinsics", INTRINSIC_NAMES, start))
             start += len(INTRINSIC_NAMES)
@@ -174,8 +186,11 @@ class ParameterMap(BlockLayout):
     def frame_indices(self) -> np.ndarray:
         """Vector indices of the sensor and target blocks (of every session)."""
         return np.concatenate([np.arange(self.block(nm).start, self.block(nm).start + 6)
-                               for pair in zip(self.sensors, self.targets, strict=True)
-                               for nm in pair])
+                               for nm in (*self.sensors, *self.targets)])
+
+    def target_of(self, session: int, target: int) -> str:
+        """The block name of a session's target."""
+        return self.targets[session * self.n_targets + target]
 
     def target_indices(self) -> np.ndarray:
         """Vector indices of the target blocks (of every session)."""

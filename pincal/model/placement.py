@@ -29,6 +29,84 @@ MOUNTS = ("eye-to-hand", "eye-in-hand")
 
 
 @dataclass(frozen=True)
+class Target:
+    """One target of a tree (capture.yaml ``targets``): its label and the frame it is fixed
+    to."""
+
+    name: str
+    frame: str
+
+
+@dataclass(frozen=True)
+class Tree:
+    """A rig on a tree (docs/spec.md 1f): several targets, each fixed to a frame of the URDF,
+    and a sensor fixed in the world (``sensor_frame`` None) or carried by a frame. Every row
+    sees one target::
+
+        sensor_T_target = camera_T_s . root_T_s(q)^-1 . root_T_t(q) . t_T_board
+
+    (s the sensor's frame, the root itself when it is fixed: camera_T_base then; t the target's
+    frame). The sensor block is ``camera_T_base`` (fixed) or ``camera_T_sensor`` (carried: the
+    inverse of the report's ``sensor_T_camera``); each target's block is ``NAME_T_board``
+    (frame_T_board: the board in its frame)."""
+
+    targets: tuple[Target, ...]
+    sensor_frame: str | None = None
+
+    @property
+    def carried(self) -> bool:
+        return self.sensor_frame is not None
+
+    @property
+    def sensor_block(self) -> str:
+        return "camera_T_sensor" if self.carried else "camera_T_base"
+
+    def target_block(self, k: int) -> str:
+        return f"{self.targets[k].name}_T_board"
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """Every frame whose path joins the chain: the targets' and the sensor's."""
+        return tuple(t.frame for t in self.targets) + ((self.sensor_frame,) if self.carried
+                                                       else ())
+
+    def index(self, name: str) -> int:
+        return next(k for k, t in enumerate(self.targets) if t.name == name)
+
+    def to_report(self, sensor: np.ndarray, targets) -> dict:
+        """The report's entries: the sensor (``camera_T_base``, or ``sensor_frame`` and
+        ``sensor_T_camera``) and ``targets`` [{name, frame, frame_T_board}] [m]."""
+        out = ({"sensor_frame": self.sensor_frame,
+                "sensor_T_camera": invert(np.asarray(sensor, float)).tolist()} if self.carried
+               else {"camera_T_base": np.asarray(sensor, float).tolist()})
+        out["targets"] = [{"name": t.name, "frame": t.frame,
+                           "frame_T_board": np.asarray(G, float).tolist()}
+                          for t, G in zip(self.targets, targets, strict=True)]
+        return out
+
+    def from_report(self, entry: dict, where) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor block 4x4, target blocks (T, 4, 4)) of a report's entry."""
+        try:
+            S = (invert(np.array(entry["sensor_T_camera"], float)) if self.carried
+                 else np.array(entry["camera_T_base"], float))
+            by = {t["name"]: np.array(t["frame_T_board"], float) for t in entry["targets"]}
+            G = np.array([by[t.name] for t in self.targets])
+        except (KeyError, ValueError, TypeError) as exc:
+            raise InputError(f"{where}: not a pincal report.json of this tree ({exc})",
+                             culprit=str(where)) from None
+        return S, G
+
+    def to_dict(self) -> dict:
+        return {"targets": [{"name": t.name, "frame": t.frame} for t in self.targets],
+                "sensor_frame": self.sensor_frame}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Tree:
+        return cls(tuple(Target(t["name"], t["frame"]) for t in d["targets"]),
+                   d.get("sensor_frame"))
+
+
+@dataclass(frozen=True)
 class Mount:
     """One of :data:`MOUNTS`, with its frame names and its composition."""
 

@@ -36,7 +36,7 @@ from functools import cached_property
 import numpy as np
 
 from .camera import project_with_jacobians
-from .chain import KinematicModel, adjoint, adjoints, jexp6, jlog3s, log3s
+from .chain import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, log3s
 from .parameters import ParameterMap
 from .placement import Mount
 
@@ -89,6 +89,9 @@ class CornerObservations(_Units):
     session: np.ndarray | None = None
     """Session of each image (several capture folders in one fit), None for one session.
     Shape (N,)."""
+    target: np.ndarray | None = None
+    """A tree's target of each row (an image's view of one board), None for one target.
+    Shape (N,)."""
 
     group = 2
     """Residual components per unit (u, v)."""
@@ -110,7 +113,8 @@ class CornerObservations(_Units):
         cut from (``subset_of``: these observations and the mask), so a model's evaluation of
         the whole at x answers for the subset at x (its rows, unchanged)."""
         sub = CornerObservations(self.joint_values, self.image_index[keep],
-                                 self.board_points[keep], self.pixels[keep], self.session)
+                                 self.board_points[keep], self.pixels[keep], self.session,
+                                 self.target)
         object.__setattr__(sub, "subset_of", (self, np.asarray(keep)))
         return sub
 
@@ -140,6 +144,8 @@ class PoseObservations(_Units):
     """Row of each unit (one unit per row; a subset drops rows). Default: 0..N-1."""
     session: np.ndarray | None = None
     """Session of each row, None for one session. Shape (N,)."""
+    target: np.ndarray | None = None
+    """A tree's target of each row, None for one target. Shape (N,)."""
 
     group = 6
     """Residual components per unit: position (3) / position_std, rotation (3) /
@@ -159,7 +165,8 @@ class PoseObservations(_Units):
 
     def subset(self, keep: np.ndarray) -> PoseObservations:
         return PoseObservations(self.joint_values, self.poses, self.position_std,
-                                self.orientation_std, self.image_index[keep], self.session)
+                                self.orientation_std, self.image_index[keep], self.session,
+                                self.target)
 
 
 @dataclass(frozen=True)
@@ -178,6 +185,8 @@ class PointObservations(_Units):
     """Noise of each coordinate [m]."""
     session: np.ndarray | None = None
     """Session of each robot pose, None for one session. Shape (N,)."""
+    target: np.ndarray | None = None
+    """A tree's target of each row, None for one target. Shape (N,)."""
 
     group = 3
     data_name = "the measured points"
@@ -190,7 +199,8 @@ class PointObservations(_Units):
 
     def subset(self, keep: np.ndarray) -> PointObservations:
         return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
-                                 self.points[keep], self.position_std, self.session)
+                                 self.points[keep], self.position_std, self.session,
+                                 self.target)
 
 
 class ChainModel:
@@ -205,7 +215,10 @@ class ChainModel:
         self.parameters = parameters
         # a reparameterisation (the paper's D-H set) maps onto the full one
         self.full_parameters = getattr(parameters, "full", parameters)
-        self.mount = Mount(self.full_parameters.mount)
+        self.tree = getattr(self.full_parameters, "tree", None)
+        """The rig's tree (several targets, :class:`pincal.model.placement.Tree`), or None."""
+        self.mount = Mount(self.full_parameters.mount if self.tree is None else
+                           ("eye-in-hand" if self.tree.carried else "eye-to-hand"))
         # references of the sensor block (camera_T_base, or camera_T_tool eye-in-hand) and of
         # the target block (tool_T_board, or base_T_board)
         self.sensor_ref = np.asarray(sensor_ref, float)
@@ -247,6 +260,10 @@ class ChainModel:
         pm = self.full_parameters
         kin = self.kinematics.with_corrections(pm.joint_corrections(x))
         S, G = self.placements(x)
+        if self.tree is not None:  # a session's targets, (T, 4, 4)
+            T = len(self.tree.targets)
+            k = range(len(S))[session]
+            return kin, S[k], G[k * T:(k + 1) * T], self._extra(x)
         return kin, S[session], G[session], self._extra(x)
 
     @property
@@ -272,10 +289,12 @@ class ChainModel:
         return S, G
 
     def sensor_T_target(self, x: np.ndarray, joint_values: np.ndarray,
-                        session: np.ndarray | None = None) -> np.ndarray:
+                        session: np.ndarray | None = None,
+                        target: np.ndarray | None = None) -> np.ndarray:
         """sensor_T_target (N, 4, 4) [m] per image (camera_T_board for images); ``session``
-        (N,) the session of each image (several sessions)."""
-        return self._twists(self.full_vector(x), joint_values, False, session)[0]
+        (N,) the session of each image (several sessions), ``target`` (N,) its target (a
+        tree)."""
+        return self._twists(self.full_vector(x), joint_values, False, session, target)[0]
 
     def _per_image(self, S: np.ndarray, G: np.ndarray, session, N: int):
         """The blocks per image: (4, 4) each for one session, else (N, 4, 4) by ``session``."""
@@ -289,10 +308,12 @@ class ChainModel:
         return S[s], G[s]
 
     def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool,
-                session: np.ndarray | None = None):
+                session: np.ndarray | None = None, target: np.ndarray | None = None):
         """sensor_T_target (N, 4, 4) and, with the Jacobian, Xi (N, 6, P_full) = d(xi)/d(x) of a
         camera-frame left twist xi of each image's transform."""
         pm = self.full_parameters
+        if pm.tree is not None:
+            return self._tree_twists(x, joint_values, jacobian, session, target)
         S_all, G_all = self.placements(x)
         N = np.asarray(joint_values).shape[0]
         S, G = self._per_image(S_all, G_all, session, N)
@@ -326,6 +347,73 @@ class ChainModel:
             Xi[rows, :, pm.slice(s_nm)] = adjoint(S_all[k]) @ jexp6(pm.twist(x, s_nm))
             Xi[rows, :, pm.slice(t_nm)] = np.matmul(adjoints(c_T_t[rows]),
                                                     jexp6(pm.twist(x, t_nm)))
+        return c_T_t, Xi
+
+    def _tree_twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool,
+                     session, target):
+        """:meth:`_twists` of a tree (:class:`pincal.model.placement.Tree`): per row,
+        sensor_T_target = S . root_T_s^-1 . root_T_t . G with s the sensor's frame (the root
+        for a fixed sensor), t the row's target's frame; a world twist of root_T_t moves it by
+        Ad(S . root_T_s^-1) xi, one of root_T_s by the negated same, so the joints' columns are
+        Ad(S root_T_s^-1) (J_t - J_s) (the joints both paths share cancel: the torso, for a
+        head camera looking at a hand)."""
+        pm = self.full_parameters
+        tree, kin = pm.tree, self.kinematics
+        Q = np.asarray(joint_values, float)
+        N = Q.shape[0]
+        if target is None:
+            raise ValueError("a tree's observations need each row's target")
+        tgt = np.asarray(target, int)
+        ses = np.zeros(N, int) if session is None else np.asarray(session, int)
+        S_all, G_all = self.placements(x)
+        S, G = S_all[ses], G_all[ses * pm.n_targets + tgt]
+        terms = getattr(pm, "terms", None)
+        if terms is not None:  # the joints' actual values: readings plus the terms
+            phi = terms.basis(kin, Q)
+            Q = Q + terms.deltas_from(phi, pm.term_values(x), kin.n)
+        corr = pm.joint_corrections(x)
+        jac = jacobian and not self.chain_held
+        n6 = 6 * kin.n
+
+        def at(frame, rows):
+            if jac:
+                return kin.forward_and_jacobian_corrected(corr, Q[rows], frame)
+            return kin.forward_corrected(corr, Q[rows], frame), None
+
+        if tree.carried:
+            Fs, Js = at(tree.sensor_frame, slice(None))
+        else:
+            Fs, Js = np.broadcast_to(np.eye(4), (N, 4, 4)), None
+        Ft = np.empty((N, 4, 4))
+        Jt = np.zeros((N, 6, n6)) if jac else None
+        for k, t in enumerate(tree.targets):
+            rows = np.flatnonzero(tgt == k)
+            if rows.size:
+                F, J = at(t.frame, rows)
+                Ft[rows] = F
+                if jac:
+                    Jt[rows] = J
+        A = S @ inverts(np.asarray(Fs, float))
+        c_T_t = A @ Ft @ G
+        if not jacobian:
+            return c_T_t, None
+        Xi = np.zeros((N, 6, pm.size))
+        if jac:
+            Jw = Jt if Js is None else Jt - Js
+            Xi[:, :, pm.joint_slice] = np.matmul(adjoints(A), Jw)
+            if terms is not None:
+                Xi[:, :, pm.term_slice] = self._term_columns(Xi[:, :, pm.joint_slice], x, terms,
+                                                             phi)
+        T = pm.n_targets
+        for k, s_nm in enumerate(pm.sensors):
+            in_k = ses == k
+            Xi[in_k, :, pm.slice(s_nm)] = adjoint(S_all[k]) @ jexp6(pm.twist(x, s_nm))
+            for m in range(T):
+                rows = np.flatnonzero(in_k & (tgt == m))
+                if rows.size:
+                    t_nm = pm.targets[k * T + m]
+                    Xi[rows, :, pm.slice(t_nm)] = np.matmul(adjoints(c_T_t[rows]),
+                                                            jexp6(pm.twist(x, t_nm)))
         return c_T_t, Xi
 
     def _term_columns(self, Xc: np.ndarray, x: np.ndarray, terms, phi: np.ndarray):
@@ -806,7 +894,7 @@ class CornerModel(ChainModel):
         if with_intrinsics is None:
             with_intrinsics = self.full_parameters.has_intrinsics
         idx = np.asarray(obs.image_index)
-        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian, obs.session)
+        c_T_board, Xi = self._twists(x, obs.joint_values, jacobian, obs.session, obs.target)
         T12 = c_T_board[:, :3, :].reshape(-1, 12)[idx]  # each corner's image's [R | t]
         bp = obs.board_points
         p_c = np.empty((len(idx), 3))
@@ -887,7 +975,7 @@ class PoseModel(ChainModel):
     E = R_pred R_meas^T, d log3(E) = Jlog3(E) E^T w (exp(w) E = E exp(E^T w))."""
 
     def _rows(self, x_full, obs: PoseObservations, jacobian):
-        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session)
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session, obs.target)
         idx = np.asarray(obs.image_index)
         T, meas = T[idx], obs.poses[idx]
         E = T[:, :3, :3] @ np.transpose(meas[:, :3, :3], (0, 2, 1))
@@ -914,7 +1002,7 @@ class PointModel(ChainModel):
         return self.full_parameters.tool_points(x, self.tool_points_ref)
 
     def _rows(self, x_full, obs: PointObservations, jacobian):
-        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session)
+        T, Xi = self._twists(x_full, obs.joint_values, jacobian, obs.session, obs.target)
         idx = np.asarray(obs.image_index)
         table = self._extra(x_full)
         R, t = T[idx, :3, :3], T[idx, :3, 3]

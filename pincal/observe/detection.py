@@ -217,6 +217,11 @@ def _chain(job: list) -> list:
             out.append((key, None))
             prev = None
             continue
+        if isinstance(_BOARD[0], tuple):  # a tree's boards: each found by its own marker ids
+            size = (int(gray.shape[1]), int(gray.shape[0]))
+            out.append((key, tuple(replace(_detect.detect(gray, b), image_size=size)
+                                   for b in _BOARD[0])))
+            continue
         c = _detect.detect(gray, _BOARD[0], prev if follow else None, scale)
         out.append((key, replace(c, image_size=(int(gray.shape[1]), int(gray.shape[0])))))
         prev = c.pixels if c.found and len(c.pixels) else None
@@ -297,8 +302,13 @@ def capture_search(capture: Capture, workers: int = 0) -> CornerSearch | None:
         return None
     paths = ([capture.image_path(n) for n in capture.images]
              + [capture.intrinsics_path(n) for n in capture.intrinsics_images])
-    return CornerSearch(paths, capture.board, workers, capture_follows(capture),
+    return CornerSearch(paths, _boards(capture), workers, capture_follows(capture),
                         [len(capture.images), len(capture.intrinsics_images)])
+
+
+def _boards(capture: Capture):
+    """What the corner search looks for: the board, or a tree's boards (a tuple)."""
+    return tuple(capture.boards) if getattr(capture, "tree", None) is not None else capture.board
 
 
 def find_corners(paths: list[Path], board: BoardSpec, workers: int = 0, progress=None,
@@ -393,7 +403,7 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
     elif rec:
         found = find_corners(intr_paths, board, workers, bar.update if bar else None)
     else:
-        found = find_corners(robot_paths + intr_paths, board, workers,
+        found = find_corners(robot_paths + intr_paths, _boards(capture), workers,
                              bar.update if bar else None, capture_follows(capture),
                              [len(robot_paths), len(intr_paths)])
     if rec:
@@ -404,6 +414,27 @@ def detect_capture(capture: Capture, workers: int = 0, progress_factory=None,
         bar.close()
     return detections_from(capture, found, robot_paths, intr_paths, robot_images_join,
                            intrinsics, max_views)
+
+
+def _entries(capture: Capture, found: dict, robot_paths, intr_paths):
+    """(robot entries [(row name, path, board, Corners)], intrinsics entries [(image name,
+    board, Corners)]): one per robot image and board, a tree's image giving a row per target
+    (``IMAGE@TARGET``), and one per intrinsics image (a tree's: the boards found in it)."""
+    tree = getattr(capture, "tree", None)
+    if tree is None:
+        robot = [(n, p, capture.board, found[p])
+                 for n, p in zip(capture.images, robot_paths, strict=True)]
+        intr = [(p.name, capture.board, found[p]) for p in intr_paths]
+        return robot, intr
+    robot = [(f"{n}@{t.name}", p, b, found[p][k])
+             for n, p in zip(capture.images, robot_paths, strict=True)
+             for k, (t, b) in enumerate(zip(tree.targets, capture.boards, strict=True))]
+    intr = []
+    for p in intr_paths:
+        seen = [(b, c) for b, c in zip(capture.boards, found[p], strict=True) if c.found]
+        b, c = seen[0] if seen else (capture.boards[0], found[p][0])
+        intr.append((p.name, b, c))
+    return robot, intr
 
 
 def detections_from(capture: Capture, found: dict, robot_paths=None, intr_paths=None,
@@ -430,29 +461,30 @@ def detections_from(capture: Capture, found: dict, robot_paths=None, intr_paths=
     w, h = capture.camera.image_size
 
     for p in robot_paths + intr_paths:  # the sizes of the images as decoded for detection
-        size = found[p].image_size
+        c = found[p][0] if isinstance(found[p], tuple) else found[p]
+        size = c.image_size
         if size is not None and size != (w, h):
             where = (f"frame {p} of {capture.recording.path}" if rec and p in robot_paths
                      else str(p))
             raise CaptureError(where, f"image size {size[0]}x{size[1]} differs from "
                                f"{w}x{h} ({capture.yaml_path})")
-    def usable_view(c) -> bool:
+    robot, intr_entries = _entries(capture, found, robot_paths, intr_paths)
+
+    def usable_view(c, b) -> bool:
         """Enough corners spread over a plane for calibrateCamera's homography start."""
-        return c.found and _detect.spans_plane(c.ids, board)
+        return c.found and _detect.spans_plane(c.ids, b)
 
     views_obj, views_px, views_name = [], [], []
     intr_records = []
-    for p in intr_paths:
-        c = found[p]
-        intr_records.append(DetectionRecord(p.name, c.found, c.pixels, c.ids,
+    for name, b, c in intr_entries:
+        intr_records.append(DetectionRecord(name, c.found, c.pixels, c.ids,
                                             reason=c.reason, pixel_std=_std(c)))
-        if usable_view(c):
-            views_obj.append(board.object_points(c.ids))
+        if usable_view(c, b):
+            views_obj.append(b.object_points(c.ids))
             views_px.append(c.pixels)
-            views_name.append(f"intrinsics/{p.name}")
-    robot_views = [(board.object_points(found[p].ids), found[p].pixels, name)
-                   for name, p in zip(capture.images, robot_paths, strict=True)
-                   if usable_view(found[p])]
+            views_name.append(f"intrinsics/{name}")
+    robot_views = [(b.object_points(c.ids), c.pixels, name.split("@")[0])
+                   for name, _, b, c in robot if usable_view(c, b)]
     left_out: tuple = ()
     if intrinsics is not None:
         K, dist = (np.asarray(v, float) for v in intrinsics)
@@ -480,18 +512,17 @@ def detections_from(capture: Capture, found: dict, robot_paths=None, intr_paths=
         K, dist, rms, std, cov = res.K, res.dist, res.rms_px, res.std, res.covariance
         left_out = tuple(views_name[k] for k in res.left_out)
     records = []
-    for name, p in zip(capture.images, robot_paths, strict=True):
-        c = found[p]
+    for name, _, b, c in robot:
         if not c.found:
             records.append(DetectionRecord(name, False, reason=c.reason))
             continue
-        if len(np.unique(c.ids % board.cols)) < 2 or len(np.unique(c.ids // board.cols)) < 2:
+        if len(np.unique(c.ids % b.cols)) < 2 or len(np.unique(c.ids // b.cols)) < 2:
             # a partial ChArUco view along one row or column: no plane, so no pose
             records.append(DetectionRecord(name, False, c.pixels, c.ids,
                                            reason="the corners found lie on one line",
                                            pixel_std=_std(c)))
             continue
-        T, rms_i = _pnp.board_pose(board.object_points(c.ids), c.pixels, K, dist)
+        T, rms_i = _pnp.board_pose(b.object_points(c.ids), c.pixels, K, dist)
         if T is None:
             records.append(DetectionRecord(name, False, c.pixels, c.ids,
                                            reason="solvePnP failed", pixel_std=_std(c)))

@@ -36,7 +36,7 @@ from ..errors import CaptureError
 from ..inputs.captures import Capture, parse_board, parse_guess
 from ..inputs.measurements import PointTable, PoseTable
 from ..model.camera import Intrinsics
-from ..model.placement import MOUNTS
+from ..model.placement import MOUNTS, Mount, Tree
 from ..model.predict import CornerObservations, PointObservations, PoseObservations
 from .detection import DetectionRecord, detect_capture
 
@@ -168,8 +168,22 @@ class Observations:
     """Stated noise of each measured rotation-vector component [rad] (poses)."""
     sessions: tuple[SessionRecord, ...] = ()
     """Several capture folders fitted together (:func:`merge_sessions`), () for one."""
+    tree: object = None
+    """A tree's rig (:class:`pincal.model.placement.Tree`: its targets and sensor frame); None
+    for one target. Each row is then one target in one image (``IMAGE@TARGET``)."""
+    boards: tuple = ()
+    """A tree's boards, one per target (images)."""
+    row_target: np.ndarray | None = None
+    """A tree's target of each row (index into ``tree.targets``). Shape (N,)."""
 
     # ------------------------------------------------------------ sessions
+    @property
+    def placement(self):
+        """What names and reports the placements: the tree (:class:`Tree`) or the mount
+        (:class:`pincal.model.placement.Mount`); both have ``to_report(sensor, target)``."""
+
+        return self.tree if self.tree is not None else Mount(self.mount)
+
     @property
     def n_sessions(self) -> int:
         return max(len(self.sessions), 1)
@@ -272,17 +286,20 @@ class Observations:
         ses = self.session_of_row if self.sessions else None
         if self.kind == "images":
             idx, pts, px, ids = [], [], [], []
+            tgt = self.row_target
             for k, i in enumerate(rows):
                 r = self.images[i]
+                board = self.board if tgt is None else self.boards[int(tgt[i])]
                 idx.append(np.full(len(r.ids), k))
-                pts.append(self.board.object_points(r.ids))
+                pts.append(board.object_points(r.ids))
                 px.append(r.pixels)
                 ids.append(r.ids)
             empty = [np.zeros(0, int)]
             obs = CornerObservations(Q[rows], np.concatenate(idx or empty),
                                      np.vstack(pts or [np.zeros((0, 3))]),
                                      np.vstack(px or [np.zeros((0, 2))]),
-                                   None if ses is None else ses[rows])
+                                     None if ses is None else ses[rows],
+                                     None if tgt is None else np.asarray(tgt)[rows])
             return ChainData(obs, rows, np.concatenate(ids or empty))
         t = self.table
         if self.kind == "poses":
@@ -327,7 +344,8 @@ class Observations:
                              for k, s in enumerate(sessions))
         return replace(self, names=names, joint_table=self.joint_table[rows], table=table,
                        images=tuple(self.images[i] for i in rows) if self.images else (),
-                       sessions=sessions)
+                       sessions=sessions,
+                       row_target=None if self.row_target is None else self.row_target[rows])
 
     # ------------------------------------------------------------ JSON
     def to_dict(self) -> dict:
@@ -338,6 +356,8 @@ class Observations:
                 d = self.images[i].to_dict()
                 d.pop("image")
                 row.update(d)
+                if self.row_target is not None:
+                    row["target"] = self.tree.targets[int(self.row_target[i])].name
             elif self.kind == "poses":
                 row["pose"] = self.table.poses[i].tolist()
             else:
@@ -357,6 +377,9 @@ class Observations:
                                 **({"camera_name": x.camera_name} if x.camera_name else {}),
                                 **({"camera": _camera_json(x.camera)} if x.camera else {})}
                                for x in self.sessions]
+        if self.tree is not None:
+            out["tree"] = {**self.tree.to_dict(),
+                           "boards": [b.to_dict() for b in self.boards]}
         if self.kind == "images":
             out["board"] = self.board.to_dict()
             out["camera"] = _camera_json(self.camera)
@@ -399,7 +422,7 @@ class Observations:
     @classmethod
     def from_dict(cls, d: dict, path: Path) -> Observations:
         kind, mount = d["kind"], d["mount"]
-        if kind not in KINDS or mount not in MOUNTS:
+        if kind not in KINDS or (mount not in MOUNTS and mount != "tree"):
             raise ValueError(f"kind '{kind}' or mount '{mount}' unknown")
         header = tuple(str(h) for h in d["joint_names"])
         rows = d["rows"]
@@ -409,7 +432,8 @@ class Observations:
             raise ValueError("a joint reading is not finite")
         common = dict(kind=kind, source=str(d["source"]), tool_frame=str(d["tool_frame"]),
                       mount=mount, joint_header=header, names=names, joint_table=table,
-                      initial_guess=parse_guess(d.get("initial_guess"), path, mount),
+                      initial_guess=(None if mount == "tree" else
+                                     parse_guess(d.get("initial_guess"), path, mount)),
                       warnings=tuple(d.get("warnings", ())),
                       sessions=tuple(SessionRecord(str(x["label"]), str(x["source"]),
                                                    int(x["rows"]),
@@ -425,8 +449,17 @@ class Observations:
             camera = _camera_record(d["camera"])
             images = tuple(DetectionRecord.from_dict({**r, "image": r["name"]}) for r in rows)
             intr = tuple(DetectionRecord.from_dict(r) for r in d.get("intrinsics_images", ()))
+            tree = {}
+            if d.get("tree"):
+
+                t = Tree.from_dict(d["tree"])
+                names_t = [x.name for x in t.targets]
+                tree = dict(tree=t, boards=tuple(parse_board(b, path)
+                                                 for b in d["tree"]["boards"]),
+                            row_target=np.array([names_t.index(r["target"]) for r in rows],
+                                                int))
             return cls(**common, board=parse_board(d["board"], path), camera=camera,
-                       images=images, intrinsics_images=intr)
+                       images=images, intrinsics_images=intr, **tree)
         noise = d["noise"]
         pos_std = float(noise["position_std"])
         if kind == "poses":
@@ -529,5 +562,12 @@ def record_of(capture: Capture, det) -> Observations:
                           else float(det.intrinsics_rms_px), det.intrinsics_std,
                           det.intrinsics_source, det.intrinsics_covariance,
                           det.intrinsics_left_out)
+    tree = {}
+    if getattr(capture, "tree", None) is not None:  # a row per target of each image
+        T = len(capture.tree.targets)
+        tree = dict(tree=capture.tree, boards=tuple(capture.boards),
+                    row_target=np.tile(np.arange(T), len(capture.images)))
+        common.update(names=tuple(r.image for r in det.images),
+                      joint_table=np.repeat(np.asarray(capture.joint_table, float), T, axis=0))
     return Observations(**common, board=det.board, camera=camera, images=det.images,
-                        intrinsics_images=det.intrinsics_images)
+                        intrinsics_images=det.intrinsics_images, **tree)

@@ -55,8 +55,9 @@ others', and the fit's 3-D error went from 0.0072 to 0.0133 mm with it."""
 
 
 def candidates(obs: Observations) -> list[int]:
-    """Rows whose board the search missed (:func:`pincal.vision.detect.missed`)."""
-    if obs.kind != "images":
+    """Rows whose board the search missed (:func:`pincal.vision.detect.missed`); none on a
+    tree (its images show the boards in view, each searched by its own ids)."""
+    if obs.kind != "images" or obs.tree is not None:
         return []
     return [i for i, r in enumerate(obs.images) if not r.found and _detect.missed(r.reason)]
 

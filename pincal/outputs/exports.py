@@ -118,7 +118,29 @@ def write_exports(urdf: str | Path, corrections: dict, joint_names, report: dict
                         "[rad; m for prismatic joints]\n"
                         + yaml.safe_dump({"joints": report["joint_offsets"]}, sort_keys=False))
         files["joint_offsets"] = path
+    if report.get("mount") == "tree":
+        files["tree_frames"] = tree_frames(report, out / "tree_frames.yaml")
     return files
+
+
+def tree_frames(report: dict, path: Path) -> Path:
+    """tree_frames.yaml of a tree's fit: the camera as a ROS static transform (in the frame that
+    carries it, or in the root frame), and each target's board in its frame: what a humanoid's
+    or a cell's software publishes beside calibrated.urdf."""
+    from ..model.calibration import tree_of
+
+    tree = tree_of(report)
+    root = report.get("root_frame", "base")
+    if tree.carried:
+        cam = _static(tree.sensor_frame, "camera", report["sensor_T_camera"])
+    else:
+        cam = _static(root, "camera", np.linalg.inv(np.asarray(report["camera_T_base"], float)))
+    boards = [_static(t["frame"], f"{t['name']}_board", t["frame_T_board"])
+              for t in report["targets"]]
+    Path(path).write_text("# pincal: a tree's camera and boards (ROS static transforms: the "
+                          "child frame in the parent's, m and an x y z w quaternion)\n"
+                          + yaml.safe_dump({"camera": cam, "targets": boards}, sort_keys=False))
+    return Path(path)
 
 
 def _static(parent: str, child: str, T) -> dict:

@@ -17,7 +17,7 @@ OWN_FILES = ("calibrated.urdf", "suspect.urdf", "report.json", "observations.jso
              "convergence.png", "axes.png", "corrections.png", "view3d.html", "camera_info.yaml",
              "joint_origins.yaml", "ur_kinematics.yaml", "joint_offsets.yaml",
              "handeye.yaml", "suspect.handeye.yaml", "compensation.yaml", "watch.json",
-             "watch.html", "next.csv")
+             "watch.html", "next.csv", "tree_frames.yaml")
 """Every file a fit may write into OUT/: ``--overwrite`` replaces these and no other."""
 
 

@@ -103,6 +103,10 @@ def load_rig(urdf: Path, capture_yaml: Path, calibration) -> CalibratedRig:
     if data.get("observations", "images") != "images":
         raise InputError(f"{capture_yaml}: plan chooses poses for images of a board (observations:"
                          " images)", culprit=str(capture_yaml))
+    if "targets" in data or cal.tree is not None:
+        raise InputError(f"{capture_yaml}: plan does not choose poses for a tree's capture yet "
+                         "(targets, sensor_frame): draw them with simulate's random poses about "
+                         "a home, or by hand", culprit=str(capture_yaml))
     board = parse_board(data.get("board"), capture_yaml)
     camera = parse_camera(data.get("camera"), capture_yaml)
     mount = data.get("mount", "eye-to-hand")

@@ -486,9 +486,14 @@ def _starts_at_wrong_end(gray: np.ndarray, c: np.ndarray, board: BoardSpec) -> b
 
 @lru_cache(maxsize=8)
 def charuco_board(board: BoardSpec):
+    """OpenCV's board: its markers first_id, first_id + 1, ... of the dictionary."""
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, board.dictionary))
+    ids = np.arange(board.first_id, board.first_id + board.n_markers, dtype=np.int32)
+    if ids[-1] >= dictionary.bytesList.shape[0]:
+        raise ValueError(f"markers {ids[0]}..{ids[-1]} are beyond {board.dictionary}'s "
+                         f"{dictionary.bytesList.shape[0]}")
     return cv2.aruco.CharucoBoard(board.squares, board.square_size, board.marker_size,
-                                  dictionary)
+                                  dictionary, ids)
 
 
 @lru_cache(maxsize=8)

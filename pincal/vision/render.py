@@ -176,30 +176,26 @@ def background(image_size: tuple[int, int], look: Look, rng: np.random.Generator
 def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
            table: UndistortionTable, look: Look, rng: np.random.Generator,
            occluder: np.ndarray | None = None, realism: Realism | None = None,
-           bodies: list | None = None) -> np.ndarray:
+           bodies: list | None = None, others=()) -> np.ndarray:
     """An 8-bit grey image of the board at camera_T_board [m] (board frame in camera frame);
     with ``realism``, as a real camera takes it (:func:`realistic`, after the optics' blur and
     the vignetting, before the sensor noise). ``bodies``: [(vertices (V, 3) [m, camera frame],
     triangles (T, 3))] of the robot's links, drawn where they are in view, in front of the
-    board where they pass between it and the camera (:mod:`pincal.vision.bodies`)."""
+    board where they pass between it and the camera (:mod:`pincal.vision.bodies`).
+    ``others``: more boards in the same image [(camera_T_board, BoardSpec)] (a tree's targets),
+    each drawn over what lies behind it."""
     w, h = table.size
     img = background((w, h), look, rng)
     front = []
     if bodies:
         front, back = split_at_board(bodies, camera_T_board)
         draw_polygons(img, back, intrinsics)  # the board hides these where it is
-    outline = board_outline(board)
+    views = sorted([(camera_T_board, board), *others],
+                   key=lambda v: -float((v[0][:3, :3] @ v[1].centre() + v[0][:3, 3])[2]))
+    for T_b, b in views:  # the farthest first: a nearer board hides it
+        _draw_board(img, T_b, b, intrinsics, table, look)
     R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
-    pc = outline @ R.T + t
-    if np.all(pc[:, 2] > 0):
-        uv = project(pc, intrinsics)
-        u0 = int(max(0, np.floor(uv[:, 0].min()) - 3))
-        u1 = int(min(w - 1, np.ceil(uv[:, 0].max()) + 3))
-        v0 = int(max(0, np.floor(uv[:, 1].min()) - 3))
-        v1 = int(min(h - 1, np.ceil(uv[:, 1].max()) + 3))
-        if u1 > u0 and v1 > v0:
-            img[v0:v1 + 1, u0:u1 + 1] = _board_region(camera_T_board, board, table, look,
-                                                      img[v0:v1 + 1, u0:u1 + 1], u0, v0)
+    pc = board_outline(board) @ R.T + t
     if occluder is not None:
         cv2.fillPoly(img, [np.round(occluder).astype(np.int32)], 70.0)
     draw_polygons(img, front, intrinsics)
@@ -217,6 +213,23 @@ def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
     if look.noise_sigma:
         img += rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def _draw_board(img, camera_T_board, board, intrinsics, table, look) -> None:
+    """One board drawn into ``img`` where it is in view (in place)."""
+    w, h = table.size
+    R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
+    pc = board_outline(board) @ R.T + t
+    if not np.all(pc[:, 2] > 0):
+        return
+    uv = project(pc, intrinsics)
+    u0 = int(max(0, np.floor(uv[:, 0].min()) - 3))
+    u1 = int(min(w - 1, np.ceil(uv[:, 0].max()) + 3))
+    v0 = int(max(0, np.floor(uv[:, 1].min()) - 3))
+    v1 = int(min(h - 1, np.ceil(uv[:, 1].max()) + 3))
+    if u1 > u0 and v1 > v0:
+        img[v0:v1 + 1, u0:u1 + 1] = _board_region(camera_T_board, board, table, look,
+                                                  img[v0:v1 + 1, u0:u1 + 1], u0, v0)
 
 
 def _board_region(camera_T_board, board, table, look, bg, u0, v0):

@@ -430,7 +430,7 @@ def model_entry(fo, opts) -> dict:
         res, _ = errors_by_row(g_model, g_fine.x, fo.data, keep=g_fine.inliers)
         out["geometric"] = {"corrections": {nm: c.tolist() for nm, c in
                                             zip(fo.kin.joint_names, corr, strict=True)},
-                            **Mount(fo.observations.mount).to_report(S, G),
+                            **fo.observations.placement.to_report(S, G),
                             "residuals": res,
                             **({"tool_points": {m: p.tolist() for m, p in zip(
                                 fo.observations.markers, g_extra, strict=True)}}
@@ -444,7 +444,7 @@ def model_entry(fo, opts) -> dict:
         if fo.observations.sessions:  # each session's placements in the geometric fit
             Sg, Gg = g_model.placements(g_model.full_vector(g_fine.x))
             out["geometric"]["sessions"] = [
-                {"label": sk.label, **Mount(fo.observations.mount).to_report(Sg[k], Gg[k])}
+                {"label": sk.label, **fo.observations.placement.to_report(Sg[k], Gg[k])}
                 for k, sk in enumerate(fo.observations.sessions)]
     out["note"] = ("q_actual = q_reading + sum of value x phi(q_reading): compliance phi = the "
                    "gravity torque about the joint's axis [N m] (the URDF's inertias, or a unit "
@@ -453,19 +453,61 @@ def model_entry(fo, opts) -> dict:
     return out
 
 
-def accuracy_at(fo, Q: np.ndarray, point=None):
+def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
     """The predicted accuracy (:func:`pincal.identify.accuracy.task_accuracy`) of a fit's
     outcome at joint values Q (N, n) of its chain, for ``point``
-    (:class:`pincal.identify.accuracy.PointSpec`; default the tool frame's origin)."""
+    (:class:`pincal.identify.accuracy.PointSpec`; default the tool frame's origin); ``target``
+    (N,) a tree's target of each pose."""
     from ...identify.accuracy import PointSpec, task_accuracy
 
-    fine, pm = fo.fine, fo.model.parameters
-    board = fo.observations.board
+    fine, pm, obs = fo.fine, fo.model.parameters, fo.observations
+    board = obs.board
+    centre = (None if board is None else
+              np.array([b.centre() for b in obs.boards]) if obs.tree is not None
+              else board.centre())
     return task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
-                         point or PointSpec("origin"), fo.observations.kind,
-                         None if board is None else board.centre(),
+                         point or PointSpec("origin"), fo.observations.kind, centre,
                          fine.identifiability.directions, fine.identifiability.explanations,
-                         list(pm.names))
+                         list(pm.names), target)
+
+
+def _target_entries(rep: dict, obs, data, fo, fine) -> None:
+    """A tree's report ``targets``: beside each target's placement its board (images), its rows
+    used and its residuals ({mean, rms, max} px or mm, on the units kept), and the classic
+    model's placement."""
+    units = data.observations.unit_errors(fo.model.residuals(fine.x, data.observations))
+    tgt = np.asarray(data.observations.target)[np.asarray(data.observations.image_index)]
+    keep = np.asarray(fine.inliers, bool)
+    used_rows = np.asarray(obs.row_target)[np.asarray(data.rows)]
+    for k, entry in enumerate(rep["targets"]):
+        if obs.kind == "images":
+            entry["board"] = obs.boards[k].to_dict()
+        entry["rows"] = int(np.sum(used_rows == k))
+        entry["residuals"] = {ROW_METRICS[m][0]: _stats(v[keep & (tgt == k)] * ROW_METRICS[m][1])
+                              for m, v in units.items()}
+        entry["classic"] = rep["classic"]["targets"][k]["frame_T_board"]
+
+
+def tree_entry(kin, tree, fine, names) -> dict:
+    """report.json ``tree``: which targets see each joint (a joint lies between the sensor and
+    a target when it moves one and not the other), the joints several targets see (a shared
+    torso: identified from all of them at once), those no target sees (they move the sensor
+    and every target alike, or lie off every path: held at nominal), and per joint how many of
+    its six parameters the fit kept (a fixed camera's first joint keeps none: its placement
+    merges into the camera's)."""
+    s = kin.supports(tree.sensor_frame) if tree.carried else np.zeros(kin.n, bool)
+    seen = {t.name: kin.supports(t.frame) ^ s for t in tree.targets}
+    kept = {nm: sum(1 for i in fine.free if names[i].startswith(nm + ".")) for nm in
+            kin.joint_names}
+    by = {nm: [t for t, m in seen.items() if m[j]] for j, nm in enumerate(kin.joint_names)}
+    return {"sensor_frame": tree.sensor_frame,
+            "joints": [{"joint": nm, "seen_by": by[nm], "free": kept[nm]}
+                       for nm in kin.joint_names],
+            "shared": [nm for nm in kin.joint_names if len(by[nm]) > 1],
+            "unseen": [nm for nm in kin.joint_names if not by[nm]],
+            "note": "shared: joints on the paths of several targets, identified from all of "
+                    "them in one fit; unseen: joints that move the sensor and every target "
+                    "alike (or no target): no image shows them, their parameters are held"}
 
 
 def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
@@ -475,7 +517,7 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     accuracy figures (:class:`pincal.identify.accuracy.PointSpec`, default the tool frame's
     origin)."""
     obs, data, fine = fo.observations, fo.data, fo.fine
-    mount = Mount(obs.mount)
+    mount = obs.placement
     pm = fo.model.parameters
     _, S, G, extra = fo.model.state(fine.x)
     _, Sc, Gc, extra_c = fo.classic_model.state(fo.classic.x)
@@ -545,6 +587,10 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
                                                  data.observations.joint_values),
         "options": asdict(opts),
     }
+    if obs.tree is not None:
+        _target_entries(rep, obs, data, fo, fine)
+        rep["tree"] = tree_entry(fo.kin, obs.tree, fine, list(pm.names))
+        rep["root_frame"] = fo.kin.root_frame
     if obs.kind == "images":
         rep["board"] = obs.board.to_dict()
         c = obs.camera
@@ -588,7 +634,7 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
                        "predicted_relative_std_mm": {"mean": rel["mean"] * 1e3,
                                                      "max": rel["max"] * 1e3},
                        "captured": accuracy_at(fo, data.observations.joint_values,
-                                               point).summary(),
+                                               point, data.observations.target).summary(),
                        "validation": None}
     if task is not None:
         ids, Q = task
@@ -606,7 +652,8 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     rep["model"] = model_entry(fo, opts)
     rep["diagnosis"] = diagnose(rep) + disagreeing_sessions(rep.get("sessions")) + repeated_poses(
         obs.names, obs.joint_table, obs.measured_sensor_T_target(),
-        obs.session_of_row if obs.sessions else None)
+        obs.session_of_row if obs.sessions else None,
+        obs.row_target if obs.tree is not None else None)
     if fo.hand_eye_budget is not None:  # the kinematics held: what the residual is made of
         from ...identify.handeye_check import judge
         from ...inputs.toolposes import POSE_JOINTS

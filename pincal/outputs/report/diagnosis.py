@@ -157,16 +157,19 @@ def disagreeing_sessions(sessions: list) -> list[dict]:
     return out
 
 
-def repeated_poses(names, joints, poses, sessions=None) -> list[dict]:
+def repeated_poses(names, joints, poses, sessions=None, targets=None) -> list[dict]:
     """report.json ``diagnosis`` entries of kind ``repeat``: rows taken at the same joint
     readings (to :data:`REPEAT_RAD`) whose measured sensor_T_target (solvePnP's board pose, or
     a pose sensor's) differ by more than :data:`REPEAT_MM` or :data:`REPEAT_DEG`: the robot was
     in the same place, so the camera or the board moved between them. The first row of each
     group is the reference; one entry per capture (or session) naming the pairs and what to do.
-    ``poses``: per row a 4x4 or None; ``sessions``: per row its session (pairs within one)."""
+    ``poses``: per row a 4x4 or None; ``sessions``: per row its session (pairs within one);
+    ``targets``: per row a tree's target (pairs within one: one image sees every board)."""
     Q = np.asarray(joints, float)
     n = len(Q)
     ses = np.zeros(n, int) if sessions is None else np.asarray(sessions, int)
+    if targets is not None:
+        ses = ses * (int(np.max(targets, initial=0)) + 1) + np.asarray(targets, int)
     pairs = []
     for i in range(n):
         if poses[i] is None:

@@ -14,6 +14,9 @@ import numpy as np
 from .plotly_page import SCRIPT, draw_calls, write_page
 from .summary import session_rows, start_label
 
+DEFAULT_FRAME = "the robot's base"
+"""What a report's accuracy figures are relative to when it does not say."""
+
 
 def _table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
@@ -61,7 +64,8 @@ def _headline(report: dict) -> list[str]:
         px = (f"; the target in the image {where['target_rms_px']:.4f} px RMS"
               if where.get("target_rms_px") is not None else "")
         out.append(f"<p id='task_accuracy'>Predicted {label} ({where['poses']} poses), "
-                   f"{html.escape(where['point'])} relative to the robot's base (its placement "
+                   f"{html.escape(where['point'])} relative to "
+                   f"{html.escape(where.get('relative_to', DEFAULT_FRAME))} (its placement "
                    f"aligned away): <b>{where['tool_rms_mm']:.4f} mm</b> RMS, "
                    f"{where['tool_max_mm']:.4f} mm max (1 sigma); rotation "
                    f"{where['rot_rms_deg']:.4f} deg RMS{px}.</p>")

@@ -33,9 +33,9 @@ def figure_jobs(fo, report: dict) -> list:
         Q = data.observations.joint_values
         measured = obs.measured_sensor_T_target()
         M = np.array([measured[i] for i in data.rows])
-        ses = data.observations.session
-        Tc = fo.classic_model.sensor_T_target(fo.classic.x, Q, ses)
-        Ta = fo.model.sensor_T_target(fo.fine.x, Q, ses)
+        ses, tgt = data.observations.session, data.observations.target
+        Tc = fo.classic_model.sensor_T_target(fo.classic.x, Q, ses, tgt)
+        Ta = fo.model.sensor_T_target(fo.fine.x, Q, ses, tgt)
         jobs.append(("board_positions",
                      tuple(T[:, :3, :3] @ centre + T[:, :3, 3] for T in (M, Tc, Ta)), {}))
     if fo.rough is not None:

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+BASE = "the robot's base"
+"""What the accuracy figures are relative to when a report does not say."""
+
 
 def table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str:
     """A plain right-aligned text table; NaN and None show as '-'."""
@@ -66,6 +69,29 @@ def _error_rows(rep: dict) -> tuple[list[str], list[list], str]:
     headers = ["model", "mean [mm]", "rms [mm]"] + (["orientation mean [deg]"]
                                                     if len(rows[0]) > 3 else [])
     return headers, rows, "{:.4f}"
+
+
+def tree_lines(rep: dict) -> list[str]:
+    """A tree's targets (each one's rows and residual) and which joints they share or cannot
+    see."""
+    tr = rep.get("tree")
+    if not tr:
+        return []
+    unit = "px" if rep["observations"] == "images" else "mm"
+    key = "px" if unit == "px" else "position_mm"
+    out = []
+    for t in rep["targets"]:
+        r = (t.get("residuals") or {}).get(key) or {}
+        rms = r.get("rms")
+        out.append(f"  target {t['name']} ({t['frame']}): {t.get('rows', 0)} rows"
+                   + (f", {rms:.3f} {unit} RMS" if rms is not None else ""))
+    if tr["shared"]:
+        out.append(f"  shared by several targets, identified from all of them: "
+                   f"{', '.join(tr['shared'])}")
+    if tr["unseen"]:
+        out.append(f"  seen by no target (they move the camera and every target alike), "
+                   f"held: {', '.join(tr['unseen'])}")
+    return out
 
 
 def start_lines(rep: dict) -> list[str]:
@@ -205,11 +231,21 @@ def fit_summary(rep: dict, out: Path) -> str:
     rejected = [i for i in imgs if i["reason"].startswith("rejected")]
     left_out = [i for i in imgs if not i["used"] and not i["reason"].startswith("rejected")]
     line = f"{what}: {sum(i['used'] for i in imgs)} used, {len(rejected)} rejected"
-    if rep["observations"] == "images":
+    tree = rep.get("mount") == "tree"
+    if tree:  # a row per image and target: a board out of view is no fault
+        unseen = [i for i in left_out if i["reason"].startswith("0 ")]
+        left_out = [i for i in left_out if not i["reason"].startswith("0 ")]
+        n_img = len({i["image"].rsplit("@", 1)[0] for i in imgs})
+        line = (f"board views (a row per image and target: {n_img} images, "
+                f"{len(rep['targets'])} targets): {sum(i['used'] for i in imgs)} used, "
+                f"{len(rejected)} rejected, {len(unseen)} not in view, {len(left_out)} not "
+                "found well enough")
+    elif rep["observations"] == "images":
         line += f", {len(left_out)} without a board"
     else:
         line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
     lines.append(line)
+    lines += tree_lines(rep)
     lines += [f"DIAGNOSIS: {d['message']}" for d in rep.get("diagnosis", ())]
     lines += start_lines(rep)
     lines += model_lines(rep)
@@ -279,8 +315,9 @@ def task_lines(acc: dict, where: str) -> list[str]:
     """The predicted accuracy at poses (report.json ``accuracy.task`` or ``accuracy.captured``):
     the tool point's error relative to the robot's base, the rotation, the image, and what the
     captures cannot see there."""
-    lines = [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to the "
-             f"robot's base (its placement aligned away): {acc['tool_rms_mm']:.4f} mm RMS, "
+    lines = [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to "
+             f"{acc.get('relative_to', BASE)} (its placement aligned "
+             f"away): {acc['tool_rms_mm']:.4f} mm RMS, "
              f"{acc['tool_max_mm']:.4f} mm max (1 sigma); rotation {acc['rot_rms_deg']:.4f} "
              "deg RMS"
              + (f"; the target in the image {acc['target_rms_px']:.4f} px RMS"

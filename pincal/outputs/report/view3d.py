@@ -88,23 +88,30 @@ def _bodies(nominal, cal, home: np.ndarray) -> list:
 def view3d_figure(fo, report: dict) -> dict:
     """The 3-D view of a fit (:class:`pincal.pipeline.FitOutcome`) as a plotly figure dict."""
     obs, data = fo.observations, fo.data
-    mount = Mount(obs.mount)
+    tree = obs.tree
+    mount = Mount(obs.mount) if tree is None else None
+    in_hand = tree.carried if tree is not None else mount.in_hand
+    carrier = tree.sensor_frame if tree is not None else None  # the frame carrying the sensor
     cal, S, G, _ = fo.model.state(fo.fine.x)
     nominal = fo.kin
     Q = data.observations.joint_values
     home = fo.rough.sweeps.home if fo.rough is not None else np.median(Q, axis=0)
     traces = []
+    ends = (nominal.tool_frame, *nominal.frames)  # every chain of a tree: root to each frame
     for k, i in enumerate(_poses_to_draw(Q, home)):
         for kin, label, color in ((nominal, "nominal chain", "#9e9e9e"),
                                   (cal, "calibrated chain", "#d32f2f")):
-            P = np.vstack([[0.0, 0.0, 0.0], kin.joint_frames(Q[i])[:, :3, 3],
-                           kin.forward(Q[i][None])[0][:3, 3]])
-            traces.append(_line(P, label, color, group=label, show=k == 0,
-                                dash="dot" if kin is nominal else None))
+            J = kin.joint_frames(Q[i])[:, :3, 3]
+            for e, frame in enumerate(ends):
+                P = np.vstack([[0.0, 0.0, 0.0], J[kin.supports(frame)],
+                               kin.forward(Q[i][None], frame)[0][:3, 3]])
+                traces.append(_line(P, label, color, group=label, show=k == 0 and e == 0,
+                                    dash="dot" if kin is nominal else None))
     traces += _bodies(nominal, cal, home)
-    # the sensor in the root frame: fixed eye-to-hand, on the tool eye-in-hand (at home)
-    F_home = cal.forward(home[None])[0]
-    root_T_sensor = (F_home @ invert(S)) if mount.in_hand else invert(S)
+    # the sensor in the root frame: fixed eye-to-hand, on the tool (or a tree's sensor frame)
+    # eye-in-hand (at home)
+    F_home = cal.forward(home[None], carrier)[0]
+    root_T_sensor = (F_home @ invert(S)) if in_hand else invert(S)
     if obs.kind == "images":
         K = obs.camera.K
         w, h = obs.camera.image_size
@@ -125,7 +132,7 @@ def view3d_figure(fo, report: dict) -> dict:
                                     "not seen: the sensor's place along the common axis (held "
                                     "at its start)", "#ff8f00", 4))
     # measured rough axes (in the sensor's frame, eye-to-hand) against the calibrated axes
-    if fo.rough is not None and not mount.in_hand:
+    if fo.rough is not None and not in_hand:
         pts, dirs = cal.joint_axes(home)
         mine = [(p - 0.15 * u, p + 0.15 * u) for p, u in zip(pts, dirs, strict=True)]
         traces.append(_segments(mine, "calibrated joint axes", "#ef9a9a", 3))
@@ -140,18 +147,22 @@ def view3d_figure(fo, report: dict) -> dict:
         traces.append(_segments(measured, "measured axes (rough stage)", "#2e7d32", 5))
     # targets: measured against predicted, residuals scaled up
     sensor_T_meas = obs.measured_sensor_T_target()
-    ses = data.observations.session
-    pred = fo.model.sensor_T_target(fo.fine.x, Q, ses)
-    Fq = cal.forward(Q)
+    ses, tgt = data.observations.session, data.observations.target
+    pred = fo.model.sensor_T_target(fo.fine.x, Q, ses, tgt)
+    Fq = cal.forward(Q, carrier)
     S_all = fo.model.placements(fo.model.full_vector(fo.fine.x))[0]
     S_row = S_all[np.zeros(len(Q), int) if ses is None else ses]  # each row's session's
-    pts = (obs.board.outline(4) if obs.kind == "images" else np.zeros((1, 3)))
-    centre = obs.board.centre() if obs.kind == "images" else np.zeros(3)
+    boards = (obs.boards if tree is not None and obs.kind == "images" else
+              [obs.board] if obs.kind == "images" else [None])
+    tgt = np.zeros(len(Q), int) if tgt is None else np.asarray(tgt, int)
     outlines, residuals = [], []
     for k, i in enumerate(data.rows):
         if sensor_T_meas[i] is None:
             continue
-        root_T_s = Fq[k] @ invert(S_row[k]) if mount.in_hand else invert(S_row[k])
+        board = boards[tgt[k]]
+        pts = board.outline(4) if board is not None else np.zeros((1, 3))
+        centre = board.centre() if board is not None else np.zeros(3)
+        root_T_s = Fq[k] @ invert(S_row[k]) if in_hand else invert(S_row[k])
         m = root_T_s @ sensor_T_meas[i]
         p = root_T_s @ pred[k]
         cm = m[:3, :3] @ centre + m[:3, 3]

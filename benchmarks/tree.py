@@ -1,0 +1,273 @@
+"""Trees in one fit (docs/spec.md 1f), on the path a user runs (``python -m pincal simulate``
+and ``fit --validate``), per rig and seed, scored against the simulator's truth:
+
+* ``g1-head``: the Unitree G1's torso camera (d435_link) seeing a board on each wrist, 17
+  moving joints (waist 3, arms 14; the waist moves the camera and both wrists alike: held);
+* ``g1-fixed``: the G1 with a camera fixed in front (the waist on both wrists' paths);
+* ``baxter``: Baxter, a camera fixed in front seeing a board on each hand (14 joints);
+* ``cell8``: a 6-axis arm carrying the camera, a two-axis positioner carrying the board.
+
+Figures per rig (50 images, 20 held out):
+
+* held-out px (mean and RMS; ``evaluate`` of heldout/ with the fit's placements) against a
+  single-chain rig's at the same image noise: for a fixed camera each arm fitted apart from the
+  same images (``tool_frame`` and its board alone, eye-to-hand); for a carried camera the fit's
+  own in-sample mean (there is no single chain of such a rig). Goal: within 1.2x;
+* each joint's zero offset against the truth in the fit's own terms
+  (:mod:`pincal.simulate.truth`): z = (fit - truth*) / std over the free offsets, the fraction
+  within 2 std (goal >= 90%) and z's std over every free parameter;
+* observed over predicted error at the held-out poses: each row's board centre (in the root
+  frame, or the carried sensor's frame), fit against truth after the best rigid alignment over
+  the rows, RMS, over ``fit``'s predicted RMS there (``--point target``). Goal 0.7-1.4;
+* for the G1's fixed camera, the waist's error against the truth from the tree fit against
+  each arm fitted apart: the RMS over the waist's free parameters of (fit - truth*) [mm, mrad],
+  of their stds, and of z. Goal: smaller;
+* the fine stage's time (report.json seconds.fine). Goal: the 17-joint G1 with 50 images
+  <= 1 s on 2 cores.
+
+    python benchmarks/tree.py [--seeds 1,2,3] [--rigs g1-head,g1-fixed,baxter,cell8] [--cache DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _product import run  # noqa: E402
+
+RIGS = {"g1-head": ("g1", []), "g1-fixed": ("g1", ["--sensor-frame", "world"]),
+        "baxter": ("baxter", []), "cell8": ("cell8", [])}
+WAIST = ("waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint")
+
+
+def _urdf(name: str) -> Path:
+    from pincal.inputs.robots import robot
+
+    return robot(name).urdf
+
+
+def _ok(res: dict, what: str) -> None:
+    if res["rc"] not in (0, 3):
+        raise SystemExit(f"{what} failed ({res['rc']}): {res['stderr'][-2000:]}")
+
+
+def _evaluate(name: str, folder: Path, report: Path, out: Path) -> dict:
+    _ok(run(["evaluate", name, str(folder), "--calibration", str(report), "-o", str(out)]),
+        "evaluate")
+    return json.loads(out.read_text())
+
+
+def _observed_over_predicted(name: str, fit: Path, truth: dict, heldout: Path) -> tuple:
+    """(observed RMS [mm], predicted RMS [mm]) of the held-out rows' board centres (module
+    docstring)."""
+    from pincal.identify.accuracy import PointSpec
+    from pincal.model.chain import KinematicModel
+    from pincal.model.geometry import inverts
+    from pincal.outputs.report.build import accuracy_at
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.evaluation import rigid_align
+
+    fo = fit_outcome(_urdf(name), observations=fit / "observations.json")
+    tree = fo.observations.tree
+    names = [t.name for t in tree.targets]
+    Q, tgt = [], []
+    for row in truth["heldout"].values():
+        for t in row["targets"]:
+            Q.append(row["joints"])
+            tgt.append(names.index(t))
+    Q, tgt = np.array(Q), np.array(tgt)
+    frames = tree.frames
+    act = KinematicModel.from_urdf(Path(truth["robot"]), frames[0], frames=frames[1:])
+    act = act.with_corrections(np.array([truth["joint_corrections"][n] for n in act.joint_names]))
+    cal, _, G_fit, _ = fo.model.state(fo.fine.x)
+    G_true = {t["name"]: np.array(t["frame_T_board"]) for t in truth["targets"]}
+    centre = np.array([b.centre() for b in fo.observations.boards])
+
+    def points(kin, G_of):
+        P = np.empty((len(Q), 3))
+        for k, t in enumerate(tree.targets):
+            rows = tgt == k
+            if not rows.any():
+                continue
+            F = kin.forward(Q[rows], t.frame)
+            if tree.carried:
+                F = inverts(kin.forward(Q[rows], tree.sensor_frame)) @ F
+            G = G_of(k)
+            c = G[:3, :3] @ centre[k] + G[:3, 3]
+            P[rows] = F[:, :3, :3] @ c + F[:, :3, 3]
+        return P
+
+    P_fit = points(cal, lambda k: G_fit[k])
+    P_true = points(act, lambda k: G_true[names[k]])
+    A = rigid_align(P_fit, P_true)
+    moved = P_fit @ A[:3, :3].T + A[:3, 3]
+    observed = float(np.sqrt(np.mean(np.sum((moved - P_true) ** 2, axis=1)))) * 1e3
+    predicted = accuracy_at(fo, Q, PointSpec("target"), tgt).summary()["tool_rms_mm"]
+    return observed, predicted, fo
+
+
+def _single_chain(sim: Path, target: dict, root: Path) -> Path:
+    """The tree's capture folder as one chain: ``tool_frame`` and that target's board alone
+    (the same images, joints.csv and intrinsics images), eye-to-hand."""
+    folder = root / f"single-{target['name']}"
+    if folder.exists():
+        return folder
+    folder.mkdir(parents=True)
+    for sub in ("images", "intrinsics"):
+        if (sim / sub).exists():
+            (folder / sub).symlink_to((sim / sub).resolve())
+    (folder / "joints.csv").symlink_to((sim / "joints.csv").resolve())
+    doc = yaml.safe_load((sim / "capture.yaml").read_text())
+    one = {"board": target["board"], "camera": doc["camera"], "tool_frame": target["frame"]}
+    (folder / "capture.yaml").write_text(yaml.safe_dump(one, sort_keys=False))
+    return folder
+
+
+def _waist_errors(pe) -> tuple[float, float, float, int]:
+    """(RMS error against the truth [mm or mrad], RMS of std [mm or mrad], RMS of z, count)
+    over the waist's free parameters, each fit against its own equivalent truth."""
+    sel = [i for i, n in enumerate(pe["names"]) if n.split(".")[0] in WAIST]
+    if not sel:
+        return float("nan"), float("nan"), float("nan"), 0
+    e, s, z = (pe["estimate"] - pe["truth"])[sel], pe["std"][sel], pe["z"][sel]
+    return (float(np.sqrt(np.mean(e ** 2))) * 1e3, float(np.sqrt(np.mean(s ** 2))) * 1e3,
+            float(np.sqrt(np.mean(z ** 2))), len(sel))
+
+
+def one_rig(label: str, seed: int, cache: Path) -> dict:
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import offset_name, parameter_errors
+
+    name, flags = RIGS[label]
+    sim = cache / f"{label}-s{seed}"
+    if not (sim / "truth" / "truth.json").exists():
+        _ok(run(["simulate", name, str(sim), "--seed", str(seed), *flags]), "simulate")
+    fit = cache / f"fit-{label}-s{seed}"
+    res = run(["fit", name, str(sim / "captures"), "--validate", str(sim / "heldout"), "-o",
+               str(fit), "--overwrite"])
+    _ok(res, "fit")
+    rep = json.loads((fit / "report.json").read_text())
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    ev = _evaluate(name, sim / "heldout", fit / "report.json", cache / f"ev-{label}-s{seed}.json")
+    observed, predicted, fo = _observed_over_predicted(name, fit, truth, sim / "heldout")
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
+    z_off = np.array([z for n, z in zip(pe["names"], pe["z"], strict=True) if n in offsets])
+    out = {"rig": label, "seed": seed, "rc": res["rc"], "joints": fo.kin.n,
+           "images": len({i["image"].rsplit("@", 1)[0] for i in rep["images"]}),
+           "fine_s": rep["seconds"]["fine"], "fit_wall_s": res["wall"],
+           "held_mean_px": ev["after"]["px"]["mean"], "held_rms_px": ev["after"]["px"]["rms"],
+           "sigma_px": rep["residuals_px"]["sigma_px"],
+           "in_sample_mean_px": rep["residuals_px"]["mean_after"],
+           "offsets_free": len(z_off), "offsets_within2": float(np.mean(np.abs(z_off) < 2)),
+           "z_std": float(np.std(pe["z"])), "truth_residual_px": pe["residual_px"],
+           "observed_mm": observed, "predicted_mm": predicted}
+    out["waist_tree"] = _waist_errors(pe) if "g1" in label else None
+    if not (rep.get("sensor_frame")):  # a fixed camera: each arm fitted apart
+        singles = []
+        for t in truth["targets"]:
+            one = _single_chain(sim / "captures", {**t, "board": next(
+                x["board"] for x in yaml.safe_load((sim / "captures" / "capture.yaml")
+                                                   .read_text())["targets"]
+                if x["name"] == t["name"])}, cache / f"single-{label}-s{seed}")
+            held = _single_chain(sim / "heldout", {**t, "board": next(
+                x["board"] for x in yaml.safe_load((sim / "heldout" / "capture.yaml")
+                                                   .read_text())["targets"]
+                if x["name"] == t["name"])}, cache / f"single-held-{label}-s{seed}")
+            # the held-out folder gives K and dist
+            hdoc = yaml.safe_load((held / "capture.yaml").read_text())
+            hdoc["camera"] = yaml.safe_load((sim / "heldout" / "capture.yaml")
+                                            .read_text())["camera"]
+            (held / "capture.yaml").write_text(yaml.safe_dump(hdoc, sort_keys=False))
+            sfit = cache / f"fit-{label}-s{seed}-{t['name']}"
+            r1 = run(["fit", name, str(one), "-o", str(sfit), "--overwrite"])
+            _ok(r1, "fit of one arm")
+            ev1 = _evaluate(name, held, sfit / "report.json",
+                            cache / f"ev-{label}-s{seed}-{t['name']}.json")
+            fo1 = fit_outcome(_urdf(name), observations=sfit / "observations.json")
+            pe1 = parameter_errors_single(fo1, truth, t)
+            singles.append({"target": t["name"], "held_mean_px": ev1["after"]["px"]["mean"],
+                            "held_rms_px": ev1["after"]["px"]["rms"],
+                            "waist": _waist_errors(pe1) if pe1 is not None else None})
+        out["singles"] = singles
+    return out
+
+
+def parameter_errors_single(fo, truth: dict, target: dict):
+    """parameter_errors of one arm's fit (eye-to-hand, one target), against the same truth:
+    the tree's truth written as that chain's (camera_T_base, tool_T_board)."""
+    from pincal.simulate.truth import parameter_errors
+
+    return parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                            fo.data.observations, truth, target["name"])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--rigs", default=",".join(RIGS))
+    ap.add_argument("--cache", help="keep the simulated rigs here (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    rigs = args.rigs.split(",")
+    tmp = None
+    if args.cache:
+        cache = Path(args.cache)
+        cache.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory()
+        cache = Path(tmp.name)
+    rows = []
+    for label in rigs:
+        for seed in seeds:
+            r = one_rig(label, seed, cache)
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    print()
+    print("rig        seed joints images fine[s] held mean/rms [px] reference mean [px] ratio "
+          "offsets<2std  z std  obs/pred [mm]   waist error [mm|mrad] tree | each arm apart")
+    for r in rows:
+        if r.get("singles"):
+            ref = np.mean([s["held_mean_px"] for s in r["singles"]])
+            ref_what = "apart"
+        else:
+            ref, ref_what = r["in_sample_mean_px"], "in-sample"
+        waist = ""
+        if r.get("waist_tree") and r.get("singles"):
+            w = r["waist_tree"]
+            waist = (f"{w[0]:.4f} (std {w[1]:.4f}, z {w[2]:.2f}) | "
+                     + ", ".join(f"{s['waist'][0]:.4f} (std {s['waist'][1]:.4f}, z "
+                                 f"{s['waist'][2]:.2f})" for s in r["singles"] if s["waist"]))
+        print(f"{r['rig']:10s} {r['seed']:4d} {r['joints']:6d} {r['images']:6d} "
+              f"{r['fine_s']:7.3f} {r['held_mean_px']:8.4f}/{r['held_rms_px']:.4f} "
+              f"{ref:8.4f} ({ref_what}) {r['held_mean_px'] / ref:5.2f} "
+              f"{r['offsets_within2']:6.2f} ({r['offsets_free']:2d}) {r['z_std']:5.2f} "
+              f"{r['observed_mm']:.4f}/{r['predicted_mm']:.4f}="
+              f"{r['observed_mm'] / r['predicted_mm']:.2f} "
+              f"{waist}")
+    print()
+    for label in rigs:
+        mine = [r for r in rows if r["rig"] == label]
+        ratio = np.sqrt(np.mean([r["observed_mm"] ** 2 for r in mine])) / np.sqrt(
+            np.mean([r["predicted_mm"] ** 2 for r in mine]))
+        within = np.mean([r["offsets_within2"] for r in mine])
+        fine = max(r["fine_s"] for r in mine)
+        print(f"{label}: observed/predicted over seeds {ratio:.2f} (goal 0.7-1.4: "
+              f"{'met' if 0.7 <= ratio <= 1.4 else 'MISSED'}); offsets within 2 std "
+              f"{within:.0%} (goal >= 90%: {'met' if within >= 0.9 else 'MISSED'}); fine stage "
+              f"max {fine:.3f} s")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

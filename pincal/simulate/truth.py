@@ -1,0 +1,84 @@
+"""A simulated tree's truth in a fit's own terms: how far each fitted parameter is from the
+truth, in its std.
+
+A fit holds the parameters the images cannot see at their start, so its free parameters absorb
+the truth's part along them: a joint's fitted offset is the truth's offset plus whatever of the
+held parameters merges into it. The truth the fit should reach is therefore not the drawn truth
+itself but its equivalent with the same parameters held: x* = argmin over the free parameters
+F of |f(x) - f(x_true)|^2 with the held ones at the fit's values, f the model's predicted
+corners at the captured rows and x_true the vector that reproduces the renders (the drawn joint
+placement errors, the sensor and board placements as twists on the model's references
+log(ref^-1 T), the intrinsics less the reference). When the held directions are exact null
+spaces, f(x*) = f(x_true) (``residual_px`` ~ 0) and z = (x_fit - x*) / std is N(0, 1) per
+parameter for a fit whose covariance is right.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..model.chain import log6
+from ..model.geometry import invert
+from ..options import FitOptions
+
+
+def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
+    """The model's full vector (a tree's :class:`pincal.model.predict.CornerModel`) at which it
+    reproduces ``truth`` (``OUT/truth/truth.json`` of
+    :func:`pincal.simulate.tree.simulate_tree`); ``target``: a one-chain model of that target
+    alone (the tree's fixed camera as camera_T_base, its board as tool_T_board)."""
+    pm = model.full_parameters
+    x = pm.zeros()
+    corr = np.array([truth["joint_corrections"][nm] for nm in pm.joint_names], float)
+    x = pm.with_joint_corrections(x, corr)
+    tree = pm.tree
+    carried = tree.carried if tree is not None else False
+    S = (invert(np.array(truth["sensor_T_camera"], float)) if carried
+         else np.array(truth["camera_T_base"], float))
+    by = {t["name"]: np.array(t["frame_T_board"], float) for t in truth["targets"]}
+    S_ref = np.asarray(model.sensor_ref, float).reshape(-1, 4, 4)[0]
+    G_ref = np.asarray(model.target_ref, float).reshape(-1, 4, 4)
+    x[pm.slice(pm.sensor)] = log6(invert(S_ref) @ S)
+    names = [t.name for t in tree.targets] if tree is not None else [target]
+    for k, nm in enumerate(names):
+        x[pm.slice(pm.targets[k])] = log6(invert(G_ref[k]) @ by[nm])
+    if pm.has_intrinsics:
+        K, d = np.array(truth["K"], float), np.array(truth["dist"], float)
+        iv = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], d[:5]]
+        x[pm.slice("intrinsics")] = iv - np.asarray(model._intr_ref, float)
+    return x
+
+
+def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray, obs,
+                     truth: dict, target: str | None = None) -> dict:
+    """{names, estimate, truth, std, z, residual_px}: per free parameter the fit's value, the
+    equivalent truth x* (module docstring), its std and z; ``residual_px`` the RMS of
+    f(x*) - f(x_true) (how exactly the held parameters merge). ``target``: the model is one
+    chain, to that target of the tree's truth (an arm fitted apart, eye-to-hand)."""
+    x_true = truth_vector(model, truth, target)
+    target = model.predict(x_true, obs)
+    exact = replace(obs, pixels=target)
+    from ..identify.fine import solve
+
+    x0 = np.asarray(x_fit, float)
+    fit = solve(model, exact, x0, np.asarray(free, int), FitOptions())
+    res = model.predict(fit.x, exact) - target
+    free = np.asarray(free, int)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    names = [model.parameters.names[i] for i in free]
+    est, star = x0[free], fit.x[free]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (est - star) / std
+    return {"names": names, "estimate": est, "truth": star, "std": std, "z": z,
+            "residual_px": float(np.sqrt(np.mean(np.sum(res ** 2, axis=1))))}
+
+
+def offset_name(kin, k: int) -> str:
+    """The parameter name of chain joint k's zero offset: its rotation (revolute) or slide
+    (prismatic) about or along its own axis (the axis is one of the joint frame's)."""
+    cj = kin.chain[k]
+    axis = int(np.argmax(np.abs(cj.axis)))
+    return f"{cj.name}.{'r' if cj.kind != 'prismatic' else 't'}{'xyz'[axis]}"
+

@@ -1,0 +1,222 @@
+"""Robots that are trees (docs/spec.md 1f), on the path a user takes: `pincal simulate` renders
+a tree's rig, `pincal fit --validate` calibrates it in one fit, and the fit is scored against
+the simulator's truth in the fit's own terms (:mod:`pincal.simulate.truth`: the truth with the
+parameters the images cannot see held as the fit holds them).
+
+Two rigs, one per kind of mount: the Unitree G1 with a camera fixed in front seeing a board on
+each wrist (the waist then lies on both wrists' paths: one fit identifies it from both), and
+the arm-and-positioner cell with the camera on the arm's hand looking at a board on the
+positioner's plate (the sensor carried by the tree)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import run_cli
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+
+RIGS = {"g1-fixed": ("g1", ["--sensor-frame", "world"], 3),
+        "cell8": ("cell8", [], 1)}
+"""{rig: (robot, simulate's flags, seed)}."""
+
+
+@pytest.fixture(scope="module")
+def tree_fits(tmp_path_factory):
+    """{rig: (report, sim folder, fit folder, exit code, stdout)}: 40 random poses, 8 held out,
+    each rig simulated and fitted from the command line."""
+    from pincal.cli import main
+
+    root = tmp_path_factory.mktemp("trees")
+    out = {}
+    for label, (name, flags, seed) in RIGS.items():
+        sim, fit = root / f"sim-{label}", root / f"fit-{label}"
+        assert main(["simulate", name, str(sim), "--seed", str(seed), "--random", "40",
+                     "--heldout", "8", *flags]) == 0
+        code = main(["fit", name, str(sim / "captures"), "--validate", str(sim / "heldout"),
+                     "-o", str(fit)])
+        rep = json.loads((fit / "report.json").read_text())
+        out[label] = (rep, sim, fit, code)
+    return out
+
+
+def _truth_errors(name: str, fit) -> tuple[dict, object]:
+    """The fit from its observations.json, scored against the truth."""
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    fo = fit_outcome(robot(name).urdf, observations=fit / "observations.json")
+    truth = json.loads((fit.parent / f"sim-{fit.name[4:]}" / "truth" / "truth.json").read_text())
+    return parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                            fo.data.observations, truth), fo
+
+
+@pytest.mark.parametrize("label", list(RIGS))
+def test_a_tree_is_fitted_in_one_fit(tree_fits, label):
+    """Exit 0; every target's rows used; held out at the images' noise, 50x below the nominal
+    model's (mean px); each target's placement and the sensor's under the names of docs/spec.md
+    1f; the calibrated URDF holds the whole tree and reproduces the fit's chain on every
+    path."""
+    rep, sim, fit, code = tree_fits[label]
+    name = RIGS[label][0]
+    assert code == 0, rep["verdict"]
+    assert rep["mount"] == "tree"
+    val = rep["accuracy"]["validation"]
+    # the mean: a held-out board's odd ChArUco corner (one neighbouring marker, no std from
+    # detection's own fit) may sit 0.5 px off, and the held-out rows are not cleaned
+    assert val["mean_px"] < 0.04 and val["rms_px"] < 0.1, val
+    assert val["mean_px"] < val["classic_mean_px"] / 50, val
+    preset = robot(name).tree
+    assert [(t["name"], t["frame"]) for t in rep["targets"]] == [tuple(t) for t in
+                                                                  preset.targets]
+    for t in rep["targets"]:
+        assert t["rows"] >= 20 and t["residuals"]["px"]["rms"] < 0.05, t
+        assert np.array(t["frame_T_board"]).shape == (4, 4) and "board" in t
+    carried = label == "cell8"
+    assert ("sensor_T_camera" in rep) == carried and ("camera_T_base" in rep) != carried
+    frames = [t["frame"] for t in rep["targets"]] + ([rep["sensor_frame"]] if carried else [])
+    spec = robot(name)
+    nominal = KinematicModel.from_urdf(spec.urdf, frames[0], frames=frames[1:])
+    cal = KinematicModel.from_urdf(fit / "calibrated.urdf", frames[0], frames=frames[1:])
+    assert cal.joint_names == nominal.joint_names
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    Q = np.array([v["joints"] for v in truth["heldout"].values()])
+    corr = np.array([[p["estimate"] for p in rep["parameters"]
+                      if p["kind"] == "joint" and p["joint"] == nm] for nm in
+                     nominal.joint_names])
+    fitted = nominal.with_corrections(corr)
+    for f in frames:
+        np.testing.assert_allclose(cal.forward(Q, f), fitted.forward(Q, f), atol=1e-9)
+
+
+def test_the_shared_waist_is_identified_from_both_wrists(tree_fits):
+    """The G1 with a fixed camera: the waist's joints lie on both wrists' paths (report.json
+    tree.shared); its free parameters and every joint's free zero offset are within 3 std of
+    the truth (in the fit's own terms), and at least 90% of them within 2 std."""
+    from pincal.simulate.truth import offset_name
+
+    rep, _, fit, _ = tree_fits["g1-fixed"]
+    waist = ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]
+    assert set(waist) <= set(rep["tree"]["shared"])
+    assert not rep["tree"]["unseen"]
+    pe, fo = _truth_errors("g1", fit)
+    assert pe["residual_px"] < 0.1 * fo.fine.sigma_px  # the held parameters merge exactly
+    offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
+    sel = [i for i, nm in enumerate(pe["names"])
+           if nm.split(".")[0] in waist or nm in offsets]
+    z = pe["z"][sel]
+    assert len(sel) >= 18 and sum(nm.split(".")[0] in waist for nm in
+                                  np.array(pe["names"])[sel]) >= 6
+    assert np.all(np.abs(z) < 3), dict(zip(np.array(pe["names"])[sel], np.round(z, 2), strict=True))
+    assert np.mean(np.abs(z) < 2) >= 0.9
+    assert 0.7 < np.std(pe["z"]) < 1.4
+
+
+def test_a_carried_camera_looking_at_a_positioner(tree_fits):
+    """The cell: the camera on the arm's hand, the board on the positioner: every joint's
+    free offset within 3 std of the truth; the arm's and the positioner's joints are each seen
+    by the plate's board, none is shared and none unseen."""
+    from pincal.simulate.truth import offset_name
+
+    rep, _, fit, _ = tree_fits["cell8"]
+    assert rep["sensor_frame"] == "flange" and not rep["tree"]["unseen"]
+    assert all(j["seen_by"] == ["plate"] for j in rep["tree"]["joints"])
+    pe, fo = _truth_errors("cell8", fit)
+    offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
+    z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True) if nm in offsets])
+    assert len(z) >= 4 and np.all(np.abs(z) < 3), z
+    assert np.mean(np.abs(pe["z"]) < 2) >= 0.85
+
+
+def test_a_head_camera_holds_the_joints_no_image_sees(tmp_path, capsys):
+    """The G1's torso camera: the waist moves the camera and both wrists alike, so no image
+    shows it: its joints are held and the report and the summary say so; `--params offsets`
+    writes every joint's offset, and predict gives a row per task pose and target."""
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--seed", "2", "--random", "24",
+                         "--heldout", "0")
+    assert code == 0
+    code, out, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / "fit",
+                           "--params", "offsets")
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    waist = ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]
+    assert rep["tree"]["unseen"] == waist and rep["sensor_frame"] == "d435_link"
+    assert "seen by no target" in out and "waist_yaw_joint" in out
+    # a head camera's accuracy is the hands' relative to the head: the waist cancels
+    assert re.search(r"relative to the sensor's frame 'd435_link' \(its placement aligned "
+                     r"away\): \d+\.\d{4} mm RMS", out), out
+    assert "not seen: waist" not in out
+    assert not any(p["identifiable"] for p in rep["parameters"] if p.get("joint") in waist)
+    offsets = yaml.safe_load((tmp_path / "fit" / "joint_offsets.yaml").read_text())["joints"]
+    assert set(offsets) == set(rep["tree"]["joints"][k]["joint"] for k in range(17))
+    # predict: a row per task pose and target
+    task = tmp_path / "task.csv"
+    lines = (sim / "captures" / "joints.csv").read_text().splitlines()
+    task.write_text("\n".join(lines[:4]) + "\n")
+    code, _, _ = run_cli(capsys, "predict", "g1", task, "--calibration",
+                         tmp_path / "fit" / "report.json", "-o", tmp_path / "pred.csv")
+    assert code == 0
+    rows = (tmp_path / "pred.csv").read_text().splitlines()
+    assert rows[0].startswith("id,target,") and len(rows) == 1 + 3 * 2
+    assert [r.split(",")[1] for r in rows[1:3]] == ["left", "right"]
+
+
+def _tree_capture(tmp_path, tree_fits, edit) -> object:
+    """A copy of the G1 capture folder with capture.yaml edited by ``edit(doc)``."""
+    _, sim, _, _ = tree_fits["g1-fixed"]
+    folder = tmp_path / "cap"
+    shutil.copytree(sim / "captures", folder)
+    doc = yaml.safe_load((folder / "capture.yaml").read_text())
+    edit(doc)
+    (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    return folder
+
+
+def _set(doc, path, value):
+    *head, last = path
+    for k in head:
+        doc = doc[k]
+    doc[last] = value
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda d: _set(d, ["targets", 0, "frame"], "left_wristt_link"),
+     "frame 'left_wristt_link' is not in"),
+    (lambda d: _set(d, ["targets", 1, "board", "first_id"], 5),
+     "share marker ids"),
+    (lambda d: _set(d, ["targets", 1, "name"], "left"), "target 'left' is named twice"),
+    (lambda d: _set(d, ["targets", 1, "frame"], "pelvis"), "target 'right' (pelvis) moves"),
+    (lambda d: d.update(sensor_frame="torso_link", targets=[
+        {**d["targets"][0]}, {**d["targets"][1], "frame": "d435_link"}]),
+     "target 'right' (d435_link) moves with 'torso_link'"),
+    (lambda d: d.update(tool_frame="left_wrist_yaw_link"), "'tool_frame' and 'targets'"),
+])
+def test_bad_tree_captures(tmp_path, tree_fits, capsys, edit, needle):
+    """Exit 2, naming the culprit, before a fit: a target on no frame of the URDF, two boards
+    whose marker ids overlap, a name twice, a target with no moving joint between it and the
+    sensor, tool_frame beside targets."""
+    folder = _tree_capture(tmp_path, tree_fits, edit)
+    code, out, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / "out")
+    assert code == 2 and needle in err, err
+    assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_a_sensor_frame_whose_joints_have_no_column(tmp_path, tree_fits, capsys):
+    """A sensor carried by a frame whose path has joints the rows do not hold: exit 2 naming
+    the first missing column and listing those the chain needs."""
+    def head(d):
+        d["sensor_frame"] = "left_elbow_link"
+    folder = _tree_capture(tmp_path, tree_fits, head)
+    text = (folder / "joints.csv").read_text().splitlines()
+    cols = text[0].split(",")
+    drop = cols.index("left_shoulder_roll_joint")
+    (folder / "joints.csv").write_text("\n".join(
+        ",".join(v for k, v in enumerate(line.split(",")) if k != drop) for line in text) + "\n")
+    code, _, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / "out")
+    assert code == 2 and "left_shoulder_roll_joint" in err, err
