@@ -26,6 +26,13 @@ Figures per rig (50 images, 20 held out):
   <= 1 s on 2 cores.
 
     python benchmarks/tree.py [--seeds 1,2,3] [--rigs g1-head,g1-fixed,baxter,cell8] [--cache DIR]
+
+``--compliant C``: the G1 with its camera in front and every revolute joint compliant in the
+truth (C rad/(N m) times the torque of the URDF's inertias, ``simulate --compliance``), fitted
+``--model geometric``, ``compliance`` (the inertias' torques, a compliance per joint) and
+``compliance`` on the URDF stripped of its inertias (one unknown point mass per segment) and
+``auto``: held-out mean px of each, and the compliances against the truth (z within 3 std,
+the share within 2). Goals: the terms within 3 std of the truth, held out at the noise.
 """
 
 from __future__ import annotations
@@ -210,8 +217,52 @@ def parameter_errors_single(fo, truth: dict, target: dict):
                             fo.data.observations, truth, target["name"])
 
 
+def compliant(seed: int, c: float, cache: Path) -> dict:
+    """One seed of ``--compliant`` (module docstring)."""
+    import re
+
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    sim = cache / f"g1-compliant-s{seed}"
+    if not (sim / "truth" / "truth.json").exists():
+        _ok(run(["simulate", "g1", str(sim), "--seed", str(seed), "--sensor-frame", "world",
+                 "--compliance", str(c)]), "simulate")
+    bare = cache / "g1_bare.urdf"
+    if not bare.exists():
+        bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
+                               flags=re.S))
+    out = {"seed": seed}
+    for label, urdf, model in (("geometric", "g1", "geometric"),
+                               ("compliance", "g1", "compliance"),
+                               ("point masses", str(bare), "compliance"),
+                               ("auto", "g1", "auto")):
+        fit = cache / f"fit-compliant-s{seed}-{label.replace(' ', '_')}"
+        _ok(run(["fit", urdf, str(sim / "captures"), "--validate", str(sim / "heldout"), "-o",
+                 str(fit), "--overwrite", "--model", model]), "fit")
+        rep = json.loads((fit / "report.json").read_text())
+        out[label] = rep["accuracy"]["validation"]["mean_px"]
+        if label == "auto":
+            out["auto_chose"] = rep["model"].get("auto", {}).get("chosen")
+        if label == "compliance":
+            fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
+                             opts=FitOptions(model="compliance"))
+            truth = json.loads((sim / "truth" / "truth.json").read_text())
+            pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                                  fo.data.observations, truth)
+            z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
+                          if n.startswith("compliance.")])
+            out.update(terms=len(z), within3=float(np.mean(np.abs(z) < 3)),
+                       within2=float(np.mean(np.abs(z) < 2)), max_z=float(np.abs(z).max()),
+                       sigma_px=rep["residuals_px"]["sigma_px"])
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--compliant", type=float, metavar="C",
+                    help="the compliant G1 (module docstring) instead of the rigs")
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--rigs", default=",".join(RIGS))
     ap.add_argument("--cache", help="keep the simulated rigs here (default: a temporary folder)")
@@ -225,6 +276,18 @@ def main(argv=None) -> int:
     else:
         tmp = tempfile.TemporaryDirectory()
         cache = Path(tmp.name)
+    if args.compliant:
+        print("seed  held-out mean [px]: geometric  compliance  point masses  auto (chose)   "
+              "terms within 3 std / 2 std (max |z|)")
+        for seed in seeds:
+            r = compliant(seed, args.compliant, cache)
+            print(f"{seed:4d}  {r['geometric']:.4f}  {r['compliance']:.4f}  "
+                  f"{r['point masses']:.4f}  {r['auto']:.4f} ({r['auto_chose']})   "
+                  f"{r['terms']} terms: {r['within3']:.0%} / {r['within2']:.0%} "
+                  f"({r['max_z']:.2f}); sigma {r['sigma_px']:.4f} px", flush=True)
+        if tmp is not None:
+            tmp.cleanup()
+        return 0
     rows = []
     for label in rigs:
         for seed in seeds:

@@ -190,9 +190,9 @@ def _simulate_tree(args) -> int:
     from .vision.render import Look
 
     preset = tree_preset(args.urdf)
-    if args.sessions > 1 or args.observations != "images" or args.bag:
+    if args.sessions > 1 or args.observations != "images" or args.bag or args.harmonic:
         raise InputError("simulate of a tree renders one session of images (no --sessions, "
-                         "--observations or --bag)", culprit="--targets")
+                         "--observations, --bag or --harmonic)", culprit="--targets")
     targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
                else preset.targets)
     if args.sensor_frame:
@@ -214,7 +214,8 @@ def _simulate_tree(args) -> int:
     sim = TreeSimulation(targets=targets, sensor_frame=sensor, seed=args.seed,
                          n_random=args.random or 50, n_heldout=args.heldout, home=home,
                          camera_distance=distance if args.camera_distance is None
-                         else args.camera_distance, look=Look(noise_sigma=args.noise), **extra)
+                         else args.camera_distance, look=Look(noise_sigma=args.noise),
+                         compliance=args.compliance, **extra)
     s = simulate_tree(urdf_path(args.urdf), args.out, sim)
     where = f"carried by '{sensor}'" if sensor else "fixed in front"
     print(f"simulated {args.urdf} as a tree (seed {args.seed}; targets "

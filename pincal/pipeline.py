@@ -132,12 +132,9 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
                 if opts.refine_intrinsics else "--detection-weights")
         raise InputError(f"{where}: {flag} is for images, and these are observations: {kind}",
                          culprit=flag)
-    if mount == "tree" and opts.params in ("paper", "placements") or (
-            mount == "tree" and opts.model != "geometric"):
-        flag = "--model" if opts.model != "geometric" else "--params"
-        raise InputError(f"{where}: {flag} {getattr(opts, flag[2:])} is not for a tree's "
-                         "capture yet: give --params full or offsets, --model geometric",
-                         culprit=flag)
+    if mount == "tree" and opts.params in ("paper", "placements"):
+        raise InputError(f"{where}: --params {opts.params} is not for a tree's capture yet: "
+                         "give --params full or offsets", culprit="--params")
     if opts.params == "paper" and mount != "eye-to-hand":
         raise InputError("--params paper is the paper's eye-to-hand parameter set; use --params "
                          "full for an eye-in-hand rig", culprit="--params")

@@ -220,3 +220,47 @@ def test_a_sensor_frame_whose_joints_have_no_column(tmp_path, tree_fits, capsys)
         ",".join(v for k, v in enumerate(line.split(",")) if k != drop) for line in text) + "\n")
     code, _, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / "out")
     assert code == 2 and "left_shoulder_roll_joint" in err, err
+
+
+def test_a_compliant_tree(tmp_path, capsys):
+    """The G1 (fixed camera) whose every revolute joint gives under gravity (the truth: 5e-4
+    rad/(N m) times the torque of the URDF's inertias): `--model compliance` fits every joint's
+    compliance with the geometry, each within 3 std of the truth (in the fit's own terms) and
+    at least 90% within 2 std, and brings the held-out images to the noise where the geometric
+    fit is 20x worse; the URDF without its inertias (one unknown point mass per segment: the
+    truth's distributed masses lumped) stays within 2x of that (1.5x here)."""
+    import re as _re
+
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world", "--seed",
+                         "3", "--random", "40", "--heldout", "8", "--compliance", "5e-4")
+    assert code == 0
+    held = {}
+    for model in ("geometric", "compliance"):
+        code, out, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / model,
+                               "--model", model, "--validate", sim / "heldout")
+        held[model] = json.loads((tmp_path / model / "report.json").read_text())[
+            "accuracy"]["validation"]["mean_px"]
+    assert held["compliance"] < 0.04 and held["geometric"] > 20 * held["compliance"], held
+    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "compliance" / "observations.json",
+                     opts=FitOptions(model="compliance"))
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True)
+                  if nm.startswith("compliance.")])
+    assert len(z) >= 14 and np.all(np.abs(z) < 3) and np.mean(np.abs(z) < 2) >= 0.9, z
+    # without the inertias: a point mass per segment
+    text = robot("g1").urdf.read_text()
+    bare = tmp_path / "g1_bare.urdf"
+    bare.write_text(_re.sub(r"<inertial>.*?</inertial>", "", text, flags=_re.S))
+    code, out, _ = run_cli(capsys, "fit", bare, sim / "captures", "-o", tmp_path / "bare",
+                           "--model", "compliance", "--validate", sim / "heldout")
+    rep = json.loads((tmp_path / "bare" / "report.json").read_text())
+    bare_px = rep["accuracy"]["validation"]["mean_px"]
+    assert code == 0 and bare_px < 0.04 and bare_px < 2 * held["compliance"], bare_px
+    assert any(t["weight"] for t in rep["model"]["terms"])

@@ -116,6 +116,18 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
     return thr
 
 
+def _svd(M: np.ndarray):
+    """The thin SVD (U, s, Vt) of M: LAPACK's divide and conquer (gesdd), or where that does
+    not converge (it may not on a finite, badly scaled matrix: a tree with its torso's 50
+    weakly seen directions did it) the slower QR iteration (gesvd), which does."""
+    try:
+        return np.linalg.svd(M, full_matrices=False)
+    except np.linalg.LinAlgError:
+        from scipy.linalg import svd
+
+        return svd(M, full_matrices=False, lapack_driver="gesvd")
+
+
 def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = None,
             tol: float = TOL, axes: dict | None = None, data: str = "the images",
             thresholds: tuple = (0.3, 0.1, 1e-2, 1e-3, 1e-5), noise: float | None = None,
@@ -137,7 +149,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     cand = sorted(set(range(pm.size)) if candidates is None else {int(c) for c in candidates})
     norms = np.linalg.norm(J[:, cand], axis=0)
     Js = J[:, cand] / np.where(norms > 0, norms, 1.0)
-    _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
+    _, sv, Vt = _svd(Js)
     rank = int(np.sum(sv > tol * sv[0])) if sv.size and sv[0] > 0 else 0
     N = Vt[rank:].T  # (len(cand), nullity)
     judged = False
@@ -145,11 +157,11 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         # singular directions of J / noise with parameters in units of their precision: std of
         # a direction is 1 / its singular value in those units
         thr = precision[cand]
-        _, s_p, Vt_p = np.linalg.svd(J[:, cand] * thr / noise, full_matrices=False)
+        _, s_p, Vt_p = _svd(J[:, cand] * thr / noise)
         # back into the unit-column scaling: x = thr * v, v_unit = norms * x
         weak = (thr[:, None] * Vt_p[s_p < 1.0].T) * np.where(norms > 0, norms, 1.0)[:, None]
         if weak.shape[1]:
-            U, sw, _ = np.linalg.svd(np.hstack([N, weak]), full_matrices=False)
+            U, sw, _ = _svd(np.hstack([N, weak]))
             N = U[:, sw > 1e-9 * max(sw[0], 1e-300)]
         judged = True
     if judged and N.shape[1]:
@@ -159,7 +171,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
         # large), so a joint offset had been fixed for it (one that mattered: eye-in-hand
         # with --refine-intrinsics, 8 good images then rejected and the arm 1.1 mm off)
         Np = N / (np.where(norms > 0, norms, 1.0) * thr)[:, None]
-        U, sw, _ = np.linalg.svd(Np, full_matrices=False)
+        U, sw, _ = _svd(Np)
         N = U[:, sw > 1e-12 * max(sw[0], 1e-300)]
     pos = {c: k for k, c in enumerate(cand)}
     order = [i for i in preferred_order(pm) if i in pos]

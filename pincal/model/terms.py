@@ -182,16 +182,23 @@ def moving_joints(kin, joint_values: np.ndarray) -> list[int]:
 def default_joints(kin, joint_values: np.ndarray, count: int = 3) -> list[int]:
     """The chain joints that take the terms by default: the first ``count`` revolute joints
     that move over the capture (an arm's shoulder and elbow: S, L, U; the ones whose deflection
-    the tool feels most)."""
-    return [k for k in moving_joints(kin, joint_values)
-            if kin.chain[k].kind != "prismatic"][:count]
+    the tool feels most); on a tree every revolute joint that moves (a torso's joints carry
+    both arms, each arm's its own)."""
+    revolute = [k for k in moving_joints(kin, joint_values) if kin.chain[k].kind != "prismatic"]
+    return revolute if getattr(kin, "is_tree", False) else revolute[:count]
 
 
 def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
     """Unit-weight frames for a URDF without inertias: the origins of the third and fifth
     joints that move (an arm's elbow and wrist centre), or the tool frame on a shorter
-    chain."""
-    names = [kin.chain[k].name for k in moving_joints(kin, joint_values)]
+    chain; on a tree one unknown point mass per segment: at every moving joint's origin after
+    the first of each path (the segment before it ends there) and at each end frame (the
+    targets, the sensor's frame): each (joint, weight) pair whose weight hangs from the joint
+    is a coefficient, the compliance times that segment's mass."""
+    moving = moving_joints(kin, joint_values)
+    names = [kin.chain[k].name for k in moving]
+    if getattr(kin, "is_tree", False):
+        return tuple(names) + (kin.tool_frame, *kin.frames)
     if len(names) >= 5:
         return (names[2], names[4])  # Pinocchio names a joint's frame as the joint
     return (kin.tool_frame,)

@@ -53,6 +53,10 @@ class TreeSimulation:
     n_heldout: int = 20
     joint_error_m: float = 2e-3
     joint_error_rad: float = float(np.radians(0.3))
+    compliance: float = 0.0
+    """[rad/(N m)] Every revolute joint's compliance in the truth: its actual value is the
+    reading plus this times the torque gravity exerts about it (the URDF's inertias, nominal
+    kinematics): what ``fit --model compliance`` identifies."""
     random_range_deg: float = 20.0
     spans_deg: dict | None = None
     """{joint: half range of its random poses [deg (m for a slide: x 1e-3)]} instead of
@@ -107,6 +111,8 @@ class TreeRig:
         errors = np.column_stack([rng.normal(0, sim.joint_error_m, (n, 3)),
                                   rng.normal(0, sim.joint_error_rad, (n, 3))])
         self.actual = self.nominal.with_corrections(errors)
+        self.compliance = float(sim.compliance)
+        self.compliant = np.array([cj.kind != "prismatic" for cj in self.nominal.chain])
         self.tree, self.boards = tree, sim.boards()
         self.intr = Intrinsics(np.array(sim.K, float), np.array(sim.dist, float),
                                tuple(sim.image_size))
@@ -151,9 +157,19 @@ class TreeRig:
             err = np.r_[rng.normal(0, 0.003, 3), rng.normal(0, np.radians(2.0), 3)]
             self.targets.append(invert(F) @ root_T_board @ exp6(err))
 
+    def actual_joints(self, Q: np.ndarray) -> np.ndarray:
+        """The joints' actual values at readings Q (N, n): the readings plus the truth's
+        compliance times gravity's torque about each revolute joint."""
+        Q = np.atleast_2d(np.asarray(Q, float))
+        if not self.compliance:
+            return Q
+        tau = self.nominal.gravity_torques(Q, (0.0, 0.0, -9.81))
+        return Q + self.compliance * tau * self.compliant
+
     def camera_T_boards(self, q: np.ndarray, kin: KinematicModel | None = None) -> list:
         """camera_T_board (4, 4) of every target at joint values q (the actual robot's)."""
         kin = kin or self.actual
+        q = self.actual_joints(q)[0]
         F_s = (kin.forward(q[None], self.tree.sensor_frame)[0] if self.tree.carried
                else np.eye(4))
         A = self.sensor @ invert(F_s)
@@ -293,6 +309,11 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
                                    zip(names, rig.actual.corrections, strict=True)},
              "joint_corrections_convention": "parent_M_j = parent_M_j(nominal) . exp(x_j), "
                                              "x_j = (v [m], w [rad]) in the joint frame",
+             "model": ({"compliance": rig.compliance,
+                        "joints": [nm for nm, c in zip(names, rig.compliant, strict=True) if c],
+                        "formula": "q_actual = q_reading + compliance x gravity torque about "
+                                   "the joint (the URDF's inertias) [rad/(N m)]"}
+                       if rig.compliance else None),
              "images": {nm: {"joints": q.tolist(), "targets": [rig.tree.targets[i].name
                                                                for i in seen]}
                         for nm, q, seen in captures},

@@ -44,6 +44,15 @@ def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
     names = [t.name for t in tree.targets] if tree is not None else [target]
     for k, nm in enumerate(names):
         x[pm.slice(pm.targets[k])] = log6(invert(G_ref[k]) @ by[nm])
+    terms = getattr(pm, "terms", None)
+    model_truth = truth.get("model") or {}
+    if terms is not None and len(terms):  # the truth's compliance on the inertial terms
+        values = np.zeros(len(terms))
+        joints = set(model_truth.get("joints", ()))
+        for k, t in enumerate(terms.terms):
+            if t.kind == "compliance" and t.weight is None and t.joint_name in joints:
+                values[k] = model_truth["compliance"]
+        x[pm.term_slice] = values
     if pm.has_intrinsics:
         K, d = np.array(truth["K"], float), np.array(truth["dist"], float)
         iv = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], d[:5]]
