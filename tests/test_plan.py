@@ -85,17 +85,18 @@ def test_plan_bad_input(sim_offset7, fit_offset7, tmp_path, capsys):
 
 
 def test_simulate_renders_given_poses(tmp_path):
-    """simulate --poses: poses whose board is seen join captures/, the others are listed."""
+    """simulate --poses: poses whose board is seen join captures/, the others are listed; plan
+    --task's predicted_mm column is read past."""
     spec = robot("offset7")
     kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
     q_seen = np.zeros(kin.n)
     q_seen[1] = 0.1
     q_hidden = np.zeros(kin.n)
     q_hidden[0] = np.pi  # the board turned away from the camera
-    path = tmp_path / "extra.csv"
-    path.write_text("image," + ",".join(kin.joint_names) + "\n"
-                    + "plan_000.png," + ",".join(map(repr, q_seen.tolist())) + "\n"
-                    + "plan_001.png," + ",".join(map(repr, q_hidden.tolist())) + "\n")
+    path = tmp_path / "extra.csv"  # as plan --task writes it: each pose's predicted_mm last
+    path.write_text("image," + ",".join(kin.joint_names) + ",predicted_mm\n"
+                    + "plan_000.png," + ",".join(map(repr, q_seen.tolist())) + ",0.01\n"
+                    + "plan_001.png," + ",".join(map(repr, q_hidden.tolist())) + ",0.009\n")
     code = main(["simulate", str(spec.urdf), str(tmp_path / "sim"), "--seed", "2",
                  "--tool-frame", spec.tool_frame, "--observations", "poses", "--poses",
                  str(path), "--heldout", "3"])

@@ -46,6 +46,10 @@ from ..vision import render as _render
 KINECT_K = np.array([[1060.0, 0.0, 961.5], [0.0, 1058.0, 539.0], [0.0, 0.0, 1.0]])
 KINECT_DIST = np.array([0.06, -0.12, 0.0008, -0.0012, 0.03])
 
+PLAN_COLUMNS = ("predicted_mm",)
+"""Columns of plan's joints.csv that are not joints (``plan --task`` adds them): ``--poses``
+reads past them."""
+
 
 @dataclass(frozen=True)
 class SimulationOptions:
@@ -604,6 +608,9 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
         from ..inputs.captures import read_joints_csv
 
         header, names, table = read_joints_csv(Path(opts.extra_poses), None)
+        # plan --task's next.csv carries each pose's predicted accuracy after the joints
+        keep = [k for k, h in enumerate(header) if h not in PLAN_COLUMNS]
+        header, table = [header[k] for k in keep], table[:, keep]
         Qx = table[:, nominal.column_indices(list(header), f"{opts.extra_poses} header")]
         for name, q in zip(names, Qx, strict=True):
             (extras if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
