@@ -153,7 +153,10 @@ def test_a_head_camera_holds_the_joints_no_image_sees(tmp_path, capsys):
                      r"away\): \d+\.\d{4} mm RMS", out), out
     assert "not seen: waist" not in out
     assert not any(p["identifiable"] for p in rep["parameters"] if p.get("joint") in waist)
-    offsets = yaml.safe_load((tmp_path / "fit" / "joint_offsets.yaml").read_text())["joints"]
+    text = (tmp_path / "fit" / "joint_offsets.yaml").read_text()
+    assert set(waist) <= set(rep["joint_offsets_held"])
+    assert "held at 0 (the images cannot see them): waist_yaw_joint" in text
+    offsets = yaml.safe_load(text)["joints"]
     assert set(offsets) == set(rep["tree"]["joints"][k]["joint"] for k in range(17))
     # predict: a row per task pose and target
     task = tmp_path / "task.csv"

@@ -114,8 +114,11 @@ def write_exports(urdf: str | Path, corrections: dict, joint_names, report: dict
         files["ur_kinematics"] = ur_kinematics(urdf, chain, prefix, out / "ur_kinematics.yaml")
     if report.get("joint_offsets") is not None:
         path = out / "joint_offsets.yaml"
+        held = report.get("joint_offsets_held") or []
         path.write_text("# pincal fit --params offsets: actual joint position = reading + offset "
                         "[rad; m for prismatic joints]\n"
+                        + (f"# held at 0 (the images cannot see them): {', '.join(held)}\n"
+                           if held else "")
                         + yaml.safe_dump({"joints": report["joint_offsets"]}, sort_keys=False))
         files["joint_offsets"] = path
     if report.get("mount") == "tree":

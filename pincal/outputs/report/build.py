@@ -18,7 +18,7 @@ import numpy as np
 
 from ...identify.fine import per_image_rms
 from ...identify.identifiability import correlations
-from ...identify.selection import joint_offsets
+from ...identify.selection import joint_offsets, offset_index
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
 from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
@@ -647,6 +647,10 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     if opts.params == "offsets":
         rep["joint_offsets"] = joint_offsets(fo.model.full_parameters, fo.kin,
                                              fo.model.full_vector(fine.x))
+        free = set(np.asarray(fine.free).tolist())
+        rep["joint_offsets_held"] = [
+            c.name for k, c in enumerate(fo.kin.chain)
+            if offset_index(fo.model.full_parameters, fo.kin, k)[0] not in free]
     if obs.sessions:
         rep["sessions"] = sessions_entry(fo, images)
     rep["model"] = model_entry(fo, opts)
