@@ -80,6 +80,10 @@ def test_a_tree_is_fitted_in_one_fit(tree_fits, label):
         assert np.array(t["frame_T_board"]).shape == (4, 4) and "board" in t
     carried = label == "cell8"
     assert ("sensor_T_camera" in rep) == carried and ("camera_T_base" in rep) != carried
+    page = (fit / "report.html").read_text()
+    first = rep["targets"][0]
+    assert f"targets {first['name']} on <code>{first['frame']}</code>" in page
+    assert ("the camera carried by" in page) == carried
     frames = [t["frame"] for t in rep["targets"]] + ([rep["sensor_frame"]] if carried else [])
     spec = robot(name)
     nominal = KinematicModel.from_urdf(spec.urdf, frames[0], frames=frames[1:])

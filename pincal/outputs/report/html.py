@@ -18,6 +18,17 @@ DEFAULT_FRAME = "the robot's base"
 """What a report's accuracy figures are relative to when it does not say."""
 
 
+def _rig_words(report: dict) -> str:
+    """'tool frame F', or a tree's targets and where its camera is."""
+    if report.get("mount") != "tree":
+        return f"tool frame <code>{html.escape(report['tool_frame'])}</code>"
+    targets = ", ".join(f"{html.escape(t['name'])} on <code>{html.escape(t['frame'])}</code>"
+                        for t in report["targets"])
+    where = (f"carried by <code>{html.escape(report['sensor_frame'])}</code>"
+             if report.get("sensor_frame") else "fixed in the world")
+    return f"targets {targets}; the camera {where}"
+
+
 def _table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>"
@@ -125,8 +136,7 @@ def write_html(report: dict, figures: dict, path: Path, charts: dict | None = No
         "</head><body>",
         f"<h1>pincal calibration of {html.escape(Path(report['robot']).name)}</h1>",
         f"<p>robot: {html.escape(report['robot'])}<br>captures: "
-        f"{html.escape(report['captures'])}; tool frame "
-        f"<code>{html.escape(report['tool_frame'])}</code>; pincal "
+        f"{html.escape(report['captures'])}; {_rig_words(report)}; pincal "
         f"{html.escape(report['pincal_version'])}</p>",
     ]
     parts += _headline(report)
