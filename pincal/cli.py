@@ -190,9 +190,10 @@ def _simulate_tree(args) -> int:
     from .vision.render import Look
 
     preset = tree_preset(args.urdf)
-    if args.sessions > 1 or args.observations != "images" or args.bag or args.harmonic:
-        raise InputError("simulate of a tree renders one session of images (no --sessions, "
-                         "--observations, --bag or --harmonic)", culprit="--targets")
+    if args.sessions > 1 or args.observations == "poses" or args.bag or args.harmonic:
+        raise InputError("simulate of a tree renders one session of images or a tracker's "
+                         "points (no --sessions, --observations poses, --bag or --harmonic)",
+                         culprit="--targets")
     targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
                else preset.targets)
     if args.sensor_frame:
@@ -215,8 +216,18 @@ def _simulate_tree(args) -> int:
                          n_random=args.random or 50, n_heldout=args.heldout, home=home,
                          camera_distance=distance if args.camera_distance is None
                          else args.camera_distance, look=Look(noise_sigma=args.noise),
-                         compliance=args.compliance, **extra)
+                         compliance=args.compliance, observations=args.observations,
+                         markers=args.markers, **extra)
     s = simulate_tree(urdf_path(args.urdf), args.out, sim)
+    if args.observations == "points":
+        print(f"simulated {args.urdf} as a tree seen by a tracker (seed {args.seed}; targets "
+              f"{', '.join(f'{n} on {f}' for n, f in targets)}; {s['markers']} markers) into "
+              f"{s['out']}:")
+        print(f"  captures/  points.csv of {s['captures']} poses ({s['all_targets']} show every "
+              f"target; {s['joints']} moving joints)")
+        print(f"  heldout/   points.csv of {s['heldout']} poses")
+        print("  truth/     truth.urdf, truth.json")
+        return 0
     where = f"carried by '{sensor}'" if sensor else "fixed in front"
     print(f"simulated {args.urdf} as a tree (seed {args.seed}; targets "
           f"{', '.join(f'{n} on {f}' for n, f in targets)}; the camera {where}) into "
@@ -311,6 +322,9 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--observations", choices=("images", "poses", "points"), default="images",
                     help="poses: poses.csv of a pose sensor; points: points.csv of a tracker "
                          "following 4 markers on the tool (default images, rendered)")
+    sp.add_argument("--markers", type=int, default=1, metavar="N",
+                    help="a tree with --observations points: the tracker's markers on each "
+                         "target (1 to 4, default 1)")
     sp.add_argument("--realism", nargs="?", const="", default=None, metavar="KEY=VALUE,...",
                     help="images as a real camera takes them: defocus with distance, motion "
                          "smear, a light gradient and glare, signal-dependent noise, JPEG, a "

@@ -291,8 +291,12 @@ def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarra
 def _tree_start(kin: KinematicModel, obs: Observations, data: ChainData,
                 opts: FitOptions) -> Start:
     """A tree's start: the nominal kinematics and each target's hand-eye solution."""
-    from .identify.start import tree_start
+    from .identify.start import tree_rigid_start, tree_start
 
+    if obs.kind == "points":  # a tracker's: the nominal chain, the markers' starts
+        he = tree_rigid_start(kin, obs.tree, data.observations, obs.markers)
+        return Start("hand_eye", np.zeros((kin.n, 6)), he.sensor, he.target, he.sensor,
+                     tool_points=he.tool_points, hand_eye=he)
     try:
         he = tree_start(kin, obs.tree, data.observations, data.rows,
                         obs.measured_sensor_T_target(), obs.camera.intrinsics, opts)
@@ -436,7 +440,11 @@ def _classic_model(kin, obs: Observations, data: ChainData, st: Start, Q):
                       sessions=obs.session_labels, tree=obs.tree)
     if obs.tree is not None:  # the start's placements, found with the nominal chain
         intr, cam_of = camera_intrinsics(obs)
-        model = chain_model(kin, pm, st.sensor, st.target, intr, None, cam_of).hold_chain()
+        table = st.tool_points if obs.kind == "points" else None
+        model = chain_model(kin, pm, st.sensor, st.target, intr, table, cam_of).hold_chain()
+        if obs.kind == "points":  # the tracker and the markers (they stand in for targets)
+            sensors = np.setdiff1d(pm.frame_indices(), pm.target_indices())
+            return model, np.r_[sensors, np.arange(pm.block("tool_points").start, pm.size)]
         return model, pm.frame_indices()
     if obs.kind == "points":
         o = data.observations

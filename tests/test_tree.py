@@ -271,3 +271,88 @@ def test_a_compliant_tree(tmp_path, capsys):
     bare_px = rep["accuracy"]["validation"]["mean_px"]
     assert code == 0 and bare_px < 0.04 and bare_px < 2 * held["compliance"], bare_px
     assert any(t["weight"] for t in rep["model"]["terms"])
+
+
+@pytest.fixture(scope="module")
+def tracked_tree(tmp_path_factory):
+    """The G1 seen by a laser tracker (a marker or two on each hand, 0.05 mm noise), its
+    revolute joints compliant in the truth, as the Justin anchor's data are (80 poses, 20 held
+    out; with 40 the weakly seen wrist tilts, held at nominal, leave 1.4x the noise): simulated, and
+    fitted with ``--model compliance`` and without (geometric), from the command line."""
+    from pincal.cli import main
+
+    root = tmp_path_factory.mktemp("tracked")
+    sim = root / "sim"
+    assert main(["simulate", "g1", str(sim), "--sensor-frame", "world", "--observations",
+                 "points", "--markers", "2", "--seed", "4", "--random", "80", "--heldout",
+                 "20", "--compliance", "5e-4"]) == 0
+    reps = {}
+    for model in ("geometric", "compliance"):
+        assert main(["fit", "g1", str(sim / "captures"), "-o", str(root / model), "--model",
+                     model, "--validate", str(sim / "heldout")]) == 0
+        reps[model] = json.loads((root / model / "report.json").read_text())
+    return sim, root, reps
+
+
+def test_a_tracker_on_a_tree(tracked_tree, capsys):
+    """points.csv rows split a row per pose and target (``ID@TARGET``); each target's markers
+    are fitted in its frame (report.json targets[].points) near the truth (across the wrist's
+    axis: along it they merge with the joint's own slide, as the report says); held out, the
+    compliant fit is at the tracker's noise (3-D: sqrt(3) x 0.05 mm) where the geometric fit
+    is 3x worse; the waist, every joint's free offset and every compliance within 3 std of the
+    truth (in the fit's own terms), 90% within 2; evaluate names each row's target."""
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import offset_name, parameter_errors
+
+    sim, root, reps = tracked_tree
+    rep = reps["compliance"]
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    assert rep["observations"] == "points" and rep["mount"] == "tree"
+    names = [i["image"] for i in rep["images"]]
+    assert names[0] == "r000@left" and names[1] == "r000@right"
+    for t in rep["targets"]:
+        assert t["rows"] >= 60 and len(t["points"]) == 2
+        for m, p in t["points"].items():  # z merges with the wrist's slide along its axis
+            d = np.subtract(p, truth["tool_points"][m])
+            assert m.startswith(t["name"]) and np.linalg.norm(d[:2]) < 1e-3, (m, d)
+    noise = np.sqrt(3) * 0.05
+    held = {m: r["accuracy"]["validation"]["mean_mm"] for m, r in reps.items()}
+    assert held["compliance"] < 1.3 * noise and held["geometric"] > 3 * held["compliance"], held
+    fo = fit_outcome(robot("g1").urdf, observations=root / "compliance" / "observations.json",
+                     opts=FitOptions(model="compliance"))
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
+    sel = [i for i, nm in enumerate(pe["names"]) if nm.startswith(("waist", "compliance."))
+           or nm in offsets]
+    z = pe["z"][sel]
+    assert len(sel) >= 25, pe["names"]
+    assert np.all(np.abs(z) < 3), dict(zip(np.array(pe["names"])[sel], np.round(z, 2),
+                                           strict=True))
+    assert np.mean(np.abs(z) < 2) >= 0.9
+    code, _, _ = run_cli(capsys, "evaluate", "g1", sim / "heldout", "--calibration",
+                         root / "compliance" / "report.json", "-o", root / "eval.json")
+    ev = json.loads((root / "eval.json").read_text())
+    assert code == 0 and {i["target"] for i in ev["images"]} == {"left", "right"}
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda d: d["targets"][1]["points"].update(left_m0=[0, 0, 0]),
+     "marker 'left_m0' is on target 'left' too"),
+    (lambda d: d["targets"][1].update(board={"type": "charuco"}), "not a board"),
+    (lambda d: d.update(sensor_frame="torso_link"), "drop sensor_frame"),
+    (lambda d: d["targets"][1].update(points={"right_x": [0, 0, 0]}),
+     "marker 'right_m0' (column point) is no target's"),
+])
+def test_bad_tracker_trees(tmp_path, tracked_tree, capsys, edit, needle):
+    """A tracker's tree, exit 2 naming it: a marker on two targets, a board on a tracker's
+    target, a tracker carried by the robot, a points.csv marker of no target."""
+    sim, _, _ = tracked_tree
+    folder = tmp_path / "cap"
+    shutil.copytree(sim / "captures", folder)
+    doc = yaml.safe_load((folder / "capture.yaml").read_text())
+    edit(doc)
+    (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    code, _, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / "out")
+    assert code == 2 and needle in err, err

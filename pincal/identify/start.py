@@ -29,7 +29,7 @@ m_j by linear least squares given S (starting at m_j = 0, the flange), a few ten
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -188,9 +188,36 @@ def rigid_start(kin: KinematicModel, joint_values: np.ndarray, pose_index: np.nd
     """Tracked points: (tracker_T_base, marker offsets on the tool) by the alternating rigid
     fit of the module docstring. ``points`` (K, 3) [m] in the tracker frame, each of row
     ``pose_index`` and marker ``marker_index``."""
-    F = kin.forward(joint_values)[pose_index]
+    return _rigid(kin.forward(joint_values)[pose_index], marker_index, points,
+                  np.zeros((n_markers, 3)), len(joint_values), rounds)
+
+
+def tree_rigid_start(kin: KinematicModel, tree, observations, markers, rounds: int = 50
+                     ) -> HandEyeStart:
+    """A tracker's tree: (tracker_T_root, every marker in its target's frame) by the same
+    alternating rigid fit, each point carried by its row's target's frame (nominal chain),
+    from the markers' starts in capture.yaml. ``target`` of the result is each target's
+    identity block (T, 4, 4): the markers stand in for it. ``markers`` names the table's
+    markers in order."""
+    o = observations
+    tgt = np.asarray(o.target, int)
+    F = np.empty((len(o.joint_values), 4, 4))
+    for k, t in enumerate(tree.targets):
+        sel = np.flatnonzero(tgt == k)
+        if sel.size:
+            F[sel] = kin.forward(o.joint_values[sel], t.frame)
+    starts = dict(p for t in tree.targets for p in t.points)
+    he = _rigid(F[o.image_index], o.marker, o.points,
+                np.array([starts[m] for m in markers]), len(o.joint_values), rounds)
+    return replace(he, target=np.broadcast_to(np.eye(4), (len(tree.targets), 4, 4)).copy())
+
+
+def _rigid(F: np.ndarray, marker_index: np.ndarray, points: np.ndarray, m: np.ndarray,
+           n_rows: int, rounds: int) -> HandEyeStart:
+    """The alternation on points p_k = S . F_k . m_(marker k) from markers ``m`` (K, 3)."""
     R_F, t_F = F[:, :3, :3], F[:, :3, 3]
-    m = np.zeros((n_markers, 3))
+    m = np.array(m, float)
+    n_markers = len(m)
     S = np.eye(4)
     for _ in range(rounds):
         a = np.einsum("kij,kj->ki", R_F, m[marker_index]) + t_F  # nominal, base frame
@@ -211,7 +238,7 @@ def rigid_start(kin: KinematicModel, joint_values: np.ndarray, pose_index: np.nd
     a = np.einsum("kij,kj->ki", R_F, m[marker_index]) + t_F
     pred = (S[:3, :3] @ a.T).T + S[:3, 3]
     rms = float(np.sqrt(((pred - points) ** 2).sum(axis=1).mean()))
-    return HandEyeStart(S, np.eye(4), "rigid", rms, "m", np.ones(len(joint_values), bool),
+    return HandEyeStart(S, np.eye(4), "rigid", rms, "m", np.ones(n_rows, bool),
                         [("rigid", rms)], tool_points=m)
 
 

@@ -167,6 +167,9 @@ class Capture:
     ``tool_frame`` is then the first target's frame, ``board`` its board, ``mount`` 'tree'."""
     boards: tuple = ()
     """A tree's boards, one per target (images)."""
+    row_target: np.ndarray | None = None
+    """A tracker's tree: the target of each row (``ID@TARGET``, index into ``tree.targets``);
+    images get theirs at detection (a row per image and target)."""
 
     @property
     def label(self) -> str:
@@ -381,7 +384,28 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     return replace(cap, session=None if session is None else str(session).strip())
 
 
-TARGET_KEYS = ("name", "frame", "board")
+TARGET_KEYS = ("name", "frame", "board", "points")
+
+
+def _target_points(t: dict, path: Path, where: str, earlier) -> tuple:
+    """A tracker target's ``points`` {marker: [x, y, z] [m]}: ((marker, xyz), ...); a marker
+    named on two targets is refused (a measured point must say whose it is)."""
+    pts = _require(t, "points", path, where + ".")
+    if not isinstance(pts, dict) or not pts:
+        raise CaptureError(str(path), "must map each marker to its [x, y, z] [m] in the "
+                           "target's frame (a start; the fit refines it)", key=f"{where}.points")
+    out = []
+    for m, xyz in pts.items():
+        key = f"{where}.points.{m}"
+        if (not isinstance(xyz, list | tuple) or len(xyz) != 3
+                or not all(isinstance(v, int | float) and np.isfinite(v) for v in xyz)):
+            raise CaptureError(str(path), f"must be [x, y, z] in metres, not {xyz!r}", key=key)
+        other = next((x.name for x in earlier if any(n == str(m) for n, _ in x.points)), None)
+        if other is not None:
+            raise CaptureError(str(path), f"marker '{m}' is on target '{other}' too: a "
+                               "measured point must say whose it is", key=key)
+        out.append((str(m), tuple(float(v) for v in xyz)))
+    return tuple(out)
 
 
 def parse_tree(data: dict, path: Path):
@@ -413,8 +437,19 @@ def parse_tree(data: dict, path: Path):
                                    key=f"{where}.{key}")
         if name in [x.name for x in targets]:
             raise CaptureError(str(path), f"target '{name}' is named twice", key=f"{where}.name")
+        kind = data.get("observations", "images")
+        if kind == "points":
+            if "board" in t:
+                raise CaptureError(str(path), "a tracker's target carries markers: give "
+                                   "points {marker: [x, y, z]} in its frame, not a board",
+                                   key=f"{where}.board")
+            targets.append(Target(name, frame, _target_points(t, path, where, targets)))
+            continue
+        if "points" in t:
+            raise CaptureError(str(path), "points are a tracker's markers (observations: "
+                               f"points); these are {kind}", key=f"{where}.points")
         targets.append(Target(name, frame))
-        if data.get("observations", "images") == "images":
+        if kind == "images":
             boards.append(parse_board(_require(t, "board", path, where + "."), path))
     chess = [k for k, b in enumerate(boards) if b.type == "chessboard"]
     if len(boards) > 1 and chess:
@@ -435,6 +470,9 @@ def parse_tree(data: dict, path: Path):
     sensor = data.get("sensor_frame")
     if sensor is not None and (not isinstance(sensor, str) or not sensor):
         raise CaptureError(str(path), "must be a frame name", key="sensor_frame")
+    if sensor is not None and data.get("observations") == "points":
+        raise CaptureError(str(path), "points are measured by a tracker fixed in the world: "
+                           "drop sensor_frame", key="sensor_frame")
     return Tree(tuple(targets), sensor), tuple(boards)
 
 
@@ -442,10 +480,13 @@ def _read_capture(root: Path, ypath: Path, data: dict, require_images: bool) -> 
     parse_workcell(data, ypath)  # plan's: checked here too, so a typo shows at once
     if "targets" in data:
         tree, boards = parse_tree(data, ypath)
-        if data.get("observations", "images") != "images":
-            raise CaptureError(str(ypath), "a tree's targets are seen in images here (a pose "
-                               "sensor's or a tracker's trees are not read yet)",
-                               key="observations")
+        obs = data.get("observations", "images")
+        if obs == "points":
+            return _read_tree_points(root, ypath, data, tree)
+        if obs != "images":
+            raise CaptureError(str(ypath), f"a tree's targets are seen in images or by a "
+                               f"tracker (points) here; {obs!r} on a tree (a pose sensor's) "
+                               "is not read yet", key="observations")
         data = {**data, "tool_frame": tree.targets[0].frame, "board": boards[0].to_dict()}
         cap = _read_capture(root, ypath, {k: v for k, v in data.items()
                                           if k not in ("targets", "sensor_frame")},
@@ -629,6 +670,45 @@ def _read_measured(root: Path, ypath: Path, data: dict, obs: str, tool_frame: st
         table = read_points_csv(root / "points.csv")
     return Capture(root, None, None, tool_frame, mount, table.joint_header, table.ids,
                    table.joint_table, (), (), obs, table, pos_std, ori_std, guess)
+
+
+def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
+    """A tracker's capture of a tree: points.csv split into a row per pose id and target
+    (``ID@TARGET``: the points of that id on that target's markers), as images are."""
+    from .measurements import PointTable
+
+    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
+    path = root / "points.csv"
+    t = read_points_csv(path)
+    owner = []
+    for m in t.markers:
+        k = tree.marker_target(m)
+        if k is None:
+            known = ", ".join(n for x in tree.targets for n, _ in x.points)
+            raise CaptureError(str(path), f"marker '{m}' (column point) is no target's: "
+                               f"capture.yaml's targets carry {known}", column="point")
+        owner.append(k)
+    owner = np.array(owner, int)
+    order = [m for x in tree.targets for m, _ in x.points if m in t.markers]
+    remap = np.array([order.index(m) for m in t.markers], int)
+    ids, table, row_target, pose_of, marker_of, pts = [], [], [], [], [], []
+    for i, rid in enumerate(t.ids):
+        here = np.flatnonzero(t.pose_index == i)
+        for k, target in enumerate(tree.targets):
+            sel = here[owner[t.marker_index[here]] == k]
+            if not sel.size:
+                continue
+            pose_of += [len(ids)] * sel.size
+            ids.append(f"{rid}@{target.name}")
+            table.append(t.joint_table[i])
+            row_target.append(k)
+            marker_of += list(remap[t.marker_index[sel]])
+            pts.append(t.points[sel])
+    split = PointTable(tuple(ids), t.joint_header, np.array(table), tuple(order),
+                       np.array(pose_of, int), np.array(marker_of, int), np.vstack(pts))
+    return Capture(root, None, None, tree.targets[0].frame, "tree", t.joint_header,
+                   split.ids, split.joint_table, (), (), "points", split, pos_std, None, None,
+                   tree=tree, row_target=np.array(row_target, int))
 
 
 def write_capture(root: Path, board: BoardSpec, image_size: tuple[int, int], tool_frame: str,

@@ -18,7 +18,7 @@ than camera_T_tool, docs/spec.md section 2) and back.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,11 +30,15 @@ MOUNTS = ("eye-to-hand", "eye-in-hand")
 
 @dataclass(frozen=True)
 class Target:
-    """One target of a tree (capture.yaml ``targets``): its label and the frame it is fixed
-    to."""
+    """One target of a tree (capture.yaml ``targets``): its label, the frame it is fixed to
+    and, for a tracker (``observations: points``), its markers' starts in that frame."""
 
     name: str
     frame: str
+    points: tuple = field(default=(), compare=False)
+    """((marker, (x, y, z) [m] in ``frame``), ...): a tracker's markers on this target, where
+    the fit starts them (refined); () for a board. Not part of the rig's identity (a
+    calibration's tree holds its fitted markers elsewhere)."""
 
 
 @dataclass(frozen=True)
@@ -97,13 +101,22 @@ class Tree:
         return S, G
 
     def to_dict(self) -> dict:
-        return {"targets": [{"name": t.name, "frame": t.frame} for t in self.targets],
+        return {"targets": [{"name": t.name, "frame": t.frame,
+                             **({"points": {m: list(p) for m, p in t.points}} if t.points
+                                else {})} for t in self.targets],
                 "sensor_frame": self.sensor_frame}
 
     @classmethod
     def from_dict(cls, d: dict) -> Tree:
-        return cls(tuple(Target(t["name"], t["frame"]) for t in d["targets"]),
-                   d.get("sensor_frame"))
+        return cls(tuple(Target(t["name"], t["frame"],
+                                tuple((str(m), tuple(float(v) for v in p))
+                                      for m, p in (t.get("points") or {}).items()))
+                         for t in d["targets"]), d.get("sensor_frame"))
+
+    def marker_target(self, marker: str) -> int | None:
+        """The index of the target carrying ``marker`` (points), None for no target."""
+        return next((k for k, t in enumerate(self.targets)
+                     if any(m == marker for m, _ in t.points)), None)
 
 
 @dataclass(frozen=True)

@@ -308,7 +308,7 @@ class Observations:
                                    session=None if ses is None else ses[rows])
             return ChainData(obs, rows, rows.copy())
         obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std,
-                                ses)
+                                ses, self.row_target)
         return ChainData(obs, rows, t.marker_index.copy())
 
     def measured_sensor_T_target(self) -> list:
@@ -365,6 +365,8 @@ class Observations:
                 sel = np.flatnonzero(t.pose_index == i)
                 row["points"] = [{"marker": self.markers[t.marker_index[k]],
                                   "xyz": t.points[k].tolist()} for k in sel]
+                if self.row_target is not None:
+                    row["target"] = self.tree.targets[int(self.row_target[i])].name
             rows.append(row)
         out = {"format": FORMAT, "kind": self.kind, "source": self.source,
                "tool_frame": self.tool_frame, "mount": self.mount,
@@ -379,7 +381,8 @@ class Observations:
                                for x in self.sessions]
         if self.tree is not None:
             out["tree"] = {**self.tree.to_dict(),
-                           "boards": [b.to_dict() for b in self.boards]}
+                           **({"boards": [b.to_dict() for b in self.boards]}
+                              if self.kind == "images" else {})}
         if self.kind == "images":
             out["board"] = self.board.to_dict()
             out["camera"] = _camera_json(self.camera)
@@ -475,7 +478,13 @@ class Observations:
                 points.append(p["xyz"])
         table_p = PointTable(names, header, table, markers, np.array(pose_index, int),
                              np.array(marker_index, int), np.array(points, float).reshape(-1, 3))
-        return cls(**common, table=table_p, position_std=pos_std)
+        tree = {}
+        if d.get("tree"):
+            t = Tree.from_dict(d["tree"])
+            names_t = [x.name for x in t.targets]
+            tree = dict(tree=t, row_target=np.array([names_t.index(r["target"]) for r in rows],
+                                                    int))
+        return cls(**common, table=table_p, position_std=pos_std, **tree)
 
 
 ROW_NUMBERS = {"images": ("joints", "pixels", "camera_T_board"), "poses": ("joints", "pose"),
@@ -540,9 +549,11 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
                   joint_table=capture.joint_table, initial_guess=capture.initial_guess,
                   warnings=capture.warnings)
     if capture.observations != "images":
+        tree = ({} if getattr(capture, "tree", None) is None else
+                dict(tree=capture.tree, row_target=np.asarray(capture.row_target, int)))
         return Observations(**common, table=capture.measured,
                             position_std=capture.position_std,
-                            orientation_std=capture.orientation_std)
+                            orientation_std=capture.orientation_std, **tree)
     det = detect_capture(capture, workers=workers, progress_factory=progress_factory,
                          robot_images_join=robot_images_join, intrinsics=intrinsics,
                          max_views=max_views, chain_joints=chain_joints, search=search)

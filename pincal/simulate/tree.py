@@ -77,6 +77,13 @@ class TreeSimulation:
     max_tilt_deg: float = 55.0
     look: _render.Look = field(default_factory=_render.Look)
     workers: int = 0
+    observations: str = "images"
+    """'images' (rendered) or 'points': a tracker where the fixed camera would be, following
+    ``markers`` markers on each target (where its board would be) while the target faces it,
+    points.csv with ``position_std`` noise."""
+    markers: int = 1
+    position_std: float = 5e-5
+    """[m] The tracker's noise per coordinate (points)."""
 
     def boards(self) -> tuple[BoardSpec, ...]:
         sx, sy = self.board_squares
@@ -269,16 +276,74 @@ def _write_folder(folder: Path, doc: dict, joint_names, rows) -> None:
     (folder / "joints.csv").write_text("\n".join(lines) + "\n")
 
 
+MARKER_SPOTS = ((0.5, 0.5), (0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
+"""Where a tracker's markers sit on a target, as fractions of its board's extent."""
+MARKER_STANDOFF = 0.06
+"""[m] The markers stand this far in front of the board's plane (toward the tracker): a
+reflector on a hand, not on the wrist's axis."""
+
+
+def _markers(rig: TreeRig, sim: TreeSimulation) -> list:
+    """Per target: [(marker name, true xyz in its frame [m], start given [m])]: the first
+    ``sim.markers`` of :data:`MARKER_SPOTS` in front of its board; the start is the truth
+    rounded to the centimetre (what a drawing gives)."""
+    out = []
+    for t, b, G in zip(rig.tree.targets, rig.boards, rig.targets, strict=True):
+        ext = np.array([b.cols - 1, b.rows - 1]) * b.square_size
+        ms = []
+        for j, (u, v) in enumerate(MARKER_SPOTS[:sim.markers]):
+            p = G[:3, :3] @ np.array([u * ext[0], v * ext[1], -MARKER_STANDOFF]) + G[:3, 3]
+            ms.append((f"{t.name}_m{j}", p, np.round(p, 2)))
+        out.append(ms)
+    return out
+
+
+def _write_points(folder: Path, rig: TreeRig, sim: TreeSimulation, markers, rows, rng) -> None:
+    """points.csv and capture.yaml of a tracker's tree capture: per pose, each marker of
+    every target in view, S . root_T_t(q_actual) . p + noise."""
+    from ..inputs.measurements import write_points_csv
+
+    folder.mkdir(parents=True, exist_ok=True)
+    doc = {"observations": "points", "position_std": sim.position_std,
+           "targets": [{"name": t.name, "frame": t.frame,
+                        "points": {nm: [float(v) for v in start] for nm, _, start in ms}}
+                       for t, ms in zip(rig.tree.targets, markers, strict=True)]}
+    (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    names = [nm for ms in markers for nm, _, _ in ms]
+    ids, Q, pi, mi, P = [], [], [], [], []
+    for nm, q, seen in rows:
+        qa = rig.actual_joints(q)[0]
+        for k in seen:
+            F = rig.actual.forward(qa[None], rig.tree.targets[k].frame)[0]
+            for mname, p, _ in markers[k]:
+                pi.append(len(ids))
+                mi.append(names.index(mname))
+                P.append((rig.sensor @ F)[:3, :3] @ p + (rig.sensor @ F)[:3, 3]
+                         + rng.normal(0, sim.position_std, 3))
+        ids.append(nm.removesuffix(".png"))
+        Q.append(q)
+    write_points_csv(folder / "points.csv", ids, names, np.array(pi), np.array(mi),
+                     np.array(P), rig.nominal.joint_names, np.array(Q))
+
+
 def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dict:
     """OUT/captures, OUT/heldout and OUT/truth of a tree's rig (the module docstring)."""
     urdf, out = Path(urdf), Path(out)
     check_writable(out)
     if len({t[0] for t in sim.targets}) < len(sim.targets):
         raise InputError("two targets have one name", culprit="--targets")
+    if sim.observations == "points" and sim.sensor_frame is not None:
+        raise InputError("a tracker is fixed in the world: --observations points on a tree "
+                         "needs --sensor-frame world", culprit="--sensor-frame")
+    if not 1 <= sim.markers <= len(MARKER_SPOTS):
+        raise InputError(f"--markers must be 1 to {len(MARKER_SPOTS)}, not {sim.markers}",
+                         culprit="--markers")
     rng = np.random.default_rng(sim.seed)
     rig = TreeRig(urdf, sim, rng)
     captures = rig.random_poses(sim.n_random, sim, rng, "r")
     heldout = rig.random_poses(sim.n_heldout, sim, rng, "h")
+    if sim.observations == "points":
+        return _simulate_points(urdf, out, sim, rig, captures, heldout, rng)
     freehand = freehand_poses(rig.boards[0], rig.intr, sim.n_intrinsics, rng)
     cap, held, truth_dir = out / "captures", out / "heldout", out / "truth"
     names = rig.nominal.joint_names
@@ -298,12 +363,43 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
         jobs.append((str(cap / "intrinsics" / f"i{k:02d}.png"), [(T, rig.boards[0])],
                      seeds[len(captures) + len(heldout) + k]))
     _render_all(jobs, rig.intr, sim.look, sim.workers)
+    truth = _truth(urdf, truth_dir, sim, rig, captures, heldout)
+    truth.update(K=rig.intr.K.tolist(), dist=rig.intr.dist.tolist(),
+                 image_size=list(rig.intr.image_size))
+    (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
+    both = sum(len(s) == len(rig.tree.targets) for _, _, s in captures)
+    return {"captures": len(captures), "heldout": len(heldout), "intrinsics": len(freehand),
+            "all_targets": both, "joints": len(names), "out": str(out)}
+
+
+def _simulate_points(urdf: Path, out: Path, sim: TreeSimulation, rig: TreeRig, captures,
+                     heldout, rng) -> dict:
+    """A tracker's tree capture (``sim.observations == 'points'``)."""
+    markers = _markers(rig, sim)
+    noise = np.random.default_rng([sim.seed, 2])
+    _write_points(out / "captures", rig, sim, markers, captures, noise)
+    _write_points(out / "heldout", rig, sim, markers, heldout, noise)
+    truth_dir = out / "truth"
+    truth_dir.mkdir(parents=True, exist_ok=True)
+    truth = _truth(urdf, truth_dir, sim, rig, captures, heldout)
+    truth["tracker_T_base"] = truth["camera_T_base"]
+    truth["tool_points"] = {nm: p.tolist() for ms in markers for nm, p, _ in ms}
+    (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
+    both = sum(len(s) == len(rig.tree.targets) for _, _, s in captures)
+    return {"captures": len(captures), "heldout": len(heldout), "intrinsics": 0,
+            "all_targets": both, "joints": rig.nominal.n, "out": str(out),
+            "markers": sum(len(ms) for ms in markers)}
+
+
+def _truth(urdf: Path, truth_dir: Path, sim: TreeSimulation, rig: TreeRig, captures,
+           heldout) -> dict:
+    """truth.urdf written, and truth.json's common entries."""
+    names = rig.nominal.joint_names
     write_corrected_urdf(urdf, truth_dir / "truth.urdf",
                          dict(zip(names, rig.actual.corrections, strict=True)))
-    truth = {"robot": str(urdf), "seed": sim.seed, "mount": "tree",
+    return {"robot": str(urdf), "seed": sim.seed, "mount": "tree",
              **rig.tree.to_report(rig.sensor, rig.targets),
-             "K": rig.intr.K.tolist(), "dist": rig.intr.dist.tolist(),
-             "image_size": list(rig.intr.image_size), "home": rig.home.tolist(),
+             "home": rig.home.tolist(),
              "joint_names": list(names),
              "joint_corrections": {nm: c.tolist() for nm, c in
                                    zip(names, rig.actual.corrections, strict=True)},
@@ -322,7 +418,3 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
                          for nm, q, seen in heldout},
              "options": {k: (list(v) if isinstance(v, tuple) else v)
                          for k, v in asdict(sim).items() if k != "look"}}
-    (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
-    both = sum(len(s) == len(rig.tree.targets) for _, _, s in captures)
-    return {"captures": len(captures), "heldout": len(heldout), "intrinsics": len(freehand),
-            "all_targets": both, "joints": len(names), "out": str(out)}

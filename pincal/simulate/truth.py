@@ -25,8 +25,9 @@ from ..options import FitOptions
 
 
 def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
-    """The model's full vector (a tree's :class:`pincal.model.predict.CornerModel`) at which it
-    reproduces ``truth`` (``OUT/truth/truth.json`` of
+    """The model's full vector (a tree's :class:`pincal.model.predict.CornerModel`, or its
+    ``PointModel`` of a tracker: the markers' truth ``tool_points``) at which it reproduces
+    ``truth`` (``OUT/truth/truth.json`` of
     :func:`pincal.simulate.tree.simulate_tree`); ``target``: a one-chain model of that target
     alone (the tree's fixed camera as camera_T_base, its board as tool_T_board)."""
     pm = model.full_parameters
@@ -42,6 +43,11 @@ def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
     G_ref = np.asarray(model.target_ref, float).reshape(-1, 4, 4)
     x[pm.slice(pm.sensor)] = log6(invert(S_ref) @ S)
     names = [t.name for t in tree.targets] if tree is not None else [target]
+    if pm.has_tool_points:  # a tracker's: the markers stand in for the targets (blocks at 1)
+        ref = np.asarray(model.tool_points_ref, float)
+        true = np.array([truth["tool_points"][m] for m in pm.marker_names], float)
+        x[pm.slice("tool_points")] = (true - ref).ravel()
+        names = []
     for k, nm in enumerate(names):
         x[pm.slice(pm.targets[k])] = log6(invert(G_ref[k]) @ by[nm])
     terms = getattr(pm, "terms", None)
@@ -64,16 +70,17 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
                      truth: dict, target: str | None = None) -> dict:
     """{names, estimate, truth, std, z, residual_px}: per free parameter the fit's value, the
     equivalent truth x* (module docstring), its std and z; ``residual_px`` the RMS of
-    f(x*) - f(x_true) (how exactly the held parameters merge). ``target``: the model is one
-    chain, to that target of the tree's truth (an arm fitted apart, eye-to-hand)."""
+    f(x*) - f(x_true) (how exactly the held parameters merge: px, or m for points).
+    ``target``: the model is one chain, to that target of the tree's truth (an arm fitted
+    apart, eye-to-hand)."""
     x_true = truth_vector(model, truth, target)
-    target = model.predict(x_true, obs)
-    exact = replace(obs, pixels=target)
+    target = _predicted(model, x_true, obs)
+    exact = replace(obs, **{"points" if hasattr(obs, "marker") else "pixels": target})
     from ..identify.fine import solve
 
     x0 = np.asarray(x_fit, float)
     fit = solve(model, exact, x0, np.asarray(free, int), FitOptions())
-    res = model.predict(fit.x, exact) - target
+    res = _predicted(model, fit.x, exact) - target
     free = np.asarray(free, int)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     names = [model.parameters.names[i] for i in free]
@@ -82,6 +89,14 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
         z = (est - star) / std
     return {"names": names, "estimate": est, "truth": star, "std": std, "z": z,
             "residual_px": float(np.sqrt(np.mean(np.sum(res ** 2, axis=1))))}
+
+
+def _predicted(model, x: np.ndarray, obs) -> np.ndarray:
+    """What the model predicts at ``x``: pixels (M, 2), or a tracker's points (M, 3) [m]."""
+    if not hasattr(obs, "marker"):
+        return model.predict(x, obs)
+    r = np.asarray(model.residuals(x, obs), float).reshape(-1, 3)
+    return obs.points + r * obs.position_std
 
 
 def offset_name(kin, k: int) -> str:

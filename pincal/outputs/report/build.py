@@ -472,9 +472,9 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
 
 
 def _target_entries(rep: dict, obs, data, fo, fine) -> None:
-    """A tree's report ``targets``: beside each target's placement its board (images), its rows
-    used and its residuals ({mean, rms, max} px or mm, on the units kept), and the classic
-    model's placement."""
+    """A tree's report ``targets``: beside each target's placement its board (images) or its
+    markers fitted in its frame (points, [m]), its rows used and its residuals ({mean, rms,
+    max} px or mm, on the units kept), and the classic model's placement."""
     units = data.observations.unit_errors(fo.model.residuals(fine.x, data.observations))
     tgt = np.asarray(data.observations.target)[np.asarray(data.observations.image_index)]
     keep = np.asarray(fine.inliers, bool)
@@ -627,6 +627,9 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         rep["tool_points"] = {m: p.tolist() for m, p in zip(obs.markers, extra, strict=True)}
         rep["classic"]["tool_points"] = {m: p.tolist() for m, p in
                                          zip(obs.markers, extra_c, strict=True)}
+        for k, entry in enumerate(rep.get("targets") or ()):  # a tracker's tree
+            entry["points"] = {m: rep["tool_points"][m] for m, _ in obs.tree.targets[k].points
+                               if m in rep["tool_points"]}
     std = rep["predicted_accuracy"]["tool_position_std_m"]
     rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
     rep["accuracy"] = {"predicted_tool_std_mm": {"mean": std["mean"] * 1e3,

@@ -236,7 +236,9 @@ def fit_summary(rep: dict, out: Path) -> str:
         unseen = [i for i in left_out if i["reason"].startswith("0 ")]
         left_out = [i for i in left_out if not i["reason"].startswith("0 ")]
         n_img = len({i["image"].rsplit("@", 1)[0] for i in imgs})
-        line = (f"board views (a row per image and target: {n_img} images, "
+        views, shot = (("board views", "image") if rep["observations"] == "images"
+                       else ("tracked targets", "pose"))
+        line = (f"{views} (a row per {shot} and target: {n_img} {shot}s, "
                 f"{len(rep['targets'])} targets): {sum(i['used'] for i in imgs)} used, "
                 f"{len(rejected)} rejected, {len(unseen)} not in view, {len(left_out)} not "
                 "found well enough")
