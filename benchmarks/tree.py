@@ -33,6 +33,15 @@ truth (C rad/(N m) times the torque of the URDF's inertias, ``simulate --complia
 ``compliance`` on the URDF stripped of its inertias (one unknown point mass per segment) and
 ``auto``: held-out mean px of each, and the compliances against the truth (z within 3 std,
 the share within 2). Goals: the terms within 3 std of the truth, held out at the noise.
+
+``--tracker C [--poses 200 --heldout 100]``: the Justin anchor's kind of data, simulated: the
+G1 seen by a tracker fixed in front (one marker on each hand, 0.05 mm per coordinate), every
+revolute joint with C rad/(N m) of compliance about its axis and of lateral compliance across
+it in the truth (``simulate --compliance C --lateral C``), fitted as the anchor's table is:
+nominal (the placements alone), ``--params offsets``, geometric, ``--model compliance`` and
+``--model lateral``, the last two also on the URDF stripped of its inertias (one unknown point
+mass per segment, as the anchor's data have no CAD masses); held-out mean and RMS [mm] of
+each, and the lateral fit's terms against the truth.
 """
 
 from __future__ import annotations
@@ -259,10 +268,65 @@ def compliant(seed: int, c: float, cache: Path) -> dict:
     return out
 
 
+TRACKER_FITS = (("nominal", "g1", None), ("offsets", "g1", "offsets"),
+                ("geometric", "g1", "geometric"), ("compliance", "g1", "compliance"),
+                ("lateral", "g1", "lateral"), ("compliance, point masses", "bare", "compliance"),
+                ("lateral, point masses", "bare", "lateral"))
+"""``--tracker``: (label, URDF: the G1's or stripped of its inertias, --model or --params)."""
+
+
+def tracker(seed: int, c: float, cache: Path, poses: int, heldout: int) -> dict:
+    """One seed of ``--tracker`` (module docstring): held-out mean and RMS [mm] per fit, the
+    terms against the truth for the lateral fit with inertias."""
+    import re
+
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    sim = cache / f"g1-tracker-s{seed}"
+    if not (sim / "truth" / "truth.json").exists():
+        _ok(run(["simulate", "g1", str(sim), "--seed", str(seed), "--sensor-frame", "world",
+                 "--observations", "points", "--markers", "1", "--random", str(poses),
+                 "--heldout", str(heldout), "--compliance", str(c), "--lateral", str(c)]),
+            "simulate")
+    bare = cache / "g1_bare.urdf"
+    if not bare.exists():
+        bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
+                               flags=re.S))
+    out = {"seed": seed}
+    for label, urdf, how in TRACKER_FITS:
+        fit = cache / f"fit-tracker-s{seed}-{label.replace(' ', '_').replace(',', '')}"
+        flags = (["--params", "offsets"] if how == "offsets" else
+                 ["--model", how] if how else [])
+        res = run(["fit", str(bare) if urdf == "bare" else "g1", str(sim / "captures"),
+                   "--validate", str(sim / "heldout"), "-o", str(fit), "--overwrite", *flags])
+        _ok(res, "fit")
+        val = json.loads((fit / "report.json").read_text())["accuracy"]["validation"]
+        out[label] = ((val["classic_mean_mm"], float("nan")) if how is None  # no RMS kept
+                      else (val["mean_mm"], val["rms_mm"]))
+        if label == "lateral":
+            fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
+                             opts=FitOptions(model="lateral"))
+            truth = json.loads((sim / "truth" / "truth.json").read_text())
+            pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                                  fo.data.observations, truth)
+            z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
+                          if n.startswith(("compliance.", "lateral."))])
+            out.update(terms=len(z), within3=float(np.mean(np.abs(z) < 3)),
+                       within2=float(np.mean(np.abs(z) < 2)), max_z=float(np.abs(z).max()))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--compliant", type=float, metavar="C",
                     help="the compliant G1 (module docstring) instead of the rigs")
+    ap.add_argument("--tracker", type=float, metavar="C",
+                    help="the G1 seen by a tracker, C rad/(N m) of joint and lateral compliance "
+                         "in its truth (module docstring) instead of the rigs")
+    ap.add_argument("--poses", type=int, default=200, help="--tracker: poses captured")
+    ap.add_argument("--heldout", type=int, default=100, help="--tracker: poses held out")
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--rigs", default=",".join(RIGS))
     ap.add_argument("--cache", help="keep the simulated rigs here (default: a temporary folder)")
@@ -276,6 +340,21 @@ def main(argv=None) -> int:
     else:
         tmp = tempfile.TemporaryDirectory()
         cache = Path(tmp.name)
+    if args.tracker:
+        labels = [f[0] for f in TRACKER_FITS]
+        print("held-out mean / rms [mm] per fit; lateral's terms within 3 / 2 std of the truth")
+        print("seed  " + "  ".join(labels))
+        rows = []
+        for seed in seeds:
+            r = tracker(seed, args.tracker, cache, args.poses, args.heldout)
+            rows.append(r)
+            print(f"{seed:4d}  " + "  ".join(f"{r[k][0]:.4f}/{r[k][1]:.4f}" for k in labels)
+                  + f"   {r['terms']} terms: {r['within3']:.0%} / {r['within2']:.0%} "
+                  f"(max |z| {r['max_z']:.2f})", flush=True)
+        print("mean  " + "  ".join(f"{np.mean([r[k][0] for r in rows]):.4f}" for k in labels))
+        if tmp is not None:
+            tmp.cleanup()
+        return 0
     if args.compliant:
         print("seed  held-out mean [px]: geometric  compliance  point masses  auto (chose)   "
               "terms within 3 std / 2 std (max |z|)")

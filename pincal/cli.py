@@ -151,6 +151,10 @@ def cmd_simulate(args) -> int:
 
     if args.targets or (tree_preset(args.urdf) is not None and not args.tool_frame):
         return _simulate_tree(args)
+    if getattr(args, "lateral", 0.0):
+        raise InputError("--lateral puts lateral compliance into a tree's truth (g1, baxter, "
+                         "cell8 or --targets); one chain's simulator has joint compliance "
+                         "(--compliance)", culprit="--lateral")
     opts = simulation_options(args)
     if args.sessions > 1:
         return _simulate_sessions(args, opts)
@@ -216,7 +220,8 @@ def _simulate_tree(args) -> int:
                          n_random=args.random or 50, n_heldout=args.heldout, home=home,
                          camera_distance=distance if args.camera_distance is None
                          else args.camera_distance, look=Look(noise_sigma=args.noise),
-                         compliance=args.compliance, observations=args.observations,
+                         compliance=args.compliance, lateral=args.lateral,
+                         observations=args.observations,
                          markers=args.markers, **extra)
     s = simulate_tree(urdf_path(args.urdf), args.out, sim)
     if args.observations == "points":
@@ -277,6 +282,10 @@ def add_simulation_flags(sp, default_heldout: int = 20):
                     help="the truth's joint compliance [rad/(N m)] on the first three moving "
                          "revolute joints (gravity torques from the URDF's inertias): what "
                          "--model compliance identifies")
+    sp.add_argument("--lateral", type=float, default=0.0, metavar="C",
+                    help="a tree: the truth's lateral compliance [rad/(N m)] of every "
+                         "revolute joint about both directions across its axis (gravity "
+                         "moments from the URDF's inertias): what --model lateral identifies")
     sp.add_argument("--harmonic", type=float, default=0.0, metavar="A",
                     help="std [rad] of the truth's harmonics (sin q, cos q, sin 2q, cos 2q) "
                          "of the same joints' angles: what --model harmonic identifies")

@@ -41,11 +41,13 @@ class FitOptions:
     model: str = _opt("geometric", "non-geometric terms identified with the geometry: "
                       "geometric (none: the joint origins alone), compliance (a deflection "
                       "of each chosen joint proportional to the gravity torque about its "
-                      "axis), harmonic (sin q, cos q, sin 2q, cos 2q of each chosen joint's "
-                      "angle), full (both) or auto (the one of these that predicts best in a "
+                      "axis), lateral (compliance, and the joint bending across its axis by "
+                      "the gravity moment about each direction there), harmonic (sin q, cos q, "
+                      "sin 2q, cos 2q of each chosen joint's angle), full (compliance and "
+                      "harmonic) or auto (the one of these that predicts best in a "
                       "k-fold cross-validation on the fit's own rows); written to "
                       "compensation.yaml, calibrated.urdf holding the geometric fit",
-                      choices=("geometric", "compliance", "harmonic", "full", "auto"))
+                      choices=("geometric", "compliance", "lateral", "harmonic", "full", "auto"))
     model_joints: tuple = _opt((), "the chain joints that take the --model terms (default: the "
                                "first three revolute ones: an arm's shoulder and elbow)",
                                kind=str)

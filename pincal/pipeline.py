@@ -599,7 +599,9 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
 
 
 AUTO_MODELS = ("geometric", "compliance", "harmonic", "full")
-"""What ``--model auto`` chooses from, simplest first."""
+"""What ``--model auto`` chooses from, simplest first (a tree's: :data:`TREE_AUTO_MODELS`)."""
+TREE_AUTO_MODELS = ("geometric", "compliance", "lateral", "harmonic", "full")
+"""A tree's ``--model auto`` candidates: lateral compliance beside the others."""
 AUTO_TIE = 0.005
 """``--model auto`` keeps the simpler model unless a richer one predicts better by this share."""
 
@@ -607,7 +609,8 @@ AUTO_TIE = 0.005
 def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                  opts: FitOptions) -> dict:
     """``--model auto``: k-fold cross-validation (``--folds``, rows assigned to folds by a
-    seeded permutation) of each of :data:`AUTO_MODELS` on the fit's own used rows: each fold
+    seeded permutation) of each of :data:`AUTO_MODELS` (a tree's :data:`TREE_AUTO_MODELS`) on
+    the fit's own used rows: each fold
     fitted on the others (the whole fit: start, fine stage, rejections) and scored on its own
     rows (RMS of their residuals: px, or mm); the model with the least pooled held-out RMS,
     the simpler one unless a richer one is better by :data:`AUTO_TIE`. Returns report.json's
@@ -618,7 +621,8 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
     fold_of[np.random.default_rng(0).permutation(len(rows))] = np.arange(len(rows)) % k
     metric = "px" if obs.kind == "images" else "position_mm"
     out = {"folds": k, "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
-    for cand in AUTO_MODELS:
+    models = TREE_AUTO_MODELS if kin.is_tree else AUTO_MODELS
+    for cand in models:
         per_fold, sq, n = [], 0.0, 0
         for f in range(k):
             train, test = rows[fold_of != f], rows[fold_of == f]
@@ -634,8 +638,8 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
             n += units
         out["candidates"][cand] = {"rms": float(np.sqrt(sq / max(n, 1))),
                                    "per_fold": [float(v) for v in per_fold]}
-    best = AUTO_MODELS[0]
-    for cand in AUTO_MODELS[1:]:
+    best = models[0]
+    for cand in models[1:]:
         if out["candidates"][cand]["rms"] < (1 - AUTO_TIE) * out["candidates"][best]["rms"]:
             best = cand
     out["chosen"] = best

@@ -459,3 +459,70 @@ def test_tree_jacobian(robot_name, sensor):
     r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
     np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
     np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+
+
+@pytest.mark.parametrize("robot_name, sensor, point_masses", [
+    ("g1", "d435_link", False), ("g1", None, False), ("g1", None, True),
+    ("baxter", None, True), ("panda", None, False)])
+def test_lateral_compliance_jacobian(robot_name, sensor, point_masses):
+    """``--model lateral``'s terms (each joint's compliance and its bending across its axis,
+    from the URDF's inertias or from a unit weight per segment) on a tree with its camera
+    carried or fixed, and on one chain, against finite differences at a vector where every
+    block is non-zero; a lateral coefficient moves no joint value: it turns the frames its
+    joint carries by exp(theta phi Ad(root_T_j) (0, b))."""
+    from pincal.inputs.robots import robot
+    from pincal.model.camera import Intrinsics
+    from pincal.model.chain import KinematicModel, exp6
+    from pincal.model.terms import LATERAL, default_weights, lateral_axes, term_set
+    from pincal.simulate.tree import TreeRig, TreeSimulation
+
+    spec = robot(robot_name)
+    rng = np.random.default_rng(71)
+    if spec.tree is not None:
+        preset = spec.tree
+        sim = TreeSimulation(targets=preset.targets, sensor_frame=sensor, seed=3,
+                             home=preset.home)
+        tree_rig = TreeRig(spec.urdf, sim, rng)
+        kin, tree = tree_rig.nominal, tree_rig.tree
+        S, G = tree_rig.sensor, np.array(tree_rig.targets)
+        intr = Intrinsics(np.array(sim.K), np.array(sim.dist), sim.image_size)
+        q = tree_rig.home + rng.uniform(-0.1, 0.1, (6, kin.n))
+        pts = tree_rig.boards[0].object_points()
+    else:
+        kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+        tree = None
+        S, G, intr, pts = rig(kin)
+        q = _configurations(kin, 5)[:6]
+    weights = default_weights(kin, q) if point_masses else None
+    terms = term_set(kin, q, "lateral", weights=weights)
+    assert sum(t.kind in LATERAL for t in terms.terms) >= 4, terms
+    pm = ParameterMap(kin.joint_names, intrinsics=True, tree=tree, terms=terms)
+    model = CornerModel(kin, pm, S, G, intr)
+    base = CornerObservations.full_board(q, pts)
+    target = None if tree is None else np.arange(len(q)) % len(tree.targets)
+    obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
+                             target=target)
+    x = rng.normal(0, 0.005, pm.size)
+    scale = np.asarray(terms.scales)
+    x[pm.term_slice] = rng.normal(0, 2e-3, len(terms)) / scale  # up to a few mrad a joint
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{robot_name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    lat = [pm.term_slice.start + k for k, t in enumerate(terms.terms) if t.kind in LATERAL]
+    assert np.abs(J[:, lat]).max() > 1.0
+    # one lateral coefficient alone: the frames its joint carries turn about b at the joint
+    k = next(i for i, t in enumerate(terms.terms) if t.kind in LATERAL
+             and (tree is None or kin.supports(tree.targets[0].frame)[t.joint]))
+    t = terms.terms[k]
+    theta = np.zeros(len(terms))
+    theta[k] = 1e-3 / scale[k]
+    frame = kin.tool_frame if tree is None else tree.targets[0].frame
+    E, _ = terms.lateral(kin, q, theta, frame)
+    phi = terms.basis(kin, q)[:, k]
+    T = kin.joint_frames_at(q)[:, t.joint]
+    b = lateral_axes(kin)[t.joint, LATERAL.index(t.kind)]
+    for i in range(len(q)):
+        turn = T[i] @ exp6(np.r_[0, 0, 0, b * theta[k] * phi[i]]) @ np.linalg.inv(T[i])
+        np.testing.assert_allclose(E[i], turn, atol=1e-12)

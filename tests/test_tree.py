@@ -356,3 +356,47 @@ def test_bad_tracker_trees(tmp_path, tracked_tree, capsys, edit, needle):
     (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     code, _, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / "out")
     assert code == 2 and needle in err, err
+
+
+def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
+    """The G1 (fixed camera) whose revolute joints give under gravity about their axes and
+    bend across them (the truth: 5e-4 rad/(N m) of each, the URDF's inertias): `--model
+    lateral` fits both with the geometry, every coefficient within 3 std of the truth (in the
+    fit's own terms) and 80% within 2, and brings the held-out images to the noise where
+    `--model compliance` leaves 10x more; `correct` refuses such a fit (the bending is no
+    joint value)."""
+    from pincal.options import FitOptions
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world", "--seed",
+                         "3", "--random", "40", "--heldout", "8", "--compliance", "5e-4",
+                         "--lateral", "5e-4")
+    assert code == 0
+    held = {}
+    for model in ("compliance", "lateral"):
+        code, out, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / model,
+                               "--model", model, "--validate", sim / "heldout")
+        assert code == 0, out
+        held[model] = json.loads((tmp_path / model / "report.json").read_text())[
+            "accuracy"]["validation"]["mean_px"]
+    assert held["lateral"] < 0.04 and held["compliance"] > 10 * held["lateral"], held
+    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "lateral" / "observations.json",
+                     opts=FitOptions(model="lateral"))
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    names = np.array(pe["names"])
+    lat = np.array([nm.startswith("lateral.") for nm in names])
+    z = pe["z"][lat | np.char.startswith(names.astype(str), "compliance.")]
+    assert lat.sum() >= 16 and len(z) >= 30, names
+    assert np.all(np.abs(z) < 3) and np.mean(np.abs(z) < 2) >= 0.8, z
+    comp = yaml.safe_load((tmp_path / "lateral" / "compensation.yaml").read_text())
+    assert "lat1" in comp["formula"] and any(t["kind"] == "lat2" for t in comp["terms"])
+    task = tmp_path / "task.csv"
+    lines = (sim / "heldout" / "joints.csv").read_text().splitlines()
+    task.write_text("\n".join(lines[:3]) + "\n")
+    code, _, err = run_cli(capsys, "correct", "g1", task, "--calibration",
+                           tmp_path / "lateral" / "report.json", "-o", tmp_path / "cmd.csv")
+    assert code == 2 and "lateral compliance" in err, err

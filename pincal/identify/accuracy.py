@@ -42,7 +42,7 @@ STEP = 1e-6
 """Central-difference step [m, rad, px or the term's unit] per free parameter."""
 P95_DRAWS = 4000
 """Seeded standard normal draws for the 95% radius."""
-NOT_GEOMETRY = ("intrinsics", "compliance", "harmonic")
+NOT_GEOMETRY = ("intrinsics", "compliance", "lateral", "harmonic")
 """Parameter blocks whose unseen directions are not named (they have no length or angle)."""
 UNSEEN_MIN = 0.01
 """An unseen direction is named where it moves the aligned tool point by more than this many
@@ -213,15 +213,23 @@ class PoseFunctions:
         if terms is not None:
             Q = Q + terms.deltas(model.kinematics, Q, pm.term_values(xf))
         corr = pm.joint_corrections(xf)
+        kin = model.kinematics
+
+        def at(frame, rows):
+            F = kin.forward_corrected(corr, Q[rows], frame)
+            bent = None if terms is None else terms.lateral(kin, self.Q[rows],
+                                                            pm.term_values(xf), frame)
+            return F if bent is None else bent[0] @ F  # lateral compliance: the frame turned
+
         if self.tree is None:
-            return model.kinematics.forward_corrected(corr, Q)
+            return at(kin.tool_frame, slice(None))
         out = np.empty((len(Q), 4, 4))
         for k, t in enumerate(self.tree.targets):
-            rows = self.target == k
-            if rows.any():
-                out[rows] = model.kinematics.forward_corrected(corr, Q[rows], t.frame)
+            rows = np.flatnonzero(self.target == k)
+            if rows.size:
+                out[rows] = at(t.frame, rows)
         if self.tree.carried:  # relative to the frame carrying the sensor (a head, a hand)
-            F_s = model.kinematics.forward_corrected(corr, Q, self.tree.sensor_frame)
+            F_s = at(self.tree.sensor_frame, slice(None))
             out = np.linalg.inv(F_s) @ out
         return out
 

@@ -65,6 +65,11 @@ def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
         if block.kind == "harmonic":
             joint, h = label.rsplit(".", 1)
             return f"{h[:3]} {h[3]}q harmonic of {joint}'s angle"
+        if block.kind == "lateral":
+            head, _, weight = label.partition("@")
+            joint, d = head.rsplit(".", 1)
+            return (f"lateral compliance of {joint} about its b{d[-1]}" + (
+                f" under a weight at {weight}" if weight else " under gravity"))
         comp = {"tx": "x", "ty": "y", "tz": "z", "rx": "rotation about x",
                 "ry": "rotation about y", "rz": "rotation about z"}[label]
         return f"{block.name} {comp}"
@@ -107,7 +112,7 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
         block, label = pm.describe(i)
         if block.kind == "intrinsics":
             thr[i] = 1.0 if label in ("fx", "fy", "cx", "cy") else 1e-3
-        elif block.kind in ("compliance", "harmonic"):  # the joint angle it moves, at most
+        elif block.kind in ("compliance", "lateral", "harmonic"):  # the angle it moves, at most
             thr[i] = max_std_mrad * 1e-3 / pm.terms.scales[i - pm.term_slice.start]
         elif label in ANGLES:
             thr[i] = max_std_mrad * 1e-3

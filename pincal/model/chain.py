@@ -599,6 +599,52 @@ class KinematicModel:
         hangs = np.array([[cj.joint_id in carried[w] for w in range(W)] for cj in self.chain])
         return out * hangs[None, :, :]
 
+    def joint_frames_at(self, joint_values: np.ndarray) -> np.ndarray:
+        """root_T_joint (N, n, 4, 4) of every chain joint after its motion, at each row of
+        joint values (this model's kinematics)."""
+        out = []
+        for q in self.configuration(joint_values):
+            pin.forwardKinematics(self._model, self._data, q)
+            out.append([self._data.oMi[cj.joint_id].homogeneous for cj in self.chain])
+        return np.array(out, float).reshape(-1, self.n, 4, 4)
+
+    def gravity_moments(self, joint_values: np.ndarray,
+                        gravity=(0.0, 0.0, -9.81)) -> np.ndarray:
+        """M (N, n, 3) [N m]: the moment gravity exerts, through each chain joint, on all the
+        bodies it carries (the URDF's inertias), about the joint's origin, in the joint's own
+        frame after its motion: the negated angular part of the joint force of Pinocchio's
+        ``rnea`` at rest. Its component along the axis is :meth:`gravity_torques`'; the two
+        across it bend the joint (lateral compliance)."""
+        model = self._nominal.copy()
+        model.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
+        data = model.createData()
+        zero = np.zeros(model.nv)
+        out = []
+        for q in self.configuration(joint_values):
+            pin.rnea(model, data, q, zero, zero)
+            out.append([-np.asarray(data.f[cj.joint_id].angular) for cj in self.chain])
+        return np.array(out, float).reshape(-1, self.n, 3)
+
+    def weight_moments(self, joint_values: np.ndarray, frames, gravity=(0.0, 0.0, -1.0)):
+        """M (N, n, W, 3) [N m]: the moment about each chain joint's origin, in its frame after
+        its motion, of a weight ``gravity`` [N] at the origin of each frame in ``frames``
+        (zero for a joint the frame does not hang from): R_j^T ((p_w - p_j) x g)."""
+        g = np.asarray(gravity, float)
+        fids = [self._frame_id(f) for f in frames]
+        carried = [set(self._supports(self._nominal.frames[f].parentJoint)) for f in fids]
+        Q = self.configuration(joint_values)
+        N, n, W = len(Q), self.n, len(fids)
+        out = np.zeros((N, n, W, 3))
+        for i, q in enumerate(Q):
+            pin.framesForwardKinematics(self._model, self._data, q)
+            for k, cj in enumerate(self.chain):
+                o = self._data.oMi[cj.joint_id]
+                for w, f in enumerate(fids):
+                    if cj.joint_id in carried[w]:
+                        arm = self._data.oMf[f].translation - o.translation
+                        out[i, k, w] = o.rotation.T @ np.cross(arm, g)
+        return out
+
     def frame_placement(self, frame: str, joint_values: np.ndarray | None = None) -> np.ndarray:
         """root_T_frame (4, 4) of any frame at one configuration (zero pose by default)."""
         qv = np.zeros(self.n) if joint_values is None else np.asarray(joint_values, float)

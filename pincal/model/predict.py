@@ -39,6 +39,7 @@ from .camera import project_with_jacobians
 from .chain import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, log3s
 from .parameters import ParameterMap
 from .placement import Mount
+from .terms import LATERAL
 
 
 class _Units:
@@ -318,17 +319,25 @@ class ChainModel:
         N = np.asarray(joint_values).shape[0]
         S, G = self._per_image(S_all, G_all, session, N)
         terms = getattr(pm, "terms", None)
+        lateral = None
         if terms is not None:  # the joints' actual values: readings plus the terms
             phi = terms.basis(self.kinematics, joint_values)
+            lateral = terms.lateral(self.kinematics, joint_values, pm.term_values(x),
+                                    self.kinematics.tool_frame)
             joint_values = np.asarray(joint_values, float) + terms.deltas_from(
                 phi, pm.term_values(x), self.kinematics.n)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
             F = self.chain_forward(pm.joint_corrections(x), joint_values)
+            if lateral is not None:
+                F = lateral[0] @ F
             if not jacobian:
                 return self.mount.compose(S, F, G), None
         else:
             F, J_world = self.kinematics.forward_and_jacobian_corrected(
                 pm.joint_corrections(x), joint_values)
+            if lateral is not None:  # a world twist of F moves exp(xi) F by Ad(exp(xi)) of it
+                F = lateral[0] @ F
+                J_world = np.matmul(adjoints(lateral[0]), J_world)
         c_T_t = self.mount.compose(S, F, G)
         P = pm.size
         Xi = np.zeros((N, 6, P))
@@ -340,6 +349,8 @@ class ChainModel:
             if terms is not None:
                 Xi[:, :, pm.term_slice] = self._term_columns(Xi[:, :, pm.joint_slice], x, terms,
                                                              phi)
+            if lateral is not None:
+                Xi[:, :, pm.term_slice] += sign * np.matmul(Ad, lateral[1])
         sensors = getattr(pm, "sensors", (pm.sensor,))
         targets = getattr(pm, "targets", (pm.target,))
         for k, (s_nm, t_nm) in enumerate(zip(sensors, targets, strict=True)):
@@ -368,20 +379,33 @@ class ChainModel:
         S_all, G_all = self.placements(x)
         S, G = S_all[ses], G_all[ses * pm.n_targets + tgt]
         terms = getattr(pm, "terms", None)
+        readings = Q
+        lat = terms is not None and terms.has_lateral
         if terms is not None:  # the joints' actual values: readings plus the terms
             phi = terms.basis(kin, Q)
             Q = Q + terms.deltas_from(phi, pm.term_values(x), kin.n)
         corr = pm.joint_corrections(x)
         jac = jacobian and not self.chain_held
         n6 = 6 * kin.n
+        W_rows = np.zeros((N, 6, len(terms))) if lat and jacobian else None
 
-        def at(frame, rows):
+        def at(frame, rows, sign=1.0):
+            """root_T_frame at the rows and its world Jacobian, with the lateral terms (their
+            world-twist columns added to W_rows, with ``sign``)."""
             if jac:
-                return kin.forward_and_jacobian_corrected(corr, Q[rows], frame)
-            return kin.forward_corrected(corr, Q[rows], frame), None
+                F, J = kin.forward_and_jacobian_corrected(corr, Q[rows], frame)
+            else:
+                F, J = kin.forward_corrected(corr, Q[rows], frame), None
+            if lat:
+                E, W = terms.lateral(kin, readings[rows], pm.term_values(x), frame)
+                F = E @ F
+                J = None if J is None else np.matmul(adjoints(E), J)
+                if W_rows is not None:
+                    W_rows[rows] += sign * W
+            return F, J
 
         if tree.carried:
-            Fs, Js = at(tree.sensor_frame, slice(None))
+            Fs, Js = at(tree.sensor_frame, np.arange(N), -1.0)
         else:
             Fs, Js = np.broadcast_to(np.eye(4), (N, 4, 4)), None
         Ft = np.empty((N, 4, 4))
@@ -404,6 +428,8 @@ class ChainModel:
             if terms is not None:
                 Xi[:, :, pm.term_slice] = self._term_columns(Xi[:, :, pm.joint_slice], x, terms,
                                                              phi)
+            if W_rows is not None:
+                Xi[:, :, pm.term_slice] += np.matmul(adjoints(A), W_rows)
         T = pm.n_targets
         for k, s_nm in enumerate(pm.sensors):
             in_k = ses == k
@@ -423,9 +449,11 @@ class ChainModel:
         times phi_k(q) for term k."""
         pm = self.full_parameters
         c = pm.joint_corrections(x)
-        out = np.empty((Xc.shape[0], 6, len(terms)))
+        out = np.zeros((Xc.shape[0], 6, len(terms)))
         per_joint = {}
         for k, j in enumerate(terms.joints):
+            if terms.terms[k].kind in LATERAL:  # no joint value's change (:meth:`_twists`)
+                continue
             if j not in per_joint:
                 cj = self.kinematics.chain[j]
                 e = np.zeros(6)

@@ -15,6 +15,16 @@ times a known function of the readings::
   it by a part in a thousand, far below what the data resolve;
 * ``harmonic``: phi = sin q_j, cos q_j, sin 2 q_j, cos 2 q_j (the joint's own reading):
   encoder eccentricity, gear error [rad, or m for a prismatic joint].
+* ``lateral`` (revolute joints): the joint bends across its axis. Its frame after the motion
+  turns by theta_k phi_k about each of two unit vectors b_1, b_2 across the axis a (fixed in
+  that frame: b_1 = a x e normalised, e the frame axis least along a; b_2 = a x b_1), phi_k =
+  b_k . M_j(q), the moment gravity exerts through the joint about its origin in its own frame
+  [N m] (:meth:`pincal.model.chain.KinematicModel.gravity_moments`, from the inertias, or of a
+  unit weight at a frame, as for compliance). Unlike the others these are no change of a joint
+  value: every frame the joint carries moves by the world twist xi = sum_k Ad(root_T_j(q))
+  (0, b_k) theta_k phi_k(q) (root_T_j with the nominal kinematics at the readings, as the
+  torques are), root_T_frame(actual) = exp(xi) . root_T_frame; its columns are
+  Jl(xi) Ad(root_T_j) (0, b_k) phi_k with Jl exp's left Jacobian (:meth:`TermSet.lateral`).
 
 A change dq_j of joint j is a turn about its axis a right after its placement and before its
 motion (the motion about an axis commutes with a turn about it): the placement's correction x_j
@@ -33,7 +43,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 HARMONICS = ("sin1", "cos1", "sin2", "cos2")
-MODELS = ("geometric", "compliance", "harmonic", "full", "auto")
+LATERAL = ("lat1", "lat2")
+"""Lateral compliance's two directions across a joint's axis (:func:`lateral_axes`)."""
+MODELS = ("geometric", "compliance", "lateral", "harmonic", "full", "auto")
+BLOCKS = ("compliance", "lateral", "harmonic")
+"""The terms' blocks, in the parameter vector's order."""
 
 
 @dataclass(frozen=True)
@@ -43,19 +57,22 @@ class Term:
     joint: int
     joint_name: str
     kind: str
-    """'compliance' or one of :data:`HARMONICS`."""
+    """'compliance', one of :data:`LATERAL` or one of :data:`HARMONICS`."""
     weight: str | None = None
-    """Compliance from a unit weight at this frame (None: the URDF's inertias)."""
+    """Compliance (joint or lateral) from a unit weight at this frame (None: the URDF's
+    inertias)."""
 
     @property
     def block(self) -> str:
-        return "compliance" if self.kind == "compliance" else "harmonic"
+        return ("compliance" if self.kind == "compliance" else
+                "lateral" if self.kind in LATERAL else "harmonic")
 
     @property
     def label(self) -> str:
+        at = f"@{self.weight}" if self.weight else ""
         if self.kind == "compliance":
-            return self.joint_name + (f"@{self.weight}" if self.weight else "")
-        return f"{self.joint_name}.{self.kind}"
+            return self.joint_name + at
+        return f"{self.joint_name}.{self.kind}" + (at if self.kind in LATERAL else "")
 
     @property
     def name(self) -> str:
@@ -86,10 +103,14 @@ class TermSet:
         """Chain index of each term (K,)."""
         return np.array([t.joint for t in self.terms], int)
 
+    @property
+    def has_lateral(self) -> bool:
+        return any(t.kind in LATERAL for t in self.terms)
+
     def blocks(self) -> list[tuple[str, tuple[str, ...]]]:
-        """[(block name, labels)] in order: compliance, then harmonic."""
+        """[(block name, labels)] in :data:`BLOCKS` order."""
         out = []
-        for b in ("compliance", "harmonic"):
+        for b in BLOCKS:
             labels = tuple(t.label for t in self.terms if t.block == b)
             if labels:
                 out.append((b, labels))
@@ -97,8 +118,7 @@ class TermSet:
 
     def ordered(self) -> TermSet:
         """The same terms in :meth:`blocks` order (the parameter vector's)."""
-        order = [k for b in ("compliance", "harmonic") for k, t in enumerate(self.terms)
-                 if t.block == b]
+        order = [k for b in BLOCKS for k, t in enumerate(self.terms) if t.block == b]
         scales = tuple(self.scales[k] for k in order) if self.scales else ()
         out = TermSet(tuple(self.terms[k] for k in order), self.gravity, self.payload,
                       self.tool_frame, scales)
@@ -136,6 +156,22 @@ class TermSet:
                 n = 2.0 if t.kind.endswith("2") else 1.0
                 f = np.sin if t.kind.startswith("sin") else np.cos
                 out[:, k] = f(n * Q[:, t.joint])
+        lateral = [k for k, t in enumerate(self.terms) if t.kind in LATERAL]
+        if lateral:
+            B = lateral_axes(kin)
+            if any(self.terms[k].weight is None for k in lateral):
+                M = kin.gravity_moments(Q, 9.81 * g)
+                if self.payload:
+                    M = M + 9.81 * self.payload * kin.weight_moments(
+                        Q, [self.tool_frame or kin.tool_frame], g)[:, :, 0]
+            frames = sorted({self.terms[k].weight for k in lateral} - {None})
+            Mw = kin.weight_moments(Q, frames, g) if frames else None
+            for k in lateral:
+                t = self.terms[k]
+                b = B[t.joint, LATERAL.index(t.kind)]
+                m = M[:, t.joint] if t.weight is None else Mw[:, t.joint,
+                                                             frames.index(t.weight)]
+                out[:, k] = m @ b
         if len(self._memo) > 8:
             self._memo.clear()
         self._memo[key] = out
@@ -149,10 +185,48 @@ class TermSet:
         return self.deltas_from(self.basis(kin, Q), theta, Q.shape[1])
 
     def deltas_from(self, phi: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
-        """:meth:`deltas` from the basis phi (N, K) already at hand, for a chain of n joints."""
+        """:meth:`deltas` from the basis phi (N, K) already at hand, for a chain of n joints
+        (lateral terms change no joint value: :meth:`lateral`)."""
         d = np.zeros((phi.shape[0], n))
-        np.add.at(d.T, self.joints, (phi * np.asarray(theta, float)[None, :]).T)
+        on = np.array([t.kind not in LATERAL for t in self.terms], float)
+        np.add.at(d.T, self.joints, (phi * (np.asarray(theta, float) * on)[None, :]).T)
         return d
+
+    def lateral(self, kin, joint_values: np.ndarray, theta: np.ndarray, frame: str):
+        """The lateral terms' effect on ``frame`` (module docstring): (E (N, 4, 4) = exp(xi),
+        W (N, 6, K) its world-twist columns per coefficient, zero for the other terms), or
+        None without lateral terms. E left-multiplies root_T_frame."""
+        if not self.has_lateral:
+            return None
+        Q = np.ascontiguousarray(joint_values, dtype=float)
+        key = ("lateral", frame, Q.shape, Q.tobytes())
+        V = self._memo.get(key)
+        if V is None:
+            V = self._lateral_twists(kin, Q, frame)
+            self._memo[key] = V
+        xi = V @ np.asarray(theta, float)  # (N, 6)
+        from .chain import exp6, jexp6
+
+        E = np.array([exp6(v) for v in xi]).reshape(-1, 4, 4)
+        W = np.array([jexp6(-v) for v in xi]).reshape(-1, 6, 6) @ V  # Jl(xi) = Jr(-xi)
+        return E, W
+
+    def _lateral_twists(self, kin, Q: np.ndarray, frame: str) -> np.ndarray:
+        """V (N, 6, K): the world twist of ``frame`` per unit lateral coefficient,
+        Ad(root_T_j(q)) (0, b_k) phi_k(q) for a joint j that carries the frame."""
+        phi = self.basis(kin, Q)
+        V = np.zeros((len(Q), 6, len(self.terms)))
+        carries = kin.supports(frame)
+        T = kin.joint_frames_at(Q)
+        B = lateral_axes(kin)
+        for k, t in enumerate(self.terms):
+            if t.kind not in LATERAL or not carries[t.joint]:
+                continue
+            R, p = T[:, t.joint, :3, :3], T[:, t.joint, :3, 3]
+            w = R @ B[t.joint, LATERAL.index(t.kind)]
+            V[:, :3, k] = np.cross(p, w) * phi[:, k][:, None]
+            V[:, 3:, k] = w * phi[:, k][:, None]
+        return V
 
     def to_dict(self) -> dict:
         return {"gravity": list(self.gravity), "scales": list(self.scales),
@@ -167,6 +241,21 @@ class TermSet:
                          for t in d["terms"]), tuple(d.get("gravity", (0.0, 0.0, -1.0))),
                    float(d.get("payload_kg", 0.0)), str(d.get("payload_frame", "")),
                    tuple(d.get("scales", ())))
+
+
+def lateral_axes(kin) -> np.ndarray:
+    """(n, 2, 3) per chain joint, the two unit vectors across its axis a in its own frame that
+    lateral compliance turns about: b_1 = a x e / |a x e| (e the frame axis least along a),
+    b_2 = a x b_1."""
+    out = np.zeros((kin.n, 2, 3))
+    for k, cj in enumerate(kin.chain):
+        a = np.asarray(cj.axis, float)
+        a = a / np.linalg.norm(a)
+        e = np.eye(3)[int(np.argmin(np.abs(a)))]
+        b1 = np.cross(a, e)
+        b1 /= np.linalg.norm(b1)
+        out[k] = b1, np.cross(a, b1)
+    return out
 
 
 MOVING_RAD = 1e-3
@@ -206,7 +295,8 @@ def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
 
 def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=None,
              gravity=(0.0, 0.0, -1.0), payload: float = 0.0) -> TermSet:
-    """The terms of ``--model`` (compliance, harmonic, full; geometric: none) on ``joints``
+    """The terms of ``--model`` (compliance; lateral: compliance and lateral compliance;
+    harmonic; full: compliance and harmonic; geometric: none) on ``joints``
     (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
     has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
     compliant joint whose torque does not vary over the rows (a vertical first axis) is left
@@ -216,12 +306,14 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
     js = list(default_joints(kin, joint_values) if joints is None else joints)
     terms, columns = [], []
     Q = np.ascontiguousarray(joint_values, dtype=float)
-    if model in ("compliance", "full"):
+    if model in ("compliance", "lateral", "full"):
         inertial = kin.chain_mass() > 0 and weights is None
         ws = [None] if inertial else list(weights or default_weights(kin, joint_values))
-        probe = TermSet(tuple(Term(j, kin.chain[j].name, "compliance", w)
-                              for j in js for w in ws), tuple(gravity),
-                        payload if inertial else 0.0, kin.tool_frame)
+        kinds = ("compliance", *LATERAL) if model == "lateral" else ("compliance",)
+        probe = TermSet(tuple(Term(j, kin.chain[j].name, kind, w)
+                              for kind in kinds for j in js for w in ws
+                              if kind == "compliance" or kin.chain[j].kind != "prismatic"),
+                        tuple(gravity), payload if inertial else 0.0, kin.tool_frame)
         phi = probe.basis(kin, joint_values)
         scale = np.abs(phi).max() if phi.size else 0.0
         for k, t in enumerate(probe.terms):

@@ -39,7 +39,14 @@ def compensation_entry(rep: dict) -> dict:
                        "in the root frame; harmonic sin1, cos1, sin2, cos2: phi = sin q, cos q, "
                        "sin 2q, cos 2q of the joint's own value. To reach a target q_t (planned "
                        "with calibrated.urdf) command q_c with q_c + d(q_c) = q_t: pincal "
-                       "correct, or pincal.compensate",
+                       "correct, or pincal.compensate"
+                       + ("; lat1, lat2 (lateral compliance) change no joint value: the "
+                          "joint's frame after its motion turns by value * phi about b1 or b2 "
+                          "across its axis (b1 = a x e normalised, e the frame axis least along "
+                          "the axis a, b2 = a x b1), phi the gravity moment about that "
+                          "direction [N m] (pincal.model.terms); joint commands cannot undo "
+                          "it, the tool's pose error it leaves is the fit's to predict"
+                          if any(t["kind"] in ("lat1", "lat2") for t in m["terms"]) else ""),
             "gravity": m.get("gravity", [0.0, 0.0, -1.0]),
             "payload_kg": m.get("payload_kg", 0.0), "payload_frame": m.get("payload_frame"),
             "terms": [{k: t[k] for k in ("name", "joint", "kind", "weight", "value", "std",
@@ -74,6 +81,11 @@ def compensate(report, joint_values, urdf=None) -> tuple[np.ndarray, float]:
 
     cal = Calibration.of(report, "the report")
     rep, where = cal.report, cal.where
+    if any(t["kind"] in ("lat1", "lat2") for t in (rep.get("model") or {}).get("terms", ())):
+        raise InputError(f"{where}: a fit with lateral compliance (--model lateral): the "
+                         "joints bend across their axes, which joint commands cannot undo; "
+                         "correct compensates a fit with --model compliance, harmonic or full",
+                         culprit="--calibration")
     q = np.asarray(joint_values, float)
     one = q.ndim == 1
     Q = np.atleast_2d(q)

@@ -57,6 +57,10 @@ class TreeSimulation:
     """[rad/(N m)] Every revolute joint's compliance in the truth: its actual value is the
     reading plus this times the torque gravity exerts about it (the URDF's inertias, nominal
     kinematics): what ``fit --model compliance`` identifies."""
+    lateral: float = 0.0
+    """[rad/(N m)] Every revolute joint's lateral compliance in the truth, about both
+    directions across its axis (:mod:`pincal.model.terms`, the URDF's inertias): what ``fit
+    --model lateral`` identifies beside the compliance."""
     random_range_deg: float = 20.0
     spans_deg: dict | None = None
     """{joint: half range of its random poses [deg (m for a slide: x 1e-3)]} instead of
@@ -119,6 +123,15 @@ class TreeRig:
                                   rng.normal(0, sim.joint_error_rad, (n, 3))])
         self.actual = self.nominal.with_corrections(errors)
         self.compliance = float(sim.compliance)
+        self.lateral = float(sim.lateral)
+        self.bending = None
+        """The truth's lateral terms (a TermSet, its coefficients) or None."""
+        if self.lateral:
+            from ..model.terms import LATERAL, Term, TermSet
+
+            bend = tuple(Term(k, cj.name, kind) for kind in LATERAL
+                         for k, cj in enumerate(self.nominal.chain) if cj.kind != "prismatic")
+            self.bending = (TermSet(bend), np.full(len(bend), self.lateral))
         self.compliant = np.array([cj.kind != "prismatic" for cj in self.nominal.chain])
         self.tree, self.boards = tree, sim.boards()
         self.intr = Intrinsics(np.array(sim.K, float), np.array(sim.dist, float),
@@ -173,14 +186,22 @@ class TreeRig:
         tau = self.nominal.gravity_torques(Q, (0.0, 0.0, -9.81))
         return Q + self.compliance * tau * self.compliant
 
+    def frame(self, q: np.ndarray, frame: str, kin: KinematicModel | None = None) -> np.ndarray:
+        """root_T_frame (4, 4) of the actual robot at readings q: the joints' actual values
+        (:meth:`actual_joints`), and the truth's lateral bending (the nominal kinematics'
+        joint frames and moments at the readings, as the fit's model has them)."""
+        kin = kin or self.actual
+        F = kin.forward(self.actual_joints(q), frame)[0]
+        if self.bending is not None:
+            terms, theta = self.bending
+            F = terms.lateral(self.nominal, np.atleast_2d(q), theta, frame)[0][0] @ F
+        return F
+
     def camera_T_boards(self, q: np.ndarray, kin: KinematicModel | None = None) -> list:
         """camera_T_board (4, 4) of every target at joint values q (the actual robot's)."""
-        kin = kin or self.actual
-        q = self.actual_joints(q)[0]
-        F_s = (kin.forward(q[None], self.tree.sensor_frame)[0] if self.tree.carried
-               else np.eye(4))
+        F_s = self.frame(q, self.tree.sensor_frame, kin) if self.tree.carried else np.eye(4)
         A = self.sensor @ invert(F_s)
-        return [A @ kin.forward(q[None], t.frame)[0] @ G
+        return [A @ self.frame(q, t.frame, kin) @ G
                 for t, G in zip(self.tree.targets, self.targets, strict=True)]
 
     def seen(self, q: np.ndarray, tilt: float) -> list[int]:
@@ -312,9 +333,8 @@ def _write_points(folder: Path, rig: TreeRig, sim: TreeSimulation, markers, rows
     names = [nm for ms in markers for nm, _, _ in ms]
     ids, Q, pi, mi, P = [], [], [], [], []
     for nm, q, seen in rows:
-        qa = rig.actual_joints(q)[0]
         for k in seen:
-            F = rig.actual.forward(qa[None], rig.tree.targets[k].frame)[0]
+            F = rig.frame(q, rig.tree.targets[k].frame)
             for mname, p, _ in markers[k]:
                 pi.append(len(ids))
                 mi.append(names.index(mname))
@@ -405,11 +425,14 @@ def _truth(urdf: Path, truth_dir: Path, sim: TreeSimulation, rig: TreeRig, captu
                                    zip(names, rig.actual.corrections, strict=True)},
              "joint_corrections_convention": "parent_M_j = parent_M_j(nominal) . exp(x_j), "
                                              "x_j = (v [m], w [rad]) in the joint frame",
-             "model": ({"compliance": rig.compliance,
+             "model": ({"compliance": rig.compliance, "lateral": rig.lateral,
                         "joints": [nm for nm, c in zip(names, rig.compliant, strict=True) if c],
                         "formula": "q_actual = q_reading + compliance x gravity torque about "
-                                   "the joint (the URDF's inertias) [rad/(N m)]"}
-                       if rig.compliance else None),
+                                   "the joint (the URDF's inertias) [rad/(N m)]; each "
+                                   "revolute joint's frame turned by lateral x the gravity "
+                                   "moment about each direction across its axis (pincal."
+                                   "model.terms, lateral)"}
+                       if rig.compliance or rig.lateral else None),
              "images": {nm: {"joints": q.tolist(), "targets": [rig.tree.targets[i].name
                                                                for i in seen]}
                         for nm, q, seen in captures},

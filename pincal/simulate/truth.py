@@ -21,6 +21,7 @@ import numpy as np
 
 from ..model.chain import log6
 from ..model.geometry import invert
+from ..model.terms import LATERAL
 from ..options import FitOptions
 
 
@@ -56,8 +57,12 @@ def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
         values = np.zeros(len(terms))
         joints = set(model_truth.get("joints", ()))
         for k, t in enumerate(terms.terms):
-            if t.kind == "compliance" and t.weight is None and t.joint_name in joints:
-                values[k] = model_truth["compliance"]
+            if t.weight is not None or t.joint_name not in joints:
+                continue
+            if t.kind == "compliance":
+                values[k] = model_truth.get("compliance", 0.0)
+            elif t.kind in LATERAL:
+                values[k] = model_truth.get("lateral", 0.0)
         x[pm.term_slice] = values
     if pm.has_intrinsics:
         K, d = np.array(truth["K"], float), np.array(truth["dist"], float)

@@ -414,7 +414,8 @@ def model_entry(fo, opts) -> dict:
         i = pm.term_slice.start + k
         j = pos.get(i)
         prismatic = fo.kin.chain[t.joint].kind == "prismatic"
-        unit = (("m" if prismatic else "rad") + ("/(N m)" if t.kind == "compliance" else ""))
+        unit = (("m" if prismatic else "rad")
+                + ("/(N m)" if t.kind == "compliance" or t.block == "lateral" else ""))
         out["terms"].append({
             "name": t.name, "joint": t.joint_name, "kind": t.kind, "weight": t.weight,
             "value": float(x[i]), "unit": unit,
