@@ -194,10 +194,10 @@ def _simulate_tree(args) -> int:
     from .vision.render import Look
 
     preset = tree_preset(args.urdf)
-    if args.sessions > 1 or args.observations == "poses" or args.bag or args.harmonic:
-        raise InputError("simulate of a tree renders one session of images or a tracker's "
-                         "points (no --sessions, --observations poses, --bag or --harmonic)",
-                         culprit="--targets")
+    if args.sessions > 1 or args.bag or args.harmonic:
+        raise InputError("simulate of a tree renders one session of images, a tracker's "
+                         "points or a pose sensor's poses (no --sessions, --bag or "
+                         "--harmonic)", culprit="--targets")
     targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
                else preset.targets)
     if args.sensor_frame:
@@ -224,13 +224,15 @@ def _simulate_tree(args) -> int:
                          observations=args.observations,
                          markers=args.markers, **extra)
     s = simulate_tree(urdf_path(args.urdf), args.out, sim)
-    if args.observations == "points":
-        print(f"simulated {args.urdf} as a tree seen by a tracker (seed {args.seed}; targets "
-              f"{', '.join(f'{n} on {f}' for n, f in targets)}; {s['markers']} markers) into "
-              f"{s['out']}:")
-        print(f"  captures/  points.csv of {s['captures']} poses ({s['all_targets']} show every "
+    if args.observations != "images":
+        f = f"{args.observations}.csv"
+        by = (f"a tracker (seed {args.seed}; {s['markers']} markers" if args.observations
+              == "points" else f"a pose sensor (seed {args.seed}")
+        print(f"simulated {args.urdf} as a tree seen by {by}; targets "
+              f"{', '.join(f'{n} on {f}' for n, f in targets)}) into {s['out']}:")
+        print(f"  captures/  {f} of {s['captures']} poses ({s['all_targets']} show every "
               f"target; {s['joints']} moving joints)")
-        print(f"  heldout/   points.csv of {s['heldout']} poses")
+        print(f"  heldout/   {f} of {s['heldout']} poses")
         print("  truth/     truth.urdf, truth.json")
         return 0
     where = f"carried by '{sensor}'" if sensor else "fixed in front"

@@ -299,7 +299,8 @@ def _tree_start(kin: KinematicModel, obs: Observations, data: ChainData,
                      tool_points=he.tool_points, hand_eye=he)
     try:
         he = tree_start(kin, obs.tree, data.observations, data.rows,
-                        obs.measured_sensor_T_target(), obs.camera.intrinsics, opts)
+                        obs.measured_sensor_T_target(),
+                        obs.camera.intrinsics if obs.kind == "images" else None, opts)
     except ValueError as exc:
         raise InputError(f"{obs.source}: no start could be found from these poses ({exc}); "
                          "add poses that turn each target about different axes",

@@ -400,3 +400,41 @@ def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
     code, _, err = run_cli(capsys, "correct", "g1", task, "--calibration",
                            tmp_path / "lateral" / "report.json", "-o", tmp_path / "cmd.csv")
     assert code == 2 and "lateral compliance" in err, err
+
+
+def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
+    """A pose sensor on the G1's torso (a camera whose boards another tool detects): poses.csv
+    with a target column, a row per measured target pose (``ID@TARGET``); the fit holds the
+    waist (it moves the sensor and both wrists alike), every free joint offset within 3 std of
+    the truth, held out at the sensor's noise; a target of no target in poses.csv: exit 2
+    naming its line."""
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import offset_name, parameter_errors
+
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--observations", "poses", "--seed",
+                         "5", "--random", "40", "--heldout", "10")
+    assert code == 0
+    code, out, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / "fit",
+                           "--validate", sim / "heldout")
+    assert code == 0, out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert rep["observations"] == "poses" and rep["sensor_frame"] == "d435_link"
+    assert rep["images"][0]["image"].split("@")[1] in ("left", "right")
+    assert rep["tree"]["unseen"] == ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]
+    # 0.05 mm per coordinate: a 3-D mean of 0.08 mm
+    assert rep["accuracy"]["validation"]["mean_mm"] < 0.15, rep["accuracy"]["validation"]
+    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "fit" / "observations.json")
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
+    z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True) if nm in offsets])
+    assert len(z) >= 10 and np.all(np.abs(z) < 3), z
+    bad = tmp_path / "bad"
+    shutil.copytree(sim / "captures", bad)
+    lines = (bad / "poses.csv").read_text().splitlines()
+    lines[3] = lines[3].replace(",left,", ",lefty,").replace(",right,", ",lefty,")
+    (bad / "poses.csv").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "fit", "g1", bad, "-o", tmp_path / "out")
+    assert code == 2 and "line 4" in err and "'lefty'" in err, err

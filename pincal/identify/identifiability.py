@@ -47,6 +47,10 @@ class Identifiability:
     moves no observation (a merge) or least (a weak one): what the data cannot see of it."""
 
 
+TERM_BLOCKS = ("compliance", "lateral", "harmonic")
+"""The non-geometric terms' blocks: their precision is the joint angle they move."""
+
+
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
     """A parameter in words: 'slide of joint2 along its axis', 'camera_T_base z', ..."""
     block, label = pm.describe(i)
@@ -112,7 +116,7 @@ def useful_precision(pm: ParameterMap, max_std_mm: float, max_std_mrad: float) -
         block, label = pm.describe(i)
         if block.kind == "intrinsics":
             thr[i] = 1.0 if label in ("fx", "fy", "cx", "cy") else 1e-3
-        elif block.kind in ("compliance", "lateral", "harmonic"):  # the angle it moves, at most
+        elif block.kind in TERM_BLOCKS:  # the joint angle it moves, at most
             thr[i] = max_std_mrad * 1e-3 / pm.terms.scales[i - pm.term_slice.start]
         elif label in ANGLES:
             thr[i] = max_std_mrad * 1e-3
@@ -236,14 +240,22 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                 # is noise / (left |J_i|)
                 std = float(noise / (left * col_norms[i]))
                 thr_i = precision[i]
-                unit_i, k = ("mrad", 1e3) if pm.describe(i)[1] in ANGLES else ("mm", 1e3)
-                if pm.describe(i)[0].kind == "intrinsics":
+                block_i, label_i = pm.describe(i)
+                unit_i, k = ("mrad", 1e3) if label_i in ANGLES else ("mm", 1e3)
+                if block_i.kind == "intrinsics":
                     unit_i, k = "", 1.0
+                elif block_i.kind in TERM_BLOCKS:  # the joint angle it moves, at most
+                    unit_i, k = "mrad of joint angle", 1e3 * pm.terms.scales[
+                        i - pm.term_slice.start]
+                said = (f"its predicted std would be {std * k:.3g} {unit_i} at a residual "
+                        f"noise of {noise:.2g} {unit}, more than the {thr_i * k:.3g} {unit_i} "
+                        "worth estimating" if std > thr_i else
+                        f"alone its predicted std would be {std * k:.3g} {unit_i} at a "
+                        f"residual noise of {noise:.2g} {unit}, within the {thr_i * k:.3g} "
+                        f"{unit_i} worth estimating, but with the parameters it is nearly "
+                        "confused with it makes a direction seen more weakly than that")
                 explanations[name] = (f"{describe(pm, i, axes)} is seen too weakly by {data}: "
-                                      f"its predicted std would be {std * k:.3g} {unit_i} at "
-                                      f"a residual noise of {noise:.2g} {unit}, more than the "
-                                      f"{thr_i * k:.3g} {unit_i} worth estimating; kept at "
-                                      "its start value")
+                                      f"{said}; kept at its start value")
                 weak.append(name)
                 continue
             a = mags[:, f]

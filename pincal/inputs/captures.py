@@ -483,10 +483,11 @@ def _read_capture(root: Path, ypath: Path, data: dict, require_images: bool) -> 
         obs = data.get("observations", "images")
         if obs == "points":
             return _read_tree_points(root, ypath, data, tree)
+        if obs == "poses":
+            return _read_tree_poses(root, ypath, data, tree)
         if obs != "images":
-            raise CaptureError(str(ypath), f"a tree's targets are seen in images or by a "
-                               f"tracker (points) here; {obs!r} on a tree (a pose sensor's) "
-                               "is not read yet", key="observations")
+            raise CaptureError(str(ypath), f"'{obs}' is not a kind of observation; valid: "
+                               + ", ".join(OBSERVATIONS), key="observations")
         data = {**data, "tool_frame": tree.targets[0].frame, "board": boards[0].to_dict()}
         cap = _read_capture(root, ypath, {k: v for k, v in data.items()
                                           if k not in ("targets", "sensor_frame")},
@@ -670,6 +671,19 @@ def _read_measured(root: Path, ypath: Path, data: dict, obs: str, tool_frame: st
         table = read_points_csv(root / "points.csv")
     return Capture(root, None, None, tool_frame, mount, table.joint_header, table.ids,
                    table.joint_table, (), (), obs, table, pos_std, ori_std, guess)
+
+
+def _read_tree_poses(root: Path, ypath: Path, data: dict, tree) -> Capture:
+    """A pose sensor's capture of a tree: poses.csv with a ``target`` column, a row per
+    measured target pose (``ID@TARGET``)."""
+    from .measurements import read_tree_poses_csv
+
+    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
+    ori_std = _number(_require(data, "orientation_std", ypath), ypath, "orientation_std", True)
+    table, row_target = read_tree_poses_csv(root / "poses.csv", tree)
+    return Capture(root, None, None, tree.targets[0].frame, "tree", table.joint_header,
+                   table.ids, table.joint_table, (), (), "poses", table, pos_std, ori_std,
+                   None, tree=tree, row_target=row_target)
 
 
 def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:

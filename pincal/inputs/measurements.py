@@ -2,7 +2,8 @@
 validated and written.
 
 ``poses.csv``: ``id,x,y,z,qw,qx,qy,qz,<joint>,...``: per row the measured pose of the target
-frame in the sensor frame [m, unit quaternion (w, x, y, z)] and the joint readings [rad or m].
+frame in the sensor frame [m, unit quaternion (w, x, y, z)] and the joint readings [rad or m];
+a tree's has ``target`` after ``id`` (the target whose pose the row is).
 
 ``points.csv``: ``id,point,x,y,z,<joint>,...``: per row one measured marker position [m] in the
 tracker frame; rows with the same ``id`` are one robot pose and must carry the same joint readings.
@@ -112,6 +113,40 @@ def read_poses_csv(path: Path) -> PoseTable:
         poses.append(T)
         table.append(v[7:])
     return PoseTable(tuple(ids), np.array(poses), joints, np.array(table))
+
+
+def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
+    """A pose sensor's poses.csv of a tree (docs/spec.md 1f): ``id,target,x,y,z,qw,qx,qy,qz,
+    <joint>,...``, each row one target's measured pose; (the table, its rows named
+    ``ID@TARGET``; each row's target index). A target that is none of ``tree``'s, or an (id,
+    target) twice, is refused naming its line."""
+    header, joints, body = _rows(path, ("id", "target", *POSE_COLUMNS[1:]), "measured pose")
+    names = [t.name for t in tree.targets]
+    ids, poses, table, target, used = [], [], [], [], set()
+    for lineno, row in body:
+        rid, tname = row[0], row[1]
+        if tname not in names:
+            raise CaptureError(str(path), f"target '{tname}' is none of capture.yaml's "
+                               f"targets ({', '.join(names)})", line=lineno, column="target")
+        if not rid or (rid, tname) in used:
+            raise CaptureError(str(path), f"id '{rid}' of target '{tname}' is empty or "
+                               "repeated", line=lineno, column="id")
+        used.add((rid, tname))
+        v = [number_cell(path, row[c], lineno, header[c]) for c in range(2, len(header))]
+        q = np.array(v[3:7])
+        nq = float(np.linalg.norm(q))
+        if abs(nq - 1.0) > QUATERNION_TOL:
+            raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
+                               "not 1", line=lineno, column="qw")
+        T = np.eye(4)
+        T[:3, :3] = rotation_from_quaternion(*q)
+        T[:3, 3] = v[0:3]
+        ids.append(f"{rid}@{tname}")
+        poses.append(T)
+        table.append(v[7:])
+        target.append(names.index(tname))
+    return (PoseTable(tuple(ids), np.array(poses), joints, np.array(table)),
+            np.array(target, int))
 
 
 def read_points_csv(path: Path) -> PointTable:

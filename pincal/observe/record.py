@@ -305,7 +305,9 @@ class Observations:
         if self.kind == "poses":
             obs = PoseObservations(Q[rows], t.poses[rows], self.position_std,
                                    self.orientation_std,
-                                   session=None if ses is None else ses[rows])
+                                   session=None if ses is None else ses[rows],
+                                   target=None if self.row_target is None
+                                   else np.asarray(self.row_target)[rows])
             return ChainData(obs, rows, rows.copy())
         obs = PointObservations(Q, t.pose_index, t.marker_index, t.points, self.position_std,
                                 ses, self.row_target)
@@ -360,6 +362,8 @@ class Observations:
                     row["target"] = self.tree.targets[int(self.row_target[i])].name
             elif self.kind == "poses":
                 row["pose"] = self.table.poses[i].tolist()
+                if self.row_target is not None:
+                    row["target"] = self.tree.targets[int(self.row_target[i])].name
             else:
                 t = self.table
                 sel = np.flatnonzero(t.pose_index == i)
@@ -465,10 +469,17 @@ class Observations:
                        images=images, intrinsics_images=intr, **tree)
         noise = d["noise"]
         pos_std = float(noise["position_std"])
+        tree = {}
+        if d.get("tree"):
+            t = Tree.from_dict(d["tree"])
+            names_t = [x.name for x in t.targets]
+            tree = dict(tree=t, row_target=np.array([names_t.index(r["target"]) for r in rows],
+                                                    int))
         if kind == "poses":
             poses = np.array([r["pose"] for r in rows], float).reshape(len(rows), 4, 4)
             return cls(**common, table=PoseTable(names, poses, header, table),
-                       position_std=pos_std, orientation_std=float(noise["orientation_std"]))
+                       position_std=pos_std, orientation_std=float(noise["orientation_std"]),
+                       **tree)
         markers = tuple(str(m) for m in d["markers"])
         pose_index, marker_index, points = [], [], []
         for i, r in enumerate(rows):
@@ -478,12 +489,6 @@ class Observations:
                 points.append(p["xyz"])
         table_p = PointTable(names, header, table, markers, np.array(pose_index, int),
                              np.array(marker_index, int), np.array(points, float).reshape(-1, 3))
-        tree = {}
-        if d.get("tree"):
-            t = Tree.from_dict(d["tree"])
-            names_t = [x.name for x in t.targets]
-            tree = dict(tree=t, row_target=np.array([names_t.index(r["target"]) for r in rows],
-                                                    int))
         return cls(**common, table=table_p, position_std=pos_std, **tree)
 
 

@@ -87,7 +87,9 @@ class TreeSimulation:
     points.csv with ``position_std`` noise."""
     markers: int = 1
     position_std: float = 5e-5
-    """[m] The tracker's noise per coordinate (points)."""
+    """[m] The tracker's (points) or pose sensor's (poses) noise per coordinate."""
+    orientation_std: float = 5e-4
+    """[rad] The pose sensor's noise per rotation-vector component (poses)."""
 
     def boards(self) -> tuple[BoardSpec, ...]:
         sx, sy = self.board_squares
@@ -346,12 +348,42 @@ def _write_points(folder: Path, rig: TreeRig, sim: TreeSimulation, markers, rows
                      np.array(P), rig.nominal.joint_names, np.array(Q))
 
 
+def _write_poses(folder: Path, rig: TreeRig, sim: TreeSimulation, rows, rng) -> None:
+    """poses.csv (a ``target`` column after ``id``) and capture.yaml of a pose sensor's tree
+    capture: per pose, each target in view, its board frame's pose in the sensor frame with
+    ``position_std`` and ``orientation_std`` noise (a twist drawn per row)."""
+    from ..inputs.measurements import POSE_COLUMNS, quaternion_from_rotation
+
+    folder.mkdir(parents=True, exist_ok=True)
+    doc = {"observations": "poses", "position_std": sim.position_std,
+           "orientation_std": sim.orientation_std,
+           "targets": [{"name": t.name, "frame": t.frame} for t in rig.tree.targets]}
+    if rig.tree.carried:
+        doc["sensor_frame"] = rig.tree.sensor_frame
+    (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    lines = [",".join(["id", "target", *POSE_COLUMNS[1:], *rig.nominal.joint_names])]
+    for nm, q, seen in rows:
+        Ts = rig.camera_T_boards(q)
+        for k in seen:
+            T = Ts[k] @ exp6(np.r_[rng.normal(0, sim.position_std, 3),
+                                   rng.normal(0, sim.orientation_std, 3)])
+            quat = quaternion_from_rotation(T[:3, :3])
+            lines.append(",".join([nm.removesuffix(".png"), rig.tree.targets[k].name,
+                                   *(repr(float(v)) for v in T[:3, 3]),
+                                   *(repr(float(v)) for v in quat),
+                                   *(repr(float(v)) for v in q)]))
+    (folder / "poses.csv").write_text("\n".join(lines) + "\n")
+
+
 def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dict:
     """OUT/captures, OUT/heldout and OUT/truth of a tree's rig (the module docstring)."""
     urdf, out = Path(urdf), Path(out)
     check_writable(out)
     if len({t[0] for t in sim.targets}) < len(sim.targets):
         raise InputError("two targets have one name", culprit="--targets")
+    if sim.observations not in ("images", "points", "poses"):
+        raise InputError(f"--observations must be images, poses or points, not "
+                         f"'{sim.observations}'", culprit="--observations")
     if sim.observations == "points" and sim.sensor_frame is not None:
         raise InputError("a tracker is fixed in the world: --observations points on a tree "
                          "needs --sensor-frame world", culprit="--sensor-frame")
@@ -362,7 +394,7 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
     rig = TreeRig(urdf, sim, rng)
     captures = rig.random_poses(sim.n_random, sim, rng, "r")
     heldout = rig.random_poses(sim.n_heldout, sim, rng, "h")
-    if sim.observations == "points":
+    if sim.observations in ("points", "poses"):
         return _simulate_points(urdf, out, sim, rig, captures, heldout, rng)
     freehand = freehand_poses(rig.boards[0], rig.intr, sim.n_intrinsics, rng)
     cap, held, truth_dir = out / "captures", out / "heldout", out / "truth"
@@ -394,16 +426,21 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
 
 def _simulate_points(urdf: Path, out: Path, sim: TreeSimulation, rig: TreeRig, captures,
                      heldout, rng) -> dict:
-    """A tracker's tree capture (``sim.observations == 'points'``)."""
+    """A tracker's tree capture (``sim.observations == 'points'``), or a pose sensor's
+    (``'poses'``)."""
     markers = _markers(rig, sim)
     noise = np.random.default_rng([sim.seed, 2])
-    _write_points(out / "captures", rig, sim, markers, captures, noise)
-    _write_points(out / "heldout", rig, sim, markers, heldout, noise)
+    for folder, rows in ((out / "captures", captures), (out / "heldout", heldout)):
+        if sim.observations == "points":
+            _write_points(folder, rig, sim, markers, rows, noise)
+        else:
+            _write_poses(folder, rig, sim, rows, noise)
     truth_dir = out / "truth"
     truth_dir.mkdir(parents=True, exist_ok=True)
     truth = _truth(urdf, truth_dir, sim, rig, captures, heldout)
-    truth["tracker_T_base"] = truth["camera_T_base"]
-    truth["tool_points"] = {nm: p.tolist() for ms in markers for nm, p, _ in ms}
+    if sim.observations == "points":
+        truth["tracker_T_base"] = truth["camera_T_base"]
+        truth["tool_points"] = {nm: p.tolist() for ms in markers for nm, p, _ in ms}
     (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
     both = sum(len(s) == len(rig.tree.targets) for _, _, s in captures)
     return {"captures": len(captures), "heldout": len(heldout), "intrinsics": 0,

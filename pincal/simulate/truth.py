@@ -75,17 +75,21 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
                      truth: dict, target: str | None = None) -> dict:
     """{names, estimate, truth, std, z, residual_px}: per free parameter the fit's value, the
     equivalent truth x* (module docstring), its std and z; ``residual_px`` the RMS of
-    f(x*) - f(x_true) (how exactly the held parameters merge: px, or m for points).
+    f(x*) - f(x_true) (how exactly the held parameters merge: px, or m for points and
+    poses).
     ``target``: the model is one chain, to that target of the tree's truth (an arm fitted
     apart, eye-to-hand)."""
     x_true = truth_vector(model, truth, target)
+    field = _data_field(obs)
     target = _predicted(model, x_true, obs)
-    exact = replace(obs, **{"points" if hasattr(obs, "marker") else "pixels": target})
+    exact = replace(obs, **{field: target})
     from ..identify.fine import solve
 
     x0 = np.asarray(x_fit, float)
     fit = solve(model, exact, x0, np.asarray(free, int), FitOptions())
-    res = _predicted(model, fit.x, exact) - target
+    res = (_predicted(model, fit.x, exact) - target).reshape(len(target), -1)
+    if field == "poses":  # the position's part [m]
+        res = res.reshape(-1, 4, 4)[:, :3, 3]
     free = np.asarray(free, int)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     names = [model.parameters.names[i] for i in free]
@@ -96,10 +100,19 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
             "residual_px": float(np.sqrt(np.mean(np.sum(res ** 2, axis=1))))}
 
 
+def _data_field(obs) -> str:
+    """The observations' measured field: 'pixels', 'points' or 'poses'."""
+    return "points" if hasattr(obs, "marker") else "poses" if hasattr(obs, "poses") else "pixels"
+
+
 def _predicted(model, x: np.ndarray, obs) -> np.ndarray:
-    """What the model predicts at ``x``: pixels (M, 2), or a tracker's points (M, 3) [m]."""
-    if not hasattr(obs, "marker"):
+    """What the model predicts at ``x``: pixels (M, 2), a tracker's points (M, 3) [m] or the
+    sensor_T_target poses (N, 4, 4) [m]."""
+    field = _data_field(obs)
+    if field == "pixels":
         return model.predict(x, obs)
+    if field == "poses":
+        return model.sensor_T_target(x, obs.joint_values, obs.session, obs.target)
     r = np.asarray(model.residuals(x, obs), float).reshape(-1, 3)
     return obs.points + r * obs.position_std
 

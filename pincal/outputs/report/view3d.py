@@ -159,7 +159,7 @@ def view3d_figure(fo, report: dict) -> dict:
     for k, i in enumerate(data.rows):
         if sensor_T_meas[i] is None:
             continue
-        board = boards[tgt[k]]
+        board = boards[tgt[k]] if obs.kind == "images" else None
         pts = board.outline(4) if board is not None else np.zeros((1, 3))
         centre = board.centre() if board is not None else np.zeros(3)
         root_T_s = Fq[k] @ invert(S_row[k]) if in_hand else invert(S_row[k])
