@@ -194,10 +194,9 @@ def _simulate_tree(args) -> int:
     from .vision.render import Look
 
     preset = tree_preset(args.urdf)
-    if args.sessions > 1 or args.bag or args.harmonic:
-        raise InputError("simulate of a tree renders one session of images, a tracker's "
-                         "points or a pose sensor's poses (no --sessions, --bag or "
-                         "--harmonic)", culprit="--targets")
+    if args.bag or args.harmonic:
+        raise InputError("simulate of a tree renders images, a tracker's points or a pose "
+                         "sensor's poses (no --bag or --harmonic)", culprit="--targets")
     targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
                else preset.targets)
     if args.sensor_frame:
@@ -223,6 +222,22 @@ def _simulate_tree(args) -> int:
                          compliance=args.compliance, lateral=args.lateral,
                          observations=args.observations,
                          markers=args.markers, **extra)
+    if args.sessions > 1:
+        from dataclasses import replace
+
+        from .outputs.folder import check_writable
+
+        out = Path(args.out)
+        check_writable(out)
+        for k in range(args.sessions):
+            simulate_tree(urdf_path(args.urdf), out / f"s{k + 1}", replace(sim, session=k))
+        print(f"simulated {args.urdf} as a tree (seed {args.seed}) into {out}: {args.sessions} "
+              "sessions of the same robot, the camera and the boards moved between them "
+              f"(s1 .. s{args.sessions}, each with captures/, heldout/ and truth/)")
+        print(f"fit them together: pincal fit {args.urdf} "
+              + " ".join(str(out / f"s{k + 1}" / "captures") for k in range(args.sessions))
+              + " -o OUT/")
+        return 0
     s = simulate_tree(urdf_path(args.urdf), args.out, sim)
     if args.observations != "images":
         f = f"{args.observations}.csv"

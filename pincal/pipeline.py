@@ -217,7 +217,8 @@ def _starts(kin: KinematicModel, obs: Observations, Q: np.ndarray, opts: FitOpti
             S_k, G_k = _placements_at(kin, sub, dk, corr, st, opts)
         S.append(S_k)
         G.append(G_k)
-        fixed.append(invert(G_k) if Mount(obs.mount).in_hand else S_k)
+        fixed.append(S_k if obs.tree is not None else
+                     invert(G_k) if Mount(obs.mount).in_hand else S_k)
     used = (chosen.used if chosen is not None else
             "initial_guess" if all(st.used == "initial_guess" for st, _, _ in starts)
             else "hand_eye")
@@ -882,11 +883,8 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
     folders = [c if isinstance(c, Capture) else read_capture(c) for c in captures]
     for c in folders:
         check_options(c.observations, c.mount, opts, c.yaml_path)
-        if c.tree is not None:
-            raise InputError(f"{c.yaml_path}: several sessions of a tree are not fitted "
-                             "together yet: fit one capture folder of the tree",
-                             culprit=str(c.yaml_path))
-    kin = KinematicModel.from_urdf(urdf, folders[0].tool_frame)
+    kin = chain_of(urdf, folders[0].tool_frame, folders[0].tree)
+    check_tree(kin, folders[0].tree, folders[0].yaml_path)
     for c in folders:
         c.joint_values(kin)  # joint names checked before any image is decoded
     rec = observe_sessions(folders, progress_factory,

@@ -438,3 +438,37 @@ def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
     (bad / "poses.csv").write_text("\n".join(lines) + "\n")
     code, _, err = run_cli(capsys, "fit", "g1", bad, "-o", tmp_path / "out")
     assert code == 2 and "line 4" in err and "'lefty'" in err, err
+
+
+def test_sessions_of_a_tree(tmp_path, capsys):
+    """Two sessions of the G1 (fixed camera), the camera moved 20 mm and each board 10 mm
+    between them (`simulate --sessions 2`): one fit shares the tree's kinematics and gives each
+    session its placements (report.json sessions[k]: the sensor and every target), the move
+    recovered to 0.1 mm; the second session's held-out images at the noise; evaluate of the
+    first session's held-out folder labelled as it (capture.yaml session:) scores them with its
+    placements."""
+    sim = tmp_path / "sim"
+    code, out, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                           "--sessions", "2", "--random", "30", "--heldout", "8", "--seed", "2")
+    assert code == 0 and "fit them together" in out
+    code, out, _ = run_cli(capsys, "fit", "g1", sim / "s1" / "captures", sim / "s2" / "captures",
+                           "-o", tmp_path / "fit", "--validate", sim / "s2" / "heldout")
+    assert code == 0, out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert [s["label"] for s in rep["sessions"]] == ["s1", "s2"]
+    assert rep["accuracy"]["validation"]["mean_px"] < 0.04
+    truth = [json.loads((sim / s / "truth" / "truth.json").read_text()) for s in ("s1", "s2")]
+
+    def moved(first, later):  # the camera's move, camera1_T_camera2 (the root's gauge cancels)
+        return (np.array(first["camera_T_base"]) @ np.linalg.inv(np.array(later["camera_T_base"])))
+
+    fit_move, true_move = moved(*rep["sessions"]), moved(*truth)
+    assert abs(np.linalg.norm(true_move[:3, 3]) - 0.02) < 2e-3  # about 20 mm, turned 2 degrees
+    assert np.linalg.norm(fit_move[:3, 3] - true_move[:3, 3]) < 1e-4, (fit_move, true_move)
+    assert all(len(s["targets"]) == 2 for s in rep["sessions"])
+    held = sim / "s1" / "heldout"
+    (held / "capture.yaml").write_text((held / "capture.yaml").read_text() + "session: s1\n")
+    code, _, _ = run_cli(capsys, "evaluate", "g1", held, "--calibration",
+                         tmp_path / "fit" / "report.json", "-o", tmp_path / "eval.json")
+    ev = json.loads((tmp_path / "eval.json").read_text())
+    assert code == 0 and ev["placement"] == "session s1", ev["placement"]

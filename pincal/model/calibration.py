@@ -226,8 +226,13 @@ class Calibration:
         model's, and the geometric fit's where the report holds them per session) in place of
         the last session's."""
         rep = self.report
-        keys = self.mount.report_keys
+        tree = self.tree
+        keys = (self.mount.report_keys if tree is None else
+                ("sensor_T_camera" if tree.carried else "camera_T_base", "targets"))
         view = {**rep, **{k: session[k] for k in keys}}
+        if tree is not None:  # the targets' placements of that session, their rows' figures kept
+            view["targets"] = [{**t, "frame_T_board": s["frame_T_board"]}
+                               for t, s in zip(rep["targets"], session["targets"], strict=True)]
         if session.get("classic"):
             view["classic"] = {**rep.get("classic", {}), **session["classic"]}
         geo = (rep.get("model") or {}).get("geometric")

@@ -8,7 +8,8 @@ tracker) and the board may have moved between sessions (a sensor and a target bl
 session in the parameter vector, :class:`pincal.model.parameters.ParameterMap`).
 
 What the sessions must share, else bad input naming the folder: the kind of observation, the
-mount, the tool frame, the joint columns (in any order), the board, for points the markers. The
+mount, the tool frame, the joint columns (in any order), the board, for points the markers, a
+tree's targets, sensor frame and boards (its rows keep their targets). The
 camera: folders whose capture.yaml ``camera: {name: ...}`` agree (or that none of them name)
 are one camera with one set of intrinsics: those of the first folder of that name (its
 capture.yaml, or calibrated from its intrinsics/ and robot images), with which those sessions'
@@ -89,6 +90,14 @@ def check_alike(captures: list[Capture]) -> None:
             extra = sorted(set(c.joint_header) ^ set(first.joint_header))
             raise InputError(f"{c.csv_path}: its joint columns differ from {first.csv_path}'s "
                              f"(not in both: {', '.join(extra)})", culprit=str(c.csv_path))
+        if c.tree != first.tree:
+            raise InputError(f"{c.yaml_path}: its targets and sensor_frame differ from "
+                             f"{first.yaml_path}'s: the sessions of a tree are one robot with "
+                             "the same targets", culprit=str(c.yaml_path))
+        if first.tree is not None and c.boards != first.boards:
+            raise InputError(f"{c.yaml_path}: the targets' boards differ from "
+                             f"{first.yaml_path}'s; the same boards are seen in every session",
+                             culprit=str(c.yaml_path))
         if first.observations == "images":
             if c.board != first.board:
                 raise InputError(f"{c.yaml_path}: the board differs from {first.yaml_path}'s; "
@@ -179,7 +188,9 @@ def merge_sessions(records: list[Observations], camera_names=None,
                                            for r, o in zip(records, offsets, strict=True)]),
                            np.concatenate([r.table.marker_index for r in records]),
                            np.vstack([r.table.points for r in records]))
+    tree = ({} if first.tree is None else
+            {"row_target": np.concatenate([np.asarray(r.row_target, int) for r in records])})
     return replace(first, source=" + ".join(r.source for r in records), joint_header=header,
                    names=tuple(names), joint_table=np.vstack(tables), initial_guess=None,
                    warnings=tuple(warnings), images=tuple(images), table=table,
-                   intrinsics_images=first.intrinsics_images, sessions=tuple(sessions))
+                   intrinsics_images=first.intrinsics_images, sessions=tuple(sessions), **tree)

@@ -81,6 +81,10 @@ class TreeSimulation:
     max_tilt_deg: float = 55.0
     look: _render.Look = field(default_factory=_render.Look)
     workers: int = 0
+    session: int = 0
+    """A later session of the same robot (``simulate --sessions``): the camera moved by about
+    20 mm and 2 degrees and each board by 10 mm and 2 degrees (seeded by the session), other
+    poses and noise; 0 the first."""
     observations: str = "images"
     """'images' (rendered) or 'points': a tracker where the fixed camera would be, following
     ``markers`` markers on each target (where its board would be) while the target faces it,
@@ -392,6 +396,17 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
                          culprit="--markers")
     rng = np.random.default_rng(sim.seed)
     rig = TreeRig(urdf, sim, rng)
+    if sim.session:  # the same robot; the camera and the boards moved, other poses
+        move = np.random.default_rng([sim.seed, 40, sim.session])
+
+        def nudge(m, deg):
+            d = move.normal(size=(2, 3))
+            d /= np.linalg.norm(d, axis=1)[:, None]
+            return exp6(np.r_[m * d[0], np.radians(deg) * d[1]])
+
+        rig.sensor = nudge(0.02, 2.0) @ rig.sensor
+        rig.targets = [G @ nudge(0.01, 2.0) for G in rig.targets]
+        rng = np.random.default_rng([sim.seed, 41, sim.session])
     captures = rig.random_poses(sim.n_random, sim, rng, "r")
     heldout = rig.random_poses(sim.n_heldout, sim, rng, "h")
     if sim.observations in ("points", "poses"):

@@ -23,7 +23,6 @@ from ...model.camera import INTRINSIC_NAMES, Intrinsics
 from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
 from ...model.geometry import without_rigid_motion
-from ...model.placement import Mount
 from ...version import __version__
 from .diagnosis import diagnose, disagreeing_sessions, repeated_poses
 from .unseen import cannot_tell
@@ -310,6 +309,14 @@ def session_totals(model, x: np.ndarray, data, keep: np.ndarray | None = None) -
              for m, v in units.items()} for s in range(int(ses.max()) + 1 if ses.size else 0)]
 
 
+def _per_session(S: np.ndarray, G: np.ndarray, obs):
+    """(S (K, 4, 4), G per session: (K, 4, 4), or a tree's (K, T, 4, 4)) from a model's
+    placements (a tree's targets come session by session)."""
+    if obs.tree is None:
+        return S, G
+    return S, np.asarray(G, float).reshape(len(S), len(obs.tree.targets), 4, 4)
+
+
 def sessions_entry(fo, images: list) -> list:
     """report.json's ``sessions`` (several capture folders): per session its label, folder,
     images (row names), start, placements (the fit's, and the classic model's), and residuals:
@@ -318,9 +325,9 @@ def sessions_entry(fo, images: list) -> list:
     obs, fine = fo.observations, fo.fine
     if not obs.sessions:
         return []
-    mount = Mount(obs.mount)
-    S, G = fo.model.placements(fo.model.full_vector(fine.x))
-    Sc, Gc = fo.classic_model.placements(fo.classic.x)
+    mount = obs.placement
+    S, G = _per_session(*fo.model.placements(fo.model.full_vector(fine.x)), obs)
+    Sc, Gc = _per_session(*fo.classic_model.placements(fo.classic.x), obs)
     after = session_totals(fo.model, fine.x, fo.data, fine.inliers)
     before = session_totals(fo.classic_model, fo.classic.x, fo.data)
     at_start = session_totals(fo.model, fo.x_rough, fo.data)
@@ -443,7 +450,8 @@ def model_entry(fo, opts) -> dict:
                             "note": "the geometric fit of the same rows: what calibrated.urdf "
                                     "holds, for a planner that does not apply the terms"}
         if fo.observations.sessions:  # each session's placements in the geometric fit
-            Sg, Gg = g_model.placements(g_model.full_vector(g_fine.x))
+            Sg, Gg = _per_session(*g_model.placements(g_model.full_vector(g_fine.x)),
+                                  fo.observations)
             out["geometric"]["sessions"] = [
                 {"label": sk.label, **fo.observations.placement.to_report(Sg[k], Gg[k])}
                 for k, sk in enumerate(fo.observations.sessions)]

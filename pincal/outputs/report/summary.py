@@ -133,6 +133,11 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
     keys = ("tool_T_camera", "base_T_board") if rep.get("mount") == "eye-in-hand" else (
         "camera_T_base", "tool_T_board")
     def positions(s):  # the camera's and the board's origins in their carriers' frames
+        if "targets" in s:  # a tree: the sensor, then each target's board
+            S = (np.array(s["sensor_T_camera"], float) if "sensor_T_camera" in s
+                 else np.linalg.inv(np.array(s["camera_T_base"], float)))
+            return [S[:3, 3], np.array([np.array(t["frame_T_board"], float)[:3, 3]
+                                        for t in s["targets"]])]
         T = [np.array(s[k], float) for k in keys]
         if keys[0] == "camera_T_base":
             T[0] = np.linalg.inv(T[0])
@@ -143,7 +148,7 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
     noisy = all(s.get("noise") for s in sessions)  # each weighed by its own noise
     rows = []
     for s in sessions:
-        moved = [float(np.linalg.norm(p - f)) * 1e3
+        moved = [float(np.linalg.norm(p - f, axis=-1).max()) * 1e3  # a tree: its targets' most
                  for p, f in zip(positions(s), first, strict=True)]
         if images:
             r = s["residuals_px"]
