@@ -132,9 +132,9 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
                 if opts.refine_intrinsics else "--detection-weights")
         raise InputError(f"{where}: {flag} is for images, and these are observations: {kind}",
                          culprit=flag)
-    if mount == "tree" and opts.params in ("paper", "placements"):
-        raise InputError(f"{where}: --params {opts.params} is not for a tree's capture yet: "
-                         "give --params full or offsets", culprit="--params")
+    if mount == "tree" and opts.params == "paper":
+        raise InputError(f"{where}: --params paper is the paper's chain; a tree's capture takes "
+                         "--params full, offsets or placements", culprit="--params")
     if opts.params == "paper" and mount != "eye-to-hand":
         raise InputError("--params paper is the paper's eye-to-hand parameter set; use --params "
                          "full for an eye-in-hand rig", culprit="--params")

@@ -406,8 +406,9 @@ def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
     """A pose sensor on the G1's torso (a camera whose boards another tool detects): poses.csv
     with a target column, a row per measured target pose (``ID@TARGET``); the fit holds the
     waist (it moves the sensor and both wrists alike), every free joint offset within 3 std of
-    the truth, held out at the sensor's noise; a target of no target in poses.csv: exit 2
-    naming its line."""
+    the truth, held out at the sensor's noise; `--params placements` hands over the camera's
+    placement in the frame that carries it (handeye.yaml); a target of no target in poses.csv:
+    exit 2 naming its line."""
     from pincal.pipeline import fit_outcome
     from pincal.simulate.truth import offset_name, parameter_errors
 
@@ -431,6 +432,13 @@ def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
     offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
     z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True) if nm in offsets])
     assert len(z) >= 10 and np.all(np.abs(z) < 3), z
+    # the head camera's hand-eye alone (the kinematics held): handed over, where it rides
+    code, out, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / "he",
+                           "--params", "placements")
+    he = yaml.safe_load((tmp_path / "he" / "handeye.yaml").read_text())
+    assert code == 0 and "handed over (handeye.yaml)" in out, out
+    assert he["parent"] == "d435_link" and [t["parent"] for t in he["targets"]] == [
+        "left_wrist_yaw_link", "right_wrist_yaw_link"]
     bad = tmp_path / "bad"
     shutil.copytree(sim / "captures", bad)
     lines = (bad / "poses.csv").read_text().splitlines()

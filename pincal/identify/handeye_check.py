@@ -52,7 +52,7 @@ def image_budget(fo, intrinsics, board_pose, refined_px: float | None = None) ->
     keep = np.asarray(fine.inliers, bool)
     idx = np.asarray(o.image_index)
     used = [k for k in range(o.n_images) if (keep & (idx == k)).any()]
-    P = model.sensor_T_target(fine.x, o.joint_values, o.session)
+    P = model.sensor_T_target(fine.x, o.joint_values, o.session, o.target)
     r = model.residuals(fine.x, o).reshape(-1, 2)
     f = 0.5 * (intrinsics.K[0, 0] + intrinsics.K[1, 1])
     per, counts = [], []

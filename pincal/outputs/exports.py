@@ -130,6 +130,16 @@ def tree_frames(report: dict, path: Path) -> Path:
     """tree_frames.yaml of a tree's fit: the camera as a ROS static transform (in the frame that
     carries it, or in the root frame), and each target's board in its frame: what a humanoid's
     or a cell's software publishes beside calibrated.urdf."""
+
+    Path(path).write_text("# pincal: a tree's camera and boards (ROS static transforms: the "
+                          "child frame in the parent's, m and an x y z w quaternion)\n"
+                          + yaml.safe_dump(_tree_statics(report), sort_keys=False))
+    return Path(path)
+
+
+def _tree_statics(report: dict) -> dict:
+    """{camera, targets}: a tree's camera in the frame that carries it (or the root) and each
+    target's board in its frame, as static transforms."""
     from ..model.calibration import tree_of
 
     tree = tree_of(report)
@@ -138,12 +148,8 @@ def tree_frames(report: dict, path: Path) -> Path:
         cam = _static(tree.sensor_frame, "camera", report["sensor_T_camera"])
     else:
         cam = _static(root, "camera", np.linalg.inv(np.asarray(report["camera_T_base"], float)))
-    boards = [_static(t["frame"], f"{t['name']}_board", t["frame_T_board"])
-              for t in report["targets"]]
-    Path(path).write_text("# pincal: a tree's camera and boards (ROS static transforms: the "
-                          "child frame in the parent's, m and an x y z w quaternion)\n"
-                          + yaml.safe_dump({"camera": cam, "targets": boards}, sort_keys=False))
-    return Path(path)
+    return {"camera": cam, "targets": [_static(t["frame"], f"{t['name']}_board",
+                                               t["frame_T_board"]) for t in report["targets"]]}
 
 
 def _static(parent: str, child: str, T) -> dict:
@@ -157,6 +163,15 @@ def _static(parent: str, child: str, T) -> dict:
 
 def handeye(report: dict, root_frame: str, path: Path) -> Path:
     """handeye.yaml (module docstring) from report.json's placements."""
+    if report.get("mount") == "tree":  # the camera where it rides, each target's board
+        statics = _tree_statics(report)
+        Path(path).write_text("# pincal: a tree's camera placement (a ROS static transform: "
+                              "the child frame in the parent's, m and an x y z w quaternion) "
+                              "and its targets' boards\n"
+                              + yaml.safe_dump({**statics["camera"],
+                                                "targets": statics["targets"]},
+                                               sort_keys=False))
+        return Path(path)
     tool = report["tool_frame"]
     if report.get("mount", "eye-to-hand") == "eye-in-hand":
         cam = _static(tool, "camera", report["tool_T_camera"])
