@@ -220,6 +220,7 @@ def _simulate_tree(args) -> int:
                          camera_distance=distance if args.camera_distance is None
                          else args.camera_distance, look=Look(noise_sigma=args.noise),
                          compliance=args.compliance, lateral=args.lateral,
+                         extra_poses=args.poses,
                          observations=args.observations,
                          markers=args.markers, **extra)
     if args.sessions > 1:
@@ -614,7 +615,8 @@ def cmd_plan(args) -> int:
              collisions=not args.no_collision_check, task=args.task, point=args.point)
     print(f"the URDF given is the {s['urdf']} one of the calibration")
     if s["safety"] is None:
-        print("collision checks left out (--no-collision-check): check every pose by hand")
+        print(s.get("safety_note") or "collision checks left out (--no-collision-check): check "
+              "every pose by hand")
     else:
         sf = s["safety"]
         print(f"runnable poses only: joint limits, self-collision ({sf['self_pairs']} pairs"
@@ -637,6 +639,11 @@ def cmd_plan(args) -> int:
               + ("reached" if t["reached"] else "NOT reached"))
         if t["why_not"]:
             print(t["why_not"])
+    elif "targets_seen" in s:
+        print("the planned poses show " + ", ".join(f"{k} in {v}" for k, v in
+                                                     s["targets_seen"].items())
+              + f"; the information's log det grows by {s['log_det_gain_per_parameter']:.3g} "
+              "per identifiable parameter")
     elif "std_before_m" in s:
         print(f"predicted tool position std over their joint range: {s['std_before_m'] * 1e3:.4f}"
               f" mm with the captured poses, {s['std_after_m'] * 1e3:.4f} mm with the planned "

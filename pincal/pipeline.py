@@ -538,10 +538,13 @@ def warm_start(prev: FitOutcome) -> Start:
     fm = prev.model.full_parameters
     corr = fm.joint_corrections(prev.model.full_vector(prev.fine.x))
     _, S, G, extra = prev.model.state(prev.fine.x)
-    mount = Mount(prev.observations.mount)
     points = prev.observations.kind == "points"
-    return Start("previous", corr, S, np.eye(4) if points else G,
-                 invert(G) if mount.in_hand else S,
+    if prev.observations.tree is not None:  # a tree's: the sensor is its fixed side
+        fixed = S
+    else:
+        fixed = invert(G) if Mount(prev.observations.mount).in_hand else S
+    return Start("previous", corr, S,
+                 np.eye(4) if points and prev.observations.tree is None else G, fixed,
                  tool_points=np.asarray(extra, float) if points else None)
 
 

@@ -480,3 +480,70 @@ def test_sessions_of_a_tree(tmp_path, capsys):
                          tmp_path / "fit" / "report.json", "-o", tmp_path / "eval.json")
     ev = json.loads((tmp_path / "eval.json").read_text())
     assert code == 0 and ev["placement"] == "session s1", ev["placement"]
+
+
+def test_plan_on_a_tree(tree_fits, tmp_path, capsys):
+    """plan on the G1 (fixed camera): poses of every joint of the tree where a board is seen,
+    D-optimal gaining more information than as many random ones; with --task as many as the
+    target needs, the predicted error falling; simulate --poses renders them on the same
+    robot."""
+    rep, sim, fit, _ = tree_fits["g1-fixed"]
+    cap = sim / "captures" / "capture.yaml"
+    gains = {}
+    for strategy in ("d-optimal", "random"):
+        out = tmp_path / f"{strategy}.csv"
+        code, text, err = run_cli(capsys, "plan", "g1", "--capture", cap, "--calibration",
+                                  fit / "report.json", "-o", out, "-n", "6", "--strategy",
+                                  strategy)
+        assert code == 0, err
+        assert "collisions are not checked on a tree" in text
+        gains[strategy] = float(re.search(r"log det grows by ([\d.e+-]+)", text).group(1))
+        header = out.read_text().splitlines()[0].split(",")
+        assert header[1:] == list(KinematicModel.from_urdf(
+            robot("g1").urdf, "left_wrist_yaw_link", frames=["right_wrist_yaw_link"]).joint_names)
+    assert gains["d-optimal"] > 1.5 * gains["random"], gains
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join((sim / "heldout" / "joints.csv").read_text().splitlines()[:5])
+                    + "\n")
+    code, text, err = run_cli(capsys, "plan", "g1", "--capture", cap, "--calibration",
+                              fit / "report.json", "-o", tmp_path / "next.csv", "-n", "30",
+                              "--task", task, "--target-mm", "0.005")
+    assert code == 0, err
+    lines = (tmp_path / "next.csv").read_text().splitlines()
+    predicted = [float(r.split(",")[-1]) for r in lines[1:]]
+    assert lines[0].endswith(",predicted_mm") and len(predicted) >= 2
+    assert predicted[-1] < predicted[0] and ("reached" in text)
+    code, _, _ = run_cli(capsys, "simulate", "g1", tmp_path / "sim", "--sensor-frame", "world",
+                         "--seed", "3", "--random", "40", "--heldout", "8", "--poses",
+                         tmp_path / "d-optimal.csv")
+    truth = json.loads((tmp_path / "sim" / "truth" / "truth.json").read_text())
+    planned = [nm for nm in truth["images"] if nm.startswith("plan_")]
+    assert code == 0 and len(planned) + len(truth["skipped"]) == 6 and len(planned) >= 4
+
+
+def test_watch_follows_a_tree(tree_fits, tmp_path):
+    """pincal watch on the G1's capture (fixed camera, two boards) fed image by image: every
+    board looked for in every image (watch.json per_image names the targets each image shows),
+    the fit restarted as images come, and it stops with OUT written once the task's predicted
+    error (every task pose for each target) is at the target."""
+    from test_watch import _feeder, _watch
+
+    _, sim, _, _ = tree_fits["g1-fixed"]
+    lines = (sim / "heldout" / "joints.csv").read_text().splitlines()
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join(["id" + lines[0][len("image"):], *lines[1:4]]) + "\n")
+    live, out = tmp_path / "live", tmp_path / "out"
+    feeder = _feeder(sim / "captures", live, 0.15)
+    proc = _watch("g1", live, "-o", out, "--no-page", "--task", task, "--target-mm", "0.02",
+                  "--point", "target")
+    stdout, stderr = proc.communicate(timeout=300)
+    feeder.join()
+    assert proc.returncode == 0, stderr
+    w = json.loads((out / "watch.json").read_text())
+    assert w["enough"] and w["predicted"]["task_rms_mm"] <= 0.02
+    assert w["used"] < 40 and "enough" in stdout
+    both = [p for p in w["per_image"] if p.get("targets") == ["left", "right"]]
+    assert len(both) >= 5, w["per_image"][:5]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["mount"] == "tree" and len(rep["accuracy"]["task"]["ids"]) == 3 * 2
+    assert rep["accuracy"]["task"]["ids"][:2] == ["h000.png@left", "h000.png@right"]

@@ -10,7 +10,9 @@ fit rejects against the others, a row that is not one), the RMS residual, the pr
 at the task poses against the target (:mod:`pincal.identify.accuracy`), what is still seen
 weakly, ``enough``; and, when no image came in the last poll, the next poses to take
 (:func:`pincal.plan.poses.plan`: the task's criterion with a task, else D-optimal; in travel
-order). The page (:mod:`pincal.outputs.report.live`) is served on 127.0.0.1 only, from OUT/
+order). A tree's capture (capture.yaml ``targets``) is followed the same way: every board looked
+for in every image, a row per image and target, the task's every pose for each target. The
+page (:mod:`pincal.outputs.report.live`) is served on 127.0.0.1 only, from OUT/
 only. Once the task's predicted RMS tool_mm is at or below the target, OUT is written as
 ``fit`` writes it and watch returns 0; without a task it runs until interrupted (Ctrl-C: OUT
 written, 130).
@@ -80,19 +82,26 @@ class Follower:
         if data.get("observations", "images") != "images" or "recording" in data:
             raise InputError(f"{ypath}: watch follows a folder of images and joints.csv",
                              culprit=str(ypath))
-        if "targets" in data:
-            raise InputError(f"{ypath}: watch does not follow a tree's capture yet (targets): "
-                             "fit it when it is taken", culprit=str(ypath))
-        self.board = parse_board(data.get("board"), ypath)
+        self.tree, self.boards = None, ()
+        if "targets" in data:  # a tree: every board looked for in every image
+            from ..inputs.captures import parse_tree
+
+            self.tree, self.boards = parse_tree(data, ypath)
+            self.board = self.boards[0]
+            self.tool_frame = self.tree.targets[0].frame
+            self.mount = "tree"
+        else:
+            self.board = parse_board(data.get("board"), ypath)
+            self.tool_frame = data.get("tool_frame")
+            self.mount = data.get("mount", "eye-to-hand")
         self.camera = parse_camera(data.get("camera"), ypath)
-        self.tool_frame = data.get("tool_frame")
-        self.mount = data.get("mount", "eye-to-hand")
+        search = self.boards if self.tree is not None else self.board
         self.header_idx = None
         intr = sorted(p.name for p in (self.root / "intrinsics").glob("*")
                       if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif"))
         if intr:
-            self.intrinsics = find_corners([self.root / "intrinsics" / n for n in intr],
-                                           self.board)
+            self.intrinsics = find_corners([self.root / "intrinsics" / n for n in intr], search)
+        self.search = search
 
     # -------------------------------------------------------------- joints.csv so far
     def _read_rows(self) -> list[list[str]]:
@@ -160,7 +169,7 @@ class Follower:
                                   f"{self.image_timeout:g} s")
                     changed.append(name)
                 continue
-            row.corners = find_corners([path], self.board, workers=1)[path]
+            row.corners = find_corners([path], self.search, workers=1)[path]
             changed.append(name)
         return changed
 
@@ -172,7 +181,8 @@ class Follower:
         Q = np.array([self.rows[n].q for n in done])
         intr = tuple(sorted(p.name for p in self.intrinsics))
         return Capture(self.root, self.board, self.camera, self.tool_frame, self.mount,
-                       tuple(self.kin.joint_names), tuple(done), Q, intr)
+                       tuple(self.kin.joint_names), tuple(done), Q, intr, tree=self.tree,
+                       boards=tuple(self.boards))
 
     def found(self) -> dict:
         cap = self.capture()
@@ -256,10 +266,20 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     spec = PointSpec.parse(wopts.point)
     inputs = [urdf, root] + ([Path(wopts.task)] if wopts.task else [])
     check_out_folder(out, inputs, wopts.overwrite)
-    tool = read_yaml(root / "capture.yaml").get("tool_frame")
-    if not tool:
+    data = read_yaml(root / "capture.yaml")
+    tool = data.get("tool_frame")
+    tree = None
+    if "targets" in data:  # a tree: its chain joins every target's path and the sensor's
+        from ..inputs.captures import parse_tree
+        from ..pipeline import chain_of, check_tree
+
+        tree, _ = parse_tree(data, root / "capture.yaml")
+        kin = chain_of(urdf, tree.targets[0].frame, tree)
+        check_tree(kin, tree, root / "capture.yaml")
+    elif not tool:
         raise InputError(f"{root / 'capture.yaml'}: no tool_frame", culprit="tool_frame")
-    kin = KinematicModel.from_urdf(urdf, tool)
+    else:
+        kin = KinematicModel.from_urdf(urdf, tool)
     task = None if wopts.task is None else read_task(wopts.task, kin)
     follower = Follower(root, kin, wopts.image_timeout)
     check_options("images", follower.mount, opts, root / "capture.yaml")
@@ -349,6 +369,12 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
         totals, rows = errors_by_row(fo.model, fine.x, data, keep=fine.inliers)
         w["rms_px"] = totals["px"]["rms"]
         k_of = {fo.observations.names[int(i)]: k for k, i in enumerate(data.rows)}
+        tree = fo.observations.tree
+        if tree is not None:  # a tree's image: its rows IMAGE@TARGET, the first one seen
+            k_all = {}
+            for nm, k in k_of.items():
+                k_all.setdefault(nm.rsplit("@", 1)[0], []).append(k)
+            k_of = {nm: ks[0] for nm, ks in k_all.items()}
         used = 0
         for name in follower.order:
             r = follower.rows[name]
@@ -358,7 +384,8 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
                 if r.corners is None:
                     status = "waiting for its image"
                 else:
-                    rec = next((d for d in fo.observations.images if d.image == name), None)
+                    rec = next((d for d in fo.observations.images
+                                if d.image.rsplit("@", 1)[0] == name), None)
                     status = "no board found" + (f" ({rec.reason})" if rec and rec.reason
                                                  else "")
                     w["rejected"].append({"image": name, "reason": status})
@@ -366,6 +393,10 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
                 continue
             k = k_of[name]
             rej = fine.rejected_images.get(k)
+            if tree is not None:  # rejected when every row of it is
+                ks = k_all[name]
+                rej = (max(fine.rejected_images[j] for j in ks)
+                       if all(j in fine.rejected_images for j in ks) else None)
             if rej is not None:
                 why = (f"rejected by the fit: RMS {rej:.2f} px, far above the others (a "
                        "wrong joint reading, or the robot moved during the shot)")
@@ -374,13 +405,21 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
             else:
                 used += 1
                 status = "used"
-            w["per_image"].append({"image": name, "rms_px": float(rows["rms_px"][k]),
-                                   "status": status})
+            ks = k_all[name] if tree is not None else [k]
+            rms = float(np.sqrt(np.mean(np.square(rows["rms_px"][ks]))))
+            w["per_image"].append({"image": name, "rms_px": rms, "status": status,
+                                   **({"targets": [fo.observations.names[int(data.rows[j])]
+                                                   .rsplit("@", 1)[1] for j in ks]}
+                                      if tree is not None else {})})
         w["used"] = used
         w["weak"] = [e for e in fine.identifiability.explanations.values()
                      if "too weakly" in e]
         if task is not None:
-            acc = accuracy_at(fo, task[1], spec).summary()
+            Q_t, tgt = task[1], None
+            if tree is not None:  # every task pose for each target
+                T = len(tree.targets)
+                Q_t, tgt = np.repeat(Q_t, T, axis=0), np.tile(np.arange(T), len(task[1]))
+            acc = accuracy_at(fo, Q_t, spec, tgt).summary()
             w["predicted"].update(task_rms_mm=acc["tool_rms_mm"],
                                   task_max_mm=acc["tool_max_mm"])
             w["unseen"] = acc["unseen"]
@@ -400,7 +439,8 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
                           f"{u['largest_mm_per_unit']:.3g} {u['unit']}): {u['why']}"
                           for u in acc["unseen"]]
         else:
-            acc = accuracy_at(fo, data.observations.joint_values, spec).summary()
+            acc = accuracy_at(fo, data.observations.joint_values, spec,
+                              data.observations.target).summary()
             w["accuracy_text"] = (f"no task given; over the captured poses, "
                                   f"{acc['point']}: {acc['tool_rms_mm']:.4g} mm RMS")
         w["latency_s"] = state.get("latency")
@@ -430,9 +470,9 @@ def _next_poses(state: dict, follower: Follower, urdf: Path, task, wopts: WatchO
                           "predicted_mm": float(r["predicted_mm"]) if "predicted_mm" in r
                           else None} for r in rows]
         t = s.get("task") or {}
-        state["next_note"] = ("in the order to take them (short joint travel); not checked "
-                              "against the robot's collision geometry: run pincal plan with "
-                              "--srdf for that" + (f"; {t['why_not']}" if t.get("why_not")
-                                                   else ""))
+        state["next_note"] = ("in the order to take them (short joint travel); "
+                              + (s.get("safety_note") or "not checked against the robot's "
+                                 "collision geometry: run pincal plan with --srdf for that")
+                              + (f"; {t['why_not']}" if t.get("why_not") else ""))
     except InputError as exc:
         state["next"], state["next_note"] = [], f"no next poses: {exc}"

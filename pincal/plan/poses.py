@@ -264,11 +264,15 @@ def information(rig: CalibratedRig, Q: np.ndarray, free: np.ndarray | None = Non
     return S, free, pm
 
 
-def _greedy(S_existing: np.ndarray, S_cand: np.ndarray, n: int, gain) -> list[int]:
+def _greedy(S_existing: np.ndarray, S_cand: np.ndarray, n: int, gain,
+            A0: np.ndarray | None = None) -> list[int]:
     """Indices of n candidates chosen one by one, each maximising gain(A^-1, S_cand) (M,) for
-    the information matrix A of the poses so far (a tiny ridge keeps it invertible)."""
+    the information matrix A of the poses so far (``A0``, else the existing poses' factors; a
+    tiny ridge keeps it invertible)."""
     F = S_cand.shape[2]
-    A = np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing) else np.zeros((F, F))
+    A = (np.array(A0, float) if A0 is not None else
+         np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing)
+         else np.zeros((F, F)))
     ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
     A = A + ridge * np.eye(F)
     chosen: list[int] = []
@@ -283,13 +287,18 @@ def _greedy(S_existing: np.ndarray, S_cand: np.ndarray, n: int, gain) -> list[in
     return chosen
 
 
-def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int) -> list[int]:
+def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int,
+                     A0: np.ndarray | None = None) -> list[int]:
     """n candidates, each maximising log det of the information matrix: by the matrix
-    determinant lemma on the candidate's 6 x F factor, log det(I + S A^-1 S^T)."""
-    def gain(Ainv, S):
-        return np.linalg.slogdet(np.eye(6) + S @ Ainv @ np.transpose(S, (0, 2, 1)))[1]
+    determinant lemma on the candidate's d x F factor (6 rows an image; a tree's pose stacks
+    its targets'), log det(I + S A^-1 S^T). ``A0``: the information so far, instead of the
+    existing poses' factors."""
+    d = S_cand.shape[1]
 
-    return _greedy(S_existing, S_cand, n, gain)
+    def gain(Ainv, S):
+        return np.linalg.slogdet(np.eye(d) + S @ Ainv @ np.transpose(S, (0, 2, 1)))[1]
+
+    return _greedy(S_existing, S_cand, n, gain, A0)
 
 
 def workspace_weight(rig: CalibratedRig, free: np.ndarray, pm: ParameterMap,
@@ -433,7 +442,13 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
         if out_csv.resolve() == p.resolve():
             raise InputError(f"{out_csv}: would overwrite the input {p}; choose another -o",
                              culprit=str(out_csv))
-    rig = load_rig(urdf, capture_yaml, cal_of(report_path))
+    cal = cal_of(report_path)
+    if cal.tree is not None:  # a humanoid's, a dual arm's, a cell's (:mod:`pincal.plan.tree`)
+        from .tree import plan_tree
+
+        return plan_tree(urdf, capture_yaml, cal, out_csv, opts, strategy, existing, task,
+                         point)
+    rig = load_rig(urdf, capture_yaml, cal)
     Q0 = existing_poses(rig, existing)
     rng = np.random.default_rng(opts.seed)
     if len(Q0):

@@ -81,6 +81,9 @@ class TreeSimulation:
     max_tilt_deg: float = 55.0
     look: _render.Look = field(default_factory=_render.Look)
     workers: int = 0
+    extra_poses: str | None = None
+    """A joints.csv (plan's next.csv) whose poses are also rendered into captures/ (those that
+    show no board are listed in truth.json ``skipped``)."""
     session: int = 0
     """A later session of the same robot (``simulate --sessions``): the camera moved by about
     20 mm and 2 degrees and each board by 10 mm and 2 degrees (seeded by the session), other
@@ -409,6 +412,18 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
         rng = np.random.default_rng([sim.seed, 41, sim.session])
     captures = rig.random_poses(sim.n_random, sim, rng, "r")
     heldout = rig.random_poses(sim.n_heldout, sim, rng, "h")
+    skipped = []
+    if sim.extra_poses:
+        from ..inputs.captures import read_joints_csv
+        from .rig import PLAN_COLUMNS
+
+        header, names, table = read_joints_csv(Path(sim.extra_poses), None)
+        keep = [k for k, h in enumerate(header) if h not in PLAN_COLUMNS]
+        header, table = [header[k] for k in keep], table[:, keep]
+        Qx = table[:, rig.nominal.column_indices(list(header), f"{sim.extra_poses} header")]
+        for nm, q in zip(names, Qx, strict=True):
+            seen = rig.seen(q, sim.max_tilt_deg)
+            (captures.append((nm, q, seen)) if seen else skipped.append(nm))
     if sim.observations in ("points", "poses"):
         return _simulate_points(urdf, out, sim, rig, captures, heldout, rng)
     freehand = freehand_poses(rig.boards[0], rig.intr, sim.n_intrinsics, rng)
@@ -432,7 +447,7 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
     _render_all(jobs, rig.intr, sim.look, sim.workers)
     truth = _truth(urdf, truth_dir, sim, rig, captures, heldout)
     truth.update(K=rig.intr.K.tolist(), dist=rig.intr.dist.tolist(),
-                 image_size=list(rig.intr.image_size))
+                 image_size=list(rig.intr.image_size), skipped=skipped)
     (truth_dir / "truth.json").write_text(json.dumps(truth, indent=1))
     both = sum(len(s) == len(rig.tree.targets) for _, _, s in captures)
     return {"captures": len(captures), "heldout": len(heldout), "intrinsics": len(freehand),

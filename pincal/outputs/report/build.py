@@ -650,7 +650,12 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
                        "validation": None}
     if task is not None:
         ids, Q = task
-        acc = accuracy_at(fo, Q, point)
+        tgt = None
+        if obs.tree is not None:  # every task pose for each target, ids ID@TARGET
+            names = [t.name for t in obs.tree.targets]
+            ids = [f"{i}@{t}" for i in ids for t in names]
+            Q, tgt = np.repeat(Q, len(names), axis=0), np.tile(np.arange(len(names)), len(Q))
+        acc = accuracy_at(fo, Q, point, tgt)
         rep["accuracy"]["task"] = {**acc.summary(), "ids": list(ids),
                                    "tool_mm": acc.tool_mm.tolist(),
                                    "rot_deg": acc.rot_deg.tolist(),
