@@ -34,6 +34,10 @@ truth (C rad/(N m) times the torque of the URDF's inertias, ``simulate --complia
 ``auto``: held-out mean px of each, and the compliances against the truth (z within 3 std,
 the share within 2). Goals: the terms within 3 std of the truth, held out at the noise.
 
+``--compliant C --lateral``: the same with C of lateral compliance in the truth too
+(``simulate --lateral C``), and ``--model lateral`` fitted (with the inertias and with point
+masses); the lateral fit's terms against the truth.
+
 ``--tracker C [--poses 200 --heldout 100]``: the Justin anchor's kind of data, simulated: the
 G1 seen by a tracker fixed in front (one marker on each hand, 0.05 mm per coordinate), every
 revolute joint with C rad/(N m) of compliance about its axis and of lateral compliance across
@@ -226,42 +230,48 @@ def parameter_errors_single(fo, truth: dict, target: dict):
                             fo.data.observations, truth, target["name"])
 
 
-def compliant(seed: int, c: float, cache: Path) -> dict:
-    """One seed of ``--compliant`` (module docstring)."""
+def compliant(seed: int, c: float, cache: Path, lateral: bool = False) -> dict:
+    """One seed of ``--compliant`` (module docstring); ``lateral``: C of lateral compliance in
+    the truth too, and the lateral fits."""
     import re
 
     from pincal.options import FitOptions
     from pincal.pipeline import fit_outcome
     from pincal.simulate.truth import parameter_errors
 
-    sim = cache / f"g1-compliant-s{seed}"
+    sim = cache / f"g1-compliant{'-lateral' if lateral else ''}-s{seed}"
     if not (sim / "truth" / "truth.json").exists():
         _ok(run(["simulate", "g1", str(sim), "--seed", str(seed), "--sensor-frame", "world",
-                 "--compliance", str(c)]), "simulate")
+                 "--compliance", str(c), *(["--lateral", str(c)] if lateral else [])]),
+            "simulate")
     bare = cache / "g1_bare.urdf"
     if not bare.exists():
         bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
                                flags=re.S))
     out = {"seed": seed}
-    for label, urdf, model in (("geometric", "g1", "geometric"),
-                               ("compliance", "g1", "compliance"),
-                               ("point masses", str(bare), "compliance"),
-                               ("auto", "g1", "auto")):
-        fit = cache / f"fit-compliant-s{seed}-{label.replace(' ', '_')}"
+    fits = [("geometric", "g1", "geometric"), ("compliance", "g1", "compliance"),
+            ("point masses", str(bare), "compliance")]
+    if lateral:
+        fits += [("lateral", "g1", "lateral"), ("lateral, point masses", str(bare), "lateral")]
+    fits.append(("auto", "g1", "auto"))
+    scored = "lateral" if lateral else "compliance"
+    for label, urdf, model in fits:
+        fit = cache / (f"fit-compliant{'-lateral' if lateral else ''}-s{seed}-"
+                       f"{label.replace(' ', '_').replace(',', '')}")
         _ok(run(["fit", urdf, str(sim / "captures"), "--validate", str(sim / "heldout"), "-o",
                  str(fit), "--overwrite", "--model", model]), "fit")
         rep = json.loads((fit / "report.json").read_text())
         out[label] = rep["accuracy"]["validation"]["mean_px"]
         if label == "auto":
             out["auto_chose"] = rep["model"].get("auto", {}).get("chosen")
-        if label == "compliance":
+        if label == scored:
             fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
-                             opts=FitOptions(model="compliance"))
+                             opts=FitOptions(model=scored))
             truth = json.loads((sim / "truth" / "truth.json").read_text())
             pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
                                   fo.data.observations, truth)
             z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
-                          if n.startswith("compliance.")])
+                          if n.startswith(("compliance.", "lateral."))])
             out.update(terms=len(z), within3=float(np.mean(np.abs(z) < 3)),
                        within2=float(np.mean(np.abs(z) < 2)), max_z=float(np.abs(z).max()),
                        sigma_px=rep["residuals_px"]["sigma_px"])
@@ -322,6 +332,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--compliant", type=float, metavar="C",
                     help="the compliant G1 (module docstring) instead of the rigs")
+    ap.add_argument("--lateral", action="store_true",
+                    help="--compliant: lateral compliance C in the truth too, and the lateral "
+                         "fits")
     ap.add_argument("--tracker", type=float, metavar="C",
                     help="the G1 seen by a tracker, C rad/(N m) of joint and lateral compliance "
                          "in its truth (module docstring) instead of the rigs")
@@ -356,12 +369,16 @@ def main(argv=None) -> int:
             tmp.cleanup()
         return 0
     if args.compliant:
-        print("seed  held-out mean [px]: geometric  compliance  point masses  auto (chose)   "
-              "terms within 3 std / 2 std (max |z|)")
+        lat = ("  lateral  lateral, point masses" if args.lateral else "")
+        print(f"seed  held-out mean [px]: geometric  compliance  point masses{lat}  auto (chose)"
+              f"   {'lateral' if args.lateral else 'compliance'} fit's terms within 3 std / 2 "
+              "std (max |z|)")
         for seed in seeds:
-            r = compliant(seed, args.compliant, cache)
+            r = compliant(seed, args.compliant, cache, args.lateral)
+            more = (f"  {r['lateral']:.4f}  {r['lateral, point masses']:.4f}" if args.lateral
+                    else "")
             print(f"{seed:4d}  {r['geometric']:.4f}  {r['compliance']:.4f}  "
-                  f"{r['point masses']:.4f}  {r['auto']:.4f} ({r['auto_chose']})   "
+                  f"{r['point masses']:.4f}{more}  {r['auto']:.4f} ({r['auto_chose']})   "
                   f"{r['terms']} terms: {r['within3']:.0%} / {r['within2']:.0%} "
                   f"({r['max_z']:.2f}); sigma {r['sigma_px']:.4f} px", flush=True)
         if tmp is not None:

@@ -50,7 +50,8 @@ def cmd_info(args) -> int:
                  for c, l_, h_, (k, u) in zip(kin.chain, lo, hi, scale, strict=True)], "{:.1f}"))
     for name, (primary, k, o) in kin.mimics.items():
         print(f"{name}: mimics {primary} (q = {k:g} q_{primary} + {o:g} rad or m): it moves "
-              "with it, has no column of its own and is not fitted")
+              "with it and has no column of its own; its placement is calibrated like any "
+              "joint's")
     for conv in ("classic", "modified"):
         t = dh_table(kin, conv)
         print(f"\n{conv} D-H at the zero pose (theta, alpha [deg]; d, a [mm]):")
@@ -588,7 +589,8 @@ def cmd_correct(args) -> int:
     Q = np.array(Q, float)
     cmd, residual = compensate(cal, Q[:, idx], urdf=args.urdf)
     Q_out = Q.copy()
-    Q_out[:, idx] = cmd
+    read = np.array([c.follows is None for c in kin.chain])  # a mimic's column is its leader's
+    Q_out[:, idx[read]] = cmd[:, read]
     with out.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)

@@ -44,8 +44,9 @@ class FitOptions:
                       "axis), lateral (compliance, and the joint bending across its axis by "
                       "the gravity moment about each direction there), harmonic (sin q, cos q, "
                       "sin 2q, cos 2q of each chosen joint's angle), full (compliance and "
-                      "harmonic) or auto (the one of these that predicts best in a "
-                      "k-fold cross-validation on the fit's own rows); written to "
+                      "harmonic; on a tree lateral too) or auto (the one of these that "
+                      "predicts best in a k-fold cross-validation on the fit's own rows); "
+                      "written to "
                       "compensation.yaml, calibrated.urdf holding the geometric fit",
                       choices=("geometric", "compliance", "lateral", "harmonic", "full", "auto"))
     model_joints: tuple = _opt((), "the chain joints that take the --model terms (default: the "

@@ -266,7 +266,7 @@ def _start(kin: KinematicModel, obs: Observations, data: ChainData, Q: np.ndarra
     sweeps = find_sweeps(Q, opts.sweep_tol)
     records, moving = rough_records(obs)
     axes, problems = measure_axes(kin, sweeps, Q, records, moving, opts.min_sweep_images)
-    if sum(a is not None for a in axes) >= 2:
+    if sum(a is not None for a in axes) >= 2 and not kin.mimics:  # a coupled joint: no sweep
         rough = rough_model(kin, sweeps, axes, Q, records, prior_m=opts.rough_prior_m,
                             prior_rad=np.radians(opts.rough_prior_deg),
                             problems=tuple(problems))

@@ -357,9 +357,12 @@ def test_python_m_pincal_beside_a_folder_named_pincal(tmp_path):
     assert "classic D-H" in p.stdout and "joint7" in p.stdout
 
 
-def test_mimic_joint_followed_not_fitted(capsys, captures, tmp_path):
+def test_a_mimic_joint_is_calibrated(capsys, captures, tmp_path):
     """A URDF whose joint7 mimics joint6: info says so, a joints.csv column for it is refused
-    (its reading follows joint6's), and a fit on the others never frees it."""
+    (its reading follows joint6's); simulate writes no column for it, and the fit calibrates its
+    placement like any joint's (its parameters in report.json, each one held with a reason:
+    its offset merged into the target's placement as for any last joint; its origin corrected
+    in calibrated.urdf, which still couples it)."""
     from test_jacobians import mimic_urdf
 
     urdf = mimic_urdf(tmp_path)
@@ -367,24 +370,33 @@ def test_mimic_joint_followed_not_fitted(capsys, captures, tmp_path):
     assert "joint7: mimics joint6 (q = 0.5 q_joint6 + 0.1" in capsys.readouterr().out
     check(capsys, captures, tmp_path, ["joint 'joint7' mimics 'joint6'", "leave it out"],
           urdf=urdf)
-    # simulate and fit on the six joints: joint7 is no parameter, its origin and <mimic> kept
+    # simulate and fit: joint7 has no column, its placement is fitted, its <mimic> kept
     assert main(["simulate", str(urdf), str(tmp_path / "sim"), "--tool-frame", "flange",
-                 "--observations", "poses", "--random", "20", "--heldout", "5"]) == 0
+                 "--observations", "poses", "--random", "30", "--heldout", "5"]) == 0
     assert (tmp_path / "sim" / "captures" / "poses.csv").read_text().split("\n")[0].endswith(
         "joint5,joint6")
     assert main(["fit", str(urdf), str(tmp_path / "sim" / "captures"), "-o",
                  str(tmp_path / "fit")]) == 0
     import json
 
+
     rep = json.loads((tmp_path / "fit" / "report.json").read_text())
-    assert not [p for p in rep["parameters"] if p["joint"] == "joint7"]
+    mine = [p for p in rep["parameters"] if p["joint"] == "joint7"]
+    assert sum(p["identifiable"] for p in mine) >= 2, mine  # the last joint: the rest merge
+    fixed = rep["identifiability"]["fixed"]  # (its offset into the target's placement) or
+    assert all(fixed[p["name"]] for p in mine if not p["identifiable"])  # are seen weakly
+    assert "tool_T_board" in fixed["joint7.rz"]
     assert rep["errors"]["after"]["position_mm"]["mean"] < 0.25
     cal = (tmp_path / "fit" / "calibrated.urdf").read_text()
     block = cal[cal.index('<joint name="joint7"'):]
     block = block[:block.index("</joint>")]
     nominal = urdf.read_text()
     nominal = nominal[nominal.index('<joint name="joint7"'):]
-    assert block == nominal[:nominal.index("</joint>")]
+    assert block != nominal[:nominal.index("</joint>")] and "<mimic" in block
+    from pincal.model.chain import KinematicModel
+
+    kin = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", "flange")
+    assert kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}  # the calibrated URDF still couples
 
 
 def test_realism_flag(tmp_path, capsys):

@@ -258,27 +258,34 @@ def mimic_urdf(tmp_path, multiplier=0.5, offset=0.1):
 
 
 def test_tool_jacobian_with_a_mimic_joint(tmp_path):
-    """With a mimic joint on the chain (Pinocchio's regressor takes none) the placement twists
-    come from the forward pass: against central differences, and equal to the regressor's on
-    an arm without one."""
+    """A mimic joint on the chain is a joint of the chain with no reading: its chain value is
+    its leader's reading and it moves as the URDF says (joint7 = 0.5 joint6 + 0.1); its
+    placement has columns like any joint's, against central differences; the tool's joint
+    Jacobian folds its column into its leader's; and the placement columns from the forward
+    pass equal Pinocchio's regressor's."""
     from pincal.model.chain import KinematicModel
 
     kin = KinematicModel.from_urdf(mimic_urdf(tmp_path), "flange")
-    assert kin.n == 6 and kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}
+    assert kin.n == 7 and kin.mimics == {"joint7": ("joint6", 0.5, 0.1)}
+    assert kin.reading_names == tuple(f"joint{k}" for k in range(1, 7))
+    assert list(kin.column_indices(list(kin.reading_names), "x")) == [0, 1, 2, 3, 4, 5, 5]
     rng = np.random.default_rng(4)
-    q = _configurations(kin, 6)
+    q = kin.follow_mimics(_configurations(kin, 6))
     _check_tool_jacobian(kin, rng.normal(0, 0.03, (kin.n, 6)), q, "mimic7")
-    # the mimic joint moves as the URDF says: joint7 = 0.5 joint6 + 0.1
     from pincal.inputs.robots import robot
 
     plain = KinematicModel.from_urdf(robot("offset7").urdf, "flange")
-    q7 = np.c_[q, 0.5 * q[:, 5] + 0.1]
+    q7 = np.c_[q[:, :6], 0.5 * q[:, 5] + 0.1]
     np.testing.assert_allclose(kin.forward(q), plain.forward(q7), atol=1e-12)
+    _, J = kin.tool_jacobian(q)
+    _, Jp = plain.tool_jacobian(q7)
+    np.testing.assert_allclose(J[:, :, 5], Jp[:, :, 5] + 0.5 * Jp[:, :, 6], atol=1e-12)
+    assert np.all(J[:, :, 6] == 0)
     # the hand-made columns are the regressor's where both apply
-    plain_x = plain.with_corrections(rng.normal(0, 0.03, (plain.n, 6)))
-    _, J_reg = plain_x.forward_and_jacobian(q7)
-    plain_x.mimics = {"none": None}  # take the forward-pass path on the same model
-    _, J_hand = plain_x.forward_and_jacobian(q7)
+    kin_x = kin.with_corrections(rng.normal(0, 0.03, (kin.n, 6)))
+    _, J_reg = kin_x.forward_and_jacobian(q)
+    kin_x._hand_twists = True  # take the forward-pass path on the same model
+    _, J_hand = kin_x.forward_and_jacobian(q)
     np.testing.assert_allclose(J_hand, J_reg, atol=1e-12)
 
 

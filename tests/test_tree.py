@@ -547,3 +547,49 @@ def test_watch_follows_a_tree(tree_fits, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     assert rep["mount"] == "tree" and len(rep["accuracy"]["task"]["ids"]) == 3 * 2
     assert rep["accuracy"]["task"]["ids"][:2] == ["h000.png@left", "h000.png@right"]
+
+
+def test_a_coupled_torso_joint_is_calibrated(tmp_path, capsys):
+    """The G1 with its waist pitch coupled to its waist roll (a URDF <mimic>, multiplier 0.5,
+    as Agile Justin's passively coupled torso joint): joints.csv has no column for it, the fit
+    calibrates its placement with every other joint's (its parameters identifiable, the waist's
+    within 3 std of the truth), held out at the images' noise, and calibrated.urdf keeps the
+    coupling."""
+    from pincal.inputs.robots import G1_HOME
+    from pincal.pipeline import fit_outcome
+    from pincal.simulate.truth import parameter_errors
+
+    text = robot("g1").urdf.read_text()
+    i = text.index('<joint name="waist_pitch_joint"')
+    j = text.index("</joint>", i)
+    block = text[i:j].replace("<limit", '<mimic joint="waist_roll_joint" multiplier="0.5" '
+                                        'offset="0"/>\n    <limit', 1)
+    urdf = tmp_path / "g1_coupled.urdf"
+    urdf.write_text(text[:i] + block + text[j:])
+    sim = tmp_path / "sim"
+    code, _, err = run_cli(capsys, "simulate", urdf, sim, "--targets",
+                           "left=left_wrist_yaw_link,right=right_wrist_yaw_link",
+                           "--sensor-frame", "world", "--home",
+                           ",".join(f"{k}={v}" for k, v in G1_HOME.items()),
+                           "--camera-distance", "0.6", "--seed", "3", "--random", "40",
+                           "--heldout", "8")
+    assert code == 0, err
+    header = (sim / "captures" / "joints.csv").read_text().splitlines()[0].split(",")
+    assert "waist_pitch_joint" not in header and "waist_roll_joint" in header
+    code, out, _ = run_cli(capsys, "fit", urdf, sim / "captures", "-o", tmp_path / "fit",
+                           "--validate", sim / "heldout")
+    assert code == 0, out
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert rep["accuracy"]["validation"]["mean_px"] < 0.04, rep["accuracy"]["validation"]
+    pitch = [p for p in rep["parameters"] if p["joint"] == "waist_pitch_joint"]
+    assert sum(p["identifiable"] for p in pitch) >= 3, pitch
+    fo = fit_outcome(urdf, observations=tmp_path / "fit" / "observations.json")
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True)
+                  if nm.startswith("waist_")])
+    assert len(z) >= 6 and np.all(np.abs(z) < 3), z
+    cal = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", "left_wrist_yaw_link",
+                                   frames=["right_wrist_yaw_link"])
+    assert cal.mimics == {"waist_pitch_joint": ("waist_roll_joint", 0.5, 0.0)}

@@ -29,7 +29,8 @@ def unseen_text(cal_or_report: dict) -> dict:
 
 
 def predict(urdf: str | Path, task: str | Path, calibration, point: str | None = None):
-    """(row ids, chain joint values (N, n), :class:`TaskAccuracy`, joint names) of a task.csv
+    """(row ids, the chain's readings (N, n less its mimic joints), :class:`TaskAccuracy`,
+    their joint names) of a task.csv
     for a calibration (report.json's path, its dict or a :class:`Calibration`)."""
     cal = Calibration.of(calibration)
     spec = PointSpec.parse(point)
@@ -46,7 +47,7 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
                         fm.names, target)
-    return ids, Q, acc, list(chain.kin.joint_names)
+    return ids, chain.kin.readings(Q), acc, list(chain.kin.reading_names)
 
 
 def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,

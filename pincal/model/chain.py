@@ -27,7 +27,7 @@ the right Jacobian of the exponential (``exp(x + dx) = exp(x) exp(Jexp6(x) dx)``
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -146,6 +146,24 @@ class ChainJoint:
     """Lower limit [rad or m]; -inf for continuous joints."""
     upper: float
     """Upper limit [rad or m]; +inf for continuous joints."""
+    follows: tuple | None = None
+    """A mimic joint (URDF ``<mimic>``): (the chain index of the joint it follows, multiplier,
+    offset): its value is multiplier x that joint's + offset; it has no reading of its own and
+    its placement is calibrated like any joint's. None for a joint with a reading."""
+
+
+def _mimic_table(model: pin.Model) -> dict:
+    """{mimic joint: (the joint with a reading it follows, multiplier, offset)} of a model read
+    with Pinocchio's mimic joints (two stacked mimics: Pinocchio's composed coupling)."""
+    by_q = {model.joints[j].idx_q: model.names[j] for j in range(1, model.njoints)
+            if model.joints[j].nq > 0 and model.joints[j].shortname() != "JointModelMimic"}
+    out = {}
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.shortname() == "JointModelMimic":
+            e = jm.extract()
+            out[model.names[j]] = (by_q.get(jm.idx_q, "?"), float(e.scaling), float(e.offset))
+    return out
 
 
 def _joint_kind_axis(jm) -> tuple[str, tuple[float, float, float]]:
@@ -185,7 +203,7 @@ class KinematicModel:
     """
 
     def __init__(self, pin_model: pin.Model, tool_frame: str, source: str = "<model>",
-                 corrections: np.ndarray | None = None, frames=()):
+                 corrections: np.ndarray | None = None, frames=(), mimics=None):
         self.source = str(source)
         self._nominal = pin_model
         names = [f.name for f in pin_model.frames]
@@ -206,19 +224,18 @@ class KinematicModel:
                 jid = pin_model.parents[jid]
         chain_ids = sorted(chain_ids)  # Pinocchio numbers a parent before its children
         chain = []
+        self._mimic_table = dict(mimics or {})
         self.mimics: dict = {}
         """{mimic joint on the chain: (the joint it follows, multiplier, offset)}: it moves as
-        the URDF's <mimic> says (Pinocchio's mimic joints), is no column of the joint
-        readings, and its placement stays nominal."""
-        by_q = {pin_model.joints[j].idx_q: pin_model.names[j] for j in range(1, pin_model.njoints)
-                if pin_model.joints[j].nq > 0}
+        the URDF's <mimic> says, is no column of the joint readings (its chain value is its
+        leader's reading, :meth:`column_indices`), and its placement is calibrated like any
+        joint's (the model reads it as a joint of its own, :meth:`configuration` sets it)."""
         for jid in chain_ids:
             jm = pin_model.joints[jid]
             name = pin_model.names[jid]
             if jm.shortname() == "JointModelMimic":
-                e = jm.extract()
-                self.mimics[name] = (by_q.get(jm.idx_q, "?"), float(e.scaling), float(e.offset))
-                continue
+                raise URDFError(self.source, f"joint '{name}' is a Pinocchio mimic joint: read "
+                                "the URDF with KinematicModel.from_urdf")
             kind, axis = _joint_kind_axis(jm)
             if kind not in ("revolute", "continuous", "prismatic"):
                 raise URDFError(self.source, f"joint '{name}' on the chain to '{tool_frame}' is "
@@ -231,6 +248,18 @@ class KinematicModel:
             chain.append(ChainJoint(name, jid, jm.idx_q, kind, axis, lo, hi))
         if not chain:
             raise URDFError(self.source, f"no movable joint between the root and '{tool_frame}'")
+        names_c = [cj.name for cj in chain]
+        for k, cj in enumerate(chain):  # the mimic joints on the chain follow their leaders
+            if cj.name not in self._mimic_table:
+                continue
+            leader, mult, off = self._mimic_table[cj.name]
+            if leader not in names_c:
+                raise URDFError(self.source, f"joint '{cj.name}' mimics '{leader}', which is "
+                                f"not on the chain to '{tool_frame}'")
+            L = chain[names_c.index(leader)]
+            chain[k] = replace(cj, follows=(names_c.index(leader), mult, off), lower=L.lower,
+                               upper=L.upper)
+            self.mimics[cj.name] = (leader, mult, off)
         self.chain: tuple[ChainJoint, ...] = tuple(chain)
         self.joint_names: tuple[str, ...] = tuple(j.name for j in chain)
         self.n = len(chain)
@@ -253,6 +282,9 @@ class KinematicModel:
                 self._model.jointPlacements[cj.joint_id] = (
                     pin_model.jointPlacements[cj.joint_id] * pin.exp6(corrections[k]))
         self._data = self._model.createData()
+        self._hand_twists = False
+        """The placement columns from the forward pass instead of Pinocchio's regressor (a
+        check of one against the other: tests/test_jacobians.py)."""
         self._neutral = pin.neutral(self._model)
         self._jexp = np.stack([jexp6(c) for c in corrections])  # (n, 6, 6)
         # columns of the regressor that belong to the chain joints
@@ -270,15 +302,17 @@ class KinematicModel:
         if not path.is_file():
             raise URDFError(str(path), "no such file")
         try:
-            model = pin.buildModelFromUrdf(str(path), mimic=True)
-            if not any(_mimic_on_chain(model, f) for f in (tool_frame, *frames)):
-                # mimic joints off the chain (fingers) sit at their neutral value either way;
-                # without them the model keeps Pinocchio's kinematic regressor
-                model = pin.buildModelFromUrdf(str(path))
+            coupled = pin.buildModelFromUrdf(str(path), mimic=True)
+            mimics = (_mimic_table(coupled) if any(_mimic_on_chain(coupled, f)
+                                                   for f in (tool_frame, *frames)) else {})
+            # every joint read as a joint of its own: a mimic joint on the chain then has its
+            # placement columns in Pinocchio's kinematic regressor, its value set from its
+            # leader's (:meth:`configuration`); those off the chain (fingers) sit at zero
+            model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError, OSError) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise URDFError(str(path), f"not a readable URDF ({first})") from None
-        return cls(model, tool_frame, source=str(path), frames=tuple(frames))
+        return cls(model, tool_frame, source=str(path), frames=tuple(frames), mimics=mimics)
 
     @staticmethod
     def default_tool_frame(path: str | Path) -> str:
@@ -301,7 +335,7 @@ class KinematicModel:
     def with_corrections(self, corrections: np.ndarray) -> KinematicModel:
         """A new model: chain joints carry ``corrections`` (n, 6) on their nominal placements."""
         return KinematicModel(self._nominal, self.tool_frame, self.source, corrections,
-                              self.frames)
+                              self.frames, self._mimic_table)
 
     @property
     def is_tree(self) -> bool:
@@ -331,12 +365,33 @@ class KinematicModel:
                                  culprit=nm)
             if nm not in known:
                 raise JointNameError(nm, self.joint_names, where)
-        missing = [cj.name for cj in self.chain if cj.name not in names]
+        missing = [cj.name for cj in self.chain if cj.name not in names and cj.follows is None]
         if missing:
             to = ", ".join(f"'{f}'" for f in (self.tool_frame, *self.frames))
-            raise MissingColumnError(missing, self.joint_names, where,
+            raise MissingColumnError(missing, self.reading_names, where,
                                      f"the chain from '{self.root_frame}' to {to}")
-        return np.array([names.index(cj.name) for cj in self.chain], dtype=int)
+        # a mimic joint's chain value is its leader's reading (:meth:`configuration`)
+        return np.array([names.index(self.chain[cj.follows[0]].name if cj.follows else cj.name)
+                         for cj in self.chain], dtype=int)
+
+    @property
+    def reading_names(self) -> tuple[str, ...]:
+        """The chain joints with a reading (a joints.csv's columns): all but the mimic ones."""
+        return tuple(cj.name for cj in self.chain if cj.follows is None)
+
+    def readings(self, joint_values: np.ndarray) -> np.ndarray:
+        """The columns of chain joint values (N, n) that are readings (:attr:`reading_names`)."""
+        keep = [k for k, cj in enumerate(self.chain) if cj.follows is None]
+        return np.asarray(joint_values, float)[..., keep]
+
+    def follow_mimics(self, joint_values: np.ndarray) -> np.ndarray:
+        """Chain joint values (N, n) with each mimic joint's column set to its leader's reading
+        (what :meth:`column_indices` gives a table read from a file)."""
+        Q = np.array(joint_values, float)
+        for k, cj in enumerate(self.chain):
+            if cj.follows is not None:
+                Q[..., k] = Q[..., cj.follows[0]]
+        return Q
 
     def configuration(self, joint_values: np.ndarray) -> np.ndarray:
         """Pinocchio configurations (N, nq) from chain joint values (N, n) [rad or m]."""
@@ -345,11 +400,15 @@ class KinematicModel:
             raise ValueError(f"expected {self.n} joint values per row, got {qv.shape[1]}")
         q = np.tile(self._neutral, (qv.shape[0], 1))
         for k, cj in enumerate(self.chain):
+            v = qv[:, k]
+            if cj.follows is not None:  # a mimic joint: multiplier x its leader's + offset
+                lead, mult, off = cj.follows
+                v = mult * qv[:, lead] + off
             if cj.kind == "continuous":
-                q[:, cj.idx_q] = np.cos(qv[:, k])
-                q[:, cj.idx_q + 1] = np.sin(qv[:, k])
+                q[:, cj.idx_q] = np.cos(v)
+                q[:, cj.idx_q + 1] = np.sin(v)
             else:
-                q[:, cj.idx_q] = qv[:, k]
+                q[:, cj.idx_q] = v
         return q
 
     # ---------------------------------------------------------------- kinematics
@@ -365,7 +424,8 @@ class KinematicModel:
     def tool_jacobian(self, joint_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """root_T_tool (N, 4, 4) and the tool's world twist per unit change of each chain
         joint's value, J (N, 6, n) (Pinocchio's frame Jacobian, WORLD: a left perturbation in
-        the root frame, (v, w))."""
+        the root frame, (v, w)); a mimic joint's column is folded into its leader's (times its
+        multiplier) and zero itself: it has no value of its own."""
         Ts, Js = [], []
         cols = [self._nominal.joints[cj.joint_id].idx_v for cj in self.chain]
         for q in self.configuration(joint_values):
@@ -373,7 +433,12 @@ class KinematicModel:
             pin.updateFramePlacement(self._model, self._data, self._fid)
             Ts.append(self._data.oMf[self._fid].homogeneous)
             Js.append(np.asarray(J)[:, cols])
-        return np.array(Ts).reshape(-1, 4, 4), np.array(Js).reshape(-1, 6, self.n)
+        J = np.array(Js).reshape(-1, 6, self.n)
+        for k, cj in enumerate(self.chain):  # a mimic joint moves with its leader's value
+            if cj.follows is not None:
+                J[:, :, cj.follows[0]] += cj.follows[1] * J[:, :, k]
+                J[:, :, k] = 0.0
+        return np.array(Ts).reshape(-1, 4, 4), J
 
     def forward_and_jacobian(self, joint_values: np.ndarray,
                              frame: str | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -408,11 +473,11 @@ class KinematicModel:
             fk(model, data, q)
             Ts.append(frame(model, data, fid).homogeneous)
             # Pinocchio's regressor takes no mimic joint: its columns by hand then
-            Js.append(self._placement_twists(model, data, fid) if self.mimics
+            Js.append(self._placement_twists(model, data, fid) if self._hand_twists
                       else regressor(model, data, fid, world))
         T = np.array(Ts).reshape(-1, 4, 4)
         J = np.array(Js).reshape(len(Q), 6, -1)
-        if not self.mimics:
+        if not self._hand_twists:
             J = J[:, :, cols]
         # chain rule through exp: d/dx_j = regressor_j @ Jexp6(x_j), every joint at once
         N = len(Q)
@@ -673,7 +738,7 @@ class KinematicModel:
         lo, hi = self.limits()
         lo = np.maximum(lo, -span)
         hi = np.minimum(hi, span)
-        return rng.uniform(lo, hi, size=(count, self.n))
+        return self.follow_mimics(rng.uniform(lo, hi, size=(count, self.n)))
 
     def __repr__(self) -> str:
         return (f"KinematicModel({self.source!r}, tool_frame={self.tool_frame!r}, "

@@ -455,14 +455,20 @@ class ChainModel:
             if terms.terms[k].kind in LATERAL:  # no joint value's change (:meth:`_twists`)
                 continue
             if j not in per_joint:
-                cj = self.kinematics.chain[j]
-                e = np.zeros(6)
-                if cj.kind == "prismatic":
-                    e[:3] = cj.axis
-                else:
-                    e[3:] = cj.axis
-                g = np.linalg.solve(jexp6(c[j]), e)
-                per_joint[j] = Xc[:, :, 6 * j:6 * j + 6] @ g
+                chain = self.kinematics.chain
+                col = 0.0
+                # the joint itself, and each mimic joint that follows it (times its multiplier)
+                for m, mult in [(j, 1.0)] + [(i, cm.follows[1]) for i, cm in enumerate(chain)
+                                             if cm.follows is not None and cm.follows[0] == j]:
+                    cj = chain[m]
+                    e = np.zeros(6)
+                    if cj.kind == "prismatic":
+                        e[:3] = cj.axis
+                    else:
+                        e[3:] = cj.axis
+                    g = np.linalg.solve(jexp6(c[m]), e)
+                    col = col + mult * (Xc[:, :, 6 * m:6 * m + 6] @ g)
+                per_joint[j] = col
             out[:, :, k] = per_joint[j] * phi[:, k][:, None]
         return out
 

@@ -273,7 +273,8 @@ def default_joints(kin, joint_values: np.ndarray, count: int = 3) -> list[int]:
     that move over the capture (an arm's shoulder and elbow: S, L, U; the ones whose deflection
     the tool feels most); on a tree every revolute joint that moves (a torso's joints carry
     both arms, each arm's its own)."""
-    revolute = [k for k in moving_joints(kin, joint_values) if kin.chain[k].kind != "prismatic"]
+    revolute = [k for k in moving_joints(kin, joint_values) if kin.chain[k].kind != "prismatic"
+                and getattr(kin.chain[k], "follows", None) is None]  # a mimic has no value
     return revolute if getattr(kin, "is_tree", False) else revolute[:count]
 
 
@@ -296,7 +297,8 @@ def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
 def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=None,
              gravity=(0.0, 0.0, -1.0), payload: float = 0.0) -> TermSet:
     """The terms of ``--model`` (compliance; lateral: compliance and lateral compliance;
-    harmonic; full: compliance and harmonic; geometric: none) on ``joints``
+    harmonic; full: compliance and harmonic, on a tree lateral compliance too; geometric: none)
+    on ``joints``
     (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
     has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
     compliant joint whose torque does not vary over the rows (a vertical first axis) is left
@@ -309,7 +311,9 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
     if model in ("compliance", "lateral", "full"):
         inertial = kin.chain_mass() > 0 and weights is None
         ws = [None] if inertial else list(weights or default_weights(kin, joint_values))
-        kinds = ("compliance", *LATERAL) if model == "lateral" else ("compliance",)
+        # lateral; and full on a tree (compliance, lateral and the harmonics)
+        bend = model == "lateral" or (model == "full" and getattr(kin, "is_tree", False))
+        kinds = ("compliance", *LATERAL) if bend else ("compliance",)
         probe = TermSet(tuple(Term(j, kin.chain[j].name, kind, w)
                               for kind in kinds for j in js for w in ws
                               if kind == "compliance" or kin.chain[j].kind != "prismatic"),

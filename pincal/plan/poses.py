@@ -25,7 +25,6 @@ chain) and the rig (capture.yaml: board, camera, mount):
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +49,7 @@ from ..model.placement import Mount
 from ..model.predict import CornerModel, CornerObservations
 from ..options import PlanOptions
 from ..outputs.report.build import tool_position_jacobian, tool_position_std
+from .choose import greedy, greedy_d_optimal, order_by_travel, travel, write_joints_csv
 from .visibility import visible
 
 SPREADS_DEG = (10.0, 25.0, 45.0)
@@ -214,41 +214,6 @@ def candidate_poses(rig: CalibratedRig, seeds: np.ndarray, opts: PlanOptions,
     return np.array(out[:opts.candidates]).reshape(-1, rig.kin.n), rejected
 
 
-def travel(Q: np.ndarray, start: np.ndarray) -> float:
-    """Joint travel [rad] of visiting Q (M, n) in order from ``start`` (n,): the sum over the
-    moves of the largest joint change (what sets a move's duration)."""
-    path = np.vstack([start[None], Q])
-    return float(np.abs(np.diff(path, axis=0)).max(axis=1).sum()) if len(Q) else 0.0
-
-
-def order_by_travel(Q: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """An order of Q (indices) with short joint travel from ``start``: nearest neighbour (by
-    the largest joint change), then 2-opt reversals while they shorten the path."""
-    n = len(Q)
-    if n < 2:
-        return np.arange(n)
-    left = list(range(n))
-    order, cur = [], start
-    while left:
-        k = min(left, key=lambda i: float(np.abs(Q[i] - cur).max()))
-        order.append(k)
-        left.remove(k)
-        cur = Q[k]
-    order = np.array(order)
-    best = travel(Q[order], start)
-    improved = True
-    while improved:
-        improved = False
-        for i in range(n - 1):
-            for j in range(i + 1, n):
-                trial = order.copy()
-                trial[i:j + 1] = trial[i:j + 1][::-1]
-                t = travel(Q[trial], start)
-                if t < best - 1e-12:
-                    order, best, improved = trial, t, True
-    return order
-
-
 def information(rig: CalibratedRig, Q: np.ndarray, free: np.ndarray | None = None):
     """(factors S (N, 6, F), free indices, parameter map) of poses Q at the calibration."""
     pm = ParameterMap(rig.kin.joint_names, mount=rig.mount)
@@ -262,43 +227,6 @@ def information(rig: CalibratedRig, Q: np.ndarray, free: np.ndarray | None = Non
         free = analyse(J, pm, None, axes=axes).free
     S, _ = model.image_factors(x, obs, free)
     return S, free, pm
-
-
-def _greedy(S_existing: np.ndarray, S_cand: np.ndarray, n: int, gain,
-            A0: np.ndarray | None = None) -> list[int]:
-    """Indices of n candidates chosen one by one, each maximising gain(A^-1, S_cand) (M,) for
-    the information matrix A of the poses so far (``A0``, else the existing poses' factors; a
-    tiny ridge keeps it invertible)."""
-    F = S_cand.shape[2]
-    A = (np.array(A0, float) if A0 is not None else
-         np.einsum("nif,nig->fg", S_existing, S_existing) if len(S_existing)
-         else np.zeros((F, F)))
-    ridge = 1e-9 * max(np.trace(A), np.einsum("nif,nif->", S_cand, S_cand) / len(S_cand)) / F
-    A = A + ridge * np.eye(F)
-    chosen: list[int] = []
-    free = np.ones(len(S_cand), bool)
-    for _ in range(min(n, len(S_cand))):
-        g = gain(np.linalg.inv(A), S_cand)
-        g[~free] = -np.inf
-        c = int(np.argmax(g))
-        chosen.append(c)
-        free[c] = False
-        A = A + S_cand[c].T @ S_cand[c]
-    return chosen
-
-
-def greedy_d_optimal(S_existing: np.ndarray, S_cand: np.ndarray, n: int,
-                     A0: np.ndarray | None = None) -> list[int]:
-    """n candidates, each maximising log det of the information matrix: by the matrix
-    determinant lemma on the candidate's d x F factor (6 rows an image; a tree's pose stacks
-    its targets'), log det(I + S A^-1 S^T). ``A0``: the information so far, instead of the
-    existing poses' factors."""
-    d = S_cand.shape[1]
-
-    def gain(Ainv, S):
-        return np.linalg.slogdet(np.eye(d) + S @ Ainv @ np.transpose(S, (0, 2, 1)))[1]
-
-    return _greedy(S_existing, S_cand, n, gain, A0)
 
 
 def workspace_weight(rig: CalibratedRig, free: np.ndarray, pm: ParameterMap,
@@ -324,7 +252,7 @@ def greedy_workspace(S_existing: np.ndarray, S_cand: np.ndarray, W: np.ndarray,
         N = P @ W @ np.transpose(P, (0, 2, 1))
         return np.trace(np.linalg.solve(M, N), axis1=1, axis2=2)
 
-    return _greedy(S_existing, S_cand, n, gain)
+    return greedy(S_existing, S_cand, n, gain)
 
 
 def predicted_std(rig: CalibratedRig, S: np.ndarray, free: np.ndarray, pm: ParameterMap,
@@ -338,18 +266,6 @@ def predicted_std(rig: CalibratedRig, S: np.ndarray, free: np.ndarray, pm: Param
     cov[np.ix_(free, free)] = cov_f
     T, J = rig.kin.forward_and_jacobian(Q_eval)
     return tool_position_std(T, J, cov[pm.joint_slice, pm.joint_slice])
-
-
-def write_joints_csv(path: Path, names: list[str], joint_names, Q: np.ndarray,
-                     predicted_mm=None) -> None:
-    """A joints.csv of planned poses (with ``predicted_mm``, the column plan --task adds)."""
-    with Path(path).open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["image", *joint_names] + (["predicted_mm"] if predicted_mm is not None
-                                              else []))
-        for k, (nm, q) in enumerate(zip(names, Q, strict=True)):
-            w.writerow([nm, *(repr(float(v)) for v in q)]
-                       + ([f"{predicted_mm[k]:.6g}"] if predicted_mm is not None else []))
 
 
 def cal_of(report_path):
@@ -391,7 +307,7 @@ def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, reje
     predicted = cumulative_mm(A0, S_in_order, W, sigma2)
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
-    write_joints_csv(out_csv, names, rig.kin.joint_names, Q, predicted)
+    write_joints_csv(out_csv, names, rig.kin.joint_names, Q, predicted, rig.kin)
     why = limits(tp, opts.target_mm, opts.n, len(cand), W, A0, S, sigma2,
                  [fm.names[i] for i in fm.free])
     return {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
@@ -487,7 +403,7 @@ def plan(urdf: str | Path, capture_yaml: str | Path, report_path: str | Path,
     Q = Q[order_by_travel(Q, start)]
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
-    write_joints_csv(out_csv, names, rig.kin.joint_names, Q)
+    write_joints_csv(out_csv, names, rig.kin.joint_names, Q, kin=rig.kin)
     summary = {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
                "existing": len(Q0), "n_free": int(len(free)), "strategy": strategy,
                "rejected": rejected, "travel_rad": travel(Q, start),

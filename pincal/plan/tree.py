@@ -139,7 +139,7 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
     from ..identify.accuracy import PointSpec, task_weight
     from ..inputs.csvfiles import read_joints_csv
     from ..inputs.task import read_task
-    from .poses import greedy_d_optimal, order_by_travel, travel, write_joints_csv
+    from .choose import greedy_d_optimal, order_by_travel, travel, write_joints_csv
     from .task import cumulative_mm, greedy_task, limits
 
     if strategy == "workspace":
@@ -190,7 +190,7 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     predicted = cumulative_mm(A0, S_in, W, sigma2) if strategy == "task" else None
-    write_joints_csv(out_csv, names, kin.joint_names, Q, predicted)
+    write_joints_csv(out_csv, names, kin.joint_names, Q, predicted, kin)
     summary.update(out=str(out_csv), n=len(Q), travel_rad=travel(Q, start),
                    travel_unordered_rad=travel(cand[chosen], start) if chosen else 0.0,
                    targets_seen={t.name: int(seen_in[:, k].sum())

@@ -595,7 +595,9 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     def camera_T_board(q):
         return rig.camera_T_board(q)[0]
 
-    sweeps = sweep_poses(rig.home, opts.sweep_count, span, *nominal.limits())
+    sweeps = [(nm, q) for nm, q in sweep_poses(rig.home, opts.sweep_count, span,
+                                               *nominal.limits())
+              if nominal.chain[int(nm[1:nm.index("_")]) - 1].follows is None]  # no mimic's
     kept, skipped = [], []
     for name, q in sweeps:
         (kept if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
@@ -636,9 +638,11 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     if opts.observations == "images":
         for d in (cap_dir / "images", cap_dir / "intrinsics", held_dir / "images", truth_dir):
             d.mkdir(parents=True, exist_ok=True)
-        write_capture(cap_dir, board, intr.image_size, tool, nominal.joint_names,
-                      [(nm, readings[nm]) for nm, _ in captures], mount=opts.mount)
-        write_capture(held_dir, board, intr.image_size, tool, nominal.joint_names, heldout,
+        write_capture(cap_dir, board, intr.image_size, tool, nominal.reading_names,
+                      [(nm, nominal.readings(readings[nm])) for nm, _ in captures],
+                      mount=opts.mount)
+        write_capture(held_dir, board, intr.image_size, tool, nominal.reading_names,
+                      [(nm, nominal.readings(q)) for nm, q in heldout],
                       K=intr.K, dist=intr.dist, mount=opts.mount)
         moving = (moving_poses([q for _, q in captures], opts.moving_every) if opts.bag
                   else [])
@@ -724,8 +728,8 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
                 Tn = exp6(np.concatenate([np.zeros(3), e[3:]])) @ Ti
                 Tn[:3, 3] = Ti[:3, 3] + e[:3]
                 noisy.append(Tn)
-            write_poses_csv(folder / "poses.csv", ids, np.array(noisy), nominal.joint_names,
-                            Q_read)
+            write_poses_csv(folder / "poses.csv", ids, np.array(noisy), nominal.reading_names,
+                            nominal.readings(Q_read))
         else:
             # points are on the tool: the sensor sees camera_T_base . root_T_tool . p
             F = rig.sensor @ rig.actual.forward(rig.joints(Q_true))
@@ -735,7 +739,7 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
             P = P.reshape(-1, 3) + rng.normal(0, opts.position_std * opts.drawn_noise,
                                               (len(pi), 3))
             write_points_csv(folder / "points.csv", ids, markers, pi, mi, P,
-                             nominal.joint_names, Q_read)
+                             nominal.reading_names, nominal.readings(Q_read))
     if opts.observations == "points":
         return {"tool_points": {m: p.tolist() for m, p in zip(markers, table, strict=True)}}
     return {}

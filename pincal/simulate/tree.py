@@ -298,11 +298,11 @@ def _capture_yaml(sim: TreeSimulation, rig: TreeRig, K=None, dist=None) -> dict:
     return doc
 
 
-def _write_folder(folder: Path, doc: dict, joint_names, rows) -> None:
+def _write_folder(folder: Path, doc: dict, kin: KinematicModel, rows) -> None:
     (folder / "images").mkdir(parents=True, exist_ok=True)
     (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    lines = ["image," + ",".join(joint_names)]
-    lines += [",".join([nm, *(repr(float(v)) for v in q)]) for nm, q, _ in rows]
+    lines = ["image," + ",".join(kin.reading_names)]  # a mimic joint has no column
+    lines += [",".join([nm, *(repr(float(v)) for v in kin.readings(q))]) for nm, q, _ in rows]
     (folder / "joints.csv").write_text("\n".join(lines) + "\n")
 
 
@@ -352,7 +352,7 @@ def _write_points(folder: Path, rig: TreeRig, sim: TreeSimulation, markers, rows
         ids.append(nm.removesuffix(".png"))
         Q.append(q)
     write_points_csv(folder / "points.csv", ids, names, np.array(pi), np.array(mi),
-                     np.array(P), rig.nominal.joint_names, np.array(Q))
+                     np.array(P), rig.nominal.reading_names, rig.nominal.readings(np.array(Q)))
 
 
 def _write_poses(folder: Path, rig: TreeRig, sim: TreeSimulation, rows, rng) -> None:
@@ -368,7 +368,7 @@ def _write_poses(folder: Path, rig: TreeRig, sim: TreeSimulation, rows, rng) -> 
     if rig.tree.carried:
         doc["sensor_frame"] = rig.tree.sensor_frame
     (folder / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    lines = [",".join(["id", "target", *POSE_COLUMNS[1:], *rig.nominal.joint_names])]
+    lines = [",".join(["id", "target", *POSE_COLUMNS[1:], *rig.nominal.reading_names])]
     for nm, q, seen in rows:
         Ts = rig.camera_T_boards(q)
         for k in seen:
@@ -378,7 +378,7 @@ def _write_poses(folder: Path, rig: TreeRig, sim: TreeSimulation, rows, rng) -> 
             lines.append(",".join([nm.removesuffix(".png"), rig.tree.targets[k].name,
                                    *(repr(float(v)) for v in T[:3, 3]),
                                    *(repr(float(v)) for v in quat),
-                                   *(repr(float(v)) for v in q)]))
+                                   *(repr(float(v)) for v in rig.nominal.readings(q))]))
     (folder / "poses.csv").write_text("\n".join(lines) + "\n")
 
 
@@ -429,8 +429,9 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
     freehand = freehand_poses(rig.boards[0], rig.intr, sim.n_intrinsics, rng)
     cap, held, truth_dir = out / "captures", out / "heldout", out / "truth"
     names = rig.nominal.joint_names
-    _write_folder(cap, _capture_yaml(sim, rig), names, captures)
-    _write_folder(held, _capture_yaml(sim, rig, rig.intr.K, rig.intr.dist), names, heldout)
+    _write_folder(cap, _capture_yaml(sim, rig), rig.nominal, captures)
+    _write_folder(held, _capture_yaml(sim, rig, rig.intr.K, rig.intr.dist), rig.nominal,
+                  heldout)
     (cap / "intrinsics").mkdir(exist_ok=True)
     truth_dir.mkdir(parents=True, exist_ok=True)
     seeds = np.random.SeedSequence([sim.seed, 1]).spawn(len(captures) + len(heldout)
