@@ -230,24 +230,45 @@ def parameter_errors_single(fo, truth: dict, target: dict):
                             fo.data.observations, truth, target["name"])
 
 
-def compliant(seed: int, c: float, cache: Path, lateral: bool = False) -> dict:
-    """One seed of ``--compliant`` (module docstring); ``lateral``: C of lateral compliance in
-    the truth too, and the lateral fits."""
+def _bare_g1(cache: Path) -> Path:
+    """The G1's URDF stripped of its inertias (what one unknown point mass per segment is
+    for), written once into ``cache``."""
     import re
 
+    bare = cache / "g1_bare.urdf"
+    if not bare.exists():
+        bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
+                               flags=re.S))
+    return bare
+
+
+def _term_scores(fit: Path, sim: Path, model: str) -> dict:
+    """The non-geometric terms of a G1 fit (its observations.json, refitted with ``model``)
+    against the simulator's truth: {terms, within3, within2, max_z}."""
     from pincal.options import FitOptions
     from pincal.pipeline import fit_outcome
     from pincal.simulate.truth import parameter_errors
 
+    fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
+                     opts=FitOptions(model=model))
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
+                          fo.data.observations, truth)
+    z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
+                  if n.startswith(("compliance.", "lateral."))])
+    return {"terms": len(z), "within3": float(np.mean(np.abs(z) < 3)),
+            "within2": float(np.mean(np.abs(z) < 2)), "max_z": float(np.abs(z).max())}
+
+
+def compliant(seed: int, c: float, cache: Path, lateral: bool = False) -> dict:
+    """One seed of ``--compliant`` (module docstring); ``lateral``: C of lateral compliance in
+    the truth too, and the lateral fits."""
     sim = cache / f"g1-compliant{'-lateral' if lateral else ''}-s{seed}"
     if not (sim / "truth" / "truth.json").exists():
         _ok(run(["simulate", "g1", str(sim), "--seed", str(seed), "--sensor-frame", "world",
                  "--compliance", str(c), *(["--lateral", str(c)] if lateral else [])]),
             "simulate")
-    bare = cache / "g1_bare.urdf"
-    if not bare.exists():
-        bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
-                               flags=re.S))
+    bare = _bare_g1(cache)
     out = {"seed": seed}
     fits = [("geometric", "g1", "geometric"), ("compliance", "g1", "compliance"),
             ("point masses", str(bare), "compliance")]
@@ -265,15 +286,7 @@ def compliant(seed: int, c: float, cache: Path, lateral: bool = False) -> dict:
         if label == "auto":
             out["auto_chose"] = rep["model"].get("auto", {}).get("chosen")
         if label == scored:
-            fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
-                             opts=FitOptions(model=scored))
-            truth = json.loads((sim / "truth" / "truth.json").read_text())
-            pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                                  fo.data.observations, truth)
-            z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
-                          if n.startswith(("compliance.", "lateral."))])
-            out.update(terms=len(z), within3=float(np.mean(np.abs(z) < 3)),
-                       within2=float(np.mean(np.abs(z) < 2)), max_z=float(np.abs(z).max()),
+            out.update(_term_scores(fit, sim, scored),
                        sigma_px=rep["residuals_px"]["sigma_px"])
     return out
 
@@ -288,22 +301,13 @@ TRACKER_FITS = (("nominal", "g1", None), ("offsets", "g1", "offsets"),
 def tracker(seed: int, c: float, cache: Path, poses: int, heldout: int) -> dict:
     """One seed of ``--tracker`` (module docstring): held-out mean and RMS [mm] per fit, the
     terms against the truth for the lateral fit with inertias."""
-    import re
-
-    from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import parameter_errors
-
     sim = cache / f"g1-tracker-s{seed}"
     if not (sim / "truth" / "truth.json").exists():
         _ok(run(["simulate", "g1", str(sim), "--seed", str(seed), "--sensor-frame", "world",
                  "--observations", "points", "--markers", "1", "--random", str(poses),
                  "--heldout", str(heldout), "--compliance", str(c), "--lateral", str(c)]),
             "simulate")
-    bare = cache / "g1_bare.urdf"
-    if not bare.exists():
-        bare.write_text(re.sub(r"<inertial>.*?</inertial>", "", _urdf("g1").read_text(),
-                               flags=re.S))
+    bare = _bare_g1(cache)
     out = {"seed": seed}
     for label, urdf, how in TRACKER_FITS:
         fit = cache / f"fit-tracker-s{seed}-{label.replace(' ', '_').replace(',', '')}"
@@ -316,15 +320,7 @@ def tracker(seed: int, c: float, cache: Path, poses: int, heldout: int) -> dict:
         out[label] = ((val["classic_mean_mm"], float("nan")) if how is None  # no RMS kept
                       else (val["mean_mm"], val["rms_mm"]))
         if label == "lateral":
-            fo = fit_outcome(_urdf("g1"), observations=fit / "observations.json",
-                             opts=FitOptions(model="lateral"))
-            truth = json.loads((sim / "truth" / "truth.json").read_text())
-            pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                                  fo.data.observations, truth)
-            z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
-                          if n.startswith(("compliance.", "lateral."))])
-            out.update(terms=len(z), within3=float(np.mean(np.abs(z) < 3)),
-                       within2=float(np.mean(np.abs(z) < 2)), max_z=float(np.abs(z).max()))
+            out.update(_term_scores(fit, sim, "lateral"))
     return out
 
 

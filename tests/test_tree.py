@@ -46,15 +46,23 @@ def tree_fits(tmp_path_factory):
     return out
 
 
-def _truth_errors(name: str, fit) -> tuple[dict, object]:
-    """The fit from its observations.json, scored against the truth."""
+def _scored(urdf, fit, sim, model: str = "geometric") -> tuple[dict, object]:
+    """(parameter errors, fit outcome): the fit rerun from its observations.json (with
+    ``--model model``) and scored against the simulation's truth
+    (:func:`pincal.simulate.truth.parameter_errors`)."""
+    from pincal.options import FitOptions
     from pincal.pipeline import fit_outcome
     from pincal.simulate.truth import parameter_errors
 
-    fo = fit_outcome(robot(name).urdf, observations=fit / "observations.json")
-    truth = json.loads((fit.parent / f"sim-{fit.name[4:]}" / "truth" / "truth.json").read_text())
+    fo = fit_outcome(urdf, observations=fit / "observations.json", opts=FitOptions(model=model))
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
     return parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
                             fo.data.observations, truth), fo
+
+
+def _truth_errors(name: str, fit) -> tuple[dict, object]:
+    """A fixture's fit (``fit-LABEL`` beside ``sim-LABEL``) scored against its truth."""
+    return _scored(robot(name).urdf, fit, fit.parent / f"sim-{fit.name[4:]}")
 
 
 @pytest.mark.parametrize("label", list(RIGS))
@@ -238,9 +246,6 @@ def test_a_compliant_tree(tmp_path, capsys):
     truth's distributed masses lumped) stays within 2x of that (1.5x here)."""
     import re as _re
 
-    from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import parameter_errors
 
     sim = tmp_path / "sim"
     code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world", "--seed",
@@ -253,11 +258,7 @@ def test_a_compliant_tree(tmp_path, capsys):
         held[model] = json.loads((tmp_path / model / "report.json").read_text())[
             "accuracy"]["validation"]["mean_px"]
     assert held["compliance"] < 0.04 and held["geometric"] > 20 * held["compliance"], held
-    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "compliance" / "observations.json",
-                     opts=FitOptions(model="compliance"))
-    truth = json.loads((sim / "truth" / "truth.json").read_text())
-    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+    pe, fo = _scored(robot("g1").urdf, tmp_path / "compliance", sim, "compliance")
     z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True)
                   if nm.startswith("compliance.")])
     assert len(z) >= 14 and np.all(np.abs(z) < 3) and np.mean(np.abs(z) < 2) >= 0.9, z
@@ -301,9 +302,7 @@ def test_a_tracker_on_a_tree(tracked_tree, capsys):
     compliant fit is at the tracker's noise (3-D: sqrt(3) x 0.05 mm) where the geometric fit
     is 3x worse; the waist, every joint's free offset and every compliance within 3 std of the
     truth (in the fit's own terms), 90% within 2; evaluate names each row's target."""
-    from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import offset_name, parameter_errors
+    from pincal.simulate.truth import offset_name
 
     sim, root, reps = tracked_tree
     rep = reps["compliance"]
@@ -319,10 +318,7 @@ def test_a_tracker_on_a_tree(tracked_tree, capsys):
     noise = np.sqrt(3) * 0.05
     held = {m: r["accuracy"]["validation"]["mean_mm"] for m, r in reps.items()}
     assert held["compliance"] < 1.3 * noise and held["geometric"] > 3 * held["compliance"], held
-    fo = fit_outcome(robot("g1").urdf, observations=root / "compliance" / "observations.json",
-                     opts=FitOptions(model="compliance"))
-    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+    pe, fo = _scored(robot("g1").urdf, root / "compliance", sim, "compliance")
     offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
     sel = [i for i, nm in enumerate(pe["names"]) if nm.startswith(("waist", "compliance."))
            or nm in offsets]
@@ -365,9 +361,6 @@ def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
     fit's own terms) and 80% within 2, and brings the held-out images to the noise where
     `--model compliance` leaves 10x more; `correct` refuses such a fit (the bending is no
     joint value)."""
-    from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import parameter_errors
 
     sim = tmp_path / "sim"
     code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world", "--seed",
@@ -382,11 +375,7 @@ def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
         held[model] = json.loads((tmp_path / model / "report.json").read_text())[
             "accuracy"]["validation"]["mean_px"]
     assert held["lateral"] < 0.04 and held["compliance"] > 10 * held["lateral"], held
-    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "lateral" / "observations.json",
-                     opts=FitOptions(model="lateral"))
-    truth = json.loads((sim / "truth" / "truth.json").read_text())
-    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+    pe, fo = _scored(robot("g1").urdf, tmp_path / "lateral", sim, "lateral")
     names = np.array(pe["names"])
     lat = np.array([nm.startswith("lateral.") for nm in names])
     z = pe["z"][lat | np.char.startswith(names.astype(str), "compliance.")]
@@ -409,8 +398,7 @@ def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
     the truth, held out at the sensor's noise; `--params placements` hands over the camera's
     placement in the frame that carries it (handeye.yaml); a target of no target in poses.csv:
     exit 2 naming its line."""
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import offset_name, parameter_errors
+    from pincal.simulate.truth import offset_name
 
     sim = tmp_path / "sim"
     code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--observations", "poses", "--seed",
@@ -425,10 +413,7 @@ def test_a_pose_sensor_on_a_tree(tmp_path, capsys):
     assert rep["tree"]["unseen"] == ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]
     # 0.05 mm per coordinate: a 3-D mean of 0.08 mm
     assert rep["accuracy"]["validation"]["mean_mm"] < 0.15, rep["accuracy"]["validation"]
-    fo = fit_outcome(robot("g1").urdf, observations=tmp_path / "fit" / "observations.json")
-    truth = json.loads((sim / "truth" / "truth.json").read_text())
-    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+    pe, fo = _scored(robot("g1").urdf, tmp_path / "fit", sim)
     offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
     z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True) if nm in offsets])
     assert len(z) >= 10 and np.all(np.abs(z) < 3), z
@@ -556,8 +541,6 @@ def test_a_coupled_torso_joint_is_calibrated(tmp_path, capsys):
     within 3 std of the truth), held out at the images' noise, and calibrated.urdf keeps the
     coupling."""
     from pincal.inputs.robots import G1_HOME
-    from pincal.pipeline import fit_outcome
-    from pincal.simulate.truth import parameter_errors
 
     text = robot("g1").urdf.read_text()
     i = text.index('<joint name="waist_pitch_joint"')
@@ -583,10 +566,7 @@ def test_a_coupled_torso_joint_is_calibrated(tmp_path, capsys):
     assert rep["accuracy"]["validation"]["mean_px"] < 0.04, rep["accuracy"]["validation"]
     pitch = [p for p in rep["parameters"] if p["joint"] == "waist_pitch_joint"]
     assert sum(p["identifiable"] for p in pitch) >= 3, pitch
-    fo = fit_outcome(urdf, observations=tmp_path / "fit" / "observations.json")
-    truth = json.loads((sim / "truth" / "truth.json").read_text())
-    pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+    pe, fo = _scored(urdf, tmp_path / "fit", sim)
     z = np.array([v for nm, v in zip(pe["names"], pe["z"], strict=True)
                   if nm.startswith("waist_")])
     assert len(z) >= 6 and np.all(np.abs(z) < 3), z

@@ -91,6 +91,20 @@ def _rows(path: Path, fixed: tuple[str, ...], what: str):
     return header, tuple(joints), body
 
 
+def _pose(path: Path, v: list, lineno: int) -> np.ndarray:
+    """The 4x4 of a row's x, y, z, qw, qx, qy, qz cells (``v`` from x on); a quaternion whose
+    norm is off 1 is refused naming the line."""
+    q = np.array(v[3:7])
+    nq = float(np.linalg.norm(q))
+    if abs(nq - 1.0) > QUATERNION_TOL:
+        raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
+                           "not 1", line=lineno, column="qw")
+    T = np.eye(4)
+    T[:3, :3] = rotation_from_quaternion(*q)
+    T[:3, 3] = v[0:3]
+    return T
+
+
 def read_poses_csv(path: Path) -> PoseTable:
     header, joints, body = _rows(path, POSE_COLUMNS, "measured pose")
     ids, poses, table, used = [], [], [], set()
@@ -101,14 +115,7 @@ def read_poses_csv(path: Path) -> PoseTable:
                                column="id")
         used.add(rid)
         v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, len(header))]
-        q = np.array(v[3:7])
-        nq = float(np.linalg.norm(q))
-        if abs(nq - 1.0) > QUATERNION_TOL:
-            raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
-                               "not 1", line=lineno, column="qw")
-        T = np.eye(4)
-        T[:3, :3] = rotation_from_quaternion(*q)
-        T[:3, 3] = v[0:3]
+        T = _pose(path, v, lineno)
         ids.append(rid)
         poses.append(T)
         table.append(v[7:])
@@ -133,14 +140,7 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
                                "repeated", line=lineno, column="id")
         used.add((rid, tname))
         v = [number_cell(path, row[c], lineno, header[c]) for c in range(2, len(header))]
-        q = np.array(v[3:7])
-        nq = float(np.linalg.norm(q))
-        if abs(nq - 1.0) > QUATERNION_TOL:
-            raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
-                               "not 1", line=lineno, column="qw")
-        T = np.eye(4)
-        T[:3, :3] = rotation_from_quaternion(*q)
-        T[:3, 3] = v[0:3]
+        T = _pose(path, v, lineno)
         ids.append(f"{rid}@{tname}")
         poses.append(T)
         table.append(v[7:])
