@@ -9,6 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
+SPREADS_DEG = (10.0, 25.0, 45.0)
+"""Candidates are drawn about the seed poses with one of these spreads [deg] each."""
+
+
+def draw_about(seeds: np.ndarray, lo: np.ndarray, hi: np.ndarray, count: int,
+               rng: np.random.Generator) -> np.ndarray:
+    """``count`` configurations (count, n): a seed pose each, drawn at random, plus a normal
+    draw of one of :data:`SPREADS_DEG` per joint, clipped to the limits lo .. hi."""
+    base = seeds[rng.integers(len(seeds), size=count)]
+    spread = np.radians(np.array(SPREADS_DEG))[rng.integers(len(SPREADS_DEG), size=count)]
+    return np.clip(base + rng.normal(0, 1, base.shape) * spread[:, None], lo, hi)
+
 
 def travel(Q: np.ndarray, start: np.ndarray) -> float:
     """Joint travel [rad] of visiting Q (M, n) in order from ``start`` (n,): the sum over the

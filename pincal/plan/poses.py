@@ -49,10 +49,9 @@ from ..model.placement import Mount
 from ..model.predict import CornerModel, CornerObservations
 from ..options import PlanOptions
 from ..outputs.report.build import tool_position_jacobian, tool_position_std
-from .choose import greedy, greedy_d_optimal, order_by_travel, travel, write_joints_csv
+from .choose import draw_about, greedy, greedy_d_optimal, order_by_travel, travel, write_joints_csv
 from .visibility import visible
 
-SPREADS_DEG = (10.0, 25.0, 45.0)
 STRATEGIES = PlanOptions.__dataclass_fields__["strategy"].metadata["choices"]
 
 
@@ -184,9 +183,7 @@ def candidate_poses(rig: CalibratedRig, seeds: np.ndarray, opts: PlanOptions,
     corners = rig.board.object_points(np.array(
         [0, rig.board.cols - 1, rig.board.n_corners - 1, rig.board.n_corners - rig.board.cols]))
     for _ in range(max_tries):
-        base = seeds[rng.integers(len(seeds), size=batch)]
-        spread = np.radians(np.array(SPREADS_DEG))[rng.integers(len(SPREADS_DEG), size=batch)]
-        Q = np.clip(base + rng.normal(0, 1, base.shape) * spread[:, None], lo, hi)
+        Q = draw_about(seeds, lo, hi, batch, rng)
         T = rig.camera_T_board(Q)
         for q, Ti in zip(Q, T, strict=True):
             if not visible(Ti, rig.board, iv, rig.intrinsics.image_size, opts.max_tilt_deg,

@@ -33,9 +33,9 @@ from ..inputs.captures import TOP_KEYS, check_keys, parse_tree, read_yaml
 from ..model.calibration import Calibration
 from ..model.predict import CornerObservations
 from ..options import PlanOptions
+from .choose import draw_about
 from .visibility import square_px, visible
 
-SPREADS_DEG = (10.0, 25.0, 45.0)
 TREE_REJECTS = ("no board in view", "boards too small")
 
 
@@ -105,9 +105,7 @@ def candidates(fm, intr, boards, seeds: np.ndarray, opts: PlanOptions,
     rejected = dict.fromkeys(TREE_REJECTS, 0)
     batch = max(opts.candidates, 200)
     for _ in range(max_tries):
-        base = seeds[rng.integers(len(seeds), size=batch)]
-        spread = np.radians(np.array(SPREADS_DEG))[rng.integers(len(SPREADS_DEG), size=batch)]
-        Q = np.clip(base + rng.normal(0, 1, base.shape) * spread[:, None], lo, hi)
+        Q = draw_about(seeds, lo, hi, batch, rng)
         P = fm.model.sensor_T_target(fm.x, np.repeat(Q, T, axis=0), None,
                                      np.tile(np.arange(T), len(Q))).reshape(len(Q), T, 4, 4)
         for q, Ps in zip(Q, P, strict=True):
