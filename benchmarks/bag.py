@@ -27,7 +27,7 @@ from fit import heldout_figures  # noqa: E402
 
 from pincal.inputs.robots import robot  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
-from pincal.simulate.rig import recording_of_capture  # noqa: E402
+from pincal.simulate.recording import recording_of_capture  # noqa: E402
 
 GOAL_PEAK_MB = 1024.0
 GOAL_ACCURACY_RATIO = 1.1

@@ -12,8 +12,9 @@ import numpy as np
 from pincal.model.camera import Intrinsics
 from pincal.model.chain import KinematicModel, exp6, invert
 from pincal.model.geometry import board_points, look_at
+from pincal.model.observations import CornerObservations
 from pincal.model.parameters import ParameterMap
-from pincal.model.predict import CornerModel, CornerObservations
+from pincal.model.predict import CornerModel
 
 KINECT_INTRINSICS = np.array([1060.0, 1060.0, 960.0, 540.0, 0.05, -0.1, 0.001, -0.001, 0.02])
 """A Kinect V2 colour camera like the paper's: 1920x1080, f ~ 1060 px, mild distortion."""

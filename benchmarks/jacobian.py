@@ -16,8 +16,9 @@ import numpy as np
 from benchmarking import synthetic_rig, time_corner_jacobian
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel
+from pincal.model.observations import CornerObservations
 from pincal.model.parameters import ParameterMap
-from pincal.model.predict import CornerModel, CornerObservations
+from pincal.model.predict import CornerModel
 
 
 def numeric(model, obs, x, h=1e-6):

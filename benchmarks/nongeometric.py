@@ -94,8 +94,8 @@ def _three_d_mm(sim: Path, rep: dict, terms: bool) -> float:
     from pincal.inputs.captures import read_capture
     from pincal.model.calibration import Calibration
     from pincal.model.chain import KinematicModel
+    from pincal.model.geometry import rigid_fit
     from pincal.model.terms import TermSet
-    from pincal.simulate.evaluation import rigid_align
 
     t = json.loads((sim / "truth" / "truth.json").read_text())
     actual = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", t["tool_frame"])
@@ -115,7 +115,7 @@ def _three_d_mm(sim: Path, rep: dict, terms: bool) -> float:
     Tb = actual.forward(at(t.get("model"), Q)) @ np.array(t["tool_T_board"])
     Pa = np.concatenate([board @ T[:3, :3].T + T[:3, 3] for T in Ta])
     Pb = np.concatenate([board @ T[:3, :3].T + T[:3, 3] for T in Tb])
-    G = rigid_align(Pa, Pb)
+    G = rigid_fit(Pa, Pb)
     return float(np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1).mean() * 1e3)
 
 

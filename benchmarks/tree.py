@@ -89,10 +89,9 @@ def _observed_over_predicted(name: str, fit: Path, truth: dict, heldout: Path) -
     docstring)."""
     from pincal.identify.accuracy import PointSpec
     from pincal.model.chain import KinematicModel
-    from pincal.model.geometry import inverts
+    from pincal.model.geometry import inverts, rigid_fit
     from pincal.outputs.report.build import accuracy_at
     from pincal.pipeline import fit_outcome
-    from pincal.simulate.evaluation import rigid_align
 
     fo = fit_outcome(_urdf(name), observations=fit / "observations.json")
     tree = fo.observations.tree
@@ -126,7 +125,7 @@ def _observed_over_predicted(name: str, fit: Path, truth: dict, heldout: Path) -
 
     P_fit = points(cal, lambda k: G_fit[k])
     P_true = points(act, lambda k: G_true[names[k]])
-    A = rigid_align(P_fit, P_true)
+    A = rigid_fit(P_fit, P_true)
     moved = P_fit @ A[:3, :3].T + A[:3, 3]
     observed = float(np.sqrt(np.mean(np.sum((moved - P_true) ** 2, axis=1)))) * 1e3
     predicted = accuracy_at(fo, Q, PointSpec("target"), tgt).summary()["tool_rms_mm"]

@@ -17,7 +17,7 @@ known truth is fitted as ``pincal fit`` does, then:
   intrinsics on noise-free corners rendered from the truth: the parameters the images fix are
   merged as in the fit, so the difference is what the corner noise and the estimated
   intrinsics did (the reported covariance carries both: the intrinsics refined with their
-  prior, or held and their share added, pincal.pipeline.intrinsics_covariance). With the
+  prior, or held and their share added, pincal.identify.models.intrinsics_covariance). With the
   intrinsics refined, the reference refines them too, about the true ones with the same
   prior (held ones at the fit's values: a k3 held at calibrateCamera's estimate moves the
   k1 and k2 that fit the truth).
@@ -66,9 +66,10 @@ from pincal.identify.fine import fine_fit  # noqa: E402
 from pincal.inputs.robots import robot  # noqa: E402
 from pincal.model.camera import Intrinsics  # noqa: E402
 from pincal.model.chain import KinematicModel  # noqa: E402
+from pincal.model.observations import CornerObservations  # noqa: E402
 from pincal.model.parameters import ParameterMap  # noqa: E402
 from pincal.model.placement import Mount  # noqa: E402
-from pincal.model.predict import CornerObservations, chain_model  # noqa: E402
+from pincal.model.predict import chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.outputs.report.build import aligned_position_std  # noqa: E402
 from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402

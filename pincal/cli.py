@@ -117,7 +117,16 @@ def simulation_options(args):
         look=Look(noise_sigma=args.noise), mount=args.mount, observations=args.observations,
         extra_poses=args.poses, bag=args.bag or "", compressed=args.compressed,
         realism=_realism(args.realism), draw_links=getattr(args, "draw_links", False),
-        compliance=getattr(args, "compliance", 0.0), harmonic=getattr(args, "harmonic", 0.0))
+        compliance=getattr(args, "compliance", 0.0), harmonic=getattr(args, "harmonic", 0.0),
+        image_scale=_image_scale(args))
+
+
+def _image_scale(args) -> float:
+    """--image-scale: a fraction in (0, 1]."""
+    s = getattr(args, "image_scale", 1.0)
+    if not (np.isfinite(s) and 0.0 < s <= 1.0):
+        raise InputError(f"--image-scale must be in (0, 1], not {s}", culprit="--image-scale")
+    return float(s)
 
 
 def _realism(spec: str | None):
@@ -223,7 +232,7 @@ def _simulate_tree(args) -> int:
                          compliance=args.compliance, lateral=args.lateral,
                          extra_poses=args.poses,
                          observations=args.observations,
-                         markers=args.markers, **extra)
+                         markers=args.markers, image_scale=_image_scale(args), **extra)
     if args.sessions > 1:
         from dataclasses import replace
 
@@ -353,6 +362,10 @@ def add_simulation_flags(sp, default_heldout: int = 20):
     sp.add_argument("--markers", type=int, default=1, metavar="N",
                     help="a tree with --observations points: the tracker's markers on each "
                          "target (1 to 4, default 1)")
+    sp.add_argument("--image-scale", type=float, default=1.0, metavar="S",
+                    help="render the images S times as wide and high, the focal length with "
+                         "them (0.5: a quarter of the pixels, about four times as fast; the "
+                         "corners half as finely placed); default 1")
     sp.add_argument("--realism", nargs="?", const="", default=None, metavar="KEY=VALUE,...",
                     help="images as a real camera takes them: defocus with distance, motion "
                          "smear, a light gradient and glare, signal-dependent noise, JPEG, a "
@@ -445,8 +458,8 @@ def cmd_fit(args) -> int:
 
         search = capture_search(captures) if captures is not None else None
         with search or nullcontext():
+            from .commands.fit import fit
             from .outputs.report.summary import fit_summary
-            from .pipeline import fit
 
             out = Path(args.out)
             rep = fit(args.urdf, captures or sessions or None, out,
@@ -557,54 +570,10 @@ def cmd_check(args) -> int:
 
 # ------------------------------------------------------------------------------------- plan
 def cmd_correct(args) -> int:
-    """targets.csv -> commanded.csv: each row's chain joints replaced by the commands that put
-    the real arm where ROBOT puts it at them (:func:`pincal.outputs.compensation.compensate`),
-    other columns as they were."""
-    import csv
+    """targets.csv -> commanded.csv (:func:`pincal.commands.correct.correct`)."""
+    from .commands.correct import correct
 
-    from .inputs.csvfiles import data_rows, joint_columns, number_cell, read_csv_rows
-    from .model.calibration import Calibration
-    from .model.chain import KinematicModel
-    from .outputs.compensation import compensate
-
-    targets, out = Path(args.targets), Path(args.out)
-    if out.resolve() == targets.resolve():
-        raise InputError(f"{out}: the output is the targets file; give another", culprit=str(out))
-    cal = Calibration.load(args.calibration)
-    rep = cal.report
-    rows = read_csv_rows(targets, "target", "[image|id,]<joint>,...")
-    header = rows[0]
-    first = 1 if header and header[0] in ("image", "id") else 0
-    names = joint_columns(targets, header, first)
-    kin = KinematicModel.from_urdf(args.urdf, rep["tool_frame"])
-    idx = kin.column_indices(list(names), f"{targets} header")
-    cells, Q = [], []
-    for lineno, row in data_rows(targets, rows, len(header)):
-        vals = [number_cell(targets, c, lineno, header[k + first])
-                for k, c in enumerate(row[first:])]
-        cells.append(row)
-        Q.append(vals)
-    if not Q:
-        raise InputError(f"{targets}: no target rows", culprit=str(targets))
-    Q = np.array(Q, float)
-    cmd, residual = compensate(cal, Q[:, idx], urdf=args.urdf)
-    Q_out = Q.copy()
-    read = np.array([c.follows is None for c in kin.chain])  # a mimic's column is its leader's
-    Q_out[:, idx[read]] = cmd[:, read]
-    with out.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        for row, q in zip(cells, Q_out, strict=True):
-            w.writerow(row[:first] + [repr(float(v)) for v in q])
-    change = np.abs(Q_out[:, idx] - Q[:, idx]).max(axis=0)  # per chain joint
-    slides = np.array([c.kind == "prismatic" for c in kin.chain])
-    parts = ([f"{np.degrees(change[~slides].max()):.4f} deg"] if (~slides).any() else []) + (
-        [f"{change[slides].max() * 1e3:.3f} mm"] if slides.any() else [])
-    m = rep.get("model") or {"kind": "geometric", "terms": []}
-    print(f"wrote {out}: {len(Q)} rows, commands up to {' and '.join(parts)} from the "
-          f"targets, the tool where {Path(args.urdf).name} puts "
-          f"it to {residual:.1e} (the calibration's {m['kind']} model, {len(m['terms'])} "
-          "non-geometric terms)")
+    print(correct(args.urdf, args.targets, args.calibration, args.out))
     return 0
 
 
@@ -670,10 +639,10 @@ def cmd_demo(args) -> int:
     import shutil
 
     from .commands.evaluate import evaluate
+    from .commands.fit import fit
     from .inputs.robots import robot
     from .outputs.folder import check_writable
     from .outputs.report.summary import evaluate_summary, fit_summary
-    from .pipeline import fit
     from .simulate.rig import SimulationOptions, simulate, sweep_range_deg
 
     spec = robot("offset7")

@@ -14,6 +14,13 @@ class PincalError(Exception):
     """Root of every error pincal raises on purpose."""
 
 
+class ModelError(PincalError, ValueError):
+    """A model (pincal.model) asked what it cannot answer: arrays of the wrong shape, a mount or
+    convention it does not know, observations without the sessions or targets they need. The
+    caller's mistake, not the user's (exit status 1); a ValueError too, for callers that test
+    their inputs by trying them."""
+
+
 class InputError(PincalError):
     """Bad input: the message names the culprit (file, line, column, key, joint or frame)."""
 

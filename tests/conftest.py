@@ -8,6 +8,40 @@ from pincal.model.chain import KinematicModel
 
 ARMS = ("offset7", "panda", "ur5", "scara4", "gantry4")
 
+def pytest_configure(config):
+    """One render cache for the run (pincal.simulate.cache), shared by pytest-xdist's workers,
+    which inherit the controller's environment: a capture two tests render alike is made once.
+    A folder named in PINCAL_RENDER_CACHE beforehand is used as it is (and kept)."""
+    from pincal.simulate.cache import ENV
+
+    if os.environ.get(ENV) or hasattr(config, "workerinput"):
+        return
+    import tempfile
+
+    config._pincal_render_cache = tempfile.mkdtemp(prefix="pincal-render-cache-")
+    os.environ[ENV] = config._pincal_render_cache
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """pytest-xdist's workers (``--dist loadgroup``): the tests of a file that share a
+    module-scoped fixture (a rig rendered and fitted once for the file) run on one worker, as
+    one group; every other test goes to whichever worker is free, so that a file of long
+    independent tests (the trees') is not one worker's alone."""
+    for item in items:
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {}) or {}
+        if any(d.scope in ("module", "package", "class") for ds in defs.values() for d in ds):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
+def pytest_unconfigure(config):
+    import shutil
+
+    where = getattr(config, "_pincal_render_cache", None)
+    if where:
+        shutil.rmtree(where, ignore_errors=True)
+
+
 # calibrated.urdf names the date of its fit: one fixed date for the whole session, so that a
 # rerun compared byte for byte cannot straddle midnight (tests/test_exports.py checks the date)
 os.environ.setdefault("SOURCE_DATE_EPOCH", "1796256000")
@@ -64,7 +98,8 @@ def fit_offset7(sim_offset7, tmp_path_factory):
     """fit on the session's simulated offset7 captures, PNG figures too: (outcome, report,
     output folder)."""
     from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome, write_outputs
+    from pincal.outputs.fit_files import write_outputs
+    from pincal.pipeline import fit_outcome
 
     spec = robot("offset7")
     fo = fit_outcome(spec.urdf, sim_offset7 / "captures", FitOptions())

@@ -40,11 +40,13 @@ USED_WITHOUT_IMPORT = {
     "plotly": ("pincal/outputs/report/plotly_page.py", 'find_spec("plotly")'),
     "ruff": (".ci/run", "/bin/ruff\" check"),
     "ipykernel": ("tests/test_notebooks.py", "kernel_name"),
+    "pytest-xdist": ("pyproject.toml", "-n 2 --dist loadgroup"),
 }
 """Declared distributions that no module imports: (the file that uses it, what it says there).
 example-robot-data ships robot descriptions as files, found through its metadata; plotly's
 JavaScript is read from its package folder; ruff is the linter CI runs; ipykernel is the
-kernel the notebooks run on."""
+kernel the notebooks run on; pytest-xdist runs the tests on two workers (pyproject.toml's
+addopts)."""
 
 FIRST_PARTY = {"pincal", "conftest", "benchmarking"}
 

@@ -10,11 +10,12 @@ import pytest
 import yaml
 from lxml import etree
 
+from pincal.commands.fit import fit
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel
 from pincal.outputs.exports import UR_JOINTS, ur_prefix
+from pincal.outputs.fit_files import provenance
 from pincal.outputs.urdf import write_corrected_urdf
-from pincal.pipeline import fit, provenance
 from pincal.simulate.rig import SimulationOptions, simulate
 
 

@@ -10,7 +10,8 @@ from pincal.cli import main
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel
 from pincal.options import FitOptions
-from pincal.pipeline import fit_outcome, write_outputs
+from pincal.outputs.fit_files import write_outputs
+from pincal.pipeline import fit_outcome
 from pincal.simulate.evaluation import robot_frame_corner_error
 from pincal.simulate.rig import SimulationOptions, simulate
 

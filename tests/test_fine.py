@@ -9,8 +9,9 @@ from benchmarking import synthetic_rig
 from pincal.identify.fine import fine_fit
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel, exp6
+from pincal.model.observations import CornerObservations
 from pincal.model.parameters import ParameterMap
-from pincal.model.predict import CornerModel, CornerObservations
+from pincal.model.predict import CornerModel
 from pincal.options import FitOptions
 from pincal.simulate.evaluation import robot_frame_corner_error
 
@@ -123,7 +124,8 @@ def test_fit_outputs(fit_offset7, sim_offset7):
 
 def test_same_inputs_same_bytes(fit_offset7, sim_offset7, tmp_path):
     from pincal.options import FitOptions
-    from pincal.pipeline import fit_outcome, write_outputs
+    from pincal.outputs.fit_files import write_outputs
+    from pincal.pipeline import fit_outcome
 
     fo, rep, out = fit_offset7
     spec = robot("offset7")
@@ -165,7 +167,7 @@ def test_paper_parameters_recover_and_merge():
 
 def test_rerun_from_observations_without_images(fit_offset7, tmp_path):
     """observations.json carries what a fit needs: the same result with no image at hand."""
-    from pincal.pipeline import fit
+    from pincal.commands.fit import fit
 
     _, rep, out = fit_offset7
     rep2 = fit(robot("offset7").urdf, None, tmp_path / "out", FitOptions(),
@@ -374,7 +376,7 @@ def test_intrinsics_refined_by_default_only_when_calibrated_from_the_images():
     poses and points have none."""
     from types import SimpleNamespace
 
-    from pincal.pipeline import refines_intrinsics
+    from pincal.identify.models import refines_intrinsics
 
     def obs(kind="images", cov=True):
         return SimpleNamespace(kind=kind, camera=SimpleNamespace(

@@ -11,8 +11,9 @@ import pytest
 from benchmarking import synthetic_rig as rig
 from pincal.identify.identifiability import analyse
 from pincal.model.chain import log6
+from pincal.model.observations import CornerObservations
 from pincal.model.parameters import ParameterMap
-from pincal.model.predict import CornerModel, CornerObservations
+from pincal.model.predict import CornerModel
 
 # Step and tolerance. Pixels are ~1e3, so rounding in a central difference with h = 1e-6 costs
 # ~1e-13 / 1e-6 = 1e-7 px per unit; truncation (h^2 * third derivative) ~1e-12 * 1e5. Entries
@@ -191,7 +192,8 @@ def test_corner_jacobian_eye_in_hand(arm):
 def test_pose_jacobian(arm, mount):
     """Pose residuals (position / std, log3(R_pred R_meas^T) / std) of both mounts."""
     from pincal.model.chain import exp6
-    from pincal.model.predict import PoseModel, PoseObservations
+    from pincal.model.observations import PoseObservations
+    from pincal.model.predict import PoseModel
 
     spec, kin = arm
     rng = np.random.default_rng(31)
@@ -221,7 +223,8 @@ def test_pose_jacobian(arm, mount):
 
 def test_point_jacobian(arm):
     """Tracked marker residuals, with the marker table acting directly."""
-    from pincal.model.predict import PointModel, PointObservations
+    from pincal.model.observations import PointObservations
+    from pincal.model.predict import PointModel
 
     spec, kin = arm
     rng = np.random.default_rng(41)

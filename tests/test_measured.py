@@ -13,11 +13,13 @@ from pincal.commands.evaluate import evaluate
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel, invert
+from pincal.model.geometry import rigid_fit
 from pincal.observe.record import observe
 from pincal.options import FitOptions
+from pincal.outputs.fit_files import write_outputs
 from pincal.outputs.report.build import errors_by_row
-from pincal.pipeline import run_fit, write_outputs
-from pincal.simulate.evaluation import rigid_align, robot_frame_corner_error
+from pincal.pipeline import run_fit
+from pincal.simulate.evaluation import robot_frame_corner_error
 from pincal.simulate.rig import SimulationOptions, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -164,7 +166,7 @@ def test_points_recover_the_truth(sims):
     Pa = np.concatenate([T[:3, :3] @ table.T + T[:3, 3:4] for T in cal.forward(Q)], axis=1).T
     Pb = np.concatenate([T[:3, :3] @ true_table.T + T[:3, 3:4] for T in actual.forward(Q)],
                         axis=1).T
-    G = rigid_align(Pa, Pb)
+    G = rigid_fit(Pa, Pb)
     err = np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)
     assert err.mean() < 0.05e-3, err.mean()
     # written and evaluated on the held-out poses: the measured points within the noise

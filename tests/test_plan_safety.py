@@ -14,12 +14,12 @@ import pytest
 import yaml
 
 from pincal.body.collision import check_pose, line_of_sight, package_dirs
+from pincal.commands.fit import fit
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import example_robot_data_dir, robot
 from pincal.model.chain import KinematicModel
 from pincal.observe.record import observe
 from pincal.options import PlanOptions
-from pincal.pipeline import fit
 from pincal.plan.poses import load_rig, order_by_travel, plan, root_T_camera, safety_model, travel
 from pincal.simulate.rig import SimulationOptions, build_rig, simulate
 

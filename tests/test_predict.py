@@ -9,7 +9,7 @@ import pytest
 
 from conftest import run_cli
 from pincal.model.chain import KinematicModel
-from pincal.simulate.evaluation import rigid_align
+from pincal.model.geometry import rigid_fit
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_predict_from_the_record_is_the_fits_own(fit_offset7, sim_offset7, task,
     Pt = [(T @ np.array(t["tool_T_board"]))[:3, :3] @ c + (T @ np.array(t["tool_T_board"]))
           [:3, 3] for T in actual.forward(Q)]
     Pc, Pt = np.array(Pc), np.array(Pt)
-    A = rigid_align(Pc, Pt)
+    A = rigid_fit(Pc, Pt)
     observed = np.linalg.norm(Pc @ A[:3, :3].T + A[:3, 3] - Pt, axis=1) * 1e3
     predicted = np.array([float(r["tool_mm"]) for r in rows])
     assert np.all(observed < 3.5 * predicted), (observed, predicted)

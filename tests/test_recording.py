@@ -11,7 +11,7 @@ import yaml
 from conftest import run_cli
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import robot
-from pincal.simulate.rig import recording_of_capture
+from pincal.simulate.recording import recording_of_capture
 
 URDF = robot("offset7").urdf
 

@@ -11,13 +11,14 @@ import pytest
 from benchmarking import KINECT_INTRINSICS
 from conftest import load_truth
 from pincal.board import BoardSpec
+from pincal.commands.fit import fit
 from pincal.inputs.robots import robot
 from pincal.model.camera import project
 from pincal.model.chain import exp6
 from pincal.observe.record import Observations
 from pincal.options import FitOptions
 from pincal.outputs.report.summary import fit_summary
-from pincal.pipeline import fit, fit_outcome
+from pincal.pipeline import fit_outcome
 from pincal.vision.detect import detect, guided
 from pincal.vision.render import Look, Realism, UndistortionTable, render, write_png
 

@@ -205,3 +205,45 @@ def test_a_board_moved_mid_capture_is_diagnosed_by_name(board_moved_capture, tmp
     assert f"may have moved after {rows[19].split(',')[0]}" in d["message"]
     assert "DIAGNOSIS:" in out and code in (0, 3)
     assert "Diagnosis" in (tmp_path / "fit" / "report.html").read_text()
+
+
+def test_what_the_data_cannot_tell_is_grouped_in_the_summary(fit_offset7, tmp_path):
+    """A long list of what the data cannot tell (a two-arm tree's hundred weak parameters)
+    reads at a glance in the summary: grouped by kind and joint with counts, the weakest
+    groups first; report.json keeps every name."""
+    import copy
+    from types import SimpleNamespace
+
+    from pincal.outputs.report.summary import fit_summary
+    from pincal.outputs.report.unseen import cannot_tell, grouped
+
+    joints = [f"left_j{k}" for k in range(1, 8)] + [f"right_j{k}" for k in range(1, 8)]
+    weak = ([f"{j}.{c}" for j in joints for c in ("tx", "ty", "rz")]
+            + ["tool_T_board.tx", "tool_T_board.ty", "intrinsics.k3"]
+            + ["compliance.left_j2", "compliance.right_j2"])
+    assert len(weak) == 47
+    ident = SimpleNamespace(merges={}, explanations={}, weak=tuple(weak), noise=0.01)
+    kin = KinematicModel.from_urdf(robot("offset7").urdf, "flange")
+    told = cannot_tell(kin, ident, "camera_T_base", "tool_T_board", np.zeros(kin.n))
+    entry = next(e for e in told if e["kind"] == "weak")
+    assert entry["parameters"] == weak and all(n in entry["text"] for n in weak)
+    short = entry["summary"]
+    assert short.startswith("47 parameters are seen too weakly")
+    assert "joint origins: 42 over 14 joints (left_j1 3, left_j2 3, left_j3 3, left_j4 3, " \
+           "10 more joints)" in short
+    assert "tool_T_board 2 (tx, ty)" in short and "intrinsics 1 (k3)" in short
+    assert "compliance terms: 2 over 2 joints" in short
+    assert len(short) < len(entry["text"]) / 2 and "right_j7" not in short
+    # a short list is spelled out as it is
+    assert grouped(["j2.tx", "j2.ty"]) == "joint origins: 2 over 1 joint (j2 2)"
+    few = cannot_tell(kin, SimpleNamespace(merges={}, explanations={}, weak=("j2.tx",),
+                                           noise=None), "camera_T_base", "tool_T_board",
+                      np.zeros(kin.n))
+    assert "summary" not in few[0]
+    # the summary prints the grouped line, report.json keeps the list
+    _, rep, out = fit_offset7
+    rep = copy.deepcopy(rep)
+    rep["identifiability"]["cannot_tell"] = told
+    text = fit_summary(rep, out)
+    line = next(ln for ln in text.splitlines() if "seen too weakly" in ln)
+    assert line == f"  cannot tell: {short}"

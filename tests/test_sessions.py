@@ -292,7 +292,7 @@ def test_sessions_weigh_their_own_noise(tmp_path, capsys):
     first session alone; with one noise level for both, worse than it."""
     from pincal.inputs.captures import read_capture
     from pincal.model.chain import KinematicModel
-    from pincal.simulate.evaluation import rigid_align
+    from pincal.model.geometry import rigid_fit
 
     spec = robot("offset7")
     simulate_sessions(spec.urdf, tmp_path / "sim", SimulationOptions(
@@ -314,7 +314,7 @@ def test_sessions_weigh_their_own_noise(tmp_path, capsys):
         (Fc, Pc), (Fa, Pa) = pts
         C = (np.einsum("nij,kj->nki", Fc[:, :3, :3], Pc) + Fc[:, None, :3, 3]).reshape(-1, 3)
         A = (np.einsum("nij,kj->nki", Fa[:, :3, :3], Pa) + Fa[:, None, :3, 3]).reshape(-1, 3)
-        G = rigid_align(C, A)
+        G = rigid_fit(C, A)
         return float(np.sqrt(np.mean(np.sum((C @ G[:3, :3].T + G[:3, 3] - A) ** 2, 1))) * 1e3)
 
     errors = {}

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import load_truth
+from conftest import assert_close, load_truth
 from pincal.board import BoardSpec
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import robot
@@ -138,7 +138,11 @@ def test_faults_are_injected_and_recorded(tmp_path):
         assert np.count_nonzero(delta) == 1
 
 
-def test_same_seed_same_bytes(tmp_path):
+def test_same_seed_same_bytes(tmp_path, monkeypatch):
+    """Rendered anew both times (no render cache), in two processes and in one."""
+    from pincal.simulate.cache import ENV
+
+    monkeypatch.delenv(ENV, raising=False)
     _tiny(tmp_path / "a")
     _tiny(tmp_path / "b", workers=1)
     for rel in ("captures/joints.csv", "captures/capture.yaml", "truth/truth.json",
@@ -170,3 +174,51 @@ def test_every_simulated_pose_is_within_the_joint_limits(tmp_path, mount, name):
             sweep = [q[k] for image, q in truth["images"].items()
                      if image.startswith(f"j{k + 1}_")]  # sweep images: j<index>_
             assert len(sweep) >= 5 and np.ptp(sweep) <= 2 * PRISMATIC_SPAN_M + 1e-12
+
+
+def test_the_render_cache_gives_the_bytes_a_render_gives(tmp_path, monkeypatch):
+    """With PINCAL_RENDER_CACHE set, a second simulation of the same rig copies every image
+    from the cache, byte for byte what rendering gives; another seed's images are not taken
+    from it."""
+    from pincal.simulate import cache
+
+    monkeypatch.setenv(cache.ENV, str(tmp_path / "cache"))
+    _tiny(tmp_path / "a")
+    kept = sorted((tmp_path / "cache").rglob("*.png"))
+    n_images = len(list((tmp_path / "a").rglob("*.png")))
+    assert len(kept) == n_images > 3
+    _tiny(tmp_path / "b")
+    assert sorted((tmp_path / "cache").rglob("*.png")) == kept  # every one a hit
+    monkeypatch.delenv(cache.ENV)
+    _tiny(tmp_path / "c")
+    for p in (tmp_path / "a").rglob("*.png"):
+        rel = p.relative_to(tmp_path / "a")
+        assert (tmp_path / "b" / rel).read_bytes() == (tmp_path / "c" / rel).read_bytes(), rel
+    monkeypatch.setenv(cache.ENV, str(tmp_path / "cache"))
+    _tiny(tmp_path / "d", seed=10)
+    assert len(list((tmp_path / "cache").rglob("*.png"))) > n_images
+
+
+def test_a_smaller_image_is_the_same_lens_on_fewer_pixels(tmp_path):
+    """--image-scale 0.5: images half as wide and high, K with them (fx, fy halved, the
+    principal point where the pixel centres put it), the distortion unchanged; every point
+    projects where the full-size camera puts it, scaled about the pixel centres."""
+    import cv2
+
+    from pincal.model.camera import Intrinsics
+
+    full = Intrinsics(np.array([[1060.0, 0, 961.5], [0, 1058.0, 539.0], [0, 0, 1]]),
+                      np.array([0.06, -0.12, 0.0008, -0.0012, 0.03]), (1920, 1080))
+    half = full.scaled(0.5)
+    assert half.image_size == (960, 540)
+    assert_close(half.K[:2, :2], full.K[:2, :2] / 2, 1e-12)
+    p = np.random.default_rng(0).uniform([-0.4, -0.3, 0.8], [0.4, 0.3, 1.6], (50, 3))
+    assert_close(project(p, half.vector()), (project(p, full.vector()) + 0.5) * 0.5 - 0.5,
+                 1e-9)
+    assert full.scaled(1.0) is full
+    _tiny(tmp_path, image_scale=0.5)
+    t = json.loads((tmp_path / "truth" / "truth.json").read_text())
+    assert t["image_size"] == [960, 540]
+    assert_close(np.array(t["K"]), half.K, 1e-12)
+    img = cv2.imread(str(tmp_path / "captures" / "images" / "j3_01.png"), cv2.IMREAD_GRAYSCALE)
+    assert img.shape == (540, 960)

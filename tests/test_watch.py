@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from conftest import run_cli
@@ -43,30 +44,49 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _feeder(src, dst, every: float, extra_rows=()):
+def _feeder(src, dst, out, extra_rows=(), timeout=60.0):
     """Copies capture.yaml and intrinsics/ now, then each image (written whole, then renamed)
-    and its joints.csv row one at a time, as a capture program would."""
+    and its joints.csv row one at a time, as a capture program would: the next one once
+    OUT/watch.json counts the row before it (watch has read it), so that watch sees each image
+    arrive alone, whatever the machine's load; it stops feeding when the watch process (put in
+    the holder it returns beside the thread) has ended."""
     (dst / "images").mkdir(parents=True)
     shutil.copy(src / "capture.yaml", dst / "capture.yaml")
     shutil.copytree(src / "intrinsics", dst / "intrinsics")
     lines = (src / "joints.csv").read_text().splitlines()
     (dst / "joints.csv").write_text(lines[0] + "\n")
+    holder = {"proc": None}
+
+    def read(k):
+        t0 = time.time()
+        while time.time() - t0 < timeout:
+            p = holder["proc"]
+            if p is not None and p.poll() is not None:
+                return False
+            try:
+                if json.loads((out / "watch.json").read_text())["images"] >= k:
+                    return True
+            except (OSError, ValueError, KeyError):
+                pass
+            time.sleep(0.05)
+        raise AssertionError(f"watch did not read row {k} within {timeout} s")
 
     def run():
-        for row in lines[1:]:
+        for k, row in enumerate(lines[1:], start=1):
             name = row.split(",")[0]
             shutil.copy(src / "images" / name, dst / "images" / (name + ".part"))
             (dst / "images" / (name + ".part")).rename(dst / "images" / name)
             with open(dst / "joints.csv", "a") as fh:
                 fh.write(row + "\n")
-            time.sleep(every)
+            if not read(k):
+                return
         with open(dst / "joints.csv", "a") as fh:
             for row in extra_rows:
                 fh.write(row + "\n")
 
     t = threading.Thread(target=run, daemon=True)
     t.start()
-    return t
+    return t, holder
 
 
 def _watch(*args):
@@ -88,52 +108,113 @@ def _wait_for(path, test, timeout=60.0):
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (.ci/run installs it)")
-def test_the_live_page_follows_a_capture_and_ctrl_c_writes_out(rig, tmp_path):
-    """Images arrive one by one; the page (served on 127.0.0.1, read by Chromium while the
-    capture runs) shows the images so far and their residuals without a reload; a row whose
-    image never comes is named after the timeout; Ctrl-C writes OUT as fit does and exits 130."""
+def test_the_live_page_follows_a_capture_and_sigterm_writes_out(rig, tmp_path):
+    """Images arrive one by one; the page (served on 127.0.0.1 at / and /watch.html, read by
+    Chromium while the capture runs) draws without a reload the predicted task error against
+    the images, one point per fit, with the target's line; the latest image with its 54
+    corners and their residuals; what is seen weakly as bars; the next poses in 3-D. A row
+    whose image never comes is named after the timeout; SIGTERM (what a launcher sends) writes
+    OUT as fit does and exits 143."""
+    from urllib.error import HTTPError
+    from urllib.request import urlopen
+
+    import matplotlib.image as mpimg
+
     live, out, port = tmp_path / "live", tmp_path / "out", _free_port()
     missing = "never.png," + ",".join(["0.1"] * 7)
-    feeder = _feeder(rig / "sim" / "captures", live, 0.25, extra_rows=[missing])
-    proc = _watch("offset7", live, "-o", out, "--port", port, "--image-timeout", "1.5")
+    # a target no capture reaches: watch runs until it is told to stop
+    feeder, holder = _feeder(rig / "sim" / "captures", live, out, extra_rows=[missing])
+    proc = holder["proc"] = _watch("offset7", live, "-o", out, "--port", port,
+                                   "--image-timeout", "1.5", "--task", rig / "task.csv",
+                                   "--target-mm", "0.001", "--point", "target")
     try:
         w = _wait_for(out / "watch.json", lambda w: w["used"] >= 8)
+        root = urlopen(f"http://127.0.0.1:{port}/", timeout=5).read().decode()
+        assert "pincal watch" in root and "watch.json" in root  # / is the page
         dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
                               "--virtual-time-budget=4000", "--dump-dom",
-                              f"http://127.0.0.1:{port}/watch.html"],
+                              f"http://127.0.0.1:{port}/"],
                              capture_output=True, text=True, timeout=120).stdout
         assert 'data-images="' in dom, dom[-2000:]
-        shown = int(dom.split('data-images="')[1].split('"')[0])
-        assert shown >= w["images"] >= 8  # the page drew watch.json by itself
+
+        def shown(key):
+            return int(dom.split(f'data-{key}="')[1].split('"')[0])
+
+        assert shown("images") >= w["images"] >= 8  # the page drew watch.json by itself
+        assert shown("fits") >= 2 and dom.count('class="fit"') == shown("fits")
+        assert 'class="target"' in dom and "target 0.001 mm" in dom
+        assert shown("corners") == 54 and dom.count('class="residual"') == 54
+        assert "times their length" in dom and 'src="latest.jpg?v=' in dom
         assert "r000.png" in dom and "used" in dom and "px" in dom
         # nothing outside OUT is served
-        from urllib.error import HTTPError
-        from urllib.request import urlopen
-
-        for bad in ("../", "%2e%2e/joints.csv", "../live/joints.csv", ""):
+        for bad in ("../", "%2e%2e/joints.csv", "../live/joints.csv", "images/"):
             with pytest.raises(HTTPError):
                 urlopen(f"http://127.0.0.1:{port}/{bad}", timeout=5)
         feeder.join()
         w = _wait_for(out / "watch.json",
-                      lambda w: any(r["image"] == "never.png" for r in w["rejected"]))
+                      lambda w: any(r["image"] == "never.png" for r in w["rejected"])
+                      and w["next_view"])
         assert "has not arrived" in next(r["reason"] for r in w["rejected"]
                                          if r["image"] == "never.png")
         assert w["used"] == 18 and w["rms_px"] < 0.05 and w["next_poses"]
+        assert [h["images"] for h in w["history"]] == sorted(h["images"] for h in w["history"])
+        assert w["history"][-1]["mm"] == w["predicted"]["task_rms_mm"]
+        view = (out / w["next_view"].split("?")[0]).read_text()
+        assert "next pose" in view and "calibrated chain" in view
+        dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+                              "--virtual-time-budget=4000", "--dump-dom",
+                              f"http://127.0.0.1:{port}/"],
+                             capture_output=True, text=True, timeout=120).stdout
+        assert shown("next") == len(w["next_poses"]) and 'href="next3d.html' in dom
+        assert shown("sketch") == 1 + len(w["next_poses"])  # and the captured pose nearest
+        assert dom.count('class="chain"') == 2 * shown("sketch")  # front and top
+        assert shown("weak") == len(w["weak_bars"]) == dom.count('class="weak"')
+        shot = tmp_path / "shot.png"
+        subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+                        "--window-size=1200,1400", "--virtual-time-budget=4000",
+                        f"--screenshot={shot}", f"http://127.0.0.1:{port}/"],
+                       capture_output=True, timeout=120)
+        img = mpimg.imread(shot)[..., :3]
+        assert img.shape[0] >= 1000 and img.std() > 0.05  # not a blank page
+
+        def has(rgb):  # pixels of one of the page's drawing colours
+            return int(np.sum(np.all(np.abs(img - np.array(rgb) / 255.0) < 0.06, axis=2)))
+
+        assert has((21, 101, 192)) > 50  # the chart's line and points
+        assert has((229, 57, 53)) > 20  # the residuals on the latest image
+        assert has((46, 125, 50)) > 20  # the target's line, the next pose
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 143, stderr
     assert "Traceback" not in stderr
     assert (out / "report.json").is_file() and (out / "watch.json").is_file()
     rep = json.loads((out / "report.json").read_text())
     assert sum(i["used"] for i in rep["images"]) == 18
+    assert json.loads((out / "watch.json").read_text())["state"] == "stopped"
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGHUP", 129)])
+def test_a_signal_ends_watch_as_ctrl_c_does(rig, tmp_path, sig, code):
+    """Ctrl-C and SIGHUP (a closed terminal) end watch with 128 + the signal's number, the
+    last state written, no traceback."""
+    live, out = tmp_path / "live", tmp_path / "out"
+    live.mkdir()
+    shutil.copy(rig / "sim" / "captures" / "capture.yaml", live / "capture.yaml")
+    proc = _watch("offset7", live, "-o", out, "--no-page")
+    _wait_for(out / "watch.json", lambda w: w["state"] == "waiting for images")
+    proc.send_signal(getattr(signal, sig))
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    assert "Traceback" not in stderr
+    assert json.loads((out / "watch.json").read_text())["state"] == "stopped"
 
 
 def test_watch_stops_when_the_task_is_reached(rig, tmp_path):
     live, out = tmp_path / "live", tmp_path / "out"
-    feeder = _feeder(rig / "sim" / "captures", live, 0.2)
-    proc = _watch("offset7", live, "-o", out, "--no-page", "--task", rig / "task.csv",
-                  "--target-mm", "0.05", "--point", "target")
+    feeder, holder = _feeder(rig / "sim" / "captures", live, out)
+    proc = holder["proc"] = _watch("offset7", live, "-o", out, "--no-page", "--task",
+                                   rig / "task.csv", "--target-mm", "0.05", "--point", "target")
     stdout, stderr = proc.communicate(timeout=120)
     feeder.join()
     assert proc.returncode == 0, stderr
@@ -162,3 +243,50 @@ def test_watch_bad_input(rig, tmp_path, capsys):
         code, _, err = run_cli(capsys, "watch", "offset7", str(live), "-o",
                                str(tmp_path / "o3"), "--port", str(port))
     assert code == 2 and "--port" in err
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (.ci/run installs it)")
+def test_the_live_page_draws_weak_parameters_and_the_next_pose(tmp_path):
+    """The page drawn from a watch.json of known content: a bar for each weakly seen parameter
+    (its std over the std worth estimating, the weakest first) with its std and unit, the
+    chains of the next poses from the front and from above, the enough banner."""
+    import http.server
+    from functools import partial
+
+    from pincal.outputs.report.live import write_live_page
+
+    write_live_page(tmp_path / "watch.html")
+    w = {"robot": "scara4", "images": 30, "used": 29, "rejected": [], "rms_px": 0.01,
+         "predicted": {"task_rms_mm": 0.02, "task_max_mm": 0.03, "goal_mm": 0.05},
+         "enough": True, "enough_text": "the target is reached", "next_poses": [],
+         "next_note": "", "updated": 0, "state": "fitted", "per_image": [], "weak": [],
+         "history": [{"images": 10, "mm": 0.2}, {"images": 20, "mm": 0.05},
+                     {"images": 29, "mm": 0.02}],
+         "weak_bars": [{"parameter": "intrinsics.k3", "std": 0.31, "worth": 0.01,
+                        "unit": "", "ratio": 31.0},
+                       {"parameter": "j2.ry", "std": 2.5, "worth": 1.0, "unit": "mrad",
+                        "ratio": 2.5}],
+         "next_view": "next3d.html?v=1",
+         "next_sketch": {"chains": [{"pose": "captured", "next": -1,
+                                     "points": [[0, 0, 0], [0, 0, 400], [300, 0, 400]]},
+                                    {"pose": "next 1", "next": 0,
+                                     "points": [[0, 0, 0], [0, 0, 400], [0, 300, 400]]}],
+                         "sensor": [1200, 0, 500]}}
+    (tmp_path / "watch.json").write_text(json.dumps(w))
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), partial(http.server.SimpleHTTPRequestHandler, directory=tmp_path))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+                              "--virtual-time-budget=3000", "--dump-dom",
+                              f"http://127.0.0.1:{server.server_address[1]}/watch.html"],
+                             capture_output=True, text=True, timeout=120).stdout
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert 'data-weak="2"' in dom and dom.count('class="weak"') == 2, dom[-3000:]
+    assert dom.index(">intrinsics.k3<") < dom.index(">j2.ry<")
+    assert "2.5 mrad" in dom and "worth estimating" in dom
+    assert 'data-sketch="2"' in dom and dom.count('class="chain"') == 4
+    assert "blue: the camera" in dom and 'data-fits="3"' in dom and 'data-enough="yes"' in dom
+    assert "0.02 mm" in dom and "target 0.05 mm" in dom

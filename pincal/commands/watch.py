@@ -2,9 +2,9 @@
 
 The user's own program (a capture script, a person at a teach pendant, a ROS bag's export)
 adds images to CAPTURES/images/ and rows to CAPTURES/joints.csv. Each poll (every
-:data:`POLL_S`) reads the rows written so far (whole lines only), detects each new image once
-(when it decodes; a row whose image has not arrived after ``image_timeout`` is named and
-skipped), and refits from the last solution (:func:`pincal.pipeline.warm_start`). After each
+:data:`POLL_S`) the folder's follower (:class:`pincal.observe.follow.Follower`) reads the rows
+written so far and detects each new image once, and watch refits from the last solution
+(:func:`pincal.pipeline.warm_start`). After each
 fit it writes OUT/watch.json: the images, the rows named at once (no board found, a reading the
 fit rejects against the others, a row that is not one), the RMS residual, the predicted error
 at the task poses against the target (:mod:`pincal.identify.accuracy`), what is still seen
@@ -12,219 +12,81 @@ weakly, ``enough``; and, when no image came in the last poll, the next poses to 
 (:func:`pincal.plan.poses.plan`: the task's criterion with a task, else D-optimal; in travel
 order). A tree's capture (capture.yaml ``targets``) is followed the same way: every board looked
 for in every image, a row per image and target, the task's every pose for each target. The
-page (:mod:`pincal.outputs.report.live`) is served on 127.0.0.1 only, from OUT/
-only. Once the task's predicted RMS tool_mm is at or below the target, OUT is written as
-``fit`` writes it and watch returns 0; without a task it runs until interrupted (Ctrl-C: OUT
-written, 130).
+page (:mod:`pincal.outputs.report.live`) is served on 127.0.0.1 only, from OUT/ only
+(:mod:`pincal.outputs.report.serve`). Once the task's predicted RMS tool_mm is at or below the
+target, OUT is written as ``fit`` writes it and watch returns 0; without a task it runs until
+stopped: Ctrl-C, SIGTERM or SIGHUP write OUT and return 128 + the signal's number.
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import threading
 import time
-from dataclasses import dataclass, field
-from functools import partial
-from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import CaptureError, InputError
+from ..errors import InputError
 from ..identify.accuracy import PointSpec
-from ..inputs.captures import Capture, parse_board, parse_camera, read_yaml
-from ..inputs.csvfiles import DECIMAL_COMMA, separator
+from ..inputs.captures import read_yaml
 from ..inputs.task import read_task
 from ..model.chain import KinematicModel
-from ..observe.detection import detections_from, find_corners
+from ..observe.detection import detections_from
+from ..observe.follow import Follower
 from ..observe.record import record_of
 from ..options import FitOptions, PlanOptions
 from ..outputs.folder import check_out_folder
 from ..outputs.report.live import write_live_page
+from ..outputs.report.serve import PAGE_NAME, serve
 
 POLL_S = 0.2
 """How often the folder is looked at [s]."""
 DEFAULT_PORT = 8765
+RESIDUAL_DRAWN_PX = 12.0
+"""The live page draws each corner's residual exaggerated so that the image's RMS residual is
+about this long on the page [px], by a factor of 1, 2 or 5 times a power of ten (said beside
+the image)."""
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+"""Signals that end watch as Ctrl-C does (OUT written); its exit status is 128 + the signal's
+number (130, 143, 129), as a shell reports a process a signal ended."""
 
 
-# ------------------------------------------------------------------------------ the folder
-@dataclass
-class Row:
-    name: str
-    q: np.ndarray | None
-    """Chain joint values (n,), None for a row that is not one (``reason`` says why)."""
-    seen: float
-    """When the row was first read (time.monotonic)."""
-    reason: str = ""
-    corners: object = None
-    """Detection's Corners once the image is read."""
+class Stopped(Exception):
+    """watch was told to stop by a signal (:data:`STOP_SIGNALS`)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
 
 
-@dataclass
-class Follower:
-    """A capture folder as it grows: its rig (capture.yaml, read at the start), the rows of
-    joints.csv so far and the corners of the images that arrived."""
+def _on_signals():
+    """Handlers that raise :class:`Stopped` for :data:`STOP_SIGNALS` (in the main thread only;
+    elsewhere none are set); returns what to restore."""
+    import signal
 
-    root: Path
-    kin: KinematicModel
-    image_timeout: float = 30.0
-    rows: dict = field(default_factory=dict)
-    order: list = field(default_factory=list)
-    intrinsics: dict = field(default_factory=dict)
-    """{path: Corners} of intrinsics/ images, found at the start."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
 
-    def __post_init__(self):
-        ypath = self.root / "capture.yaml"
-        data = read_yaml(ypath)
-        if data.get("observations", "images") != "images" or "recording" in data:
-            raise InputError(f"{ypath}: watch follows a folder of images and joints.csv",
-                             culprit=str(ypath))
-        self.tree, self.boards = None, ()
-        if "targets" in data:  # a tree: every board looked for in every image
-            from ..inputs.captures import parse_tree
+    def stop(signum, frame):
+        raise Stopped(signum)
 
-            self.tree, self.boards = parse_tree(data, ypath)
-            self.board = self.boards[0]
-            self.tool_frame = self.tree.targets[0].frame
-            self.mount = "tree"
-        else:
-            self.board = parse_board(data.get("board"), ypath)
-            self.tool_frame = data.get("tool_frame")
-            self.mount = data.get("mount", "eye-to-hand")
-        self.camera = parse_camera(data.get("camera"), ypath)
-        search = self.boards if self.tree is not None else self.board
-        self.header_idx = None
-        intr = sorted(p.name for p in (self.root / "intrinsics").glob("*")
-                      if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif"))
-        if intr:
-            self.intrinsics = find_corners([self.root / "intrinsics" / n for n in intr], search)
-        self.search = search
-
-    # -------------------------------------------------------------- joints.csv so far
-    def _read_rows(self) -> list[list[str]]:
-        path = self.root / "joints.csv"
-        if not path.is_file():
-            return []
-        text = path.read_bytes().decode("utf-8-sig", errors="replace")
-        text = text[:text.rfind("\n") + 1]  # whole lines only: the last may be half written
-        if not text.strip():
-            return []
-        sep = separator(text)
-        rows = list(csv.reader(io.StringIO(text, newline=""), delimiter=sep))
-        if sep == ";":
-            rows = [[c.replace(",", ".") if DECIMAL_COMMA.match(c) else c for c in r]
-                    for r in rows]
-        return rows
-
-    def poll(self, now: float) -> list[str]:
-        """New rows read, images detected; returns the names whose state changed."""
-        rows = self._read_rows()
-        if not rows:
-            return []
-        header = [h.strip() for h in rows[0]]
-        if self.header_idx is None:
-            where = self.root / "joints.csv"
-            if not header or header[0] != "image":
-                raise CaptureError(str(where), "the header must start with 'image'", line=1)
-            self.header_idx = self.kin.column_indices(header[1:], f"{where} header")
-            self.header = header
-        changed = []
-        for lineno, cells in enumerate(rows[1:], start=2):
-            if not cells or not any(c.strip() for c in cells):
-                continue
-            name = cells[0].strip()
-            if name in self.rows:
-                continue
-            row = Row(name, None, now)
-            try:
-                if len(cells) != len(self.header):
-                    raise ValueError(f"{len(cells)} cells, expected {len(self.header)}")
-                vals = np.array([float(c) for c in cells[1:]], float)
-                if not np.all(np.isfinite(vals)):
-                    raise ValueError("a reading that is not finite")
-                q = vals[self.header_idx]
-                lo, hi = self.kin.limits()
-                if np.any(q < lo - 1e-3) or np.any(q > hi + 1e-3):
-                    raise ValueError("a reading outside the joint limits")
-                row.q = q
-            except ValueError as exc:
-                row.reason = f"joints.csv line {lineno}: {exc}"
-            self.rows[name] = row
-            self.order.append(name)
-            changed.append(name)
-        import cv2
-
-        for name in self.order:
-            row = self.rows[name]
-            if row.corners is not None or row.reason:
-                continue
-            path = self.root / "images" / name
-            gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
-            if gray is None:
-                if now - row.seen > self.image_timeout:
-                    row.reason = (f"its image has not arrived (or does not decode) after "
-                                  f"{self.image_timeout:g} s")
-                    changed.append(name)
-                continue
-            row.corners = find_corners([path], self.search, workers=1)[path]
-            changed.append(name)
-        return changed
-
-    def capture(self) -> Capture | None:
-        """The capture of the rows whose images arrived and were read (None: none yet)."""
-        done = [n for n in self.order if self.rows[n].corners is not None]
-        if not done:
-            return None
-        Q = np.array([self.rows[n].q for n in done])
-        intr = tuple(sorted(p.name for p in self.intrinsics))
-        return Capture(self.root, self.board, self.camera, self.tool_frame, self.mount,
-                       tuple(self.kin.joint_names), tuple(done), Q, intr, tree=self.tree,
-                       boards=tuple(self.boards))
-
-    def found(self) -> dict:
-        cap = self.capture()
-        out = {cap.image_path(n): self.rows[n].corners for n in cap.images}
-        out.update(self.intrinsics)
-        return out
-
-    def named(self) -> list[dict]:
-        return [{"image": n, "reason": self.rows[n].reason} for n in self.order
-                if self.rows[n].reason]
+    old = {}
+    for name in STOP_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            old[sig] = signal.signal(sig, stop)
+    return old
 
 
-# ------------------------------------------------------------------------------ the page
-class _Handler(SimpleHTTPRequestHandler):
-    """Files of one folder (OUT/), nothing else: no listing, no path out of it."""
+def _restore(old: dict) -> None:
+    import signal
 
-    def list_directory(self, path):
-        self.send_error(404, "no listing")
-        return None
-
-    def translate_path(self, path):
-        p = super().translate_path(path)
-        root = os.path.realpath(self.directory)
-        real = os.path.realpath(p)
-        return real if real == root or real.startswith(root + os.sep) else os.path.join(
-            root, "__outside__")
-
-    def log_message(self, *args):  # quiet: the terminal shows the fit
-        pass
-
-
-def serve(out: Path, port: int) -> ThreadingHTTPServer:
-    """The page's server on 127.0.0.1:port, serving OUT/ only, in a daemon thread; a port in
-    use is bad input."""
-    try:
-        server = ThreadingHTTPServer(("127.0.0.1", port),
-                                     partial(_Handler, directory=str(out)))
-    except OSError as exc:
-        raise InputError(f"--port {port}: cannot serve the page on 127.0.0.1:{port} ({exc}); "
-                         "choose another --port, or --no-page", culprit="--port") from None
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    return server
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
 
 
 def _write_json(obj: dict, path: Path) -> None:
@@ -251,7 +113,7 @@ class WatchOptions:
 def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchOptions,
           opts: FitOptions | None = None, say=print) -> int:
     """The module docstring's loop; returns the exit status (0 enough, 130 interrupted)."""
-    from ..pipeline import check_options, run_fit, warm_start, write_outputs
+    from ..pipeline import check_options, run_fit, warm_start
 
     opts = opts or FitOptions()
     urdf, root, out = Path(urdf), Path(captures), Path(out)
@@ -284,16 +146,18 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     follower = Follower(root, kin, wopts.image_timeout)
     check_options("images", follower.mount, opts, root / "capture.yaml")
     out.mkdir(parents=True, exist_ok=True)
-    write_live_page(out / "watch.html")
+    write_live_page(out / PAGE_NAME)
     server = serve(out, wopts.port) if wopts.port is not None else None
     if server is not None:
-        say(f"watching {root}: the page is http://127.0.0.1:{server.server_address[1]}/"
-            "watch.html (Ctrl-C writes what there is and stops)")
+        say(f"watching {root}: the page is http://127.0.0.1:{server.server_address[1]}/ "
+            "(Ctrl-C writes what there is and stops)")
     else:
         say(f"watching {root} (Ctrl-C writes what there is and stops)")
-    state = {"fo": None, "report": None, "next": [], "next_note": "", "next_for": -1}
+    state = {"fo": None, "report": None, "next": [], "next_note": "", "next_for": -1,
+             "history": [], "latest": None, "next_view": None}
     started = time.monotonic()
     status = 130
+    restore = _on_signals()
     try:
         _status(out, follower, state, task, wopts, urdf, "waiting for images")
         while True:
@@ -308,7 +172,7 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
                     fo = run_fit(kin, obs, opts, start=None if fo is None or
                                  fo.observations.n_rows > len(obs.names)
                                  else warm_start(fo))
-                    state["fo"], state["error"] = fo, ""
+                    state["fo"], state["error"], state["new_fit"] = fo, "", True
                 except InputError as exc:  # not enough yet (too few boards, one axis ...)
                     state["error"] = str(exc)
                 state["latency"] = time.monotonic() - t0
@@ -330,16 +194,26 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
             time.sleep(max(POLL_S - (time.monotonic() - t0), 0.0))
     except KeyboardInterrupt:
         status = 130
+    except Stopped as stop:
+        status = 128 + stop.signum
     finally:
         if server is not None:
             server.shutdown()
             server.server_close()
+    _restore(restore)  # a second signal while OUT is written ends watch at once
+    return _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say)
+
+
+def _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say) -> int:
+    """OUT written as fit writes it, from the last fit; the last state and its page."""
+    from ..outputs.fit_files import write_outputs
+
     if state["fo"] is not None:
         report = _report(state, urdf, task, spec, opts)
         write_outputs(state["fo"], opts, urdf, out, report=report)
         say(f"wrote {out} as fit does ({report['model_file']}, report.json, ...)")
     # the last state and its page stay beside what the fit wrote
-    write_live_page(out / "watch.html")
+    write_live_page(out / PAGE_NAME)
     _status(out, follower, state, task, wopts, urdf, "done" if status == 0 else "stopped")
     return status
 
@@ -443,9 +317,97 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
                               data.observations.target).summary()
             w["accuracy_text"] = (f"no task given; over the captured poses, "
                                   f"{acc['point']}: {acc['tool_rms_mm']:.4g} mm RMS")
+            w["captured_rms_mm"] = acc["tool_rms_mm"]
         w["latency_s"] = state.get("latency")
+        w["weak_bars"] = weak_bars(fine.identifiability)
+        if state.pop("new_fit", False):
+            state["history"].append({"images": used, "rms_px": w["rms_px"],
+                                     "mm": w["predicted"]["task_rms_mm"] if task is not None
+                                     else w.get("captured_rms_mm")})
+            state["latest"] = _latest(out, follower, fo, state.get("latest")) or \
+                state.get("latest")
+    w["history"] = state.get("history", [])
+    w["latest"] = state.get("latest")
+    w["next_view"] = state.get("next_view")
+    w["next_sketch"] = state.get("next_sketch")
     _write_json(w, out / "watch.json")
     return bool(w["enough"])
+
+
+def weak_bars(ident) -> list[dict]:
+    """What is seen weakly, for the page's bars: [{parameter, std, worth, unit, ratio}], each
+    weak parameter's predicted std beside the std below which it would be worth estimating
+    (ratio: the one over the other), the weakest first."""
+    out = [{"parameter": name, **v, "ratio": v["std"] / v["worth"] if v["worth"] else None}
+           for name, v in ident.weak_std.items()]
+    return sorted(out, key=lambda b: -(b["ratio"] or 0.0))
+
+
+def next_sketch(fo, Q_next: np.ndarray) -> dict:
+    """The calibrated arm at the next poses and at the captured pose nearest the first of
+    them, and the sensor, in the root frame [mm], for the page's two views of them (front x-z,
+    top x-y): {"chains": [{"pose", "next", "points" [[x, y, z] ...]}], "sensor": [x, y, z] or
+    None (it rides on the robot)}."""
+    from ..model.geometry import invert
+
+    cal, S, _, _ = fo.model.state(fo.fine.x)
+    Q = fo.data.observations.joint_values
+    near = int(np.argmin(np.linalg.norm(Q - Q_next[0], axis=1)))
+    tree = fo.observations.tree
+    carried = tree.carried if tree is not None else fo.observations.mount == "eye-in-hand"
+    chains = []
+    for k, q in [(-1, Q[near])] + list(enumerate(Q_next)):
+        J = cal.joint_frames(q)[:, :3, 3]
+        for frame in (cal.tool_frame, *cal.frames):
+            P = np.vstack([[0.0, 0.0, 0.0], J[cal.supports(frame)],
+                           cal.forward(q[None], frame)[0][:3, 3]]) * 1e3
+            chains.append({"pose": "captured" if k < 0 else f"next {k + 1}", "next": k,
+                           "points": np.round(P, 1).tolist()})
+    sensor = None if carried else np.round(invert(S)[:3, 3] * 1e3, 1).tolist()
+    return {"chains": chains, "sensor": sensor}
+
+
+def _exaggeration(rms_drawn: float) -> float:
+    """The factor (1, 2 or 5 times a power of ten, at least 1) that draws a residual of
+    ``rms_drawn`` page px about :data:`RESIDUAL_DRAWN_PX` long."""
+    if not rms_drawn > 0:
+        return 1.0
+    want = RESIDUAL_DRAWN_PX / rms_drawn
+    p = 10.0 ** np.floor(np.log10(want))
+    return float(max(1.0, max(m * p for m in (1, 2, 5) if m * p <= want)))
+
+
+def _latest(out: Path, follower: Follower, fo, before: dict | None) -> dict | None:
+    """The last image the fit used, small (OUT/latest.jpg), with its corners and residuals
+    [px] (predicted minus detected) for the page; None when it has none."""
+    from ..vision.thumbnail import write_thumbnail
+
+    data = fo.data
+    obs = data.observations
+    if not getattr(obs, "in_pixels", False) or not len(data.rows):
+        return None
+    names = [fo.observations.names[int(i)] for i in data.rows]
+    k = len(names) - 1
+    image = names[k].rsplit("@", 1)[0] if fo.observations.tree is not None else names[k]
+    ks = [j for j, nm in enumerate(names) if nm.rsplit("@", 1)[0] == image] or [k]
+    r = fo.model.residuals(fo.fine.x, obs).reshape(-1, 2)
+    at = np.isin(np.asarray(obs.image_index), ks)
+    uv, d = np.asarray(obs.pixels)[at], r[at]
+    box = None
+    if len(uv):  # the board and a margin of a third of its size about it
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        m = 0.35 * (hi - lo).max() + 20.0
+        box = (lo[0] - m, lo[1] - m, hi[0] + m, hi[1] + m)
+    small = write_thumbnail(follower.root / "images" / image, out / "latest.jpg", box=box)
+    if small is None:
+        return None
+    rms = float(np.sqrt(np.mean(np.sum(d ** 2, axis=1)))) if len(d) else 0.0
+    return {"image": image, "src": "latest.jpg", "width": small[0], "height": small[1],
+            "scale": small[2], "origin": [small[3], small[4]],
+            "exaggeration": _exaggeration(rms * small[2]),
+            "version": (before or {}).get("version", 0) + 1,
+            "rms_px": rms if len(d) else None,
+            "corners": np.round(np.column_stack([uv, d]), 4).tolist()}
 
 
 def _next_poses(state: dict, follower: Follower, urdf: Path, task, wopts: WatchOptions,
@@ -469,6 +431,14 @@ def _next_poses(state: dict, follower: Follower, urdf: Path, task, wopts: WatchO
         state["next"] = [{"image": r["image"], "joints": {n: float(r[n]) for n in names},
                           "predicted_mm": float(r["predicted_mm"]) if "predicted_mm" in r
                           else None} for r in rows]
+        if state["next"] and state.get("fo") is not None:
+            from ..outputs.report.view3d import next_poses_figure, write_view3d
+
+            Q = np.array([[p["joints"][n] for n in names] for p in state["next"]])
+            write_view3d(state["fo"], report, out / "next3d.html",
+                         figure=next_poses_figure(state["fo"], report, Q))
+            state["next_view"] = f"next3d.html?v={len(follower.order)}"
+            state["next_sketch"] = next_sketch(state["fo"], Q)
         t = s.get("task") or {}
         state["next_note"] = ("in the order to take them (short joint travel); "
                               + (s.get("safety_note") or "not checked against the robot's "

@@ -27,9 +27,8 @@ is negligible: with r, J the residuals and Jacobian there, the step's predicted 
 ``d = |Q^T r|^2`` (J = QR) is the squared length of the step in the metric of the covariance,
 times sigma^2 = |r|^2 / (m - p): the final solve stops at ``d <= step_tol^2 |r|^2 / (m - p)``
 (the step left moves every combination a^T x by at most ``step_tol`` of its standard deviation),
-a coarse solve at ``d <= coarse_tol |r|^2``. MINPACK's own tests need one more step to see the
-cost stop falling: on the speed rigs the final solve took 4 evaluations, of which the last two
-moved the estimate by under 0.01 of a standard deviation. At a trial point the test is first
+a coarse solve at ``d <= coarse_tol |r|^2`` (MINPACK's own tests need one more step to see the
+cost stop falling). At a trial point the test is first
 made with the last Jacobian J0 (:meth:`ChainModel.chord`: the residuals alone evaluated,
 ``d ~ |R0^-T J0^T r|^2``; J differs from J0 by the step times the model's curvature, a
 second-order change of d), and a step left within ``CHORD_REACH`` of the test is taken with J0
@@ -55,7 +54,8 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 
-from ..model.predict import ChainModel, CornerObservations
+from ..model.observations import CornerObservations
+from ..model.predict import ChainModel
 from ..options import FitOptions
 from .identifiability import Identifiability, analyse, useful_precision
 
@@ -401,15 +401,9 @@ def _data_noise_set(model, clean, x, s_fit, n_fit: int, structural, w, noise, op
     """(x, sigma) of the structurally identifiable set ``structural`` solved from the fine
     stage's ``start`` on the inliers ``clean`` of the fit ``x`` (``n_fit`` free parameters,
     residual sigma ``s_fit``), when its sigma is below ``noise`` and :data:`WEAK_GAIN` times
-    below ``s_fit``; else None.
-
-    A SCARA (all axes vertical) from a poor start had its links' in-plane shifts and its
-    joints' zeros held as seen too weakly at an assumed 0.1 px (stds of 1.5-9 mm), where the
-    simulated corners' noise is 0.007 px: held there, its fit left 0.4 px against the 0.007 px
-    the structural set reaches. The solve starts from the start, not from x: a fit that held
-    the weak directions has bent the others to make up for them (a SCARA eye-in-hand: from x
-    the solve stopped at 0.057 px, from the start it reaches 0.011 px and the stages then
-    0.0067 px, the reference's)."""
+    below ``s_fit``; else None. The solve starts from the start, not from x: a fit that held
+    the weak directions has bent the others to make up for them (docs/method.md, "Measured
+    reasons", says what this was measured to do)."""
     free = structural.free
     if len(free) <= n_fit:
         return None

@@ -45,6 +45,10 @@ class Identifiability:
     directions: dict = field(default_factory=dict)
     """{fixed parameter name: {kept parameter name: c}}: the direction e_fixed + sum c e_kept
     moves no observation (a merge) or least (a weak one): what the data cannot see of it."""
+    weak_std: dict = field(default_factory=dict)
+    """{weak parameter name: {"std", "worth", "unit"}}: its predicted std freed beside the kept
+    ones, and the std below which it would be worth estimating, in ``unit`` (mm, mrad, the
+    intrinsics' own, or mrad of the joint angle a term moves)."""
 
 
 TERM_BLOCKS = ("compliance", "lateral", "harmonic")
@@ -190,6 +194,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
     merges = {}
     weak = []
     directions = {}
+    weak_std = {}
     col_norms = np.linalg.norm(J, axis=0)
     Jall = J / np.where(col_norms > 0, col_norms, 1.0)
     svk = np.array([1.0])
@@ -257,6 +262,7 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                 explanations[name] = (f"{describe(pm, i, axes)} is seen too weakly by {data}: "
                                       f"{said}; kept at its start value")
                 weak.append(name)
+                weak_std[name] = {"std": std * k, "worth": thr_i * k, "unit": unit_i}
                 continue
             a = mags[:, f]
             big = 0.05 * a.max()
@@ -268,7 +274,8 @@ def analyse(J: np.ndarray, pm: ParameterMap, candidates: np.ndarray | None = Non
                                   + f": {data} cannot tell them apart")
     return Identifiability(kept_sorted, np.array(sorted(fixed), dtype=int), explanations, sv,
                            float(svk[0] / svk[-1]) if svk[-1] > 0 else float("inf"),
-                           noise if judged else None, merges, tuple(weak), directions)
+                           noise if judged else None, merges, tuple(weak), directions,
+                           weak_std)
 
 
 def _greedy_rows(N: np.ndarray, order: list[int], thresholds) -> list[int]:

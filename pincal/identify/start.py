@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..model.chain import KinematicModel
-from ..model.geometry import invert, inverts, kabsch
+from ..model.geometry import invert, inverts, rigid_fit
 from ..model.parameters import ParameterMap
 from ..model.predict import chain_model
 from ..vision.handeye import METHODS, solve
@@ -221,10 +221,7 @@ def _rigid(F: np.ndarray, marker_index: np.ndarray, points: np.ndarray, m: np.nd
     S = np.eye(4)
     for _ in range(rounds):
         a = np.einsum("kij,kj->ki", R_F, m[marker_index]) + t_F  # nominal, base frame
-        ca, cb = a.mean(axis=0), points.mean(axis=0)
-        R = kabsch(a - ca, points - cb)
-        S_new = np.eye(4)
-        S_new[:3, :3], S_new[:3, 3] = R, cb - R @ ca
+        S_new = rigid_fit(a, points)
         local = (invert(S_new)[:3, :3] @ points.T).T + invert(S_new)[:3, 3] - t_F
         for j in range(n_markers):
             sel = marker_index == j

@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from ..board import DICTIONARIES, BoardSpec, symmetric_chessboard_problem
-from ..errors import CaptureError
+from ..errors import CaptureError, InputError
 from ..model.placement import MOUNTS
 from .csvfiles import read_joints_csv
 from .measurements import read_points_csv, read_poses_csv
@@ -366,6 +366,37 @@ def read_yaml(path: Path) -> dict:
 
 
 # ------------------------------------------------------------------------------ the folder
+@dataclass(frozen=True)
+class Rig:
+    """What capture.yaml says of a rig of images, before any image is taken: the board (a
+    tree's first), every board of a tree, the tree (None for one chain), the camera, the frame
+    the board (a tree's first target) is on, and the mount ('tree' for a tree)."""
+
+    board: BoardSpec
+    boards: tuple
+    tree: object
+    camera: CameraSpec
+    tool_frame: str | None
+    mount: str
+
+
+def read_rig(root: str | Path) -> Rig:
+    """The rig of a folder of images and joints.csv from its capture.yaml alone (the folder
+    may have no image yet: ``pincal watch`` follows it as it is taken); a capture of poses,
+    points or a recording is bad input."""
+    ypath = Path(root) / "capture.yaml"
+    data = read_yaml(ypath)
+    if data.get("observations", "images") != "images" or "recording" in data:
+        raise InputError(f"{ypath}: watch follows a folder of images and joints.csv",
+                         culprit=str(ypath))
+    camera = parse_camera(data.get("camera"), ypath)
+    if "targets" in data:  # a tree: every board looked for in every image
+        tree, boards = parse_tree(data, ypath)
+        return Rig(boards[0], tuple(boards), tree, camera, tree.targets[0].frame, "tree")
+    return Rig(parse_board(data.get("board"), ypath), (), None, camera, data.get("tool_frame"),
+               data.get("mount", "eye-to-hand"))
+
+
 def read_capture(root: str | Path, require_images: bool = True) -> Capture:
     """Read and validate a capture folder; ``require_images=False`` accepts a folder without
     images/ (a fit rerun from detections.json)."""

@@ -38,17 +38,33 @@ def read_csv_rows(path: Path, what: str, header: str) -> list[list[str]]:
     if not path.is_file():
         raise CaptureError(str(path), f"missing (one row per {what}: {header})")
     try:
-        text = path.read_bytes().decode("utf-8-sig")
-        sep = separator(text)
-        rows = list(csv.reader(io.StringIO(text, newline=""), delimiter=sep))
+        rows = text_rows(path.read_bytes().decode("utf-8-sig"))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise CaptureError(str(path), f"unreadable ({exc})") from None
     if not rows or not rows[0]:
         raise CaptureError(str(path), f"empty: expected a header {header}", line=1)
+    return rows
+
+
+def text_rows(text: str) -> list[list[str]]:
+    """The rows of a CSV file's text (its byte-order mark removed): the separator by
+    :func:`separator`, decimal commas turned into points where it is ``;``."""
+    sep = separator(text)
+    rows = list(csv.reader(io.StringIO(text, newline=""), delimiter=sep))
     if sep == ";":
         rows = [[c.replace(",", ".") if DECIMAL_COMMA.match(c) else c for c in row]
                 for row in rows]
     return rows
+
+
+def rows_so_far(path: Path) -> list[list[str]]:
+    """The whole lines of a CSV file another program is still writing, as rows (the last line
+    is left out until its line end is written); [] while the file is missing or empty."""
+    if not path.is_file():
+        return []
+    text = path.read_bytes().decode("utf-8-sig", errors="replace")
+    text = text[:text.rfind("\n") + 1]
+    return text_rows(text) if text.strip() else []
 
 
 def joint_columns(path: Path, header: list[str], first: int) -> tuple[str, ...]:

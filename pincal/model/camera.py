@@ -39,6 +39,21 @@ class Intrinsics:
         return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
                                np.asarray(self.dist, dtype=float).ravel()[:5]])
 
+    def scaled(self, s: float) -> Intrinsics:
+        """The same lens on a sensor of ``s`` times the pixels along each axis (the image
+        ``s`` times as wide and high): fx and fy times s, and the principal point where the
+        pixel centres put it, c' = s (c + 0.5) - 0.5 (pixel (u, v) is centred at (u, v)); the
+        distortion, a function of normalised coordinates, unchanged."""
+        if s == 1.0:
+            return self
+        K = np.asarray(self.K, float).copy()
+        K[0, 0] *= s
+        K[1, 1] *= s
+        K[:2, 2] = s * (K[:2, 2] + 0.5) - 0.5
+        w, h = self.image_size
+        return Intrinsics(K, np.asarray(self.dist, float).copy(),
+                          (int(round(w * s)), int(round(h * s))))
+
     @classmethod
     def from_vector(cls, v: np.ndarray, image_size: tuple[int, int]) -> Intrinsics:
         v = np.asarray(v, dtype=float)

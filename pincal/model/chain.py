@@ -33,7 +33,14 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import FrameNotFound, InputError, JointNameError, MissingColumnError, URDFError
+from ..errors import (
+    FrameNotFound,
+    InputError,
+    JointNameError,
+    MissingColumnError,
+    ModelError,
+    URDFError,
+)
 from .geometry import invert, inverts  # noqa: F401 - re-exported beside the SE(3) helpers
 
 # --------------------------------------------------------------------------------------------
@@ -397,7 +404,7 @@ class KinematicModel:
         """Pinocchio configurations (N, nq) from chain joint values (N, n) [rad or m]."""
         qv = np.atleast_2d(np.asarray(joint_values, dtype=float))
         if qv.shape[1] != self.n:
-            raise ValueError(f"expected {self.n} joint values per row, got {qv.shape[1]}")
+            raise ModelError(f"expected {self.n} joint values per row, got {qv.shape[1]}")
         q = np.tile(self._neutral, (qv.shape[0], 1))
         for k, cj in enumerate(self.chain):
             v = qv[:, k]

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ModelError
+
 PARALLEL_TOL = 1e-6
 """sin(angle) [rad] below which two axis directions count as parallel in model extraction."""
 
@@ -182,7 +184,7 @@ def dh_from_lines(points: np.ndarray, dirs: np.ndarray, root_T_base: np.ndarray,
     elif convention == "modified":
         table = _modified(frame0, lines_p, lines_u, n, tool_x, parallel_tol)
     else:
-        raise ValueError(f"convention must be 'classic' or 'modified', not {convention!r}")
+        raise ModelError(f"convention must be 'classic' or 'modified', not {convention!r}")
     theta, d, a, alpha, beta, last = table
     rows = len(theta)
     labs = tuple(labels) + (("tool",) if convention == "modified" else ())
@@ -307,10 +309,10 @@ def dh_from_axes(points: np.ndarray, dirs: np.ndarray, parallel_tol: float = 1e-
     P = np.asarray(points, float)
     U = np.asarray(dirs, float)
     if P.shape != U.shape or P.ndim != 2 or P.shape[1] != 3 or len(P) < 2:
-        raise ValueError("points and dirs must both be (n, 3) with n >= 2")
+        raise ModelError("points and dirs must both be (n, 3) with n >= 2")
     norms = np.linalg.norm(U, axis=1)
     if np.any(norms < _EPS) or not np.all(np.isfinite(P)) or not np.all(np.isfinite(U)):
-        raise ValueError("every direction must be finite and non-zero, every point finite")
+        raise ModelError("every direction must be finite and non-zero, every point finite")
     U = U / norms[:, None]
     n = len(P)
     out = np.full((n - 1, 3), np.nan)

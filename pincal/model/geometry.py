@@ -51,6 +51,18 @@ def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return nearest_rotation(np.asarray(b, float).T @ np.asarray(a, float))
 
 
+def rigid_fit(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """The rigid transform G (4, 4) minimising sum |G p_i - q_i|^2 over rows of P and Q (N, 3):
+    the rotation by :func:`kabsch` of the centred points, the translation taking P's centroid
+    onto Q's."""
+    P, Q = np.asarray(P, float), np.asarray(Q, float)
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    G = np.eye(4)
+    G[:3, :3] = kabsch(P - pc, Q - qc)
+    G[:3, 3] = qc - G[:3, :3] @ pc
+    return G
+
+
 def chordal_mean(Ts: np.ndarray) -> np.ndarray:
     """Chordal mean (4, 4) of rigid transforms (N, 4, 4): the rotation nearest (Frobenius) to
     the mean rotation matrix, the mean translation. For transforms that differ by a few

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ModelError
 from .camera import INTRINSIC_NAMES
 from .chain import exp6
 from .placement import Mount
@@ -67,7 +68,7 @@ class BlockLayout:
         self.size = sum(b.size for b in blocks)
         self._by_name = {b.name: b for b in blocks}
         if len(self._by_name) != len(blocks):
-            raise ValueError("a joint is named like a calibration block")
+            raise ModelError("a joint is named like a calibration block")
         self.names: tuple[str, ...] = tuple(f"{b.name}.{lab}" for b in blocks for lab in b.labels)
 
     def block(self, name: str) -> Block:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, ModelError
 from .geometry import chordal_mean, invert, inverts
 
 MOUNTS = ("eye-to-hand", "eye-in-hand")
@@ -127,7 +127,7 @@ class Mount:
 
     def __post_init__(self):
         if self.name not in MOUNTS:
-            raise ValueError(f"unknown mount '{self.name}'; valid: {', '.join(MOUNTS)}")
+            raise ModelError(f"unknown mount '{self.name}'; valid: {', '.join(MOUNTS)}")
 
     @property
     def in_hand(self) -> bool:
@@ -195,7 +195,7 @@ class Mount:
             S = np.array(entry[a], float)
             G = np.array(entry[b], float)
             if S.shape != (4, 4) or G.shape != (4, 4):
-                raise ValueError(f"{a} and {b} must be 4x4")
+                raise ModelError(f"{a} and {b} must be 4x4")
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"{where}: not a pincal report.json of a {self.name} rig ({exc})",
                              culprit=str(where)) from None

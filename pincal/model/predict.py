@@ -30,178 +30,32 @@ with ``Xi_i`` from the parameter blocks:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
-
 import numpy as np
 
+from ..errors import ModelError
 from .camera import project_with_jacobians
 from .chain import KinematicModel, adjoint, adjoints, inverts, jexp6, jlog3s, log3s
+from .compression import (
+    RANK_PIVOT,
+    UnitRows,
+    cholesky_factor,
+    direct_columns,
+    direct_values,
+    fold_direct,
+    free_normals,
+    image_normals,
+    image_qr,
+    merge_direct_rows,
+    padded,
+    scaled_units,
+    selector,
+    sqrt_psd,
+    unit_rows,
+)
+from .observations import CornerObservations, PointObservations, PoseObservations
 from .parameters import ParameterMap
 from .placement import Mount
 from .terms import LATERAL
-
-
-class _Units:
-    """Shared by the observation kinds: ``joint_values`` (N, n) per image or robot pose and
-    ``image_index`` (M,) of each residual unit."""
-
-    @property
-    def n_images(self) -> int:
-        return int(np.asarray(self.joint_values).shape[0])
-
-    @property
-    def n_units(self) -> int:
-        return len(self.image_index)
-
-    @cached_property
-    def unit_slots(self) -> tuple[np.ndarray, int, np.ndarray]:
-        """Of the units (sorted by image): the units per image (N,), the most of any image K,
-        and each unit's slot (0 .. K-1) within its image. Kept: a solver asks at every
-        evaluation of the same observations."""
-        idx = np.asarray(self.image_index)
-        counts = np.bincount(idx, minlength=self.n_images)
-        K = int(counts.max()) if len(idx) else 0
-        return counts, K, np.arange(len(idx)) - (np.cumsum(counts) - counts)[idx]
-
-    @cached_property
-    def seen_slots(self) -> tuple[np.ndarray, np.ndarray]:
-        """The images with a unit (n,), and each unit's row (M,) in a layout of those images'
-        units padded to K each (n K rows: row j K + slot for the j-th image seen)."""
-        counts, K, slot = self.unit_slots
-        seen = np.flatnonzero(counts)
-        rank = np.zeros(self.n_images, int)
-        rank[seen] = np.arange(len(seen))
-        return seen, rank[np.asarray(self.image_index)] * K + slot
-
-
-@dataclass(frozen=True)
-class CornerObservations(_Units):
-    """Detected corners of many images, flattened; corners sorted by image."""
-
-    joint_values: np.ndarray
-    """Chain joint values per image [rad or m]. Shape (N, n)."""
-    image_index: np.ndarray
-    """Image of each corner, non-decreasing. Shape (M,)."""
-    board_points: np.ndarray
-    """Each corner in the board frame [m]. Shape (M, 3)."""
-    pixels: np.ndarray | None = None
-    """Each corner as detected [px]. Shape (M, 2)."""
-    session: np.ndarray | None = None
-    """Session of each image (several capture folders in one fit), None for one session.
-    Shape (N,)."""
-    target: np.ndarray | None = None
-    """A tree's target of each row (an image's view of one board), None for one target.
-    Shape (N,)."""
-
-    group = 2
-    """Residual components per unit (u, v)."""
-    data_name = "the images"
-    in_pixels = True
-    """Residuals in pixels (not in units of a stated noise)."""
-
-    def unit_errors(self, r: np.ndarray) -> dict:
-        """{'px': distance (M,) [px] of each corner} from the residuals."""
-        return {"px": np.linalg.norm(np.asarray(r).reshape(-1, 2), axis=1)}
-
-    def __post_init__(self):
-        idx = np.asarray(self.image_index)
-        if idx.size and np.any(np.diff(idx) < 0):
-            raise ValueError("corners must be sorted by image")
-
-    def subset(self, keep: np.ndarray) -> CornerObservations:
-        """Only the corners kept (images keep their indices). The subset knows what it was
-        cut from (``subset_of``: these observations and the mask), so a model's evaluation of
-        the whole at x answers for the subset at x (its rows, unchanged)."""
-        sub = CornerObservations(self.joint_values, self.image_index[keep],
-                                 self.board_points[keep], self.pixels[keep], self.session,
-                                 self.target)
-        object.__setattr__(sub, "subset_of", (self, np.asarray(keep)))
-        return sub
-
-    @classmethod
-    def full_board(cls, joint_values: np.ndarray, board_points: np.ndarray,
-                   pixels: np.ndarray | None = None) -> CornerObservations:
-        """Every corner of ``board_points`` (K, 3) seen in every image; pixels (N, K, 2)."""
-        jv = np.atleast_2d(joint_values)
-        N, K = jv.shape[0], board_points.shape[0]
-        return cls(jv, np.repeat(np.arange(N), K), np.tile(board_points, (N, 1)),
-                   None if pixels is None else np.asarray(pixels).reshape(N * K, 2))
-
-
-@dataclass(frozen=True)
-class PoseObservations(_Units):
-    """Measured sensor_T_target poses, one per row (poses.csv)."""
-
-    joint_values: np.ndarray
-    """Chain joint values per row [rad or m]. Shape (N, n)."""
-    poses: np.ndarray
-    """Measured sensor_T_target [m]. Shape (N, 4, 4)."""
-    position_std: float
-    """Noise of each position component [m]."""
-    orientation_std: float
-    """Noise of each rotation-vector component [rad]."""
-    image_index: np.ndarray | None = None
-    """Row of each unit (one unit per row; a subset drops rows). Default: 0..N-1."""
-    session: np.ndarray | None = None
-    """Session of each row, None for one session. Shape (N,)."""
-    target: np.ndarray | None = None
-    """A tree's target of each row, None for one target. Shape (N,)."""
-
-    group = 6
-    """Residual components per unit: position (3) / position_std, rotation (3) /
-    orientation_std."""
-    data_name = "the measured poses"
-    in_pixels = False
-
-    def unit_errors(self, r: np.ndarray) -> dict:
-        """{'position_m': (M,) [m], 'orientation_rad': (M,) [rad]} per row."""
-        r = np.asarray(r).reshape(-1, 6)
-        return {"position_m": np.linalg.norm(r[:, :3], axis=1) * self.position_std,
-                "orientation_rad": np.linalg.norm(r[:, 3:], axis=1) * self.orientation_std}
-
-    def __post_init__(self):
-        if self.image_index is None:
-            object.__setattr__(self, "image_index", np.arange(len(self.poses)))
-
-    def subset(self, keep: np.ndarray) -> PoseObservations:
-        return PoseObservations(self.joint_values, self.poses, self.position_std,
-                                self.orientation_std, self.image_index[keep], self.session,
-                                self.target)
-
-
-@dataclass(frozen=True)
-class PointObservations(_Units):
-    """Measured marker positions in the tracker frame (points.csv), sorted by row."""
-
-    joint_values: np.ndarray
-    """Chain joint values per robot pose [rad or m]. Shape (N, n)."""
-    image_index: np.ndarray
-    """Robot pose of each point, non-decreasing. Shape (M,)."""
-    marker: np.ndarray
-    """Marker index of each point (into the tool_points table). Shape (M,)."""
-    points: np.ndarray
-    """Measured positions [m]. Shape (M, 3)."""
-    position_std: float
-    """Noise of each coordinate [m]."""
-    session: np.ndarray | None = None
-    """Session of each robot pose, None for one session. Shape (N,)."""
-    target: np.ndarray | None = None
-    """A tree's target of each row, None for one target. Shape (N,)."""
-
-    group = 3
-    data_name = "the measured points"
-    in_pixels = False
-
-    def unit_errors(self, r: np.ndarray) -> dict:
-        """{'position_m': (M,) [m]} per measured point."""
-        return {"position_m": np.linalg.norm(np.asarray(r).reshape(-1, 3), axis=1)
-                * self.position_std}
-
-    def subset(self, keep: np.ndarray) -> PointObservations:
-        return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
-                                 self.points[keep], self.position_std, self.session,
-                                 self.target)
 
 
 class ChainModel:
@@ -211,7 +65,7 @@ class ChainModel:
     def __init__(self, kinematics: KinematicModel, parameters: ParameterMap,
                  sensor_ref: np.ndarray, target_ref: np.ndarray):
         if tuple(parameters.joint_names) != tuple(kinematics.joint_names):
-            raise ValueError("parameter map and kinematic model name different chains")
+            raise ModelError("parameter map and kinematic model name different chains")
         self.kinematics = kinematics
         self.parameters = parameters
         # a reparameterisation (the paper's D-H set) maps onto the full one
@@ -302,10 +156,10 @@ class ChainModel:
         if len(S) == 1:
             return S[0], G[0]
         if session is None:
-            raise ValueError("observations of several sessions need each image's session")
+            raise ModelError("observations of several sessions need each image's session")
         s = np.asarray(session, int)
         if s.shape != (N,):
-            raise ValueError("one session per image")
+            raise ModelError("one session per image")
         return S[s], G[s]
 
     def _twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool,
@@ -373,7 +227,7 @@ class ChainModel:
         Q = np.asarray(joint_values, float)
         N = Q.shape[0]
         if target is None:
-            raise ValueError("a tree's observations need each row's target")
+            raise ModelError("a tree's observations need each row's target")
         tgt = np.asarray(target, int)
         ses = np.zeros(N, int) if session is None else np.asarray(session, int)
         S_all, G_all = self.placements(x)
@@ -491,11 +345,9 @@ class ChainModel:
         return memo[1]
 
     # ------------------------------------------------------------ the residual units
-    def _rows(self, x_full: np.ndarray, obs, jacobian: bool):
-        """Residual units r (M, k) and, with the Jacobian, B (M, k, 6) = dr/d(xi) of their
-        image's twist, Xi (N, 6, P_full) and the parameters acting directly (not through the
-        twist) as (columns (M, c) int, or (c,) when every unit has the same ones, values
-        (M, k, c)) or None. Subclasses."""
+    def _rows(self, x_full: np.ndarray, obs, jacobian: bool) -> UnitRows:
+        """The residual units and, with the Jacobian, their factors (:class:`UnitRows`).
+        Subclasses."""
         raise NotImplementedError
 
     def _chain(self, x_user: np.ndarray) -> np.ndarray | None:
@@ -520,12 +372,12 @@ class ChainModel:
                 return memo[2]
             whole, keep = getattr(obs, "subset_of", (None, None))
             if whole is memo[1]:  # a subset of the observations evaluated: its rows
-                out = _unit_rows(memo[2], keep)
+                out = unit_rows(memo[2], keep)
                 memos[kind] = (key, obs, out)
                 return out
         out = self._rows(x_full, obs, jacobian)
         if self._session_scale is not None and obs.session is not None:
-            out = _scaled_units(out, self._session_scale[np.asarray(obs.session, int)][
+            out = scaled_units(out, self._session_scale[np.asarray(obs.session, int)][
                 np.asarray(obs.image_index)])
         memos[jacobian] = (key, obs, out)
         return out
@@ -533,7 +385,7 @@ class ChainModel:
     def residuals(self, x: np.ndarray, obs, with_jacobian: bool = False) -> np.ndarray:
         """Residuals, flattened unit by unit. Shape (k M,). ``with_jacobian`` computes (and
         keeps, for the next question at x) the Jacobian's factors too."""
-        return self._units(self.full_vector(x), obs, with_jacobian)[0].ravel().copy()
+        return self._units(self.full_vector(x), obs, with_jacobian).r.ravel().copy()
 
     def twist_rows(self, x: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
         """(r (M, k), B (M, k, 6)): the residual units and their derivative by a camera-frame
@@ -555,7 +407,7 @@ class ChainModel:
         if K * N == M:  # every image has every unit: no padding
             J = np.matmul(B.reshape(N, k * K, 6), Xi).reshape(M, k, P)
         else:
-            Bp = _padded(B, idx, slot, N, K)
+            Bp = padded(B, idx, slot, N, K)
             J = np.matmul(Bp.reshape(N, k * K, 6), Xi).reshape(N, K, k, P)[idx, slot]
         if direct is not None:
             cols, vals = direct
@@ -575,20 +427,20 @@ class ChainModel:
                       weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Each image's share of the information matrix over the free parameters, as a factor:
         S_i (d, F) with S_i^T S_i = J_i^T J_i (J_i the image's rows of the Jacobian; d = 6 for
-        the image's twist, plus the direct parameters: :func:`_fold_direct`). Returns
+        the image's twist, plus the direct parameters: :func:`fold_direct`). Returns
         (S (N_seen, d, F), image indices)."""
         r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
-        B, Xi = _fold_direct(B, Xi, direct)
+        B, Xi = fold_direct(B, Xi, direct)
         if weights is not None:
             B = B * np.sqrt(np.asarray(weights, float))[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
         if direct is None:  # B_i^T B_i (6 x 6) is positive definite: its Cholesky factor
-            BtB, _, seen, _ = _image_normals(B, None, obs)
-            return _sqrt_psd(BtB) @ Xf[seen], seen
+            BtB, _, seen, _ = image_normals(B, None, obs)
+            return sqrt_psd(BtB) @ Xf[seen], seen
         # with the intrinsics folded in, B_i^T B_i is singular (one view of a plane leaves
         # some directions unseen): the R of each image's QR, not a factor of its normals
-        S, seen = _image_qr(B, obs)
+        S, seen = image_qr(B, obs)
         return S @ Xf[seen], seen
 
     def information_factor(self, x: np.ndarray, obs) -> np.ndarray:
@@ -600,7 +452,7 @@ class ChainModel:
         P = self.parameters.size
         if self.compressible:
             S, _ = self.image_factors(x, obs, np.arange(P))
-            A = _merge_direct_rows(S)
+            A = merge_direct_rows(S)
         else:
             A = self.residual_jacobian(x, obs)[1]
         R = np.linalg.qr(A, mode="r") if A.shape[0] else np.zeros((0, P))
@@ -631,7 +483,7 @@ class ChainModel:
         values and stopping tests, for F + 1 rows instead of k M. Returns (r_c, J_c, |r|^2).
         """
         r, B, Xi, direct = self._units(self.full_vector(x), obs, True)
-        D = None if direct is None else _direct_values(direct)
+        D = None if direct is None else direct_values(direct)
         if weights is not None:
             sw = np.sqrt(np.asarray(weights, float))
             r = r * sw[:, None]
@@ -639,19 +491,19 @@ class ChainModel:
             D = None if D is None else D * sw[:, None, None]
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, Btr, seen, BtD = _image_normals(B, r, obs, D)
-        H, g, C = _free_normals(Xf, seen, BtB, Btr, BtD)
+        BtB, Btr, seen, BtD = image_normals(B, r, obs, D)
+        H, g, C = free_normals(Xf, seen, BtB, Btr, BtD)
         F = H.shape[0]
         if D is not None:
             # the direct parameters act alike on every unit: their blocks of H and g are sums
             # over all units (D^T D, D^T r) and over images (Xi_F,i^T B_i^T D_i), no
             # per-image (6 + c)-square normal matrices
-            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)  # (c, F)
+            Ef = selector(direct_columns(direct), Xi.shape[2], free, G)  # (c, F)
             Dm = D.reshape(-1, D.shape[2])
             CE = C @ Ef
             H = H + CE + CE.T + Ef.T @ (Dm.T @ Dm) @ Ef
             g = g + Ef.T @ (Dm.T @ r.reshape(-1))
-        R = _cholesky_factor(H)
+        R = cholesky_factor(H)
         if R is None:  # the image factors of the folded units (rare: H nearly singular)
             R = np.linalg.qr(self.image_factors(x, obs, free, weights)[0].reshape(-1, F),
                              mode="r")
@@ -690,7 +542,7 @@ class ChainModel:
         again), and x's residuals are kept as the last answer without one."""
         _, B, Xi, direct = self._units(self.full_vector(x_from), obs, True)
         r = self._units(self.full_vector(x), obs, False)[0]
-        D = None if direct is None else _direct_values(direct)
+        D = None if direct is None else direct_values(direct)
         if weights is not None:
             w = np.asarray(weights, float)[:, None]
             rr = float(np.sum(w * r * r))
@@ -699,188 +551,12 @@ class ChainModel:
             rr = float(np.sum(r * r))
         G = self._chain(x_from)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        _, Btr, seen, _ = _image_normals(B, r, obs, normals=False)
-        g = _free_normals(Xf, seen, None, Btr, None)[1]
+        _, Btr, seen, _ = image_normals(B, r, obs, normals=False)
+        g = free_normals(Xf, seen, None, Btr, None)[1]
         if D is not None:
-            Ef = _selector(_direct_columns(direct), Xi.shape[2], free, G)
+            Ef = selector(direct_columns(direct), Xi.shape[2], free, G)
             g = g + Ef.T @ (D.reshape(-1, D.shape[2]).T @ r.reshape(-1))
         return g, rr
-
-
-def _scaled_units(units: tuple, f: np.ndarray) -> tuple:
-    """:meth:`ChainModel._rows`' (r, B, Xi, direct) with each unit's rows times f (M,)."""
-    r, B, Xi, direct = units
-    r = r * f[:, None]
-    B = None if B is None else B * f[:, None, None]
-    if direct is not None:
-        direct = (direct[0], direct[1] * f[:, None, None])
-    return r, B, Xi, direct
-
-
-def _merge_direct_rows(S: np.ndarray) -> np.ndarray:
-    """The rows of the image factors S (N, d, P) with the same R^T R, fewer of them: rows 6..d
-    of each image's triangular factor act on the direct parameters (the intrinsics) alone, so
-    the N (d - 6) of them over those few columns are replaced by the R of their QR (a QR of
-    the 6 N + c rows left costs less than one of d N: 525 rows for 1290 on 86 images)."""
-    N, d, P = S.shape
-    if d <= 6 or N == 0:
-        return S.reshape(-1, P)
-    tail = S[:, 6:, :].reshape(-1, P)
-    cols = np.flatnonzero(np.any(tail != 0, axis=0))
-    head = S[:, :6, :].reshape(-1, P)
-    if not len(cols):
-        return head
-    merged = np.zeros((len(cols), P))
-    merged[:, cols] = np.linalg.qr(tail[:, cols], mode="r")[:len(cols)]
-    return np.vstack([head, merged])
-
-
-RANK_PIVOT = 1e-10
-"""A compression's triangular factor with a unit-column pivot below this times the largest is
-rank deficient (some free parameters unseen): its residual head is solved by least norm."""
-
-
-def _unit_rows(units: tuple, keep: np.ndarray) -> tuple:
-    """The answer of :meth:`ChainModel._rows` (r, B, Xi, direct) for the units ``keep`` of
-    the observations it was computed on: the per-unit arrays cut, the per-image Xi as it is
-    (a subset keeps its images' indices)."""
-    r, B, Xi, direct = units
-    if direct is not None:
-        cols, vals = direct
-        direct = (cols if cols.ndim == 1 else cols[keep], vals[keep])
-    return r[keep], None if B is None else B[keep], Xi, direct
-
-
-def _cholesky_factor(H: np.ndarray, rcond: float = 1e-13) -> np.ndarray | None:
-    """Upper-triangular R with R^T R = H (symmetric, F x F), factored on unit columns (the
-    columns mix metres, radians and pixels); None when H is not numerically positive definite
-    (a smallest pivot below ``rcond`` of the unit diagonal), for the caller's QR."""
-    d = np.sqrt(np.diag(H))
-    if not np.all(d > 0):
-        return None
-    try:
-        L = np.linalg.cholesky(H / np.outer(d, d))
-    except np.linalg.LinAlgError:
-        return None
-    if np.min(np.diag(L)) ** 2 < rcond:
-        return None
-    return L.T * d
-
-
-def _fold_direct(B: np.ndarray, Xi: np.ndarray, direct):
-    """(B, Xi) with the parameters that act directly on every unit alike (the intrinsics: the
-    same c columns for every unit) folded in as c more "twist" components: B (M, k, 6 + c) =
-    [dr/dxi, dr/dk] and Xi (N, 6 + c, P) = [dxi/dx; the columns' selector], so that
-    B_i Xi_i is still image i's rows of the Jacobian and the per-image compression holds."""
-    if direct is None:
-        return B, Xi
-    vals = _direct_values(direct)
-    c = vals.shape[2]
-    E = np.zeros((Xi.shape[0], c, Xi.shape[2]))
-    E[:, np.arange(c), _direct_columns(direct)] = 1.0
-    return np.concatenate([B, vals], axis=2), np.concatenate([Xi, E], axis=1)
-
-
-def _direct_values(direct) -> np.ndarray:
-    """The values (M, k, c) of direct parameters that act alike on every unit (the same c
-    columns of x for every unit), which the per-image compression can take."""
-    cols, vals = direct
-    if cols.ndim > 1 and not np.all(cols == cols[:1]):
-        raise ValueError("direct parameters that differ from unit to unit cannot be folded")
-    return vals
-
-
-def _direct_columns(direct) -> np.ndarray:
-    """The c columns of x that the direct parameters of :func:`_direct_values` act on."""
-    cols = direct[0]
-    return cols if cols.ndim == 1 else cols[0]
-
-
-def _selector(cols: np.ndarray, P: int, free: np.ndarray, G: np.ndarray | None) -> np.ndarray:
-    """d(x[cols]) / d(x_F) (c, F): rows of the identity over the full x, through the chain
-    G = d(full x)/d(x) of a reparameterisation."""
-    E = np.zeros((len(cols), P))
-    E[np.arange(len(cols)), cols] = 1.0
-    return E @ G[:, free] if G is not None else E[:, free]
-
-
-def _per_image(obs, k: int):
-    """(the images with a unit, a function laying per-unit rows U (M, k, ...) out per image
-    as (n_seen, k K, -1)): zero rows pad an image with fewer units to the most of any image K,
-    so that products over images stay batched (a per-unit product and a sum took 10x
-    longer); no copy when every image has every unit."""
-    N = obs.n_images
-    counts, K, _ = obs.unit_slots
-    if K * N == len(obs.image_index):
-        return np.arange(N), lambda U: U.reshape(N, k * K, -1)
-    seen, at = obs.seen_slots
-    n = len(seen)
-
-    def per_image(U):
-        out = np.zeros((n * K,) + U.shape[1:])
-        out[at] = U
-        return out.reshape(n, K * k, -1)
-
-    return seen, per_image
-
-
-def _image_normals(B: np.ndarray, r: np.ndarray | None, obs, D: np.ndarray | None = None,
-                   normals: bool = True):
-    """Per image with a unit: B_i^T B_i (d x d) (None without ``normals``), B_i^T r_i (d,)
-    (None without r), the image indices, and B_i^T D_i (d x c) (None without D), from the
-    units B (M, k, d), residuals r (M, k) and direct values D (M, k, c) of ``obs``."""
-    seen, per_image = _per_image(obs, B.shape[1])
-    Bi = per_image(B)
-    Bt = np.transpose(Bi, (0, 2, 1))
-    Btr = None if r is None else (Bt @ per_image(r))[:, :, 0]
-    BtD = None if D is None else Bt @ per_image(D)
-    return Bt @ Bi if normals else None, Btr, seen, BtD
-
-
-def _free_normals(Xf: np.ndarray, seen: np.ndarray, BtB: np.ndarray | None,
-                  Btr: np.ndarray | None, BtD: np.ndarray | None):
-    """Over the free parameters, from the per-image products of :func:`_image_normals` and
-    Xi_F (N, 6, F): sum_i Xi_F,i^T B_i^T B_i Xi_F,i (F, F), sum_i Xi_F,i^T B_i^T r_i (F,) and
-    sum_i Xi_F,i^T B_i^T D_i (F, c) (None for a missing input)."""
-    Xs = Xf if len(seen) == Xf.shape[0] else Xf[seen]
-    F = Xs.shape[2]
-    Xr = Xs.reshape(-1, F)
-    H = None if BtB is None else Xr.T @ (BtB @ Xs).reshape(-1, F)
-    g = None if Btr is None else Xr.T @ Btr.reshape(-1)
-    C = None if BtD is None else Xr.T @ BtD.reshape(-1, BtD.shape[2])
-    return H, g, C
-
-
-def _image_qr(B: np.ndarray, obs) -> tuple[np.ndarray, np.ndarray]:
-    """Per image with a unit, the upper-triangular R_i (d x d) of a QR of its units' rows B_i
-    (k m_i x d; zero rows pad an image with fewer than d rows), so R_i^T R_i = B_i^T B_i
-    without forming it; and the image indices."""
-    k, d = B.shape[1], B.shape[2]
-    seen, per_image = _per_image(obs, k)
-    Bi = per_image(B)
-    if Bi.shape[1] < d:
-        Bi = np.concatenate([Bi, np.zeros((len(seen), d - Bi.shape[1], d))], axis=1)
-    return np.linalg.qr(Bi, mode="r"), seen
-
-
-def _padded(U: np.ndarray, idx: np.ndarray, slot: np.ndarray, N: int, K: int) -> np.ndarray:
-    """Per-unit rows U (M, ...) laid out per image, (N, K, ...), zeros where an image has
-    fewer units."""
-    out = np.zeros((N, K) + U.shape[1:])
-    out[idx, slot] = U
-    return out
-
-
-def _sqrt_psd(A: np.ndarray) -> np.ndarray:
-    """A factor F with F^T F = A of symmetric PSD matrices A (..., d, d): the transposed
-    Cholesky factor (A = L L^T, F = L^T) when every A is positive definite (a board image with
-    four corners or more, for the twist alone), else L^(1/2) V^T of A = V L V^T (a degenerate
-    view). With the intrinsics folded in, :func:`_image_qr` gives the factors instead."""
-    try:
-        return np.swapaxes(np.linalg.cholesky(A), -1, -2)
-    except np.linalg.LinAlgError:
-        lam, V = np.linalg.eigh(A)
-        return np.sqrt(np.maximum(lam, 0.0))[..., :, None] * np.swapaxes(V, -1, -2)
 
 
 def _point_rows(p: np.ndarray, scale: float) -> np.ndarray:
@@ -907,7 +583,7 @@ class CornerModel(ChainModel):
         self.camera_of_session = np.zeros(self.n_sessions, int)
         """Each session's camera (index into the intrinsics given)."""
         if len(cams) > 1 and self.full_parameters.has_intrinsics:
-            raise ValueError("several cameras' intrinsics are held, not refined")
+            raise ModelError("several cameras' intrinsics are held, not refined")
 
     def _extra(self, x):
         return self.full_parameters.intrinsics(x, self._intr_ref)
@@ -976,7 +652,7 @@ class CornerModel(ChainModel):
         if jacobian and pm.has_intrinsics:
             sl = pm.slice("intrinsics")
             direct = (np.arange(sl.start, sl.stop), d_intr)  # the same columns for every unit
-        return r, B, Xi, direct
+        return UnitRows(r, B, Xi, direct)
 
     def evaluate(self, x: np.ndarray, obs: CornerObservations, jacobian: bool = True):
         """Predicted pixels (M, 2) and, if asked, their Jacobian (2M, P) [px per unit of x]."""
@@ -995,8 +671,8 @@ class CornerModel(ChainModel):
         _, B, Xi, D = self._factors_full(self.full_vector(x), obs, True, with_intrinsics=True)
         G = self._chain(x)
         Xf = Xi @ G[:, free] if G is not None else Xi[:, :, free]
-        BtB, _, seen, BtD = _image_normals(B, None, obs, D)
-        H, _, C = _free_normals(Xf, seen, BtB, None, BtD)
+        BtB, _, seen, BtD = image_normals(B, None, obs, D)
+        H, _, C = free_normals(Xf, seen, BtB, None, BtD)
         return H, C
 
 
@@ -1016,11 +692,11 @@ class PoseModel(ChainModel):
         sp, so = obs.position_std, obs.orientation_std
         r = np.concatenate([(T[:, :3, 3] - meas[:, :3, 3]) / sp, log3s(E) / so], axis=1)
         if not jacobian:
-            return r, None, None, None
+            return UnitRows(r, None, None, None)
         B = np.zeros((len(idx), 6, 6))
         B[:, :3] = _point_rows(T[:, :3, 3], 1.0 / sp)
         B[:, 3:, 3:] = jlog3s(E) @ np.transpose(E, (0, 2, 1)) / so
-        return r, B, Xi, None
+        return UnitRows(r, B, Xi, None)
 
 
 class PointModel(ChainModel):
@@ -1044,7 +720,7 @@ class PointModel(ChainModel):
         s = obs.position_std
         r = (p - obs.points) / s
         if not jacobian:
-            return r, None, None, None
+            return UnitRows(r, None, None, None)
         B = _point_rows(p, 1.0 / s)
         pm = self.full_parameters
         direct = None
@@ -1052,7 +728,7 @@ class PointModel(ChainModel):
             start = pm.block("tool_points").start
             cols = start + 3 * np.asarray(obs.marker)[:, None] + np.arange(3)
             direct = (cols, R / s)
-        return r, B, Xi, direct
+        return UnitRows(r, B, Xi, direct)
 
 
 def chain_model(kinematics: KinematicModel, parameters, sensor_ref: np.ndarray,

@@ -36,8 +36,8 @@ from ..errors import CaptureError
 from ..inputs.captures import Capture, parse_board, parse_guess
 from ..inputs.measurements import PointTable, PoseTable
 from ..model.camera import Intrinsics
+from ..model.observations import CornerObservations, PointObservations, PoseObservations
 from ..model.placement import MOUNTS, Mount, Tree
-from ..model.predict import CornerObservations, PointObservations, PoseObservations
 from .detection import DetectionRecord, detect_capture
 
 FORMAT = "pincal observations 1"

@@ -44,9 +44,10 @@ from ..inputs.csvfiles import read_joints_csv
 from ..model.calibration import Calibration
 from ..model.camera import Intrinsics
 from ..model.chain import KinematicModel
+from ..model.observations import CornerObservations
 from ..model.parameters import ParameterMap
 from ..model.placement import Mount
-from ..model.predict import CornerModel, CornerObservations
+from ..model.predict import CornerModel
 from ..options import PlanOptions
 from ..outputs.report.build import tool_position_jacobian, tool_position_std
 from .choose import draw_about, greedy, greedy_d_optimal, order_by_travel, travel, write_joints_csv

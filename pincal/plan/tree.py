@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InputError
 from ..inputs.captures import TOP_KEYS, check_keys, parse_tree, read_yaml
 from ..model.calibration import Calibration
-from ..model.predict import CornerObservations
+from ..model.observations import CornerObservations
 from ..options import PlanOptions
 from .choose import draw_about
 from .visibility import square_px, visible

@@ -11,16 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.chain import KinematicModel
-from ..model.geometry import kabsch
-
-
-def rigid_align(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """4x4 G minimising sum |G p_i - q_i|^2 (Kabsch)."""
-    pc, qc = P.mean(axis=0), Q.mean(axis=0)
-    R = kabsch(P - pc, Q - qc)
-    G = np.eye(4)
-    G[:3, :3], G[:3, 3] = R, qc - R @ pc
-    return G
+from ..model.geometry import rigid_fit
 
 
 def robot_frame_corner_error(kin_a: KinematicModel, tool_T_board_a, kin_b: KinematicModel,
@@ -31,5 +22,5 @@ def robot_frame_corner_error(kin_a: KinematicModel, tool_T_board_a, kin_b: Kinem
     Tb = kin_b.forward(joint_values) @ tool_T_board_b
     Pa = np.concatenate([board_points @ T[:3, :3].T + T[:3, 3] for T in Ta])
     Pb = np.concatenate([board_points @ T[:3, :3].T + T[:3, 3] for T in Tb])
-    G = rigid_align(Pa, Pb)
+    G = rigid_fit(Pa, Pb)
     return np.linalg.norm(Pa @ G[:3, :3].T + G[:3, 3] - Pb, axis=1)

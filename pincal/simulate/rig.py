@@ -24,8 +24,6 @@ position. Every random draw comes from one seeded generator, so a seed gives the
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -34,7 +32,7 @@ import numpy as np
 from ..board import BoardSpec
 from ..errors import InputError
 from ..inputs.captures import write_capture
-from ..model.camera import Intrinsics, project
+from ..model.camera import Intrinsics
 from ..model.chain import KinematicModel, exp6, invert
 from ..model.geometry import look_at
 from ..model.placement import Mount
@@ -42,6 +40,8 @@ from ..outputs.folder import check_writable
 from ..outputs.urdf import write_corrected_urdf
 from ..plan.visibility import visible
 from ..vision import render as _render
+from .images import render_captures
+from .recording import Timing, moving_poses, write_recording
 
 KINECT_K = np.array([[1060.0, 0.0, 961.5], [0.0, 1058.0, 539.0], [0.0, 0.0, 1.0]])
 KINECT_DIST = np.array([0.06, -0.12, 0.0008, -0.0012, 0.03])
@@ -71,6 +71,10 @@ class SimulationOptions:
     """The board (9 x 6 inner corners of 30 mm by default)."""
     image_size: tuple[int, int] = (1920, 1080)
     """(width, height) [px]."""
+    image_scale: float = 1.0
+    """The images rendered this many times as wide and high, K with them
+    (:meth:`pincal.model.camera.Intrinsics.scaled`): 0.5 renders a quarter of the pixels, four
+    times as fast, the board's corners then half as finely placed."""
     K: tuple = tuple(map(tuple, KINECT_K))
     """Camera matrix [px]."""
     dist: tuple = tuple(KINECT_DIST)
@@ -168,10 +172,11 @@ class SimulationOptions:
     joints' readings), drawn from the seed."""
     compressed: bool = False
     """The recording's frames as PNG sensor_msgs/CompressedImage (else mono8 Image)."""
-    hold_s: float = 1.0
-    move_s: float = 1.5
-    moving_every: int = 4
-    joint_rate_hz: float = 50.0
+    hold_s: float = Timing.hold_s
+    move_s: float = Timing.move_s
+    moving_every: int = Timing.moving_every
+    joint_rate_hz: float = Timing.joint_rate_hz
+    """A recording's timing (:class:`pincal.simulate.recording.Timing`)."""
 
 
 @dataclass(frozen=True)
@@ -374,7 +379,8 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
         tool_T_board = _bracket_mount(opts.board, rng)
     mis = rng.normal(0, 1, 3)
     mis = np.radians(opts.camera_misalignment_deg) * mis / np.linalg.norm(mis)
-    intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float), opts.image_size)
+    intr = Intrinsics(np.array(opts.K, float), np.array(opts.dist, float),
+                      opts.image_size).scaled(opts.image_scale)
     iv = intr.vector()
     span = joint_spans(nominal, np.radians(sweep_range_deg(opts)))
     lo, hi = nominal.limits()
@@ -404,7 +410,7 @@ def build_rig(nominal: KinematicModel, opts: SimulationOptions,
             rig = Rig(actual, cam, tool_T_board, intr, home)
         score = _count_visible(rig, sweep_poses(home, opts.sweep_count, span, lo, hi),
                                opts.board, iv,
-                               opts.image_size, opts.max_tilt_deg)
+                               intr.image_size, opts.max_tilt_deg)
         if score > best_score:
             best, best_score = rig, score
         # the paper's zero home is kept when an operator would lose at most a tenth of it
@@ -445,6 +451,19 @@ def _moved(rig: Rig, opts: SimulationOptions) -> Rig:
         extra[j] = twist
         actual = actual.with_corrections(actual.corrections + extra)
     return replace(rig, sensor=sensor, target=target, actual=actual)
+
+
+def extra_poses(path, kin: KinematicModel) -> list[tuple[str, np.ndarray]]:
+    """``--poses``: [(image name, chain joint values)] of a joints.csv (a plan's output: the
+    next.csv of ``plan --task`` carries each pose's predicted accuracy after the joints, which
+    is passed over)."""
+    from ..inputs.captures import read_joints_csv
+
+    header, names, table = read_joints_csv(Path(path), None)
+    keep = [k for k, h in enumerate(header) if h not in PLAN_COLUMNS]
+    header, table = [header[k] for k in keep], table[:, keep]
+    Q = table[:, kin.column_indices(list(header), f"{path} header")]
+    return list(zip(names, Q, strict=True))
 
 
 def sweep_range_deg(opts: SimulationOptions) -> float:
@@ -510,65 +529,6 @@ def freehand_poses(board: BoardSpec, intrinsics: Intrinsics, count: int,
 
 
 # ------------------------------------------------------------------------------ rendering
-_WORK: dict = {}
-
-
-def _init_worker(state):
-    _WORK.clear()
-    _WORK.update(state)
-
-
-def _render_one(job):
-    path, camera_T_board, occluder, seed = job[:4]
-    scene = job[4] if len(job) > 4 else None
-    bodies = None
-    if scene is not None and _WORK.get("links") is not None:  # (joint values, camera_T_root)
-        q, camera_T_root = scene
-        R, t = camera_T_root[:3, :3], camera_T_root[:3, 3]
-        at = dict(zip(_WORK["joint_names"], q, strict=True))
-        bodies = [(V @ R.T + t, F) for _, V, F in _WORK["links"].at(at, _WORK["corrections"])]
-    rng = np.random.default_rng(seed)
-    img = _render.render(camera_T_board, _WORK["board"], _WORK["intr"], _WORK["table"],
-                         _WORK["look"], rng, occluder, _WORK.get("realism"), bodies)
-    _render.write_png(path, img)
-    return str(path)
-
-
-def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress=None,
-               realism=None, links=None):
-    """Render and write every (path, camera_T_board, occluder, seed[, (joint values,
-    camera_T_root)]) job, in parallel. ``links``: (:class:`pincal.body.meshes.RobotMeshes`, the
-    actual robot's corrections {joint: twist}) to draw the robot in the jobs that place it."""
-    table = _render.UndistortionTable(intrinsics.vector(), intrinsics.image_size)
-    state = {"board": board, "intr": intrinsics.vector(), "table": table, "look": look,
-             "realism": realism, "links": links[0] if links else None,
-             "corrections": links[1] if links else None,
-             "joint_names": list(links[1]) if links else None}
-    workers = workers or os.cpu_count() or 1
-    if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
-        ctx = mp.get_context("fork")
-        _init_worker(state)  # inherited by the forked workers
-        with ctx.Pool(workers) as pool:
-            for _ in pool.imap_unordered(_render_one, jobs, chunksize=2):
-                if progress:
-                    progress()
-    else:
-        _init_worker(state)
-        for job in jobs:
-            _render_one(job)
-            if progress:
-                progress()
-    _WORK.clear()
-
-
-def _occluder(camera_T_board, board: BoardSpec, intr: np.ndarray) -> np.ndarray:
-    """An image polygon hiding the middle third of the board (a cable, a hand)."""
-    s = board.square_size
-    x0, x1 = board.cols * s / 3.0, 2.0 * board.cols * s / 3.0
-    y0, y1 = -2.0 * s, (board.rows + 1) * s
-    corners = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]])
-    pc = corners @ camera_T_board[:3, :3].T + camera_T_board[:3, 3]
-    return project(pc, intr)
 
 
 # ------------------------------------------------------------------------------ simulate
@@ -607,14 +567,7 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
     freehand = freehand_poses(board, intr, opts.n_intrinsics, rng)
     extras = []
     if opts.extra_poses:
-        from ..inputs.captures import read_joints_csv
-
-        header, names, table = read_joints_csv(Path(opts.extra_poses), None)
-        # plan --task's next.csv carries each pose's predicted accuracy after the joints
-        keep = [k for k, h in enumerate(header) if h not in PLAN_COLUMNS]
-        header, table = [header[k] for k in keep], table[:, keep]
-        Qx = table[:, nominal.column_indices(list(header), f"{opts.extra_poses} header")]
-        for name, q in zip(names, Qx, strict=True):
+        for name, q in extra_poses(opts.extra_poses, nominal):
             (extras if visible(camera_T_board(q), board, iv, intr.image_size, opts.max_tilt_deg)
              else skipped).append((name, q))
     captures = kept + randoms + extras
@@ -646,10 +599,10 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
                       K=intr.K, dist=intr.dist, mount=opts.mount)
         moving = (moving_poses([q for _, q in captures], opts.moving_every) if opts.bag
                   else [])
-        _render_captures(opts, rig, captures, heldout, freehand, occluded_names, cap_dir,
+        render_captures(opts, rig, captures, heldout, freehand, occluded_names, cap_dir,
                          held_dir, progress_factory, moving)
         if opts.bag:
-            extra["recording"] = _write_recording(opts, nominal, captures, readings, moving,
+            extra["recording"] = write_recording(opts, nominal, captures, readings, moving,
                                                   cap_dir, intr)
     elif opts.observations in ("poses", "points"):
         truth_dir.mkdir(parents=True, exist_ok=True)
@@ -743,203 +696,6 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
     if opts.observations == "points":
         return {"tool_points": {m: p.tolist() for m, p in zip(markers, table, strict=True)}}
     return {}
-
-
-def moving_poses(poses: list, every: int) -> list[tuple[int, np.ndarray]]:
-    """(k, joint values) of the frames a recording takes while moving: in the middle of the move
-    from pose k to pose k + 1, for every ``every``-th move."""
-    if every < 1:
-        return []
-    return [(k, 0.5 * (poses[k] + poses[k + 1])) for k in range(every - 1, len(poses) - 1,
-                                                                every)]
-
-
-def recording_timeline(poses: list, moving: list, opts: SimulationOptions,
-                       t0_ns: int = 1_700_000_000 * 10 ** 9):
-    """The motion of a recording: joint states (times (M,) [ns], positions (M, n), velocities
-    (M, n)) at ``joint_rate_hz``, each pose held ``hold_s`` and a cosine move of ``move_s``
-    to the next; the times [ns] of the still frames (mid-hold) and of the moving ones (mid-move,
-    as ``moving`` lists them)."""
-    n_hold = max(int(round(opts.hold_s * opts.joint_rate_hz)), 2)
-    n_move = max(int(round(opts.move_s * opts.joint_rate_hz)), 2)
-    dt_ns = int(round(1e9 / opts.joint_rate_hz))
-    dt = dt_ns * 1e-9
-    T, Q, V, still_t, move_t = [], [], [], [], {}
-    i = 0
-    for k, q in enumerate(poses):
-        start = i
-        for _ in range(n_hold):
-            T.append(t0_ns + i * dt_ns)
-            Q.append(q)
-            V.append(np.zeros_like(q))
-            i += 1
-        still_t.append(t0_ns + start * dt_ns + (n_hold - 1) * dt_ns // 2)
-        if k + 1 < len(poses):
-            a, b = q, poses[k + 1]
-            move_start = i
-            for j in range(n_move):
-                s = (j + 1) / (n_move + 1)
-                T.append(t0_ns + i * dt_ns)
-                Q.append(a + (b - a) * 0.5 * (1 - np.cos(np.pi * s)))
-                V.append((b - a) * 0.5 * np.pi * np.sin(np.pi * s) / ((n_move + 1) * dt))
-                i += 1
-            move_t[k] = t0_ns + move_start * dt_ns + (n_move - 1) * dt_ns // 2
-    return (np.array(T, dtype=np.int64), np.array(Q), np.array(V), still_t,
-            [move_t[k] for k, _ in moving])
-
-
-def frame_name(t_ns: int, topic: str = "/camera/image_raw") -> str:
-    """A recording's frame name, ``topic@sec.nanosec``, as :mod:`pincal.inputs.recording`
-    names it."""
-    return f"{topic}@{t_ns // 10 ** 9}.{t_ns % 10 ** 9:09d}"
-
-
-def _record(bag: Path, fmt: str, joint_names, poses: list, images: list, moving: list,
-            moving_image, opts: SimulationOptions, camera, compressed: bool,
-            velocities: bool = True, drop_joint: str | None = None) -> tuple[list, list]:
-    """Write the recording of ``poses`` (timed as :func:`recording_timeline`; the still frame
-    of pose k is the image file ``images[k]``, the moving frame after pose k the file
-    ``moving_image(k)``); returns (still frame names, moving frame names)."""
-    from ..inputs.recording import write_bag
-    from ..vision.detect import read_gray
-
-    T, Q, V, still_t, move_t = recording_timeline(poses, moving, opts)
-    frames = sorted([(t, p) for t, p in zip(still_t, images, strict=True)]
-                    + [(t, moving_image(k)) for t, (k, _) in zip(move_t, moving, strict=True)])
-    joints = list(joint_names)
-    if drop_joint:
-        keep = [i for i, n in enumerate(joints) if n != drop_joint]
-        joints, Q, V = [joints[i] for i in keep], Q[:, keep], V[:, keep]
-    write_bag(bag, fmt, joints, T, Q, V if velocities else None,
-              ((t, read_gray(p)) for t, p in frames), camera=camera,
-              image_topic="/camera/image_raw", compressed=compressed)
-    return [frame_name(t) for t in still_t], [frame_name(t) for t in move_t]
-
-
-def _recording_block(bag: Path, image_topic: str, camera_info: bool,
-                     still: dict | None = None) -> dict:
-    """capture.yaml's ``recording`` block of a recording written by :func:`_record`."""
-    block = {"path": bag.name, "image_topic": image_topic, "joint_topic": "/joint_states"}
-    if camera_info:
-        block["camera_info_topic"] = "/camera/camera_info"
-    if still:
-        block["still"] = still
-    return block
-
-
-def recording_of_capture(captures: Path, out: Path, fmt: str = "ros2-mcap",
-                         compressed: bool = False, camera: tuple | None = None,
-                         camera_info_in_yaml: bool = False, drop_joint: str | None = None,
-                         image_topic: str = "/camera/image_raw",
-                         opts: SimulationOptions | None = None) -> tuple[Path, list[str]]:
-    """A capture folder ``out`` whose robot images are a recording of the folder
-    ``captures``' images and joints.csv (timed as :func:`recording_timeline`; every moving
-    frame shows the next pose's image: what it shows does not matter, the fit must leave it
-    out; ROS 1 joint states without velocities), its intrinsics/ copied. ``camera`` =
-    (K, dist, (w, h)) writes camera_info messages; ``drop_joint`` leaves a joint out of the
-    joint states. Returns (``out``, the moving frames' names). For tests and benchmarks of the
-    recording path."""
-    import shutil
-
-    import yaml
-
-    from ..inputs.captures import read_joints_csv
-
-    opts = opts or SimulationOptions()
-    header, names, table = read_joints_csv(captures / "joints.csv", captures / "images")
-    poses = list(table)
-    moving = moving_poses(poses, opts.moving_every)
-    out.mkdir(parents=True)
-    bag = out / ("robot.bag" if fmt == "ros1" else "robot")
-    _, moved = _record(bag, fmt, header, poses, [captures / "images" / n for n in names],
-                       moving, lambda k: captures / "images" / names[k + 1], opts, camera,
-                       compressed, velocities=fmt != "ros1", drop_joint=drop_joint)
-    doc = yaml.safe_load((captures / "capture.yaml").read_text())
-    doc.pop("camera", None)
-    doc["recording"] = _recording_block(bag, image_topic, camera_info_in_yaml)
-    (out / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    if (captures / "intrinsics").is_dir():
-        shutil.copytree(captures / "intrinsics", out / "intrinsics")
-    return out, moved
-
-
-def _write_recording(opts, nominal, captures, readings, moving, cap_dir: Path, intr) -> dict:
-    """captures/images and joints.csv turned into a recording beside capture.yaml (they are
-    removed); returns truth.json's record of it."""
-    import shutil
-
-    import yaml
-
-    names = [nm for nm, _ in captures]
-    poses = [readings[nm] for nm in names]  # what the encoders say, corruptions included
-    bag = cap_dir / ("robot.bag" if opts.bag == "ros1" else "robot")
-    still, moved = _record(bag, opts.bag, nominal.joint_names, poses,
-                           [cap_dir / "images" / nm for nm in names], moving,
-                           lambda k: cap_dir / "moving" / f"m{k:03d}.png", opts,
-                           (intr.K, intr.dist, intr.image_size), opts.compressed)
-    shutil.rmtree(cap_dir / "images")
-    shutil.rmtree(cap_dir / "moving", ignore_errors=True)
-    (cap_dir / "joints.csv").unlink()
-    ypath = cap_dir / "capture.yaml"
-    doc = yaml.safe_load(ypath.read_text())
-    doc["recording"] = _recording_block(bag, "/camera/image_raw", True,
-                                        {"max_joint_speed": 0.002, "window": 0.2})
-    ypath.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return {"path": bag.name, "format": opts.bag, "compressed": opts.compressed,
-            "frames": dict(zip(still, names, strict=True)), "moving_frames": moved}
-
-
-def _render_captures(opts, rig: Rig, captures, heldout, freehand, occluded_names, cap_dir,
-                     held_dir, progress_factory, moving=()) -> None:
-    board, intr = opts.board, rig.intrinsics
-    iv = intr.vector()
-
-    def camera_T_board(q):
-        return rig.camera_T_board(q)[0]
-
-    links = None
-    if opts.draw_links:
-        from ..body.collision import package_dirs
-        from ..body.meshes import RobotMeshes
-
-        links = (RobotMeshes(rig.actual.source, package_dirs()),
-                 dict(zip(rig.actual.joint_names, np.asarray(rig.actual.corrections),
-                          strict=True)))
-    mount = Mount(rig.mount)
-
-    def scene(q):
-        """(joint values, camera_T_root) for drawing the robot, or None."""
-        if links is None:
-            return None
-        F = rig.actual.forward(rig.joints(q))[0]
-        return (rig.joints(q)[0],
-                rig.sensor @ invert(F) if mount.in_hand else np.asarray(rig.sensor))
-
-    jobs = []
-    seeds = np.random.SeedSequence(
-        [opts.seed, 1] + ([] if opts.noise_seed is None else [opts.noise_seed])).spawn(
-        len(captures) + len(heldout) + len(freehand))
-    for k, (name, q) in enumerate(captures):
-        T = camera_T_board(q)
-        occ = _occluder(T, board, iv) if name in occluded_names else None
-        jobs.append((cap_dir / "images" / name, T, occ, seeds[k], scene(q)))
-    for k, (name, q) in enumerate(heldout):
-        jobs.append((held_dir / "images" / name, camera_T_board(q), None,
-                     seeds[len(captures) + k], scene(q)))
-    for k, T in enumerate(freehand):
-        jobs.append((cap_dir / "intrinsics" / f"i{k:02d}.png", T, None,
-                     seeds[len(captures) + len(heldout) + k]))
-    if moving:  # a recording's frames taken while the arm moves (seeded apart)
-        (cap_dir / "moving").mkdir(parents=True, exist_ok=True)
-        more = np.random.SeedSequence([opts.seed, 3]).spawn(len(moving))
-        for (k, q), seed in zip(moving, more, strict=True):
-            jobs.append((cap_dir / "moving" / f"m{k:03d}.png", camera_T_board(q), None, seed,
-                         scene(q)))
-    progress = progress_factory(len(jobs), "rendering") if progress_factory else None
-    render_all(jobs, board, intr, opts.look, opts.workers, progress.update if progress else None,
-               opts.realism, links)
-    if progress:
-        progress.close()
 
 
 def _options_dict(opts: SimulationOptions) -> dict:

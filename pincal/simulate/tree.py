@@ -33,7 +33,8 @@ from ..outputs.folder import check_writable
 from ..outputs.urdf import write_corrected_urdf
 from ..plan.visibility import visible
 from ..vision import render as _render
-from .rig import KINECT_DIST, freehand_poses
+from .cache import one_at_a_time, rendered
+from .rig import KINECT_DIST, extra_poses, freehand_poses
 
 D435_K = ((615.0, 0.0, 320.0), (0.0, 615.0, 240.0), (0.0, 0.0, 1.0))
 """A 640 x 480 RGB-D colour camera's matrix [px] (a head camera's)."""
@@ -75,6 +76,9 @@ class TreeSimulation:
     marker_size: float = 0.015
     dictionary: str = "DICT_5X5_250"
     image_size: tuple = (1280, 960)
+    image_scale: float = 1.0
+    """The images rendered this many times as wide and high, K with them (as
+    :attr:`pincal.simulate.rig.SimulationOptions.image_scale`)."""
     K: tuple = ((900.0, 0.0, 640.0), (0.0, 900.0, 480.0), (0.0, 0.0, 1.0))
     dist: tuple = tuple(KINECT_DIST)
     n_intrinsics: int = 12
@@ -144,7 +148,7 @@ class TreeRig:
         self.compliant = np.array([cj.kind != "prismatic" for cj in self.nominal.chain])
         self.tree, self.boards = tree, sim.boards()
         self.intr = Intrinsics(np.array(sim.K, float), np.array(sim.dist, float),
-                               tuple(sim.image_size))
+                               tuple(sim.image_size)).scaled(sim.image_scale)
         lo, hi = self.nominal.limits()
         lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
         self.lo, self.hi = lo, hi
@@ -265,11 +269,15 @@ _WORK: dict = {}
 
 def _render_one(job):
     path, views, seed = job
-    rng = np.random.default_rng(seed)
     T0, b0 = views[0]
-    img = _render.render(T0, b0, _WORK["iv"], _WORK["table"], _WORK["look"], rng,
-                         others=views[1:])
-    _render.write_png(path, img)
+
+    def make(where):
+        img = _render.render(T0, b0, _WORK["iv"], _WORK["table"], _WORK["look"],
+                             np.random.default_rng(seed), others=views[1:])
+        _render.write_png(where, img)
+
+    rendered(Path(path), ("boards", _WORK["iv"], _WORK["table"].size, _WORK["look"],
+                          [(T, b) for T, b in views], seed), make)
     return path
 
 
@@ -277,17 +285,19 @@ def _render_all(jobs, intr: Intrinsics, look, workers: int) -> None:
     _WORK.update(iv=intr.vector(), look=look,
                  table=_render.UndistortionTable(intr.vector(), intr.image_size))
     workers = workers or os.cpu_count() or 1
-    if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
-        with mp.get_context("fork").Pool(workers) as pool:
-            list(pool.imap_unordered(_render_one, jobs, chunksize=2))
-    else:
-        for job in jobs:
-            _render_one(job)
+    with one_at_a_time("boards batch", intr.vector(), intr.image_size, look,
+                       [(Path(j[0]).name, *j[1:]) for j in jobs]):
+        if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
+            with mp.get_context("fork").Pool(workers) as pool:
+                list(pool.imap_unordered(_render_one, jobs, chunksize=2))
+        else:
+            for job in jobs:
+                _render_one(job)
     _WORK.clear()
 
 
 def _capture_yaml(sim: TreeSimulation, rig: TreeRig, K=None, dist=None) -> dict:
-    cam: dict = {"image_size": list(sim.image_size)}
+    cam: dict = {"image_size": list(rig.intr.image_size)}
     if K is not None:
         cam.update(K=[list(map(float, r)) for r in K], dist=[float(v) for v in dist])
     doc = {"targets": [{"name": t.name, "frame": t.frame, "board": b.to_dict()}
@@ -414,14 +424,7 @@ def simulate_tree(urdf: str | Path, out: str | Path, sim: TreeSimulation) -> dic
     heldout = rig.random_poses(sim.n_heldout, sim, rng, "h")
     skipped = []
     if sim.extra_poses:
-        from ..inputs.captures import read_joints_csv
-        from .rig import PLAN_COLUMNS
-
-        header, names, table = read_joints_csv(Path(sim.extra_poses), None)
-        keep = [k for k, h in enumerate(header) if h not in PLAN_COLUMNS]
-        header, table = [header[k] for k in keep], table[:, keep]
-        Qx = table[:, rig.nominal.column_indices(list(header), f"{sim.extra_poses} header")]
-        for nm, q in zip(names, Qx, strict=True):
+        for nm, q in extra_poses(sim.extra_poses, rig.nominal):
             seen = rig.seen(q, sim.max_tilt_deg)
             (captures.append((nm, q, seen)) if seen else skipped.append(nm))
     if sim.observations in ("points", "poses"):

@@ -23,6 +23,7 @@ every corner; ``tests/test_simulate.py`` checks there is none.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -133,18 +134,39 @@ def realistic(img: np.ndarray, board_uv: np.ndarray, depth: float, real: Realism
     return img8
 
 
+_TABLES: dict = {}
+"""The tables made in this process, by camera: a simulation's cameras are few and a table of
+a 1920 x 1080 image takes about a second to make (one process renders many captures of one
+camera in a test run or a benchmark)."""
+_KEEP_TABLES = 4
+
+
 class UndistortionTable:
     """Normalised undistorted coordinates (x, y) of every pixel centre of one camera, with their
     image gradients, so that a sub-pixel sample at (u + du, v + dv) is read as
-    x + du dx/du + dv dx/dv (the lens is smooth: the error is below 1e-4 px within a pixel)."""
+    x + du dx/du + dv dx/dv (the lens is smooth: the error is below 1e-4 px within a pixel).
+    Made once per camera and process (:data:`_TABLES`); the arrays are read-only."""
 
-    def __init__(self, intrinsics: np.ndarray, image_size: tuple[int, int]):
+    def __new__(cls, intrinsics: np.ndarray, image_size: tuple[int, int]):
+        k = (np.asarray(intrinsics, float).tobytes(), tuple(int(v) for v in image_size))
+        table = _TABLES.get(k)
+        if table is None:
+            table = super().__new__(cls)
+            table._make(intrinsics, image_size)
+            if len(_TABLES) >= _KEEP_TABLES:
+                _TABLES.pop(next(iter(_TABLES)))
+            _TABLES[k] = table
+        return table
+
+    def _make(self, intrinsics: np.ndarray, image_size: tuple[int, int]) -> None:
         w, h = image_size
         self.size = (w, h)
         U, V = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
         self.x, self.y = undistort(U, V, intrinsics)
         self.xu, self.xv = np.gradient(self.x, axis=1), np.gradient(self.x, axis=0)
         self.yu, self.yv = np.gradient(self.y, axis=1), np.gradient(self.y, axis=0)
+        for a in (self.x, self.y, self.xu, self.xv, self.yu, self.yv):
+            a.flags.writeable = False
 
     def region(self, u0: int, v0: int, ww: int, hh: int):
         """The six tables over a region of interest."""
@@ -202,17 +224,38 @@ def render(camera_T_board: np.ndarray, board: BoardSpec, intrinsics: np.ndarray,
     if look.blur_sigma > 0:
         img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma)
     if look.vignetting:
-        uu = (np.arange(w, dtype=np.float32) - w / 2) / (w / 2)
-        vv = (np.arange(h, dtype=np.float32) - h / 2) / (h / 2)
-        r2 = (uu[None, :] ** 2 + vv[:, None] ** 2) / 2.0
-        img *= 1.0 - look.vignetting * r2
+        img *= _vignette((w, h), look.vignetting)
     if realism is not None:
         uv = project(pc, intrinsics) if np.all(pc[:, 2] > 0) else np.array([[0, 0], [w, h]])
         depth = float((R @ board.centre() + t)[2])
         return realistic(img, uv, depth, realism, rng, look.noise_sigma)
     if look.noise_sigma:
-        img += rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
-    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        noise *= np.float32(look.noise_sigma)
+        img += noise
+    np.round(img, out=img)
+    np.clip(img, 0, 255, out=img)
+    return img.astype(np.uint8)
+
+
+_VIGNETTES: dict = {}
+
+
+def _vignette(size: tuple[int, int], strength: float) -> np.ndarray:
+    """1 - strength r^2 / 2 over the image (float32, read-only), r the distance from the centre
+    in half-widths and half-heights; made once per size and strength."""
+    k = (size, float(strength))
+    if k not in _VIGNETTES:
+        w, h = size
+        uu = (np.arange(w, dtype=np.float32) - w / 2) / (w / 2)
+        vv = (np.arange(h, dtype=np.float32) - h / 2) / (h / 2)
+        v = 1.0 - strength * (uu[None, :] ** 2 + vv[:, None] ** 2) / 2.0
+        v = v.astype(np.float32)
+        v.flags.writeable = False
+        if len(_VIGNETTES) >= _KEEP_TABLES:
+            _VIGNETTES.pop(next(iter(_VIGNETTES)))
+        _VIGNETTES[k] = v
+    return _VIGNETTES[k]
 
 
 def _draw_board(img, camera_T_board, board, intrinsics, table, look) -> None:
@@ -233,7 +276,17 @@ def _draw_board(img, camera_T_board, board, intrinsics, table, look) -> None:
 
 
 def _board_region(camera_T_board, board, table, look, bg, u0, v0):
-    """Supersampled light of the pixels of one region (rows of bg), board over background."""
+    """Supersampled light of the pixels of one region (rows of bg), board over background.
+
+    Only the pixels whose samples could differ are sampled. A chessboard's squares are averaged
+    over each pixel exactly (:func:`_checker`), so its samples only place the two outlines (the
+    squares' edge against the white margin, the board's edge against the scene); a ChArUco
+    board's texture is read at every sample, but where the texels a pixel's samples read are
+    all black or all white (inside a square or a marker cell), every sample reads the same. A
+    pixel whose four corners lie on one side of both outlines (and, ChArUco, over texels of one
+    colour) has the light all its samples would give: its samples lie in the convex hull of its
+    corners, which the plane's homography keeps convex in front of the camera. Only the pixels
+    an outline or a texture edge crosses are sampled."""
     hh, ww = bg.shape
     S = look.supersample
     offs = (np.arange(S) + 0.5) / S - 0.5
@@ -241,34 +294,119 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
     R, t = camera_T_board[:3, :3], camera_T_board[:3, 3]
     Hb = np.column_stack([R[:, 0], R[:, 1], t])  # board (bx, by, 1) -> camera ray * depth
     Hinv = np.linalg.inv(Hb)
-    X, Y, Xu, Xv, Yu, Yv = table.region(u0, v0, ww, hh)
-    acc = np.zeros((hh, ww))
-    tex = _charuco_texture(board) if board.type == "charuco" else None
+    X, Y, Xu, Xv, Yu, Yv = (a.ravel() for a in table.region(u0, v0, ww, hh))
+    charuco = board.type == "charuco"
     x0, y0, x1, y1 = board.extent()
-    m = board.square_size
-    s = board.square_size
-    if tex is None:  # the squares' light over each whole pixel, once
-        checker = _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s)
-    for du in offs:
-        for dv in offs:
-            x = X + du * Xu + dv * Xv
-            y = Y + du * Yu + dv * Yv
-            q = Hinv[:, 0, None, None] * x + Hinv[:, 1, None, None] * y + Hinv[:, 2, None, None]
-            front = q[2] > 0  # the ray meets the plane in front of the camera
-            bx, by = q[0] / q[2], q[1] / q[2]
-            on_board = front & (bx >= x0 - m) & (bx < x1 + m) & (by >= y0 - m) & (by < y1 + m)
-            on_squares = (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
-            val = np.where(on_board, WHITE, bg)
-            if tex is None:
-                val = np.where(on_squares & on_board, checker, val)
-            else:
-                mapx = ((bx + s) / s * TEXELS - 0.5).astype(np.float32)
-                mapy = ((by + s) / s * TEXELS - 0.5).astype(np.float32)
-                sampled = cv2.remap(tex, mapx, mapy, cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_REPLICATE)
-                val = np.where(on_squares & on_board, sampled, val)
-            acc += val
-    return (acc / (S * S)).astype(np.float32)
+    m = s = board.square_size
+
+    def at(x, y):
+        """(in front, bx, by) of normalised points."""
+        q = Hinv[:, 0, None] * x + Hinv[:, 1, None] * y + Hinv[:, 2, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return q[2] > 0, q[0] / q[2], q[1] / q[2]
+
+    def texel(b):
+        """Texture coordinate of board coordinate b (texel i centred at -s + (i + 0.5) s / T)."""
+        return (b + s) / s * TEXELS - 0.5
+
+    n = hh * ww
+    front = np.ones(n, bool)
+    side = {k: np.ones(n, bool) for k in ("sl", "sr", "sb", "st", "bl", "br", "bb", "bt",
+                                          "sq", "bd")}
+    t_lo = np.full((2, n), np.inf)
+    t_hi = np.full((2, n), -np.inf)
+    for du in (-0.5, 0.5):
+        for dv in (-0.5, 0.5):
+            f, bx, by = at(X + du * Xu + dv * Xv, Y + du * Yu + dv * Yv)
+            front &= f
+            side["sl"] &= bx < x0
+            side["sr"] &= bx >= x1
+            side["sb"] &= by < y0
+            side["st"] &= by >= y1
+            side["bl"] &= bx < x0 - m
+            side["br"] &= bx >= x1 + m
+            side["bb"] &= by < y0 - m
+            side["bt"] &= by >= y1 + m
+            side["sq"] &= (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
+            side["bd"] &= (bx >= x0 - m) & (bx < x1 + m) & (by >= y0 - m) & (by < y1 + m)
+            if charuco:
+                for k, b in enumerate((bx, by)):
+                    tb = texel(b)
+                    t_lo[k] = np.minimum(t_lo[k], tb)
+                    t_hi[k] = np.maximum(t_hi[k], tb)
+    squares = front & side["sq"]
+    margin = front & side["bd"] & (side["sl"] | side["sr"] | side["sb"] | side["st"])
+    scene = front & (side["bl"] | side["br"] | side["bb"] | side["bt"])
+    flat = bg.ravel().astype(float)
+    out = np.empty(n)
+    out[margin] = WHITE
+    out[scene] = flat[scene]
+    if charuco:
+        tex, white = _charuco_tables(board)
+        th, tw = tex.shape
+        k = np.flatnonzero(squares)
+        # the texels bilinear reads at any sample of the pixel: floor(lo) .. floor(hi) + 1
+        i0 = np.clip(np.floor(t_lo[0, k]), 0, tw - 1).astype(int)
+        i1 = np.clip(np.floor(t_hi[0, k]) + 1, 0, tw - 1).astype(int)
+        j0 = np.clip(np.floor(t_lo[1, k]), 0, th - 1).astype(int)
+        j1 = np.clip(np.floor(t_hi[1, k]) + 1, 0, th - 1).astype(int)
+        count = (white[j1 + 1, i1 + 1] - white[j0, i1 + 1] - white[j1 + 1, i0]
+                 + white[j0, i0])
+        cells = (i1 - i0 + 1) * (j1 - j0 + 1)
+        one = (count == 0) | (count == cells)
+        out[k[one]] = tex[j0[one], i0[one]]  # every texel read the same
+        squares = np.zeros(n, bool)
+        squares[k[one]] = True
+    else:
+        checker = _checker(Hinv, *(a.reshape(hh, ww) for a in (X, Y, Xu, Xv, Yu, Yv)),
+                           s).ravel()
+        out[squares] = checker[squares]
+    mixed = np.flatnonzero(~(squares | margin | scene))
+    if len(mixed):
+        Xm, Ym, Xum, Xvm, Yum, Yvm = (a[mixed] for a in (X, Y, Xu, Xv, Yu, Yv))
+        acc = np.zeros(len(mixed))
+        for du in offs:
+            for dv in offs:
+                f, bx, by = at(Xm + du * Xum + dv * Xvm, Ym + du * Yum + dv * Yvm)
+                on_board = f & (bx >= x0 - m) & (bx < x1 + m) & (by >= y0 - m) & (by < y1 + m)
+                on_squares = (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
+                val = np.where(on_board, WHITE, flat[mixed])
+                if charuco:
+                    inside = _read_texture(tex, texel(bx), texel(by))
+                else:
+                    inside = checker[mixed]
+                acc += np.where(on_squares & on_board, inside, val)
+        out[mixed] = acc / (S * S)
+    return out.reshape(hh, ww).astype(np.float32)
+
+
+REMAP_WIDTH = 4096
+"""cv2.remap takes maps under 32767 columns: points are read in rows of this many."""
+
+
+def _read_texture(tex: np.ndarray, tx: np.ndarray, ty: np.ndarray) -> np.ndarray:
+    """The texture read bilinearly (cv2.remap, edges replicated) at texel coordinates (tx, ty)
+    of any number of points."""
+    n = len(tx)
+    rows = max(1, -(-n // REMAP_WIDTH))
+    mx = np.zeros(rows * REMAP_WIDTH, np.float32)
+    my = np.zeros(rows * REMAP_WIDTH, np.float32)
+    mx[:n], my[:n] = tx, ty
+    out = cv2.remap(tex, mx.reshape(rows, REMAP_WIDTH), my.reshape(rows, REMAP_WIDTH),
+                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.ravel()[:n]
+
+
+@lru_cache(maxsize=8)
+def _charuco_tables(board: BoardSpec) -> tuple[np.ndarray, np.ndarray]:
+    """A ChArUco board's texture (:func:`_charuco_texture`) and the integral image of its white
+    texels (cv2.integral: entry (j, i) counts the white texels above and left of it), made once
+    per board; the texture holds two levels only, BLACK and WHITE."""
+    tex = _charuco_texture(board)
+    white = cv2.integral((tex > 0.5 * (BLACK + WHITE)).astype(np.uint8)).astype(np.int64)
+    tex.flags.writeable = False
+    white.flags.writeable = False
+    return tex, white
 
 
 def _square_wave(t: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -310,4 +448,8 @@ def _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s):
 
 
 def write_png(path, image: np.ndarray) -> None:
-    cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    """An 8-bit PNG: zlib's run-length strategy at level 1, which on a noisy render writes in
+    3/4 of the default's time and a smaller file (measured on 1920 x 1080: 59 ms and 819 KB
+    against 79 ms and 984 KB), and decodes as fast."""
+    cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, 1,
+                                   cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])

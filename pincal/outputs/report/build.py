@@ -578,6 +578,7 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
                             "condition_number": fine.identifiability.condition_free,
                             "judged_at_noise": fine.identifiability.noise,
                             "unseen_directions": fine.identifiability.directions,
+                            "weak": fine.identifiability.weak_std,
                             "cannot_tell": cannot_tell(
                                 fo.kin, fine.identifiability, pm.sensor, pm.target,
                                 np.median(data.observations.joint_values, axis=0),

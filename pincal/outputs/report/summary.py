@@ -289,7 +289,7 @@ def fit_summary(rep: dict, out: Path) -> str:
     told = ident.get("cannot_tell") or []
     for entry in [e for e in told if e["kind"] != "merge"] + [e for e in told
                                                                if e["kind"] == "merge"][:2]:
-        lines.append(f"  cannot tell: {entry['text']}")
+        lines.append(f"  cannot tell: {entry.get('summary', entry['text'])}")
     he = rep.get("hand_eye")
     if he is not None:
         lines += hand_eye_lines(he)

@@ -40,6 +40,49 @@ def common_axis(kin, home: np.ndarray) -> np.ndarray | None:
     return None
 
 
+SPELLED_OUT = 6
+"""A list of parameters up to this long is spelled out in the summary; a longer one is grouped
+(:func:`grouped`), and report.json keeps every name."""
+
+
+def grouped(names: list[str]) -> str:
+    """Parameter names ``BLOCK.LABEL`` in a line a person reads at a glance: by kind (a joint's
+    origin, a placement, the intrinsics, a non-geometric term), then by joint or block, with
+    counts, e.g. ``"joint origins: 14 (l_shoulder 6, l_elbow 5, l_wrist 3); tool_T_board 2
+    (tx, ty)"``. The order is the names' own (the chain's, root first)."""
+    from ...model.parameters import TWIST_LABELS
+    from ...model.terms import BLOCKS
+
+    kinds: dict = {}
+    for name in names:
+        block, _, label = name.partition(".")
+        base = block.split("@", 1)[0]
+        if base in BLOCKS:
+            kind, key = f"{base} terms", label.rsplit("_", 1)[0] if "_" in label else label
+        elif base in ("intrinsics", "tool_points") or "_T_" in base:
+            kind, key = block, None
+        elif label in TWIST_LABELS:
+            kind, key = "joint origins", block
+        else:
+            kind, key = block, None
+        kinds.setdefault(kind, {}).setdefault(key, []).append(label)
+    parts = []
+    for kind, by_key in kinds.items():
+        n = sum(len(v) for v in by_key.values())
+        if list(by_key) == [None]:
+            labels = by_key[None]
+            parts.append(f"{kind} {n} ({', '.join(labels[:SPELLED_OUT])}"
+                         f"{', ...' if len(labels) > SPELLED_OUT else ''})")
+            continue
+        items = sorted(by_key.items(), key=lambda kv: -len(kv[1])) if len(by_key) > 4 \
+            else list(by_key.items())
+        shown = ", ".join(f"{k} {len(v)}" for k, v in items[:4])
+        more = f", {len(items) - 4} more joints" if len(items) > 4 else ""
+        parts.append(f"{kind}: {n} over {len(by_key)} joint{'s' if len(by_key) > 1 else ''} "
+                     f"({shown}{more})")
+    return "; ".join(parts)
+
+
 def cannot_tell(kin, identifiability, sensor: str, target: str, home,
                 data: str = "the images", unit: str = "px") -> list[dict]:
     """[{kind, parameters, into, text}]: 'common_axis' (all axes parallel), then 'merge' per
@@ -70,17 +113,23 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
     for kept, names in sorted(groups.items(), key=lambda kv: -len(kv[1])):
         if len(names) < 2:
             continue
-        out.append({"kind": "merge", "parameters": names, "into": [kept],
-                    "text": f"{kept} stands for {', '.join(names)} as well: {data} cannot tell "
-                            "them apart, so they are held at their start values and "
-                            f"{kept} carries their sum"})
+        tail = (f"as well: {data} cannot tell them apart, so they are held at their start "
+                f"values and {kept} carries their sum")
+        entry = {"kind": "merge", "parameters": names, "into": [kept],
+                 "text": f"{kept} stands for {', '.join(names)} {tail}"}
+        if len(names) > SPELLED_OUT:
+            entry["summary"] = (f"{kept} stands for {len(names)} parameters "
+                                f"({grouped(names)}) {tail}")
+        out.append(entry)
     weak = list(identifiability.weak)
     if weak:
         noise = identifiability.noise
         at = f" at a residual noise of {noise:.2g} {unit}" if noise is not None else ""
-        out.append({"kind": "weak", "parameters": weak, "into": [],
-                    "text": f"{', '.join(weak)} {'is' if len(weak) == 1 else 'are'} seen too "
-                            f"weakly by {data}{at} to be worth estimating: held at the start "
-                            "value (report.json's identifiability.fixed gives each one's "
-                            "predicted std)"})
+        tail = (f"seen too weakly by {data}{at} to be worth estimating: held at the start "
+                "value (report.json's identifiability.fixed gives each one's predicted std)")
+        entry = {"kind": "weak", "parameters": weak, "into": [],
+                 "text": f"{', '.join(weak)} {'is' if len(weak) == 1 else 'are'} {tail}"}
+        if len(weak) > SPELLED_OUT:
+            entry["summary"] = f"{len(weak)} parameters are {tail}: {grouped(weak)}"
+        out.append(entry)
     return out

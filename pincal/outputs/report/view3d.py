@@ -194,3 +194,24 @@ def write_view3d(fo, report: dict, path: Path, figure=None) -> Path:
             "<div id='view3d' style='width:100%;height:100vh'></div>",
             draw_calls({"view3d": fig}), "</body></html>"]
     return write_page(Path(path), page)
+
+
+def next_poses_figure(fo, report: dict, Q_next: np.ndarray) -> dict:
+    """The 3-D view of a fit with the calibrated arm drawn at the next poses to take
+    (``Q_next`` (K, n) chain joint values): the first bold, the others thin, in green (the
+    live page of ``pincal watch``)."""
+    fig = view3d_figure(fo, report)
+    cal = fo.model.state(fo.fine.x)[0]
+    ends = (cal.tool_frame, *cal.frames)
+    for k, q in enumerate(np.atleast_2d(np.asarray(Q_next, float))):
+        J = cal.joint_frames(q)[:, :3, 3]
+        label = "next pose" if k == 0 else "poses after it"
+        for e, frame in enumerate(ends):
+            P = np.vstack([[0.0, 0.0, 0.0], J[cal.supports(frame)],
+                           cal.forward(q[None], frame)[0][:3, 3]])
+            fig["data"].append(_line(P, label, "#2e7d32" if k == 0 else "#81c784",
+                                     width=8 if k == 0 else 3, group=label,
+                                     show=e == 0 and k <= 1))
+    fig["layout"]["title"]["text"] = (f"next poses (green) on the calibration as it stands, "
+                                      f"{len(np.atleast_2d(Q_next))} in all; root frame [mm]")
+    return fig
