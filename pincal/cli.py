@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError, PincalError
 from .inputs.description import robot_description
-from .inputs.robots import tree_preset, urdf_path
+from .inputs.robots import tree_preset
 from .options import FitOptions, PlanOptions, flag_of
 from .outputs.report.summary import table
 from .version import __version__
@@ -187,88 +187,19 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _pairs(text: str, flag: str) -> list[tuple[str, str]]:
-    """'A=B,C=D' as [(A, B), (C, D)]; else bad input naming the flag."""
-    out = []
-    for item in text.split(","):
-        name, eq, value = item.partition("=")
-        if not eq or not name.strip() or not value.strip():
-            raise InputError(f"{flag} takes NAME=VALUE,..., not '{text}'", culprit=flag)
-        out.append((name.strip(), value.strip()))
-    return out
-
-
 def _simulate_tree(args) -> int:
-    """``simulate`` of a tree (:mod:`pincal.simulate.tree`)."""
-    from .simulate.tree import TreeSimulation, simulate_tree
-    from .vision.render import Look
+    """``simulate`` of a tree (:mod:`pincal.commands.simulate_tree`)."""
+    from .commands.simulate_tree import simulate_tree_command
 
-    preset = tree_preset(args.urdf)
-    if args.bag or args.harmonic:
-        raise InputError("simulate of a tree renders images, a tracker's points or a pose "
-                         "sensor's poses (no --bag or --harmonic)", culprit="--targets")
-    targets = (tuple(_pairs(args.targets, "--targets")) if args.targets
-               else preset.targets)
-    if args.sensor_frame:
-        sensor = None if args.sensor_frame == "world" else args.sensor_frame
-    else:
-        sensor = preset.sensor_frame if preset is not None and not args.targets else None
-    if args.home:
-        try:
-            home = {k: float(v) for k, v in _pairs(args.home, "--home")}
-        except ValueError:
-            raise InputError(f"--home takes JOINT=VALUE,... [rad] on a tree, not '{args.home}'",
-                             culprit="--home") from None
-    else:
-        home = dict(preset.home) if preset is not None else None
-    extra, distance = {}, 0.9
-    if preset is not None and not args.targets:
-        extra = {"random_range_deg": preset.random_range_deg, "spans_deg": preset.spans_deg}
-        distance = preset.camera_distance
-    sim = TreeSimulation(targets=targets, sensor_frame=sensor, seed=args.seed,
-                         n_random=args.random or 50, n_heldout=args.heldout, home=home,
-                         camera_distance=distance if args.camera_distance is None
-                         else args.camera_distance, look=Look(noise_sigma=args.noise),
-                         compliance=args.compliance, lateral=args.lateral,
-                         extra_poses=args.poses,
-                         observations=args.observations,
-                         markers=args.markers, image_scale=_image_scale(args), **extra)
-    if args.sessions > 1:
-        from dataclasses import replace
-
-        from .outputs.folder import check_writable
-
-        out = Path(args.out)
-        check_writable(out)
-        for k in range(args.sessions):
-            simulate_tree(urdf_path(args.urdf), out / f"s{k + 1}", replace(sim, session=k))
-        print(f"simulated {args.urdf} as a tree (seed {args.seed}) into {out}: {args.sessions} "
-              "sessions of the same robot, the camera and the boards moved between them "
-              f"(s1 .. s{args.sessions}, each with captures/, heldout/ and truth/)")
-        print(f"fit them together: pincal fit {args.urdf} "
-              + " ".join(str(out / f"s{k + 1}" / "captures") for k in range(args.sessions))
-              + " -o OUT/")
-        return 0
-    s = simulate_tree(urdf_path(args.urdf), args.out, sim)
-    if args.observations != "images":
-        f = f"{args.observations}.csv"
-        by = (f"a tracker (seed {args.seed}; {s['markers']} markers" if args.observations
-              == "points" else f"a pose sensor (seed {args.seed}")
-        print(f"simulated {args.urdf} as a tree seen by {by}; targets "
-              f"{', '.join(f'{n} on {f}' for n, f in targets)}) into {s['out']}:")
-        print(f"  captures/  {f} of {s['captures']} poses ({s['all_targets']} show every "
-              f"target; {s['joints']} moving joints)")
-        print(f"  heldout/   {f} of {s['heldout']} poses")
-        print("  truth/     truth.urdf, truth.json")
-        return 0
-    where = f"carried by '{sensor}'" if sensor else "fixed in front"
-    print(f"simulated {args.urdf} as a tree (seed {args.seed}; targets "
-          f"{', '.join(f'{n} on {f}' for n, f in targets)}; the camera {where}) into "
-          f"{s['out']}:")
-    print(f"  captures/  {s['captures']} robot images ({s['all_targets']} show every board; "
-          f"{s['joints']} moving joints), {s['intrinsics']} intrinsics images")
-    print(f"  heldout/   {s['heldout']} images (K and dist given)")
-    print("  truth/     truth.urdf, truth.json")
+    for line in simulate_tree_command(
+            args.urdf, args.out, targets=args.targets, sensor_frame=args.sensor_frame,
+            home=args.home, seed=args.seed, random=args.random, heldout=args.heldout,
+            camera_distance=args.camera_distance, noise=args.noise,
+            compliance=args.compliance, lateral=args.lateral, poses=args.poses,
+            observations=args.observations, markers=args.markers,
+            image_scale=_image_scale(args), sessions=args.sessions, bag=args.bag,
+            harmonic=args.harmonic):
+        print(line)
     return 0
 
 

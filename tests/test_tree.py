@@ -518,7 +518,7 @@ def test_watch_follows_a_tree(tree_fits, tmp_path):
     task = tmp_path / "task.csv"
     task.write_text("\n".join(["id" + lines[0][len("image"):], *lines[1:4]]) + "\n")
     live, out = tmp_path / "live", tmp_path / "out"
-    feeder, holder = _feeder(sim / "captures", live, out)
+    feeder, holder = _feeder(sim / "captures", live, out, batch=4)
     proc = holder["proc"] = _watch("g1", live, "-o", out, "--no-page", "--task", task,
                                    "--target-mm", "0.02", "--point", "target")
     stdout, stderr = proc.communicate(timeout=300)

@@ -44,12 +44,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _feeder(src, dst, out, extra_rows=(), timeout=60.0):
+def _feeder(src, dst, out, extra_rows=(), timeout=60.0, batch=1):
     """Copies capture.yaml and intrinsics/ now, then each image (written whole, then renamed)
-    and its joints.csv row one at a time, as a capture program would: the next one once
-    OUT/watch.json counts the row before it (watch has read it), so that watch sees each image
-    arrive alone, whatever the machine's load; it stops feeding when the watch process (put in
-    the holder it returns beside the thread) has ended."""
+    and its joints.csv row, ``batch`` at a time, as a capture program would: the next ones once
+    OUT/watch.json counts the rows before them (watch has read them), so that watch sees the
+    images arrive as they are written, whatever the machine's load; it stops feeding when the
+    watch process (put in the holder it returns beside the thread) has ended."""
     (dst / "images").mkdir(parents=True)
     shutil.copy(src / "capture.yaml", dst / "capture.yaml")
     shutil.copytree(src / "intrinsics", dst / "intrinsics")
@@ -78,7 +78,7 @@ def _feeder(src, dst, out, extra_rows=(), timeout=60.0):
             (dst / "images" / (name + ".part")).rename(dst / "images" / name)
             with open(dst / "joints.csv", "a") as fh:
                 fh.write(row + "\n")
-            if not read(k):
+            if (k % batch == 0 or k == len(lines) - 1) and not read(k):
                 return
         with open(dst / "joints.csv", "a") as fh:
             for row in extra_rows:

@@ -8,7 +8,7 @@ written so far and detects each new image once, and watch refits from the last s
 fit it writes OUT/watch.json: the images, the rows named at once (no board found, a reading the
 fit rejects against the others, a row that is not one), the RMS residual, the predicted error
 at the task poses against the target (:mod:`pincal.identify.accuracy`), what is still seen
-weakly, ``enough``; and, when no image came in the last poll, the next poses to take
+weakly, ``enough``; and, when no image came for :data:`IDLE_S`, the next poses to take
 (:func:`pincal.plan.poses.plan`: the task's criterion with a task, else D-optimal; in travel
 order). A tree's capture (capture.yaml ``targets``) is followed the same way: every board looked
 for in every image, a row per image and target, the task's every pose for each target. The
@@ -45,6 +45,9 @@ from ..outputs.report.serve import PAGE_NAME, serve
 
 POLL_S = 0.2
 """How often the folder is looked at [s]."""
+IDLE_S = 1.5
+"""The next poses are planned once no row or image has come for this long [s]: planning takes
+about a second on a six-axis arm, and an image arriving meanwhile would wait for it."""
 DEFAULT_PORT = 8765
 RESIDUAL_DRAWN_PX = 12.0
 """The live page draws each corner's residual exaggerated so that the image's RMS residual is
@@ -158,6 +161,7 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     started = time.monotonic()
     status = 130
     restore = _on_signals()
+    quiet_since = started
     try:
         _status(out, follower, state, task, wopts, urdf, "waiting for images")
         while True:
@@ -165,6 +169,8 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
             changed = follower.poll(t0)
             cap = follower.capture()
             n_ok = 0 if cap is None else len(cap.images)
+            if changed:
+                quiet_since = t0
             if changed and n_ok >= opts.min_images:
                 obs = record_of(cap, detections_from(cap, follower.found()))
                 fo = state["fo"]
@@ -185,7 +191,8 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
             elif changed:
                 _status(out, follower, state, task, wopts, urdf,
                         f"{n_ok} images with a board found, {opts.min_images} needed")
-            elif state["fo"] is not None and state["next_for"] != n_ok:
+            elif (state["fo"] is not None and state["next_for"] != n_ok
+                  and t0 - quiet_since >= IDLE_S):
                 state["next_for"] = n_ok  # idle: the next poses, for the fit as it stands
                 _next_poses(state, follower, urdf, task, wopts, out)
                 _status(out, follower, state, task, wopts, urdf, "fitted")

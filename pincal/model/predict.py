@@ -111,9 +111,24 @@ class ChainModel:
     def _extra(self, x: np.ndarray):
         return None
 
+    def corrected(self, corrections: np.ndarray) -> KinematicModel:
+        """The kinematics with joint corrections (n, 6), the last few kept: the accuracy at a
+        task's poses asks for the state at one x for every pose and parameter (a chain model
+        of Pinocchio takes a millisecond to build; 17,000 were built per minute of watch)."""
+        c = np.ascontiguousarray(corrections, float)
+        memo = self.__dict__.setdefault("_corrected_memo", {})
+        key = c.tobytes()
+        kin = memo.get(key)
+        if kin is None:
+            kin = self.kinematics.with_corrections(c)
+            if len(memo) >= 4:
+                memo.pop(next(iter(memo)))
+            memo[key] = kin
+        return kin
+
     def _state_full(self, x: np.ndarray, session: int = -1):
         pm = self.full_parameters
-        kin = self.kinematics.with_corrections(pm.joint_corrections(x))
+        kin = self.corrected(pm.joint_corrections(x))
         S, G = self.placements(x)
         if self.tree is not None:  # a session's targets, (T, 4, 4)
             T = len(self.tree.targets)
