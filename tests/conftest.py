@@ -1,10 +1,16 @@
 import os
 
-import numpy as np
-import pytest
+# BLAS on one thread in every process of the run (the two workers, their rendering pools, the
+# commands they start), before numpy loads: the fit holds it so itself (pincal.pipeline), and
+# elsewhere two workers each spinning a thread pool on small matrices oversubscribe two cores
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from pincal.inputs.robots import robot
-from pincal.model.chain import KinematicModel
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from pincal.inputs.robots import robot  # noqa: E402
+from pincal.model.chain import KinematicModel  # noqa: E402
 
 ARMS = ("offset7", "panda", "ur5", "scara4", "gantry4")
 
