@@ -194,19 +194,23 @@ def test_the_live_page_follows_a_capture_and_sigterm_writes_out(rig, tmp_path):
     assert json.loads((out / "watch.json").read_text())["state"] == "stopped"
 
 
-@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGHUP", 129)])
-def test_a_signal_ends_watch_as_ctrl_c_does(rig, tmp_path, sig, code):
+@pytest.mark.parametrize("sig, code, times", [("SIGINT", 130, 1), ("SIGHUP", 129, 1),
+                                              ("SIGTERM", 143, 2)])
+def test_a_signal_ends_watch_as_ctrl_c_does(rig, tmp_path, sig, code, times):
     """Ctrl-C and SIGHUP (a closed terminal) end watch with 128 + the signal's number, the
-    last state written, no traceback."""
+    last state written, no traceback; a second SIGTERM while watch stops (a launcher and its
+    wrapper both sending it) changes nothing."""
     live, out = tmp_path / "live", tmp_path / "out"
     live.mkdir()
     shutil.copy(rig / "sim" / "captures" / "capture.yaml", live / "capture.yaml")
     proc = _watch("offset7", live, "-o", out, "--no-page")
     _wait_for(out / "watch.json", lambda w: w["state"] == "waiting for images")
-    proc.send_signal(getattr(signal, sig))
+    for _ in range(times):
+        proc.send_signal(getattr(signal, sig))
+        time.sleep(0.02)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == code, stderr
-    assert "Traceback" not in stderr
+    assert "Traceback" not in stderr and "internal error" not in stderr
     assert json.loads((out / "watch.json").read_text())["state"] == "stopped"
 
 

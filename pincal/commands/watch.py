@@ -75,6 +75,7 @@ def _on_signals():
         return {}
 
     def stop(signum, frame):
+        _while_writing(old)  # the first one stops watch
         raise Stopped(signum)
 
     old = {}
@@ -83,6 +84,16 @@ def _on_signals():
         if sig is not None:
             old[sig] = signal.signal(sig, stop)
     return old
+
+
+def _while_writing(old: dict) -> None:
+    """While OUT is written: SIGTERM and SIGHUP ignored (a launcher and its wrapper may both
+    send one), Ctrl-C interrupts as Python's own handler does."""
+    import signal
+
+    for sig in old:
+        signal.signal(sig, signal.default_int_handler if sig == signal.SIGINT
+                      else signal.SIG_IGN)
 
 
 def _restore(old: dict) -> None:
@@ -207,8 +218,11 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
         if server is not None:
             server.shutdown()
             server.server_close()
-    _restore(restore)  # a second signal while OUT is written ends watch at once
-    return _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say)
+    _while_writing(restore)
+    try:
+        return _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say)
+    finally:
+        _restore(restore)
 
 
 def _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say) -> int:

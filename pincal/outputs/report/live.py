@@ -31,8 +31,9 @@ PAGE = """<!DOCTYPE html>
 <style>
 body{font-family:system-ui,sans-serif;max-width:1200px;margin:auto;padding:0 12px;color:#222}
 h1{font-size:22px;margin:12px 0 4px}h2{font-size:16px;margin:10px 0 6px}
-.grid{display:grid;grid-template-columns:1fr 1fr;gap:14px}
-.card{border:1px solid #ddd;border-radius:8px;padding:8px 10px;background:#fff}
+.grid{display:grid;grid-template-columns:minmax(0,1fr) minmax(0,1fr);gap:14px}
+.card{border:1px solid #ddd;border-radius:8px;padding:8px 10px;background:#fff;
+overflow-x:auto}
 .big{font-size:28px;font-weight:600}.muted{color:#666;font-size:13px}
 table{border-collapse:collapse;margin:0.4em 0}td,th{border:1px solid #ccc;padding:2px 6px;
 font-size:12px;text-align:right}.bad{background:#ffebee}
