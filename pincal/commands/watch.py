@@ -370,6 +370,7 @@ def next_sketch(fo, Q_next: np.ndarray) -> dict:
     top x-y): {"chains": [{"pose", "next", "points" [[x, y, z] ...]}], "sensor": [x, y, z] or
     None (it rides on the robot)}."""
     from ..model.geometry import invert
+    from ..outputs.report.view3d import chain_lines
 
     cal, S, _, _ = fo.model.state(fo.fine.x)
     Q = fo.data.observations.joint_values
@@ -378,12 +379,9 @@ def next_sketch(fo, Q_next: np.ndarray) -> dict:
     carried = tree.carried if tree is not None else fo.observations.mount == "eye-in-hand"
     chains = []
     for k, q in [(-1, Q[near])] + list(enumerate(Q_next)):
-        J = cal.joint_frames(q)[:, :3, 3]
-        for frame in (cal.tool_frame, *cal.frames):
-            P = np.vstack([[0.0, 0.0, 0.0], J[cal.supports(frame)],
-                           cal.forward(q[None], frame)[0][:3, 3]]) * 1e3
+        for P in chain_lines(cal, q):
             chains.append({"pose": "captured" if k < 0 else f"next {k + 1}", "next": k,
-                           "points": np.round(P, 1).tolist()})
+                           "points": np.round(P * 1e3, 1).tolist()})
     sensor = None if carried else np.round(invert(S)[:3, 3] * 1e3, 1).tolist()
     return {"chains": chains, "sensor": sensor}
 

@@ -70,9 +70,7 @@ def _feed(h, part) -> None:
             _feed(h, str(k))
             _feed(h, part[k])
         h.update(b"}")
-    elif isinstance(part, str | int | float | bool | bytes):
-        h.update(repr(part).encode())
-    else:  # frozen dataclasses (Look, Realism, BoardSpec): their repr is their value
+    else:  # numbers, strings and frozen dataclasses (Look, Realism, BoardSpec): their repr
         h.update(repr(part).encode())
 
 

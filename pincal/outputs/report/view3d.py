@@ -50,6 +50,15 @@ def _segments(pairs, name, color, width=2):
             "line": {"color": color, "width": width}, "name": name}
 
 
+def chain_lines(kin, q: np.ndarray) -> list[np.ndarray]:
+    """The arm at joint values ``q`` as polylines (K, 3) [m, root frame], one per chain of a
+    tree (root to each frame): the root, the joint origins that move the frame, the frame."""
+    J = kin.joint_frames(q)[:, :3, 3]
+    return [np.vstack([[0.0, 0.0, 0.0], J[kin.supports(frame)],
+                       kin.forward(q[None], frame)[0][:3, 3]])
+            for frame in (kin.tool_frame, *kin.frames)]
+
+
 def _poses_to_draw(Q: np.ndarray, home: np.ndarray) -> list[int]:
     """Home (the row nearest it) and the rows farthest from it and from each other."""
     d = np.linalg.norm(Q - home, axis=1)
@@ -97,14 +106,10 @@ def view3d_figure(fo, report: dict) -> dict:
     Q = data.observations.joint_values
     home = fo.rough.sweeps.home if fo.rough is not None else np.median(Q, axis=0)
     traces = []
-    ends = (nominal.tool_frame, *nominal.frames)  # every chain of a tree: root to each frame
     for k, i in enumerate(_poses_to_draw(Q, home)):
         for kin, label, color in ((nominal, "nominal chain", "#9e9e9e"),
                                   (cal, "calibrated chain", "#d32f2f")):
-            J = kin.joint_frames(Q[i])[:, :3, 3]
-            for e, frame in enumerate(ends):
-                P = np.vstack([[0.0, 0.0, 0.0], J[kin.supports(frame)],
-                               kin.forward(Q[i][None], frame)[0][:3, 3]])
+            for e, P in enumerate(chain_lines(kin, Q[i])):
                 traces.append(_line(P, label, color, group=label, show=k == 0 and e == 0,
                                     dash="dot" if kin is nominal else None))
     traces += _bodies(nominal, cal, home)
@@ -202,13 +207,9 @@ def next_poses_figure(fo, report: dict, Q_next: np.ndarray) -> dict:
     live page of ``pincal watch``)."""
     fig = view3d_figure(fo, report)
     cal = fo.model.state(fo.fine.x)[0]
-    ends = (cal.tool_frame, *cal.frames)
     for k, q in enumerate(np.atleast_2d(np.asarray(Q_next, float))):
-        J = cal.joint_frames(q)[:, :3, 3]
         label = "next pose" if k == 0 else "poses after it"
-        for e, frame in enumerate(ends):
-            P = np.vstack([[0.0, 0.0, 0.0], J[cal.supports(frame)],
-                           cal.forward(q[None], frame)[0][:3, 3]])
+        for e, P in enumerate(chain_lines(cal, q)):
             fig["data"].append(_line(P, label, "#2e7d32" if k == 0 else "#81c784",
                                      width=8 if k == 0 else 3, group=label,
                                      show=e == 0 and k <= 1))
