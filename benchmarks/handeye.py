@@ -16,7 +16,9 @@ calibrateRobotWorldHandEye (Shah, Li) on the same images' solvePnP poses, with c
 scored against the truth [mm, degrees].
 
 Goal: pincal best of all on every set; on IC's images below their own acceptance, RMS 1.5 px,
-with no guess given.
+with no guess given. Honest: the left-out images' RMS over the ``expected_px`` pincal's fit of
+the others predicts at their poses (the model's error, each pose's own and the corner noise)
+within 0.8-1.25.
 
     python benchmarks/handeye.py --ic PATH/TO/ic-charuco-handeye [--seeds 10] [--cache DIR]
 """
@@ -98,7 +100,10 @@ def px_error(kin, obs, rows, S, G, intr, which: int) -> float:
     return float(errors_by_row(model, pm.zeros(), data)[0]["px"]["rms"])
 
 
-def pincal_fit(kin, obs, keep):
+def pincal_fit(kin, obs, keep, expect_at=None):
+    """(S, G, intrinsics) of pincal's fit of the rows ``keep``; with ``expect_at`` (a row),
+    also the ``expected_px`` it predicts for a new image at that row's pose (the model's error,
+    each pose's own and the corner noise: pincal.identify.accuracy)."""
     fo = run_fit(kin, obs.subset(keep), FitOptions(params="placements"))
     _, S, G, extra = fo.model.state(fo.fine.x)
     intr = obs.camera.intrinsics
@@ -106,7 +111,14 @@ def pincal_fit(kin, obs, keep):
         from pincal.model.camera import Intrinsics
 
         intr = Intrinsics.from_vector(extra, obs.camera.image_size)
-    return S, G, intr
+    if expect_at is None:
+        return S, G, intr
+    from pincal.identify.accuracy import PointSpec
+    from pincal.outputs.report.build import accuracy_at
+
+    q = obs.joint_values(kin)[[int(expect_at)]]
+    acc = accuracy_at(fo, q, PointSpec("target"))
+    return S, G, intr, float(acc.expected_px[0])
 
 
 def closed_fit(kin, obs, keep, method):
@@ -127,14 +139,18 @@ def evaluate(folder: Path, truth: dict | None = None) -> dict:
     used = [i for i, r in enumerate(obs.images) if r.found]
     methods = ["pincal"] + list(METHODS)
     loo = {m: [] for m in methods}
+    expected = []
     for k in range(len(used)):
         keep = [used[j] for j in range(len(used)) if j != k]
-        fits = {"pincal": pincal_fit(kin, obs, keep)}
+        *fit_k, exp_k = pincal_fit(kin, obs, keep, expect_at=used[k])
+        expected.append(exp_k)
+        fits = {"pincal": tuple(fit_k)}
         fits.update({m: closed_fit(kin, obs, keep, m) for m in METHODS})
         for m, f in fits.items():
             loo[m].append(np.nan if f is None else px_error(kin, obs, used, f[0], f[1], f[2], k))
     out = {"images": len(used), "loo_px": {m: float(np.sqrt(np.nanmean(np.square(v))))
-                                           for m, v in loo.items()}}
+                                           for m, v in loo.items()},
+           "expected_px": float(np.sqrt(np.mean(np.square(expected))))}
     if truth is not None:
         from scipy.spatial.transform import Rotation
 
@@ -183,6 +199,10 @@ def main():
         print(f"{name:24} {r['images']:3d} " + " ".join(f"{px[m]:10.4f}" for m in methods)
               + f"  {best}" + ("   (held out; IC's acceptance is on the fit's own images: "
                                "below)" if truth is None else ""), flush=True)
+        ratio = px["pincal"] / r["expected_px"]
+        print(f"{'  honest':24}     pincal's expected_px {r['expected_px']:.4f} px RMS, "
+              f"observed / expected {ratio:.2f}: "
+              f"{'met' if 0.8 <= ratio <= 1.25 else 'MISSED'} (goal 0.8-1.25)", flush=True)
         if truth is not None:
             t = r["truth"]
             print(f"{'  vs truth mm/deg':24}     " + " ".join(

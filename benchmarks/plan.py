@@ -95,7 +95,7 @@ def _task_error_mm(sim: Path, out: Path, task: Path) -> float:
 
     from pincal.inputs.task import read_task
     from pincal.model.chain import KinematicModel
-    from pincal.simulate.evaluation import rigid_align
+    from pincal.model.geometry import rigid_fit as rigid_align
 
     rep = json.loads((out / "report.json").read_text())
     t = json.loads((sim / "truth" / "truth.json").read_text())

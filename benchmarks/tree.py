@@ -177,7 +177,8 @@ def one_rig(label: str, seed: int, cache: Path) -> dict:
     ev = _evaluate(name, sim / "heldout", fit / "report.json", cache / f"ev-{label}-s{seed}.json")
     observed, predicted, fo = _observed_over_predicted(name, fit, truth, sim / "heldout")
     pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+                          fo.data.observations, truth, prior=fo.fine.prior,
+                            prior_scale=fo.fine.prior_scale)
     offsets = {offset_name(fo.kin, k) for k in range(fo.kin.n)}
     z_off = np.array([z for n, z in zip(pe["names"], pe["z"], strict=True) if n in offsets])
     out = {"rig": label, "seed": seed, "rc": res["rc"], "joints": fo.kin.n,
@@ -226,7 +227,8 @@ def parameter_errors_single(fo, truth: dict, target: dict):
     from pincal.simulate.truth import parameter_errors
 
     return parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                            fo.data.observations, truth, target["name"])
+                            fo.data.observations, truth, target["name"], prior=fo.fine.prior,
+                            prior_scale=fo.fine.prior_scale)
 
 
 def _bare_g1(cache: Path) -> Path:
@@ -252,7 +254,8 @@ def _term_scores(fit: Path, sim: Path, model: str) -> dict:
                      opts=FitOptions(model=model))
     truth = json.loads((sim / "truth" / "truth.json").read_text())
     pe = parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                          fo.data.observations, truth)
+                          fo.data.observations, truth, prior=fo.fine.prior,
+                            prior_scale=fo.fine.prior_scale)
     z = np.array([v for n, v in zip(pe["names"], pe["z"], strict=True)
                   if n.startswith(("compliance.", "lateral."))])
     return {"terms": len(z), "within3": float(np.mean(np.abs(z) < 3)),

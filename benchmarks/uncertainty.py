@@ -40,8 +40,9 @@ within 0.8-1.25, for the tool point and for the pixels.
 cross-validation by pose is fitted on the others, and its held-out poses are the task
 (``predict --point target``: the reflector); observed, the tracker's points against the
 calibration's after re-registering the tracker (evaluate --reregister: the same alignment),
-predicted, sqrt(tool_mm^2 + the fit's own noise): the points' error is the model's plus the
-tracker's. Goal: observed over predicted RMS within 0.8-1.25.
+predicted, predicted.csv's ``expected_mm`` (the model's error and each pose's own, the tracker's
+noise in it: pincal.identify.pose_noise). Goals: observed over expected RMS within 0.8-1.25, and
+90-98% of the held-out poses within ``expected_p95_mm``.
 
 Run: python benchmarks/uncertainty.py [--seeds 20] [--cache DIR] [--robots scara4 gantry4]
      python benchmarks/uncertainty.py --task [--seeds 20] [--cache DIR]
@@ -66,6 +67,7 @@ from pincal.identify.fine import fine_fit  # noqa: E402
 from pincal.inputs.robots import robot  # noqa: E402
 from pincal.model.camera import Intrinsics  # noqa: E402
 from pincal.model.chain import KinematicModel  # noqa: E402
+from pincal.model.geometry import rigid_fit as rigid_align  # noqa: E402
 from pincal.model.observations import CornerObservations  # noqa: E402
 from pincal.model.parameters import ParameterMap  # noqa: E402
 from pincal.model.placement import Mount  # noqa: E402
@@ -73,7 +75,6 @@ from pincal.model.predict import chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
 from pincal.outputs.report.build import aligned_position_std  # noqa: E402
 from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
-from pincal.simulate.evaluation import rigid_align  # noqa: E402
 
 GOAL = (0.7, 1.4)
 ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20), ("scara4", 30), ("gantry4", 30))
@@ -290,7 +291,7 @@ def main_motoman(args) -> None:
     a = args.motoman
     urdf = a / "motoman_dual_leica.urdf"
     work = Path(tempfile.mkdtemp(prefix="pincal-task-motoman-"))
-    obs, pred = [], []
+    obs, pred, inside, alarms = [], [], [], []
     print("Motoman MA1400, real tracker data: each fold's held-out poses as the task")
     for f, (train, test, n) in enumerate(folds(a, work / "folds", 5, 0)):
         out = work / f"fold{f}"
@@ -312,26 +313,35 @@ def main_motoman(args) -> None:
         if r["rc"] != 0:
             raise RuntimeError(r["stderr"][-600:])
         with (out / "predicted.csv").open() as fh:
-            tool = np.array([float(row["tool_mm"]) for row in csv.DictReader(fh)])
+            table = list(csv.DictReader(fh))
+        tool = np.array([float(row["tool_mm"]) for row in table])
+        per = np.array([float(row["expected_mm"]) for row in table])
+        p95 = np.array([float(row["expected_p95_mm"]) for row in table])
         ev = out / "ev.json"
         r = run(["evaluate", str(urdf), str(test), "--calibration", str(out / "report.json"),
                  "--reregister", "-o", str(ev)])
         e = json.loads(ev.read_text())
         errs = np.array([i["position_mm_after"] for i in e["images"] if i["found"]])
-        rep = json.loads((out / "report.json").read_text())
-        noise_mm = rep["errors"]["sigma_normalised"] * rep["noise"]["position_std_m"] * 1e3
-        per = np.sqrt(tool ** 2 + 3 * noise_mm ** 2)  # the point's error and the tracker's
+        # the same session's rows at the placement held: no alarm is due
+        r = run(["evaluate", str(urdf), str(test), "--calibration", str(out / "report.json"),
+                 "-o", str(out / "ev_held.json")])
+        alarms.append(r["rc"] == 3)
         obs.append(errs)
         pred.append(per)
+        inside.append(errs <= p95)
         print(f"fold {f}: {n} poses, observed {np.sqrt(np.mean(errs ** 2)):.3f} mm RMS, "
-              f"predicted {np.sqrt(np.mean(per ** 2)):.3f} (the model's "
-              f"{np.sqrt(np.mean(tool ** 2)):.3f}, the fit's own noise {noise_mm:.3f} mm a "
-              "coordinate)", flush=True)
+              f"expected_mm {np.sqrt(np.mean(per ** 2)):.3f} (the model's part "
+              f"{np.sqrt(np.mean(tool ** 2)):.3f}); within expected_p95_mm: "
+              f"{np.mean(errs <= p95):.0%}", flush=True)
     o, p = np.concatenate(obs), np.concatenate(pred)
     ratio = np.sqrt(np.mean(o ** 2)) / np.sqrt(np.mean(p ** 2))
     lo, hi = TASK_GOAL
-    print(f"observed / predicted RMS {ratio:.2f}: {'met' if lo <= ratio <= hi else 'MISSED'} "
-          f"(goal {TASK_GOAL})")
+    held = float(np.mean(np.concatenate(inside)))
+    print(f"observed / expected_mm RMS {ratio:.2f}: {'met' if lo <= ratio <= hi else 'MISSED'} "
+          f"(goal {TASK_GOAL}); held-out poses within expected_p95_mm {held:.1%}: "
+          f"{'met' if 0.90 <= held <= 0.98 else 'MISSED'} (goal 90-98%)")
+    print(f"evaluate at the placement held (the fit's own session): exit 3 on {sum(alarms)} of "
+          f"{len(alarms)} folds: {'met' if not any(alarms) else 'MISSED'} (goal: none)")
 
 
 def main():

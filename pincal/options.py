@@ -65,6 +65,24 @@ class FitOptions:
                                "with the robust weights; report.json sessions[k].noise); "
                                "--no-session-noise: one noise level for all",
                                flag="--no-session-noise")
+    tolerance_prior: bool = _opt(True, "estimate every kinematic parameter with a Gaussian "
+                                 "prior about its URDF value, its width the robot's tolerance "
+                                 "(capture.yaml tolerances:, --tolerance-mm, --tolerance-mrad; "
+                                 "defaults in docs/method.md): the maximum a posteriori fit, "
+                                 "what the data cannot see bounded by its tolerance; "
+                                 "--no-tolerance-prior: what the data see too weakly "
+                                 "(--max-param-std-*) is held at its start instead",
+                                 flag="--no-tolerance-prior")
+    prior: str = _opt(None, "an earlier calibration's report.json: its estimate and posterior "
+                      "covariance of the kinematics as the prior (a recalibration from a few "
+                      "new images after a repair); a parameter the new data put more than "
+                      "4 sigma from it is released to its tolerance and named (report.json "
+                      "prior.released)", kind=str)
+    tolerance_mm: float = _opt(None, "[mm] the prior's width of a joint origin's translation "
+                               "(over capture.yaml's; default 2.0)", kind=float)
+    tolerance_mrad: float = _opt(None, "[mrad] the prior's width of a joint origin's rotation "
+                                 "(over capture.yaml's; default 3.0, a joint's zero 10.0, or "
+                                 "this when larger)", kind=float)
     refine_intrinsics: bool = _opt(False, "refine K and dist jointly with the kinematics "
                                    "(images only) even when capture.yaml or camera_info gives "
                                    "them; when they were calibrated from the images (a "
@@ -179,7 +197,9 @@ class FitOptions:
     xtol: float = _opt(1e-10, "stop when x changes by less than this, relatively")
     gtol: float = _opt(1e-10, "stop when the scaled gradient is below this")
     max_param_std_mm: float = _opt(1.0, "identifiability [mm]: a length direction the data would "
-                                   "estimate with a larger predicted std stays at its start")
+                                   "estimate with a larger predicted std is named as seen too "
+                                   "weakly (estimated within its tolerance; held at its start "
+                                   "with --no-tolerance-prior)")
     max_param_std_mrad: float = _opt(1.0, "identifiability [mrad]: the same for angles")
     identify_noise_px: float = _opt(0.1, "identifiability [px]: the corner noise assumed when "
                                     "predicting those stds (poses and points: their stated "

@@ -36,10 +36,15 @@ from .identify.fine import (
 )
 from .identify.models import (
     classic_model_of,
+    earlier_prior,
+    earlier_sigma,
     fine_model,
     intrinsics_covariance,
     intrinsics_prior,
+    tolerance_widths,
 )
+from .identify.pose_noise import estimate as estimate_pose_noise
+from .identify.pose_noise import sandwich
 from .identify.rough import (
     RoughModel,
 )
@@ -97,6 +102,8 @@ class FitOutcome:
     session_noise: SessionNoise | None = None
     """Several sessions: each one's own noise, by which the fit weighed it
     (:mod:`pincal.identify.variance`)."""
+    earlier: dict | None = None
+    """``--prior``: report.json ``prior`` (:func:`release_moved`)."""
     hand_eye_budget: dict | None = None
     """A fit with its kinematics held (``--params placements``): its residual's budget
     (:func:`hand_eye_budget`)."""
@@ -184,7 +191,8 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
         return fine_fit(geo_model, data.observations, x_geo if x0 is None else x0, opts,
                         corner_ids=data.unit_ids, candidates=cand_geo,
                         min_images=opts.min_images, weights=weights,
-                        prior=intrinsics_prior(obs, geo_model, opts))
+                        prior=intrinsics_prior(obs, geo_model, opts),
+                        tolerance=tolerance_widths(kin, obs, geo_model, opts))
 
     geo, noise = (fit_by_session(geo_fit, geo_model, data.observations) if opts.session_noise
                   else (geo_fit(None), None))
@@ -199,7 +207,8 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
         fine = fine_fit(model, data.observations, x0, opts, corner_ids=data.unit_ids,
                         candidates=cand, min_images=opts.min_images,
                         exclude_images=list(geo.rejected_images), reject=False, weights=w,
-                        prior=intrinsics_prior(obs, model, opts))
+                        prior=intrinsics_prior(obs, model, opts),
+                        tolerance=tolerance_widths(kin, obs, model, opts))
     finally:
         model.session_scale = None
     fine.rejected_images = dict(geo.rejected_images)
@@ -264,18 +273,34 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
     terms = getattr(model.full_parameters, "terms", None)
     geometric = None
+    earlier_info = None
+    if opts.prior and (terms is not None or opts.params in ("paper", "placements")):
+        raise InputError("--prior updates an earlier calibration's kinematics: it takes "
+                         "--model geometric and --params full or offsets", culprit="--prior")
     if terms is not None:
         fine, geometric, noise = _fine_with_terms(kin, obs, data, opts, st, Q, model, x_rough,
                                                   cand, weights)
     else:
-        def one_fit(x0):
+        widths = tolerance_widths(kin, obs, model, opts)
+        earlier = (None if not opts.prior else
+                   earlier_prior(opts.prior, model.parameters, widths))
+        if earlier is not None:  # the fit starts at the earlier calibration
+            x_rough = np.array(x_rough, float)
+            x_rough[earlier.cols] = earlier.centre()
+
+        def one_fit(x0, earlier=earlier):
             return fine_fit(model, data.observations, x_rough if x0 is None else x0, opts,
                             corner_ids=data.unit_ids, candidates=cand,
                             min_images=opts.min_images, weights=weights,
-                            prior=intrinsics_prior(obs, model, opts))
+                            prior=intrinsics_prior(obs, model, opts),
+                            tolerance=widths, earlier=earlier)
 
         fine, noise = (fit_by_session(one_fit, model, data.observations)
                        if opts.session_noise else (one_fit(None), None))
+        if earlier is not None:
+            fine, earlier_info = release_moved(fine, earlier, one_fit, model,
+                                               data.observations, earlier_sigma(opts.prior),
+                                               widths, opts.prior)
     if (obs.kind == "images" and not model.full_parameters.has_intrinsics
             and obs.camera.covariance is not None and len(obs.camera_names) == 1):
         fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
@@ -293,13 +318,141 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         bar.close()
     fo = FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
                     classic, secs, st.tracks, st.hand_eye, st.sessions,
-                    geometric=geometric, session_noise=noise)
-    if opts.params == "placements" and judge_hand_eye:
-        # the residual is the robot's pose error, one per image: the stds say so
+                    geometric=geometric, session_noise=noise, earlier=earlier_info)
+    fine.pose_noise = pose_noise_of(obs, model, data, fine)
+    if obs.kind == "images" and fine.pose_noise is not None:
+        # each image's own error counted: its corners are not independent of one another (with
+        # the kinematics held the residual is the robot's own pose error, one per image)
+        fine.covariance = sandwich(model, data.observations, fine, fine.pose_noise, fine.prior,
+                                   fine.prior_scale)
+    elif opts.params == "placements" and judge_hand_eye:
         fine.covariance = pose_error_covariance(model, data.observations, fine)
+    if opts.params == "placements" and judge_hand_eye:
         fo.hand_eye_budget = hand_eye_budget(fo, opts)
     secs["total"] = before + time.perf_counter() - t0
     return fo
+
+
+RELEASE_SIGMA = 4.0
+"""``--prior``: a parameter is released to its tolerance when freeing it lowers the cost by more
+than this squared (a score of this many standard deviations) at the earlier calibration's noise."""
+
+
+def _release_scores(model, obs, fine, earlier, released, sigma0: float, widths) -> dict:
+    """{vector index: score}: for each parameter of the earlier prior not yet released, how
+    far the new rows pull it (in standard deviations): the fall of the linearised cost
+
+        Phi(d) = |r + J d|^2 / s0^2 + (x + d - m)^T L (x + d - m)
+
+    (s0 the earlier calibration's own noise, L the prior's precision) when its part of the
+    earlier posterior is dropped (the others' marginal kept) and its tolerance takes over:
+    sqrt(min Phi - min Phi_i), a chi-square of one degree of freedom where the robot did not
+    change."""
+    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
+    r, J = model.residual_jacobian(fine.x, clean)
+    free = np.asarray(fine.free, int)
+    pos = {int(i): k for k, i in enumerate(free)}
+    Jf = J[:, free] / sigma0
+    r = r / sigma0
+    size = model.parameters.size
+    prior = fine.prior
+    total = prior.precision(size)
+    mean = np.zeros(size)
+    mean[prior.cols] = prior.centre()
+    Wi = np.linalg.inv(earlier.W)
+    C = Wi @ Wi.T
+    e_cols = np.asarray(earlier.cols, int)
+    other = total.copy()
+    other[np.ix_(e_cols, e_cols)] -= earlier.W.T @ earlier.W
+    x = np.asarray(fine.x, float)
+
+    def best(Lam):
+        L = Lam[np.ix_(free, free)]
+        dx = (x - mean)[free]
+        N = Jf.T @ Jf + L
+        b = Jf.T @ r + L @ dx
+        phi0 = float(r @ r + dx @ L @ dx)
+        return phi0 - float(b @ np.linalg.lstsq(N, b, rcond=None)[0])
+
+    base = best(total)
+    out = {}
+    for j, i in enumerate(e_cols):
+        if int(i) in released or int(i) not in pos:
+            continue
+        keep = np.ones(len(e_cols), bool)
+        keep[j] = False
+        Lam = other.copy()
+        if keep.any():
+            kc = e_cols[keep]
+            Lam[np.ix_(kc, kc)] += np.linalg.inv(C[np.ix_(keep, keep)])
+        if widths is not None and np.isfinite(widths[i]):
+            Lam[i, i] += 1.0 / widths[i] ** 2
+        out[int(i)] = float(np.sqrt(max(base - best(Lam), 0.0)))
+    return out
+
+
+def release_moved(fine: FineResult, earlier, refit, model, obs, sigma0: float, widths,
+                  source) -> tuple:
+    """(FineResult, report.json ``prior``): the fit with an earlier calibration's posterior as
+    prior N(m, P) (``--prior``), and what moved released: the parameter whose release explains
+    the new rows best (:func:`_release_scores`) when its score is above
+    :data:`RELEASE_SIGMA`, its part of the prior dropped (the tolerance bounds it) and the fit
+    made again from its solution; one at a time, at most three."""
+    from .identify.fine import Prior
+
+    Wi = np.linalg.inv(earlier.W)
+    P = Wi @ Wi.T
+    mean = earlier.centre()
+    cols = np.asarray(earlier.cols, int)
+    released: list = []
+    scores: dict = {}
+    cur = earlier
+    for _ in range(3):
+        sc = _release_scores(model, obs, fine, cur, released, sigma0, widths)
+        if not sc:
+            break
+        i = max(sc, key=sc.get)
+        if sc[i] <= RELEASE_SIGMA:
+            break
+        released.append(i)
+        scores[i] = sc[i]
+        keep = ~np.isin(cols, released)
+        cur = (Prior.from_covariance(cols[keep], P[np.ix_(keep, keep)], mean[keep])
+               if keep.any() else None)
+        fine = refit(fine.x, earlier=cur)
+        if cur is None:
+            break
+    pos = {int(i): k for k, i in enumerate(fine.free)}
+    post = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
+    std = np.sqrt(np.maximum(np.diag(P), 0.0))
+
+    def entry(i):
+        j = int(np.flatnonzero(cols == i)[0])
+        rot = model.parameters.describe(i)[1].startswith("r")
+        d = float(fine.x[i] - mean[j])
+        return {"parameter": model.parameters.names[i], "moved": d,
+                "moved_in": f"{np.degrees(d):.3g} deg" if rot else f"{d * 1e3:.3g} mm",
+                "prior_std": float(std[j]),
+                "std": float(post[pos[i]]) if i in pos else None, "sigma": scores[i]}
+
+    info = {"source": str(source), "released": [entry(i) for i in released],
+            "note": "the earlier calibration's estimate and posterior covariance were this "
+                    "fit's prior; released: the parameters the new rows pulled away from it "
+                    f"by more than {RELEASE_SIGMA:g} sigma (sigma: the fall of the cost at the "
+                    "earlier calibration's noise when the parameter is freed), estimated "
+                    "anew within their tolerance"}
+    return fine, info
+
+
+def pose_noise_of(obs: Observations, model, data: ChainData, fine: FineResult):
+    """Each pose's own error of a fit (:func:`pincal.identify.pose_noise.estimate`), at the
+    board's centre (a tree's: each target's) or the target point."""
+    centre = None
+    if obs.kind == "images":
+        centre = (np.array([b.centre() for b in obs.boards]) if obs.tree is not None
+                  else obs.board.centre())
+    return estimate_pose_noise(model, data.observations, fine, obs.kind, centre,
+                               None if obs.tree is not None else Mount(obs.mount))
 
 
 def hand_eye_budget(fo: FitOutcome, opts: FitOptions) -> dict:

@@ -341,7 +341,8 @@ def test_every_fit_and_plan_option_has_a_flag_or_a_reason():
         assert options_from(build_parser().parse_args(argv), cls) == cls()
         for f in fields(cls):
             flag = flag_of(f)
-            if flag is None or isinstance(f.default, (bool, str, tuple)):
+            if (flag is None or isinstance(f.default, (bool, str, tuple))
+                    or f.metadata["kind"] is str):
                 continue
             value = f.default * 2 if f.default else 1
             got = options_from(build_parser().parse_args(argv + [flag, str(value)]), cls)

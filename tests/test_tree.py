@@ -57,7 +57,8 @@ def _scored(urdf, fit, sim, model: str = "geometric") -> tuple[dict, object]:
     fo = fit_outcome(urdf, observations=fit / "observations.json", opts=FitOptions(model=model))
     truth = json.loads((sim / "truth" / "truth.json").read_text())
     return parameter_errors(fo.model, fo.fine.x, fo.fine.free, fo.fine.covariance,
-                            fo.data.observations, truth), fo
+                            fo.data.observations, truth, prior=fo.fine.prior,
+                            prior_scale=fo.fine.prior_scale), fo
 
 
 def _truth_errors(name: str, fit) -> tuple[dict, object]:

@@ -160,7 +160,8 @@ def test_what_the_data_cannot_see_stays_nominal():
     """A turntable held still (the first joint jitters by 0.1 mrad): by rank alone the fit moves
     joint placements by centimetres with a predicted tool std of decimetres; with the still
     joint fixed and the directions whose predicted std exceeds 1 mm / 1 mrad kept at their
-    start, no correction moves more than the data justify, and report.json says why."""
+    start, no correction moves more than the data justify, and report.json says why. By rank
+    alone with the tolerance prior (the default) what the data cannot see is bounded by it."""
     import numpy as np
 
     from pincal.options import FitOptions
@@ -168,7 +169,14 @@ def test_what_the_data_cannot_see_stays_nominal():
     from pincal.pipeline import run_fit
 
     kin, rec, corr = _turntable_held_still()
-    rank_only = FitOptions(still_joint=0.0, max_param_std_mm=1e9, max_param_std_mrad=1e9)
+    rank_only = FitOptions(still_joint=0.0, max_param_std_mm=1e9, max_param_std_mrad=1e9,
+                           tolerance_prior=False)
+    # by rank alone but with the tolerance prior: what the data cannot see is bounded by it
+    bounded = FitOptions(still_joint=0.0, max_param_std_mm=1e9, max_param_std_mrad=1e9)
+    fo = run_fit(kin, rec, bounded)
+    c = fo.model.full_parameters.joint_corrections(fo.fine.x)
+    truth_mm = np.abs(corr[:, :3]).max() * 1e3
+    assert np.abs(c[:, :3]).max() * 1e3 < 2 * truth_mm + 2
     for opts in (rank_only, FitOptions()):
         fo = run_fit(kin, rec, opts)
         c = fo.model.full_parameters.joint_corrections(fo.fine.x)

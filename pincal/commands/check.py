@@ -10,6 +10,9 @@ and the limit :data:`pincal.model.calibration.CHECK_RATIO` x r_cal, the verdict 
 * ``moved``: it is not, but re-registered it is: the camera or the board moved, the kinematics
   hold (the re-registered placements are written);
 * ``changed``: even re-registered it is above the limit: the robot changed; recalibrate.
+  check.json ``changed`` then names the parameters that moved (a fit of the new rows with the
+  calibration's posterior as prior: ``fit --prior``) and ``update`` the command that updates
+  the calibration.
 """
 
 from __future__ import annotations
@@ -35,6 +38,30 @@ def with_placements(rep: dict, placement, sensor, target) -> dict:
         by = {t["name"]: t["frame_T_board"] for t in new["targets"]}
         new["targets"] = [{**t, "frame_T_board": by[t["name"]]} for t in rep["targets"]]
     return {**rep, **new}
+
+
+def what_changed(urdf, captures, calibration_path, opts: FitOptions) -> dict:
+    """``changed``: which parameters moved, by a fit of the new rows with the calibration's
+    posterior as prior (``fit --prior``, :func:`pincal.pipeline.release_moved`), and the command
+    that updates the calibration; {} when the new rows cannot carry such a fit (too few of
+    them: the message says so)."""
+    import json
+    from dataclasses import replace
+
+    from ..errors import InputError
+    from ..pipeline import fit_outcome
+
+    earlier = json.loads(Path(calibration_path).read_text()).get("options") or {}
+    params = earlier.get("params", "full")
+    params = params if params in ("full", "offsets") else "full"
+    update = (f"pincal fit {urdf} {captures} --prior {calibration_path}"
+              + (f" --params {params}" if params != "full" else "") + " -o UPDATED/")
+    try:
+        fo = fit_outcome(urdf, captures, replace(opts, prior=str(calibration_path),
+                                                 params=params))
+    except InputError as exc:
+        return {"changed": [], "changed_note": f"no update fit: {exc}", "update": update}
+    return {"changed": (fo.earlier or {}).get("released", []), "update": update}
 
 
 def check(urdf: str | Path, captures: str | Path, calibration,
@@ -83,6 +110,8 @@ def check(urdf: str | Path, captures: str | Path, calibration,
         "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
         "placements": placement.to_report(rr.sensor, rr.target),
         "images": rows}
+    if verdict == "changed" and Path(str(cal.where)).is_file():
+        result.update(what_changed(urdf, captures, cal.where, opts))
     rep = cal.report
     if images:
         c = obs.camera

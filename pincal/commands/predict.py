@@ -46,7 +46,7 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
         target = np.tile(np.arange(T), len(Q) // T)
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                        fm.names, target)
+                        fm.names, target, cal.pose_noise())
     return ids, chain.kin.readings(Q), acc, list(chain.kin.reading_names)
 
 
@@ -58,12 +58,18 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         tree = any("@" in str(i) for i in ids)
+        expected = acc.expected_mm is not None
         w.writerow(["id", *(["target"] if tree else []), *joint_names, "tool_mm",
-                    "tool_p95_mm", "rot_deg", "target_px", "unseen"])
+                    "tool_p95_mm", "rot_deg", "target_px",
+                    *(["expected_mm", "expected_p95_mm", "expected_px"] if expected else []),
+                    "unseen"])
         for k, (name, q) in enumerate(zip(ids, Q, strict=True)):
             unseen = "; ".join(f"{p} ({v:.3g} {per_unit(p)})" for p, v in acc.unseen[k])
             first = list(str(name).rsplit("@", 1)) if tree else [name]
             w.writerow([*first, *(repr(float(v)) for v in q), f"{acc.tool_mm[k]:.6g}",
                         f"{acc.tool_p95_mm[k]:.6g}", f"{acc.rot_deg[k]:.6g}",
-                        "" if acc.target_px is None else f"{acc.target_px[k]:.6g}", unseen])
+                        "" if acc.target_px is None else f"{acc.target_px[k]:.6g}",
+                        *([f"{acc.expected_mm[k]:.6g}", f"{acc.expected_p95_mm[k]:.6g}",
+                           "" if acc.expected_px is None else f"{acc.expected_px[k]:.6g}"]
+                          if expected else []), unseen])
     return path

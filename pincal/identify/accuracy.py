@@ -125,6 +125,17 @@ class TaskAccuracy:
     """What the point is, in words."""
     relative_to: str = "the robot's base"
     """The frame the point is in, in words (a tree's carried sensor: its frame)."""
+    expected_mm: np.ndarray | None = None
+    """Per pose, the error the point will show there [mm, 1-sigma radius]: the model's
+    (``tool_mm``) and the pose's own (:mod:`pincal.identify.pose_noise`); None without a
+    per-pose error."""
+    expected_p95_mm: np.ndarray | None = None
+    """Per pose, the radius holding 95% of that error [mm]."""
+    expected_px: np.ndarray | None = None
+    """Per pose (images), the RMS distance a new image there will show between detected and
+    predicted corners [px]: the model's error, the pose's own and the corner noise."""
+    pooled_p95_mm: float | None = None
+    """The radius holding 95% of the error over all the poses at once [mm]."""
 
     def summary(self) -> dict:
         """report.json ``accuracy.task``: {poses, tool_rms_mm, tool_max_mm, rot_rms_deg,
@@ -141,7 +152,15 @@ class TaskAccuracy:
                                                        for n, v in row if n == nm),
                             "unit": per_unit(nm)}
                            for nm in names],
-                "point": self.point, "relative_to": self.relative_to}
+                "point": self.point, "relative_to": self.relative_to,
+                **({} if self.expected_mm is None else {
+                    "expected_rms_mm": float(np.sqrt(np.mean(self.expected_mm ** 2))),
+                    "expected_p95_mm": self.pooled_p95_mm,
+                    "expected_px_rms": (None if self.expected_px is None else float(
+                        np.sqrt(np.mean(self.expected_px ** 2)))),
+                    "note": "expected_*: the error a pose will show (the model's and the "
+                            "pose's own: what held-out poses are to be judged by); "
+                            "tool_rms_mm, tool_max_mm: the model's part alone"})}
 
 
 def _rigid_rows(P: np.ndarray) -> np.ndarray:
@@ -175,9 +194,21 @@ def radial(J: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("nkf,fg,nkg->n", J, C, J), 0.0))
 
 
-def p95(J: np.ndarray, C: np.ndarray, seed: int = 0) -> np.ndarray:
-    """The radius holding 95% of N(0, J_i C J_i^T) per block (module docstring)."""
+def pooled_p95(J: np.ndarray, C: np.ndarray, extra, seed: int = 0) -> float:
+    """The radius holding 95% of the errors of all the blocks at once (each N(0, J_i C J_i^T +
+    extra)), the same draws for each block [the blocks' unit]."""
+    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J) + np.asarray(extra, float)
+    lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)
+    z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, cov.shape[1])) ** 2
+    return float(np.quantile(np.sqrt(z2 @ lam.T).ravel(), 0.95))
+
+
+def p95(J: np.ndarray, C: np.ndarray, seed: int = 0, extra=None) -> np.ndarray:
+    """The radius holding 95% of N(0, J_i C J_i^T (+ ``extra``, (3, 3))) per block (module
+    docstring)."""
     cov = np.einsum("nkf,fg,nlg->nkl", J, C, J)
+    if extra is not None:
+        cov = cov + np.asarray(extra, float)
     lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)  # (N, 3)
     z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, cov.shape[1])) ** 2
     r = np.sqrt(z2 @ lam.T)  # (draws, N)
@@ -266,6 +297,20 @@ class PoseFunctions:
             return out
         return T @ self._target_in_tool(x)
 
+    def centre_observations(self):
+        """The board's centre at every pose as corner observations (one unit a pose), for
+        the model's own analytic Jacobian of its image position; None for other than
+        images."""
+        if self.kind != "images":
+            return None
+        from ..model.observations import CornerObservations
+
+        N = len(self.Q)
+        c = (np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
+             if self.tree is not None else np.tile(self.board_centre, (N, 1)))
+        return CornerObservations(self.Q, np.arange(N), np.asarray(c, float), np.zeros((N, 2)),
+                                  self.session, self.target)
+
     def pixels(self, x: np.ndarray) -> np.ndarray | None:
         """The board's centre in the image (N, 2) [px] at each pose (images only)."""
         if self.kind != "images":
@@ -287,15 +332,17 @@ def sensitivities(fns: PoseFunctions, x: np.ndarray, free: np.ndarray):
     N, F = len(fns.Q), len(free)
     Jp = np.empty((N, 3, F))
     Jr = np.empty((N, 3, F))
-    Ju = None if fns.pixels(x) is None else np.empty((N, 2, F))
+    Ju = None
+    centres = fns.centre_observations()
+    if centres is not None:  # the model's own analytic Jacobian of the centre's image
+        _, J = fns.model.residual_jacobian(x, centres)
+        Ju = J.reshape(N, 2, -1)[:, :, np.asarray(free, int)]
     for k, i in enumerate(free):
         e = np.zeros_like(x)
         e[i] = STEP
         Ta, Tb = fns.frames(x + e), fns.frames(x - e)
         Jp[:, :, k] = (Ta[:, :3, 3] - Tb[:, :3, 3]) / (2 * STEP)
         Jr[:, :, k] = log3s(Ta[:, :3, :3] @ np.transpose(Tb[:, :3, :3], (0, 2, 1))) / (2 * STEP)
-        if Ju is not None:
-            Ju[:, :, k] = (fns.pixels(x + e) - fns.pixels(x - e)) / (2 * STEP)
     Jp_a, Jr_a = aligned(P, Jp, Jr)
     return P, Jp_a, Jr_a, Ju
 
@@ -312,7 +359,7 @@ def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: Po
 
 def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
                   point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
-                  unseen_text=None, names=None, target=None) -> TaskAccuracy:
+                  unseen_text=None, names=None, target=None, pose_noise=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
     covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
     {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
@@ -347,8 +394,18 @@ def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np
             for i in np.flatnonzero(per > UNSEEN_MIN):
                 unseen[i].append((fixed, float(per[i])))
     tool_cov = np.einsum("nkf,fg,nlg->nkl", Jp_a, cov, Jp_a)
+    exp_mm = exp95 = exp_px = pooled = None
+    if pose_noise is not None:
+        Cp = np.asarray(pose_noise.point_cov, float)
+        exp_mm = np.sqrt(tool ** 2 + max(np.trace(Cp), 0.0) * 1e6)
+        exp95 = p95(Jp_a, cov, extra=Cp) * 1e3
+        pooled = pooled_p95(Jp_a, cov, Cp) * 1e3
+        if target is not None and pose_noise.twist_cov is not None:
+            exp_px = np.sqrt(target ** 2 + pose_noise.pose_px ** 2
+                             + 2 * pose_noise.unit_sigma ** 2)
     return TaskAccuracy(tool, tool_cov, tool95, rot, target, unseen, dict(unseen_text or {}),
                         point.describe("tree" if fns.tree is not None else model.mount.name,
                                        kind),
                         f"the sensor's frame '{fns.tree.sensor_frame}'"
-                        if fns.tree is not None and fns.tree.carried else "the robot's base")
+                        if fns.tree is not None and fns.tree.carried else "the robot's base",
+                        exp_mm, exp95, exp_px, pooled)

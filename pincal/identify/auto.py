@@ -21,8 +21,11 @@ TREE_AUTO_MODELS = ("geometric", "compliance", "lateral", "harmonic", "full")
 """A tree's ``--model auto`` candidates: lateral compliance beside the others."""
 
 
-AUTO_TIE = 0.005
-"""``--model auto`` keeps the simpler model unless a richer one predicts better by this share."""
+AUTO_TIE = 0.01
+"""``--model auto`` keeps the simpler model unless a richer one predicts better by this share
+(0.5% before the tolerance prior: on 60 tracked poses of an offset7 with no term in its truth,
+compliance then won by 0.56%, every fold alike, taking up what the prior left of the weakly
+seen geometry)."""
 
 
 def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
@@ -60,10 +63,21 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                                    "per_fold": [float(v) for v in per_fold]}
     best = models[0]
     for cand in models[1:]:
-        if out["candidates"][cand]["rms"] < (1 - AUTO_TIE) * out["candidates"][best]["rms"]:
+        if _better(out["candidates"][cand], out["candidates"][best]):
             best = cand
     out["chosen"] = best
     return out
+
+
+def _better(cand: dict, best: dict) -> bool:
+    """Whether a richer model beats the one kept: by more than :data:`AUTO_TIE` of its held-out
+    RMS and by more than one standard error of the folds' paired differences (the one-standard-
+    error rule, paired by fold: the folds share their rows, so their spread is the models' own
+    difference, not the rows')."""
+    d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    gain = best["rms"] - cand["rms"]
+    return gain > AUTO_TIE * best["rms"] and gain > se
 
 
 def _rms(model, x: np.ndarray, obs) -> float:

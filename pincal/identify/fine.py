@@ -81,25 +81,58 @@ class SolveResult:
 
 @dataclass(frozen=True)
 class Prior:
-    """A Gaussian prior on some parameters of x: x[cols] ~ N(0, C) (the parameters are offsets
-    from their reference, e.g. the intrinsics from calibrateCamera's estimate, C its
-    covariance). In the least squares it is the rows ``s W x[cols]`` with W^T W = C^-1 and s
-    the corner noise [px] (the pixel rows count |r|^2 = s^2 |r / s|^2, so the prior weighs
-    as the term |W x[cols]|^2 of the objective |r / s|^2 + |W x[cols]|^2)."""
+    """A Gaussian prior on some parameters of x: x[cols] ~ N(mean, C) (the parameters are
+    offsets from their reference, e.g. the intrinsics from calibrateCamera's estimate, C its
+    covariance; mean 0 unless given: an earlier calibration's estimate). In the least squares
+    it is the rows ``s W (x[cols] - mean)`` with W^T W = C^-1 and s the corner noise [px] (the
+    pixel rows count |r|^2 = s^2 |r / s|^2, so the prior weighs as the term
+    |W (x[cols] - mean)|^2 of the objective |r / s|^2 + |W (x[cols] - mean)|^2)."""
 
     cols: np.ndarray
     """Indices in x (c,)."""
     W: np.ndarray
     """(c, c) with W^T W = C^-1."""
+    mean: np.ndarray | None = None
+    """(c,) the prior's centre (None: 0)."""
 
     @classmethod
-    def from_covariance(cls, cols, C: np.ndarray) -> Prior:
+    def from_covariance(cls, cols, C: np.ndarray, mean=None) -> Prior:
         L = np.linalg.cholesky(np.asarray(C, float))
-        return cls(np.asarray(cols, int), np.linalg.inv(L))  # (L^-1)^T L^-1 = C^-1
+        return cls(np.asarray(cols, int), np.linalg.inv(L),  # (L^-1)^T L^-1 = C^-1
+                   None if mean is None else np.asarray(mean, float))
+
+    @classmethod
+    def from_widths(cls, cols, widths: np.ndarray) -> Prior:
+        """Independent x[cols[k]] ~ N(0, widths[k]^2)."""
+        return cls(np.asarray(cols, int), np.diag(1.0 / np.asarray(widths, float)))
+
+    def centre(self) -> np.ndarray:
+        return np.zeros(len(self.cols)) if self.mean is None else self.mean
+
+    def joined(self, other: Prior | None) -> Prior:
+        """This prior and another on other parameters (independent of these): one prior,
+        block-diagonal W; the other's rows on parameters this one has are dropped."""
+        if other is None:
+            return self
+        keep = ~np.isin(other.cols, self.cols)
+        cols = np.r_[self.cols, other.cols[keep]]
+        W = np.zeros((len(cols), len(cols)))
+        c = len(self.cols)
+        W[:c, :c] = self.W
+        W[c:, c:] = other.W[np.ix_(keep, keep)]
+        mean = (None if self.mean is None and other.mean is None
+                else np.r_[self.centre(), other.centre()[keep]])
+        return Prior(cols, W, mean)
+
+    def precision(self, size: int) -> np.ndarray:
+        """W^T W laid out over a vector of ``size`` parameters (P, P) [1 / unit^2]."""
+        out = np.zeros((size, size))
+        out[np.ix_(self.cols, self.cols)] = self.W.T @ self.W
+        return out
 
     def rows(self, x: np.ndarray, free: np.ndarray, scale: float):
         """(residual rows (c,), their Jacobian over x[free] (c, F)) at x, times ``scale``."""
-        r = scale * (self.W @ np.asarray(x, float)[self.cols])
+        r = scale * (self.W @ (np.asarray(x, float)[self.cols] - self.centre()))
         J = np.zeros((len(self.cols), len(free)))
         free = np.asarray(free, int)
         k, j = np.nonzero(free[:, None] == self.cols[None, :])  # free[k] is cols[j]
@@ -381,6 +414,28 @@ class FineResult:
     solves: list
     inliers: np.ndarray
     """bool per corner of the input observations."""
+    prior_widths: np.ndarray | None = None
+    """Per parameter of the map, its tolerance prior's 1-sigma width (inf: none); None when the
+    fit had no tolerance prior."""
+    prior: Prior | None = None
+    """The prior of the final solve (intrinsics and tolerances), and its scale [residual
+    units]: ``prior_scale``."""
+    prior_scale: float = 1.0
+    pose_noise: object = None
+    """Each pose's own error (:class:`pincal.identify.pose_noise.PoseNoise`), set by the
+    pipeline."""
+
+    def data_share(self) -> np.ndarray:
+        """Per free parameter, the share of its posterior precision the data give: 1 - its
+        posterior variance over its prior's (1 without a prior; 0: bounded only by its
+        tolerance)."""
+        var = np.maximum(np.diag(self.covariance), 0.0)
+        if self.prior_widths is None:
+            return np.ones(len(self.free))
+        w2 = np.asarray(self.prior_widths, float)[self.free] ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(np.isfinite(w2), 1.0 - var / w2, 1.0)
+        return np.clip(share, 0.0, 1.0)
 
 
 WEAK_GAIN = 2.0
@@ -555,11 +610,45 @@ def pose_error_covariance(model: ChainModel, obs, fine: FineResult) -> np.ndarra
     return L @ (V * np.maximum(w, 1.0)) @ V.T @ L.T
 
 
+def _prior_stds(widths, earlier: Prior | None, size: int) -> np.ndarray:
+    """Per parameter, its prior's 1-sigma width: the tolerance's, or the earlier calibration's
+    marginal std where it covers it (inf: no prior)."""
+    out = np.full(size, np.inf) if widths is None else np.array(widths, float)
+    if earlier is not None:
+        Wi = np.linalg.inv(earlier.W)  # C = W^-1 W^-T
+        out[earlier.cols] = np.sqrt(np.sum(Wi * Wi, axis=1))
+    return out
+
+
+def _bounded_words(ident: Identifiability, pm, bounded, widths) -> Identifiability:
+    """The analysis' sentences for what the data cannot see, once it is estimated with its
+    tolerance prior rather than held: 'bounded only by its tolerance (1 sigma ...)'."""
+    from dataclasses import replace as dc_replace
+
+    words = dict(ident.explanations)
+    for i in bounded:
+        name = pm.names[int(i)]
+        if name not in words:
+            continue
+        label = pm.describe(int(i))[1]
+        w = widths[int(i)] if widths is not None else np.inf
+        if not np.isfinite(w):
+            words[name] = words[name].replace("; kept at its start value", "") + (
+                "; bounded by the earlier calibration's posterior (--prior)")
+            continue
+        width = (f"{w * 1e3:.3g} mrad" if label.startswith("r") else f"{w * 1e3:.3g} mm"
+                 if pm.describe(int(i))[0].kind == "joint" else f"{w:.3g}")
+        text = words[name].replace("; kept at its start value", "")
+        words[name] = f"{text}; bounded only by its tolerance ({width}, 1 sigma)"
+    return dc_replace(ident, explanations=words)
+
+
 def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: FitOptions,
              corner_ids: np.ndarray | None = None, candidates: np.ndarray | None = None,
              min_images: int = 3, exclude_images=(), reject: bool = True,
              weights: np.ndarray | None = None, coarse: bool = False,
-             prior: Prior | None = None) -> FineResult:
+             prior: Prior | None = None, tolerance: np.ndarray | None = None,
+             earlier: Prior | None = None) -> FineResult:
     """The fine stage: identifiable set, robust solve, rejections, final solve, covariance.
 
     ``exclude_images`` (observation image indices) are left out from the start; ``reject``
@@ -576,6 +665,15 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     the fit's residual sigma when it is below the assumed noise. The analysis is repeated
     at that sigma, and when it keeps more, the fit goes on from there with them (the robust
     stages again when the narrower set had rejected rows).
+
+    ``tolerance`` (per parameter of the map, its prior's 1-sigma width, inf for none:
+    :func:`pincal.identify.tolerances.prior_widths`): every candidate with a width is estimated,
+    the identifiable set's and the rest alike, with the prior N(0, width^2) joined to
+    ``prior`` in every solve and in the covariance (the maximum a posteriori estimate and its
+    posterior). The identifiability analysis is still made on the data alone, and says what
+    the data cannot see (what is then bounded only by its tolerance). ``earlier`` (an earlier
+    calibration's posterior, ``--prior``) takes the place of the tolerance on the parameters
+    it covers.
     """
     base = np.ones(obs.n_units) if weights is None else np.asarray(weights, float)
     pm = model.parameters
@@ -638,12 +736,39 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     R0 = information(noise)  # R0^T R0 = J^T J: the analysis at P x P
     ident = identify(R0, noise)
 
+    widths = None if tolerance is None else np.asarray(tolerance, float)
+    bounded = (np.zeros(0, int) if widths is None else
+               np.array([i for i in cand if np.isfinite(widths[i])], int))
+    if earlier is not None:
+        bounded = np.union1d(bounded, np.intersect1d(earlier.cols, cand)).astype(int)
+    if len(bounded) and prior is not None:  # the intrinsics' prior bounds them alike
+        bounded = np.union1d(bounded, np.intersect1d(prior.cols, cand)).astype(int)
+
+    def widen(free):  # the data's set and every candidate with a tolerance
+        return np.union1d(np.asarray(free, int), bounded).astype(int)
+
+    def prior_of(free):
+        if not len(bounded):
+            return prior
+        kin = earlier
+        rest = (np.zeros(0, int) if widths is None else
+                np.array([i for i in bounded if np.isfinite(widths[i])], int))
+        if earlier is not None:
+            rest = np.setdiff1d(rest, earlier.cols)
+        if len(rest):
+            tp = Prior.from_widths(rest, widths[rest])
+            kin = tp if kin is None else kin.joined(tp)
+        return kin if prior is None else prior.joined(kin)
+
+    solve_prior = prior_of(None)
+
     def stages(free, x, keep):
-        return _robust_stages(model, obs, subset, x, keep, free, base, dict(excluded), opts,
-                              corner_ids, min_images, reject, prior, history, solves)
+        return _robust_stages(model, obs, subset, x, keep, widen(free), base, dict(excluded),
+                              opts, corner_ids, min_images, reject, solve_prior, history,
+                              solves)
 
     x, keep, rejected_images, rejected_corners = stages(ident.free, x, keep0)
-    if ident.weak:
+    if ident.weak and not len(bounded):
         clean = subset(keep)
         s_fit = _sigma(model, clean, x, len(ident.free), base[keep])
         # the data's own noise: that of the structural set when it fits far better (the weak
@@ -666,7 +791,19 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                 if len(rejected_images) > len(excluded) or rejected_corners:
                     x, keep, rejected_images, rejected_corners = stages(ident.free, x_s,
                                                                         keep0)
-    free = ident.free
+    if ident.weak and len(bounded):
+        # every kinematic direction is estimated within its tolerance; what the data see too
+        # weakly is still named, judged at the fit's own sigma when it is below the assumed
+        # noise (as without the prior: the names of what the data cannot see do not change)
+        s_fit = _sigma(model, subset(keep), x, len(widen(ident.free)), base[keep])
+        if s_fit < noise:
+            wider = identify(information(s_fit), s_fit)
+            if len(wider.free) > len(ident.free):
+                ident = wider
+    free = widen(ident.free)
+    prior = solve_prior
+    if len(bounded):
+        ident = _bounded_words(ident, pm, bounded, widths)
     k_u = obs.group
     clean = subset(keep)
     # the prior weighs against the residuals' own sigma, not the robust passes' floor: at
@@ -709,4 +846,6 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
     cov = sigma2 * inv / np.outer(cn, cn)
     return FineResult(x, ident, free, cov, float(np.sqrt(sigma2)),
                       {k: v for k, v in rejected_images.items() if k not in set(exclude_images)},
-                      rejected_corners, history, solves, keep)
+                      rejected_corners, history, solves, keep,
+                      _prior_stds(widths, earlier, pm.size) if len(bounded) else None, prior,
+                      float(np.sqrt(sigma2)))

@@ -25,7 +25,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
             "orientation_std", "initial_guess", "recording", "workcell", "clearance", "session",
-            "targets", "sensor_frame")
+            "targets", "sensor_frame", "tolerances")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
 LATER_KEYS = ()
 """Keys of docs/spec.md that this version does not read yet: refused, saying so, rather than
@@ -157,6 +157,9 @@ class Capture:
     frames (``images`` are then their names, ``joint_table`` their interpolated readings)."""
     scan: object = None
     """The recording's :class:`pincal.inputs.recording.Scan`."""
+    tolerances: dict | None = None
+    """capture.yaml's ``tolerances`` as given (validated: :class:`pincal.identify.tolerances.
+    Tolerances`), None when absent."""
     session: str | None = None
     """capture.yaml's ``session``: the folder's label as a session of a fit (report.json
     ``sessions[k].label``), by which ``evaluate`` and ``check`` find its placements; None: the
@@ -411,8 +414,14 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
                                 or "/" in str(session)):
         raise CaptureError(str(ypath), f"'{session}' is not a session label (a short name, "
                            "no '/')", key="session")
+    tolerances = data.get("tolerances")
+    if tolerances is not None:
+        from .tolerances import Tolerances
+
+        tolerances = Tolerances.parse(tolerances, str(ypath)).to_dict()
     cap = _read_capture(root, ypath, data, require_images)
-    return replace(cap, session=None if session is None else str(session).strip())
+    return replace(cap, session=None if session is None else str(session).strip(),
+                   tolerances=tolerances)
 
 
 TARGET_KEYS = ("name", "frame", "board", "points")
@@ -759,14 +768,18 @@ def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
 def write_capture(root: Path, board: BoardSpec, image_size: tuple[int, int], tool_frame: str,
                   joint_names: tuple[str, ...], rows: list[tuple[str, np.ndarray]],
                   K: np.ndarray | None = None, dist: np.ndarray | None = None,
-                  mount: str = "eye-to-hand") -> None:
-    """Write capture.yaml and joints.csv (the simulator's writer; images are written apart)."""
+                  mount: str = "eye-to-hand", tolerances: dict | None = None) -> None:
+    """Write capture.yaml and joints.csv (the simulator's writer; images are written apart);
+    ``tolerances``: capture.yaml's ``tolerances`` (the spread the simulator drew its errors
+    from)."""
     root.mkdir(parents=True, exist_ok=True)
     cam: dict = {"image_size": [int(image_size[0]), int(image_size[1])]}
     if K is not None:
         cam["K"] = [[float(v) for v in r] for r in np.asarray(K)]
         cam["dist"] = [float(v) for v in np.asarray(dist).ravel()]
     doc = {"board": board.to_dict(), "camera": cam, "tool_frame": tool_frame, "mount": mount}
+    if tolerances:
+        doc["tolerances"] = dict(tolerances)
     (root / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     with (root / "joints.csv").open("w", newline="") as fh:
         w = csv.writer(fh)

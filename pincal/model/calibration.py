@@ -246,17 +246,28 @@ class Calibration:
 
     def residual(self) -> tuple[float, str]:
         """(its own RMS residual, what it is): its validation on other poses when it has one
-        (the held-out figure new rows should reach), else its in-sample residual on the rows
-        kept; px for images, mm for poses and points."""
+        (the held-out figure new rows should reach), else the error a new row is expected to
+        show (report.json ``accuracy.captured.expected_px_rms`` or ``expected_rms_mm``: the
+        model's error and each pose's own) when it is above the in-sample residual on the rows
+        kept, else that; px for images, mm for poses and points."""
         rep = self.report
         val = (rep.get("accuracy") or {}).get("validation")
+        captured = (rep.get("accuracy") or {}).get("captured") or {}
         if self.kind == "images":
             if val and val.get("rms_px") is not None:
                 return float(val["rms_px"]), "validation"
-            return float(rep["residuals_px"]["rms_after"]), "in-sample"
-        if val and val.get("rms_mm") is not None:
-            return float(val["rms_mm"]), "validation"
-        return float(rep["errors"]["after"]["position_mm"]["rms"]), "in-sample"
+            own = float(rep["residuals_px"]["rms_after"])
+            exp = captured.get("expected_px_rms")
+        else:
+            if val and val.get("rms_mm") is not None:
+                return float(val["rms_mm"]), "validation"
+            own = float(rep["errors"]["after"]["position_mm"]["rms"])
+            exp = captured.get("expected_rms_mm")
+        if exp is not None and np.isfinite(exp) and exp > own:
+            # what a new row shows: the in-sample residual is low by the degrees of freedom
+            # the fit took, and misses the model's own error at a new pose
+            return float(exp), "expected"
+        return own, "in-sample"
 
     # ------------------------------------------------------------ the chain
     def joint_corrections(self, kin: KinematicModel) -> np.ndarray:
@@ -460,6 +471,13 @@ class Calibration:
             raise InputError(f"{self.where}: covariance names '{missing[0]}', not a parameter",
                              culprit=str(self.where))
         return np.array([index[n] for n in free_names], int), C
+
+    def pose_noise(self):
+        """Each pose's own error (:class:`pincal.identify.pose_noise.PoseNoise`) of report.json
+        ``noise``, None in reports before it."""
+        from .noise import PoseNoise
+
+        return PoseNoise.from_report(self.report.get("noise"))
 
     def unseen_directions(self) -> dict:
         """{fixed parameter: {parameter: coefficient}}: the combinations the data could not

@@ -175,6 +175,9 @@ class Observations:
     """A tree's boards, one per target (images)."""
     row_target: np.ndarray | None = None
     """A tree's target of each row (index into ``tree.targets``). Shape (N,)."""
+    tolerances: dict | None = None
+    """capture.yaml's ``tolerances`` (:class:`pincal.identify.tolerances.Tolerances`'s dict),
+    None for the defaults."""
 
     # ------------------------------------------------------------ sessions
     @property
@@ -377,6 +380,8 @@ class Observations:
                "joint_names": list(self.joint_header),
                "initial_guess": _guess_to_json(self.initial_guess),
                "warnings": list(self.warnings)}
+        if self.tolerances is not None:
+            out["tolerances"] = self.tolerances
         if self.sessions:
             out["sessions"] = [{"label": x.label, "source": x.source, "rows": x.rows,
                                 "initial_guess": _guess_to_json(x.initial_guess),
@@ -442,6 +447,7 @@ class Observations:
                       initial_guess=(None if mount == "tree" else
                                      parse_guess(d.get("initial_guess"), path, mount)),
                       warnings=tuple(d.get("warnings", ())),
+                      tolerances=d.get("tolerances"),
                       sessions=tuple(SessionRecord(str(x["label"]), str(x["source"]),
                                                    int(x["rows"]),
                                                    parse_guess(x.get("initial_guess"), path,
@@ -552,7 +558,7 @@ def observe(capture: Capture, progress_factory=None, robot_images_join: bool = T
                   tool_frame=capture.tool_frame, mount=capture.mount,
                   joint_header=capture.joint_header, names=capture.images,
                   joint_table=capture.joint_table, initial_guess=capture.initial_guess,
-                  warnings=capture.warnings)
+                  warnings=capture.warnings, tolerances=capture.tolerances)
     if capture.observations != "images":
         tree = ({} if getattr(capture, "tree", None) is None else
                 dict(tree=capture.tree, row_target=np.asarray(capture.row_target, int)))
@@ -572,7 +578,7 @@ def record_of(capture: Capture, det) -> Observations:
                   tool_frame=capture.tool_frame, mount=capture.mount,
                   joint_header=capture.joint_header, names=capture.images,
                   joint_table=capture.joint_table, initial_guess=capture.initial_guess,
-                  warnings=capture.warnings)
+                  warnings=capture.warnings, tolerances=capture.tolerances)
     camera = CameraRecord(det.K, det.dist, det.image_size,
                           None if not np.isfinite(det.intrinsics_rms_px)
                           else float(det.intrinsics_rms_px), det.intrinsics_std,

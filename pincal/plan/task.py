@@ -42,12 +42,21 @@ def _rms_mm(A: np.ndarray, W: np.ndarray, sigma2: float) -> float:
                  * 1e3)
 
 
+def _ridged(A0: np.ndarray) -> np.ndarray:
+    """A0 with a ridge of 1e-9 of its smallest positive diagonal entry (against an exactly
+    singular direction; relative to the smallest, not the mean: a parameter bounded only by its
+    tolerance has a diagonal 1e9 times below the seen ones', and a ridge of the mean's size had
+    moved the predicted error by half a percent)."""
+    d = np.diag(A0)
+    pos = d[d > 0]
+    ridge = 1e-9 * (pos.min() if pos.size else 1e-300)
+    return A0 + ridge * np.eye(A0.shape[0])
+
+
 def greedy_task(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float, target_mm: float,
                 n_max: int) -> TaskPlan:
     """The module docstring's greedy choice over candidates with factors S (M, d, F)."""
-    F = A0.shape[0]
-    ridge = 1e-12 * max(np.trace(A0), 1e-300) / F
-    A = A0 + ridge * np.eye(F)
+    A = _ridged(A0)
     now = _rms_mm(A, W, sigma2)
     floor = _rms_mm(A + np.einsum("mdf,mdg->fg", S, S), W, sigma2)
     chosen, after = [], []
@@ -72,7 +81,7 @@ def greedy_task(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float, tar
 
 def cumulative_mm(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float) -> list:
     """The predicted RMS after each pose of S (K, d, F) in the order given."""
-    A = A0.copy()
+    A = _ridged(A0)
     out = []
     for Si in S:
         A = A + Si.T @ Si

@@ -593,7 +593,7 @@ def simulate(urdf: str | Path, out: str | Path, opts: SimulationOptions,
             d.mkdir(parents=True, exist_ok=True)
         write_capture(cap_dir, board, intr.image_size, tool, nominal.reading_names,
                       [(nm, nominal.readings(readings[nm])) for nm, _ in captures],
-                      mount=opts.mount)
+                      mount=opts.mount, tolerances=drawn_tolerances(opts))
         write_capture(held_dir, board, intr.image_size, tool, nominal.reading_names,
                       [(nm, nominal.readings(q)) for nm, q in heldout],
                       K=intr.K, dist=intr.dist, mount=opts.mount)
@@ -655,7 +655,8 @@ def _write_measured(opts, rig: Rig, nominal, tool, captures, readings, heldout, 
     from ..inputs.measurements import write_points_csv, write_poses_csv
 
     doc = {"observations": opts.observations, "tool_frame": tool, "mount": opts.mount,
-           "position_std": opts.position_std}
+           "position_std": opts.position_std,
+           **({"tolerances": drawn_tolerances(opts)} if drawn_tolerances(opts) else {})}
     if opts.observations == "poses":
         doc["orientation_std"] = opts.orientation_std
     if opts.noise_seed is not None:  # the rig and poses of the seed, the noise drawn anew
@@ -706,3 +707,15 @@ def _options_dict(opts: SimulationOptions) -> dict:
     d["dist"] = list(opts.dist)
     return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist")
                                  else str(o)))
+
+
+def drawn_tolerances(opts) -> dict | None:
+    """capture.yaml's ``tolerances`` of a simulated rig: the spread its joint errors were drawn
+    from (every origin component and zero, ``joint_error_m`` and ``joint_error_rad``), so that
+    the fit's prior is the simulator's own; None (the defaults) when no error was drawn (a
+    truth URDF given instead)."""
+    if not (opts.joint_error_m > 0 and opts.joint_error_rad > 0):
+        return None
+    mrad = round(float(opts.joint_error_rad) * 1e3, 6)
+    return {"translation_mm": round(float(opts.joint_error_m) * 1e3, 6), "rotation_mrad": mrad,
+            "offset_mrad": mrad}

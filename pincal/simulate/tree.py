@@ -34,7 +34,7 @@ from ..outputs.urdf import write_corrected_urdf
 from ..plan.visibility import visible
 from ..vision import render as _render
 from .cache import one_at_a_time, rendered
-from .rig import KINECT_DIST, extra_poses, freehand_poses
+from .rig import KINECT_DIST, drawn_tolerances, extra_poses, freehand_poses
 
 D435_K = ((615.0, 0.0, 320.0), (0.0, 615.0, 240.0), (0.0, 0.0, 1.0))
 """A 640 x 480 RGB-D colour camera's matrix [px] (a head camera's)."""
@@ -302,7 +302,8 @@ def _capture_yaml(sim: TreeSimulation, rig: TreeRig, K=None, dist=None) -> dict:
         cam.update(K=[list(map(float, r)) for r in K], dist=[float(v) for v in dist])
     doc = {"targets": [{"name": t.name, "frame": t.frame, "board": b.to_dict()}
                        for t, b in zip(rig.tree.targets, rig.boards, strict=True)],
-           "camera": cam}
+           "camera": cam,
+           **({"tolerances": drawn_tolerances(sim)} if drawn_tolerances(sim) else {})}
     if rig.tree.carried:
         doc["sensor_frame"] = rig.tree.sensor_frame
     return doc
@@ -345,6 +346,7 @@ def _write_points(folder: Path, rig: TreeRig, sim: TreeSimulation, markers, rows
 
     folder.mkdir(parents=True, exist_ok=True)
     doc = {"observations": "points", "position_std": sim.position_std,
+           **({"tolerances": drawn_tolerances(sim)} if drawn_tolerances(sim) else {}),
            "targets": [{"name": t.name, "frame": t.frame,
                         "points": {nm: [float(v) for v in start] for nm, _, start in ms}}
                        for t, ms in zip(rig.tree.targets, markers, strict=True)]}
@@ -374,6 +376,7 @@ def _write_poses(folder: Path, rig: TreeRig, sim: TreeSimulation, rows, rng) -> 
     folder.mkdir(parents=True, exist_ok=True)
     doc = {"observations": "poses", "position_std": sim.position_std,
            "orientation_std": sim.orientation_std,
+           **({"tolerances": drawn_tolerances(sim)} if drawn_tolerances(sim) else {}),
            "targets": [{"name": t.name, "frame": t.frame} for t in rig.tree.targets]}
     if rig.tree.carried:
         doc["sensor_frame"] = rig.tree.sensor_frame

@@ -72,13 +72,20 @@ def truth_vector(model, truth: dict, target: str | None = None) -> np.ndarray:
 
 
 def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray, obs,
-                     truth: dict, target: str | None = None) -> dict:
+                     truth: dict, target: str | None = None, prior=None,
+                     prior_scale: float | None = None) -> dict:
     """{names, estimate, truth, std, z, residual_px}: per free parameter the fit's value, the
     equivalent truth x* (module docstring), its std and z; ``residual_px`` the RMS of
     f(x*) - f(x_true) (how exactly the held parameters merge: px, or m for points and
     poses).
     ``target``: the model is one chain, to that target of the tree's truth (an arm fitted
-    apart, eye-to-hand)."""
+    apart, eye-to-hand). ``prior``: the fit's (``FineResult.prior``): a fit with the tolerance
+    prior estimates what the images cannot see too, and x* is then the exact data's fit with
+    that prior at the fit's own weight (``prior_scale``, ``FineResult.prior_scale``): the
+    noise-free data fitted as the fit fitted its data, the directions they cannot see (or see
+    weakly) resolved as the fit's prior resolves them, so that x_fit - x* is what the noise
+    did. (At a vanishing weight, 1e-6, the solve of a G1's 190 parameters stopped 0.005 px
+    short of the exact data.)"""
     x_true = truth_vector(model, truth, target)
     field = _data_field(obs)
     target = _predicted(model, x_true, obs)
@@ -86,7 +93,8 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
     from ..identify.fine import solve
 
     x0 = np.asarray(x_fit, float)
-    fit = solve(model, exact, x0, np.asarray(free, int), FitOptions())
+    fit = solve(model, exact, x0, np.asarray(free, int), FitOptions(), prior=prior,
+                prior_scale=NULL_WEIGHT if prior_scale is None else prior_scale)
     res = (_predicted(model, fit.x, exact) - target).reshape(len(target), -1)
     if field == "poses":  # the position's part [m]
         res = res.reshape(-1, 4, 4)[:, :3, 3]
@@ -98,6 +106,11 @@ def parameter_errors(model, x_fit: np.ndarray, free: np.ndarray, cov: np.ndarray
         z = (est - star) / std
     return {"names": names, "estimate": est, "truth": star, "std": std, "z": z,
             "residual_px": float(np.sqrt(np.mean(np.sum(res ** 2, axis=1))))}
+
+
+NULL_WEIGHT = 1e-6
+"""The prior's weight [residual units] in the equivalent truth's solve: far below any data
+residual, enough to resolve a direction the data cannot see."""
 
 
 def _data_field(obs) -> str:

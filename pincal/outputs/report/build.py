@@ -103,7 +103,10 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
     x = fine.x
     std = np.full(pm.size, np.nan)
     std[fine.free] = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
-    free_set = set(fine.free.tolist())
+    free_set = set(np.asarray(fine.identifiability.free).tolist())
+    share = np.full(pm.size, np.nan)
+    share[fine.free] = fine.data_share()
+    widths = fine.prior_widths
     params = []
     for i, name in enumerate(pm.names):
         block, label = pm.describe(i)
@@ -122,8 +125,76 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
                        "rough": rough_v, "estimate": est, "delta": delta,
                        "std": None if not np.isfinite(std[i]) else float(std[i]),
                        "identifiable": i in free_set,
+                       "prior_std": (None if widths is None or not np.isfinite(widths[i])
+                                     else float(widths[i])),
+                       "data_share": None if not np.isfinite(share[i]) else float(share[i]),
                        "why_fixed": fine.identifiability.explanations.get(name)})
     return params
+
+
+def at_calibration(pm, fine) -> np.ndarray:
+    """The covariance of the free parameters with each sensor and target block in the tangent
+    at its calibrated value (what report.json's placements are, and where ``predict`` puts the
+    block's zero): the fit's blocks are twists x on a reference, ref . exp(x), and
+    exp(x + d) = exp(x) exp(J_r(x) d) (:func:`pincal.model.chain.jexp6`), so the covariance
+    there is A C A^T with A = J_r(x) on each block (its free components). Without it a
+    direction bounded only by its tolerance that merges into a placement (metres of it a few
+    degrees turned) had put ``predict``'s target_px 1-3% off the fit's own."""
+    from ...model.chain import jexp6
+
+    free = np.asarray(fine.free, int)
+    A = np.eye(len(free))
+    pos = {int(i): k for k, i in enumerate(free)}
+    for nm in (*getattr(pm, "sensors", (pm.sensor,)), *getattr(pm, "targets", (pm.target,))):
+        b = pm.block(nm)
+        idx = [i for i in range(b.start, b.start + 6) if i in pos]
+        if not idx or b.size != 6:  # the paper's board block has two components
+            continue
+        Jr = jexp6(np.asarray(fine.x, float)[b.start:b.start + 6])
+        k = [pos[i] for i in idx]
+        A[np.ix_(k, k)] = Jr[np.ix_([i - b.start for i in idx], [i - b.start for i in idx])]
+    return A @ fine.covariance @ A.T
+
+
+BOUNDED_SHARE = 0.5
+"""A parameter whose data give less than this share of its posterior precision is named as
+bounded (mostly) by its tolerance."""
+
+
+def bounded_entries(fo, fine) -> list:
+    """report.json ``identifiability.bounded_by_tolerance``: the estimated parameters the data
+    barely see (data share below :data:`BOUNDED_SHARE`), each with its prior and posterior std
+    and how far it moves the tool frame's origin at the captured poses at that std [mm RMS]
+    (after the root alignment), largest first."""
+    if fine.prior_widths is None:
+        return []
+    from ...identify.accuracy import PointSpec, PoseFunctions, sensitivities
+
+    share = fine.data_share()
+    pick = [k for k in range(len(fine.free)) if share[k] < BOUNDED_SHARE]
+    if not pick:
+        return []
+    pm = fo.model.parameters
+    o = fo.data.observations
+    step = max(1, len(o.joint_values) // 50)  # a spread of the captured poses is enough
+    Q = np.asarray(o.joint_values, float)[::step]
+    tgt = None if fo.observations.tree is None else np.asarray(o.target, int)[::step]
+    fns = PoseFunctions(fo.model, Q, PointSpec("origin"), fo.observations.kind, None, tgt)
+    try:
+        _, Jp, _, _ = sensitivities(fns, fine.x, fine.free[pick])
+    except Exception:  # noqa: BLE001 - a figure for the report, never a failed fit
+        Jp = None
+    std = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
+    out = []
+    for j, k in enumerate(pick):
+        i = int(fine.free[k])
+        mm = (None if Jp is None else
+              float(np.sqrt(np.mean(np.sum(Jp[:, :, j] ** 2, axis=1))) * std[k] * 1e3))
+        out.append({"parameter": pm.names[i], "prior_std": float(fine.prior_widths[i]),
+                    "std": float(std[k]), "data_share": float(share[k]),
+                    "tool_mm": mm})
+    out.sort(key=lambda e: -(e["tool_mm"] or 0.0))
+    return out
 
 
 def dh_entry(kin, model, x: np.ndarray, x_rough: np.ndarray) -> dict:
@@ -183,7 +254,8 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
     base placement is merged into the camera's, which no image can tell apart; an accuracy
     check against a tracker aligns the frames first). Outside the captured range the data say
     nothing, and with parallel axes some combinations are weakly seen: the prediction there
-    would be large and honest."""
+    would be large and honest. With a tolerance prior both are of the data-identifiable
+    parameters given the ones bounded by their tolerance alone."""
     pm = model.parameters
     kin, *_ = model.state(fine.x)
     rng = np.random.default_rng(seed)
@@ -191,9 +263,23 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
     Q = rng.uniform(lo, hi, (n, kin.n))
     T, J = kin.forward_and_jacobian(Q)
     free = fine.free
+    cov_f = fine.covariance
+    if fine.prior_widths is not None:
+        # the data's own: the parameters estimated within their tolerance alone are left out
+        # (bounded_by_tolerance reports them), as when they were held (what the gate guards
+        # against is data that do not pin down what they see)
+        # given those (the identifiable block of the posterior's information: what the fit
+        # would say of them were the others held, the rule before the prior)
+        keep = np.isin(free, np.asarray(fine.identifiability.free, int))
+        sd = np.sqrt(np.maximum(np.diag(cov_f), 1e-300))
+        info = np.linalg.pinv(cov_f / np.outer(sd, sd), rcond=1e-12) / np.outer(sd, sd)
+        sub = info[np.ix_(keep, keep)]
+        sk = np.sqrt(np.maximum(np.diag(sub), 1e-300))
+        cond = np.linalg.pinv(sub / np.outer(sk, sk), rcond=1e-12) / np.outer(sk, sk)
+        free, cov_f = free[keep], cond
     fm = model.full_parameters
     G = np.eye(pm.size)[:, free] if pm is fm else pm.full_jacobian(fine.x)[:, free]
-    cov = (G @ fine.covariance @ G.T)[fm.joint_slice, fm.joint_slice]
+    cov = (G @ cov_f @ G.T)[fm.joint_slice, fm.joint_slice]
     root = tool_position_std(T, J, cov)
     p = T[:, :3, 3]
     aligned = aligned_position_std(p, tool_position_jacobian(T, J).reshape(3 * n, -1), cov)
@@ -477,7 +563,7 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
     return task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
                          point or PointSpec("origin"), fo.observations.kind, centre,
                          fine.identifiability.directions, fine.identifiability.explanations,
-                         list(pm.names), target)
+                         list(pm.names), target, fine.pose_noise)
 
 
 def _target_entries(rep: dict, obs, data, fo, fine) -> None:
@@ -570,10 +656,14 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         "parameters": parameter_entries(fo.model, fine, fo.x_rough),
         "parameter_correlations": {"names": [pm.names[i] for i in fine.free],
                                    "matrix": np.round(correlations(cov), 6).tolist()},
-        "covariance": {"names": [pm.names[i] for i in fine.free], "matrix": cov.tolist(),
+        "covariance": {"names": [pm.names[i] for i in fine.free],
+                       "matrix": at_calibration(pm, fine).tolist(),
                        "note": "of the identifiable parameters, in their units (m, rad, px, "
                                "the terms' own): what predict propagates"},
-        "identifiability": {"n_parameters": pm.size, "n_identifiable": int(len(fine.free)),
+        "identifiability": {"n_parameters": pm.size,
+                            "n_identifiable": int(len(fine.identifiability.free)),
+                            "n_estimated": int(len(fine.free)),
+                            "bounded_by_tolerance": bounded_entries(fo, fine),
                             "fixed": fine.identifiability.explanations,
                             "condition_number": fine.identifiability.condition_free,
                             "judged_at_noise": fine.identifiability.noise,
@@ -627,6 +717,8 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     else:
         rep["noise"] = {"position_std_m": obs.position_std,
                         "orientation_std_rad": obs.orientation_std}
+    if fine.pose_noise is not None:
+        rep["noise"] = {**(rep.get("noise") or {}), **fine.pose_noise.to_report()}
         rep["errors"] = {"before": before, "rough": rough, "after": after,
                          "sigma_normalised": fine.sigma_px,
                          "note": "before: nominal model with its best placements; after: the "
@@ -659,18 +751,26 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         acc = accuracy_at(fo, Q, point, tgt)
         rep["accuracy"]["task"] = {**acc.summary(), "ids": list(ids),
                                    "tool_mm": acc.tool_mm.tolist(),
+                                   **({} if acc.expected_mm is None else {
+                                       "expected_mm": acc.expected_mm.tolist(),
+                                       "expected_p95_per_pose_mm":
+                                           acc.expected_p95_mm.tolist()}),
                                    "rot_deg": acc.rot_deg.tolist(),
                                    "target_px": (None if acc.target_px is None
                                                  else acc.target_px.tolist())}
     if opts.params == "offsets":
         rep["joint_offsets"] = joint_offsets(fo.model.full_parameters, fo.kin,
                                              fo.model.full_vector(fine.x))
-        free = set(np.asarray(fine.free).tolist())
+        # held: not estimated, or estimated by the tolerance alone (no data share: at 0)
+        share = dict(zip(np.asarray(fine.free).tolist(), fine.data_share().tolist(),
+                         strict=True))
         rep["joint_offsets_held"] = [
             c.name for k, c in enumerate(fo.kin.chain)
-            if offset_index(fo.model.full_parameters, fo.kin, k)[0] not in free]
+            if share.get(offset_index(fo.model.full_parameters, fo.kin, k)[0], 0.0) < 1e-3]
     if obs.sessions:
         rep["sessions"] = sessions_entry(fo, images)
+    if getattr(fo, "earlier", None) is not None:
+        rep["prior"] = fo.earlier
     rep["model"] = model_entry(fo, opts)
     rep["diagnosis"] = diagnose(rep) + disagreeing_sessions(rep.get("sessions")) + repeated_poses(
         obs.names, obs.joint_table, obs.measured_sensor_T_target(),

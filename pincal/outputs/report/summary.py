@@ -284,8 +284,20 @@ def fit_summary(rep: dict, out: Path) -> str:
     ident = rep["identifiability"]
     acc = rep["predicted_accuracy"]["tool_position_std_m"]
     rel = rep["predicted_accuracy"]["tool_position_relative_std_m"]
+    est = ident.get("n_estimated", ident["n_identifiable"])
     lines.append(f"parameters: {ident['n_identifiable']} of {ident['n_parameters']} identifiable "
-                 "(report.json lists why each other one is fixed)")
+                 + (f"from the data, {est - ident['n_identifiable']} more estimated within "
+                    "their tolerance (report.json: why each is not seen, and "
+                    "bounded_by_tolerance)" if est > ident["n_identifiable"] else
+                    "(report.json lists why each other one is fixed)"))
+    pr = rep.get("prior")
+    if pr is not None:
+        moved = pr.get("released") or []
+        lines.append(f"prior: the calibration {pr['source']}; "
+                     + ("; ".join(f"{m['parameter']} moved by {m['moved_in']} "
+                                  f"({m['sigma']:.1f} sigma): released and estimated anew"
+                                  for m in moved) if moved else
+                        "no parameter moved beyond its posterior"))
     told = ident.get("cannot_tell") or []
     for entry in [e for e in told if e["kind"] != "merge"] + [e for e in told
                                                                if e["kind"] == "merge"][:2]:
@@ -322,10 +334,18 @@ def task_lines(acc: dict, where: str) -> list[str]:
     """The predicted accuracy at poses (report.json ``accuracy.task`` or ``accuracy.captured``):
     the tool point's error relative to the robot's base, the rotation, the image, and what the
     captures cannot see there."""
-    lines = [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to "
+    lines = []
+    if acc.get("expected_p95_mm") is not None:
+        px = acc.get("expected_px_rms")
+        lines.append(f"at {where} the point will be within {acc['expected_p95_mm']:.3g} mm "
+                     f"(95%; {acc['expected_rms_mm']:.3g} mm RMS: the model's error and each "
+                     "pose's own" + (f"; a new image there {px:.3g} px RMS" if px else "")
+                     + ")")
+    lines += [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to "
              f"{acc.get('relative_to', BASE)} (its placement aligned "
              f"away): {acc['tool_rms_mm']:.4f} mm RMS, "
-             f"{acc['tool_max_mm']:.4f} mm max (1 sigma); rotation {acc['rot_rms_deg']:.4f} "
+             f"{acc['tool_max_mm']:.4f} mm max (1 sigma, the model's part); rotation "
+             f"{acc['rot_rms_deg']:.4f} "
              "deg RMS"
              + (f"; the target in the image {acc['target_rms_px']:.4f} px RMS"
                 if acc.get("target_rms_px") is not None else "")]
@@ -414,6 +434,13 @@ def check_summary(result: dict, out=None) -> str:
     if unseen:
         lines.append(f"held at the calibration's (these rows cannot tell them from the others): "
                      f"{', '.join(unseen)}")
+    if "update" in result:
+        ch = result.get("changed") or []
+        lines.append("what changed: " + ("; ".join(
+            f"{c['parameter']} by {c['moved_in']} ({c['sigma']:.0f} sigma)" for c in ch)
+            if ch else result.get("changed_note") or "no single parameter beyond its "
+            "posterior: a change the calibration's parameters spread over"))
+        lines.append(f"update the calibration: {result['update']}")
     intr = result.get("intrinsics") or {}
     if intr.get("re_estimated"):
         ch = intr["change_px"]

@@ -101,8 +101,9 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
                 "relative to the robot's base")
         if slides:
             text += (f": the joints' slides along it ({', '.join(slides)}) merge into "
-                     f"{' and '.join(into)}, which carries their sum, and each is held at its "
-                     "start value")
+                     f"{' and '.join(into)}, which carries their sum, and each is "
+                     + ("bounded only by its tolerance" if _bounded(expl, slides)
+                        else "held at its start value"))
         text += (f". What {data} measure is the distance from the sensor to the {target} "
                  "along the axis, not the robot's height under the sensor")
         out.append({"kind": "common_axis", "parameters": slides, "into": into,
@@ -113,8 +114,10 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
     for kept, names in sorted(groups.items(), key=lambda kv: -len(kv[1])):
         if len(names) < 2:
             continue
-        tail = (f"as well: {data} cannot tell them apart, so they are held at their start "
-                f"values and {kept} carries their sum")
+        tail = (f"as well: {data} cannot tell them apart, so " +
+                ("they are bounded only by their tolerances" if _bounded(expl, names)
+                 else "they are held at their start values")
+                + f" and {kept} carries their sum")
         entry = {"kind": "merge", "parameters": names, "into": [kept],
                  "text": f"{kept} stands for {', '.join(names)} {tail}"}
         if len(names) > SPELLED_OUT:
@@ -125,11 +128,19 @@ def cannot_tell(kin, identifiability, sensor: str, target: str, home,
     if weak:
         noise = identifiability.noise
         at = f" at a residual noise of {noise:.2g} {unit}" if noise is not None else ""
-        tail = (f"seen too weakly by {data}{at} to be worth estimating: held at the start "
-                "value (report.json's identifiability.fixed gives each one's predicted std)")
+        tail = (f"seen too weakly by {data}{at} to be worth estimating: "
+                + ("estimated within their tolerances" if _bounded(expl, weak)
+                   else "held at the start value")
+                + " (report.json's identifiability.fixed gives each one's predicted std)")
         entry = {"kind": "weak", "parameters": weak, "into": [],
                  "text": f"{', '.join(weak)} {'is' if len(weak) == 1 else 'are'} {tail}"}
         if len(weak) > SPELLED_OUT:
             entry["summary"] = f"{len(weak)} parameters are {tail}: {grouped(weak)}"
         out.append(entry)
     return out
+
+
+def _bounded(expl: dict, names) -> bool:
+    """Whether these unseen parameters were estimated with their tolerance prior (their
+    sentences say so) rather than held."""
+    return any("bounded only by its tolerance" in (expl.get(n) or "") for n in names)

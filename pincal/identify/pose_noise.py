@@ -1,0 +1,178 @@
+"""Each pose's own error: the part of the residual that one observation row shares.
+
+Besides its corners' (points', axes') independent noise, every row carries an error of its own:
+the robot's repeatability, its joint readings, what no model term holds. For images it is a
+rigid error d_i of the row's sensor_T_target (a camera-frame twist, [m, rad]) seen through all
+its corners at once: r_i = B_i d_i + e_i, e_i ~ N(0, s^2 I) the corner noise (B_i the
+residual's derivative by that twist, :meth:`pincal.model.predict.ChainModel.twist_rows`).
+Variance components:
+
+    B_i = Q_i R_i,  u_i = Q_i^T r_i,   s^2 = sum_i |r_i - Q_i u_i|^2 / sum_i (k_i - 6),
+    S = c argmin_S sum_i |R_i S R_i^T - (u_i u_i^T - s^2 I)|^2,     S >= 0,
+
+(u_i, the residual's part in the pose's subspace, has covariance R_i S R_i^T + s^2 I; a first
+version inverted B_i^T B_i per image, and a board's turn about its own centre, which pixels see
+only at second order, filled S with noise: 30 px of pose error on IC's real images whose
+residual is 1.8 px), with c = m / (m - p) the degrees of freedom the fit took (m the pose
+coordinates, 6 per row, p the effective number of parameters: the sum of their data shares).
+For measured poses and points each row's residual *is* its pose's error (the sensor's noise
+included, which a new measurement there shows too): the per-point covariance is c times the
+mean of the residuals' outer products, [m^2].
+
+What a new pose will show at the target point (the board's centre, the target frame's origin,
+the markers): the point's displacement A_i d_i, A_i = [I, -[p_i]x] with p_i the point in the
+sensor frame, in the robot's root frame (eye-to-hand: rotated by camera_T_base; a sensor on the
+robot: in its own frame, whose turn the radial figures do not see).
+
+:func:`sandwich` gives the covariance of the fit's estimate when each image carries such an
+error. The fit weighs every corner alike, so its error is the sandwich
+H^-1 (sum_i J_i^T V_i J_i + sigma^4 Lambda) H^-1, H = J^T J + sigma^2 Lambda (Lambda the
+prior's precision, sigma its scale), V_i = B_i S B_i^T + s^2 I: sigma^2 H^-1, the posterior,
+when S = 0 and s = sigma; never below it. (The information of rows weighed by V_i^-1, the
+posterior of a fit that weighed them so, is smaller: on a simulated hand-eye rig with its
+robot's pose error it left the camera's placement 5.6 of its std from the truth.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from ..model.noise import PoseNoise
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    x, y, z = p
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
+    """:class:`PoseNoise` of a fit (:class:`pincal.identify.fine.FineResult`) on its inliers.
+    ``centre``: the board's centre in its frame [m] (images); ``mount``: the fit's
+    :class:`pincal.model.placement.Mount` (None: a tree)."""
+    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
+    p_eff = float(np.sum(fine.data_share()))
+    idx = np.asarray(clean.image_index)
+    rows = np.unique(idx)
+    if kind != "images":
+        r = model.residuals(fine.x, clean).reshape(-1, clean.group)
+        std = float(obs.position_std or 1.0)
+        e = r[:, :3] * std  # the position part, [m], in the sensor frame
+        m = r.size
+        c = m / max(m - p_eff, 1.0)
+        C = c * (e.T @ e) / max(len(e), 1)
+        return PoseNoise(_to_root(C, model, fine.x, mount), _frame(mount), None, 0.0, 0.0, c)
+    ru, B = model.twist_rows(fine.x, clean)
+    # each image's residual in its pose subspace: B_i = Q_i R_i, u_i = Q_i^T r_i, whose
+    # covariance is R_i S R_i^T + s^2 I (the pose's error seen as the pixels see it)
+    A = np.zeros((36, 36))
+    bvec = np.zeros(36)
+    us, Rs, left, dof = [], [], 0.0, 0
+    for i in rows:
+        sel = idx == i
+        Bi = B[sel].reshape(-1, 6)
+        ri = ru[sel].reshape(-1)
+        if Bi.shape[0] < 7:
+            continue
+        Qi, Ri = np.linalg.qr(Bi)
+        ui = Qi.T @ ri
+        us.append(ui)
+        Rs.append(Ri)
+        left += float(ri @ ri - ui @ ui)
+        dof += len(ri) - 6
+    s2 = left / max(dof, 1)
+    n = len(us)
+    m = 6 * n
+    c = m / max(m - p_eff, 1.0)
+    if n < 2:
+        S = np.zeros((6, 6))
+    else:
+        for ui, Ri in zip(us, Rs, strict=True):
+            K = np.kron(Ri, Ri)
+            A += K.T @ K
+            bvec += K.T @ (np.outer(ui, ui) - s2 * np.eye(6)).ravel()
+        # the least-squares S of sum_i |R_i S R_i^T - (u_i u_i^T - s^2 I)|^2; a direction no
+        # image's pixels see (a board turned about its own centre, seen at second order) is
+        # left at zero rather than filled with amplified noise
+        vec = np.linalg.lstsq(A, bvec, rcond=1e-10)[0]
+        S = vec.reshape(6, 6)
+        w, V = np.linalg.eigh(0.5 * (S + S.T))
+        S = c * (V * np.maximum(w, 0.0)) @ V.T
+    px = []
+    # the target point in the sensor frame per row, and the pose part in pixels per corner
+    T = model.sensor_T_target(fine.x, clean.joint_values,
+                              None if clean.session is None else np.asarray(clean.session),
+                              None if getattr(clean, "target", None) is None
+                              else np.asarray(clean.target))
+    ctr = np.zeros(3) if centre is None else np.asarray(centre, float)
+    if ctr.ndim == 2:  # a tree: each row's target's board centre
+        ctr = ctr[np.asarray(clean.target, int)]
+        P = np.einsum("nij,nj->ni", T[:, :3, :3], ctr) + T[:, :3, 3]
+    else:
+        P = T[:, :3, :3] @ ctr + T[:, :3, 3]
+    C = np.zeros((3, 3))
+    for i in rows:  # images keep their indices in a subset
+        A = np.hstack([np.eye(3), -_skew(P[i])])
+        C += A @ S @ A.T
+        sel = idx == i
+        Bi = B[sel].reshape(-1, 6)
+        px.append(float(np.sqrt(np.trace(Bi @ S @ Bi.T) / max(np.sum(sel), 1))))
+    C /= max(len(rows), 1)
+    return PoseNoise(_to_root(C, model, fine.x, mount), _frame(mount), S,
+                     float(np.sqrt(s2)), float(np.mean(px)) if px else 0.0, c)
+
+
+def _frame(mount) -> str:
+    return "root" if mount is not None and not mount.in_hand else "sensor"
+
+
+def _to_root(C: np.ndarray, model, x, mount) -> np.ndarray:
+    """A sensor-frame covariance in the root frame for a fixed sensor (eye-to-hand: the
+    rotation of camera_T_base, the last session's), else as it is."""
+    if mount is None or mount.in_hand:
+        return C
+    S = np.asarray(model.state(x)[1], float)
+    S = S[-1] if S.ndim == 3 else S
+    R = S[:3, :3].T
+    return R @ C @ R.T
+
+
+def sandwich(model, obs, fine, noise: PoseNoise, prior=None, prior_scale: float = 1.0
+             ) -> np.ndarray:
+    """The covariance of the fit's estimate when each image carries its own error (module
+    docstring): the fit weighed every corner alike (H = J^T J + sigma^2 Lambda, the prior's
+    rows at the fit's sigma), so its error is H^-1 (sum_i J_i^T V_i J_i + sigma^4 Lambda) H^-1
+    with V_i = B_i S B_i^T + s^2 I; never below the fit's own covariance in any direction."""
+    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
+    _, J = model.residual_jacobian(fine.x, clean)
+    _, B = model.twist_rows(fine.x, clean)
+    free = np.asarray(fine.free, int)
+    Jf = J[:, free]
+    k = clean.group
+    idx = np.asarray(clean.image_index)
+    S = noise.twist_cov if noise.twist_cov is not None else np.zeros((6, 6))
+    s2 = noise.unit_sigma ** 2
+    H = Jf.T @ Jf
+    meat = s2 * H
+    for i in np.unique(idx):
+        sel = np.repeat(idx == i, k)
+        C = Jf[sel].T @ B[idx == i].reshape(-1, 6)
+        meat += C @ S @ C.T
+    if prior is not None:
+        Lam = prior.precision(model.parameters.size)[np.ix_(free, free)]
+        sig2 = prior_scale ** 2
+        H = H + sig2 * Lam
+        meat = meat + sig2 * sig2 * Lam
+    cn = np.sqrt(np.maximum(np.diag(H), 0.0))
+    cn[cn == 0] = 1.0
+    Hi = np.linalg.pinv(H / np.outer(cn, cn), rcond=1e-12, hermitian=True) / np.outer(cn, cn)
+    cov = Hi @ meat @ Hi
+    base = fine.covariance
+    try:
+        Lb = np.linalg.cholesky(base)
+    except np.linalg.LinAlgError:
+        return cov
+    p = cov.shape[0]
+    Li = solve_triangular(Lb, np.eye(p), lower=True)
+    ww, VV = np.linalg.eigh(Li @ cov @ Li.T)
+    return Lb @ (VV * np.maximum(ww, 1.0)) @ VV.T @ Lb.T

@@ -1,0 +1,193 @@
+"""The robot's tolerances as a prior (identify/tolerances.py), each pose's own error
+(identify/pose_noise.py), the error a pose will show (expected_mm), and ``fit --prior``: a
+calibration updated from a few new images after one joint's zero moved."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import run_cli
+from pincal.identify.fine import Prior
+from pincal.identify.tolerances import Tolerances, prior_widths
+from pincal.inputs.robots import robot
+from pincal.model.chain import KinematicModel
+from pincal.model.parameters import ParameterMap
+from pincal.outputs.urdf import write_corrected_urdf
+from pincal.simulate.rig import SimulationOptions, simulate
+
+
+def _offset7():
+    spec = robot("offset7")
+    return spec, KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+
+
+def test_prior_rows_and_their_jacobian_agree_with_finite_differences():
+    rng = np.random.default_rng(0)
+    C = rng.normal(size=(3, 3))
+    C = C @ C.T + 0.1 * np.eye(3)
+    p = Prior.from_covariance([1, 4, 2], C, mean=rng.normal(size=3))
+    x = rng.normal(size=6)
+    free = np.array([0, 1, 2, 4])
+    r, J = p.rows(x, free, 0.7)
+    # r^T r / 0.7^2 is the Mahalanobis distance of x[cols] from the mean
+    d = x[[1, 4, 2]] - p.mean
+    assert r @ r / 0.49 == pytest.approx(d @ np.linalg.solve(C, d), rel=1e-10)
+    h = 1e-6
+    for k, i in enumerate(free):
+        e = np.zeros(6)
+        e[i] = h
+        fd = (p.rows(x + e, free, 0.7)[0] - p.rows(x - e, free, 0.7)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, k], fd, atol=1e-8)
+    # joined with an independent one: block-diagonal, its means kept
+    q = Prior.from_widths([0, 1], np.array([2.0, 3.0]))
+    j = p.joined(q)
+    assert list(j.cols) == [1, 4, 2, 0] and j.centre()[3] == 0.0
+    np.testing.assert_allclose(j.precision(6)[0, 0], 0.25)
+
+
+def test_widths_by_kind_joint_and_parameter_and_bad_values_name_the_key():
+    _, kin = _offset7()
+    pm = ParameterMap(kin.joint_names)
+    w = prior_widths(pm, kin, Tolerances())
+    j2 = kin.joint_names[1]
+    names = list(pm.names)
+    # offset7's axes are z: rz is each joint's zero (10 mrad), rx/ry across it (3), t* 2 mm
+    assert w[names.index(f"{j2}.rz")] == pytest.approx(0.010)
+    assert w[names.index(f"{j2}.rx")] == pytest.approx(0.003)
+    assert w[names.index(f"{j2}.tx")] == pytest.approx(0.002)
+    assert np.all(np.isinf(w[pm.frame_indices()]))  # placements: no prior
+    t = Tolerances.parse({"translation_mm": 0.5, "joints": {j2: {"offset_mrad": 1.0}},
+                          "parameters": {f"{j2}.ty": 4.0}}, "capture.yaml")
+    w = prior_widths(pm, kin, t.with_command_line(None, 6.0))
+    assert w[names.index(f"{j2}.tx")] == pytest.approx(5e-4)
+    assert w[names.index(f"{j2}.ty")] == pytest.approx(4e-3)
+    assert w[names.index(f"{j2}.rz")] == pytest.approx(1e-3)  # the joint's own, over all
+    assert w[names.index(f"{kin.joint_names[0]}.rx")] == pytest.approx(6e-3)
+    from pincal.errors import InputError
+
+    for bad, key in (({"translation_mm": -1}, "tolerances.translation_mm"),
+                     ({"scale": 1e-3}, "tolerances.scale"),
+                     ({"joints": {j2: {"tz": 1}}}, f"tolerances.joints.{j2}")):
+        with pytest.raises(InputError) as e:
+            Tolerances.parse(bad, "capture.yaml")
+        assert e.value.culprit == key
+    with pytest.raises(InputError, match="nearest"):
+        prior_widths(pm, kin, Tolerances(parameters={f"{j2}.tq": 1.0}))
+
+
+def test_what_the_data_cannot_see_keeps_its_tolerance_and_counts(fit_offset7):
+    fo, rep, _ = fit_offset7
+    fine = fo.fine
+    ident = rep["identifiability"]
+    # every kinematic parameter is estimated; the data's own set is smaller
+    assert ident["n_estimated"] > ident["n_identifiable"]
+    by = {p["name"]: p for p in rep["parameters"]}
+    # the slide of the last joint along its axis merges into the board's mount: the data give
+    # none of its precision, its posterior is its prior (the simulator's drawn 3 mm)
+    last = f"{fo.kin.joint_names[-1]}.tz"
+    assert by[last]["prior_std"] == pytest.approx(0.003)
+    assert by[last]["data_share"] < 1e-3
+    assert by[last]["std"] == pytest.approx(0.003, rel=1e-2)
+    assert "bounded only by its tolerance" in ident["fixed"][last]
+    bounded = {b["parameter"]: b for b in ident["bounded_by_tolerance"]}
+    assert last in bounded and bounded[last]["tool_mm"] > 0.5  # it moves the flange
+    # a parameter the images see: its data share is near 1
+    seen = next(p for p in rep["parameters"] if p["identifiable"] and p["kind"] == "joint")
+    assert seen["data_share"] > 0.9
+    # each pose's own error: the simulated rig has none beyond the corner noise
+    noise = rep["noise"]
+    assert noise["per_observation"]["unit"].startswith("px")
+    assert 0.002 < noise["per_observation"]["value"] < 0.05
+    assert noise["per_pose"]["translation_mm"] < 0.05
+    assert fine.pose_noise is not None
+
+
+def test_predict_gives_the_error_a_pose_will_show(fit_offset7, sim_offset7, tmp_path, capsys):
+    fo, rep, out = fit_offset7
+    spec = robot("offset7")
+    held = list(csv.reader((sim_offset7 / "heldout" / "joints.csv").open()))
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join(",".join(["id", *held[0][1:]]) if k == 0 else ",".join(r)
+                              for k, r in enumerate(held)) + "\n")
+    code, text, _ = run_cli(capsys, "predict", spec.urdf, task, "--calibration",
+                            out / "report.json", "--point", "target", "-o", tmp_path / "p.csv")
+    assert code == 0
+    assert text.startswith("at the task poses the point will be within")
+    rows = list(csv.DictReader((tmp_path / "p.csv").open()))
+    for r in rows:
+        tool, exp, p95 = float(r["tool_mm"]), float(r["expected_mm"]), float(r["expected_p95_mm"])
+        assert exp >= tool and p95 > exp
+        assert float(r["expected_px"]) > 0.0
+    acc = rep["accuracy"]["captured"]
+    assert acc["expected_rms_mm"] >= acc["tool_rms_mm"]
+
+
+@pytest.fixture(scope="module")
+def repaired(tmp_path_factory):
+    """offset7 whose only error is in its joints' zeros, calibrated with --params offsets (30
+    random poses); then joint 4's zero moved by 0.3 degree (a motor changed) and 10 new images
+    from a camera set up anew."""
+    root = tmp_path_factory.mktemp("repaired")
+    spec, kin = _offset7()
+    zeros = (0.2, -0.15, 0.1, -0.25, 0.3, -0.1, 0.2)
+    truth = {c.name: np.r_[0, 0, 0, 0, 0, np.radians(d)]
+             for c, d in zip(kin.chain, zeros, strict=True)}
+    before = write_corrected_urdf(spec.urdf, root / "truth1.urdf", truth)
+    j4 = kin.joint_names[3]
+    truth[j4] = truth[j4] + np.r_[0, 0, 0, 0, 0, np.radians(0.3)]
+    after = write_corrected_urdf(spec.urdf, root / "truth2.urdf", truth)
+    for urdf, name, seed, n in ((before, "a", 6, 30), (after, "b", 19, 10)):
+        simulate(urdf, root / name, SimulationOptions(
+            seed=seed, tool_frame=spec.tool_frame, sweep_count=0, n_random=n, n_heldout=1,
+            joint_error_m=0.0, joint_error_rad=0.0))
+    from pincal.cli import main
+
+    assert main(["fit", "offset7", str(root / "a" / "captures"), "-o", str(root / "cal"),
+                 "--params", "offsets"]) == 0
+    return root, j4
+
+
+def test_prior_recalibration_recovers_the_moved_zero_and_check_names_it(repaired, capsys):
+    root, j4 = repaired
+    capsys.readouterr()
+    spec = robot("offset7")
+    cal = root / "cal" / "report.json"
+    code, text, _ = run_cli(capsys, "fit", "offset7", root / "b" / "captures", "-o",
+                            root / "upd", "--params", "offsets", "--prior", cal)
+    assert code == 0, text
+    rep = json.loads((root / "upd" / "report.json").read_text())
+    released = {r["parameter"]: r for r in rep["prior"]["released"]}
+    assert list(released) == [f"{j4}.rz"], rep["prior"]
+    assert released[f"{j4}.rz"]["sigma"] > 4
+    assert f"{j4}.rz moved by 0.3" in text
+    a = json.loads(cal.read_text())["joint_offsets"]
+    b = rep["joint_offsets"]
+    std = {p["name"]: p["std"] for p in rep["parameters"]}[f"{j4}.rz"]
+    assert abs(b[j4] - a[j4] - np.radians(0.3)) < 2 * std, (np.degrees(b[j4] - a[j4]), std)
+    # the others stay with the calibration's
+    for nm in a:
+        if nm != j4:
+            assert abs(b[nm] - a[nm]) < np.radians(0.02), nm
+    # check on the same images: changed, naming the joint and the command that updates it
+    code, text, _ = run_cli(capsys, "check", spec.urdf, root / "b" / "captures",
+                            "--calibration", cal, "-o", root / "chk")
+    assert code == 3
+    chk = json.loads((root / "chk" / "check.json").read_text())
+    assert chk["verdict"] == "changed"
+    assert [c["parameter"] for c in chk["changed"]] == [f"{j4}.rz"]
+    assert "--prior" in chk["update"] and f"{j4}.rz by 0.3" in text
+
+
+def test_capture_tolerances_reach_the_fit_and_observations_json(fit_offset7, sim_offset7,
+                                                                tmp_path, capsys):
+    doc = yaml.safe_load((sim_offset7 / "captures" / "capture.yaml").read_text())
+    assert doc["tolerances"]["translation_mm"] == pytest.approx(3.0)  # the simulator's drawn
+    obs = json.loads((fit_offset7[2] / "observations.json").read_text())
+    assert obs["tolerances"]["translation_mm"] == pytest.approx(3.0)
+    code, _, err = run_cli(capsys, "fit", "offset7", "--observations",
+                           fit_offset7[2] / "observations.json", "-o", tmp_path / "o",
+                           "--tolerance-mm", "0")
+    assert code == 2 and "--tolerance-mm" in err
