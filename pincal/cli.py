@@ -536,7 +536,8 @@ def cmd_plan(args) -> int:
         steps = ", ".join(f"{v:.4g}" for v in t["predicted_mm"][:12]) + (
             ", ..." if len(t["predicted_mm"]) > 12 else "")
         print(f"the task ({t['poses']} poses, {t['point']}): predicted RMS tool_mm "
-              f"{t['now_mm']:.4g} mm now; after each planned pose, in the order to take them: "
+              f"{t['now_mm']:.4g} mm now (the model's error and each pose's own); after each "
+              "planned pose, in the order to take them: "
               f"{steps or 'none needed'} mm; target {t['target_mm']:g} mm: "
               + ("reached" if t["reached"] else "NOT reached"))
         if t["why_not"]:

@@ -13,9 +13,10 @@ weakly, ``enough``; and, when no image came for :data:`IDLE_S`, the next poses t
 order). A tree's capture (capture.yaml ``targets``) is followed the same way: every board looked
 for in every image, a row per image and target, the task's every pose for each target. The
 page (:mod:`pincal.outputs.report.live`) is served on 127.0.0.1 only, from OUT/ only
-(:mod:`pincal.outputs.report.serve`). Once the task's predicted RMS tool_mm is at or below the
-target, OUT is written as ``fit`` writes it and watch returns 0; without a task it runs until
-stopped: Ctrl-C, SIGTERM or SIGHUP write OUT and return 128 + the signal's number.
+(:mod:`pincal.outputs.report.serve`). Once the task's expected RMS error (the model's and each
+pose's own) is at or below the target, OUT is written as ``fit`` writes it and watch returns 0;
+without a task it runs until stopped: Ctrl-C, SIGTERM or SIGHUP write OUT and return 128 + the
+signal's number.
 """
 
 from __future__ import annotations
@@ -315,15 +316,17 @@ def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOption
                 T = len(tree.targets)
                 Q_t, tgt = np.repeat(Q_t, T, axis=0), np.tile(np.arange(T), len(task[1]))
             acc = accuracy_at(fo, Q_t, spec, tgt).summary()
+            expected = acc.get("expected_rms_mm", acc["tool_rms_mm"])
             w["predicted"].update(task_rms_mm=acc["tool_rms_mm"],
-                                  task_max_mm=acc["tool_max_mm"])
+                                  task_max_mm=acc["tool_max_mm"], task_expected_mm=expected)
             w["unseen"] = acc["unseen"]
-            # enough: the predicted error at the target, and nothing the task needs unseen
-            below = acc["tool_rms_mm"] <= wopts.target_mm
+            # enough: the error the task poses will show (the model's and each pose's own) at
+            # the target, and nothing the task needs unseen
+            below = expected <= wopts.target_mm
             w["enough"] = below and not acc["unseen"]
             if w["enough"]:
-                w["enough_text"] = (f"the task's predicted RMS tool error "
-                                    f"{acc['tool_rms_mm']:.4g} mm is at or below the target "
+                w["enough_text"] = (f"the task's expected RMS tool error "
+                                    f"{expected:.4g} mm is at or below the target "
                                     f"{wopts.target_mm:g} mm with {used} images: stop here")
             elif below:
                 w["state"] = (f"{what}; not yet enough: the captures do not see "

@@ -285,7 +285,7 @@ def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, reje
     model, the task's weight, the greedy choice to the target."""
     from ..identify.accuracy import PointSpec, task_weight
     from ..inputs.task import read_task
-    from .task import cumulative_mm, greedy_task, limits
+    from .task import _pose_mm2, cumulative_mm, greedy_task, limits
 
     chain = cal.chain(urdf)
     ids, Q_task = read_task(task, chain.kin)
@@ -297,17 +297,18 @@ def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, reje
     pts = rig.board.object_points()
     obs = CornerObservations.full_board(cand, pts, np.zeros((len(cand), len(pts), 2)))
     S, _ = fm.model.image_factors(fm.x, obs, fm.free)
-    tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n)
+    pose_mm2 = _pose_mm2(cal)
+    tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n, pose_mm2)
     Q = cand[tp.chosen]
     start = Q0[-1] if len(Q0) else seeds[0]
     order = order_by_travel(Q, start)
     Q, S_in_order = Q[order], S[np.array(tp.chosen, int)[order]] if tp.chosen else S[:0]
-    predicted = cumulative_mm(A0, S_in_order, W, sigma2)
+    predicted = cumulative_mm(A0, S_in_order, W, sigma2, pose_mm2)
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     write_joints_csv(out_csv, names, rig.kin.joint_names, Q, predicted, rig.kin)
     why = limits(tp, opts.target_mm, opts.n, len(cand), W, A0, S, sigma2,
-                 [fm.names[i] for i in fm.free])
+                 [fm.names[i] for i in fm.free], pose_mm2)
     return {"out": str(out_csv), "n": len(Q), "candidates": len(cand), "urdf": rig.urdf,
             "existing": len(Q0), "n_free": int(len(fm.free)), "strategy": "task",
             "rejected": rejected, "travel_rad": travel(Q, start),

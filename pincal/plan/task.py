@@ -10,7 +10,8 @@ calibration), a pose lowers the mean squared task error sigma^2 trace(W A^-1) by
     sigma^2 trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1 S^T).
 
 Greedy: the candidate that lowers it most is added, A grows by S^T S, until the task's
-predicted RMS ``tool_mm`` is at or below the target or ``-n`` poses are chosen. When the target
+expected RMS error (the model's part, ``tool_mm``, and each pose's own, which no pose lowers)
+is at or below the target or ``-n`` poses are chosen. When the target
 is not met, :func:`limits` says what holds the error: every candidate added at once leaves the
 floor this rig can reach (a direction no pose shows, or too few poses within the joint limits,
 the work cell and the view), and past it the noise (sigma / sqrt(poses): how many poses like
@@ -37,9 +38,12 @@ class TaskPlan:
     reached: bool
 
 
-def _rms_mm(A: np.ndarray, W: np.ndarray, sigma2: float) -> float:
-    return float(np.sqrt(max(sigma2 * np.trace(W @ np.linalg.pinv(A, rcond=1e-14)), 0.0))
-                 * 1e3)
+def _rms_mm(A: np.ndarray, W: np.ndarray, sigma2: float, pose_mm2: float = 0.0) -> float:
+    """The task's expected RMS error [mm]: the model's part sigma^2 trace(W A^-1) and each
+    pose's own (``pose_mm2`` [mm^2], :mod:`pincal.identify.pose_noise`), which no new pose
+    lowers."""
+    model = max(sigma2 * np.trace(W @ np.linalg.pinv(A, rcond=1e-14)), 0.0) * 1e6
+    return float(np.sqrt(model + pose_mm2))
 
 
 def _ridged(A0: np.ndarray) -> np.ndarray:
@@ -54,11 +58,12 @@ def _ridged(A0: np.ndarray) -> np.ndarray:
 
 
 def greedy_task(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float, target_mm: float,
-                n_max: int) -> TaskPlan:
-    """The module docstring's greedy choice over candidates with factors S (M, d, F)."""
+                n_max: int, pose_mm2: float = 0.0) -> TaskPlan:
+    """The module docstring's greedy choice over candidates with factors S (M, d, F), to an
+    expected RMS error (the model's and each pose's own, ``pose_mm2`` [mm^2]) at the target."""
     A = _ridged(A0)
-    now = _rms_mm(A, W, sigma2)
-    floor = _rms_mm(A + np.einsum("mdf,mdg->fg", S, S), W, sigma2)
+    now = _rms_mm(A, W, sigma2, pose_mm2)
+    floor = _rms_mm(A + np.einsum("mdf,mdg->fg", S, S), W, sigma2, pose_mm2)
     chosen, after = [], []
     free = np.ones(len(S), bool)
     rms = now
@@ -74,26 +79,33 @@ def greedy_task(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float, tar
         chosen.append(c)
         free[c] = False
         A = A + S[c].T @ S[c]
-        rms = _rms_mm(A, W, sigma2)
+        rms = _rms_mm(A, W, sigma2, pose_mm2)
         after.append(rms)
     return TaskPlan(chosen, after, now, floor, rms <= target_mm)
 
 
-def cumulative_mm(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float) -> list:
-    """The predicted RMS after each pose of S (K, d, F) in the order given."""
+def cumulative_mm(A0: np.ndarray, S: np.ndarray, W: np.ndarray, sigma2: float,
+                  pose_mm2: float = 0.0) -> list:
+    """The expected RMS after each pose of S (K, d, F) in the order given."""
     A = _ridged(A0)
     out = []
     for Si in S:
         A = A + Si.T @ Si
-        out.append(_rms_mm(A, W, sigma2))
+        out.append(_rms_mm(A, W, sigma2, pose_mm2))
     return out
 
 
 def limits(plan: TaskPlan, target_mm: float, n_max: int, n_candidates: int, W: np.ndarray,
-           A0: np.ndarray, S: np.ndarray, sigma2: float, names: list) -> str:
+           A0: np.ndarray, S: np.ndarray, sigma2: float, names: list,
+           pose_mm2: float = 0.0) -> str:
     """Why the target is not reached, in words (empty when it is)."""
     if plan.reached:
         return ""
+    if np.sqrt(pose_mm2) >= target_mm:
+        return (f"the target {target_mm:g} mm cannot be reached by more poses: each pose's own "
+                f"error at the task point is {np.sqrt(pose_mm2):.4g} mm RMS (the robot's "
+                "repeatability and what no model term holds, measured on the fit's rows), and "
+                "new poses lower only the model's part")
     if plan.floor_mm > target_mm:
         A = A0 + np.einsum("mdf,mdg->fg", S, S)
         C = sigma2 * np.linalg.pinv(A, rcond=1e-14)
@@ -115,3 +127,10 @@ def limits(plan: TaskPlan, target_mm: float, n_max: int, n_candidates: int, W: n
     return (f"the target {target_mm:g} mm needs more than -n {n_max} poses: the {n_max} planned "
             f"reach {plan.predicted_mm[-1]:.4g} mm" if plan.predicted_mm else
             f"the target {target_mm:g} mm is not reached (-n {n_max})")
+
+
+def _pose_mm2(cal) -> float:
+    """Each pose's own error of a calibration at its target point [mm^2] (0 for a report
+    before it was recorded)."""
+    pn = cal.pose_noise()
+    return 0.0 if pn is None else float(max(np.trace(pn.point_cov), 0.0) * 1e6)

@@ -138,7 +138,7 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
     from ..inputs.csvfiles import read_joints_csv
     from ..inputs.task import read_task
     from .choose import greedy_d_optimal, order_by_travel, travel, write_joints_csv
-    from .task import cumulative_mm, greedy_task, limits
+    from .task import _pose_mm2, cumulative_mm, greedy_task, limits
 
     if strategy == "workspace":
         raise InputError("--strategy workspace is one chain's (the tool's range): on a tree "
@@ -176,7 +176,8 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
         Qt, tgt = np.repeat(Q_task, T, axis=0), np.tile(np.arange(T), len(Q_task))
         spec = PointSpec.parse(point)
         W = task_weight(fm.model, fm.x, fm.free, Qt, spec, cal.kind, cal.board_centre, tgt)
-        tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n)
+        pose_mm2 = _pose_mm2(cal)
+        tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n, pose_mm2)
         chosen = list(tp.chosen)
     elif strategy == "random":
         chosen = [int(i) for i in rng.choice(len(cand), size=opts.n, replace=False)]
@@ -187,7 +188,8 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
     Q, S_in, seen_in = Q[order], S[np.array(chosen, int)[order]], seen[chosen][order]
     names = [f"plan_{k:03d}.png" for k in range(len(Q))]
     out_csv.parent.mkdir(parents=True, exist_ok=True)
-    predicted = cumulative_mm(A0, S_in, W, sigma2) if strategy == "task" else None
+    predicted = (cumulative_mm(A0, S_in, W, sigma2, pose_mm2) if strategy == "task"
+                 else None)
     write_joints_csv(out_csv, names, kin.joint_names, Q, predicted, kin)
     summary.update(out=str(out_csv), n=len(Q), travel_rad=travel(Q, start),
                    travel_unordered_rad=travel(cand[chosen], start) if chosen else 0.0,
@@ -199,7 +201,8 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
                            "predicted_mm": predicted, "floor_mm": tp.floor_mm,
                            "reached": tp.reached,
                            "why_not": limits(tp, opts.target_mm, opts.n, len(cand), W, A0, S,
-                                             sigma2, [fm.names[i] for i in fm.free])}
+                                             sigma2, [fm.names[i] for i in fm.free],
+                                             pose_mm2)}
     else:  # the information gained: log det, per identifiable parameter
         A1 = A0 + np.einsum("mdf,mdg->fg", S_in, S_in)
         gain = (np.linalg.slogdet(A1)[1] - np.linalg.slogdet(A0)[1]) / max(len(fm.free), 1)
