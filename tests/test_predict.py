@@ -123,10 +123,11 @@ def test_plan_for_the_task_reaches_its_target(fit_offset7, sim_offset7, task, tm
     nxt = tmp_path / "next.csv"
     code, text, _ = run_cli(capsys, *common, "--target-mm", "1e-9", "-n", "1", "-o", str(nxt))
     now = float(text.split("predicted RMS tool_mm ")[1].split(" mm")[0])
-    # the expected error: the model's part, which poses lower, and each pose's own
-    pose = json.loads((out / "report.json").read_text())["noise"]["per_pose"]["translation_mm"]
-    assert 0 < pose < now
-    target = float(np.hypot(pose, 0.7 * np.sqrt(now ** 2 - pose ** 2)))
+    # the expected error is the model's part, which poses lower, and each pose's own: a render
+    # has none (the corner noise explains the residual: the pose error's chi-square test)
+    assert json.loads((out / "report.json").read_text())["noise"]["per_pose"][
+        "translation_mm"] == 0.0
+    target = 0.7 * now
     code, text, _ = run_cli(capsys, *common, "--target-mm", f"{target:.9g}", "-n", "30",
                             "-o", str(nxt))
     assert code == 0 and "target" in text and "reached" in text and "NOT" not in text
@@ -138,6 +139,6 @@ def test_plan_for_the_task_reaches_its_target(fit_offset7, sim_offset7, task, tm
     code, text, _ = run_cli(capsys, *common, "--target-mm", f"{1e-3 * target:.9g}", "-n", "2",
                             "-o", str(nxt))
     assert code == 0 and "NOT reached" in text
-    assert "cannot be reached by more poses: each pose's own error" in text
+    assert "cannot be reached" in text or "needs more than -n 2" in text
     code, _, err = run_cli(capsys, *common, "--target-mm", "0", "-o", str(nxt))
     assert code == 2 and "--target-mm" in err

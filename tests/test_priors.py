@@ -191,3 +191,21 @@ def test_capture_tolerances_reach_the_fit_and_observations_json(fit_offset7, sim
                            fit_offset7[2] / "observations.json", "-o", tmp_path / "o",
                            "--tolerance-mm", "0")
     assert code == 2 and "--tolerance-mm" in err
+
+
+def test_plan_says_when_each_poses_own_error_is_above_the_target():
+    """plan --task's expected error has a floor no new pose lowers: each pose's own error."""
+    from pincal.plan.task import greedy_task, limits
+
+    rng = np.random.default_rng(1)
+    F = 4
+    A0 = np.eye(F) * 1e6
+    S = rng.normal(size=(20, 6, F)) * 1000
+    W = np.eye(F) * 0.0025  # the model's part now: 0.1 mm RMS
+    pose = 0.05  # mm
+    tp = greedy_task(A0, S, W, 1.0, 0.04, 10, pose ** 2)
+    assert not tp.reached and tp.floor_mm >= pose and tp.now_mm > tp.floor_mm
+    why = limits(tp, 0.04, 10, 20, W, A0, S, 1.0, ["a", "b", "c", "d"], pose ** 2)
+    assert "each pose's own error at the task point is 0.05 mm" in why
+    tp = greedy_task(A0, S, W, 1.0, 0.06, 10, pose ** 2)
+    assert tp.reached and tp.predicted_mm[-1] <= 0.06

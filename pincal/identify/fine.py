@@ -755,20 +755,23 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                 np.array([i for i in bounded if np.isfinite(widths[i])], int))
         if earlier is not None:
             rest = np.setdiff1d(rest, earlier.cols)
-        if len(rest):
-            tp = Prior.from_widths(rest, widths[rest])
+        if len(rest):  # about the fine stage's start: its rough or given values, or nominal
+            tp = Prior(rest, np.diag(1.0 / widths[rest]), np.array(x0, float)[rest])
             kin = tp if kin is None else kin.joined(tp)
         return kin if prior is None else prior.joined(kin)
 
     solve_prior = prior_of(None)
 
     def stages(free, x, keep):
-        return _robust_stages(model, obs, subset, x, keep, widen(free), base, dict(excluded),
-                              opts, corner_ids, min_images, reject, solve_prior, history,
-                              solves)
+        # the robust passes and the rejections on what the data see, with the intrinsics'
+        # prior alone: the tolerance prior weighs at the residuals' sigma, and from a rough
+        # start (a pixel) it had held a rendered SCARA's weakly seen directions near the start
+        # (its fit stuck at 35x the noise, a good image rejected)
+        return _robust_stages(model, obs, subset, x, keep, free, base, dict(excluded), opts,
+                              corner_ids, min_images, reject, prior, history, solves)
 
     x, keep, rejected_images, rejected_corners = stages(ident.free, x, keep0)
-    if ident.weak and not len(bounded):
+    if ident.weak:
         clean = subset(keep)
         s_fit = _sigma(model, clean, x, len(ident.free), base[keep])
         # the data's own noise: that of the structural set when it fits far better (the weak
@@ -791,15 +794,6 @@ def fine_fit(model: ChainModel, obs: CornerObservations, x0: np.ndarray, opts: F
                 if len(rejected_images) > len(excluded) or rejected_corners:
                     x, keep, rejected_images, rejected_corners = stages(ident.free, x_s,
                                                                         keep0)
-    if ident.weak and len(bounded):
-        # every kinematic direction is estimated within its tolerance; what the data see too
-        # weakly is still named, judged at the fit's own sigma when it is below the assumed
-        # noise (as without the prior: the names of what the data cannot see do not change)
-        s_fit = _sigma(model, subset(keep), x, len(widen(ident.free)), base[keep])
-        if s_fit < noise:
-            wider = identify(information(s_fit), s_fit)
-            if len(wider.free) > len(ident.free):
-                ident = wider
     free = widen(ident.free)
     prior = solve_prior
     if len(bounded):

@@ -40,6 +40,10 @@ from scipy.linalg import solve_triangular
 
 from ..model.noise import PoseNoise
 
+POSE_TEST_SIGMA = 3.0
+"""The pose error is counted when the residuals' part in the images' pose subspaces exceeds the
+corner noise's by this many standard deviations of a chi-square (module docstring)."""
+
 
 def _skew(p: np.ndarray) -> np.ndarray:
     x, y, z = p
@@ -84,7 +88,13 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
     n = len(us)
     m = 6 * n
     c = m / max(m - p_eff, 1.0)
-    if n < 2:
+    # is there a pose error at all? sum_i |u_i|^2 / s^2 is chi-square with 6n degrees of
+    # freedom when the images carry none: below POSE_TEST_SIGMA of its spread above 6n, S is 0
+    # (estimated from noise alone, its clipped eigenvalues are a positive bias: on a rendered
+    # SCARA with no pose error it had put a camera's placement at 66 mm std)
+    chi = sum(float(u @ u) for u in us) / max(s2, 1e-300)
+    present = n >= 2 and (chi - 6 * n) > POSE_TEST_SIGMA * np.sqrt(12 * n)
+    if not present:
         S = np.zeros((6, 6))
     else:
         for ui, Ri in zip(us, Rs, strict=True):

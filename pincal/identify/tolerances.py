@@ -1,10 +1,14 @@
 """The robot's tolerances: a Gaussian prior on every kinematic parameter of a fit.
 
 Each joint-origin component x_i (the twist of ``parent_M_j = nominal . exp(x_j)``, see
-:mod:`pincal.model.parameters`) has the prior x_i ~ N(0, t_i^2): its URDF value, the drawing the
-tolerance is of, within t_i at one sigma. The fit is then the maximum a posteriori estimate,
+:mod:`pincal.model.parameters`) has the prior x_i ~ N(x0_i, t_i^2): its value at the fine stage's
+start within t_i at one sigma (the URDF's value, the drawing the tolerance is of, unless the
+rough stage's sweeps or capture.yaml's initial guess moved it; centred at nominal instead, a
+rough start's corrections along directions only the prior decides had to be carried back
+through an ill-conditioned valley: a rendered SCARA's fit had stopped at 35x its noise). The
+fit is then the maximum a posteriori estimate,
 
-    min_x  |r(x) / s|^2 + sum_i (x_i / t_i)^2,
+    min_x  |r(x) / s|^2 + sum_i ((x_i - x0_i) / t_i)^2,
 
 and its covariance the posterior (J^T J / s^2 + T^-1)^-1 (:mod:`pincal.identify.fine`): what the
 data cannot see keeps its tolerance instead of being held at its start as exactly known, and it

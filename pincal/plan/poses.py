@@ -285,7 +285,7 @@ def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, reje
     model, the task's weight, the greedy choice to the target."""
     from ..identify.accuracy import PointSpec, task_weight
     from ..inputs.task import read_task
-    from .task import _pose_mm2, cumulative_mm, greedy_task, limits
+    from .task import cumulative_mm, greedy_task, limits, pose_mm2_of
 
     chain = cal.chain(urdf)
     ids, Q_task = read_task(task, chain.kin)
@@ -297,7 +297,7 @@ def _plan_task(rig: CalibratedRig, cal, urdf, task, point, cand, Q0, seeds, reje
     pts = rig.board.object_points()
     obs = CornerObservations.full_board(cand, pts, np.zeros((len(cand), len(pts), 2)))
     S, _ = fm.model.image_factors(fm.x, obs, fm.free)
-    pose_mm2 = _pose_mm2(cal)
+    pose_mm2 = pose_mm2_of(cal)
     tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n, pose_mm2)
     Q = cand[tp.chosen]
     start = Q0[-1] if len(Q0) else seeds[0]

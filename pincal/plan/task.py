@@ -129,7 +129,7 @@ def limits(plan: TaskPlan, target_mm: float, n_max: int, n_candidates: int, W: n
             f"the target {target_mm:g} mm is not reached (-n {n_max})")
 
 
-def _pose_mm2(cal) -> float:
+def pose_mm2_of(cal) -> float:
     """Each pose's own error of a calibration at its target point [mm^2] (0 for a report
     before it was recorded)."""
     pn = cal.pose_noise()

@@ -138,7 +138,7 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
     from ..inputs.csvfiles import read_joints_csv
     from ..inputs.task import read_task
     from .choose import greedy_d_optimal, order_by_travel, travel, write_joints_csv
-    from .task import _pose_mm2, cumulative_mm, greedy_task, limits
+    from .task import cumulative_mm, greedy_task, limits, pose_mm2_of
 
     if strategy == "workspace":
         raise InputError("--strategy workspace is one chain's (the tool's range): on a tree "
@@ -176,7 +176,7 @@ def plan_tree(urdf: Path, capture_yaml: Path, cal: Calibration, out_csv: Path,
         Qt, tgt = np.repeat(Q_task, T, axis=0), np.tile(np.arange(T), len(Q_task))
         spec = PointSpec.parse(point)
         W = task_weight(fm.model, fm.x, fm.free, Qt, spec, cal.kind, cal.board_centre, tgt)
-        pose_mm2 = _pose_mm2(cal)
+        pose_mm2 = pose_mm2_of(cal)
         tp = greedy_task(A0, S, W, sigma2, opts.target_mm, opts.n, pose_mm2)
         chosen = list(tp.chosen)
     elif strategy == "random":
