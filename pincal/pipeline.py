@@ -27,24 +27,22 @@ from threadpoolctl import threadpool_limits
 
 from .errors import InputError
 from .identify.auto import choose_model
+from .identify.earlier import earlier_prior, earlier_sigma, release_moved
 from .identify.fine import (
     FineResult,
     SolveResult,
     fine_fit,
     fit_placements,
-    pose_error_covariance,
 )
 from .identify.models import (
     classic_model_of,
-    earlier_prior,
-    earlier_sigma,
     fine_model,
     intrinsics_covariance,
     intrinsics_prior,
     tolerance_widths,
 )
 from .identify.pose_noise import estimate as estimate_pose_noise
-from .identify.pose_noise import sandwich
+from .identify.pose_noise import pose_error_covariance, sandwich
 from .identify.rough import (
     RoughModel,
 )
@@ -331,117 +329,6 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         fo.hand_eye_budget = hand_eye_budget(fo, opts)
     secs["total"] = before + time.perf_counter() - t0
     return fo
-
-
-RELEASE_SIGMA = 4.0
-"""``--prior``: a parameter is released to its tolerance when freeing it lowers the cost by more
-than this squared (a score of this many standard deviations) at the earlier calibration's noise."""
-
-
-def _release_scores(model, obs, fine, earlier, released, sigma0: float, widths) -> dict:
-    """{vector index: score}: for each parameter of the earlier prior not yet released, how
-    far the new rows pull it (in standard deviations): the fall of the linearised cost
-
-        Phi(d) = |r + J d|^2 / s0^2 + (x + d - m)^T L (x + d - m)
-
-    (s0 the earlier calibration's own noise, L the prior's precision) when its part of the
-    earlier posterior is dropped (the others' marginal kept) and its tolerance takes over:
-    sqrt(min Phi - min Phi_i), a chi-square of one degree of freedom where the robot did not
-    change."""
-    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
-    r, J = model.residual_jacobian(fine.x, clean)
-    free = np.asarray(fine.free, int)
-    pos = {int(i): k for k, i in enumerate(free)}
-    Jf = J[:, free] / sigma0
-    r = r / sigma0
-    size = model.parameters.size
-    prior = fine.prior
-    total = prior.precision(size)
-    mean = np.zeros(size)
-    mean[prior.cols] = prior.centre()
-    Wi = np.linalg.inv(earlier.W)
-    C = Wi @ Wi.T
-    e_cols = np.asarray(earlier.cols, int)
-    other = total.copy()
-    other[np.ix_(e_cols, e_cols)] -= earlier.W.T @ earlier.W
-    x = np.asarray(fine.x, float)
-
-    def best(Lam):
-        L = Lam[np.ix_(free, free)]
-        dx = (x - mean)[free]
-        N = Jf.T @ Jf + L
-        b = Jf.T @ r + L @ dx
-        phi0 = float(r @ r + dx @ L @ dx)
-        return phi0 - float(b @ np.linalg.lstsq(N, b, rcond=None)[0])
-
-    base = best(total)
-    out = {}
-    for j, i in enumerate(e_cols):
-        if int(i) in released or int(i) not in pos:
-            continue
-        keep = np.ones(len(e_cols), bool)
-        keep[j] = False
-        Lam = other.copy()
-        if keep.any():
-            kc = e_cols[keep]
-            Lam[np.ix_(kc, kc)] += np.linalg.inv(C[np.ix_(keep, keep)])
-        if widths is not None and np.isfinite(widths[i]):
-            Lam[i, i] += 1.0 / widths[i] ** 2
-        out[int(i)] = float(np.sqrt(max(base - best(Lam), 0.0)))
-    return out
-
-
-def release_moved(fine: FineResult, earlier, refit, model, obs, sigma0: float, widths,
-                  source) -> tuple:
-    """(FineResult, report.json ``prior``): the fit with an earlier calibration's posterior as
-    prior N(m, P) (``--prior``), and what moved released: the parameter whose release explains
-    the new rows best (:func:`_release_scores`) when its score is above
-    :data:`RELEASE_SIGMA`, its part of the prior dropped (the tolerance bounds it) and the fit
-    made again from its solution; one at a time, at most three."""
-    from .identify.fine import Prior
-
-    Wi = np.linalg.inv(earlier.W)
-    P = Wi @ Wi.T
-    mean = earlier.centre()
-    cols = np.asarray(earlier.cols, int)
-    released: list = []
-    scores: dict = {}
-    cur = earlier
-    for _ in range(3):
-        sc = _release_scores(model, obs, fine, cur, released, sigma0, widths)
-        if not sc:
-            break
-        i = max(sc, key=sc.get)
-        if sc[i] <= RELEASE_SIGMA:
-            break
-        released.append(i)
-        scores[i] = sc[i]
-        keep = ~np.isin(cols, released)
-        cur = (Prior.from_covariance(cols[keep], P[np.ix_(keep, keep)], mean[keep])
-               if keep.any() else None)
-        fine = refit(fine.x, earlier=cur)
-        if cur is None:
-            break
-    pos = {int(i): k for k, i in enumerate(fine.free)}
-    post = np.sqrt(np.maximum(np.diag(fine.covariance), 0.0))
-    std = np.sqrt(np.maximum(np.diag(P), 0.0))
-
-    def entry(i):
-        j = int(np.flatnonzero(cols == i)[0])
-        rot = model.parameters.describe(i)[1].startswith("r")
-        d = float(fine.x[i] - mean[j])
-        return {"parameter": model.parameters.names[i], "moved": d,
-                "moved_in": f"{np.degrees(d):.3g} deg" if rot else f"{d * 1e3:.3g} mm",
-                "prior_std": float(std[j]),
-                "std": float(post[pos[i]]) if i in pos else None, "sigma": scores[i]}
-
-    info = {"source": str(source), "released": [entry(i) for i in released],
-            "note": "the earlier calibration's estimate and posterior covariance were this "
-                    "fit's prior; released: the parameters the new rows pulled away from it "
-                    f"by more than {RELEASE_SIGMA:g} sigma (sigma: the fall of the cost at the "
-                    "earlier calibration's noise when the parameter is freed), estimated "
-                    "anew within their tolerance"}
-    return fine, info
 
 
 def pose_noise_of(obs: Observations, model, data: ChainData, fine: FineResult):

@@ -71,3 +71,25 @@ def test_the_tool_point_and_the_unseen_directions(fit_offset7, sim_offset7):
     s = board.summary()
     assert 1e-4 < s["tool_rms_mm"] < 0.02 and s["target_rms_px"] < 0.01
     assert np.all(board.tool_p95_mm > board.tool_mm)
+
+
+def test_the_image_position_jacobian_agrees_with_finite_differences(fit_offset7):
+    """task_accuracy's target_px rests on the model's analytic Jacobian of the board centre's
+    image (PoseFunctions.centre_observations): against central differences of the projected
+    centre (PoseFunctions.pixels)."""
+    import numpy as np
+
+    from pincal.identify.accuracy import STEP, PointSpec, PoseFunctions, sensitivities
+
+    fo = fit_offset7[0]
+    Q = fo.data.observations.joint_values[:4]
+    fns = PoseFunctions(fo.model, Q, PointSpec("target"), "images",
+                        fo.observations.board.centre())
+    x, free = fo.fine.x, fo.fine.free
+    Ju = sensitivities(fns, x, free)[3]
+    for k, i in enumerate(free):
+        e = np.zeros_like(x)
+        e[i] = STEP
+        fd = (fns.pixels(x + e) - fns.pixels(x - e)) / (2 * STEP)
+        scale = max(np.abs(fd).max(), 1e-3)
+        assert np.abs(Ju[:, :, k] - fd).max() < 2e-2 * scale, fo.model.parameters.names[i]

@@ -308,7 +308,8 @@ def test_intrinsics_prior_pulls_as_its_covariance_says():
     and on every pixel row the same solve; its rows' Jacobian matches finite differences; a
     tight prior holds K at its mean, a loose one leaves the fit where no prior puts it, and a
     1.5 px error of fx in the prior's mean is undone by the pixels, which see fx better."""
-    from pincal.identify.fine import Prior, solve
+    from pincal.identify.fine import solve
+    from pincal.identify.prior import Prior
 
     kin, _, _, _, _, obs, Q, pts = _synthetic("ur5", n_images=30)
     pm = ParameterMap(kin.joint_names, intrinsics=True)

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from conftest import run_cli
-from pincal.identify.fine import Prior
+from pincal.identify.prior import Prior
 from pincal.identify.tolerances import Tolerances, prior_widths
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel

@@ -58,6 +58,7 @@ from ..model.observations import CornerObservations
 from ..model.predict import ChainModel
 from ..options import FitOptions
 from .identifiability import Identifiability, analyse, useful_precision
+from .prior import Prior
 
 
 @dataclass
@@ -77,67 +78,6 @@ class SolveResult:
     """(J_c (F + 1, F), |r|^2) of a compressed solve: J_c^T J_c = J_F^T J_F, the Jacobian over
     the free parameters (weighted, without a prior's rows) at x or at the point a settled
     step before it, and the weighted sum of squares at x; None when not kept."""
-
-
-@dataclass(frozen=True)
-class Prior:
-    """A Gaussian prior on some parameters of x: x[cols] ~ N(mean, C) (the parameters are
-    offsets from their reference, e.g. the intrinsics from calibrateCamera's estimate, C its
-    covariance; mean 0 unless given: an earlier calibration's estimate). In the least squares
-    it is the rows ``s W (x[cols] - mean)`` with W^T W = C^-1 and s the corner noise [px] (the
-    pixel rows count |r|^2 = s^2 |r / s|^2, so the prior weighs as the term
-    |W (x[cols] - mean)|^2 of the objective |r / s|^2 + |W (x[cols] - mean)|^2)."""
-
-    cols: np.ndarray
-    """Indices in x (c,)."""
-    W: np.ndarray
-    """(c, c) with W^T W = C^-1."""
-    mean: np.ndarray | None = None
-    """(c,) the prior's centre (None: 0)."""
-
-    @classmethod
-    def from_covariance(cls, cols, C: np.ndarray, mean=None) -> Prior:
-        L = np.linalg.cholesky(np.asarray(C, float))
-        return cls(np.asarray(cols, int), np.linalg.inv(L),  # (L^-1)^T L^-1 = C^-1
-                   None if mean is None else np.asarray(mean, float))
-
-    @classmethod
-    def from_widths(cls, cols, widths: np.ndarray) -> Prior:
-        """Independent x[cols[k]] ~ N(0, widths[k]^2)."""
-        return cls(np.asarray(cols, int), np.diag(1.0 / np.asarray(widths, float)))
-
-    def centre(self) -> np.ndarray:
-        return np.zeros(len(self.cols)) if self.mean is None else self.mean
-
-    def joined(self, other: Prior | None) -> Prior:
-        """This prior and another on other parameters (independent of these): one prior,
-        block-diagonal W; the other's rows on parameters this one has are dropped."""
-        if other is None:
-            return self
-        keep = ~np.isin(other.cols, self.cols)
-        cols = np.r_[self.cols, other.cols[keep]]
-        W = np.zeros((len(cols), len(cols)))
-        c = len(self.cols)
-        W[:c, :c] = self.W
-        W[c:, c:] = other.W[np.ix_(keep, keep)]
-        mean = (None if self.mean is None and other.mean is None
-                else np.r_[self.centre(), other.centre()[keep]])
-        return Prior(cols, W, mean)
-
-    def precision(self, size: int) -> np.ndarray:
-        """W^T W laid out over a vector of ``size`` parameters (P, P) [1 / unit^2]."""
-        out = np.zeros((size, size))
-        out[np.ix_(self.cols, self.cols)] = self.W.T @ self.W
-        return out
-
-    def rows(self, x: np.ndarray, free: np.ndarray, scale: float):
-        """(residual rows (c,), their Jacobian over x[free] (c, F)) at x, times ``scale``."""
-        r = scale * (self.W @ (np.asarray(x, float)[self.cols] - self.centre()))
-        J = np.zeros((len(self.cols), len(free)))
-        free = np.asarray(free, int)
-        k, j = np.nonzero(free[:, None] == self.cols[None, :])  # free[k] is cols[j]
-        J[:, k] = scale * self.W[:, j]
-        return r, J
 
 
 def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.ndarray,
@@ -557,66 +497,12 @@ def _robust_stages(model, obs, subset, x, keep, free, base, rejected_images, opt
     return x, keep, rejected_images, rejected_corners
 
 
-def pose_error_covariance(model: ChainModel, obs, fine: FineResult) -> np.ndarray:
-    """The covariance of the free parameters when each image carries a rigid error of its
-    own besides its corners' noise: per image, residuals r_i = B_i d_i + e_i with d_i a twist
-    of the image's sensor_T_target (B_i its derivative, :meth:`ChainModel.twist_rows`) of
-    covariance S and e_i of variance s^2; S = mean d_i d_i^T with d_i the least-squares twist
-    of each image's residuals, s^2 what those twists leave. The least squares' covariance is
-    then (J^T J)^-1 (sum_i J_i^T (B_i S B_i^T + s^2 I) J_i) (J^T J)^-1.
-
-    For a fit whose kinematics are held the residual is the robot's own pose error, one per
-    image: sigma^2 (J^T J)^-1 counts each image's corners as independent and gives stds about
-    sqrt(corners per image) times too small. Never below the classical covariance."""
-    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
-    r, J = model.residual_jacobian(fine.x, clean)
-    ru, B = model.twist_rows(fine.x, clean)
-    Jf = J[:, fine.free]
-    k = clean.group
-    idx = np.asarray(clean.image_index)
-    images = np.unique(idx)
-    twists, left, dof = [], 0.0, 0
-    rows = []
-    for i in images:
-        m = idx == i
-        Bi = B[m].reshape(-1, 6)
-        ri = ru[m].reshape(-1)
-        d = np.linalg.lstsq(Bi, ri, rcond=None)[0]
-        twists.append(d)
-        left += float(np.sum((ri - Bi @ d) ** 2))
-        dof += max(len(ri) - 6, 0)
-        rows.append((Bi, np.repeat(m, k)))
-    S = np.cov(np.array(twists).T, bias=True) if len(twists) > 1 else np.zeros((6, 6))
-    s2 = left / max(dof, 1)
-    meat = np.zeros((Jf.shape[1], Jf.shape[1]))
-    for Bi, mi in rows:
-        Ji = Jf[mi]
-        C = Ji.T @ Bi
-        meat += C @ S @ C.T + s2 * Ji.T @ Ji
-    cn = np.linalg.norm(Jf, axis=0)
-    cn[cn == 0] = 1.0
-    A = Jf / cn
-    bread = np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
-    cov = bread @ meat @ bread
-    p = cov.shape[0]
-    # never below the classical covariance, in any direction: with C0 = L L^T, the
-    # eigenvalues of L^-1 C L^-T raised to at least 1
-    try:
-        L = np.linalg.cholesky(fine.covariance)
-    except np.linalg.LinAlgError:
-        return cov
-    Li = solve_triangular(L, np.eye(p), lower=True)
-    w, V = np.linalg.eigh(Li @ cov @ Li.T)
-    return L @ (V * np.maximum(w, 1.0)) @ V.T @ L.T
-
-
 def _prior_stds(widths, earlier: Prior | None, size: int) -> np.ndarray:
     """Per parameter, its prior's 1-sigma width: the tolerance's, or the earlier calibration's
     marginal std where it covers it (inf: no prior)."""
     out = np.full(size, np.inf) if widths is None else np.array(widths, float)
     if earlier is not None:
-        Wi = np.linalg.inv(earlier.W)  # C = W^-1 W^-T
-        out[earlier.cols] = np.sqrt(np.sum(Wi * Wi, axis=1))
+        out[earlier.cols] = np.sqrt(np.diag(earlier.covariance()))
     return out
 
 

@@ -17,10 +17,8 @@ from ..model.predict import chain_model
 from ..model.terms import term_set
 from ..observe.record import ChainData, Observations
 from ..options import FitOptions
-from .fine import (
-    Prior,
-    spread_units,
-)
+from .fine import spread_units
+from .prior import Prior
 from .rough import (
     tool_points_from,
 )
@@ -202,63 +200,6 @@ def tolerance_widths(kin: KinematicModel, obs: Observations, model,
     tol = Tolerances.parse(obs.tolerances, "capture.yaml").with_command_line(
         opts.tolerance_mm, opts.tolerance_mrad)
     return prior_widths(pm, kin, tol)
-
-
-def earlier_prior(path, pm, widths: np.ndarray | None) -> Prior:
-    """``--prior OUT/report.json``: N(its estimate, its posterior covariance) over the
-    kinematic parameters (joint corrections and terms) this fit shares with it, by name; bad
-    input naming the file when it is not a report of this robot's parameters."""
-    import json
-    from pathlib import Path
-
-    p = Path(path)
-    try:
-        rep = json.loads(p.read_text())
-        params = {q["name"]: q for q in rep["parameters"]}
-        names, C = rep["covariance"]["names"], np.asarray(rep["covariance"]["matrix"], float)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(f"--prior {p}: not a pincal report.json with a covariance ({exc})",
-                         culprit=str(p)) from None
-    kinematic = {pm.names[i] for i in range(pm.size)
-                 if pm.describe(i)[0].kind == "joint"
-                 or (getattr(pm, "terms", None) is not None
-                     and pm.term_slice.start <= i < pm.term_slice.stop)}
-    pos = {n: k for k, n in enumerate(names)}
-    shared = [n for n in pm.names if n in kinematic and n in pos]
-    if not shared:
-        raise InputError(f"--prior {p}: none of its parameters is a kinematic parameter of "
-                         "this fit (another robot's calibration, or one with its kinematics "
-                         "held)", culprit=str(p))
-    k = [pos[n] for n in shared]
-    cols = np.array([pm.index(n) for n in shared], int)
-    mean = np.array([float(params[n]["estimate"]) for n in shared])
-    Ck = C[np.ix_(k, k)]
-    # a posterior at its numerical floor in some direction (an exact merge): no tighter than a
-    # millionth of the tolerance there
-    floor = (np.full(len(cols), 1e-9) if widths is None else
-             np.where(np.isfinite(widths[cols]), (1e-6 * widths[cols]) ** 2, 1e-18))
-    Ck = 0.5 * (Ck + Ck.T) + np.diag(floor)
-    try:
-        return Prior.from_covariance(cols, Ck, mean)
-    except np.linalg.LinAlgError:
-        w, V = np.linalg.eigh(Ck)
-        return Prior.from_covariance(cols, (V * np.maximum(w, floor.min())) @ V.T, mean)
-
-
-def earlier_sigma(path) -> float:
-    """An earlier calibration's own residual noise: its sigma [px] (images), else its residual
-    in units of the stated noise (report.json ``residuals_px.sigma_px`` or
-    ``errors.sigma_normalised``)."""
-    import json
-    from pathlib import Path
-
-    rep = json.loads(Path(path).read_text())
-    v = ((rep.get("residuals_px") or {}).get("sigma_px")
-         or (rep.get("errors") or {}).get("sigma_normalised"))
-    if not v or not np.isfinite(float(v)):
-        raise InputError(f"--prior {path}: it gives no residual noise (residuals_px.sigma_px "
-                         "or errors.sigma_normalised)", culprit=str(path))
-    return float(v)
 
 
 def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine,

@@ -186,3 +186,56 @@ def sandwich(model, obs, fine, noise: PoseNoise, prior=None, prior_scale: float 
     Li = solve_triangular(Lb, np.eye(p), lower=True)
     ww, VV = np.linalg.eigh(Li @ cov @ Li.T)
     return Lb @ (VV * np.maximum(ww, 1.0)) @ VV.T @ Lb.T
+
+
+def pose_error_covariance(model, obs, fine) -> np.ndarray:
+    """The covariance of the free parameters when each image carries a rigid error of its
+    own besides its corners' noise: per image, residuals r_i = B_i d_i + e_i with d_i a twist
+    of the image's sensor_T_target (B_i its derivative, :meth:`ChainModel.twist_rows`) of
+    covariance S and e_i of variance s^2; S = mean d_i d_i^T with d_i the least-squares twist
+    of each image's residuals, s^2 what those twists leave. The least squares' covariance is
+    then (J^T J)^-1 (sum_i J_i^T (B_i S B_i^T + s^2 I) J_i) (J^T J)^-1.
+
+    For a fit whose kinematics are held the residual is the robot's own pose error, one per
+    image: sigma^2 (J^T J)^-1 counts each image's corners as independent and gives stds about
+    sqrt(corners per image) times too small. Never below the classical covariance."""
+    clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
+    r, J = model.residual_jacobian(fine.x, clean)
+    ru, B = model.twist_rows(fine.x, clean)
+    Jf = J[:, fine.free]
+    k = clean.group
+    idx = np.asarray(clean.image_index)
+    images = np.unique(idx)
+    twists, left, dof = [], 0.0, 0
+    rows = []
+    for i in images:
+        m = idx == i
+        Bi = B[m].reshape(-1, 6)
+        ri = ru[m].reshape(-1)
+        d = np.linalg.lstsq(Bi, ri, rcond=None)[0]
+        twists.append(d)
+        left += float(np.sum((ri - Bi @ d) ** 2))
+        dof += max(len(ri) - 6, 0)
+        rows.append((Bi, np.repeat(m, k)))
+    S = np.cov(np.array(twists).T, bias=True) if len(twists) > 1 else np.zeros((6, 6))
+    s2 = left / max(dof, 1)
+    meat = np.zeros((Jf.shape[1], Jf.shape[1]))
+    for Bi, mi in rows:
+        Ji = Jf[mi]
+        C = Ji.T @ Bi
+        meat += C @ S @ C.T + s2 * Ji.T @ Ji
+    cn = np.linalg.norm(Jf, axis=0)
+    cn[cn == 0] = 1.0
+    A = Jf / cn
+    bread = np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
+    cov = bread @ meat @ bread
+    p = cov.shape[0]
+    # never below the classical covariance, in any direction: with C0 = L L^T, the
+    # eigenvalues of L^-1 C L^-T raised to at least 1
+    try:
+        L = np.linalg.cholesky(fine.covariance)
+    except np.linalg.LinAlgError:
+        return cov
+    Li = solve_triangular(L, np.eye(p), lower=True)
+    w, V = np.linalg.eigh(Li @ cov @ Li.T)
+    return L @ (V * np.maximum(w, 1.0)) @ V.T @ L.T

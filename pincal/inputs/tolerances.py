@@ -4,7 +4,7 @@ validated (what they mean, their defaults and where those come from:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -61,17 +61,11 @@ class Tolerances:
         """``--tolerance-mm`` / ``--tolerance-mrad`` over these (None: not given)."""
         out = self
         if mm is not None:
-            out = _replace(out, translation_mm=_width(mm, "--tolerance-mm", "--tolerance-mm"))
+            out = replace(out, translation_mm=_width(mm, "--tolerance-mm", "--tolerance-mm"))
         if mrad is not None:
             w = _width(mrad, "--tolerance-mrad", "--tolerance-mrad")
-            out = _replace(out, rotation_mrad=w, offset_mrad=max(w, out.offset_mrad))
+            out = replace(out, rotation_mrad=w, offset_mrad=max(w, out.offset_mrad))
         return out
-
-
-def _replace(t: Tolerances, **kw) -> Tolerances:
-    from dataclasses import replace
-
-    return replace(t, **kw)
 
 
 def _width(v, where: str, key: str) -> float:
