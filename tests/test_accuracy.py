@@ -31,6 +31,25 @@ def test_the_95_percent_radius_of_an_isotropic_error():
     assert np.allclose(p95(J, flat) / 2e-3, 1.96, rtol=0.03)
 
 
+def test_the_95_percent_radii_of_many_poses_are_drawn_a_chunk_at_a_time():
+    """Per pose: the same draws for each pose, P95_CHUNK poses at a time, the same numbers as
+    all at once; pooled over 12,000 poses: fewer draws per pose (memory bounded) and the same
+    radius to the sampling's precision, chi(3) at 95% for an isotropic error."""
+    from pincal.identify import accuracy as acc
+
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(700, 3, 4))
+    C = np.diag([1e-6, 4e-6, 2e-6, 1e-6])
+    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J)
+    lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)
+    z2 = np.random.default_rng(0).standard_normal((acc.P95_DRAWS, 3)) ** 2
+    assert np.allclose(acc.p95(J, C), np.quantile(np.sqrt(z2 @ lam.T), 0.95, axis=0),
+                       rtol=1e-12, atol=0)
+    iso = np.tile(np.eye(3)[None], (12000, 1, 1))
+    r = acc.pooled_p95(iso, np.diag([1e-6] * 3), np.zeros((3, 3)))
+    assert r / 1e-3 == pytest.approx(np.sqrt(7.8147), rel=0.01)
+
+
 @pytest.mark.parametrize("text", ["1,2", "a,b,c", "nan,0,0", "0,0,0,0", "tool"])
 def test_a_point_that_is_not_three_numbers_is_bad_input(text):
     with pytest.raises(InputError, match="--point"):

@@ -191,6 +191,65 @@ def test_a_run_of_rows_that_fits_worse_is_found_and_scattered_ones_are_not():
     assert worse_run(scattered) is None and worse_run(base) is None
 
 
+def test_the_worse_run_is_the_best_cell_of_the_whole_table_of_runs():
+    """worse_run goes through the run lengths one at a time (memory N, not N x N: 12,000 rows
+    would take 1 GB a table); its answer is the best (first, last) of the whole table, ties
+    broken as the table read row by row, on random rows with and without a run."""
+    from pincal.outputs.report.diagnosis import MIN_RUN, RATIO, worse_run
+
+    def table(r):
+        n, c = len(r), np.r_[0.0, np.cumsum(np.log(r))]
+        a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        length = b - a + 1
+        ok = (length >= MIN_RUN) & (n - length >= MIN_RUN)
+        inside = c[np.minimum(b + 1, n)] - c[a]
+        diff = inside / np.maximum(length, 1) - (c[-1] - inside) / np.maximum(n - length, 1)
+        score = np.where(ok, diff * np.sqrt(np.clip(length * (n - length), 0, None) / n),
+                         -np.inf)
+        k = np.unravel_index(np.argmax(score), score.shape)
+        if np.exp(diff[k]) < RATIO:
+            return None
+        rest = np.r_[r[:k[0]], r[k[1] + 1:]]
+        if r[k[0]:k[1] + 1].min() <= np.median(rest):
+            return None
+        return int(k[0]), int(k[1]), float(np.exp(diff[k]))
+
+    rng = np.random.default_rng(3)
+    found = 0
+    for t in range(120):
+        n = int(rng.integers(6, 150))
+        r = np.exp(rng.normal(0, 0.4, n))
+        if t % 2:
+            a = int(rng.integers(0, n - 3))
+            r[a:a + int(rng.integers(3, 12))] *= rng.uniform(2, 10)
+        want = table(r)
+        got = worse_run(r)
+        found += want is not None
+        assert (got is None) == (want is None), t
+        if got is not None:
+            assert got[:2] == want[:2] and got[2] == pytest.approx(want[2], rel=1e-12), t
+    assert found > 20
+
+
+def test_repeated_poses_are_found_by_their_readings_among_thousands():
+    """Pairs within REPEAT_RAD in every joint are found by a tree, in the order a scan of all
+    pairs finds them: 3,000 distinct rows and three repeats whose target moved 3 mm."""
+    from pincal.outputs.report.diagnosis import repeated_poses
+
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-3, 3, (3000, 6))
+    poses = [np.eye(4) for _ in Q]
+    for i, j in ((10, 2500), (7, 900), (40, 41)):
+        Q[j] = Q[i] + 3e-5
+        poses[j] = np.eye(4)
+        poses[j][:3, 3] = [0.003, 0, 0]
+    names = [f"r{k}" for k in range(len(Q))]
+    (entry,) = repeated_poses(names, Q, poses)
+    assert [p[:2] for p in entry["pairs"]] == [["r7", "r900"], ["r10", "r2500"], ["r40", "r41"]]
+    assert entry["first"] == "r41"
+    assert entry["pairs"][0][2] == pytest.approx(3.0)
+
+
 def test_a_board_moved_mid_capture_is_diagnosed_by_name(board_moved_capture, tmp_path, capsys):
     """30 random poses, the board re-bolted 4 mm and 1 degree off before the 21st: the summary
     and the page name the run and say what to do."""

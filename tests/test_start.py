@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from pincal.cli import main
-from pincal.identify.start import consensus, pose_errors, rigid_start, rotation_problem
+from pincal.identify.start import (
+    CLOSED_FORM_ROWS,
+    closed_forms,
+    consensus,
+    pose_errors,
+    rigid_start,
+    rotation_problem,
+    spread_rows,
+)
 from pincal.inputs.captures import read_capture
 from pincal.inputs.robots import robot
 from pincal.model.chain import KinematicModel, exp6, invert
@@ -45,6 +53,26 @@ def test_every_closed_form_recovers_both_placements(method):
         Xs, Zs = solve(A, b, method)
         assert np.abs(Xs - X).max() < 1e-6 and np.abs(Zs - Z).max() < 1e-6, method
         assert pose_errors(Xs, Zs, A, b).max() < 1e-6
+
+
+def test_thousands_of_rows_are_solved_on_a_spread_subset_and_recover_both_placements():
+    """A tracker's 3,000 poses: the closed forms see CLOSED_FORM_ROWS of them spread over the
+    poses (farthest-point order: the extremes are in it, the order is fixed) and still recover
+    X and Z to the noise of the rows (0.1 mm, 0.2 mrad)."""
+    _, X, Z, B, rng = _rig(4, 3000)
+    A = X @ B @ Z
+    A = np.array([a @ exp6(np.r_[rng.normal(0, 1e-4, 3), rng.normal(0, 2e-4, 3)]) for a in A])
+    pick = spread_rows(B, CLOSED_FORM_ROWS)
+    assert len(pick) == CLOSED_FORM_ROWS and np.array_equal(pick, spread_rows(B, CLOSED_FORM_ROWS))
+    assert np.array_equal(spread_rows(B[:20], CLOSED_FORM_ROWS), np.arange(20))
+    t = B[:, :3, 3]
+    far = int(np.argmax(np.linalg.norm(np.c_[B[:, :3, :3].reshape(-1, 9), t / 0.5]
+                                       - np.r_[B[0, :3, :3].ravel(), t[0] / 0.5], axis=1)))
+    assert 0 in pick and far in pick
+    for method, sol in closed_forms(A, B):
+        assert sol is not None, method
+        assert np.abs(sol[0][:3, 3] - X[:3, 3]).max() < 2e-3, method
+        assert np.median(pose_errors(*sol, A, B)) < 1e-3, method
 
 
 def test_the_consensus_leaves_out_flipped_boards_and_keeps_the_rest():

@@ -194,25 +194,49 @@ def radial(J: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("nkf,fg,nkg->n", J, C, J), 0.0))
 
 
+P95_POOLED_SAMPLES = 4_000_000
+"""Draws pooled over all the blocks at most in :func:`pooled_p95`: beyond 1,000 blocks each
+block gets draws of its own, fewer than :data:`P95_DRAWS` (memory stays near 100 MB, and the
+pooled radius keeps the precision of 4 million draws)."""
+P95_CHUNK = 256
+"""Blocks whose per-block 95% radius :func:`p95` draws at once (memory 256 x 4,000)."""
+
+
+def _eigen(J: np.ndarray, C: np.ndarray, extra) -> np.ndarray:
+    """The eigenvalues (N, k) of each block's covariance J_i C J_i^T (+ ``extra``)."""
+    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J)
+    if extra is not None:
+        cov = cov + np.asarray(extra, float)
+    return np.maximum(np.linalg.eigvalsh(cov), 0.0)
+
+
 def pooled_p95(J: np.ndarray, C: np.ndarray, extra, seed: int = 0) -> float:
     """The radius holding 95% of the errors of all the blocks at once (each N(0, J_i C J_i^T +
-    extra)), the same draws for each block [the blocks' unit]."""
-    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J) + np.asarray(extra, float)
-    lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)
-    z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, cov.shape[1])) ** 2
-    return float(np.quantile(np.sqrt(z2 @ lam.T).ravel(), 0.95))
+    extra)) [the blocks' unit]: the same :data:`P95_DRAWS` draws for each block, or beyond
+    :data:`P95_POOLED_SAMPLES` draws in all, fewer of each block's own."""
+    lam = _eigen(J, C, extra)
+    rng = np.random.default_rng(seed)
+    if len(lam) * P95_DRAWS <= P95_POOLED_SAMPLES:  # the same draws for each block
+        z2 = rng.standard_normal((P95_DRAWS, lam.shape[1])) ** 2
+        return float(np.quantile(np.sqrt(z2 @ lam.T).ravel(), 0.95))
+    draws = max(1, P95_POOLED_SAMPLES // len(lam))  # many blocks: draws of each block's own
+    r = np.empty((draws, len(lam)))
+    for a in range(0, len(lam), P95_CHUNK):
+        part = lam[a:a + P95_CHUNK]
+        z2 = rng.standard_normal((draws, len(part), lam.shape[1])) ** 2
+        r[:, a:a + P95_CHUNK] = np.sqrt(np.einsum("dnk,nk->dn", z2, part))
+    return float(np.quantile(r.ravel(), 0.95))
 
 
 def p95(J: np.ndarray, C: np.ndarray, seed: int = 0, extra=None) -> np.ndarray:
     """The radius holding 95% of N(0, J_i C J_i^T (+ ``extra``, (3, 3))) per block (module
-    docstring)."""
-    cov = np.einsum("nkf,fg,nlg->nkl", J, C, J)
-    if extra is not None:
-        cov = cov + np.asarray(extra, float)
-    lam = np.maximum(np.linalg.eigvalsh(cov), 0.0)  # (N, 3)
-    z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, cov.shape[1])) ** 2
-    r = np.sqrt(z2 @ lam.T)  # (draws, N)
-    return np.quantile(r, 0.95, axis=0)
+    docstring); the same draws for every block, :data:`P95_CHUNK` blocks at a time."""
+    lam = _eigen(J, C, extra)  # (N, 3)
+    z2 = np.random.default_rng(seed).standard_normal((P95_DRAWS, lam.shape[1])) ** 2
+    out = np.empty(len(lam))
+    for a in range(0, len(lam), P95_CHUNK):
+        out[a:a + P95_CHUNK] = np.quantile(np.sqrt(z2 @ lam[a:a + P95_CHUNK].T), 0.95, axis=0)
+    return out
 
 
 class PoseFunctions:

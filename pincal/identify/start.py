@@ -15,7 +15,11 @@ from the measured poses themselves:
    within ``max(3 sigma, 1 mm)`` (sigma = 1.4826 x the median, Rousseeuw's scale) are the
    consensus.
 2. **Every closed form on the consensus**: OpenCV's five AX = XB solutions (Tsai, Park, Horaud,
-   Andreff, Daniilidis) and two AX = ZB ones (Shah, Li).
+   Andreff, Daniilidis) and two AX = ZB ones (Shah, Li). Beyond :data:`CLOSED_FORM_ROWS`
+   consensus rows, on that many of them spread over the poses (farthest-point order in the
+   tool's pose, :func:`spread_rows`): the pairwise methods take time and memory with the
+   square of the rows (7 methods on 400 rows 7.8 s, on 2,773 four minutes and 9 GB), and the
+   next step fits the placements on every consensus row anyway.
 3. **The placements fitted on pixels from each**: the nominal chain held, X and Z refined by
    least squares on the corner residuals (or the poses' residuals), on the consensus rows
    (``classic_units_per_image`` corners of each). The candidate with the least residual is the
@@ -49,6 +53,28 @@ AXIS_POINTS = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float
 """[m] The target's points whose positions score a candidate (its origin and three axes)."""
 MIN_INLIER_M = 1e-3
 """[m] The consensus keeps every row within this, whatever the spread of the best sample."""
+CLOSED_FORM_ROWS = 60
+"""Consensus rows the closed forms are solved on, at most (7 methods on 60 rows: 0.3 s)."""
+SPREAD_M = 0.5
+"""[m] The tool's travel weighed like one unit of its rotation matrix in :func:`spread_rows`."""
+
+
+def spread_rows(B: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` of the poses B (N, 4, 4), spread over them: the first pose, then each
+    time the pose farthest from all chosen so far (greedy farthest-point order), the distance
+    the Euclidean one between [R_i (9 entries), t_i / :data:`SPREAD_M`]. Deterministic; all
+    rows, in order, when N <= k."""
+    n = len(B)
+    if n <= k:
+        return np.arange(n)
+    f = np.concatenate([B[:, :3, :3].reshape(n, 9), B[:, :3, 3] / SPREAD_M], axis=1)
+    chosen = [0]
+    d = np.linalg.norm(f - f[0], axis=1)
+    for _ in range(k - 1):
+        j = int(np.argmax(d))
+        chosen.append(j)
+        d = np.minimum(d, np.linalg.norm(f - f[j], axis=1))
+    return np.sort(np.array(chosen))
 
 
 @dataclass
@@ -136,8 +162,10 @@ def rotation_problem(kin: KinematicModel, joint_values: np.ndarray, mount: str) 
 
 
 def closed_forms(A: np.ndarray, B: np.ndarray) -> list:
-    """[(method, (X, Z) or None)] of every closed form on the rows given."""
-    return [(m, solve(A, B, m)) for m in METHODS]
+    """[(method, (X, Z) or None)] of every closed form on the rows given (on
+    :data:`CLOSED_FORM_ROWS` of them spread over the poses, when more)."""
+    pick = spread_rows(B, CLOSED_FORM_ROWS)
+    return [(m, solve(A[pick], B[pick], m)) for m in METHODS]
 
 
 def hand_eye_start(kin: KinematicModel, mount: str, observations, rows: np.ndarray,

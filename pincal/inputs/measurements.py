@@ -59,13 +59,6 @@ class PointTable:
     """(M, 3) [m] in the tracker frame."""
 
 
-def rotation_from_quaternion(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z), normalised first."""
-    from scipy.spatial.transform import Rotation  # SciPy only where poses are read
-
-    return Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
-
-
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
     from scipy.spatial.transform import Rotation
@@ -91,17 +84,25 @@ def _rows(path: Path, fixed: tuple[str, ...], what: str):
     return header, tuple(joints), body
 
 
-def _pose(path: Path, v: list, lineno: int) -> np.ndarray:
-    """The 4x4 of a row's x, y, z, qw, qx, qy, qz cells (``v`` from x on); a quaternion whose
-    norm is off 1 is refused naming the line."""
-    q = np.array(v[3:7])
-    nq = float(np.linalg.norm(q))
+def _check_quaternion(path: Path, v: list, lineno: int) -> None:
+    """Refuse a row whose quaternion (qw, qx, qy, qz cells; ``v`` from x on) has a norm off 1,
+    naming the line."""
+    nq = float(np.linalg.norm(v[3:7]))
     if abs(nq - 1.0) > QUATERNION_TOL:
         raise CaptureError(str(path), f"the quaternion (qw, qx, qy, qz) has norm {nq:.6f}, "
                            "not 1", line=lineno, column="qw")
-    T = np.eye(4)
-    T[:3, :3] = rotation_from_quaternion(*q)
-    T[:3, 3] = v[0:3]
+
+
+def _poses(values: list) -> np.ndarray:
+    """The 4x4s (N, 4, 4) of rows' x, y, z, qw, qx, qy, qz cells (each ``v`` from x on), the
+    quaternions normalised; one SciPy call for every row."""
+    from scipy.spatial.transform import Rotation
+
+    v = np.array([row[:7] for row in values], float).reshape(-1, 7)
+    T = np.broadcast_to(np.eye(4), (len(v), 4, 4)).copy()
+    if len(v):
+        T[:, :3, :3] = Rotation.from_quat(v[:, [4, 5, 6, 3]]).as_matrix()
+        T[:, :3, 3] = v[:, :3]
     return T
 
 
@@ -115,11 +116,11 @@ def read_poses_csv(path: Path) -> PoseTable:
                                column="id")
         used.add(rid)
         v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, len(header))]
-        T = _pose(path, v, lineno)
+        _check_quaternion(path, v, lineno)
         ids.append(rid)
-        poses.append(T)
+        poses.append(v)
         table.append(v[7:])
-    return PoseTable(tuple(ids), np.array(poses), joints, np.array(table))
+    return PoseTable(tuple(ids), _poses(poses), joints, np.array(table))
 
 
 def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
@@ -140,12 +141,12 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
                                "repeated", line=lineno, column="id")
         used.add((rid, tname))
         v = [number_cell(path, row[c], lineno, header[c]) for c in range(2, len(header))]
-        T = _pose(path, v, lineno)
+        _check_quaternion(path, v, lineno)
         ids.append(f"{rid}@{tname}")
-        poses.append(T)
+        poses.append(v)
         table.append(v[7:])
         target.append(names.index(tname))
-    return (PoseTable(tuple(ids), np.array(poses), joints, np.array(table)),
+    return (PoseTable(tuple(ids), _poses(poses), joints, np.array(table)),
             np.array(target, int))
 
 
@@ -153,6 +154,7 @@ def read_points_csv(path: Path) -> PointTable:
     header, joints, body = _rows(path, POINT_COLUMNS, "measured point")
     ids, table, markers = [], [], []
     first_line: dict = {}
+    index_of: dict = {}
     pose_of, marker_of, pts, seen = [], [], [], set()
     for lineno, row in body:
         rid, marker = row[0], row[1]
@@ -168,15 +170,16 @@ def read_points_csv(path: Path) -> PointTable:
         q = [number_cell(path, row[c], lineno, header[c]) for c in range(5, len(header))]
         if rid not in first_line:
             first_line[rid] = lineno
+            index_of[rid] = len(ids)
             ids.append(rid)
             table.append(q)
-        elif not np.allclose(table[ids.index(rid)], q, rtol=0, atol=1e-12):
+        elif not np.allclose(table[index_of[rid]], q, rtol=0, atol=1e-12):
             raise CaptureError(str(path), f"id '{rid}' has other joint readings than on line "
                                f"{first_line[rid]}: rows of one id are one robot pose",
                                line=lineno)
         if marker not in markers:
             markers.append(marker)
-        pose_of.append(ids.index(rid))
+        pose_of.append(index_of[rid])
         marker_of.append(markers.index(marker))
         pts.append(xyz)
     pose_of = np.array(pose_of)

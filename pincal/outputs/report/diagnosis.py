@@ -43,19 +43,17 @@ def worse_run(rms: np.ndarray) -> tuple[int, int, float] | None:
     logr = np.log(r)
     c = np.r_[0.0, np.cumsum(logr)]
     total = c[-1]
-    a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    length = b - a + 1
-    ok = (length >= MIN_RUN) & (n - length >= MIN_RUN)
-    inside = c[np.minimum(b + 1, n)] - c[a]
-    run_mean = inside / np.maximum(length, 1)
-    rest_mean = (total - inside) / np.maximum(n - length, 1)
-    diff = np.where(ok, run_mean - rest_mean, 0.0)
-    weight = np.sqrt(np.clip(length * (n - length), 0, None) / n)
-    score = np.where(ok, diff * weight, -np.inf)
-    k = np.unravel_index(np.argmax(score), score.shape)
-    if not np.isfinite(score[k]):
+    best_score, k, best = -np.inf, None, 0.0
+    for length in range(MIN_RUN, n - MIN_RUN + 1):  # each run length, every start at once
+        inside = c[length:] - c[:-length]  # start a = 0 .. n - length
+        diff = inside / length - (total - inside) / (n - length)
+        score = diff * np.sqrt(length * (n - length) / n)
+        a = int(np.argmax(score))
+        # ties as a table read row by row would break them: the earlier start, then the shorter
+        if score[a] > best_score or (score[a] == best_score and k is not None and a < k[0]):
+            best_score, k, best = float(score[a]), (a, a + length - 1), float(diff[a])
+    if k is None or not np.isfinite(best_score):
         return None
-    best = float(diff[k])
     if np.exp(best) < RATIO:
         return None
     first, last = int(k[0]), int(k[1])
@@ -170,13 +168,17 @@ def repeated_poses(names, joints, poses, sessions=None, targets=None) -> list[di
     ses = np.zeros(n, int) if sessions is None else np.asarray(sessions, int)
     if targets is not None:
         ses = ses * (int(np.max(targets, initial=0)) + 1) + np.asarray(targets, int)
+    from scipy.spatial import cKDTree  # SciPy only where the diagnosis runs
+
+    has = np.array([p is not None for p in poses], bool)
     pairs = []
-    for i in range(n):
-        if poses[i] is None:
-            continue
-        for j in range(i + 1, n):
-            if (poses[j] is None or ses[i] != ses[j]
-                    or np.abs(Q[i] - Q[j]).max() > REPEAT_RAD):
+    if n > 1:
+        # pairs within REPEAT_RAD in every joint (Chebyshev distance), as (i, j) with i < j
+        close = cKDTree(Q).query_pairs(REPEAT_RAD, p=np.inf, output_type="ndarray")
+        close = close[np.lexsort((close[:, 1], close[:, 0]))] if len(close) else close
+        for i, j in close:
+            i, j = int(i), int(j)
+            if not (has[i] and has[j]) or ses[i] != ses[j]:
                 continue
             d = np.linalg.inv(np.asarray(poses[i], float)) @ np.asarray(poses[j], float)
             mm = float(np.linalg.norm(np.asarray(poses[j])[:3, 3] - np.asarray(poses[i])[:3, 3])
