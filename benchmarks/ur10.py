@@ -16,8 +16,8 @@ joint readings as they are) in a temporary folder, and then, on the path a user 
   (nominal, geometric, ``--model compliance``, ``full``, ``auto``), and B -> C the same. Goals:
   the geometric fit better than nominal, every model no worse than the geometric fit.
 
-    python benchmarks/ur10.py --data ../shared/datasets/ipa-ur10-tmac --scale
-    python benchmarks/ur10.py --data ../shared/datasets/ipa-ur10-tmac --transfer
+    python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --scale
+    python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --transfer
 """
 
 from __future__ import annotations

@@ -213,8 +213,13 @@ def cmd_evaluate(args) -> int:
         Path(args.output).write_text(json.dumps(ev, indent=1))
         print(f"wrote {args.output}")
     verdict = ev.get("verdict") or {"ok": True}
-    if not verdict["ok"]:
-        print(f"pincal: {verdict['reason']}", file=sys.stderr)
+    nominal = ev.get("against_nominal") or {"ok": True}
+    if nominal.get("reason") and nominal["ok"]:  # the terms alone worse: said, not a failure
+        print(f"pincal: warning: {nominal['reason']}", file=sys.stderr)
+    if not verdict["ok"] or not nominal["ok"]:
+        for v in (verdict, nominal):
+            if not v["ok"]:
+                print(f"pincal: {v['reason']}", file=sys.stderr)
         return 3
     return 0
 

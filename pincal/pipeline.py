@@ -223,12 +223,19 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         t0 = time.perf_counter()
         Q = obs.joint_values(kin)
         check_joint_limits(kin, Q, obs.names, obs.table_path)
-        choice = choose_model(kin, obs, Q, opts, _run_fit)
+        # the start found once on all the rows, for every fold and the final fit
+        t_st = time.perf_counter()
+        st = start or (session_starts(kin, obs, Q, opts) if obs.sessions
+                       else find_start(kin, obs, obs.chain_data(Q), Q, opts))
+        t_st = time.perf_counter() - t_st
+        choice = choose_model(kin, obs, Q, opts,
+                              lambda k, o, op: _run_fit(k, o, op, start=st))
         t_auto = time.perf_counter() - t0
         fo = _run_fit(kin, obs, replace(opts, model=choice["chosen"]), progress_factory,
-                      seconds)
+                      seconds, start=st)
         fo.model_choice = choice
-        fo.seconds["auto"] = t_auto
+        fo.seconds["rough"] += t_st  # the start, found once before the folds
+        fo.seconds["auto"] = t_auto - t_st
         fo.seconds["total"] += t_auto
         return fo
     secs = {"detect": 0.0, "rough": 0.0, "fine": 0.0, "total": 0.0, **(seconds or {})}

@@ -1,6 +1,7 @@
 """Observations that are not images (poses.csv, points.csv) and eye-in-hand rigs, on simulated
 data with known truth and on the real two-axis positioner."""
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -251,3 +252,59 @@ def test_observations_json_reruns_to_the_same_bytes(sims, tmp_path, capsys, name
     a.pop("seconds"), b.pop("seconds")
     assert a == b and a["observations"] == name.split("_")[0]
     assert a["mount"] == ("eye-in-hand" if name.endswith("eih") else "eye-to-hand")
+
+
+# ------------------------------------------------------------------ outside what was captured
+def test_a_calibration_worse_than_nominal_exits_3_and_names_the_rows_outside(sims, tmp_path,
+                                                                            capsys):
+    """The fit passes on its held-out poses (eval.json against_nominal ok, outside_captured
+    counted); with its joints' tilts spoiled by 50 mrad in report.json it leaves more than the
+    nominal model there: exit 3 with both figures. predict at poses whose joint 1 lies 0.2 rad
+    beyond the captured range names that joint and the excess per row, and the summary says
+    how many and by how much."""
+    spec = robot("offset7")
+    sim = sims["poses"]
+    rows = (sim / "heldout" / "poses.csv").read_text().splitlines()
+    head, body = rows[0], rows[1:]
+    assert len(body) >= 10
+    code, out, err = run(capsys, "fit", spec.urdf, sim / "captures", "-o", tmp_path / "o")
+    assert code == 0, err
+    good = json.loads((tmp_path / "o" / "report.json").read_text())
+    hi = good["predicted_accuracy"]["joint_range"]["upper"]
+    moved = []  # the held-out readings, joint 1 moved 0.2 rad beyond the captured range
+    for r in body:
+        c = r.split(",")
+        c[8] = repr(hi[0] + 0.2)
+        moved.append(",".join(c))
+    ev = tmp_path / "ev.json"
+    code, out, err = run(capsys, "evaluate", spec.urdf, sim / "heldout", "--calibration",
+                         tmp_path / "o" / "report.json", "-o", ev)
+    assert code == 0, err
+    e = json.loads(ev.read_text())
+    assert e["against_nominal"]["ok"] and not e["against_nominal"]["reason"]
+    assert e["outside_captured"]["of"] == len(body)
+    spoiled = json.loads(json.dumps(good))
+    for p in spoiled["parameters"]:  # every joint's tilt 50 mrad off
+        if p["kind"] == "joint" and p["component"] in ("rx", "ry"):
+            p["estimate"] += 0.05
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(spoiled))
+    code, out, err = run(capsys, "evaluate", spec.urdf, sim / "heldout", "--calibration", bad,
+                         "-o", ev)
+    e = json.loads(ev.read_text())
+    a = e["against_nominal"]
+    assert code == 3 and not a["ok"] and a["calibrated"] > 1.05 * a["nominal"], a
+    assert "worse than the robot's nominal model" in err and f"{a['nominal']:.4g} mm" in err
+    pred, task = tmp_path / "pred.csv", tmp_path / "task.csv"
+    task.write_text("\n".join(["id," + ",".join(head.split(",")[8:])]
+                              + [",".join([c.split(",")[0], *c.split(",")[8:]])
+                                 for c in moved]) + "\n")
+    code, out, err = run(capsys, "predict", spec.urdf, task, "--calibration",
+                         tmp_path / "o" / "report.json", "-o", pred)
+    assert code == 0, err
+    with pred.open() as fh:
+        table = list(csv.DictReader(fh))
+    assert all(r["outside_joint"] == head.split(",")[8] for r in table)
+    assert all(abs(float(r["outside_by"]) - 0.2) < 1e-9 for r in table)
+    assert f"{len(table)} of {len(table)} task poses lie outside the joint ranges" in out
+    assert "by up to 11.5 deg" in out

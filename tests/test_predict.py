@@ -43,8 +43,9 @@ def test_predict_from_the_record_is_the_fits_own(fit_offset7, sim_offset7, task,
                             str(out / "report.json"), "--point", "target", "-o", str(pred))
     assert code == 0 and "the board's centre" in text
     rows = _rows(pred)
-    assert list(rows[0])[-8:] == ["tool_mm", "tool_p95_mm", "rot_deg", "target_px",
-                                  "expected_mm", "expected_p95_mm", "expected_px", "unseen"]
+    assert list(rows[0])[-10:] == ["tool_mm", "tool_p95_mm", "rot_deg", "target_px",
+                                   "expected_mm", "expected_p95_mm", "expected_px", "unseen",
+                                   "outside_joint", "outside_by"]
     ids, Q = read_task(task, fo.kin)
     direct = accuracy_at(fo, Q, PointSpec("target"))
     assert [r["id"] for r in rows] == ids

@@ -124,10 +124,72 @@ def test_harmonics_and_auto(tmp_path):
     auto = _fit(sim, tmp_path / "auto", "auto")
     a = auto["model"]["auto"]
     assert auto["model"]["kind"] in ("harmonic", "full") and a["folds"] == 5
+    assert a["region_folds"] >= 4 and set(a["candidates"]) >= {"lateral", "compliance"}
+    assert all("region_rms" in c for c in a["candidates"].values())
     assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
         "rms"]
     plain = _sim(tmp_path / "plain")
     assert _fit(plain, tmp_path / "plain_auto", "auto")["model"]["kind"] == "geometric"
+
+
+def test_a_harmonic_is_held_beyond_the_range_the_captures_covered():
+    """A fit's harmonic is judged over its rows' range of the joint: phi at a reading beyond
+    it is phi at the nearer end (inside, the plain sin and cos); the range goes to report.json
+    and back (to_dict / from_dict); a simulated truth's harmonic is unbounded."""
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(1)
+    Q = kin.random_joint_values(rng, 40, span=0.8)
+    ts = term_set(kin, Q, "harmonic")
+    k = next(i for i, t in enumerate(ts.terms) if t.kind == "sin1")
+    j = ts.terms[k].joint
+    lo, hi = ts.terms[k].range
+    assert (lo, hi) == (Q[:, j].min(), Q[:, j].max())
+    probe = np.repeat(Q[:1], 3, axis=0)
+    probe[:, j] = [hi + 1.0, lo - 2.0, 0.5 * (lo + hi)]
+    phi = ts.basis(kin, probe)[:, k]
+    np.testing.assert_allclose(phi, np.sin([hi, lo, 0.5 * (lo + hi)]), atol=1e-15)
+    back = TermSet.from_dict(ts.to_dict(), kin)
+    assert back.terms == ts.terms
+    free = term_set(kin, Q, "harmonic", bounded=False)
+    assert free.terms[k].range is None
+    assert free.basis(kin, probe)[0, k] == pytest.approx(np.sin(hi + 1.0))
+
+
+def test_a_terms_tolerance_is_taken_by_its_name(tmp_path):
+    """capture.yaml tolerances.parameters may name a non-geometric term (its unit the term's
+    own): the fit with terms takes it as that term's prior (the geometric fit it runs first,
+    which has no such parameter, does not refuse it); a name that is no parameter of either is
+    still refused."""
+    sim = _sim(tmp_path / "sim", n_random=20, n_heldout=2)
+    yaml_path = sim / "captures" / "capture.yaml"
+    yaml_path.write_text(yaml_path.read_text() + "tolerances:\n  parameters:\n"
+                         "    harmonic.joint2.sin1: 0.0005\n")
+    rep = _fit(sim, tmp_path / "h", "harmonic")
+    prior = {p["name"]: p.get("prior_std") for p in rep["parameters"]}
+    assert prior["harmonic.joint2.sin1"] == pytest.approx(5e-4)
+    assert prior["harmonic.joint2.cos1"] == pytest.approx(1e-2, rel=0.01)  # 10 mrad / max phi
+    yaml_path.write_text(yaml_path.read_text().replace("harmonic.joint2.sin1",
+                                                       "harmonic.joint2.sin3"))
+    code = main(["fit", "offset7", str(sim / "captures"), "--model", "harmonic", "-o",
+                 str(tmp_path / "bad")])
+    assert code == 2
+
+
+def test_region_folds_hold_out_each_end_of_each_moving_joint():
+    from pincal.identify.auto import REGION_SHARE, region_folds
+
+    rng = np.random.default_rng(0)
+    Q = np.c_[rng.uniform(-1, 1, 200), np.full(200, 0.3), rng.uniform(0, 2, 200)]
+    folds = region_folds(Q, 10)
+    assert len(folds) == 4  # two moving joints, each end
+    for (train, test), (j, side) in zip(folds, [(0, 1), (0, -1), (2, 1), (2, -1)], strict=True):
+        assert len(test) == pytest.approx(REGION_SHARE * 200, abs=2)
+        assert np.intersect1d(train, test).size == 0 and len(train) + len(test) == 200
+        if side > 0:  # the top quarter of the joint's readings, then the bottom one
+            assert Q[test, j].min() > Q[train, j].max()
+        else:
+            assert Q[test, j].max() < Q[train, j].min()
 
 
 def test_images_see_the_deflection_too(tmp_path):

@@ -7,7 +7,12 @@ carries (capture.yaml ``session:``, else its name), else with those held (the la
 (:mod:`pincal.identify.reregister`). A folder scored with held placements that leave more than
 :data:`pincal.model.calibration.CHECK_RATIO` x the calibration's own residual, where
 re-registering brings it within (or halves it), was not taken at that placement: the verdict
-says so, and the command line exits 3.
+says so, and the command line exits 3. A calibration that leaves more than
+:data:`WORSE_RATIO` x the nominal model's RMS on the rows scored (each with its placements, or
+both re-registered) is worse than the robot's own nominal there: ``against_nominal`` says so
+with the figures, naming the rows outside the joint ranges the captures covered
+(``outside_captured``, :mod:`pincal.model.ranges`), and the command line exits 3; non-geometric
+terms that leave more than that over calibrated.urdf's geometric fit alone are named beside.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from ..identify.reregister import reregister as reregister_placements
 from ..inputs.captures import read_capture
 from ..inputs.limits import check_joint_limits
 from ..model.calibration import CHECK_RATIO, Calibration
+from ..model.ranges import captured_range, outside, outside_lines
 from ..observe.record import observe
 from ..options import FitOptions
 from ..outputs.report.build import errors_by_row
@@ -85,6 +91,44 @@ def placement_verdict(cal: Calibration, rr, capture) -> dict:
             "reason": reason}
 
 
+WORSE_RATIO = 1.05
+"""A calibration above this times the nominal model's RMS on the rows scored is worse than
+nominal (5%: what two fits of the same rows may differ by without a fault)."""
+
+
+def against_nominal(ev: dict) -> dict | None:
+    """eval.json ``against_nominal``: {ok, calibrated, nominal, geometric, unit, reason} (the
+    module docstring), None without a nominal model in the report."""
+    metric = "px" if ev["observations"] == "images" else "position_mm"
+    unit = "px" if metric == "px" else "mm"
+    if "before" not in ev or metric not in ev["before"]:
+        return None
+    a, b = ev["after"][metric]["rms"], ev["before"][metric]["rms"]
+    g = ev["after_geometric"][metric]["rms"] if "after_geometric" in ev else None
+    worse = a > WORSE_RATIO * b
+    terms_worse = g is not None and a > WORSE_RATIO * g
+    how = ("both re-registered to these rows" if ev.get("reregistered")
+           else "each with its placements")
+    out_lines = outside_lines(ev.get("outside_captured"), "rows")
+    reason = ""
+    if worse:
+        reason = (f"{ev['captures']}: the calibration leaves {a:.4g} {unit} RMS on these rows, "
+                  f"worse than the robot's nominal model {b:.4g} {unit} ({how})"
+                  + (f"; {out_lines[0]}" if out_lines else "")
+                  + (f"; calibrated.urdf's geometric fit alone leaves {g:.4g} {unit}: the "
+                     "non-geometric terms make it worse" if terms_worse else "")
+                  + "; recalibrate with these rows among the captures")
+    elif terms_worse:
+        reason = (f"{ev['captures']}: the calibration leaves {a:.4g} {unit} RMS on these rows, "
+                  f"worse than its geometric fit alone (calibrated.urdf) {g:.4g} {unit} ({how})"
+                  + (f"; {out_lines[0]}" if out_lines else "")
+                  + ": its non-geometric terms make it worse here; use calibrated.urdf without "
+                  "them (--model geometric), or capture poses where these rows lie")
+    return {"ok": not worse, "calibrated": a, "nominal": b, "geometric": g, "unit": unit,
+            "ratio": a / b if b > 0 else None, "terms_worse": bool(terms_worse),
+            "reason": reason}
+
+
 def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_factory=None,
              reregister: bool = False, opts: FitOptions | None = None) -> dict:
     """Errors of a calibration (report.json's path, its dict, or a :class:`Calibration`) and of
@@ -126,6 +170,13 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
                 entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)
         images.append(entry)
     out["images"] = images
+    span = captured_range(cal.report, chain.kin.n)
+    if span is not None:
+        out["outside_captured"] = outside(chain.kin, data.observations.joint_values,
+                                          *span).summary()
+    nominal = against_nominal(out)
+    if nominal is not None:
+        out["against_nominal"] = nominal
     if cal.kind == "images":  # the keys of earlier versions
         out["n_images"], out["n_found"] = out["n_rows"], out["n_used"]
         for label in ("before", "after"):

@@ -6,14 +6,17 @@ column naming the row, one row per task pose [rad or m]. Per pose, predicted.csv
 then ``tool_mm`` and ``tool_p95_mm`` (the tool point's 1-sigma radial error and the radius
 holding 95%, relative to the robot's base once the root placement no camera sees is
 aligned away over the task poses), ``rot_deg``, ``target_px`` (what one image at that pose
-would show of the model's error) and ``unseen`` (what the captures cannot see that moves the
-point there): :mod:`pincal.identify.accuracy`, on the fit's own model rebuilt from report.json
-(:meth:`pincal.model.calibration.Calibration.fit_model`).
+would show of the model's error), ``unseen`` (what the captures cannot see that moves the
+point there), and ``outside_joint``, ``outside_by`` (the joint whose reading lies farthest
+outside the range the captures covered, and by how much [rad or m]; empty and 0 inside:
+:mod:`pincal.model.ranges`): :mod:`pincal.identify.accuracy`, on the fit's own model rebuilt
+from report.json (:meth:`pincal.model.calibration.Calibration.fit_model`).
 """
 
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,7 @@ import numpy as np
 from ..identify.accuracy import PointSpec, TaskAccuracy, per_unit, task_accuracy
 from ..inputs.task import read_task
 from ..model.calibration import Calibration
+from ..model.ranges import captured_range, outside
 
 
 def unseen_text(cal_or_report: dict) -> dict:
@@ -47,6 +51,9 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
                         fm.names, target, cal.pose_noise())
+    span = captured_range(cal.report, chain.kin.n)
+    if span is not None:
+        acc = replace(acc, outside=outside(chain.kin, Q, *span))
     return ids, chain.kin.readings(Q), acc, list(chain.kin.reading_names)
 
 
@@ -59,10 +66,11 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
         w = csv.writer(fh)
         tree = any("@" in str(i) for i in ids)
         expected = acc.expected_mm is not None
+        out = acc.outside
         w.writerow(["id", *(["target"] if tree else []), *joint_names, "tool_mm",
                     "tool_p95_mm", "rot_deg", "target_px",
                     *(["expected_mm", "expected_p95_mm", "expected_px"] if expected else []),
-                    "unseen"])
+                    "unseen", *(["outside_joint", "outside_by"] if out is not None else [])])
         for k, (name, q) in enumerate(zip(ids, Q, strict=True)):
             unseen = "; ".join(f"{p} ({v:.3g} {per_unit(p)})" for p, v in acc.unseen[k])
             first = list(str(name).rsplit("@", 1)) if tree else [name]
@@ -71,5 +79,6 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
                         "" if acc.target_px is None else f"{acc.target_px[k]:.6g}",
                         *([f"{acc.expected_mm[k]:.6g}", f"{acc.expected_p95_mm[k]:.6g}",
                            "" if acc.expected_px is None else f"{acc.expected_px[k]:.6g}"]
-                          if expected else []), unseen])
+                          if expected else []), unseen,
+                        *([out.joint[k], f"{out.by[k]:.6g}"] if out is not None else [])])
     return path

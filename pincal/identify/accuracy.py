@@ -136,6 +136,9 @@ class TaskAccuracy:
     predicted corners [px]: the model's error, the pose's own and the corner noise."""
     pooled_p95_mm: float | None = None
     """The radius holding 95% of the error over all the poses at once [mm]."""
+    outside: object | None = None
+    """How far each pose lies outside the joint ranges the captures covered
+    (:class:`pincal.model.ranges.Outside`), None when not known."""
 
     def summary(self) -> dict:
         """report.json ``accuracy.task``: {poses, tool_rms_mm, tool_max_mm, rot_rms_deg,
@@ -160,7 +163,9 @@ class TaskAccuracy:
                         np.sqrt(np.mean(self.expected_px ** 2)))),
                     "note": "expected_*: the error a pose will show (the model's and the "
                             "pose's own: what held-out poses are to be judged by); "
-                            "tool_rms_mm, tool_max_mm: the model's part alone"})}
+                            "tool_rms_mm, tool_max_mm: the model's part alone"}),
+                **({} if self.outside is None else
+                   {"outside_captured": self.outside.summary()})}
 
 
 def _rigid_rows(P: np.ndarray) -> np.ndarray:

@@ -1,5 +1,24 @@
 """``--model auto``: the model a fit uses chosen by cross-validation among the geometric model
 and the non-geometric ones (:func:`choose_model`).
+
+Two kinds of folds score each candidate, each fold fitted on the other rows (the whole fine
+stage and its rejections, from the start found once on all the rows) and scored on its own:
+
+* **random rows** (``--folds`` k, a seeded permutation): how well a model predicts poses
+  among those captured;
+* **regions** (when one session): for each moving joint, the :data:`REGION_SHARE` of the rows
+  at each end of its range held out in turn (those above its 75th percentile of readings,
+  then those below its 25th): how well a model predicts a part of the joint space it has not
+  seen. A term fitted on one part of a joint's range and carried into another can be far
+  worse there than the geometry alone (a UR10's harmonics fitted on one day's poses left
+  6.4 mm at another day's, where the geometric fit left 0.9 and nominal 1.1), which random
+  rows never show: on that UR10's 2,773 poses the random rows put the harmonics 3% ahead of
+  the geometry, its ends of the joints' ranges 20% behind. (Regions by k-means of the
+  readings, tried first, lie inside the range and put the harmonics ahead as well.)
+
+A richer model replaces the one kept only when it predicts the random rows better by more
+than :data:`AUTO_TIE` and by more than the standard error of the folds' paired differences
+(the one-standard-error rule), and the regions no worse.
 """
 
 from __future__ import annotations
@@ -13,12 +32,10 @@ from ..model.chain import KinematicModel
 from ..observe.record import Observations
 from ..options import FitOptions
 
-AUTO_MODELS = ("geometric", "compliance", "harmonic", "full")
-"""What ``--model auto`` chooses from, simplest first (a tree's: :data:`TREE_AUTO_MODELS`)."""
-
-
-TREE_AUTO_MODELS = ("geometric", "compliance", "lateral", "harmonic", "full")
-"""A tree's ``--model auto`` candidates: lateral compliance beside the others."""
+AUTO_MODELS = ("geometric", "compliance", "lateral", "harmonic", "full")
+"""What ``--model auto`` chooses from, simplest first."""
+TREE_AUTO_MODELS = AUTO_MODELS
+"""A tree's: the same (lateral compliance was a tree's alone before)."""
 
 
 AUTO_TIE = 0.01
@@ -28,27 +45,51 @@ compliance then won by 0.56%, every fold alike, taking up what the prior left of
 seen geometry)."""
 
 
+REGION_SHARE = 0.25
+"""The share of the rows at one end of a joint's range that a region fold holds out."""
+
+
+def region_folds(Q: np.ndarray, min_rows: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """[(train, test)] index arrays into Q (N, n): per moving joint (readings spread over more
+    than :data:`pincal.model.terms.MOVING_RAD`), its rows above the (1 - REGION_SHARE)
+    quantile, then those below the REGION_SHARE quantile, held out; a split with fewer than
+    ``min_rows`` rows to train on, or none to test, is left out."""
+    from ..model.terms import MOVING_RAD
+
+    Q = np.asarray(Q, float)
+    out = []
+    for j in range(Q.shape[1] if Q.ndim == 2 else 0):
+        if np.ptp(Q[:, j]) <= MOVING_RAD:
+            continue
+        hi, lo = np.quantile(Q[:, j], [1 - REGION_SHARE, REGION_SHARE])
+        for test in (Q[:, j] > hi, Q[:, j] < lo):
+            if test.any() and (~test).sum() >= min_rows:
+                out.append((np.flatnonzero(~test), np.flatnonzero(test)))
+    return out
+
+
 def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                  opts: FitOptions, fit) -> dict:
-    """``--model auto``: k-fold cross-validation (``--folds``, rows assigned to folds by a
-    seeded permutation) of each of :data:`AUTO_MODELS` (a tree's :data:`TREE_AUTO_MODELS`) on
-    the fit's own used rows: each fold
-    fitted on the others (the whole fit: start, fine stage, rejections) and scored on its own
-    rows (RMS of their residuals: px, or mm); the model with the least pooled held-out RMS,
-    the simpler one unless a richer one is better by :data:`AUTO_TIE`. Returns report.json's
-    ``model.auto``: {chosen, folds, unit, candidates: {model: {rms, per_fold}}}. ``fit``:
-    ``fit(kin, observations, opts) -> FitOutcome``, the whole fit of a fold's rows
-    (:func:`pincal.pipeline.run_fit`'s own)."""
+    """``--model auto`` (module docstring) among :data:`AUTO_MODELS` on the fit's own used
+    rows. Returns report.json's ``model.auto``: {chosen, folds, region_folds, unit,
+    candidates: {model: {rms, per_fold, region_rms, region_per_fold}}} (RMS of the held-out
+    rows' residuals: px, or mm). ``fit``: ``fit(kin, observations, opts) -> FitOutcome``, the
+    whole fit of a fold's rows from the one start."""
     rows = np.flatnonzero(obs.used)
     k = max(2, min(int(opts.folds), len(rows) // max(opts.min_images, 2)))
     fold_of = np.empty(len(rows), int)
     fold_of[np.random.default_rng(0).permutation(len(rows))] = np.arange(len(rows)) % k
-    out = {"folds": k, "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
+    splits = [("random", rows[fold_of != f], rows[fold_of == f]) for f in range(k)]
+    if not obs.sessions:
+        splits += [("region", rows[tr], rows[te])
+                   for tr, te in region_folds(Q[rows], max(opts.min_images, 2))]
+    n_region = sum(kind == "region" for kind, _, _ in splits)
+    out = {"folds": k, "region_folds": n_region,
+           "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
     models = TREE_AUTO_MODELS if kin.is_tree else AUTO_MODELS
     for cand in models:
-        per_fold, sq, n = [], 0.0, 0
-        for f in range(k):
-            train, test = rows[fold_of != f], rows[fold_of == f]
+        got = {"random": ([], 0.0, 0), "region": ([], 0.0, 0)}
+        for kind, train, test in splits:
             fo = fit(kin, obs.subset(train), replace(opts, model=cand))
             sub = obs.subset(test)
             data = sub.chain_data(Q[test])
@@ -56,11 +97,15 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                 raise InputError("a fold lost its sessions", culprit="--model")
             units = data.observations.n_units
             rms = _rms(fo.model, fo.fine.x, data.observations)
-            per_fold.append(rms)
-            sq += rms ** 2 * units
-            n += units
-        out["candidates"][cand] = {"rms": float(np.sqrt(sq / max(n, 1))),
-                                   "per_fold": [float(v) for v in per_fold]}
+            per, sq, n = got[kind]
+            got[kind] = (per + [rms], sq + rms ** 2 * units, n + units)
+        entry = {}
+        for kind, prefix in (("random", ""), ("region", "region_")):
+            per, sq, n = got[kind]
+            if per:
+                entry[f"{prefix}rms"] = float(np.sqrt(sq / max(n, 1)))
+                entry[f"{prefix}per_fold"] = [float(v) for v in per]
+        out["candidates"][cand] = entry
     best = models[0]
     for cand in models[1:]:
         if _better(out["candidates"][cand], out["candidates"][best]):
@@ -70,14 +115,16 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
 
 
 def _better(cand: dict, best: dict) -> bool:
-    """Whether a richer model beats the one kept: by more than :data:`AUTO_TIE` of its held-out
-    RMS and by more than one standard error of the folds' paired differences (the one-standard-
-    error rule, paired by fold: the folds share their rows, so their spread is the models' own
-    difference, not the rows')."""
+    """Whether a richer model beats the one kept: on the random rows by more than
+    :data:`AUTO_TIE` of its held-out RMS and by more than one standard error of the folds'
+    paired differences (the one-standard-error rule, paired by fold: the folds share their
+    rows, so their spread is the models' own difference, not the rows'), and on the regions
+    no worse."""
     d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
     se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
     gain = best["rms"] - cand["rms"]
-    return gain > AUTO_TIE * best["rms"] and gain > se
+    regions = "region_rms" not in cand or cand["region_rms"] <= best["region_rms"]
+    return gain > AUTO_TIE * best["rms"] and gain > se and regions
 
 
 def _rms(model, x: np.ndarray, obs) -> float:

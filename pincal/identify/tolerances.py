@@ -81,7 +81,13 @@ def prior_widths(pm, kin, tol: Tolerances) -> np.ndarray:
         if name in tol.parameters:
             unit = 1e-3 if block.kind == "joint" else 1.0  # mm and mrad: to m and rad
             out[i] = tol.parameters[name] * unit
-    unknown = [nm for nm in tol.parameters if nm not in pm.names]
+    from ..model.terms import BLOCKS
+
+    # a term's name is checked where the terms are (the geometric fit of the same rows, which
+    # a fit with terms runs first, has none)
+    terms_here = getattr(pm, "terms", None) is not None
+    unknown = [nm for nm in tol.parameters if nm not in pm.names
+               and (terms_here or nm.split(".")[0] not in BLOCKS)]
     if unknown:
         import difflib
 

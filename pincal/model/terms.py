@@ -14,7 +14,14 @@ times a known function of the readings::
   with the nominal kinematics: the deflection (1e-4 .. 1e-3 rad) and the corrections (mm) change
   it by a part in a thousand, far below what the data resolve;
 * ``harmonic``: phi = sin q_j, cos q_j, sin 2 q_j, cos 2 q_j (the joint's own reading):
-  encoder eccentricity, gear error [rad, or m for a prismatic joint].
+  encoder eccentricity, gear error [rad, or m for a prismatic joint]. A fit's harmonics are
+  judged over the range of readings its captures cover, [lo_j, hi_j] (``Term.range``): beyond
+  it phi is held at its value at the nearer end, q_j clipped to the range. A harmonic fitted
+  on part of a turn is told from the joint's zero and its neighbours' geometry only there; its
+  period carried on past the range is no measurement (a UR10's elbow harmonic of 0.3 degrees
+  fitted on elbow > 0 changed sign below it: 6.4 mm at another day's poses where nominal is
+  1.1 mm), and held it keeps what the captures saw at the edge. A compliance's torque is a
+  physical law and goes on as it is.
 * ``lateral`` (revolute joints): the joint bends across its axis. Its frame after the motion
   turns by theta_k phi_k about each of two unit vectors b_1, b_2 across the axis a (fixed in
   that frame: b_1 = a x e normalised, e the frame axis least along a; b_2 = a x b_1), phi_k =
@@ -61,6 +68,9 @@ class Term:
     weight: str | None = None
     """Compliance (joint or lateral) from a unit weight at this frame (None: the URDF's
     inertias)."""
+    range: tuple[float, float] | None = None
+    """A harmonic's (lo, hi) [rad or m]: the readings of its joint the fit's captures cover,
+    phi's argument clipped to it (module docstring); None: unbounded (a simulated truth)."""
 
     @property
     def block(self) -> str:
@@ -155,7 +165,8 @@ class TermSet:
             if t.kind in HARMONICS:
                 n = 2.0 if t.kind.endswith("2") else 1.0
                 f = np.sin if t.kind.startswith("sin") else np.cos
-                out[:, k] = f(n * Q[:, t.joint])
+                q = Q[:, t.joint] if t.range is None else np.clip(Q[:, t.joint], *t.range)
+                out[:, k] = f(n * q)
         lateral = [k for k, t in enumerate(self.terms) if t.kind in LATERAL]
         if lateral:
             B = lateral_axes(kin)
@@ -232,12 +243,16 @@ class TermSet:
         return {"gravity": list(self.gravity), "scales": list(self.scales),
                 "payload_kg": self.payload, "payload_frame": self.tool_frame,
                 "terms": [{"name": t.name, "joint": t.joint_name, "kind": t.kind,
-                           "weight": t.weight} for t in self.terms]}
+                           "weight": t.weight,
+                           **({} if t.range is None else {"range": list(t.range)})}
+                          for t in self.terms]}
 
     @classmethod
     def from_dict(cls, d: dict, kin) -> TermSet:
         names = list(kin.joint_names)
-        return cls(tuple(Term(names.index(t["joint"]), t["joint"], t["kind"], t.get("weight"))
+        return cls(tuple(Term(names.index(t["joint"]), t["joint"], t["kind"], t.get("weight"),
+                              None if t.get("range") is None
+                              else (float(t["range"][0]), float(t["range"][1])))
                          for t in d["terms"]), tuple(d.get("gravity", (0.0, 0.0, -1.0))),
                    float(d.get("payload_kg", 0.0)), str(d.get("payload_frame", "")),
                    tuple(d.get("scales", ())))
@@ -295,14 +310,16 @@ def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
 
 
 def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=None,
-             gravity=(0.0, 0.0, -1.0), payload: float = 0.0) -> TermSet:
+             gravity=(0.0, 0.0, -1.0), payload: float = 0.0, bounded: bool = True) -> TermSet:
     """The terms of ``--model`` (compliance; lateral: compliance and lateral compliance;
     harmonic; full: compliance and harmonic, on a tree lateral compliance too; geometric: none)
     on ``joints``
     (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
     has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
     compliant joint whose torque does not vary over the rows (a vertical first axis) is left
-    out (its compliance would be a constant offset: the geometry's)."""
+    out (its compliance would be a constant offset: the geometry's). ``bounded``: each
+    harmonic judged over the rows' range of its joint (module docstring); False for a
+    simulated truth, whose harmonics go on."""
     if model == "geometric":
         return TermSet((), tuple(gravity))
     js = list(default_joints(kin, joint_values) if joints is None else joints)
@@ -325,7 +342,10 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
                 terms.append(t)
                 columns.append(phi[:, k])
     if model in ("harmonic", "full"):
-        harmonic = TermSet(tuple(Term(j, kin.chain[j].name, h) for j in js for h in HARMONICS))
+        span = {j: ((float(Q[:, j].min()), float(Q[:, j].max())) if bounded and len(Q) else None)
+                for j in js}
+        harmonic = TermSet(tuple(Term(j, kin.chain[j].name, h, None, span[j])
+                                 for j in js for h in HARMONICS))
         terms += harmonic.terms
         columns += list(harmonic.basis(kin, Q).T)
     inertial = kin.chain_mass() > 0 and weights is None

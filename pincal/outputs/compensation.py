@@ -37,7 +37,9 @@ def compensation_entry(rep: dict) -> dict:
                        "[N m] (from the URDF's inertias, or of a 1 N weight at the origin of "
                        "'weight'), with the URDF's nominal kinematics, gravity along 'gravity' "
                        "in the root frame; harmonic sin1, cos1, sin2, cos2: phi = sin q, cos q, "
-                       "sin 2q, cos 2q of the joint's own value. To reach a target q_t (planned "
+                       "sin 2q, cos 2q of the joint's own value, clipped to the term's 'range' "
+                       "[rad] (the readings the captures covered: beyond it a harmonic holds "
+                       "its value at the nearer end). To reach a target q_t (planned "
                        "with calibrated.urdf) command q_c with q_c + d(q_c) = q_t: pincal "
                        "correct, or pincal.compensate"
                        + ("; lat1, lat2 (lateral compliance) change no joint value: the "
@@ -49,8 +51,10 @@ def compensation_entry(rep: dict) -> dict:
                           if any(t["kind"] in ("lat1", "lat2") for t in m["terms"]) else ""),
             "gravity": m.get("gravity", [0.0, 0.0, -1.0]),
             "payload_kg": m.get("payload_kg", 0.0), "payload_frame": m.get("payload_frame"),
-            "terms": [{k: t[k] for k in ("name", "joint", "kind", "weight", "value", "std",
-                                         "unit")} for t in m["terms"]]}
+            "terms": [{**{k: t[k] for k in ("name", "joint", "kind", "weight", "value", "std",
+                                            "unit")},
+                       **({"range": t["range"]} if t.get("range") is not None else {})}
+                      for t in m["terms"]]}
 
 
 def write_compensation(rep: dict, path: Path) -> Path:

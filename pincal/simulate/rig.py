@@ -432,7 +432,7 @@ def _with_terms(rig: Rig, nominal: KinematicModel, opts: SimulationOptions) -> R
     Q = rig.home + rng.uniform(-span, span, (200, nominal.n))
     kind = ("full" if opts.compliance and opts.harmonic else
             "compliance" if opts.compliance else "harmonic")
-    terms = term_set(nominal, Q, kind)
+    terms = term_set(nominal, Q, kind, bounded=False)
     values = np.array([opts.compliance if t.kind == "compliance" else
                        rng.normal(0.0, opts.harmonic) for t in terms.terms])
     return replace(rig, terms=terms, term_values=values, nominal=nominal)

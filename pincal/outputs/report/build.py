@@ -11,7 +11,7 @@ file pincal writes. What the later commands read back is
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -514,7 +514,8 @@ def model_entry(fo, opts) -> dict:
             "value": float(x[i]), "unit": unit,
             "std": None if j is None else float(np.sqrt(max(fo.fine.covariance[j, j], 0.0))),
             "identifiable": j is not None,
-            "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None})
+            "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None,
+            **({} if t.range is None else {"range": list(t.range)})})
     out["gravity"] = list(terms.gravity)
     out["payload_kg"], out["payload_frame"] = terms.payload, terms.tool_frame
     if fo.geometric is not None:  # calibrated.urdf's model: the geometric fit of the same rows
@@ -560,10 +561,14 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
     centre = (None if board is None else
               np.array([b.centre() for b in obs.boards]) if obs.tree is not None
               else board.centre())
-    return task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
-                         point or PointSpec("origin"), fo.observations.kind, centre,
-                         fine.identifiability.directions, fine.identifiability.explanations,
-                         list(pm.names), target, fine.pose_noise)
+    from ...model.ranges import outside
+
+    acc = task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
+                        point or PointSpec("origin"), fo.observations.kind, centre,
+                        fine.identifiability.directions, fine.identifiability.explanations,
+                        list(pm.names), target, fine.pose_noise)
+    seen = fo.data.observations.joint_values
+    return replace(acc, outside=outside(fo.kin, Q, seen.min(axis=0), seen.max(axis=0)))
 
 
 def _target_entries(rep: dict, obs, data, fo, fine) -> None:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...model.ranges import outside_lines
+
 BASE = "the robot's base"
 """What the accuracy figures are relative to when a report does not say."""
 
@@ -179,9 +181,14 @@ def model_lines(rep: dict) -> list[str]:
     auto = m.get("auto")
     if auto:
         c = auto["candidates"]
+        regions = auto.get("region_folds")
         out.append(f"model auto: {m['kind']} chosen by {auto['folds']}-fold cross-validation "
-                   "(held-out RMS " + ", ".join(f"{k} {v['rms']:.4g} {auto['unit']}"
-                                                for k, v in c.items()) + ")")
+                   + (f"and {regions} held-out regions of the joint space " if regions else "")
+                   + "(held-out RMS " + ", ".join(
+                       f"{k} {v['rms']:.4g}" + (f" / {v['region_rms']:.4g}"
+                                                if "region_rms" in v else "")
+                       for k, v in c.items()) + f" {auto['unit']}"
+                   + (", random rows / regions" if regions else "") + ")")
     terms = m.get("terms") or []
     if not terms:
         return out
@@ -349,6 +356,7 @@ def task_lines(acc: dict, where: str) -> list[str]:
              "deg RMS"
              + (f"; the target in the image {acc['target_rms_px']:.4f} px RMS"
                 if acc.get("target_rms_px") is not None else "")]
+    lines += outside_lines(acc.get("outside_captured"), where.removeprefix("the "))
     for u in acc.get("unseen") or []:
         lines.append(f"  not seen: {u['parameter']} moves this point by up to "
                      f"{u['largest_mm_per_unit']:.3g} {u.get('unit', 'mm per unit')} of it, and "
@@ -406,6 +414,7 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
                               else "calibrated, with its non-geometric terms", "after"))
             if k in ev]
     lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
+    lines += outside_lines(ev.get("outside_captured"), "rows")
     return "\n".join(lines)
 
 
