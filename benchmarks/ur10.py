@@ -122,14 +122,20 @@ def main_scale(data: Path, work: Path) -> None:
     big = drawn(c, first, 12000, 0)
     sets.append(("12,000 like C", write_capture(big, work / "c12k")))
     print(f"{'rows':22s} {'wall s':>8s} {'peak MB':>8s}  in-sample")
+    auto = work / "out-c-auto"
+    r = run(["fit", str(urdf()), str(sets[1][1]), "-o", str(auto), "--overwrite", "--model",
+             "auto"])
+    print(f"{'C --model auto':22s} {r['wall']:8.1f} {r['peak_mb']:8.0f}  chose "
+          f"{json.loads((auto / 'report.json').read_text())['model']['kind']} (goal <= 60 s)")
     for name, cap in sets:
         out = work / ("out-" + cap.name)
         r = run(["fit", str(urdf()), str(cap), "-o", str(out), "--overwrite"])
         if r["rc"] not in (0, 3):
             raise RuntimeError(r["stderr"][-800:])
         rep = json.loads((out / "report.json").read_text())
-        rms = rep.get("residual", {}).get("after_rms_mm")
-        print(f"{name:22s} {r['wall']:8.1f} {r['peak_mb']:8.0f}  {rms}", flush=True)
+        rms = rep["errors"]["after"]["position_mm"]["rms"]
+        print(f"{name:22s} {r['wall']:8.1f} {r['peak_mb']:8.0f}  {rms:.3f} mm RMS", flush=True)
+    print("goals: 2,773 rows <= 10 s; 12,000 <= 30 s and <= 2,048 MB")
 
 
 MODELS = ["geometric", "compliance", "lateral", "harmonic", "full", "auto"]

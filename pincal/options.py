@@ -180,7 +180,9 @@ class FitOptions:
     max_robot_error_deg: float = _opt(2.0, "hand-eye gate [deg]: the same for the target's "
                                       "orientation (images: each board's own PnP pose)")
     max_std_mm: float = _opt(5.0, "gate [mm]: most predicted tool position std over the captured "
-                             "range (a guard against absurd models, not a grade)")
+                             "range, and most expected error at the captured poses (RMS: the "
+                             "model's and each pose's own) (a guard against absurd models, "
+                             "not a grade)")
     # ---------------------------------------------------------------- the solver
     max_nfev: int = _opt(200, "most residual evaluations per Levenberg-Marquardt solve")
     step_tol: float = _opt(0.02, "[standard deviations] the final solve also stops at a "

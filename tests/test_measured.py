@@ -308,3 +308,24 @@ def test_a_calibration_worse_than_nominal_exits_3_and_names_the_rows_outside(sim
     assert all(abs(float(r["outside_by"]) - 0.2) < 1e-9 for r in table)
     assert f"{len(table)} of {len(table)} task poses lie outside the joint ranges" in out
     assert "by up to 11.5 deg" in out
+
+
+def test_the_std_gate_judges_the_error_a_pose_will_show(sims, tmp_path, capsys):
+    """--max-std-mm between the model's data-identifiable std over the captured range and the
+    expected error at the captured poses (the tool frame's origin: its slide along the last
+    axis merges into the target's placement, bounded by the 2 mm tolerance alone) fails the
+    verdict naming the expected figure alone; at the default 5 mm the same fit passes."""
+    spec = robot("offset7")
+    code, out, err = run(capsys, "fit", spec.urdf, sims["poses"] / "captures", "-o",
+                         tmp_path / "ok")
+    rep = json.loads((tmp_path / "ok" / "report.json").read_text())
+    expected = rep["accuracy"]["captured"]["expected_rms_mm"]
+    model = rep["accuracy"]["predicted_tool_std_mm"]["max"]
+    assert code == 0 and rep["verdict"]["ok"] and model < 0.5 < expected < 2.0, (model,
+                                                                                 expected)
+    code, out, err = run(capsys, "fit", spec.urdf, sims["poses"] / "captures", "-o",
+                         tmp_path / "tight", "--max-std-mm", "0.5")
+    rep = json.loads((tmp_path / "tight" / "report.json").read_text())
+    assert code == 3 and not rep["verdict"]["ok"]
+    (reason,) = rep["verdict"]["reasons"]
+    assert f"expected error is {expected:.3g} mm RMS" in reason and "0.5 mm" in reason

@@ -316,7 +316,9 @@ def _rough_entry(rough) -> dict | None:
 
 def verdict(rep: dict, opts) -> dict:
     """{ok, reasons}: the quality gates (options ``max_rejected``, ``max_rms_px``,
-    ``max_std_mm``) on a built report; every reason names the numbers. A fit whose kinematics
+    ``max_std_mm``: the data-identifiable model's std over the captured range, and the expected
+    error at the captured poses, ``accuracy.captured.expected_rms_mm``) on a built report;
+    every reason names the numbers. A fit whose kinematics
     are held (report.json ``hand_eye``) has the hand-eye judgement instead of ``max_rms_px``
     (:mod:`pincal.identify.handeye_check`): a residual the robot's own error or the lens leaves
     is reported, a result that is wrong fails."""
@@ -341,6 +343,15 @@ def verdict(rep: dict, opts) -> dict:
         reasons.append(f"predicted tool position std up to {std:.3g} mm within the captured "
                        f"range, above --max-std-mm {opts.max_std_mm:g} mm: the data do not "
                        "pin the model down")
+    expected = (rep["accuracy"].get("captured") or {}).get("expected_rms_mm")
+    if he is None and expected is not None and (not np.isfinite(expected)
+                                                or expected > opts.max_std_mm):
+        # the error a pose will show: the model's (what the tolerances bound counted) and the
+        # pose's own; a fit with its kinematics held has the hand-eye judgement instead
+        reasons.append(f"at the captured poses the point's expected error is {expected:.3g} mm "
+                       f"RMS (the model's error and each pose's own), above --max-std-mm "
+                       f"{opts.max_std_mm:g} mm: the calibration will not hold the robot to "
+                       "that; see report.json bounded_by_tolerance and noise.per_pose")
     return {"ok": not reasons, "reasons": reasons}
 
 
