@@ -176,6 +176,17 @@ def test_a_terms_tolerance_is_taken_by_its_name(tmp_path):
     assert code == 2
 
 
+def test_auto_folds_in_processes_give_the_numbers_of_one(tmp_path, monkeypatch):
+    """--model auto's folds forked one per core score exactly as in one process."""
+    from pincal.identify import auto
+
+    sim = _sim(tmp_path / "sim", n_random=24, n_heldout=2)
+    forked = _fit(sim, tmp_path / "forked", "auto")["model"]["auto"]
+    monkeypatch.setattr(auto, "_cores", lambda: 1)
+    alone = _fit(sim, tmp_path / "alone", "auto")["model"]["auto"]
+    assert forked == alone and forked["region_folds"] >= 4
+
+
 def test_region_folds_hold_out_each_end_of_each_moving_joint():
     from pincal.identify.auto import REGION_SHARE, region_folds
 

@@ -19,10 +19,16 @@ stage and its rejections, from the start found once on all the rows) and scored 
 A richer model replaces the one kept only when it predicts the random rows better by more
 than :data:`AUTO_TIE` and by more than the standard error of the folds' paired differences
 (the one-standard-error rule), and the regions no worse.
+
+The folds' fits are independent: they run in forked processes, one per core
+(``os.sched_getaffinity``), each returning its held-out RMS and unit count alone (the same
+numbers as in one process: every fit is deterministic).
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -87,24 +93,27 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
     out = {"folds": k, "region_folds": n_region,
            "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
     models = TREE_AUTO_MODELS if kin.is_tree else AUTO_MODELS
+    jobs = [(cand, kind, train, test) for cand in models for kind, train, test in splits]
+    _JOB[:] = [(kin, obs, Q, opts, fit, jobs)]
+    try:
+        workers = min(len(jobs), _cores())
+        if workers > 1 and "fork" in mp.get_all_start_methods():
+            with mp.get_context("fork").Pool(workers) as pool:
+                scores = pool.map(_score, range(len(jobs)), chunksize=1)
+        else:
+            scores = [_score(i) for i in range(len(jobs))]
+    finally:
+        _JOB.clear()
     for cand in models:
-        got = {"random": ([], 0.0, 0), "region": ([], 0.0, 0)}
-        for kind, train, test in splits:
-            fo = fit(kin, obs.subset(train), replace(opts, model=cand))
-            sub = obs.subset(test)
-            data = sub.chain_data(Q[test])
-            if fo.model.n_sessions > 1 and data.observations.session is None:
-                raise InputError("a fold lost its sessions", culprit="--model")
-            units = data.observations.n_units
-            rms = _rms(fo.model, fo.fine.x, data.observations)
-            per, sq, n = got[kind]
-            got[kind] = (per + [rms], sq + rms ** 2 * units, n + units)
         entry = {}
         for kind, prefix in (("random", ""), ("region", "region_")):
-            per, sq, n = got[kind]
-            if per:
+            got = [s for (c, kd, _, _), s in zip(jobs, scores, strict=True)
+                   if c == cand and kd == kind]
+            if got:
+                sq = sum(rms ** 2 * units for rms, units in got)
+                n = sum(units for _, units in got)
                 entry[f"{prefix}rms"] = float(np.sqrt(sq / max(n, 1)))
-                entry[f"{prefix}per_fold"] = [float(v) for v in per]
+                entry[f"{prefix}per_fold"] = [float(rms) for rms, _ in got]
         out["candidates"][cand] = entry
     best = models[0]
     for cand in models[1:]:
@@ -112,6 +121,29 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
             best = cand
     out["chosen"] = best
     return out
+
+
+_JOB: list = []
+"""The folds' shared inputs, set before the processes fork (nothing of them is pickled)."""
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this platform
+        return os.cpu_count() or 1
+
+
+def _score(i: int) -> tuple[float, int]:
+    """(held-out RMS, units) of fold job ``i`` of :data:`_JOB`: its model fitted on the train
+    rows (the one start), scored on the test rows."""
+    kin, obs, Q, opts, fit, jobs = _JOB[0]
+    cand, _, train, test = jobs[i]
+    fo = fit(kin, obs.subset(train), replace(opts, model=cand))
+    data = obs.subset(test).chain_data(Q[test])
+    if fo.model.n_sessions > 1 and data.observations.session is None:
+        raise InputError("a fold lost its sessions", culprit="--model")
+    return _rms(fo.model, fo.fine.x, data.observations), int(data.observations.n_units)
 
 
 def _better(cand: dict, best: dict) -> bool:
