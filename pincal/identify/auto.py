@@ -53,19 +53,25 @@ seen geometry)."""
 
 REGION_SHARE = 0.25
 """The share of the rows at one end of a joint's range that a region fold holds out."""
+REGION_JOINTS = 6
+"""Region folds for this many joints at most: those whose readings spread the widest (a
+humanoid's 17 would take 34 folds a model)."""
 
 
 def region_folds(Q: np.ndarray, min_rows: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """[(train, test)] index arrays into Q (N, n): per moving joint (readings spread over more
-    than :data:`pincal.model.terms.MOVING_RAD`), its rows above the (1 - REGION_SHARE)
-    quantile, then those below the REGION_SHARE quantile, held out; a split with fewer than
-    ``min_rows`` rows to train on, or none to test, is left out."""
+    than :data:`pincal.model.terms.MOVING_RAD`; the :data:`REGION_JOINTS` widest, in chain
+    order), its rows above the (1 - REGION_SHARE) quantile, then those below the REGION_SHARE
+    quantile, held out; a split with fewer than ``min_rows`` rows to train on, or none to test,
+    is left out."""
     from ..model.terms import MOVING_RAD
 
     Q = np.asarray(Q, float)
     out = []
-    for j in range(Q.shape[1] if Q.ndim == 2 else 0):
-        if np.ptp(Q[:, j]) <= MOVING_RAD:
+    spread = np.ptp(Q, axis=0) if Q.ndim == 2 and len(Q) else np.zeros(0)
+    widest = sorted(np.argsort(-spread, kind="stable")[:REGION_JOINTS])
+    for j in widest:
+        if spread[j] <= MOVING_RAD:
             continue
         hi, lo = np.quantile(Q[:, j], [1 - REGION_SHARE, REGION_SHARE])
         for test in (Q[:, j] > hi, Q[:, j] < lo):
