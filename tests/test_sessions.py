@@ -15,7 +15,7 @@ from pincal.cli import main
 from pincal.inputs.robots import robot
 from pincal.model.geometry import invert
 from pincal.outputs.report.diagnosis import diagnose
-from pincal.simulate.rig import SimulationOptions
+from pincal.simulate.rig import SimulationOptions, simulate
 from pincal.simulate.sessions import session_moves, simulate_sessions
 
 
@@ -332,3 +332,27 @@ def test_sessions_weigh_their_own_noise(tmp_path, capsys):
             assert 0.08 < noise[1]["weight"] < 0.14 and rep["diagnosis"] == []
     capsys.readouterr()
     assert errors["weighed"] <= errors["first alone"] < errors["one level"], errors
+
+
+def test_the_joint_that_changed_between_sessions_is_named(tmp_path, capsys):
+    """The same offset7 and poses in two sessions, joint4's origin turned by 3 mrad before the
+    second (a repair): the diagnosis names both sessions' kinematics as disagreeing, and
+    joint4 first among the joints whose own values the rows ask for (report.json
+    sessions[k].noise.differing_joints, the message)."""
+    spec = robot("offset7")
+    base = dict(seed=4, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=2,
+                observations="points")
+    simulate(spec.urdf, tmp_path / "a", SimulationOptions(**base))
+    simulate(spec.urdf, tmp_path / "b", SimulationOptions(
+        **base, joint_moved=(3, 0.0, 0.0, 0.0, 0.003, 0.0, 0.0)))
+    out = tmp_path / "fit"
+    code = main(["fit", "offset7", str(tmp_path / "a" / "captures"),
+                 str(tmp_path / "b" / "captures"), "-o", str(out)])
+    capsys.readouterr()
+    rep = json.loads((out / "report.json").read_text())
+    assert code in (0, 3)
+    told = [d for d in rep["diagnosis"] if d["kind"] == "session_kinematics"]
+    assert told and all(d["joints"][0] == "joint4" for d in told), told
+    differ = rep["sessions"][1]["noise"]["differing_joints"]
+    assert differ[0]["joint"] == "joint4" and differ[0]["p_value"] < 1e-3
+    assert "joint4 (F = " in told[0]["message"]

@@ -24,6 +24,16 @@ alone, linearised) is compared with its own noise by
 
 against F(p_k, m_k - p_k) at :data:`DISAGREE_P`; a session is named when the test rejects and
 its own fit would cut its residual by at least :data:`DISAGREE_CUT`.
+
+Which joints differ: per joint j of the chain, the same test with session k's own values of
+that joint's parameters alone (its columns J_kj among the free ones, beside the columns that
+are not the chain's: the placements, the tool points, the intrinsics, the terms),
+
+    F_kj = ((|P_(B+j) r_k|^2 - |P_B r_k|^2) / p_j) / ((|r_k|^2 - |P_(B+j) r_k|^2) / (m_k - p_(B+j))),
+
+p_j the rank j's columns add to B's, against F(p_j, m_k - p_(B+j)) at :data:`DISAGREE_P`: the
+joints whose freeing per session the data ask for, strongest first
+(:attr:`SessionNoise.differing`).
 """
 
 from __future__ import annotations
@@ -65,6 +75,9 @@ class SessionNoise:
     p_value: np.ndarray
     disagrees: np.ndarray
     """bool: its kinematics disagree with the others' beyond its noise."""
+    differing: tuple = ()
+    """Per session, [(joint, F_kj, p-value, share of |r_k|^2 it would remove)] of the joints
+    whose own values for that session the test asks for (module docstring), largest F first."""
 
 
 def _session_normals(model, obs, x, free, keep, weights):
@@ -136,6 +149,48 @@ def disagreement(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     return np.array(alone), np.array(F), np.array(P), np.array(bad)
 
 
+def _rank_and_fit(A: np.ndarray, r: np.ndarray) -> tuple[int, float]:
+    """(rank of A's columns, |P_A r|^2), columns scaled to unit norm first."""
+    if A.shape[1] == 0:
+        return 0, 0.0
+    cn = np.linalg.norm(A, axis=0)
+    A = A[:, cn > 0] / cn[cn > 0]
+    if A.shape[1] == 0:
+        return 0, 0.0
+    U, s, _ = np.linalg.svd(A, full_matrices=False)
+    p = int((s > 1e-8 * s.max()).sum())
+    return p, float(np.sum((U[:, :p].T @ r) ** 2))
+
+
+def differing_joints(parts, joint_of: list) -> list:
+    """Per session, [(joint, F_kj, p-value, share)] (module docstring) from its (r_k, J_k) at
+    the fit; ``joint_of``: per free column, the chain joint whose parameter it is, or None."""
+    from scipy.stats import f as f_dist
+
+    joint_of = list(joint_of)
+    base = [c for c, j in enumerate(joint_of) if j is None]
+    joints = list(dict.fromkeys(j for j in joint_of if j is not None))
+    out = []
+    for r, J in parts:
+        found = []
+        m = len(r)
+        rr = float(r @ r)
+        if m and rr > 0:
+            pb, db = _rank_and_fit(J[:, base], r)
+            for j in joints:
+                cols = base + [c for c, jj in enumerate(joint_of) if jj == j]
+                pa, da = _rank_and_fit(J[:, cols], r)
+                pj, dof = pa - pb, m - pa
+                if pj <= 0 or dof <= 0:
+                    continue
+                stat = ((da - db) / pj) / (max(rr - da, 1e-300) / dof)
+                pv = float(f_dist.sf(stat, pj, dof))
+                if pv < DISAGREE_P:
+                    found.append((j, float(stat), pv, float((da - db) / rr)))
+        out.append(sorted(found, key=lambda t: -t[1]))
+    return out
+
+
 def fit_by_session(fit, model, obs) -> tuple:
     """(FineResult, SessionNoise or None): ``fit(x0)`` (a fine stage from x0, None: its own
     start) solved with each session weighed by its own noise (module docstring); None for
@@ -161,6 +216,11 @@ def fit_by_session(fit, model, obs) -> tuple:
             fine = fit(fine.x)
             rounds += 1
         alone, F, P, bad = disagreement(parts)
+        pm = model.parameters
+        joint_of = [b.name if b.kind == "joint" else None
+                    for b, _ in (pm.describe(int(i)) for i in fine.free)]
+        differ = tuple(differing_joints(parts, joint_of))
     finally:
         model.session_scale = None
-    return fine, SessionNoise(raw, red, units, rounds, scale, alone / scale, F, P, bad)
+    return fine, SessionNoise(raw, red, units, rounds, scale, alone / scale, F, P, bad,
+                              differ)

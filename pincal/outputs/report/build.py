@@ -489,7 +489,9 @@ def session_noise_entry(fo, k: int) -> dict | None:
             "redundancy": float(sn.redundancy[k]), "units": int(sn.units[k]),
             "weight": float(w), "rounds": int(sn.rounds),
             "f_stat": None if not np.isfinite(sn.f_stat[k]) else float(sn.f_stat[k]),
-            "p_value": float(sn.p_value[k]), "kinematics_disagree": bool(sn.disagrees[k])}
+            "p_value": float(sn.p_value[k]), "kinematics_disagree": bool(sn.disagrees[k]),
+            "differing_joints": [{"joint": j, "f_stat": f, "p_value": p, "share": c}
+                                 for j, f, p, c in (sn.differing[k] if sn.differing else [])]}
 
 
 def _urdf_corrections(fo) -> np.ndarray:

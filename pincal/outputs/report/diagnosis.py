@@ -139,15 +139,22 @@ def disagreeing_sessions(sessions: list) -> list[dict]:
         if not n.get("kinematics_disagree"):
             continue
         unit = n["unit"]
+        joints = n.get("differing_joints") or []
+        which = ("; the joints whose own values for this session its rows ask for, strongest "
+                 "first: " + ", ".join(f"{d['joint']} (F = {d['f_stat']:.3g}, "
+                                       f"{100 * d['share']:.0f}% of its residual)"
+                                       for d in joints[:4])
+                 + (", ..." if len(joints) > 4 else "")) if joints else ""
         out.append({"kind": "session_kinematics", "session": s["label"],
                     "sigma": n["sigma"], "alone_sigma": n["alone_sigma"], "unit": unit,
                     "f_stat": n["f_stat"], "p_value": n["p_value"],
+                    "joints": [d["joint"] for d in joints],
                     "message": f"session {s['label']} ({s.get('captures', '')}): its rows fit "
                                f"the kinematics shared with the others to {n['sigma']:.4g} "
                                f"{unit}, and would fit kinematics of their own to "
                                f"{n['alone_sigma']:.4g} {unit} (F = {n['f_stat']:.3g}, p = "
                                f"{n['p_value']:.1e}): its kinematics disagree with the "
-                               "others' beyond its noise. The robot may have changed between "
+                               f"others' beyond its noise{which}. The robot may have changed between "
                                "the sessions (a joint repaired, the tool re-bolted to another "
                                "frame, a load or temperature), or the session holds what the "
                                "model cannot (compliance: --model); fit it alone, or check it "
