@@ -29,11 +29,11 @@ Which joints differ: per joint j of the chain, the same test with session k's ow
 that joint's parameters alone (its columns J_kj among the free ones, beside the columns that
 are not the chain's: the placements, the tool points, the intrinsics, the terms),
 
-    F_kj = ((|P_(B+j) r_k|^2 - |P_B r_k|^2) / p_j) / ((|r_k|^2 - |P_(B+j) r_k|^2) / (m_k - p_(B+j))),
+    F_kj = ((|P_Bj r_k|^2 - |P_B r_k|^2) / p_j) / ((|r_k|^2 - |P_Bj r_k|^2) / (m_k - p_Bj)),
 
-p_j the rank j's columns add to B's, against F(p_j, m_k - p_(B+j)) at :data:`DISAGREE_P`: the
-joints whose freeing per session the data ask for, strongest first
-(:attr:`SessionNoise.differing`).
+(B the columns that are not the chain's, Bj those and j's), p_j the rank j's columns add to
+B's, against F(p_j, m_k - p_Bj) at :data:`DISAGREE_P`: the joints whose freeing per session
+the data ask for, strongest first (:attr:`SessionNoise.differing`).
 """
 
 from __future__ import annotations
