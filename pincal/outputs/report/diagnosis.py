@@ -154,9 +154,10 @@ def disagreeing_sessions(sessions: list) -> list[dict]:
                                f"{unit}, and would fit kinematics of their own to "
                                f"{n['alone_sigma']:.4g} {unit} (F = {n['f_stat']:.3g}, p = "
                                f"{n['p_value']:.1e}): its kinematics disagree with the "
-                               f"others' beyond its noise{which}. The robot may have changed "
-                               "between the sessions (a joint repaired, the tool re-bolted to another "
-                               "frame, a load or temperature), or the session holds what the "
+                               f"others' beyond its noise{which}. The robot may have "
+                               "changed between the sessions (a joint repaired, the tool "
+                               "re-bolted to another frame, a load or temperature), or the "
+                               "session holds what the "
                                "model cannot (compliance: --model); fit it alone, or check it "
                                "against a calibration of the others with `pincal check`"})
     return out
