@@ -128,13 +128,8 @@ def disagreement(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
         if m == 0:
             alone.append(np.nan), F.append(np.nan), P.append(1.0), bad.append(False)
             continue
-        cn = np.linalg.norm(J, axis=0)
-        keep = cn > 0
-        A = J[:, keep] / cn[keep]
-        U, s, _ = np.linalg.svd(A, full_matrices=False)
-        p = int((s > 1e-8 * (s.max() if s.size else 1.0)).sum())
+        p, d = _rank_and_fit(J, r)
         rr = float(r @ r)
-        d = float(np.sum((U[:, :p].T @ r) ** 2))
         dof = m - p
         rest = max(rr - d, 1e-300)
         if p == 0 or dof <= 0:
