@@ -56,6 +56,10 @@ def test_the_same_rig_is_valid(calibrated, capsys, tmp_path):
     assert r["now"] <= r["limit"] == pytest.approx(1.5 * r["calibration"])
     assert c["moved"]["camera_mm"] < 5 * c["moved_std"]["camera_mm"] + 0.01
     assert "VALID" in text and not (tmp_path / "c" / "report.json").exists()
+    # the held-out poses against the joint ranges the calibration's captures covered
+    far = c["outside_captured"]
+    assert far["of"] == c["rows"] and 0 <= far["rows"] <= far["of"]
+    assert (f"{far['rows']} of {far['of']} rows lie outside" in text) == (far["rows"] > 0)
 
 
 def test_a_moved_camera_is_found_measured_and_re_registered(calibrated, capsys, tmp_path):

@@ -24,6 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from ..identify.reregister import reregister as reregister_placements
 from ..model.calibration import CHECK_RATIO, Calibration
+from ..model.ranges import captured_range, outside
 from ..options import FitOptions
 from ..outputs.exports import camera_info as write_camera_info
 from ..outputs.folder import check_out_folder
@@ -110,6 +111,10 @@ def check(urdf: str | Path, captures: str | Path, calibration,
         "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
         "placements": placement.to_report(rr.sensor, rr.target),
         "images": rows}
+    span = captured_range(cal.report, chain.kin.n)
+    if span is not None:  # a verdict at poses the calibration never saw is an extrapolation's
+        result["outside_captured"] = outside(chain.kin, data.observations.joint_values,
+                                             *span).summary()
     if verdict == "changed" and Path(str(cal.where)).is_file():
         result.update(what_changed(urdf, captures, cal.where, opts))
     rep = cal.report

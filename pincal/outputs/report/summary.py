@@ -443,6 +443,12 @@ def check_summary(result: dict, out=None) -> str:
     if unseen:
         lines.append(f"held at the calibration's (these rows cannot tell them from the others): "
                      f"{', '.join(unseen)}")
+    far = outside_lines(result.get("outside_captured"), "rows")
+    lines += far
+    if far and result["verdict"] == "changed":
+        lines.append("  a fit worse at poses the calibration never saw may be its "
+                     "extrapolation, not a change of the robot: check with rows inside those "
+                     "ranges to tell")
     if "update" in result:
         ch = result.get("changed") or []
         lines.append("what changed: " + ("; ".join(
