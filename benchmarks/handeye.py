@@ -114,7 +114,7 @@ def pincal_fit(kin, obs, keep, expect_at=None):
     if expect_at is None:
         return S, G, intr
     from pincal.identify.accuracy import PointSpec
-    from pincal.outputs.report.build import accuracy_at
+    from pincal.outputs.report.accuracy import accuracy_at
 
     q = obs.joint_values(kin)[[int(expect_at)]]
     acc = accuracy_at(fo, q, PointSpec("target"))

@@ -42,7 +42,7 @@ from fit import heldout_figures  # noqa: E402
 from pincal.inputs.robots import robot  # noqa: E402
 from pincal.options import FitOptions, PlanOptions  # noqa: E402
 from pincal.outputs.fit_files import write_outputs  # noqa: E402
-from pincal.outputs.report.build import predicted_accuracy  # noqa: E402
+from pincal.outputs.report.accuracy import predicted_accuracy  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
 from pincal.plan.poses import plan  # noqa: E402
 

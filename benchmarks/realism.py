@@ -42,7 +42,7 @@ from pincal.model.camera import Intrinsics, project  # noqa: E402
 from pincal.model.chain import KinematicModel  # noqa: E402
 from pincal.model.placement import Mount  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
-from pincal.outputs.report.build import predicted_accuracy  # noqa: E402
+from pincal.outputs.report.accuracy import predicted_accuracy  # noqa: E402
 from pincal.pipeline import fit_outcome  # noqa: E402
 from pincal.vision.render import Realism  # noqa: E402
 

@@ -90,7 +90,7 @@ def _observed_over_predicted(name: str, fit: Path, truth: dict, heldout: Path) -
     from pincal.identify.accuracy import PointSpec
     from pincal.model.chain import KinematicModel
     from pincal.model.geometry import inverts, rigid_fit
-    from pincal.outputs.report.build import accuracy_at
+    from pincal.outputs.report.accuracy import accuracy_at
     from pincal.pipeline import fit_outcome
 
     fo = fit_outcome(_urdf(name), observations=fit / "observations.json")

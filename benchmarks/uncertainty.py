@@ -73,7 +73,7 @@ from pincal.model.parameters import ParameterMap  # noqa: E402
 from pincal.model.placement import Mount  # noqa: E402
 from pincal.model.predict import chain_model  # noqa: E402
 from pincal.options import FitOptions  # noqa: E402
-from pincal.outputs.report.build import aligned_position_std  # noqa: E402
+from pincal.outputs.report.accuracy import aligned_position_std  # noqa: E402
 from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
 
 GOAL = (0.7, 1.4)

@@ -35,7 +35,7 @@ def test_predict_from_the_record_is_the_fits_own(fit_offset7, sim_offset7, task,
     a few predicted sigmas, pose by pose)."""
     from pincal.identify.accuracy import PointSpec
     from pincal.inputs.task import read_task
-    from pincal.outputs.report.build import accuracy_at
+    from pincal.outputs.report.accuracy import accuracy_at
 
     fo, rep, out = fit_offset7
     pred = tmp_path / "predicted.csv"

@@ -249,7 +249,8 @@ def _report(state, urdf, task, spec, opts):
 def _status(out: Path, follower: Follower, state: dict, task, wopts: WatchOptions, urdf,
             what: str) -> bool:
     """watch.json now; returns ``enough``."""
-    from ..outputs.report.build import accuracy_at, errors_by_row
+    from ..outputs.report.accuracy import accuracy_at
+    from ..outputs.report.build import errors_by_row
 
     fo = state.get("fo")
     spec = PointSpec.parse(wopts.point)

@@ -19,7 +19,7 @@ chain) and the rig (capture.yaml: board, camera, mount):
    factor (S_c^T S_c = J_c^T J_c, :meth:`pincal.model.predict.ChainModel.image_factors`).
    D-optimality does not depend on the parameters' units. ``strategy='random'`` picks N candidates
    at random instead (the baseline of benchmarks/plan.py).
-3. The predicted tool position std (:func:`pincal.outputs.report.build.tool_position_std`, sigma
+3. The predicted tool position std (:func:`pincal.outputs.report.accuracy.tool_position_std`, sigma
    from the report) over the poses' joint range, before and after the new poses.
 """
 
@@ -49,7 +49,7 @@ from ..model.parameters import ParameterMap
 from ..model.placement import Mount
 from ..model.predict import CornerModel
 from ..options import PlanOptions
-from ..outputs.report.build import tool_position_jacobian, tool_position_std
+from ..outputs.report.accuracy import tool_position_jacobian, tool_position_std
 from .choose import draw_about, greedy, greedy_d_optimal, order_by_travel, travel, write_joints_csv
 from .visibility import visible
 
