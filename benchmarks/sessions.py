@@ -209,12 +209,16 @@ def main_motoman(args, work: Path) -> None:
 
     a, grid = args.motoman, args.grid
     urdf = a / "motoman_dual_leica.urdf"
-    variants = (("A alone", [], []), ("A + grid", [grid], []),
-                ("A + grid, one level", [grid], ["--no-session-noise"]))
+    # (label, folders before A's, after it, flags): with --per-session the grid comes first,
+    # so that A (August, the later session) is the last: the rig as it stands now, whose
+    # kinematics calibrated.urdf and evaluate hold
+    variants = (("A alone", [], [], []), ("A + grid", [], [grid], []),
+                ("A + grid, one level", [], [grid], ["--no-session-noise"]),
+                ("grid + A, per-session auto", [grid], [], ["--per-session", "auto"]))
 
-    def predicted(train: Path, test: Path, extra_folders, flags, out: Path) -> dict:
-        r = run(["fit", str(urdf), str(train), *map(str, extra_folders), "-o", str(out),
-                 "--overwrite", *flags])
+    def predicted(train: Path, test: Path, before, after, flags, out: Path) -> dict:
+        r = run(["fit", str(urdf), *map(str, before), str(train), *map(str, after), "-o",
+                 str(out), "--overwrite", *flags])
         if r["rc"] not in (0, 3):
             raise RuntimeError(f"fit {train}: {r['stderr'][-800:]}")
         ev = out / "ev.json"
@@ -224,16 +228,20 @@ def main_motoman(args, work: Path) -> None:
             raise RuntimeError(f"evaluate {test}: {r['stderr'][-800:]}")
         rep = json.loads((out / "report.json").read_text())
         return {"rms": json.loads(ev.read_text())["after"]["position_mm"]["rms"],
-                "noise": [(s.get("noise") or {}) for s in rep.get("sessions") or []]}
+                "noise": [(s.get("noise") or {}) for s in rep.get("sessions") or []],
+                "per_session": list((rep.get("per_session") or {}).get("joints") or [])}
 
     print("Motoman MA1400, real tracker data: held-out RMS [mm] (evaluate --reregister)")
     pooled = {v[0]: [] for v in variants}
     for f, (train, test, n) in enumerate(folds(a, work / "folds", 5, 0)):
         cells = []
-        for label, more, flags in variants:
-            r = predicted(train, test, more, flags, work / f"fold{f}-{label.replace(' ', '_')}")
+        for label, before, after, flags in variants:
+            r = predicted(train, test, before, after, flags,
+                          work / f"fold{f}-{label.replace(' ', '_').replace(',', '')}")
             pooled[label].append((r["rms"], n))
-            cells.append(f"{label} {r['rms']:.3f}")
+            cells.append(f"{label} {r['rms']:.3f}"
+                         + (f" ({', '.join(r['per_session']) or 'none'} per session)"
+                            if "per-session" in label else ""))
             if label == "A + grid":
                 noise = r["noise"]
         print(f"fold {f} ({n} poses): " + ", ".join(cells) + "; own noise "
@@ -242,15 +250,18 @@ def main_motoman(args, work: Path) -> None:
     rms = {k: float(np.sqrt(sum(r * r * n for r, n in v) / sum(n for _, n in v)))
            for k, v in pooled.items()}
     print("pooled over the folds: " + ", ".join(f"{k} {v:.3f} mm" for k, v in rms.items()))
-    print(f"goal: the grid added no worse than A alone: "
-          f"{'met' if rms['A + grid'] <= rms['A alone'] else 'MISSED'} "
-          f"({rms['A + grid'] / rms['A alone']:.3f}x)")
+    for label in rms:
+        if label != "A alone":
+            print(f"goal: the grid added no worse than A alone, {label}: "
+                  f"{'met' if rms[label] <= rms['A alone'] else 'MISSED'} "
+                  f"({rms[label] / rms['A alone']:.3f}x)")
     if args.half_b:
-        for label, more, flags in variants:
-            r = predicted(a, args.half_b, more, flags, work / f"B-{label.replace(' ', '_')}")
+        for label, before, after, flags in variants:
+            r = predicted(a, args.half_b, before, after, flags,
+                          work / f"B-{label.replace(' ', '_').replace(',', '')}")
             print(f"half B predicted by {label}: {r['rms']:.3f} mm"
                   + (" (goal <= 2.30 mm: " + ("met" if r["rms"] <= 2.30 else "MISSED") + ")"
-                     if label == "A + grid" else ""))
+                     if label != "A alone" else ""))
 
 
 def main():

@@ -59,6 +59,12 @@ class FitOptions:
                           kind=str)
     payload: float = _opt(0.0, "[kg] compliance from the URDF's inertias: a mass at the tool "
                           "frame's origin beside them (the board, its bracket)")
+    per_session: tuple = _opt((), "several sessions: these joints take a placement of their "
+                              "own in each session (JOINT: all six components; JOINT.rz: that "
+                              "one; auto: the joints the sessions' per-joint F tests name, one "
+                              "a round, while they name one); the last session's is "
+                              "calibrated.urdf's, the earlier ones' are written as JOINT@LABEL "
+                              "parameters (what changed: a repair, a re-mastering)", kind=str)
     folds: int = _opt(5, "--model auto: folds of the cross-validation [rows]")
     session_noise: bool = _opt(True, "several sessions: each weighed by its own noise "
                                "(variance components estimated from its residuals, iterated "

@@ -39,6 +39,7 @@ from .identify.models import (
     fine_model,
     intrinsics_covariance,
     intrinsics_prior,
+    per_session_joints,
     tolerance_widths,
 )
 from .identify.pose_noise import estimate as estimate_pose_noise
@@ -102,6 +103,8 @@ class FitOutcome:
     (:mod:`pincal.identify.variance`)."""
     earlier: dict | None = None
     """``--prior``: report.json ``prior`` (:func:`release_moved`)."""
+    per_session: dict | None = None
+    """``--per-session``: report.json ``per_session`` (:func:`_per_session_fit`)."""
     hand_eye_budget: dict | None = None
     """A fit with its kinematics held (``--params placements``): its residual's budget
     (:func:`hand_eye_budget`)."""
@@ -134,6 +137,10 @@ def check_options(kind: str, mount: str, opts: FitOptions, where) -> None:
     if opts.refine_intrinsics and opts.hold_intrinsics:
         raise InputError("--refine-intrinsics and --hold-intrinsics ask for opposite things; "
                          "give one", culprit="--hold-intrinsics")
+    if opts.per_session and opts.model != "geometric":
+        raise InputError(f"--per-session frees joints of the geometric model per session, and "
+                         f"--model {opts.model} adds terms shared by the sessions: give one",
+                         culprit="--per-session")
     least = {"irls_passes": 0, "reject_rounds": 0, "max_nfev": 1, "min_images": 1,
              "min_sweep_images": 3}
     for name, low in least.items():
@@ -215,9 +222,60 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     return fine, (geo_model, geo), noise
 
 
+def differing(noise: SessionNoise | None) -> list[str]:
+    """The joints a fit's sessions name as differing (report.json
+    ``sessions[k].noise.differing_joints``), strongest first, each once."""
+    if noise is None:
+        return []
+    found = sorted((d for per in noise.differing for d in per), key=lambda d: -d[1])
+    return list(dict.fromkeys(d[0] for d in found))
+
+
+PER_SESSION_ROUNDS = 6
+"""``--per-session auto``: most joints freed per session, one a round."""
+
+
+def _per_session_fit(kin, obs: Observations, opts: FitOptions, progress_factory, seconds,
+                     start: Start | None) -> FitOutcome:
+    """``--per-session auto``: forward selection from a fit with the kinematics shared by the
+    sessions (but for the joints named beside ``auto``): while the per-joint F tests of the
+    sessions (:func:`pincal.identify.variance.differing_joints`, p < 1e-3) name a joint, the
+    one with the largest F takes blocks of its own per session and the fit is solved again,
+    at most :data:`PER_SESSION_ROUNDS` joints; all from one start. One joint a round: a
+    joint's change shows in its neighbours' tests too (offset7, joint4 turned 3 mrad: joints 3
+    to 7 were all named at once). The per-joint tests, not the session's own (which also asks
+    its fit alone to remove a fifth of its residual), decide the stop: on the Motoman's two
+    tracker sessions the session test was content after one joint, the joint tests after two,
+    and the five-fold error fell from 1.020x to 1.008x A's alone (docs/method.md)."""
+    chosen = [n for n in opts.per_session if n != "auto"]
+    per_session_joints(kin, obs, opts)  # bad input refused before the first fit
+    Q = obs.joint_values(kin)
+    check_joint_limits(kin, Q, obs.names, obs.table_path)
+    st = start or (session_starts(kin, obs, Q, opts) if obs.sessions
+                   else find_start(kin, obs, obs.chain_data(Q), Q, opts))
+    rounds = []
+    while True:
+        fo = _run_fit(kin, obs, replace(opts, per_session=tuple(chosen)), progress_factory,
+                      seconds, start=st)
+        noise = fo.session_noise
+        disagree = noise is not None and bool(np.any(noise.disagrees))
+        names = [j for j in differing(noise) if j not in {c.split(".")[0] for c in chosen}]
+        rounds.append({"joints": list(chosen), "disagree": disagree, "differing": names})
+        if not names or len(rounds) > PER_SESSION_ROUNDS:
+            break
+        chosen.append(names[0])
+    fo.per_session = {"asked": list(opts.per_session),
+                      "from_diagnosis": [c for c in chosen if c not in opts.per_session],
+                      "joints": dict(fo.model.full_parameters.per_session), "rounds": rounds}
+    return fo
+
+
 def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
              progress_factory=None, seconds: dict | None = None,
              judge_hand_eye: bool = True, start: Start | None = None) -> FitOutcome:
+    if "auto" in opts.per_session:
+        check_options(obs.kind, obs.mount, opts, obs.source)
+        return _per_session_fit(kin, obs, opts, progress_factory, seconds, start)
     if opts.model == "auto":
         check_options(obs.kind, obs.mount, opts, obs.source)
         t0 = time.perf_counter()
@@ -324,6 +382,9 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     fo = FitOutcome(kin, obs, data, st.rough, st.used, model, x_rough, fine, classic_model,
                     classic, secs, st.tracks, st.hand_eye, st.sessions,
                     geometric=geometric, session_noise=noise, earlier=earlier_info)
+    if model.full_parameters.per_session:
+        fo.per_session = {"asked": list(opts.per_session), "from_diagnosis": [],
+                          "joints": dict(model.full_parameters.per_session)}
     fine.pose_noise = pose_noise_of(obs, model, data, fine)
     if obs.kind == "images" and fine.pose_noise is not None:
         # each image's own error counted: its corners are not independent of one another (with

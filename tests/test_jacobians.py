@@ -373,6 +373,65 @@ def test_session_jacobian(arm, mount):
 
 
 @pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_per_session_joint_jacobian(arm, mount):
+    """--per-session: two joints with blocks of their own in the two earlier of three sessions
+    (one joint whole, one its rotation about z alone), against finite differences; a session's
+    rows depend on its own blocks alone, the last session's on none (its kinematics are the
+    joints' own blocks), and the compression keeps the normal matrix."""
+    from pincal.model.chain import exp6
+
+    spec, kin = arm
+    rng = np.random.default_rng(43)
+    _, _, intr, pts = rig(kin)
+    if mount == "eye-in-hand":
+        S, G = _eye_in_hand_rig(kin, rng)
+        q = np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (8, kin.n))])
+    else:
+        S, G, _, _ = rig(kin)
+        q = _configurations(kin, 9)[:9]
+    j1, j2 = kin.joint_names[1], kin.joint_names[-1]
+    pm = ParameterMap(kin.joint_names, mount=mount, sessions=("a", "b", "c"),
+                      per_session={j1: ("tx", "ty", "tz", "rx", "ry", "rz"), j2: ("rz",)})
+    assert [b[3] for b in pm.session_blocks] == [f"{j1}@a", f"{j2}@a", f"{j1}@b", f"{j2}@b"]
+    assert pm.size == 6 * kin.n + 36 + 2 * 7
+    moves = [exp6(rng.normal(0, 0.01, 6)) for _ in range(3)]
+    model = CornerModel(kin, pm, np.array([S @ m for m in moves]),
+                        np.array([G @ m for m in moves[::-1]]), intr)
+    session = np.array([0, 1, 2, 0, 1, 2, 2, 1, 0])
+    base = CornerObservations.full_board(q, pts)
+    obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
+                             session=session)
+    x = rng.normal(0, 0.01, pm.size)
+    _, J = model.evaluate(x, obs)
+    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
+    err = np.abs(J - num) - RTOL * np.abs(num)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() < ATOL, f"{spec.name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    for k, _j, _c, name in pm.session_blocks:
+        mine = np.repeat(session == k, len(pts) * 2)
+        assert np.all(J[~mine][:, pm.slice(name)] == 0)
+        assert np.abs(J[mine][:, pm.slice(name)]).max() > 1e-3
+    # session a's pixels are a one-session model's at the joints' blocks plus a's own
+    one = CornerModel(kin, ParameterMap(kin.joint_names, mount=mount), model.sensor_ref[0],
+                      model.target_ref[0], intr)
+    x1 = np.r_[pm.joint_corrections(x, 0).ravel(), x[pm.slice(pm.sensors[0])],
+               x[pm.slice(pm.targets[0])]]
+    assert not np.allclose(pm.joint_corrections(x, 0), pm.joint_corrections(x))
+    np.testing.assert_array_equal(pm.joint_corrections(x, 2), pm.joint_corrections(x))
+    sel = session == 0
+    np.testing.assert_allclose(one.predict(x1, CornerObservations.full_board(q[sel], pts)),
+                               model.predict(x, obs).reshape(len(q), len(pts), 2)[sel]
+                               .reshape(-1, 2), atol=1e-9)
+    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(base.board_points), 2))
+    noisy = CornerObservations(base.joint_values, base.image_index, base.board_points, pixels,
+                               session)
+    r, J = model.residual_jacobian(x, noisy)
+    r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
+    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
 def test_non_geometric_term_jacobian(arm, mount):
     """--model full's terms (compliance from the URDF's inertias or from unit weights, and
     harmonics on the first three joints) against finite differences, at a vector where every

@@ -334,11 +334,12 @@ def test_sessions_weigh_their_own_noise(tmp_path, capsys):
     assert errors["weighed"] <= errors["first alone"] < errors["one level"], errors
 
 
-def test_the_joint_that_changed_between_sessions_is_named(tmp_path, capsys):
+def test_the_joint_that_changed_between_sessions_is_named_and_freed(tmp_path, capsys):
     """The same offset7 and poses in two sessions, joint4's origin turned by 3 mrad before the
     second (a repair): the diagnosis names both sessions' kinematics as disagreeing, and
     joint4 first among the joints whose own values the rows ask for (report.json
-    sessions[k].noise.differing_joints, the message)."""
+    sessions[k].noise.differing_joints, the message); ``--per-session auto`` then gives
+    joint4 a placement of its own per session, and finds the turn."""
     spec = robot("offset7")
     base = dict(seed=4, tool_frame=spec.tool_frame, sweep_count=0, n_random=30, n_heldout=2,
                 observations="points")
@@ -356,3 +357,52 @@ def test_the_joint_that_changed_between_sessions_is_named(tmp_path, capsys):
     differ = rep["sessions"][1]["noise"]["differing_joints"]
     assert differ[0]["joint"] == "joint4" and differ[0]["p_value"] < 1e-3
     assert "joint4 (F = " in told[0]["message"]
+
+    # --per-session auto frees joint4 alone (one joint a round, while a session disagrees),
+    # finds its turn within 3 sigma, and each session's rows are then fitted by its own
+    # kinematics: at the noise (0.1 mm a point) where the shared kinematics leave more
+    per = tmp_path / "per"
+    code = main(["fit", "offset7", str(tmp_path / "a" / "captures"),
+                 str(tmp_path / "b" / "captures"), "-o", str(per), "--per-session", "auto"])
+    capsys.readouterr()
+    assert code == 0
+    rep = json.loads((per / "report.json").read_text())
+    assert rep["per_session"]["from_diagnosis"] == ["joint4"], rep["per_session"]
+    assert [r["disagree"] for r in rep["per_session"]["rounds"]] == [True, False]
+    assert not [d for d in rep["diagnosis"] if d["kind"] == "session_kinematics"]
+    turn = next(p for p in rep["parameters"] if p["name"] == "joint4@a.rx")
+    assert turn["kind"] == "session_joint" and turn["joint"] == "joint4"
+    assert abs(turn["estimate"] + 0.003) < 3 * turn["std"] < 1e-3, turn
+    # the last session's kinematics are calibrated.urdf's, the first's add its change
+    assert rep["sessions"][1]["joints"]["joint4"]["rx"]["change"] == 0.0
+    own = rep["sessions"][0]["joints"]["joint4"]["rx"]
+    assert abs(own["value"] - rep["sessions"][1]["joints"]["joint4"]["rx"]["value"]
+               - turn["estimate"]) < 1e-12
+    rms = {}
+    for fit in ("fit", "per"):
+        for s in ("a", "b"):  # evaluate finds the session by its folder, named alike
+            ev = tmp_path / f"ev-{fit}-{s}.json"
+            assert main(["evaluate", "offset7", str(tmp_path / s / "captures"), "--calibration",
+                         str(tmp_path / fit / "report.json"), "-o", str(ev)]) == 0
+            e = json.loads(ev.read_text())
+            assert e["placement"] == f"session {s}"
+            rms[fit, s] = e["after"]["position_mm"]["rms"]
+    capsys.readouterr()
+    assert max(rms["per", "a"], rms["per", "b"]) < 0.2 < min(rms["fit", "a"], rms["fit", "b"]), rms
+    # calibrated.urdf, given to evaluate, is the last session's chain: the first's change added
+    ev = tmp_path / "ev-urdf.json"
+    assert main(["evaluate", str(per / "calibrated.urdf"), str(tmp_path / "a" / "captures"),
+                 "--calibration", str(per / "report.json"), "-o", str(ev)]) == 0
+    e = json.loads(ev.read_text())
+    assert e["urdf"] == "calibrated" and abs(e["after"]["position_mm"]["rms"]
+                                              - rms["per", "a"]) < 1e-6
+    # what a fit of one session, or with terms, cannot take is refused by name
+    for extra, word in ((["--per-session", "joint9"], "joint9"),
+                        (["--per-session", "joint4.qq"], "qq"),
+                        (["--per-session", "joint4", "--model", "full"], "--model full")):
+        code = main(["fit", "offset7", str(tmp_path / "a" / "captures"),
+                     str(tmp_path / "b" / "captures"), "-o", str(tmp_path / "bad"), *extra])
+        assert code == 2 and word in capsys.readouterr().err
+    code = main(["fit", "offset7", str(tmp_path / "a" / "captures"), "-o", str(tmp_path / "bad"),
+                 "--per-session", "joint4"])
+    assert code == 2 and "several capture folders" in capsys.readouterr().err

@@ -76,9 +76,10 @@ def check(urdf: str | Path, captures: str | Path, calibration,
     cal = Calibration.of(calibration)
     chain, obs, data, capture = observed(cal, urdf, captures, progress_factory,
                                          reestimate=True)
-    session = cal.session(capture.label)
+    session = cal.session(capture.label, capture.root)
     if session is not None:  # the folder is one of the calibration's sessions: its placements
         cal = cal.at_session(session)
+        chain = cal.chain(chain.kin)  # its kinematics too (--per-session)
     new_camera = obs.kind == "images" and obs.camera.source != "given"
     _, model, x, free = cal.models(chain, obs.markers,
                                    obs.camera.intrinsics if new_camera else None)[0]

@@ -136,9 +136,10 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     and degrees for poses and points (eval.json's content; the module docstring)."""
     cal = Calibration.of(calibration)
     chain, obs, data, capture = observed(cal, urdf, captures, progress_factory)
-    session = cal.session(capture.label)
+    session = cal.session(capture.label, capture.root)
     if session is not None:
         cal = cal.at_session(session)
+        chain = cal.chain(chain.kin)  # its kinematics too (--per-session)
     placement = ("reregistered" if reregister else
                  f"session {session['label']}" if session is not None else "held")
     out = {"captures": str(capture.root), "calibration": cal.where, "observations": cal.kind,

@@ -58,6 +58,10 @@ TERM_BLOCKS = ("compliance", "lateral", "harmonic")
 def describe(pm: ParameterMap, i: int, axes: dict | None = None) -> str:
     """A parameter in words: 'slide of joint2 along its axis', 'camera_T_base z', ..."""
     block, label = pm.describe(i)
+    if block.kind == "session_joint":  # the joint's own words, in that session
+        joint, session = pm.session_joint_of(block.name)
+        return (describe(pm, pm.index(f"{joint}.{label}"), axes)
+                + f" in session {session} (its change from the last session's)")
     if block.kind == "dh":
         return f"D-H {label} of {block.name}'s row"
     if block.kind != "joint":
@@ -105,6 +109,8 @@ def preferred_order(pm: ParameterMap) -> list[int]:
         order += list(range(b.start, b.start + b.size))
     if getattr(pm, "terms", None) is not None:  # a term the geometry also explains goes first
         order += list(range(pm.term_slice.start, pm.term_slice.stop))
+    for *_, name in getattr(pm, "session_blocks", ()):  # a session's own change goes first
+        order += list(range(pm.block(name).start, pm.block(name).start + pm.block(name).size))
     return order
 
 

@@ -53,6 +53,42 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
     return opts.intrinsics_prior and obs.camera.covariance is not None
 
 
+def per_session_joints(kin, obs: Observations, opts: FitOptions) -> dict | None:
+    """``--per-session`` as {joint name: its components (TWIST_LABELS)} for
+    :class:`pincal.model.parameters.ParameterMap`, or None: JOINT takes all six, JOINT.rz that
+    one. Bad input: one session, a tree, terms, the kinematics held or replaced, an unknown
+    joint or component (``auto`` is resolved by the pipeline before it comes here)."""
+    from ..model.parameters import TWIST_LABELS
+
+    if not opts.per_session:
+        return None
+    names = [n for n in opts.per_session if n != "auto"]
+    why = ("it needs several capture folders (sessions)" if not obs.sessions else
+           "a tree's sessions share their kinematics" if obs.tree is not None else
+           f"it is for the geometric model, not --model {opts.model}"
+           if opts.model != "geometric" else
+           f"--params {opts.params} " + ("holds the kinematics" if opts.params == "placements"
+                                         else "is the paper's set of one session")
+           if opts.params in ("placements", "paper") else None)
+    if why:
+        raise InputError(f"--per-session {' '.join(opts.per_session)}: {why}",
+                         culprit="--per-session")
+    if not names:
+        return None
+    out: dict = {}
+    for name in names:
+        joint, _, comp = name.partition(".")
+        if joint not in kin.joint_names:
+            raise JointNameError(joint, kin.joint_names, "--per-session")
+        if comp and comp not in TWIST_LABELS:
+            raise InputError(f"--per-session {name}: no component '{comp}' (give one of "
+                             f"{', '.join(TWIST_LABELS)}, or the joint alone for all six)",
+                             culprit=name)
+        have = out.setdefault(joint, set())
+        have.update([comp] if comp else TWIST_LABELS)
+    return {j: tuple(c for c in TWIST_LABELS if c in have) for j, have in out.items()}
+
+
 def fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: Start, Q):
     """(chain model of the fit, its start x, candidate parameters or None). With --params
     offsets or placements the chain starts at the URDF's own kinematics (the rough stage's
@@ -67,7 +103,8 @@ def fine_model(kin, obs: Observations, data: ChainData, opts: FitOptions, st: St
     terms = model_terms(kin, data, opts)
     pm = ParameterMap(kin.joint_names, intrinsics=refines_intrinsics(obs, opts),
                       mount=obs.mount, tool_points=obs.markers, sessions=obs.session_labels,
-                      terms=terms, tree=obs.tree)
+                      terms=terms, tree=obs.tree,
+                      per_session=per_session_joints(kin, obs, opts))
     table = None
     cand = None
     if obs.kind == "points":

@@ -82,6 +82,12 @@ def candidates(pm, kin, params: str, fix=(), free=()) -> np.ndarray | None:
     if params == "offsets":  # with the non-geometric terms (joint-space, as the offsets)
         base = [offset_index(pm, kin, k)[0] for k in range(kin.n)] + _placement_like(pm)
         base += list(range(pm.term_slice.start, pm.term_slice.stop))
+        for *_, name in getattr(pm, "session_blocks", ()):  # a session's own zero offset
+            joint = pm.session_joint_of(name)[0]
+            label = pm.names[offset_index(pm, kin, list(kin.joint_names).index(joint))[0]]
+            mine = f"{name}.{label.rsplit('.', 1)[1]}"
+            if mine in pm.names:
+                base.append(pm.index(mine))
     elif params == "placements":
         base = _placement_like(pm)
     else:

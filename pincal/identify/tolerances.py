@@ -29,6 +29,8 @@ Widths (1 sigma), by kind:
   translation along the axis, ``translation_mm``.
 * the non-geometric terms (``--model``): each coefficient within what moves its joint by
   ``offset_mrad`` at the largest value its regressor takes over the captures.
+* a joint's change in an earlier session (``--per-session``): the joint's own widths, centred
+  at no change;
 * the sensor and target placements, the tool points: no prior (unconstrained); the intrinsics
   keep calibrateCamera's covariance as their prior when they are refined
   (:func:`pincal.identify.models.intrinsics_prior`).
@@ -63,11 +65,15 @@ def prior_widths(pm, kin, tol: Tolerances) -> np.ndarray:
             pass
     for i in range(pm.size):
         block, label = pm.describe(i)
-        if block.kind == "joint":
+        if block.kind in ("joint", "session_joint"):
+            # a session's own change of a joint (--per-session): the joint's own width, the
+            # change a repair or a re-mastering between the sessions may make
+            joint = block.name if block.kind == "joint" else pm.session_joint_of(block.name)[0]
+            at = i if block.kind == "joint" else pm.index(f"{joint}.{label}")
             w = dict(translation_mm=tol.translation_mm, rotation_mrad=tol.rotation_mrad,
                      offset_mrad=tol.offset_mrad)
-            w.update(tol.joints.get(block.name, {}))
-            if i in zero and zero[i].kind != "prismatic":
+            w.update(tol.joints.get(joint, {}))
+            if at in zero and zero[at].kind != "prismatic":
                 out[i] = w["offset_mrad"] * 1e-3
             elif label.startswith("t"):
                 out[i] = w["translation_mm"] * 1e-3
@@ -79,7 +85,7 @@ def prior_widths(pm, kin, tol: Tolerances) -> np.ndarray:
             out[i] = tol.offset_mrad * 1e-3 / max(float(scale), 1e-12)
         name = pm.names[i]
         if name in tol.parameters:
-            unit = 1e-3 if block.kind == "joint" else 1.0  # mm and mrad: to m and rad
+            unit = 1e-3 if block.kind in ("joint", "session_joint") else 1.0  # mm, mrad: m, rad
             out[i] = tol.parameters[name] * unit
     from ..model.terms import BLOCKS
 

@@ -217,9 +217,16 @@ class Calibration:
     def sessions(self) -> list[dict]:
         return list(self.report.get("sessions") or [])
 
-    def session(self, label: str) -> dict | None:
-        """The session (report.json ``sessions[k]``) of this label, or None."""
-        return next((s for s in self.sessions if s.get("label") == label), None)
+    def session(self, label: str, root: str | Path | None = None) -> dict | None:
+        """The session (report.json ``sessions[k]``) of this label, else the one fitted from
+        the folder ``root`` (folders named alike, ``a/captures`` and ``b/captures``, are
+        labelled by their parents), or None."""
+        found = next((s for s in self.sessions if s.get("label") == label), None)
+        if found is None and root is not None:
+            here = Path(root).resolve()
+            found = next((s for s in self.sessions if s.get("captures")
+                          and Path(s["captures"]).resolve() == here), None)
+        return found
 
     def at_session(self, session: dict) -> Calibration:
         """The calibration as one of its sessions saw the rig: its placements (and its classic
@@ -230,6 +237,13 @@ class Calibration:
         keys = (self.mount.report_keys if tree is None else
                 ("sensor_T_camera" if tree.carried else "camera_T_base", "targets"))
         view = {**rep, **{k: session[k] for k in keys}}
+        own = session.get("joints")  # --per-session: the joints as this session saw them
+        if own:  # calibrated.urdf still holds the last session's
+            view["_urdf_parameters"] = rep.get("_urdf_parameters", rep["parameters"])
+            view["parameters"] = [
+                {**p, "estimate": own[p["joint"]][p["component"]]["value"]}
+                if p["kind"] == "joint" and p["component"] in own.get(p["joint"], {}) else p
+                for p in rep["parameters"]]
         if tree is not None:  # the targets' placements of that session, their rows' figures kept
             view["targets"] = [{**t, "frame_T_board": s["frame_T_board"]}
                                for t, s in zip(rep["targets"], session["targets"], strict=True)]
@@ -270,12 +284,12 @@ class Calibration:
         return own, "in-sample"
 
     # ------------------------------------------------------------ the chain
-    def joint_corrections(self, kin: KinematicModel) -> np.ndarray:
+    def joint_corrections(self, kin: KinematicModel, params: list | None = None) -> np.ndarray:
         """The full model's joint corrections (n, 6) for the chain of ``kin``, as report.json's
-        parameters give them (on the nominal chain)."""
+        parameters (or ``params``) give them (on the nominal chain)."""
         corr = np.zeros((kin.n, 6))
         names = list(kin.joint_names)
-        for p in self.report["parameters"]:
+        for p in self.report["parameters"] if params is None else params:
             if p["kind"] == "joint":
                 if p["joint"] not in names:
                     raise InputError(f"{self.where}: joint '{p['joint']}' is not on the chain of "
@@ -294,7 +308,8 @@ class Calibration:
             except KeyError as exc:
                 raise InputError(f"{self.where}: model.geometric has no joint {exc}",
                                  culprit=str(self.where)) from None
-        return self.joint_corrections(kin)
+        # a session's view of a --per-session fit (:meth:`at_session`): the last session's
+        return self.joint_corrections(kin, self.report.get("_urdf_parameters"))
 
     def recognise(self, kin: KinematicModel) -> str:
         """'nominal' or 'calibrated': which URDF of the calibration ``kin`` was loaded from (its
@@ -426,10 +441,16 @@ class Calibration:
         terms = self.terms(kin)
         sessions = tuple(s["label"] for s in self.sessions) if len(self.sessions) > 1 else ()
         markers = tuple(self.tool_points or ()) if self.kind == "points" else ()
+        per_session: dict = {}
+        for p in params:  # --per-session: the joints with blocks of their own per session
+            if p["kind"] == "session_joint":
+                per_session.setdefault(p["joint"], set()).add(p["component"])
         pm = ParameterMap(kin.joint_names, intrinsics=any(p["kind"] == "intrinsics"
                                                           for p in params),
                           mount=self.mount_name, tool_points=markers, sessions=sessions,
-                          terms=terms, tree=self.tree)
+                          terms=terms, tree=self.tree,
+                          per_session={j: tuple(c for c in TWIST_LABELS if c in v)
+                                       for j, v in per_session.items()} or None)
         names = [p["name"] for p in params]
         if list(pm.names) != names:
             bad = next((a for a, b in zip(pm.names, names, strict=False) if a != b), None)
@@ -447,6 +468,9 @@ class Calibration:
         x = pm.with_joint_corrections(pm.zeros(), chain.corrections)
         if terms is not None:
             x[pm.term_slice] = self.term_values()
+        for p in params:
+            if p["kind"] == "session_joint":
+                x[pm.index(p["name"])] = p["estimate"]
         free, cov = self.covariance(names)
         return FitModel(model, x, free, cov, names)
 

@@ -15,7 +15,13 @@ The vector is a concatenation of blocks, each a small correction on a reference 
 * ``tool_points.<marker>_{x,y,z}`` (points observations): each marker's position in the target
   frame [m], added to its reference;
 * ``compliance.<joint>[@<frame>]`` and ``harmonic.<joint>.{sin1,cos1,sin2,cos2}`` (``--model``):
-  the non-geometric terms' coefficients (:mod:`pincal.model.terms`), from zero.
+  the non-geometric terms' coefficients (:mod:`pincal.model.terms`), from zero;
+* ``<joint>@LABEL.{tx,...}`` (``--per-session``, several sessions): a joint whose placement
+  differs between sessions. The joint's own block is the last session's (the rig as it stands
+  now: what calibrated.urdf holds); every earlier session k adds d_jk to it,
+  ``parent_M_j = nominal . exp(x_j + d_jk)`` for that session's rows, with only the components
+  asked for (all six, or those named). The twist is added before the exponential, so d_jk's
+  columns of the Jacobian are x_j's own on the session's rows.
 
 :class:`ParameterMap` is the only code that knows where a parameter sits in the vector; every
 other module asks it for blocks by name.
@@ -44,8 +50,9 @@ class Block:
     """'<joint name>', 'camera_T_base', 'tool_T_board', 'camera_T_tool', 'base_T_board',
     'intrinsics' or 'tool_points'."""
     kind: str
-    """'joint', the block's name for the sensor and target blocks, 'intrinsics', 'tool_points'
-    (or 'dh' in the paper's map)."""
+    """'joint', the block's name for the sensor and target blocks, 'intrinsics', 'tool_points',
+    'session_joint' (a joint's change in an earlier session, ``--per-session``), the terms'
+    block names (or 'dh' in the paper's map)."""
     labels: tuple[str, ...]
     """Component names within the block."""
     start: int
@@ -102,7 +109,8 @@ class ParameterMap(BlockLayout):
 
     def __init__(self, joint_names: tuple[str, ...] | list[str], intrinsics: bool = False,
                  mount: str = "eye-to-hand", tool_points: tuple[str, ...] = (),
-                 sessions: tuple[str, ...] = (), terms=None, tree=None):
+                 sessions: tuple[str, ...] = (), terms=None, tree=None,
+                 per_session: dict | None = None):
         self.joint_names = tuple(joint_names)
         self.mount = mount
         self.tree = tree
@@ -151,15 +159,56 @@ class ParameterMap(BlockLayout):
             blocks.append(Block(name, name, labels, start))
             start += len(labels)
         self.term_slice = slice(term_start, start)
+        self.per_session = {}
+        """{joint name: its components (labels, in TWIST_LABELS order)} with a block per earlier
+        session (module docstring); {} for none."""
+        self.session_blocks: tuple = ()
+        """(session k, chain joint index j, component indices into the joint's six, block name)
+        of every per-session block."""
+        if per_session and self.sessions:
+            if tree is not None or self.terms is not None:
+                raise ModelError("per-session joints are for a chain's geometric model (not "
+                                 "a tree's, nor with --model terms)")
+            unknown = [nm for nm in per_session if nm not in self.joint_names]
+            if unknown:
+                raise ModelError(f"per-session joint '{unknown[0]}' is not on the chain")
+            sb = []
+            for k, label in enumerate(self.sessions[:-1]):
+                for nm in self.joint_names:
+                    if nm not in per_session:
+                        continue
+                    labels = tuple(c for c in TWIST_LABELS if c in per_session[nm])
+                    self.per_session[nm] = labels
+                    name = f"{nm}@{label}"
+                    blocks.append(Block(name, "session_joint", labels, start))
+                    start += len(labels)
+                    sb.append((k, self.joint_names.index(nm),
+                               np.array([TWIST_LABELS.index(c) for c in labels], int), name))
+            self.session_blocks = tuple(sb)
         self._lay_out(blocks)
         self.has_intrinsics = intrinsics
         self.has_tool_points = bool(self.marker_names)
         self.joint_slice = slice(0, 6 * len(self.joint_names))
 
     # ------------------------------------------------------------ reading the vector
-    def joint_corrections(self, x: np.ndarray) -> np.ndarray:
-        """Corrections (n, 6) of the chain joints."""
-        return np.asarray(x, float)[self.joint_slice].reshape(len(self.joint_names), 6)
+    def joint_corrections(self, x: np.ndarray, session: int = -1) -> np.ndarray:
+        """Corrections (n, 6) of the chain joints as ``session`` saw them (default the last:
+        the rig as it stands now; the joints' own blocks, plus an earlier session's
+        per-session blocks)."""
+        c = np.asarray(x, float)[self.joint_slice].reshape(len(self.joint_names), 6)
+        if not self.session_blocks:
+            return c
+        k = range(self.n_sessions)[session]
+        c = c.copy()
+        for s, j, comps, name in self.session_blocks:
+            if s == k:
+                c[j, comps] += np.asarray(x, float)[self.slice(name)]
+        return c
+
+    def session_joint_of(self, name: str) -> tuple[str, str]:
+        """(joint, session label) of a per-session block's name."""
+        joint, _, label = name.rpartition("@")
+        return joint, label
 
     def joint_corrections_by_name(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """{joint name: correction twist (6,)} for the URDF writer."""

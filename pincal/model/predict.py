@@ -128,7 +128,8 @@ class ChainModel:
 
     def _state_full(self, x: np.ndarray, session: int = -1):
         pm = self.full_parameters
-        kin = self.corrected(pm.joint_corrections(x))
+        kin = self.corrected(pm.joint_corrections(x, session) if getattr(
+            pm, "session_blocks", ()) else pm.joint_corrections(x))
         S, G = self.placements(x)
         if self.tree is not None:  # a session's targets, (T, 4, 4)
             T = len(self.tree.targets)
@@ -196,14 +197,13 @@ class ChainModel:
             joint_values = np.asarray(joint_values, float) + terms.deltas_from(
                 phi, pm.term_values(x), self.kinematics.n)
         if not jacobian or self.chain_held:  # the kinematics alone: no regressor
-            F = self.chain_forward(pm.joint_corrections(x), joint_values)
+            F = self._forward(x, joint_values, session, False)[0]
             if lateral is not None:
                 F = lateral[0] @ F
             if not jacobian:
                 return self.mount.compose(S, F, G), None
         else:
-            F, J_world = self.kinematics.forward_and_jacobian_corrected(
-                pm.joint_corrections(x), joint_values)
+            F, J_world = self._forward(x, joint_values, session, True)
             if lateral is not None:  # a world twist of F moves exp(xi) F by Ad(exp(xi)) of it
                 F = lateral[0] @ F
                 J_world = np.matmul(adjoints(lateral[0]), J_world)
@@ -220,6 +220,11 @@ class ChainModel:
                                                              phi)
             if lateral is not None:
                 Xi[:, :, pm.term_slice] += sign * np.matmul(Ad, lateral[1])
+            ses = None if session is None else np.asarray(session, int)
+            for k, j, comps, name in getattr(pm, "session_blocks", ()):
+                # x_j + d_jk enters exp(): d_jk's columns are x_j's on session k's rows
+                rows = np.flatnonzero(ses == k)
+                Xi[rows, :, pm.slice(name)] = Xi[rows][:, :, 6 * j + comps]
         sensors = getattr(pm, "sensors", (pm.sensor,))
         targets = getattr(pm, "targets", (pm.target,))
         for k, (s_nm, t_nm) in enumerate(zip(sensors, targets, strict=True)):
@@ -228,6 +233,34 @@ class ChainModel:
             Xi[rows, :, pm.slice(t_nm)] = np.matmul(adjoints(c_T_t[rows]),
                                                     jexp6(pm.twist(x, t_nm)))
         return c_T_t, Xi
+
+    def _forward(self, x: np.ndarray, joint_values: np.ndarray, session, jacobian: bool):
+        """root_T_tool (N, 4, 4) and, with ``jacobian``, its world Jacobian (N, 6, 6 n) at the
+        readings (with the terms' deltas), each row with its session's joint corrections (the
+        per-session blocks, ``--per-session``; one set for all rows without them)."""
+        pm = self.full_parameters
+        kin = self.kinematics
+        if not getattr(pm, "session_blocks", ()):
+            if jacobian:
+                return kin.forward_and_jacobian_corrected(pm.joint_corrections(x), joint_values)
+            return self.chain_forward(pm.joint_corrections(x), joint_values), None
+        Q = np.asarray(joint_values, float)
+        N = Q.shape[0]
+        if session is None:
+            raise ModelError("per-session joints need each row's session")
+        ses = np.asarray(session, int)
+        F = np.empty((N, 4, 4))
+        J = np.empty((N, 6, 6 * kin.n)) if jacobian else None
+        for k in range(pm.n_sessions):
+            rows = np.flatnonzero(ses == k)
+            if not rows.size:
+                continue
+            corr = pm.joint_corrections(x, k)
+            if jacobian:
+                F[rows], J[rows] = kin.forward_and_jacobian_corrected(corr, Q[rows])
+            else:
+                F[rows] = kin.forward_corrected(corr, Q[rows])
+        return F, J
 
     def _tree_twists(self, x: np.ndarray, joint_values: np.ndarray, jacobian: bool,
                      session, target):

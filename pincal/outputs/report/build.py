@@ -22,6 +22,7 @@ from ...identify.selection import joint_offsets, offset_index
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
 from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
+from ...model.parameters import TWIST_LABELS
 from ...version import __version__
 from .accuracy import accuracy_at, predicted_accuracy
 from .diagnosis import diagnose, disagreeing_sessions, repeated_poses
@@ -116,11 +117,13 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
             k = pm.joint_names.index(block.name)
             nom = float(getattr(pm.table, label)[k])
             nominal, delta, rough_v, est = nom, est, nom + rough_v, nom + est
-        elif block.kind == "joint":
+        elif block.kind in ("joint", "session_joint"):
             nominal, delta = 0.0, est
         else:
             nominal, delta = None, est - rough_v
-        params.append({"name": name, "joint": block.name if block.kind == "joint" else None,
+        joint = (block.name if block.kind == "joint" else pm.session_joint_of(block.name)[0]
+                 if block.kind == "session_joint" else None)
+        params.append({"name": name, "joint": joint,
                        "kind": block.kind, "component": label, "nominal": nominal,
                        "rough": rough_v, "estimate": est, "delta": delta,
                        "std": None if not np.isfinite(std[i]) else float(std[i]),
@@ -383,7 +386,37 @@ def sessions_entry(fo, images: list) -> list:
         else:
             entry["errors"] = {"before": b, "after": a}
         entry["noise"] = session_noise_entry(fo, k)
+        own = per_session_joints_entry(fo, k)
+        if own:
+            entry["joints"] = own
         out.append(entry)
+    return out
+
+
+def per_session_joints_entry(fo, k: int) -> dict:
+    """report.json ``sessions[k].joints`` (``--per-session``): {joint: {component: [value,
+    change from the last session's, its std]}} as session k saw them [m, rad]; the last session's
+    are the joints' own parameters (calibrated.urdf's), its changes zero."""
+    pm = fo.model.full_parameters
+    if not getattr(pm, "per_session", None):
+        return {}
+    x = fo.model.full_vector(fo.fine.x)
+    corr = pm.joint_corrections(x, k)
+    std = np.full(pm.size, np.nan)
+    std[fo.fine.free] = np.sqrt(np.maximum(np.diag(fo.fine.covariance), 0.0))
+    label = pm.sessions[k]
+    out = {}
+    for joint, comps in pm.per_session.items():
+        j = pm.joint_names.index(joint)
+        entry = {}
+        for c in comps:
+            name = f"{joint}@{label}.{c}"
+            i = pm.index(name) if name in pm.names else None
+            entry[c] = {"value": float(corr[j, TWIST_LABELS.index(c)]),
+                        "change": 0.0 if i is None else float(x[i]),
+                        "change_std": (None if i is None or not np.isfinite(std[i])
+                                       else float(std[i]))}
+        out[joint] = entry
     return out
 
 
@@ -687,6 +720,9 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         rep["sessions"] = sessions_entry(fo, images)
     if getattr(fo, "earlier", None) is not None:
         rep["prior"] = fo.earlier
+    if getattr(fo, "per_session", None) is not None:
+        rep["per_session"] = {**fo.per_session, "joints": {
+            j: list(c) for j, c in fo.per_session["joints"].items()}}
     rep["model"] = model_entry(fo, opts)
     rep["diagnosis"] = diagnose(rep) + disagreeing_sessions(rep.get("sessions")) + repeated_poses(
         obs.names, obs.joint_table, obs.measured_sensor_T_target(),

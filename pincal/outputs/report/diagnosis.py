@@ -158,7 +158,10 @@ def disagreeing_sessions(sessions: list) -> list[dict]:
                                "changed between the sessions (a joint repaired, the tool "
                                "re-bolted to another frame, a load or temperature), or the "
                                "session holds what the "
-                               "model cannot (compliance: --model); fit it alone, or check it "
+                               "model cannot (compliance: --model); give "
+                               + (f"--per-session {' '.join(d['joint'] for d in joints[:1])} "
+                                  "(or auto) " if joints else "--per-session auto ")
+                               + "to fit those joints per session, fit it alone, or check it "
                                "against a calibration of the others with `pincal check`"})
     return out
 

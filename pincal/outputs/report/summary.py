@@ -13,6 +13,28 @@ BASE = "the robot's base"
 """What the accuracy figures are relative to when a report does not say."""
 
 
+def per_session_lines(rep: dict) -> list[str]:
+    """``--per-session``: how each earlier session's joints differ from the last session's, in
+    mm and mrad with their 1-sigma, those beyond 3 sigma, the largest first."""
+    out = []
+    for ses in (rep.get("sessions") or [])[:-1]:
+        moved = []
+        for joint, comps in (ses.get("joints") or {}).items():
+            for c, v in comps.items():
+                std = v.get("change_std")
+                if std is None or std <= 0:
+                    continue
+                unit = "mm" if c.startswith("t") else "mrad"
+                moved.append((abs(v["change"]) / std, f"{joint}.{c} {v['change'] * 1e3:+.3g} "
+                                                       f"{unit} (+- {std * 1e3:.2g})"))
+        if moved:
+            moved.sort(key=lambda t: -t[0])
+            big = [text for z, text in moved if z > 3.0]
+            out.append(f"  session {ses['label']} against the last: "
+                       + (", ".join(big[:6]) + (", ..." if len(big) > 6 else "")
+                          if big else "no joint changed beyond 3 sigma"))
+    return out + ([""] if out else [])
+
 def table(headers: list[str], rows: list[list], floatfmt: str = "{:.4f}") -> str:
     """A plain right-aligned text table; NaN and None show as '-'."""
 
@@ -234,10 +256,14 @@ def fit_summary(rep: dict, out: Path) -> str:
     lines += [table(headers, rows, fmt), ""]
     per_session = session_rows(rep)
     if per_session:
-        lines += [f"{len(rep['sessions'])} sessions, the kinematics shared, each with its own "
-                  "camera and board placement"
+        own = (rep.get("per_session") or {}).get("joints") or {}
+        lines += [f"{len(rep['sessions'])} sessions, the kinematics shared"
+                  + (f" but for {', '.join(own)} (a placement of its own in each session; "
+                     "calibrated.urdf holds the last session's)" if own else "")
+                  + ", each with its own camera and board placement"
                   + (" and weighed by its own noise" if rep["sessions"][0].get("noise") else "")
                   + ":", table(*per_session), ""]
+        lines += per_session_lines(rep)
     imgs = rep["images"]
     what = "images" if rep["observations"] == "images" else "rows"
     rejected = [i for i in imgs if i["reason"].startswith("rejected")]
