@@ -105,3 +105,31 @@ def test_simulate_renders_given_poses(tmp_path):
     assert "plan_000.png" in t["images"]
     assert [s["image"] for s in t["skipped"] if s["image"].startswith("plan_")] == ["plan_001.png"]
     assert "plan_000," in (tmp_path / "sim" / "captures" / "poses.csv").read_text()
+
+
+def test_the_task_greedy_keeps_its_gains_up_to_date_exactly():
+    """plan --task's greedy choice (its gains kept up to date by Woodbury updates) against the
+    gains formed anew each round from A^-1, trace((I + S A^-1 S^T)^-1 S A^-1 W A^-1 S^T):
+    the same poses in the same order, and the predicted RMS after each the direct one's."""
+    from pincal.plan.task import _rms_mm, greedy_task
+
+    rng = np.random.default_rng(3)
+    F, d, M = 40, 6, 300
+    B = rng.normal(size=(F, F)) * np.logspace(0, -3, F)
+    A0 = B @ B.T
+    S = rng.normal(size=(M, d, F)) * 0.05
+    L = rng.normal(size=(F, 9))
+    W = L @ L.T
+    tp = greedy_task(A0, S, W, 1e-6, 0.0, 12)
+    A, chosen, after = A0 + 1e-9 * np.diag(A0).min() * np.eye(F), [], []
+    for _ in range(12):
+        P = S @ np.linalg.inv(A)
+        gain = np.trace(np.linalg.solve(np.eye(d) + P @ np.transpose(S, (0, 2, 1)),
+                                        P @ W @ np.transpose(P, (0, 2, 1))), axis1=1, axis2=2)
+        gain[chosen] = -np.inf
+        chosen.append(int(np.argmax(gain)))
+        A = A + S[chosen[-1]].T @ S[chosen[-1]]
+        after.append(_rms_mm(A, W, 1e-6))
+    assert tp.chosen == chosen and len(set(chosen)) == 12
+    np.testing.assert_allclose(tp.predicted_mm, after, rtol=1e-12)
+    assert after[-1] < 0.5 * tp.now_mm
