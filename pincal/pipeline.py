@@ -26,7 +26,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .errors import InputError
-from .identify.auto import choose_model
+from .identify.auto import AUTO_MODELS, choose_model, pick
 from .identify.earlier import earlier_prior, earlier_sigma, release_moved
 from .identify.fine import (
     FineResult,
@@ -222,6 +222,14 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     return fine, (geo_model, geo), noise
 
 
+def gate_reasons(fo: FitOutcome, opts: FitOptions) -> list[str]:
+    """The quality gates' reasons a fit fails (report.json ``verdict.reasons``, from the
+    report built in memory; nothing is written)."""
+    from .outputs.report.build import build_report
+
+    return list(build_report(fo, opts, Path(str(fo.kin.source)))["verdict"]["reasons"])
+
+
 def differing(noise: SessionNoise | None) -> list[str]:
     """The joints a fit's sessions name as differing (report.json
     ``sessions[k].noise.differing_joints``), strongest first, each once."""
@@ -291,6 +299,24 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         t_auto = time.perf_counter() - t0
         fo = _run_fit(kin, obs, replace(opts, model=choice["chosen"]), progress_factory,
                       seconds, start=st)
+        # a richer model is taken only when its fit passes the gates (--max-std-mm, ...): one
+        # that fails gives way to the next the rule keeps; when none passes (the geometric
+        # one neither) the first choice stands, the gates' failure the data's, not the model's
+        first, failed = fo, {}
+        reasons = [] if choice["chosen"] == "geometric" else gate_reasons(fo, opts)
+        while reasons:
+            failed[choice["chosen"]] = reasons
+            if choice["chosen"] == "geometric":
+                break
+            choice["chosen"] = pick(choice, AUTO_MODELS, tuple(failed))
+            fo = _run_fit(kin, obs, replace(opts, model=choice["chosen"]), progress_factory,
+                          seconds, start=st)
+            reasons = gate_reasons(fo, opts)
+        if failed:
+            choice["failed_gates"] = failed
+            if choice["chosen"] in failed:  # none passed
+                fo = first
+                choice["chosen"] = next(iter(failed))
         fo.model_choice = choice
         fo.seconds["rough"] += t_st  # the start, found once before the folds
         fo.seconds["auto"] = t_auto - t_st

@@ -128,6 +128,19 @@ def test_harmonics_and_auto(tmp_path):
     assert all("region_rms" in c for c in a["candidates"].values())
     assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
         "rms"]
+    # a model whose own fit fails a gate is not taken: with --max-std-mm just below the
+    # chosen one's expected error, the next models the rule keeps are fitted in turn, and
+    # model.auto names each refused and why. Here every model's expected error is above the
+    # limit (the geometric one's most): none passes, and the first choice stands (exit 3)
+    chosen = auto["model"]["kind"]
+    limit = 0.999 * auto["accuracy"]["captured"]["expected_rms_mm"]
+    code = main(["fit", "offset7", str(sim / "captures"), "--model", "auto", "-o",
+                 str(tmp_path / "gated"), "--max-std-mm", f"{limit:.6g}"])
+    gated = json.loads((tmp_path / "gated" / "report.json").read_text())
+    failed = gated["model"]["auto"]["failed_gates"]
+    assert list(failed)[0] == chosen and "--max-std-mm" in failed[chosen][0], failed
+    assert set(failed) == set(a["candidates"]) and code == 3 and "failed_gates" not in a
+    assert gated["model"]["kind"] == gated["model"]["auto"]["chosen"] == chosen
     plain = _sim(tmp_path / "plain")
     assert _fit(plain, tmp_path / "plain_auto", "auto")["model"]["kind"] == "geometric"
 

@@ -121,12 +121,21 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                 entry[f"{prefix}rms"] = float(np.sqrt(sq / max(n, 1)))
                 entry[f"{prefix}per_fold"] = [float(rms) for rms, _ in got]
         out["candidates"][cand] = entry
-    best = models[0]
-    for cand in models[1:]:
-        if _better(out["candidates"][cand], out["candidates"][best]):
-            best = cand
-    out["chosen"] = best
+    out["chosen"] = pick(out, models)
     return out
+
+
+def pick(choice: dict, models=AUTO_MODELS, without=()) -> str:
+    """The model the rule of the module docstring keeps among ``models`` (simplest first)
+    but those ``without`` (a model whose final fit failed the gates), from a cross-validation's
+    scores (:func:`choose_model`'s ``candidates``); the first model when every other is
+    left out."""
+    cands = [m for m in models if m in choice["candidates"] and m not in without]
+    best = cands[0] if cands else models[0]
+    for cand in cands[1:]:
+        if _better(choice["candidates"][cand], choice["candidates"][best]):
+            best = cand
+    return best
 
 
 _JOB: list = []
