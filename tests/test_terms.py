@@ -125,7 +125,15 @@ def test_harmonics_and_auto(tmp_path):
     a = auto["model"]["auto"]
     assert auto["model"]["kind"] in ("harmonic", "full") and a["folds"] == 5
     assert a["region_folds"] >= 4 and set(a["candidates"]) >= {"lateral", "compliance"}
-    assert all("region_rms" in c for c in a["candidates"].values())
+    # the regions judged for the models the rule compared there: the geometric one and the
+    # chosen; every model without them lost the random rows to the model kept at its turn
+    assert "region_rms" in a["candidates"]["geometric"]
+    assert "region_rms" in a["candidates"][auto["model"]["kind"]]
+    from pincal.identify.auto import _wins_random
+
+    judged = [c for c in a["candidates"].values() if "region_rms" in c]
+    assert all(any(not _wins_random(c, kept) for kept in judged)
+               for c in a["candidates"].values() if "region_rms" not in c)
     assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
         "rms"]
     # a model whose own fit fails a gate is not taken: with --max-std-mm just below the

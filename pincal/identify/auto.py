@@ -86,42 +86,63 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
     rows. Returns report.json's ``model.auto``: {chosen, folds, region_folds, unit,
     candidates: {model: {rms, per_fold, region_rms, region_per_fold}}} (RMS of the held-out
     rows' residuals: px, or mm). ``fit``: ``fit(kin, observations, opts) -> FitOutcome``, the
-    whole fit of a fold's rows from the one start."""
+    whole fit of a fold's rows from the one start.
+
+    The random-row folds are fitted for every model; a model's region folds only when the rule
+    asks for them: the kept model's and a richer one's, once the richer one wins the random rows
+    (a model that loses there is never judged on the regions, so the choice is the one all
+    folds would give; a candidate without ``region_rms`` lost on the random rows). On a
+    two-arm tree of 250 tracker poses that is 49 fits instead of 85."""
     rows = np.flatnonzero(obs.used)
     k = max(2, min(int(opts.folds), len(rows) // max(opts.min_images, 2)))
     fold_of = np.empty(len(rows), int)
     fold_of[np.random.default_rng(0).permutation(len(rows))] = np.arange(len(rows)) % k
-    splits = [("random", rows[fold_of != f], rows[fold_of == f]) for f in range(k)]
-    if not obs.sessions:
-        splits += [("region", rows[tr], rows[te])
-                   for tr, te in region_folds(Q[rows], max(opts.min_images, 2))]
-    n_region = sum(kind == "region" for kind, _, _ in splits)
-    out = {"folds": k, "region_folds": n_region,
+    random = [(rows[fold_of != f], rows[fold_of == f]) for f in range(k)]
+    regions = ([] if obs.sessions else
+               [(rows[tr], rows[te]) for tr, te in region_folds(Q[rows],
+                                                                max(opts.min_images, 2))])
+    out = {"folds": k, "region_folds": len(regions),
            "unit": "px" if obs.kind == "images" else "mm", "candidates": {}}
     models = TREE_AUTO_MODELS if kin.is_tree else AUTO_MODELS
-    jobs = [(cand, kind, train, test) for cand in models for kind, train, test in splits]
-    _JOB[:] = [(kin, obs, Q, opts, fit, jobs)]
-    try:
-        workers = min(len(jobs), _cores())
-        if workers > 1 and "fork" in mp.get_all_start_methods():
-            with mp.get_context("fork").Pool(workers) as pool:
-                scores = pool.map(_score, range(len(jobs)), chunksize=1)
-        else:
-            scores = [_score(i) for i in range(len(jobs))]
-    finally:
-        _JOB.clear()
-    for cand in models:
-        entry = {}
-        for kind, prefix in (("random", ""), ("region", "region_")):
-            got = [s for (c, kd, _, _), s in zip(jobs, scores, strict=True)
-                   if c == cand and kd == kind]
-            if got:
-                sq = sum(rms ** 2 * units for rms, units in got)
-                n = sum(units for _, units in got)
-                entry[f"{prefix}rms"] = float(np.sqrt(sq / max(n, 1)))
-                entry[f"{prefix}per_fold"] = [float(rms) for rms, _ in got]
-        out["candidates"][cand] = entry
-    out["chosen"] = pick(out, models)
+
+    def scored(jobs) -> list:
+        """(held-out RMS, units) of each (model, train, test) job, in forked processes."""
+        _JOB[:] = [(kin, obs, Q, opts, fit, jobs)]
+        try:
+            workers = min(len(jobs), _cores())
+            if workers > 1 and "fork" in mp.get_all_start_methods():
+                with mp.get_context("fork").Pool(workers) as pool:
+                    return pool.map(_score, range(len(jobs)), chunksize=1)
+            return [_score(i) for i in range(len(jobs))]
+        finally:
+            _JOB.clear()
+
+    def pooled(got) -> tuple[float, list]:
+        sq = sum(rms ** 2 * units for rms, units in got)
+        n = sum(units for _, units in got)
+        return float(np.sqrt(sq / max(n, 1))), [float(rms) for rms, _ in got]
+
+    def with_regions(*names) -> None:
+        need = [m for m in names if "region_rms" not in out["candidates"][m]]
+        if not regions or not need:
+            return
+        got = scored([(m, tr, te) for m in need for tr, te in regions])
+        for i, m in enumerate(need):
+            entry = out["candidates"][m]
+            entry["region_rms"], entry["region_per_fold"] = pooled(
+                got[i * len(regions):(i + 1) * len(regions)])
+
+    got = scored([(m, tr, te) for m in models for tr, te in random])
+    for i, m in enumerate(models):
+        rms, per_fold = pooled(got[i * k:(i + 1) * k])
+        out["candidates"][m] = {"rms": rms, "per_fold": per_fold}
+    best = models[0]
+    for cand in models[1:]:
+        if _wins_random(out["candidates"][cand], out["candidates"][best]):
+            with_regions(best, cand)
+            if _better(out["candidates"][cand], out["candidates"][best]):
+                best = cand
+    out["chosen"] = best
     return out
 
 
@@ -129,11 +150,15 @@ def pick(choice: dict, models=AUTO_MODELS, without=()) -> str:
     """The model the rule of the module docstring keeps among ``models`` (simplest first)
     but those ``without`` (a model whose final fit failed the gates), from a cross-validation's
     scores (:func:`choose_model`'s ``candidates``); the first model when every other is
-    left out."""
+    left out. A candidate never judged on the regions (it lost the random rows to a model left
+    out now) is not taken where there were region folds: nothing showed it holds there."""
     cands = [m for m in models if m in choice["candidates"] and m not in without]
     best = cands[0] if cands else models[0]
     for cand in cands[1:]:
-        if _better(choice["candidates"][cand], choice["candidates"][best]):
+        c = choice["candidates"][cand]
+        if choice.get("region_folds") and "region_rms" not in c:
+            continue
+        if _better(c, choice["candidates"][best]):
             best = cand
     return best
 
@@ -153,7 +178,7 @@ def _score(i: int) -> tuple[float, int]:
     """(held-out RMS, units) of fold job ``i`` of :data:`_JOB`: its model fitted on the train
     rows (the one start), scored on the test rows."""
     kin, obs, Q, opts, fit, jobs = _JOB[0]
-    cand, _, train, test = jobs[i]
+    cand, train, test = jobs[i]
     fo = fit(kin, obs.subset(train), replace(opts, model=cand))
     data = obs.subset(test).chain_data(Q[test])
     if fo.model.n_sessions > 1 and data.observations.session is None:
@@ -161,17 +186,22 @@ def _score(i: int) -> tuple[float, int]:
     return _rms(fo.model, fo.fine.x, data.observations), int(data.observations.n_units)
 
 
-def _better(cand: dict, best: dict) -> bool:
-    """Whether a richer model beats the one kept: on the random rows by more than
+def _wins_random(cand: dict, best: dict) -> bool:
+    """Whether a richer model beats the one kept on the random rows: by more than
     :data:`AUTO_TIE` of its held-out RMS and by more than one standard error of the folds'
     paired differences (the one-standard-error rule, paired by fold: the folds share their
-    rows, so their spread is the models' own difference, not the rows'), and on the regions
-    no worse."""
+    rows, so their spread is the models' own difference, not the rows')."""
     d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
     se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
     gain = best["rms"] - cand["rms"]
-    regions = "region_rms" not in cand or cand["region_rms"] <= best["region_rms"]
-    return gain > AUTO_TIE * best["rms"] and gain > se and regions
+    return gain > AUTO_TIE * best["rms"] and gain > se
+
+
+def _better(cand: dict, best: dict) -> bool:
+    """:func:`_wins_random`, and on the regions no worse (where both were judged there)."""
+    regions = ("region_rms" not in cand or "region_rms" not in best
+               or cand["region_rms"] <= best["region_rms"])
+    return _wins_random(cand, best) and regions
 
 
 def _rms(model, x: np.ndarray, obs) -> float:
