@@ -27,6 +27,10 @@ Figures per rig (50 images, 20 held out):
 
     python benchmarks/tree.py [--seeds 1,2,3] [--rigs g1-head,g1-fixed,baxter,cell8] [--cache DIR]
 
+``--auto-speed [--poses N]``: ``fit --model auto`` timed on Baxter seen by a tracker (two
+arms, 14 joints, 2 markers a hand, N = 250 poses, compliant in the truth), beside the geometric
+fit. Goal: <= 15 s on 2 cores.
+
 ``--compliant C``: the G1 with its camera in front and every revolute joint compliant in the
 truth (C rad/(N m) times the torque of the URDF's inertias, ``simulate --compliance``), fitted
 ``--model geometric``, ``compliance`` (the inertias' torques, a compliance per joint) and
@@ -326,8 +330,38 @@ def tracker(seed: int, c: float, cache: Path, poses: int, heldout: int) -> dict:
     return out
 
 
+def auto_speed(seed: int, cache: Path, poses: int) -> dict:
+    """``fit --model auto`` of Baxter (two arms, 14 joints) seen by a tracker, 2 markers a
+    hand, ``poses`` poses and 20 held out, its joints compliant in the truth (3e-4 rad/(N m)):
+    the whole command's wall time and peak memory, the fine stage's and the choice's time
+    (report.json seconds), the model chosen and the held-out RMS, beside the geometric fit's."""
+    sim = cache / f"auto-baxter-{seed}-{poses}"
+    if not (sim / "truth" / "truth.json").exists():
+        r = run(["simulate", "baxter", str(sim), "--sensor-frame", "world", "--observations",
+                 "points", "--markers", "2", "--random", str(poses), "--heldout", "20",
+                 "--seed", str(seed), "--compliance", "3e-4"])
+        if r["rc"] != 0:
+            raise RuntimeError(r["stderr"][-800:])
+    out = {}
+    for model in ("geometric", "auto"):
+        fit = cache / f"auto-fit-{seed}-{poses}-{model}"
+        r = run(["fit", "baxter", str(sim / "captures"), "-o", str(fit), "--overwrite",
+                 "--model", model, "--validate", str(sim / "heldout")])
+        if r["rc"] not in (0, 3):
+            raise RuntimeError(r["stderr"][-800:])
+        rep = json.loads((fit / "report.json").read_text())
+        out[model] = {"wall": r["wall"], "peak_mb": r["peak_mb"], "rc": r["rc"],
+                      "auto_s": rep["seconds"].get("auto", 0.0), "fine_s": rep["seconds"]["fine"],
+                      "kind": rep["model"]["kind"],
+                      "held_mm": rep["accuracy"]["validation"]["rms_mm"]}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--auto-speed", action="store_true",
+                    help="time fit --model auto on a two-arm tree seen by a tracker (Baxter, "
+                         "--poses poses, default 250) instead of the rigs")
     ap.add_argument("--compliant", type=float, metavar="C",
                     help="the compliant G1 (module docstring) instead of the rigs")
     ap.add_argument("--lateral", action="store_true",
@@ -351,6 +385,23 @@ def main(argv=None) -> int:
     else:
         tmp = tempfile.TemporaryDirectory()
         cache = Path(tmp.name)
+    if args.auto_speed:
+        n = args.poses if args.poses != 200 else 250
+        print(f"Baxter, a tracker, {n} poses: python -m pincal fit --model auto (2 cores)")
+        worst = 0.0
+        for seed in seeds:
+            r = auto_speed(seed, cache, n)
+            g, a = r["geometric"], r["auto"]
+            worst = max(worst, a["wall"])
+            print(f"seed {seed}: auto {a['wall']:.1f} s wall (choice {a['auto_s']:.1f} s, fine "
+                  f"{a['fine_s']:.2f} s, {a['peak_mb']:.0f} MB), chose {a['kind']}, held-out "
+                  f"{a['held_mm']:.4f} mm; geometric {g['wall']:.1f} s, {g['held_mm']:.4f} mm",
+                  flush=True)
+        print(f"goal: auto on the two-arm tree <= 15 s: {'met' if worst <= 15 else 'MISSED'} "
+              f"(worst {worst:.1f} s)")
+        if tmp is not None:
+            tmp.cleanup()
+        return 0
     if args.tracker:
         labels = [f[0] for f in TRACKER_FITS]
         print("held-out mean / rms [mm] per fit; lateral's terms within 3 / 2 std of the truth")
