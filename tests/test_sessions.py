@@ -396,6 +396,17 @@ def test_the_joint_that_changed_between_sessions_is_named_and_freed(tmp_path, ca
     e = json.loads(ev.read_text())
     assert e["urdf"] == "calibrated" and abs(e["after"]["position_mm"]["rms"]
                                               - rms["per", "a"]) < 1e-6
+    # check judges a tracker's rows by the error expected at its markers (accuracy.captured.
+    # rows), not at the tool frame's origin, where the flange's slide along joint7 is bounded by
+    # its tolerance alone (over a millimetre) and rows judged by it would pass whatever they
+    # showed
+    cap = rep["accuracy"]["captured"]
+    assert cap["rows"]["point"] == "the markers' centroid"
+    assert cap["rows"]["expected_rms_mm"] < 0.25 < 1.0 < cap["expected_rms_mm"], cap
+    assert main(["check", "offset7", str(tmp_path / "a" / "captures"), "--calibration",
+                 str(per / "report.json"), "-o", str(tmp_path / "chk")]) == 0
+    res = json.loads((tmp_path / "chk" / "check.json").read_text())["residual_mm"]
+    assert res["calibration"] == cap["rows"]["expected_rms_mm"] and res["limit"] < 0.3, res
     # what a fit of one session, or with terms, cannot take is refused by name
     for extra, word in ((["--per-session", "joint9"], "joint9"),
                         (["--per-session", "joint4.qq"], "qq"),

@@ -261,9 +261,11 @@ class Calibration:
     def residual(self) -> tuple[float, str]:
         """(its own RMS residual, what it is): its validation on other poses when it has one
         (the held-out figure new rows should reach), else the error a new row is expected to
-        show (report.json ``accuracy.captured.expected_px_rms`` or ``expected_rms_mm``: the
-        model's error and each pose's own) when it is above the in-sample residual on the rows
-        kept, else that; px for images, mm for poses and points."""
+        show (report.json ``accuracy.captured.expected_px_rms``, or for poses and points
+        ``accuracy.captured.rows.expected_rms_mm``, at what the sensor measures; reports before
+        it: ``expected_rms_mm``, at the report's point: the model's error and each pose's own)
+        when it is above the in-sample residual on the rows kept, else that; px for images, mm
+        for poses and points."""
         rep = self.report
         val = (rep.get("accuracy") or {}).get("validation")
         captured = (rep.get("accuracy") or {}).get("captured") or {}
@@ -276,7 +278,8 @@ class Calibration:
             if val and val.get("rms_mm") is not None:
                 return float(val["rms_mm"]), "validation"
             own = float(rep["errors"]["after"]["position_mm"]["rms"])
-            exp = captured.get("expected_rms_mm")
+            # at what the sensor measures (the markers, the target's origin), not the tool's
+            exp = (captured.get("rows") or captured).get("expected_rms_mm")
         if exp is not None and np.isfinite(exp) and exp > own:
             # what a new row shows: the in-sample residual is low by the degrees of freedom
             # the fit took, and misses the model's own error at a new pose

@@ -237,6 +237,26 @@ def _rough_entry(rough) -> dict | None:
         "home": rough.sweeps.home.tolist()}
 
 
+def rows_entry(fo, data, point) -> dict | None:
+    """report.json ``accuracy.captured.rows`` (poses and points, when the report's point is
+    not what the sensor measures): the error a new row will show at what the sensor measures
+    (the markers' centroid, the target frame's origin) at the captured poses, {expected_rms_mm,
+    expected_p95_mm, tool_rms_mm, point}: what ``check`` and ``evaluate`` judge new rows by. The
+    tool frame's origin may lie where no marker sees (a slide along the last axis, bounded only
+    by its tolerance: 1.36 mm expected there against 0.17 mm at the markers, offset7 with four
+    markers), and rows judged by it would pass whatever they showed."""
+    from ...identify.accuracy import PointSpec
+
+    if fo.observations.kind == "images" or (point is not None and point.kind == "target"):
+        return None
+    acc = accuracy_at(fo, data.observations.joint_values, PointSpec("target"),
+                      data.observations.target).summary()
+    if acc.get("expected_rms_mm") is None:
+        return None
+    return {"expected_rms_mm": acc["expected_rms_mm"], "expected_p95_mm": acc["expected_p95_mm"],
+            "tool_rms_mm": acc["tool_rms_mm"], "point": acc["point"]}
+
+
 def verdict(rep: dict, opts) -> dict:
     """{ok, reasons}: the quality gates (options ``max_rejected``, ``max_rms_px``,
     ``max_std_mm``: the data-identifiable model's std over the captured range, and the expected
@@ -690,6 +710,9 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
                        "captured": accuracy_at(fo, data.observations.joint_values,
                                                point, data.observations.target).summary(),
                        "validation": None}
+    rows = rows_entry(fo, data, point)
+    if rows is not None:
+        rep["accuracy"]["captured"]["rows"] = rows
     if task is not None:
         ids, Q = task
         tgt = None
