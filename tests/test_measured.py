@@ -224,6 +224,28 @@ def test_missing_noise_and_wrong_joint(capsys, tmp_path):
     assert code == 2 and "j7" in err
 
 
+@pytest.mark.parametrize("name,table", [("poses", "poses.csv"), ("points", "points.csv")])
+def test_positions_in_millimetres_are_named(capsys, sims, tmp_path, name, table):
+    """A pose sensor's or tracker's positions written in millimetres (x, y, z 1000x): exit 2
+    naming the file, that they look like millimetres and what they would be in metres; the
+    same file in metres fits (nothing is written where the input is bad)."""
+    d = tmp_path / "caps"
+    shutil.copytree(sims[name] / "captures", d)
+    lines = (d / table).read_text().splitlines()
+    col = lines[0].split(",").index("x")
+    for i in range(1, len(lines)):
+        cells = lines[i].split(",")
+        cells[col:col + 3] = [f"{1000 * float(v)!r}" for v in cells[col:col + 3]]
+        lines[i] = ",".join(cells)
+    (d / table).write_text("\n".join(lines) + "\n")
+    code, out, err = run(capsys, "fit", robot("offset7").urdf, d, "-o", tmp_path / "o")
+    assert code == 2 and table in err and "millimetres" in err and "divide" in err, err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
+    code, _, err = run(capsys, "fit", robot("offset7").urdf, sims[name] / "captures", "-o",
+                       tmp_path / "m")
+    assert code in (0, 3), err
+
+
 def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
     d = tmp_path / "caps"
     shutil.copytree(sims["points"] / "captures", d)

@@ -106,6 +106,28 @@ def _poses(values: list) -> np.ndarray:
     return T
 
 
+MM_LIKE_M = 100.0
+"""[m] A measured position farther than this from the sensor's origin, for the median row,
+is taken for millimetres (a laser tracker measures to some 80 m at most, and a robot's
+workspace lies within a few metres of where it stands; in millimetres the same rows sit at
+hundreds to thousands)."""
+
+
+def check_metres(path: Path, positions: np.ndarray, column: str = "x") -> None:
+    """Bad input naming the file when the measured positions (M, 3) look like millimetres:
+    their median distance from the sensor's origin above :data:`MM_LIKE_M` metres."""
+    P = np.asarray(positions, float).reshape(-1, 3)
+    if not len(P):
+        return
+    d = float(np.median(np.linalg.norm(P, axis=1)))
+    if d > MM_LIKE_M:
+        raise CaptureError(str(path), f"the measured positions lie a median {d:.4g} from the "
+                           f"sensor's origin: read as metres, that is farther than any tracker "
+                           f"measures; these look like millimetres (read as millimetres, "
+                           f"{d / 1000:.3g} m): positions are in metres, divide x, y, z by 1000",
+                           column=column)
+
+
 def read_poses_csv(path: Path) -> PoseTable:
     header, joints, body = _rows(path, POSE_COLUMNS, "measured pose")
     ids, poses, table, used = [], [], [], set()
@@ -120,6 +142,7 @@ def read_poses_csv(path: Path) -> PoseTable:
         ids.append(rid)
         poses.append(v)
         table.append(v[7:])
+    check_metres(path, np.array([v[:3] for v in poses], float))
     return PoseTable(tuple(ids), _poses(poses), joints, np.array(table))
 
 
@@ -146,6 +169,7 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
         poses.append(v)
         table.append(v[7:])
         target.append(names.index(tname))
+    check_metres(path, np.array([v[:3] for v in poses], float))
     return (PoseTable(tuple(ids), _poses(poses), joints, np.array(table)),
             np.array(target, int))
 
@@ -182,6 +206,7 @@ def read_points_csv(path: Path) -> PointTable:
         pose_of.append(index_of[rid])
         marker_of.append(markers.index(marker))
         pts.append(xyz)
+    check_metres(path, np.array(pts, float))
     pose_of = np.array(pose_of)
     order = np.argsort(pose_of, kind="stable")
     return PointTable(tuple(ids), joints, np.array(table), tuple(markers), pose_of[order],

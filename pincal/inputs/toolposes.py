@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import CaptureError
 from .csvfiles import number_cell, read_csv_rows
+from .measurements import check_metres
 
 POSE_JOINTS = ("tool_x", "tool_y", "tool_z", "tool_yaw", "tool_pitch", "tool_roll")
 """The chain's joints: prismatic x, y, z [m], revolute yaw, pitch, roll [rad]."""
@@ -62,6 +63,7 @@ def read_tool_poses(path: Path, images_dir: Path | None) -> tuple[tuple[str, ...
         raise CaptureError(str(path), "an image is named twice")
     if not names:
         raise CaptureError(str(path), "no rows")
+    check_metres(path, np.array([T[:3, 3] for T in poses]))
     return tuple(names), np.array(poses)
 
 
