@@ -234,7 +234,10 @@ def cmd_predict(args) -> int:
         if out.resolve() == Path(p).resolve():
             raise InputError(f"{out}: would overwrite the input {p}; choose another -o",
                              culprit=str(out))
-    ids, Q, acc, names = predict(args.urdf, args.task, args.calibration, args.point)
+    notes: list = []
+    ids, Q, acc, names = predict(args.urdf, args.task, args.calibration, args.point, notes)
+    for note in notes:
+        print(f"note: {note}")
     write_predicted(out, ids, names, Q, acc)
     print("\n".join(task_lines(acc.summary(), "the task poses")))
     print(f"wrote {out}: {len(ids)} task poses, per pose tool_mm, tool_p95_mm, rot_deg, "

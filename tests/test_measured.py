@@ -246,6 +246,37 @@ def test_positions_in_millimetres_are_named(capsys, sims, tmp_path, name, table)
     assert code in (0, 3), err
 
 
+@pytest.mark.parametrize("name,table", [("poses", "poses.csv"), ("points", "points.csv")])
+def test_predict_takes_a_measured_table_as_its_task(capsys, sims, tmp_path, name, table):
+    """predict's task may be the poses.csv or points.csv a user measured: its joint columns,
+    one pose per id (a points.csv has a row per marker), the measured columns ignored and said
+    so; the figures those of a task.csv of the same readings."""
+    spec = robot("offset7")
+    sim = sims[name]
+    code, _, err = run(capsys, "fit", spec.urdf, sim / "captures", "-o", tmp_path / "fit")
+    assert code in (0, 3), err
+    lines = (sim / "heldout" / table).read_text().splitlines()
+    header = lines[0].split(",")
+    first = header.index("joint1")
+    rows, seen = [], set()
+    for line in lines[1:]:
+        cells = line.split(",")
+        if cells[0] not in seen:
+            seen.add(cells[0])
+            rows.append(",".join([cells[0], *cells[first:]]))
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join(["id," + ",".join(header[first:]), *rows]) + "\n")
+    out = {}
+    for what, path in (("measured", sim / "heldout" / table), ("task", task)):
+        code, text, err = run(capsys, "predict", spec.urdf, path, "--calibration",
+                              tmp_path / "fit" / "report.json", "-o", tmp_path / f"out-{what}.csv")
+        assert code == 0, err
+        out[what] = (tmp_path / f"out-{what}.csv").read_text()
+        if what == "measured":
+            assert f"is a {table}" in text and "ignored" in text and f"({len(rows)})" in text
+    assert out["measured"] == out["task"] and len(out["task"].splitlines()) == len(rows) + 1
+
+
 def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
     d = tmp_path / "caps"
     shutil.copytree(sims["points"] / "captures", d)

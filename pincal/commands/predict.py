@@ -32,14 +32,16 @@ def unseen_text(cal_or_report: dict) -> dict:
     return dict((cal_or_report.get("identifiability") or {}).get("fixed") or {})
 
 
-def predict(urdf: str | Path, task: str | Path, calibration, point: str | None = None):
+def predict(urdf: str | Path, task: str | Path, calibration, point: str | None = None,
+            notes: list | None = None):
     """(row ids, the chain's readings (N, n less its mimic joints), :class:`TaskAccuracy`,
-    their joint names) of a task.csv
-    for a calibration (report.json's path, its dict or a :class:`Calibration`)."""
+    their joint names) of a task.csv (or a measured poses.csv or points.csv: ``notes`` gets a
+    sentence saying so) for a calibration (report.json's path, its dict or a
+    :class:`Calibration`)."""
     cal = Calibration.of(calibration)
     spec = PointSpec.parse(point)
     chain = cal.chain(urdf)
-    ids, Q = read_task(task, chain.kin)
+    ids, Q = read_task(task, chain.kin, notes)
     fm = cal.fit_model(chain)
     target = None
     if cal.tree is not None:  # a tree: every task pose for each target, ids ID@TARGET
