@@ -213,3 +213,22 @@ def test_a_board_moved_during_a_hand_eye_capture_is_named(board_moved_capture, t
     err = capsys.readouterr().err
     assert code == 3 and "moved" in err, err
     assert (tmp_path / "fit" / "suspect.handeye.yaml").is_file()
+
+
+def test_a_closed_form_that_finds_too_few_motions_is_none_and_opencv_keeps_quiet(capfd):
+    """Motions that turn by a milliradian (above pincal's own floor): OpenCV's Tsai finds too
+    few informative motions, logs an [ERROR] and returns the identity; pincal takes that for
+    no solution (its start then names it among the closed forms that gave none) and nothing of
+    OpenCV's reaches the terminal. The other closed forms still solve the same set."""
+    from pincal.model.chain import exp6
+    from pincal.vision.handeye import METHODS, solve
+
+    rng = np.random.default_rng(0)
+    X, Z = exp6(rng.normal(0, 0.3, 6)), exp6(rng.normal(0, 0.3, 6))
+    B = np.array([exp6(np.r_[rng.normal(0, 0.2, 3), rng.normal(0, 1e-3, 3)]) for _ in range(6)])
+    A = np.array([X @ b @ Z for b in B])
+    got = {m: solve(A, B, m) for m in METHODS}
+    assert got["tsai"] is None
+    assert any(v is not None for v in got.values())
+    out, err = capfd.readouterr()
+    assert "ERROR" not in out + err and "calibrateHandEye" not in out + err

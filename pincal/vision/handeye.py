@@ -22,6 +22,8 @@ degenerate set gives a finite but meaningless answer, which the caller's residua
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import cv2
 import numpy as np
 
@@ -64,6 +66,21 @@ def _turns(B: np.ndarray) -> float:
     return float(sv[1]) if len(sv) > 1 else 0.0
 
 
+@contextmanager
+def _opencv_quiet():
+    """OpenCV's own log held back (its "[ERROR] calibrateHandEyeTsai ... failed" when a set
+    does not suit a method): pincal says which closed forms gave nothing, in its own words
+    (report.json ``start.candidates``, the summary's start line)."""
+    from cv2.utils import logging as cvlog
+
+    level = cvlog.getLogLevel()
+    cvlog.setLogLevel(cvlog.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        cvlog.setLogLevel(level)
+
+
 def solve(A: np.ndarray, B: np.ndarray, method: str) -> tuple[np.ndarray, np.ndarray] | None:
     """(X, Z) 4x4 with A_i = X B_i Z, by one of :data:`METHODS`; A, B (N, 4, 4), N >= 3. None
     when OpenCV refuses the set or returns something not finite (a set of one pose repeated,
@@ -73,15 +90,19 @@ def solve(A: np.ndarray, B: np.ndarray, method: str) -> tuple[np.ndarray, np.nda
         return None
     try:
         if method in HAND_EYE:
-            R, t = cv2.calibrateHandEye(*_split(inverts(B)), *_split(A),
-                                        method=HAND_EYE[method])
+            with _opencv_quiet():
+                R, t = cv2.calibrateHandEye(*_split(inverts(B)), *_split(A),
+                                            method=HAND_EYE[method])
+            if np.array_equal(R, np.eye(3)) and not np.any(t):
+                return None  # what OpenCV returns when it finds too few informative motions
             X = invert(_matrix(R, t))
             if not np.all(np.isfinite(X)):  # a degenerate set (poses repeated): no solution
                 return None
             Z = chordal_mean(inverts(B) @ invert(X) @ A)
         else:
-            Rz, tz, Rx, tx = cv2.calibrateRobotWorldHandEye(*_split(A), *_split(B),
-                                                            method=ROBOT_WORLD[method])
+            with _opencv_quiet():
+                Rz, tz, Rx, tx = cv2.calibrateRobotWorldHandEye(*_split(A), *_split(B),
+                                                                method=ROBOT_WORLD[method])
             X = _matrix(Rx, tx)
             Z = invert(_matrix(Rz, tz))
     except (cv2.error, np.linalg.LinAlgError):

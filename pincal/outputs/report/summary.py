@@ -138,6 +138,9 @@ def start_lines(rep: dict) -> list[str]:
                 f"{st.get('method')}, the best of {len(tried)} after each one's placements fit: "
                 f"RMS {best:.3f} {unit}; no sweeps or initial_guess needed)")
     out = [text]
+    failed = [c["method"] for c in st.get("candidates", ()) if c["rms"] is None]
+    if failed and st.get("method") != "rigid":
+        out.append(f"  closed forms that gave no solution on these rows: {', '.join(failed)}")
     gone = st.get("rows_left_out") or []
     if gone:
         more = ", ..." if len(gone) > 5 else ""
