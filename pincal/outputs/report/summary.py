@@ -424,7 +424,9 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     lines.append(f"{ev['captures']}: {ev['n_used']} of {ev['n_rows']} {what}")
     if str(ev.get("placement", "")).startswith("session "):
         lines.append(f"scored with the placements of the calibration's {ev['placement']} (the "
-                     "folder's label)")
+                     "folder's label, or the folder it was fitted from)")
+    elif ev.get("placement") == "held":
+        lines.append("scored with the calibration's placements (its last session's)")
     if ev.get("reregistered"):
         m = ev["moved"]["after"]
         lines.append(f"placements re-registered to these rows first (kinematics held): camera "
