@@ -176,17 +176,30 @@ def cmd_fit(args) -> int:
 
 
 def _check_joint_names(urdf: str, capture) -> None:
-    """A joints.csv (poses.csv, points.csv) column that names no moving joint of the URDF is
-    refused here, before the image search and the solver's libraries start."""
-    from .errors import JointNameError
-    from .inputs.description import movable_joints
+    """A joints.csv (poses.csv, points.csv) column that names a fixed joint of the URDF is
+    refused here, before the image search and the solver's libraries start; one that names no
+    joint of it at all (a temperature, a timestamp) is ignored (the fit warns), and a chain
+    joint left without a column by a misspelling is named when the chain is built."""
+    from .errors import JointNameError, MissingColumnError
+    from .inputs.description import all_joints, chain_joints, movable_joints
 
-    known = movable_joints(urdf)
-    if known is None:
+    known, every = movable_joints(urdf), all_joints(urdf)
+    if known is None or every is None:
         return
-    for name in capture.joint_header:
-        if name not in known:
+    header = list(capture.joint_header)
+    for name in header:
+        if name not in known and name in every:
             raise JointNameError(name, known, capture.joint_source, of=Path(urdf).name)
+    unknown = [n for n in header if n not in every]
+    chain = None if capture.tree is not None else chain_joints(urdf, capture.tool_frame)
+    missing = [j for j in chain or () if j not in header]
+    if unknown and missing:  # a misspelling, most likely: said before any image is decoded
+        many = len(unknown) > 1
+        where = (f"{capture.joint_source} (its column{'s' if many else ''} "
+                 f"{', '.join(repr(u) for u in unknown)} name{'' if many else 's'} no joint "
+                 f"of {Path(urdf).name})")
+        raise MissingColumnError(missing, chain, where,
+                                 f"the chain to '{capture.tool_frame}'")
 
 
 def _verdict_status(rep: dict, out: Path) -> int:

@@ -222,6 +222,19 @@ def _fine_with_terms(kin, obs: Observations, data: ChainData, opts: FitOptions, 
     return fine, (geo_model, geo), noise
 
 
+def ignored_columns(kin: KinematicModel, captures) -> tuple[str, ...]:
+    """A warning per capture whose joint table has columns that name no joint of the URDF
+    (ignored: a temperature, a timestamp)."""
+    out = []
+    for c in captures:
+        extra = kin.unknown_columns(c.joint_header)
+        if extra:
+            out.append(f"{c.csv_path}: the column{'s' if len(extra) > 1 else ''} "
+                       f"{', '.join(repr(e) for e in extra)} name{'' if len(extra) > 1 else 's'}"
+                       f" no joint of {Path(str(kin.source)).name}: ignored")
+    return tuple(out)
+
+
 def gate_reasons(fo: FitOutcome, opts: FitOptions) -> list[str]:
     """The quality gates' reasons a fit fails (report.json ``verdict.reasons``, from the
     report built in memory; nothing is written)."""
@@ -506,6 +519,7 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
                       max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
                       search=search)
+        rec = replace(rec, warnings=rec.warnings + ignored_columns(kin, [capture]))
     detect = time.perf_counter() - t0
     fo = run_fit(kin, rec, opts, progress_factory, {"detect": detect})
     if observations is None and opts.recover_boards and candidates(rec):
@@ -534,4 +548,5 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
     rec = observe_sessions(folders, progress_factory,
                            robot_images_join=opts.intrinsics_robot_images,
                            max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
+    rec = replace(rec, warnings=rec.warnings + ignored_columns(kin, folders))
     return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})

@@ -109,7 +109,8 @@ def test_misspelt_joint_is_refused_before_the_heavy_libraries(captures, tmp_path
               "sys.exit(rc)")
     run_ = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert run_.returncode == 2, run_.stderr
-    assert "'elbow' is not a movable joint of offset7.urdf" in run_.stderr
+    assert "column 'elbow' names no joint of offset7.urdf" in run_.stderr
+    assert "joint 'joint3' is on the chain to 'flange' but has no column" in run_.stderr
     assert run_.stdout.strip().splitlines()[-1] == "[]"
 
 

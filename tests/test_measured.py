@@ -277,6 +277,32 @@ def test_predict_takes_a_measured_table_as_its_task(capsys, sims, tmp_path, name
     assert out["measured"] == out["task"] and len(out["task"].splitlines()) == len(rows) + 1
 
 
+def test_a_column_that_names_no_joint_is_ignored_with_a_warning(capsys, sims, tmp_path):
+    """A poses.csv with a column beside the readings that names no joint of the URDF (the
+    tracker's measurement_temperature): fitted as without it, the summary and report.json
+    warning that it was ignored; a misspelt chain joint is still refused, naming both the
+    column and the joint it leaves without one, before anything heavy starts."""
+    spec = robot("offset7")
+    d = tmp_path / "caps"
+    shutil.copytree(sims["poses"] / "captures", d)
+    lines = (d / "poses.csv").read_text().splitlines()
+    lines = [lines[0] + ",measurement_temperature",
+             *[line + f",{20 + 0.1 * k:.1f}" for k, line in enumerate(lines[1:])]]
+    (d / "poses.csv").write_text("\n".join(lines) + "\n")
+    code, out, err = run(capsys, "fit", spec.urdf, d, "-o", tmp_path / "o")
+    assert code == 0, err
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    told = [w for w in rep["warnings"] if "measurement_temperature" in w]
+    assert told and "ignored" in told[0] and "poses.csv" in told[0]
+    assert "measurement_temperature" in out
+    code, _, _ = run(capsys, "fit", spec.urdf, sims["poses"] / "captures", "-o", tmp_path / "p")
+    plain = json.loads((tmp_path / "p" / "report.json").read_text())
+    assert rep["errors"]["after"] == plain["errors"]["after"]
+    (d / "poses.csv").write_text((d / "poses.csv").read_text().replace(",joint3,", ",jiont3,", 1))
+    code, _, err = run(capsys, "fit", spec.urdf, d, "-o", tmp_path / "q")
+    assert code == 2 and "'jiont3'" in err and "joint 'joint3'" in err, err
+
+
 def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
     d = tmp_path / "caps"
     shutil.copytree(sims["points"] / "captures", d)

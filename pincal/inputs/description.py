@@ -51,6 +51,46 @@ def movable_joints(urdf: str | Path) -> list[str] | None:
             if j.get("type") not in (None, "fixed") and j.get("name")]
 
 
+def all_joints(urdf: str | Path) -> list[str] | None:
+    """Names of every joint of the URDF, fixed ones too (as :func:`movable_joints`; None when
+    the file cannot be parsed here)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(str(urdf)).getroot()
+    except (ET.ParseError, OSError):
+        return None
+    return [j.get("name") for j in root.iter("joint") if j.get("name")]
+
+
+def chain_joints(urdf: str | Path, frame: str) -> list[str] | None:
+    """The moving joints (mimic ones left out) on the path from the URDF's root to the link
+    ``frame``, read with the standard library's XML parser (as :func:`movable_joints`); None
+    when the file cannot be parsed here or ``frame`` is no link of it (a joint's frame, say:
+    the kinematics' own reader then decides)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(str(urdf)).getroot()
+    except (ET.ParseError, OSError):
+        return None
+    into = {}
+    for j in root.iter("joint"):
+        child, parent = j.find("child"), j.find("parent")
+        if child is not None and parent is not None:
+            into[child.get("link")] = (j, parent.get("link"))
+    links = {lk.get("name") for lk in root.iter("link")}
+    if frame not in links:
+        return None
+    out, link, seen = [], frame, set()
+    while link in into and link not in seen:
+        seen.add(link)
+        j, link = into[link]
+        if j.get("type") not in (None, "fixed") and j.find("mimic") is None:
+            out.append(j.get("name"))
+    return out[::-1]
+
+
 def is_xacro(path: str | Path) -> bool:
     return Path(path).suffix in XACRO_SUFFIXES
 

@@ -273,6 +273,9 @@ class KinematicModel:
         self.all_movable_joints: tuple[str, ...] = tuple(
             pin_model.names[j] for j in range(1, pin_model.njoints) if pin_model.joints[j].nv > 0
         )
+        self.all_joint_names: frozenset = frozenset(self.all_movable_joints) | frozenset(
+            f.name for f in pin_model.frames if f.type == pin.FrameType.FIXED_JOINT)
+        """Every joint of the URDF, fixed ones too (Pinocchio keeps those as frames)."""
         self.frame_names: tuple[str, ...] = tuple(names)
         bodies = [f.name for f in pin_model.frames
                   if f.type == pin.FrameType.BODY and f.parentJoint == 0]
@@ -363,7 +366,10 @@ class KinematicModel:
         :class:`MissingColumnError` for chain joints with no column.
         """
         known = set(self.all_movable_joints)
+        unknown = self.unknown_columns(names)
         for nm in names:
+            if nm in unknown:  # no joint of the URDF at all: ignored (the caller warns)
+                continue
             if nm in self.mimics:
                 primary, k, o = self.mimics[nm]
                 raise InputError(f"{where}: joint '{nm}' mimics '{primary}' in {self.source} "
@@ -375,11 +381,21 @@ class KinematicModel:
         missing = [cj.name for cj in self.chain if cj.name not in names and cj.follows is None]
         if missing:
             to = ", ".join(f"'{f}'" for f in (self.tool_frame, *self.frames))
+            if unknown:  # a misspelling, most likely
+                many = len(unknown) > 1
+                where += (f" (its column{'s' if many else ''} "
+                          f"{', '.join(repr(u) for u in unknown)} name{'' if many else 's'} "
+                          f"no joint of {Path(str(self.source)).name})")
             raise MissingColumnError(missing, self.reading_names, where,
                                      f"the chain from '{self.root_frame}' to {to}")
         # a mimic joint's chain value is its leader's reading (:meth:`configuration`)
         return np.array([names.index(self.chain[cj.follows[0]].name if cj.follows else cj.name)
                          for cj in self.chain], dtype=int)
+
+    def unknown_columns(self, names) -> tuple[str, ...]:
+        """The names among a table's columns that are no joint of the URDF, movable or fixed:
+        what a table may carry beside the readings (a temperature, a tracker's std)."""
+        return tuple(nm for nm in names if nm not in self.all_joint_names)
 
     @property
     def reading_names(self) -> tuple[str, ...]:
