@@ -36,12 +36,22 @@ def test_column_indices_and_errors():
     header = ["panda_finger_joint1"] + [f"panda_joint{i}" for i in (7, 6, 5, 4, 3, 2, 1)]
     np.testing.assert_array_equal(kin.column_indices(header, "joints.csv"),
                                   [7, 6, 5, 4, 3, 2, 1])
+    # a column that names no joint of the URDF (a temperature) is ignored, and named
+    np.testing.assert_array_equal(kin.column_indices(header + ["temperature"], "joints.csv"),
+                                  [7, 6, 5, 4, 3, 2, 1])
+    assert kin.unknown_columns(header + ["temperature"]) == ("temperature",)
+    # a fixed joint's name is refused, naming the movable ones
     with pytest.raises(JointNameError) as e:
-        kin.column_indices(header + ["elbow"], "joints.csv")
-    assert "elbow" in str(e.value) and "panda_joint1" in str(e.value)
+        kin.column_indices(header + ["panda_joint8"], "joints.csv")
+    assert "panda_joint8" in str(e.value) and "panda_joint1" in str(e.value)
     with pytest.raises(JointNameError) as e:
         kin.column_indices(header[:-1], "joints.csv")
     assert "'panda_joint1' is on the chain" in str(e.value) and "has no column" in str(e.value)
+    # a misspelt chain joint: the joint without a column, and the column that names no joint
+    with pytest.raises(JointNameError) as e:
+        kin.column_indices(header[:-1] + ["panda_joint_1"], "joints.csv")
+    assert "'panda_joint1' is on the chain" in str(e.value)
+    assert "column 'panda_joint_1' names no joint of" in str(e.value)
 
 
 def test_bad_tool_frame_and_urdf(tmp_path):
