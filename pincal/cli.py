@@ -187,6 +187,10 @@ def _check_joint_names(urdf: str, capture) -> None:
     if known is None or every is None:
         return
     header = list(capture.joint_header)
+    for name in getattr(capture, "held_joints", ()):
+        if name not in known:
+            raise JointNameError(name, known, f"{capture.yaml_path} held_joints",
+                                 of=Path(urdf).name)
     for name in header:
         if name not in known and name in every:
             raise JointNameError(name, known, capture.joint_source, of=Path(urdf).name)

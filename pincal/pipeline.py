@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .errors import InputError
+from .errors import InputError, JointNameError
 from .identify.auto import AUTO_MODELS, choose_model, pick
 from .identify.earlier import earlier_prior, earlier_sigma, release_moved
 from .identify.fine import (
@@ -227,6 +227,9 @@ def ignored_columns(kin: KinematicModel, captures) -> tuple[str, ...]:
     (ignored: a temperature, a timestamp)."""
     out = []
     for c in captures:
+        for nm in getattr(c, "held_joints", ()):  # named in capture.yaml: no joint is an error
+            if nm not in kin.all_movable_joints:
+                raise JointNameError(nm, kin.all_movable_joints, f"{c.yaml_path} held_joints")
         extra = kin.unknown_columns(c.joint_header)
         if extra:
             out.append(f"{c.csv_path}: the column{'s' if len(extra) > 1 else ''} "

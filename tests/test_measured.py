@@ -303,6 +303,52 @@ def test_a_column_that_names_no_joint_is_ignored_with_a_warning(capsys, sims, tm
     assert code == 2 and "'jiont3'" in err and "joint 'joint3'" in err, err
 
 
+def test_a_joint_not_recorded_is_held_at_the_value_capture_yaml_gives(capsys, tmp_path):
+    """A tracker's capture of offset7 whose joint7 stayed at 0.25 rad and was not recorded
+    (no column): capture.yaml ``held_joints: {joint7: 0.25}`` fits it to the same numbers as
+    the column would; without it the column is missing (exit 2), and held_joints naming no
+    joint, a joint with a column of its own, or a value that is no number are refused."""
+    import yaml
+
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    rng = np.random.default_rng(4)
+    Q = kin.random_joint_values(rng, 25, span=0.6)
+    Q[:, 6] = 0.25
+    poses = tmp_path / "poses.csv"
+    poses.write_text("image," + ",".join(kin.joint_names) + "\n" + "".join(
+        f"p{k:02d}," + ",".join(repr(float(v)) for v in q) + "\n" for k, q in enumerate(Q)))
+    sim = tmp_path / "sim"
+    simulate(spec.urdf, sim, SimulationOptions(seed=2, tool_frame=spec.tool_frame,
+                                               sweep_count=0, n_random=0, n_heldout=2,
+                                               observations="points",
+                                               extra_poses=str(poses)))
+    full = sim / "captures"
+    held = tmp_path / "held"
+    shutil.copytree(full, held)
+    rows = [r.split(",") for r in (held / "points.csv").read_text().splitlines()]
+    col = rows[0].index("joint7")
+    (held / "points.csv").write_text("\n".join(",".join(r[:col] + r[col + 1:]) for r in rows)
+                                     + "\n")
+    code, _, err = run(capsys, "fit", spec.urdf, held, "-o", tmp_path / "none")
+    assert code == 2 and "joint 'joint7'" in err and "no column" in err, err
+    doc = yaml.safe_load((held / "capture.yaml").read_text())
+    (held / "capture.yaml").write_text(yaml.safe_dump({**doc, "held_joints": {"joint7": 0.25}}))
+    reps = {}
+    for name, folder in (("column", full), ("held", held)):
+        code, _, err = run(capsys, "fit", spec.urdf, folder, "-o", tmp_path / f"fit-{name}")
+        assert code in (0, 3), err
+        reps[name] = json.loads((tmp_path / f"fit-{name}" / "report.json").read_text())
+    assert reps["held"]["errors"]["after"] == reps["column"]["errors"]["after"]
+    assert [p["estimate"] for p in reps["held"]["parameters"]] == \
+        [p["estimate"] for p in reps["column"]["parameters"]]
+    for bad, word in (({"joint9": 0.1}, "joint9"), ({"joint1": 0.1}, "column of its own"),
+                      ({"joint7": "up"}, "not a number")):
+        (held / "capture.yaml").write_text(yaml.safe_dump({**doc, "held_joints": bad}))
+        code, _, err = run(capsys, "fit", spec.urdf, held, "-o", tmp_path / "bad")
+        assert code == 2 and word in err and "held_joints" in err, err
+
+
 def test_points_with_two_readings_for_one_id(capsys, sims, tmp_path):
     d = tmp_path / "caps"
     shutil.copytree(sims["points"] / "captures", d)

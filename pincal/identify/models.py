@@ -55,9 +55,10 @@ def refines_intrinsics(obs: Observations, opts: FitOptions) -> bool:
 
 def per_session_joints(kin, obs: Observations, opts: FitOptions) -> dict | None:
     """``--per-session`` as {joint name: its components (TWIST_LABELS)} for
-    :class:`pincal.model.parameters.ParameterMap`, or None: JOINT takes all six, JOINT.rz that
-    one. Bad input: one session, a tree, terms, the kinematics held or replaced, an unknown
-    joint or component (``auto`` is resolved by the pipeline before it comes here)."""
+    :class:`pincal.model.parameters.ParameterMap`, or None: JOINT (or JOINT.*) takes all six,
+    JOINT.rz that one. Bad input: one session, a tree, terms, the kinematics held or replaced,
+    an unknown joint or component (``auto`` is resolved by the pipeline before it comes
+    here)."""
     from ..model.parameters import TWIST_LABELS
 
     if not opts.per_session:
@@ -78,6 +79,7 @@ def per_session_joints(kin, obs: Observations, opts: FitOptions) -> dict | None:
     out: dict = {}
     for name in names:
         joint, _, comp = name.partition(".")
+        comp = "" if comp == "*" else comp  # JOINT.*: all six, as JOINT
         if joint not in kin.joint_names:
             raise JointNameError(joint, kin.joint_names, "--per-session")
         if comp and comp not in TWIST_LABELS:

@@ -25,7 +25,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 OBSERVATIONS = ("images", "poses", "points")
 TOP_KEYS = ("board", "camera", "tool_frame", "mount", "observations", "position_std",
             "orientation_std", "initial_guess", "recording", "workcell", "clearance", "session",
-            "targets", "sensor_frame", "tolerances")
+            "targets", "sensor_frame", "tolerances", "held_joints")
 """capture.yaml's keys (docs/spec.md section 1); any other is refused."""
 LATER_KEYS = ()
 """Keys of docs/spec.md that this version does not read yet: refused, saying so, rather than
@@ -164,6 +164,9 @@ class Capture:
     """capture.yaml's ``session``: the folder's label as a session of a fit (report.json
     ``sessions[k].label``), by which ``evaluate`` and ``check`` find its placements; None: the
     folder's name."""
+    held_joints: tuple[str, ...] = ()
+    """capture.yaml ``held_joints``' names: joints not recorded, their columns (the last of
+    ``joint_header``) the values given there."""
     tree: object = None
     """A tree's rig (capture.yaml ``targets`` and ``sensor_frame``:
     :class:`pincal.model.placement.Tree`); None for one target (``tool_frame`` and ``board``).
@@ -420,8 +423,42 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
 
         tolerances = Tolerances.parse(tolerances, str(ypath)).to_dict()
     cap = _read_capture(root, ypath, data, require_images)
+    cap = _with_held(cap, data.get("held_joints"), ypath)
     return replace(cap, session=None if session is None else str(session).strip(),
                    tolerances=tolerances)
+
+
+def _with_held(cap: Capture, held, ypath: Path) -> Capture:
+    """capture.yaml ``held_joints: {NAME: value}`` [rad or m]: joints the capture did not record
+    (the other arm, a joint locked), each a column of its one value in every row of the joint
+    table (and of the measured table). A joint that also has a column, a value that is not a
+    finite number, or anything but a mapping is refused naming the key."""
+    if held is None:
+        return cap
+    if not isinstance(held, dict) or not held:
+        raise CaptureError(str(ypath), "must map joint names to their values [rad or m]",
+                           key="held_joints")
+    names, values = [], []
+    for name, v in held.items():
+        name = str(name)
+        if name in cap.joint_header:
+            raise CaptureError(str(ypath), f"joint '{name}' has a column of its own in "
+                               f"{cap.csv_path.name}: give it one or the other",
+                               key=f"held_joints.{name}")
+        names.append(name)
+        values.append(_number(v, ypath, f"held_joints.{name}"))
+    N = len(cap.joint_table)
+    table = np.hstack([np.asarray(cap.joint_table, float).reshape(N, -1),
+                       np.tile(np.array(values, float), (N, 1))])
+    header = tuple(cap.joint_header) + tuple(names)
+    measured = cap.measured
+    if measured is not None and hasattr(measured, "joint_table"):
+        M = len(measured.joint_table)
+        measured = replace(measured, joint_header=header, joint_table=np.hstack(
+            [np.asarray(measured.joint_table, float).reshape(M, -1),
+             np.tile(np.array(values, float), (M, 1))]))
+    return replace(cap, joint_header=header, joint_table=table, measured=measured,
+                   held_joints=tuple(names))
 
 
 TARGET_KEYS = ("name", "frame", "board", "points")
