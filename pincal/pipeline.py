@@ -274,7 +274,7 @@ def _per_session_fit(kin, obs: Observations, opts: FitOptions, progress_factory,
     chosen = [n for n in opts.per_session if n != "auto"]
     per_session_joints(kin, obs, opts)  # bad input refused before the first fit
     Q = obs.joint_values(kin)
-    check_joint_limits(kin, Q, obs.names, obs.table_path)
+    check_joint_limits(kin, Q, obs.names, obs.table_of)
     st = start or (session_starts(kin, obs, Q, opts) if obs.sessions
                    else find_start(kin, obs, obs.chain_data(Q), Q, opts))
     rounds = []
@@ -304,7 +304,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         check_options(obs.kind, obs.mount, opts, obs.source)
         t0 = time.perf_counter()
         Q = obs.joint_values(kin)
-        check_joint_limits(kin, Q, obs.names, obs.table_path)
+        check_joint_limits(kin, Q, obs.names, obs.table_of)
         # the start found once on all the rows, for every fold and the final fit
         t_st = time.perf_counter()
         st = start or (session_starts(kin, obs, Q, opts) if obs.sessions
@@ -352,7 +352,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
                          "--params full for several capture folders", culprit="--params")
     bar = progress_factory(3, "fitting") if progress_factory else None
     Q = obs.joint_values(kin)
-    check_joint_limits(kin, Q, obs.names, obs.table_path)
+    check_joint_limits(kin, Q, obs.names, obs.table_of)
     data = obs.chain_data(Q)
     n_used = len(data.rows)
     if obs.kind == "images" and n_used == 0:

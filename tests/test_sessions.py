@@ -417,3 +417,26 @@ def test_the_joint_that_changed_between_sessions_is_named_and_freed(tmp_path, ca
     code = main(["fit", "offset7", str(tmp_path / "a" / "captures"), "-o", str(tmp_path / "bad"),
                  "--per-session", "joint4"])
     assert code == 2 and "several capture folders" in capsys.readouterr().err
+
+
+def test_a_reading_outside_the_limits_names_its_own_sessions_file(tmp_path, capsys):
+    """Two tracker sessions, a joint reading of the second beyond the URDF's limits: exit 2
+    naming that session's points.csv (not a path made of both folders) and the row."""
+    spec = robot("offset7")
+    base = dict(seed=4, tool_frame=spec.tool_frame, sweep_count=0, n_random=10, n_heldout=2,
+                observations="points")
+    for name in ("a", "b"):
+        simulate(spec.urdf, tmp_path / name, SimulationOptions(**base))
+    table = tmp_path / "b" / "captures" / "points.csv"
+    rows = [r.split(",") for r in table.read_text().splitlines()]
+    col = rows[0].index("joint1")
+    first = rows[1][0]
+    for r in rows[1:]:
+        if r[0] == first:
+            r[col] = "9.0"
+    table.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    code = main(["fit", "offset7", str(tmp_path / "a" / "captures"),
+                 str(tmp_path / "b" / "captures"), "-o", str(tmp_path / "fit")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{table}, row 'b/{first}', joint 'joint1'" in err, err
+    assert " + " not in err

@@ -58,7 +58,7 @@ def observed(cal: Calibration, urdf, captures, progress_factory=None,
                   intrinsics=None if intr is None else (intr.K, intr.dist),
                   chain_joints=chain.kin.joint_names)
     Q = obs.joint_values(chain.kin)
-    check_joint_limits(chain.kin, Q, obs.names, obs.table_path)
+    check_joint_limits(chain.kin, Q, obs.names, obs.table_of)
     data = obs.chain_data(Q)
     if len(data.rows) == 0:
         raise InputError(f"{capture.root}: the board was found in none of its images",

@@ -12,11 +12,11 @@ LIMIT_TOL = 1e-3
 overshoot at a limit, rounding in a log): farther is bad input."""
 
 
-def check_joint_limits(kin, Q: np.ndarray, names, where: str) -> None:
+def check_joint_limits(kin, Q: np.ndarray, names, where) -> None:
     """Refuse joint readings Q (N, n) of the chain ``kin`` (a KinematicModel) outside the URDF's
-    limits, naming the row, joint, value and limits,
-    and saying so when the readings look like degrees (every one of them within the limits once
-    read as degrees)."""
+    limits, naming the file (``where``: its path, or a function of the row giving its file:
+    several sessions), the row, joint, value and limits, and saying so when the readings look
+    like degrees (every one of them within the limits once read as degrees)."""
     lo, hi = kin.limits()
     bad = (Q < lo - LIMIT_TOL) | (Q > hi + LIMIT_TOL)
     if not bad.any():
@@ -24,7 +24,8 @@ def check_joint_limits(kin, Q: np.ndarray, names, where: str) -> None:
     i, j = (int(v) for v in np.argwhere(bad)[0])
     c = kin.chain[j]
     unit = "m" if c.kind == "prismatic" else "rad"
-    msg = (f"{where}, row '{names[i]}', joint '{c.name}': {Q[i, j]:.6g} {unit} is outside the "
+    place = where(i) if callable(where) else where
+    msg = (f"{place}, row '{names[i]}', joint '{c.name}': {Q[i, j]:.6g} {unit} is outside the "
            f"joint's limits [{lo[j]:.6g}, {hi[j]:.6g}] {unit} in {kin.source} "
            f"({int(bad.any(axis=1).sum())} of {len(Q)} rows are outside)")
     rev = np.array([k.kind != "prismatic" for k in kin.chain])

@@ -268,8 +268,18 @@ class Observations:
 
     @property
     def table_path(self) -> str:
-        """The file the joint readings came from (joints.csv, poses.csv or points.csv)."""
+        """The file the joint readings came from (joints.csv, poses.csv or points.csv); with
+        several sessions, each one's file joined by ' + ' (:meth:`table_of` names a row's)."""
         name = {"images": "joints.csv", "poses": "poses.csv", "points": "points.csv"}[self.kind]
+        if self.sessions:
+            return " + ".join(str(Path(s.source) / name) for s in self.sessions)
+        return str(Path(self.source) / name)
+
+    def table_of(self, row: int) -> str:
+        """The file row ``row``'s readings came from: its session's, with several."""
+        name = {"images": "joints.csv", "poses": "poses.csv", "points": "points.csv"}[self.kind]
+        if self.sessions:
+            return str(Path(self.sessions[int(self.session_of_row[row])].source) / name)
         return str(Path(self.source) / name)
 
     @property
