@@ -454,3 +454,56 @@ def test_the_std_gate_judges_the_error_a_pose_will_show(sims, tmp_path, capsys):
     assert code == 3 and not rep["verdict"]["ok"]
     (reason,) = rep["verdict"]["reasons"]
     assert f"expected error is {expected:.3g} mm RMS" in reason and "0.5 mm" in reason
+
+
+def test_a_target_offset_the_rows_cannot_see_is_named_not_given(capsys, sims, tmp_path):
+    """The gantry seen by a pose sensor, its calibration re-registered (evaluate --reregister)
+    on rows whose wrist never turns: the tool keeps one orientation, so the target's offset
+    cannot be told from the sensor's; the summary says so (eval.json held_unseen names what
+    was held, moved_std the std of what moved) instead of printing a move as a figure; on an
+    arm's rows that turn the tool every way it gives figures."""
+    spec = robot("gantry4")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    sim = tmp_path / "sim"
+    simulate(spec.urdf, sim, SimulationOptions(seed=3, tool_frame=spec.tool_frame,
+                                               sweep_count=6, n_random=25, n_heldout=12,
+                                               observations="poses"))
+    code, _, err = run(capsys, "fit", spec.urdf, sim / "captures", "-o", tmp_path / "fit")
+    assert code in (0, 3), err
+    still = tmp_path / "still"
+    shutil.copytree(sim / "heldout", still)
+    rows = [r.split(",") for r in (still / "poses.csv").read_text().splitlines()]
+    col = rows[0].index(kin.joint_names[3])
+    for r in rows[1:]:  # the wrist at one angle: the measured poses re-made there
+        r[col] = "0.3"
+    truth = json.loads((sim / "truth" / "truth.json").read_text())
+    act = KinematicModel.from_urdf(sim / "truth" / "truth.urdf", spec.tool_frame)
+    S, G = np.array(truth["camera_T_base"]), np.array(truth["tool_T_board"])
+    Q = np.array([[float(v) for v in r[col - 3:col + 1]] for r in rows[1:]])
+    from scipy.spatial.transform import Rotation
+
+    T = S @ act.forward(Q) @ G
+    for r, t in zip(rows[1:], T, strict=True):
+        q = Rotation.from_matrix(t[:3, :3]).as_quat()
+        r[1:8] = [repr(float(v)) for v in (*t[:3, 3], q[3], q[0], q[1], q[2])]
+    (still / "poses.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+    code, out, err = run(capsys, "evaluate", spec.urdf, still, "--calibration",
+                         tmp_path / "fit" / "report.json", "--reregister", "-o",
+                         tmp_path / "ev.json")
+    assert code == 0, err
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    held = ev["held_unseen"]["after"]
+    assert any(h.startswith("tool_T_board.t") for h in held) or \
+        ev["moved_std"]["after"]["board_mm"] > 1.0, ev
+    line = next(x for x in out.splitlines() if x.startswith("placements re-registered"))
+    assert "target not seen by these rows" in line, line
+    # offset7's held-out poses, which turn the tool every way: figures
+    arm = robot("offset7")
+    code, _, err = run(capsys, "fit", arm.urdf, sims["poses"] / "captures", "-o",
+                       tmp_path / "fit7")
+    assert code in (0, 3), err
+    code, out, err = run(capsys, "evaluate", arm.urdf, sims["poses"] / "heldout",
+                         "--calibration", tmp_path / "fit7" / "report.json", "--reregister",
+                         "-o", tmp_path / "ev2.json")
+    line = next(x for x in out.splitlines() if x.startswith("placements re-registered"))
+    assert code == 0 and "not seen" not in line, line

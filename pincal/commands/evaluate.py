@@ -155,6 +155,8 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
                 if reregister:
                     x = rr.x
                     out.setdefault("moved", {})[label] = rr.moved
+                    out.setdefault("moved_std", {})[label] = rr.moved_std
+                    out.setdefault("held_unseen", {})[label] = rr.held_unseen
                 else:  # the held placements scored; the re-registered only judge them
                     out["verdict"] = placement_verdict(cal, rr, capture)
             totals, rows = errors_by_row(model, x, data)

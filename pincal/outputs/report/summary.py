@@ -9,6 +9,10 @@ import numpy as np
 
 from ...model.ranges import outside_lines
 
+UNSEEN_MOVE = {"mm": 1.0, "deg": 0.1}
+"""A re-registered placement's move whose std is above this (and above half the move) is said
+to be unseen by the rows, not given as a figure."""
+
 BASE = "the robot's base"
 """What the accuracy figures are relative to when a report does not say."""
 
@@ -429,9 +433,30 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
         lines.append("scored with the calibration's placements (its last session's)")
     if ev.get("reregistered"):
         m = ev["moved"]["after"]
+        sd = (ev.get("moved_std") or {}).get("after") or {}
+        what = "target" if ev.get("observations") != "images" else "board"
+
+        held = list((ev.get("held_unseen") or {}).get("after") or {})
+        sensor_block = ("camera_T_base", "camera_T_tool", "sensor_T_camera")
+
+        def part(key: str, unit: str, fmt: str) -> str:
+            """A move, or that these rows cannot tell it: held at the calibration's because
+            they do not see it at all, or its std above half of it and above UNSEEN_MOVE (a
+            tool that keeps one orientation cannot tell the target's offset from the
+            sensor's)."""
+            camera = key.startswith("camera")
+            comp = "t" if key.endswith("_mm") else "r"
+            hit = [h for h in held if h.rsplit(".", 1)[-1].startswith(comp)
+                   and (h.split(".")[0].split("@")[0] in sensor_block) == camera]
+            if hit:
+                return "not seen by these rows (held at the calibration's)"
+            std = sd.get(key)
+            if std is not None and std > max(0.5 * m[key], UNSEEN_MOVE[unit]):
+                return f"not seen by these rows ({m[key]:{fmt}} {unit} +- {std:{fmt}})"
+            return f"{m[key]:{fmt}} {unit}"
         lines.append(f"placements re-registered to these rows first (kinematics held): camera "
-                     f"moved {m['camera_mm']:.3f} mm, {m['camera_deg']:.4f} deg; board "
-                     f"{m['board_mm']:.3f} mm, {m['board_deg']:.4f} deg")
+                     f"moved {part('camera_mm', 'mm', '.3f')}, {part('camera_deg', 'deg', '.4f')};"
+                     f" {what} {part('board_mm', 'mm', '.3f')}, {part('board_deg', 'deg', '.4f')}")
     lines.append("the URDF given is the " + ("calibrated one: its corrections are already in it, "
                                              "not applied again" if ev.get("urdf") == "calibrated"
                                              else "nominal one: the calibration's corrections "
