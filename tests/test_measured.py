@@ -507,3 +507,40 @@ def test_a_target_offset_the_rows_cannot_see_is_named_not_given(capsys, sims, tm
                          "-o", tmp_path / "ev2.json")
     line = next(x for x in out.splitlines() if x.startswith("placements re-registered"))
     assert code == 0 and "not seen" not in line, line
+
+
+def test_evaluate_names_the_rows_that_disagree_with_the_rest(capsys, sims, tmp_path):
+    """evaluate of held-out poses whose first six rows have the target's origin shifted by
+    90 mm (a marker moved, the orientation unchanged) names that run, as fit would, and a lone
+    row shifted 20 mm among the rest as an outlier; clean rows get no diagnosis."""
+    spec = robot("offset7")
+    code, _, err = run(capsys, "fit", spec.urdf, sims["poses"] / "captures", "-o",
+                       tmp_path / "fit")
+    assert code in (0, 3), err
+    cal = tmp_path / "fit" / "report.json"
+
+    def shifted(rows_mm: dict, name: str):
+        d = tmp_path / name
+        shutil.copytree(sims["poses"] / "heldout", d)
+        rows = [r.split(",") for r in (d / "poses.csv").read_text().splitlines()]
+        col = rows[0].index("x")
+        for k, mm in rows_mm.items():
+            rows[1 + k][col] = repr(float(rows[1 + k][col]) + mm * 1e-3)
+        (d / "poses.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+        return d, [r[0] for r in rows[1:]]
+
+    code, out, err = run(capsys, "evaluate", spec.urdf, sims["poses"] / "heldout",
+                         "--calibration", cal, "-o", tmp_path / "clean.json")
+    assert json.loads((tmp_path / "clean.json").read_text())["diagnosis"] == []
+    d, names = shifted({k: 90.0 for k in range(6)}, "run")
+    code, out, err = run(capsys, "evaluate", spec.urdf, d, "--calibration", cal, "-o",
+                         tmp_path / "run.json")
+    diag = json.loads((tmp_path / "run.json").read_text())["diagnosis"]
+    runs = [x for x in diag if x["kind"] == "run"]
+    assert runs and runs[0]["rows"] == names[:6], diag
+    assert "diagnosis:" in out and names[0] in out
+    d, names = shifted({9: 20.0}, "one")
+    code, out, err = run(capsys, "evaluate", spec.urdf, d, "--calibration", cal, "-o",
+                         tmp_path / "one.json")
+    diag = json.loads((tmp_path / "one.json").read_text())["diagnosis"]
+    assert [x["rows"] for x in diag if x["kind"] == "outliers"] == [[names[9]]], diag

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..errors import InputError
@@ -30,6 +31,7 @@ from ..model.ranges import captured_range, outside, outside_lines
 from ..observe.record import observe
 from ..options import FitOptions
 from ..outputs.report.build import errors_by_row
+from ..outputs.report.diagnosis import RATIO, diagnose
 
 
 def observed(cal: Calibration, urdf, captures, progress_factory=None,
@@ -129,6 +131,47 @@ def against_nominal(ev: dict) -> dict | None:
             "reason": reason}
 
 
+OUTLIER_RATIO = 5.0
+"""A row whose error is this many times the median row's is named (eval.json ``diagnosis``)."""
+
+
+def rows_diagnosis(kind: str, images: list) -> list[dict]:
+    """eval.json ``diagnosis``, as fit's names rows that disagree with the rest
+    (:func:`pincal.outputs.report.diagnosis.diagnose`): a run of consecutive rows that fits
+    several times worse than the others (the target or the sensor moved for them: a marker
+    shifted, a board knocked), then the other rows whose error is :data:`OUTLIER_RATIO` times
+    the median row's or more ({kind: 'outliers', rows, ratio, message}: a wrong joint reading, a
+    marker re-identified); empty when the rows agree."""
+    key = "rms_px_after" if kind == "images" else "position_mm_after"
+    unit = "px" if kind == "images" else "mm"
+    vals = {i["image"]: i[key] for i in images
+            if i.get(key) is not None and np.isfinite(i[key])}
+    out = []
+    for d in diagnose({"observations": kind, "images": images}):
+        # a step raises every row of the run; one bad row among ordinary ones is no run (fit
+        # never meets that case: its robust stages reject such a row first)
+        inside = [vals[n] for n in d.get("rows", ()) if n in vals]
+        rest = [v for n, v in vals.items() if n not in set(d.get("rows", ()))]
+        if d["kind"] != "run" or (inside and rest
+                                  and np.median(inside) >= RATIO * np.median(rest)):
+            out.append(d)
+    if len(vals) >= 4:
+        med = float(np.median(list(vals.values())))
+        inrun = {n for d in out for n in d.get("rows", ())}
+        bad = [n for n, v in vals.items() if n not in inrun and med > 0
+               and v >= OUTLIER_RATIO * med]
+        if bad:
+            worst = max(vals[n] for n in bad)
+            out.append({"kind": "outliers", "rows": bad, "ratio": worst / med,
+                        "message": f"{len(bad)} row{'s' if len(bad) > 1 else ''} "
+                                   f"({', '.join(bad[:5])}{', ...' if len(bad) > 5 else ''}) "
+                                   f"fit {OUTLIER_RATIO:g}x or more worse than the median row "
+                                   f"({med:.4g} {unit}; the worst {worst:.4g} {unit}): check "
+                                   "their joint readings, and whether the target or the "
+                                   "sensor moved for them; the totals include them"})
+    return out
+
+
 def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_factory=None,
              reregister: bool = False, opts: FitOptions | None = None) -> dict:
     """Errors of a calibration (report.json's path, its dict, or a :class:`Calibration`) and of
@@ -173,6 +216,7 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
                 entry[f"{metric}_{label}"] = (float(vals[k_of[i]]) if i in k_of else None)
         images.append(entry)
     out["images"] = images
+    out["diagnosis"] = rows_diagnosis(cal.kind, images)
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
         out["outside_captured"] = outside(chain.kin, data.observations.joint_values,

@@ -471,6 +471,7 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
             if k in ev]
     lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
     lines += outside_lines(ev.get("outside_captured"), "rows")
+    lines += [f"diagnosis: {d['message']}" for d in ev.get("diagnosis") or ()]
     return "\n".join(lines)
 
 
