@@ -579,3 +579,41 @@ def test_a_coupled_torso_joint_is_calibrated(tmp_path, capsys):
     cal = KinematicModel.from_urdf(tmp_path / "fit" / "calibrated.urdf", "left_wrist_yaw_link",
                                    frames=["right_wrist_yaw_link"])
     assert cal.mimics == {"waist_pitch_joint": ("waist_roll_joint", 0.5, 0.0)}
+
+
+def test_sessions_of_a_tree_each_seeing_one_target(tmp_path, capsys):
+    """The G1 seen by a tracker in two sessions (the tracker moved between them), the left hand
+    followed in the first and the right in the second (its markers only): one fit of both, the
+    waist from both sessions, each session's rows at the tracker's noise (3-D: sqrt(3) x
+    0.05 mm) and its held-out rows of the same hand too (re-registered)."""
+    from pincal.cli import main
+
+    sim = tmp_path / "sim"
+    assert main(["simulate", "g1", str(sim), "--sensor-frame", "world", "--observations",
+                 "points", "--markers", "2", "--seed", "4", "--random", "60", "--heldout",
+                 "10", "--sessions", "2"]) == 0
+    for s, drop in ((1, "right_"), (2, "left_")):
+        for part in ("captures", "heldout"):
+            p = sim / f"s{s}" / part / "points.csv"
+            lines = p.read_text().splitlines()
+            p.write_text("\n".join([lines[0]] + [ln for ln in lines[1:]
+                                                 if not ln.split(",")[1].startswith(drop)])
+                         + "\n")
+    out = tmp_path / "fit"
+    code = main(["fit", "g1", str(sim / "s1" / "captures"), str(sim / "s2" / "captures"),
+                 "-o", str(out)])
+    capsys.readouterr()
+    assert code == 0
+    rep = json.loads((out / "report.json").read_text())
+    rms = [s["errors"]["after"]["position_mm"]["rms"] for s in rep["sessions"]]
+    assert max(rms) < 0.12, rms
+    # the waist's roll and pitch from both sessions' hands (its yaw merges into the tracker)
+    waist = {p["joint"] for p in rep["parameters"] if p["identifiable"]
+             and p["joint"] in ("waist_roll_joint", "waist_pitch_joint")}
+    assert waist == {"waist_roll_joint", "waist_pitch_joint"}
+    for s in (1, 2):
+        ev = tmp_path / f"ev{s}.json"
+        assert main(["evaluate", "g1", str(sim / f"s{s}" / "heldout"), "--calibration",
+                     str(out / "report.json"), "--reregister", "-o", str(ev)]) == 0
+        assert json.loads(ev.read_text())["after"]["position_mm"]["rms"] < 0.15
+    capsys.readouterr()

@@ -117,7 +117,8 @@ def check_alike(captures: list[Capture]) -> None:
                                          f"('{camera_name(c)}'): give one camera's intrinsics "
                                          "once, or name the cameras apart (camera.name)",
                                          culprit=str(c.yaml_path))
-        if first.observations == "points" and c.measured.markers != first.measured.markers:
+        if (first.observations == "points" and first.tree is None
+                and c.measured.markers != first.measured.markers):
             raise InputError(f"{c.csv_path}: markers {', '.join(c.measured.markers)} are not "
                              f"{', '.join(first.measured.markers)} of {first.csv_path}",
                              culprit=str(c.csv_path))
@@ -183,10 +184,15 @@ def merge_sessions(records: list[Observations], camera_names=None,
                           np.vstack(tables))
     elif isinstance(first.table, PointTable):
         offsets = np.cumsum([0] + [r.n_rows for r in records])[:-1]
-        table = PointTable(tuple(names), header, np.vstack(tables), first.table.markers,
+        # a tree's sessions may each see other targets' markers (the left arm one day, the
+        # right the next): the markers of all, each session's indices into them
+        markers = tuple(dict.fromkeys(m for r in records for m in r.table.markers))
+        table = PointTable(tuple(names), header, np.vstack(tables), markers,
                            np.concatenate([r.table.pose_index + o
                                            for r, o in zip(records, offsets, strict=True)]),
-                           np.concatenate([r.table.marker_index for r in records]),
+                           np.concatenate([np.array([markers.index(r.table.markers[i])
+                                                     for i in r.table.marker_index], int)
+                                           for r in records]),
                            np.vstack([r.table.points for r in records]))
     tree = ({} if first.tree is None else
             {"row_target": np.concatenate([np.asarray(r.row_target, int) for r in records])})
