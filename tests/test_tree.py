@@ -581,20 +581,22 @@ def test_a_coupled_torso_joint_is_calibrated(tmp_path, capsys):
     assert cal.mimics == {"waist_pitch_joint": ("waist_roll_joint", 0.5, 0.0)}
 
 
-def test_sessions_of_a_tree_each_seeing_one_target(tmp_path, capsys):
-    """The G1 seen by a tracker in two sessions (the tracker moved between them), the left hand
-    followed in the first and the right in the second (its markers only): one fit of both, the
-    waist from both sessions, each session's rows at the tracker's noise (3-D: sqrt(3) x
-    0.05 mm) and its held-out rows of the same hand too (re-registered)."""
+@pytest.mark.parametrize("kind", ["points", "poses"])
+def test_sessions_of_a_tree_each_seeing_one_target(tmp_path, capsys, kind):
+    """The G1 seen by a tracker (or a pose sensor) in two sessions (the sensor moved between
+    them), the left hand followed in the first and the right in the second (its rows only):
+    one fit of both, the waist from both sessions, each session's rows at the sensor's noise
+    (a tracker's 3-D: sqrt(3) x 0.05 mm) and its held-out rows of the same hand too
+    (re-registered)."""
     from pincal.cli import main
 
     sim = tmp_path / "sim"
     assert main(["simulate", "g1", str(sim), "--sensor-frame", "world", "--observations",
-                 "points", "--markers", "2", "--seed", "4", "--random", "60", "--heldout",
+                 kind, "--markers", "2", "--seed", "4", "--random", "60", "--heldout",
                  "10", "--sessions", "2"]) == 0
-    for s, drop in ((1, "right_"), (2, "left_")):
+    for s, drop in ((1, "right"), (2, "left")):
         for part in ("captures", "heldout"):
-            p = sim / f"s{s}" / part / "points.csv"
+            p = sim / f"s{s}" / part / f"{kind}.csv"
             lines = p.read_text().splitlines()
             p.write_text("\n".join([lines[0]] + [ln for ln in lines[1:]
                                                  if not ln.split(",")[1].startswith(drop)])

@@ -87,6 +87,16 @@ def session_starts(kin: KinematicModel, obs: Observations, Q: np.ndarray,
         G.append(G_k)
         fixed.append(S_k if obs.tree is not None else
                      invert(G_k) if Mount(obs.mount).in_hand else S_k)
+    if obs.tree is not None and obs.row_target is not None:
+        # a target a session never sees (the other arm's day) starts, and stays, where a
+        # session that sees it put it: no row of this session holds it
+        seen = [{int(t) for t in np.asarray(sub.row_target)} for _, sub, _ in starts]
+        for k in range(len(G)):
+            for j in range(len(obs.tree.targets)):
+                donor = next((i for i, s_i in enumerate(seen) if j in s_i), None)
+                if j not in seen[k] and donor is not None:
+                    G[k] = np.array(G[k], float)
+                    G[k][j] = G[donor][j]
     used = (chosen.used if chosen is not None else
             "initial_guess" if all(st.used == "initial_guess" for st, _, _ in starts)
             else "hand_eye")

@@ -308,6 +308,11 @@ def tree_start(kin: KinematicModel, tree, observations, rows: np.ndarray, measur
     X = best[0]
     Z = []
     for k, t in enumerate(tree.targets):
+        if not np.any(tgt == k):
+            # a target this capture never sees (a session of the other arm): no row holds its
+            # placement here, which the fit then leaves where it starts, unseen
+            Z.append(np.eye(4))
+            continue
         sel = np.flatnonzero((tgt == k) & agree)
         if not sel.size:
             raise ValueError(f"target '{t.name}' is seen in no row that agrees with the others")
