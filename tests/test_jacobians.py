@@ -318,37 +318,70 @@ def test_a_held_chain_skips_the_regressor_not_the_placements(arm):
         solve(held, obs, x, chain[:3], FitOptions())
 
 
-@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
-def test_session_jacobian(arm, mount):
-    """Three sessions (a sensor and a target block each, the chain shared): corners of both
-    mounts, every image through its own session's blocks, against finite differences; the
-    compression gives the same normal matrix."""
-    from pincal.model.chain import exp6
+SESSION_OF_IMAGE = np.array([0, 1, 2, 0, 1, 2, 2, 1, 0])
+"""Nine images over three sessions, interleaved."""
 
-    spec, kin = arm
-    rng = np.random.default_rng(41)
-    _, _, intr, pts = rig(kin)
+
+def _session_rig(kin, mount, rng):
+    """(sensor, target, joint values (9, n)) of a rig of either mount for three sessions."""
     if mount == "eye-in-hand":
         S, G = _eye_in_hand_rig(kin, rng)
-        q = np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (8, kin.n))])
-    else:
-        S, G, _, _ = rig(kin)
-        q = _configurations(kin, 9)[:9]
+        return S, G, np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (8, kin.n))])
+    S, G, _, _ = rig(kin)
+    return S, G, _configurations(kin, 9)[:9]
+
+
+def _sessions_model(kin, pm, S, G, intr, q, pts, rng):
+    """(model, observations, x): the three sessions' placements moved apart, the images'
+    sessions :data:`SESSION_OF_IMAGE`, x a random vector with every block non-zero."""
+    from pincal.model.chain import exp6
+
     moves = [exp6(rng.normal(0, 0.01, 6)) for _ in range(3)]
-    pm = ParameterMap(kin.joint_names, intrinsics=True, mount=mount, sessions=("a", "b", "c"))
-    assert pm.sensors[1] == pm.sensor.split("@")[0] + "@b" and pm.size == 6 * kin.n + 36 + 9
     model = CornerModel(kin, pm, np.array([S @ m for m in moves]),
                         np.array([G @ m for m in moves[::-1]]), intr)
-    session = np.array([0, 1, 2, 0, 1, 2, 2, 1, 0])
     base = CornerObservations.full_board(q, pts)
     obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
-                             session=session)
-    x = rng.normal(0, 0.01, pm.size)
+                             session=SESSION_OF_IMAGE)
+    return model, obs, rng.normal(0, 0.01, pm.size)
+
+
+def _against_numeric(spec, model, obs, x):
+    """The analytic Jacobian at x, asserted against central differences; returns it."""
+    pm = model.parameters
     _, J = model.evaluate(x, obs)
     num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
     err = np.abs(J - num) - RTOL * np.abs(num)
     worst = np.unravel_index(np.argmax(err), err.shape)
     assert err.max() < ATOL, f"{spec.name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    return J
+
+
+def _compression_keeps_the_normals(model, obs, x, rng):
+    """On noisy pixels of the model at x: the compression's sum of squares and normal matrix
+    are the full problem's."""
+    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(obs.board_points), 2))
+    noisy = CornerObservations(obs.joint_values, obs.image_index, obs.board_points, pixels,
+                               obs.session)
+    r, J = model.residual_jacobian(x, noisy)
+    r_c, J_c, rr = model.compressed(x, noisy, np.arange(model.parameters.size))
+    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
+    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+
+
+@pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
+def test_session_jacobian(arm, mount):
+    """Three sessions (a sensor and a target block each, the chain shared): corners of both
+    mounts, every image through its own session's blocks, against finite differences; the
+    compression gives the same normal matrix."""
+    spec, kin = arm
+    rng = np.random.default_rng(41)
+    _, _, intr, pts = rig(kin)
+    S, G, q = _session_rig(kin, mount, rng)
+    pm = ParameterMap(kin.joint_names, intrinsics=True, mount=mount, sessions=("a", "b", "c"))
+    assert pm.sensors[1] == pm.sensor.split("@")[0] + "@b" and pm.size == 6 * kin.n + 36 + 9
+    model, obs, x = _sessions_model(kin, pm, S, G, intr, q, pts, rng)
+    session = SESSION_OF_IMAGE
+    J = _against_numeric(spec, model, obs, x)
     # an image's pixels depend on its own session's blocks alone
     for k, (s_nm, t_nm) in enumerate(zip(pm.sensors, pm.targets, strict=True)):
         rows = np.repeat(session != k, len(pts) * 2)
@@ -363,13 +396,7 @@ def test_session_jacobian(arm, mount):
     only = CornerObservations.full_board(q[sel], pts)
     np.testing.assert_allclose(one.predict(x1, only), model.predict(x, obs).reshape(
         len(q), len(pts), 2)[sel].reshape(-1, 2), atol=1e-9)
-    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(base.board_points), 2))
-    noisy = CornerObservations(base.joint_values, base.image_index, base.board_points, pixels,
-                               session)
-    r, J = model.residual_jacobian(x, noisy)
-    r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
-    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
-    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+    _compression_keeps_the_normals(model, obs, x, rng)
 
 
 @pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
@@ -378,35 +405,18 @@ def test_per_session_joint_jacobian(arm, mount):
     (one joint whole, one its rotation about z alone), against finite differences; a session's
     rows depend on its own blocks alone, the last session's on none (its kinematics are the
     joints' own blocks), and the compression keeps the normal matrix."""
-    from pincal.model.chain import exp6
-
     spec, kin = arm
     rng = np.random.default_rng(43)
     _, _, intr, pts = rig(kin)
-    if mount == "eye-in-hand":
-        S, G = _eye_in_hand_rig(kin, rng)
-        q = np.vstack([np.zeros(kin.n), rng.uniform(-0.05, 0.05, (8, kin.n))])
-    else:
-        S, G, _, _ = rig(kin)
-        q = _configurations(kin, 9)[:9]
+    S, G, q = _session_rig(kin, mount, rng)
     j1, j2 = kin.joint_names[1], kin.joint_names[-1]
     pm = ParameterMap(kin.joint_names, mount=mount, sessions=("a", "b", "c"),
                       per_session={j1: ("tx", "ty", "tz", "rx", "ry", "rz"), j2: ("rz",)})
     assert [b[3] for b in pm.session_blocks] == [f"{j1}@a", f"{j2}@a", f"{j1}@b", f"{j2}@b"]
     assert pm.size == 6 * kin.n + 36 + 2 * 7
-    moves = [exp6(rng.normal(0, 0.01, 6)) for _ in range(3)]
-    model = CornerModel(kin, pm, np.array([S @ m for m in moves]),
-                        np.array([G @ m for m in moves[::-1]]), intr)
-    session = np.array([0, 1, 2, 0, 1, 2, 2, 1, 0])
-    base = CornerObservations.full_board(q, pts)
-    obs = CornerObservations(base.joint_values, base.image_index, base.board_points,
-                             session=session)
-    x = rng.normal(0, 0.01, pm.size)
-    _, J = model.evaluate(x, obs)
-    num = _numeric_jacobian(lambda v: model.predict(v, obs).ravel(), x)
-    err = np.abs(J - num) - RTOL * np.abs(num)
-    worst = np.unravel_index(np.argmax(err), err.shape)
-    assert err.max() < ATOL, f"{spec.name}: {pm.names[worst[1]]}: {J[worst]} vs {num[worst]}"
+    model, obs, x = _sessions_model(kin, pm, S, G, intr, q, pts, rng)
+    session = SESSION_OF_IMAGE
+    J = _against_numeric(spec, model, obs, x)
     for k, _j, _c, name in pm.session_blocks:
         mine = np.repeat(session == k, len(pts) * 2)
         assert np.all(J[~mine][:, pm.slice(name)] == 0)
@@ -422,13 +432,7 @@ def test_per_session_joint_jacobian(arm, mount):
     np.testing.assert_allclose(one.predict(x1, CornerObservations.full_board(q[sel], pts)),
                                model.predict(x, obs).reshape(len(q), len(pts), 2)[sel]
                                .reshape(-1, 2), atol=1e-9)
-    pixels = model.predict(x, obs) + rng.normal(0, 0.3, (len(base.board_points), 2))
-    noisy = CornerObservations(base.joint_values, base.image_index, base.board_points, pixels,
-                               session)
-    r, J = model.residual_jacobian(x, noisy)
-    r_c, J_c, rr = model.compressed(x, noisy, np.arange(pm.size))
-    np.testing.assert_allclose(rr, r @ r, rtol=1e-10)
-    np.testing.assert_allclose(J_c.T @ J_c, J.T @ J, rtol=1e-8, atol=1e-6 * np.abs(J.T @ J).max())
+    _compression_keeps_the_normals(model, obs, x, rng)
 
 
 @pytest.mark.parametrize("mount", ["eye-to-hand", "eye-in-hand"])
