@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import difflib
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -18,7 +17,8 @@ import yaml
 from ..board import DICTIONARIES, BoardSpec, symmetric_chessboard_problem
 from ..errors import CaptureError, InputError
 from ..model.placement import MOUNTS
-from .csvfiles import read_joints_csv
+from .csvfiles import number_value, read_joints_csv
+from .held import with_held
 from .measurements import read_points_csv, read_poses_csv
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -86,7 +86,7 @@ def parse_workcell(data: dict, path: Path) -> tuple[tuple, float | None]:
             out.append(Obstacle(plane=pl))
     clearance = data.get("clearance")
     if clearance is not None:
-        clearance = _number(clearance, path, "clearance")
+        clearance = number_value(clearance, path, "clearance")
         if clearance < 0:
             raise CaptureError(str(path), "must be at least 0 [m]", key="clearance")
     return tuple(out), clearance
@@ -257,18 +257,6 @@ def _require(mapping: dict, key: str, path: Path, prefix: str = ""):
     return mapping[key]
 
 
-def _number(v, path: Path, key: str, positive: bool = False) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise CaptureError(str(path), f"'{v}' is not a number", key=key) from None
-    if not math.isfinite(f):
-        raise CaptureError(str(path), f"{v} is not finite", key=key)
-    if positive and f <= 0:
-        raise CaptureError(str(path), f"{v} must be positive", key=key)
-    return f
-
-
 def _int_pair(v, path: Path, key: str, minimum: int) -> tuple[int, int]:
     if not isinstance(v, (list, tuple)) or len(v) != 2:
         raise CaptureError(str(path), f"expected two integers, got {v!r}", key=key)
@@ -287,7 +275,8 @@ def parse_board(d, path: Path) -> BoardSpec:
     kind = _require(d, "type", path, "board.")
     if kind in BOARD_KEYS:
         check_keys(d, BOARD_KEYS[kind], path, "board.")
-    square = _number(_require(d, "square_size", path, "board."), path, "board.square_size", True)
+    square = number_value(_require(d, "square_size", path, "board."), path,
+                          "board.square_size", True)
     if kind == "chessboard":
         cols, rows = _int_pair(_require(d, "inner_corners", path, "board."), path,
                                "board.inner_corners", 2)
@@ -297,8 +286,8 @@ def parse_board(d, path: Path) -> BoardSpec:
         return BoardSpec("chessboard", cols, rows, square)
     if kind == "charuco":
         sx, sy = _int_pair(_require(d, "squares", path, "board."), path, "board.squares", 3)
-        marker = _number(_require(d, "marker_size", path, "board."), path, "board.marker_size",
-                         True)
+        marker = number_value(_require(d, "marker_size", path, "board."), path,
+                              "board.marker_size", True)
         if marker >= square:
             raise CaptureError(str(path), "must be smaller than square_size",
                                key="board.marker_size")
@@ -423,42 +412,10 @@ def read_capture(root: str | Path, require_images: bool = True) -> Capture:
 
         tolerances = Tolerances.parse(tolerances, str(ypath)).to_dict()
     cap = _read_capture(root, ypath, data, require_images)
-    cap = _with_held(cap, data.get("held_joints"), ypath)
+    cap = with_held(cap, data.get("held_joints"), ypath)
     return replace(cap, session=None if session is None else str(session).strip(),
                    tolerances=tolerances)
 
-
-def _with_held(cap: Capture, held, ypath: Path) -> Capture:
-    """capture.yaml ``held_joints: {NAME: value}`` [rad or m]: joints the capture did not record
-    (the other arm, a joint locked), each a column of its one value in every row of the joint
-    table (and of the measured table). A joint that also has a column, a value that is not a
-    finite number, or anything but a mapping is refused naming the key."""
-    if held is None:
-        return cap
-    if not isinstance(held, dict) or not held:
-        raise CaptureError(str(ypath), "must map joint names to their values [rad or m]",
-                           key="held_joints")
-    names, values = [], []
-    for name, v in held.items():
-        name = str(name)
-        if name in cap.joint_header:
-            raise CaptureError(str(ypath), f"joint '{name}' has a column of its own in "
-                               f"{cap.csv_path.name}: give it one or the other",
-                               key=f"held_joints.{name}")
-        names.append(name)
-        values.append(_number(v, ypath, f"held_joints.{name}"))
-    N = len(cap.joint_table)
-    table = np.hstack([np.asarray(cap.joint_table, float).reshape(N, -1),
-                       np.tile(np.array(values, float), (N, 1))])
-    header = tuple(cap.joint_header) + tuple(names)
-    measured = cap.measured
-    if measured is not None and hasattr(measured, "joint_table"):
-        M = len(measured.joint_table)
-        measured = replace(measured, joint_header=header, joint_table=np.hstack(
-            [np.asarray(measured.joint_table, float).reshape(M, -1),
-             np.tile(np.array(values, float), (M, 1))]))
-    return replace(cap, joint_header=header, joint_table=table, measured=measured,
-                   held_joints=tuple(names))
 
 
 TARGET_KEYS = ("name", "frame", "board", "points")
@@ -639,7 +596,7 @@ def parse_recording(d, root: Path, path: Path):
     check_keys(still, STILL_KEYS, path, "recording.still.")
     bag = Path(vals["path"])
     bag = bag if bag.is_absolute() else root / bag
-    kw = {k: _number(still[k], path, f"recording.still.{k}", positive=True)
+    kw = {k: number_value(still[k], path, f"recording.still.{k}", positive=True)
           for k in STILL_KEYS if k in still}
     return RecordingSpec(bag, vals["image_topic"], vals["joint_topic"], info, **kw)
 
@@ -735,11 +692,11 @@ def parse_guess(d, path: Path, mount: str) -> dict | None:
 
 def _read_measured(root: Path, ypath: Path, data: dict, obs: str, tool_frame: str, mount: str,
                    guess: dict | None) -> Capture:
-    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
+    pos_std = number_value(_require(data, "position_std", ypath), ypath, "position_std", True)
     ori_std = None
     if obs == "poses":
-        ori_std = _number(_require(data, "orientation_std", ypath), ypath, "orientation_std",
-                          True)
+        ori_std = number_value(_require(data, "orientation_std", ypath), ypath,
+                               "orientation_std", True)
         table = read_poses_csv(root / "poses.csv")
     else:
         if mount != "eye-to-hand":
@@ -755,8 +712,9 @@ def _read_tree_poses(root: Path, ypath: Path, data: dict, tree) -> Capture:
     measured target pose (``ID@TARGET``)."""
     from .measurements import read_tree_poses_csv
 
-    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
-    ori_std = _number(_require(data, "orientation_std", ypath), ypath, "orientation_std", True)
+    pos_std = number_value(_require(data, "position_std", ypath), ypath, "position_std", True)
+    ori_std = number_value(_require(data, "orientation_std", ypath), ypath, "orientation_std",
+                           True)
     table, row_target = read_tree_poses_csv(root / "poses.csv", tree)
     return Capture(root, None, None, tree.targets[0].frame, "tree", table.joint_header,
                    table.ids, table.joint_table, (), (), "poses", table, pos_std, ori_std,
@@ -768,7 +726,7 @@ def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
     (``ID@TARGET``: the points of that id on that target's markers), as images are."""
     from .measurements import PointTable
 
-    pos_std = _number(_require(data, "position_std", ypath), ypath, "position_std", True)
+    pos_std = number_value(_require(data, "position_std", ypath), ypath, "position_std", True)
     path = root / "points.csv"
     t = read_points_csv(path)
     owner = []

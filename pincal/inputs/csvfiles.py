@@ -135,3 +135,17 @@ def number_cell(path: Path, cell: str, lineno: int, column: str, finite: str = "
     if not math.isfinite(v):
         raise CaptureError(str(path), f"{cell} is not {finite}", line=lineno, column=column)
     return v
+
+
+def number_value(v, path: Path, key: str, positive: bool = False) -> float:
+    """A capture.yaml value as a finite number (``positive``: above zero); else bad input
+    naming the file and the key."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise CaptureError(str(path), f"'{v}' is not a number", key=key) from None
+    if not math.isfinite(f):
+        raise CaptureError(str(path), f"{v} is not finite", key=key)
+    if positive and f <= 0:
+        raise CaptureError(str(path), f"{v} must be positive", key=key)
+    return f
