@@ -237,11 +237,17 @@ def _rough_entry(rough) -> dict | None:
         "home": rough.sweeps.home.tolist()}
 
 
+ROWS_POSES = 500
+"""``accuracy.captured.rows`` is judged on at most this many of the captured poses, evenly
+spread (every k-th): on 2,773 tracker poses all of them took 2.1 s of a 6.9 s fit."""
+
+
 def rows_entry(fo, data, point) -> dict | None:
     """report.json ``accuracy.captured.rows`` (poses and points, when the report's point is
     not what the sensor measures): the error a new row will show at what the sensor measures
     (the markers' centroid, the target frame's origin) at the captured poses, {expected_rms_mm,
-    expected_p95_mm, tool_rms_mm, point}: what ``check`` and ``evaluate`` judge new rows by. The
+    expected_p95_mm, tool_rms_mm, point}, over at most :data:`ROWS_POSES` of them: what
+    ``check`` and ``evaluate`` judge new rows by. The
     tool frame's origin may lie where no marker sees (a slide along the last axis, bounded only
     by its tolerance: 1.36 mm expected there against 0.17 mm at the markers, offset7 with four
     markers), and rows judged by it would pass whatever they showed."""
@@ -249,8 +255,10 @@ def rows_entry(fo, data, point) -> dict | None:
 
     if fo.observations.kind == "images" or (point is not None and point.kind == "target"):
         return None
-    acc = accuracy_at(fo, data.observations.joint_values, PointSpec("target"),
-                      data.observations.target).summary()
+    Q, tgt = data.observations.joint_values, data.observations.target
+    step = -(-len(Q) // ROWS_POSES)  # a spread of the captured poses is enough for an RMS
+    acc = accuracy_at(fo, Q[::step], PointSpec("target"),
+                      None if tgt is None else np.asarray(tgt)[::step]).summary()
     if acc.get("expected_rms_mm") is None:
         return None
     return {"expected_rms_mm": acc["expected_rms_mm"], "expected_p95_mm": acc["expected_p95_mm"],
