@@ -117,6 +117,11 @@ class FitOptions:
                                 "puts the board, the corners the image and the fit agree on "
                                 "kept, and the fit run again with them (images only, not from "
                                 "--observations)", flag="--no-recover")
+    reidentify: bool = _opt(True, "measured poses: rows whose target was measured as the same "
+                            "body turned 20 degrees or more (a marker body re-identified, its "
+                            "axes permuted), 3 or more agreeing on the turn, are taken back to "
+                            "the body's first identification and the fit run again "
+                            "(report.json reidentified)", flag="--no-reidentify")
     detection_weights: bool = _opt(False, "weigh each image's corners by its detection "
                                    "quality (s0 / max(s_i, s0))^2, s_i its solvePnP RMS [px], "
                                    "s0 their median")

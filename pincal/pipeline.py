@@ -44,6 +44,9 @@ from .identify.models import (
 )
 from .identify.pose_noise import estimate as estimate_pose_noise
 from .identify.pose_noise import pose_error_covariance, sandwich
+from .identify.reidentified import ROUNDS as REID_ROUNDS
+from .identify.reidentified import clusters, corrected, refreshed
+from .identify.reidentified import entries as reid_entries
 from .identify.rough import (
     RoughModel,
 )
@@ -105,6 +108,9 @@ class FitOutcome:
     """``--prior``: report.json ``prior`` (:func:`release_moved`)."""
     per_session: dict | None = None
     """``--per-session``: report.json ``per_session`` (:func:`_per_session_fit`)."""
+    reidentified: list | None = None
+    """Rows whose target was measured re-identified: report.json ``reidentified``
+    (:func:`reidentify`)."""
     hand_eye_budget: dict | None = None
     """A fit with its kinematics held (``--params placements``): its residual's budget
     (:func:`hand_eye_budget`)."""
@@ -524,7 +530,8 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                       search=search)
         rec = replace(rec, warnings=rec.warnings + ignored_columns(kin, [capture]))
     detect = time.perf_counter() - t0
-    fo = run_fit(kin, rec, opts, progress_factory, {"detect": detect})
+    fo = reidentify(kin, rec, opts, progress_factory, {"detect": detect},
+                    run_fit(kin, rec, opts, progress_factory, {"detect": detect}))
     if observations is None and opts.recover_boards and candidates(rec):
         t1 = time.perf_counter()
         more, names = recover_boards(capture, fo)
@@ -552,4 +559,38 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
                            robot_images_join=opts.intrinsics_robot_images,
                            max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
     rec = replace(rec, warnings=rec.warnings + ignored_columns(kin, folders))
-    return run_fit(kin, rec, opts, progress_factory, {"detect": time.perf_counter() - t0})
+    secs = {"detect": time.perf_counter() - t0}
+    return reidentify(kin, rec, opts, progress_factory, secs,
+                      run_fit(kin, rec, opts, progress_factory, secs))
+
+
+def reidentify(kin, rec: Observations, opts: FitOptions, progress_factory, seconds,
+               fo: FitOutcome) -> FitOutcome:
+    """A fit of measured poses again, with the rows whose target was measured re-identified (a
+    marker body's axes permuted: :mod:`pincal.identify.reidentified`) taken back to the
+    body's first identification, each cluster's motion found again on every refit; ``fo``
+    when there is none. The time of every fit counts."""
+    if rec.kind != "poses" or not opts.reidentify:
+        return fo
+    found = clusters(fo.model, fo.fine.x, fo.data.observations, fo.data.rows)
+    if not found:
+        return fo
+    spent = fo.seconds["total"] - seconds.get("detect", 0.0)
+    rough = fo.seconds.get("rough", 0.0)
+    measured = np.asarray(rec.table.poses, float)
+    for k in range(REID_ROUNDS):
+        if k:
+            found = refreshed(found, fo.model, fo.fine.x, fo.data.observations, fo.data.rows,
+                              measured)
+        fixed = replace(rec, table=corrected(rec.table, found))
+        # --model auto chooses once more at the last fit, the others fit its first choice
+        chosen = (opts if opts.model != "auto" or k == REID_ROUNDS - 1 else
+                  replace(opts, model=(fo.model_choice or {}).get("chosen", "geometric")))
+        fo = run_fit(kin, fixed, chosen, progress_factory, seconds,
+                     start=None if rec.sessions else warm_start(fo))
+        spent += fo.seconds["total"] - seconds.get("detect", 0.0)
+    fo.reidentified = reid_entries(found, rec.names, None if rec.tree is None else
+                                   [t.name for t in rec.tree.targets])
+    fo.seconds["total"] = seconds.get("detect", 0.0) + spent
+    fo.seconds["rough"] = max(fo.seconds.get("rough", 0.0), rough)
+    return fo

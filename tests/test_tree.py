@@ -10,6 +10,7 @@ positioner's plate (the sensor carried by the tree)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import shutil
@@ -619,3 +620,173 @@ def test_sessions_of_a_tree_each_seeing_one_target(tmp_path, capsys, kind):
                      str(out / "report.json"), "--reregister", "-o", str(ev)]) == 0
         assert json.loads(ev.read_text())["after"]["position_mm"]["rms"] < 0.15
     capsys.readouterr()
+
+
+def _one_chain(src, dst, target: str, frame: str, board=None) -> None:
+    """A tree's capture folder ``src`` as a folder of one of its chains: capture.yaml's
+    tool_frame the target's frame (mount eye-to-hand, ``board`` the target's), the rows of that
+    target alone, the other arm's columns dropped (not recorded)."""
+    doc = yaml.safe_load((src / "capture.yaml").read_text())
+    doc.pop("targets")
+    doc.update(tool_frame=frame, mount="eye-to-hand", **({"board": board} if board else {}))
+    dst.mkdir()
+    (dst / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    other = "right_" if target == "left" else "left_"
+    name = "joints.csv" if board else "poses.csv"
+    with (src / name).open() as fh:
+        rows = list(csv.reader(fh))
+    keep = [i for i, c in enumerate(rows[0]) if c != "target" and not c.startswith(other)]
+    body = rows[1:] if board else [r for r in rows[1:] if r[1] == target]
+    with (dst / name).open("w", newline="") as fh:
+        csv.writer(fh).writerows([[r[i] for i in keep] for r in [rows[0], *body]])
+    if board:
+        shutil.copytree(src / "images", dst / "images")
+
+
+def test_a_tree_calibration_scored_on_one_of_its_chains(tree_fits, tmp_path, capsys):
+    """evaluate of a tree's calibration on a folder of one of its chains (tool_frame the left
+    wrist, the right arm not recorded): its rows are the tree's left-target rows, scored as
+    the whole tree's folder scores them (the same errors per image), no joint of the other arm
+    judged outside the captured ranges; a frame that is no target's: exit 2 naming them."""
+    rep, sim, fit, _ = tree_fits["g1-fixed"]
+    whole, left = tmp_path / "whole.json", tmp_path / "left.json"
+    code, _, _ = run_cli(capsys, "evaluate", "g1", sim / "heldout", "--calibration",
+                         fit / "report.json", "-o", whole)
+    assert code == 0
+    board = next(t["board"] for t in rep["targets"] if t["name"] == "left")
+    _one_chain(sim / "heldout", tmp_path / "left", "left", "left_wrist_yaw_link", board)
+    code, out, err = run_cli(capsys, "evaluate", "g1", tmp_path / "left", "--calibration",
+                             fit / "report.json", "-o", left)
+    assert code == 0, err
+    ev, tree_ev = json.loads(left.read_text()), json.loads(whole.read_text())
+    mine = {i["image"].split("@")[0]: i["rms_px_after"] for i in ev["images"] if i["found"]}
+    theirs = {i["image"].split("@")[0]: i["rms_px_after"] for i in tree_ev["images"]
+              if i["found"] and i["target"] == "left"}
+    assert len(mine) >= 5 and mine.keys() == theirs.keys()
+    assert np.allclose([mine[k] for k in mine], [theirs[k] for k in mine], rtol=1e-6)
+    assert {i["target"] for i in ev["images"]} == {"left"}
+    assert not any(j.startswith("right_")
+                   for j in (ev.get("outside_captured") or {}).get("joints", {}))
+    doc = yaml.safe_load((tmp_path / "left" / "capture.yaml").read_text())
+    doc["tool_frame"] = "left_wrist_roll_link"
+    (tmp_path / "left" / "capture.yaml").write_text(yaml.safe_dump(doc))
+    code, _, err = run_cli(capsys, "evaluate", "g1", tmp_path / "left", "--calibration",
+                           fit / "report.json")
+    assert code == 2 and "'left_wrist_roll_link' is no target's frame" in err, err
+
+
+def test_a_tracked_tree_scored_on_one_arm(tmp_path, capsys):
+    """A pose sensor's tree (the G1, sensor fixed) fitted on both hands, scored on a run of
+    the right arm alone (poses.csv without a target column or the left arm's columns): at the
+    sensor's noise, as the tree's own held-out rows of that hand; a fit with compliance (the
+    left arm's weight bends the torso) refuses it naming the joints not recorded, and takes it
+    with their values in capture.yaml held_joints."""
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                         "--observations", "poses", "--seed", "4", "--random", "40",
+                         "--heldout", "10")
+    assert code == 0
+    for model in ("geometric", "compliance"):
+        code, _, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / model,
+                             "--model", model)
+        assert code == 0
+    _one_chain(sim / "heldout", tmp_path / "right", "right", "right_wrist_yaw_link")
+    code, out, err = run_cli(capsys, "evaluate", "g1", tmp_path / "right", "--calibration",
+                             tmp_path / "geometric" / "report.json", "-o", tmp_path / "ev.json")
+    assert code == 0, err
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    n_right = sum(1 for ln in (sim / "heldout" / "poses.csv").read_text().splitlines()[1:]
+                  if ln.split(",")[1] == "right")
+    assert ev["n_used"] == n_right >= 3 and ev["after"]["position_mm"]["rms"] < 0.15, ev
+    assert ev["before"]["position_mm"]["rms"] > 5 * ev["after"]["position_mm"]["rms"]
+    code, _, err = run_cli(capsys, "evaluate", "g1", tmp_path / "right", "--calibration",
+                           tmp_path / "compliance" / "report.json")
+    assert code == 2 and "compliance terms" in err and "left_shoulder_pitch_joint" in err, err
+    q = dict(zip(*(ln.split(",") for ln in
+                   (sim / "heldout" / "poses.csv").read_text().splitlines()[:2]),
+                 strict=True))
+    held = {k: float(v) for k, v in q.items() if k.startswith("left_")}
+    doc = yaml.safe_load((tmp_path / "right" / "capture.yaml").read_text())
+    (tmp_path / "right" / "capture.yaml").write_text(yaml.safe_dump({**doc,
+                                                                      "held_joints": held}))
+    code, _, err = run_cli(capsys, "evaluate", "g1", tmp_path / "right", "--calibration",
+                           tmp_path / "compliance" / "report.json")
+    assert code == 0, err
+
+
+def _reidentified(path, rows: dict) -> None:
+    """Rewrite poses.csv's rows ``{id: P}`` as measured with the target's body re-identified:
+    M . P (P a rigid motion of the body's own frame)."""
+    from scipy.spatial.transform import Rotation
+
+    with path.open() as fh:
+        lines = list(csv.reader(fh))
+    c = lines[0].index("x")
+    for r in lines[1:]:
+        if r[0] in rows:
+            M = np.eye(4)
+            M[:3, 3] = [float(v) for v in r[c:c + 3]]
+            w, *xyz = (float(v) for v in r[c + 3:c + 7])
+            M[:3, :3] = Rotation.from_quat([*xyz, w]).as_matrix()
+            N = M @ rows[r[0]]
+            q = Rotation.from_matrix(N[:3, :3]).as_quat()
+            r[c:c + 7] = [repr(float(v)) for v in (*N[:3, 3], q[3], *q[:3])]
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows(lines)
+
+
+def test_a_marker_body_re_identified_in_clusters(tmp_path, capsys):
+    """The humanoid's right-arm run (a chain: torso and right arm, the other arm not recorded)
+    whose hand body the motion capture re-identified on 14 of its rows in three clusters (turned
+    90 degrees about x through one point, 180 about z through another, then the first again):
+    fit names the clusters by their turn and point (report.json reidentified: 90.0 and 180.0
+    degrees, the axis and point to 0.1 deg and 0.5 mm), keeps every row, and its held-out
+    error is the sensor's noise; without (--no-reidentify) the 14 rows are rejected."""
+    from scipy.spatial.transform import Rotation
+
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                         "--observations", "poses", "--seed", "6", "--random", "80",
+                         "--heldout", "16")
+    assert code == 0
+    for part in ("captures", "heldout"):
+        _one_chain(sim / part, tmp_path / part, "right", "right_wrist_yaw_link")
+    ids = [ln.split(",")[0] for ln in
+           (tmp_path / "captures" / "poses.csv").read_text().splitlines()[1:]]
+
+    def motion(axis, deg, point):
+        P = np.eye(4)
+        P[:3, :3] = Rotation.from_euler(axis, deg, degrees=True).as_matrix()
+        P[:3, 3] = np.array(point) - P[:3, :3] @ np.array(point)
+        return P
+
+    a, b = motion("x", 90, [0.0, 0.02, 0.01]), motion("z", 180, [0.01, 0.03, 0.0])
+    flipped = {**{i: a for i in ids[6:11]}, **{i: b for i in ids[18:23]},
+               **{i: a for i in ids[30:34]}}
+    _reidentified(tmp_path / "captures" / "poses.csv", flipped)
+    code, out, _ = run_cli(capsys, "fit", "g1", tmp_path / "captures", "-o", tmp_path / "fit",
+                           "--validate", tmp_path / "heldout")
+    rep = json.loads((tmp_path / "fit" / "report.json").read_text())
+    assert code == 0 and "re-identified: 9 rows" in out and "turned 180.0 deg" in out, out
+    got = sorted(rep["reidentified"], key=lambda e: e["turn_deg"])
+    assert [len(e["rows"]) for e in got] == [9, 5]
+    assert sorted(got[0]["rows"]) == sorted(i for i in flipped if flipped[i] is a)
+    for e, (axis, deg, point) in zip(got, ((0, 90, [0.0, 0.02, 0.01]),
+                                           (2, 180, [0.01, 0.03, 0.0])), strict=True):
+        assert abs(e["turn_deg"] - deg) < 0.1 and abs(abs(e["axis"][axis]) - 1) < 1e-3, e
+        on = np.array(point) - (np.array(point) @ np.eye(3)[axis]) * np.eye(3)[axis]
+        assert np.linalg.norm(np.array(e["point_m"]) - on) < 5e-4, e
+    assert all(i["used"] for i in rep["images"])
+    held = rep["accuracy"]["validation"]["mean_mm"]
+    assert held < 0.15, held  # a tracker's 0.05 mm a coordinate: 0.08 mm in 3-D
+    code, out, _ = run_cli(capsys, "fit", "g1", tmp_path / "captures", "-o", tmp_path / "no",
+                           "--no-reidentify")
+    rep = json.loads((tmp_path / "no" / "report.json").read_text())
+    assert "reidentified" not in rep
+    assert sorted(i["image"] for i in rep["images"] if not i["used"]) == sorted(flipped)
+    # evaluate names them too (scored as measured), and no run or outlier beside
+    code, out, _ = run_cli(capsys, "evaluate", "g1", tmp_path / "captures", "--calibration",
+                           tmp_path / "fit" / "report.json", "-o", tmp_path / "ev.json")
+    ev = json.loads((tmp_path / "ev.json").read_text())
+    assert [d["kind"] for d in ev["diagnosis"]] == ["reidentified"] * 2, ev["diagnosis"]
+    assert sorted(r for e in ev["reidentified"] for r in e["rows"]) == sorted(flipped)

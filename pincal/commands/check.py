@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from ..identify.reregister import reregister as reregister_placements
 from ..model.calibration import CHECK_RATIO, Calibration
-from ..model.ranges import captured_range, outside
+from ..model.ranges import captured_range, outside, row_joints
 from ..options import FitOptions
 from ..outputs.exports import camera_info as write_camera_info
 from ..outputs.folder import check_out_folder
@@ -114,8 +114,9 @@ def check(urdf: str | Path, captures: str | Path, calibration,
         "images": rows}
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:  # a verdict at poses the calibration never saw is an extrapolation's
-        result["outside_captured"] = outside(chain.kin, data.observations.joint_values,
-                                             *span).summary()
+        result["outside_captured"] = outside(
+            chain.kin, data.observations.joint_values, *span,
+            moves=row_joints(chain.kin, cal.tree, data.observations.target)).summary()
     if verdict == "changed" and Path(str(cal.where)).is_file():
         result.update(what_changed(urdf, captures, cal.where, opts))
     rep = cal.report

@@ -23,11 +23,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..errors import InputError
+from ..identify.reidentified import clusters
+from ..identify.reidentified import entries as reid_entries
+from ..identify.reidentified import lines as reid_lines
 from ..identify.reregister import reregister as reregister_placements
-from ..inputs.captures import read_capture
+from ..inputs.captures import parse_board, read_capture
 from ..inputs.limits import check_joint_limits
+from ..inputs.subtree import need_posture, onto_tree
 from ..model.calibration import CHECK_RATIO, Calibration
-from ..model.ranges import captured_range, outside, outside_lines
+from ..model.ranges import captured_range, outside, outside_lines, row_joints
 from ..observe.record import observe
 from ..options import FitOptions
 from ..outputs.report.build import errors_by_row
@@ -37,21 +41,35 @@ from ..outputs.report.diagnosis import RATIO, diagnose
 def observed(cal: Calibration, urdf, captures, progress_factory=None,
              reestimate: bool = False):
     """A capture folder observed for a calibration: (its chain on ``urdf``, observations,
-    rows, capture); the folder's tool frame, mount and kind must be the calibration's, and its
-    images are read with the calibration's intrinsics (``reestimate``: with the folder's own
-    when it has intrinsics/ images: calibrated from those and its robot images)."""
+    rows, capture); the folder's kind must be the calibration's, its tool frame and mount too
+    (a tree's: the folder is the tree, or one of its chains or some of its targets,
+    :mod:`pincal.inputs.subtree`), and its images are read with the calibration's intrinsics
+    (``reestimate``: with the folder's own when it has intrinsics/ images: calibrated from
+    those and its robot images)."""
     capture = read_capture(captures)
-    for what, theirs, ours in (("tool_frame", capture.tool_frame, cal.tool_frame),
-                               ("mount", capture.mount, cal.mount_name),
-                               ("observations", capture.observations, cal.kind)):
+    if capture.observations != cal.kind:
+        raise InputError(f"{capture.yaml_path}: observations '{capture.observations}' differs "
+                         f"from the calibration's '{cal.kind}'", culprit=str(capture.yaml_path))
+    tree = cal.tree
+    chain = cal.chain(urdf)
+    sub, boards = None, ()
+    if tree is not None:  # a folder of part of the tree: its rows in the tree's terms
+        boards = tuple(parse_board(t["board"], cal.where)
+                       for t in cal.report.get("targets", ()) if "board" in t)
+        sub = onto_tree(capture, tree, chain.kin, boards)
+        if sub is not None:
+            need_posture(sub, cal.terms(chain.kin), chain.kin)
+            capture = sub.capture
+    checks = () if tree is not None else (("tool_frame", capture.tool_frame, cal.tool_frame),
+                                          ("mount", capture.mount, cal.mount_name))
+    for what, theirs, ours in checks:
         if theirs != ours:
             raise InputError(f"{capture.yaml_path}: {what} '{theirs}' differs from the "
                              f"calibration's '{ours}'", culprit=str(capture.yaml_path))
-    if cal.tree is not None and capture.tree != cal.tree:
-        raise InputError(f"{capture.yaml_path}: its targets and sensor_frame "
-                         f"({capture.tree.to_dict()}) differ from the calibration's "
-                         f"({cal.tree.to_dict()})", culprit=str(capture.yaml_path))
-    chain = cal.chain(urdf)
+    if tree is None and capture.tree is not None:
+        raise InputError(f"{capture.yaml_path}: a tree's capture (targets), the calibration "
+                         f"is of one chain (tool_frame '{cal.tool_frame}')",
+                         culprit=str(capture.yaml_path))
     capture.joint_values(chain.kin)
     intr = cal.intrinsics
     if reestimate and capture.observations == "images" and capture.intrinsics_images:
@@ -59,6 +77,8 @@ def observed(cal: Calibration, urdf, captures, progress_factory=None,
     obs = observe(capture, progress_factory,
                   intrinsics=None if intr is None else (intr.K, intr.dist),
                   chain_joints=chain.kin.joint_names)
+    if sub is not None:
+        obs = sub.observations(obs, tree, boards)
     Q = obs.joint_values(chain.kin)
     check_joint_limits(chain.kin, Q, obs.names, obs.table_of)
     data = obs.chain_data(Q)
@@ -188,7 +208,7 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     out = {"captures": str(capture.root), "calibration": cal.where, "observations": cal.kind,
            "n_rows": obs.n_rows, "n_used": int(len(data.rows)), "urdf": chain.urdf,
            "reregistered": bool(reregister), "placement": placement, "label": capture.label}
-    per_row = {}
+    per_row, found = {}, []
     with threadpool_limits(limits=1, user_api="blas"):
         for label, model, x, free in cal.models(chain, obs.markers):
             if reregister or (label == "after" and session is None):
@@ -205,6 +225,8 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
             totals, rows = errors_by_row(model, x, data)
             out[label] = totals
             per_row[label] = rows
+            if label == "after" and cal.kind == "poses":
+                found = clusters(model, x, data.observations, data.rows)
     images = []
     k_of = {int(i): k for k, i in enumerate(data.rows)}
     for i, name in enumerate(obs.names):
@@ -217,10 +239,20 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
         images.append(entry)
     out["images"] = images
     out["diagnosis"] = rows_diagnosis(cal.kind, images)
+    if cal.kind == "poses" and found:  # a marker body re-identified (as fit names it)
+        names = None if obs.tree is None else [t.name for t in obs.tree.targets]
+        out["reidentified"] = reid_entries(found, obs.names, names)
+        out["diagnosis"] = [{"kind": "reidentified", "rows": e["rows"], "message": ln}
+                            for e, ln in zip(out["reidentified"],
+                                             reid_lines(out["reidentified"], False),
+                                             strict=True)] + [
+            d for d in out["diagnosis"]  # a run or outliers that are those rows: named once
+            if not set(d.get("rows", ())) <= {r for e in out["reidentified"] for r in e["rows"]}]
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
-        out["outside_captured"] = outside(chain.kin, data.observations.joint_values,
-                                          *span).summary()
+        out["outside_captured"] = outside(
+            chain.kin, data.observations.joint_values, *span,
+            moves=row_joints(chain.kin, cal.tree, data.observations.target)).summary()
     nominal = against_nominal(out)
     if nominal is not None:
         out["against_nominal"] = nominal

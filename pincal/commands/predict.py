@@ -24,7 +24,7 @@ import numpy as np
 from ..identify.accuracy import PointSpec, TaskAccuracy, per_unit, task_accuracy
 from ..inputs.task import read_task
 from ..model.calibration import Calibration
-from ..model.ranges import captured_range, outside
+from ..model.ranges import captured_range, outside, row_joints
 
 
 def unseen_text(cal_or_report: dict) -> dict:
@@ -55,7 +55,8 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
                         fm.names, target, cal.pose_noise())
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
-        acc = replace(acc, outside=outside(chain.kin, Q, *span))
+        acc = replace(acc, outside=outside(chain.kin, Q, *span,
+                                           moves=row_joints(chain.kin, cal.tree, target)))
     return ids, chain.kin.readings(Q), acc, list(chain.kin.reading_names)
 
 

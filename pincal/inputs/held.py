@@ -36,6 +36,13 @@ def with_held(cap, held, ypath: Path):
                                key=f"held_joints.{name}")
         names.append(name)
         values.append(number_value(v, ypath, f"held_joints.{name}"))
+    return replace(with_columns(cap, names, values), held_joints=tuple(names))
+
+
+def with_columns(cap, names, values):
+    """``cap`` with a column per joint of ``names``, its one value of ``values`` [rad or m] in
+    every row of the joint table (and of the measured table)."""
+    names = tuple(names)
     N = len(cap.joint_table)
     table = np.hstack([np.asarray(cap.joint_table, float).reshape(N, -1),
                        np.tile(np.array(values, float), (N, 1))])
@@ -46,5 +53,4 @@ def with_held(cap, held, ypath: Path):
         measured = replace(measured, joint_header=header, joint_table=np.hstack(
             [np.asarray(measured.joint_table, float).reshape(M, -1),
              np.tile(np.array(values, float), (M, 1))]))
-    return replace(cap, joint_header=header, joint_table=table, measured=measured,
-                   held_joints=tuple(names))
+    return replace(cap, joint_header=header, joint_table=table, measured=measured)

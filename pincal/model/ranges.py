@@ -58,15 +58,30 @@ def captured_range(report: dict, n: int) -> tuple[np.ndarray, np.ndarray] | None
     return np.asarray(lo, float), np.asarray(hi, float)
 
 
-def outside(kin, Q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Outside:
-    """:class:`Outside` of the poses Q (N, n, chain order) for the range [lo, hi]."""
+def outside(kin, Q: np.ndarray, lo: np.ndarray, hi: np.ndarray, moves=None) -> Outside:
+    """:class:`Outside` of the poses Q (N, n, chain order) for the range [lo, hi]; ``moves``
+    (N, n) bool: the joints that move each row's measurement (a tree's, :func:`row_joints`),
+    the others not judged (the other arm's reading moves nothing a row of this hand sees)."""
     Q = np.asarray(Q, float).reshape(-1, len(lo))
     ex = np.maximum(np.maximum(lo[None, :] - Q, Q - hi[None, :]), 0.0)
+    if moves is not None:
+        ex = np.where(np.asarray(moves, bool).reshape(ex.shape), ex, 0.0)
     k = np.argmax(ex, axis=1) if ex.size else np.zeros(len(Q), int)
     by = ex[np.arange(len(Q)), k] if ex.size else np.zeros(len(Q))
     names = list(kin.joint_names)
     return Outside(by, [names[j] if b > INSIDE else "" for j, b in zip(k, by, strict=True)],
                    {c.name: c.kind == "prismatic" for c in kin.chain})
+
+
+def row_joints(kin, tree, target) -> np.ndarray | None:
+    """(N, n) bool: the chain joints that move each row's target or the sensor carrying the
+    camera (``tree`` a :class:`pincal.model.placement.Tree`, ``target`` each row's index into
+    its targets); None for a chain (every joint moves every row)."""
+    if tree is None or target is None:
+        return None
+    sensor = kin.supports(tree.sensor_frame) if tree.carried else np.zeros(kin.n, bool)
+    per = np.array([kin.supports(t.frame) | sensor for t in tree.targets])
+    return per[np.asarray(target, int)]
 
 
 def outside_lines(summary: dict | None, where: str) -> list[str]:

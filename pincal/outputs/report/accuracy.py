@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 
 from ...model.geometry import without_rigid_motion
-from ...model.ranges import outside
+from ...model.ranges import outside, row_joints
 
 
 def tool_position_std(T: np.ndarray, J_world: np.ndarray, cov_joints: np.ndarray) -> np.ndarray:
@@ -109,4 +109,5 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
                         fine.identifiability.directions, fine.identifiability.explanations,
                         list(pm.names), target, fine.pose_noise)
     seen = fo.data.observations.joint_values
-    return replace(acc, outside=outside(fo.kin, Q, seen.min(axis=0), seen.max(axis=0)))
+    return replace(acc, outside=outside(fo.kin, Q, seen.min(axis=0), seen.max(axis=0),
+                                        moves=row_joints(fo.kin, obs.tree, target)))

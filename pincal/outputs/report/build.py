@@ -754,6 +754,8 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     if getattr(fo, "per_session", None) is not None:
         rep["per_session"] = {**fo.per_session, "joints": {
             j: list(c) for j, c in fo.per_session["joints"].items()}}
+    if getattr(fo, "reidentified", None):
+        rep["reidentified"] = fo.reidentified
     rep["model"] = model_entry(fo, opts)
     rep["diagnosis"] = diagnose(rep) + disagreeing_sessions(rep.get("sessions")) + repeated_poses(
         obs.names, obs.joint_table, obs.measured_sensor_T_target(),

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...identify.reidentified import lines as reidentified_lines
 from ...model.ranges import outside_lines
 
 UNSEEN_MOVE = {"mm": 1.0, "deg": 0.1}
@@ -292,6 +293,7 @@ def fit_summary(rep: dict, out: Path) -> str:
     else:
         line += f"; residual std {rep['errors']['sigma_normalised']:.2f} x the stated noise"
     lines.append(line)
+    lines += [f"  re-identified: {ln}" for ln in reidentified_lines(rep.get("reidentified") or [])]
     lines += tree_lines(rep)
     lines += [f"DIAGNOSIS: {d['message']}" for d in rep.get("diagnosis", ())]
     lines += start_lines(rep)
