@@ -50,7 +50,10 @@ class FitOptions:
                       "compensation.yaml, calibrated.urdf holding the geometric fit",
                       choices=("geometric", "compliance", "lateral", "harmonic", "full", "auto"))
     model_joints: tuple = _opt((), "the chain joints that take the --model terms (default: the "
-                               "first three revolute ones: an arm's shoulder and elbow)",
+                               "first three revolute ones that move, an arm's shoulder and "
+                               "elbow, on a tree every one; compliance not on one whose "
+                               "gravity torque stays below 0.5 percent of the largest joint's, a "
+                               "vertical axis: report.json model.near_zero_torque)",
                                kind=str)
     weights: tuple = _opt((), "compliance from unit weights at these frames' origins instead of "
                           "the URDF's inertias (default for a URDF without inertias: the "

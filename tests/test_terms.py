@@ -269,3 +269,25 @@ def test_term_choice_and_refusals(tmp_path, capsys):
                      *extra])
         err = capsys.readouterr().err
         assert code == 2 and words in err and "Traceback" not in err, err
+
+
+def test_no_default_compliance_where_gravity_turns_nothing():
+    """A humanoid's torso and arm (TALOS: a vertical torso_1_joint first): by default its
+    compliance goes to the joints gravity turns, the vertical one named as left out (report.json
+    model.near_zero_torque) with its torque (zero to rounding); its lateral bend and harmonics
+    stay; `--model-joints` naming it keeps the old rule (a torque that does not vary drops)."""
+    from pincal.inputs.robots import example_robot_data_dir
+
+    urdf = example_robot_data_dir() / "talos_data" / "robots" / "talos_reduced.urdf"
+    kin = KinematicModel.from_urdf(urdf, "gripper_left_base_link")
+    Q = kin.random_joint_values(np.random.default_rng(0), 40)
+    ts = term_set(kin, Q, "full")
+    comp = [t.joint_name for t in ts.terms if t.kind == "compliance"]
+    assert comp == ["torso_2_joint", "arm_left_1_joint"], comp
+    assert [j for j, _ in ts.near_zero] == ["torso_1_joint"]
+    assert abs(ts.near_zero[0][1]) < 1e-9
+    assert "harmonic.torso_1_joint.sin1" in {t.name for t in ts.terms}
+    lat = term_set(kin, Q, "lateral")
+    assert {"torso_1_joint.lat1", "torso_1_joint.lat2"} <= {t.label for t in lat.terms}
+    named = term_set(kin, Q, "compliance", joints=[0, 1])
+    assert [t.joint_name for t in named.terms] == ["torso_2_joint"] and not named.near_zero

@@ -103,6 +103,9 @@ class TermSet:
     scales: tuple = ()
     """Per term, the largest |phi| over the fit's rows (1 for a harmonic): a coefficient's
     std times it is the joint angle it leaves uncertain (the identifiability's precision)."""
+    near_zero: tuple = ()
+    """((joint, its largest |torque| [N m, or per unit weight]), ...): joints left out of the
+    default compliance as their gravity torque stays near zero (:func:`gravity_joints`)."""
     _memo: dict = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
@@ -131,7 +134,7 @@ class TermSet:
         order = [k for b in BLOCKS for k, t in enumerate(self.terms) if t.block == b]
         scales = tuple(self.scales[k] for k in order) if self.scales else ()
         out = TermSet(tuple(self.terms[k] for k in order), self.gravity, self.payload,
-                      self.tool_frame, scales)
+                      self.tool_frame, scales, self.near_zero)
         out._memo = {key: phi[:, order] for key, phi in self._memo.items()}
         return out
 
@@ -293,6 +296,26 @@ def default_joints(kin, joint_values: np.ndarray, count: int = 3) -> list[int]:
     return revolute if getattr(kin, "is_tree", False) else revolute[:count]
 
 
+NEAR_ZERO_TORQUE = 0.005
+"""A joint whose gravity torque stays below this share of the largest joint's over the
+captured poses takes no compliance by default (a vertical or nearly vertical axis: a torso's
+yaw, an arm's base; its compliance would be an offset the data cannot tell from its zero)."""
+
+
+def gravity_joints(kin, probe, phi: np.ndarray) -> tuple[list[int], list[tuple[str, float]]]:
+    """The default joints of the compliance terms: of ``probe``'s (its compliance terms on the
+    default joints, phi (N, K) their torques on the rows: [N m], or per unit weight), those
+    whose torque reaches :data:`NEAR_ZERO_TORQUE` of the largest. Returns (chain indices,
+    [(joint, its largest |torque|)] left out as near zero)."""
+    big = {}
+    for k, t in enumerate(probe.terms):
+        if t.kind == "compliance":
+            big[t.joint] = max(big.get(t.joint, 0.0), float(np.abs(phi[:, k]).max()))
+    top = max(big.values(), default=0.0)
+    keep = [j for j in big if top > 0 and big[j] >= NEAR_ZERO_TORQUE * top]
+    return keep, [(kin.chain[j].name, big[j]) for j in big if j not in keep]
+
+
 def default_weights(kin, joint_values: np.ndarray) -> tuple[str, ...]:
     """Unit-weight frames for a URDF without inertias: the origins of the third and fifth
     joints that move (an arm's elbow and wrist centre), or the tool frame on a shorter
@@ -314,16 +337,18 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
     """The terms of ``--model`` (compliance; lateral: compliance and lateral compliance;
     harmonic; full: compliance and harmonic, on a tree lateral compliance too; geometric: none)
     on ``joints``
-    (chain indices; default :func:`default_joints`). Compliance from the URDF's inertias when it
-    has them, else from unit weights at ``weights`` (default :func:`default_weights`); a
-    compliant joint whose torque does not vary over the rows (a vertical first axis) is left
-    out (its compliance would be a constant offset: the geometry's). ``bounded``: each
+    (chain indices; default :func:`default_joints`, for compliance without those whose torque
+    about their axis stays near zero, :func:`gravity_joints`). Compliance from the
+    URDF's inertias when it has them, else from unit weights at ``weights`` (default
+    :func:`default_weights`); a compliant joint whose torque does not vary over the rows (a
+    vertical first axis) is left out (its compliance would be a constant offset: the
+    geometry's). ``bounded``: each
     harmonic judged over the rows' range of its joint (module docstring); False for a
     simulated truth, whose harmonics go on."""
     if model == "geometric":
         return TermSet((), tuple(gravity))
     js = list(default_joints(kin, joint_values) if joints is None else joints)
-    terms, columns = [], []
+    terms, columns, near_zero = [], [], []
     Q = np.ascontiguousarray(joint_values, dtype=float)
     if model in ("compliance", "lateral", "full"):
         inertial = kin.chain_mass() > 0 and weights is None
@@ -331,8 +356,16 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
         # lateral; and full on a tree (compliance, lateral and the harmonics)
         bend = model == "lateral" or (model == "full" and getattr(kin, "is_tree", False))
         kinds = ("compliance", *LATERAL) if bend else ("compliance",)
+        gj = js
+        if joints is None:  # by default the joints gravity turns (none with a vertical axis)
+            cprobe = TermSet(tuple(Term(j, kin.chain[j].name, "compliance", w)
+                                   for j in js for w in ws), tuple(gravity),
+                             payload if inertial else 0.0, kin.tool_frame)
+            gj, near_zero = gravity_joints(kin, cprobe, cprobe.basis(kin, joint_values))
+        # a lateral bend is no turn about the axis: a vertical joint's bearing still tilts
         probe = TermSet(tuple(Term(j, kin.chain[j].name, kind, w)
-                              for kind in kinds for j in js for w in ws
+                              for kind in kinds for j in (gj if kind == "compliance" else js)
+                              for w in ws
                               if kind == "compliance" or kin.chain[j].kind != "prismatic"),
                         tuple(gravity), payload if inertial else 0.0, kin.tool_frame)
         phi = probe.basis(kin, joint_values)
@@ -352,6 +385,7 @@ def term_set(kin, joint_values: np.ndarray, model: str, joints=None, weights=Non
     out = TermSet(tuple(terms), tuple(gravity), payload if inertial else 0.0, kin.tool_frame)
     phi = np.column_stack(columns) if columns else np.zeros((len(Q), 0))
     out._memo[(Q.shape, Q.tobytes())] = phi  # the torques computed once
+    out.near_zero = tuple(near_zero)
     out.scales = tuple(float(max(np.abs(phi[:, k]).max(), 1e-12)) if phi.size else 1.0
                        for k in range(len(terms)))
     return out.ordered()

@@ -511,6 +511,10 @@ def model_entry(fo, opts) -> dict:
             "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None,
             **({} if t.range is None else {"range": list(t.range)})})
     out["gravity"] = list(terms.gravity)
+    if terms.near_zero:  # left out of the default compliance: their torque stays near zero
+        unit = "N m" if terms.terms and terms.terms[0].weight is None else "m (per N)"
+        out["near_zero_torque"] = [{"joint": j, "max_torque": float(v), "unit": unit}
+                                   for j, v in terms.near_zero]
     out["payload_kg"], out["payload_frame"] = terms.payload, terms.tool_frame
     if fo.geometric is not None:  # calibrated.urdf's model: the geometric fit of the same rows
         g_model, g_fine = fo.geometric

@@ -230,6 +230,12 @@ def model_lines(rep: dict) -> list[str]:
         line += (f"; the largest joint change {np.degrees(big['max_effect']) * 1e3:.1f} mdeg "
                  f"({big['name']})")
     out.append(line)
+    gone = m.get("near_zero_torque") or []
+    if gone:
+        out.append("  no compliance for " + ", ".join(
+            f"{e['joint']} (gravity's torque at most {e['max_torque']:.3g} {e['unit']})"
+            for e in gone) + ": it stays near zero over the captured poses (a vertical axis); "
+            "--model-joints names the joints instead")
     g = (m.get("geometric") or {}).get("residuals") or {}
     metric = "px" if "px" in g else "position_mm"
     if g.get(metric):
