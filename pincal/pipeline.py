@@ -56,6 +56,7 @@ from .identify.start import HandEyeStart
 from .identify.variance import SessionNoise, fit_by_session
 from .inputs.captures import Capture, read_capture
 from .inputs.limits import check_joint_limits
+from .inputs.offpath import filled, need_posture
 from .model.chain import KinematicModel
 from .model.geometry import invert
 from .model.placement import Mount
@@ -524,6 +525,8 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         check_options(capture.observations, capture.mount, opts, capture.yaml_path)
         kin = chain_of(urdf, capture.tool_frame, capture.tree)
         check_tree(kin, capture.tree, capture.yaml_path)
+        capture = filled(capture, kin)  # a tree's empty cells: off their rows' paths
+        need_posture([capture], opts.model)
         capture.joint_values(kin)  # joint names checked before any image is decoded
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
                       max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
@@ -553,6 +556,8 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
         check_options(c.observations, c.mount, opts, c.yaml_path)
     kin = chain_of(urdf, folders[0].tool_frame, folders[0].tree)
     check_tree(kin, folders[0].tree, folders[0].yaml_path)
+    folders = [filled(c, kin) for c in folders]  # a tree's empty cells: off their rows' paths
+    need_posture(folders, opts.model)
     for c in folders:
         c.joint_values(kin)  # joint names checked before any image is decoded
     rec = observe_sessions(folders, progress_factory,

@@ -790,3 +790,52 @@ def test_a_marker_body_re_identified_in_clusters(tmp_path, capsys):
     ev = json.loads((tmp_path / "ev.json").read_text())
     assert [d["kind"] for d in ev["diagnosis"]] == ["reidentified"] * 2, ev["diagnosis"]
     assert sorted(r for e in ev["reidentified"] for r in e["rows"]) == sorted(flipped)
+
+
+def _blank_other_arm(path) -> None:
+    """poses.csv of a tree with each row's other arm left empty (not recorded)."""
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    head = rows[0]
+    for r in rows[1:]:
+        other = "right_" if r[1] == "left" else "left_"
+        for c, name in enumerate(head):
+            if name.startswith(other):
+                r[c] = ""
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+
+
+def test_a_tree_row_leaves_the_other_arm_empty(tmp_path, capsys):
+    """A pose sensor's rows of the G1 with the other arm's cells empty (each row records the
+    torso and its own arm): the fit is the fit of the complete rows (the other arm moves
+    nothing a row sees: the same corrections to 1e-9 m and rad); an empty cell of a joint on
+    the row's path is refused naming the row and the joint; a gravity model is refused naming
+    the joints not recorded (their weight bends the torso)."""
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                         "--observations", "poses", "--seed", "4", "--random", "40",
+                         "--heldout", "0")
+    assert code == 0
+    blank = tmp_path / "blank"
+    shutil.copytree(sim / "captures", blank)
+    _blank_other_arm(blank / "poses.csv")
+    for name, folder in (("full", sim / "captures"), ("blank", blank)):
+        code, out, err = run_cli(capsys, "fit", "g1", folder, "-o", tmp_path / f"fit-{name}")
+        assert code == 0, err
+    a, b = (json.loads((tmp_path / f"fit-{n}" / "report.json").read_text())
+            for n in ("full", "blank"))
+    ca, cb = (np.array([j["calibrated"] for j in r["chain"]]) for r in (a, b))
+    assert ca.shape == cb.shape and np.abs(ca - cb).max() < 1e-9, np.abs(ca - cb).max()
+    code, _, err = run_cli(capsys, "fit", "g1", blank, "-o", tmp_path / "c", "--model",
+                           "compliance")
+    assert code == 2 and "held_joints" in err and "left_shoulder_pitch_joint" in err, err
+    text = (blank / "poses.csv").read_text().splitlines()
+    head = text[0].split(",")
+    c = head.index("waist_roll_joint")
+    row = text[1].split(",")
+    row[c] = ""
+    text[1] = ",".join(row)
+    (blank / "poses.csv").write_text("\n".join(text) + "\n")
+    code, _, err = run_cli(capsys, "fit", "g1", blank, "-o", tmp_path / "bad")
+    assert code == 2 and f"row '{row[0]}@{row[1]}'" in err and "'waist_roll_joint'" in err, err

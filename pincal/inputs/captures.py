@@ -164,6 +164,9 @@ class Capture:
     """capture.yaml's ``session``: the folder's label as a session of a fit (report.json
     ``sessions[k].label``), by which ``evaluate`` and ``check`` find its placements; None: the
     folder's name."""
+    unrecorded: tuple[str, ...] = ()
+    """A tree's chain joints with empty cells, off their rows' paths, filled with 0
+    (:func:`pincal.inputs.offpath.filled`)."""
     held_joints: tuple[str, ...] = ()
     """capture.yaml ``held_joints``' names: joints not recorded, their columns (the last of
     ``joint_header``) the values given there."""
@@ -728,7 +731,7 @@ def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
 
     pos_std = number_value(_require(data, "position_std", ypath), ypath, "position_std", True)
     path = root / "points.csv"
-    t = read_points_csv(path)
+    t = read_points_csv(path, empty_joints=True)
     owner = []
     for m in t.markers:
         k = tree.marker_target(m)

@@ -124,9 +124,12 @@ def read_joints_csv(path: Path, images_dir: Path | None):
     return joints, tuple(names), np.array(values, dtype=float)
 
 
-def number_cell(path: Path, cell: str, lineno: int, column: str, finite: str = "finite") -> float:
+def number_cell(path: Path, cell: str, lineno: int, column: str, finite: str = "finite",
+                empty: float | None = None) -> float:
     """A cell as a finite number; else bad input naming the file, line and column (``finite``
-    words what it must be)."""
+    words what it must be); an empty cell is ``empty`` when one is given (NaN: not recorded)."""
+    if empty is not None and cell == "":
+        return empty
     try:
         v = float(cell)
     except ValueError:

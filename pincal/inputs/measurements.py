@@ -14,6 +14,7 @@ Every problem raises :class:`pincal.errors.CaptureError` naming the file, line a
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -163,7 +164,10 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
             raise CaptureError(str(path), f"id '{rid}' of target '{tname}' is empty or "
                                "repeated", line=lineno, column="id")
         used.add((rid, tname))
-        v = [number_cell(path, row[c], lineno, header[c]) for c in range(2, len(header))]
+        # a joint's cell may be empty: not recorded (off the row's target's path, checked
+        # with the URDF: pincal.inputs.offpath)
+        v = [number_cell(path, row[c], lineno, header[c], empty=None if c < 9 else math.nan)
+             for c in range(2, len(header))]
         _check_quaternion(path, v, lineno)
         ids.append(f"{rid}@{tname}")
         poses.append(v)
@@ -174,7 +178,9 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
             np.array(target, int))
 
 
-def read_points_csv(path: Path) -> PointTable:
+def read_points_csv(path: Path, empty_joints: bool = False) -> PointTable:
+    """points.csv (docs/spec.md 1b); ``empty_joints``: a joint's empty cell is NaN, not
+    recorded (a tree's, off the row's target's path: :mod:`pincal.inputs.offpath`)."""
     header, joints, body = _rows(path, POINT_COLUMNS, "measured point")
     ids, table, markers = [], [], []
     first_line: dict = {}
@@ -191,13 +197,14 @@ def read_points_csv(path: Path) -> PointTable:
                                line=lineno, column="point")
         seen.add((rid, marker))
         xyz = [number_cell(path, row[c], lineno, header[c]) for c in (2, 3, 4)]
-        q = [number_cell(path, row[c], lineno, header[c]) for c in range(5, len(header))]
+        q = [number_cell(path, row[c], lineno, header[c],
+                         empty=math.nan if empty_joints else None) for c in range(5, len(header))]
         if rid not in first_line:
             first_line[rid] = lineno
             index_of[rid] = len(ids)
             ids.append(rid)
             table.append(q)
-        elif not np.allclose(table[index_of[rid]], q, rtol=0, atol=1e-12):
+        elif not np.allclose(table[index_of[rid]], q, rtol=0, atol=1e-12, equal_nan=True):
             raise CaptureError(str(path), f"id '{rid}' has other joint readings than on line "
                                f"{first_line[rid]}: rows of one id are one robot pose",
                                line=lineno)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from .held import with_columns
+from .offpath import terms_need_posture
 
 
 @dataclass(frozen=True)
@@ -129,21 +130,8 @@ def _targets(tree) -> str:
 
 
 def need_posture(sub: SubTree | None, terms, kin) -> None:
-    """Refuse zero columns where the calibration's gravity terms would read them: compliance
-    and lateral terms from the inertias take the torque of the whole posture (the other arm's
-    weight on the torso), and those of a unit weight at a frame the posture of that frame's
-    path, which a joint not recorded would invent. ``terms``: the calibration's
+    """Refuse zero columns where the calibration's gravity terms would read them
+    (:func:`pincal.inputs.offpath.terms_need_posture`). ``terms``: the calibration's
     :class:`pincal.model.terms.TermSet` on the tree ``kin``, or None."""
-    if sub is None or not sub.filled or terms is None:
-        return
-    filled = np.array([cj.name in sub.filled for cj in kin.chain])
-    gravity = [t for t in terms.terms if t.block in ("compliance", "lateral")
-               and (t.weight is None or np.any(kin.supports(t.weight) & filled))]
-    if gravity:
-        where = str(sub.capture.yaml_path)
-        raise InputError(
-            f"{where}: the calibration's {gravity[0].block} terms take gravity's torque over "
-            f"the whole posture, and the folder does not record "
-            f"{', '.join(sub.filled[:4])}{', ...' if len(sub.filled) > 4 else ''}: give their "
-            "values (capture.yaml held_joints: {NAME: value}), or score a fit without them "
-            "(fit --model geometric)", culprit=where)
+    if sub is not None:
+        terms_need_posture(sub.filled, terms, kin, str(sub.capture.yaml_path))
