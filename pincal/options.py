@@ -190,7 +190,8 @@ class FitOptions:
                                      "placements; replaces --max-rms-px there): most median "
                                      "distance of the target from where the tool poses put it; "
                                      "beyond any robot's own error the result is wrong (the "
-                                     "wrong mount, poses that are not the images')")
+                                     "wrong mount, poses that are not the images'); at least "
+                                     "3x the error the robot's tolerances predict at the rows")
     max_robot_error_deg: float = _opt(2.0, "hand-eye gate [deg]: the same for the target's "
                                       "orientation (images: each board's own PnP pose)")
     max_std_mm: float = _opt(5.0, "gate [mm]: most predicted tool position std over the captured "

@@ -464,9 +464,17 @@ def hand_eye_budget(fo: FitOutcome, opts: FitOptions) -> dict:
     (:mod:`pincal.identify.handeye_check`): detection, the lens (the same fit with the
     intrinsics refined, when they were held), the robot's own error."""
     from .identify.handeye_check import image_budget, measured_budget
+    from .identify.robot_error import tolerance_error
+    from .inputs.toolposes import POSE_JOINTS
 
+    o, tree = fo.data.observations, fo.observations.tree
+    own = None  # tool poses (--hand-eye): no kinematics whose tolerances could say
+    if tuple(fo.observations.joint_header) != tuple(POSE_JOINTS):
+        own = tolerance_error(fo.kin, o.joint_values, fo.observations.tolerances, opts,
+                              None if tree is None or o.target is None
+                              else [tree.targets[int(k)].frame for k in o.target])
     if fo.observations.kind != "images":
-        return measured_budget(fo)
+        return {**measured_budget(fo), "tolerance": own}
     from .model.camera import Intrinsics
     from .vision.pnp import board_pose
 
@@ -485,7 +493,7 @@ def hand_eye_budget(fo: FitOutcome, opts: FitOptions) -> dict:
             r = other.model.residuals(other.fine.x, other.data.observations).reshape(-1, 2)
             d = np.linalg.norm(r[other.fine.inliers], axis=1)
             refined = float(np.sqrt(np.mean(d ** 2))) if d.size else None
-    return image_budget(fo, intr, board_pose, refined)
+    return {**image_budget(fo, intr, board_pose, refined), "tolerance": own}
 
 
 # ------------------------------------------------------------------------------ fit

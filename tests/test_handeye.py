@@ -232,3 +232,59 @@ def test_a_closed_form_that_finds_too_few_motions_is_none_and_opencv_keeps_quiet
     assert any(v is not None for v in got.values())
     out, err = capfd.readouterr()
     assert "ERROR" not in out + err and "calibrateHandEye" not in out + err
+
+
+def _g1_off(path, turn: float):
+    """The G1's URDF with seven joints' origins (the shoulders' and elbows' pitch, the waist's
+    roll, the wrists' pitch) turned ``turn`` rad about x and y: a robot whose own kinematics
+    are off by that, as a nominal URDF."""
+    import re
+
+    text = robot("g1").urdf.read_text()
+    for name in ("left_shoulder_pitch_joint", "left_elbow_joint", "right_shoulder_pitch_joint",
+                 "right_elbow_joint", "waist_roll_joint", "left_wrist_pitch_joint",
+                 "right_wrist_pitch_joint"):
+        i = text.index(f'<joint name="{name}"')
+        j = text.index("</joint>", i)
+        seg = text[i:j]
+        m = re.search(r'rpy="([^"]*)"', seg)
+        if m:
+            r = [float(v) for v in m.group(1).split()]
+            rpy = f'rpy="{r[0] + turn!r} {r[1] + turn!r} {r[2]!r}"'
+            seg = seg[:m.start()] + rpy + seg[m.end():]
+        else:
+            seg = seg.replace("<origin ", f'<origin rpy="{turn} {turn} 0" ', 1)
+        text = text[:i] + seg + text[j:]
+    path.write_text(text)
+    return path
+
+
+def test_a_robots_own_error_within_its_tolerances_is_no_wrong_mount(tmp_path, capsys):
+    """A hand-eye fit (--params placements) of a humanoid whose kinematics are off as a real
+    one's may be (the G1 with seven joints turned 50 mrad: 2.1 degrees at the hands, more than
+    --max-robot-error-deg's 2, the false alarm of a real humanoid): handed over, the limit
+    being 3x the 1.0 degree its declared tolerances predict at the rows (report.json
+    hand_eye.tolerance); at 80 mrad (3.5 degrees) the same tolerances call it wrong (exit 3,
+    naming them), and tolerances declared for such a robot (20 mrad a joint) accept it."""
+    sim = tmp_path / "sim"
+    assert main(["simulate", "g1", str(sim), "--observations", "poses", "--sensor-frame",
+                 "world", "--seed", "1", "--random", "40", "--heldout", "0"]) == 0
+    code = main(["fit", str(_g1_off(tmp_path / "off5.urdf", 0.05)), str(sim / "captures"),
+                 "-o", str(tmp_path / "a"), "--params", "placements"])
+    capsys.readouterr()
+    he = json.loads((tmp_path / "a" / "report.json").read_text())["hand_eye"]
+    assert code == 0 and he["ok"] and he["robot_deg"] > 2.0, he
+    assert 0.8 < he["tolerance"]["orientation_deg"] < 1.3, he["tolerance"]
+    off8 = _g1_off(tmp_path / "off8.urdf", 0.08)
+    code = main(["fit", str(off8), str(sim / "captures"), "-o", str(tmp_path / "b"),
+                 "--params", "placements"])
+    err = capsys.readouterr().err
+    assert code == 3 and "the robot's tolerances predict" in err, err
+    doc = yaml.safe_load((sim / "captures" / "capture.yaml").read_text())
+    doc["tolerances"] = {**doc.get("tolerances", {}), "rotation_mrad": 20.0,
+                         "offset_mrad": 20.0}
+    (sim / "captures" / "capture.yaml").write_text(yaml.safe_dump(doc))
+    code = main(["fit", str(off8), str(sim / "captures"), "-o", str(tmp_path / "c"),
+                 "--params", "placements"])
+    capsys.readouterr()
+    assert code == 0

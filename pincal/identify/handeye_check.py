@@ -16,7 +16,10 @@ A right result limited by the robot or the lens is handed over; a wrong one is n
 when the tool poses and the images disagree by more than any robot's own error: the median over
 images of the board's distance from where the tool poses put it (the image residual as mm at
 the board) above ``max_robot_error_mm``, or of the angle above ``max_robot_error_deg`` (the
-wrong mount declared, poses that are not these images', a board the robot does not carry);
+wrong mount declared, poses that are not these images', a board the robot does not carry), each
+limit at least :data:`ROBOT_SIGMAS` x the error the robot's own tolerances predict at the rows
+(:mod:`pincal.identify.robot_error`: a humanoid whose joints sit as their tolerances allow
+shows 2 degrees at the hand, and is no wrong mount);
 or when the diagnosis finds a run of rows fitting several times worse than the rest (a board or
 camera moved during the capture) or rows at one pose seeing the board apart.
 """
@@ -109,23 +112,48 @@ def measured_budget(fo) -> dict:
     return out
 
 
+ROBOT_SIGMAS = 3.0
+"""The gate's limit is at least this many times the robot's own error its tolerances predict
+(:mod:`pincal.identify.robot_error`): a robot as its tolerances allow raises no alarm."""
+
+
+def limits(budget: dict, opts) -> tuple[float, float, tuple[str, str]]:
+    """(mm, deg, (words, words)): the gate's limits, the larger of ``--max-robot-error-*`` and
+    :data:`ROBOT_SIGMAS` x the tolerances' figure (``budget['tolerance']``), and the words
+    naming the latter when it is the limit."""
+    own = budget.get("tolerance") or {}
+    mm, deg = opts.max_robot_error_mm, opts.max_robot_error_deg
+    words = ["", ""]
+    if own.get("position_mm") and ROBOT_SIGMAS * own["position_mm"] > mm:
+        mm = ROBOT_SIGMAS * own["position_mm"]
+        words[0] = (f", or {ROBOT_SIGMAS:g}x the {own['position_mm']:.3g} mm the robot's "
+                    "tolerances predict")
+    if own.get("orientation_deg") and ROBOT_SIGMAS * own["orientation_deg"] > deg:
+        deg = ROBOT_SIGMAS * own["orientation_deg"]
+        words[1] = (f", or {ROBOT_SIGMAS:g}x the {own['orientation_deg']:.3g} deg the robot's "
+                    "tolerances predict")
+    return mm, deg, tuple(words)
+
+
 def judge(budget: dict, diagnosis: list, opts, tool_poses: bool) -> dict:
     """{ok, reasons, remedies} of a hand-eye result (module docstring): ``reasons`` say why it is
     wrong (empty: a right result), ``remedies`` what would remove the parts of its residual
     that the robot or the lens leave."""
     reasons, remedies = [], []
     mm, deg = budget.get("board_mm"), budget.get("robot_deg")
-    if mm is not None and mm > opts.max_robot_error_mm:
+    lim_mm, lim_deg, own = limits(budget, opts)
+    if mm is not None and mm > lim_mm:
         reasons.append(f"the tool poses and the measurements disagree by {mm:.1f} mm at the "
-                       f"target (median over rows), more than --max-robot-error-mm "
-                       f"{opts.max_robot_error_mm:g} mm, which no robot's own error reaches: "
-                       "the wrong mount declared, joint readings or tool poses that are not "
-                       "these rows', or a target the robot does not carry")
-    if deg is not None and np.isfinite(deg) and deg > opts.max_robot_error_deg:
+                       f"target (median over rows), more than {lim_mm:.3g} mm "
+                       f"(--max-robot-error-mm {opts.max_robot_error_mm:g}{own[0]}), which no "
+                       "robot's own error reaches: the wrong mount declared, joint readings or "
+                       "tool poses that are not these rows', or a target the robot does not "
+                       "carry")
+    if deg is not None and np.isfinite(deg) and deg > lim_deg:
         reasons.append(f"the target's orientation predicted from the tool poses is "
                        f"{deg:.2f} deg from its measured one (median over rows), more than "
-                       f"--max-robot-error-deg {opts.max_robot_error_deg:g} deg: the wrong "
-                       "mount declared, or poses that are not these rows'")
+                       f"{lim_deg:.3g} deg (--max-robot-error-deg {opts.max_robot_error_deg:g}"
+                       f"{own[1]}): the wrong mount declared, or poses that are not these rows'")
     for d in diagnosis:
         if d.get("kind") in ("run", "repeat"):
             reasons.append(f"the placement is not one over the capture: {d['message']}")
