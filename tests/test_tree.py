@@ -839,3 +839,45 @@ def test_a_tree_row_leaves_the_other_arm_empty(tmp_path, capsys):
     (blank / "poses.csv").write_text("\n".join(text) + "\n")
     code, _, err = run_cli(capsys, "fit", "g1", blank, "-o", tmp_path / "bad")
     assert code == 2 and f"row '{row[0]}@{row[1]}'" in err and "'waist_roll_joint'" in err, err
+
+
+def test_reregistration_sets_aside_rows_whose_marker_moved(tmp_path, capsys):
+    """The humanoid's run whose first six rows have the hand body's origin shifted 90 mm (a
+    marker moved, the orientation unchanged): evaluate --reregister scores the other rows as
+    it scores them without those six (the re-registration sets them aside: before, they pulled
+    the placements and took the others from 0.10 to 2.1 mm), the totals count them, and the
+    diagnosis names them as a run."""
+    from scipy.spatial.transform import Rotation
+
+    sim = tmp_path / "sim"
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                         "--observations", "poses", "--seed", "4", "--random", "40",
+                         "--heldout", "30")
+    assert code == 0
+    code, _, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / "fit")
+    assert code == 0
+    moved = tmp_path / "moved"
+    shutil.copytree(sim / "heldout", moved)
+    with (moved / "poses.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    for r in rows[1:7]:
+        q = [float(v) for v in r[5:9]]
+        R = Rotation.from_quat([*q[1:], q[0]]).as_matrix()
+        r[2:5] = [repr(float(v)) for v in np.array(r[2:5], float) + R @ [0.09, 0.0, 0.0]]
+    with (moved / "poses.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    ev = {}
+    for name, folder in (("clean", sim / "heldout"), ("moved", moved)):
+        code, _, _ = run_cli(capsys, "evaluate", "g1", folder, "--calibration",
+                             tmp_path / "fit" / "report.json", "--reregister", "-o",
+                             tmp_path / f"{name}.json")
+        assert code == 0
+        ev[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    first = {r[0] + "@" + r[1] for r in rows[1:7]}
+    err = {k: {i["image"]: i["position_mm_after"] for i in e["images"]} for k, e in ev.items()}
+    others = [n for n in err["clean"] if n not in first]
+    a, b = (np.sqrt(np.mean([err[k][n] ** 2 for n in others])) for k in ("clean", "moved"))
+    assert a < 0.15 and abs(b - a) < 0.05 * a, (a, b)
+    assert min(err["moved"][n] for n in first) > 50  # the totals count them
+    run = [d for d in ev["moved"]["diagnosis"] if d["kind"] == "run"]
+    assert run and set(run[0]["rows"]) == first, ev["moved"]["diagnosis"]

@@ -5,8 +5,11 @@ This is what ``pincal check`` and ``evaluate --reregister`` do with images taken
 calibration: a camera knocked or a board re-bolted changes the placements and nothing of the
 robot, so the placements are re-fitted before the kinematics are judged. The fit is least
 squares over the twists of the two blocks from the calibration's own placements (for tracked
-points the tracker's block only: the markers are held with the chain), then one pass of
-Huber's weights (a bad image or corner pulls with a bounded force). What the new observations
+points the tracker's block only: the markers are held with the chain), then
+:data:`IRLS_PASSES` passes of Huber's weights (a bad image or corner pulls with a bounded
+force), each setting aside the rows :data:`ROW_RATIO` times worse than the median row (a marker
+moved for a run of rows: fit names them, and so does evaluate's diagnosis; the totals still
+count them). What the new observations
 cannot tell apart is held at the calibration's values first (the identifiability analysis by
 rank over the placements' twists): with every joint axis parallel, a SCARA's or a gantry's, the
 camera and the board slide together along the common axis unseen, and a check had reported
@@ -72,6 +75,30 @@ def _moves(S0, G0, S, G) -> np.ndarray:
     return np.concatenate([C[:3, 3], rc, np.column_stack([G[:, :3, 3], rb]).ravel()])
 
 
+IRLS_PASSES = 3
+"""Passes of Huber's weights (each from the last one's solution)."""
+ROW_RATIO = 5.0
+"""A row whose RMS residual is this many times the median row's is set aside (a marker moved
+on the first rows of a run, a board knocked): one that is not pulls every placement (six rows
+of a 54 with the hand body's origin shifted 90 mm took the others from 0.10 to 2.1 mm)."""
+
+
+def _kept_rows(r: np.ndarray, obs) -> np.ndarray:
+    """(n_units,) bool: the units of the rows kept, all when more than half would go (no
+    majority to trust)."""
+    d2 = (r.reshape(-1, obs.group) ** 2).sum(axis=1)
+    idx = np.asarray(obs.image_index)
+    n = int(idx.max()) + 1 if idx.size else 0
+    c = np.bincount(idx, minlength=n)
+    rms = np.sqrt(np.bincount(idx, weights=d2, minlength=n) / np.maximum(c, 1))
+    seen = c > 0
+    med = float(np.median(rms[seen])) if seen.any() else 0.0
+    bad = seen & (rms > ROW_RATIO * med)
+    if med <= 0 or bad.sum() * 2 > seen.sum():
+        return np.ones(len(idx), bool)
+    return ~bad[idx]
+
+
 def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Reregistration:
     """Re-fit the placements (indices ``free`` of x) of ``model`` (its chain held) on ``obs``
     from ``x0`` (the calibration); ``errors(model, x)`` gives (totals, per row) of a model's
@@ -82,17 +109,21 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Re
     free = ident.free
     held, held_rows = errors(model, x0)
     S0, G0 = _placements(model, x0)
-    first = solve(model, obs, x0, free, opts)
-    r = model.residuals(first.x, obs)
-    scale = robust_sigma(r)
-    w = huber_weights(r, max(scale, 1e-12), group=obs.group)
-    fit = solve(model, obs, first.x, free, opts, weights=w)
-    x = fit.x
+    x = solve(model, obs, x0, free, opts).x
+    keep = np.ones(obs.n_units, bool)
+    for _ in range(IRLS_PASSES):  # Huber's weights, the rows far off the others set aside
+        r = model.residuals(x, obs)
+        w = huber_weights(r, max(robust_sigma(r[np.repeat(keep, obs.group)]), 1e-12),
+                          group=obs.group)
+        keep = _kept_rows(r, obs)
+        x = solve(model, obs, x, free, opts, weights=w * keep).x
     now, now_rows = errors(model, x)
     S, G = _placements(model, x)
-    # covariance of the free placements' twists
+    # covariance of the free placements' twists, on the rows kept
     r = model.residuals(x, obs)
-    J = model.residual_jacobian(x, obs)[1][:, free]
+    rows_kept = np.repeat(keep, obs.group)
+    J = model.residual_jacobian(x, obs)[1][rows_kept][:, free]
+    r = r[rows_kept]
     sigma = robust_sigma(r)
     H = J.T @ J
     cov = sigma ** 2 * np.linalg.pinv(H)
