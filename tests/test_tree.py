@@ -622,6 +622,16 @@ def test_sessions_of_a_tree_each_seeing_one_target(tmp_path, capsys, kind):
     capsys.readouterr()
 
 
+def _g1_poses(sim, capsys, seed: int, random: int, heldout: int):
+    """``pincal simulate g1 SIM`` with a pose sensor fixed in front (the humanoid's motion
+    capture: a row per pose and hand): SIM."""
+    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
+                         "--observations", "poses", "--seed", str(seed), "--random",
+                         str(random), "--heldout", str(heldout))
+    assert code == 0
+    return sim
+
+
 def _one_chain(src, dst, target: str, frame: str, board=None) -> None:
     """A tree's capture folder ``src`` as a folder of one of its chains: capture.yaml's
     tool_frame the target's frame (mount eye-to-hand, ``board`` the target's), the rows of that
@@ -681,11 +691,7 @@ def test_a_tracked_tree_scored_on_one_arm(tmp_path, capsys):
     sensor's noise, as the tree's own held-out rows of that hand; a fit with compliance (the
     left arm's weight bends the torso) refuses it naming the joints not recorded, and takes it
     with their values in capture.yaml held_joints."""
-    sim = tmp_path / "sim"
-    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
-                         "--observations", "poses", "--seed", "4", "--random", "40",
-                         "--heldout", "10")
-    assert code == 0
+    sim = _g1_poses(tmp_path / "sim", capsys, seed=4, random=40, heldout=10)
     for model in ("geometric", "compliance"):
         code, _, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / model,
                              "--model", model)
@@ -744,11 +750,7 @@ def test_a_marker_body_re_identified_in_clusters(tmp_path, capsys):
     error is the sensor's noise; without (--no-reidentify) the 14 rows are rejected."""
     from scipy.spatial.transform import Rotation
 
-    sim = tmp_path / "sim"
-    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
-                         "--observations", "poses", "--seed", "6", "--random", "80",
-                         "--heldout", "16")
-    assert code == 0
+    sim = _g1_poses(tmp_path / "sim", capsys, seed=6, random=80, heldout=16)
     for part in ("captures", "heldout"):
         _one_chain(sim / part, tmp_path / part, "right", "right_wrist_yaw_link")
     ids = [ln.split(",")[0] for ln in
@@ -812,11 +814,7 @@ def test_a_tree_row_leaves_the_other_arm_empty(tmp_path, capsys):
     nothing a row sees: the same corrections to 1e-9 m and rad); an empty cell of a joint on
     the row's path is refused naming the row and the joint; a gravity model is refused naming
     the joints not recorded (their weight bends the torso)."""
-    sim = tmp_path / "sim"
-    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
-                         "--observations", "poses", "--seed", "4", "--random", "40",
-                         "--heldout", "0")
-    assert code == 0
+    sim = _g1_poses(tmp_path / "sim", capsys, seed=4, random=40, heldout=0)
     blank = tmp_path / "blank"
     shutil.copytree(sim / "captures", blank)
     _blank_other_arm(blank / "poses.csv")
@@ -849,11 +847,7 @@ def test_reregistration_sets_aside_rows_whose_marker_moved(tmp_path, capsys):
     diagnosis names them as a run."""
     from scipy.spatial.transform import Rotation
 
-    sim = tmp_path / "sim"
-    code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world",
-                         "--observations", "poses", "--seed", "4", "--random", "40",
-                         "--heldout", "30")
-    assert code == 0
+    sim = _g1_poses(tmp_path / "sim", capsys, seed=4, random=40, heldout=30)
     code, _, _ = run_cli(capsys, "fit", "g1", sim / "captures", "-o", tmp_path / "fit")
     assert code == 0
     moved = tmp_path / "moved"
