@@ -17,7 +17,10 @@ joint readings as they are) in a temporary folder, and then, on the path a user 
   the geometric fit better than nominal, every model no worse than the geometric fit.
 
     python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --scale
-    python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --transfer
+    python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --transfer [--row-std]
+
+``--row-std`` writes the tracker's own per-reading std of x, y, z as poses.csv's std columns,
+which the fit weighs each row by beside each pose's own error (pincal.identify.row_noise).
 """
 
 from __future__ import annotations
@@ -57,8 +60,11 @@ def read_series(path: Path) -> dict[str, np.ndarray]:
     return {name: a[:, k] for k, name in enumerate(head)}
 
 
-def write_capture(cols: dict[str, np.ndarray], dst: Path, rows=None) -> Path:
-    """A pincal poses capture from the series' columns (rows: which, default all)."""
+def write_capture(cols: dict[str, np.ndarray], dst: Path, rows=None,
+                  row_std: bool = False) -> Path:
+    """A pincal poses capture from the series' columns (rows: which, default all);
+    ``row_std``: with the tracker's own per-reading std of x, y, z (poses.csv std_x, std_y,
+    std_z [m]), which the fit weighs each row by beside each pose's own error."""
     n = len(cols["measurement_x"])
     rows = np.arange(n) if rows is None else np.asarray(rows)
     p = np.stack([cols[f"measurement_{a}"] for a in "xyz"], 1) / 1000.0
@@ -67,9 +73,12 @@ def write_capture(cols: dict[str, np.ndarray], dst: Path, rows=None) -> Path:
     q = r.as_quat()  # x y z w
     q = np.concatenate([q[:, 3:], q[:, :3]], 1)
     dst.mkdir(parents=True, exist_ok=True)
-    out = ["id,x,y,z,qw,qx,qy,qz," + ",".join(JOINTS)]
+    std = (np.stack([cols[f"measurement_std_{a}"] for a in "xyz"], 1) / 1000.0 if row_std
+           else None)
+    out = ["id,x,y,z,qw,qx,qy,qz," + ("std_x,std_y,std_z," if row_std else "")
+           + ",".join(JOINTS)]
     for k, i in enumerate(rows):
-        vals = [*p[i], *q[i], *(cols[j][i] for j in JOINTS)]
+        vals = [*p[i], *q[i], *(std[i] if row_std else ()), *(cols[j][i] for j in JOINTS)]
         out.append(f"p{k:05d}," + ",".join(f"{v:.9g}" for v in vals))
     (dst / "poses.csv").write_text("\n".join(out) + "\n")
     (dst / "capture.yaml").write_text(
@@ -144,16 +153,20 @@ MODELS = ["geometric", "compliance", "lateral", "harmonic", "full", "auto"]
 def task_file(capture: Path, dst: Path) -> Path:
     """A task file (``id,<joint>...``) of a capture's joint readings, for ``predict``."""
     rows = (capture / "poses.csv").read_text().splitlines()
-    lines = ["id," + ",".join(JOINTS)] + [",".join([r.split(",")[0], *r.split(",")[8:]])
+    first = len(rows[0].split(",")) - len(JOINTS)  # the joints are the last columns
+    lines = ["id," + ",".join(JOINTS)] + [",".join([r.split(",")[0], *r.split(",")[first:]])
                                          for r in rows[1:]]
     dst.write_text("\n".join(lines) + "\n")
     return dst
 
 
-def main_transfer(data: Path, work: Path, models: list[str]) -> None:
+def main_transfer(data: Path, work: Path, models: list[str], row_std: bool = False) -> None:
     import csv
 
-    caps = {k: write_capture(read_series(data / v), work / k.lower()) for k, v in SERIES.items()}
+    caps = {k: write_capture(read_series(data / v), work / k.lower(), row_std=row_std)
+            for k, v in SERIES.items()}
+    if row_std:
+        print("the tracker's own per-reading std of x, y, z in poses.csv (std_x, std_y, std_z)")
     print("fit on one series, scored on the other (evaluate --reregister: the tracker was set "
           "up anew); predicted: predict's expected_mm RMS at the other series' poses")
     print(f"{'fit -> scored':14s} {'model':11s} {'fit s':>6s} {'nominal':>8s} {'held-out':>9s} "
@@ -208,12 +221,14 @@ def main():
     ap.add_argument("--transfer", action="store_true")
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--models", default=",".join(MODELS), help="for --transfer: which --model")
+    ap.add_argument("--row-std", action="store_true",
+                    help="for --transfer: poses.csv with the tracker's per-reading std columns")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="pincal-ur10-"))
     if args.scale:
         main_scale(args.data, work)
     if args.transfer:
-        main_transfer(args.data, work, args.models.split(","))
+        main_transfer(args.data, work, args.models.split(","), args.row_std)
 
 
 if __name__ == "__main__":

@@ -120,6 +120,10 @@ class FitOptions:
                                 "puts the board, the corners the image and the fit agree on "
                                 "kept, and the fit run again with them (images only, not from "
                                 "--observations)", flag="--no-recover")
+    row_std: bool = _opt(True, "measured poses with their own standard deviation per row "
+                         "(poses.csv std_x, std_y, std_z): weigh each row by its noise beside "
+                         "each pose's own error (report.json noise.rows); off, every row alike",
+                         flag="--no-row-std")
     reidentify: bool = _opt(True, "measured poses: rows whose target was measured as the same "
                             "body turned 20 degrees or more (a marker body re-identified, its "
                             "axes permuted), 3 or more agreeing on the turn, are taken back to "

@@ -50,6 +50,7 @@ from .identify.reidentified import entries as reid_entries
 from .identify.rough import (
     RoughModel,
 )
+from .identify.row_noise import row_scales
 from .identify.selection import PARAMS
 from .identify.stages import Start, check_tree, find_start, session_starts
 from .identify.start import HandEyeStart
@@ -109,6 +110,9 @@ class FitOutcome:
     """``--prior``: report.json ``prior`` (:func:`release_moved`)."""
     per_session: dict | None = None
     """``--per-session``: report.json ``per_session`` (:func:`_per_session_fit`)."""
+    row_noise: object = None
+    """poses.csv's own standard deviations and the weights they gave
+    (:class:`pincal.identify.row_noise.RowNoise`), or None."""
     reidentified: list | None = None
     """Rows whose target was measured re-identified: report.json ``reidentified``
     (:func:`reidentify`)."""
@@ -383,6 +387,17 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         rms = np.array([obs.images[i].rms_px for i in data.rows])
         s0 = float(np.median(rms))
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
+    row_noise = None
+    stds = getattr(obs.table, "stds", None) if obs.kind == "poses" else None
+    if stds is not None and opts.row_std:  # each row's own std, beside each pose's own error
+        first = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
+                         candidates=cand, min_images=opts.min_images,
+                         prior=intrinsics_prior(obs, model, opts),
+                         tolerance=tolerance_widths(kin, obs, model, opts))
+        row_noise = row_scales(model, first, data.observations, np.asarray(stds)[data.rows],
+                               obs.position_std)
+        data = replace(data, observations=replace(data.observations,
+                                                  row_scale=row_noise.scale))
     terms = getattr(model.full_parameters, "terms", None)
     geometric = None
     earlier_info = None
@@ -434,6 +449,7 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
     if model.full_parameters.per_session:
         fo.per_session = {"asked": list(opts.per_session), "from_diagnosis": [],
                           "joints": dict(model.full_parameters.per_session)}
+    fo.row_noise = row_noise
     fine.pose_noise = pose_noise_of(obs, model, data, fine)
     if obs.kind == "images" and fine.pose_noise is not None:
         # each image's own error counted: its corners are not independent of one another (with

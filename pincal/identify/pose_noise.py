@@ -60,8 +60,10 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
     rows = np.unique(idx)
     if kind != "images":
         r = model.residuals(fine.x, clean).reshape(-1, clean.group)
-        std = float(obs.position_std or 1.0)
-        e = r[:, :3] * std  # the position part, [m], in the sensor frame
+        if hasattr(clean, "physical"):  # poses: each row's own scale taken off
+            e = clean.physical(r)[:, :3]
+        else:
+            e = r[:, :3] * float(obs.position_std or 1.0)  # [m], in the sensor frame
         m = r.size
         c = m / max(m - p_eff, 1.0)
         C = c * (e.T @ e) / max(len(e), 1)

@@ -123,7 +123,7 @@ def refreshed(found: list[Cluster], model, x, observations, rows, measured) -> l
                       poses=np.asarray(measured, float)[list(c.rows)],
                       session=None if o.session is None else np.asarray(o.session)[idx],
                       target=None if o.target is None else np.asarray(o.target)[idx],
-                      image_index=np.arange(len(idx)))
+                      image_index=np.arange(len(idx)), row_scale=None)
         out.append(replace(c, P=chordal_mean(row_motions(model, x, sub))))
     return out
 

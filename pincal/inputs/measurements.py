@@ -39,6 +39,53 @@ class PoseTable:
     joint_header: tuple[str, ...]
     joint_table: np.ndarray
     """(N, J) readings in header order."""
+    stds: np.ndarray | None = None
+    """(N, 6) each row's own standard deviation of its x, y, z [m] and rotation-vector
+    components [rad] (poses.csv ``std_x, std_y, std_z[, std_rx, std_ry, std_rz]``: a tracker's
+    per-reading figures; NaN: not given, the stated noise); None without such columns."""
+
+
+STD_COLUMNS = ("std_x", "std_y", "std_z", "std_rx", "std_ry", "std_rz")
+"""poses.csv's columns of a row's own standard deviation (docs/spec.md 1b): position [m] and,
+optionally, rotation [rad]; not joints."""
+
+
+def split_stds(path: Path, header: list[str], joints: tuple[str, ...]):
+    """(the joint columns without STD_COLUMNS, their indices in ``header``, {std column: its
+    index in ``header``}); the position's three together or none, the rotation's three
+    together or none. ``joints``: the header's last columns (a joint may be named like a
+    fixed column: a gantry's ``x``, ``y``, ``z``)."""
+    first = len(header) - len(joints)
+    have = {c: first + joints.index(c) for c in STD_COLUMNS if c in joints}
+    for group in (STD_COLUMNS[:3], STD_COLUMNS[3:]):
+        given = [c for c in group if c in have]
+        if given and len(given) < 3:
+            missing = [c for c in group if c not in have]
+            raise CaptureError(str(path), f"column {given[0]} needs {', '.join(missing)} beside "
+                               "it: a row's own standard deviation is given per axis",
+                               line=1, column=given[0])
+    if any(c in have for c in STD_COLUMNS[3:]) and not any(c in have for c in STD_COLUMNS[:3]):
+        raise CaptureError(str(path), "std_rx, std_ry, std_rz need std_x, std_y, std_z",
+                           line=1, column="std_rx")
+    cols = [first + k for k, j in enumerate(joints) if j not in have]
+    return tuple(header[c] for c in cols), cols, have
+
+
+def row_stds(path: Path, row: list[str], lineno: int, have: dict) -> list[float]:
+    """A row's six standard deviations (NaN where not given), each a positive number or an
+    empty cell (not given)."""
+    out = []
+    for c in STD_COLUMNS:
+        if c not in have:
+            out.append(math.nan)
+            continue
+        v = number_cell(path, row[have[c]], lineno, c, "a finite standard deviation",
+                        empty=math.nan)
+        if not (math.isnan(v) or v > 0):
+            raise CaptureError(str(path), f"{row[have[c]]} is not a positive standard "
+                               "deviation", line=lineno, column=c)
+        out.append(v)
+    return out
 
 
 @dataclass(frozen=True)
@@ -131,20 +178,24 @@ def check_metres(path: Path, positions: np.ndarray, column: str = "x") -> None:
 
 def read_poses_csv(path: Path) -> PoseTable:
     header, joints, body = _rows(path, POSE_COLUMNS, "measured pose")
-    ids, poses, table, used = [], [], [], set()
+    joints, cols, have = split_stds(path, header, joints)
+    ids, poses, table, stds, used = [], [], [], [], set()
     for lineno, row in body:
         rid = row[0]
         if not rid or rid in used:
             raise CaptureError(str(path), f"id '{rid}' is empty or repeated", line=lineno,
                                column="id")
         used.add(rid)
-        v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, len(header))]
+        v = [number_cell(path, row[c], lineno, header[c]) for c in range(1, 8)]
         _check_quaternion(path, v, lineno)
         ids.append(rid)
         poses.append(v)
-        table.append(v[7:])
+        table.append([number_cell(path, row[c], lineno, header[c]) for c in cols])
+        if have:
+            stds.append(row_stds(path, row, lineno, have))
     check_metres(path, np.array([v[:3] for v in poses], float))
-    return PoseTable(tuple(ids), _poses(poses), joints, np.array(table))
+    return PoseTable(tuple(ids), _poses(poses), joints, np.array(table).reshape(len(ids), -1),
+                     np.array(stds, float) if have else None)
 
 
 def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
@@ -153,8 +204,9 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
     ``ID@TARGET``; each row's target index). A target that is none of ``tree``'s, or an (id,
     target) twice, is refused naming its line."""
     header, joints, body = _rows(path, ("id", "target", *POSE_COLUMNS[1:]), "measured pose")
+    joints, cols, have = split_stds(path, header, joints)
     names = [t.name for t in tree.targets]
-    ids, poses, table, target, used = [], [], [], [], set()
+    ids, poses, table, target, stds, used = [], [], [], [], [], set()
     for lineno, row in body:
         rid, tname = row[0], row[1]
         if tname not in names:
@@ -164,18 +216,20 @@ def read_tree_poses_csv(path: Path, tree) -> tuple[PoseTable, np.ndarray]:
             raise CaptureError(str(path), f"id '{rid}' of target '{tname}' is empty or "
                                "repeated", line=lineno, column="id")
         used.add((rid, tname))
-        # a joint's cell may be empty: not recorded (off the row's target's path, checked
-        # with the URDF: pincal.inputs.offpath)
-        v = [number_cell(path, row[c], lineno, header[c], empty=None if c < 9 else math.nan)
-             for c in range(2, len(header))]
+        v = [number_cell(path, row[c], lineno, header[c]) for c in range(2, 9)]
         _check_quaternion(path, v, lineno)
         ids.append(f"{rid}@{tname}")
         poses.append(v)
-        table.append(v[7:])
+        # a joint's cell may be empty: not recorded (off the row's target's path, checked
+        # with the URDF: pincal.inputs.offpath)
+        table.append([number_cell(path, row[c], lineno, header[c], empty=math.nan)
+                      for c in cols])
+        if have:
+            stds.append(row_stds(path, row, lineno, have))
         target.append(names.index(tname))
     check_metres(path, np.array([v[:3] for v in poses], float))
-    return (PoseTable(tuple(ids), _poses(poses), joints, np.array(table)),
-            np.array(target, int))
+    return (PoseTable(tuple(ids), _poses(poses), joints, np.array(table).reshape(len(ids), -1),
+                      np.array(stds, float) if have else None), np.array(target, int))
 
 
 def read_points_csv(path: Path, empty_joints: bool = False) -> PointTable:

@@ -121,18 +121,29 @@ class PoseObservations(_Units):
     """Session of each row, None for one session. Shape (N,)."""
     target: np.ndarray | None = None
     """A tree's target of each row, None for one target. Shape (N,)."""
+    row_scale: np.ndarray | None = None
+    """Per row, a factor on its residual (N,): the stated noise over the row's own
+    (:mod:`pincal.identify.row_noise`: poses.csv's std columns beside each pose's own error),
+    so that the residual is in units of each row's noise; None: every row at the stated."""
 
     group = 6
     """Residual components per unit: position (3) / position_std, rotation (3) /
-    orientation_std."""
+    orientation_std (times ``row_scale``)."""
     data_name = "the measured poses"
     in_pixels = False
 
+    def physical(self, r: np.ndarray) -> np.ndarray:
+        """The residual units (M, 6) in metres and radians: the scale taken off."""
+        r = np.asarray(r, float).reshape(-1, 6)
+        if self.row_scale is not None:
+            r = r / np.asarray(self.row_scale, float)[np.asarray(self.image_index)][:, None]
+        return r * np.array([self.position_std] * 3 + [self.orientation_std] * 3)
+
     def unit_errors(self, r: np.ndarray) -> dict:
         """{'position_m': (M,) [m], 'orientation_rad': (M,) [rad]} per row."""
-        r = np.asarray(r).reshape(-1, 6)
-        return {"position_m": np.linalg.norm(r[:, :3], axis=1) * self.position_std,
-                "orientation_rad": np.linalg.norm(r[:, 3:], axis=1) * self.orientation_std}
+        e = self.physical(r)
+        return {"position_m": np.linalg.norm(e[:, :3], axis=1),
+                "orientation_rad": np.linalg.norm(e[:, 3:], axis=1)}
 
     def __post_init__(self):
         if self.image_index is None:
@@ -141,7 +152,7 @@ class PoseObservations(_Units):
     def subset(self, keep: np.ndarray) -> PoseObservations:
         return PoseObservations(self.joint_values, self.poses, self.position_std,
                                 self.orientation_std, self.image_index[keep], self.session,
-                                self.target)
+                                self.target, self.row_scale)
 
 
 @dataclass(frozen=True)

@@ -739,11 +739,16 @@ class PoseModel(ChainModel):
         E = T[:, :3, :3] @ np.transpose(meas[:, :3, :3], (0, 2, 1))
         sp, so = obs.position_std, obs.orientation_std
         r = np.concatenate([(T[:, :3, 3] - meas[:, :3, 3]) / sp, log3s(E) / so], axis=1)
+        f = None if obs.row_scale is None else np.asarray(obs.row_scale, float)[idx]
+        if f is not None:  # each row in units of its own noise
+            r = r * f[:, None]
         if not jacobian:
             return UnitRows(r, None, None, None)
         B = np.zeros((len(idx), 6, 6))
         B[:, :3] = _point_rows(T[:, :3, 3], 1.0 / sp)
         B[:, 3:, 3:] = jlog3s(E) @ np.transpose(E, (0, 2, 1)) / so
+        if f is not None:
+            B *= f[:, None, None]
         return UnitRows(r, B, Xi, None)
 
 

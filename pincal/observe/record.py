@@ -342,7 +342,8 @@ class Observations:
         table = None
         t = self.table
         if isinstance(t, PoseTable):
-            table = PoseTable(names, t.poses[rows], t.joint_header, t.joint_table[rows])
+            table = PoseTable(names, t.poses[rows], t.joint_header, t.joint_table[rows],
+                              None if t.stds is None else t.stds[rows])
         elif isinstance(t, PointTable):
             new = {int(r): k for k, r in enumerate(rows)}
             sel = np.flatnonzero(np.isin(t.pose_index, rows))
@@ -375,6 +376,8 @@ class Observations:
                     row["target"] = self.tree.targets[int(self.row_target[i])].name
             elif self.kind == "poses":
                 row["pose"] = self.table.poses[i].tolist()
+                if self.table.stds is not None:  # NaN (not given) as null
+                    row["std"] = [None if np.isnan(v) else float(v) for v in self.table.stds[i]]
                 if self.row_target is not None:
                     row["target"] = self.tree.targets[int(self.row_target[i])].name
             else:
@@ -493,7 +496,11 @@ class Observations:
                                                     int))
         if kind == "poses":
             poses = np.array([r["pose"] for r in rows], float).reshape(len(rows), 4, 4)
-            return cls(**common, table=PoseTable(names, poses, header, table),
+            stds = None
+            if any("std" in r for r in rows):
+                stds = np.array([[np.nan if v is None else float(v) for v in
+                                  (r.get("std") or [None] * 6)] for r in rows], float)
+            return cls(**common, table=PoseTable(names, poses, header, table, stds),
                        position_std=pos_std, orientation_std=float(noise["orientation_std"]),
                        **tree)
         markers = tuple(str(m) for m in d["markers"])

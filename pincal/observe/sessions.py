@@ -180,8 +180,11 @@ def merge_sessions(records: list[Observations], camera_names=None,
                                       r.camera if several else None))
     table = None
     if isinstance(first.table, PoseTable):
+        stds = (None if all(r.table.stds is None for r in records) else np.vstack(
+            [r.table.stds if r.table.stds is not None else np.full((r.n_rows, 6), np.nan)
+             for r in records]))  # a session without the columns: its stated noise
         table = PoseTable(tuple(names), np.concatenate([r.table.poses for r in records]), header,
-                          np.vstack(tables))
+                          np.vstack(tables), stds)
     elif isinstance(first.table, PointTable):
         offsets = np.cumsum([0] + [r.n_rows for r in records])[:-1]
         # a tree's sessions may each see other targets' markers (the left arm one day, the

@@ -698,6 +698,8 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
     else:
         rep["noise"] = {"position_std_m": obs.position_std,
                         "orientation_std_rad": obs.orientation_std}
+    if getattr(fo, "row_noise", None) is not None:
+        rep["noise"] = {**(rep.get("noise") or {}), "rows": fo.row_noise.to_report()}
     if fine.pose_noise is not None:
         rep["noise"] = {**(rep.get("noise") or {}), **fine.pose_noise.to_report()}
         rep["errors"] = {"before": before, "rough": rough, "after": after,
