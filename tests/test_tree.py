@@ -705,6 +705,11 @@ def test_a_tracked_tree_scored_on_one_arm(tmp_path, capsys):
                   if ln.split(",")[1] == "right")
     assert ev["n_used"] == n_right >= 3 and ev["after"]["position_mm"]["rms"] < 0.15, ev
     assert ev["before"]["position_mm"]["rms"] > 5 * ev["after"]["position_mm"]["rms"]
+    # re-registered: the hand's target is seen, the other's held is no word on it
+    code, out, err = run_cli(capsys, "evaluate", "g1", tmp_path / "right", "--calibration",
+                             tmp_path / "geometric" / "report.json", "--reregister")
+    line = next(x for x in out.splitlines() if x.startswith("placements re-registered"))
+    assert code == 0 and "not seen" not in line, line
     code, _, err = run_cli(capsys, "evaluate", "g1", tmp_path / "right", "--calibration",
                            tmp_path / "compliance" / "report.json")
     assert code == 2 and "compliance terms" in err and "left_shoulder_pitch_joint" in err, err

@@ -446,6 +446,11 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
 
         held = list((ev.get("held_unseen") or {}).get("after") or {})
         sensor_block = ("camera_T_base", "camera_T_tool", "sensor_T_camera")
+        # a tree's targets these rows see: another's block held is no word on theirs
+        seen = {f"{i['target']}_T_board" for i in ev.get("images", ())
+                if i.get("found") and i.get("target")}
+        held = [h for h in held if not seen or h.split(".")[0].split("@")[0] in seen
+                or h.split(".")[0].split("@")[0] in sensor_block]
 
         def part(key: str, unit: str, fmt: str) -> str:
             """A move, or that these rows cannot tell it: held at the calibration's because
