@@ -155,3 +155,28 @@ def test_the_report_says_what_a_scara_cannot_tell(family_fits):
     merges = [e for e in told if e["kind"] == "merge"]
     assert merges and all(len(e["parameters"]) >= 2 and e["into"][0] in e["text"]
                           for e in merges)
+
+
+def test_predict_is_the_fits_own_where_a_placement_started_far_off(family_fits, tmp_path):
+    """The SCARA with the camera on its tool (all axes vertical: directions bounded only by
+    their tolerance merge into the placements, which start far from where the fit puts them):
+    predict's figures, rebuilt from report.json, are the fit's own (tool_mm and target_px to
+    0.1%: in the calibrated tangent, a placement component held at zero moves with the free
+    ones, and target_px had come out 40x the fit's own on such a rig)."""
+    from pincal.commands.predict import predict
+    from pincal.identify.accuracy import PointSpec
+    from pincal.model.calibration import Calibration
+    from pincal.options import FitOptions
+    from pincal.outputs.report.accuracy import accuracy_at
+    from pincal.pipeline import fit_outcome
+
+    rep, sim, code, fit_dir = family_fits[("scara4", "eye-in-hand")]
+    spec = robot("scara4")
+    lines = (sim / "heldout" / "joints.csv").read_text().splitlines()
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join(["id" + lines[0][len("image"):], *lines[1:]]) + "\n")
+    fo = fit_outcome(spec.urdf, observations=fit_dir / "observations.json", opts=FitOptions())
+    _, Q, acc, _ = predict(spec.urdf, task, Calibration.load(fit_dir / "report.json"), "target")
+    own = accuracy_at(fo, Q, PointSpec("target"))
+    np.testing.assert_allclose(acc.tool_mm, own.tool_mm, rtol=1e-3)
+    np.testing.assert_allclose(acc.target_px, own.target_px, rtol=1e-3)

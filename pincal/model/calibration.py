@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from .camera import Intrinsics
-from .chain import KinematicModel, exp6, log6
+from .chain import KinematicModel, exp6, jexp6, log6
 from .parameters import TWIST_LABELS, ParameterMap
 from .placement import Mount, Target, Tree
 from .predict import chain_model
@@ -430,9 +430,10 @@ class Calibration:
     def fit_model(self, chain: Chain) -> FitModel:
         """The fit's own model rebuilt on ``chain``: its parameter map (report.json's parameter
         names, in order), the vector at the calibration and the covariance over its
-        identifiable set. The placements, intrinsics and markers are re-centred at their
-        calibrated values (their parameters zero there: the covariance is in the tangent at the
-        fit's start, the same to first order); joint corrections and terms are the calibration's.
+        identifiable set. The placements are in the fit's own tangent (their parameters the
+        fit's estimates, their references placed so that the calibrated blocks result: the
+        covariance's coordinates); intrinsics and markers (additive) are re-centred at their
+        calibrated values; joint corrections and terms are the calibration's.
         A report of the paper's parameter set is refused (its D-H rows are not these)."""
         rep = self.report
         params = rep["parameters"]
@@ -474,8 +475,36 @@ class Calibration:
         for p in params:
             if p["kind"] == "session_joint":
                 x[pm.index(p["name"])] = p["estimate"]
+        # the placements in the fit's own tangent: T = ref . exp(xi), xi the fit's estimate
+        # (report.json parameters), ref = T exp(xi)^-1, and the covariance taken back there from
+        # the calibrated tangent report.json gives it in (A^-1 C A^-T, A = J_r(xi) on each
+        # block's free components: pincal.outputs.report.build.at_calibration). In the
+        # calibrated tangent a block's held component (a board's ty at 0) moves with the free
+        # ones, which a model holding it at zero there cannot follow: on a SCARA eye-in-hand rig
+        # whose camera start was 1.7 rad off, target_px came out 0.2 px where the fit's own
+        # model gives 0.0005 (the truth's 0.001)
+        est = {p["name"]: p.get("estimate") for p in params}
         free, cov = self.covariance(names)
-        return FitModel(model, x, free, cov, names)
+        pos = {int(i): k for k, i in enumerate(free)}
+        A = np.eye(len(free))
+        S_ref, G_ref = (np.array(r, float) for r in model._refs())
+        for refs, blocks in ((S_ref, getattr(pm, "sensors", (pm.sensor,))),
+                             (G_ref, getattr(pm, "targets", (pm.target,)))):
+            for k, nm in enumerate(blocks):
+                sl = pm.slice(nm)
+                xi = np.array([est.get(n) or 0.0 for n in pm.names[sl]], float)
+                if xi.size != 6 or not np.any(xi):
+                    continue
+                refs[k] = refs[k] @ np.linalg.inv(exp6(xi))
+                x[sl] = xi
+                idx = [i for i in range(sl.start, sl.stop) if i in pos]
+                if idx:
+                    Jr = jexp6(xi)[np.ix_([i - sl.start for i in idx],
+                                          [i - sl.start for i in idx])]
+                    A[np.ix_([pos[i] for i in idx], [pos[i] for i in idx])] = Jr
+        model.sensor_ref, model.target_ref = S_ref, G_ref
+        Ai = np.linalg.inv(A)
+        return FitModel(model, x, free, Ai @ cov @ Ai.T, names)
 
     def covariance(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """(indices into ``names`` of the identifiable parameters, their covariance (F, F)):

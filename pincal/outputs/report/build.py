@@ -137,12 +137,13 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
 
 def at_calibration(pm, fine) -> np.ndarray:
     """The covariance of the free parameters with each sensor and target block in the tangent
-    at its calibrated value (what report.json's placements are, and where ``predict`` puts the
-    block's zero): the fit's blocks are twists x on a reference, ref . exp(x), and
-    exp(x + d) = exp(x) exp(J_r(x) d) (:func:`pincal.model.chain.jexp6`), so the covariance
-    there is A C A^T with A = J_r(x) on each block (its free components). Without it a
-    direction bounded only by its tolerance that merges into a placement (metres of it a few
-    degrees turned) had put ``predict``'s target_px 1-3% off the fit's own."""
+    at its calibrated value (what report.json's placements are): the fit's blocks are twists x
+    on a reference, ref . exp(x), and exp(x + d) = exp(x) exp(J_r(x) d)
+    (:func:`pincal.model.chain.jexp6`), so the covariance there is A C A^T with A = J_r(x) on
+    each block (its free components). ``predict`` takes it back to the fit's own tangent
+    (:meth:`pincal.model.calibration.Calibration.fit_model`, with the estimates x of
+    report.json's parameters): where a block has a component held, the calibrated tangent's
+    held component moves with the free ones, which no model holding it at zero follows."""
     from ...model.chain import jexp6
 
     free = np.asarray(fine.free, int)
