@@ -388,16 +388,19 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
         s0 = float(np.median(rms))
         weights = ((s0 / np.maximum(rms, s0)) ** 2)[data.observations.image_index]
     row_noise = None
-    stds = getattr(obs.table, "stds", None) if obs.kind == "poses" else None
+    stds = getattr(obs.table, "stds", None) if obs.kind != "images" else None
     if stds is not None and opts.row_std:  # each row's own std, beside each pose's own error
         first = fine_fit(model, data.observations, x_rough, opts, corner_ids=data.unit_ids,
                          candidates=cand, min_images=opts.min_images,
                          prior=intrinsics_prior(obs, model, opts),
                          tolerance=tolerance_widths(kin, obs, model, opts))
-        row_noise = row_scales(model, first, data.observations, np.asarray(stds)[data.rows],
+        poses = obs.kind == "poses"  # a row each (the used ones), else a measured point each
+        row_noise = row_scales(model, first, data.observations,
+                               np.asarray(stds)[data.rows] if poses else np.asarray(stds),
                                obs.position_std)
-        data = replace(data, observations=replace(data.observations,
-                                                  row_scale=row_noise.scale))
+        data = replace(data, observations=replace(
+            data.observations, **({"row_scale": row_noise.scale} if poses
+                                  else {"unit_scale": row_noise.scale})))
     terms = getattr(model.full_parameters, "terms", None)
     geometric = None
     earlier_info = None

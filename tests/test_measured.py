@@ -546,33 +546,39 @@ def test_evaluate_names_the_rows_that_disagree_with_the_rest(capsys, sims, tmp_p
     assert [x["rows"] for x in diag if x["kind"] == "outliers"] == [[names[9]]], diag
 
 
-def _noisy_rows(poses_csv, every: int, std_noisy: float, std_rest: float, seed: int = 0):
-    """poses.csv with std_x, std_y, std_z per row: every ``every``-th row's position disturbed
-    by N(0, std_noisy) per axis and saying so, the others at ``std_rest``."""
+def _noisy_rows(path, every: int, std_noisy: float, std_rest: float, seed: int = 0):
+    """poses.csv or points.csv with std_x, std_y, std_z per row: every ``every``-th row's
+    position disturbed by N(0, std_noisy) per axis and saying so, the others at ``std_rest``."""
     rng = np.random.default_rng(seed)
-    with poses_csv.open() as fh:
+    with path.open() as fh:
         rows = list(csv.reader(fh))
-    out = [rows[0][:8] + ["std_x", "std_y", "std_z"] + rows[0][8:]]
+    x = rows[0].index("x")
+    after = x + (7 if rows[0][x + 3] == "qw" else 3)
+    out = [rows[0][:after] + ["std_x", "std_y", "std_z"] + rows[0][after:]]
     for i, r in enumerate(rows[1:]):
         s = std_noisy if i % every == 0 else std_rest
         if i % every == 0:
-            r[1:4] = [repr(float(v)) for v in np.array(r[1:4], float) + rng.normal(0, s, 3)]
-        out.append(r[:8] + [repr(s)] * 3 + r[8:])
-    with poses_csv.open("w", newline="") as fh:
+            r[x:x + 3] = [repr(float(v)) for v in np.array(r[x:x + 3], float)
+                          + rng.normal(0, s, 3)]
+        out.append(r[:after] + [repr(s)] * 3 + r[after:])
+    with path.open("w", newline="") as fh:
         csv.writer(fh).writerows(out)
 
 
-def test_rows_weighed_by_their_own_standard_deviation(capsys, tmp_path):
+@pytest.mark.parametrize("kind", ["poses", "points"])
+def test_rows_weighed_by_their_own_standard_deviation(capsys, tmp_path, kind):
     """A tracker whose every third reading is 20x noisier (2 mm a coordinate, and its std
     columns say so): each row weighed by its own noise keeps every row and predicts the
-    held-out poses 2x better than weighing all alike (0.19 against 0.43 mm here), the
+    held-out poses 2x better than weighing all alike (poses: 0.19 against 0.43 mm here), the
     weights in report.json noise.rows; observations.json carries the columns (fit
     --observations gives the same fit); a std column without its fellows, or a std that is
     not positive, is bad input naming the column or the line."""
     sim = tmp_path / "sim"
-    assert main(["simulate", "offset7", str(sim), "--observations", "poses", "--seed", "3",
+    assert main(["simulate", "offset7", str(sim), "--observations", kind, "--seed", "3",
                  "--random", "60", "--heldout", "20", "--no-sweeps"]) == 0
-    _noisy_rows(sim / "captures" / "poses.csv", 3, 0.002, 0.0001)
+    table = sim / "captures" / f"{kind}.csv"
+    _noisy_rows(table, 3, 0.002, 0.0001)
+    n_rows = len(table.read_text().splitlines()) - 1
     held = {}
     for name, extra in (("own", []), ("alike", ["--no-row-std"])):
         assert main(["fit", "offset7", str(sim / "captures"), "-o", str(tmp_path / name),
@@ -581,7 +587,7 @@ def test_rows_weighed_by_their_own_standard_deviation(capsys, tmp_path):
         held[name] = rep["accuracy"]["validation"]["mean_mm"]
         if name == "own":
             rows = rep["noise"]["rows"]
-            assert rows["rows_with_std"] == 60 and all(i["used"] for i in rep["images"])
+            assert rows["rows_with_std"] == n_rows and all(i["used"] for i in rep["images"])
             assert abs(rows["weights"]["min"] - (0.1 / 2.0) ** 2) < 1e-3, rows
         else:
             assert "rows" not in rep["noise"]
@@ -591,12 +597,12 @@ def test_rows_weighed_by_their_own_standard_deviation(capsys, tmp_path):
     a, b = (json.loads((tmp_path / n / "report.json").read_text()) for n in ("own", "again"))
     assert a["noise"]["rows"] == b["noise"]["rows"]
     capsys.readouterr()
-    text = (sim / "captures" / "poses.csv").read_text()
+    text = table.read_text()
     for bad, needle in ((text.replace("std_y", "stdy", 1), "needs std_y"),
                         (text.replace(",0.0001,", ",-0.0001,", 1), "not a positive")):
         (tmp_path / "bad").mkdir(exist_ok=True)
         shutil.copy(sim / "captures" / "capture.yaml", tmp_path / "bad" / "capture.yaml")
-        (tmp_path / "bad" / "poses.csv").write_text(bad)
+        (tmp_path / "bad" / table.name).write_text(bad)
         code = main(["fit", "offset7", str(tmp_path / "bad"), "-o", str(tmp_path / "x")])
         err = capsys.readouterr().err
         assert code == 2 and needle in err, err

@@ -1,7 +1,8 @@
 """Rows that carry their own standard deviation: a tracker's per-reading figures as weights.
 
 poses.csv may give each row's own standard deviation per axis (``std_x, std_y, std_z`` [m],
-``std_rx, std_ry, std_rz`` [rad]: a laser tracker's figures for that reading, docs/spec.md 1b).
+``std_rx, std_ry, std_rz`` [rad]: a laser tracker's figures for that reading, docs/spec.md 1b),
+and points.csv each point's (``std_x, std_y, std_z``; a point is then a row below).
 What a row shows is its measurement's noise and its pose's own error (the robot's repeatability,
 what no model term holds: :mod:`pincal.identify.pose_noise`), independent of each other; the
 variance of its position residual per axis is
@@ -38,7 +39,8 @@ class RowNoise:
     """What the rows' own standard deviations did to the fit."""
 
     std_m: np.ndarray
-    """(N,) each used row's position std per axis [m] (its own, or the stated noise)."""
+    """(N,) each used row's (or measured point's) position std per axis [m] (its own, or the
+    stated noise)."""
     tau_m: float
     """The pose's own error per axis [m] (module docstring)."""
     scale: np.ndarray
@@ -64,9 +66,9 @@ class RowNoise:
 def row_scales(model, first, observations, stds: np.ndarray,
                stated: float) -> RowNoise:
     """:class:`RowNoise` (each used row's factor on its residual, module docstring) of pose
-    observations from ``first`` (a fit weighing every row alike,
-    :class:`pincal.identify.fine.FineResult`) and each used row's standard deviations ``stds``
-    (N, 6) [m, rad; NaN: not given]; ``stated``: capture.yaml's position_std [m]."""
+    observations (``stds`` (N, 6) per used row [m, rad; NaN: not given]) or point observations
+    (``stds`` (M, 3) per measured point [m]) from ``first`` (a fit weighing every row alike,
+    :class:`pincal.identify.fine.FineResult`); ``stated``: capture.yaml's position_std [m]."""
     o = observations
     s = np.asarray(stds, float)[:, :3]
     given = ~np.all(np.isnan(s), axis=1)
@@ -74,11 +76,13 @@ def row_scales(model, first, observations, stds: np.ndarray,
                   stated ** 2)
     e = o.physical(model.residuals(first.x, o))
     keep = np.asarray(first.inliers, bool)
-    idx = np.asarray(o.image_index)
+    per_row = o.group == 6  # poses: a unit a row; points: a unit a point
+    s2_units = s2[np.asarray(o.image_index)] if per_row else s2
     e2 = np.sum(e[:, :3] ** 2, axis=1)
-    m = 6 * int(keep.sum())
+    m = o.group * int(keep.sum())
     p = float(np.sum(first.data_share()))
     c = m / max(m - p, 1.0)
-    tau2 = max(c * float(np.mean(e2[keep] / 3.0 - s2[idx[keep]])), 0.0) if keep.any() else 0.0
+    tau2 = (max(c * float(np.mean(e2[keep] / 3.0 - s2_units[keep])), 0.0) if keep.any()
+            else 0.0)
     scale = stated / np.sqrt(s2 + tau2)
     return RowNoise(np.sqrt(s2), float(np.sqrt(tau2)), scale, int(given.sum()))

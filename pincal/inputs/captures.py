@@ -743,7 +743,7 @@ def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
     owner = np.array(owner, int)
     order = [m for x in tree.targets for m, _ in x.points if m in t.markers]
     remap = np.array([order.index(m) for m in t.markers], int)
-    ids, table, row_target, pose_of, marker_of, pts = [], [], [], [], [], []
+    ids, table, row_target, pose_of, marker_of, pts, stds = [], [], [], [], [], [], []
     for i, rid in enumerate(t.ids):
         here = np.flatnonzero(t.pose_index == i)
         for k, target in enumerate(tree.targets):
@@ -756,8 +756,11 @@ def _read_tree_points(root: Path, ypath: Path, data: dict, tree) -> Capture:
             row_target.append(k)
             marker_of += list(remap[t.marker_index[sel]])
             pts.append(t.points[sel])
+            if t.stds is not None:
+                stds.append(t.stds[sel])
     split = PointTable(tuple(ids), t.joint_header, np.array(table), tuple(order),
-                       np.array(pose_of, int), np.array(marker_of, int), np.vstack(pts))
+                       np.array(pose_of, int), np.array(marker_of, int), np.vstack(pts),
+                       np.vstack(stds) if t.stds is not None else None)
     return Capture(root, None, None, tree.targets[0].frame, "tree", t.joint_header,
                    split.ids, split.joint_table, (), (), "points", split, pos_std, None, None,
                    tree=tree, row_target=np.array(row_target, int))

@@ -46,8 +46,8 @@ class PoseTable:
 
 
 STD_COLUMNS = ("std_x", "std_y", "std_z", "std_rx", "std_ry", "std_rz")
-"""poses.csv's columns of a row's own standard deviation (docs/spec.md 1b): position [m] and,
-optionally, rotation [rad]; not joints."""
+"""poses.csv's and points.csv's columns of a row's own standard deviation (docs/spec.md 1b):
+position [m] and, for poses, optionally rotation [rad]; not joints."""
 
 
 def split_stds(path: Path, header: list[str], joints: tuple[str, ...]):
@@ -105,6 +105,9 @@ class PointTable:
     """(M,) marker of each measured point."""
     points: np.ndarray
     """(M, 3) [m] in the tracker frame."""
+    stds: np.ndarray | None = None
+    """(M, 3) each point's own standard deviation of x, y, z [m] (points.csv ``std_x, std_y,
+    std_z``; NaN: not given, the stated noise); None without such columns."""
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
@@ -236,10 +239,14 @@ def read_points_csv(path: Path, empty_joints: bool = False) -> PointTable:
     """points.csv (docs/spec.md 1b); ``empty_joints``: a joint's empty cell is NaN, not
     recorded (a tree's, off the row's target's path: :mod:`pincal.inputs.offpath`)."""
     header, joints, body = _rows(path, POINT_COLUMNS, "measured point")
+    joints, cols, have = split_stds(path, header, joints)
+    if any(c in have for c in STD_COLUMNS[3:]):
+        raise CaptureError(str(path), "a measured point has no orientation: std_x, std_y, std_z "
+                           "only", line=1, column="std_rx")
     ids, table, markers = [], [], []
     first_line: dict = {}
     index_of: dict = {}
-    pose_of, marker_of, pts, seen = [], [], [], set()
+    pose_of, marker_of, pts, stds, seen = [], [], [], [], set()
     for lineno, row in body:
         rid, marker = row[0], row[1]
         if not rid:
@@ -252,7 +259,9 @@ def read_points_csv(path: Path, empty_joints: bool = False) -> PointTable:
         seen.add((rid, marker))
         xyz = [number_cell(path, row[c], lineno, header[c]) for c in (2, 3, 4)]
         q = [number_cell(path, row[c], lineno, header[c],
-                         empty=math.nan if empty_joints else None) for c in range(5, len(header))]
+                         empty=math.nan if empty_joints else None) for c in cols]
+        if have:
+            stds.append(row_stds(path, row, lineno, have)[:3])
         if rid not in first_line:
             first_line[rid] = lineno
             index_of[rid] = len(ids)
@@ -270,8 +279,9 @@ def read_points_csv(path: Path, empty_joints: bool = False) -> PointTable:
     check_metres(path, np.array(pts, float))
     pose_of = np.array(pose_of)
     order = np.argsort(pose_of, kind="stable")
-    return PointTable(tuple(ids), joints, np.array(table), tuple(markers), pose_of[order],
-                      np.array(marker_of)[order], np.array(pts)[order])
+    return PointTable(tuple(ids), joints, np.array(table).reshape(len(ids), -1), tuple(markers),
+                      pose_of[order], np.array(marker_of)[order], np.array(pts)[order],
+                      np.array(stds, float)[order] if have else None)
 
 
 def write_poses_csv(path: Path, ids, poses: np.ndarray, joint_names, joint_values) -> None:

@@ -173,17 +173,27 @@ class PointObservations(_Units):
     """Session of each robot pose, None for one session. Shape (N,)."""
     target: np.ndarray | None = None
     """A tree's target of each row, None for one target. Shape (N,)."""
+    unit_scale: np.ndarray | None = None
+    """Per measured point, a factor on its residual (M,): the stated noise over the point's
+    own (:mod:`pincal.identify.row_noise`); None: every point at the stated."""
 
     group = 3
     data_name = "the measured points"
     in_pixels = False
 
+    def physical(self, r: np.ndarray) -> np.ndarray:
+        """The residual units (M, 3) in metres: the scale taken off."""
+        r = np.asarray(r, float).reshape(-1, 3)
+        if self.unit_scale is not None:
+            r = r / np.asarray(self.unit_scale, float)[:, None]
+        return r * self.position_std
+
     def unit_errors(self, r: np.ndarray) -> dict:
         """{'position_m': (M,) [m]} per measured point."""
-        return {"position_m": np.linalg.norm(np.asarray(r).reshape(-1, 3), axis=1)
-                * self.position_std}
+        return {"position_m": np.linalg.norm(self.physical(r), axis=1)}
 
     def subset(self, keep: np.ndarray) -> PointObservations:
         return PointObservations(self.joint_values, self.image_index[keep], self.marker[keep],
                                  self.points[keep], self.position_std, self.session,
-                                 self.target)
+                                 self.target, None if self.unit_scale is None
+                                 else np.asarray(self.unit_scale)[keep])

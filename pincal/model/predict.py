@@ -772,15 +772,20 @@ class PointModel(ChainModel):
         p = np.einsum("mij,mj->mi", R, table[obs.marker]) + t
         s = obs.position_std
         r = (p - obs.points) / s
+        f = None if obs.unit_scale is None else np.asarray(obs.unit_scale, float)
+        if f is not None:  # each point in units of its own noise
+            r = r * f[:, None]
         if not jacobian:
             return UnitRows(r, None, None, None)
         B = _point_rows(p, 1.0 / s)
+        if f is not None:
+            B = B * f[:, None, None]
         pm = self.full_parameters
         direct = None
         if pm.has_tool_points:
             start = pm.block("tool_points").start
             cols = start + 3 * np.asarray(obs.marker)[:, None] + np.arange(3)
-            direct = (cols, R / s)
+            direct = (cols, R / s if f is None else R / s * f[:, None, None])
         return UnitRows(r, B, Xi, direct)
 
 

@@ -350,7 +350,8 @@ class Observations:
             pi = np.array([new[int(i)] for i in t.pose_index[sel]], dtype=int)
             order = np.argsort(pi, kind="stable")
             table = PointTable(names, t.joint_header, t.joint_table[rows], t.markers, pi[order],
-                               t.marker_index[sel][order], t.points[sel][order])
+                               t.marker_index[sel][order], t.points[sel][order],
+                               None if t.stds is None else t.stds[sel][order])
         sessions = self.sessions
         if sessions:  # the rows kept of each session (in session order: rows sorted within)
             ses = self.session_of_row[rows]
@@ -384,7 +385,10 @@ class Observations:
                 t = self.table
                 sel = np.flatnonzero(t.pose_index == i)
                 row["points"] = [{"marker": self.markers[t.marker_index[k]],
-                                  "xyz": t.points[k].tolist()} for k in sel]
+                                  "xyz": t.points[k].tolist(),
+                                  **({} if t.stds is None else {"std": [
+                                      None if np.isnan(v) else float(v) for v in t.stds[k]]})}
+                                 for k in sel]
                 if self.row_target is not None:
                     row["target"] = self.tree.targets[int(self.row_target[i])].name
             rows.append(row)
@@ -504,14 +508,18 @@ class Observations:
                        position_std=pos_std, orientation_std=float(noise["orientation_std"]),
                        **tree)
         markers = tuple(str(m) for m in d["markers"])
-        pose_index, marker_index, points = [], [], []
+        pose_index, marker_index, points, stds = [], [], [], []
         for i, r in enumerate(rows):
             for p in r["points"]:
                 pose_index.append(i)
                 marker_index.append(markers.index(p["marker"]))
                 points.append(p["xyz"])
+                stds.append([np.nan if v is None else float(v)
+                             for v in (p.get("std") or [None] * 3)])
+        with_std = any("std" in p for r in rows for p in r["points"])
         table_p = PointTable(names, header, table, markers, np.array(pose_index, int),
-                             np.array(marker_index, int), np.array(points, float).reshape(-1, 3))
+                             np.array(marker_index, int), np.array(points, float).reshape(-1, 3),
+                             np.array(stds, float).reshape(-1, 3) if with_std else None)
         return cls(**common, table=table_p, position_std=pos_std, **tree)
 
 

@@ -196,7 +196,11 @@ def merge_sessions(records: list[Observations], camera_names=None,
                            np.concatenate([np.array([markers.index(r.table.markers[i])
                                                      for i in r.table.marker_index], int)
                                            for r in records]),
-                           np.vstack([r.table.points for r in records]))
+                           np.vstack([r.table.points for r in records]),
+                           None if all(r.table.stds is None for r in records) else np.vstack(
+                               [r.table.stds if r.table.stds is not None
+                                else np.full((len(r.table.points), 3), np.nan)
+                                for r in records]))
     tree = ({} if first.tree is None else
             {"row_target": np.concatenate([np.asarray(r.row_target, int) for r in records])})
     return replace(first, source=" + ".join(r.source for r in records), joint_header=header,
