@@ -657,7 +657,8 @@ def test_a_tree_calibration_scored_on_one_of_its_chains(tree_fits, tmp_path, cap
     """evaluate of a tree's calibration on a folder of one of its chains (tool_frame the left
     wrist, the right arm not recorded): its rows are the tree's left-target rows, scored as
     the whole tree's folder scores them (the same errors per image), no joint of the other arm
-    judged outside the captured ranges; a frame that is no target's: exit 2 naming them."""
+    judged outside the captured ranges; the same folder as a tree of that target alone scores
+    them alike; a frame that is no target's: exit 2 naming them."""
     rep, sim, fit, _ = tree_fits["g1-fixed"]
     whole, left = tmp_path / "whole.json", tmp_path / "left.json"
     code, _, _ = run_cli(capsys, "evaluate", "g1", sim / "heldout", "--calibration",
@@ -677,6 +678,22 @@ def test_a_tree_calibration_scored_on_one_of_its_chains(tree_fits, tmp_path, cap
     assert {i["target"] for i in ev["images"]} == {"left"}
     assert not any(j.startswith("right_")
                    for j in (ev.get("outside_captured") or {}).get("joints", {}))
+    # the same rows as a tree of that one target (capture.yaml targets: left alone)
+    sub = tmp_path / "left-tree"
+    shutil.copytree(tmp_path / "left", sub)
+    doc = yaml.safe_load((sub / "capture.yaml").read_text())
+    for key in ("tool_frame", "mount", "board"):
+        doc.pop(key)
+    doc["targets"] = [t for t in yaml.safe_load((sim / "heldout" / "capture.yaml").read_text())
+                      ["targets"] if t["name"] == "left"]
+    (sub / "capture.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    code, _, err = run_cli(capsys, "evaluate", "g1", sub, "--calibration", fit / "report.json",
+                           "-o", tmp_path / "sub.json")
+    assert code == 0, err
+    again = {i["image"].split("@")[0]: i["rms_px_after"]
+             for i in json.loads((tmp_path / "sub.json").read_text())["images"] if i["found"]}
+    assert again.keys() == mine.keys()
+    assert np.allclose([again[k] for k in mine], [mine[k] for k in mine], rtol=1e-9)
     doc = yaml.safe_load((tmp_path / "left" / "capture.yaml").read_text())
     doc["tool_frame"] = "left_wrist_roll_link"
     (tmp_path / "left" / "capture.yaml").write_text(yaml.safe_dump(doc))

@@ -78,6 +78,11 @@ def onto_tree(capture, tree, kin, boards=()) -> SubTree | None:
         index = np.array(index, int)
         seen = [tree.targets[k].frame for k in index]
         chain = False
+        if capture.observations == "images" and boards:
+            for t, b, k in zip(capture.tree.targets, capture.boards, index, strict=True):
+                if b != boards[k]:
+                    raise InputError(f"{where}: target '{t.name}''s board differs from the "
+                                     "calibration's", culprit=where)
     else:
         if capture.mount != "eye-to-hand" or tree.carried:
             raise InputError(
