@@ -11,9 +11,10 @@ With a fit's prediction M^_i of each row (sensor_T_target, the row's target for 
 row's own motion of the target is P_i = M^_i^-1 M_i [m]: near the identity on the rows that
 fit, the same P far from it on the rows of one episode. A *cluster* is
 :data:`MIN_ROWS` or more rows of one target whose P_i turn the target :data:`TURN_DEG` or more
-and agree with one another within :data:`AGREE_DEG` and :data:`AGREE_M`; its motion P is their
-chordal mean. :func:`clusters` finds them; :func:`corrected` takes each cluster's rows back to
-the body's first identification (M_i P^-1), so that the fit holds them as rows of the target:
+and agree with one another within :data:`AGREE_DEG` and :data:`AGREE_M`, among a target's rows
+most of which fit (:data:`FIT_DEG`); its motion P is their chordal mean. :func:`clusters`
+finds them; :func:`corrected` takes each cluster's rows back to the body's first
+identification (M_i P^-1), so that the fit holds them as rows of the target:
 the fit is repeated from there and P found again on its prediction (:data:`ROUNDS`), which
 fits P with the rest as one least squares would (alternating between P and the others). The
 covariance does not count P's own uncertainty (6 numbers from a cluster's rows); the report
@@ -43,6 +44,11 @@ MIN_ROWS = 3
 """A cluster has at least this many rows (fewer: single outliers, a wrong joint reading)."""
 ROUNDS = 2
 """Fits after the first: each finds P on the last one's prediction."""
+FIT_DEG = 1.0
+"""Clusters are looked for only where most of a target's rows fit: more than half of them
+turned less than :data:`TURN_DEG` from the prediction, their median under this [deg] (a wrong
+mount declared or a failed start turns every row, and consecutive poses agree on their turn:
+taking those back would hide the fault)."""
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,11 @@ def clusters(model, x, observations, rows) -> list[Cluster]:
     turn = np.array([np.degrees(rotation_angle(p[:3, :3])) for p in P])
     out = []
     for k in np.unique(tgt):
-        left = [i for i in np.flatnonzero((tgt == k) & (turn >= TURN_DEG))]
+        mine = tgt == k
+        rest = mine & (turn < TURN_DEG)
+        if rest.sum() <= 0.5 * mine.sum() or np.median(turn[rest]) > FIT_DEG:
+            continue  # no majority that fits: a wrong mount, not a body re-identified
+        left = [i for i in np.flatnonzero(mine & (turn >= TURN_DEG))]
         while left:
             seed = left[0]
             members = [i for i in left if all(v <= lim for v, lim in
