@@ -192,8 +192,8 @@ def test_corner_jacobian_eye_in_hand(arm):
 def test_pose_jacobian(arm, mount):
     """Pose residuals (position / std, log3(R_pred R_meas^T) / std) of both mounts."""
     from pincal.model.chain import exp6
+    from pincal.model.measured import PoseModel
     from pincal.model.observations import PoseObservations
-    from pincal.model.predict import PoseModel
 
     spec, kin = arm
     rng = np.random.default_rng(31)
@@ -223,8 +223,8 @@ def test_pose_jacobian(arm, mount):
 
 def test_point_jacobian(arm):
     """Tracked marker residuals, with the marker table acting directly."""
+    from pincal.model.measured import PointModel
     from pincal.model.observations import PointObservations
-    from pincal.model.predict import PointModel
 
     spec, kin = arm
     rng = np.random.default_rng(41)

@@ -129,8 +129,8 @@ def _turntable_held_still(still_joint=0, seed=4):
     from benchmarking import synthetic_rig
     from pincal.inputs.measurements import PoseTable
     from pincal.model.chain import KinematicModel, exp6
+    from pincal.model.measured import PoseModel
     from pincal.model.parameters import ParameterMap
-    from pincal.model.predict import PoseModel
     from pincal.observe.record import Observations
 
     spec = robot("offset7")

@@ -54,8 +54,8 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 
+from ..model.chain_model import ChainModel
 from ..model.observations import CornerObservations
-from ..model.predict import ChainModel
 from ..options import FitOptions
 from .identifiability import Identifiability, analyse, useful_precision
 from .prior import Prior
