@@ -30,7 +30,7 @@ from ..identify.reregister import reregister as reregister_placements
 from ..inputs.captures import parse_board, read_capture
 from ..inputs.limits import check_joint_limits
 from ..inputs.offpath import filled, terms_need_posture
-from ..inputs.subtree import need_posture, onto_tree
+from ..inputs.subtree import onto_tree
 from ..model.calibration import CHECK_RATIO, Calibration
 from ..model.ranges import captured_range, outside, outside_lines, row_joints
 from ..observe.record import observe
@@ -59,9 +59,10 @@ def observed(cal: Calibration, urdf, captures, progress_factory=None,
                        for t in cal.report.get("targets", ()) if "board" in t)
         sub = onto_tree(capture, tree, chain.kin, boards)
         if sub is not None:
-            need_posture(sub, cal.terms(chain.kin), chain.kin)
             capture = sub.capture
     capture = filled(capture, chain.kin)  # a tree's empty cells: off their rows' paths
+    # what the folder did not record (empty cells, the other arm's columns) a gravity model
+    # would read
     terms_need_posture(capture.unrecorded, cal.terms(chain.kin), chain.kin,
                        str(capture.csv_path))
     checks = () if tree is not None else (("tool_frame", capture.tool_frame, cal.tool_frame),

@@ -59,7 +59,8 @@ def filled(capture, kin):
     if measured is not None and hasattr(measured, "joint_table"):
         measured = replace(measured, joint_table=np.nan_to_num(
             np.asarray(measured.joint_table, float), nan=0.0))
-    return replace(capture, joint_table=zero, measured=measured, unrecorded=tuple(names))
+    return replace(capture, joint_table=zero, measured=measured,
+                   unrecorded=tuple(dict.fromkeys((*capture.unrecorded, *names))))
 
 
 GRAVITY_MODELS = ("compliance", "lateral", "full", "auto")

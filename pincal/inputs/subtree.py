@@ -13,8 +13,9 @@ Its rows become rows of the calibration's tree (:func:`onto_tree`): a row's targ
 calibration's index of its target, a tree's boards (images) are the calibration's. The joints
 the folder need not record are those that move none of its targets and not the sensor (the
 other arm): a missing column of one of them gets a column of zeros, which moves no row
-(``filled``); a calibration whose gravity terms see the whole posture (compliance, lateral:
-the other arm's weight bends the torso) needs their values, and :func:`need_posture` says so.
+(``filled``, and the capture's ``unrecorded``); a calibration whose gravity terms see the whole
+posture (compliance, lateral: the other arm's weight bends the torso) needs their values, and
+:func:`pincal.inputs.offpath.terms_need_posture` says so.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import numpy as np
 
 from ..errors import InputError
 from .held import with_columns
-from .offpath import terms_need_posture
 
 
 @dataclass(frozen=True)
@@ -116,8 +116,9 @@ def onto_tree(capture, tree, kin, boards=()) -> SubTree | None:
     off = tuple(cj.name for k, cj in enumerate(kin.chain)
                 if not moved[k] and cj.follows is None and cj.name not in have)
     cap = capture
-    if off:
-        cap = with_columns(cap, off, np.zeros(len(off)))
+    if off:  # not recorded, like an empty cell off a row's path (pincal.inputs.offpath)
+        cap = replace(with_columns(cap, off, np.zeros(len(off))),
+                      unrecorded=tuple(cap.unrecorded) + off)
     if cap.observations != "images":
         rt = (np.zeros(len(cap.joint_table), int) if chain
               else np.asarray(cap.row_target, int))
@@ -132,11 +133,3 @@ def onto_tree(capture, tree, kin, boards=()) -> SubTree | None:
 
 def _targets(tree) -> str:
     return ", ".join(f"{t.name} on {t.frame}" for t in tree.targets)
-
-
-def need_posture(sub: SubTree | None, terms, kin) -> None:
-    """Refuse zero columns where the calibration's gravity terms would read them
-    (:func:`pincal.inputs.offpath.terms_need_posture`). ``terms``: the calibration's
-    :class:`pincal.model.terms.TermSet` on the tree ``kin``, or None."""
-    if sub is not None:
-        terms_need_posture(sub.filled, terms, kin, str(sub.capture.yaml_path))
