@@ -527,6 +527,17 @@ def chain_of(urdf, tool_frame: str, tree=None) -> KinematicModel:
     return KinematicModel.from_urdf(urdf, frames[0], frames=frames[1:])
 
 
+def prepared(kin: KinematicModel, captures: list, opts: FitOptions) -> list:
+    """The capture folders ready for their chain: a tree's empty cells off their rows' paths
+    filled (:func:`pincal.inputs.offpath.filled`), a gravity model refused on joints not
+    recorded, and the joint names checked, before any image is decoded."""
+    out = [filled(c, kin) for c in captures]
+    need_posture(out, opts.model)
+    for c in out:
+        c.joint_values(kin)
+    return out
+
+
 def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
                 opts: FitOptions | None = None, progress_factory=None,
                 observations: str | Path | None = None, search=None) -> FitOutcome:
@@ -552,9 +563,7 @@ def fit_outcome(urdf: str | Path, captures: str | Path | None = None,
         check_options(capture.observations, capture.mount, opts, capture.yaml_path)
         kin = chain_of(urdf, capture.tool_frame, capture.tree)
         check_tree(kin, capture.tree, capture.yaml_path)
-        capture = filled(capture, kin)  # a tree's empty cells: off their rows' paths
-        need_posture([capture], opts.model)
-        capture.joint_values(kin)  # joint names checked before any image is decoded
+        capture, = prepared(kin, [capture], opts)
         rec = observe(capture, progress_factory, opts.intrinsics_robot_images,
                       max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names,
                       search=search)
@@ -583,10 +592,7 @@ def _sessions_outcome(urdf, captures, opts: FitOptions, progress_factory, t0) ->
         check_options(c.observations, c.mount, opts, c.yaml_path)
     kin = chain_of(urdf, folders[0].tool_frame, folders[0].tree)
     check_tree(kin, folders[0].tree, folders[0].yaml_path)
-    folders = [filled(c, kin) for c in folders]  # a tree's empty cells: off their rows' paths
-    need_posture(folders, opts.model)
-    for c in folders:
-        c.joint_values(kin)  # joint names checked before any image is decoded
+    folders = prepared(kin, folders, opts)
     rec = observe_sessions(folders, progress_factory,
                            robot_images_join=opts.intrinsics_robot_images,
                            max_views=opts.intrinsics_max_views, chain_joints=kin.joint_names)
