@@ -35,7 +35,10 @@ with images and with ``--observations``, and the reference: a plain numeric-Jaco
 camera_T_base, tool_T_board, and the intrinsics with their prior's rows when the fit refines
 them) from the same rough start, on the same captures, in the same run (its residuals are the
 fit's own, computed without the Jacobian: the kinematics alone, no regressor);
-every figure the fastest of ``--repeats`` runs, quiet and with one busy process beside it. Then
+every figure the fastest of ``--repeats`` runs, quiet and with one busy process beside it. The
+reference's whole fit is its LM after the same corner search made serially (one process, image
+after image); the Panda with sweeps + 30 random poses has the goal whole <= 0.30x that, timed
+in the same run. Then
 detection (serial against parallel: time and identical output; an image with a board against
 one without), and a scaling table (100, 300, 1000 images of the Panda: the whole command with
 images and with --observations, with peak memory of the whole process tree).
@@ -183,6 +186,14 @@ GOAL_WHOLE_S = 4.0
 GOAL_OBSERVATIONS_S = 1.5
 GOAL_LOAD_RATIO = 2.5
 GOAL_PEAK_MB = 1024.0
+GOAL_WHOLE_RATIO = 0.30
+"""The whole ``pincal fit`` (wall time, the interpreter's start and every import included) over
+the reference's serial detection plus its LM, on the Panda with sweeps + 30 random poses."""
+
+
+def reference_whole(t: dict) -> float:
+    """[s] The reference's whole fit: its serial detection and its LM (no imports counted)."""
+    return t["serial_detect"] + t["reference"]
 
 
 def reference_lm(robot_name: str, observations: Path, repeats: int) -> float:
@@ -237,8 +248,27 @@ def product_times(name: str, captures: Path, work: Path, repeats: int) -> dict:
     out["whole"] = min(r["wall"] for r in runs)
     out["observations"] = min(r["wall"] for r in reruns)
     out["reference"] = reference_lm(name, obs, repeats)
+    out["serial_detect"] = serial_detection(captures, repeats)
     out["peak_mb"] = max(r["peak_mb"] for r in runs)
     return out
+
+
+def serial_detection(captures: Path, repeats: int) -> float:
+    """Fastest of ``repeats``: the corner search of every image of a capture folder on one
+    process, image after image (the reference's detection: the same search pincal makes,
+    without its workers)."""
+    from pincal.inputs.captures import read_capture
+    from pincal.observe.detection import capture_follows, find_corners
+
+    cap = read_capture(captures)
+    paths = [cap.image_path(n) for n in cap.images]
+    follows = capture_follows(cap)[:len(paths)]
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        find_corners(paths, cap.board, workers=1, follows=follows)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def detection_figures(captures: Path) -> dict:
@@ -302,7 +332,8 @@ def speed_section(root: Path, seed: int, repeats: int) -> list:
               "CAPTURES -o OUT; seconds from report.json, whole = wall time of the command; "
               "pincal's bytecode compiled first, as pip install does):")
         print(f"  {'rig':32s} {'images':>6s} {'detect':>7s} {'rough':>6s} {'fine':>6s} "
-              f"{'whole':>6s} {'--obs':>6s} {'ref LM':>7s} {'ref/fine':>8s} {'peak MB':>8s}")
+              f"{'whole':>6s} {'--obs':>6s} {'ref LM':>7s} {'ref/fine':>8s} {'peak MB':>8s} "
+              f"{'ref all':>7s} {'whole/ref':>9s}")
         for name, label, sim, n in rigs:
             work = Path(tempfile.mkdtemp(prefix="pincal-speed-"))
             if cond == "quiet":
@@ -314,7 +345,8 @@ def speed_section(root: Path, seed: int, repeats: int) -> list:
             print(f"  {name + ', ' + label:32s} {n:6d} {t['detect']:7.2f} {t['rough']:6.2f} "
                   f"{t['fine']:6.3f} {t['whole']:6.2f} {t['observations']:6.2f} "
                   f"{t['reference']:7.2f} {t['reference'] / t['fine']:7.1f}x "
-                  f"{t['peak_mb']:8.0f}")
+                  f"{t['peak_mb']:8.0f} {reference_whole(t):7.2f} "
+                  f"{t['whole'] / reference_whole(t):8.2f}x")
     print("\nunder load, each stage against quiet (busy / quiet):")
     for name, label, _, _ in rigs:
         q, b = table[("quiet", name, label)], table[("one busy process beside it", name, label)]
@@ -332,6 +364,11 @@ def speed_section(root: Path, seed: int, repeats: int) -> list:
                          f"({q['whole']:.2f} s)", q["whole"] < GOAL_WHOLE_S))
         verdicts.append((f"speed {name} {label}: fit --observations < {GOAL_OBSERVATIONS_S:g} s "
                          f"({q['observations']:.2f} s)", q["observations"] < GOAL_OBSERVATIONS_S))
+    q = table[("quiet", "panda", "sweeps + 30 random")]
+    verdicts.append((f"speed panda sweeps + 30 random: whole fit <= {GOAL_WHOLE_RATIO:g}x the "
+                     f"reference's serial detection + LM ({q['whole']:.2f} s against "
+                     f"{reference_whole(q):.2f} s: {q['whole'] / reference_whole(q):.2f}x)",
+                     q["whole"] <= GOAL_WHOLE_RATIO * reference_whole(q)))
     paper = table[("quiet", "offset7", "paper protocol")]
     verdicts.append((f"speed: paper protocol fine < {GOAL_PAPER_FINE_S} s "
                      f"({paper['fine']:.3f} s)", paper["fine"] < GOAL_PAPER_FINE_S))

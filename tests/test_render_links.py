@@ -10,7 +10,7 @@ from pincal.board import BoardSpec
 from pincal.model.camera import project
 from pincal.model.chain import KinematicModel, exp6
 from pincal.simulate.evaluation import robot_frame_corner_error
-from pincal.vision.bodies import DARK, SPAN, split_at_board
+from pincal.vision.bodies import DARK, NEAR_M, SPAN, draw_polygons, split_at_board
 from pincal.vision.detect import detect
 from pincal.vision.render import Look, UndistortionTable, render
 
@@ -108,6 +108,50 @@ def test_a_link_through_the_board_plane_is_cut_by_it():
     assert abs(area(front[0]) + area(back[0]) - area(Vc)) < 1e-12
     zb = lambda P: ((P - T[:3, 3]) @ T[:3, :3])[:, 2]  # noqa: E731 - board z of points
     assert np.all(zb(front[0]) <= 1e-12) and np.all(zb(back[0]) >= -1e-12)
+
+
+def _draw_one_by_one(img, polys, intrinsics):
+    """The polygons filled as draw_polygons describes them, one at a time: far to near by
+    mean depth, each shaded by the angle between its normal and the ray to its centre."""
+    import cv2
+
+    h, w = img.shape
+    for k in np.argsort(-np.array([p[:, 2].mean() for p in polys]), kind="stable"):
+        p = polys[k]
+        if p[:, 2].min() < NEAR_M:
+            continue
+        nrm, view = np.cross(p[1] - p[0], p[2] - p[0]), p.mean(axis=0)
+        lam = abs(float(nrm @ view)) / float(np.linalg.norm(nrm) * np.linalg.norm(view))
+        uv = project(p, intrinsics)
+        if (uv[:, 0].max() < 0 or uv[:, 1].max() < 0 or uv[:, 0].min() >= w
+                or uv[:, 1].min() >= h):
+            continue
+        pts = np.round(np.clip(uv, -4 * w, 4 * w) * 16).astype(np.int32)
+        cv2.fillConvexPoly(img, pts, DARK + SPAN * lam, cv2.LINE_8, 4)
+
+
+def test_polygons_drawn_together_are_the_ones_drawn_one_by_one():
+    """draw_polygons computes every polygon's depth, shade and pixels at once: the image is the
+    one a fill per polygon gives, pixel for pixel, with triangles and clipped quadrilaterals,
+    polygons behind the near plane, beside or across the image's edge, overlapping."""
+    rng = np.random.default_rng(5)
+    polys = []
+    for k in range(400):
+        centre = rng.uniform([-0.6, -0.4, -0.05], [0.6, 0.4, 1.5])
+        n = 3 if k % 3 else 4
+        ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = rng.uniform(0.005, 0.08)
+        polys.append(centre + np.column_stack([r * np.cos(ang), r * np.sin(ang),
+                                               rng.uniform(-0.02, 0.02, n)]))
+    for z in (0.004, 0.01, 0.015):  # before the near plane, in front of the lens
+        polys.append(np.array([[-0.001, -0.001, z], [0.002, -0.0005, z], [0.0, 0.002, z]]))
+    assert sum(p[:, 2].min() < NEAR_M for p in polys) > 5
+    together = np.full((1080, 1920), 105.0, np.float32)
+    draw_polygons(together, polys, KINECT_INTRINSICS)
+    one_by_one = np.full((1080, 1920), 105.0, np.float32)
+    _draw_one_by_one(one_by_one, polys, KINECT_INTRINSICS)
+    assert np.count_nonzero(together != 105.0) > 50_000
+    assert np.array_equal(together, one_by_one)
 
 
 def test_simulate_draws_the_robot(tmp_path):

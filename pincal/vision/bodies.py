@@ -70,23 +70,27 @@ def split_at_board(bodies: list, camera_T_board: np.ndarray) -> tuple[list, list
 
 def draw_polygons(img: np.ndarray, polys: list, intrinsics: np.ndarray) -> None:
     """Fill the polygons (k, 3) [m, camera frame] into ``img`` (float32 grey levels, in place),
-    far to near, flat-shaded."""
+    far to near, flat-shaded. Depths, normals, shades and pixels are computed for all the
+    polygons at once (a link mesh has about a thousand); only the fills go one by one."""
     if not polys:
         return
     h, w = img.shape
-    depth = np.array([p[:, 2].mean() for p in polys])
-    near = np.array([p[:, 2].min() for p in polys])
+    sizes = np.array([len(p) for p in polys])
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    flat = np.concatenate(polys)
+    depth = np.add.reduceat(flat[:, 2], start) / sizes
+    near = np.minimum.reduceat(flat[:, 2], start)
+    p0 = flat[start]
+    nrm = np.cross(flat[start + 1] - p0, flat[start + 2] - p0)
+    view = np.add.reduceat(flat, start, axis=0) / sizes[:, None]
+    lam = np.abs(np.einsum("ij,ij->i", nrm, view)) / np.maximum(
+        np.linalg.norm(nrm, axis=1) * np.linalg.norm(view, axis=1), 1e-300)
+    uv = project(flat, intrinsics)
+    lo, hi = np.minimum.reduceat(uv, start), np.maximum.reduceat(uv, start)
+    seen = (near >= NEAR_M) & (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] < w) & (lo[:, 1] < h)
+    pts = np.round(np.clip(uv, -4 * w, 4 * w) * 16).astype(np.int32)
+    grey = DARK + SPAN * lam
     for k in np.argsort(-depth, kind="stable"):
-        if near[k] < NEAR_M:
-            continue
-        p = polys[k]
-        nrm = np.cross(p[1] - p[0], p[2] - p[0])
-        view = p.mean(axis=0)
-        lam = abs(float(nrm @ view)) / max(float(np.linalg.norm(nrm) * np.linalg.norm(view)),
-                                           1e-300)
-        uv = project(p, intrinsics)
-        if (uv[:, 0].max() < 0 or uv[:, 1].max() < 0 or uv[:, 0].min() >= w
-                or uv[:, 1].min() >= h):
-            continue
-        pts = np.round(np.clip(uv, -4 * w, 4 * w) * 16).astype(np.int32)
-        cv2.fillConvexPoly(img, pts, DARK + SPAN * lam, cv2.LINE_8, 4)
+        if seen[k]:
+            cv2.fillConvexPoly(img, pts[start[k]:start[k] + sizes[k]], float(grey[k]),
+                               cv2.LINE_8, 4)

@@ -311,31 +311,26 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
 
     n = hh * ww
     front = np.ones(n, bool)
-    side = {k: np.ones(n, bool) for k in ("sl", "sr", "sb", "st", "bl", "br", "bb", "bt",
-                                          "sq", "bd")}
-    t_lo = np.full((2, n), np.inf)
-    t_hi = np.full((2, n), -np.inf)
+    # the extremes of the board coordinates of each pixel's four corners (NaN, where a corner
+    # lies on the horizon, carries to the extremes and fails every test below, as it fails
+    # each corner's own)
+    b_lo = np.full((2, n), np.inf)
+    b_hi = np.full((2, n), -np.inf)
     for du in (-0.5, 0.5):
         for dv in (-0.5, 0.5):
             f, bx, by = at(X + du * Xu + dv * Xv, Y + du * Yu + dv * Yv)
             front &= f
-            side["sl"] &= bx < x0
-            side["sr"] &= bx >= x1
-            side["sb"] &= by < y0
-            side["st"] &= by >= y1
-            side["bl"] &= bx < x0 - m
-            side["br"] &= bx >= x1 + m
-            side["bb"] &= by < y0 - m
-            side["bt"] &= by >= y1 + m
-            side["sq"] &= (bx >= x0) & (bx < x1) & (by >= y0) & (by < y1)
-            side["bd"] &= (bx >= x0 - m) & (bx < x1 + m) & (by >= y0 - m) & (by < y1 + m)
-            if charuco:
-                for k, b in enumerate((bx, by)):
-                    tb = texel(b)
-                    t_lo[k] = np.minimum(t_lo[k], tb)
-                    t_hi[k] = np.maximum(t_hi[k], tb)
-    squares = front & side["sq"]
-    margin = front & side["bd"] & (side["sl"] | side["sr"] | side["sb"] | side["st"])
+            for k, b in enumerate((bx, by)):
+                np.minimum(b_lo[k], b, out=b_lo[k])
+                np.maximum(b_hi[k], b, out=b_hi[k])
+    (lx, ly), (hx, hy) = b_lo, b_hi
+    # every corner left of, right of, below, above the squares (s) or the whole board (b)
+    side = {"sl": hx < x0, "sr": lx >= x1, "sb": hy < y0, "st": ly >= y1,
+            "bl": hx < x0 - m, "br": lx >= x1 + m, "bb": hy < y0 - m, "bt": ly >= y1 + m}
+    inside_squares = (lx >= x0) & (hx < x1) & (ly >= y0) & (hy < y1)
+    inside_board = (lx >= x0 - m) & (hx < x1 + m) & (ly >= y0 - m) & (hy < y1 + m)
+    squares = front & inside_squares
+    margin = front & inside_board & (side["sl"] | side["sr"] | side["sb"] | side["st"])
     scene = front & (side["bl"] | side["br"] | side["bb"] | side["bt"])
     flat = bg.ravel().astype(float)
     out = np.empty(n)
@@ -345,6 +340,7 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
         tex, white = _charuco_tables(board)
         th, tw = tex.shape
         k = np.flatnonzero(squares)
+        t_lo, t_hi = texel(b_lo), texel(b_hi)  # texel() is monotonic, rounding included
         # the texels bilinear reads at any sample of the pixel: floor(lo) .. floor(hi) + 1
         i0 = np.clip(np.floor(t_lo[0, k]), 0, tw - 1).astype(int)
         i1 = np.clip(np.floor(t_hi[0, k]) + 1, 0, tw - 1).astype(int)
@@ -357,9 +353,10 @@ def _board_region(camera_T_board, board, table, look, bg, u0, v0):
         out[k[one]] = tex[j0[one], i0[one]]  # every texel read the same
         squares = np.zeros(n, bool)
         squares[k[one]] = True
-    else:
-        checker = _checker(Hinv, *(a.reshape(hh, ww) for a in (X, Y, Xu, Xv, Yu, Yv)),
-                           s).ravel()
+    else:  # the squares' light where a sample can fall on them (not the margin, the scene)
+        checker = np.zeros(n)
+        need = np.flatnonzero(~(margin | scene))
+        checker[need] = _checker(Hinv, *(a[need] for a in (X, Y, Xu, Xv, Yu, Yv)), s)
         out[squares] = checker[squares]
     mixed = np.flatnonzero(~(squares | margin | scene))
     if len(mixed):
@@ -423,7 +420,7 @@ def _square_wave(t: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s):
-    """The chessboard's light [grey levels] over each pixel of a region, its squares' pattern
+    """The chessboard's light [grey levels] over pixels (arrays of any shape), its squares' pattern
     averaged over a box about the pixel's centre: 1 - 2 black = sx sy, with sx the square wave
     of bx / s averaged over the pixel's width in bx (the length of bx's gradient over (u, v),
     the width of a pixel's footprint along the board's x at φ = 0 and the same variance at any
@@ -434,9 +431,10 @@ def _checker(Hinv, X, Y, Xu, Xv, Yu, Yv, s):
     corners came out up to 0.18 px (0.10 px mean) from the truth with S = 4 on a render without
     noise, 0.012 px (0.020 px worst) with this average, whose light changes continuously with
     the edge's position (the rest is the corner fit's own pixel locking; 0.002 px at 7°)."""
-    q = Hinv[:, 0, None, None] * X + Hinv[:, 1, None, None] * Y + Hinv[:, 2, None, None]
-    qu = Hinv[:, 0, None, None] * Xu + Hinv[:, 1, None, None] * Yu  # dq/du
-    qv = Hinv[:, 0, None, None] * Xv + Hinv[:, 1, None, None] * Yv
+    h0, h1, h2 = (Hinv[:, k].reshape((3,) + (1,) * np.ndim(X)) for k in range(3))
+    q = h0 * X + h1 * Y + h2
+    qu = h0 * Xu + h1 * Yu  # dq/du
+    qv = h0 * Xv + h1 * Yv
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / q[2]
         b = (q[0] * inv, q[1] * inv)
