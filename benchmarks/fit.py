@@ -278,6 +278,7 @@ def detection_figures(captures: Path) -> dict:
 
     from pincal.inputs.captures import read_capture
     from pincal.observe.detection import capture_follows, find_corners
+    from pincal.vision.render import write_png
 
     cap = read_capture(captures)
     paths = [cap.image_path(n) for n in cap.images]
@@ -299,7 +300,7 @@ def detection_figures(captures: Path) -> dict:
     lo = np.maximum(lo, 0)
     img[lo[1]:hi[1], lo[0]:hi[0]] = img[lo[1]:hi[1], lo[0]:hi[0]].mean(axis=(0, 1))
     tmp = Path(tempfile.mkdtemp()) / "no_board.png"
-    cv2.imwrite(str(tmp), img)
+    write_png(tmp, img)  # stored as the simulator stores the capture's (a decode costs alike)
     one = {}
     for label, p in (("with a board", with_board), ("board painted over", tmp)):
         t0 = time.perf_counter()
