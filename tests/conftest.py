@@ -17,10 +17,20 @@ ARMS = ("offset7", "panda", "ur5", "scara4", "gantry4")
 def pytest_configure(config):
     """One render cache for the run (pincal.simulate.cache), shared by pytest-xdist's workers,
     which inherit the controller's environment: a capture two tests render alike is made once.
-    A folder named in PINCAL_RENDER_CACHE beforehand is used as it is (and kept)."""
+    A folder named in PINCAL_RENDER_CACHE beforehand is used as it is (and kept). With two
+    workers or more, pincal's own pools are held to one process (PINCAL_PROCESSES, unless set
+    beforehand)."""
     from pincal.simulate.cache import ENV
 
-    if os.environ.get(ENV) or hasattr(config, "workerinput"):
+    if hasattr(config, "workerinput"):
+        return
+    if (getattr(config.option, "numprocesses", None) or 0) > 1:
+        # the run's own workers fill the cores: pincal's pools (image search, rendering, the
+        # folds of --model auto) would only compete with them, for 1.6x the CPU time
+        from pincal.cores import ENV as PROCESSES
+
+        os.environ.setdefault(PROCESSES, "1")
+    if os.environ.get(ENV):
         return
     import tempfile
 

@@ -126,7 +126,7 @@ def test_nothing_names_what_a_clone_lacks():
 
 
 STAGES = (
-    ("pincal.errors", "pincal.options", "pincal.board", "pincal.version"),
+    ("pincal.errors", "pincal.options", "pincal.board", "pincal.version", "pincal.cores"),
     ("pincal.model",),
     ("pincal.vision",),
     ("pincal.inputs",),

@@ -202,6 +202,7 @@ def test_auto_folds_in_processes_give_the_numbers_of_one(tmp_path, monkeypatch):
     from pincal.identify import auto
 
     sim = _sim(tmp_path / "sim", n_random=24, n_heldout=2)
+    monkeypatch.setattr(auto, "_cores", lambda: 2)  # whatever the run's PINCAL_PROCESSES
     forked = _fit(sim, tmp_path / "forked", "auto")["model"]["auto"]
     monkeypatch.setattr(auto, "_cores", lambda: 1)
     alone = _fit(sim, tmp_path / "alone", "auto")["model"]["auto"]

@@ -21,18 +21,18 @@ than :data:`AUTO_TIE` and by more than the standard error of the folds' paired d
 (the one-standard-error rule), and the regions no worse.
 
 The folds' fits are independent: they run in forked processes, one per core
-(``os.sched_getaffinity``), each returning its held-out RMS and unit count alone (the same
+(:func:`pincal.cores.processes`), each returning its held-out RMS and unit count alone (the same
 numbers as in one process: every fit is deterministic).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from dataclasses import replace
 
 import numpy as np
 
+from ..cores import processes
 from ..errors import InputError
 from ..model.chain import KinematicModel
 from ..observe.record import Observations
@@ -168,10 +168,7 @@ _JOB: list = []
 
 
 def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # no affinity on this platform
-        return os.cpu_count() or 1
+    return processes()
 
 
 def _score(i: int) -> tuple[float, int]:

@@ -19,7 +19,6 @@ without the images.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..board import BoardSpec
+from ..cores import processes
 from ..errors import CaptureError, InputError
 from ..inputs.captures import Capture
 from ..vision import detect as _detect
@@ -250,7 +250,7 @@ class CornerSearch:
         self._board = board
         self._pool = None
         self._results = None
-        workers = workers or os.cpu_count() or 1
+        workers = processes(workers)
         # each group of consecutive paths (a capture's robot images, then its intrinsics
         # images) cut into runs of its own: the robot images' runs are then those of the same
         # frames in a recording
@@ -326,7 +326,7 @@ def find_corners_in(frames, board: BoardSpec, workers: int = 0, progress=None,
     (one bool per frame, in the order they come) as :class:`CornerSearch` does: at
     most two chains per worker are ever in flight, so memory does not grow with the
     recording."""
-    workers = workers or os.cpu_count() or 1
+    workers = processes(workers)
     out = {}
     jobs = ([(key, gray, f) for (key, gray), f in run]
             for run in runs(frames, follows, total=total))

@@ -8,12 +8,12 @@ while the arm moves) and an occluder across a board.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..board import BoardSpec
+from ..cores import processes
 from ..model.camera import Intrinsics, project
 from ..model.chain import invert
 from ..model.placement import Mount
@@ -60,7 +60,7 @@ def render_all(jobs, board, intrinsics: Intrinsics, look, workers: int, progress
              "realism": realism, "links": links[0] if links else None,
              "corrections": links[1] if links else None,
              "joint_names": list(links[1]) if links else None}
-    workers = workers or os.cpu_count() or 1
+    workers = processes(workers)
     batch = ("batch", board, intrinsics.vector(), intrinsics.image_size, look, realism,
              links is not None, [(Path(j[0]).name, *j[1:]) for j in jobs])
     with one_at_a_time(*batch):

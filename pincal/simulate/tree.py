@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 import yaml
 
 from ..board import BoardSpec
+from ..cores import processes
 from ..errors import InputError
 from ..model.camera import Intrinsics
 from ..model.chain import KinematicModel, exp6
@@ -284,7 +284,7 @@ def _render_one(job):
 def _render_all(jobs, intr: Intrinsics, look, workers: int) -> None:
     _WORK.update(iv=intr.vector(), look=look,
                  table=_render.UndistortionTable(intr.vector(), intr.image_size))
-    workers = workers or os.cpu_count() or 1
+    workers = processes(workers)
     with one_at_a_time("boards batch", intr.vector(), intr.image_size, look,
                        [(Path(j[0]).name, *j[1:]) for j in jobs]):
         if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
