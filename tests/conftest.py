@@ -38,16 +38,27 @@ def pytest_configure(config):
     os.environ[ENV] = config._pincal_render_cache
 
 
+LONGEST_FIRST = ("test_tree", "test_family", "test_terms", "test_watch", "test_recovery",
+                 "test_recording", "test_sessions", "test_browser", "test_notebooks")
+"""The files whose tests take longest (15-160 s a file on 2 cores), handed to the workers
+first: the run then ends on short tests, not on one worker finishing a long one while the
+other waits."""
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """pytest-xdist's workers (``--dist loadgroup``): the tests of a file that share a
     module-scoped fixture (a rig rendered and fitted once for the file) run on one worker, as
     one group; every other test goes to whichever worker is free, so that a file of long
-    independent tests (the trees') is not one worker's alone."""
+    independent tests (the trees') is not one worker's alone. The files of
+    :data:`LONGEST_FIRST` go first, in that order; the others keep theirs."""
     for item in items:
         defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {}) or {}
         if any(d.scope in ("module", "package", "class") for ds in defs.values() for d in ds):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items[:] = sorted(items, key=lambda it: rank.get(it.module.__name__.rsplit(".", 1)[-1],
+                                                     len(rank)))
 
 
 def pytest_unconfigure(config):
