@@ -117,3 +117,36 @@ def test_calibration_leaves_out_misread_corners_and_views():
     assert err < 0.5 * err_naive
     assert abs(robust.K[0, 0] - clean.K[0, 0]) < 3 * clean.std["fx"]
     assert abs(robust.K[0, 2] - clean.K[0, 2]) < 3 * clean.std["cx"]
+
+
+def _newton(u, v, intrinsics, iterations=6):
+    """Newton's method on distort(), as its formulas read: the undistortion undistort()
+    writes out in place."""
+    from pincal.model.camera import distort
+
+    fx, fy, cx, cy = intrinsics[:4]
+    xt, yt = (u - cx) / fx, (v - cy) / fy
+    x, y = xt.copy(), yt.copy()
+    for _ in range(iterations):
+        xd, yd, (a, b, c, d) = distort(x, y, intrinsics[4:9])
+        ex, ey = xd - xt, yd - yt
+        det = a * d - b * c
+        x -= (d * ex - b * ey) / det
+        y -= (a * ey - c * ex) / det
+    return x, y
+
+
+def test_undistort_is_newtons_method_bit_for_bit_and_inverts_the_lens():
+    """undistort() (the renderer's table of every pixel) gives the very bits of Newton's method
+    on distort() written plainly, for lenses with every coefficient; and distorting its answer
+    gives the pixel back (1e-9 px)."""
+    from pincal.model.camera import undistort
+
+    U, V = np.meshgrid(np.arange(0.0, 1920.0, 7.0), np.arange(0.0, 1080.0, 5.0))
+    for intr in (INTR, np.array([900.0, 905.0, 950.0, 530.0, -0.28, 0.09, -0.002, 0.003,
+                                 -0.01]), np.r_[INTR[:4], np.zeros(5)]):
+        x, y = undistort(U, V, intr)
+        x0, y0 = _newton(U, V, intr)
+        assert np.array_equal(x, x0) and np.array_equal(y, y0)
+        uv = project(np.column_stack([x.ravel(), y.ravel(), np.ones(x.size)]), intr)
+        assert np.abs(uv - np.column_stack([U.ravel(), V.ravel()])).max() < 1e-9
