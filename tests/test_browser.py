@@ -45,8 +45,11 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
     # the probe goes first in <head>: it sees every script error of the page and, once loaded,
     # writes how many images it has and how many did not load
     (page / "probed.html").write_text(html.replace("<head>", "<head>" + PROBE, 1))
-    dom = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom",
-                    (page / "probed.html").as_uri())
+    # one browser start: the page after its scripts ran, and a screenshot of its top (the
+    # probe's line goes at the page's end, far below it)
+    shot = tmp_path / "shot.png"
+    dom = _chromium(tmp_path, "--virtual-time-budget=10000", "--window-size=1200,2000",
+                    f"--screenshot={shot}", "--dump-dom", (page / "probed.html").as_uri())
     m = re.search(r"PROBE charts=(\d+) drawn=(\d+) images=(\d+) broken=(\d+) errors=(\d+) "
                   r"(.*?) END", dom.stdout, re.S)
     assert m, dom.stdout[-2000:] + dom.stderr[-2000:]
@@ -54,10 +57,7 @@ def test_report_page_in_a_real_browser(fit_offset7, tmp_path):
     # the 3-D view and the five figures, each with plotly's SVG layers drawn
     assert charts == 6 and drawn >= charts and broken == 0, m.group(0)
     assert errors == 0, m.group(6)
-    # a screenshot of the page itself: not blank
-    shot = tmp_path / "shot.png"
-    _chromium(tmp_path, "--window-size=1200,2000", f"--screenshot={shot}",
-              (page / "report.html").as_uri())
+    # the screenshot: not blank
     img = mpimg.imread(shot)
     assert img.shape[0] >= 1000 and img.shape[1] >= 1000
     assert img.std() > 0.05  # text, tables and figures, not a blank page

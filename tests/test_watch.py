@@ -161,19 +161,15 @@ def test_the_live_page_follows_a_capture_and_sigterm_writes_out(rig, tmp_path):
         assert w["history"][-1]["mm"] == w["predicted"]["task_rms_mm"]
         view = (out / w["next_view"].split("?")[0]).read_text()
         assert "next pose" in view and "calibrated chain" in view
+        shot = tmp_path / "shot.png"  # one browser start: the page and its screenshot
         dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
-                              "--virtual-time-budget=4000", "--dump-dom",
-                              f"http://127.0.0.1:{port}/"],
+                              "--window-size=1200,1400", "--virtual-time-budget=4000",
+                              f"--screenshot={shot}", "--dump-dom", f"http://127.0.0.1:{port}/"],
                              capture_output=True, text=True, timeout=120).stdout
         assert shown("next") == len(w["next_poses"]) and 'href="next3d.html' in dom
         assert shown("sketch") == 1 + len(w["next_poses"])  # and the captured pose nearest
         assert dom.count('class="chain"') == 2 * shown("sketch")  # front and top
         assert shown("weak") == len(w["weak_bars"]) == dom.count('class="weak"')
-        shot = tmp_path / "shot.png"
-        subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
-                        "--window-size=1200,1400", "--virtual-time-budget=4000",
-                        f"--screenshot={shot}", f"http://127.0.0.1:{port}/"],
-                       capture_output=True, timeout=120)
         img = mpimg.imread(shot)[..., :3]
         assert img.shape[0] >= 1000 and img.std() > 0.05  # not a blank page
 
