@@ -276,7 +276,7 @@ def _shape_mesh(geo) -> tuple[np.ndarray, np.ndarray] | None:
     primitives tessellated (cylinders and capsules about z, boxes, spheres); None for others."""
     name = type(geo).__name__
     if name.startswith("BVHModel"):
-        V = np.array([np.asarray(geo.vertex(i)) for i in range(geo.num_vertices)])
+        V = np.array(geo.vertices(), dtype=float)  # all at once: coal hands them as one array
         F = np.array([[t[0], t[1], t[2]] for t in (geo.tri_indices(i)
                                                    for i in range(geo.num_tris))], dtype=int)
         return V, F
