@@ -205,6 +205,31 @@ def test_link_meshes_follow_the_calibrated_placements():
             assert np.array_equal(V1, V2) and np.array_equal(F1, F2)
 
 
+def test_link_meshes_are_loaded_once_and_again_when_the_urdf_changes(tmp_path):
+    """The 3-D view's meshes are loaded once per process for a URDF and chain (a humanoid's
+    take a second); a URDF rewritten at the same path is read anew."""
+    from pincal.body import collision
+
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    urdf = tmp_path / "arm.urdf"
+    text = spec.urdf.read_text()
+    urdf.write_text(text)
+    q, zero = np.zeros(kin.n), np.zeros((kin.n, 6))
+    first = collision._loaded(urdf, kin.joint_names)
+    assert collision._loaded(urdf, kin.joint_names) is first
+    a = collision.link_meshes(urdf, kin.joint_names, zero, q)
+    # the first link's cylinder moved 0.1 m up: a new file, read anew
+    old = '<collision>\n      <origin xyz="0 0 0.045" rpy="0 0 0"/>'
+    assert old in text
+    urdf.write_text(text.replace(old, old.replace("0.045", "0.145"), 1))
+    assert collision._loaded(urdf, kin.joint_names) is not first
+    b = collision.link_meshes(urdf, kin.joint_names, zero, q)
+    np.testing.assert_allclose((b[0][1] - a[0][1]).mean(axis=0), [0, 0, 0.1], atol=1e-12)
+    assert all(np.array_equal(Va, Vb) for (_, Va, _), (_, Vb, _) in zip(a[1:], b[1:],
+                                                                          strict=True))
+
+
 def test_collision_geometry_from_yourdfpy_and_trimesh_matches_pinocchios():
     """plan's collision model (the Panda's elements read with yourdfpy and trimesh, given to
     coal) against Pinocchio's own URDF loading of them: the same elements on the same joints,

@@ -360,6 +360,33 @@ class LinkGeometry:
         return out
 
 
+_LOADED: dict = {}
+_KEEP = 2
+
+
+def _loaded(urdf: str | Path, chain_names, extra_dirs=()) -> LinkGeometry:
+    """The :class:`LinkGeometry` of a URDF, loaded once per process for the same file (its
+    path and its bytes), chain and package folders: a humanoid's 36 collision
+    meshes take about a second to load, and ``watch`` draws the view after every fit.
+    :meth:`LinkGeometry.at` sets every chain joint's placement anew on each call, so one
+    object serves them all."""
+    import hashlib
+
+    try:
+        p = Path(urdf).resolve()
+        digest = hashlib.sha1(p.read_bytes()).hexdigest()
+    except (OSError, ValueError):  # not a file that can be read: loaded as it comes
+        return LinkGeometry(urdf, chain_names, extra_dirs)
+    key = (str(p), digest, tuple(chain_names), tuple(package_dirs(extra_dirs)))
+    geo = _LOADED.get(key)
+    if geo is None:
+        geo = LinkGeometry(urdf, chain_names, extra_dirs)
+        if len(_LOADED) >= _KEEP:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = geo
+    return geo
+
+
 def link_meshes(urdf: str | Path, chain_names, corrections: np.ndarray,
                 q_chain: np.ndarray, extra_dirs=()) -> list:
     """[(link geometry name, vertices (V, 3) [m] in the root frame, triangles (T, 3))] of the
@@ -368,7 +395,7 @@ def link_meshes(urdf: str | Path, chain_names, corrections: np.ndarray,
     robot's body for the 3-D view. ``corrections`` (k, n, 6): a list of k such answers, the
     URDF and its meshes loaded once."""
     corrections = np.asarray(corrections, float)
-    geo = LinkGeometry(urdf, chain_names, extra_dirs)
+    geo = _loaded(urdf, chain_names, extra_dirs)
     if corrections.ndim == 3:
         return [geo.at(q_chain, c) for c in corrections]
     return geo.at(q_chain, corrections)
