@@ -253,16 +253,23 @@ def product_times(name: str, captures: Path, work: Path, repeats: int) -> dict:
     return out
 
 
+def _search(captures: Path):
+    """(capture, its robot images' paths, their follows flags as the fit searches them)."""
+    from pincal.inputs.captures import read_capture
+    from pincal.observe.detection import capture_follows
+
+    cap = read_capture(captures)
+    paths = [cap.image_path(n) for n in cap.images]
+    return cap, paths, capture_follows(cap)[:len(paths)]
+
+
 def serial_detection(captures: Path, repeats: int) -> float:
     """Fastest of ``repeats``: the corner search of every image of a capture folder on one
     process, image after image (the reference's detection: the same search pincal makes,
     without its workers)."""
-    from pincal.inputs.captures import read_capture
-    from pincal.observe.detection import capture_follows, find_corners
+    from pincal.observe.detection import find_corners
 
-    cap = read_capture(captures)
-    paths = [cap.image_path(n) for n in cap.images]
-    follows = capture_follows(cap)[:len(paths)]
+    cap, paths, follows = _search(captures)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -276,13 +283,10 @@ def detection_figures(captures: Path) -> dict:
     one image with its board against the same image with the board painted over."""
     import cv2
 
-    from pincal.inputs.captures import read_capture
-    from pincal.observe.detection import capture_follows, find_corners
+    from pincal.observe.detection import find_corners
     from pincal.vision.render import write_png
 
-    cap = read_capture(captures)
-    paths = [cap.image_path(n) for n in cap.images]
-    follows = capture_follows(cap)[:len(paths)]  # as the fit searches them
+    cap, paths, follows = _search(captures)
     t0 = time.perf_counter()
     serial = find_corners(paths, cap.board, workers=1, follows=follows)
     t_serial = time.perf_counter() - t0

@@ -129,6 +129,18 @@ def project_with_jacobians(points: np.ndarray, intrinsics: np.ndarray, jacobians
     return uv, d_point, d_intr
 
 
+def _sum_into(out, s, dr, rad, u, cu, v, cv, t) -> None:
+    """out = 2 s dr (+ rad) + cu u + cv v in place, added in that order (t: scratch)."""
+    np.multiply(s, 2.0, out=out)
+    out *= dr
+    if rad is not None:
+        out += rad
+    np.multiply(u, cu, out=t)
+    out += t
+    np.multiply(v, cv, out=t)
+    out += t
+
+
 def undistort(u: np.ndarray, v: np.ndarray, intrinsics: np.ndarray, iterations: int = 6):
     """Normalised undistorted (x, y) of pixels (u, v): Newton's method on :func:`distort`,
     started from the undistorted pinhole guess; converges quadratically for mild lenses.
@@ -178,29 +190,10 @@ def undistort(u: np.ndarray, v: np.ndarray, intrinsics: np.ndarray, iterations: 
         dr += 2.0 * k2
         dr *= r2
         dr += k1
-        # the derivative [[a, b], [b, d]]: a = radial + 2 x2 dr + 2 p1 y + 6 p2 x
-        np.multiply(x2, 2.0, out=a)
-        a *= dr
-        a += rad
-        np.multiply(y, 2.0 * p1, out=t)
-        a += t
-        np.multiply(x, 6.0 * p2, out=t)
-        a += t
-        # b = 2 xy dr + 2 p1 x + 2 p2 y
-        np.multiply(xy, 2.0, out=b)
-        b *= dr
-        np.multiply(x, 2.0 * p1, out=t)
-        b += t
-        np.multiply(y, 2.0 * p2, out=t)
-        b += t
-        # d = radial + 2 y2 dr + 6 p1 y + 2 p2 x
-        np.multiply(y2, 2.0, out=d)
-        d *= dr
-        d += rad
-        np.multiply(y, 6.0 * p1, out=t)
-        d += t
-        np.multiply(x, 2.0 * p2, out=t)
-        d += t
+        # the derivative [[a, b], [b, d]]
+        _sum_into(a, x2, dr, rad, y, 2.0 * p1, x, 6.0 * p2, t)  # radial + 2 x2 dr + 2 p1 y + 6 p2 x
+        _sum_into(b, xy, dr, None, x, 2.0 * p1, y, 2.0 * p2, t)  # 2 xy dr + 2 p1 x + 2 p2 y
+        _sum_into(d, y2, dr, rad, y, 6.0 * p1, x, 2.0 * p2, t)  # radial + 2 y2 dr + 6 p1 y + 2 p2 x
         np.multiply(a, d, out=det)
         np.multiply(b, b, out=t)
         det -= t
