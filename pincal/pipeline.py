@@ -258,11 +258,12 @@ def gate_reasons(fo: FitOutcome, opts: FitOptions) -> list[str]:
 
 
 def differing(noise: SessionNoise | None) -> list[str]:
-    """The joints a fit's sessions name as differing (report.json
+    """The joints a fit's sessions' per-joint tests reject at
+    :data:`pincal.identify.variance.SELECT_P` (those at the report's level are report.json
     ``sessions[k].noise.differing_joints``), strongest first, each once."""
     if noise is None:
         return []
-    found = sorted((d for per in noise.differing for d in per), key=lambda d: -d[1])
+    found = sorted((d for per in noise.selectable for d in per), key=lambda d: -d[1])
     return list(dict.fromkeys(d[0] for d in found))
 
 
@@ -274,14 +275,14 @@ def _per_session_fit(kin, obs: Observations, opts: FitOptions, progress_factory,
                      start: Start | None) -> FitOutcome:
     """``--per-session auto``: forward selection from a fit with the kinematics shared by the
     sessions (but for the joints named beside ``auto``): while the per-joint F tests of the
-    sessions (:func:`pincal.identify.variance.differing_joints`, p < 1e-3) name a joint, the
-    one with the largest F takes blocks of its own per session and the fit is solved again,
+    sessions (:func:`pincal.identify.variance.differing_joints`, p < ``SELECT_P``) name a joint,
+    the one with the largest F takes blocks of its own per session and the fit is solved again,
     at most :data:`PER_SESSION_ROUNDS` joints; all from one start. One joint a round: a
     joint's change shows in its neighbours' tests too (offset7, joint4 turned 3 mrad: joints 3
     to 7 were all named at once). The per-joint tests, not the session's own (which also asks
     its fit alone to remove a fifth of its residual), decide the stop: on the Motoman's two
-    tracker sessions the session test was content after one joint, the joint tests after two,
-    and the five-fold error fell from 1.020x to 1.008x A's alone (docs/method.md)."""
+    tracker sessions the session test was content after one joint, the joint tests after four
+    (docs/method.md)."""
     chosen = [n for n in opts.per_session if n != "auto"]
     per_session_joints(kin, obs, opts)  # bad input refused before the first fit
     Q = obs.joint_values(kin)

@@ -440,3 +440,27 @@ def test_a_reading_outside_the_limits_names_its_own_sessions_file(tmp_path, caps
     err = capsys.readouterr().err
     assert code == 2 and f"{table}, row 'b/{first}', joint 'joint1'" in err, err
     assert " + " not in err
+
+
+def test_per_session_auto_may_free_a_joint_the_report_does_not_name():
+    """A session's per-joint F tests (pincal.identify.variance.differing_joints): joint a's
+    own values remove a large share of the residual (F ~ 390), joint b's a little (p 3.4e-3,
+    as the Motoman grid's r_b). The report names a alone (p < DISAGREE_P = 1e-3); ``--per-session
+    auto`` may free b too (p < SELECT_P = 1e-2); at the noise alone a joint is freed in about
+    one draw in a hundred (the test's level: the F distribution is the right one)."""
+    from pincal.identify.variance import DISAGREE_P, SELECT_P, differing_joints
+
+    J = np.random.default_rng(0).normal(size=(300, 4))  # columns: a placement, a, b, b
+    noise = np.random.default_rng(1).normal(size=300)
+    of = [None, "a", "b", "b"]
+    r = noise + J[:, 1] + 0.04 * J[:, 3]
+    named = differing_joints([(r, J)], of)[0]
+    free = differing_joints([(r, J)], of, SELECT_P)[0]
+    assert [d[0] for d in named] == ["a"] and [d[0] for d in free] == ["a", "b"]
+    assert DISAGREE_P < free[1][2] < SELECT_P and abs(free[1][2] - 3.4e-3) < 2e-4
+    assert free[0][1] > 300 and named[0] == free[0]
+    rng = np.random.default_rng(2)
+    draws = [differing_joints([(rng.normal(size=300) + 0.3 * J[:, 0], J)], of, SELECT_P)[0]
+             for _ in range(1000)]
+    rate = {j: sum(any(d[0] == j for d in got) for got in draws) / 1000 for j in "ab"}
+    assert all(0.004 < v < 0.02 for v in rate.values()), rate

@@ -49,6 +49,15 @@ DISAGREE_P = 1e-3
 """The F test's level for a session whose kinematics disagree."""
 DISAGREE_CUT = 0.2
 """... and the least share of its sum of squares its own fit would remove."""
+SELECT_P = 1e-2
+"""The per-joint test's level for ``--per-session auto``'s forward selection (the joints it
+may free per session, :attr:`SessionNoise.selectable`), looser than :data:`DISAGREE_P`, which
+names a joint in the report: a joint freed per session that did not differ costs only the
+precision its sessions give it alone, one kept shared that did differ pulls every session's
+kinematics. On the Motoman's two tracker sessions (A and its Feb-2019 grid, five folds of A)
+the grid names the wrist's r_b at p 1.0e-3 to 3.1e-3 in every fold once r_u and r_r are
+freed; with them two freed A's held-out error is 1.008x A's alone, with r_b too 0.999x, and
+with all six 0.999x (docs/method.md)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,8 @@ class SessionNoise:
     differing: tuple = ()
     """Per session, [(joint, F_kj, p-value, share of |r_k|^2 it would remove)] of the joints
     whose own values for that session the test asks for (module docstring), largest F first."""
+    selectable: tuple = ()
+    """The same at :data:`SELECT_P`: what ``--per-session auto`` may free."""
 
 
 def _session_normals(model, obs, x, free, keep, weights):
@@ -157,9 +168,10 @@ def _rank_and_fit(A: np.ndarray, r: np.ndarray) -> tuple[int, float]:
     return p, float(np.sum((U[:, :p].T @ r) ** 2))
 
 
-def differing_joints(parts, joint_of: list) -> list:
+def differing_joints(parts, joint_of: list, level: float = DISAGREE_P) -> list:
     """Per session, [(joint, F_kj, p-value, share)] (module docstring) from its (r_k, J_k) at
-    the fit; ``joint_of``: per free column, the chain joint whose parameter it is, or None."""
+    the fit, the tests that reject at ``level``; ``joint_of``: per free column, the chain
+    joint whose parameter it is, or None."""
     from scipy.stats import f as f_dist
 
     joint_of = list(joint_of)
@@ -180,7 +192,7 @@ def differing_joints(parts, joint_of: list) -> list:
                     continue
                 stat = ((da - db) / pj) / (max(rr - da, 1e-300) / dof)
                 pv = float(f_dist.sf(stat, pj, dof))
-                if pv < DISAGREE_P:
+                if pv < level:
                     found.append((j, float(stat), pv, float((da - db) / rr)))
         out.append(sorted(found, key=lambda t: -t[1]))
     return out
@@ -214,8 +226,9 @@ def fit_by_session(fit, model, obs) -> tuple:
         pm = model.parameters
         joint_of = [b.name if b.kind == "joint" else None
                     for b, _ in (pm.describe(int(i)) for i in fine.free)]
-        differ = tuple(differing_joints(parts, joint_of))
+        selectable = tuple(differing_joints(parts, joint_of, SELECT_P))
+        differ = tuple([d for d in per if d[2] < DISAGREE_P] for per in selectable)
     finally:
         model.session_scale = None
     return fine, SessionNoise(raw, red, units, rounds, scale, alone / scale, F, P, bad,
-                              differ)
+                              differ, selectable)
