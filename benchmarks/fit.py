@@ -268,10 +268,12 @@ def serial_detection(captures: Path, repeats: int) -> float:
     process, image after image (the reference's detection: the same search pincal makes,
     without its workers)."""
     from pincal.observe.detection import find_corners
+    from pincal.observe.kept import forget
 
     cap, paths, follows = _search(captures)
     best = np.inf
     for _ in range(repeats):
+        forget()  # every image searched (a process keeps the corners it found)
         t0 = time.perf_counter()
         find_corners(paths, cap.board, workers=1, follows=follows)
         best = min(best, time.perf_counter() - t0)
@@ -284,12 +286,15 @@ def detection_figures(captures: Path) -> dict:
     import cv2
 
     from pincal.observe.detection import find_corners
+    from pincal.observe.kept import forget
     from pincal.vision.render import write_png
 
     cap, paths, follows = _search(captures)
+    forget()  # every image searched (a process keeps the corners it found)
     t0 = time.perf_counter()
     serial = find_corners(paths, cap.board, workers=1, follows=follows)
     t_serial = time.perf_counter() - t0
+    forget()
     t0 = time.perf_counter()
     parallel = find_corners(paths, cap.board, workers=0, follows=follows)
     t_parallel = time.perf_counter() - t0
@@ -309,6 +314,7 @@ def detection_figures(captures: Path) -> dict:
     for label, p in (("with a board", with_board), ("board painted over", tmp)):
         t0 = time.perf_counter()
         for _ in range(5):
+            forget()
             c = find_corners([p], cap.board, workers=1)[p]
         one[label] = ((time.perf_counter() - t0) / 5, c.found)
     return {"n": len(paths), "serial": t_serial, "parallel": t_parallel, "same": same,

@@ -268,10 +268,14 @@ def test_a_search_started_where_the_board_was_finds_the_same_corners(sim_offset7
             found_in_region.append(r is not None)
         return r
 
+    from pincal.observe.kept import forget
+
     monkeypatch.setattr(vd, "_find", spy)
+    forget()  # each search made here, none taken from an earlier one of the process
     hinted = find_corners(paths, cap.board, workers=1, follows=follows[:40])
     monkeypatch.undo()
     assert len(found_in_region) >= 25 and all(found_in_region)
+    forget()
     parallel = find_corners(paths, cap.board, workers=2, follows=follows[:40])
     plain = find_corners(paths, cap.board, workers=1)
     assert len(chains(follows[:40])) < 20
@@ -351,3 +355,56 @@ def test_a_close_board_is_searched_at_half_resolution(table, monkeypatch):
     assert np.array_equal(c.ids, plain.ids)
     assert np.abs(c.pixels - plain.pixels).max() < 0.02
     assert _error(c, CHESS, T).mean() < 0.025
+
+
+def test_a_search_of_unchanged_files_is_not_made_again(tmp_path, sim_offset7, monkeypatch):
+    """The corners of runs a process searched before are kept (pincal.observe.kept) by each
+    file's path and stat: a second search of the same images searches none and gives the same
+    corners (copies: a caller's change does not reach the next); an image rewritten with
+    another's bytes and modification time (shutil.copy2) is searched anew, and so is a file
+    changed within RECENT_NS of the search (and then not kept)."""
+    import os
+    import time
+
+    import pincal.observe.detection as det
+    from pincal.observe import kept
+
+    root = tmp_path / "captures"
+    shutil.copytree(sim_offset7 / "captures", root)
+    cap = read_capture(root)
+    paths = [cap.image_path(m) for m in cap.images][:12]
+    old = time.time_ns() - 10 ** 9
+    for p in paths:
+        os.utime(p, ns=(old, old))
+    time.sleep(kept.RECENT_NS / 1e9)  # their change times old enough to trust
+    searched = []
+    chain = det._chain
+    monkeypatch.setattr(det, "_chain", lambda job: searched.append(job) or chain(job))
+    kept.forget()
+    first = det.find_corners(paths, cap.board, workers=1)
+    assert sum(len(j) for j in searched) == 12
+    first[paths[0]].pixels[:] = 0.0
+    searched.clear()
+    again = det.find_corners(paths, cap.board, workers=1)
+    assert searched == []
+    assert again[paths[0]].found and not np.any(again[paths[0]].pixels == 0.0)
+    fresh = det.find_corners(paths, cap.board, workers=1)
+    assert all(np.array_equal(again[p].pixels, fresh[p].pixels) for p in paths)
+    # paths[1] rewritten with paths[2]'s bytes and times: its run searched again (that run
+    # alone), and its corners now paths[2]'s
+    shutil.copy2(paths[2], paths[1])
+
+    def runs_searched():
+        return [[image for _, image, _ in job] for job in searched]
+    searched.clear()
+    got = det.find_corners(paths, cap.board, workers=1)
+    assert len(runs_searched()) == 1 and str(paths[1]) in runs_searched()[0]
+    assert np.array_equal(got[paths[1]].pixels, fresh[paths[2]].pixels)
+    searched.clear()
+    det.find_corners(paths, cap.board, workers=1)
+    assert len(runs_searched()) == 1 and str(paths[1]) in runs_searched()[0]  # not kept
+    time.sleep(kept.RECENT_NS / 1e9)
+    det.find_corners(paths, cap.board, workers=1)
+    searched.clear()
+    det.find_corners(paths, cap.board, workers=1)
+    assert searched == []

@@ -18,6 +18,7 @@ without the images.
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field, replace
@@ -32,6 +33,7 @@ from ..inputs.captures import Capture
 from ..vision import detect as _detect
 from ..vision import intrinsics as _intrinsics
 from ..vision import pnp as _pnp
+from . import kept as _kept
 
 
 @dataclass(frozen=True)
@@ -261,18 +263,32 @@ class CornerSearch:
             self._jobs += [[(str(p), str(p), f) for p, f in run]
                            for run in runs(part, flags[start:start + size], total=len(part))]
             start += size
-        if workers > 1 and len(self.paths) > 1 and "fork" in mp.get_all_start_methods():
+        # runs this process searched before, unchanged (pincal.observe.kept), are not searched
+        self._done, self._todo = [], []
+        for job in self._jobs:
+            key = _kept.run_key(board, job)
+            got = _kept.kept(key)
+            if got is None:
+                self._todo.append((key, job))
+            else:
+                self._done.append(got)
+        jobs = [job for _, job in self._todo]
+        if workers > 1 and len(jobs) > 1 and "fork" in mp.get_all_start_methods():
             self._pool = mp.get_context("fork").Pool(workers, initializer=_init,
                                                      initargs=(board,))
-            self._results = self._pool.imap_unordered(_chain, self._jobs)
+            self._results = self._pool.imap_unordered(_chain, jobs)
 
     def result(self, progress=None) -> dict:
         """{path: Corners or None (unreadable image)} for every image, in the order given."""
         out = {}
         if self._results is None:
             _init(self._board)
-        for done in (self._results if self._results is not None
-                     else map(_chain, self._jobs)):
+        key_of = {job[0][0]: key for key, job in self._todo}  # by a run's first image
+        searched = (self._results if self._results is not None
+                    else map(_chain, [job for _, job in self._todo]))
+        for done in itertools.chain(self._done, searched):
+            if done and done[0][0] in key_of:
+                _kept.keep(key_of[done[0][0]], done)
             for path, c in done:
                 out[path] = c
                 if progress:
