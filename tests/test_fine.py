@@ -455,3 +455,26 @@ def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkey
     J = start.residual_jacobian(minpack.x, obs)[1][:, free]
     np.testing.assert_allclose(np.linalg.inv(Jc.T @ Jc), np.linalg.inv(J.T @ J), rtol=1e-3,
                                atol=1e-3 * np.abs(np.linalg.inv(J.T @ J)).max())
+
+
+def test_a_final_solve_stopped_at_max_nfev_is_said(fit_offset7, tmp_path, capsys):
+    """A fit whose final solve stops at --max-nfev before its step settles says so
+    (report.json ``warnings`` and the summary's warning line); the same fit settled says
+    nothing of it."""
+    from pincal.cli import main
+    from pincal.identify.fine import unsettled
+
+    _, rep, out = fit_offset7
+    assert rep["convergence"]["solves"][-1][0] == "final"
+    assert not unsettled(rep["convergence"]["solves"], 200)
+    assert not [w for w in rep["warnings"] if "--max-nfev" in w]
+    stopped = tmp_path / "stopped"
+    code = main(["fit", "offset7", "--observations", str(out / "observations.json"), "-o",
+                 str(stopped), "--max-nfev", "3", "--step-tol", "0"])
+    text = capsys.readouterr().out
+    got = json.loads((stopped / "report.json").read_text())
+    final = got["convergence"]["solves"][-1]
+    assert final[0] == "final" and final[1] == 3 and "maximum number" in final[2]
+    said = [w for w in got["warnings"] if "--max-nfev 3" in w]
+    assert code in (0, 3) and len(said) == 1 and "before its step settled" in said[0]
+    assert f"warning: {said[0]}" in text

@@ -233,6 +233,27 @@ FIRST_STEP_SCALE = 100.0
 """A solve from x = 0 scales parameter j by this over its Jacobian column norm there."""
 
 
+MAX_NFEV_MESSAGE = "maximum number of function evaluations"
+"""What MINPACK (least_squares' ``lm``) says of a solve stopped at ``max_nfev``."""
+
+
+def unsettled(solves: list, max_nfev: int) -> list[str]:
+    """Report.json ``warnings`` for a fine stage whose final solve stopped at ``max_nfev``
+    evaluations before its step settled (``solves``: the stage's [(name, nfev, message)]).
+    Its estimates are then where it stopped, not at the least squares (or the MAP): on a
+    rendered SCARA with the camera on its tool (all axes vertical: rotations about them are
+    told apart by the tolerance prior alone) the final solve crawled along such directions,
+    and with 2,000 evaluations the joint origins' turns moved by up to 0.6 rad while the
+    residual fell by 0.2%."""
+    final = [s for s in solves if s[0] == "final"]
+    if not final or MAX_NFEV_MESSAGE not in str(final[-1][2]):
+        return []
+    return [f"the final solve stopped after --max-nfev {max_nfev} residual evaluations, before "
+            "its step settled: the estimates may still move along directions the data see "
+            "weakly, and their std and the predicted errors are taken where it stopped (a fit "
+            "with a larger --max-nfev shows how far they go)"]
+
+
 def column_scale(J: np.ndarray, factor: float) -> np.ndarray:
     """least_squares' ``x_scale`` for a solve from x = 0: ``factor`` over each column norm of
     the Jacobian J at the start (1 for a column of zeros). Like ``x_scale='jac'`` but fixed,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...identify.fine import per_image_rms
+from ...identify.fine import per_image_rms, unsettled
 from ...identify.identifiability import correlations
 from ...identify.selection import joint_offsets, offset_index
 from ...model.camera import INTRINSIC_NAMES, Intrinsics
@@ -658,7 +658,7 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         "residuals_px": None,
         "images": images,
         "rejected_corners": [],
-        "warnings": list(obs.warnings),
+        "warnings": list(obs.warnings) + unsettled(fine.solves, opts.max_nfev),
         "seconds": dict(fo.seconds),
         "start": start_entry(fo, rough),
         "dh": dh_entry(fo.kin, fo.model, fine.x, fo.x_rough),
