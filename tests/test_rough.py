@@ -178,6 +178,40 @@ def test_a_scara_start_keeps_the_camera_near(tmp_path, capsys):
     assert code in (0, 3) and rep["start"]["used"] == "sweeps"
     assert rep["errors"]["before"]["position_mm"]["rms"] < 5.0  # 2517 mm before the prior
     assert rep["errors"]["rough"]["position_mm"]["rms"] < 5.0
+    # the board's height along the common axis, which no row sees, is the start's: near the
+    # base (the lines' near meeting point had put it 15 m up), and from there the final solve
+    # settles in a few evaluations (it had taken 20; a rendered rig's, 200 and unsettled)
+    assert abs(rep["base_T_board"][2][3]) < 1.0, rep["base_T_board"]
+    final = rep["convergence"]["solves"][-1]
+    assert final[0] == "final" and final[1] <= 6 and "step_tol" in final[2], final
+
+
+def test_parallel_axes_are_turned_into_place_about_their_common_direction():
+    """Kabsch on parallel axis directions leaves the turn about them open: the rough start
+    takes it from the axis lines' positions across them (2-D Procrustes), the URDF's axes
+    saying they are parallel (not the measured ones, which scatter); axes that are not
+    parallel in the URDF keep Kabsch's rotation."""
+    from types import SimpleNamespace
+
+    from pincal.identify.rough import _turn_about_common_axis, common_axis
+
+    p_nom = np.array([[0.0, 0.0, 0.0], [0.4, 0.0, 0.1], [0.7, 0.1, 0.1], [0.7, 0.1, 0.3]])
+    u_nom = np.tile([0.0, 0.0, 1.0], (4, 1))
+    phi = 1.9  # the measured frame: p_nom turned by phi about z, shifted; axis 3 noisy
+    R = np.array([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]])
+    t = np.array([0.2, -0.3, 5.0])
+    tilt = np.array([0.0, 0.04, 1.0]) / np.linalg.norm([0.0, 0.04, 1.0])
+    meas = [(j, SimpleNamespace(point=R @ p_nom[j] + t, direction=d, point_std=1e-4))
+            for j, d in ((0, u_nom[0]), (1, u_nom[1]), (3, tilt))]
+    meas.append((2, SimpleNamespace(point=np.zeros(3), direction=-u_nom[2],
+                                    point_std=np.inf)))  # a prismatic travel, downward
+    d = common_axis(meas, u_nom)
+    assert d is not None and np.arccos(d[2]) < 0.02
+    turned = _turn_about_common_axis(np.eye(3), p_nom, meas, d)
+    assert np.abs(turned - R).max() < 0.02, turned
+    bent = u_nom.copy()
+    bent[1] = [0.0, 1.0, 0.0]  # an arm's shoulder: not parallel
+    assert common_axis(meas, bent) is None
 
 
 def test_a_prismatic_sweep_gives_its_direction_of_travel():

@@ -505,6 +505,63 @@ FIRST_STEP_SCALE = 1e3
 """The rough solve scales parameter j by this over its Jacobian column norm at the start."""
 
 
+PARALLEL_RAD = float(np.radians(3.0))
+"""[rad] Turning joints whose axes in the URDF all lie within this of their mean direction
+are taken as parallel (a SCARA's): their measured directions then leave the turn about that
+direction open, and the point where their measured lines meet lies far along it."""
+
+
+def common_axis(meas: list, u_nom: np.ndarray) -> np.ndarray | None:
+    """The measured common direction (3,) of the turning joints' axes (``meas``: [(joint,
+    AxisEstimate)]; an axis pointing the other way counted alike) when there are at least two
+    and the URDF's axes of those joints at home (``u_nom``, (n, 3)) are parallel
+    (:data:`PARALLEL_RAD`), else None. The URDF, not the measurement, says so: measured with a
+    tracker's noise a SCARA's axes had spread 3.3 degrees. A prismatic joint's travel has no
+    line and is not judged."""
+    lines = [(j, a) for j, a in meas if np.isfinite(a.point_std)]
+    if len(lines) < 2:
+        return None
+
+    def mean_direction(dirs):
+        dirs = dirs * np.where(dirs @ dirs[0] < 0, -1.0, 1.0)[:, None]
+        d = dirs.mean(axis=0)
+        return dirs, d / np.linalg.norm(d)
+
+    nom, dn = mean_direction(np.array([u_nom[j] for j, _ in lines], float))
+    if np.max(np.arccos(np.clip(nom @ dn, -1.0, 1.0))) > PARALLEL_RAD:
+        return None
+    return mean_direction(np.array([a.direction for _, a in lines], float))[1]
+
+
+def _across(d: np.ndarray) -> np.ndarray:
+    """(2, 3): an orthonormal basis of the plane across the direction d."""
+    e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(d, e1)])
+
+
+def _turn_about_common_axis(R0: np.ndarray, p_nom: np.ndarray, meas: list,
+                            d: np.ndarray) -> np.ndarray:
+    """``R0`` (the model's axis directions turned onto the measured ones by Kabsch), turned
+    about the measured axes' common direction ``d`` (:func:`common_axis`) by the angle that
+    best puts the model's axis lines at home onto the measured ones in the plane across them
+    (two-dimensional Procrustes of the lines' points there). Kabsch on parallel directions
+    leaves that turn arbitrary, and from an arbitrary turn the rough solve had to swing the
+    lines into place: on a rendered SCARA with the camera on its tool it stopped at its 200
+    evaluations with the start's frame 46-69 m up the common axis, a start the fine stage only
+    crawled from (its final solve at max_nfev, 1.8 s, where it now takes 3 evaluations)."""
+    lines = [(j, a) for j, a in meas if np.isfinite(a.point_std)]
+    E = _across(d)
+    m = np.array([E @ (R0 @ p_nom[j]) for j, _ in lines])
+    a = np.array([E @ line.point for _, line in lines])
+    m, a = m - m.mean(axis=0), a - a.mean(axis=0)
+    if np.linalg.norm(m) < 1e-9 or np.linalg.norm(a) < 1e-9:  # the lines coincide
+        return R0
+    phi = float(np.arctan2(np.sum(m[:, 0] * a[:, 1] - m[:, 1] * a[:, 0]), np.sum(m * a)))
+    K = skew(d)
+    return (np.eye(3) + np.sin(phi) * K + (1.0 - np.cos(phi)) * (K @ K)) @ R0
+
+
 def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
                 records, prior_m: float = 0.01, prior_rad: float = np.radians(3.0),
                 problems: tuple = ()) -> RoughModel:
@@ -517,6 +574,9 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
     idx = [j for j, _ in meas]
     # initial camera_T_base: directions by Kabsch, then the translation putting lines together
     R0 = kabsch(u_nom[idx], np.array([a.direction for _, a in meas]))
+    d = common_axis(meas, u_nom)
+    if d is not None:
+        R0 = _turn_about_common_axis(R0, p_nom, meas, d)
     A, b = [np.zeros((0, 3))], [np.zeros(0)]
     for j, a in meas:
         if not np.isfinite(a.point_std):  # a direction of travel: no line to meet
@@ -524,7 +584,12 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
         Pp = np.eye(3) - np.outer(a.direction, a.direction)
         A.append(Pp)
         b.append(Pp @ (a.point - R0 @ p_nom[j]))
-    t0 = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
+    if d is None:
+        t0 = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
+    else:  # parallel lines meet nowhere useful (on a SCARA their near meeting point had put
+        # the start 7-58 m up the common axis): the offset along it is left at zero
+        E = _across(d)
+        t0 = E.T @ np.linalg.lstsq(np.vstack(A) @ E.T, np.concatenate(b), rcond=None)[0]
     C0 = np.eye(4)
     C0[:3, :3], C0[:3, 3] = R0, t0
     n = kin.n
