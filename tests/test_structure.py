@@ -4,6 +4,8 @@ counted), no module importing another's private name, no test or doc naming what
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 PKG = ROOT / "pincal"
 
@@ -165,3 +167,18 @@ def test_the_top_level_holds_the_entry_points_and_the_stages():
     stages = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
     assert stages == {"inputs", "observe", "model", "identify", "outputs", "body", "plan",
                       "simulate", "vision", "commands"}, stages
+
+
+def test_the_repository_top_level_is_the_agreed_one():
+    """What git tracks at the repository's top level: the package, its folders and the files
+    a project keeps there (a log of a local run had been committed beside them)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    top = {line.split("/", 1)[0] for line in out.splitlines() if line}
+    assert top <= {".ci", ".gitignore", "LICENSE", "NOTICE", "README.md", "pyproject.toml",
+                   "pincal", "robots", "tests", "notebooks", "docs", "benchmarks"}, top
