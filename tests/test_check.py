@@ -160,3 +160,51 @@ def test_a_refocused_camera_gets_its_intrinsics_re_estimated(calibrated, capsys,
     assert not c2["intrinsics"]["re_estimated"]
     assert not (tmp_path / "c2" / "camera_info.yaml").exists()
     assert c2["residual_px"]["reregistered"] > 3 * c["residual_px"]["reregistered"]
+
+
+def test_the_calibrations_own_error_moves_a_reregistration_as_its_map_says(sim_offset7,
+                                                                           fit_offset7,
+                                                                           tmp_path):
+    """How the calibration's own parameter errors move a re-registration on new rows
+    (pincal.identify.reregister.calibration_move_map) against re-registrations made: the
+    held-out images' corners as the calibration predicts them, one of its kinematic
+    parameters then moved by its std and the placements fitted again: the camera's and the
+    board's moves are the map's to 2%. check's moved_std then holds the noise's part and the
+    calibration's, never less than the noise's alone (moved_std_noise)."""
+    from dataclasses import replace
+
+    from pincal.commands.check import check
+    from pincal.commands.evaluate import observed
+    from pincal.identify.fine import solve
+    from pincal.identify.reregister import _moves, _placements, calibration_move_map
+    from pincal.model.calibration import Calibration
+    from pincal.options import FitOptions
+    from pincal.simulate.truth import _data_field, _predicted
+
+    _, rep, out = fit_offset7
+    cal = Calibration.load(out / "report.json")
+    spec = robot("offset7")
+    chain, _, data, _ = observed(cal, spec.urdf, sim_offset7 / "heldout")
+    fm = cal.fit_model(chain)
+    o = data.observations
+    M = calibration_move_map(fm, o, "images")
+    exact = replace(o, **{_data_field(o): _predicted(fm.model, fm.x, o)})
+    F = np.asarray(fm.free, int)
+    places = np.isin(F, fm.model.parameters.frame_indices())
+    std = np.sqrt(np.diag(fm.covariance))
+    S0, G0 = _placements(fm.model, fm.x)
+    at = _moves(S0, G0, S0, G0)  # positions as they were, no turn
+    names = fm.model.parameters.names
+    for j in [k for k in range(len(F)) if not places[k] and names[F[k]].startswith("joint")][:4]:
+        x1 = np.array(fm.x, float)
+        x1[F[j]] += std[j]
+        x2 = solve(fm.model, exact, x1, F[places], FitOptions()).x
+        moved = _moves(S0, G0, *_placements(fm.model, x2)) - at
+        want = M[:, j] * std[j]
+        assert np.linalg.norm(moved[:3] - want[:3]) < 0.02 * np.linalg.norm(want[:3]) + 1e-9, \
+            (names[F[j]], moved[:3], want[:3])
+        assert np.linalg.norm(moved[6:9] - want[6:9]) < 0.02 * np.linalg.norm(want[6:9]) + 1e-9
+    res = check(spec.urdf, sim_offset7 / "heldout", out / "report.json", tmp_path / "c")
+    for key in ("camera_mm", "board_mm", "camera_deg", "board_deg"):
+        assert res["moved_std"][key] >= res["moved_std_noise"][key] > 0, key
+    assert res["moved_std"]["camera_mm"] > 1.05 * res["moved_std_noise"]["camera_mm"], res
