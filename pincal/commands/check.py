@@ -29,7 +29,7 @@ from ..options import FitOptions
 from ..outputs.exports import camera_info as write_camera_info
 from ..outputs.folder import check_out_folder
 from ..outputs.report.build import errors_by_row, write_json
-from .evaluate import calibration_part, observed
+from .evaluate import observed
 
 
 def with_placements(rep: dict, placement, sensor, target) -> dict:
@@ -85,8 +85,7 @@ def check(urdf: str | Path, captures: str | Path, calibration,
                                    obs.camera.intrinsics if new_camera else None)[0]
     with threadpool_limits(limits=1, user_api="blas"):
         rr = reregister_placements(model, x, data.observations, free, opts,
-                                   lambda m, z: errors_by_row(m, z, data),
-                                   moves_cov=calibration_part(cal, chain, data, obs.kind))
+                                   lambda m, z: errors_by_row(m, z, data))
     images = obs.kind == "images"
     metric = "px" if images else "position_mm"
     expected, source = cal.residual()
@@ -110,8 +109,7 @@ def check(urdf: str | Path, captures: str | Path, calibration,
         ("residual_px" if images else "residual_mm"): {
             "calibration": expected, "calibration_source": source, "limit": limit,
             "now": held, "reregistered": now},
-        "moved": rr.moved, "moved_std": rr.moved_std, "moved_std_noise": rr.moved_std_noise,
-        "held_unseen": rr.held_unseen,
+        "moved": rr.moved, "moved_std": rr.moved_std, "held_unseen": rr.held_unseen,
         "placements": placement.to_report(rr.sensor, rr.target),
         "images": rows}
     span = captured_range(cal.report, chain.kin.n)

@@ -26,7 +26,6 @@ from ..errors import InputError
 from ..identify.reidentified import clusters
 from ..identify.reidentified import entries as reid_entries
 from ..identify.reidentified import lines as reid_lines
-from ..identify.reregister import calibration_moves_cov
 from ..identify.reregister import reregister as reregister_placements
 from ..inputs.captures import parse_board, read_capture
 from ..inputs.limits import check_joint_limits
@@ -198,17 +197,6 @@ def rows_diagnosis(kind: str, images: list) -> list[dict]:
     return out
 
 
-def calibration_part(cal, chain, data, kind: str):
-    """The moves' covariance a re-registration on these rows gets from the calibration's own
-    uncertainty (:func:`pincal.identify.reregister.calibration_moves_cov`), None where the
-    calibration's model cannot be rebuilt (the paper's parameter set)."""
-    try:
-        fm = cal.fit_model(chain)
-    except InputError:
-        return None
-    return calibration_moves_cov(fm, data.observations, kind)
-
-
 def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_factory=None,
              reregister: bool = False, opts: FitOptions | None = None) -> dict:
     """Errors of a calibration (report.json's path, its dict, or a :class:`Calibration`) and of
@@ -229,17 +217,13 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     with threadpool_limits(limits=1, user_api="blas"):
         for label, model, x, free in cal.models(chain, obs.markers):
             if reregister or (label == "after" and session is None):
-                part = (calibration_part(cal, chain, data, obs.kind)
-                        if reregister and label == "after" else None)
                 rr = reregister_placements(model, x, data.observations, free,
                                            opts or FitOptions(),
-                                           lambda m, z: errors_by_row(m, z, data),
-                                           moves_cov=part)
+                                           lambda m, z: errors_by_row(m, z, data))
                 if reregister:
                     x = rr.x
                     out.setdefault("moved", {})[label] = rr.moved
                     out.setdefault("moved_std", {})[label] = rr.moved_std
-                    out.setdefault("moved_std_noise", {})[label] = rr.moved_std_noise
                     out.setdefault("held_unseen", {})[label] = rr.held_unseen
                 else:  # the held placements scored; the re-registered only judge them
                     out["verdict"] = placement_verdict(cal, rr, capture)

@@ -22,9 +22,7 @@ them moved 370 mm where noise alone moves them 0.01 mm. From the fit:
   orientation (in the base frame eye-to-hand, in the tool frame eye-in-hand) and of the board's
   (in the tool frame eye-to-hand, the base frame eye-in-hand), the std of each move: sqrt of
   the trace of the moved quantity's 3x3 covariance, the size a move would have from the noise
-  alone [mm, deg] (``moved_std_noise``); with the calibration's own uncertainty added
-  (:func:`calibration_moves_cov`: its kinematic and placement errors move a re-registration
-  too), ``moved_std``, what a move is judged by.
+  alone [mm, deg].
 """
 
 from __future__ import annotations
@@ -54,10 +52,7 @@ class Reregistration:
     moved: dict
     """{camera_mm, camera_deg, board_mm, board_deg}: how far each placement moved."""
     moved_std: dict
-    """The same keys: the std of each move (module docstring): the new rows' noise, and with
-    ``moves_cov`` the calibration's own uncertainty too."""
-    moved_std_noise: dict
-    """The same keys: the new rows' noise alone."""
+    """The same keys: the std of each move (module docstring)."""
     held_unseen: dict
     """{placement parameter: why}: held at the calibration's value, unseen by these rows."""
 
@@ -104,13 +99,11 @@ def _kept_rows(r: np.ndarray, obs) -> np.ndarray:
     return ~bad[idx]
 
 
-def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors,
-               moves_cov: np.ndarray | None = None) -> Reregistration:
+def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors) -> Reregistration:
     """Re-fit the placements (indices ``free`` of x) of ``model`` (its chain held) on ``obs``
     from ``x0`` (the calibration); ``errors(model, x)`` gives (totals, per row) of a model's
     errors on these rows (:func:`pincal.outputs.report.build.errors_by_row` of the caller's
-    rows). ``moves_cov``: the moves' covariance from the calibration's own uncertainty
-    (:func:`calibration_moves_cov`), added to the noise's in ``moved_std``."""
+    rows)."""
     ident = analyse(model.residual_jacobian(x0, obs)[1], model.parameters,
                     np.asarray(free, int), opts.rank_tol, data=obs.data_name)
     free = ident.free
@@ -145,7 +138,6 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors,
         D[:, k] = (_moves(S0, G0, *_placements(model, xp)) - _moves(S0, G0, *_placements(model,
                                                                                     xm))) / (2 * h)
     C = D @ cov @ D.T
-    C_all = C if moves_cov is None or moves_cov.shape != C.shape else C + moves_cov
     old = _moves(S0, G0, S0, G0)  # the positions as they were, no rotation
     # a tree's boards: the one that moved most
     b = 6 + 6 * int(np.argmax([np.linalg.norm(base[a:a + 3] - old[a:a + 3])
@@ -155,67 +147,9 @@ def reregister(model, x0: np.ndarray, obs, free: np.ndarray, opts, errors,
              "board_mm": float(np.linalg.norm(base[b:b + 3] - old[b:b + 3]) * 1e3),
              "board_deg": float(np.degrees(np.linalg.norm(base[b + 3:b + 6])))}
 
-    def stds(M):
-        def std(a, b):
-            return float(np.sqrt(max(np.trace(M[a:b, a:b]), 0.0)))
-        return {"camera_mm": std(0, 3) * 1e3, "camera_deg": float(np.degrees(std(3, 6))),
-                "board_mm": std(b, b + 3) * 1e3, "board_deg": float(np.degrees(std(b + 3, b + 6)))}
-    return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, stds(C_all),
-                          stds(C), ident.explanations)
-
-
-def calibration_moves_cov(fm, obs, kind: str) -> np.ndarray | None:
-    """The covariance of the moves (:func:`_moves`'s quantities) that the calibration's own
-    uncertainty gives a re-registration on ``obs`` when nothing moved: (6 + 6 T)^2 [m, rad],
-    M C M^T with M of :func:`calibration_move_map` and C the calibration's posterior; None
-    where it cannot be had (no covariance, several sessions). The noise alone (what the
-    re-registration's own covariance says) left the moves of a calibrated offset7's camera on
-    held-out images of its own rig 1.5-1.8x their std (RMS over eight rigs), as if it had
-    moved."""
-    cov = np.asarray(getattr(fm, "covariance", None), float)
-    if cov.ndim != 2 or cov.shape != (len(fm.free), len(fm.free)):
-        return None
-    M = calibration_move_map(fm, obs, kind)
-    return None if M is None else M @ cov @ M.T
-
-
-def calibration_move_map(fm, obs, kind: str) -> np.ndarray | None:
-    """(6 + 6 T, F): how the errors of the calibration's identifiable parameters F move a
-    re-registration on ``obs`` (linearised at the calibration), None for several sessions or
-    no placement in F.
-
-    ``fm`` (:meth:`pincal.model.calibration.Calibration.fit_model`): the fit's own model and
-    its vector at the calibration. With dk the error of F's other parameters (the kinematics,
-    the intrinsics, a tracker's markers) and dp that of its placements, the re-registration
-    holds the kinematics and puts the placements where the rows take them, p_now = p_true -
-    A dk with A = J_p^+ J_k (the rows' Jacobian over the placements and the rest), and a move
-    is p_now - p_calibration = -A dk - dp: G = [-A, -I] in F's order, taken to the moved
-    quantities by the central-difference Jacobian D of the moves: M = D G."""
-    F = np.asarray(fm.free, int)
-    pm = fm.model.parameters
-    if getattr(pm, "sessions", ()):
-        return None
-    if kind == "points":
-        sb = pm.block(pm.sensor)
-        places = np.arange(sb.start, sb.start + 6)
-    else:
-        places = np.asarray(pm.frame_indices(), int)
-    is_p = np.isin(F, places)
-    if not is_p.any():
-        return None
-    J = fm.model.residual_jacobian(fm.x, obs)[1]
-    Jp, Jk = J[:, F[is_p]], J[:, F[~is_p]]
-    G = np.zeros((int(is_p.sum()), len(F)))
-    G[:, is_p] = -np.eye(int(is_p.sum()))
-    if Jk.shape[1]:
-        G[:, ~is_p] = -np.linalg.lstsq(Jp, Jk, rcond=None)[0]
-    S0, G0 = _placements(fm.model, fm.x)
-    D = np.zeros((_moves(S0, G0, S0, G0).size, int(is_p.sum())))
-    for k, i in enumerate(F[is_p]):
-        h = 1e-6
-        xp, xm = np.array(fm.x, float), np.array(fm.x, float)
-        xp[i] += h
-        xm[i] -= h
-        D[:, k] = (_moves(S0, G0, *_placements(fm.model, xp))
-                   - _moves(S0, G0, *_placements(fm.model, xm))) / (2 * h)
-    return D @ G
+    def std(a, b):
+        return float(np.sqrt(max(np.trace(C[a:b, a:b]), 0.0)))
+    moved_std = {"camera_mm": std(0, 3) * 1e3, "camera_deg": float(np.degrees(std(3, 6))),
+                 "board_mm": std(b, b + 3) * 1e3, "board_deg": float(np.degrees(std(b + 3, b + 6)))}
+    return Reregistration(x, S, G, held, now, held_rows, now_rows, moved, moved_std,
+                          ident.explanations)

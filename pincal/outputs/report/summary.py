@@ -490,8 +490,7 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
 
 def check_summary(result: dict, out=None) -> str:
     """What ``pincal check`` prints: the verdict, the residuals against the limit, how far the
-    camera and the board moved (with the std the new rows' noise and the calibration's own
-    uncertainty give a move when nothing moved), the files."""
+    camera and the board moved (with the std the noise alone would give), the files."""
     images = result["observations"] == "images"
     r = result["residual_px" if images else "residual_mm"]
     unit = "px" if images else "mm"
@@ -506,7 +505,7 @@ def check_summary(result: dict, out=None) -> str:
              f"the calibration's placements, {r['reregistered']:.4f} {unit} re-registered; limit "
              f"{r['limit']:.4f} {unit} (1.5 x the calibration's {r['calibration_source']} "
              f"{r['calibration']:.4f} {unit})",
-             f"camera moved {m['camera_mm']:.3f} mm (std {sd['camera_mm']:.3f}), "
+             f"camera moved {m['camera_mm']:.3f} mm (noise alone {sd['camera_mm']:.3f}), "
              f"{m['camera_deg']:.4f} deg ({sd['camera_deg']:.4f}); board moved "
              f"{m['board_mm']:.3f} mm ({sd['board_mm']:.3f}), {m['board_deg']:.4f} deg "
              f"({sd['board_deg']:.4f})"]
