@@ -13,7 +13,9 @@ the code ``pincal check`` runs).
 
 Goals: valid on the unchanged rig >= 95% of the seeds; moved on the moved camera >= 95%;
 changed on a joint moved by 0.5 mm or 0.1 degrees; the table prints how often each change is
-caught and the smallest one caught 95% of the time.
+caught and the smallest one caught 95% of the time. On the unchanged rig, how far the camera
+and the board were re-registered against check.json's ``moved_std`` (the new rows' noise):
+RMS of moved / moved_std over the seeds, goal within 0.7-1.4.
 
     python benchmarks/check.py [--cache DIR] [--seeds 20]
 """
@@ -71,6 +73,7 @@ def main():
     new = dict(sweep_count=0, n_random=0, n_heldout=20, n_intrinsics=0)
     scenarios = ["same", "camera"] + [f"{v} mm" for v in MM] + [f"{v} deg" for v in DEG]
     verdicts = {(s, n): [] for s in scenarios for n in COUNTS}
+    ratios = {n: [] for n in COUNTS}
     for seed in range(1, args.seeds + 1):
         sim = simulated(root, "offset7", seed, sweep_count=0, n_random=30, n_heldout=10)
         fit = work / f"fit-{seed}"
@@ -95,6 +98,9 @@ def main():
                 sub = first(folder, n, work / f"{seed}-{name.replace(' ', '')}-{n}")
                 c = check(URDF, sub, fit / "report.json")
                 verdicts[(name, n)].append(c["verdict"])
+                if name == "same":
+                    ratios[n].append([c["moved"][b] / c["moved_std"][b]
+                                      for b in ("camera_mm", "board_mm")])
             row.append(f"{name}: {'/'.join(verdicts[(name, n)][-1][0] for n in COUNTS)}")
         print(f"seed {seed:2d}  " + "  ".join(row), flush=True)
     print(f"\nverdicts over {args.seeds} seeds (v valid, m moved, c changed), with 5/10/20 "
@@ -117,6 +123,15 @@ def main():
                       if np.mean([x == "changed" for x in verdicts[(f"{v} {unit_}", n)]]) >= GOAL]
             print(f"smallest joint change caught 95% of the time with {n:2d} images: "
                   + (f"{min(caught)} {unit_}" if caught else f"none up to {sizes[-1]} {unit_}"))
+    print("\nthe unchanged rig: RMS of moved / moved_std over the seeds (camera, board), with "
+          "5/10/20 check images")
+    cells, ok = [], []
+    for n in COUNTS:
+        r = np.sqrt(np.mean(np.square(ratios[n]), axis=0))
+        cells.append(f"{r[0]:.2f}, {r[1]:.2f}")
+        ok.append(bool(np.all((0.7 <= r) & (r <= 1.4))))
+    met += ok
+    print("   ".join(cells) + "   goal 0.7-1.4: " + " ".join("met" if o else "MISSED" for o in ok))
     print(f"\ngoals met: {sum(met)} of {len(met)}")
 
 
