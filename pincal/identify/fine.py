@@ -240,11 +240,9 @@ MAX_NFEV_MESSAGE = "maximum number of function evaluations"
 def unsettled(solves: list, max_nfev: int) -> list[str]:
     """Report.json ``warnings`` for a fine stage whose final solve stopped at ``max_nfev``
     evaluations before its step settled (``solves``: the stage's [(name, nfev, message)]).
-    Its estimates are then where it stopped, not at the least squares (or the MAP): on a
-    rendered SCARA with the camera on its tool (all axes vertical: rotations about them are
-    told apart by the tolerance prior alone) the final solve crawled along such directions,
-    and with 2,000 evaluations the joint origins' turns moved by up to 0.6 rad while the
-    residual fell by 0.2%."""
+    Its estimates, their std and the predicted errors are then where it stopped, not at the
+    least squares (or the MAP): typically a valley the data see weakly, which the solve
+    follows a small step at a time."""
     final = [s for s in solves if s[0] == "final"]
     if not final or MAX_NFEV_MESSAGE not in str(final[-1][2]):
         return []

@@ -516,8 +516,8 @@ def common_axis(meas: list, u_nom: np.ndarray) -> np.ndarray | None:
     AxisEstimate)]; an axis pointing the other way counted alike) when there are at least two
     and the URDF's axes of those joints at home (``u_nom``, (n, 3)) are parallel
     (:data:`PARALLEL_RAD`), else None. The URDF, not the measurement, says so: measured with a
-    tracker's noise a SCARA's axes had spread 3.3 degrees. A prismatic joint's travel has no
-    line and is not judged."""
+    tracker's noise parallel axes scatter by degrees. A prismatic joint's travel has no line
+    and is not judged."""
     lines = [(j, a) for j, a in meas if np.isfinite(a.point_std)]
     if len(lines) < 2:
         return None
@@ -546,10 +546,9 @@ def _turn_about_common_axis(R0: np.ndarray, p_nom: np.ndarray, meas: list,
     about the measured axes' common direction ``d`` (:func:`common_axis`) by the angle that
     best puts the model's axis lines at home onto the measured ones in the plane across them
     (two-dimensional Procrustes of the lines' points there). Kabsch on parallel directions
-    leaves that turn arbitrary, and from an arbitrary turn the rough solve had to swing the
-    lines into place: on a rendered SCARA with the camera on its tool it stopped at its 200
-    evaluations with the start's frame 46-69 m up the common axis, a start the fine stage only
-    crawled from (its final solve at max_nfev, 1.8 s, where it now takes 3 evaluations)."""
+    leaves that turn arbitrary, and from an arbitrary turn the rough solve has to swing the
+    lines half a turn into place, drifting up the common axis as it goes (docs/method.md,
+    "Parallel axes")."""
     lines = [(j, a) for j, a in meas if np.isfinite(a.point_std)]
     E = _across(d)
     m = np.array([E @ (R0 @ p_nom[j]) for j, _ in lines])
@@ -558,8 +557,7 @@ def _turn_about_common_axis(R0: np.ndarray, p_nom: np.ndarray, meas: list,
     if np.linalg.norm(m) < 1e-9 or np.linalg.norm(a) < 1e-9:  # the lines coincide
         return R0
     phi = float(np.arctan2(np.sum(m[:, 0] * a[:, 1] - m[:, 1] * a[:, 0]), np.sum(m * a)))
-    K = skew(d)
-    return (np.eye(3) + np.sin(phi) * K + (1.0 - np.cos(phi)) * (K @ K)) @ R0
+    return exp6(np.r_[np.zeros(3), phi * d])[:3, :3] @ R0
 
 
 def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: np.ndarray,
@@ -586,8 +584,8 @@ def rough_model(kin: KinematicModel, sweeps: Sweeps, axes: list, joint_values: n
         b.append(Pp @ (a.point - R0 @ p_nom[j]))
     if d is None:
         t0 = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
-    else:  # parallel lines meet nowhere useful (on a SCARA their near meeting point had put
-        # the start 7-58 m up the common axis): the offset along it is left at zero
+    else:  # parallel lines meet nowhere useful (their near meeting point lies metres up
+        # the common axis): the offset along it is left at zero
         E = _across(d)
         t0 = E.T @ np.linalg.lstsq(np.vstack(A) @ E.T, np.concatenate(b), rcond=None)[0]
     C0 = np.eye(4)

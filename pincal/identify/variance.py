@@ -54,11 +54,7 @@ SELECT_P = 1e-2
 may free per session, :attr:`SessionNoise.selectable`), looser than :data:`DISAGREE_P`, which
 names a joint in the report: a joint freed per session that did not differ costs only the
 precision its sessions give it alone, one kept shared that did differ pulls every session's
-kinematics. On the Motoman's two tracker sessions (A and its Feb-2019 grid, five folds of A)
-the grid names the wrist's r_b at p 1.0e-3 to 3.1e-3 in every fold once r_u and r_r are
-freed; with them two freed A's held-out error is 1.008x A's alone, with r_b too 0.999x, and
-with all six 0.999x (docs/method.md)."""
-
+kinematics (what this was measured to do on two real tracker sessions: docs/method.md)."""
 
 @dataclass(frozen=True)
 class SessionNoise:
