@@ -53,13 +53,15 @@ def installed_bytecode() -> None:
 _COMPILED: list = []
 
 
-def run(args: list[str], cwd: Path | None = None) -> dict:
-    """Run ``python -m pincal ARGS``; returns {wall [s], peak_mb (process tree), rc, stderr}."""
+def run(args: list[str], cwd: Path | None = None, runner: list[str] | None = None) -> dict:
+    """Run ``python -m pincal ARGS`` (``runner``: another command line before ARGS in place of
+    ``-m pincal``, e.g. benchmarks/_white.py SIGMA); returns {wall [s], peak_mb (process
+    tree), rc, stderr}."""
     if not _COMPILED:
         installed_bytecode()
         _COMPILED.append(True)
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "pincal", *args], cwd=cwd,
+    proc = subprocess.Popen([sys.executable, *(runner or ["-m", "pincal"]), *args], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     peak = [0]
     done = threading.Event()

@@ -12,12 +12,14 @@ known truth is fitted as ``pincal fit`` does, then:
   along the last axis merges into the board mount, so only what the board carries is seen;
 * predicted: that point's position std at the same configurations from the fit's covariance
   (sqrt(trace) of its 3x3 covariance, through a numeric Jacobian over the free parameters);
-* z-scores: (estimate - equivalent truth) / reported std for every identifiable parameter, the
+* z-scores: (estimate - equivalent truth) in units of the reported covariance, along each
+  direction the data see (:func:`seen_z`: at least ``SEEN_SHARE`` of its precision from
+  them; along one only the prior bounds both fits sit at its centre), the
   equivalent truth being the same fit (same start, same identifiable set) with the true
   intrinsics on noise-free corners rendered from the truth: the parameters the images fix are
   merged as in the fit, so the difference is what the corner noise and the estimated
   intrinsics did (the reported covariance carries both: the intrinsics refined with their
-  prior, or held and their share added, pincal.identify.models.intrinsics_covariance). With the
+  prior, or held and their share added, pincal.identify.models.intrinsics_sensitivity). With the
   intrinsics refined, the reference refines them too, about the true ones with the same
   prior (held ones at the fit's values: a k3 held at calibrateCamera's estimate moves the
   k1 and k2 that fit the truth).
@@ -36,6 +38,11 @@ projected by the calibration against the truth: no detection noise). Robots offs
 the UR5 and the SCARA in both mounts. Goals: observed over predicted RMS and the z-scores' std
 within 0.8-1.25, for the tool point and for the pixels.
 
+``--white-corners SIGMA`` (both tables): every corner detection found moved to the
+truth's projection plus white noise of SIGMA px (benchmarks/_white.py): the fit's noise model
+made true, so that what then remains of a miss is the fit's and what goes is the renderer's
+and the detector's systematic error.
+
 ``--motoman DIR``: the real tracker data (motoman-leica-right-A): each of 5 folds of
 cross-validation by pose is fitted on the others, and its held-out poses are the task
 (``predict --point target``: the reflector); observed, the tracker's points against the
@@ -45,7 +52,7 @@ noise in it: pincal.identify.pose_noise). Goals: observed over expected RMS with
 90-98% of the held-out poses within ``expected_p95_mm``.
 
 Run: python benchmarks/uncertainty.py [--seeds 20] [--cache DIR] [--robots scara4 gantry4]
-     python benchmarks/uncertainty.py --task [--seeds 20] [--cache DIR]
+     python benchmarks/uncertainty.py --task [--seeds 20] [--cache DIR] [--white-corners 0.05]
      python benchmarks/uncertainty.py --motoman PATH/TO/motoman-leica-right-A
 """
 
@@ -77,6 +84,9 @@ from pincal.outputs.report.accuracy import aligned_position_std  # noqa: E402
 from pincal.pipeline import fit_outcome, intrinsics_prior  # noqa: E402
 
 GOAL = (0.7, 1.4)
+SEEN_SHARE = 0.9
+"""z-scores along the directions that take at least this share of their precision from the
+data (:func:`seen_z`)."""
 ARMS = (("offset7", 0), ("panda", 20), ("ur5", 20), ("scara4", 30), ("gantry4", 30))
 """(robot, random poses added to the sweeps): the arms, the SCARA and the gantry."""
 
@@ -136,20 +146,40 @@ def one(root: Path, name: str, n_random: int, seed: int) -> dict:
     true_k = chain_model(fo.kin, pm, fo.model.sensor_ref, fo.model.target_ref, true_intr)
     # the fit's identifiable set is the reference's candidates: on noise-free corners the
     # weak directions would be judged again at a residual of zero and all be freed
+    # and the same tolerance prior (every candidate with a width estimated, as in the fit)
     ref = fine_fit(true_k, clean, x0, replace(opts, robust=False), candidates=free,
-                   prior=prior)
+                   prior=prior, tolerance=fo.fine.prior_widths)
     same_set = np.array_equal(ref.free, free)
-    std = np.sqrt(np.diag(fo.fine.covariance))
     z = np.array([])
     if same_set:
         est, eq = np.array(fo.fine.x, float), np.array(ref.x, float)
         if pm.has_intrinsics:  # intrinsics compared as values (their references differ)
             est[sl] = fo.model.state(fo.fine.x)[3]
             eq[sl] = true_k.state(ref.x)[3]
-        z = (est[free] - eq[free]) / std
+        z = seen_z(est[free] - eq[free], fo.fine.covariance,
+                   None if fo.fine.prior_widths is None else fo.fine.prior_widths[free])
     return {"observed": observed, "predicted": predicted, "predicted_root": predicted_root,
             "z": z, "same_set": same_set,
             "sigma_px": fo.fine.sigma_px}
+
+
+def seen_z(d: np.ndarray, C: np.ndarray, widths: np.ndarray | None) -> np.ndarray:
+    """z-scores of an estimate's difference d from the equivalent truth along the directions
+    the data see. With the tolerance prior P (1 / widths^2; none where inf) the posterior
+    precision is C^-1 = D + P, D what the corners (and the intrinsics' prior) give; in C's
+    whitened frame M = C^1/2 D C^1/2 = I - C^1/2 P C^1/2 has eigenvalues in [0, 1], each its
+    direction's share of precision from the data. Both fits sit at the prior's centre along
+    what the prior alone bounds (their z near 0 whatever the std; a placement merged with a
+    joint's tilt carries that std), so the z-scores are u_k^T C^-1/2 d for the eigenvectors u_k
+    with a share of at least SEEN_SHARE: each N(0, share_k) when C is honest."""
+    w, V = np.linalg.eigh(C)
+    keep = w > 1e-14 * w.max()  # a direction C gives no variance: no z-score along it
+    w, V = w[keep], V[:, keep]
+    half, ihalf = V * np.sqrt(w), V / np.sqrt(w)  # C = half half^T, whitened: ihalf^T d
+    P = np.zeros(len(d)) if widths is None else np.where(np.isfinite(widths),
+                                                         1.0 / np.square(widths), 0.0)
+    share, U = np.linalg.eigh(np.eye(len(w)) - half.T @ (P[:, None] * half))
+    return U[:, share >= SEEN_SHARE].T @ (ihalf.T @ d)
 
 
 TASK_GOAL = (0.8, 1.25)
@@ -182,8 +212,11 @@ def _image_of_centre(kin, Q, placements: dict, mount: str, centre, K, dist) -> n
     return project(p, Intrinsics(np.array(K), np.array(dist), (1, 1)).vector())
 
 
-def task_one(root: Path, work: Path, name: str, n_random: int, seed: int, mount: str) -> dict:
-    """One rig: fit and predict as a user runs them, the truth's errors at the task poses."""
+def task_one(root: Path, work: Path, name: str, n_random: int, seed: int, mount: str,
+             white: float | None = None, fit_args: tuple = ()) -> dict:
+    """One rig: fit and predict as a user runs them, the truth's errors at the task poses
+    (``white``: the fit's corners the truth's plus white noise of this std [px],
+    benchmarks/_white.py)."""
     import csv
 
     sys.path.insert(0, str(Path(__file__).parent))
@@ -197,7 +230,10 @@ def task_one(root: Path, work: Path, name: str, n_random: int, seed: int, mount:
     task = work / f"{name}-{mount}-{seed}-task.csv"
     lines = (sim / "heldout" / "joints.csv").read_text().splitlines()
     task.write_text("\n".join(["id" + lines[0][len("image"):], *lines[1:]]) + "\n")
-    r = run(["fit", name, str(sim / "captures"), "-o", str(out), "--overwrite"])
+    runner = (None if white is None else
+              [str(Path(__file__).parent / "_white.py"), repr(float(white))])
+    r = run(["fit", name, str(sim / "captures"), "-o", str(out), "--overwrite", *fit_args],
+            runner=runner)
     if r["rc"] not in (0, 3):
         raise RuntimeError(f"fit {name}: {r['stderr'][-600:]}")
     pred = out / "predicted.csv"
@@ -260,7 +296,8 @@ def main_task(args, root: Path) -> None:
     verdicts = []
     for name, n_random in [a for a in TASK_ARMS if a[0] in args.robots]:
         for mount in ("eye-to-hand", "eye-in-hand"):
-            runs = [task_one(root, work, name, n_random, s, mount)
+            runs = [task_one(root, work, name, n_random, s, mount, args.white_corners,
+                             tuple(args.fit_args.split()))
                     for s in range(1, args.seeds + 1)]
             o = np.concatenate([r["observed"] for r in runs])
             p = np.concatenate([r["predicted"] for r in runs])
@@ -351,6 +388,11 @@ def main():
     ap.add_argument("--motoman", type=Path, help="the motoman-leica-right-A folder")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--cache", default=None, help="keep simulated sets in this folder")
+    ap.add_argument("--fit-args", default="", metavar="'ARGS'",
+                    help="for --task: more options of pincal fit, e.g. '--hold-intrinsics'")
+    ap.add_argument("--white-corners", type=float, default=None, metavar="SIGMA",
+                    help="every detected corner moved to the truth's projection "
+                         "plus white noise of SIGMA px (the fit's noise model made true)")
     ap.add_argument("--robots", nargs="*", default=[name for name, _ in ARMS],
                     help="which of " + ", ".join(name for name, _ in ARMS))
     args = ap.parse_args()
@@ -359,9 +401,16 @@ def main():
     if args.motoman:
         main_motoman(args)
         return
-    if args.task:
+    if args.white_corners is not None:
+        print(f"the corners detection found moved to the truth's projection plus white noise "
+              f"of {args.white_corners:g} px (benchmarks/_white.py)")
+    if args.task:  # its fits run as `python benchmarks/_white.py SIGMA fit ...`
         main_task(args, root)
         return
+    if args.white_corners is not None:  # the fits run here, in this process
+        from _white import patch
+
+        patch(args.white_corners)
     print(f"{'arm':8s} {'seeds':>5s} {'observed RMS [mm]':>17s} {'predicted RMS [mm]':>18s} "
           f"{'ratio':>6s} {'z std':>6s} {'|z| > 3':>8s} {'sets differ':>11s}")
     verdicts = []

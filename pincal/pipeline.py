@@ -37,8 +37,8 @@ from .identify.fine import (
 from .identify.models import (
     classic_model_of,
     fine_model,
-    intrinsics_covariance,
     intrinsics_prior,
+    intrinsics_sensitivity,
     per_session_joints,
     tolerance_widths,
 )
@@ -434,7 +434,11 @@ def _run_fit(kin: KinematicModel, obs: Observations, opts: FitOptions,
                                                widths, opts.prior)
     if (obs.kind == "images" and not model.full_parameters.has_intrinsics
             and obs.camera.covariance is not None and len(obs.camera_names) == 1):
-        fine.covariance = fine.covariance + intrinsics_covariance(kin, obs, data, model, fine, opts)
+        A = intrinsics_sensitivity(model, fine, data.observations,
+                                   opts.intrinsics_units_per_image)
+        C_k = np.asarray(obs.camera.covariance, float)
+        fine.covariance = fine.covariance + A @ C_k @ A.T
+        fine.held_intrinsics = (A, C_k)
     if bar:
         bar.update()
     # the classic model: nominal kinematics, best placements, on the same rows (those with a

@@ -428,8 +428,10 @@ def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkey
     """At a trial point the settling test is made with the last Jacobian (the residuals
     alone evaluated), and a step left within 100 step_tol is taken with that Jacobian too:
     from 5 std off, one Jacobian for the solve (two without chord steps, four for MINPACK's
-    tests), the estimate within step_tol std of MINPACK's, and the information it keeps (the
-    Jacobian a step before) gives the covariance at MINPACK's estimate to 1e-3."""
+    tests), the estimate within step_tol std of MINPACK's. A chord's Jacobian is that of the
+    point a step before, so the solve keeps none for the covariance (fine_fit takes it at the
+    estimate: test_the_covariance_is_the_posterior_at_the_estimate); without chord steps the
+    solve's last Jacobian is at its estimate, and kept."""
     from pincal.identify.fine import solve
 
     start, obs, res, free, z = _off_the_solution(name)
@@ -449,12 +451,29 @@ def test_trial_points_are_tested_and_stepped_with_the_last_jacobian(name, monkey
     for s in (chordal, tested):
         d = (s.x - minpack.x)[free]
         assert float(np.sqrt(d @ np.linalg.solve(res.covariance, d))) < 0.02
-    Jc, rr = chordal.information
-    r = start.residuals(chordal.x, obs)
-    assert rr == pytest.approx(float(r @ r), rel=1e-12)
-    J = start.residual_jacobian(minpack.x, obs)[1][:, free]
-    np.testing.assert_allclose(np.linalg.inv(Jc.T @ Jc), np.linalg.inv(J.T @ J), rtol=1e-3,
-                               atol=1e-3 * np.abs(np.linalg.inv(J.T @ J)).max())
+    assert chordal.information is None and tested.information is None
+
+
+@pytest.mark.parametrize("name,seed", [("scara4", 1), ("offset7", 2), ("ur5", 2)])
+def test_the_covariance_is_the_posterior_at_the_estimate(name, seed):
+    """With the tolerance prior, the covariance C is (J^T J / sigma^2 + P)^-1 with J at the
+    estimate itself: then no change of the parameters C allows at one sigma (any unit vector
+    u, C^1/2 u) moves the captured corners by more than their noise allows, the eigenvalues
+    of C^1/2 J^T J C^1/2 / sigma^2 at most 1. Taken from the Jacobian of the point a chord
+    step before, it had been up to 14 on these rigs (2.3 on the SCARA): the directions only
+    the prior bounds had turned into what the data see, and a SCARA's hand camera's predicted
+    target_px came out 5x the truth's error at 0.05 px of corner noise."""
+    from pincal.identify.tolerances import prior_widths
+    from pincal.inputs.tolerances import Tolerances
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, seed=seed, n_images=40)
+    res = fine_fit(start, obs, pm.zeros(), FitOptions(),
+                   tolerance=prior_widths(pm, kin, Tolerances()))
+    J = start.residual_jacobian(res.x, obs)[1][:, res.free]
+    L = np.linalg.cholesky(res.covariance)
+    seen = np.linalg.eigvalsh(L.T @ (J.T @ J) @ L) / res.sigma_px ** 2
+    assert seen.max() <= 1.0 + 1e-6, seen.max()
+    assert seen.max() > 0.99  # the data do see some direction: the test can fail both ways
 
 
 def test_a_final_solve_stopped_at_max_nfev_is_said(fit_offset7, tmp_path, capsys):
@@ -478,3 +497,37 @@ def test_a_final_solve_stopped_at_max_nfev_is_said(fit_offset7, tmp_path, capsys
     said = [w for w in got["warnings"] if "--max-nfev 3" in w]
     assert code in (0, 3) and len(said) == 1 and "before its step settled" in said[0]
     assert f"warning: {said[0]}" in text
+
+
+@pytest.mark.parametrize("name", ["scara4", "offset7"])
+def test_held_intrinsics_sensitivity_against_refits(name):
+    """dx_F = -A dk (pincal.identify.models.intrinsics_sensitivity), the free parameters'
+    response to the intrinsics a fit holds, against the fit made again with each of fx, cx
+    and k1 moved (central differences of the whole MAP solve, tolerance prior and all): within
+    1% of the largest response (0.14-0.25% on fx). Without the prior's part of the normal
+    matrix A was 50-56% off: it had no answer along what only the prior bounds."""
+    from pincal.identify.models import intrinsics_sensitivity
+    from pincal.identify.tolerances import prior_widths
+    from pincal.inputs.tolerances import Tolerances
+    from pincal.model.camera import Intrinsics
+
+    kin, pm, truth, x_true, start, obs, Q, pts = _synthetic(name, seed=1, n_images=40)
+    widths = prior_widths(pm, kin, Tolerances())
+    opts = FitOptions(step_tol=0.0, ftol=1e-15, xtol=1e-15, gtol=1e-15)
+    res = fine_fit(start, obs, pm.zeros(), opts, tolerance=widths)
+    A = intrinsics_sensitivity(start, res, obs)
+    k0 = start.intrinsics_ref.vector()
+    for k, step in ((0, 0.5), (2, 0.5), (4, 1e-3)):
+        x = []
+        for sign in (1, -1):
+            v = k0.copy()
+            v[k] += sign * step
+            K = np.array([[v[0], 0.0, v[2]], [0.0, v[1], v[3]], [0.0, 0.0, 1.0]])
+            intr = Intrinsics(K, v[4:], start.intrinsics_ref.image_size)
+            moved = CornerModel(kin, pm, start.sensor_ref, start.target_ref, intr)
+            again = fine_fit(moved, obs, pm.zeros(), opts, tolerance=widths,
+                             candidates=res.free)
+            assert np.array_equal(again.free, res.free)
+            x.append(again.x[res.free])
+        fd = (x[0] - x[1]) / (2 * step)
+        np.testing.assert_allclose(fd, -A[:, k], atol=0.01 * np.abs(A[:, k]).max())

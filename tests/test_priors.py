@@ -90,7 +90,9 @@ def test_what_the_data_cannot_see_keeps_its_tolerance_and_counts(fit_offset7):
     last = f"{fo.kin.joint_names[-1]}.tz"
     assert by[last]["prior_std"] == pytest.approx(0.003)
     assert by[last]["data_share"] < 1e-3
-    assert by[last]["std"] == pytest.approx(0.003, rel=1e-2)
+    # (the per-pose sandwich is joined to the fit's own covariance as never below either in
+    # any direction, which lifts this marginal by 1%: 3.03 mm)
+    assert by[last]["std"] == pytest.approx(0.003, rel=2e-2)
     assert "bounded only by its tolerance" in ident["fixed"][last]
     bounded = {b["parameter"]: b for b in ident["bounded_by_tolerance"]}
     assert last in bounded and bounded[last]["tool_mm"] > 0.5  # it moves the flange
@@ -103,6 +105,32 @@ def test_what_the_data_cannot_see_keeps_its_tolerance_and_counts(fit_offset7):
     assert 0.002 < noise["per_observation"]["value"] < 0.05
     assert noise["per_pose"]["translation_mm"] < 0.05
     assert fine.pose_noise is not None
+
+
+def test_never_below_holds_both_covariances_also_from_a_singular_one():
+    """The union of the per-pose sandwich and the fit's own covariance is at least each in
+    every direction, also when the fit's has a null direction whose roundoff is negative (a
+    Cholesky factor fails there, and the union had been dropped for the sandwich alone); where
+    the sandwich is the larger everywhere it is the sandwich."""
+    from pincal.identify.pose_noise import never_below
+
+    rng = np.random.default_rng(4)
+    G = rng.normal(size=(6, 5)) * [1e-3, 1e-3, 2e-4, 1e-5, 1e-5]
+    base = G @ G.T - 3e-15 * np.eye(6)  # rank 5, its null direction's eigenvalue -3e-15
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(base)
+    H = rng.normal(size=(6, 6)) * 1e-3
+    cov = 0.5 * (G @ G.T) + H @ H.T * 1e-2 + 1e-9 * np.eye(6)
+    out = never_below(cov, base)
+    scale = np.abs(base).max()
+    assert np.linalg.eigvalsh(out - base).min() > -1e-9 * scale
+    assert np.linalg.eigvalsh(out - cov).min() > -1e-9 * scale
+    assert np.linalg.eigvalsh(out - base).max() > 1e-3 * 1e-9  # it is not base alone
+    null = np.linalg.eigh(base)[1][:, 0]
+    assert null @ out @ null == pytest.approx(null @ cov @ null, rel=1e-3)
+    bigger = base + 1e-6 * np.eye(6)
+    np.testing.assert_allclose(never_below(bigger, base), bigger, rtol=1e-6,
+                               atol=1e-12 * np.abs(bigger).max())
 
 
 def test_predict_gives_the_error_a_pose_will_show(fit_offset7, sim_offset7, tmp_path, capsys):
@@ -123,6 +151,52 @@ def test_predict_gives_the_error_a_pose_will_show(fit_offset7, sim_offset7, tmp_
         assert float(r["expected_px"]) > 0.0
     acc = rep["accuracy"]["captured"]
     assert acc["expected_rms_mm"] >= acc["tool_rms_mm"]
+
+
+def test_held_intrinsics_count_in_the_image_error(sim_offset7, tmp_path, capsys):
+    """Intrinsics held at calibrateCamera's estimate (--hold-intrinsics): the free parameters
+    follow their error (report.json covariance.held_intrinsics), and the image of the board's
+    centre at a task pose sees the intrinsics move against them. predict's target_px is then
+    within 2x of the calibration's own error there (the board's centre by the calibration
+    against the truth, no detection noise); counted without the intrinsics' own part it had
+    been many times the error (the parameters' share alone, with nothing to cancel it)."""
+    from pincal.commands.predict import predict
+    from pincal.model.camera import Intrinsics, project
+
+    spec = robot("offset7")
+    out = tmp_path / "held"
+    code, _, _ = run_cli(capsys, "fit", spec.urdf, sim_offset7 / "captures", "-o", out,
+                         "--hold-intrinsics")
+    assert code in (0, 3)
+    rep = json.loads((out / "report.json").read_text())
+    assert "held_intrinsics" in rep["covariance"]
+    held = list(csv.reader((sim_offset7 / "heldout" / "joints.csv").open()))
+    task = tmp_path / "task.csv"
+    task.write_text("\n".join(",".join(["id", *held[0][1:]]) if k == 0 else ",".join(r)
+                              for k, r in enumerate(held)) + "\n")
+    _, Q, acc, _ = predict(spec.urdf, task, out / "report.json", "target")
+    without = json.loads(json.dumps(rep))
+    del without["covariance"]["held_intrinsics"]
+    _, _, bare, _ = predict(spec.urdf, task, without, "target")
+    t = json.loads((sim_offset7 / "truth" / "truth.json").read_text())
+    b = rep["board"]
+    from pincal.board import BoardSpec
+
+    c = BoardSpec("chessboard", *b["inner_corners"], b["square_size"]).centre()
+
+    def image(urdf, placements, K, dist):
+        kin = KinematicModel.from_urdf(urdf, spec.tool_frame)
+        T = (np.array(placements["camera_T_base"]) @ kin.forward(Q)
+             @ np.array(placements["tool_T_board"]))
+        return project(T[:, :3, :3] @ c + T[:, :3, 3],
+                       Intrinsics(np.array(K), np.array(dist), (1, 1)).vector())
+
+    error = np.linalg.norm(
+        image(out / "calibrated.urdf", rep, rep["intrinsics"]["K"], rep["intrinsics"]["dist"])
+        - image(sim_offset7 / "truth" / "truth.urdf", t, t["K"], t["dist"]), axis=1)
+    observed, predicted = (float(np.sqrt(np.mean(v ** 2))) for v in (error, acc.target_px))
+    assert 0.5 < observed / predicted < 2.0, (observed, predicted)
+    assert float(np.sqrt(np.mean(bare.target_px ** 2))) > 3 * predicted
 
 
 @pytest.fixture(scope="module")

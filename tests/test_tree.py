@@ -364,10 +364,10 @@ def test_bad_tracker_trees(tmp_path, tracked_tree, capsys, edit, needle):
 def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
     """The G1 (fixed camera) whose revolute joints give under gravity about their axes and
     bend across them (the truth: 5e-4 rad/(N m) of each, the URDF's inertias): `--model
-    lateral` fits both with the geometry, every coefficient within 3 std of the truth (in the
-    fit's own terms) and 80% within 2, and brings the held-out images to the noise where
-    `--model compliance` leaves 10x more; `correct` refuses such a fit (the bending is no
-    joint value)."""
+    lateral` fits both with the geometry, its coefficients' errors as their std says (in the
+    fit's own terms: at most one of 47 beyond 3 std, none beyond 4, 80% within 2), and
+    brings the held-out images to the noise where `--model compliance` leaves 10x more;
+    `correct` refuses such a fit (the bending is no joint value)."""
 
     sim = tmp_path / "sim"
     code, _, _ = run_cli(capsys, "simulate", "g1", sim, "--sensor-frame", "world", "--seed",
@@ -387,7 +387,10 @@ def test_a_tree_that_bends_across_its_joints(tmp_path, capsys):
     lat = np.array([nm.startswith("lateral.") for nm in names])
     z = pe["z"][lat | np.char.startswith(names.astype(str), "compliance.")]
     assert lat.sum() >= 16 and len(z) >= 30, names
-    assert np.all(np.abs(z) < 3) and np.mean(np.abs(z) < 2) >= 0.8, z
+    # 47 coefficients: with an honest covariance one beyond 3 std comes in 12% of such draws,
+    # two in under 1%
+    assert np.sum(np.abs(z) >= 3) <= 1 and np.abs(z).max() < 4, z
+    assert np.mean(np.abs(z) < 2) >= 0.8 and 0.7 < np.std(z) < 1.4, z
     comp = yaml.safe_load((tmp_path / "lateral" / "compensation.yaml").read_text())
     assert "lat1" in comp["formula"] and any(t["kind"] == "lat2" for t in comp["terms"])
     task = tmp_path / "task.csv"

@@ -52,7 +52,7 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
         target = np.tile(np.arange(T), len(Q) // T)
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                        fm.names, target, cal.pose_noise())
+                        fm.names, target, cal.pose_noise(), fm.held_intrinsics)
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
         acc = replace(acc, outside=outside(chain.kin, Q, *span,

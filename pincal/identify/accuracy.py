@@ -18,7 +18,8 @@ d = (dp_1, ..., dp_N) lose their best rigid motion, d_a = (I - A A^+) d with A's
   w = W d (W the rotation rows of A^+), sqrt(trace) of its covariance;
 * ``target_px``: the carried target's centre in the image, u = project(sensor_T_target c), its
   1-sigma radial error sqrt(trace(J_u C J_u^T)) [px]: what one image at that pose would show
-  of the model's own error (no detection noise; no alignment: the image sees it).
+  of the model's own error (no detection noise; no alignment: the image sees it); with the
+  intrinsics held at an estimate of known covariance, their own part (:func:`held_image_cov`).
 
 What the data cannot see does not show in C: the parameters fixed as merging into others (or
 seen too weakly) are held at their start, and their combinations with the kept ones that move
@@ -35,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..model.camera import project
+from ..model.camera import project, project_with_jacobians
 from ..model.chain import log3s
 
 STEP = 1e-6
@@ -340,17 +341,42 @@ class PoseFunctions:
         return CornerObservations(self.Q, np.arange(N), np.asarray(c, float), np.zeros((N, 2)),
                                   self.session, self.target)
 
+    def _centres(self, x: np.ndarray) -> np.ndarray:
+        """The board's centre in the sensor frame (N, 3) [m] at each pose."""
+        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
+        if self.tree is not None:
+            c = np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
+            return np.einsum("nij,nj->ni", T[:, :3, :3], c) + T[:, :3, 3]
+        return T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
+
     def pixels(self, x: np.ndarray) -> np.ndarray | None:
         """The board's centre in the image (N, 2) [px] at each pose (images only)."""
         if self.kind != "images":
             return None
-        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
-        if self.tree is not None:
-            c = np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
-            c = np.einsum("nij,nj->ni", T[:, :3, :3], c) + T[:, :3, 3]
-        else:
-            c = T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
-        return project(c, np.asarray(self.model.state(x)[3], float))
+        return project(self._centres(x), np.asarray(self.model.state(x)[3], float))
+
+    def pixels_by_intrinsics(self, x: np.ndarray) -> np.ndarray | None:
+        """d(u, v)/d(fx, fy, cx, cy, k1, k2, p1, p2, k3) (N, 2, 9) of the board's centre in the
+        image at each pose (images only)."""
+        if self.kind != "images":
+            return None
+        return project_with_jacobians(self._centres(x),
+                                      np.asarray(self.model.state(x)[3], float))[2]
+
+
+def held_image_cov(Ju: np.ndarray, Juk: np.ndarray, held) -> np.ndarray:
+    """The change (N, 2, 2) [px^2] of the image error's covariance per pose that intrinsics held
+    at an estimate of covariance C_k make, the fit's covariance C holding A C_k A^T
+    (:func:`pincal.identify.models.intrinsics_sensitivity`): held at k + e, the free parameters
+    move by -A e and the image by (J_u,k - J_u A) e, so J_u C J_u^T gains
+    G C_k G^T - (J_u A) C_k (J_u A)^T, G = J_u,k - J_u A. Without it the parameters' share
+    counted alone, with no intrinsics moving against it: 0.067 px predicted at a SCARA's task
+    poses where the calibration errs by 0.0007."""
+    A, C_k = held
+    JA = np.einsum("nkf,fj->nkj", Ju, A)
+    G = Juk - JA
+    return (np.einsum("nki,ij,nlj->nkl", G, C_k, G)
+            - np.einsum("nki,ij,nlj->nkl", JA, C_k, JA))
 
 
 def sensitivities(fns: PoseFunctions, x: np.ndarray, free: np.ndarray):
@@ -388,12 +414,14 @@ def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: Po
 
 def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
                   point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
-                  unseen_text=None, names=None, target=None, pose_noise=None) -> TaskAccuracy:
+                  unseen_text=None, names=None, target=None, pose_noise=None,
+                  held_intrinsics=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
     covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
     {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
     e_parameter moves no observation), ``names`` the map's parameter names; ``target`` (N,)
-    a tree's target of each pose (the point is on its frame)."""
+    a tree's target of each pose (the point is on its frame); ``held_intrinsics`` (A, C_k)
+    when the fit held intrinsics of known covariance (:func:`held_image_cov`)."""
     fns = PoseFunctions(model, Q, point, kind, board_centre, target)
     x = np.asarray(x, float)
     P, Jp_a, Jr_a, Ju = sensitivities(fns, x, free)
@@ -402,6 +430,10 @@ def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np
     tool95 = p95(Jp_a, cov) * 1e3
     rot = np.degrees(radial(Jr_a, cov))
     target = None if Ju is None else radial(Ju, cov)
+    if target is not None and held_intrinsics is not None:
+        Cu = np.einsum("nkf,fg,nlg->nkl", Ju, cov, Ju) + held_image_cov(
+            Ju, fns.pixels_by_intrinsics(x), held_intrinsics)
+        target = np.sqrt(np.maximum(np.trace(Cu, axis1=1, axis2=2), 0.0))
     unseen = [[] for _ in range(N)]
     if unseen_directions and names is not None:
         index = {nm: i for i, nm in enumerate(names)}

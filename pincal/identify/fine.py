@@ -140,7 +140,6 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
     settle = (tol if tol is not None else opts.step_tol ** 2 / dof) if opts.step_tol > 0 else 0
     lowest = [np.inf]
     n_eval = [0]
-    kept: list = [None]  # (J_c, |r|^2) where a chord test settled
 
     def settled():  # at the point just evaluated
         r, J = cache["r"], cache["J"]
@@ -177,7 +176,6 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                 for rr_k in trail:
                     hist.append((len(hist) + 1, float(np.sqrt(rr_k / m))))
                 n_eval[0] += len(trail)
-                kept[0] = (cache["Jd"], rr)
                 return z
             if not (step < opts.chord_steps and d <= CHORD_REACH * settle * total):
                 return None
@@ -214,8 +212,11 @@ def solve(model: ChainModel, obs: CornerObservations, x0: np.ndarray, free: np.n
                    if tol is None else "the cost could fall by less than coarse_tol")
     x = expand(z)
     r = model.residuals(x, obs)
-    information = kept[0]
-    if information is None and compress and cache.get("key") == z.tobytes():
+    # the covariance needs the Jacobian at x itself: a chord's (the last point evaluated before
+    # the chord steps) turns the near-gauge directions the prior alone bounds, and their
+    # variance then leaks into what the data do see
+    information = None
+    if compress and cache.get("key") == z.tobytes():
         information = (cache["Jd"], cache["rr"])
     return SolveResult(x, float(0.5 * r @ r), nfev, njev, status, message, hist, information)
 
@@ -383,6 +384,10 @@ class FineResult:
     pose_noise: object = None
     """Each pose's own error (:class:`pincal.identify.pose_noise.PoseNoise`), set by the
     pipeline."""
+    held_intrinsics: tuple | None = None
+    """(A (F, 9), C_k (9, 9)) when the fit held intrinsics of known covariance C_k: the free
+    parameters follow a change dk of them by -A dk (:func:`pincal.identify.models.
+    intrinsics_sensitivity`), and ``covariance`` holds A C_k A^T; set by the pipeline."""
 
     def data_share(self) -> np.ndarray:
         """Per free parameter, the share of its posterior precision the data give: 1 - its

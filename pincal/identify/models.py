@@ -241,26 +241,29 @@ def tolerance_widths(kin: KinematicModel, obs: Observations, model,
     return prior_widths(pm, kin, tol)
 
 
-def intrinsics_covariance(kin, obs: Observations, data: ChainData, model, fine,
-                          opts: FitOptions) -> np.ndarray:
-    """What the intrinsics' own uncertainty adds to the covariance of the free parameters.
-
-    The fit holds K and dist at calibrateCamera's estimate k; to first order the solution moves
-    by dx = -A dk, A = (J_F^T J_F)^-1 J_F^T J_k, with J_F, J_k the corner Jacobian over the
-    free parameters and over the intrinsics at the solution, so the covariance grows by
-    A C_k A^T, C_k the intrinsics' covariance (:func:`pincal.vision.intrinsics.calibrate`;
-    the focal lengths correlate at 0.99, so the diagonal alone would overstate it). A is a
-    regression of the intrinsics' columns on the free ones, the same from every well-spread
-    share of the corners: it is computed on ``intrinsics_units_per_image`` of each image's
-    inliers."""
+def intrinsics_sensitivity(model, fine, observations, units_per_image: int = 0) -> np.ndarray:
+    """A (F, 9) with dx_F = -A dk: how the fit's free parameters follow a change dk of the
+    intrinsics it holds (fx, fy, cx, cy, k1, k2, p1, p2, k3). Held at calibrateCamera's
+    estimate of covariance C_k, the fit's covariance grows by A C_k A^T (the focal lengths
+    correlate at 0.99, so the diagonal alone would overstate it), and what an image shows of
+    it by (J_u,k - J_u A) C_k (...)^T (:func:`pincal.identify.accuracy.task_accuracy`). The
+    fit minimises |r(x, k)|^2 + s^2 |W (x - c)|^2 (the tolerance prior's rows at its scale s,
+    none without one), so A = (J_F^T J_F + s^2 Lambda)^-1 J_F^T J_k with J_F, J_k the corner
+    Jacobian over the free parameters and over the intrinsics at the solution: without the
+    prior's part a regression on J_F^T J_F alone has no answer along what only the prior
+    bounds. A is the same from every well-spread share of the corners: it is computed on
+    ``units_per_image`` of each image's inliers (0: all), the prior's part scaled to that
+    share."""
     keep = fine.inliers.copy()
-    if opts.intrinsics_units_per_image > 0:
-        keep[keep] = spread_units(data.observations.subset(keep),
-                                  opts.intrinsics_units_per_image)
-    clean = data.observations.subset(keep)
+    inliers = int(observations.subset(keep).n_units)
+    if units_per_image > 0:
+        keep[keep] = spread_units(observations.subset(keep), units_per_image)
+    clean = observations.subset(keep)
     H, C = model.intrinsics_information(fine.x, clean, fine.free)
-    # A = (J_F^T J_F)^-1 J_F^T J_k on unit columns (the normal matrix of a few tens of columns)
+    if fine.prior is not None:
+        Lam = fine.prior.precision(model.parameters.size)[np.ix_(fine.free, fine.free)]
+        H = H + (clean.n_units / max(inliers, 1)) * fine.prior_scale ** 2 * Lam
+    # on unit columns (the normal matrix of a few tens of columns)
     cn = np.sqrt(np.maximum(np.diag(H), 0.0))
     cn[cn == 0] = 1.0
-    A = np.linalg.lstsq(H / np.outer(cn, cn), C / cn[:, None], rcond=None)[0] / cn[:, None]
-    return A @ obs.camera.covariance @ A.T
+    return np.linalg.lstsq(H / np.outer(cn, cn), C / cn[:, None], rcond=None)[0] / cn[:, None]

@@ -36,7 +36,6 @@ robot's pose error it left the camera's placement 5.6 of its std from the truth.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from ..model.noise import PoseNoise
 
@@ -178,16 +177,31 @@ def sandwich(model, obs, fine, noise: PoseNoise, prior=None, prior_scale: float 
     cn = np.sqrt(np.maximum(np.diag(H), 0.0))
     cn[cn == 0] = 1.0
     Hi = np.linalg.pinv(H / np.outer(cn, cn), rcond=1e-12, hermitian=True) / np.outer(cn, cn)
-    cov = Hi @ meat @ Hi
-    base = fine.covariance
-    try:
-        Lb = np.linalg.cholesky(base)
-    except np.linalg.LinAlgError:
+    return never_below(Hi @ meat @ Hi, fine.covariance)
+
+
+NULL_FLOOR = 1e-14
+"""A covariance's eigenvalues below this share of its largest count as that share in
+:func:`never_below` (its null directions and their roundoff: a fit's covariance from a
+pseudo-inverse, or with the held intrinsics' part added, has eigenvalues of -3e-15)."""
+
+
+def never_below(cov: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """``cov`` raised to at least ``base`` in every direction: with base = L L^T, the
+    eigenvalues of L^-1 cov L^-T raised to at least 1. L comes from base's eigenvectors, its
+    eigenvalues floored at :data:`NULL_FLOOR` of the largest: a Cholesky factor fails on the
+    roundoff of base's null directions, and falling back to ``cov`` alone had dropped what
+    base held and cov does not (a SCARA's held intrinsics' share: its hand camera's
+    predicted error 4.9x too small)."""
+    b = 0.5 * (base + base.T)
+    w, V = np.linalg.eigh(b)
+    w = np.maximum(w, NULL_FLOOR * max(float(w.max()), 0.0))
+    if not np.all(w > 0):
         return cov
-    p = cov.shape[0]
-    Li = solve_triangular(Lb, np.eye(p), lower=True)
+    L = V * np.sqrt(w)
+    Li = (V / np.sqrt(w)).T
     ww, VV = np.linalg.eigh(Li @ cov @ Li.T)
-    return Lb @ (VV * np.maximum(ww, 1.0)) @ VV.T @ Lb.T
+    return L @ (VV * np.maximum(ww, 1.0)) @ VV.T @ L.T
 
 
 def pose_error_covariance(model, obs, fine) -> np.ndarray:
@@ -230,14 +244,5 @@ def pose_error_covariance(model, obs, fine) -> np.ndarray:
     cn[cn == 0] = 1.0
     A = Jf / cn
     bread = np.linalg.pinv(A.T @ A, rcond=1e-12) / np.outer(cn, cn)
-    cov = bread @ meat @ bread
-    p = cov.shape[0]
-    # never below the classical covariance, in any direction: with C0 = L L^T, the
-    # eigenvalues of L^-1 C L^-T raised to at least 1
-    try:
-        L = np.linalg.cholesky(fine.covariance)
-    except np.linalg.LinAlgError:
-        return cov
-    Li = solve_triangular(L, np.eye(p), lower=True)
-    w, V = np.linalg.eigh(Li @ cov @ Li.T)
-    return L @ (V * np.maximum(w, 1.0)) @ V.T @ L.T
+    # never below the classical covariance, in any direction
+    return never_below(bread @ meat @ bread, fine.covariance)

@@ -478,7 +478,7 @@ class Calibration:
         # the placements in the fit's own tangent: T = ref . exp(xi), xi the fit's estimate
         # (report.json parameters), ref = T exp(xi)^-1, and the covariance taken back there from
         # the calibrated tangent report.json gives it in (A^-1 C A^-T, A = J_r(xi) on each
-        # block's free components: pincal.outputs.report.build.at_calibration). In the
+        # block's free components: pincal.outputs.report.covariance.at_calibration). In the
         # calibrated tangent a block's held component (a board's ty at 0) moves with the free
         # ones, which a model holding it at zero there cannot follow: on a SCARA eye-in-hand rig
         # whose camera start was 1.7 rad off, target_px came out 0.2 px where the fit's own
@@ -504,7 +504,11 @@ class Calibration:
                     A[np.ix_([pos[i] for i in idx], [pos[i] for i in idx])] = Jr
         model.sensor_ref, model.target_ref = S_ref, G_ref
         Ai = np.linalg.inv(A)
-        return FitModel(model, x, free, Ai @ cov @ Ai.T, names)
+        held = (rep.get("covariance") or {}).get("held_intrinsics")
+        if held is not None:  # the response to the held intrinsics, taken back the same way
+            held = (Ai @ np.array(held["sensitivity"], float),
+                    np.array(held["covariance"], float))
+        return FitModel(model, x, free, Ai @ cov @ Ai.T, names, held)
 
     def covariance(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
         """(indices into ``names`` of the identifiable parameters, their covariance (F, F)):
@@ -552,3 +556,6 @@ class FitModel:
     covariance: np.ndarray
     """(F, F) over ``free``."""
     names: list
+    held_intrinsics: tuple | None = None
+    """(A (F, 9), C_k (9, 9)) when the fit held intrinsics of known covariance (report.json
+    ``covariance.held_intrinsics``), A in the fit's own tangent."""

@@ -25,6 +25,7 @@ from ...model.dh import dh_offsets, nominal_dh_view
 from ...model.parameters import TWIST_LABELS
 from ...version import __version__
 from .accuracy import accuracy_at, predicted_accuracy
+from .covariance import at_calibration, held_intrinsics_entry
 from .diagnosis import diagnose, disagreeing_sessions, repeated_poses
 from .unseen import cannot_tell
 
@@ -133,31 +134,6 @@ def parameter_entries(model, fine, x_rough: np.ndarray) -> list:
                        "data_share": None if not np.isfinite(share[i]) else float(share[i]),
                        "why_fixed": fine.identifiability.explanations.get(name)})
     return params
-
-
-def at_calibration(pm, fine) -> np.ndarray:
-    """The covariance of the free parameters with each sensor and target block in the tangent
-    at its calibrated value (what report.json's placements are): the fit's blocks are twists x
-    on a reference, ref . exp(x), and exp(x + d) = exp(x) exp(J_r(x) d)
-    (:func:`pincal.model.chain.jexp6`), so the covariance there is A C A^T with A = J_r(x) on
-    each block (its free components). ``predict`` takes it back to the fit's own tangent
-    (:meth:`pincal.model.calibration.Calibration.fit_model`, with the estimates x of
-    report.json's parameters): where a block has a component held, the calibrated tangent's
-    held component moves with the free ones, which no model holding it at zero follows."""
-    from ...model.chain import jexp6
-
-    free = np.asarray(fine.free, int)
-    A = np.eye(len(free))
-    pos = {int(i): k for k, i in enumerate(free)}
-    for nm in (*getattr(pm, "sensors", (pm.sensor,)), *getattr(pm, "targets", (pm.target,))):
-        b = pm.block(nm)
-        idx = [i for i in range(b.start, b.start + 6) if i in pos]
-        if not idx or b.size != 6:  # the paper's board block has two components
-            continue
-        Jr = jexp6(np.asarray(fine.x, float)[b.start:b.start + 6])
-        k = [pos[i] for i in idx]
-        A[np.ix_(k, k)] = Jr[np.ix_([i - b.start for i in idx], [i - b.start for i in idx])]
-    return A @ fine.covariance @ A.T
 
 
 BOUNDED_SHARE = 0.5
@@ -641,7 +617,9 @@ def build_report(fo, opts, urdf: Path, task=None, point=None) -> dict:
         "covariance": {"names": [pm.names[i] for i in fine.free],
                        "matrix": at_calibration(pm, fine).tolist(),
                        "note": "of the identifiable parameters, in their units (m, rad, px, "
-                               "the terms' own): what predict propagates"},
+                               "the terms' own): what predict propagates",
+                       **({"held_intrinsics": held_intrinsics_entry(pm, fine)}
+                          if fine.held_intrinsics is not None else {})},
         "identifiability": {"n_parameters": pm.size,
                             "n_identifiable": int(len(fine.identifiability.free)),
                             "n_estimated": int(len(fine.free)),
