@@ -18,7 +18,8 @@ scored against the truth [mm, degrees].
 Goal: pincal best of all on every set; on IC's images below their own acceptance, RMS 1.5 px,
 with no guess given. Honest: the left-out images' RMS over the ``expected_px`` pincal's fit of
 the others predicts at their poses (the model's error, each pose's own and the corner noise)
-within 0.8-1.25.
+within 0.8-1.25, and 90-98% of the left-out images within the ``expected_p95_px`` predicted for
+them.
 
     python benchmarks/handeye.py --ic PATH/TO/ic-charuco-handeye [--seeds 10] [--cache DIR]
 """
@@ -102,8 +103,8 @@ def px_error(kin, obs, rows, S, G, intr, which: int) -> float:
 
 def pincal_fit(kin, obs, keep, expect_at=None):
     """(S, G, intrinsics) of pincal's fit of the rows ``keep``; with ``expect_at`` (a row),
-    also the ``expected_px`` it predicts for a new image at that row's pose (the model's error,
-    each pose's own and the corner noise: pincal.identify.accuracy)."""
+    also the ``expected_px`` and ``expected_p95_px`` it predicts for a new image at that row's
+    pose (the model's error, each pose's own and the corner noise: pincal.identify.accuracy)."""
     fo = run_fit(kin, obs.subset(keep), FitOptions(params="placements"))
     _, S, G, extra = fo.model.state(fo.fine.x)
     intr = obs.camera.intrinsics
@@ -118,7 +119,7 @@ def pincal_fit(kin, obs, keep, expect_at=None):
 
     q = obs.joint_values(kin)[[int(expect_at)]]
     acc = accuracy_at(fo, q, PointSpec("target"))
-    return S, G, intr, float(acc.expected_px[0])
+    return S, G, intr, (float(acc.expected_px[0]), float(acc.expected_p95_px[0]))
 
 
 def closed_fit(kin, obs, keep, method):
@@ -139,18 +140,20 @@ def evaluate(folder: Path, truth: dict | None = None) -> dict:
     used = [i for i, r in enumerate(obs.images) if r.found]
     methods = ["pincal"] + list(METHODS)
     loo = {m: [] for m in methods}
-    expected = []
+    expected, p95 = [], []
     for k in range(len(used)):
         keep = [used[j] for j in range(len(used)) if j != k]
-        *fit_k, exp_k = pincal_fit(kin, obs, keep, expect_at=used[k])
+        *fit_k, (exp_k, p95_k) = pincal_fit(kin, obs, keep, expect_at=used[k])
         expected.append(exp_k)
+        p95.append(p95_k)
         fits = {"pincal": tuple(fit_k)}
         fits.update({m: closed_fit(kin, obs, keep, m) for m in METHODS})
         for m, f in fits.items():
             loo[m].append(np.nan if f is None else px_error(kin, obs, used, f[0], f[1], f[2], k))
     out = {"images": len(used), "loo_px": {m: float(np.sqrt(np.nanmean(np.square(v))))
                                            for m, v in loo.items()},
-           "expected_px": float(np.sqrt(np.mean(np.square(expected))))}
+           "expected_px": float(np.sqrt(np.mean(np.square(expected)))),
+           "within_p95": float(np.mean(np.array(loo["pincal"]) <= np.array(p95)))}
     if truth is not None:
         from scipy.spatial.transform import Rotation
 
@@ -202,7 +205,10 @@ def main():
         ratio = px["pincal"] / r["expected_px"]
         print(f"{'  honest':24}     pincal's expected_px {r['expected_px']:.4f} px RMS, "
               f"observed / expected {ratio:.2f}: "
-              f"{'met' if 0.8 <= ratio <= 1.25 else 'MISSED'} (goal 0.8-1.25)", flush=True)
+              f"{'met' if 0.8 <= ratio <= 1.25 else 'MISSED'} (goal 0.8-1.25); within "
+              f"expected_p95_px {r['within_p95']:.0%}: "
+              f"{'met' if 0.90 <= r['within_p95'] <= 0.98 else 'MISSED'} (goal 90-98%)",
+              flush=True)
         if truth is not None:
             t = r["truth"]
             print(f"{'  vs truth mm/deg':24}     " + " ".join(

@@ -112,3 +112,79 @@ def test_the_image_position_jacobian_agrees_with_finite_differences(fit_offset7)
         fd = (fns.pixels(x + e) - fns.pixels(x - e)) / (2 * STEP)
         scale = max(np.abs(fd).max(), 1e-3)
         assert np.abs(Ju[:, :, k] - fd).max() < 2e-2 * scale, fo.model.parameters.names[i]
+
+
+def test_four_points_carry_a_boards_mean_square_error():
+    """board_spread's four points: for any error field affine in the board point, the mean of
+    |e|^2 over them is the mean over every corner (chessboard and ChArUco)."""
+    from pincal.board import BoardSpec
+    from pincal.identify.accuracy import board_spread
+
+    rng = np.random.default_rng(3)
+    for b in (BoardSpec("chessboard", 9, 6, 0.03),
+              BoardSpec("charuco", 7, 5, 0.04, 0.03, "DICT_5X5_100")):
+        pts, n = board_spread(b, b.centre())
+        o = b.object_points()
+        assert n[0] == len(o) and np.allclose(pts[0].mean(axis=0), o.mean(axis=0))
+        for _ in range(5):
+            a, M = rng.normal(size=2), rng.normal(size=(2, 3))
+            every = np.mean(np.sum((a + (o - o.mean(axis=0)) @ M.T) ** 2, axis=1))
+            four = np.mean(np.sum((a + (pts[0] - o.mean(axis=0)) @ M.T) ** 2, axis=1))
+            assert abs(four - every) < 1e-12 * max(every, 1.0)
+
+
+def test_a_new_images_rms_against_every_corner_drawn(fit_offset7):
+    """image_error's expected_px and expected_p95_px against a brute-force draw over every
+    corner of the board at the task poses (their own Jacobians, perspective and all): the
+    model's error (the fit's covariance), a pose error (a twist covariance S given here) and
+    the corner noise with a spread of its level between images, each of a size that moves the
+    95% value by 5-12%."""
+    from dataclasses import replace
+
+    from pincal.identify.accuracy import PoseFunctions, image_error
+    from pincal.model.observations import CornerObservations
+
+    fo = fit_offset7[0]
+    board = fo.observations.board
+    Q = fo.data.observations.joint_values[:5]
+    x, free, C = fo.fine.x, np.asarray(fo.fine.free), fo.fine.covariance
+    S = np.diag([2e-5, 1e-5, 3e-5, 4e-5, 2e-5, 1e-5]) ** 2  # [m, rad]
+    noise = replace(fo.fine.pose_noise, twist_cov=S, unit_sigma=0.06, unit_spread=0.6)
+    fns = PoseFunctions(fo.model, Q, PointSpec("target"), "images", board.centre(), None, board)
+    expected, p95_px = image_error(fns, x, free, C * 2500.0, noise)
+    o = board.object_points()
+    K, N = len(o), len(Q)
+    every = CornerObservations(Q, np.repeat(np.arange(N), K), np.tile(o, (N, 1)),
+                               np.zeros((N * K, 2)))
+    _, J = fo.model.residual_jacobian(x, every)
+    J = J.reshape(N, 2 * K, -1)[:, :, free]
+    _, B = fo.model.twist_rows(x, every)
+    B = np.asarray(B).reshape(N, 2 * K, 6)
+    rng = np.random.default_rng(7)
+    D = 20000
+    dx = rng.multivariate_normal(np.zeros(len(free)), C * 2500.0, D)
+    d = rng.multivariate_normal(np.zeros(6), S, D)
+    level = rng.gamma(1 / 0.6 ** 2, 0.6 ** 2, D)
+    for i in range(N):
+        n = rng.normal(size=(D, 2 * K)) * 0.06 * np.sqrt(level)[:, None]
+        e = dx @ J[i].T + d @ B[i].T + n
+        rms = np.sqrt(np.mean(e ** 2, axis=1) * 2)  # per corner: both axes
+        assert abs(expected[i] / np.sqrt(np.mean(rms ** 2)) - 1) < 0.03, (i, expected[i])
+        assert abs(p95_px[i] / np.quantile(rms, 0.95) - 1) < 0.04, (i, p95_px[i])
+        assert p95_px[i] > expected[i]
+
+
+def test_the_images_noise_levels_spread():
+    """image_spread: images of one noise level show none beyond the chi-square's spread; images
+    whose variances spread by 50% about their mean show that (each of 100 corners, 2 axes, a
+    twist taken)."""
+    from pincal.identify.pose_noise import image_spread
+
+    rng = np.random.default_rng(11)
+    f = np.full(400, 194.0)
+    same = 0.01 * rng.chisquare(f)
+    level = rng.gamma(1 / 0.5 ** 2, 0.5 ** 2, 400)
+    spread = 0.01 * level * rng.chisquare(f)
+    assert image_spread(np.c_[same, f], float(same.sum() / f.sum())) < 0.05
+    assert 0.42 < image_spread(np.c_[spread, f], float(spread.sum() / f.sum())) < 0.58
+    assert image_spread(np.c_[same[:2], f[:2]], 0.01) == 0.0

@@ -43,15 +43,20 @@ def test_predict_from_the_record_is_the_fits_own(fit_offset7, sim_offset7, task,
                             str(out / "report.json"), "--point", "target", "-o", str(pred))
     assert code == 0 and "the board's centre" in text
     rows = _rows(pred)
-    assert list(rows[0])[-10:] == ["tool_mm", "tool_p95_mm", "rot_deg", "target_px",
-                                   "expected_mm", "expected_p95_mm", "expected_px", "unseen",
-                                   "outside_joint", "outside_by"]
+    assert list(rows[0])[-11:] == ["tool_mm", "tool_p95_mm", "rot_deg", "target_px",
+                                   "expected_mm", "expected_p95_mm", "expected_px",
+                                   "expected_p95_px", "unseen", "outside_joint", "outside_by"]
     ids, Q = read_task(task, fo.kin)
     direct = accuracy_at(fo, Q, PointSpec("target"))
     assert [r["id"] for r in rows] == ids
     np.testing.assert_allclose([float(r["tool_mm"]) for r in rows], direct.tool_mm, rtol=1e-3)
     np.testing.assert_allclose([float(r["target_px"]) for r in rows], direct.target_px,
                                rtol=1e-3)
+    # a new image's RMS: the record's the fit's own, the 95% value above the 1-sigma one
+    for key in ("expected_px", "expected_p95_px"):
+        np.testing.assert_allclose([float(r[key]) for r in rows], getattr(direct, key),
+                                   rtol=1e-3)
+    assert all(float(r["expected_p95_px"]) > float(r["expected_px"]) for r in rows)
     assert all(r["unseen"] == "" for r in rows)
     # against the truth: the board's centre at the task poses
     sim = sim_offset7

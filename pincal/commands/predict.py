@@ -6,9 +6,11 @@ column naming the row, one row per task pose [rad or m]. Per pose, predicted.csv
 then ``tool_mm`` and ``tool_p95_mm`` (the tool point's 1-sigma radial error and the radius
 holding 95%, relative to the robot's base once the root placement no camera sees is
 aligned away over the task poses), ``rot_deg``, ``target_px`` (what one image at that pose
-would show of the model's error), ``unseen`` (what the captures cannot see that moves the
-point there), and ``outside_joint``, ``outside_by`` (the joint whose reading lies farthest
-outside the range the captures covered, and by how much [rad or m]; empty and 0 inside:
+would show of the model's error), with each pose's own error known ``expected_mm``,
+``expected_p95_mm``, ``expected_px`` and ``expected_p95_px`` (the error a new pose will show),
+``unseen`` (what the captures cannot see that moves the point there), and ``outside_joint``,
+``outside_by`` (the joint whose reading lies farthest outside the range the captures covered,
+and by how much [rad or m]; empty and 0 inside:
 :mod:`pincal.model.ranges`): :mod:`pincal.identify.accuracy`, on the fit's own model rebuilt
 from report.json (:meth:`pincal.model.calibration.Calibration.fit_model`).
 """
@@ -52,7 +54,7 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
         target = np.tile(np.arange(T), len(Q) // T)
     acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                        fm.names, target, cal.pose_noise(), fm.held_intrinsics)
+                        fm.names, target, cal.pose_noise(), fm.held_intrinsics, cal.boards)
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
         acc = replace(acc, outside=outside(chain.kin, Q, *span,
@@ -72,7 +74,8 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
         out = acc.outside
         w.writerow(["id", *(["target"] if tree else []), *joint_names, "tool_mm",
                     "tool_p95_mm", "rot_deg", "target_px",
-                    *(["expected_mm", "expected_p95_mm", "expected_px"] if expected else []),
+                    *(["expected_mm", "expected_p95_mm", "expected_px", "expected_p95_px"]
+                      if expected else []),
                     "unseen", *(["outside_joint", "outside_by"] if out is not None else [])])
         for k, (name, q) in enumerate(zip(ids, Q, strict=True)):
             unseen = "; ".join(f"{p} ({v:.3g} {per_unit(p)})" for p, v in acc.unseen[k])
@@ -81,7 +84,9 @@ def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,
                         f"{acc.tool_p95_mm[k]:.6g}", f"{acc.rot_deg[k]:.6g}",
                         "" if acc.target_px is None else f"{acc.target_px[k]:.6g}",
                         *([f"{acc.expected_mm[k]:.6g}", f"{acc.expected_p95_mm[k]:.6g}",
-                           "" if acc.expected_px is None else f"{acc.expected_px[k]:.6g}"]
+                           "" if acc.expected_px is None else f"{acc.expected_px[k]:.6g}",
+                           "" if acc.expected_p95_px is None
+                           else f"{acc.expected_p95_px[k]:.6g}"]
                           if expected else []), unseen,
                         *([out.joint[k], f"{out.by[k]:.6g}"] if out is not None else [])])
     return path

@@ -20,6 +20,9 @@ d = (dp_1, ..., dp_N) lose their best rigid motion, d_a = (I - A A^+) d with A's
   1-sigma radial error sqrt(trace(J_u C J_u^T)) [px]: what one image at that pose would show
   of the model's own error (no detection noise; no alignment: the image sees it); with the
   intrinsics held at an estimate of known covariance, their own part (:func:`held_image_cov`).
+* ``expected_px``, ``expected_p95_px`` (with each pose's own error known): the RMS over a new
+  image's corners of detected against predicted there, 1-sigma and the value 95% of new images
+  stay below (:func:`image_error`).
 
 What the data cannot see does not show in C: the parameters fixed as merging into others (or
 seen too weakly) are held at their start, and their combinations with the kept ones that move
@@ -137,6 +140,9 @@ class TaskAccuracy:
     predicted corners [px]: the model's error, the pose's own and the corner noise."""
     pooled_p95_mm: float | None = None
     """The radius holding 95% of the error over all the poses at once [mm]."""
+    expected_p95_px: np.ndarray | None = None
+    """Per pose (images), the RMS over a new image's corners that 95% of images there stay
+    below [px] (:func:`image_error`)."""
     outside: object | None = None
     """How far each pose lies outside the joint ranges the captures covered
     (:class:`pincal.model.ranges.Outside`), None when not known."""
@@ -162,6 +168,8 @@ class TaskAccuracy:
                     "expected_p95_mm": self.pooled_p95_mm,
                     "expected_px_rms": (None if self.expected_px is None else float(
                         np.sqrt(np.mean(self.expected_px ** 2)))),
+                    "expected_p95_px_max": (None if self.expected_p95_px is None
+                                            else float(self.expected_p95_px.max())),
                     "note": "expected_*: the error a pose will show (the model's and the "
                             "pose's own: what held-out poses are to be judged by); "
                             "tool_rms_mm, tool_max_mm: the model's part alone"}),
@@ -250,7 +258,7 @@ class PoseFunctions:
     parameter vector x (the model's own), over task poses Q (N, n)."""
 
     def __init__(self, model, Q: np.ndarray, point: PointSpec, kind: str,
-                 board_centre=None, target=None):
+                 board_centre=None, target=None, boards=None):
         self.model, self.Q, self.point, self.kind = model, np.asarray(Q, float), point, kind
         self.tree = getattr(model, "tree", None)
         self.target = (None if self.tree is None else
@@ -261,6 +269,9 @@ class PoseFunctions:
         self.board_centre = (np.zeros(3) if board_centre is None
                              else np.asarray(board_centre, float))
         """The board's centre in its frame [m] (3,), or a tree's per target (T, 3)."""
+        self.spread, self.corners = board_spread(boards, self.board_centre)
+        """Per target (T, 4, 3): the four points that stand for the board's corners
+        (:func:`board_spread`) [m, board frame]; (T,) the board's corner count (0: unknown)."""
 
     def _chain(self, x: np.ndarray) -> np.ndarray:
         """root_T_tool (N, 4, 4) at the actual joint values (readings plus the terms); a
@@ -341,6 +352,31 @@ class PoseFunctions:
         return CornerObservations(self.Q, np.arange(N), np.asarray(c, float), np.zeros((N, 2)),
                                   self.session, self.target)
 
+    def _target_index(self) -> np.ndarray:
+        """Each pose's target (N,), 0 for one chain."""
+        return np.zeros(len(self.Q), int) if self.target is None else self.target
+
+    def spread_observations(self):
+        """The four spread points of each pose's board (:func:`board_spread`) as corner
+        observations (four units a pose, in pose order), None for other than images."""
+        if self.kind != "images":
+            return None
+        from ..model.observations import CornerObservations
+
+        N = len(self.Q)
+        pts = self.spread[self._target_index()].reshape(-1, 3)  # (4N, 3)
+        return CornerObservations(self.Q, np.repeat(np.arange(N), 4), pts,
+                                  np.zeros((4 * N, 2)), self.session, self.target)
+
+    def spread_by_intrinsics(self, x: np.ndarray) -> np.ndarray:
+        """d(u, v)/d(intrinsics) (N, 8, 9) of the four spread points at each pose."""
+        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
+        pts = self.spread[self._target_index()]  # (N, 4, 3)
+        P = np.einsum("nij,nkj->nki", T[:, :3, :3], pts) + T[:, None, :3, 3]
+        d = project_with_jacobians(P.reshape(-1, 3),
+                                   np.asarray(self.model.state(x)[3], float))[2]
+        return np.asarray(d).reshape(len(self.Q), 8, -1)
+
     def _centres(self, x: np.ndarray) -> np.ndarray:
         """The board's centre in the sensor frame (N, 3) [m] at each pose."""
         T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
@@ -362,6 +398,73 @@ class PoseFunctions:
             return None
         return project_with_jacobians(self._centres(x),
                                       np.asarray(self.model.state(x)[3], float))[2]
+
+
+def board_spread(boards, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((T, 4, 3) points [m], (T,) corner counts) that stand for each board's corners: with
+    c their centroid and s_x^2, s_y^2 their variances along the board's x and y,
+    c +- sqrt(2) s_x e_x and c +- sqrt(2) s_y e_y. For an error field over the board affine
+    in the board point, e(p) = a + M (p - c), the mean of |e|^2 over these four is the mean
+    over every corner, |a|^2 + trace(M Sigma M^T), whatever a and M: the four carry a new
+    image's RMS exactly, its distribution included (a board's image error from a small motion
+    is affine in p up to the perspective's second order). ``boards``: a
+    :class:`pincal.board.BoardSpec`, a tree's list of them, or None (the four at the centre,
+    the corner count unknown)."""
+    c = np.atleast_2d(np.asarray(centre, float))
+    if boards is None:
+        return np.repeat(c[:, None, :], 4, axis=1), np.zeros(len(c), int)
+    boards = list(boards) if isinstance(boards, (list, tuple)) else [boards]
+    pts, counts = [], []
+    for b in boards:
+        o = np.asarray(b.object_points(), float)
+        m, sd = o.mean(axis=0), o.std(axis=0) * np.sqrt(2.0)
+        pts.append([m + [sd[0], 0, 0], m - [sd[0], 0, 0], m + [0, sd[1], 0],
+                    m - [0, sd[1], 0]])
+        counts.append(len(o))
+    return np.array(pts, float), np.array(counts, int)
+
+
+def image_error(fns: PoseFunctions, x: np.ndarray, free: np.ndarray, cov: np.ndarray,
+                pose_noise, held=None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(expected_px, expected_p95_px) (N,) [px]: the RMS over a new image's K corners at each
+    task pose of detected against predicted. A corner errs by e_k = J_k dx + B_k d + n_k: the
+    model's error (dx ~ N(0, C), the held intrinsics' part too), the pose's own (d ~ N(0, S),
+    a twist of sensor_T_target) and the corner noise (n_k ~ N(0, s^2 I)). Over the board's
+    four spread points (:func:`board_spread`) the stacked 8-vector e has covariance
+    Sigma = J C J^T + B S B^T, and RMS^2 = e^T e / 4 + s^2 chi2(2K) / K: the 1-sigma value
+    sqrt(trace(Sigma) / 4 + 2 s^2), and the 95% value by :data:`P95_DRAWS` seeded draws of
+    sum_j (lambda_j / 4) z_j^2 (Sigma's eigenvalues) and the chi-square (the noise at 2 s^2
+    exactly when K is unknown), s^2 itself drawn per image about its value with the images'
+    own spread (``pose_noise.unit_spread``, a gamma of that relative std)."""
+    obs = fns.spread_observations()
+    N = len(fns.Q)
+    _, J = fns.model.residual_jacobian(x, obs)
+    J = J.reshape(N, 8, -1)[:, :, np.asarray(free, int)]
+    _, B = fns.model.twist_rows(x, obs)
+    B = np.asarray(B, float).reshape(N, 8, 6)
+    S = np.asarray(pose_noise.twist_cov, float)
+    sig = np.einsum("nkf,fg,nlg->nkl", J, cov, J) + np.einsum("nki,ij,nlj->nkl", B, S, B)
+    if held is not None:
+        sig = sig + held_image_cov(J, fns.spread_by_intrinsics(x), held)
+    lam = np.maximum(np.linalg.eigvalsh(0.5 * (sig + np.transpose(sig, (0, 2, 1)))), 0.0) / 4
+    s2 = float(pose_noise.unit_sigma) ** 2
+    K = fns.corners[fns._target_index()]
+    expected = np.sqrt(lam.sum(axis=1) + 2 * s2)
+    rng = np.random.default_rng(seed)
+    z2 = rng.standard_normal((P95_DRAWS, 8)) ** 2
+    cv = float(getattr(pose_noise, "unit_spread", 0.0) or 0.0)
+    level = (rng.gamma(1.0 / cv ** 2, cv ** 2, P95_DRAWS) if cv > 0
+             else np.ones(P95_DRAWS))  # each image's noise variance over s^2
+    out = np.empty(N)
+    for k in np.unique(K):  # the noise's chi-square per corner count
+        rows = np.flatnonzero(K == k)
+        noise = level * (2 * s2 if k <= 0 else
+                         s2 * np.random.default_rng(seed + int(k)).chisquare(2 * int(k),
+                                                                            P95_DRAWS) / k)
+        for a in range(0, rows.size, P95_CHUNK):
+            part = rows[a:a + P95_CHUNK]
+            out[part] = np.quantile(np.sqrt(z2 @ lam[part].T + noise[:, None]), 0.95, axis=0)
+    return expected, out
 
 
 def held_image_cov(Ju: np.ndarray, Juk: np.ndarray, held) -> np.ndarray:
@@ -415,14 +518,15 @@ def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: Po
 def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
                   point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
                   unseen_text=None, names=None, target=None, pose_noise=None,
-                  held_intrinsics=None) -> TaskAccuracy:
+                  held_intrinsics=None, boards=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
     covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
     {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
     e_parameter moves no observation), ``names`` the map's parameter names; ``target`` (N,)
     a tree's target of each pose (the point is on its frame); ``held_intrinsics`` (A, C_k)
-    when the fit held intrinsics of known covariance (:func:`held_image_cov`)."""
-    fns = PoseFunctions(model, Q, point, kind, board_centre, target)
+    when the fit held intrinsics of known covariance (:func:`held_image_cov`); ``boards`` the
+    board (a tree's per target) whose corners a new image's RMS is over (:func:`image_error`)."""
+    fns = PoseFunctions(model, Q, point, kind, board_centre, target, boards)
     x = np.asarray(x, float)
     P, Jp_a, Jr_a, Ju = sensitivities(fns, x, free)
     N = len(Q)
@@ -455,18 +559,17 @@ def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np
             for i in np.flatnonzero(per > UNSEEN_MIN):
                 unseen[i].append((fixed, float(per[i])))
     tool_cov = np.einsum("nkf,fg,nlg->nkl", Jp_a, cov, Jp_a)
-    exp_mm = exp95 = exp_px = pooled = None
+    exp_mm = exp95 = exp_px = exp95_px = pooled = None
     if pose_noise is not None:
         Cp = np.asarray(pose_noise.point_cov, float)
         exp_mm = np.sqrt(tool ** 2 + max(np.trace(Cp), 0.0) * 1e6)
         exp95 = p95(Jp_a, cov, extra=Cp) * 1e3
         pooled = pooled_p95(Jp_a, cov, Cp) * 1e3
         if target is not None and pose_noise.twist_cov is not None:
-            exp_px = np.sqrt(target ** 2 + pose_noise.pose_px ** 2
-                             + 2 * pose_noise.unit_sigma ** 2)
+            exp_px, exp95_px = image_error(fns, x, free, cov, pose_noise, held_intrinsics)
     return TaskAccuracy(tool, tool_cov, tool95, rot, target, unseen, dict(unseen_text or {}),
                         point.describe("tree" if fns.tree is not None else model.mount.name,
                                        kind),
                         f"the sensor's frame '{fns.tree.sensor_frame}'"
                         if fns.tree is not None and fns.tree.carried else "the robot's base",
-                        exp_mm, exp95, exp_px, pooled)
+                        exp_mm, exp95, exp_px, pooled, expected_p95_px=exp95_px)

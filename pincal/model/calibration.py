@@ -198,6 +198,14 @@ class Calibration:
         return _board(b)
 
     @property
+    def boards(self):
+        """The board a new image's corners are on (images): :attr:`board`, a tree's list per
+        target, or None."""
+        if self.tree is not None and self.kind == "images":
+            return [_board(t["board"]) for t in self.report["targets"]]
+        return self.board
+
+    @property
     def board_centre(self) -> np.ndarray | None:
         """The board's centre in its own frame [m] (images), a tree's per target (T, 3), or
         None."""

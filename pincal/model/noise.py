@@ -28,6 +28,10 @@ class PoseNoise:
     (mean over the rows); 0 otherwise."""
     dof_factor: float
     """c = m / (m - p) (module docstring)."""
+    unit_spread: float = 0.0
+    """Images: the relative std of one image's corner-noise variance about unit_sigma^2 (the
+    images' noise levels differ with their view: distance, tilt, blur), what the images' own
+    variances show beyond a chi-square's spread; 0 otherwise."""
 
     def to_report(self) -> dict:
         """report.json ``noise``' ``per_observation`` and ``per_pose`` entries."""
@@ -41,7 +45,8 @@ class PoseNoise:
                                                      * 1e3)
             out["per_pose"]["twist_cov"] = S.tolist()
             out["per_pose"]["pose_px"] = self.pose_px
-            out["per_observation"] = {"value": self.unit_sigma, "unit": "px per corner axis"}
+            out["per_observation"] = {"value": self.unit_sigma, "unit": "px per corner axis",
+                                      "image_spread": self.unit_spread}
         else:
             out["per_observation"] = {"value": 0.0, "unit": "mm (within per_pose: the "
                                       "sensor's noise and the pose's error are one residual)"}
@@ -58,7 +63,8 @@ class PoseNoise:
             return None
         p = d["per_pose"]
         tw = p.get("twist_cov")
-        unit = (d.get("per_observation") or {}).get("value", 0.0) if tw is not None else 0.0
+        per = (d.get("per_observation") or {}) if tw is not None else {}
         return cls(np.asarray(p["point_cov_m2"], float), str(p.get("frame", "root")),
-                   None if tw is None else np.asarray(tw, float), float(unit or 0.0),
-                   float(p.get("pose_px", 0.0)), float(p.get("dof_factor", 1.0)))
+                   None if tw is None else np.asarray(tw, float), float(per.get("value") or 0.0),
+                   float(p.get("pose_px", 0.0)), float(p.get("dof_factor", 1.0)),
+                   float(per.get("image_spread") or 0.0))

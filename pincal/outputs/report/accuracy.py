@@ -107,7 +107,9 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
     acc = task_accuracy(fo.model, fine.x, fine.free, fine.covariance, Q,
                         point or PointSpec("origin"), fo.observations.kind, centre,
                         fine.identifiability.directions, fine.identifiability.explanations,
-                        list(pm.names), target, fine.pose_noise, fine.held_intrinsics)
+                        list(pm.names), target, fine.pose_noise, fine.held_intrinsics,
+                        None if board is None else
+                        list(obs.boards) if obs.tree is not None else board)
     seen = fo.data.observations.joint_values
     return replace(acc, outside=outside(fo.kin, Q, seen.min(axis=0), seen.max(axis=0),
                                         moves=row_joints(fo.kin, obs.tree, target)))

@@ -384,11 +384,14 @@ def task_lines(acc: dict, where: str) -> list[str]:
     captures cannot see there."""
     lines = []
     if acc.get("expected_p95_mm") is not None:
-        px = acc.get("expected_px_rms")
+        px, px95 = acc.get("expected_px_rms"), acc.get("expected_p95_px_max")
+        image = ""
+        if px:
+            image = f"; a new image there {px:.3g} px RMS over its corners" + (
+                f", below {px95:.3g} px at 95% at every pose" if px95 else "")
         lines.append(f"at {where} the point will be within {acc['expected_p95_mm']:.3g} mm "
                      f"(95%; {acc['expected_rms_mm']:.3g} mm RMS: the model's error and each "
-                     "pose's own" + (f"; a new image there {px:.3g} px RMS" if px else "")
-                     + ")")
+                     "pose's own" + image + ")")
     lines += [f"predicted at {where} ({acc['poses']} poses), {acc['point']} relative to "
              f"{acc.get('relative_to', BASE)} (its placement aligned "
              f"away): {acc['tool_rms_mm']:.4f} mm RMS, "
