@@ -283,3 +283,29 @@ def test_plan_says_when_each_poses_own_error_is_above_the_target():
     assert "each pose's own error at the task point is 0.05 mm" in why
     tp = greedy_task(A0, S, W, 1.0, 0.06, 10, pose ** 2)
     assert tp.reached and tp.predicted_mm[-1] <= 0.06
+
+
+def test_images_of_unlike_noise_carry_no_pose_error():
+    """pose_error_present judges each image against its own noise level. Over 300 seeded sets
+    of 60 images whose noise variances spread as a rendered tree's do (log-normal, a relative
+    spread near 2.5) and that carry no pose error, it raises a false alarm in at most 2% (a 3
+    sigma test: 0.1%), where one common level (the spread of the levels then counts as a pose
+    error) raised it in more than 5%; with a rigid error of each pose's own it finds it."""
+    from pincal.identify.pose_noise import POSE_TEST_SIGMA, pose_error_present
+
+    rng = np.random.default_rng(4)
+    n, f = 60, np.full(60, 102.0)
+    own_alarm = common_alarm = 0
+    for _ in range(300):
+        level = rng.lognormal(0.0, 1.4, n)  # each image's noise variance [px^2]
+        u2 = np.sum(rng.normal(size=(n, 6)) ** 2, axis=1) * level
+        left = level * rng.chisquare(f)
+        own_alarm += pose_error_present(u2, left, f)
+        s2 = left.sum() / f.sum()
+        common_alarm += u2.sum() / s2 - 6 * n > POSE_TEST_SIGMA * np.sqrt(12 * n)
+    assert own_alarm <= 6 and common_alarm >= 15, (own_alarm, common_alarm)
+    level = rng.lognormal(0.0, 1.2, n)
+    u = rng.normal(size=(n, 6)) * np.sqrt(level)[:, None]
+    d = rng.normal(size=(n, 6)) * np.sqrt(np.median(level))
+    assert pose_error_present(np.sum((u + d) ** 2, axis=1), level * rng.chisquare(f), f)
+    assert not pose_error_present(np.ones(1), np.ones(1) * 100, np.full(1, 100.0))

@@ -452,7 +452,7 @@ def image_error(fns: PoseFunctions, x: np.ndarray, free: np.ndarray, cov: np.nda
     expected = np.sqrt(lam.sum(axis=1) + 2 * s2)
     rng = np.random.default_rng(seed)
     z2 = rng.standard_normal((P95_DRAWS, 8)) ** 2
-    cv = float(getattr(pose_noise, "unit_spread", 0.0) or 0.0)
+    cv = float(pose_noise.unit_spread)
     level = (rng.gamma(1.0 / cv ** 2, cv ** 2, P95_DRAWS) if cv > 0
              else np.ones(P95_DRAWS))  # each image's noise variance over s^2
     out = np.empty(N)

@@ -7,10 +7,12 @@ its corners at once: r_i = B_i d_i + e_i, e_i ~ N(0, s^2 I) the corner noise (B_
 residual's derivative by that twist, :meth:`pincal.model.predict.ChainModel.twist_rows`).
 Variance components:
 
-    B_i = Q_i R_i,  u_i = Q_i^T r_i,   s^2 = sum_i |r_i - Q_i u_i|^2 / sum_i (k_i - 6),
-    S = c argmin_S sum_i |R_i S R_i^T - (u_i u_i^T - s^2 I)|^2,     S >= 0,
+    B_i = Q_i R_i,  u_i = Q_i^T r_i,   s_i^2 = |r_i - Q_i u_i|^2 / (k_i - 6),
+    s^2 = sum_i |r_i - Q_i u_i|^2 / sum_i (k_i - 6),
+    S = c argmin_S sum_i |R_i S R_i^T - (u_i u_i^T - s_i^2 I)|^2,     S >= 0,
 
-(u_i, the residual's part in the pose's subspace, has covariance R_i S R_i^T + s^2 I; a first
+(each image's noise level its own, s_i^2: they differ with the view, :func:`pose_error_present`;
+u_i, the residual's part in the pose's subspace, has covariance R_i S R_i^T + s_i^2 I; a first
 version inverted B_i^T B_i per image, and a board's turn about its own centre, which pixels see
 only at second order, filled S with noise: 30 px of pose error on IC's real images whose
 residual is 1.8 px), with c = m / (m - p) the degrees of freedom the fit took (m the pose
@@ -93,20 +95,17 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
     n = len(us)
     m = 6 * n
     c = m / max(m - p_eff, 1.0)
-    # is there a pose error at all? sum_i |u_i|^2 / s^2 is chi-square with 6n degrees of
-    # freedom when the images carry none: below POSE_TEST_SIGMA of its spread above 6n, S is 0
-    # (estimated from noise alone, its clipped eigenvalues are a positive bias: on a rendered
-    # SCARA with no pose error it had put a camera's placement at 66 mm std)
-    chi = sum(float(u @ u) for u in us) / max(s2, 1e-300)
-    present = n >= 2 and (chi - 6 * n) > POSE_TEST_SIGMA * np.sqrt(12 * n)
+    each = np.array(each, float).reshape(-1, 2)
+    own = np.maximum(each[:, 0] / np.maximum(each[:, 1], 1.0), 1e-300)
+    present = pose_error_present(np.array([float(u @ u) for u in us]), each[:, 0], each[:, 1])
     if not present:
         S = np.zeros((6, 6))
     else:
-        for ui, Ri in zip(us, Rs, strict=True):
+        for ui, Ri, v in zip(us, Rs, own, strict=True):
             K = np.kron(Ri, Ri)
             A += K.T @ K
-            bvec += K.T @ (np.outer(ui, ui) - s2 * np.eye(6)).ravel()
-        # the least-squares S of sum_i |R_i S R_i^T - (u_i u_i^T - s^2 I)|^2; a direction no
+            bvec += K.T @ (np.outer(ui, ui) - v * np.eye(6)).ravel()
+        # the least-squares S of sum_i |R_i S R_i^T - (u_i u_i^T - s_i^2 I)|^2; a direction no
         # image's pixels see (a board turned about its own centre, seen at second order) is
         # left at zero rather than filled with amplified noise
         vec = np.linalg.lstsq(A, bvec, rcond=1e-10)[0]
@@ -135,6 +134,31 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
     C /= max(len(rows), 1)
     return PoseNoise(_to_root(C, model, fine.x, mount), _frame(mount), S,
                      float(np.sqrt(s2)), float(np.mean(px)) if px else 0.0, c, spread)
+
+
+def pose_error_present(u2: np.ndarray, left: np.ndarray, dof: np.ndarray) -> bool:
+    """Whether the images carry a pose error at all, beside their corners' noise: u2 (n,) each
+    image's |u_i|^2 (its residual's part in its pose subspace, 6 coordinates), left and dof
+    (n,) what the pose's twist leaves of its residual and its degrees of freedom. Each image is
+    judged against its own noise level s_i^2 = left_i / dof_i, so |u_i|^2 / s_i^2 is
+    6 F(6, f_i) when it carries none, of mean 6 f / (f - 2) and variance
+    12 f^2 (f + 4) / ((f - 2)^2 (f - 4)); the error is counted when their sum exceeds its mean
+    by :data:`POSE_TEST_SIGMA` standard deviations (below, the estimate of S from noise alone
+    is a positive bias: on a rendered SCARA with no pose error it had put a camera's placement
+    at 66 mm std). Against one common s^2 the sum's spread grows with that of the images'
+    levels (distance, tilt, blur; by about sqrt(1 + cv^2), cv their relative std), and renders
+    that have no pose error passed for having one: on a camera on an arm seeing a
+    board on a positioner (benchmarks/tree.py cell8, seed 1) the predicted error at the
+    held-out poses was 0.035 mm where they showed 0.010 (0.012 judged so); on a Baxter whose
+    images' noise variances spread by 214%, 0.102 mm against 0.026 (0.082)."""
+    if len(u2) < 2:
+        return False
+    f = np.maximum(np.asarray(dof, float), 5.0)
+    own = np.maximum(np.asarray(left, float) / f, 1e-300)
+    chi = float(np.sum(np.asarray(u2, float) / own))
+    mean = float(np.sum(6 * f / (f - 2)))
+    var = float(np.sum(12 * f ** 2 * (f + 4) / ((f - 2) ** 2 * (f - 4))))
+    return chi - mean > POSE_TEST_SIGMA * np.sqrt(var)
 
 
 def image_spread(each: np.ndarray, s2: float) -> float:
