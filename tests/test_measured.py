@@ -507,6 +507,11 @@ def test_a_target_offset_the_rows_cannot_see_is_named_not_given(capsys, sims, tm
                          "-o", tmp_path / "ev2.json")
     line = next(x for x in out.splitlines() if x.startswith("placements re-registered"))
     assert code == 0 and "not seen" not in line, line
+    # re-registered rows against the error the calibration predicts there (expected_mm: after
+    # the same alignment), each row's pair and the share within the 95% value
+    ex = json.loads((tmp_path / "ev2.json").read_text())["expected"]
+    assert ex["unit"] == "mm" and ex["rows"] >= 10 and 0.0 <= ex["within_p95"] <= 1.0
+    assert 0.3 < ex["observed_rms"] / ex["expected_rms"] < 3.0, ex
 
 
 def test_evaluate_names_the_rows_that_disagree_with_the_rest(capsys, sims, tmp_path):

@@ -93,6 +93,26 @@ def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
     assert ev["n_found"] == ev["n_images"] == 6
     assert ev["mean_px_after"] < 0.1
     assert ev["mean_px_after"] < 0.05 * ev["mean_px_before"]
+    # each image against what the calibration predicts a new image at its pose will show
+    # (predict's expected_px and expected_p95_px there), and the share within the 95% value
+    from pincal.identify.accuracy import PointSpec
+    from pincal.outputs.report.accuracy import accuracy_at
+
+    fo = fit_offset7[0]
+    ex, rows = ev["expected"], [i for i in ev["images"] if i["found"]]
+    assert ex["rows"] == 6 and ex["unit"] == "px" and "95% value" in printed
+    t = json.loads((sim_offset7 / "truth" / "truth.json").read_text())
+    lines = (sim_offset7 / "heldout" / "joints.csv").read_text().splitlines()
+    names = lines[0].split(",")[1:]
+    Q = np.array([[float(v) for v in ln.split(",")[1:]] for ln in lines[1:]])
+    Q = Q[:, fo.kin.column_indices(names, "joints.csv")]
+    direct = accuracy_at(fo, Q, PointSpec("target"))
+    np.testing.assert_allclose([i["expected_px"] for i in rows], direct.expected_px, rtol=1e-3)
+    np.testing.assert_allclose([i["expected_p95_px"] for i in rows], direct.expected_p95_px,
+                               rtol=1e-3)
+    assert ex["within_p95"] == np.mean([i["rms_px_after"] <= i["expected_p95_px"] for i in rows])
+    assert 0.5 < ex["observed_rms"] / ex["expected_rms"] < 2.0, ex
+    assert t["heldout"]
 
 
 @pytest.mark.slow

@@ -13,6 +13,8 @@ both re-registered) is worse than the robot's own nominal there: ``against_nomin
 with the figures, naming the rows outside the joint ranges the captures covered
 (``outside_captured``, :mod:`pincal.model.ranges`), and the command line exits 3; non-geometric
 terms that leave more than that over calibrated.urdf's geometric fit alone are named beside.
+``expected`` (:func:`expected_entry`) sets each row's error beside the error the calibration
+predicts a new row there will show, and counts the rows within its 95% value.
 """
 
 from __future__ import annotations
@@ -261,6 +263,9 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     nominal = against_nominal(out)
     if nominal is not None:
         out["against_nominal"] = nominal
+    expected = expected_entry(cal, chain, data, images, reregister)
+    if expected is not None:
+        out["expected"] = expected
     if cal.kind == "images":  # the keys of earlier versions
         out["n_images"], out["n_found"] = out["n_rows"], out["n_used"]
         for label in ("before", "after"):
@@ -268,6 +273,47 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
             out[f"mean_px_{label}"] = px.get("mean")
             out[f"rms_px_{label}"] = px.get("rms")
     return out
+
+
+def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
+                   ) -> dict | None:
+    """eval.json ``expected``: each row's error against the error the calibration predicts a
+    new row there will show (``pincal predict``'s ``expected_px`` and ``expected_p95_px`` for
+    images scored with the placements held, ``expected_mm`` and ``expected_p95_mm`` at the
+    target point for poses and points re-registered: the alignment those figures remove);
+    {rows, observed_rms, expected_rms, within_p95, unit, note}, each row's pair in ``images``;
+    None where no such figure applies (the calibration has no per-pose error, images
+    re-registered, poses and points scored with the placements held)."""
+    from ..identify.accuracy import PointSpec
+    from .predict import accuracy_of
+
+    images_held = cal.kind == "images" and not reregister
+    rows_aligned = cal.kind != "images" and reregister
+    if cal.pose_noise() is None or not (images_held or rows_aligned):
+        return None
+    o = data.observations
+    target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
+    acc = accuracy_of(cal, chain, np.asarray(o.joint_values, float), PointSpec("target"),
+                      target)
+    one, p95 = ((acc.expected_px, acc.expected_p95_px) if images_held
+                else (acc.expected_mm, acc.expected_p95_mm))
+    if one is None or p95 is None:
+        return None
+    key, unit = ("rms_px_after", "px") if images_held else ("position_mm_after", "mm")
+    used = [e for e in images if e["found"]]
+    if len(used) != len(one):
+        return None
+    seen = np.array([e[key] for e in used], float)
+    name = "px" if images_held else "mm"
+    for e, a, b in zip(used, one, p95, strict=True):
+        e[f"expected_{name}"], e[f"expected_p95_{name}"] = float(a), float(b)
+    return {"rows": len(used), "observed_rms": float(np.sqrt(np.mean(seen ** 2))),
+            "expected_rms": float(np.sqrt(np.mean(np.square(one)))),
+            "within_p95": float(np.mean(seen <= p95)), "unit": unit,
+            "note": ("each row's error against the error the calibration predicts a new row "
+                     "there will show (pincal predict's expected_* at its pose: the model's "
+                     "error, the pose's own and the sensor's noise); within_p95: the share of "
+                     "rows within the 95% value, about 0.95 where the calibration holds")}
 
 
 def validation_entry(ev: dict) -> dict:

@@ -52,14 +52,23 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
         ids = [f"{i}@{nm}" for i in ids for nm in names]
         Q = np.repeat(Q, T, axis=0)
         target = np.tile(np.arange(T), len(Q) // T)
-    acc = task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
-                        cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                        fm.names, target, cal.pose_noise(), fm.held_intrinsics, cal.boards)
+    acc = accuracy_of(cal, chain, Q, spec, target, fm)
     span = captured_range(cal.report, chain.kin.n)
     if span is not None:
         acc = replace(acc, outside=outside(chain.kin, Q, *span,
                                            moves=row_joints(chain.kin, cal.tree, target)))
     return ids, chain.kin.readings(Q), acc, list(chain.kin.reading_names)
+
+
+def accuracy_of(cal: Calibration, chain, Q: np.ndarray, spec: PointSpec, target=None,
+                fm=None) -> TaskAccuracy:
+    """:class:`TaskAccuracy` of a calibration at its chain's joint values Q (N, n) (a tree's
+    ``target`` per pose), on the fit's own model rebuilt from report.json (``fm``, when
+    already made)."""
+    fm = fm or cal.fit_model(chain)
+    return task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
+                         cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
+                         fm.names, target, cal.pose_noise(), fm.held_intrinsics, cal.boards)
 
 
 def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,

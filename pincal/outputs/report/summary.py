@@ -486,6 +486,13 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
                               else "calibrated, with its non-geometric terms", "after"))
             if k in ev]
     lines.append(table(headers, rows, "{:.3f}" if "px" in metrics else "{:.4f}"))
+    ex = ev.get("expected")
+    if ex:
+        u = ex["unit"]
+        lines.append(f"against what the calibration predicts a new row there will show: "
+                     f"{ex['observed_rms']:.4g} {u} RMS observed, {ex['expected_rms']:.4g} {u} "
+                     f"expected; {ex['within_p95']:.0%} of the {ex['rows']} rows within its 95% "
+                     "value (about 95% where it holds)")
     lines += outside_lines(ev.get("outside_captured"), "rows")
     lines += [f"diagnosis: {d['message']}" for d in ev.get("diagnosis") or ()]
     return "\n".join(lines)
