@@ -110,7 +110,14 @@ def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
     np.testing.assert_allclose([i["expected_px"] for i in rows], direct.expected_px, rtol=1e-3)
     np.testing.assert_allclose([i["expected_p95_px"] for i in rows], direct.expected_p95_px,
                                rtol=1e-3)
-    assert ex["within_p95"] == np.mean([i["rms_px_after"] <= i["expected_p95_px"] for i in rows])
+    inside = sum(i["rms_px_after"] <= i["expected_p95_px"] for i in rows)
+    assert ex["within_p95"] == inside / 6
+    # the chance of so few within where the calibration holds: Binomial(6, 0.95)'s tail
+    from math import comb
+
+    assert ex["p_value"] == pytest.approx(sum(comb(6, i) * 0.95 ** i * 0.05 ** (6 - i)
+                                              for i in range(inside + 1)))
+    assert ("so few in" in printed) == (ex["p_value"] < 0.01)
     assert 0.5 < ex["observed_rms"] / ex["expected_rms"] < 2.0, ex
     assert t["heldout"]
 

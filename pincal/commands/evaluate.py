@@ -307,13 +307,24 @@ def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
     name = "px" if images_held else "mm"
     for e, a, b in zip(used, one, p95, strict=True):
         e[f"expected_{name}"], e[f"expected_p95_{name}"] = float(a), float(b)
+    inside = int(np.sum(seen <= p95))
     return {"rows": len(used), "observed_rms": float(np.sqrt(np.mean(seen ** 2))),
             "expected_rms": float(np.sqrt(np.mean(np.square(one)))),
-            "within_p95": float(np.mean(seen <= p95)), "unit": unit,
+            "within_p95": inside / len(used), "p_value": few_within(inside, len(used)),
+            "unit": unit,
             "note": ("each row's error against the error the calibration predicts a new row "
                      "there will show (pincal predict's expected_* at its pose: the model's "
                      "error, the pose's own and the sensor's noise); within_p95: the share of "
-                     "rows within the 95% value, about 0.95 where the calibration holds")}
+                     "rows within the 95% value, about 0.95 where the calibration holds; "
+                     "p_value: the chance of so few within where it holds (binomial)")}
+
+
+def few_within(k: int, n: int, p: float = 0.95) -> float:
+    """P(X <= k) for X ~ Binomial(n, p): the chance that k or fewer of n rows fall within the
+    95% value where the calibration holds (rows independent)."""
+    from math import comb
+
+    return float(min(1.0, sum(comb(n, i) * p ** i * (1 - p) ** (n - i) for i in range(k + 1))))
 
 
 def validation_entry(ev: dict) -> dict:

@@ -426,6 +426,11 @@ def hand_eye_lines(he: dict) -> list[str]:
     return lines
 
 
+FEW_P = 0.01
+"""evaluate's summary says so when fewer of its rows lie within the calibration's 95% value
+than a calibration that holds would give this rarely (eval.json ``expected.p_value``)."""
+
+
 def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     """The error table of ``pincal evaluate`` (and, ``verbose``, one row per image)."""
     lines = []
@@ -489,10 +494,14 @@ def evaluate_summary(ev: dict, verbose: bool = False) -> str:
     ex = ev.get("expected")
     if ex:
         u = ex["unit"]
+        few = ex.get("p_value") is not None and ex["p_value"] < FEW_P
         lines.append(f"against what the calibration predicts a new row there will show: "
                      f"{ex['observed_rms']:.4g} {u} RMS observed, {ex['expected_rms']:.4g} {u} "
                      f"expected; {ex['within_p95']:.0%} of the {ex['rows']} rows within its 95% "
-                     "value (about 95% where it holds)")
+                     "value (about 95% where it holds" + (
+                         f"; so few in {ex['p_value']:.1%} of captures where it does: these rows "
+                         "err more than the calibration's own captures predict, by their views, "
+                         "their noise or poses it extrapolates to" if few else "") + ")")
     lines += outside_lines(ev.get("outside_captured"), "rows")
     lines += [f"diagnosis: {d['message']}" for d in ev.get("diagnosis") or ()]
     return "\n".join(lines)
