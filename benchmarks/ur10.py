@@ -14,7 +14,8 @@ joint readings as they are) in a temporary folder, and then, on the path a user 
   and <= 2 GB.
 * ``--transfer``: fit C, evaluate B with ``--reregister`` (the tracker was moved), per model
   (nominal, geometric, ``--model compliance``, ``full``, ``auto``), and B -> C the same. Goals:
-  the geometric fit better than nominal, every model no worse than the geometric fit.
+  the geometric fit better than nominal, every model no worse than the geometric fit, and the
+  observed error over predict's ``expected_mm`` there within 0.5-2 for every model.
 
     python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --scale
     python benchmarks/ur10.py --data DATA/ipa-ur10-tmac --transfer [--row-std]
@@ -148,6 +149,8 @@ def main_scale(data: Path, work: Path) -> None:
 
 
 MODELS = ["geometric", "compliance", "lateral", "harmonic", "full", "auto"]
+HONEST = (0.5, 2.0)
+"""The held-out error over predict's expected_mm at the other series' poses, every model."""
 
 
 def task_file(capture: Path, dst: Path) -> Path:
@@ -196,6 +199,8 @@ def main_transfer(data: Path, work: Path, models: list[str], row_std: bool = Fal
             before = res["before"]["position_mm"]["rms"]
             chosen = json.loads((out / "report.json").read_text())["model"]["kind"]
             got[m] = after
+            verdicts.append((f"{train} -> {test}: {m} observed / predicted within {HONEST} "
+                             f"({after / pred:.2f})", HONEST[0] <= after / pred <= HONEST[1]))
             print(f"{train + ' -> ' + test:14s} {m:11s} {r['wall']:6.1f} {before:8.3f} "
                   f"{after:9.3f} {pred:9.3f} {after / pred:8.2f}  {chosen} / {e['rc']}",
                   flush=True)

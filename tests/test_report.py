@@ -333,3 +333,14 @@ def test_what_the_data_cannot_tell_is_grouped_in_the_summary(fit_offset7, tmp_pa
     text = fit_summary(rep, out)
     line = next(ln for ln in text.splitlines() if "seen too weakly" in ln)
     assert line == f"  cannot tell: {short}"
+
+
+def test_the_chance_of_so_few_rows_within_holds_for_thousands_of_rows():
+    """evaluate's p_value (few_within): Binomial(n, 0.95)'s tail, as scipy gives it, for a few
+    rows and for a tracker's thousands (whose terms overflow a float)."""
+    from scipy.stats import binom
+
+    from pincal.commands.evaluate import few_within
+
+    for k, n in ((15, 20), (20, 20), (0, 5), (1400, 1495), (1430, 1495), (2600, 2773)):
+        assert few_within(k, n) == pytest.approx(binom.cdf(k, n, 0.95), rel=1e-9, abs=1e-300)
