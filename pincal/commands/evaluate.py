@@ -321,17 +321,10 @@ def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
 
 def few_within(k: int, n: int, p: float = 0.95) -> float:
     """P(X <= k) for X ~ Binomial(n, p): the chance that k or fewer of n rows fall within the
-    95% value where the calibration holds (rows independent); summed in logarithms (the terms
-    of thousands of rows overflow a float)."""
-    from math import lgamma, log
+    95% value where the calibration holds (rows independent)."""
+    from scipy.stats import binom
 
-    if k >= n:
-        return 1.0
-    i = np.arange(k + 1, dtype=float)
-    logs = (lgamma(n + 1) - np.array([lgamma(v + 1) + lgamma(n - v + 1) for v in i])
-            + i * log(p) + (n - i) * log(1 - p))
-    top = float(logs.max())
-    return float(min(1.0, np.exp(top) * np.sum(np.exp(logs - top))))
+    return float(binom.cdf(k, n, p))
 
 
 def validation_entry(ev: dict) -> dict:

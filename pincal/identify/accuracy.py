@@ -370,20 +370,20 @@ class PoseFunctions:
 
     def spread_by_intrinsics(self, x: np.ndarray) -> np.ndarray:
         """d(u, v)/d(intrinsics) (N, 8, 9) of the four spread points at each pose."""
-        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
-        pts = self.spread[self._target_index()]  # (N, 4, 3)
-        P = np.einsum("nij,nkj->nki", T[:, :3, :3], pts) + T[:, None, :3, 3]
+        P = self._in_sensor(x, self.spread[self._target_index()])
         d = project_with_jacobians(P.reshape(-1, 3),
                                    np.asarray(self.model.state(x)[3], float))[2]
         return np.asarray(d).reshape(len(self.Q), 8, -1)
 
+    def _in_sensor(self, x: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """Board points (N, m, 3) [m, each pose's board frame] in the sensor frame."""
+        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
+        return np.einsum("nij,nkj->nki", T[:, :3, :3], pts) + T[:, None, :3, 3]
+
     def _centres(self, x: np.ndarray) -> np.ndarray:
         """The board's centre in the sensor frame (N, 3) [m] at each pose."""
-        T = self.model.sensor_T_target(x, self.Q, self.session, self.target)
-        if self.tree is not None:
-            c = np.broadcast_to(self.board_centre, (len(self.tree.targets), 3))[self.target]
-            return np.einsum("nij,nj->ni", T[:, :3, :3], c) + T[:, :3, 3]
-        return T[:, :3, :3] @ self.board_centre + T[:, :3, 3]
+        c = np.broadcast_to(np.atleast_2d(self.board_centre), (len(self.spread), 3))
+        return self._in_sensor(x, c[self._target_index()][:, None, :])[:, 0]
 
     def pixels(self, x: np.ndarray) -> np.ndarray | None:
         """The board's centre in the image (N, 2) [px] at each pose (images only)."""

@@ -91,12 +91,12 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
         dof += len(ri) - 6
         each.append((left_i, len(ri) - 6))
     s2 = left / max(dof, 1)
-    spread = image_spread(np.array(each, float).reshape(-1, 2), s2)
+    each = np.array(each, float).reshape(-1, 2)
+    spread = image_spread(each, s2)
     n = len(us)
     m = 6 * n
     c = m / max(m - p_eff, 1.0)
-    each = np.array(each, float).reshape(-1, 2)
-    own = np.maximum(each[:, 0] / np.maximum(each[:, 1], 1.0), 1e-300)
+    own = np.maximum(each[:, 0] / np.maximum(each[:, 1], 1.0), 1e-300)  # each image's s_i^2
     present = pose_error_present(np.array([float(u @ u) for u in us]), each[:, 0], each[:, 1])
     if not present:
         S = np.zeros((6, 6))
