@@ -118,7 +118,7 @@ def pincal_fit(kin, obs, keep, expect_at=None):
     from pincal.outputs.report.accuracy import accuracy_at
 
     q = obs.joint_values(kin)[[int(expect_at)]]
-    acc = accuracy_at(fo, q, PointSpec("target"))
+    acc = accuracy_at(fo, q, PointSpec("target"), detection=obs.detection_var([int(expect_at)]))
     return S, G, intr, (float(acc.expected_px[0]), float(acc.expected_p95_px[0]))
 
 

@@ -480,7 +480,9 @@ def pose_noise_of(obs: Observations, model, data: ChainData, fine: FineResult):
         centre = (np.array([b.centre() for b in obs.boards]) if obs.tree is not None
                   else obs.board.centre())
     return estimate_pose_noise(model, data.observations, fine, obs.kind, centre,
-                               None if obs.tree is not None else Mount(obs.mount))
+                               None if obs.tree is not None else Mount(obs.mount),
+                               obs.detection_var(data.rows) if obs.kind == "images" else None)
+
 
 
 def hand_eye_budget(fo: FitOutcome, opts: FitOptions) -> dict:

@@ -174,6 +174,47 @@ def test_a_new_images_rms_against_every_corner_drawn(fit_offset7):
         assert p95_px[i] > expected[i]
 
 
+def test_an_images_noise_level_from_detections_own_std(fit_offset7):
+    """by_detection: images whose noise variances are sigma^2 d_i / D (d_i their detection's
+    predicted variance) give sigma back, where one common level is off; image_error then takes
+    a held image's level from its own d, its spread the captures' one (a brute-force draw)."""
+    from dataclasses import replace
+
+    from pincal.identify.accuracy import PoseFunctions, image_error
+    from pincal.identify.pose_noise import by_detection, image_spread
+
+    rng = np.random.default_rng(5)
+    f = rng.integers(60, 200, 300).astype(float)
+    d = 1e-4 * rng.lognormal(0.0, 0.6, 300)
+    D = float(np.sum(f * d) / np.sum(f))
+    left = 0.004 ** 2 * (d / D) * rng.chisquare(f)
+    got_D, sigma = by_detection(np.c_[left, f], d)
+    assert got_D == pytest.approx(D) and sigma == pytest.approx(0.004, rel=0.02)
+    assert image_spread(np.c_[left, f], float(left.sum() / f.sum())) > 0.4  # about one level
+    assert by_detection(np.c_[left, f][:2], d[:2]) == (0.0, 0.0)
+    assert by_detection(np.c_[left, f], np.r_[np.nan, d[1:]]) == (0.0, 0.0)
+
+    fo = fit_offset7[0]
+    board = fo.observations.board
+    Q = fo.data.observations.joint_values[:4]
+    x, free, C = fo.fine.x, np.asarray(fo.fine.free), fo.fine.covariance
+    noise = replace(fo.fine.pose_noise, twist_cov=np.zeros((6, 6)), unit_sigma=0.05,
+                    unit_spread=0.5, detection_var=2e-4, detection_sigma=0.04)
+    fns = PoseFunctions(fo.model, Q, PointSpec("target"), "images", board.centre(), None, board)
+    held = np.array([1e-4, 2e-4, 8e-4, np.nan])  # the last: detection gave none
+    expected, p95_px = image_error(fns, x, free, C, noise, detection=held)
+    plain, plain95 = image_error(fns, x, free, C, noise)
+    model = plain ** 2 - 2 * 0.05 ** 2  # the model's part, the same either way
+    level = np.r_[0.04 ** 2 * held[:3] / 2e-4, 0.05 ** 2]
+    np.testing.assert_allclose(expected ** 2, model + 2 * level, rtol=1e-9)
+    assert expected[3] == plain[3] and p95_px[3] == plain95[3]
+    K = board.n_corners
+    draws = rng.gamma(1 / 0.5 ** 2, 0.5 ** 2, 40000) * rng.chisquare(2 * K, 40000) / K
+    for i in range(3):  # the model's part is far below the noise here
+        brute = np.quantile(np.sqrt(model[i] + level[i] * draws), 0.95)
+        assert p95_px[i] == pytest.approx(brute, rel=0.03), i
+
+
 def test_the_images_noise_levels_spread():
     """image_spread: images of one noise level show none beyond the chi-square's spread; images
     whose variances spread by 50% about their mean show that (each of 100 corners, 2 axes, a

@@ -106,7 +106,20 @@ def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
     names = lines[0].split(",")[1:]
     Q = np.array([[float(v) for v in ln.split(",")[1:]] for ln in lines[1:]])
     Q = Q[:, fo.kin.column_indices(names, "joints.csv")]
-    direct = accuracy_at(fo, Q, PointSpec("target"))
+    # each held-out image's noise as its own pixels say (detection's predicted corner std)
+    from pincal.inputs.captures import read_capture
+    from pincal.observe.record import observe
+
+    held = observe(read_capture(sim_offset7 / "heldout"))
+    det = held.detection_var(range(len(held.images)))
+    noise = fo.fine.pose_noise
+    assert np.all(det > 0) and noise.detection_var > 0
+    direct = accuracy_at(fo, Q, PointSpec("target"), detection=det)
+    plain = accuracy_at(fo, Q, PointSpec("target"))
+    np.testing.assert_allclose(direct.expected_px ** 2 - plain.expected_px ** 2,
+                               2 * (noise.detection_sigma ** 2 * det / noise.detection_var
+                                    - noise.unit_sigma ** 2), rtol=1e-6, atol=1e-12)
+    assert np.ptp(det / noise.detection_var) > 0.1  # the six views differ
     np.testing.assert_allclose([i["expected_px"] for i in rows], direct.expected_px, rtol=1e-3)
     np.testing.assert_allclose([i["expected_p95_px"] for i in rows], direct.expected_p95_px,
                                rtol=1e-3)

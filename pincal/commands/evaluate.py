@@ -263,7 +263,8 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     nominal = against_nominal(out)
     if nominal is not None:
         out["against_nominal"] = nominal
-    expected = expected_entry(cal, chain, data, images, reregister)
+    expected = expected_entry(cal, chain, data, images, reregister,
+                              obs.detection_var(data.rows) if cal.kind == "images" else None)
     if expected is not None:
         out["expected"] = expected
     if cal.kind == "images":  # the keys of earlier versions
@@ -275,15 +276,17 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     return out
 
 
-def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
-                   ) -> dict | None:
+def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool,
+                   detection=None) -> dict | None:
     """eval.json ``expected``: each row's error against the error the calibration predicts a
     new row there will show (``pincal predict``'s ``expected_px`` and ``expected_p95_px`` for
     images scored with the placements held, ``expected_mm`` and ``expected_p95_mm`` at the
     target point for poses and points re-registered: the alignment those figures remove);
     {rows, observed_rms, expected_rms, within_p95, unit, note}, each row's pair in ``images``;
     None where no such figure applies (the calibration has no per-pose error, images
-    re-registered, poses and points scored with the placements held)."""
+    re-registered, poses and points scored with the placements held). ``detection`` (N,)
+    [px^2] each used image's corners' mean predicted variance: its noise as its own pixels
+    say (:func:`pincal.identify.accuracy.image_error`)."""
     from ..identify.accuracy import PointSpec
     from .predict import accuracy_of
 
@@ -294,7 +297,7 @@ def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
     o = data.observations
     target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
     acc = accuracy_of(cal, chain, np.asarray(o.joint_values, float), PointSpec("target"),
-                      target)
+                      target, detection=detection if images_held else None)
     one, p95 = ((acc.expected_px, acc.expected_p95_px) if images_held
                 else (acc.expected_mm, acc.expected_p95_mm))
     if one is None or p95 is None:

@@ -61,14 +61,16 @@ def predict(urdf: str | Path, task: str | Path, calibration, point: str | None =
 
 
 def accuracy_of(cal: Calibration, chain, Q: np.ndarray, spec: PointSpec, target=None,
-                fm=None) -> TaskAccuracy:
+                fm=None, detection=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of a calibration at its chain's joint values Q (N, n) (a tree's
     ``target`` per pose), on the fit's own model rebuilt from report.json (``fm``, when
-    already made)."""
+    already made); ``detection`` (N,) [px^2] each pose's image's corners' mean predicted
+    variance where the image is at hand (``evaluate``)."""
     fm = fm or cal.fit_model(chain)
     return task_accuracy(fm.model, fm.x, fm.free, fm.covariance, Q, spec, cal.kind,
                          cal.board_centre, cal.unseen_directions(), unseen_text(cal.report),
-                         fm.names, target, cal.pose_noise(), fm.held_intrinsics, cal.boards)
+                         fm.names, target, cal.pose_noise(), fm.held_intrinsics, cal.boards,
+                         detection)
 
 
 def write_predicted(path: str | Path, ids, joint_names, Q: np.ndarray,

@@ -425,7 +425,8 @@ def board_spread(boards, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def image_error(fns: PoseFunctions, x: np.ndarray, free: np.ndarray, cov: np.ndarray,
-                pose_noise, held=None, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                pose_noise, held=None, seed: int = 0, detection=None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """(expected_px, expected_p95_px) (N,) [px]: the RMS over a new image's K corners at each
     task pose of detected against predicted. A corner errs by e_k = J_k dx + B_k d + n_k: the
     model's error (dx ~ N(0, C), the held intrinsics' part too), the pose's own (d ~ N(0, S),
@@ -435,7 +436,19 @@ def image_error(fns: PoseFunctions, x: np.ndarray, free: np.ndarray, cov: np.nda
     sqrt(trace(Sigma) / 4 + 2 s^2), and the 95% value by :data:`P95_DRAWS` seeded draws of
     sum_j (lambda_j / 4) z_j^2 (Sigma's eigenvalues) and the chi-square (the noise at 2 s^2
     exactly when K is unknown), s^2 itself drawn per image about its value with the images'
-    own spread (``pose_noise.unit_spread``, a gamma of that relative std)."""
+    own spread (``pose_noise.unit_spread``, a gamma of that relative std).
+
+    ``detection`` (N,) [px^2]: where the image at each pose is at hand (``evaluate``), its
+    corners' mean predicted variance d from detection; its noise level is then
+    ``pose_noise.detection_sigma``^2 d / D (:func:`pincal.identify.pose_noise.by_detection`):
+    its own pixels say how well its corners were measured (a board farther or more turned
+    than the fit's). The spread about that level stays the captures' own about one level
+    (``unit_spread``), not the smaller one left about detection's: detection's std counts the
+    pixels' noise, not the detector's bias, which grows with the board's turn (on the demo's
+    sweeps the error against the truth was 0.86x the std at under 20 degrees, 1.15x at
+    45-60), and at views the fit never saw the images spread about detection's level as
+    widely as the captures about one (relative std 0.52 on the demo's 20 held-out poses,
+    0.62 on its 68 sweeps about one level, 0.35 about detection's)."""
     obs = fns.spread_observations()
     N = len(fns.Q)
     _, J = fns.model.residual_jacobian(x, obs)
@@ -447,23 +460,29 @@ def image_error(fns: PoseFunctions, x: np.ndarray, free: np.ndarray, cov: np.nda
     if held is not None:
         sig = sig + held_image_cov(J, fns.spread_by_intrinsics(x), held)
     lam = np.maximum(np.linalg.eigvalsh(0.5 * (sig + np.transpose(sig, (0, 2, 1)))), 0.0) / 4
-    s2 = float(pose_noise.unit_sigma) ** 2
+    s2 = np.full(N, float(pose_noise.unit_sigma) ** 2)
+    cv = float(pose_noise.unit_spread)
+    if detection is not None and pose_noise.detection_var > 0:
+        d = np.asarray(detection, float)
+        known = np.isfinite(d) & (d > 0)  # the others keep the captures' one level
+        s2[known] = (float(pose_noise.detection_sigma) ** 2 * d[known]
+                     / float(pose_noise.detection_var))
     K = fns.corners[fns._target_index()]
     expected = np.sqrt(lam.sum(axis=1) + 2 * s2)
     rng = np.random.default_rng(seed)
     z2 = rng.standard_normal((P95_DRAWS, 8)) ** 2
-    cv = float(pose_noise.unit_spread)
     level = (rng.gamma(1.0 / cv ** 2, cv ** 2, P95_DRAWS) if cv > 0
              else np.ones(P95_DRAWS))  # each image's noise variance over s^2
     out = np.empty(N)
     for k in np.unique(K):  # the noise's chi-square per corner count
         rows = np.flatnonzero(K == k)
-        noise = level * (2 * s2 if k <= 0 else
-                         s2 * np.random.default_rng(seed + int(k)).chisquare(2 * int(k),
-                                                                            P95_DRAWS) / k)
+        noise = level * (2.0 if k <= 0 else  # per unit s^2
+                         np.random.default_rng(seed + int(k)).chisquare(2 * int(k),
+                                                                        P95_DRAWS) / k)
         for a in range(0, rows.size, P95_CHUNK):
             part = rows[a:a + P95_CHUNK]
-            out[part] = np.quantile(np.sqrt(z2 @ lam[part].T + noise[:, None]), 0.95, axis=0)
+            out[part] = np.quantile(np.sqrt(z2 @ lam[part].T + noise[:, None] * s2[part]),
+                                    0.95, axis=0)
     return expected, out
 
 
@@ -518,14 +537,16 @@ def task_weight(model, x: np.ndarray, free: np.ndarray, Q: np.ndarray, point: Po
 def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np.ndarray,
                   point: PointSpec, kind: str, board_centre=None, unseen_directions=None,
                   unseen_text=None, names=None, target=None, pose_noise=None,
-                  held_intrinsics=None, boards=None) -> TaskAccuracy:
+                  held_intrinsics=None, boards=None, detection=None) -> TaskAccuracy:
     """:class:`TaskAccuracy` of the chain model at x (its free parameters ``free`` with
     covariance ``cov``) at task poses Q (module docstring). ``unseen_directions``:
     {fixed parameter: {parameter: coefficient}} (the combination e_fixed + sum of coefficient x
     e_parameter moves no observation), ``names`` the map's parameter names; ``target`` (N,)
     a tree's target of each pose (the point is on its frame); ``held_intrinsics`` (A, C_k)
     when the fit held intrinsics of known covariance (:func:`held_image_cov`); ``boards`` the
-    board (a tree's per target) whose corners a new image's RMS is over (:func:`image_error`)."""
+    board (a tree's per target) whose corners a new image's RMS is over (:func:`image_error`);
+    ``detection`` (N,) [px^2] each pose's image's corners' mean predicted variance, where the
+    image is at hand (:func:`image_error`)."""
     fns = PoseFunctions(model, Q, point, kind, board_centre, target, boards)
     x = np.asarray(x, float)
     P, Jp_a, Jr_a, Ju = sensitivities(fns, x, free)
@@ -566,7 +587,8 @@ def task_accuracy(model, x: np.ndarray, free: np.ndarray, cov: np.ndarray, Q: np
         exp95 = p95(Jp_a, cov, extra=Cp) * 1e3
         pooled = pooled_p95(Jp_a, cov, Cp) * 1e3
         if target is not None and pose_noise.twist_cov is not None:
-            exp_px, exp95_px = image_error(fns, x, free, cov, pose_noise, held_intrinsics)
+            exp_px, exp95_px = image_error(fns, x, free, cov, pose_noise, held_intrinsics,
+                                           detection=detection)
     return TaskAccuracy(tool, tool_cov, tool95, rot, target, unseen, dict(unseen_text or {}),
                         point.describe("tree" if fns.tree is not None else model.mount.name,
                                        kind),

@@ -51,10 +51,13 @@ def _skew(p: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
+def estimate(model, obs, fine, kind: str, centre=None, mount=None, detection=None
+             ) -> PoseNoise:
     """:class:`PoseNoise` of a fit (:class:`pincal.identify.fine.FineResult`) on its inliers.
     ``centre``: the board's centre in its frame [m] (images); ``mount``: the fit's
-    :class:`pincal.model.placement.Mount` (None: a tree)."""
+    :class:`pincal.model.placement.Mount` (None: a tree); ``detection`` (rows,) [px^2] each
+    row's mean of detection's predicted corner variance (:func:`by_detection`), NaN where
+    detection gave none."""
     clean = obs.subset(fine.inliers) if not np.all(fine.inliers) else obs
     p_eff = float(np.sum(fine.data_share()))
     idx = np.asarray(clean.image_index)
@@ -76,6 +79,7 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
     bvec = np.zeros(36)
     us, Rs, left, dof = [], [], 0.0, 0
     each = []  # per image: (what its pose's twist leaves, its degrees of freedom)
+    kept = []  # the rows of ``each``
     for i in rows:
         sel = idx == i
         Bi = B[sel].reshape(-1, 6)
@@ -90,9 +94,12 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
         left += left_i
         dof += len(ri) - 6
         each.append((left_i, len(ri) - 6))
+        kept.append(i)
     s2 = left / max(dof, 1)
     each = np.array(each, float).reshape(-1, 2)
     spread = image_spread(each, s2)
+    det = (0.0, 0.0) if detection is None else by_detection(
+        each, np.asarray(detection, float)[np.asarray(kept, int)])
     n = len(us)
     m = 6 * n
     c = m / max(m - p_eff, 1.0)
@@ -133,7 +140,7 @@ def estimate(model, obs, fine, kind: str, centre=None, mount=None) -> PoseNoise:
         px.append(float(np.sqrt(np.trace(Bi @ S @ Bi.T) / max(np.sum(sel), 1))))
     C /= max(len(rows), 1)
     return PoseNoise(_to_root(C, model, fine.x, mount), _frame(mount), S,
-                     float(np.sqrt(s2)), float(np.mean(px)) if px else 0.0, c, spread)
+                     float(np.sqrt(s2)), float(np.mean(px)) if px else 0.0, c, spread, *det)
 
 
 def pose_error_present(u2: np.ndarray, left: np.ndarray, dof: np.ndarray) -> bool:
@@ -175,6 +182,29 @@ def image_spread(each: np.ndarray, s2: float) -> float:
     v = each[:, 0] / np.maximum(each[:, 1], 1.0)
     excess = float(np.var(v)) - float(np.mean(2 * s2 ** 2 / np.maximum(each[:, 1], 1.0)))
     return float(np.sqrt(max(excess, 0.0)) / s2)
+
+
+def by_detection(each: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """(D [px^2], sigma [px]): the images' noise as detection's own fit of each corner
+    foretells it. ``each`` (n, 2) per image what its pose's twist leaves of its residual and
+    its degrees of freedom f_i, ``d`` (n,) its corners' mean predicted variance [px^2] (the
+    square of detection's ``pixel_std``). With D = sum f_i d_i / sum f_i and rho_i = d_i / D,
+    each image's noise variance is taken as sigma^2 rho_i:
+
+        sigma^2 = sum_i (left_i / rho_i) / sum_i f_i.
+
+    An image a fit never saw then has the noise sigma^2 d / D, its d from its own pixels
+    (:func:`pincal.identify.accuracy.image_error`). Detection's std follows the view (a board
+    far off or steeply turned is measured worse): on the demo's 68 sweep images the error
+    against the truth was 1.02x the std detection predicted, on its 20 held-out random poses
+    1.29x, whose predicted std was 10% above the sweeps'. (0, 0) when an image has no finite
+    positive d."""
+    d = np.asarray(d, float)
+    if len(d) < 3 or not np.all(np.isfinite(d)) or np.any(d <= 0):
+        return 0.0, 0.0
+    f = np.maximum(each[:, 1], 1.0)
+    D = float(np.sum(f * d) / np.sum(f))
+    return D, float(np.sqrt(np.sum(each[:, 0] / (d / D)) / np.sum(f)))
 
 
 def _frame(mount) -> str:

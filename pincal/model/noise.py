@@ -32,6 +32,14 @@ class PoseNoise:
     """Images: the relative std of one image's corner-noise variance about unit_sigma^2 (the
     images' noise levels differ with their view: distance, tilt, blur), what the images' own
     variances show beyond a chi-square's spread; 0 otherwise."""
+    detection_var: float = 0.0
+    """Images: D [px^2], the fit's images' mean of detection's predicted corner variance (the
+    square of each corner's ``pixel_std``, its model fit's std, averaged per image, the images
+    weighed by their degrees of freedom); 0 when detection gave none. An image whose own mean
+    is d has the noise level rho = d / D relative to the fit's images."""
+    detection_sigma: float = 0.0
+    """Images: the corner noise [px per corner axis] of an image at rho = 1, estimated with each
+    fit image's noise taken as rho_i times it (:func:`pincal.identify.pose_noise.estimate`)."""
 
     def to_report(self) -> dict:
         """report.json ``noise``' ``per_observation`` and ``per_pose`` entries."""
@@ -47,6 +55,14 @@ class PoseNoise:
             out["per_pose"]["pose_px"] = self.pose_px
             out["per_observation"] = {"value": self.unit_sigma, "unit": "px per corner axis",
                                       "image_spread": self.unit_spread}
+            if self.detection_var > 0:
+                out["per_observation"]["by_detection"] = {
+                    "detection_var_px2": self.detection_var, "value": self.detection_sigma,
+                    "unit": "px per corner axis",
+                    "note": "an image whose corners detection gives the mean predicted variance "
+                            "d [px^2] has the noise value * sqrt(d / detection_var_px2) (its "
+                            "variance spread by image_spread): what evaluate expects of an "
+                            "image it holds"}
         else:
             out["per_observation"] = {"value": 0.0, "unit": "mm (within per_pose: the "
                                       "sensor's noise and the pose's error are one residual)"}
@@ -64,7 +80,9 @@ class PoseNoise:
         p = d["per_pose"]
         tw = p.get("twist_cov")
         per = (d.get("per_observation") or {}) if tw is not None else {}
+        det = per.get("by_detection") or {}
         return cls(np.asarray(p["point_cov_m2"], float), str(p.get("frame", "root")),
                    None if tw is None else np.asarray(tw, float), float(per.get("value") or 0.0),
                    float(p.get("pose_px", 0.0)), float(p.get("dof_factor", 1.0)),
-                   float(per.get("image_spread") or 0.0))
+                   float(per.get("image_spread") or 0.0),
+                   float(det.get("detection_var_px2") or 0.0), float(det.get("value") or 0.0))

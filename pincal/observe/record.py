@@ -187,6 +187,19 @@ class Observations:
 
         return self.tree if self.tree is not None else Mount(self.mount)
 
+    def detection_var(self, rows) -> np.ndarray:
+        """(N,) [px^2] per record row in ``rows`` (images): the mean over its corners of
+        detection's predicted variance (``pixel_std`` squared), NaN where detection gave it
+        for fewer than half its corners."""
+        out = np.full(len(rows), np.nan)
+        for k, i in enumerate(rows):
+            std = self.images[int(i)].pixel_std
+            std = np.zeros(0) if std is None else np.asarray(std, float)
+            ok = np.isfinite(std)
+            if len(std) and 2 * ok.sum() >= len(std):
+                out[k] = float(np.mean(np.square(std[ok])))
+        return out
+
     @property
     def n_sessions(self) -> int:
         return max(len(self.sessions), 1)

@@ -92,11 +92,12 @@ def predicted_accuracy(model, fine, joint_values: np.ndarray, n: int = 200,
                     "the rigid alignment of the root frame (relative accuracy)"}
 
 
-def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
+def accuracy_at(fo, Q: np.ndarray, point=None, target=None, detection=None):
     """The predicted accuracy (:func:`pincal.identify.accuracy.task_accuracy`) of a fit's
     outcome at joint values Q (N, n) of its chain, for ``point``
     (:class:`pincal.identify.accuracy.PointSpec`; default the tool frame's origin); ``target``
-    (N,) a tree's target of each pose."""
+    (N,) a tree's target of each pose; ``detection`` (N,) [px^2] each pose's image's corners'
+    mean predicted variance, where the image is at hand."""
     from ...identify.accuracy import PointSpec, task_accuracy
 
     fine, pm, obs = fo.fine, fo.model.parameters, fo.observations
@@ -109,7 +110,7 @@ def accuracy_at(fo, Q: np.ndarray, point=None, target=None):
                         fine.identifiability.directions, fine.identifiability.explanations,
                         list(pm.names), target, fine.pose_noise, fine.held_intrinsics,
                         None if board is None else
-                        list(obs.boards) if obs.tree is not None else board)
+                        list(obs.boards) if obs.tree is not None else board, detection)
     seen = fo.data.observations.joint_values
     return replace(acc, outside=outside(fo.kin, Q, seen.min(axis=0), seen.max(axis=0),
                                         moves=row_joints(fo.kin, obs.tree, target)))
