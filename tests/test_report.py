@@ -125,6 +125,12 @@ def test_evaluate_on_heldout(fit_offset7, sim_offset7, tmp_path, capsys):
                                rtol=1e-3)
     inside = sum(i["rms_px_after"] <= i["expected_p95_px"] for i in rows)
     assert ex["within_p95"] == inside / 6
+    # the placement test judges these rows against what is predicted for them (their poses,
+    # their images' noise), never below the fit's in-sample residual
+    v, own = ev["verdict"], rep["residuals_px"]["rms_after"]
+    assert v["ok"] and v["expected_source"] == "expected here"
+    assert v["limit"] == pytest.approx(
+        1.5 * max(float(np.sqrt(np.mean(direct.expected_px ** 2))), own), rel=1e-6)
     # the chance of so few within where the calibration holds: Binomial(6, 0.95)'s tail
     from math import comb
 

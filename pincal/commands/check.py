@@ -29,7 +29,7 @@ from ..options import FitOptions
 from ..outputs.exports import camera_info as write_camera_info
 from ..outputs.folder import check_out_folder
 from ..outputs.report.build import errors_by_row, write_json
-from .evaluate import observed
+from .evaluate import held_accuracy, judged_against, observed
 
 
 def with_placements(rep: dict, placement, sensor, target) -> dict:
@@ -88,7 +88,7 @@ def check(urdf: str | Path, captures: str | Path, calibration,
                                    lambda m, z: errors_by_row(m, z, data))
     images = obs.kind == "images"
     metric = "px" if images else "position_mm"
-    expected, source = cal.residual()
+    expected, source = judged_against(cal, held_accuracy(cal, chain, data, obs))
     limit = CHECK_RATIO * expected
     held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
     verdict = "valid" if held <= limit else "moved" if now <= limit else "changed"

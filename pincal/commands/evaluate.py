@@ -95,12 +95,44 @@ def observed(cal: Calibration, urdf, captures, progress_factory=None,
     return chain, obs, data, capture
 
 
-def placement_verdict(cal: Calibration, rr, capture) -> dict:
+def held_accuracy(cal: Calibration, chain, data, obs):
+    """:class:`pincal.identify.accuracy.TaskAccuracy` of a calibration at the rows of an image
+    folder scored with its placements held, each image's noise its own (detection's predicted
+    corner std, :func:`pincal.identify.accuracy.image_error`); None for poses and points or a
+    calibration without each pose's own error."""
+    from ..identify.accuracy import PointSpec
+    from .predict import accuracy_of
+
+    if cal.kind != "images" or cal.pose_noise() is None:
+        return None
+    o = data.observations
+    target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
+    return accuracy_of(cal, chain, np.asarray(o.joint_values, float), PointSpec("target"),
+                       target, detection=obs.detection_var(data.rows))
+
+
+def judged_against(cal: Calibration, acc=None) -> tuple[float, str]:
+    """(the RMS new rows at the calibration's placements should reach, what it is): the
+    calibration's own (:meth:`Calibration.residual`), or, where that is the error it predicts
+    a new row shows and ``acc`` gives it at these rows (:func:`held_accuracy`), the RMS of
+    their own ``expected_px`` ('expected here': their poses, their images' noise), never
+    below the in-sample residual. A folder of more turned or farther views than the fit's
+    carries more corner noise; judged by the captures' own it passed for a moved camera."""
+    expected, source = cal.residual()
+    if acc is not None and acc.expected_px is not None and source == "expected":
+        here = float(np.sqrt(np.mean(np.square(acc.expected_px))))
+        own = float(cal.report["residuals_px"]["rms_after"])
+        return max(here, own), "expected here"
+    return expected, source
+
+
+def placement_verdict(cal: Calibration, rr, capture, acc=None) -> dict:
     """evaluate's verdict on the placements it held (a folder of no session of the
-    calibration): {ok, held, reregistered, limit, unit, reason} (the module docstring)."""
+    calibration): {ok, held, reregistered, limit, expected_source, unit, reason} (the module
+    docstring); ``acc`` the calibration's accuracy at these rows (:func:`judged_against`)."""
     metric = "px" if cal.kind == "images" else "position_mm"
     unit = "px" if cal.kind == "images" else "mm"
-    expected, _ = cal.residual()
+    expected, source = judged_against(cal, acc)
     limit = CHECK_RATIO * expected
     held, now = rr.held[metric]["rms"], rr.now[metric]["rms"]
     bad = held > limit and (now <= limit or now <= 0.5 * held)
@@ -110,14 +142,16 @@ def placement_verdict(cal: Calibration, rr, capture) -> dict:
         reason = (f"{capture.root}: with the calibration's placements"
                   + (" (the last session's)" if labels else "")
                   + f" these rows leave {held:.4g} {unit} RMS, above {limit:.4g} {unit} "
-                  f"({CHECK_RATIO:g}x the calibration's own {expected:.4g}); re-registered they "
+                  f"({CHECK_RATIO:g}x the calibration's "
+                  + ("prediction for them" if source == "expected here" else "own")
+                  + f" {expected:.4g}); re-registered they "
                   f"leave {now:.4g} {unit}: they were not taken at the placement held (the "
                   "camera, the tracker or the board stood elsewhere). Score them with "
                   "--reregister"
                   + (f", or label the folder as the session it belongs to (capture.yaml "
                      f"session: one of {', '.join(labels)})" if labels else ""))
-    return {"ok": not bad, "held": held, "reregistered": now, "limit": limit, "unit": unit,
-            "reason": reason}
+    return {"ok": not bad, "held": held, "reregistered": now, "limit": limit,
+            "expected_source": source, "unit": unit, "reason": reason}
 
 
 WORSE_RATIO = 1.05
@@ -216,6 +250,7 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
            "n_rows": obs.n_rows, "n_used": int(len(data.rows)), "urdf": chain.urdf,
            "reregistered": bool(reregister), "placement": placement, "label": capture.label}
     per_row, found = {}, []
+    acc = None if reregister else held_accuracy(cal, chain, data, obs)
     with threadpool_limits(limits=1, user_api="blas"):
         for label, model, x, free in cal.models(chain, obs.markers):
             if reregister or (label == "after" and session is None):
@@ -228,7 +263,7 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
                     out.setdefault("moved_std", {})[label] = rr.moved_std
                     out.setdefault("held_unseen", {})[label] = rr.held_unseen
                 else:  # the held placements scored; the re-registered only judge them
-                    out["verdict"] = placement_verdict(cal, rr, capture)
+                    out["verdict"] = placement_verdict(cal, rr, capture, acc)
             totals, rows = errors_by_row(model, x, data)
             out[label] = totals
             per_row[label] = rows
@@ -263,8 +298,7 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
     nominal = against_nominal(out)
     if nominal is not None:
         out["against_nominal"] = nominal
-    expected = expected_entry(cal, chain, data, images, reregister,
-                              obs.detection_var(data.rows) if cal.kind == "images" else None)
+    expected = expected_entry(cal, chain, data, images, reregister, acc)
     if expected is not None:
         out["expected"] = expected
     if cal.kind == "images":  # the keys of earlier versions
@@ -277,16 +311,15 @@ def evaluate(urdf: str | Path, captures: str | Path, calibration, progress_facto
 
 
 def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool,
-                   detection=None) -> dict | None:
+                   held=None) -> dict | None:
     """eval.json ``expected``: each row's error against the error the calibration predicts a
     new row there will show (``pincal predict``'s ``expected_px`` and ``expected_p95_px`` for
     images scored with the placements held, ``expected_mm`` and ``expected_p95_mm`` at the
     target point for poses and points re-registered: the alignment those figures remove);
     {rows, observed_rms, expected_rms, within_p95, unit, note}, each row's pair in ``images``;
     None where no such figure applies (the calibration has no per-pose error, images
-    re-registered, poses and points scored with the placements held). ``detection`` (N,)
-    [px^2] each used image's corners' mean predicted variance: its noise as its own pixels
-    say (:func:`pincal.identify.accuracy.image_error`)."""
+    re-registered, poses and points scored with the placements held). ``held``: images
+    scored with the placements held, :func:`held_accuracy` (each image's noise its own)."""
     from ..identify.accuracy import PointSpec
     from .predict import accuracy_of
 
@@ -296,8 +329,8 @@ def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
         return None
     o = data.observations
     target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
-    acc = accuracy_of(cal, chain, np.asarray(o.joint_values, float), PointSpec("target"),
-                      target, detection=detection if images_held else None)
+    acc = held if images_held and held is not None else accuracy_of(
+        cal, chain, np.asarray(o.joint_values, float), PointSpec("target"), target)
     one, p95 = ((acc.expected_px, acc.expected_p95_px) if images_held
                 else (acc.expected_mm, acc.expected_p95_mm))
     if one is None or p95 is None:
