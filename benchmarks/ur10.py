@@ -211,7 +211,7 @@ def main_transfer(data: Path, work: Path, models: list[str], row_std: bool = Fal
                 if m != "geometric":
                     verdicts.append((f"{train} -> {test}: {m} no worse than geometric "
                                      f"({v:.3f} vs {geo:.3f} mm)", v <= geo * 1.005))
-        if "auto" in got:
+        if "auto" in got and len(got) > 1:
             best = min(v for k, v in got.items() if k != "auto")
             verdicts.append((f"{train} -> {test}: auto no worse than the best single model "
                              f"({got['auto']:.3f} vs {best:.3f} mm)", got["auto"] <= best * 1.02))

@@ -131,8 +131,9 @@ def test_harmonics_and_auto(tmp_path):
     assert "region_rms" in a["candidates"][auto["model"]["kind"]]
     from pincal.identify.auto import _wins_random
 
-    judged = [c for c in a["candidates"].values() if "region_rms" in c]
-    assert all(any(not _wins_random(c, kept) for kept in judged)
+    judged = [m for m, c in a["candidates"].items() if "region_rms" in c]
+    assert all(any(not _wins_random(c, a["candidates"][kept], kept) for kept in judged
+                   if kept in c["z"])
                for c in a["candidates"].values() if "region_rms" not in c)
     assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
         "rms"]
@@ -147,7 +148,9 @@ def test_harmonics_and_auto(tmp_path):
     gated = json.loads((tmp_path / "gated" / "report.json").read_text())
     failed = gated["model"]["auto"]["failed_gates"]
     assert list(failed)[0] == chosen and "--max-std-mm" in failed[chosen][0], failed
-    assert set(failed) == set(a["candidates"]) and code == 3 and "failed_gates" not in a
+    # (each model the rule could keep is tried: those judged on the regions; one that lost
+    # the random rows to the model kept at its turn, as lateral to compliance here, is not)
+    assert set(failed) == set(judged) and code == 3 and "failed_gates" not in a
     assert gated["model"]["kind"] == gated["model"]["auto"]["chosen"] == chosen
     plain = _sim(tmp_path / "plain")
     assert _fit(plain, tmp_path / "plain_auto", "auto")["model"]["kind"] == "geometric"

@@ -17,8 +17,13 @@ stage and its rejections, from the start found once on all the rows) and scored 
   readings, tried first, lie inside the range and put the harmonics ahead as well.)
 
 A richer model replaces the one kept only when it predicts the random rows better by more
-than :data:`AUTO_TIE` and by more than the standard error of the folds' paired differences
-(the one-standard-error rule), and the regions no worse.
+than :data:`AUTO_TIE`, by more than the standard error of the folds' paired differences
+(the one-standard-error rule) and by :data:`AUTO_Z` standard errors of the rows' paired
+differences (each row's held-out squared error under the one model less under the other), and
+the regions no worse. The rows' test is what tells a small gain the data hold from a chance
+one: on the UR10's 2,773 poses compliance predicts 0.8% better than the geometry, every fold
+alike, 5.6 standard errors of the rows; on 60 simulated poses of a rig without terms every
+richer model is behind by 0.2-4.3 of them.
 
 The folds' fits are independent: they run in forked processes, one per core
 (:func:`pincal.cores.processes`), each returning its held-out RMS and unit count alone (the same
@@ -44,11 +49,16 @@ TREE_AUTO_MODELS = AUTO_MODELS
 """A tree's: the same (lateral compliance was a tree's alone before)."""
 
 
-AUTO_TIE = 0.01
+AUTO_TIE = 0.005
 """``--model auto`` keeps the simpler model unless a richer one predicts better by this share
-(0.5% before the tolerance prior: on 60 tracked poses of an offset7 with no term in its truth,
-compliance then won by 0.56%, every fold alike, taking up what the prior left of the weakly
-seen geometry)."""
+of the held-out RMS (and by :data:`AUTO_Z` standard errors of the rows)."""
+AUTO_Z = 2.0
+"""... and by this many standard errors of the rows' paired differences of held-out squared
+error (:func:`_paired_z`): the rows of one cross-validation share their training rows, so
+their differences are not quite independent; the other tests (the margin, the folds' spread,
+the regions) stand beside it. 3 was tried and cost the Motoman tracker set its best model:
+lateral compliance predicts 5-6% better than compliance there, ahead on 4 of 5 folds, at
+2.4-4.1 standard errors of its 234 rows (5-fold held out: 1.546 mm with 2, 1.627 with 3)."""
 
 
 REGION_SHARE = 0.25
@@ -84,8 +94,9 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                  opts: FitOptions, fit) -> dict:
     """``--model auto`` (module docstring) among :data:`AUTO_MODELS` on the fit's own used
     rows. Returns report.json's ``model.auto``: {chosen, folds, region_folds, unit,
-    candidates: {model: {rms, per_fold, region_rms, region_per_fold}}} (RMS of the held-out
-    rows' residuals: px, or mm). ``fit``: ``fit(kin, observations, opts) -> FitOutcome``, the
+    candidates: {model: {rms, per_fold, z, region_rms, region_per_fold}}} (RMS of the held-out
+    rows' residuals: px, or mm; ``z``: {simpler model: :func:`_paired_z` of this one against
+    it} over the random folds' rows). ``fit``: ``fit(kin, observations, opts) -> FitOutcome``, the
     whole fit of a fold's rows from the one start.
 
     The random-row folds are fitted for every model; a model's region folds only when the rule
@@ -106,7 +117,8 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
     models = TREE_AUTO_MODELS if kin.is_tree else AUTO_MODELS
 
     def scored(jobs) -> list:
-        """(held-out RMS, units) of each (model, train, test) job, in forked processes."""
+        """(held-out RMS, units, per-row squared error) of each (model, train, test) job, in
+        forked processes."""
         _JOB[:] = [(kin, obs, Q, opts, fit, jobs)]
         try:
             workers = min(len(jobs), _cores())
@@ -118,9 +130,9 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
             _JOB.clear()
 
     def pooled(got) -> tuple[float, list]:
-        sq = sum(rms ** 2 * units for rms, units in got)
-        n = sum(units for _, units in got)
-        return float(np.sqrt(sq / max(n, 1))), [float(rms) for rms, _ in got]
+        sq = sum(rms ** 2 * units for rms, units, _ in got)
+        n = sum(units for _, units, _ in got)
+        return float(np.sqrt(sq / max(n, 1))), [float(rms) for rms, _, _ in got]
 
     def with_regions(*names) -> None:
         need = [m for m in names if "region_rms" not in out["candidates"][m]]
@@ -133,14 +145,18 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                 got[i * len(regions):(i + 1) * len(regions)])
 
     got = scored([(m, tr, te) for m in models for tr, te in random])
+    per_row = {}
     for i, m in enumerate(models):
         rms, per_fold = pooled(got[i * k:(i + 1) * k])
         out["candidates"][m] = {"rms": rms, "per_fold": per_fold}
+        per_row[m] = np.concatenate([sq for _, _, sq in got[i * k:(i + 1) * k]])
+    for i, m in enumerate(models):
+        out["candidates"][m]["z"] = {s: _paired_z(per_row[s], per_row[m]) for s in models[:i]}
     best = models[0]
     for cand in models[1:]:
-        if _wins_random(out["candidates"][cand], out["candidates"][best]):
+        if _wins_random(out["candidates"][cand], out["candidates"][best], best):
             with_regions(best, cand)
-            if _better(out["candidates"][cand], out["candidates"][best]):
+            if _better(out["candidates"][cand], out["candidates"][best], best):
                 best = cand
     out["chosen"] = best
     return out
@@ -158,7 +174,7 @@ def pick(choice: dict, models=AUTO_MODELS, without=()) -> str:
         c = choice["candidates"][cand]
         if choice.get("region_folds") and "region_rms" not in c:
             continue
-        if _better(c, choice["candidates"][best]):
+        if _better(c, choice["candidates"][best], best):
             best = cand
     return best
 
@@ -171,38 +187,60 @@ def _cores() -> int:
     return processes()
 
 
-def _score(i: int) -> tuple[float, int]:
-    """(held-out RMS, units) of fold job ``i`` of :data:`_JOB`: its model fitted on the train
-    rows (the one start), scored on the test rows."""
+def _score(i: int) -> tuple[float, int, np.ndarray]:
+    """(held-out RMS, units, each test row's sum of squared unit errors) of fold job ``i`` of
+    :data:`_JOB`: its model fitted on the train rows (the one start), scored on the test
+    rows (px^2, or mm^2; the rows in the order of ``test``)."""
     kin, obs, Q, opts, fit, jobs = _JOB[0]
     cand, train, test = jobs[i]
     fo = fit(kin, obs.subset(train), replace(opts, model=cand))
     data = obs.subset(test).chain_data(Q[test])
     if fo.model.n_sessions > 1 and data.observations.session is None:
         raise InputError("a fold lost its sessions", culprit="--model")
-    return _rms(fo.model, fo.fine.x, data.observations), int(data.observations.n_units)
+    return _errors(fo.model, fo.fine.x, data.observations)
 
 
-def _wins_random(cand: dict, best: dict) -> bool:
-    """Whether a richer model beats the one kept on the random rows: by more than
-    :data:`AUTO_TIE` of its held-out RMS and by more than one standard error of the folds'
+def _paired_z(kept: np.ndarray, cand: np.ndarray) -> float:
+    """How many standard errors a candidate's held-out squared error per row lies below the
+    kept model's: mean(d) / (std(d) / sqrt(n)), d the rows' paired differences."""
+    d = np.asarray(kept, float) - np.asarray(cand, float)
+    if len(d) < 2:
+        return 0.0
+    se = float(np.std(d, ddof=1)) / np.sqrt(len(d))
+    return float(np.mean(d) / se) if se > 0 else 0.0
+
+
+def _wins_random(cand: dict, best: dict, best_name: str) -> bool:
+    """Whether a richer model beats the one kept (``best_name``) on the random rows: by more
+    than :data:`AUTO_TIE` of its held-out RMS, by more than one standard error of the folds'
     paired differences (the one-standard-error rule, paired by fold: the folds share their
-    rows, so their spread is the models' own difference, not the rows')."""
+    rows, so their spread is the models' own difference, not the rows') and by
+    :data:`AUTO_Z` standard errors of the rows' (``cand['z']``, :func:`_paired_z`)."""
     d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
     se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
     gain = best["rms"] - cand["rms"]
-    return gain > AUTO_TIE * best["rms"] and gain > se
+    return (gain > AUTO_TIE * best["rms"] and gain > se
+            and cand["z"].get(best_name, 0.0) > AUTO_Z)
 
 
-def _better(cand: dict, best: dict) -> bool:
-    """:func:`_wins_random`, and on the regions no worse (where both were judged there)."""
-    regions = ("region_rms" not in cand or "region_rms" not in best
-               or cand["region_rms"] <= best["region_rms"])
-    return _wins_random(cand, best) and regions
+def _better(cand: dict, best: dict, best_name: str) -> bool:
+    """:func:`_wins_random`, and on the regions no worse (where both were judged there): on
+    more than half of the region folds its held-out RMS at most the kept model's (a sign
+    test's majority, not the pooled RMS, which one region can carry: on the UR10's series C
+    compliance is ahead of the geometry on 11 of 12 regions and 22% behind on the twelfth, the
+    shoulder lift's top quarter, 1.2% behind pooled; on series B it is 33% ahead)."""
+    if "region_per_fold" not in cand or "region_per_fold" not in best:
+        return _wins_random(cand, best, best_name)
+    ahead = np.asarray(cand["region_per_fold"]) <= np.asarray(best["region_per_fold"])
+    return _wins_random(cand, best, best_name) and 2 * int(ahead.sum()) > len(ahead)
 
 
-def _rms(model, x: np.ndarray, obs) -> float:
-    """RMS of the units' errors [px, or mm for poses and points] of a model at x."""
+def _errors(model, x: np.ndarray, obs) -> tuple[float, int, np.ndarray]:
+    """(RMS of the units' errors [px, or mm for poses and points], units, each row's sum of
+    its units' squared errors) of a model at x."""
     units = obs.unit_errors(model.residuals(x, obs))
     v = units["px"] if "px" in units else units["position_m"] * 1e3
-    return float(np.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
+    idx = np.asarray(obs.image_index)
+    per_row = np.bincount(idx, weights=np.square(v), minlength=obs.n_images)
+    rms = float(np.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
+    return rms, len(v), per_row
