@@ -137,6 +137,19 @@ def test_harmonics_and_auto(tmp_path):
                for c in a["candidates"].values() if "region_rms" not in c)
     assert a["candidates"]["geometric"]["rms"] > 1.3 * a["candidates"][auto["model"]["kind"]][
         "rms"]
+    # each comparison the rule made, in report.json and in the summary's words: the chosen
+    # model is the last one taken; lateral, 2.6% ahead of compliance on the random rows at 0.9
+    # standard errors of them, is refused by the rows' test
+    from pincal.outputs.report.summary import model_lines
+
+    steps = a["steps"]
+    assert [st["candidate"] for st in steps] == list(a["candidates"])[1:]
+    assert [st["candidate"] for st in steps if st["taken"]][-1] == a["chosen"]
+    lat = next(st for st in steps if st["candidate"] == "lateral")
+    assert (lat["kept"], lat["taken"]) == ("compliance", False) and 0 < lat["z"] < 2
+    assert "standard errors of the rows, more than 2 needed" in lat["failed"]
+    text = "\n".join(model_lines(auto))
+    assert "compliance over geometric: +" in text and "lateral not over compliance" in text
     # a model whose own fit fails a gate is not taken: with --max-std-mm just below the
     # chosen one's expected error, the next models the rule keeps are fitted in turn, and
     # model.auto names each refused and why. Here every model's expected error is above the

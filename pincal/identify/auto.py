@@ -94,10 +94,12 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
                  opts: FitOptions, fit) -> dict:
     """``--model auto`` (module docstring) among :data:`AUTO_MODELS` on the fit's own used
     rows. Returns report.json's ``model.auto``: {chosen, folds, region_folds, unit,
-    candidates: {model: {rms, per_fold, z, region_rms, region_per_fold}}} (RMS of the held-out
-    rows' residuals: px, or mm; ``z``: {simpler model: :func:`_paired_z` of this one against
-    it} over the random folds' rows). ``fit``: ``fit(kin, observations, opts) -> FitOutcome``, the
-    whole fit of a fold's rows from the one start.
+    candidates: {model: {rms, per_fold, z, region_rms, region_per_fold}}, steps} (RMS of the
+    held-out rows' residuals: px, or mm; ``z``: {simpler model: :func:`_paired_z` of this one
+    against it} over the random folds' rows; ``steps``: each richer model against the one kept
+    at its turn, :func:`compare`'s figures with ``candidate`` and ``kept``). ``fit``:
+    ``fit(kin, observations, opts) -> FitOutcome``, the whole fit of a fold's rows from the one
+    start.
 
     The random-row folds are fitted for every model; a model's region folds only when the rule
     asks for them: the kept model's and a richer one's, once the richer one wins the random rows
@@ -152,12 +154,14 @@ def choose_model(kin: KinematicModel, obs: Observations, Q: np.ndarray,
         per_row[m] = np.concatenate([sq for _, _, sq in got[i * k:(i + 1) * k]])
     for i, m in enumerate(models):
         out["candidates"][m]["z"] = {s: _paired_z(per_row[s], per_row[m]) for s in models[:i]}
-    best = models[0]
+    best, out["steps"] = models[0], []
     for cand in models[1:]:
         if _wins_random(out["candidates"][cand], out["candidates"][best], best):
             with_regions(best, cand)
-            if _better(out["candidates"][cand], out["candidates"][best], best):
-                best = cand
+        step = compare(out["candidates"][cand], out["candidates"][best], best)
+        out["steps"].append({"candidate": cand, "kept": best, **step})
+        if step["taken"]:
+            best = cand
     out["chosen"] = best
     return out
 
@@ -210,17 +214,44 @@ def _paired_z(kept: np.ndarray, cand: np.ndarray) -> float:
     return float(np.mean(d) / se) if se > 0 else 0.0
 
 
+def compare(cand: dict, best: dict, best_name: str) -> dict:
+    """The rule's tests of a richer model against the one kept (``best_name``), as report.json
+    ``model.auto.steps`` gives them: {taken, gain (share of the kept model's held-out RMS),
+    fold_se (the folds' paired standard error, same share), z (:func:`_paired_z` over the rows),
+    regions_ahead, regions (region folds where its RMS is at most the kept one's, of how many;
+    absent when the regions were not judged), failed (the first test it failed, in words;
+    absent when taken)}."""
+    d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    rms = max(best["rms"], 1e-300)
+    out = {"gain": (best["rms"] - cand["rms"]) / rms, "fold_se": se / rms,
+           "z": float(cand["z"].get(best_name, 0.0))}
+    if "region_per_fold" in cand and "region_per_fold" in best:
+        ahead = np.asarray(cand["region_per_fold"]) <= np.asarray(best["region_per_fold"])
+        out["regions_ahead"], out["regions"] = int(ahead.sum()), len(ahead)
+    gain = f"{100 * out['gain']:+.1f}% held out"
+    if out["gain"] <= AUTO_TIE:
+        out["failed"] = f"{gain}, more than {100 * AUTO_TIE:+.1f}% needed"
+    elif out["gain"] * rms <= se:
+        out["failed"] = (f"{gain}, within the folds' standard error "
+                         f"({100 * out['fold_se']:.1f}%)")
+    elif out["z"] <= AUTO_Z:
+        out["failed"] = (f"{gain} but {out['z']:.1f} standard errors of the rows, more than "
+                         f"{AUTO_Z:g} needed")
+    elif "regions" in out and 2 * out["regions_ahead"] <= out["regions"]:
+        out["failed"] = (f"{gain} but ahead on {out['regions_ahead']} of {out['regions']} "
+                         f"held-out regions, more than half needed")
+    out["taken"] = "failed" not in out
+    return out
+
+
 def _wins_random(cand: dict, best: dict, best_name: str) -> bool:
     """Whether a richer model beats the one kept (``best_name``) on the random rows: by more
     than :data:`AUTO_TIE` of its held-out RMS, by more than one standard error of the folds'
     paired differences (the one-standard-error rule, paired by fold: the folds share their
     rows, so their spread is the models' own difference, not the rows') and by
     :data:`AUTO_Z` standard errors of the rows' (``cand['z']``, :func:`_paired_z`)."""
-    d = np.asarray(best["per_fold"], float) - np.asarray(cand["per_fold"], float)
-    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
-    gain = best["rms"] - cand["rms"]
-    return (gain > AUTO_TIE * best["rms"] and gain > se
-            and cand["z"].get(best_name, 0.0) > AUTO_Z)
+    return compare({k: cand[k] for k in ("rms", "per_fold", "z")}, best, best_name)["taken"]
 
 
 def _better(cand: dict, best: dict, best_name: str) -> bool:
@@ -229,10 +260,7 @@ def _better(cand: dict, best: dict, best_name: str) -> bool:
     test's majority, not the pooled RMS, which one region can carry: on the UR10's series C
     compliance is ahead of the geometry on 11 of 12 regions and 22% behind on the twelfth, the
     shoulder lift's top quarter, 1.2% behind pooled; on series B it is 33% ahead)."""
-    if "region_per_fold" not in cand or "region_per_fold" not in best:
-        return _wins_random(cand, best, best_name)
-    ahead = np.asarray(cand["region_per_fold"]) <= np.asarray(best["region_per_fold"])
-    return _wins_random(cand, best, best_name) and 2 * int(ahead.sum()) > len(ahead)
+    return compare(cand, best, best_name)["taken"]
 
 
 def _errors(model, x: np.ndarray, obs) -> tuple[float, int, np.ndarray]:

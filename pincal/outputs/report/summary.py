@@ -203,6 +203,17 @@ def session_rows(rep: dict) -> tuple[list, list, str] | None:
     return headers, rows, "{:.3f}"
 
 
+def step_line(st: dict) -> str:
+    """One of ``--model auto``'s comparisons (report.json ``model.auto.steps``) in words."""
+    regions = (f", ahead on {st['regions_ahead']} of {st['regions']} held-out regions"
+               if "regions" in st else "")
+    figures = (f"{100 * st['gain']:+.1f}% held out, {st['z']:.1f} standard errors of the rows"
+               + regions)
+    if st["taken"]:
+        return f"{st['candidate']} over {st['kept']}: {figures}"
+    return f"{st['candidate']} not over {st['kept']}: {st['failed']}"
+
+
 def model_lines(rep: dict) -> list[str]:
     """The non-geometric terms (--model): the model, its choice under auto, the terms the data
     saw and the largest joint change they make, and what the geometric fit alone leaves."""
@@ -219,6 +230,7 @@ def model_lines(rep: dict) -> list[str]:
                                                 if "region_rms" in v else "")
                        for k, v in c.items()) + f" {auto['unit']}"
                    + (", random rows / regions" if regions else "") + ")")
+        out += [f"  {step_line(st)}" for st in auto.get("steps") or []]
     terms = m.get("terms") or []
     if not terms:
         return out
