@@ -56,6 +56,25 @@ def test_compliance_is_recovered_within_its_std(compliant):
         assert t["identifiable"] and abs(t["value"] - truth[t["name"]]) < 3 * t["std"], t
         assert t["unit"] == "rad/(N m)"
     assert min(t["std"] for t in terms) < 0.2 * COMPLIANCE  # the shoulder's, well seen
+    # model.joint_effects: what the terms change of each joint over the fit's rows: one term
+    # a joint here, the truth's deflection at the same readings (the captures' rows, none
+    # rejected) scaled by the estimate over the truth
+    truth_model = json.loads((sim / "truth" / "truth.json").read_text())["model"]
+    spec = robot("offset7")
+    kin = KinematicModel.from_urdf(spec.urdf, spec.tool_frame)
+    with (sim / "captures" / "points.csv").open() as fh:
+        by_id = {r["id"]: [float(r[j]) for j in kin.joint_names] for r in csv.DictReader(fh)}
+    Q = np.array(list(by_id.values()))
+    d = TermSet.from_dict(truth_model, kin).deltas(kin, Q, [t["value"] for t in
+                                                             truth_model["terms"]])
+    eff = {e["joint"]: e for e in comp["model"]["joint_effects"]}
+    assert set(eff) == {t["joint"] for t in terms}
+    est = {t["joint"]: t["value"] / truth[t["name"]] for t in terms}
+    for name, e in eff.items():
+        v = d[:, kin.joint_names.index(name)] * est[name]
+        assert e["unit"] == "rad" and e["peak_to_peak"] == pytest.approx(np.ptp(v), rel=1e-9)
+        assert e["mean"] == pytest.approx(v.mean(), rel=1e-9)
+        assert e["std"] == pytest.approx(v.std(), rel=1e-9)
     # held out: the compliance model at the noise (0.1 mm per coordinate: 0.17 mm in 3-D),
     # the geometric one not
     v_geo, v = geo["accuracy"]["validation"], comp["accuracy"]["validation"]

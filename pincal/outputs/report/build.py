@@ -23,6 +23,7 @@ from ...model.camera import INTRINSIC_NAMES, Intrinsics
 from ...model.chain import exp6
 from ...model.dh import dh_offsets, nominal_dh_view
 from ...model.parameters import TWIST_LABELS
+from ...model.terms import LATERAL
 from ...version import __version__
 from .accuracy import accuracy_at, predicted_accuracy
 from .covariance import at_calibration, held_intrinsics_entry
@@ -459,6 +460,27 @@ def _urdf_corrections(fo) -> np.ndarray:
     return model.full_parameters.joint_corrections(model.full_vector(fine.x))
 
 
+def joint_effects(kin, terms, theta: np.ndarray, Q: np.ndarray) -> list[dict]:
+    """report.json ``model.joint_effects``: per joint that the terms change (the lateral terms
+    move a frame, not a joint), d(q) = sum_k theta_k phi_k(q) over the fit's rows (N, n):
+    its mean, its peak to peak and its std about the mean [rad or m]. A term's own
+    ``max_effect`` can be large where its phi is nearly constant over the captured range
+    (cos q near q = pi): a constant is a zero offset, which the fit shares between the terms
+    and the geometry as their priors allow, and the peak to peak is what the terms change of
+    the joint across the capture (on the UR10's series C, --model full: the shoulder lift's
+    cos q alone 566 mdeg, the lift's terms together 81 mdeg peak to peak)."""
+    if not len(Q):
+        return []
+    d = terms.deltas(kin, Q, theta)
+    out = []
+    for j in sorted({t.joint for t in terms.terms if t.kind not in LATERAL}):
+        v = d[:, j]
+        out.append({"joint": kin.joint_names[j], "mean": float(v.mean()),
+                    "peak_to_peak": float(np.ptp(v)), "std": float(v.std()),
+                    "unit": "m" if kin.chain[j].kind == "prismatic" else "rad"})
+    return out
+
+
 def model_entry(fo, opts) -> dict:
     """report.json's ``model``: which terms beyond the geometry the fit has (``--model``), the
     choice of ``--model auto`` with its folds, and each term's value and std with its unit;
@@ -487,6 +509,8 @@ def model_entry(fo, opts) -> dict:
             "identifiable": j is not None,
             "max_effect": float(abs(x[i]) * terms.scales[k]) if terms.scales else None,
             **({} if t.range is None else {"range": list(t.range)})})
+    out["joint_effects"] = joint_effects(fo.kin, terms, x[pm.term_slice],
+                                         fo.data.observations.joint_values)
     out["gravity"] = list(terms.gravity)
     if terms.near_zero:  # left out of the default compliance: their torque stays near zero
         unit = "N m" if terms.terms and terms.terms[0].weight is None else "m (per N)"
@@ -520,7 +544,9 @@ def model_entry(fo, opts) -> dict:
     out["note"] = ("q_actual = q_reading + sum of value x phi(q_reading): compliance phi = the "
                    "gravity torque about the joint's axis [N m] (the URDF's inertias, or a unit "
                    "weight of 1 N at 'weight'), harmonic phi = sin q, cos q, sin 2q, cos 2q; "
-                   "max_effect: the largest change of the joint over the capture [rad or m]")
+                   "max_effect: the largest change of the joint by the term alone over the "
+                   "capture [rad or m]; joint_effects: all of a joint's terms together over the "
+                   "fit's rows (their mean a zero offset, shared with the geometry)")
     return out
 
 

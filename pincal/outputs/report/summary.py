@@ -238,7 +238,15 @@ def model_lines(rep: dict) -> list[str]:
     big = max(seen, key=lambda t: t["max_effect"] or 0.0, default=None)
     line = (f"model {m['kind']}: {len(seen)} of {len(terms)} non-geometric terms identifiable "
             "(compensation.yaml; calibrated.urdf holds the geometric fit)")
-    if big is not None:
+    eff = max(m.get("joint_effects") or [], key=lambda e: e["peak_to_peak"], default=None)
+    if eff is not None:
+        rad = eff["unit"] == "rad"
+        scale, unit = (np.degrees(1.0) * 1e3, "mdeg") if rad else (1e3, "mm")
+        line += (f"; together they vary {eff['joint']} by {eff['peak_to_peak'] * scale:.1f} "
+                 f"{unit} peak to peak over the capture (about a mean of "
+                 f"{eff['mean'] * scale:.1f} {unit}: a constant, a zero offset the fit shares "
+                 "with the geometry)")
+    elif big is not None:
         line += (f"; the largest joint change {np.degrees(big['max_effect']) * 1e3:.1f} mdeg "
                  f"({big['name']})")
     out.append(line)
