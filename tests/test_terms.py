@@ -184,6 +184,9 @@ def test_harmonics_and_auto(tmp_path):
     # the random rows to the model kept at its turn, as lateral to compliance here, is not)
     assert set(failed) == set(judged) and code == 3 and "failed_gates" not in a
     assert gated["model"]["kind"] == gated["model"]["auto"]["chosen"] == chosen
+    said = "\n".join(model_lines(gated))
+    assert f"the gates refused {', '.join(failed)} (--max-std-mm)" in said
+    assert f"none passed, the first choice {chosen} stands" in said
     plain = _sim(tmp_path / "plain")
     assert _fit(plain, tmp_path / "plain_auto", "auto")["model"]["kind"] == "geometric"
 

@@ -3,6 +3,7 @@ line is the only module that prints; this one only formats)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -231,6 +232,15 @@ def model_lines(rep: dict) -> list[str]:
                        for k, v in c.items()) + f" {auto['unit']}"
                    + (", random rows / regions" if regions else "") + ")")
         out += [f"  {step_line(st)}" for st in auto.get("steps") or []]
+        failed = auto.get("failed_gates") or {}
+        if failed:
+            gates = sorted({g for v in failed.values() for r in v
+                            for g in re.findall(r"--[a-z][a-z-]+", r)[:1]})
+            out.append(f"  the gates refused {', '.join(failed)}"
+                       + (f" ({', '.join(gates)})" if gates else "") + ": " + (
+                           f"none passed, the first choice {auto['chosen']} stands"
+                           if auto["chosen"] in failed else f"{auto['chosen']} kept")
+                       + " (report.json model.auto.failed_gates)")
     terms = m.get("terms") or []
     if not terms:
         return out
