@@ -223,7 +223,9 @@ def model_lines(rep: dict) -> list[str]:
     auto = m.get("auto")
     if auto:
         c = auto["candidates"]
-        regions = auto.get("region_folds")
+        # the regions named only where the rule judged a model there (it does once a richer
+        # model has won the random rows)
+        regions = auto.get("region_folds") if any("region_rms" in v for v in c.values()) else 0
         out.append(f"model auto: {m['kind']} chosen by {auto['folds']}-fold cross-validation "
                    + (f"and {regions} held-out regions of the joint space " if regions else "")
                    + "(held-out RMS " + ", ".join(
