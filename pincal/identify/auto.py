@@ -20,10 +20,11 @@ A richer model replaces the one kept only when it predicts the random rows bette
 than :data:`AUTO_TIE`, by more than the standard error of the folds' paired differences
 (the one-standard-error rule) and by :data:`AUTO_Z` standard errors of the rows' paired
 differences (each row's held-out squared error under the one model less under the other), and
-the regions no worse. The rows' test is what tells a small gain the data hold from a chance
-one: on the UR10's 2,773 poses compliance predicts 0.8% better than the geometry, every fold
-alike, 5.6 standard errors of the rows; on 60 simulated poses of a rig without terms every
-richer model is behind by 0.2-4.3 of them.
+no worse than it on more than half of the region folds. The rows' test is what tells a small
+gain the data hold from a chance one: on the UR10's 2,773 poses compliance predicts 0.8%
+better than the geometry, every fold alike, 5.6 standard errors of the rows; on 60 simulated
+poses of an offset7 without terms (seeds 3-10) no richer model is more than 1.1 of them
+ahead, most are behind.
 
 The folds' fits are independent: they run in forked processes, one per core
 (:func:`pincal.cores.processes`), each returning its held-out RMS and unit count alone (the same
