@@ -10,6 +10,7 @@ import numpy as np
 
 from ...identify.reidentified import lines as reidentified_lines
 from ...model.ranges import outside_lines
+from ...model.terms import LATERAL
 
 UNSEEN_MOVE = {"mm": 1.0, "deg": 0.1}
 """A re-registered placement's move whose std is above this (and above half the move) is said
@@ -257,7 +258,10 @@ def model_lines(rep: dict) -> list[str]:
         line += (f"; together they vary {eff['joint']} by {eff['peak_to_peak'] * scale:.1f} "
                  f"{unit} peak to peak over the capture (about a mean of "
                  f"{eff['mean'] * scale:.1f} {unit}: a constant, a zero offset the fit shares "
-                 "with the geometry)")
+                 "with the geometry"
+                 + ("; the lateral terms tilt the joint across its axis and are not counted "
+                    "in it" if any(t["kind"] in LATERAL for t in terms) else "")
+                 + ")")
     elif big is not None:
         line += (f"; the largest joint change {np.degrees(big['max_effect']) * 1e3:.1f} mdeg "
                  f"({big['name']})")
