@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -171,7 +172,7 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     state = {"fo": None, "report": None, "next": [], "next_note": "", "next_for": -1,
              "history": [], "latest": None, "next_view": None}
     started = time.monotonic()
-    status = 130
+    status, signalled = 130, None
     restore = _on_signals()
     quiet_since = started
     try:
@@ -214,7 +215,7 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     except KeyboardInterrupt:
         status = 130
     except Stopped as stop:
-        status = 128 + stop.signum
+        status, signalled = 128 + stop.signum, stop.signum
     finally:
         if server is not None:
             server.shutdown()
@@ -223,7 +224,11 @@ def watch(urdf: str | Path, captures: str | Path, out: str | Path, wopts: WatchO
     try:
         return _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say)
     finally:
-        _restore(restore)
+        # stopped by a signal, the process ends with its status: a second SIGTERM or SIGHUP
+        # (a launcher and its wrapper both sending one) stays ignored until then, rather than
+        # ending it by the default action between here and the exit (status -15, not 143)
+        if signalled not in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+            _restore(restore)
 
 
 def _finish(out, follower, state, task, wopts, urdf, opts, spec, status, say) -> int:
