@@ -100,15 +100,21 @@ def held_accuracy(cal: Calibration, chain, data, obs):
     folder scored with its placements held, each image's noise its own (detection's predicted
     corner std, :func:`pincal.identify.accuracy.image_error`); None for poses and points or a
     calibration without each pose's own error."""
+    if cal.kind != "images" or cal.pose_noise() is None:
+        return None
+    return _at_rows(cal, chain, data, obs.detection_var(data.rows))
+
+
+def _at_rows(cal: Calibration, chain, data, detection=None):
+    """:func:`pincal.commands.predict.accuracy_of` at the target point of the rows scored
+    (a tree's target per row); ``detection`` as there."""
     from ..identify.accuracy import PointSpec
     from .predict import accuracy_of
 
-    if cal.kind != "images" or cal.pose_noise() is None:
-        return None
     o = data.observations
     target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
     return accuracy_of(cal, chain, np.asarray(o.joint_values, float), PointSpec("target"),
-                       target, detection=obs.detection_var(data.rows))
+                       target, detection=detection)
 
 
 def judged_against(cal: Calibration, acc=None) -> tuple[float, str]:
@@ -320,17 +326,13 @@ def expected_entry(cal: Calibration, chain, data, images: list, reregister: bool
     None where no such figure applies (the calibration has no per-pose error, images
     re-registered, poses and points scored with the placements held). ``held``: images
     scored with the placements held, :func:`held_accuracy` (each image's noise its own)."""
-    from ..identify.accuracy import PointSpec
-    from .predict import accuracy_of
-
     images_held = cal.kind == "images" and not reregister
     rows_aligned = cal.kind != "images" and reregister
     if cal.pose_noise() is None or not (images_held or rows_aligned):
         return None
-    o = data.observations
-    target = None if getattr(o, "target", None) is None else np.asarray(o.target, int)
-    acc = held if images_held and held is not None else accuracy_of(
-        cal, chain, np.asarray(o.joint_values, float), PointSpec("target"), target)
+    acc = held if images_held else _at_rows(cal, chain, data)
+    if acc is None:
+        return None
     one, p95 = ((acc.expected_px, acc.expected_p95_px) if images_held
                 else (acc.expected_mm, acc.expected_p95_mm))
     if one is None or p95 is None:
